@@ -1,0 +1,103 @@
+//! Plain value types shared by every part: poses and twists in the world frame.
+//!
+//! Units everywhere: metres, seconds, radians; yaw counter-clockwise from +x, z up.
+//! Roll and pitch are the intrinsic Z-Y-X (yaw, pitch, roll) Euler angles of the body.
+
+use serde::{Deserialize, Serialize};
+
+/// A full 6-DoF pose of the robot body in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+/// A unicycle velocity: forward speed `v` (m/s) and yaw rate `w` (rad/s).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Twist {
+    pub v: f64,
+    pub w: f64,
+}
+
+impl Twist {
+    pub const ZERO: Twist = Twist { v: 0.0, w: 0.0 };
+
+    pub fn new(v: f64, w: f64) -> Self {
+        Self { v, w }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.v.is_finite() && self.w.is_finite()
+    }
+}
+
+/// A planar pose request `X,Y,YAW`: the robot is placed resting on the ground there.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PlanarPose {
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
+impl std::str::FromStr for PlanarPose {
+    type Err = String;
+
+    /// Parses `X,Y` or `X,Y,YAW` (metres, metres, radians).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if !(2..=3).contains(&parts.len()) {
+            return Err(format!("expected X,Y,YAW (metres, metres, radians), got {s:?}"));
+        }
+        let mut vals = [0.0; 3];
+        for (i, p) in parts.iter().enumerate() {
+            vals[i] = p
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("{p:?} in {s:?} is not a finite number"))?;
+        }
+        Ok(PlanarPose { x: vals[0], y: vals[1], yaw: vals[2] })
+    }
+}
+
+/// Wraps an angle to (-pi, pi].
+pub fn wrap_angle(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let mut r = a % two_pi;
+    if r <= -std::f64::consts::PI {
+        r += two_pi;
+    } else if r > std::f64::consts::PI {
+        r -= two_pi;
+    }
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_planar_pose() {
+        let p: PlanarPose = "1.5, -2,0.5".parse().unwrap();
+        assert_eq!(p, PlanarPose { x: 1.5, y: -2.0, yaw: 0.5 });
+        let p: PlanarPose = "1,2".parse().unwrap();
+        assert_eq!(p.yaw, 0.0);
+        assert!("1".parse::<PlanarPose>().is_err());
+        assert!("1,2,3,4".parse::<PlanarPose>().is_err());
+        assert!("1,nan,0".parse::<PlanarPose>().is_err());
+        assert!("a,b".parse::<PlanarPose>().is_err());
+    }
+
+    #[test]
+    fn wraps_angles() {
+        use std::f64::consts::PI;
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(0.5) - 0.5).abs() < 1e-12);
+        assert!((wrap_angle(-0.5 - 2.0 * PI) + 0.5).abs() < 1e-12);
+    }
+}

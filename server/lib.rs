@@ -1,0 +1,21 @@
+//! tracksight: teleoperation assist for tracked robots on rough terrain.
+//!
+//! Layout (pure engines first; they import nothing from the runtime parts below them):
+//! - [`geom`]: poses, twists, angle helpers.
+//! - [`terrain`]: terrain files, height grids, materials, obstacles.
+//! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
+//! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
+//! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
+//!
+//! Runtime (tokio, sockets, threads) at the edges:
+//! - [`bridge`]: robot links behind one trait; the embedded simulator's real-time thread.
+//! - [`runtime`]: the control loop task: arbitration, deadman, limits, state fan-out.
+//! - [`api`]: axum router, websocket sessions, wire types, the embedded dashboard.
+//! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
+//! - [`config`]: the command line and its checked configuration.
+
+pub mod geom;
+pub mod physics;
+pub mod robot;
+pub mod sim;
+pub mod terrain;

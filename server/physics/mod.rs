@@ -1,0 +1,546 @@
+//! The rapier3d model of a tracked robot on a terrain: one world, cheap to clone.
+//!
+//! Owns the physics world (terrain heightfield, obstacle boxes, the robot body) and the
+//! command path a real robot's firmware runs: limits -> Eq. 5.3 -> motor speed loops with a
+//! time constant and a speed limit -> tracks. Both the embedded simulated robot and the
+//! predictor build their world here, from the same [`RobotDescription`].
+//!
+//! How the tracks work: each track is a row of spheres on the chassis body. Rapier solves
+//! their normal forces (with zero friction); [`friction`] then applies Coulomb friction
+//! between each sphere's belt surface, running at the track speed, and the ground under it,
+//! with the friction of the material at that point. Slip is what Coulomb friction makes of
+//! it, never scripted. The motor torque limit caps the friction a track can use
+//! (`min(mu, F_max / N)` with the static load `N`), which binds only for robots whose motors
+//! are weaker than their grip.
+//!
+//! Frames: world z up; body x forward, y left, z up, origin on the tracks' ground line
+//! under the centre of the footprint. Roll and pitch follow REP 103 (pitch > 0 = nose down).
+//!
+//! Must not: do IO, spawn threads, or know about tokio.
+
+use crate::geom::{Pose, Twist};
+use crate::robot::RobotDescription;
+use crate::terrain::Terrain;
+use rapier3d::math::glamx::EulerRot;
+use rapier3d::prelude::*;
+use std::sync::Arc;
+
+mod friction;
+
+/// Tunables of the simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsParams {
+    /// Integration step (s). Default 1/100.
+    pub dt_s: f64,
+    /// Velocity solver iterations per step. Default 4 (rapier's default).
+    pub solver_iterations: usize,
+    /// Gravity (m/s²). Default 9.81.
+    pub gravity_mps2: f64,
+}
+
+impl Default for PhysicsParams {
+    fn default() -> Self {
+        Self { dt_s: 1.0 / 100.0, solver_iterations: 4, gravity_mps2: 9.81 }
+    }
+}
+
+/// What a collider is, stored in its `user_data`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Part {
+    Ground = 1,
+    Obstacle = 2,
+    LeftTrack = 3,
+    RightTrack = 4,
+    Hull = 5,
+}
+
+impl Part {
+    fn of(data: u128) -> Option<Part> {
+        Some(match data & 0xff {
+            1 => Part::Ground,
+            2 => Part::Obstacle,
+            3 => Part::LeftTrack,
+            4 => Part::RightTrack,
+            5 => Part::Hull,
+            _ => return None,
+        })
+    }
+}
+
+/// Why the robot could not be placed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlaceError {
+    #[error("({x:.2}, {y:.2}) is off the terrain, which spans x {x0:.2}..{x1:.2}, y {y0:.2}..{y1:.2}")]
+    OffMap { x: f64, y: f64, x0: f64, x1: f64, y0: f64, y1: f64 },
+    #[error("({x:.2}, {y:.2}) puts the robot inside obstacle {index}")]
+    InObstacle { x: f64, y: f64, index: usize },
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Grip {
+    point: nalgebra::Vector3<f64>,
+    belt: nalgebra::Vector3<f64>,
+    slip: nalgebra::Vector3<f64>,
+}
+
+/// A tracked robot in a physics world. `Clone` copies the whole world (the heightfield
+/// shape is shared), which is how the predictor forks a settled state cheaply.
+pub struct RobotWorld {
+    robot: Arc<RobotDescription>,
+    params: PhysicsParams,
+    integration: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    terrain: Arc<Terrain>,
+    chassis: RigidBodyHandle,
+    /// Friction cap from the motor torque limit.
+    max_mu: f64,
+    /// Principal moments of inertia of the body (body axes).
+    inertia: [f64; 3],
+    /// Per track contact sphere while it grips the ground: its last contact point, belt
+    /// velocity and the slip it has accumulated since it gripped. The friction solve pulls
+    /// that slip back, so that a gripping track does not creep (a parked robot stays put).
+    anchors: Vec<Option<Grip>>,
+    /// Actual track surface speeds [left, right] (m/s) out of the motor loops.
+    track_mps: [f64; 2],
+    /// The pose before the last step.
+    last_pose: Pose,
+    time_s: f64,
+}
+
+impl Clone for RobotWorld {
+    fn clone(&self) -> Self {
+        Self {
+            robot: self.robot.clone(),
+            params: self.params,
+            integration: self.integration,
+            pipeline: PhysicsPipeline::new(),
+            islands: self.islands.clone(),
+            broad_phase: self.broad_phase.clone(),
+            narrow_phase: self.narrow_phase.clone(),
+            bodies: self.bodies.clone(),
+            colliders: self.colliders.clone(),
+            impulse_joints: self.impulse_joints.clone(),
+            multibody_joints: self.multibody_joints.clone(),
+            soft_bodies: self.soft_bodies.clone(),
+            ccd: self.ccd.clone(),
+            terrain: self.terrain.clone(),
+            chassis: self.chassis,
+            max_mu: self.max_mu,
+            inertia: self.inertia,
+            anchors: self.anchors.clone(),
+            track_mps: self.track_mps,
+            last_pose: self.last_pose,
+            time_s: self.time_s,
+        }
+    }
+}
+
+fn v3(x: f64, y: f64, z: f64) -> Vector {
+    Vector::new(x as f32, y as f32, z as f32)
+}
+
+impl RobotWorld {
+    /// Builds the terrain and the robot, resting at rest at `start` (x, y, yaw).
+    pub fn new(
+        terrain: Arc<Terrain>,
+        robot: Arc<RobotDescription>,
+        params: PhysicsParams,
+        start: crate::geom::PlanarPose,
+    ) -> Result<RobotWorld, PlaceError> {
+        let mut integration = IntegrationParameters::default();
+        integration.dt = params.dt_s as f32;
+        integration.num_solver_iterations = params.solver_iterations.max(1);
+        integration.friction_model = FrictionModel::Coulomb;
+
+        let mut colliders = ColliderSet::new();
+        let mut bodies = RigidBodySet::new();
+
+        // Terrain: parry's heightfield is y-up with rows along z and columns along x,
+        // centred on its origin. Turning it +90° about x maps local (x, h, z) to world
+        // (x, -z, h), so row 0 (local z = -size/2) is the largest world y.
+        let (nx, ny) = (terrain.nx, terrain.ny);
+        let mut data = vec![0.0f32; nx * ny];
+        for ix in 0..nx {
+            for iz in 0..ny {
+                data[iz + ix * ny] = terrain.sample(ix, ny - 1 - iz) as f32;
+            }
+        }
+        let c = terrain.center();
+        let ground = ColliderBuilder::heightfield_with_flags(
+            Array2::new(ny, nx, data),
+            v3(terrain.size_x(), 1.0, terrain.size_y()),
+            HeightFieldFlags::FIX_INTERNAL_EDGES,
+        )
+        .translation(v3(c[0], c[1], 0.0))
+        .rotation(v3(std::f64::consts::FRAC_PI_2, 0.0, 0.0))
+        .friction(terrain.default_friction as f32)
+        .user_data(Part::Ground as u128);
+        colliders.insert(ground);
+        for o in &terrain.obstacles {
+            let b = ColliderBuilder::cuboid(
+                (o.size[0] / 2.0) as f32,
+                (o.size[1] / 2.0) as f32,
+                (o.size[2] / 2.0) as f32,
+            )
+            .translation(v3(o.center[0], o.center[1], o.center[2]))
+            .rotation(v3(0.0, 0.0, o.yaw))
+            .friction(terrain.default_friction as f32)
+            .user_data(Part::Obstacle as u128);
+            colliders.insert(b);
+        }
+
+        // The robot: one rigid body; mass and inertia of a uniform box of the chassis
+        // size, centred at the stated COM height.
+        let ch = robot.chassis;
+        let (l, w, h, m) = (ch.length_m, ch.width_m, ch.height_m, ch.mass_kg);
+        let inertia = v3(m * (w * w + h * h) / 12.0, m * (l * l + h * h) / 12.0, m * (l * l + w * w) / 12.0);
+        let body = RigidBodyBuilder::dynamic()
+            .additional_mass_properties(MassProperties::new(v3(0.0, 0.0, ch.com_height_m), m as f32, inertia))
+            .can_sleep(false)
+            .build();
+        let chassis = bodies.insert(body);
+        let r = robot.tracks.sprocket_diameter_m / 2.0;
+        let half_sep = robot.track_separation_m() / 2.0;
+        let mut index = 0u128;
+        for x in robot.contact_xs_m() {
+            for (side, y) in [(Part::LeftTrack, half_sep), (Part::RightTrack, -half_sep)] {
+                index += 1;
+                let s = ColliderBuilder::ball(r as f32)
+                    .translation(v3(x, y, r))
+                    .density(0.0)
+                    .friction(0.0)
+                    .friction_combine_rule(CoefficientCombineRule::Min)
+                    .user_data(side as u128 | (index - 1) << 8);
+                colliders.insert_with_parent(s, chassis, &mut bodies);
+            }
+        }
+        let hull_h = h - ch.ground_clearance_m;
+        let hull = ColliderBuilder::cuboid((l / 2.0) as f32, (w / 2.0) as f32, (hull_h / 2.0) as f32)
+            .translation(v3(0.0, 0.0, ch.ground_clearance_m + hull_h / 2.0))
+            .density(0.0)
+            .friction(0.5)
+            .active_events(ActiveEvents::empty())
+            .user_data(Part::Hull as u128);
+        colliders.insert_with_parent(hull, chassis, &mut bodies);
+
+        let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
+        let inertia_f64 = [inertia.x as f64, inertia.y as f64, inertia.z as f64];
+        let robot_contacts = robot.tracks.contact_points;
+        let mut world = RobotWorld {
+            robot,
+            params,
+            integration,
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies,
+            colliders,
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            terrain,
+            chassis,
+            max_mu,
+            inertia: inertia_f64,
+            anchors: vec![None; 2 * robot_contacts],
+            track_mps: [0.0; 2],
+            last_pose: Pose::default(),
+            time_s: 0.0,
+        };
+        world.place(start)?;
+        Ok(world)
+    }
+
+    pub fn terrain(&self) -> &Arc<Terrain> {
+        &self.terrain
+    }
+
+    pub fn robot(&self) -> &Arc<RobotDescription> {
+        &self.robot
+    }
+
+    pub fn params(&self) -> PhysicsParams {
+        self.params
+    }
+
+    /// Simulated time since the world was built (s).
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Puts the robot at rest on the ground at (x, y) heading `yaw`: z, roll and pitch come
+    /// from the ground under the footprint, then the robot settles for a moment.
+    pub fn place(&mut self, at: crate::geom::PlanarPose) -> Result<(), PlaceError> {
+        let terrain = self.terrain.clone();
+        let b = terrain.bounds();
+        let half_l = self.robot.chassis.length_m / 2.0;
+        let half_w = self.robot.chassis.width_m / 2.0;
+        let (cy, sy) = (at.yaw.cos(), at.yaw.sin());
+        let corner = |dx: f64, dy: f64| (at.x + dx * cy - dy * sy, at.y + dx * sy + dy * cy);
+        let corners = [corner(half_l, half_w), corner(half_l, -half_w), corner(-half_l, -half_w), corner(-half_l, half_w)];
+        if corners.iter().any(|&(x, y)| !terrain.contains(x, y)) {
+            return Err(PlaceError::OffMap { x: at.x, y: at.y, x0: b[0], x1: b[2], y0: b[1], y1: b[3] });
+        }
+        for (index, o) in terrain.obstacles.iter().enumerate() {
+            if footprint_hits_box(&corners, (at.x, at.y), o) {
+                return Err(PlaceError::InObstacle { x: at.x, y: at.y, index });
+            }
+        }
+        // Plane through the footprint: pitch from front/back, roll from left/right.
+        let h = |dx: f64, dy: f64| {
+            let (x, y) = corner(dx, dy);
+            terrain.height_at(x, y)
+        };
+        let front = (h(half_l, half_w) + h(half_l, -half_w)) / 2.0;
+        let back = (h(-half_l, half_w) + h(-half_l, -half_w)) / 2.0;
+        let left = (h(half_l, half_w) + h(-half_l, half_w)) / 2.0;
+        let right = (h(half_l, -half_w) + h(-half_l, -half_w)) / 2.0;
+        let pitch = -((front - back) / (2.0 * half_l)).atan();
+        let roll = ((left - right) / (2.0 * half_w)).atan();
+        // Highest ground under the tracks, so that no sphere starts inside the terrain.
+        let mut z = f64::NEG_INFINITY;
+        for x in self.robot.contact_xs_m() {
+            for y in [-half_w, 0.0, half_w] {
+                let (wx, wy) = corner(x, y);
+                z = z.max(terrain.height_at(wx, wy));
+            }
+        }
+        let rot = Rotation::from_euler(EulerRot::ZYX, at.yaw as f32, pitch as f32, roll as f32);
+        let pose = rapier3d::math::Pose::from_parts(v3(at.x, at.y, z + 0.01), rot);
+        let body = &mut self.bodies[self.chassis];
+        body.set_position(pose, true);
+        body.set_linvel(Vector::ZERO, true);
+        body.set_angvel(Vector::ZERO, true);
+        self.track_mps = [0.0; 2];
+        self.anchors.iter_mut().for_each(|a| *a = None);
+        let settle_steps = (0.4 / self.params.dt_s).ceil() as usize;
+        for _ in 0..settle_steps {
+            self.step(Twist::ZERO);
+        }
+        self.time_s = 0.0;
+        Ok(())
+    }
+
+    /// Advances one step of `dt_s` with the motors tracking `cmd` through Eq. 5.3.
+    ///
+    /// `cmd` is expected to be within limits already (the control path clamps it); the
+    /// motors still saturate at `tracks.max_speed_mps`.
+    pub fn step(&mut self, cmd: Twist) {
+        let target = self.robot.track_speeds(self.robot.track_rates(cmd));
+        let tau = self.robot.tracks.response_time_s;
+        let k = 1.0 - (-self.params.dt_s / tau).exp();
+        let vmax = self.robot.tracks.max_speed_mps;
+        for (s, t) in self.track_mps.iter_mut().zip(target) {
+            let t = if t.is_finite() { t.clamp(-vmax, vmax) } else { 0.0 };
+            *s += (t - *s) * k;
+        }
+        let gravity = v3(0.0, 0.0, -self.params.gravity_mps2);
+        self.last_pose = self.pose();
+        self.apply_track_friction(gravity);
+        self.pipeline.step(
+            gravity,
+            &self.integration,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        self.time_s += self.params.dt_s;
+    }
+
+    /// Coulomb friction of the tracks on what they touch, from last step's normal impulses
+    /// (see [`friction`]); changes the body's velocity before rapier's step.
+    fn apply_track_friction(&mut self, gravity: Vector) {
+        use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+        let dt = self.params.dt_s;
+        let body = &self.bodies[self.chassis];
+        let q = *body.rotation();
+        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64));
+        let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
+        let com = to_na(body.center_of_mass());
+        let forward = rot * Vector3::x();
+        let radius = self.robot.tracks.sprocket_diameter_m / 2.0;
+        let mut contacts = Vec::with_capacity(4 * self.robot.tracks.contact_points);
+        let mut which = Vec::with_capacity(contacts.capacity());
+        for pair in self.narrow_phase.contact_pairs() {
+            let p1 = Part::of(self.colliders[pair.collider1].user_data);
+            let p2 = Part::of(self.colliders[pair.collider2].user_data);
+            let (track, other, track_first) = match (p1, p2) {
+                (Some(Part::LeftTrack | Part::RightTrack), o) => (pair.collider1, o, true),
+                (o, Some(Part::LeftTrack | Part::RightTrack)) => (pair.collider2, o, false),
+                _ => continue,
+            };
+            let impulse = pair.total_impulse_magnitude() as f64;
+            if impulse <= 0.0 {
+                continue;
+            }
+            let Some(manifold) = pair.manifolds().iter().find(|m| !m.points.is_empty()) else { continue };
+            let n = to_na(manifold.data.normal);
+            let out_of_ground = if track_first { -n } else { n };
+            let center = to_na(self.colliders[track].translation());
+            let point = center - out_of_ground * radius;
+            let mu = match other {
+                Some(Part::Ground) => self.terrain.friction_at(point.x, point.y),
+                _ => self.terrain.default_friction,
+            }
+            .min(self.max_mu);
+            let side = Part::of(self.colliders[track].user_data);
+            let speed = if side == Some(Part::LeftTrack) { self.track_mps[0] } else { self.track_mps[1] };
+            // Along the track in the contact plane; the belt's ground run moves backwards.
+            let along = forward - out_of_ground * forward.dot(&out_of_ground);
+            let len = along.norm();
+            if len < 1e-6 {
+                continue;
+            }
+            let k = (self.colliders[track].user_data >> 8) as usize;
+            let belt = -along * (speed / len);
+            // A gripping contact's slip since it gripped is pulled back (Baumgarte, 20 % a
+            // step): the track's material under it must not move over the ground.
+            let slip = match self.anchors.get(k).copied().flatten() {
+                Some(g) => {
+                    let d = point - g.point + g.belt * dt;
+                    let d = g.slip + (d - out_of_ground * d.dot(&out_of_ground));
+                    if d.norm() < 0.02 {
+                        d
+                    } else {
+                        Vector3::zeros()
+                    }
+                }
+                None => Vector3::zeros(),
+            };
+            which.push((k, point, belt, slip));
+            contacts.push(friction::TrackContact {
+                lever: point - com,
+                normal: out_of_ground,
+                belt: belt + slip * (0.2 / dt),
+                limit: mu * impulse,
+            });
+        }
+        if contacts.is_empty() {
+            self.anchors.iter_mut().for_each(|a| *a = None);
+            return;
+        }
+        let body = &self.bodies[self.chassis];
+        let i_body = Matrix3::from_diagonal(&Vector3::new(self.inertia[0], self.inertia[1], self.inertia[2]));
+        let r = rot.to_rotation_matrix();
+        let i_world = r.matrix() * i_body * r.matrix().transpose();
+        let lin = to_na(body.linvel()) + to_na(gravity) * dt;
+        let ang = to_na(body.angvel());
+        let (dv, dw, slips) = friction::solve(self.robot.chassis.mass_kg, &i_world, lin, ang, &contacts);
+        let mut seen = vec![false; self.anchors.len()];
+        for (&(k, point, belt, slip), speed) in which.iter().zip(slips) {
+            if let Some(a) = self.anchors.get_mut(k) {
+                seen[k] = true;
+                *a = (speed < friction::GRIP_MPS).then_some(Grip { point, belt, slip });
+            }
+        }
+        for (a, s) in self.anchors.iter_mut().zip(seen) {
+            if !s {
+                *a = None;
+            }
+        }
+        let body = &mut self.bodies[self.chassis];
+        let to_v = |v: Vector3<f64>| v3(v.x, v.y, v.z);
+        body.set_linvel(body.linvel() + to_v(dv), true);
+        body.set_angvel(body.angvel() + to_v(dw), true);
+    }
+
+    /// The body's pose in the world (ground-line origin; REP 103 angles).
+    pub fn pose(&self) -> Pose {
+        let b = &self.bodies[self.chassis];
+        let t = b.translation();
+        let (yaw, pitch, roll) = b.rotation().to_euler(EulerRot::ZYX);
+        Pose { x: t.x as f64, y: t.y as f64, z: t.z as f64, roll: roll as f64, pitch: pitch as f64, yaw: yaw as f64 }
+    }
+
+    /// The body's true motion over the last step: forward speed along its heading and yaw
+    /// rate, from how its pose moved (rapier's post-step velocity includes corrections that
+    /// did not move the body).
+    pub fn ground_twist(&self) -> Twist {
+        let p = self.pose();
+        let dt = self.params.dt_s;
+        let (dx, dy) = (p.x - self.last_pose.x, p.y - self.last_pose.y);
+        Twist {
+            v: (dx * p.yaw.cos() + dy * p.yaw.sin()) / dt,
+            w: crate::geom::wrap_angle(p.yaw - self.last_pose.yaw) / dt,
+        }
+    }
+
+    /// Track surface speeds [left, right] (m/s): what the encoders see.
+    pub fn track_speeds_mps(&self) -> [f64; 2] {
+        self.track_mps
+    }
+
+    /// Load on each track contact over the last step: (x along the body, y, normal force N).
+    pub fn track_loads(&self) -> Vec<(f64, f64, f64)> {
+        let mut loads = Vec::new();
+        for pair in self.narrow_phase.contact_pairs() {
+            for c in [pair.collider1, pair.collider2] {
+                let col = &self.colliders[c];
+                if matches!(Part::of(col.user_data), Some(Part::LeftTrack | Part::RightTrack)) {
+                    let at = col.position_wrt_parent().map(|p| p.translation).unwrap_or_default();
+                    loads.push((at.x as f64, at.y as f64, pair.total_impulse_magnitude() as f64 / self.params.dt_s));
+                }
+            }
+        }
+        loads
+    }
+
+    /// Whether the hull (anything but the tracks' ground contact) touches the terrain or an
+    /// obstacle now.
+    pub fn hull_in_contact(&self) -> bool {
+        self.narrow_phase.contact_pairs().any(|pair| {
+            if !pair.has_any_active_contact() {
+                return false;
+            }
+            let a = Part::of(self.colliders[pair.collider1].user_data);
+            let b = Part::of(self.colliders[pair.collider2].user_data);
+            a == Some(Part::Hull) || b == Some(Part::Hull)
+        })
+    }
+}
+
+/// Separating-axis test of the robot's footprint (world corners) against a box's footprint.
+fn footprint_hits_box(corners: &[(f64, f64); 4], _center: (f64, f64), o: &crate::terrain::BoxObstacle) -> bool {
+    let (c, s) = (o.yaw.cos(), o.yaw.sin());
+    let (hx, hy) = (o.size[0] / 2.0, o.size[1] / 2.0);
+    let bc = |dx: f64, dy: f64| (o.center[0] + dx * c - dy * s, o.center[1] + dx * s + dy * c);
+    let other = [bc(hx, hy), bc(hx, -hy), bc(-hx, -hy), bc(-hx, hy)];
+    let axes = |p: &[(f64, f64); 4]| [(p[1].0 - p[0].0, p[1].1 - p[0].1), (p[3].0 - p[0].0, p[3].1 - p[0].1)];
+    for (ax, ay) in axes(corners).into_iter().chain(axes(&other)) {
+        let proj = |p: &[(f64, f64); 4]| {
+            p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+                let d = q.0 * ax + q.1 * ay;
+                (lo.min(d), hi.max(d))
+            })
+        };
+        let (a0, a1) = proj(corners);
+        let (b0, b1) = proj(&other);
+        if a1 < b0 || b1 < a0 {
+            return false;
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,369 @@
+//! Robot descriptions (`assets/robots/*.json`), the unicycle-to-track mapping of the seed's
+//! Eq. 5.3, command limits, and the Coulomb expectation of skid-steer turning.
+//!
+//! Pure: no physics engine here (`physics` builds the rapier model from a
+//! [`RobotDescription`]), no IO outside [`RobotDescription::load`].
+
+use crate::geom::Twist;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The robot the embedded default runs: the seed's STORM.
+pub const DEFAULT_ROBOT_JSON: &str = include_str!("../../assets/robots/storm.json");
+
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error("{file}: cannot read the file: {source}")]
+    Io {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: field `{field}`: {message}")]
+    Field { file: String, field: String, message: String },
+}
+
+/// The chassis: a box with the tracks along its sides.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Chassis {
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+    pub mass_kg: f64,
+    /// Height of the hull's underside above the tracks' ground line.
+    pub ground_clearance_m: f64,
+    /// Height of the centre of mass above the ground line.
+    pub com_height_m: f64,
+}
+
+/// The two tracks and their drives.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tracks {
+    /// Width of one track.
+    pub width_m: f64,
+    /// Length of the flat run of the track on the ground.
+    pub contact_length_m: f64,
+    /// Drive sprocket diameter `D` of Eq. 5.3.
+    pub sprocket_diameter_m: f64,
+    /// Motor torque limit at the sprocket, per side.
+    pub torque_limit_nm: f64,
+    /// Fastest track surface speed the motors reach.
+    pub max_speed_mps: f64,
+    /// First-order time constant of the speed loop of each motor.
+    pub response_time_s: f64,
+    /// Ground contact points simulated per track (spread along the contact length).
+    pub contact_points: usize,
+}
+
+/// Command and safety limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    pub max_linear_mps: f64,
+    pub max_angular_rps: f64,
+    /// Roll beyond which the robot is considered tipping over.
+    pub max_roll_rad: f64,
+    /// Pitch beyond which the robot is considered tipping over.
+    pub max_pitch_rad: f64,
+}
+
+/// What the robot measures and how well.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    /// Rate of the absolute positioning system (6-DoF pose).
+    pub pose_rate_hz: f64,
+    /// Standard deviation of each position coordinate.
+    pub pose_noise_m: f64,
+    /// Standard deviation of each attitude angle.
+    pub pose_noise_rad: f64,
+    /// Standard deviation of each track speed read from the encoders.
+    pub encoder_noise_mps: f64,
+}
+
+/// A tracked robot, as read from `assets/robots/*.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotDescription {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub chassis: Chassis,
+    pub tracks: Tracks,
+    pub limits: Limits,
+    pub sensors: Sensors,
+}
+
+/// Sprocket angular speeds (rad/s) of Eq. 5.3.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct TrackRates {
+    pub left_radps: f64,
+    pub right_radps: f64,
+}
+
+impl RobotDescription {
+    /// Reads a description from a file, or by name from the built-in set (`storm`).
+    pub fn load(path: &Path) -> Result<RobotDescription, RobotError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { file: file.clone(), source })?;
+        Self::from_json(&text, &file)
+    }
+
+    /// The built-in STORM description.
+    pub fn storm() -> RobotDescription {
+        Self::from_json(DEFAULT_ROBOT_JSON, "assets/robots/storm.json").expect("the built-in robot description is valid")
+    }
+
+    pub fn from_json(text: &str, file: &str) -> Result<RobotDescription, RobotError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let d: RobotDescription = serde_path_to_error::deserialize(de).map_err(|e| RobotError::Field {
+            file: file.to_string(),
+            field: e.path().to_string(),
+            message: e.into_inner().to_string(),
+        })?;
+        d.check(file)?;
+        Ok(d)
+    }
+
+    fn check(&self, file: &str) -> Result<(), RobotError> {
+        let bad = |field: &str, message: String| RobotError::Field { file: file.into(), field: field.into(), message };
+        let positive = [
+            ("chassis.length_m", self.chassis.length_m),
+            ("chassis.width_m", self.chassis.width_m),
+            ("chassis.height_m", self.chassis.height_m),
+            ("chassis.mass_kg", self.chassis.mass_kg),
+            ("chassis.com_height_m", self.chassis.com_height_m),
+            ("tracks.width_m", self.tracks.width_m),
+            ("tracks.contact_length_m", self.tracks.contact_length_m),
+            ("tracks.sprocket_diameter_m", self.tracks.sprocket_diameter_m),
+            ("tracks.torque_limit_nm", self.tracks.torque_limit_nm),
+            ("tracks.max_speed_mps", self.tracks.max_speed_mps),
+            ("tracks.response_time_s", self.tracks.response_time_s),
+            ("limits.max_linear_mps", self.limits.max_linear_mps),
+            ("limits.max_angular_rps", self.limits.max_angular_rps),
+            ("limits.max_roll_rad", self.limits.max_roll_rad),
+            ("limits.max_pitch_rad", self.limits.max_pitch_rad),
+            ("sensors.pose_rate_hz", self.sensors.pose_rate_hz),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(field, format!("{v} must be a finite number > 0")));
+            }
+        }
+        for (field, v) in [
+            ("chassis.ground_clearance_m", self.chassis.ground_clearance_m),
+            ("sensors.pose_noise_m", self.sensors.pose_noise_m),
+            ("sensors.pose_noise_rad", self.sensors.pose_noise_rad),
+            ("sensors.encoder_noise_mps", self.sensors.encoder_noise_mps),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(field, format!("{v} must be a finite number >= 0")));
+            }
+        }
+        if 2.0 * self.tracks.width_m >= self.chassis.width_m {
+            return Err(bad("tracks.width_m", "two tracks must fit inside chassis.width_m".into()));
+        }
+        if self.tracks.contact_length_m > self.chassis.length_m {
+            return Err(bad("tracks.contact_length_m", "must not exceed chassis.length_m".into()));
+        }
+        if self.chassis.ground_clearance_m >= self.chassis.height_m {
+            return Err(bad("chassis.ground_clearance_m", "must be below chassis.height_m".into()));
+        }
+        if !(2..=32).contains(&self.tracks.contact_points) {
+            return Err(bad("tracks.contact_points", format!("{} (expected 2 to 32)", self.tracks.contact_points)));
+        }
+        if self.sensors.pose_rate_hz > 1000.0 {
+            return Err(bad("sensors.pose_rate_hz", "expected at most 1000 Hz".into()));
+        }
+        let reach = self.limits.max_linear_mps + self.limits.max_angular_rps * self.track_separation_m() / 2.0;
+        if self.tracks.max_speed_mps < self.limits.max_linear_mps {
+            return Err(bad(
+                "tracks.max_speed_mps",
+                format!("{} is below limits.max_linear_mps (full-command tracks need up to {reach:.2} m/s)", self.tracks.max_speed_mps),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Distance between the track centrelines: `L` of Eq. 5.3.
+    pub fn track_separation_m(&self) -> f64 {
+        self.chassis.width_m - self.tracks.width_m
+    }
+
+    /// Eq. 5.3: sprocket speeds `[(2V - wL)/D, (2V + wL)/D]` for a unicycle command.
+    pub fn track_rates(&self, cmd: Twist) -> TrackRates {
+        let l = self.track_separation_m();
+        let d = self.tracks.sprocket_diameter_m;
+        TrackRates { left_radps: (2.0 * cmd.v - cmd.w * l) / d, right_radps: (2.0 * cmd.v + cmd.w * l) / d }
+    }
+
+    /// Track surface speeds `[left, right]` (m/s) for sprocket speeds.
+    pub fn track_speeds(&self, rates: TrackRates) -> [f64; 2] {
+        let r = self.tracks.sprocket_diameter_m / 2.0;
+        [rates.left_radps * r, rates.right_radps * r]
+    }
+
+    /// The inverse of Eq. 5.3 on track surface speeds: what wheel odometry reports.
+    pub fn twist_from_track_speeds(&self, speeds: [f64; 2]) -> Twist {
+        Twist { v: (speeds[0] + speeds[1]) / 2.0, w: (speeds[1] - speeds[0]) / self.track_separation_m() }
+    }
+
+    /// Largest tangential force one track's motor can put on the ground.
+    pub fn max_track_force_n(&self) -> f64 {
+        self.tracks.torque_limit_nm / (self.tracks.sprocket_diameter_m / 2.0)
+    }
+
+    /// Positions along the robot's x axis of the simulated contact points of one track.
+    pub fn contact_xs_m(&self) -> Vec<f64> {
+        let n = self.tracks.contact_points;
+        let half = self.tracks.contact_length_m / 2.0;
+        (0..n).map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64).collect()
+    }
+
+    /// The yaw rate a Coulomb-friction model of this robot reaches when turning in place,
+    /// as a fraction of the no-slip rate of Eq. 5.3 (see [`coulomb_turn_ratio`]).
+    pub fn expected_turn_ratio(&self) -> f64 {
+        coulomb_turn_ratio(&self.contact_xs_m(), self.track_separation_m())
+    }
+}
+
+impl Limits {
+    /// Clamps a command to the limits; `None` if it is not finite (never forward those).
+    pub fn clamp(&self, cmd: Twist) -> Option<Twist> {
+        cmd.is_finite().then(|| Twist {
+            v: cmd.v.clamp(-self.max_linear_mps, self.max_linear_mps),
+            w: cmd.w.clamp(-self.max_angular_rps, self.max_angular_rps),
+        })
+    }
+}
+
+/// Steady yaw rate of a skid-steer robot turning in place, as a fraction `r` of the
+/// commanded (no-slip) rate, under Coulomb friction with equal load on every contact.
+///
+/// The tracks run at `±w_c·L/2`; the body turns at `r·w_c` about its centre. A contact at
+/// `(x, ±L/2)` slides at `w_c·((r-1)L/2, r·x)` relative to the ground, so friction pushes
+/// it with `μN` against that direction. In steady turning the yaw moments cancel:
+///
+/// `Σ_i [ (L/2)·a − r·x_i² ] / sqrt(a² + r²·x_i²) = 0`, with `a = (1 − r)·L/2`,
+///
+/// which is independent of μ and N. Solved here by bisection (the sum falls monotonically
+/// from `L/2·n` at r = 0 to `−Σ|x_i|` at r = 1).
+pub fn coulomb_turn_ratio(contact_xs_m: &[f64], track_separation_m: f64) -> f64 {
+    let loads = vec![1.0; contact_xs_m.len()];
+    coulomb_turn_ratio_loaded(contact_xs_m, &loads, track_separation_m)
+}
+
+/// [`coulomb_turn_ratio`] with a normal load per contact (the same on both tracks).
+pub fn coulomb_turn_ratio_loaded(contact_xs_m: &[f64], loads: &[f64], track_separation_m: f64) -> f64 {
+    let h = track_separation_m / 2.0;
+    let moment = |r: f64| -> f64 {
+        let a = (1.0 - r) * h;
+        contact_xs_m
+            .iter()
+            .zip(loads)
+            .map(|(&x, &load)| {
+                let n = (a * a + r * r * x * x).sqrt();
+                if n == 0.0 {
+                    0.0
+                } else {
+                    load * (h * a - r * x * x) / n
+                }
+            })
+            .sum()
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if moment(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn storm_loads_with_the_seeds_figures() {
+        let r = RobotDescription::storm();
+        assert_eq!(r.chassis.length_m, 0.41);
+        assert_eq!(r.chassis.width_m, 0.30);
+        assert_eq!(r.chassis.height_m, 0.12);
+        assert_eq!(r.chassis.mass_kg, 9.0);
+        assert_eq!(r.tracks.torque_limit_nm, 10.0);
+        assert_eq!(r.limits.max_linear_mps, 1.0);
+        assert_eq!(r.limits.max_angular_rps, 1.0);
+    }
+
+    #[test]
+    fn eq_5_3_maps_unicycle_to_tracks_and_back() {
+        let r = RobotDescription::storm();
+        let l = r.track_separation_m();
+        let d = r.tracks.sprocket_diameter_m;
+        let rates = r.track_rates(Twist::new(0.5, 0.0));
+        assert!((rates.left_radps - 1.0 / d).abs() < 1e-12);
+        assert_eq!(rates.left_radps, rates.right_radps);
+        // Turning in place: equal and opposite, left backwards for a CCW (positive) turn.
+        let rates = r.track_rates(Twist::new(0.0, 1.0));
+        assert!((rates.left_radps + l / d).abs() < 1e-12);
+        assert!((rates.right_radps - l / d).abs() < 1e-12);
+        let speeds = r.track_speeds(r.track_rates(Twist::new(0.3, -0.7)));
+        assert!((speeds[0] - (0.3 + 0.7 * l / 2.0)).abs() < 1e-12);
+        let back = r.twist_from_track_speeds(speeds);
+        assert!((back.v - 0.3).abs() < 1e-12 && (back.w + 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn limits_clamp_and_refuse_non_finite() {
+        let lim = RobotDescription::storm().limits;
+        assert_eq!(lim.clamp(Twist::new(5.0, -9.0)), Some(Twist::new(1.0, -1.0)));
+        assert_eq!(lim.clamp(Twist::new(0.2, 0.1)), Some(Twist::new(0.2, 0.1)));
+        assert_eq!(lim.clamp(Twist::new(f64::NAN, 0.0)), None);
+        assert_eq!(lim.clamp(Twist::new(0.0, f64::INFINITY)), None);
+    }
+
+    #[test]
+    fn coulomb_ratio_has_the_known_limits() {
+        // A point contact under each track: a differential drive, no slip.
+        assert!((coulomb_turn_ratio(&[0.0], 0.24) - 1.0).abs() < 1e-9);
+        // Long tracks close together slip more than short tracks far apart.
+        let long: Vec<f64> = (0..11).map(|k| -0.5 + 0.1 * k as f64).collect();
+        let short: Vec<f64> = (0..11).map(|k| -0.05 + 0.01 * k as f64).collect();
+        let r_long = coulomb_turn_ratio(&long, 0.24);
+        let r_short = coulomb_turn_ratio(&short, 0.24);
+        assert!(r_long < r_short && r_short < 1.0, "{r_long} {r_short}");
+        // Moments balance at the root.
+        let r = r_long;
+        let h = 0.12;
+        let a = (1.0 - r) * h;
+        let m: f64 = long.iter().map(|&x| (h * a - r * x * x) / (a * a + r * r * x * x).sqrt()).sum();
+        assert!(m.abs() < 1e-6, "{m}");
+    }
+
+    #[test]
+    fn storm_turning_expectation_is_in_the_range_of_real_tracked_robots() {
+        let r = RobotDescription::storm().expected_turn_ratio();
+        assert!((0.5..=0.7).contains(&r), "{r}");
+    }
+
+    #[test]
+    fn bad_descriptions_name_the_field() {
+        let mut v: serde_json::Value = serde_json::from_str(DEFAULT_ROBOT_JSON).unwrap();
+        v["chassis"]["mass_kg"] = serde_json::json!(-1.0);
+        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        assert!(e.contains("x.json") && e.contains("chassis.mass_kg"), "{e}");
+        v["chassis"]["mass_kg"] = serde_json::json!("heavy");
+        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        assert!(e.contains("chassis.mass_kg"), "{e}");
+        let mut v: serde_json::Value = serde_json::from_str(DEFAULT_ROBOT_JSON).unwrap();
+        v["tracks"].as_object_mut().unwrap().remove("torque_limit_nm");
+        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        assert!(e.contains("torque_limit_nm"), "{e}");
+    }
+}

@@ -1,0 +1,140 @@
+//! The embedded simulated robot: a [`RobotWorld`] as "reality", read through sensors like a
+//! real robot's: a 6-DoF pose from an absolute positioning system (Gaussian noise, fixed
+//! rate) and the track encoders (noisy track speeds -> v, w through the inverse of Eq. 5.3).
+//!
+//! Synchronous and deterministic for a seed; `bridge::sim` runs it in real time on a thread.
+
+use crate::geom::{wrap_angle, PlanarPose, Pose, Twist};
+use crate::physics::{PhysicsParams, PlaceError, RobotWorld};
+use crate::robot::RobotDescription;
+use crate::terrain::Terrain;
+use rand::{rngs::StdRng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use std::sync::Arc;
+
+/// One measurement the robot reports.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RobotSample {
+    /// Robot clock (s).
+    pub t: f64,
+    /// Measured pose (absolute positioning system).
+    pub pose: Pose,
+    /// Measured motion from the track encoders.
+    pub twist: Twist,
+    /// Measured track surface speeds [left, right] (m/s).
+    pub track_mps: [f64; 2],
+}
+
+/// Tunables of the simulated robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimParams {
+    pub physics: PhysicsParams,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        Self { physics: PhysicsParams::default(), seed: 7 }
+    }
+}
+
+pub struct SimRobot {
+    world: RobotWorld,
+    rng: StdRng,
+    pos_noise: Normal<f64>,
+    ang_noise: Normal<f64>,
+    enc_noise: Normal<f64>,
+    sample_period_s: f64,
+    next_sample_s: f64,
+}
+
+impl SimRobot {
+    pub fn new(
+        terrain: Arc<Terrain>,
+        robot: Arc<RobotDescription>,
+        params: SimParams,
+        start: PlanarPose,
+    ) -> Result<SimRobot, PlaceError> {
+        let s = robot.sensors;
+        let world = RobotWorld::new(terrain, robot, params.physics, start)?;
+        // `Normal::new` only fails on a negative or NaN deviation, which the robot
+        // description's checks already refuse.
+        let normal = |sd: f64| Normal::new(0.0, sd).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sd"));
+        Ok(SimRobot {
+            world,
+            rng: StdRng::seed_from_u64(params.seed),
+            pos_noise: normal(s.pose_noise_m),
+            ang_noise: normal(s.pose_noise_rad),
+            enc_noise: normal(s.encoder_noise_mps),
+            sample_period_s: 1.0 / s.pose_rate_hz,
+            next_sample_s: 0.0,
+        })
+    }
+
+    pub fn world(&self) -> &RobotWorld {
+        &self.world
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        self.world.params().dt_s
+    }
+
+    /// Advances one physics step under `cmd`; returns a measurement when one is due.
+    pub fn step(&mut self, cmd: Twist) -> Option<RobotSample> {
+        self.world.step(cmd);
+        let t = self.world.time_s();
+        if t + 1e-9 < self.next_sample_s {
+            return None;
+        }
+        self.next_sample_s += self.sample_period_s;
+        if self.next_sample_s < t {
+            self.next_sample_s = t + self.sample_period_s;
+        }
+        Some(self.measure())
+    }
+
+    /// A measurement now: true state plus sensor noise.
+    pub fn measure(&mut self) -> RobotSample {
+        let p = self.world.pose();
+        let rng = &mut self.rng;
+        let pose = Pose {
+            x: p.x + self.pos_noise.sample(rng),
+            y: p.y + self.pos_noise.sample(rng),
+            z: p.z + self.pos_noise.sample(rng),
+            roll: p.roll + self.ang_noise.sample(rng),
+            pitch: p.pitch + self.ang_noise.sample(rng),
+            yaw: wrap_angle(p.yaw + self.ang_noise.sample(rng)),
+        };
+        let tr = self.world.track_speeds_mps();
+        let track_mps = [tr[0] + self.enc_noise.sample(rng), tr[1] + self.enc_noise.sample(rng)];
+        let twist = self.world.robot().twist_from_track_speeds(track_mps);
+        RobotSample { t: self.world.time_s(), pose, twist, track_mps }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reports_noisy_pose_at_the_sensor_rate() {
+        let robot = Arc::new(RobotDescription::storm());
+        let terrain = Arc::new(Terrain::flat("flat", 4.0, 0.1, 0.8));
+        let mut sim = SimRobot::new(terrain, robot.clone(), SimParams::default(), PlanarPose { x: 2.0, y: 2.0, yaw: 0.0 }).unwrap();
+        let steps = (2.0 / sim.dt_s()).round() as usize;
+        let mut samples = Vec::new();
+        for _ in 0..steps {
+            if let Some(s) = sim.step(Twist::ZERO) {
+                samples.push(s);
+            }
+        }
+        let rate = samples.len() as f64 / 2.0;
+        assert!((rate - robot.sensors.pose_rate_hz).abs() <= 1.0, "{rate} Hz");
+        // Noise of about 1 cm: standing still, the spread of x is near the configured sd.
+        let mean = samples.iter().map(|s| s.pose.x).sum::<f64>() / samples.len() as f64;
+        let sd = (samples.iter().map(|s| (s.pose.x - mean).powi(2)).sum::<f64>() / samples.len() as f64).sqrt();
+        assert!((0.005..0.02).contains(&sd), "sd {sd}");
+        assert!((mean - 2.0).abs() < 0.01, "mean {mean}");
+    }
+}
