@@ -186,3 +186,19 @@ fn parks_on_a_slope_without_creeping() {
     let moved = ((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2)).sqrt();
     assert!(moved < 0.005, "crept {moved} m");
 }
+
+#[test]
+fn the_ridge_blocks_except_at_its_saddle() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("terrains/ridge.terrain.json");
+    let t = Arc::new(Terrain::load(&path).unwrap());
+    let cross = |x: f64| {
+        let mut w = RobotWorld::new(t.clone(), storm(), PhysicsParams::default(), PlanarPose { x, y: 1.6, yaw: std::f64::consts::FRAC_PI_2 }).unwrap();
+        run(&mut w, Twist::new(0.4, 0.0), 8.0);
+        w.pose().y
+    };
+    let blocked = cross(1.5);
+    let saddle = cross(4.3);
+    eprintln!("ridge crossing: at x 1.5 reached y {blocked:.2}, at the saddle y {saddle:.2}");
+    assert!(blocked < 2.75, "crossed the steep ridge: y {blocked}");
+    assert!(saddle > 3.3, "could not cross the saddle: y {saddle}");
+}
