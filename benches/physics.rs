@@ -20,7 +20,17 @@ fn bench(c: &mut Criterion) {
     let terrain = disaster_site();
     let robot = Arc::new(RobotDescription::storm());
     let params = PhysicsParams::default();
-    let mut world = RobotWorld::new(terrain.clone(), robot.clone(), params, PlanarPose { x: 2.0, y: 5.5, yaw: 0.0 }).unwrap();
+    let mut world = RobotWorld::new(
+        terrain.clone(),
+        robot.clone(),
+        params,
+        PlanarPose {
+            x: 2.0,
+            y: 5.5,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
     // Driving on the road, turning gently: contacts change every step.
     let mut k = 0u64;
     c.bench_function("physics step (disaster-site, 1/100 s, driving)", |b| {
@@ -30,7 +40,17 @@ fn bench(c: &mut Criterion) {
             world.step(Twist::new(0.5, w));
         })
     });
-    let settled = RobotWorld::new(terrain.clone(), robot.clone(), params, PlanarPose { x: 10.0, y: 12.0, yaw: 0.5 }).unwrap();
+    let settled = RobotWorld::new(
+        terrain.clone(),
+        robot.clone(),
+        params,
+        PlanarPose {
+            x: 10.0,
+            y: 12.0,
+            yaw: 0.5,
+        },
+    )
+    .unwrap();
     c.bench_function("simulate 1 s on rubble (100 steps)", |b| {
         b.iter(|| {
             let mut w = settled.clone();
@@ -42,7 +62,19 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("clone a settled world", |b| b.iter(|| settled.clone()));
     c.bench_function("build and place on disaster-site", |b| {
-        b.iter(|| RobotWorld::new(terrain.clone(), robot.clone(), params, PlanarPose { x: 2.0, y: 5.5, yaw: 0.0 }).unwrap())
+        b.iter(|| {
+            RobotWorld::new(
+                terrain.clone(),
+                robot.clone(),
+                params,
+                PlanarPose {
+                    x: 2.0,
+                    y: 5.5,
+                    yaw: 0.0,
+                },
+            )
+            .unwrap()
+        })
     });
 }
 

@@ -14,7 +14,9 @@ use tracksight::terrain::write_heightmap_png;
 /// Deterministic value noise in [-1, 1] on an integer lattice, smoothly interpolated.
 fn noise(x: f64, y: f64, seed: u32) -> f64 {
     fn hash(i: i64, j: i64, seed: u32) -> f64 {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ seed as u64;
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ seed as u64;
         h ^= h >> 33;
         h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
         h ^= h >> 33;
@@ -42,7 +44,11 @@ fn grid(size: f64, res: f64, f: impl Fn(f64, f64) -> f64) -> (usize, Vec<f64>) {
 
 /// Rescales heights to span exactly [lo, hi].
 fn rescale(h: &mut [f64], lo: f64, hi: f64) {
-    let (mn, mx) = h.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (mn, mx) = h
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     for v in h.iter_mut() {
         *v = lo + (*v - mn) / (mx - mn) * (hi - lo);
     }
@@ -51,7 +57,13 @@ fn rescale(h: &mut [f64], lo: f64, hi: f64) {
 fn rows(n: usize, h: &[f64]) -> Value {
     Value::Array(
         (0..n)
-            .map(|j| Value::Array((0..n).map(|i| json!((h[j * n + i] * 1000.0).round() / 1000.0)).collect()))
+            .map(|j| {
+                Value::Array(
+                    (0..n)
+                        .map(|i| json!((h[j * n + i] * 1000.0).round() / 1000.0))
+                        .collect(),
+                )
+            })
             .collect(),
     )
 }
@@ -105,12 +117,16 @@ fn main() {
 
     // flat: 6 x 6 m, inline.
     let (n, h) = grid(6.0, 0.2, |_, _| 0.0);
-    write(&dir, "flat", json!({
-        "name": "flat",
-        "description": "Flat ground, 6 x 6 m, friction 0.8: for checking the basics.",
-        "resolution": 0.2, "origin": [0.0, 0.0], "heights": rows(n, &h), "friction": 0.8,
-        "start": [3.0, 3.0, 0.0]
-    }));
+    write(
+        &dir,
+        "flat",
+        json!({
+            "name": "flat",
+            "description": "Flat ground, 6 x 6 m, friction 0.8: for checking the basics.",
+            "resolution": 0.2, "origin": [0.0, 0.0], "heights": rows(n, &h), "friction": 0.8,
+            "start": [3.0, 3.0, 0.0]
+        }),
+    );
 
     // moderate: smooth hills, 4 x 4 m, -0.5..0.3 m, inline.
     let (n, mut h) = grid(4.0, 0.05, |x, y| {
@@ -120,25 +136,34 @@ fn main() {
     });
     rescale(&mut h, -0.5, 0.3);
     // Shift so that the start (0.4, 0.4) is at ground level, as in the seed.
-    write(&dir, "moderate", json!({
-        "name": "moderate",
-        "description": "Smooth hills, 4 x 4 m, heights -0.5..0.3 m (the seed's moderate case, 4.4).",
-        "resolution": 0.05, "origin": [0.0, 0.0], "heights": rows(n, &h), "friction": 0.7,
-        "start": [0.4, 0.4, 0.785]
-    }));
+    write(
+        &dir,
+        "moderate",
+        json!({
+            "name": "moderate",
+            "description": "Smooth hills, 4 x 4 m, heights -0.5..0.3 m (the seed's moderate case, 4.4).",
+            "resolution": 0.05, "origin": [0.0, 0.0], "heights": rows(n, &h), "friction": 0.7,
+            "start": [0.4, 0.4, 0.785]
+        }),
+    );
 
     // rough: high-frequency bumps, 4 x 4 m, -0.5..0.1 m, 8-bit PNG.
     let (n, mut h) = grid(4.0, 0.04, |x, y| {
-        0.5 * noise(x * 2.5, y * 2.5, 11) + 0.35 * noise(x * 6.0, y * 6.0, 12) - 0.4 * (-((x - 2.2).powi(2) + (y - 2.0).powi(2)) / 1.5).exp()
+        0.5 * noise(x * 2.5, y * 2.5, 11) + 0.35 * noise(x * 6.0, y * 6.0, 12)
+            - 0.4 * (-((x - 2.2).powi(2) + (y - 2.0).powi(2)) / 1.5).exp()
     });
     rescale(&mut h, -0.5, 0.1);
     write_heightmap_png(&dir.join("rough.png"), n, n, &h, [-0.5, 0.1], false).expect("png");
-    write(&dir, "rough", json!({
-        "name": "rough",
-        "description": "High-frequency bumps, 4 x 4 m, heights -0.5..0.1 m (the seed's extreme case, 4.4). 8-bit PNG.",
-        "resolution": 0.04, "origin": [0.0, 0.0], "heightmap": "rough.png", "height_range": [-0.5, 0.1],
-        "friction": 0.6, "start": [0.4, 0.4, 0.785]
-    }));
+    write(
+        &dir,
+        "rough",
+        json!({
+            "name": "rough",
+            "description": "High-frequency bumps, 4 x 4 m, heights -0.5..0.1 m (the seed's extreme case, 4.4). 8-bit PNG.",
+            "resolution": 0.04, "origin": [0.0, 0.0], "heightmap": "rough.png", "height_range": [-0.5, 0.1],
+            "friction": 0.6, "start": [0.4, 0.4, 0.785]
+        }),
+    );
 
     // ridge: 5.5 x 5.5 m; a 0.25 m ridge across y = 2.75 with ~45 degree flanks and one
     // saddle at x = 4.3 down to 0.06 m with ~12 degree flanks. 16-bit PNG.
@@ -154,13 +179,17 @@ fn main() {
     let min = h.iter().cloned().fold(f64::INFINITY, f64::min);
     h.iter_mut().for_each(|v| *v -= min);
     write_heightmap_png(&dir.join("ridge.png"), n, n, &h, [0.0, 0.26], true).expect("png");
-    write(&dir, "ridge", json!({
-        "name": "ridge",
-        "description": "5.5 x 5.5 m tarp-covered rubble like the seed's experiment (4.5): a ridge across the middle too steep to climb, one low saddle near x = 4.3.",
-        "resolution": 0.05, "origin": [0.0, 0.0], "heightmap": "ridge.png", "height_range": [0.0, 0.26],
-        "friction": 0.45, "materials": {"tarp": {"friction": 0.45}},
-        "start": [1.0, 0.8, 1.571]
-    }));
+    write(
+        &dir,
+        "ridge",
+        json!({
+            "name": "ridge",
+            "description": "5.5 x 5.5 m tarp-covered rubble like the seed's experiment (4.5): a ridge across the middle too steep to climb, one low saddle near x = 4.3.",
+            "resolution": 0.05, "origin": [0.0, 0.0], "heightmap": "ridge.png", "height_range": [0.0, 0.26],
+            "friction": 0.45, "materials": {"tarp": {"friction": 0.45}},
+            "start": [1.0, 0.8, 1.571]
+        }),
+    );
 
     disaster_site(&dir);
 }
@@ -187,7 +216,8 @@ fn disaster_site(dir: &Path) {
         // Rubble bumps.
         if (8.0..14.0).contains(&x) && (10.0..16.0).contains(&y) {
             let edge = ((x - 8.0).min(14.0 - x).min(y - 10.0).min(16.0 - y) / 0.8).min(1.0);
-            z += edge * (0.12 * noise(x * 4.0, y * 4.0, 31).abs() + 0.08 * noise(x * 9.0, y * 9.0, 32));
+            z += edge
+                * (0.12 * noise(x * 4.0, y * 4.0, 31).abs() + 0.08 * noise(x * 9.0, y * 9.0, 32));
         }
         // Ditch across x = 17 (south of the embankment), with a culvert crossing at y 5..6.
         let d = (x - 17.0).abs();
@@ -217,7 +247,7 @@ fn disaster_site(dir: &Path) {
     wall(27.0, 14.0, 0.25, 8.0, 1.5, 0.0); // east
     wall(21.8, 18.0, 3.6, 0.25, 1.2, 0.0); // north, west part
     wall(25.9, 18.3, 2.4, 0.25, 0.8, 0.25); // north, fallen part
-    // Interior debris.
+                                            // Interior debris.
     wall(24.2, 15.2, 1.2, 0.5, 0.35, 0.6);
     wall(22.4, 12.1, 0.6, 0.6, 0.25, 0.2);
     // Loose blocks in the rubble field.
@@ -233,23 +263,33 @@ fn disaster_site(dir: &Path) {
         obstacles.push(json!({"box": {"center": [x, 7.6, 0.35], "size": [1.8, 0.4, 0.8], "yaw": 0.05 * k as f64}}));
     }
     // Perimeter fence.
-    for (cx, cy, sx, sy) in [(15.0, 0.1, 30.0, 0.2), (15.0, 29.9, 30.0, 0.2), (0.1, 15.0, 0.2, 30.0), (29.9, 15.0, 0.2, 30.0)] {
-        obstacles.push(json!({"box": {"center": [cx, cy, 0.5], "size": [sx, sy, 1.6], "yaw": 0.0}}));
+    for (cx, cy, sx, sy) in [
+        (15.0, 0.1, 30.0, 0.2),
+        (15.0, 29.9, 30.0, 0.2),
+        (0.1, 15.0, 0.2, 30.0),
+        (29.9, 15.0, 0.2, 30.0),
+    ] {
+        obstacles
+            .push(json!({"box": {"center": [cx, cy, 0.5], "size": [sx, sy, 1.6], "yaw": 0.0}}));
     }
 
-    write(dir, "disaster-site", json!({
-        "name": "disaster-site",
-        "description": "30 x 30 m disaster site: an asphalt road, a gentle hill in grass-gravel, an embankment up to 45 degrees steep to a plateau, a ditch with a culvert crossing, a rubble field with loose blocks, a collapsed building with a vinyl floor, an artificial-turf patch.",
-        "resolution": res, "origin": [0.0, 0.0], "heightmap": "disaster-site.png", "height_range": range,
-        "friction": 0.6,
-        "regions": [
-            {"material": "grass-gravel", "polygon": [[0.2, 8.0], [16.0, 8.0], [16.0, 29.8], [0.2, 29.8]]},
-            {"material": "asphalt", "polygon": [[0.2, 4.0], [29.8, 4.0], [29.8, 7.0], [0.2, 7.0]]},
-            {"material": "artificial-turf", "polygon": [[20.0, 0.5], [29.5, 0.5], [29.5, 3.6], [20.0, 3.6]]},
-            {"material": "vinyl", "polygon": [[20.1, 10.1], [26.9, 10.1], [26.9, 17.9], [20.1, 17.9]]},
-            {"material": "mud", "polygon": [[16.2, 0.3], [17.8, 0.3], [17.8, 19.5], [16.2, 19.5]]}
-        ],
-        "obstacles": obstacles,
-        "start": [2.0, 5.5, 0.0]
-    }));
+    write(
+        dir,
+        "disaster-site",
+        json!({
+            "name": "disaster-site",
+            "description": "30 x 30 m disaster site: an asphalt road, a gentle hill in grass-gravel, an embankment up to 45 degrees steep to a plateau, a ditch with a culvert crossing, a rubble field with loose blocks, a collapsed building with a vinyl floor, an artificial-turf patch.",
+            "resolution": res, "origin": [0.0, 0.0], "heightmap": "disaster-site.png", "height_range": range,
+            "friction": 0.6,
+            "regions": [
+                {"material": "grass-gravel", "polygon": [[0.2, 8.0], [16.0, 8.0], [16.0, 29.8], [0.2, 29.8]]},
+                {"material": "asphalt", "polygon": [[0.2, 4.0], [29.8, 4.0], [29.8, 7.0], [0.2, 7.0]]},
+                {"material": "artificial-turf", "polygon": [[20.0, 0.5], [29.5, 0.5], [29.5, 3.6], [20.0, 3.6]]},
+                {"material": "vinyl", "polygon": [[20.1, 10.1], [26.9, 10.1], [26.9, 17.9], [20.1, 17.9]]},
+                {"material": "mud", "polygon": [[16.2, 0.3], [17.8, 0.3], [17.8, 19.5], [16.2, 19.5]]}
+            ],
+            "obstacles": obstacles,
+            "start": [2.0, 5.5, 0.0]
+        }),
+    );
 }

@@ -50,7 +50,9 @@ impl std::str::FromStr for PlanarPose {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let parts: Vec<&str> = s.split(',').map(str::trim).collect();
         if !(2..=3).contains(&parts.len()) {
-            return Err(format!("expected X,Y,YAW (metres, metres, radians), got {s:?}"));
+            return Err(format!(
+                "expected X,Y,YAW (metres, metres, radians), got {s:?}"
+            ));
         }
         let mut vals = [0.0; 3];
         for (i, p) in parts.iter().enumerate() {
@@ -60,7 +62,11 @@ impl std::str::FromStr for PlanarPose {
                 .filter(|v| v.is_finite())
                 .ok_or_else(|| format!("{p:?} in {s:?} is not a finite number"))?;
         }
-        Ok(PlanarPose { x: vals[0], y: vals[1], yaw: vals[2] })
+        Ok(PlanarPose {
+            x: vals[0],
+            y: vals[1],
+            yaw: vals[2],
+        })
     }
 }
 
@@ -83,7 +89,14 @@ mod tests {
     #[test]
     fn parses_planar_pose() {
         let p: PlanarPose = "1.5, -2,0.5".parse().unwrap();
-        assert_eq!(p, PlanarPose { x: 1.5, y: -2.0, yaw: 0.5 });
+        assert_eq!(
+            p,
+            PlanarPose {
+                x: 1.5,
+                y: -2.0,
+                yaw: 0.5
+            }
+        );
         let p: PlanarPose = "1,2".parse().unwrap();
         assert_eq!(p.yaw, 0.0);
         assert!("1".parse::<PlanarPose>().is_err());

@@ -19,3 +19,9 @@ pub mod physics;
 pub mod robot;
 pub mod sim;
 pub mod terrain;
+
+pub mod api;
+pub mod app;
+pub mod bridge;
+pub mod config;
+pub mod runtime;

@@ -35,7 +35,10 @@ pub struct SimParams {
 
 impl Default for SimParams {
     fn default() -> Self {
-        Self { physics: PhysicsParams::default(), seed: 7 }
+        Self {
+            physics: PhysicsParams::default(),
+            seed: 7,
+        }
     }
 }
 
@@ -60,7 +63,9 @@ impl SimRobot {
         let world = RobotWorld::new(terrain, robot, params.physics, start)?;
         // `Normal::new` only fails on a negative or NaN deviation, which the robot
         // description's checks already refuse.
-        let normal = |sd: f64| Normal::new(0.0, sd).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sd"));
+        let normal = |sd: f64| {
+            Normal::new(0.0, sd).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sd"))
+        };
         Ok(SimRobot {
             world,
             rng: StdRng::seed_from_u64(params.seed),
@@ -107,9 +112,17 @@ impl SimRobot {
             yaw: wrap_angle(p.yaw + self.ang_noise.sample(rng)),
         };
         let tr = self.world.track_speeds_mps();
-        let track_mps = [tr[0] + self.enc_noise.sample(rng), tr[1] + self.enc_noise.sample(rng)];
+        let track_mps = [
+            tr[0] + self.enc_noise.sample(rng),
+            tr[1] + self.enc_noise.sample(rng),
+        ];
         let twist = self.world.robot().twist_from_track_speeds(track_mps);
-        RobotSample { t: self.world.time_s(), pose, twist, track_mps }
+        RobotSample {
+            t: self.world.time_s(),
+            pose,
+            twist,
+            track_mps,
+        }
     }
 }
 
@@ -121,7 +134,17 @@ mod tests {
     fn reports_noisy_pose_at_the_sensor_rate() {
         let robot = Arc::new(RobotDescription::storm());
         let terrain = Arc::new(Terrain::flat("flat", 4.0, 0.1, 0.8));
-        let mut sim = SimRobot::new(terrain, robot.clone(), SimParams::default(), PlanarPose { x: 2.0, y: 2.0, yaw: 0.0 }).unwrap();
+        let mut sim = SimRobot::new(
+            terrain,
+            robot.clone(),
+            SimParams::default(),
+            PlanarPose {
+                x: 2.0,
+                y: 2.0,
+                yaw: 0.0,
+            },
+        )
+        .unwrap();
         let steps = (2.0 / sim.dt_s()).round() as usize;
         let mut samples = Vec::new();
         for _ in 0..steps {
@@ -130,10 +153,18 @@ mod tests {
             }
         }
         let rate = samples.len() as f64 / 2.0;
-        assert!((rate - robot.sensors.pose_rate_hz).abs() <= 1.0, "{rate} Hz");
+        assert!(
+            (rate - robot.sensors.pose_rate_hz).abs() <= 1.0,
+            "{rate} Hz"
+        );
         // Noise of about 1 cm: standing still, the spread of x is near the configured sd.
         let mean = samples.iter().map(|s| s.pose.x).sum::<f64>() / samples.len() as f64;
-        let sd = (samples.iter().map(|s| (s.pose.x - mean).powi(2)).sum::<f64>() / samples.len() as f64).sqrt();
+        let sd = (samples
+            .iter()
+            .map(|s| (s.pose.x - mean).powi(2))
+            .sum::<f64>()
+            / samples.len() as f64)
+            .sqrt();
         assert!((0.005..0.02).contains(&sd), "sd {sd}");
         assert!((mean - 2.0).abs() < 0.01, "mean {mean}");
     }

@@ -51,23 +51,33 @@ pub fn solve(
     contacts: &[TrackContact],
 ) -> (Vector3<f64>, Vector3<f64>, Vec<f64>) {
     if contacts.iter().all(|c| c.limit <= 0.0) {
-        return (Vector3::zeros(), Vector3::zeros(), vec![f64::INFINITY; contacts.len()]);
+        return (
+            Vector3::zeros(),
+            Vector3::zeros(),
+            vec![f64::INFINITY; contacts.len()],
+        );
     }
     let mut m = Matrix6::zeros();
-    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * mass));
+    m.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(Matrix3::identity() * mass));
     m.fixed_view_mut::<3, 3>(3, 3).copy_from(inertia_world);
     let x0 = Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z);
     let eps2 = STICK_MPS * STICK_MPS;
 
     // s_i = P_i (v − [r_i]× ω + b_i): a 3x6 Jacobian per contact.
     let jacobian = |c: &TrackContact| {
-            let p = Matrix3::identity() - c.normal * c.normal.transpose();
-            let mut j = nalgebra::Matrix3x6::zeros();
-            j.fixed_view_mut::<3, 3>(0, 0).copy_from(&p);
-            j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-p * c.lever.cross_matrix()));
-            (j, p * c.belt, c.limit)
+        let p = Matrix3::identity() - c.normal * c.normal.transpose();
+        let mut j = nalgebra::Matrix3x6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&p);
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-p * c.lever.cross_matrix()));
+        (j, p * c.belt, c.limit)
     };
-    let jac: Vec<_> = contacts.iter().filter(|c| c.limit > 0.0).map(jacobian).collect();
+    let jac: Vec<_> = contacts
+        .iter()
+        .filter(|c| c.limit > 0.0)
+        .map(jacobian)
+        .collect();
 
     let energy = |x: &Vector6<f64>| -> f64 {
         let d = x - x0;
@@ -127,7 +137,11 @@ pub fn solve(
             }
         })
         .collect();
-    (Vector3::new(d[0], d[1], d[2]), Vector3::new(d[3], d[4], d[5]), slips)
+    (
+        Vector3::new(d[0], d[1], d[2]),
+        Vector3::new(d[3], d[4], d[5]),
+        slips,
+    )
 }
 
 #[cfg(test)]
@@ -135,15 +149,31 @@ mod tests {
     use super::*;
 
     fn contact(x: f64, y: f64, belt_x: f64, limit: f64) -> TrackContact {
-        TrackContact { lever: Vector3::new(x, y, 0.0), normal: Vector3::z(), belt: Vector3::new(belt_x, 0.0, 0.0), limit }
+        TrackContact {
+            lever: Vector3::new(x, y, 0.0),
+            normal: Vector3::z(),
+            belt: Vector3::new(belt_x, 0.0, 0.0),
+            limit,
+        }
     }
 
     #[test]
     fn a_sliding_block_feels_mu_n_against_its_slip() {
         // One contact under the centre of mass, sliding at 1 m/s along x and y: the
         // impulse is mu·J against the slip, whatever the inertia.
-        let c = TrackContact { lever: Vector3::new(0.0, 0.0, 0.0), normal: Vector3::z(), belt: Vector3::zeros(), limit: 0.1 };
-        let (dv, dw, _) = solve(1.0, &Matrix3::identity(), Vector3::new(1.0, 1.0, 0.0), Vector3::zeros(), &[c]);
+        let c = TrackContact {
+            lever: Vector3::new(0.0, 0.0, 0.0),
+            normal: Vector3::z(),
+            belt: Vector3::zeros(),
+            limit: 0.1,
+        };
+        let (dv, dw, _) = solve(
+            1.0,
+            &Matrix3::identity(),
+            Vector3::new(1.0, 1.0, 0.0),
+            Vector3::zeros(),
+            &[c],
+        );
         let expect = -Vector3::new(1.0, 1.0, 0.0).normalize() * 0.1;
         assert!((dv - expect).norm() < 1e-6, "{dv:?}");
         assert!(dw.norm() < 1e-9);
@@ -151,8 +181,19 @@ mod tests {
 
     #[test]
     fn enough_friction_sticks_exactly() {
-        let c = TrackContact { lever: Vector3::zeros(), normal: Vector3::z(), belt: Vector3::zeros(), limit: 10.0 };
-        let (dv, _, _) = solve(2.0, &Matrix3::identity(), Vector3::new(0.3, -0.2, 0.0), Vector3::zeros(), &[c]);
+        let c = TrackContact {
+            lever: Vector3::zeros(),
+            normal: Vector3::z(),
+            belt: Vector3::zeros(),
+            limit: 10.0,
+        };
+        let (dv, _, _) = solve(
+            2.0,
+            &Matrix3::identity(),
+            Vector3::new(0.3, -0.2, 0.0),
+            Vector3::zeros(),
+            &[c],
+        );
         // Stops (to within the regularisation) and no more.
         assert!((dv - Vector3::new(-0.3, 0.2, 0.0)).norm() < 1e-3, "{dv:?}");
     }
@@ -160,8 +201,17 @@ mod tests {
     #[test]
     fn belts_drive_the_body_when_grip_allows() {
         // Belts moving backwards relative to the chassis at 0.5 m/s push it forward to 0.5.
-        let cs: Vec<_> = [-0.1, 0.1].iter().flat_map(|&x| [contact(x, 0.1, -0.5, 5.0), contact(x, -0.1, -0.5, 5.0)]).collect();
-        let (dv, dw, _) = solve(9.0, &(Matrix3::identity() * 0.2), Vector3::zeros(), Vector3::zeros(), &cs);
+        let cs: Vec<_> = [-0.1, 0.1]
+            .iter()
+            .flat_map(|&x| [contact(x, 0.1, -0.5, 5.0), contact(x, -0.1, -0.5, 5.0)])
+            .collect();
+        let (dv, dw, _) = solve(
+            9.0,
+            &(Matrix3::identity() * 0.2),
+            Vector3::zeros(),
+            Vector3::zeros(),
+            &cs,
+        );
         assert!((dv.x - 0.5).abs() < 1e-3 && dv.y.abs() < 1e-6, "{dv:?}");
         assert!(dw.norm() < 1e-6);
     }

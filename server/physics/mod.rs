@@ -40,7 +40,11 @@ pub struct PhysicsParams {
 
 impl Default for PhysicsParams {
     fn default() -> Self {
-        Self { dt_s: 1.0 / 100.0, solver_iterations: 4, gravity_mps2: 9.81 }
+        Self {
+            dt_s: 1.0 / 100.0,
+            solver_iterations: 4,
+            gravity_mps2: 9.81,
+        }
     }
 }
 
@@ -71,8 +75,17 @@ impl Part {
 /// Why the robot could not be placed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlaceError {
-    #[error("({x:.2}, {y:.2}) is off the terrain, which spans x {x0:.2}..{x1:.2}, y {y0:.2}..{y1:.2}")]
-    OffMap { x: f64, y: f64, x0: f64, x1: f64, y0: f64, y1: f64 },
+    #[error(
+        "({x:.2}, {y:.2}) is off the terrain, which spans x {x0:.2}..{x1:.2}, y {y0:.2}..{y1:.2}"
+    )]
+    OffMap {
+        x: f64,
+        y: f64,
+        x0: f64,
+        x1: f64,
+        y0: f64,
+        y1: f64,
+    },
     #[error("({x:.2}, {y:.2}) puts the robot inside obstacle {index}")]
     InObstacle { x: f64, y: f64, index: usize },
 }
@@ -157,10 +170,12 @@ impl RobotWorld {
         params: PhysicsParams,
         start: crate::geom::PlanarPose,
     ) -> Result<RobotWorld, PlaceError> {
-        let mut integration = IntegrationParameters::default();
-        integration.dt = params.dt_s as f32;
-        integration.num_solver_iterations = params.solver_iterations.max(1);
-        integration.friction_model = FrictionModel::Coulomb;
+        let integration = IntegrationParameters {
+            dt: params.dt_s as f32,
+            num_solver_iterations: params.solver_iterations.max(1),
+            friction_model: FrictionModel::Coulomb,
+            ..IntegrationParameters::default()
+        };
 
         let mut colliders = ColliderSet::new();
         let mut bodies = RigidBodySet::new();
@@ -203,9 +218,17 @@ impl RobotWorld {
         // size, centred at the stated COM height.
         let ch = robot.chassis;
         let (l, w, h, m) = (ch.length_m, ch.width_m, ch.height_m, ch.mass_kg);
-        let inertia = v3(m * (w * w + h * h) / 12.0, m * (l * l + h * h) / 12.0, m * (l * l + w * w) / 12.0);
+        let inertia = v3(
+            m * (w * w + h * h) / 12.0,
+            m * (l * l + h * h) / 12.0,
+            m * (l * l + w * w) / 12.0,
+        );
         let body = RigidBodyBuilder::dynamic()
-            .additional_mass_properties(MassProperties::new(v3(0.0, 0.0, ch.com_height_m), m as f32, inertia))
+            .additional_mass_properties(MassProperties::new(
+                v3(0.0, 0.0, ch.com_height_m),
+                m as f32,
+                inertia,
+            ))
             .can_sleep(false)
             .build();
         let chassis = bodies.insert(body);
@@ -225,12 +248,13 @@ impl RobotWorld {
             }
         }
         let hull_h = h - ch.ground_clearance_m;
-        let hull = ColliderBuilder::cuboid((l / 2.0) as f32, (w / 2.0) as f32, (hull_h / 2.0) as f32)
-            .translation(v3(0.0, 0.0, ch.ground_clearance_m + hull_h / 2.0))
-            .density(0.0)
-            .friction(0.5)
-            .active_events(ActiveEvents::empty())
-            .user_data(Part::Hull as u128);
+        let hull =
+            ColliderBuilder::cuboid((l / 2.0) as f32, (w / 2.0) as f32, (hull_h / 2.0) as f32)
+                .translation(v3(0.0, 0.0, ch.ground_clearance_m + hull_h / 2.0))
+                .density(0.0)
+                .friction(0.5)
+                .active_events(ActiveEvents::empty())
+                .user_data(Part::Hull as u128);
         colliders.insert_with_parent(hull, chassis, &mut bodies);
 
         let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
@@ -289,13 +313,29 @@ impl RobotWorld {
         let half_w = self.robot.chassis.width_m / 2.0;
         let (cy, sy) = (at.yaw.cos(), at.yaw.sin());
         let corner = |dx: f64, dy: f64| (at.x + dx * cy - dy * sy, at.y + dx * sy + dy * cy);
-        let corners = [corner(half_l, half_w), corner(half_l, -half_w), corner(-half_l, -half_w), corner(-half_l, half_w)];
+        let corners = [
+            corner(half_l, half_w),
+            corner(half_l, -half_w),
+            corner(-half_l, -half_w),
+            corner(-half_l, half_w),
+        ];
         if corners.iter().any(|&(x, y)| !terrain.contains(x, y)) {
-            return Err(PlaceError::OffMap { x: at.x, y: at.y, x0: b[0], x1: b[2], y0: b[1], y1: b[3] });
+            return Err(PlaceError::OffMap {
+                x: at.x,
+                y: at.y,
+                x0: b[0],
+                x1: b[2],
+                y0: b[1],
+                y1: b[3],
+            });
         }
         for (index, o) in terrain.obstacles.iter().enumerate() {
             if footprint_hits_box(&corners, (at.x, at.y), o) {
-                return Err(PlaceError::InObstacle { x: at.x, y: at.y, index });
+                return Err(PlaceError::InObstacle {
+                    x: at.x,
+                    y: at.y,
+                    index,
+                });
             }
         }
         // Plane through the footprint: pitch from front/back, roll from left/right.
@@ -343,7 +383,11 @@ impl RobotWorld {
         let k = 1.0 - (-self.params.dt_s / tau).exp();
         let vmax = self.robot.tracks.max_speed_mps;
         for (s, t) in self.track_mps.iter_mut().zip(target) {
-            let t = if t.is_finite() { t.clamp(-vmax, vmax) } else { 0.0 };
+            let t = if t.is_finite() {
+                t.clamp(-vmax, vmax)
+            } else {
+                0.0
+            };
             *s += (t - *s) * k;
         }
         let gravity = v3(0.0, 0.0, -self.params.gravity_mps2);
@@ -374,7 +418,9 @@ impl RobotWorld {
         let dt = self.params.dt_s;
         let body = &self.bodies[self.chassis];
         let q = *body.rotation();
-        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64));
+        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+        ));
         let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
         let com = to_na(body.center_of_mass());
         let forward = rot * Vector3::x();
@@ -393,7 +439,9 @@ impl RobotWorld {
             if impulse <= 0.0 {
                 continue;
             }
-            let Some(manifold) = pair.manifolds().iter().find(|m| !m.points.is_empty()) else { continue };
+            let Some(manifold) = pair.manifolds().iter().find(|m| !m.points.is_empty()) else {
+                continue;
+            };
             let n = to_na(manifold.data.normal);
             let out_of_ground = if track_first { -n } else { n };
             let center = to_na(self.colliders[track].translation());
@@ -404,7 +452,11 @@ impl RobotWorld {
             }
             .min(self.max_mu);
             let side = Part::of(self.colliders[track].user_data);
-            let speed = if side == Some(Part::LeftTrack) { self.track_mps[0] } else { self.track_mps[1] };
+            let speed = if side == Some(Part::LeftTrack) {
+                self.track_mps[0]
+            } else {
+                self.track_mps[1]
+            };
             // Along the track in the contact plane; the belt's ground run moves backwards.
             let along = forward - out_of_ground * forward.dot(&out_of_ground);
             let len = along.norm();
@@ -440,12 +492,17 @@ impl RobotWorld {
             return;
         }
         let body = &self.bodies[self.chassis];
-        let i_body = Matrix3::from_diagonal(&Vector3::new(self.inertia[0], self.inertia[1], self.inertia[2]));
+        let i_body = Matrix3::from_diagonal(&Vector3::new(
+            self.inertia[0],
+            self.inertia[1],
+            self.inertia[2],
+        ));
         let r = rot.to_rotation_matrix();
         let i_world = r.matrix() * i_body * r.matrix().transpose();
         let lin = to_na(body.linvel()) + to_na(gravity) * dt;
         let ang = to_na(body.angvel());
-        let (dv, dw, slips) = friction::solve(self.robot.chassis.mass_kg, &i_world, lin, ang, &contacts);
+        let (dv, dw, slips) =
+            friction::solve(self.robot.chassis.mass_kg, &i_world, lin, ang, &contacts);
         let mut seen = vec![false; self.anchors.len()];
         for (&(k, point, belt, slip), speed) in which.iter().zip(slips) {
             if let Some(a) = self.anchors.get_mut(k) {
@@ -469,7 +526,14 @@ impl RobotWorld {
         let b = &self.bodies[self.chassis];
         let t = b.translation();
         let (yaw, pitch, roll) = b.rotation().to_euler(EulerRot::ZYX);
-        Pose { x: t.x as f64, y: t.y as f64, z: t.z as f64, roll: roll as f64, pitch: pitch as f64, yaw: yaw as f64 }
+        Pose {
+            x: t.x as f64,
+            y: t.y as f64,
+            z: t.z as f64,
+            roll: roll as f64,
+            pitch: pitch as f64,
+            yaw: yaw as f64,
+        }
     }
 
     /// The body's true motion over the last step: forward speed along its heading and yaw
@@ -496,9 +560,19 @@ impl RobotWorld {
         for pair in self.narrow_phase.contact_pairs() {
             for c in [pair.collider1, pair.collider2] {
                 let col = &self.colliders[c];
-                if matches!(Part::of(col.user_data), Some(Part::LeftTrack | Part::RightTrack)) {
-                    let at = col.position_wrt_parent().map(|p| p.translation).unwrap_or_default();
-                    loads.push((at.x as f64, at.y as f64, pair.total_impulse_magnitude() as f64 / self.params.dt_s));
+                if matches!(
+                    Part::of(col.user_data),
+                    Some(Part::LeftTrack | Part::RightTrack)
+                ) {
+                    let at = col
+                        .position_wrt_parent()
+                        .map(|p| p.translation)
+                        .unwrap_or_default();
+                    loads.push((
+                        at.x as f64,
+                        at.y as f64,
+                        pair.total_impulse_magnitude() as f64 / self.params.dt_s,
+                    ));
                 }
             }
         }
@@ -520,18 +594,28 @@ impl RobotWorld {
 }
 
 /// Separating-axis test of the robot's footprint (world corners) against a box's footprint.
-fn footprint_hits_box(corners: &[(f64, f64); 4], _center: (f64, f64), o: &crate::terrain::BoxObstacle) -> bool {
+fn footprint_hits_box(
+    corners: &[(f64, f64); 4],
+    _center: (f64, f64),
+    o: &crate::terrain::BoxObstacle,
+) -> bool {
     let (c, s) = (o.yaw.cos(), o.yaw.sin());
     let (hx, hy) = (o.size[0] / 2.0, o.size[1] / 2.0);
     let bc = |dx: f64, dy: f64| (o.center[0] + dx * c - dy * s, o.center[1] + dx * s + dy * c);
     let other = [bc(hx, hy), bc(hx, -hy), bc(-hx, -hy), bc(-hx, hy)];
-    let axes = |p: &[(f64, f64); 4]| [(p[1].0 - p[0].0, p[1].1 - p[0].1), (p[3].0 - p[0].0, p[3].1 - p[0].1)];
+    let axes = |p: &[(f64, f64); 4]| {
+        [
+            (p[1].0 - p[0].0, p[1].1 - p[0].1),
+            (p[3].0 - p[0].0, p[3].1 - p[0].1),
+        ]
+    };
     for (ax, ay) in axes(corners).into_iter().chain(axes(&other)) {
         let proj = |p: &[(f64, f64); 4]| {
-            p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
-                let d = q.0 * ax + q.1 * ay;
-                (lo.min(d), hi.max(d))
-            })
+            p.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+                    let d = q.0 * ax + q.1 * ay;
+                    (lo.min(d), hi.max(d))
+                })
         };
         let (a0, a1) = proj(corners);
         let (b0, b1) = proj(&other);

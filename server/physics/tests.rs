@@ -38,28 +38,78 @@ fn placement_follows_the_ground() {
         }
     }
     let t = Arc::new(t);
-    let w = RobotWorld::new(t.clone(), storm(), PhysicsParams::default(), PlanarPose { x: 3.0, y: 2.0, yaw: 0.0 }).unwrap();
+    let w = RobotWorld::new(
+        t.clone(),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 3.0,
+            y: 2.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
     let p = w.pose();
-    assert!((p.x - 3.0).abs() < 0.02 && (p.y - 2.0).abs() < 0.02, "{p:?}");
-    assert!((p.z - t.height_at(p.x, p.y)).abs() < 0.01, "z {} vs ground {}", p.z, t.height_at(p.x, p.y));
+    assert!(
+        (p.x - 3.0).abs() < 0.02 && (p.y - 2.0).abs() < 0.02,
+        "{p:?}"
+    );
+    assert!(
+        (p.z - t.height_at(p.x, p.y)).abs() < 0.01,
+        "z {} vs ground {}",
+        p.z,
+        t.height_at(p.x, p.y)
+    );
     assert!((p.pitch + 0.15f64.atan()).abs() < 0.02, "pitch {}", p.pitch);
     assert!((p.roll - 0.1f64.atan()).abs() < 0.02, "roll {}", p.roll);
 }
 
 #[test]
 fn refuses_to_place_off_the_map_or_in_an_obstacle() {
-    let e = RobotWorld::new(flat(0.8), storm(), PhysicsParams::default(), PlanarPose { x: 9.0, y: 1.0, yaw: 0.0 });
+    let e = RobotWorld::new(
+        flat(0.8),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 9.0,
+            y: 1.0,
+            yaw: 0.0,
+        },
+    );
     assert!(matches!(e, Err(PlaceError::OffMap { .. })));
     let mut t = Terrain::flat("box", 4.0, 0.1, 0.8);
-    t.obstacles.push(BoxObstacle { center: [2.0, 2.0, 0.25], size: [0.5, 0.5, 0.5], yaw: 0.3 });
-    let e = RobotWorld::new(Arc::new(t), storm(), PhysicsParams::default(), PlanarPose { x: 2.2, y: 2.3, yaw: 0.0 });
+    t.obstacles.push(BoxObstacle {
+        center: [2.0, 2.0, 0.25],
+        size: [0.5, 0.5, 0.5],
+        yaw: 0.3,
+    });
+    let e = RobotWorld::new(
+        Arc::new(t),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.2,
+            y: 2.3,
+            yaw: 0.0,
+        },
+    );
     assert!(matches!(e, Err(PlaceError::InObstacle { index: 0, .. })));
 }
 
 #[test]
 fn drives_straight_along_its_heading() {
     for yaw in [0.0, std::f64::consts::FRAC_PI_2, -2.5] {
-        let mut w = RobotWorld::new(flat(0.8), storm(), PhysicsParams::default(), PlanarPose { x: 4.0, y: 4.0, yaw }).unwrap();
+        let mut w = RobotWorld::new(
+            flat(0.8),
+            storm(),
+            PhysicsParams::default(),
+            PlanarPose {
+                x: 4.0,
+                y: 4.0,
+                yaw,
+            },
+        )
+        .unwrap();
         let p0 = w.pose();
         run(&mut w, Twist::new(0.5, 0.0), 3.0);
         let p = w.pose();
@@ -79,7 +129,17 @@ fn turning_in_place_slips_as_coulomb_friction_predicts() {
     let expected = robot.expected_turn_ratio();
     assert!((0.5..=0.7).contains(&expected));
     for (mu, w_cmd) in [(0.8, 1.0), (0.5, -0.6)] {
-        let mut w = RobotWorld::new(flat(mu), robot.clone(), PhysicsParams::default(), PlanarPose { x: 4.0, y: 4.0, yaw: 0.0 }).unwrap();
+        let mut w = RobotWorld::new(
+            flat(mu),
+            robot.clone(),
+            PhysicsParams::default(),
+            PlanarPose {
+                x: 4.0,
+                y: 4.0,
+                yaw: 0.0,
+            },
+        )
+        .unwrap();
         run(&mut w, Twist::new(0.0, w_cmd), 0.5);
         let y0 = w.pose().yaw;
         let p0 = w.pose();
@@ -99,20 +159,42 @@ fn turning_in_place_slips_as_coulomb_friction_predicts() {
         let xs: Vec<f64> = loads.iter().filter(|l| l.1 > 0.0).map(|l| l.0).collect();
         let ns: Vec<f64> = loads.iter().filter(|l| l.1 > 0.0).map(|l| l.2).collect();
         let total: f64 = loads.iter().map(|l| l.2).sum();
-        assert!((total - 9.0 * 9.81).abs() < 3.0, "contacts carry the robot's weight: {total} N");
+        assert!(
+            (total - 9.0 * 9.81).abs() < 3.0,
+            "contacts carry the robot's weight: {total} N"
+        );
         let loaded = crate::robot::coulomb_turn_ratio_loaded(&xs, &ns, robot.track_separation_m());
         eprintln!("mu {mu} w {w_cmd}: ratio {ratio:.3}; Coulomb: {loaded:.3} for these loads, {expected:.3} for equal loads");
-        assert!((ratio - loaded).abs() < 0.02, "mu {mu}: ratio {ratio} vs {loaded}");
-        assert!((0.5..=0.7).contains(&ratio), "outside what tracked robots do: {ratio}");
+        assert!(
+            (ratio - loaded).abs() < 0.02,
+            "mu {mu}: ratio {ratio} vs {loaded}"
+        );
+        assert!(
+            (0.5..=0.7).contains(&ratio),
+            "outside what tracked robots do: {ratio}"
+        );
         let p = w.pose();
-        assert!(((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2)).sqrt() < 0.05, "turning in place drifted");
+        assert!(
+            ((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2)).sqrt() < 0.05,
+            "turning in place drifted"
+        );
     }
 }
 
 /// Progress up the slope in `seconds` at 0.3 m/s, starting at rest on it.
 fn climb(slope_deg: f64, friction: f64, seconds: f64) -> f64 {
     let t = incline(slope_deg.to_radians(), friction);
-    let mut w = RobotWorld::new(t, storm(), PhysicsParams::default(), PlanarPose { x: 2.0, y: 3.0, yaw: 0.0 }).unwrap();
+    let mut w = RobotWorld::new(
+        t,
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.0,
+            y: 3.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
     let x0 = w.pose().x;
     run(&mut w, Twist::new(0.3, 0.0), seconds);
     (w.pose().x - x0) / slope_deg.to_radians().cos()
@@ -125,7 +207,10 @@ fn climbing_follows_traction() {
     let steep = climb(36.0, 0.6, 3.0);
     eprintln!("20 deg mu 0.6: {easy:.3} m; 36 deg: {steep:.3} m");
     assert!(easy > 0.6, "20 degrees at mu 0.6 should climb, went {easy}");
-    assert!(steep < 0.2, "36 degrees at mu 0.6 must not climb, went {steep}");
+    assert!(
+        steep < 0.2,
+        "36 degrees at mu 0.6 must not climb, went {steep}"
+    );
     // Same slope, different ground: 25 degrees needs mu > 0.47.
     let grippy = climb(25.0, 0.8, 3.0);
     let slick = climb(25.0, 0.35, 3.0);
@@ -137,18 +222,50 @@ fn climbing_follows_traction() {
 fn region_friction_reaches_the_tracks() {
     // The whole incline is grippy by default but covered by a slick region.
     let mut t = (*incline(25f64.to_radians(), 0.8)).clone();
-    t.regions.push(crate::terrain::Region::new("tarp".into(), 0.3, vec![[0.0, 0.0], [6.0, 0.0], [6.0, 6.0], [0.0, 6.0]]));
-    let mut w = RobotWorld::new(Arc::new(t), storm(), PhysicsParams::default(), PlanarPose { x: 2.0, y: 3.0, yaw: 0.0 }).unwrap();
+    t.regions.push(crate::terrain::Region::new(
+        "tarp".into(),
+        0.3,
+        vec![[0.0, 0.0], [6.0, 0.0], [6.0, 6.0], [0.0, 6.0]],
+    ));
+    let mut w = RobotWorld::new(
+        Arc::new(t),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.0,
+            y: 3.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
     let x0 = w.pose().x;
     run(&mut w, Twist::new(0.3, 0.0), 3.0);
-    assert!(w.pose().x - x0 < 0.15, "should slip on the slick region, went {}", w.pose().x - x0);
+    assert!(
+        w.pose().x - x0 < 0.15,
+        "should slip on the slick region, went {}",
+        w.pose().x - x0
+    );
 }
 
 #[test]
 fn hitting_a_wall_is_a_hull_contact() {
     let mut t = Terrain::flat("wall", 6.0, 0.1, 0.8);
-    t.obstacles.push(BoxObstacle { center: [4.0, 3.0, 0.25], size: [0.2, 2.0, 0.5], yaw: 0.0 });
-    let mut w = RobotWorld::new(Arc::new(t), storm(), PhysicsParams::default(), PlanarPose { x: 2.5, y: 3.0, yaw: 0.0 }).unwrap();
+    t.obstacles.push(BoxObstacle {
+        center: [4.0, 3.0, 0.25],
+        size: [0.2, 2.0, 0.5],
+        yaw: 0.0,
+    });
+    let mut w = RobotWorld::new(
+        Arc::new(t),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.5,
+            y: 3.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
     assert!(!w.hull_in_contact());
     run(&mut w, Twist::new(0.5, 0.0), 3.0);
     assert!(w.hull_in_contact());
@@ -157,7 +274,17 @@ fn hitting_a_wall_is_a_hull_contact() {
 
 #[test]
 fn a_clone_evolves_exactly_like_the_original() {
-    let mut a = RobotWorld::new(incline(0.1, 0.7), storm(), PhysicsParams::default(), PlanarPose { x: 2.0, y: 3.0, yaw: 0.4 }).unwrap();
+    let mut a = RobotWorld::new(
+        incline(0.1, 0.7),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.0,
+            y: 3.0,
+            yaw: 0.4,
+        },
+    )
+    .unwrap();
     run(&mut a, Twist::new(0.4, 0.3), 0.5);
     let mut b = a.clone();
     run(&mut a, Twist::new(0.4, -0.5), 1.0);
@@ -171,14 +298,30 @@ fn the_climb_limit_sits_at_the_friction_angle() {
     let below = climb(28.0, 0.6, 3.0);
     let above = climb(34.0, 0.6, 3.0);
     eprintln!("mu 0.6: 28 deg {below:.3} m, 34 deg {above:.3} m");
-    assert!(below > 0.5, "28 degrees at mu 0.6 should climb, went {below}");
-    assert!(above < 0.1, "34 degrees at mu 0.6 must not climb, went {above}");
+    assert!(
+        below > 0.5,
+        "28 degrees at mu 0.6 should climb, went {below}"
+    );
+    assert!(
+        above < 0.1,
+        "34 degrees at mu 0.6 must not climb, went {above}"
+    );
 }
 
 #[test]
 fn parks_on_a_slope_without_creeping() {
     let t = incline(20f64.to_radians(), 0.6);
-    let mut w = RobotWorld::new(t, storm(), PhysicsParams::default(), PlanarPose { x: 3.0, y: 3.0, yaw: 0.7 }).unwrap();
+    let mut w = RobotWorld::new(
+        t,
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 3.0,
+            y: 3.0,
+            yaw: 0.7,
+        },
+    )
+    .unwrap();
     let p0 = w.pose();
     run(&mut w, Twist::ZERO, 3.0);
     assert!(w.ground_twist().v.abs() < 1e-3, "{:?}", w.ground_twist());
@@ -192,7 +335,17 @@ fn the_ridge_blocks_except_at_its_saddle() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("terrains/ridge.terrain.json");
     let t = Arc::new(Terrain::load(&path).unwrap());
     let cross = |x: f64| {
-        let mut w = RobotWorld::new(t.clone(), storm(), PhysicsParams::default(), PlanarPose { x, y: 1.6, yaw: std::f64::consts::FRAC_PI_2 }).unwrap();
+        let mut w = RobotWorld::new(
+            t.clone(),
+            storm(),
+            PhysicsParams::default(),
+            PlanarPose {
+                x,
+                y: 1.6,
+                yaw: std::f64::consts::FRAC_PI_2,
+            },
+        )
+        .unwrap();
         run(&mut w, Twist::new(0.4, 0.0), 8.0);
         w.pose().y
     };

@@ -20,7 +20,11 @@ pub enum RobotError {
         source: std::io::Error,
     },
     #[error("{file}: field `{field}`: {message}")]
-    Field { file: String, field: String, message: String },
+    Field {
+        file: String,
+        field: String,
+        message: String,
+    },
 }
 
 /// The chassis: a box with the tracks along its sides.
@@ -107,28 +111,37 @@ impl RobotDescription {
     /// Reads a description from a file, or by name from the built-in set (`storm`).
     pub fn load(path: &Path) -> Result<RobotDescription, RobotError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { file: file.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+            file: file.clone(),
+            source,
+        })?;
         Self::from_json(&text, &file)
     }
 
     /// The built-in STORM description.
     pub fn storm() -> RobotDescription {
-        Self::from_json(DEFAULT_ROBOT_JSON, "assets/robots/storm.json").expect("the built-in robot description is valid")
+        Self::from_json(DEFAULT_ROBOT_JSON, "assets/robots/storm.json")
+            .expect("the built-in robot description is valid")
     }
 
     pub fn from_json(text: &str, file: &str) -> Result<RobotDescription, RobotError> {
         let de = &mut serde_json::Deserializer::from_str(text);
-        let d: RobotDescription = serde_path_to_error::deserialize(de).map_err(|e| RobotError::Field {
-            file: file.to_string(),
-            field: e.path().to_string(),
-            message: e.into_inner().to_string(),
-        })?;
+        let d: RobotDescription =
+            serde_path_to_error::deserialize(de).map_err(|e| RobotError::Field {
+                file: file.to_string(),
+                field: e.path().to_string(),
+                message: e.into_inner().to_string(),
+            })?;
         d.check(file)?;
         Ok(d)
     }
 
     fn check(&self, file: &str) -> Result<(), RobotError> {
-        let bad = |field: &str, message: String| RobotError::Field { file: file.into(), field: field.into(), message };
+        let bad = |field: &str, message: String| RobotError::Field {
+            file: file.into(),
+            field: field.into(),
+            message,
+        };
         let positive = [
             ("chassis.length_m", self.chassis.length_m),
             ("chassis.width_m", self.chassis.width_m),
@@ -137,7 +150,10 @@ impl RobotDescription {
             ("chassis.com_height_m", self.chassis.com_height_m),
             ("tracks.width_m", self.tracks.width_m),
             ("tracks.contact_length_m", self.tracks.contact_length_m),
-            ("tracks.sprocket_diameter_m", self.tracks.sprocket_diameter_m),
+            (
+                "tracks.sprocket_diameter_m",
+                self.tracks.sprocket_diameter_m,
+            ),
             ("tracks.torque_limit_nm", self.tracks.torque_limit_nm),
             ("tracks.max_speed_mps", self.tracks.max_speed_mps),
             ("tracks.response_time_s", self.tracks.response_time_s),
@@ -153,7 +169,10 @@ impl RobotDescription {
             }
         }
         for (field, v) in [
-            ("chassis.ground_clearance_m", self.chassis.ground_clearance_m),
+            (
+                "chassis.ground_clearance_m",
+                self.chassis.ground_clearance_m,
+            ),
             ("sensors.pose_noise_m", self.sensors.pose_noise_m),
             ("sensors.pose_noise_rad", self.sensors.pose_noise_rad),
             ("sensors.encoder_noise_mps", self.sensors.encoder_noise_mps),
@@ -163,21 +182,37 @@ impl RobotDescription {
             }
         }
         if 2.0 * self.tracks.width_m >= self.chassis.width_m {
-            return Err(bad("tracks.width_m", "two tracks must fit inside chassis.width_m".into()));
+            return Err(bad(
+                "tracks.width_m",
+                "two tracks must fit inside chassis.width_m".into(),
+            ));
         }
         if self.tracks.contact_length_m > self.chassis.length_m {
-            return Err(bad("tracks.contact_length_m", "must not exceed chassis.length_m".into()));
+            return Err(bad(
+                "tracks.contact_length_m",
+                "must not exceed chassis.length_m".into(),
+            ));
         }
         if self.chassis.ground_clearance_m >= self.chassis.height_m {
-            return Err(bad("chassis.ground_clearance_m", "must be below chassis.height_m".into()));
+            return Err(bad(
+                "chassis.ground_clearance_m",
+                "must be below chassis.height_m".into(),
+            ));
         }
         if !(2..=32).contains(&self.tracks.contact_points) {
-            return Err(bad("tracks.contact_points", format!("{} (expected 2 to 32)", self.tracks.contact_points)));
+            return Err(bad(
+                "tracks.contact_points",
+                format!("{} (expected 2 to 32)", self.tracks.contact_points),
+            ));
         }
         if self.sensors.pose_rate_hz > 1000.0 {
-            return Err(bad("sensors.pose_rate_hz", "expected at most 1000 Hz".into()));
+            return Err(bad(
+                "sensors.pose_rate_hz",
+                "expected at most 1000 Hz".into(),
+            ));
         }
-        let reach = self.limits.max_linear_mps + self.limits.max_angular_rps * self.track_separation_m() / 2.0;
+        let reach = self.limits.max_linear_mps
+            + self.limits.max_angular_rps * self.track_separation_m() / 2.0;
         if self.tracks.max_speed_mps < self.limits.max_linear_mps {
             return Err(bad(
                 "tracks.max_speed_mps",
@@ -196,7 +231,10 @@ impl RobotDescription {
     pub fn track_rates(&self, cmd: Twist) -> TrackRates {
         let l = self.track_separation_m();
         let d = self.tracks.sprocket_diameter_m;
-        TrackRates { left_radps: (2.0 * cmd.v - cmd.w * l) / d, right_radps: (2.0 * cmd.v + cmd.w * l) / d }
+        TrackRates {
+            left_radps: (2.0 * cmd.v - cmd.w * l) / d,
+            right_radps: (2.0 * cmd.v + cmd.w * l) / d,
+        }
     }
 
     /// Track surface speeds `[left, right]` (m/s) for sprocket speeds.
@@ -207,7 +245,10 @@ impl RobotDescription {
 
     /// The inverse of Eq. 5.3 on track surface speeds: what wheel odometry reports.
     pub fn twist_from_track_speeds(&self, speeds: [f64; 2]) -> Twist {
-        Twist { v: (speeds[0] + speeds[1]) / 2.0, w: (speeds[1] - speeds[0]) / self.track_separation_m() }
+        Twist {
+            v: (speeds[0] + speeds[1]) / 2.0,
+            w: (speeds[1] - speeds[0]) / self.track_separation_m(),
+        }
     }
 
     /// Largest tangential force one track's motor can put on the ground.
@@ -219,7 +260,9 @@ impl RobotDescription {
     pub fn contact_xs_m(&self) -> Vec<f64> {
         let n = self.tracks.contact_points;
         let half = self.tracks.contact_length_m / 2.0;
-        (0..n).map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64).collect()
+        (0..n)
+            .map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64)
+            .collect()
     }
 
     /// The yaw rate a Coulomb-friction model of this robot reaches when turning in place,
@@ -256,7 +299,11 @@ pub fn coulomb_turn_ratio(contact_xs_m: &[f64], track_separation_m: f64) -> f64 
 }
 
 /// [`coulomb_turn_ratio`] with a normal load per contact (the same on both tracks).
-pub fn coulomb_turn_ratio_loaded(contact_xs_m: &[f64], loads: &[f64], track_separation_m: f64) -> f64 {
+pub fn coulomb_turn_ratio_loaded(
+    contact_xs_m: &[f64],
+    loads: &[f64],
+    track_separation_m: f64,
+) -> f64 {
     let h = track_separation_m / 2.0;
     let moment = |r: f64| -> f64 {
         let a = (1.0 - r) * h;
@@ -322,7 +369,10 @@ mod tests {
     #[test]
     fn limits_clamp_and_refuse_non_finite() {
         let lim = RobotDescription::storm().limits;
-        assert_eq!(lim.clamp(Twist::new(5.0, -9.0)), Some(Twist::new(1.0, -1.0)));
+        assert_eq!(
+            lim.clamp(Twist::new(5.0, -9.0)),
+            Some(Twist::new(1.0, -1.0))
+        );
         assert_eq!(lim.clamp(Twist::new(0.2, 0.1)), Some(Twist::new(0.2, 0.1)));
         assert_eq!(lim.clamp(Twist::new(f64::NAN, 0.0)), None);
         assert_eq!(lim.clamp(Twist::new(0.0, f64::INFINITY)), None);
@@ -342,7 +392,10 @@ mod tests {
         let r = r_long;
         let h = 0.12;
         let a = (1.0 - r) * h;
-        let m: f64 = long.iter().map(|&x| (h * a - r * x * x) / (a * a + r * r * x * x).sqrt()).sum();
+        let m: f64 = long
+            .iter()
+            .map(|&x| (h * a - r * x * x) / (a * a + r * r * x * x).sqrt())
+            .sum();
         assert!(m.abs() < 1e-6, "{m}");
     }
 
@@ -356,14 +409,23 @@ mod tests {
     fn bad_descriptions_name_the_field() {
         let mut v: serde_json::Value = serde_json::from_str(DEFAULT_ROBOT_JSON).unwrap();
         v["chassis"]["mass_kg"] = serde_json::json!(-1.0);
-        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        let e = RobotDescription::from_json(&v.to_string(), "x.json")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x.json") && e.contains("chassis.mass_kg"), "{e}");
         v["chassis"]["mass_kg"] = serde_json::json!("heavy");
-        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        let e = RobotDescription::from_json(&v.to_string(), "x.json")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("chassis.mass_kg"), "{e}");
         let mut v: serde_json::Value = serde_json::from_str(DEFAULT_ROBOT_JSON).unwrap();
-        v["tracks"].as_object_mut().unwrap().remove("torque_limit_nm");
-        let e = RobotDescription::from_json(&v.to_string(), "x.json").unwrap_err().to_string();
+        v["tracks"]
+            .as_object_mut()
+            .unwrap()
+            .remove("torque_limit_nm");
+        let e = RobotDescription::from_json(&v.to_string(), "x.json")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("torque_limit_nm"), "{e}");
     }
 }

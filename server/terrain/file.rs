@@ -16,12 +16,20 @@ pub enum TerrainError {
         source: std::io::Error,
     },
     #[error("{file}: field `{field}`: {message}")]
-    Field { file: String, field: String, message: String },
+    Field {
+        file: String,
+        field: String,
+        message: String,
+    },
 }
 
 impl TerrainError {
     fn field(file: &str, field: impl Into<String>, message: impl Into<String>) -> Self {
-        TerrainError::Field { file: file.to_string(), field: field.into(), message: message.into() }
+        TerrainError::Field {
+            file: file.to_string(),
+            field: field.into(),
+            message: message.into(),
+        }
     }
 }
 
@@ -89,28 +97,55 @@ const MAX_FRICTION: f64 = 3.0;
 
 pub(super) fn load(path: &Path) -> Result<Terrain, TerrainError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io { file: file.clone(), source })?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-    parse(&text, &file, &dir)
+    let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    let dir = path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
+    parse(&text, &file, &|name| read_beside(&dir, name))
 }
 
-pub(super) fn parse(text: &str, file: &str, dir: &Path) -> Result<Terrain, TerrainError> {
+/// Reads a file named in a terrain file from the terrain file's folder.
+pub(super) fn read_beside(dir: &Path, name: &str) -> Result<Vec<u8>, String> {
+    let path = dir.join(name);
+    std::fs::read(&path).map_err(|e| format!("cannot open {}: {e}", path.display()))
+}
+
+/// Fetches a file a terrain names (its heightmap) by name.
+pub type Resolver<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
+
+pub(super) fn parse(text: &str, file: &str, read: Resolver) -> Result<Terrain, TerrainError> {
     let de = &mut serde_json::Deserializer::from_str(text);
     let raw: RawTerrain = serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
         // serde names a missing or unknown field in its message; the path says where.
-        let field = if path == "." { "(document)".to_string() } else { path };
-        TerrainError::field(file, field, format!("{inner} (expected a terrain as in DESIGN.md)"))
+        let field = if path == "." {
+            "(document)".to_string()
+        } else {
+            path
+        };
+        TerrainError::field(
+            file,
+            field,
+            format!("{inner} (expected a terrain as in DESIGN.md)"),
+        )
     })?;
-    check(raw, file, dir)
+    check(raw, file, read)
 }
 
 fn finite(file: &str, field: &str, v: f64) -> Result<f64, TerrainError> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(TerrainError::field(file, field, format!("{v} is not a finite number")))
+        Err(TerrainError::field(
+            file,
+            field,
+            format!("{v} is not a finite number"),
+        ))
     }
 }
 
@@ -121,20 +156,29 @@ fn friction(file: &str, field: &str, v: f64) -> Result<f64, TerrainError> {
         Err(TerrainError::field(
             file,
             field,
-            format!("{v} is not a friction coefficient (expected a number from 0 to {MAX_FRICTION})"),
+            format!(
+                "{v} is not a friction coefficient (expected a number from 0 to {MAX_FRICTION})"
+            ),
         ))
     }
 }
 
-fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainError> {
+fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, TerrainError> {
     if raw.name.trim().is_empty() {
-        return Err(TerrainError::field(file, "name", "is empty (expected a short name such as \"ridge\")"));
+        return Err(TerrainError::field(
+            file,
+            "name",
+            "is empty (expected a short name such as \"ridge\")",
+        ));
     }
     if !(raw.resolution.is_finite() && raw.resolution > 0.0) {
         return Err(TerrainError::field(
             file,
             "resolution",
-            format!("{} is not a grid spacing (expected metres > 0, e.g. 0.1)", raw.resolution),
+            format!(
+                "{} is not a grid spacing (expected metres > 0, e.g. 0.1)",
+                raw.resolution
+            ),
         ));
     }
     let origin = raw.origin.unwrap_or([0.0, 0.0]);
@@ -142,39 +186,53 @@ fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainErro
     finite(file, "origin[1]", origin[1])?;
     let default_friction = friction(file, "friction", raw.friction)?;
 
-    let (nx, ny, heights) = match (raw.heights, raw.heightmap) {
-        (Some(_), Some(_)) => {
-            return Err(TerrainError::field(file, "heights", "given together with `heightmap` (expected exactly one of them)"))
-        }
-        (None, None) => {
-            return Err(TerrainError::field(
+    let (nx, ny, heights) =
+        match (raw.heights, raw.heightmap) {
+            (Some(_), Some(_)) => {
+                return Err(TerrainError::field(
+                    file,
+                    "heights",
+                    "given together with `heightmap` (expected exactly one of them)",
+                ))
+            }
+            (None, None) => return Err(TerrainError::field(
                 file,
                 "heights",
                 "missing (expected inline `heights` rows or a `heightmap` PNG with `height_range`)",
-            ))
-        }
-        (Some(rows), None) => {
-            if raw.height_range.is_some() {
-                return Err(TerrainError::field(file, "height_range", "only applies to a `heightmap` PNG"));
+            )),
+            (Some(rows), None) => {
+                if raw.height_range.is_some() {
+                    return Err(TerrainError::field(
+                        file,
+                        "height_range",
+                        "only applies to a `heightmap` PNG",
+                    ));
+                }
+                inline_heights(file, rows)?
             }
-            inline_heights(file, rows)?
-        }
-        (None, Some(png)) => {
-            let range = raw.height_range.ok_or_else(|| {
-                TerrainError::field(file, "height_range", "missing (a `heightmap` needs [min, max] heights in metres)")
-            })?;
-            finite(file, "height_range[0]", range[0])?;
-            finite(file, "height_range[1]", range[1])?;
-            if range[0] > range[1] {
-                return Err(TerrainError::field(
-                    file,
-                    "height_range",
-                    format!("[{}, {}] is reversed (expected [min, max])", range[0], range[1]),
-                ));
+            (None, Some(png)) => {
+                let range = raw.height_range.ok_or_else(|| {
+                    TerrainError::field(
+                        file,
+                        "height_range",
+                        "missing (a `heightmap` needs [min, max] heights in metres)",
+                    )
+                })?;
+                finite(file, "height_range[0]", range[0])?;
+                finite(file, "height_range[1]", range[1])?;
+                if range[0] > range[1] {
+                    return Err(TerrainError::field(
+                        file,
+                        "height_range",
+                        format!(
+                            "[{}, {}] is reversed (expected [min, max])",
+                            range[0], range[1]
+                        ),
+                    ));
+                }
+                png_heights(file, read, &png, range)?
             }
-            png_heights(file, &dir.join(&png), &png, range)?
-        }
-    };
+        };
     if nx > MAX_SAMPLES_PER_SIDE || ny > MAX_SAMPLES_PER_SIDE {
         return Err(TerrainError::field(
             file,
@@ -194,19 +252,30 @@ fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainErro
 
     let mut regions = Vec::with_capacity(raw.regions.len());
     for (k, r) in raw.regions.into_iter().enumerate() {
-        let f = materials.iter().find(|(n, _)| *n == r.material).map(|(_, f)| *f).ok_or_else(|| {
-            let known: Vec<&str> = materials.iter().map(|(n, _)| n.as_str()).collect();
-            TerrainError::field(
-                file,
-                format!("regions[{k}].material"),
-                format!("unknown material {:?} (expected one of {}, or declare it in `materials`)", r.material, known.join(", ")),
-            )
-        })?;
+        let f = materials
+            .iter()
+            .find(|(n, _)| *n == r.material)
+            .map(|(_, f)| *f)
+            .ok_or_else(|| {
+                let known: Vec<&str> = materials.iter().map(|(n, _)| n.as_str()).collect();
+                TerrainError::field(
+                    file,
+                    format!("regions[{k}].material"),
+                    format!(
+                        "unknown material {:?} (expected one of {}, or declare it in `materials`)",
+                        r.material,
+                        known.join(", ")
+                    ),
+                )
+            })?;
         if r.polygon.len() < 3 {
             return Err(TerrainError::field(
                 file,
                 format!("regions[{k}].polygon"),
-                format!("has {} points (expected at least 3 [x, y] points)", r.polygon.len()),
+                format!(
+                    "has {} points (expected at least 3 [x, y] points)",
+                    r.polygon.len()
+                ),
             ));
         }
         for (p, pt) in r.polygon.iter().enumerate() {
@@ -220,7 +289,11 @@ fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainErro
     for (k, o) in raw.obstacles.into_iter().enumerate() {
         let b = o.box_;
         for a in 0..3 {
-            finite(file, &format!("obstacles[{k}].box.center[{a}]"), b.center[a])?;
+            finite(
+                file,
+                &format!("obstacles[{k}].box.center[{a}]"),
+                b.center[a],
+            )?;
             if !(b.size[a].is_finite() && b.size[a] > 0.0) {
                 return Err(TerrainError::field(
                     file,
@@ -230,7 +303,11 @@ fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainErro
             }
         }
         finite(file, &format!("obstacles[{k}].box.yaw"), b.yaw)?;
-        obstacles.push(BoxObstacle { center: b.center, size: b.size, yaw: b.yaw });
+        obstacles.push(BoxObstacle {
+            center: b.center,
+            size: b.size,
+            yaw: b.yaw,
+        });
     }
 
     let terrain = Terrain {
@@ -254,21 +331,37 @@ fn check(raw: RawTerrain, file: &str, dir: &Path) -> Result<Terrain, TerrainErro
             return Err(TerrainError::field(
                 file,
                 "start",
-                format!("({}, {}) is outside the terrain {:?} (expected a point on the map)", s[0], s[1], terrain.bounds()),
+                format!(
+                    "({}, {}) is outside the terrain {:?} (expected a point on the map)",
+                    s[0],
+                    s[1],
+                    terrain.bounds()
+                ),
             ));
         }
     }
     Ok(terrain)
 }
 
-fn inline_heights(file: &str, rows: Vec<Vec<f64>>) -> Result<(usize, usize, Vec<f64>), TerrainError> {
+fn inline_heights(
+    file: &str,
+    rows: Vec<Vec<f64>>,
+) -> Result<(usize, usize, Vec<f64>), TerrainError> {
     let ny = rows.len();
     if ny < 2 {
-        return Err(TerrainError::field(file, "heights", format!("has {ny} rows (expected at least 2)")));
+        return Err(TerrainError::field(
+            file,
+            "heights",
+            format!("has {ny} rows (expected at least 2)"),
+        ));
     }
     let nx = rows[0].len();
     if nx < 2 {
-        return Err(TerrainError::field(file, "heights[0]", format!("has {nx} values (expected at least 2)")));
+        return Err(TerrainError::field(
+            file,
+            "heights[0]",
+            format!("has {nx} values (expected at least 2)"),
+        ));
     }
     let mut heights = Vec::with_capacity(nx * ny);
     for (j, row) in rows.iter().enumerate() {
@@ -286,18 +379,32 @@ fn inline_heights(file: &str, rows: Vec<Vec<f64>>) -> Result<(usize, usize, Vec<
     Ok((nx, ny, heights))
 }
 
-fn png_heights(file: &str, path: &Path, name: &str, range: [f64; 2]) -> Result<(usize, usize, Vec<f64>), TerrainError> {
+fn png_heights(
+    file: &str,
+    read: Resolver,
+    name: &str,
+    range: [f64; 2],
+) -> Result<(usize, usize, Vec<f64>), TerrainError> {
     let bad = |msg: String| TerrainError::field(file, "heightmap", format!("{name}: {msg}"));
-    let f = std::fs::File::open(path).map_err(|e| bad(format!("cannot open {}: {e}", path.display())))?;
-    let mut decoder = png::Decoder::new(std::io::BufReader::new(f));
+    let bytes = read(name).map_err(bad)?;
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
-    let mut reader = decoder.read_info().map_err(|e| bad(format!("not a readable PNG ({e})")))?;
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| bad(format!("not a readable PNG ({e})")))?;
     let (w, h, color, depth) = {
         let info = reader.info();
-        (info.width as usize, info.height as usize, info.color_type, info.bit_depth)
+        (
+            info.width as usize,
+            info.height as usize,
+            info.color_type,
+            info.bit_depth,
+        )
     };
     if color != png::ColorType::Grayscale {
-        return Err(bad(format!("is {color:?} (expected an 8- or 16-bit greyscale PNG)")));
+        return Err(bad(format!(
+            "is {color:?} (expected an 8- or 16-bit greyscale PNG)"
+        )));
     }
     let max = match depth {
         png::BitDepth::Eight => 255.0,
@@ -305,10 +412,14 @@ fn png_heights(file: &str, path: &Path, name: &str, range: [f64; 2]) -> Result<(
         other => return Err(bad(format!("has bit depth {other:?} (expected 8 or 16)"))),
     };
     if w < 2 || h < 2 || w > MAX_SAMPLES_PER_SIDE || h > MAX_SAMPLES_PER_SIDE {
-        return Err(bad(format!("is {w} x {h} pixels (expected 2 to {MAX_SAMPLES_PER_SIDE} per side)")));
+        return Err(bad(format!(
+            "is {w} x {h} pixels (expected 2 to {MAX_SAMPLES_PER_SIDE} per side)"
+        )));
     }
     let mut buf = vec![0u8; reader.output_buffer_size()];
-    let frame = reader.next_frame(&mut buf).map_err(|e| bad(format!("cannot decode ({e})")))?;
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| bad(format!("cannot decode ({e})")))?;
     let bytes = &buf[..frame.buffer_size()];
     let stride = frame.line_size;
     let scale = (range[1] - range[0]) / max;
@@ -342,7 +453,11 @@ pub fn write_heightmap_png(
     let f = std::fs::File::create(path)?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(f), nx as u32, ny as u32);
     enc.set_color(png::ColorType::Grayscale);
-    enc.set_depth(if sixteen_bit { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
+    enc.set_depth(if sixteen_bit {
+        png::BitDepth::Sixteen
+    } else {
+        png::BitDepth::Eight
+    });
     let max = if sixteen_bit { 65535.0 } else { 255.0 };
     let span = (range[1] - range[0]).max(f64::MIN_POSITIVE);
     let mut data = Vec::with_capacity(nx * ny * if sixteen_bit { 2 } else { 1 });

@@ -16,6 +16,12 @@ use std::path::Path;
 
 pub use file::{write_heightmap_png, TerrainError};
 
+/// The shipped terrains, compiled into the binary so the default runs from anywhere.
+static BUILTIN: include_dir::Dir<'_> = include_dir::include_dir!("$CARGO_MANIFEST_DIR/terrains");
+
+/// The terrain `tracksight serve` uses when none is given.
+pub const DEFAULT_TERRAIN: &str = "disaster-site";
+
 /// Friction coefficients of the materials every terrain may name without declaring them.
 ///
 /// Values follow the surfaces of the seed's slip experiments (chapter 5: asphalt, vinyl
@@ -56,14 +62,24 @@ pub struct Region {
 
 impl Region {
     pub fn new(material: String, friction: f64, polygon: Vec<[f64; 2]>) -> Self {
-        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for p in &polygon {
             b[0] = b[0].min(p[0]);
             b[1] = b[1].min(p[1]);
             b[2] = b[2].max(p[0]);
             b[3] = b[3].max(p[1]);
         }
-        Self { material, friction, polygon, bounds: b }
+        Self {
+            material,
+            friction,
+            polygon,
+            bounds: b,
+        }
     }
 
     /// Even-odd point in polygon test.
@@ -120,7 +136,36 @@ impl Terrain {
     /// Parses a terrain from JSON text; `dir` is where a `heightmap` PNG is looked up and
     /// `label` names the source in error messages.
     pub fn from_json(text: &str, label: &str, dir: &Path) -> Result<Terrain, TerrainError> {
-        file::parse(text, label, dir)
+        file::parse(text, label, &|name| file::read_beside(dir, name))
+    }
+
+    /// One of the terrains shipped in `terrains/` (compiled in), by name.
+    pub fn builtin(name: &str) -> Option<Result<Terrain, TerrainError>> {
+        let file = BUILTIN.get_file(format!("{name}.terrain.json"))?;
+        let text = file.contents_utf8()?;
+        let label = format!("terrains/{name}.terrain.json (built in)");
+        let read = |n: &str| {
+            BUILTIN
+                .get_file(n)
+                .map(|f| f.contents().to_vec())
+                .ok_or_else(|| format!("no built-in file {n}"))
+        };
+        Some(file::parse(text, &label, &read))
+    }
+
+    /// Names of the built-in terrains.
+    pub fn builtin_names() -> Vec<String> {
+        let mut names: Vec<String> = BUILTIN
+            .files()
+            .filter_map(|f| {
+                f.path()
+                    .to_str()?
+                    .strip_suffix(".terrain.json")
+                    .map(str::to_string)
+            })
+            .collect();
+        names.sort();
+        names
     }
 
     /// A flat terrain, handy for tests and benchmarks.
@@ -181,7 +226,9 @@ impl Terrain {
     pub fn height_range(&self) -> (f64, f64) {
         self.heights
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &h| (lo.min(h), hi.max(h)))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &h| {
+                (lo.min(h), hi.max(h))
+            })
     }
 
     /// Bilinear height at (x, y), clamped to the grid's edge outside it.
@@ -195,7 +242,10 @@ impl Terrain {
         let h10 = self.sample(i + 1, j);
         let h01 = self.sample(i, j + 1);
         let h11 = self.sample(i + 1, j + 1);
-        h00 * (1.0 - tx) * (1.0 - ty) + h10 * tx * (1.0 - ty) + h01 * (1.0 - tx) * ty + h11 * tx * ty
+        h00 * (1.0 - tx) * (1.0 - ty)
+            + h10 * tx * (1.0 - ty)
+            + h01 * (1.0 - tx) * ty
+            + h11 * tx * ty
     }
 
     /// The region whose material covers (x, y), if any (the last listed wins).
@@ -205,18 +255,23 @@ impl Terrain {
 
     /// Coulomb friction of the ground at (x, y).
     pub fn friction_at(&self, x: f64, y: f64) -> f64 {
-        self.region_at(x, y).map_or(self.default_friction, |r| r.friction)
+        self.region_at(x, y)
+            .map_or(self.default_friction, |r| r.friction)
     }
 
     /// Name of the material at (x, y); `"default"` outside every region.
     pub fn material_at(&self, x: f64, y: f64) -> &str {
-        self.region_at(x, y).map_or("default", |r| r.material.as_str())
+        self.region_at(x, y)
+            .map_or("default", |r| r.material.as_str())
     }
 }
 
 /// The built-in material table as owned pairs.
 pub fn builtin_materials() -> Vec<(String, f64)> {
-    BUILTIN_MATERIALS.iter().map(|(n, f)| (n.to_string(), *f)).collect()
+    BUILTIN_MATERIALS
+        .iter()
+        .map(|(n, f)| (n.to_string(), *f))
+        .collect()
 }
 
 #[cfg(test)]

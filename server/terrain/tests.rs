@@ -19,7 +19,9 @@ fn good() -> serde_json::Value {
 }
 
 fn refused(v: serde_json::Value) -> String {
-    parse(&v.to_string()).expect_err("must be refused").to_string()
+    parse(&v.to_string())
+        .expect_err("must be refused")
+        .to_string()
 }
 
 fn root() -> PathBuf {
@@ -47,7 +49,15 @@ fn png_row_zero_is_the_largest_y_in_8_and_16_bits() {
     // 3 x 2 heights; row j = 1 (larger y) is the first PNG row.
     let heights = [0.0, 0.5, 1.0, 0.25, 0.75, 1.0];
     for sixteen in [false, true] {
-        write_heightmap_png(&dir.path().join("h.png"), 3, 2, &heights, [0.0, 1.0], sixteen).unwrap();
+        write_heightmap_png(
+            &dir.path().join("h.png"),
+            3,
+            2,
+            &heights,
+            [0.0, 1.0],
+            sixteen,
+        )
+        .unwrap();
         let mut v = good();
         v.as_object_mut().unwrap().remove("heights");
         v["heightmap"] = "h.png".into();
@@ -57,7 +67,11 @@ fn png_row_zero_is_the_largest_y_in_8_and_16_bits() {
         // grey g in [0, 1] -> -1 + 4 g.
         for (k, &g) in heights.iter().enumerate() {
             let (i, j) = (k % 3, k / 3);
-            assert!((t.sample(i, j) - (-1.0 + 4.0 * g)).abs() <= tol, "({i},{j}) {} bits", if sixteen { 16 } else { 8 });
+            assert!(
+                (t.sample(i, j) - (-1.0 + 4.0 * g)).abs() <= tol,
+                "({i},{j}) {} bits",
+                if sixteen { 16 } else { 8 }
+            );
         }
     }
 }
@@ -67,7 +81,10 @@ fn refuses_a_missing_field() {
     let mut v = good();
     v.as_object_mut().unwrap().remove("resolution");
     let e = refused(v);
-    assert!(e.contains("bad.terrain.json") && e.contains("resolution"), "{e}");
+    assert!(
+        e.contains("bad.terrain.json") && e.contains("resolution"),
+        "{e}"
+    );
     let mut v = good();
     v.as_object_mut().unwrap().remove("heights");
     let e = refused(v);
@@ -93,30 +110,52 @@ fn refuses_an_unreadable_png() {
     v.as_object_mut().unwrap().remove("heights");
     v["heightmap"] = "junk.png".into();
     v["height_range"] = serde_json::json!([0.0, 1.0]);
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path()).unwrap_err().to_string();
-    assert!(e.contains("t.json") && e.contains("heightmap") && e.contains("junk.png") && e.contains("PNG"), "{e}");
+    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("t.json")
+            && e.contains("heightmap")
+            && e.contains("junk.png")
+            && e.contains("PNG"),
+        "{e}"
+    );
     v["heightmap"] = "missing.png".into();
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path()).unwrap_err().to_string();
-    assert!(e.contains("missing.png") && e.contains("cannot open"), "{e}");
+    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("missing.png") && e.contains("cannot open"),
+        "{e}"
+    );
     // A colour PNG is not a heightmap.
     let f = std::fs::File::create(dir.path().join("rgb.png")).unwrap();
     let mut enc = png::Encoder::new(f, 2, 2);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    enc.write_header().unwrap().write_image_data(&[0; 12]).unwrap();
+    enc.write_header()
+        .unwrap()
+        .write_image_data(&[0; 12])
+        .unwrap();
     v["heightmap"] = "rgb.png".into();
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path()).unwrap_err().to_string();
+    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("greyscale"), "{e}");
     // A heightmap needs its height range.
     v.as_object_mut().unwrap().remove("height_range");
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path()).unwrap_err().to_string();
+    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("height_range"), "{e}");
 }
 
 #[test]
 fn refuses_nan_and_non_numbers() {
     // JSON has no NaN: serde refuses the token, and the path names the field.
-    let text = good().to_string().replace("\"friction\":0.8", "\"friction\":NaN");
+    let text = good()
+        .to_string()
+        .replace("\"friction\":0.8", "\"friction\":NaN");
     let e = parse(&text).unwrap_err().to_string();
     assert!(e.contains("friction"), "{e}");
     let mut v = good();
@@ -124,7 +163,9 @@ fn refuses_nan_and_non_numbers() {
     let e = refused(v);
     assert!(e.contains("heights[1][2]"), "{e}");
     // Out-of-range numbers overflow to infinity in some writers; refuse those too.
-    let text = good().to_string().replace("[0.3,0.4,0.5]", "[0.3,1e999,0.5]");
+    let text = good()
+        .to_string()
+        .replace("[0.3,0.4,0.5]", "[0.3,1e999,0.5]");
     assert!(parse(&text).is_err());
 }
 
@@ -143,7 +184,10 @@ fn refuses_an_unknown_material_and_bad_friction() {
     let mut v = good();
     v["regions"][0]["material"] = "lava".into();
     let e = refused(v);
-    assert!(e.contains("regions[0].material") && e.contains("lava") && e.contains("vinyl"), "{e}");
+    assert!(
+        e.contains("regions[0].material") && e.contains("lava") && e.contains("vinyl"),
+        "{e}"
+    );
     // Declared materials are known.
     let mut v = good();
     v["regions"][0]["material"] = "lava".into();
@@ -175,9 +219,14 @@ fn refuses_bad_regions_obstacles_and_unknown_fields() {
     let mut v = good();
     v["start"] = serde_json::json!([50.0, 0.0, 0.0]);
     assert!(refused(v).contains("start"));
-    let e = Terrain::load(Path::new("/nonexistent/x.terrain.json")).unwrap_err().to_string();
+    let e = Terrain::load(Path::new("/nonexistent/x.terrain.json"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("/nonexistent/x.terrain.json"), "{e}");
-    assert!(parse("{").unwrap_err().to_string().contains("bad.terrain.json"));
+    assert!(parse("{")
+        .unwrap_err()
+        .to_string()
+        .contains("bad.terrain.json"));
 }
 
 #[test]
@@ -197,20 +246,50 @@ fn every_shipped_terrain_loads_and_matches_its_brief() {
     let load = |n: &str| Terrain::load(&dir.join(format!("{n}.terrain.json"))).unwrap();
     let m = load("moderate");
     let (lo, hi) = m.height_range();
-    assert!((m.size_x() - 4.0).abs() < 1e-9 && (lo + 0.5).abs() < 0.01 && (hi - 0.3).abs() < 0.01, "{lo} {hi}");
+    assert!(
+        (m.size_x() - 4.0).abs() < 1e-9 && (lo + 0.5).abs() < 0.01 && (hi - 0.3).abs() < 0.01,
+        "{lo} {hi}"
+    );
     let r = load("rough");
     let (lo, hi) = r.height_range();
-    assert!((r.size_x() - 4.0).abs() < 1e-9 && (lo + 0.5).abs() < 0.01 && (hi - 0.1).abs() < 0.01, "{lo} {hi}");
+    assert!(
+        (r.size_x() - 4.0).abs() < 1e-9 && (lo + 0.5).abs() < 0.01 && (hi - 0.1).abs() < 0.01,
+        "{lo} {hi}"
+    );
     let ridge = load("ridge");
     assert!((ridge.size_x() - 5.5).abs() < 1e-9 && (ridge.size_y() - 5.5).abs() < 1e-9);
     // The crest: steep somewhere, and a saddle that is much lower than the ridge.
-    let crest = |x: f64| (0..=20).map(|k| ridge.height_at(x, 2.25 + k as f64 * 0.05)).fold(f64::MIN, f64::max);
-    assert!(crest(1.5) > 0.2 && crest(4.3) < 0.1, "{} {}", crest(1.5), crest(4.3));
+    let crest = |x: f64| {
+        (0..=20)
+            .map(|k| ridge.height_at(x, 2.25 + k as f64 * 0.05))
+            .fold(f64::MIN, f64::max)
+    };
+    assert!(
+        crest(1.5) > 0.2 && crest(4.3) < 0.1,
+        "{} {}",
+        crest(1.5),
+        crest(4.3)
+    );
     let d = load("disaster-site");
     assert!((d.size_x() - 30.0).abs() < 1e-9 && d.obstacles.len() > 10);
     for m in ["asphalt", "vinyl", "artificial-turf", "grass-gravel"] {
-        assert!(d.regions.iter().any(|r| r.material == m), "disaster-site lacks {m}");
+        assert!(
+            d.regions.iter().any(|r| r.material == m),
+            "disaster-site lacks {m}"
+        );
     }
     let frictions: Vec<f64> = d.regions.iter().map(|r| r.friction).collect();
     assert!(frictions.windows(2).any(|w| w[0] != w[1]));
+}
+
+#[test]
+fn built_in_terrains_are_the_shipped_files() {
+    let names = Terrain::builtin_names();
+    assert!(names.contains(&DEFAULT_TERRAIN.to_string()), "{names:?}");
+    for n in &names {
+        let built_in = Terrain::builtin(n).unwrap().unwrap();
+        let on_disk = Terrain::load(&root().join(format!("terrains/{n}.terrain.json"))).unwrap();
+        assert_eq!(built_in, on_disk);
+    }
+    assert!(Terrain::builtin("atlantis").is_none());
 }

@@ -1,0 +1,194 @@
+//! The HTTP and websocket API: the router (built apart from serving, so tests can serve it
+//! on any listener), the embedded dashboard, JSON endpoints and errors as responses.
+
+mod ws;
+
+use crate::robot::RobotDescription;
+use crate::runtime::{ControlHandle, LinkState};
+use crate::terrain::Terrain;
+use axum::extract::{Path, State};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
+use include_dir::{include_dir, Dir};
+use serde_json::json;
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::watch;
+
+/// The dashboard, compiled into the binary so it works offline and from any directory.
+static WEB: Dir<'_> = include_dir!("$CARGO_MANIFEST_DIR/web");
+
+/// Version of the websocket protocol in `hello`.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// What every handler can reach.
+#[derive(Clone)]
+pub struct ApiState {
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub control: ControlHandle,
+    /// Clients from non-loopback addresses need this to take control.
+    pub token: Arc<str>,
+    pub deadman_ms: u64,
+    pub started: Instant,
+    /// Fires when the server shuts down; sessions close their sockets.
+    pub shutdown: watch::Receiver<bool>,
+    /// The terrain as the dashboard draws it, serialised once.
+    terrain_json: Arc<str>,
+}
+
+impl ApiState {
+    pub fn new(
+        terrain: Arc<Terrain>,
+        robot: Arc<RobotDescription>,
+        control: ControlHandle,
+        token: Arc<str>,
+        deadman_ms: u64,
+        started: Instant,
+        shutdown: watch::Receiver<bool>,
+    ) -> Self {
+        let terrain_json = terrain_document(&terrain).to_string().into();
+        Self {
+            terrain,
+            robot,
+            control,
+            token,
+            deadman_ms,
+            started,
+            shutdown,
+            terrain_json,
+        }
+    }
+}
+
+/// An API error as a JSON response.
+pub struct ApiError {
+    status: StatusCode,
+    code: &'static str,
+    message: String,
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (
+            self.status,
+            Json(json!({"error": {"code": self.code, "message": self.message}})),
+        )
+            .into_response()
+    }
+}
+
+pub fn router(state: ApiState) -> Router {
+    Router::new()
+        .route("/", get(index))
+        .route("/api/health", get(health))
+        .route("/api/terrain", get(terrain))
+        .route("/api/robot", get(robot))
+        .route("/ws", get(ws::upgrade))
+        .route("/{*file}", get(static_file))
+        .with_state(state)
+        .layer(tower_http::trace::TraceLayer::new_for_http())
+}
+
+async fn index() -> Response {
+    serve_embedded("index.html")
+}
+
+async fn static_file(Path(file): Path<String>) -> Response {
+    serve_embedded(&file)
+}
+
+fn serve_embedded(path: &str) -> Response {
+    let Some(f) = WEB.get_file(path) else {
+        return ApiError {
+            status: StatusCode::NOT_FOUND,
+            code: "not_found",
+            message: format!("no such file: /{path}"),
+        }
+        .into_response();
+    };
+    let mime = match path.rsplit('.').next() {
+        Some("html") => "text/html; charset=utf-8",
+        Some("js") => "text/javascript; charset=utf-8",
+        Some("css") => "text/css; charset=utf-8",
+        Some("svg") => "image/svg+xml",
+        Some("png") => "image/png",
+        Some("wav") => "audio/wav",
+        Some("json") => "application/json",
+        _ => "application/octet-stream",
+    };
+    (
+        [
+            (header::CONTENT_TYPE, HeaderValue::from_static(mime)),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
+        ],
+        f.contents(),
+    )
+        .into_response()
+}
+
+async fn health(State(s): State<ApiState>) -> Response {
+    let st = s.control.state().borrow().clone();
+    let ok = st.link == LinkState::Ok;
+    let body = json!({
+        "status": if ok { "ok" } else { "degraded" },
+        "version": env!("CARGO_PKG_VERSION"),
+        "uptime_s": s.started.elapsed().as_secs_f64(),
+        "robot": s.robot.name,
+        "terrain": s.terrain.name,
+        "robot_link": st.link,
+        "age_ms": st.age_ms,
+    });
+    (
+        if ok {
+            StatusCode::OK
+        } else {
+            StatusCode::SERVICE_UNAVAILABLE
+        },
+        Json(body),
+    )
+        .into_response()
+}
+
+async fn terrain(State(s): State<ApiState>) -> Response {
+    (
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
+        s.terrain_json.to_string(),
+    )
+        .into_response()
+}
+
+async fn robot(State(s): State<ApiState>) -> Json<RobotDescription> {
+    Json((*s.robot).clone())
+}
+
+/// What the dashboard needs to draw a terrain: the grid (heights in mm, row-major from the
+/// origin), materials, regions and obstacles.
+pub fn terrain_document(t: &Terrain) -> serde_json::Value {
+    let (lo, hi) = t.height_range();
+    let heights_mm: Vec<i32> = t
+        .heights
+        .iter()
+        .map(|h| (h * 1000.0).round() as i32)
+        .collect();
+    json!({
+        "name": t.name,
+        "resolution": t.resolution,
+        "origin": t.origin,
+        "nx": t.nx,
+        "ny": t.ny,
+        "bounds": t.bounds(),
+        "height_range": [lo, hi],
+        "heights_mm": heights_mm,
+        "friction": t.default_friction,
+        "materials": t.materials.iter().map(|(n, f)| json!({"name": n, "friction": f})).collect::<Vec<_>>(),
+        "regions": t.regions,
+        "obstacles": t.obstacles,
+        "start": t.start,
+    })
+}

@@ -1,0 +1,332 @@
+//! One websocket session per dashboard or headless client: a send task (telemetry from the
+//! `watch` at a fixed rate, control changes, replies) and the receive loop here, which checks
+//! every message and turns it into a request to the control loop. A bad message gets an
+//! `error` reply and changes nothing.
+
+use super::{ApiState, PROTOCOL_VERSION};
+use crate::geom::Twist;
+use crate::runtime::{ClientId, ControlError, RobotState};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::{ConnectInfo, State};
+use axum::response::Response;
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::mpsc;
+
+/// Largest text message we parse; anything longer gets a `too_large` error.
+pub const MAX_TEXT_BYTES: usize = 16 * 1024;
+/// Largest frame the socket accepts at all; beyond it the connection closes with 1009.
+const MAX_FRAME_BYTES: usize = 1 << 20;
+/// Telemetry period per client (30 Hz).
+const TELEMETRY_PERIOD: Duration = Duration::from_millis(33);
+/// Close code for "message too big" (RFC 6455).
+const CLOSE_TOO_BIG: u16 = 1009;
+
+static NEXT_CLIENT: AtomicU64 = AtomicU64::new(1);
+
+pub(super) async fn upgrade(
+    ws: WebSocketUpgrade,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    State(s): State<ApiState>,
+) -> Response {
+    ws.max_message_size(MAX_FRAME_BYTES)
+        .max_frame_size(MAX_FRAME_BYTES)
+        .on_upgrade(move |socket| session(socket, peer, s))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CmdMsg {
+    v: f64,
+    w: f64,
+    #[serde(default)]
+    seq: u64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TakeControlMsg {
+    #[serde(default)]
+    token: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Empty {}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModeMsg {
+    mode: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct GoalMsg {
+    x: f64,
+    y: f64,
+}
+
+const KNOWN_TYPES: &str =
+    "cmd, take_control, release_control, estop, estop_reset, goal, cancel_goal, mode";
+
+fn error(code: &str, message: impl std::fmt::Display) -> Message {
+    Message::Text(
+        json!({"type": "error", "code": code, "message": message.to_string()})
+            .to_string()
+            .into(),
+    )
+}
+
+fn telemetry(st: &RobotState, me: ClientId) -> Message {
+    Message::Text(
+        json!({
+            "type": "telemetry",
+            "t": st.t,
+            "robot_t": st.robot_t,
+            "pose": st.pose,
+            "twist": st.twist,
+            "cmd": st.cmd,
+            "cmd_source": st.cmd_source,
+            "cmd_requested": st.cmd_requested,
+            "cmd_seq": st.cmd_seq,
+            "track_mps": st.track_mps,
+            "mode": st.mode,
+            "age_ms": st.age_ms,
+            "link": st.link,
+            "controller": st.controller,
+            "you_control": st.controller == Some(me),
+            "estop": st.estop,
+        })
+        .to_string()
+        .into(),
+    )
+}
+
+fn control(st: &RobotState, me: ClientId) -> Message {
+    let role = if st.controller == Some(me) {
+        "controller"
+    } else {
+        "viewer"
+    };
+    Message::Text(
+        json!({"type": "control", "controller": st.controller, "you": st.controller == Some(me), "role": role, "estop": st.estop})
+            .to_string()
+            .into(),
+    )
+}
+
+async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
+    let me = NEXT_CLIENT.fetch_add(1, Ordering::Relaxed);
+    let loopback = peer.ip().is_loopback();
+    tracing::info!(client = me, %peer, "dashboard connected");
+    let (mut sink, mut stream) = socket.split();
+    let (out_tx, mut out_rx) = mpsc::channel::<Message>(64);
+
+    let hello = {
+        let st = s.control.state().borrow().clone();
+        json!({
+            "type": "hello",
+            "protocol": PROTOCOL_VERSION,
+            "server": concat!("tracksight ", env!("CARGO_PKG_VERSION")),
+            "client_id": me,
+            "role": "viewer",
+            "controller": st.controller,
+            "needs_token": !loopback,
+            "deadman_ms": s.deadman_ms,
+            "robot": *s.robot,
+            "terrain": {"name": s.terrain.name, "bounds": s.terrain.bounds(), "resolution": s.terrain.resolution},
+        })
+    };
+
+    let mut state_rx = s.control.state();
+    let mut shutdown = s.shutdown.clone();
+    let sender = tokio::spawn(async move {
+        if sink
+            .send(Message::Text(hello.to_string().into()))
+            .await
+            .is_err()
+        {
+            return;
+        }
+        let mut tick = tokio::time::interval(TELEMETRY_PERIOD);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut last_seq = 0;
+        let mut last_control: Option<(Option<ClientId>, bool)> = None;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    let st = state_rx.borrow_and_update().clone();
+                    if last_control != Some((st.controller, st.estop)) {
+                        last_control = Some((st.controller, st.estop));
+                        if sink.send(control(&st, me)).await.is_err() { break; }
+                    }
+                    if st.seq != last_seq {
+                        last_seq = st.seq;
+                        if sink.send(telemetry(&st, me)).await.is_err() { break; }
+                    }
+                }
+                msg = out_rx.recv() => match msg {
+                    Some(m) => {
+                        let closing = matches!(m, Message::Close(_));
+                        if sink.send(m).await.is_err() || closing { break; }
+                    }
+                    None => break,
+                },
+                _ = shutdown.changed() => {
+                    let _ = sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: Utf8Bytes::from_static("server shutting down") }))).await;
+                    break;
+                }
+            }
+        }
+    });
+
+    while let Some(msg) = stream.next().await {
+        let reply = match msg {
+            Ok(Message::Text(text)) => handle_text(&s, me, loopback, text.as_str()).await,
+            Ok(Message::Binary(_)) => Some(error(
+                "bad_message",
+                "binary frames are not part of the protocol: send JSON text",
+            )),
+            Ok(Message::Close(_)) => break,
+            Ok(_) => None, // ping and pong: axum answers pings itself
+            Err(e) => {
+                let too_big = e.to_string().to_lowercase().contains("too long")
+                    || e.to_string().to_lowercase().contains("capacity");
+                tracing::info!(client = me, error = %e, "websocket read failed");
+                if too_big {
+                    let _ = out_tx
+                        .send(Message::Close(Some(CloseFrame {
+                            code: CLOSE_TOO_BIG,
+                            reason: Utf8Bytes::from_static("message too big"),
+                        })))
+                        .await;
+                }
+                break;
+            }
+        };
+        if let Some(m) = reply {
+            // A client that does not read its replies does not get to block us.
+            if out_tx.try_send(m).is_err() {
+                tracing::warn!(client = me, "dashboard is not reading; reply dropped");
+            }
+        }
+    }
+    s.control.gone(me).await;
+    drop(out_tx);
+    let _ = sender.await;
+    tracing::info!(client = me, "dashboard disconnected");
+}
+
+/// Checks one text message and acts on it; returns the reply, if any.
+async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> Option<Message> {
+    if text.len() > MAX_TEXT_BYTES {
+        return Some(error(
+            "too_large",
+            format!(
+                "message of {} bytes is over the {MAX_TEXT_BYTES}-byte limit",
+                text.len()
+            ),
+        ));
+    }
+    let mut value: Value = match serde_json::from_str(text) {
+        Ok(v) => v,
+        Err(e) => return Some(error("bad_json", format!("not JSON: {e}"))),
+    };
+    let Some(obj) = value.as_object_mut() else {
+        return Some(error(
+            "bad_message",
+            "expected a JSON object with a \"type\" field",
+        ));
+    };
+    let kind = match obj.remove("type") {
+        Some(Value::String(k)) => k,
+        _ => {
+            return Some(error(
+                "bad_message",
+                format!("missing \"type\" (one of {KNOWN_TYPES})"),
+            ))
+        }
+    };
+    fn fields<T: for<'de> Deserialize<'de>>(kind: &str, v: Value) -> Result<T, Message> {
+        serde_json::from_value(v).map_err(|e| error("bad_field", format!("{kind}: {e}")))
+    }
+    let result: Result<(), ControlError> = match kind.as_str() {
+        "cmd" => {
+            let m: CmdMsg = match fields("cmd", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            if !(m.v.is_finite() && m.w.is_finite()) {
+                return Some(error(
+                    "bad_field",
+                    "cmd: v and w must be finite numbers (m/s, rad/s)",
+                ));
+            }
+            s.control.cmd(me, Twist::new(m.v, m.w), m.seq).await
+        }
+        "take_control" => {
+            let m: TakeControlMsg = match fields("take_control", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            let authorized = loopback || m.token.as_deref() == Some(&*s.token);
+            s.control.take_control(me, authorized).await
+        }
+        "release_control" | "estop" | "estop_reset" | "cancel_goal" => {
+            if let Err(e) = fields::<Empty>(&kind, value) {
+                return Some(e);
+            }
+            match kind.as_str() {
+                "release_control" => s.control.release_control(me).await,
+                "estop" => s.control.estop(me).await,
+                "estop_reset" => s.control.estop_reset(me).await,
+                _ => {
+                    return Some(error(
+                        "unsupported",
+                        "cancel_goal: this server has no planner yet",
+                    ))
+                }
+            }
+        }
+        "goal" => {
+            if let Err(e) = fields::<GoalMsg>("goal", value) {
+                return Some(e);
+            }
+            return Some(error("unsupported", "goal: this server has no planner yet"));
+        }
+        "mode" => {
+            let m: ModeMsg = match fields("mode", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            match m.mode.as_str() {
+                "manual" => Ok(()),
+                "assist" | "auto" => {
+                    return Some(error(
+                        "unsupported",
+                        format!("mode {}: not available in this server yet", m.mode),
+                    ))
+                }
+                other => {
+                    return Some(error(
+                        "bad_field",
+                        format!("mode: {other:?} is not one of manual, assist, auto"),
+                    ))
+                }
+            }
+        }
+        other => {
+            return Some(error(
+                "unknown_type",
+                format!("unknown message type {other:?} (expected one of {KNOWN_TYPES})"),
+            ))
+        }
+    };
+    result.err().map(|e| error(e.code(), e))
+}

@@ -1,0 +1,109 @@
+//! Wiring: build the engines from a [`ServeConfig`], start the robot link and the control
+//! loop, serve the API on the given listener until `shutdown` resolves, then stop the robot
+//! and wait for every task.
+
+use crate::api::{self, ApiState};
+use crate::bridge::{sim::SimBridge, RobotBridge};
+use crate::config::ServeConfig;
+use crate::runtime;
+use crate::sim::SimRobot;
+use anyhow::Context;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::Instant;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+/// Runs the server on `listener` until `shutdown` completes.
+pub async fn run(
+    config: ServeConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let addr = listener.local_addr().context("listener has no address")?;
+    let sim = SimRobot::new(
+        config.terrain.clone(),
+        config.robot.clone(),
+        config.sim,
+        config.start,
+    )
+    .with_context(|| {
+        format!(
+            "cannot start the simulated robot at ({}, {})",
+            config.start.x, config.start.y
+        )
+    })?;
+    let bridge: Box<dyn RobotBridge> = Box::new(SimBridge::new(sim));
+    tracing::info!(bridge = bridge.name(), robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
+    let link = bridge.connect()?;
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (control, control_task) = runtime::spawn(
+        link,
+        config.robot.limits,
+        config.control,
+        started,
+        stop_rx.clone(),
+    );
+    let state = ApiState::new(
+        config.terrain.clone(),
+        config.robot.clone(),
+        control,
+        config.token.clone().into(),
+        config.control.deadman.as_millis() as u64,
+        started,
+        stop_rx.clone(),
+    );
+    let app = api::router(state);
+    println!(
+        "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
+        config.robot.name, config.terrain.name
+    );
+    println!(
+        "tracksight: control token for non-loopback clients: {}",
+        config.token
+    );
+
+    let mut stop_for_server = stop_rx.clone();
+    let server = axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(async move {
+        let _ = stop_for_server.changed().await;
+    });
+    let trigger = tokio::spawn(async move {
+        shutdown.await;
+        tracing::info!("shutting down");
+        let _ = stop_tx.send(true);
+    });
+    let served = server.await.context("server failed");
+    trigger.abort();
+    // Whatever ended the server, make sure the control loop stops the robot and exits.
+    drop(stop_rx);
+    let _ = control_task.await;
+    served
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,95 @@
+//! The embedded simulated robot as a bridge: a named thread that steps [`SimRobot`] in real
+//! time and reports its sensors like a real robot would.
+
+use super::{BridgeError, BridgeLink, RobotBridge, RobotCommand};
+use crate::geom::Twist;
+use crate::sim::SimRobot;
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, watch};
+
+/// The robot's own watchdog: commands older than this are replaced by a stop.
+pub const ROBOT_WATCHDOG: Duration = Duration::from_millis(500);
+
+pub struct SimBridge {
+    robot: SimRobot,
+}
+
+impl SimBridge {
+    pub fn new(robot: SimRobot) -> Self {
+        Self { robot }
+    }
+}
+
+impl RobotBridge for SimBridge {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn connect(self: Box<Self>) -> Result<BridgeLink, BridgeError> {
+        let (cmd_tx, cmd_rx) = watch::channel(RobotCommand::stop());
+        let (tel_tx, tel_rx) = mpsc::channel(256);
+        let mut robot = self.robot;
+        let worker = std::thread::Builder::new()
+            .name("sim-robot".into())
+            .spawn(move || run(&mut robot, cmd_rx, tel_tx))
+            .map_err(|e| BridgeError::Start {
+                bridge: "sim",
+                message: e.to_string(),
+            })?;
+        Ok(BridgeLink {
+            commands: cmd_tx,
+            telemetry: tel_rx,
+            worker: Some(worker),
+        })
+    }
+}
+
+/// Steps the physics at its own rate against the wall clock until the command sender is
+/// dropped. Falls behind gracefully: a long stall skips ahead instead of racing.
+fn run(
+    robot: &mut SimRobot,
+    commands: watch::Receiver<RobotCommand>,
+    telemetry: mpsc::Sender<crate::sim::RobotSample>,
+) {
+    let period = Duration::from_secs_f64(robot.dt_s());
+    let mut next = Instant::now();
+    let mut dropped = 0u64;
+    loop {
+        if commands.has_changed().is_err() {
+            break; // the control loop is gone: stop.
+        }
+        let cmd = *commands.borrow();
+        let twist = if cmd.issued.elapsed() > ROBOT_WATCHDOG {
+            Twist::ZERO
+        } else {
+            cmd.twist
+        };
+        if let Some(sample) = robot.step(twist) {
+            match telemetry.try_send(sample) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    dropped += 1;
+                    if dropped.is_power_of_two() {
+                        tracing::warn!(
+                            dropped,
+                            "sim robot: telemetry consumer is slow, dropping samples"
+                        );
+                    }
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => break,
+            }
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > Duration::from_millis(250) {
+            tracing::warn!(
+                behind_ms = (now - next).as_millis() as u64,
+                "sim robot fell behind real time; skipping ahead"
+            );
+            next = now;
+        }
+    }
+    tracing::info!("sim robot stopped");
+}

@@ -1,0 +1,224 @@
+//! The command line (clap) and the checked configuration it becomes. Two layers: flags as
+//! the user typed them, then [`ServeConfig`] holding loaded engines' inputs. Every refusal
+//! says what is wrong and how to fix it.
+
+use crate::geom::PlanarPose;
+use crate::robot::RobotDescription;
+use crate::runtime::ControlParams;
+use crate::sim::SimParams;
+use crate::terrain::{Terrain, DEFAULT_TERRAIN};
+use clap::{Args, Parser, Subcommand};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Debug, Parser)]
+#[command(name = "tracksight", version, about = "Teleoperation assist for tracked robots on rough terrain", long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Serve the dashboard and drive the robot (the default: the embedded simulated robot on
+    /// the default terrain at http://127.0.0.1:8080).
+    Serve(ServeArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    pub bind: SocketAddr,
+    /// Terrain: a built-in name (flat, moderate, rough, ridge, disaster-site) or a
+    /// *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: Option<String>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, value_name = "R")]
+    pub robot: Option<String>,
+    /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
+    /// Default: the terrain's own start, else its centre.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+    /// Stop the robot when the controller sends nothing for this long (ms).
+    #[arg(long, default_value_t = 300, value_name = "MS")]
+    pub deadman_ms: u64,
+    /// Token that non-loopback clients need to take control (default: random, printed).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: Option<String>,
+    /// Seed of the simulated robot's sensor noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+}
+
+impl Default for ServeArgs {
+    /// The flags' defaults, as if `tracksight serve` was typed alone.
+    fn default() -> Self {
+        #[derive(Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            args: ServeArgs,
+        }
+        Defaults::parse_from(["serve"]).args
+    }
+}
+
+/// A checked `serve` configuration.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    pub bind: SocketAddr,
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub control: ControlParams,
+    pub sim: SimParams,
+    pub token: String,
+}
+
+/// A configuration the user must fix; the message says how.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+/// Loads a terrain by built-in name or path.
+pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return Terrain::load(path).map_err(|e| ConfigError(e.to_string()));
+    }
+    match Terrain::builtin(spec) {
+        Some(t) => t.map_err(|e| ConfigError(e.to_string())),
+        None => Err(ConfigError(format!(
+            "--terrain {spec}: no such file, and not a built-in terrain (built in: {})",
+            Terrain::builtin_names().join(", ")
+        ))),
+    }
+}
+
+/// Loads a robot by built-in name or path.
+pub fn load_robot(spec: &str) -> Result<RobotDescription, ConfigError> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return RobotDescription::load(path).map_err(|e| ConfigError(e.to_string()));
+    }
+    match spec {
+        "storm" | "STORM" => Ok(RobotDescription::storm()),
+        _ => Err(ConfigError(format!(
+            "--robot {spec}: no such file, and not a built-in robot (built in: storm)"
+        ))),
+    }
+}
+
+impl ServeArgs {
+    pub fn check(&self) -> Result<ServeConfig, ConfigError> {
+        let terrain = load_terrain(self.terrain.as_deref().unwrap_or(DEFAULT_TERRAIN))?;
+        let robot = load_robot(self.robot.as_deref().unwrap_or("storm"))?;
+        let start = self.start.unwrap_or_else(|| match terrain.start {
+            Some([x, y, yaw]) => PlanarPose { x, y, yaw },
+            None => {
+                let c = terrain.center();
+                PlanarPose {
+                    x: c[0],
+                    y: c[1],
+                    yaw: 0.0,
+                }
+            }
+        });
+        if !(50..=10_000).contains(&self.deadman_ms) {
+            return Err(ConfigError(format!(
+                "--deadman-ms {}: expected 50 to 10000 ms",
+                self.deadman_ms
+            )));
+        }
+        let token = match &self.token {
+            Some(t) if t.len() < 8 => {
+                return Err(ConfigError("--token: use at least 8 characters".into()))
+            }
+            Some(t) => t.clone(),
+            None => random_token(),
+        };
+        Ok(ServeConfig {
+            bind: self.bind,
+            terrain: Arc::new(terrain),
+            robot: Arc::new(robot),
+            start,
+            control: ControlParams {
+                deadman: Duration::from_millis(self.deadman_ms),
+                ..ControlParams::default()
+            },
+            sim: SimParams {
+                seed: self.seed,
+                ..SimParams::default()
+            },
+            token,
+        })
+    }
+}
+
+fn random_token() -> String {
+    use rand::Rng;
+    let mut rng = rand::rng();
+    (0..16)
+        .map(|_| char::from(b"abcdefghjkmnpqrstuvwxyz23456789"[rng.random_range(0..31)]))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_embedded_default() {
+        let c = ServeArgs::default().check().unwrap();
+        assert_eq!(c.bind.to_string(), "127.0.0.1:8080");
+        assert_eq!(c.terrain.name, "disaster-site");
+        assert_eq!(c.robot.name, "STORM");
+        assert_eq!(c.control.deadman, Duration::from_millis(300));
+        assert_eq!(c.token.len(), 16);
+    }
+
+    #[test]
+    fn refuses_unknown_terrains_and_robots_with_a_hint() {
+        let a = ServeArgs {
+            terrain: Some("atlantis".into()),
+            ..ServeArgs::default()
+        };
+        let e = a.check().unwrap_err().to_string();
+        assert!(e.contains("atlantis") && e.contains("disaster-site"), "{e}");
+        let a = ServeArgs {
+            robot: Some("r2d2".into()),
+            ..ServeArgs::default()
+        };
+        assert!(a.check().unwrap_err().to_string().contains("storm"));
+    }
+
+    #[test]
+    fn parses_the_serve_flags() {
+        let cli = Cli::parse_from([
+            "tracksight",
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--terrain",
+            "flat",
+            "--start",
+            "-1,2,0.5",
+        ]);
+        let Some(Command::Serve(a)) = cli.command else {
+            panic!("serve")
+        };
+        assert_eq!(
+            a.start,
+            Some(PlanarPose {
+                x: -1.0,
+                y: 2.0,
+                yaw: 0.5
+            })
+        );
+        assert_eq!(a.check().unwrap().terrain.name, "flat");
+        assert!(Cli::try_parse_from(["tracksight", "serve", "--start", "1"]).is_err());
+    }
+}

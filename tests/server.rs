@@ -1,0 +1,284 @@
+//! The server as a headless client meets it: HTTP endpoints and the websocket protocol.
+
+use crate::util::{get, pose_xy, Client, Server};
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+
+const S: Duration = Duration::from_secs(1);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn drives_at_the_commanded_speed_and_stops_on_the_deadman() {
+    let server = Server::flat().await;
+    let mut c = Client::connect(&server).await;
+    let hello = c.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    assert_eq!(hello["protocol"], 1);
+    assert_eq!(hello["role"], "viewer");
+    assert_eq!(hello["robot"]["name"], "STORM");
+    assert_eq!(hello["terrain"]["name"], "flat");
+    assert_eq!(hello["deadman_ms"], 300);
+    c.live_telemetry().await;
+    c.take_control().await;
+    let t0 = c.telemetry().await;
+    let (x0, y0) = pose_xy(&t0);
+
+    // 0.3 m/s for 2 s, a command every 50 ms, reading telemetry as it comes.
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed() < Duration::from_secs(2) {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => { m.expect("socket stays open"); }
+        }
+    }
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": seq + 1}))
+        .await;
+    let during = c.telemetry.clone().expect("telemetry while driving");
+    assert_eq!(during["cmd"]["v"], 0.3, "{during}");
+    assert_eq!(during["cmd_source"], "operator");
+    assert!(
+        (during["twist"]["v"].as_f64().unwrap() - 0.3).abs() < 0.05,
+        "encoders read {during}"
+    );
+    // Wait until the robot stands still, then measure.
+    let stopped = c
+        .wait_for(2 * S, "robot stopped", |v| {
+            v["type"] == "telemetry"
+                && v["cmd"]["v"] == 0.0
+                && v["twist"]["v"].as_f64().unwrap().abs() < 0.03
+        })
+        .await;
+    tokio::time::sleep(Duration::from_millis(200)).await; // let the last motion settle
+    let stopped = {
+        c.telemetry().await;
+        c.telemetry.clone().unwrap_or(stopped)
+    };
+    let (x1, y1) = pose_xy(&stopped);
+    let advanced = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
+    assert!(
+        (advanced - 0.6).abs() < 0.12,
+        "advanced {advanced:.3} m, expected 0.6 m within 20 %"
+    );
+    assert!((x1 - x0) > 0.45, "went along +x (yaw 0): {x0} -> {x1}");
+
+    // Drive again, then go silent: the deadman must stop it.
+    for k in 0..10 {
+        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": 100 + k}))
+            .await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let silent_from = Instant::now();
+    c.wait_for(S, "the last command in force", |v| {
+        v["type"] == "telemetry" && v["cmd_seq"] == 109 && v["cmd"]["v"] == 0.3
+    })
+    .await;
+    let mut saw_moving_cmd_after_silence = false;
+    let stop = loop {
+        let v = c.telemetry().await;
+        if v["cmd"]["v"] == 0.0 {
+            break v;
+        }
+        saw_moving_cmd_after_silence |= silent_from.elapsed() > Duration::from_millis(100);
+        assert!(
+            silent_from.elapsed() < 2 * S,
+            "deadman never stopped the robot"
+        );
+    };
+    let waited = silent_from.elapsed();
+    assert_eq!(stop["cmd_source"], "deadman", "{stop}");
+    // Deadman 300 ms + one telemetry period (33 ms) + one control tick (20 ms), with 60 ms
+    // for a busy 2-core machine.
+    assert!(
+        waited <= Duration::from_millis(300 + 33 + 20 + 60),
+        "stop came {waited:?} after the last command"
+    );
+    assert!(
+        saw_moving_cmd_after_silence,
+        "the command stayed in force until the deadman (held {waited:?})"
+    );
+    let still = c
+        .wait_for(S, "robot at rest", |v| {
+            v["type"] == "telemetry"
+                && v["twist"]["v"].as_f64().unwrap().abs() < 0.03
+                && v["twist"]["w"].as_f64().unwrap().abs() < 0.05
+        })
+        .await;
+    assert_eq!(still["cmd"]["v"], 0.0);
+    server.stop().await.expect("clean shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_messages_get_errors_and_change_nothing() {
+    let server = Server::flat().await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+
+    c.send_text("{not json".into()).await.unwrap();
+    c.error("bad_json").await;
+    c.send(json!([1, 2, 3])).await;
+    c.error("bad_message").await;
+    c.send(json!({"v": 1.0})).await;
+    c.error("bad_message").await;
+    c.send(json!({"type": "fly", "altitude": 3})).await;
+    let e = c.error("unknown_type").await;
+    assert!(
+        e["message"].as_str().unwrap().contains("cmd"),
+        "lists the known types: {e}"
+    );
+    // Commands before taking control are refused.
+    c.send(json!({"type": "cmd", "v": 0.5, "w": 0.0})).await;
+    c.error("not_in_control").await;
+    c.take_control().await;
+    c.send(json!({"type": "cmd", "v": "fast", "w": 0.0})).await;
+    c.error("bad_field").await;
+    c.send(json!({"type": "cmd", "v": 0.1})).await;
+    c.error("bad_field").await;
+    c.send(json!({"type": "cmd", "v": 0.1, "w": 0.0, "boost": true}))
+        .await;
+    c.error("bad_field").await;
+    c.send(json!({"type": "mode", "mode": "warp"})).await;
+    c.error("bad_field").await;
+    // Oversized: an error, and the connection stays usable.
+    c.send_text(format!(
+        "{{\"type\":\"cmd\",\"pad\":\"{}\"}}",
+        "x".repeat(100_000)
+    ))
+    .await
+    .unwrap();
+    c.error("too_large").await;
+    // Out-of-range commands are clamped to the robot's limits, never forwarded as is.
+    c.send(json!({"type": "cmd", "v": 1e6, "w": -50.0, "seq": 7}))
+        .await;
+    let t = c
+        .wait_for(S, "clamped command", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 7
+        })
+        .await;
+    assert_eq!(t["cmd"]["v"], 1.0, "{t}");
+    assert_eq!(t["cmd"]["w"], -1.0, "{t}");
+    assert_eq!(t["cmd_requested"]["v"], 1e6);
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 8}))
+        .await;
+
+    // A frame over the socket's limit closes the connection with 1009 (or drops it).
+    let mut big = Client::connect(&server).await;
+    let _ = big.send_text("y".repeat(2 << 20)).await;
+    let closed = loop {
+        match big.next_or_close(2 * S).await {
+            Ok(_) => continue,
+            Err(code) => break code,
+        }
+    };
+    assert!(
+        closed.is_none() || closed == Some(1009),
+        "closed with {closed:?}"
+    );
+
+    // The server and the first session are still fine.
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 9}))
+        .await;
+    c.wait_for(S, "telemetry after bad input", |v| {
+        v["type"] == "telemetry" && v["cmd_seq"] == 9
+    })
+    .await;
+    let (status, body) = get(server.addr, "/api/health").await;
+    assert_eq!(status, 200, "{body}");
+    let health: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(health["robot_link"], "ok");
+    server.stop().await.expect("clean shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_controller_at_a_time_and_leaving_stops_the_robot() {
+    let server = Server::flat().await;
+    let mut a = Client::connect(&server).await;
+    let mut b = Client::connect(&server).await;
+    a.live_telemetry().await;
+    b.live_telemetry().await;
+    a.take_control().await;
+    b.wait_for(S, "b sees a in control", |v| {
+        v["type"] == "control" && v["you"] == false && !v["controller"].is_null()
+    })
+    .await;
+    b.send(json!({"type": "take_control"})).await;
+    b.error("control_held").await;
+    b.send(json!({"type": "cmd", "v": 0.5, "w": 0.0})).await;
+    b.error("control_held").await;
+    for k in 0..4 {
+        a.send(json!({"type": "cmd", "v": 0.4, "w": 0.0, "seq": k}))
+            .await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    b.wait_for(S, "b watches a drive", |v| {
+        v["type"] == "telemetry" && v["cmd"]["v"] == 0.4
+    })
+    .await;
+    // A drops: the robot stops at once (not after the deadman) and control is free.
+    drop(a);
+    let t = b
+        .wait_for(S, "stop after the controller left", |v| {
+            v["type"] == "telemetry" && v["cmd"]["v"] == 0.0
+        })
+        .await;
+    assert_eq!(t["cmd_source"], "idle", "{t}");
+    assert!(t["controller"].is_null());
+    b.take_control().await;
+    // E-stop latches until reset.
+    b.send(json!({"type": "estop"})).await;
+    b.send(json!({"type": "cmd", "v": 0.5, "w": 0.0, "seq": 50}))
+        .await;
+    let t = b
+        .wait_for(S, "estop holds", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 50
+        })
+        .await;
+    assert_eq!(t["cmd"]["v"], 0.0);
+    assert_eq!(t["cmd_source"], "estop");
+    assert_eq!(t["estop"], true);
+    b.send(json!({"type": "estop_reset"})).await;
+    b.send(json!({"type": "cmd", "v": 0.2, "w": 0.0, "seq": 51}))
+        .await;
+    let t = b
+        .wait_for(S, "driving after reset", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 51
+        })
+        .await;
+    assert_eq!(t["cmd"]["v"], 0.2, "{t}");
+    server.stop().await.expect("clean shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serves_the_dashboard_and_the_terrain() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        ..Default::default()
+    })
+    .await;
+    let (status, html) = get(server.addr, "/").await;
+    assert_eq!(status, 200);
+    assert!(html.contains("<canvas"), "dashboard page");
+    let (status, js) = get(server.addr, "/app.js").await;
+    assert_eq!(status, 200);
+    assert!(js.contains("WebSocket"));
+    let (status, _) = get(server.addr, "/nope.js").await;
+    assert_eq!(status, 404);
+    let (status, body) = get(server.addr, "/api/terrain").await;
+    assert_eq!(status, 200);
+    let t: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(t["name"], "disaster-site");
+    let (nx, ny) = (t["nx"].as_u64().unwrap(), t["ny"].as_u64().unwrap());
+    assert_eq!(t["heights_mm"].as_array().unwrap().len() as u64, nx * ny);
+    assert!(t["regions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|r| r["material"] == "vinyl"));
+    assert!(!t["obstacles"].as_array().unwrap().is_empty());
+    let (status, body) = get(server.addr, "/api/robot").await;
+    assert_eq!(status, 200);
+    assert!(body.contains("STORM"));
+    server.stop().await.expect("clean shutdown");
+}

@@ -1,0 +1,6 @@
+//! Integration tests: the real server on a loopback port, driven over its websocket, and the
+//! dashboard in a real headless Chromium.
+
+mod browser;
+mod server;
+mod util;

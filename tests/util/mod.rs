@@ -1,0 +1,216 @@
+//! Shared helpers: a real server on an ephemeral loopback port, a websocket client that
+//! awaits the messages it needs, and plain HTTP.
+
+#![allow(dead_code)]
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::Message;
+use tracksight::config::ServeArgs;
+
+pub struct Server {
+    pub addr: SocketAddr,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Server {
+    /// Starts `tracksight serve` on 127.0.0.1:0 with the given flags.
+    pub async fn start(args: ServeArgs) -> Server {
+        let config = args.check().expect("test config is valid");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(tracksight::app::run(config, listener, async move {
+            let _ = rx.await;
+        }));
+        Server {
+            addr,
+            stop: Some(tx),
+            task: Some(task),
+        }
+    }
+
+    pub async fn flat() -> Server {
+        Server::start(ServeArgs {
+            terrain: Some("flat".into()),
+            ..ServeArgs::default()
+        })
+        .await
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.addr)
+    }
+
+    /// Stops the server and waits for it: returns what `run` returned.
+    pub async fn stop(mut self) -> anyhow::Result<()> {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        let task = self.task.take().unwrap();
+        tokio::time::timeout(Duration::from_secs(10), task)
+            .await
+            .expect("server stops within 10 s")
+            .expect("server task")
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+    }
+}
+
+pub type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<TcpStream>>;
+
+pub struct Client {
+    pub ws: Socket,
+    /// The last telemetry seen.
+    pub telemetry: Option<Value>,
+}
+
+impl Client {
+    pub async fn connect(server: &Server) -> Client {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr))
+            .await
+            .expect("websocket connects");
+        Client {
+            ws,
+            telemetry: None,
+        }
+    }
+
+    pub async fn send(&mut self, v: Value) {
+        self.ws
+            .send(Message::Text(v.to_string().into()))
+            .await
+            .expect("send");
+    }
+
+    pub async fn send_text(
+        &mut self,
+        t: String,
+    ) -> Result<(), tokio_tungstenite::tungstenite::Error> {
+        self.ws.send(Message::Text(t.into())).await
+    }
+
+    /// The next message: Ok(json), or Err(close code) when the socket closes; panics after
+    /// `timeout`.
+    pub async fn next_or_close(&mut self, timeout: Duration) -> Result<Value, Option<u16>> {
+        loop {
+            let msg = tokio::time::timeout(timeout, self.ws.next())
+                .await
+                .expect("message within the timeout");
+            match msg {
+                Some(Ok(Message::Text(t))) => {
+                    let v: Value = serde_json::from_str(&t).expect("server sends JSON");
+                    if v["type"] == "telemetry" {
+                        self.telemetry = Some(v.clone());
+                    }
+                    return Ok(v);
+                }
+                Some(Ok(Message::Close(frame))) => return Err(frame.map(|f| u16::from(f.code))),
+                None | Some(Err(_)) => return Err(None),
+                Some(Ok(_)) => continue,
+            }
+        }
+    }
+
+    /// Reads messages until one satisfies `pred`; panics if none does within `timeout`.
+    pub async fn wait_for(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        pred: impl Fn(&Value) -> bool,
+    ) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            assert!(!left.is_zero(), "timed out waiting for {what}");
+            match tokio::time::timeout(left, self.next_or_close(left + Duration::from_millis(1)))
+                .await
+            {
+                Ok(Ok(v)) if pred(&v) => return v,
+                Ok(Ok(_)) => continue,
+                Ok(Err(code)) => panic!("socket closed ({code:?}) while waiting for {what}"),
+                Err(_) => panic!("timed out waiting for {what}"),
+            }
+        }
+    }
+
+    /// Waits for an `error` reply and checks its code.
+    pub async fn error(&mut self, code: &str) -> Value {
+        let e = self
+            .wait_for(Duration::from_secs(2), &format!("error {code}"), |v| {
+                v["type"] == "error"
+            })
+            .await;
+        assert_eq!(e["code"], code, "{e}");
+        assert!(e["message"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        e
+    }
+
+    /// Takes control and waits until the server confirms it.
+    pub async fn take_control(&mut self) {
+        self.send(serde_json::json!({"type": "take_control"})).await;
+        self.wait_for(Duration::from_secs(2), "control granted", |v| {
+            v["type"] == "control" && v["you"] == true
+        })
+        .await;
+    }
+
+    /// Waits for telemetry with a live robot link and returns it.
+    pub async fn live_telemetry(&mut self) -> Value {
+        self.wait_for(Duration::from_secs(5), "live telemetry", |v| {
+            v["type"] == "telemetry" && v["link"] == "ok"
+        })
+        .await
+    }
+
+    /// The next telemetry message.
+    pub async fn telemetry(&mut self) -> Value {
+        self.wait_for(Duration::from_secs(2), "telemetry", |v| {
+            v["type"] == "telemetry"
+        })
+        .await
+    }
+}
+
+/// A plain HTTP GET: (status, body).
+pub async fn get(addr: SocketAddr, path: &str) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).await.expect("connect");
+    s.write_all(
+        format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
+    )
+    .await
+    .unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.unwrap();
+    let text = String::from_utf8_lossy(&buf).to_string();
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = text
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
+    (status, body)
+}
+
+pub fn pose_xy(telemetry: &Value) -> (f64, f64) {
+    (
+        telemetry["pose"]["x"].as_f64().unwrap(),
+        telemetry["pose"]["y"].as_f64().unwrap(),
+    )
+}
