@@ -40,6 +40,20 @@ fn bench(c: &mut Criterion) {
             world.step(Twist::new(0.5, w));
         })
     });
+    let mut parked = RobotWorld::new(
+        terrain.clone(),
+        robot.clone(),
+        params,
+        PlanarPose {
+            x: 2.0,
+            y: 5.5,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
+    c.bench_function("physics step (disaster-site, 1/100 s, parked)", |b| {
+        b.iter(|| parked.step(Twist::ZERO))
+    });
     let settled = RobotWorld::new(
         terrain.clone(),
         robot.clone(),

@@ -1,1 +1,281 @@
-//! placeholder
+//! The dashboard in a real headless Chromium, driven through chromedriver (WebDriver):
+//! load it, take control, drive with a key press, see the robot's position change.
+//!
+//! Needs Debian's `chromium` and `chromium-driver` (`.ci/run` installs them). Override the
+//! paths with `TRACKSIGHT_CHROMIUM` and `TRACKSIGHT_CHROMEDRIVER`.
+
+use crate::util::Server;
+use fantoccini::actions::{InputSource, KeyAction, KeyActions};
+use fantoccini::{ClientBuilder, Locator};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Driver {
+    child: Child,
+    port: u16,
+    _profile: tempfile::TempDir,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+async fn start_driver() -> Driver {
+    let exe =
+        std::env::var("TRACKSIGHT_CHROMEDRIVER").unwrap_or_else(|_| "/usr/bin/chromedriver".into());
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let child = Command::new(&exe)
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {exe}: {e} (apt-get install chromium chromium-driver, or set TRACKSIGHT_CHROMEDRIVER)"));
+    // chromedriver is ready when it accepts connections.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while tokio::net::TcpStream::connect(("127.0.0.1", port))
+        .await
+        .is_err()
+    {
+        assert!(
+            Instant::now() < deadline,
+            "chromedriver did not start listening on {port}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    Driver {
+        child,
+        port,
+        _profile: tempfile::tempdir().unwrap(),
+    }
+}
+
+async fn browser(driver: &Driver) -> fantoccini::Client {
+    let chromium =
+        std::env::var("TRACKSIGHT_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    let profile = driver._profile.path().display().to_string();
+    let caps = serde_json::json!({
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": chromium,
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage",
+                "--no-first-run", "--window-size=1400,900", format!("--user-data-dir={profile}"),
+            ]
+        }
+    });
+    let caps = match caps {
+        serde_json::Value::Object(m) => m,
+        _ => unreachable!(),
+    };
+    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{}", driver.port))
+        .await
+        .expect("chromedriver starts a Chromium session")
+}
+
+/// Polls an element's text until `pred` holds (WebDriver has no DOM events to await).
+async fn wait_text(
+    c: &fantoccini::Client,
+    id: &str,
+    what: &str,
+    pred: impl Fn(&str) -> bool,
+) -> String {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let text = c
+            .find(Locator::Id(id))
+            .await
+            .expect("element exists")
+            .text()
+            .await
+            .unwrap_or_default();
+        if pred(&text) {
+            return text;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "#{id}: waited for {what}, shows {text:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+fn metres(text: &str) -> f64 {
+    text.trim_end_matches(" m")
+        .trim()
+        .parse()
+        .unwrap_or(f64::NAN)
+}
+
+pub fn artifacts() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/artifacts");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_drives_the_robot_with_the_keyboard() {
+    let server = Server::flat().await;
+    let driver = start_driver().await;
+    let c = browser(&driver).await;
+    c.goto(&server.url("/")).await.unwrap();
+
+    wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    let x0 = metres(&wait_text(&c, "pose-x", "a position", |t| metres(t).is_finite()).await);
+
+    // Drive keys do nothing until this dashboard takes control.
+    c.find(Locator::Id("take-control"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "control-status", "control", |t| {
+        t.contains("You are in control")
+    })
+    .await;
+
+    let press = KeyActions::new("keyboard".into())
+        .then(KeyAction::Down { value: 'w' })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(1500),
+        })
+        .then(KeyAction::Up { value: 'w' });
+    c.perform_actions(press).await.unwrap();
+    let x1 = metres(
+        &wait_text(&c, "pose-x", "the robot to move forward", |t| {
+            metres(t) > x0 + 0.3
+        })
+        .await,
+    );
+    // Keys released: the robot stops.
+    wait_text(&c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
+
+    // The map drew the terrain and the robot: many distinct colours on the canvas.
+    let colours = c
+        .execute(
+            r#"const c = document.getElementById('map'); const g = c.getContext('2d');
+               const d = g.getImageData(0, 0, c.width, c.height).data; const s = new Set();
+               for (let i = 0; i < d.length; i += 4 * 97) s.add(d[i] << 16 | d[i+1] << 8 | d[i+2]);
+               return s.size;"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        colours.as_u64().unwrap() > 12,
+        "map looks empty: {colours} colours"
+    );
+
+    let png = c.screenshot().await.unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "screenshot of {} bytes",
+        png.len()
+    );
+    std::fs::write(artifacts().join("dashboard-flat.png"), &png).unwrap();
+    eprintln!("drove from x {x0:.2} to {x1:.2}; screenshot in tests/artifacts/dashboard-flat.png");
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_reconnects_when_the_server_restarts() {
+    let server = Server::flat().await;
+    let addr = server.addr;
+    let driver = start_driver().await;
+    let c = browser(&driver).await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
+    server.stop().await.unwrap();
+    wait_text(&c, "ws-state", "the outage", |t| t.contains("offline")).await;
+    // A new server on the same port: the dashboard finds it by itself.
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        ..Default::default()
+    };
+    let config = args.check().unwrap();
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .expect("port is free again");
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(tracksight::app::run(config, listener, async move {
+        let _ = rx.await;
+    }));
+    wait_text(&c, "ws-state", "a reconnection", |t| {
+        t.contains("connected")
+    })
+    .await;
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    c.close().await.unwrap();
+    let _ = tx.send(());
+    task.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_shows_the_default_site_with_its_materials() {
+    let server = Server::start(tracksight::config::ServeArgs::default()).await;
+    let driver = start_driver().await;
+    let c = browser(&driver).await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    let legend = wait_text(&c, "legend", "the legend", |t| t.contains("disaster-site")).await;
+    for m in [
+        "asphalt",
+        "vinyl",
+        "artificial-turf",
+        "grass-gravel",
+        "obstacle",
+    ] {
+        assert!(legend.contains(m), "legend lacks {m}: {legend}");
+    }
+    wait_text(&c, "material", "the ground under the robot", |t| {
+        t.contains("asphalt")
+    })
+    .await;
+    c.find(Locator::Id("take-control"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "control-status", "control", |t| {
+        t.contains("You are in control")
+    })
+    .await;
+    // Forward and a left turn, so the trail shows.
+    let drive = KeyActions::new("keyboard".into())
+        .then(KeyAction::Down { value: 'w' })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(1500),
+        })
+        .then(KeyAction::Down { value: 'a' })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(1200),
+        })
+        .then(KeyAction::Up { value: 'a' })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(800),
+        })
+        .then(KeyAction::Up { value: 'w' });
+    c.perform_actions(drive).await.unwrap();
+    wait_text(&c, "pose-y", "the turn to carry the robot north", |t| {
+        metres(t) > 5.6
+    })
+    .await;
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("dashboard-disaster-site.png"), &png).unwrap();
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}

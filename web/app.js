@@ -1,1 +1,390 @@
-new WebSocket("x")
+// The dashboard: one websocket to the server (reconnecting by itself), the map, the
+// panels, and driving by keyboard or on-screen joystick. Commands go out at 20 Hz only
+// while this dashboard is in control and the operator is driving; when they stop, the
+// server's deadman stops the robot.
+
+import { TerrainMap, MATERIAL_COLOURS } from "./map.js";
+import { Joystick } from "./joystick.js";
+
+const $ = (id) => document.getElementById(id);
+const deg = (r) => (r * 180) / Math.PI;
+// Fixed decimals without a "-0.00".
+const fix = (x, n = 2) => {
+  const s = x.toFixed(n);
+  return Number(s) === 0 ? (0).toFixed(n) : s;
+};
+
+const state = {
+  ws: null,
+  connected: false,
+  retryMs: 500,
+  hello: null,
+  terrainName: null,
+  robot: null,
+  youControl: false,
+  controller: null,
+  estop: false,
+  lastTelemetryAt: 0,
+  telemetry: null,
+  seq: 0,
+  keys: new Set(),
+  lastDriveAt: 0,
+};
+
+const map = new TerrainMap($("map"));
+const joystick = new Joystick($("joystick"), $("knob"));
+
+// ---- connection ----------------------------------------------------------------------
+
+function wsUrl() {
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  return `${proto}://${location.host}/ws`;
+}
+
+function connect() {
+  setPill("ws-state", "connecting", "server: connecting");
+  const ws = new WebSocket(wsUrl());
+  state.ws = ws;
+  ws.onopen = () => {
+    state.connected = true;
+    state.retryMs = 500;
+    setPill("ws-state", "ok", "server: connected");
+  };
+  ws.onmessage = (ev) => {
+    let msg;
+    try {
+      msg = JSON.parse(ev.data);
+    } catch {
+      return;
+    }
+    handle(msg);
+  };
+  ws.onclose = () => {
+    state.connected = false;
+    state.youControl = false;
+    state.ws = null;
+    const s = (state.retryMs / 1000).toFixed(1);
+    setPill("ws-state", "down", `server: offline, retrying in ${s} s`);
+    setTimeout(connect, state.retryMs);
+    state.retryMs = Math.min(5000, state.retryMs * 2);
+    updateControl();
+  };
+}
+
+function send(obj) {
+  if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify(obj));
+}
+
+async function loadTerrain(name) {
+  const r = await fetch("/api/terrain");
+  if (!r.ok) throw new Error(`GET /api/terrain: ${r.status}`);
+  const t = await r.json();
+  state.terrainName = name;
+  map.resize();
+  map.setTerrain(t);
+  renderLegend(t);
+  state.terrain = t;
+}
+
+function handle(msg) {
+  switch (msg.type) {
+    case "hello":
+      state.hello = msg;
+      state.robot = msg.robot;
+      map.setRobot(msg.robot);
+      $("title").textContent = `${msg.robot.name} on ${msg.terrain.name} · ${msg.server}`;
+      $("att-limit").textContent = `safety limits: roll ±${deg(msg.robot.limits.max_roll_rad).toFixed(0)}°, pitch ±${deg(msg.robot.limits.max_pitch_rad).toFixed(0)}° (pitch > 0 is nose down)`;
+      $("speed").max = msg.robot.limits.max_linear_mps;
+      if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
+      break;
+    case "telemetry":
+      state.telemetry = msg;
+      state.lastTelemetryAt = performance.now();
+      state.youControl = msg.you_control;
+      state.controller = msg.controller;
+      state.estop = msg.estop;
+      map.setPose(msg.pose);
+      updatePanels(msg);
+      break;
+    case "control":
+      state.youControl = msg.you;
+      state.controller = msg.controller;
+      state.estop = msg.estop;
+      updateControl();
+      break;
+    case "error":
+      hint(`${msg.code}: ${msg.message}`, true);
+      break;
+  }
+}
+
+// ---- panels --------------------------------------------------------------------------
+
+function setPill(id, s, text) {
+  const el = $(id);
+  el.dataset.state = s;
+  el.textContent = text;
+}
+
+function bar(id, value, max) {
+  const f = Math.max(-1, Math.min(1, value / max));
+  const el = $(id);
+  el.style.left = f >= 0 ? "50%" : `${50 + f * 50}%`;
+  el.style.width = `${Math.abs(f) * 50}%`;
+}
+
+function updatePanels(t) {
+  const lim = state.robot ? state.robot.limits : { max_linear_mps: 1, max_angular_rps: 1, max_roll_rad: 0.6, max_pitch_rad: 0.6 };
+  $("cmd-v").textContent = `${fix(t.cmd.v)} m/s`;
+  $("cmd-w").textContent = `${fix(t.cmd.w)} rad/s`;
+  bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
+  bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
+  const src = $("cmd-source");
+  src.textContent = { idle: "idle", operator: "operator", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
+  src.dataset.source = t.cmd_source;
+  $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
+  $("meas-w").textContent = `${fix(t.twist.w)} rad/s`;
+  bar("meas-v-bar", t.twist.v, lim.max_linear_mps);
+  bar("meas-w-bar", t.twist.w, lim.max_angular_rps);
+  $("tracks").textContent = `tracks L ${fix(t.track_mps[0])} · R ${fix(t.track_mps[1])} m/s`;
+  $("roll").textContent = `${fix(deg(t.pose.roll), 1)}°`;
+  $("pitch").textContent = `${fix(deg(t.pose.pitch), 1)}°`;
+  $("pose-x").textContent = `${fix(t.pose.x)} m`;
+  $("pose-y").textContent = `${fix(t.pose.y)} m`;
+  $("pose-z").textContent = `${fix(t.pose.z)} m`;
+  $("pose-yaw").textContent = `${fix(deg(t.pose.yaw), 1)}°`;
+  if (state.terrain) $("material").textContent = `ground: ${materialAt(state.terrain, t.pose.x, t.pose.y)}`;
+  drawAttitude(t.pose.roll, t.pose.pitch, lim);
+  const link = t.link;
+  setPill("link-state", link === "ok" ? "ok" : link === "lost" ? "lost" : "stale", `robot: ${link === "ok" ? "live" : link}`);
+  updateControl();
+}
+
+function materialAt(t, x, y) {
+  for (let k = t.regions.length - 1; k >= 0; k--) {
+    const r = t.regions[k];
+    if (inside(r.polygon, x, y)) return `${r.material} (μ ${r.friction})`;
+  }
+  return `default (μ ${t.friction})`;
+}
+
+function inside(poly, x, y) {
+  let c = false;
+  for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
+    const [xi, yi] = poly[i], [xj, yj] = poly[j];
+    if (yi > y !== yj > y && x < ((xj - xi) * (y - yi)) / (yj - yi) + xi) c = !c;
+  }
+  return c;
+}
+
+function drawAttitude(roll, pitch, lim) {
+  const c = $("attitude");
+  const g = c.getContext("2d");
+  const w = c.width, h = c.height, r = w / 2 - 4;
+  g.clearRect(0, 0, w, h);
+  g.save();
+  g.translate(w / 2, h / 2);
+  g.beginPath();
+  g.arc(0, 0, r, 0, Math.PI * 2);
+  g.clip();
+  // Horizon: sky above, ground below; pitch moves it, roll turns it. Nose-down pitch
+  // (REP 103 positive) shows more sky.
+  const frac = Math.max(-1, Math.min(1, pitch / lim.max_pitch_rad));
+  g.rotate(-roll);
+  g.fillStyle = "#23435f";
+  g.fillRect(-w, -h, 2 * w, 2 * h);
+  g.fillStyle = "#5b4a33";
+  g.fillRect(-w, frac * r, 2 * w, 2 * h);
+  g.strokeStyle = "#e3e8ee";
+  g.lineWidth = 1.5;
+  g.beginPath();
+  g.moveTo(-r, frac * r);
+  g.lineTo(r, frac * r);
+  g.stroke();
+  g.restore();
+  // Fixed robot symbol, coloured by how close to the limits it is.
+  const worst = Math.max(Math.abs(roll) / lim.max_roll_rad, Math.abs(pitch) / lim.max_pitch_rad);
+  const col = worst > 0.8 ? "#ff5252" : worst > 0.5 ? "#f2b63c" : "#3ecf6e";
+  g.strokeStyle = col;
+  g.lineWidth = 3;
+  g.beginPath();
+  g.moveTo(w / 2 - 30, h / 2);
+  g.lineTo(w / 2 - 10, h / 2);
+  g.moveTo(w / 2 + 10, h / 2);
+  g.lineTo(w / 2 + 30, h / 2);
+  g.stroke();
+  g.beginPath();
+  g.arc(w / 2, h / 2, r, 0, Math.PI * 2);
+  g.strokeStyle = col;
+  g.lineWidth = 2;
+  g.stroke();
+}
+
+function updateControl() {
+  const st = $("control-status");
+  const take = $("take-control"), rel = $("release-control");
+  if (!state.connected) {
+    st.textContent = "Offline: waiting for the server";
+    st.dataset.role = "viewer";
+  } else if (state.youControl) {
+    st.textContent = "You are in control";
+    st.dataset.role = "controller";
+  } else if (state.controller != null) {
+    st.textContent = `Watching: client ${state.controller} is in control`;
+    st.dataset.role = "other";
+  } else {
+    st.textContent = "Watching: nobody is in control";
+    st.dataset.role = "viewer";
+  }
+  take.disabled = !state.connected || state.youControl;
+  rel.disabled = !state.youControl;
+  $("estop").dataset.latched = String(state.estop);
+  $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
+  $("estop-reset").hidden = !state.estop;
+  if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
+  else if (state.telemetry && state.telemetry.link === "lost") banner("Robot link lost: the robot is commanded to stop");
+  else banner(null);
+}
+
+function banner(text) {
+  const b = $("banner");
+  b.hidden = !text;
+  if (text) b.textContent = text;
+}
+
+function hint(text, warn = false) {
+  const h = $("control-hint");
+  h.textContent = text;
+  h.classList.toggle("warn", warn);
+  clearTimeout(hint.timer);
+  hint.timer = setTimeout(() => {
+    h.textContent = "Drive with W A S D or the arrows, or the joystick below. Space stops.";
+    h.classList.remove("warn");
+  }, 4000);
+}
+
+function renderLegend(t) {
+  const used = [...new Set(t.regions.map((r) => r.material))];
+  const rows = used.map((m) => {
+    const f = t.regions.find((r) => r.material === m).friction;
+    return `<div><i style="background:${MATERIAL_COLOURS[m] || "#888"}"></i>${m} <span class="small">μ ${f}</span></div>`;
+  });
+  rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small">μ ${t.friction}</span></div>`);
+  if (t.obstacles.length) rows.push(`<div><i style="background:#2b2f36;border:1px solid #c9d1da"></i>obstacle</div>`);
+  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m</div>` + rows.join("");
+}
+
+// ---- driving -------------------------------------------------------------------------
+
+const DRIVE_KEYS = { KeyW: [1, 0], ArrowUp: [1, 0], KeyS: [-1, 0], ArrowDown: [-1, 0], KeyA: [0, 1], ArrowLeft: [0, 1], KeyD: [0, -1], ArrowRight: [0, -1] };
+
+function driveInput() {
+  let v = 0, w = 0;
+  for (const k of state.keys) {
+    const d = DRIVE_KEYS[k];
+    if (d) {
+      v += d[0];
+      w += d[1];
+    }
+  }
+  if (joystick.active) [v, w] = [joystick.y, -joystick.x];
+  const vmax = parseFloat($("speed").value);
+  const wmax = state.robot ? Math.min(state.robot.limits.max_angular_rps, 0.4 + vmax) : 1;
+  return { v: Math.max(-1, Math.min(1, v)) * vmax, w: Math.max(-1, Math.min(1, w)) * wmax, active: v !== 0 || w !== 0 || joystick.active };
+}
+
+function tickDrive() {
+  const d = driveInput();
+  const now = performance.now();
+  if (d.active) {
+    if (!state.youControl) {
+      hint("Take control first to drive (button above).", true);
+      return;
+    }
+    state.lastDriveAt = now;
+    send({ type: "cmd", v: d.v, w: d.w, seq: ++state.seq });
+  } else if (state.youControl && now - state.lastDriveAt < 250) {
+    // A few explicit zeros after the operator lets go, so the stop does not wait for the deadman.
+    send({ type: "cmd", v: 0, w: 0, seq: ++state.seq });
+  }
+}
+
+window.addEventListener("keydown", (e) => {
+  if (e.target instanceof HTMLInputElement) return;
+  if (DRIVE_KEYS[e.code]) {
+    state.keys.add(e.code);
+    e.preventDefault();
+  } else if (e.code === "Space") {
+    state.keys.clear();
+    send({ type: "cmd", v: 0, w: 0, seq: ++state.seq });
+    e.preventDefault();
+  } else if (e.code === "Escape") {
+    send({ type: "estop" });
+  } else if (e.key === "+" || e.key === "=") map.zoom(1.25);
+  else if (e.key === "-") map.zoom(0.8);
+  else if (e.key === "0") {
+    map.follow = false;
+    map.fit();
+  } else if (e.key === "f") toggleFollow();
+});
+window.addEventListener("keyup", (e) => state.keys.delete(e.code));
+window.addEventListener("blur", () => state.keys.clear());
+
+$("take-control").onclick = () => send({ type: "take_control" });
+$("release-control").onclick = () => send({ type: "release_control" });
+$("estop").onclick = () => send({ type: "estop" });
+$("estop-reset").onclick = () => send({ type: "estop_reset" });
+$("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
+
+// ---- map interaction -----------------------------------------------------------------
+
+function toggleFollow(on) {
+  map.follow = on ?? !map.follow;
+  $("follow").setAttribute("aria-pressed", String(map.follow));
+}
+$("zoom-in").onclick = () => map.zoom(1.25);
+$("zoom-out").onclick = () => map.zoom(0.8);
+$("zoom-fit").onclick = () => {
+  toggleFollow(false);
+  map.fit();
+};
+$("follow").onclick = () => toggleFollow();
+const canvas = $("map");
+canvas.addEventListener("wheel", (e) => {
+  e.preventDefault();
+  const r = canvas.getBoundingClientRect();
+  map.zoom(e.deltaY < 0 ? 1.15 : 1 / 1.15, map.follow ? null : [e.clientX - r.left, e.clientY - r.top]);
+}, { passive: false });
+let drag = null;
+canvas.addEventListener("pointerdown", (e) => {
+  drag = [e.clientX, e.clientY];
+  canvas.setPointerCapture(e.pointerId);
+});
+canvas.addEventListener("pointermove", (e) => {
+  if (!drag) return;
+  map.pan(e.clientX - drag[0], e.clientY - drag[1]);
+  drag = [e.clientX, e.clientY];
+  $("follow").setAttribute("aria-pressed", "false");
+});
+canvas.addEventListener("pointerup", () => (drag = null));
+window.addEventListener("resize", () => map.resize());
+
+// ---- frame loop ----------------------------------------------------------------------
+
+function frame() {
+  const age = state.lastTelemetryAt ? performance.now() - state.lastTelemetryAt : null;
+  if (state.telemetry && age != null) {
+    const total = Math.round(age + (state.telemetry.age_ms || 0));
+    const el = $("age");
+    el.textContent = `age ${total} ms`;
+    el.dataset.state = total < 250 ? "ok" : total < 1000 ? "stale" : "lost";
+  }
+  map.draw();
+  requestAnimationFrame(frame);
+}
+
+map.resize();
+setInterval(tickDrive, 50);
+updateControl();
+connect();
+requestAnimationFrame(frame);

@@ -1,0 +1,30 @@
+# Multi-stage: build the release binary, then run it on a slim Debian.
+#   docker build -t tracksight .
+#   docker run --rm -p 8080:8080 tracksight
+# The container listens on 0.0.0.0, so browsers reach it from outside the loopback: taking
+# control then needs the token the server prints at start-up (docker logs).
+FROM rust:1-bookworm AS build
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libudev-dev pkg-config \
+ && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY Cargo.toml Cargo.lock ./
+COPY server server
+COPY web web
+COPY assets assets
+COPY terrains terrains
+COPY benches benches
+COPY examples examples
+COPY tests tests
+RUN cargo build --release --locked --bin tracksight
+
+FROM debian:bookworm-slim
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libudev1 ca-certificates \
+ && rm -rf /var/lib/apt/lists/* \
+ && useradd --system --no-create-home tracksight
+COPY --from=build /src/target/release/tracksight /usr/local/bin/tracksight
+USER tracksight
+EXPOSE 8080
+ENTRYPOINT ["tracksight"]
+CMD ["serve", "--bind", "0.0.0.0:8080"]

@@ -1,0 +1,332 @@
+// The top-down topographic map: shaded relief, contour lines, material regions, obstacles,
+// a scale bar, the robot and its trail. The terrain layer is rendered once into an
+// offscreen canvas; each frame only transforms it and draws what moves.
+
+export const MATERIAL_COLOURS = {
+  asphalt: "#4b4f55",
+  concrete: "#9aa0a6",
+  vinyl: "#c8ad7f",
+  "artificial-turf": "#2f9e4f",
+  "grass-gravel": "#8f9b55",
+  gravel: "#a29a8c",
+  mud: "#7a5632",
+  tarp: "#4a6fa5",
+};
+
+function niceStep(span, target) {
+  const raw = span / target;
+  const mag = Math.pow(10, Math.floor(Math.log10(raw)));
+  for (const m of [1, 2, 2.5, 5, 10]) if (raw <= m * mag) return m * mag;
+  return 10 * mag;
+}
+
+// Hypsometric tint from low (dark olive) to high (sand), as on a topographic map.
+function tint(f) {
+  const stops = [[0, [62, 84, 72]], [0.35, [104, 122, 86]], [0.7, [160, 150, 108]], [1, [206, 190, 150]]];
+  for (let k = 1; k < stops.length; k++) {
+    if (f <= stops[k][0]) {
+      const [a, ca] = stops[k - 1], [b, cb] = stops[k];
+      const t = (f - a) / (b - a);
+      return ca.map((c, i) => c + (cb[i] - c) * t);
+    }
+  }
+  return stops[stops.length - 1][1];
+}
+
+export class TerrainMap {
+  constructor(canvas) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.terrain = null;
+    this.base = null;
+    this.view = { cx: 0, cy: 0, scale: 20 };
+    this.follow = true;
+    this.trail = [];
+    this.robot = null;
+    this.robotDims = { length: 0.41, width: 0.3, track: 0.07 };
+  }
+
+  setTerrain(t) {
+    this.terrain = t;
+    this.heights = t.heights_mm.map((h) => h / 1000);
+    this.trail = [];
+    this.renderBase();
+    this.fit();
+  }
+
+  setRobot(desc) {
+    this.robotDims = { length: desc.chassis.length_m, width: desc.chassis.width_m, track: desc.tracks.width_m };
+  }
+
+  h(i, j) {
+    return this.heights[j * this.terrain.nx + i];
+  }
+
+  // Relief, contours, regions and obstacles at a fixed pixels-per-cell, y flipped.
+  renderBase() {
+    const t = this.terrain;
+    const { nx, ny, resolution: res } = t;
+    const k = Math.max(2, Math.min(8, Math.round(1400 / Math.max(nx, ny))));
+    const W = (nx - 1) * k + 1, H = (ny - 1) * k + 1;
+    const base = document.createElement("canvas");
+    base.width = W;
+    base.height = H;
+    const g = base.getContext("2d");
+    const [lo, hi] = t.height_range;
+    const span = Math.max(hi - lo, 1e-6);
+
+    // Shaded relief at grid resolution, then scaled up smoothly.
+    const relief = document.createElement("canvas");
+    relief.width = nx;
+    relief.height = ny;
+    const rg = relief.getContext("2d");
+    const img = rg.createImageData(nx, ny);
+    const light = [-0.55, 0.55, 0.63]; // from the north-west, 40 degrees up
+    const ln = Math.hypot(...light);
+    for (let j = 0; j < ny; j++) {
+      for (let i = 0; i < nx; i++) {
+        const dzdx = (this.h(Math.min(i + 1, nx - 1), j) - this.h(Math.max(i - 1, 0), j)) / (2 * res);
+        const dzdy = (this.h(i, Math.min(j + 1, ny - 1)) - this.h(i, Math.max(j - 1, 0))) / (2 * res);
+        const n = [-dzdx, -dzdy, 1];
+        const nn = Math.hypot(...n);
+        const shade = Math.max(0, (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / (nn * ln));
+        const c = tint((this.h(i, j) - lo) / span);
+        const s = 0.45 + 0.75 * shade;
+        const p = ((ny - 1 - j) * nx + i) * 4;
+        img.data[p] = Math.min(255, c[0] * s);
+        img.data[p + 1] = Math.min(255, c[1] * s);
+        img.data[p + 2] = Math.min(255, c[2] * s);
+        img.data[p + 3] = 255;
+      }
+    }
+    rg.putImageData(img, 0, 0);
+    g.imageSmoothingEnabled = true;
+    g.drawImage(relief, 0, 0, W, H);
+
+    const px = (x) => ((x - t.origin[0]) / res) * k;
+    const py = (y) => H - 1 - ((y - t.origin[1]) / res) * k;
+
+    // Material regions: a translucent wash and a dashed outline.
+    for (const r of t.regions) {
+      g.beginPath();
+      r.polygon.forEach(([x, y], n) => (n ? g.lineTo(px(x), py(y)) : g.moveTo(px(x), py(y))));
+      g.closePath();
+      const col = MATERIAL_COLOURS[r.material] || "#888";
+      g.globalAlpha = 0.28;
+      g.fillStyle = col;
+      g.fill();
+      g.globalAlpha = 0.9;
+      g.setLineDash([6, 4]);
+      g.lineWidth = 1.5;
+      g.strokeStyle = col;
+      g.stroke();
+      g.setLineDash([]);
+      g.globalAlpha = 1;
+    }
+
+    // Contours by marching squares; every fifth line is an index contour.
+    this.contourStep = hi - lo < 0.01 ? null : niceStep(span, 14);
+    const first = this.contourStep ? Math.ceil(lo / this.contourStep) : 1;
+    const last = this.contourStep ? Math.floor(hi / this.contourStep) : 0;
+    for (let c = first; c <= last; c++) {
+      const level = c * this.contourStep;
+      const index = c % 5 === 0;
+      g.strokeStyle = index ? "rgba(40,26,10,0.75)" : "rgba(40,26,10,0.38)";
+      g.lineWidth = index ? 1.4 : 0.8;
+      g.beginPath();
+      for (let j = 0; j < ny - 1; j++) {
+        for (let i = 0; i < nx - 1; i++) {
+          const a = this.h(i, j), b = this.h(i + 1, j), cc = this.h(i + 1, j + 1), d = this.h(i, j + 1);
+          const pts = [];
+          const edge = (h1, h2, x1, y1, x2, y2) => {
+            if ((h1 < level) !== (h2 < level)) {
+              const f = (level - h1) / (h2 - h1);
+              pts.push([x1 + (x2 - x1) * f, y1 + (y2 - y1) * f]);
+            }
+          };
+          edge(a, b, i, j, i + 1, j);
+          edge(b, cc, i + 1, j, i + 1, j + 1);
+          edge(cc, d, i + 1, j + 1, i, j + 1);
+          edge(d, a, i, j + 1, i, j);
+          for (let q = 0; q + 1 < pts.length; q += 2) {
+            g.moveTo(pts[q][0] * k, H - 1 - pts[q][1] * k);
+            g.lineTo(pts[q + 1][0] * k, H - 1 - pts[q + 1][1] * k);
+          }
+        }
+      }
+      g.stroke();
+    }
+
+    // Obstacles: dark boxes with a light rim.
+    for (const o of t.obstacles) {
+      const [cx, cy] = o.center;
+      const [sx, sy] = o.size;
+      g.save();
+      g.translate(px(cx), py(cy));
+      g.rotate(-o.yaw);
+      g.fillStyle = "#2b2f36";
+      g.strokeStyle = "#c9d1da";
+      g.lineWidth = 1;
+      g.fillRect((-sx / 2 / res) * k, (-sy / 2 / res) * k, (sx / res) * k, (sy / res) * k);
+      g.strokeRect((-sx / 2 / res) * k, (-sy / 2 / res) * k, (sx / res) * k, (sy / res) * k);
+      g.restore();
+    }
+    this.base = base;
+    this.basePxPerM = k / res;
+  }
+
+  resize() {
+    const dpr = window.devicePixelRatio || 1;
+    const r = this.canvas.getBoundingClientRect();
+    this.canvas.width = Math.max(1, Math.round(r.width * dpr));
+    this.canvas.height = Math.max(1, Math.round(r.height * dpr));
+    this.dpr = dpr;
+  }
+
+  fit() {
+    if (!this.terrain) return;
+    const [x0, y0, x1, y1] = this.terrain.bounds;
+    const w = this.canvas.width / this.dpr, h = this.canvas.height / this.dpr;
+    this.view.cx = (x0 + x1) / 2;
+    this.view.cy = (y0 + y1) / 2;
+    this.view.scale = 0.94 * Math.min(w / (x1 - x0), h / (y1 - y0));
+  }
+
+  zoom(f, at) {
+    const v = this.view;
+    const s = Math.min(400, Math.max(2, v.scale * f));
+    if (at) {
+      const [wx, wy] = this.toWorld(at[0], at[1]);
+      v.cx = wx - (wx - v.cx) * (v.scale / s);
+      v.cy = wy - (wy - v.cy) * (v.scale / s);
+    }
+    v.scale = s;
+  }
+
+  toScreen(x, y) {
+    const w = this.canvas.width / this.dpr, h = this.canvas.height / this.dpr;
+    return [w / 2 + (x - this.view.cx) * this.view.scale, h / 2 - (y - this.view.cy) * this.view.scale];
+  }
+
+  toWorld(sx, sy) {
+    const w = this.canvas.width / this.dpr, h = this.canvas.height / this.dpr;
+    return [this.view.cx + (sx - w / 2) / this.view.scale, this.view.cy - (sy - h / 2) / this.view.scale];
+  }
+
+  pan(dx, dy) {
+    this.view.cx -= dx / this.view.scale;
+    this.view.cy += dy / this.view.scale;
+    this.follow = false;
+  }
+
+  setPose(pose) {
+    this.robot = pose;
+    const last = this.trail[this.trail.length - 1];
+    if (!last || Math.hypot(pose.x - last[0], pose.y - last[1]) > 0.03) {
+      this.trail.push([pose.x, pose.y]);
+      if (this.trail.length > 4000) this.trail.splice(0, 1000);
+    }
+  }
+
+  draw() {
+    const ctx = this.ctx;
+    const dpr = this.dpr || 1;
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    const w = this.canvas.width / dpr, h = this.canvas.height / dpr;
+    ctx.fillStyle = "#0c0f12";
+    ctx.fillRect(0, 0, w, h);
+    if (!this.terrain || !this.base) return;
+    if (this.follow && this.robot) this.keepInView(w, h);
+    const t = this.terrain;
+    const [sx, sy] = this.toScreen(t.origin[0], t.origin[1] + (t.ny - 1) * t.resolution);
+    const scale = this.view.scale / this.basePxPerM;
+    ctx.imageSmoothingEnabled = true;
+    ctx.drawImage(this.base, sx, sy, this.base.width * scale, this.base.height * scale);
+    ctx.strokeStyle = "rgba(255,255,255,0.25)";
+    ctx.lineWidth = 1;
+    const [bx0, by0] = this.toScreen(t.bounds[0], t.bounds[3]);
+    ctx.strokeRect(bx0, by0, (t.bounds[2] - t.bounds[0]) * this.view.scale, (t.bounds[3] - t.bounds[1]) * this.view.scale);
+
+    this.drawTrail(ctx);
+    this.drawRobot(ctx);
+    this.drawScale(ctx, w, h);
+  }
+
+  // Soft follow: recentre only when the robot leaves the middle 60 % of the view.
+  keepInView(w, h) {
+    const [x, y] = this.toScreen(this.robot.x, this.robot.y);
+    if (x < 0.2 * w || x > 0.8 * w || y < 0.2 * h || y > 0.8 * h) {
+      const k = 0.15; // glide rather than jump
+      this.view.cx += (this.robot.x - this.view.cx) * k;
+      this.view.cy += (this.robot.y - this.view.cy) * k;
+    }
+  }
+
+  drawTrail(ctx) {
+    if (this.trail.length < 2) return;
+    ctx.beginPath();
+    this.trail.forEach(([x, y], n) => {
+      const [a, b] = this.toScreen(x, y);
+      n ? ctx.lineTo(a, b) : ctx.moveTo(a, b);
+    });
+    ctx.strokeStyle = "rgba(57,160,255,0.85)";
+    ctx.lineWidth = 2;
+    ctx.lineJoin = "round";
+    ctx.stroke();
+  }
+
+  drawRobot(ctx) {
+    const p = this.robot;
+    if (!p) return;
+    const [x, y] = this.toScreen(p.x, p.y);
+    const s = this.view.scale;
+    let { length: L, width: W, track: T } = this.robotDims;
+    // Never smaller than 18 px long, so that it stays visible on a big map.
+    const boost = Math.max(1, 18 / (L * s));
+    ctx.save();
+    ctx.translate(x, y);
+    ctx.rotate(-p.yaw);
+    ctx.scale(s * boost, s * boost);
+    ctx.lineWidth = 1.5 / (s * boost);
+    // Halo for contrast on any ground.
+    ctx.fillStyle = "rgba(0,0,0,0.35)";
+    ctx.fillRect(-L / 2 - 0.03, -W / 2 - 0.03, L + 0.06, W + 0.06);
+    ctx.fillStyle = "#1b1f24";
+    ctx.fillRect(-L / 2, -W / 2, L, T);
+    ctx.fillRect(-L / 2, W / 2 - T, L, T);
+    ctx.fillStyle = "#f0a23b";
+    ctx.fillRect(-L / 2 + 0.02, -W / 2 + T, L - 0.04, W - 2 * T);
+    ctx.strokeStyle = "#fff";
+    ctx.strokeRect(-L / 2, -W / 2, L, W);
+    // Heading.
+    ctx.beginPath();
+    ctx.moveTo(L / 2 - 0.02, 0);
+    ctx.lineTo(L / 2 - 0.12, -0.06);
+    ctx.lineTo(L / 2 - 0.12, 0.06);
+    ctx.closePath();
+    ctx.fillStyle = "#fff";
+    ctx.fill();
+    ctx.restore();
+  }
+
+  drawScale(ctx, w, h) {
+    const m = niceStep(140 / this.view.scale, 1);
+    const len = m * this.view.scale;
+    const x = 14, y = h - 18;
+    ctx.fillStyle = "rgba(17,21,26,0.8)";
+    ctx.fillRect(x - 6, y - 22, len + 74, 32);
+    ctx.strokeStyle = "#e3e8ee";
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.moveTo(x, y - 6);
+    ctx.lineTo(x, y);
+    ctx.lineTo(x + len, y);
+    ctx.lineTo(x + len, y - 6);
+    ctx.stroke();
+    ctx.fillStyle = "#e3e8ee";
+    ctx.font = "12px system-ui, sans-serif";
+    ctx.fillText(`${m >= 1 ? m : m.toFixed(2)} m`, x + len + 8, y);
+    ctx.fillStyle = "#8b97a4";
+    ctx.fillText(this.contourStep ? `contours every ${this.contourStep} m` : "flat: no contours", x, y - 10);
+  }
+}
