@@ -127,6 +127,13 @@ impl ServeArgs {
                 }
             }
         });
+        if !terrain.contains(start.x, start.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "--start {},{},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                start.x, start.y, start.yaw, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
         if !(50..=10_000).contains(&self.deadman_ms) {
             return Err(ConfigError(format!(
                 "--deadman-ms {}: expected 50 to 10000 ms",

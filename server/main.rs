@@ -32,10 +32,11 @@ fn main() -> std::process::ExitCode {
         }
     };
     let result = runtime.block_on(async {
+        let shutdown = tracksight::app::shutdown_signal().map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
         let listener = tokio::net::TcpListener::bind(config.bind)
             .await
             .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e} (is another tracksight running? try --bind 127.0.0.1:8081)", config.bind))?;
-        tracksight::app::run(config, listener, tracksight::app::shutdown_signal()).await
+        tracksight::app::run(config, listener, shutdown).await
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

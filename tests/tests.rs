@@ -2,5 +2,6 @@
 //! dashboard in a real headless Chromium.
 
 mod browser;
+mod cli;
 mod server;
 mod util;
