@@ -212,7 +212,7 @@ mod tests {
             "--terrain",
             "flat",
             "--start",
-            "-1,2,0.5",
+            "1,2,-0.5",
         ]);
         let Some(Command::Serve(a)) = cli.command else {
             panic!("serve")
@@ -220,9 +220,9 @@ mod tests {
         assert_eq!(
             a.start,
             Some(PlanarPose {
-                x: -1.0,
+                x: 1.0,
                 y: 2.0,
-                yaw: 0.5
+                yaw: -0.5
             })
         );
         assert_eq!(a.check().unwrap().terrain.name, "flat");

@@ -16,6 +16,7 @@
 
 pub mod geom;
 pub mod physics;
+pub mod predict;
 pub mod robot;
 pub mod sim;
 pub mod terrain;

@@ -127,6 +127,8 @@ pub struct RobotWorld {
     track_mps: [f64; 2],
     /// The pose before the last step.
     last_pose: Pose,
+    /// The robot was just moved: the narrow phase's contacts are stale for one step.
+    fresh: bool,
     time_s: f64,
 }
 
@@ -153,6 +155,7 @@ impl Clone for RobotWorld {
             anchors: self.anchors.clone(),
             track_mps: self.track_mps,
             last_pose: self.last_pose,
+            fresh: self.fresh,
             time_s: self.time_s,
         }
     }
@@ -281,6 +284,7 @@ impl RobotWorld {
             anchors: vec![None; 2 * robot_contacts],
             track_mps: [0.0; 2],
             last_pose: Pose::default(),
+            fresh: true,
             time_s: 0.0,
         };
         world.place(start)?;
@@ -307,6 +311,24 @@ impl RobotWorld {
     /// Puts the robot at rest on the ground at (x, y) heading `yaw`: z, roll and pitch come
     /// from the ground under the footprint, then the robot settles for a moment.
     pub fn place(&mut self, at: crate::geom::PlanarPose) -> Result<(), PlaceError> {
+        self.set_state(at, Twist::ZERO, [0.0; 2])?;
+        let settle_steps = (0.4 / self.params.dt_s).ceil() as usize;
+        for _ in 0..settle_steps {
+            self.step(Twist::ZERO);
+        }
+        self.time_s = 0.0;
+        Ok(())
+    }
+
+    /// Puts the robot on the ground at (x, y) heading `yaw` (z, roll and pitch from the
+    /// ground under the footprint) moving at `twist` with its tracks at `track_mps`, without
+    /// settling: how a prediction starts from a measured state.
+    pub fn set_state(
+        &mut self,
+        at: crate::geom::PlanarPose,
+        twist: Twist,
+        track_mps: [f64; 2],
+    ) -> Result<(), PlaceError> {
         let terrain = self.terrain.clone();
         let b = terrain.bounds();
         let half_l = self.robot.chassis.length_m / 2.0;
@@ -330,7 +352,7 @@ impl RobotWorld {
             });
         }
         for (index, o) in terrain.obstacles.iter().enumerate() {
-            if footprint_hits_box(&corners, (at.x, at.y), o) {
+            if footprint_hits_box(&corners, o) {
                 return Err(PlaceError::InObstacle {
                     x: at.x,
                     y: at.y,
@@ -349,26 +371,28 @@ impl RobotWorld {
         let right = (h(half_l, -half_w) + h(-half_l, -half_w)) / 2.0;
         let pitch = -((front - back) / (2.0 * half_l)).atan();
         let roll = ((left - right) / (2.0 * half_w)).atan();
-        // Highest ground under the tracks, so that no sphere starts inside the terrain.
+        let rot = Rotation::from_euler(EulerRot::ZYX, at.yaw as f32, pitch as f32, roll as f32);
+        // Lowest body height at which no track contact point is below the ground.
+        let half_sep = self.robot.track_separation_m() / 2.0;
         let mut z = f64::NEG_INFINITY;
         for x in self.robot.contact_xs_m() {
-            for y in [-half_w, 0.0, half_w] {
-                let (wx, wy) = corner(x, y);
-                z = z.max(terrain.height_at(wx, wy));
+            for y in [-half_sep, half_sep] {
+                let o = rot * v3(x, y, 0.0);
+                let (wx, wy) = (at.x + o.x as f64, at.y + o.y as f64);
+                z = z.max(terrain.height_at(wx, wy) - o.z as f64);
             }
         }
-        let rot = Rotation::from_euler(EulerRot::ZYX, at.yaw as f32, pitch as f32, roll as f32);
-        let pose = rapier3d::math::Pose::from_parts(v3(at.x, at.y, z + 0.01), rot);
+        let pose = rapier3d::math::Pose::from_parts(v3(at.x, at.y, z + 0.002), rot);
         let body = &mut self.bodies[self.chassis];
         body.set_position(pose, true);
-        body.set_linvel(Vector::ZERO, true);
-        body.set_angvel(Vector::ZERO, true);
-        self.track_mps = [0.0; 2];
+        let forward = rot * Vector::X;
+        body.set_linvel(forward * twist.v as f32, true);
+        body.set_angvel(v3(0.0, 0.0, twist.w), true);
+        self.track_mps = track_mps;
         self.anchors.iter_mut().for_each(|a| *a = None);
-        let settle_steps = (0.4 / self.params.dt_s).ceil() as usize;
-        for _ in 0..settle_steps {
-            self.step(Twist::ZERO);
-        }
+        // Last step's contacts belong to wherever the robot was before: no friction from them.
+        self.fresh = true;
+        self.last_pose = self.pose();
         self.time_s = 0.0;
         Ok(())
     }
@@ -392,7 +416,11 @@ impl RobotWorld {
         }
         let gravity = v3(0.0, 0.0, -self.params.gravity_mps2);
         self.last_pose = self.pose();
-        self.apply_track_friction(gravity);
+        if self.fresh {
+            self.fresh = false;
+        } else {
+            self.apply_track_friction(gravity);
+        }
         self.pipeline.step(
             gravity,
             &self.integration,
@@ -594,11 +622,7 @@ impl RobotWorld {
 }
 
 /// Separating-axis test of the robot's footprint (world corners) against a box's footprint.
-fn footprint_hits_box(
-    corners: &[(f64, f64); 4],
-    _center: (f64, f64),
-    o: &crate::terrain::BoxObstacle,
-) -> bool {
+fn footprint_hits_box(corners: &[(f64, f64); 4], o: &crate::terrain::BoxObstacle) -> bool {
     let (c, s) = (o.yaw.cos(), o.yaw.sin());
     let (hx, hy) = (o.size[0] / 2.0, o.size[1] / 2.0);
     let bc = |dx: f64, dy: f64| (o.center[0] + dx * c - dy * s, o.center[1] + dx * s + dy * c);

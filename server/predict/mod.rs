@@ -1,0 +1,346 @@
+//! The physics predictor (seed 7.3): from the robot's current state, simulate it forward in
+//! the same rapier model under the command the operator holds (zero-order hold) and report
+//! the trajectory and the first failure: tip-over, collision, getting stuck, leaving the map.
+//!
+//! Synchronous and pure. A [`Predictor`] holds a settled template world for one terrain and
+//! robot; each prediction clones it (tens of microseconds), puts the robot in the given
+//! state and steps it. A prediction that runs past its deadline is `unknown`, never `ok`.
+
+use crate::geom::{wrap_angle, PlanarPose, Pose, Twist};
+use crate::physics::{PhysicsParams, PlaceError, RobotWorld};
+use crate::robot::RobotDescription;
+use crate::terrain::Terrain;
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Tunables of a prediction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictParams {
+    /// How far ahead to simulate (s). Default 3.
+    pub horizon_s: f64,
+    /// Physics step of the prediction (s). Default 1/60 (the real-time robot runs 1/100).
+    pub dt_s: f64,
+    /// Spacing of the returned trajectory points (s). Default 0.1.
+    pub sample_period_s: f64,
+    /// Window over which progress is judged for `stuck` (s). Default 1.
+    pub stuck_window_s: f64,
+    /// Less than this fraction of the commanded progress over the window is `stuck`.
+    /// Default 0.25.
+    pub stuck_ratio: f64,
+    /// Commands slower than this (m/s, and rad/s for turning) are not judged for `stuck`.
+    /// Default 0.05.
+    pub min_judged_speed: f64,
+    /// Wall-clock budget of one prediction. Default 50 ms.
+    pub budget: Duration,
+}
+
+impl Default for PredictParams {
+    fn default() -> Self {
+        Self {
+            horizon_s: 3.0,
+            dt_s: 1.0 / 60.0,
+            sample_period_s: 0.1,
+            stuck_window_s: 1.0,
+            stuck_ratio: 0.25,
+            min_judged_speed: 0.05,
+            budget: Duration::from_millis(50),
+        }
+    }
+}
+
+/// The outcome of a prediction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Ok,
+    Tipover,
+    Collision,
+    Stuck,
+    OffMap,
+    /// The prediction did not finish within its budget.
+    Unknown,
+}
+
+impl Verdict {
+    pub fn is_failure(self) -> bool {
+        !matches!(self, Verdict::Ok | Verdict::Unknown)
+    }
+}
+
+/// The first failure on the predicted path.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Failure {
+    pub kind: Verdict,
+    /// Seconds from the start of the prediction.
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+}
+
+/// One point of the predicted trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrajectoryPoint {
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+impl TrajectoryPoint {
+    fn at(t: f64, p: Pose) -> Self {
+        Self {
+            t,
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            roll: p.roll,
+            pitch: p.pitch,
+            yaw: p.yaw,
+        }
+    }
+}
+
+/// A prediction, as the CLI, the API and the websocket report it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Prediction {
+    pub verdict: Verdict,
+    pub failure: Option<Failure>,
+    pub trajectory: Vec<TrajectoryPoint>,
+    pub compute_ms: f64,
+    /// The command that was held.
+    pub cmd: Twist,
+    pub horizon_s: f64,
+}
+
+/// The state a prediction starts from: what the robot's telemetry gives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StartState {
+    /// x, y and yaw are used; z, roll and pitch follow from the ground.
+    pub pose: Pose,
+    /// Measured forward speed and yaw rate.
+    pub twist: Twist,
+    /// Measured track speeds [left, right] (m/s); the motors start from these.
+    pub track_mps: [f64; 2],
+}
+
+impl StartState {
+    /// At rest at a planar pose.
+    pub fn at_rest(p: PlanarPose) -> Self {
+        Self {
+            pose: Pose {
+                x: p.x,
+                y: p.y,
+                yaw: p.yaw,
+                ..Pose::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
+/// Predicts for one terrain and robot.
+#[derive(Clone)]
+pub struct Predictor {
+    template: RobotWorld,
+    params: PredictParams,
+}
+
+impl Predictor {
+    /// Builds the template world (about 2 ms on the disaster site).
+    pub fn new(
+        terrain: Arc<Terrain>,
+        robot: Arc<RobotDescription>,
+        params: PredictParams,
+    ) -> Result<Predictor, PlaceError> {
+        let physics = PhysicsParams {
+            dt_s: params.dt_s,
+            ..PhysicsParams::default()
+        };
+        // Any free pose on the map will do: each prediction moves the robot.
+        let mut last = None;
+        for spot in candidate_spots(&terrain) {
+            match RobotWorld::new(terrain.clone(), robot.clone(), physics, spot) {
+                Ok(template) => return Ok(Predictor { template, params }),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or(PlaceError::OffMap {
+            x: 0.0,
+            y: 0.0,
+            x0: 0.0,
+            x1: 0.0,
+            y0: 0.0,
+            y1: 0.0,
+        }))
+    }
+
+    pub fn params(&self) -> PredictParams {
+        self.params
+    }
+
+    pub fn robot(&self) -> &RobotDescription {
+        self.template.robot()
+    }
+
+    pub fn terrain(&self) -> &Terrain {
+        self.template.terrain()
+    }
+
+    /// Simulates `horizon_s` ahead from `start` under `cmd` held constant (clamped to the
+    /// robot's limits as the control path would).
+    pub fn predict(&self, start: &StartState, cmd: Twist) -> Prediction {
+        let began = Instant::now();
+        let deadline = began + self.params.budget;
+        let p = self.params;
+        let robot = self.template.robot().clone();
+        let cmd = robot.limits.clamp(cmd).unwrap_or(Twist::ZERO);
+        let mut world = self.template.clone();
+        let mut trajectory = Vec::with_capacity((p.horizon_s / p.sample_period_s) as usize + 2);
+        let done = |verdict, failure, trajectory, began: Instant| Prediction {
+            verdict,
+            failure,
+            trajectory,
+            compute_ms: began.elapsed().as_secs_f64() * 1e3,
+            cmd,
+            horizon_s: p.horizon_s,
+        };
+        let planar = PlanarPose {
+            x: start.pose.x,
+            y: start.pose.y,
+            yaw: start.pose.yaw,
+        };
+        if let Err(e) = world.set_state(planar, start.twist, start.track_mps) {
+            let failure = Failure {
+                kind: Verdict::OffMap,
+                t: 0.0,
+                x: start.pose.x,
+                y: start.pose.y,
+            };
+            tracing::debug!(error = %e, "prediction starts off the map or in an obstacle");
+            let kind = if matches!(e, PlaceError::OffMap { .. }) {
+                Verdict::OffMap
+            } else {
+                Verdict::Collision
+            };
+            return done(kind, Some(Failure { kind, ..failure }), trajectory, began);
+        }
+        let terrain = world.terrain().clone();
+        let (lo, _) = terrain.height_range();
+        let lim = robot.limits;
+        let pose0 = world.pose();
+        trajectory.push(TrajectoryPoint::at(0.0, pose0));
+
+        let steps = (p.horizon_s / p.dt_s).round() as usize;
+        let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
+        let window = ((p.stuck_window_s / p.dt_s).round() as usize).max(1);
+        // Poses one stuck window back, for the progress test.
+        let mut history: std::collections::VecDeque<Pose> =
+            std::collections::VecDeque::with_capacity(window + 1);
+        history.push_back(pose0);
+        let mut yaw_unwrapped = pose0.yaw;
+        let mut yaw_history: std::collections::VecDeque<f64> =
+            std::collections::VecDeque::with_capacity(window + 1);
+        yaw_history.push_back(yaw_unwrapped);
+        let mut last_yaw = pose0.yaw;
+
+        for k in 1..=steps {
+            if Instant::now() > deadline {
+                return done(Verdict::Unknown, None, trajectory, began);
+            }
+            world.step(cmd);
+            let t = k as f64 * p.dt_s;
+            let pose = world.pose();
+            yaw_unwrapped += wrap_angle(pose.yaw - last_yaw);
+            last_yaw = pose.yaw;
+            let fail = |kind| {
+                Some(Failure {
+                    kind,
+                    t,
+                    x: pose.x,
+                    y: pose.y,
+                })
+            };
+            let failure = if !terrain.contains(pose.x, pose.y) || pose.z < lo - 1.0 {
+                fail(Verdict::OffMap)
+            } else if pose.roll.abs() > lim.max_roll_rad || pose.pitch.abs() > lim.max_pitch_rad {
+                fail(Verdict::Tipover)
+            } else if world.hull_in_contact() {
+                fail(Verdict::Collision)
+            } else if history.len() > window
+                && is_stuck(&p, cmd, &history[0], &pose, yaw_history[0], yaw_unwrapped)
+            {
+                fail(Verdict::Stuck)
+            } else {
+                None
+            };
+            if k % sample_every == 0 || failure.is_some() {
+                trajectory.push(TrajectoryPoint::at(t, pose));
+            }
+            if let Some(f) = failure {
+                return done(f.kind, Some(f), trajectory, began);
+            }
+            history.push_back(pose);
+            yaw_history.push_back(yaw_unwrapped);
+            if history.len() > window + 1 {
+                history.pop_front();
+                yaw_history.pop_front();
+            }
+        }
+        done(Verdict::Ok, None, trajectory, began)
+    }
+}
+
+/// Less than `stuck_ratio` of the commanded progress over the window: along the heading for
+/// a driving command, in yaw for a turn in place.
+fn is_stuck(
+    p: &PredictParams,
+    cmd: Twist,
+    then: &Pose,
+    now: &Pose,
+    yaw_then: f64,
+    yaw_now: f64,
+) -> bool {
+    let v = cmd.v.abs();
+    if v >= p.min_judged_speed {
+        let dir = cmd.v.signum();
+        let heading = then.yaw;
+        let moved = ((now.x - then.x) * heading.cos() + (now.y - then.y) * heading.sin()) * dir;
+        // Progress over the ground, not counting what the slope takes (a climb is progress).
+        return moved < p.stuck_ratio * v * p.stuck_window_s;
+    }
+    let w = cmd.w.abs();
+    if w >= p.min_judged_speed {
+        let turned = (yaw_now - yaw_then) * cmd.w.signum();
+        return turned < p.stuck_ratio * w * p.stuck_window_s;
+    }
+    false
+}
+
+/// Where to try to put the template robot: the terrain's start, its centre, then a grid.
+fn candidate_spots(terrain: &Terrain) -> impl Iterator<Item = PlanarPose> + '_ {
+    let b = terrain.bounds();
+    let first = terrain.start.map(|[x, y, yaw]| PlanarPose { x, y, yaw });
+    let c = terrain.center();
+    let grid = (1..8).flat_map(move |j| {
+        (1..8).map(move |i| PlanarPose {
+            x: b[0] + (b[2] - b[0]) * i as f64 / 8.0,
+            y: b[1] + (b[3] - b[1]) * j as f64 / 8.0,
+            yaw: 0.0,
+        })
+    });
+    first
+        .into_iter()
+        .chain(std::iter::once(PlanarPose {
+            x: c[0],
+            y: c[1],
+            yaw: 0.0,
+        }))
+        .chain(grid)
+}
+
+#[cfg(test)]
+mod tests;

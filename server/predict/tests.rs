@@ -1,0 +1,188 @@
+use super::*;
+
+fn storm() -> Arc<RobotDescription> {
+    Arc::new(RobotDescription::storm())
+}
+
+fn predictor(t: Terrain) -> Predictor {
+    Predictor::new(Arc::new(t), storm(), PredictParams::default()).unwrap()
+}
+
+/// A terrain of `size` metres at 0.05 m whose height is `f(x, y)`.
+fn shaped(size: f64, friction: f64, f: impl Fn(f64, f64) -> f64) -> Terrain {
+    let mut t = Terrain::flat("shaped", size, 0.05, friction);
+    for j in 0..t.ny {
+        for i in 0..t.nx {
+            t.heights[j * t.nx + i] = f(i as f64 * t.resolution, j as f64 * t.resolution);
+        }
+    }
+    t
+}
+
+fn at(x: f64, y: f64, yaw: f64) -> StartState {
+    StartState::at_rest(PlanarPose { x, y, yaw })
+}
+
+#[test]
+fn straight_on_flat_ground_goes_v_times_t() {
+    let p = predictor(Terrain::flat("flat", 8.0, 0.1, 0.8));
+    // Already moving at 0.5 m/s, tracks at speed: the end point is v·t ahead.
+    let start = StartState {
+        twist: Twist::new(0.5, 0.0),
+        track_mps: [0.5, 0.5],
+        ..at(2.0, 4.0, 0.0)
+    };
+    let r = p.predict(&start, Twist::new(0.5, 0.0));
+    assert_eq!(r.verdict, Verdict::Ok, "{:?}", r.failure);
+    let end = r.trajectory.last().unwrap();
+    assert!((end.t - 3.0).abs() < 1e-9);
+    let advanced = end.x - 2.0;
+    assert!((advanced - 1.5).abs() < 0.05 * 1.5, "advanced {advanced}");
+    assert!((end.y - 4.0).abs() < 0.03);
+    // From rest too (the motors' 50 ms lag costs 2.5 cm).
+    let r = p.predict(&at(2.0, 4.0, 0.0), Twist::new(0.5, 0.0));
+    assert!((r.trajectory.last().unwrap().x - 3.5).abs() < 0.075);
+    assert!(r.trajectory.windows(2).all(|w| w[1].t > w[0].t));
+}
+
+fn incline(deg: f64) -> Terrain {
+    let k = deg.to_radians().tan();
+    shaped(6.0, 0.6, move |x, _| x * k)
+}
+
+#[test]
+fn climbs_what_traction_allows_and_no_more() {
+    let r = predictor(incline(15.0)).predict(&at(1.5, 3.0, 0.0), Twist::new(0.4, 0.0));
+    assert_eq!(
+        r.verdict,
+        Verdict::Ok,
+        "15 degrees at mu 0.6: {:?}",
+        r.failure
+    );
+    let r = predictor(incline(40.0)).predict(&at(3.0, 3.0, 0.0), Twist::new(0.4, 0.0));
+    assert!(
+        matches!(r.verdict, Verdict::Stuck | Verdict::Tipover),
+        "40 degrees at mu 0.6: {:?}",
+        r.verdict
+    );
+}
+
+#[test]
+fn a_wall_ahead_is_a_collision_or_stuck_never_passed() {
+    let mut t = Terrain::flat("wall", 6.0, 0.1, 0.8);
+    t.obstacles.push(crate::terrain::BoxObstacle {
+        center: [3.0, 3.0, 0.2],
+        size: [0.2, 3.0, 0.4],
+        yaw: 0.0,
+    });
+    let r = predictor(t).predict(&at(1.8, 3.0, 0.0), Twist::new(0.6, 0.0));
+    assert!(
+        matches!(r.verdict, Verdict::Collision | Verdict::Stuck),
+        "{:?}",
+        r.verdict
+    );
+    let f = r.failure.unwrap();
+    assert!(
+        f.x < 2.9 - 0.2,
+        "failure at x {} is not before the wall",
+        f.x
+    );
+    assert!(
+        r.trajectory.iter().all(|p| p.x < 2.9),
+        "a path through the wall"
+    );
+    assert!(f.t > 0.5 && f.t < 2.0, "t {}", f.t);
+}
+
+#[test]
+fn driving_off_a_ledge_tips_over() {
+    // A 0.6 m plateau ending in a cliff at x = 3.
+    let t = shaped(6.0, 0.8, |x, _| if x < 3.0 { 0.6 } else { 0.0 });
+    let r = predictor(t).predict(&at(2.2, 3.0, 0.0), Twist::new(0.5, 0.0));
+    assert_eq!(r.verdict, Verdict::Tipover, "{:?}", r.failure);
+    assert!(r.failure.unwrap().x > 2.8);
+}
+
+#[test]
+fn driving_across_the_rim_of_a_steep_ditch_tips_over() {
+    // A ditch 0.5 m deep along y = 3 with 60 degree walls; the robot drives into it.
+    let t = shaped(6.0, 0.8, |_, y| {
+        let d = (y - 3.0).abs();
+        if d < 0.3 {
+            -0.5
+        } else if d < 0.3 + 0.5 / 60f64.to_radians().tan() {
+            -0.5 + (d - 0.3) * 60f64.to_radians().tan()
+        } else {
+            0.0
+        }
+    });
+    let r = predictor(t).predict(
+        &at(3.0, 1.8, std::f64::consts::FRAC_PI_2),
+        Twist::new(0.4, 0.0),
+    );
+    assert_eq!(r.verdict, Verdict::Tipover, "{:?}", r.failure);
+    assert!(
+        r.failure.unwrap().y > 2.3,
+        "tips at the rim, not before: {:?}",
+        r.failure
+    );
+}
+
+#[test]
+fn turning_in_place_slips_like_a_tracked_robot() {
+    let p = predictor(Terrain::flat("flat", 6.0, 0.1, 0.8));
+    let r = p.predict(&at(3.0, 3.0, 0.0), Twist::new(0.0, 1.0));
+    assert_eq!(r.verdict, Verdict::Ok, "{:?}", r.failure);
+    let mut turned = 0.0;
+    for w in r.trajectory.windows(2) {
+        turned += wrap_angle(w[1].yaw - w[0].yaw);
+    }
+    // Skip the first 0.3 s of spin-up.
+    let rate = turned / 3.0;
+    assert!(
+        (0.5..=0.7).contains(&rate),
+        "yaw rate {rate} rad/s for 1 rad/s commanded"
+    );
+}
+
+#[test]
+fn pushing_against_a_wall_in_place_is_stuck_and_starting_inside_one_fails_at_once() {
+    let mut t = Terrain::flat("wall", 6.0, 0.1, 0.8);
+    t.obstacles.push(crate::terrain::BoxObstacle {
+        center: [3.0, 3.0, 0.3],
+        size: [0.2, 3.0, 0.6],
+        yaw: 0.0,
+    });
+    let p = predictor(t);
+    let r = p.predict(&at(3.0, 3.0, 0.0), Twist::new(0.3, 0.0));
+    assert_eq!(r.verdict, Verdict::Collision);
+    assert_eq!(r.failure.unwrap().t, 0.0);
+    let r = p.predict(&at(30.0, 3.0, 0.0), Twist::new(0.3, 0.0));
+    assert_eq!(r.verdict, Verdict::OffMap);
+}
+
+#[test]
+fn no_budget_is_unknown_never_ok() {
+    let t = Arc::new(Terrain::flat("flat", 6.0, 0.1, 0.8));
+    let params = PredictParams {
+        budget: Duration::ZERO,
+        ..PredictParams::default()
+    };
+    let p = Predictor::new(t, storm(), params).unwrap();
+    let r = p.predict(&at(3.0, 3.0, 0.0), Twist::new(0.3, 0.0));
+    assert_eq!(r.verdict, Verdict::Unknown);
+    assert!(r.failure.is_none());
+}
+
+#[test]
+fn standing_still_is_ok_and_a_slow_creep_is_not_judged_stuck() {
+    let p = predictor(incline(10.0));
+    assert_eq!(
+        p.predict(&at(3.0, 3.0, 0.0), Twist::ZERO).verdict,
+        Verdict::Ok
+    );
+    assert_eq!(
+        p.predict(&at(3.0, 3.0, 0.0), Twist::new(0.03, 0.0)).verdict,
+        Verdict::Ok
+    );
+}
