@@ -39,7 +39,7 @@ impl Default for PredictParams {
     fn default() -> Self {
         Self {
             horizon_s: 3.0,
-            dt_s: 1.0 / 60.0,
+            dt_s: 1.0 / 30.0,
             sample_period_s: 0.1,
             stuck_window_s: 1.0,
             stuck_ratio: 0.25,

@@ -1,0 +1,106 @@
+//! Speed of one 3 s prediction on the default site; `cargo bench --bench predict`.
+//! Besides criterion's figures it prints the median, 95th percentile and predictions per
+//! second on one and on all cores.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::sync::Arc;
+use std::time::Instant;
+use tracksight::geom::{PlanarPose, Twist};
+use tracksight::predict::{PredictParams, Predictor, StartState};
+use tracksight::robot::RobotDescription;
+use tracksight::terrain::Terrain;
+
+fn setup() -> Predictor {
+    let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
+    Predictor::new(
+        terrain,
+        Arc::new(RobotDescription::storm()),
+        PredictParams::default(),
+    )
+    .unwrap()
+}
+
+/// Start states and commands spread over the site: road, rubble, hill, building, ditch.
+fn cases() -> Vec<(StartState, Twist)> {
+    let spots = [
+        (2.0, 5.5, 0.0),
+        (9.0, 11.0, 0.8),
+        (6.0, 20.0, -1.2),
+        (22.0, 14.0, 0.0),
+        (15.5, 12.0, 0.0),
+        (25.0, 2.0, 3.0),
+    ];
+    let cmds = [
+        Twist::new(0.5, 0.0),
+        Twist::new(0.8, 0.4),
+        Twist::new(0.3, -0.8),
+        Twist::new(0.0, 1.0),
+    ];
+    spots
+        .iter()
+        .flat_map(|&(x, y, yaw)| {
+            cmds.iter()
+                .map(move |&c| (StartState::at_rest(PlanarPose { x, y, yaw }), c))
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let p = setup();
+    let cases = cases();
+    let mut k = 0;
+    c.bench_function("predict 3 s (disaster-site, mixed starts)", |b| {
+        b.iter(|| {
+            let (s, cmd) = &cases[k % cases.len()];
+            k += 1;
+            p.predict(s, *cmd)
+        })
+    });
+    c.bench_function("prepare a prediction (clone the template world)", |b| {
+        b.iter(|| p.clone())
+    });
+
+    // Distribution over the cases, and throughput on all cores.
+    let mut ms: Vec<f64> = Vec::new();
+    for _ in 0..5 {
+        for (s, cmd) in &cases {
+            let t = Instant::now();
+            std::hint::black_box(p.predict(s, *cmd));
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    let q = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let t = Instant::now();
+    let per_thread = 20;
+    std::thread::scope(|sc| {
+        for i in 0..threads {
+            let (p, cases) = (&p, &cases);
+            sc.spawn(move || {
+                for j in 0..per_thread {
+                    let (s, cmd) = &cases[(i * 7 + j) % cases.len()];
+                    std::hint::black_box(p.predict(s, *cmd));
+                }
+            });
+        }
+    });
+    let rate = (threads * per_thread) as f64 / t.elapsed().as_secs_f64();
+    println!(
+        "predict 3 s on disaster-site: median {:.2} ms, p95 {:.2} ms, max {:.2} ms over {} runs; {:.0}x real time at the median; {rate:.0} predictions/s on {threads} threads",
+        q(0.5),
+        q(0.95),
+        q(1.0),
+        ms.len(),
+        3000.0 / q(0.5)
+    );
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(5));
+    targets = bench
+}
+criterion_main!(benches);
