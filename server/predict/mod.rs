@@ -14,6 +14,8 @@ use serde::Serialize;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+pub mod eval;
+
 /// Tunables of a prediction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictParams {
@@ -228,25 +230,11 @@ impl Predictor {
             };
             return done(kind, Some(Failure { kind, ..failure }), trajectory, began);
         }
-        let terrain = world.terrain().clone();
-        let (lo, _) = terrain.height_range();
-        let lim = robot.limits;
         let pose0 = world.pose();
         trajectory.push(TrajectoryPoint::at(0.0, pose0));
-
+        let mut monitor = FailureMonitor::new(&p, world.terrain(), &robot, cmd, pose0);
         let steps = (p.horizon_s / p.dt_s).round() as usize;
         let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
-        let window = ((p.stuck_window_s / p.dt_s).round() as usize).max(1);
-        // Poses one stuck window back, for the progress test.
-        let mut history: std::collections::VecDeque<Pose> =
-            std::collections::VecDeque::with_capacity(window + 1);
-        history.push_back(pose0);
-        let mut yaw_unwrapped = pose0.yaw;
-        let mut yaw_history: std::collections::VecDeque<f64> =
-            std::collections::VecDeque::with_capacity(window + 1);
-        yaw_history.push_back(yaw_unwrapped);
-        let mut last_yaw = pose0.yaw;
-
         for k in 1..=steps {
             if Instant::now() > deadline {
                 return done(Verdict::Unknown, None, trajectory, began);
@@ -254,43 +242,98 @@ impl Predictor {
             world.step(cmd);
             let t = k as f64 * p.dt_s;
             let pose = world.pose();
-            yaw_unwrapped += wrap_angle(pose.yaw - last_yaw);
-            last_yaw = pose.yaw;
-            let fail = |kind| {
-                Some(Failure {
-                    kind,
-                    t,
-                    x: pose.x,
-                    y: pose.y,
-                })
-            };
-            let failure = if !terrain.contains(pose.x, pose.y) || pose.z < lo - 1.0 {
-                fail(Verdict::OffMap)
-            } else if pose.roll.abs() > lim.max_roll_rad || pose.pitch.abs() > lim.max_pitch_rad {
-                fail(Verdict::Tipover)
-            } else if world.hull_in_contact() {
-                fail(Verdict::Collision)
-            } else if history.len() > window
-                && is_stuck(&p, cmd, &history[0], &pose, yaw_history[0], yaw_unwrapped)
-            {
-                fail(Verdict::Stuck)
-            } else {
-                None
-            };
+            let failure = monitor.check(t, pose, world.hull_in_contact());
             if k % sample_every == 0 || failure.is_some() {
                 trajectory.push(TrajectoryPoint::at(t, pose));
             }
             if let Some(f) = failure {
                 return done(f.kind, Some(f), trajectory, began);
             }
-            history.push_back(pose);
-            yaw_history.push_back(yaw_unwrapped);
-            if history.len() > window + 1 {
-                history.pop_front();
-                yaw_history.pop_front();
-            }
         }
         done(Verdict::Ok, None, trajectory, began)
+    }
+}
+
+/// Judges a robot's motion step by step: the failure criteria of a prediction, usable on any
+/// world (the evaluation applies them to the simulated "reality" too).
+pub struct FailureMonitor {
+    params: PredictParams,
+    cmd: Twist,
+    bounds_ok: Box<dyn Fn(f64, f64) -> bool + Send>,
+    lowest_z: f64,
+    max_roll: f64,
+    max_pitch: f64,
+    /// Poses and unwrapped yaws over the last stuck window, oldest first.
+    history: std::collections::VecDeque<(Pose, f64)>,
+    window: usize,
+    yaw_unwrapped: f64,
+    last_yaw: f64,
+}
+
+impl FailureMonitor {
+    pub fn new(
+        params: &PredictParams,
+        terrain: &Terrain,
+        robot: &RobotDescription,
+        cmd: Twist,
+        start: Pose,
+    ) -> Self {
+        let b = terrain.bounds();
+        let window = ((params.stuck_window_s / params.dt_s).round() as usize).max(1);
+        let mut history = std::collections::VecDeque::with_capacity(window + 2);
+        history.push_back((start, start.yaw));
+        Self {
+            params: *params,
+            cmd,
+            bounds_ok: Box::new(move |x, y| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3]),
+            lowest_z: terrain.height_range().0 - 1.0,
+            max_roll: robot.limits.max_roll_rad,
+            max_pitch: robot.limits.max_pitch_rad,
+            history,
+            window,
+            yaw_unwrapped: start.yaw,
+            last_yaw: start.yaw,
+        }
+    }
+
+    /// Call once per step of `params.dt_s`, at time `t` after the start.
+    pub fn check(&mut self, t: f64, pose: Pose, hull_contact: bool) -> Option<Failure> {
+        self.yaw_unwrapped += wrap_angle(pose.yaw - self.last_yaw);
+        self.last_yaw = pose.yaw;
+        let fail = |kind| {
+            Some(Failure {
+                kind,
+                t,
+                x: pose.x,
+                y: pose.y,
+            })
+        };
+        let failure = if !(self.bounds_ok)(pose.x, pose.y) || pose.z < self.lowest_z {
+            fail(Verdict::OffMap)
+        } else if pose.roll.abs() > self.max_roll || pose.pitch.abs() > self.max_pitch {
+            fail(Verdict::Tipover)
+        } else if hull_contact {
+            fail(Verdict::Collision)
+        } else if self.history.len() > self.window && {
+            let (then, yaw_then) = self.history[0];
+            is_stuck(
+                &self.params,
+                self.cmd,
+                &then,
+                &pose,
+                yaw_then,
+                self.yaw_unwrapped,
+            )
+        } {
+            fail(Verdict::Stuck)
+        } else {
+            None
+        };
+        self.history.push_back((pose, self.yaw_unwrapped));
+        if self.history.len() > self.window + 1 {
+            self.history.pop_front();
+        }
+        failure
     }
 }
 
