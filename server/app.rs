@@ -2,14 +2,16 @@
 //! loop, serve the API on the given listener until `shutdown` resolves, then stop the robot
 //! and wait for every task.
 
-use crate::api::{self, ApiState};
+use crate::api::{self, ApiParts, ApiState};
 use crate::bridge::{sim::SimBridge, RobotBridge};
 use crate::config::ServeConfig;
-use crate::runtime;
+use crate::predict::{PredictParams, Predictor};
+use crate::runtime::{self, predict::LiveParams};
 use crate::sim::SimRobot;
 use anyhow::Context;
 use std::future::Future;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::Instant;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -46,15 +48,31 @@ pub async fn run(
         started,
         stop_rx.clone(),
     );
-    let state = ApiState::new(
-        config.terrain.clone(),
-        config.robot.clone(),
-        control,
-        config.token.clone().into(),
-        config.control.deadman.as_millis() as u64,
-        started,
+    let predictor = Arc::new(
+        Predictor::new(
+            config.terrain.clone(),
+            config.robot.clone(),
+            PredictParams::default(),
+        )
+        .context("cannot place the predictor's robot anywhere on this terrain")?,
+    );
+    let (predictions, predict_task) = runtime::predict::spawn(
+        predictor.clone(),
+        control.state(),
+        LiveParams::default(),
         stop_rx.clone(),
     );
+    let state = ApiState::from(ApiParts {
+        terrain: config.terrain.clone(),
+        robot: config.robot.clone(),
+        control,
+        predictor,
+        predictions,
+        token: config.token.clone().into(),
+        deadman_ms: config.control.deadman.as_millis() as u64,
+        started,
+        shutdown: stop_rx.clone(),
+    });
     let app = api::router(state);
     println!(
         "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
@@ -83,6 +101,7 @@ pub async fn run(
     // Whatever ended the server, make sure the control loop stops the robot and exits.
     drop(stop_rx);
     let _ = control_task.await;
+    let _ = predict_task.await;
     served
 }
 

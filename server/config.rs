@@ -25,6 +25,98 @@ pub enum Command {
     /// Serve the dashboard and drive the robot (the default: the embedded simulated robot on
     /// the default terrain at http://127.0.0.1:8080).
     Serve(ServeArgs),
+    /// Predict in physics what holding a command does from a pose; prints one JSON document
+    /// {"verdict", "failure", "trajectory", "compute_ms"}.
+    Predict(PredictArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PredictArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start pose X,Y,YAW (m, m, rad), at rest on the ground.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub pose: PlanarPose,
+    /// Held command V,W (m/s, rad/s), clamped to the robot's limits.
+    #[arg(long, value_name = "V,W", allow_hyphen_values = true)]
+    pub cmd: CmdArg,
+    /// How far ahead (s).
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub horizon: f64,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+}
+
+/// A command `V,W` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CmdArg(pub crate::geom::Twist);
+
+impl std::str::FromStr for CmdArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        let bad = || format!("expected V,W (m/s, rad/s), got {s:?}");
+        if parts.len() != 2 {
+            return Err(bad());
+        }
+        let num = |p: &str| {
+            p.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(bad)
+        };
+        Ok(CmdArg(crate::geom::Twist::new(
+            num(parts[0])?,
+            num(parts[1])?,
+        )))
+    }
+}
+
+/// A checked `predict` request.
+pub struct PredictConfig {
+    pub predictor: crate::predict::Predictor,
+    pub start: PlanarPose,
+    pub cmd: crate::geom::Twist,
+}
+
+impl PredictArgs {
+    pub fn check(&self) -> Result<PredictConfig, ConfigError> {
+        let terrain = load_terrain(&self.terrain)?;
+        let robot = load_robot(&self.robot)?;
+        if !(self.horizon.is_finite() && self.horizon > 0.0 && self.horizon <= 30.0) {
+            return Err(ConfigError(format!(
+                "--horizon {}: expected seconds, more than 0 and at most 30",
+                self.horizon
+            )));
+        }
+        if !terrain.contains(self.pose.x, self.pose.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "--pose {},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                self.pose.x, self.pose.y, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
+        let params = crate::predict::PredictParams {
+            horizon_s: self.horizon,
+            // The command line has time: no budget to speak of.
+            budget: Duration::from_secs(60),
+            ..crate::predict::PredictParams::default()
+        };
+        let predictor = crate::predict::Predictor::new(Arc::new(terrain), Arc::new(robot), params)
+            .map_err(|e| {
+                ConfigError(format!(
+                    "--terrain {}: no free spot for the robot: {e}",
+                    self.terrain
+                ))
+            })?;
+        Ok(PredictConfig {
+            predictor,
+            start: self.pose,
+            cmd: self.cmd.0,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Args)]

@@ -15,6 +15,7 @@ fn main() -> std::process::ExitCode {
         .init();
     let args = match cli.command {
         Some(Command::Serve(a)) => a,
+        Some(Command::Predict(a)) => return predict(&a),
         None => ServeArgs::default(),
     };
     let config = match args.check() {
@@ -42,6 +43,28 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("tracksight: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+fn predict(args: &tracksight::config::PredictArgs) -> std::process::ExitCode {
+    let config = match args.check() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("tracksight predict: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let start = tracksight::predict::StartState::at_rest(config.start);
+    let prediction = config.predictor.predict(&start, config.cmd);
+    match serde_json::to_string(&prediction) {
+        Ok(json) => {
+            println!("{json}");
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("tracksight predict: cannot write the result: {e}");
             std::process::ExitCode::from(1)
         }
     }

@@ -96,3 +96,74 @@ fn shuts_down_cleanly_on_sigint_and_sigterm() {
         assert_eq!(code, Some(0), "exit status after {signal}");
     }
 }
+
+#[test]
+fn predict_prints_one_json_document() {
+    let out = exe()
+        .args([
+            "predict",
+            "--terrain",
+            "disaster-site",
+            "--pose",
+            "9.5,6.3,1.5708",
+            "--cmd",
+            "0.5,0",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("one JSON document on stdout");
+    assert_eq!(v["verdict"], "collision", "{v}");
+    assert_eq!(v["failure"]["kind"], "collision");
+    for k in ["t", "x", "y"] {
+        assert!(v["failure"][k].is_number());
+    }
+    let traj = v["trajectory"].as_array().unwrap();
+    for k in ["t", "x", "y", "z", "roll", "pitch", "yaw"] {
+        assert!(traj[0][k].is_number(), "trajectory point lacks {k}");
+    }
+    assert!(v["compute_ms"].as_f64().unwrap() > 0.0);
+    let out = exe()
+        .args([
+            "predict",
+            "--terrain",
+            "flat",
+            "--pose",
+            "3,3,0",
+            "--cmd",
+            "0.5,0",
+            "--horizon",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["verdict"], "ok");
+    assert!(
+        (v["trajectory"].as_array().unwrap().last().unwrap()["t"]
+            .as_f64()
+            .unwrap()
+            - 2.0)
+            .abs()
+            < 1e-6
+    );
+    let out = exe()
+        .args([
+            "predict",
+            "--terrain",
+            "flat",
+            "--pose",
+            "30,3,0",
+            "--cmd",
+            "0.5,0",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("off the terrain"));
+}

@@ -282,3 +282,98 @@ async fn serves_the_dashboard_and_the_terrain() {
     assert!(body.contains("STORM"));
     server.stop().await.expect("clean shutdown");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn streams_predictions_and_warns_before_a_wall() {
+    // Facing a concrete barrier 1.1 m ahead on the disaster site's road.
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y: 6.3,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        ..Default::default()
+    };
+    let server = Server::start(args).await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    // Standing still: predicted ok, no alert.
+    let p = c
+        .wait_for(2 * S, "a prediction at rest", |v| {
+            v["type"] == "prediction" && v["verdict"] != "unknown"
+        })
+        .await;
+    assert_eq!(p["verdict"], "ok", "{p}");
+    c.take_control().await;
+    let mut seq = 0;
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let started = Instant::now();
+    let mut warned: Option<Value> = None;
+    let mut predictions = 0;
+    let mut alert: Option<Value> = None;
+    while started.elapsed() < Duration::from_millis(1200) {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let v = m.expect("socket open");
+                if v["type"] == "prediction" && v["cmd"]["v"] == 0.3 {
+                    predictions += 1;
+                    if v["verdict"] == "collision" && warned.is_none() { warned = Some(v.clone()); }
+                }
+                if v["type"] == "alert" && v["kind"] == "collision" { alert = Some(v); }
+            }
+        }
+    }
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": seq + 1}))
+        .await;
+    let p = warned.expect("a collision predicted ahead");
+    let f = &p["failure"];
+    assert_eq!(f["kind"], "collision");
+    let t = f["t"].as_f64().unwrap();
+    assert!(t > 0.5 && t <= 3.0 + 1e-6, "time to failure {t}");
+    assert!(
+        f["y"].as_f64().unwrap() < 7.4,
+        "the failure is before the barrier: {f}"
+    );
+    assert!(p["trajectory"].as_array().unwrap().len() > 5);
+    assert!(p["compute_ms"].as_f64().unwrap() > 0.0);
+    let s = &p["suggestion"];
+    assert_eq!(s["verdict"], "ok", "a safe alternative is suggested: {s}");
+    let a = alert.expect("an alert");
+    assert!(
+        a["level"].as_f64().unwrap() >= 0.2 && a["time_to_failure"].as_f64().unwrap() <= 3.0 + 1e-6,
+        "{a}"
+    );
+    // At least 10 Hz while moving (12 in 1.2 s), allowing for the first command's start.
+    assert!(predictions >= 9, "{predictions} predictions in 1.2 s");
+    server.stop().await.expect("clean shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn post_api_predict_answers_like_the_command_line() {
+    let server = Server::flat().await;
+    let body = json!({"pose": {"x": 2.0, "y": 3.0, "yaw": 0.0}, "cmd": {"v": 0.5, "w": 0.0}, "horizon": 2.0}).to_string();
+    let (status, text) = crate::util::post(server.addr, "/api/predict", &body).await;
+    assert_eq!(status, 200, "{text}");
+    let p: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(p["verdict"], "ok");
+    assert!(p["failure"].is_null());
+    let end = p["trajectory"].as_array().unwrap().last().unwrap().clone();
+    assert!((end["t"].as_f64().unwrap() - 2.0).abs() < 1e-6);
+    assert!((end["x"].as_f64().unwrap() - 3.0).abs() < 0.1, "{end}");
+    assert!(p["compute_ms"].as_f64().unwrap() > 0.0);
+    for bad in [
+        r#"{"pose": {"x": 2}}"#,
+        "nonsense",
+        r#"{"pose": {"x": 99, "y": 0, "yaw": 0}, "cmd": {"v": 0, "w": 0}}"#,
+    ] {
+        let (status, text) = crate::util::post(server.addr, "/api/predict", bad).await;
+        assert_eq!(status, 400, "{bad}: {text}");
+        assert!(text.contains("error"), "{text}");
+    }
+    server.stop().await.expect("clean shutdown");
+}

@@ -3,7 +3,9 @@
 
 mod ws;
 
+use crate::predict::{PredictParams, Predictor, StartState};
 use crate::robot::RobotDescription;
+use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ControlHandle, LinkState};
 use crate::terrain::Terrain;
 use axum::extract::{Path, State};
@@ -29,6 +31,9 @@ pub struct ApiState {
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
     pub control: ControlHandle,
+    pub predictor: Arc<Predictor>,
+    /// The latest live prediction.
+    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     /// Clients from non-loopback addresses need this to take control.
     pub token: Arc<str>,
     pub deadman_ms: u64,
@@ -39,25 +44,32 @@ pub struct ApiState {
     terrain_json: Arc<str>,
 }
 
-impl ApiState {
-    pub fn new(
-        terrain: Arc<Terrain>,
-        robot: Arc<RobotDescription>,
-        control: ControlHandle,
-        token: Arc<str>,
-        deadman_ms: u64,
-        started: Instant,
-        shutdown: watch::Receiver<bool>,
-    ) -> Self {
-        let terrain_json = terrain_document(&terrain).to_string().into();
+/// Everything an [`ApiState`] is made of but what it derives itself.
+pub struct ApiParts {
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub control: ControlHandle,
+    pub predictor: Arc<Predictor>,
+    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pub token: Arc<str>,
+    pub deadman_ms: u64,
+    pub started: Instant,
+    pub shutdown: watch::Receiver<bool>,
+}
+
+impl From<ApiParts> for ApiState {
+    fn from(p: ApiParts) -> Self {
+        let terrain_json = terrain_document(&p.terrain).to_string().into();
         Self {
-            terrain,
-            robot,
-            control,
-            token,
-            deadman_ms,
-            started,
-            shutdown,
+            terrain: p.terrain,
+            robot: p.robot,
+            control: p.control,
+            predictor: p.predictor,
+            predictions: p.predictions,
+            token: p.token,
+            deadman_ms: p.deadman_ms,
+            started: p.started,
+            shutdown: p.shutdown,
             terrain_json,
         }
     }
@@ -86,6 +98,7 @@ pub fn router(state: ApiState) -> Router {
         .route("/api/health", get(health))
         .route("/api/terrain", get(terrain))
         .route("/api/robot", get(robot))
+        .route("/api/predict", axum::routing::post(predict))
         .route("/ws", get(ws::upgrade))
         .route("/{*file}", get(static_file))
         .with_state(state)
@@ -165,6 +178,64 @@ async fn terrain(State(s): State<ApiState>) -> Response {
 
 async fn robot(State(s): State<ApiState>) -> Json<RobotDescription> {
     Json((*s.robot).clone())
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PredictRequest {
+    pose: crate::geom::PlanarPose,
+    cmd: crate::geom::Twist,
+    #[serde(default)]
+    horizon: Option<f64>,
+}
+
+/// `POST /api/predict` {"pose": {x, y, yaw}, "cmd": {v, w}, "horizon": s}: the same JSON as
+/// `tracksight predict`.
+async fn predict(State(s): State<ApiState>, body: axum::body::Bytes) -> Response {
+    let bad = |message: String| {
+        ApiError {
+            status: StatusCode::BAD_REQUEST,
+            code: "bad_request",
+            message,
+        }
+        .into_response()
+    };
+    let req: PredictRequest = match serde_json::from_slice(&body) {
+        Ok(r) => r,
+        Err(e) => return bad(format!("{e} (expected {{\"pose\": {{\"x\", \"y\", \"yaw\"}}, \"cmd\": {{\"v\", \"w\"}}, \"horizon\": seconds}})")),
+    };
+    if !s.terrain.contains(req.pose.x, req.pose.y) {
+        return bad(format!(
+            "pose ({}, {}) is off the terrain {:?}",
+            req.pose.x,
+            req.pose.y,
+            s.terrain.bounds()
+        ));
+    }
+    let horizon = req.horizon.unwrap_or(PredictParams::default().horizon_s);
+    if !(horizon.is_finite() && horizon > 0.0 && horizon <= 30.0) {
+        return bad(format!(
+            "horizon {horizon}: expected seconds, more than 0 and at most 30"
+        ));
+    }
+    if !req.cmd.is_finite() {
+        return bad("cmd: v and w must be finite".into());
+    }
+    let predictor = s.predictor.clone();
+    let job = tokio::task::spawn_blocking(move || {
+        let mut p = (*predictor).clone();
+        p.set_horizon(horizon);
+        p.predict(&StartState::at_rest(req.pose), req.cmd)
+    });
+    match job.await {
+        Ok(p) => Json(p).into_response(),
+        Err(e) => ApiError {
+            status: StatusCode::INTERNAL_SERVER_ERROR,
+            code: "internal",
+            message: e.to_string(),
+        }
+        .into_response(),
+    }
 }
 
 /// What the dashboard needs to draw a terrain: the grid (heights in mm, row-major from the

@@ -5,6 +5,7 @@
 
 use super::{ApiState, PROTOCOL_VERSION};
 use crate::geom::Twist;
+use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, ControlError, RobotState};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, State};
@@ -121,6 +122,25 @@ fn control(st: &RobotState, me: ClientId) -> Message {
     )
 }
 
+/// The `prediction` and `alert` messages for the latest prediction; with none (no live
+/// robot state), an `unknown` prediction with no path, so nothing stale stays on screen.
+fn prediction_messages(p: Option<&LivePrediction>) -> (Message, Message) {
+    match p {
+        Some(p) => {
+            let mut v = serde_json::to_value(p).unwrap_or_else(|_| json!({}));
+            v["type"] = "prediction".into();
+            let mut a = serde_json::to_value(p.alert).unwrap_or_else(|_| json!({}));
+            a["type"] = "alert".into();
+            a["t"] = p.t.into();
+            (Message::Text(v.to_string().into()), Message::Text(a.to_string().into()))
+        }
+        None => (
+            Message::Text(json!({"type": "prediction", "verdict": "unknown", "failure": null, "trajectory": [], "suggestion": null}).to_string().into()),
+            Message::Text(json!({"type": "alert", "level": 0.0, "kind": "unknown", "time_to_failure": null}).to_string().into()),
+        ),
+    }
+}
+
 async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let me = NEXT_CLIENT.fetch_add(1, Ordering::Relaxed);
     let loopback = peer.ip().is_loopback();
@@ -145,6 +165,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     };
 
     let mut state_rx = s.control.state();
+    let mut predictions = s.predictions.clone();
     let mut shutdown = s.shutdown.clone();
     let sender = tokio::spawn(async move {
         if sink
@@ -170,6 +191,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         last_seq = st.seq;
                         if sink.send(telemetry(&st, me)).await.is_err() { break; }
                     }
+                }
+                r = predictions.changed() => {
+                    if r.is_err() { continue; }
+                    let latest = predictions.borrow_and_update().clone();
+                    let (p, a) = prediction_messages(latest.as_deref());
+                    if sink.send(p).await.is_err() || sink.send(a).await.is_err() { break; }
                 }
                 msg = out_rx.recv() => match msg {
                     Some(m) => {

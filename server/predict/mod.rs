@@ -184,6 +184,11 @@ impl Predictor {
         self.params
     }
 
+    /// Changes how far ahead predictions look (s).
+    pub fn set_horizon(&mut self, horizon_s: f64) {
+        self.params.horizon_s = horizon_s;
+    }
+
     pub fn robot(&self) -> &RobotDescription {
         self.template.robot()
     }

@@ -5,6 +5,8 @@
 //! per request). It forwards the command in force to the robot bridge at a fixed rate and
 //! publishes [`RobotState`] on a `watch` for every dashboard; a slow dashboard never slows it.
 
+pub mod predict;
+
 use crate::bridge::{BridgeLink, RobotCommand};
 use crate::geom::{Pose, Twist};
 use crate::robot::Limits;

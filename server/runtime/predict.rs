@@ -1,0 +1,314 @@
+//! The live prediction loop: on every change of the command in force, and at 10 Hz while the
+//! robot moves, predict from the latest measured state and publish the prediction and an
+//! alert on `watch` channels. When the held command leads to a failure, a fan of nearby
+//! commands is tried on all cores and the closest safe one is published as a suggestion.
+//!
+//! The physics runs on the blocking pool, never on the async workers.
+
+use super::{LinkState, RobotState};
+use crate::geom::Twist;
+use crate::predict::{Prediction, Predictor, StartState, Verdict};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::watch;
+
+/// Tunables of the live loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveParams {
+    /// Prediction period while the robot moves. Default 100 ms (10 Hz).
+    pub period: Duration,
+    /// Below these the robot counts as standing still (m/s, rad/s). Default 0.02.
+    pub still: f64,
+}
+
+impl Default for LiveParams {
+    fn default() -> Self {
+        Self {
+            period: Duration::from_millis(100),
+            still: 0.02,
+        }
+    }
+}
+
+/// How urgent the predicted failure is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Alert {
+    /// 0 (no failure ahead) to 1 (failure within half a second).
+    pub level: f64,
+    /// The failure kind, `unknown` when the prediction ran out of time, or null.
+    pub kind: Option<Verdict>,
+    pub time_to_failure: Option<f64>,
+}
+
+impl Alert {
+    pub const NONE: Alert = Alert {
+        level: 0.0,
+        kind: None,
+        time_to_failure: None,
+    };
+
+    /// Level rises as the failure comes closer: 0.2 at the horizon, 1 within 0.5 s.
+    pub fn from_prediction(p: &Prediction) -> Alert {
+        match (p.verdict, p.failure) {
+            (Verdict::Unknown, _) => Alert {
+                level: 0.0,
+                kind: Some(Verdict::Unknown),
+                time_to_failure: None,
+            },
+            (_, Some(f)) => {
+                let h = p.horizon_s.max(0.6);
+                let closeness = ((h - f.t) / (h - 0.5)).clamp(0.0, 1.0);
+                Alert {
+                    level: 0.2 + 0.8 * closeness,
+                    kind: Some(f.kind),
+                    time_to_failure: Some(f.t),
+                }
+            }
+            _ => Alert::NONE,
+        }
+    }
+}
+
+/// A prediction as published: from which state, and the suggestion, if any.
+#[derive(Debug, Clone, Serialize)]
+pub struct LivePrediction {
+    /// Server time (s) of the state the prediction started from.
+    pub t: f64,
+    /// Sequence of the robot state it started from.
+    pub state_seq: u64,
+    #[serde(flatten)]
+    pub prediction: Prediction,
+    pub alert: Alert,
+    /// The closest safe command, when the held one fails.
+    pub suggestion: Option<Prediction>,
+}
+
+/// Commands near `cmd` to try when it fails: other turn rates at the same and at half the
+/// speed, backing off, and stopping. Merely slowing down on the same course is left out: it
+/// only moves the failure past the horizon.
+pub fn fan(cmd: Twist, max_v: f64, max_w: f64) -> Vec<Twist> {
+    let mut out = Vec::with_capacity(16);
+    let ws = [-1.0, -0.6, -0.3, 0.3, 0.6, 1.0];
+    for scale in [1.0, 0.5] {
+        for dw in ws {
+            let w = (cmd.w + dw * max_w).clamp(-max_w, max_w);
+            out.push(Twist::new(cmd.v * scale, w));
+        }
+    }
+    out.push(Twist::new(-0.3 * max_v * cmd.v.signum(), 0.0));
+    out.push(Twist::ZERO);
+    out.dedup();
+    out
+}
+
+/// How far a suggestion is from what the operator asked for (normalised by the limits);
+/// a change of speed counts more than a change of heading, as operators prefer to steer.
+pub fn distance(a: Twist, b: Twist, max_v: f64, max_w: f64) -> f64 {
+    1.5 * ((a.v - b.v) / max_v).abs() + ((a.w - b.w) / max_w).abs()
+}
+
+/// Predicts every candidate on all cores; returns the safe one closest to `cmd`.
+pub fn closest_safe(predictor: &Predictor, start: &StartState, cmd: Twist) -> Option<Prediction> {
+    let lim = predictor.robot().limits;
+    let candidates = fan(cmd, lim.max_linear_mps, lim.max_angular_rps);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .min(candidates.len());
+    let chunk = candidates.len().div_ceil(threads.max(1));
+    let results: Vec<Prediction> = std::thread::scope(|s| {
+        let handles: Vec<_> = candidates
+            .chunks(chunk)
+            .map(|part| {
+                s.spawn(move || {
+                    part.iter()
+                        .map(|c| predictor.predict(start, *c))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    results
+        .into_iter()
+        .filter(|p| p.verdict == Verdict::Ok)
+        .min_by(|a, b| {
+            distance(a.cmd, cmd, lim.max_linear_mps, lim.max_angular_rps).total_cmp(&distance(
+                b.cmd,
+                cmd,
+                lim.max_linear_mps,
+                lim.max_angular_rps,
+            ))
+        })
+}
+
+/// Starts the loop; it ends when `shutdown` fires or the state channel closes.
+pub fn spawn(
+    predictor: Arc<Predictor>,
+    mut state: watch::Receiver<RobotState>,
+    params: LiveParams,
+    mut shutdown: watch::Receiver<bool>,
+) -> (
+    watch::Receiver<Option<Arc<LivePrediction>>>,
+    tokio::task::JoinHandle<()>,
+) {
+    let (tx, rx) = watch::channel(None);
+    let task = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(params.period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut last_cmd: Option<Twist> = None;
+        let mut idle_done = false;
+        loop {
+            let cmd_changed = tokio::select! {
+                _ = tick.tick() => false,
+                r = state.changed() => {
+                    if r.is_err() { break; }
+                    let cmd = state.borrow().cmd;
+                    if Some(cmd) == last_cmd { continue; }
+                    true
+                }
+                _ = shutdown.changed() => break,
+            };
+            let st = state.borrow_and_update().clone();
+            if st.link != LinkState::Ok {
+                // No fresh state: nothing current to show.
+                if tx.borrow().is_some() {
+                    tx.send_replace(None);
+                }
+                last_cmd = None;
+                continue;
+            }
+            let moving = st.twist.v.abs() > params.still
+                || st.twist.w.abs() > params.still
+                || st.cmd != Twist::ZERO;
+            if !moving && !cmd_changed && idle_done {
+                continue;
+            }
+            idle_done = !moving;
+            last_cmd = Some(st.cmd);
+            let start = StartState {
+                pose: st.pose,
+                twist: st.twist,
+                track_mps: st.track_mps,
+            };
+            let p = predictor.clone();
+            let cmd = st.cmd;
+            let job = tokio::task::spawn_blocking(move || {
+                let prediction = p.predict(&start, cmd);
+                let suggestion = if prediction.verdict.is_failure() && cmd != Twist::ZERO {
+                    closest_safe(&p, &start, cmd)
+                } else {
+                    None
+                };
+                (prediction, suggestion)
+            });
+            let Ok((prediction, suggestion)) = job.await else {
+                tracing::error!("prediction task failed");
+                continue;
+            };
+            let alert = Alert::from_prediction(&prediction);
+            tx.send_replace(Some(Arc::new(LivePrediction {
+                t: st.t,
+                state_seq: st.seq,
+                prediction,
+                alert,
+                suggestion,
+            })));
+        }
+    });
+    (rx, task)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::predict::{Failure, TrajectoryPoint};
+
+    fn prediction(verdict: Verdict, t: Option<f64>) -> Prediction {
+        Prediction {
+            verdict,
+            failure: t.map(|t| Failure {
+                kind: verdict,
+                t,
+                x: 0.0,
+                y: 0.0,
+            }),
+            trajectory: vec![TrajectoryPoint {
+                t: 0.0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+            }],
+            compute_ms: 1.0,
+            cmd: Twist::ZERO,
+            horizon_s: 3.0,
+        }
+    }
+
+    #[test]
+    fn alert_rises_as_the_failure_comes_closer() {
+        assert_eq!(
+            Alert::from_prediction(&prediction(Verdict::Ok, None)),
+            Alert::NONE
+        );
+        let far = Alert::from_prediction(&prediction(Verdict::Collision, Some(2.9)));
+        let mid = Alert::from_prediction(&prediction(Verdict::Collision, Some(1.5)));
+        let near = Alert::from_prediction(&prediction(Verdict::Tipover, Some(0.3)));
+        assert!(
+            far.level >= 0.2 && far.level < mid.level && mid.level < near.level,
+            "{far:?} {mid:?} {near:?}"
+        );
+        assert_eq!(near.level, 1.0);
+        assert_eq!(near.kind, Some(Verdict::Tipover));
+        assert_eq!(near.time_to_failure, Some(0.3));
+        let unknown = Alert::from_prediction(&prediction(Verdict::Unknown, None));
+        assert_eq!(unknown.kind, Some(Verdict::Unknown));
+    }
+
+    #[test]
+    fn the_fan_stays_within_limits_and_includes_stopping() {
+        let f = fan(Twist::new(0.8, 0.9), 1.0, 1.0);
+        assert!(f.len() >= 8 && f.len() <= 16, "{}", f.len());
+        assert_eq!(fan(Twist::new(0.5, 0.0), 1.0, 1.0).len(), 14);
+        assert!(!f.contains(&Twist::new(0.4, 0.9)), "no mere slow-down on the same course");
+        assert!(f.iter().all(|c| c.v.abs() <= 1.0 && c.w.abs() <= 1.0));
+        assert!(f.contains(&Twist::ZERO));
+    }
+
+    #[test]
+    fn suggests_turning_away_from_a_wall() {
+        let mut t = crate::terrain::Terrain::flat("wall", 8.0, 0.1, 0.8);
+        t.obstacles.push(crate::terrain::BoxObstacle {
+            center: [4.0, 4.0, 0.25],
+            size: [0.2, 1.2, 0.5],
+            yaw: 0.0,
+        });
+        let p = Predictor::new(
+            Arc::new(t),
+            Arc::new(crate::robot::RobotDescription::storm()),
+            Default::default(),
+        )
+        .unwrap();
+        let start = StartState::at_rest(crate::geom::PlanarPose {
+            x: 2.6,
+            y: 4.0,
+            yaw: 0.0,
+        });
+        let cmd = Twist::new(0.6, 0.0);
+        assert!(p.predict(&start, cmd).verdict.is_failure());
+        let s = closest_safe(&p, &start, cmd).expect("a safe alternative");
+        assert_eq!(s.verdict, Verdict::Ok);
+        assert!(
+            s.cmd.w.abs() > 0.2 || s.cmd.v < 0.3,
+            "suggestion {:?}",
+            s.cmd
+        );
+    }
+}
