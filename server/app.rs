@@ -41,11 +41,13 @@ pub async fn run(
     let link = bridge.connect()?;
 
     let (stop_tx, stop_rx) = watch::channel(false);
+    let (pred_tx, predictions) = watch::channel(None);
     let (control, control_task) = runtime::spawn(
         link,
         config.robot.limits,
         config.control,
         started,
+        predictions.clone(),
         stop_rx.clone(),
     );
     let predictor = Arc::new(
@@ -56,10 +58,11 @@ pub async fn run(
         )
         .context("cannot place the predictor's robot anywhere on this terrain")?,
     );
-    let (predictions, predict_task) = runtime::predict::spawn(
+    let predict_task = runtime::predict::spawn(
         predictor.clone(),
         control.state(),
         LiveParams::default(),
+        pred_tx,
         stop_rx.clone(),
     );
     let state = ApiState::from(ApiParts {

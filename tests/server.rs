@@ -377,3 +377,66 @@ async fn post_api_predict_answers_like_the_command_line() {
     }
     server.stop().await.expect("clean shutdown");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn assist_mode_steers_away_from_a_predicted_collision() {
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y: 6.3,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        ..Default::default()
+    };
+    let server = Server::start(args).await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    c.send(json!({"type": "mode", "mode": "assist"})).await;
+    c.error("not_in_control").await;
+    c.take_control().await;
+    c.send(json!({"type": "mode", "mode": "assist"})).await;
+    c.wait_for(S, "assist mode", |v| {
+        v["type"] == "telemetry" && v["mode"] == "assist"
+    })
+    .await;
+    // Straight at the barrier for 4 s: without assist this hits it within about 2.5 s.
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let started = Instant::now();
+    let mut seq = 0;
+    let mut assisted = 0;
+    let mut max_y: f64 = 0.0;
+    while started.elapsed() < Duration::from_secs(4) {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.5, "w": 0.0, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let v = m.expect("socket open");
+                if v["type"] == "telemetry" {
+                    // The robot's footprint must stay clear of the barrier (x 8.6..10.4, y from 7.4).
+                    let (x, y, yaw) = (v["pose"]["x"].as_f64().unwrap(), v["pose"]["y"].as_f64().unwrap(), v["pose"]["yaw"].as_f64().unwrap());
+                    for (dx, dy) in [(0.205, 0.15), (0.205, -0.15), (-0.205, 0.15), (-0.205, -0.15)] {
+                        let (cx, cy) = (x + dx * yaw.cos() - dy * yaw.sin(), y + dx * yaw.sin() + dy * yaw.cos());
+                        if (8.6..10.4).contains(&cx) { max_y = max_y.max(cy); }
+                    }
+                    if v["cmd_source"] == "assist" {
+                        assisted += 1;
+                        assert_eq!(v["cmd_operator"]["w"], 0.0, "the operator's command is kept apart: {v}");
+                        assert!(v["cmd"]["w"].as_f64().unwrap().abs() > 0.0 || v["cmd"]["v"].as_f64().unwrap() < 0.5, "{v}");
+                    }
+                }
+            }
+        }
+    }
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": seq + 1}))
+        .await;
+    assert!(assisted > 5, "assist blended only {assisted} times");
+    // The barrier's face is at y = 7.4 (the pose has 1 cm of noise).
+    assert!(
+        max_y < 7.4 - 0.02,
+        "the robot's footprint reached the barrier: y {max_y}"
+    );
+    server.stop().await.expect("clean shutdown");
+}

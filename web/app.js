@@ -106,6 +106,15 @@ function handle(msg) {
       map.setPose(msg.pose);
       updatePanels(msg);
       break;
+    case "prediction":
+      state.prediction = msg;
+      state.predictionAt = performance.now();
+      updatePrediction();
+      break;
+    case "alert":
+      state.alert = msg;
+      updateAlert();
+      break;
     case "control":
       state.youControl = msg.you;
       state.controller = msg.controller;
@@ -117,6 +126,76 @@ function handle(msg) {
       break;
   }
 }
+
+// ---- predictions and alerts ----------------------------------------------------------
+
+// A prediction is current while it is fresh and for the command still in force.
+function predictionStale() {
+  const p = state.prediction, t = state.telemetry;
+  if (!p || !t || !p.cmd) return true;
+  if (performance.now() - state.predictionAt > 600) return true;
+  const judged = t.cmd_operator || t.cmd;
+  return Math.abs(p.cmd.v - judged.v) > 1e-6 || Math.abs(p.cmd.w - judged.w) > 1e-6;
+}
+
+function updatePrediction() {
+  const p = state.prediction;
+  map.setPrediction(p, predictionStale());
+  const el = $("pred-verdict");
+  if (!p || p.verdict === "unknown") {
+    el.textContent = p && p.trajectory && p.trajectory.length ? "unknown (over budget)" : "no prediction";
+    el.dataset.verdict = "unknown";
+  } else {
+    el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${p.failure.kind.replace("_", " ")} in ${p.failure.t.toFixed(1)} s`;
+    el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
+  }
+  $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
+  const s = p && p.suggestion;
+  $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
+}
+
+const KIND_TEXT = { tipover: "TIP-OVER", collision: "COLLISION", stuck: "STUCK", off_map: "OFF MAP" };
+
+function updateAlert() {
+  const a = state.alert;
+  const wrap = $("map-wrap");
+  const level = a && a.kind && a.kind !== "unknown" && !predictionStale() ? a.level : 0;
+  wrap.style.setProperty("--alert", level.toFixed(2));
+  wrap.dataset.alert = level >= 0.6 ? "high" : level > 0 ? "low" : "none";
+  const box = $("alert");
+  if (level > 0) {
+    box.hidden = false;
+    const s = state.prediction && state.prediction.suggestion;
+    const op = state.telemetry.cmd_operator || state.telemetry.cmd;
+    const hintText = s ? ` · safer: ${s.cmd.w > op.w + 0.05 ? "steer left" : s.cmd.w < op.w - 0.05 ? "steer right" : s.cmd.v <= 0 ? "stop or back off" : "slow down"}` : "";
+    box.innerHTML = `<b>${KIND_TEXT[a.kind] || a.kind}</b> predicted in ${a.time_to_failure.toFixed(1)} s${hintText}<i style="width:${Math.round(level * 100)}%"></i>`;
+  } else {
+    box.hidden = true;
+  }
+  sound.level = $("sound").checked ? level : 0;
+}
+
+// Parking-sensor style beeps: faster as the failure comes closer. Off until asked for.
+const sound = {
+  level: 0,
+  ctx: null,
+  next: 0,
+  tick() {
+    if (this.level <= 0) return;
+    const now = performance.now();
+    if (now < this.next) return;
+    this.ctx = this.ctx || new (window.AudioContext || window.webkitAudioContext)();
+    const o = this.ctx.createOscillator(), g = this.ctx.createGain();
+    o.frequency.value = 660 + 440 * this.level;
+    g.gain.setValueAtTime(0.0001, this.ctx.currentTime);
+    g.gain.exponentialRampToValueAtTime(0.12, this.ctx.currentTime + 0.01);
+    g.gain.exponentialRampToValueAtTime(0.0001, this.ctx.currentTime + 0.09);
+    o.connect(g).connect(this.ctx.destination);
+    o.start();
+    o.stop(this.ctx.currentTime + 0.1);
+    this.next = now + 700 - 560 * this.level;
+  },
+};
 
 // ---- panels --------------------------------------------------------------------------
 
@@ -140,7 +219,8 @@ function updatePanels(t) {
   bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
   bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
   const src = $("cmd-source");
-  src.textContent = { idle: "idle", operator: "operator", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
+  if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
   src.dataset.source = t.cmd_source;
   $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
   $("meas-w").textContent = `${fix(t.twist.w)} rad/s`;
@@ -334,6 +414,7 @@ $("take-control").onclick = () => send({ type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => send({ type: "estop" });
 $("estop-reset").onclick = () => send({ type: "estop_reset" });
+$("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
 
 // ---- map interaction -----------------------------------------------------------------
@@ -379,6 +460,9 @@ function frame() {
     el.textContent = `age ${total} ms`;
     el.dataset.state = total < 250 ? "ok" : total < 1000 ? "stale" : "lost";
   }
+  map.setPrediction(state.prediction, predictionStale());
+  updateAlert();
+  sound.tick();
   map.draw();
   requestAnimationFrame(frame);
 }

@@ -248,6 +248,7 @@ export class TerrainMap {
     ctx.strokeRect(bx0, by0, (t.bounds[2] - t.bounds[0]) * this.view.scale, (t.bounds[3] - t.bounds[1]) * this.view.scale);
 
     this.drawTrail(ctx);
+    this.drawPrediction(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
   }
@@ -260,6 +261,86 @@ export class TerrainMap {
       this.view.cx += (this.robot.x - this.view.cx) * k;
       this.view.cy += (this.robot.y - this.view.cy) * k;
     }
+  }
+
+  // The latest prediction: { p, stale }. p is the websocket `prediction` message.
+  setPrediction(p, stale) {
+    this.prediction = p;
+    this.predictionStale = stale;
+  }
+
+  path(ctx, traj) {
+    ctx.beginPath();
+    traj.forEach((q, n) => {
+      const [a, b] = this.toScreen(q.x, q.y);
+      n ? ctx.lineTo(a, b) : ctx.moveTo(a, b);
+    });
+  }
+
+  drawPrediction(ctx) {
+    const p = this.prediction;
+    if (!p || !p.trajectory || p.trajectory.length < 2) return;
+    ctx.save();
+    ctx.lineJoin = ctx.lineCap = "round";
+    if (this.predictionStale) ctx.globalAlpha = 0.35;
+    // The suggested safe command as a ghost path.
+    if (p.suggestion && p.suggestion.trajectory && !this.predictionStale) {
+      this.path(ctx, p.suggestion.trajectory);
+      ctx.setLineDash([7, 6]);
+      ctx.strokeStyle = "rgba(120,220,255,0.9)";
+      ctx.lineWidth = 3;
+      ctx.stroke();
+      ctx.setLineDash([]);
+      const end = p.suggestion.trajectory[p.suggestion.trajectory.length - 1];
+      const [ex, ey] = this.toScreen(end.x, end.y);
+      ctx.fillStyle = "rgba(120,220,255,0.95)";
+      ctx.font = "12px system-ui, sans-serif";
+      ctx.fillText("safer", ex + 6, ey - 6);
+    }
+    const failed = p.failure && p.verdict !== "ok" && p.verdict !== "unknown";
+    const colour = this.predictionStale ? "#9aa3ad" : failed ? "#ff4d4d" : p.verdict === "unknown" ? "#f2b63c" : "#3ecf6e";
+    this.path(ctx, p.trajectory);
+    ctx.strokeStyle = "rgba(0,0,0,0.55)";
+    ctx.lineWidth = 7;
+    ctx.stroke();
+    ctx.strokeStyle = colour;
+    ctx.lineWidth = 4;
+    ctx.stroke();
+    // Ticks every second along the path.
+    for (const q of p.trajectory) {
+      if (Math.abs(q.t - Math.round(q.t)) < 1e-6 && q.t > 0) {
+        const [a, b] = this.toScreen(q.x, q.y);
+        ctx.beginPath();
+        ctx.arc(a, b, 3, 0, Math.PI * 2);
+        ctx.fillStyle = colour;
+        ctx.fill();
+      }
+    }
+    if (failed) {
+      const f = p.failure;
+      const [x, y] = this.toScreen(f.x, f.y);
+      ctx.beginPath();
+      ctx.arc(x, y, 11, 0, Math.PI * 2);
+      ctx.fillStyle = "rgba(255,77,77,0.25)";
+      ctx.fill();
+      ctx.lineWidth = 2.5;
+      ctx.strokeStyle = "#ff4d4d";
+      ctx.stroke();
+      ctx.beginPath();
+      ctx.moveTo(x - 6, y - 6);
+      ctx.lineTo(x + 6, y + 6);
+      ctx.moveTo(x + 6, y - 6);
+      ctx.lineTo(x - 6, y + 6);
+      ctx.stroke();
+      const label = `${f.kind.replace("_", " ")} in ${f.t.toFixed(1)} s`;
+      ctx.font = "bold 13px system-ui, sans-serif";
+      const w = ctx.measureText(label).width;
+      ctx.fillStyle = "rgba(20,10,10,0.85)";
+      ctx.fillRect(x + 14, y - 22, w + 12, 20);
+      ctx.fillStyle = "#ffb3b3";
+      ctx.fillText(label, x + 20, y - 8);
+    }
+    ctx.restore();
   }
 
   drawTrail(ctx) {

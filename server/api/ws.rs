@@ -96,6 +96,7 @@ fn telemetry(st: &RobotState, me: ClientId) -> Message {
             "cmd_source": st.cmd_source,
             "cmd_requested": st.cmd_requested,
             "cmd_seq": st.cmd_seq,
+            "cmd_operator": st.cmd_operator,
             "track_mps": st.track_mps,
             "mode": st.mode,
             "age_ms": st.age_ms,
@@ -333,11 +334,12 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 Err(e) => return Some(e),
             };
             match m.mode.as_str() {
-                "manual" => Ok(()),
-                "assist" | "auto" => {
+                "manual" => s.control.set_mode(me, crate::runtime::Mode::Manual).await,
+                "assist" => s.control.set_mode(me, crate::runtime::Mode::Assist).await,
+                "auto" => {
                     return Some(error(
                         "unsupported",
-                        format!("mode {}: not available in this server yet", m.mode),
+                        "mode auto: this server has no planner yet",
                     ))
                 }
                 other => {

@@ -70,6 +70,10 @@ impl ControlError {
 
 #[derive(Debug)]
 enum Request {
+    Mode {
+        client: ClientId,
+        mode: Mode,
+    },
     TakeControl {
         client: ClientId,
         authorized: bool,
@@ -104,6 +108,15 @@ pub enum LinkState {
     Lost,
 }
 
+/// Who decides the command: the operator alone, or the operator assisted by the predictor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    #[default]
+    Manual,
+    Assist,
+}
+
 /// Why the command in force is what it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -112,6 +125,8 @@ pub enum CmdSource {
     Idle,
     /// The controller's latest command.
     Operator,
+    /// The controller's command blended toward the predictor's safe suggestion (assist).
+    Assist,
     /// The controller went quiet for longer than the deadman.
     Deadman,
     /// The e-stop latch is set.
@@ -142,7 +157,9 @@ pub struct RobotState {
     pub link: LinkState,
     pub controller: Option<ClientId>,
     pub estop: bool,
-    pub mode: &'static str,
+    pub mode: Mode,
+    /// The operator's command after limits, before assist: what the predictor judges.
+    pub cmd_operator: Twist,
     /// Increases with every publication.
     pub seq: u64,
 }
@@ -180,6 +197,10 @@ impl ControlHandle {
         self.ask(Request::Cmd { client, twist, seq }).await
     }
 
+    pub async fn set_mode(&self, client: ClientId, mode: Mode) -> Result<(), ControlError> {
+        self.ask(Request::Mode { client, mode }).await
+    }
+
     pub async fn estop(&self, client: ClientId) -> Result<(), ControlError> {
         self.ask(Request::Estop { client }).await
     }
@@ -209,6 +230,9 @@ struct Loop {
     estop: bool,
     latest: Option<(RobotSample, Instant)>,
     seq: u64,
+    mode: Mode,
+    /// The live predictions, for assist mode.
+    predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
 }
 
 impl Loop {
@@ -223,9 +247,47 @@ impl Loop {
         match (self.controller, self.last_cmd) {
             (None, _) => (Twist::ZERO, CmdSource::Idle),
             (Some(_), Some((cmd, at))) if now.duration_since(at) <= self.params.deadman => {
-                (cmd, CmdSource::Operator)
+                match self.assisted(cmd, now) {
+                    Some(blended) => (blended, CmdSource::Assist),
+                    None => (cmd, CmdSource::Operator),
+                }
             }
             (Some(_), _) => (Twist::ZERO, CmdSource::Deadman),
+        }
+    }
+
+    /// In assist mode, with a fresh prediction of `cmd` that fails and a safe suggestion:
+    /// `cmd + a · (suggestion − cmd)`, where `a` grows from 0 for a failure at the horizon
+    /// (alert level 0.2) to 1 for one 1.75 s away or closer (level 0.6): the operator keeps
+    /// control of everything that is not heading for a failure.
+    fn assisted(&self, cmd: Twist, now: Instant) -> Option<Twist> {
+        if self.mode != Mode::Assist {
+            return None;
+        }
+        let latest = self.predictions.borrow();
+        let p = latest.as_ref()?;
+        let fresh = now.duration_since(self.started).as_secs_f64() - p.t < 0.5;
+        let same =
+            (p.prediction.cmd.v - cmd.v).abs() < 1e-9 && (p.prediction.cmd.w - cmd.w).abs() < 1e-9;
+        let s = p.suggestion.as_ref()?;
+        if !(fresh && same && p.alert.level > 0.0) {
+            return None;
+        }
+        let a = ((p.alert.level - 0.2) / 0.4).clamp(0.0, 1.0);
+        self.limits.clamp(Twist::new(
+            cmd.v + a * (s.cmd.v - cmd.v),
+            cmd.w + a * (s.cmd.w - cmd.w),
+        ))
+    }
+
+    /// The operator's command as the limits pass it (what the predictor judges), if it is in
+    /// force.
+    fn operator_cmd(&self, now: Instant) -> Option<Twist> {
+        match (self.controller, self.last_cmd, self.estop) {
+            (Some(_), Some((cmd, at)), false) if now.duration_since(at) <= self.params.deadman => {
+                Some(cmd)
+            }
+            _ => None,
         }
     }
 
@@ -268,6 +330,7 @@ impl Loop {
                 if self.controller == Some(client) {
                     tracing::info!(client, "released control");
                     self.controller = None;
+                    self.mode = Mode::Manual;
                     self.last_cmd = None;
                     Ok(())
                 } else {
@@ -278,6 +341,7 @@ impl Loop {
                 if self.controller == Some(client) {
                     tracing::info!(client, "controller disconnected: stopping the robot");
                     self.controller = None;
+                    self.mode = Mode::Manual;
                     self.last_cmd = None;
                 }
                 Ok(())
@@ -295,6 +359,14 @@ impl Loop {
                 // are the last word: clamp, and stop on anything non-finite.
                 let cmd = self.limits.clamp(twist).unwrap_or(Twist::ZERO);
                 self.last_cmd = Some((cmd, now));
+                Ok(())
+            }
+            Request::Mode { client, mode } => {
+                if self.controller != Some(client) {
+                    return Err(ControlError::NotInControl);
+                }
+                tracing::info!(client, ?mode, "mode");
+                self.mode = mode;
                 Ok(())
             }
             Request::Estop { client } => {
@@ -343,7 +415,8 @@ impl Loop {
             link: self.link(now),
             controller: self.controller,
             estop: self.estop,
-            mode: "manual",
+            mode: self.mode,
+            cmd_operator: self.operator_cmd(now).unwrap_or(cmd),
             seq: self.seq,
         }
     }
@@ -356,6 +429,7 @@ pub fn spawn(
     limits: Limits,
     params: ControlParams,
     started: Instant,
+    predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
     mut shutdown: watch::Receiver<bool>,
 ) -> (ControlHandle, tokio::task::JoinHandle<()>) {
     let (req_tx, mut req_rx) =
@@ -371,6 +445,8 @@ pub fn spawn(
         estop: false,
         latest: None,
         seq: 0,
+        mode: Mode::Manual,
+        predictions,
     };
     let (state_tx, state_rx) = watch::channel(lp.state(Instant::now()));
     let BridgeLink {

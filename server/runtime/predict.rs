@@ -151,13 +151,10 @@ pub fn spawn(
     predictor: Arc<Predictor>,
     mut state: watch::Receiver<RobotState>,
     params: LiveParams,
+    tx: watch::Sender<Option<Arc<LivePrediction>>>,
     mut shutdown: watch::Receiver<bool>,
-) -> (
-    watch::Receiver<Option<Arc<LivePrediction>>>,
-    tokio::task::JoinHandle<()>,
-) {
-    let (tx, rx) = watch::channel(None);
-    let task = tokio::spawn(async move {
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
         let mut tick = tokio::time::interval(params.period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_cmd: Option<Twist> = None;
@@ -167,7 +164,7 @@ pub fn spawn(
                 _ = tick.tick() => false,
                 r = state.changed() => {
                     if r.is_err() { break; }
-                    let cmd = state.borrow().cmd;
+                    let cmd = state.borrow().cmd_operator;
                     if Some(cmd) == last_cmd { continue; }
                     true
                 }
@@ -182,21 +179,23 @@ pub fn spawn(
                 last_cmd = None;
                 continue;
             }
+            // The operator's own command is judged, also in assist mode, so that the
+            // suggestion does not chase its own blend.
+            let cmd = st.cmd_operator;
             let moving = st.twist.v.abs() > params.still
                 || st.twist.w.abs() > params.still
-                || st.cmd != Twist::ZERO;
+                || cmd != Twist::ZERO;
             if !moving && !cmd_changed && idle_done {
                 continue;
             }
             idle_done = !moving;
-            last_cmd = Some(st.cmd);
+            last_cmd = Some(cmd);
             let start = StartState {
                 pose: st.pose,
                 twist: st.twist,
                 track_mps: st.track_mps,
             };
             let p = predictor.clone();
-            let cmd = st.cmd;
             let job = tokio::task::spawn_blocking(move || {
                 let prediction = p.predict(&start, cmd);
                 let suggestion = if prediction.verdict.is_failure() && cmd != Twist::ZERO {
@@ -219,8 +218,7 @@ pub fn spawn(
                 suggestion,
             })));
         }
-    });
-    (rx, task)
+    })
 }
 
 #[cfg(test)]
@@ -277,7 +275,10 @@ mod tests {
         let f = fan(Twist::new(0.8, 0.9), 1.0, 1.0);
         assert!(f.len() >= 8 && f.len() <= 16, "{}", f.len());
         assert_eq!(fan(Twist::new(0.5, 0.0), 1.0, 1.0).len(), 14);
-        assert!(!f.contains(&Twist::new(0.4, 0.9)), "no mere slow-down on the same course");
+        assert!(
+            !f.contains(&Twist::new(0.4, 0.9)),
+            "no mere slow-down on the same course"
+        );
         assert!(f.iter().all(|c| c.v.abs() <= 1.0 && c.w.abs() <= 1.0));
         assert!(f.contains(&Twist::ZERO));
     }
