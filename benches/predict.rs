@@ -59,6 +59,15 @@ fn bench(c: &mut Criterion) {
     c.bench_function("prepare a prediction (clone the template world)", |b| {
         b.iter(|| p.clone())
     });
+    // Facing the road barrier at 0.5 m/s: the held command fails, the fan runs.
+    let facing = StartState::at_rest(PlanarPose {
+        x: 9.5,
+        y: 6.3,
+        yaw: std::f64::consts::FRAC_PI_2,
+    });
+    c.bench_function("suggest a safe command (fan of 14 on all cores)", |b| {
+        b.iter(|| tracksight::runtime::predict::closest_safe(&p, &facing, Twist::new(0.5, 0.0)))
+    });
 
     // Distribution over the cases, and throughput on all cores.
     let mut ms: Vec<f64> = Vec::new();

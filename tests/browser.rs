@@ -279,3 +279,63 @@ async fn dashboard_shows_the_default_site_with_its_materials() {
     c.close().await.unwrap();
     server.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_warns_before_the_robot_hits_a_wall() {
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y: 5.8,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        ..Default::default()
+    };
+    let server = Server::start(args).await;
+    let driver = start_driver().await;
+    let c = browser(&driver).await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    wait_text(&c, "pred-verdict", "a safe prediction at rest", |t| {
+        t.starts_with("safe")
+    })
+    .await;
+    c.find(Locator::Id("take-control"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "control-status", "control", |t| {
+        t.contains("You are in control")
+    })
+    .await;
+    // Zoom in on the robot so that the path and the marker are visible.
+    for _ in 0..5 {
+        c.find(Locator::Id("zoom-in"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+    }
+    let hold = KeyActions::new("keyboard".into())
+        .then(KeyAction::Down { value: 'w' })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(900),
+        });
+    c.perform_actions(hold).await.unwrap();
+    let verdict = wait_text(&c, "pred-verdict", "a predicted collision", |t| {
+        t.starts_with("collision in")
+    })
+    .await;
+    let alert = wait_text(&c, "alert", "the alert", |t| t.contains("COLLISION")).await;
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("dashboard-warning.png"), &png).unwrap();
+    c.perform_actions(KeyActions::new("keyboard".into()).then(KeyAction::Up { value: 'w' }))
+        .await
+        .unwrap();
+    eprintln!("prediction: {verdict}; alert: {alert}");
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}

@@ -108,42 +108,50 @@ pub fn distance(a: Twist, b: Twist, max_v: f64, max_w: f64) -> f64 {
     1.5 * ((a.v - b.v) / max_v).abs() + ((a.w - b.w) / max_w).abs()
 }
 
-/// Predicts every candidate on all cores; returns the safe one closest to `cmd`.
+/// Predicts a candidate far enough ahead to cover the ground the operator's command would:
+/// a slower candidate is judged over a longer horizon (up to twice), so that slowing down
+/// does not pass for safe merely because the failure moved past the horizon.
+fn judge(predictor: &Predictor, start: &StartState, cmd: Twist, candidate: Twist) -> Prediction {
+    let h = predictor.params().horizon_s;
+    let stretch = if candidate.v.abs() > 1e-6 {
+        (cmd.v.abs() / candidate.v.abs()).clamp(1.0, 2.0)
+    } else {
+        1.0
+    };
+    if stretch == 1.0 {
+        return predictor.predict(start, candidate);
+    }
+    let mut p = predictor.clone();
+    p.set_horizon(h * stretch);
+    p.predict(start, candidate)
+}
+
+/// Tries the candidates closest first, as many at a time as there are cores, and returns
+/// the first safe one: the safe command closest to `cmd`, usually without predicting the
+/// whole fan.
 pub fn closest_safe(predictor: &Predictor, start: &StartState, cmd: Twist) -> Option<Prediction> {
     let lim = predictor.robot().limits;
-    let candidates = fan(cmd, lim.max_linear_mps, lim.max_angular_rps);
+    let mut candidates = fan(cmd, lim.max_linear_mps, lim.max_angular_rps);
+    let d = |c: &Twist| distance(*c, cmd, lim.max_linear_mps, lim.max_angular_rps);
+    candidates.sort_by(|a, b| d(a).total_cmp(&d(b)));
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
-        .min(candidates.len());
-    let chunk = candidates.len().div_ceil(threads.max(1));
-    let results: Vec<Prediction> = std::thread::scope(|s| {
-        let handles: Vec<_> = candidates
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    part.iter()
-                        .map(|c| predictor.predict(start, *c))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    results
-        .into_iter()
-        .filter(|p| p.verdict == Verdict::Ok)
-        .min_by(|a, b| {
-            distance(a.cmd, cmd, lim.max_linear_mps, lim.max_angular_rps).total_cmp(&distance(
-                b.cmd,
-                cmd,
-                lim.max_linear_mps,
-                lim.max_angular_rps,
-            ))
-        })
+        .max(1);
+    for batch in candidates.chunks(threads) {
+        let results: Vec<Prediction> = std::thread::scope(|s| {
+            let handles: Vec<_> = batch
+                .iter()
+                .map(|c| s.spawn(move || judge(predictor, start, cmd, *c)))
+                .collect();
+            handles.into_iter().filter_map(|h| h.join().ok()).collect()
+        });
+        // Within a batch the candidates are in order of distance already.
+        if let Some(safe) = results.into_iter().find(|p| p.verdict == Verdict::Ok) {
+            return Some(safe);
+        }
+    }
+    None
 }
 
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
