@@ -35,6 +35,9 @@ pub struct PredictParams {
     pub min_judged_speed: f64,
     /// Wall-clock budget of one prediction. Default 50 ms.
     pub budget: Duration,
+    /// Velocity solver iterations per step. Default 2: half the cost of rapier's 4, and
+    /// the end point of a 3 s prediction moves by about a centimetre (see `eval`).
+    pub solver_iterations: usize,
 }
 
 impl Default for PredictParams {
@@ -47,6 +50,7 @@ impl Default for PredictParams {
             stuck_ratio: 0.25,
             min_judged_speed: 0.05,
             budget: Duration::from_millis(50),
+            solver_iterations: 2,
         }
     }
 }
@@ -160,6 +164,7 @@ impl Predictor {
     ) -> Result<Predictor, PlaceError> {
         let physics = PhysicsParams {
             dt_s: params.dt_s,
+            solver_iterations: params.solver_iterations,
             ..PhysicsParams::default()
         };
         // Any free pose on the map will do: each prediction moves the robot.
