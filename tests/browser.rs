@@ -123,44 +123,101 @@ pub fn artifacts() -> PathBuf {
     d
 }
 
+/// The dashboard of a fresh server, loaded in Chromium, with a live robot.
+struct Dashboard {
+    server: Server,
+    c: fantoccini::Client,
+    _driver: Driver,
+}
+
+impl Dashboard {
+    async fn open(args: tracksight::config::ServeArgs) -> Dashboard {
+        let server = Server::start(args).await;
+        let driver = start_driver().await;
+        let c = browser(&driver).await;
+        c.goto(&server.url("/")).await.unwrap();
+        wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
+        wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+        Dashboard {
+            server,
+            c,
+            _driver: driver,
+        }
+    }
+
+    async fn take_control(&self) {
+        self.c
+            .find(Locator::Id("take-control"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        wait_text(&self.c, "control-status", "control", |t| {
+            t.contains("You are in control")
+        })
+        .await;
+    }
+
+    async fn keys(&self, actions: KeyActions) {
+        self.c.perform_actions(actions).await.unwrap();
+    }
+
+    async fn screenshot(&self, name: &str) {
+        let png = self.c.screenshot().await.unwrap();
+        assert!(
+            png.starts_with(b"\x89PNG") && png.len() > 20_000,
+            "screenshot of {} bytes",
+            png.len()
+        );
+        std::fs::write(artifacts().join(name), &png).unwrap();
+    }
+
+    async fn close(self) {
+        self.c.close().await.unwrap();
+        self.server.stop().await.unwrap();
+    }
+}
+
+fn flat() -> tracksight::config::ServeArgs {
+    tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        ..Default::default()
+    }
+}
+
+fn keys() -> KeyActions {
+    KeyActions::new("keyboard".into())
+}
+
+fn hold(ms: u64) -> KeyAction {
+    KeyAction::Pause {
+        duration: Duration::from_millis(ms),
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_drives_the_robot_with_the_keyboard() {
-    let server = Server::flat().await;
-    let driver = start_driver().await;
-    let c = browser(&driver).await;
-    c.goto(&server.url("/")).await.unwrap();
-
-    wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
-    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
-    let x0 = metres(&wait_text(&c, "pose-x", "a position", |t| metres(t).is_finite()).await);
-
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    let x0 = metres(&wait_text(c, "pose-x", "a position", |t| metres(t).is_finite()).await);
     // Drive keys do nothing until this dashboard takes control.
-    c.find(Locator::Id("take-control"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_text(&c, "control-status", "control", |t| {
-        t.contains("You are in control")
-    })
+    d.take_control().await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(hold(1500))
+            .then(KeyAction::Up { value: 'w' }),
+    )
     .await;
-
-    let press = KeyActions::new("keyboard".into())
-        .then(KeyAction::Down { value: 'w' })
-        .then(KeyAction::Pause {
-            duration: Duration::from_millis(1500),
-        })
-        .then(KeyAction::Up { value: 'w' });
-    c.perform_actions(press).await.unwrap();
     let x1 = metres(
-        &wait_text(&c, "pose-x", "the robot to move forward", |t| {
+        &wait_text(c, "pose-x", "the robot to move forward", |t| {
             metres(t) > x0 + 0.3
         })
         .await,
     );
     // Keys released: the robot stops.
-    wait_text(&c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
+    wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
 
     // The map drew the terrain and the robot: many distinct colours on the canvas.
     let colours = c
@@ -177,35 +234,19 @@ async fn dashboard_drives_the_robot_with_the_keyboard() {
         colours.as_u64().unwrap() > 12,
         "map looks empty: {colours} colours"
     );
-
-    let png = c.screenshot().await.unwrap();
-    assert!(
-        png.starts_with(b"\x89PNG") && png.len() > 20_000,
-        "screenshot of {} bytes",
-        png.len()
-    );
-    std::fs::write(artifacts().join("dashboard-flat.png"), &png).unwrap();
+    d.screenshot("dashboard-flat.png").await;
     eprintln!("drove from x {x0:.2} to {x1:.2}; screenshot in tests/artifacts/dashboard-flat.png");
-    c.close().await.unwrap();
-    server.stop().await.unwrap();
+    d.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_reconnects_when_the_server_restarts() {
-    let server = Server::flat().await;
+    let Dashboard { server, c, _driver } = Dashboard::open(flat()).await;
     let addr = server.addr;
-    let driver = start_driver().await;
-    let c = browser(&driver).await;
-    c.goto(&server.url("/")).await.unwrap();
-    wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
     server.stop().await.unwrap();
     wait_text(&c, "ws-state", "the outage", |t| t.contains("offline")).await;
     // A new server on the same port: the dashboard finds it by itself.
-    let args = tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        ..Default::default()
-    };
-    let config = args.check().unwrap();
+    let config = flat().check().unwrap();
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .expect("port is free again");
@@ -225,12 +266,9 @@ async fn dashboard_reconnects_when_the_server_restarts() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_shows_the_default_site_with_its_materials() {
-    let server = Server::start(tracksight::config::ServeArgs::default()).await;
-    let driver = start_driver().await;
-    let c = browser(&driver).await;
-    c.goto(&server.url("/")).await.unwrap();
-    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
-    let legend = wait_text(&c, "legend", "the legend", |t| t.contains("disaster-site")).await;
+    let d = Dashboard::open(tracksight::config::ServeArgs::default()).await;
+    let c = &d.c;
+    let legend = wait_text(c, "legend", "the legend", |t| t.contains("disaster-site")).await;
     for m in [
         "asphalt",
         "vinyl",
@@ -240,44 +278,27 @@ async fn dashboard_shows_the_default_site_with_its_materials() {
     ] {
         assert!(legend.contains(m), "legend lacks {m}: {legend}");
     }
-    wait_text(&c, "material", "the ground under the robot", |t| {
+    wait_text(c, "material", "the ground under the robot", |t| {
         t.contains("asphalt")
     })
     .await;
-    c.find(Locator::Id("take-control"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_text(&c, "control-status", "control", |t| {
-        t.contains("You are in control")
-    })
-    .await;
+    d.take_control().await;
     // Forward and a left turn, so the trail shows.
-    let drive = KeyActions::new("keyboard".into())
+    let drive = keys()
         .then(KeyAction::Down { value: 'w' })
-        .then(KeyAction::Pause {
-            duration: Duration::from_millis(1500),
-        })
+        .then(hold(1500))
         .then(KeyAction::Down { value: 'a' })
-        .then(KeyAction::Pause {
-            duration: Duration::from_millis(1200),
-        })
+        .then(hold(1200))
         .then(KeyAction::Up { value: 'a' })
-        .then(KeyAction::Pause {
-            duration: Duration::from_millis(800),
-        })
+        .then(hold(800))
         .then(KeyAction::Up { value: 'w' });
-    c.perform_actions(drive).await.unwrap();
-    wait_text(&c, "pose-y", "the turn to carry the robot north", |t| {
+    d.keys(drive).await;
+    wait_text(c, "pose-y", "the turn to carry the robot north", |t| {
         metres(t) > 5.6
     })
     .await;
-    let png = c.screenshot().await.unwrap();
-    std::fs::write(artifacts().join("dashboard-disaster-site.png"), &png).unwrap();
-    c.close().await.unwrap();
-    server.stop().await.unwrap();
+    d.screenshot("dashboard-disaster-site.png").await;
+    d.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -291,25 +312,13 @@ async fn dashboard_warns_before_the_robot_hits_a_wall() {
         }),
         ..Default::default()
     };
-    let server = Server::start(args).await;
-    let driver = start_driver().await;
-    let c = browser(&driver).await;
-    c.goto(&server.url("/")).await.unwrap();
-    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
-    wait_text(&c, "pred-verdict", "a safe prediction at rest", |t| {
+    let d = Dashboard::open(args).await;
+    let c = &d.c;
+    wait_text(c, "pred-verdict", "a safe prediction at rest", |t| {
         t.starts_with("safe")
     })
     .await;
-    c.find(Locator::Id("take-control"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_text(&c, "control-status", "control", |t| {
-        t.contains("You are in control")
-    })
-    .await;
+    d.take_control().await;
     // Zoom in on the robot so that the path and the marker are visible.
     for _ in 0..5 {
         c.find(Locator::Id("zoom-in"))
@@ -319,23 +328,15 @@ async fn dashboard_warns_before_the_robot_hits_a_wall() {
             .await
             .unwrap();
     }
-    let hold = KeyActions::new("keyboard".into())
-        .then(KeyAction::Down { value: 'w' })
-        .then(KeyAction::Pause {
-            duration: Duration::from_millis(900),
-        });
-    c.perform_actions(hold).await.unwrap();
-    let verdict = wait_text(&c, "pred-verdict", "a predicted collision", |t| {
+    d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(900)))
+        .await;
+    let verdict = wait_text(c, "pred-verdict", "a predicted collision", |t| {
         t.starts_with("collision in")
     })
     .await;
-    let alert = wait_text(&c, "alert", "the alert", |t| t.contains("COLLISION")).await;
-    let png = c.screenshot().await.unwrap();
-    std::fs::write(artifacts().join("dashboard-warning.png"), &png).unwrap();
-    c.perform_actions(KeyActions::new("keyboard".into()).then(KeyAction::Up { value: 'w' }))
-        .await
-        .unwrap();
+    let alert = wait_text(c, "alert", "the alert", |t| t.contains("COLLISION")).await;
+    d.screenshot("dashboard-warning.png").await;
+    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
     eprintln!("prediction: {verdict}; alert: {alert}");
-    c.close().await.unwrap();
-    server.stop().await.unwrap();
+    d.close().await;
 }

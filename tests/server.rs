@@ -285,17 +285,7 @@ async fn serves_the_dashboard_and_the_terrain() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn streams_predictions_and_warns_before_a_wall() {
-    // Facing a concrete barrier 1.1 m ahead on the disaster site's road.
-    let args = tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 6.3,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
-        ..Default::default()
-    };
-    let server = Server::start(args).await;
+    let server = Server::start(facing_barrier()).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     // Standing still: predicted ok, no alert.
@@ -380,16 +370,7 @@ async fn post_api_predict_answers_like_the_command_line() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_mode_steers_away_from_a_predicted_collision() {
-    let args = tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 6.3,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
-        ..Default::default()
-    };
-    let server = Server::start(args).await;
+    let server = Server::start(facing_barrier()).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     c.send(json!({"type": "mode", "mode": "assist"})).await;
@@ -439,4 +420,17 @@ async fn assist_mode_steers_away_from_a_predicted_collision() {
         "the robot's footprint reached the barrier: y {max_y}"
     );
     server.stop().await.expect("clean shutdown");
+}
+
+/// On the disaster site's road, facing a concrete barrier 1.1 m ahead.
+fn facing_barrier() -> tracksight::config::ServeArgs {
+    tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y: 6.3,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        ..Default::default()
+    }
 }
