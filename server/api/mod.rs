@@ -25,9 +25,17 @@ static WEB: Dir<'_> = include_dir!("$CARGO_MANIFEST_DIR/web");
 /// Version of the websocket protocol in `hello`.
 pub const PROTOCOL_VERSION: u32 = 1;
 
-/// What every handler can reach.
+/// What every handler can reach: the parts the server was built from (through `Deref`)
+/// and what the API derives from them once.
 #[derive(Clone)]
 pub struct ApiState {
+    parts: Arc<ApiParts>,
+    /// The terrain as the dashboard draws it, serialised once.
+    terrain_json: Arc<str>,
+}
+
+/// What the API is built from.
+pub struct ApiParts {
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
     pub control: ControlHandle,
@@ -40,38 +48,22 @@ pub struct ApiState {
     pub started: Instant,
     /// Fires when the server shuts down; sessions close their sockets.
     pub shutdown: watch::Receiver<bool>,
-    /// The terrain as the dashboard draws it, serialised once.
-    terrain_json: Arc<str>,
-}
-
-/// Everything an [`ApiState`] is made of but what it derives itself.
-pub struct ApiParts {
-    pub terrain: Arc<Terrain>,
-    pub robot: Arc<RobotDescription>,
-    pub control: ControlHandle,
-    pub predictor: Arc<Predictor>,
-    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
-    pub token: Arc<str>,
-    pub deadman_ms: u64,
-    pub started: Instant,
-    pub shutdown: watch::Receiver<bool>,
 }
 
 impl From<ApiParts> for ApiState {
-    fn from(p: ApiParts) -> Self {
-        let terrain_json = terrain_document(&p.terrain).to_string().into();
+    fn from(parts: ApiParts) -> Self {
+        let terrain_json = terrain_document(&parts.terrain).to_string().into();
         Self {
-            terrain: p.terrain,
-            robot: p.robot,
-            control: p.control,
-            predictor: p.predictor,
-            predictions: p.predictions,
-            token: p.token,
-            deadman_ms: p.deadman_ms,
-            started: p.started,
-            shutdown: p.shutdown,
+            parts: Arc::new(parts),
             terrain_json,
         }
+    }
+}
+
+impl std::ops::Deref for ApiState {
+    type Target = ApiParts;
+    fn deref(&self) -> &ApiParts {
+        &self.parts
     }
 }
 
