@@ -6,6 +6,8 @@
 //! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
+//! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
+//! - [`input`]: operator devices; the pure gamepad mapping.
 //!
 //! Runtime (tokio, sockets, threads) at the edges:
 //! - [`bridge`]: robot links behind one trait; the embedded simulator's real-time thread.
@@ -15,6 +17,7 @@
 //! - [`config`]: the command line and its checked configuration.
 
 pub mod geom;
+pub mod input;
 pub mod physics;
 pub mod predict;
 pub mod robot;
