@@ -5,6 +5,7 @@
 use crate::api::{self, ApiParts, ApiState};
 use crate::bridge::{sim::SimBridge, RobotBridge};
 use crate::config::ServeConfig;
+use crate::input::gamepad;
 use crate::predict::{PredictParams, Predictor};
 use crate::runtime::{self, predict::LiveParams};
 use crate::sim::SimRobot;
@@ -21,6 +22,16 @@ pub async fn run(
     config: ServeConfig,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    run_with_pad(config, listener, shutdown, None).await
+}
+
+/// [`run`] with the station's gamepad read from `pad` instead of gilrs (tests script one).
+pub async fn run_with_pad(
+    config: ServeConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    pad: Option<Box<dyn gamepad::PadSource>>,
 ) -> anyhow::Result<()> {
     let started = Instant::now();
     let addr = listener.local_addr().context("listener has no address")?;
@@ -65,6 +76,31 @@ pub async fn run(
         pred_tx,
         stop_rx.clone(),
     );
+    let source: Option<Box<dyn gamepad::PadSource>> = match (pad, &config.gamepad) {
+        (Some(p), _) => Some(p),
+        (None, Some(_)) => match gamepad::GilrsSource::new() {
+            Ok(g) => Some(Box::new(g)),
+            Err(e) => {
+                tracing::warn!(error = %e, "no gamepad support on this machine; drive from the dashboard");
+                None
+            }
+        },
+        (None, None) => None,
+    };
+    let gamepad_thread = source.and_then(|src| {
+        let pad = config.gamepad.clone().unwrap_or_default();
+        gamepad::spawn(
+            src,
+            pad,
+            config.robot.limits,
+            control.clone(),
+            predictions.clone(),
+            stop_rx.clone(),
+            tokio::runtime::Handle::current(),
+        )
+        .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
+        .ok()
+    });
     let state = ApiState::from(ApiParts {
         terrain: config.terrain.clone(),
         robot: config.robot.clone(),
@@ -105,6 +141,9 @@ pub async fn run(
     drop(stop_rx);
     let _ = control_task.await;
     let _ = predict_task.await;
+    if let Some(t) = gamepad_thread {
+        let _ = tokio::task::spawn_blocking(move || t.join()).await;
+    }
     served
 }
 

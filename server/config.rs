@@ -144,6 +144,13 @@ pub struct ServeArgs {
     /// Seed of the simulated robot's sensor noise.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Gamepad mapping: a JSON file of `PadConfig` fields (deadman, axes, deadzone, expo,
+    /// scales, buttons); unset fields keep their defaults.
+    #[arg(long, value_name = "F")]
+    pub gamepad_config: Option<std::path::PathBuf>,
+    /// Do not look for a gamepad on this machine.
+    #[arg(long)]
+    pub no_gamepad: bool,
 }
 
 impl Default for ServeArgs {
@@ -168,6 +175,8 @@ pub struct ServeConfig {
     pub control: ControlParams,
     pub sim: SimParams,
     pub token: String,
+    /// The gamepad mapping, or None without a gamepad.
+    pub gamepad: Option<crate::input::mapping::PadConfig>,
 }
 
 /// A configuration the user must fix; the message says how.
@@ -239,6 +248,23 @@ impl ServeArgs {
             Some(t) => t.clone(),
             None => random_token(),
         };
+        let gamepad = if self.no_gamepad {
+            None
+        } else {
+            Some(match &self.gamepad_config {
+                None => crate::input::mapping::PadConfig::default(),
+                Some(path) => {
+                    let shown = path.display();
+                    let text = std::fs::read_to_string(path)
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    let c: crate::input::mapping::PadConfig = serde_json::from_str(&text)
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    c.check()
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    c
+                }
+            })
+        };
         Ok(ServeConfig {
             bind: self.bind,
             terrain: Arc::new(terrain),
@@ -253,6 +279,7 @@ impl ServeArgs {
                 ..SimParams::default()
             },
             token,
+            gamepad,
         })
     }
 }

@@ -3,5 +3,6 @@
 
 mod browser;
 mod cli;
+mod gamepad;
 mod server;
 mod util;

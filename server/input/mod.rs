@@ -1,4 +1,5 @@
 //! Operator input devices. `mapping` is the pure gamepad mapping (deadman, deadzone, expo,
-//! scales, buttons); the gilrs thread that feeds it lands with the gamepad issue.
+//! scales, buttons); `gamepad` is the gilrs thread that feeds it and rumbles.
 
+pub mod gamepad;
 pub mod mapping;

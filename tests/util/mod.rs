@@ -37,6 +37,32 @@ impl Server {
         }
     }
 
+    /// As [`Server::start`], with the station's gamepad scripted by the test.
+    pub async fn start_with_pad(
+        args: ServeArgs,
+        pad: Box<dyn tracksight::input::gamepad::PadSource>,
+    ) -> Server {
+        let config = args.check().expect("test config is valid");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(tracksight::app::run_with_pad(
+            config,
+            listener,
+            async move {
+                let _ = rx.await;
+            },
+            Some(pad),
+        ));
+        Server {
+            addr,
+            stop: Some(tx),
+            task: Some(task),
+        }
+    }
+
     pub async fn flat() -> Server {
         Server::start(ServeArgs {
             terrain: Some("flat".into()),

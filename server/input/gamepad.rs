@@ -1,0 +1,356 @@
+//! The station's gamepad: gilrs on a named thread, feeding the pure [`PadMapper`] and talking
+//! to the control loop as client 0. Hot-plug: the first pad connected is used; when it goes
+//! away the robot stops at once. Rumble follows the predictor's alert, on pads that support
+//! force feedback, and never delays a command (it is set between events, not awaited).
+
+use super::mapping::{Axis, Button, PadAction, PadConfig, PadEvent, PadMapper};
+use crate::geom::Twist;
+use crate::robot::Limits;
+use crate::runtime::predict::LivePrediction;
+use crate::runtime::{ClientId, ControlHandle};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// The gamepad's client id in the control loop.
+pub const GAMEPAD_CLIENT: ClientId = 0;
+/// How often a held command is resent (the deadman needs fresh commands).
+const SEND_PERIOD: Duration = Duration::from_millis(50);
+
+fn button(b: gilrs::Button) -> Option<Button> {
+    use gilrs::Button as G;
+    Some(match b {
+        G::South => Button::South,
+        G::East => Button::East,
+        G::North => Button::North,
+        G::West => Button::West,
+        G::LeftTrigger => Button::LeftBumper,
+        G::RightTrigger => Button::RightBumper,
+        G::LeftTrigger2 => Button::LeftTrigger,
+        G::RightTrigger2 => Button::RightTrigger,
+        G::Select => Button::Select,
+        G::Start => Button::Start,
+        G::Mode => Button::Mode,
+        G::LeftThumb => Button::LeftThumb,
+        G::RightThumb => Button::RightThumb,
+        G::DPadUp => Button::DPadUp,
+        G::DPadDown => Button::DPadDown,
+        G::DPadLeft => Button::DPadLeft,
+        G::DPadRight => Button::DPadRight,
+        _ => return None,
+    })
+}
+
+fn axis(a: gilrs::Axis) -> Option<Axis> {
+    use gilrs::Axis as G;
+    Some(match a {
+        G::LeftStickX => Axis::LeftStickX,
+        G::LeftStickY => Axis::LeftStickY,
+        G::RightStickX => Axis::RightStickX,
+        G::RightStickY => Axis::RightStickY,
+        _ => return None,
+    })
+}
+
+/// The gilrs event as a pad event, if it is one we use.
+fn pad_event(e: &gilrs::EventType) -> Option<PadEvent> {
+    use gilrs::EventType as E;
+    match e {
+        E::Connected => Some(PadEvent::Connected),
+        E::Disconnected => Some(PadEvent::Disconnected),
+        E::ButtonPressed(b, _) => button(*b).map(PadEvent::Pressed),
+        E::ButtonReleased(b, _) => button(*b).map(PadEvent::Released),
+        E::AxisChanged(a, v, _) => axis(*a).map(|a| PadEvent::Moved(a, *v as f64)),
+        _ => None,
+    }
+}
+
+/// Where pad events come from: gilrs on the station, or a script in tests.
+pub trait PadSource: Send + 'static {
+    /// The next event of the pad in use, waiting at most `timeout`.
+    fn next_event(&mut self, timeout: Duration) -> Option<PadEvent>;
+    /// Rumble at `level` (0 = off .. 1); a no-op on pads without force feedback.
+    fn rumble(&mut self, level: f64);
+}
+
+/// gilrs: the first pad connected is the one in use; rumble through `gilrs::ff`.
+pub struct GilrsSource {
+    gilrs: gilrs::Gilrs,
+    active: Option<gilrs::GamepadId>,
+    rumble: Rumble,
+    /// A Connected event to deliver for a pad that was there before we started.
+    pending: Option<PadEvent>,
+}
+
+impl GilrsSource {
+    /// Fails without gamepad support on this machine (no udev, no permission).
+    pub fn new() -> Result<Self, String> {
+        let gilrs = gilrs::Gilrs::new().map_err(|e| e.to_string())?;
+        let first = gilrs.gamepads().next().map(|(id, pad)| {
+            tracing::info!(name = pad.name(), "gamepad found");
+            id
+        });
+        Ok(Self {
+            gilrs,
+            active: first,
+            rumble: Rumble::default(),
+            pending: first.map(|_| PadEvent::Connected),
+        })
+    }
+}
+
+impl PadSource for GilrsSource {
+    fn next_event(&mut self, timeout: Duration) -> Option<PadEvent> {
+        if let Some(e) = self.pending.take() {
+            return Some(e);
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let ev = self.gilrs.next_event_blocking(Some(left))?;
+            if self.active.is_none() && matches!(ev.event, gilrs::EventType::Connected) {
+                tracing::info!(name = self.gilrs.gamepad(ev.id).name(), "gamepad connected");
+                self.active = Some(ev.id);
+            }
+            if Some(ev.id) != self.active {
+                continue;
+            }
+            if let Some(pe) = pad_event(&ev.event) {
+                if pe == PadEvent::Disconnected {
+                    tracing::warn!("gamepad disconnected");
+                    self.active = None;
+                    self.rumble.stop();
+                }
+                return Some(pe);
+            }
+        }
+    }
+
+    fn rumble(&mut self, level: f64) {
+        if let Some(id) = self.active {
+            self.rumble.set(&mut self.gilrs, id, level);
+        }
+    }
+}
+
+/// Starts the gamepad thread on `source`.
+pub fn spawn(
+    source: Box<dyn PadSource>,
+    config: PadConfig,
+    limits: Limits,
+    control: ControlHandle,
+    predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    shutdown: watch::Receiver<bool>,
+    runtime: tokio::runtime::Handle,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("gamepad".into())
+        .spawn(move || {
+            run(
+                source,
+                PadMapper::new(config, limits),
+                control,
+                predictions,
+                shutdown,
+                runtime,
+            )
+        })
+}
+
+fn run(
+    mut source: Box<dyn PadSource>,
+    mut mapper: PadMapper,
+    control: ControlHandle,
+    predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    shutdown: watch::Receiver<bool>,
+    rt: tokio::runtime::Handle,
+) {
+    let mut seq = 0u64;
+    let mut last_sent = Instant::now() - SEND_PERIOD;
+    let mut last_cmd: Option<Twist> = None;
+    loop {
+        if *shutdown.borrow() || shutdown.has_changed().is_err() {
+            break;
+        }
+        // One event at a time, so that a stick in constant motion still sends commands.
+        if let Some(pe) = source.next_event(Duration::from_millis(10)) {
+            if let Some(action) = mapper.on_event(pe) {
+                act(
+                    &rt,
+                    &control,
+                    action,
+                    pe == PadEvent::Disconnected,
+                    &mut seq,
+                );
+            }
+        }
+        // A changed command goes out at once; a held one is repeated for the deadman.
+        if let Some(cmd) = mapper.command() {
+            if Some(cmd) != last_cmd || last_sent.elapsed() >= SEND_PERIOD {
+                seq += 1;
+                // Refused while another client holds control: nothing to do but try again.
+                let _ = rt.block_on(control.cmd(GAMEPAD_CLIENT, cmd, seq));
+                last_sent = Instant::now();
+                last_cmd = Some(cmd);
+            }
+        } else {
+            last_cmd = None;
+        }
+        let level = predictions.borrow().as_ref().map_or(0.0, |p| p.alert.level);
+        let in_control = control.state().borrow().controller == Some(GAMEPAD_CLIENT);
+        source.rumble(if in_control && mapper.connected() {
+            level
+        } else {
+            0.0
+        });
+    }
+    source.rumble(0.0);
+    rt.block_on(control.gone(GAMEPAD_CLIENT));
+    tracing::info!("gamepad thread stopped");
+}
+
+/// A scripted pad for tests: events sent on the channel, rumble levels recorded.
+pub struct ScriptedPad {
+    events: std::sync::mpsc::Receiver<PadEvent>,
+    /// The last rumble level set, as f64 bits.
+    pub rumble: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl ScriptedPad {
+    pub fn new() -> (
+        Self,
+        std::sync::mpsc::Sender<PadEvent>,
+        Arc<std::sync::atomic::AtomicU64>,
+    ) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let rumble = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        (
+            Self {
+                events: rx,
+                rumble: rumble.clone(),
+            },
+            tx,
+            rumble,
+        )
+    }
+}
+
+impl PadSource for ScriptedPad {
+    fn next_event(&mut self, timeout: Duration) -> Option<PadEvent> {
+        self.events.recv_timeout(timeout).ok()
+    }
+
+    fn rumble(&mut self, level: f64) {
+        self.rumble
+            .store(level.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+fn act(
+    rt: &tokio::runtime::Handle,
+    control: &ControlHandle,
+    action: PadAction,
+    gone: bool,
+    seq: &mut u64,
+) {
+    let r = rt.block_on(async {
+        match action {
+            PadAction::TakeControl => control.take_control(GAMEPAD_CLIENT, true).await,
+            PadAction::ReleaseControl => control.release_control(GAMEPAD_CLIENT).await,
+            PadAction::Estop => control.estop(GAMEPAD_CLIENT).await,
+            PadAction::EstopReset => control.estop_reset(GAMEPAD_CLIENT).await,
+            PadAction::Stop if gone => {
+                control.gone(GAMEPAD_CLIENT).await;
+                Ok(())
+            }
+            PadAction::Stop => {
+                *seq += 1;
+                control.cmd(GAMEPAD_CLIENT, Twist::ZERO, *seq).await
+            }
+        }
+    });
+    if let Err(e) = r {
+        tracing::info!(?action, error = %e, "gamepad request refused");
+    }
+}
+
+/// A strong rumble whose strength follows the alert level; replaced only when the level
+/// changes noticeably.
+#[derive(Default)]
+struct Rumble {
+    effect: Option<gilrs::ff::Effect>,
+    level: f64,
+    unsupported: bool,
+}
+
+impl Rumble {
+    fn set(&mut self, gilrs: &mut gilrs::Gilrs, id: gilrs::GamepadId, level: f64) {
+        if self.unsupported || (level - self.level).abs() < 0.05 {
+            return;
+        }
+        self.level = level;
+        self.stop();
+        if level <= 0.0 {
+            return;
+        }
+        if !gilrs.gamepad(id).is_ff_supported() {
+            self.unsupported = true;
+            tracing::info!("this gamepad has no force feedback: no rumble");
+            return;
+        }
+        use gilrs::ff::{BaseEffect, BaseEffectType, EffectBuilder, Repeat, Replay, Ticks};
+        let magnitude = (level.clamp(0.0, 1.0) * u16::MAX as f64) as u16;
+        let effect = EffectBuilder::new()
+            .add_effect(BaseEffect {
+                kind: BaseEffectType::Strong { magnitude },
+                scheduling: Replay {
+                    play_for: Ticks::from_ms(200),
+                    with_delay: Ticks::from_ms(100),
+                    ..Default::default()
+                },
+                envelope: Default::default(),
+            })
+            .repeat(Repeat::Infinitely)
+            .gamepads(&[id])
+            .finish(gilrs);
+        match effect.and_then(|e| e.play().map(|_| e)) {
+            Ok(e) => self.effect = Some(e),
+            Err(e) => {
+                tracing::warn!(error = %e, "rumble failed; turning it off");
+                self.unsupported = true;
+            }
+        }
+    }
+
+    fn stop(&mut self) {
+        if let Some(e) = self.effect.take() {
+            let _ = e.stop();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gilrs_buttons_and_axes_become_pad_events() {
+        // gilrs's LeftTrigger is the bumper; LeftTrigger2 the analogue trigger.
+        assert_eq!(button(gilrs::Button::LeftTrigger), Some(Button::LeftBumper));
+        assert_eq!(
+            button(gilrs::Button::RightTrigger2),
+            Some(Button::RightTrigger)
+        );
+        assert_eq!(button(gilrs::Button::Unknown), None);
+        assert_eq!(axis(gilrs::Axis::LeftStickY), Some(Axis::LeftStickY));
+        assert_eq!(axis(gilrs::Axis::Unknown), None);
+        assert_eq!(
+            pad_event(&gilrs::EventType::Disconnected),
+            Some(PadEvent::Disconnected)
+        );
+        assert_eq!(
+            pad_event(&gilrs::EventType::Connected),
+            Some(PadEvent::Connected)
+        );
+    }
+}
