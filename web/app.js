@@ -29,6 +29,12 @@ const state = {
   seq: 0,
   keys: new Set(),
   lastDriveAt: 0,
+  // seq -> send time, to measure how long a command takes to show up as in force.
+  sentAt: new Map(),
+  echoMs: null,
+  pad: null,
+  padRumbleAt: 0,
+  lastZeroAt: 0,
 };
 
 const map = new TerrainMap($("map"));
@@ -98,6 +104,10 @@ function handle(msg) {
       if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
       break;
     case "telemetry":
+      if (state.sentAt.has(msg.cmd_seq)) {
+        state.echoMs = performance.now() - state.sentAt.get(msg.cmd_seq);
+        for (const k of state.sentAt.keys()) if (k <= msg.cmd_seq) state.sentAt.delete(k);
+      }
       state.telemetry = msg;
       state.lastTelemetryAt = performance.now();
       state.youControl = msg.you_control;
@@ -150,6 +160,7 @@ function updatePrediction() {
     el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
   }
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
+
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
 }
@@ -173,6 +184,7 @@ function updateAlert() {
     box.hidden = true;
   }
   sound.level = $("sound").checked ? level : 0;
+  rumbleBrowserPad(level);
 }
 
 // Parking-sensor style beeps: faster as the failure comes closer. Off until asked for.
@@ -368,9 +380,11 @@ function driveInput() {
     }
   }
   if (joystick.active) [v, w] = [joystick.y, -joystick.x];
+  const pad = browserPad();
+  if (pad && pad.armed) [v, w] = [pad.v, pad.w];
   const vmax = parseFloat($("speed").value);
   const wmax = state.robot ? Math.min(state.robot.limits.max_angular_rps, 0.4 + vmax) : 1;
-  return { v: Math.max(-1, Math.min(1, v)) * vmax, w: Math.max(-1, Math.min(1, w)) * wmax, active: v !== 0 || w !== 0 || joystick.active };
+  return { v: Math.max(-1, Math.min(1, v)) * vmax, w: Math.max(-1, Math.min(1, w)) * wmax, active: v !== 0 || w !== 0 || joystick.active || !!(pad && pad.armed) };
 }
 
 function tickDrive() {
@@ -382,11 +396,47 @@ function tickDrive() {
       return;
     }
     state.lastDriveAt = now;
-    send({ type: "cmd", v: d.v, w: d.w, seq: ++state.seq });
-  } else if (state.youControl && now - state.lastDriveAt < 250) {
-    // A few explicit zeros after the operator lets go, so the stop does not wait for the deadman.
-    send({ type: "cmd", v: 0, w: 0, seq: ++state.seq });
+    sendCmd(d.v, d.w);
+  } else if (state.youControl && (now - state.lastDriveAt < 250 || now - state.lastZeroAt > 100)) {
+    // Explicit zeros: at once when the operator lets go, so the stop does not wait for the
+    // deadman, then at 10 Hz to hold the robot still (a hidden tab's slowed timers let the
+    // deadman take over).
+    state.lastZeroAt = now;
+    sendCmd(0, 0);
   }
+}
+
+function sendCmd(v, w) {
+  state.seq += 1;
+  state.sentAt.set(state.seq, performance.now());
+  if (state.sentAt.size > 200) state.sentAt.delete(state.sentAt.keys().next().value);
+  send({ type: "cmd", v, w, seq: state.seq });
+}
+
+// The Web Gamepad API, for a pad plugged into this browser's machine: hold the left bumper
+// (the deadman) and steer with the left stick, as on the station's pad.
+function shapeAxis(x, dz = 0.1, expo = 0.3) {
+  const m = Math.abs(x);
+  if (!(m > dz)) return 0;
+  const r = (Math.min(m, 1) - dz) / (1 - dz);
+  return Math.sign(x) * ((1 - expo) * r + expo * r * r * r);
+}
+
+function browserPad() {
+  const pads = navigator.getGamepads ? [...navigator.getGamepads()].filter((p) => p && p.connected) : [];
+  const p = pads.find((q) => q.mapping === "standard") || pads[0];
+  state.pad = p || null;
+  if (!p) return null;
+  const armed = !!(p.buttons[4] && p.buttons[4].pressed);
+  return { armed, v: -shapeAxis(p.axes[1] || 0), w: -shapeAxis(p.axes[0] || 0) };
+}
+
+function rumbleBrowserPad(level) {
+  const p = state.pad;
+  const now = performance.now();
+  if (!p || !p.vibrationActuator || level <= 0 || !state.youControl || now - state.padRumbleAt < 160) return;
+  state.padRumbleAt = now;
+  p.vibrationActuator.playEffect("dual-rumble", { duration: 150, strongMagnitude: level, weakMagnitude: level / 2 }).catch(() => {});
 }
 
 window.addEventListener("keydown", (e) => {
@@ -460,6 +510,10 @@ function frame() {
     el.textContent = `age ${total} ms`;
     el.dataset.state = total < 250 ? "ok" : total < 1000 ? "stale" : "lost";
   }
+  const p = state.prediction, t = state.telemetry;
+  $("pred-age").textContent = p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
+  $("echo").textContent = state.echoMs != null ? `command echo ${Math.round(state.echoMs)} ms` : "command echo —";
+  $("pad-state").textContent = state.pad ? `browser gamepad: ${state.pad.id.slice(0, 40)}${state.pad.vibrationActuator ? " (rumble)" : ""}` : "browser gamepad: none (hold LB to drive when one is connected)";
   map.setPrediction(state.prediction, predictionStale());
   updateAlert();
   sound.tick();
