@@ -111,6 +111,7 @@ pub async fn run_with_pad(
         deadman_ms: config.control.deadman.as_millis() as u64,
         started,
         shutdown: stop_rx.clone(),
+        token_on_loopback: config.token_on_loopback,
     });
     let app = api::router(state);
     println!(

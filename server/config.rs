@@ -151,6 +151,9 @@ pub struct ServeArgs {
     /// Do not look for a gamepad on this machine.
     #[arg(long)]
     pub no_gamepad: bool,
+    /// Require the token from loopback clients too (a shared machine).
+    #[arg(long)]
+    pub token_on_loopback: bool,
 }
 
 impl Default for ServeArgs {
@@ -175,6 +178,8 @@ pub struct ServeConfig {
     pub control: ControlParams,
     pub sim: SimParams,
     pub token: String,
+    /// Require the token from loopback clients too.
+    pub token_on_loopback: bool,
     /// The gamepad mapping, or None without a gamepad.
     pub gamepad: Option<crate::input::mapping::PadConfig>,
 }
@@ -279,6 +284,7 @@ impl ServeArgs {
                 ..SimParams::default()
             },
             token,
+            token_on_loopback: self.token_on_loopback,
             gamepad,
         })
     }

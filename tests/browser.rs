@@ -219,8 +219,15 @@ async fn dashboard_drives_the_robot_with_the_keyboard() {
     // Keys released: the robot stops.
     wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
     // The dashboard measured how long its commands took to come into force.
-    let echo = wait_text(c, "echo", "a command echo", |t| t.ends_with(" ms") && !t.contains('—')).await;
-    let echo_ms: f64 = echo.trim_start_matches("command echo ").trim_end_matches(" ms").parse().unwrap();
+    let echo = wait_text(c, "echo", "a command echo", |t| {
+        t.ends_with(" ms") && !t.contains('—')
+    })
+    .await;
+    let echo_ms: f64 = echo
+        .trim_start_matches("command echo ")
+        .trim_end_matches(" ms")
+        .parse()
+        .unwrap();
     assert!(echo_ms < 250.0, "{echo}");
 
     // The map drew the terrain and the robot: many distinct colours on the canvas.

@@ -446,3 +446,38 @@ fn facing_barrier() -> tracksight::config::ServeArgs {
         ..Default::default()
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        token: Some("correct-horse-battery".into()),
+        token_on_loopback: true,
+        ..Default::default()
+    };
+    let server = Server::start(args).await;
+    let mut a = Client::connect(&server).await;
+    let hello = a.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    assert_eq!(hello["needs_token"], true);
+    a.send(json!({"type": "take_control"})).await;
+    a.error("unauthorized").await;
+    a.send(json!({"type": "take_control", "token": "correct-horse-battery"}))
+        .await;
+    a.wait_for(S, "control with the token", |v| {
+        v["type"] == "control" && v["you"] == true
+    })
+    .await;
+    a.send(json!({"type": "release_control"})).await;
+    // Wrong tokens: refused, and after five (the missing one above counts) a minute's
+    // lock-out for the address, right token or not.
+    let mut b = Client::connect(&server).await;
+    for k in 0..4 {
+        b.send(json!({"type": "take_control", "token": format!("guess-{k}")}))
+            .await;
+        b.error("unauthorized").await;
+    }
+    b.send(json!({"type": "take_control", "token": "correct-horse-battery"}))
+        .await;
+    b.error("rate_limited").await;
+    server.stop().await.expect("clean shutdown");
+}

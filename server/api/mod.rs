@@ -32,6 +32,47 @@ pub struct ApiState {
     parts: Arc<ApiParts>,
     /// The terrain as the dashboard draws it, serialised once.
     terrain_json: Arc<str>,
+    /// Each session's peer address, for rate limiting.
+    pub(crate) peers: Arc<
+        std::sync::Mutex<std::collections::HashMap<crate::runtime::ClientId, std::net::IpAddr>>,
+    >,
+    pub(crate) token_attempts: Arc<TokenAttempts>,
+}
+
+/// Failed token attempts per address: [`TokenAttempts::MAX_FAILURES`] within a minute lock
+/// the address out for the rest of that minute.
+#[derive(Default)]
+pub struct TokenAttempts {
+    failures: std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, (u32, Instant)>>,
+}
+
+impl TokenAttempts {
+    pub const MAX_FAILURES: u32 = 5;
+    const WINDOW: std::time::Duration = std::time::Duration::from_secs(60);
+
+    pub fn allowed(&self, ip: std::net::IpAddr, now: Instant) -> bool {
+        let Ok(mut f) = self.failures.lock() else {
+            return false;
+        };
+        match f.get(&ip) {
+            Some(&(n, since)) if now.duration_since(since) < Self::WINDOW => n < Self::MAX_FAILURES,
+            Some(_) => {
+                f.remove(&ip);
+                true
+            }
+            None => true,
+        }
+    }
+
+    pub fn failed(&self, ip: std::net::IpAddr, now: Instant) {
+        if let Ok(mut f) = self.failures.lock() {
+            let e = f.entry(ip).or_insert((0, now));
+            if now.duration_since(e.1) >= Self::WINDOW {
+                *e = (0, now);
+            }
+            e.0 += 1;
+        }
+    }
 }
 
 /// What the API is built from.
@@ -48,6 +89,8 @@ pub struct ApiParts {
     pub started: Instant,
     /// Fires when the server shuts down; sessions close their sockets.
     pub shutdown: watch::Receiver<bool>,
+    /// Require the token from loopback clients too.
+    pub token_on_loopback: bool,
 }
 
 impl From<ApiParts> for ApiState {
@@ -56,6 +99,8 @@ impl From<ApiParts> for ApiState {
         Self {
             parts: Arc::new(parts),
             terrain_json,
+            peers: Default::default(),
+            token_attempts: Default::default(),
         }
     }
 }

@@ -142,8 +142,28 @@ fn prediction_messages(p: Option<&LivePrediction>) -> (Message, Message) {
     }
 }
 
+/// Compares in time that depends on the length only, not on where the bytes differ.
+pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+fn peer_ip(s: &ApiState, me: ClientId) -> std::net::IpAddr {
+    s.peers
+        .lock()
+        .map(|p| p.get(&me).copied())
+        .ok()
+        .flatten()
+        .unwrap_or(std::net::IpAddr::from([0, 0, 0, 0]))
+}
+
 async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let me = NEXT_CLIENT.fetch_add(1, Ordering::Relaxed);
+    if let Ok(mut p) = s.peers.lock() {
+        p.insert(me, peer.ip());
+    }
     let loopback = peer.ip().is_loopback();
     tracing::info!(client = me, %peer, "dashboard connected");
     let (mut sink, mut stream) = socket.split();
@@ -158,7 +178,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             "client_id": me,
             "role": "viewer",
             "controller": st.controller,
-            "needs_token": !loopback,
+            "needs_token": !loopback || s.token_on_loopback,
             "deadman_ms": s.deadman_ms,
             "robot": *s.robot,
             "terrain": {"name": s.terrain.name, "bounds": s.terrain.bounds(), "resolution": s.terrain.resolution},
@@ -246,6 +266,9 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         }
     }
     s.control.gone(me).await;
+    if let Ok(mut p) = s.peers.lock() {
+        p.remove(&me);
+    }
     drop(out_tx);
     let _ = sender.await;
     tracing::info!(client = me, "dashboard disconnected");
@@ -303,8 +326,28 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 Ok(m) => m,
                 Err(e) => return Some(e),
             };
-            let authorized = loopback || m.token.as_deref() == Some(&*s.token);
-            s.control.take_control(me, authorized).await
+            let exempt = loopback && !s.token_on_loopback;
+            if exempt {
+                s.control.take_control(me, true).await
+            } else {
+                let ip = peer_ip(s, me);
+                if !s.token_attempts.allowed(ip, std::time::Instant::now()) {
+                    tracing::warn!(client = me, %ip, "take_control: too many wrong tokens; refused");
+                    return Some(error(
+                        "rate_limited",
+                        "too many wrong tokens from this address: wait a minute",
+                    ));
+                }
+                let ok = m
+                    .token
+                    .as_deref()
+                    .is_some_and(|t| constant_time_eq(t.as_bytes(), s.token.as_bytes()));
+                if !ok {
+                    s.token_attempts.failed(ip, std::time::Instant::now());
+                    tracing::warn!(client = me, %ip, "take_control with a wrong or missing token");
+                }
+                s.control.take_control(me, ok).await
+            }
         }
         "release_control" | "estop" | "estop_reset" | "cancel_goal" => {
             if let Err(e) = fields::<Empty>(&kind, value) {
@@ -358,4 +401,37 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
         }
     };
     result.err().map(|e| error(e.code(), e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::constant_time_eq;
+    use crate::api::TokenAttempts;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn tokens_compare_exactly() {
+        assert!(constant_time_eq(b"abc", b"abc"));
+        assert!(!constant_time_eq(b"abc", b"abd"));
+        assert!(!constant_time_eq(b"abc", b"abcd"));
+        assert!(constant_time_eq(b"", b""));
+    }
+
+    #[test]
+    fn wrong_tokens_lock_an_address_out_for_a_minute() {
+        let t = TokenAttempts::default();
+        let ip = std::net::IpAddr::from([10, 0, 0, 7]);
+        let other = std::net::IpAddr::from([10, 0, 0, 8]);
+        let t0 = Instant::now();
+        for _ in 0..TokenAttempts::MAX_FAILURES {
+            assert!(t.allowed(ip, t0));
+            t.failed(ip, t0);
+        }
+        assert!(!t.allowed(ip, t0 + Duration::from_secs(30)));
+        assert!(t.allowed(other, t0), "other addresses are not affected");
+        assert!(
+            t.allowed(ip, t0 + Duration::from_secs(61)),
+            "the lock-out ends"
+        );
+    }
 }
