@@ -481,3 +481,119 @@ async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
     b.error("rate_limited").await;
     server.stop().await.expect("clean shutdown");
 }
+
+/// A small deterministic generator for the fuzz test below.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    fn value(&mut self, depth: u32) -> Value {
+        match self.below(if depth > 2 { 6 } else { 8 }) {
+            0 => Value::Null,
+            1 => json!(self.below(2) == 0),
+            2 => json!((self.next() as i64) >> self.below(60)),
+            3 => json!(
+                f64::from_bits(self.next()).clamp(-1e300, 1e300)
+                    * if self.below(2) == 0 { 1.0 } else { 1e-300 }
+            ),
+            4 => json!(
+                ["", "cmd", "NaN", "1e999", "\u{0}", "take_control", "🦀"][self.below(7) as usize]
+            ),
+            5 => json!(self.below(1 << 20)),
+            6 => Value::Array((0..self.below(4)).map(|_| self.value(depth + 1)).collect()),
+            _ => {
+                let keys = ["type", "v", "w", "seq", "token", "mode", "x", "y", "pad"];
+                Value::Object(
+                    (0..self.below(5))
+                        .map(|_| {
+                            (
+                                keys[self.below(keys.len() as u64) as usize].to_string(),
+                                self.value(depth + 1),
+                            )
+                        })
+                        .collect(),
+                )
+            }
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fuzzed_messages_never_crash_the_server_or_move_the_robot() {
+    let server = Server::flat().await;
+    let mut c = Client::connect(&server).await;
+    let start = c.live_telemetry().await;
+    c.take_control().await;
+    let types = [
+        "cmd",
+        "take_control",
+        "release_control",
+        "goal",
+        "cancel_goal",
+        "mode",
+        "bogus",
+    ];
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut sent = 0;
+    for k in 0..1500u64 {
+        let text = match k % 4 {
+            // Arbitrary bytes, made text (the protocol is text frames).
+            0 => String::from_utf8_lossy(
+                &(0..rng.below(64))
+                    .map(|_| rng.next() as u8)
+                    .collect::<Vec<u8>>(),
+            )
+            .to_string(),
+            // Arbitrary JSON.
+            1 => rng.value(0).to_string(),
+            // A known type with arbitrary fields; a cmd always has a bad field, so none of
+            // these is a valid command.
+            _ => {
+                let mut v = match rng.value(3) {
+                    Value::Object(m) => Value::Object(m),
+                    _ => json!({}),
+                };
+                let t = types[rng.below(types.len() as u64) as usize];
+                v["type"] = t.into();
+                if t == "cmd" {
+                    let bad = [json!("fast"), Value::Null, json!([1]), json!({"x": 1})];
+                    v["v"] = bad[rng.below(4) as usize].clone();
+                }
+                if t == "take_control" || t == "release_control" {
+                    v["extra"] = json!(1);
+                }
+                v.to_string()
+            }
+        };
+        if c.send_text(text).await.is_ok() {
+            sent += 1;
+        }
+    }
+    // Every message was answered (errors or nothing); the robot never got a command.
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 424242}))
+        .await;
+    let t = c
+        .wait_for(10 * S, "the marker command after the fuzz", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 424242
+        })
+        .await;
+    assert_eq!(sent, 1500);
+    assert_eq!(t["cmd_requested"]["v"], 0.0);
+    let (x0, y0) = pose_xy(&start);
+    let (x1, y1) = pose_xy(&t);
+    assert!(
+        ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt() < 0.05,
+        "the robot moved: {x0},{y0} -> {x1},{y1}"
+    );
+    let (status, _) = get(server.addr, "/api/health").await;
+    assert_eq!(status, 200);
+    server.stop().await.expect("clean shutdown");
+}
