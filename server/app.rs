@@ -87,16 +87,20 @@ pub async fn run_with_pad(
         },
         (None, None) => None,
     };
+    let (pad_tx, pad_status) = watch::channel(gamepad::PadStatus::default());
     let gamepad_thread = source.and_then(|src| {
         let pad = config.gamepad.clone().unwrap_or_default();
         gamepad::spawn(
             src,
             pad,
             config.robot.limits,
-            control.clone(),
-            predictions.clone(),
-            stop_rx.clone(),
-            tokio::runtime::Handle::current(),
+            gamepad::PadLinks {
+                control: control.clone(),
+                predictions: predictions.clone(),
+                shutdown: stop_rx.clone(),
+                status: pad_tx.clone(),
+                runtime: tokio::runtime::Handle::current(),
+            },
         )
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
         .ok()
@@ -112,6 +116,7 @@ pub async fn run_with_pad(
         started,
         shutdown: stop_rx.clone(),
         token_on_loopback: config.token_on_loopback,
+        pad_status,
     });
     let app = api::router(state);
     println!(

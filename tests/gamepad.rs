@@ -28,6 +28,13 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
         v["type"] == "control" && v["controller"] == 0
     })
     .await;
+    let t = c
+        .wait_for(S, "the pad's status", |v| {
+            v["type"] == "telemetry" && v["gamepad"]["in_control"] == true
+        })
+        .await;
+    assert_eq!(t["gamepad"]["connected"], true);
+    assert_eq!(t["gamepad"]["name"], "scripted pad");
     // A browser cannot drive or take over while the gamepad holds control.
     c.send(json!({"type": "take_control"})).await;
     c.error("control_held").await;
@@ -79,6 +86,10 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
         gone.elapsed()
     );
     assert!(t["controller"].is_null(), "{t}");
+    c.wait_for(S, "the pad shown as gone", |v| {
+        v["type"] == "telemetry" && v["gamepad"]["connected"] == false
+    })
+    .await;
 
     // Plugged back in, it takes control again and its e-stop latches.
     events.send(PadEvent::Connected).unwrap();

@@ -245,6 +245,10 @@ function updatePanels(t) {
   $("pose-y").textContent = `${fix(t.pose.y)} m`;
   $("pose-z").textContent = `${fix(t.pose.z)} m`;
   $("pose-yaw").textContent = `${fix(deg(t.pose.yaw), 1)}°`;
+  const g = t.gamepad;
+  $("station-pad").textContent = g && g.connected
+    ? `station gamepad: ${g.name || "connected"}${g.battery ? ` (${g.battery})` : ""}${g.in_control ? " · in control" : ""}`
+    : "station gamepad: none";
   if (state.terrain) $("material").textContent = `ground: ${materialAt(state.terrain, t.pose.x, t.pose.y)}`;
   drawAttitude(t.pose.roll, t.pose.pitch, lim);
   const link = t.link;

@@ -91,6 +91,8 @@ pub struct ApiParts {
     pub shutdown: watch::Receiver<bool>,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
+    /// The station's gamepad.
+    pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
 }
 
 impl From<ApiParts> for ApiState {

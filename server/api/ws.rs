@@ -84,7 +84,7 @@ fn error(code: &str, message: impl std::fmt::Display) -> Message {
     )
 }
 
-fn telemetry(st: &RobotState, me: ClientId) -> Message {
+fn telemetry(st: &RobotState, me: ClientId, pad: &crate::input::gamepad::PadStatus) -> Message {
     Message::Text(
         json!({
             "type": "telemetry",
@@ -104,6 +104,7 @@ fn telemetry(st: &RobotState, me: ClientId) -> Message {
             "controller": st.controller,
             "you_control": st.controller == Some(me),
             "estop": st.estop,
+            "gamepad": pad,
         })
         .to_string()
         .into(),
@@ -187,6 +188,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
 
     let mut state_rx = s.control.state();
     let mut predictions = s.predictions.clone();
+    let pad_rx = s.pad_status.clone();
     let mut shutdown = s.shutdown.clone();
     let sender = tokio::spawn(async move {
         if sink
@@ -210,7 +212,8 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     }
                     if st.seq != last_seq {
                         last_seq = st.seq;
-                        if sink.send(telemetry(&st, me)).await.is_err() { break; }
+                        let pad = pad_rx.borrow().clone();
+                        if sink.send(telemetry(&st, me, &pad)).await.is_err() { break; }
                     }
                 }
                 r = predictions.changed() => {

@@ -65,8 +65,20 @@ fn pad_event(e: &gilrs::EventType) -> Option<PadEvent> {
     }
 }
 
+/// The station's gamepad as the dashboard shows it.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct PadStatus {
+    pub connected: bool,
+    pub name: Option<String>,
+    /// Battery as gilrs reports it (`wired`, `charging 80 %`, `discharging 40 %`, ...).
+    pub battery: Option<String>,
+    pub in_control: bool,
+}
+
 /// Where pad events come from: gilrs on the station, or a script in tests.
 pub trait PadSource: Send + 'static {
+    /// Name and battery of the pad in use, if one is.
+    fn describe(&self) -> Option<(String, Option<String>)>;
     /// The next event of the pad in use, waiting at most `timeout`.
     fn next_event(&mut self, timeout: Duration) -> Option<PadEvent>;
     /// Rumble at `level` (0 = off .. 1); a no-op on pads without force feedback.
@@ -100,6 +112,18 @@ impl GilrsSource {
 }
 
 impl PadSource for GilrsSource {
+    fn describe(&self) -> Option<(String, Option<String>)> {
+        let pad = self.gilrs.connected_gamepad(self.active?)?;
+        let battery = match pad.power_info() {
+            gilrs::PowerInfo::Wired => Some("wired".to_string()),
+            gilrs::PowerInfo::Discharging(p) => Some(format!("discharging {p} %")),
+            gilrs::PowerInfo::Charging(p) => Some(format!("charging {p} %")),
+            gilrs::PowerInfo::Charged => Some("charged".to_string()),
+            gilrs::PowerInfo::Unknown => None,
+        };
+        Some((pad.name().to_string(), battery))
+    }
+
     fn next_event(&mut self, timeout: Duration) -> Option<PadEvent> {
         if let Some(e) = self.pending.take() {
             return Some(e);
@@ -134,37 +158,36 @@ impl PadSource for GilrsSource {
 }
 
 /// Starts the gamepad thread on `source`.
+/// What the gamepad thread talks to.
+pub struct PadLinks {
+    pub control: ControlHandle,
+    /// For rumble.
+    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pub shutdown: watch::Receiver<bool>,
+    /// Where the pad's state is published for the dashboard.
+    pub status: watch::Sender<PadStatus>,
+    pub runtime: tokio::runtime::Handle,
+}
+
 pub fn spawn(
     source: Box<dyn PadSource>,
     config: PadConfig,
     limits: Limits,
-    control: ControlHandle,
-    predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
-    shutdown: watch::Receiver<bool>,
-    runtime: tokio::runtime::Handle,
+    links: PadLinks,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name("gamepad".into())
-        .spawn(move || {
-            run(
-                source,
-                PadMapper::new(config, limits),
-                control,
-                predictions,
-                shutdown,
-                runtime,
-            )
-        })
+        .spawn(move || run(source, PadMapper::new(config, limits), links))
 }
 
-fn run(
-    mut source: Box<dyn PadSource>,
-    mut mapper: PadMapper,
-    control: ControlHandle,
-    predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
-    shutdown: watch::Receiver<bool>,
-    rt: tokio::runtime::Handle,
-) {
+fn run(mut source: Box<dyn PadSource>, mut mapper: PadMapper, links: PadLinks) {
+    let PadLinks {
+        control,
+        predictions,
+        shutdown,
+        status,
+        runtime: rt,
+    } = links;
     let mut seq = 0u64;
     let mut last_sent = Instant::now() - SEND_PERIOD;
     let mut last_cmd: Option<Twist> = None;
@@ -203,6 +226,21 @@ fn run(
         } else {
             0.0
         });
+        let (name, battery) = match (mapper.connected(), source.describe()) {
+            (true, Some((n, b))) => (Some(n), b),
+            _ => (None, None),
+        };
+        let now = PadStatus {
+            connected: mapper.connected(),
+            name,
+            battery,
+            in_control,
+        };
+        status.send_if_modified(|s| {
+            let changed = *s != now;
+            *s = now;
+            changed
+        });
     }
     source.rumble(0.0);
     rt.block_on(control.gone(GAMEPAD_CLIENT));
@@ -236,6 +274,10 @@ impl ScriptedPad {
 }
 
 impl PadSource for ScriptedPad {
+    fn describe(&self) -> Option<(String, Option<String>)> {
+        Some(("scripted pad".to_string(), None))
+    }
+
     fn next_event(&mut self, timeout: Duration) -> Option<PadEvent> {
         self.events.recv_timeout(timeout).ok()
     }
