@@ -23,6 +23,8 @@ pub struct RobotSample {
     pub twist: Twist,
     /// Measured track surface speeds [left, right] (m/s).
     pub track_mps: [f64; 2],
+    /// `seq` of the command the robot was applying (set by the bridge; 0 if unknown).
+    pub cmd_seq: u64,
 }
 
 /// Tunables of the simulated robot.
@@ -122,6 +124,7 @@ impl SimRobot {
             pose,
             twist,
             track_mps,
+            cmd_seq: 0,
         }
     }
 }

@@ -218,13 +218,13 @@ async fn dashboard_drives_the_robot_with_the_keyboard() {
     );
     // Keys released: the robot stops.
     wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
-    // The dashboard measured how long its commands took to come into force.
-    let echo = wait_text(c, "echo", "a command echo", |t| {
+    // The dashboard measured how long its commands took to reach the robot and come back.
+    let echo = wait_text(c, "echo", "a command round trip", |t| {
         t.ends_with(" ms") && !t.contains('—')
     })
     .await;
     let echo_ms: f64 = echo
-        .trim_start_matches("command echo ")
+        .trim_start_matches("command → robot ")
         .trim_end_matches(" ms")
         .parse()
         .unwrap();

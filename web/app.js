@@ -104,9 +104,11 @@ function handle(msg) {
       if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
       break;
     case "telemetry":
-      if (state.sentAt.has(msg.cmd_seq)) {
-        state.echoMs = performance.now() - state.sentAt.get(msg.cmd_seq);
-        for (const k of state.sentAt.keys()) if (k <= msg.cmd_seq) state.sentAt.delete(k);
+      // Round trip of a command to the robot: sent here, applied by the robot, reported in
+      // its measurements (includes the robot's 50 Hz reporting and the 30 Hz telemetry).
+      if (state.sentAt.has(msg.robot_cmd_seq)) {
+        state.echoMs = performance.now() - state.sentAt.get(msg.robot_cmd_seq);
+        for (const k of state.sentAt.keys()) if (k <= msg.robot_cmd_seq) state.sentAt.delete(k);
       }
       state.telemetry = msg;
       state.lastTelemetryAt = performance.now();
@@ -516,7 +518,7 @@ function frame() {
   }
   const p = state.prediction, t = state.telemetry;
   $("pred-age").textContent = p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
-  $("echo").textContent = state.echoMs != null ? `command echo ${Math.round(state.echoMs)} ms` : "command echo —";
+  $("echo").textContent = state.echoMs != null ? `command → robot ${Math.round(state.echoMs)} ms` : "command → robot —";
   $("pad-state").textContent = state.pad ? `browser gamepad: ${state.pad.id.slice(0, 40)}${state.pad.vibrationActuator ? " (rumble)" : ""}` : "browser gamepad: none (hold LB to drive when one is connected)";
   map.setPrediction(state.prediction, predictionStale());
   updateAlert();

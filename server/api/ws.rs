@@ -97,6 +97,7 @@ fn telemetry(st: &RobotState, me: ClientId, pad: &crate::input::gamepad::PadStat
             "cmd_requested": st.cmd_requested,
             "cmd_seq": st.cmd_seq,
             "cmd_operator": st.cmd_operator,
+            "robot_cmd_seq": st.robot_cmd_seq,
             "track_mps": st.track_mps,
             "mode": st.mode,
             "age_ms": st.age_ms,

@@ -18,6 +18,8 @@ pub struct RobotCommand {
     pub twist: Twist,
     /// When the control loop issued it; the robot stops on commands older than its watchdog.
     pub issued: Instant,
+    /// `seq` of the operator command behind it, echoed in the robot's measurements.
+    pub seq: u64,
 }
 
 impl RobotCommand {
@@ -25,6 +27,7 @@ impl RobotCommand {
         Self {
             twist: Twist::ZERO,
             issued: Instant::now(),
+            seq: 0,
         }
     }
 }

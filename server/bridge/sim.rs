@@ -64,7 +64,8 @@ fn run(
         } else {
             cmd.twist
         };
-        if let Some(sample) = robot.step(twist) {
+        if let Some(mut sample) = robot.step(twist) {
+            sample.cmd_seq = cmd.seq;
             match telemetry.try_send(sample) {
                 Ok(()) => {}
                 Err(mpsc::error::TrySendError::Full(_)) => {

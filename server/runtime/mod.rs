@@ -148,6 +148,8 @@ pub struct RobotState {
     /// The command in force after limits and arbitration.
     pub cmd: Twist,
     pub cmd_source: CmdSource,
+    /// `seq` of the operator command the robot reports applying (command-to-robot latency).
+    pub robot_cmd_seq: u64,
     /// The operator's last command as sent, before limits, and its `seq`.
     pub cmd_requested: Twist,
     pub cmd_seq: u64,
@@ -397,6 +399,7 @@ impl Loop {
                     pose: Pose::default(),
                     twist: Twist::ZERO,
                     track_mps: [0.0; 2],
+                    cmd_seq: 0,
                 },
                 u64::MAX,
             ),
@@ -410,6 +413,7 @@ impl Loop {
             cmd_source: source,
             cmd_requested: self.requested,
             cmd_seq: self.cmd_seq,
+            robot_cmd_seq: sample.cmd_seq,
             track_mps: sample.track_mps,
             age_ms,
             link: self.link(now),
@@ -459,7 +463,11 @@ pub fn spawn(
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let forward = |lp: &Loop, now: Instant| {
             let (twist, _) = lp.command(now);
-            commands.send_replace(RobotCommand { twist, issued: now });
+            commands.send_replace(RobotCommand {
+                twist,
+                issued: now,
+                seq: lp.cmd_seq,
+            });
         };
         let mut link_open = true;
         loop {
