@@ -116,6 +116,7 @@ pub async fn run_with_pad(
         started,
         shutdown: stop_rx.clone(),
         token_on_loopback: config.token_on_loopback,
+        viewers_without_token: config.viewers_without_token,
         pad_status,
     });
     let app = api::router(state);

@@ -154,6 +154,9 @@ pub struct ServeArgs {
     /// Require the token from loopback clients too (a shared machine).
     #[arg(long)]
     pub token_on_loopback: bool,
+    /// Let browsers on other machines watch without the token (control still needs it).
+    #[arg(long)]
+    pub viewers_without_token: bool,
 }
 
 impl Default for ServeArgs {
@@ -180,6 +183,7 @@ pub struct ServeConfig {
     pub token: String,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
+    pub viewers_without_token: bool,
     /// The gamepad mapping, or None without a gamepad.
     pub gamepad: Option<crate::input::mapping::PadConfig>,
 }
@@ -285,6 +289,7 @@ impl ServeArgs {
             },
             token,
             token_on_loopback: self.token_on_loopback,
+            viewers_without_token: self.viewers_without_token,
             gamepad,
         })
     }

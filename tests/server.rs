@@ -456,7 +456,15 @@ async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
         ..Default::default()
     };
     let server = Server::start(args).await;
-    let mut a = Client::connect(&server).await;
+    // Watching needs the token too.
+    let refused = Client::connect_to(&server, "/ws")
+        .await
+        .err()
+        .expect("refused without the token");
+    assert!(refused.to_string().contains("401"), "{refused}");
+    let mut a = Client::connect_to(&server, "/ws?token=correct-horse-battery")
+        .await
+        .expect("watching with the token");
     let hello = a.wait_for(S, "hello", |v| v["type"] == "hello").await;
     assert_eq!(hello["needs_token"], true);
     a.send(json!({"type": "take_control"})).await;
@@ -468,10 +476,12 @@ async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
     })
     .await;
     a.send(json!({"type": "release_control"})).await;
-    // Wrong tokens: refused, and after five (the missing one above counts) a minute's
-    // lock-out for the address, right token or not.
-    let mut b = Client::connect(&server).await;
-    for k in 0..4 {
+    // Wrong tokens are refused, and five (the refused connection and the missing token above
+    // count) lock the address out for a minute, right token or not.
+    let mut b = Client::connect_to(&server, "/ws?token=correct-horse-battery")
+        .await
+        .unwrap();
+    for k in 0..3 {
         b.send(json!({"type": "take_control", "token": format!("guess-{k}")}))
             .await;
         b.error("unauthorized").await;
@@ -479,6 +489,11 @@ async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
     b.send(json!({"type": "take_control", "token": "correct-horse-battery"}))
         .await;
     b.error("rate_limited").await;
+    let refused = Client::connect_to(&server, "/ws?token=correct-horse-battery")
+        .await
+        .err()
+        .expect("locked out");
+    assert!(refused.to_string().contains("429"), "{refused}");
     server.stop().await.expect("clean shutdown");
 }
 
@@ -595,5 +610,24 @@ async fn fuzzed_messages_never_crash_the_server_or_move_the_robot() {
     );
     let (status, _) = get(server.addr, "/api/health").await;
     assert_eq!(status, 200);
+    server.stop().await.expect("clean shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn open_viewing_lets_anyone_watch_but_not_drive() {
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        token: Some("correct-horse-battery".into()),
+        token_on_loopback: true,
+        viewers_without_token: true,
+        ..Default::default()
+    };
+    let server = Server::start(args).await;
+    let mut c = Client::connect_to(&server, "/ws")
+        .await
+        .expect("watching without a token");
+    c.live_telemetry().await;
+    c.send(json!({"type": "take_control"})).await;
+    c.error("unauthorized").await;
     server.stop().await.expect("clean shutdown");
 }

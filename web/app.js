@@ -42,9 +42,13 @@ const joystick = new Joystick($("joystick"), $("knob"));
 
 // ---- connection ----------------------------------------------------------------------
 
+// A token in the page's address (/?token=...) is passed on: to watch from another machine
+// and to take control.
+const TOKEN = new URLSearchParams(location.search).get("token");
+
 function wsUrl() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  return `${proto}://${location.host}/ws`;
+  return `${proto}://${location.host}/ws${TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : ""}`;
 }
 
 function connect() {
@@ -466,7 +470,7 @@ window.addEventListener("keydown", (e) => {
 window.addEventListener("keyup", (e) => state.keys.delete(e.code));
 window.addEventListener("blur", () => state.keys.clear());
 
-$("take-control").onclick = () => send({ type: "take_control" });
+$("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => send({ type: "estop" });
 $("estop-reset").onclick = () => send({ type: "estop_reset" });

@@ -91,6 +91,8 @@ pub struct ApiParts {
     pub shutdown: watch::Receiver<bool>,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
+    /// Let non-loopback clients watch without the token.
+    pub viewers_without_token: bool,
     /// The station's gamepad.
     pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
 }
@@ -119,6 +121,16 @@ pub struct ApiError {
     status: StatusCode,
     code: &'static str,
     message: String,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        Self {
+            status,
+            code,
+            message: message.into(),
+        }
+    }
 }
 
 impl IntoResponse for ApiError {

@@ -9,7 +9,7 @@ use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, ControlError, RobotState};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, State};
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -29,11 +29,41 @@ const CLOSE_TOO_BIG: u16 = 1009;
 
 static NEXT_CLIENT: AtomicU64 = AtomicU64::new(1);
 
+#[derive(Deserialize)]
+pub(super) struct WsQuery {
+    #[serde(default)]
+    token: Option<String>,
+}
+
+/// Watching from a non-loopback address needs the token too (`/ws?token=...`), unless the
+/// server allows open viewing (`--viewers-without-token`).
 pub(super) async fn upgrade(
     ws: WebSocketUpgrade,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     State(s): State<ApiState>,
+    axum::extract::Query(q): axum::extract::Query<WsQuery>,
 ) -> Response {
+    let exempt = (peer.ip().is_loopback() && !s.token_on_loopback) || s.viewers_without_token;
+    if !exempt {
+        let now = std::time::Instant::now();
+        if !s.token_attempts.allowed(peer.ip(), now) {
+            return super::ApiError::new(
+                axum::http::StatusCode::TOO_MANY_REQUESTS,
+                "rate_limited",
+                "too many wrong tokens from this address: wait a minute",
+            )
+            .into_response();
+        }
+        let ok = q
+            .token
+            .as_deref()
+            .is_some_and(|t| constant_time_eq(t.as_bytes(), s.token.as_bytes()));
+        if !ok {
+            s.token_attempts.failed(peer.ip(), now);
+            tracing::warn!(%peer, "websocket without the right token refused");
+            return super::ApiError::new(axum::http::StatusCode::UNAUTHORIZED, "unauthorized", "watching from another machine needs the token printed at start-up: open /?token=...").into_response();
+        }
+    }
     ws.max_message_size(MAX_FRAME_BYTES)
         .max_frame_size(MAX_FRAME_BYTES)
         .on_upgrade(move |socket| session(socket, peer, s))

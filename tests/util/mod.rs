@@ -105,6 +105,19 @@ pub struct Client {
 }
 
 impl Client {
+    /// Connects to `path` (e.g. `/ws?token=...`); the error if the server refuses.
+    pub async fn connect_to(
+        server: &Server,
+        path: &str,
+    ) -> Result<Client, tokio_tungstenite::tungstenite::Error> {
+        let (ws, _) =
+            tokio_tungstenite::connect_async(format!("ws://{}{path}", server.addr)).await?;
+        Ok(Client {
+            ws,
+            telemetry: None,
+        })
+    }
+
     pub async fn connect(server: &Server) -> Client {
         let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr))
             .await
