@@ -351,3 +351,70 @@ async fn dashboard_warns_before_the_robot_hits_a_wall() {
     eprintln!("prediction: {verdict}; alert: {alert}");
     d.close().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_drives_with_a_browser_gamepad_and_rumbles_it() {
+    // Facing the road barrier, so that driving on raises an alert.
+    let args = tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y: 5.8,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        no_gamepad: true,
+        ..Default::default()
+    };
+    let d = Dashboard::open(args).await;
+    let c = &d.c;
+    d.take_control().await;
+    // Headless Chromium has no gamepads: stand one in through the Web Gamepad API, left
+    // bumper (the deadman) held and the left stick pushed forward, and record its rumble.
+    c.execute(
+        r#"window.rumbles = [];
+           const pad = { id: "Synthetic pad (STANDARD GAMEPAD)", connected: true, mapping: "standard",
+             axes: [0, -1, 0, 0],
+             buttons: Array.from({ length: 17 }, (_, i) => ({ pressed: i === 4, value: i === 4 ? 1 : 0 })),
+             vibrationActuator: { playEffect: (kind, p) => { window.rumbles.push(p.strongMagnitude); return Promise.resolve("complete"); } } };
+           navigator.getGamepads = () => [pad];"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(c, "pad-state", "the browser gamepad", |t| {
+        t.contains("Synthetic pad")
+    })
+    .await;
+    wait_text(c, "cmd-v", "driving from the browser gamepad", |t| {
+        t.starts_with("0.50")
+    })
+    .await;
+    wait_text(c, "pred-verdict", "a predicted collision", |t| {
+        t.starts_with("collision in")
+    })
+    .await;
+    let strongest = {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let v = c
+                .execute("return Math.max(0, ...window.rumbles);", vec![])
+                .await
+                .unwrap();
+            let m = v.as_f64().unwrap_or(0.0);
+            if m >= 0.2 || Instant::now() > deadline {
+                break m;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    assert!(strongest >= 0.2, "rumble {strongest}");
+    // Letting go of the deadman stops the robot.
+    c.execute(
+        "navigator.getGamepads()[0].buttons[4] = { pressed: false, value: 0 };",
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
+    d.close().await;
+}
