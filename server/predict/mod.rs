@@ -33,7 +33,7 @@ pub struct PredictParams {
     /// Commands slower than this (m/s, and rad/s for turning) are not judged for `stuck`.
     /// Default 0.05.
     pub min_judged_speed: f64,
-    /// Wall-clock budget of one prediction. Default 50 ms.
+    /// Wall-clock budget of one prediction. Default 80 ms (within a 10 Hz cycle).
     pub budget: Duration,
     /// Velocity solver iterations per step. Default 2: half the cost of rapier's 4, and
     /// the end point of a 3 s prediction moves by about a centimetre (see `eval`).
@@ -49,7 +49,7 @@ impl Default for PredictParams {
             stuck_window_s: 1.0,
             stuck_ratio: 0.25,
             min_judged_speed: 0.05,
-            budget: Duration::from_millis(50),
+            budget: Duration::from_millis(80),
             solver_iterations: 2,
         }
     }
