@@ -4,7 +4,7 @@
 //! Needs Debian's `chromium` and `chromium-driver` (`.ci/run` installs them). Override the
 //! paths with `TRACKSIGHT_CHROMIUM` and `TRACKSIGHT_CHROMEDRIVER`.
 
-use crate::util::Server;
+use crate::util::{facing_barrier, Server};
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
 use fantoccini::{ClientBuilder, Locator};
 use std::path::PathBuf;
@@ -314,15 +314,7 @@ async fn dashboard_shows_the_default_site_with_its_materials() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_warns_before_the_robot_hits_a_wall() {
-    let args = tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 5.8,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
-        ..Default::default()
-    };
+    let args = facing_barrier(5.8);
     let d = Dashboard::open(args).await;
     let c = &d.c;
     wait_text(c, "pred-verdict", "a safe prediction at rest", |t| {
@@ -356,14 +348,8 @@ async fn dashboard_warns_before_the_robot_hits_a_wall() {
 async fn dashboard_drives_with_a_browser_gamepad_and_rumbles_it() {
     // Facing the road barrier, so that driving on raises an alert.
     let args = tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 5.8,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
         no_gamepad: true,
-        ..Default::default()
+        ..facing_barrier(5.8)
     };
     let d = Dashboard::open(args).await;
     let c = &d.c;

@@ -1,6 +1,6 @@
 //! The station's gamepad, scripted (no hardware in CI), through the real server.
 
-use crate::util::{Client, Server};
+use crate::util::{facing_barrier, Client, Server};
 use serde_json::json;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -117,15 +117,7 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_gamepad_rumbles_before_a_predicted_collision() {
     let (pad, events, rumble) = ScriptedPad::new();
-    let args = tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 6.3,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
-        ..Default::default()
-    };
+    let args = facing_barrier(6.3);
     let server = Server::start_with_pad(args, Box::new(pad)).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;

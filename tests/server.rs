@@ -1,6 +1,6 @@
 //! The server as a headless client meets it: HTTP endpoints and the websocket protocol.
 
-use crate::util::{get, pose_xy, Client, Server};
+use crate::util::{facing_barrier, get, pose_xy, Client, Server};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 
@@ -300,7 +300,7 @@ async fn serves_the_dashboard_and_the_terrain() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn streams_predictions_and_warns_before_a_wall() {
-    let server = Server::start(facing_barrier()).await;
+    let server = Server::start(facing_barrier(6.3)).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     // Standing still: predicted ok, no alert.
@@ -386,7 +386,7 @@ async fn post_api_predict_answers_like_the_command_line() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_mode_steers_away_from_a_predicted_collision() {
-    let server = Server::start(facing_barrier()).await;
+    let server = Server::start(facing_barrier(6.3)).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     c.send(json!({"type": "mode", "mode": "assist"})).await;
@@ -436,19 +436,6 @@ async fn assist_mode_steers_away_from_a_predicted_collision() {
         "the robot's footprint reached the barrier: y {max_y}"
     );
     server.stop().await.expect("clean shutdown");
-}
-
-/// On the disaster site's road, facing a concrete barrier 1.1 m ahead.
-fn facing_barrier() -> tracksight::config::ServeArgs {
-    tracksight::config::ServeArgs {
-        terrain: Some("disaster-site".into()),
-        start: Some(tracksight::geom::PlanarPose {
-            x: 9.5,
-            y: 6.3,
-            yaw: std::f64::consts::FRAC_PI_2,
-        }),
-        ..Default::default()
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

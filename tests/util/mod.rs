@@ -262,3 +262,17 @@ pub fn pose_xy(telemetry: &Value) -> (f64, f64) {
         telemetry["pose"]["y"].as_f64().unwrap(),
     )
 }
+
+/// On the disaster site's road at x = 9.5 heading north, toward the concrete barrier whose
+/// face is at y = 7.4 (start at y = 6.3: 1.1 m ahead of the centre).
+pub fn facing_barrier(y: f64) -> ServeArgs {
+    ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(tracksight::geom::PlanarPose {
+            x: 9.5,
+            y,
+            yaw: std::f64::consts::FRAC_PI_2,
+        }),
+        ..Default::default()
+    }
+}
