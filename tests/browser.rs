@@ -6,6 +6,7 @@
 
 use crate::util::{facing_barrier, Server};
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
+use fantoccini::error::NewSessionError;
 use fantoccini::{ClientBuilder, Locator};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -57,7 +58,34 @@ async fn start_driver() -> Driver {
     }
 }
 
-async fn browser(driver: &Driver) -> fantoccini::Client {
+/// A Chromium session on a fresh chromedriver. A cold Chromium (the first start on a fresh
+/// machine, as in CI) can make chromedriver drop the session request; that is retried with
+/// a new driver, any other failure is not.
+async fn browser() -> (Driver, fantoccini::Client) {
+    let mut attempt = 1;
+    loop {
+        let driver = start_driver().await;
+        match session(&driver).await {
+            Ok(c) => return (driver, c),
+            Err(e)
+                if attempt < 3
+                    && matches!(
+                        e,
+                        NewSessionError::Failed(_)
+                            | NewSessionError::FailedC(_)
+                            | NewSessionError::Lost(_)
+                            | NewSessionError::SessionNotCreated(_)
+                    ) =>
+            {
+                eprintln!("chromedriver dropped the session request ({e}); retrying");
+                attempt += 1;
+            }
+            Err(e) => panic!("chromedriver starts a Chromium session: {e:?}"),
+        }
+    }
+}
+
+async fn session(driver: &Driver) -> Result<fantoccini::Client, NewSessionError> {
     let chromium =
         std::env::var("TRACKSIGHT_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
     let profile = driver._profile.path().display().to_string();
@@ -80,7 +108,6 @@ async fn browser(driver: &Driver) -> fantoccini::Client {
         .capabilities(caps)
         .connect(&format!("http://127.0.0.1:{}", driver.port))
         .await
-        .expect("chromedriver starts a Chromium session")
 }
 
 /// Polls an element's text until `pred` holds (WebDriver has no DOM events to await).
@@ -133,8 +160,7 @@ struct Dashboard {
 impl Dashboard {
     async fn open(args: tracksight::config::ServeArgs) -> Dashboard {
         let server = Server::start(args).await;
-        let driver = start_driver().await;
-        let c = browser(&driver).await;
+        let (driver, c) = browser().await;
         c.goto(&server.url("/")).await.unwrap();
         wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
         wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
