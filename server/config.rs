@@ -28,6 +28,185 @@ pub enum Command {
     /// Predict in physics what holding a command does from a pose; prints one JSON document
     /// {"verdict", "failure", "trajectory", "compute_ms"}.
     Predict(PredictArgs),
+    /// Plan a path with D* Lite, every edge checked in physics (or not, with --kinematic);
+    /// prints {"found", "waypoints", "length", "edges_simulated", "compute_ms"}.
+    Plan(PlanArgs),
+    /// Plan and drive the simulated robot to the goal closed loop, replanning at every
+    /// waypoint; prints {"reached", "time", "failure", "path"}.
+    Drive(DriveArgs),
+}
+
+/// Which planner `drive` uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerKind {
+    /// D* Lite with every edge checked in physics.
+    Physics,
+    /// The same D* Lite without the physics check (the seed's baseline).
+    Kinematic,
+}
+
+/// The low-level controller `drive` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerKind {
+    /// Go-to-goal PD with Eq. 4.2 velocity scaling.
+    Pd,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub start: PlanarPose,
+    /// Goal X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub goal: PlanarPose,
+    /// Grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Do not check edges in physics (the kinematic baseline).
+    #[arg(long)]
+    pub kinematic: bool,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DriveArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start pose X,Y,YAW (m, m, rad), at rest on the ground.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: PlanarPose,
+    /// Goal X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub goal: PlanarPose,
+    #[arg(long, value_enum, default_value_t = PlannerKind::Physics)]
+    pub planner: PlannerKind,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pd)]
+    pub controller: ControllerKind,
+    /// Give up after this many simulated seconds.
+    #[arg(long, default_value_t = 120.0, value_name = "S")]
+    pub timeout: f64,
+    /// Grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Explore: the planner starts knowing nothing; the robot senses the ground within this
+    /// radius (m) at every waypoint.
+    #[arg(long, value_name = "RADIUS")]
+    pub explore: Option<f64>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+    /// Seed of the simulated robot's sensor noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+}
+
+/// A checked `plan` or `drive` request: the planner, ready, and where to go.
+pub struct PlanConfig {
+    pub planner: crate::plan::Planner,
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub goal: [f64; 2],
+}
+
+fn planner_config(
+    terrain_spec: &str,
+    robot_spec: &str,
+    start: PlanarPose,
+    goal: PlanarPose,
+    params: crate::plan::PlanParams,
+    explore: Option<f64>,
+) -> Result<PlanConfig, ConfigError> {
+    let terrain = load_terrain(terrain_spec)?;
+    let robot = Arc::new(load_robot(robot_spec)?);
+    for (flag, p) in [("--start", start), ("--goal", goal)] {
+        if !terrain.contains(p.x, p.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "{flag} {},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                p.x, p.y, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
+    }
+    let planner = match explore {
+        Some(_) => crate::plan::Planner::unexplored(
+            &terrain,
+            terrain.height_at(start.x, start.y),
+            robot.clone(),
+            params,
+        ),
+        None => crate::plan::Planner::new(terrain.clone(), robot.clone(), params),
+    }
+    .map_err(|e| ConfigError(format!("--resolution {}: {e}", params.resolution_m)))?;
+    Ok(PlanConfig {
+        planner,
+        terrain: Arc::new(terrain),
+        robot,
+        start,
+        goal: [goal.x, goal.y],
+    })
+}
+
+impl PlanArgs {
+    pub fn check(&self) -> Result<PlanConfig, ConfigError> {
+        let params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: !self.kinematic,
+            ..Default::default()
+        };
+        planner_config(
+            &self.terrain,
+            &self.robot,
+            self.start,
+            self.goal,
+            params,
+            None,
+        )
+    }
+}
+
+impl DriveArgs {
+    pub fn check(&self) -> Result<(PlanConfig, crate::plan::drive::DriveParams, u64), ConfigError> {
+        if !(self.timeout.is_finite() && self.timeout > 0.0 && self.timeout <= 3600.0) {
+            return Err(ConfigError(format!(
+                "--timeout {}: expected seconds, more than 0 and at most 3600",
+                self.timeout
+            )));
+        }
+        if let Some(r) = self.explore {
+            if !(r.is_finite() && r >= 0.5) {
+                return Err(ConfigError(format!(
+                    "--explore {r}: expected a sensing radius of at least 0.5 m"
+                )));
+            }
+        }
+        let params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: self.planner == PlannerKind::Physics,
+            ..Default::default()
+        };
+        let config = planner_config(
+            &self.terrain,
+            &self.robot,
+            self.start,
+            self.goal,
+            params,
+            self.explore,
+        )?;
+        let drive = crate::plan::drive::DriveParams {
+            timeout_s: self.timeout,
+            explore_radius_m: self.explore,
+            ..Default::default()
+        };
+        Ok((config, drive, self.seed))
+    }
 }
 
 #[derive(Debug, Clone, Args)]

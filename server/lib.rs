@@ -7,6 +7,8 @@
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
+//! - [`control`]: the low-level go-to-goal hybrid automaton (the robot's and the planner's).
+//! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
 //! - [`input`]: operator devices; the pure gamepad mapping.
 //!
 //! Runtime (tokio, sockets, threads) at the edges:
@@ -16,9 +18,11 @@
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`config`]: the command line and its checked configuration.
 
+pub mod control;
 pub mod geom;
 pub mod input;
 pub mod physics;
+pub mod plan;
 pub mod predict;
 pub mod robot;
 pub mod sim;

@@ -16,6 +16,8 @@ fn main() -> std::process::ExitCode {
     let args = match cli.command {
         Some(Command::Serve(a)) => a,
         Some(Command::Predict(a)) => return predict(&a),
+        Some(Command::Plan(a)) => return plan(&a),
+        Some(Command::Drive(a)) => return drive(&a),
         None => ServeArgs::default(),
     };
     let config = match args.check() {
@@ -48,24 +50,68 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn predict(args: &tracksight::config::PredictArgs) -> std::process::ExitCode {
-    let config = match args.check() {
-        Ok(c) => c,
+/// Runs a one-shot subcommand: bad input exits 2, a failure 1, the result is one JSON
+/// document on stdout.
+fn one_shot<T: serde::Serialize>(
+    name: &str,
+    run: impl FnOnce() -> Result<Result<T, String>, String>,
+) -> std::process::ExitCode {
+    let out = match run() {
         Err(e) => {
-            eprintln!("tracksight predict: {e}");
+            eprintln!("tracksight {name}: {e}");
             return std::process::ExitCode::from(2);
         }
+        Ok(Err(e)) => {
+            eprintln!("tracksight {name}: {e}");
+            return std::process::ExitCode::from(1);
+        }
+        Ok(Ok(out)) => out,
     };
-    let start = tracksight::predict::StartState::at_rest(config.start);
-    let prediction = config.predictor.predict(&start, config.cmd);
-    match serde_json::to_string(&prediction) {
+    match serde_json::to_string(&out) {
         Ok(json) => {
             println!("{json}");
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("tracksight predict: cannot write the result: {e}");
+            eprintln!("tracksight {name}: cannot write the result: {e}");
             std::process::ExitCode::from(1)
         }
     }
+}
+
+fn predict(args: &tracksight::config::PredictArgs) -> std::process::ExitCode {
+    one_shot("predict", || {
+        let config = args.check().map_err(|e| e.to_string())?;
+        let start = tracksight::predict::StartState::at_rest(config.start);
+        Ok(Ok(config.predictor.predict(&start, config.cmd)))
+    })
+}
+
+fn plan(args: &tracksight::config::PlanArgs) -> std::process::ExitCode {
+    one_shot("plan", || {
+        let mut c = args.check().map_err(|e| e.to_string())?;
+        let from = [c.start.x, c.start.y];
+        c.planner
+            .set_goal(from, c.goal)
+            .map_err(|e| e.to_string())?;
+        Ok(c.planner.plan(from).map_err(|e| e.to_string()))
+    })
+}
+
+fn drive(args: &tracksight::config::DriveArgs) -> std::process::ExitCode {
+    one_shot("drive", || {
+        let (mut c, params, seed) = args.check().map_err(|e| e.to_string())?;
+        let sim_params = tracksight::sim::SimParams {
+            seed,
+            ..Default::default()
+        };
+        let mut sim =
+            tracksight::sim::SimRobot::new(c.terrain.clone(), c.robot.clone(), sim_params, c.start)
+                .map_err(|e| format!("--start: {e}"))?;
+        let truth = c.terrain.clone();
+        Ok(
+            tracksight::plan::drive::drive(&mut sim, &mut c.planner, &truth, c.goal, params)
+                .map_err(|e| e.to_string()),
+        )
+    })
 }

@@ -167,3 +167,171 @@ fn predict_prints_one_json_document() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("off the terrain"));
 }
+
+/// Runs a subcommand that prints one JSON document; asserts it succeeded.
+fn json_of(args: &[&str]) -> serde_json::Value {
+    let out = exe().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{args:?}: {err}");
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{args:?}: not JSON: {e}"))
+}
+
+fn points(v: &serde_json::Value) -> Vec<(f64, f64)> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let a = p.as_array().unwrap();
+            let n = a.len();
+            // waypoints are [x, y]; a drive's path is [t, x, y].
+            (a[n - 2].as_f64().unwrap(), a[n - 1].as_f64().unwrap())
+        })
+        .collect()
+}
+
+/// On the seed's ridge (4.5) the kinematic plan goes straight over the ridge; the physics
+/// plan finds the ridge infeasible and goes through the saddle near x = 4.3. Driving them,
+/// the kinematic plan fails at the ridge and the physics plan arrives.
+#[test]
+fn on_the_ridge_the_physics_planner_goes_through_the_saddle_and_arrives() {
+    let common = [
+        "--terrain",
+        "ridge",
+        "--start",
+        "1.0,0.8",
+        "--goal",
+        "1.0,4.7",
+    ];
+    let kin = json_of(&[&["plan"][..], &common, &["--kinematic"]].concat());
+    let phy = json_of(&[&["plan"][..], &common].concat());
+    assert_eq!(kin["found"], true);
+    assert_eq!(phy["found"], true);
+    assert_eq!(kin["edges_simulated"], 0);
+    assert!(phy["edges_simulated"].as_u64().unwrap() > 10, "{phy}");
+    // Where each crosses the ridge (y 2.5..3.0).
+    let crossing = |plan: &serde_json::Value| {
+        points(&plan["waypoints"])
+            .into_iter()
+            .filter(|p| p.1 > 2.4 && p.1 < 3.1)
+            .collect::<Vec<_>>()
+    };
+    let (ck, cp) = (crossing(&kin), crossing(&phy));
+    assert!(
+        !ck.is_empty() && ck.iter().all(|p| p.0 < 2.0),
+        "kinematic: {ck:?}"
+    );
+    assert!(
+        !cp.is_empty() && cp.iter().all(|p| (p.0 - 4.3).abs() < 0.6),
+        "physics: {cp:?}"
+    );
+    assert!(phy["length"].as_f64().unwrap() > kin["length"].as_f64().unwrap() + 2.0);
+
+    let start = [
+        "--terrain",
+        "ridge",
+        "--start",
+        "1.0,0.8,1.571",
+        "--goal",
+        "1.0,4.7",
+    ];
+    let d_phy = json_of(&[&["drive"][..], &start, &["--planner", "physics"]].concat());
+    assert_eq!(d_phy["reached"], true, "{}", d_phy["failure"]);
+    assert!(d_phy["failure"].is_null());
+    let end = *points(&d_phy["path"]).last().unwrap();
+    assert!((end.0 - 1.0).hypot(end.1 - 4.7) < 0.3, "{end:?}");
+    let d_kin = json_of(&[&["drive"][..], &start, &["--planner", "kinematic"]].concat());
+    assert_eq!(d_kin["reached"], false);
+    let kind = d_kin["failure"]["kind"].as_str().unwrap();
+    assert!(["stuck", "tipover"].contains(&kind), "{}", d_kin["failure"]);
+    let y = d_kin["failure"]["y"].as_f64().unwrap();
+    assert!(
+        y > 2.0 && y < 3.0,
+        "fails at the ridge: {}",
+        d_kin["failure"]
+    );
+}
+
+/// On the seed's moderate terrain (4.4) the physics planner matches the kinematic one:
+/// every edge of the shortest path is drivable.
+#[test]
+fn on_moderate_terrain_both_planners_give_the_same_path_length() {
+    for (start, goal) in [("0.6,0.6", "3.4,3.4"), ("0.6,3.4", "3.4,0.6")] {
+        let args = [
+            "plan",
+            "--terrain",
+            "moderate",
+            "--start",
+            start,
+            "--goal",
+            goal,
+        ];
+        let phy = json_of(&args);
+        let kin = json_of(&[&args[..], &["--kinematic"]].concat());
+        assert_eq!(phy["found"], true);
+        assert!(phy["edges_simulated"].as_u64().unwrap() > 0);
+        let (lp, lk) = (
+            phy["length"].as_f64().unwrap(),
+            kin["length"].as_f64().unwrap(),
+        );
+        assert!(
+            (lp - lk).abs() < 1e-9,
+            "{start} -> {goal}: physics {lp} m, kinematic {lk} m"
+        );
+    }
+}
+
+#[test]
+fn plan_and_drive_refuse_bad_input_with_exit_2() {
+    for args in [
+        &[
+            "plan",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1",
+            "--goal",
+            "9,9",
+        ][..],
+        &[
+            "plan",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1",
+            "--goal",
+            "2,2",
+            "--resolution",
+            "0",
+        ],
+        &[
+            "drive",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1,0",
+            "--goal",
+            "2,2",
+            "--timeout",
+            "-3",
+        ],
+        &[
+            "drive",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1,0",
+            "--goal",
+            "2,2",
+            "--controller",
+            "magic",
+        ],
+    ] {
+        let out = exe().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            !err.contains("panicked") && err.len() > 20,
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -173,6 +173,18 @@ impl RobotWorld {
         params: PhysicsParams,
         start: crate::geom::PlanarPose,
     ) -> Result<RobotWorld, PlaceError> {
+        let mut world = Self::unplaced(terrain, robot, params);
+        world.place(start)?;
+        Ok(world)
+    }
+
+    /// Builds the terrain and the robot without putting the robot anywhere in particular:
+    /// a template that [`set_state`](Self::set_state) places before the first step.
+    pub fn unplaced(
+        terrain: Arc<Terrain>,
+        robot: Arc<RobotDescription>,
+        params: PhysicsParams,
+    ) -> RobotWorld {
         let integration = IntegrationParameters {
             dt: params.dt_s as f32,
             num_solver_iterations: params.solver_iterations.max(1),
@@ -244,7 +256,7 @@ impl RobotWorld {
         let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
         let inertia_f64 = [inertia.x as f64, inertia.y as f64, inertia.z as f64];
         let robot_contacts = robot.tracks.contact_points;
-        let mut world = RobotWorld {
+        RobotWorld {
             robot,
             params,
             integration,
@@ -267,9 +279,7 @@ impl RobotWorld {
             last_pose: Pose::default(),
             fresh: true,
             time_s: 0.0,
-        };
-        world.place(start)?;
-        Ok(world)
+        }
     }
 
     pub fn terrain(&self) -> &Arc<Terrain> {
@@ -333,7 +343,7 @@ impl RobotWorld {
             });
         }
         for (index, o) in terrain.obstacles.iter().enumerate() {
-            if footprint_hits_box(&corners, o) {
+            if o.overlaps(&corners) {
                 return Err(PlaceError::InObstacle {
                     x: at.x,
                     y: at.y,
@@ -597,10 +607,21 @@ impl RobotWorld {
             }
             let a = Part::of(self.colliders[pair.collider1].user_data);
             let b = Part::of(self.colliders[pair.collider2].user_data);
-            a == Some(Part::Hull) || b == Some(Part::Hull)
+            // Touching, not merely within rapier's speculative margin (a hull passing
+            // centimetres above a kink in the ground is not a collision).
+            (a == Some(Part::Hull) || b == Some(Part::Hull))
+                && pair
+                    .manifolds()
+                    .iter()
+                    .any(|m| m.points.iter().any(|p| p.dist <= HULL_TOUCH_M))
         })
     }
 }
+
+/// A hull contact closer than this (m; negative = penetrating) is a collision. Rapier's
+/// solver holds a hull pushed against a wall about 3 mm off it, while its speculative
+/// contacts (the hull's motion over a 1/30 s step) reach 20 mm above a kink in the ground.
+const HULL_TOUCH_M: f32 = 0.005;
 
 /// The terrain as a collider. A triangle mesh in world coordinates whose pseudo-normals
 /// (`FIX_INTERNAL_EDGES`, so spheres do not catch on internal edges) are computed once when
@@ -663,33 +684,5 @@ fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
 }
 
 /// Separating-axis test of the robot's footprint (world corners) against a box's footprint.
-fn footprint_hits_box(corners: &[(f64, f64); 4], o: &crate::terrain::BoxObstacle) -> bool {
-    let (c, s) = (o.yaw.cos(), o.yaw.sin());
-    let (hx, hy) = (o.size[0] / 2.0, o.size[1] / 2.0);
-    let bc = |dx: f64, dy: f64| (o.center[0] + dx * c - dy * s, o.center[1] + dx * s + dy * c);
-    let other = [bc(hx, hy), bc(hx, -hy), bc(-hx, -hy), bc(-hx, hy)];
-    let axes = |p: &[(f64, f64); 4]| {
-        [
-            (p[1].0 - p[0].0, p[1].1 - p[0].1),
-            (p[3].0 - p[0].0, p[3].1 - p[0].1),
-        ]
-    };
-    for (ax, ay) in axes(corners).into_iter().chain(axes(&other)) {
-        let proj = |p: &[(f64, f64); 4]| {
-            p.iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
-                    let d = q.0 * ax + q.1 * ay;
-                    (lo.min(d), hi.max(d))
-                })
-        };
-        let (a0, a1) = proj(corners);
-        let (b0, b1) = proj(&other);
-        if a1 < b0 || b1 < a0 {
-            return false;
-        }
-    }
-    true
-}
-
 #[cfg(test)]
 mod tests;

@@ -49,6 +49,185 @@ pub struct BoxObstacle {
     pub yaw: f64,
 }
 
+impl BoxObstacle {
+    /// Corners of the box's footprint on the ground plane, counter-clockwise.
+    pub fn footprint(&self) -> [(f64, f64); 4] {
+        let (c, s) = (self.yaw.cos(), self.yaw.sin());
+        let (hx, hy) = (self.size[0] / 2.0, self.size[1] / 2.0);
+        let at = |dx: f64, dy: f64| {
+            (
+                self.center[0] + dx * c - dy * s,
+                self.center[1] + dx * s + dy * c,
+            )
+        };
+        [at(hx, hy), at(-hx, hy), at(-hx, -hy), at(hx, -hy)]
+    }
+
+    /// Whether the footprint overlaps the convex quadrilateral `corners` (a rectangle given
+    /// corner by corner, in order): separating axis test on both rectangles' edges.
+    pub fn overlaps(&self, corners: &[(f64, f64); 4]) -> bool {
+        let other = self.footprint();
+        let axes = |p: &[(f64, f64); 4]| {
+            [
+                (p[1].0 - p[0].0, p[1].1 - p[0].1),
+                (p[3].0 - p[0].0, p[3].1 - p[0].1),
+            ]
+        };
+        for (ax, ay) in axes(corners).into_iter().chain(axes(&other)) {
+            let proj = |p: &[(f64, f64); 4]| {
+                p.iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+                        let d = q.0 * ax + q.1 * ay;
+                        (lo.min(d), hi.max(d))
+                    })
+            };
+            let (a0, a1) = proj(corners);
+            let (b0, b1) = proj(&other);
+            if a1 < b0 || b1 < a0 {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// The point of the footprint closest to (x, y) (the point itself when inside).
+    pub fn closest_point(&self, x: f64, y: f64) -> (f64, f64) {
+        let (c, s) = (self.yaw.cos(), self.yaw.sin());
+        let (dx, dy) = (x - self.center[0], y - self.center[1]);
+        let (lx, ly) = (dx * c + dy * s, -dx * s + dy * c);
+        let lx = lx.clamp(-self.size[0] / 2.0, self.size[0] / 2.0);
+        let ly = ly.clamp(-self.size[1] / 2.0, self.size[1] / 2.0);
+        (
+            self.center[0] + lx * c - ly * s,
+            self.center[1] + lx * s + ly * c,
+        )
+    }
+}
+
+/// A rectangle of new height samples for part of a terrain: what a robot's sensing (or
+/// `POST /api/terrain/patch`) reports. JSON: `{"origin": [x, y], "resolution": r,
+/// "heights": [[...], ...]}` with `heights[j][i]` at (x + i·r, y + j·r), as in a terrain file.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(try_from = "HeightPatchFile")]
+pub struct HeightPatch {
+    pub origin: [f64; 2],
+    pub resolution: f64,
+    pub nx: usize,
+    pub ny: usize,
+    /// Row-major, `heights[j * nx + i]`.
+    pub heights: Vec<f64>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HeightPatchFile {
+    origin: [f64; 2],
+    resolution: f64,
+    heights: Vec<Vec<f64>>,
+}
+
+impl TryFrom<HeightPatchFile> for HeightPatch {
+    type Error = String;
+
+    fn try_from(f: HeightPatchFile) -> Result<Self, String> {
+        if !(f.resolution.is_finite() && f.resolution > 0.0) {
+            return Err(format!(
+                "resolution: expected a positive number of metres, got {}",
+                f.resolution
+            ));
+        }
+        if !f.origin.iter().all(|v| v.is_finite()) {
+            return Err("origin: expected two finite numbers [x, y]".into());
+        }
+        let ny = f.heights.len();
+        let nx = f.heights.first().map_or(0, Vec::len);
+        if nx < 2 || ny < 2 {
+            return Err(format!(
+                "heights: expected at least 2 rows of at least 2 samples, got {ny} rows of {nx}"
+            ));
+        }
+        if nx * ny > 4_000_000 {
+            return Err(format!(
+                "heights: {nx} x {ny} samples is more than a patch may hold (4 million)"
+            ));
+        }
+        let mut heights = Vec::with_capacity(nx * ny);
+        for (j, row) in f.heights.iter().enumerate() {
+            if row.len() != nx {
+                return Err(format!(
+                    "heights[{j}]: expected {nx} samples like row 0, got {}",
+                    row.len()
+                ));
+            }
+            if let Some(i) = row.iter().position(|h| !h.is_finite()) {
+                return Err(format!(
+                    "heights[{j}][{i}]: expected a finite height in metres"
+                ));
+            }
+            heights.extend_from_slice(row);
+        }
+        Ok(HeightPatch {
+            origin: f.origin,
+            resolution: f.resolution,
+            nx,
+            ny,
+            heights,
+        })
+    }
+}
+
+impl HeightPatch {
+    /// `[min_x, min_y, max_x, max_y]`.
+    pub fn bounds(&self) -> [f64; 4] {
+        [
+            self.origin[0],
+            self.origin[1],
+            self.origin[0] + (self.nx - 1) as f64 * self.resolution,
+            self.origin[1] + (self.ny - 1) as f64 * self.resolution,
+        ]
+    }
+
+    /// The samples of `terrain` inside `[min_x, min_y, max_x, max_y]` as a patch (how the
+    /// simulated robot "senses" the ground around it).
+    pub fn from_terrain(terrain: &Terrain, b: [f64; 4]) -> Option<HeightPatch> {
+        let t = terrain.crop(b)?;
+        Some(HeightPatch {
+            origin: t.origin,
+            resolution: t.resolution,
+            nx: t.nx,
+            ny: t.ny,
+            heights: t.heights,
+        })
+    }
+
+    /// Bilinear height at (x, y), clamped to the patch's edge.
+    pub fn height_at(&self, x: f64, y: f64) -> f64 {
+        bilinear(
+            &self.heights,
+            self.nx,
+            self.ny,
+            self.origin,
+            self.resolution,
+            x,
+            y,
+        )
+    }
+}
+
+/// Bilinear interpolation in a row-major grid of at least 2 x 2 samples, clamped to its edge.
+fn bilinear(h: &[f64], nx: usize, ny: usize, origin: [f64; 2], res: f64, x: f64, y: f64) -> f64 {
+    let fx = ((x - origin[0]) / res).clamp(0.0, (nx - 1) as f64);
+    let fy = ((y - origin[1]) / res).clamp(0.0, (ny - 1) as f64);
+    let i = (fx.floor() as usize).min(nx - 2);
+    let j = (fy.floor() as usize).min(ny - 2);
+    let (tx, ty) = (fx - i as f64, fy - j as f64);
+    let s = |i: usize, j: usize| h[j * nx + i];
+    s(i, j) * (1.0 - tx) * (1.0 - ty)
+        + s(i + 1, j) * tx * (1.0 - ty)
+        + s(i, j + 1) * (1.0 - tx) * ty
+        + s(i + 1, j + 1) * tx * ty
+}
+
 /// A polygon of one material; later regions win where they overlap.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Region {
@@ -233,19 +412,105 @@ impl Terrain {
 
     /// Bilinear height at (x, y), clamped to the grid's edge outside it.
     pub fn height_at(&self, x: f64, y: f64) -> f64 {
-        let fx = ((x - self.origin[0]) / self.resolution).clamp(0.0, (self.nx - 1) as f64);
-        let fy = ((y - self.origin[1]) / self.resolution).clamp(0.0, (self.ny - 1) as f64);
-        let i = (fx.floor() as usize).min(self.nx - 2);
-        let j = (fy.floor() as usize).min(self.ny - 2);
-        let (tx, ty) = (fx - i as f64, fy - j as f64);
-        let h00 = self.sample(i, j);
-        let h10 = self.sample(i + 1, j);
-        let h01 = self.sample(i, j + 1);
-        let h11 = self.sample(i + 1, j + 1);
-        h00 * (1.0 - tx) * (1.0 - ty)
-            + h10 * tx * (1.0 - ty)
-            + h01 * (1.0 - tx) * ty
-            + h11 * tx * ty
+        bilinear(
+            &self.heights,
+            self.nx,
+            self.ny,
+            self.origin,
+            self.resolution,
+            x,
+            y,
+        )
+    }
+
+    /// The part of the terrain covering `[min_x, min_y, max_x, max_y]` (snapped outward to
+    /// whole samples, clipped to the grid) with every region and the obstacles that reach
+    /// into it: what a local simulation needs. `None` if the box misses the grid.
+    pub fn crop(&self, b: [f64; 4]) -> Option<Terrain> {
+        let res = self.resolution;
+        let idx = |v: f64, o: f64, n: usize, up: bool| {
+            let f = (v - o) / res;
+            let f = if up { f.ceil() } else { f.floor() };
+            f.clamp(0.0, (n - 1) as f64) as usize
+        };
+        let (i0, i1) = (
+            idx(b[0], self.origin[0], self.nx, false),
+            idx(b[2], self.origin[0], self.nx, true),
+        );
+        let (j0, j1) = (
+            idx(b[1], self.origin[1], self.ny, false),
+            idx(b[3], self.origin[1], self.ny, true),
+        );
+        if i1 <= i0 || j1 <= j0 {
+            return None;
+        }
+        let (nx, ny) = (i1 - i0 + 1, j1 - j0 + 1);
+        let mut heights = Vec::with_capacity(nx * ny);
+        for j in j0..=j1 {
+            heights.extend_from_slice(&self.heights[j * self.nx + i0..=j * self.nx + i1]);
+        }
+        let origin = [
+            self.origin[0] + i0 as f64 * res,
+            self.origin[1] + j0 as f64 * res,
+        ];
+        let (x1, y1) = (
+            origin[0] + (nx - 1) as f64 * res,
+            origin[1] + (ny - 1) as f64 * res,
+        );
+        let rect = [
+            (x1, y1),
+            (origin[0], y1),
+            (origin[0], origin[1]),
+            (x1, origin[1]),
+        ];
+        Some(Terrain {
+            name: format!("{} (crop)", self.name),
+            resolution: res,
+            origin,
+            nx,
+            ny,
+            heights,
+            default_friction: self.default_friction,
+            regions: self.regions.clone(),
+            obstacles: self
+                .obstacles
+                .iter()
+                .filter(|o| o.overlaps(&rect))
+                .copied()
+                .collect(),
+            materials: self.materials.clone(),
+            start: None,
+        })
+    }
+
+    /// Writes a patch of heights into the grid: every sample inside the patch takes the
+    /// patch's (bilinear) height there. Returns the bounds that changed, or `None` if the
+    /// patch misses the grid.
+    pub fn apply_patch(&mut self, patch: &HeightPatch) -> Option<[f64; 4]> {
+        let pb = patch.bounds();
+        let b = self.bounds();
+        let cut = [
+            pb[0].max(b[0]),
+            pb[1].max(b[1]),
+            pb[2].min(b[2]),
+            pb[3].min(b[3]),
+        ];
+        if cut[0] > cut[2] || cut[1] > cut[3] {
+            return None;
+        }
+        let res = self.resolution;
+        let i0 = ((cut[0] - self.origin[0]) / res - 1e-9).ceil().max(0.0) as usize;
+        let i1 = (((cut[2] - self.origin[0]) / res + 1e-9).floor() as usize).min(self.nx - 1);
+        let j0 = ((cut[1] - self.origin[1]) / res - 1e-9).ceil().max(0.0) as usize;
+        let j1 = (((cut[3] - self.origin[1]) / res + 1e-9).floor() as usize).min(self.ny - 1);
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let x = self.origin[0] + i as f64 * res;
+                let y = self.origin[1] + j as f64 * res;
+                self.heights[j * self.nx + i] = patch.height_at(x, y);
+            }
+        }
+        Some(cut)
     }
 
     /// The region whose material covers (x, y), if any (the last listed wins).

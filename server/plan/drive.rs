@@ -1,0 +1,345 @@
+//! Driving a plan: the waypoint follower the server's `auto` mode runs, and the closed loop
+//! of `tracksight drive` (plan, drive the simulated robot through the waypoints with the
+//! low-level controller, replan at every waypoint as the seed's robot did, report).
+
+use super::{Plan, PlanError, Planner};
+use crate::control::{nearest_obstacle, Behavior, GoToGoal, GoToGoalParams};
+use crate::geom::{PlanarPose, Pose, Twist};
+use crate::predict::{Failure, FailureMonitor, PredictParams, Verdict};
+use crate::sim::SimRobot;
+use crate::terrain::{BoxObstacle, Terrain};
+use serde::Serialize;
+
+/// What one control period of the follower did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FollowEvent {
+    Driving,
+    /// Waypoint `index` was reached; the next one is now the target.
+    Waypoint(usize),
+    /// The last waypoint (the goal) was reached.
+    Arrived,
+    /// Less than `stuck_progress_m` closer to the waypoint in `stuck_window_s`.
+    Stuck,
+}
+
+/// When a follower gives up on a waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StuckParams {
+    /// Default 8 s.
+    pub window_s: f64,
+    /// Default 0.1 m.
+    pub progress_m: f64,
+}
+
+impl Default for StuckParams {
+    fn default() -> Self {
+        Self {
+            window_s: 8.0,
+            progress_m: 0.1,
+        }
+    }
+}
+
+/// Follows a list of waypoints with the go-to-goal automaton (the server's `auto` mode and
+/// `tracksight drive` both run it).
+#[derive(Debug, Clone)]
+pub struct Follower {
+    waypoints: Vec<[f64; 2]>,
+    next: usize,
+    controller: GoToGoal,
+    stuck: StuckParams,
+    elapsed_s: f64,
+    /// (time, waypoint index, distance to it) over the last stuck window.
+    progress: std::collections::VecDeque<(f64, usize, f64)>,
+}
+
+impl Follower {
+    pub fn new(waypoints: Vec<[f64; 2]>, params: GoToGoalParams, stuck: StuckParams) -> Self {
+        Self {
+            waypoints,
+            next: 0,
+            controller: GoToGoal::new(params),
+            stuck,
+            elapsed_s: 0.0,
+            progress: Default::default(),
+        }
+    }
+
+    pub fn waypoints(&self) -> &[[f64; 2]] {
+        &self.waypoints
+    }
+
+    /// Index of the waypoint being driven to.
+    pub fn next_index(&self) -> usize {
+        self.next
+    }
+
+    pub fn behavior(&self) -> Behavior {
+        self.controller.behavior()
+    }
+
+    /// The command for this control period at `pose`.
+    pub fn update(
+        &mut self,
+        pose: PlanarPose,
+        obstacles: &[BoxObstacle],
+        half_size_m: [f64; 2],
+        dt_s: f64,
+    ) -> (Twist, FollowEvent) {
+        let p = self.controller.params();
+        let mut event = FollowEvent::Driving;
+        // Intermediate waypoints are passed within d_thresh; several may go at once.
+        while self.next + 1 < self.waypoints.len() {
+            let w = self.waypoints[self.next];
+            if (w[0] - pose.x).hypot(w[1] - pose.y) > p.d_thresh_m {
+                break;
+            }
+            event = FollowEvent::Waypoint(self.next);
+            self.next += 1;
+            self.controller.reset();
+        }
+        let Some(&target) = self.waypoints.get(self.next) else {
+            return (Twist::ZERO, FollowEvent::Arrived);
+        };
+        let seen = nearest_obstacle(obstacles, pose, half_size_m, p.avoid_far_m);
+        let cmd = self.controller.update(pose, target, seen, dt_s);
+        if self.next + 1 == self.waypoints.len() && self.controller.behavior() == Behavior::AtGoal {
+            return (Twist::ZERO, FollowEvent::Arrived);
+        }
+        self.elapsed_s += dt_s;
+        let (t, d) = (
+            self.elapsed_s,
+            (target[0] - pose.x).hypot(target[1] - pose.y),
+        );
+        self.progress.push_back((t, self.next, d));
+        while self
+            .progress
+            .front()
+            .is_some_and(|&(t0, i0, _)| t - t0 > self.stuck.window_s || i0 != self.next)
+        {
+            self.progress.pop_front();
+        }
+        if let Some(&(t0, _, d0)) = self.progress.front() {
+            if t - t0 >= self.stuck.window_s - 1e-6 - dt_s && d0 - d < self.stuck.progress_m {
+                return (Twist::ZERO, FollowEvent::Stuck);
+            }
+        }
+        (cmd, event)
+    }
+}
+
+/// Tunables of `tracksight drive`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveParams {
+    /// Give up after this much simulated time (s). Default 120.
+    pub timeout_s: f64,
+    /// Replan from the robot's position at every waypoint (D* Lite repairs). Default true.
+    pub replan_at_waypoints: bool,
+    /// When the follower gives up on a waypoint.
+    pub stuck: StuckParams,
+    /// Explore mode: the robot's sensors reveal the ground within this radius (m) at every
+    /// waypoint; `None` when the planner knows the whole map. Default `None`.
+    pub explore_radius_m: Option<f64>,
+}
+
+impl Default for DriveParams {
+    fn default() -> Self {
+        Self {
+            timeout_s: 120.0,
+            replan_at_waypoints: true,
+            stuck: StuckParams::default(),
+            explore_radius_m: None,
+        }
+    }
+}
+
+/// The result of a drive, as `tracksight drive` prints it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveReport {
+    pub reached: bool,
+    /// Simulated time to the goal, or until the drive ended (s).
+    pub time: f64,
+    /// What ended the drive short of the goal: a robot failure, or `no_path`.
+    pub failure: Option<DriveFailure>,
+    /// The robot's path, `[t, x, y]` every 0.2 s.
+    pub path: Vec<[f64; 3]>,
+    /// The first plan's waypoints.
+    pub waypoints: Vec<[f64; 2]>,
+    /// Plans made (the first and every replan).
+    pub plans: usize,
+    pub edges_simulated: usize,
+    /// Wall time spent planning (ms).
+    pub plan_ms: f64,
+    /// Length driven (m).
+    pub distance: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveFailure {
+    /// tipover, collision, stuck, off_map, no_path, timeout
+    pub kind: String,
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub message: String,
+}
+
+fn planar(p: Pose) -> PlanarPose {
+    PlanarPose {
+        x: p.x,
+        y: p.y,
+        yaw: p.yaw,
+    }
+}
+
+/// Plans to `goal` and drives `sim` there closed loop. `truth` is the real terrain (what
+/// explore mode's sensing reveals).
+pub fn drive(
+    sim: &mut SimRobot,
+    planner: &mut Planner,
+    truth: &Terrain,
+    goal: [f64; 2],
+    params: DriveParams,
+) -> Result<DriveReport, PlanError> {
+    let robot = sim.world().robot().clone();
+    let dt = sim.dt_s();
+    let start = sim.measure().pose;
+    if let Some(r) = params.explore_radius_m {
+        planner.reveal(truth, [start.x, start.y], r);
+    }
+    planner.set_goal([start.x, start.y], goal)?;
+    let replan = |planner: &mut Planner, at: [f64; 2], report: &mut DriveReport| {
+        let p: Plan = planner.plan(at)?;
+        report.plan_ms += p.compute_ms;
+        report.edges_simulated += p.edges_simulated;
+        report.plans += 1;
+        Ok::<Plan, PlanError>(p)
+    };
+    let mut report = DriveReport {
+        reached: false,
+        time: 0.0,
+        failure: None,
+        path: vec![[0.0, start.x, start.y]],
+        waypoints: Vec::new(),
+        plans: 0,
+        edges_simulated: 0,
+        plan_ms: 0.0,
+        distance: 0.0,
+    };
+    let first = replan(planner, [start.x, start.y], &mut report)?;
+    report.waypoints = first.waypoints.clone();
+    let fail = |kind: &str, t: f64, p: Pose, message: String| DriveFailure {
+        kind: kind.into(),
+        t,
+        x: p.x,
+        y: p.y,
+        message,
+    };
+    if !first.found {
+        report.failure = Some(fail(
+            "no_path",
+            0.0,
+            start,
+            first.reason.unwrap_or_default(),
+        ));
+        return Ok(report);
+    }
+    let ctl = planner.params().controller;
+    let mut follower = Follower::new(first.waypoints, ctl, params.stuck);
+    let judge = PredictParams {
+        dt_s: dt,
+        ..PredictParams::default()
+    };
+    let truth_pose = sim.world().pose();
+    let mut monitor = FailureMonitor::new(&judge, truth, &robot, Twist::ZERO, truth_pose);
+    let half_size = [robot.chassis.length_m / 2.0, robot.chassis.width_m / 2.0];
+    let mut cmd = Twist::ZERO;
+    let mut measured = start;
+    let mut last_sample_t = 0.0;
+    let steps = (params.timeout_s / dt).ceil() as usize;
+    let mut last_xy = [truth_pose.x, truth_pose.y];
+    let mut failure = None;
+    for k in 1..=steps {
+        let t = k as f64 * dt;
+        if let Some(s) = sim.step(cmd) {
+            let period = s.t - last_sample_t;
+            last_sample_t = s.t;
+            measured = s.pose;
+            let (c, event) = follower.update(
+                planar(measured),
+                &planner.terrain().obstacles,
+                half_size,
+                period.max(dt),
+            );
+            cmd = robot.limits.clamp(c).unwrap_or(Twist::ZERO);
+            match event {
+                FollowEvent::Arrived => {
+                    report.reached = true;
+                    report.time = t;
+                    break;
+                }
+                FollowEvent::Waypoint(_) if params.replan_at_waypoints => {
+                    if let Some(r) = params.explore_radius_m {
+                        planner.reveal(truth, [measured.x, measured.y], r);
+                    }
+                    let p = replan(planner, [measured.x, measured.y], &mut report)?;
+                    if !p.found {
+                        failure = Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
+                        break;
+                    }
+                    follower = Follower::new(p.waypoints, ctl, params.stuck);
+                }
+                FollowEvent::Stuck => {
+                    failure = Some(fail(
+                        "stuck",
+                        t,
+                        measured,
+                        format!(
+                            "less than {} m closer to the next waypoint in {} s",
+                            params.stuck.progress_m, params.stuck.window_s
+                        ),
+                    ));
+                    break;
+                }
+                _ => {}
+            }
+        }
+        let truth_now = sim.world().pose();
+        report.distance += (truth_now.x - last_xy[0]).hypot(truth_now.y - last_xy[1]);
+        last_xy = [truth_now.x, truth_now.y];
+        if k % ((0.2 / dt).round() as usize).max(1) == 0 {
+            report.path.push([t, truth_now.x, truth_now.y]);
+        }
+        if let Some(Failure { kind, t, x, y }) =
+            monitor.check(t, truth_now, sim.world().hull_in_contact())
+        {
+            let name = match kind {
+                Verdict::Tipover => "tipover",
+                Verdict::Collision => "collision",
+                Verdict::OffMap => "off_map",
+                _ => "stuck",
+            };
+            failure = Some(DriveFailure {
+                kind: name.into(),
+                t,
+                x,
+                y,
+                message: format!("the robot failed ({name})"),
+            });
+            break;
+        }
+        report.time = t;
+    }
+    if !report.reached && failure.is_none() {
+        failure = Some(fail(
+            "timeout",
+            report.time,
+            measured,
+            format!("the goal was not reached in {} s", params.timeout_s),
+        ));
+    }
+    let end = sim.world().pose();
+    report.path.push([report.time, end.x, end.y]);
+    report.failure = failure;
+    Ok(report)
+}
