@@ -25,7 +25,7 @@ fn main() {
         let (_pred_tx, pred_rx) = watch::channel(None);
         // A long lost-link time: this bench has no robot sending telemetry.
         let params = ControlParams { lost_after: Duration::from_secs(3600), ..ControlParams::default() };
-        let (control, _task) = runtime::spawn(link, limits, params, Instant::now(), pred_rx.clone(), stop_rx.clone());
+        let (control, _task) = runtime::spawn(link, limits, params, Instant::now(), pred_rx.clone(), None, stop_rx.clone());
         let (pad, events, _rumble) = ScriptedPad::new();
         let (status, _status_rx) = watch::channel(PadStatus::default());
         let links = PadLinks { control: control.clone(), predictions: pred_rx, shutdown: stop_rx, status, runtime: tokio::runtime::Handle::current() };

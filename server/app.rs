@@ -53,12 +53,31 @@ pub async fn run_with_pad(
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, predictions) = watch::channel(None);
+    let plan_params = crate::plan::PlanParams::default();
+    let planner =
+        crate::plan::Planner::new((*config.terrain).clone(), config.robot.clone(), plan_params)
+            .context("cannot make the planning grid for this terrain")?;
+    let (plan_tx, plan_rx) = tokio::sync::mpsc::channel(16);
+    let (plan_handle, planner_thread) =
+        runtime::plan::spawn(planner, None, plan_tx).context("cannot start the planner thread")?;
+    let plan_stop = plan_handle.clone();
+    let planning = runtime::Planning {
+        planner: plan_handle.clone(),
+        obstacles: Arc::new(config.terrain.obstacles.clone()),
+        controller: plan_params.controller,
+        stuck: crate::plan::drive::StuckParams::default(),
+        half_size_m: [
+            config.robot.chassis.length_m / 2.0,
+            config.robot.chassis.width_m / 2.0,
+        ],
+    };
     let (control, control_task) = runtime::spawn(
         link,
         config.robot.limits,
         config.control,
         started,
         predictions.clone(),
+        Some((planning, plan_rx)),
         stop_rx.clone(),
     );
     let predictor = Arc::new(
@@ -118,6 +137,7 @@ pub async fn run_with_pad(
         token_on_loopback: config.token_on_loopback,
         viewers_without_token: config.viewers_without_token,
         pad_status,
+        planner: Some(plan_handle),
     });
     let app = api::router(state);
     println!(
@@ -148,6 +168,12 @@ pub async fn run_with_pad(
     drop(stop_rx);
     let _ = control_task.await;
     let _ = predict_task.await;
+    // Websocket sessions may still hold handles to the planner: tell it to stop.
+    let _ = tokio::task::spawn_blocking(move || {
+        plan_stop.shutdown_blocking();
+        planner_thread.join()
+    })
+    .await;
     if let Some(t) = gamepad_thread {
         let _ = tokio::task::spawn_blocking(move || t.join()).await;
     }

@@ -622,3 +622,109 @@ async fn open_viewing_lets_anyone_watch_but_not_drive() {
     c.error("unauthorized").await;
     server.stop().await.expect("clean shutdown");
 }
+
+/// Auto mode as a client meets it: a goal is planned (physics-checked), the plan streams to
+/// every dashboard, the robot drives there and stops; a bad goal is refused; operator input
+/// takes over at once; a terrain patch is taken by the planner.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
+    let server = Server::flat().await;
+    let mut c = Client::connect(&server).await;
+    let t0 = c.live_telemetry().await;
+    let (x0, y0) = pose_xy(&t0);
+    let yaw = t0["pose"]["yaw"].as_f64().unwrap();
+    // A goal before taking control is refused.
+    c.send(json!({"type": "goal", "x": x0 + 1.0, "y": y0}))
+        .await;
+    c.error("not_in_control").await;
+    c.take_control().await;
+    c.send(json!({"type": "goal", "x": 1e9, "y": 0.0})).await;
+    c.error("bad_field").await;
+
+    // 1.5 m ahead and 0.5 m to the left of the robot.
+    let goal = (
+        x0 + 1.5 * yaw.cos() - 0.5 * yaw.sin(),
+        y0 + 1.5 * yaw.sin() + 0.5 * yaw.cos(),
+    );
+    c.send(json!({"type": "goal", "x": goal.0, "y": goal.1}))
+        .await;
+    // "planning" may be over before the next state goes out (a plan takes milliseconds here).
+    let driving = c
+        .wait_for(10 * S, "a plan", |v| {
+            v["type"] == "plan"
+                && v["goal"][0].as_f64() == Some(goal.0)
+                && v["status"] != "planning"
+        })
+        .await;
+    assert_eq!(driving["status"], "driving", "{driving}");
+    let wps = driving["waypoints"].as_array().unwrap();
+    assert!(wps.len() >= 2, "{driving}");
+    assert_eq!(wps.last().unwrap()[0].as_f64().unwrap(), goal.0);
+    assert!(
+        driving["edges_simulated"].as_u64().unwrap() > 0,
+        "{driving}"
+    );
+    let moving = c
+        .wait_for(5 * S, "auto driving", |v| {
+            v["type"] == "telemetry"
+                && v["mode"] == "auto"
+                && v["cmd"]["v"].as_f64().unwrap_or(0.0) > 0.05
+        })
+        .await;
+    assert_eq!(moving["cmd_source"], "auto");
+    let arrived = c
+        .wait_for(60 * S, "arrival", |v| {
+            v["type"] == "plan" && v["status"] != "driving"
+        })
+        .await;
+    assert_eq!(arrived["status"], "arrived", "{arrived}");
+    let t = c.telemetry().await;
+    let (x, y) = pose_xy(&t);
+    assert!(
+        (x - goal.0).hypot(y - goal.1) < 0.45,
+        "stopped at ({x}, {y}), goal {goal:?}"
+    );
+    let still = c
+        .wait_for(3 * S, "stopped", |v| {
+            v["type"] == "telemetry" && v["cmd"]["v"] == 0.0 && v["cmd"]["w"] == 0.0
+        })
+        .await;
+    assert_eq!(still["mode"], "auto");
+
+    // A new goal, then the operator pushes the stick: manual at once, plan cancelled.
+    c.send(json!({"type": "goal", "x": x0, "y": y0})).await;
+    c.wait_for(10 * S, "driving back", |v| {
+        v["type"] == "plan" && v["status"] == "driving"
+    })
+    .await;
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.5, "seq": 1}))
+        .await;
+    let cancelled = c
+        .wait_for(2 * S, "takeover", |v| {
+            v["type"] == "plan" && v["status"] == "cancelled"
+        })
+        .await;
+    assert!(
+        cancelled["message"].as_str().unwrap().contains("operator"),
+        "{cancelled}"
+    );
+    let manual = c
+        .wait_for(2 * S, "manual", |v| {
+            v["type"] == "telemetry" && v["mode"] == "manual"
+        })
+        .await;
+    assert_eq!(manual["cmd_source"], "operator");
+
+    // Terrain patches: a good one is taken, a bad one is refused with the field named.
+    let heights = vec![vec![0.3; 11]; 11];
+    let body = json!({"origin": [x0 + 0.5, y0 - 0.5], "resolution": 0.1, "heights": heights});
+    let (status, text) =
+        crate::util::post(server.addr, "/api/terrain/patch", &body.to_string()).await;
+    assert_eq!(status, 200, "{text}");
+    let bad = json!({"origin": [0, 0], "resolution": 0.1, "heights": [[0.0, 1.0], [0.0]]});
+    let (status, text) =
+        crate::util::post(server.addr, "/api/terrain/patch", &bad.to_string()).await;
+    assert_eq!(status, 400, "{text}");
+    assert!(text.contains("heights[1]"), "{text}");
+    server.stop().await.expect("clean shutdown");
+}

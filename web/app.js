@@ -131,6 +131,13 @@ function handle(msg) {
       state.alert = msg;
       updateAlert();
       break;
+    case "plan":
+      state.plan = msg;
+      map.setPlan(msg);
+      $("plan-tag").textContent = msg.status.replace("_", " ");
+      $("plan-tag").dataset.status = msg.status;
+      if (msg.status !== "idle") $("plan-status").textContent = msg.message;
+      break;
     case "control":
       state.youControl = msg.you;
       state.controller = msg.controller;
@@ -237,7 +244,7 @@ function updatePanels(t) {
   bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
   bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
   const src = $("cmd-source");
-  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
   if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
   src.dataset.source = t.cmd_source;
   $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
@@ -508,6 +515,17 @@ canvas.addEventListener("pointermove", (e) => {
   $("follow").setAttribute("aria-pressed", "false");
 });
 canvas.addEventListener("pointerup", () => (drag = null));
+// Double-click: a goal for auto mode, planned in physics on the server.
+canvas.addEventListener("dblclick", (e) => {
+  const r = canvas.getBoundingClientRect();
+  const [x, y] = map.toWorld(e.clientX - r.left, e.clientY - r.top);
+  if (!state.youControl) {
+    hint("take control first to send the robot somewhere", true);
+    return;
+  }
+  send({ type: "goal", x, y });
+});
+$("cancel-goal").onclick = () => send({ type: "cancel_goal" });
 window.addEventListener("resize", () => map.resize());
 
 // ---- frame loop ----------------------------------------------------------------------

@@ -248,6 +248,7 @@ export class TerrainMap {
     ctx.strokeRect(bx0, by0, (t.bounds[2] - t.bounds[0]) * this.view.scale, (t.bounds[3] - t.bounds[1]) * this.view.scale);
 
     this.drawTrail(ctx);
+    this.drawPlan(ctx);
     this.drawPrediction(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
@@ -261,6 +262,56 @@ export class TerrainMap {
       this.view.cx += (this.robot.x - this.view.cx) * k;
       this.view.cy += (this.robot.y - this.view.cy) * k;
     }
+  }
+
+  // The latest `plan` message: waypoints and goal of auto mode.
+  setPlan(plan) {
+    this.plan = plan;
+  }
+
+  drawPlan(ctx) {
+    const p = this.plan;
+    if (!p || !p.goal) return;
+    const active = p.status === "planning" || p.status === "driving";
+    ctx.save();
+    ctx.globalAlpha = active ? 1 : 0.45;
+    if (p.waypoints && p.waypoints.length) {
+      const pts = this.robot && active ? [[this.robot.x, this.robot.y], ...p.waypoints.slice(p.next || 0)] : p.waypoints;
+      ctx.beginPath();
+      pts.forEach((q, n) => {
+        const [a, b] = this.toScreen(q[0], q[1]);
+        n ? ctx.lineTo(a, b) : ctx.moveTo(a, b);
+      });
+      ctx.strokeStyle = "rgba(170,140,255,0.9)";
+      ctx.lineWidth = 2;
+      ctx.setLineDash([2, 5]);
+      ctx.stroke();
+      ctx.setLineDash([]);
+      ctx.fillStyle = "rgba(170,140,255,0.95)";
+      p.waypoints.forEach((q, n) => {
+        const [a, b] = this.toScreen(q[0], q[1]);
+        ctx.beginPath();
+        ctx.arc(a, b, n < (p.next || 0) ? 2 : 3.5, 0, 2 * Math.PI);
+        ctx.fill();
+      });
+    }
+    // The goal: a flag, red when there is no way there.
+    const [gx, gy] = this.toScreen(p.goal[0], p.goal[1]);
+    const bad = p.status === "no_path" || p.status === "failed";
+    ctx.strokeStyle = ctx.fillStyle = bad ? "#ff6b6b" : "#c9b8ff";
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.moveTo(gx, gy);
+    ctx.lineTo(gx, gy - 18);
+    ctx.stroke();
+    ctx.beginPath();
+    ctx.moveTo(gx, gy - 18);
+    ctx.lineTo(gx + 12, gy - 14);
+    ctx.lineTo(gx, gy - 10);
+    ctx.fill();
+    ctx.font = "12px system-ui, sans-serif";
+    ctx.fillText(p.status.replace("_", " "), gx + 14, gy - 4);
+    ctx.restore();
   }
 
   // The latest prediction: { p, stale }. p is the websocket `prediction` message.

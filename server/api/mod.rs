@@ -95,6 +95,8 @@ pub struct ApiParts {
     pub viewers_without_token: bool,
     /// The station's gamepad.
     pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
+    /// The planner thread (terrain patches go to it).
+    pub planner: Option<crate::runtime::plan::PlanHandle>,
 }
 
 impl From<ApiParts> for ApiState {
@@ -150,6 +152,7 @@ pub fn router(state: ApiState) -> Router {
         .route("/api/terrain", get(terrain))
         .route("/api/robot", get(robot))
         .route("/api/predict", axum::routing::post(predict))
+        .route("/api/terrain/patch", axum::routing::post(terrain_patch))
         .route("/ws", get(ws::upgrade))
         .route("/{*file}", get(static_file))
         .with_state(state)
@@ -242,6 +245,62 @@ struct PredictRequest {
 
 /// `POST /api/predict` {"pose": {x, y, yaw}, "cmd": {v, w}, "horizon": s}: the same JSON as
 /// `tracksight predict`.
+/// `POST /api/terrain/patch` `{"origin": [x, y], "resolution": r, "heights": [[...]]}`:
+/// terrain heights the robot sensed; the planner forgets the edges they touch and repairs
+/// its plan at the next waypoint. From a non-loopback address it needs
+/// `Authorization: Bearer TOKEN`.
+async fn terrain_patch(
+    State(s): State<ApiState>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+    headers: axum::http::HeaderMap,
+    body: axum::body::Bytes,
+) -> Response {
+    let err = |status, code, message: String| {
+        ApiError {
+            status,
+            code,
+            message,
+        }
+        .into_response()
+    };
+    if !peer.ip().is_loopback() || s.token_on_loopback {
+        let given = headers
+            .get(axum::http::header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        if !given.is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes())) {
+            return err(
+                StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "a terrain patch from this address needs Authorization: Bearer <the token printed at start-up>".into(),
+            );
+        }
+    }
+    let patch: crate::terrain::HeightPatch = match serde_json::from_slice(&body) {
+        Ok(p) => p,
+        Err(e) => {
+            return err(
+                StatusCode::BAD_REQUEST,
+                "bad_request",
+                format!("{e} (expected {{\"origin\": [x, y], \"resolution\": metres, \"heights\": [[...], ...]}})"),
+            )
+        }
+    };
+    let Some(planner) = &s.planner else {
+        return err(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "unavailable",
+            "this server runs without a planner".into(),
+        );
+    };
+    match planner.patch(patch).await {
+        Ok(forgotten) => {
+            Json(serde_json::json!({"ok": true, "edges_forgotten": forgotten})).into_response()
+        }
+        Err(e) => err(StatusCode::BAD_REQUEST, "bad_request", e),
+    }
+}
+
 async fn predict(State(s): State<ApiState>, body: axum::body::Bytes) -> Response {
     let bad = |message: String| {
         ApiError {

@@ -233,6 +233,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut last_seq = 0;
         let mut last_control: Option<(Option<ClientId>, bool)> = None;
+        let mut last_plan = u64::MAX;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -240,6 +241,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     if last_control != Some((st.controller, st.estop)) {
                         last_control = Some((st.controller, st.estop));
                         if sink.send(control(&st, me)).await.is_err() { break; }
+                    }
+                    if st.plan.seq != last_plan {
+                        last_plan = st.plan.seq;
+                        let mut v = serde_json::to_value(&*st.plan).unwrap_or_default();
+                        v["type"] = "plan".into();
+                        if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
                     }
                     if st.seq != last_seq {
                         last_seq = st.seq;
@@ -391,19 +398,31 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 "release_control" => s.control.release_control(me).await,
                 "estop" => s.control.estop(me).await,
                 "estop_reset" => s.control.estop_reset(me).await,
-                _ => {
-                    return Some(error(
-                        "unsupported",
-                        "cancel_goal: this server has no planner yet",
-                    ))
-                }
+                _ => s.control.cancel_goal(me).await,
             }
         }
         "goal" => {
-            if let Err(e) = fields::<GoalMsg>("goal", value) {
-                return Some(e);
+            let m: GoalMsg = match fields::<GoalMsg>("goal", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            if !(m.x.is_finite() && m.y.is_finite()) {
+                return Some(error(
+                    "bad_field",
+                    "goal: x and y must be finite numbers (m)",
+                ));
             }
-            return Some(error("unsupported", "goal: this server has no planner yet"));
+            if !s.terrain.contains(m.x, m.y) {
+                let b = s.terrain.bounds();
+                return Some(error(
+                    "bad_field",
+                    format!(
+                        "goal ({:.2}, {:.2}) is off the terrain (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                        m.x, m.y, b[0], b[2], b[1], b[3]
+                    ),
+                ));
+            }
+            s.control.goal(me, [m.x, m.y]).await
         }
         "mode" => {
             let m: ModeMsg = match fields("mode", value) {
@@ -413,12 +432,7 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
             match m.mode.as_str() {
                 "manual" => s.control.set_mode(me, crate::runtime::Mode::Manual).await,
                 "assist" => s.control.set_mode(me, crate::runtime::Mode::Assist).await,
-                "auto" => {
-                    return Some(error(
-                        "unsupported",
-                        "mode auto: this server has no planner yet",
-                    ))
-                }
+                "auto" => s.control.set_mode(me, crate::runtime::Mode::Auto).await,
                 other => {
                     return Some(error(
                         "bad_field",

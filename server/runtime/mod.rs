@@ -5,13 +5,19 @@
 //! per request). It forwards the command in force to the robot bridge at a fixed rate and
 //! publishes [`RobotState`] on a `watch` for every dashboard; a slow dashboard never slows it.
 
+pub mod plan;
 pub mod predict;
 
 use crate::bridge::{BridgeLink, RobotCommand};
+use crate::control::GoToGoalParams;
+use crate::geom::PlanarPose;
 use crate::geom::{Pose, Twist};
+use crate::plan::drive::{FollowEvent, Follower, StuckParams};
 use crate::robot::Limits;
 use crate::sim::RobotSample;
+use crate::terrain::BoxObstacle;
 use serde::Serialize;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -55,6 +61,10 @@ pub enum ControlError {
     Unauthorized,
     #[error("the control loop has stopped")]
     Stopped,
+    #[error("{0}")]
+    Unsupported(String),
+    #[error("{0}")]
+    Unavailable(String),
 }
 
 impl ControlError {
@@ -63,7 +73,8 @@ impl ControlError {
             ControlError::ControlHeld { .. } => "control_held",
             ControlError::NotInControl => "not_in_control",
             ControlError::Unauthorized => "unauthorized",
-            ControlError::Stopped => "unavailable",
+            ControlError::Stopped | ControlError::Unavailable(_) => "unavailable",
+            ControlError::Unsupported(_) => "unsupported",
         }
     }
 }
@@ -92,6 +103,13 @@ enum Request {
     EstopReset {
         client: ClientId,
     },
+    Goal {
+        client: ClientId,
+        goal: [f64; 2],
+    },
+    CancelGoal {
+        client: ClientId,
+    },
     Gone {
         client: ClientId,
     },
@@ -115,6 +133,9 @@ pub enum Mode {
     #[default]
     Manual,
     Assist,
+    /// Driving to the operator's goal along the planner's path; any operator input takes
+    /// over.
+    Auto,
 }
 
 /// Why the command in force is what it is.
@@ -129,6 +150,8 @@ pub enum CmdSource {
     Assist,
     /// The controller went quiet for longer than the deadman.
     Deadman,
+    /// Auto mode: the low-level controller following the plan.
+    Auto,
     /// The e-stop latch is set.
     Estop,
     /// The robot link is lost.
@@ -162,8 +185,52 @@ pub struct RobotState {
     pub mode: Mode,
     /// The operator's command after limits, before assist: what the predictor judges.
     pub cmd_operator: Twist,
+    /// The goal and plan of auto mode (sent as its own `plan` message).
+    #[serde(skip)]
+    pub plan: Arc<PlanStatus>,
     /// Increases with every publication.
     pub seq: u64,
+}
+
+/// Where auto mode stands, as the `plan` message reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct PlanStatus {
+    /// Increases with every change.
+    pub seq: u64,
+    /// idle, planning, driving, arrived, no_path, failed, cancelled.
+    pub status: &'static str,
+    pub goal: Option<[f64; 2]>,
+    pub waypoints: Vec<[f64; 2]>,
+    /// Index in `waypoints` of the one being driven to.
+    pub next: usize,
+    pub length: f64,
+    pub edges_simulated: usize,
+    pub compute_ms: f64,
+    /// What happened, in words, for the dashboard.
+    pub message: String,
+}
+
+/// What auto mode needs besides the control loop's own state (the planner thread's replies
+/// come beside it, to [`spawn`]).
+pub struct Planning {
+    pub planner: plan::PlanHandle,
+    /// Obstacles the avoid-obstacle behaviour senses.
+    pub obstacles: Arc<Vec<BoxObstacle>>,
+    pub controller: GoToGoalParams,
+    pub stuck: StuckParams,
+    /// Half length and half width of the robot (m).
+    pub half_size_m: [f64; 2],
+}
+
+/// An operator command at least this large (m/s or rad/s) in auto mode takes over.
+const TAKEOVER: f64 = 0.05;
+
+struct AutoDrive {
+    id: u64,
+    goal: [f64; 2],
+    follower: Option<Follower>,
+    cmd: Twist,
+    last_t: Option<f64>,
 }
 
 /// The clonable way in to the control loop.
@@ -207,6 +274,15 @@ impl ControlHandle {
         self.ask(Request::Estop { client }).await
     }
 
+    /// Sets a goal: auto mode plans to it and drives there.
+    pub async fn goal(&self, client: ClientId, goal: [f64; 2]) -> Result<(), ControlError> {
+        self.ask(Request::Goal { client, goal }).await
+    }
+
+    pub async fn cancel_goal(&self, client: ClientId) -> Result<(), ControlError> {
+        self.ask(Request::CancelGoal { client }).await
+    }
+
     pub async fn estop_reset(&self, client: ClientId) -> Result<(), ControlError> {
         self.ask(Request::EstopReset { client }).await
     }
@@ -235,6 +311,10 @@ struct Loop {
     mode: Mode,
     /// The live predictions, for assist mode.
     predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
+    planning: Option<Planning>,
+    auto: Option<AutoDrive>,
+    goal_id: u64,
+    plan: Arc<PlanStatus>,
 }
 
 impl Loop {
@@ -245,6 +325,12 @@ impl Loop {
         }
         if self.link(now) == LinkState::Lost {
             return (Twist::ZERO, CmdSource::LinkLost);
+        }
+        if self.mode == Mode::Auto && self.controller.is_some() {
+            return (
+                self.auto.as_ref().map_or(Twist::ZERO, |a| a.cmd),
+                CmdSource::Auto,
+            );
         }
         match (self.controller, self.last_cmd) {
             (None, _) => (Twist::ZERO, CmdSource::Idle),
@@ -333,6 +419,7 @@ impl Loop {
                     tracing::info!(client, "released control");
                     self.controller = None;
                     self.mode = Mode::Manual;
+                    self.end_auto("cancelled", "control released".into());
                     self.last_cmd = None;
                     Ok(())
                 } else {
@@ -344,6 +431,7 @@ impl Loop {
                     tracing::info!(client, "controller disconnected: stopping the robot");
                     self.controller = None;
                     self.mode = Mode::Manual;
+                    self.end_auto("cancelled", "the controlling client disconnected".into());
                     self.last_cmd = None;
                 }
                 Ok(())
@@ -354,6 +442,13 @@ impl Loop {
                         Some(holder) => ControlError::ControlHeld { holder },
                         None => ControlError::NotInControl,
                     });
+                }
+                if self.mode == Mode::Auto
+                    && (twist.v.abs() >= TAKEOVER || twist.w.abs() >= TAKEOVER)
+                {
+                    tracing::info!(client, "operator took over from auto mode");
+                    self.mode = Mode::Manual;
+                    self.end_auto("cancelled", "the operator took over".into());
                 }
                 self.requested = twist;
                 self.cmd_seq = seq;
@@ -367,8 +462,68 @@ impl Loop {
                 if self.controller != Some(client) {
                     return Err(ControlError::NotInControl);
                 }
+                if mode == Mode::Auto && self.planning.is_none() {
+                    return Err(ControlError::Unsupported(
+                        "mode auto: this server runs without a planner".into(),
+                    ));
+                }
                 tracing::info!(client, ?mode, "mode");
+                if self.mode == Mode::Auto && mode != Mode::Auto {
+                    self.end_auto("cancelled", format!("mode {mode:?}").to_lowercase());
+                }
                 self.mode = mode;
+                Ok(())
+            }
+            Request::Goal { client, goal } => {
+                if self.controller != Some(client) {
+                    return Err(ControlError::NotInControl);
+                }
+                let Some(planning) = &self.planning else {
+                    return Err(ControlError::Unsupported(
+                        "goal: this server runs without a planner".into(),
+                    ));
+                };
+                let Some((sample, _)) = &self.latest else {
+                    return Err(ControlError::Unavailable(
+                        "goal: no robot position yet; wait for telemetry".into(),
+                    ));
+                };
+                let from = [sample.pose.x, sample.pose.y];
+                self.goal_id += 1;
+                let id = self.goal_id;
+                if let Err(e) = planning
+                    .planner
+                    .send(plan::PlanRequest::Goal { id, goal, from })
+                {
+                    return Err(ControlError::Unavailable(format!("goal: {e}")));
+                }
+                tracing::info!(client, ?goal, "goal");
+                self.mode = Mode::Auto;
+                self.auto = Some(AutoDrive {
+                    id,
+                    goal,
+                    follower: None,
+                    cmd: Twist::ZERO,
+                    last_t: None,
+                });
+                self.set_plan(PlanStatus {
+                    status: "planning",
+                    goal: Some(goal),
+                    message: format!("planning to ({:.2}, {:.2})", goal[0], goal[1]),
+                    ..PlanStatus::default()
+                });
+                Ok(())
+            }
+            Request::CancelGoal { client } => {
+                if self.controller != Some(client) {
+                    return Err(ControlError::NotInControl);
+                }
+                if self.auto.is_some() {
+                    self.end_auto("cancelled", "cancelled by the operator".into());
+                }
+                if self.mode == Mode::Auto {
+                    self.mode = Mode::Manual;
+                }
                 Ok(())
             }
             Request::Estop { client } => {
@@ -384,6 +539,124 @@ impl Loop {
                 self.estop = false;
                 self.last_cmd = None;
                 Ok(())
+            }
+        }
+    }
+
+    fn set_plan(&mut self, mut status: PlanStatus) {
+        status.seq = self.plan.seq + 1;
+        self.plan = Arc::new(status);
+    }
+
+    /// Ends the current auto drive (if any) with `status`; the robot stops.
+    fn end_auto(&mut self, status: &'static str, message: String) {
+        let Some(auto) = self.auto.take() else {
+            return;
+        };
+        if let Some(p) = &self.planning {
+            let _ = p.planner.send(plan::PlanRequest::Cancel);
+        }
+        let mut s = (*self.plan).clone();
+        s.status = status;
+        s.goal = Some(auto.goal);
+        s.message = message;
+        self.set_plan(s);
+    }
+
+    /// A plan came back from the planner thread.
+    fn on_plan(&mut self, reply: plan::PlanReply) {
+        let Some(auto) = self.auto.as_mut().filter(|a| a.id == reply.id) else {
+            return; // for a goal that was cancelled or replaced
+        };
+        let Some(planning) = &self.planning else {
+            return;
+        };
+        match reply.result {
+            Ok(p) if p.found => {
+                auto.follower = Some(Follower::new(
+                    p.waypoints.clone(),
+                    planning.controller,
+                    planning.stuck,
+                ));
+                let message = format!(
+                    "driving: {} waypoints, {:.1} m (planned in {:.0} ms, {} edges simulated)",
+                    p.waypoints.len(),
+                    p.length,
+                    p.compute_ms,
+                    p.edges_simulated
+                );
+                self.set_plan(PlanStatus {
+                    status: "driving",
+                    goal: Some(reply.goal),
+                    waypoints: p.waypoints,
+                    next: 0,
+                    length: p.length,
+                    edges_simulated: p.edges_simulated,
+                    compute_ms: p.compute_ms,
+                    message,
+                    seq: 0,
+                });
+            }
+            Ok(p) => {
+                let why = p.reason.unwrap_or_else(|| "no path".into());
+                self.end_auto("no_path", why);
+            }
+            Err(e) => self.end_auto("failed", e),
+        }
+    }
+
+    /// A new measurement: in auto mode, the follower's command for it.
+    fn drive_auto(&mut self, sample: &RobotSample) {
+        if self.mode != Mode::Auto || self.controller.is_none() || self.estop {
+            return;
+        }
+        let (Some(auto), Some(planning)) = (self.auto.as_mut(), self.planning.as_ref()) else {
+            return;
+        };
+        let Some(follower) = auto.follower.as_mut() else {
+            return;
+        };
+        let dt = auto
+            .last_t
+            .map_or(0.02, |t| (sample.t - t).clamp(1e-3, 0.5));
+        auto.last_t = Some(sample.t);
+        let pose = PlanarPose {
+            x: sample.pose.x,
+            y: sample.pose.y,
+            yaw: sample.pose.yaw,
+        };
+        let (cmd, event) = follower.update(pose, &planning.obstacles, planning.half_size_m, dt);
+        auto.cmd = self.limits.clamp(cmd).unwrap_or(Twist::ZERO);
+        let (id, next) = (auto.id, follower.next_index());
+        match event {
+            FollowEvent::Driving => {}
+            FollowEvent::Waypoint(_) => {
+                // As the seed's robot did: replan at every waypoint (D* Lite repairs).
+                let _ = planning.planner.send(plan::PlanRequest::Replan {
+                    id,
+                    from: [pose.x, pose.y],
+                });
+                let mut s = (*self.plan).clone();
+                s.next = next;
+                self.set_plan(s);
+            }
+            FollowEvent::Arrived => {
+                tracing::info!(goal = ?auto.goal, "arrived");
+                auto.cmd = Twist::ZERO;
+                let goal = auto.goal;
+                self.end_auto(
+                    "arrived",
+                    format!("arrived at ({:.2}, {:.2})", goal[0], goal[1]),
+                );
+            }
+            FollowEvent::Stuck => {
+                self.end_auto(
+                    "failed",
+                    format!(
+                        "stuck: less than {} m closer to waypoint {} in {} s",
+                        planning.stuck.progress_m, next, planning.stuck.window_s
+                    ),
+                );
             }
         }
     }
@@ -421,6 +694,7 @@ impl Loop {
             estop: self.estop,
             mode: self.mode,
             cmd_operator: self.operator_cmd(now).unwrap_or(cmd),
+            plan: self.plan.clone(),
             seq: self.seq,
         }
     }
@@ -434,6 +708,7 @@ pub fn spawn(
     params: ControlParams,
     started: Instant,
     predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
+    planning: Option<(Planning, mpsc::Receiver<plan::PlanReply>)>,
     mut shutdown: watch::Receiver<bool>,
 ) -> (ControlHandle, tokio::task::JoinHandle<()>) {
     let (req_tx, mut req_rx) =
@@ -451,7 +726,19 @@ pub fn spawn(
         seq: 0,
         mode: Mode::Manual,
         predictions,
+        planning: None,
+        auto: None,
+        goal_id: 0,
+        plan: Arc::new(PlanStatus {
+            status: "idle",
+            ..PlanStatus::default()
+        }),
     };
+    let mut plan_replies = None;
+    if let Some((p, replies)) = planning {
+        lp.planning = Some(p);
+        plan_replies = Some(replies);
+    }
     let (state_tx, state_rx) = watch::channel(lp.state(Instant::now()));
     let BridgeLink {
         commands,
@@ -489,6 +776,8 @@ pub fn spawn(
                     match sample {
                         Some(s) => {
                             lp.latest = Some((s, now));
+                            lp.drive_auto(&s);
+                            forward(&lp, now);
                             state_tx.send_replace(lp.state(now));
                         }
                         None => {
@@ -498,6 +787,11 @@ pub fn spawn(
                             link_open = false;
                         }
                     }
+                }
+                Some(reply) = async { match plan_replies.as_mut() { Some(r) => r.recv().await, None => std::future::pending().await } } => {
+                    let now = Instant::now();
+                    lp.on_plan(reply);
+                    state_tx.send_replace(lp.state(now));
                 }
                 _ = shutdown.changed() => break,
             }

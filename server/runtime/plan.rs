@@ -1,0 +1,137 @@
+//! The planner's thread: it owns the [`Planner`] (its terrain knowledge, edge cache and
+//! D* Lite search) and answers goal, replan and patch requests one at a time. Planning
+//! takes tens to thousands of milliseconds, so it runs beside the tokio runtime, never in it.
+//!
+//! The control loop asks for plans (a goal, then a replan at every waypoint); results come
+//! back on a bounded channel tagged with the goal's number, so a stale result for a goal
+//! that was cancelled or replaced is recognised and dropped.
+
+use crate::plan::{Plan, Planner};
+use crate::terrain::{HeightPatch, Terrain};
+use std::sync::mpsc as std_mpsc;
+use std::sync::Arc;
+use tokio::sync::{mpsc, oneshot};
+
+/// What the planner thread is asked.
+#[derive(Debug)]
+pub enum PlanRequest {
+    /// A new goal (number `id`), planned from `from`.
+    Goal {
+        id: u64,
+        goal: [f64; 2],
+        from: [f64; 2],
+    },
+    /// Plan again for goal `id` from where the robot is now (D* Lite repairs its search).
+    Replan {
+        id: u64,
+        from: [f64; 2],
+    },
+    /// Terrain heights sensed by the robot or sent by a client; the reply says how many
+    /// simulated edges it made the planner forget.
+    Patch {
+        patch: HeightPatch,
+        reply: oneshot::Sender<Result<usize, String>>,
+    },
+    Cancel,
+    /// Stop the thread (after the request it is working on).
+    Shutdown,
+}
+
+/// A plan for goal `id` (or why there is none).
+#[derive(Debug, Clone)]
+pub struct PlanReply {
+    pub id: u64,
+    pub goal: [f64; 2],
+    pub result: Result<Plan, String>,
+}
+
+/// The way in to the planner thread.
+#[derive(Clone)]
+pub struct PlanHandle {
+    tx: std_mpsc::SyncSender<PlanRequest>,
+}
+
+impl PlanHandle {
+    /// Queues a request; fails if the planner is gone or 32 requests are waiting.
+    pub fn send(&self, req: PlanRequest) -> Result<(), String> {
+        self.tx.try_send(req).map_err(|e| match e {
+            std_mpsc::TrySendError::Full(_) => "the planner is busy: try again".to_string(),
+            std_mpsc::TrySendError::Disconnected(_) => "the planner has stopped".to_string(),
+        })
+    }
+
+    /// Stops the planner thread once it has finished what it is doing; blocks until the
+    /// request is queued.
+    pub fn shutdown_blocking(&self) {
+        let _ = self.tx.send(PlanRequest::Shutdown);
+    }
+
+    /// Applies a terrain patch and waits for the planner's answer.
+    pub async fn patch(&self, patch: HeightPatch) -> Result<usize, String> {
+        let (reply, rx) = oneshot::channel();
+        self.send(PlanRequest::Patch { patch, reply })?;
+        rx.await
+            .map_err(|_| "the planner has stopped".to_string())?
+    }
+}
+
+/// Starts the planner thread. `explore` is `(truth, radius)` when the planner starts blind
+/// and the (simulated) robot reveals the ground within `radius` m wherever a plan starts.
+pub fn spawn(
+    mut planner: Planner,
+    explore: Option<(Arc<Terrain>, f64)>,
+    replies: mpsc::Sender<PlanReply>,
+) -> std::io::Result<(PlanHandle, std::thread::JoinHandle<()>)> {
+    let (tx, rx) = std_mpsc::sync_channel::<PlanRequest>(32);
+    let worker = std::thread::Builder::new()
+        .name("planner".into())
+        .spawn(move || {
+            let mut current: Option<(u64, [f64; 2])> = None;
+            while let Ok(req) = rx.recv() {
+                let (id, goal, from, fresh) = match req {
+                    PlanRequest::Goal { id, goal, from } => (id, goal, from, true),
+                    PlanRequest::Replan { id, from } => match current {
+                        Some((cur, goal)) if cur == id => (id, goal, from, false),
+                        _ => continue,
+                    },
+                    PlanRequest::Patch { patch, reply } => {
+                        let _ = reply.send(planner.apply_patch(&patch).map_err(|e| e.to_string()));
+                        continue;
+                    }
+                    PlanRequest::Cancel => {
+                        current = None;
+                        planner.clear_goal();
+                        continue;
+                    }
+                    PlanRequest::Shutdown => break,
+                };
+                if let Some((truth, radius)) = &explore {
+                    planner.reveal(truth, from, *radius);
+                }
+                let result = if fresh {
+                    planner
+                        .set_goal(from, goal)
+                        .and_then(|_| planner.plan(from))
+                } else {
+                    planner.plan(from)
+                }
+                .map_err(|e| e.to_string());
+                match &result {
+                    Ok(p) => tracing::info!(
+                        goal = ?goal, found = p.found, length_m = p.length,
+                        edges = p.edges_simulated, ms = p.compute_ms, "planned"
+                    ),
+                    Err(e) => tracing::warn!(goal = ?goal, error = %e, "cannot plan"),
+                }
+                current = Some((id, goal));
+                if replies
+                    .blocking_send(PlanReply { id, goal, result })
+                    .is_err()
+                {
+                    break;
+                }
+            }
+            tracing::debug!("planner thread stopped");
+        })?;
+    Ok((PlanHandle { tx }, worker))
+}
