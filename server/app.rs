@@ -53,13 +53,12 @@ pub async fn run_with_pad(
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, predictions) = watch::channel(None);
-    let plan_params = crate::plan::PlanParams::default();
-    let planner =
-        crate::plan::Planner::new((*config.terrain).clone(), config.robot.clone(), plan_params)
-            .context("cannot make the planning grid for this terrain")?;
+    let plan_params = config.planner.params();
+    let explore = config.explore.map(|r| (config.terrain.clone(), r));
     let (plan_tx, plan_rx) = tokio::sync::mpsc::channel(16);
     let (plan_handle, planner_thread) =
-        runtime::plan::spawn(planner, None, plan_tx).context("cannot start the planner thread")?;
+        runtime::plan::spawn(config.planner.clone(), explore, plan_tx)
+            .context("cannot start the planner thread")?;
     let plan_stop = plan_handle.clone();
     let planning = runtime::Planning {
         planner: plan_handle.clone(),

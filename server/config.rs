@@ -69,6 +69,10 @@ pub struct PlanArgs {
     /// Do not check edges in physics (the kinematic baseline).
     #[arg(long)]
     pub kinematic: bool,
+    /// Edge cost weights LENGTH,TIME,EFFORT: metres of path, seconds of driving (times
+    /// 0.4 m/s), metres of commanded track travel.
+    #[arg(long, default_value = "1,0,0", value_name = "L,T,E")]
+    pub cost: CostArg,
     /// Robot: a built-in name (storm) or a robot description JSON file.
     #[arg(long, default_value = "storm", value_name = "R")]
     pub robot: String,
@@ -89,6 +93,9 @@ pub struct DriveArgs {
     pub planner: PlannerKind,
     #[arg(long, value_enum, default_value_t = ControllerKind::Pd)]
     pub controller: ControllerKind,
+    /// Edge cost weights LENGTH,TIME,EFFORT (see `plan --help`).
+    #[arg(long, default_value = "1,0,0", value_name = "L,T,E")]
+    pub cost: CostArg,
     /// Give up after this many simulated seconds.
     #[arg(long, default_value_t = 120.0, value_name = "S")]
     pub timeout: f64,
@@ -159,6 +166,7 @@ impl PlanArgs {
         let params = crate::plan::PlanParams {
             resolution_m: self.resolution,
             physics: !self.kinematic,
+            cost: self.cost.0,
             ..Default::default()
         };
         planner_config(
@@ -190,6 +198,7 @@ impl DriveArgs {
         let params = crate::plan::PlanParams {
             resolution_m: self.resolution,
             physics: self.planner == PlannerKind::Physics,
+            cost: self.cost.0,
             ..Default::default()
         };
         let config = planner_config(
@@ -336,6 +345,45 @@ pub struct ServeArgs {
     /// Let browsers on other machines watch without the token (control still needs it).
     #[arg(long)]
     pub viewers_without_token: bool,
+    /// Plan without the physics check (the kinematic baseline).
+    #[arg(long)]
+    pub kinematic: bool,
+    /// Planning grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Explore: the planner starts knowing nothing of the terrain and the simulated robot
+    /// senses the ground within RADIUS m wherever a plan starts (every waypoint).
+    #[arg(long, value_name = "RADIUS")]
+    pub explore: Option<f64>,
+}
+
+/// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostArg(pub crate::plan::CostWeights);
+
+impl std::str::FromStr for CostArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("expected LENGTH,TIME,EFFORT weights, got {s:?}"))?;
+        match v[..] {
+            [length, time, effort]
+                if v.iter().all(|w| w.is_finite() && *w >= 0.0) && length > 0.0 =>
+            {
+                Ok(CostArg(crate::plan::CostWeights {
+                    length,
+                    time,
+                    effort,
+                }))
+            }
+            _ => Err(format!(
+                "expected three weights LENGTH,TIME,EFFORT, not negative, LENGTH above 0 (e.g. 1,0,0 for the shortest path), got {s:?}"
+            )),
+        }
+    }
 }
 
 impl Default for ServeArgs {
@@ -365,6 +413,10 @@ pub struct ServeConfig {
     pub viewers_without_token: bool,
     /// The gamepad mapping, or None without a gamepad.
     pub gamepad: Option<crate::input::mapping::PadConfig>,
+    /// The planner of auto mode, ready.
+    pub planner: crate::plan::Planner,
+    /// Explore mode's sensing radius (m).
+    pub explore: Option<f64>,
 }
 
 /// A configuration the user must fix; the message says how.
@@ -453,10 +505,33 @@ impl ServeArgs {
                 }
             })
         };
+        if let Some(r) = self.explore {
+            if !(r.is_finite() && r >= 0.5) {
+                return Err(ConfigError(format!(
+                    "--explore {r}: expected a sensing radius of at least 0.5 m"
+                )));
+            }
+        }
+        let plan_params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: !self.kinematic,
+            ..Default::default()
+        };
+        let robot = Arc::new(robot);
+        let planner = match self.explore {
+            Some(_) => crate::plan::Planner::unexplored(
+                &terrain,
+                terrain.height_at(start.x, start.y),
+                robot.clone(),
+                plan_params,
+            ),
+            None => crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params),
+        }
+        .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
         Ok(ServeConfig {
             bind: self.bind,
             terrain: Arc::new(terrain),
-            robot: Arc::new(robot),
+            robot,
             start,
             control: ControlParams {
                 deadman: Duration::from_millis(self.deadman_ms),
@@ -470,6 +545,8 @@ impl ServeArgs {
             token_on_loopback: self.token_on_loopback,
             viewers_without_token: self.viewers_without_token,
             gamepad,
+            planner,
+            explore: self.explore,
         })
     }
 }

@@ -430,3 +430,133 @@ async fn dashboard_drives_with_a_browser_gamepad_and_rumbles_it() {
     wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
     d.close().await;
 }
+
+/// Auto mode from the dashboard: double-click the map, the plan appears (violet waypoints,
+/// a goal flag, the Auto card says driving), the robot drives there and the card says
+/// arrived. A screenshot of the plan goes to `tests/artifacts/auto.png`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    d.take_control().await;
+    // 1.5 m ahead and 0.5 m left of the robot.
+    let at = c
+        .execute(
+            r#"const p = window.tracksight.state.telemetry.pose;
+               return [p.x + 1.5 * Math.cos(p.yaw) - 0.5 * Math.sin(p.yaw),
+                       p.y + 1.5 * Math.sin(p.yaw) + 0.5 * Math.cos(p.yaw)];"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    let goal: [f64; 2] = serde_json::from_value(at).unwrap();
+    double_click_map(c, goal).await;
+    wait_text(c, "plan-tag", "a plan", |t| t == "driving").await;
+    let status = wait_text(c, "plan-status", "the plan summary", |t| {
+        t.contains("waypoints")
+    })
+    .await;
+    assert!(status.contains("edges simulated"), "{status}");
+    d.screenshot("auto.png").await;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let tag = c
+            .find(Locator::Id("plan-tag"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        if tag == "arrived" {
+            break;
+        }
+        assert!(
+            tag == "driving" || tag == "planning",
+            "auto mode ended {tag:?}"
+        );
+        assert!(Instant::now() < deadline, "did not arrive in 60 s");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let x = metres(
+        &c.find(Locator::Id("pose-x"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    let y = metres(
+        &c.find(Locator::Id("pose-y"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    assert!(
+        (x - goal[0]).hypot(y - goal[1]) < 0.45,
+        "stopped at ({x}, {y}), goal {goal:?}"
+    );
+    d.close().await;
+}
+
+/// Double-clicks the map where the world point `at` is drawn (a real pointer, through
+/// WebDriver actions).
+async fn double_click_map(c: &fantoccini::Client, at: [f64; 2]) {
+    let px = c
+        .execute(
+            r#"const map = window.tracksight.map;
+               const r = map.canvas.getBoundingClientRect();
+               const [sx, sy] = map.toScreen(arguments[0], arguments[1]);
+               return [r.left + sx, r.top + sy];"#,
+            vec![at[0].into(), at[1].into()],
+        )
+        .await
+        .unwrap();
+    let px: [f64; 2] = serde_json::from_value(px).unwrap();
+    use fantoccini::actions::{MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
+    let click = |a: MouseActions| {
+        a.then(PointerAction::Down {
+            button: MOUSE_BUTTON_LEFT,
+        })
+        .then(PointerAction::Up {
+            button: MOUSE_BUTTON_LEFT,
+        })
+    };
+    let mouse = MouseActions::new("mouse".into()).then(PointerAction::MoveTo {
+        duration: None,
+        x: px[0].round(),
+        y: px[1].round(),
+    });
+    c.perform_actions(click(click(mouse))).await.unwrap();
+}
+
+/// On the seed's ridge the plan the dashboard draws goes through the saddle near x = 4.3,
+/// not over the ridge. The picture goes to `tests/artifacts/ridge-plan.png`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_shows_the_ridge_plan_through_the_saddle() {
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        terrain: Some("ridge".into()),
+        start: Some("1.0,0.8,1.571".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    d.take_control().await;
+    double_click_map(c, [1.0, 4.7]).await;
+    wait_text(c, "plan-tag", "a plan", |t| t == "driving").await;
+    let wps = c
+        .execute("return window.tracksight.state.plan.waypoints;", vec![])
+        .await
+        .unwrap();
+    let wps: Vec<[f64; 2]> = serde_json::from_value(wps).unwrap();
+    let crossing: Vec<_> = wps.iter().filter(|w| w[1] > 2.4 && w[1] < 3.1).collect();
+    assert!(
+        !crossing.is_empty() && crossing.iter().all(|w| (w[0] - 4.3).abs() < 0.6),
+        "crosses the ridge at {crossing:?}"
+    );
+    // Let the robot set off along it for the picture.
+    wait_text(c, "pose-x", "the robot on its way", |t| metres(t) > 1.6).await;
+    d.screenshot("ridge-plan.png").await;
+    d.close().await;
+}

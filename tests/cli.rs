@@ -325,6 +325,28 @@ fn plan_and_drive_refuse_bad_input_with_exit_2() {
             "--controller",
             "magic",
         ],
+        &[
+            "plan",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1",
+            "--goal",
+            "2,2",
+            "--cost",
+            "1,-1,0",
+        ],
+        &[
+            "drive",
+            "--terrain",
+            "ridge",
+            "--start",
+            "1,1,0",
+            "--goal",
+            "2,2",
+            "--explore",
+            "0.1",
+        ],
     ] {
         let out = exe().args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -334,4 +356,29 @@ fn plan_and_drive_refuse_bad_input_with_exit_2() {
             "{args:?}: {err}"
         );
     }
+}
+
+/// Explore mode: the planner starts blind (unknown ground is assumed passable) and learns
+/// the ground around the robot at every waypoint; it still gets there, over the culvert
+/// road of the disaster site.
+#[test]
+fn drive_in_explore_mode_learns_the_ground_and_arrives() {
+    let d = json_of(&[
+        "drive",
+        "--terrain",
+        "disaster-site",
+        "--start",
+        "2,5.5,0",
+        "--goal",
+        "12,5.5",
+        "--explore",
+        "2.5",
+    ]);
+    assert_eq!(d["reached"], true, "{}", d["failure"]);
+    assert!(
+        d["plans"].as_u64().unwrap() > 5,
+        "replans at waypoints: {}",
+        d["plans"]
+    );
+    assert!(d["edges_simulated"].as_u64().unwrap() > 0);
 }

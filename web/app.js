@@ -38,6 +38,8 @@ const state = {
 };
 
 const map = new TerrainMap($("map"));
+// For scripts and the browser tests: where a world point is on screen, what the page knows.
+window.tracksight = { map, state };
 const joystick = new Joystick($("joystick"), $("knob"));
 
 // ---- connection ----------------------------------------------------------------------

@@ -304,6 +304,18 @@ pub struct Planner {
     pub edges_simulated_total: u64,
 }
 
+impl std::fmt::Debug for Planner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Planner")
+            .field("grid", &self.graph.grid)
+            .field("physics", &self.params.physics)
+            .field("known_cells", &self.known_cells())
+            .field("cached_worlds", &self.templates.len())
+            .field("goal", &self.goal)
+            .finish()
+    }
+}
+
 impl Planner {
     /// A planner that knows the whole terrain.
     pub fn new(

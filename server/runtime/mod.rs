@@ -203,9 +203,13 @@ pub struct PlanStatus {
     pub waypoints: Vec<[f64; 2]>,
     /// Index in `waypoints` of the one being driven to.
     pub next: usize,
+    /// Length of the path still to drive (m).
     pub length: f64,
+    /// Edges simulated and planning wall time (ms) for this goal, replans included.
     pub edges_simulated: usize,
     pub compute_ms: f64,
+    /// Replans so far (one at every waypoint).
+    pub replans: usize,
     /// What happened, in words, for the dashboard.
     pub message: String,
 }
@@ -578,12 +582,20 @@ impl Loop {
                     planning.controller,
                     planning.stuck,
                 ));
+                // Totals over this goal's first plan and its replans.
+                let (replans, edges, ms) = if self.plan.status == "driving" {
+                    (
+                        self.plan.replans + 1,
+                        self.plan.edges_simulated + p.edges_simulated,
+                        self.plan.compute_ms + p.compute_ms,
+                    )
+                } else {
+                    (0, p.edges_simulated, p.compute_ms)
+                };
                 let message = format!(
-                    "driving: {} waypoints, {:.1} m (planned in {:.0} ms, {} edges simulated)",
+                    "driving: {} waypoints, {:.1} m to go · planning {ms:.0} ms, {edges} edges simulated, {replans} replans",
                     p.waypoints.len(),
                     p.length,
-                    p.compute_ms,
-                    p.edges_simulated
                 );
                 self.set_plan(PlanStatus {
                     status: "driving",
@@ -591,8 +603,9 @@ impl Loop {
                     waypoints: p.waypoints,
                     next: 0,
                     length: p.length,
-                    edges_simulated: p.edges_simulated,
-                    compute_ms: p.compute_ms,
+                    edges_simulated: edges,
+                    compute_ms: ms,
+                    replans,
                     message,
                     seq: 0,
                 });
