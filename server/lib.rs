@@ -8,6 +8,7 @@
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
 //! - [`control`]: the low-level go-to-goal hybrid automaton (the robot's and the planner's).
+//! - [`estimate`]: the seed's 15-state slip EKF and the ADRC control modification.
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
 //! - [`input`]: operator devices; the pure gamepad mapping.
 //!
@@ -19,6 +20,7 @@
 //! - [`config`]: the command line and its checked configuration.
 
 pub mod control;
+pub mod estimate;
 pub mod geom;
 pub mod input;
 pub mod physics;
