@@ -192,6 +192,44 @@ fn main() {
     );
 
     disaster_site(&dir);
+    pads(&dir);
+}
+
+/// One uniform 7 x 7 m pad per material of the seed's tracking experiments (5.4), room for
+/// a 5 m square with a margin. The grass-gravel pad slopes gently in x and y and undulates,
+/// as the seed's outdoor grass-and-gravel ground did; the others are flat.
+fn pads(dir: &Path) {
+    for (name, material, uneven) in [
+        ("pad-asphalt", "asphalt", false),
+        ("pad-vinyl", "vinyl", false),
+        ("pad-turf", "artificial-turf", false),
+        ("pad-grass-gravel", "grass-gravel", true),
+    ] {
+        let (n, h) = grid(7.0, 0.1, |x, y| {
+            if uneven {
+                0.02 * x + 0.015 * y + 0.01 * noise(x * 0.4, y * 0.4, 51)
+            } else {
+                0.0
+            }
+        });
+        let rows: Vec<Vec<f64>> = h
+            .chunks(n)
+            .map(|r| r.iter().map(|v| (v * 1000.0).round() / 1000.0).collect())
+            .collect();
+        write(
+            dir,
+            name,
+            json!({
+                "name": name,
+                "description": format!("A uniform 7 x 7 m pad of {material} for the slip-tracking experiment (seed 5.4): `tracksight eval-tracking --terrain {name}`."),
+                "resolution": 0.1, "origin": [0.0, 0.0],
+                "heights": rows,
+                "friction": 0.6,
+                "regions": [{"material": material, "polygon": [[0, 0], [7, 0], [7, 7], [0, 7]]}],
+                "start": [1.0, 1.0, 0.0]
+            }),
+        );
+    }
 }
 
 fn disaster_site(dir: &Path) {

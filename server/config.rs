@@ -34,6 +34,123 @@ pub enum Command {
     /// Plan and drive the simulated robot to the goal closed loop, replanning at every
     /// waypoint; prints {"reached", "time", "failure", "path"}.
     Drive(DriveArgs),
+    /// The seed's slip experiment: drive a square with PD or ADRC and score it; prints
+    /// {"completed", "mcte", "energy", "time"} (means over trials).
+    EvalTracking(EvalTrackingArgs),
+}
+
+/// Which controller `eval-tracking` scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TrackingKind {
+    Pd,
+    Adrc,
+    /// Both, side by side (prints {"pd": ..., "adrc": ...}).
+    Both,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvalTrackingArgs {
+    /// Terrain: a built-in name (pad-asphalt, pad-vinyl, pad-turf, pad-grass-gravel, ...)
+    /// or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    #[arg(long, value_enum)]
+    pub controller: TrackingKind,
+    /// Side of the square (m).
+    #[arg(long, value_name = "SIDE")]
+    pub square: f64,
+    /// Repeat with different sensor-noise seeds; print means and standard deviations.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub trials: usize,
+    /// First corner and heading X,Y,YAW (default: the terrain's start).
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+    /// Draw the paths and the bars of the seed's Fig. 5.8 to this SVG file.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<std::path::PathBuf>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+}
+
+/// A checked `eval-tracking` request.
+pub struct EvalTrackingConfig {
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub controllers: Vec<crate::estimate::tracking::Controller>,
+    pub params: crate::estimate::tracking::TrackingParams,
+    pub trials: usize,
+    pub plot: Option<std::path::PathBuf>,
+}
+
+impl EvalTrackingArgs {
+    pub fn check(&self) -> Result<EvalTrackingConfig, ConfigError> {
+        use crate::estimate::tracking::{Controller, TrackingParams};
+        let terrain = load_terrain(&self.terrain)?;
+        let robot = load_robot(&self.robot)?;
+        if !(self.square.is_finite() && self.square >= 0.5 && self.square <= 100.0) {
+            return Err(ConfigError(format!(
+                "--square {}: expected the side of the square in metres, 0.5 to 100",
+                self.square
+            )));
+        }
+        if !(1..=100).contains(&self.trials) {
+            return Err(ConfigError(format!(
+                "--trials {}: expected 1 to 100",
+                self.trials
+            )));
+        }
+        if let Some(p) = &self.plot {
+            if p.extension().and_then(|e| e.to_str()) != Some("svg") {
+                return Err(ConfigError(format!(
+                    "--plot {}: the plot is an SVG; name the file *.svg",
+                    p.display()
+                )));
+            }
+        }
+        let start = self.start.unwrap_or_else(|| match terrain.start {
+            Some([x, y, yaw]) => PlanarPose { x, y, yaw },
+            None => {
+                let b = terrain.bounds();
+                PlanarPose {
+                    x: b[0] + 1.0,
+                    y: b[1] + 1.0,
+                    yaw: 0.0,
+                }
+            }
+        });
+        // Every corner of the square must be on the map with room for the robot.
+        let (c, s) = (start.yaw.cos(), start.yaw.sin());
+        for (u, v) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
+            let (u, v) = (u * self.square, v * self.square);
+            let (x, y) = (start.x + u * c - v * s, start.y + u * s + v * c);
+            let b = terrain.bounds();
+            if x < b[0] + 0.4 || x > b[2] - 0.4 || y < b[1] + 0.4 || y > b[3] - 0.4 {
+                return Err(ConfigError(format!(
+                    "--square {}: the corner ({x:.2}, {y:.2}) is off the terrain {} or closer than 0.4 m to its edge (x {:.2}..{:.2}, y {:.2}..{:.2}); choose a smaller square or another --start",
+                    self.square, terrain.name, b[0], b[2], b[1], b[3]
+                )));
+            }
+        }
+        let controllers = match self.controller {
+            TrackingKind::Pd => vec![Controller::Pd],
+            TrackingKind::Adrc => vec![Controller::Adrc],
+            TrackingKind::Both => vec![Controller::Pd, Controller::Adrc],
+        };
+        Ok(EvalTrackingConfig {
+            terrain: Arc::new(terrain),
+            robot: Arc::new(robot),
+            start,
+            controllers,
+            params: TrackingParams {
+                side_m: self.square,
+                ..TrackingParams::default()
+            },
+            trials: self.trials,
+            plot: self.plot.clone(),
+        })
+    }
 }
 
 /// Which planner `drive` uses.

@@ -18,6 +18,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Predict(a)) => return predict(&a),
         Some(Command::Plan(a)) => return plan(&a),
         Some(Command::Drive(a)) => return drive(&a),
+        Some(Command::EvalTracking(a)) => return eval_tracking(&a),
         None => ServeArgs::default(),
     };
     let config = match args.check() {
@@ -113,5 +114,64 @@ fn drive(args: &tracksight::config::DriveArgs) -> std::process::ExitCode {
             tracksight::plan::drive::drive(&mut sim, &mut c.planner, &truth, c.goal, params)
                 .map_err(|e| e.to_string()),
         )
+    })
+}
+
+fn eval_tracking(args: &tracksight::config::EvalTrackingArgs) -> std::process::ExitCode {
+    use tracksight::estimate::tracking::{self, TrackingSummary};
+    one_shot("eval-tracking", || {
+        let c = args.check().map_err(|e| e.to_string())?;
+        let mut groups = Vec::new();
+        for &controller in &c.controllers {
+            let mut runs = Vec::with_capacity(c.trials);
+            for k in 0..c.trials {
+                eprintln!(
+                    "eval-tracking: {controller:?} trial {} of {}",
+                    k + 1,
+                    c.trials
+                );
+                let params = tracking::TrackingParams {
+                    seed: 1 + k as u64,
+                    ..c.params
+                };
+                let run = tracking::run(
+                    c.terrain.clone(),
+                    c.robot.clone(),
+                    c.start,
+                    controller,
+                    &params,
+                )
+                .map_err(|e| format!("--start: {e}"))?;
+                runs.push(run);
+            }
+            groups.push((TrackingSummary::of(controller, &runs), runs));
+        }
+        if let Some(path) = &c.plot {
+            let title = format!(
+                "{} on {}: {} m square, {} trial(s)",
+                c.robot.name, c.terrain.name, c.params.side_m, c.trials
+            );
+            if let Err(e) = std::fs::write(path, tracking::plot_svg(&title, &groups)) {
+                return Ok(Err(format!("cannot write {}: {e}", path.display())));
+            }
+            eprintln!("eval-tracking: wrote {}", path.display());
+        }
+        let out = match &groups[..] {
+            [(one, _)] => serde_json::to_value(one).unwrap_or_default(),
+            many => {
+                let mut m = serde_json::Map::new();
+                for (g, _) in many {
+                    let key = format!("{:?}", g.controller).to_lowercase();
+                    m.insert(key, serde_json::to_value(g).unwrap_or_default());
+                }
+                if let [(pd, _), (adrc, _)] = many {
+                    if pd.mcte > 0.0 {
+                        m.insert("mcte_reduction".into(), (1.0 - adrc.mcte / pd.mcte).into());
+                    }
+                }
+                serde_json::Value::Object(m)
+            }
+        };
+        Ok(Ok(out))
     })
 }

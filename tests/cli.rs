@@ -382,3 +382,104 @@ fn drive_in_explore_mode_learns_the_ground_and_arrives() {
     );
     assert!(d["edges_simulated"].as_u64().unwrap() > 0);
 }
+
+/// The seed's slip experiment (5.4, Fig. 5.8) on the four pads, for squares of 2 to 5 m:
+/// both controllers complete the square; ADRC's mean cross-track error is at least 25 %
+/// below PD's on at least three pads and never more than 5 % above it on the fourth.
+#[test]
+fn adrc_beats_pd_on_the_material_pads_for_any_square_from_2_to_5_m() {
+    let pads = ["pad-asphalt", "pad-vinyl", "pad-turf", "pad-grass-gravel"];
+    for side in ["2", "3.3", "4.1", "5"] {
+        let results: Vec<(String, f64)> = std::thread::scope(|s| {
+            let handles: Vec<_> = pads
+                .iter()
+                .map(|pad| {
+                    s.spawn(move || {
+                        let d = json_of(&[
+                            "eval-tracking",
+                            "--terrain",
+                            pad,
+                            "--controller",
+                            "both",
+                            "--square",
+                            side,
+                        ]);
+                        assert_eq!(d["pd"]["completed"], true, "{pad} {side} m: {d}");
+                        assert_eq!(d["adrc"]["completed"], true, "{pad} {side} m: {d}");
+                        (pad.to_string(), d["mcte_reduction"].as_f64().unwrap())
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let better = results.iter().filter(|(_, r)| *r >= 0.25).count();
+        assert!(better >= 3, "{side} m square: MCTE reductions {results:?}");
+        assert!(
+            results.iter().all(|(_, r)| *r >= -0.05),
+            "{side} m square: ADRC worse somewhere: {results:?}"
+        );
+    }
+}
+
+#[test]
+fn eval_tracking_writes_the_plot_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("turf.svg");
+    let d = json_of(&[
+        "eval-tracking",
+        "--terrain",
+        "pad-turf",
+        "--controller",
+        "adrc",
+        "--square",
+        "2",
+        "--trials",
+        "2",
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(d["trials"], 2);
+    for k in ["completed", "mcte", "energy", "time", "mcte_std"] {
+        assert!(!d[k].is_null(), "{k} missing: {d}");
+    }
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        text.starts_with("<svg") && text.contains("MCTE") && text.matches("<path").count() >= 3
+    );
+    for args in [
+        &[
+            "eval-tracking",
+            "--terrain",
+            "pad-turf",
+            "--controller",
+            "adrc",
+            "--square",
+            "9",
+        ][..],
+        &[
+            "eval-tracking",
+            "--terrain",
+            "pad-turf",
+            "--controller",
+            "adrc",
+            "--square",
+            "2",
+            "--plot",
+            "x.png",
+        ],
+        &[
+            "eval-tracking",
+            "--terrain",
+            "pad-turf",
+            "--controller",
+            "fuzzy",
+            "--square",
+            "2",
+        ],
+    ] {
+        let out = exe().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -367,7 +367,7 @@ pub fn terrain_document(t: &Terrain) -> serde_json::Value {
         "height_range": [lo, hi],
         "heights_mm": heights_mm,
         "friction": t.default_friction,
-        "materials": t.materials.iter().map(|(n, f)| json!({"name": n, "friction": f})).collect::<Vec<_>>(),
+        "materials": t.materials.iter().map(|(n, s)| json!({"name": n, "friction": s.friction, "lateral": s.lateral, "resistance": s.resistance})).collect::<Vec<_>>(),
         "regions": t.regions,
         "obstacles": t.obstacles,
         "start": t.start,

@@ -33,6 +33,9 @@ pub struct TrackContact {
     pub belt: Vector3<f64>,
     /// Friction coefficient times normal impulse over the step (N·s).
     pub limit: f64,
+    /// Anisotropy: the friction bound is `limit · |scale · s|` (identity for plain Coulomb;
+    /// a larger gain across the track resists sliding sideways more). Symmetric.
+    pub scale: Matrix3<f64>,
 }
 
 /// Slip speed below which a contact counts as sticking (m/s): the regularisation ε.
@@ -73,10 +76,14 @@ pub fn solve(
             .copy_from(&(-p * c.lever.cross_matrix()));
         (j, p * c.belt, c.limit)
     };
+    // The energy sees the scaled slip `scale · s` (an elliptic friction bound).
     let jac: Vec<_> = contacts
         .iter()
         .filter(|c| c.limit > 0.0)
-        .map(jacobian)
+        .map(|c| {
+            let (j, b, l) = jacobian(c);
+            (c.scale * j, c.scale * b, l)
+        })
         .collect();
 
     let energy = |x: &Vector6<f64>| -> f64 {
@@ -154,6 +161,7 @@ mod tests {
             normal: Vector3::z(),
             belt: Vector3::new(belt_x, 0.0, 0.0),
             limit,
+            scale: Matrix3::identity(),
         }
     }
 
@@ -166,6 +174,7 @@ mod tests {
             normal: Vector3::z(),
             belt: Vector3::zeros(),
             limit: 0.1,
+            scale: Matrix3::identity(),
         };
         let (dv, dw, _) = solve(
             1.0,
@@ -186,6 +195,7 @@ mod tests {
             normal: Vector3::z(),
             belt: Vector3::zeros(),
             limit: 10.0,
+            scale: Matrix3::identity(),
         };
         let (dv, _, _) = solve(
             2.0,

@@ -446,6 +446,7 @@ impl RobotWorld {
         let radius = self.robot.tracks.sprocket_diameter_m / 2.0;
         let mut contacts = Vec::with_capacity(4 * self.robot.tracks.contact_points);
         let mut which = Vec::with_capacity(contacts.capacity());
+        let mut resisting = Vec::new();
         for pair in self.narrow_phase.contact_pairs() {
             let p1 = Part::of(self.colliders[pair.collider1].user_data);
             let p2 = Part::of(self.colliders[pair.collider2].user_data);
@@ -465,11 +466,11 @@ impl RobotWorld {
             let out_of_ground = if track_first { -n } else { n };
             let center = to_na(self.colliders[track].translation());
             let point = center - out_of_ground * radius;
-            let mu = match other {
-                Some(Part::Ground) => self.terrain.friction_at(point.x, point.y),
-                _ => self.terrain.default_friction,
-            }
-            .min(self.max_mu);
+            let surface = match other {
+                Some(Part::Ground) => self.terrain.surface_at(point.x, point.y),
+                _ => crate::terrain::Surface::coulomb(self.terrain.default_friction),
+            };
+            let mu = surface.friction.min(self.max_mu);
             let side = Part::of(self.colliders[track].user_data);
             let speed = if side == Some(Part::LeftTrack) {
                 self.track_mps[0]
@@ -499,13 +500,31 @@ impl RobotWorld {
                 None => Vector3::zeros(),
             };
             which.push((k, point, belt, slip));
+            // Across the track the ground may grip more or less than along it.
+            let along_unit = along / len;
+            let lateral_unit = out_of_ground.cross(&along_unit);
+            let scale = along_unit * along_unit.transpose()
+                + lateral_unit * lateral_unit.transpose() * surface.lateral;
             contacts.push(friction::TrackContact {
                 lever: point - com,
                 normal: out_of_ground,
                 belt: belt + slip * (0.2 / dt),
                 limit: mu * impulse,
+                scale,
             });
+            if surface.resistance > 0.0 {
+                resisting.push(friction::TrackContact {
+                    lever: point - com,
+                    normal: out_of_ground,
+                    belt: Vector3::zeros(),
+                    limit: surface.resistance * impulse,
+                    scale: Matrix3::identity(),
+                });
+            }
         }
+        // Deformation resistance acts beside the tracks' friction, after them in the list
+        // (the slips that come back are zipped with the tracks' contacts only).
+        contacts.extend(resisting);
         if contacts.is_empty() {
             self.anchors.iter_mut().for_each(|a| *a = None);
             return;

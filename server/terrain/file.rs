@@ -72,6 +72,10 @@ struct RawRegion {
 #[serde(deny_unknown_fields)]
 struct RawMaterial {
     friction: f64,
+    #[serde(default)]
+    lateral: Option<f64>,
+    #[serde(default)]
+    resistance: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -244,9 +248,32 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
     let mut materials = builtin_materials();
     for (name, m) in &raw.materials {
         let f = friction(file, &format!("materials.{name}.friction"), m.friction)?;
+        let lateral = m.lateral.unwrap_or(1.0);
+        if !(lateral.is_finite() && (0.1..=5.0).contains(&lateral)) {
+            return Err(TerrainError::field(
+                file,
+                format!("materials.{name}.lateral"),
+                format!(
+                    "{lateral} is not a lateral friction ratio (expected 0.1 to 5; 1 is isotropic)"
+                ),
+            ));
+        }
+        let resistance = m.resistance.unwrap_or(0.0);
+        if !(resistance.is_finite() && (0.0..=1.0).contains(&resistance)) {
+            return Err(TerrainError::field(
+                file,
+                format!("materials.{name}.resistance"),
+                format!("{resistance} is not a deformation resistance (expected 0 to 1, a fraction of the load)"),
+            ));
+        }
+        let s = super::Surface {
+            friction: f,
+            lateral,
+            resistance,
+        };
         match materials.iter_mut().find(|(n, _)| n == name) {
-            Some(slot) => slot.1 = f,
-            None => materials.push((name.clone(), f)),
+            Some(slot) => slot.1 = s,
+            None => materials.push((name.clone(), s)),
         }
     }
 
@@ -282,7 +309,7 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
             finite(file, &format!("regions[{k}].polygon[{p}][0]"), pt[0])?;
             finite(file, &format!("regions[{k}].polygon[{p}][1]"), pt[1])?;
         }
-        regions.push(Region::new(r.material, f, r.polygon));
+        regions.push(Region::with_surface(r.material, f, r.polygon));
     }
 
     let mut obstacles = Vec::with_capacity(raw.obstacles.len());

@@ -22,20 +22,77 @@ static BUILTIN: include_dir::Dir<'_> = include_dir::include_dir!("$CARGO_MANIFES
 /// The terrain `tracksight serve` uses when none is given.
 pub const DEFAULT_TERRAIN: &str = "disaster-site";
 
-/// Friction coefficients of the materials every terrain may name without declaring them.
+/// How a ground material meets a track: the physics `physics::friction` applies.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Surface {
+    /// Coulomb friction along the track (the belt's grip).
+    pub friction: f64,
+    /// Friction across the track, as a multiple of `friction`: above 1 the ground resists a
+    /// skid-steer turn (treads catching in the cracks of asphalt), below 1 the track slides
+    /// sideways easily (tread tips on a hard, smooth floor). Default 1.
+    pub lateral: f64,
+    /// Deformation resistance: a force of `resistance` times the load opposing the chassis'
+    /// motion over the ground where the track presses in (treads digging into turf, grass
+    /// or gravel), forwards and, more, while turning. Default 0.
+    pub resistance: f64,
+}
+
+impl Surface {
+    /// Plain Coulomb friction, the same in every direction, no deformation.
+    pub const fn coulomb(friction: f64) -> Surface {
+        Surface {
+            friction,
+            lateral: 1.0,
+            resistance: 0.0,
+        }
+    }
+}
+
+/// The materials every terrain may name without declaring them.
 ///
-/// Values follow the surfaces of the seed's slip experiments (chapter 5: asphalt, vinyl
-/// flooring, artificial turf, grass and gravel) for rubber tracks; a file's `materials`
-/// table overrides or extends them.
-pub const BUILTIN_MATERIALS: &[(&str, f64)] = &[
-    ("asphalt", 0.9),
-    ("concrete", 0.8),
-    ("vinyl", 0.45),
-    ("artificial-turf", 0.7),
-    ("grass-gravel", 0.55),
-    ("gravel", 0.5),
-    ("mud", 0.3),
-    ("tarp", 0.35),
+/// Values follow the surfaces of the seed's slip experiments (5.5.1) for rubber tracks with
+/// protruding treads: vinyl flooring is hard and smooth, only the tread tips touch it, and
+/// the tracks slide (low friction, sideways most of all); asphalt grips the treads in its
+/// cracks and resists turning most; artificial turf and grass-gravel deform, the treads dig
+/// in and resist motion, turning most. A file's `materials` table overrides or extends
+/// them.
+pub const BUILTIN_MATERIALS: &[(&str, Surface)] = &[
+    (
+        "asphalt",
+        Surface {
+            friction: 0.9,
+            lateral: 1.4,
+            resistance: 0.0,
+        },
+    ),
+    ("concrete", Surface::coulomb(0.8)),
+    (
+        "vinyl",
+        Surface {
+            friction: 0.45,
+            lateral: 0.6,
+            resistance: 0.0,
+        },
+    ),
+    (
+        "artificial-turf",
+        Surface {
+            friction: 0.7,
+            lateral: 1.0,
+            resistance: 0.05,
+        },
+    ),
+    (
+        "grass-gravel",
+        Surface {
+            friction: 0.55,
+            lateral: 1.0,
+            resistance: 0.04,
+        },
+    ),
+    ("gravel", Surface::coulomb(0.5)),
+    ("mud", Surface::coulomb(0.3)),
+    ("tarp", Surface::coulomb(0.35)),
 ];
 
 /// A box obstacle standing on or in the terrain.
@@ -233,6 +290,9 @@ fn bilinear(h: &[f64], nx: usize, ny: usize, origin: [f64; 2], res: f64, x: f64,
 pub struct Region {
     pub material: String,
     pub friction: f64,
+    /// The material's full physics (`friction` is `surface.friction`).
+    #[serde(skip)]
+    pub surface: Surface,
     pub polygon: Vec<[f64; 2]>,
     /// Axis-aligned bounds `[min_x, min_y, max_x, max_y]`, for a cheap first test.
     #[serde(skip)]
@@ -241,6 +301,11 @@ pub struct Region {
 
 impl Region {
     pub fn new(material: String, friction: f64, polygon: Vec<[f64; 2]>) -> Self {
+        Self::with_surface(material, Surface::coulomb(friction), polygon)
+    }
+
+    pub fn with_surface(material: String, surface: Surface, polygon: Vec<[f64; 2]>) -> Self {
+        let friction = surface.friction;
         let mut b = [
             f64::INFINITY,
             f64::INFINITY,
@@ -256,6 +321,7 @@ impl Region {
         Self {
             material,
             friction,
+            surface,
             polygon,
             bounds: b,
         }
@@ -300,8 +366,8 @@ pub struct Terrain {
     pub default_friction: f64,
     pub regions: Vec<Region>,
     pub obstacles: Vec<BoxObstacle>,
-    /// Every material the file may name, with its friction (built-ins and the file's own).
-    pub materials: Vec<(String, f64)>,
+    /// Every material the file may name, with its physics (built-ins and the file's own).
+    pub materials: Vec<(String, Surface)>,
     /// Suggested start pose `[x, y, yaw]` from the file, if it has one.
     pub start: Option<[f64; 3]>,
 }
@@ -524,6 +590,12 @@ impl Terrain {
             .map_or(self.default_friction, |r| r.friction)
     }
 
+    /// The ground's physics at (x, y): its region's material, else Coulomb friction.
+    pub fn surface_at(&self, x: f64, y: f64) -> Surface {
+        self.region_at(x, y)
+            .map_or(Surface::coulomb(self.default_friction), |r| r.surface)
+    }
+
     /// Name of the material at (x, y); `"default"` outside every region.
     pub fn material_at(&self, x: f64, y: f64) -> &str {
         self.region_at(x, y)
@@ -532,7 +604,7 @@ impl Terrain {
 }
 
 /// The built-in material table as owned pairs.
-pub fn builtin_materials() -> Vec<(String, f64)> {
+pub fn builtin_materials() -> Vec<(String, Surface)> {
     BUILTIN_MATERIALS
         .iter()
         .map(|(n, f)| (n.to_string(), *f))
