@@ -167,6 +167,8 @@ pub enum PlannerKind {
 pub enum ControllerKind {
     /// Go-to-goal PD with Eq. 4.2 velocity scaling.
     Pd,
+    /// The same, its commands corrected for the slip the EKF estimates (seed 5.3).
+    Adrc,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -329,6 +331,7 @@ impl DriveArgs {
         let drive = crate::plan::drive::DriveParams {
             timeout_s: self.timeout,
             explore_radius_m: self.explore,
+            adrc: self.controller == ControllerKind::Adrc,
             ..Default::default()
         };
         Ok((config, drive, self.seed))

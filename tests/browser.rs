@@ -560,3 +560,54 @@ async fn the_dashboard_shows_the_ridge_plan_through_the_saddle() {
     d.screenshot("ridge-plan.png").await;
     d.close().await;
 }
+
+/// The Slip card: the EKF's α and β plotted live; the ADRC switch turns the correction on
+/// (the server confirms it). On asphalt, turning shows α3 well under 1.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_slip_card_plots_the_estimate_and_switches_adrc() {
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        terrain: Some("pad-asphalt".into()),
+        start: Some("3.5,3.5,0".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    d.take_control().await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'a' })
+            .then(hold(6000))
+            .then(KeyAction::Up { value: 'a' }),
+    )
+    .await;
+    let text = wait_text(c, "slip-values", "an estimate", |t| t.starts_with("α ")).await;
+    let a3: f64 = text
+        .trim_start_matches("α ")
+        .split_whitespace()
+        .nth(2)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN);
+    assert!(a3 < 0.8, "asphalt resists turning: {text}");
+    c.find(Locator::Id("adrc"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(c, "slip-tag", "ADRC on", |t| t == "ADRC on").await;
+    // The plot has drawn: many non-background pixels on its canvas.
+    let drawn = c
+        .execute(
+            r#"const cv = document.getElementById("slip-plot");
+               const px = cv.getContext("2d").getImageData(0, 0, cv.width, cv.height).data;
+               let n = 0;
+               for (let i = 0; i < px.length; i += 4) if (px[i] > 90 || px[i + 1] > 90 || px[i + 2] > 90) n++;
+               return n;"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(drawn.as_u64().unwrap() > 200, "slip plot pixels: {drawn}");
+    d.screenshot("slip.png").await;
+    d.close().await;
+}

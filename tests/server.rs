@@ -728,3 +728,81 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
     assert!(text.contains("heights[1]"), "{text}");
     server.stop().await.expect("clean shutdown");
 }
+
+/// The slip EKF runs on every measurement and streams `adrc`; with ADRC on, a moving
+/// command is corrected for the estimated slip (asphalt resists turning: the turn rate is
+/// raised) and a stop stays a stop.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn adrc_learns_the_slip_of_asphalt_and_corrects_the_operator() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("pad-asphalt".into()),
+        start: Some("3.5,3.5,0".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    c.send(json!({"type": "adrc", "enabled": true})).await;
+    c.error("not_in_control").await;
+    c.take_control().await;
+    c.send(json!({"type": "adrc", "enabled": "yes"})).await;
+    c.error("bad_field").await;
+    // Turn on the spot-ish for 8 s with ADRC off: the EKF learns that turning slips.
+    let mut seq = 0;
+    hold(&mut c, 0.1, 0.5, 8.0, &mut seq).await;
+    let est = c.wait_for(2 * S, "adrc", |v| v["type"] == "adrc").await;
+    assert_eq!(est["enabled"], false);
+    let a3 = est["alpha"][2].as_f64().unwrap();
+    assert!(
+        a3 < 0.8,
+        "asphalt turns at well under the commanded rate: {est}"
+    );
+    let t = c.telemetry().await;
+    assert!(
+        (t["cmd"]["w"].as_f64().unwrap() - 0.5).abs() < 1e-9,
+        "ADRC off: {t}"
+    );
+    // ADRC on: the command in force turns faster than asked.
+    c.send(json!({"type": "adrc", "enabled": true})).await;
+    c.wait_for(2 * S, "adrc on", |v| {
+        v["type"] == "adrc" && v["enabled"] == true
+    })
+    .await;
+    hold(&mut c, 0.1, 0.5, 1.0, &mut seq).await;
+    let t = c
+        .wait_for(2 * S, "corrected telemetry", |v| {
+            v["type"] == "telemetry" && v["cmd_source"] == "operator"
+        })
+        .await;
+    let w = t["cmd"]["w"].as_f64().unwrap();
+    assert!(w > 0.6 && w <= 1.0, "corrected turn rate {w}: {t}");
+    // A stop stays a stop.
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 99999}))
+        .await;
+    let t = c
+        .wait_for(2 * S, "stop", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 99999
+        })
+        .await;
+    assert_eq!(
+        (t["cmd"]["v"].as_f64(), t["cmd"]["w"].as_f64()),
+        (Some(0.0), Some(0.0)),
+        "{t}"
+    );
+    server.stop().await.expect("clean shutdown");
+}
+
+/// Sends `cmd` {v, w} every 50 ms for `secs`, reading (and dropping) what comes meanwhile.
+async fn hold(c: &mut Client, v: f64, w: f64, secs: f64, seq: &mut u64) {
+    let until = Instant::now() + Duration::from_secs_f64(secs);
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    while Instant::now() < until {
+        tokio::select! {
+            _ = tick.tick() => {
+                *seq += 1;
+                c.send(json!({"type": "cmd", "v": v, "w": w, "seq": *seq})).await;
+            }
+            m = c.next_or_close(S) => { m.expect("socket stays open"); }
+        }
+    }
+}

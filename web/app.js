@@ -16,6 +16,7 @@ const fix = (x, n = 2) => {
 
 const state = {
   ws: null,
+  slip: [], // [time, alpha[3], beta[3]] from `adrc` messages
   connected: false,
   retryMs: 500,
   hello: null,
@@ -132,6 +133,15 @@ function handle(msg) {
     case "alert":
       state.alert = msg;
       updateAlert();
+      break;
+    case "adrc":
+      state.slip.push([performance.now(), msg.alpha, msg.beta]);
+      if (state.slip.length > 300) state.slip.shift();
+      if (document.activeElement !== $("adrc")) $("adrc").checked = msg.enabled;
+      $("slip-tag").textContent = msg.enabled ? "ADRC on" : "EKF";
+      $("slip-values").textContent =
+        `α ${msg.alpha.map((a) => a.toFixed(2)).join(" ")}  β ${msg.beta.map((b) => b.toFixed(3)).join(" ")}`;
+      drawSlip();
       break;
     case "plan":
       state.plan = msg;
@@ -528,6 +538,46 @@ canvas.addEventListener("dblclick", (e) => {
   send({ type: "goal", x, y });
 });
 $("cancel-goal").onclick = () => send({ type: "cancel_goal" });
+$("adrc").onchange = () => send({ type: "adrc", enabled: $("adrc").checked });
+
+// The last minute of α1..3 (top, 0 to 1.5) and β1..3 (bottom, ±0.3): x, y, θ in three colours.
+function drawSlip() {
+  const cv = $("slip-plot"), ctx = cv.getContext("2d");
+  const dpr = window.devicePixelRatio || 1;
+  const w = cv.clientWidth, h = cv.clientHeight, half = h / 2;
+  if (cv.width !== Math.round(w * dpr) || cv.height !== Math.round(h * dpr)) {
+    cv.width = Math.round(w * dpr);
+    cv.height = Math.round(h * dpr);
+  }
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  ctx.clearRect(0, 0, w, h);
+  ctx.fillStyle = "rgba(255,255,255,0.04)";
+  ctx.fillRect(0, 0, w, half - 2);
+  ctx.fillRect(0, half + 2, w, half - 2);
+  ctx.font = "10px system-ui, sans-serif";
+  ctx.fillStyle = "#8a96a3";
+  ctx.fillText("α 1.0", 2, half - 2 - (1.0 / 1.5) * (half - 4) + 3);
+  ctx.fillText("β 0", 2, half + 2 + (half - 4) / 2 + 3);
+  const pts = state.slip;
+  if (pts.length < 2) return;
+  // The last minute, or all of it while there is less (so a fresh plot is not a sliver).
+  const t1 = pts[pts.length - 1][0], span = Math.min(60000, Math.max(10000, t1 - pts[0][0]));
+  const x = (t) => w - ((t1 - t) / span) * w;
+  const colours = ["#ff8c69", "#7bd88f", "#6cb6ff"];
+  for (let k = 0; k < 3; k++) {
+    for (const [which, lo, hi, top] of [[1, 0, 1.5, 0], [2, -0.3, 0.3, half + 2]]) {
+      ctx.beginPath();
+      pts.forEach((p, n) => {
+        const v = Math.min(hi, Math.max(lo, p[which][k]));
+        const y = top + (half - 4) * (1 - (v - lo) / (hi - lo));
+        n ? ctx.lineTo(x(p[0]), y) : ctx.moveTo(x(p[0]), y);
+      });
+      ctx.strokeStyle = colours[k];
+      ctx.lineWidth = 1.5;
+      ctx.stroke();
+    }
+  }
+}
 window.addEventListener("resize", () => map.resize());
 
 // ---- frame loop ----------------------------------------------------------------------

@@ -97,14 +97,19 @@ struct ModeMsg {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-#[allow(dead_code)]
+struct AdrcMsg {
+    enabled: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct GoalMsg {
     x: f64,
     y: f64,
 }
 
 const KNOWN_TYPES: &str =
-    "cmd, take_control, release_control, estop, estop_reset, goal, cancel_goal, mode";
+    "cmd, take_control, release_control, estop, estop_reset, goal, cancel_goal, mode, adrc";
 
 fn error(code: &str, message: impl std::fmt::Display) -> Message {
     Message::Text(
@@ -234,6 +239,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         let mut last_seq = 0;
         let mut last_control: Option<(Option<ClientId>, bool)> = None;
         let mut last_plan = u64::MAX;
+        let mut adrc_tick = 0u64;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -241,6 +247,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     if last_control != Some((st.controller, st.estop)) {
                         last_control = Some((st.controller, st.estop));
                         if sink.send(control(&st, me)).await.is_err() { break; }
+                    }
+                    adrc_tick += 1;
+                    if adrc_tick % 6 == 0 {
+                        let mut v = serde_json::to_value(st.slip).unwrap_or_default();
+                        v["type"] = "adrc".into();
+                        if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
                     }
                     if st.plan.seq != last_plan {
                         last_plan = st.plan.seq;
@@ -400,6 +412,13 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 "estop_reset" => s.control.estop_reset(me).await,
                 _ => s.control.cancel_goal(me).await,
             }
+        }
+        "adrc" => {
+            let m: AdrcMsg = match fields::<AdrcMsg>("adrc", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            s.control.set_adrc(me, m.enabled).await
         }
         "goal" => {
             let m: GoalMsg = match fields::<GoalMsg>("goal", value) {

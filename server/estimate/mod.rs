@@ -137,6 +137,41 @@ impl SlipEkf {
         [self.x[6], self.x[7], self.x[8]]
     }
 
+    /// α and β for modifying the command `u` at heading `theta`: the filter's estimate
+    /// where it is sure of what the correction changes, the nominal model (α = 1, β = 0)
+    /// where it is not. Sure means: the standard deviation of the slipping robot's predicted
+    /// rate, `α3·ω + β3` for the turn and `(α1 cos² θ + α2 sin² θ)·V + β1 cos θ + β2 sin θ`
+    /// along the heading, is at most `max_rel` of the commanded rate (with a floor of
+    /// 0.1 rad/s and 0.05 m/s). The individual parameters can stay uncertain while their
+    /// effect is well known (α3 and β3 trade off while ω is steady); an estimate still
+    /// wandering after a start or a reset never drives the correction.
+    pub fn trusted_for(&self, u: Twist, theta: f64, max_rel: f64) -> ([f64; 3], [f64; 3]) {
+        let (mut a, mut b) = (self.alpha(), self.beta());
+        let var = |idx: &[usize], g: &[f64]| {
+            let mut v = 0.0;
+            for (i, &p) in idx.iter().enumerate() {
+                for (j, &q) in idx.iter().enumerate() {
+                    v += g[i] * self.s[(p, q)] * g[j];
+                }
+            }
+            v.max(0.0)
+        };
+        let sd_w = var(&[5, 8], &[u.w, 1.0]).sqrt();
+        if sd_w > max_rel * u.w.abs().max(0.1) {
+            a[2] = 1.0;
+            b[2] = 0.0;
+        }
+        let (c, s) = (theta.cos(), theta.sin());
+        let sd_v = var(&[3, 4, 6, 7], &[u.v * c * c, u.v * s * s, c, s]).sqrt();
+        if sd_v > max_rel * u.v.abs().max(0.05) {
+            a[0] = 1.0;
+            a[1] = 1.0;
+            b[0] = 0.0;
+            b[1] = 0.0;
+        }
+        (a, b)
+    }
+
     /// Standard deviations of α and β.
     pub fn sigma(&self) -> [f64; 6] {
         std::array::from_fn(|i| self.s[(3 + i, 3 + i)].max(0.0).sqrt())
@@ -271,11 +306,17 @@ impl SlipEkf {
 pub struct AdrcParams {
     /// α below this is treated as this (a near-singular A). Default 0.3.
     pub min_alpha: f64,
+    /// Corrections whose effect the filter is less sure of than this (relative standard
+    /// deviation) are not made; see [`SlipEkf::trusted_for`]. Default 0.1.
+    pub max_rel: f64,
 }
 
 impl Default for AdrcParams {
     fn default() -> Self {
-        Self { min_alpha: 0.3 }
+        Self {
+            min_alpha: 0.3,
+            max_rel: 0.1,
+        }
     }
 }
 

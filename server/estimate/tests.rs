@@ -177,3 +177,21 @@ fn the_modification_is_eq_5_15_with_the_pseudo_inverse() {
     );
     assert!(n.is_finite() && (n.v - 0.5).abs() < 1e-12);
 }
+
+#[test]
+fn the_correction_waits_until_the_filter_is_sure_of_it() {
+    let mut ekf = SlipEkf::new(SlipEkfParams::default());
+    ekf.correct([0.0, 0.0, 0.0]);
+    let u = Twist::new(0.3, 0.4);
+    // Fresh: nothing is trusted, the modification leaves the command alone.
+    assert_eq!(ekf.trusted_for(u, 0.0, 0.1), ([1.0; 3], [0.0; 3]));
+    let mut truth = Truth::new(4);
+    let (a, b) = ([0.8, 0.75, 0.6], [0.02, -0.03, 0.05]);
+    truth.run(&mut ekf, a, b, 0.0, 20.0);
+    let (ta, tb) = ekf.trusted_for(u, truth.pose[2], 0.1);
+    assert_eq!(
+        (ta, tb),
+        (ekf.alpha(), ekf.beta()),
+        "converged: all trusted"
+    );
+}

@@ -171,7 +171,8 @@ pub fn run(
             cmd = match controller {
                 Controller::Pd => robot.limits.clamp(u).unwrap_or(Twist::ZERO),
                 Controller::Adrc => {
-                    modify(u, th, ekf.alpha(), ekf.beta(), &params.adrc, &robot.limits)
+                    let (alpha, beta) = ekf.trusted_for(u, th, params.adrc.max_rel);
+                    modify(u, th, alpha, beta, &params.adrc, &robot.limits)
                 }
             };
             let truth = sim.world().pose();
@@ -341,7 +342,8 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
         }
     }
     // Bars.
-    let metrics: [(&str, fn(&TrackingSummary) -> (f64, f64)); 3] = [
+    type Metric = fn(&TrackingSummary) -> (f64, f64);
+    let metrics: [(&str, Metric); 3] = [
         ("MCTE (m)", |t| (t.mcte, t.mcte_std)),
         ("energy (J)", |t| (t.energy, t.energy_std)),
         ("time (s)", |t| (t.time, t.time_std)),

@@ -140,6 +140,9 @@ pub struct DriveParams {
     /// Explore mode: the robot's sensors reveal the ground within this radius (m) at every
     /// waypoint; `None` when the planner knows the whole map. Default `None`.
     pub explore_radius_m: Option<f64>,
+    /// Correct the controller's commands for the slip the EKF estimates (ADRC, seed 5.3).
+    /// Default false (the plain PD controller).
+    pub adrc: bool,
 }
 
 impl Default for DriveParams {
@@ -149,6 +152,7 @@ impl Default for DriveParams {
             replan_at_waypoints: true,
             stuck: StuckParams::default(),
             explore_radius_m: None,
+            adrc: false,
         }
     }
 }
@@ -255,6 +259,8 @@ pub fn drive(
     let half_size = [robot.chassis.length_m / 2.0, robot.chassis.width_m / 2.0];
     let mut cmd = Twist::ZERO;
     let mut measured = start;
+    let mut ekf = crate::estimate::SlipEkf::new(Default::default());
+    ekf.correct([start.x, start.y, start.yaw]);
     let mut last_sample_t = 0.0;
     let steps = (params.timeout_s / dt).ceil() as usize;
     let mut last_xy = [truth_pose.x, truth_pose.y];
@@ -265,13 +271,21 @@ pub fn drive(
             let period = s.t - last_sample_t;
             last_sample_t = s.t;
             measured = s.pose;
+            ekf.predict(s.twist.v, s.twist.w, period);
+            ekf.correct([s.pose.x, s.pose.y, s.pose.yaw]);
             let (c, event) = follower.update(
                 planar(measured),
                 &planner.terrain().obstacles,
                 half_size,
                 period.max(dt),
             );
-            cmd = robot.limits.clamp(c).unwrap_or(Twist::ZERO);
+            cmd = if params.adrc && (c.v != 0.0 || c.w != 0.0) {
+                let p = crate::estimate::AdrcParams::default();
+                let (alpha, beta) = ekf.trusted_for(c, ekf.pose()[2], p.max_rel);
+                crate::estimate::modify(c, ekf.pose()[2], alpha, beta, &p, &robot.limits)
+            } else {
+                robot.limits.clamp(c).unwrap_or(Twist::ZERO)
+            };
             match event {
                 FollowEvent::Arrived => {
                     report.reached = true;

@@ -107,6 +107,10 @@ enum Request {
         client: ClientId,
         goal: [f64; 2],
     },
+    Adrc {
+        client: ClientId,
+        enabled: bool,
+    },
     CancelGoal {
         client: ClientId,
     },
@@ -188,8 +192,21 @@ pub struct RobotState {
     /// The goal and plan of auto mode (sent as its own `plan` message).
     #[serde(skip)]
     pub plan: Arc<PlanStatus>,
+    /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
+    pub slip: SlipStatus,
     /// Increases with every publication.
     pub seq: u64,
+}
+
+/// The slip EKF's estimate, as the `adrc` message reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct SlipStatus {
+    /// ADRC corrects the commands with this estimate.
+    pub enabled: bool,
+    pub alpha: [f64; 3],
+    pub beta: [f64; 3],
+    /// Standard deviations of α1..3, β1..3.
+    pub sigma: [f64; 6],
 }
 
 /// Where auto mode stands, as the `plan` message reports it.
@@ -278,6 +295,11 @@ impl ControlHandle {
         self.ask(Request::Estop { client }).await
     }
 
+    /// Turns the ADRC slip compensation on or off (needs control).
+    pub async fn set_adrc(&self, client: ClientId, enabled: bool) -> Result<(), ControlError> {
+        self.ask(Request::Adrc { client, enabled }).await
+    }
+
     /// Sets a goal: auto mode plans to it and drives there.
     pub async fn goal(&self, client: ClientId, goal: [f64; 2]) -> Result<(), ControlError> {
         self.ask(Request::Goal { client, goal }).await
@@ -319,11 +341,39 @@ struct Loop {
     auto: Option<AutoDrive>,
     goal_id: u64,
     plan: Arc<PlanStatus>,
+    /// The slip EKF, fed by every measurement.
+    ekf: crate::estimate::SlipEkf,
+    ekf_t: Option<f64>,
+    /// ADRC on, and the α, β it corrects with (refreshed at 10 Hz).
+    adrc_on: bool,
+    adrc_snapshot: Option<crate::estimate::SlipEkf>,
+    adrc_refreshed: Option<Instant>,
 }
 
 impl Loop {
     /// The command in force now, and why.
+    /// The command in force now, and why: arbitration, then the ADRC modification when it
+    /// is on (only of a moving command: a stop stays a stop).
     fn command(&self, now: Instant) -> (Twist, CmdSource) {
+        let (cmd, source) = self.arbitrated(now);
+        let moving = cmd.v.abs() > 1e-6 || cmd.w.abs() > 1e-6;
+        let driven = matches!(
+            source,
+            CmdSource::Operator | CmdSource::Assist | CmdSource::Auto
+        );
+        match (self.adrc_on, &self.adrc_snapshot, moving && driven) {
+            (true, Some(est), true) => {
+                let p = crate::estimate::AdrcParams::default();
+                let theta = self.ekf.pose()[2];
+                let (alpha, beta) = est.trusted_for(cmd, theta, p.max_rel);
+                let m = crate::estimate::modify(cmd, theta, alpha, beta, &p, &self.limits);
+                (m, source)
+            }
+            _ => (cmd, source),
+        }
+    }
+
+    fn arbitrated(&self, now: Instant) -> (Twist, CmdSource) {
         if self.estop {
             return (Twist::ZERO, CmdSource::Estop);
         }
@@ -518,6 +568,14 @@ impl Loop {
                 });
                 Ok(())
             }
+            Request::Adrc { client, enabled } => {
+                if self.controller != Some(client) {
+                    return Err(ControlError::NotInControl);
+                }
+                tracing::info!(client, enabled, "ADRC");
+                self.adrc_on = enabled;
+                Ok(())
+            }
             Request::CancelGoal { client } => {
                 if self.controller != Some(client) {
                     return Err(ControlError::NotInControl);
@@ -618,6 +676,22 @@ impl Loop {
         }
     }
 
+    /// A new measurement for the slip EKF (predict on the encoders, correct on the pose);
+    /// ADRC takes a fresh α, β every 100 ms (the seed's 10 Hz).
+    fn estimate(&mut self, s: &RobotSample, now: Instant) {
+        let dt = self.ekf_t.map_or(0.0, |t| s.t - t);
+        self.ekf_t = Some(s.t);
+        self.ekf.predict(s.twist.v, s.twist.w, dt);
+        self.ekf.correct([s.pose.x, s.pose.y, s.pose.yaw]);
+        let due = self
+            .adrc_refreshed
+            .is_none_or(|at| now.duration_since(at) >= std::time::Duration::from_millis(100));
+        if due {
+            self.adrc_refreshed = Some(now);
+            self.adrc_snapshot = Some(self.ekf.clone());
+        }
+    }
+
     /// A new measurement: in auto mode, the follower's command for it.
     fn drive_auto(&mut self, sample: &RobotSample) {
         if self.mode != Mode::Auto || self.controller.is_none() || self.estop {
@@ -708,6 +782,12 @@ impl Loop {
             mode: self.mode,
             cmd_operator: self.operator_cmd(now).unwrap_or(cmd),
             plan: self.plan.clone(),
+            slip: SlipStatus {
+                enabled: self.adrc_on,
+                alpha: self.ekf.alpha(),
+                beta: self.ekf.beta(),
+                sigma: self.ekf.sigma(),
+            },
             seq: self.seq,
         }
     }
@@ -746,6 +826,11 @@ pub fn spawn(
             status: "idle",
             ..PlanStatus::default()
         }),
+        ekf: crate::estimate::SlipEkf::new(Default::default()),
+        ekf_t: None,
+        adrc_on: false,
+        adrc_snapshot: None,
+        adrc_refreshed: None,
     };
     let mut plan_replies = None;
     if let Some((p, replies)) = planning {
@@ -789,6 +874,7 @@ pub fn spawn(
                     match sample {
                         Some(s) => {
                             lp.latest = Some((s, now));
+                            lp.estimate(&s, now);
                             lp.drive_auto(&s);
                             forward(&lp, now);
                             state_tx.send_replace(lp.state(now));
