@@ -672,6 +672,20 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
         })
         .await;
     assert_eq!(moving["cmd_source"], "auto");
+    // A dashboard's zero keepalive does not take over, and the predictor keeps judging the
+    // command auto mode drives with, not the idle stick.
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 7}))
+        .await;
+    let judged = c
+        .wait_for(2 * S, "telemetry after a keepalive", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 7
+        })
+        .await;
+    assert_eq!(judged["mode"], "auto", "{judged}");
+    assert!(
+        judged["cmd_operator"]["v"].as_f64().unwrap() > 0.02,
+        "the predictor judges auto's command: {judged}"
+    );
     let arrived = c
         .wait_for(60 * S, "arrival", |v| {
             v["type"] == "plan" && v["status"] != "driving"

@@ -351,7 +351,6 @@ struct Loop {
 }
 
 impl Loop {
-    /// The command in force now, and why.
     /// The command in force now, and why: arbitration, then the ADRC modification when it
     /// is on (only of a moving command: a stop stays a stop).
     fn command(&self, now: Instant) -> (Twist, CmdSource) {
@@ -422,9 +421,14 @@ impl Loop {
         ))
     }
 
-    /// The operator's command as the limits pass it (what the predictor judges), if it is in
-    /// force.
+    /// What the predictor judges, if a command is in force: the operator's command as the
+    /// limits pass it (before assist blends it), or auto mode's. Before the ADRC
+    /// correction: the predictor's physics has the slip that ADRC corrects.
     fn operator_cmd(&self, now: Instant) -> Option<Twist> {
+        if self.mode == Mode::Auto {
+            return (self.controller.is_some() && !self.estop)
+                .then(|| self.auto.as_ref().map_or(Twist::ZERO, |a| a.cmd));
+        }
         match (self.controller, self.last_cmd, self.estop) {
             (Some(_), Some((cmd, at)), false) if now.duration_since(at) <= self.params.deadman => {
                 Some(cmd)
