@@ -348,14 +348,20 @@ fn plan_and_drive_refuse_bad_input_with_exit_2() {
             "0.1",
         ],
     ] {
-        let out = exe().args(args).output().unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(
-            !err.contains("panicked") && err.len() > 20,
-            "{args:?}: {err}"
-        );
+        refused(args);
     }
+}
+
+/// Runs a command that must be refused as bad input: exit 2 and a message, no panic.
+fn refused(args: &[&str]) -> String {
+    let out = exe().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert!(
+        !err.contains("panicked") && err.len() > 20,
+        "{args:?}: {err}"
+    );
+    err
 }
 
 /// Explore mode: the planner starts blind (unknown ground is assumed passable) and learns
@@ -477,9 +483,6 @@ fn eval_tracking_writes_the_plot_and_refuses_bad_input() {
             "2",
         ],
     ] {
-        let out = exe().args(args).output().unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{err}");
+        refused(args);
     }
 }

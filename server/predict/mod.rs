@@ -148,11 +148,20 @@ impl StartState {
     }
 }
 
+/// The ADRC correction the robot applies to every command (seed Eq. 5.15), for predicting
+/// what it will really be told.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Correction {
+    pub alpha: [f64; 3],
+    pub beta: [f64; 3],
+}
+
 /// Predicts for one terrain and robot.
 #[derive(Clone)]
 pub struct Predictor {
     template: RobotWorld,
     params: PredictParams,
+    correction: Option<Correction>,
 }
 
 impl Predictor {
@@ -171,7 +180,13 @@ impl Predictor {
         let mut last = None;
         for spot in candidate_spots(&terrain) {
             match RobotWorld::new(terrain.clone(), robot.clone(), physics, spot) {
-                Ok(template) => return Ok(Predictor { template, params }),
+                Ok(template) => {
+                    return Ok(Predictor {
+                        template,
+                        params,
+                        correction: None,
+                    })
+                }
                 Err(e) => last = Some(e),
             }
         }
@@ -187,6 +202,15 @@ impl Predictor {
 
     pub fn params(&self) -> PredictParams {
         self.params
+    }
+
+    /// This predictor with the robot's ADRC correcting the held command at every step, as
+    /// the control loop does (`None`: the command as it is).
+    pub fn with_correction(&self, correction: Option<Correction>) -> Predictor {
+        Predictor {
+            correction,
+            ..self.clone()
+        }
     }
 
     /// Changes how far ahead predictions look (s).
@@ -245,11 +269,20 @@ impl Predictor {
         let mut monitor = FailureMonitor::new(&p, world.terrain(), &robot, cmd, pose0);
         let steps = (p.horizon_s / p.dt_s).round() as usize;
         let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
+        let adrc = crate::estimate::AdrcParams::default();
         for k in 1..=steps {
             if Instant::now() > deadline {
                 return done(Verdict::Unknown, None, trajectory, began);
             }
-            world.step(cmd);
+            let moving = cmd.v != 0.0 || cmd.w != 0.0;
+            let applied = match self.correction {
+                Some(c) if moving => {
+                    let yaw = world.pose().yaw;
+                    crate::estimate::modify(cmd, yaw, c.alpha, c.beta, &adrc, &robot.limits)
+                }
+                _ => cmd,
+            };
+            world.step(applied);
             let t = k as f64 * p.dt_s;
             let pose = world.pose();
             let failure = monitor.check(t, pose, world.hull_in_contact());

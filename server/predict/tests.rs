@@ -235,3 +235,31 @@ fn predictions_match_what_the_simulated_robot_then_does() {
         r.false_alarm_rate
     );
 }
+
+#[test]
+fn with_the_adrc_correction_the_prediction_turns_as_the_corrected_robot_does() {
+    let p = predictor(Terrain::flat("flat", 10.0, 0.1, 0.8));
+    let start = at(5.0, 5.0, 0.0);
+    let cmd = Twist::new(0.0, 0.4);
+    let turned = |p: &Predictor| {
+        let pred = p.predict(&start, cmd);
+        assert_eq!(pred.verdict, Verdict::Ok);
+        let yaws: Vec<f64> = pred.trajectory.iter().map(|q| q.yaw).collect();
+        yaws.windows(2)
+            .map(|w| wrap_angle(w[1] - w[0]))
+            .sum::<f64>()
+    };
+    let plain = turned(&p);
+    // The robot turns at about 0.66 of the commanded rate on this ground; a correction with
+    // alpha3 = 0.66 asks 1/0.66 as much, and the prediction turns that much more.
+    let corrected = turned(&p.with_correction(Some(Correction {
+        alpha: [1.0, 1.0, 0.66],
+        beta: [0.0; 3],
+    })));
+    let horizon = p.params().horizon_s;
+    assert!(plain < 0.75 * 0.4 * horizon, "plain {plain}");
+    assert!(
+        (corrected / plain - 1.0 / 0.66).abs() < 0.08,
+        "corrected {corrected} vs plain {plain}"
+    );
+}

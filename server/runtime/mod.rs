@@ -194,6 +194,10 @@ pub struct RobotState {
     pub plan: Arc<PlanStatus>,
     /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
     pub slip: SlipStatus,
+    /// The correction ADRC applies to `cmd_operator` now, if it is on: the predictor
+    /// predicts the command as the robot will be told it.
+    #[serde(skip)]
+    pub correction: Option<crate::predict::Correction>,
     /// Increases with every publication.
     pub seq: u64,
 }
@@ -360,16 +364,23 @@ impl Loop {
             source,
             CmdSource::Operator | CmdSource::Assist | CmdSource::Auto
         );
-        match (self.adrc_on, &self.adrc_snapshot, moving && driven) {
-            (true, Some(est), true) => {
+        match (self.correction_for(cmd), moving && driven) {
+            (Some(c), true) => {
                 let p = crate::estimate::AdrcParams::default();
                 let theta = self.ekf.pose()[2];
-                let (alpha, beta) = est.trusted_for(cmd, theta, p.max_rel);
-                let m = crate::estimate::modify(cmd, theta, alpha, beta, &p, &self.limits);
+                let m = crate::estimate::modify(cmd, theta, c.alpha, c.beta, &p, &self.limits);
                 (m, source)
             }
             _ => (cmd, source),
         }
+    }
+
+    /// The α, β ADRC would correct `cmd` with now, if it is on.
+    fn correction_for(&self, cmd: Twist) -> Option<crate::predict::Correction> {
+        let est = self.adrc_snapshot.as_ref().filter(|_| self.adrc_on)?;
+        let p = crate::estimate::AdrcParams::default();
+        let (alpha, beta) = est.trusted_for(cmd, self.ekf.pose()[2], p.max_rel);
+        Some(crate::predict::Correction { alpha, beta })
     }
 
     fn arbitrated(&self, now: Instant) -> (Twist, CmdSource) {
@@ -786,6 +797,7 @@ impl Loop {
             mode: self.mode,
             cmd_operator: self.operator_cmd(now).unwrap_or(cmd),
             plan: self.plan.clone(),
+            correction: self.correction_for(self.operator_cmd(now).unwrap_or(cmd)),
             slip: SlipStatus {
                 enabled: self.adrc_on,
                 alpha: self.ekf.alpha(),

@@ -203,7 +203,11 @@ pub fn spawn(
                 twist: st.twist,
                 track_mps: st.track_mps,
             };
-            let p = predictor.clone();
+            // With ADRC on, predict the command as the robot will be told it.
+            let p = match st.correction {
+                Some(c) => Arc::new(predictor.with_correction(Some(c))),
+                None => predictor.clone(),
+            };
             let job = tokio::task::spawn_blocking(move || {
                 let prediction = p.predict(&start, cmd);
                 let suggestion = if prediction.verdict.is_failure() && cmd != Twist::ZERO {
