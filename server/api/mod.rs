@@ -293,7 +293,8 @@ async fn terrain_patch(
             "this server runs without a planner".into(),
         );
     };
-    match planner.patch(patch).await {
+    let pose = s.control.state().borrow().pose;
+    match planner.patch(patch, [pose.x, pose.y]).await {
         Ok(forgotten) => {
             Json(serde_json::json!({"ok": true, "edges_forgotten": forgotten})).into_response()
         }

@@ -30,6 +30,8 @@ pub enum PlanRequest {
     /// simulated edges it made the planner forget.
     Patch {
         patch: HeightPatch,
+        /// Where the robot is: a plan being driven is repaired from here at once.
+        from: [f64; 2],
         reply: oneshot::Sender<Result<usize, String>>,
     },
     Cancel,
@@ -67,9 +69,9 @@ impl PlanHandle {
     }
 
     /// Applies a terrain patch and waits for the planner's answer.
-    pub async fn patch(&self, patch: HeightPatch) -> Result<usize, String> {
+    pub async fn patch(&self, patch: HeightPatch, from: [f64; 2]) -> Result<usize, String> {
         let (reply, rx) = oneshot::channel();
-        self.send(PlanRequest::Patch { patch, reply })?;
+        self.send(PlanRequest::Patch { patch, from, reply })?;
         rx.await
             .map_err(|_| "the planner has stopped".to_string())?
     }
@@ -94,9 +96,16 @@ pub fn spawn(
                         Some((cur, goal)) if cur == id => (id, goal, from, false),
                         _ => continue,
                     },
-                    PlanRequest::Patch { patch, reply } => {
-                        let _ = reply.send(planner.apply_patch(&patch).map_err(|e| e.to_string()));
-                        continue;
+                    PlanRequest::Patch { patch, from, reply } => {
+                        let result = planner.apply_patch(&patch).map_err(|e| e.to_string());
+                        let changed = matches!(result, Ok(n) if n > 0);
+                        let _ = reply.send(result);
+                        // New ground under a plan being driven: repair it now, not at the
+                        // next waypoint.
+                        match current {
+                            Some((id, goal)) if changed => (id, goal, from, false),
+                            _ => continue,
+                        }
                     }
                     PlanRequest::Cancel => {
                         current = None;
@@ -134,4 +143,49 @@ pub fn spawn(
             tracing::debug!("planner thread stopped");
         })?;
     Ok((PlanHandle { tx }, worker))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::{PlanParams, Planner};
+    use crate::robot::RobotDescription;
+
+    #[tokio::test]
+    async fn a_patch_under_the_plan_being_driven_is_repaired_at_once() {
+        let t = Terrain::flat("flat", 6.0, 0.1, 0.8);
+        let planner = Planner::new(
+            t,
+            Arc::new(RobotDescription::storm()),
+            PlanParams::default(),
+        )
+        .unwrap();
+        let (tx, mut rx) = mpsc::channel(4);
+        let (h, worker) = spawn(planner, None, tx).unwrap();
+        let (from, goal) = ([0.75, 2.75], [5.25, 2.75]);
+        h.send(PlanRequest::Goal { id: 1, goal, from }).unwrap();
+        let first = rx.recv().await.unwrap().result.unwrap();
+        assert!(first.found && (first.length - 4.5).abs() < 1e-9);
+        // A 0.4 m step across the straight line, sensed while driving.
+        let heights = vec![vec![0.4; 6]; 26];
+        let patch: HeightPatch = serde_json::from_value(serde_json::json!({
+            "origin": [3.0, 1.5], "resolution": 0.1, "heights": heights
+        }))
+        .unwrap();
+        let forgotten = h.patch(patch, [1.25, 2.75]).await.unwrap();
+        assert!(forgotten > 0);
+        let repaired = rx.recv().await.unwrap();
+        assert_eq!(repaired.id, 1);
+        let p = repaired.result.unwrap();
+        assert!(p.found && p.length > 4.0 + 0.5, "{p:?}");
+        // A bad patch is refused and nothing is replanned.
+        let off: HeightPatch = serde_json::from_value(serde_json::json!({
+            "origin": [50.0, 50.0], "resolution": 0.1, "heights": [[0.0, 0.0], [0.0, 0.0]]
+        }))
+        .unwrap();
+        assert!(h.patch(off, [1.25, 2.75]).await.is_err());
+        h.shutdown_blocking();
+        worker.join().unwrap();
+        assert!(rx.try_recv().is_err());
+    }
 }
