@@ -15,9 +15,13 @@ use std::time::Duration;
 
 #[derive(Debug, Parser)]
 #[command(name = "tracksight", version, about = "Teleoperation assist for tracked robots on rough terrain", long_about = None)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Option<Command>,
+    /// Without a subcommand, `serve`'s flags: `tracksight --terrain ridge` serves.
+    #[command(flatten)]
+    pub serve: ServeArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -432,7 +436,7 @@ pub struct ServeArgs {
     /// Address to listen on.
     #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
     pub bind: SocketAddr,
-    /// Terrain: a built-in name (flat, moderate, rough, ridge, disaster-site) or a
+    /// Terrain: a built-in name (flat, moderate, rough, ridge, disaster-site, pad-asphalt, pad-vinyl, pad-turf, pad-grass-gravel) or a
     /// *.terrain.json file.
     #[arg(long, value_name = "F")]
     pub terrain: Option<String>,

@@ -2,7 +2,7 @@
 //! (2 for bad input, 1 for other failures).
 
 use clap::Parser;
-use tracksight::config::{Cli, Command, ServeArgs};
+use tracksight::config::{Cli, Command};
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
@@ -19,7 +19,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Plan(a)) => return plan(&a),
         Some(Command::Drive(a)) => return drive(&a),
         Some(Command::EvalTracking(a)) => return eval_tracking(&a),
-        None => ServeArgs::default(),
+        None => cli.serve,
     };
     let config = match args.check() {
         Ok(c) => c,

@@ -41,6 +41,10 @@ fn bad_flags_and_files_exit_2_with_a_message() {
         "{err}"
     );
 
+    // Without a subcommand the flags are serve's.
+    let err = refused(&["--terrain", "atlantis"]);
+    assert!(err.contains("atlantis"), "{err}");
+
     let out = exe().args(["serve", "--start", "north"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2), "clap refuses a bad pose");
     let out = exe()
