@@ -7,6 +7,7 @@
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
+//! - [`classify`]: terrain from the robot's motion (seed ch. 6): the Eq. 6.4 window estimator.
 //! - [`control`]: the low-level go-to-goal hybrid automaton (the robot's and the planner's).
 //! - [`estimate`]: the seed's 15-state slip EKF and the ADRC control modification.
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
@@ -19,6 +20,7 @@
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`config`]: the command line and its checked configuration.
 
+pub mod classify;
 pub mod control;
 pub mod estimate;
 pub mod geom;

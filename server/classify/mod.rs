@@ -1,0 +1,10 @@
+//! Naming the terrain from how the robot answers its commands (seed chapter 6): the robot
+//! is the sensor. This module holds the online estimator of the seed's reduced motion model
+//! (Eq. 6.4, 15 weights over a moving window); the classifier (PCA and an RBF SVM) builds
+//! on its weights.
+//!
+//! Pure and synchronous.
+
+pub mod window;
+
+pub use window::{WindowEstimate, WindowParams, WindowedLs};
