@@ -75,6 +75,9 @@ pub struct EvalTrackingArgs {
     /// Robot: a built-in name (storm) or a robot description JSON file.
     #[arg(long, default_value = "storm", value_name = "R")]
     pub robot: String,
+    /// The slip EKF's tunables (see `serve --help`).
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
 }
 
 /// A checked `eval-tracking` request.
@@ -149,6 +152,7 @@ impl EvalTrackingArgs {
             controllers,
             params: TrackingParams {
                 side_m: self.square,
+                ekf: load_ekf(self.ekf_config.as_deref())?,
                 ..TrackingParams::default()
             },
             trials: self.trials,
@@ -235,6 +239,9 @@ pub struct DriveArgs {
     /// Seed of the simulated robot's sensor noise.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The slip EKF's tunables for `--controller adrc` (see `serve --help`).
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
 }
 
 /// A checked `plan` or `drive` request: the planner, ready, and where to go.
@@ -336,6 +343,7 @@ impl DriveArgs {
             timeout_s: self.timeout,
             explore_radius_m: self.explore,
             adrc: self.controller == ControllerKind::Adrc,
+            ekf: load_ekf(self.ekf_config.as_deref())?,
             ..Default::default()
         };
         Ok((config, drive, self.seed))
@@ -479,6 +487,10 @@ pub struct ServeArgs {
     /// senses the ground within RADIUS m wherever a plan starts (every waypoint).
     #[arg(long, value_name = "RADIUS")]
     pub explore: Option<f64>,
+    /// The slip EKF's tunables (ADRC): a JSON file of `SlipEkfParams` fields (q_input, r,
+    /// s0_pose, s0_aug, q_aug, ...); unset fields keep the seed's values.
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
 }
 
 /// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.
@@ -561,6 +573,24 @@ pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
             Terrain::builtin_names().join(", ")
         ))),
     }
+}
+
+/// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
+pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, ConfigError> {
+    let Some(path) = path else {
+        return Ok(Default::default());
+    };
+    let shown = path.display();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ConfigError(format!("--ekf-config {shown}: {e}")))?;
+    let p: crate::estimate::SlipEkfParams = serde_json::from_str(&text).map_err(|e| {
+        ConfigError(format!(
+            "--ekf-config {shown}: {e} (expected JSON with any of q_input, r, s0_pose, s0_aug, s0_aug_rate, q_aug, q_aug_rate, rate_decay_s, jump_m, max_dt_s, alpha_range, beta_max)"
+        ))
+    })?;
+    p.check()
+        .map_err(|e| ConfigError(format!("--ekf-config {shown}: {e}")))?;
+    Ok(p)
 }
 
 /// Loads a robot by built-in name or path.
@@ -659,6 +689,7 @@ impl ServeArgs {
             start,
             control: ControlParams {
                 deadman: Duration::from_millis(self.deadman_ms),
+                ekf: load_ekf(self.ekf_config.as_deref())?,
                 ..ControlParams::default()
             },
             sim: SimParams {

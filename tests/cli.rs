@@ -452,6 +452,38 @@ fn eval_tracking_writes_the_plot_and_refuses_bad_input() {
     for k in ["completed", "mcte", "energy", "time", "mcte_std"] {
         assert!(!d[k].is_null(), "{k} missing: {d}");
     }
+    // The EKF is configurable from a file; a bad value is refused by name.
+    let good = dir.path().join("ekf.json");
+    std::fs::write(&good, r#"{"r": [0.002, 0.002, 0.0003], "q_aug": 1e-3}"#).unwrap();
+    let d2 = json_of(&[
+        "eval-tracking",
+        "--terrain",
+        "pad-turf",
+        "--controller",
+        "adrc",
+        "--square",
+        "2",
+        "--ekf-config",
+        good.to_str().unwrap(),
+    ]);
+    assert_eq!(d2["completed"], true, "{d2}");
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"r": [0.002, -1, 0.0003]}"#).unwrap();
+    let err = refused(&[
+        "eval-tracking",
+        "--terrain",
+        "pad-turf",
+        "--controller",
+        "adrc",
+        "--square",
+        "2",
+        "--ekf-config",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(err.contains("r[1]"), "{err}");
+    std::fs::write(&bad, r#"{"qq": 1}"#).unwrap();
+    let err = refused(&["serve", "--ekf-config", bad.to_str().unwrap()]);
+    assert!(err.contains("qq"), "{err}");
     let text = std::fs::read_to_string(&svg).unwrap();
     assert!(
         text.starts_with("<svg") && text.contains("MCTE") && text.matches("<path").count() >= 3

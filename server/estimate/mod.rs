@@ -25,7 +25,9 @@ type Vec15 = SVector<f64, N>;
 type Mat15 = SMatrix<f64, N, N>;
 
 /// Tunables of the slip EKF. Defaults are the seed's (5.4, Eq. 5.16) where it gives them.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// As JSON (`--ekf-config`), any subset of the fields by these names.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SlipEkfParams {
     /// Variances of the input noise on V and ω (the seed's Q). Default 0.015 each.
     pub q_input: [f64; 2],
@@ -77,6 +79,46 @@ impl Default for SlipEkfParams {
             alpha_range: [0.05, 3.0],
             beta_max: 1.0,
         }
+    }
+}
+
+impl SlipEkfParams {
+    /// Refuses values the filter cannot run with, naming the field.
+    pub fn check(&self) -> Result<(), String> {
+        let positive = [
+            ("q_input[0]", self.q_input[0]),
+            ("q_input[1]", self.q_input[1]),
+            ("r[0]", self.r[0]),
+            ("r[1]", self.r[1]),
+            ("r[2]", self.r[2]),
+            ("s0_pose", self.s0_pose),
+            ("s0_aug", self.s0_aug),
+            ("rate_decay_s", self.rate_decay_s),
+            ("jump_m", self.jump_m),
+            ("max_dt_s", self.max_dt_s),
+            ("beta_max", self.beta_max),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}: expected a positive number, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("q_aug", self.q_aug),
+            ("q_aug_rate", self.q_aug_rate),
+            ("s0_aug_rate", self.s0_aug_rate),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name}: expected a number of 0 or more, got {v}"));
+            }
+        }
+        let [lo, hi] = self.alpha_range;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo < hi) {
+            return Err(format!(
+                "alpha_range: expected [low, high] with 0 < low < high, got [{lo}, {hi}]"
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -143,6 +143,8 @@ pub struct DriveParams {
     /// Correct the controller's commands for the slip the EKF estimates (ADRC, seed 5.3).
     /// Default false (the plain PD controller).
     pub adrc: bool,
+    /// The slip EKF's tunables.
+    pub ekf: crate::estimate::SlipEkfParams,
 }
 
 impl Default for DriveParams {
@@ -153,6 +155,7 @@ impl Default for DriveParams {
             stuck: StuckParams::default(),
             explore_radius_m: None,
             adrc: false,
+            ekf: crate::estimate::SlipEkfParams::default(),
         }
     }
 }
@@ -259,7 +262,7 @@ pub fn drive(
     let half_size = [robot.chassis.length_m / 2.0, robot.chassis.width_m / 2.0];
     let mut cmd = Twist::ZERO;
     let mut measured = start;
-    let mut ekf = crate::estimate::SlipEkf::new(Default::default());
+    let mut ekf = crate::estimate::SlipEkf::new(params.ekf);
     ekf.correct([start.x, start.y, start.yaw]);
     let mut last_sample_t = 0.0;
     let steps = (params.timeout_s / dt).ceil() as usize;

@@ -35,6 +35,8 @@ pub struct ControlParams {
     pub stale_after: Duration,
     /// Telemetry older than this marks the robot link lost. Default 1 s.
     pub lost_after: Duration,
+    /// The slip EKF's tunables (ADRC).
+    pub ekf: crate::estimate::SlipEkfParams,
 }
 
 impl Default for ControlParams {
@@ -44,6 +46,7 @@ impl Default for ControlParams {
             tick: Duration::from_millis(20),
             stale_after: Duration::from_millis(250),
             lost_after: Duration::from_secs(1),
+            ekf: crate::estimate::SlipEkfParams::default(),
         }
     }
 }
@@ -842,7 +845,7 @@ pub fn spawn(
             status: "idle",
             ..PlanStatus::default()
         }),
-        ekf: crate::estimate::SlipEkf::new(Default::default()),
+        ekf: crate::estimate::SlipEkf::new(params.ekf),
         ekf_t: None,
         adrc_on: false,
         adrc_snapshot: None,
