@@ -5,6 +5,8 @@
 //!
 //! Pure and synchronous.
 
+pub mod pca;
 pub mod window;
 
+pub use pca::{Pca, PcaError};
 pub use window::{WindowEstimate, WindowParams, WindowedLs};
