@@ -41,6 +41,36 @@ pub enum Command {
     /// The seed's slip experiment: drive a square with PD or ADRC and score it; prints
     /// {"completed", "mcte", "energy", "time"} (means over trials).
     EvalTracking(EvalTrackingArgs),
+    /// Terrain classification from the robot's motion (seed chapter 6).
+    Terrain {
+        #[command(subcommand)]
+        command: TerrainCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TerrainCommand {
+    /// Drive the simulated robot over each material pad like an operator would and write
+    /// labelled CSVs (t,x,y,theta,v,omega,label) to a folder; prints {"files", "samples"}.
+    Collect(CollectArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CollectArgs {
+    /// Folder to write `<material>-<seed>.csv` into (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: std::path::PathBuf,
+    /// Length of each drive (s).
+    #[arg(long, default_value_t = 120.0, value_name = "S")]
+    pub seconds: f64,
+    /// Drives per material, seeds `first-seed` onwards.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub seeds: u64,
+    #[arg(long, default_value_t = 1, value_name = "SEED")]
+    pub first_seed: u64,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
 }
 
 /// Which controller `eval-tracking` scores.

@@ -33,6 +33,13 @@ pub struct SimParams {
     pub physics: PhysicsParams,
     /// Seed of the sensor noise.
     pub seed: u64,
+    /// Slowly wandering positioning error on top of the white noise, as UWB positioning
+    /// has: a Gauss-Markov drift of this standard deviation in x and y (m) and in heading
+    /// (rad), with `drift_time_s` correlation time. Default 0 (white noise only).
+    pub drift_m: f64,
+    pub drift_rad: f64,
+    /// Default 20 s.
+    pub drift_time_s: f64,
 }
 
 impl Default for SimParams {
@@ -40,6 +47,9 @@ impl Default for SimParams {
         Self {
             physics: PhysicsParams::default(),
             seed: 7,
+            drift_m: 0.0,
+            drift_rad: 0.0,
+            drift_time_s: 20.0,
         }
     }
 }
@@ -52,6 +62,11 @@ pub struct SimRobot {
     enc_noise: Normal<f64>,
     sample_period_s: f64,
     next_sample_s: f64,
+    /// Current drift [x, y, yaw] and its parameters.
+    drift: [f64; 3],
+    drift_sd: [f64; 3],
+    drift_time_s: f64,
+    last_measure_s: Option<f64>,
 }
 
 impl SimRobot {
@@ -76,6 +91,10 @@ impl SimRobot {
             enc_noise: normal(s.encoder_noise_mps),
             sample_period_s: 1.0 / s.pose_rate_hz,
             next_sample_s: 0.0,
+            drift: [0.0; 3],
+            drift_sd: [params.drift_m, params.drift_m, params.drift_rad],
+            drift_time_s: params.drift_time_s.max(1e-3),
+            last_measure_s: None,
         })
     }
 
@@ -104,14 +123,25 @@ impl SimRobot {
     /// A measurement now: true state plus sensor noise.
     pub fn measure(&mut self) -> RobotSample {
         let p = self.world.pose();
+        let now = self.world.time_s();
+        if self.drift_sd.iter().any(|&s| s > 0.0) {
+            // Gauss-Markov: exact discretisation over the time since the last measurement.
+            let dt = self.last_measure_s.map_or(0.0, |t| (now - t).max(0.0));
+            let keep = (-dt / self.drift_time_s).exp();
+            let unit = Normal::new(0.0, 1.0).expect("unit normal");
+            for (d, sd) in self.drift.iter_mut().zip(self.drift_sd) {
+                *d = *d * keep + sd * (1.0 - keep * keep).sqrt() * unit.sample(&mut self.rng);
+            }
+        }
+        self.last_measure_s = Some(now);
         let rng = &mut self.rng;
         let pose = Pose {
-            x: p.x + self.pos_noise.sample(rng),
-            y: p.y + self.pos_noise.sample(rng),
+            x: p.x + self.drift[0] + self.pos_noise.sample(rng),
+            y: p.y + self.drift[1] + self.pos_noise.sample(rng),
             z: p.z + self.pos_noise.sample(rng),
             roll: p.roll + self.ang_noise.sample(rng),
             pitch: p.pitch + self.ang_noise.sample(rng),
-            yaw: wrap_angle(p.yaw + self.ang_noise.sample(rng)),
+            yaw: wrap_angle(p.yaw + self.drift[2] + self.ang_noise.sample(rng)),
         };
         let tr = self.world.track_speeds_mps();
         let track_mps = [

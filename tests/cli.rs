@@ -522,3 +522,42 @@ fn eval_tracking_writes_the_plot_and_refuses_bad_input() {
         refused(args);
     }
 }
+
+#[test]
+fn terrain_collect_writes_labelled_csvs_for_each_material() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = json_of(&[
+        "terrain",
+        "collect",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--seconds",
+        "10",
+        "--seeds",
+        "1",
+    ]);
+    let files = d["files"].as_array().unwrap();
+    assert_eq!(files.len(), 4, "{d}");
+    for (f, label) in files
+        .iter()
+        .zip(["asphalt", "vinyl", "artificial-turf", "grass-gravel"])
+    {
+        let text = std::fs::read_to_string(f.as_str().unwrap()).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label"));
+        let rows: Vec<&str> = lines.collect();
+        assert!(rows.len() > 450, "{f}: {} rows", rows.len());
+        assert!(
+            rows.iter().all(|r| r.ends_with(&format!(",{label}"))),
+            "{f}"
+        );
+    }
+    refused(&[
+        "terrain",
+        "collect",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--seconds",
+        "1",
+    ]);
+}

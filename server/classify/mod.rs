@@ -5,6 +5,7 @@
 //!
 //! Pure and synchronous.
 
+pub mod collect;
 pub mod pca;
 pub mod window;
 
