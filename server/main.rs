@@ -121,34 +121,25 @@ fn drive(args: &tracksight::config::DriveArgs) -> std::process::ExitCode {
 }
 
 fn eval_tracking(args: &tracksight::config::EvalTrackingArgs) -> std::process::ExitCode {
-    use tracksight::estimate::tracking::{self, TrackingSummary};
+    use tracksight::estimate::tracking;
     one_shot("eval-tracking", || {
         let c = args.check().map_err(|e| e.to_string())?;
-        let mut groups = Vec::new();
-        for &controller in &c.controllers {
-            let mut runs = Vec::with_capacity(c.trials);
-            for k in 0..c.trials {
+        let groups = tracking::trials(
+            &c.terrain,
+            &c.robot,
+            c.start,
+            &c.controllers,
+            &c.params,
+            c.trials,
+            |controller, k| {
                 eprintln!(
                     "eval-tracking: {controller:?} trial {} of {}",
                     k + 1,
                     c.trials
-                );
-                let params = tracking::TrackingParams {
-                    seed: 1 + k as u64,
-                    ..c.params
-                };
-                let run = tracking::run(
-                    c.terrain.clone(),
-                    c.robot.clone(),
-                    c.start,
-                    controller,
-                    &params,
                 )
-                .map_err(|e| format!("--start: {e}"))?;
-                runs.push(run);
-            }
-            groups.push((TrackingSummary::of(controller, &runs), runs));
-        }
+            },
+        )
+        .map_err(|e| format!("--start: {e}"))?;
         if let Some(path) = &c.plot {
             let title = format!(
                 "{} on {}: {} m square, {} trial(s)",
@@ -196,12 +187,7 @@ fn collect(args: &tracksight::config::CollectArgs) -> std::process::ExitCode {
         }
         let mut files = Vec::new();
         let mut samples = 0;
-        for (pad, label) in [
-            ("pad-asphalt", "asphalt"),
-            ("pad-vinyl", "vinyl"),
-            ("pad-turf", "artificial-turf"),
-            ("pad-grass-gravel", "grass-gravel"),
-        ] {
+        for (pad, label) in collect::PADS {
             let terrain = match tracksight::terrain::Terrain::builtin(pad) {
                 Some(Ok(t)) => std::sync::Arc::new(t),
                 _ => return Ok(Err(format!("the built-in terrain {pad} is missing"))),

@@ -128,9 +128,9 @@ impl SimRobot {
             // Gauss-Markov: exact discretisation over the time since the last measurement.
             let dt = self.last_measure_s.map_or(0.0, |t| (now - t).max(0.0));
             let keep = (-dt / self.drift_time_s).exp();
-            let unit = Normal::new(0.0, 1.0).expect("unit normal");
             for (d, sd) in self.drift.iter_mut().zip(self.drift_sd) {
-                *d = *d * keep + sd * (1.0 - keep * keep).sqrt() * unit.sample(&mut self.rng);
+                let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng);
+                *d = *d * keep + sd * (1.0 - keep * keep).sqrt() * n;
             }
         }
         self.last_measure_s = Some(now);

@@ -16,6 +16,14 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::sync::Arc;
 
+/// The material pads that `terrain collect` drives over, with the label their CSVs get.
+pub const PADS: [(&str, &str); 4] = [
+    ("pad-asphalt", "asphalt"),
+    ("pad-vinyl", "vinyl"),
+    ("pad-turf", "artificial-turf"),
+    ("pad-grass-gravel", "grass-gravel"),
+];
+
 /// One sample of a drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {

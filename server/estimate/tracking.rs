@@ -211,6 +211,33 @@ pub fn run(
     Ok(run)
 }
 
+/// `trials` runs of each controller, sensor-noise seeds 1 onwards, summarised;
+/// `progress(controller, k)` is called before trial `k`.
+pub fn trials(
+    terrain: &Arc<Terrain>,
+    robot: &Arc<RobotDescription>,
+    start: PlanarPose,
+    controllers: &[Controller],
+    params: &TrackingParams,
+    trials: usize,
+    mut progress: impl FnMut(Controller, usize),
+) -> Result<Vec<(TrackingSummary, Vec<TrackingRun>)>, crate::physics::PlaceError> {
+    let mut groups = Vec::with_capacity(controllers.len());
+    for &controller in controllers {
+        let mut runs = Vec::with_capacity(trials);
+        for k in 0..trials {
+            progress(controller, k);
+            let p = TrackingParams {
+                seed: 1 + k as u64,
+                ..*params
+            };
+            runs.push(run(terrain.clone(), robot.clone(), start, controller, &p)?);
+        }
+        groups.push((TrackingSummary::of(controller, &runs), runs));
+    }
+    Ok(groups)
+}
+
 /// Mean and standard deviation of a metric over trials.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Stat {

@@ -5,7 +5,7 @@
 use super::{Plan, PlanError, Planner};
 use crate::control::{nearest_obstacle, Behavior, GoToGoal, GoToGoalParams};
 use crate::geom::{PlanarPose, Pose, Twist};
-use crate::predict::{Failure, FailureMonitor, PredictParams, Verdict};
+use crate::predict::{Failure, FailureMonitor, PredictParams};
 use crate::sim::SimRobot;
 use crate::terrain::{BoxObstacle, Terrain};
 use serde::Serialize;
@@ -330,12 +330,7 @@ pub fn drive(
         if let Some(Failure { kind, t, x, y }) =
             monitor.check(t, truth_now, sim.world().hull_in_contact())
         {
-            let name = match kind {
-                Verdict::Tipover => "tipover",
-                Verdict::Collision => "collision",
-                Verdict::OffMap => "off_map",
-                _ => "stuck",
-            };
+            let name = kind.as_str();
             failure = Some(DriveFailure {
                 kind: name.into(),
                 t,

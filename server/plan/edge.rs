@@ -5,7 +5,7 @@
 use super::EdgeParams;
 use crate::control::{nearest_obstacle, GoToGoal, GoToGoalParams};
 use crate::geom::{PlanarPose, Twist};
-use crate::physics::{PlaceError, RobotWorld};
+use crate::physics::RobotWorld;
 use crate::predict::{FailureMonitor, PredictParams, Verdict};
 use serde::Serialize;
 
@@ -47,11 +47,7 @@ pub fn simulate(
         yaw: dy.atan2(dx),
     };
     if let Err(e) = world.set_state(start, Twist::ZERO, [0.0; 2]) {
-        let kind = match e {
-            PlaceError::OffMap { .. } => Verdict::OffMap,
-            PlaceError::InObstacle { .. } => Verdict::Collision,
-        };
-        return fail(kind, 0.0);
+        return fail(Verdict::of_placement(&e), 0.0);
     }
     let dt = params.dt_s;
     let judge = PredictParams {

@@ -72,6 +72,26 @@ impl Verdict {
     pub fn is_failure(self) -> bool {
         !matches!(self, Verdict::Ok | Verdict::Unknown)
     }
+
+    /// The wire name (as serialised).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Ok => "ok",
+            Verdict::Tipover => "tipover",
+            Verdict::Collision => "collision",
+            Verdict::Stuck => "stuck",
+            Verdict::OffMap => "off_map",
+            Verdict::Unknown => "unknown",
+        }
+    }
+
+    /// What it means for a robot to start where it cannot be placed.
+    pub fn of_placement(e: &PlaceError) -> Verdict {
+        match e {
+            PlaceError::OffMap { .. } => Verdict::OffMap,
+            PlaceError::InObstacle { .. } => Verdict::Collision,
+        }
+    }
 }
 
 /// The first failure on the predicted path.
@@ -250,19 +270,15 @@ impl Predictor {
             yaw: start.pose.yaw,
         };
         if let Err(e) = world.set_state(planar, start.twist, start.track_mps) {
+            tracing::debug!(error = %e, "prediction starts off the map or in an obstacle");
+            let kind = Verdict::of_placement(&e);
             let failure = Failure {
-                kind: Verdict::OffMap,
+                kind,
                 t: 0.0,
                 x: start.pose.x,
                 y: start.pose.y,
             };
-            tracing::debug!(error = %e, "prediction starts off the map or in an obstacle");
-            let kind = if matches!(e, PlaceError::OffMap { .. }) {
-                Verdict::OffMap
-            } else {
-                Verdict::Collision
-            };
-            return done(kind, Some(Failure { kind, ..failure }), trajectory, began);
+            return done(kind, Some(failure), trajectory, began);
         }
         let pose0 = world.pose();
         trajectory.push(TrajectoryPoint::at(0.0, pose0));

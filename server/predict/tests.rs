@@ -237,6 +237,20 @@ fn predictions_match_what_the_simulated_robot_then_does() {
 }
 
 #[test]
+fn verdict_names_are_the_wire_names() {
+    for v in [
+        Verdict::Ok,
+        Verdict::Tipover,
+        Verdict::Collision,
+        Verdict::Stuck,
+        Verdict::OffMap,
+        Verdict::Unknown,
+    ] {
+        assert_eq!(serde_json::to_value(v).unwrap(), v.as_str());
+    }
+}
+
+#[test]
 fn with_the_adrc_correction_the_prediction_turns_as_the_corrected_robot_does() {
     let p = predictor(Terrain::flat("flat", 10.0, 0.1, 0.8));
     let start = at(5.0, 5.0, 0.0);

@@ -782,6 +782,7 @@ impl Loop {
                 u64::MAX,
             ),
         };
+        let judged = self.operator_cmd(now).unwrap_or(cmd);
         RobotState {
             t: now.duration_since(self.started).as_secs_f64(),
             robot_t: sample.t,
@@ -798,9 +799,9 @@ impl Loop {
             controller: self.controller,
             estop: self.estop,
             mode: self.mode,
-            cmd_operator: self.operator_cmd(now).unwrap_or(cmd),
+            cmd_operator: judged,
             plan: self.plan.clone(),
-            correction: self.correction_for(self.operator_cmd(now).unwrap_or(cmd)),
+            correction: self.correction_for(judged),
             slip: SlipStatus {
                 enabled: self.adrc_on,
                 alpha: self.ekf.alpha(),
