@@ -193,6 +193,58 @@ fn main() {
 
     disaster_site(&dir);
     pads(&dir);
+    crossings(&dir);
+}
+
+/// Two materials side by side, 7 x 7 m each, the boundary along x = 7: the seed's
+/// terrain-transition experiments (6.4.1, asphalt and vinyl, vinyl and grass-gravel).
+/// Each half is built like its pad, so a drive here meets the same ground as on the pads.
+fn crossings(dir: &Path) {
+    for (name, left, right) in [
+        ("cross-asphalt-vinyl", "asphalt", "vinyl"),
+        ("cross-vinyl-grass-gravel", "vinyl", "grass-gravel"),
+    ] {
+        let res = 0.1;
+        let (nx, ny) = (141, 71);
+        let height = |material: &str, x: f64, y: f64| {
+            if material == "grass-gravel" {
+                0.02 * x + 0.015 * y + 0.01 * noise(x * 0.4, y * 0.4, 51)
+            } else {
+                0.0
+            }
+        };
+        let rows: Vec<Vec<f64>> = (0..ny)
+            .map(|j| {
+                (0..nx)
+                    .map(|i| {
+                        let (x, y) = (i as f64 * res, j as f64 * res);
+                        let h = if x < 7.0 {
+                            height(left, x, y)
+                        } else {
+                            height(right, x - 7.0, y)
+                        };
+                        (h * 1000.0).round() / 1000.0
+                    })
+                    .collect()
+            })
+            .collect();
+        write(
+            dir,
+            name,
+            json!({
+                "name": name,
+                "description": format!("{left} (x < 7 m) beside {right} (x > 7 m), 14 x 7 m: the seed's terrain-transition experiment (6.4.1) for the terrain classifier: `tracksight terrain collect --crossing`."),
+                "resolution": res, "origin": [0.0, 0.0],
+                "heights": rows,
+                "friction": 0.6,
+                "regions": [
+                    {"material": left, "polygon": [[0, 0], [7, 0], [7, 7], [0, 7]]},
+                    {"material": right, "polygon": [[7, 0], [14, 0], [14, 7], [7, 7]]}
+                ],
+                "start": [3.5, 3.5, 0.0]
+            }),
+        );
+    }
 }
 
 /// One uniform 7 x 7 m pad per material of the seed's tracking experiments (5.4), room for

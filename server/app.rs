@@ -73,7 +73,7 @@ pub async fn run_with_pad(
     let (control, control_task) = runtime::spawn(
         link,
         config.robot.limits,
-        config.control,
+        config.control.clone(),
         started,
         predictions.clone(),
         Some((planning, plan_rx)),

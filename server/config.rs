@@ -53,6 +53,76 @@ pub enum TerrainCommand {
     /// Drive the simulated robot over each material pad like an operator would and write
     /// labelled CSVs (t,x,y,theta,v,omega,label) to a folder; prints {"files", "samples"}.
     Collect(CollectArgs),
+    /// The feature study (seed 6.3.1): least squares of the next pose over the Eq. 6.3
+    /// library per terrain; prints {"terrains": [{label, samples, r2, weights}]}, a table
+    /// on stderr, and draws Fig. 6.1 with --plot.
+    Features(FeaturesArgs),
+    /// Train a terrain model (window weights -> PCA -> RBF SVM) from labelled CSVs; prints
+    /// {"classes", "train_accuracy", "test_accuracy"}.
+    Train(TrainArgs),
+    /// Classify a drive with a terrain model; prints {"predictions": [{"t", "label"}]},
+    /// and the accuracy and confusion matrix if the CSV is labelled.
+    Classify(ClassifyArgs),
+}
+
+/// Which regression the window estimator fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RegressionKind {
+    /// Body-frame increments over a lag (robust; the default).
+    Body,
+    /// The seed's Eq. 6.4 on absolute pose (the baseline).
+    Eq64,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FeaturesArgs {
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label).
+    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Draw the weights (seed Fig. 6.1) to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<std::path::PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TrainArgs {
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`.
+    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Where to write the model (JSON).
+    #[arg(long, value_name = "MODEL")]
+    pub out: std::path::PathBuf,
+    /// The window's regression.
+    #[arg(long, value_enum, default_value_t = RegressionKind::Body)]
+    pub regression: RegressionKind,
+    /// Samples in the moving window.
+    #[arg(long, default_value_t = 400, value_name = "N")]
+    pub window: usize,
+    /// Lag of the body regression (s).
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub lag: f64,
+    /// Principal components kept (at most the number of weights).
+    #[arg(long, default_value_t = 10, value_name = "K")]
+    pub components: usize,
+    /// SVM box constraint.
+    #[arg(long, default_value_t = 10.0, value_name = "C")]
+    pub c: f64,
+    /// RBF width; default 1 / (components x variance).
+    #[arg(long, value_name = "G")]
+    pub gamma: Option<f64>,
+    /// Train on every N-th window.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub stride: usize,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ClassifyArgs {
+    /// A model from `terrain train`; default the built-in model for the default robot.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<std::path::PathBuf>,
+    /// A terrain CSV (t,x,y,theta,v,omega[,label]).
+    #[arg(long, value_name = "CSV")]
+    pub data: std::path::PathBuf,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -71,6 +141,10 @@ pub struct CollectArgs {
     /// Robot: a built-in name (storm) or a robot description JSON file.
     #[arg(long, default_value = "storm", value_name = "R")]
     pub robot: String,
+    /// Drive across the two-material terrains (cross-asphalt-vinyl,
+    /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 40 s.
+    #[arg(long)]
+    pub crossing: bool,
 }
 
 /// Which controller `eval-tracking` scores.
@@ -521,6 +595,10 @@ pub struct ServeArgs {
     /// s0_pose, s0_aug, q_aug, ...); unset fields keep the seed's values.
     #[arg(long, value_name = "F")]
     pub ekf_config: Option<std::path::PathBuf>,
+    /// Terrain model naming the ground from the robot's motion (`terrain train`); default
+    /// the built-in model for the default robot; `off` classifies nothing.
+    #[arg(long, value_name = "MODEL")]
+    pub terrain_model: Option<String>,
 }
 
 /// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.
@@ -606,6 +684,25 @@ pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
 }
 
 /// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
+/// The terrain model of `--terrain-model`: a file, `off`, or (unset) the built-in one.
+pub fn load_terrain_model(
+    arg: Option<&str>,
+) -> Result<Option<Arc<crate::classify::TerrainModel>>, ConfigError> {
+    use crate::classify::TerrainModel;
+    let model = match arg {
+        Some("off") => return Ok(None),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| ConfigError(format!("--terrain-model {path}: {e}")))?;
+            TerrainModel::from_json(&text)
+                .map_err(|e| ConfigError(format!("--terrain-model {path}: {e}")))?
+        }
+        None => TerrainModel::builtin()
+            .map_err(|e| ConfigError(format!("the built-in terrain model: {e}")))?,
+    };
+    Ok(Some(Arc::new(model)))
+}
+
 pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, ConfigError> {
     let Some(path) = path else {
         return Ok(Default::default());
@@ -720,6 +817,7 @@ impl ServeArgs {
             control: ControlParams {
                 deadman: Duration::from_millis(self.deadman_ms),
                 ekf: load_ekf(self.ekf_config.as_deref())?,
+                terrain_model: load_terrain_model(self.terrain_model.as_deref())?,
                 ..ControlParams::default()
             },
             sim: SimParams {

@@ -1,6 +1,8 @@
 //! `tracksight`: parse the command line, start tracing, run, map errors to exit codes
 //! (2 for bad input, 1 for other failures).
 
+mod terrain_commands;
+
 use clap::Parser;
 use tracksight::config::{Cli, Command};
 
@@ -19,9 +21,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Plan(a)) => return plan(&a),
         Some(Command::Drive(a)) => return drive(&a),
         Some(Command::EvalTracking(a)) => return eval_tracking(&a),
-        Some(Command::Terrain {
-            command: tracksight::config::TerrainCommand::Collect(a),
-        }) => return collect(&a),
+        Some(Command::Terrain { command }) => return terrain_commands::run(&command),
         None => cli.serve,
     };
     let config = match args.check() {
@@ -56,7 +56,7 @@ fn main() -> std::process::ExitCode {
 
 /// Runs a one-shot subcommand: bad input exits 2, a failure 1, the result is one JSON
 /// document on stdout.
-fn one_shot<T: serde::Serialize>(
+pub(crate) fn one_shot<T: serde::Serialize>(
     name: &str,
     run: impl FnOnce() -> Result<Result<T, String>, String>,
 ) -> std::process::ExitCode {
@@ -167,60 +167,5 @@ fn eval_tracking(args: &tracksight::config::EvalTrackingArgs) -> std::process::E
             }
         };
         Ok(Ok(out))
-    })
-}
-
-fn collect(args: &tracksight::config::CollectArgs) -> std::process::ExitCode {
-    use tracksight::classify::collect;
-    one_shot("terrain collect", || {
-        if !(args.seconds.is_finite() && args.seconds >= 10.0 && args.seconds <= 3600.0) {
-            return Err(format!("--seconds {}: expected 10 to 3600", args.seconds));
-        }
-        if !(1..=100).contains(&args.seeds) {
-            return Err(format!("--seeds {}: expected 1 to 100", args.seeds));
-        }
-        let robot = std::sync::Arc::new(
-            tracksight::config::load_robot(&args.robot).map_err(|e| e.to_string())?,
-        );
-        if let Err(e) = std::fs::create_dir_all(&args.out) {
-            return Ok(Err(format!("--out {}: {e}", args.out.display())));
-        }
-        let mut files = Vec::new();
-        let mut samples = 0;
-        for (pad, label) in collect::PADS {
-            let terrain = match tracksight::terrain::Terrain::builtin(pad) {
-                Some(Ok(t)) => std::sync::Arc::new(t),
-                _ => return Ok(Err(format!("the built-in terrain {pad} is missing"))),
-            };
-            let c = terrain.center();
-            let start = tracksight::geom::PlanarPose {
-                x: c[0],
-                y: c[1],
-                yaw: 0.0,
-            };
-            for seed in args.first_seed..args.first_seed + args.seeds {
-                let params = collect::CollectParams {
-                    duration_s: args.seconds,
-                    seed,
-                    ..Default::default()
-                };
-                let rows = match collect::drive(terrain.clone(), robot.clone(), start, &params) {
-                    Ok(r) => r,
-                    Err(e) => return Ok(Err(format!("{pad}: {e}"))),
-                };
-                let path = args.out.join(format!("{label}-{seed}.csv"));
-                if let Err(e) = std::fs::write(&path, collect::to_csv(&rows, label)) {
-                    return Ok(Err(format!("cannot write {}: {e}", path.display())));
-                }
-                eprintln!(
-                    "terrain collect: {} ({} samples)",
-                    path.display(),
-                    rows.len()
-                );
-                samples += rows.len();
-                files.push(path.display().to_string());
-            }
-        }
-        Ok(Ok(serde_json::json!({"files": files, "samples": samples})))
     })
 }

@@ -3,7 +3,7 @@
 // while this dashboard is in control and the operator is driving; when they stop, the
 // server's deadman stops the robot.
 
-import { TerrainMap, MATERIAL_COLOURS } from "./map.js";
+import { TerrainMap, MATERIAL_COLOURS, terrainColour } from "./map.js";
 import { Joystick } from "./joystick.js";
 
 const $ = (id) => document.getElementById(id);
@@ -142,6 +142,11 @@ function handle(msg) {
       $("slip-values").textContent =
         `α ${msg.alpha.map((a) => a.toFixed(2)).join(" ")}  β ${msg.beta.map((b) => b.toFixed(3)).join(" ")}`;
       drawSlip();
+      break;
+    case "terrain_class":
+      state.terrain = msg;
+      map.setTerrainLabel(msg.label);
+      updateTerrain(msg);
       break;
     case "plan":
       state.plan = msg;
@@ -541,6 +546,29 @@ $("cancel-goal").onclick = () => send({ type: "cancel_goal" });
 $("adrc").onchange = () => send({ type: "adrc", enabled: $("adrc").checked });
 
 // The last minute of α1..3 (top, 0 to 1.5) and β1..3 (bottom, ±0.3): x, y, θ in three colours.
+// The Terrain card: the label, a bar per known terrain's score, the window's state.
+function updateTerrain(msg) {
+  const tag = $("terrain-label");
+  tag.textContent = msg.label || "—";
+  tag.style.background = msg.label ? terrainColour(msg.label) : "";
+  tag.style.color = msg.label ? "#111" : "";
+  tag.dataset.label = msg.label || "";
+  const rows = Object.entries(msg.scores || {}).map(([name, p]) =>
+    `<div class="meter" data-terrain="${name}"><label>${name}</label><div class="bar"><i style="width:${(100 * p).toFixed(0)}%;background:${terrainColour(name)}"></i></div><span class="mono">${(100 * p).toFixed(0)} %</span></div>`);
+  $("terrain-scores").innerHTML = rows.join("");
+  const w = $("terrain-window");
+  w.dataset.window = msg.window;
+  if (msg.window === "filling") {
+    w.textContent = `Window filling: ${msg.have} of ${msg.need} samples. Drive and turn to name the ground.`;
+  } else if (msg.window === "degenerate") {
+    w.textContent = "Holding the last label: standing still or driving straight tells nothing about the ground. Turn to refresh it.";
+  } else if (msg.label === "unfamiliar") {
+    w.textContent = `Unlike every known terrain (distance ${msg.distance.toFixed(1)} > ${msg.threshold.toFixed(1)}): new ground, a transition, or a fault.`;
+  } else {
+    w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}.`;
+  }
+}
+
 function drawSlip() {
   const cv = $("slip-plot"), ctx = cv.getContext("2d");
   const dpr = window.devicePixelRatio || 1;

@@ -219,11 +219,16 @@ export class TerrainMap {
     this.follow = false;
   }
 
+  // The terrain the classifier names now: the trail from here on takes its colour.
+  setTerrainLabel(label) {
+    this.terrainLabel = label || null;
+  }
+
   setPose(pose) {
     this.robot = pose;
     const last = this.trail[this.trail.length - 1];
     if (!last || Math.hypot(pose.x - last[0], pose.y - last[1]) > 0.03) {
-      this.trail.push([pose.x, pose.y]);
+      this.trail.push([pose.x, pose.y, this.terrainLabel || null]);
       if (this.trail.length > 4000) this.trail.splice(0, 1000);
     }
   }
@@ -394,17 +399,24 @@ export class TerrainMap {
     ctx.restore();
   }
 
+  // The trail, each stretch coloured by the terrain the classifier named there.
   drawTrail(ctx) {
     if (this.trail.length < 2) return;
-    ctx.beginPath();
-    this.trail.forEach(([x, y], n) => {
-      const [a, b] = this.toScreen(x, y);
-      n ? ctx.lineTo(a, b) : ctx.moveTo(a, b);
-    });
-    ctx.strokeStyle = "rgba(57,160,255,0.85)";
-    ctx.lineWidth = 2;
+    ctx.lineWidth = 3;
     ctx.lineJoin = "round";
-    ctx.stroke();
+    ctx.lineCap = "round";
+    let start = 0;
+    for (let n = 1; n <= this.trail.length; n++) {
+      if (n < this.trail.length && this.trail[n][2] === this.trail[start][2]) continue;
+      ctx.beginPath();
+      for (let k = start; k < Math.min(n + 1, this.trail.length); k++) {
+        const [a, b] = this.toScreen(this.trail[k][0], this.trail[k][1]);
+        k === start ? ctx.moveTo(a, b) : ctx.lineTo(a, b);
+      }
+      ctx.strokeStyle = terrainColour(this.trail[start][2]);
+      ctx.stroke();
+      start = n;
+    }
   }
 
   drawRobot(ctx) {
@@ -461,4 +473,21 @@ export class TerrainMap {
     ctx.fillStyle = "#8b97a4";
     ctx.fillText(this.contourStep ? `contours every ${this.contourStep} m` : "flat: no contours", x, y - 10);
   }
+}
+
+// Colours of the terrain labels on the trail and in the Terrain card.
+const TERRAIN_COLOURS = {
+  asphalt: "#9aa3ad",
+  vinyl: "#f0b429",
+  "artificial-turf": "#3ccf6e",
+  "grass-gravel": "#b07d4f",
+  unfamiliar: "#ff4fd8",
+};
+
+export function terrainColour(label) {
+  if (!label) return "rgba(57,160,255,0.85)";
+  if (TERRAIN_COLOURS[label]) return TERRAIN_COLOURS[label];
+  let h = 0;
+  for (const c of label) h = (h * 31 + c.charCodeAt(0)) % 360;
+  return `hsl(${h}, 70%, 60%)`;
 }

@@ -240,6 +240,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         let mut last_control: Option<(Option<ClientId>, bool)> = None;
         let mut last_plan = u64::MAX;
         let mut adrc_tick = 0u64;
+        let mut last_terrain: Option<(Option<String>, crate::classify::WindowState)> = None;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -253,6 +254,17 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         let mut v = serde_json::to_value(st.slip).unwrap_or_default();
                         v["type"] = "adrc".into();
                         if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
+                    }
+                    // terrain_class: at the adrc rate, and at once when the label or the
+                    // window's state changes.
+                    if let Some(tc) = st.terrain.as_deref() {
+                        let key = (tc.label.clone(), tc.window);
+                        if adrc_tick % 6 == 0 || last_terrain.as_ref() != Some(&key) {
+                            last_terrain = Some(key);
+                            let mut v = serde_json::to_value(tc).unwrap_or_default();
+                            v["type"] = "terrain_class".into();
+                            if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
+                        }
                     }
                     if st.plan.seq != last_plan {
                         last_plan = st.plan.seq;

@@ -4,9 +4,14 @@
 //! near its edge), recorded with realistic positioning error (white noise and a slowly
 //! wandering drift, as UWB positioning has).
 //!
+//! With a dwell time the drive moves between the terrain's material regions, staying in
+//! each for the dwell time: drives that cross from one material to another (seed 6.4.1).
+//! Every sample is labelled with the material under the robot's true position.
+//!
 //! Rows are the terrain CSV of DESIGN.md: `t,x,y,theta,v,omega,label`, one per pose sample
 //! (the robot's positioning rate), `v` and `omega` from the track encoders.
 
+use super::data::Drive;
 use crate::control::{GoToGoal, GoToGoalParams};
 use crate::geom::{PlanarPose, Twist};
 use crate::robot::RobotDescription;
@@ -16,13 +21,17 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::sync::Arc;
 
-/// The material pads that `terrain collect` drives over, with the label their CSVs get.
+/// The material pads that `terrain collect` drives over, with the material their CSVs
+/// are labelled with.
 pub const PADS: [(&str, &str); 4] = [
     ("pad-asphalt", "asphalt"),
     ("pad-vinyl", "vinyl"),
     ("pad-turf", "artificial-turf"),
     ("pad-grass-gravel", "grass-gravel"),
 ];
+
+/// The two-material terrains that `terrain collect --crossing` drives over.
+pub const CROSSINGS: [&str; 2] = ["cross-asphalt-vinyl", "cross-vinyl-grass-gravel"];
 
 /// One sample of a drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +57,9 @@ pub struct CollectParams {
     pub drift_rad: f64,
     /// Keep this far from the terrain's edge (m). Default 1.
     pub margin_m: f64,
+    /// Move to the next material region after this long (s); `None` stays on the whole
+    /// terrain.
+    pub dwell_s: Option<f64>,
 }
 
 impl Default for CollectParams {
@@ -58,20 +70,47 @@ impl Default for CollectParams {
             drift_m: 0.007,
             drift_rad: 0.01,
             margin_m: 1.0,
+            dwell_s: None,
         }
     }
 }
 
 /// Drives the simulated robot over `terrain` from `start` and records what its sensors
-/// report.
+/// report, labelled with the material under it.
 pub fn drive(
     terrain: Arc<Terrain>,
     robot: Arc<RobotDescription>,
     start: PlanarPose,
     params: &CollectParams,
-) -> Result<Vec<Sample>, crate::physics::PlaceError> {
-    let b = terrain.bounds();
-    let centre = terrain.center();
+) -> Result<Drive, crate::physics::PlaceError> {
+    // The zones to drive in: the whole terrain, or each region's bounding box in turn.
+    let mut zones = vec![terrain.bounds()];
+    if params.dwell_s.is_some() && !terrain.regions.is_empty() {
+        zones = terrain
+            .regions
+            .iter()
+            .map(|r| {
+                r.polygon.iter().fold(
+                    [
+                        f64::INFINITY,
+                        f64::INFINITY,
+                        f64::NEG_INFINITY,
+                        f64::NEG_INFINITY,
+                    ],
+                    |b, p| {
+                        [
+                            b[0].min(p[0]),
+                            b[1].min(p[1]),
+                            b[2].max(p[0]),
+                            b[3].max(p[1]),
+                        ]
+                    },
+                )
+            })
+            .collect();
+    }
+    let dwell = params.dwell_s.unwrap_or(f64::INFINITY).max(1.0);
+    let labels_of = terrain.clone();
     let sim_params = SimParams {
         seed: params.seed,
         drift_m: params.drift_m,
@@ -90,12 +129,24 @@ pub fn drive(
     let mut returning = false;
     let dt = sim.dt_s();
     let steps = (params.duration_s / dt).ceil() as usize;
-    let mut out = Vec::with_capacity((params.duration_s * robot.sensors.pose_rate_hz) as usize + 1);
+    let cap = (params.duration_s * robot.sensors.pose_rate_hz) as usize + 1;
+    let mut out = Vec::with_capacity(cap);
+    let mut labels = Vec::with_capacity(cap);
+    let mut zone = usize::MAX;
     for k in 1..=steps {
         let t = k as f64 * dt;
         let Some(m) = sim.step(cmd) else {
             continue;
         };
+        let truth = sim.world().pose();
+        labels.push(labels_of.material_at(truth.x, truth.y).to_string());
+        let now = ((t / dwell) as usize) % zones.len();
+        if now != zone {
+            zone = now;
+            returning = false;
+        }
+        let b = zones[zone];
+        let centre = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
         out.push(Sample {
             t: m.t,
             x: m.pose.x,
@@ -119,11 +170,25 @@ pub fn drive(
         };
         if returning {
             let d = (centre[0] - here.x).hypot(centre[1] - here.y);
-            if d < 1.0 {
+            // Crossing into the next region, an operator resumes manoeuvring once well
+            // inside it rather than driving on to its middle.
+            let inside = params.dwell_s.is_some()
+                && here.x > b[0] + 1.5 * params.margin_m
+                && here.x < b[2] - 1.5 * params.margin_m
+                && here.y > b[1] + 1.5 * params.margin_m
+                && here.y < b[3] - 1.5 * params.margin_m;
+            if d < 1.0 || inside {
                 returning = false;
                 hold_until = t;
             } else {
                 cmd = homing.update(here, centre, None, 1.0 / robot.sensors.pose_rate_hz);
+                {
+                    // An operator heading somewhere steers as they go: weave.
+                    let weave = 0.5 * (std::f64::consts::TAU * t / 3.0).sin();
+                    cmd = lim
+                        .clamp(Twist::new(cmd.v, cmd.w + weave))
+                        .unwrap_or(Twist::ZERO);
+                }
                 continue;
             }
         }
@@ -140,20 +205,34 @@ pub fn drive(
             hold_until = t + rng.random_range(1.0..3.0);
         }
     }
-    Ok(out)
+    Ok(Drive {
+        source: labels_of.name.clone(),
+        samples: out,
+        labels: Some(labels),
+    })
 }
 
-/// The drive as terrain CSV with a label on every row.
-pub fn to_csv(samples: &[Sample], label: &str) -> String {
+/// The drive as terrain CSV, with its labels if it has them.
+pub fn to_csv(drive: &Drive) -> String {
     use std::fmt::Write;
-    let mut s = String::with_capacity(samples.len() * 64 + 32);
-    s.push_str("t,x,y,theta,v,omega,label\n");
-    for r in samples {
-        let _ = writeln!(
+    let mut s = String::with_capacity(drive.samples.len() * 64 + 32);
+    s.push_str(if drive.labels.is_some() {
+        "t,x,y,theta,v,omega,label\n"
+    } else {
+        "t,x,y,theta,v,omega\n"
+    });
+    for (i, r) in drive.samples.iter().enumerate() {
+        let _ = write!(
             s,
-            "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{label}",
+            "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5}",
             r.t, r.x, r.y, r.theta, r.v, r.omega
         );
+        match drive.labels.as_ref().and_then(|l| l.get(i)) {
+            Some(l) => {
+                let _ = writeln!(s, ",{l}");
+            }
+            None => s.push('\n'),
+        }
     }
     s
 }
@@ -175,7 +254,8 @@ mod tests {
             duration_s: 40.0,
             ..Default::default()
         };
-        let rows = drive(t.clone(), robot.clone(), start, &p).unwrap();
+        let d = drive(t.clone(), robot.clone(), start, &p).unwrap();
+        let rows = &d.samples;
         // 50 Hz positioning.
         assert!(
             (rows.len() as f64 - 40.0 * 50.0).abs() < 5.0,
@@ -192,15 +272,49 @@ mod tests {
             "turns both ways"
         );
         // Deterministic for a seed; another seed is another drive.
-        assert_eq!(drive(t.clone(), robot.clone(), start, &p).unwrap(), rows);
+        assert!(d.labels.as_ref().unwrap().iter().all(|l| l == "vinyl"));
+        assert_eq!(drive(t.clone(), robot.clone(), start, &p).unwrap(), d);
         let other = drive(t, robot, start, &CollectParams { seed: 2, ..p }).unwrap();
-        assert_ne!(other, rows);
-        let csv = to_csv(&rows[..3], "vinyl");
+        assert_ne!(&other.samples, rows);
+        let head = Drive {
+            source: "x".into(),
+            samples: rows[..3].to_vec(),
+            labels: Some(vec!["vinyl".into(); 3]),
+        };
+        let csv = to_csv(&head);
         let mut lines = csv.lines();
         assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label"));
         let first: Vec<&str> = lines.next().unwrap().split(',').collect();
         assert_eq!(first.len(), 7);
         assert_eq!(first[6], "vinyl");
         assert!(first[..6].iter().all(|f| f.parse::<f64>().is_ok()));
+        let back = super::super::data::parse_csv(&csv, std::path::Path::new("x")).unwrap();
+        assert_eq!(back.labels, head.labels);
+    }
+
+    #[test]
+    fn a_crossing_drive_visits_both_materials_and_labels_each_sample_by_the_ground() {
+        let t = Arc::new(Terrain::builtin(CROSSINGS[0]).unwrap().unwrap());
+        let robot = Arc::new(RobotDescription::storm());
+        let p = CollectParams {
+            duration_s: 90.0,
+            dwell_s: Some(30.0),
+            ..Default::default()
+        };
+        let start = PlanarPose {
+            x: 3.5,
+            y: 3.5,
+            yaw: 0.0,
+        };
+        let d = drive(t, robot, start, &p).unwrap();
+        let labels = d.labels.unwrap();
+        let changes = labels.windows(2).filter(|w| w[0] != w[1]).count();
+        assert!((2..=8).contains(&changes), "{changes} crossings");
+        for (s, l) in d.samples.iter().zip(&labels) {
+            // The label follows the true position; the measured one is within centimetres.
+            if (s.x - 7.0).abs() > 0.1 {
+                assert_eq!(l, if s.x < 7.0 { "asphalt" } else { "vinyl" }, "{s:?}");
+            }
+        }
     }
 }

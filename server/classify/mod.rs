@@ -6,8 +6,13 @@
 //! Pure and synchronous.
 
 pub mod collect;
+pub mod data;
+pub mod model;
 pub mod pca;
+pub mod study;
+pub mod svm;
 pub mod window;
 
+pub use model::{Classified, Classifier, TerrainModel, WindowState};
 pub use pca::{Pca, PcaError};
-pub use window::{WindowEstimate, WindowParams, WindowedLs};
+pub use window::{Regression, WindowEstimate, WindowParams, WindowedLs};

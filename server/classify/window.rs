@@ -1,47 +1,164 @@
-//! Moving-window least squares of the seed's Eq. 6.4:
+//! Moving-window least squares of how the robot answers its commands (seed 6.3.2), in two
+//! regressions:
 //!
-//! ```text
-//! x₊ = w11·x + w12·VΔt + w13·VΔt·cos θ + w14·VΔt·sin θ
-//! y₊ = w21·y + w22·VΔt + w23·VΔt·cos θ + w24·VΔt·sin θ
-//! θ₊ = w31·θ + w32·VΔt + w33·VΔt·cos θ + w34·VΔt·sin θ
-//!      + w35·ωΔt + w36·ωΔt·cos θ + w37·ωΔt·sin θ
-//! ```
+//! - [`Regression::Eq64`], the seed's Eq. 6.4 on absolute pose, one sample apart:
 //!
-//! fitted over the last `window` samples (400 by default, the seed's) and updated per
-//! sample without refitting from scratch: the normal equations of each output are kept as
-//! running sums, the sample leaving the window subtracted, the one entering added. θ is
-//! unwrapped (the seed's remark: a wrapped θ makes the regression fail). Each solve
-//! normalises the regressors by their RMS over the window and adds a small ridge, so a
-//! window where the robot stands still (every motion regressor zero) is reported as
+//!   ```text
+//!   x₊ = w11·x + w12·VΔt + w13·VΔt·cos θ + w14·VΔt·sin θ
+//!   y₊ = w21·y + w22·VΔt + w23·VΔt·cos θ + w24·VΔt·sin θ
+//!   θ₊ = w31·θ + w32·VΔt + w33·VΔt·cos θ + w34·VΔt·sin θ
+//!        + w35·ωΔt + w36·ωΔt·cos θ + w37·ωΔt·sin θ
+//!   ```
+//!
+//!   Kept as the baseline. With centimetre positioning noise it is badly conditioned: one
+//!   sample's motion (6 mm at 0.3 m/s and 50 Hz) is smaller than the noise, the noisy pose
+//!   is also a regressor (which biases its weight), and while the heading changes little
+//!   over the window `VΔt`, `VΔt·cos θ` and `VΔt·sin θ` are nearly collinear, so the
+//!   weights depend on the heading as much as on the ground.
+//!
+//! - [`Regression::Body`], the robust estimator: the same question (how far did the robot
+//!   go, sideways and round, for the motion its tracks made) asked in the robot's own frame
+//!   and over a lag of `lag_s` (1 s by default) instead of one sample, so the motion is
+//!   large against the noise, the pose never appears as a regressor, and the weights do not
+//!   depend on the heading:
+//!
+//!   ```text
+//!   forward  = a1·∫V + a2·∫|ω|        (forward slip, and what turning costs it)
+//!   sideways = b1·∫V + b2·∫Vω          (crabbing, and skidding out of a turn)
+//!   Δθ       = c1·∫ω + c2·∫Vω          (turning slip in place, and on the move)
+//!   ```
+//!
+//!   with the displacement over the lag rotated into the frame of the mean heading and the
+//!   integrals taken over the same lag from the track encoders.
+//!
+//! Both are fitted over the last `window` samples (400 by default, the seed's) and updated
+//! per sample without refitting from scratch: the normal equations of each output are kept
+//! as running sums, the row leaving the window subtracted, the one entering added. θ is
+//! unwrapped (a wrapped θ makes the regression fail, as the seed remarks). Each solve
+//! normalises the regressors by their RMS over the window and adds a small ridge; a window
+//! that does not excite every regressor (standing still, or never turning) is reported as
 //! degenerate instead of producing garbage weights.
 
 use crate::geom::wrap_angle;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
+/// Which regression the window fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Regression {
+    /// The seed's Eq. 6.4 on absolute pose (15 weights): the baseline.
+    Eq64,
+    /// Body-frame increments over a lag (6 weights): the robust estimator, the default.
+    #[default]
+    Body,
+}
+
+impl Regression {
+    /// Names of the weights, in the order [`WindowEstimate::Weights`] gives them.
+    pub fn names(self) -> &'static [&'static str] {
+        match self {
+            Regression::Eq64 => &[
+                "w11", "w12", "w13", "w14", "w21", "w22", "w23", "w24", "w31", "w32", "w33", "w34",
+                "w35", "w36", "w37",
+            ],
+            Regression::Body => &["a1", "a2", "b1", "b2", "c1", "c2"],
+        }
+    }
+
+    /// Number of weights.
+    pub fn weights(self) -> usize {
+        self.names().len()
+    }
+
+    /// Regressors per output (x/forward, y/sideways, θ).
+    fn dims(self) -> [usize; 3] {
+        match self {
+            Regression::Eq64 => [4, 4, 7],
+            Regression::Body => [2, 2, 2],
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Regression::Eq64 => "eq64",
+            Regression::Body => "body",
+        }
+    }
+}
+
 /// Tunables of the window estimator.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct WindowParams {
-    /// Samples in the window. Default 400 (4 s at 100 Hz, the seed's).
+    pub regression: Regression,
+    /// Samples in the window. Default 400 (the seed's; 8 s at the robot's 50 Hz).
     pub window: usize,
+    /// Lag of the body regression (s). Default 1.
+    pub lag_s: f64,
     /// Ridge on the normalised normal equations (relative). Default 1e-9.
     pub ridge: f64,
     /// A normalised normal matrix whose smallest Cholesky pivot is below this is
-    /// degenerate (a regressor without variation). Default 1e-7.
+    /// degenerate (two regressors that move together). Default 1e-7.
     pub min_pivot: f64,
+    /// Body regression: a regressor whose RMS over the window is below this (m or rad per
+    /// lag) is not excited enough to be estimated. Default 0.03.
+    pub min_excitation: f64,
+    /// A gap between samples longer than this restarts the window (s). Default 0.5.
+    pub max_gap_s: f64,
 }
 
 impl Default for WindowParams {
     fn default() -> Self {
         Self {
+            regression: Regression::Body,
             window: 400,
+            lag_s: 1.0,
             ridge: 1e-9,
             min_pivot: 1e-7,
+            min_excitation: 0.03,
+            max_gap_s: 0.5,
         }
     }
 }
 
-/// The weights of Eq. 6.4 over the current window.
+impl WindowParams {
+    /// The seed's estimator: Eq. 6.4, 400 samples.
+    pub fn seed() -> Self {
+        Self {
+            regression: Regression::Eq64,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the tunables, naming the first bad one.
+    pub fn check(&self) -> Result<(), String> {
+        if self.window < 20 {
+            return Err(format!(
+                "window must be at least 20 samples, got {}",
+                self.window
+            ));
+        }
+        for (name, v) in [
+            ("lag_s", self.lag_s),
+            ("max_gap_s", self.max_gap_s),
+            ("ridge", self.ridge),
+            ("min_pivot", self.min_pivot),
+            ("min_excitation", self.min_excitation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be a finite number >= 0, got {v}"));
+            }
+        }
+        if self.lag_s <= 0.0 || self.max_gap_s <= 0.0 {
+            return Err("lag_s and max_gap_s must be > 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// The weights over the current window.
 #[derive(Debug, Clone, PartialEq)]
 pub enum WindowEstimate {
     /// Fewer than `window` samples yet.
@@ -49,49 +166,51 @@ pub enum WindowEstimate {
     /// The window does not excite every regressor (e.g. the robot stood still); names the
     /// output whose fit is degenerate.
     Degenerate { output: &'static str },
-    /// `[w11..w14, w21..w24, w31..w37]`.
-    Weights([f64; 15]),
+    /// In [`Regression::names`] order.
+    Weights(Vec<f64>),
 }
 
-const NX: usize = 4;
-const NT: usize = 7;
+const MAXK: usize = 7;
+const OUTPUTS: [&str; 3] = ["x", "y", "theta"];
 
-/// Running normal equations `Σ φφᵀ`, `Σ φ·y` of one output.
+/// Running normal equations `Σ φφᵀ`, `Σ φ·y` of one output with `k` regressors.
 #[derive(Debug, Clone)]
 struct Normal {
-    g: DMatrix<f64>,
-    b: DVector<f64>,
+    k: usize,
+    g: SMatrix<f64, MAXK, MAXK>,
+    b: SVector<f64, MAXK>,
 }
 
 impl Normal {
     fn new(k: usize) -> Self {
         Self {
-            g: DMatrix::zeros(k, k),
-            b: DVector::zeros(k),
+            k,
+            g: SMatrix::zeros(),
+            b: SVector::zeros(),
         }
     }
 
-    fn add(&mut self, phi: &[f64], y: f64, sign: f64) {
-        let k = phi.len();
-        for i in 0..k {
+    fn add(&mut self, phi: &[f64; MAXK], y: f64, sign: f64) {
+        for i in 0..self.k {
             self.b[i] += sign * phi[i] * y;
-            for j in 0..k {
+            for j in 0..self.k {
                 self.g[(i, j)] += sign * phi[i] * phi[j];
             }
         }
     }
 
     /// Solves with RMS normalisation and a ridge; `None` if degenerate.
-    fn solve(&self, n: usize, p: &WindowParams) -> Option<Vec<f64>> {
-        let k = self.b.len();
-        let scale: Vec<f64> = (0..k)
-            .map(|i| (self.g[(i, i)] / n as f64).max(0.0).sqrt())
-            .collect();
-        if scale.iter().any(|s| !(s.is_finite() && *s > 1e-12)) {
-            return None;
+    fn solve(&self, n: usize, p: &WindowParams, min_rms: f64, out: &mut Vec<f64>) -> bool {
+        let k = self.k;
+        let mut scale = [0.0; MAXK];
+        for (i, s) in scale.iter_mut().enumerate().take(k) {
+            *s = (self.g[(i, i)] / n as f64).max(0.0).sqrt();
+            if !(s.is_finite() && *s > 1e-12 && *s >= min_rms) {
+                return false;
+            }
         }
-        let mut a = DMatrix::zeros(k, k);
-        let mut r = DVector::zeros(k);
+        let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
+        let mut r = nalgebra::DVector::<f64>::zeros(k);
         for i in 0..k {
             r[i] = self.b[i] / (n as f64 * scale[i]);
             for j in 0..k {
@@ -99,23 +218,35 @@ impl Normal {
             }
             a[(i, i)] += p.ridge;
         }
-        let chol = a.clone().cholesky()?;
-        let l = chol.l();
+        let Some(chol) = a.cholesky() else {
+            return false;
+        };
+        let l = chol.l_dirty();
         if (0..k).any(|i| l[(i, i)] * l[(i, i)] < p.min_pivot) {
-            return None;
+            return false;
         }
         let z = chol.solve(&r);
-        Some((0..k).map(|i| z[i] / scale[i]).collect())
+        out.extend((0..k).map(|i| z[i] / scale[i]));
+        true
     }
 }
 
-/// One sample's regressors and outputs.
+/// One row of the three regressions.
 #[derive(Debug, Clone, Copy)]
 struct Row {
-    fx: [f64; NX],
-    fy: [f64; NX],
-    ft: [f64; NT],
+    phi: [[f64; MAXK]; 3],
     y: [f64; 3],
+}
+
+/// A past sample of the body regression: pose with unwrapped θ and the running integrals
+/// `∫V`, `∫ω`, `∫|ω|`, `∫Vω` up to it.
+#[derive(Debug, Clone, Copy)]
+struct Past {
+    t: f64,
+    x: f64,
+    y: f64,
+    th: f64,
+    int: [f64; 4],
 }
 
 /// The online estimator. Feed it consecutive samples with [`push`](Self::push).
@@ -123,27 +254,27 @@ struct Row {
 pub struct WindowedLs {
     params: WindowParams,
     rows: VecDeque<Row>,
-    nx: Normal,
-    ny: Normal,
-    nt: Normal,
-    /// The previous sample: pose with unwrapped θ, and its command.
-    last: Option<([f64; 3], f64, f64, f64)>,
-    theta_unwrapped: f64,
-    last_theta_raw: f64,
+    normals: [Normal; 3],
+    /// The previous sample (unwrapped θ), its raw θ and its measured v, ω.
+    last: Option<(Past, f64, f64, f64)>,
+    /// Body regression: samples back to one lag ago.
+    history: VecDeque<Past>,
 }
 
 impl WindowedLs {
     pub fn new(params: WindowParams) -> Self {
+        let d = params.regression.dims();
         Self {
             params,
             rows: VecDeque::with_capacity(params.window + 1),
-            nx: Normal::new(NX),
-            ny: Normal::new(NX),
-            nt: Normal::new(NT),
+            normals: [Normal::new(d[0]), Normal::new(d[1]), Normal::new(d[2])],
             last: None,
-            theta_unwrapped: 0.0,
-            last_theta_raw: 0.0,
+            history: VecDeque::new(),
         }
+    }
+
+    pub fn params(&self) -> &WindowParams {
+        &self.params
     }
 
     /// Starts over (a gap in the data, a relocalisation).
@@ -151,7 +282,7 @@ impl WindowedLs {
         *self = Self::new(self.params);
     }
 
-    /// Samples in the window.
+    /// Rows in the window.
     pub fn len(&self) -> usize {
         self.rows.len()
     }
@@ -161,34 +292,57 @@ impl WindowedLs {
     }
 
     /// A sample at time `t`: pose `(x, y, θ)` (θ may be wrapped) and the measured `v`, `ω`.
-    /// Non-finite samples are skipped; time going backwards restarts the window.
+    /// Non-finite samples are skipped; time going backwards or a gap restarts the window.
     pub fn push(&mut self, t: f64, x: f64, y: f64, theta: f64, v: f64, w: f64) {
         if ![t, x, y, theta, v, w].iter().all(|a| a.is_finite()) {
             return;
         }
-        let th = match self.last {
-            None => theta,
-            Some(_) => self.theta_unwrapped + wrap_angle(theta - self.last_theta_raw),
-        };
-        self.last_theta_raw = theta;
-        self.theta_unwrapped = th;
-        if let Some((prev, pt, pv, pw)) = self.last {
-            let dt = t - pt;
-            if dt <= 0.0 {
-                self.reset();
-                self.last_theta_raw = theta;
-                self.theta_unwrapped = theta;
-                self.last = Some(([x, y, theta], t, v, w));
-                return;
-            }
-            let (vd, wd) = (pv * dt, pw * dt);
-            let (c, s) = (prev[2].cos(), prev[2].sin());
-            let row = Row {
-                fx: [prev[0], vd, vd * c, vd * s],
-                fy: [prev[1], vd, vd * c, vd * s],
-                ft: [prev[2], vd, vd * c, vd * s, wd, wd * c, wd * s],
-                y: [x, y, th],
+        let Some((prev, prev_raw, pv, pw)) = self.last else {
+            let first = Past {
+                t,
+                x,
+                y,
+                th: theta,
+                int: [0.0; 4],
             };
+            self.last = Some((first, theta, v, w));
+            self.history.push_back(first);
+            return;
+        };
+        let dt = t - prev.t;
+        if dt <= 0.0 || dt > self.params.max_gap_s {
+            self.reset();
+            self.push(t, x, y, theta, v, w);
+            return;
+        }
+        let th = prev.th + wrap_angle(theta - prev_raw);
+        // Zero-order hold of the previous sample's measured motion, as in Eq. 6.4.
+        let (vd, wd) = (pv * dt, pw * dt);
+        let now = Past {
+            t,
+            x,
+            y,
+            th,
+            int: [
+                prev.int[0] + vd,
+                prev.int[1] + wd,
+                prev.int[2] + wd.abs(),
+                prev.int[3] + pv * wd,
+            ],
+        };
+        self.last = Some((now, theta, v, w));
+        let row = match self.params.regression {
+            Regression::Eq64 => {
+                let (c, s) = (prev.th.cos(), prev.th.sin());
+                let mut phi = [[0.0; MAXK]; 3];
+                phi[0][..4].copy_from_slice(&[prev.x, vd, vd * c, vd * s]);
+                phi[1][..4].copy_from_slice(&[prev.y, vd, vd * c, vd * s]);
+                phi[2].copy_from_slice(&[prev.th, vd, vd * c, vd * s, wd, wd * c, wd * s]);
+                Some(Row { phi, y: [x, y, th] })
+            }
+            Regression::Body => self.body_row(now),
+        };
+        if let Some(row) = row {
             self.add(&row, 1.0);
             self.rows.push_back(row);
             if self.rows.len() > self.params.window {
@@ -197,13 +351,40 @@ impl WindowedLs {
                 }
             }
         }
-        self.last = Some(([x, y, th], t, v, w));
+    }
+
+    /// The body-frame row from the sample one lag before `now`, if the history reaches
+    /// that far back.
+    fn body_row(&mut self, now: Past) -> Option<Row> {
+        self.history.push_back(now);
+        let lag = self.params.lag_s;
+        // Keep the newest sample at least one lag old at the front.
+        while self.history.len() > 2 && now.t - self.history[1].t >= lag - 1e-9 {
+            self.history.pop_front();
+        }
+        let then = *self.history.front()?;
+        if now.t - then.t < lag - 1e-9 {
+            return None;
+        }
+        let (dx, dy) = (now.x - then.x, now.y - then.y);
+        let m = 0.5 * (now.th + then.th);
+        let (c, s) = (m.cos(), m.sin());
+        let d: [f64; 4] = std::array::from_fn(|i| now.int[i] - then.int[i]);
+        let [iv, iw, iaw, ivw] = d;
+        let mut phi = [[0.0; MAXK]; 3];
+        phi[0][..2].copy_from_slice(&[iv, iaw]);
+        phi[1][..2].copy_from_slice(&[iv, ivw]);
+        phi[2][..2].copy_from_slice(&[iw, ivw]);
+        Some(Row {
+            phi,
+            y: [dx * c + dy * s, -dx * s + dy * c, now.th - then.th],
+        })
     }
 
     fn add(&mut self, r: &Row, sign: f64) {
-        self.nx.add(&r.fx, r.y[0], sign);
-        self.ny.add(&r.fy, r.y[1], sign);
-        self.nt.add(&r.ft, r.y[2], sign);
+        for (o, n) in self.normals.iter_mut().enumerate() {
+            n.add(&r.phi[o], r.y[o], sign);
+        }
     }
 
     /// The weights over the current window.
@@ -215,20 +396,16 @@ impl WindowedLs {
                 need: self.params.window,
             };
         }
-        let p = &self.params;
-        let Some(wx) = self.nx.solve(n, p) else {
-            return WindowEstimate::Degenerate { output: "x" };
+        let min_rms = match self.params.regression {
+            Regression::Eq64 => 0.0,
+            Regression::Body => self.params.min_excitation,
         };
-        let Some(wy) = self.ny.solve(n, p) else {
-            return WindowEstimate::Degenerate { output: "y" };
-        };
-        let Some(wt) = self.nt.solve(n, p) else {
-            return WindowEstimate::Degenerate { output: "theta" };
-        };
-        let mut w = [0.0; 15];
-        w[..4].copy_from_slice(&wx);
-        w[4..8].copy_from_slice(&wy);
-        w[8..].copy_from_slice(&wt);
+        let mut w = Vec::with_capacity(self.params.regression.weights());
+        for (o, normal) in self.normals.iter().enumerate() {
+            if !normal.solve(n, &self.params, min_rms, &mut w) {
+                return WindowEstimate::Degenerate { output: OUTPUTS[o] };
+            }
+        }
         if w.iter().all(|v| v.is_finite()) {
             WindowEstimate::Weights(w)
         } else {
@@ -252,7 +429,7 @@ mod tests {
             1.0, -0.03, 0.06, 0.85, // y
             1.0, 0.02, 0.01, -0.02, 0.7, 0.03, -0.04, // theta
         ];
-        let mut est = WindowedLs::new(WindowParams::default());
+        let mut est = WindowedLs::new(WindowParams::seed());
         let mut rng = StdRng::seed_from_u64(3);
         let noise = Gauss::new(0.0, 1e-5).unwrap();
         let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
@@ -299,7 +476,7 @@ mod tests {
     fn standing_still_is_degenerate_and_a_short_window_is_filling() {
         let mut est = WindowedLs::new(WindowParams {
             window: 50,
-            ..Default::default()
+            ..WindowParams::seed()
         });
         assert_eq!(
             est.estimate(),
@@ -317,5 +494,57 @@ mod tests {
         est.push(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
         est.push(0.0, 1.0, 2.0, 0.3, 0.1, 0.0);
         assert_eq!(est.len(), 0);
+    }
+
+    /// A robot that slips in known ways, seen through centimetre positioning noise: the
+    /// body regression recovers the slip, whatever the heading.
+    #[test]
+    fn body_regression_recovers_known_slip_through_positioning_noise() {
+        let (a1, b1, b2, c1, c2) = (0.8, 0.02, -0.1, 0.6, 0.3);
+        let mut est = WindowedLs::new(WindowParams::default());
+        let mut rng = StdRng::seed_from_u64(5);
+        let pos = Gauss::new(0.0, 0.01).unwrap();
+        let ang = Gauss::new(0.0, 0.0175).unwrap();
+        let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 2.0f64);
+        let dt = 0.02;
+        for k in 0..1200 {
+            let t = k as f64 * dt;
+            let v = 0.3 + 0.2 * (0.9 * t).sin();
+            let w = 0.8 * (0.5 * t).sin() + 0.3 * (2.1 * t).cos();
+            est.push(
+                t,
+                x + pos.sample(&mut rng),
+                y + pos.sample(&mut rng),
+                wrap_angle(th + ang.sample(&mut rng)),
+                v,
+                w,
+            );
+            let fwd = a1 * v * dt;
+            let side = b1 * v * dt + b2 * v * w * dt;
+            x += fwd * th.cos() - side * th.sin();
+            y += fwd * th.sin() + side * th.cos();
+            th += c1 * w * dt + c2 * v * w * dt;
+        }
+        let WindowEstimate::Weights(got) = est.estimate() else {
+            panic!("{:?}", est.estimate());
+        };
+        let want = [a1, 0.0, b1, b2, c1, c2];
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() < 0.06,
+                "{}: {g} vs {w}: {got:?}",
+                Regression::Body.names()[i]
+            );
+        }
+        // Driving straight only: turning is not excited, and it says so.
+        let mut straight = WindowedLs::new(WindowParams::default());
+        for k in 0..1000 {
+            let t = k as f64 * 0.02;
+            straight.push(t, 0.3 * t, 0.0, 0.0, 0.3, 0.0);
+        }
+        assert!(matches!(
+            straight.estimate(),
+            WindowEstimate::Degenerate { .. }
+        ));
     }
 }

@@ -448,7 +448,7 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
     s
 }
 
-fn fmt_num(v: f64) -> String {
+pub(crate) fn fmt_num(v: f64) -> String {
     if v.abs() >= 10.0 {
         format!("{v:.1}")
     } else {
@@ -456,7 +456,7 @@ fn fmt_num(v: f64) -> String {
     }
 }
 
-fn xml_escape(t: &str) -> String {
+pub(crate) fn xml_escape(t: &str) -> String {
     t.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

@@ -17,6 +17,7 @@ use crate::robot::Limits;
 use crate::sim::RobotSample;
 use crate::terrain::BoxObstacle;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
@@ -25,7 +26,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 pub type ClientId = u64;
 
 /// Tunables of the control loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ControlParams {
     /// No fresh command from the controller for this long stops the robot. Default 300 ms.
     pub deadman: Duration,
@@ -37,6 +38,9 @@ pub struct ControlParams {
     pub lost_after: Duration,
     /// The slip EKF's tunables (ADRC).
     pub ekf: crate::estimate::SlipEkfParams,
+    /// The terrain model that names the ground from the telemetry; `None` classifies
+    /// nothing.
+    pub terrain_model: Option<Arc<crate::classify::TerrainModel>>,
 }
 
 impl Default for ControlParams {
@@ -47,6 +51,7 @@ impl Default for ControlParams {
             stale_after: Duration::from_millis(250),
             lost_after: Duration::from_secs(1),
             ekf: crate::estimate::SlipEkfParams::default(),
+            terrain_model: None,
         }
     }
 }
@@ -197,12 +202,37 @@ pub struct RobotState {
     pub plan: Arc<PlanStatus>,
     /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
     pub slip: SlipStatus,
+    /// The terrain under the robot, named from its motion (sent as `terrain_class`).
+    #[serde(skip)]
+    pub terrain: Option<Arc<TerrainClass>>,
     /// The correction ADRC applies to `cmd_operator` now, if it is on: the predictor
     /// predicts the command as the robot will be told it.
     #[serde(skip)]
     pub correction: Option<crate::predict::Correction>,
     /// Increases with every publication.
     pub seq: u64,
+}
+
+/// The terrain classifier's verdict, as the `terrain_class` message reports it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TerrainClass {
+    /// The terrain, `unfamiliar`, or null before the first full window.
+    pub label: Option<String>,
+    /// Score per known terrain (sum 1).
+    pub scores: BTreeMap<String, f64>,
+    /// filling, degenerate (the robot stood still or drove straight: the last label is
+    /// held) or ready.
+    pub window: crate::classify::WindowState,
+    /// Whether the window is still filling, and how far.
+    pub filling: bool,
+    pub have: usize,
+    pub need: usize,
+    /// Distance to the nearest known terrain and the threshold above which it is
+    /// unfamiliar.
+    pub distance: Option<f64>,
+    pub threshold: f64,
+    /// Robot clock of the sample it classified (s).
+    pub t: f64,
 }
 
 /// The slip EKF's estimate, as the `adrc` message reports it.
@@ -350,6 +380,9 @@ struct Loop {
     plan: Arc<PlanStatus>,
     /// The slip EKF, fed by every measurement.
     ekf: crate::estimate::SlipEkf,
+    /// The terrain classifier, fed by every measurement, and its latest verdict.
+    classifier: Option<crate::classify::Classifier>,
+    terrain: Option<Arc<TerrainClass>>,
     ekf_t: Option<f64>,
     /// ADRC on, and the α, β it corrects with (refreshed at 10 Hz).
     adrc_on: bool,
@@ -708,6 +741,33 @@ impl Loop {
             self.adrc_refreshed = Some(now);
             self.adrc_snapshot = Some(self.ekf.clone());
         }
+        if let Some(c) = self.classifier.as_mut() {
+            let m = c.model().clone();
+            let out = c.push(&crate::classify::data::Sample {
+                t: s.t,
+                x: s.pose.x,
+                y: s.pose.y,
+                theta: s.pose.yaw,
+                v: s.twist.v,
+                omega: s.twist.w,
+            });
+            self.terrain = Some(Arc::new(TerrainClass {
+                label: out.label.clone(),
+                scores: m
+                    .classes
+                    .iter()
+                    .cloned()
+                    .zip(out.scores.iter().copied())
+                    .collect(),
+                window: out.window,
+                filling: out.window == crate::classify::WindowState::Filling,
+                have: out.have,
+                need: out.need,
+                distance: out.distance,
+                threshold: m.familiarity.threshold,
+                t: s.t,
+            }));
+        }
     }
 
     /// A new measurement: in auto mode, the follower's command for it.
@@ -808,6 +868,7 @@ impl Loop {
                 beta: self.ekf.beta(),
                 sigma: self.ekf.sigma(),
             },
+            terrain: self.terrain.clone(),
             seq: self.seq,
         }
     }
@@ -826,6 +887,12 @@ pub fn spawn(
 ) -> (ControlHandle, tokio::task::JoinHandle<()>) {
     let (req_tx, mut req_rx) =
         mpsc::channel::<(Request, oneshot::Sender<Result<(), ControlError>>)>(256);
+    let tick_period = params.tick;
+    let classifier = params
+        .terrain_model
+        .clone()
+        .map(crate::classify::Classifier::new);
+    let ekf = crate::estimate::SlipEkf::new(params.ekf);
     let mut lp = Loop {
         params,
         limits,
@@ -846,8 +913,10 @@ pub fn spawn(
             status: "idle",
             ..PlanStatus::default()
         }),
-        ekf: crate::estimate::SlipEkf::new(params.ekf),
+        ekf,
         ekf_t: None,
+        classifier,
+        terrain: None,
         adrc_on: false,
         adrc_snapshot: None,
         adrc_refreshed: None,
@@ -864,7 +933,7 @@ pub fn spawn(
         worker,
     } = link;
     let task = tokio::spawn(async move {
-        let mut tick = tokio::time::interval(params.tick);
+        let mut tick = tokio::time::interval(tick_period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let forward = |lp: &Loop, now: Instant| {
             let (twist, _) = lp.command(now);

@@ -1,0 +1,542 @@
+//! The terrain model (seed Fig. 6.4): window weights -> standardised PCA -> one-versus-rest
+//! RBF SVM, plus a familiarity test, trained from labelled drives and stored as a
+//! versioned JSON file; and [`Classifier`], which runs it online, one sample at a time.
+
+use super::data::{Drive, Sample};
+use super::pca::{Pca, PcaError};
+use super::svm::{Svm, SvmError, SvmParams};
+use super::window::{WindowEstimate, WindowParams, WindowedLs};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// `format` of a model file.
+pub const FORMAT: &str = "tracksight-terrain-model";
+/// `version` this build writes and reads.
+pub const VERSION: u32 = 1;
+/// The label reported for a weight pattern far from every known terrain.
+pub const UNFAMILIAR: &str = "unfamiliar";
+
+/// How far from the known terrains a window's components may lie before it is
+/// unfamiliar: per class mean and spread in PCA space, and a threshold on the smallest
+/// normalised distance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Familiarity {
+    pub mean: Vec<Vec<f64>>,
+    pub sd: Vec<Vec<f64>>,
+    /// Distances above this are unfamiliar: `margin` times the training windows'
+    /// `quantile` distance to their own class.
+    pub threshold: f64,
+}
+
+impl Familiarity {
+    /// RMS over components of `(z - mean) / sd` to the nearest class.
+    pub fn distance(&self, z: &[f64]) -> f64 {
+        self.mean
+            .iter()
+            .zip(&self.sd)
+            .map(|(m, s)| Self::to_class(z, m, s))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn to_class(z: &[f64], m: &[f64], s: &[f64]) -> f64 {
+        let d2: f64 = z
+            .iter()
+            .zip(m.iter().zip(s))
+            .map(|(v, (m, s))| ((v - m) / s).powi(2))
+            .sum();
+        (d2 / z.len().max(1) as f64).sqrt()
+    }
+}
+
+/// What training saw and scored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingInfo {
+    pub files: Vec<String>,
+    /// Training windows per class.
+    pub windows: BTreeMap<String, usize>,
+    pub train_accuracy: f64,
+    /// Per-sample accuracy on the held-out last quarter of every drive (a fresh window
+    /// there, so no training sample is in it).
+    pub test_accuracy: f64,
+}
+
+/// A trained terrain model: what `terrain train` writes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TerrainModel {
+    pub format: String,
+    pub version: u32,
+    pub classes: Vec<String>,
+    pub window: WindowParams,
+    pub pca: Pca,
+    pub svm: Svm,
+    pub familiarity: Familiarity,
+    pub training: TrainingInfo,
+}
+
+/// Tunables of training.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainParams {
+    pub window: WindowParams,
+    /// Principal components kept (capped at the number of weights). Default 10.
+    pub components: usize,
+    pub svm: SvmParams,
+    /// Train on every `stride`-th window (windows a few samples apart are nearly the
+    /// same). Default 10; raised if needed to keep at most `max_windows`.
+    pub stride: usize,
+    /// Default 4000 (the kernel matrix is `max_windows²` numbers).
+    pub max_windows: usize,
+    /// Share of every drive held out for the test score (its end). Default 0.25.
+    pub test_share: f64,
+    /// Familiarity: quantile and margin of the threshold. Defaults 0.99 and 1.5.
+    pub familiar_quantile: f64,
+    pub familiar_margin: f64,
+}
+
+impl Default for TrainParams {
+    fn default() -> Self {
+        Self {
+            window: WindowParams::default(),
+            components: 10,
+            svm: SvmParams::default(),
+            stride: 10,
+            max_windows: 4000,
+            test_share: 0.25,
+            familiar_quantile: 0.99,
+            familiar_margin: 1.5,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{0} has no label column: training needs labelled drives (t,x,y,theta,v,omega,label)")]
+    Unlabelled(String),
+    #[error("training needs at least two terrain labels, got {0:?}")]
+    OneClass(Vec<String>),
+    #[error("no usable windows for {0:?}: drives too short for the {1}-sample window, or the robot hardly moved or turned")]
+    NoWindows(Vec<String>, usize),
+    #[error("bad window parameters: {0}")]
+    Window(String),
+    #[error(transparent)]
+    Pca(#[from] PcaError),
+    #[error(transparent)]
+    Svm(#[from] SvmError),
+    #[error("not a terrain model: {0}")]
+    Parse(String),
+    #[error("terrain model version {found} is not supported (this build reads version {VERSION}); retrain it with `tracksight terrain train`")]
+    Version { found: u32 },
+    #[error("terrain model is inconsistent: {0}")]
+    Inconsistent(String),
+    #[error("no built-in terrain model {0:?} in this build")]
+    NoBuiltin(String),
+}
+
+static BUILTIN: include_dir::Dir<'_> =
+    include_dir::include_dir!("$CARGO_MANIFEST_DIR/assets/models");
+
+/// File name of the default robot's built-in model in `assets/models`.
+pub const BUILTIN_MODEL: &str = "terrain-storm.json";
+
+/// Weight vectors of a drive: `(sample index, weights)` wherever the window is ready.
+pub fn drive_features(samples: &[Sample], window: WindowParams) -> Vec<(usize, Vec<f64>)> {
+    let mut est = WindowedLs::new(window);
+    let mut out = Vec::new();
+    for (i, s) in samples.iter().enumerate() {
+        est.push(s.t, s.x, s.y, s.theta, s.v, s.omega);
+        if let WindowEstimate::Weights(w) = est.estimate() {
+            out.push((i, w));
+        }
+    }
+    out
+}
+
+/// Accuracy and confusion of labelled predictions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Score {
+    pub samples: usize,
+    pub accuracy: f64,
+    /// Labels of the rows and columns; the last column counts samples labelled
+    /// unfamiliar or not yet labelled.
+    pub labels: Vec<String>,
+    /// `confusion[truth][predicted]`.
+    pub confusion: Vec<Vec<usize>>,
+}
+
+impl Score {
+    /// Scores `(truth, predicted)` pairs; a prediction outside `labels` (unfamiliar, none)
+    /// lands in the last column.
+    pub fn of<'a>(
+        labels: &[String],
+        pairs: impl IntoIterator<Item = (&'a str, Option<&'a str>)>,
+    ) -> Score {
+        let k = labels.len();
+        let mut confusion = vec![vec![0usize; k + 1]; k];
+        let (mut n, mut right) = (0usize, 0usize);
+        for (truth, pred) in pairs {
+            let Some(t) = labels.iter().position(|l| l == truth) else {
+                continue;
+            };
+            let p = pred
+                .and_then(|p| labels.iter().position(|l| l == p))
+                .unwrap_or(k);
+            confusion[t][p] += 1;
+            n += 1;
+            right += usize::from(t == p);
+        }
+        Score {
+            samples: n,
+            accuracy: if n > 0 { right as f64 / n as f64 } else { 0.0 },
+            labels: labels.to_vec(),
+            confusion,
+        }
+    }
+}
+
+impl TerrainModel {
+    /// Trains on labelled drives; `progress` hears what is happening.
+    pub fn train(
+        drives: &[Drive],
+        params: &TrainParams,
+        mut progress: impl FnMut(&str),
+    ) -> Result<TerrainModel, ModelError> {
+        params.window.check().map_err(ModelError::Window)?;
+        let mut classes: Vec<String> = Vec::new();
+        for d in drives {
+            let labels = d
+                .labels
+                .as_ref()
+                .ok_or_else(|| ModelError::Unlabelled(d.source.clone()))?;
+            for l in labels {
+                if !classes.contains(l) {
+                    classes.push(l.clone());
+                }
+            }
+        }
+        classes.sort();
+        if classes.len() < 2 {
+            return Err(ModelError::OneClass(classes));
+        }
+        // Training windows from the first part of each drive, test windows from a fresh
+        // estimator over the rest.
+        let mut train_x = Vec::new();
+        let mut train_y = Vec::new();
+        let mut test = Vec::new();
+        for d in drives {
+            let labels = d.labels.as_deref().unwrap_or_default();
+            let split = ((d.samples.len() as f64) * (1.0 - params.test_share)).round() as usize;
+            let split = split.min(d.samples.len());
+            for (i, w) in drive_features(&d.samples[..split], params.window) {
+                train_x.push(w);
+                train_y.push(class_of(&classes, &labels[i]));
+            }
+            test.push((split, d));
+        }
+        let present: Vec<String> = classes
+            .iter()
+            .enumerate()
+            .filter(|(c, _)| !train_y.contains(c))
+            .map(|(_, l)| l.clone())
+            .collect();
+        if !present.is_empty() {
+            return Err(ModelError::NoWindows(present, params.window.window));
+        }
+        let stride = params
+            .stride
+            .max(1)
+            .max(train_x.len().div_ceil(params.max_windows.max(1)));
+        let keep: Vec<usize> = (0..train_x.len()).step_by(stride).collect();
+        let x: Vec<Vec<f64>> = keep.iter().map(|&i| train_x[i].clone()).collect();
+        let y: Vec<usize> = keep.iter().map(|&i| train_y[i]).collect();
+        let mut windows = BTreeMap::new();
+        for c in &y {
+            *windows.entry(classes[*c].clone()).or_insert(0) += 1;
+        }
+        let k = params.components.clamp(1, params.window.regression.weights());
+        progress(&format!(
+            "{} training windows ({} per class), every {stride}th of {}; PCA to {k} components",
+            x.len(),
+            windows
+                .iter()
+                .map(|(l, n)| format!("{l} {n}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            train_x.len()
+        ));
+        let pca = Pca::fit(&x, k)?;
+        let z: Vec<Vec<f64>> = x.iter().map(|w| pca.transform(w)).collect();
+        let svm = Svm::train(&z, &y, &classes, &params.svm, |done, total| {
+            progress(&format!("SVM {done}/{total} classes trained"))
+        })?;
+        // Familiarity: per class mean and spread of the components.
+        let mut mean = Vec::new();
+        let mut sd = Vec::new();
+        for c in 0..classes.len() {
+            let rows: Vec<&Vec<f64>> = z
+                .iter()
+                .zip(&y)
+                .filter(|(_, l)| **l == c)
+                .map(|(r, _)| r)
+                .collect();
+            let n = rows.len() as f64;
+            let m: Vec<f64> = (0..k)
+                .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / n)
+                .collect();
+            let s: Vec<f64> = (0..k)
+                .map(|j| {
+                    let v = rows.iter().map(|r| (r[j] - m[j]).powi(2)).sum::<f64>()
+                        / (n - 1.0).max(1.0);
+                    v.sqrt().max(1e-6)
+                })
+                .collect();
+            mean.push(m);
+            sd.push(s);
+        }
+        let mut own: Vec<f64> = z
+            .iter()
+            .zip(&y)
+            .map(|(r, c)| Familiarity::to_class(r, &mean[*c], &sd[*c]))
+            .collect();
+        own.sort_by(f64::total_cmp);
+        let q = own[((own.len() - 1) as f64 * params.familiar_quantile.clamp(0.0, 1.0)) as usize];
+        let familiarity = Familiarity {
+            mean,
+            sd,
+            threshold: q * params.familiar_margin,
+        };
+        let mut model = TerrainModel {
+            format: FORMAT.into(),
+            version: VERSION,
+            classes: classes.clone(),
+            window: params.window,
+            pca,
+            svm,
+            familiarity,
+            training: TrainingInfo {
+                files: drives.iter().map(|d| d.source.clone()).collect(),
+                windows,
+                train_accuracy: 0.0,
+                test_accuracy: 0.0,
+            },
+        };
+        let right = z
+            .iter()
+            .zip(&y)
+            .filter(|(r, c)| model.svm.predict(r).class == **c)
+            .count();
+        model.training.train_accuracy = right as f64 / z.len() as f64;
+        progress("scoring the held-out quarter of every drive");
+        let mut pairs: Vec<(String, Option<String>)> = Vec::new();
+        let shared = Arc::new(model.clone());
+        for (split, d) in test {
+            let labels = d.labels.as_deref().unwrap_or_default();
+            for (i, out) in shared.run(&d.samples[split..]).into_iter().enumerate() {
+                if out.window == WindowState::Filling {
+                    continue;
+                }
+                pairs.push((labels[split + i].clone(), out.label));
+            }
+        }
+        let score = Score::of(
+            &classes,
+            pairs.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
+        );
+        model.training.test_accuracy = score.accuracy;
+        Ok(model)
+    }
+
+    /// The trained model for the default robot that ships in `assets/models`.
+    pub fn builtin() -> Result<TerrainModel, ModelError> {
+        let f = BUILTIN
+            .get_file(BUILTIN_MODEL)
+            .and_then(|f| f.contents_utf8())
+            .ok_or_else(|| ModelError::NoBuiltin(BUILTIN_MODEL.into()))?;
+        Self::from_json(f)
+    }
+
+    /// Reads a model file's text, checking format, version and consistency.
+    pub fn from_json(text: &str) -> Result<TerrainModel, ModelError> {
+        #[derive(Deserialize)]
+        struct Head {
+            format: Option<String>,
+            version: Option<u32>,
+        }
+        let head: Head =
+            serde_json::from_str(text).map_err(|e| ModelError::Parse(e.to_string()))?;
+        if head.format.as_deref() != Some(FORMAT) {
+            return Err(ModelError::Parse(format!(
+                "`format` is {:?}, expected {FORMAT:?}",
+                head.format
+            )));
+        }
+        match head.version {
+            Some(VERSION) => {}
+            found => {
+                return Err(ModelError::Version {
+                    found: found.unwrap_or(0),
+                })
+            }
+        }
+        let jd = &mut serde_json::Deserializer::from_str(text);
+        let m: TerrainModel = serde_path_to_error::deserialize(jd)
+            .map_err(|e| ModelError::Parse(format!("at {}: {}", e.path(), e.inner())))?;
+        m.check().map_err(ModelError::Inconsistent)?;
+        Ok(m)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    fn check(&self) -> Result<(), String> {
+        self.window.check()?;
+        self.svm.check()?;
+        let d = self.window.regression.weights();
+        let k = self.pca.components.len();
+        if self.pca.mean.len() != d || self.pca.scale.len() != d {
+            return Err(format!(
+                "pca has {} features, the window gives {d}",
+                self.pca.mean.len()
+            ));
+        }
+        if k == 0 || self.pca.components.iter().any(|c| c.len() != d) {
+            return Err("pca.components must be rows of the window's length".into());
+        }
+        if self.svm.features() != k {
+            return Err(format!(
+                "svm takes {} features, pca gives {k}",
+                self.svm.features()
+            ));
+        }
+        let labels: Vec<&String> = self.svm.classes.iter().map(|c| &c.label).collect();
+        if labels != self.classes.iter().collect::<Vec<_>>() {
+            return Err("svm classes differ from `classes`".into());
+        }
+        let f = &self.familiarity;
+        if f.mean.len() != self.classes.len()
+            || f.sd.len() != self.classes.len()
+            || f.mean.iter().chain(&f.sd).any(|r| r.len() != k)
+            || f.sd.iter().flatten().any(|s| !(s.is_finite() && *s > 0.0))
+            || !(f.threshold.is_finite() && f.threshold > 0.0)
+        {
+            return Err("familiarity must have a mean and positive sd per class and component, and a threshold > 0".into());
+        }
+        Ok(())
+    }
+
+    /// Classifies a whole drive, one output per sample.
+    pub fn run(self: &Arc<Self>, samples: &[Sample]) -> Vec<Classified> {
+        let mut c = Classifier::new(self.clone());
+        samples.iter().map(|s| c.push(s).clone()).collect()
+    }
+}
+
+fn class_of(classes: &[String], l: &str) -> usize {
+    classes.iter().position(|c| c == l).unwrap_or(0)
+}
+
+/// The state of the window behind a classification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowState {
+    /// Not enough samples yet: no label.
+    Filling,
+    /// The window does not excite every weight (standing still, driving straight): the
+    /// last label is held.
+    Degenerate,
+    /// A fresh classification.
+    Ready,
+}
+
+/// One sample's classification.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Classified {
+    /// The terrain, [`UNFAMILIAR`], or `None` before the first ready window.
+    pub label: Option<String>,
+    /// Score per class (sum 1), in the model's class order; empty before the first label.
+    pub scores: Vec<f64>,
+    /// Distance to the nearest known terrain (1 is typical, above the model's threshold
+    /// unfamiliar).
+    pub distance: Option<f64>,
+    pub window: WindowState,
+    /// Samples in the window and samples it needs.
+    pub have: usize,
+    pub need: usize,
+}
+
+/// The model run online over a stream of samples.
+#[derive(Debug, Clone)]
+pub struct Classifier {
+    model: Arc<TerrainModel>,
+    est: WindowedLs,
+    out: Classified,
+    row: Vec<f64>,
+    dec: Vec<f64>,
+}
+
+impl Classifier {
+    pub fn new(model: Arc<TerrainModel>) -> Self {
+        let need = model.window.window;
+        Self {
+            est: WindowedLs::new(model.window),
+            model,
+            out: Classified {
+                label: None,
+                scores: Vec::new(),
+                distance: None,
+                window: WindowState::Filling,
+                have: 0,
+                need,
+            },
+            row: Vec::new(),
+            dec: Vec::new(),
+        }
+    }
+
+    pub fn model(&self) -> &Arc<TerrainModel> {
+        &self.model
+    }
+
+    /// Starts over (the robot was moved, the link dropped).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.model.clone());
+    }
+
+    /// The latest classification.
+    pub fn current(&self) -> &Classified {
+        &self.out
+    }
+
+    /// Feeds one sample and classifies the window.
+    pub fn push(&mut self, s: &Sample) -> &Classified {
+        self.est.push(s.t, s.x, s.y, s.theta, s.v, s.omega);
+        self.out.have = self.est.len();
+        match self.est.estimate() {
+            WindowEstimate::Filling { .. } => {
+                // A restart (gap, time backwards) forgets the label too.
+                self.out.window = WindowState::Filling;
+                self.out.label = None;
+                self.out.scores.clear();
+                self.out.distance = None;
+            }
+            WindowEstimate::Degenerate { .. } => self.out.window = WindowState::Degenerate,
+            WindowEstimate::Weights(w) => {
+                let z = self.model.pca.transform(&w);
+                self.model
+                    .svm
+                    .decision_into(&z, &mut self.row, &mut self.dec);
+                let p = self.model.svm.scores_of(&self.dec);
+                let d = self.model.familiarity.distance(&z);
+                self.out.window = WindowState::Ready;
+                self.out.label = Some(if d > self.model.familiarity.threshold {
+                    UNFAMILIAR.to_string()
+                } else {
+                    self.model.classes[p.class].clone()
+                });
+                self.out.scores = p.scores;
+                self.out.distance = Some(d);
+            }
+        }
+        &self.out
+    }
+}

@@ -1,0 +1,219 @@
+//! `tracksight terrain ...`: collect labelled drives, study the features, train and run a
+//! terrain model (seed chapter 6).
+
+use crate::one_shot;
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use tracksight::classify::data::{read_csv, Drive};
+use tracksight::classify::model::{Score, TerrainModel, TrainParams, WindowState};
+use tracksight::classify::{collect, study, Regression, WindowParams};
+use tracksight::config::{
+    ClassifyArgs, CollectArgs, FeaturesArgs, RegressionKind, TerrainCommand, TrainArgs,
+};
+
+pub fn run(command: &TerrainCommand) -> ExitCode {
+    match command {
+        TerrainCommand::Collect(a) => collect(a),
+        TerrainCommand::Features(a) => features(a),
+        TerrainCommand::Train(a) => train(a),
+        TerrainCommand::Classify(a) => classify(a),
+    }
+}
+
+fn read_all(paths: &[PathBuf]) -> Result<Vec<Drive>, String> {
+    paths
+        .iter()
+        .map(|p| read_csv(p).map_err(|e| e.to_string()))
+        .collect()
+}
+
+fn collect(args: &CollectArgs) -> ExitCode {
+    one_shot("terrain collect", || {
+        if !(args.seconds.is_finite() && args.seconds >= 10.0 && args.seconds <= 3600.0) {
+            return Err(format!("--seconds {}: expected 10 to 3600", args.seconds));
+        }
+        if !(1..=100).contains(&args.seeds) {
+            return Err(format!("--seeds {}: expected 1 to 100", args.seeds));
+        }
+        let robot =
+            Arc::new(tracksight::config::load_robot(&args.robot).map_err(|e| e.to_string())?);
+        if let Err(e) = std::fs::create_dir_all(&args.out) {
+            return Ok(Err(format!("--out {}: {e}", args.out.display())));
+        }
+        // (terrain, file name stem, dwell between regions)
+        let runs: Vec<(&str, &str, Option<f64>)> = if args.crossing {
+            collect::CROSSINGS
+                .iter()
+                .map(|t| (*t, *t, Some(60.0)))
+                .collect()
+        } else {
+            collect::PADS.iter().map(|(p, l)| (*p, *l, None)).collect()
+        };
+        let mut files = Vec::new();
+        let mut samples = 0;
+        for (name, stem, dwell_s) in runs {
+            let terrain = match tracksight::terrain::Terrain::builtin(name) {
+                Some(Ok(t)) => Arc::new(t),
+                _ => return Ok(Err(format!("the built-in terrain {name} is missing"))),
+            };
+            let c = match terrain.regions.first() {
+                Some(r) if dwell_s.is_some() => r.polygon.iter().fold([0.0, 0.0], |a, p| {
+                    let n = r.polygon.len() as f64;
+                    [a[0] + p[0] / n, a[1] + p[1] / n]
+                }),
+                _ => terrain.center(),
+            };
+            let start = tracksight::geom::PlanarPose {
+                x: c[0],
+                y: c[1],
+                yaw: 0.0,
+            };
+            for seed in args.first_seed..args.first_seed + args.seeds {
+                let params = collect::CollectParams {
+                    duration_s: args.seconds,
+                    seed,
+                    dwell_s,
+                    ..Default::default()
+                };
+                let drive = match collect::drive(terrain.clone(), robot.clone(), start, &params) {
+                    Ok(r) => r,
+                    Err(e) => return Ok(Err(format!("{name}: {e}"))),
+                };
+                let path = args.out.join(format!("{stem}-{seed}.csv"));
+                if let Err(e) = std::fs::write(&path, collect::to_csv(&drive)) {
+                    return Ok(Err(format!("cannot write {}: {e}", path.display())));
+                }
+                eprintln!(
+                    "terrain collect: {} ({} samples)",
+                    path.display(),
+                    drive.samples.len()
+                );
+                samples += drive.samples.len();
+                files.push(path.display().to_string());
+            }
+        }
+        Ok(Ok(json!({"files": files, "samples": samples})))
+    })
+}
+
+fn features(args: &FeaturesArgs) -> ExitCode {
+    one_shot("terrain features", || {
+        let drives = read_all(&args.data)?;
+        if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
+            return Err(format!(
+                "{} has no label column: the study fits each terrain's drives",
+                d.source
+            ));
+        }
+        let mut fits = study::fit(&drives);
+        if fits.is_empty() {
+            return Err("every drive is too short to fit (at least 30 samples)".into());
+        }
+        fits.extend(study::ideal_fit());
+        eprint!("{}", study::table(&fits));
+        if let Some(p) = &args.plot {
+            if let Err(e) = std::fs::write(p, study::plot_svg(&fits)) {
+                return Ok(Err(format!("cannot write {}: {e}", p.display())));
+            }
+            eprintln!("terrain features: drew {}", p.display());
+        }
+        Ok(Ok(json!({"features": study::FEATURES, "terrains": fits})))
+    })
+}
+
+fn train(args: &TrainArgs) -> ExitCode {
+    one_shot("terrain train", || {
+        let window = WindowParams {
+            regression: match args.regression {
+                RegressionKind::Body => Regression::Body,
+                RegressionKind::Eq64 => Regression::Eq64,
+            },
+            window: args.window,
+            lag_s: args.lag,
+            ..WindowParams::default()
+        };
+        window.check().map_err(|e| format!("--window/--lag: {e}"))?;
+        if !(args.c.is_finite() && args.c > 0.0) {
+            return Err(format!("--c {}: expected a number > 0", args.c));
+        }
+        if let Some(g) = args.gamma.filter(|g| !(g.is_finite() && *g > 0.0)) {
+            return Err(format!("--gamma {g}: expected a number > 0"));
+        }
+        if args.components == 0 || args.stride == 0 {
+            return Err("--components and --stride must be at least 1".into());
+        }
+        let drives = read_all(&args.data)?;
+        let params = TrainParams {
+            window,
+            components: args.components,
+            svm: tracksight::classify::svm::SvmParams {
+                c: args.c,
+                gamma: args.gamma,
+                ..Default::default()
+            },
+            stride: args.stride,
+            ..TrainParams::default()
+        };
+        let started = std::time::Instant::now();
+        let model = TerrainModel::train(&drives, &params, |m| eprintln!("terrain train: {m}"))
+            .map_err(|e| e.to_string())?;
+        if let Err(e) = std::fs::write(&args.out, model.to_json()) {
+            return Ok(Err(format!("cannot write {}: {e}", args.out.display())));
+        }
+        eprintln!(
+            "terrain train: wrote {} in {:.1} s ({} support vectors)",
+            args.out.display(),
+            started.elapsed().as_secs_f64(),
+            model.svm.support.len()
+        );
+        Ok(Ok(json!({
+            "classes": model.classes,
+            "train_accuracy": model.training.train_accuracy,
+            "test_accuracy": model.training.test_accuracy,
+            "windows": model.training.windows,
+            "support_vectors": model.svm.support.len(),
+            "regression": model.window.regression.as_str(),
+            "out": args.out.display().to_string(),
+        })))
+    })
+}
+
+fn classify(args: &ClassifyArgs) -> ExitCode {
+    one_shot("terrain classify", || {
+        let path = args
+            .model
+            .as_ref()
+            .map(|p| p.to_string_lossy().into_owned());
+        let model = tracksight::config::load_terrain_model(path.as_deref())
+            .map_err(|e| e.to_string().replace("--terrain-model", "--model"))?
+            .ok_or("--model off: name a model file")?;
+        let drive = read_csv(&args.data).map_err(|e| e.to_string())?;
+        let out = model.run(&drive.samples);
+        let predictions: Vec<_> = drive
+            .samples
+            .iter()
+            .zip(&out)
+            .map(|(s, c)| json!({"t": s.t, "label": c.label, "window": c.window}))
+            .collect();
+        let mut doc = json!({"predictions": predictions, "classes": model.classes});
+        if let Some(labels) = &drive.labels {
+            let score = Score::of(
+                &model.classes,
+                labels
+                    .iter()
+                    .zip(&out)
+                    .filter(|(_, c)| c.window != WindowState::Filling)
+                    .map(|(t, c)| (t.as_str(), c.label.as_deref())),
+            );
+            eprintln!(
+                "terrain classify: {:.1} % of {} samples after the window filled",
+                100.0 * score.accuracy,
+                score.samples
+            );
+            doc["score"] = json!(score);
+        }
+        Ok(Ok(doc))
+    })
+}
