@@ -63,6 +63,23 @@ pub enum TerrainCommand {
     /// Classify a drive with a terrain model; prints {"predictions": [{"t", "label"}]},
     /// and the accuracy and confusion matrix if the CSV is labelled.
     Classify(ClassifyArgs),
+    /// Score a terrain model on labelled drives it never saw; prints {"accuracy",
+    /// "confusion", "files": [{"file", "accuracy", "crossings": [{"t", "label",
+    /// "delay_s"}]}]}.
+    Evaluate(EvaluateArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvaluateArgs {
+    /// A model from `terrain train`; default the built-in model for the default robot.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<std::path::PathBuf>,
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label).
+    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Choose only between these terrains (comma-separated).
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub only: Vec<String>,
 }
 
 /// Which regression the window estimator fits.
@@ -95,11 +112,11 @@ pub struct TrainArgs {
     /// The window's regression.
     #[arg(long, value_enum, default_value_t = RegressionKind::Body)]
     pub regression: RegressionKind,
-    /// Samples in the moving window.
-    #[arg(long, default_value_t = 400, value_name = "N")]
-    pub window: usize,
+    /// Samples in the moving window (default 250 for body, 400 for eq64, the seed's).
+    #[arg(long, value_name = "N")]
+    pub window: Option<usize>,
     /// Lag of the body regression (s).
-    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    #[arg(long, default_value_t = 1.5, value_name = "S")]
     pub lag: f64,
     /// Principal components kept (at most the number of weights).
     #[arg(long, default_value_t = 10, value_name = "K")]
@@ -123,6 +140,10 @@ pub struct ClassifyArgs {
     /// A terrain CSV (t,x,y,theta,v,omega[,label]).
     #[arg(long, value_name = "CSV")]
     pub data: std::path::PathBuf,
+    /// Choose only between these terrains (comma-separated), as the seed did where it
+    /// knew which two grounds meet.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub only: Vec<String>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -142,7 +163,7 @@ pub struct CollectArgs {
     #[arg(long, default_value = "storm", value_name = "R")]
     pub robot: String,
     /// Drive across the two-material terrains (cross-asphalt-vinyl,
-    /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 40 s.
+    /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 60 s.
     #[arg(long)]
     pub crossing: bool,
 }

@@ -8,9 +8,10 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use tracksight::classify::data::{read_csv, Drive};
 use tracksight::classify::model::{Score, TerrainModel, TrainParams, WindowState};
-use tracksight::classify::{collect, study, Regression, WindowParams};
+use tracksight::classify::{collect, study, WindowParams};
 use tracksight::config::{
-    ClassifyArgs, CollectArgs, FeaturesArgs, RegressionKind, TerrainCommand, TrainArgs,
+    ClassifyArgs, CollectArgs, EvaluateArgs, FeaturesArgs, RegressionKind, TerrainCommand,
+    TrainArgs,
 };
 
 pub fn run(command: &TerrainCommand) -> ExitCode {
@@ -19,6 +20,7 @@ pub fn run(command: &TerrainCommand) -> ExitCode {
         TerrainCommand::Features(a) => features(a),
         TerrainCommand::Train(a) => train(a),
         TerrainCommand::Classify(a) => classify(a),
+        TerrainCommand::Evaluate(a) => evaluate(a),
     }
 }
 
@@ -125,14 +127,14 @@ fn features(args: &FeaturesArgs) -> ExitCode {
 
 fn train(args: &TrainArgs) -> ExitCode {
     one_shot("terrain train", || {
+        let base = match args.regression {
+            RegressionKind::Body => WindowParams::default(),
+            RegressionKind::Eq64 => WindowParams::seed(),
+        };
         let window = WindowParams {
-            regression: match args.regression {
-                RegressionKind::Body => Regression::Body,
-                RegressionKind::Eq64 => Regression::Eq64,
-            },
-            window: args.window,
+            window: args.window.unwrap_or(base.window),
             lag_s: args.lag,
-            ..WindowParams::default()
+            ..base
         };
         window.check().map_err(|e| format!("--window/--lag: {e}"))?;
         if !(args.c.is_finite() && args.c > 0.0) {
@@ -180,17 +182,88 @@ fn train(args: &TrainArgs) -> ExitCode {
     })
 }
 
+fn model_arg(model: Option<&std::path::Path>) -> Result<Arc<TerrainModel>, String> {
+    let path = model.map(|p| p.to_string_lossy().into_owned());
+    tracksight::config::load_terrain_model(path.as_deref())
+        .map_err(|e| e.to_string().replace("--terrain-model", "--model"))?
+        .ok_or_else(|| "--model off: name a model file".to_string())
+}
+
+fn evaluate(args: &EvaluateArgs) -> ExitCode {
+    one_shot("terrain evaluate", || {
+        let model = model_arg(args.model.as_deref())?;
+        let drives = read_all(&args.data)?;
+        if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
+            return Err(format!(
+                "{} has no label column: evaluation needs the truth",
+                d.source
+            ));
+        }
+        let classifier = tracksight::classify::Classifier::new(model.clone())
+            .only(&args.only)
+            .map_err(|e| format!("--only: {e}"))?;
+        let mut all: Vec<(String, Option<String>)> = Vec::new();
+        let mut files = Vec::new();
+        for d in &drives {
+            let labels = d.labels.as_deref().unwrap_or_default();
+            let out = classifier.clone().run(&d.samples);
+            let pairs: Vec<(String, Option<String>)> = labels
+                .iter()
+                .zip(&out)
+                .filter(|(_, c)| c.window != WindowState::Filling)
+                .map(|(t, c)| (t.clone(), c.label.clone()))
+                .collect();
+            let score = Score::of(
+                &model.classes,
+                pairs.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
+            );
+            // Every change of the true label: how long until the classifier names the
+            // new one (null if it never does before the next change).
+            let mut crossings = Vec::new();
+            for i in 1..labels.len() {
+                if labels[i] == labels[i - 1] {
+                    continue;
+                }
+                let end = (i..labels.len())
+                    .find(|&k| labels[k] != labels[i])
+                    .unwrap_or(labels.len());
+                let t0 = d.samples[i].t;
+                let delay = (i..end)
+                    .find(|&k| out[k].label.as_deref() == Some(labels[i].as_str()))
+                    .map(|k| d.samples[k].t - t0);
+                crossings.push(json!({"t": t0, "label": labels[i], "delay_s": delay, "stay_s": d.samples[end - 1].t - t0}));
+            }
+            eprintln!(
+                "terrain evaluate: {}: {:.1} % of {} samples",
+                d.source,
+                100.0 * score.accuracy,
+                score.samples
+            );
+            files.push(json!({"file": d.source, "accuracy": score.accuracy, "samples": score.samples, "crossings": crossings}));
+            all.extend(pairs);
+        }
+        let score = Score::of(
+            &model.classes,
+            all.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
+        );
+        Ok(Ok(json!({
+            "accuracy": score.accuracy,
+            "samples": score.samples,
+            "labels": score.labels,
+            "confusion": score.confusion,
+            "files": files,
+        })))
+    })
+}
+
 fn classify(args: &ClassifyArgs) -> ExitCode {
     one_shot("terrain classify", || {
-        let path = args
-            .model
-            .as_ref()
-            .map(|p| p.to_string_lossy().into_owned());
-        let model = tracksight::config::load_terrain_model(path.as_deref())
-            .map_err(|e| e.to_string().replace("--terrain-model", "--model"))?
-            .ok_or("--model off: name a model file")?;
+        let model = model_arg(args.model.as_deref())?;
         let drive = read_csv(&args.data).map_err(|e| e.to_string())?;
-        let out = model.run(&drive.samples);
+        let out = tracksight::classify::Classifier::new(model.clone())
+            .only(&args.only)
+            .map_err(|e| format!("--only: {e}"))?
+            .run(&drive.samples);
         let predictions: Vec<_> = drive
             .samples
             .iter()

@@ -611,3 +611,64 @@ async fn the_slip_card_plots_the_estimate_and_switches_adrc() {
     d.screenshot("slip.png").await;
     d.close().await;
 }
+
+/// The Terrain card names the ground once the window has filled, with a bar per terrain,
+/// and the trail takes the label's colour. A screenshot goes to `tests/artifacts/terrain.png`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        terrain: Some("cross-asphalt-vinyl".into()),
+        start: Some("2.5,3.0,0".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    wait_text(c, "terrain-window", "the window filling", |t| {
+        t.contains("Window filling")
+    })
+    .await;
+    d.take_control().await;
+    let mut drive = keys();
+    for (a, b, ms) in [
+        ('w', 'a', 2000),
+        ('a', 'a', 1500),
+        ('w', 'd', 2000),
+        ('d', 'd', 1500),
+        ('w', 'a', 2000),
+        ('a', 'a', 1500),
+    ] {
+        drive = drive
+            .then(KeyAction::Down { value: a })
+            .then(KeyAction::Down { value: b })
+            .then(hold(ms))
+            .then(KeyAction::Up { value: b })
+            .then(KeyAction::Up { value: a });
+    }
+    d.keys(drive).await;
+    let label = wait_text(c, "terrain-label", "a label", |t| t != "—").await;
+    assert_eq!(label, "asphalt");
+    let bars = c
+        .find_all(Locator::Css("#terrain-scores .meter"))
+        .await
+        .unwrap();
+    assert_eq!(bars.len(), 4);
+    let trail = c
+        .execute(
+            "return window.tracksight.map.trail.filter((p) => p[2] === 'asphalt').length;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        trail.as_u64().unwrap() > 5,
+        "trail points labelled asphalt: {trail}"
+    );
+    c.execute(
+        "document.getElementById('terrain-label').scrollIntoView();",
+        vec![],
+    )
+    .await
+    .unwrap();
+    d.screenshot("terrain.png").await;
+    d.close().await;
+}

@@ -173,7 +173,7 @@ fn predict_prints_one_json_document() {
 }
 
 /// Runs a subcommand that prints one JSON document; asserts it succeeded.
-fn json_of(args: &[&str]) -> serde_json::Value {
+pub(crate) fn json_of(args: &[&str]) -> serde_json::Value {
     let out = exe().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{args:?}: {err}");
@@ -357,7 +357,7 @@ fn plan_and_drive_refuse_bad_input_with_exit_2() {
 }
 
 /// Runs a command that must be refused as bad input: exit 2 and a message, no panic.
-fn refused(args: &[&str]) -> String {
+pub(crate) fn refused(args: &[&str]) -> String {
     let out = exe().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr).to_string();
     assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");

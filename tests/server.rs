@@ -820,3 +820,64 @@ async fn hold(c: &mut Client, v: f64, w: f64, secs: f64, seq: &mut u64) {
         }
     }
 }
+
+/// The server names the ground under the robot from its telemetry and streams
+/// `terrain_class`: first the window filling, then a label with a score per terrain.
+/// Unseen here: the default model ships in the binary.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_server_names_the_ground_as_the_robot_drives() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("pad-vinyl".into()),
+        start: Some("3.5,3.5,0".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    let first = c
+        .wait_for(2 * S, "terrain_class", |v| v["type"] == "terrain_class")
+        .await;
+    assert_eq!(first["window"], "filling", "{first}");
+    assert_eq!(first["filling"], true);
+    assert!(first["label"].is_null());
+    assert!(first["need"].as_u64().unwrap() >= 100);
+    c.take_control().await;
+    // Drive like an operator: arcs both ways, a turn on the spot.
+    let mut seq = 0;
+    for (v, w) in [
+        (0.3, 0.4),
+        (0.3, -0.4),
+        (0.0, 0.7),
+        (0.25, 0.5),
+        (0.3, -0.3),
+    ] {
+        hold(&mut c, v, w, 2.5, &mut seq).await;
+    }
+    let named = c
+        .wait_for(3 * S, "a label", |v| {
+            v["type"] == "terrain_class" && v["window"] == "ready"
+        })
+        .await;
+    assert_eq!(named["label"], "vinyl", "{named}");
+    let scores = named["scores"].as_object().unwrap();
+    assert_eq!(scores.len(), 4);
+    let sum: f64 = scores.values().map(|s| s.as_f64().unwrap()).sum();
+    assert!((sum - 1.0).abs() < 1e-6, "{named}");
+    assert!(scores["vinyl"].as_f64().unwrap() > 0.5, "{named}");
+    server.stop().await.expect("clean shutdown");
+
+    // Without a model nothing is classified; a bad model file is refused up front.
+    let off = tracksight::config::ServeArgs {
+        terrain_model: Some("off".into()),
+        ..Default::default()
+    };
+    assert!(off.check().unwrap().control.terrain_model.is_none());
+    let bad = tracksight::config::ServeArgs {
+        terrain_model: Some("/nonexistent/model.json".into()),
+        ..Default::default()
+    };
+    let err = bad.check().unwrap_err().to_string();
+    assert!(
+        err.contains("--terrain-model /nonexistent/model.json"),
+        "{err}"
+    );
+}

@@ -5,4 +5,5 @@ mod browser;
 mod cli;
 mod gamepad;
 mod server;
+mod terrain;
 mod util;

@@ -30,12 +30,15 @@ pub struct Familiarity {
 }
 
 impl Familiarity {
-    /// RMS over components of `(z - mean) / sd` to the nearest class.
-    pub fn distance(&self, z: &[f64]) -> f64 {
+    /// RMS over components of `(z - mean) / sd` to the nearest class (of those `only`
+    /// allows).
+    pub fn distance(&self, z: &[f64], only: Option<&[bool]>) -> f64 {
         self.mean
             .iter()
             .zip(&self.sd)
-            .map(|(m, s)| Self::to_class(z, m, s))
+            .enumerate()
+            .filter(|(c, _)| only.is_none_or(|o| o[*c]))
+            .map(|(_, (m, s))| Self::to_class(z, m, s))
             .fold(f64::INFINITY, f64::min)
     }
 
@@ -68,6 +71,8 @@ pub struct TerrainModel {
     pub version: u32,
     pub classes: Vec<String>,
     pub window: WindowParams,
+    /// Prior weights of the body regression: the mean over the training windows.
+    pub prior: Option<Vec<f64>>,
     pub pca: Pca,
     pub svm: Svm,
     pub familiarity: Familiarity,
@@ -139,8 +144,12 @@ static BUILTIN: include_dir::Dir<'_> =
 pub const BUILTIN_MODEL: &str = "terrain-storm.json";
 
 /// Weight vectors of a drive: `(sample index, weights)` wherever the window is ready.
-pub fn drive_features(samples: &[Sample], window: WindowParams) -> Vec<(usize, Vec<f64>)> {
-    let mut est = WindowedLs::new(window);
+pub fn drive_features(
+    samples: &[Sample],
+    window: WindowParams,
+    prior: Option<&[f64]>,
+) -> Vec<(usize, Vec<f64>)> {
+    let mut est = WindowedLs::with_prior(window, prior.map(<[f64]>::to_vec));
     let mut out = Vec::new();
     for (i, s) in samples.iter().enumerate() {
         est.push(s.t, s.x, s.y, s.theta, s.v, s.omega);
@@ -219,14 +228,36 @@ impl TerrainModel {
         }
         // Training windows from the first part of each drive, test windows from a fresh
         // estimator over the rest.
+        let split_of = |d: &Drive| {
+            (((d.samples.len() as f64) * (1.0 - params.test_share)).round() as usize)
+                .min(d.samples.len())
+        };
+        // The body regression's prior: the mean weights of a first pass that shrinks
+        // toward zero where a window is not excited.
+        let prior = match params.window.regression {
+            super::Regression::Eq64 => None,
+            super::Regression::Body => {
+                let zero = vec![0.0; params.window.regression.weights()];
+                let mut sum = zero.clone();
+                let mut n = 0usize;
+                for d in drives {
+                    for (_, w) in
+                        drive_features(&d.samples[..split_of(d)], params.window, Some(&zero))
+                    {
+                        sum.iter_mut().zip(&w).for_each(|(s, v)| *s += v);
+                        n += 1;
+                    }
+                }
+                (n > 0).then(|| sum.iter().map(|s| s / n as f64).collect::<Vec<f64>>())
+            }
+        };
         let mut train_x = Vec::new();
         let mut train_y = Vec::new();
         let mut test = Vec::new();
         for d in drives {
             let labels = d.labels.as_deref().unwrap_or_default();
-            let split = ((d.samples.len() as f64) * (1.0 - params.test_share)).round() as usize;
-            let split = split.min(d.samples.len());
-            for (i, w) in drive_features(&d.samples[..split], params.window) {
+            let split = split_of(d);
+            for (i, w) in drive_features(&d.samples[..split], params.window, prior.as_deref()) {
                 train_x.push(w);
                 train_y.push(class_of(&classes, &labels[i]));
             }
@@ -252,7 +283,9 @@ impl TerrainModel {
         for c in &y {
             *windows.entry(classes[*c].clone()).or_insert(0) += 1;
         }
-        let k = params.components.clamp(1, params.window.regression.weights());
+        let k = params
+            .components
+            .clamp(1, params.window.regression.weights());
         progress(&format!(
             "{} training windows ({} per class), every {stride}th of {}; PCA to {k} components",
             x.len(),
@@ -309,6 +342,7 @@ impl TerrainModel {
             version: VERSION,
             classes: classes.clone(),
             window: params.window,
+            prior,
             pca,
             svm,
             familiarity,
@@ -412,6 +446,11 @@ impl TerrainModel {
         if labels != self.classes.iter().collect::<Vec<_>>() {
             return Err("svm classes differ from `classes`".into());
         }
+        if let Some(p) = &self.prior {
+            if p.len() != d || !p.iter().all(|v| v.is_finite()) {
+                return Err(format!("prior must be {d} finite numbers"));
+            }
+        }
         let f = &self.familiarity;
         if f.mean.len() != self.classes.len()
             || f.sd.len() != self.classes.len()
@@ -426,8 +465,7 @@ impl TerrainModel {
 
     /// Classifies a whole drive, one output per sample.
     pub fn run(self: &Arc<Self>, samples: &[Sample]) -> Vec<Classified> {
-        let mut c = Classifier::new(self.clone());
-        samples.iter().map(|s| c.push(s).clone()).collect()
+        Classifier::new(self.clone()).run(samples)
     }
 }
 
@@ -472,13 +510,15 @@ pub struct Classifier {
     out: Classified,
     row: Vec<f64>,
     dec: Vec<f64>,
+    /// The classes it may name (all if `None`).
+    only: Option<Vec<bool>>,
 }
 
 impl Classifier {
     pub fn new(model: Arc<TerrainModel>) -> Self {
         let need = model.window.window;
         Self {
-            est: WindowedLs::new(model.window),
+            est: WindowedLs::with_prior(model.window, model.prior.clone()),
             model,
             out: Classified {
                 label: None,
@@ -490,7 +530,31 @@ impl Classifier {
             },
             row: Vec::new(),
             dec: Vec::new(),
+            only: None,
         }
+    }
+
+    /// Names only these terrains (the seed's 6.4.1: where the operator knows which two
+    /// grounds meet, the choice is between them). An empty list allows every class.
+    pub fn only(mut self, labels: &[String]) -> Result<Self, String> {
+        if labels.is_empty() {
+            self.only = None;
+            return Ok(self);
+        }
+        let mut mask = vec![false; self.model.classes.len()];
+        for l in labels {
+            match self.model.classes.iter().position(|c| c == l) {
+                Some(i) => mask[i] = true,
+                None => {
+                    return Err(format!(
+                        "{l:?} is not a terrain of this model (it knows {})",
+                        self.model.classes.join(", ")
+                    ))
+                }
+            }
+        }
+        self.only = Some(mask);
+        Ok(self)
     }
 
     pub fn model(&self) -> &Arc<TerrainModel> {
@@ -505,6 +569,11 @@ impl Classifier {
     /// The latest classification.
     pub fn current(&self) -> &Classified {
         &self.out
+    }
+
+    /// Classifies a whole drive, one output per sample.
+    pub fn run(mut self, samples: &[Sample]) -> Vec<Classified> {
+        samples.iter().map(|s| self.push(s).clone()).collect()
     }
 
     /// Feeds one sample and classifies the window.
@@ -525,18 +594,101 @@ impl Classifier {
                 self.model
                     .svm
                     .decision_into(&z, &mut self.row, &mut self.dec);
-                let p = self.model.svm.scores_of(&self.dec);
-                let d = self.model.familiarity.distance(&z);
+                let mut p = self.model.svm.scores_of(&self.dec);
+                if let Some(only) = &self.only {
+                    let kept: f64 = p
+                        .scores
+                        .iter()
+                        .zip(only)
+                        .filter(|(_, k)| **k)
+                        .map(|(s, _)| s)
+                        .sum();
+                    for (s, k) in p.scores.iter_mut().zip(only) {
+                        *s = if *k { *s / kept.max(1e-12) } else { 0.0 };
+                    }
+                    p.class = (0..p.scores.len())
+                        .filter(|c| only[*c])
+                        .max_by(|a, b| p.scores[*a].total_cmp(&p.scores[*b]))
+                        .unwrap_or(p.class);
+                }
+                let d = self.model.familiarity.distance(&z, self.only.as_deref());
                 self.out.window = WindowState::Ready;
-                self.out.label = Some(if d > self.model.familiarity.threshold {
-                    UNFAMILIAR.to_string()
+                let name = if d > self.model.familiarity.threshold {
+                    UNFAMILIAR
                 } else {
-                    self.model.classes[p.class].clone()
-                });
+                    &self.model.classes[p.class]
+                };
+                if self.out.label.as_deref() != Some(name) {
+                    self.out.label = Some(name.to_string());
+                }
                 self.out.scores = p.scores;
                 self.out.distance = Some(d);
             }
         }
         &self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::classify::collect::{self, CollectParams};
+    use crate::geom::PlanarPose;
+    use crate::robot::RobotDescription;
+    use crate::terrain::Terrain;
+
+    fn drive_on(terrain: Terrain, seed: u64) -> Vec<Sample> {
+        let t = Arc::new(terrain);
+        let c = t.center();
+        let start = PlanarPose {
+            x: c[0],
+            y: c[1],
+            yaw: 0.0,
+        };
+        let p = CollectParams {
+            duration_s: 120.0,
+            seed,
+            ..Default::default()
+        };
+        collect::drive(t, Arc::new(RobotDescription::storm()), start, &p)
+            .unwrap()
+            .samples
+    }
+
+    fn share(out: &[Classified], label: &str) -> f64 {
+        let ready: Vec<_> = out
+            .iter()
+            .filter(|c| c.window == WindowState::Ready)
+            .collect();
+        ready
+            .iter()
+            .filter(|c| c.label.as_deref() == Some(label))
+            .count() as f64
+            / ready.len().max(1) as f64
+    }
+
+    /// A weight pattern far from every terrain (here the heading turning by itself at
+    /// 0.1 rad/s, as a failing track or a robot being pushed would look) is reported as
+    /// unfamiliar; the same drive unharmed is named, and never called unfamiliar.
+    #[test]
+    fn a_pattern_far_from_every_terrain_is_unfamiliar_not_forced_into_a_class() {
+        let model = Arc::new(TerrainModel::builtin().unwrap());
+        let drive = drive_on(Terrain::builtin("pad-vinyl").unwrap().unwrap(), 61);
+        let known = model.run(&drive);
+        assert!(share(&known, "vinyl") > 0.85, "{}", share(&known, "vinyl"));
+        assert!(share(&known, UNFAMILIAR) < 0.02);
+        let faulty: Vec<Sample> = drive
+            .iter()
+            .map(|s| Sample {
+                theta: crate::geom::wrap_angle(s.theta + 0.1 * s.t),
+                ..*s
+            })
+            .collect();
+        let out = model.run(&faulty);
+        assert!(share(&out, UNFAMILIAR) > 0.8, "{}", share(&out, UNFAMILIAR));
+        // Scores still sum to one and name the classes in the model's order.
+        let last = out.last().unwrap();
+        assert_eq!(last.scores.len(), model.classes.len());
+        assert!((last.scores.iter().sum::<f64>() - 1.0).abs() < 1e-9);
     }
 }

@@ -18,7 +18,7 @@
 //!
 //! - [`Regression::Body`], the robust estimator: the same question (how far did the robot
 //!   go, sideways and round, for the motion its tracks made) asked in the robot's own frame
-//!   and over a lag of `lag_s` (1 s by default) instead of one sample, so the motion is
+//!   and over a lag of `lag_s` (1.5 s by default) instead of one sample, so the motion is
 //!   large against the noise, the pose never appears as a regressor, and the weights do not
 //!   depend on the heading:
 //!
@@ -93,18 +93,25 @@ impl Regression {
 #[serde(deny_unknown_fields, default)]
 pub struct WindowParams {
     pub regression: Regression,
-    /// Samples in the window. Default 400 (the seed's; 8 s at the robot's 50 Hz).
+    /// Samples in the window. Default 250 (5 s at the robot's 50 Hz; the seed's 400 were
+    /// 4 s at 100 Hz). Longer windows are a little more accurate on uniform ground but
+    /// name a new one later (README, "Naming the terrain").
     pub window: usize,
-    /// Lag of the body regression (s). Default 1.
+    /// Lag of the body regression (s). Default 1.5.
     pub lag_s: f64,
     /// Ridge on the normalised normal equations (relative). Default 1e-9.
     pub ridge: f64,
     /// A normalised normal matrix whose smallest Cholesky pivot is below this is
     /// degenerate (two regressors that move together). Default 1e-7.
     pub min_pivot: f64,
-    /// Body regression: a regressor whose RMS over the window is below this (m or rad per
-    /// lag) is not excited enough to be estimated. Default 0.03.
+    /// Body regression: the excitation (RMS over the window of a regressor, m or rad per
+    /// lag) at which the data and the prior weigh the same; a window whose travel and
+    /// turning both stay below it is standing still (degenerate). Default 0.03.
     pub min_excitation: f64,
+    /// Body regression: strength of the prior (the training windows' mean weights) that
+    /// fills in what the window does not excite, e.g. turning while driving straight.
+    /// 0 is plain least squares. Default 1.
+    pub prior_strength: f64,
     /// A gap between samples longer than this restarts the window (s). Default 0.5.
     pub max_gap_s: f64,
 }
@@ -113,11 +120,12 @@ impl Default for WindowParams {
     fn default() -> Self {
         Self {
             regression: Regression::Body,
-            window: 400,
-            lag_s: 1.0,
+            window: 250,
+            lag_s: 1.5,
             ridge: 1e-9,
             min_pivot: 1e-7,
             min_excitation: 0.03,
+            prior_strength: 1.0,
             max_gap_s: 0.5,
         }
     }
@@ -128,6 +136,7 @@ impl WindowParams {
     pub fn seed() -> Self {
         Self {
             regression: Regression::Eq64,
+            window: 400,
             ..Self::default()
         }
     }
@@ -146,6 +155,7 @@ impl WindowParams {
             ("ridge", self.ridge),
             ("min_pivot", self.min_pivot),
             ("min_excitation", self.min_excitation),
+            ("prior_strength", self.prior_strength),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be a finite number >= 0, got {v}"));
@@ -199,14 +209,21 @@ impl Normal {
         }
     }
 
-    /// Solves with RMS normalisation and a ridge; `None` if degenerate.
-    fn solve(&self, n: usize, p: &WindowParams, min_rms: f64, out: &mut Vec<f64>) -> bool {
+    /// Solves with RMS normalisation and a ridge, or (with `prior`) as a Bayesian least
+    /// squares that falls back on the prior weights where a regressor's RMS is small
+    /// against `p.min_excitation`; `false` if degenerate.
+    fn solve(&self, n: usize, p: &WindowParams, prior: Option<&[f64]>, out: &mut Vec<f64>) -> bool {
         let k = self.k;
         let mut scale = [0.0; MAXK];
         for (i, s) in scale.iter_mut().enumerate().take(k) {
             *s = (self.g[(i, i)] / n as f64).max(0.0).sqrt();
-            if !(s.is_finite() && *s > 1e-12 && *s >= min_rms) {
+            if !s.is_finite() {
                 return false;
+            }
+            match prior {
+                Some(_) => *s = s.max(1e-3 * p.min_excitation).max(1e-12),
+                None if *s <= 1e-12 => return false,
+                None => {}
             }
         }
         let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
@@ -217,6 +234,12 @@ impl Normal {
                 a[(i, j)] = self.g[(i, j)] / (n as f64 * scale[i] * scale[j]);
             }
             a[(i, i)] += p.ridge;
+            if let Some(w0) = prior {
+                // Λ = λ·s_ref²·I per sample, in normalised coordinates.
+                let lam = p.prior_strength * (p.min_excitation / scale[i]).powi(2);
+                a[(i, i)] += lam;
+                r[i] += lam * w0[i] * scale[i];
+            }
         }
         let Some(chol) = a.cholesky() else {
             return false;
@@ -231,22 +254,24 @@ impl Normal {
     }
 }
 
-/// One row of the three regressions.
+/// One row of the three regressions, and its squared travel and turning (`(∫|V|)²`,
+/// `(∫|ω|)²` over the lag) for the standing-still test.
 #[derive(Debug, Clone, Copy)]
 struct Row {
     phi: [[f64; MAXK]; 3],
     y: [f64; 3],
+    motion: [f64; 2],
 }
 
 /// A past sample of the body regression: pose with unwrapped θ and the running integrals
-/// `∫V`, `∫ω`, `∫|ω|`, `∫Vω` up to it.
+/// `∫V`, `∫ω`, `∫|ω|`, `∫Vω`, `∫|V|` up to it.
 #[derive(Debug, Clone, Copy)]
 struct Past {
     t: f64,
     x: f64,
     y: f64,
     th: f64,
-    int: [f64; 4],
+    int: [f64; 5],
 }
 
 /// The online estimator. Feed it consecutive samples with [`push`](Self::push).
@@ -259,6 +284,10 @@ pub struct WindowedLs {
     last: Option<(Past, f64, f64, f64)>,
     /// Body regression: samples back to one lag ago.
     history: VecDeque<Past>,
+    /// Σ motion over the window.
+    motion: [f64; 2],
+    /// Prior weights (body regression), in [`Regression::names`] order.
+    prior: Option<Vec<f64>>,
 }
 
 impl WindowedLs {
@@ -270,7 +299,21 @@ impl WindowedLs {
             normals: [Normal::new(d[0]), Normal::new(d[1]), Normal::new(d[2])],
             last: None,
             history: VecDeque::new(),
+            motion: [0.0; 2],
+            prior: None,
         }
+    }
+
+    /// The estimator with prior weights for the body regression (see
+    /// [`WindowParams::prior_strength`]); a prior of the wrong length is ignored.
+    pub fn with_prior(params: WindowParams, prior: Option<Vec<f64>>) -> Self {
+        let mut s = Self::new(params);
+        s.prior = prior.filter(|p| {
+            params.regression == Regression::Body
+                && p.len() == params.regression.weights()
+                && p.iter().all(|v| v.is_finite())
+        });
+        s
     }
 
     pub fn params(&self) -> &WindowParams {
@@ -279,7 +322,7 @@ impl WindowedLs {
 
     /// Starts over (a gap in the data, a relocalisation).
     pub fn reset(&mut self) {
-        *self = Self::new(self.params);
+        *self = Self::with_prior(self.params, self.prior.take());
     }
 
     /// Rows in the window.
@@ -303,7 +346,7 @@ impl WindowedLs {
                 x,
                 y,
                 th: theta,
-                int: [0.0; 4],
+                int: [0.0; 5],
             };
             self.last = Some((first, theta, v, w));
             self.history.push_back(first);
@@ -328,6 +371,7 @@ impl WindowedLs {
                 prev.int[1] + wd,
                 prev.int[2] + wd.abs(),
                 prev.int[3] + pv * wd,
+                prev.int[4] + vd.abs(),
             ],
         };
         self.last = Some((now, theta, v, w));
@@ -338,7 +382,11 @@ impl WindowedLs {
                 phi[0][..4].copy_from_slice(&[prev.x, vd, vd * c, vd * s]);
                 phi[1][..4].copy_from_slice(&[prev.y, vd, vd * c, vd * s]);
                 phi[2].copy_from_slice(&[prev.th, vd, vd * c, vd * s, wd, wd * c, wd * s]);
-                Some(Row { phi, y: [x, y, th] })
+                Some(Row {
+                    phi,
+                    y: [x, y, th],
+                    motion: [vd * vd, wd * wd],
+                })
             }
             Regression::Body => self.body_row(now),
         };
@@ -369,8 +417,8 @@ impl WindowedLs {
         let (dx, dy) = (now.x - then.x, now.y - then.y);
         let m = 0.5 * (now.th + then.th);
         let (c, s) = (m.cos(), m.sin());
-        let d: [f64; 4] = std::array::from_fn(|i| now.int[i] - then.int[i]);
-        let [iv, iw, iaw, ivw] = d;
+        let d: [f64; 5] = std::array::from_fn(|i| now.int[i] - then.int[i]);
+        let [iv, iw, iaw, ivw, iav] = d;
         let mut phi = [[0.0; MAXK]; 3];
         phi[0][..2].copy_from_slice(&[iv, iaw]);
         phi[1][..2].copy_from_slice(&[iv, ivw]);
@@ -378,6 +426,7 @@ impl WindowedLs {
         Some(Row {
             phi,
             y: [dx * c + dy * s, -dx * s + dy * c, now.th - then.th],
+            motion: [iav * iav, iaw * iaw],
         })
     }
 
@@ -385,6 +434,8 @@ impl WindowedLs {
         for (o, n) in self.normals.iter_mut().enumerate() {
             n.add(&r.phi[o], r.y[o], sign);
         }
+        self.motion[0] += sign * r.motion[0];
+        self.motion[1] += sign * r.motion[1];
     }
 
     /// The weights over the current window.
@@ -396,14 +447,36 @@ impl WindowedLs {
                 need: self.params.window,
             };
         }
-        let min_rms = match self.params.regression {
-            Regression::Eq64 => 0.0,
-            Regression::Body => self.params.min_excitation,
-        };
         let mut w = Vec::with_capacity(self.params.regression.weights());
-        for (o, normal) in self.normals.iter().enumerate() {
-            if !normal.solve(n, &self.params, min_rms, &mut w) {
-                return WindowEstimate::Degenerate { output: OUTPUTS[o] };
+        match (self.params.regression, self.prior.as_deref()) {
+            (Regression::Body, Some(prior)) => {
+                // Standing still: neither travel nor turning says anything.
+                let s = self.params.min_excitation;
+                let travel = (self.motion[0].max(0.0) / n as f64).sqrt();
+                let turning = (self.motion[1].max(0.0) / n as f64).sqrt();
+                if travel < s && turning < s {
+                    return WindowEstimate::Degenerate { output: "all" };
+                }
+                let mut at = 0;
+                for normal in &self.normals {
+                    if !normal.solve(n, &self.params, Some(&prior[at..at + normal.k]), &mut w) {
+                        return WindowEstimate::Degenerate { output: "all" };
+                    }
+                    at += normal.k;
+                }
+            }
+            (regression, _) => {
+                let min_rms = match regression {
+                    Regression::Eq64 => 0.0,
+                    Regression::Body => self.params.min_excitation,
+                };
+                for (o, normal) in self.normals.iter().enumerate() {
+                    if !normal.solve(n, &self.params, None, &mut w)
+                        || (0..normal.k).any(|i| (normal.g[(i, i)] / n as f64).sqrt() < min_rms)
+                    {
+                        return WindowEstimate::Degenerate { output: OUTPUTS[o] };
+                    }
+                }
             }
         }
         if w.iter().all(|v| v.is_finite()) {

@@ -1,0 +1,240 @@
+//! Naming the terrain from the robot's motion (seed chapter 6), as a user runs it: collect
+//! drives the shipped model never saw, score it with `terrain evaluate`, train and classify
+//! with the contract's commands.
+
+use super::cli::{json_of, refused};
+use serde_json::Value;
+use std::path::Path;
+
+fn collect(dir: &Path, args: &[&str]) -> Vec<String> {
+    let mut all = vec!["terrain", "collect", "--out", dir.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let d = json_of(&all);
+    d["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap().to_string())
+        .collect()
+}
+
+fn evaluate(model: Option<&str>, files: &[String], only: Option<&str>) -> Value {
+    let mut args = vec!["terrain", "evaluate", "--data"];
+    args.extend(files.iter().map(String::as_str));
+    if let Some(m) = model {
+        args.extend(["--model", m]);
+    }
+    if let Some(o) = only {
+        args.extend(["--only", o]);
+    }
+    json_of(&args)
+}
+
+/// Independent drives (seeds the model never saw, realistic positioning error, operator
+/// commands) over the four pads: 85 % or more per sample once the window has filled.
+#[test]
+fn the_built_in_model_names_the_ground_of_drives_it_never_saw() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = collect(
+        dir.path(),
+        &["--seconds", "120", "--seeds", "1", "--first-seed", "900"],
+    );
+    let r = evaluate(None, &files, None);
+    let acc = r["accuracy"].as_f64().unwrap();
+    eprintln!("pads: {acc:.3} {}", r["confusion"]);
+    assert!(acc >= 0.85, "{r}");
+    assert!(r["samples"].as_u64().unwrap() > 4 * 5000);
+    // Every pad on its own is mostly right.
+    for f in r["files"].as_array().unwrap() {
+        assert!(f["accuracy"].as_f64().unwrap() > 0.7, "{f}");
+    }
+}
+
+/// Drives that cross from one material to another and back (the seed's two pairs): 80 %
+/// or more overall, and the new label within 8 s of every crossing.
+#[test]
+fn crossing_drives_are_named_within_8_s_of_each_crossing() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = collect(
+        dir.path(),
+        &[
+            "--seconds",
+            "300",
+            "--seeds",
+            "1",
+            "--first-seed",
+            "950",
+            "--crossing",
+        ],
+    );
+    assert_eq!(files.len(), 2);
+    let r = evaluate(None, &files, None);
+    let acc = r["accuracy"].as_f64().unwrap();
+    eprintln!("crossings: {acc:.3} {}", r["confusion"]);
+    assert!(acc >= 0.80, "{r}");
+    let mut crossings = 0;
+    for f in r["files"].as_array().unwrap() {
+        for c in f["crossings"].as_array().unwrap() {
+            crossings += 1;
+            let delay = c["delay_s"].as_f64();
+            assert!(delay.is_some_and(|d| d <= 8.0), "{}: {c}", f["file"]);
+        }
+    }
+    assert!(crossings >= 6, "{r}");
+    // Told which two grounds meet (the seed's 6.4.1), it does at least as well.
+    let only = evaluate(None, &files[..1], Some("asphalt,vinyl"));
+    let free = evaluate(None, &files[..1], None);
+    assert!(
+        only["accuracy"].as_f64() >= free["accuracy"].as_f64(),
+        "{only}"
+    );
+}
+
+/// The seed's literal Eq. 6.4 on absolute pose is badly conditioned under centimetre
+/// positioning noise; the body-frame regression trained on the same drives beats it by a
+/// wide margin on drives neither saw. Training also writes a model that loads back.
+#[test]
+fn the_robust_estimator_beats_the_seeds_regression_on_independent_drives() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = collect(
+        &dir.path().join("train"),
+        &["--seconds", "150", "--seeds", "1", "--first-seed", "910"],
+    );
+    let test = collect(
+        &dir.path().join("test"),
+        &["--seconds", "90", "--seeds", "1", "--first-seed", "920"],
+    );
+    let mut scores = Vec::new();
+    for regression in ["body", "eq64"] {
+        let model = dir.path().join(format!("{regression}.json"));
+        let mut args = vec!["terrain", "train", "--data"];
+        args.extend(train.iter().map(String::as_str));
+        args.extend(["--out", model.to_str().unwrap(), "--regression", regression]);
+        let t = json_of(&args);
+        assert_eq!(
+            t["classes"],
+            serde_json::json!(["artificial-turf", "asphalt", "grass-gravel", "vinyl"])
+        );
+        for k in ["train_accuracy", "test_accuracy"] {
+            let a = t[k].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&a), "{t}");
+        }
+        let r = evaluate(Some(model.to_str().unwrap()), &test, None);
+        eprintln!("{regression}: {}", r["accuracy"]);
+        scores.push(r["accuracy"].as_f64().unwrap());
+    }
+    assert!(scores[0] > 0.8, "{scores:?}");
+    assert!(scores[0] > scores[1] + 0.3, "{scores:?}");
+}
+
+#[test]
+fn classify_and_features_print_the_contract_and_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = collect(dir.path(), &["--seconds", "30", "--seeds", "1"]);
+    let rows = std::fs::read_to_string(&files[1]).unwrap().lines().count() - 1;
+    let c = json_of(&["terrain", "classify", "--data", &files[1]]);
+    let preds = c["predictions"].as_array().unwrap();
+    assert_eq!(preds.len(), rows);
+    assert!(preds[0]["t"].is_f64() && preds[0]["label"].is_null());
+    // Once the window is full it names the vinyl pad.
+    let named: Vec<&str> = preds.iter().filter_map(|p| p["label"].as_str()).collect();
+    assert!(!named.is_empty() && named.iter().filter(|l| **l == "vinyl").count() * 2 > named.len());
+    assert!(
+        c["score"]["accuracy"].as_f64().unwrap() > 0.5,
+        "{}",
+        c["score"]
+    );
+
+    // The feature study: R² per terrain and output, the ideal unicycle, the figure.
+    let plot = dir.path().join("fig.svg");
+    let mut args = vec!["terrain", "features", "--data"];
+    args.extend(files.iter().map(String::as_str));
+    args.extend(["--plot", plot.to_str().unwrap()]);
+    let f = json_of(&args);
+    let terrains = f["terrains"].as_array().unwrap();
+    assert_eq!(terrains.len(), 5, "four pads and the ideal model");
+    for t in terrains {
+        assert_eq!(t["r2"].as_array().unwrap().len(), 3);
+        assert_eq!(t["weights"].as_array().unwrap().len(), 3);
+        assert!(t["r2"][0].as_f64().unwrap() > 0.9, "{t}");
+    }
+    assert!(std::fs::read_to_string(&plot).unwrap().contains("Fig. 6.1"));
+
+    // Bad input: a clear message and exit 2.
+    let garbage = dir.path().join("garbage.json");
+    std::fs::write(
+        &garbage,
+        "{\"format\": \"tracksight-terrain-model\", \"version\": 9}",
+    )
+    .unwrap();
+    assert!(refused(&[
+        "terrain",
+        "classify",
+        "--model",
+        garbage.to_str().unwrap(),
+        "--data",
+        &files[0]
+    ])
+    .contains("version 9 is not supported"));
+    let notjson = dir.path().join("notjson.json");
+    std::fs::write(&notjson, "hello").unwrap();
+    refused(&[
+        "terrain",
+        "classify",
+        "--model",
+        notjson.to_str().unwrap(),
+        "--data",
+        &files[0],
+    ]);
+    let unlabelled = dir.path().join("u.csv");
+    std::fs::write(
+        &unlabelled,
+        "t,x,y,theta,v,omega\n0,0,0,0,0,0\n0.02,0,0,0,0,0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("m.json");
+    assert!(refused(&[
+        "terrain",
+        "train",
+        "--data",
+        unlabelled.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap()
+    ])
+    .contains("no label column"));
+    assert!(refused(&[
+        "terrain",
+        "train",
+        "--data",
+        &files[0],
+        "--out",
+        out.to_str().unwrap()
+    ])
+    .contains("two terrain labels"));
+    let broken = dir.path().join("b.csv");
+    std::fs::write(&broken, "t,x,y,v,omega\n0,0,0,0,0\n").unwrap();
+    assert!(
+        refused(&["terrain", "classify", "--data", broken.to_str().unwrap()])
+            .contains("no `theta` column")
+    );
+    assert!(refused(&[
+        "terrain",
+        "classify",
+        "--data",
+        &files[0],
+        "--only",
+        "asphalt,lava"
+    ])
+    .contains("\"lava\" is not a terrain"));
+    refused(&["terrain", "classify", "--data", "/nonexistent.csv"]);
+    refused(&[
+        "terrain",
+        "train",
+        "--data",
+        &files[0],
+        "--out",
+        out.to_str().unwrap(),
+        "--window",
+        "3",
+    ]);
+}
