@@ -623,10 +623,12 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
     })
     .await;
     let c = &d.c;
-    wait_text(c, "terrain-window", "the window filling", |t| {
-        t.contains("Window filling")
+    // Standing still nothing is named: the window fills, then waits for motion.
+    wait_text(c, "terrain-window", "the window filling or waiting", |t| {
+        t.contains("Window filling") || t.contains("drive and turn")
     })
     .await;
+    wait_text(c, "terrain-label", "no label yet", |t| t == "—").await;
     d.take_control().await;
     let mut drive = keys();
     for (a, b, ms) in [

@@ -144,7 +144,7 @@ function handle(msg) {
       drawSlip();
       break;
     case "terrain_class":
-      state.terrain = msg;
+      state.terrainClass = msg;
       map.setTerrainLabel(msg.label);
       updateTerrain(msg);
       break;
@@ -561,7 +561,9 @@ function updateTerrain(msg) {
   if (msg.window === "filling") {
     w.textContent = `Window filling: ${msg.have} of ${msg.need} samples. Drive and turn to name the ground.`;
   } else if (msg.window === "degenerate") {
-    w.textContent = "Holding the last label: standing still or driving straight tells nothing about the ground. Turn to refresh it.";
+    w.textContent = msg.label
+      ? "Standing still: holding the last label until the robot moves again."
+      : "Standing still: drive and turn to name the ground.";
   } else if (msg.label === "unfamiliar") {
     w.textContent = `Unlike every known terrain (distance ${msg.distance.toFixed(1)} > ${msg.threshold.toFixed(1)}): new ground, a transition, or a fault.`;
   } else {

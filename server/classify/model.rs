@@ -479,8 +479,9 @@ fn class_of(classes: &[String], l: &str) -> usize {
 pub enum WindowState {
     /// Not enough samples yet: no label.
     Filling,
-    /// The window does not excite every weight (standing still, driving straight): the
-    /// last label is held.
+    /// The window says nothing about the ground (the robot stood still; with the seed's
+    /// regression, also any window that does not excite every weight): the last label is
+    /// held.
     Degenerate,
     /// A fresh classification.
     Ready,

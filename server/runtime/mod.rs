@@ -220,8 +220,7 @@ pub struct TerrainClass {
     pub label: Option<String>,
     /// Score per known terrain (sum 1).
     pub scores: BTreeMap<String, f64>,
-    /// filling, degenerate (the robot stood still or drove straight: the last label is
-    /// held) or ready.
+    /// filling, degenerate (the robot stood still: the last label is held) or ready.
     pub window: crate::classify::WindowState,
     /// Whether the window is still filling, and how far.
     pub filling: bool,
