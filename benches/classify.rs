@@ -4,28 +4,13 @@
 
 use std::sync::Arc;
 use std::time::Instant;
-use tracksight::classify::collect::{self, CollectParams, PADS};
+use tracksight::classify::collect::{self, PADS};
 use tracksight::classify::data::Sample;
 use tracksight::classify::model::{Score, WindowState};
 use tracksight::classify::{Classifier, TerrainModel, WindowParams, WindowedLs};
-use tracksight::geom::PlanarPose;
-use tracksight::robot::RobotDescription;
-use tracksight::terrain::Terrain;
 
 fn drive(pad: &str, seed: u64, seconds: f64) -> tracksight::classify::data::Drive {
-    let t = Arc::new(Terrain::builtin(pad).unwrap().unwrap());
-    let c = t.center();
-    let start = PlanarPose {
-        x: c[0],
-        y: c[1],
-        yaw: 0.0,
-    };
-    let p = CollectParams {
-        duration_s: seconds,
-        seed,
-        ..Default::default()
-    };
-    collect::drive(t, Arc::new(RobotDescription::storm()), start, &p).unwrap()
+    collect::drive_builtin(pad, seed, seconds).expect("a built-in pad")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -206,6 +206,18 @@ fn evaluate(args: &EvaluateArgs) -> ExitCode {
         let mut files = Vec::new();
         for d in &drives {
             let labels = d.labels.as_deref().unwrap_or_default();
+            let mut unknown: Vec<&String> = labels
+                .iter()
+                .filter(|l| !model.classes.contains(l))
+                .collect();
+            unknown.dedup();
+            if let Some(l) = unknown.first() {
+                eprintln!(
+                    "terrain evaluate: {}: {l:?} is not a terrain of the model ({}); its samples are not scored",
+                    d.source,
+                    model.classes.join(", ")
+                );
+            }
             let out = classifier.clone().run(&d.samples);
             let pairs: Vec<(String, Option<String>)> = labels
                 .iter()

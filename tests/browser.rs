@@ -8,6 +8,7 @@ use crate::util::{facing_barrier, Server};
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
 use fantoccini::error::NewSessionError;
 use fantoccini::{ClientBuilder, Locator};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -19,7 +20,13 @@ struct Driver {
 }
 
 impl Drop for Driver {
+    /// Kills chromedriver and the Chromium it started (its process group): a test that
+    /// fails must not leave a browser eating the CPU the next tests need.
     fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-KILL", &format!("-{}", self.child.id())])
+            .stderr(Stdio::null())
+            .status();
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
@@ -34,6 +41,7 @@ async fn start_driver() -> Driver {
         .unwrap()
         .port();
     let child = Command::new(&exe)
+        .process_group(0)
         .arg(format!("--port={port}"))
         .stdout(Stdio::null())
         .stderr(Stdio::null())

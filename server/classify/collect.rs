@@ -212,6 +212,24 @@ pub fn drive(
     })
 }
 
+/// A drive of `seconds` with `seed` by the default robot, from the middle of a built-in
+/// terrain (for tests and benchmarks).
+pub fn drive_builtin(terrain: &str, seed: u64, seconds: f64) -> Option<Drive> {
+    let t = Arc::new(Terrain::builtin(terrain)?.ok()?);
+    let c = t.center();
+    let start = PlanarPose {
+        x: c[0],
+        y: c[1],
+        yaw: 0.0,
+    };
+    let p = CollectParams {
+        duration_s: seconds,
+        seed,
+        ..Default::default()
+    };
+    drive(t, Arc::new(RobotDescription::storm()), start, &p).ok()
+}
+
 /// The drive as terrain CSV, with its labels if it has them.
 pub fn to_csv(drive: &Drive) -> String {
     use std::fmt::Write;

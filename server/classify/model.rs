@@ -633,28 +633,7 @@ impl Classifier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::classify::collect::{self, CollectParams};
-    use crate::geom::PlanarPose;
-    use crate::robot::RobotDescription;
-    use crate::terrain::Terrain;
-
-    fn drive_on(terrain: Terrain, seed: u64) -> Vec<Sample> {
-        let t = Arc::new(terrain);
-        let c = t.center();
-        let start = PlanarPose {
-            x: c[0],
-            y: c[1],
-            yaw: 0.0,
-        };
-        let p = CollectParams {
-            duration_s: 120.0,
-            seed,
-            ..Default::default()
-        };
-        collect::drive(t, Arc::new(RobotDescription::storm()), start, &p)
-            .unwrap()
-            .samples
-    }
+    use crate::classify::collect;
 
     fn share(out: &[Classified], label: &str) -> f64 {
         let ready: Vec<_> = out
@@ -674,7 +653,9 @@ mod tests {
     #[test]
     fn a_pattern_far_from_every_terrain_is_unfamiliar_not_forced_into_a_class() {
         let model = Arc::new(TerrainModel::builtin().unwrap());
-        let drive = drive_on(Terrain::builtin("pad-vinyl").unwrap().unwrap(), 61);
+        let drive = collect::drive_builtin("pad-vinyl", 61, 120.0)
+            .unwrap()
+            .samples;
         let known = model.run(&drive);
         assert!(share(&known, "vinyl") > 0.85, "{}", share(&known, "vinyl"));
         assert!(share(&known, UNFAMILIAR) < 0.02);

@@ -114,6 +114,9 @@ pub struct WindowParams {
     pub prior_strength: f64,
     /// A gap between samples longer than this restarts the window (s). Default 0.5.
     pub max_gap_s: f64,
+    /// A jump of the position between two samples larger than this (a relocalisation, a
+    /// reset robot) restarts the window (m). Default 0.5.
+    pub max_jump_m: f64,
 }
 
 impl Default for WindowParams {
@@ -127,6 +130,7 @@ impl Default for WindowParams {
             min_excitation: 0.03,
             prior_strength: 1.0,
             max_gap_s: 0.5,
+            max_jump_m: 0.5,
         }
     }
 }
@@ -152,6 +156,7 @@ impl WindowParams {
         for (name, v) in [
             ("lag_s", self.lag_s),
             ("max_gap_s", self.max_gap_s),
+            ("max_jump_m", self.max_jump_m),
             ("ridge", self.ridge),
             ("min_pivot", self.min_pivot),
             ("min_excitation", self.min_excitation),
@@ -161,8 +166,8 @@ impl WindowParams {
                 return Err(format!("{name} must be a finite number >= 0, got {v}"));
             }
         }
-        if self.lag_s <= 0.0 || self.max_gap_s <= 0.0 {
-            return Err("lag_s and max_gap_s must be > 0".into());
+        if self.lag_s <= 0.0 || self.max_gap_s <= 0.0 || self.max_jump_m <= 0.0 {
+            return Err("lag_s, max_gap_s and max_jump_m must be > 0".into());
         }
         Ok(())
     }
@@ -353,7 +358,8 @@ impl WindowedLs {
             return;
         };
         let dt = t - prev.t;
-        if dt <= 0.0 || dt > self.params.max_gap_s {
+        let jump = (x - prev.x).hypot(y - prev.y);
+        if dt <= 0.0 || dt > self.params.max_gap_s || jump > self.params.max_jump_m {
             self.reset();
             self.push(t, x, y, theta, v, w);
             return;
@@ -566,6 +572,13 @@ mod tests {
         // Garbage and time going backwards do not poison it.
         est.push(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
         est.push(0.0, 1.0, 2.0, 0.3, 0.1, 0.0);
+        assert_eq!(est.len(), 0);
+        // Nor does a relocalisation: the window starts over.
+        for k in 1..60 {
+            est.push(k as f64 * 0.01, 1.0 + 0.001 * k as f64, 2.0, 0.3, 0.1, 0.0);
+        }
+        assert_eq!(est.len(), 50);
+        est.push(0.6, 5.0, 2.0, 0.3, 0.1, 0.0);
         assert_eq!(est.len(), 0);
     }
 
