@@ -123,7 +123,25 @@ pub async fn run_with_pad(
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
         .ok()
     });
+    let recording = match &config.record {
+        Some(params) => {
+            let (rec, thread) =
+                crate::record::Recorder::start(params.clone()).context("cannot start recording")?;
+            tracing::info!(dir = %params.dir.display(), "recording to MCAP");
+            let task = tokio::spawn(api::ws::record_loop(
+                control.state(),
+                predictions.clone(),
+                pad_status.clone(),
+                rec.clone(),
+                crate::record::now_ns(),
+                stop_rx.clone(),
+            ));
+            Some((rec, thread, task))
+        }
+        None => None,
+    };
     let state = ApiState::from(ApiParts {
+        recorder: recording.as_ref().map(|r| r.0.clone()),
         terrain: config.terrain.clone(),
         robot: config.robot.clone(),
         control,
@@ -175,6 +193,22 @@ pub async fn run_with_pad(
     .await;
     if let Some(t) = gamepad_thread {
         let _ = tokio::task::spawn_blocking(move || t.join()).await;
+    }
+    if let Some((rec, thread, task)) = recording {
+        let _ = task.await;
+        rec.close();
+        match tokio::task::spawn_blocking(move || thread.join()).await {
+            Ok(Ok(Ok(()))) => {
+                let s = rec.stats();
+                tracing::info!(
+                    written = s.written.load(std::sync::atomic::Ordering::Relaxed),
+                    dropped = s.dropped.load(std::sync::atomic::Ordering::Relaxed),
+                    "recording finished"
+                );
+            }
+            Ok(Ok(Err(e))) => tracing::error!(error = %e, "recording failed"),
+            _ => tracing::error!("the recorder thread panicked"),
+        }
     }
     served
 }

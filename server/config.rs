@@ -620,6 +620,10 @@ pub struct ServeArgs {
     /// the built-in model for the default robot; `off` classifies nothing.
     #[arg(long, value_name = "MODEL")]
     pub terrain_model: Option<String>,
+    /// Record every topic to MCAP files in this folder (rotated every 256 MiB or 30 min;
+    /// open them in Foxglove).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.
@@ -666,6 +670,8 @@ impl Default for ServeArgs {
 /// A checked `serve` configuration.
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
+    /// Where to record MCAP, if anywhere.
+    pub record: Option<crate::record::RecordParams>,
     pub bind: SocketAddr,
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
@@ -831,6 +837,7 @@ impl ServeArgs {
         }
         .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
         Ok(ServeConfig {
+            record: self.record.clone().map(crate::record::RecordParams::new),
             bind: self.bind,
             terrain: Arc::new(terrain),
             robot,

@@ -7,7 +7,7 @@
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
-//! - [`classify`]: terrain from the robot's motion (seed ch. 6): the Eq. 6.4 window estimator.
+//! - [`classify`]: terrain from the robot's motion (seed ch. 6): window regressions, PCA, SVM.
 //! - [`control`]: the low-level go-to-goal hybrid automaton (the robot's and the planner's).
 //! - [`estimate`]: the seed's 15-state slip EKF and the ADRC control modification.
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
@@ -19,6 +19,7 @@
 //! - [`api`]: axum router, websocket sessions, wire types, the embedded dashboard.
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`config`]: the command line and its checked configuration.
+//! - [`record`]: MCAP recording on its own thread behind a bounded, dropping queue.
 
 pub mod classify;
 pub mod control;
@@ -36,4 +37,5 @@ pub mod api;
 pub mod app;
 pub mod bridge;
 pub mod config;
+pub mod record;
 pub mod runtime;

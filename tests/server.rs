@@ -881,3 +881,80 @@ async fn the_server_names_the_ground_as_the_robot_drives() {
         "{err}"
     );
 }
+
+/// `serve --record DIR`: every topic the server produces or receives lands in an MCAP file
+/// with JSON schemas, and a clean stop writes the summary.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_records_every_topic_to_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        record: Some(dir.path().to_path_buf()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    c.take_control().await;
+    let mut seq = 0;
+    hold(&mut c, 0.3, 0.2, 1.5, &mut seq).await;
+    c.send(json!({"type": "mode", "mode": "warp"})).await;
+    c.error("bad_field").await;
+    c.wait_for(2 * S, "adrc", |v| v["type"] == "adrc").await;
+    server.stop().await.expect("clean shutdown");
+
+    let files: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let mut count = std::collections::BTreeMap::<String, usize>::new();
+    let mut cmds = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m.channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        assert!(
+            m.log_time > 1_600_000_000_000_000_000,
+            "log time is wall time"
+        );
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        if m.channel.topic == "/cmd" {
+            cmds.push(v["seq"].as_u64().unwrap());
+        }
+        if m.channel.topic == "/pose" {
+            assert_eq!(schema.name, "foxglove.PoseInFrame");
+            assert!(v["pose"]["orientation"]["w"].is_f64());
+        }
+        *count.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    for topic in [
+        "/telemetry",
+        "/pose",
+        "/prediction",
+        "/alert",
+        "/cmd",
+        "/control",
+        "/mode",
+        "/error",
+        "/adrc",
+        "/terrain_class",
+        "/plan",
+    ] {
+        assert!(
+            count.get(topic).copied().unwrap_or(0) > 0,
+            "{topic}: {count:?}"
+        );
+    }
+    assert_eq!(
+        cmds,
+        (1..=seq).collect::<Vec<_>>(),
+        "every command, in order"
+    );
+    assert!(count["/telemetry"] > 30, "{count:?}");
+    let stats = summary.stats.expect("statistics");
+    assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
+}

@@ -1,7 +1,7 @@
 //! The HTTP and websocket API: the router (built apart from serving, so tests can serve it
 //! on any listener), the embedded dashboard, JSON endpoints and errors as responses.
 
-mod ws;
+pub(crate) mod ws;
 
 use crate::predict::{PredictParams, Predictor, StartState};
 use crate::robot::RobotDescription;
@@ -97,6 +97,8 @@ pub struct ApiParts {
     pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
     /// The planner thread (terrain patches go to it).
     pub planner: Option<crate::runtime::plan::PlanHandle>,
+    /// The MCAP recorder, if recording (`serve --record DIR`).
+    pub recorder: Option<crate::record::Recorder>,
 }
 
 impl From<ApiParts> for ApiState {

@@ -120,8 +120,15 @@ fn error(code: &str, message: impl std::fmt::Display) -> Message {
 }
 
 fn telemetry(st: &RobotState, me: ClientId, pad: &crate::input::gamepad::PadStatus) -> Message {
-    Message::Text(
-        json!({
+    Message::Text(telemetry_json(st, me, pad).to_string().into())
+}
+
+fn telemetry_json(
+    st: &RobotState,
+    me: ClientId,
+    pad: &crate::input::gamepad::PadStatus,
+) -> serde_json::Value {
+    json!({
             "type": "telemetry",
             "t": st.t,
             "robot_t": st.robot_t,
@@ -141,10 +148,7 @@ fn telemetry(st: &RobotState, me: ClientId, pad: &crate::input::gamepad::PadStat
             "you_control": st.controller == Some(me),
             "estop": st.estop,
             "gamepad": pad,
-        })
-        .to_string()
-        .into(),
-    )
+    })
 }
 
 fn control(st: &RobotState, me: ClientId) -> Message {
@@ -163,6 +167,14 @@ fn control(st: &RobotState, me: ClientId) -> Message {
 /// The `prediction` and `alert` messages for the latest prediction; with none (no live
 /// robot state), an `unknown` prediction with no path, so nothing stale stays on screen.
 fn prediction_messages(p: Option<&LivePrediction>) -> (Message, Message) {
+    let (v, a) = prediction_json(p);
+    (
+        Message::Text(v.to_string().into()),
+        Message::Text(a.to_string().into()),
+    )
+}
+
+fn prediction_json(p: Option<&LivePrediction>) -> (serde_json::Value, serde_json::Value) {
     match p {
         Some(p) => {
             let mut v = serde_json::to_value(p).unwrap_or_else(|_| json!({}));
@@ -170,12 +182,89 @@ fn prediction_messages(p: Option<&LivePrediction>) -> (Message, Message) {
             let mut a = serde_json::to_value(p.alert).unwrap_or_else(|_| json!({}));
             a["type"] = "alert".into();
             a["t"] = p.t.into();
-            (Message::Text(v.to_string().into()), Message::Text(a.to_string().into()))
+            (v, a)
         }
         None => (
-            Message::Text(json!({"type": "prediction", "verdict": "unknown", "failure": null, "trajectory": [], "suggestion": null}).to_string().into()),
-            Message::Text(json!({"type": "alert", "level": 0.0, "kind": "unknown", "time_to_failure": null}).to_string().into()),
+            json!({"type": "prediction", "verdict": "unknown", "failure": null, "trajectory": [], "suggestion": null}),
+            json!({"type": "alert", "level": 0.0, "kind": "unknown", "time_to_failure": null}),
         ),
+    }
+}
+
+/// Records what the server produces to MCAP, as a dashboard would see it: telemetry (and
+/// the pose as Foxglove's PoseInFrame), predictions and alerts, plans, ADRC estimates,
+/// terrain classes, who is in control. Runs until `shutdown`; off the control path (the
+/// recorder's queue never blocks).
+pub async fn record_loop(
+    mut state_rx: tokio::sync::watch::Receiver<RobotState>,
+    mut predictions: tokio::sync::watch::Receiver<Option<std::sync::Arc<LivePrediction>>>,
+    pad_rx: tokio::sync::watch::Receiver<crate::input::gamepad::PadStatus>,
+    recorder: crate::record::Recorder,
+    started_ns: u64,
+    mut shutdown: tokio::sync::watch::Receiver<bool>,
+) {
+    let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
+    let (mut last_seq, mut last_plan) = (0u64, u64::MAX);
+    let mut last_slow = tokio::time::Instant::now();
+    let mut last_control = None;
+    let mut last_mode = None;
+    let mut last_terrain = None;
+    loop {
+        tokio::select! {
+            // Every publication of the robot's state (each measurement, each command).
+            r = state_rx.changed() => {
+                if r.is_err() { break; }
+                let st = state_rx.borrow_and_update().clone();
+                let at = publish(st.t);
+                let slow = last_slow.elapsed() >= Duration::from_millis(200);
+                if slow {
+                    last_slow = tokio::time::Instant::now();
+                }
+                if st.seq != last_seq {
+                    last_seq = st.seq;
+                    let pad = pad_rx.borrow().clone();
+                    recorder.record("/telemetry", at, &telemetry_json(&st, 0, &pad));
+                    recorder.record("/pose", at, &crate::record::pose_in_frame(at, &st.pose));
+                }
+                if last_control != Some((st.controller, st.estop)) {
+                    last_control = Some((st.controller, st.estop));
+                    recorder.record("/control", at, &json!({"type": "control", "controller": st.controller, "estop": st.estop}));
+                }
+                if last_mode != Some(st.mode) {
+                    last_mode = Some(st.mode);
+                    recorder.record("/mode", at, &json!({"type": "mode", "mode": st.mode}));
+                }
+                if st.plan.seq != last_plan {
+                    last_plan = st.plan.seq;
+                    let mut v = serde_json::to_value(&*st.plan).unwrap_or_default();
+                    v["type"] = "plan".into();
+                    recorder.record("/plan", at, &v);
+                }
+                if slow {
+                    let mut v = serde_json::to_value(st.slip).unwrap_or_default();
+                    v["type"] = "adrc".into();
+                    recorder.record("/adrc", at, &v);
+                }
+                if let Some(tc) = st.terrain.as_deref() {
+                    let key = (tc.label.clone(), tc.window);
+                    if slow || last_terrain.as_ref() != Some(&key) {
+                        last_terrain = Some(key);
+                        let mut v = serde_json::to_value(tc).unwrap_or_default();
+                        v["type"] = "terrain_class".into();
+                        recorder.record("/terrain_class", at, &v);
+                    }
+                }
+            }
+            r = predictions.changed() => {
+                if r.is_err() { break; }
+                let latest = predictions.borrow_and_update().clone();
+                let at = publish(latest.as_ref().map_or(0.0, |p| p.t));
+                let (p, a) = prediction_json(latest.as_deref());
+                recorder.record("/prediction", at, &p);
+                recorder.record("/alert", at, &a);
+            }
+            _ = shutdown.changed() => break,
+        }
     }
 }
 
@@ -324,6 +413,14 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             }
         };
         if let Some(m) = reply {
+            if let (Some(r), Message::Text(t)) = (s.recorder.as_ref(), &m) {
+                if let Ok(mut v) = serde_json::from_str::<serde_json::Value>(t.as_str()) {
+                    if v["type"] == "error" {
+                        v["client"] = me.into();
+                        r.record("/error", crate::record::now_ns(), &v);
+                    }
+                }
+            }
             // A client that does not read its replies does not get to block us.
             if out_tx.try_send(m).is_err() {
                 tracing::warn!(client = me, "dashboard is not reading; reply dropped");
@@ -383,6 +480,13 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                     "bad_field",
                     "cmd: v and w must be finite numbers (m/s, rad/s)",
                 ));
+            }
+            if let Some(r) = s.recorder.as_ref() {
+                r.record(
+                    "/cmd",
+                    crate::record::now_ns(),
+                    &json!({"type": "cmd", "source": format!("client {me}"), "v": m.v, "w": m.w, "seq": m.seq}),
+                );
             }
             s.control.cmd(me, Twist::new(m.v, m.w), m.seq).await
         }

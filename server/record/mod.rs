@@ -1,0 +1,486 @@
+//! Recording to MCAP (the robotics log format Foxglove and ROS 2 read): JSON messages with
+//! JSON schemas, one channel per topic, written on a thread of their own behind a bounded
+//! queue so that a slow disk never delays the control path (a full queue drops the message
+//! and counts it). Files rotate by size and duration; chunks are closed and flushed every
+//! `flush_every`, so a process killed with `kill -9` loses at most the last chunk; a clean
+//! stop writes the summary.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// One recorded topic: its name, the schema's name and its JSON schema.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Topic {
+    pub name: &'static str,
+    pub schema_name: &'static str,
+    pub schema: &'static str,
+}
+
+const OBJECT: &str = r#"{"type": "object"}"#;
+
+/// Every topic the server records. The JSON messages are the websocket's (`type` kept);
+/// `/pose` repeats the robot's pose as Foxglove's `foxglove.PoseInFrame`, which its 3D panel
+/// shows without configuration.
+pub const TOPICS: &[Topic] = &[
+    Topic {
+        name: "/telemetry",
+        schema_name: "tracksight.Telemetry",
+        schema: r#"{"type": "object", "properties": {"t": {"type": "number"}, "pose": {"type": "object"}, "twist": {"type": "object"}, "cmd": {"type": "object"}, "mode": {"type": "string"}, "age_ms": {"type": "number"}}}"#,
+    },
+    Topic {
+        name: "/cmd",
+        schema_name: "tracksight.Command",
+        schema: r#"{"type": "object", "properties": {"source": {"type": "string"}, "v": {"type": "number"}, "w": {"type": "number"}, "seq": {"type": "integer"}}}"#,
+    },
+    Topic {
+        name: "/prediction",
+        schema_name: "tracksight.Prediction",
+        schema: r#"{"type": "object", "properties": {"verdict": {"type": "string"}, "trajectory": {"type": "array"}}}"#,
+    },
+    Topic {
+        name: "/alert",
+        schema_name: "tracksight.Alert",
+        schema: r#"{"type": "object", "properties": {"level": {"type": "number"}, "kind": {"type": ["string", "null"]}}}"#,
+    },
+    Topic {
+        name: "/plan",
+        schema_name: "tracksight.Plan",
+        schema: OBJECT,
+    },
+    Topic {
+        name: "/terrain_class",
+        schema_name: "tracksight.TerrainClass",
+        schema: r#"{"type": "object", "properties": {"label": {"type": ["string", "null"]}, "scores": {"type": "object"}, "window": {"type": "string"}}}"#,
+    },
+    Topic {
+        name: "/adrc",
+        schema_name: "tracksight.Adrc",
+        schema: r#"{"type": "object", "properties": {"enabled": {"type": "boolean"}, "alpha": {"type": "array"}, "beta": {"type": "array"}}}"#,
+    },
+    Topic {
+        name: "/control",
+        schema_name: "tracksight.Control",
+        schema: OBJECT,
+    },
+    Topic {
+        name: "/mode",
+        schema_name: "tracksight.Mode",
+        schema: OBJECT,
+    },
+    Topic {
+        name: "/error",
+        schema_name: "tracksight.Error",
+        schema: r#"{"type": "object", "properties": {"code": {"type": "string"}, "message": {"type": "string"}}}"#,
+    },
+    Topic {
+        name: "/pose",
+        schema_name: "foxglove.PoseInFrame",
+        schema: r#"{"title": "foxglove.PoseInFrame", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "frame_id": {"type": "string"}, "pose": {"type": "object", "properties": {"position": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}}, "orientation": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}}}}}}"#,
+    },
+];
+
+/// Tunables of the recorder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordParams {
+    /// Folder the files go to (created if missing).
+    pub dir: PathBuf,
+    /// Start a new file past this many bytes of messages. Default 256 MiB.
+    pub max_bytes: u64,
+    /// Start a new file after this long. Default 30 min.
+    pub max_duration: Duration,
+    /// Close the chunk and flush at least this often. Default 1 s.
+    pub flush_every: Duration,
+    /// Messages the queue holds before it drops. Default 16384.
+    pub queue: usize,
+}
+
+impl RecordParams {
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self {
+            dir: dir.into(),
+            max_bytes: 256 << 20,
+            max_duration: Duration::from_secs(30 * 60),
+            flush_every: Duration::from_secs(1),
+            queue: 16384,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot record to {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("MCAP writer: {0}")]
+    Mcap(#[from] mcap::McapError),
+}
+
+/// What the recorder has done, readable from any thread.
+#[derive(Debug, Default)]
+pub struct RecordStats {
+    pub written: AtomicU64,
+    pub dropped: AtomicU64,
+    pub files: Mutex<Vec<PathBuf>>,
+    /// Set by [`Recorder::close`]: write what is queued, finish the file, stop.
+    closing: std::sync::atomic::AtomicBool,
+}
+
+struct Entry {
+    topic: usize,
+    log_ns: u64,
+    publish_ns: u64,
+    data: Vec<u8>,
+}
+
+/// A handle to the recorder thread; clone it freely. Dropping the last handle (or
+/// [`Recorder::finish`]) ends the file cleanly.
+#[derive(Clone)]
+pub struct Recorder {
+    tx: SyncSender<Entry>,
+    stats: Arc<RecordStats>,
+}
+
+/// Wall-clock nanoseconds since the Unix epoch.
+pub fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// `YYYYMMDD-HHMMSS` in UTC for a file name.
+fn stamp(ns: u64) -> String {
+    let secs = (ns / 1_000_000_000) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil from days (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+struct Open {
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: Vec<u16>,
+    sequence: Vec<u32>,
+    bytes: u64,
+    opened: Instant,
+}
+
+fn open(dir: &Path, index: usize, stats: &RecordStats) -> Result<Open, RecordError> {
+    let path = dir.join(format!("tracksight-{}-{index:03}.mcap", stamp(now_ns())));
+    let file = File::create(&path).map_err(|source| RecordError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let mut writer = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .library(concat!("tracksight ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))?;
+    let mut channels = Vec::with_capacity(TOPICS.len());
+    for t in TOPICS {
+        let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
+        channels.push(writer.add_channel(schema, t.name, "json", &BTreeMap::new())?);
+    }
+    if let Ok(mut files) = stats.files.lock() {
+        files.push(path);
+    }
+    Ok(Open {
+        writer,
+        channels,
+        sequence: vec![0; TOPICS.len()],
+        bytes: 0,
+        opened: Instant::now(),
+    })
+}
+
+impl Recorder {
+    /// Starts the recorder thread; the first file is open when this returns.
+    pub fn start(
+        params: RecordParams,
+    ) -> Result<(Recorder, std::thread::JoinHandle<Result<(), RecordError>>), RecordError> {
+        std::fs::create_dir_all(&params.dir).map_err(|source| RecordError::Io {
+            path: params.dir.clone(),
+            source,
+        })?;
+        let stats = Arc::new(RecordStats::default());
+        let mut current = open(&params.dir, 0, &stats)?;
+        let (tx, rx) = mpsc::sync_channel::<Entry>(params.queue.max(1));
+        let thread_stats = stats.clone();
+        let dir = params.dir.clone();
+        let handle = std::thread::Builder::new()
+            .name("tracksight-recorder".into())
+            .spawn(move || -> Result<(), RecordError> {
+                let mut index = 0;
+                let mut flushed = Instant::now();
+                loop {
+                    let closing = thread_stats.closing.load(Ordering::Acquire);
+                    let wait = if closing {
+                        Duration::ZERO
+                    } else {
+                        params
+                            .flush_every
+                            .saturating_sub(flushed.elapsed())
+                            .min(Duration::from_millis(100))
+                    };
+                    match rx.recv_timeout(wait) {
+                        Ok(e) => {
+                            let header = mcap::records::MessageHeader {
+                                channel_id: current.channels[e.topic],
+                                sequence: current.sequence[e.topic],
+                                log_time: e.log_ns,
+                                publish_time: e.publish_ns,
+                            };
+                            current.sequence[e.topic] = current.sequence[e.topic].wrapping_add(1);
+                            current.writer.write_to_known_channel(&header, &e.data)?;
+                            current.bytes += e.data.len() as u64;
+                            thread_stats.written.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(RecvTimeoutError::Timeout) if !closing => {}
+                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                            current.writer.finish()?;
+                            return Ok(());
+                        }
+                    }
+                    if flushed.elapsed() >= params.flush_every {
+                        current.writer.flush()?;
+                        flushed = Instant::now();
+                    }
+                    if current.bytes >= params.max_bytes
+                        || current.opened.elapsed() >= params.max_duration
+                    {
+                        current.writer.finish()?;
+                        index += 1;
+                        current = open(&params.dir, index, &thread_stats)?;
+                    }
+                }
+            })
+            .map_err(|source| RecordError::Io { path: dir, source })?;
+        Ok((Recorder { tx, stats }, handle))
+    }
+
+    /// Queues `value` (serialised to JSON) on `topic`, published at `publish_ns`; never
+    /// blocks. Returns false, and counts it, if the queue was full, the topic unknown or
+    /// the recorder gone.
+    pub fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) -> bool {
+        let Some(index) = TOPICS.iter().position(|t| t.name == topic) else {
+            self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        };
+        let data = serde_json::to_vec(value).unwrap_or_default();
+        let entry = Entry {
+            topic: index,
+            log_ns: now_ns(),
+            publish_ns,
+            data,
+        };
+        match self.tx.try_send(entry) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    pub fn stats(&self) -> &Arc<RecordStats> {
+        &self.stats
+    }
+
+    /// Asks the recorder to write what is queued, finish the file (its summary) and stop,
+    /// even while other handles are alive; later messages are dropped and counted.
+    pub fn close(&self) {
+        self.stats.closing.store(true, Ordering::Release);
+    }
+}
+
+/// Foxglove's `PoseInFrame` for a pose at wall time `ns`, in the `map` frame.
+pub fn pose_in_frame(ns: u64, pose: &crate::geom::Pose) -> serde_json::Value {
+    let (cr, sr) = ((pose.roll / 2.0).cos(), (pose.roll / 2.0).sin());
+    let (cp, sp) = ((pose.pitch / 2.0).cos(), (pose.pitch / 2.0).sin());
+    let (cy, sy) = ((pose.yaw / 2.0).cos(), (pose.yaw / 2.0).sin());
+    serde_json::json!({
+        "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
+        "frame_id": "map",
+        "pose": {
+            "position": {"x": pose.x, "y": pose.y, "z": pose.z},
+            "orientation": {
+                "x": sr * cp * cy - cr * sp * sy,
+                "y": cr * sp * cy + sr * cp * sy,
+                "z": cr * cp * sy - sr * sp * cy,
+                "w": cr * cp * cy + sr * sp * sy,
+            }
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(path: &Path) -> Vec<(String, u32, serde_json::Value)> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (
+                    m.channel.topic.clone(),
+                    m.sequence,
+                    serde_json::from_slice(&m.data).unwrap(),
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn records_every_topic_and_reads_back_in_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, thread) = Recorder::start(RecordParams::new(dir.path())).unwrap();
+        for k in 0..100u64 {
+            for t in TOPICS {
+                assert!(rec.record(
+                    t.name,
+                    k * 1_000_000,
+                    &serde_json::json!({"k": k, "topic": t.name})
+                ));
+            }
+        }
+        assert!(!rec.record("/nope", 0, &1));
+        let stats = rec.stats().clone();
+        drop(rec);
+        thread.join().unwrap().unwrap();
+        assert_eq!(
+            stats.written.load(Ordering::Relaxed),
+            100 * TOPICS.len() as u64
+        );
+        assert_eq!(stats.dropped.load(Ordering::Relaxed), 1);
+        let files = stats.files.lock().unwrap().clone();
+        assert_eq!(files.len(), 1);
+        let msgs = read(&files[0]);
+        assert_eq!(msgs.len(), 100 * TOPICS.len());
+        for t in TOPICS {
+            let of: Vec<_> = msgs.iter().filter(|m| m.0 == t.name).collect();
+            assert_eq!(of.len(), 100);
+            for (k, m) in of.iter().enumerate() {
+                assert_eq!(m.1 as usize, k);
+                assert_eq!(m.2["k"], k as u64);
+            }
+        }
+    }
+
+    /// What a `kill -9` leaves: the file as it is on disk while the recorder runs. Every
+    /// message queued before the last flush reads back; the summary is missing.
+    #[test]
+    fn a_file_cut_off_mid_recording_reads_back_up_to_the_last_flush() {
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, thread) = Recorder::start(RecordParams {
+            flush_every: Duration::from_millis(50),
+            ..RecordParams::new(dir.path())
+        })
+        .unwrap();
+        for k in 0..500u64 {
+            rec.record("/telemetry", k, &serde_json::json!({"k": k}));
+        }
+        // Wait (for the flush that follows the last write) until the file holds them all.
+        let path = rec.stats().files.lock().unwrap()[0].clone();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let cut = loop {
+            let bytes = std::fs::read(&path).unwrap();
+            let n = mcap::MessageStream::new(&bytes)
+                .unwrap()
+                .take_while(|m| m.is_ok())
+                .count();
+            if n == 500 {
+                break bytes;
+            }
+            assert!(Instant::now() < deadline, "only {n} of 500 on disk");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // More messages that will not have been flushed when the file is cut.
+        for k in 500..510u64 {
+            rec.record("/telemetry", k, &serde_json::json!({"k": k}));
+        }
+        let copy = dir.path().join("cut.mcap");
+        std::fs::write(&copy, &cut).unwrap();
+        let got: Vec<u64> = mcap::MessageStream::new(&cut)
+            .unwrap()
+            .map_while(|m| m.ok())
+            .map(|m| {
+                serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()["k"]
+                    .as_u64()
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!(got, (0..500).collect::<Vec<_>>());
+        drop(rec);
+        thread.join().unwrap().unwrap();
+        // The cleanly finished file has all 510 and its summary.
+        assert_eq!(read(&path).len(), 510);
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(mcap::Summary::read(&bytes).unwrap().is_some());
+    }
+
+    #[test]
+    fn rotates_by_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, thread) = Recorder::start(RecordParams {
+            max_bytes: 10_000,
+            ..RecordParams::new(dir.path())
+        })
+        .unwrap();
+        let big = "x".repeat(1000);
+        for k in 0..50 {
+            rec.record("/telemetry", k, &big);
+        }
+        let stats = rec.stats().clone();
+        drop(rec);
+        thread.join().unwrap().unwrap();
+        let files = stats.files.lock().unwrap().clone();
+        assert!(files.len() >= 4, "{files:?}");
+        let total: usize = files.iter().map(|f| read(f).len()).sum();
+        assert_eq!(total, 50);
+        assert!(files[0]
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("tracksight-20"));
+    }
+
+    #[test]
+    fn a_quaternion_for_a_yaw() {
+        let p = crate::geom::Pose {
+            x: 1.0,
+            y: 2.0,
+            z: 0.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+        };
+        let v = pose_in_frame(1_500_000_000, &p);
+        assert!((v["pose"]["orientation"]["z"].as_f64().unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(v["timestamp"]["sec"], 1);
+        assert_eq!(v["timestamp"]["nsec"], 500_000_000);
+        assert_eq!(stamp(0), "19700101-000000");
+        assert_eq!(stamp(1_765_584_000 * 1_000_000_000), "20251213-000000");
+    }
+}
