@@ -6,7 +6,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use tracksight::classify::data::{read_csv, Drive};
+use tracksight::classify::data::{parse_csv, DataError, Drive};
 use tracksight::classify::model::{Score, TerrainModel, TrainParams, WindowState};
 use tracksight::classify::{collect, study, WindowParams};
 use tracksight::config::{
@@ -22,6 +22,15 @@ pub fn run(command: &TerrainCommand) -> ExitCode {
         TerrainCommand::Classify(a) => classify(a),
         TerrainCommand::Evaluate(a) => evaluate(a),
     }
+}
+
+/// Reads a terrain CSV.
+fn read_csv(path: &std::path::Path) -> Result<Drive, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_csv(&text, path)
 }
 
 fn read_all(paths: &[PathBuf]) -> Result<Vec<Drive>, String> {

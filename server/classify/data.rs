@@ -1,5 +1,6 @@
 //! Reading labelled drives: the terrain CSV of DESIGN.md (`t,x,y,theta,v,omega` and an
-//! optional `label`, columns in any order, extra columns ignored).
+//! optional `label`, columns in any order, extra columns ignored). Pure: the caller reads
+//! the file.
 
 pub use super::collect::Sample;
 use std::path::{Path, PathBuf};
@@ -46,15 +47,6 @@ pub enum DataError {
 }
 
 const COLUMNS: [&str; 6] = ["t", "x", "y", "theta", "v", "omega"];
-
-/// Reads a terrain CSV.
-pub fn read_csv(path: &Path) -> Result<Drive, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_csv(&text, path)
-}
 
 /// Parses terrain CSV text; `path` only names it in errors.
 pub fn parse_csv(text: &str, path: &Path) -> Result<Drive, DataError> {
