@@ -957,4 +957,31 @@ async fn serve_records_every_topic_to_mcap() {
     assert!(count["/telemetry"] > 30, "{count:?}");
     let stats = summary.stats.expect("statistics");
     assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
+
+    // The independent reader (Python's `mcap` package, which .ci/run installs) sees the same.
+    let py = std::env::var("TRACKSIGHT_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = std::process::Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/read_mcap.py"))
+        .arg(&files[0])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set TRACKSIGHT_PYTHON)"));
+    assert!(
+        out.status.success(),
+        "the Python mcap reader failed (pip install mcap): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for (topic, n) in &count {
+        assert_eq!(
+            py["topics"][topic].as_u64(),
+            Some(*n as u64),
+            "{topic}: {py}"
+        );
+    }
+    assert_eq!(py["cmds"], json!(cmds));
+    assert_eq!(py["summary_count"].as_u64(), Some(stats.message_count));
+    assert_eq!(
+        py["schemas"]["/pose"],
+        json!(["foxglove.PoseInFrame", "jsonschema", "json"])
+    );
 }
