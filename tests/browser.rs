@@ -8,7 +8,6 @@ use crate::util::{facing_barrier, Server};
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
 use fantoccini::error::NewSessionError;
 use fantoccini::{ClientBuilder, Locator};
-use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -20,15 +19,28 @@ struct Driver {
 }
 
 impl Drop for Driver {
-    /// Kills chromedriver and the Chromium it started (its process group): a test that
-    /// fails must not leave a browser eating the CPU the next tests need.
+    /// Kills chromedriver and the Chromium processes it started (found by this driver's
+    /// own profile folder on their command lines): a test that fails must not leave a
+    /// browser eating the CPU the next tests need.
     fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-KILL", &format!("-{}", self.child.id())])
-            .stderr(Stdio::null())
-            .status();
         let _ = self.child.kill();
         let _ = self.child.wait();
+        let profile = format!("--user-data-dir={}", self._profile.path().display());
+        let Ok(procs) = std::fs::read_dir("/proc") else {
+            return;
+        };
+        for p in procs.flatten() {
+            let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+                continue;
+            };
+            let cmdline = std::fs::read(p.path().join("cmdline")).unwrap_or_default();
+            if pid > 1 && String::from_utf8_lossy(&cmdline).contains(&profile) {
+                let _ = Command::new("kill")
+                    .args(["-KILL", &pid.to_string()])
+                    .stderr(Stdio::null())
+                    .status();
+            }
+        }
     }
 }
 
@@ -41,7 +53,6 @@ async fn start_driver() -> Driver {
         .unwrap()
         .port();
     let child = Command::new(&exe)
-        .process_group(0)
         .arg(format!("--port={port}"))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
