@@ -712,7 +712,9 @@ pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
 
 /// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
 /// The terrain model of `--terrain-model`: a file, `off`, or (unset) the built-in one.
+/// `flag` names the option in messages.
 pub fn load_terrain_model(
+    flag: &str,
     arg: Option<&str>,
 ) -> Result<Option<Arc<crate::classify::TerrainModel>>, ConfigError> {
     use crate::classify::TerrainModel;
@@ -720,9 +722,9 @@ pub fn load_terrain_model(
         Some("off") => return Ok(None),
         Some(path) => {
             let text = std::fs::read_to_string(path)
-                .map_err(|e| ConfigError(format!("--terrain-model {path}: {e}")))?;
+                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?;
             TerrainModel::from_json(&text)
-                .map_err(|e| ConfigError(format!("--terrain-model {path}: {e}")))?
+                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
         }
         None => TerrainModel::builtin()
             .map_err(|e| ConfigError(format!("the built-in terrain model: {e}")))?,
@@ -845,7 +847,10 @@ impl ServeArgs {
             control: ControlParams {
                 deadman: Duration::from_millis(self.deadman_ms),
                 ekf: load_ekf(self.ekf_config.as_deref())?,
-                terrain_model: load_terrain_model(self.terrain_model.as_deref())?,
+                terrain_model: load_terrain_model(
+                    "--terrain-model",
+                    self.terrain_model.as_deref(),
+                )?,
                 ..ControlParams::default()
             },
             sim: SimParams {

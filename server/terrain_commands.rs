@@ -193,8 +193,8 @@ fn train(args: &TrainArgs) -> ExitCode {
 
 fn model_arg(model: Option<&std::path::Path>) -> Result<Arc<TerrainModel>, String> {
     let path = model.map(|p| p.to_string_lossy().into_owned());
-    tracksight::config::load_terrain_model(path.as_deref())
-        .map_err(|e| e.to_string().replace("--terrain-model", "--model"))?
+    tracksight::config::load_terrain_model("--model", path.as_deref())
+        .map_err(|e| e.to_string())?
         .ok_or_else(|| "--model off: name a model file".to_string())
 }
 

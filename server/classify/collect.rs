@@ -181,14 +181,12 @@ pub fn drive(
                 returning = false;
                 hold_until = t;
             } else {
-                cmd = homing.update(here, centre, None, 1.0 / robot.sensors.pose_rate_hz);
-                {
-                    // An operator heading somewhere steers as they go: weave.
-                    let weave = 0.5 * (std::f64::consts::TAU * t / 3.0).sin();
-                    cmd = lim
-                        .clamp(Twist::new(cmd.v, cmd.w + weave))
-                        .unwrap_or(Twist::ZERO);
-                }
+                let home = homing.update(here, centre, None, 1.0 / robot.sensors.pose_rate_hz);
+                // An operator heading somewhere steers as they go: weave.
+                let weave = 0.5 * (std::f64::consts::TAU * t / 3.0).sin();
+                cmd = lim
+                    .clamp(Twist::new(home.v, home.w + weave))
+                    .unwrap_or(Twist::ZERO);
                 continue;
             }
         }

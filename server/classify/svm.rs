@@ -338,35 +338,6 @@ pub struct Prediction {
     pub scores: Vec<f64>,
 }
 
-/// A binary SVM's dual on the given samples, for tests against the reference.
-pub fn binary_decision(
-    x: &[Vec<f64>],
-    y: &[bool],
-    params: &SvmParams,
-    gamma: f64,
-    at: &[Vec<f64>],
-) -> Vec<f64> {
-    let kernel = Kernel::new(x, gamma);
-    let idx: Vec<usize> = (0..x.len()).collect();
-    let ys: Vec<f64> = y.iter().map(|p| if *p { 1.0 } else { -1.0 }).collect();
-    let d = smo(
-        &kernel,
-        &idx,
-        &ys,
-        params.c,
-        params.tolerance,
-        params.max_iterations,
-    );
-    at.iter()
-        .map(|p| {
-            (0..x.len())
-                .map(|i| ys[i] * d.alpha[i] * rbf(gamma, &x[i], p))
-                .sum::<f64>()
-                - d.rho
-        })
-        .collect()
-}
-
 impl Svm {
     /// Trains one binary SVM per label in `labels` (sample `i` has class `class[i]`),
     /// calling `progress(done, total)` as the binary problems finish.
@@ -598,6 +569,35 @@ mod tests {
         c: f64,
         gamma: f64,
         decision: Vec<f64>,
+    }
+
+    /// One binary SVM trained on `x`, `y`; its decision values at `at`.
+    fn binary_decision(
+        x: &[Vec<f64>],
+        y: &[bool],
+        params: &SvmParams,
+        gamma: f64,
+        at: &[Vec<f64>],
+    ) -> Vec<f64> {
+        let kernel = Kernel::new(x, gamma);
+        let idx: Vec<usize> = (0..x.len()).collect();
+        let ys: Vec<f64> = y.iter().map(|p| if *p { 1.0 } else { -1.0 }).collect();
+        let d = smo(
+            &kernel,
+            &idx,
+            &ys,
+            params.c,
+            params.tolerance,
+            params.max_iterations,
+        );
+        at.iter()
+            .map(|p| {
+                (0..x.len())
+                    .map(|i| ys[i] * d.alpha[i] * rbf(gamma, &x[i], p))
+                    .sum::<f64>()
+                    - d.rho
+            })
+            .collect()
     }
 
     /// Our SMO against scikit-learn's SVC (libsvm) on the same fixed data set.

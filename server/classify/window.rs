@@ -157,6 +157,12 @@ impl WindowParams {
             ("lag_s", self.lag_s),
             ("max_gap_s", self.max_gap_s),
             ("max_jump_m", self.max_jump_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be a finite number > 0, got {v}"));
+            }
+        }
+        for (name, v) in [
             ("ridge", self.ridge),
             ("min_pivot", self.min_pivot),
             ("min_excitation", self.min_excitation),
@@ -165,9 +171,6 @@ impl WindowParams {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be a finite number >= 0, got {v}"));
             }
-        }
-        if self.lag_s <= 0.0 || self.max_gap_s <= 0.0 || self.max_jump_m <= 0.0 {
-            return Err("lag_s, max_gap_s and max_jump_m must be > 0".into());
         }
         Ok(())
     }
