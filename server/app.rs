@@ -123,25 +123,24 @@ pub async fn run_with_pad(
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
         .ok()
     });
-    let recording = match &config.record {
-        Some(params) => {
-            let (rec, thread) =
-                crate::record::Recorder::start(params.clone()).context("cannot start recording")?;
-            tracing::info!(dir = %params.dir.display(), "recording to MCAP");
-            let task = tokio::spawn(api::ws::record_loop(
-                control.state(),
-                predictions.clone(),
-                pad_status.clone(),
-                rec.clone(),
-                crate::record::now_ns(),
-                stop_rx.clone(),
-            ));
-            Some((rec, thread, task))
-        }
-        None => None,
-    };
+    let recording = Arc::new(api::recording::Recording::new(
+        crate::record::RecordParams {
+            attachments: crate::record::session_attachments(&config.terrain, &config.robot),
+            ..config.record.clone()
+        },
+        api::recording::Sources {
+            state: control.state(),
+            predictions: predictions.clone(),
+            pad: pad_status.clone(),
+        },
+    ));
+    if config.record_at_start {
+        recording
+            .start()
+            .with_context(|| format!("cannot record to {}", config.record.dir.display()))?;
+    }
     let state = ApiState::from(ApiParts {
-        recorder: recording.as_ref().map(|r| r.0.clone()),
+        recording: recording.clone(),
         terrain: config.terrain.clone(),
         robot: config.robot.clone(),
         control,
@@ -194,22 +193,7 @@ pub async fn run_with_pad(
     if let Some(t) = gamepad_thread {
         let _ = tokio::task::spawn_blocking(move || t.join()).await;
     }
-    if let Some((rec, thread, task)) = recording {
-        let _ = task.await;
-        rec.close();
-        match tokio::task::spawn_blocking(move || thread.join()).await {
-            Ok(Ok(Ok(()))) => {
-                let s = rec.stats();
-                tracing::info!(
-                    written = s.written.load(std::sync::atomic::Ordering::Relaxed),
-                    dropped = s.dropped.load(std::sync::atomic::Ordering::Relaxed),
-                    "recording finished"
-                );
-            }
-            Ok(Ok(Err(e))) => tracing::error!(error = %e, "recording failed"),
-            _ => tracing::error!("the recorder thread panicked"),
-        }
-    }
+    recording.stop().await;
     served
 }
 

@@ -41,6 +41,9 @@ pub enum Command {
     /// The seed's slip experiment: drive a square with PD or ADRC and score it; prints
     /// {"completed", "mcte", "energy", "time"} (means over trials).
     EvalTracking(EvalTrackingArgs),
+    /// Serve the dashboard from an MCAP recording (`serve --record`), with play, pause, seek
+    /// and speed; nothing is sent to any robot.
+    Replay(ReplayArgs),
     /// Terrain classification from the robot's motion (seed chapter 6).
     Terrain {
         #[command(subcommand)]
@@ -74,9 +77,14 @@ pub struct EvaluateArgs {
     /// A model from `terrain train`; default the built-in model for the default robot.
     #[arg(long, value_name = "MODEL")]
     pub model: Option<std::path::PathBuf>,
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label).
-    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
     pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
     /// Choose only between these terrains (comma-separated).
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub only: Vec<String>,
@@ -93,9 +101,14 @@ pub enum RegressionKind {
 
 #[derive(Debug, Clone, Args)]
 pub struct FeaturesArgs {
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label).
-    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
     pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
     /// Draw the weights (seed Fig. 6.1) to this SVG file.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<std::path::PathBuf>,
@@ -103,9 +116,15 @@ pub struct FeaturesArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`.
-    #[arg(long, value_name = "CSV", num_args = 1.., required = true)]
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`, or
+    /// MCAP recordings (`serve --record`).
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
     pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
     /// Where to write the model (JSON).
     #[arg(long, value_name = "MODEL")]
     pub out: std::path::PathBuf,
@@ -137,9 +156,14 @@ pub struct ClassifyArgs {
     /// A model from `terrain train`; default the built-in model for the default robot.
     #[arg(long, value_name = "MODEL")]
     pub model: Option<std::path::PathBuf>,
-    /// A terrain CSV (t,x,y,theta,v,omega[,label]).
-    #[arg(long, value_name = "CSV")]
+    /// A terrain CSV (t,x,y,theta,v,omega[,label]) or an MCAP recording.
+    #[arg(long, value_name = "CSV|MCAP")]
     pub data: std::path::PathBuf,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
     /// Choose only between these terrains (comma-separated), as the seed did where it
     /// knew which two grounds meet.
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
@@ -175,6 +199,39 @@ pub enum TrackingKind {
     Adrc,
     /// Both, side by side (prints {"pd": ..., "adrc": ...}).
     Both,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// A recording from `serve --record` or the dashboard's record button.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: std::path::PathBuf,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    pub bind: SocketAddr,
+    /// Playback speed (0.05 to 64; 1 = as recorded).
+    #[arg(long, default_value_t = 1.0, value_name = "X")]
+    pub speed: f64,
+    /// Open paused at the start.
+    #[arg(long)]
+    pub paused: bool,
+}
+
+impl ReplayArgs {
+    /// The playback parameters, checked.
+    pub fn params(&self) -> Result<crate::replay::server::ReplayParams, ConfigError> {
+        let (lo, hi) = crate::replay::server::SPEED_RANGE;
+        if !(self.speed.is_finite() && self.speed >= lo && self.speed <= hi) {
+            return Err(ConfigError(format!(
+                "--speed {}: expected a number from {lo} to {hi}",
+                self.speed
+            )));
+        }
+        Ok(crate::replay::server::ReplayParams {
+            speed: self.speed,
+            paused: self.paused,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Args)]
@@ -620,8 +677,9 @@ pub struct ServeArgs {
     /// the built-in model for the default robot; `off` classifies nothing.
     #[arg(long, value_name = "MODEL")]
     pub terrain_model: Option<String>,
-    /// Record every topic to MCAP files in this folder (rotated every 256 MiB or 30 min;
-    /// open them in Foxglove).
+    /// Record every topic to MCAP files in this folder from the start (rotated every 256 MiB
+    /// or 30 min; open them in Foxglove or with `tracksight replay`). The dashboard's record
+    /// button records here too, or into ./recordings without this flag.
     #[arg(long, value_name = "DIR")]
     pub record: Option<std::path::PathBuf>,
 }
@@ -670,8 +728,10 @@ impl Default for ServeArgs {
 /// A checked `serve` configuration.
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
-    /// Where to record MCAP, if anywhere.
-    pub record: Option<crate::record::RecordParams>,
+    /// Where recordings go (`--record DIR`, else `recordings`).
+    pub record: crate::record::RecordParams,
+    /// Record from the start (`--record` given).
+    pub record_at_start: bool,
     pub bind: SocketAddr,
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
@@ -839,7 +899,12 @@ impl ServeArgs {
         }
         .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
         Ok(ServeConfig {
-            record: self.record.clone().map(crate::record::RecordParams::new),
+            record: crate::record::RecordParams::new(
+                self.record
+                    .clone()
+                    .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
+            ),
+            record_at_start: self.record.is_some(),
             bind: self.bind,
             terrain: Arc::new(terrain),
             robot,

@@ -20,6 +20,7 @@
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`config`]: the command line and its checked configuration.
 //! - [`record`]: MCAP recording on its own thread behind a bounded, dropping queue.
+//! - [`replay`]: reading recordings back; the dashboard served from one (`tracksight replay`).
 
 pub mod classify;
 pub mod control;
@@ -38,4 +39,5 @@ pub mod app;
 pub mod bridge;
 pub mod config;
 pub mod record;
+pub mod replay;
 pub mod runtime;

@@ -22,6 +22,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Drive(a)) => return drive(&a),
         Some(Command::EvalTracking(a)) => return eval_tracking(&a),
         Some(Command::Terrain { command }) => return terrain_commands::run(&command),
+        Some(Command::Replay(a)) => return replay(&a),
         None => cli.serve,
     };
     let config = match args.check() {
@@ -49,6 +50,61 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("tracksight: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+/// `tracksight replay FILE`: bad input exits 2 before anything is served.
+fn replay(args: &tracksight::config::ReplayArgs) -> std::process::ExitCode {
+    let checked = args.params().map_err(|e| e.to_string()).and_then(|p| {
+        tracksight::replay::Log::read(&args.file)
+            .map(|log| (p, log))
+            .map_err(|e| e.to_string())
+    });
+    let (params, log) = match checked {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("tracksight replay: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("tracksight replay: cannot start the async runtime: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    };
+    let result = runtime.block_on(async {
+        let shutdown = tracksight::app::shutdown_signal()
+            .map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+        let listener = tokio::net::TcpListener::bind(args.bind)
+            .await
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot listen on {}: {e} (try --bind 127.0.0.1:8081)",
+                    args.bind
+                )
+            })?;
+        let addr = listener.local_addr()?;
+        println!(
+            "tracksight: replaying {} ({} messages, {:.1} s{}) on http://{addr}",
+            log.source,
+            log.messages.len(),
+            log.duration_s(),
+            if log.cut {
+                ", cut short: the server did not stop cleanly"
+            } else {
+                ""
+            }
+        );
+        tracksight::replay::server::run(std::sync::Arc::new(log), params, listener, shutdown).await
+    });
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("tracksight replay: {e:#}");
             std::process::ExitCode::from(1)
         }
     }

@@ -24,20 +24,40 @@ pub fn run(command: &TerrainCommand) -> ExitCode {
     }
 }
 
-/// Reads a terrain CSV.
-fn read_csv(path: &std::path::Path) -> Result<Drive, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_csv(&text, path)
+/// Reads a drive: an MCAP recording (by its `.mcap` name) or a terrain CSV; `label`, if
+/// given, names the ground of every sample.
+fn read_drive(path: &std::path::Path, label: Option<&str>) -> Result<Drive, String> {
+    if label.is_some_and(|l| l.trim().is_empty()) {
+        return Err("--label: empty".into());
+    }
+    let is_mcap = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if is_mcap {
+        let log = tracksight::replay::Log::read(path).map_err(|e| e.to_string())?;
+        if log.cut {
+            eprintln!(
+                "terrain: {}: the recording was cut short (no summary); using what it holds",
+                path.display()
+            );
+        }
+        return log.drive(label);
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| DataError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+        .map_err(|e| e.to_string())?;
+    let mut drive = parse_csv(&text, path).map_err(|e| e.to_string())?;
+    if let Some(l) = label {
+        drive.labels = Some(vec![l.to_string(); drive.samples.len()]);
+    }
+    Ok(drive)
 }
 
-fn read_all(paths: &[PathBuf]) -> Result<Vec<Drive>, String> {
-    paths
-        .iter()
-        .map(|p| read_csv(p).map_err(|e| e.to_string()))
-        .collect()
+fn read_all(paths: &[PathBuf], label: Option<&str>) -> Result<Vec<Drive>, String> {
+    paths.iter().map(|p| read_drive(p, label)).collect()
 }
 
 fn collect(args: &CollectArgs) -> ExitCode {
@@ -111,7 +131,7 @@ fn collect(args: &CollectArgs) -> ExitCode {
 
 fn features(args: &FeaturesArgs) -> ExitCode {
     one_shot("terrain features", || {
-        let drives = read_all(&args.data)?;
+        let drives = read_all(&args.data, args.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
             return Err(format!(
                 "{} has no label column: the study fits each terrain's drives",
@@ -155,7 +175,7 @@ fn train(args: &TrainArgs) -> ExitCode {
         if args.components == 0 || args.stride == 0 {
             return Err("--components and --stride must be at least 1".into());
         }
-        let drives = read_all(&args.data)?;
+        let drives = read_all(&args.data, args.label.as_deref())?;
         let params = TrainParams {
             window,
             components: args.components,
@@ -201,7 +221,7 @@ fn model_arg(model: Option<&std::path::Path>) -> Result<Arc<TerrainModel>, Strin
 fn evaluate(args: &EvaluateArgs) -> ExitCode {
     one_shot("terrain evaluate", || {
         let model = model_arg(args.model.as_deref())?;
-        let drives = read_all(&args.data)?;
+        let drives = read_all(&args.data, args.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
             return Err(format!(
                 "{} has no label column: evaluation needs the truth",
@@ -280,7 +300,7 @@ fn evaluate(args: &EvaluateArgs) -> ExitCode {
 fn classify(args: &ClassifyArgs) -> ExitCode {
     one_shot("terrain classify", || {
         let model = model_arg(args.model.as_deref())?;
-        let drive = read_csv(&args.data).map_err(|e| e.to_string())?;
+        let drive = read_drive(&args.data, args.label.as_deref())?;
         let out = tracksight::classify::Classifier::new(model.clone())
             .only(&args.only)
             .map_err(|e| format!("--only: {e}"))?

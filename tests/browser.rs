@@ -693,3 +693,98 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
     d.screenshot("terrain.png").await;
     d.close().await;
 }
+
+/// Recording from the dashboard's button, then `tracksight replay` in the dashboard: the
+/// replay bar plays the drive back (the robot moves on the map), pauses, and seeks; the
+/// driving controls are off.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_records_a_drive_and_replays_it_with_pause_and_seek() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        record: Some(dir.path().to_path_buf()),
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    d.take_control().await;
+    // Recording since start-up (--record): stop, then record the drive alone.
+    wait_text(c, "record", "recording", |t| t.contains("Stop recording")).await;
+    click_id(c, "record").await;
+    wait_text(c, "record-status", "saved", |t| t.starts_with("saved")).await;
+    click_id(c, "record").await;
+    wait_text(c, "record", "recording again", |t| t.contains("Stop")).await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(hold(2500))
+            .then(KeyAction::Up { value: 'w' }),
+    )
+    .await;
+    click_id(c, "record").await;
+    let saved = wait_text(c, "record-status", "saved", |t| t.starts_with("saved")).await;
+    let name = saved
+        .trim_start_matches("saved ")
+        .split(' ')
+        .next()
+        .unwrap()
+        .to_string();
+    let file = dir.path().join(&name);
+    assert!(file.exists(), "{saved}: {file:?}");
+    d.close().await;
+
+    let replay = Server::replay(
+        &file,
+        tracksight::replay::server::ReplayParams {
+            speed: 1.0,
+            paused: true,
+        },
+    )
+    .await;
+    let (_driver, c) = browser().await;
+    c.goto(&replay.url("/")).await.unwrap();
+    wait_text(&c, "title", "the replay title", |t| t.starts_with("REPLAY")).await;
+    wait_text(&c, "link-state", "replay", |t| t.contains("replay")).await;
+    let take = c.find(Locator::Id("take-control")).await.unwrap();
+    assert!(!take.is_enabled().await.unwrap(), "no control in a replay");
+    // Opened paused, the dashboard shows the start; played, the robot drives as it did.
+    wait_text(&c, "replay-play", "paused", |t| t == "▶").await;
+    let x0 = metres(&wait_text(&c, "pose-x", "a pose", |t| t.ends_with(" m")).await);
+    click_id(&c, "replay-play").await;
+    wait_text(&c, "pose-x", "the robot moving", |t| metres(t) > x0 + 0.3).await;
+    click_id(&c, "replay-play").await;
+    wait_text(&c, "replay-play", "paused", |t| t == "▶").await;
+    let at = wait_text(&c, "replay-time", "a time", |t| t.contains('/')).await;
+    // Seek back to the start: the pose goes back with it.
+    c.execute(
+        "const s = document.getElementById('replay-seek'); s.value = 0; s.dispatchEvent(new Event('change'));",
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(&c, "replay-time", "the start", |t| t.starts_with("0.0 /")).await;
+    wait_text(&c, "pose-x", "the start pose", |t| {
+        (metres(t) - x0).abs() < 0.2
+    })
+    .await;
+    eprintln!("paused at {at}, seeked to the start");
+    click_id(&c, "replay-play").await;
+    wait_text(&c, "replay-play", "playing", |t| t == "❚❚").await;
+    wait_text(&c, "pose-x", "the robot moving again", |t| {
+        metres(t) > x0 + 0.3
+    })
+    .await;
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("replay.png"), &png).unwrap();
+    c.close().await.unwrap();
+    replay.stop().await.unwrap();
+}
+
+async fn click_id(c: &fantoccini::Client, id: &str) {
+    c.find(Locator::Id(id))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+}

@@ -561,3 +561,110 @@ fn terrain_collect_writes_labelled_csvs_for_each_material() {
         "1",
     ]);
 }
+
+/// Messages the mcap crate reads from a file that may be cut short: (topic, sequence, log
+/// time), up to the first record that is not whole.
+fn readable_messages(path: &std::path::Path) -> Vec<(String, u32, u64)> {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let Ok(stream) =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+    else {
+        return Vec::new();
+    };
+    stream
+        .map_while(|m| m.ok())
+        .map(|m| (m.channel.topic.clone(), m.sequence, m.log_time))
+        .collect()
+}
+
+/// `kill -9` while recording: the file reads back (with the mcap crate, with Python's mcap
+/// package and with `tracksight replay`) up to its last flushed chunk, about a second
+/// before the kill, with no message missing before that; only the summary is gone.
+#[test]
+fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = exe()
+        .args([
+            "serve",
+            "--terrain",
+            "flat",
+            "--bind",
+            "127.0.0.1:0",
+            "--record",
+        ])
+        .arg(dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until a few chunks are on disk (the file is the only event there is).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let (file, before) = loop {
+        let file = std::fs::read_dir(dir.path())
+            .ok()
+            .and_then(|mut d| d.next())
+            .map(|e| e.unwrap().path());
+        if let Some(f) = file {
+            let n = readable_messages(&f).len();
+            if n >= 400 {
+                break (f, n);
+            }
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no recording on disk after 30 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    child.kill().unwrap(); // SIGKILL
+    let killed_ns = tracksight::record::now_ns();
+    child.wait().unwrap();
+
+    let bytes = std::fs::read(&file).unwrap();
+    assert!(
+        !matches!(mcap::Summary::read(&bytes), Ok(Some(_))),
+        "a killed server writes no summary"
+    );
+    let got = readable_messages(&file);
+    assert!(got.len() >= before, "{} < {before}", got.len());
+    // Per topic, sequence numbers run 0, 1, 2, ...: nothing lost before the cut.
+    let mut next = std::collections::BTreeMap::<&str, u32>::new();
+    for (topic, seq, _) in &got {
+        let want = next.entry(topic.as_str()).or_insert(0);
+        assert_eq!(*seq, *want, "{topic}: a gap");
+        *want += 1;
+    }
+    let last = got.iter().map(|m| m.2).max().unwrap();
+    let lost_s = killed_ns.saturating_sub(last) as f64 * 1e-9;
+    assert!(
+        lost_s < 2.0,
+        "the last readable message is {lost_s:.2} s before the kill"
+    );
+    eprintln!(
+        "{} messages read back; the last {lost_s:.2} s before the kill",
+        got.len()
+    );
+
+    let py = crate::util::read_with_python(&file);
+    let py_total: u64 = py["topics"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(py_total as usize, got.len(), "{py}");
+    assert!(
+        py["contiguous"]
+            .as_object()
+            .unwrap()
+            .values()
+            .all(|c| c == true),
+        "{py}"
+    );
+    assert_eq!(py["summary_count"], serde_json::Value::Null);
+
+    let log = tracksight::replay::Log::read(&file).unwrap();
+    assert!(log.cut);
+    let replayable = got.iter().filter(|m| m.0 != "/pose").count();
+    assert_eq!(log.messages.len(), replayable);
+}

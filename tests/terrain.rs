@@ -238,3 +238,104 @@ fn classify_and_features_print_the_contract_and_refuse_bad_input() {
         "3",
     ]);
 }
+
+/// A drive recorded as the server records it (`/telemetry` with the robot's time, pose and
+/// command in force, the terrain and robot attached), from a collected CSV.
+fn record_as_server(csv: &Path, terrain: &str, out_dir: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let drive = tracksight::classify::data::parse_csv(&text, csv).unwrap();
+    let terrain = tracksight::terrain::Terrain::builtin(terrain)
+        .unwrap()
+        .unwrap();
+    let robot = tracksight::robot::RobotDescription::storm();
+    let (rec, thread) = tracksight::record::Recorder::start(tracksight::record::RecordParams {
+        attachments: tracksight::record::session_attachments(&terrain, &robot),
+        ..tracksight::record::RecordParams::new(out_dir)
+    })
+    .unwrap();
+    for s in &drive.samples {
+        let telemetry = serde_json::json!({"type": "telemetry", "t": s.t, "robot_t": s.t,
+            "pose": {"x": s.x, "y": s.y, "z": 0.0, "roll": 0.0, "pitch": 0.0, "yaw": s.theta},
+            "cmd": {"v": s.v, "w": s.omega}});
+        // Blocking on a full queue is the test's business, not the recorder's.
+        while !rec.record("/telemetry", 0, &telemetry) {
+            std::thread::yield_now();
+        }
+    }
+    let stats = rec.stats().clone();
+    drop(rec);
+    thread.join().unwrap().unwrap();
+    assert_eq!(
+        stats.dropped.load(std::sync::atomic::Ordering::Relaxed) as usize,
+        0
+    );
+    let path = stats.files.lock().unwrap()[0].clone();
+    path
+}
+
+/// `terrain train` and `terrain evaluate` take MCAP recordings as well as CSV, labelled by
+/// the recorded terrain's material under the robot: the same drives give the same model.
+#[test]
+fn training_from_recordings_matches_training_from_the_same_drives_as_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let csvs = collect(
+        &dir.path().join("csv"),
+        &["--seconds", "60", "--seeds", "1", "--first-seed", "930"],
+    );
+    let mut mcaps = Vec::new();
+    for (k, csv) in csvs.iter().enumerate() {
+        let name = Path::new(csv).file_name().unwrap().to_str().unwrap();
+        let pad = ["artificial-turf", "asphalt", "grass-gravel", "vinyl"]
+            .into_iter()
+            .find(|m| name.starts_with(m))
+            .unwrap_or_else(|| panic!("which pad is {name}?"));
+        let terrain = if pad == "artificial-turf" {
+            "pad-turf".to_string()
+        } else {
+            format!("pad-{pad}")
+        };
+        let out = dir.path().join(format!("mcap-{k}"));
+        mcaps.push(
+            record_as_server(Path::new(csv), &terrain, &out)
+                .display()
+                .to_string(),
+        );
+    }
+    let train = |files: &[String], out: &str| {
+        let mut args = vec!["terrain", "train", "--data"];
+        args.extend(files.iter().map(String::as_str));
+        args.extend(["--out", out]);
+        json_of(&args)
+    };
+    let from_csv = dir.path().join("csv.json");
+    let from_mcap = dir.path().join("mcap.json");
+    let a = train(&csvs, from_csv.to_str().unwrap());
+    let b = train(&mcaps, from_mcap.to_str().unwrap());
+    assert_eq!(a["classes"], b["classes"], "{a} {b}");
+    assert_eq!(a["windows"], b["windows"], "{a} {b}");
+    let ea = evaluate(Some(from_csv.to_str().unwrap()), &mcaps, None);
+    let eb = evaluate(Some(from_mcap.to_str().unwrap()), &csvs, None);
+    let (acc_a, acc_b) = (
+        ea["accuracy"].as_f64().unwrap(),
+        eb["accuracy"].as_f64().unwrap(),
+    );
+    eprintln!("csv model on mcap {acc_a:.3}, mcap model on csv {acc_b:.3}");
+    assert!((acc_a - acc_b).abs() < 0.02, "{acc_a} vs {acc_b}");
+    assert!(acc_a > 0.8, "{ea}");
+    // --label names every sample; a file that is not a recording is refused by name.
+    let c = json_of(&[
+        "terrain", "classify", "--data", &mcaps[0], "--label", "vinyl",
+    ]);
+    assert!(c["score"]["accuracy"].as_f64().is_some(), "{c}");
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, "not a recording").unwrap();
+    let err = refused(&[
+        "terrain",
+        "train",
+        "--data",
+        junk.to_str().unwrap(),
+        "--out",
+        "x.json",
+    ]);
+    assert!(err.contains("junk.mcap: not an MCAP file"), "{err}");
+}

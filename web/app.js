@@ -36,6 +36,10 @@ const state = {
   pad: null,
   padRumbleAt: 0,
   lastZeroAt: 0,
+  recording: null, // the server's `recording` status
+  replay: null, // hello.replay when this server replays a recording
+  replayStatus: null,
+  seeking: false,
 };
 
 const map = new TerrainMap($("map"));
@@ -109,6 +113,15 @@ function handle(msg) {
       $("att-limit").textContent = `safety limits: roll ±${deg(msg.robot.limits.max_roll_rad).toFixed(0)}°, pitch ±${deg(msg.robot.limits.max_pitch_rad).toFixed(0)}° (pitch > 0 is nose down)`;
       $("speed").max = msg.robot.limits.max_linear_mps;
       if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
+      state.replay = msg.replay || null;
+      if (msg.recording) updateRecording(msg.recording);
+      setupReplay();
+      break;
+    case "recording":
+      updateRecording(msg);
+      break;
+    case "replay":
+      updateReplay(msg);
       break;
     case "telemetry":
       // Round trip of a command to the robot: sent here, applied by the robot, reported in
@@ -173,7 +186,8 @@ function handle(msg) {
 function predictionStale() {
   const p = state.prediction, t = state.telemetry;
   if (!p || !t || !p.cmd) return true;
-  if (performance.now() - state.predictionAt > 600) return true;
+  // In a replay the recording decides what is current, not this page's clock.
+  if (!state.replay && performance.now() - state.predictionAt > 600) return true;
   const judged = t.cmd_operator || t.cmd;
   return Math.abs(p.cmd.v - judged.v) > 1e-6 || Math.abs(p.cmd.w - judged.w) > 1e-6;
 }
@@ -282,7 +296,8 @@ function updatePanels(t) {
   if (state.terrain) $("material").textContent = `ground: ${materialAt(state.terrain, t.pose.x, t.pose.y)}`;
   drawAttitude(t.pose.roll, t.pose.pitch, lim);
   const link = t.link;
-  setPill("link-state", link === "ok" ? "ok" : link === "lost" ? "lost" : "stale", `robot: ${link === "ok" ? "live" : link}`);
+  if (state.replay) setPill("link-state", "replay", `replay · robot was ${link === "ok" ? "live" : link}`);
+  else setPill("link-state", link === "ok" ? "ok" : link === "lost" ? "lost" : "stale", `robot: ${link === "ok" ? "live" : link}`);
   updateControl();
 }
 
@@ -352,6 +367,9 @@ function updateControl() {
   if (!state.connected) {
     st.textContent = "Offline: waiting for the server";
     st.dataset.role = "viewer";
+  } else if (state.replay) {
+    st.textContent = "Replay: watching a recording";
+    st.dataset.role = "viewer";
   } else if (state.youControl) {
     st.textContent = "You are in control";
     st.dataset.role = "controller";
@@ -362,8 +380,9 @@ function updateControl() {
     st.textContent = "Watching: nobody is in control";
     st.dataset.role = "viewer";
   }
-  take.disabled = !state.connected || state.youControl;
+  take.disabled = !state.connected || state.youControl || !!state.replay;
   rel.disabled = !state.youControl;
+  $("estop").disabled = !!state.replay;
   $("estop").dataset.latched = String(state.estop);
   $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
   $("estop-reset").hidden = !state.estop;
@@ -425,6 +444,10 @@ function tickDrive() {
   const d = driveInput();
   const now = performance.now();
   if (d.active) {
+    if (state.replay) {
+      hint("This is a replay: nothing is sent to any robot.", true);
+      return;
+    }
     if (!state.youControl) {
       hint("Take control first to drive (button above).", true);
       return;
@@ -493,6 +516,70 @@ window.addEventListener("keydown", (e) => {
 });
 window.addEventListener("keyup", (e) => state.keys.delete(e.code));
 window.addEventListener("blur", () => state.keys.clear());
+
+// ---- recording and replay ------------------------------------------------------------
+
+function updateRecording(r) {
+  state.recording = r;
+  const b = $("record");
+  b.dataset.on = String(!!r.on);
+  b.textContent = r.on ? "■ Stop recording" : "● Record";
+  const file = r.file ? r.file.split("/").pop() : null;
+  $("record-status").textContent = r.on
+    ? `${file} · ${r.written} msgs${r.dropped ? ` · ${r.dropped} dropped` : ""}`
+    : file ? `saved ${file} (${r.written} msgs)` : `not recording (to ${r.dir})`;
+  $("record-status").title = r.file || r.dir || "";
+}
+
+$("record").onclick = () => {
+  if (!state.youControl) {
+    hint("Take control first to record.", true);
+    return;
+  }
+  send({ type: "record", on: !(state.recording && state.recording.on) });
+};
+
+// A replay: the replay bar instead of driving; the server streams the recording.
+function setupReplay() {
+  const r = state.replay;
+  $("replay-bar").hidden = !r;
+  document.body.dataset.replay = String(!!r);
+  if (!r) return;
+  $("record").closest(".record-row").style.display = "none";
+  for (const id of ["take-control", "release-control", "estop"]) $(id).disabled = true;
+  $("title").textContent = `REPLAY · ${r.file.split("/").pop()} · ${$("title").textContent}`;
+  $("control-hint").textContent = "A replay: nothing is sent to any robot. K plays and pauses, J and L step 5 s.";
+  $("replay-seek").max = r.duration.toFixed(2);
+  setPill("link-state", "replay", r.cut ? "replay (file cut short)" : "replay");
+  updateControl();
+}
+
+function updateReplay(s) {
+  state.replayStatus = s;
+  $("replay-play").textContent = s.playing ? "❚❚" : "▶";
+  if (!state.seeking) $("replay-seek").value = s.t.toFixed(2);
+  $("replay-time").textContent = `${s.t.toFixed(1)} / ${s.duration.toFixed(1)} s`;
+  if (document.activeElement !== $("replay-speed")) $("replay-speed").value = String(s.speed);
+}
+
+function replaySeek(t) {
+  // The trail starts over from where the replay goes.
+  map.trail = [];
+  send({ type: "replay", seek: t });
+}
+$("replay-play").onclick = () => send({ type: "replay", play: !(state.replayStatus && state.replayStatus.playing) });
+$("replay-seek").oninput = () => (state.seeking = true);
+$("replay-seek").onchange = () => {
+  state.seeking = false;
+  replaySeek(parseFloat($("replay-seek").value));
+};
+$("replay-speed").onchange = () => send({ type: "replay", speed: parseFloat($("replay-speed").value) });
+window.addEventListener("keydown", (e) => {
+  if (!state.replay || e.target instanceof HTMLInputElement) return;
+  const s = state.replayStatus;
+  if (e.code === "KeyK") $("replay-play").click();
+  else if (s && (e.code === "KeyJ" || e.code === "KeyL")) replaySeek(Math.max(0, s.t + (e.code === "KeyL" ? 5 : -5)));
+});
 
 $("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
@@ -615,7 +702,8 @@ window.addEventListener("resize", () => map.resize());
 function frame() {
   const age = state.lastTelemetryAt ? performance.now() - state.lastTelemetryAt : null;
   if (state.telemetry && age != null) {
-    const total = Math.round(age + (state.telemetry.age_ms || 0));
+    // A replay shows the age the robot's data had when it was recorded.
+    const total = Math.round((state.replay ? 0 : age) + (state.telemetry.age_ms || 0));
     const el = $("age");
     el.textContent = `age ${total} ms`;
     el.dataset.state = total < 250 ? "ok" : total < 1000 ? "stale" : "lost";

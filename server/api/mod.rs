@@ -1,6 +1,7 @@
 //! The HTTP and websocket API: the router (built apart from serving, so tests can serve it
 //! on any listener), the embedded dashboard, JSON endpoints and errors as responses.
 
+pub mod recording;
 pub(crate) mod ws;
 
 use crate::predict::{PredictParams, Predictor, StartState};
@@ -97,8 +98,8 @@ pub struct ApiParts {
     pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
     /// The planner thread (terrain patches go to it).
     pub planner: Option<crate::runtime::plan::PlanHandle>,
-    /// The MCAP recorder, if recording (`serve --record DIR`).
-    pub recorder: Option<crate::record::Recorder>,
+    /// Recording to MCAP (`serve --record DIR`, the dashboard's record button).
+    pub recording: Arc<recording::Recording>,
 }
 
 impl From<ApiParts> for ApiState {
@@ -169,7 +170,7 @@ async fn static_file(Path(file): Path<String>) -> Response {
     serve_embedded(&file)
 }
 
-fn serve_embedded(path: &str) -> Response {
+pub(crate) fn serve_embedded(path: &str) -> Response {
     let Some(f) = WEB.get_file(path) else {
         return ApiError {
             status: StatusCode::NOT_FOUND,

@@ -103,13 +103,19 @@ struct AdrcMsg {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
+struct RecordMsg {
+    on: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct GoalMsg {
     x: f64,
     y: f64,
 }
 
 const KNOWN_TYPES: &str =
-    "cmd, take_control, release_control, estop, estop_reset, goal, cancel_goal, mode, adrc";
+    "cmd, take_control, release_control, estop, estop_reset, goal, cancel_goal, mode, adrc, record";
 
 fn error(code: &str, message: impl std::fmt::Display) -> Message {
     Message::Text(
@@ -308,6 +314,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             "deadman_ms": s.deadman_ms,
             "robot": *s.robot,
             "terrain": {"name": s.terrain.name, "bounds": s.terrain.bounds(), "resolution": s.terrain.resolution},
+            "recording": s.recording.status(),
         })
     };
 
@@ -315,6 +322,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let mut predictions = s.predictions.clone();
     let pad_rx = s.pad_status.clone();
     let mut shutdown = s.shutdown.clone();
+    let recording = s.recording.clone();
     let sender = tokio::spawn(async move {
         if sink
             .send(Message::Text(hello.to_string().into()))
@@ -330,6 +338,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         let mut last_plan = u64::MAX;
         let mut adrc_tick = 0u64;
         let mut last_terrain: Option<(Option<String>, crate::classify::WindowState)> = None;
+        let mut last_recording = recording.generation();
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -339,6 +348,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         if sink.send(control(&st, me)).await.is_err() { break; }
                     }
                     adrc_tick += 1;
+                    // recording: once a second while on, and at once when it starts or stops.
+                    let generation = recording.generation();
+                    if generation != last_recording || (adrc_tick % 30 == 0 && recording.recorder().is_some()) {
+                        last_recording = generation;
+                        if sink.send(Message::Text(recording.status().to_string().into())).await.is_err() { break; }
+                    }
                     if adrc_tick % 6 == 0 {
                         let mut v = serde_json::to_value(st.slip).unwrap_or_default();
                         v["type"] = "adrc".into();
@@ -413,7 +428,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             }
         };
         if let Some(m) = reply {
-            if let (Some(r), Message::Text(t)) = (s.recorder.as_ref(), &m) {
+            if let (Some(r), Message::Text(t)) = (s.recording.recorder(), &m) {
                 if let Ok(mut v) = serde_json::from_str::<serde_json::Value>(t.as_str()) {
                     if v["type"] == "error" {
                         v["client"] = me.into();
@@ -481,7 +496,7 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                     "cmd: v and w must be finite numbers (m/s, rad/s)",
                 ));
             }
-            if let Some(r) = s.recorder.as_ref() {
+            if let Some(r) = s.recording.recorder() {
                 r.record(
                     "/cmd",
                     crate::record::now_ns(),
@@ -558,6 +573,27 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 ));
             }
             s.control.goal(me, [m.x, m.y]).await
+        }
+        "record" => {
+            let m: RecordMsg = match fields("record", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            if s.control.state().borrow().controller != Some(me) {
+                return Some(error(
+                    "not_in_control",
+                    "record: take control first (recording writes files on the server)",
+                ));
+            }
+            if m.on {
+                if let Err(e) = s.recording.start() {
+                    tracing::warn!(error = %e, "cannot start recording");
+                    return Some(error("record_failed", e));
+                }
+            } else {
+                s.recording.stop().await;
+            }
+            return Some(Message::Text(s.recording.status().to_string().into()));
         }
         "mode" => {
             let m: ModeMsg = match fields("mode", value) {

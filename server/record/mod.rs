@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -98,6 +98,49 @@ pub struct RecordParams {
     pub flush_every: Duration,
     /// Messages the queue holds before it drops. Default 16384.
     pub queue: usize,
+    /// Written at the start of every file, so that each one stands alone: by the server,
+    /// the terrain (`terrain.json`) and the session (`session.json`: robot, server).
+    pub attachments: Vec<Attached>,
+}
+
+/// A file written into each recording (an MCAP attachment).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attached {
+    pub name: String,
+    pub media_type: String,
+    pub data: Vec<u8>,
+}
+
+/// Name of the attachment holding the terrain file.
+pub const TERRAIN_ATTACHMENT: &str = "terrain.json";
+/// Name of the attachment holding `{"format": "tracksight-session", "version": 1, "server",
+/// "robot", "started_ns"}`.
+pub const SESSION_ATTACHMENT: &str = "session.json";
+
+/// The attachments a server's recording carries: its terrain and robot.
+pub fn session_attachments(
+    terrain: &crate::terrain::Terrain,
+    robot: &crate::robot::RobotDescription,
+) -> Vec<Attached> {
+    let session = serde_json::json!({
+        "format": "tracksight-session",
+        "version": 1,
+        "server": concat!("tracksight ", env!("CARGO_PKG_VERSION")),
+        "robot": robot,
+        "started_ns": now_ns(),
+    });
+    vec![
+        Attached {
+            name: TERRAIN_ATTACHMENT.into(),
+            media_type: "application/json".into(),
+            data: terrain.to_file_json().to_string().into_bytes(),
+        },
+        Attached {
+            name: SESSION_ATTACHMENT.into(),
+            media_type: "application/json".into(),
+            data: session.to_string().into_bytes(),
+        },
+    ]
 }
 
 impl RecordParams {
@@ -108,6 +151,7 @@ impl RecordParams {
             max_duration: Duration::from_secs(30 * 60),
             flush_every: Duration::from_secs(1),
             queue: 16384,
+            attachments: Vec::new(),
         }
     }
 }
@@ -185,7 +229,8 @@ struct Open {
     opened: Instant,
 }
 
-fn open(dir: &Path, index: usize, stats: &RecordStats) -> Result<Open, RecordError> {
+fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open, RecordError> {
+    let dir = &params.dir;
     let path = dir.join(format!("tracksight-{}-{index:03}.mcap", stamp(now_ns())));
     let file = File::create(&path).map_err(|source| RecordError::Io {
         path: path.clone(),
@@ -201,6 +246,17 @@ fn open(dir: &Path, index: usize, stats: &RecordStats) -> Result<Open, RecordErr
         let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
         channels.push(writer.add_channel(schema, t.name, "json", &BTreeMap::new())?);
     }
+    let at = now_ns();
+    for a in &params.attachments {
+        writer.attach(&mcap::Attachment {
+            log_time: at,
+            create_time: at,
+            name: a.name.clone(),
+            media_type: a.media_type.clone(),
+            data: std::borrow::Cow::Borrowed(&a.data),
+        })?;
+    }
+    writer.flush()?;
     if let Ok(mut files) = stats.files.lock() {
         files.push(path);
     }
@@ -223,7 +279,7 @@ impl Recorder {
             source,
         })?;
         let stats = Arc::new(RecordStats::default());
-        let mut current = open(&params.dir, 0, &stats)?;
+        let mut current = open(&params, 0, &stats)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(params.queue.max(1));
         let thread_stats = stats.clone();
         let dir = params.dir.clone();
@@ -270,7 +326,7 @@ impl Recorder {
                     {
                         current.writer.finish()?;
                         index += 1;
-                        current = open(&params.dir, index, &thread_stats)?;
+                        current = open(&params, index, &thread_stats)?;
                     }
                 }
             })
@@ -336,6 +392,7 @@ pub fn pose_in_frame(ns: u64, pose: &crate::geom::Pose) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     fn read(path: &Path) -> Vec<(String, u32, serde_json::Value)> {
         let bytes = std::fs::read(path).unwrap();

@@ -503,3 +503,38 @@ pub fn write_heightmap_png(
     w.write_image_data(&data).map_err(std::io::Error::other)?;
     w.finish().map_err(std::io::Error::other)
 }
+
+/// The terrain as a terrain file (the format [`Terrain::from_json`] reads) with inline
+/// heights rounded to 0.1 mm and every material it knows in its `materials` table: what a
+/// recording attaches so that a replay, or training from it, has the ground it was made on.
+pub fn to_file_json(t: &Terrain) -> serde_json::Value {
+    let rows: Vec<Vec<f64>> = t
+        .heights
+        .chunks(t.nx.max(1))
+        .map(|row| row.iter().map(|h| (h * 1e4).round() / 1e4).collect())
+        .collect();
+    let materials: serde_json::Map<String, serde_json::Value> = t
+        .materials
+        .iter()
+        .map(|(n, s)| {
+            (
+                n.clone(),
+                serde_json::json!({"friction": s.friction, "lateral": s.lateral, "resistance": s.resistance}),
+            )
+        })
+        .collect();
+    let mut v = serde_json::json!({
+        "name": t.name,
+        "resolution": t.resolution,
+        "origin": t.origin,
+        "heights": rows,
+        "friction": t.default_friction,
+        "materials": materials,
+        "regions": t.regions.iter().map(|r| serde_json::json!({"material": r.material, "polygon": r.polygon})).collect::<Vec<_>>(),
+        "obstacles": t.obstacles.iter().map(|b| serde_json::json!({"box": {"center": b.center, "size": b.size, "yaw": b.yaw}})).collect::<Vec<_>>(),
+    });
+    if let Some(s) = t.start {
+        v["start"] = serde_json::json!(s);
+    }
+    v
+}

@@ -384,6 +384,12 @@ impl Terrain {
         file::parse(text, label, &|name| file::read_beside(dir, name))
     }
 
+    /// The terrain as a terrain file that [`Terrain::from_json`] reads back (inline heights
+    /// to 0.1 mm): what recordings carry.
+    pub fn to_file_json(&self) -> serde_json::Value {
+        file::to_file_json(self)
+    }
+
     /// One of the terrains shipped in `terrains/` (compiled in), by name.
     pub fn builtin(name: &str) -> Option<Result<Terrain, TerrainError>> {
         let file = BUILTIN.get_file(format!("{name}.terrain.json"))?;

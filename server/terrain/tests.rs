@@ -293,3 +293,29 @@ fn built_in_terrains_are_the_shipped_files() {
     }
     assert!(Terrain::builtin("atlantis").is_none());
 }
+
+#[test]
+fn a_terrain_written_as_a_file_reads_back_the_same() {
+    for name in Terrain::builtin_names() {
+        let t = Terrain::builtin(&name).unwrap().unwrap();
+        let text = t.to_file_json().to_string();
+        let back = Terrain::from_json(&text, "written", Path::new(".")).unwrap();
+        assert_eq!(back.name, t.name);
+        assert_eq!((back.nx, back.ny, back.origin), (t.nx, t.ny, t.origin));
+        let worst = t
+            .heights
+            .iter()
+            .zip(&back.heights)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst <= 0.5e-4 + 1e-12, "{name}: heights off by {worst}");
+        assert_eq!(back.regions, t.regions, "{name}");
+        assert_eq!(back.obstacles, t.obstacles, "{name}");
+        assert_eq!(back.start, t.start);
+        assert_eq!(back.default_friction, t.default_friction);
+        for (m, s) in &t.materials {
+            let got = back.materials.iter().find(|(n, _)| n == m).map(|(_, s)| *s);
+            assert_eq!(got, Some(*s), "{name}: material {m}");
+        }
+    }
+}

@@ -63,6 +63,32 @@ impl Server {
         }
     }
 
+    /// Starts `tracksight replay FILE` on 127.0.0.1:0.
+    pub async fn replay(
+        file: &std::path::Path,
+        params: tracksight::replay::server::ReplayParams,
+    ) -> Server {
+        let log = tracksight::replay::Log::read(file).expect("a readable recording");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(tracksight::replay::server::run(
+            std::sync::Arc::new(log),
+            params,
+            listener,
+            async move {
+                let _ = rx.await;
+            },
+        ));
+        Server {
+            addr,
+            stop: Some(tx),
+            task: Some(task),
+        }
+    }
+
     pub async fn flat() -> Server {
         Server::start(ServeArgs {
             terrain: Some("flat".into()),
@@ -222,6 +248,24 @@ impl Client {
         })
         .await
     }
+}
+
+/// Reads an MCAP file with the independent Python `mcap` package (`scripts/read_mcap.py`,
+/// which `.ci/run` installs; `TRACKSIGHT_PYTHON` names another interpreter): per-topic
+/// counts, schemas, /cmd sequence, summary count, sequence-number continuity.
+pub fn read_with_python(path: &std::path::Path) -> Value {
+    let py = std::env::var("TRACKSIGHT_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = std::process::Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/read_mcap.py"))
+        .arg(path)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set TRACKSIGHT_PYTHON)"));
+    assert!(
+        out.status.success(),
+        "the Python mcap reader failed (pip install mcap): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
 }
 
 /// A plain HTTP GET: (status, body).

@@ -1,0 +1,160 @@
+//! Recording on and off while the server runs: `serve --record DIR` starts at launch, the
+//! dashboard's record button (the `record` message) starts and stops it. Each recording
+//! is a [`Recorder`] thread and the tap task that feeds it ([`super::ws::record_loop`]).
+
+use crate::input::gamepad::PadStatus;
+use crate::record::{RecordError, RecordParams, Recorder};
+use crate::runtime::predict::LivePrediction;
+use crate::runtime::RobotState;
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use tokio::sync::watch;
+
+/// What the tap reads: the robot's state, the predictions, the station's pad.
+#[derive(Clone)]
+pub struct Sources {
+    pub state: watch::Receiver<RobotState>,
+    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pub pad: watch::Receiver<PadStatus>,
+}
+
+struct Active {
+    recorder: Recorder,
+    thread: std::thread::JoinHandle<Result<(), RecordError>>,
+    tap: tokio::task::JoinHandle<()>,
+    stop_tap: watch::Sender<bool>,
+}
+
+/// The server's recording switch.
+pub struct Recording {
+    params: RecordParams,
+    sources: Sources,
+    active: Mutex<Option<Active>>,
+    /// Bumped on every start and stop, so sessions tell their dashboards at once.
+    generation: AtomicU64,
+    /// What the last recording did, shown after it stops.
+    last: Mutex<Option<serde_json::Value>>,
+}
+
+impl Recording {
+    /// A switch that records with `params` (folder, rotation, attachments) when turned on.
+    pub fn new(params: RecordParams, sources: Sources) -> Self {
+        Self {
+            params,
+            sources,
+            active: Mutex::new(None),
+            generation: AtomicU64::new(0),
+            last: Mutex::new(None),
+        }
+    }
+
+    /// The folder recordings go to.
+    pub fn dir(&self) -> &PathBuf {
+        &self.params.dir
+    }
+
+    /// Starts recording (a new file); recording already is not an error. Call inside the
+    /// tokio runtime.
+    pub fn start(&self) -> Result<(), RecordError> {
+        let Ok(mut active) = self.active.lock() else {
+            return Ok(());
+        };
+        if active.is_some() {
+            return Ok(());
+        }
+        let (recorder, thread) = Recorder::start(self.params.clone())?;
+        let (stop_tap, stop_rx) = watch::channel(false);
+        let s = self.sources.clone();
+        let tap = tokio::spawn(super::ws::record_loop(
+            s.state,
+            s.predictions,
+            s.pad,
+            recorder.clone(),
+            crate::record::now_ns(),
+            stop_rx,
+        ));
+        tracing::info!(dir = %self.params.dir.display(), "recording to MCAP");
+        *active = Some(Active {
+            recorder,
+            thread,
+            tap,
+            stop_tap,
+        });
+        self.generation.fetch_add(1, Ordering::Release);
+        Ok(())
+    }
+
+    /// Stops recording: the tap ends, the recorder writes what is queued and the summary.
+    /// Not recording is not an error.
+    pub async fn stop(&self) {
+        let taken = self.active.lock().ok().and_then(|mut a| a.take());
+        let Some(a) = taken else { return };
+        let _ = a.stop_tap.send(true);
+        let _ = a.tap.await;
+        a.recorder.close();
+        let stats = a.recorder.stats().clone();
+        let joined = tokio::task::spawn_blocking(move || a.thread.join()).await;
+        let status = Self::describe(&stats, false);
+        match joined {
+            Ok(Ok(Ok(()))) => tracing::info!(
+                written = stats.written.load(Ordering::Relaxed),
+                dropped = stats.dropped.load(Ordering::Relaxed),
+                "recording finished"
+            ),
+            Ok(Ok(Err(e))) => tracing::error!(error = %e, "recording failed"),
+            _ => tracing::error!("the recorder thread panicked"),
+        }
+        if let Ok(mut last) = self.last.lock() {
+            *last = Some(status);
+        }
+        self.generation.fetch_add(1, Ordering::Release);
+    }
+
+    /// The recorder, while recording (for what the websocket receives: commands, errors).
+    pub fn recorder(&self) -> Option<Recorder> {
+        self.active
+            .lock()
+            .ok()
+            .and_then(|a| a.as_ref().map(|a| a.recorder.clone()))
+    }
+
+    pub fn generation(&self) -> u64 {
+        self.generation.load(Ordering::Acquire)
+    }
+
+    fn describe(stats: &crate::record::RecordStats, on: bool) -> serde_json::Value {
+        let files: Vec<String> = stats
+            .files
+            .lock()
+            .map(|f| f.iter().map(|p| p.display().to_string()).collect())
+            .unwrap_or_default();
+        json!({
+            "on": on,
+            "file": files.last(),
+            "files": files,
+            "written": stats.written.load(Ordering::Relaxed),
+            "dropped": stats.dropped.load(Ordering::Relaxed),
+        })
+    }
+
+    /// The `recording` message: `{"type": "recording", "on", "dir", "file", "files",
+    /// "written", "dropped"}` (the last recording's figures while off).
+    pub fn status(&self) -> serde_json::Value {
+        let mut v = match self.recorder() {
+            Some(r) => Self::describe(r.stats(), true),
+            None => self
+                .last
+                .lock()
+                .ok()
+                .and_then(|l| l.clone())
+                .unwrap_or_else(
+                    || json!({"on": false, "file": null, "files": [], "written": 0, "dropped": 0}),
+                ),
+        };
+        v["type"] = "recording".into();
+        v["dir"] = self.params.dir.display().to_string().into();
+        v
+    }
+}
