@@ -19,7 +19,13 @@ fn main() {
     rt.block_on(async {
         let (cmd_tx, mut cmd_rx) = watch::channel(RobotCommand::stop());
         let (_tel_tx, tel_rx) = mpsc::channel(8);
-        let link = BridgeLink { commands: cmd_tx, telemetry: tel_rx, worker: None };
+        let link = BridgeLink {
+            commands: cmd_tx,
+            telemetry: tel_rx,
+            worker: None,
+            health: tokio::sync::watch::channel(tracksight::bridge::LinkHealth::local()).1,
+            camera: tokio::sync::watch::channel(None).1,
+        };
         let limits = RobotDescription::storm().limits;
         let (stop_tx, stop_rx) = watch::channel(false);
         let (_pred_tx, pred_rx) = watch::channel(None);

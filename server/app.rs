@@ -3,8 +3,8 @@
 //! and wait for every task.
 
 use crate::api::{self, ApiParts, ApiState};
-use crate::bridge::{sim::SimBridge, RobotBridge};
-use crate::config::ServeConfig;
+use crate::bridge::{robot_ws::RobotWsBridge, rosbridge::RosBridge, sim::SimBridge, RobotBridge};
+use crate::config::{BridgeChoice, ServeConfig};
 use crate::input::gamepad;
 use crate::predict::{PredictParams, Predictor};
 use crate::runtime::{self, predict::LiveParams};
@@ -35,21 +35,21 @@ pub async fn run_with_pad(
 ) -> anyhow::Result<()> {
     let started = Instant::now();
     let addr = listener.local_addr().context("listener has no address")?;
-    let sim = SimRobot::new(
-        config.terrain.clone(),
-        config.robot.clone(),
-        config.sim,
-        config.start,
-    )
-    .with_context(|| {
-        format!(
-            "cannot start the simulated robot at ({}, {})",
-            config.start.x, config.start.y
-        )
-    })?;
-    let bridge: Box<dyn RobotBridge> = Box::new(SimBridge::new(sim));
-    tracing::info!(bridge = bridge.name(), robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
+    let mut robot_port = None;
+    let bridge: Box<dyn RobotBridge> = match &config.bridge {
+        BridgeChoice::Sim => Box::new(SimBridge::new(embedded_robot(&config)?)),
+        BridgeChoice::RobotWs => {
+            let (bridge, port) = RobotWsBridge::new(config.robot.track_separation_m());
+            robot_port = Some(port);
+            Box::new(bridge)
+        }
+        BridgeChoice::Ros(p) => Box::new(RosBridge::new(p.clone())),
+    };
+    let bridge_name = bridge.name();
+    tracing::info!(bridge = bridge_name, robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
     let link = bridge.connect()?;
+    let camera = link.camera.clone();
+    let link_health = link.health.clone();
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, predictions) = watch::channel(None);
@@ -140,6 +140,10 @@ pub async fn run_with_pad(
             .with_context(|| format!("cannot record to {}", config.record.dir.display()))?;
     }
     let state = ApiState::from(ApiParts {
+        bridge: bridge_name,
+        robot_port,
+        camera,
+        link_health,
         recording: recording.clone(),
         terrain: config.terrain.clone(),
         robot: config.robot.clone(),
@@ -166,6 +170,12 @@ pub async fn run_with_pad(
     );
 
     let mut stop_for_server = stop_rx.clone();
+    // No Nagle: a command must not wait for the next segment (tens of ms on loopback).
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+        }
+    });
     let server = axum::serve(
         listener,
         app.into_make_service_with_connect_info::<SocketAddr>(),
@@ -195,6 +205,22 @@ pub async fn run_with_pad(
     }
     recording.stop().await;
     served
+}
+
+/// The embedded simulated robot at the configured start.
+pub fn embedded_robot(config: &ServeConfig) -> anyhow::Result<SimRobot> {
+    SimRobot::new(
+        config.terrain.clone(),
+        config.robot.clone(),
+        config.sim,
+        config.start,
+    )
+    .with_context(|| {
+        format!(
+            "cannot start the simulated robot at ({}, {})",
+            config.start.x, config.start.y
+        )
+    })
 }
 
 /// A future that resolves on Ctrl-C (SIGINT) or SIGTERM. The handlers are installed when

@@ -28,7 +28,7 @@ pub struct Cli {
 pub enum Command {
     /// Serve the dashboard and drive the robot (the default: the embedded simulated robot on
     /// the default terrain at http://127.0.0.1:8080).
-    Serve(ServeArgs),
+    Serve(Box<ServeArgs>),
     /// Predict in physics what holding a command does from a pose; prints one JSON document
     /// {"verdict", "failure", "trajectory", "compute_ms"}.
     Predict(PredictArgs),
@@ -41,6 +41,9 @@ pub enum Command {
     /// The seed's slip experiment: drive a square with PD or ADRC and score it; prints
     /// {"completed", "mcte", "energy", "time"} (means over trials).
     EvalTracking(EvalTrackingArgs),
+    /// Run the simulated robot in this process and link it to a server started with
+    /// `serve --bridge robot-ws` (the reference robot agent).
+    SimRobot(SimRobotArgs),
     /// Serve the dashboard from an MCAP recording (`serve --record`), with play, pause, seek
     /// and speed; nothing is sent to any robot.
     Replay(ReplayArgs),
@@ -677,6 +680,30 @@ pub struct ServeArgs {
     /// the built-in model for the default robot; `off` classifies nothing.
     #[arg(long, value_name = "MODEL")]
     pub terrain_model: Option<String>,
+    /// How to reach the robot: `sim` (the embedded simulated robot), `robot-ws` (the robot's
+    /// agent connects to /robot with the token; try `tracksight sim-robot`) or
+    /// `rosbridge://HOST:PORT` (a ROS robot through rosbridge).
+    #[arg(
+        long,
+        default_value = "sim",
+        value_name = "sim|robot-ws|rosbridge://HOST:PORT"
+    )]
+    pub bridge: String,
+    /// rosbridge: the geometry_msgs/Twist topic commands are published on.
+    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
+    pub ros_cmd_topic: String,
+    /// rosbridge: the nav_msgs/Odometry topic the pose and motion come from.
+    #[arg(long, default_value = "/odom", value_name = "TOPIC")]
+    pub ros_odom_topic: String,
+    /// rosbridge: commands published per second.
+    #[arg(long, default_value_t = 20.0, value_name = "HZ")]
+    pub ros_cmd_hz: f64,
+    /// rosbridge: a sensor_msgs/CompressedImage topic (JPEG) for the Camera card.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_camera_topic: Option<String>,
+    /// rosbridge: a sensor_msgs/Imu topic whose orientation gives roll and pitch.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_imu_topic: Option<String>,
     /// Record every topic to MCAP files in this folder from the start (rotated every 256 MiB
     /// or 30 min; open them in Foxglove or with `tracksight replay`). The dashboard's record
     /// button records here too, or into ./recordings without this flag.
@@ -725,9 +752,107 @@ impl Default for ServeArgs {
     }
 }
 
+/// Which robot link `serve` uses.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BridgeChoice {
+    Sim,
+    RobotWs,
+    Ros(crate::bridge::rosbridge::RosParams),
+}
+
+impl BridgeChoice {
+    fn parse(a: &ServeArgs) -> Result<BridgeChoice, ConfigError> {
+        match a.bridge.as_str() {
+            "sim" => Ok(BridgeChoice::Sim),
+            "robot-ws" => Ok(BridgeChoice::RobotWs),
+            s if s.starts_with("rosbridge://") => {
+                let mut p = crate::bridge::rosbridge::RosParams::parse(s)
+                    .map_err(|e| ConfigError(format!("--bridge {e}")))?;
+                let camera = a
+                    .ros_camera_topic
+                    .clone()
+                    .unwrap_or_else(|| "/camera".into());
+                let imu = a.ros_imu_topic.clone().unwrap_or_else(|| "/imu".into());
+                for (flag, topic) in [
+                    ("--ros-cmd-topic", &a.ros_cmd_topic),
+                    ("--ros-odom-topic", &a.ros_odom_topic),
+                    ("--ros-camera-topic", &camera),
+                    ("--ros-imu-topic", &imu),
+                ] {
+                    if !topic.starts_with('/')
+                        || topic.len() < 2
+                        || topic.contains(char::is_whitespace)
+                    {
+                        return Err(ConfigError(format!(
+                            "{flag} {topic:?}: expected a ROS topic name such as /cmd_vel"
+                        )));
+                    }
+                }
+                if !(a.ros_cmd_hz.is_finite() && (1.0..=200.0).contains(&a.ros_cmd_hz)) {
+                    return Err(ConfigError(format!(
+                        "--ros-cmd-hz {}: expected 1 to 200",
+                        a.ros_cmd_hz
+                    )));
+                }
+                p.cmd_topic = a.ros_cmd_topic.clone();
+                p.odom_topic = a.ros_odom_topic.clone();
+                p.cmd_hz = a.ros_cmd_hz;
+                p.camera_topic = a.ros_camera_topic.clone();
+                p.imu_topic = a.ros_imu_topic.clone();
+                Ok(BridgeChoice::Ros(p))
+            }
+            other => Err(ConfigError(format!(
+                "--bridge {other:?}: expected sim, robot-ws or rosbridge://HOST:PORT"
+            ))),
+        }
+    }
+}
+
+/// `tracksight sim-robot`: the simulated robot in its own process, linked over robot-ws.
+#[derive(Debug, Clone, Args)]
+pub struct SimRobotArgs {
+    /// The server's robot endpoint, e.g. ws://127.0.0.1:8080/robot.
+    #[arg(long, value_name = "ws://HOST:PORT/robot")]
+    pub connect: String,
+    /// The server's control token (it prints it at start-up; `serve --token` sets it).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: String,
+    /// The terrain the simulated robot drives on (as `serve --terrain`).
+    #[arg(long, value_name = "F")]
+    pub terrain: Option<String>,
+    /// The robot (as `serve --robot`).
+    #[arg(long, value_name = "R")]
+    pub robot: Option<String>,
+    /// Where it starts (as `serve --start`).
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+}
+
+impl SimRobotArgs {
+    /// The simulated robot's configuration, checked as `serve` checks it.
+    pub fn check(&self) -> Result<ServeConfig, ConfigError> {
+        if !(self.connect.starts_with("ws://") || self.connect.starts_with("wss://")) {
+            return Err(ConfigError(format!(
+                "--connect {:?}: expected ws://HOST:PORT/robot",
+                self.connect
+            )));
+        }
+        ServeArgs {
+            terrain: self.terrain.clone(),
+            robot: self.robot.clone(),
+            start: self.start,
+            terrain_model: Some("off".into()),
+            ..ServeArgs::default()
+        }
+        .check()
+    }
+}
+
 /// A checked `serve` configuration.
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
+    /// How the robot is reached.
+    pub bridge: BridgeChoice,
     /// Where recordings go (`--record DIR`, else `recordings`).
     pub record: crate::record::RecordParams,
     /// Record from the start (`--record` given).
@@ -905,6 +1030,7 @@ impl ServeArgs {
                     .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
             ),
             record_at_start: self.record.is_some(),
+            bridge: BridgeChoice::parse(self)?,
             bind: self.bind,
             terrain: Arc::new(terrain),
             robot,

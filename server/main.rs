@@ -16,13 +16,14 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let args = match cli.command {
-        Some(Command::Serve(a)) => a,
+        Some(Command::Serve(a)) => *a,
         Some(Command::Predict(a)) => return predict(&a),
         Some(Command::Plan(a)) => return plan(&a),
         Some(Command::Drive(a)) => return drive(&a),
         Some(Command::EvalTracking(a)) => return eval_tracking(&a),
         Some(Command::Terrain { command }) => return terrain_commands::run(&command),
         Some(Command::Replay(a)) => return replay(&a),
+        Some(Command::SimRobot(a)) => return sim_robot(&a),
         None => cli.serve,
     };
     let config = match args.check() {
@@ -50,6 +51,41 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("tracksight: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+/// `tracksight sim-robot --connect URL --token T`: the reference robot agent.
+fn sim_robot(args: &tracksight::config::SimRobotArgs) -> std::process::ExitCode {
+    let robot = match args
+        .check()
+        .map_err(|e| e.to_string())
+        .and_then(|c| tracksight::app::embedded_robot(&c).map_err(|e| format!("{e:#}")))
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("tracksight sim-robot: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("tracksight sim-robot: cannot start the async runtime: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    };
+    let result = runtime.block_on(async {
+        let shutdown = tracksight::app::shutdown_signal()
+            .map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+        println!("tracksight sim-robot: linking to {}", args.connect);
+        tracksight::bridge::agent::run(&args.connect, &args.token, robot, shutdown).await
+    });
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("tracksight sim-robot: {e:#}");
             std::process::ExitCode::from(1)
         }
     }

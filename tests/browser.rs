@@ -788,3 +788,112 @@ async fn click_id(c: &fantoccini::Client, id: &str) {
         .await
         .unwrap();
 }
+
+/// A robot on robot-ws: the Camera card shows its JPEG frames with their age, the top bar
+/// the link's delay; before any frame, and when frames stop, the card renders the view
+/// from the terrain and the pose itself.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let token = "camera-test-token";
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: "robot-ws".into(),
+        token: Some(token.into()),
+        ..Default::default()
+    })
+    .await;
+    let (mut robot, _) =
+        tokio_tungstenite::connect_async(format!("ws://{}/robot?token={token}", server.addr))
+            .await
+            .unwrap();
+    // The robot: telemetry at 50 Hz, pongs, and frames when told to.
+    let (frame_tx, mut frame_rx) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
+    let robot_task = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        let mut t = 0.0;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    t += 0.02;
+                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 1.0, "y": 3.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}});
+                    if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
+                }
+                Some(f) = frame_rx.recv() => { let _ = robot.send(Message::Binary(f.into())).await; }
+                m = robot.next() => match m {
+                    Some(Ok(Message::Text(x))) => {
+                        let v: serde_json::Value = serde_json::from_str(&x).unwrap();
+                        if v["type"] == "ping" {
+                            let pong = serde_json::json!({"type": "pong", "id": v["id"]});
+                            let _ = robot.send(Message::Text(pong.to_string().into())).await;
+                        }
+                    }
+                    None | Some(Err(_)) => break,
+                    _ => {}
+                }
+            }
+        }
+    });
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    wait_text(&c, "camera-tag", "the rendered view", |t| {
+        t == "rendered view"
+    })
+    .await;
+    wait_text(&c, "delay", "the link's delay", |t| {
+        t.starts_with("delay ") && t.ends_with(" ms")
+    })
+    .await;
+    // The rendered view has sky at the top and ground at the bottom.
+    let px = |y: &str| {
+        format!("const g = document.getElementById('camera-view').getContext('2d'); return Array.from(g.getImageData(160, {y}, 1, 1).data);")
+    };
+    let sky = c.execute(&px("5"), vec![]).await.unwrap();
+    let ground = c.execute(&px("175"), vec![]).await.unwrap();
+    assert_ne!(sky, ground, "sky {sky} and ground {ground}");
+    assert!(sky[2].as_u64().unwrap() > 150, "a blue sky: {sky}");
+    // A red JPEG, made by the browser itself, sent as the robot's frame.
+    let jpeg = c
+        .execute(
+            "const k = document.createElement('canvas'); k.width = 64; k.height = 36; const g = k.getContext('2d'); g.fillStyle = '#ff0000'; g.fillRect(0, 0, 64, 36); return Array.from(atob(k.toDataURL('image/jpeg', 0.9).split(',')[1]), (ch) => ch.charCodeAt(0));",
+            vec![],
+        )
+        .await
+        .unwrap();
+    let jpeg: Vec<u8> = jpeg
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b.as_u64().unwrap() as u8)
+        .collect();
+    assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
+    frame_tx.send(jpeg.clone()).unwrap();
+    let tag = wait_text(&c, "camera-tag", "the robot's frame", |t| {
+        t.starts_with("robot camera")
+    })
+    .await;
+    assert!(tag.ends_with("ms old"), "{tag}");
+    let centre = c.execute(&px("90"), vec![]).await.unwrap();
+    let rgb: Vec<u64> = centre
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert!(
+        rgb[0] > 200 && rgb[1] < 60 && rgb[2] < 60,
+        "the frame is drawn: {rgb:?}"
+    );
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("camera.png"), &png).unwrap();
+    // No more frames: after 2 s the card renders the view again and says why.
+    wait_text(&c, "camera-tag", "the rendered view again", |t| {
+        t.contains("no frame for 2 s")
+    })
+    .await;
+    c.close().await.unwrap();
+    robot_task.abort();
+    server.stop().await.unwrap();
+}

@@ -5,7 +5,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn exe() -> Command {
+pub(crate) fn exe() -> Command {
     Command::new(env!("CARGO_BIN_EXE_tracksight"))
 }
 

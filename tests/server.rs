@@ -10,7 +10,14 @@ const S: Duration = Duration::from_secs(1);
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn drives_at_the_commanded_speed_and_stops_on_the_deadman() {
     let server = Server::flat().await;
-    let mut c = Client::connect(&server).await;
+    drives_at_speed_and_stops_on_the_deadman(&server).await;
+    server.stop().await.expect("clean shutdown");
+}
+
+/// The drive test every robot link must pass (the embedded robot here; `sim-robot` over
+/// robot-ws in `bridge`): 0.3 m/s for 2 s covers 0.6 m, and silence stops it by the deadman.
+pub(crate) async fn drives_at_speed_and_stops_on_the_deadman(server: &Server) {
+    let mut c = Client::connect(server).await;
     let hello = c.wait_for(S, "hello", |v| v["type"] == "hello").await;
     assert_eq!(hello["protocol"], 1);
     assert_eq!(hello["role"], "viewer");
@@ -123,7 +130,6 @@ async fn drives_at_the_commanded_speed_and_stops_on_the_deadman() {
         })
         .await;
     assert_eq!(still["cmd"]["v"], 0.0);
-    server.stop().await.expect("clean shutdown");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1102,6 +1108,11 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     );
     let span = (expected.last().unwrap().0 - l0) as f64 * 1e-9;
     assert!(span > 1.5, "a recording of {span:.1} s");
+    eprintln!(
+        "replayed {} messages of {span:.2} s at {speed}x, off the recorded pace by at most {:.1} ms",
+        got.len(),
+        worst * 1e3
+    );
     r.send(json!({"type": "cmd", "v": 0.5, "w": 0.0})).await;
     r.error("replay").await;
     replay.stop().await.expect("replay stops");

@@ -1,6 +1,7 @@
 //! Integration tests: the real server on a loopback port, driven over its websocket, and the
 //! dashboard in a real headless Chromium.
 
+mod bridge;
 mod browser;
 mod cli;
 mod gamepad;

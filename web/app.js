@@ -5,6 +5,7 @@
 
 import { TerrainMap, MATERIAL_COLOURS, terrainColour } from "./map.js";
 import { Joystick } from "./joystick.js";
+import { CameraView } from "./camera.js";
 
 const $ = (id) => document.getElementById(id);
 const deg = (r) => (r * 180) / Math.PI;
@@ -46,6 +47,9 @@ const map = new TerrainMap($("map"));
 // For scripts and the browser tests: where a world point is on screen, what the page knows.
 window.tracksight = { map, state };
 const joystick = new Joystick($("joystick"), $("knob"));
+const camera = new CameraView($("camera-view"));
+// The robot's own frames, when its link sends them: {img, at (page clock), age_ms}.
+state.camera = null;
 
 // ---- connection ----------------------------------------------------------------------
 
@@ -99,6 +103,7 @@ async function loadTerrain(name) {
   state.terrainName = name;
   map.resize();
   map.setTerrain(t);
+  camera.setTerrain(t);
   renderLegend(t);
   state.terrain = t;
 }
@@ -177,6 +182,9 @@ function handle(msg) {
     case "error":
       hint(`${msg.code}: ${msg.message}`, true);
       break;
+    case "camera":
+      fetchFrame(msg);
+      break;
   }
 }
 
@@ -204,6 +212,8 @@ function updatePrediction() {
     el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
   }
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
+  const ms = (x) => (x < 10 ? x.toFixed(1) : Math.round(x).toString());
+  $("pred-lead").textContent = p && p.lead_s > 0 ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms (link delay ${ms(p.delay_ms)} ms each way)` : "";
 
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
@@ -387,7 +397,7 @@ function updateControl() {
   $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
   $("estop-reset").hidden = !state.estop;
   if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
-  else if (state.telemetry && state.telemetry.link === "lost") banner("Robot link lost: the robot is commanded to stop");
+  else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else banner(null);
 }
 
@@ -516,6 +526,42 @@ window.addEventListener("keydown", (e) => {
 });
 window.addEventListener("keyup", (e) => state.keys.delete(e.code));
 window.addEventListener("blur", () => state.keys.clear());
+
+// ---- camera ------------------------------------------------------------------------------
+
+let fetching = false;
+async function fetchFrame(msg) {
+  if (fetching) return; // one at a time: a slow page skips frames instead of queueing them
+  fetching = true;
+  try {
+    const r = await fetch(`/api/camera.jpg?seq=${msg.seq}${TOKEN ? `&token=${encodeURIComponent(TOKEN)}` : ""}`, { cache: "no-store" });
+    if (r.ok) {
+      const age = Number(r.headers.get("x-frame-age-ms") || msg.age_ms || 0);
+      const bmp = await createImageBitmap(await r.blob());
+      state.camera = { img: bmp, at: performance.now(), age_ms: age };
+    }
+  } catch {
+    // a frame that does not decode is skipped
+  } finally {
+    fetching = false;
+  }
+}
+
+function drawCamera() {
+  const cv = $("camera-view");
+  const f = state.camera;
+  const now = performance.now();
+  if (f && now - f.at < 2000) {
+    cv.getContext("2d").drawImage(f.img, 0, 0, cv.width, cv.height);
+    $("camera-tag").textContent = `robot camera · ${Math.round(f.age_ms + now - f.at)} ms old`;
+    $("camera-tag").dataset.source = "robot";
+  } else if (state.telemetry && now - (drawCamera.last || 0) > 66) {
+    drawCamera.last = now;
+    camera.render(state.telemetry.pose);
+    $("camera-tag").textContent = f ? "rendered view (no frame for 2 s)" : "rendered view";
+    $("camera-tag").dataset.source = "rendered";
+  }
+}
 
 // ---- recording and replay ------------------------------------------------------------
 
@@ -711,9 +757,16 @@ function frame() {
   const p = state.prediction, t = state.telemetry;
   $("pred-age").textContent = p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
   $("echo").textContent = state.echoMs != null ? `command → robot ${Math.round(state.echoMs)} ms` : "command → robot —";
+  const rtt = t && t.rtt_ms;
+  $("delay").hidden = rtt == null;
+  if (rtt != null) {
+    $("delay").textContent = `delay ${(rtt / 2).toFixed(rtt < 20 ? 1 : 0)} ms`;
+    $("delay").dataset.state = rtt / 2 < 75 ? "ok" : rtt / 2 < 150 ? "stale" : "lost";
+  }
   $("pad-state").textContent = state.pad ? `browser gamepad: ${state.pad.id.slice(0, 40)}${state.pad.vibrationActuator ? " (rumble)" : ""}` : "browser gamepad: none (hold LB to drive when one is connected)";
   map.setPrediction(state.prediction, predictionStale());
   updateAlert();
+  drawCamera();
   sound.tick();
   map.draw();
   requestAnimationFrame(frame);

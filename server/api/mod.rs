@@ -98,6 +98,13 @@ pub struct ApiParts {
     pub pad_status: watch::Receiver<crate::input::gamepad::PadStatus>,
     /// The planner thread (terrain patches go to it).
     pub planner: Option<crate::runtime::plan::PlanHandle>,
+    /// Name of the robot link (`sim`, `robot-ws`, `rosbridge`).
+    pub bridge: &'static str,
+    /// Where `/robot` hands the robot agent's socket (robot-ws only).
+    pub robot_port: Option<crate::bridge::robot_ws::RobotPort>,
+    /// The robot's camera, if it sends one.
+    pub camera: crate::bridge::CameraFeed,
+    pub link_health: watch::Receiver<crate::bridge::LinkHealth>,
     /// Recording to MCAP (`serve --record DIR`, the dashboard's record button).
     pub recording: Arc<recording::Recording>,
 }
@@ -157,6 +164,8 @@ pub fn router(state: ApiState) -> Router {
         .route("/api/predict", axum::routing::post(predict))
         .route("/api/terrain/patch", axum::routing::post(terrain_patch))
         .route("/ws", get(ws::upgrade))
+        .route("/robot", get(robot_link))
+        .route("/api/camera.jpg", get(camera))
         .route("/{*file}", get(static_file))
         .with_state(state)
         .layer(tower_http::trace::TraceLayer::new_for_http())
@@ -197,6 +206,107 @@ pub(crate) fn serve_embedded(path: &str) -> Response {
         f.contents(),
     )
         .into_response()
+}
+
+/// `/robot`: the robot agent's websocket (robot-ws). The token is required from every
+/// address (`?token=` or `Authorization: Bearer`); one robot at a time.
+async fn robot_link(
+    ws: axum::extract::WebSocketUpgrade,
+    State(s): State<ApiState>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+    headers: axum::http::HeaderMap,
+    axum::extract::Query(q): axum::extract::Query<std::collections::HashMap<String, String>>,
+) -> Response {
+    let Some(port) = s.robot_port.clone() else {
+        return ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_robot_link",
+            format!("this server reaches its robot through --bridge {}; start it with --bridge robot-ws for robot agents", s.bridge),
+        )
+        .into_response();
+    };
+    let now = Instant::now();
+    if !s.token_attempts.allowed(peer.ip(), now) {
+        return ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate_limited",
+            "too many wrong tokens from this address: wait a minute",
+        )
+        .into_response();
+    }
+    let bearer = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    let given = q.get("token").map(String::as_str).or(bearer);
+    if !given.is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes())) {
+        s.token_attempts.failed(peer.ip(), now);
+        tracing::warn!(%peer, "robot link without the right token refused");
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "the robot link needs the token the server prints at start-up: /robot?token=...",
+        )
+        .into_response();
+    }
+    if port.busy() {
+        return ApiError::new(
+            StatusCode::CONFLICT,
+            "robot_connected",
+            "a robot is already connected",
+        )
+        .into_response();
+    }
+    tracing::info!(%peer, "robot agent connecting");
+    ws.max_message_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
+        .max_frame_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
+        .on_upgrade(move |socket| async move { port.attach(socket).await })
+}
+
+/// `/api/camera.jpg`: the robot's latest camera frame (404 while there is none), with its
+/// age in `X-Frame-Age-Ms`; from another machine with `?token=` (as `/ws`).
+async fn camera(
+    State(s): State<ApiState>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+    axum::extract::Query(q): axum::extract::Query<std::collections::HashMap<String, String>>,
+) -> Response {
+    // As for watching over /ws: other machines need the token unless viewing is open.
+    let exempt = (peer.ip().is_loopback() && !s.token_on_loopback) || s.viewers_without_token;
+    let ok = q
+        .get("token")
+        .is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes()));
+    if !exempt && !ok {
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "the camera needs the token from another machine: /api/camera.jpg?token=...",
+        )
+        .into_response();
+    }
+    let frame = s.camera.borrow().clone();
+    match frame {
+        Some(f) => {
+            let age = f.at.elapsed().as_millis().to_string();
+            (
+                [
+                    (header::CONTENT_TYPE, HeaderValue::from_static("image/jpeg")),
+                    (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+                    (
+                        header::HeaderName::from_static("x-frame-age-ms"),
+                        HeaderValue::from_str(&age).unwrap_or(HeaderValue::from_static("0")),
+                    ),
+                ],
+                f.jpeg.clone(),
+            )
+                .into_response()
+        }
+        None => ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_camera",
+            "the robot has sent no camera frame",
+        )
+        .into_response(),
+    }
 }
 
 async fn health(State(s): State<ApiState>) -> Response {

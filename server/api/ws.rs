@@ -150,6 +150,8 @@ fn telemetry_json(
             "mode": st.mode,
             "age_ms": st.age_ms,
             "link": st.link,
+            "rtt_ms": st.rtt_ms,
+            "connections": st.connections,
             "controller": st.controller,
             "you_control": st.controller == Some(me),
             "estop": st.estop,
@@ -315,6 +317,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             "robot": *s.robot,
             "terrain": {"name": s.terrain.name, "bounds": s.terrain.bounds(), "resolution": s.terrain.resolution},
             "recording": s.recording.status(),
+            "bridge": s.bridge,
         })
     };
 
@@ -323,6 +326,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let pad_rx = s.pad_status.clone();
     let mut shutdown = s.shutdown.clone();
     let recording = s.recording.clone();
+    let camera = s.camera.clone();
     let sender = tokio::spawn(async move {
         if sink
             .send(Message::Text(hello.to_string().into()))
@@ -339,6 +343,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         let mut adrc_tick = 0u64;
         let mut last_terrain: Option<(Option<String>, crate::classify::WindowState)> = None;
         let mut last_recording = recording.generation();
+        let mut last_frame = 0u64;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -348,6 +353,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         if sink.send(control(&st, me)).await.is_err() { break; }
                     }
                     adrc_tick += 1;
+                    // camera: a note per new frame; the page fetches /api/camera.jpg.
+                    let frame = camera.borrow().as_ref().map(|f| (f.seq, f.at.elapsed().as_millis() as u64));
+                    if let Some((seq, age_ms)) = frame.filter(|f| f.0 != last_frame) {
+                        last_frame = seq;
+                        if sink.send(Message::Text(json!({"type": "camera", "seq": seq, "age_ms": age_ms}).to_string().into())).await.is_err() { break; }
+                    }
                     // recording: once a second while on, and at once when it starts or stops.
                     let generation = recording.generation();
                     if generation != last_recording || (adrc_tick % 30 == 0 && recording.recorder().is_some()) {

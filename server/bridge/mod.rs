@@ -5,6 +5,9 @@
 //! A bridge must stop the robot when its command channel closes or goes quiet: the robot's
 //! own watchdog, independent of the server's deadman.
 
+pub mod agent;
+pub mod robot_ws;
+pub mod rosbridge;
 pub mod sim;
 
 use crate::geom::Twist;
@@ -41,12 +44,137 @@ pub enum BridgeError {
     },
 }
 
-/// The two ends the control loop holds once a bridge is up.
+/// How the link to the robot is doing, as the bridge sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct LinkHealth {
+    /// The robot is connected (always, for the embedded robot).
+    pub connected: bool,
+    /// Median round trip of the link's heartbeats over the last few seconds (ms); `None`
+    /// where the link does not measure it (the embedded robot has none to speak of).
+    pub rtt_ms: Option<f64>,
+    /// The latest single round trip (ms).
+    pub last_rtt_ms: Option<f64>,
+    /// Times the robot connected, for the dashboard ("reconnected 3 times").
+    pub connections: u64,
+}
+
+impl LinkHealth {
+    /// An in-process link: always connected, no delay.
+    pub fn local() -> Self {
+        Self {
+            connected: true,
+            rtt_ms: None,
+            last_rtt_ms: None,
+            connections: 1,
+        }
+    }
+}
+
+/// Heartbeats in flight and the round trips of the last ones: what `robot-ws` and
+/// `rosbridge` measure their links with.
+#[derive(Debug, Default)]
+pub struct Heartbeats {
+    next_id: u64,
+    sent: std::collections::VecDeque<(u64, Instant)>,
+    rtts: std::collections::VecDeque<f64>,
+}
+
+impl Heartbeats {
+    /// Round trips the median is taken over (5 s at 5 Hz).
+    const WINDOW: usize = 25;
+
+    /// The id of a new heartbeat, sent now.
+    pub fn ping(&mut self) -> u64 {
+        self.next_id += 1;
+        self.sent.push_back((self.next_id, Instant::now()));
+        while self.sent.len() > Self::WINDOW {
+            self.sent.pop_front();
+        }
+        self.next_id
+    }
+
+    /// The answer to heartbeat `id`: records its round trip into `health` (median and
+    /// last). Unknown or stale ids are ignored.
+    pub fn pong(&mut self, id: u64, health: &watch::Sender<LinkHealth>) {
+        let Some(&(_, at)) = self.sent.iter().find(|(k, _)| *k == id) else {
+            return;
+        };
+        let rtt = at.elapsed().as_secs_f64() * 1e3;
+        self.rtts.push_back(rtt);
+        while self.rtts.len() > Self::WINDOW {
+            self.rtts.pop_front();
+        }
+        let mut sorted: Vec<f64> = self.rtts.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        health.send_modify(|h| {
+            h.rtt_ms = Some(median);
+            h.last_rtt_ms = Some(rtt);
+        });
+    }
+}
+
+/// One camera image from the robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFrame {
+    /// JPEG bytes.
+    pub jpeg: Vec<u8>,
+    /// When the server received it.
+    pub at: Instant,
+    /// Counts frames, so clients fetch each one once.
+    pub seq: u64,
+}
+
+/// The latest camera frame, if the robot sends any.
+pub type CameraFeed = watch::Receiver<Option<std::sync::Arc<CameraFrame>>>;
+
+/// The ends the control loop and the API hold once a bridge is up.
 pub struct BridgeLink {
     pub commands: watch::Sender<RobotCommand>,
     pub telemetry: mpsc::Receiver<RobotSample>,
     /// Joins the link's worker when the control loop shuts down.
     pub worker: Option<std::thread::JoinHandle<()>>,
+    pub health: watch::Receiver<LinkHealth>,
+    pub camera: CameraFeed,
+}
+
+/// The bridge's side of a [`BridgeLink`], for links that run as tokio tasks.
+pub struct LinkEnds {
+    pub commands: watch::Receiver<RobotCommand>,
+    pub telemetry: mpsc::Sender<RobotSample>,
+    pub health: watch::Sender<LinkHealth>,
+    pub camera: watch::Sender<Option<std::sync::Arc<CameraFrame>>>,
+    pub runtime: tokio::runtime::Handle,
+}
+
+impl LinkEnds {
+    /// Both sides of a new link for `bridge`; needs the tokio runtime.
+    pub fn new(bridge: &'static str) -> Result<(LinkEnds, BridgeLink), BridgeError> {
+        let runtime = tokio::runtime::Handle::try_current().map_err(|e| BridgeError::Start {
+            bridge,
+            message: format!("needs the async runtime: {e}"),
+        })?;
+        let (cmd_tx, cmd_rx) = watch::channel(RobotCommand::stop());
+        let (tel_tx, tel_rx) = mpsc::channel(256);
+        let (health_tx, health_rx) = watch::channel(LinkHealth::default());
+        let (cam_tx, cam_rx) = watch::channel(None);
+        Ok((
+            LinkEnds {
+                commands: cmd_rx,
+                telemetry: tel_tx,
+                health: health_tx,
+                camera: cam_tx,
+                runtime,
+            },
+            BridgeLink {
+                commands: cmd_tx,
+                telemetry: tel_rx,
+                worker: None,
+                health: health_rx,
+                camera: cam_rx,
+            },
+        ))
+    }
 }
 
 /// A way to reach a robot.

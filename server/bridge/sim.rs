@@ -40,6 +40,8 @@ impl RobotBridge for SimBridge {
             commands: cmd_tx,
             telemetry: tel_rx,
             worker: Some(worker),
+            health: watch::channel(super::LinkHealth::local()).1,
+            camera: watch::channel(None).1,
         })
     }
 }

@@ -421,6 +421,9 @@ pub async fn run(
         shutdown.await;
         let _ = stop_tx.send(true);
     });
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+        let _ = tcp.set_nodelay(true);
+    });
     let served = axum::serve(listener, app)
         .with_graceful_shutdown(async move {
             let _ = stop.changed().await;

@@ -209,6 +209,10 @@ pub struct RobotState {
     /// predicts the command as the robot will be told it.
     #[serde(skip)]
     pub correction: Option<crate::predict::Correction>,
+    /// The link's measured round trip (ms), where the bridge measures one.
+    pub rtt_ms: Option<f64>,
+    /// Times the robot has connected (a bridge that reconnects counts up).
+    pub connections: u64,
     /// Increases with every publication.
     pub seq: u64,
 }
@@ -369,6 +373,7 @@ struct Loop {
     cmd_seq: u64,
     estop: bool,
     latest: Option<(RobotSample, Instant)>,
+    health: watch::Receiver<crate::bridge::LinkHealth>,
     seq: u64,
     mode: Mode,
     /// The live predictions, for assist mode.
@@ -484,6 +489,11 @@ impl Loop {
     }
 
     fn link(&self, now: Instant) -> LinkState {
+        let h = *self.health.borrow();
+        if !h.connected && h.connections > 0 {
+            // The bridge saw the robot go: no need to wait for the telemetry to age.
+            return LinkState::Lost;
+        }
         match self.latest {
             None if now.duration_since(self.started) > self.params.lost_after => LinkState::Lost,
             None => LinkState::Connecting,
@@ -868,6 +878,8 @@ impl Loop {
                 sigma: self.ekf.sigma(),
             },
             terrain: self.terrain.clone(),
+            rtt_ms: self.health.borrow().rtt_ms,
+            connections: self.health.borrow().connections,
             seq: self.seq,
         }
     }
@@ -902,6 +914,7 @@ pub fn spawn(
         cmd_seq: 0,
         estop: false,
         latest: None,
+        health: link.health.clone(),
         seq: 0,
         mode: Mode::Manual,
         predictions,
@@ -930,6 +943,8 @@ pub fn spawn(
         commands,
         mut telemetry,
         worker,
+        mut health,
+        ..
     } = link;
     let task = tokio::spawn(async move {
         let mut tick = tokio::time::interval(tick_period);
@@ -943,6 +958,7 @@ pub fn spawn(
             });
         };
         let mut link_open = true;
+        let mut health_open = true;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
@@ -974,6 +990,16 @@ pub fn spawn(
                             link_open = false;
                         }
                     }
+                }
+                r = health.changed(), if health_open => {
+                    if r.is_err() {
+                        // A bridge whose health never changes (the embedded robot).
+                        health_open = false;
+                        continue;
+                    }
+                    let now = Instant::now();
+                    forward(&lp, now);
+                    state_tx.send_replace(lp.state(now));
                 }
                 Some(reply) = async { match plan_replies.as_mut() { Some(r) => r.recv().await, None => std::future::pending().await } } => {
                     let now = Instant::now();

@@ -20,6 +20,9 @@ pub struct LiveParams {
     pub period: Duration,
     /// Below these the robot counts as standing still (m/s, rad/s). Default 0.02.
     pub still: f64,
+    /// Longest look-ahead for the link's delay (s); a longer delay is beyond help from
+    /// prediction and the link is anyway stale by then. Default 1.
+    pub max_lead_s: f64,
 }
 
 impl Default for LiveParams {
@@ -27,6 +30,7 @@ impl Default for LiveParams {
         Self {
             period: Duration::from_millis(100),
             still: 0.02,
+            max_lead_s: 1.0,
         }
     }
 }
@@ -82,6 +86,41 @@ pub struct LivePrediction {
     pub alert: Alert,
     /// The closest safe command, when the held one fails.
     pub suggestion: Option<Prediction>,
+    /// How far ahead of the latest measurement the prediction starts (s): the link's
+    /// delay, where the bridge measures one (0 for the embedded robot).
+    pub lead_s: f64,
+    /// The link's one-way delay, half the measured round trip (ms), if measured.
+    pub delay_ms: Option<f64>,
+}
+
+/// Where the robot will be when a command sent now reaches it: the measurement is already
+/// `age` old and was taken half a round trip before it arrived, and the command takes
+/// another half to get there, so the pose is advanced by `age + rtt` holding the measured
+/// motion (an arc). `None` without a measured round trip.
+pub fn lead_s(rtt_ms: Option<f64>, age_ms: u64, max_s: f64) -> Option<f64> {
+    let rtt = rtt_ms.filter(|r| r.is_finite() && *r >= 0.0)?;
+    Some(((rtt + age_ms as f64) / 1000.0).min(max_s))
+}
+
+/// `pose` moved for `dt` seconds at `twist` along an arc on the ground plane.
+pub fn advance(pose: crate::geom::Pose, twist: Twist, dt: f64) -> crate::geom::Pose {
+    let (v, w) = (twist.v, twist.w);
+    let yaw = pose.yaw + w * dt;
+    let (dx, dy) = if w.abs() < 1e-9 {
+        (v * dt * pose.yaw.cos(), v * dt * pose.yaw.sin())
+    } else {
+        let r = v / w;
+        (
+            r * (yaw.sin() - pose.yaw.sin()),
+            -r * (yaw.cos() - pose.yaw.cos()),
+        )
+    };
+    crate::geom::Pose {
+        x: pose.x + dx,
+        y: pose.y + dy,
+        yaw,
+        ..pose
+    }
 }
 
 /// Commands near `cmd` to try when it fails: other turn rates at the same and at half the
@@ -198,8 +237,9 @@ pub fn spawn(
             }
             idle_done = !moving;
             last_cmd = Some(cmd);
+            let lead = lead_s(st.rtt_ms, st.age_ms, params.max_lead_s);
             let start = StartState {
-                pose: st.pose,
+                pose: lead.map_or(st.pose, |l| advance(st.pose, st.twist, l)),
                 twist: st.twist,
                 track_mps: st.track_mps,
             };
@@ -228,6 +268,8 @@ pub fn spawn(
                 prediction,
                 alert,
                 suggestion,
+                lead_s: lead.unwrap_or(0.0),
+                delay_ms: st.rtt_ms.map(|r| r / 2.0),
             })));
         }
     })
@@ -280,6 +322,33 @@ mod tests {
         assert_eq!(near.time_to_failure, Some(0.3));
         let unknown = Alert::from_prediction(&prediction(Verdict::Unknown, None));
         assert_eq!(unknown.kind, Some(Verdict::Unknown));
+    }
+
+    #[test]
+    fn the_start_is_advanced_by_the_links_delay_along_the_measured_arc() {
+        assert_eq!(
+            lead_s(None, 30, 1.0),
+            None,
+            "no measured round trip: no lead"
+        );
+        assert!((lead_s(Some(120.0), 30, 1.0).unwrap() - 0.15).abs() < 1e-12);
+        assert_eq!(lead_s(Some(5000.0), 0, 1.0), Some(1.0));
+        let p = crate::geom::Pose {
+            x: 1.0,
+            y: 2.0,
+            yaw: 0.0,
+            ..Default::default()
+        };
+        let straight = advance(p, Twist::new(0.5, 0.0), 0.2);
+        assert!((straight.x - 1.1).abs() < 1e-12 && (straight.y - 2.0).abs() < 1e-12);
+        // A quarter circle of radius 1 m: from (1, 2) facing +x to (2, 3) facing +y.
+        let q = std::f64::consts::FRAC_PI_2;
+        let arc = advance(p, Twist::new(1.0, 1.0), q);
+        assert!(
+            (arc.x - 2.0).abs() < 1e-9 && (arc.y - 3.0).abs() < 1e-9,
+            "{arc:?}"
+        );
+        assert!((arc.yaw - q).abs() < 1e-12);
     }
 
     #[test]

@@ -1,0 +1,466 @@
+//! Robot links as a robot team meets them: `tracksight sim-robot` in its own process over
+//! robot-ws, a hand-written robot agent that misbehaves, and a ROS robot behind a
+//! rosbridge-protocol relay.
+
+use crate::util::{get, Client, Server};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+const S: Duration = Duration::from_secs(1);
+const TOKEN: &str = "robot-link-test-token";
+
+fn robot_ws_server_args() -> tracksight::config::ServeArgs {
+    tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: "robot-ws".into(),
+        token: Some(TOKEN.into()),
+        ..Default::default()
+    }
+}
+
+fn agent(server: &Server) -> std::process::Child {
+    crate::cli::exe()
+        .args([
+            "sim-robot",
+            "--terrain",
+            "flat",
+            "--token",
+            TOKEN,
+            "--connect",
+        ])
+        .arg(format!("ws://{}/robot", server.addr))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("sim-robot starts")
+}
+
+/// `sim-robot` in its own process over robot-ws passes the embedded robot's drive test;
+/// killed, the server shows the link lost and stops commanding within 500 ms; restarted, it
+/// is back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_simulated_robot_over_robot_ws_drives_like_the_embedded_one_and_its_loss_stops_it() {
+    let server = Server::start(robot_ws_server_args()).await;
+    let mut robot = agent(&server);
+    crate::server::drives_at_speed_and_stops_on_the_deadman(&server).await;
+
+    let mut c = Client::connect(&server).await;
+    let live = c.live_telemetry().await;
+    let rtt = live["rtt_ms"]
+        .as_f64()
+        .expect("the link measures its round trip");
+    assert!(rtt > 0.0 && rtt < 50.0, "{live}");
+    c.take_control().await;
+    let mut seq = 0;
+    // Driving when the agent dies.
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    // Predictions start where the robot will be when the command reaches it.
+    let mut led = None;
+    let driving = Instant::now();
+    while led.is_none() || driving.elapsed() < Duration::from_millis(500) {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let v = m.expect("open");
+                if v["type"] == "prediction" && v["lead_s"].as_f64().is_some_and(|l| l > 0.0) {
+                    led = Some(v);
+                }
+                assert!(driving.elapsed() < 5 * S, "no prediction led by the link's delay");
+            }
+        }
+    }
+    let led = led.unwrap();
+    assert!(
+        led["delay_ms"]
+            .as_f64()
+            .is_some_and(|d| d > 0.0 && d < 25.0),
+        "{}",
+        led["delay_ms"]
+    );
+    robot.kill().unwrap(); // SIGKILL
+    let killed = Instant::now();
+    let lost = loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let v = m.expect("the server stays up");
+                if v["type"] == "telemetry" && v["link"] == "lost" {
+                    break v;
+                }
+                assert!(killed.elapsed() < 2 * S, "the link never showed lost");
+            }
+        }
+    };
+    let waited = killed.elapsed();
+    assert_eq!(lost["cmd_source"], "link_lost", "{lost}");
+    assert_eq!(lost["cmd"]["v"], 0.0, "commands cease: {lost}");
+    assert!(
+        waited < Duration::from_millis(500),
+        "lost shown after {waited:?}"
+    );
+    eprintln!("link lost shown {waited:?} after the kill");
+    let _ = robot.wait();
+
+    // Back: a second connection, live again.
+    let mut robot = agent(&server);
+    let back = c
+        .wait_for(10 * S, "the robot back", |v| {
+            v["type"] == "telemetry" && v["link"] == "ok"
+        })
+        .await;
+    assert_eq!(back["connections"], 2, "{back}");
+    robot.kill().unwrap();
+    let _ = robot.wait();
+    server.stop().await.expect("clean shutdown");
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn robot_connect(
+    server: &Server,
+    token: &str,
+) -> Result<Ws, tokio_tungstenite::tungstenite::Error> {
+    tokio_tungstenite::connect_async(format!("ws://{}/robot?token={token}", server.addr))
+        .await
+        .map(|(ws, _)| ws)
+}
+
+async fn robot_next(ws: &mut Ws) -> Value {
+    loop {
+        let m = tokio::time::timeout(2 * S, ws.next())
+            .await
+            .expect("the server talks to the robot")
+            .expect("open")
+            .expect("readable");
+        if let Message::Text(t) = m {
+            return serde_json::from_str(&t).unwrap();
+        }
+    }
+}
+
+fn telemetry(t: f64, x: f64, cmd_seq: u64) -> Message {
+    Message::Text(
+        json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "cmd_seq": cmd_seq})
+            .to_string()
+            .into(),
+    )
+}
+
+/// A robot agent as a team might first write one: wrong token, garbage, a non-JPEG frame, a
+/// second robot, going away and coming back. The server answers each with a clear error,
+/// stays up, and a robot that comes back is told to stop before anything else.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_returning_robot() {
+    let server = Server::start(robot_ws_server_args()).await;
+    let err = robot_connect(&server, "wrong").await.unwrap_err();
+    assert!(err.to_string().contains("401"), "{err}");
+
+    let mut robot = robot_connect(&server, TOKEN).await.unwrap();
+    let first = robot_next(&mut robot).await;
+    assert_eq!(
+        (first["type"].as_str(), first["v"].as_f64()),
+        (Some("cmd"), Some(0.0)),
+        "{first}"
+    );
+    let err = robot_connect(&server, TOKEN).await.unwrap_err();
+    assert!(
+        err.to_string().contains("409"),
+        "one robot at a time: {err}"
+    );
+
+    let mut c = Client::connect(&server).await;
+    let mut t = 0.0;
+    let mut x = 1.0;
+    // Telemetry at 50 Hz from the test's robot while the checks run.
+    robot.send(telemetry(t, x, 0)).await.unwrap();
+    c.live_telemetry().await;
+    c.take_control().await;
+    c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 7}))
+        .await;
+    let mut got_cmd = false;
+    let mut errors = Vec::new();
+    let bad: Vec<Message> = vec![
+        Message::Text("not json".into()),
+        Message::Text(json!({"type": "telemetry", "t": 1.0}).to_string().into()),
+        Message::Binary(vec![1u8, 2, 3].into()),
+    ];
+    let mut bad = bad.into_iter();
+    let deadline = Instant::now() + 5 * S;
+    while !(got_cmd && errors.len() >= 3) {
+        assert!(
+            Instant::now() < deadline,
+            "cmd {got_cmd}, errors {errors:?}"
+        );
+        t += 0.02;
+        x += 0.006;
+        robot.send(telemetry(t, x, 7)).await.unwrap();
+        if let Some(b) = bad.next() {
+            robot.send(b).await.unwrap();
+        }
+        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 7}))
+            .await;
+        while let Ok(Some(Ok(Message::Text(m)))) =
+            tokio::time::timeout(Duration::from_millis(20), robot.next()).await
+        {
+            let v: Value = serde_json::from_str(&m).unwrap();
+            match v["type"].as_str() {
+                Some("cmd") if v["seq"] == 7 && v["v"] == 0.3 => got_cmd = true,
+                Some("error") => errors.push(v["code"].as_str().unwrap().to_string()),
+                Some("ping") => {
+                    let pong = json!({"type": "pong", "id": v["id"]}).to_string();
+                    robot.send(Message::Text(pong.into())).await.unwrap();
+                }
+                _ => {}
+            }
+        }
+    }
+    errors.sort();
+    assert_eq!(
+        errors,
+        ["bad_frame", "bad_message", "bad_message"],
+        "{errors:?}"
+    );
+    // The good frames between the bad ones moved the pose; the link stayed up.
+    robot.send(telemetry(t + 0.02, x + 0.006, 7)).await.unwrap();
+    let tel = c
+        .wait_for(2 * S, "the latest pose", |v| {
+            v["type"] == "telemetry" && v["pose"]["x"].as_f64().unwrap() > x - 0.001
+        })
+        .await;
+    assert_eq!(tel["link"], "ok", "bad frames do not break the link: {tel}");
+
+    // A camera frame is on the API as it came.
+    let jpeg: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
+        .iter()
+        .copied()
+        .chain((0..200).map(|k| k as u8))
+        .collect();
+    robot
+        .send(Message::Binary(jpeg.clone().into()))
+        .await
+        .unwrap();
+    let deadline = Instant::now() + 2 * S;
+    loop {
+        let (status, _) = get(server.addr, "/api/camera.jpg").await;
+        if status == 200 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no camera frame: {status}");
+        robot.send(telemetry(t, x, 7)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
+    // The robot goes away: lost at once, commands cease.
+    robot.close(None).await.unwrap();
+    let lost = c
+        .wait_for(S, "link lost", |v| {
+            v["type"] == "telemetry" && v["link"] == "lost"
+        })
+        .await;
+    assert_eq!(lost["cmd_source"], "link_lost", "{lost}");
+    // It comes back while the operator still holds 0.3 m/s: the first word is a stop.
+    c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 8}))
+        .await;
+    let mut robot = robot_connect(&server, TOKEN).await.unwrap();
+    let first = robot_next(&mut robot).await;
+    assert_eq!(
+        (first["type"].as_str(), first["v"].as_f64()),
+        (Some("cmd"), Some(0.0)),
+        "{first}"
+    );
+    let (status, body) = get(server.addr, "/api/health").await;
+    assert!(status == 200 || status == 503, "{status} {body}");
+    server.stop().await.expect("clean shutdown");
+}
+
+/// A minimal rosbridge v2 server: clients `advertise`, `subscribe` and `publish`; every
+/// publish goes to the topic's subscribers as `{"op": "publish", "topic", "msg"}`.
+async fn rosbridge_relay() -> (std::net::SocketAddr, tokio::task::JoinHandle<()>) {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex};
+    type Subs = Arc<Mutex<HashMap<String, Vec<tokio::sync::mpsc::UnboundedSender<String>>>>>;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let subs: Subs = Default::default();
+    let task = tokio::spawn(async move {
+        while let Ok((tcp, _)) = listener.accept().await {
+            let subs = subs.clone();
+            tokio::spawn(async move {
+                let Ok(ws) = tokio_tungstenite::accept_async(tcp).await else {
+                    return;
+                };
+                let (mut sink, mut stream) = ws.split();
+                let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<String>();
+                let writer = tokio::spawn(async move {
+                    while let Some(m) = rx.recv().await {
+                        if sink.send(Message::Text(m.into())).await.is_err() {
+                            break;
+                        }
+                    }
+                });
+                while let Some(Ok(m)) = stream.next().await {
+                    let Message::Text(t) = m else { continue };
+                    let Ok(v) = serde_json::from_str::<Value>(&t) else {
+                        continue;
+                    };
+                    let topic = v["topic"].as_str().unwrap_or_default().to_string();
+                    match v["op"].as_str() {
+                        Some("subscribe") => subs
+                            .lock()
+                            .unwrap()
+                            .entry(topic)
+                            .or_default()
+                            .push(tx.clone()),
+                        Some("publish") => {
+                            let out = json!({"op": "publish", "topic": topic, "msg": v["msg"]})
+                                .to_string();
+                            if let Some(list) = subs.lock().unwrap().get(&topic) {
+                                for s in list {
+                                    let _ = s.send(out.clone());
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                writer.abort();
+            });
+        }
+    });
+    (addr, task)
+}
+
+/// A ROS robot through rosbridge: `/cmd_vel` carries the commanded twist, `/odom` moves the
+/// pose on the dashboard.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
+    let (relay, relay_task) = rosbridge_relay().await;
+    // The robot side: subscribes /cmd_vel, publishes /odom at 50 Hz integrating what it got.
+    let (mut ros, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
+        .await
+        .unwrap();
+    ros.send(Message::Text(
+        json!({"op": "subscribe", "topic": "/cmd_vel", "type": "geometry_msgs/Twist"})
+            .to_string()
+            .into(),
+    ))
+    .await
+    .unwrap();
+    let (cmds_tx, mut cmds_rx) = tokio::sync::mpsc::unbounded_channel::<(f64, f64)>();
+    let robot = tokio::spawn(async move {
+        let (mut x, mut y, mut yaw, mut v, mut w) = (2.0f64, 3.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        let mut k = 0u64;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    k += 1;
+                    x += v * yaw.cos() * 0.02;
+                    y += v * yaw.sin() * 0.02;
+                    yaw += w * 0.02;
+                    let odom = json!({"op": "publish", "topic": "/odom", "msg": {
+                        "header": {"stamp": {"sec": k / 50, "nanosec": (k % 50) * 20_000_000}, "frame_id": "odom"},
+                        "child_frame_id": "base_link",
+                        "pose": {"pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()}}},
+                        "twist": {"twist": {"linear": {"x": v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": w}}}
+                    }});
+                    if ros.send(Message::Text(odom.to_string().into())).await.is_err() { break; }
+                }
+                m = ros.next() => match m {
+                    Some(Ok(Message::Text(t))) => {
+                        let m: Value = serde_json::from_str(&t).unwrap();
+                        if m["topic"] == "/cmd_vel" {
+                            v = m["msg"]["linear"]["x"].as_f64().unwrap();
+                            w = m["msg"]["angular"]["z"].as_f64().unwrap();
+                            let _ = cmds_tx.send((v, w));
+                        }
+                    }
+                    None | Some(Err(_)) => break,
+                    _ => {}
+                }
+            }
+        }
+    });
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{relay}"),
+        ros_camera_topic: Some("/camera/image/compressed".into()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    let hello = c.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    assert_eq!(hello["bridge"], "rosbridge");
+    let t0 = c.live_telemetry().await;
+    let x0 = t0["pose"]["x"].as_f64().unwrap();
+    assert!((x0 - 2.0).abs() < 0.05, "the pose is the odometry's: {t0}");
+    c.take_control().await;
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed() < Duration::from_millis(1500) {
+        tick.tick().await;
+        seq += 1;
+        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": seq}))
+            .await;
+    }
+    let mut seen = Vec::new();
+    while let Ok(vw) = cmds_rx.try_recv() {
+        seen.push(vw);
+    }
+    assert!(
+        seen.iter()
+            .filter(|(v, w)| (*v - 0.3).abs() < 1e-9 && (*w - 0.2).abs() < 1e-9)
+            .count()
+            >= 15,
+        "/cmd_vel at 20 Hz carries the command: {seen:?}"
+    );
+    assert_eq!(seen.first(), Some(&(0.0, 0.0)), "the first word is a stop");
+    let moved = c
+        .wait_for(2 * S, "odometry moving the pose", |v| {
+            v["type"] == "telemetry" && v["pose"]["x"].as_f64().unwrap() > x0 + 0.2
+        })
+        .await;
+    assert!(
+        (moved["twist"]["v"].as_f64().unwrap() - 0.3).abs() < 1e-6,
+        "{moved}"
+    );
+    assert!(
+        moved["rtt_ms"].as_f64().is_some(),
+        "pings measure the round trip: {moved}"
+    );
+    // A sensor_msgs/CompressedImage (base64 data, as rosbridge sends uint8[]) reaches the
+    // Camera card's endpoint as the JPEG it carries.
+    let jpeg: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
+        .into_iter()
+        .chain(0..100u8)
+        .collect();
+    let (mut cam, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
+        .await
+        .unwrap();
+    use base64::Engine;
+    let data = base64::engine::general_purpose::STANDARD.encode(&jpeg);
+    let deadline = Instant::now() + 2 * S;
+    loop {
+        let m = json!({"op": "publish", "topic": "/camera/image/compressed", "msg": {"format": "jpeg", "data": data}});
+        cam.send(Message::Text(m.to_string().into())).await.unwrap();
+        let (status, _) = get(server.addr, "/api/camera.jpg").await;
+        if status == 200 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no camera frame: {status}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    server.stop().await.expect("clean shutdown");
+    robot.abort();
+    relay_task.abort();
+}
