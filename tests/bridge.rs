@@ -284,16 +284,25 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
 
 /// A minimal rosbridge v2 server: clients `advertise`, `subscribe` and `publish`; every
 /// publish goes to the topic's subscribers as `{"op": "publish", "topic", "msg"}`.
-async fn rosbridge_relay() -> (std::net::SocketAddr, tokio::task::JoinHandle<()>) {
+/// `kick` drops every connection that advertised a topic (our server's link), as a
+/// restarting rosbridge would.
+async fn rosbridge_relay() -> (
+    std::net::SocketAddr,
+    tokio::task::JoinHandle<()>,
+    tokio::sync::broadcast::Sender<()>,
+) {
     use std::collections::HashMap;
     use std::sync::{Arc, Mutex};
     type Subs = Arc<Mutex<HashMap<String, Vec<tokio::sync::mpsc::UnboundedSender<String>>>>>;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let subs: Subs = Default::default();
+    let (kick, _) = tokio::sync::broadcast::channel::<()>(4);
+    let kicks = kick.clone();
     let task = tokio::spawn(async move {
         while let Ok((tcp, _)) = listener.accept().await {
             let subs = subs.clone();
+            let mut kicked = kicks.subscribe();
             tokio::spawn(async move {
                 let Ok(ws) = tokio_tungstenite::accept_async(tcp).await else {
                     return;
@@ -307,13 +316,20 @@ async fn rosbridge_relay() -> (std::net::SocketAddr, tokio::task::JoinHandle<()>
                         }
                     }
                 });
-                while let Some(Ok(m)) = stream.next().await {
+                let mut advertiser = false;
+                loop {
+                    let m = tokio::select! {
+                        m = stream.next() => m,
+                        _ = kicked.recv() => if advertiser { break } else { continue },
+                    };
+                    let Some(Ok(m)) = m else { break };
                     let Message::Text(t) = m else { continue };
                     let Ok(v) = serde_json::from_str::<Value>(&t) else {
                         continue;
                     };
                     let topic = v["topic"].as_str().unwrap_or_default().to_string();
                     match v["op"].as_str() {
+                        Some("advertise") => advertiser = true,
                         Some("subscribe") => subs
                             .lock()
                             .unwrap()
@@ -336,14 +352,14 @@ async fn rosbridge_relay() -> (std::net::SocketAddr, tokio::task::JoinHandle<()>
             });
         }
     });
-    (addr, task)
+    (addr, task, kick)
 }
 
 /// A ROS robot through rosbridge: `/cmd_vel` carries the commanded twist, `/odom` moves the
 /// pose on the dashboard.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
-    let (relay, relay_task) = rosbridge_relay().await;
+    let (relay, relay_task, kick) = rosbridge_relay().await;
     // The robot side: subscribes /cmd_vel, publishes /odom at 50 Hz integrating what it got.
     let (mut ros, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
         .await
@@ -459,6 +475,41 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
         }
         assert!(Instant::now() < deadline, "no camera frame: {status}");
         tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // rosbridge drops the link: it comes back by itself (at once: the first attempt after a
+    // loss does not wait), and the operator's command flows again.
+    kick.send(()).unwrap();
+    let kicked = Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let back = loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let v = m.expect("the server stays up");
+                if v["type"] == "telemetry" {
+                    assert!(kicked.elapsed() < 10 * S, "never back: {v}");
+                    if v["link"] == "ok" && v["connections"] == 2 {
+                        break v;
+                    }
+                }
+            }
+        }
+    };
+    assert_eq!(back["connections"], 2, "{back}");
+    while cmds_rx.try_recv().is_ok() {}
+    let deadline = Instant::now() + 2 * S;
+    loop {
+        seq += 1;
+        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": seq}))
+            .await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        if std::iter::from_fn(|| cmds_rx.try_recv().ok()).any(|vw| vw == (0.3, 0.2)) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no command after reconnecting");
     }
     server.stop().await.expect("clean shutdown");
     robot.abort();
