@@ -893,7 +893,13 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
         t.contains("no frame for 2 s")
     })
     .await;
-    c.close().await.unwrap();
+    // The robot goes away: the dashboard says so in plain words.
     robot_task.abort();
+    wait_text(&c, "banner", "the robot out of reach", |t| {
+        t.starts_with("Robot out of reach")
+    })
+    .await;
+    wait_text(&c, "link-state", "the link lost", |t| t.contains("lost")).await;
+    c.close().await.unwrap();
     server.stop().await.unwrap();
 }

@@ -319,7 +319,10 @@ async fn health(State(s): State<ApiState>) -> Response {
         "robot": s.robot.name,
         "terrain": s.terrain.name,
         "robot_link": st.link,
-        "age_ms": st.age_ms,
+        "bridge": s.bridge,
+        // No measurement yet: no age.
+        "age_ms": (st.age_ms != u64::MAX).then_some(st.age_ms),
+        "rtt_ms": st.rtt_ms,
     });
     (
         if ok {

@@ -148,7 +148,7 @@ fn telemetry_json(
             "robot_cmd_seq": st.robot_cmd_seq,
             "track_mps": st.track_mps,
             "mode": st.mode,
-            "age_ms": st.age_ms,
+            "age_ms": (st.age_ms != u64::MAX).then_some(st.age_ms),
             "link": st.link,
             "rtt_ms": st.rtt_ms,
             "connections": st.connections,

@@ -31,7 +31,7 @@ pub const TOPICS: &[Topic] = &[
     Topic {
         name: "/telemetry",
         schema_name: "tracksight.Telemetry",
-        schema: r#"{"type": "object", "properties": {"t": {"type": "number"}, "pose": {"type": "object"}, "twist": {"type": "object"}, "cmd": {"type": "object"}, "mode": {"type": "string"}, "age_ms": {"type": "number"}}}"#,
+        schema: r#"{"type": "object", "properties": {"t": {"type": "number"}, "pose": {"type": "object"}, "twist": {"type": "object"}, "cmd": {"type": "object"}, "mode": {"type": "string"}, "age_ms": {"type": ["number", "null"]}, "rtt_ms": {"type": ["number", "null"]}}}"#,
     },
     Topic {
         name: "/cmd",
