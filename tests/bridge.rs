@@ -149,7 +149,8 @@ async fn robot_next(ws: &mut Ws) -> Value {
 
 fn telemetry(t: f64, x: f64, cmd_seq: u64) -> Message {
     Message::Text(
-        json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "cmd_seq": cmd_seq})
+        json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "cmd_seq": cmd_seq,
+               "battery": {"percent": 83.0, "voltage": 24.1}, "imu": {"gyro_z": 0.01}})
             .to_string()
             .into(),
     )
@@ -237,6 +238,12 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
         })
         .await;
     assert_eq!(tel["link"], "ok", "bad frames do not break the link: {tel}");
+    assert_eq!(
+        tel["battery"],
+        json!({"percent": 83.0, "voltage": 24.1}),
+        "passed on: {tel}"
+    );
+    assert_eq!(tel["imu"]["gyro_z"], 0.01);
 
     // A camera frame is on the API as it came.
     let jpeg: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]

@@ -817,7 +817,7 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
             tokio::select! {
                 _ = tick.tick() => {
                     t += 0.02;
-                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 1.0, "y": 3.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}});
+                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 1.0, "y": 3.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "battery": {"percent": 23.0, "voltage": 22.4}});
                     if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
                 }
                 Some(f) = frame_rx.recv() => { let _ = robot.send(Message::Binary(f.into())).await; }
@@ -842,6 +842,16 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
         t == "rendered view"
     })
     .await;
+    let bat = wait_text(&c, "battery", "the battery", |t| t.starts_with("battery ")).await;
+    assert_eq!(bat, "battery 23 % · 22.4 V");
+    let low = c
+        .find(Locator::Id("battery"))
+        .await
+        .unwrap()
+        .attr("data-state")
+        .await
+        .unwrap();
+    assert_eq!(low.as_deref(), Some("stale"), "23 % is low");
     wait_text(&c, "delay", "the link's delay", |t| {
         t.starts_with("delay ") && t.ends_with(" ms")
     })

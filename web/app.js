@@ -757,6 +757,14 @@ function frame() {
   const p = state.prediction, t = state.telemetry;
   $("pred-age").textContent = p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
   $("echo").textContent = state.echoMs != null ? `command → robot ${Math.round(state.echoMs)} ms` : "command → robot —";
+  const bat = t && t.battery;
+  const pct = bat && typeof bat.percent === "number" ? bat.percent : null;
+  const volts = bat && typeof bat.voltage === "number" ? bat.voltage : null;
+  $("battery").hidden = pct == null && volts == null;
+  if (pct != null || volts != null) {
+    $("battery").textContent = `battery ${pct != null ? `${Math.round(pct)} %` : ""}${pct != null && volts != null ? " · " : ""}${volts != null ? `${volts.toFixed(1)} V` : ""}`;
+    $("battery").dataset.state = pct == null ? "ok" : pct < 15 ? "lost" : pct < 30 ? "stale" : "ok";
+  }
   const rtt = t && t.rtt_ms;
   $("delay").hidden = rtt == null;
   if (rtt != null) {

@@ -152,6 +152,8 @@ fn telemetry_json(
             "link": st.link,
             "rtt_ms": st.rtt_ms,
             "connections": st.connections,
+            "battery": st.extras.battery,
+            "imu": st.extras.imu,
             "controller": st.controller,
             "you_control": st.controller == Some(me),
             "estop": st.estop,

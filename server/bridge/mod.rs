@@ -128,6 +128,17 @@ pub struct CameraFrame {
 /// The latest camera frame, if the robot sends any.
 pub type CameraFeed = watch::Receiver<Option<std::sync::Arc<CameraFrame>>>;
 
+/// What a robot reports beyond its motion (robot-ws `battery` and `imu`), passed on to the
+/// dashboards and the recording as it was sent.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct RobotExtras {
+    pub battery: Option<serde_json::Value>,
+    pub imu: Option<serde_json::Value>,
+}
+
+/// The latest extras.
+pub type ExtrasFeed = watch::Receiver<std::sync::Arc<RobotExtras>>;
+
 /// The ends the control loop and the API hold once a bridge is up.
 pub struct BridgeLink {
     pub commands: watch::Sender<RobotCommand>,
@@ -136,6 +147,7 @@ pub struct BridgeLink {
     pub worker: Option<std::thread::JoinHandle<()>>,
     pub health: watch::Receiver<LinkHealth>,
     pub camera: CameraFeed,
+    pub extras: ExtrasFeed,
 }
 
 /// The bridge's side of a [`BridgeLink`], for links that run as tokio tasks.
@@ -144,6 +156,7 @@ pub struct LinkEnds {
     pub telemetry: mpsc::Sender<RobotSample>,
     pub health: watch::Sender<LinkHealth>,
     pub camera: watch::Sender<Option<std::sync::Arc<CameraFrame>>>,
+    pub extras: watch::Sender<std::sync::Arc<RobotExtras>>,
     pub runtime: tokio::runtime::Handle,
 }
 
@@ -158,12 +171,14 @@ impl LinkEnds {
         let (tel_tx, tel_rx) = mpsc::channel(256);
         let (health_tx, health_rx) = watch::channel(LinkHealth::default());
         let (cam_tx, cam_rx) = watch::channel(None);
+        let (extras_tx, extras_rx) = watch::channel(Default::default());
         Ok((
             LinkEnds {
                 commands: cmd_rx,
                 telemetry: tel_tx,
                 health: health_tx,
                 camera: cam_tx,
+                extras: extras_tx,
                 runtime,
             },
             BridgeLink {
@@ -172,6 +187,7 @@ impl LinkEnds {
                 worker: None,
                 health: health_rx,
                 camera: cam_rx,
+                extras: extras_rx,
             },
         ))
     }

@@ -18,7 +18,9 @@
 //! - `{"type": "ping", "id": n}` five times a second (the round trip is measured from it).
 //! - `{"type": "error", "code", "message"}` about a frame it could not read; the link stays.
 
-use super::{BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotCommand};
+use super::{
+    BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotCommand, RobotExtras,
+};
 use crate::geom::{Pose, Twist};
 use crate::sim::RobotSample;
 use axum::extract::ws::{Message, WebSocket};
@@ -222,6 +224,7 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) {
         telemetry,
         health,
         camera,
+        extras,
         ..
     } = ends;
     let started = Instant::now();
@@ -244,6 +247,7 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) {
             &telemetry,
             &health,
             &camera,
+            &extras,
             &mut frames,
             started,
             bridge.track_width_m,
@@ -276,6 +280,7 @@ async fn serve(
     telemetry: &mpsc::Sender<RobotSample>,
     health: &watch::Sender<LinkHealth>,
     camera: &watch::Sender<Option<Arc<CameraFrame>>>,
+    extras: &watch::Sender<Arc<RobotExtras>>,
     frames: &mut u64,
     started: Instant,
     track_width_m: f64,
@@ -339,6 +344,14 @@ async fn serve(
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<FromRobot>(t.as_str()) {
                         Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m) {
                             Ok(s) => {
+                                if w.battery.is_some() || w.imu.is_some() {
+                                    extras.send_if_modified(|e| {
+                                        let new = RobotExtras { battery: w.battery.clone(), imu: w.imu.clone() };
+                                        let changed = **e != new;
+                                        if changed { *e = Arc::new(new); }
+                                        changed
+                                    });
+                                }
                                 if telemetry.try_send(s).is_err() {
                                     tracing::debug!("robot-ws: control loop busy; sample dropped");
                                 }

@@ -42,6 +42,7 @@ impl RobotBridge for SimBridge {
             worker: Some(worker),
             health: watch::channel(super::LinkHealth::local()).1,
             camera: watch::channel(None).1,
+            extras: watch::channel(Default::default()).1,
         })
     }
 }

@@ -213,6 +213,9 @@ pub struct RobotState {
     pub rtt_ms: Option<f64>,
     /// Times the robot has connected (a bridge that reconnects counts up).
     pub connections: u64,
+    /// The robot's battery and IMU as its link reported them, if it does.
+    #[serde(skip)]
+    pub extras: Arc<crate::bridge::RobotExtras>,
     /// Increases with every publication.
     pub seq: u64,
 }
@@ -374,6 +377,7 @@ struct Loop {
     estop: bool,
     latest: Option<(RobotSample, Instant)>,
     health: watch::Receiver<crate::bridge::LinkHealth>,
+    extras: crate::bridge::ExtrasFeed,
     seq: u64,
     mode: Mode,
     /// The live predictions, for assist mode.
@@ -880,6 +884,7 @@ impl Loop {
             terrain: self.terrain.clone(),
             rtt_ms: self.health.borrow().rtt_ms,
             connections: self.health.borrow().connections,
+            extras: self.extras.borrow().clone(),
             seq: self.seq,
         }
     }
@@ -915,6 +920,7 @@ pub fn spawn(
         estop: false,
         latest: None,
         health: link.health.clone(),
+        extras: link.extras.clone(),
         seq: 0,
         mode: Mode::Manual,
         predictions,
