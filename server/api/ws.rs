@@ -125,10 +125,6 @@ fn error(code: &str, message: impl std::fmt::Display) -> Message {
     )
 }
 
-fn telemetry(st: &RobotState, me: ClientId, pad: &crate::input::gamepad::PadStatus) -> Message {
-    Message::Text(telemetry_json(st, me, pad).to_string().into())
-}
-
 fn telemetry_json(
     st: &RobotState,
     me: ClientId,
@@ -161,17 +157,82 @@ fn telemetry_json(
     })
 }
 
-fn control(st: &RobotState, me: ClientId) -> Message {
+fn control_json(st: &RobotState, me: ClientId) -> Value {
     let role = if st.controller == Some(me) {
         "controller"
     } else {
         "viewer"
     };
-    Message::Text(
-        json!({"type": "control", "controller": st.controller, "you": st.controller == Some(me), "role": role, "estop": st.estop})
-            .to_string()
-            .into(),
-    )
+    json!({"type": "control", "controller": st.controller, "you": st.controller == Some(me), "role": role, "estop": st.estop})
+}
+
+/// What changed in the robot's state since the last look, as the messages a dashboard gets
+/// (and the recording keeps): `control` and `mode` when they change, `plan` when it does,
+/// `telemetry` per new publication, `adrc` and `terrain_class` on `periodic` looks (and the
+/// terrain class also when its label or window changes). One diff serves the websocket
+/// sessions and the recorder, so a recording holds what dashboards saw.
+struct StateDiff {
+    seq: u64,
+    control: Option<(Option<ClientId>, bool)>,
+    mode: Option<crate::runtime::Mode>,
+    plan: u64,
+    terrain: Option<(Option<String>, crate::classify::WindowState)>,
+}
+
+impl StateDiff {
+    fn new() -> Self {
+        Self {
+            seq: 0,
+            control: None,
+            mode: None,
+            plan: u64::MAX,
+            terrain: None,
+        }
+    }
+
+    /// `(topic, message)` pairs for `st`, as client `me` sees it (0: nobody's view).
+    fn messages(
+        &mut self,
+        st: &RobotState,
+        me: ClientId,
+        pad: &tokio::sync::watch::Receiver<crate::input::gamepad::PadStatus>,
+        periodic: bool,
+    ) -> Vec<(&'static str, Value)> {
+        let mut out = Vec::new();
+        if self.control != Some((st.controller, st.estop)) {
+            self.control = Some((st.controller, st.estop));
+            out.push(("/control", control_json(st, me)));
+        }
+        if self.mode != Some(st.mode) {
+            self.mode = Some(st.mode);
+            out.push(("/mode", json!({"type": "mode", "mode": st.mode})));
+        }
+        if periodic {
+            let mut v = serde_json::to_value(st.slip).unwrap_or_default();
+            v["type"] = "adrc".into();
+            out.push(("/adrc", v));
+        }
+        if let Some(tc) = st.terrain.as_deref() {
+            let key = (tc.label.clone(), tc.window);
+            if periodic || self.terrain.as_ref() != Some(&key) {
+                self.terrain = Some(key);
+                let mut v = serde_json::to_value(tc).unwrap_or_default();
+                v["type"] = "terrain_class".into();
+                out.push(("/terrain_class", v));
+            }
+        }
+        if st.plan.seq != self.plan {
+            self.plan = st.plan.seq;
+            let mut v = serde_json::to_value(&*st.plan).unwrap_or_default();
+            v["type"] = "plan".into();
+            out.push(("/plan", v));
+        }
+        if st.seq != self.seq {
+            self.seq = st.seq;
+            out.push(("/telemetry", telemetry_json(st, me, &pad.borrow())));
+        }
+        out
+    }
 }
 
 /// The `prediction` and `alert` messages for the latest prediction; with none (no live
@@ -214,11 +275,8 @@ pub async fn record_loop(
     mut shutdown: tokio::sync::watch::Receiver<bool>,
 ) {
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
-    let (mut last_seq, mut last_plan) = (0u64, u64::MAX);
+    let mut diff = StateDiff::new();
     let mut last_slow = tokio::time::Instant::now();
-    let mut last_control = None;
-    let mut last_mode = None;
-    let mut last_terrain = None;
     loop {
         tokio::select! {
             // Every publication of the robot's state (each measurement, each command).
@@ -230,38 +288,10 @@ pub async fn record_loop(
                 if slow {
                     last_slow = tokio::time::Instant::now();
                 }
-                if st.seq != last_seq {
-                    last_seq = st.seq;
-                    let pad = pad_rx.borrow().clone();
-                    recorder.record("/telemetry", at, &telemetry_json(&st, 0, &pad));
-                    recorder.record("/pose", at, &crate::record::pose_in_frame(at, &st.pose));
-                }
-                if last_control != Some((st.controller, st.estop)) {
-                    last_control = Some((st.controller, st.estop));
-                    recorder.record("/control", at, &json!({"type": "control", "controller": st.controller, "estop": st.estop}));
-                }
-                if last_mode != Some(st.mode) {
-                    last_mode = Some(st.mode);
-                    recorder.record("/mode", at, &json!({"type": "mode", "mode": st.mode}));
-                }
-                if st.plan.seq != last_plan {
-                    last_plan = st.plan.seq;
-                    let mut v = serde_json::to_value(&*st.plan).unwrap_or_default();
-                    v["type"] = "plan".into();
-                    recorder.record("/plan", at, &v);
-                }
-                if slow {
-                    let mut v = serde_json::to_value(st.slip).unwrap_or_default();
-                    v["type"] = "adrc".into();
-                    recorder.record("/adrc", at, &v);
-                }
-                if let Some(tc) = st.terrain.as_deref() {
-                    let key = (tc.label.clone(), tc.window);
-                    if slow || last_terrain.as_ref() != Some(&key) {
-                        last_terrain = Some(key);
-                        let mut v = serde_json::to_value(tc).unwrap_or_default();
-                        v["type"] = "terrain_class".into();
-                        recorder.record("/terrain_class", at, &v);
+                for (topic, v) in diff.messages(&st, 0, &pad_rx, slow) {
+                    recorder.record(topic, at, &v);
+                    if topic == "/telemetry" {
+                        recorder.record("/pose", at, &crate::record::pose_in_frame(at, &st.pose));
                     }
                 }
             }
@@ -339,21 +369,14 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         }
         let mut tick = tokio::time::interval(TELEMETRY_PERIOD);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut last_seq = 0;
-        let mut last_control: Option<(Option<ClientId>, bool)> = None;
-        let mut last_plan = u64::MAX;
+        let mut diff = StateDiff::new();
         let mut adrc_tick = 0u64;
-        let mut last_terrain: Option<(Option<String>, crate::classify::WindowState)> = None;
         let mut last_recording = recording.generation();
         let mut last_frame = 0u64;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
                     let st = state_rx.borrow_and_update().clone();
-                    if last_control != Some((st.controller, st.estop)) {
-                        last_control = Some((st.controller, st.estop));
-                        if sink.send(control(&st, me)).await.is_err() { break; }
-                    }
                     adrc_tick += 1;
                     // camera: a note per new frame; the page fetches /api/camera.jpg.
                     let frame = camera.borrow().as_ref().map(|f| (f.seq, f.at.elapsed().as_millis() as u64));
@@ -367,33 +390,15 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         last_recording = generation;
                         if sink.send(Message::Text(recording.status().to_string().into())).await.is_err() { break; }
                     }
-                    if adrc_tick % 6 == 0 {
-                        let mut v = serde_json::to_value(st.slip).unwrap_or_default();
-                        v["type"] = "adrc".into();
-                        if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
-                    }
-                    // terrain_class: at the adrc rate, and at once when the label or the
-                    // window's state changes.
-                    if let Some(tc) = st.terrain.as_deref() {
-                        let key = (tc.label.clone(), tc.window);
-                        if adrc_tick % 6 == 0 || last_terrain.as_ref() != Some(&key) {
-                            last_terrain = Some(key);
-                            let mut v = serde_json::to_value(tc).unwrap_or_default();
-                            v["type"] = "terrain_class".into();
-                            if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
+                    let mut failed = false;
+                    for (topic, v) in diff.messages(&st, me, &pad_rx, adrc_tick % 6 == 0) {
+                        // `mode` is in telemetry already; it is recorded for other tools.
+                        if topic != "/mode" && sink.send(Message::Text(v.to_string().into())).await.is_err() {
+                            failed = true;
+                            break;
                         }
                     }
-                    if st.plan.seq != last_plan {
-                        last_plan = st.plan.seq;
-                        let mut v = serde_json::to_value(&*st.plan).unwrap_or_default();
-                        v["type"] = "plan".into();
-                        if sink.send(Message::Text(v.to_string().into())).await.is_err() { break; }
-                    }
-                    if st.seq != last_seq {
-                        last_seq = st.seq;
-                        let pad = pad_rx.borrow().clone();
-                        if sink.send(telemetry(&st, me, &pad)).await.is_err() { break; }
-                    }
+                    if failed { break; }
                 }
                 r = predictions.changed() => {
                     if r.is_err() { continue; }
