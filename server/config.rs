@@ -768,17 +768,13 @@ impl BridgeChoice {
             s if s.starts_with("rosbridge://") => {
                 let mut p = crate::bridge::rosbridge::RosParams::parse(s)
                     .map_err(|e| ConfigError(format!("--bridge {e}")))?;
-                let camera = a
-                    .ros_camera_topic
-                    .clone()
-                    .unwrap_or_else(|| "/camera".into());
-                let imu = a.ros_imu_topic.clone().unwrap_or_else(|| "/imu".into());
-                for (flag, topic) in [
-                    ("--ros-cmd-topic", &a.ros_cmd_topic),
-                    ("--ros-odom-topic", &a.ros_odom_topic),
-                    ("--ros-camera-topic", &camera),
-                    ("--ros-imu-topic", &imu),
-                ] {
+                let topics = [
+                    ("--ros-cmd-topic", Some(&a.ros_cmd_topic)),
+                    ("--ros-odom-topic", Some(&a.ros_odom_topic)),
+                    ("--ros-camera-topic", a.ros_camera_topic.as_ref()),
+                    ("--ros-imu-topic", a.ros_imu_topic.as_ref()),
+                ];
+                for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
                     if !topic.starts_with('/')
                         || topic.len() < 2
                         || topic.contains(char::is_whitespace)

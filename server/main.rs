@@ -33,24 +33,37 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    let runtime = match tokio::runtime::Runtime::new() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("tracksight: cannot start the async runtime: {e}");
-            return std::process::ExitCode::from(1);
-        }
-    };
-    let result = runtime.block_on(async {
-        let shutdown = tracksight::app::shutdown_signal().map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+    until_signal("tracksight", |shutdown| async move {
         let listener = tokio::net::TcpListener::bind(config.bind)
             .await
             .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e} (is another tracksight running? try --bind 127.0.0.1:8081)", config.bind))?;
         tracksight::app::run(config, listener, shutdown).await
+    })
+}
+
+/// Runs a long-lived command on a tokio runtime until Ctrl-C or SIGTERM (`shutdown`
+/// resolves then); a failure exits 1 with `name: error`.
+fn until_signal<F, Fut>(name: &str, run: F) -> std::process::ExitCode
+where
+    F: FnOnce(std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>) -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<()>>,
+{
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("{name}: cannot start the async runtime: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    };
+    let result = runtime.block_on(async {
+        let shutdown = tracksight::app::shutdown_signal()
+            .map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+        run(Box::pin(shutdown)).await
     });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("tracksight: {e:#}");
+            eprintln!("{name}: {e:#}");
             std::process::ExitCode::from(1)
         }
     }
@@ -69,26 +82,10 @@ fn sim_robot(args: &tracksight::config::SimRobotArgs) -> std::process::ExitCode 
             return std::process::ExitCode::from(2);
         }
     };
-    let runtime = match tokio::runtime::Runtime::new() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("tracksight sim-robot: cannot start the async runtime: {e}");
-            return std::process::ExitCode::from(1);
-        }
-    };
-    let result = runtime.block_on(async {
-        let shutdown = tracksight::app::shutdown_signal()
-            .map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+    until_signal("tracksight sim-robot", |shutdown| async move {
         println!("tracksight sim-robot: linking to {}", args.connect);
         tracksight::bridge::agent::run(&args.connect, &args.token, robot, shutdown).await
-    });
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("tracksight sim-robot: {e:#}");
-            std::process::ExitCode::from(1)
-        }
-    }
+    })
 }
 
 /// `tracksight replay FILE`: bad input exits 2 before anything is served.
@@ -105,16 +102,7 @@ fn replay(args: &tracksight::config::ReplayArgs) -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    let runtime = match tokio::runtime::Runtime::new() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("tracksight replay: cannot start the async runtime: {e}");
-            return std::process::ExitCode::from(1);
-        }
-    };
-    let result = runtime.block_on(async {
-        let shutdown = tracksight::app::shutdown_signal()
-            .map_err(|e| anyhow::anyhow!("cannot install signal handlers: {e}"))?;
+    until_signal("tracksight replay", |shutdown| async move {
         let listener = tokio::net::TcpListener::bind(args.bind)
             .await
             .map_err(|e| {
@@ -136,14 +124,7 @@ fn replay(args: &tracksight::config::ReplayArgs) -> std::process::ExitCode {
             }
         );
         tracksight::replay::server::run(std::sync::Arc::new(log), params, listener, shutdown).await
-    });
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("tracksight replay: {e:#}");
-            std::process::ExitCode::from(1)
-        }
-    }
+    })
 }
 
 /// Runs a one-shot subcommand: bad input exits 2, a failure 1, the result is one JSON

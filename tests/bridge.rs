@@ -84,21 +84,10 @@ async fn the_simulated_robot_over_robot_ws_drives_like_the_embedded_one_and_its_
     );
     robot.kill().unwrap(); // SIGKILL
     let killed = Instant::now();
-    let lost = loop {
-        tokio::select! {
-            _ = tick.tick() => {
-                seq += 1;
-                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": seq})).await;
-            }
-            m = c.next_or_close(S) => {
-                let v = m.expect("the server stays up");
-                if v["type"] == "telemetry" && v["link"] == "lost" {
-                    break v;
-                }
-                assert!(killed.elapsed() < 2 * S, "the link never showed lost");
-            }
-        }
-    };
+    let lost = holding_until(&mut c, (0.3, 0.0), &mut seq, 2 * S, "the link lost", |v| {
+        v["type"] == "telemetry" && v["link"] == "lost"
+    })
+    .await;
     let waited = killed.elapsed();
     assert_eq!(lost["cmd_source"], "link_lost", "{lost}");
     assert_eq!(lost["cmd"]["v"], 0.0, "commands cease: {lost}");
@@ -120,6 +109,35 @@ async fn the_simulated_robot_over_robot_ws_drives_like_the_embedded_one_and_its_
     robot.kill().unwrap();
     let _ = robot.wait();
     server.stop().await.expect("clean shutdown");
+}
+
+/// Holds the command `(v, w)` at 20 Hz, as an operator does, reading the server's messages
+/// until one satisfies `until` (returned); panics after `timeout`.
+async fn holding_until(
+    c: &mut Client,
+    (v, w): (f64, f64),
+    seq: &mut u64,
+    timeout: Duration,
+    what: &str,
+    until: impl Fn(&Value) -> bool,
+) -> Value {
+    let started = Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                *seq += 1;
+                c.send(json!({"type": "cmd", "v": v, "w": w, "seq": *seq})).await;
+            }
+            m = c.next_or_close(S) => {
+                let m = m.expect("the server stays up");
+                if until(&m) {
+                    return m;
+                }
+                assert!(started.elapsed() < timeout, "waited {timeout:?} for {what}: {m}");
+            }
+        }
+    }
 }
 
 type Ws =
@@ -486,25 +504,10 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     // rosbridge drops the link: it comes back by itself (at once: the first attempt after a
     // loss does not wait), and the operator's command flows again.
     kick.send(()).unwrap();
-    let kicked = Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_millis(50));
-    let back = loop {
-        tokio::select! {
-            _ = tick.tick() => {
-                seq += 1;
-                c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": seq})).await;
-            }
-            m = c.next_or_close(S) => {
-                let v = m.expect("the server stays up");
-                if v["type"] == "telemetry" {
-                    assert!(kicked.elapsed() < 10 * S, "never back: {v}");
-                    if v["link"] == "ok" && v["connections"] == 2 {
-                        break v;
-                    }
-                }
-            }
-        }
-    };
+    let back = holding_until(&mut c, (0.3, 0.2), &mut seq, 10 * S, "the link back", |v| {
+        v["type"] == "telemetry" && v["link"] == "ok" && v["connections"] == 2
+    })
+    .await;
     assert_eq!(back["connections"], 2, "{back}");
     while cmds_rx.try_recv().is_ok() {}
     let deadline = Instant::now() + 2 * S;

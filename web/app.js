@@ -3,7 +3,7 @@
 // while this dashboard is in control and the operator is driving; when they stop, the
 // server's deadman stops the robot.
 
-import { TerrainMap, MATERIAL_COLOURS, terrainColour } from "./map.js";
+import { TerrainMap, MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
 import { Joystick } from "./joystick.js";
 import { CameraView } from "./camera.js";
 
@@ -317,15 +317,6 @@ function materialAt(t, x, y) {
     if (inside(r.polygon, x, y)) return `${r.material} (μ ${r.friction})`;
   }
   return `default (μ ${t.friction})`;
-}
-
-function inside(poly, x, y) {
-  let c = false;
-  for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
-    const [xi, yi] = poly[i], [xj, yj] = poly[j];
-    if (yi > y !== yj > y && x < ((xj - xi) * (y - yi)) / (yj - yi) + xi) c = !c;
-  }
-  return c;
 }
 
 function drawAttitude(roll, pitch, lim) {

@@ -5,18 +5,9 @@
 // material and shaded by its slope, obstacles raised as blocks, and the sky above the
 // horizon the robot's pitch and roll tilt.
 
-import { MATERIAL_COLOURS } from "./map.js";
+import { MATERIAL_COLOURS, inside } from "./map.js";
 
 const hex = (c) => [1, 3, 5].map((k) => parseInt(c.slice(k, k + 2), 16));
-
-function inside(poly, x, y) {
-  let c = false;
-  for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
-    const [xi, yi] = poly[i], [xj, yj] = poly[j];
-    if (yi > y !== yj > y && x < ((xj - xi) * (y - yi)) / (yj - yi) + xi) c = !c;
-  }
-  return c;
-}
 
 export class CameraView {
   constructor(canvas) {

@@ -13,6 +13,16 @@ export const MATERIAL_COLOURS = {
   tarp: "#4a6fa5",
 };
 
+// Whether (x, y) is inside the polygon [[x, y], ...] (even-odd rule).
+export function inside(poly, x, y) {
+  let c = false;
+  for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
+    const [xi, yi] = poly[i], [xj, yj] = poly[j];
+    if (yi > y !== yj > y && x < ((xj - xi) * (y - yi)) / (yj - yi) + xi) c = !c;
+  }
+  return c;
+}
+
 function niceStep(span, target) {
   const raw = span / target;
   const mag = Math.pow(10, Math.floor(Math.log10(raw)));

@@ -10,11 +10,10 @@ use crate::geom::Twist;
 use crate::sim::SimRobot;
 use futures_util::{SinkExt, StreamExt};
 use std::future::Future;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tokio_tungstenite::tungstenite::Message;
 
-/// First and longest wait between connection attempts.
-pub const BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration::from_secs(4));
+use super::RECONNECT_BACKOFF as BACKOFF;
 
 /// Runs the agent until `shutdown` completes. `url` is the server's `/robot` address; the
 /// token goes in its query.

@@ -25,7 +25,27 @@ pub struct RobotCommand {
     pub seq: u64,
 }
 
+/// The robot's own watchdog: a command older than this is a stop, on every link.
+pub const ROBOT_WATCHDOG: std::time::Duration = std::time::Duration::from_millis(500);
+/// Heartbeat period of the links that measure their round trip.
+pub const PING_PERIOD: std::time::Duration = std::time::Duration::from_millis(200);
+/// First and longest wait between connection attempts of a link that reconnects.
+pub const RECONNECT_BACKOFF: (std::time::Duration, std::time::Duration) = (
+    std::time::Duration::from_millis(250),
+    std::time::Duration::from_secs(4),
+);
+
 impl RobotCommand {
+    /// What the robot should do now: the command, or a stop once it is older than the
+    /// watchdog.
+    pub fn in_force(&self) -> Twist {
+        if self.issued.elapsed() > ROBOT_WATCHDOG {
+            Twist::ZERO
+        } else {
+            self.twist
+        }
+    }
+
     pub fn stop() -> Self {
         Self {
             twist: Twist::ZERO,

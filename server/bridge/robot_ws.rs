@@ -30,10 +30,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 
-/// The robot's watchdog the protocol asks for; commands older than this are sent as stops.
-pub const WATCHDOG: Duration = super::sim::ROBOT_WATCHDOG;
-/// Heartbeat period.
-pub const PING_PERIOD: Duration = Duration::from_millis(200);
 /// Nothing at all from the robot for this long ends the connection (a dead peer whose
 /// socket did not close).
 pub const SILENCE: Duration = Duration::from_millis(400);
@@ -297,7 +293,7 @@ async fn serve(
         return "could not send the first stop".into();
     }
     commands.mark_unchanged();
-    let mut ping = tokio::time::interval(PING_PERIOD);
+    let mut ping = tokio::time::interval(super::PING_PERIOD);
     ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut beats = super::Heartbeats::default();
     let mut heard = Instant::now();
@@ -312,7 +308,7 @@ async fn serve(
                     return "the control loop stopped".into();
                 }
                 let c = *commands.borrow_and_update();
-                let twist = if c.issued.elapsed() > WATCHDOG { Twist::ZERO } else { c.twist };
+                let twist = c.in_force();
                 let m = ToRobot::Cmd { v: twist.v, w: twist.w, seq: c.seq, sent: sent(started) };
                 if socket.send(text(&m)).await.is_err() {
                     return "send failed".into();

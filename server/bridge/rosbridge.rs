@@ -171,7 +171,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
     } = ends;
     let started = Instant::now();
     let mut frames = 0u64;
-    let mut backoff = super::agent::BACKOFF.0;
+    let mut backoff = super::RECONNECT_BACKOFF.0;
     loop {
         let attempt = tokio::select! {
             r = tokio_tungstenite::connect_async_with_config(p.url.as_str(), None, true) => r,
@@ -189,11 +189,11 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
                         r = commands.changed() => if r.is_err() { return; },
                     }
                 }
-                backoff = (backoff * 2).min(super::agent::BACKOFF.1);
+                backoff = (backoff * 2).min(super::RECONNECT_BACKOFF.1);
                 continue;
             }
         };
-        backoff = super::agent::BACKOFF.0;
+        backoff = super::RECONNECT_BACKOFF.0;
         let mut setup = vec![
             json!({"op": "advertise", "id": "tracksight-cmd", "topic": p.cmd_topic, "type": "geometry_msgs/Twist"}),
             json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": "nav_msgs/Odometry"}),
@@ -220,7 +220,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
         tracing::info!(url = %p.url, cmd = %p.cmd_topic, odom = %p.odom_topic, "connected to rosbridge");
         let mut publish =
             tokio::time::interval(Duration::from_secs_f64(1.0 / p.cmd_hz.clamp(1.0, 200.0)));
-        let mut ping = tokio::time::interval(super::robot_ws::PING_PERIOD);
+        let mut ping = tokio::time::interval(super::PING_PERIOD);
         let mut beats = super::Heartbeats::default();
         let mut attitude: Option<(f64, f64)> = None;
         let why = loop {
@@ -228,7 +228,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
                 _ = publish.tick() => {
                     if commands.has_changed().is_err() { break "the control loop stopped"; }
                     let c = *commands.borrow_and_update();
-                    let twist = if c.issued.elapsed() > super::robot_ws::WATCHDOG { Twist::ZERO } else { c.twist };
+                    let twist = c.in_force();
                     let m = json!({"op": "publish", "topic": p.cmd_topic, "msg": twist_msg(twist)});
                     if ws.send(Message::Text(m.to_string().into())).await.is_err() { break "send failed"; }
                 }

@@ -2,13 +2,9 @@
 //! time and reports its sensors like a real robot would.
 
 use super::{BridgeError, BridgeLink, RobotBridge, RobotCommand};
-use crate::geom::Twist;
 use crate::sim::SimRobot;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
-
-/// The robot's own watchdog: commands older than this are replaced by a stop.
-pub const ROBOT_WATCHDOG: Duration = Duration::from_millis(500);
 
 pub struct SimBridge {
     robot: SimRobot,
@@ -62,11 +58,7 @@ fn run(
             break; // the control loop is gone: stop.
         }
         let cmd = *commands.borrow();
-        let twist = if cmd.issued.elapsed() > ROBOT_WATCHDOG {
-            Twist::ZERO
-        } else {
-            cmd.twist
-        };
+        let twist = cmd.in_force();
         if let Some(mut sample) = robot.step(twist) {
             sample.cmd_seq = cmd.seq;
             match telemetry.try_send(sample) {

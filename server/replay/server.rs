@@ -81,7 +81,8 @@ impl Player {
     pub fn position_ns(&self, now: Instant) -> u64 {
         if self.playing {
             let run = now.saturating_duration_since(self.anchor_at).as_secs_f64() * self.speed;
-            self.anchor_ns + (run * 1e9) as u64
+            // Log times come from the file: never overflow on a strange one.
+            self.anchor_ns.saturating_add((run * 1e9) as u64)
         } else {
             self.anchor_ns
         }
@@ -136,7 +137,7 @@ impl Player {
     /// the start) gets its first message of the next second instead.
     pub fn seek(&mut self, t_s: f64, now: Instant) -> Vec<Arc<str>> {
         let t = t_s.clamp(0.0, self.log.duration_s());
-        let target = self.log.start_ns() + (t * 1e9) as u64;
+        let target = self.log.start_ns().saturating_add((t * 1e9) as u64);
         let msgs = &self.log.messages;
         self.cursor = msgs.partition_point(|m| m.log_ns < target);
         self.anchor_ns = target;
@@ -153,7 +154,7 @@ impl Player {
             }
         }
         latest.reverse();
-        let soon = target + 1_000_000_000;
+        let soon = target.saturating_add(1_000_000_000);
         for m in msgs[self.cursor..].iter().take_while(|m| m.log_ns <= soon) {
             if m.topic == "/cmd" || m.topic == "/error" || !seen.insert(m.topic.as_str()) {
                 continue;

@@ -856,6 +856,7 @@ impl Loop {
             ),
         };
         let judged = self.operator_cmd(now).unwrap_or(cmd);
+        let health = *self.health.borrow();
         RobotState {
             t: now.duration_since(self.started).as_secs_f64(),
             robot_t: sample.t,
@@ -882,8 +883,8 @@ impl Loop {
                 sigma: self.ekf.sigma(),
             },
             terrain: self.terrain.clone(),
-            rtt_ms: self.health.borrow().rtt_ms,
-            connections: self.health.borrow().connections,
+            rtt_ms: health.rtt_ms,
+            connections: health.connections,
             extras: self.extras.borrow().clone(),
             seq: self.seq,
         }
