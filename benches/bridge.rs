@@ -90,6 +90,7 @@ fn main() {
                             twist: tracksight::geom::Twist::new(0.2, 0.1),
                             issued: Instant::now(),
                             seq: 1,
+                            active: true,
                         });
                     }
                     s = telemetry.recv() => if s.is_none() { break },
@@ -120,7 +121,7 @@ fn main() {
             if health.changed().await.is_err() {
                 break;
             }
-            let h = *health.borrow_and_update();
+            let h = health.borrow_and_update().clone();
             if let Some(r) = h.last_rtt_ms {
                 if rtts.last() != Some(&r) {
                     rtts.push(r);

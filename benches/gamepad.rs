@@ -26,6 +26,7 @@ fn main() {
             health: tokio::sync::watch::channel(tracksight::bridge::LinkHealth::local()).1,
             camera: tokio::sync::watch::channel(None).1,
             extras: tokio::sync::watch::channel(Default::default()).1,
+            task: None,
         };
         let limits = RobotDescription::storm().limits;
         let (stop_tx, stop_rx) = watch::channel(false);

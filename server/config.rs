@@ -704,6 +704,11 @@ pub struct ServeArgs {
     /// rosbridge: a sensor_msgs/Imu topic whose orientation gives roll and pitch.
     #[arg(long, value_name = "TOPIC")]
     pub ros_imu_topic: Option<String>,
+    /// rosbridge: what goes on the command topic while nobody drives: `silent` (a second of
+    /// stops after control ends, then nothing, so navigation or a joystick on the robot are
+    /// not overridden) or `stop` (stops at the command rate, always).
+    #[arg(long, default_value = "silent", value_name = "stop|silent")]
+    pub ros_cmd_idle: crate::bridge::CmdIdle,
     /// Record every topic to MCAP files in this folder from the start (rotated every 256 MiB
     /// or 30 min; open them in Foxglove or with `tracksight replay`). The dashboard's record
     /// button records here too, or into ./recordings without this flag.
@@ -795,6 +800,7 @@ impl BridgeChoice {
                 p.cmd_hz = a.ros_cmd_hz;
                 p.camera_topic = a.ros_camera_topic.clone();
                 p.imu_topic = a.ros_imu_topic.clone();
+                p.cmd_idle = a.ros_cmd_idle;
                 Ok(BridgeChoice::Ros(p))
             }
             other => Err(ConfigError(format!(

@@ -140,7 +140,14 @@ function handle(msg) {
       state.youControl = msg.you_control;
       state.controller = msg.controller;
       state.estop = msg.estop;
-      map.setPose(msg.pose);
+      {
+        // A jump in the reported pose (an odometry reset, a restarted driver) breaks the
+        // trail there instead of drawing a line across the map, and is said for 10 s.
+        const jumped = state.poseJumps !== undefined && msg.pose_jumps > state.poseJumps;
+        state.poseJumps = msg.pose_jumps;
+        if (jumped && msg.pose_jump) state.jumpNotice = { text: msg.pose_jump.reason, until: performance.now() + 10000 };
+        map.setPose(msg.pose, jumped);
+      }
       updatePanels(msg);
       break;
     case "prediction":
@@ -307,6 +314,7 @@ function updatePanels(t) {
   drawAttitude(t.pose.roll, t.pose.pitch, lim);
   const link = t.link;
   if (state.replay) setPill("link-state", "replay", `replay · robot was ${link === "ok" ? "live" : link}`);
+  else if (t.link_error && link !== "lost") setPill("link-state", "lost", "robot: link error");
   else setPill("link-state", link === "ok" ? "ok" : link === "lost" ? "lost" : "stale", `robot: ${link === "ok" ? "live" : link}`);
   updateControl();
 }
@@ -389,6 +397,8 @@ function updateControl() {
   $("estop-reset").hidden = !state.estop;
   if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
+  else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
+  else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);
 }
 

@@ -234,11 +234,12 @@ export class TerrainMap {
     this.terrainLabel = label || null;
   }
 
-  setPose(pose) {
+  // `jumped`: the pose jumped here (an odometry reset): the trail breaks instead of joining.
+  setPose(pose, jumped = false) {
     this.robot = pose;
     const last = this.trail[this.trail.length - 1];
-    if (!last || Math.hypot(pose.x - last[0], pose.y - last[1]) > 0.03) {
-      this.trail.push([pose.x, pose.y, this.terrainLabel || null]);
+    if (jumped || !last || Math.hypot(pose.x - last[0], pose.y - last[1]) > 0.03) {
+      this.trail.push([pose.x, pose.y, this.terrainLabel || null, jumped]);
       if (this.trail.length > 4000) this.trail.splice(0, 1000);
     }
   }
@@ -421,7 +422,7 @@ export class TerrainMap {
       ctx.beginPath();
       for (let k = start; k < Math.min(n + 1, this.trail.length); k++) {
         const [a, b] = this.toScreen(this.trail[k][0], this.trail[k][1]);
-        k === start ? ctx.moveTo(a, b) : ctx.lineTo(a, b);
+        k === start || this.trail[k][3] ? ctx.moveTo(a, b) : ctx.lineTo(a, b);
       }
       ctx.strokeStyle = terrainColour(this.trail[start][2]);
       ctx.stroke();

@@ -38,6 +38,8 @@ pub struct ApiState {
         std::sync::Mutex<std::collections::HashMap<crate::runtime::ClientId, std::net::IpAddr>>,
     >,
     pub(crate) token_attempts: Arc<TokenAttempts>,
+    /// What `/api/health` last said, so a change of state is logged once, not every poll.
+    health_said: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 /// Failed token attempts per address: [`TokenAttempts::MAX_FAILURES`] within a minute lock
@@ -117,6 +119,7 @@ impl From<ApiParts> for ApiState {
             terrain_json,
             peers: Default::default(),
             token_attempts: Default::default(),
+            health_said: Default::default(),
         }
     }
 }
@@ -168,7 +171,23 @@ pub fn router(state: ApiState) -> Router {
         .route("/api/camera.jpg", get(camera))
         .route("/{*file}", get(static_file))
         .with_state(state)
-        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .layer(tower_http::trace::TraceLayer::new_for_http().on_failure(
+            |failure: tower_http::classify::ServerErrorsFailureClass,
+             latency: std::time::Duration,
+             _: &tracing::Span| {
+                use tower_http::classify::ServerErrorsFailureClass::StatusCode as Code;
+                match failure {
+                    // A degraded robot (health's 503) is not a server error; health
+                    // logs its own changes of state.
+                    Code(StatusCode::SERVICE_UNAVAILABLE) => {}
+                    other => tracing::error!(
+                        failure = %other,
+                        latency_ms = latency.as_millis() as u64,
+                        "request failed"
+                    ),
+                }
+            },
+        ))
 }
 
 async fn index() -> Response {
@@ -311,7 +330,32 @@ async fn camera(
 
 async fn health(State(s): State<ApiState>) -> Response {
     let st = s.control.state().borrow().clone();
-    let ok = st.link == LinkState::Ok;
+    let ok = st.link == LinkState::Ok && st.link_error.is_none();
+    let said = if ok {
+        "ok".to_string()
+    } else {
+        format!(
+            "robot link {}{}",
+            serde_json::to_value(st.link)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default(),
+            st.link_error
+                .as_deref()
+                .map(|e| format!(": {e}"))
+                .unwrap_or_default()
+        )
+    };
+    if let Ok(mut last) = s.health_said.lock() {
+        if last.as_deref() != Some(said.as_str()) {
+            if ok {
+                tracing::info!("health: ok");
+            } else {
+                tracing::warn!("health: degraded ({said})");
+            }
+            *last = Some(said);
+        }
+    }
     let body = json!({
         "status": if ok { "ok" } else { "degraded" },
         "version": env!("CARGO_PKG_VERSION"),
@@ -323,6 +367,8 @@ async fn health(State(s): State<ApiState>) -> Response {
         // No measurement yet: no age.
         "age_ms": (st.age_ms != u64::MAX).then_some(st.age_ms),
         "rtt_ms": st.rtt_ms,
+        "link_error": st.link_error,
+        "connections": st.connections,
     });
     (
         if ok {

@@ -1,8 +1,9 @@
 //! `tracksight sim-robot --connect ws://HOST:PORT/robot`: the reference robot agent. It runs
 //! the simulated robot in this process (the same real-time thread as the embedded robot)
 //! and links it to a server over the robot-ws protocol ([`super::robot_ws`]): telemetry
-//! out, commands in, pings answered. It reconnects with backoff, and stops the robot the
-//! moment the link drops (the robot's own watchdog would 500 ms later anyway).
+//! out, commands in, pings answered. A server silent for [`super::LIVENESS`] is dead to it;
+//! it reconnects with jittered backoff, and stops the robot the moment the link drops (the
+//! robot's own watchdog would 500 ms later anyway).
 
 use super::robot_ws::{FromRobot, ToRobot, WireTelemetry};
 use super::{sim::SimBridge, RobotBridge, RobotCommand};
@@ -12,8 +13,6 @@ use futures_util::{SinkExt, StreamExt};
 use std::future::Future;
 use std::time::Instant;
 use tokio_tungstenite::tungstenite::Message;
-
-use super::RECONNECT_BACKOFF as BACKOFF;
 
 /// Runs the agent until `shutdown` completes. `url` is the server's `/robot` address; the
 /// token goes in its query.
@@ -28,37 +27,51 @@ pub async fn run(
     let mut telemetry = link.telemetry;
     let sep = if url.contains('?') { '&' } else { '?' };
     let full = format!("{url}{sep}token={token}");
-    let mut backoff = BACKOFF.0;
+    let mut backoff = super::Backoff::default();
     tokio::pin!(shutdown);
     loop {
+        // An attempt runs to its end or its timeout (a slow network is not a dead one).
         let attempt = tokio::select! {
-            r = tokio_tungstenite::connect_async_with_config(full.as_str(), None, true) => r,
+            r = tokio::time::timeout(
+                super::CONNECT_TIMEOUT,
+                tokio_tungstenite::connect_async_with_config(full.as_str(), None, true),
+            ) => r,
             _ = &mut shutdown => break,
         };
-        let mut ws = match attempt {
-            Ok((ws, _)) => ws,
+        let failure = match attempt {
+            Ok(Ok((ws, _))) => Ok(ws),
+            Ok(Err(tokio_tungstenite::tungstenite::Error::Http(r))) if r.status() == 401 => {
+                anyhow::bail!("{url}: the server refused the token (401)");
+            }
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(_) => Err(format!(
+                "no answer within {} s",
+                super::CONNECT_TIMEOUT.as_secs()
+            )),
+        };
+        let mut ws = match failure {
+            Ok(ws) => ws,
             Err(e) => {
-                let refused = matches!(&e, tokio_tungstenite::tungstenite::Error::Http(r) if r.status() == 401);
-                if refused {
-                    anyhow::bail!("{url}: the server refused the token (401)");
-                }
-                tracing::warn!(error = %e, retry_s = backoff.as_secs_f64(), "cannot reach the server");
+                let wait = backoff.failed();
+                tracing::warn!(error = %e, retry_s = wait.as_secs_f64(), "cannot reach the server");
                 tokio::select! {
-                    _ = tokio::time::sleep(backoff) => {},
+                    _ = tokio::time::sleep(wait) => {},
                     _ = &mut shutdown => break,
                 }
-                backoff = (backoff * 2).min(BACKOFF.1);
                 continue;
             }
         };
-        backoff = BACKOFF.0;
+        backoff.connected(Instant::now());
         tracing::info!(%url, "connected to the server");
         let hello = serde_json::json!({"type": "hello", "robot": "tracksight sim-robot"});
         let _ = ws.send(Message::Text(hello.to_string().into())).await;
         // Drop what the robot measured while disconnected.
         while telemetry.try_recv().is_ok() {}
+        let mut heard = Instant::now();
         let ended = loop {
+            let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
             tokio::select! {
+                _ = silence => break "nothing from the server for a second",
                 s = telemetry.recv() => {
                     let Some(s) = s else { break "the simulated robot stopped" };
                     let m = FromRobot::Telemetry(WireTelemetry::from_sample(&s));
@@ -68,9 +81,11 @@ pub async fn run(
                 m = ws.next() => match m {
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<ToRobot>(&t) {
                         Ok(ToRobot::Cmd { v, w, seq, .. }) => {
-                            commands.send_replace(RobotCommand { twist: Twist::new(v, w), issued: Instant::now(), seq });
+                            heard = Instant::now();
+                            commands.send_replace(RobotCommand { twist: Twist::new(v, w), issued: heard, seq, active: true });
                         }
                         Ok(ToRobot::Ping { id }) => {
+                            heard = Instant::now();
                             let pong = serde_json::to_string(&FromRobot::Pong { id }).unwrap_or_default();
                             if ws.send(Message::Text(pong.into())).await.is_err() { break "send failed"; }
                         }
@@ -83,16 +98,23 @@ pub async fn run(
                 },
                 _ = &mut shutdown => {
                     commands.send_replace(RobotCommand::stop());
-                    let _ = ws.close(None).await;
+                    let _ = tokio::time::timeout(std::time::Duration::from_millis(100), ws.close(None)).await;
                     return Ok(());
                 }
             }
         };
         commands.send_replace(RobotCommand::stop());
+        drop(ws);
+        let wait = backoff.lost(Instant::now());
         tracing::warn!(
             reason = ended,
+            retry_s = wait.as_secs_f64(),
             "link to the server lost; robot stopped; reconnecting"
         );
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {},
+            _ = &mut shutdown => break,
+        }
     }
     commands.send_replace(RobotCommand::stop());
     Ok(())

@@ -12,6 +12,7 @@ pub mod sim;
 
 use crate::geom::Twist;
 use crate::sim::RobotSample;
+use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::{mpsc, watch};
 
@@ -23,23 +24,202 @@ pub struct RobotCommand {
     pub issued: Instant,
     /// `seq` of the operator command behind it, echoed in the robot's measurements.
     pub seq: u64,
+    /// Someone drives: an operator holds control (manual, assist or auto) or the e-stop is
+    /// latched. A link shared with other command sources (ROS's `/cmd_vel`) may stay silent
+    /// while this is false, after a second of stops.
+    pub active: bool,
 }
 
 /// The robot's own watchdog: a command older than this is a stop, on every link.
 pub const ROBOT_WATCHDOG: std::time::Duration = std::time::Duration::from_millis(500);
 /// Heartbeat period of the links that measure their round trip.
 pub const PING_PERIOD: std::time::Duration = std::time::Duration::from_millis(200);
+/// A link with no message and no answer to its heartbeats for this long is dead: dropped,
+/// the robot commanded to stop, reconnected.
+pub const LIVENESS: std::time::Duration = std::time::Duration::from_secs(1);
+/// A connection attempt runs to completion or to this timeout; nothing else cancels it.
+pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
+/// How long shutdown waits for a link to write its last stop.
+pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+/// A connected link that has heard nothing of what it subscribed (odometry, telemetry) for
+/// this long says so: a wrong topic, a robot driver that is not running.
+pub const NO_DATA_AFTER: std::time::Duration = std::time::Duration::from_secs(3);
 /// First and longest wait between connection attempts of a link that reconnects.
 pub const RECONNECT_BACKOFF: (std::time::Duration, std::time::Duration) = (
     std::time::Duration::from_millis(250),
-    std::time::Duration::from_secs(4),
+    std::time::Duration::from_secs(2),
 );
+/// A connection that stayed up this long resets the backoff to its first step.
+pub const HEALTHY_RESET: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// When to try connecting again: exponential steps from [`RECONNECT_BACKOFF`]'s first to
+/// its cap, each wait drawn in the upper half of its step (jitter, so a fleet of clients
+/// does not reconnect in lockstep), reset once a connection stayed up for
+/// [`HEALTHY_RESET`]. The first attempt after a healthy connection is lost is immediate.
+#[derive(Debug, Clone)]
+pub struct Backoff {
+    step: std::time::Duration,
+    connected_at: Option<Instant>,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self {
+            step: RECONNECT_BACKOFF.0,
+            connected_at: None,
+        }
+    }
+}
+
+impl Backoff {
+    /// The wait before the next attempt after a failed one; the step then doubles.
+    pub fn failed(&mut self) -> std::time::Duration {
+        let step = self.step;
+        self.step = (self.step * 2).min(RECONNECT_BACKOFF.1);
+        jitter(step)
+    }
+
+    /// A connection came up at `now`.
+    pub fn connected(&mut self, now: Instant) {
+        self.connected_at = Some(now);
+    }
+
+    /// The connection that came up is gone at `now`: the wait before the next attempt
+    /// (none if it had been up for a healthy minute; the step is reset then).
+    pub fn lost(&mut self, now: Instant) -> std::time::Duration {
+        let up = self
+            .connected_at
+            .take()
+            .map_or(std::time::Duration::ZERO, |at| now.duration_since(at));
+        if up >= HEALTHY_RESET {
+            self.step = RECONNECT_BACKOFF.0;
+            std::time::Duration::ZERO
+        } else {
+            self.failed()
+        }
+    }
+
+    /// The current step (for logs and tests).
+    pub fn step(&self) -> std::time::Duration {
+        self.step
+    }
+}
+
+/// A wait drawn uniformly in `[step / 2, step]`.
+fn jitter(step: std::time::Duration) -> std::time::Duration {
+    use rand::Rng;
+    let f: f64 = rand::rng().random_range(0.5..=1.0);
+    step.mul_f64(f)
+}
+
+/// Resolves when the command sender is dropped (the control loop stopped), whatever the
+/// commands do meanwhile: a link that waits for this is never woken by command traffic.
+pub async fn control_gone(commands: &mut watch::Receiver<RobotCommand>) {
+    while commands.changed().await.is_ok() {}
+}
+
+/// What a link shared with other command sources sends while nobody drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CmdIdle {
+    /// Stops at the link's rate, always (the robot hears only us).
+    Stop,
+    /// A second of stops after the last driving, then nothing, so that other sources
+    /// (navigation, a joystick on the robot) are not overridden.
+    #[default]
+    Silent,
+}
+
+impl std::str::FromStr for CmdIdle {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "stop" => Ok(CmdIdle::Stop),
+            "silent" => Ok(CmdIdle::Silent),
+            other => Err(format!("{other:?}: expected stop or silent")),
+        }
+    }
+}
+
+/// When a link sends a command: a new one (other motion or another operator `seq`) at once,
+/// then the one in force every `period`; with [`CmdIdle::Silent`], nothing once nobody has
+/// driven for [`Pacer::IDLE_STOPS`]. Pure: time comes in as `now`.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    period: std::time::Duration,
+    idle: CmdIdle,
+    sent: Option<(Twist, u64)>,
+    next: Option<Instant>,
+    active_until: Option<Instant>,
+}
+
+impl Pacer {
+    /// Stops sent after the last driving before a silent link goes quiet.
+    pub const IDLE_STOPS: std::time::Duration = std::time::Duration::from_secs(1);
+
+    pub fn new(period: std::time::Duration, idle: CmdIdle) -> Self {
+        Self {
+            period,
+            idle,
+            sent: None,
+            next: None,
+            active_until: None,
+        }
+    }
+
+    /// When the next periodic send is due (now, before the first).
+    pub fn due(&self, now: Instant) -> Instant {
+        self.next.unwrap_or(now)
+    }
+
+    fn allowed(&mut self, c: &RobotCommand, now: Instant) -> bool {
+        if c.active {
+            self.active_until = Some(now + Self::IDLE_STOPS);
+        }
+        self.idle == CmdIdle::Stop || self.active_until.is_some_and(|until| now < until)
+    }
+
+    fn send(&mut self, c: &RobotCommand, now: Instant) -> Twist {
+        let twist = c.in_force_at(now);
+        self.sent = Some((twist, c.seq));
+        self.next = Some(now + self.period);
+        twist
+    }
+
+    /// The command changed: what to send at once, if it is new.
+    pub fn on_change(&mut self, c: &RobotCommand, now: Instant) -> Option<Twist> {
+        let new = self
+            .sent
+            .is_none_or(|(twist, seq)| twist != c.in_force_at(now) || seq != c.seq);
+        (self.allowed(c, now) && new).then(|| self.send(c, now))
+    }
+
+    /// The period is up: what to send, if anything.
+    pub fn on_tick(&mut self, c: &RobotCommand, now: Instant) -> Option<Twist> {
+        if self.allowed(c, now) {
+            Some(self.send(c, now))
+        } else {
+            self.next = Some(now + self.period);
+            None
+        }
+    }
+
+    /// A stop sent outside the pacing (the first word on a new connection).
+    pub fn sent_stop(&mut self, now: Instant) {
+        self.sent = Some((Twist::ZERO, 0));
+        self.next = Some(now + self.period);
+    }
+}
 
 impl RobotCommand {
     /// What the robot should do now: the command, or a stop once it is older than the
     /// watchdog.
     pub fn in_force(&self) -> Twist {
-        if self.issued.elapsed() > ROBOT_WATCHDOG {
+        self.in_force_at(Instant::now())
+    }
+
+    /// [`Self::in_force`] as of `now`.
+    pub fn in_force_at(&self, now: Instant) -> Twist {
+        if now.saturating_duration_since(self.issued) > ROBOT_WATCHDOG {
             Twist::ZERO
         } else {
             self.twist
@@ -51,6 +231,7 @@ impl RobotCommand {
             twist: Twist::ZERO,
             issued: Instant::now(),
             seq: 0,
+            active: false,
         }
     }
 }
@@ -65,7 +246,7 @@ pub enum BridgeError {
 }
 
 /// How the link to the robot is doing, as the bridge sees it.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct LinkHealth {
     /// The robot is connected (always, for the embedded robot).
     pub connected: bool,
@@ -76,9 +257,38 @@ pub struct LinkHealth {
     pub last_rtt_ms: Option<f64>,
     /// Times the robot connected, for the dashboard ("reconnected 3 times").
     pub connections: u64,
+    /// What is wrong with a link that is up but cannot work, in plain words ("/cmd_vel has
+    /// type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"); `None` when nothing is
+    /// known to be wrong.
+    pub error: Option<Arc<str>>,
 }
 
 impl LinkHealth {
+    /// The link went down: no round trip is known any more.
+    pub fn down(&mut self) {
+        self.connected = false;
+        self.rtt_ms = None;
+        self.last_rtt_ms = None;
+    }
+
+    /// A new connection is up.
+    pub fn up(&mut self) {
+        self.connected = true;
+        self.connections += 1;
+        self.rtt_ms = None;
+        self.last_rtt_ms = None;
+        self.error = None;
+    }
+
+    /// Sets the link's error; whether it changed.
+    pub fn set_error(&mut self, error: Option<&str>) -> bool {
+        if self.error.as_deref() == error {
+            return false;
+        }
+        self.error = error.map(Arc::from);
+        true
+    }
+
     /// An in-process link: always connected, no delay.
     pub fn local() -> Self {
         Self {
@@ -86,6 +296,7 @@ impl LinkHealth {
             rtt_ms: None,
             last_rtt_ms: None,
             connections: 1,
+            error: None,
         }
     }
 }
@@ -97,14 +308,30 @@ pub struct Heartbeats {
     next_id: u64,
     sent: std::collections::VecDeque<(u64, Instant)>,
     rtts: std::collections::VecDeque<f64>,
+    answered: Option<Instant>,
 }
 
 impl Heartbeats {
     /// Round trips the median is taken over (5 s at 5 Hz).
     const WINDOW: usize = 25;
 
-    /// The id of a new heartbeat, sent now.
-    pub fn ping(&mut self) -> u64 {
+    /// A round trip not confirmed for this long is unknown, not the last figure.
+    const STALE: std::time::Duration = std::time::Duration::from_millis(500);
+
+    /// The id of a new heartbeat, sent now. Clears the link's round trip in `health` when
+    /// no heartbeat was answered for [`Self::STALE`]: it is unknown, not the last figure.
+    pub fn ping(&mut self, health: &watch::Sender<LinkHealth>) -> u64 {
+        let now = Instant::now();
+        let answered = self.answered.or(self.sent.front().map(|&(_, at)| at));
+        if answered.is_some_and(|at| now.duration_since(at) > Self::STALE) {
+            health.send_if_modified(|h| {
+                let had = h.rtt_ms.is_some();
+                h.rtt_ms = None;
+                h.last_rtt_ms = None;
+                had
+            });
+            self.rtts.clear();
+        }
         self.next_id += 1;
         self.sent.push_back((self.next_id, Instant::now()));
         while self.sent.len() > Self::WINDOW {
@@ -120,6 +347,7 @@ impl Heartbeats {
             return;
         };
         let rtt = at.elapsed().as_secs_f64() * 1e3;
+        self.answered = Some(Instant::now());
         self.rtts.push_back(rtt);
         while self.rtts.len() > Self::WINDOW {
             self.rtts.pop_front();
@@ -165,9 +393,24 @@ pub struct BridgeLink {
     pub telemetry: mpsc::Receiver<RobotSample>,
     /// Joins the link's worker when the control loop shuts down.
     pub worker: Option<std::thread::JoinHandle<()>>,
+    /// The link's task, for links that run on tokio: awaited (bounded by
+    /// [`SHUTDOWN_GRACE`]) at shutdown, after the command sender is dropped, so its last stop
+    /// is written before the process exits. It says whether it wrote one.
+    pub task: Option<tokio::task::JoinHandle<LinkEnd>>,
     pub health: watch::Receiver<LinkHealth>,
     pub camera: CameraFeed,
     pub extras: ExtrasFeed,
+}
+
+/// How a link's task ended at shutdown.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LinkEnd {
+    /// The stop was written to the robot's socket.
+    StopWritten,
+    /// No robot was connected: there was nobody to tell.
+    NoRobot,
+    /// A robot was connected but the stop could not be written.
+    Failed(String),
 }
 
 /// The bridge's side of a [`BridgeLink`], for links that run as tokio tasks.
@@ -208,6 +451,7 @@ impl LinkEnds {
                 health: health_rx,
                 camera: cam_rx,
                 extras: extras_rx,
+                task: None,
             },
         ))
     }
@@ -219,4 +463,138 @@ pub trait RobotBridge: Send {
     fn name(&self) -> &'static str;
     /// Starts the link. Dropping the returned `commands` sender stops the robot and the link.
     fn connect(self: Box<Self>) -> Result<BridgeLink, BridgeError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn cmd(v: f64, seq: u64, at: Instant, active: bool) -> RobotCommand {
+        RobotCommand {
+            twist: Twist::new(v, 0.0),
+            issued: at,
+            seq,
+            active,
+        }
+    }
+
+    #[test]
+    fn a_new_command_goes_at_once_then_the_one_in_force_at_the_period() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let mut p = Pacer::new(Duration::from_millis(20), CmdIdle::Stop);
+        p.sent_stop(t0);
+        assert_eq!(p.due(t0), ms(20));
+        // New motion: at once, and the period restarts from it.
+        assert_eq!(
+            p.on_change(&cmd(0.3, 1, ms(5), true), ms(5)),
+            Some(Twist::new(0.3, 0.0))
+        );
+        assert_eq!(p.due(ms(5)), ms(25));
+        // The same command re-issued (a telemetry sample, a health change): not again.
+        assert_eq!(p.on_change(&cmd(0.3, 1, ms(8), true), ms(8)), None);
+        // The operator's next command with the same motion is new (its seq is echoed).
+        assert_eq!(
+            p.on_change(&cmd(0.3, 2, ms(10), true), ms(10)),
+            Some(Twist::new(0.3, 0.0))
+        );
+        // At the period, whatever is in force; past the watchdog that is a stop.
+        assert_eq!(
+            p.on_tick(&cmd(0.3, 2, ms(10), true), ms(30)),
+            Some(Twist::new(0.3, 0.0))
+        );
+        assert_eq!(
+            p.on_tick(&cmd(0.3, 2, ms(10), true), ms(600)),
+            Some(Twist::ZERO)
+        );
+    }
+
+    #[test]
+    fn a_silent_link_sends_a_second_of_stops_after_the_last_driving_then_nothing() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let mut p = Pacer::new(Duration::from_millis(50), CmdIdle::Silent);
+        p.sent_stop(t0);
+        // Nobody drove yet: silent.
+        assert_eq!(p.on_tick(&cmd(0.0, 0, ms(50), false), ms(50)), None);
+        assert_eq!(
+            p.on_change(&cmd(0.4, 1, ms(60), true), ms(60)),
+            Some(Twist::new(0.4, 0.0))
+        );
+        // Control ends at 100 ms: stops until 1.1 s, then nothing.
+        assert_eq!(
+            p.on_change(&cmd(0.0, 1, ms(100), true), ms(100)),
+            Some(Twist::ZERO)
+        );
+        assert_eq!(
+            p.on_tick(&cmd(0.0, 1, ms(150), false), ms(150)),
+            Some(Twist::ZERO)
+        );
+        assert_eq!(
+            p.on_tick(&cmd(0.0, 1, ms(1050), false), ms(1050)),
+            Some(Twist::ZERO)
+        );
+        assert_eq!(p.on_tick(&cmd(0.0, 1, ms(1150), false), ms(1150)), None);
+        assert_eq!(p.due(ms(1150)), ms(1200), "idle ticks keep the period");
+        // The e-stop or a new controller makes it speak again.
+        assert_eq!(
+            p.on_change(&cmd(0.0, 1, ms(2000), true), ms(2000)),
+            None,
+            "a stop already went"
+        );
+        assert_eq!(
+            p.on_tick(&cmd(0.0, 1, ms(2050), true), ms(2050)),
+            Some(Twist::ZERO)
+        );
+        // A `stop` link never goes quiet.
+        let mut s = Pacer::new(Duration::from_millis(50), CmdIdle::Stop);
+        assert_eq!(
+            s.on_tick(&cmd(0.0, 0, ms(5000), false), ms(5000)),
+            Some(Twist::ZERO)
+        );
+    }
+
+    #[test]
+    fn backoff_doubles_with_jitter_to_its_cap_and_resets_after_a_healthy_minute() {
+        let mut b = Backoff::default();
+        let mut last = Duration::ZERO;
+        for k in 0..8 {
+            let step = b.step();
+            let wait = b.failed();
+            assert!(
+                wait >= step / 2 && wait <= step,
+                "attempt {k}: {wait:?} of {step:?}"
+            );
+            assert!(step >= last && step <= RECONNECT_BACKOFF.1);
+            last = step;
+        }
+        assert_eq!(b.step(), RECONNECT_BACKOFF.1);
+        let t0 = Instant::now();
+        // A short-lived connection keeps the step: a flapping link does not hammer.
+        b.connected(t0);
+        let wait = b.lost(t0 + Duration::from_secs(5));
+        assert!(wait >= RECONNECT_BACKOFF.1 / 2, "{wait:?}");
+        // A healthy minute: the next attempt is immediate and the steps start again.
+        b.connected(t0);
+        assert_eq!(b.lost(t0 + HEALTHY_RESET), Duration::ZERO);
+        assert_eq!(b.step(), RECONNECT_BACKOFF.0);
+    }
+
+    #[test]
+    fn a_round_trip_not_confirmed_for_half_a_second_is_unknown() {
+        let (tx, rx) = watch::channel(LinkHealth::default());
+        let mut beats = Heartbeats::default();
+        let id = beats.ping(&tx);
+        beats.pong(id, &tx);
+        assert!(rx.borrow().rtt_ms.is_some());
+        beats.answered = Some(Instant::now() - Duration::from_millis(600));
+        beats.ping(&tx);
+        assert_eq!(rx.borrow().rtt_ms, None, "a stale figure is not shown");
+        let mut h = LinkHealth::default();
+        h.up();
+        assert!(h.set_error(Some("wrong type")) && !h.set_error(Some("wrong type")));
+        h.down();
+        assert_eq!((h.connected, h.rtt_ms, h.connections), (false, None, 1));
+    }
 }

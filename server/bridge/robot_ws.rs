@@ -12,11 +12,15 @@
 //! - a binary frame: one JPEG image from its camera.
 //!
 //! Server to robot:
-//! - `{"type": "cmd", "v": m/s, "w": rad/s, "seq": n, "sent": s}` at 50 Hz (`sent` is the
-//!   server's clock); the first message after connecting is a stop. The robot must stop on
-//!   its own when no command came for 500 ms.
+//! - `{"type": "cmd", "v": m/s, "w": rad/s, "seq": n, "sent": s}` at 50 Hz, a new command
+//!   at once (`sent` is the server's clock); the first message after connecting is a stop,
+//!   and so is the last at shutdown. The robot must stop on its own when no command came
+//!   for 500 ms.
 //! - `{"type": "ping", "id": n}` five times a second (the round trip is measured from it).
 //! - `{"type": "error", "code", "message"}` about a frame it could not read; the link stays.
+//!
+//! A robot silent for [`super::LIVENESS`] (1 s) is dropped; one that answers pings but
+//! sends no telemetry for 3 s shows as a link error.
 
 use super::{
     BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotCommand, RobotExtras,
@@ -30,9 +34,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 
-/// Nothing at all from the robot for this long ends the connection (a dead peer whose
-/// socket did not close).
-pub const SILENCE: Duration = Duration::from_millis(400);
+/// Commands go to the robot at this period (50 Hz), a new one at once.
+pub const COMMAND_PERIOD: Duration = Duration::from_millis(20);
 /// Largest camera frame accepted.
 pub const MAX_FRAME_BYTES: usize = 4 << 20;
 
@@ -209,12 +212,13 @@ impl RobotBridge for RobotWsBridge {
     fn connect(self: Box<Self>) -> Result<BridgeLink, BridgeError> {
         let (ends, link) = super::LinkEnds::new("robot-ws")?;
         let runtime = ends.runtime.clone();
-        runtime.spawn(accept_loop(*self, ends));
+        let mut link = link;
+        link.task = Some(runtime.spawn(accept_loop(*self, ends)));
         Ok(link)
     }
 }
 
-async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) {
+async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super::LinkEnd {
     let super::LinkEnds {
         mut commands,
         telemetry,
@@ -227,17 +231,13 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) {
     let mut frames = 0u64;
     loop {
         let socket = tokio::select! {
-            s = bridge.sockets.recv() => match s { Some(s) => s, None => break },
-            r = commands.changed() => { if r.is_err() { break; } continue; }
+            s = bridge.sockets.recv() => match s { Some(s) => s, None => return super::LinkEnd::NoRobot },
+            _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
         };
         bridge.busy.store(true, Ordering::Release);
-        health.send_modify(|h| {
-            h.connected = true;
-            h.connections += 1;
-            h.rtt_ms = None;
-        });
+        health.send_modify(LinkHealth::up);
         tracing::info!("robot connected over robot-ws");
-        let why = serve(
+        let end = serve(
             socket,
             &mut commands,
             &telemetry,
@@ -249,13 +249,26 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) {
             bridge.track_width_m,
         )
         .await;
-        health.send_modify(|h| h.connected = false);
+        health.send_modify(LinkHealth::down);
         bridge.busy.store(false, Ordering::Release);
-        tracing::warn!(reason = %why, "robot disconnected: it is out of reach");
-        if why == "the control loop stopped" {
-            break;
+        match end {
+            Ended::Shutdown(end) => {
+                tracing::info!(?end, "robot-ws link closed at shutdown");
+                return end;
+            }
+            Ended::Lost(why) => {
+                tracing::warn!(reason = %why, "robot disconnected: it is out of reach")
+            }
         }
     }
+}
+
+/// How one robot connection ended.
+enum Ended {
+    /// The control loop stopped: the last stop was written (or could not be).
+    Shutdown(super::LinkEnd),
+    /// The robot went, and why.
+    Lost(String),
 }
 
 fn text(m: &ToRobot) -> Message {
@@ -268,7 +281,18 @@ fn say(n: u64) -> bool {
     n <= 10 || n.is_power_of_two()
 }
 
-/// One robot connection, until it closes or goes silent. Returns why it ended.
+/// A frame, sent within [`super::LIVENESS`]: a robot that stops reading must not hang the
+/// link.
+async fn send(socket: &mut WebSocket, m: Message) -> Result<(), String> {
+    match tokio::time::timeout(super::LIVENESS, socket.send(m)).await {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(format!("send failed: {e}")),
+        Err(_) => Err("the robot stopped reading what we send".into()),
+    }
+}
+
+/// One robot connection, until it closes, goes silent for [`super::LIVENESS`], or the
+/// control loop stops.
 #[allow(clippy::too_many_arguments)]
 async fn serve(
     mut socket: WebSocket,
@@ -280,58 +304,81 @@ async fn serve(
     frames: &mut u64,
     started: Instant,
     track_width_m: f64,
-) -> String {
+) -> Ended {
     let sent = |started: Instant| started.elapsed().as_secs_f64();
-    // A robot that comes back gets a stop before anything else.
-    let stop = ToRobot::Cmd {
-        v: 0.0,
-        w: 0.0,
-        seq: 0,
-        sent: sent(started),
+    let cmd = |twist: crate::geom::Twist, seq: u64| {
+        text(&ToRobot::Cmd {
+            v: twist.v,
+            w: twist.w,
+            seq,
+            sent: sent(started),
+        })
     };
-    if socket.send(text(&stop)).await.is_err() {
-        return "could not send the first stop".into();
+    // A robot that comes back gets a stop before anything else.
+    if let Err(e) = send(&mut socket, cmd(crate::geom::Twist::ZERO, 0)).await {
+        return Ended::Lost(format!("could not send the first stop: {e}"));
     }
+    let connected = Instant::now();
+    // Our own robot hears only us: stops at the full rate while nobody drives.
+    let mut pacer = super::Pacer::new(COMMAND_PERIOD, super::CmdIdle::Stop);
+    pacer.sent_stop(connected);
     commands.mark_unchanged();
     let mut ping = tokio::time::interval(super::PING_PERIOD);
     ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut beats = super::Heartbeats::default();
-    let mut heard = Instant::now();
+    let mut heard = connected;
+    let mut telemetry_at: Option<Instant> = None;
     let mut bad = 0u64;
     loop {
-        let silence = tokio::time::sleep_until((heard + SILENCE).into());
+        let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
+        let due = pacer.due(Instant::now());
         tokio::select! {
             r = commands.changed() => {
                 if r.is_err() {
-                    let _ = socket.send(text(&ToRobot::Cmd { v: 0.0, w: 0.0, seq: 0, sent: sent(started) })).await;
-                    let _ = socket.send(Message::Close(None)).await;
-                    return "the control loop stopped".into();
+                    let end = match send(&mut socket, cmd(crate::geom::Twist::ZERO, 0)).await {
+                        Ok(()) => super::LinkEnd::StopWritten,
+                        Err(e) => super::LinkEnd::Failed(e),
+                    };
+                    let _ = tokio::time::timeout(Duration::from_millis(100), socket.send(Message::Close(None))).await;
+                    return Ended::Shutdown(end);
                 }
                 let c = *commands.borrow_and_update();
-                let twist = c.in_force();
-                let m = ToRobot::Cmd { v: twist.v, w: twist.w, seq: c.seq, sent: sent(started) };
-                if socket.send(text(&m)).await.is_err() {
-                    return "send failed".into();
+                if let Some(t) = pacer.on_change(&c, Instant::now()) {
+                    if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
+                }
+            }
+            _ = tokio::time::sleep_until(due.into()) => {
+                let c = *commands.borrow();
+                if let Some(t) = pacer.on_tick(&c, Instant::now()) {
+                    if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
                 }
             }
             _ = ping.tick() => {
-                let id = beats.ping();
-                if socket.send(text(&ToRobot::Ping { id })).await.is_err() {
-                    return "send failed".into();
+                let now = Instant::now();
+                let quiet = now.duration_since(telemetry_at.unwrap_or(connected));
+                if quiet > super::NO_DATA_AFTER {
+                    let e = format!("the robot is connected but sent no telemetry for {} s: is its agent measuring?", quiet.as_secs());
+                    if health.send_if_modified(|h| if h.error.is_none() { h.set_error(Some(&e)) } else { false }) {
+                        tracing::warn!("{e}");
+                    }
                 }
+                let id = beats.ping(health);
+                if let Err(e) = send(&mut socket, text(&ToRobot::Ping { id })).await { return Ended::Lost(e); }
             }
-            _ = silence => return format!("nothing from the robot for {} ms", SILENCE.as_millis()),
+            _ = silence => return Ended::Lost(format!("nothing from the robot for {} ms", super::LIVENESS.as_millis())),
             msg = socket.recv() => {
                 heard = Instant::now();
                 match msg {
-                    None => return "the robot closed the connection".into(),
-                    Some(Err(e)) => return format!("read failed: {e}"),
-                    Some(Ok(Message::Close(_))) => return "the robot closed the connection".into(),
+                    None => return Ended::Lost("the robot closed the connection".into()),
+                    Some(Err(e)) => return Ended::Lost(format!("read failed: {e}")),
+                    Some(Ok(Message::Close(_))) => return Ended::Lost("the robot closed the connection".into()),
                     Some(Ok(Message::Binary(b))) => {
                         if b.len() > MAX_FRAME_BYTES || !b.starts_with(&[0xFF, 0xD8]) {
                             bad += 1;
                             let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB", MAX_FRAME_BYTES >> 20) };
-                            if say(bad) && socket.send(text(&e)).await.is_err() { return "send failed".into(); }
+                            if say(bad) {
+                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
+                            }
                             continue;
                         }
                         *frames += 1;
@@ -340,6 +387,9 @@ async fn serve(
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<FromRobot>(t.as_str()) {
                         Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m) {
                             Ok(s) => {
+                                if telemetry_at.replace(heard).is_none() || health.borrow().error.is_some() {
+                                    health.send_if_modified(|h| h.set_error(None));
+                                }
                                 if w.battery.is_some() || w.imu.is_some() {
                                     extras.send_if_modified(|e| {
                                         let new = RobotExtras { battery: w.battery.clone(), imu: w.imu.clone() };
@@ -355,7 +405,9 @@ async fn serve(
                             Err(message) => {
                                 bad += 1;
                                 let e = ToRobot::Error { code: "bad_field".into(), message };
-                                if say(bad) && socket.send(text(&e)).await.is_err() { return "send failed".into(); }
+                                if say(bad) {
+                                    if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
+                                }
                             }
                         },
                         Ok(FromRobot::Pong { id }) => beats.pong(id, health),
@@ -367,7 +419,7 @@ async fn serve(
                             if say(bad) {
                                 tracing::warn!(error = %e, bad, "robot-ws: unreadable message from the robot");
                                 let e = ToRobot::Error { code: "bad_message".into(), message: format!("{e} (expected telemetry, pong or hello; see the README's robot protocol)") };
-                                if socket.send(text(&e)).await.is_err() { return "send failed".into(); }
+                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
                             }
                         }
                     },

@@ -2,8 +2,12 @@
 //! protocol over a websocket). We advertise and publish `geometry_msgs/Twist` on the command
 //! topic (`/cmd_vel`) and subscribe `nav_msgs/Odometry` on the odometry topic (`/odom`):
 //! its pose is the robot's pose, its twist (body frame) the measured motion. Websocket pings
-//! measure the round trip to the rosbridge server. Reconnects with backoff; the first
-//! command after (re)connecting is a stop.
+//! measure the round trip to the rosbridge server; a link with no answer for
+//! [`super::LIVENESS`] is dropped. Reconnects with jittered backoff; the first command after
+//! (re)connecting is a stop. While nobody drives the command topic goes quiet after a second
+//! of stops ([`super::CmdIdle`]). The topics' types are checked through rosapi's
+//! `/rosapi/topic_type` where rosapi runs, and missing odometry is reported: a misconfigured
+//! robot shows as a link error in plain words, not as silence.
 
 use super::{BridgeError, BridgeLink, RobotBridge};
 use crate::geom::{Pose, Twist};
@@ -27,6 +31,9 @@ pub struct RosParams {
     /// A `sensor_msgs/Imu` topic whose orientation gives roll and pitch (odometry often
     /// has none), if any.
     pub imu_topic: Option<String>,
+    /// What goes on the command topic while nobody drives. Default: silent (a second of
+    /// stops, then nothing, so navigation or a joystick on the robot are not overridden).
+    pub cmd_idle: super::CmdIdle,
 }
 
 impl RosParams {
@@ -51,6 +58,7 @@ impl RosParams {
             cmd_hz: 20.0,
             camera_topic: None,
             imu_topic: None,
+            cmd_idle: super::CmdIdle::Silent,
         })
     }
 }
@@ -73,7 +81,8 @@ impl RobotBridge for RosBridge {
     fn connect(self: Box<Self>) -> Result<BridgeLink, BridgeError> {
         let (ends, link) = super::LinkEnds::new("rosbridge")?;
         let runtime = ends.runtime.clone();
-        runtime.spawn(run(self.params, ends));
+        let mut link = link;
+        link.task = Some(runtime.spawn(run(self.params, ends)));
         Ok(link)
     }
 }
@@ -161,7 +170,48 @@ pub fn twist_msg(t: Twist) -> Value {
     json!({"linear": {"x": t.v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": t.w}})
 }
 
-async fn run(p: RosParams, ends: super::LinkEnds) {
+/// The type names rosbridge may report for `expected` (ROS 1's `pkg/Type` or ROS 2's
+/// `pkg/msg/Type`) compare equal.
+pub fn same_type(reported: &str, expected: &str) -> bool {
+    let norm = |t: &str| t.trim().replace("/msg/", "/");
+    norm(reported) == norm(expected)
+}
+
+/// The link error for a topic whose type on the robot (`reported`, from rosapi) is not the
+/// one we speak, in plain words; `None` when it matches or the topic does not exist yet.
+pub fn type_mismatch(topic: &str, reported: &str, expected: &str) -> Option<String> {
+    (!reported.is_empty() && !same_type(reported, expected)).then(|| {
+        format!("{topic} has type {reported} on the robot, not {expected}: fix the topic (--ros-cmd-topic, --ros-odom-topic) or the robot's driver")
+    })
+}
+
+const TWIST: &str = "geometry_msgs/Twist";
+const ODOMETRY: &str = "nav_msgs/Odometry";
+const ADVERTISE_ID: &str = "tracksight-cmd";
+
+/// A text frame, sent within [`super::LIVENESS`]: a peer that stops reading (a full send
+/// buffer on a hung connection) must not hang the link.
+async fn send<S>(ws: &mut S, m: &Value) -> Result<(), &'static str>
+where
+    S: futures_util::Sink<Message> + Unpin,
+{
+    match tokio::time::timeout(
+        super::LIVENESS,
+        ws.send(Message::Text(m.to_string().into())),
+    )
+    .await
+    {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(_)) => Err("send failed"),
+        Err(_) => Err("rosbridge stopped reading what we send"),
+    }
+}
+
+fn publish_twist(topic: &str, t: Twist) -> Value {
+    json!({"op": "publish", "topic": topic, "msg": twist_msg(t)})
+}
+
+async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
     let super::LinkEnds {
         mut commands,
         telemetry,
@@ -171,33 +221,44 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
     } = ends;
     let started = Instant::now();
     let mut frames = 0u64;
-    let mut backoff = super::RECONNECT_BACKOFF.0;
+    let mut backoff = super::Backoff::default();
+    let period = Duration::from_secs_f64(1.0 / p.cmd_hz.clamp(1.0, 200.0));
     loop {
+        // An attempt runs to its end or its timeout; only the control loop's end cancels it.
         let attempt = tokio::select! {
-            r = tokio_tungstenite::connect_async_with_config(p.url.as_str(), None, true) => r,
-            r = commands.changed() => { if r.is_err() { return; } continue; }
+            r = tokio::time::timeout(
+                super::CONNECT_TIMEOUT,
+                tokio_tungstenite::connect_async_with_config(p.url.as_str(), None, true),
+            ) => r,
+            _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
         };
-        let mut ws = match attempt {
-            Ok((ws, _)) => ws,
+        let failure = match attempt {
+            Ok(Ok((ws, _))) => Ok(ws),
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(_) => Err(format!(
+                "no answer within {} s",
+                super::CONNECT_TIMEOUT.as_secs()
+            )),
+        };
+        let mut ws = match failure {
+            Ok(ws) => ws,
             Err(e) => {
-                tracing::warn!(url = %p.url, error = %e, retry_s = backoff.as_secs_f64(), "cannot reach rosbridge");
-                let wait = tokio::time::sleep(backoff);
-                tokio::pin!(wait);
-                loop {
-                    tokio::select! {
-                        _ = &mut wait => break,
-                        r = commands.changed() => if r.is_err() { return; },
-                    }
+                let wait = backoff.failed();
+                tracing::warn!(url = %p.url, error = %e, retry_s = wait.as_secs_f64(), "cannot reach rosbridge");
+                tokio::select! {
+                    _ = tokio::time::sleep(wait) => continue,
+                    _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
                 }
-                backoff = (backoff * 2).min(super::RECONNECT_BACKOFF.1);
-                continue;
             }
         };
-        backoff = super::RECONNECT_BACKOFF.0;
+        backoff.connected(Instant::now());
         let mut setup = vec![
-            json!({"op": "advertise", "id": "tracksight-cmd", "topic": p.cmd_topic, "type": "geometry_msgs/Twist"}),
-            json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": "nav_msgs/Odometry"}),
-            json!({"op": "publish", "topic": p.cmd_topic, "msg": twist_msg(Twist::ZERO)}),
+            json!({"op": "call_service", "id": "tracksight-type-cmd", "service": "/rosapi/topic_type", "args": {"topic": p.cmd_topic}}),
+            json!({"op": "call_service", "id": "tracksight-type-odom", "service": "/rosapi/topic_type", "args": {"topic": p.odom_topic}}),
+            json!({"op": "advertise", "id": ADVERTISE_ID, "topic": p.cmd_topic, "type": TWIST}),
+            json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": ODOMETRY}),
+            // A robot that comes back hears a stop first.
+            publish_twist(&p.cmd_topic, Twist::ZERO),
         ];
         if let Some(imu) = &p.imu_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
@@ -205,94 +266,172 @@ async fn run(p: RosParams, ends: super::LinkEnds) {
         if let Some(cam) = &p.camera_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
         }
-        let mut ok = true;
-        for m in setup {
-            ok &= ws.send(Message::Text(m.to_string().into())).await.is_ok();
+        let mut sent = Ok(());
+        for m in &setup {
+            sent = sent.and(send(&mut ws, m).await);
         }
-        if !ok {
+        if let Err(why) = sent {
+            tracing::warn!(url = %p.url, reason = why, "rosbridge link failed while setting up");
+            let wait = backoff.lost(Instant::now());
+            tokio::time::sleep(wait).await;
             continue;
         }
-        health.send_modify(|h| {
-            h.connected = true;
-            h.connections += 1;
-            h.rtt_ms = None;
-        });
+        let connected = Instant::now();
+        health.send_modify(super::LinkHealth::up);
         tracing::info!(url = %p.url, cmd = %p.cmd_topic, odom = %p.odom_topic, "connected to rosbridge");
-        let mut publish =
-            tokio::time::interval(Duration::from_secs_f64(1.0 / p.cmd_hz.clamp(1.0, 200.0)));
+        let mut pacer = super::Pacer::new(period, p.cmd_idle);
+        pacer.sent_stop(connected);
+        commands.mark_unchanged();
         let mut ping = tokio::time::interval(super::PING_PERIOD);
+        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut beats = super::Heartbeats::default();
         let mut attitude: Option<(f64, f64)> = None;
-        let why = loop {
+        let mut heard = connected;
+        let mut odom_at: Option<Instant> = None;
+        // What is wrong, by what we learnt it: the topic types (rosapi or a refused
+        // advertise), and missing odometry.
+        let mut type_error: Option<String> = None;
+        let mut data_error: Option<String> = None;
+        let show = |type_error: &Option<String>, data_error: &Option<String>| {
+            let e = type_error.as_deref().or(data_error.as_deref());
+            health.send_if_modified(|h| h.set_error(e));
+        };
+        let why: String = loop {
+            let due = pacer.due(Instant::now());
             tokio::select! {
-                _ = publish.tick() => {
-                    if commands.has_changed().is_err() { break "the control loop stopped"; }
+                r = commands.changed() => {
+                    if r.is_err() {
+                        // Shutdown: the last word is a stop, written before we return.
+                        let end = match send(&mut ws, &publish_twist(&p.cmd_topic, Twist::ZERO)).await {
+                            Ok(()) => super::LinkEnd::StopWritten,
+                            Err(e) => super::LinkEnd::Failed(e.to_string()),
+                        };
+                        let _ = tokio::time::timeout(Duration::from_millis(100), ws.close(None)).await;
+                        health.send_modify(super::LinkHealth::down);
+                        return end;
+                    }
                     let c = *commands.borrow_and_update();
-                    let twist = c.in_force();
-                    let m = json!({"op": "publish", "topic": p.cmd_topic, "msg": twist_msg(twist)});
-                    if ws.send(Message::Text(m.to_string().into())).await.is_err() { break "send failed"; }
+                    if let Some(t) = pacer.on_change(&c, Instant::now()) {
+                        if let Err(e) = send(&mut ws, &publish_twist(&p.cmd_topic, t)).await { break e.into(); }
+                    }
+                }
+                _ = tokio::time::sleep_until(due.into()) => {
+                    let c = *commands.borrow();
+                    if let Some(t) = pacer.on_tick(&c, Instant::now()) {
+                        if let Err(e) = send(&mut ws, &publish_twist(&p.cmd_topic, t)).await { break e.into(); }
+                    }
                 }
                 _ = ping.tick() => {
-                    let id = beats.ping();
-                    if ws.send(Message::Ping(id.to_le_bytes().to_vec().into())).await.is_err() { break "send failed"; }
+                    let now = Instant::now();
+                    if now.duration_since(heard) > super::LIVENESS {
+                        break format!("no answer from rosbridge for {} ms", super::LIVENESS.as_millis());
+                    }
+                    let quiet = now.duration_since(odom_at.unwrap_or(connected));
+                    if quiet > super::NO_DATA_AFTER && data_error.is_none() {
+                        let e = format!(
+                            "connected to rosbridge, but no {ODOMETRY} on {} for {} s: is the topic right (--ros-odom-topic) and the robot's driver running?",
+                            p.odom_topic, quiet.as_secs()
+                        );
+                        tracing::warn!("{e}");
+                        data_error = Some(e);
+                        show(&type_error, &data_error);
+                    }
+                    let id = beats.ping(&health);
+                    let ping = tokio::time::timeout(super::LIVENESS, ws.send(Message::Ping(id.to_le_bytes().to_vec().into())));
+                    if !matches!(ping.await, Ok(Ok(()))) { break "send failed".into(); }
                 }
-                m = ws.next() => match m {
-                    Some(Ok(Message::Text(t))) => {
-                        let Ok(v) = serde_json::from_str::<Value>(&t) else {
-                            tracing::warn!("rosbridge: a message that is not JSON");
-                            continue;
-                        };
-                        match v["op"].as_str() {
-                            Some("publish") if v["topic"] == p.odom_topic.as_str() => {
-                                match odometry(&v["msg"], started.elapsed().as_secs_f64()) {
-                                    Ok(mut s) => {
-                                        if let Some((roll, pitch)) = attitude {
-                                            s.pose.roll = roll;
-                                            s.pose.pitch = pitch;
+                m = ws.next() => {
+                    heard = Instant::now();
+                    match m {
+                        Some(Ok(Message::Text(t))) => {
+                            let Ok(v) = serde_json::from_str::<Value>(&t) else {
+                                tracing::warn!("rosbridge: a message that is not JSON");
+                                continue;
+                            };
+                            match v["op"].as_str() {
+                                Some("publish") if v["topic"] == p.odom_topic.as_str() => {
+                                    match odometry(&v["msg"], started.elapsed().as_secs_f64()) {
+                                        Ok(mut s) => {
+                                            if let Some((roll, pitch)) = attitude {
+                                                s.pose.roll = roll;
+                                                s.pose.pitch = pitch;
+                                            }
+                                            odom_at = Some(heard);
+                                            if data_error.take().is_some() {
+                                                show(&type_error, &data_error);
+                                            }
+                                            let _ = telemetry.try_send(s);
                                         }
-                                        let _ = telemetry.try_send(s);
+                                        Err(e) => tracing::warn!(error = %e, "rosbridge: unreadable odometry"),
                                     }
-                                    Err(e) => tracing::warn!(error = %e, "rosbridge: unreadable odometry"),
                                 }
-                            }
-                            Some("publish") if p.imu_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
-                                attitude = imu_roll_pitch(&v["msg"]);
-                            }
-                            Some("publish") if p.camera_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
-                                match compressed_jpeg(&v["msg"]) {
-                                    Ok(jpeg) => {
-                                        frames += 1;
-                                        camera.send_replace(Some(std::sync::Arc::new(super::CameraFrame { jpeg, at: Instant::now(), seq: frames })));
+                                Some("publish") if p.imu_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
+                                    attitude = imu_roll_pitch(&v["msg"]);
+                                }
+                                Some("publish") if p.camera_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
+                                    match compressed_jpeg(&v["msg"]) {
+                                        Ok(jpeg) => {
+                                            frames += 1;
+                                            camera.send_replace(Some(std::sync::Arc::new(super::CameraFrame { jpeg, at: Instant::now(), seq: frames })));
+                                        }
+                                        Err(e) => tracing::warn!(error = %e, "rosbridge: unusable camera image"),
                                     }
-                                    Err(e) => tracing::warn!(error = %e, "rosbridge: unusable camera image"),
                                 }
+                                Some("service_response") => {
+                                    let (topic, expected) = match v["id"].as_str() {
+                                        Some("tracksight-type-cmd") => (&p.cmd_topic, TWIST),
+                                        Some("tracksight-type-odom") => (&p.odom_topic, ODOMETRY),
+                                        _ => continue,
+                                    };
+                                    match (v["result"].as_bool(), v["values"]["type"].as_str()) {
+                                        (Some(true), Some(reported)) => {
+                                            if let Some(e) = type_mismatch(topic, reported, expected) {
+                                                tracing::error!("{e}");
+                                                type_error = Some(e);
+                                                show(&type_error, &data_error);
+                                            }
+                                        }
+                                        _ => tracing::info!(%topic, "rosapi did not answer: topic types not checked (is rosapi running?)"),
+                                    }
+                                }
+                                Some("status") => {
+                                    let level = v["level"].as_str().unwrap_or("");
+                                    let msg = v["msg"].as_str().unwrap_or("").to_string();
+                                    tracing::warn!(level, msg = %msg, "rosbridge status");
+                                    let ours = v["id"] == ADVERTISE_ID || msg.contains(p.cmd_topic.as_str());
+                                    if level == "error" && ours && type_error.is_none() {
+                                        type_error = Some(format!("rosbridge refused our {} on {}: {msg}", TWIST, p.cmd_topic));
+                                        show(&type_error, &data_error);
+                                    }
+                                }
+                                _ => {}
                             }
-                            Some("status") => tracing::warn!(level = %v["level"], msg = %v["msg"], "rosbridge status"),
-                            _ => {}
                         }
-                    }
-                    Some(Ok(Message::Pong(b))) => {
-                        let id = b.get(..8).and_then(|s| s.try_into().ok()).map(u64::from_le_bytes);
-                        if let Some(id) = id {
-                            beats.pong(id, &health);
+                        Some(Ok(Message::Pong(b))) => {
+                            let id = b.get(..8).and_then(|s| s.try_into().ok()).map(u64::from_le_bytes);
+                            if let Some(id) = id {
+                                beats.pong(id, &health);
+                            }
                         }
+                        Some(Ok(Message::Close(_))) | None => break "rosbridge closed the link".into(),
+                        Some(Err(e)) => break format!("the link failed: {e}"),
+                        Some(Ok(_)) => {}
                     }
-                    Some(Ok(Message::Close(_))) | None => break "rosbridge closed the link",
-                    Some(Err(_)) => break "the link failed",
-                    Some(Ok(_)) => {}
-                },
+                }
             }
         };
-        health.send_modify(|h| h.connected = false);
+        health.send_modify(super::LinkHealth::down);
+        // Dropped, not closed: a hung peer would not answer a close either.
+        drop(ws);
+        let wait = backoff.lost(Instant::now());
         tracing::warn!(
-            reason = why,
+            reason = %why,
+            retry_s = wait.as_secs_f64(),
             "rosbridge link lost: the robot is out of reach"
         );
-        if why == "the control loop stopped" {
-            let m = json!({"op": "publish", "topic": p.cmd_topic, "msg": twist_msg(Twist::ZERO)});
-            let _ = ws.send(Message::Text(m.to_string().into())).await;
-            let _ = ws.close(None).await;
-            return;
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
         }
     }
 }
@@ -332,6 +471,28 @@ mod tests {
         assert_eq!(
             imu_roll_pitch(&json!({"orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 0.0}})),
             None
+        );
+    }
+
+    #[test]
+    fn ros1_and_ros2_type_names_match_and_a_wrong_type_is_said_in_plain_words() {
+        assert!(same_type("geometry_msgs/msg/Twist", "geometry_msgs/Twist"));
+        assert!(same_type("geometry_msgs/Twist", "geometry_msgs/Twist"));
+        assert_eq!(
+            type_mismatch("/cmd_vel", "", TWIST),
+            None,
+            "not there yet: we advertise it"
+        );
+        assert_eq!(
+            type_mismatch("/cmd_vel", "geometry_msgs/msg/Twist", TWIST),
+            None
+        );
+        let e = type_mismatch("/cmd_vel", "sensor_msgs/Imu", TWIST).unwrap();
+        assert!(
+            e.starts_with(
+                "/cmd_vel has type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"
+            ),
+            "{e}"
         );
     }
 

@@ -39,6 +39,7 @@ impl RobotBridge for SimBridge {
             health: watch::channel(super::LinkHealth::local()).1,
             camera: watch::channel(None).1,
             extras: watch::channel(Default::default()).1,
+            task: None,
         })
     }
 }

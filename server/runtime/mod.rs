@@ -216,8 +216,53 @@ pub struct RobotState {
     /// The robot's battery and IMU as its link reported them, if it does.
     #[serde(skip)]
     pub extras: Arc<crate::bridge::RobotExtras>,
+    /// What is wrong with a link that is up but cannot work (a wrong topic type, no
+    /// odometry), in plain words.
+    pub link_error: Option<Arc<str>>,
+    /// Jumps in the robot's reported pose so far, and the latest.
+    pub pose_jumps: u64,
+    pub pose_jump: Option<Arc<PoseJump>>,
     /// Increases with every publication.
     pub seq: u64,
+}
+
+/// A jump in the robot's reported pose: a restarted robot driver, a relocalisation, an
+/// odometry reset. The trail breaks there and the estimators start again.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PoseJump {
+    /// Server clock when it was seen (s).
+    pub t: f64,
+    /// Where the robot was and where it is now said to be (m).
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    pub distance_m: f64,
+    /// Robot clock before and after (s).
+    pub robot_t: [f64; 2],
+    /// In plain words.
+    pub reason: String,
+}
+
+/// Farther than this between two samples, beyond what the robot could drive at its top
+/// speed in between, is a jump.
+pub const POSE_JUMP_M: f64 = 0.5;
+
+/// Whether `next` is a jump from `prev`, and why: time going back, or a move farther than
+/// [`POSE_JUMP_M`] plus what `max_speed_mps` covers in the time between.
+pub fn pose_jump(prev: &RobotSample, next: &RobotSample, max_speed_mps: f64) -> Option<String> {
+    let d = (next.pose.x - prev.pose.x).hypot(next.pose.y - prev.pose.y);
+    let dt = next.t - prev.t;
+    if dt < 0.0 {
+        return Some(format!(
+            "the robot's clock went back {:.2} s (a restarted robot driver?)",
+            -dt
+        ));
+    }
+    let reach = POSE_JUMP_M + max_speed_mps.abs() * dt;
+    (d > reach).then(|| {
+        format!(
+            "the robot's pose jumped {d:.2} m in {dt:.2} s (an odometry reset or a relocalisation?)"
+        )
+    })
 }
 
 /// The terrain classifier's verdict, as the `terrain_class` message reports it.
@@ -396,9 +441,49 @@ struct Loop {
     adrc_on: bool,
     adrc_snapshot: Option<crate::estimate::SlipEkf>,
     adrc_refreshed: Option<Instant>,
+    pose_jumps: u64,
+    pose_jump: Option<Arc<PoseJump>>,
 }
 
 impl Loop {
+    /// A new measurement that jumped from the last one is an event: logged, counted, and
+    /// the estimators (slip EKF, terrain window, auto mode's clock) start again from it.
+    fn check_jump(&mut self, s: &RobotSample, now: Instant) {
+        let Some((prev, _)) = self.latest else {
+            return;
+        };
+        let Some(reason) = pose_jump(&prev, s, self.limits.max_linear_mps) else {
+            return;
+        };
+        let distance_m = (s.pose.x - prev.pose.x).hypot(s.pose.y - prev.pose.y);
+        tracing::warn!(
+            from_x = prev.pose.x,
+            from_y = prev.pose.y,
+            to_x = s.pose.x,
+            to_y = s.pose.y,
+            "{reason}; the estimators start again"
+        );
+        self.pose_jumps += 1;
+        self.pose_jump = Some(Arc::new(PoseJump {
+            t: now.duration_since(self.started).as_secs_f64(),
+            from: [prev.pose.x, prev.pose.y],
+            to: [s.pose.x, s.pose.y],
+            distance_m,
+            robot_t: [prev.t, s.t],
+            reason,
+        }));
+        self.ekf = crate::estimate::SlipEkf::new(self.params.ekf);
+        self.ekf_t = None;
+        self.adrc_snapshot = None;
+        self.adrc_refreshed = None;
+        if let Some(c) = self.classifier.as_mut() {
+            c.reset();
+        }
+        if let Some(a) = self.auto.as_mut() {
+            a.last_t = None;
+        }
+    }
+
     /// The command in force now, and why: arbitration, then the ADRC modification when it
     /// is on (only of a moving command: a stop stays a stop).
     fn command(&self, now: Instant) -> (Twist, CmdSource) {
@@ -493,8 +578,11 @@ impl Loop {
     }
 
     fn link(&self, now: Instant) -> LinkState {
-        let h = *self.health.borrow();
-        if !h.connected && h.connections > 0 {
+        let gone = {
+            let h = self.health.borrow();
+            !h.connected && h.connections > 0
+        };
+        if gone {
             // The bridge saw the robot go: no need to wait for the telemetry to age.
             return LinkState::Lost;
         }
@@ -856,7 +944,7 @@ impl Loop {
             ),
         };
         let judged = self.operator_cmd(now).unwrap_or(cmd);
-        let health = *self.health.borrow();
+        let health = self.health.borrow().clone();
         RobotState {
             t: now.duration_since(self.started).as_secs_f64(),
             robot_t: sample.t,
@@ -885,6 +973,9 @@ impl Loop {
             terrain: self.terrain.clone(),
             rtt_ms: health.rtt_ms,
             connections: health.connections,
+            link_error: health.error.clone(),
+            pose_jumps: self.pose_jumps,
+            pose_jump: self.pose_jump.clone(),
             extras: self.extras.borrow().clone(),
             seq: self.seq,
         }
@@ -939,6 +1030,8 @@ pub fn spawn(
         adrc_on: false,
         adrc_snapshot: None,
         adrc_refreshed: None,
+        pose_jumps: 0,
+        pose_jump: None,
     };
     let mut plan_replies = None;
     if let Some((p, replies)) = planning {
@@ -950,6 +1043,7 @@ pub fn spawn(
         commands,
         mut telemetry,
         worker,
+        task: link_task,
         mut health,
         ..
     } = link;
@@ -962,6 +1056,7 @@ pub fn spawn(
                 twist,
                 issued: now,
                 seq: lp.cmd_seq,
+                active: lp.controller.is_some() || lp.estop,
             });
         };
         let mut link_open = true;
@@ -984,6 +1079,7 @@ pub fn spawn(
                     let now = Instant::now();
                     match sample {
                         Some(s) => {
+                            lp.check_jump(&s, now);
                             lp.latest = Some((s, now));
                             lp.estimate(&s, now);
                             lp.drive_auto(&s);
@@ -1017,11 +1113,32 @@ pub fn spawn(
             }
         }
         commands.send_replace(RobotCommand::stop());
+        // The link's task writes its last stop when it sees the sender go: wait for it
+        // (bounded), or the runtime ends under it with the last command on the wire.
         drop(commands);
         if let Some(w) = worker {
             let _ = tokio::task::spawn_blocking(move || w.join()).await;
         }
-        tracing::info!("control loop stopped; robot commanded to stop");
+        match link_task {
+            None => tracing::info!("control loop stopped; robot commanded to stop"),
+            Some(t) => match tokio::time::timeout(crate::bridge::SHUTDOWN_GRACE, t).await {
+                Ok(Ok(crate::bridge::LinkEnd::StopWritten)) => {
+                    tracing::info!("control loop stopped; the stop was written to the robot")
+                }
+                Ok(Ok(crate::bridge::LinkEnd::NoRobot)) => {
+                    tracing::info!("control loop stopped; no robot was connected")
+                }
+                Ok(Ok(crate::bridge::LinkEnd::Failed(e))) => tracing::error!(
+                    error = %e,
+                    "control loop stopped; the last stop could not be written: the robot stops by its own watchdog"
+                ),
+                Ok(Err(e)) => tracing::error!(error = %e, "the robot link's task failed at shutdown"),
+                Err(_) => tracing::error!(
+                    grace_ms = crate::bridge::SHUTDOWN_GRACE.as_millis() as u64,
+                    "the robot link did not write its last stop in time: the robot stops by its own watchdog"
+                ),
+            },
+        }
     });
     (
         ControlHandle {
@@ -1030,4 +1147,38 @@ pub fn spawn(
         },
         task,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(t: f64, x: f64, y: f64) -> RobotSample {
+        RobotSample {
+            t,
+            pose: Pose {
+                x,
+                y,
+                ..Pose::default()
+            },
+            twist: Twist::ZERO,
+            track_mps: [0.0; 2],
+            cmd_seq: 0,
+        }
+    }
+
+    #[test]
+    fn a_pose_jump_is_a_move_beyond_reach_or_time_going_back() {
+        // 50 Hz at 1 m/s: 2 cm a sample, no jump.
+        assert_eq!(
+            pose_jump(&at(1.0, 0.0, 0.0), &at(1.02, 0.02, 0.0), 1.0),
+            None
+        );
+        // A second without samples at top speed: 1 m is reachable, 11.6 m is not.
+        assert_eq!(pose_jump(&at(1.0, 0.0, 0.0), &at(2.0, 1.2, 0.0), 1.0), None);
+        let e = pose_jump(&at(1.0, 0.0, 0.0), &at(1.02, 11.6, 0.0), 1.0).unwrap();
+        assert!(e.contains("jumped 11.60 m"), "{e}");
+        let e = pose_jump(&at(30.0, 0.0, 0.0), &at(0.1, 0.0, 0.0), 1.0).unwrap();
+        assert!(e.contains("clock went back"), "{e}");
+    }
 }
