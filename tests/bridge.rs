@@ -1,6 +1,7 @@
 //! Robot links as a robot team meets them: `tracksight sim-robot` in its own process over
 //! robot-ws, a hand-written robot agent that misbehaves, and a ROS robot behind a
-//! rosbridge-protocol relay.
+//! rosbridge-protocol relay. Real networks (delay, stalls, outages, shutdown) are in
+//! `links.rs`.
 
 use crate::util::{get, Client, Server};
 use futures_util::{SinkExt, StreamExt};
@@ -307,84 +308,12 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
     server.stop().await.expect("clean shutdown");
 }
 
-/// A minimal rosbridge v2 server: clients `advertise`, `subscribe` and `publish`; every
-/// publish goes to the topic's subscribers as `{"op": "publish", "topic", "msg"}`.
-/// `kick` drops every connection that advertised a topic (our server's link), as a
-/// restarting rosbridge would.
-async fn rosbridge_relay() -> (
-    std::net::SocketAddr,
-    tokio::task::JoinHandle<()>,
-    tokio::sync::broadcast::Sender<()>,
-) {
-    use std::collections::HashMap;
-    use std::sync::{Arc, Mutex};
-    type Subs = Arc<Mutex<HashMap<String, Vec<tokio::sync::mpsc::UnboundedSender<String>>>>>;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let subs: Subs = Default::default();
-    let (kick, _) = tokio::sync::broadcast::channel::<()>(4);
-    let kicks = kick.clone();
-    let task = tokio::spawn(async move {
-        while let Ok((tcp, _)) = listener.accept().await {
-            let subs = subs.clone();
-            let mut kicked = kicks.subscribe();
-            tokio::spawn(async move {
-                let Ok(ws) = tokio_tungstenite::accept_async(tcp).await else {
-                    return;
-                };
-                let (mut sink, mut stream) = ws.split();
-                let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<String>();
-                let writer = tokio::spawn(async move {
-                    while let Some(m) = rx.recv().await {
-                        if sink.send(Message::Text(m.into())).await.is_err() {
-                            break;
-                        }
-                    }
-                });
-                let mut advertiser = false;
-                loop {
-                    let m = tokio::select! {
-                        m = stream.next() => m,
-                        _ = kicked.recv() => if advertiser { break } else { continue },
-                    };
-                    let Some(Ok(m)) = m else { break };
-                    let Message::Text(t) = m else { continue };
-                    let Ok(v) = serde_json::from_str::<Value>(&t) else {
-                        continue;
-                    };
-                    let topic = v["topic"].as_str().unwrap_or_default().to_string();
-                    match v["op"].as_str() {
-                        Some("advertise") => advertiser = true,
-                        Some("subscribe") => subs
-                            .lock()
-                            .unwrap()
-                            .entry(topic)
-                            .or_default()
-                            .push(tx.clone()),
-                        Some("publish") => {
-                            let out = json!({"op": "publish", "topic": topic, "msg": v["msg"]})
-                                .to_string();
-                            if let Some(list) = subs.lock().unwrap().get(&topic) {
-                                for s in list {
-                                    let _ = s.send(out.clone());
-                                }
-                            }
-                        }
-                        _ => {}
-                    }
-                }
-                writer.abort();
-            });
-        }
-    });
-    (addr, task, kick)
-}
-
 /// A ROS robot through rosbridge: `/cmd_vel` carries the commanded twist, `/odom` moves the
 /// pose on the dashboard.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
-    let (relay, relay_task, kick) = rosbridge_relay().await;
+    let peer = crate::util::rosbridge::Relay::start(Default::default()).await;
+    let relay = peer.addr;
     // The robot side: subscribes /cmd_vel, publishes /odom at 50 Hz integrating what it got.
     let (mut ros, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
         .await
@@ -503,7 +432,7 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     }
     // rosbridge drops the link: it comes back by itself (at once: the first attempt after a
     // loss does not wait), and the operator's command flows again.
-    kick.send(()).unwrap();
+    peer.kick();
     let back = holding_until(&mut c, (0.3, 0.2), &mut seq, 10 * S, "the link back", |v| {
         v["type"] == "telemetry" && v["link"] == "ok" && v["connections"] == 2
     })
@@ -523,5 +452,4 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     }
     server.stop().await.expect("clean shutdown");
     robot.abort();
-    relay_task.abort();
 }

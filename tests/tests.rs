@@ -5,6 +5,7 @@ mod bridge;
 mod browser;
 mod cli;
 mod gamepad;
+mod links;
 mod server;
 mod terrain;
 mod util;

@@ -251,18 +251,21 @@ pub const POSE_JUMP_M: f64 = 0.5;
 pub fn pose_jump(prev: &RobotSample, next: &RobotSample, max_speed_mps: f64) -> Option<String> {
     let d = (next.pose.x - prev.pose.x).hypot(next.pose.y - prev.pose.y);
     let dt = next.t - prev.t;
-    if dt < 0.0 {
-        return Some(format!(
+    let far = d > POSE_JUMP_M + max_speed_mps.abs() * dt.max(0.0);
+    match (far, dt < 0.0) {
+        (false, false) => None,
+        (true, false) => Some(format!(
+            "the robot's pose jumped {d:.2} m in {dt:.2} s (an odometry reset or a relocalisation?)"
+        )),
+        (false, true) => Some(format!(
             "the robot's clock went back {:.2} s (a restarted robot driver?)",
             -dt
-        ));
+        )),
+        (true, true) => Some(format!(
+            "the robot's pose jumped {d:.2} m and its clock went back {:.2} s (a restarted robot driver?)",
+            -dt
+        )),
     }
-    let reach = POSE_JUMP_M + max_speed_mps.abs() * dt;
-    (d > reach).then(|| {
-        format!(
-            "the robot's pose jumped {d:.2} m in {dt:.2} s (an odometry reset or a relocalisation?)"
-        )
-    })
 }
 
 /// The terrain classifier's verdict, as the `terrain_class` message reports it.
@@ -1179,6 +1182,8 @@ mod tests {
         let e = pose_jump(&at(1.0, 0.0, 0.0), &at(1.02, 11.6, 0.0), 1.0).unwrap();
         assert!(e.contains("jumped 11.60 m"), "{e}");
         let e = pose_jump(&at(30.0, 0.0, 0.0), &at(0.1, 0.0, 0.0), 1.0).unwrap();
-        assert!(e.contains("clock went back"), "{e}");
+        assert!(e.contains("clock went back 29.90 s"), "{e}");
+        let e = pose_jump(&at(30.0, 0.0, 0.0), &at(0.1, 11.6, 0.0), 1.0).unwrap();
+        assert!(e.contains("jumped 11.60 m and its clock went back"), "{e}");
     }
 }

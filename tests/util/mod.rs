@@ -3,6 +3,9 @@
 
 #![allow(dead_code)]
 
+pub mod proxy;
+pub mod rosbridge;
+
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use std::net::SocketAddr;
@@ -145,7 +148,12 @@ impl Client {
     }
 
     pub async fn connect(server: &Server) -> Client {
-        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr))
+        Client::connect_addr(server.addr).await
+    }
+
+    /// Connects to `/ws` of a server at `addr` (one in another process, too).
+    pub async fn connect_addr(addr: SocketAddr) -> Client {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
             .await
             .expect("websocket connects");
         Client {

@@ -111,7 +111,10 @@ async fn pipe(
                 r = from.read(&mut buf) => match r { Ok(0) | Err(_) => break, Ok(n) => n },
                 _ = down_r.wait_for(|d| *d) => break,
             };
-            if tx.send((Instant::now() + delay, buf[..n].to_vec())).is_err() {
+            if tx
+                .send((Instant::now() + delay, buf[..n].to_vec()))
+                .is_err()
+            {
                 break;
             }
         }
