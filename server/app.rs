@@ -45,12 +45,14 @@ pub async fn run_with_pad(
         }
         BridgeChoice::Ros(p) => Box::new(RosBridge::new(p.clone())),
     };
-    let bridge_name = bridge.name();
-    tracing::info!(bridge = bridge_name, robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
-    let link = bridge.connect()?;
-    let camera = link.camera.clone();
-    let link_health = link.health.clone();
-
+    let predictor = Arc::new(
+        Predictor::new(
+            config.terrain.clone(),
+            config.robot.clone(),
+            PredictParams::default(),
+        )
+        .context("cannot place the predictor's robot anywhere on this terrain")?,
+    );
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, predictions) = watch::channel(None);
     let plan_params = config.planner.params();
@@ -59,6 +61,13 @@ pub async fn run_with_pad(
     let (plan_handle, planner_thread) =
         runtime::plan::spawn(config.planner.clone(), explore, plan_tx)
             .context("cannot start the planner thread")?;
+    // Last of what can fail before the control loop owns the link: from here on every way
+    // out goes through the shutdown that writes the robot's last stop.
+    let bridge_name = bridge.name();
+    tracing::info!(bridge = bridge_name, robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
+    let link = bridge.connect()?;
+    let camera = link.camera.clone();
+    let link_health = link.health.clone();
     let plan_stop = plan_handle.clone();
     let planning = runtime::Planning {
         planner: plan_handle.clone(),
@@ -78,14 +87,6 @@ pub async fn run_with_pad(
         predictions.clone(),
         Some((planning, plan_rx)),
         stop_rx.clone(),
-    );
-    let predictor = Arc::new(
-        Predictor::new(
-            config.terrain.clone(),
-            config.robot.clone(),
-            PredictParams::default(),
-        )
-        .context("cannot place the predictor's robot anywhere on this terrain")?,
     );
     let predict_task = runtime::predict::spawn(
         predictor.clone(),
@@ -135,9 +136,14 @@ pub async fn run_with_pad(
         },
     ));
     if config.record_at_start {
-        recording
-            .start()
-            .with_context(|| format!("cannot record to {}", config.record.dir.display()))?;
+        if let Err(e) = recording.start() {
+            // The robot link is up: stop it as any shutdown does before failing.
+            let _ = stop_tx.send(true);
+            let _ = control_task.await;
+            let _ = predict_task.await;
+            return Err(e)
+                .with_context(|| format!("cannot record to {}", config.record.dir.display()));
+        }
     }
     let state = ApiState::from(ApiParts {
         bridge: bridge_name,

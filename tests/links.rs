@@ -418,9 +418,12 @@ async fn a_jump_in_the_robots_pose_is_an_event() {
     server.stop().await.unwrap();
 }
 
+/// Commands the robot side received: (when, v, w).
+type CmdLog = Arc<Mutex<Vec<(Instant, f64, f64)>>>;
+
 /// A hand-written robot-ws agent: telemetry at `hz`, every command it is sent recorded.
 struct WsRobot {
-    cmds: Arc<Mutex<Vec<(Instant, f64, f64)>>>,
+    cmds: CmdLog,
     task: tokio::task::JoinHandle<()>,
 }
 
@@ -430,7 +433,7 @@ impl WsRobot {
             tokio_tungstenite::connect_async(format!("ws://{addr}/robot?token={TOKEN}"))
                 .await
                 .expect("the robot connects");
-        let cmds: Arc<Mutex<Vec<(Instant, f64, f64)>>> = Default::default();
+        let cmds: CmdLog = Default::default();
         let log = cmds.clone();
         let task = tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
@@ -585,18 +588,18 @@ impl ServeProcess {
 async fn stopped_by_signal(kind: &str, round: usize, signal: &str) {
     let relay;
     let robot;
-    let (serve, cmds): (ServeProcess, Box<dyn Fn() -> Vec<(Instant, f64, f64)>>) =
-        if kind == "rosbridge" {
-            relay = Relay::start(ros_robot()).await;
-            let serve = ServeProcess::start(&format!("rosbridge://{}", relay.addr));
-            let log = relay.cmd_vel.clone();
-            (serve, Box::new(move || log.lock().unwrap().clone()))
-        } else {
-            let serve = ServeProcess::start("robot-ws");
-            robot = WsRobot::connect(serve.addr, 50.0).await;
-            let log = robot.cmds.clone();
-            (serve, Box::new(move || log.lock().unwrap().clone()))
-        };
+    let (serve, log): (ServeProcess, CmdLog) = if kind == "rosbridge" {
+        relay = Relay::start(ros_robot()).await;
+        let serve = ServeProcess::start(&format!("rosbridge://{}", relay.addr));
+        let log = relay.cmd_vel.clone();
+        (serve, log)
+    } else {
+        let serve = ServeProcess::start("robot-ws");
+        robot = WsRobot::connect(serve.addr, 50.0).await;
+        let log = robot.cmds.clone();
+        (serve, log)
+    };
+    let cmds = || log.lock().unwrap().clone();
     let mut c = Client::connect_addr(serve.addr).await;
     c.live_telemetry().await;
     c.take_control().await;
