@@ -913,3 +913,60 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
     c.close().await.unwrap();
     server.stop().await.unwrap();
 }
+
+/// A misconfigured ROS robot (its `/cmd_vel` is another type) is said on the dashboard in
+/// plain words; a jump in a robot's reported pose is said too, and the banner goes when
+/// the problem does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_jumps() {
+    use crate::util::rosbridge::{Relay, RelayOptions};
+    let relay = Relay::start(RelayOptions {
+        topic_types: Some([("/cmd_vel".to_string(), "sensor_msgs/Imu".to_string())].into()),
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", relay.addr),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    let said = wait_text(&c, "banner", "the link error", |t| {
+        t.starts_with("Robot link problem:")
+    })
+    .await;
+    assert!(
+        said.contains("/cmd_vel has type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"),
+        "{said}"
+    );
+    wait_text(&c, "link-state", "the pill", |t| t.contains("link error")).await;
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("link-error.png"), &png).unwrap();
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+
+    let relay = Relay::start(RelayOptions {
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", relay.addr),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    relay.teleport(6.0, 3.0);
+    let said = wait_text(&c, "banner", "the jump", |t| t.starts_with("Pose jump:")).await;
+    assert!(said.contains("jumped 4.00 m"), "{said}");
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}

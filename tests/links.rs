@@ -155,6 +155,31 @@ async fn sim_robot_connects_and_drives_through_delay_with_a_single_attempt() {
         eprintln!(
             "sim-robot through {delay_ms} ms: linked in {connect:?} (process start included)"
         );
+        if delay_ms == 20 {
+            // The network hangs both ways: each side finds the other dead within 1.5 s, and
+            // the agent links again once bytes flow.
+            proxy.stall(true);
+            let hung = Instant::now();
+            hold(
+                &mut c,
+                (0.3, 0.0),
+                &mut seq,
+                3 * S,
+                "the robot dropped",
+                |m| m["type"] == "telemetry" && m["link"] == "lost",
+            )
+            .await;
+            assert!(
+                hung.elapsed() < Duration::from_millis(1500),
+                "{:?}",
+                hung.elapsed()
+            );
+            proxy.stall(false);
+            hold(&mut c, (0.3, 0.0), &mut seq, 6 * S, "the robot back", |m| {
+                m["type"] == "telemetry" && m["link"] == "ok" && m["connections"] == 2
+            })
+            .await;
+        }
         agent.kill().unwrap();
         let _ = agent.wait();
         server.stop().await.expect("clean shutdown");
