@@ -550,6 +550,24 @@ struct ServeProcess {
 
 impl ServeProcess {
     fn start(bridge: &str) -> ServeProcess {
+        Self::spawn(bridge, std::process::Stdio::null())
+    }
+
+    /// As [`Self::start`], with its log (stderr): the thread returns it when the process
+    /// has exited.
+    fn logged(bridge: &str) -> (ServeProcess, std::thread::JoinHandle<String>) {
+        use std::io::Read;
+        let mut serve = Self::spawn(bridge, std::process::Stdio::piped());
+        let mut err = serve.child.stderr.take().unwrap();
+        let log = std::thread::spawn(move || {
+            let mut all = String::new();
+            let _ = err.read_to_string(&mut all);
+            all
+        });
+        (serve, log)
+    }
+
+    fn spawn(bridge: &str, stderr: std::process::Stdio) -> ServeProcess {
         use std::io::BufRead;
         let mut child = crate::cli::exe()
             .args([
@@ -569,7 +587,7 @@ impl ServeProcess {
                 bridge,
             ])
             .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
+            .stderr(stderr)
             .spawn()
             .expect("tracksight serve starts");
         let out = child.stdout.take().unwrap();
@@ -668,4 +686,32 @@ async fn sigterm_and_ctrl_c_of_a_driving_server_stop_a_robot_ws_robot_20_times_e
         stopped_by_signal("robot-ws", round, "TERM").await;
         stopped_by_signal("robot-ws", round, "INT").await;
     }
+}
+
+/// `/api/health` polled while the robot is out of reach answers 503 each time but logs the
+/// change of state once, at `warn`: a degraded robot is not a server error.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_polled_while_degraded_logs_once_not_per_request() {
+    // A rosbridge address where nothing listens.
+    let nothing = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = nothing.local_addr().unwrap();
+    drop(nothing);
+    let (serve, log) = ServeProcess::logged(&format!("rosbridge://{addr}"));
+    let mut c = Client::connect_addr(serve.addr).await;
+    c.wait_for(3 * S, "the link lost", |v| {
+        v["type"] == "telemetry" && v["link"] == "lost"
+    })
+    .await;
+    for _ in 0..20 {
+        let (status, body) = get(serve.addr, "/api/health").await;
+        assert_eq!(status, 503, "{body}");
+    }
+    assert!(serve.signal("TERM").await.success());
+    let log = log.join().unwrap();
+    let degraded = log.matches("health: degraded").count();
+    assert_eq!(degraded, 1, "{log}");
+    assert!(
+        !log.contains("ERROR"),
+        "no request is a server error: {log}"
+    );
 }

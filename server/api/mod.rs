@@ -349,7 +349,9 @@ async fn health(State(s): State<ApiState>) -> Response {
     if let Ok(mut last) = s.health_said.lock() {
         if last.as_deref() != Some(said.as_str()) {
             if ok {
-                tracing::info!("health: ok");
+                if last.is_some() {
+                    tracing::info!("health: ok");
+                }
             } else {
                 tracing::warn!("health: degraded ({said})");
             }
