@@ -63,12 +63,18 @@ fn main() {
         // own /robot route, the control loop's 50 Hz commands simulated, every heartbeat's
         // round trip taken from the bridge's health.
         use tracksight::bridge::RobotBridge;
-        let (bridge, port) = tracksight::bridge::robot_ws::RobotWsBridge::new(0.3);
+        let (bridge, port) = tracksight::bridge::robot_ws::RobotWsBridge::new(
+            0.3,
+            tracksight::bridge::Plausibility::any(),
+        );
         let app = axum::Router::new().route(
             "/robot",
             axum::routing::get(move |ws: axum::extract::WebSocketUpgrade| {
                 let port = port.clone();
-                async move { ws.on_upgrade(move |s| async move { port.attach(s).await }) }
+                async move {
+                    let claim = port.claim().expect("one robot");
+                    ws.on_upgrade(move |s| async move { port.attach(s, claim).await })
+                }
             }),
         );
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

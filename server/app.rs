@@ -39,11 +39,17 @@ pub async fn run_with_pad(
     let bridge: Box<dyn RobotBridge> = match &config.bridge {
         BridgeChoice::Sim => Box::new(SimBridge::new(embedded_robot(&config)?)),
         BridgeChoice::RobotWs => {
-            let (bridge, port) = RobotWsBridge::new(config.robot.track_separation_m());
+            let (bridge, port) = RobotWsBridge::new(
+                config.robot.track_separation_m(),
+                crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds()),
+            );
             robot_port = Some(port);
             Box::new(bridge)
         }
-        BridgeChoice::Ros(p) => Box::new(RosBridge::new(p.clone())),
+        BridgeChoice::Ros(p) => Box::new(RosBridge::new(
+            p.clone(),
+            crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds()),
+        )),
     };
     let predictor = Arc::new(
         Predictor::new(

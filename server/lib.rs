@@ -21,6 +21,7 @@
 //! - [`config`]: the command line and its checked configuration.
 //! - [`record`]: MCAP recording on its own thread behind a bounded, dropping queue.
 //! - [`replay`]: reading recordings back; the dashboard served from one (`tracksight replay`).
+//! - [`lograte`]: rate-limited log lines for what network peers keep doing.
 
 pub mod classify;
 pub mod control;
@@ -38,6 +39,7 @@ pub mod api;
 pub mod app;
 pub mod bridge;
 pub mod config;
+pub mod lograte;
 pub mod record;
 pub mod replay;
 pub mod runtime;

@@ -446,7 +446,7 @@ async fn assist_mode_steers_away_from_a_predicted_collision() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
+async fn taking_control_needs_the_token_and_wrong_ones_are_slowed_never_the_right_one() {
     let args = tracksight::config::ServeArgs {
         terrain: Some("flat".into()),
         token: Some("correct-horse-battery".into()),
@@ -474,24 +474,38 @@ async fn taking_control_needs_the_token_and_wrong_ones_are_rate_limited() {
     })
     .await;
     a.send(json!({"type": "release_control"})).await;
-    // Wrong tokens are refused, and five (the refused connection and the missing token above
-    // count) lock the address out for a minute, right token or not.
+    // Wrong tokens are refused and, past five (the refused connection and the missing token
+    // above count), answered ever more slowly; the right token is never refused (an
+    // attacker on the network must not lock the operator out).
     let mut b = Client::connect_to(&server, "/ws?token=correct-horse-battery")
         .await
         .unwrap();
-    for k in 0..3 {
+    let mut waits = Vec::new();
+    for k in 0..6 {
+        let asked = std::time::Instant::now();
         b.send(json!({"type": "take_control", "token": format!("guess-{k}")}))
             .await;
         b.error("unauthorized").await;
+        waits.push(asked.elapsed());
     }
+    assert!(waits[0] < Duration::from_millis(200), "{waits:?}");
+    assert!(
+        waits[5] >= Duration::from_millis(500) && waits[5] > waits[3],
+        "guessers are slowed: {waits:?}"
+    );
+    let asked = std::time::Instant::now();
     b.send(json!({"type": "take_control", "token": "correct-horse-battery"}))
         .await;
-    b.error("rate_limited").await;
-    let refused = Client::connect_to(&server, "/ws?token=correct-horse-battery")
-        .await
-        .err()
-        .expect("locked out");
-    assert!(refused.to_string().contains("429"), "{refused}");
+    b.wait_for(S, "control with the right token after wrong ones", |v| {
+        v["type"] == "control" && v["you"] == true
+    })
+    .await;
+    assert!(
+        asked.elapsed() < Duration::from_millis(200),
+        "the right token is not slowed"
+    );
+    let again = Client::connect_to(&server, "/ws?token=correct-horse-battery").await;
+    assert!(again.is_ok(), "the right token still opens the dashboard");
     server.stop().await.expect("clean shutdown");
 }
 

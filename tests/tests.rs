@@ -6,6 +6,7 @@ mod browser;
 mod cli;
 mod gamepad;
 mod links;
+mod safety;
 mod server;
 mod terrain;
 mod util;

@@ -184,6 +184,8 @@ function handle(msg) {
       state.youControl = msg.you;
       state.controller = msg.controller;
       state.estop = msg.estop;
+      // Control changed hands without anyone asking (a controller that stopped answering).
+      if (msg.reason && msg.controller === null) hint(msg.reason, true);
       updateControl();
       break;
     case "error":
@@ -292,7 +294,7 @@ function updatePanels(t) {
   bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
   bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
   const src = $("cmd-source");
-  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost" }[t.cmd_source] || t.cmd_source;
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost", unsupervised: "operator not answering: stopped" }[t.cmd_source] || t.cmd_source;
   if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
   src.dataset.source = t.cmd_source;
   $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
@@ -631,7 +633,7 @@ window.addEventListener("keydown", (e) => {
 $("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => send({ type: "estop" });
-$("estop-reset").onclick = () => send({ type: "estop_reset" });
+$("estop-reset").onclick = () => send(TOKEN ? { type: "estop_reset", token: TOKEN } : { type: "estop_reset" });
 $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
 

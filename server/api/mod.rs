@@ -1,6 +1,7 @@
 //! The HTTP and websocket API: the router (built apart from serving, so tests can serve it
 //! on any listener), the embedded dashboard, JSON endpoints and errors as responses.
 
+pub mod auth;
 pub mod recording;
 pub(crate) mod ws;
 
@@ -23,6 +24,14 @@ use tokio::sync::watch;
 /// The dashboard, compiled into the binary so it works offline and from any directory.
 static WEB: Dir<'_> = include_dir!("$CARGO_MANIFEST_DIR/web");
 
+/// Predictions `POST /api/predict` runs at once (each on a blocking thread); more wait
+/// [`PREDICT_WAIT`], then get 503. The live predictor and the operator come first.
+pub const PREDICT_SLOTS: usize = 1;
+/// How long a `POST /api/predict` waits for a slot.
+pub const PREDICT_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
+/// The longest horizon `POST /api/predict` simulates (s).
+pub const PREDICT_MAX_HORIZON_S: f64 = 10.0;
+
 /// Version of the websocket protocol in `hello`.
 pub const PROTOCOL_VERSION: u32 = 1;
 
@@ -37,45 +46,12 @@ pub struct ApiState {
     pub(crate) peers: Arc<
         std::sync::Mutex<std::collections::HashMap<crate::runtime::ClientId, std::net::IpAddr>>,
     >,
-    pub(crate) token_attempts: Arc<TokenAttempts>,
+    /// Wrong tokens, per address and in all: guessers are slowed, never the right token.
+    pub(crate) guessers: Arc<auth::Guessers>,
+    /// `POST /api/predict` runs at most this many predictions at once.
+    predict_slots: Arc<tokio::sync::Semaphore>,
     /// What `/api/health` last said, so a change of state is logged once, not every poll.
     health_said: Arc<std::sync::Mutex<Option<String>>>,
-}
-
-/// Failed token attempts per address: [`TokenAttempts::MAX_FAILURES`] within a minute lock
-/// the address out for the rest of that minute.
-#[derive(Default)]
-pub struct TokenAttempts {
-    failures: std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, (u32, Instant)>>,
-}
-
-impl TokenAttempts {
-    pub const MAX_FAILURES: u32 = 5;
-    const WINDOW: std::time::Duration = std::time::Duration::from_secs(60);
-
-    pub fn allowed(&self, ip: std::net::IpAddr, now: Instant) -> bool {
-        let Ok(mut f) = self.failures.lock() else {
-            return false;
-        };
-        match f.get(&ip) {
-            Some(&(n, since)) if now.duration_since(since) < Self::WINDOW => n < Self::MAX_FAILURES,
-            Some(_) => {
-                f.remove(&ip);
-                true
-            }
-            None => true,
-        }
-    }
-
-    pub fn failed(&self, ip: std::net::IpAddr, now: Instant) {
-        if let Ok(mut f) = self.failures.lock() {
-            let e = f.entry(ip).or_insert((0, now));
-            if now.duration_since(e.1) >= Self::WINDOW {
-                *e = (0, now);
-            }
-            e.0 += 1;
-        }
-    }
 }
 
 /// What the API is built from.
@@ -118,7 +94,8 @@ impl From<ApiParts> for ApiState {
             parts: Arc::new(parts),
             terrain_json,
             peers: Default::default(),
-            token_attempts: Default::default(),
+            guessers: Default::default(),
+            predict_slots: Arc::new(tokio::sync::Semaphore::new(PREDICT_SLOTS)),
             health_said: Default::default(),
         }
     }
@@ -232,9 +209,7 @@ pub(crate) fn serve_embedded(path: &str) -> Response {
 async fn robot_link(
     ws: axum::extract::WebSocketUpgrade,
     State(s): State<ApiState>,
-    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
-    headers: axum::http::HeaderMap,
-    axum::extract::Query(q): axum::extract::Query<std::collections::HashMap<String, String>>,
+    auth::RobotAgent(peer): auth::RobotAgent,
 ) -> Response {
     let Some(port) = s.robot_port.clone() else {
         return ApiError::new(
@@ -244,64 +219,23 @@ async fn robot_link(
         )
         .into_response();
     };
-    let now = Instant::now();
-    if !s.token_attempts.allowed(peer.ip(), now) {
-        return ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "rate_limited",
-            "too many wrong tokens from this address: wait a minute",
-        )
-        .into_response();
-    }
-    let bearer = headers
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    let given = q.get("token").map(String::as_str).or(bearer);
-    if !given.is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes())) {
-        s.token_attempts.failed(peer.ip(), now);
-        tracing::warn!(%peer, "robot link without the right token refused");
-        return ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "the robot link needs the token the server prints at start-up: /robot?token=...",
-        )
-        .into_response();
-    }
-    if port.busy() {
+    let Some(claim) = port.claim() else {
         return ApiError::new(
             StatusCode::CONFLICT,
             "robot_connected",
             "a robot is already connected",
         )
         .into_response();
-    }
+    };
     tracing::info!(%peer, "robot agent connecting");
     ws.max_message_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
         .max_frame_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
-        .on_upgrade(move |socket| async move { port.attach(socket).await })
+        .on_upgrade(move |socket| async move { port.attach(socket, claim).await })
 }
 
 /// `/api/camera.jpg`: the robot's latest camera frame (404 while there is none), with its
 /// age in `X-Frame-Age-Ms`; from another machine with `?token=` (as `/ws`).
-async fn camera(
-    State(s): State<ApiState>,
-    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
-    axum::extract::Query(q): axum::extract::Query<std::collections::HashMap<String, String>>,
-) -> Response {
-    // As for watching over /ws: other machines need the token unless viewing is open.
-    let exempt = (peer.ip().is_loopback() && !s.token_on_loopback) || s.viewers_without_token;
-    let ok = q
-        .get("token")
-        .is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes()));
-    if !exempt && !ok {
-        return ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "the camera needs the token from another machine: /api/camera.jpg?token=...",
-        )
-        .into_response();
-    }
+async fn camera(State(s): State<ApiState>, _: auth::Viewer) -> Response {
     let frame = s.camera.borrow().clone();
     match frame {
         Some(f) => {
@@ -415,8 +349,7 @@ struct PredictRequest {
 /// `Authorization: Bearer TOKEN`.
 async fn terrain_patch(
     State(s): State<ApiState>,
-    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
-    headers: axum::http::HeaderMap,
+    _: auth::Operator,
     body: axum::body::Bytes,
 ) -> Response {
     let err = |status, code, message: String| {
@@ -427,19 +360,6 @@ async fn terrain_patch(
         }
         .into_response()
     };
-    if !peer.ip().is_loopback() || s.token_on_loopback {
-        let given = headers
-            .get(axum::http::header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "));
-        if !given.is_some_and(|t| ws::constant_time_eq(t.as_bytes(), s.token.as_bytes())) {
-            return err(
-                StatusCode::UNAUTHORIZED,
-                "unauthorized",
-                "a terrain patch from this address needs Authorization: Bearer <the token printed at start-up>".into(),
-            );
-        }
-    }
     let patch: crate::terrain::HeightPatch = match serde_json::from_slice(&body) {
         Ok(p) => p,
         Err(e) => {
@@ -466,7 +386,11 @@ async fn terrain_patch(
     }
 }
 
-async fn predict(State(s): State<ApiState>, body: axum::body::Bytes) -> Response {
+async fn predict(
+    State(s): State<ApiState>,
+    _: auth::Operator,
+    body: axum::body::Bytes,
+) -> Response {
     let bad = |message: String| {
         ApiError {
             status: StatusCode::BAD_REQUEST,
@@ -488,16 +412,38 @@ async fn predict(State(s): State<ApiState>, body: axum::body::Bytes) -> Response
         ));
     }
     let horizon = req.horizon.unwrap_or(PredictParams::default().horizon_s);
-    if !(horizon.is_finite() && horizon > 0.0 && horizon <= 30.0) {
+    if !(horizon.is_finite() && horizon > 0.0 && horizon <= PREDICT_MAX_HORIZON_S) {
         return bad(format!(
-            "horizon {horizon}: expected seconds, more than 0 and at most 30"
+            "horizon {horizon}: expected seconds, more than 0 and at most {PREDICT_MAX_HORIZON_S}"
+        ));
+    }
+    if !req.pose.yaw.is_finite() || req.pose.yaw.abs() > 100.0 {
+        return bad(format!(
+            "pose.yaw {}: expected radians (a finite angle, at most 100 in size)",
+            req.pose.yaw
         ));
     }
     if !req.cmd.is_finite() {
         return bad("cmd: v and w must be finite".into());
     }
+    if let Some(e) = ws::absurd(req.cmd, &s.robot.limits) {
+        return bad(format!("cmd: {e}"));
+    }
+    // The live predictor and the operator come first: a flood of requests waits its turn
+    // and is turned away, it never takes the machine.
+    let Ok(Ok(slot)) =
+        tokio::time::timeout(PREDICT_WAIT, s.predict_slots.clone().acquire_owned()).await
+    else {
+        return ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "busy",
+            "the predictor is busy with other requests: try again",
+        )
+        .into_response();
+    };
     let predictor = s.predictor.clone();
     let job = tokio::task::spawn_blocking(move || {
+        let _slot = slot;
         let mut p = (*predictor).clone();
         p.set_horizon(horizon);
         p.predict(&StartState::at_rest(req.pose), req.cmd)

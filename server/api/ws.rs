@@ -9,7 +9,7 @@ use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, ControlError, RobotState};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, State};
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -26,14 +26,22 @@ const MAX_FRAME_BYTES: usize = 1 << 20;
 const TELEMETRY_PERIOD: Duration = Duration::from_millis(33);
 /// Close code for "message too big" (RFC 6455).
 const CLOSE_TOO_BIG: u16 = 1009;
+/// Close code for "invalid frame payload data" (text that is not UTF-8; RFC 6455).
+const CLOSE_BAD_DATA: u16 = 1007;
+/// Close code for "policy violation": the session showed no sign of life.
+const CLOSE_POLICY: u16 = 1008;
+/// Pings go to every client this often; browsers and websocket libraries answer them
+/// without the page's code, so a frozen page answers for as long as its network does.
+const PING_PERIOD: Duration = Duration::from_millis(250);
+/// A session with no message and no pong for this long has lapsed: if it is the
+/// controller's, the robot stops and waits (in every mode).
+pub const LIVENESS: Duration = Duration::from_secs(1);
+/// A session silent for this long is closed (a half-open socket): if it was the
+/// controller's, control is free. 1 s of liveness plus the 5 s the control loop waits
+/// before it releases control, plus a margin so that the release comes first.
+pub const CLOSE_SILENT_AFTER: Duration = Duration::from_millis(6500);
 
 static NEXT_CLIENT: AtomicU64 = AtomicU64::new(1);
-
-#[derive(Deserialize)]
-pub(super) struct WsQuery {
-    #[serde(default)]
-    token: Option<String>,
-}
 
 /// Watching from a non-loopback address needs the token too (`/ws?token=...`), unless the
 /// server allows open viewing (`--viewers-without-token`).
@@ -41,29 +49,8 @@ pub(super) async fn upgrade(
     ws: WebSocketUpgrade,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     State(s): State<ApiState>,
-    axum::extract::Query(q): axum::extract::Query<WsQuery>,
+    _: super::auth::Viewer,
 ) -> Response {
-    let exempt = (peer.ip().is_loopback() && !s.token_on_loopback) || s.viewers_without_token;
-    if !exempt {
-        let now = std::time::Instant::now();
-        if !s.token_attempts.allowed(peer.ip(), now) {
-            return super::ApiError::new(
-                axum::http::StatusCode::TOO_MANY_REQUESTS,
-                "rate_limited",
-                "too many wrong tokens from this address: wait a minute",
-            )
-            .into_response();
-        }
-        let ok = q
-            .token
-            .as_deref()
-            .is_some_and(|t| constant_time_eq(t.as_bytes(), s.token.as_bytes()));
-        if !ok {
-            s.token_attempts.failed(peer.ip(), now);
-            tracing::warn!(%peer, "websocket without the right token refused");
-            return super::ApiError::new(axum::http::StatusCode::UNAUTHORIZED, "unauthorized", "watching from another machine needs the token printed at start-up: open /?token=...").into_response();
-        }
-    }
     ws.max_message_size(MAX_FRAME_BYTES)
         .max_frame_size(MAX_FRAME_BYTES)
         .on_upgrade(move |socket| session(socket, peer, s))
@@ -88,6 +75,13 @@ struct TakeControlMsg {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Empty {}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EstopResetMsg {
+    #[serde(default)]
+    token: Option<String>,
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -166,7 +160,7 @@ fn control_json(st: &RobotState, me: ClientId) -> Value {
     } else {
         "viewer"
     };
-    json!({"type": "control", "controller": st.controller, "you": st.controller == Some(me), "role": role, "estop": st.estop})
+    json!({"type": "control", "controller": st.controller, "you": st.controller == Some(me), "role": role, "estop": st.estop, "reason": st.control_note})
 }
 
 /// What changed in the robot's state since the last look, as the messages a dashboard gets
@@ -312,13 +306,6 @@ pub async fn record_loop(
 }
 
 /// Compares in time that depends on the length only, not on where the bytes differ.
-pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    if a.len() != b.len() {
-        return false;
-    }
-    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
 fn peer_ip(s: &ApiState, me: ClientId) -> std::net::IpAddr {
     s.peers
         .lock()
@@ -372,6 +359,8 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         }
         let mut tick = tokio::time::interval(TELEMETRY_PERIOD);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut ping = tokio::time::interval(PING_PERIOD);
+        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut diff = StateDiff::new();
         let mut adrc_tick = 0u64;
         let mut last_recording = recording.generation();
@@ -403,6 +392,9 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     }
                     if failed { break; }
                 }
+                _ = ping.tick() => {
+                    if sink.send(Message::Ping(Default::default())).await.is_err() { break; }
+                }
                 r = predictions.changed() => {
                     if r.is_err() { continue; }
                     let latest = predictions.borrow_and_update().clone();
@@ -424,9 +416,35 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         }
     });
 
-    while let Some(msg) = stream.next().await {
+    let mut heard = tokio::time::Instant::now();
+    let mut lapsed = false;
+    let mut dropped = crate::lograte::LogEvery::new(Duration::from_secs(10));
+    loop {
+        let deadline = heard + if lapsed { CLOSE_SILENT_AFTER } else { LIVENESS };
+        let msg = tokio::select! {
+            m = stream.next() => m,
+            _ = tokio::time::sleep_until(deadline) => {
+                if lapsed {
+                    tracing::warn!(client = me, silent_s = CLOSE_SILENT_AFTER.as_secs(), "dashboard silent: closing its session");
+                    let _ = out_tx.try_send(Message::Close(Some(CloseFrame {
+                        code: CLOSE_POLICY,
+                        reason: Utf8Bytes::from_static("no sign of life"),
+                    })));
+                    break;
+                }
+                lapsed = true;
+                s.control.lapsed(me, true).await;
+                continue;
+            }
+        };
+        let Some(msg) = msg else { break };
+        heard = tokio::time::Instant::now();
+        if lapsed {
+            lapsed = false;
+            s.control.lapsed(me, false).await;
+        }
         let reply = match msg {
-            Ok(Message::Text(text)) => handle_text(&s, me, loopback, text.as_str()).await,
+            Ok(Message::Text(text)) => handle_text(&s, me, text.as_str()).await,
             Ok(Message::Binary(_)) => Some(error(
                 "bad_message",
                 "binary frames are not part of the protocol: send JSON text",
@@ -434,16 +452,22 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             Ok(Message::Close(_)) => break,
             Ok(_) => None, // ping and pong: axum answers pings itself
             Err(e) => {
-                let too_big = e.to_string().to_lowercase().contains("too long")
-                    || e.to_string().to_lowercase().contains("capacity");
+                let text = e.to_string().to_lowercase();
+                let too_big = text.contains("too long") || text.contains("capacity");
+                let not_utf8 = text.contains("utf-8") || text.contains("utf8");
                 tracing::info!(client = me, error = %e, "websocket read failed");
-                if too_big {
-                    let _ = out_tx
-                        .send(Message::Close(Some(CloseFrame {
-                            code: CLOSE_TOO_BIG,
-                            reason: Utf8Bytes::from_static("message too big"),
-                        })))
-                        .await;
+                let close = if too_big {
+                    Some((CLOSE_TOO_BIG, "message too big"))
+                } else if not_utf8 {
+                    Some((CLOSE_BAD_DATA, "text frames must be UTF-8"))
+                } else {
+                    None
+                };
+                if let Some((code, reason)) = close {
+                    let _ = out_tx.try_send(Message::Close(Some(CloseFrame {
+                        code,
+                        reason: Utf8Bytes::from_static(reason),
+                    })));
                 }
                 break;
             }
@@ -457,9 +481,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     }
                 }
             }
-            // A client that does not read its replies does not get to block us.
+            // A client that does not read its replies does not get to block us, nor to
+            // flood the log: one line, then one per 10 s with the count.
             if out_tx.try_send(m).is_err() {
-                tracing::warn!(client = me, "dashboard is not reading; reply dropped");
+                if let Some(n) = dropped.note(std::time::Instant::now()) {
+                    tracing::warn!(client = me, %peer, dropped = n, "dashboard is not reading its replies; replies dropped");
+                }
             }
         }
     }
@@ -468,12 +495,41 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         p.remove(&me);
     }
     drop(out_tx);
-    let _ = sender.await;
+    // A half-open peer does not drain what we send: the sender may be stuck writing.
+    let abort = sender.abort_handle();
+    if tokio::time::timeout(Duration::from_secs(1), sender)
+        .await
+        .is_err()
+    {
+        abort.abort();
+    }
     tracing::info!(client = me, "dashboard disconnected");
 }
 
+/// Commands beyond this many times the robot's limits are refused, not clamped: they are
+/// a client's bug (wrong units, a broken axis), not a wish to drive fast.
+pub const ABSURD_FACTOR: f64 = 10.0;
+
+/// Why `cmd` is absurd for a robot with `limits`, if it is.
+pub fn absurd(cmd: Twist, limits: &crate::robot::Limits) -> Option<String> {
+    let (v, w) = (limits.max_linear_mps, limits.max_angular_rps);
+    if cmd.v.abs() > ABSURD_FACTOR * v {
+        Some(format!(
+            "v {} m/s is more than {ABSURD_FACTOR} times the robot's limit ({v} m/s): refused (is it in m/s?)",
+            cmd.v
+        ))
+    } else if cmd.w.abs() > ABSURD_FACTOR * w {
+        Some(format!(
+            "w {} rad/s is more than {ABSURD_FACTOR} times the robot's limit ({w} rad/s): refused (is it in rad/s?)",
+            cmd.w
+        ))
+    } else {
+        None
+    }
+}
+
 /// Checks one text message and acts on it; returns the reply, if any.
-async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> Option<Message> {
+async fn handle_text(s: &ApiState, me: ClientId, text: &str) -> Option<Message> {
     if text.len() > MAX_TEXT_BYTES {
         return Some(error(
             "too_large",
@@ -517,6 +573,9 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                     "cmd: v and w must be finite numbers (m/s, rad/s)",
                 ));
             }
+            if let Some(e) = absurd(Twist::new(m.v, m.w), &s.robot.limits) {
+                return Some(error("bad_field", format!("cmd: {e}")));
+            }
             if let Some(r) = s.recording.recorder() {
                 r.record(
                     "/cmd",
@@ -531,37 +590,48 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
                 Ok(m) => m,
                 Err(e) => return Some(e),
             };
-            let exempt = loopback && !s.token_on_loopback;
-            if exempt {
-                s.control.take_control(me, true).await
-            } else {
-                let ip = peer_ip(s, me);
-                if !s.token_attempts.allowed(ip, std::time::Instant::now()) {
-                    tracing::warn!(client = me, %ip, "take_control: too many wrong tokens; refused");
-                    return Some(error(
-                        "rate_limited",
-                        "too many wrong tokens from this address: wait a minute",
-                    ));
-                }
-                let ok = m
-                    .token
-                    .as_deref()
-                    .is_some_and(|t| constant_time_eq(t.as_bytes(), s.token.as_bytes()));
-                if !ok {
-                    s.token_attempts.failed(ip, std::time::Instant::now());
-                    tracing::warn!(client = me, %ip, "take_control with a wrong or missing token");
-                }
-                s.control.take_control(me, ok).await
+            let ip = peer_ip(s, me);
+            match super::auth::check(
+                s,
+                ip,
+                m.token.as_deref(),
+                super::auth::Need::Control,
+                "take_control",
+            )
+            .await
+            {
+                Ok(()) => s.control.take_control(me, true).await,
+                Err(e) => return Some(error(e.code, e.message)),
             }
         }
-        "release_control" | "estop" | "estop_reset" | "cancel_goal" => {
+        "estop_reset" => {
+            let m: EstopResetMsg = match fields("estop_reset", value) {
+                Ok(m) => m,
+                Err(e) => return Some(e),
+            };
+            // Who may clear the latch when nobody is in control: who could take control.
+            let authorized = super::auth::exempt(s, peer_ip(s, me), super::auth::Need::Control)
+                || match m.token.as_deref() {
+                    Some(t) => super::auth::check(
+                        s,
+                        peer_ip(s, me),
+                        Some(t),
+                        super::auth::Need::Control,
+                        "estop_reset",
+                    )
+                    .await
+                    .is_ok(),
+                    None => false,
+                };
+            s.control.estop_reset(me, authorized).await
+        }
+        "release_control" | "estop" | "cancel_goal" => {
             if let Err(e) = fields::<Empty>(&kind, value) {
                 return Some(e);
             }
             match kind.as_str() {
                 "release_control" => s.control.release_control(me).await,
                 "estop" => s.control.estop(me).await,
-                "estop_reset" => s.control.estop_reset(me).await,
                 _ => s.control.cancel_goal(me).await,
             }
         }
@@ -645,33 +715,17 @@ async fn handle_text(s: &ApiState, me: ClientId, loopback: bool, text: &str) -> 
 
 #[cfg(test)]
 mod tests {
-    use super::constant_time_eq;
-    use crate::api::TokenAttempts;
-    use std::time::{Duration, Instant};
+    use super::*;
 
     #[test]
-    fn tokens_compare_exactly() {
-        assert!(constant_time_eq(b"abc", b"abc"));
-        assert!(!constant_time_eq(b"abc", b"abd"));
-        assert!(!constant_time_eq(b"abc", b"abcd"));
-        assert!(constant_time_eq(b"", b""));
-    }
-
-    #[test]
-    fn wrong_tokens_lock_an_address_out_for_a_minute() {
-        let t = TokenAttempts::default();
-        let ip = std::net::IpAddr::from([10, 0, 0, 7]);
-        let other = std::net::IpAddr::from([10, 0, 0, 8]);
-        let t0 = Instant::now();
-        for _ in 0..TokenAttempts::MAX_FAILURES {
-            assert!(t.allowed(ip, t0));
-            t.failed(ip, t0);
-        }
-        assert!(!t.allowed(ip, t0 + Duration::from_secs(30)));
-        assert!(t.allowed(other, t0), "other addresses are not affected");
-        assert!(
-            t.allowed(ip, t0 + Duration::from_secs(61)),
-            "the lock-out ends"
+    fn absurd_commands_are_named_not_clamped() {
+        let limits = crate::robot::RobotDescription::storm().limits;
+        assert_eq!(
+            absurd(Twist::new(limits.max_linear_mps * 2.0, 0.0), &limits),
+            None
         );
+        let e = absurd(Twist::new(1e308, 0.0), &limits).unwrap();
+        assert!(e.contains("more than 10 times"), "{e}");
+        assert!(absurd(Twist::new(0.0, -1e9), &limits).is_some());
     }
 }

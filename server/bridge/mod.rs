@@ -402,6 +402,77 @@ pub struct BridgeLink {
     pub extras: ExtrasFeed,
 }
 
+/// What a robot can report at all: samples beyond it are refused with a reason (a unit
+/// error, a broken driver), not shown as real.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plausibility {
+    /// Speeds beyond these are not physical for the robot (10 times its limits).
+    pub max_speed_mps: f64,
+    pub max_rate_rps: f64,
+    /// The map (x0, y0, x1, y1) and how far off it a pose may be.
+    pub bounds: [f64; 4],
+    pub margin_m: f64,
+}
+
+impl Plausibility {
+    /// For a robot with `limits` on a map with `bounds`.
+    pub fn new(limits: &crate::robot::Limits, bounds: [f64; 4]) -> Self {
+        Self {
+            max_speed_mps: 10.0 * limits.max_linear_mps,
+            max_rate_rps: 10.0 * limits.max_angular_rps,
+            bounds,
+            margin_m: 100.0,
+        }
+    }
+
+    /// Anything goes (tests, benches).
+    pub fn any() -> Self {
+        Self {
+            max_speed_mps: f64::INFINITY,
+            max_rate_rps: f64::INFINITY,
+            bounds: [
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::INFINITY,
+            ],
+            margin_m: 0.0,
+        }
+    }
+
+    /// Why `s` cannot be a real measurement, if it cannot.
+    pub fn check(&self, s: &RobotSample) -> Result<(), String> {
+        if s.twist.v.abs() > self.max_speed_mps {
+            return Err(format!(
+                "telemetry: v {} m/s is not physical for this robot (at most {} m/s)",
+                s.twist.v, self.max_speed_mps
+            ));
+        }
+        if s.twist.w.abs() > self.max_rate_rps {
+            return Err(format!(
+                "telemetry: w {} rad/s is not physical for this robot (at most {} rad/s)",
+                s.twist.w, self.max_rate_rps
+            ));
+        }
+        let [x0, y0, x1, y1] = self.bounds;
+        let dx = (x0 - s.pose.x).max(s.pose.x - x1).max(0.0);
+        let dy = (y0 - s.pose.y).max(s.pose.y - y1).max(0.0);
+        let off = dx.hypot(dy);
+        if off > self.margin_m {
+            return Err(format!(
+                "telemetry: pose ({:.1}, {:.1}) is {off:.0} m off the map (x {x0}..{x1}, y {y0}..{y1}); is the robot in the map frame?",
+                s.pose.x, s.pose.y
+            ));
+        }
+        if s.pose.roll.abs() > 2.0 * std::f64::consts::PI
+            || s.pose.pitch.abs() > 2.0 * std::f64::consts::PI
+        {
+            return Err("telemetry: roll and pitch are radians within one turn".into());
+        }
+        Ok(())
+    }
+}
+
 /// How a link's task ended at shutdown.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum LinkEnd {

@@ -160,22 +160,40 @@ pub enum ToRobot {
     Error { code: String, message: String },
 }
 
-/// Where `/robot` hands a connecting robot's socket to the bridge. One robot at a time.
+/// Where `/robot` hands a connecting robot's socket to the bridge. One robot at a time:
+/// the route [`RobotPort::claim`]s the link before it upgrades, atomically, and the claim
+/// travels with the socket until the connection ends.
 #[derive(Clone)]
 pub struct RobotPort {
-    tx: mpsc::Sender<WebSocket>,
+    tx: mpsc::Sender<(WebSocket, RobotClaim)>,
     busy: Arc<AtomicBool>,
 }
 
+/// The one robot link, held from the route's check to the connection's end.
+pub struct RobotClaim {
+    busy: Arc<AtomicBool>,
+}
+
+impl Drop for RobotClaim {
+    fn drop(&mut self) {
+        self.busy.store(false, Ordering::Release);
+    }
+}
+
 impl RobotPort {
-    /// Whether a robot is connected now (a second one is refused).
-    pub fn busy(&self) -> bool {
-        self.busy.load(Ordering::Acquire)
+    /// The link, if no robot holds it (a second robot is refused, however close in time).
+    pub fn claim(&self) -> Option<RobotClaim> {
+        self.busy
+            .compare_exchange(false, true, Ordering::AcqRel, Ordering::Acquire)
+            .ok()
+            .map(|_| RobotClaim {
+                busy: self.busy.clone(),
+            })
     }
 
-    /// Hands over an upgraded socket.
-    pub async fn attach(&self, socket: WebSocket) {
-        if self.tx.send(socket).await.is_err() {
+    /// Hands over an upgraded socket with its claim.
+    pub async fn attach(&self, socket: WebSocket, claim: RobotClaim) {
+        if self.tx.send((socket, claim)).await.is_err() {
             tracing::warn!("robot connected after the bridge stopped");
         }
     }
@@ -183,21 +201,21 @@ impl RobotPort {
 
 /// The bridge: waits for the robot's agent at `/robot`.
 pub struct RobotWsBridge {
-    sockets: mpsc::Receiver<WebSocket>,
-    busy: Arc<AtomicBool>,
+    sockets: mpsc::Receiver<(WebSocket, RobotClaim)>,
     track_width_m: f64,
+    plausible: super::Plausibility,
 }
 
 impl RobotWsBridge {
     /// The bridge and the port the API's `/robot` route hands sockets to.
-    pub fn new(track_width_m: f64) -> (RobotWsBridge, RobotPort) {
+    pub fn new(track_width_m: f64, plausible: super::Plausibility) -> (RobotWsBridge, RobotPort) {
         let (tx, rx) = mpsc::channel(1);
         let busy = Arc::new(AtomicBool::new(false));
         (
             RobotWsBridge {
                 sockets: rx,
-                busy: busy.clone(),
                 track_width_m,
+                plausible,
             },
             RobotPort { tx, busy },
         )
@@ -230,11 +248,10 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super:
     let started = Instant::now();
     let mut frames = 0u64;
     loop {
-        let socket = tokio::select! {
+        let (socket, claim) = tokio::select! {
             s = bridge.sockets.recv() => match s { Some(s) => s, None => return super::LinkEnd::NoRobot },
             _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
         };
-        bridge.busy.store(true, Ordering::Release);
         health.send_modify(LinkHealth::up);
         tracing::info!("robot connected over robot-ws");
         let end = serve(
@@ -247,10 +264,11 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super:
             &mut frames,
             started,
             bridge.track_width_m,
+            &bridge.plausible,
         )
         .await;
         health.send_modify(LinkHealth::down);
-        bridge.busy.store(false, Ordering::Release);
+        drop(claim);
         match end {
             Ended::Shutdown(end) => {
                 tracing::info!(?end, "robot-ws link closed at shutdown");
@@ -304,6 +322,7 @@ async fn serve(
     frames: &mut u64,
     started: Instant,
     track_width_m: f64,
+    plausible: &super::Plausibility,
 ) -> Ended {
     let sent = |started: Instant| started.elapsed().as_secs_f64();
     let cmd = |twist: crate::geom::Twist, seq: u64| {
@@ -328,6 +347,7 @@ async fn serve(
     let mut beats = super::Heartbeats::default();
     let mut heard = connected;
     let mut telemetry_at: Option<Instant> = None;
+    let mut refused_at: Option<Instant> = None;
     let mut bad = 0u64;
     loop {
         let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
@@ -385,9 +405,15 @@ async fn serve(
                         camera.send_replace(Some(Arc::new(CameraFrame { jpeg: b.to_vec(), at: Instant::now(), seq: *frames })));
                     }
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<FromRobot>(t.as_str()) {
-                        Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m) {
+                        Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m).and_then(|s| plausible.check(&s).map(|()| s).map_err(|e| {
+                            refused_at = Some(heard);
+                            health.send_if_modified(|h| h.set_error(Some(&format!("the robot sends implausible telemetry, refused: {e}"))));
+                            e
+                        })) {
                             Ok(s) => {
-                                if telemetry_at.replace(heard).is_none() || health.borrow().error.is_some() {
+                                // A refusal stays on the dashboard for 2 s after the last one.
+                                let recent = refused_at.is_some_and(|at| heard.duration_since(at) < Duration::from_secs(2));
+                                if (telemetry_at.replace(heard).is_none() || health.borrow().error.is_some()) && !recent {
                                     health.send_if_modified(|h| h.set_error(None));
                                 }
                                 if w.battery.is_some() || w.imu.is_some() {
@@ -412,12 +438,12 @@ async fn serve(
                         },
                         Ok(FromRobot::Pong { id }) => beats.pong(id, health),
                         Ok(FromRobot::Hello { robot }) => {
-                            tracing::info!(robot = robot.as_deref().unwrap_or("?"), "robot says hello");
+                            tracing::info!(robot = ?robot.as_deref().unwrap_or("?"), "robot says hello");
                         }
                         Err(e) => {
                             bad += 1;
                             if say(bad) {
-                                tracing::warn!(error = %e, bad, "robot-ws: unreadable message from the robot");
+                                tracing::warn!(error = ?e.to_string(), bad, "robot-ws: unreadable message from the robot");
                                 let e = ToRobot::Error { code: "bad_message".into(), message: format!("{e} (expected telemetry, pong or hello; see the README's robot protocol)") };
                                 if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
                             }

@@ -65,11 +65,14 @@ impl RosParams {
 
 pub struct RosBridge {
     params: RosParams,
+    plausible: super::Plausibility,
 }
 
 impl RosBridge {
-    pub fn new(params: RosParams) -> Self {
-        Self { params }
+    /// A link whose odometry is checked against `plausible` (implausible samples are
+    /// refused and shown as a link error).
+    pub fn new(params: RosParams, plausible: super::Plausibility) -> Self {
+        Self { params, plausible }
     }
 }
 
@@ -82,7 +85,7 @@ impl RobotBridge for RosBridge {
         let (ends, link) = super::LinkEnds::new("rosbridge")?;
         let runtime = ends.runtime.clone();
         let mut link = link;
-        link.task = Some(runtime.spawn(run(self.params, ends)));
+        link.task = Some(runtime.spawn(run(self.params, self.plausible, ends)));
         Ok(link)
     }
 }
@@ -211,7 +214,11 @@ fn publish_twist(topic: &str, t: Twist) -> Value {
     json!({"op": "publish", "topic": topic, "msg": twist_msg(t)})
 }
 
-async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
+async fn run(
+    p: RosParams,
+    plausible: super::Plausibility,
+    ends: super::LinkEnds,
+) -> super::LinkEnd {
     let super::LinkEnds {
         mut commands,
         telemetry,
@@ -292,6 +299,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
         // advertise), and missing odometry.
         let mut type_error: Option<String> = None;
         let mut data_error: Option<String> = None;
+        let mut refused = crate::lograte::LogEvery::new(Duration::from_secs(10));
         let show = |type_error: &Option<String>, data_error: &Option<String>| {
             let e = type_error.as_deref().or(data_error.as_deref());
             health.send_if_modified(|h| h.set_error(e));
@@ -350,7 +358,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
                             };
                             match v["op"].as_str() {
                                 Some("publish") if v["topic"] == p.odom_topic.as_str() => {
-                                    match odometry(&v["msg"], started.elapsed().as_secs_f64()) {
+                                    match odometry(&v["msg"], started.elapsed().as_secs_f64()).and_then(|s| plausible.check(&s).map(|()| s)) {
                                         Ok(mut s) => {
                                             if let Some((roll, pitch)) = attitude {
                                                 s.pose.roll = roll;
@@ -362,7 +370,13 @@ async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
                                             }
                                             let _ = telemetry.try_send(s);
                                         }
-                                        Err(e) => tracing::warn!(error = %e, "rosbridge: unreadable odometry"),
+                                        Err(e) => {
+                                            if let Some(n) = refused.note(heard) {
+                                                tracing::warn!(error = ?e, refused = n, "rosbridge: odometry refused");
+                                            }
+                                            data_error = Some(format!("odometry on {} refused: {e}", p.odom_topic));
+                                            show(&type_error, &data_error);
+                                        }
                                     }
                                 }
                                 Some("publish") if p.imu_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
@@ -397,7 +411,7 @@ async fn run(p: RosParams, ends: super::LinkEnds) -> super::LinkEnd {
                                 Some("status") => {
                                     let level = v["level"].as_str().unwrap_or("");
                                     let msg = v["msg"].as_str().unwrap_or("").to_string();
-                                    tracing::warn!(level, msg = %msg, "rosbridge status");
+                                    tracing::warn!(level, msg = ?msg, "rosbridge status");
                                     let ours = v["id"] == ADVERTISE_ID || msg.contains(p.cmd_topic.as_str());
                                     if level == "error" && ours && type_error.is_none() {
                                         type_error = Some(format!("rosbridge refused our {} on {}: {msg}", TWIST, p.cmd_topic));

@@ -300,7 +300,7 @@ fn act(
             PadAction::TakeControl => control.take_control(GAMEPAD_CLIENT, true).await,
             PadAction::ReleaseControl => control.release_control(GAMEPAD_CLIENT).await,
             PadAction::Estop => control.estop(GAMEPAD_CLIENT).await,
-            PadAction::EstopReset => control.estop_reset(GAMEPAD_CLIENT).await,
+            PadAction::EstopReset => control.estop_reset(GAMEPAD_CLIENT, true).await,
             PadAction::Stop if gone => {
                 control.gone(GAMEPAD_CLIENT).await;
                 Ok(())

@@ -41,6 +41,10 @@ pub struct ControlParams {
     /// The terrain model that names the ground from the telemetry; `None` classifies
     /// nothing.
     pub terrain_model: Option<Arc<crate::classify::TerrainModel>>,
+    /// A controller whose session showed no sign of life (its dashboard froze, its network
+    /// went half-open) holds the robot stopped, in every mode; this long after that, control
+    /// is released so another operator can take over. Default 5 s.
+    pub release_after_lapse: Duration,
 }
 
 impl Default for ControlParams {
@@ -52,6 +56,7 @@ impl Default for ControlParams {
             lost_after: Duration::from_secs(1),
             ekf: crate::estimate::SlipEkfParams::default(),
             terrain_model: None,
+            release_after_lapse: Duration::from_secs(5),
         }
     }
 }
@@ -109,6 +114,16 @@ enum Request {
         client: ClientId,
     },
     EstopReset {
+        client: ClientId,
+        /// The client has the token (or the loopback rule exempts it).
+        authorized: bool,
+    },
+    /// The client's session showed no sign of life for its liveness deadline.
+    Lapsed {
+        client: ClientId,
+    },
+    /// The client's session is alive again after a lapse.
+    Alive {
         client: ClientId,
     },
     Goal {
@@ -168,6 +183,8 @@ pub enum CmdSource {
     Estop,
     /// The robot link is lost.
     LinkLost,
+    /// The controller's session stopped answering: the robot waits, stopped, in every mode.
+    Unsupervised,
 }
 
 /// Everything a dashboard shows, as of the latest tick or measurement.
@@ -219,6 +236,8 @@ pub struct RobotState {
     /// What is wrong with a link that is up but cannot work (a wrong topic type, no
     /// odometry), in plain words.
     pub link_error: Option<Arc<str>>,
+    /// Why control last changed hands without being asked (a controller that lapsed).
+    pub control_note: Option<Arc<str>>,
     /// Jumps in the robot's reported pose so far, and the latest.
     pub pose_jumps: u64,
     pub pose_jump: Option<Arc<PoseJump>>,
@@ -400,8 +419,23 @@ impl ControlHandle {
         self.ask(Request::CancelGoal { client }).await
     }
 
-    pub async fn estop_reset(&self, client: ClientId) -> Result<(), ControlError> {
-        self.ask(Request::EstopReset { client }).await
+    /// Resets the e-stop latch: the operator in control may, and anyone authorised (the
+    /// token, or the loopback rule) while nobody is in control.
+    pub async fn estop_reset(
+        &self,
+        client: ClientId,
+        authorized: bool,
+    ) -> Result<(), ControlError> {
+        self.ask(Request::EstopReset { client, authorized }).await
+    }
+
+    /// `client`'s session showed no sign of life for its deadline (or is alive again).
+    pub async fn lapsed(&self, client: ClientId, lapsed: bool) {
+        let _ = if lapsed {
+            self.ask(Request::Lapsed { client }).await
+        } else {
+            self.ask(Request::Alive { client }).await
+        };
     }
 
     /// A client disconnected: if it was in control, the robot stops.
@@ -419,6 +453,10 @@ struct Loop {
     limits: Limits,
     started: Instant,
     controller: Option<ClientId>,
+    /// Since when the controller's session has shown no sign of life.
+    lapsed: Option<Instant>,
+    /// Why control last changed hands when nobody asked (a lapse), for everyone.
+    control_note: Option<Arc<str>>,
     last_cmd: Option<(Twist, Instant)>,
     requested: Twist,
     cmd_seq: u64,
@@ -449,6 +487,28 @@ struct Loop {
 }
 
 impl Loop {
+    /// A controller lapsed for longer than [`ControlParams::release_after_lapse`] loses
+    /// control, and everyone is told why.
+    fn supervise(&mut self, now: Instant) {
+        let (Some(client), Some(at)) = (self.controller, self.lapsed) else {
+            return;
+        };
+        if now.duration_since(at) < self.params.release_after_lapse {
+            return;
+        }
+        let why = format!(
+            "control released: client {client}'s dashboard stopped answering {:.0} s ago",
+            now.duration_since(at).as_secs_f64()
+        );
+        tracing::warn!(client, "{why}");
+        self.controller = None;
+        self.lapsed = None;
+        self.mode = Mode::Manual;
+        self.last_cmd = None;
+        self.end_auto("cancelled", why.clone());
+        self.control_note = Some(why.into());
+    }
+
     /// A new measurement that jumped from the last one is an event: logged, counted, and
     /// the estimators (slip EKF, terrain window, auto mode's clock) start again from it.
     fn check_jump(&mut self, s: &RobotSample, now: Instant) {
@@ -521,6 +581,9 @@ impl Loop {
         }
         if self.link(now) == LinkState::Lost {
             return (Twist::ZERO, CmdSource::LinkLost);
+        }
+        if self.controller.is_some() && self.lapsed.is_some() {
+            return (Twist::ZERO, CmdSource::Unsupervised);
         }
         if self.mode == Mode::Auto && self.controller.is_some() {
             return (
@@ -618,6 +681,8 @@ impl Loop {
                             tracing::info!(client, "took control");
                         }
                         self.controller = Some(client);
+                        self.lapsed = None;
+                        self.control_note = None;
                         self.last_cmd = None;
                         Ok(())
                     }
@@ -627,6 +692,7 @@ impl Loop {
                 if self.controller == Some(client) {
                     tracing::info!(client, "released control");
                     self.controller = None;
+                    self.lapsed = None;
                     self.mode = Mode::Manual;
                     self.end_auto("cancelled", "control released".into());
                     self.last_cmd = None;
@@ -639,6 +705,17 @@ impl Loop {
                 if self.controller == Some(client) {
                     tracing::info!(client, "controller disconnected: stopping the robot");
                     self.controller = None;
+                    self.control_note = Some(
+                        if self.lapsed.is_some() {
+                            format!(
+                                "control released: client {client}'s dashboard stopped answering"
+                            )
+                        } else {
+                            format!("control released: client {client} disconnected")
+                        }
+                        .into(),
+                    );
+                    self.lapsed = None;
                     self.mode = Mode::Manual;
                     self.end_auto("cancelled", "the controlling client disconnected".into());
                     self.last_cmd = None;
@@ -743,14 +820,36 @@ impl Loop {
                 }
                 Ok(())
             }
+            Request::Lapsed { client } => {
+                if self.controller == Some(client) && self.lapsed.is_none() {
+                    tracing::warn!(
+                        client,
+                        "the controller's session stopped answering: robot stopped"
+                    );
+                    self.lapsed = Some(now);
+                }
+                Ok(())
+            }
+            Request::Alive { client } => {
+                if self.controller == Some(client) && self.lapsed.take().is_some() {
+                    tracing::info!(client, "the controller's session answers again");
+                    // What it held before the lapse is old: it must command anew.
+                    self.last_cmd = None;
+                }
+                Ok(())
+            }
             Request::Estop { client } => {
                 tracing::warn!(client, "e-stop");
                 self.estop = true;
                 Ok(())
             }
-            Request::EstopReset { client } => {
+            Request::EstopReset { client, authorized } => {
                 if self.controller.is_some() && self.controller != Some(client) {
                     return Err(ControlError::NotInControl);
+                }
+                if self.controller.is_none() && !authorized {
+                    tracing::warn!(client, "e-stop reset without the token refused");
+                    return Err(ControlError::Unauthorized);
                 }
                 tracing::info!(client, "e-stop reset");
                 self.estop = false;
@@ -876,7 +975,11 @@ impl Loop {
 
     /// A new measurement: in auto mode, the follower's command for it.
     fn drive_auto(&mut self, sample: &RobotSample) {
-        if self.mode != Mode::Auto || self.controller.is_none() || self.estop {
+        if self.mode != Mode::Auto
+            || self.controller.is_none()
+            || self.estop
+            || self.lapsed.is_some()
+        {
             return;
         }
         let (Some(auto), Some(planning)) = (self.auto.as_mut(), self.planning.as_ref()) else {
@@ -977,6 +1080,7 @@ impl Loop {
             rtt_ms: health.rtt_ms,
             connections: health.connections,
             link_error: health.error.clone(),
+            control_note: self.control_note.clone(),
             pose_jumps: self.pose_jumps,
             pose_jump: self.pose_jump.clone(),
             extras: self.extras.borrow().clone(),
@@ -1009,6 +1113,8 @@ pub fn spawn(
         limits,
         started,
         controller: None,
+        lapsed: None,
+        control_note: None,
         last_cmd: None,
         requested: Twist::ZERO,
         cmd_seq: 0,
@@ -1068,6 +1174,7 @@ pub fn spawn(
             tokio::select! {
                 _ = tick.tick() => {
                     let now = Instant::now();
+                    lp.supervise(now);
                     forward(&lp, now);
                     state_tx.send_replace(lp.state(now));
                 }
