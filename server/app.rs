@@ -176,10 +176,14 @@ pub async fn run_with_pad(
         "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
         config.robot.name, config.terrain.name
     );
-    println!(
-        "tracksight: control token for non-loopback clients: {}",
-        config.token
-    );
+    if config.token_generated {
+        println!(
+            "tracksight: control token for non-loopback clients: {}",
+            config.token
+        );
+    } else {
+        println!("tracksight: control token for non-loopback clients: the one given with --token");
+    }
 
     let mut stop_for_server = stop_rx.clone();
     // No Nagle: a command must not wait for the next segment (tens of ms on loopback).

@@ -866,6 +866,9 @@ pub struct ServeConfig {
     pub control: ControlParams,
     pub sim: SimParams,
     pub token: String,
+    /// The token was generated (no `--token`): it is printed once at start-up, the only
+    /// place it appears.
+    pub token_generated: bool,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
     pub viewers_without_token: bool,
@@ -1051,6 +1054,7 @@ impl ServeArgs {
                 ..SimParams::default()
             },
             token,
+            token_generated: self.token.is_none(),
             token_on_loopback: self.token_on_loopback,
             viewers_without_token: self.viewers_without_token,
             gamepad,

@@ -265,11 +265,7 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
     assert_eq!(tel["imu"]["gyro_z"], 0.01);
 
     // A camera frame is on the API as it came.
-    let jpeg: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
-        .iter()
-        .copied()
-        .chain((0..200).map(|k| k as u8))
-        .collect();
+    let jpeg = tracksight::bridge::test_jpeg(64, 48);
     robot
         .send(Message::Binary(jpeg.clone().into()))
         .await
@@ -410,10 +406,7 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     );
     // A sensor_msgs/CompressedImage (base64 data, as rosbridge sends uint8[]) reaches the
     // Camera card's endpoint as the JPEG it carries.
-    let jpeg: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
-        .into_iter()
-        .chain(0..100u8)
-        .collect();
+    let jpeg = tracksight::bridge::test_jpeg(320, 240);
     let (mut cam, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
         .await
         .unwrap();

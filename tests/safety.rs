@@ -348,5 +348,44 @@ async fn implausible_robot_telemetry_is_refused_and_flagged() {
             "the state is the last plausible one: {flagged}"
         );
     }
+    // Junk that merely starts like a JPEG is not a camera frame.
+    let junk: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
+        .into_iter()
+        .chain(0..200u8)
+        .collect();
+    robot.send(Message::Binary(junk.into())).await.unwrap();
+    let reply = loop {
+        let m = tokio::time::timeout(2 * S, robot.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = m {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["type"] == "error" {
+                break v;
+            }
+        }
+    };
+    assert_eq!(reply["code"], "bad_frame", "{reply}");
+    let (status, _) = get(server.addr, "/api/camera.jpg").await;
+    assert_eq!(status, 404, "no frame was taken");
+    server.stop().await.unwrap();
+}
+
+/// A terrain patch is what a robot senses: a 2 x 2 patch of 100 m cells (a rewrite of the
+/// whole map) is refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_terrain_patch_is_bounded_in_extent_and_resolution() {
+    let server = Server::start(flat()).await;
+    let huge =
+        json!({"origin": [0.0, 0.0], "resolution": 100.0, "heights": [[0.0, 0.0], [0.0, 0.0]]});
+    let (status, reply) = post(server.addr, "/api/terrain/patch", &huge.to_string()).await;
+    assert_eq!(status, 400, "{reply}");
+    assert!(reply.contains("resolution 100"), "{reply}");
+    let fine =
+        json!({"origin": [1.0, 1.0], "resolution": 0.1, "heights": [[0.0, 0.0], [0.0, 0.05]]});
+    let (status, reply) = post(server.addr, "/api/terrain/patch", &fine.to_string()).await;
+    assert_eq!(status, 200, "{reply}");
     server.stop().await.unwrap();
 }

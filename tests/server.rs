@@ -171,8 +171,12 @@ async fn bad_messages_get_errors_and_change_nothing() {
     .await
     .unwrap();
     c.error("too_large").await;
-    // Out-of-range commands are clamped to the robot's limits, never forwarded as is.
-    c.send(json!({"type": "cmd", "v": 1e6, "w": -50.0, "seq": 7}))
+    // Out-of-range commands are clamped to the robot's limits, never forwarded as is;
+    // absurd ones (beyond 10 times the limits: wrong units, a broken axis) are refused.
+    c.send(json!({"type": "cmd", "v": 1e6, "w": -50.0, "seq": 6}))
+        .await;
+    c.error("bad_field").await;
+    c.send(json!({"type": "cmd", "v": 3.0, "w": -5.0, "seq": 7}))
         .await;
     let t = c
         .wait_for(S, "clamped command", |v| {
@@ -181,7 +185,7 @@ async fn bad_messages_get_errors_and_change_nothing() {
         .await;
     assert_eq!(t["cmd"]["v"], 1.0, "{t}");
     assert_eq!(t["cmd"]["w"], -1.0, "{t}");
-    assert_eq!(t["cmd_requested"]["v"], 1e6);
+    assert_eq!(t["cmd_requested"]["v"], 3.0);
     c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 8}))
         .await;
 

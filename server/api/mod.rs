@@ -32,6 +32,11 @@ pub const PREDICT_WAIT: std::time::Duration = std::time::Duration::from_millis(5
 /// The longest horizon `POST /api/predict` simulates (s).
 pub const PREDICT_MAX_HORIZON_S: f64 = 10.0;
 
+/// A terrain patch's cells are at most this large (m).
+pub const PATCH_MAX_RESOLUTION_M: f64 = 1.0;
+/// A terrain patch is at most this large a side (m): what a robot senses around it.
+pub const PATCH_MAX_SIZE_M: f64 = 20.0;
+
 /// Version of the websocket protocol in `hello`.
 pub const PROTOCOL_VERSION: u32 = 1;
 
@@ -148,7 +153,13 @@ pub fn router(state: ApiState) -> Router {
         .route("/api/camera.jpg", get(camera))
         .route("/{*file}", get(static_file))
         .with_state(state)
-        .layer(tower_http::trace::TraceLayer::new_for_http().on_failure(
+        .layer(
+            tower_http::trace::TraceLayer::new_for_http()
+            // The path only: a query may carry the token, which is never logged.
+            .make_span_with(|req: &axum::http::Request<axum::body::Body>| {
+                tracing::debug_span!("request", method = %req.method(), path = %req.uri().path())
+            })
+            .on_failure(
             |failure: tower_http::classify::ServerErrorsFailureClass,
              latency: std::time::Duration,
              _: &tracing::Span| {
@@ -370,6 +381,29 @@ async fn terrain_patch(
             )
         }
     };
+    // What a robot senses: a local patch at a resolution near the map's, not a rewrite of
+    // the whole map.
+    let (w, h) = (
+        patch.nx as f64 * patch.resolution,
+        patch.ny as f64 * patch.resolution,
+    );
+    if !(patch.resolution >= 0.01 && patch.resolution <= PATCH_MAX_RESOLUTION_M) {
+        return err(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            format!(
+                "resolution {} m: a patch is sensed ground, 0.01 to {PATCH_MAX_RESOLUTION_M} m a cell",
+                patch.resolution
+            ),
+        );
+    }
+    if w > PATCH_MAX_SIZE_M || h > PATCH_MAX_SIZE_M {
+        return err(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            format!("a patch of {w:.1} x {h:.1} m: at most {PATCH_MAX_SIZE_M} m a side"),
+        );
+    }
     let Some(planner) = &s.planner else {
         return err(
             StatusCode::SERVICE_UNAVAILABLE,

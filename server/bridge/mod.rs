@@ -362,6 +362,72 @@ impl Heartbeats {
     }
 }
 
+/// The width and height of a JPEG, read from its markers: a start of image, well-formed
+/// segments up to a frame header and the scan, and an end of image. Not a decoder: it
+/// catches what is not a JPEG at all (junk that merely starts with FF D8, a cut frame).
+pub fn jpeg_size(b: &[u8]) -> Result<(u16, u16), String> {
+    if !b.starts_with(&[0xFF, 0xD8]) {
+        return Err("not a JPEG: no start-of-image marker (FF D8)".into());
+    }
+    if !b.ends_with(&[0xFF, 0xD9]) {
+        return Err("not a whole JPEG: no end-of-image marker (FF D9) at its end".into());
+    }
+    let mut i = 2;
+    let mut size = None;
+    while i + 4 <= b.len() {
+        if b[i] != 0xFF {
+            return Err(format!("not a JPEG: no marker at byte {i}"));
+        }
+        let marker = b[i + 1];
+        if marker == 0xFF {
+            i += 1; // fill byte
+            continue;
+        }
+        let len = u16::from_be_bytes([b[i + 2], b[i + 3]]) as usize;
+        if len < 2 || i + 2 + len > b.len() {
+            return Err(format!(
+                "not a JPEG: a segment at byte {i} runs past the end"
+            ));
+        }
+        match marker {
+            0xC0..=0xC3 | 0xC5..=0xC7 | 0xC9..=0xCB | 0xCD..=0xCF => {
+                if len < 8 {
+                    return Err("not a JPEG: a frame header too short".into());
+                }
+                let h = u16::from_be_bytes([b[i + 5], b[i + 6]]);
+                let w = u16::from_be_bytes([b[i + 7], b[i + 8]]);
+                if w == 0 || h == 0 {
+                    return Err(format!("a JPEG of {w} x {h} pixels"));
+                }
+                size = Some((w, h));
+            }
+            0xDA => {
+                return size
+                    .ok_or_else(|| "not a JPEG: the scan comes before any frame header".into());
+            }
+            _ => {}
+        }
+        i += 2 + len;
+    }
+    Err("not a JPEG: no image scan".into())
+}
+
+/// A structurally whole JPEG of `w` x `h`: markers only, no picture in it. For tests and
+/// benches that need a camera frame.
+#[doc(hidden)]
+pub fn test_jpeg(w: u16, h: u16) -> Vec<u8> {
+    let mut j = vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 16];
+    j.extend_from_slice(b"JFIF\0\x01\x01\0\0\x01\0\x01\0\0");
+    j.extend_from_slice(&[0xFF, 0xC0, 0, 11, 8]);
+    j.extend_from_slice(&h.to_be_bytes());
+    j.extend_from_slice(&w.to_be_bytes());
+    j.extend_from_slice(&[1, 1, 0x11, 0]);
+    j.extend_from_slice(&[0xFF, 0xDA, 0, 8, 1, 1, 0, 0, 63, 0]);
+    j.extend_from_slice(&[0x12, 0x34, 0x56]);
+    j.extend_from_slice(&[0xFF, 0xD9]);
+    j
+}
+
 /// One camera image from the robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraFrame {
@@ -650,6 +716,21 @@ mod tests {
         b.connected(t0);
         assert_eq!(b.lost(t0 + HEALTHY_RESET), Duration::ZERO);
         assert_eq!(b.step(), RECONNECT_BACKOFF.0);
+    }
+
+    #[test]
+    fn jpegs_are_told_from_junk_by_their_markers() {
+        assert_eq!(jpeg_size(&test_jpeg(64, 48)), Ok((64, 48)));
+        let junk: Vec<u8> = [0xFF, 0xD8, 0xFF, 0xE0]
+            .into_iter()
+            .chain(0..200u8)
+            .collect();
+        assert!(jpeg_size(&junk).is_err());
+        let mut cut = test_jpeg(64, 48);
+        cut.truncate(20);
+        assert!(jpeg_size(&cut).unwrap_err().contains("end-of-image"));
+        assert!(jpeg_size(b"GIF89a").is_err());
+        assert!(jpeg_size(&[]).is_err());
     }
 
     #[test]

@@ -393,9 +393,10 @@ async fn serve(
                     Some(Err(e)) => return Ended::Lost(format!("read failed: {e}")),
                     Some(Ok(Message::Close(_))) => return Ended::Lost("the robot closed the connection".into()),
                     Some(Ok(Message::Binary(b))) => {
-                        if b.len() > MAX_FRAME_BYTES || !b.starts_with(&[0xFF, 0xD8]) {
+                        let checked = if b.len() > MAX_FRAME_BYTES { Err(format!("{} bytes", b.len())) } else { super::jpeg_size(&b).map(|_| ()) };
+                        if let Err(why) = checked {
                             bad += 1;
-                            let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB", MAX_FRAME_BYTES >> 20) };
+                            let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB ({why})", MAX_FRAME_BYTES >> 20) };
                             if say(bad) {
                                 if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
                             }

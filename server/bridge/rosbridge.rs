@@ -148,9 +148,9 @@ pub fn compressed_jpeg(msg: &Value) -> Result<Vec<u8>, String> {
     let bytes = base64::engine::general_purpose::STANDARD
         .decode(data)
         .map_err(|e| format!("compressed image: {e}"))?;
-    if !bytes.starts_with(&[0xFF, 0xD8]) {
+    if let Err(why) = super::jpeg_size(&bytes) {
         return Err(format!(
-            "compressed image: format {format:?} is not JPEG (the dashboard shows JPEG)"
+            "compressed image: format {format:?}: {why} (the dashboard shows JPEG)"
         ));
     }
     Ok(bytes)
