@@ -186,12 +186,11 @@ pub async fn run_with_pad(
     }
 
     let mut stop_for_server = stop_rx.clone();
-    // No Nagle: a command must not wait for the next segment (tens of ms on loopback).
-    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::debug!(error = %e, "cannot set TCP_NODELAY");
-        }
-    });
+    // The door caps connections (in all, per address), closes idle ones and turns Nagle off
+    // (a command must not wait for the next segment: tens of ms on loopback). `tap_io` only
+    // gives axum the peer's address.
+    let door = api::door::Door::new(listener, api::door::DoorParams::default());
+    let listener = axum::serve::ListenerExt::tap_io(door, |_| {});
     let server = axum::serve(
         listener,
         app.into_make_service_with_connect_info::<SocketAddr>(),

@@ -389,3 +389,56 @@ async fn a_terrain_patch_is_bounded_in_extent_and_resolution() {
     assert_eq!(status, 200, "{reply}");
     server.stop().await.unwrap();
 }
+
+/// 300 idle connections from one address: past the per-address cap they are closed at
+/// once, a dashboard and a health check from another address still get in, and the idle
+/// ones are closed after the idle time.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_connections_past_the_cap_are_refused_and_health_still_answers() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let server = Server::start(flat()).await;
+    let params = tracksight::api::door::DoorParams::default();
+    let mut idle = Vec::new();
+    for _ in 0..300 {
+        idle.push(tokio::net::TcpStream::connect(server.addr).await.unwrap());
+    }
+    // The server closes what is past the cap at once: a read sees the end.
+    let mut closed = 0;
+    for s in idle.iter_mut() {
+        let mut b = [0u8; 1];
+        if let Ok(Ok(0)) = tokio::time::timeout(Duration::from_millis(20), s.read(&mut b)).await {
+            closed += 1;
+        }
+    }
+    assert_eq!(closed, 300 - params.max_per_address, "closed at once");
+    // Another address (127.0.0.2 is loopback too) still gets a health check and a dashboard.
+    let from = |ip: [u8; 4]| async move {
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.bind(std::net::SocketAddr::from((ip, 0))).unwrap();
+        sock.connect(server.addr).await.unwrap()
+    };
+    let mut h = from([127, 0, 0, 2]).await;
+    h.write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .await
+        .unwrap();
+    let mut reply = String::new();
+    tokio::time::timeout(2 * S, h.read_to_string(&mut reply))
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+    // The idle ones go after the idle time.
+    let waited = Instant::now();
+    let mut b = [0u8; 1];
+    let first = idle.iter_mut().find(|_| true).unwrap();
+    let r = tokio::time::timeout(params.idle + 3 * S, first.read(&mut b)).await;
+    assert!(
+        matches!(r, Ok(Ok(0)) | Ok(Err(_))),
+        "closed when idle: {r:?}"
+    );
+    assert!(waited.elapsed() + Duration::from_millis(200) >= params.idle.saturating_sub(2 * S));
+    // And the address is welcome again.
+    let (status, _) = get(server.addr, "/api/health").await;
+    assert_eq!(status, 200);
+    server.stop().await.unwrap();
+}

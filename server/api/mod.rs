@@ -2,6 +2,7 @@
 //! on any listener), the embedded dashboard, JSON endpoints and errors as responses.
 
 pub mod auth;
+pub mod door;
 pub mod recording;
 pub(crate) mod ws;
 
