@@ -573,8 +573,11 @@ function updateRecording(r) {
   const b = $("record");
   b.dataset.on = String(!!r.on);
   b.textContent = r.on ? "■ Stop recording" : "● Record";
+  $("record-status").dataset.failed = String(!!r.error);
   const file = r.file ? r.file.split("/").pop() : null;
-  $("record-status").textContent = r.on
+  $("record-status").textContent = r.error
+    ? `recording FAILED: ${r.error}`
+    : r.on
     ? `${file} · ${r.written} msgs${r.dropped ? ` · ${r.dropped} dropped` : ""}`
     : file ? `saved ${file} (${r.written} msgs)` : `not recording (to ${r.dir})`;
   $("record-status").title = r.file || r.dir || "";

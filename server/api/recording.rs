@@ -130,8 +130,11 @@ impl Recording {
             .lock()
             .map(|f| f.iter().map(|p| p.display().to_string()).collect())
             .unwrap_or_default();
+        let failed = stats.failed.lock().ok().and_then(|f| f.clone());
         json!({
-            "on": on,
+            // A recorder that failed writes nothing more: it is not on.
+            "on": on && failed.is_none(),
+            "error": failed,
             "file": files.last(),
             "files": files,
             "written": stats.written.load(Ordering::Relaxed),

@@ -173,6 +173,8 @@ pub struct RecordStats {
     pub written: AtomicU64,
     pub dropped: AtomicU64,
     pub files: Mutex<Vec<PathBuf>>,
+    /// Why the recorder thread stopped writing (a full disk, a removed folder), if it did.
+    pub failed: Mutex<Option<String>>,
     /// Set by [`Recorder::close`]: write what is queued, finish the file, stop.
     closing: std::sync::atomic::AtomicBool,
 }
@@ -286,49 +288,61 @@ impl Recorder {
         let handle = std::thread::Builder::new()
             .name("tracksight-recorder".into())
             .spawn(move || -> Result<(), RecordError> {
-                let mut index = 0;
-                let mut flushed = Instant::now();
-                loop {
-                    let closing = thread_stats.closing.load(Ordering::Acquire);
-                    let wait = if closing {
-                        Duration::ZERO
-                    } else {
-                        params
-                            .flush_every
-                            .saturating_sub(flushed.elapsed())
-                            .min(Duration::from_millis(100))
-                    };
-                    match rx.recv_timeout(wait) {
-                        Ok(e) => {
-                            let header = mcap::records::MessageHeader {
-                                channel_id: current.channels[e.topic],
-                                sequence: current.sequence[e.topic],
-                                log_time: e.log_ns,
-                                publish_time: e.publish_ns,
-                            };
-                            current.sequence[e.topic] = current.sequence[e.topic].wrapping_add(1);
-                            current.writer.write_to_known_channel(&header, &e.data)?;
-                            current.bytes += e.data.len() as u64;
-                            thread_stats.written.fetch_add(1, Ordering::Relaxed);
+                let failed = thread_stats.clone();
+                let mut run = move || -> Result<(), RecordError> {
+                    let mut index = 0;
+                    let mut flushed = Instant::now();
+                    loop {
+                        let closing = thread_stats.closing.load(Ordering::Acquire);
+                        let wait = if closing {
+                            Duration::ZERO
+                        } else {
+                            params
+                                .flush_every
+                                .saturating_sub(flushed.elapsed())
+                                .min(Duration::from_millis(100))
+                        };
+                        match rx.recv_timeout(wait) {
+                            Ok(e) => {
+                                let header = mcap::records::MessageHeader {
+                                    channel_id: current.channels[e.topic],
+                                    sequence: current.sequence[e.topic],
+                                    log_time: e.log_ns,
+                                    publish_time: e.publish_ns,
+                                };
+                                current.sequence[e.topic] =
+                                    current.sequence[e.topic].wrapping_add(1);
+                                current.writer.write_to_known_channel(&header, &e.data)?;
+                                current.bytes += e.data.len() as u64;
+                                thread_stats.written.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Err(RecvTimeoutError::Timeout) if !closing => {}
+                            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                                current.writer.finish()?;
+                                return Ok(());
+                            }
                         }
-                        Err(RecvTimeoutError::Timeout) if !closing => {}
-                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                        if flushed.elapsed() >= params.flush_every {
+                            current.writer.flush()?;
+                            flushed = Instant::now();
+                        }
+                        if current.bytes >= params.max_bytes
+                            || current.opened.elapsed() >= params.max_duration
+                        {
                             current.writer.finish()?;
-                            return Ok(());
+                            index += 1;
+                            current = open(&params, index, &thread_stats)?;
                         }
                     }
-                    if flushed.elapsed() >= params.flush_every {
-                        current.writer.flush()?;
-                        flushed = Instant::now();
-                    }
-                    if current.bytes >= params.max_bytes
-                        || current.opened.elapsed() >= params.max_duration
-                    {
-                        current.writer.finish()?;
-                        index += 1;
-                        current = open(&params, index, &thread_stats)?;
+                };
+                let result = run();
+                if let Err(e) = &result {
+                    tracing::error!(error = %e, "recording failed: nothing more is written");
+                    if let Ok(mut f) = failed.failed.lock() {
+                        *f = Some(e.to_string());
                     }
                 }
+                result
             })
             .map_err(|source| RecordError::Io { path: dir, source })?;
         Ok((Recorder { tx, stats }, handle))
@@ -521,6 +535,29 @@ mod tests {
             .unwrap()
             .to_string_lossy()
             .starts_with("tracksight-20"));
+    }
+
+    #[test]
+    fn a_recorder_that_cannot_write_says_why() {
+        let dir = tempfile::tempdir().unwrap();
+        let sub = dir.path().join("gone");
+        let (rec, thread) = Recorder::start(RecordParams {
+            max_bytes: 2_000,
+            ..RecordParams::new(&sub)
+        })
+        .unwrap();
+        // The folder goes (a removed drive): the next file cannot be created.
+        std::fs::remove_dir_all(&sub).unwrap();
+        let big = "x".repeat(1000);
+        for k in 0..20 {
+            rec.record("/telemetry", k, &big);
+        }
+        let stats = rec.stats().clone();
+        drop(rec);
+        let err = thread.join().unwrap().unwrap_err();
+        let said = stats.failed.lock().unwrap().clone().unwrap();
+        assert_eq!(said, err.to_string());
+        assert!(said.contains("gone"), "{said}");
     }
 
     #[test]
