@@ -4,6 +4,7 @@
 //! (`util::rosbridge`), `tracksight sim-robot`, or a hand-written robot-ws agent. Shutdown
 //! is tested on the real `tracksight serve` process, signalled as a user or systemd would.
 
+use crate::util::process::ServeProcess;
 use crate::util::proxy::Proxy;
 use crate::util::rosbridge::{Relay, RelayOptions};
 use crate::util::{get, Client, Server};
@@ -15,7 +16,7 @@ use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
 const S: Duration = Duration::from_secs(1);
-const TOKEN: &str = "links-test-token";
+const TOKEN: &str = crate::util::process::TOKEN;
 const DELAYS_MS: [u64; 3] = [5, 20, 100];
 
 fn ros_args(addr: SocketAddr) -> tracksight::config::ServeArgs {
@@ -463,13 +464,16 @@ impl WsRobot {
         let task = tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
             let (mut x, mut v, mut t) = (1.0f64, 0.0f64, 0.0f64);
+            // Once sending fails (the server is closing) it still reads to the end: the last
+            // word the server wrote must be heard.
+            let mut sending = true;
             loop {
                 tokio::select! {
-                    _ = tick.tick() => {
+                    _ = tick.tick(), if sending => {
                         t += 1.0 / hz;
                         x += v / hz;
                         let m = json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": v, "w": 0.0}});
-                        if ws.send(Message::Text(m.to_string().into())).await.is_err() { break; }
+                        sending = ws.send(Message::Text(m.to_string().into())).await.is_ok();
                     }
                     m = ws.next() => match m {
                         Some(Ok(Message::Text(text))) => {
@@ -481,7 +485,7 @@ impl WsRobot {
                                 }
                                 Some("ping") => {
                                     let pong = json!({"type": "pong", "id": m["id"]});
-                                    if ws.send(Message::Text(pong.to_string().into())).await.is_err() { break; }
+                                    sending &= ws.send(Message::Text(pong.to_string().into())).await.is_ok();
                                 }
                                 _ => {}
                             }
@@ -540,89 +544,6 @@ async fn robot_ws_commands_go_at_50_hz_whatever_the_telemetry_rate() {
         .count();
     assert!((85..=145).contains(&n), "{n} commands in 2 s");
     server.stop().await.unwrap();
-}
-
-/// `tracksight serve` as its own process, with the address it prints.
-struct ServeProcess {
-    child: std::process::Child,
-    addr: SocketAddr,
-}
-
-impl ServeProcess {
-    fn start(bridge: &str) -> ServeProcess {
-        Self::spawn(bridge, std::process::Stdio::null())
-    }
-
-    /// As [`Self::start`], with its log (stderr): the thread returns it when the process
-    /// has exited.
-    fn logged(bridge: &str) -> (ServeProcess, std::thread::JoinHandle<String>) {
-        use std::io::Read;
-        let mut serve = Self::spawn(bridge, std::process::Stdio::piped());
-        let mut err = serve.child.stderr.take().unwrap();
-        let log = std::thread::spawn(move || {
-            let mut all = String::new();
-            let _ = err.read_to_string(&mut all);
-            all
-        });
-        (serve, log)
-    }
-
-    fn spawn(bridge: &str, stderr: std::process::Stdio) -> ServeProcess {
-        use std::io::BufRead;
-        let mut child = crate::cli::exe()
-            .args([
-                "serve",
-                "--terrain",
-                "flat",
-                "--bind",
-                "127.0.0.1:0",
-                "--no-gamepad",
-            ])
-            .args([
-                "--terrain-model",
-                "off",
-                "--token",
-                TOKEN,
-                "--bridge",
-                bridge,
-            ])
-            .stdout(std::process::Stdio::piped())
-            .stderr(stderr)
-            .spawn()
-            .expect("tracksight serve starts");
-        let out = child.stdout.take().unwrap();
-        let mut lines = std::io::BufReader::new(out).lines();
-        let addr = lines
-            .by_ref()
-            .map_while(Result::ok)
-            .find_map(|l| {
-                l.strip_prefix("tracksight: dashboard on http://")
-                    .and_then(|rest| rest.split_whitespace().next())
-                    .and_then(|a| a.parse().ok())
-            })
-            .expect("serve prints its address");
-        // Keep reading so the process never blocks on a full pipe.
-        std::thread::spawn(move || lines.for_each(drop));
-        ServeProcess { child, addr }
-    }
-
-    /// Sends `signal` (TERM or INT) and waits for the exit status.
-    async fn signal(mut self, signal: &str) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
-        let ok = std::process::Command::new("kill")
-            .args([&format!("-{signal}"), &pid])
-            .status()
-            .expect("kill runs");
-        assert!(ok.success());
-        tokio::time::timeout(
-            5 * S,
-            tokio::task::spawn_blocking(move || self.child.wait()),
-        )
-        .await
-        .expect("exits within 5 s")
-        .unwrap()
-        .unwrap()
-    }
 }
 
 /// Drives a `serve` process until the robot side has the command, then signals it while the

@@ -442,3 +442,89 @@ async fn idle_connections_past_the_cap_are_refused_and_health_still_answers() {
     assert_eq!(status, 200);
     server.stop().await.unwrap();
 }
+
+/// 200,000 bad frames from a client that does not read its replies: answered, the log
+/// bounded (a line per 10 s with a count, not a line per frame). The token given with
+/// `--token` is never printed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_bad_frames_writes_a_bounded_log() {
+    use crate::util::process::{ServeProcess, TOKEN as GIVEN};
+    let (serve, log) = ServeProcess::logged("sim");
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", serve.addr))
+        .await
+        .unwrap();
+    let started = Instant::now();
+    for k in 0..200_000u32 {
+        ws.feed(Message::Text(format!("not json {k}").into()))
+            .await
+            .unwrap();
+        if k % 1000 == 999 {
+            ws.flush().await.unwrap();
+        }
+    }
+    // Then an e-stop: when a watcher sees it latch, every frame before it was handled.
+    ws.send(Message::Text(json!({"type": "estop"}).to_string().into()))
+        .await
+        .unwrap();
+    let mut watcher = Client::connect_addr(serve.addr).await;
+    watcher
+        .wait_for(60 * S, "the e-stop after the flood", |v| {
+            v["type"] == "control" && v["estop"] == true
+        })
+        .await;
+    let sent_in = started.elapsed();
+    // The server is still there for others.
+    let (status, _) = get(serve.addr, "/api/health").await;
+    assert_eq!(status, 200);
+    let printed = serve.stdout.lock().unwrap().clone();
+    assert!(serve.signal("TERM").await.success());
+    let log = log.join().unwrap();
+    let lines = log.lines().count();
+    assert!(
+        lines < 100,
+        "{lines} log lines for 200,000 bad frames:\n{log}"
+    );
+    assert!(
+        !printed.contains(GIVEN) && !log.contains(GIVEN),
+        "the token is not printed: {printed}"
+    );
+    eprintln!("200,000 bad frames handled in {sent_in:?}: {lines} log lines");
+}
+
+/// Wrong tokens on the camera and terrain-patch endpoints count as guesses like any other:
+/// past five, answers slow down; the right token still gets in at once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn guesses_on_every_endpoint_are_counted() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        token: Some(TOKEN.into()),
+        token_on_loopback: true,
+        ..flat()
+    })
+    .await;
+    let mut waits = Vec::new();
+    for k in 0..4 {
+        let asked = Instant::now();
+        let (status, _) = get(server.addr, &format!("/api/camera.jpg?token=guess{k}")).await;
+        assert_eq!(status, 401);
+        waits.push(asked.elapsed());
+        let asked = Instant::now();
+        let (status, _) = post(
+            server.addr,
+            &format!("/api/terrain/patch?token=guess{k}"),
+            "{}",
+        )
+        .await;
+        assert_eq!(status, 401);
+        waits.push(asked.elapsed());
+    }
+    assert!(waits[0] < Duration::from_millis(200), "{waits:?}");
+    assert!(
+        *waits.last().unwrap() >= Duration::from_millis(500),
+        "{waits:?}"
+    );
+    let asked = Instant::now();
+    let (status, _) = get(server.addr, &format!("/api/camera.jpg?token={TOKEN}")).await;
+    assert_eq!(status, 404, "let in (no frame yet)");
+    assert!(asked.elapsed() < Duration::from_millis(200));
+    server.stop().await.unwrap();
+}
