@@ -72,6 +72,72 @@ async fn a_frozen_operator_in_auto_stops_the_robot_and_frees_control() {
     server.stop().await.unwrap();
 }
 
+/// The same with a real frozen process: an operator client in Node (its WebSocket answers
+/// pings by itself, as a browser's does) stopped with SIGSTOP while auto mode drives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sigstopped_operator_process_in_auto_stops_the_robot_and_frees_control() {
+    use std::io::BufRead;
+    let server = Server::start(flat()).await;
+    let mut b = Client::connect(&server).await;
+    let t0 = b.live_telemetry().await;
+    let (x, y) = (
+        t0["pose"]["x"].as_f64().unwrap(),
+        t0["pose"]["y"].as_f64().unwrap(),
+    );
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/operator.mjs");
+    let mut node = std::process::Command::new("node")
+        .args(["--no-warnings", "--experimental-websocket", script])
+        .arg(format!("ws://{}/ws", server.addr))
+        .args([format!("{}", (x + 2.0).min(5.5)), format!("{y}")])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("node runs (Node.js is on the machine)");
+    let out = node.stdout.take().unwrap();
+    let line = tokio::task::spawn_blocking(move || {
+        std::io::BufReader::new(out)
+            .lines()
+            .next()
+            .map(|l| l.unwrap())
+    });
+    let line = tokio::time::timeout(15 * S, line)
+        .await
+        .expect("the operator drives")
+        .unwrap();
+    assert_eq!(line.as_deref(), Some("driving"));
+    let pid = node.id().to_string();
+    assert!(std::process::Command::new("kill")
+        .args(["-STOP", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let frozen = Instant::now();
+    b.wait_for(3 * S, "the robot stopped", |v| {
+        v["type"] == "telemetry" && v["cmd_source"] == "unsupervised"
+    })
+    .await;
+    let stop_after = frozen.elapsed();
+    let freed = b
+        .wait_for(8 * S, "control free", |v| {
+            v["type"] == "control" && v["controller"].is_null()
+        })
+        .await;
+    let free_after = frozen.elapsed();
+    let _ = std::process::Command::new("kill")
+        .args(["-KILL", &pid])
+        .status();
+    let _ = node.wait();
+    assert!(stop_after < Duration::from_millis(1500), "{stop_after:?}");
+    assert!(free_after < 7 * S, "{free_after:?}");
+    assert!(
+        freed["reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("stopped answering")),
+        "{freed}"
+    );
+    eprintln!("SIGSTOPped operator in auto: robot stopped after {stop_after:?}, control free after {free_after:?}");
+    server.stop().await.unwrap();
+}
+
 /// In manual mode the deadman stops the robot, and a frozen operator no longer holds
 /// control for ever.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -398,19 +464,25 @@ async fn idle_connections_past_the_cap_are_refused_and_health_still_answers() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let server = Server::start(flat()).await;
     let params = tracksight::api::door::DoorParams::default();
+    let opened = Instant::now();
     let mut idle = Vec::new();
     for _ in 0..300 {
         idle.push(tokio::net::TcpStream::connect(server.addr).await.unwrap());
     }
     // The server closes what is past the cap at once: a read sees the end.
-    let mut closed = 0;
-    for s in idle.iter_mut() {
+    let mut kept = Vec::new();
+    for mut s in idle {
         let mut b = [0u8; 1];
-        if let Ok(Ok(0)) = tokio::time::timeout(Duration::from_millis(20), s.read(&mut b)).await {
-            closed += 1;
+        match tokio::time::timeout(Duration::from_millis(20), s.read(&mut b)).await {
+            Ok(Ok(0)) => {}
+            _ => kept.push(s),
         }
     }
-    assert_eq!(closed, 300 - params.max_per_address, "closed at once");
+    assert_eq!(
+        kept.len(),
+        params.max_per_address,
+        "the rest closed at once"
+    );
     // Another address (127.0.0.2 is loopback too) still gets a health check and a dashboard.
     let from = |ip: [u8; 4]| async move {
         let sock = tokio::net::TcpSocket::new_v4().unwrap();
@@ -427,16 +499,18 @@ async fn idle_connections_past_the_cap_are_refused_and_health_still_answers() {
         .unwrap()
         .unwrap();
     assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
-    // The idle ones go after the idle time.
-    let waited = Instant::now();
+    // The idle ones go after the idle time (counted from their accept, after `opened`).
     let mut b = [0u8; 1];
-    let first = idle.iter_mut().find(|_| true).unwrap();
-    let r = tokio::time::timeout(params.idle + 3 * S, first.read(&mut b)).await;
+    let r = tokio::time::timeout(params.idle + 3 * S, kept[0].read(&mut b)).await;
     assert!(
         matches!(r, Ok(Ok(0)) | Ok(Err(_))),
         "closed when idle: {r:?}"
     );
-    assert!(waited.elapsed() + Duration::from_millis(200) >= params.idle.saturating_sub(2 * S));
+    assert!(
+        opened.elapsed() >= params.idle,
+        "not before the idle time: {:?}",
+        opened.elapsed()
+    );
     // And the address is welcome again.
     let (status, _) = get(server.addr, "/api/health").await;
     assert_eq!(status, 200);
