@@ -190,7 +190,11 @@ fn main() {
         drop(tel_tx);
         // Wait for a live link (the server's telemetry says ok).
         loop {
-            let Some(Ok(Message::Text(t))) = ws.next().await else { panic!("no telemetry") };
+            let t = match ws.next().await {
+                Some(Ok(Message::Text(t))) => t,
+                Some(Ok(_)) => continue,
+                other => panic!("no telemetry: {other:?}"),
+            };
             let v: serde_json::Value = serde_json::from_str(&t).unwrap();
             if v["type"] == "telemetry" && v["link"] == "ok" && v["you_control"] == true {
                 break;

@@ -441,6 +441,31 @@ async fn a_jump_in_the_robots_pose_is_an_event() {
         Some(14.0),
         "{jump}"
     );
+    // In auto mode a jump ends the drive: the plan was made from where the robot was.
+    relay.teleport(1.0, 3.0);
+    c.wait_for(2 * S, "back on the map", |v| {
+        v["type"] == "telemetry" && v["pose_jumps"] == 2
+    })
+    .await;
+    c.take_control().await;
+    c.send(json!({"type": "goal", "x": 4.5, "y": 3.0})).await;
+    c.wait_for(10 * S, "auto driving", |v| {
+        v["type"] == "plan" && v["status"] == "driving"
+    })
+    .await;
+    relay.teleport(5.0, 1.0);
+    let ended = c
+        .wait_for(3 * S, "auto ended by the jump", |v| {
+            v["type"] == "plan" && v["status"] == "failed"
+        })
+        .await;
+    assert!(
+        ended["message"]
+            .as_str()
+            .unwrap()
+            .contains("set the goal again"),
+        "{ended}"
+    );
     server.stop().await.unwrap();
 }
 

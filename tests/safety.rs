@@ -196,6 +196,37 @@ async fn a_watcher_without_the_token_cannot_reset_the_estop() {
     server.stop().await.unwrap();
 }
 
+/// A watcher whose wrong tokens are being slowed still gets its e-stop through at once:
+/// a refusal waits on its own, never in front of the session's next message.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_is_never_held_up_behind_a_slowed_guess() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        token: Some(TOKEN.into()),
+        token_on_loopback: true,
+        viewers_without_token: true,
+        ..flat()
+    })
+    .await;
+    let mut w = Client::connect(&server).await;
+    w.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    for k in 0..8 {
+        w.send(json!({"type": "take_control", "token": format!("guess-{k}")}))
+            .await;
+    }
+    let pressed = Instant::now();
+    w.send(json!({"type": "estop"})).await;
+    w.wait_for(2 * S, "latched", |v| {
+        v["type"] == "control" && v["estop"] == true
+    })
+    .await;
+    assert!(
+        pressed.elapsed() < Duration::from_millis(300),
+        "the e-stop waited {:?}",
+        pressed.elapsed()
+    );
+    server.stop().await.unwrap();
+}
+
 /// `/api/predict` needs the token where control does, refuses absurd input, and a flood
 /// of requests is bounded: some are turned away, the server keeps answering.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -97,7 +97,7 @@ function send(obj) {
 }
 
 async function loadTerrain(name) {
-  const r = await fetch("/api/terrain");
+  const r = await fetch(`/api/terrain${TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : ""}`);
   if (!r.ok) throw new Error(`GET /api/terrain: ${r.status}`);
   const t = await r.json();
   state.terrainName = name;

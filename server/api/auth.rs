@@ -191,6 +191,22 @@ pub fn exempt(s: &ApiState, peer: IpAddr, need: Need) -> bool {
     }
 }
 
+/// A refusal and how long to hold it back (the guesser's penalty).
+pub struct Refusal {
+    pub error: ApiError,
+    pub delay: Duration,
+}
+
+/// Holds one of the [`Guessers::MAX_DELAYED`] places while a refusal waits; given back
+/// however the wait ends (a client that hangs up mid-wait included).
+struct DelayedPlace<'a>(&'a std::sync::atomic::AtomicUsize);
+
+impl Drop for DelayedPlace<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::AcqRel);
+    }
+}
+
 /// The one check: `given` (a token or none) lets `peer` do `need`, or the error to answer
 /// with, after the guesser's delay. `what` names the endpoint in the log.
 pub async fn check(
@@ -200,6 +216,35 @@ pub async fn check(
     need: Need,
     what: &str,
 ) -> Result<(), ApiError> {
+    let Err(refusal) = verdict(s, peer, given, need, what) else {
+        return Ok(());
+    };
+    if refusal.delay.is_zero() {
+        return Err(refusal.error);
+    }
+    use std::sync::atomic::Ordering;
+    if s.guessers.delayed.fetch_add(1, Ordering::AcqRel) >= Guessers::MAX_DELAYED {
+        s.guessers.delayed.fetch_sub(1, Ordering::AcqRel);
+        return Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate_limited",
+            "too many wrong tokens: slow down (the right token is always accepted)",
+        ));
+    }
+    let _place = DelayedPlace(&s.guessers.delayed);
+    tokio::time::sleep(refusal.delay).await;
+    Err(refusal.error)
+}
+
+/// [`check`] without waiting: the refusal and its delay, for callers that must not stop
+/// (a websocket session keeps reading its e-stops while a refusal waits).
+pub fn verdict(
+    s: &ApiState,
+    peer: IpAddr,
+    given: Option<&str>,
+    need: Need,
+    what: &str,
+) -> Result<(), Refusal> {
     if exempt(s, peer, need) {
         return Ok(());
     }
@@ -219,36 +264,29 @@ pub async fn check(
             Need::Robot => "the robot link needs the token the server prints at start-up: /robot?token=...",
         },
     );
-    if penalty.delay.is_zero() {
-        return Err(refused);
-    }
-    use std::sync::atomic::Ordering;
-    if s.guessers.delayed.fetch_add(1, Ordering::AcqRel) >= Guessers::MAX_DELAYED {
-        s.guessers.delayed.fetch_sub(1, Ordering::AcqRel);
-        return Err(ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "rate_limited",
-            "too many wrong tokens: slow down (the right token is always accepted)",
-        ));
-    }
-    tokio::time::sleep(penalty.delay).await;
-    s.guessers.delayed.fetch_sub(1, Ordering::AcqRel);
-    Err(refused)
+    Err(Refusal {
+        error: refused,
+        delay: penalty.delay,
+    })
 }
 
-/// The token a request carries: `?token=` or `Authorization: Bearer`.
-pub fn token_of(parts: &Parts) -> Option<String> {
+/// The tokens a request carries: `?token=` and `Authorization: Bearer` (the scheme in any
+/// case); either may be the right one.
+pub fn tokens_of(parts: &Parts) -> (Option<String>, Option<String>) {
     let query = axum::extract::Query::<HashMap<String, String>>::try_from_uri(&parts.uri)
         .ok()
         .and_then(|q| q.0.get("token").cloned());
-    query.or_else(|| {
-        parts
-            .headers
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .map(str::to_string)
-    })
+    let bearer = parts
+        .headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| {
+            let (scheme, token) = v.trim().split_once(' ')?;
+            scheme
+                .eq_ignore_ascii_case("bearer")
+                .then(|| token.trim().to_string())
+        });
+    (query, bearer)
 }
 
 async fn extract(parts: &mut Parts, s: &ApiState, need: Need) -> Result<IpAddr, ApiError> {
@@ -263,7 +301,17 @@ async fn extract(parts: &mut Parts, s: &ApiState, need: Need) -> Result<IpAddr, 
                 "the server was started without peer addresses",
             )
         })?;
-    let given = token_of(parts);
+    let (query, bearer) = tokens_of(parts);
+    let right = |t: &Option<String>| {
+        t.as_deref()
+            .is_some_and(|t| constant_time_eq(t.as_bytes(), s.token.as_bytes()))
+    };
+    // The right one of the two, else whichever was given (counted as a guess).
+    let given = if right(&bearer) {
+        bearer
+    } else {
+        query.or(bearer)
+    };
     let what = parts.uri.path().to_string();
     check(s, peer, given.as_deref(), need, &what).await?;
     Ok(peer)

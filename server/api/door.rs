@@ -63,12 +63,15 @@ impl Door {
         }
     }
 
-    /// Takes a place for `ip`, or says why there is none.
-    fn admit(&self, ip: IpAddr) -> Result<(), &'static str> {
+    /// Takes a place for `peer`, or says why there is none.
+    fn admit(&self, peer: IpAddr) -> Result<(), &'static str> {
+        let ip = per_address_key(peer);
         let Ok(mut open) = self.open.lock() else {
             return Err("the door's books are broken");
         };
-        if open.total >= self.params.max_connections {
+        // This machine always gets in (the operator's station, health checks): the total
+        // caps the network, the per-address cap still holds.
+        if open.total >= self.params.max_connections && !ip.is_loopback() {
             return Err("too many connections in all");
         }
         let n = open.per_address.entry(ip).or_insert(0);
@@ -115,7 +118,7 @@ impl axum::serve::Listener for Door {
                 idle_for: self.params.idle,
                 place: Place {
                     open: self.open.clone(),
-                    ip: peer.ip(),
+                    ip: per_address_key(peer.ip()),
                 },
             };
             return (io, peer);
@@ -124,6 +127,18 @@ impl axum::serve::Listener for Door {
 
     fn local_addr(&self) -> io::Result<SocketAddr> {
         self.inner.local_addr()
+    }
+}
+
+/// What the per-address cap counts: an IPv4 address, or an IPv6 /64 (one host has a whole
+/// /64 to pick addresses from).
+fn per_address_key(ip: IpAddr) -> IpAddr {
+    match ip {
+        IpAddr::V6(v6) if !v6.is_loopback() => {
+            let s = v6.segments();
+            IpAddr::V6(std::net::Ipv6Addr::new(s[0], s[1], s[2], s[3], 0, 0, 0, 0))
+        }
+        other => other,
     }
 }
 

@@ -329,7 +329,7 @@ async fn health(State(s): State<ApiState>) -> Response {
         .into_response()
 }
 
-async fn terrain(State(s): State<ApiState>) -> Response {
+async fn terrain(State(s): State<ApiState>, _: auth::Viewer) -> Response {
     (
         [(
             header::CONTENT_TYPE,
@@ -340,7 +340,7 @@ async fn terrain(State(s): State<ApiState>) -> Response {
         .into_response()
 }
 
-async fn robot(State(s): State<ApiState>) -> Json<RobotDescription> {
+async fn robot(State(s): State<ApiState>, _: auth::Viewer) -> Json<RobotDescription> {
     Json((*s.robot).clone())
 }
 

@@ -61,8 +61,16 @@ impl Recording {
         let Ok(mut active) = self.active.lock() else {
             return Ok(());
         };
-        if active.is_some() {
+        let failed = active
+            .as_ref()
+            .is_some_and(|a| a.recorder.stats().failed.lock().is_ok_and(|f| f.is_some()));
+        if active.is_some() && !failed {
             return Ok(());
+        }
+        if let Some(dead) = active.take() {
+            // A recorder that failed writes nothing more: tear it down, start afresh.
+            let _ = dead.stop_tap.send(true);
+            dead.recorder.close();
         }
         let (recorder, thread) = Recorder::start(self.params.clone())?;
         let (stop_tap, stop_rx) = watch::channel(false);

@@ -444,7 +444,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             s.control.lapsed(me, false).await;
         }
         let reply = match msg {
-            Ok(Message::Text(text)) => handle_text(&s, me, text.as_str()).await,
+            Ok(Message::Text(text)) => handle_text(&s, me, &out_tx, text.as_str()).await,
             Ok(Message::Binary(_)) => Some(error(
                 "bad_message",
                 "binary frames are not part of the protocol: send JSON text",
@@ -528,8 +528,28 @@ pub fn absurd(cmd: Twist, limits: &crate::robot::Limits) -> Option<String> {
     }
 }
 
-/// Checks one text message and acts on it; returns the reply, if any.
-async fn handle_text(s: &ApiState, me: ClientId, text: &str) -> Option<Message> {
+/// `m` sent to the client after `delay` (a guesser's penalty), without holding up the
+/// session: its next message, an e-stop perhaps, is read at once.
+fn later(out: &mpsc::Sender<Message>, delay: Duration, m: Message) -> Option<Message> {
+    if delay.is_zero() {
+        return Some(m);
+    }
+    let out = out.clone();
+    tokio::spawn(async move {
+        tokio::time::sleep(delay).await;
+        let _ = out.try_send(m);
+    });
+    None
+}
+
+/// Checks one text message and acts on it; returns the reply, if any (`out` carries
+/// replies that come later).
+async fn handle_text(
+    s: &ApiState,
+    me: ClientId,
+    out: &mpsc::Sender<Message>,
+    text: &str,
+) -> Option<Message> {
     if text.len() > MAX_TEXT_BYTES {
         return Some(error(
             "too_large",
@@ -591,17 +611,15 @@ async fn handle_text(s: &ApiState, me: ClientId, text: &str) -> Option<Message> 
                 Err(e) => return Some(e),
             };
             let ip = peer_ip(s, me);
-            match super::auth::check(
+            match super::auth::verdict(
                 s,
                 ip,
                 m.token.as_deref(),
                 super::auth::Need::Control,
                 "take_control",
-            )
-            .await
-            {
+            ) {
                 Ok(()) => s.control.take_control(me, true).await,
-                Err(e) => return Some(error(e.code, e.message)),
+                Err(r) => return later(out, r.delay, error(r.error.code, r.error.message)),
             }
         }
         "estop_reset" => {
@@ -610,17 +628,23 @@ async fn handle_text(s: &ApiState, me: ClientId, text: &str) -> Option<Message> 
                 Err(e) => return Some(e),
             };
             // Who may clear the latch when nobody is in control: who could take control.
-            let authorized = super::auth::exempt(s, peer_ip(s, me), super::auth::Need::Control)
+            let ip = peer_ip(s, me);
+            let authorized = super::auth::exempt(s, ip, super::auth::Need::Control)
                 || match m.token.as_deref() {
-                    Some(t) => super::auth::check(
-                        s,
-                        peer_ip(s, me),
-                        Some(t),
-                        super::auth::Need::Control,
-                        "estop_reset",
-                    )
-                    .await
-                    .is_ok(),
+                    Some(t) => {
+                        match super::auth::verdict(
+                            s,
+                            ip,
+                            Some(t),
+                            super::auth::Need::Control,
+                            "estop_reset",
+                        ) {
+                            Ok(()) => true,
+                            Err(r) => {
+                                return later(out, r.delay, error(r.error.code, r.error.message))
+                            }
+                        }
+                    }
                     None => false,
                 };
             s.control.estop_reset(me, authorized).await
@@ -682,7 +706,13 @@ async fn handle_text(s: &ApiState, me: ClientId, text: &str) -> Option<Message> 
                     return Some(error("record_failed", e));
                 }
             } else {
-                s.recording.stop().await;
+                // Finishing the file takes a while: the session keeps reading meanwhile.
+                let (recording, out) = (s.recording.clone(), out.clone());
+                tokio::spawn(async move {
+                    recording.stop().await;
+                    let _ = out.try_send(Message::Text(recording.status().to_string().into()));
+                });
+                return None;
             }
             return Some(Message::Text(s.recording.status().to_string().into()));
         }

@@ -14,6 +14,15 @@ use std::future::Future;
 use std::time::Instant;
 use tokio_tungstenite::tungstenite::Message;
 
+/// Whether a send went out within [`super::LIVENESS`] (a server that stops reading must
+/// not hang the agent: it would stop noticing silence and shutdown).
+async fn sent<E>(send: impl Future<Output = Result<(), E>>) -> bool {
+    matches!(
+        tokio::time::timeout(super::LIVENESS, send).await,
+        Ok(Ok(()))
+    )
+}
+
 /// Runs the agent until `shutdown` completes. `url` is the server's `/robot` address; the
 /// token goes in its query.
 pub async fn run(
@@ -64,7 +73,7 @@ pub async fn run(
         backoff.connected(Instant::now());
         tracing::info!(%url, "connected to the server");
         let hello = serde_json::json!({"type": "hello", "robot": "tracksight sim-robot"});
-        let _ = ws.send(Message::Text(hello.to_string().into())).await;
+        let _ = sent(ws.send(Message::Text(hello.to_string().into()))).await;
         // Drop what the robot measured while disconnected.
         while telemetry.try_recv().is_ok() {}
         let mut heard = Instant::now();
@@ -76,7 +85,7 @@ pub async fn run(
                     let Some(s) = s else { break "the simulated robot stopped" };
                     let m = FromRobot::Telemetry(WireTelemetry::from_sample(&s));
                     let text = serde_json::to_string(&m).unwrap_or_default();
-                    if ws.send(Message::Text(text.into())).await.is_err() { break "send failed"; }
+                    if !sent(ws.send(Message::Text(text.into()))).await { break "send failed or the server stopped reading"; }
                 }
                 m = ws.next() => match m {
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<ToRobot>(&t) {
@@ -87,7 +96,7 @@ pub async fn run(
                         Ok(ToRobot::Ping { id }) => {
                             heard = Instant::now();
                             let pong = serde_json::to_string(&FromRobot::Pong { id }).unwrap_or_default();
-                            if ws.send(Message::Text(pong.into())).await.is_err() { break "send failed"; }
+                            if !sent(ws.send(Message::Text(pong.into()))).await { break "send failed or the server stopped reading"; }
                         }
                         Ok(ToRobot::Error { code, message }) => tracing::warn!(%code, %message, "the server could not read a message"),
                         Err(e) => tracing::warn!(error = %e, "unreadable message from the server"),

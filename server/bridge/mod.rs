@@ -148,6 +148,7 @@ pub struct Pacer {
     period: std::time::Duration,
     idle: CmdIdle,
     sent: Option<(Twist, u64)>,
+    sent_at: Option<Instant>,
     next: Option<Instant>,
     active_until: Option<Instant>,
 }
@@ -161,6 +162,7 @@ impl Pacer {
             period,
             idle,
             sent: None,
+            sent_at: None,
             next: None,
             active_until: None,
         }
@@ -181,16 +183,29 @@ impl Pacer {
     fn send(&mut self, c: &RobotCommand, now: Instant) -> Twist {
         let twist = c.in_force_at(now);
         self.sent = Some((twist, c.seq));
+        self.sent_at = Some(now);
         self.next = Some(now + self.period);
         twist
     }
 
-    /// The command changed: what to send at once, if it is new.
+    /// The command changed: what to send at once, if it is new. New commands closer than
+    /// half a period to the last send wait for that moment (the link's rate is a cap too:
+    /// a client sending 500 commands a second does not fill a slow link).
     pub fn on_change(&mut self, c: &RobotCommand, now: Instant) -> Option<Twist> {
         let new = self
             .sent
             .is_none_or(|(twist, seq)| twist != c.in_force_at(now) || seq != c.seq);
-        (self.allowed(c, now) && new).then(|| self.send(c, now))
+        if !(self.allowed(c, now) && new) {
+            return None;
+        }
+        let soonest = self.sent_at.map(|at| at + self.period / 2);
+        match soonest {
+            Some(at) if now < at => {
+                self.next = Some(self.next.map_or(at, |n| n.min(at)));
+                None
+            }
+            _ => Some(self.send(c, now)),
+        }
     }
 
     /// The period is up: what to send, if anything.
@@ -206,6 +221,7 @@ impl Pacer {
     /// A stop sent outside the pacing (the first word on a new connection).
     pub fn sent_stop(&mut self, now: Instant) {
         self.sent = Some((Twist::ZERO, 0));
+        self.sent_at = Some(now);
         self.next = Some(now + self.period);
     }
 }
@@ -369,7 +385,9 @@ pub fn jpeg_size(b: &[u8]) -> Result<(u16, u16), String> {
     if !b.starts_with(&[0xFF, 0xD8]) {
         return Err("not a JPEG: no start-of-image marker (FF D8)".into());
     }
-    if !b.ends_with(&[0xFF, 0xD9]) {
+    // Some cameras pad a frame after its end-of-image marker: look for it near the end.
+    let tail = &b[b.len().saturating_sub(64)..];
+    if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
         return Err("not a whole JPEG: no end-of-image marker (FF D9) at its end".into());
     }
     let mut i = 2;
@@ -381,6 +399,10 @@ pub fn jpeg_size(b: &[u8]) -> Result<(u16, u16), String> {
         let marker = b[i + 1];
         if marker == 0xFF {
             i += 1; // fill byte
+            continue;
+        }
+        if marker == 0x01 || (0xD0..=0xD7).contains(&marker) {
+            i += 2; // a marker without a length (TEM, RSTn)
             continue;
         }
         let len = u16::from_be_bytes([b[i + 2], b[i + 3]]) as usize;
@@ -623,28 +645,31 @@ mod tests {
         let mut p = Pacer::new(Duration::from_millis(20), CmdIdle::Stop);
         p.sent_stop(t0);
         assert_eq!(p.due(t0), ms(20));
+        let go = |v: f64| Some(Twist::new(v, 0.0));
         // New motion: at once, and the period restarts from it.
-        assert_eq!(
-            p.on_change(&cmd(0.3, 1, ms(5), true), ms(5)),
-            Some(Twist::new(0.3, 0.0))
-        );
-        assert_eq!(p.due(ms(5)), ms(25));
+        assert_eq!(p.on_change(&cmd(0.3, 1, ms(12), true), ms(12)), go(0.3));
+        assert_eq!(p.due(ms(12)), ms(32));
         // The same command re-issued (a telemetry sample, a health change): not again.
-        assert_eq!(p.on_change(&cmd(0.3, 1, ms(8), true), ms(8)), None);
-        // The operator's next command with the same motion is new (its seq is echoed).
-        assert_eq!(
-            p.on_change(&cmd(0.3, 2, ms(10), true), ms(10)),
-            Some(Twist::new(0.3, 0.0))
-        );
+        assert_eq!(p.on_change(&cmd(0.3, 1, ms(15), true), ms(15)), None);
+        // The operator's next command with the same motion is new (its seq is echoed), but
+        // closer than half a period to the last send: it goes at that moment, not at once.
+        assert_eq!(p.on_change(&cmd(0.3, 2, ms(16), true), ms(16)), None);
+        assert_eq!(p.due(ms(16)), ms(22));
+        assert_eq!(p.on_tick(&cmd(0.3, 2, ms(16), true), ms(22)), go(0.3));
         // At the period, whatever is in force; past the watchdog that is a stop.
-        assert_eq!(
-            p.on_tick(&cmd(0.3, 2, ms(10), true), ms(30)),
-            Some(Twist::new(0.3, 0.0))
-        );
-        assert_eq!(
-            p.on_tick(&cmd(0.3, 2, ms(10), true), ms(600)),
-            Some(Twist::ZERO)
-        );
+        assert_eq!(p.on_tick(&cmd(0.3, 2, ms(16), true), ms(42)), go(0.3));
+        assert_eq!(p.on_tick(&cmd(0.3, 2, ms(16), true), ms(600)), go(0.0));
+        // 500 new commands a second: at most one send per half period.
+        let mut sends = 0;
+        for k in 0..500u64 {
+            let now = ms(1000 + 2 * k);
+            let c = cmd(0.2, 100 + k, now, true);
+            sends += p.on_change(&c, now).is_some() as u32;
+            if p.due(now) <= now {
+                sends += p.on_tick(&c, now).is_some() as u32;
+            }
+        }
+        assert!(sends <= 100, "{sends} sends in 1 s at a 20 ms period");
     }
 
     #[test]

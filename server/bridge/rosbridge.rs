@@ -273,15 +273,23 @@ async fn run(
         if let Some(cam) = &p.camera_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
         }
-        let mut sent = Ok(());
-        for m in &setup {
-            sent = sent.and(send(&mut ws, m).await);
-        }
+        let setting_up = async {
+            for m in &setup {
+                send(&mut ws, m).await?;
+            }
+            Ok::<(), &'static str>(())
+        };
+        let sent = tokio::select! {
+            r = setting_up => r,
+            _ = super::control_gone(&mut commands) => return super::LinkEnd::Failed("shut down while setting up the rosbridge link".into()),
+        };
         if let Err(why) = sent {
-            tracing::warn!(url = %p.url, reason = why, "rosbridge link failed while setting up");
             let wait = backoff.lost(Instant::now());
-            tokio::time::sleep(wait).await;
-            continue;
+            tracing::warn!(url = %p.url, reason = why, retry_s = wait.as_secs_f64(), "rosbridge link failed while setting up");
+            tokio::select! {
+                _ = tokio::time::sleep(wait) => continue,
+                _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
+            }
         }
         let connected = Instant::now();
         health.send_modify(super::LinkHealth::up);
@@ -300,6 +308,7 @@ async fn run(
         let mut type_error: Option<String> = None;
         let mut data_error: Option<String> = None;
         let mut refused = crate::lograte::LogEvery::new(Duration::from_secs(10));
+        let mut noisy = crate::lograte::LogEvery::new(Duration::from_secs(10));
         let show = |type_error: &Option<String>, data_error: &Option<String>| {
             let e = type_error.as_deref().or(data_error.as_deref());
             health.send_if_modified(|h| h.set_error(e));
@@ -353,7 +362,9 @@ async fn run(
                     match m {
                         Some(Ok(Message::Text(t))) => {
                             let Ok(v) = serde_json::from_str::<Value>(&t) else {
-                                tracing::warn!("rosbridge: a message that is not JSON");
+                                if let Some(n) = noisy.note(heard) {
+                                    tracing::warn!(times = n, "rosbridge: a message that is not JSON");
+                                }
                                 continue;
                             };
                             match v["op"].as_str() {
@@ -388,7 +399,9 @@ async fn run(
                                             frames += 1;
                                             camera.send_replace(Some(std::sync::Arc::new(super::CameraFrame { jpeg, at: Instant::now(), seq: frames })));
                                         }
-                                        Err(e) => tracing::warn!(error = %e, "rosbridge: unusable camera image"),
+                                        Err(e) => if let Some(n) = noisy.note(heard) {
+                                            tracing::warn!(error = ?e, times = n, "rosbridge: unusable camera image");
+                                        },
                                     }
                                 }
                                 Some("service_response") => {
@@ -411,7 +424,9 @@ async fn run(
                                 Some("status") => {
                                     let level = v["level"].as_str().unwrap_or("");
                                     let msg = v["msg"].as_str().unwrap_or("").to_string();
-                                    tracing::warn!(level, msg = ?msg, "rosbridge status");
+                                    if let Some(n) = noisy.note(heard) {
+                                        tracing::warn!(level, msg = ?msg, times = n, "rosbridge status");
+                                    }
                                     let ours = v["id"] == ADVERTISE_ID || msg.contains(p.cmd_topic.as_str());
                                     if level == "error" && ours && type_error.is_none() {
                                         type_error = Some(format!("rosbridge refused our {} on {}: {msg}", TWIST, p.cmd_topic));

@@ -542,8 +542,20 @@ impl Loop {
         if let Some(c) = self.classifier.as_mut() {
             c.reset();
         }
-        if let Some(a) = self.auto.as_mut() {
-            a.last_t = None;
+        // Auto mode's plan was made from where the robot was said to be: following it
+        // from the new pose could drive anywhere. Stop; the operator sets the goal again.
+        if self.auto.is_some() {
+            let why = self
+                .pose_jump
+                .as_ref()
+                .map_or(String::new(), |j| j.reason.clone());
+            self.end_auto(
+                "failed",
+                format!("{why}: auto mode stopped; set the goal again"),
+            );
+            if self.mode == Mode::Auto {
+                self.mode = Mode::Manual;
+            }
         }
     }
 
