@@ -296,7 +296,7 @@ async fn predict_needs_the_token_refuses_absurd_input_and_bounds_a_flood() {
                 seq += 1;
                 c.send(json!({"type": "cmd", "v": 0.1, "w": 0.0, "seq": seq})).await;
                 let asked = Instant::now();
-                let (status, _) = get(server.addr, "/api/robot").await;
+                let (status, _) = get(server.addr, &format!("/api/robot?token={TOKEN}")).await;
                 assert_eq!(status, 200);
                 slowest = slowest.max(asked.elapsed());
             }
