@@ -970,3 +970,121 @@ async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_
     c.close().await.unwrap();
     server.stop().await.unwrap();
 }
+
+/// An operator under stress (issue 17, first part): with the focus on a checkbox or the
+/// speed slider, Esc still latches the e-stop, Space stops instead of toggling, the
+/// arrows drive instead of moving the slider; the E-STOP stays in view at 1366 x 768 and
+/// 768 x 1024; the server gone, the page says so within 1.5 s and what it means.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
+    let d = Dashboard::open(flat()).await;
+    d.take_control().await;
+    let c = &d.c;
+    let js = |s: &str| s.to_string();
+    // Focus on the assist checkbox: Space must not toggle it, Esc must latch the e-stop.
+    c.find(Locator::Id("assist"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let checked = c
+        .execute(
+            &js("return document.getElementById('assist').checked"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: ' ' })
+            .then(KeyAction::Up { value: ' ' }),
+    )
+    .await;
+    let after = c
+        .execute(
+            &js("return document.getElementById('assist').checked"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(checked, after, "Space toggled the checkbox");
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: '\u{E00C}' })
+            .then(KeyAction::Up { value: '\u{E00C}' }),
+    )
+    .await;
+    wait_text(c, "estop", "the latch", |t| t.contains("LATCHED")).await;
+    c.find(Locator::Id("estop-reset"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(c, "estop", "the latch reset", |t| !t.contains("LATCHED")).await;
+    // Focus on the speed slider: the up arrow drives, the slider keeps its value.
+    c.execute(&js("document.getElementById('speed').focus()"), vec![])
+        .await
+        .unwrap();
+    let speed = c
+        .execute(&js("return document.getElementById('speed').value"), vec![])
+        .await
+        .unwrap();
+    let x0 = metres(&wait_text(c, "pose-x", "a position", |t| metres(t).is_finite()).await);
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: '\u{E013}' })
+            .then(hold(1200))
+            .then(KeyAction::Up { value: '\u{E013}' }),
+    )
+    .await;
+    wait_text(c, "pose-x", "the robot driven by the arrow", |t| {
+        metres(t) > x0 + 0.2
+    })
+    .await;
+    let speed_after = c
+        .execute(&js("return document.getElementById('speed').value"), vec![])
+        .await
+        .unwrap();
+    assert_eq!(speed, speed_after, "the arrow moved the slider");
+    // The E-STOP in view at laptop and tablet sizes, the side panel scrolled to its end.
+    for (w, h) in [(1366u32, 768u32), (768, 1024)] {
+        c.set_window_size(w, h).await.unwrap();
+        let inside = c
+            .execute(
+                &js("document.querySelector('.side').scrollTop = 1e6; const r = document.getElementById('estop').getBoundingClientRect(); return r.bottom <= innerHeight && r.top >= 0 && r.height >= 50 && r.right <= innerWidth;"),
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(inside, true, "the E-STOP is out of view at {w} x {h}");
+    }
+    c.set_window_size(1366, 768).await.unwrap();
+    // The server goes: within 1.5 s the page says so, greys the panels, and the E-STOP
+    // says it cannot reach anything.
+    let Dashboard { server, c, _driver } = d;
+    server.stop().await.unwrap();
+    let gone = Instant::now();
+    let said = wait_text(&c, "banner", "the server unreachable", |t| {
+        t.starts_with("Server unreachable")
+    })
+    .await;
+    assert!(
+        gone.elapsed() < Duration::from_millis(1500),
+        "{:?}",
+        gone.elapsed()
+    );
+    assert!(said.contains("watchdog"), "{said}");
+    let offline = c
+        .execute(
+            &js("return document.getElementById('estop').dataset.offline"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(offline, "true");
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("server-unreachable.png"), &png).unwrap();
+    c.close().await.unwrap();
+}

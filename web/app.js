@@ -68,10 +68,12 @@ function connect() {
   state.ws = ws;
   ws.onopen = () => {
     state.connected = true;
+    state.lastMsgAt = performance.now();
     state.retryMs = 500;
     setPill("ws-state", "ok", "server: connected");
   };
   ws.onmessage = (ev) => {
+    state.lastMsgAt = performance.now();
     let msg;
     try {
       msg = JSON.parse(ev.data);
@@ -94,6 +96,29 @@ function connect() {
 
 function send(obj) {
   if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify(obj));
+}
+
+// The server sends telemetry 30 times a second: a second and a half of silence is a dead
+// server or network even when the socket has not closed (a hung machine, a half-open
+// link). Drop it: the page then says so instead of showing old data as live.
+setInterval(() => {
+  if (state.ws && state.connected && !state.replay && performance.now() - (state.lastMsgAt || 0) > 1500) {
+    state.ws.close();
+  }
+}, 250);
+
+const UNREACHABLE =
+  "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
+
+// The e-stop, from the button or Esc wherever the focus is. Without a server it cannot be
+// sent: say so and what that means, never fail silently.
+function estop() {
+  if (!(state.ws && state.ws.readyState === WebSocket.OPEN)) {
+    hint(UNREACHABLE, true);
+    banner(UNREACHABLE);
+    return;
+  }
+  send({ type: "estop" });
 }
 
 async function loadTerrain(name) {
@@ -397,7 +422,12 @@ function updateControl() {
   $("estop").dataset.latched = String(state.estop);
   $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
   $("estop-reset").hidden = !state.estop;
-  if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
+  document.body.dataset.offline = String(!state.connected && !state.replay);
+  $("estop").dataset.offline = String(!state.connected && !state.replay);
+  if (!state.connected && !state.replay) {
+    banner(UNREACHABLE);
+    setPill("link-state", "stale", "robot: unknown (no server)");
+  } else if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
@@ -509,8 +539,24 @@ function rumbleBrowserPad(level) {
   p.vibrationActuator.playEffect("dual-rumble", { duration: 150, strongMagnitude: level, weakMagnitude: level / 2 }).catch(() => {});
 }
 
+// Where typing is what the key means (text fields): only Esc acts there.
+function typing(t) {
+  if (t instanceof HTMLTextAreaElement || (t && t.isContentEditable)) return true;
+  return t instanceof HTMLInputElement && !["checkbox", "radio", "range", "button", "submit"].includes(t.type);
+}
+
+// Driving keys, Space (stop) and Esc (e-stop) work whatever has focus: a checkbox, a
+// slider or a button never swallows them (capture phase, default prevented).
+window.addEventListener("keyup", (e) => {
+  if (e.code === "Space" && !typing(e.target)) e.preventDefault(); // no click on the focused control
+}, { capture: true });
 window.addEventListener("keydown", (e) => {
-  if (e.target instanceof HTMLInputElement) return;
+  if (e.code === "Escape") {
+    e.preventDefault();
+    estop();
+    return;
+  }
+  if (typing(e.target)) return;
   if (DRIVE_KEYS[e.code]) {
     state.keys.add(e.code);
     e.preventDefault();
@@ -518,15 +564,13 @@ window.addEventListener("keydown", (e) => {
     state.keys.clear();
     send({ type: "cmd", v: 0, w: 0, seq: ++state.seq });
     e.preventDefault();
-  } else if (e.code === "Escape") {
-    send({ type: "estop" });
   } else if (e.key === "+" || e.key === "=") map.zoom(1.25);
   else if (e.key === "-") map.zoom(0.8);
   else if (e.key === "0") {
     map.follow = false;
     map.fit();
   } else if (e.key === "f") toggleFollow();
-});
+}, { capture: true });
 window.addEventListener("keyup", (e) => state.keys.delete(e.code));
 window.addEventListener("blur", () => state.keys.clear());
 
@@ -635,7 +679,7 @@ window.addEventListener("keydown", (e) => {
 
 $("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
-$("estop").onclick = () => send({ type: "estop" });
+$("estop").onclick = () => estop();
 $("estop-reset").onclick = () => send(TOKEN ? { type: "estop_reset", token: TOKEN } : { type: "estop_reset" });
 $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
