@@ -1088,3 +1088,100 @@ async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
     std::fs::write(artifacts().join("server-unreachable.png"), &png).unwrap();
     c.close().await.unwrap();
 }
+
+/// A dangerous state now is said whatever is commanded (issue 17, first part): a robot
+/// reared past its pitch limit, and a robot commanded but not moving for over a second.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_says_a_dangerous_state_now() {
+    use futures_util::{SinkExt, StreamExt};
+    const TOKEN: &str = "danger-test-token";
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: "robot-ws".into(),
+        token: Some(TOKEN.into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (mut robot, _) =
+        tokio_tungstenite::connect_async(format!("ws://{}/robot?token={TOKEN}", server.addr))
+            .await
+            .unwrap();
+    let (pitch_tx, pitch_rx) = tokio::sync::watch::channel(-0.75f64);
+    let robot_task = tokio::spawn(async move {
+        use tokio_tungstenite::tungstenite::Message;
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        let mut t = 0.0;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    t += 0.05;
+                    let p = *pitch_rx.borrow();
+                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 3.0, "y": 3.0, "pitch": p, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}});
+                    if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
+                }
+                m = robot.next() => match m {
+                    Some(Ok(Message::Text(txt))) => {
+                        let v: serde_json::Value = serde_json::from_str(&txt).unwrap();
+                        if v["type"] == "ping" {
+                            let pong = serde_json::json!({"type": "pong", "id": v["id"]});
+                            let _ = robot.send(Message::Text(pong.to_string().into())).await;
+                        }
+                    }
+                    None | Some(Err(_)) => break,
+                    _ => {}
+                }
+            }
+        }
+    });
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    let said = wait_text(&c, "banner", "the tipped robot", |t| {
+        t.starts_with("DANGER now")
+    })
+    .await;
+    assert!(
+        said.contains("pitch -43°") && said.contains("limit"),
+        "{said}"
+    );
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("danger-tipped.png"), &png).unwrap();
+    // Level again, commanded forward, not moving (the robot's twist stays 0).
+    pitch_tx.send_replace(0.0);
+    c.find(Locator::Id("take-control"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "control-status", "control", |t| {
+        t.contains("You are in control")
+    })
+    .await;
+    // W held (a key event the page handles as a real one; WebDriver's own key actions
+    // would block the session for the whole hold).
+    c.execute(
+        "window.dispatchEvent(new KeyboardEvent('keydown', {code: 'KeyW', key: 'w'}))",
+        vec![],
+    )
+    .await
+    .unwrap();
+    let said = wait_text(&c, "banner", "commanded but not moving", |t| {
+        t.contains("not moving")
+    })
+    .await;
+    assert!(said.starts_with("DANGER now"), "{said}");
+    c.execute(
+        "window.dispatchEvent(new KeyboardEvent('keyup', {code: 'KeyW', key: 'w'}))",
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(&c, "banner", "the warning gone once not commanded", |t| {
+        !t.contains("not moving")
+    })
+    .await;
+    c.close().await.unwrap();
+    robot_task.abort();
+    server.stop().await.unwrap();
+}

@@ -136,6 +136,10 @@ async function loadTerrain(name) {
 function handle(msg) {
   switch (msg.type) {
     case "hello":
+      // A new session (a restarted server, a respawned robot): the trail breaks at the
+      // first pose rather than drawing a line from the old one.
+      state.poseJumps = undefined;
+      state.breakTrail = true;
       state.hello = msg;
       state.robot = msg.robot;
       map.setRobot(msg.robot);
@@ -171,7 +175,13 @@ function handle(msg) {
         const jumped = state.poseJumps !== undefined && msg.pose_jumps > state.poseJumps;
         state.poseJumps = msg.pose_jumps;
         if (jumped && msg.pose_jump) state.jumpNotice = { text: msg.pose_jump.reason, until: performance.now() + 10000 };
-        map.setPose(msg.pose, jumped);
+        map.setPose(msg.pose, jumped || state.breakTrail);
+        state.breakTrail = false;
+        // Commanded but not moving: since when (for the danger banner).
+        const commanded = Math.abs(msg.cmd.v) > 0.05 || Math.abs(msg.cmd.w) > 0.1;
+        const moving = Math.abs(msg.twist.v) > 0.02 || Math.abs(msg.twist.w) > 0.05;
+        if (!commanded || moving) state.stalledSince = null;
+        else if (state.stalledSince == null) state.stalledSince = performance.now();
       }
       updatePanels(msg);
       break;
@@ -427,11 +437,28 @@ function updateControl() {
   if (!state.connected && !state.replay) {
     banner(UNREACHABLE);
     setPill("link-state", "stale", "robot: unknown (no server)");
-  } else if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
+  } else if (dangerNow()) banner(dangerNow());
+  else if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);
+}
+
+// A dangerous state of the robot now, whatever is commanded or predicted: tipped past its
+// limits, or commanded but not moving for over a second.
+function dangerNow() {
+  const t = state.telemetry;
+  if (!t || state.replay || t.link === "lost" || !state.robot) return null;
+  const lim = state.robot.limits;
+  const roll = deg(t.pose.roll), pitch = deg(t.pose.pitch);
+  if (Math.abs(t.pose.pitch) > lim.max_pitch_rad)
+    return `DANGER now: the robot is tipped past its limit, pitch ${pitch.toFixed(0)}° (limit ±${deg(lim.max_pitch_rad).toFixed(0)}°)`;
+  if (Math.abs(t.pose.roll) > lim.max_roll_rad)
+    return `DANGER now: the robot is tipped past its limit, roll ${roll.toFixed(0)}° (limit ±${deg(lim.max_roll_rad).toFixed(0)}°)`;
+  if (state.stalledSince != null && performance.now() - state.stalledSince > 1000)
+    return "DANGER now: commanded but not moving for over a second (stuck, or pressed against something?)";
+  return null;
 }
 
 function banner(text) {
