@@ -3,7 +3,7 @@
 //! rosbridge-protocol relay. Real networks (delay, stalls, outages, shutdown) are in
 //! `links.rs`.
 
-use crate::util::{get, Client, Server};
+use crate::util::{get, hold, Client, Server};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
@@ -85,7 +85,7 @@ async fn the_simulated_robot_over_robot_ws_drives_like_the_embedded_one_and_its_
     );
     robot.kill().unwrap(); // SIGKILL
     let killed = Instant::now();
-    let lost = holding_until(&mut c, (0.3, 0.0), &mut seq, 2 * S, "the link lost", |v| {
+    let lost = hold(&mut c, (0.3, 0.0), &mut seq, 2 * S, "the link lost", |v| {
         v["type"] == "telemetry" && v["link"] == "lost"
     })
     .await;
@@ -110,35 +110,6 @@ async fn the_simulated_robot_over_robot_ws_drives_like_the_embedded_one_and_its_
     robot.kill().unwrap();
     let _ = robot.wait();
     server.stop().await.expect("clean shutdown");
-}
-
-/// Holds the command `(v, w)` at 20 Hz, as an operator does, reading the server's messages
-/// until one satisfies `until` (returned); panics after `timeout`.
-async fn holding_until(
-    c: &mut Client,
-    (v, w): (f64, f64),
-    seq: &mut u64,
-    timeout: Duration,
-    what: &str,
-    until: impl Fn(&Value) -> bool,
-) -> Value {
-    let started = Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_millis(50));
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {
-                *seq += 1;
-                c.send(json!({"type": "cmd", "v": v, "w": w, "seq": *seq})).await;
-            }
-            m = c.next_or_close(S) => {
-                let m = m.expect("the server stays up");
-                if until(&m) {
-                    return m;
-                }
-                assert!(started.elapsed() < timeout, "waited {timeout:?} for {what}: {m}");
-            }
-        }
-    }
 }
 
 type Ws =
@@ -426,7 +397,7 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     // rosbridge drops the link: it comes back by itself (at once: the first attempt after a
     // loss does not wait), and the operator's command flows again.
     peer.kick();
-    let back = holding_until(&mut c, (0.3, 0.2), &mut seq, 10 * S, "the link back", |v| {
+    let back = hold(&mut c, (0.3, 0.2), &mut seq, 10 * S, "the link back", |v| {
         v["type"] == "telemetry" && v["link"] == "ok" && v["connections"] == 2
     })
     .await;

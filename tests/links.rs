@@ -7,7 +7,7 @@
 use crate::util::process::ServeProcess;
 use crate::util::proxy::Proxy;
 use crate::util::rosbridge::{Relay, RelayOptions};
-use crate::util::{get, Client, Server};
+use crate::util::{get, hold, Client, Server};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::net::SocketAddr;
@@ -32,35 +32,6 @@ fn ros_robot() -> RelayOptions {
     RelayOptions {
         robot: Some((2.0, 3.0)),
         ..Default::default()
-    }
-}
-
-/// Holds `(v, w)` at 20 Hz as an operator does until `until` holds of a server message
-/// (returned) or of the world (`None`); panics after `timeout`.
-async fn hold(
-    c: &mut Client,
-    (v, w): (f64, f64),
-    seq: &mut u64,
-    timeout: Duration,
-    what: &str,
-    mut until: impl FnMut(&Value) -> bool,
-) -> Value {
-    let started = Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_millis(50));
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {
-                *seq += 1;
-                c.send(json!({"type": "cmd", "v": v, "w": w, "seq": *seq})).await;
-            }
-            m = c.next_or_close(S) => {
-                let m = m.expect("the server stays up");
-                if until(&m) {
-                    return m;
-                }
-            }
-        }
-        assert!(started.elapsed() < timeout, "waited {timeout:?} for {what}");
     }
 }
 

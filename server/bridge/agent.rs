@@ -41,26 +41,15 @@ pub async fn run(
     loop {
         // An attempt runs to its end or its timeout (a slow network is not a dead one).
         let attempt = tokio::select! {
-            r = tokio::time::timeout(
-                super::CONNECT_TIMEOUT,
-                tokio_tungstenite::connect_async_with_config(full.as_str(), None, true),
-            ) => r,
+            r = super::connect(&full) => r,
             _ = &mut shutdown => break,
         };
-        let failure = match attempt {
-            Ok(Ok((ws, _))) => Ok(ws),
-            Ok(Err(tokio_tungstenite::tungstenite::Error::Http(r))) if r.status() == 401 => {
+        let mut ws = match attempt {
+            Ok(ws) => ws,
+            Err(super::ConnectError::Refused) => {
                 anyhow::bail!("{url}: the server refused the token (401)");
             }
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(_) => Err(format!(
-                "no answer within {} s",
-                super::CONNECT_TIMEOUT.as_secs()
-            )),
-        };
-        let mut ws = match failure {
-            Ok(ws) => ws,
-            Err(e) => {
+            Err(super::ConnectError::Failed(e)) => {
                 let wait = backoff.failed();
                 tracing::warn!(error = %e, retry_s = wait.as_secs_f64(), "cannot reach the server");
                 tokio::select! {

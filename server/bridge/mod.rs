@@ -41,6 +41,9 @@ pub const LIVENESS: std::time::Duration = std::time::Duration::from_secs(1);
 pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
 /// How long shutdown waits for a link to write its last stop.
 pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+/// At shutdown, how long a link reads on after its close for the peer's answer (within the
+/// grace): a socket closed with unread bytes is reset, and a reset can discard the stop.
+pub const CLOSE_DRAIN: std::time::Duration = std::time::Duration::from_millis(300);
 /// A connected link that has heard nothing of what it subscribed (odometry, telemetry) for
 /// this long says so: a wrong topic, a robot driver that is not running.
 pub const NO_DATA_AFTER: std::time::Duration = std::time::Duration::from_secs(3);
@@ -110,6 +113,39 @@ fn jitter(step: std::time::Duration) -> std::time::Duration {
     use rand::Rng;
     let f: f64 = rand::rng().random_range(0.5..=1.0);
     step.mul_f64(f)
+}
+
+/// A websocket to a robot-side peer, as the clients open them (Nagle off).
+pub type ClientSocket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Why a connection attempt failed.
+#[derive(Debug)]
+pub enum ConnectError {
+    /// The peer answered with HTTP 401: the token is wrong (retrying will not help).
+    Refused,
+    /// Anything else, in words (unreachable, reset, no answer within the timeout).
+    Failed(String),
+}
+
+/// One connection attempt to `url`: it runs to completion or to [`CONNECT_TIMEOUT`].
+pub async fn connect(url: &str) -> Result<ClientSocket, ConnectError> {
+    let attempt = tokio::time::timeout(
+        CONNECT_TIMEOUT,
+        tokio_tungstenite::connect_async_with_config(url, None, true),
+    )
+    .await;
+    match attempt {
+        Ok(Ok((ws, _))) => Ok(ws),
+        Ok(Err(tokio_tungstenite::tungstenite::Error::Http(r))) if r.status() == 401 => {
+            Err(ConnectError::Refused)
+        }
+        Ok(Err(e)) => Err(ConnectError::Failed(e.to_string())),
+        Err(_) => Err(ConnectError::Failed(format!(
+            "no answer within {} s",
+            CONNECT_TIMEOUT.as_secs()
+        ))),
+    }
 }
 
 /// Resolves when the command sender is dropped (the control loop stopped), whatever the

@@ -360,6 +360,14 @@ async fn serve(
                         Err(e) => super::LinkEnd::Failed(e),
                     };
                     let _ = tokio::time::timeout(Duration::from_millis(100), socket.send(Message::Close(None))).await;
+                    // Read until the robot answers the close: bytes left unread at exit make
+                    // the kernel reset the connection, and a reset can discard the stop still
+                    // waiting in the robot's receive buffer.
+                    let _ = tokio::time::timeout(super::CLOSE_DRAIN, async {
+                        while let Some(Ok(m)) = socket.recv().await {
+                            if matches!(m, Message::Close(_)) { break; }
+                        }
+                    }).await;
                     return Ended::Shutdown(end);
                 }
                 let c = *commands.borrow_and_update();

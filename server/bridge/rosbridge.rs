@@ -233,21 +233,13 @@ async fn run(
     loop {
         // An attempt runs to its end or its timeout; only the control loop's end cancels it.
         let attempt = tokio::select! {
-            r = tokio::time::timeout(
-                super::CONNECT_TIMEOUT,
-                tokio_tungstenite::connect_async_with_config(p.url.as_str(), None, true),
-            ) => r,
+            r = super::connect(&p.url) => r.map_err(|e| match e {
+                super::ConnectError::Refused => "rosbridge refused us (401)".to_string(),
+                super::ConnectError::Failed(e) => e,
+            }),
             _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
         };
-        let failure = match attempt {
-            Ok(Ok((ws, _))) => Ok(ws),
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(_) => Err(format!(
-                "no answer within {} s",
-                super::CONNECT_TIMEOUT.as_secs()
-            )),
-        };
-        let mut ws = match failure {
+        let mut ws = match attempt {
             Ok(ws) => ws,
             Err(e) => {
                 let wait = backoff.failed();
@@ -324,6 +316,11 @@ async fn run(
                             Err(e) => super::LinkEnd::Failed(e.to_string()),
                         };
                         let _ = tokio::time::timeout(Duration::from_millis(100), ws.close(None)).await;
+                        // Read to rosbridge's close reply: unread bytes at exit would reset
+                        // the connection, which can discard the stop on the other side.
+                        let _ = tokio::time::timeout(super::CLOSE_DRAIN, async {
+                            while let Some(Ok(_)) = ws.next().await {}
+                        }).await;
                         health.send_modify(super::LinkHealth::down);
                         return end;
                     }

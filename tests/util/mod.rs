@@ -259,6 +259,35 @@ impl Client {
     }
 }
 
+/// Holds `(v, w)` at 20 Hz as an operator does until `until` holds of a server message
+/// (returned) or of the world (`None`); panics after `timeout`.
+pub async fn hold(
+    c: &mut Client,
+    (v, w): (f64, f64),
+    seq: &mut u64,
+    timeout: Duration,
+    what: &str,
+    mut until: impl FnMut(&Value) -> bool,
+) -> Value {
+    let started = Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                *seq += 1;
+                c.send(serde_json::json!({"type": "cmd", "v": v, "w": w, "seq": *seq})).await;
+            }
+            m = c.next_or_close(Duration::from_secs(1)) => {
+                let m = m.expect("the server stays up");
+                if until(&m) {
+                    return m;
+                }
+            }
+        }
+        assert!(started.elapsed() < timeout, "waited {timeout:?} for {what}");
+    }
+}
+
 /// Reads an MCAP file with the independent Python `mcap` package (`scripts/read_mcap.py`,
 /// which `.ci/run` installs; `TRACKSIGHT_PYTHON` names another interpreter): per-topic
 /// counts, schemas, /cmd sequence, summary count, sequence-number continuity.
