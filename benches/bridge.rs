@@ -2,7 +2,7 @@
 //! - the link's round trip (server ping -> `tracksight sim-robot`'s agent -> pong), every
 //!   single heartbeat over 20 s, while the simulated robot streams 50 Hz telemetry;
 //! - operator command to robot: a dashboard client sends `cmd` over `/ws`, a robot agent
-//!   on `/robot` receives it from the server; median and p99 over 2,000 commands. This is
+//!   on `/robot` receives it from the server; median and p99 over 1,000 commands 12 ms apart. This is
 //!   the server's added latency plus two loopback socket hops.
 
 use futures_util::{SinkExt, StreamExt};
@@ -203,7 +203,9 @@ fn main() {
         let (mut sink, mut stream) = ws.split();
         let drain = tokio::spawn(async move { while stream.next().await.is_some() {} });
         let mut lat = Vec::new();
-        for seq in 1..=2000u64 {
+        // An operator's pace or faster (12 ms apart; a link sends a new command at once
+        // unless the last new one went less than half its 20 ms period before).
+        for seq in 1..=1000u64 {
             let sent = Instant::now();
             let m = serde_json::json!({"type": "cmd", "v": 0.2, "w": 0.0, "seq": seq});
             sink.send(Message::Text(m.to_string().into())).await.unwrap();
@@ -214,7 +216,7 @@ fn main() {
                     break;
                 }
             }
-            tokio::time::sleep(Duration::from_millis(2)).await;
+            tokio::time::sleep(Duration::from_millis(12)).await;
         }
         println!(
             "operator cmd over /ws -> server -> robot on /robot (loopback): median {:.3} ms, p99 {:.3} ms over {}",

@@ -184,7 +184,9 @@ pub struct Pacer {
     period: std::time::Duration,
     idle: CmdIdle,
     sent: Option<(Twist, u64)>,
-    sent_at: Option<Instant>,
+    /// When a new command last went at once (periodic sends do not count: an operator's
+    /// command right after one is not held back).
+    changed_at: Option<Instant>,
     next: Option<Instant>,
     active_until: Option<Instant>,
 }
@@ -198,7 +200,7 @@ impl Pacer {
             period,
             idle,
             sent: None,
-            sent_at: None,
+            changed_at: None,
             next: None,
             active_until: None,
         }
@@ -219,14 +221,14 @@ impl Pacer {
     fn send(&mut self, c: &RobotCommand, now: Instant) -> Twist {
         let twist = c.in_force_at(now);
         self.sent = Some((twist, c.seq));
-        self.sent_at = Some(now);
         self.next = Some(now + self.period);
         twist
     }
 
-    /// The command changed: what to send at once, if it is new. New commands closer than
-    /// half a period to the last send wait for that moment (the link's rate is a cap too:
-    /// a client sending 500 commands a second does not fill a slow link).
+    /// The command changed: what to send at once, if it is new. A new command closer than
+    /// half a period to the last new one sent at once waits for that moment (the link's
+    /// rate is a cap too: a client sending 500 commands a second does not fill a slow
+    /// link; an operator's 20 Hz goes at once).
     pub fn on_change(&mut self, c: &RobotCommand, now: Instant) -> Option<Twist> {
         let new = self
             .sent
@@ -234,13 +236,16 @@ impl Pacer {
         if !(self.allowed(c, now) && new) {
             return None;
         }
-        let soonest = self.sent_at.map(|at| at + self.period / 2);
+        let soonest = self.changed_at.map(|at| at + self.period / 2);
         match soonest {
             Some(at) if now < at => {
                 self.next = Some(self.next.map_or(at, |n| n.min(at)));
                 None
             }
-            _ => Some(self.send(c, now)),
+            _ => {
+                self.changed_at = Some(now);
+                Some(self.send(c, now))
+            }
         }
     }
 
@@ -257,7 +262,6 @@ impl Pacer {
     /// A stop sent outside the pacing (the first word on a new connection).
     pub fn sent_stop(&mut self, now: Instant) {
         self.sent = Some((Twist::ZERO, 0));
-        self.sent_at = Some(now);
         self.next = Some(now + self.period);
     }
 }
@@ -682,7 +686,7 @@ mod tests {
         p.sent_stop(t0);
         assert_eq!(p.due(t0), ms(20));
         let go = |v: f64| Some(Twist::new(v, 0.0));
-        // New motion: at once, and the period restarts from it.
+        // New motion: at once (even right after a periodic send), and the period restarts.
         assert_eq!(p.on_change(&cmd(0.3, 1, ms(12), true), ms(12)), go(0.3));
         assert_eq!(p.due(ms(12)), ms(32));
         // The same command re-issued (a telemetry sample, a health change): not again.
