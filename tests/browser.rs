@@ -476,6 +476,11 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     })
     .await;
     assert!(status.contains("edges simulated"), "{status}");
+    // The Control card says the robot drives itself.
+    wait_text(c, "control-status", "AUTO in the Control card", |t| {
+        t.contains("AUTO")
+    })
+    .await;
     d.screenshot("auto.png").await;
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
@@ -1053,7 +1058,7 @@ async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
         c.set_window_size(w, h).await.unwrap();
         let inside = c
             .execute(
-                &js("document.querySelector('.side').scrollTop = 1e6; const r = document.getElementById('estop').getBoundingClientRect(); return r.bottom <= innerHeight && r.top >= 0 && r.height >= 50 && r.right <= innerWidth;"),
+                &js("document.getElementById('side-scroll').scrollTop = 1e6; const r = document.getElementById('estop').getBoundingClientRect(); return r.bottom <= innerHeight && r.top >= 0 && r.height >= 50 && r.right <= innerWidth;"),
                 vec![],
             )
             .await

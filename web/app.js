@@ -417,10 +417,13 @@ function updateControl() {
     st.textContent = "Replay: watching a recording";
     st.dataset.role = "viewer";
   } else if (state.youControl) {
-    st.textContent = "You are in control";
+    const mode = state.telemetry ? state.telemetry.mode : "manual";
+    st.textContent = mode === "auto" ? "You are in control · AUTO: the robot drives itself to the goal"
+      : mode === "assist" ? "You are in control · ASSIST on" : "You are in control";
     st.dataset.role = "controller";
   } else if (state.controller != null) {
-    st.textContent = `Watching: client ${state.controller} is in control`;
+    const mode = state.telemetry ? state.telemetry.mode : "manual";
+    st.textContent = `Watching: client ${state.controller} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
     st.dataset.role = "other";
   } else {
     st.textContent = "Watching: nobody is in control";
