@@ -5,6 +5,8 @@
 //!   on `/robot` receives it from the server; median and p99 over 1,000 commands 12 ms apart. This is
 //!   the server's added latency plus two loopback socket hops.
 
+mod common;
+
 use futures_util::{SinkExt, StreamExt};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
@@ -14,25 +16,6 @@ const TOKEN: &str = "bench-token-0123";
 fn pct(mut v: Vec<f64>, p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
-async fn server() -> (std::net::SocketAddr, tokio::sync::oneshot::Sender<()>) {
-    let config = tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        bridge: "robot-ws".into(),
-        token: Some(TOKEN.into()),
-        terrain_model: Some("off".into()),
-        ..Default::default()
-    }
-    .check()
-    .expect("config");
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(tracksight::app::run(config, listener, async move {
-        let _ = rx.await;
-    }));
-    (addr, tx)
 }
 
 async fn dashboard(addr: std::net::SocketAddr) -> tracksight_ws::Ws {
@@ -53,11 +36,7 @@ mod tracksight_ws {
 }
 
 fn main() {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     rt.block_on(async {
         // 1. The link's round trip with the reference agent: the robot-ws bridge behind its
         // own /robot route, the control loop's 50 Hz commands simulated, every heartbeat's
@@ -146,7 +125,7 @@ fn main() {
         served.abort();
 
         // 2. Operator command to robot through the server.
-        let (addr, stop) = server().await;
+        let (addr, stop) = common::server("robot-ws", TOKEN).await;
         let (mut robot, _) = tokio_tungstenite::connect_async_with_config(
             format!("ws://{addr}/robot?token={TOKEN}"),
             None,

@@ -2,6 +2,8 @@
 //! pad standing in for gilrs), through the mapping and the control loop, to the command the
 //! robot bridge sees. `cargo bench --bench gamepad` prints the median and 99th percentile.
 
+mod common;
+
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 use tracksight::bridge::{BridgeLink, RobotCommand};
@@ -11,11 +13,7 @@ use tracksight::robot::RobotDescription;
 use tracksight::runtime::{self, ControlParams};
 
 fn main() {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     rt.block_on(async {
         let (cmd_tx, mut cmd_rx) = watch::channel(RobotCommand::stop());
         let (_tel_tx, tel_rx) = mpsc::channel(8);

@@ -10,6 +10,8 @@
 //!   `/cmd_vel`;
 //! - an outage of 3 s (connections refused): time from the peer's return to driving.
 
+mod common;
+
 #[path = "../tests/util/proxy.rs"]
 mod proxy;
 #[path = "../tests/util/rosbridge.rs"]
@@ -30,26 +32,6 @@ type Ws =
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
-}
-
-async fn server(bridge: String) -> (SocketAddr, tokio::sync::oneshot::Sender<()>) {
-    let config = tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        bridge,
-        token: Some(TOKEN.into()),
-        terrain_model: Some("off".into()),
-        no_gamepad: true,
-        ..Default::default()
-    }
-    .check()
-    .expect("config");
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(tracksight::app::run(config, listener, async move {
-        let _ = rx.await;
-    }));
-    (addr, tx)
 }
 
 async fn dashboard(addr: SocketAddr) -> Ws {
@@ -94,11 +76,7 @@ async fn take_control(ws: &mut Ws) {
 }
 
 fn main() {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     rt.block_on(async {
         for delay_ms in [5u64, 20, 100] {
             let delay = Duration::from_millis(delay_ms);
@@ -112,14 +90,14 @@ fn main() {
                 .await;
                 let proxy = proxy::Proxy::start(relay.addr, delay).await;
                 let t0 = Instant::now();
-                let (addr, stop) = server(format!("rosbridge://{}", proxy.addr)).await;
+                let (addr, stop) = common::server(&format!("rosbridge://{}", proxy.addr), TOKEN).await;
                 let mut d = dashboard(addr).await;
                 until(&mut d, None, ok).await;
                 ros.push(t0.elapsed().as_secs_f64() * 1e3);
                 assert_eq!(proxy.accepted(), 1);
                 let _ = stop.send(());
 
-                let (addr, stop) = server("robot-ws".into()).await;
+                let (addr, stop) = common::server("robot-ws", TOKEN).await;
                 let proxy = proxy::Proxy::start(addr, delay).await;
                 let url = format!("ws://{}/robot", proxy.addr);
                 let sim = tracksight::config::SimRobotArgs {
@@ -164,7 +142,7 @@ fn main() {
             })
             .await;
             let proxy = proxy::Proxy::start(relay.addr, Duration::from_millis(20)).await;
-            let (addr, stop) = server(format!("rosbridge://{}", proxy.addr)).await;
+            let (addr, stop) = common::server(&format!("rosbridge://{}", proxy.addr), TOKEN).await;
             let mut d = dashboard(addr).await;
             until(&mut d, None, ok).await;
             take_control(&mut d).await;

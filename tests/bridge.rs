@@ -22,20 +22,7 @@ fn robot_ws_server_args() -> tracksight::config::ServeArgs {
 }
 
 fn agent(server: &Server) -> std::process::Child {
-    crate::cli::exe()
-        .args([
-            "sim-robot",
-            "--terrain",
-            "flat",
-            "--token",
-            TOKEN,
-            "--connect",
-        ])
-        .arg(format!("ws://{}/robot", server.addr))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("sim-robot starts")
+    crate::util::process::sim_robot(server.addr, TOKEN)
 }
 
 /// `sim-robot` in its own process over robot-ws passes the embedded robot's drive test;

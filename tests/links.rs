@@ -91,20 +91,7 @@ async fn sim_robot_connects_and_drives_through_delay_with_a_single_attempt() {
         .await;
         let proxy = Proxy::start(server.addr, delay).await;
         let started = Instant::now();
-        let mut agent = crate::cli::exe()
-            .args([
-                "sim-robot",
-                "--terrain",
-                "flat",
-                "--token",
-                TOKEN,
-                "--connect",
-            ])
-            .arg(format!("ws://{}/robot", proxy.addr))
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("sim-robot starts");
+        let mut agent = crate::util::process::sim_robot(proxy.addr, TOKEN);
         let mut c = Client::connect(&server).await;
         c.wait_for(2 * S + delay, "the robot linked", |v| {
             v["type"] == "telemetry" && v["link"] == "ok"

@@ -8,6 +8,25 @@ const S: Duration = Duration::from_secs(1);
 /// The token every `ServeProcess` is started with.
 pub const TOKEN: &str = "process-test-token";
 
+/// `tracksight sim-robot` (on the flat terrain) linking to the server at `addr` with
+/// `token`, its output discarded.
+pub fn sim_robot(addr: SocketAddr, token: &str) -> std::process::Child {
+    crate::cli::exe()
+        .args([
+            "sim-robot",
+            "--terrain",
+            "flat",
+            "--token",
+            token,
+            "--connect",
+        ])
+        .arg(format!("ws://{addr}/robot"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("sim-robot starts")
+}
+
 /// `tracksight serve` as its own process, with the address it prints.
 pub struct ServeProcess {
     pub child: std::process::Child,

@@ -1,0 +1,162 @@
+//! The control loop's watch over what it is told: a controller whose session stopped
+//! answering (the robot waits, then control is released and everyone is told why), and a
+//! jump in the robot's reported pose (an event; the estimators and auto mode start again).
+
+use super::{Loop, Mode};
+use crate::sim::RobotSample;
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// A jump in the robot's reported pose: a restarted robot driver, a relocalisation, an
+/// odometry reset. The trail breaks there and the estimators start again.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PoseJump {
+    /// Server clock when it was seen (s).
+    pub t: f64,
+    /// Where the robot was and where it is now said to be (m).
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    pub distance_m: f64,
+    /// Robot clock before and after (s).
+    pub robot_t: [f64; 2],
+    /// In plain words.
+    pub reason: String,
+}
+
+/// Farther than this between two samples, beyond what the robot could drive at its top
+/// speed in between, is a jump.
+pub const POSE_JUMP_M: f64 = 0.5;
+
+/// Whether `next` is a jump from `prev`, and why: time going back, or a move farther than
+/// [`POSE_JUMP_M`] plus what `max_speed_mps` covers in the time between.
+pub fn pose_jump(prev: &RobotSample, next: &RobotSample, max_speed_mps: f64) -> Option<String> {
+    let d = (next.pose.x - prev.pose.x).hypot(next.pose.y - prev.pose.y);
+    let dt = next.t - prev.t;
+    let far = d > POSE_JUMP_M + max_speed_mps.abs() * dt.max(0.0);
+    match (far, dt < 0.0) {
+        (false, false) => None,
+        (true, false) => Some(format!(
+            "the robot's pose jumped {d:.2} m in {dt:.2} s (an odometry reset or a relocalisation?)"
+        )),
+        (false, true) => Some(format!(
+            "the robot's clock went back {:.2} s (a restarted robot driver?)",
+            -dt
+        )),
+        (true, true) => Some(format!(
+            "the robot's pose jumped {d:.2} m and its clock went back {:.2} s (a restarted robot driver?)",
+            -dt
+        )),
+    }
+}
+
+impl Loop {
+    /// A controller lapsed for longer than [`ControlParams::release_after_lapse`] loses
+    /// control, and everyone is told why.
+    pub(super) fn supervise(&mut self, now: Instant) {
+        let (Some(client), Some(at)) = (self.controller, self.lapsed) else {
+            return;
+        };
+        if now.duration_since(at) < self.params.release_after_lapse {
+            return;
+        }
+        let why = format!(
+            "control released: client {client}'s dashboard stopped answering {:.0} s ago",
+            now.duration_since(at).as_secs_f64()
+        );
+        tracing::warn!(client, "{why}");
+        self.controller = None;
+        self.lapsed = None;
+        self.mode = Mode::Manual;
+        self.last_cmd = None;
+        self.end_auto("cancelled", why.clone());
+        self.control_note = Some(why.into());
+    }
+
+    /// A new measurement that jumped from the last one is an event: logged, counted, and
+    /// the estimators (slip EKF, terrain window, auto mode's clock) start again from it.
+    pub(super) fn check_jump(&mut self, s: &RobotSample, now: Instant) {
+        let Some((prev, _)) = self.latest else {
+            return;
+        };
+        let Some(reason) = pose_jump(&prev, s, self.limits.max_linear_mps) else {
+            return;
+        };
+        let distance_m = (s.pose.x - prev.pose.x).hypot(s.pose.y - prev.pose.y);
+        tracing::warn!(
+            from_x = prev.pose.x,
+            from_y = prev.pose.y,
+            to_x = s.pose.x,
+            to_y = s.pose.y,
+            "{reason}; the estimators start again"
+        );
+        self.pose_jumps += 1;
+        self.pose_jump = Some(Arc::new(PoseJump {
+            t: now.duration_since(self.started).as_secs_f64(),
+            from: [prev.pose.x, prev.pose.y],
+            to: [s.pose.x, s.pose.y],
+            distance_m,
+            robot_t: [prev.t, s.t],
+            reason,
+        }));
+        self.ekf = crate::estimate::SlipEkf::new(self.params.ekf);
+        self.ekf_t = None;
+        self.adrc_snapshot = None;
+        self.adrc_refreshed = None;
+        if let Some(c) = self.classifier.as_mut() {
+            c.reset();
+        }
+        // Auto mode's plan was made from where the robot was said to be: following it
+        // from the new pose could drive anywhere. Stop; the operator sets the goal again.
+        if self.auto.is_some() {
+            let why = self
+                .pose_jump
+                .as_ref()
+                .map_or(String::new(), |j| j.reason.clone());
+            self.end_auto(
+                "failed",
+                format!("{why}: auto mode stopped; set the goal again"),
+            );
+            if self.mode == Mode::Auto {
+                self.mode = Mode::Manual;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::{Pose, Twist};
+
+    fn at(t: f64, x: f64, y: f64) -> RobotSample {
+        RobotSample {
+            t,
+            pose: Pose {
+                x,
+                y,
+                ..Pose::default()
+            },
+            twist: Twist::ZERO,
+            track_mps: [0.0; 2],
+            cmd_seq: 0,
+        }
+    }
+
+    #[test]
+    fn a_pose_jump_is_a_move_beyond_reach_or_time_going_back() {
+        // 50 Hz at 1 m/s: 2 cm a sample, no jump.
+        assert_eq!(
+            pose_jump(&at(1.0, 0.0, 0.0), &at(1.02, 0.02, 0.0), 1.0),
+            None
+        );
+        // A second without samples at top speed: 1 m is reachable, 11.6 m is not.
+        assert_eq!(pose_jump(&at(1.0, 0.0, 0.0), &at(2.0, 1.2, 0.0), 1.0), None);
+        let e = pose_jump(&at(1.0, 0.0, 0.0), &at(1.02, 11.6, 0.0), 1.0).unwrap();
+        assert!(e.contains("jumped 11.60 m"), "{e}");
+        let e = pose_jump(&at(30.0, 0.0, 0.0), &at(0.1, 0.0, 0.0), 1.0).unwrap();
+        assert!(e.contains("clock went back 29.90 s"), "{e}");
+        let e = pose_jump(&at(30.0, 0.0, 0.0), &at(0.1, 11.6, 0.0), 1.0).unwrap();
+        assert!(e.contains("jumped 11.60 m and its clock went back"), "{e}");
+    }
+}
