@@ -4,10 +4,10 @@
 
 use std::sync::Arc;
 use std::time::Instant;
-use tracksight::classify::collect::{self, PADS};
 use tracksight::classify::data::Sample;
 use tracksight::classify::model::{Score, WindowState};
 use tracksight::classify::{Classifier, TerrainModel, WindowParams, WindowedLs};
+use tracksight::lab::collect::{self, PADS};
 
 fn drive(pad: &str, seed: u64, seconds: f64) -> tracksight::classify::data::Drive {
     collect::drive_builtin(pad, seed, seconds).expect("a built-in pad")

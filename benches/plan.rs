@@ -41,7 +41,10 @@ fn bench(c: &mut Criterion) {
     let params = p.params();
     // Edges spread over the whole site: every 37th cell, all 8 directions.
     let cells: Vec<usize> = (0..g.len()).step_by(37).collect();
-    let worlds: Vec<_> = cells.iter().map(|&c| (c, p.edge_world(c))).collect();
+    let worlds: Vec<_> = cells
+        .iter()
+        .map(|&c| (c, p.edge_world(c).unwrap()))
+        .collect();
     let mut times = Vec::new();
     let (mut ok_ms, mut bad_ms) = (Vec::new(), Vec::new());
     for (c, w) in &worlds {
@@ -69,7 +72,7 @@ fn bench(c: &mut Criterion) {
     let build = {
         let t = Instant::now();
         for &c in cells.iter().take(50) {
-            std::hint::black_box(p.edge_world(c));
+            std::hint::black_box(p.edge_world(c).unwrap());
         }
         t.elapsed().as_secs_f64() * 1e3 / 50.0
     };

@@ -79,7 +79,7 @@ pub async fn run_with_pad(
         planner: plan_handle.clone(),
         obstacles: Arc::new(config.terrain.obstacles.clone()),
         controller: plan_params.controller,
-        stuck: crate::plan::drive::StuckParams::default(),
+        stuck: crate::control::follow::StuckParams::default(),
         half_size_m: [
             config.robot.chassis.length_m / 2.0,
             config.robot.chassis.width_m / 2.0,

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 /// A full 6-DoF pose of the robot body in the world frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Pose {
     pub x: f64,
     pub y: f64,
@@ -17,7 +17,7 @@ pub struct Pose {
 }
 
 /// A unicycle velocity: forward speed `v` (m/s) and yaw rate `w` (rad/s).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Twist {
     pub v: f64,
     pub w: f64,

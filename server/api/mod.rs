@@ -3,6 +3,8 @@
 
 pub mod auth;
 pub mod door;
+mod fanout;
+pub mod handle;
 pub mod recording;
 pub(crate) mod ws;
 
@@ -39,7 +41,7 @@ pub const PATCH_MAX_RESOLUTION_M: f64 = 1.0;
 pub const PATCH_MAX_SIZE_M: f64 = 20.0;
 
 /// Version of the websocket protocol in `hello`.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub use crate::protocol::PROTOCOL_VERSION;
 
 /// What every handler can reach: the parts the server was built from (through `Deref`)
 /// and what the API derives from them once.
@@ -461,7 +463,7 @@ async fn predict(
     if !req.cmd.is_finite() {
         return bad("cmd: v and w must be finite".into());
     }
-    if let Some(e) = ws::absurd(req.cmd, &s.robot.limits) {
+    if let Some(e) = handle::absurd(req.cmd, &s.robot.limits) {
         return bad(format!("cmd: {e}"));
     }
     // The live predictor and the operator come first: a flood of requests waits its turn

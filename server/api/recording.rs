@@ -1,12 +1,12 @@
 //! Recording on and off while the server runs: `serve --record DIR` starts at launch, the
 //! dashboard's record button (the `record` message) starts and stops it. Each recording
-//! is a [`Recorder`] thread and the tap task that feeds it ([`super::ws::record_loop`]).
+//! is a [`Recorder`] thread and the tap task that feeds it ([`super::fanout::record_loop`]).
 
 use crate::input::gamepad::PadStatus;
+use crate::protocol::RecordingStatus;
 use crate::record::{RecordError, RecordParams, Recorder};
 use crate::runtime::predict::LivePrediction;
 use crate::runtime::RobotState;
-use serde_json::json;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -35,7 +35,7 @@ pub struct Recording {
     /// Bumped on every start and stop, so sessions tell their dashboards at once.
     generation: AtomicU64,
     /// What the last recording did, shown after it stops.
-    last: Mutex<Option<serde_json::Value>>,
+    last: Mutex<Option<RecordingStatus>>,
 }
 
 impl Recording {
@@ -75,7 +75,7 @@ impl Recording {
         let (recorder, thread) = Recorder::start(self.params.clone())?;
         let (stop_tap, stop_rx) = watch::channel(false);
         let s = self.sources.clone();
-        let tap = tokio::spawn(super::ws::record_loop(
+        let tap = tokio::spawn(super::fanout::record_loop(
             s.state,
             s.predictions,
             s.pad,
@@ -132,27 +132,27 @@ impl Recording {
         self.generation.load(Ordering::Acquire)
     }
 
-    fn describe(stats: &crate::record::RecordStats, on: bool) -> serde_json::Value {
+    fn describe(stats: &crate::record::RecordStats, on: bool) -> RecordingStatus {
         let files: Vec<String> = stats
             .files
             .lock()
             .map(|f| f.iter().map(|p| p.display().to_string()).collect())
             .unwrap_or_default();
         let failed = stats.failed.lock().ok().and_then(|f| f.clone());
-        json!({
+        RecordingStatus {
             // A recorder that failed writes nothing more: it is not on.
-            "on": on && failed.is_none(),
-            "error": failed,
-            "file": files.last(),
-            "files": files,
-            "written": stats.written.load(Ordering::Relaxed),
-            "dropped": stats.dropped.load(Ordering::Relaxed),
-        })
+            on: on && failed.is_none(),
+            error: failed,
+            file: files.last().cloned(),
+            files,
+            written: stats.written.load(Ordering::Relaxed),
+            dropped: stats.dropped.load(Ordering::Relaxed),
+            dir: String::new(),
+        }
     }
 
-    /// The `recording` message: `{"type": "recording", "on", "dir", "file", "files",
-    /// "written", "dropped"}` (the last recording's figures while off).
-    pub fn status(&self) -> serde_json::Value {
+    /// The `recording` message (the last recording's figures while off).
+    pub fn status(&self) -> RecordingStatus {
         let mut v = match self.recorder() {
             Some(r) => Self::describe(r.stats(), true),
             None => self
@@ -160,12 +160,9 @@ impl Recording {
                 .lock()
                 .ok()
                 .and_then(|l| l.clone())
-                .unwrap_or_else(
-                    || json!({"on": false, "file": null, "files": [], "written": 0, "dropped": 0}),
-                ),
+                .unwrap_or_default(),
         };
-        v["type"] = "recording".into();
-        v["dir"] = self.params.dir.display().to_string().into();
+        v.dir = self.params.dir.display().to_string();
         v
     }
 }

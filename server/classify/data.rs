@@ -2,8 +2,18 @@
 //! optional `label`, columns in any order, extra columns ignored). Pure: the caller reads
 //! the file.
 
-pub use super::collect::Sample;
 use std::path::{Path, PathBuf};
+
+/// One sample of a drive: the robot's pose and its measured motion (track encoders).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub omega: f64,
+}
 
 /// One drive read from a file.
 #[derive(Debug, Clone, PartialEq)]

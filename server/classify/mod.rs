@@ -5,11 +5,9 @@
 //!
 //! Pure and synchronous.
 
-pub mod collect;
 pub mod data;
 pub mod model;
 pub mod pca;
-pub mod study;
 pub mod svm;
 pub mod window;
 

@@ -474,7 +474,7 @@ fn class_of(classes: &[String], l: &str) -> usize {
 }
 
 /// The state of the window behind a classification.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum WindowState {
     /// Not enough samples yet: no label.
@@ -627,50 +627,5 @@ impl Classifier {
             }
         }
         &self.out
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::classify::collect;
-
-    fn share(out: &[Classified], label: &str) -> f64 {
-        let ready: Vec<_> = out
-            .iter()
-            .filter(|c| c.window == WindowState::Ready)
-            .collect();
-        ready
-            .iter()
-            .filter(|c| c.label.as_deref() == Some(label))
-            .count() as f64
-            / ready.len().max(1) as f64
-    }
-
-    /// A weight pattern far from every terrain (here the heading turning by itself at
-    /// 0.1 rad/s, as a failing track or a robot being pushed would look) is reported as
-    /// unfamiliar; the same drive unharmed is named, and never called unfamiliar.
-    #[test]
-    fn a_pattern_far_from_every_terrain_is_unfamiliar_not_forced_into_a_class() {
-        let model = Arc::new(TerrainModel::builtin().unwrap());
-        let drive = collect::drive_builtin("pad-vinyl", 61, 120.0)
-            .unwrap()
-            .samples;
-        let known = model.run(&drive);
-        assert!(share(&known, "vinyl") > 0.85, "{}", share(&known, "vinyl"));
-        assert!(share(&known, UNFAMILIAR) < 0.02);
-        let faulty: Vec<Sample> = drive
-            .iter()
-            .map(|s| Sample {
-                theta: crate::geom::wrap_angle(s.theta + 0.1 * s.t),
-                ..*s
-            })
-            .collect();
-        let out = model.run(&faulty);
-        assert!(share(&out, UNFAMILIAR) > 0.8, "{}", share(&out, UNFAMILIAR));
-        // Scores still sum to one and name the classes in the model's order.
-        let last = out.last().unwrap();
-        assert_eq!(last.scores.len(), model.classes.len());
-        assert!((last.scores.iter().sum::<f64>() - 1.0).abs() < 1e-9);
     }
 }

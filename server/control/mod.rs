@@ -17,6 +17,8 @@
 //! Pure and synchronous: the caller passes the pose, the goal, what the range sensors see
 //! and the time step.
 
+pub mod follow;
+
 use crate::geom::{wrap_angle, PlanarPose, Twist};
 use crate::terrain::BoxObstacle;
 use serde::Serialize;

@@ -12,8 +12,6 @@
 //!
 //! Pure and synchronous: time comes in as `dt_s`.
 
-pub mod tracking;
-
 use crate::geom::{wrap_angle, Twist};
 use crate::robot::Limits;
 use nalgebra::{SMatrix, SVector};

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
 /// The gamepad's client id in the control loop.
-pub const GAMEPAD_CLIENT: ClientId = 0;
+pub const GAMEPAD_CLIENT: ClientId = ClientId::GAMEPAD;
 /// How often a held command is resent (the deadman needs fresh commands).
 const SEND_PERIOD: Duration = Duration::from_millis(50);
 
@@ -66,7 +66,7 @@ fn pad_event(e: &gilrs::EventType) -> Option<PadEvent> {
 }
 
 /// The station's gamepad as the dashboard shows it.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, schemars::JsonSchema)]
 pub struct PadStatus {
     pub connected: bool,
     pub name: Option<String>,

@@ -72,7 +72,7 @@ impl Part {
     }
 }
 
-/// Why the robot could not be placed.
+/// Why the world could not be built or the robot placed in it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlaceError {
     #[error(
@@ -88,6 +88,10 @@ pub enum PlaceError {
     },
     #[error("({x:.2}, {y:.2}) puts the robot inside obstacle {index}")]
     InObstacle { x: f64, y: f64, index: usize },
+    /// The terrain could not be made a collision mesh: no world is simulated on ground it
+    /// does not have (no flat plane in its place).
+    #[error("the terrain cannot be simulated: its collision mesh was refused ({0})")]
+    Ground(String),
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -173,7 +177,7 @@ impl RobotWorld {
         params: PhysicsParams,
         start: crate::geom::PlanarPose,
     ) -> Result<RobotWorld, PlaceError> {
-        let mut world = Self::unplaced(terrain, robot, params);
+        let mut world = Self::unplaced(terrain, robot, params)?;
         world.place(start)?;
         Ok(world)
     }
@@ -184,7 +188,7 @@ impl RobotWorld {
         terrain: Arc<Terrain>,
         robot: Arc<RobotDescription>,
         params: PhysicsParams,
-    ) -> RobotWorld {
+    ) -> Result<RobotWorld, PlaceError> {
         let integration = IntegrationParameters {
             dt: params.dt_s as f32,
             num_solver_iterations: params.solver_iterations.max(1),
@@ -195,7 +199,7 @@ impl RobotWorld {
         let mut colliders = ColliderSet::new();
         let mut bodies = RigidBodySet::new();
 
-        let ground = ground_collider(&terrain).user_data(Part::Ground as u128);
+        let ground = ground_collider(&terrain)?.user_data(Part::Ground as u128);
         colliders.insert(ground);
         for o in &terrain.obstacles {
             let b = ColliderBuilder::cuboid(
@@ -256,7 +260,7 @@ impl RobotWorld {
         let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
         let inertia_f64 = [inertia.x as f64, inertia.y as f64, inertia.z as f64];
         let robot_contacts = robot.tracks.contact_points;
-        RobotWorld {
+        Ok(RobotWorld {
             robot,
             params,
             integration,
@@ -279,7 +283,7 @@ impl RobotWorld {
             last_pose: Pose::default(),
             fresh: true,
             time_s: 0.0,
-        }
+        })
     }
 
     pub fn terrain(&self) -> &Arc<Terrain> {
@@ -646,7 +650,7 @@ const HULL_TOUCH_M: f32 = 0.005;
 /// (`FIX_INTERNAL_EDGES`, so spheres do not catch on internal edges) are computed once when
 /// it is built; a heightfield computes them at every contact query, which made it the most
 /// expensive part of a step. Set `TRACKSIGHT_HEIGHTFIELD=1` to compare.
-fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
+fn ground_collider(terrain: &Terrain) -> Result<ColliderBuilder, PlaceError> {
     let (nx, ny) = (terrain.nx, terrain.ny);
     if std::env::var_os("TRACKSIGHT_HEIGHTFIELD").is_some() {
         // parry's heightfield is y-up with rows along z and columns along x, centred on its
@@ -659,14 +663,14 @@ fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
             }
         }
         let c = terrain.center();
-        return ColliderBuilder::heightfield_with_flags(
+        return Ok(ColliderBuilder::heightfield_with_flags(
             Array2::new(ny, nx, data),
             v3(terrain.size_x(), 1.0, terrain.size_y()),
             HeightFieldFlags::FIX_INTERNAL_EDGES,
         )
         .translation(v3(c[0], c[1], 0.0))
         .rotation(v3(std::f64::consts::FRAC_PI_2, 0.0, 0.0))
-        .friction(terrain.default_friction as f32);
+        .friction(terrain.default_friction as f32));
     }
     let mut vertices = Vec::with_capacity(nx * ny);
     for j in 0..ny {
@@ -686,20 +690,15 @@ fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
             indices.push([a, c, d]);
         }
     }
-    match ColliderBuilder::trimesh_with_flags(
+    // A checked terrain is a regular grid of finite heights, which makes a valid mesh; a
+    // terrain that does not is an error, never a flat plane the predictor would call safe.
+    ColliderBuilder::trimesh_with_flags(
         vertices,
         indices,
         TriMeshFlags::FIX_INTERNAL_EDGES | TriMeshFlags::ORIENTED,
-    ) {
-        Ok(b) => b.friction(terrain.default_friction as f32),
-        // A checked terrain is a regular grid of finite heights, which always makes a valid
-        // mesh; keep a usable world anyway.
-        Err(e) => {
-            tracing::error!(error = %e, "terrain mesh refused; using a flat ground plane");
-            ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
-                .friction(terrain.default_friction as f32)
-        }
-    }
+    )
+    .map(|b| b.friction(terrain.default_friction as f32))
+    .map_err(|e| PlaceError::Ground(e.to_string()))
 }
 
 /// Separating-axis test of the robot's footprint (world corners) against a box's footprint.

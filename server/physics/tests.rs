@@ -355,3 +355,28 @@ fn the_ridge_blocks_except_at_its_saddle() {
     assert!(blocked < 2.75, "crossed the steep ridge: y {blocked}");
     assert!(saddle > 3.3, "could not cross the saddle: y {saddle}");
 }
+
+/// A terrain rapier refuses as a mesh (here one row of heights: no triangles) builds no
+/// world: no flat plane stands in for ground that is not simulated, and the predictor says
+/// `unknown` there, never `ok`.
+#[test]
+fn ground_that_cannot_be_meshed_is_an_error_not_a_flat_plane() {
+    let mut t = Terrain::flat("one-row", 4.0, 0.1, 0.8);
+    t.ny = 1;
+    t.heights.truncate(t.nx);
+    let t = Arc::new(t);
+    let e = RobotWorld::new(
+        t.clone(),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose::default(),
+    )
+    .map(|_| ())
+    .unwrap_err();
+    assert!(matches!(e, PlaceError::Ground(_)), "{e}");
+    assert!(e.to_string().contains("cannot be simulated"), "{e}");
+    assert_eq!(
+        crate::predict::Verdict::of_placement(&e),
+        crate::predict::Verdict::Unknown
+    );
+}

@@ -22,6 +22,19 @@ pub struct EdgeOutcome {
     pub failure: Option<Verdict>,
 }
 
+impl EdgeOutcome {
+    /// An edge that could not be simulated (no world to simulate it in): infeasible,
+    /// failure unknown.
+    pub fn unsimulated() -> Self {
+        EdgeOutcome {
+            feasible: false,
+            time_s: 0.0,
+            effort_m: 0.0,
+            failure: Some(Verdict::Unknown),
+        }
+    }
+}
+
 /// Simulates the closed loop from `from` to `to` in a clone of `template` (a world holding
 /// the terrain around `from`). The controller's goal threshold is `params.arrive_m`.
 pub fn simulate(

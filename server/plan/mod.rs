@@ -14,7 +14,6 @@
 //!
 //! Synchronous and pure except for the worker threads of the edge simulations.
 
-pub mod drive;
 pub mod dstar;
 pub mod edge;
 
@@ -598,7 +597,19 @@ impl Planner {
             .map(|(c, dirs)| {
                 let built = match templates.get(c) {
                     Some(_) => None,
-                    None => Some(local_world(terrain, robot, &params, grid, *c)),
+                    None => match local_world(terrain, robot, &params, grid, *c) {
+                        Ok(w) => Some(w),
+                        Err(e) => {
+                            // No ground to simulate on: every edge out of here is
+                            // infeasible, for a reason nobody can mistake for terrain.
+                            tracing::error!(cell = c, error = %e, "edges not simulated");
+                            let out = dirs
+                                .iter()
+                                .map(|&d| ((*c, d), EdgeOutcome::unsimulated()))
+                                .collect();
+                            return (*c, None, out);
+                        }
+                    },
                 };
                 let world = match &built {
                     Some(w) => w,
@@ -654,7 +665,7 @@ impl Planner {
     }
 
     /// The local world the edges out of cell `c` are simulated in (for benchmarks).
-    pub fn edge_world(&self, c: usize) -> RobotWorld {
+    pub fn edge_world(&self, c: usize) -> Result<RobotWorld, crate::physics::PlaceError> {
         local_world(&self.terrain, &self.robot, &self.params, self.graph.grid, c)
     }
 
@@ -768,7 +779,7 @@ fn local_world(
     params: &PlanParams,
     grid: Grid,
     c: usize,
-) -> RobotWorld {
+) -> Result<RobotWorld, crate::physics::PlaceError> {
     let [x, y] = grid.center(c);
     let r = grid.res * std::f64::consts::SQRT_2 + params.edge.margin_m;
     let crop = terrain

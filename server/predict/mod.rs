@@ -14,8 +14,6 @@ use serde::Serialize;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-pub mod eval;
-
 /// Tunables of a prediction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictParams {
@@ -56,7 +54,7 @@ impl Default for PredictParams {
 }
 
 /// The outcome of a prediction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
     Ok,
@@ -90,12 +88,14 @@ impl Verdict {
         match e {
             PlaceError::OffMap { .. } => Verdict::OffMap,
             PlaceError::InObstacle { .. } => Verdict::Collision,
+            // No world to simulate in: nothing is known about the ground, and never "ok".
+            PlaceError::Ground(_) => Verdict::Unknown,
         }
     }
 }
 
 /// The first failure on the predicted path.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Failure {
     pub kind: Verdict,
     /// Seconds from the start of the prediction.
@@ -105,7 +105,7 @@ pub struct Failure {
 }
 
 /// One point of the predicted trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct TrajectoryPoint {
     pub t: f64,
     pub x: f64,
@@ -131,7 +131,7 @@ impl TrajectoryPoint {
 }
 
 /// A prediction, as the CLI, the API and the websocket report it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Prediction {
     pub verdict: Verdict,
     pub failure: Option<Failure>,

@@ -188,55 +188,6 @@ fn standing_still_is_ok_and_a_slow_creep_is_not_judged_stuck() {
 }
 
 #[test]
-fn predictions_match_what_the_simulated_robot_then_does() {
-    let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
-    let r = eval::evaluate(terrain, storm(), PredictParams::default());
-    for o in &r.outcomes {
-        eprintln!(
-            "{:<22} predicted {:?} at {:?}, real {:?} at {:?}",
-            o.name, o.predicted, o.predicted_t, o.real, o.real_t
-        );
-    }
-    eprintln!(
-        "end-point error over {} predictions: mean {:.3} m, p95 {:.3} m; recall {:.2}, false alarms {:.2}",
-        r.end_errors_m.len(),
-        r.mean_end_error_m,
-        r.p95_end_error_m,
-        r.recall,
-        r.false_alarm_rate
-    );
-    let (risky, safe) = eval::disaster_site_drives();
-    // The scripted drives are what they claim to be, in reality.
-    let real_failures = r.outcomes.iter().filter(|o| o.real.is_failure()).count();
-    assert!(
-        real_failures >= risky.len() - 1,
-        "risky drives that did not fail in reality: {:?}",
-        r.outcomes
-    );
-    assert!(r.outcomes.len() - real_failures >= safe.len() - 1);
-    assert!(
-        r.end_errors_m.len() >= 7,
-        "most scripted segments predicted ok"
-    );
-    assert!(
-        r.mean_end_error_m < 0.15,
-        "mean end-point error {}",
-        r.mean_end_error_m
-    );
-    assert!(
-        r.p95_end_error_m < 0.35,
-        "p95 end-point error {}",
-        r.p95_end_error_m
-    );
-    assert!(r.recall >= 0.85, "recall {}", r.recall);
-    assert!(
-        r.false_alarm_rate <= 0.15,
-        "false alarms {}",
-        r.false_alarm_rate
-    );
-}
-
-#[test]
 fn verdict_names_are_the_wire_names() {
     for v in [
         Verdict::Ok,

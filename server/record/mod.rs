@@ -14,76 +14,10 @@ use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-/// One recorded topic: its name, the schema's name and its JSON schema.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Topic {
-    pub name: &'static str,
-    pub schema_name: &'static str,
-    pub schema: &'static str,
-}
-
-const OBJECT: &str = r#"{"type": "object"}"#;
-
-/// Every topic the server records. The JSON messages are the websocket's (`type` kept);
-/// `/pose` repeats the robot's pose as Foxglove's `foxglove.PoseInFrame`, which its 3D panel
-/// shows without configuration.
-pub const TOPICS: &[Topic] = &[
-    Topic {
-        name: "/telemetry",
-        schema_name: "tracksight.Telemetry",
-        schema: r#"{"type": "object", "properties": {"t": {"type": "number"}, "pose": {"type": "object"}, "twist": {"type": "object"}, "cmd": {"type": "object"}, "mode": {"type": "string"}, "age_ms": {"type": ["number", "null"]}, "rtt_ms": {"type": ["number", "null"]}}}"#,
-    },
-    Topic {
-        name: "/cmd",
-        schema_name: "tracksight.Command",
-        schema: r#"{"type": "object", "properties": {"source": {"type": "string"}, "v": {"type": "number"}, "w": {"type": "number"}, "seq": {"type": "integer"}}}"#,
-    },
-    Topic {
-        name: "/prediction",
-        schema_name: "tracksight.Prediction",
-        schema: r#"{"type": "object", "properties": {"verdict": {"type": "string"}, "trajectory": {"type": "array"}}}"#,
-    },
-    Topic {
-        name: "/alert",
-        schema_name: "tracksight.Alert",
-        schema: r#"{"type": "object", "properties": {"level": {"type": "number"}, "kind": {"type": ["string", "null"]}}}"#,
-    },
-    Topic {
-        name: "/plan",
-        schema_name: "tracksight.Plan",
-        schema: OBJECT,
-    },
-    Topic {
-        name: "/terrain_class",
-        schema_name: "tracksight.TerrainClass",
-        schema: r#"{"type": "object", "properties": {"label": {"type": ["string", "null"]}, "scores": {"type": "object"}, "window": {"type": "string"}}}"#,
-    },
-    Topic {
-        name: "/adrc",
-        schema_name: "tracksight.Adrc",
-        schema: r#"{"type": "object", "properties": {"enabled": {"type": "boolean"}, "alpha": {"type": "array"}, "beta": {"type": "array"}}}"#,
-    },
-    Topic {
-        name: "/control",
-        schema_name: "tracksight.Control",
-        schema: OBJECT,
-    },
-    Topic {
-        name: "/mode",
-        schema_name: "tracksight.Mode",
-        schema: OBJECT,
-    },
-    Topic {
-        name: "/error",
-        schema_name: "tracksight.Error",
-        schema: r#"{"type": "object", "properties": {"code": {"type": "string"}, "message": {"type": "string"}}}"#,
-    },
-    Topic {
-        name: "/pose",
-        schema_name: "foxglove.PoseInFrame",
-        schema: r#"{"title": "foxglove.PoseInFrame", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "frame_id": {"type": "string"}, "pose": {"type": "object", "properties": {"position": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}}, "orientation": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}}}}}}"#,
-    },
-];
+/// Every topic the server records, with the JSON schema generated from its wire type. The
+/// JSON messages are the websocket's (`type` kept); `/pose` repeats the robot's pose as
+/// Foxglove's `foxglove.PoseInFrame`, which its 3D panel shows without configuration.
+pub use crate::protocol::schema::{topics, Topic};
 
 /// Tunables of the recorder.
 #[derive(Debug, Clone, PartialEq)]
@@ -243,8 +177,8 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
         .profile("")
         .library(concat!("tracksight ", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))?;
-    let mut channels = Vec::with_capacity(TOPICS.len());
-    for t in TOPICS {
+    let mut channels = Vec::with_capacity(topics().len());
+    for t in topics() {
         let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
         channels.push(writer.add_channel(schema, t.name, "json", &BTreeMap::new())?);
     }
@@ -265,7 +199,7 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
     Ok(Open {
         writer,
         channels,
-        sequence: vec![0; TOPICS.len()],
+        sequence: vec![0; topics().len()],
         bytes: 0,
         opened: Instant::now(),
     })
@@ -352,7 +286,7 @@ impl Recorder {
     /// blocks. Returns false, and counts it, if the queue was full, the topic unknown or
     /// the recorder gone.
     pub fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) -> bool {
-        let Some(index) = TOPICS.iter().position(|t| t.name == topic) else {
+        let Some(index) = topics().iter().position(|t| t.name == topic) else {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             return false;
         };
@@ -383,26 +317,6 @@ impl Recorder {
     }
 }
 
-/// Foxglove's `PoseInFrame` for a pose at wall time `ns`, in the `map` frame.
-pub fn pose_in_frame(ns: u64, pose: &crate::geom::Pose) -> serde_json::Value {
-    let (cr, sr) = ((pose.roll / 2.0).cos(), (pose.roll / 2.0).sin());
-    let (cp, sp) = ((pose.pitch / 2.0).cos(), (pose.pitch / 2.0).sin());
-    let (cy, sy) = ((pose.yaw / 2.0).cos(), (pose.yaw / 2.0).sin());
-    serde_json::json!({
-        "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
-        "frame_id": "map",
-        "pose": {
-            "position": {"x": pose.x, "y": pose.y, "z": pose.z},
-            "orientation": {
-                "x": sr * cp * cy - cr * sp * sy,
-                "y": cr * sp * cy + sr * cp * sy,
-                "z": cr * cp * sy - sr * sp * cy,
-                "w": cr * cp * cy + sr * sp * sy,
-            }
-        }
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -428,7 +342,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (rec, thread) = Recorder::start(RecordParams::new(dir.path())).unwrap();
         for k in 0..100u64 {
-            for t in TOPICS {
+            for t in topics() {
                 assert!(rec.record(
                     t.name,
                     k * 1_000_000,
@@ -442,14 +356,14 @@ mod tests {
         thread.join().unwrap().unwrap();
         assert_eq!(
             stats.written.load(Ordering::Relaxed),
-            100 * TOPICS.len() as u64
+            100 * topics().len() as u64
         );
         assert_eq!(stats.dropped.load(Ordering::Relaxed), 1);
         let files = stats.files.lock().unwrap().clone();
         assert_eq!(files.len(), 1);
         let msgs = read(&files[0]);
-        assert_eq!(msgs.len(), 100 * TOPICS.len());
-        for t in TOPICS {
+        assert_eq!(msgs.len(), 100 * topics().len());
+        for t in topics() {
             let of: Vec<_> = msgs.iter().filter(|m| m.0 == t.name).collect();
             assert_eq!(of.len(), 100);
             for (k, m) in of.iter().enumerate() {
@@ -570,7 +484,7 @@ mod tests {
             pitch: 0.0,
             yaw: std::f64::consts::FRAC_PI_2,
         };
-        let v = pose_in_frame(1_500_000_000, &p);
+        let v = serde_json::to_value(crate::protocol::PoseInFrame::of(1_500_000_000, &p)).unwrap();
         assert!((v["pose"]["orientation"]["z"].as_f64().unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
         assert_eq!(v["timestamp"]["sec"], 1);
         assert_eq!(v["timestamp"]["nsec"], 500_000_000);

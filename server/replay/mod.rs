@@ -6,8 +6,8 @@
 
 pub mod server;
 
-use crate::classify::collect::Sample;
 use crate::classify::data::Drive;
+use crate::classify::data::Sample;
 use crate::record::{SESSION_ATTACHMENT, TERRAIN_ATTACHMENT};
 use crate::terrain::Terrain;
 use std::path::{Path, PathBuf};

@@ -149,7 +149,7 @@ impl Player {
                 continue;
             }
             latest.push(m.text.clone());
-            if seen.len() == crate::record::TOPICS.len() {
+            if seen.len() == crate::record::topics().len() {
                 break;
             }
         }
@@ -206,7 +206,7 @@ fn text(v: &serde_json::Value) -> Message {
 
 /// Acts on one message from the dashboard; returns what to send back.
 fn handle(player: &mut Player, raw: &str, now: Instant) -> Vec<Message> {
-    if raw.len() > crate::api::ws::MAX_TEXT_BYTES {
+    if raw.len() > crate::api::handle::MAX_TEXT_BYTES {
         return vec![error("too_large", "message over the 16 KiB limit")];
     }
     let mut v: serde_json::Value = match serde_json::from_str(raw) {

@@ -28,7 +28,7 @@ pub enum RobotError {
 }
 
 /// The chassis: a box with the tracks along its sides.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Chassis {
     pub length_m: f64,
@@ -42,7 +42,7 @@ pub struct Chassis {
 }
 
 /// The two tracks and their drives.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Tracks {
     /// Width of one track.
@@ -62,7 +62,7 @@ pub struct Tracks {
 }
 
 /// Command and safety limits.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Limits {
     pub max_linear_mps: f64,
@@ -74,7 +74,7 @@ pub struct Limits {
 }
 
 /// What the robot measures and how well.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Sensors {
     /// Rate of the absolute positioning system (6-DoF pose).
@@ -88,7 +88,7 @@ pub struct Sensors {
 }
 
 /// A tracked robot, as read from `assets/robots/*.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RobotDescription {
     pub name: String,

@@ -54,6 +54,13 @@ pub struct PlanHandle {
 }
 
 impl PlanHandle {
+    /// A handle and the queue behind it, for a planner of one's own (the control core's
+    /// unit tests read the queue; [`spawn`] runs the real planner on it).
+    pub fn queue(capacity: usize) -> (PlanHandle, std_mpsc::Receiver<PlanRequest>) {
+        let (tx, rx) = std_mpsc::sync_channel(capacity);
+        (PlanHandle { tx }, rx)
+    }
+
     /// Queues a request; fails if the planner is gone or 32 requests are waiting.
     pub fn send(&self, req: PlanRequest) -> Result<(), String> {
         self.tx.try_send(req).map_err(|e| match e {

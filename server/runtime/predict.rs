@@ -36,7 +36,7 @@ impl Default for LiveParams {
 }
 
 /// How urgent the predicted failure is.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Alert {
     /// 0 (no failure ahead) to 1 (failure within half a second).
     pub level: f64,
@@ -75,7 +75,7 @@ impl Alert {
 }
 
 /// A prediction as published: from which state, and the suggestion, if any.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct LivePrediction {
     /// Server time (s) of the state the prediction started from.
     pub t: f64,

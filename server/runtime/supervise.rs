@@ -1,8 +1,8 @@
-//! The control loop's watch over what it is told: a controller whose session stopped
-//! answering (the robot waits, then control is released and everyone is told why), and a
-//! jump in the robot's reported pose (an event; the estimators and auto mode start again).
+//! A jump in the robot's reported pose (a restarted driver, a relocalisation): an event,
+//! and the estimators and auto mode start again.
 
-use super::{Loop, Mode};
+use super::core::Core;
+use super::types::PlanPhase;
 use crate::sim::RobotSample;
 use serde::Serialize;
 use std::sync::Arc;
@@ -10,7 +10,7 @@ use std::time::Instant;
 
 /// A jump in the robot's reported pose: a restarted robot driver, a relocalisation, an
 /// odometry reset. The trail breaks there and the estimators start again.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct PoseJump {
     /// Server clock when it was seen (s).
     pub t: f64,
@@ -50,36 +50,14 @@ pub fn pose_jump(prev: &RobotSample, next: &RobotSample, max_speed_mps: f64) -> 
     }
 }
 
-impl Loop {
-    /// A controller lapsed for longer than [`ControlParams::release_after_lapse`] loses
-    /// control, and everyone is told why.
-    pub(super) fn supervise(&mut self, now: Instant) {
-        let (Some(client), Some(at)) = (self.controller, self.lapsed) else {
-            return;
-        };
-        if now.duration_since(at) < self.params.release_after_lapse {
-            return;
-        }
-        let why = format!(
-            "control released: client {client}'s dashboard stopped answering {:.0} s ago",
-            now.duration_since(at).as_secs_f64()
-        );
-        tracing::warn!(client, "{why}");
-        self.controller = None;
-        self.lapsed = None;
-        self.mode = Mode::Manual;
-        self.last_cmd = None;
-        self.end_auto("cancelled", why.clone());
-        self.control_note = Some(why.into());
-    }
-
+impl Core {
     /// A new measurement that jumped from the last one is an event: logged, counted, and
     /// the estimators (slip EKF, terrain window, auto mode's clock) start again from it.
     pub(super) fn check_jump(&mut self, s: &RobotSample, now: Instant) {
         let Some((prev, _)) = self.latest else {
             return;
         };
-        let Some(reason) = pose_jump(&prev, s, self.limits.max_linear_mps) else {
+        let Some(reason) = pose_jump(&prev, s, self.limits().max_linear_mps) else {
             return;
         };
         let distance_m = (s.pose.x - prev.pose.x).hypot(s.pose.y - prev.pose.y);
@@ -91,36 +69,24 @@ impl Loop {
             "{reason}; the estimators start again"
         );
         self.pose_jumps += 1;
+        self.estimation.reset();
+        // Auto mode's plan was made from where the robot was said to be: following it
+        // from the new pose could drive anywhere. Stop; the operator sets the goal again.
+        if self.auto.active() {
+            self.auto.end(
+                PlanPhase::Failed,
+                format!("{reason}: auto mode stopped; set the goal again"),
+            );
+            self.arbiter.leave_auto();
+        }
         self.pose_jump = Some(Arc::new(PoseJump {
-            t: now.duration_since(self.started).as_secs_f64(),
+            t: now.duration_since(self.started()).as_secs_f64(),
             from: [prev.pose.x, prev.pose.y],
             to: [s.pose.x, s.pose.y],
             distance_m,
             robot_t: [prev.t, s.t],
             reason,
         }));
-        self.ekf = crate::estimate::SlipEkf::new(self.params.ekf);
-        self.ekf_t = None;
-        self.adrc_snapshot = None;
-        self.adrc_refreshed = None;
-        if let Some(c) = self.classifier.as_mut() {
-            c.reset();
-        }
-        // Auto mode's plan was made from where the robot was said to be: following it
-        // from the new pose could drive anywhere. Stop; the operator sets the goal again.
-        if self.auto.is_some() {
-            let why = self
-                .pose_jump
-                .as_ref()
-                .map_or(String::new(), |j| j.reason.clone());
-            self.end_auto(
-                "failed",
-                format!("{why}: auto mode stopped; set the goal again"),
-            );
-            if self.mode == Mode::Auto {
-                self.mode = Mode::Manual;
-            }
-        }
     }
 }
 

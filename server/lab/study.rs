@@ -3,7 +3,7 @@
 //! held-out samples (Table 6.1) and the weights drawn as bars (Fig. 6.1). θ is unwrapped
 //! per drive, as the seed does.
 
-use super::data::{Drive, Sample};
+use crate::classify::data::{Drive, Sample};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
@@ -218,7 +218,7 @@ pub fn table(fits: &[LibraryFit]) -> String {
 /// Fig. 6.1: the absolute weights per feature and terrain, one panel per output, with
 /// the ideal unicycle's as outlined bars. Bars taller than 1.5 are cut and marked.
 pub fn plot_svg(fits: &[LibraryFit]) -> String {
-    use crate::estimate::tracking::{fmt_num, xml_escape};
+    use crate::lab::tracking::{fmt_num, xml_escape};
     use std::fmt::Write;
     const COLOURS: [&str; 8] = [
         "#e377c2", "#555555", "#2ca02c", "#1f77b4", "#d62728", "#9467bd", "#ff7f0e", "#17becf",

@@ -11,7 +11,7 @@
 //! Rows are the terrain CSV of DESIGN.md: `t,x,y,theta,v,omega,label`, one per pose sample
 //! (the robot's positioning rate), `v` and `omega` from the track encoders.
 
-use super::data::Drive;
+use crate::classify::data::{Drive, Sample};
 use crate::control::{GoToGoal, GoToGoalParams};
 use crate::geom::{PlanarPose, Twist};
 use crate::robot::RobotDescription;
@@ -32,17 +32,6 @@ pub const PADS: [(&str, &str); 4] = [
 
 /// The two-material terrains that `terrain collect --crossing` drives over.
 pub const CROSSINGS: [&str; 2] = ["cross-asphalt-vinyl", "cross-vinyl-grass-gravel"];
-
-/// One sample of a drive.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    pub t: f64,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    pub v: f64,
-    pub omega: f64,
-}
 
 /// Tunables of a collected drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -304,7 +293,7 @@ mod tests {
         assert_eq!(first.len(), 7);
         assert_eq!(first[6], "vinyl");
         assert!(first[..6].iter().all(|f| f.parse::<f64>().is_ok()));
-        let back = super::super::data::parse_csv(&csv, std::path::Path::new("x")).unwrap();
+        let back = crate::classify::data::parse_csv(&csv, std::path::Path::new("x")).unwrap();
         assert_eq!(back.labels, head.labels);
     }
 

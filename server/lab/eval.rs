@@ -5,8 +5,8 @@
 //! end-point error of 3 s predictions along a scripted drive, and failure recall and false
 //! alarms over scripted risky and safe drives, judged in reality by the same criteria.
 
-use super::{FailureMonitor, PredictParams, Predictor, StartState, Verdict};
 use crate::geom::{PlanarPose, Twist};
+use crate::predict::{FailureMonitor, PredictParams, Predictor, StartState, Verdict};
 use crate::robot::RobotDescription;
 use crate::sim::{SimParams, SimRobot};
 use crate::terrain::Terrain;

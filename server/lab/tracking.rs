@@ -8,10 +8,10 @@
 //! EKF's pose. Both controllers see the same EKF; only the modification differs. The
 //! score uses the simulation's true pose.
 
-use super::{modify, AdrcParams, SlipEkf, SlipEkfParams};
+use crate::control::follow::{FollowEvent, Follower, StuckParams};
 use crate::control::GoToGoalParams;
+use crate::estimate::{modify, AdrcParams, SlipEkf, SlipEkfParams};
 use crate::geom::{PlanarPose, Twist};
-use crate::plan::drive::{FollowEvent, Follower, StuckParams};
 use crate::robot::RobotDescription;
 use crate::sim::{SimParams, SimRobot};
 use crate::terrain::Terrain;

@@ -1,20 +1,31 @@
 //! `tracksight terrain ...`: collect labelled drives, study the features, train and run a
 //! terrain model (seed chapter 6).
 
-use crate::one_shot;
-use serde_json::json;
-use std::path::PathBuf;
-use std::process::ExitCode;
-use std::sync::Arc;
-use tracksight::classify::data::{parse_csv, DataError, Drive};
-use tracksight::classify::model::{Score, TerrainModel, TrainParams, WindowState};
-use tracksight::classify::{collect, study, WindowParams};
-use tracksight::config::{
+use super::{one_shot, Fail};
+use crate::classify::data::{parse_csv, DataError, Drive};
+use crate::classify::model::{Score, TerrainModel, TrainParams, WindowState};
+use crate::classify::WindowParams;
+use crate::config::{
     ClassifyArgs, CollectArgs, EvaluateArgs, FeaturesArgs, RegressionKind, TerrainCommand,
     TrainArgs,
 };
+use crate::lab::{collect, study};
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::Arc;
 
-pub fn run(command: &TerrainCommand) -> ExitCode {
+/// The command's name, for its messages.
+pub fn name(command: &TerrainCommand) -> &'static str {
+    match command {
+        TerrainCommand::Collect(_) => "tracksight terrain collect",
+        TerrainCommand::Features(_) => "tracksight terrain features",
+        TerrainCommand::Train(_) => "tracksight terrain train",
+        TerrainCommand::Classify(_) => "tracksight terrain classify",
+        TerrainCommand::Evaluate(_) => "tracksight terrain evaluate",
+    }
+}
+
+pub fn run(command: &TerrainCommand) -> Result<(), Fail> {
     match command {
         TerrainCommand::Collect(a) => collect(a),
         TerrainCommand::Features(a) => features(a),
@@ -34,7 +45,7 @@ fn read_drive(path: &std::path::Path, label: Option<&str>) -> Result<Drive, Stri
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     if is_mcap {
-        let log = tracksight::replay::Log::read(path).map_err(|e| e.to_string())?;
+        let log = crate::replay::Log::read(path).map_err(|e| e.to_string())?;
         if log.cut {
             eprintln!(
                 "terrain: {}: the recording was cut short (no summary); using what it holds",
@@ -60,18 +71,23 @@ fn read_all(paths: &[PathBuf], label: Option<&str>) -> Result<Vec<Drive>, String
     paths.iter().map(|p| read_drive(p, label)).collect()
 }
 
-fn collect(args: &CollectArgs) -> ExitCode {
-    one_shot("terrain collect", || {
+fn collect(args: &CollectArgs) -> Result<(), Fail> {
+    one_shot(|| {
         if !(args.seconds.is_finite() && args.seconds >= 10.0 && args.seconds <= 3600.0) {
-            return Err(format!("--seconds {}: expected 10 to 3600", args.seconds));
+            return Err(Fail::Usage(format!(
+                "--seconds {}: expected 10 to 3600",
+                args.seconds
+            )));
         }
         if !(1..=100).contains(&args.seeds) {
-            return Err(format!("--seeds {}: expected 1 to 100", args.seeds));
+            return Err(Fail::Usage(format!(
+                "--seeds {}: expected 1 to 100",
+                args.seeds
+            )));
         }
-        let robot =
-            Arc::new(tracksight::config::load_robot(&args.robot).map_err(|e| e.to_string())?);
+        let robot = Arc::new(crate::config::load_robot(&args.robot).map_err(|e| e.to_string())?);
         if let Err(e) = std::fs::create_dir_all(&args.out) {
-            return Ok(Err(format!("--out {}: {e}", args.out.display())));
+            return Err(Fail::failed(format!("--out {}: {e}", args.out.display())));
         }
         // (terrain, file name stem, dwell between regions)
         let runs: Vec<(&str, &str, Option<f64>)> = if args.crossing {
@@ -85,9 +101,13 @@ fn collect(args: &CollectArgs) -> ExitCode {
         let mut files = Vec::new();
         let mut samples = 0;
         for (name, stem, dwell_s) in runs {
-            let terrain = match tracksight::terrain::Terrain::builtin(name) {
+            let terrain = match crate::terrain::Terrain::builtin(name) {
                 Some(Ok(t)) => Arc::new(t),
-                _ => return Ok(Err(format!("the built-in terrain {name} is missing"))),
+                _ => {
+                    return Err(Fail::failed(format!(
+                        "the built-in terrain {name} is missing"
+                    )))
+                }
             };
             let c = match terrain.regions.first() {
                 Some(r) if dwell_s.is_some() => r.polygon.iter().fold([0.0, 0.0], |a, p| {
@@ -96,7 +116,7 @@ fn collect(args: &CollectArgs) -> ExitCode {
                 }),
                 _ => terrain.center(),
             };
-            let start = tracksight::geom::PlanarPose {
+            let start = crate::geom::PlanarPose {
                 x: c[0],
                 y: c[1],
                 yaw: 0.0,
@@ -110,11 +130,14 @@ fn collect(args: &CollectArgs) -> ExitCode {
                 };
                 let drive = match collect::drive(terrain.clone(), robot.clone(), start, &params) {
                     Ok(r) => r,
-                    Err(e) => return Ok(Err(format!("{name}: {e}"))),
+                    Err(e) => return Err(Fail::failed(format!("{name}: {e}"))),
                 };
                 let path = args.out.join(format!("{stem}-{seed}.csv"));
                 if let Err(e) = std::fs::write(&path, collect::to_csv(&drive)) {
-                    return Ok(Err(format!("cannot write {}: {e}", path.display())));
+                    return Err(Fail::failed(format!(
+                        "cannot write {}: {e}",
+                        path.display()
+                    )));
                 }
                 eprintln!(
                     "terrain collect: {} ({} samples)",
@@ -125,37 +148,39 @@ fn collect(args: &CollectArgs) -> ExitCode {
                 files.push(path.display().to_string());
             }
         }
-        Ok(Ok(json!({"files": files, "samples": samples})))
+        Ok(json!({"files": files, "samples": samples}))
     })
 }
 
-fn features(args: &FeaturesArgs) -> ExitCode {
-    one_shot("terrain features", || {
+fn features(args: &FeaturesArgs) -> Result<(), Fail> {
+    one_shot(|| {
         let drives = read_all(&args.data, args.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
-            return Err(format!(
+            return Err(Fail::Usage(format!(
                 "{} has no label column: the study fits each terrain's drives",
                 d.source
-            ));
+            )));
         }
         let mut fits = study::fit(&drives);
         if fits.is_empty() {
-            return Err("every drive is too short to fit (at least 30 samples)".into());
+            return Err(Fail::Usage(
+                "every drive is too short to fit (at least 30 samples)".into(),
+            ));
         }
         fits.extend(study::ideal_fit());
         eprint!("{}", study::table(&fits));
         if let Some(p) = &args.plot {
             if let Err(e) = std::fs::write(p, study::plot_svg(&fits)) {
-                return Ok(Err(format!("cannot write {}: {e}", p.display())));
+                return Err(Fail::failed(format!("cannot write {}: {e}", p.display())));
             }
             eprintln!("terrain features: drew {}", p.display());
         }
-        Ok(Ok(json!({"features": study::FEATURES, "terrains": fits})))
+        Ok(json!({"features": study::FEATURES, "terrains": fits}))
     })
 }
 
-fn train(args: &TrainArgs) -> ExitCode {
-    one_shot("terrain train", || {
+fn train(args: &TrainArgs) -> Result<(), Fail> {
+    one_shot(|| {
         let base = match args.regression {
             RegressionKind::Body => WindowParams::default(),
             RegressionKind::Eq64 => WindowParams::seed(),
@@ -167,19 +192,24 @@ fn train(args: &TrainArgs) -> ExitCode {
         };
         window.check().map_err(|e| format!("--window/--lag: {e}"))?;
         if !(args.c.is_finite() && args.c > 0.0) {
-            return Err(format!("--c {}: expected a number > 0", args.c));
+            return Err(Fail::Usage(format!(
+                "--c {}: expected a number > 0",
+                args.c
+            )));
         }
         if let Some(g) = args.gamma.filter(|g| !(g.is_finite() && *g > 0.0)) {
-            return Err(format!("--gamma {g}: expected a number > 0"));
+            return Err(Fail::Usage(format!("--gamma {g}: expected a number > 0")));
         }
         if args.components == 0 || args.stride == 0 {
-            return Err("--components and --stride must be at least 1".into());
+            return Err(Fail::Usage(
+                "--components and --stride must be at least 1".into(),
+            ));
         }
         let drives = read_all(&args.data, args.label.as_deref())?;
         let params = TrainParams {
             window,
             components: args.components,
-            svm: tracksight::classify::svm::SvmParams {
+            svm: crate::classify::svm::SvmParams {
                 c: args.c,
                 gamma: args.gamma,
                 ..Default::default()
@@ -191,7 +221,10 @@ fn train(args: &TrainArgs) -> ExitCode {
         let model = TerrainModel::train(&drives, &params, |m| eprintln!("terrain train: {m}"))
             .map_err(|e| e.to_string())?;
         if let Err(e) = std::fs::write(&args.out, model.to_json()) {
-            return Ok(Err(format!("cannot write {}: {e}", args.out.display())));
+            return Err(Fail::failed(format!(
+                "cannot write {}: {e}",
+                args.out.display()
+            )));
         }
         eprintln!(
             "terrain train: wrote {} in {:.1} s ({} support vectors)",
@@ -199,7 +232,7 @@ fn train(args: &TrainArgs) -> ExitCode {
             started.elapsed().as_secs_f64(),
             model.svm.support.len()
         );
-        Ok(Ok(json!({
+        Ok(json!({
             "classes": model.classes,
             "train_accuracy": model.training.train_accuracy,
             "test_accuracy": model.training.test_accuracy,
@@ -207,28 +240,28 @@ fn train(args: &TrainArgs) -> ExitCode {
             "support_vectors": model.svm.support.len(),
             "regression": model.window.regression.as_str(),
             "out": args.out.display().to_string(),
-        })))
+        }))
     })
 }
 
 fn model_arg(model: Option<&std::path::Path>) -> Result<Arc<TerrainModel>, String> {
     let path = model.map(|p| p.to_string_lossy().into_owned());
-    tracksight::config::load_terrain_model("--model", path.as_deref())
+    crate::config::load_terrain_model("--model", path.as_deref())
         .map_err(|e| e.to_string())?
         .ok_or_else(|| "--model off: name a model file".to_string())
 }
 
-fn evaluate(args: &EvaluateArgs) -> ExitCode {
-    one_shot("terrain evaluate", || {
+fn evaluate(args: &EvaluateArgs) -> Result<(), Fail> {
+    one_shot(|| {
         let model = model_arg(args.model.as_deref())?;
         let drives = read_all(&args.data, args.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
-            return Err(format!(
+            return Err(Fail::Usage(format!(
                 "{} has no label column: evaluation needs the truth",
                 d.source
-            ));
+            )));
         }
-        let classifier = tracksight::classify::Classifier::new(model.clone())
+        let classifier = crate::classify::Classifier::new(model.clone())
             .only(&args.only)
             .map_err(|e| format!("--only: {e}"))?;
         let mut all: Vec<(String, Option<String>)> = Vec::new();
@@ -287,21 +320,21 @@ fn evaluate(args: &EvaluateArgs) -> ExitCode {
             &model.classes,
             all.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
         );
-        Ok(Ok(json!({
+        Ok(json!({
             "accuracy": score.accuracy,
             "samples": score.samples,
             "labels": score.labels,
             "confusion": score.confusion,
             "files": files,
-        })))
+        }))
     })
 }
 
-fn classify(args: &ClassifyArgs) -> ExitCode {
-    one_shot("terrain classify", || {
+fn classify(args: &ClassifyArgs) -> Result<(), Fail> {
+    one_shot(|| {
         let model = model_arg(args.model.as_deref())?;
         let drive = read_drive(&args.data, args.label.as_deref())?;
-        let out = tracksight::classify::Classifier::new(model.clone())
+        let out = crate::classify::Classifier::new(model.clone())
             .only(&args.only)
             .map_err(|e| format!("--only: {e}"))?
             .run(&drive.samples);
@@ -328,6 +361,6 @@ fn classify(args: &ClassifyArgs) -> ExitCode {
             );
             doc["score"] = json!(score);
         }
-        Ok(Ok(doc))
+        Ok(doc)
     })
 }

@@ -1,0 +1,120 @@
+//! What changed in the robot's state since the last look, as the messages a dashboard gets
+//! and the recording keeps. One diff serves the websocket sessions and the recorder, so a
+//! recording holds what dashboards saw.
+
+use crate::input::gamepad::PadStatus;
+use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
+use crate::runtime::predict::LivePrediction;
+use crate::runtime::{ClientId, Mode, RobotState};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::watch;
+
+/// `control` and `mode` when they change, `plan` when it does, `telemetry` per new
+/// publication, `adrc` and `terrain_class` on `periodic` looks (and the terrain class also
+/// when its label or window changes).
+pub(super) struct StateDiff {
+    seq: u64,
+    control: Option<(Option<ClientId>, bool)>,
+    mode: Option<Mode>,
+    plan: u64,
+    terrain: Option<(Option<String>, crate::classify::WindowState)>,
+}
+
+impl StateDiff {
+    pub(super) fn new() -> Self {
+        Self {
+            seq: 0,
+            control: None,
+            mode: None,
+            plan: u64::MAX,
+            terrain: None,
+        }
+    }
+
+    /// `(topic, message)` pairs for `st`, as client `viewer` sees it (`None`: nobody's
+    /// view, the recording's).
+    pub(super) fn messages(
+        &mut self,
+        st: &RobotState,
+        viewer: Option<ClientId>,
+        pad: &watch::Receiver<PadStatus>,
+        periodic: bool,
+    ) -> Vec<(&'static str, ServerMsg)> {
+        let mut out = Vec::new();
+        if self.control != Some((st.controller, st.estop)) {
+            self.control = Some((st.controller, st.estop));
+            out.push(("/control", ServerMsg::Control(Control::of(st, viewer))));
+        }
+        if self.mode != Some(st.mode) {
+            self.mode = Some(st.mode);
+            out.push(("/mode", ServerMsg::Mode(ModeMsg { mode: st.mode })));
+        }
+        if periodic {
+            out.push(("/adrc", ServerMsg::Adrc(st.slip)));
+        }
+        if let Some(tc) = &st.terrain {
+            let key = (tc.label.clone(), tc.window);
+            if periodic || self.terrain.as_ref() != Some(&key) {
+                self.terrain = Some(key);
+                out.push(("/terrain_class", ServerMsg::TerrainClass(tc.clone())));
+            }
+        }
+        if st.plan.seq != self.plan {
+            self.plan = st.plan.seq;
+            out.push(("/plan", ServerMsg::Plan(st.plan.clone())));
+        }
+        if st.seq != self.seq {
+            self.seq = st.seq;
+            let t = Telemetry::of(st, viewer, &pad.borrow());
+            out.push(("/telemetry", ServerMsg::Telemetry(Box::new(t))));
+        }
+        out
+    }
+}
+
+/// Records what the server produces to MCAP, as a dashboard would see it: telemetry (and
+/// the pose as Foxglove's PoseInFrame), predictions and alerts, plans, ADRC estimates,
+/// terrain classes, who is in control. Runs until `shutdown`; off the control path (the
+/// recorder's queue never blocks).
+pub async fn record_loop(
+    mut state_rx: watch::Receiver<RobotState>,
+    mut predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pad_rx: watch::Receiver<PadStatus>,
+    recorder: crate::record::Recorder,
+    started_ns: u64,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
+    let mut diff = StateDiff::new();
+    let mut last_slow = tokio::time::Instant::now();
+    loop {
+        tokio::select! {
+            // Every publication of the robot's state (each measurement, each command).
+            r = state_rx.changed() => {
+                if r.is_err() { break; }
+                let st = state_rx.borrow_and_update().clone();
+                let at = publish(st.t);
+                let slow = last_slow.elapsed() >= Duration::from_millis(200);
+                if slow {
+                    last_slow = tokio::time::Instant::now();
+                }
+                for (topic, m) in diff.messages(&st, None, &pad_rx, slow) {
+                    recorder.record(topic, at, &m);
+                    if topic == "/telemetry" {
+                        recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
+                    }
+                }
+            }
+            r = predictions.changed() => {
+                if r.is_err() { break; }
+                let latest = predictions.borrow_and_update().clone();
+                let at = publish(latest.as_ref().map_or(0.0, |p| p.t));
+                let (p, a) = protocol::prediction_messages(latest.as_ref());
+                recorder.record("/prediction", at, &p);
+                recorder.record("/alert", at, &a);
+            }
+            _ = shutdown.changed() => break,
+        }
+    }
+}

@@ -1,0 +1,207 @@
+//! One client message, checked and turned into a request to the control loop: decoding
+//! (the protocol's), then what only the server can judge (finite and sane numbers, a goal
+//! on the terrain, who may take control). A bad message gets an `error` reply and changes
+//! nothing.
+
+use super::auth::{self, Need};
+use super::ApiState;
+use crate::geom::Twist;
+use crate::protocol::{self, ClientMsg, CmdRecord, ServerMsg};
+use crate::runtime::{ClientId, ControlError};
+use axum::extract::ws::Message;
+use std::time::Duration;
+use tokio::sync::mpsc;
+
+/// Largest text message we parse; anything longer gets a `too_large` error.
+pub const MAX_TEXT_BYTES: usize = 16 * 1024;
+
+/// Commands beyond this many times the robot's limits are refused, not clamped: they are
+/// a client's bug (wrong units, a broken axis), not a wish to drive fast.
+pub const ABSURD_FACTOR: f64 = 10.0;
+
+/// Why `cmd` is absurd for a robot with `limits`, if it is.
+pub fn absurd(cmd: Twist, limits: &crate::robot::Limits) -> Option<String> {
+    let (v, w) = (limits.max_linear_mps, limits.max_angular_rps);
+    if cmd.v.abs() > ABSURD_FACTOR * v {
+        Some(format!(
+            "v {} m/s is more than {ABSURD_FACTOR} times the robot's limit ({v} m/s): refused (is it in m/s?)",
+            cmd.v
+        ))
+    } else if cmd.w.abs() > ABSURD_FACTOR * w {
+        Some(format!(
+            "w {} rad/s is more than {ABSURD_FACTOR} times the robot's limit ({w} rad/s): refused (is it in rad/s?)",
+            cmd.w
+        ))
+    } else {
+        None
+    }
+}
+
+/// `m` sent to the client after `delay` (a guesser's penalty), without holding up the
+/// session: its next message, an e-stop perhaps, is read at once.
+fn later(out: &mpsc::Sender<Message>, delay: Duration, m: ServerMsg) -> Option<ServerMsg> {
+    if delay.is_zero() {
+        return Some(m);
+    }
+    let out = out.clone();
+    tokio::spawn(async move {
+        tokio::time::sleep(delay).await;
+        let _ = out.try_send(frame(&m));
+    });
+    None
+}
+
+/// A websocket text frame of `m`.
+pub(super) fn frame(m: &ServerMsg) -> Message {
+    Message::Text(m.to_text().into())
+}
+
+fn error(code: &str, message: impl std::fmt::Display) -> Option<ServerMsg> {
+    Some(ServerMsg::error(code, message))
+}
+
+/// Checks one text message and acts on it; returns the reply, if any (`out` carries
+/// replies that come later).
+pub(super) async fn handle_text(
+    s: &ApiState,
+    me: ClientId,
+    out: &mpsc::Sender<Message>,
+    text: &str,
+) -> Option<ServerMsg> {
+    if text.len() > MAX_TEXT_BYTES {
+        return error(
+            "too_large",
+            format!(
+                "message of {} bytes is over the {MAX_TEXT_BYTES}-byte limit",
+                text.len()
+            ),
+        );
+    }
+    let msg = match protocol::decode(text) {
+        Ok(m) => m,
+        Err(e) => return error(e.code, e.message),
+    };
+    let c = &s.control;
+    let result: Result<(), ControlError> = match msg {
+        ClientMsg::Cmd { v, w, seq } => {
+            if !(v.is_finite() && w.is_finite()) {
+                return error(
+                    "bad_field",
+                    "cmd: v and w must be finite numbers (m/s, rad/s)",
+                );
+            }
+            if let Some(e) = absurd(Twist::new(v, w), &s.robot.limits) {
+                return error("bad_field", format!("cmd: {e}"));
+            }
+            if let Some(r) = s.recording.recorder() {
+                let source = me.to_string();
+                let m = ServerMsg::Cmd(CmdRecord { source, v, w, seq });
+                r.record("/cmd", crate::record::now_ns(), &m);
+            }
+            c.cmd(me, Twist::new(v, w), seq).await
+        }
+        ClientMsg::TakeControl { token } => {
+            let ip = peer_ip(s, me);
+            match auth::verdict(s, ip, token.as_deref(), Need::Control, "take_control") {
+                Ok(()) => c.take_control(me, true).await,
+                Err(r) => {
+                    return later(
+                        out,
+                        r.delay,
+                        ServerMsg::error(r.error.code, r.error.message),
+                    )
+                }
+            }
+        }
+        ClientMsg::EstopReset { token } => {
+            // Who may clear the latch when nobody is in control: who could take control.
+            let ip = peer_ip(s, me);
+            let authorized = auth::exempt(s, ip, Need::Control)
+                || match token.as_deref() {
+                    Some(t) => match auth::verdict(s, ip, Some(t), Need::Control, "estop_reset") {
+                        Ok(()) => true,
+                        Err(r) => {
+                            return later(
+                                out,
+                                r.delay,
+                                ServerMsg::error(r.error.code, r.error.message),
+                            )
+                        }
+                    },
+                    None => false,
+                };
+            c.estop_reset(me, authorized).await
+        }
+        ClientMsg::ReleaseControl {} => c.release_control(me).await,
+        ClientMsg::Estop {} => c.estop(me).await,
+        ClientMsg::CancelGoal {} => c.cancel_goal(me).await,
+        ClientMsg::Adrc { enabled } => c.set_adrc(me, enabled).await,
+        ClientMsg::Mode { mode } => c.set_mode(me, mode).await,
+        ClientMsg::Goal { x, y } => {
+            if !(x.is_finite() && y.is_finite()) {
+                return error("bad_field", "goal: x and y must be finite numbers (m)");
+            }
+            if !s.terrain.contains(x, y) {
+                let b = s.terrain.bounds();
+                return error(
+                    "bad_field",
+                    format!(
+                        "goal ({x:.2}, {y:.2}) is off the terrain (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                        b[0], b[2], b[1], b[3]
+                    ),
+                );
+            }
+            c.goal(me, [x, y]).await
+        }
+        ClientMsg::Record { on } => {
+            if c.state().borrow().controller != Some(me) {
+                return error(
+                    "not_in_control",
+                    "record: take control first (recording writes files on the server)",
+                );
+            }
+            if !on {
+                // Finishing the file takes a while: the session keeps reading meanwhile.
+                let (recording, out) = (s.recording.clone(), out.clone());
+                tokio::spawn(async move {
+                    recording.stop().await;
+                    let _ = out.try_send(frame(&ServerMsg::Recording(recording.status())));
+                });
+                return None;
+            }
+            if let Err(e) = s.recording.start() {
+                tracing::warn!(error = %e, "cannot start recording");
+                return error("record_failed", e);
+            }
+            return Some(ServerMsg::Recording(s.recording.status()));
+        }
+    };
+    result.err().and_then(|e| error(e.code(), e))
+}
+
+/// The address client `me` connected from.
+pub(super) fn peer_ip(s: &ApiState, me: ClientId) -> std::net::IpAddr {
+    s.peers
+        .lock()
+        .map(|p| p.get(&me).copied())
+        .ok()
+        .flatten()
+        .unwrap_or(std::net::IpAddr::from([0, 0, 0, 0]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn absurd_commands_are_named_not_clamped() {
+        let limits = crate::robot::RobotDescription::storm().limits;
+        assert_eq!(
+            absurd(Twist::new(limits.max_linear_mps * 2.0, 0.0), &limits),
+            None
+        );
+        let e = absurd(Twist::new(1e308, 0.0), &limits).unwrap();
+        assert!(e.contains("more than 10 times"), "{e}");
+        assert!(absurd(Twist::new(0.0, -1e9), &limits).is_some());
+    }
+}

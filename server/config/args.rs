@@ -1,0 +1,529 @@
+//! The command line as the user typed it: clap's structs, one per command, and the value
+//! parsers of its flags. Checking them into configurations is `config`'s job.
+
+use crate::geom::PlanarPose;
+use clap::{Args, Parser, Subcommand};
+use std::net::SocketAddr;
+
+#[derive(Debug, Parser)]
+#[command(name = "tracksight", version, about = "Teleoperation assist for tracked robots on rough terrain", long_about = None)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Without a subcommand, `serve`'s flags: `tracksight --terrain ridge` serves.
+    #[command(flatten)]
+    pub serve: ServeArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Serve the dashboard and drive the robot (the default: the embedded simulated robot on
+    /// the default terrain at http://127.0.0.1:8080).
+    Serve(Box<ServeArgs>),
+    /// Predict in physics what holding a command does from a pose; prints one JSON document
+    /// {"verdict", "failure", "trajectory", "compute_ms"}.
+    Predict(PredictArgs),
+    /// Plan a path with D* Lite, every edge checked in physics (or not, with --kinematic);
+    /// prints {"found", "waypoints", "length", "edges_simulated", "compute_ms"}.
+    Plan(PlanArgs),
+    /// Plan and drive the simulated robot to the goal closed loop, replanning at every
+    /// waypoint; prints {"reached", "time", "failure", "path"}.
+    Drive(DriveArgs),
+    /// The seed's slip experiment: drive a square with PD or ADRC and score it; prints
+    /// {"completed", "mcte", "energy", "time"} (means over trials).
+    EvalTracking(EvalTrackingArgs),
+    /// Run the simulated robot in this process and link it to a server started with
+    /// `serve --bridge robot-ws` (the reference robot agent).
+    SimRobot(SimRobotArgs),
+    /// Serve the dashboard from an MCAP recording (`serve --record`), with play, pause, seek
+    /// and speed; nothing is sent to any robot.
+    Replay(ReplayArgs),
+    /// Terrain classification from the robot's motion (seed chapter 6).
+    Terrain {
+        #[command(subcommand)]
+        command: TerrainCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TerrainCommand {
+    /// Drive the simulated robot over each material pad like an operator would and write
+    /// labelled CSVs (t,x,y,theta,v,omega,label) to a folder; prints {"files", "samples"}.
+    Collect(CollectArgs),
+    /// The feature study (seed 6.3.1): least squares of the next pose over the Eq. 6.3
+    /// library per terrain; prints {"terrains": [{label, samples, r2, weights}]}, a table
+    /// on stderr, and draws Fig. 6.1 with --plot.
+    Features(FeaturesArgs),
+    /// Train a terrain model (window weights -> PCA -> RBF SVM) from labelled CSVs; prints
+    /// {"classes", "train_accuracy", "test_accuracy"}.
+    Train(TrainArgs),
+    /// Classify a drive with a terrain model; prints {"predictions": [{"t", "label"}]},
+    /// and the accuracy and confusion matrix if the CSV is labelled.
+    Classify(ClassifyArgs),
+    /// Score a terrain model on labelled drives it never saw; prints {"accuracy",
+    /// "confusion", "files": [{"file", "accuracy", "crossings": [{"t", "label",
+    /// "delay_s"}]}]}.
+    Evaluate(EvaluateArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvaluateArgs {
+    /// A model from `terrain train`; default the built-in model for the default robot.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<std::path::PathBuf>,
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
+    /// Choose only between these terrains (comma-separated).
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub only: Vec<String>,
+}
+
+/// Which regression the window estimator fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RegressionKind {
+    /// Body-frame increments over a lag (robust; the default).
+    Body,
+    /// The seed's Eq. 6.4 on absolute pose (the baseline).
+    Eq64,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FeaturesArgs {
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
+    /// Draw the weights (seed Fig. 6.1) to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<std::path::PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TrainArgs {
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`, or
+    /// MCAP recordings (`serve --record`).
+    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
+    pub data: Vec<std::path::PathBuf>,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
+    /// Where to write the model (JSON).
+    #[arg(long, value_name = "MODEL")]
+    pub out: std::path::PathBuf,
+    /// The window's regression.
+    #[arg(long, value_enum, default_value_t = RegressionKind::Body)]
+    pub regression: RegressionKind,
+    /// Samples in the moving window (default 250 for body, 400 for eq64, the seed's).
+    #[arg(long, value_name = "N")]
+    pub window: Option<usize>,
+    /// Lag of the body regression (s).
+    #[arg(long, default_value_t = 1.5, value_name = "S")]
+    pub lag: f64,
+    /// Principal components kept (at most the number of weights).
+    #[arg(long, default_value_t = 10, value_name = "K")]
+    pub components: usize,
+    /// SVM box constraint.
+    #[arg(long, default_value_t = 10.0, value_name = "C")]
+    pub c: f64,
+    /// RBF width; default 1 / (components x variance).
+    #[arg(long, value_name = "G")]
+    pub gamma: Option<f64>,
+    /// Train on every N-th window.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub stride: usize,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ClassifyArgs {
+    /// A model from `terrain train`; default the built-in model for the default robot.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<std::path::PathBuf>,
+    /// A terrain CSV (t,x,y,theta,v,omega[,label]) or an MCAP recording.
+    #[arg(long, value_name = "CSV|MCAP")]
+    pub data: std::path::PathBuf,
+    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
+    /// recording is labelled by its terrain's material under the robot and a CSV by its
+    /// `label` column.
+    #[arg(long, value_name = "NAME")]
+    pub label: Option<String>,
+    /// Choose only between these terrains (comma-separated), as the seed did where it
+    /// knew which two grounds meet.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub only: Vec<String>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CollectArgs {
+    /// Folder to write `<material>-<seed>.csv` into (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: std::path::PathBuf,
+    /// Length of each drive (s).
+    #[arg(long, default_value_t = 120.0, value_name = "S")]
+    pub seconds: f64,
+    /// Drives per material, seeds `first-seed` onwards.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub seeds: u64,
+    #[arg(long, default_value_t = 1, value_name = "SEED")]
+    pub first_seed: u64,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+    /// Drive across the two-material terrains (cross-asphalt-vinyl,
+    /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 60 s.
+    #[arg(long)]
+    pub crossing: bool,
+}
+
+/// Which controller `eval-tracking` scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TrackingKind {
+    Pd,
+    Adrc,
+    /// Both, side by side (prints {"pd": ..., "adrc": ...}).
+    Both,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// A recording from `serve --record` or the dashboard's record button.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: std::path::PathBuf,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    pub bind: SocketAddr,
+    /// Playback speed (0.05 to 64; 1 = as recorded).
+    #[arg(long, default_value_t = 1.0, value_name = "X")]
+    pub speed: f64,
+    /// Open paused at the start.
+    #[arg(long)]
+    pub paused: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvalTrackingArgs {
+    /// Terrain: a built-in name (pad-asphalt, pad-vinyl, pad-turf, pad-grass-gravel, ...)
+    /// or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    #[arg(long, value_enum)]
+    pub controller: TrackingKind,
+    /// Side of the square (m).
+    #[arg(long, value_name = "SIDE")]
+    pub square: f64,
+    /// Repeat with different sensor-noise seeds; print means and standard deviations.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub trials: usize,
+    /// First corner and heading X,Y,YAW (default: the terrain's start).
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+    /// Draw the paths and the bars of the seed's Fig. 5.8 to this SVG file.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<std::path::PathBuf>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+    /// The slip EKF's tunables (see `serve --help`).
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
+}
+
+/// Which planner `drive` uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerKind {
+    /// D* Lite with every edge checked in physics.
+    Physics,
+    /// The same D* Lite without the physics check (the seed's baseline).
+    Kinematic,
+}
+
+/// The low-level controller `drive` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerKind {
+    /// Go-to-goal PD with Eq. 4.2 velocity scaling.
+    Pd,
+    /// The same, its commands corrected for the slip the EKF estimates (seed 5.3).
+    Adrc,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub start: PlanarPose,
+    /// Goal X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub goal: PlanarPose,
+    /// Grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Do not check edges in physics (the kinematic baseline).
+    #[arg(long)]
+    pub kinematic: bool,
+    /// Edge cost weights LENGTH,TIME,EFFORT: metres of path, seconds of driving (times
+    /// 0.4 m/s), metres of commanded track travel.
+    #[arg(long, default_value = "1,0,0", value_name = "L,T,E")]
+    pub cost: CostArg,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DriveArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start pose X,Y,YAW (m, m, rad), at rest on the ground.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: PlanarPose,
+    /// Goal X,Y (m).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    pub goal: PlanarPose,
+    #[arg(long, value_enum, default_value_t = PlannerKind::Physics)]
+    pub planner: PlannerKind,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pd)]
+    pub controller: ControllerKind,
+    /// Edge cost weights LENGTH,TIME,EFFORT (see `plan --help`).
+    #[arg(long, default_value = "1,0,0", value_name = "L,T,E")]
+    pub cost: CostArg,
+    /// Give up after this many simulated seconds.
+    #[arg(long, default_value_t = 120.0, value_name = "S")]
+    pub timeout: f64,
+    /// Grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Explore: the planner starts knowing nothing; the robot senses the ground within this
+    /// radius (m) at every waypoint.
+    #[arg(long, value_name = "RADIUS")]
+    pub explore: Option<f64>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+    /// Seed of the simulated robot's sensor noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// The slip EKF's tunables for `--controller adrc` (see `serve --help`).
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PredictArgs {
+    /// Terrain: a built-in name or a *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: String,
+    /// Start pose X,Y,YAW (m, m, rad), at rest on the ground.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub pose: PlanarPose,
+    /// Held command V,W (m/s, rad/s), clamped to the robot's limits.
+    #[arg(long, value_name = "V,W", allow_hyphen_values = true)]
+    pub cmd: CmdArg,
+    /// How far ahead (s).
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub horizon: f64,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, default_value = "storm", value_name = "R")]
+    pub robot: String,
+}
+
+/// A command `V,W` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CmdArg(pub crate::geom::Twist);
+
+impl std::str::FromStr for CmdArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        let bad = || format!("expected V,W (m/s, rad/s), got {s:?}");
+        if parts.len() != 2 {
+            return Err(bad());
+        }
+        let num = |p: &str| {
+            p.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(bad)
+        };
+        Ok(CmdArg(crate::geom::Twist::new(
+            num(parts[0])?,
+            num(parts[1])?,
+        )))
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    pub bind: SocketAddr,
+    /// Terrain: a built-in name (flat, moderate, rough, ridge, disaster-site, pad-asphalt, pad-vinyl, pad-turf, pad-grass-gravel) or a
+    /// *.terrain.json file.
+    #[arg(long, value_name = "F")]
+    pub terrain: Option<String>,
+    /// Robot: a built-in name (storm) or a robot description JSON file.
+    #[arg(long, value_name = "R")]
+    pub robot: Option<String>,
+    /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
+    /// Default: the terrain's own start, else its centre.
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+    /// Stop the robot when the controller sends nothing for this long (ms).
+    #[arg(long, default_value_t = 300, value_name = "MS")]
+    pub deadman_ms: u64,
+    /// Token that non-loopback clients need to take control (default: random, printed).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: Option<String>,
+    /// Seed of the simulated robot's sensor noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Gamepad mapping: a JSON file of `PadConfig` fields (deadman, axes, deadzone, expo,
+    /// scales, buttons); unset fields keep their defaults.
+    #[arg(long, value_name = "F")]
+    pub gamepad_config: Option<std::path::PathBuf>,
+    /// Do not look for a gamepad on this machine.
+    #[arg(long)]
+    pub no_gamepad: bool,
+    /// Require the token from loopback clients too (a shared machine).
+    #[arg(long)]
+    pub token_on_loopback: bool,
+    /// Let browsers on other machines watch without the token (control still needs it).
+    #[arg(long)]
+    pub viewers_without_token: bool,
+    /// Plan without the physics check (the kinematic baseline).
+    #[arg(long)]
+    pub kinematic: bool,
+    /// Planning grid cell size (m).
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub resolution: f64,
+    /// Explore: the planner starts knowing nothing of the terrain and the simulated robot
+    /// senses the ground within RADIUS m wherever a plan starts (every waypoint).
+    #[arg(long, value_name = "RADIUS")]
+    pub explore: Option<f64>,
+    /// The slip EKF's tunables (ADRC): a JSON file of `SlipEkfParams` fields (q_input, r,
+    /// s0_pose, s0_aug, q_aug, ...); unset fields keep the seed's values.
+    #[arg(long, value_name = "F")]
+    pub ekf_config: Option<std::path::PathBuf>,
+    /// Terrain model naming the ground from the robot's motion (`terrain train`); default
+    /// the built-in model for the default robot; `off` classifies nothing.
+    #[arg(long, value_name = "MODEL")]
+    pub terrain_model: Option<String>,
+    /// How to reach the robot: `sim` (the embedded simulated robot), `robot-ws` (the robot's
+    /// agent connects to /robot with the token; try `tracksight sim-robot`) or
+    /// `rosbridge://HOST:PORT` (a ROS robot through rosbridge).
+    #[arg(
+        long,
+        default_value = "sim",
+        value_name = "sim|robot-ws|rosbridge://HOST:PORT"
+    )]
+    pub bridge: String,
+    /// rosbridge: the geometry_msgs/Twist topic commands are published on.
+    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
+    pub ros_cmd_topic: String,
+    /// rosbridge: the nav_msgs/Odometry topic the pose and motion come from.
+    #[arg(long, default_value = "/odom", value_name = "TOPIC")]
+    pub ros_odom_topic: String,
+    /// rosbridge: commands published per second.
+    #[arg(long, default_value_t = 20.0, value_name = "HZ")]
+    pub ros_cmd_hz: f64,
+    /// rosbridge: a sensor_msgs/CompressedImage topic (JPEG) for the Camera card.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_camera_topic: Option<String>,
+    /// rosbridge: a sensor_msgs/Imu topic whose orientation gives roll and pitch.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_imu_topic: Option<String>,
+    /// rosbridge: what goes on the command topic while nobody drives: `silent` (a second of
+    /// stops after control ends, then nothing, so navigation or a joystick on the robot are
+    /// not overridden) or `stop` (stops at the command rate, always).
+    #[arg(long, default_value = "silent", value_name = "stop|silent")]
+    pub ros_cmd_idle: crate::bridge::CmdIdle,
+    /// Record every topic to MCAP files in this folder from the start (rotated every 256 MiB
+    /// or 30 min; open them in Foxglove or with `tracksight replay`). The dashboard's record
+    /// button records here too, or into ./recordings without this flag.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<std::path::PathBuf>,
+}
+
+/// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostArg(pub crate::plan::CostWeights);
+
+impl std::str::FromStr for CostArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("expected LENGTH,TIME,EFFORT weights, got {s:?}"))?;
+        match v[..] {
+            [length, time, effort]
+                if v.iter().all(|w| w.is_finite() && *w >= 0.0) && length > 0.0 =>
+            {
+                Ok(CostArg(crate::plan::CostWeights {
+                    length,
+                    time,
+                    effort,
+                }))
+            }
+            _ => Err(format!(
+                "expected three weights LENGTH,TIME,EFFORT, not negative, LENGTH above 0 (e.g. 1,0,0 for the shortest path), got {s:?}"
+            )),
+        }
+    }
+}
+
+impl Default for ServeArgs {
+    /// The flags' defaults, as if `tracksight serve` was typed alone.
+    fn default() -> Self {
+        #[derive(Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            args: ServeArgs,
+        }
+        Defaults::parse_from(["serve"]).args
+    }
+}
+
+/// Which robot link `serve` uses.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BridgeChoice {
+    Sim,
+    RobotWs,
+    Ros(crate::bridge::rosbridge::RosParams),
+}
+
+/// `tracksight sim-robot`: the simulated robot in its own process, linked over robot-ws.
+#[derive(Debug, Clone, Args)]
+pub struct SimRobotArgs {
+    /// The server's robot endpoint, e.g. ws://127.0.0.1:8080/robot.
+    #[arg(long, value_name = "ws://HOST:PORT/robot")]
+    pub connect: String,
+    /// The server's control token (it prints it at start-up; `serve --token` sets it).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: String,
+    /// The terrain the simulated robot drives on (as `serve --terrain`).
+    #[arg(long, value_name = "F")]
+    pub terrain: Option<String>,
+    /// The robot (as `serve --robot`).
+    #[arg(long, value_name = "R")]
+    pub robot: Option<String>,
+    /// Where it starts (as `serve --start`).
+    #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
+    pub start: Option<PlanarPose>,
+}

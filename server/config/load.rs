@@ -1,0 +1,80 @@
+//! Loading what the flags name: terrains (built-in names or files), robot descriptions,
+//! terrain models and slip-EKF parameters, each refused with a message that says why.
+
+use crate::robot::RobotDescription;
+use crate::terrain::Terrain;
+use std::path::Path;
+use std::sync::Arc;
+
+/// A configuration the user must fix; the message says how.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+/// Loads a terrain by built-in name or path.
+pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return Terrain::load(path).map_err(|e| ConfigError(e.to_string()));
+    }
+    match Terrain::builtin(spec) {
+        Some(t) => t.map_err(|e| ConfigError(e.to_string())),
+        None => Err(ConfigError(format!(
+            "--terrain {spec}: no such file, and not a built-in terrain (built in: {})",
+            Terrain::builtin_names().join(", ")
+        ))),
+    }
+}
+
+/// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
+/// The terrain model of `--terrain-model`: a file, `off`, or (unset) the built-in one.
+/// `flag` names the option in messages.
+pub fn load_terrain_model(
+    flag: &str,
+    arg: Option<&str>,
+) -> Result<Option<Arc<crate::classify::TerrainModel>>, ConfigError> {
+    use crate::classify::TerrainModel;
+    let model = match arg {
+        Some("off") => return Ok(None),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?;
+            TerrainModel::from_json(&text)
+                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
+        }
+        None => TerrainModel::builtin()
+            .map_err(|e| ConfigError(format!("the built-in terrain model: {e}")))?,
+    };
+    Ok(Some(Arc::new(model)))
+}
+
+pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, ConfigError> {
+    let Some(path) = path else {
+        return Ok(Default::default());
+    };
+    let shown = path.display();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ConfigError(format!("--ekf-config {shown}: {e}")))?;
+    let p: crate::estimate::SlipEkfParams = serde_json::from_str(&text).map_err(|e| {
+        ConfigError(format!(
+            "--ekf-config {shown}: {e} (expected JSON with any of q_input, r, s0_pose, s0_aug, s0_aug_rate, q_aug, q_aug_rate, rate_decay_s, jump_m, max_dt_s, alpha_range, beta_max)"
+        ))
+    })?;
+    p.check()
+        .map_err(|e| ConfigError(format!("--ekf-config {shown}: {e}")))?;
+    Ok(p)
+}
+
+/// Loads a robot by built-in name or path.
+pub fn load_robot(spec: &str) -> Result<RobotDescription, ConfigError> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return RobotDescription::load(path).map_err(|e| ConfigError(e.to_string()));
+    }
+    match spec {
+        "storm" | "STORM" => Ok(RobotDescription::storm()),
+        _ => Err(ConfigError(format!(
+            "--robot {spec}: no such file, and not a built-in robot (built in: storm)"
+        ))),
+    }
+}

@@ -1,0 +1,544 @@
+//! The command line (clap) and the checked configuration it becomes. Two layers: flags as
+//! the user typed them ([`args`]), then [`ServeConfig`] holding loaded engines' inputs. Every refusal
+//! says what is wrong and how to fix it.
+
+//!
+//! - [`args`]: the clap structs and flag parsers.
+//! - this file: the checks that turn them into configurations ([`ServeConfig`], ...).
+//! - [`load`]: loading terrains, robots, terrain models and EKF parameters.
+
+pub mod args;
+pub mod load;
+
+pub use args::*;
+pub use load::*;
+
+use crate::geom::PlanarPose;
+use crate::robot::RobotDescription;
+use crate::runtime::ControlParams;
+use crate::sim::SimParams;
+use crate::terrain::{Terrain, DEFAULT_TERRAIN};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+impl ReplayArgs {
+    /// The playback parameters, checked.
+    pub fn params(&self) -> Result<crate::replay::server::ReplayParams, ConfigError> {
+        let (lo, hi) = crate::replay::server::SPEED_RANGE;
+        if !(self.speed.is_finite() && self.speed >= lo && self.speed <= hi) {
+            return Err(ConfigError(format!(
+                "--speed {}: expected a number from {lo} to {hi}",
+                self.speed
+            )));
+        }
+        Ok(crate::replay::server::ReplayParams {
+            speed: self.speed,
+            paused: self.paused,
+        })
+    }
+}
+
+/// A checked `eval-tracking` request.
+pub struct EvalTrackingConfig {
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub controllers: Vec<crate::lab::tracking::Controller>,
+    pub params: crate::lab::tracking::TrackingParams,
+    pub trials: usize,
+    pub plot: Option<std::path::PathBuf>,
+}
+
+impl EvalTrackingArgs {
+    pub fn check(&self) -> Result<EvalTrackingConfig, ConfigError> {
+        use crate::lab::tracking::{Controller, TrackingParams};
+        let terrain = load_terrain(&self.terrain)?;
+        let robot = load_robot(&self.robot)?;
+        if !(self.square.is_finite() && self.square >= 0.5 && self.square <= 100.0) {
+            return Err(ConfigError(format!(
+                "--square {}: expected the side of the square in metres, 0.5 to 100",
+                self.square
+            )));
+        }
+        if !(1..=100).contains(&self.trials) {
+            return Err(ConfigError(format!(
+                "--trials {}: expected 1 to 100",
+                self.trials
+            )));
+        }
+        if let Some(p) = &self.plot {
+            if p.extension().and_then(|e| e.to_str()) != Some("svg") {
+                return Err(ConfigError(format!(
+                    "--plot {}: the plot is an SVG; name the file *.svg",
+                    p.display()
+                )));
+            }
+        }
+        let start = self.start.unwrap_or_else(|| match terrain.start {
+            Some([x, y, yaw]) => PlanarPose { x, y, yaw },
+            None => {
+                let b = terrain.bounds();
+                PlanarPose {
+                    x: b[0] + 1.0,
+                    y: b[1] + 1.0,
+                    yaw: 0.0,
+                }
+            }
+        });
+        // Every corner of the square must be on the map with room for the robot.
+        let (c, s) = (start.yaw.cos(), start.yaw.sin());
+        for (u, v) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
+            let (u, v) = (u * self.square, v * self.square);
+            let (x, y) = (start.x + u * c - v * s, start.y + u * s + v * c);
+            let b = terrain.bounds();
+            if x < b[0] + 0.4 || x > b[2] - 0.4 || y < b[1] + 0.4 || y > b[3] - 0.4 {
+                return Err(ConfigError(format!(
+                    "--square {}: the corner ({x:.2}, {y:.2}) is off the terrain {} or closer than 0.4 m to its edge (x {:.2}..{:.2}, y {:.2}..{:.2}); choose a smaller square or another --start",
+                    self.square, terrain.name, b[0], b[2], b[1], b[3]
+                )));
+            }
+        }
+        let controllers = match self.controller {
+            TrackingKind::Pd => vec![Controller::Pd],
+            TrackingKind::Adrc => vec![Controller::Adrc],
+            TrackingKind::Both => vec![Controller::Pd, Controller::Adrc],
+        };
+        Ok(EvalTrackingConfig {
+            terrain: Arc::new(terrain),
+            robot: Arc::new(robot),
+            start,
+            controllers,
+            params: TrackingParams {
+                side_m: self.square,
+                ekf: load_ekf(self.ekf_config.as_deref())?,
+                ..TrackingParams::default()
+            },
+            trials: self.trials,
+            plot: self.plot.clone(),
+        })
+    }
+}
+
+/// A checked `plan` or `drive` request: the planner, ready, and where to go.
+pub struct PlanConfig {
+    pub planner: crate::plan::Planner,
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub goal: [f64; 2],
+}
+
+fn planner_config(
+    terrain_spec: &str,
+    robot_spec: &str,
+    start: PlanarPose,
+    goal: PlanarPose,
+    params: crate::plan::PlanParams,
+    explore: Option<f64>,
+) -> Result<PlanConfig, ConfigError> {
+    let terrain = load_terrain(terrain_spec)?;
+    let robot = Arc::new(load_robot(robot_spec)?);
+    for (flag, p) in [("--start", start), ("--goal", goal)] {
+        if !terrain.contains(p.x, p.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "{flag} {},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                p.x, p.y, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
+    }
+    let planner = match explore {
+        Some(_) => crate::plan::Planner::unexplored(
+            &terrain,
+            terrain.height_at(start.x, start.y),
+            robot.clone(),
+            params,
+        ),
+        None => crate::plan::Planner::new(terrain.clone(), robot.clone(), params),
+    }
+    .map_err(|e| ConfigError(format!("--resolution {}: {e}", params.resolution_m)))?;
+    Ok(PlanConfig {
+        planner,
+        terrain: Arc::new(terrain),
+        robot,
+        start,
+        goal: [goal.x, goal.y],
+    })
+}
+
+impl PlanArgs {
+    pub fn check(&self) -> Result<PlanConfig, ConfigError> {
+        let params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: !self.kinematic,
+            cost: self.cost.0,
+            ..Default::default()
+        };
+        planner_config(
+            &self.terrain,
+            &self.robot,
+            self.start,
+            self.goal,
+            params,
+            None,
+        )
+    }
+}
+
+impl DriveArgs {
+    pub fn check(&self) -> Result<(PlanConfig, crate::lab::drive::DriveParams, u64), ConfigError> {
+        if !(self.timeout.is_finite() && self.timeout > 0.0 && self.timeout <= 3600.0) {
+            return Err(ConfigError(format!(
+                "--timeout {}: expected seconds, more than 0 and at most 3600",
+                self.timeout
+            )));
+        }
+        if let Some(r) = self.explore {
+            if !(r.is_finite() && r >= 0.5) {
+                return Err(ConfigError(format!(
+                    "--explore {r}: expected a sensing radius of at least 0.5 m"
+                )));
+            }
+        }
+        let params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: self.planner == PlannerKind::Physics,
+            cost: self.cost.0,
+            ..Default::default()
+        };
+        let config = planner_config(
+            &self.terrain,
+            &self.robot,
+            self.start,
+            self.goal,
+            params,
+            self.explore,
+        )?;
+        let drive = crate::lab::drive::DriveParams {
+            timeout_s: self.timeout,
+            explore_radius_m: self.explore,
+            adrc: self.controller == ControllerKind::Adrc,
+            ekf: load_ekf(self.ekf_config.as_deref())?,
+            ..Default::default()
+        };
+        Ok((config, drive, self.seed))
+    }
+}
+
+/// A checked `predict` request.
+pub struct PredictConfig {
+    pub predictor: crate::predict::Predictor,
+    pub start: PlanarPose,
+    pub cmd: crate::geom::Twist,
+}
+
+impl PredictArgs {
+    pub fn check(&self) -> Result<PredictConfig, ConfigError> {
+        let terrain = load_terrain(&self.terrain)?;
+        let robot = load_robot(&self.robot)?;
+        if !(self.horizon.is_finite() && self.horizon > 0.0 && self.horizon <= 30.0) {
+            return Err(ConfigError(format!(
+                "--horizon {}: expected seconds, more than 0 and at most 30",
+                self.horizon
+            )));
+        }
+        if !terrain.contains(self.pose.x, self.pose.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "--pose {},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                self.pose.x, self.pose.y, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
+        let params = crate::predict::PredictParams {
+            horizon_s: self.horizon,
+            // The command line has time: no budget to speak of.
+            budget: Duration::from_secs(60),
+            ..crate::predict::PredictParams::default()
+        };
+        let predictor = crate::predict::Predictor::new(Arc::new(terrain), Arc::new(robot), params)
+            .map_err(|e| {
+                ConfigError(format!(
+                    "--terrain {}: no free spot for the robot: {e}",
+                    self.terrain
+                ))
+            })?;
+        Ok(PredictConfig {
+            predictor,
+            start: self.pose,
+            cmd: self.cmd.0,
+        })
+    }
+}
+
+impl BridgeChoice {
+    fn parse(a: &ServeArgs) -> Result<BridgeChoice, ConfigError> {
+        match a.bridge.as_str() {
+            "sim" => Ok(BridgeChoice::Sim),
+            "robot-ws" => Ok(BridgeChoice::RobotWs),
+            s if s.starts_with("rosbridge://") => {
+                let mut p = crate::bridge::rosbridge::RosParams::parse(s)
+                    .map_err(|e| ConfigError(format!("--bridge {e}")))?;
+                let topics = [
+                    ("--ros-cmd-topic", Some(&a.ros_cmd_topic)),
+                    ("--ros-odom-topic", Some(&a.ros_odom_topic)),
+                    ("--ros-camera-topic", a.ros_camera_topic.as_ref()),
+                    ("--ros-imu-topic", a.ros_imu_topic.as_ref()),
+                ];
+                for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
+                    if !topic.starts_with('/')
+                        || topic.len() < 2
+                        || topic.contains(char::is_whitespace)
+                    {
+                        return Err(ConfigError(format!(
+                            "{flag} {topic:?}: expected a ROS topic name such as /cmd_vel"
+                        )));
+                    }
+                }
+                if !(a.ros_cmd_hz.is_finite() && (1.0..=200.0).contains(&a.ros_cmd_hz)) {
+                    return Err(ConfigError(format!(
+                        "--ros-cmd-hz {}: expected 1 to 200",
+                        a.ros_cmd_hz
+                    )));
+                }
+                p.cmd_topic = a.ros_cmd_topic.clone();
+                p.odom_topic = a.ros_odom_topic.clone();
+                p.cmd_hz = a.ros_cmd_hz;
+                p.camera_topic = a.ros_camera_topic.clone();
+                p.imu_topic = a.ros_imu_topic.clone();
+                p.cmd_idle = a.ros_cmd_idle;
+                Ok(BridgeChoice::Ros(p))
+            }
+            other => Err(ConfigError(format!(
+                "--bridge {other:?}: expected sim, robot-ws or rosbridge://HOST:PORT"
+            ))),
+        }
+    }
+}
+
+impl SimRobotArgs {
+    /// The simulated robot's configuration, checked as `serve` checks it.
+    pub fn check(&self) -> Result<ServeConfig, ConfigError> {
+        if !(self.connect.starts_with("ws://") || self.connect.starts_with("wss://")) {
+            return Err(ConfigError(format!(
+                "--connect {:?}: expected ws://HOST:PORT/robot",
+                self.connect
+            )));
+        }
+        ServeArgs {
+            terrain: self.terrain.clone(),
+            robot: self.robot.clone(),
+            start: self.start,
+            terrain_model: Some("off".into()),
+            ..ServeArgs::default()
+        }
+        .check()
+    }
+}
+
+/// A checked `serve` configuration.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// How the robot is reached.
+    pub bridge: BridgeChoice,
+    /// Where recordings go (`--record DIR`, else `recordings`).
+    pub record: crate::record::RecordParams,
+    /// Record from the start (`--record` given).
+    pub record_at_start: bool,
+    pub bind: SocketAddr,
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    pub start: PlanarPose,
+    pub control: ControlParams,
+    pub sim: SimParams,
+    pub token: String,
+    /// The token was generated (no `--token`): it is printed once at start-up, the only
+    /// place it appears.
+    pub token_generated: bool,
+    /// Require the token from loopback clients too.
+    pub token_on_loopback: bool,
+    pub viewers_without_token: bool,
+    /// The gamepad mapping, or None without a gamepad.
+    pub gamepad: Option<crate::input::mapping::PadConfig>,
+    /// The planner of auto mode, ready.
+    pub planner: crate::plan::Planner,
+    /// Explore mode's sensing radius (m).
+    pub explore: Option<f64>,
+}
+
+impl ServeArgs {
+    pub fn check(&self) -> Result<ServeConfig, ConfigError> {
+        let terrain = load_terrain(self.terrain.as_deref().unwrap_or(DEFAULT_TERRAIN))?;
+        let robot = load_robot(self.robot.as_deref().unwrap_or("storm"))?;
+        let start = self.start.unwrap_or_else(|| match terrain.start {
+            Some([x, y, yaw]) => PlanarPose { x, y, yaw },
+            None => {
+                let c = terrain.center();
+                PlanarPose {
+                    x: c[0],
+                    y: c[1],
+                    yaw: 0.0,
+                }
+            }
+        });
+        if !terrain.contains(start.x, start.y) {
+            let b = terrain.bounds();
+            return Err(ConfigError(format!(
+                "--start {},{},{}: off the terrain {} (x {:.2}..{:.2}, y {:.2}..{:.2})",
+                start.x, start.y, start.yaw, terrain.name, b[0], b[2], b[1], b[3]
+            )));
+        }
+        if !(50..=10_000).contains(&self.deadman_ms) {
+            return Err(ConfigError(format!(
+                "--deadman-ms {}: expected 50 to 10000 ms",
+                self.deadman_ms
+            )));
+        }
+        let token = match &self.token {
+            Some(t) if t.len() < 8 => {
+                return Err(ConfigError("--token: use at least 8 characters".into()))
+            }
+            Some(t) => t.clone(),
+            None => random_token(),
+        };
+        let gamepad = if self.no_gamepad {
+            None
+        } else {
+            Some(match &self.gamepad_config {
+                None => crate::input::mapping::PadConfig::default(),
+                Some(path) => {
+                    let shown = path.display();
+                    let text = std::fs::read_to_string(path)
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    let c: crate::input::mapping::PadConfig = serde_json::from_str(&text)
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    c.check()
+                        .map_err(|e| ConfigError(format!("--gamepad-config {shown}: {e}")))?;
+                    c
+                }
+            })
+        };
+        if let Some(r) = self.explore {
+            if !(r.is_finite() && r >= 0.5) {
+                return Err(ConfigError(format!(
+                    "--explore {r}: expected a sensing radius of at least 0.5 m"
+                )));
+            }
+        }
+        let plan_params = crate::plan::PlanParams {
+            resolution_m: self.resolution,
+            physics: !self.kinematic,
+            ..Default::default()
+        };
+        let robot = Arc::new(robot);
+        let planner = match self.explore {
+            Some(_) => crate::plan::Planner::unexplored(
+                &terrain,
+                terrain.height_at(start.x, start.y),
+                robot.clone(),
+                plan_params,
+            ),
+            None => crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params),
+        }
+        .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
+        Ok(ServeConfig {
+            record: crate::record::RecordParams::new(
+                self.record
+                    .clone()
+                    .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
+            ),
+            record_at_start: self.record.is_some(),
+            bridge: BridgeChoice::parse(self)?,
+            bind: self.bind,
+            terrain: Arc::new(terrain),
+            robot,
+            start,
+            control: ControlParams {
+                deadman: Duration::from_millis(self.deadman_ms),
+                ekf: load_ekf(self.ekf_config.as_deref())?,
+                terrain_model: load_terrain_model(
+                    "--terrain-model",
+                    self.terrain_model.as_deref(),
+                )?,
+                ..ControlParams::default()
+            },
+            sim: SimParams {
+                seed: self.seed,
+                ..SimParams::default()
+            },
+            token,
+            token_generated: self.token.is_none(),
+            token_on_loopback: self.token_on_loopback,
+            viewers_without_token: self.viewers_without_token,
+            gamepad,
+            planner,
+            explore: self.explore,
+        })
+    }
+}
+
+fn random_token() -> String {
+    use rand::Rng;
+    let mut rng = rand::rng();
+    (0..16)
+        .map(|_| char::from(b"abcdefghjkmnpqrstuvwxyz23456789"[rng.random_range(0..31)]))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[test]
+    fn defaults_are_the_embedded_default() {
+        let c = ServeArgs::default().check().unwrap();
+        assert_eq!(c.bind.to_string(), "127.0.0.1:8080");
+        assert_eq!(c.terrain.name, "disaster-site");
+        assert_eq!(c.robot.name, "STORM");
+        assert_eq!(c.control.deadman, Duration::from_millis(300));
+        assert_eq!(c.token.len(), 16);
+    }
+
+    #[test]
+    fn refuses_unknown_terrains_and_robots_with_a_hint() {
+        let a = ServeArgs {
+            terrain: Some("atlantis".into()),
+            ..ServeArgs::default()
+        };
+        let e = a.check().unwrap_err().to_string();
+        assert!(e.contains("atlantis") && e.contains("disaster-site"), "{e}");
+        let a = ServeArgs {
+            robot: Some("r2d2".into()),
+            ..ServeArgs::default()
+        };
+        assert!(a.check().unwrap_err().to_string().contains("storm"));
+    }
+
+    #[test]
+    fn parses_the_serve_flags() {
+        let cli = Cli::parse_from([
+            "tracksight",
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--terrain",
+            "flat",
+            "--start",
+            "1,2,-0.5",
+        ]);
+        let Some(Command::Serve(a)) = cli.command else {
+            panic!("serve")
+        };
+        assert_eq!(
+            a.start,
+            Some(PlanarPose {
+                x: 1.0,
+                y: 2.0,
+                yaw: -0.5
+            })
+        );
+        assert_eq!(a.check().unwrap().terrain.name, "flat");
+        assert!(Cli::try_parse_from(["tracksight", "serve", "--start", "1"]).is_err());
+    }
+}

@@ -1,0 +1,477 @@
+//! The `/ws` wire protocol, once: what clients send ([`ClientMsg`]), what the server sends
+//! and records ([`ServerMsg`] and its payloads). JSON text frames with a `type` field, as
+//! DESIGN.md fixes them. The MCAP channel schemas are generated from these same types
+//! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
+
+pub mod schema;
+
+use crate::geom::{Pose, Twist};
+use crate::input::gamepad::PadStatus;
+use crate::predict::{Failure, Prediction, TrajectoryPoint, Verdict};
+use crate::runtime::predict::{Alert, LivePrediction};
+use crate::runtime::{
+    ClientId, CmdSource, LinkState, Mode, PlanStatus, PoseJump, RobotState, SlipStatus,
+    TerrainClass,
+};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::sync::Arc;
+
+/// Version of this protocol, in `hello`.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// What a client sends. Unknown fields are refused, so a misspelt field is an error rather
+/// than silently ignored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMsg {
+    /// Drive: forward speed (m/s) and yaw rate (rad/s, counter-clockwise), held until the
+    /// next; only from the client in control, at 20 Hz while driving (the deadman stops the
+    /// robot 300 ms after the last).
+    Cmd {
+        v: f64,
+        w: f64,
+        /// Echoed in telemetry as `cmd_seq` (command-to-robot latency).
+        #[serde(default)]
+        seq: u64,
+    },
+    /// Ask for control; from a non-loopback address with the token printed at start-up.
+    TakeControl {
+        #[serde(default)]
+        token: Option<String>,
+    },
+    ReleaseControl {},
+    /// Latch the e-stop (anyone may).
+    Estop {},
+    /// Clear the e-stop latch: the controller, or anyone authorised while nobody is.
+    EstopReset {
+        #[serde(default)]
+        token: Option<String>,
+    },
+    /// Auto mode: plan to this point (m) and drive there.
+    Goal {
+        x: f64,
+        y: f64,
+    },
+    CancelGoal {},
+    Mode {
+        mode: Mode,
+    },
+    /// ADRC slip compensation on or off.
+    Adrc {
+        enabled: bool,
+    },
+    /// Start or stop an MCAP recording on the server.
+    Record {
+        on: bool,
+    },
+}
+
+impl ClientMsg {
+    /// Every `type` a client may send, in the order the errors list them.
+    pub const TYPES: [&'static str; 10] = [
+        "cmd",
+        "take_control",
+        "release_control",
+        "estop",
+        "estop_reset",
+        "goal",
+        "cancel_goal",
+        "mode",
+        "adrc",
+        "record",
+    ];
+
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ClientMsg::Cmd { .. } => "cmd",
+            ClientMsg::TakeControl { .. } => "take_control",
+            ClientMsg::ReleaseControl {} => "release_control",
+            ClientMsg::Estop {} => "estop",
+            ClientMsg::EstopReset { .. } => "estop_reset",
+            ClientMsg::Goal { .. } => "goal",
+            ClientMsg::CancelGoal {} => "cancel_goal",
+            ClientMsg::Mode { .. } => "mode",
+            ClientMsg::Adrc { .. } => "adrc",
+            ClientMsg::Record { .. } => "record",
+        }
+    }
+}
+
+/// Why a client message could not be read; `code` goes on the wire.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct DecodeError {
+    /// `bad_json`, `bad_message`, `unknown_type` or `bad_field`.
+    pub code: &'static str,
+    pub message: String,
+}
+
+/// Reads one client message. Never panics, whatever the text (fuzzed in the tests).
+pub fn decode(text: &str) -> Result<ClientMsg, DecodeError> {
+    let err = |code, message: String| DecodeError { code, message };
+    let value: Value =
+        serde_json::from_str(text).map_err(|e| err("bad_json", format!("not JSON: {e}")))?;
+    let known = ClientMsg::TYPES.join(", ");
+    let kind = match value.as_object().map(|o| o.get("type")) {
+        None => {
+            return Err(err(
+                "bad_message",
+                "expected a JSON object with a \"type\" field".into(),
+            ))
+        }
+        Some(Some(Value::String(k))) => k.clone(),
+        Some(_) => {
+            return Err(err(
+                "bad_message",
+                format!("missing \"type\" (one of {known})"),
+            ))
+        }
+    };
+    if !ClientMsg::TYPES.contains(&kind.as_str()) {
+        return Err(err(
+            "unknown_type",
+            format!("unknown message type {kind:?} (expected one of {known})"),
+        ));
+    }
+    serde_json::from_value(value).map_err(|e| err("bad_field", format!("{kind}: {e}")))
+}
+
+/// Who a client is to the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    Controller,
+    Viewer,
+}
+
+/// What the server sends (and records), by `type`.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMsg {
+    Hello(Box<Hello>),
+    Telemetry(Box<Telemetry>),
+    Control(Control),
+    Mode(ModeMsg),
+    Adrc(SlipStatus),
+    TerrainClass(Arc<TerrainClass>),
+    Plan(Arc<PlanStatus>),
+    Prediction(PredictionMsg),
+    Alert(AlertMsg),
+    Camera(CameraNote),
+    Recording(RecordingStatus),
+    Error(ErrorMsg),
+    /// Recorded only: an operator command as it came (`/cmd`).
+    Cmd(CmdRecord),
+}
+
+impl ServerMsg {
+    /// The JSON text frame.
+    pub fn to_text(&self) -> String {
+        // Every payload is plain data (no maps with non-string keys): cannot fail.
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    pub fn error(code: &str, message: impl std::fmt::Display) -> Self {
+        ServerMsg::Error(ErrorMsg {
+            code: code.to_string(),
+            message: message.to_string(),
+            client: None,
+        })
+    }
+}
+
+/// The first message of every session.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct Hello {
+    pub protocol: u32,
+    pub server: String,
+    pub client_id: ClientId,
+    pub role: Role,
+    pub controller: Option<ClientId>,
+    /// Taking control from this client needs the token.
+    pub needs_token: bool,
+    pub deadman_ms: u64,
+    pub robot: crate::robot::RobotDescription,
+    pub terrain: TerrainInfo,
+    pub recording: RecordingStatus,
+    /// The robot link: `sim`, `ws` or `rosbridge`.
+    pub bridge: String,
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct TerrainInfo {
+    pub name: String,
+    /// x0, y0, x1, y1 (m).
+    pub bounds: [f64; 4],
+    pub resolution: f64,
+}
+
+/// The robot's state, 30 times a second per dashboard and at every publication in a
+/// recording.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct Telemetry {
+    /// Server clock (s).
+    pub t: f64,
+    /// Robot clock of the latest measurement (s).
+    pub robot_t: f64,
+    pub pose: Pose,
+    /// Measured motion (track encoders).
+    pub twist: Twist,
+    /// The command in force after limits, ADRC and arbitration.
+    pub cmd: Twist,
+    pub cmd_source: CmdSource,
+    /// The operator's last command as sent, before limits, and its `seq`.
+    pub cmd_requested: Twist,
+    pub cmd_seq: u64,
+    /// What the predictor judges: the operator's command after limits, before assist.
+    pub cmd_operator: Twist,
+    /// `seq` of the operator command the robot reports applying.
+    pub robot_cmd_seq: u64,
+    pub track_mps: [f64; 2],
+    pub mode: Mode,
+    /// Age of the latest measurement (ms); null before the first.
+    pub age_ms: Option<u64>,
+    pub link: LinkState,
+    pub rtt_ms: Option<f64>,
+    pub connections: u64,
+    pub link_error: Option<Arc<str>>,
+    pub pose_jumps: u64,
+    pub pose_jump: Option<Arc<PoseJump>>,
+    /// As the robot's link sent them.
+    pub battery: Option<Value>,
+    pub imu: Option<Value>,
+    pub controller: Option<ClientId>,
+    pub you_control: bool,
+    pub estop: bool,
+    pub gamepad: PadStatus,
+}
+
+impl Telemetry {
+    /// `st` as client `viewer` sees it (`None`: nobody's view, the recording's).
+    pub fn of(st: &RobotState, viewer: Option<ClientId>, pad: &PadStatus) -> Self {
+        Telemetry {
+            t: st.t,
+            robot_t: st.robot_t,
+            pose: st.pose,
+            twist: st.twist,
+            cmd: st.cmd,
+            cmd_source: st.cmd_source,
+            cmd_requested: st.cmd_requested,
+            cmd_seq: st.cmd_seq,
+            cmd_operator: st.cmd_operator,
+            robot_cmd_seq: st.robot_cmd_seq,
+            track_mps: st.track_mps,
+            mode: st.mode,
+            age_ms: (st.age_ms != u64::MAX).then_some(st.age_ms),
+            link: st.link,
+            rtt_ms: st.rtt_ms,
+            connections: st.connections,
+            link_error: st.link_error.clone(),
+            pose_jumps: st.pose_jumps,
+            pose_jump: st.pose_jump.clone(),
+            battery: st.extras.battery.clone(),
+            imu: st.extras.imu.clone(),
+            controller: st.controller,
+            you_control: viewer.is_some() && st.controller == viewer,
+            estop: st.estop,
+            gamepad: pad.clone(),
+        }
+    }
+}
+
+/// Who is in control, sent when it (or the e-stop latch) changes.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct Control {
+    pub controller: Option<ClientId>,
+    /// This client is in control (false in a recording).
+    pub you: bool,
+    pub role: Role,
+    pub estop: bool,
+    /// Why control last changed hands without being asked.
+    pub reason: Option<Arc<str>>,
+}
+
+impl Control {
+    pub fn of(st: &RobotState, viewer: Option<ClientId>) -> Self {
+        let you = viewer.is_some() && st.controller == viewer;
+        Control {
+            controller: st.controller,
+            you,
+            role: if you { Role::Controller } else { Role::Viewer },
+            estop: st.estop,
+            reason: st.control_note.clone(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct ModeMsg {
+    pub mode: Mode,
+}
+
+/// The live prediction, or an `unknown` one with no path when there is none (no live
+/// robot state), so that nothing stale stays on screen.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum PredictionMsg {
+    Live(Arc<LivePrediction>),
+    None(NoPrediction),
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct NoPrediction {
+    pub verdict: Verdict,
+    pub failure: Option<Failure>,
+    pub trajectory: Vec<TrajectoryPoint>,
+    pub suggestion: Option<Prediction>,
+}
+
+/// How soon a failure is predicted, for the banner and the rumble.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct AlertMsg {
+    #[serde(flatten)]
+    pub alert: Alert,
+    /// Server time of the state the prediction started from (s); absent with no
+    /// prediction.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+}
+
+/// The `prediction` and `alert` messages for the latest prediction.
+pub fn prediction_messages(p: Option<&Arc<LivePrediction>>) -> (ServerMsg, ServerMsg) {
+    match p {
+        Some(p) => (
+            ServerMsg::Prediction(PredictionMsg::Live(p.clone())),
+            ServerMsg::Alert(AlertMsg {
+                alert: p.alert,
+                t: Some(p.t),
+            }),
+        ),
+        None => (
+            ServerMsg::Prediction(PredictionMsg::None(NoPrediction {
+                verdict: Verdict::Unknown,
+                failure: None,
+                trajectory: vec![],
+                suggestion: None,
+            })),
+            ServerMsg::Alert(AlertMsg {
+                alert: Alert {
+                    level: 0.0,
+                    kind: Some(Verdict::Unknown),
+                    time_to_failure: None,
+                },
+                t: None,
+            }),
+        ),
+    }
+}
+
+/// A new camera frame is at `/api/camera.jpg`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct CameraNote {
+    pub seq: u64,
+    pub age_ms: u64,
+}
+
+/// The server's MCAP recording: on or off, where, how much.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema, Default)]
+pub struct RecordingStatus {
+    /// A recorder that failed writes nothing more: it is not on.
+    pub on: bool,
+    pub error: Option<String>,
+    /// The file being written (or the last one written).
+    pub file: Option<String>,
+    pub files: Vec<String>,
+    pub written: u64,
+    pub dropped: u64,
+    /// The folder recordings go to.
+    pub dir: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct ErrorMsg {
+    pub code: String,
+    pub message: String,
+    /// In a recording: the client that was told.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client: Option<ClientId>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct CmdRecord {
+    /// Who sent it (`client 3`, `the gamepad`).
+    pub source: String,
+    pub v: f64,
+    pub w: f64,
+    pub seq: u64,
+}
+
+/// Foxglove's `foxglove.PoseInFrame`, for the 3D panel (`/pose`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[schemars(title = "foxglove.PoseInFrame")]
+pub struct PoseInFrame {
+    pub timestamp: Time,
+    pub frame_id: &'static str,
+    pub pose: FoxglovePose,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct Time {
+    pub sec: u64,
+    pub nsec: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct FoxglovePose {
+    pub position: Vector3,
+    pub orientation: Quaternion,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl PoseInFrame {
+    /// `pose` at `ns` (log time) in the `map` frame.
+    pub fn of(ns: u64, pose: &Pose) -> Self {
+        let (cr, sr) = ((pose.roll / 2.0).cos(), (pose.roll / 2.0).sin());
+        let (cp, sp) = ((pose.pitch / 2.0).cos(), (pose.pitch / 2.0).sin());
+        let (cy, sy) = ((pose.yaw / 2.0).cos(), (pose.yaw / 2.0).sin());
+        PoseInFrame {
+            timestamp: Time {
+                sec: ns / 1_000_000_000,
+                nsec: (ns % 1_000_000_000) as u32,
+            },
+            frame_id: "map",
+            pose: FoxglovePose {
+                position: Vector3 {
+                    x: pose.x,
+                    y: pose.y,
+                    z: pose.z,
+                },
+                orientation: Quaternion {
+                    x: sr * cp * cy - cr * sp * sy,
+                    y: cr * sp * cy + sr * cp * sy,
+                    z: cr * cp * sy - sr * sp * cy,
+                    w: cr * cp * cy + sr * sp * sy,
+                },
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

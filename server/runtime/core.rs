@@ -1,0 +1,350 @@
+//! The control loop's core: requests, measurements, plans and ticks in, the command in
+//! force and the published [`RobotState`] out. It composes the [`Arbiter`] (who commands),
+//! [`Auto`] (auto mode) and [`Estimation`] (slip, terrain), and is told the time and the
+//! link's health: no tokio, no clock of its own, so every safety rule is unit-tested with
+//! synthetic instants (`runtime::tests`). [`super::spawn`] is the async shell around it.
+
+use super::arbiter::Arbiter;
+use super::auto::{Auto, Planning};
+use super::estimation::Estimation;
+use super::predict::LivePrediction;
+use super::supervise::PoseJump;
+use super::types::{
+    ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, RobotState,
+};
+use crate::bridge::{LinkHealth, RobotCommand, RobotExtras};
+use crate::geom::{Pose, Twist};
+use crate::robot::Limits;
+use crate::sim::RobotSample;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// What a client asks the control loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    TakeControl {
+        client: ClientId,
+        /// The client has the token (or the loopback rule exempts it).
+        authorized: bool,
+    },
+    Release {
+        client: ClientId,
+    },
+    Cmd {
+        client: ClientId,
+        twist: Twist,
+        seq: u64,
+    },
+    Mode {
+        client: ClientId,
+        mode: Mode,
+    },
+    Estop {
+        client: ClientId,
+    },
+    EstopReset {
+        client: ClientId,
+        /// The client has the token (or the loopback rule exempts it).
+        authorized: bool,
+    },
+    /// The client's session showed no sign of life for its liveness deadline.
+    Lapsed {
+        client: ClientId,
+    },
+    /// The client's session is alive again after a lapse.
+    Alive {
+        client: ClientId,
+    },
+    Goal {
+        client: ClientId,
+        goal: [f64; 2],
+    },
+    CancelGoal {
+        client: ClientId,
+    },
+    Adrc {
+        client: ClientId,
+        enabled: bool,
+    },
+    /// The client disconnected.
+    Gone {
+        client: ClientId,
+    },
+}
+
+pub struct Core {
+    params: ControlParams,
+    limits: Limits,
+    started: Instant,
+    pub(super) arbiter: Arbiter,
+    pub(super) auto: Auto,
+    pub(super) estimation: Estimation,
+    /// The latest measurement and when it came.
+    pub(super) latest: Option<(RobotSample, Instant)>,
+    health: LinkHealth,
+    extras: Arc<RobotExtras>,
+    /// The live prediction, for assist mode.
+    prediction: Option<Arc<LivePrediction>>,
+    seq: u64,
+    pub(super) pose_jumps: u64,
+    pub(super) pose_jump: Option<Arc<PoseJump>>,
+}
+
+impl Core {
+    /// A core whose clock started at `started`; with `planning`, auto mode can run.
+    pub fn new(
+        params: ControlParams,
+        limits: Limits,
+        started: Instant,
+        planning: Option<Planning>,
+    ) -> Self {
+        Self {
+            arbiter: Arbiter::new(params.clone(), limits),
+            auto: Auto::new(planning),
+            estimation: Estimation::new(params.clone()),
+            params,
+            limits,
+            started,
+            latest: None,
+            health: LinkHealth::default(),
+            extras: Arc::default(),
+            prediction: None,
+            seq: 0,
+            pose_jumps: 0,
+            pose_jump: None,
+        }
+    }
+
+    pub(super) fn limits(&self) -> &Limits {
+        &self.limits
+    }
+    pub(super) fn started(&self) -> Instant {
+        self.started
+    }
+
+    /// What the robot link reports of itself.
+    pub fn set_health(&mut self, health: LinkHealth) {
+        self.health = health;
+    }
+    /// The robot's battery and IMU, as its link reports them.
+    pub fn set_extras(&mut self, extras: Arc<RobotExtras>) {
+        self.extras = extras;
+    }
+    /// The latest live prediction (assist mode blends with it while it is fresh).
+    pub fn set_prediction(&mut self, p: Option<Arc<LivePrediction>>) {
+        self.prediction = p;
+    }
+
+    /// A request from a client.
+    pub fn handle(&mut self, req: Request, now: Instant) -> Result<(), ControlError> {
+        let a = &mut self.arbiter;
+        let r = match req {
+            Request::TakeControl { client, authorized } => a.take_control(client, authorized),
+            Request::Release { client } => a.release(client),
+            Request::Gone { client } => {
+                a.gone(client);
+                Ok(())
+            }
+            Request::Cmd { client, twist, seq } => a.cmd(client, twist, seq, now),
+            Request::Mode { client, mode } => {
+                if mode == Mode::Auto && !self.auto.available() && a.require(client).is_ok() {
+                    Err(ControlError::Unsupported(
+                        "mode auto: this server runs without a planner".into(),
+                    ))
+                } else {
+                    a.set_mode(client, mode)
+                }
+            }
+            Request::Goal { client, goal } => self.goal(client, goal),
+            Request::Adrc { client, enabled } => a.require(client).map(|()| {
+                tracing::info!(client = %client, enabled, "ADRC");
+                self.estimation.set_adrc(enabled);
+            }),
+            Request::CancelGoal { client } => a.require(client).map(|()| {
+                if self.auto.active() {
+                    self.auto
+                        .end(PlanPhase::Cancelled, "cancelled by the operator".into());
+                }
+                a.leave_auto();
+            }),
+            Request::Lapsed { client } => {
+                a.lapse(client, now);
+                Ok(())
+            }
+            Request::Alive { client } => {
+                a.alive(client);
+                Ok(())
+            }
+            Request::Estop { client } => {
+                a.estop_set(client);
+                Ok(())
+            }
+            Request::EstopReset { client, authorized } => a.estop_reset(client, authorized),
+        };
+        self.end_auto_if_asked();
+        r
+    }
+
+    fn goal(&mut self, client: ClientId, goal: [f64; 2]) -> Result<(), ControlError> {
+        self.arbiter.require(client)?;
+        if !self.auto.available() {
+            return Err(ControlError::Unsupported(
+                "goal: this server runs without a planner".into(),
+            ));
+        }
+        let Some((sample, _)) = &self.latest else {
+            return Err(ControlError::Unavailable(
+                "goal: no robot position yet; wait for telemetry".into(),
+            ));
+        };
+        self.auto.start(goal, [sample.pose.x, sample.pose.y])?;
+        tracing::info!(client = %client, ?goal, "goal");
+        // A goal while in another mode switches to auto; the arbiter cancels nothing.
+        let _ = self.arbiter.set_mode(client, Mode::Auto);
+        Ok(())
+    }
+
+    /// The arbiter left auto mode (or lost its controller): the drive ends, cancelled.
+    fn end_auto_if_asked(&mut self) {
+        if let Some(why) = self.arbiter.take_auto_end() {
+            self.auto.end(PlanPhase::Cancelled, why);
+        }
+    }
+
+    /// A new measurement from the robot.
+    pub fn on_sample(&mut self, s: RobotSample, now: Instant) {
+        self.check_jump(&s, now);
+        self.latest = Some((s, now));
+        self.estimation.push(&s, now);
+        if self.arbiter.auto_may_drive() {
+            self.auto.step(&s, &self.limits);
+        }
+    }
+
+    /// A plan came back from the planner thread.
+    pub fn on_plan(&mut self, reply: super::plan::PlanReply) {
+        self.auto.on_plan(reply);
+    }
+
+    /// The loop's periodic look: a lapsed controller is released in time.
+    pub fn tick(&mut self, now: Instant) {
+        self.arbiter.supervise(now);
+        self.end_auto_if_asked();
+    }
+
+    /// What goes to the robot now.
+    pub fn robot_command(&self, now: Instant) -> RobotCommand {
+        RobotCommand {
+            twist: self.command(now).0,
+            issued: now,
+            seq: self.arbiter.requested().1,
+            active: self.arbiter.controller().is_some() || self.arbiter.estop(),
+        }
+    }
+
+    /// The command in force now, and why: arbitration, then the ADRC modification when it
+    /// is on (only of a moving command: a stop stays a stop).
+    pub fn command(&self, now: Instant) -> (Twist, CmdSource) {
+        let (cmd, source) = self.arbiter.arbitrate(
+            now,
+            self.link(now) == LinkState::Lost,
+            self.auto.cmd(),
+            |cmd| self.assisted(cmd, now),
+        );
+        (self.estimation.modify(cmd, source, &self.limits), source)
+    }
+
+    /// In assist mode, with a fresh prediction of `cmd` that fails and a safe suggestion:
+    /// `cmd + a · (suggestion − cmd)`, where `a` grows from 0 for a failure at the horizon
+    /// (alert level 0.2) to 1 for one 1.75 s away or closer (level 0.6): the operator keeps
+    /// control of everything that is not heading for a failure.
+    fn assisted(&self, cmd: Twist, now: Instant) -> Option<Twist> {
+        let p = self.prediction.as_ref()?;
+        let age = now.duration_since(self.started).as_secs_f64() - p.t;
+        let fresh = age < self.params.assist_fresh.as_secs_f64();
+        let same =
+            (p.prediction.cmd.v - cmd.v).abs() < 1e-9 && (p.prediction.cmd.w - cmd.w).abs() < 1e-9;
+        let s = p.suggestion.as_ref()?;
+        if !(fresh && same && p.alert.level > 0.0) {
+            return None;
+        }
+        let a = ((p.alert.level - 0.2) / 0.4).clamp(0.0, 1.0);
+        self.limits.clamp(Twist::new(
+            cmd.v + a * (s.cmd.v - cmd.v),
+            cmd.w + a * (s.cmd.w - cmd.w),
+        ))
+    }
+
+    /// The link as the dashboard shows it: lost as soon as the bridge saw the robot go, or
+    /// when the telemetry aged past `lost_after`; stale past `stale_after`.
+    pub fn link(&self, now: Instant) -> LinkState {
+        if !self.health.connected && self.health.connections > 0 {
+            return LinkState::Lost;
+        }
+        match self.latest {
+            None if now.duration_since(self.started) > self.params.lost_after => LinkState::Lost,
+            None => LinkState::Connecting,
+            Some((_, at)) => {
+                let age = now.duration_since(at);
+                if age > self.params.lost_after {
+                    LinkState::Lost
+                } else if age > self.params.stale_after {
+                    LinkState::Stale
+                } else {
+                    LinkState::Ok
+                }
+            }
+        }
+    }
+
+    /// The state to publish now (each call is a new publication).
+    pub fn state(&mut self, now: Instant) -> RobotState {
+        let (cmd, source) = self.command(now);
+        self.seq += 1;
+        let (sample, age_ms) = match &self.latest {
+            Some((s, at)) => (*s, now.duration_since(*at).as_millis() as u64),
+            None => (
+                RobotSample {
+                    t: 0.0,
+                    pose: Pose::default(),
+                    twist: Twist::ZERO,
+                    track_mps: [0.0; 2],
+                    cmd_seq: 0,
+                },
+                u64::MAX,
+            ),
+        };
+        let judged = self.arbiter.judged(now, self.auto.cmd()).unwrap_or(cmd);
+        let (requested, cmd_seq) = self.arbiter.requested();
+        RobotState {
+            t: now.duration_since(self.started).as_secs_f64(),
+            robot_t: sample.t,
+            pose: sample.pose,
+            twist: sample.twist,
+            cmd,
+            cmd_source: source,
+            cmd_requested: requested,
+            cmd_seq,
+            robot_cmd_seq: sample.cmd_seq,
+            track_mps: sample.track_mps,
+            age_ms,
+            link: self.link(now),
+            controller: self.arbiter.controller(),
+            estop: self.arbiter.estop(),
+            mode: self.arbiter.mode(),
+            cmd_operator: judged,
+            plan: self.auto.status(),
+            correction: self.estimation.correction_for(judged),
+            slip: self.estimation.slip(),
+            terrain: self.estimation.terrain(),
+            rtt_ms: self.health.rtt_ms,
+            connections: self.health.connections,
+            link_error: self.health.error.clone(),
+            control_note: self.arbiter.control_note(),
+            pose_jumps: self.pose_jumps,
+            pose_jump: self.pose_jump.clone(),
+            extras: self.extras.clone(),
+            seq: self.seq,
+        }
+    }
+}

@@ -1,0 +1,598 @@
+//! The safety rules of the control core, with synthetic instants: no tokio, no sleeping,
+//! no physics. Each test is a rule a robot's safety depends on.
+
+use super::plan::{PlanHandle, PlanReply, PlanRequest};
+use super::predict::{Alert, LivePrediction};
+use super::*;
+use crate::bridge::LinkHealth;
+use crate::control::follow::StuckParams;
+use crate::control::GoToGoalParams;
+use crate::geom::{Pose, Twist};
+use crate::plan::Plan;
+use crate::predict::{Prediction, Verdict};
+use crate::robot::RobotDescription;
+use crate::sim::RobotSample;
+use std::sync::{mpsc::Receiver, Arc};
+use std::time::{Duration, Instant};
+
+const A: ClientId = ClientId(1);
+const B: ClientId = ClientId(2);
+
+fn ms(n: u64) -> Duration {
+    Duration::from_millis(n)
+}
+
+fn limits() -> crate::robot::Limits {
+    RobotDescription::storm().limits
+}
+
+/// A core at `t0` with a robot that has reported once, healthy.
+fn core_at(t0: Instant) -> Core {
+    let mut c = Core::new(ControlParams::default(), limits(), t0, None);
+    c.set_health(LinkHealth {
+        connected: true,
+        connections: 1,
+        ..LinkHealth::default()
+    });
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    c
+}
+
+fn sample(t: f64, x: f64, y: f64) -> RobotSample {
+    RobotSample {
+        t,
+        pose: Pose {
+            x,
+            y,
+            ..Pose::default()
+        },
+        twist: Twist::ZERO,
+        track_mps: [0.0; 2],
+        cmd_seq: 0,
+    }
+}
+
+fn take(c: &mut Core, who: ClientId, now: Instant) {
+    c.handle(
+        Request::TakeControl {
+            client: who,
+            authorized: true,
+        },
+        now,
+    )
+    .unwrap();
+}
+
+fn cmd(c: &mut Core, who: ClientId, v: f64, w: f64, now: Instant) -> Result<(), ControlError> {
+    c.handle(
+        Request::Cmd {
+            client: who,
+            twist: Twist::new(v, w),
+            seq: 1,
+        },
+        now,
+    )
+}
+
+fn source(c: &Core, now: Instant) -> CmdSource {
+    c.command(now).1
+}
+
+#[test]
+fn nobody_in_control_commands_a_stop() {
+    let t0 = Instant::now();
+    let c = core_at(t0);
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Idle));
+    assert!(!c.robot_command(t0).active, "an idle link sends nothing");
+}
+
+#[test]
+fn the_deadman_stops_a_controller_that_goes_quiet() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.2, 0.1, t0).unwrap();
+    assert_eq!(
+        c.command(t0 + ms(300)),
+        (Twist::new(0.2, 0.1), CmdSource::Operator)
+    );
+    assert_eq!(c.command(t0 + ms(301)), (Twist::ZERO, CmdSource::Deadman));
+    // A fresh command brings it back.
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(400)).unwrap();
+    assert_eq!(source(&c, t0 + ms(450)), CmdSource::Operator);
+}
+
+#[test]
+fn commands_are_clamped_to_the_robot_limits() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 5.0, -9.0, t0).unwrap();
+    let l = limits();
+    assert_eq!(
+        c.command(t0).0,
+        Twist::new(l.max_linear_mps, -l.max_angular_rps)
+    );
+    // The state says what was asked and what is in force.
+    let st = c.state(t0);
+    assert_eq!(st.cmd_requested, Twist::new(5.0, -9.0));
+    assert_eq!(st.cmd.v, l.max_linear_mps);
+}
+
+#[test]
+fn a_watcher_cannot_command_or_take_control_while_it_is_held() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.1, 0.0, t0).unwrap();
+    assert_eq!(
+        cmd(&mut c, B, 0.3, 0.0, t0),
+        Err(ControlError::ControlHeld { holder: A })
+    );
+    assert_eq!(
+        c.handle(
+            Request::TakeControl {
+                client: B,
+                authorized: true
+            },
+            t0
+        ),
+        Err(ControlError::ControlHeld { holder: A })
+    );
+    assert_eq!(c.command(t0).0, Twist::new(0.1, 0.0), "A's command stands");
+    for req in [
+        Request::Release { client: B },
+        Request::Mode {
+            client: B,
+            mode: Mode::Assist,
+        },
+        Request::Adrc {
+            client: B,
+            enabled: true,
+        },
+        Request::CancelGoal { client: B },
+    ] {
+        assert_eq!(c.handle(req, t0), Err(ControlError::NotInControl));
+    }
+    // B leaving changes nothing for A.
+    c.handle(Request::Gone { client: B }, t0).unwrap();
+    assert_eq!(c.state(t0).controller, Some(A));
+}
+
+#[test]
+fn taking_control_needs_authorisation_and_a_released_robot() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    assert_eq!(
+        c.handle(
+            Request::TakeControl {
+                client: A,
+                authorized: false
+            },
+            t0
+        ),
+        Err(ControlError::Unauthorized)
+    );
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.1, 0.0, t0).unwrap();
+    c.handle(Request::Release { client: A }, t0).unwrap();
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Idle));
+    take(&mut c, B, t0);
+    // B starts from a stop, not from A's command.
+    assert_eq!(source(&c, t0), CmdSource::Deadman);
+}
+
+#[test]
+fn the_controller_leaving_stops_the_robot_and_says_why() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    c.handle(
+        Request::Mode {
+            client: A,
+            mode: Mode::Assist,
+        },
+        t0,
+    )
+    .unwrap();
+    cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
+    c.handle(Request::Gone { client: A }, t0).unwrap();
+    let st = c.state(t0);
+    assert_eq!((st.cmd, st.cmd_source), (Twist::ZERO, CmdSource::Idle));
+    assert_eq!(st.controller, None);
+    assert_eq!(st.mode, Mode::Manual);
+    assert_eq!(
+        st.control_note.as_deref(),
+        Some("control released: client 1 disconnected")
+    );
+}
+
+#[test]
+fn the_estop_latches_until_reset_and_then_needs_a_new_command() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
+    // Anyone may press it, a watcher too.
+    c.handle(Request::Estop { client: B }, t0).unwrap();
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Estop));
+    assert!(
+        c.robot_command(t0).active,
+        "the stop is written to the robot"
+    );
+    // Commands still come (and are kept) but do not move the robot.
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(100)).unwrap();
+    assert_eq!(c.command(t0 + ms(100)), (Twist::ZERO, CmdSource::Estop));
+    // Only the controller resets it while someone is in control, token or not.
+    assert_eq!(
+        c.handle(
+            Request::EstopReset {
+                client: B,
+                authorized: true
+            },
+            t0
+        ),
+        Err(ControlError::NotInControl)
+    );
+    c.handle(
+        Request::EstopReset {
+            client: A,
+            authorized: false,
+        },
+        t0 + ms(150),
+    )
+    .unwrap();
+    // The command held from before does not come back.
+    assert_eq!(source(&c, t0 + ms(150)), CmdSource::Deadman);
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(200)).unwrap();
+    assert_eq!(source(&c, t0 + ms(200)), CmdSource::Operator);
+}
+
+#[test]
+fn with_nobody_in_control_only_the_authorised_reset_the_estop() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    c.handle(Request::Estop { client: A }, t0).unwrap();
+    let reset = |authorized| Request::EstopReset {
+        client: B,
+        authorized,
+    };
+    assert_eq!(c.handle(reset(false), t0), Err(ControlError::Unauthorized));
+    assert!(c.state(t0).estop);
+    c.handle(reset(true), t0).unwrap();
+    assert!(!c.state(t0).estop);
+}
+
+#[test]
+fn a_lapsed_controller_holds_the_robot_then_loses_control() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
+    c.handle(Request::Lapsed { client: A }, t0).unwrap();
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Unsupervised));
+    // A command that arrives now does not move the robot either.
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(10)).unwrap();
+    assert_eq!(source(&c, t0 + ms(10)), CmdSource::Unsupervised);
+    // The robot keeps reporting (its link is fine; the operator's is not).
+    c.on_sample(sample(4.9, 0.0, 0.0), t0 + ms(4900));
+    c.tick(t0 + ms(4999));
+    assert_eq!(c.state(t0 + ms(4999)).controller, Some(A));
+    c.tick(t0 + ms(5000));
+    let st = c.state(t0 + ms(5000));
+    assert_eq!(st.controller, None);
+    assert_eq!(st.cmd_source, CmdSource::Idle);
+    assert_eq!(
+        st.control_note.as_deref(),
+        Some("control released: client 1's dashboard stopped answering 5 s ago")
+    );
+    // Someone else may now take over.
+    take(&mut c, B, t0 + ms(5001));
+}
+
+#[test]
+fn a_controller_alive_again_must_command_anew() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
+    c.handle(Request::Lapsed { client: A }, t0).unwrap();
+    c.handle(Request::Alive { client: A }, t0 + ms(50)).unwrap();
+    assert_eq!(source(&c, t0 + ms(50)), CmdSource::Deadman);
+    // A watcher's lapse is no one's business.
+    c.handle(Request::Lapsed { client: B }, t0 + ms(60))
+        .unwrap();
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(60)).unwrap();
+    assert_eq!(source(&c, t0 + ms(60)), CmdSource::Operator);
+}
+
+#[test]
+fn a_lost_link_stops_the_robot_at_once_or_when_telemetry_ages() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
+    assert_eq!(c.link(t0 + ms(250)), LinkState::Ok);
+    assert_eq!(c.link(t0 + ms(251)), LinkState::Stale);
+    assert_eq!(
+        source(&c, t0 + ms(251)),
+        CmdSource::Operator,
+        "stale still drives"
+    );
+    assert_eq!(c.link(t0 + ms(1001)), LinkState::Lost);
+    assert_eq!(c.command(t0 + ms(1001)), (Twist::ZERO, CmdSource::LinkLost));
+    // The bridge saying the robot went is enough, whatever the telemetry's age.
+    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(1010));
+    c.set_health(LinkHealth {
+        connected: false,
+        connections: 1,
+        ..LinkHealth::default()
+    });
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(1010)).unwrap();
+    assert_eq!(source(&c, t0 + ms(1010)), CmdSource::LinkLost);
+}
+
+#[test]
+fn a_robot_that_never_reports_is_lost_after_the_deadline() {
+    let t0 = Instant::now();
+    let c = Core::new(ControlParams::default(), limits(), t0, None);
+    assert_eq!(c.link(t0), LinkState::Connecting);
+    assert_eq!(c.link(t0 + ms(1001)), LinkState::Lost);
+}
+
+/// A prediction of `cmd` that fails in a few seconds, suggesting a stop.
+fn failing(t: f64, cmd: Twist, level: f64) -> Arc<LivePrediction> {
+    let p = |cmd| Prediction {
+        verdict: Verdict::Tipover,
+        failure: None,
+        trajectory: vec![],
+        compute_ms: 1.0,
+        cmd,
+        horizon_s: 4.0,
+    };
+    Arc::new(LivePrediction {
+        t,
+        state_seq: 0,
+        prediction: p(cmd),
+        alert: Alert {
+            level,
+            kind: Some(Verdict::Tipover),
+            time_to_failure: Some(1.0),
+        },
+        suggestion: Some(p(Twist::ZERO)),
+        lead_s: 0.0,
+        delay_ms: None,
+    })
+}
+
+#[test]
+fn assist_blends_toward_the_suggestion_only_for_a_fresh_prediction_of_the_command() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    let v = Twist::new(0.4, 0.0);
+    cmd(&mut c, A, v.v, v.w, t0).unwrap();
+    c.set_prediction(Some(failing(0.0, v, 0.6)));
+    // Manual mode ignores the predictor.
+    assert_eq!(c.command(t0), (v, CmdSource::Operator));
+    c.handle(
+        Request::Mode {
+            client: A,
+            mode: Mode::Assist,
+        },
+        t0,
+    )
+    .unwrap();
+    let (stopped, src) = c.command(t0);
+    assert_eq!(src, CmdSource::Assist);
+    assert!(
+        stopped.v.abs() < 1e-9 && stopped.w.abs() < 1e-9,
+        "{stopped:?}"
+    );
+    // Halfway up the alert scale: halfway to the suggestion.
+    c.set_prediction(Some(failing(0.0, v, 0.4)));
+    let (blended, _) = c.command(t0);
+    assert!((blended.v - 0.2).abs() < 1e-9, "{blended:?}");
+    // The predictor judges the operator's own command, not the blend.
+    assert_eq!(c.state(t0).cmd_operator, v);
+    // A stale prediction, or one of another command, is not used.
+    c.set_prediction(Some(failing(-0.5, v, 0.6)));
+    assert_eq!(c.command(t0), (v, CmdSource::Operator));
+    c.set_prediction(Some(failing(0.0, Twist::new(0.3, 0.0), 0.6)));
+    assert_eq!(c.command(t0), (v, CmdSource::Operator));
+}
+
+fn planning() -> (Planning, Receiver<PlanRequest>) {
+    let (planner, queue) = PlanHandle::queue(8);
+    let p = Planning {
+        planner,
+        obstacles: Arc::new(vec![]),
+        controller: GoToGoalParams::default(),
+        stuck: StuckParams::default(),
+        half_size_m: [0.3, 0.2],
+    };
+    (p, queue)
+}
+
+fn found(id: u64, goal: [f64; 2]) -> PlanReply {
+    PlanReply {
+        id,
+        goal,
+        result: Ok(Plan {
+            found: true,
+            reason: None,
+            waypoints: vec![[1.0, 0.0], goal],
+            length: 2.0,
+            cost: 2.0,
+            edges_simulated: 10,
+            edges_infeasible: 0,
+            rounds: 1,
+            expansions: 5,
+            compute_ms: 3.0,
+        }),
+    }
+}
+
+#[test]
+fn auto_mode_drives_the_plan_and_an_operator_command_takes_over() {
+    let t0 = Instant::now();
+    let (p, queue) = planning();
+    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    c.set_health(LinkHealth {
+        connected: true,
+        connections: 1,
+        ..LinkHealth::default()
+    });
+    take(&mut c, A, t0);
+    let goal = |c: &mut Core| {
+        c.handle(
+            Request::Goal {
+                client: A,
+                goal: [2.0, 0.0],
+            },
+            t0,
+        )
+    };
+    assert!(matches!(goal(&mut c), Err(ControlError::Unavailable(_))));
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    goal(&mut c).unwrap();
+    assert!(matches!(
+        queue.try_recv(),
+        Ok(PlanRequest::Goal { id: 1, from, .. }) if from == [0.0, 0.0]
+    ));
+    let st = c.state(t0);
+    assert_eq!((st.mode, st.plan.status), (Mode::Auto, PlanPhase::Planning));
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Auto));
+    // The plan comes: the follower drives toward the first waypoint.
+    c.on_plan(found(1, [2.0, 0.0]));
+    assert_eq!(c.state(t0).plan.status, PlanPhase::Driving);
+    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
+    let (auto, src) = c.command(t0 + ms(20));
+    assert_eq!(src, CmdSource::Auto);
+    assert!(auto.v > 0.0, "drives forward: {auto:?}");
+    // Auto mode commands without operator input: no deadman in auto mode.
+    assert_eq!(source(&c, t0 + ms(900)), CmdSource::Auto);
+    // A small operator command (a resting stick) does not take over; a real one does.
+    cmd(&mut c, A, 0.01, 0.0, t0 + ms(40)).unwrap();
+    assert_eq!(c.state(t0 + ms(40)).mode, Mode::Auto);
+    cmd(&mut c, A, 0.0, 0.3, t0 + ms(60)).unwrap();
+    let st = c.state(t0 + ms(60));
+    assert_eq!(
+        (st.mode, st.plan.status),
+        (Mode::Manual, PlanPhase::Cancelled)
+    );
+    assert_eq!(st.plan.message, "the operator took over");
+    assert_eq!(
+        (st.cmd, st.cmd_source),
+        (Twist::new(0.0, 0.3), CmdSource::Operator)
+    );
+    assert!(matches!(queue.try_recv(), Ok(PlanRequest::Cancel)));
+}
+
+#[test]
+fn auto_mode_stops_for_the_estop_a_lapse_and_a_pose_jump() {
+    let t0 = Instant::now();
+    let (p, _queue) = planning();
+    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    take(&mut c, A, t0);
+    c.handle(
+        Request::Goal {
+            client: A,
+            goal: [2.0, 0.0],
+        },
+        t0,
+    )
+    .unwrap();
+    c.on_plan(found(1, [2.0, 0.0]));
+    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
+    assert!(c.command(t0 + ms(20)).0.v > 0.0);
+    c.handle(Request::Estop { client: A }, t0 + ms(20)).unwrap();
+    assert_eq!(c.command(t0 + ms(20)), (Twist::ZERO, CmdSource::Estop));
+    c.handle(
+        Request::EstopReset {
+            client: A,
+            authorized: true,
+        },
+        t0 + ms(30),
+    )
+    .unwrap();
+    c.handle(Request::Lapsed { client: A }, t0 + ms(30))
+        .unwrap();
+    assert_eq!(source(&c, t0 + ms(30)), CmdSource::Unsupervised);
+    c.handle(Request::Alive { client: A }, t0 + ms(40)).unwrap();
+    assert_eq!(source(&c, t0 + ms(40)), CmdSource::Auto);
+    // The robot is suddenly said to be 11 m away: the drive ends, back to manual.
+    c.on_sample(sample(0.06, 11.0, 0.0), t0 + ms(60));
+    let st = c.state(t0 + ms(60));
+    assert_eq!((st.mode, st.plan.status), (Mode::Manual, PlanPhase::Failed));
+    assert_eq!(st.pose_jumps, 1);
+    assert!(
+        st.plan.message.contains("set the goal again"),
+        "{}",
+        st.plan.message
+    );
+}
+
+#[test]
+fn releasing_control_cancels_auto_mode() {
+    let t0 = Instant::now();
+    let (p, _queue) = planning();
+    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    take(&mut c, A, t0);
+    c.handle(
+        Request::Goal {
+            client: A,
+            goal: [2.0, 0.0],
+        },
+        t0,
+    )
+    .unwrap();
+    c.handle(Request::Release { client: A }, t0).unwrap();
+    let st = c.state(t0);
+    assert_eq!(
+        (st.mode, st.plan.status),
+        (Mode::Manual, PlanPhase::Cancelled)
+    );
+    assert_eq!(st.cmd_source, CmdSource::Idle);
+    // The reply for the cancelled goal changes nothing.
+    c.on_plan(found(1, [2.0, 0.0]));
+    assert_eq!(c.state(t0).plan.status, PlanPhase::Cancelled);
+}
+
+#[test]
+fn without_a_planner_auto_mode_is_refused_in_plain_words() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    let e = c
+        .handle(
+            Request::Mode {
+                client: A,
+                mode: Mode::Auto,
+            },
+            t0,
+        )
+        .unwrap_err();
+    assert_eq!(e.code(), "unsupported");
+    assert!(e.to_string().contains("without a planner"), "{e}");
+    // A watcher asking is told it is not in control, not what the server lacks.
+    assert_eq!(
+        c.handle(
+            Request::Mode {
+                client: B,
+                mode: Mode::Auto
+            },
+            t0
+        ),
+        Err(ControlError::NotInControl)
+    );
+}
+
+#[test]
+fn the_gamepad_is_a_named_client() {
+    assert_eq!(ClientId::GAMEPAD.to_string(), "the gamepad");
+    assert_eq!(A.to_string(), "client 1");
+    assert_eq!(serde_json::to_string(&A).unwrap(), "1");
+}

@@ -1,0 +1,304 @@
+//! What the control loop publishes and is asked: who a client is, the loop's tunables, its
+//! refusals, and the robot state every dashboard (and the recording) is built from.
+
+use crate::geom::{Pose, Twist};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub use super::supervise::PoseJump;
+
+/// Who asks the control loop for something: a websocket session (numbered from 1) or the
+/// server's own gamepad. On the wire, its number.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(transparent)]
+pub struct ClientId(pub u64);
+
+impl ClientId {
+    /// The gamepad attached to the server (`--gamepad`).
+    pub const GAMEPAD: ClientId = ClientId(0);
+
+    pub fn is_gamepad(self) -> bool {
+        self == Self::GAMEPAD
+    }
+}
+
+impl std::fmt::Display for ClientId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.is_gamepad() {
+            f.write_str("the gamepad")
+        } else {
+            write!(f, "client {}", self.0)
+        }
+    }
+}
+
+/// Tunables of the control loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlParams {
+    /// No fresh command from the controller for this long stops the robot. Default 300 ms.
+    pub deadman: Duration,
+    /// Period of the loop that forwards commands and checks the deadman. Default 20 ms.
+    pub tick: Duration,
+    /// Telemetry older than this marks the robot link stale. Default 250 ms.
+    pub stale_after: Duration,
+    /// Telemetry older than this marks the robot link lost. Default 1 s.
+    pub lost_after: Duration,
+    /// The slip EKF's tunables (ADRC).
+    pub ekf: crate::estimate::SlipEkfParams,
+    /// The terrain model that names the ground from the telemetry; `None` classifies
+    /// nothing.
+    pub terrain_model: Option<Arc<crate::classify::TerrainModel>>,
+    /// A controller whose session showed no sign of life (its dashboard froze, its network
+    /// went half-open) holds the robot stopped, in every mode; this long after that, control
+    /// is released so another operator can take over. Default 5 s.
+    pub release_after_lapse: Duration,
+    /// ADRC takes a fresh α, β from the slip EKF this often (the seed's 10 Hz). Default
+    /// 100 ms.
+    pub adrc_refresh: Duration,
+    /// Assist blends only with a prediction younger than this, of the command in force.
+    /// Default 500 ms.
+    pub assist_fresh: Duration,
+    /// An operator command at least this large (m/s or rad/s) in auto mode takes over.
+    /// Default 0.05.
+    pub takeover: f64,
+}
+
+impl Default for ControlParams {
+    fn default() -> Self {
+        Self {
+            deadman: Duration::from_millis(300),
+            tick: Duration::from_millis(20),
+            stale_after: Duration::from_millis(250),
+            lost_after: Duration::from_secs(1),
+            ekf: crate::estimate::SlipEkfParams::default(),
+            terrain_model: None,
+            release_after_lapse: Duration::from_secs(5),
+            adrc_refresh: Duration::from_millis(100),
+            assist_fresh: Duration::from_millis(500),
+            takeover: 0.05,
+        }
+    }
+}
+
+/// Why a request was refused; `code` goes on the wire.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    #[error("{holder} is in control; wait until it releases control")]
+    ControlHeld { holder: ClientId },
+    #[error("you are not in control: send take_control first")]
+    NotInControl,
+    #[error(
+        "taking control from a non-loopback address needs the token printed at server start-up"
+    )]
+    Unauthorized,
+    #[error("the control loop has stopped")]
+    Stopped,
+    #[error("{0}")]
+    Unsupported(String),
+    #[error("{0}")]
+    Unavailable(String),
+}
+
+impl ControlError {
+    pub fn code(&self) -> &'static str {
+        match self {
+            ControlError::ControlHeld { .. } => "control_held",
+            ControlError::NotInControl => "not_in_control",
+            ControlError::Unauthorized => "unauthorized",
+            ControlError::Stopped | ControlError::Unavailable(_) => "unavailable",
+            ControlError::Unsupported(_) => "unsupported",
+        }
+    }
+}
+
+/// State of the robot link, as the dashboard shows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkState {
+    /// No measurement yet.
+    Connecting,
+    Ok,
+    Stale,
+    Lost,
+}
+
+/// Who decides the command: the operator alone, or the operator assisted by the predictor.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    #[default]
+    Manual,
+    Assist,
+    /// Driving to the operator's goal along the planner's path; any operator input takes
+    /// over.
+    Auto,
+}
+
+/// Why the command in force is what it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum CmdSource {
+    /// Nobody is in control.
+    Idle,
+    /// The controller's latest command.
+    Operator,
+    /// The controller's command blended toward the predictor's safe suggestion (assist).
+    Assist,
+    /// The controller went quiet for longer than the deadman.
+    Deadman,
+    /// Auto mode: the low-level controller following the plan.
+    Auto,
+    /// The e-stop latch is set.
+    Estop,
+    /// The robot link is lost.
+    LinkLost,
+    /// The controller's session stopped answering: the robot waits, stopped, in every mode.
+    Unsupervised,
+}
+
+/// Everything a dashboard shows, as of the latest tick or measurement.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobotState {
+    /// Server clock (s since start).
+    pub t: f64,
+    /// Robot clock of the latest measurement (s).
+    pub robot_t: f64,
+    pub pose: Pose,
+    /// Measured motion (track encoders).
+    pub twist: Twist,
+    /// The command in force after limits and arbitration.
+    pub cmd: Twist,
+    pub cmd_source: CmdSource,
+    /// `seq` of the operator command the robot reports applying (command-to-robot latency).
+    pub robot_cmd_seq: u64,
+    /// The operator's last command as sent, before limits, and its `seq`.
+    pub cmd_requested: Twist,
+    pub cmd_seq: u64,
+    pub track_mps: [f64; 2],
+    /// Age of the latest measurement (ms).
+    pub age_ms: u64,
+    pub link: LinkState,
+    pub controller: Option<ClientId>,
+    pub estop: bool,
+    pub mode: Mode,
+    /// The operator's command after limits, before assist: what the predictor judges.
+    pub cmd_operator: Twist,
+    /// The goal and plan of auto mode (sent as its own `plan` message).
+    #[serde(skip)]
+    pub plan: Arc<PlanStatus>,
+    /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
+    pub slip: SlipStatus,
+    /// The terrain under the robot, named from its motion (sent as `terrain_class`).
+    #[serde(skip)]
+    pub terrain: Option<Arc<TerrainClass>>,
+    /// The correction ADRC applies to `cmd_operator` now, if it is on: the predictor
+    /// predicts the command as the robot will be told it.
+    #[serde(skip)]
+    pub correction: Option<crate::predict::Correction>,
+    /// The link's measured round trip (ms), where the bridge measures one.
+    pub rtt_ms: Option<f64>,
+    /// Times the robot has connected (a bridge that reconnects counts up).
+    pub connections: u64,
+    /// The robot's battery and IMU as its link reported them, if it does.
+    #[serde(skip)]
+    pub extras: Arc<crate::bridge::RobotExtras>,
+    /// What is wrong with a link that is up but cannot work (a wrong topic type, no
+    /// odometry), in plain words.
+    pub link_error: Option<Arc<str>>,
+    /// Why control last changed hands without being asked (a controller that lapsed).
+    pub control_note: Option<Arc<str>>,
+    /// Jumps in the robot's reported pose so far, and the latest.
+    pub pose_jumps: u64,
+    pub pose_jump: Option<Arc<PoseJump>>,
+    /// Increases with every publication.
+    pub seq: u64,
+}
+
+/// The terrain classifier's verdict, as the `terrain_class` message reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct TerrainClass {
+    /// The terrain, `unfamiliar`, or null before the first full window.
+    pub label: Option<String>,
+    /// Score per known terrain (sum 1).
+    pub scores: BTreeMap<String, f64>,
+    /// filling, degenerate (the robot stood still: the last label is held) or ready.
+    pub window: crate::classify::WindowState,
+    /// Whether the window is still filling, and how far.
+    pub filling: bool,
+    pub have: usize,
+    pub need: usize,
+    /// Distance to the nearest known terrain and the threshold above which it is
+    /// unfamiliar.
+    pub distance: Option<f64>,
+    pub threshold: f64,
+    /// Robot clock of the sample it classified (s).
+    pub t: f64,
+}
+
+/// The slip EKF's estimate, as the `adrc` message reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default, schemars::JsonSchema)]
+pub struct SlipStatus {
+    /// ADRC corrects the commands with this estimate.
+    pub enabled: bool,
+    pub alpha: [f64; 3],
+    pub beta: [f64; 3],
+    /// Standard deviations of α1..3, β1..3.
+    pub sigma: [f64; 6],
+}
+
+/// Where auto mode is with the current goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanPhase {
+    /// No goal yet.
+    #[default]
+    Idle,
+    /// The planner thread is searching.
+    Planning,
+    /// Following the plan.
+    Driving,
+    Arrived,
+    /// The planner found no path (its reason is in the message).
+    NoPath,
+    /// The planner failed, the robot got stuck, or its pose jumped.
+    Failed,
+    /// The operator cancelled, took over, changed mode or left.
+    Cancelled,
+}
+
+/// Where auto mode stands, as the `plan` message reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Default, schemars::JsonSchema)]
+pub struct PlanStatus {
+    /// Increases with every change.
+    pub seq: u64,
+    pub status: PlanPhase,
+    pub goal: Option<[f64; 2]>,
+    pub waypoints: Vec<[f64; 2]>,
+    /// Index in `waypoints` of the one being driven to.
+    pub next: usize,
+    /// Length of the path still to drive (m).
+    pub length: f64,
+    /// Edges simulated and planning wall time (ms) for this goal, replans included.
+    pub edges_simulated: usize,
+    pub compute_ms: f64,
+    /// Replans so far (one at every waypoint).
+    pub replans: usize,
+    /// What happened, in words, for the dashboard.
+    pub message: String,
+}
