@@ -286,9 +286,13 @@ async fn serves_the_dashboard_and_the_terrain() {
     let (status, html) = get(server.addr, "/").await;
     assert_eq!(status, 200);
     assert!(html.contains("<canvas"), "dashboard page");
+    // The page's modules are served, each as JavaScript.
     let (status, js) = get(server.addr, "/app.js").await;
     assert_eq!(status, 200);
-    assert!(js.contains("WebSocket"));
+    assert!(js.contains("from \"./connection.js\""), "app.js imports its modules");
+    let (status, js) = get(server.addr, "/connection.js").await;
+    assert_eq!(status, 200);
+    assert!(js.contains("new WebSocket("));
     let (status, _) = get(server.addr, "/nope.js").await;
     assert_eq!(status, 404);
     let (status, body) = get(server.addr, "/api/terrain").await;

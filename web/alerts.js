@@ -1,0 +1,80 @@
+// Predictions and alerts: the Prediction card (verdict, compute time, lead, a safer
+// command), the map's alert glow and the alert box, whether a prediction is still current,
+// and the parking-sensor beeps and browser-pad rumble as a failure comes closer.
+
+import { $, fix, state } from "./state.js";
+import { map } from "./views.js";
+import { rumbleBrowserPad } from "./drive.js";
+
+// A prediction is current while it is fresh and for the command still in force.
+export function predictionStale() {
+  const p = state.prediction, t = state.telemetry;
+  if (!p || !t || !p.cmd) return true;
+  // In a replay the recording decides what is current, not this page's clock.
+  if (!state.replay && performance.now() - state.predictionAt > 600) return true;
+  const judged = t.cmd_operator || t.cmd;
+  return Math.abs(p.cmd.v - judged.v) > 1e-6 || Math.abs(p.cmd.w - judged.w) > 1e-6;
+}
+
+export function updatePrediction() {
+  const p = state.prediction;
+  map.setPrediction(p, predictionStale());
+  const el = $("pred-verdict");
+  if (!p || p.verdict === "unknown") {
+    el.textContent = p && p.trajectory && p.trajectory.length ? "unknown (over budget)" : "no prediction";
+    el.dataset.verdict = "unknown";
+  } else {
+    el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${p.failure.kind.replace("_", " ")} in ${p.failure.t.toFixed(1)} s`;
+    el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
+  }
+  $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
+  const ms = (x) => (x < 10 ? x.toFixed(1) : Math.round(x).toString());
+  $("pred-lead").textContent = p && p.lead_s > 0 ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms (link delay ${ms(p.delay_ms)} ms each way)` : "";
+
+  const s = p && p.suggestion;
+  $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
+}
+
+const KIND_TEXT = { tipover: "TIP-OVER", collision: "COLLISION", stuck: "STUCK", off_map: "OFF MAP" };
+
+export function updateAlert() {
+  const a = state.alert;
+  const wrap = $("map-wrap");
+  const level = a && a.kind && a.kind !== "unknown" && !predictionStale() ? a.level : 0;
+  wrap.style.setProperty("--alert", level.toFixed(2));
+  wrap.dataset.alert = level >= 0.6 ? "high" : level > 0 ? "low" : "none";
+  const box = $("alert");
+  if (level > 0) {
+    box.hidden = false;
+    const s = state.prediction && state.prediction.suggestion;
+    const op = state.telemetry.cmd_operator || state.telemetry.cmd;
+    const hintText = s ? ` · safer: ${s.cmd.w > op.w + 0.05 ? "steer left" : s.cmd.w < op.w - 0.05 ? "steer right" : s.cmd.v <= 0 ? "stop or back off" : "slow down"}` : "";
+    box.innerHTML = `<b>${KIND_TEXT[a.kind] || a.kind}</b> predicted in ${a.time_to_failure.toFixed(1)} s${hintText}<i style="width:${Math.round(level * 100)}%"></i>`;
+  } else {
+    box.hidden = true;
+  }
+  sound.level = $("sound").checked ? level : 0;
+  rumbleBrowserPad(level);
+}
+
+// Parking-sensor style beeps: faster as the failure comes closer. Off until asked for.
+export const sound = {
+  level: 0,
+  ctx: null,
+  next: 0,
+  tick() {
+    if (this.level <= 0) return;
+    const now = performance.now();
+    if (now < this.next) return;
+    this.ctx = this.ctx || new (window.AudioContext || window.webkitAudioContext)();
+    const o = this.ctx.createOscillator(), g = this.ctx.createGain();
+    o.frequency.value = 660 + 440 * this.level;
+    g.gain.setValueAtTime(0.0001, this.ctx.currentTime);
+    g.gain.exponentialRampToValueAtTime(0.12, this.ctx.currentTime + 0.01);
+    g.gain.exponentialRampToValueAtTime(0.0001, this.ctx.currentTime + 0.09);
+    o.connect(g).connect(this.ctx.destination);
+    o.start();
+    o.stop(this.ctx.currentTime + 0.1);
+    this.next = now + 700 - 560 * this.level;
+  },
+};

@@ -1,0 +1,40 @@
+// The Camera card: fetching the robot's own frames when its link sends them (one at a
+// time), and drawing the newest, or the view rendered from the terrain when there is none.
+
+import { $, state } from "./state.js";
+import { camera } from "./views.js";
+import { TOKEN } from "./connection.js";
+
+let fetching = false;
+export async function fetchFrame(msg) {
+  if (fetching) return; // one at a time: a slow page skips frames instead of queueing them
+  fetching = true;
+  try {
+    const r = await fetch(`/api/camera.jpg?seq=${msg.seq}${TOKEN ? `&token=${encodeURIComponent(TOKEN)}` : ""}`, { cache: "no-store" });
+    if (r.ok) {
+      const age = Number(r.headers.get("x-frame-age-ms") || msg.age_ms || 0);
+      const bmp = await createImageBitmap(await r.blob());
+      state.camera = { img: bmp, at: performance.now(), age_ms: age };
+    }
+  } catch {
+    // a frame that does not decode is skipped
+  } finally {
+    fetching = false;
+  }
+}
+
+export function drawCamera() {
+  const cv = $("camera-view");
+  const f = state.camera;
+  const now = performance.now();
+  if (f && now - f.at < 2000) {
+    cv.getContext("2d").drawImage(f.img, 0, 0, cv.width, cv.height);
+    $("camera-tag").textContent = `robot camera · ${Math.round(f.age_ms + now - f.at)} ms old`;
+    $("camera-tag").dataset.source = "robot";
+  } else if (state.telemetry && now - (drawCamera.last || 0) > 66) {
+    drawCamera.last = now;
+    camera.render(state.telemetry.pose);
+    $("camera-tag").textContent = f ? "rendered view (no frame for 2 s)" : "rendered view";
+    $("camera-tag").dataset.source = "rendered";
+  }
+}

@@ -1,0 +1,189 @@
+// The dashboard's cards drawn from what the server reports: telemetry (commanded and
+// measured motion, tracks, pose, ground, station gamepad, robot link pill), the attitude
+// dial, the map legend, the Terrain card, the Slip card's plot and the recording status.
+
+import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
+import { $, deg, fix, state } from "./state.js";
+import { setPill, updateControl } from "./status.js";
+
+function bar(id, value, max) {
+  const f = Math.max(-1, Math.min(1, value / max));
+  const el = $(id);
+  el.style.left = f >= 0 ? "50%" : `${50 + f * 50}%`;
+  el.style.width = `${Math.abs(f) * 50}%`;
+}
+
+export function updatePanels(t) {
+  const lim = state.robot ? state.robot.limits : { max_linear_mps: 1, max_angular_rps: 1, max_roll_rad: 0.6, max_pitch_rad: 0.6 };
+  $("cmd-v").textContent = `${fix(t.cmd.v)} m/s`;
+  $("cmd-w").textContent = `${fix(t.cmd.w)} rad/s`;
+  bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
+  bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
+  const src = $("cmd-source");
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost", unsupervised: "operator not answering: stopped" }[t.cmd_source] || t.cmd_source;
+  if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
+  src.dataset.source = t.cmd_source;
+  $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
+  $("meas-w").textContent = `${fix(t.twist.w)} rad/s`;
+  bar("meas-v-bar", t.twist.v, lim.max_linear_mps);
+  bar("meas-w-bar", t.twist.w, lim.max_angular_rps);
+  $("tracks").textContent = `tracks L ${fix(t.track_mps[0])} · R ${fix(t.track_mps[1])} m/s`;
+  $("roll").textContent = `${fix(deg(t.pose.roll), 1)}°`;
+  $("pitch").textContent = `${fix(deg(t.pose.pitch), 1)}°`;
+  $("pose-x").textContent = `${fix(t.pose.x)} m`;
+  $("pose-y").textContent = `${fix(t.pose.y)} m`;
+  $("pose-z").textContent = `${fix(t.pose.z)} m`;
+  $("pose-yaw").textContent = `${fix(deg(t.pose.yaw), 1)}°`;
+  const g = t.gamepad;
+  $("station-pad").textContent = g && g.connected
+    ? `station gamepad: ${g.name || "connected"}${g.battery ? ` (${g.battery})` : ""}${g.in_control ? " · in control" : ""}`
+    : "station gamepad: none";
+  if (state.terrain) $("material").textContent = `ground: ${materialAt(state.terrain, t.pose.x, t.pose.y)}`;
+  drawAttitude(t.pose.roll, t.pose.pitch, lim);
+  const link = t.link;
+  if (state.replay) setPill("link-state", "replay", `replay · robot was ${link === "ok" ? "live" : link}`);
+  else if (t.link_error && link !== "lost") setPill("link-state", "lost", "robot: link error");
+  else setPill("link-state", link === "ok" ? "ok" : link === "lost" ? "lost" : "stale", `robot: ${link === "ok" ? "live" : link}`);
+  updateControl();
+}
+
+function materialAt(t, x, y) {
+  for (let k = t.regions.length - 1; k >= 0; k--) {
+    const r = t.regions[k];
+    if (inside(r.polygon, x, y)) return `${r.material} (μ ${r.friction})`;
+  }
+  return `default (μ ${t.friction})`;
+}
+
+function drawAttitude(roll, pitch, lim) {
+  const c = $("attitude");
+  const g = c.getContext("2d");
+  const w = c.width, h = c.height, r = w / 2 - 4;
+  g.clearRect(0, 0, w, h);
+  g.save();
+  g.translate(w / 2, h / 2);
+  g.beginPath();
+  g.arc(0, 0, r, 0, Math.PI * 2);
+  g.clip();
+  // Horizon: sky above, ground below; pitch moves it, roll turns it. Nose-down pitch
+  // (REP 103 positive) shows more sky.
+  const frac = Math.max(-1, Math.min(1, pitch / lim.max_pitch_rad));
+  g.rotate(-roll);
+  g.fillStyle = "#23435f";
+  g.fillRect(-w, -h, 2 * w, 2 * h);
+  g.fillStyle = "#5b4a33";
+  g.fillRect(-w, frac * r, 2 * w, 2 * h);
+  g.strokeStyle = "#e3e8ee";
+  g.lineWidth = 1.5;
+  g.beginPath();
+  g.moveTo(-r, frac * r);
+  g.lineTo(r, frac * r);
+  g.stroke();
+  g.restore();
+  // Fixed robot symbol, coloured by how close to the limits it is.
+  const worst = Math.max(Math.abs(roll) / lim.max_roll_rad, Math.abs(pitch) / lim.max_pitch_rad);
+  const col = worst > 0.8 ? "#ff5252" : worst > 0.5 ? "#f2b63c" : "#3ecf6e";
+  g.strokeStyle = col;
+  g.lineWidth = 3;
+  g.beginPath();
+  g.moveTo(w / 2 - 30, h / 2);
+  g.lineTo(w / 2 - 10, h / 2);
+  g.moveTo(w / 2 + 10, h / 2);
+  g.lineTo(w / 2 + 30, h / 2);
+  g.stroke();
+  g.beginPath();
+  g.arc(w / 2, h / 2, r, 0, Math.PI * 2);
+  g.strokeStyle = col;
+  g.lineWidth = 2;
+  g.stroke();
+}
+
+export function renderLegend(t) {
+  const used = [...new Set(t.regions.map((r) => r.material))];
+  const rows = used.map((m) => {
+    const f = t.regions.find((r) => r.material === m).friction;
+    return `<div><i style="background:${MATERIAL_COLOURS[m] || "#888"}"></i>${m} <span class="small">μ ${f}</span></div>`;
+  });
+  rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small">μ ${t.friction}</span></div>`);
+  if (t.obstacles.length) rows.push(`<div><i style="background:#2b2f36;border:1px solid #c9d1da"></i>obstacle</div>`);
+  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m</div>` + rows.join("");
+}
+
+export function updateRecording(r) {
+  state.recording = r;
+  const b = $("record");
+  b.dataset.on = String(!!r.on);
+  b.textContent = r.on ? "■ Stop recording" : "● Record";
+  $("record-status").dataset.failed = String(!!r.error);
+  const file = r.file ? r.file.split("/").pop() : null;
+  $("record-status").textContent = r.error
+    ? `recording FAILED: ${r.error}`
+    : r.on
+    ? `${file} · ${r.written} msgs${r.dropped ? ` · ${r.dropped} dropped` : ""}`
+    : file ? `saved ${file} (${r.written} msgs)` : `not recording (to ${r.dir})`;
+  $("record-status").title = r.file || r.dir || "";
+}
+
+// The Terrain card: the label, a bar per known terrain's score, the window's state.
+export function updateTerrain(msg) {
+  const tag = $("terrain-label");
+  tag.textContent = msg.label || "—";
+  tag.style.background = msg.label ? terrainColour(msg.label) : "";
+  tag.style.color = msg.label ? "#111" : "";
+  tag.dataset.label = msg.label || "";
+  const rows = Object.entries(msg.scores || {}).map(([name, p]) =>
+    `<div class="meter" data-terrain="${name}"><label>${name}</label><div class="bar"><i style="width:${(100 * p).toFixed(0)}%;background:${terrainColour(name)}"></i></div><span class="mono">${(100 * p).toFixed(0)} %</span></div>`);
+  $("terrain-scores").innerHTML = rows.join("");
+  const w = $("terrain-window");
+  w.dataset.window = msg.window;
+  if (msg.window === "filling") {
+    w.textContent = `Window filling: ${msg.have} of ${msg.need} samples. Drive and turn to name the ground.`;
+  } else if (msg.window === "degenerate") {
+    w.textContent = msg.label
+      ? "Standing still: holding the last label until the robot moves again."
+      : "Standing still: drive and turn to name the ground.";
+  } else if (msg.label === "unfamiliar") {
+    w.textContent = `Unlike every known terrain (distance ${msg.distance.toFixed(1)} > ${msg.threshold.toFixed(1)}): new ground, a transition, or a fault.`;
+  } else {
+    w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}.`;
+  }
+}
+
+// The last minute of α1..3 (top, 0 to 1.5) and β1..3 (bottom, ±0.3): x, y, θ in three colours.
+export function drawSlip() {
+  const cv = $("slip-plot"), ctx = cv.getContext("2d");
+  const dpr = window.devicePixelRatio || 1;
+  const w = cv.clientWidth, h = cv.clientHeight, half = h / 2;
+  if (cv.width !== Math.round(w * dpr) || cv.height !== Math.round(h * dpr)) {
+    cv.width = Math.round(w * dpr);
+    cv.height = Math.round(h * dpr);
+  }
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  ctx.clearRect(0, 0, w, h);
+  ctx.fillStyle = "rgba(255,255,255,0.04)";
+  ctx.fillRect(0, 0, w, half - 2);
+  ctx.fillRect(0, half + 2, w, half - 2);
+  ctx.font = "10px system-ui, sans-serif";
+  ctx.fillStyle = "#8a96a3";
+  ctx.fillText("α 1.0", 2, half - 2 - (1.0 / 1.5) * (half - 4) + 3);
+  ctx.fillText("β 0", 2, half + 2 + (half - 4) / 2 + 3);
+  const pts = state.slip;
+  if (pts.length < 2) return;
+  // The last minute, or all of it while there is less (so a fresh plot is not a sliver).
+  const t1 = pts[pts.length - 1][0], span = Math.min(60000, Math.max(10000, t1 - pts[0][0]));
+  const x = (t) => w - ((t1 - t) / span) * w;
+  const colours = ["#ff8c69", "#7bd88f", "#6cb6ff"];
+  for (let k = 0; k < 3; k++) {
+    for (const [which, lo, hi, top] of [[1, 0, 1.5, 0], [2, -0.3, 0.3, half + 2]]) {
+      ctx.beginPath();
+      pts.forEach((p, n) => {
+        const v = Math.min(hi, Math.max(lo, p[which][k]));
+        const y = top + (half - 4) * (1 - (v - lo) / (hi - lo));
+        n ? ctx.lineTo(x(p[0]), y) : ctx.moveTo(x(p[0]), y);
+      });
+      ctx.strokeStyle = colours[k];
+      ctx.lineWidth = 1.5;
+      ctx.stroke();
+    }
+  }
+}

@@ -1,0 +1,41 @@
+// What the whole dashboard shares: the one `state` object (what the server last said, what
+// the operator is doing) and small helpers ($ for an element by id, deg, fix). Imports
+// nothing, so every other module can import it.
+
+export const $ = (id) => document.getElementById(id);
+export const deg = (r) => (r * 180) / Math.PI;
+// Fixed decimals without a "-0.00".
+export const fix = (x, n = 2) => {
+  const s = x.toFixed(n);
+  return Number(s) === 0 ? (0).toFixed(n) : s;
+};
+
+export const state = {
+  ws: null,
+  slip: [], // [time, alpha[3], beta[3]] from `adrc` messages
+  connected: false,
+  retryMs: 500,
+  hello: null,
+  terrainName: null,
+  robot: null,
+  youControl: false,
+  controller: null,
+  estop: false,
+  lastTelemetryAt: 0,
+  telemetry: null,
+  seq: 0,
+  keys: new Set(),
+  lastDriveAt: 0,
+  // seq -> send time, to measure how long a command takes to show up as in force.
+  sentAt: new Map(),
+  echoMs: null,
+  pad: null,
+  padRumbleAt: 0,
+  lastZeroAt: 0,
+  recording: null, // the server's `recording` status
+  replay: null, // hello.replay when this server replays a recording
+  replayStatus: null,
+  seeking: false,
+  // The robot's own frames, when its link sends them: {img, at (page clock), age_ms}.
+  camera: null,
+};

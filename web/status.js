@@ -1,0 +1,88 @@
+// What the page says about the session: the status pills (server, robot link), the banner
+// over the map (offline, danger now, e-stop, link problems, pose jumps), the hint line
+// under the controls, and the Control card (who is in control, the control buttons).
+
+import { $, deg, state } from "./state.js";
+
+export const UNREACHABLE =
+  "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
+
+export function setPill(id, s, text) {
+  const el = $(id);
+  el.dataset.state = s;
+  el.textContent = text;
+}
+
+export function updateControl() {
+  const st = $("control-status");
+  const take = $("take-control"), rel = $("release-control");
+  if (!state.connected) {
+    st.textContent = "Offline: waiting for the server";
+    st.dataset.role = "viewer";
+  } else if (state.replay) {
+    st.textContent = "Replay: watching a recording";
+    st.dataset.role = "viewer";
+  } else if (state.youControl) {
+    const mode = state.telemetry ? state.telemetry.mode : "manual";
+    st.textContent = mode === "auto" ? "You are in control · AUTO: the robot drives itself to the goal"
+      : mode === "assist" ? "You are in control · ASSIST on" : "You are in control";
+    st.dataset.role = "controller";
+  } else if (state.controller != null) {
+    const mode = state.telemetry ? state.telemetry.mode : "manual";
+    st.textContent = `Watching: client ${state.controller} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
+    st.dataset.role = "other";
+  } else {
+    st.textContent = "Watching: nobody is in control";
+    st.dataset.role = "viewer";
+  }
+  take.disabled = !state.connected || state.youControl || !!state.replay;
+  rel.disabled = !state.youControl;
+  $("estop").disabled = !!state.replay;
+  $("estop").dataset.latched = String(state.estop);
+  $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
+  $("estop-reset").hidden = !state.estop;
+  document.body.dataset.offline = String(!state.connected && !state.replay);
+  $("estop").dataset.offline = String(!state.connected && !state.replay);
+  if (!state.connected && !state.replay) {
+    banner(UNREACHABLE);
+    setPill("link-state", "stale", "robot: unknown (no server)");
+  } else if (dangerNow()) banner(dangerNow());
+  else if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
+  else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
+  else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
+  else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
+  else banner(null);
+}
+
+// A dangerous state of the robot now, whatever is commanded or predicted: tipped past its
+// limits, or commanded but not moving for over a second.
+function dangerNow() {
+  const t = state.telemetry;
+  if (!t || state.replay || t.link === "lost" || !state.robot) return null;
+  const lim = state.robot.limits;
+  const roll = deg(t.pose.roll), pitch = deg(t.pose.pitch);
+  if (Math.abs(t.pose.pitch) > lim.max_pitch_rad)
+    return `DANGER now: the robot is tipped past its limit, pitch ${pitch.toFixed(0)}° (limit ±${deg(lim.max_pitch_rad).toFixed(0)}°)`;
+  if (Math.abs(t.pose.roll) > lim.max_roll_rad)
+    return `DANGER now: the robot is tipped past its limit, roll ${roll.toFixed(0)}° (limit ±${deg(lim.max_roll_rad).toFixed(0)}°)`;
+  if (state.stalledSince != null && performance.now() - state.stalledSince > 1000)
+    return "DANGER now: commanded but not moving for over a second (stuck, or pressed against something?)";
+  return null;
+}
+
+export function banner(text) {
+  const b = $("banner");
+  b.hidden = !text;
+  if (text) b.textContent = text;
+}
+
+export function hint(text, warn = false) {
+  const h = $("control-hint");
+  h.textContent = text;
+  h.classList.toggle("warn", warn);
+  clearTimeout(hint.timer);
+  hint.timer = setTimeout(() => {
+    h.textContent = "Drive with W A S D or the arrows, or the joystick below. Space stops.";
+    h.classList.remove("warn");
+  }, 4000);
+}
