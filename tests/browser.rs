@@ -178,7 +178,10 @@ struct Dashboard {
 
 impl Dashboard {
     async fn open(args: tracksight::config::ServeArgs) -> Dashboard {
-        let server = Server::start(args).await;
+        Self::on(Server::start(args).await).await
+    }
+
+    async fn on(server: Server) -> Dashboard {
         let (driver, c) = browser().await;
         c.goto(&server.url("/")).await.unwrap();
         wait_text(&c, "ws-state", "a connection", |t| t.contains("connected")).await;
@@ -1189,4 +1192,29 @@ async fn the_dashboard_says_a_dangerous_state_now() {
     c.close().await.unwrap();
     robot_task.abort();
     server.stop().await.unwrap();
+}
+
+/// The server's own gamepad in control is named as such to a watching dashboard (it is
+/// client 0 on the wire, not a dashboard).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_watching_dashboard_names_the_gamepad_in_control() {
+    use tracksight::input::gamepad::ScriptedPad;
+    use tracksight::input::mapping::{Button, PadEvent};
+    let (pad, events, _rumble) = ScriptedPad::new();
+    let server = Server::start_with_pad(
+        tracksight::config::ServeArgs {
+            terrain: Some("flat".into()),
+            ..Default::default()
+        },
+        Box::new(pad),
+    )
+    .await;
+    let d = Dashboard::on(server).await;
+    events.send(PadEvent::Connected).unwrap();
+    events.send(PadEvent::Pressed(Button::Start)).unwrap();
+    wait_text(&d.c, "control-status", "the gamepad named", |t| {
+        t.starts_with("Watching: the gamepad is in control")
+    })
+    .await;
+    d.close().await;
 }

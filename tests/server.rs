@@ -289,7 +289,10 @@ async fn serves_the_dashboard_and_the_terrain() {
     // The page's modules are served, each as JavaScript.
     let (status, js) = get(server.addr, "/app.js").await;
     assert_eq!(status, 200);
-    assert!(js.contains("from \"./connection.js\""), "app.js imports its modules");
+    assert!(
+        js.contains("from \"./connection.js\""),
+        "app.js imports its modules"
+    );
     let (status, js) = get(server.addr, "/connection.js").await;
     assert_eq!(status, 200);
     assert!(js.contains("new WebSocket("));

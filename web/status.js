@@ -29,7 +29,9 @@ export function updateControl() {
     st.dataset.role = "controller";
   } else if (state.controller != null) {
     const mode = state.telemetry ? state.telemetry.mode : "manual";
-    st.textContent = `Watching: client ${state.controller} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
+    // Client 0 is the server's own gamepad (ClientId::GAMEPAD), not a dashboard.
+    const who = state.controller === 0 ? "the gamepad" : `client ${state.controller}`;
+    st.textContent = `Watching: ${who} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
     st.dataset.role = "other";
   } else {
     st.textContent = "Watching: nobody is in control";
