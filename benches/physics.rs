@@ -13,7 +13,7 @@ use tracksight::terrain::Terrain;
 
 fn disaster_site() -> Arc<Terrain> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("terrains/disaster-site.terrain.json");
-    Arc::new(Terrain::load(&p).expect("disaster-site loads"))
+    Arc::new(tracksight::config::load_terrain_file(&p).expect("disaster-site loads"))
 }
 
 fn bench(c: &mut Criterion) {

@@ -9,7 +9,7 @@
 use serde_json::{json, Value};
 use std::f64::consts::PI;
 use std::path::Path;
-use tracksight::terrain::write_heightmap_png;
+use tracksight::terrain::heightmap_png;
 
 /// Deterministic value noise in [-1, 1] on an integer lattice, smoothly interpolated.
 fn noise(x: f64, y: f64, seed: u32) -> f64 {
@@ -153,7 +153,11 @@ fn main() {
             - 0.4 * (-((x - 2.2).powi(2) + (y - 2.0).powi(2)) / 1.5).exp()
     });
     rescale(&mut h, -0.5, 0.1);
-    write_heightmap_png(&dir.join("rough.png"), n, n, &h, [-0.5, 0.1], false).expect("png");
+    std::fs::write(
+        dir.join("rough.png"),
+        heightmap_png(n, n, &h, [-0.5, 0.1], false).expect("png"),
+    )
+    .expect("write png");
     write(
         &dir,
         "rough",
@@ -178,7 +182,11 @@ fn main() {
     let mut h = h;
     let min = h.iter().cloned().fold(f64::INFINITY, f64::min);
     h.iter_mut().for_each(|v| *v -= min);
-    write_heightmap_png(&dir.join("ridge.png"), n, n, &h, [0.0, 0.26], true).expect("png");
+    std::fs::write(
+        dir.join("ridge.png"),
+        heightmap_png(n, n, &h, [0.0, 0.26], true).expect("png"),
+    )
+    .expect("write png");
     write(
         &dir,
         "ridge",
@@ -322,7 +330,11 @@ fn disaster_site(dir: &Path) {
     let lo = h.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = h.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let range = [(lo * 100.0).floor() / 100.0, (hi * 100.0).ceil() / 100.0];
-    write_heightmap_png(&dir.join("disaster-site.png"), n, n, &h, range, true).expect("png");
+    std::fs::write(
+        dir.join("disaster-site.png"),
+        heightmap_png(n, n, &h, range, true).expect("png"),
+    )
+    .expect("write png");
     // Re-read the quantised heights are what the server will see; nothing to do here.
     h.clear();
 

@@ -12,8 +12,7 @@ use axum::extract::ws::Message;
 use std::time::Duration;
 use tokio::sync::mpsc;
 
-/// Largest text message we parse; anything longer gets a `too_large` error.
-pub const MAX_TEXT_BYTES: usize = 16 * 1024;
+pub use crate::protocol::MAX_TEXT_BYTES;
 
 /// Commands beyond this many times the robot's limits are refused, not clamped: they are
 /// a client's bug (wrong units, a broken axis), not a wish to drive fast.

@@ -1,8 +1,8 @@
 //! Loading what the flags name: terrains (built-in names or files), robot descriptions,
 //! terrain models and slip-EKF parameters, each refused with a message that says why.
 
-use crate::robot::RobotDescription;
-use crate::terrain::Terrain;
+use crate::robot::{RobotDescription, RobotError};
+use crate::terrain::{Terrain, TerrainError};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -11,11 +11,35 @@ use std::sync::Arc;
 #[error("{0}")]
 pub struct ConfigError(pub String);
 
+/// Reads and checks a terrain file; a heightmap PNG it names is read from its folder.
+pub fn load_terrain_file(path: &Path) -> Result<Terrain, TerrainError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    Terrain::from_json(&text, &file, &|name| {
+        let p = dir.join(name);
+        std::fs::read(&p).map_err(|e| format!("cannot open {}: {e}", p.display()))
+    })
+}
+
+/// Reads a robot description file.
+pub fn load_robot_file(path: &Path) -> Result<RobotDescription, RobotError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    RobotDescription::from_json(&text, &file)
+}
+
 /// Loads a terrain by built-in name or path.
 pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
     let path = Path::new(spec);
     if path.exists() {
-        return Terrain::load(path).map_err(|e| ConfigError(e.to_string()));
+        return load_terrain_file(path).map_err(|e| ConfigError(e.to_string()));
     }
     match Terrain::builtin(spec) {
         Some(t) => t.map_err(|e| ConfigError(e.to_string())),
@@ -69,7 +93,7 @@ pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, C
 pub fn load_robot(spec: &str) -> Result<RobotDescription, ConfigError> {
     let path = Path::new(spec);
     if path.exists() {
-        return RobotDescription::load(path).map_err(|e| ConfigError(e.to_string()));
+        return load_robot_file(path).map_err(|e| ConfigError(e.to_string()));
     }
     match spec {
         "storm" | "STORM" => Ok(RobotDescription::storm()),

@@ -541,4 +541,36 @@ mod tests {
         assert_eq!(a.check().unwrap().terrain.name, "flat");
         assert!(Cli::try_parse_from(["tracksight", "serve", "--start", "1"]).is_err());
     }
+
+    /// The file loader says which file it could not read, the terrain's or a heightmap it
+    /// names, and reads a heightmap from beside the terrain file.
+    #[test]
+    fn terrain_files_are_read_with_the_files_beside_them() {
+        use std::path::Path;
+        let e = load_terrain_file(Path::new("/nonexistent/x.terrain.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/x.terrain.json"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let png =
+            crate::terrain::heightmap_png(2, 2, &[0.0, 0.1, 0.2, 0.3], [0.0, 0.3], true).unwrap();
+        std::fs::write(dir.path().join("h.png"), png).unwrap();
+        let terrain = |map: &str| {
+            serde_json::json!({"name": "t", "resolution": 0.5, "origin": [0.0, 0.0],
+                "heightmap": map, "height_range": [0.0, 0.3], "friction": 0.8})
+            .to_string()
+        };
+        let path = dir.path().join("t.terrain.json");
+        std::fs::write(&path, terrain("h.png")).unwrap();
+        let t = load_terrain_file(&path).unwrap();
+        assert_eq!((t.nx, t.ny), (2, 2));
+        assert!((t.height_range().1 - 0.3).abs() < 1e-3);
+        std::fs::write(&path, terrain("missing.png")).unwrap();
+        let e = load_terrain_file(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("missing.png") && e.contains("cannot open"),
+            "{e}"
+        );
+        assert!(load_robot_file(Path::new("/nonexistent/robot.json")).is_err());
+    }
 }

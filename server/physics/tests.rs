@@ -332,8 +332,7 @@ fn parks_on_a_slope_without_creeping() {
 
 #[test]
 fn the_ridge_blocks_except_at_its_saddle() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("terrains/ridge.terrain.json");
-    let t = Arc::new(Terrain::load(&path).unwrap());
+    let t = Arc::new(Terrain::builtin("ridge").unwrap().unwrap());
     let cross = |x: f64| {
         let mut w = RobotWorld::new(
             t.clone(),

@@ -3,6 +3,7 @@
 //! DESIGN.md fixes them. The MCAP channel schemas are generated from these same types
 //! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
 
+pub mod replay;
 pub mod schema;
 
 use crate::geom::{Pose, Twist};
@@ -20,6 +21,9 @@ use std::sync::Arc;
 
 /// Version of this protocol, in `hello`.
 pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Largest text message a server parses; anything longer gets a `too_large` error.
+pub const MAX_TEXT_BYTES: usize = 16 * 1024;
 
 /// What a client sends. Unknown fields are refused, so a misspelt field is an error rather
 /// than silently ignored.

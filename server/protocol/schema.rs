@@ -4,7 +4,6 @@
 
 use super::*;
 use schemars::generate::SchemaSettings;
-use schemars::Schema;
 use std::sync::LazyLock;
 
 /// An MCAP channel: its topic, the schema's name and the JSON schema of its messages.
@@ -97,14 +96,22 @@ fn add_tag(o: &mut serde_json::Map<String, Value>, tag: &str) {
 
 /// The whole protocol: what clients send and what the server sends.
 pub fn protocol() -> Value {
-    let generate =
-        |s: SchemaSettings| -> Schema { s.into_generator().into_root_schema_for::<ClientMsg>() };
-    let client = generate(settings()).to_value();
-    let server = settings()
-        .for_serialize()
-        .into_generator()
-        .into_root_schema_for::<ServerMsg>()
-        .to_value();
+    fn reads<T: JsonSchema>() -> Value {
+        settings()
+            .into_generator()
+            .into_root_schema_for::<T>()
+            .to_value()
+    }
+    fn writes<T: JsonSchema>() -> Value {
+        settings()
+            .for_serialize()
+            .into_generator()
+            .into_root_schema_for::<T>()
+            .to_value()
+    }
+    let (client, server) = (reads::<ClientMsg>(), writes::<ServerMsg>());
+    let replay_client = reads::<super::replay::ReplayClientMsg>();
+    let replay_server = writes::<super::replay::ReplayServerMsg>();
     serde_json::json!({
         "$schema": "http://json-schema.org/draft-07/schema#",
         "title": "tracksight /ws protocol",
@@ -112,6 +119,8 @@ pub fn protocol() -> Value {
         "definitions": {
             "client_to_server": strip(client),
             "server_to_client": strip(server),
+            "replay_client_to_server": strip(replay_client),
+            "replay_server_to_client": strip(replay_server),
         }
     })
 }

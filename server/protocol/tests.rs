@@ -273,6 +273,27 @@ fn bad_client_messages_are_refused_with_a_code_that_says_why() {
     assert!(e.message.contains("manual"), "{e}");
 }
 
+#[test]
+fn replay_messages_decode_and_a_live_servers_are_refused_in_plain_words() {
+    use super::replay::{decode, ReplayClientMsg};
+    assert_eq!(
+        decode(r#"{"type":"replay","play":true,"speed":2}"#, "f.mcap").unwrap(),
+        ReplayClientMsg::Replay {
+            play: Some(true),
+            seek: None,
+            speed: Some(2.0)
+        }
+    );
+    let e = decode(r#"{"type":"cmd","v":1,"w":0}"#, "f.mcap").unwrap_err();
+    assert_eq!(e.code, "replay");
+    assert!(e.message.contains("f.mcap") && e.message.contains("nothing goes to any robot"));
+    let code = |t: &str| decode(t, "f").unwrap_err().code;
+    assert_eq!(code(r#"{"type":"replay","rewind":1}"#), "bad_field");
+    assert_eq!(code(r#"{"type":"replay","seek":"end"}"#), "bad_field");
+    assert_eq!(code("[]"), "bad_message");
+    assert_eq!(code("{"), "bad_json");
+}
+
 /// A JSON value of any shape, biased toward objects with protocol-like keys.
 fn any_json() -> impl Strategy<Value = Value> {
     let key = prop_oneof![
@@ -310,6 +331,10 @@ proptest! {
     fn decoding_any_text_never_panics(text in "\\PC{0,64}") {
         if let Ok(m) = decode(&text) {
             prop_assert_eq!(decode(&serde_json::to_string(&m).unwrap()).unwrap(), m);
+        }
+        if let Ok(m) = super::replay::decode(&text, "f.mcap") {
+            let again = super::replay::decode(&serde_json::to_string(&m).unwrap(), "f.mcap");
+            prop_assert_eq!(again.unwrap(), m);
         }
     }
 

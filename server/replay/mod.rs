@@ -131,8 +131,10 @@ impl Log {
         let terrain_text = terrain_bytes.ok_or_else(|| missing(TERRAIN_ATTACHMENT))?;
         let terrain_text =
             String::from_utf8(terrain_text).map_err(|e| bad(TERRAIN_ATTACHMENT, e.to_string()))?;
-        let terrain = Terrain::from_json(&terrain_text, TERRAIN_ATTACHMENT, Path::new("."))
-            .map_err(|e| bad(TERRAIN_ATTACHMENT, e.to_string()))?;
+        let terrain = Terrain::from_json(&terrain_text, TERRAIN_ATTACHMENT, &|name| {
+            Err(format!("a recording's terrain names no files ({name})"))
+        })
+        .map_err(|e| bad(TERRAIN_ATTACHMENT, e.to_string()))?;
         let session: serde_json::Value =
             serde_json::from_slice(&session_bytes.ok_or_else(|| missing(SESSION_ATTACHMENT))?)
                 .map_err(|e| bad(SESSION_ATTACHMENT, e.to_string()))?;

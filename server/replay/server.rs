@@ -4,6 +4,11 @@
 //! Nothing is sent to any robot: there is none; driving messages get a `replay` error.
 
 use super::Log;
+use crate::protocol::replay::{
+    self, ReplayClientMsg, ReplayHello, ReplayInfo, ReplayServerMsg, ReplayStatus,
+};
+use crate::protocol::{Role, TerrainInfo};
+use crate::runtime::ClientId;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::http::{header, HeaderValue};
@@ -11,8 +16,6 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
-use serde::Deserialize;
-use serde_json::json;
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -165,81 +168,39 @@ impl Player {
     }
 
     /// The `replay` status message.
-    pub fn status(&self, now: Instant) -> serde_json::Value {
+    pub fn status(&self, now: Instant) -> ReplayServerMsg {
         let start = self.log.start_ns();
-        json!({
-            "type": "replay",
-            "file": self.log.source,
-            "playing": self.playing,
-            "speed": self.speed,
-            "t": self.position_ns(now).saturating_sub(start) as f64 * 1e-9,
-            "duration": self.log.duration_s(),
-            "index": self.cursor,
-            "messages": self.log.messages.len(),
-            "cut": self.log.cut,
+        ReplayServerMsg::Replay(ReplayStatus {
+            file: self.log.source.clone(),
+            playing: self.playing,
+            speed: self.speed,
+            t: self.position_ns(now).saturating_sub(start) as f64 * 1e-9,
+            duration: self.log.duration_s(),
+            index: self.cursor,
+            messages: self.log.messages.len(),
+            cut: self.log.cut,
         })
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ControlMsg {
-    #[serde(default)]
-    play: Option<bool>,
-    #[serde(default)]
-    seek: Option<f64>,
-    #[serde(default)]
-    speed: Option<f64>,
-}
-
 fn error(code: &str, message: impl std::fmt::Display) -> Message {
-    Message::Text(
-        json!({"type": "error", "code": code, "message": message.to_string()})
-            .to_string()
-            .into(),
-    )
+    text(&ReplayServerMsg::error(code, message))
 }
 
-fn text(v: &serde_json::Value) -> Message {
-    Message::Text(v.to_string().into())
+fn text(m: &ReplayServerMsg) -> Message {
+    Message::Text(m.to_text().into())
 }
 
 /// Acts on one message from the dashboard; returns what to send back.
 fn handle(player: &mut Player, raw: &str, now: Instant) -> Vec<Message> {
-    if raw.len() > crate::api::handle::MAX_TEXT_BYTES {
+    if raw.len() > crate::protocol::MAX_TEXT_BYTES {
         return vec![error("too_large", "message over the 16 KiB limit")];
     }
-    let mut v: serde_json::Value = match serde_json::from_str(raw) {
-        Ok(v) => v,
-        Err(e) => return vec![error("bad_json", format!("not JSON: {e}"))],
+    let (play, seek, speed) = match replay::decode(raw, &player.log.source) {
+        Ok(ReplayClientMsg::Replay { play, seek, speed }) => (play, seek, speed),
+        Err(e) => return vec![error(e.code, e.message)],
     };
-    let kind = v
-        .as_object_mut()
-        .and_then(|o| o.remove("type"))
-        .and_then(|k| k.as_str().map(str::to_string));
-    match kind.as_deref() {
-        Some("replay") => {}
-        Some(other) => {
-            return vec![error(
-                "replay",
-                format!(
-                    "{other:?}: this is a replay of {}: nothing goes to any robot (send {{\"type\": \"replay\", \"play\", \"seek\", \"speed\"}})",
-                    player.log.source
-                ),
-            )]
-        }
-        None => {
-            return vec![error(
-                "bad_message",
-                "expected a JSON object with a \"type\" field",
-            )]
-        }
-    }
-    let m: ControlMsg = match serde_json::from_value(v) {
-        Ok(m) => m,
-        Err(e) => return vec![error("bad_field", format!("replay: {e}"))],
-    };
-    if let Some(s) = m.speed {
+    if let Some(s) = speed {
         if !(s.is_finite() && s >= SPEED_RANGE.0 && s <= SPEED_RANGE.1) {
             return vec![error(
                 "bad_field",
@@ -250,17 +211,17 @@ fn handle(player: &mut Player, raw: &str, now: Instant) -> Vec<Message> {
             )];
         }
     }
-    if m.seek.is_some_and(|t| !t.is_finite()) {
+    if seek.is_some_and(|t| !t.is_finite()) {
         return vec![error(
             "bad_field",
             "replay: seek must be a finite number of seconds",
         )];
     }
     let mut out = Vec::new();
-    if let Some(s) = m.speed {
+    if let Some(s) = speed {
         player.set_speed(s, now);
     }
-    if let Some(t) = m.seek {
+    if let Some(t) = seek {
         out.extend(
             player
                 .seek(t, now)
@@ -268,7 +229,7 @@ fn handle(player: &mut Player, raw: &str, now: Instant) -> Vec<Message> {
                 .map(|t| Message::Text(t.as_ref().into())),
         );
     }
-    if let Some(p) = m.play {
+    if let Some(p) = play {
         player.set_playing(p, now);
     }
     out.push(text(&player.status(now)));
@@ -284,19 +245,27 @@ async fn session(socket: WebSocket, s: ReplayState) {
     let me = s.clients.fetch_add(1, Ordering::Relaxed) + 1;
     let (mut sink, mut stream) = socket.split();
     let log = s.log.clone();
-    let hello = json!({
-        "type": "hello",
-        "protocol": crate::api::PROTOCOL_VERSION,
-        "server": concat!("tracksight ", env!("CARGO_PKG_VERSION")),
-        "client_id": me,
-        "role": "viewer",
-        "controller": null,
-        "needs_token": false,
-        "deadman_ms": 0,
-        "robot": log.robot,
-        "terrain": {"name": log.terrain.name, "bounds": log.terrain.bounds(), "resolution": log.terrain.resolution},
-        "replay": {"file": log.source, "duration": log.duration_s(), "messages": log.messages.len(), "cut": log.cut},
-    });
+    let hello = ReplayServerMsg::Hello(Box::new(ReplayHello {
+        protocol: crate::protocol::PROTOCOL_VERSION,
+        server: concat!("tracksight ", env!("CARGO_PKG_VERSION")).into(),
+        client_id: ClientId(me),
+        role: Role::Viewer,
+        controller: None,
+        needs_token: false,
+        deadman_ms: 0,
+        robot: log.robot.clone(),
+        terrain: TerrainInfo {
+            name: log.terrain.name.clone(),
+            bounds: log.terrain.bounds(),
+            resolution: log.terrain.resolution,
+        },
+        replay: ReplayInfo {
+            file: log.source.clone(),
+            duration: log.duration_s(),
+            messages: log.messages.len(),
+            cut: log.cut,
+        },
+    }));
     let mut player = Player::new(log, s.params, Instant::now());
     if sink.send(text(&hello)).await.is_err()
         || sink
@@ -354,7 +323,7 @@ async fn session(socket: WebSocket, s: ReplayState) {
 }
 
 async fn health(State(s): State<ReplayState>) -> Json<serde_json::Value> {
-    Json(json!({
+    Json(serde_json::json!({
         "status": "ok",
         "mode": "replay",
         "version": env!("CARGO_PKG_VERSION"),
@@ -437,6 +406,13 @@ pub async fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn t_of(m: ReplayServerMsg) -> f64 {
+        match m {
+            ReplayServerMsg::Replay(s) => s.t,
+            other => panic!("not a status: {other:?}"),
+        }
+    }
     use crate::replay::Recorded;
 
     fn log(times_ms: &[u64]) -> Arc<Log> {
@@ -453,7 +429,7 @@ mod tests {
                 })
                 .collect(),
             terrain: crate::terrain::Terrain::flat("flat", 4.0, 0.5, 0.8),
-            robot: json!({}),
+            robot: serde_json::json!({}),
             cut: false,
         })
     }
@@ -476,7 +452,7 @@ mod tests {
         }
         assert_eq!(dues, vec![0, 50, 150, 300]);
         assert!(!p.playing, "stops at the end");
-        assert!((p.status(t0)["t"].as_f64().unwrap() - 0.6).abs() < 1e-9);
+        assert!((t_of(p.status(t0)) - 0.6).abs() < 1e-9);
     }
 
     #[test]
@@ -489,7 +465,7 @@ mod tests {
         );
         p.set_playing(false, t0 + Duration::from_millis(150));
         assert_eq!(p.next_due(), None);
-        let at = p.status(t0 + Duration::from_secs(9))["t"].as_f64().unwrap();
+        let at = t_of(p.status(t0 + Duration::from_secs(9)));
         assert!((at - 0.15).abs() < 1e-6, "paused at 0.15 s, not {at}");
         // Seek to 0.35 s: the latest of each state topic before it, not the command.
         let snapshot = p.seek(0.35, t0);

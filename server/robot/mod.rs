@@ -2,11 +2,10 @@
 //! Eq. 5.3, command limits, and the Coulomb expectation of skid-steer turning.
 //!
 //! Pure: no physics engine here (`physics` builds the rapier model from a
-//! [`RobotDescription`]), no IO outside [`RobotDescription::load`].
+//! [`RobotDescription`]), no IO (`config::load_robot_file` reads a file).
 
 use crate::geom::Twist;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// The robot the embedded default runs: the seed's STORM.
 pub const DEFAULT_ROBOT_JSON: &str = include_str!("../../assets/robots/storm.json");
@@ -108,16 +107,6 @@ pub struct TrackRates {
 }
 
 impl RobotDescription {
-    /// Reads a description from a file, or by name from the built-in set (`storm`).
-    pub fn load(path: &Path) -> Result<RobotDescription, RobotError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Self::from_json(&text, &file)
-    }
-
     /// The built-in STORM description.
     pub fn storm() -> RobotDescription {
         Self::from_json(DEFAULT_ROBOT_JSON, "assets/robots/storm.json")

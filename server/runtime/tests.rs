@@ -414,6 +414,30 @@ fn planning() -> (Planning, Receiver<PlanRequest>) {
     (p, queue)
 }
 
+/// A core with a planner whose queue the test reads, and `A` in control.
+fn auto_core(t0: Instant) -> (Core, Receiver<PlanRequest>) {
+    let (p, queue) = planning();
+    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    c.set_health(LinkHealth {
+        connected: true,
+        connections: 1,
+        ..LinkHealth::default()
+    });
+    take(&mut c, A, t0);
+    (c, queue)
+}
+
+/// `A` asks for a goal 2 m ahead.
+fn goal(c: &mut Core, at: Instant) -> Result<(), ControlError> {
+    c.handle(
+        Request::Goal {
+            client: A,
+            goal: [2.0, 0.0],
+        },
+        at,
+    )
+}
+
 fn found(id: u64, goal: [f64; 2]) -> PlanReply {
     PlanReply {
         id,
@@ -436,26 +460,13 @@ fn found(id: u64, goal: [f64; 2]) -> PlanReply {
 #[test]
 fn auto_mode_drives_the_plan_and_an_operator_command_takes_over() {
     let t0 = Instant::now();
-    let (p, queue) = planning();
-    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
-    c.set_health(LinkHealth {
-        connected: true,
-        connections: 1,
-        ..LinkHealth::default()
-    });
-    take(&mut c, A, t0);
-    let goal = |c: &mut Core| {
-        c.handle(
-            Request::Goal {
-                client: A,
-                goal: [2.0, 0.0],
-            },
-            t0,
-        )
-    };
-    assert!(matches!(goal(&mut c), Err(ControlError::Unavailable(_))));
+    let (mut c, queue) = auto_core(t0);
+    assert!(matches!(
+        goal(&mut c, t0),
+        Err(ControlError::Unavailable(_))
+    ));
     c.on_sample(sample(0.0, 0.0, 0.0), t0);
-    goal(&mut c).unwrap();
+    goal(&mut c, t0).unwrap();
     assert!(matches!(
         queue.try_recv(),
         Ok(PlanRequest::Goal { id: 1, from, .. }) if from == [0.0, 0.0]
@@ -492,18 +503,9 @@ fn auto_mode_drives_the_plan_and_an_operator_command_takes_over() {
 #[test]
 fn auto_mode_stops_for_the_estop_a_lapse_and_a_pose_jump() {
     let t0 = Instant::now();
-    let (p, _queue) = planning();
-    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    let (mut c, _queue) = auto_core(t0);
     c.on_sample(sample(0.0, 0.0, 0.0), t0);
-    take(&mut c, A, t0);
-    c.handle(
-        Request::Goal {
-            client: A,
-            goal: [2.0, 0.0],
-        },
-        t0,
-    )
-    .unwrap();
+    goal(&mut c, t0).unwrap();
     c.on_plan(found(1, [2.0, 0.0]));
     c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
     assert!(c.command(t0 + ms(20)).0.v > 0.0);
@@ -537,18 +539,9 @@ fn auto_mode_stops_for_the_estop_a_lapse_and_a_pose_jump() {
 #[test]
 fn releasing_control_cancels_auto_mode() {
     let t0 = Instant::now();
-    let (p, _queue) = planning();
-    let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
+    let (mut c, _queue) = auto_core(t0);
     c.on_sample(sample(0.0, 0.0, 0.0), t0);
-    take(&mut c, A, t0);
-    c.handle(
-        Request::Goal {
-            client: A,
-            goal: [2.0, 0.0],
-        },
-        t0,
-    )
-    .unwrap();
+    goal(&mut c, t0).unwrap();
     c.handle(Request::Release { client: A }, t0).unwrap();
     let st = c.state(t0);
     assert_eq!(

@@ -4,7 +4,6 @@
 use super::{builtin_materials, BoxObstacle, Region, Terrain};
 use serde::Deserialize;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 
 /// Why a terrain file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -98,25 +97,6 @@ struct RawBox {
 const MAX_SAMPLES_PER_SIDE: usize = 4001;
 /// Friction coefficients above this are almost certainly a typo (rubber on rock is ~1.2).
 const MAX_FRICTION: f64 = 3.0;
-
-pub(super) fn load(path: &Path) -> Result<Terrain, TerrainError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
-        file: file.clone(),
-        source,
-    })?;
-    let dir = path
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from("."));
-    parse(&text, &file, &|name| read_beside(&dir, name))
-}
-
-/// Reads a file named in a terrain file from the terrain file's folder.
-pub(super) fn read_beside(dir: &Path, name: &str) -> Result<Vec<u8>, String> {
-    let path = dir.join(name);
-    std::fs::read(&path).map_err(|e| format!("cannot open {}: {e}", path.display()))
-}
 
 /// Fetches a file a terrain names (its heightmap) by name.
 pub type Resolver<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
@@ -467,18 +447,17 @@ fn png_heights(
     Ok((w, h, heights))
 }
 
-/// Writes heights (row-major, `heights[j * nx + i]`) as a greyscale PNG heightmap that
-/// [`Terrain::load`] reads back: black = `range[0]`, white = `range[1]`, row 0 = largest y.
-pub fn write_heightmap_png(
-    path: &Path,
+/// Heights (row-major, `heights[j * nx + i]`) as a greyscale PNG heightmap that a terrain
+/// file reads back: black = `range[0]`, white = `range[1]`, row 0 = largest y.
+pub fn heightmap_png(
     nx: usize,
     ny: usize,
     heights: &[f64],
     range: [f64; 2],
     sixteen_bit: bool,
-) -> std::io::Result<()> {
-    let f = std::fs::File::create(path)?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), nx as u32, ny as u32);
+) -> Result<Vec<u8>, png::EncodingError> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, nx as u32, ny as u32);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(if sixteen_bit {
         png::BitDepth::Sixteen
@@ -499,9 +478,10 @@ pub fn write_heightmap_png(
             }
         }
     }
-    let mut w = enc.write_header().map_err(std::io::Error::other)?;
-    w.write_image_data(&data).map_err(std::io::Error::other)?;
-    w.finish().map_err(std::io::Error::other)
+    let mut w = enc.write_header()?;
+    w.write_image_data(&data)?;
+    w.finish()?;
+    Ok(out)
 }
 
 /// The terrain as a terrain file (the format [`Terrain::from_json`] reads) with inline

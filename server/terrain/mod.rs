@@ -2,7 +2,7 @@
 //! (height, slope, friction and material at a point; obstacles).
 //!
 //! Owns no physics: `physics` turns a [`Terrain`] into rapier colliders. Reads files only in
-//! [`Terrain::load`]; everything else is pure and works on the checked in-memory value.
+//! `config::load_terrain_file`; everything here is pure and works on the checked in-memory value.
 //!
 //! The file format is a contract (see `DESIGN.md`): exactly one of inline `heights`
 //! (`heights[j][i]` at x = origin.x + i·resolution, y = origin.y + j·resolution) or a grey
@@ -12,9 +12,8 @@
 mod file;
 
 use serde::Serialize;
-use std::path::Path;
 
-pub use file::{write_heightmap_png, TerrainError};
+pub use file::{heightmap_png, Resolver, TerrainError};
 
 /// The shipped terrains, compiled into the binary so the default runs from anywhere.
 static BUILTIN: include_dir::Dir<'_> = include_dir::include_dir!("$CARGO_MANIFEST_DIR/terrains");
@@ -373,15 +372,11 @@ pub struct Terrain {
 }
 
 impl Terrain {
-    /// Reads and checks a terrain file; a heightmap PNG is read from the file's folder.
-    pub fn load(path: &Path) -> Result<Terrain, TerrainError> {
-        file::load(path)
-    }
-
-    /// Parses a terrain from JSON text; `dir` is where a `heightmap` PNG is looked up and
-    /// `label` names the source in error messages.
-    pub fn from_json(text: &str, label: &str, dir: &Path) -> Result<Terrain, TerrainError> {
-        file::parse(text, label, &|name| file::read_beside(dir, name))
+    /// Parses and checks a terrain from JSON text; `read` fetches a file it names (its
+    /// `heightmap` PNG) and `label` names the source in error messages. No IO of its own:
+    /// `config::load_terrain_file` reads a terrain file and the files beside it.
+    pub fn from_json(text: &str, label: &str, read: Resolver) -> Result<Terrain, TerrainError> {
+        file::parse(text, label, read)
     }
 
     /// The terrain as a terrain file that [`Terrain::from_json`] reads back (inline heights

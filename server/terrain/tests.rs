@@ -1,8 +1,29 @@
 use super::*;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// A resolver with no files.
+fn no_files(name: &str) -> Result<Vec<u8>, String> {
+    Err(format!("no file {name}"))
+}
 
 fn parse(text: &str) -> Result<Terrain, TerrainError> {
-    Terrain::from_json(text, "bad.terrain.json", Path::new("."))
+    Terrain::from_json(text, "bad.terrain.json", &no_files)
+}
+
+/// `text` read with the files in `dir` beside it (as the file loader does).
+fn from_dir(text: &str, dir: &Path) -> Result<Terrain, TerrainError> {
+    Terrain::from_json(text, "t.json", &|n: &str| {
+        std::fs::read(dir.join(n)).map_err(|e| format!("cannot open {n}: {e}"))
+    })
+}
+
+fn load(path: &Path) -> Terrain {
+    crate::terrain::Terrain::from_json(
+        &std::fs::read_to_string(path).unwrap(),
+        &path.display().to_string(),
+        &|n: &str| std::fs::read(path.parent().unwrap().join(n)).map_err(|e| e.to_string()),
+    )
+    .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A valid small terrain as a JSON value, to break one field at a time.
@@ -45,24 +66,19 @@ fn inline_heights_follow_the_contract_axes() {
 
 #[test]
 fn png_row_zero_is_the_largest_y_in_8_and_16_bits() {
-    let dir = tempfile::tempdir().unwrap();
     // 3 x 2 heights; row j = 1 (larger y) is the first PNG row.
     let heights = [0.0, 0.5, 1.0, 0.25, 0.75, 1.0];
     for sixteen in [false, true] {
-        write_heightmap_png(
-            &dir.path().join("h.png"),
-            3,
-            2,
-            &heights,
-            [0.0, 1.0],
-            sixteen,
-        )
-        .unwrap();
+        let png = heightmap_png(3, 2, &heights, [0.0, 1.0], sixteen).unwrap();
         let mut v = good();
         v.as_object_mut().unwrap().remove("heights");
         v["heightmap"] = "h.png".into();
         v["height_range"] = serde_json::json!([-1.0, 3.0]);
-        let t = Terrain::from_json(&v.to_string(), "t.json", dir.path()).unwrap();
+        let t = Terrain::from_json(&v.to_string(), "t.json", &|n: &str| {
+            assert_eq!(n, "h.png");
+            Ok(png.clone())
+        })
+        .unwrap();
         let tol = if sixteen { 1e-4 } else { 4.0 / 255.0 };
         // grey g in [0, 1] -> -1 + 4 g.
         for (k, &g) in heights.iter().enumerate() {
@@ -110,7 +126,7 @@ fn refuses_an_unreadable_png() {
     v.as_object_mut().unwrap().remove("heights");
     v["heightmap"] = "junk.png".into();
     v["height_range"] = serde_json::json!([0.0, 1.0]);
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+    let e = from_dir(&v.to_string(), dir.path())
         .unwrap_err()
         .to_string();
     assert!(
@@ -121,7 +137,7 @@ fn refuses_an_unreadable_png() {
         "{e}"
     );
     v["heightmap"] = "missing.png".into();
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+    let e = from_dir(&v.to_string(), dir.path())
         .unwrap_err()
         .to_string();
     assert!(
@@ -138,13 +154,13 @@ fn refuses_an_unreadable_png() {
         .write_image_data(&[0; 12])
         .unwrap();
     v["heightmap"] = "rgb.png".into();
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+    let e = from_dir(&v.to_string(), dir.path())
         .unwrap_err()
         .to_string();
     assert!(e.contains("greyscale"), "{e}");
     // A heightmap needs its height range.
     v.as_object_mut().unwrap().remove("height_range");
-    let e = Terrain::from_json(&v.to_string(), "t.json", dir.path())
+    let e = from_dir(&v.to_string(), dir.path())
         .unwrap_err()
         .to_string();
     assert!(e.contains("height_range"), "{e}");
@@ -219,10 +235,6 @@ fn refuses_bad_regions_obstacles_and_unknown_fields() {
     let mut v = good();
     v["start"] = serde_json::json!([50.0, 0.0, 0.0]);
     assert!(refused(v).contains("start"));
-    let e = Terrain::load(Path::new("/nonexistent/x.terrain.json"))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("/nonexistent/x.terrain.json"), "{e}");
     assert!(parse("{")
         .unwrap_err()
         .to_string()
@@ -236,14 +248,14 @@ fn every_shipped_terrain_loads_and_matches_its_brief() {
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         if path.to_string_lossy().ends_with(".terrain.json") {
-            let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let t = load(&path);
             names.push(t.name.clone());
         }
     }
     for n in ["flat", "moderate", "rough", "ridge", "disaster-site"] {
         assert!(names.iter().any(|x| x == n), "missing terrain {n}");
     }
-    let load = |n: &str| Terrain::load(&dir.join(format!("{n}.terrain.json"))).unwrap();
+    let load = |n: &str| load(&dir.join(format!("{n}.terrain.json")));
     let m = load("moderate");
     let (lo, hi) = m.height_range();
     assert!(
@@ -288,7 +300,7 @@ fn built_in_terrains_are_the_shipped_files() {
     assert!(names.contains(&DEFAULT_TERRAIN.to_string()), "{names:?}");
     for n in &names {
         let built_in = Terrain::builtin(n).unwrap().unwrap();
-        let on_disk = Terrain::load(&root().join(format!("terrains/{n}.terrain.json"))).unwrap();
+        let on_disk = load(&root().join(format!("terrains/{n}.terrain.json")));
         assert_eq!(built_in, on_disk);
     }
     assert!(Terrain::builtin("atlantis").is_none());
@@ -299,7 +311,7 @@ fn a_terrain_written_as_a_file_reads_back_the_same() {
     for name in Terrain::builtin_names() {
         let t = Terrain::builtin(&name).unwrap().unwrap();
         let text = t.to_file_json().to_string();
-        let back = Terrain::from_json(&text, "written", Path::new(".")).unwrap();
+        let back = Terrain::from_json(&text, "written", &no_files).unwrap();
         assert_eq!(back.name, t.name);
         assert_eq!((back.nx, back.ny, back.origin), (t.nx, t.ny, t.origin));
         let worst = t

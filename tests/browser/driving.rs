@@ -1,0 +1,286 @@
+//! Driving from the dashboard: keyboard, browser gamepad, reconnecting, warnings, goals on the map.
+
+use super::*;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_drives_the_robot_with_the_keyboard() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    let x0 = metres(&wait_text(c, "pose-x", "a position", |t| metres(t).is_finite()).await);
+    // Drive keys do nothing until this dashboard takes control.
+    d.take_control().await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(hold(1500))
+            .then(KeyAction::Up { value: 'w' }),
+    )
+    .await;
+    let x1 = metres(
+        &wait_text(c, "pose-x", "the robot to move forward", |t| {
+            metres(t) > x0 + 0.3
+        })
+        .await,
+    );
+    // Keys released: the robot stops.
+    wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
+    // The dashboard measured how long its commands took to reach the robot and come back.
+    let echo = wait_text(c, "echo", "a command round trip", |t| {
+        t.ends_with(" ms") && !t.contains('—')
+    })
+    .await;
+    let echo_ms: f64 = echo
+        .trim_start_matches("command → robot ")
+        .trim_end_matches(" ms")
+        .parse()
+        .unwrap();
+    assert!(echo_ms < 250.0, "{echo}");
+
+    // The map drew the terrain and the robot: many distinct colours on the canvas.
+    let colours = c
+        .execute(
+            r#"const c = document.getElementById('map'); const g = c.getContext('2d');
+               const d = g.getImageData(0, 0, c.width, c.height).data; const s = new Set();
+               for (let i = 0; i < d.length; i += 4 * 97) s.add(d[i] << 16 | d[i+1] << 8 | d[i+2]);
+               return s.size;"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        colours.as_u64().unwrap() > 12,
+        "map looks empty: {colours} colours"
+    );
+    d.screenshot("dashboard-flat.png").await;
+    eprintln!("drove from x {x0:.2} to {x1:.2}; screenshot in tests/artifacts/dashboard-flat.png");
+    d.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_reconnects_when_the_server_restarts() {
+    let Dashboard { server, c, _driver } = Dashboard::open(flat()).await;
+    let addr = server.addr;
+    server.stop().await.unwrap();
+    wait_text(&c, "ws-state", "the outage", |t| t.contains("offline")).await;
+    // A new server on the same port: the dashboard finds it by itself.
+    let config = flat().check().unwrap();
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .expect("port is free again");
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(tracksight::app::run(config, listener, async move {
+        let _ = rx.await;
+    }));
+    wait_text(&c, "ws-state", "a reconnection", |t| {
+        t.contains("connected")
+    })
+    .await;
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    c.close().await.unwrap();
+    let _ = tx.send(());
+    task.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_shows_the_default_site_with_its_materials() {
+    let d = Dashboard::open(tracksight::config::ServeArgs::default()).await;
+    let c = &d.c;
+    let legend = wait_text(c, "legend", "the legend", |t| t.contains("disaster-site")).await;
+    for m in [
+        "asphalt",
+        "vinyl",
+        "artificial-turf",
+        "grass-gravel",
+        "obstacle",
+    ] {
+        assert!(legend.contains(m), "legend lacks {m}: {legend}");
+    }
+    wait_text(c, "material", "the ground under the robot", |t| {
+        t.contains("asphalt")
+    })
+    .await;
+    d.take_control().await;
+    // Forward and a left turn, so the trail shows.
+    let drive = keys()
+        .then(KeyAction::Down { value: 'w' })
+        .then(hold(1500))
+        .then(KeyAction::Down { value: 'a' })
+        .then(hold(1200))
+        .then(KeyAction::Up { value: 'a' })
+        .then(hold(800))
+        .then(KeyAction::Up { value: 'w' });
+    d.keys(drive).await;
+    wait_text(c, "pose-y", "the turn to carry the robot north", |t| {
+        metres(t) > 5.6
+    })
+    .await;
+    d.screenshot("dashboard-disaster-site.png").await;
+    d.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_warns_before_the_robot_hits_a_wall() {
+    let args = facing_barrier(5.8);
+    let d = Dashboard::open(args).await;
+    let c = &d.c;
+    wait_text(c, "pred-verdict", "a safe prediction at rest", |t| {
+        t.starts_with("safe")
+    })
+    .await;
+    d.take_control().await;
+    // Zoom in on the robot so that the path and the marker are visible.
+    for _ in 0..5 {
+        c.find(Locator::Id("zoom-in"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+    }
+    d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(900)))
+        .await;
+    let verdict = wait_text(c, "pred-verdict", "a predicted collision", |t| {
+        t.starts_with("collision in")
+    })
+    .await;
+    let alert = wait_text(c, "alert", "the alert", |t| t.contains("COLLISION")).await;
+    d.screenshot("dashboard-warning.png").await;
+    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
+    eprintln!("prediction: {verdict}; alert: {alert}");
+    d.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_drives_with_a_browser_gamepad_and_rumbles_it() {
+    // Facing the road barrier, so that driving on raises an alert.
+    let args = tracksight::config::ServeArgs {
+        no_gamepad: true,
+        ..facing_barrier(5.8)
+    };
+    let d = Dashboard::open(args).await;
+    let c = &d.c;
+    d.take_control().await;
+    // Headless Chromium has no gamepads: stand one in through the Web Gamepad API, left
+    // bumper (the deadman) held and the left stick pushed forward, and record its rumble.
+    c.execute(
+        r#"window.rumbles = [];
+           const pad = { id: "Synthetic pad (STANDARD GAMEPAD)", connected: true, mapping: "standard",
+             axes: [0, -1, 0, 0],
+             buttons: Array.from({ length: 17 }, (_, i) => ({ pressed: i === 4, value: i === 4 ? 1 : 0 })),
+             vibrationActuator: { playEffect: (kind, p) => { window.rumbles.push(p.strongMagnitude); return Promise.resolve("complete"); } } };
+           navigator.getGamepads = () => [pad];"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(c, "pad-state", "the browser gamepad", |t| {
+        t.contains("Synthetic pad")
+    })
+    .await;
+    wait_text(c, "cmd-v", "driving from the browser gamepad", |t| {
+        t.starts_with("0.50")
+    })
+    .await;
+    wait_text(c, "pred-verdict", "a predicted collision", |t| {
+        t.starts_with("collision in")
+    })
+    .await;
+    let strongest = {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let v = c
+                .execute("return Math.max(0, ...window.rumbles);", vec![])
+                .await
+                .unwrap();
+            let m = v.as_f64().unwrap_or(0.0);
+            if m >= 0.2 || Instant::now() > deadline {
+                break m;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    assert!(strongest >= 0.2, "rumble {strongest}");
+    // Letting go of the deadman stops the robot.
+    c.execute(
+        "navigator.getGamepads()[0].buttons[4] = { pressed: false, value: 0 };",
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(c, "cmd-v", "a stop", |t| t.starts_with("0.00")).await;
+    d.close().await;
+}
+
+/// Auto mode from the dashboard: double-click the map, the plan appears (violet waypoints,
+/// a goal flag, the Auto card says driving), the robot drives there and the card says
+/// arrived. A screenshot of the plan goes to `tests/artifacts/auto.png`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    d.take_control().await;
+    // 1.5 m ahead and 0.5 m left of the robot.
+    let at = c
+        .execute(
+            r#"const p = window.tracksight.state.telemetry.pose;
+               return [p.x + 1.5 * Math.cos(p.yaw) - 0.5 * Math.sin(p.yaw),
+                       p.y + 1.5 * Math.sin(p.yaw) + 0.5 * Math.cos(p.yaw)];"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    let goal: [f64; 2] = serde_json::from_value(at).unwrap();
+    double_click_map(c, goal).await;
+    wait_text(c, "plan-tag", "a plan", |t| t == "driving").await;
+    let status = wait_text(c, "plan-status", "the plan summary", |t| {
+        t.contains("waypoints")
+    })
+    .await;
+    assert!(status.contains("edges simulated"), "{status}");
+    // The Control card says the robot drives itself.
+    wait_text(c, "control-status", "AUTO in the Control card", |t| {
+        t.contains("AUTO")
+    })
+    .await;
+    d.screenshot("auto.png").await;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let tag = c
+            .find(Locator::Id("plan-tag"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        if tag == "arrived" {
+            break;
+        }
+        assert!(
+            tag == "driving" || tag == "planning",
+            "auto mode ended {tag:?}"
+        );
+        assert!(Instant::now() < deadline, "did not arrive in 60 s");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let x = metres(
+        &c.find(Locator::Id("pose-x"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    let y = metres(
+        &c.find(Locator::Id("pose-y"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    assert!(
+        (x - goal[0]).hypot(y - goal[1]) < 0.45,
+        "stopped at ({x}, {y}), goal {goal:?}"
+    );
+    d.close().await;
+}

@@ -1,0 +1,300 @@
+//! An operator under stress: link errors and pose jumps said, keys whatever has focus, danger now, who is in control.
+
+use super::*;
+
+/// A misconfigured ROS robot (its `/cmd_vel` is another type) is said on the dashboard in
+/// plain words; a jump in a robot's reported pose is said too, and the banner goes when
+/// the problem does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_jumps() {
+    use crate::util::rosbridge::{Relay, RelayOptions};
+    let relay = Relay::start(RelayOptions {
+        topic_types: Some([("/cmd_vel".to_string(), "sensor_msgs/Imu".to_string())].into()),
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", relay.addr),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    let said = wait_text(&c, "banner", "the link error", |t| {
+        t.starts_with("Robot link problem:")
+    })
+    .await;
+    assert!(
+        said.contains("/cmd_vel has type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"),
+        "{said}"
+    );
+    wait_text(&c, "link-state", "the pill", |t| t.contains("link error")).await;
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("link-error.png"), &png).unwrap();
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+
+    let relay = Relay::start(RelayOptions {
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", relay.addr),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    relay.teleport(6.0, 3.0);
+    let said = wait_text(&c, "banner", "the jump", |t| t.starts_with("Pose jump:")).await;
+    assert!(said.contains("jumped 4.00 m"), "{said}");
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}
+
+/// An operator under stress (issue 17, first part): with the focus on a checkbox or the
+/// speed slider, Esc still latches the e-stop, Space stops instead of toggling, the
+/// arrows drive instead of moving the slider; the E-STOP stays in view at 1366 x 768 and
+/// 768 x 1024; the server gone, the page says so within 1.5 s and what it means.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
+    let d = Dashboard::open(flat()).await;
+    d.take_control().await;
+    let c = &d.c;
+    let js = |s: &str| s.to_string();
+    // Focus on the assist checkbox: Space must not toggle it, Esc must latch the e-stop.
+    c.find(Locator::Id("assist"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let checked = c
+        .execute(
+            &js("return document.getElementById('assist').checked"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: ' ' })
+            .then(KeyAction::Up { value: ' ' }),
+    )
+    .await;
+    let after = c
+        .execute(
+            &js("return document.getElementById('assist').checked"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(checked, after, "Space toggled the checkbox");
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: '\u{E00C}' })
+            .then(KeyAction::Up { value: '\u{E00C}' }),
+    )
+    .await;
+    wait_text(c, "estop", "the latch", |t| t.contains("LATCHED")).await;
+    c.find(Locator::Id("estop-reset"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(c, "estop", "the latch reset", |t| !t.contains("LATCHED")).await;
+    // Focus on the speed slider: the up arrow drives, the slider keeps its value.
+    c.execute(&js("document.getElementById('speed').focus()"), vec![])
+        .await
+        .unwrap();
+    let speed = c
+        .execute(&js("return document.getElementById('speed').value"), vec![])
+        .await
+        .unwrap();
+    let x0 = metres(&wait_text(c, "pose-x", "a position", |t| metres(t).is_finite()).await);
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: '\u{E013}' })
+            .then(hold(1200))
+            .then(KeyAction::Up { value: '\u{E013}' }),
+    )
+    .await;
+    wait_text(c, "pose-x", "the robot driven by the arrow", |t| {
+        metres(t) > x0 + 0.2
+    })
+    .await;
+    let speed_after = c
+        .execute(&js("return document.getElementById('speed').value"), vec![])
+        .await
+        .unwrap();
+    assert_eq!(speed, speed_after, "the arrow moved the slider");
+    // The E-STOP in view at laptop and tablet sizes, the side panel scrolled to its end.
+    for (w, h) in [(1366u32, 768u32), (768, 1024)] {
+        c.set_window_size(w, h).await.unwrap();
+        let inside = c
+            .execute(
+                &js("document.getElementById('side-scroll').scrollTop = 1e6; const r = document.getElementById('estop').getBoundingClientRect(); return r.bottom <= innerHeight && r.top >= 0 && r.height >= 50 && r.right <= innerWidth;"),
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(inside, true, "the E-STOP is out of view at {w} x {h}");
+    }
+    c.set_window_size(1366, 768).await.unwrap();
+    // The server goes: within 1.5 s the page says so, greys the panels, and the E-STOP
+    // says it cannot reach anything.
+    let Dashboard { server, c, _driver } = d;
+    server.stop().await.unwrap();
+    let gone = Instant::now();
+    let said = wait_text(&c, "banner", "the server unreachable", |t| {
+        t.starts_with("Server unreachable")
+    })
+    .await;
+    assert!(
+        gone.elapsed() < Duration::from_millis(1500),
+        "{:?}",
+        gone.elapsed()
+    );
+    assert!(said.contains("watchdog"), "{said}");
+    let offline = c
+        .execute(
+            &js("return document.getElementById('estop').dataset.offline"),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(offline, "true");
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("server-unreachable.png"), &png).unwrap();
+    c.close().await.unwrap();
+}
+
+/// A dangerous state now is said whatever is commanded (issue 17, first part): a robot
+/// reared past its pitch limit, and a robot commanded but not moving for over a second.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_says_a_dangerous_state_now() {
+    use futures_util::{SinkExt, StreamExt};
+    const TOKEN: &str = "danger-test-token";
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: "robot-ws".into(),
+        token: Some(TOKEN.into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let (mut robot, _) =
+        tokio_tungstenite::connect_async(format!("ws://{}/robot?token={TOKEN}", server.addr))
+            .await
+            .unwrap();
+    let (pitch_tx, pitch_rx) = tokio::sync::watch::channel(-0.75f64);
+    let robot_task = tokio::spawn(async move {
+        use tokio_tungstenite::tungstenite::Message;
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        let mut t = 0.0;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    t += 0.05;
+                    let p = *pitch_rx.borrow();
+                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 3.0, "y": 3.0, "pitch": p, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}});
+                    if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
+                }
+                m = robot.next() => match m {
+                    Some(Ok(Message::Text(txt))) => {
+                        let v: serde_json::Value = serde_json::from_str(&txt).unwrap();
+                        if v["type"] == "ping" {
+                            let pong = serde_json::json!({"type": "pong", "id": v["id"]});
+                            let _ = robot.send(Message::Text(pong.to_string().into())).await;
+                        }
+                    }
+                    None | Some(Err(_)) => break,
+                    _ => {}
+                }
+            }
+        }
+    });
+    let (_driver, c) = browser().await;
+    c.goto(&server.url("/")).await.unwrap();
+    let said = wait_text(&c, "banner", "the tipped robot", |t| {
+        t.starts_with("DANGER now")
+    })
+    .await;
+    assert!(
+        said.contains("pitch -43°") && said.contains("limit"),
+        "{said}"
+    );
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("danger-tipped.png"), &png).unwrap();
+    // Level again, commanded forward, not moving (the robot's twist stays 0).
+    pitch_tx.send_replace(0.0);
+    c.find(Locator::Id("take-control"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "control-status", "control", |t| {
+        t.contains("You are in control")
+    })
+    .await;
+    // W held (a key event the page handles as a real one; WebDriver's own key actions
+    // would block the session for the whole hold).
+    c.execute(
+        "window.dispatchEvent(new KeyboardEvent('keydown', {code: 'KeyW', key: 'w'}))",
+        vec![],
+    )
+    .await
+    .unwrap();
+    let said = wait_text(&c, "banner", "commanded but not moving", |t| {
+        t.contains("not moving")
+    })
+    .await;
+    assert!(said.starts_with("DANGER now"), "{said}");
+    c.execute(
+        "window.dispatchEvent(new KeyboardEvent('keyup', {code: 'KeyW', key: 'w'}))",
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(&c, "banner", "the warning gone once not commanded", |t| {
+        !t.contains("not moving")
+    })
+    .await;
+    c.close().await.unwrap();
+    robot_task.abort();
+    server.stop().await.unwrap();
+}
+
+/// The server's own gamepad in control is named as such to a watching dashboard (it is
+/// client 0 on the wire, not a dashboard).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_watching_dashboard_names_the_gamepad_in_control() {
+    use tracksight::input::gamepad::ScriptedPad;
+    use tracksight::input::mapping::{Button, PadEvent};
+    let (pad, events, _rumble) = ScriptedPad::new();
+    let server = Server::start_with_pad(
+        tracksight::config::ServeArgs {
+            terrain: Some("flat".into()),
+            ..Default::default()
+        },
+        Box::new(pad),
+    )
+    .await;
+    let d = Dashboard::on(server).await;
+    events.send(PadEvent::Connected).unwrap();
+    events.send(PadEvent::Pressed(Button::Start)).unwrap();
+    wait_text(&d.c, "control-status", "the gamepad named", |t| {
+        t.starts_with("Watching: the gamepad is in control")
+    })
+    .await;
+    d.close().await;
+}

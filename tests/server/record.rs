@@ -1,0 +1,232 @@
+//! Recording to MCAP and replaying it.
+
+use super::*;
+
+/// `serve --record DIR`: every topic the server produces or receives lands in an MCAP file
+/// with JSON schemas, and a clean stop writes the summary.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_records_every_topic_to_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        record: Some(dir.path().to_path_buf()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    c.take_control().await;
+    let mut seq = 0;
+    hold(&mut c, 0.3, 0.2, 1.5, &mut seq).await;
+    c.send(json!({"type": "mode", "mode": "warp"})).await;
+    c.error("bad_field").await;
+    c.wait_for(2 * S, "adrc", |v| v["type"] == "adrc").await;
+    server.stop().await.expect("clean shutdown");
+
+    let files: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let mut count = std::collections::BTreeMap::<String, usize>::new();
+    let mut cmds = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m.channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        assert!(
+            m.log_time > 1_600_000_000_000_000_000,
+            "log time is wall time"
+        );
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        if m.channel.topic == "/cmd" {
+            cmds.push(v["seq"].as_u64().unwrap());
+        }
+        if m.channel.topic == "/pose" {
+            assert_eq!(schema.name, "foxglove.PoseInFrame");
+            assert!(v["pose"]["orientation"]["w"].is_f64());
+        }
+        *count.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    for topic in [
+        "/telemetry",
+        "/pose",
+        "/prediction",
+        "/alert",
+        "/cmd",
+        "/control",
+        "/mode",
+        "/error",
+        "/adrc",
+        "/terrain_class",
+        "/plan",
+    ] {
+        assert!(
+            count.get(topic).copied().unwrap_or(0) > 0,
+            "{topic}: {count:?}"
+        );
+    }
+    assert_eq!(
+        cmds,
+        (1..=seq).collect::<Vec<_>>(),
+        "every command, in order"
+    );
+    assert!(count["/telemetry"] > 30, "{count:?}");
+    let stats = summary.stats.expect("statistics");
+    assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
+
+    // The independent reader (Python's `mcap` package, which .ci/run installs) sees the same.
+    let py = crate::util::read_with_python(&files[0]);
+    for (topic, n) in &count {
+        assert_eq!(
+            py["topics"][topic].as_u64(),
+            Some(*n as u64),
+            "{topic}: {py}"
+        );
+    }
+    assert_eq!(py["cmds"], json!(cmds));
+    assert_eq!(py["summary_count"].as_u64(), Some(stats.message_count));
+    assert_eq!(
+        py["schemas"]["/pose"],
+        json!(["foxglove.PoseInFrame", "jsonschema", "json"])
+    );
+}
+
+/// The messages of a recording as the dashboard got them: (log time, topic, JSON text),
+/// read with the mcap crate's own reader.
+fn recorded_messages(path: &std::path::Path) -> Vec<(u64, String, String)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic != "/pose")
+        .map(|m| {
+            (
+                m.log_time,
+                m.channel.topic.clone(),
+                String::from_utf8(m.data.to_vec()).unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// The dashboard's record button (the `record` message) stops and starts recording, for
+/// the operator in control only; `tracksight replay` then streams a recording's messages
+/// in the same order at the same relative pace (times the speed), and refuses to drive.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        record: Some(dir.path().to_path_buf()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    let hello = c.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    assert_eq!(hello["recording"]["on"], true, "{hello}");
+    c.live_telemetry().await;
+    c.take_control().await;
+    let mut seq = 0;
+    hold(&mut c, 0.4, 0.3, 1.5, &mut seq).await;
+    let mut viewer = Client::connect(&server).await;
+    viewer.send(json!({"type": "record", "on": false})).await;
+    viewer.error("not_in_control").await;
+    c.send(json!({"type": "record", "on": false})).await;
+    let off = c
+        .wait_for(2 * S, "recording off", |v| {
+            v["type"] == "recording" && v["on"] == false
+        })
+        .await;
+    let first = std::path::PathBuf::from(off["file"].as_str().unwrap());
+    assert!(off["written"].as_u64().unwrap() > 50, "{off}");
+    let bytes = std::fs::read(&first).unwrap();
+    assert!(
+        mcap::Summary::read(&bytes).unwrap().is_some(),
+        "stopping finishes the file"
+    );
+    c.send(json!({"type": "record", "on": true})).await;
+    let on = c
+        .wait_for(2 * S, "recording on", |v| {
+            v["type"] == "recording" && v["on"] == true
+        })
+        .await;
+    assert_ne!(on["file"].as_str().unwrap(), first.to_str().unwrap());
+    hold(&mut c, 0.0, 0.0, 0.3, &mut seq).await;
+    server.stop().await.expect("clean shutdown");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+
+    // Replay the first file at twice the speed.
+    let expected = recorded_messages(&first);
+    let speed = 2.0;
+    let replay = Server::replay(
+        &first,
+        tracksight::replay::server::ReplayParams {
+            speed,
+            paused: false,
+        },
+    )
+    .await;
+    let (status, terrain) = get(replay.addr, "/api/terrain").await;
+    assert_eq!(status, 200);
+    assert_eq!(
+        serde_json::from_str::<Value>(&terrain).unwrap()["name"],
+        "flat"
+    );
+    let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", replay.addr))
+        .await
+        .unwrap();
+    let mut r = Client {
+        ws,
+        telemetry: None,
+    };
+    let hello = r.wait_for(S, "hello", |v| v["type"] == "hello").await;
+    assert_eq!(hello["replay"]["messages"], expected.len(), "{hello}");
+    assert!(hello["robot"]["limits"].is_object());
+    let mut got: Vec<(Instant, String)> = Vec::new();
+    loop {
+        let msg = tokio::time::timeout(10 * S, r.ws.next())
+            .await
+            .expect("the replay goes on")
+            .expect("open")
+            .unwrap();
+        let at = Instant::now();
+        let tokio_tungstenite::tungstenite::Message::Text(t) = msg else {
+            continue;
+        };
+        let v: Value = serde_json::from_str(&t).unwrap();
+        if v["type"] == "replay" {
+            if v["playing"] == false && v["index"] == expected.len() {
+                break;
+            }
+            continue;
+        }
+        got.push((at, t.to_string()));
+    }
+    assert_eq!(got.len(), expected.len());
+    let (t0, l0) = (got[0].0, expected[0].0);
+    let mut worst: f64 = 0.0;
+    for (k, ((at, text), (log, topic, want))) in got.iter().zip(&expected).enumerate() {
+        assert_eq!(text, want, "message {k} on {topic}");
+        let recorded = (log - l0) as f64 * 1e-9 / speed;
+        let replayed = at.duration_since(t0).as_secs_f64();
+        worst = worst.max((replayed - recorded).abs());
+    }
+    assert!(
+        worst < 0.05,
+        "replayed off its recorded pace by up to {worst:.3} s"
+    );
+    let span = (expected.last().unwrap().0 - l0) as f64 * 1e-9;
+    assert!(span > 1.5, "a recording of {span:.1} s");
+    eprintln!(
+        "replayed {} messages of {span:.2} s at {speed}x, off the recorded pace by at most {:.1} ms",
+        got.len(),
+        worst * 1e3
+    );
+    r.send(json!({"type": "cmd", "v": 0.5, "w": 0.0})).await;
+    r.error("replay").await;
+    replay.stop().await.expect("replay stops");
+}
