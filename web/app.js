@@ -47,6 +47,8 @@ function handle(msg) {
       state.poseJumps = undefined;
       state.breakTrail = true;
       state.hello = msg;
+      state.clientId = msg.client_id;
+      state.needsToken = !!msg.needs_token;
       state.robot = msg.robot;
       map.setRobot(msg.robot);
       $("title").textContent = `${msg.robot.name} on ${msg.terrain.name} · ${msg.server}`;
@@ -75,6 +77,7 @@ function handle(msg) {
       state.youControl = msg.you_control;
       state.controller = msg.controller;
       state.estop = msg.estop;
+      state.estopBy = msg.estop_by;
       {
         // A jump in the reported pose (an odometry reset, a restarted driver) breaks the
         // trail there instead of drawing a line across the map, and is said for 10 s.
@@ -125,6 +128,7 @@ function handle(msg) {
       state.youControl = msg.you;
       state.controller = msg.controller;
       state.estop = msg.estop;
+      state.estopBy = msg.estop_by;
       // Control changed hands without anyone asking (a controller that stopped answering).
       if (msg.reason && msg.controller === null) hint(msg.reason, true);
       updateControl();

@@ -2,12 +2,10 @@
 // 0.5 s to 5 s), sending, the page's token passed on from its address, and the watchdog
 // that drops a server gone silent. Messages go to the handler given to connect().
 
-import { state } from "./state.js";
+import { state, TOKEN } from "./state.js";
 import { setPill, updateControl } from "./status.js";
 
-// A token in the page's address (/?token=...) is passed on: to watch from another machine
-// and to take control.
-export const TOKEN = new URLSearchParams(location.search).get("token");
+export { TOKEN };
 
 // Where each parsed message goes (app.js's dispatch).
 let handle = () => {};

@@ -3,6 +3,9 @@
 // nothing, so every other module can import it.
 
 export const $ = (id) => document.getElementById(id);
+// A token in the page's address (/?token=...) is passed on: to watch from another machine
+// and to take control.
+export const TOKEN = new URLSearchParams(location.search).get("token");
 export const deg = (r) => (r * 180) / Math.PI;
 // Fixed decimals without a "-0.00".
 export const fix = (x, n = 2) => {

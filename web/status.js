@@ -2,7 +2,7 @@
 // over the map (offline, danger now, e-stop, link problems, pose jumps), the hint line
 // under the controls, and the Control card (who is in control, the control buttons).
 
-import { $, deg, state } from "./state.js";
+import { $, deg, state, TOKEN } from "./state.js";
 
 export const UNREACHABLE =
   "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
@@ -11,6 +11,16 @@ export function setPill(id, s, text) {
   const el = $(id);
   el.dataset.state = s;
   el.textContent = text;
+}
+
+/// A client as people read it: you, the gamepad (client 0, the server's own), or its number.
+export function who(id) {
+  if (id === state.clientId) return "you";
+  return id === 0 ? "the gamepad" : `client ${id}`;
+}
+
+function latchedBy() {
+  return state.estopBy == null ? "" : ` by ${who(state.estopBy)}`;
 }
 
 export function updateControl() {
@@ -29,27 +39,31 @@ export function updateControl() {
     st.dataset.role = "controller";
   } else if (state.controller != null) {
     const mode = state.telemetry ? state.telemetry.mode : "manual";
-    // Client 0 is the server's own gamepad (ClientId::GAMEPAD), not a dashboard.
-    const who = state.controller === 0 ? "the gamepad" : `client ${state.controller}`;
-    st.textContent = `Watching: ${who} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
+    st.textContent = `Watching: ${who(state.controller)} is in control${mode === "auto" ? " · AUTO" : mode === "assist" ? " · ASSIST" : ""}`;
     st.dataset.role = "other";
   } else {
     st.textContent = "Watching: nobody is in control";
     st.dataset.role = "viewer";
   }
-  take.disabled = !state.connected || state.youControl || !!state.replay;
+  // Nobody is offered what they cannot use: taking control while another holds it, or
+  // resetting a latch only the controller (or, with nobody in control, someone with the
+  // token or on the server's own machine) may reset.
+  const heldByOther = state.controller != null && !state.youControl;
+  take.disabled = !state.connected || state.youControl || heldByOther || !!state.replay;
+  take.title = heldByOther ? `${who(state.controller)} is in control: wait until control is released` : "";
   rel.disabled = !state.youControl;
   $("estop").disabled = !!state.replay;
   $("estop").dataset.latched = String(state.estop);
   $("estop").textContent = state.estop ? "E-STOP LATCHED" : "E-STOP";
-  $("estop-reset").hidden = !state.estop;
+  const mayReset = state.youControl || (state.controller == null && (!state.needsToken || !!TOKEN));
+  $("estop-reset").hidden = !state.estop || !mayReset || !!state.replay;
   document.body.dataset.offline = String(!state.connected && !state.replay);
   $("estop").dataset.offline = String(!state.connected && !state.replay);
   if (!state.connected && !state.replay) {
     banner(UNREACHABLE);
     setPill("link-state", "stale", "robot: unknown (no server)");
   } else if (dangerNow()) banner(dangerNow());
-  else if (state.estop) banner("E-stop latched: the robot is held stopped until reset");
+  else if (state.estop) banner(`E-stop latched${latchedBy()}: the robot is held stopped until ${state.youControl || state.controller == null ? "reset" : `${who(state.controller)} resets it`}`);
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);

@@ -249,6 +249,8 @@ pub struct Telemetry {
     pub controller: Option<ClientId>,
     pub you_control: bool,
     pub estop: bool,
+    /// Who latched the e-stop (client id; 0 is the gamepad), while it is latched.
+    pub estop_by: Option<ClientId>,
     pub gamepad: PadStatus,
 }
 
@@ -280,6 +282,7 @@ impl Telemetry {
             controller: st.controller,
             you_control: viewer.is_some() && st.controller == viewer,
             estop: st.estop,
+            estop_by: st.estop_by,
             gamepad: pad.clone(),
         }
     }
@@ -293,6 +296,8 @@ pub struct Control {
     pub you: bool,
     pub role: Role,
     pub estop: bool,
+    /// Who latched the e-stop, while it is latched.
+    pub estop_by: Option<ClientId>,
     /// Why control last changed hands without being asked.
     pub reason: Option<Arc<str>>,
 }
@@ -305,6 +310,7 @@ impl Control {
             you,
             role: if you { Role::Controller } else { Role::Viewer },
             estop: st.estop,
+            estop_by: st.estop_by,
             reason: st.control_note.clone(),
         }
     }

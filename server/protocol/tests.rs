@@ -33,6 +33,7 @@ fn state() -> RobotState {
         link: LinkState::Ok,
         controller: Some(ClientId(3)),
         estop: false,
+        estop_by: None,
         mode: Mode::Manual,
         cmd_operator: Twist::new(0.3, 0.0),
         plan: Arc::default(),
@@ -69,7 +70,7 @@ fn telemetry_on_the_wire() {
             "track_mps": [0.3, 0.3], "mode": "manual", "age_ms": 12, "link": "ok",
             "rtt_ms": 4.0, "connections": 1, "link_error": null, "pose_jumps": 0,
             "pose_jump": null, "battery": null, "imu": null, "controller": 3,
-            "you_control": true, "estop": false,
+            "you_control": true, "estop": false, "estop_by": null,
             "gamepad": {"connected": false, "name": null, "battery": null, "in_control": false}
         })
     );
@@ -86,7 +87,7 @@ fn nobody_is_you_in_a_recording_even_when_the_gamepad_drives() {
     let c = wire(&ServerMsg::Control(Control::of(&st, None)));
     assert_eq!(
         c,
-        json!({"type": "control", "controller": 0, "you": false, "role": "viewer", "estop": false, "reason": null})
+        json!({"type": "control", "controller": 0, "you": false, "role": "viewer", "estop": false, "estop_by": null, "reason": null})
     );
     let c = wire(&ServerMsg::Control(Control::of(
         &st,

@@ -25,6 +25,8 @@ pub struct Arbiter {
     requested: Twist,
     cmd_seq: u64,
     estop: bool,
+    /// Who latched the e-stop (the first press; later presses do not rename it).
+    estop_by: Option<ClientId>,
     mode: Mode,
     /// Set when auto mode must end (the controller left, took over, changed mode): why.
     auto_end: Option<String>,
@@ -42,6 +44,7 @@ impl Arbiter {
             requested: Twist::ZERO,
             cmd_seq: 0,
             estop: false,
+            estop_by: None,
             mode: Mode::Manual,
             auto_end: None,
         }
@@ -52,6 +55,10 @@ impl Arbiter {
     }
     pub fn estop(&self) -> bool {
         self.estop
+    }
+    /// Who latched the e-stop, while it is latched.
+    pub fn estop_by(&self) -> Option<ClientId> {
+        self.estop_by.filter(|_| self.estop)
     }
     pub fn mode(&self) -> Mode {
         self.mode
@@ -183,6 +190,9 @@ impl Arbiter {
 
     pub fn estop_set(&mut self, client: ClientId) {
         tracing::warn!(client = %client, "e-stop");
+        if !self.estop {
+            self.estop_by = Some(client);
+        }
         self.estop = true;
     }
 
@@ -199,6 +209,7 @@ impl Arbiter {
         }
         tracing::info!(client = %client, "e-stop reset");
         self.estop = false;
+        self.estop_by = None;
         self.last_cmd = None;
         Ok(())
     }

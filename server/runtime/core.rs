@@ -331,6 +331,7 @@ impl Core {
             link: self.link(now),
             controller: self.arbiter.controller(),
             estop: self.arbiter.estop(),
+            estop_by: self.arbiter.estop_by(),
             mode: self.arbiter.mode(),
             cmd_operator: judged,
             plan: self.auto.status(),

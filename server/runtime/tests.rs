@@ -213,8 +213,10 @@ fn the_estop_latches_until_reset_and_then_needs_a_new_command() {
     let mut c = core_at(t0);
     take(&mut c, A, t0);
     cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
-    // Anyone may press it, a watcher too.
+    // Anyone may press it, a watcher too; the latch names who pressed it first.
     c.handle(Request::Estop { client: B }, t0).unwrap();
+    c.handle(Request::Estop { client: A }, t0).unwrap();
+    assert_eq!(c.state(t0).estop_by, Some(B));
     assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::Estop));
     assert!(
         c.robot_command(t0).active,
@@ -242,8 +244,9 @@ fn the_estop_latches_until_reset_and_then_needs_a_new_command() {
         t0 + ms(150),
     )
     .unwrap();
-    // The command held from before does not come back.
+    // The command held from before does not come back; nobody latched it any more.
     assert_eq!(source(&c, t0 + ms(150)), CmdSource::Deadman);
+    assert_eq!(c.state(t0 + ms(150)).estop_by, None);
     cmd(&mut c, A, 0.2, 0.0, t0 + ms(200)).unwrap();
     assert_eq!(source(&c, t0 + ms(200)), CmdSource::Operator);
 }

@@ -196,6 +196,8 @@ pub struct RobotState {
     pub link: LinkState,
     pub controller: Option<ClientId>,
     pub estop: bool,
+    /// Who latched the e-stop, while it is latched.
+    pub estop_by: Option<ClientId>,
     pub mode: Mode,
     /// The operator's command after limits, before assist: what the predictor judges.
     pub cmd_operator: Twist,

@@ -275,6 +275,15 @@ async fn double_click_map(c: &fantoccini::Client, at: [f64; 2]) {
     c.perform_actions(click(click(mouse))).await.unwrap();
 }
 
+async fn click_id(c: &fantoccini::Client, id: &str) {
+    c.find(Locator::Id(id))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+}
+
 mod driving;
 mod operator;
 mod panels;

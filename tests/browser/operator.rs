@@ -298,3 +298,65 @@ async fn a_watching_dashboard_names_the_gamepad_in_control() {
     .await;
     d.close().await;
 }
+
+/// A watcher is not offered what it cannot use, and the latch says who pressed it: with
+/// another client in control, Take control is disabled and Reset e-stop is not shown; the
+/// banner names who latched the e-stop and who may reset it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_watcher_is_offered_only_what_it_can_use_and_the_latch_names_who_pressed_it() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    let mut op = crate::util::Client::connect(&d.server).await;
+    op.send(serde_json::json!({"type": "take_control"})).await;
+    let granted = op
+        .wait_for(Duration::from_secs(2), "control granted", |v| {
+            v["type"] == "control" && v["you"] == true
+        })
+        .await;
+    let id = granted["controller"].as_u64().unwrap();
+    wait_text(c, "control-status", "another client in control", |t| {
+        t.starts_with(&format!("Watching: client {id} is in control"))
+    })
+    .await;
+    let take = c.find(Locator::Id("take-control")).await.unwrap();
+    assert!(!take.is_enabled().await.unwrap(), "Take control while held");
+    op.send(serde_json::json!({"type": "estop"})).await;
+    let banner = wait_text(c, "banner", "the latch named", |t| {
+        t.contains(&format!("E-stop latched by client {id}"))
+    })
+    .await;
+    assert!(
+        banner.contains(&format!("until client {id} resets it")),
+        "{banner}"
+    );
+    let reset = c.find(Locator::Id("estop-reset")).await.unwrap();
+    assert!(
+        !reset.is_displayed().await.unwrap(),
+        "Reset e-stop for a watcher"
+    );
+    // The controller resets it; then the watcher presses E-STOP itself.
+    op.send(serde_json::json!({"type": "estop_reset"})).await;
+    wait_text(c, "banner", "the latch cleared", |t| {
+        !t.contains("E-stop latched")
+    })
+    .await;
+    click_id(c, "estop").await;
+    wait_text(c, "banner", "the latch named as ours", |t| {
+        t.contains("E-stop latched by you")
+    })
+    .await;
+    assert!(
+        !reset.is_displayed().await.unwrap(),
+        "only the controller resets it"
+    );
+    // Control released: nobody holds it, and this loopback page may reset.
+    op.send(serde_json::json!({"type": "release_control"}))
+        .await;
+    wait_text(c, "control-status", "nobody in control", |t| {
+        t.contains("nobody is in control")
+    })
+    .await;
+    assert!(take.is_enabled().await.unwrap());
+    assert!(reset.is_displayed().await.unwrap());
+    d.close().await;
+}

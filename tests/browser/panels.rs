@@ -232,15 +232,6 @@ async fn the_dashboard_records_a_drive_and_replays_it_with_pause_and_seek() {
     replay.stop().await.unwrap();
 }
 
-async fn click_id(c: &fantoccini::Client, id: &str) {
-    c.find(Locator::Id(id))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-}
-
 /// A robot on robot-ws: the Camera card shows its JPEG frames with their age, the top bar
 /// the link's delay; before any frame, and when frames stop, the card renders the view
 /// from the terrain and the pose itself.
