@@ -10,3 +10,4 @@ mod safety;
 mod server;
 mod terrain;
 mod util;
+mod web;

@@ -5,6 +5,7 @@
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
+import { Headline, describe, phrase } from "./headline.js";
 
 // A prediction is current while it is fresh and for the command still in force.
 export function predictionStale() {
@@ -24,7 +25,7 @@ export function updatePrediction() {
     el.textContent = p && p.trajectory && p.trajectory.length ? "unknown (over budget)" : "no prediction";
     el.dataset.verdict = "unknown";
   } else {
-    el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${p.failure.kind.replace("_", " ")} in ${p.failure.t.toFixed(1)} s`;
+    el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${phrase(p.failure)} in ${p.failure.t.toFixed(1)} s`;
     el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
   }
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
@@ -35,7 +36,8 @@ export function updatePrediction() {
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
 }
 
-const KIND_TEXT = { tipover: "TIP-OVER", collision: "COLLISION", stuck: "STUCK", off_map: "OFF MAP" };
+// The headline holds for a second unless it gets worse (headline.js).
+const headline = new Headline();
 
 export function updateAlert() {
   const a = state.alert;
@@ -44,12 +46,17 @@ export function updateAlert() {
   wrap.style.setProperty("--alert", level.toFixed(2));
   wrap.dataset.alert = level >= 0.6 ? "high" : level > 0 ? "low" : "none";
   const box = $("alert");
-  if (level > 0) {
+  const failure = state.prediction && state.prediction.failure;
+  const contact = failure && failure.kind === (a && a.kind) ? failure.contact : null;
+  const shown = headline.update(level > 0 ? { kind: a.kind, level, contact, ttf: a.time_to_failure } : null, performance.now());
+  if (shown) {
     box.hidden = false;
     const s = state.prediction && state.prediction.suggestion;
-    const op = state.telemetry.cmd_operator || state.telemetry.cmd;
+    const t = state.telemetry;
+    const op = t ? t.cmd_operator || t.cmd : { v: 0, w: 0 };
     const hintText = s ? ` · safer: ${s.cmd.w > op.w + 0.05 ? "steer left" : s.cmd.w < op.w - 0.05 ? "steer right" : s.cmd.v <= 0 ? "stop or back off" : "slow down"}` : "";
-    box.innerHTML = `<b>${KIND_TEXT[a.kind] || a.kind}</b> predicted in ${a.time_to_failure.toFixed(1)} s${hintText}<i style="width:${Math.round(level * 100)}%"></i>`;
+    box.dataset.kind = shown.kind;
+    box.innerHTML = `${describe(shown.kind, shown.contact, shown.ttf)}${hintText}<i style="width:${Math.round(shown.level * 100)}%"></i>`;
   } else {
     box.hidden = true;
   }

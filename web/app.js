@@ -16,7 +16,7 @@
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
 import { TOKEN, connect, send, watchServer } from "./connection.js";
-import { banner, hint, updateControl } from "./status.js";
+import { banner, hint, showAssist, updateControl } from "./status.js";
 import { estop, installDriveKeys, startDriving } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
 import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.js";
@@ -93,6 +93,7 @@ function handle(msg) {
         else if (state.stalledSince == null) state.stalledSince = performance.now();
       }
       updatePanels(msg);
+      showAssist(msg);
       break;
     case "prediction":
       state.prediction = msg;

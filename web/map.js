@@ -2,6 +2,8 @@
 // a scale bar, the robot and its trail. The terrain layer is rendered once into an
 // offscreen canvas; each frame only transforms it and draws what moves.
 
+import { phrase } from "./headline.js";
+
 export const MATERIAL_COLOURS = {
   asphalt: "#4b4f55",
   concrete: "#9aa0a6",
@@ -399,7 +401,7 @@ export class TerrainMap {
       ctx.moveTo(x + 6, y - 6);
       ctx.lineTo(x - 6, y + 6);
       ctx.stroke();
-      const label = `${f.kind.replace("_", " ")} in ${f.t.toFixed(1)} s`;
+      const label = `${phrase(f)} in ${f.t.toFixed(1)} s`;
       ctx.font = "bold 13px system-ui, sans-serif";
       const w = ctx.measureText(label).width;
       ctx.fillStyle = "rgba(20,10,10,0.85)";

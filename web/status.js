@@ -3,6 +3,7 @@
 // under the controls, and the Control card (who is in control, the control buttons).
 
 import { $, deg, state, TOKEN } from "./state.js";
+import { assistText } from "./assist.js";
 
 export const UNREACHABLE =
   "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
@@ -21,6 +22,14 @@ export function who(id) {
 
 function latchedBy() {
   return state.estopBy == null ? "" : ` by ${who(state.estopBy)}`;
+}
+
+// Assist's pill in the top bar: hidden unless assist is on, loud while it acts.
+export function showAssist(t) {
+  const text = state.replay ? null : assistText(t);
+  const pill = $("assist-state");
+  pill.hidden = !text;
+  if (text) setPill("assist-state", t.cmd_source === "assist" ? "acting" : "ok", text);
 }
 
 export function updateControl() {

@@ -209,8 +209,8 @@ pub fn drive(
         if k % ((0.2 / dt).round() as usize).max(1) == 0 {
             report.path.push([t, truth_now.x, truth_now.y]);
         }
-        if let Some(Failure { kind, t, x, y }) =
-            monitor.check(t, truth_now, sim.world().hull_in_contact())
+        if let Some(Failure { kind, t, x, y, .. }) =
+            monitor.check(t, truth_now, sim.world().hull_contact())
         {
             let name = kind.as_str();
             failure = Some(DriveFailure {

@@ -111,7 +111,7 @@ fn real_outcome(sim: &mut SimRobot, params: &PredictParams, cmd: Twist) -> (Verd
     for k in 1..=steps {
         sim.step(cmd);
         let w = sim.world();
-        if let Some(f) = monitor.check(k as f64 * sim.dt_s(), w.pose(), w.hull_in_contact()) {
+        if let Some(f) = monitor.check(k as f64 * sim.dt_s(), w.pose(), w.hull_contact()) {
             return (f.kind, Some(f.t));
         }
     }

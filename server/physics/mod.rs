@@ -73,6 +73,16 @@ impl Part {
     }
 }
 
+/// What the robot's hull touches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Contact {
+    /// The terrain itself: the belly on a ridge or a step (high centering).
+    Ground,
+    /// An obstacle.
+    Obstacle,
+}
+
 /// Why the world could not be built or the robot placed in it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlaceError {
@@ -622,23 +632,38 @@ impl RobotWorld {
         loads
     }
 
-    /// Whether the hull (anything but the tracks' ground contact) touches the terrain or an
-    /// obstacle now.
-    pub fn hull_in_contact(&self) -> bool {
-        self.narrow_phase.contact_pairs().any(|pair| {
+    /// What the hull (anything but the tracks' ground contact) touches now: an obstacle if
+    /// any, else the ground (the belly on a ridge: high centering), else nothing.
+    pub fn hull_contact(&self) -> Option<Contact> {
+        let mut found = None;
+        for pair in self.narrow_phase.contact_pairs() {
             if !pair.has_any_active_contact() {
-                return false;
+                continue;
             }
             let a = Part::of(self.colliders[pair.collider1].user_data);
             let b = Part::of(self.colliders[pair.collider2].user_data);
+            let other = match (a, b) {
+                (Some(Part::Hull), o) | (o, Some(Part::Hull)) => o,
+                _ => continue,
+            };
             // Touching, not merely within rapier's speculative margin (a hull passing
             // centimetres above a kink in the ground is not a collision).
-            (a == Some(Part::Hull) || b == Some(Part::Hull))
-                && pair
-                    .manifolds()
-                    .iter()
-                    .any(|m| m.points.iter().any(|p| p.dist <= HULL_TOUCH_M))
-        })
+            let touching = pair
+                .manifolds()
+                .iter()
+                .any(|m| m.points.iter().any(|p| p.dist <= HULL_TOUCH_M));
+            match (touching, other) {
+                (true, Some(Part::Obstacle)) => return Some(Contact::Obstacle),
+                (true, Some(Part::Ground)) => found = Some(Contact::Ground),
+                _ => {}
+            }
+        }
+        found
+    }
+
+    /// Whether the hull touches the terrain or an obstacle now.
+    pub fn hull_in_contact(&self) -> bool {
+        self.hull_contact().is_some()
     }
 }
 

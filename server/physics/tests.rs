@@ -268,8 +268,55 @@ fn hitting_a_wall_is_a_hull_contact() {
     .unwrap();
     assert!(!w.hull_in_contact());
     run(&mut w, Twist::new(0.5, 0.0), 3.0);
-    assert!(w.hull_in_contact());
+    assert_eq!(w.hull_contact(), Some(Contact::Obstacle));
     assert!(w.pose().x < 3.8, "went through the wall: {}", w.pose().x);
+}
+
+/// A low ridge along the way, between the tracks and higher than STORM's 3.5 cm of
+/// clearance: the tracks drive on either side while the hull rides onto it (high
+/// centering), which is said as ground contact, not an obstacle.
+#[test]
+fn the_belly_on_a_ridge_is_ground_contact_not_an_obstacle() {
+    let mut t = Terrain::flat("ridge-between-the-tracks", 6.0, 0.05, 0.9);
+    for j in 0..t.ny {
+        for i in 0..t.nx {
+            let (x, y) = (i as f64 * t.resolution, j as f64 * t.resolution);
+            // 8 cm high, 10 cm wide at its foot, rising over 0.3 m from x = 2.7.
+            if (y - 3.0).abs() < 0.01 {
+                t.heights[j * t.nx + i] = 0.08 * ((x - 2.7) / 0.3).clamp(0.0, 1.0);
+            }
+        }
+    }
+    let mut w = RobotWorld::new(
+        Arc::new(t),
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.0,
+            y: 3.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
+    let mut seen = None;
+    for _ in 0..(6.0 / w.params().dt_s) as usize {
+        w.step(Twist::new(0.3, 0.0));
+        if let Some(c) = w.hull_contact() {
+            seen = Some((c, w.pose().x));
+            break;
+        }
+    }
+    let (c, x) = seen.unwrap_or_else(|| {
+        let p = w.pose();
+        panic!(
+            "the hull never touched the ridge: ended at x {:.2}, z {:.2}, pitch {:.2}",
+            p.x, p.z, p.pitch
+        )
+    });
+    eprintln!("belly on the ridge with the robot at x {x:.2}");
+    assert_eq!(c, Contact::Ground);
+    // The hull reaches the ridge once its front (0.2 m ahead of the centre) is on the ramp.
+    assert!((2.45..3.6).contains(&x), "x {x}");
 }
 
 #[test]

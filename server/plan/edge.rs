@@ -119,7 +119,7 @@ pub fn simulate(
         let [l, r] = robot.track_speeds(robot.track_rates(cmd));
         effort_m += (l.abs() + r.abs()) / 2.0 * dt;
         world.step(cmd);
-        if let Some(f) = monitor.check(t + dt, world.pose(), world.hull_in_contact()) {
+        if let Some(f) = monitor.check(t + dt, world.pose(), world.hull_contact()) {
             return fail(f.kind, t + dt);
         }
     }

@@ -7,7 +7,7 @@
 //! state and steps it. A prediction that runs past its deadline is `unknown`, never `ok`.
 
 use crate::geom::{wrap_angle, PlanarPose, Pose, Twist};
-use crate::physics::{PhysicsParams, PlaceError, RobotWorld};
+use crate::physics::{Contact, PhysicsParams, PlaceError, RobotWorld};
 use crate::robot::RobotDescription;
 use crate::terrain::Terrain;
 use serde::Serialize;
@@ -102,6 +102,9 @@ pub struct Failure {
     pub t: f64,
     pub x: f64,
     pub y: f64,
+    /// For a collision, what the hull hits: `obstacle`, or `ground` (the belly on a ridge
+    /// or a step: high centering); null otherwise.
+    pub contact: Option<Contact>,
 }
 
 /// One point of the predicted trajectory.
@@ -277,6 +280,7 @@ impl Predictor {
                 t: 0.0,
                 x: start.pose.x,
                 y: start.pose.y,
+                contact: matches!(e, PlaceError::InObstacle { .. }).then_some(Contact::Obstacle),
             };
             return done(kind, Some(failure), trajectory, began);
         }
@@ -301,7 +305,7 @@ impl Predictor {
             world.step(applied);
             let t = k as f64 * p.dt_s;
             let pose = world.pose();
-            let failure = monitor.check(t, pose, world.hull_in_contact());
+            let failure = monitor.check(t, pose, world.hull_contact());
             if k % sample_every == 0 || failure.is_some() {
                 trajectory.push(TrajectoryPoint::at(t, pose));
             }
@@ -356,7 +360,8 @@ impl FailureMonitor {
     }
 
     /// Call once per step of `params.dt_s`, at time `t` after the start.
-    pub fn check(&mut self, t: f64, pose: Pose, hull_contact: bool) -> Option<Failure> {
+    /// `hull` is what the hull touches now ([`RobotWorld::hull_contact`]).
+    pub fn check(&mut self, t: f64, pose: Pose, hull: Option<Contact>) -> Option<Failure> {
         self.yaw_unwrapped += wrap_angle(pose.yaw - self.last_yaw);
         self.last_yaw = pose.yaw;
         let fail = |kind| {
@@ -365,13 +370,14 @@ impl FailureMonitor {
                 t,
                 x: pose.x,
                 y: pose.y,
+                contact: (kind == Verdict::Collision).then_some(hull).flatten(),
             })
         };
         let failure = if !(self.bounds_ok)(pose.x, pose.y) || pose.z < self.lowest_z {
             fail(Verdict::OffMap)
         } else if pose.roll.abs() > self.max_roll || pose.pitch.abs() > self.max_pitch {
             fail(Verdict::Tipover)
-        } else if hull_contact {
+        } else if hull.is_some() {
             fail(Verdict::Collision)
         } else if self.history.len() > self.window && {
             let (then, yaw_then) = self.history[0];

@@ -157,6 +157,7 @@ fn pushing_against_a_wall_in_place_is_stuck_and_starting_inside_one_fails_at_onc
     let r = p.predict(&at(3.0, 3.0, 0.0), Twist::new(0.3, 0.0));
     assert_eq!(r.verdict, Verdict::Collision);
     assert_eq!(r.failure.unwrap().t, 0.0);
+    assert_eq!(r.failure.unwrap().contact, Some(Contact::Obstacle));
     let r = p.predict(&at(30.0, 3.0, 0.0), Twist::new(0.3, 0.0));
     assert_eq!(r.verdict, Verdict::OffMap);
 }
@@ -227,4 +228,34 @@ fn with_the_adrc_correction_the_prediction_turns_as_the_corrected_robot_does() {
         (corrected / plain - 1.0 / 0.66).abs() < 0.08,
         "corrected {corrected} vs plain {plain}"
     );
+}
+
+/// Driving onto a ridge that runs between the tracks, higher than the clearance, is a
+/// collision with the ground (high centering), not with an obstacle; a wall ahead is an
+/// obstacle; other failures name no contact.
+#[test]
+fn a_collision_says_whether_the_hull_hits_the_ground_or_an_obstacle() {
+    let ridge = shaped(6.0, 0.9, |x, y| {
+        if (y - 3.0).abs() < 0.01 {
+            0.08 * ((x - 2.7) / 0.3).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    });
+    let r = predictor(ridge).predict(&at(2.0, 3.0, 0.0), Twist::new(0.3, 0.0));
+    assert_eq!(r.verdict, Verdict::Collision, "{:?}", r.failure);
+    assert_eq!(r.failure.unwrap().contact, Some(Contact::Ground));
+    let mut t = Terrain::flat("wall", 6.0, 0.1, 0.8);
+    t.obstacles.push(crate::terrain::BoxObstacle {
+        center: [3.2, 3.0, 0.3],
+        size: [0.2, 3.0, 0.6],
+        yaw: 0.0,
+    });
+    let r = predictor(t).predict(&at(2.0, 3.0, 0.0), Twist::new(0.5, 0.0));
+    assert_eq!(r.verdict, Verdict::Collision, "{:?}", r.failure);
+    assert_eq!(r.failure.unwrap().contact, Some(Contact::Obstacle));
+    let r = predictor(Terrain::flat("flat", 4.0, 0.1, 0.8))
+        .predict(&at(3.5, 2.0, 0.0), Twist::new(0.5, 0.0));
+    assert_eq!(r.verdict, Verdict::OffMap);
+    assert_eq!(r.failure.unwrap().contact, None);
 }

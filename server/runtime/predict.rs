@@ -288,6 +288,7 @@ mod tests {
                 t,
                 x: 0.0,
                 y: 0.0,
+                contact: None,
             }),
             trajectory: vec![TrajectoryPoint {
                 t: 0.0,

@@ -1,0 +1,67 @@
+// The dashboard's alert headline (web/headline.js), run by node from `cargo test`
+// (tests/web.rs). Loaded from its source as a module, as the browser loads it.
+import assert from "node:assert/strict";
+import { readFileSync } from "node:fs";
+import { test } from "node:test";
+
+const src = readFileSync(new URL("../../web/headline.js", import.meta.url), "utf8");
+const { Headline, describe, phrase, HOLD_MS } = await import(`data:text/javascript,${encodeURIComponent(src)}`);
+
+const collision = (level, ttf = 1.2) => ({ kind: "collision", level, contact: "obstacle", ttf });
+const stuck = (level, ttf = 1.0) => ({ kind: "stuck", level, contact: null, ttf });
+
+test("a headline holds for a second while another kind of the same danger flickers", () => {
+  const h = new Headline();
+  assert.equal(h.update(collision(0.5), 0).kind, "collision");
+  // Flipping to stuck and back three times a second: the headline stays.
+  for (let t = 100; t < HOLD_MS; t += 150) {
+    assert.equal(h.update(stuck(0.5), t).kind, "collision", `at ${t} ms`);
+    assert.equal(h.update(collision(0.5), t + 75).kind, "collision");
+  }
+  // Held long enough, a new kind takes over.
+  assert.equal(h.update(stuck(0.5), HOLD_MS + 10).kind, "stuck");
+});
+
+test("a worse danger shows at once, and the numbers follow the same headline", () => {
+  const h = new Headline();
+  h.update(stuck(0.3), 0);
+  assert.equal(h.update(collision(0.8, 0.4), 50).kind, "collision");
+  assert.equal(h.update(collision(0.9, 0.3), 60).ttf, 0.3);
+});
+
+test("a warning that clears is held a second, then goes", () => {
+  const h = new Headline();
+  h.update(collision(0.5), 0);
+  assert.ok(h.update(null, 500));
+  assert.equal(h.update(null, HOLD_MS), null);
+  // A new warning shows at once.
+  assert.equal(h.update(collision(0.3), HOLD_MS + 1).kind, "collision");
+});
+
+test("the present is said as the present, the belly on the ground as ground contact", () => {
+  assert.match(describe("collision", "obstacle", 0.0), /IN CONTACT<\/b> with an obstacle now/);
+  assert.match(describe("collision", "ground", 0.0), /BELLY ON THE GROUND<\/b> now/);
+  assert.match(describe("tipover", null, 0.05), /TIPPED<\/b> past the limit now/);
+  assert.match(describe("collision", "obstacle", 1.24), /COLLISION<\/b> predicted in 1.2 s/);
+  assert.match(describe("collision", "ground", 2.0), /BELLY ON THE GROUND \(high centering\)<\/b> predicted in 2.0 s/);
+  assert.doesNotMatch(describe("collision", "ground", 0.0), /COLLISION/);
+});
+
+test("a failure's phrase names the belly on the ground", () => {
+  assert.equal(phrase({ kind: "collision", contact: "ground" }), "belly on the ground");
+  assert.equal(phrase({ kind: "collision", contact: "obstacle" }), "collision");
+  assert.equal(phrase({ kind: "off_map", contact: null }), "off map");
+});
+
+const assistSrc = readFileSync(new URL("../../web/assist.js", import.meta.url), "utf8");
+const { assistText } = await import(`data:text/javascript,${encodeURIComponent(assistSrc)}`);
+
+test("assist says what it does to the command", () => {
+  const t = (cmd, op, source = "assist", mode = "assist") => ({ mode, cmd_source: source, cmd: { v: cmd[0], w: cmd[1] }, cmd_operator: { v: op[0], w: op[1] } });
+  assert.equal(assistText(t([0.2, 0], [0.5, 0])), "ASSIST: slowing to 40 %");
+  assert.equal(assistText(t([0.2, -0.4], [0.5, 0])), "ASSIST: slowing to 40 %, steering right");
+  assert.equal(assistText(t([0.5, 0.3], [0.5, 0])), "ASSIST: steering left");
+  assert.equal(assistText(t([0, 0], [0.5, 0])), "ASSIST: stopping");
+  assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator")), "ASSIST on: your command is safe");
+  assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator", "manual")), null);
+});

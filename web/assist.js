@@ -1,0 +1,19 @@
+// What assist is doing, in words an operator reads at a glance, from one telemetry
+// message: "ASSIST: slowing to 40 %, steering right". Pure (no DOM): node tests it.
+
+// null when assist is off; "ASSIST on" while it leaves the command alone.
+export function assistText(t) {
+  if (!t || t.mode !== "assist") return null;
+  if (t.cmd_source !== "assist") return "ASSIST on: your command is safe";
+  const op = t.cmd_operator || t.cmd, cmd = t.cmd;
+  const parts = [];
+  if (Math.abs(op.v) > 0.02) {
+    const r = Math.max(0, cmd.v / op.v);
+    if (r < 0.05) parts.push("stopping");
+    else if (r < 0.95) parts.push(`slowing to ${Math.round(r * 100)} %`);
+  }
+  const dw = cmd.w - op.w;
+  if (dw > 0.05) parts.push("steering left");
+  else if (dw < -0.05) parts.push("steering right");
+  return `ASSIST: ${parts.length ? parts.join(", ") : "adjusting your command"}`;
+}

@@ -1,0 +1,62 @@
+// The alert's headline, steady enough to read under stress: a headline holds for at least
+// HOLD_MS unless a worse one comes (a higher level), so it does not flip between kinds
+// several times a second; and it speaks of the present ("in contact with an obstacle")
+// when the failure is now, of the future ("collision predicted in 1.2 s") otherwise.
+// Pure: no DOM, so node can test it (tests/peers/headline.test.mjs).
+
+export const HOLD_MS = 1000;
+// A failure this close is happening now, not predicted.
+export const NOW_S = 0.15;
+
+// What to call a failure: kind and, for a collision, what the hull touches.
+export function name(kind, contact) {
+  if (kind === "collision") return contact === "ground" ? "BELLY ON THE GROUND" : "COLLISION";
+  return { tipover: "TIP-OVER", stuck: "STUCK", off_map: "OFF MAP" }[kind] || String(kind).toUpperCase();
+}
+
+// A failure as a phrase: "collision", "belly on the ground", "off map".
+export function phrase(f) {
+  return f.kind === "collision" && f.contact === "ground" ? "belly on the ground" : f.kind.replace("_", " ");
+}
+
+// The headline's text for a failure `kind` (`contact` for a collision) `ttf` s away.
+export function describe(kind, contact, ttf) {
+  if (ttf != null && ttf <= NOW_S) {
+    if (kind === "collision") {
+      return contact === "ground"
+        ? "<b>BELLY ON THE GROUND</b> now: the hull rests on the terrain (high centering)"
+        : "<b>IN CONTACT</b> with an obstacle now";
+    }
+    if (kind === "tipover") return "<b>TIPPED</b> past the limit now";
+    if (kind === "stuck") return "<b>STUCK</b> now: commanded but not moving";
+    if (kind === "off_map") return "<b>OFF THE MAP</b> now";
+  }
+  const what = kind === "collision" && contact === "ground" ? "BELLY ON THE GROUND (high centering)" : name(kind, contact);
+  return `<b>${what}</b> predicted in ${ttf == null ? "?" : ttf.toFixed(1)} s`;
+}
+
+// Holds a headline: update() takes the latest alert ({kind, level, contact, ttf}, or null
+// for none) and the time (ms), and returns what to show (the same shape, or null).
+export class Headline {
+  constructor(holdMs = HOLD_MS) {
+    this.holdMs = holdMs;
+    this.shown = null; // {kind, level, contact, ttf}
+    this.since = 0; // when the shown kind (or none) started
+  }
+
+  update(alert, now) {
+    const cur = this.shown;
+    const same = (a, b) => (a == null && b == null) || (a != null && b != null && a.kind === b.kind && a.contact === b.contact);
+    if (same(alert, cur)) {
+      // The same headline: its numbers follow the latest prediction.
+      this.shown = alert;
+      return this.shown;
+    }
+    const worse = alert != null && (cur == null || alert.level > cur.level + 0.05);
+    if (worse || now - this.since >= this.holdMs) {
+      this.shown = alert;
+      this.since = now;
+    }
+    return this.shown;
+  }
+}
