@@ -5,16 +5,11 @@
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
-import { Headline, describe, phrase } from "./headline.js";
+import { Headline, describe, phrase, predictionCurrent } from "./headline.js";
 
 // A prediction is current while it is fresh and for the command still in force.
 export function predictionStale() {
-  const p = state.prediction, t = state.telemetry;
-  if (!p || !t || !p.cmd) return true;
-  // In a replay the recording decides what is current, not this page's clock.
-  if (!state.replay && performance.now() - state.predictionAt > 600) return true;
-  const judged = t.cmd_operator || t.cmd;
-  return Math.abs(p.cmd.v - judged.v) > 1e-6 || Math.abs(p.cmd.w - judged.w) > 1e-6;
+  return !predictionCurrent(state.prediction, state.telemetry, performance.now() - state.predictionAt, !!state.replay);
 }
 
 export function updatePrediction() {

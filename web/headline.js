@@ -60,3 +60,23 @@ export class Headline {
     return this.shown;
   }
 }
+
+// A prediction older than this (ms, page clock) no longer judges what the robot does.
+export const FRESH_MS = 600;
+
+// Whether prediction `p` judges what telemetry `t` says is in force, `ageMs` after it came:
+// fresh, and of the command in force. In auto mode the follower's command changes at every
+// measurement, so a fresh prediction of a command close to it (0.1 m/s, 0.3 rad/s) still
+// judges the drive; otherwise it must be of the operator's command exactly. In a replay the
+// recording decides what is current, not this page's clock.
+export function predictionCurrent(p, t, ageMs, replay = false) {
+  if (!p || !t || !p.cmd) return false;
+  if (!replay && ageMs > FRESH_MS) return false;
+  // Telemetry goes out at 30 Hz, a prediction as soon as it is made: one that started from
+  // a state newer than the telemetry on show is ahead of it, not stale.
+  if (p.t != null && t.t != null && p.t > t.t) return true;
+  const judged = t.cmd_operator || t.cmd;
+  const dv = Math.abs(p.cmd.v - judged.v), dw = Math.abs(p.cmd.w - judged.w);
+  if (t.mode === "auto") return dv <= 0.1 && dw <= 0.3;
+  return dv <= 1e-6 && dw <= 1e-6;
+}

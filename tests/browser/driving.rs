@@ -251,6 +251,10 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     .await;
     d.screenshot("auto.png").await;
     let deadline = Instant::now() + Duration::from_secs(60);
+    // While it drives, the predictor's judgement of the drive is shown as current, not
+    // greyed: the follower's command changes at every measurement, and a fresh prediction
+    // of a command close to it still judges the drive.
+    let (mut current, mut looks) = (0, 0);
     loop {
         let tag = c
             .find(Locator::Id("plan-tag"))
@@ -261,6 +265,14 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
             .unwrap();
         if tag == "arrived" {
             break;
+        }
+        if tag == "driving" {
+            let stale = c
+                .execute("return window.tracksight.map.predictionStale;", vec![])
+                .await
+                .unwrap();
+            looks += 1;
+            current += usize::from(stale == serde_json::Value::Bool(false));
         }
         assert!(
             tag == "driving" || tag == "planning",
@@ -288,6 +300,12 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     assert!(
         (x - goal[0]).hypot(y - goal[1]) < 0.45,
         "stopped at ({x}, {y}), goal {goal:?}"
+    );
+    eprintln!("predictions current in {current} of {looks} looks while driving");
+    assert!(looks >= 5, "drove for only {looks} looks");
+    assert!(
+        current * 10 >= looks * 7,
+        "the prediction was current in only {current} of {looks} looks in auto mode"
     );
     d.close().await;
 }

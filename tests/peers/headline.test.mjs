@@ -5,7 +5,8 @@ import { readFileSync } from "node:fs";
 import { test } from "node:test";
 
 const src = readFileSync(new URL("../../web/headline.js", import.meta.url), "utf8");
-const { Headline, describe, phrase, HOLD_MS } = await import(`data:text/javascript,${encodeURIComponent(src)}`);
+const headlineModule = await import(`data:text/javascript,${encodeURIComponent(src)}`);
+const { Headline, describe, phrase, HOLD_MS } = headlineModule;
 
 const collision = (level, ttf = 1.2) => ({ kind: "collision", level, contact: "obstacle", ttf });
 const stuck = (level, ttf = 1.0) => ({ kind: "stuck", level, contact: null, ttf });
@@ -64,4 +65,22 @@ test("assist says what it does to the command", () => {
   assert.equal(assistText(t([0, 0], [0.5, 0])), "ASSIST: stopping");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator")), "ASSIST on: your command is safe");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator", "manual")), null);
+});
+
+test("a prediction is current while fresh and of the command in force; in auto, of one close to it", () => {
+  const { predictionCurrent, FRESH_MS } = headlineModule;
+  const p = { cmd: { v: 0.4, w: 0.1 } };
+  const manual = { mode: "manual", cmd_operator: { v: 0.4, w: 0.1 } };
+  assert.equal(predictionCurrent(p, manual, 100), true);
+  assert.equal(predictionCurrent(p, manual, FRESH_MS + 1), false);
+  assert.equal(predictionCurrent(p, manual, FRESH_MS + 1, true), true, "a replay's clock is the recording's");
+  assert.equal(predictionCurrent(p, { ...manual, cmd_operator: { v: 0.45, w: 0.1 } }, 100), false);
+  const auto = { mode: "auto", cmd_operator: { v: 0.45, w: 0.25 } };
+  assert.equal(predictionCurrent(p, auto, 100), true);
+  assert.equal(predictionCurrent(p, { ...auto, cmd_operator: { v: 0.0, w: 0.1 } }, 100), false);
+  assert.equal(predictionCurrent(null, manual, 0), false);
+  // A prediction from a state newer than the telemetry on show is ahead of it, not stale.
+  const ahead = { t: 5.02, cmd: { v: 0.3, w: 0 } };
+  assert.equal(predictionCurrent(ahead, { ...manual, t: 5.0 }, 10), true);
+  assert.equal(predictionCurrent(ahead, { ...manual, t: 5.1 }, 10), false);
 });
