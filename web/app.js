@@ -16,7 +16,8 @@
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
 import { TOKEN, connect, send, watchServer } from "./connection.js";
-import { banner, hint, showAssist, updateControl } from "./status.js";
+import { banner, hint, markStale, showAssist, updateControl } from "./status.js";
+import { terrainVerdict } from "./terrainlabel.js";
 import { estop, installDriveKeys, startDriving } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
 import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.js";
@@ -115,7 +116,7 @@ function handle(msg) {
       break;
     case "terrain_class":
       state.terrainClass = msg;
-      map.setTerrainLabel(msg.label);
+      map.setTerrainLabel(terrainVerdict(msg).label);
       updateTerrain(msg);
       break;
     case "plan":
@@ -195,6 +196,7 @@ function frame() {
   }
   $("pad-state").textContent = state.pad ? `browser gamepad: ${state.pad.id.slice(0, 40)}${state.pad.vibrationActuator ? " (rumble)" : ""}` : "browser gamepad: none (hold LB to drive when one is connected)";
   map.setPrediction(state.prediction, predictionStale());
+  markStale(state.telemetry && age != null ? age + (state.telemetry.age_ms || 0) : null, predictionStale());
   updateAlert();
   drawCamera();
   sound.tick();

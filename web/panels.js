@@ -5,6 +5,7 @@
 import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
 import { $, deg, fix, state } from "./state.js";
 import { setPill, updateControl } from "./status.js";
+import { MIN_SCORE, terrainVerdict } from "./terrainlabel.js";
 
 function bar(id, value, max) {
   const f = Math.max(-1, Math.min(1, value / max));
@@ -127,10 +128,13 @@ export function updateRecording(r) {
 // The Terrain card: the label, a bar per known terrain's score, the window's state.
 export function updateTerrain(msg) {
   const tag = $("terrain-label");
-  tag.textContent = msg.label || "—";
-  tag.style.background = msg.label ? terrainColour(msg.label) : "";
-  tag.style.color = msg.label ? "#111" : "";
+  const v = terrainVerdict(msg);
+  // An uncertain label is a question, not a colour: "asphalt?" on no background.
+  tag.textContent = msg.label ? `${msg.label}${v.sure ? "" : "?"}` : "—";
+  tag.style.background = msg.label && v.sure ? terrainColour(msg.label) : "";
+  tag.style.color = msg.label && v.sure ? "#111" : "";
   tag.dataset.label = msg.label || "";
+  tag.dataset.uncertain = String(!!msg.label && !v.sure);
   const rows = Object.entries(msg.scores || {}).map(([name, p]) =>
     `<div class="meter" data-terrain="${name}"><label>${name}</label><div class="bar"><i style="width:${(100 * p).toFixed(0)}%;background:${terrainColour(name)}"></i></div><span class="mono">${(100 * p).toFixed(0)} %</span></div>`);
   $("terrain-scores").innerHTML = rows.join("");
@@ -144,6 +148,8 @@ export function updateTerrain(msg) {
       : "Standing still: drive and turn to name the ground.";
   } else if (msg.label === "unfamiliar") {
     w.textContent = `Unlike every known terrain (distance ${msg.distance.toFixed(1)} > ${msg.threshold.toFixed(1)}): new ground, a transition, or a fault.`;
+  } else if (!v.sure) {
+    w.textContent = `Uncertain: ${msg.label} at ${(100 * v.score).toFixed(0)} % (under ${(100 * MIN_SCORE).toFixed(0)} %), so the trail is not coloured by it.`;
   } else {
     w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}.`;
   }

@@ -24,6 +24,27 @@ function latchedBy() {
   return state.estopBy == null ? "" : ` by ${who(state.estopBy)}`;
 }
 
+// Cards whose data is old are greyed and say how old: the robot's (Motion, Attitude) once
+// its latest measurement is over a second old, the Prediction card while a command is in
+// force and the prediction does not judge it. `robotAgeMs`: the measurement's age now.
+export const ROBOT_STALE_MS = 1000;
+export function markStale(robotAgeMs, predictionStale) {
+  const robotOld = !state.replay && (robotAgeMs == null || robotAgeMs > ROBOT_STALE_MS || !state.connected);
+  const t = state.telemetry;
+  const moving = t && (Math.abs(t.cmd.v) > 1e-3 || Math.abs(t.cmd.w) > 1e-3);
+  const predOld = !state.replay && (robotOld || (moving && predictionStale));
+  const age = (ms) => (ms == null ? "no data" : `${(ms / 1000).toFixed(1)} s old`);
+  for (const card of document.querySelectorAll(".card[data-live]")) {
+    const old = card.dataset.live === "robot" ? robotOld : predOld;
+    card.dataset.stale = String(!!old);
+    const h = card.querySelector(".card-h");
+    if (!h) continue;
+    if (!old) delete h.dataset.age;
+    else if (card.dataset.live === "robot") h.dataset.age = `robot data ${age(robotAgeMs)}`;
+    else h.dataset.age = robotOld ? `robot data ${age(robotAgeMs)}` : "not current";
+  }
+}
+
 // Assist's pill in the top bar: hidden unless assist is on, loud while it acts.
 export function showAssist(t) {
   const text = state.replay ? null : assistText(t);

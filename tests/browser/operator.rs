@@ -37,6 +37,23 @@ async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_
     c.close().await.unwrap();
     server.stop().await.unwrap();
 
+    let (relay, server, _driver, c) = ros_robot_on_a_dashboard().await;
+    relay.teleport(6.0, 3.0);
+    let said = wait_text(&c, "banner", "the jump", |t| t.starts_with("Pose jump:")).await;
+    assert!(said.contains("jumped 4.00 m"), "{said}");
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
+}
+
+/// A ROS robot at (2, 3) on the flat terrain through a rosbridge relay, a server linked to
+/// it, and a dashboard showing it live.
+async fn ros_robot_on_a_dashboard() -> (
+    crate::util::rosbridge::Relay,
+    Server,
+    Driver,
+    fantoccini::Client,
+) {
+    use crate::util::rosbridge::{Relay, RelayOptions};
     let relay = Relay::start(RelayOptions {
         robot: Some((2.0, 3.0)),
         ..Default::default()
@@ -49,14 +66,10 @@ async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_
         ..Default::default()
     })
     .await;
-    let (_driver, c) = browser().await;
+    let (driver, c) = browser().await;
     c.goto(&server.url("/")).await.unwrap();
     wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
-    relay.teleport(6.0, 3.0);
-    let said = wait_text(&c, "banner", "the jump", |t| t.starts_with("Pose jump:")).await;
-    assert!(said.contains("jumped 4.00 m"), "{said}");
-    c.close().await.unwrap();
-    server.stop().await.unwrap();
+    (relay, server, driver, c)
 }
 
 /// An operator under stress (issue 17, first part): with the focus on a checkbox or the
@@ -359,4 +372,48 @@ async fn a_watcher_is_offered_only_what_it_can_use_and_the_latch_names_who_press
     assert!(take.is_enabled().await.unwrap());
     assert!(reset.is_displayed().await.unwrap());
     d.close().await;
+}
+
+/// Old data is never shown as current: when the robot's odometry stops (the link up, the
+/// measurements gone), the Motion and Attitude cards grey and say how old their data is;
+/// when it comes back, they are live again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cards_with_old_robot_data_grey_and_say_how_old() {
+    let (relay, server, _driver, c) = ros_robot_on_a_dashboard().await;
+    let look = r#"const m = document.getElementById("motion-card");
+                  return [m.dataset.stale, m.querySelector(".card-h").dataset.age || "",
+                          document.getElementById("attitude-card").dataset.stale];"#;
+    let until = |want_stale: bool| {
+        let c = c.clone();
+        async move {
+            let deadline = Instant::now() + Duration::from_secs(5);
+            loop {
+                let v = c.execute(look, vec![]).await.unwrap();
+                if v[0].as_str() == Some(if want_stale { "true" } else { "false" }) {
+                    return v;
+                }
+                assert!(
+                    Instant::now() < deadline,
+                    "cards never went stale={want_stale}: {v}"
+                );
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    let live = until(false).await;
+    assert_eq!(live[2], "false", "{live}");
+    relay.odom(false);
+    let old = until(true).await;
+    let age = old[1].as_str().unwrap().to_string();
+    assert!(
+        age.starts_with("robot data ") && age.ends_with(" s old"),
+        "{age}"
+    );
+    assert_eq!(old[2], "true", "the Attitude card too: {old}");
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(artifacts().join("stale-cards.png"), &png).unwrap();
+    relay.odom(true);
+    until(false).await;
+    c.close().await.unwrap();
+    server.stop().await.unwrap();
 }

@@ -84,3 +84,14 @@ test("a prediction is current while fresh and of the command in force; in auto, 
   assert.equal(predictionCurrent(ahead, { ...manual, t: 5.0 }, 10), true);
   assert.equal(predictionCurrent(ahead, { ...manual, t: 5.1 }, 10), false);
 });
+
+const terrainSrc = readFileSync(new URL("../../web/terrainlabel.js", import.meta.url), "utf8");
+const { terrainVerdict } = await import(`data:text/javascript,${encodeURIComponent(terrainSrc)}`);
+
+test("a terrain label below 60 % is a question, not a colour", () => {
+  const msg = (label, score) => ({ label, scores: { asphalt: score, vinyl: 1 - score } });
+  assert.deepEqual(terrainVerdict(msg("asphalt", 0.9)), { label: "asphalt", sure: true, score: 0.9 });
+  assert.deepEqual(terrainVerdict(msg("asphalt", 0.55)), { label: null, sure: false, score: 0.55 });
+  assert.equal(terrainVerdict({ label: "unfamiliar", scores: { asphalt: 0.3 } }).label, "unfamiliar");
+  assert.equal(terrainVerdict({ label: null, scores: {} }).label, null);
+});
