@@ -6,7 +6,7 @@
 use super::fanout::StateDiff;
 use super::handle::{frame, handle_text};
 use super::ApiState;
-use crate::protocol::{self, CameraNote, Hello, Role, ServerMsg, TerrainInfo, PROTOCOL_VERSION};
+use crate::protocol::{self, CameraNote, Greeting, Hello, ServerMsg, TerrainInfo};
 use crate::runtime::ClientId;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, State};
@@ -66,13 +66,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let hello = {
         let st = s.control.state().borrow().clone();
         ServerMsg::Hello(Box::new(Hello {
-            protocol: PROTOCOL_VERSION,
-            server: concat!("tracksight ", env!("CARGO_PKG_VERSION")).into(),
-            client_id: me,
-            role: Role::Viewer,
-            controller: st.controller,
-            needs_token: !loopback || s.token_on_loopback,
-            deadman_ms: s.deadman_ms,
+            greeting: Greeting::viewer(
+                me,
+                st.controller,
+                !loopback || s.token_on_loopback,
+                s.deadman_ms,
+            ),
             robot: (*s.robot).clone(),
             terrain: TerrainInfo {
                 name: s.terrain.name.clone(),

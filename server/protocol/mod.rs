@@ -186,9 +186,9 @@ impl ServerMsg {
     }
 }
 
-/// The first message of every session.
+/// What every session's `hello` says first, live or replay.
 #[derive(Debug, Clone, Serialize, JsonSchema)]
-pub struct Hello {
+pub struct Greeting {
     pub protocol: u32,
     pub server: String,
     pub client_id: ClientId,
@@ -197,6 +197,33 @@ pub struct Hello {
     /// Taking control from this client needs the token.
     pub needs_token: bool,
     pub deadman_ms: u64,
+}
+
+impl Greeting {
+    /// This server's greeting to watcher `client_id`.
+    pub fn viewer(
+        client_id: ClientId,
+        controller: Option<ClientId>,
+        needs_token: bool,
+        deadman_ms: u64,
+    ) -> Self {
+        Greeting {
+            protocol: PROTOCOL_VERSION,
+            server: concat!("tracksight ", env!("CARGO_PKG_VERSION")).into(),
+            client_id,
+            role: Role::Viewer,
+            controller,
+            needs_token,
+            deadman_ms,
+        }
+    }
+}
+
+/// The first message of every session.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct Hello {
+    #[serde(flatten)]
+    pub greeting: Greeting,
     pub robot: crate::robot::RobotDescription,
     pub terrain: TerrainInfo,
     pub recording: RecordingStatus,

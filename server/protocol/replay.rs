@@ -3,8 +3,7 @@
 //! file, `replay` status messages, and the one thing a client may send: `replay` {`play`,
 //! `seek`, `speed`}. Nothing goes to any robot.
 
-use super::{DecodeError, ErrorMsg, Role, TerrainInfo};
-use crate::runtime::ClientId;
+use super::{DecodeError, ErrorMsg, Greeting, TerrainInfo};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -76,14 +75,9 @@ impl ReplayServerMsg {
 /// A replay session's first message: a live `hello` as a watcher of nobody, plus the file.
 #[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct ReplayHello {
-    pub protocol: u32,
-    pub server: String,
-    pub client_id: ClientId,
-    pub role: Role,
-    /// Always null: nobody controls a recording.
-    pub controller: Option<ClientId>,
-    pub needs_token: bool,
-    pub deadman_ms: u64,
+    /// Nobody controls a recording: `controller` is null.
+    #[serde(flatten)]
+    pub greeting: Greeting,
     /// The robot description the recording carries, as it was recorded.
     pub robot: Value,
     pub terrain: TerrainInfo,

@@ -7,7 +7,7 @@ use super::Log;
 use crate::protocol::replay::{
     self, ReplayClientMsg, ReplayHello, ReplayInfo, ReplayServerMsg, ReplayStatus,
 };
-use crate::protocol::{Role, TerrainInfo};
+use crate::protocol::{Greeting, TerrainInfo};
 use crate::runtime::ClientId;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
@@ -246,13 +246,7 @@ async fn session(socket: WebSocket, s: ReplayState) {
     let (mut sink, mut stream) = socket.split();
     let log = s.log.clone();
     let hello = ReplayServerMsg::Hello(Box::new(ReplayHello {
-        protocol: crate::protocol::PROTOCOL_VERSION,
-        server: concat!("tracksight ", env!("CARGO_PKG_VERSION")).into(),
-        client_id: ClientId(me),
-        role: Role::Viewer,
-        controller: None,
-        needs_token: false,
-        deadman_ms: 0,
+        greeting: Greeting::viewer(ClientId(me), None, false, 0),
         robot: log.robot.clone(),
         terrain: TerrainInfo {
             name: log.terrain.name.clone(),
