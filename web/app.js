@@ -57,6 +57,7 @@ function handle(msg) {
       $("speed").max = msg.robot.limits.max_linear_mps;
       if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
       state.replay = msg.replay || null;
+      sendName();
       if (msg.recording) updateRecording(msg.recording);
       setupReplay();
       break;
@@ -77,8 +78,10 @@ function handle(msg) {
       state.lastTelemetryAt = performance.now();
       state.youControl = msg.you_control;
       state.controller = msg.controller;
+      state.controllerName = msg.controller_name;
       state.estop = msg.estop;
       state.estopBy = msg.estop_by;
+      state.estopByName = msg.estop_by_name;
       {
         // A jump in the reported pose (an odometry reset, a restarted driver) breaks the
         // trail there instead of drawing a line across the map, and is said for 10 s.
@@ -129,8 +132,10 @@ function handle(msg) {
     case "control":
       state.youControl = msg.you;
       state.controller = msg.controller;
+      state.controllerName = msg.controller_name;
       state.estop = msg.estop;
       state.estopBy = msg.estop_by;
+      state.estopByName = msg.estop_by_name;
       // Control changed hands without anyone asking (a controller that stopped answering).
       if (msg.reason && msg.controller === null) hint(msg.reason, true);
       updateControl();
@@ -159,6 +164,17 @@ installReplayControls();
 $("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => estop();
+// The operator's name: remembered by this browser, given to the server at every session.
+const NAME_KEY = "tracksight.name";
+function sendName() {
+  const name = (localStorage.getItem(NAME_KEY) || "").trim();
+  if (name && !state.replay) send({ type: "name", name });
+}
+$("operator-name").value = localStorage.getItem(NAME_KEY) || "";
+$("operator-name").onchange = () => {
+  localStorage.setItem(NAME_KEY, $("operator-name").value.trim().slice(0, 32));
+  sendName();
+};
 $("estop-reset").onclick = () => send(TOKEN ? { type: "estop_reset", token: TOKEN } : { type: "estop_reset" });
 $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);

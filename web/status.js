@@ -15,13 +15,14 @@ export function setPill(id, s, text) {
 }
 
 /// A client as people read it: you, the gamepad (client 0, the server's own), or its number.
-export function who(id) {
+export function who(id, name = id === state.controller ? state.controllerName : null) {
   if (id === state.clientId) return "you";
+  if (name) return name;
   return id === 0 ? "the gamepad" : `client ${id}`;
 }
 
 function latchedBy() {
-  return state.estopBy == null ? "" : ` by ${who(state.estopBy)}`;
+  return state.estopBy == null ? "" : ` by ${who(state.estopBy, state.estopByName)}`;
 }
 
 // Cards whose data is old are greyed and say how old: the robot's (Motion, Attitude) once

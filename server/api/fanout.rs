@@ -15,7 +15,7 @@ use tokio::sync::watch;
 /// when its label or window changes).
 pub(super) struct StateDiff {
     seq: u64,
-    control: Option<(Option<ClientId>, bool)>,
+    control: Option<(Option<ClientId>, bool, Option<Arc<str>>)>,
     mode: Option<Mode>,
     plan: u64,
     terrain: Option<(Option<String>, crate::classify::WindowState)>,
@@ -42,8 +42,9 @@ impl StateDiff {
         periodic: bool,
     ) -> Vec<(&'static str, ServerMsg)> {
         let mut out = Vec::new();
-        if self.control != Some((st.controller, st.estop)) {
-            self.control = Some((st.controller, st.estop));
+        let key = (st.controller, st.estop, st.controller_name.clone());
+        if self.control.as_ref() != Some(&key) {
+            self.control = Some(key);
             out.push(("/control", ServerMsg::Control(Control::of(st, viewer))));
         }
         if self.mode != Some(st.mode) {

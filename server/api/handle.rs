@@ -152,6 +152,18 @@ pub(super) async fn handle_text(
             }
             c.goal(me, [x, y]).await
         }
+        ClientMsg::Name { name } => {
+            let name = name.trim();
+            let chars = name.chars().count();
+            if !(1..=32).contains(&chars) || name.chars().any(char::is_control) {
+                return error(
+                    "bad_field",
+                    format!("name: 1 to 32 printable characters (got {chars} after trimming)"),
+                );
+            }
+            c.set_name(me, name.into()).await;
+            Ok(())
+        }
         ClientMsg::Record { on } => {
             if c.state().borrow().controller != Some(me) {
                 return error(

@@ -70,11 +70,16 @@ pub enum ClientMsg {
     Record {
         on: bool,
     },
+    /// The operator's name, shown to everyone while this client controls or latched the
+    /// e-stop (1 to 32 printable characters).
+    Name {
+        name: String,
+    },
 }
 
 impl ClientMsg {
     /// Every `type` a client may send, in the order the errors list them.
-    pub const TYPES: [&'static str; 10] = [
+    pub const TYPES: [&'static str; 11] = [
         "cmd",
         "take_control",
         "release_control",
@@ -85,6 +90,7 @@ impl ClientMsg {
         "mode",
         "adrc",
         "record",
+        "name",
     ];
 
     pub fn kind(&self) -> &'static str {
@@ -99,6 +105,7 @@ impl ClientMsg {
             ClientMsg::Mode { .. } => "mode",
             ClientMsg::Adrc { .. } => "adrc",
             ClientMsg::Record { .. } => "record",
+            ClientMsg::Name { .. } => "name",
         }
     }
 }
@@ -275,9 +282,12 @@ pub struct Telemetry {
     pub imu: Option<Value>,
     pub controller: Option<ClientId>,
     pub you_control: bool,
+    /// The controller's name, if it gave one.
+    pub controller_name: Option<Arc<str>>,
     pub estop: bool,
     /// Who latched the e-stop (client id; 0 is the gamepad), while it is latched.
     pub estop_by: Option<ClientId>,
+    pub estop_by_name: Option<Arc<str>>,
     pub gamepad: PadStatus,
 }
 
@@ -308,8 +318,10 @@ impl Telemetry {
             imu: st.extras.imu.clone(),
             controller: st.controller,
             you_control: viewer.is_some() && st.controller == viewer,
+            controller_name: st.controller_name.clone(),
             estop: st.estop,
             estop_by: st.estop_by,
+            estop_by_name: st.estop_by_name.clone(),
             gamepad: pad.clone(),
         }
     }
@@ -319,12 +331,15 @@ impl Telemetry {
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct Control {
     pub controller: Option<ClientId>,
+    /// The controller's name, if it gave one.
+    pub controller_name: Option<Arc<str>>,
     /// This client is in control (false in a recording).
     pub you: bool,
     pub role: Role,
     pub estop: bool,
-    /// Who latched the e-stop, while it is latched.
+    /// Who latched the e-stop, while it is latched, and the name it gave.
     pub estop_by: Option<ClientId>,
+    pub estop_by_name: Option<Arc<str>>,
     /// Why control last changed hands without being asked.
     pub reason: Option<Arc<str>>,
 }
@@ -334,10 +349,12 @@ impl Control {
         let you = viewer.is_some() && st.controller == viewer;
         Control {
             controller: st.controller,
+            controller_name: st.controller_name.clone(),
             you,
             role: if you { Role::Controller } else { Role::Viewer },
             estop: st.estop,
             estop_by: st.estop_by,
+            estop_by_name: st.estop_by_name.clone(),
             reason: st.control_note.clone(),
         }
     }

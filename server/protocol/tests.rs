@@ -34,6 +34,8 @@ fn state() -> RobotState {
         controller: Some(ClientId(3)),
         estop: false,
         estop_by: None,
+        controller_name: Some("Alice".into()),
+        estop_by_name: None,
         mode: Mode::Manual,
         cmd_operator: Twist::new(0.3, 0.0),
         plan: Arc::default(),
@@ -70,7 +72,8 @@ fn telemetry_on_the_wire() {
             "track_mps": [0.3, 0.3], "mode": "manual", "age_ms": 12, "link": "ok",
             "rtt_ms": 4.0, "connections": 1, "link_error": null, "pose_jumps": 0,
             "pose_jump": null, "battery": null, "imu": null, "controller": 3,
-            "you_control": true, "estop": false, "estop_by": null,
+            "you_control": true, "controller_name": "Alice", "estop": false,
+            "estop_by": null, "estop_by_name": null,
             "gamepad": {"connected": false, "name": null, "battery": null, "in_control": false}
         })
     );
@@ -87,7 +90,7 @@ fn nobody_is_you_in_a_recording_even_when_the_gamepad_drives() {
     let c = wire(&ServerMsg::Control(Control::of(&st, None)));
     assert_eq!(
         c,
-        json!({"type": "control", "controller": 0, "you": false, "role": "viewer", "estop": false, "estop_by": null, "reason": null})
+        json!({"type": "control", "controller": 0, "controller_name": "Alice", "you": false, "role": "viewer", "estop": false, "estop_by": null, "estop_by_name": null, "reason": null})
     );
     let c = wire(&ServerMsg::Control(Control::of(
         &st,
@@ -237,6 +240,12 @@ fn client_messages_decode_to_their_variants() {
         (
             r#"{"type":"record","on":false}"#,
             ClientMsg::Record { on: false },
+        ),
+        (
+            r#"{"type":"name","name":"Alice"}"#,
+            ClientMsg::Name {
+                name: "Alice".into(),
+            },
         ),
     ];
     for (text, want) in cases {

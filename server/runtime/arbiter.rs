@@ -25,11 +25,15 @@ pub struct Arbiter {
     requested: Twist,
     cmd_seq: u64,
     estop: bool,
-    /// Who latched the e-stop (the first press; later presses do not rename it).
+    /// Who latched the e-stop (the first press; later presses do not rename it), and the
+    /// name it had then (kept after it leaves).
     estop_by: Option<ClientId>,
+    estop_by_name: Option<Arc<str>>,
     mode: Mode,
     /// Set when auto mode must end (the controller left, took over, changed mode): why.
     auto_end: Option<String>,
+    /// The names clients gave, until they leave (bounded by the API's connection limit).
+    names: std::collections::BTreeMap<ClientId, Arc<str>>,
 }
 
 impl Arbiter {
@@ -45,8 +49,10 @@ impl Arbiter {
             cmd_seq: 0,
             estop: false,
             estop_by: None,
+            estop_by_name: None,
             mode: Mode::Manual,
             auto_end: None,
+            names: Default::default(),
         }
     }
 
@@ -59,6 +65,10 @@ impl Arbiter {
     /// Who latched the e-stop, while it is latched.
     pub fn estop_by(&self) -> Option<ClientId> {
         self.estop_by.filter(|_| self.estop)
+    }
+    /// The name whoever latched the e-stop had when it did.
+    pub fn estop_by_name(&self) -> Option<Arc<str>> {
+        self.estop_by_name.clone().filter(|_| self.estop)
     }
     pub fn mode(&self) -> Mode {
         self.mode
@@ -80,6 +90,17 @@ impl Arbiter {
     /// Why auto mode has to end, once: the caller ends the drive.
     pub fn take_auto_end(&mut self) -> Option<String> {
         self.auto_end.take()
+    }
+
+    /// The name `client` gave, if it did.
+    pub fn name_of(&self, client: ClientId) -> Option<Arc<str>> {
+        self.names.get(&client).cloned()
+    }
+
+    /// `client`'s operator gives a name.
+    pub fn name(&mut self, client: ClientId, name: Arc<str>) {
+        tracing::info!(client = %client, name = %name, "named");
+        self.names.insert(client, name);
     }
 
     /// Refuses unless `client` is in control.
@@ -119,6 +140,7 @@ impl Arbiter {
 
     /// `client` disconnected: if it was in control, the robot stops and everyone is told.
     pub fn gone(&mut self, client: ClientId) {
+        self.names.remove(&client);
         if self.controller != Some(client) {
             return;
         }
@@ -192,6 +214,7 @@ impl Arbiter {
         tracing::warn!(client = %client, "e-stop");
         if !self.estop {
             self.estop_by = Some(client);
+            self.estop_by_name = self.name_of(client);
         }
         self.estop = true;
     }
@@ -210,6 +233,7 @@ impl Arbiter {
         tracing::info!(client = %client, "e-stop reset");
         self.estop = false;
         self.estop_by = None;
+        self.estop_by_name = None;
         self.last_cmd = None;
         Ok(())
     }

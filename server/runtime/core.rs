@@ -70,6 +70,11 @@ pub enum Request {
     Gone {
         client: ClientId,
     },
+    /// The name the client's operator gives (checked by the API).
+    Name {
+        client: ClientId,
+        name: Arc<str>,
+    },
 }
 
 pub struct Core {
@@ -143,6 +148,10 @@ impl Core {
             Request::Release { client } => a.release(client),
             Request::Gone { client } => {
                 a.gone(client);
+                Ok(())
+            }
+            Request::Name { client, name } => {
+                a.name(client, name);
                 Ok(())
             }
             Request::Cmd { client, twist, seq } => a.cmd(client, twist, seq, now),
@@ -332,6 +341,11 @@ impl Core {
             controller: self.arbiter.controller(),
             estop: self.arbiter.estop(),
             estop_by: self.arbiter.estop_by(),
+            controller_name: self
+                .arbiter
+                .controller()
+                .and_then(|c| self.arbiter.name_of(c)),
+            estop_by_name: self.arbiter.estop_by_name(),
             mode: self.arbiter.mode(),
             cmd_operator: judged,
             plan: self.auto.status(),

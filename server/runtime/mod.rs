@@ -33,6 +33,7 @@ pub use types::{
 use crate::bridge::{BridgeLink, RobotCommand};
 use crate::geom::Twist;
 use crate::robot::Limits;
+use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -108,6 +109,11 @@ impl ControlHandle {
         } else {
             self.ask(Request::Alive { client }).await
         };
+    }
+
+    /// `client`'s operator gives a name (the API checks it).
+    pub async fn set_name(&self, client: ClientId, name: Arc<str>) {
+        let _ = self.ask(Request::Name { client, name }).await;
     }
 
     /// A client disconnected: if it was in control, the robot stops.

@@ -592,3 +592,39 @@ fn the_gamepad_is_a_named_client() {
     assert_eq!(A.to_string(), "client 1");
     assert_eq!(serde_json::to_string(&A).unwrap(), "1");
 }
+
+#[test]
+fn names_are_shown_for_the_controller_and_the_latch_and_go_with_their_client() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    let name = |c: &mut Core, who, n: &str| {
+        c.handle(
+            Request::Name {
+                client: who,
+                name: n.into(),
+            },
+            t0,
+        )
+        .unwrap()
+    };
+    name(&mut c, A, "Alice");
+    name(&mut c, B, "Bob");
+    assert_eq!(c.state(t0).controller_name, None, "nobody controls yet");
+    take(&mut c, A, t0);
+    c.handle(Request::Estop { client: B }, t0).unwrap();
+    let st = c.state(t0);
+    assert_eq!(st.controller_name.as_deref(), Some("Alice"));
+    assert_eq!(st.estop_by_name.as_deref(), Some("Bob"));
+    // Bob leaves: the latch he pressed still names him; Alice leaves: her name goes.
+    c.handle(Request::Gone { client: B }, t0).unwrap();
+    assert_eq!(c.state(t0).estop_by_name.as_deref(), Some("Bob"));
+    c.handle(Request::Gone { client: A }, t0).unwrap();
+    let st = c.state(t0);
+    assert_eq!(st.controller_name, None);
+    take(&mut c, A, t0);
+    assert_eq!(
+        c.state(t0).controller_name,
+        None,
+        "a new session gives its name anew"
+    );
+}

@@ -198,6 +198,9 @@ pub struct RobotState {
     pub estop: bool,
     /// Who latched the e-stop, while it is latched.
     pub estop_by: Option<ClientId>,
+    /// The names the controller and the e-stop's latcher gave, if they did.
+    pub controller_name: Option<Arc<str>>,
+    pub estop_by_name: Option<Arc<str>>,
     pub mode: Mode,
     /// The operator's command after limits, before assist: what the predictor judges.
     pub cmd_operator: Twist,

@@ -417,3 +417,55 @@ async fn cards_with_old_robot_data_grey_and_say_how_old() {
     c.close().await.unwrap();
     server.stop().await.unwrap();
 }
+
+/// Names: an operator's name is shown to everyone while it drives or latched the e-stop,
+/// and the browser remembers the name its operator gave.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn operators_are_named_to_everyone() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    let mut op = crate::util::Client::connect(&d.server).await;
+    op.send(serde_json::json!({"type": "name", "name": "Alice"}))
+        .await;
+    op.take_control().await;
+    wait_text(c, "control-status", "Alice named", |t| {
+        t.starts_with("Watching: Alice is in control")
+    })
+    .await;
+    op.send(serde_json::json!({"type": "estop"})).await;
+    let banner = wait_text(c, "banner", "the latch named", |t| {
+        t.contains("E-stop latched by Alice")
+    })
+    .await;
+    assert!(banner.contains("until Alice resets it"), "{banner}");
+    op.send(serde_json::json!({"type": "estop_reset"})).await;
+    // A name that is not one is refused in plain words.
+    op.send(serde_json::json!({"type": "name", "name": "  "}))
+        .await;
+    op.error("bad_field").await;
+    op.send(serde_json::json!({"type": "release_control"}))
+        .await;
+    // This page's operator gives a name and takes control: the other client sees it.
+    let input = c.find(Locator::Id("operator-name")).await.unwrap();
+    input.send_keys("Bob\u{E004}").await.unwrap();
+    wait_text(c, "control-status", "nobody in control", |t| {
+        t.contains("nobody is in control")
+    })
+    .await;
+    d.take_control().await;
+    op.wait_for(Duration::from_secs(2), "Bob in control", |v| {
+        v["type"] == "control" && v["controller_name"] == "Bob"
+    })
+    .await;
+    // The browser remembers it.
+    c.refresh().await.unwrap();
+    let kept = c
+        .execute(
+            "return document.getElementById('operator-name').value",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(kept, "Bob");
+    d.close().await;
+}
