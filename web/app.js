@@ -136,6 +136,11 @@ function handle(msg) {
       state.estop = msg.estop;
       state.estopBy = msg.estop_by;
       state.estopByName = msg.estop_by_name;
+      state.requestFrom = msg.request_from;
+      state.requestFromName = msg.request_from_name;
+      // Control changed hands by an answer (handed over, refused): said once.
+      if (msg.reason && msg.reason !== state.lastReason && msg.controller !== null) hint(msg.reason);
+      state.lastReason = msg.reason;
       // Control changed hands without anyone asking (a controller that stopped answering).
       if (msg.reason && msg.controller === null) hint(msg.reason, true);
       updateControl();
@@ -161,7 +166,12 @@ $("record").onclick = () => {
   send({ type: "record", on: !(state.recording && state.recording.on) });
 };
 installReplayControls();
-$("take-control").onclick = () => send(TOKEN ? { type: "take_control", token: TOKEN } : { type: "take_control" });
+$("take-control").onclick = () => {
+  const type = $("take-control").dataset.action === "request" ? "request_control" : "take_control";
+  send(TOKEN ? { type, token: TOKEN } : { type });
+};
+$("hand-over").onclick = () => send({ type: "answer_control", accept: true });
+$("refuse").onclick = () => send({ type: "answer_control", accept: false });
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => estop();
 // The operator's name: remembered by this browser, given to the server at every session.

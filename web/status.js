@@ -79,9 +79,18 @@ export function updateControl() {
   // Nobody is offered what they cannot use: taking control while another holds it, or
   // resetting a latch only the controller (or, with nobody in control, someone with the
   // token or on the server's own machine) may reset.
+  // While another holds control, the button asks for it instead (the controller answers).
   const heldByOther = state.controller != null && !state.youControl;
-  take.disabled = !state.connected || state.youControl || heldByOther || !!state.replay;
-  take.title = heldByOther ? `${who(state.controller)} is in control: wait until control is released` : "";
+  const asked = heldByOther && state.requestFrom === state.clientId;
+  take.dataset.action = heldByOther ? "request" : "take";
+  take.textContent = heldByOther ? (asked ? "Asked…" : "Ask for control") : "Take control";
+  take.disabled = !state.connected || state.youControl || asked || !!state.replay;
+  take.title = heldByOther ? `${who(state.controller)} is in control: ask, and they hand over or refuse` : "";
+  if (asked) st.textContent = `Asked for control: waiting for ${who(state.controller)} to answer`;
+  // The controller is asked: hand over or refuse.
+  const req = $("control-request");
+  req.hidden = !(state.youControl && state.requestFrom != null);
+  if (!req.hidden) $("control-request-text").textContent = `${who(state.requestFrom, state.requestFromName)} asks for control`;
   rel.disabled = !state.youControl;
   $("estop").disabled = !!state.replay;
   $("estop").dataset.latched = String(state.estop);

@@ -131,6 +131,20 @@ pub(super) async fn handle_text(
                 };
             c.estop_reset(me, authorized).await
         }
+        ClientMsg::RequestControl { token } => {
+            let ip = peer_ip(s, me);
+            match auth::verdict(s, ip, token.as_deref(), Need::Control, "request_control") {
+                Ok(()) => c.request_control(me, true).await,
+                Err(r) => {
+                    return later(
+                        out,
+                        r.delay,
+                        ServerMsg::error(r.error.code, r.error.message),
+                    )
+                }
+            }
+        }
+        ClientMsg::AnswerControl { accept } => c.answer_control(me, accept).await,
         ClientMsg::ReleaseControl {} => c.release_control(me).await,
         ClientMsg::Estop {} => c.estop(me).await,
         ClientMsg::CancelGoal {} => c.cancel_goal(me).await,

@@ -46,6 +46,16 @@ pub enum ClientMsg {
         token: Option<String>,
     },
     ReleaseControl {},
+    /// Ask the controller for control (with nobody in control, take it); the same token
+    /// rule as `take_control`.
+    RequestControl {
+        #[serde(default)]
+        token: Option<String>,
+    },
+    /// The controller hands control to the one who asks (`accept`), or refuses.
+    AnswerControl {
+        accept: bool,
+    },
     /// Latch the e-stop (anyone may).
     Estop {},
     /// Clear the e-stop latch: the controller, or anyone authorised while nobody is.
@@ -79,10 +89,12 @@ pub enum ClientMsg {
 
 impl ClientMsg {
     /// Every `type` a client may send, in the order the errors list them.
-    pub const TYPES: [&'static str; 11] = [
+    pub const TYPES: [&'static str; 13] = [
         "cmd",
         "take_control",
         "release_control",
+        "request_control",
+        "answer_control",
         "estop",
         "estop_reset",
         "goal",
@@ -98,6 +110,8 @@ impl ClientMsg {
             ClientMsg::Cmd { .. } => "cmd",
             ClientMsg::TakeControl { .. } => "take_control",
             ClientMsg::ReleaseControl {} => "release_control",
+            ClientMsg::RequestControl { .. } => "request_control",
+            ClientMsg::AnswerControl { .. } => "answer_control",
             ClientMsg::Estop {} => "estop",
             ClientMsg::EstopReset { .. } => "estop_reset",
             ClientMsg::Goal { .. } => "goal",
@@ -340,6 +354,9 @@ pub struct Control {
     /// Who latched the e-stop, while it is latched, and the name it gave.
     pub estop_by: Option<ClientId>,
     pub estop_by_name: Option<Arc<str>>,
+    /// Who asks the controller for control, and its name.
+    pub request_from: Option<ClientId>,
+    pub request_from_name: Option<Arc<str>>,
     /// Why control last changed hands without being asked.
     pub reason: Option<Arc<str>>,
 }
@@ -355,6 +372,8 @@ impl Control {
             estop: st.estop,
             estop_by: st.estop_by,
             estop_by_name: st.estop_by_name.clone(),
+            request_from: st.control_request,
+            request_from_name: st.control_request_name.clone(),
             reason: st.control_note.clone(),
         }
     }

@@ -36,6 +36,8 @@ fn state() -> RobotState {
         estop_by: None,
         controller_name: Some("Alice".into()),
         estop_by_name: None,
+        control_request: None,
+        control_request_name: None,
         mode: Mode::Manual,
         cmd_operator: Twist::new(0.3, 0.0),
         plan: Arc::default(),
@@ -90,7 +92,7 @@ fn nobody_is_you_in_a_recording_even_when_the_gamepad_drives() {
     let c = wire(&ServerMsg::Control(Control::of(&st, None)));
     assert_eq!(
         c,
-        json!({"type": "control", "controller": 0, "controller_name": "Alice", "you": false, "role": "viewer", "estop": false, "estop_by": null, "estop_by_name": null, "reason": null})
+        json!({"type": "control", "controller": 0, "controller_name": "Alice", "you": false, "role": "viewer", "estop": false, "estop_by": null, "estop_by_name": null, "request_from": null, "request_from_name": null, "reason": null})
     );
     let c = wire(&ServerMsg::Control(Control::of(
         &st,
@@ -218,6 +220,14 @@ fn client_messages_decode_to_their_variants() {
         (
             r#"{"type":"release_control"}"#,
             ClientMsg::ReleaseControl {},
+        ),
+        (
+            r#"{"type":"request_control"}"#,
+            ClientMsg::RequestControl { token: None },
+        ),
+        (
+            r#"{"type":"answer_control","accept":true}"#,
+            ClientMsg::AnswerControl { accept: true },
         ),
         (r#"{"type":"estop"}"#, ClientMsg::Estop {}),
         (

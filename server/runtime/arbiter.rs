@@ -32,6 +32,8 @@ pub struct Arbiter {
     mode: Mode,
     /// Set when auto mode must end (the controller left, took over, changed mode): why.
     auto_end: Option<String>,
+    /// A watcher's pending request for control, for the controller to answer.
+    request: Option<ClientId>,
     /// The names clients gave, until they leave (bounded by the API's connection limit).
     names: std::collections::BTreeMap<ClientId, Arc<str>>,
 }
@@ -53,6 +55,7 @@ impl Arbiter {
             mode: Mode::Manual,
             auto_end: None,
             names: Default::default(),
+            request: None,
         }
     }
 
@@ -95,6 +98,60 @@ impl Arbiter {
     /// The name `client` gave, if it did.
     pub fn name_of(&self, client: ClientId) -> Option<Arc<str>> {
         self.names.get(&client).cloned()
+    }
+
+    /// Who asks the controller for control, while the request stands.
+    pub fn request(&self) -> Option<ClientId> {
+        self.request.filter(|_| self.controller.is_some())
+    }
+
+    /// `client` (authorised to control) asks for control: with nobody in control it takes
+    /// it at once; otherwise the controller is asked (a later request replaces an earlier).
+    pub fn request_control(
+        &mut self,
+        client: ClientId,
+        authorized: bool,
+    ) -> Result<(), ControlError> {
+        if !authorized {
+            return Err(ControlError::Unauthorized);
+        }
+        match self.controller {
+            None => self.take_control(client, true),
+            Some(c) if c == client => Ok(()),
+            Some(_) => {
+                tracing::info!(client = %client, "asks for control");
+                self.request = Some(client);
+                Ok(())
+            }
+        }
+    }
+
+    /// The controller answers the pending request: hand over control, or refuse.
+    pub fn answer(&mut self, client: ClientId, accept: bool) -> Result<(), ControlError> {
+        self.require(client)?;
+        let Some(to) = self.request.take() else {
+            return Err(ControlError::Unavailable(
+                "answer_control: nobody asks for control".into(),
+            ));
+        };
+        let (from_name, to_name) = (self.display(client), self.display(to));
+        if accept {
+            tracing::info!(from = %client, to = %to, "control handed over");
+            self.leave(format!("control handed over to {to_name}"));
+            self.controller = Some(to);
+            self.control_note =
+                Some(format!("control handed over by {from_name} to {to_name}").into());
+        } else {
+            self.control_note =
+                Some(format!("{from_name} kept control: {to_name}'s request was refused").into());
+        }
+        Ok(())
+    }
+
+    /// A client as people read it: its name if it gave one.
+    fn display(&self, client: ClientId) -> String {
+        self.name_of(client)
+            .map_or(client.to_string(), |n| n.to_string())
     }
 
     /// `client`'s operator gives a name.
@@ -141,6 +198,9 @@ impl Arbiter {
     /// `client` disconnected: if it was in control, the robot stops and everyone is told.
     pub fn gone(&mut self, client: ClientId) {
         self.names.remove(&client);
+        if self.request == Some(client) {
+            self.request = None;
+        }
         if self.controller != Some(client) {
             return;
         }
@@ -157,6 +217,7 @@ impl Arbiter {
     /// Nobody is in control any more; auto mode ends with `why`.
     fn leave(&mut self, why: String) {
         self.controller = None;
+        self.request = None;
         self.lapsed = None;
         self.mode = Mode::Manual;
         self.last_cmd = None;

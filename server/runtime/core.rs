@@ -30,6 +30,16 @@ pub enum Request {
     Release {
         client: ClientId,
     },
+    /// A watcher asks the controller for control.
+    RequestControl {
+        client: ClientId,
+        authorized: bool,
+    },
+    /// The controller hands control to the one who asked, or refuses.
+    AnswerControl {
+        client: ClientId,
+        accept: bool,
+    },
     Cmd {
         client: ClientId,
         twist: Twist,
@@ -146,6 +156,8 @@ impl Core {
         let r = match req {
             Request::TakeControl { client, authorized } => a.take_control(client, authorized),
             Request::Release { client } => a.release(client),
+            Request::RequestControl { client, authorized } => a.request_control(client, authorized),
+            Request::AnswerControl { client, accept } => a.answer(client, accept),
             Request::Gone { client } => {
                 a.gone(client);
                 Ok(())
@@ -346,6 +358,8 @@ impl Core {
                 .controller()
                 .and_then(|c| self.arbiter.name_of(c)),
             estop_by_name: self.arbiter.estop_by_name(),
+            control_request: self.arbiter.request(),
+            control_request_name: self.arbiter.request().and_then(|c| self.arbiter.name_of(c)),
             mode: self.arbiter.mode(),
             cmd_operator: judged,
             plan: self.auto.status(),

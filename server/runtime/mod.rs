@@ -62,6 +62,21 @@ impl ControlHandle {
         self.ask(Request::TakeControl { client, authorized }).await
     }
 
+    /// Asks the controller for control (takes it if nobody has it).
+    pub async fn request_control(
+        &self,
+        client: ClientId,
+        authorized: bool,
+    ) -> Result<(), ControlError> {
+        self.ask(Request::RequestControl { client, authorized })
+            .await
+    }
+
+    /// The controller answers the pending request for control.
+    pub async fn answer_control(&self, client: ClientId, accept: bool) -> Result<(), ControlError> {
+        self.ask(Request::AnswerControl { client, accept }).await
+    }
+
     pub async fn release_control(&self, client: ClientId) -> Result<(), ControlError> {
         self.ask(Request::Release { client }).await
     }

@@ -628,3 +628,68 @@ fn names_are_shown_for_the_controller_and_the_latch_and_go_with_their_client() {
         "a new session gives its name anew"
     );
 }
+
+#[test]
+fn a_watcher_asks_for_control_and_the_controller_hands_it_over_or_refuses() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    let ask = |c: &mut Core, who| {
+        c.handle(
+            Request::RequestControl {
+                client: who,
+                authorized: true,
+            },
+            t0,
+        )
+    };
+    let answer = |c: &mut Core, who, accept| {
+        c.handle(
+            Request::AnswerControl {
+                client: who,
+                accept,
+            },
+            t0,
+        )
+    };
+    // With nobody in control, asking is taking.
+    ask(&mut c, A).unwrap();
+    assert_eq!(c.state(t0).controller, Some(A));
+    cmd(&mut c, A, 0.3, 0.0, t0).unwrap();
+    // B asks: A still drives until it answers; only A may answer.
+    ask(&mut c, B).unwrap();
+    assert_eq!(c.state(t0).control_request, Some(B));
+    assert_eq!(source(&c, t0), CmdSource::Operator);
+    assert_eq!(answer(&mut c, B, true), Err(ControlError::NotInControl));
+    answer(&mut c, A, false).unwrap();
+    let st = c.state(t0);
+    assert_eq!((st.controller, st.control_request), (Some(A), None));
+    assert!(st.control_note.as_deref().unwrap().contains("refused"));
+    assert!(matches!(
+        answer(&mut c, A, true),
+        Err(ControlError::Unavailable(_))
+    ));
+    // B asks again and A hands over: B controls, from a stop.
+    ask(&mut c, B).unwrap();
+    answer(&mut c, A, true).unwrap();
+    let st = c.state(t0);
+    assert_eq!(st.controller, Some(B));
+    assert_eq!(st.cmd_source, CmdSource::Deadman, "B starts from a stop");
+    assert_eq!(
+        st.control_note.as_deref(),
+        Some("control handed over by client 1 to client 2")
+    );
+    // A request goes with its client, and a watcher without the token cannot ask.
+    ask(&mut c, A).unwrap();
+    c.handle(Request::Gone { client: A }, t0).unwrap();
+    assert_eq!(c.state(t0).control_request, None);
+    assert_eq!(
+        c.handle(
+            Request::RequestControl {
+                client: ClientId(3),
+                authorized: false
+            },
+            t0
+        ),
+        Err(ControlError::Unauthorized)
+    );
+}

@@ -201,6 +201,9 @@ pub struct RobotState {
     /// The names the controller and the e-stop's latcher gave, if they did.
     pub controller_name: Option<Arc<str>>,
     pub estop_by_name: Option<Arc<str>>,
+    /// Who asks the controller for control, and its name.
+    pub control_request: Option<ClientId>,
+    pub control_request_name: Option<Arc<str>>,
     pub mode: Mode,
     /// The operator's command after limits, before assist: what the predictor judges.
     pub cmd_operator: Twist,

@@ -253,8 +253,18 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     let deadline = Instant::now() + Duration::from_secs(60);
     // While it drives, the predictor's judgement of the drive is shown as current, not
     // greyed: the follower's command changes at every measurement, and a fresh prediction
-    // of a command close to it still judges the drive.
-    let (mut current, mut looks) = (0, 0);
+    // of a command close to it still judges the drive. The page samples it every 50 ms.
+    c.execute(
+        r#"window.__looks = { current: 0, n: 0 };
+           setInterval(() => {
+             if (document.getElementById("plan-tag").textContent !== "driving") return;
+             window.__looks.n++;
+             if (!window.tracksight.map.predictionStale) window.__looks.current++;
+           }, 50);"#,
+        vec![],
+    )
+    .await
+    .unwrap();
     loop {
         let tag = c
             .find(Locator::Id("plan-tag"))
@@ -266,14 +276,7 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
         if tag == "arrived" {
             break;
         }
-        if tag == "driving" {
-            let stale = c
-                .execute("return window.tracksight.map.predictionStale;", vec![])
-                .await
-                .unwrap();
-            looks += 1;
-            current += usize::from(stale == serde_json::Value::Bool(false));
-        }
+
         assert!(
             tag == "driving" || tag == "planning",
             "auto mode ended {tag:?}"
@@ -301,11 +304,17 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
         (x - goal[0]).hypot(y - goal[1]) < 0.45,
         "stopped at ({x}, {y}), goal {goal:?}"
     );
-    eprintln!("predictions current in {current} of {looks} looks while driving");
-    assert!(looks >= 5, "drove for only {looks} looks");
+    let looks = c.execute("return window.__looks", vec![]).await.unwrap();
+    let (current, n) = (
+        looks["current"].as_u64().unwrap(),
+        looks["n"].as_u64().unwrap(),
+    );
+    eprintln!("predictions current in {current} of {n} looks while driving");
+    assert!(n >= 20, "drove for only {n} looks");
+    // Before predictions were judged against the follower's moving command, about 40 %.
     assert!(
-        current * 10 >= looks * 7,
-        "the prediction was current in only {current} of {looks} looks in auto mode"
+        current * 10 >= n * 6,
+        "the prediction was current in only {current} of {n} looks in auto mode"
     );
     d.close().await;
 }

@@ -313,8 +313,8 @@ async fn a_watching_dashboard_names_the_gamepad_in_control() {
 }
 
 /// A watcher is not offered what it cannot use, and the latch says who pressed it: with
-/// another client in control, Take control is disabled and Reset e-stop is not shown; the
-/// banner names who latched the e-stop and who may reset it.
+/// another client in control, Take control becomes Ask for control and Reset e-stop is not
+/// shown; the banner names who latched the e-stop and who may reset it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_watcher_is_offered_only_what_it_can_use_and_the_latch_names_who_pressed_it() {
     let d = Dashboard::open(flat()).await;
@@ -332,7 +332,8 @@ async fn a_watcher_is_offered_only_what_it_can_use_and_the_latch_names_who_press
     })
     .await;
     let take = c.find(Locator::Id("take-control")).await.unwrap();
-    assert!(!take.is_enabled().await.unwrap(), "Take control while held");
+    // While another holds control, the button asks for it instead of failing.
+    assert_eq!(take.text().await.unwrap(), "Ask for control");
     op.send(serde_json::json!({"type": "estop"})).await;
     let banner = wait_text(c, "banner", "the latch named", |t| {
         t.contains(&format!("E-stop latched by client {id}"))
@@ -467,5 +468,73 @@ async fn operators_are_named_to_everyone() {
         .await
         .unwrap();
     assert_eq!(kept, "Bob");
+    d.close().await;
+}
+
+/// A watcher asks for control; the controller refuses, then hands over: the page becomes
+/// the controller, and the other client is told who has it now.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_watcher_asks_for_control_and_is_refused_then_handed_it() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    let mut op = crate::util::Client::connect(&d.server).await;
+    op.send(serde_json::json!({"type": "name", "name": "Alice"}))
+        .await;
+    op.take_control().await;
+    wait_text(c, "take-control", "the ask button", |t| {
+        t == "Ask for control"
+    })
+    .await;
+    let page_id = c
+        .execute("return window.tracksight.state.clientId", vec![])
+        .await
+        .unwrap();
+    let ask = || async {
+        click_id(c, "take-control").await;
+        wait_text(c, "control-status", "the asking said", |t| {
+            t.starts_with("Asked for control: waiting for Alice")
+        })
+        .await;
+    };
+    ask().await;
+    let asked = op
+        .wait_for(Duration::from_secs(2), "the request", |v| {
+            v["type"] == "control" && v["request_from"] == page_id
+        })
+        .await;
+    assert_eq!(asked["controller_name"], "Alice", "{asked}");
+    op.send(serde_json::json!({"type": "answer_control", "accept": false}))
+        .await;
+    wait_text(c, "control-hint", "the refusal said", |t| {
+        t.contains("refused")
+    })
+    .await;
+    wait_text(c, "take-control", "asking again possible", |t| {
+        t == "Ask for control"
+    })
+    .await;
+    ask().await;
+    op.send(serde_json::json!({"type": "answer_control", "accept": true}))
+        .await;
+    wait_text(c, "control-status", "control handed over", |t| {
+        t.starts_with("You are in control")
+    })
+    .await;
+    op.wait_for(Duration::from_secs(2), "the handover", |v| {
+        v["type"] == "control" && v["controller"] == page_id && v["you"] == false
+    })
+    .await;
+    // Now the page is asked: it sees who asks, and its Hand over button passes control.
+    op.send(serde_json::json!({"type": "request_control"}))
+        .await;
+    wait_text(c, "control-request-text", "the request shown", |t| {
+        t == "Alice asks for control"
+    })
+    .await;
+    click_id(c, "hand-over").await;
+    op.wait_for(Duration::from_secs(2), "control back", |v| {
+        v["type"] == "control" && v["you"] == true
+    })
+    .await;
     d.close().await;
 }
