@@ -100,48 +100,27 @@ pub(super) async fn handle_text(
             c.cmd(me, Twist::new(v, w), seq).await
         }
         ClientMsg::TakeControl { token } => {
-            let ip = peer_ip(s, me);
-            match auth::verdict(s, ip, token.as_deref(), Need::Control, "take_control") {
+            match may_control(s, me, token.as_deref(), "take_control") {
                 Ok(()) => c.take_control(me, true).await,
-                Err(r) => {
-                    return later(
-                        out,
-                        r.delay,
-                        ServerMsg::error(r.error.code, r.error.message),
-                    )
-                }
+                Err(r) => return refused(out, r),
             }
         }
         ClientMsg::EstopReset { token } => {
             // Who may clear the latch when nobody is in control: who could take control.
-            let ip = peer_ip(s, me);
-            let authorized = auth::exempt(s, ip, Need::Control)
+            let authorized = auth::exempt(s, peer_ip(s, me), Need::Control)
                 || match token.as_deref() {
-                    Some(t) => match auth::verdict(s, ip, Some(t), Need::Control, "estop_reset") {
+                    Some(t) => match may_control(s, me, Some(t), "estop_reset") {
                         Ok(()) => true,
-                        Err(r) => {
-                            return later(
-                                out,
-                                r.delay,
-                                ServerMsg::error(r.error.code, r.error.message),
-                            )
-                        }
+                        Err(r) => return refused(out, r),
                     },
                     None => false,
                 };
             c.estop_reset(me, authorized).await
         }
         ClientMsg::RequestControl { token } => {
-            let ip = peer_ip(s, me);
-            match auth::verdict(s, ip, token.as_deref(), Need::Control, "request_control") {
+            match may_control(s, me, token.as_deref(), "request_control") {
                 Ok(()) => c.request_control(me, true).await,
-                Err(r) => {
-                    return later(
-                        out,
-                        r.delay,
-                        ServerMsg::error(r.error.code, r.error.message),
-                    )
-                }
+                Err(r) => return refused(out, r),
             }
         }
         ClientMsg::AnswerControl { accept } => c.answer_control(me, accept).await,
@@ -202,6 +181,25 @@ pub(super) async fn handle_text(
         }
     };
     result.err().and_then(|e| error(e.code(), e))
+}
+
+/// Whether `me` may control with `token` (the loopback rule, or the token).
+fn may_control(
+    s: &ApiState,
+    me: ClientId,
+    token: Option<&str>,
+    what: &str,
+) -> Result<(), auth::Refusal> {
+    auth::verdict(s, peer_ip(s, me), token, Need::Control, what)
+}
+
+/// The reply to a refusal: now, or after a guesser's delay (through `out`).
+fn refused(out: &mpsc::Sender<Message>, r: auth::Refusal) -> Option<ServerMsg> {
+    later(
+        out,
+        r.delay,
+        ServerMsg::error(r.error.code, r.error.message),
+    )
 }
 
 /// The address client `me` connected from.

@@ -660,11 +660,6 @@ impl RobotWorld {
         }
         found
     }
-
-    /// Whether the hull touches the terrain or an obstacle now.
-    pub fn hull_in_contact(&self) -> bool {
-        self.hull_contact().is_some()
-    }
 }
 
 /// A hull contact closer than this (m; negative = penetrating) is a collision. Rapier's

@@ -266,7 +266,7 @@ fn hitting_a_wall_is_a_hull_contact() {
         },
     )
     .unwrap();
-    assert!(!w.hull_in_contact());
+    assert_eq!(w.hull_contact(), None);
     run(&mut w, Twist::new(0.5, 0.0), 3.0);
     assert_eq!(w.hull_contact(), Some(Contact::Obstacle));
     assert!(w.pose().x < 3.8, "went through the wall: {}", w.pose().x);

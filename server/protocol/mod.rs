@@ -199,11 +199,7 @@ impl ServerMsg {
     }
 
     pub fn error(code: &str, message: impl std::fmt::Display) -> Self {
-        ServerMsg::Error(ErrorMsg {
-            code: code.to_string(),
-            message: message.to_string(),
-            client: None,
-        })
+        ServerMsg::Error(ErrorMsg::new(code, message))
     }
 }
 
@@ -470,6 +466,17 @@ pub struct ErrorMsg {
     /// In a recording: the client that was told.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub client: Option<ClientId>,
+}
+
+impl ErrorMsg {
+    /// An error for the client it is sent to (`client` is filled in only when recorded).
+    pub fn new(code: &str, message: impl std::fmt::Display) -> Self {
+        ErrorMsg {
+            code: code.to_string(),
+            message: message.to_string(),
+            client: None,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]

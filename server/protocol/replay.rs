@@ -64,11 +64,7 @@ impl ReplayServerMsg {
     }
 
     pub fn error(code: &str, message: impl std::fmt::Display) -> Self {
-        ReplayServerMsg::Error(ErrorMsg {
-            code: code.to_string(),
-            message: message.to_string(),
-            client: None,
-        })
+        ReplayServerMsg::Error(ErrorMsg::new(code, message))
     }
 }
 

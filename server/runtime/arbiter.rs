@@ -359,8 +359,10 @@ impl Arbiter {
         if self.mode == Mode::Auto && self.controller.is_some() {
             return (auto_cmd, CmdSource::Auto);
         }
+        if self.controller.is_none() {
+            return (Twist::ZERO, CmdSource::Idle);
+        }
         match self.fresh_cmd(now) {
-            _ if self.controller.is_none() => (Twist::ZERO, CmdSource::Idle),
             Some(cmd) => match (self.mode == Mode::Assist).then(|| assist(cmd)).flatten() {
                 Some(blended) => (blended, CmdSource::Assist),
                 None => (cmd, CmdSource::Operator),
@@ -381,9 +383,10 @@ impl Arbiter {
         self.fresh_cmd(now)
     }
 
-    /// The controller's command, if it came within the deadman.
+    /// The controller's command, if it came within the deadman (callers check that there
+    /// is a controller).
     fn fresh_cmd(&self, now: Instant) -> Option<Twist> {
         let (cmd, at) = self.last_cmd?;
-        (self.controller.is_some() && now.duration_since(at) <= self.params.deadman).then_some(cmd)
+        (now.duration_since(at) <= self.params.deadman).then_some(cmd)
     }
 }
