@@ -65,9 +65,17 @@ fn bench(c: &mut Criterion) {
         y: 6.3,
         yaw: std::f64::consts::FRAC_PI_2,
     });
-    c.bench_function("suggest a safe command (fan of 14 on all cores)", |b| {
-        b.iter(|| tracksight::runtime::predict::closest_safe(&p, &facing, Twist::new(0.5, 0.0)))
-    });
+    {
+        use tracksight::runtime::predict::{assist_command, closest_safe, Judge};
+        let cmd = Twist::new(0.5, 0.0);
+        c.bench_function("suggest a safe command (fan of 17 on all cores)", |b| {
+            b.iter(|| closest_safe(&p, &facing, cmd, Judge::Held))
+        });
+        let s = closest_safe(&p, &facing, cmd, Judge::Held);
+        c.bench_function("assist's command (then-stop checks on all cores)", |b| {
+            b.iter(|| assist_command(&p, &facing, cmd, s.as_ref(), 0.5, 1.0))
+        });
+    }
 
     // Distribution over the cases, and throughput on all cores.
     let mut ms: Vec<f64> = Vec::new();

@@ -17,6 +17,10 @@ use std::time::Instant;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 
+/// The live predictor counts passing within this of an obstacle (m) as a collision: the
+/// operator is warned, and assist steers, with a margin for what the model gets wrong.
+pub const LIVE_CLEARANCE_M: f64 = 0.10;
+
 /// Runs the server on `listener` until `shutdown` completes.
 pub async fn run(
     config: ServeConfig,
@@ -55,7 +59,10 @@ pub async fn run_with_pad(
         Predictor::new(
             config.terrain.clone(),
             config.robot.clone(),
-            PredictParams::default(),
+            PredictParams {
+                clearance_m: LIVE_CLEARANCE_M,
+                ..PredictParams::default()
+            },
         )
         .context("cannot place the predictor's robot anywhere on this terrain")?,
     );
@@ -80,10 +87,7 @@ pub async fn run_with_pad(
         obstacles: Arc::new(config.terrain.obstacles.clone()),
         controller: plan_params.controller,
         stuck: crate::control::follow::StuckParams::default(),
-        half_size_m: [
-            config.robot.chassis.length_m / 2.0,
-            config.robot.chassis.width_m / 2.0,
-        ],
+        half_size_m: config.robot.chassis.half_extents(),
     };
     let (control, control_task) = runtime::spawn(
         link,

@@ -43,6 +43,17 @@ pub struct PlanarPose {
     pub yaw: f64,
 }
 
+impl PlanarPose {
+    /// Corners of a rectangle of half extents `half` (along, across) centred here and
+    /// turned with the pose, in order around it: a robot's footprint.
+    pub fn rectangle(&self, half: [f64; 2]) -> [(f64, f64); 4] {
+        let (c, s) = (self.yaw.cos(), self.yaw.sin());
+        let corner = |dx: f64, dy: f64| (self.x + dx * c - dy * s, self.y + dx * s + dy * c);
+        let [l, w] = half;
+        [corner(l, w), corner(l, -w), corner(-l, -w), corner(-l, w)]
+    }
+}
+
 impl std::str::FromStr for PlanarPose {
     type Err = String;
 

@@ -25,7 +25,9 @@ export function updatePrediction() {
   }
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
   const ms = (x) => (x < 10 ? x.toFixed(1) : Math.round(x).toString());
-  $("pred-lead").textContent = p && p.lead_s > 0 ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms (link delay ${ms(p.delay_ms)} ms each way)` : "";
+  $("pred-lead").textContent = p && p.lead_s > 0
+    ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms${p.delay_ms != null ? ` (link delay ${ms(p.delay_ms)} ms each way)` : ""}`
+    : "";
 
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";

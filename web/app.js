@@ -12,6 +12,7 @@
 //   panels.js     telemetry, attitude, legend, terrain, slip and recording cards
 //   camerafeed.js the Camera card
 //   replay.js     replay mode and its controls
+//   layout.js     what folds away on small screens
 
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
@@ -24,6 +25,7 @@ import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.
 import { drawSlip, renderLegend, updatePanels, updateRecording, updateTerrain } from "./panels.js";
 import { drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
+import { installLayout } from "./layout.js";
 
 // For scripts and the browser tests: where a world point is on screen, what the page knows.
 window.tracksight = { map, state };
@@ -189,6 +191,7 @@ $("estop-reset").onclick = () => send(TOKEN ? { type: "estop_reset", token: TOKE
 $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
 installMapControls();
+installLayout();
 $("adrc").onchange = () => send({ type: "adrc", enabled: $("adrc").checked });
 window.addEventListener("resize", () => map.resize());
 

@@ -4,8 +4,13 @@
 // null when assist is off; "ASSIST on" while it leaves the command alone.
 export function assistText(t) {
   if (!t || t.mode !== "assist") return null;
-  if (t.cmd_source !== "assist") return "ASSIST on: your command is safe";
   const op = t.cmd_operator || t.cmd, cmd = t.cmd;
+  if (t.cmd_source === "assist_wait") {
+    const still = Math.abs(cmd.v) < 0.02 && Math.abs(cmd.w) < 0.02;
+    return still ? "ASSIST: checking your command, holding still"
+      : "ASSIST: checking your command, holding the last safe one";
+  }
+  if (t.cmd_source !== "assist") return "ASSIST on: your command is safe";
   const parts = [];
   if (Math.abs(op.v) > 0.02) {
     const r = Math.max(0, cmd.v / op.v);

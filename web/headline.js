@@ -23,9 +23,9 @@ export function phrase(f) {
 export function describe(kind, contact, ttf) {
   if (ttf != null && ttf <= NOW_S) {
     if (kind === "collision") {
-      return contact === "ground"
-        ? "<b>BELLY ON THE GROUND</b> now: the hull rests on the terrain (high centering)"
-        : "<b>IN CONTACT</b> with an obstacle now";
+      if (contact === "ground") return "<b>BELLY ON THE GROUND</b> now: the hull rests on the terrain (high centering)";
+      if (contact === "near") return "<b>TOO CLOSE</b> to an obstacle now: within the safety margin";
+      return "<b>IN CONTACT</b> with an obstacle now";
     }
     if (kind === "tipover") return "<b>TIPPED</b> past the limit now";
     if (kind === "stuck") return "<b>STUCK</b> now: commanded but not moving";

@@ -45,6 +45,9 @@ function tint(f) {
   return stops[stops.length - 1][1];
 }
 
+// Metres across the shorter side of the view when it first closes in on the robot.
+export const CLOSE_M = 12;
+
 export class TerrainMap {
   constructor(canvas) {
     this.canvas = canvas;
@@ -64,6 +67,8 @@ export class TerrainMap {
     this.trail = [];
     this.renderBase();
     this.fit();
+    // Once the robot shows up, the view closes in on it (a useful zoom, following).
+    this.closeInPending = true;
   }
 
   setRobot(desc) {
@@ -254,6 +259,7 @@ export class TerrainMap {
     ctx.fillStyle = "#0c0f12";
     ctx.fillRect(0, 0, w, h);
     if (!this.terrain || !this.base) return;
+    if (this.closeInPending && this.robot) this.closeIn(w, h);
     if (this.follow && this.robot) this.keepInView(w, h);
     const t = this.terrain;
     const [sx, sy] = this.toScreen(t.origin[0], t.origin[1] + (t.ny - 1) * t.resolution);
@@ -270,6 +276,17 @@ export class TerrainMap {
     this.drawPrediction(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
+  }
+
+  // The robot in the middle, about CLOSE_M metres across the shorter side of the view
+  // (never zoomed out past the whole map): large enough to read, far enough to look ahead.
+  closeIn(w, h) {
+    this.closeInPending = false;
+    if (!this.follow) return;
+    const fitScale = this.view.scale;
+    this.view.cx = this.robot.x;
+    this.view.cy = this.robot.y;
+    this.view.scale = Math.max(fitScale, Math.min(w, h) / CLOSE_M);
   }
 
   // Soft follow: recentre only when the robot leaves the middle 60 % of the view.

@@ -21,7 +21,7 @@ export function updatePanels(t) {
   bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
   bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
   const src = $("cmd-source");
-  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost", unsupervised: "operator not answering: stopped" }[t.cmd_source] || t.cmd_source;
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", assist_wait: "assist: checking", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost", unsupervised: "operator not answering: stopped" }[t.cmd_source] || t.cmd_source;
   if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
   src.dataset.source = t.cmd_source;
   $("meas-v").textContent = `${fix(t.twist.v)} m/s`;
@@ -123,6 +123,9 @@ export function updateRecording(r) {
     ? `${file} · ${r.written} msgs${r.dropped ? ` · ${r.dropped} dropped` : ""}`
     : file ? `saved ${file} (${r.written} msgs)` : `not recording (to ${r.dir})`;
   $("record-status").title = r.file || r.dir || "";
+  const tag = $("record-tag");
+  tag.textContent = r.error ? "FAILED" : r.on ? "● REC" : "off";
+  tag.dataset.on = String(!!r.on);
 }
 
 // The Terrain card: the label, a bar per known terrain's score, the window's state.

@@ -51,7 +51,7 @@ export function showAssist(t) {
   const text = state.replay ? null : assistText(t);
   const pill = $("assist-state");
   pill.hidden = !text;
-  if (text) setPill("assist-state", t.cmd_source === "assist" ? "acting" : "ok", text);
+  if (text) setPill("assist-state", t.cmd_source.startsWith("assist") ? "acting" : "ok", text);
 }
 
 export function updateControl() {

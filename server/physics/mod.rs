@@ -81,6 +81,9 @@ pub enum Contact {
     Ground,
     /// An obstacle.
     Obstacle,
+    /// Not touching, but nearer an obstacle than the predictor's clearance (a margin for
+    /// the model's errors): the predictor's judgement, never a physical contact.
+    Near,
 }
 
 /// Why the world could not be built or the robot placed in it.
@@ -337,16 +340,8 @@ impl RobotWorld {
     ) -> Result<(), PlaceError> {
         let terrain = self.terrain.clone();
         let b = terrain.bounds();
-        let half_l = self.robot.chassis.length_m / 2.0;
-        let half_w = self.robot.chassis.width_m / 2.0;
-        let (cy, sy) = (at.yaw.cos(), at.yaw.sin());
-        let corner = |dx: f64, dy: f64| (at.x + dx * cy - dy * sy, at.y + dx * sy + dy * cy);
-        let corners = [
-            corner(half_l, half_w),
-            corner(half_l, -half_w),
-            corner(-half_l, -half_w),
-            corner(-half_l, half_w),
-        ];
+        let [half_l, half_w] = self.robot.chassis.half_extents();
+        let corners = at.rectangle([half_l, half_w]);
         if corners.iter().any(|&(x, y)| !terrain.contains(x, y)) {
             return Err(PlaceError::OffMap {
                 x: at.x,
@@ -367,14 +362,12 @@ impl RobotWorld {
             }
         }
         // Plane through the footprint: pitch from front/back, roll from left/right.
-        let h = |dx: f64, dy: f64| {
-            let (x, y) = corner(dx, dy);
-            terrain.height_at(x, y)
-        };
-        let front = (h(half_l, half_w) + h(half_l, -half_w)) / 2.0;
-        let back = (h(-half_l, half_w) + h(-half_l, -half_w)) / 2.0;
-        let left = (h(half_l, half_w) + h(-half_l, half_w)) / 2.0;
-        let right = (h(half_l, -half_w) + h(-half_l, -half_w)) / 2.0;
+        // Corners front-left, front-right, rear-right, rear-left.
+        let h = corners.map(|(x, y)| terrain.height_at(x, y));
+        let front = (h[0] + h[1]) / 2.0;
+        let back = (h[2] + h[3]) / 2.0;
+        let left = (h[0] + h[3]) / 2.0;
+        let right = (h[1] + h[2]) / 2.0;
         let pitch = -((front - back) / (2.0 * half_l)).atan();
         let roll = ((left - right) / (2.0 * half_w)).atan();
         let rot = Rotation::from_euler(EulerRot::ZYX, at.yaw as f32, pitch as f32, roll as f32);

@@ -9,7 +9,7 @@
 use crate::geom::{wrap_angle, PlanarPose, Pose, Twist};
 use crate::physics::{Contact, PhysicsParams, PlaceError, RobotWorld};
 use crate::robot::RobotDescription;
-use crate::terrain::Terrain;
+use crate::terrain::{BoxObstacle, Terrain};
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -36,6 +36,10 @@ pub struct PredictParams {
     /// Velocity solver iterations per step. Default 2: half the cost of rapier's 4, and
     /// the end point of a 3 s prediction moves by about a centimetre (see `eval`).
     pub solver_iterations: usize,
+    /// The hull coming closer than this to an obstacle counts as a collision (m). Default
+    /// 0: only contact does. The live predictor keeps 0.10 so that assist leaves a margin
+    /// for what the model gets wrong.
+    pub clearance_m: f64,
 }
 
 impl Default for PredictParams {
@@ -49,6 +53,7 @@ impl Default for PredictParams {
             min_judged_speed: 0.05,
             budget: Duration::from_millis(80),
             solver_iterations: 2,
+            clearance_m: 0.0,
         }
     }
 }
@@ -102,8 +107,9 @@ pub struct Failure {
     pub t: f64,
     pub x: f64,
     pub y: f64,
-    /// For a collision, what the hull hits: `obstacle`, or `ground` (the belly on a ridge
-    /// or a step: high centering); null otherwise.
+    /// For a collision, what the hull hits: `obstacle`, `ground` (the belly on a ridge or
+    /// a step: high centering), or `near` (it comes within the clearance of an obstacle);
+    /// null otherwise.
     pub contact: Option<Contact>,
 }
 
@@ -252,6 +258,17 @@ impl Predictor {
     /// Simulates `horizon_s` ahead from `start` under `cmd` held constant (clamped to the
     /// robot's limits as the control path would).
     pub fn predict(&self, start: &StartState, cmd: Twist) -> Prediction {
+        self.simulate(start, cmd, None)
+    }
+
+    /// Whether the robot can still stop safely after obeying `cmd` for `commit_s`: `cmd`
+    /// held that long, then a stop to the horizon. Assist sends only commands that pass
+    /// this, re-judged before the commitment runs out.
+    pub fn predict_then_stop(&self, start: &StartState, cmd: Twist, commit_s: f64) -> Prediction {
+        self.simulate(start, cmd, Some(commit_s))
+    }
+
+    fn simulate(&self, start: &StartState, cmd: Twist, stop_at: Option<f64>) -> Prediction {
         let began = Instant::now();
         let deadline = began + self.params.budget;
         let p = self.params;
@@ -290,17 +307,22 @@ impl Predictor {
         let steps = (p.horizon_s / p.dt_s).round() as usize;
         let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
         let adrc = crate::estimate::AdrcParams::default();
+        let mut held = cmd;
         for k in 1..=steps {
             if Instant::now() > deadline {
                 return done(Verdict::Unknown, None, trajectory, began);
             }
-            let moving = cmd.v != 0.0 || cmd.w != 0.0;
+            if stop_at.is_some_and(|s| (k - 1) as f64 * p.dt_s >= s) && held != Twist::ZERO {
+                held = Twist::ZERO;
+                monitor.set_cmd(held);
+            }
+            let moving = held.v != 0.0 || held.w != 0.0;
             let applied = match self.correction {
                 Some(c) if moving => {
                     let yaw = world.pose().yaw;
-                    crate::estimate::modify(cmd, yaw, c.alpha, c.beta, &adrc, &robot.limits)
+                    crate::estimate::modify(held, yaw, c.alpha, c.beta, &adrc, &robot.limits)
                 }
-                _ => cmd,
+                _ => held,
             };
             world.step(applied);
             let t = k as f64 * p.dt_s;
@@ -331,6 +353,10 @@ pub struct FailureMonitor {
     window: usize,
     yaw_unwrapped: f64,
     last_yaw: f64,
+    /// With a clearance: the obstacles the hull can hit (taller than its ground
+    /// clearance), and the footprint's half extents.
+    near: Vec<BoxObstacle>,
+    half: [f64; 2],
 }
 
 impl FailureMonitor {
@@ -356,7 +382,43 @@ impl FailureMonitor {
             window,
             yaw_unwrapped: start.yaw,
             last_yaw: start.yaw,
+            near: if params.clearance_m > 0.0 {
+                let floor = robot.chassis.ground_clearance_m;
+                terrain
+                    .obstacles
+                    .iter()
+                    .filter(|o| o.center[2] + o.size[2] / 2.0 > floor)
+                    .copied()
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            half: robot.chassis.half_extents(),
         }
+    }
+
+    /// The command judged from now on (a prediction that stops after a while).
+    pub fn set_cmd(&mut self, cmd: Twist) {
+        self.cmd = cmd;
+    }
+
+    /// Whether the footprint at `pose` is within the clearance of an obstacle.
+    fn too_close(&self, pose: &Pose) -> bool {
+        if self.near.is_empty() {
+            return false;
+        }
+        let c = self.params.clearance_m;
+        let reach = self.half[0].hypot(self.half[1]) + c;
+        let at = PlanarPose {
+            x: pose.x,
+            y: pose.y,
+            yaw: pose.yaw,
+        };
+        let corners = at.rectangle(self.half);
+        self.near.iter().any(|o| {
+            let r = reach + (o.size[0] / 2.0).hypot(o.size[1] / 2.0);
+            (o.center[0] - pose.x).hypot(o.center[1] - pose.y) < r && o.gap(&corners) < c
+        })
     }
 
     /// Call once per step of `params.dt_s`, at time `t` after the start.
@@ -364,21 +426,23 @@ impl FailureMonitor {
     pub fn check(&mut self, t: f64, pose: Pose, hull: Option<Contact>) -> Option<Failure> {
         self.yaw_unwrapped += wrap_angle(pose.yaw - self.last_yaw);
         self.last_yaw = pose.yaw;
-        let fail = |kind| {
+        let fail = |kind, contact| {
             Some(Failure {
                 kind,
                 t,
                 x: pose.x,
                 y: pose.y,
-                contact: (kind == Verdict::Collision).then_some(hull).flatten(),
+                contact,
             })
         };
         let failure = if !(self.bounds_ok)(pose.x, pose.y) || pose.z < self.lowest_z {
-            fail(Verdict::OffMap)
+            fail(Verdict::OffMap, None)
         } else if pose.roll.abs() > self.max_roll || pose.pitch.abs() > self.max_pitch {
-            fail(Verdict::Tipover)
+            fail(Verdict::Tipover, None)
         } else if hull.is_some() {
-            fail(Verdict::Collision)
+            fail(Verdict::Collision, hull)
+        } else if self.too_close(&pose) {
+            fail(Verdict::Collision, Some(Contact::Near))
         } else if self.history.len() > self.window && {
             let (then, yaw_then) = self.history[0];
             is_stuck(
@@ -390,7 +454,7 @@ impl FailureMonitor {
                 self.yaw_unwrapped,
             )
         } {
-            fail(Verdict::Stuck)
+            fail(Verdict::Stuck, None)
         } else {
             None
         };

@@ -259,3 +259,39 @@ fn a_collision_says_whether_the_hull_hits_the_ground_or_an_obstacle() {
     assert_eq!(r.verdict, Verdict::OffMap);
     assert_eq!(r.failure.unwrap().contact, None);
 }
+
+#[test]
+fn passing_within_the_clearance_of_an_obstacle_is_a_collision() {
+    // A post whose side is 3 cm from the hull's flank as the robot drives past.
+    let mut t = Terrain::flat("post", 6.0, 0.1, 0.8);
+    let flank = RobotDescription::storm().chassis.width_m / 2.0;
+    t.obstacles.push(crate::terrain::BoxObstacle {
+        center: [3.5, 3.0 + flank + 0.03 + 0.1, 0.3],
+        size: [0.2, 0.2, 0.6],
+        yaw: 0.0,
+    });
+    let cmd = Twist::new(0.5, 0.0);
+    let contact_only = predictor(t.clone()).predict(&at(2.0, 3.0, 0.0), cmd);
+    assert_eq!(
+        contact_only.verdict,
+        Verdict::Ok,
+        "{:?}",
+        contact_only.failure
+    );
+    let careful = Predictor::new(
+        Arc::new(t),
+        storm(),
+        PredictParams {
+            clearance_m: 0.05,
+            ..PredictParams::default()
+        },
+    )
+    .unwrap()
+    .predict(&at(2.0, 3.0, 0.0), cmd);
+    assert_eq!(careful.verdict, Verdict::Collision);
+    let f = careful.failure.unwrap();
+    assert_eq!(f.contact, Some(Contact::Near));
+    // Reported where the front corner comes within 5 cm of the post's near face.
+    let front = f.x + RobotDescription::storm().chassis.length_m / 2.0;
+    assert!((3.35..3.5).contains(&front), "{f:?}");
+}

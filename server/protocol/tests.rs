@@ -172,6 +172,7 @@ fn a_live_prediction_on_the_wire() {
             time_to_failure: Some(1.5),
         },
         suggestion: None,
+        assist: None,
         lead_s: 0.0,
         delay_ms: None,
     });

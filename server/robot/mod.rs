@@ -40,6 +40,13 @@ pub struct Chassis {
     pub com_height_m: f64,
 }
 
+impl Chassis {
+    /// Half the length and half the width (m): the footprint's half extents.
+    pub fn half_extents(&self) -> [f64; 2] {
+        [self.length_m / 2.0, self.width_m / 2.0]
+    }
+}
+
 /// The two tracks and their drives.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]

@@ -345,7 +345,7 @@ impl Arbiter {
         now: Instant,
         link_lost: bool,
         auto_cmd: Twist,
-        assist: impl Fn(Twist) -> Option<Twist>,
+        assist: impl Fn(Twist) -> Option<(Twist, CmdSource)>,
     ) -> (Twist, CmdSource) {
         if self.estop {
             return (Twist::ZERO, CmdSource::Estop);
@@ -364,7 +364,7 @@ impl Arbiter {
         }
         match self.fresh_cmd(now) {
             Some(cmd) => match (self.mode == Mode::Assist).then(|| assist(cmd)).flatten() {
-                Some(blended) => (blended, CmdSource::Assist),
+                Some(assisted) => assisted,
                 None => (cmd, CmdSource::Operator),
             },
             None => (Twist::ZERO, CmdSource::Deadman),

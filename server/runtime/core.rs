@@ -14,10 +14,33 @@ use super::types::{
 };
 use crate::bridge::{LinkHealth, RobotCommand, RobotExtras};
 use crate::geom::{Pose, Twist};
+use crate::predict::Verdict;
 use crate::robot::Limits;
 use crate::sim::RobotSample;
+use std::cell::Cell;
 use std::sync::Arc;
 use std::time::Instant;
+
+/// A verdict on one command covers another this close to it (m/s, rad/s): a joystick's
+/// command wanders a little between two predictions.
+const COVER: Twist = Twist { v: 0.05, w: 0.15 };
+
+fn covers(judged: Twist, cmd: Twist) -> bool {
+    (judged.v - cmd.v).abs() <= COVER.v && (judged.w - cmd.w).abs() <= COVER.w
+}
+
+/// `held`, but in each axis no further than `cmd` goes in the same direction (and nothing
+/// where they disagree): holding never does more than the operator asks.
+fn no_more_than(held: Twist, cmd: Twist) -> Twist {
+    let axis = |h: f64, c: f64| {
+        if h * c > 0.0 {
+            h.signum() * h.abs().min(c.abs())
+        } else {
+            0.0
+        }
+    };
+    Twist::new(axis(held.v, cmd.v), axis(held.w, cmd.w))
+}
 
 /// What a client asks the control loop.
 #[derive(Debug, Clone, PartialEq)]
@@ -100,6 +123,10 @@ pub struct Core {
     extras: Arc<RobotExtras>,
     /// The live prediction, for assist mode.
     prediction: Option<Arc<LivePrediction>>,
+    /// The command assist last decided on a verdict, and when (what it holds while the
+    /// predictor judges a new command). A cell: deciding the command is a read of the
+    /// core everywhere else.
+    assist_last: Cell<Option<(Twist, Instant)>>,
     seq: u64,
     pub(super) pose_jumps: u64,
     pub(super) pose_jump: Option<Arc<PoseJump>>,
@@ -124,6 +151,7 @@ impl Core {
             health: LinkHealth::default(),
             extras: Arc::default(),
             prediction: None,
+            assist_last: Cell::new(None),
             seq: 0,
             pose_jumps: 0,
             pose_jump: None,
@@ -275,25 +303,42 @@ impl Core {
         (self.estimation.modify(cmd, source, &self.limits), source)
     }
 
-    /// In assist mode, with a fresh prediction of `cmd` that fails and a safe suggestion:
-    /// `cmd + a · (suggestion − cmd)`, where `a` grows from 0 for a failure at the horizon
-    /// (alert level 0.2) to 1 for one 1.75 s away or closer (level 0.6): the operator keeps
-    /// control of everything that is not heading for a failure.
-    fn assisted(&self, cmd: Twist, now: Instant) -> Option<Twist> {
-        let p = self.prediction.as_ref()?;
-        let age = now.duration_since(self.started).as_secs_f64() - p.t;
-        let fresh = age < self.params.assist_fresh.as_secs_f64();
-        let same =
-            (p.prediction.cmd.v - cmd.v).abs() < 1e-9 && (p.prediction.cmd.w - cmd.w).abs() < 1e-9;
-        let s = p.suggestion.as_ref()?;
-        if !(fresh && same && p.alert.level > 0.0) {
-            return None;
-        }
-        let a = ((p.alert.level - 0.2) / 0.4).clamp(0.0, 1.0);
-        self.limits.clamp(Twist::new(
-            cmd.v + a * (s.cmd.v - cmd.v),
-            cmd.w + a * (s.cmd.w - cmd.w),
-        ))
+    /// Assist mode's command (`None`: `cmd` passes as it is):
+    /// - a fresh verdict on (nearly) `cmd` that it is safe: `cmd` passes;
+    /// - one that it fails: the predictor's [`assist`](LivePrediction::assist) command, one
+    ///   the robot can obey for a second and still stop safely (`cmd` itself while that
+    ///   holds), or a stop;
+    /// - no current verdict (`cmd` just changed, the predictor is late, or it ran out of
+    ///   time): the last command assist decided on a verdict, never beyond what `cmd` asks,
+    ///   for up to `assist_hold`; then a stop. An unjudged command never reaches the robot.
+    fn assisted(&self, cmd: Twist, now: Instant) -> Option<(Twist, CmdSource)> {
+        let elapsed = now.duration_since(self.started).as_secs_f64();
+        let fresh = self.params.assist_fresh.as_secs_f64();
+        let verdict = self.prediction.as_ref().filter(|p| {
+            elapsed - p.t < fresh
+                && covers(p.prediction.cmd, cmd)
+                && p.prediction.verdict != Verdict::Unknown
+        });
+        let Some(p) = verdict else {
+            if cmd == Twist::ZERO {
+                return None;
+            }
+            let held = self
+                .assist_last
+                .get()
+                .filter(|(_, at)| now.duration_since(*at) <= self.params.assist_hold)
+                .map_or(Twist::ZERO, |(out, _)| no_more_than(out, cmd));
+            return Some((held, CmdSource::AssistWait));
+        };
+        let out = if p.prediction.verdict.is_failure() {
+            p.assist
+                .and_then(|a| self.limits.clamp(a))
+                .unwrap_or(Twist::ZERO)
+        } else {
+            cmd
+        };
+        self.assist_last.set(Some((out, now)));
+        (out != cmd).then_some((out, CmdSource::Assist))
     }
 
     /// The link as the dashboard shows it: lost as soon as the bridge saw the robot go, or

@@ -113,7 +113,7 @@ impl Estimation {
         let moving = cmd.v.abs() > 1e-6 || cmd.w.abs() > 1e-6;
         let driven = matches!(
             source,
-            CmdSource::Operator | CmdSource::Assist | CmdSource::Auto
+            CmdSource::Operator | CmdSource::Assist | CmdSource::AssistWait | CmdSource::Auto
         );
         match self.correction_for(cmd) {
             Some(c) if moving && driven => {

@@ -23,6 +23,10 @@ pub struct LiveParams {
     /// Longest look-ahead for the link's delay (s); a longer delay is beyond help from
     /// prediction and the link is anyway stale by then. Default 1.
     pub max_lead_s: f64,
+    /// How long assist's command must be safe to obey before the robot brakes: no shorter
+    /// than the control loop's `assist_fresh` plus `assist_hold`, the longest a verdict is
+    /// acted on. Default 1 s.
+    pub commit: Duration,
 }
 
 impl Default for LiveParams {
@@ -31,6 +35,7 @@ impl Default for LiveParams {
             period: Duration::from_millis(100),
             still: 0.02,
             max_lead_s: 1.0,
+            commit: Duration::from_secs(1),
         }
     }
 }
@@ -84,22 +89,32 @@ pub struct LivePrediction {
     #[serde(flatten)]
     pub prediction: Prediction,
     pub alert: Alert,
-    /// The closest safe command, when the held one fails.
+    /// When the held command fails: the closest command that, held, does not.
     pub suggestion: Option<Prediction>,
-    /// How far ahead of the latest measurement the prediction starts (s): the link's
-    /// delay, where the bridge measures one (0 for the embedded robot).
+    /// When the held command fails in assist mode: what assist sends ([`assist_command`]).
+    pub assist: Option<Twist>,
+    /// How far ahead of the latest measurement the prediction starts (s): the
+    /// measurement's age, the link's round trip where the bridge measures one, and the
+    /// time the last prediction took to compute.
     pub lead_s: f64,
     /// The link's one-way delay, half the measured round trip (ms), if measured.
     pub delay_ms: Option<f64>,
 }
 
-/// Where the robot will be when a command sent now reaches it: the measurement is already
-/// `age` old and was taken half a round trip before it arrived, and the command takes
-/// another half to get there, so the pose is advanced by `age + rtt` holding the measured
-/// motion (an arc). `None` without a measured round trip.
-pub fn lead_s(rtt_ms: Option<f64>, age_ms: u64, max_s: f64) -> Option<f64> {
-    let rtt = rtt_ms.filter(|r| r.is_finite() && *r >= 0.0)?;
-    Some(((rtt + age_ms as f64) / 1000.0).min(max_s))
+/// Where the robot will be when the command decided on this prediction reaches it: the
+/// measurement is already `age` old and was taken half a round trip before it arrived, the
+/// prediction takes about as long as the last one (`compute_ms`), and the command takes
+/// another half round trip to get there; so the pose is advanced by `age + compute + rtt`
+/// holding the measured motion (an arc), at most `max_s`. Without a measured round trip
+/// (the embedded robot) the round trip counts as 0.
+pub fn lead_s(rtt_ms: Option<f64>, age_ms: u64, compute_ms: f64, max_s: f64) -> f64 {
+    let rtt = rtt_ms.filter(|r| r.is_finite() && *r >= 0.0).unwrap_or(0.0);
+    let compute = if compute_ms.is_finite() {
+        compute_ms.max(0.0)
+    } else {
+        0.0
+    };
+    ((rtt + age_ms as f64 + compute) / 1000.0).min(max_s)
 }
 
 /// `pose` moved for `dt` seconds at `twist` along an arc on the ground plane.
@@ -123,52 +138,82 @@ pub fn advance(pose: crate::geom::Pose, twist: Twist, dt: f64) -> crate::geom::P
     }
 }
 
-/// Commands near `cmd` to try when it fails: other turn rates at the same and at half the
-/// speed, backing off, and stopping. Merely slowing down on the same course is left out: it
-/// only moves the failure past the horizon.
+/// Commands near `cmd` to try when the robot could not stop safely after obeying it: other
+/// turn rates at the same and at half the speed, slowing down on the same course, backing
+/// off, and stopping.
 pub fn fan(cmd: Twist, max_v: f64, max_w: f64) -> Vec<Twist> {
-    let mut out = Vec::with_capacity(16);
-    let ws = [-1.0, -0.6, -0.3, 0.3, 0.6, 1.0];
+    let mut out = Vec::with_capacity(20);
     for scale in [1.0, 0.5] {
-        for dw in ws {
+        for dw in [-1.0, -0.6, -0.3, 0.3, 0.6, 1.0] {
             let w = (cmd.w + dw * max_w).clamp(-max_w, max_w);
             out.push(Twist::new(cmd.v * scale, w));
         }
     }
+    for scale in [0.75, 0.5, 0.25] {
+        out.push(Twist::new(cmd.v * scale, cmd.w));
+    }
     out.push(Twist::new(-0.3 * max_v * cmd.v.signum(), 0.0));
     out.push(Twist::ZERO);
+    out.retain(|c| *c != cmd);
     out.dedup();
     out
 }
 
 /// How far a suggestion is from what the operator asked for (normalised by the limits);
-/// a change of speed counts more than a change of heading, as operators prefer to steer.
+/// a change of speed counts three times a change of heading, as operators prefer to be
+/// steered round an obstacle than stopped short of it.
 pub fn distance(a: Twist, b: Twist, max_v: f64, max_w: f64) -> f64 {
-    1.5 * ((a.v - b.v) / max_v).abs() + ((a.w - b.w) / max_w).abs()
+    3.0 * ((a.v - b.v) / max_v).abs() + ((a.w - b.w) / max_w).abs()
 }
 
-/// Predicts a candidate far enough ahead to cover the ground the operator's command would:
-/// a slower candidate is judged over a longer horizon (up to twice), so that slowing down
-/// does not pass for safe merely because the failure moved past the horizon.
-fn judge(predictor: &Predictor, start: &StartState, cmd: Twist, candidate: Twist) -> Prediction {
-    let h = predictor.params().horizon_s;
-    let stretch = if candidate.v.abs() > 1e-6 {
-        (cmd.v.abs() / candidate.v.abs()).clamp(1.0, 2.0)
-    } else {
-        1.0
-    };
-    if stretch == 1.0 {
-        return predictor.predict(start, candidate);
+/// How a candidate command is judged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Judge {
+    /// Held to a horizon stretched to cover the ground the operator's command would (a
+    /// slower candidate up to twice as long), so that slowing down does not pass for safe
+    /// merely because the failure moved past the horizon: the suggestion the operator sees.
+    Held,
+    /// Obeyed for this long (s), then a stop to the horizon
+    /// ([`Predictor::predict_then_stop`]): what assist may send.
+    ThenStop(f64),
+}
+
+impl Judge {
+    fn run(
+        self,
+        predictor: &Predictor,
+        start: &StartState,
+        cmd: Twist,
+        candidate: Twist,
+    ) -> Prediction {
+        match self {
+            Judge::ThenStop(commit_s) => predictor.predict_then_stop(start, candidate, commit_s),
+            Judge::Held => {
+                let stretch = if candidate.v.abs() > 1e-6 {
+                    (cmd.v.abs() / candidate.v.abs()).clamp(1.0, 2.0)
+                } else {
+                    1.0
+                };
+                if stretch == 1.0 {
+                    return predictor.predict(start, candidate);
+                }
+                let mut p = predictor.clone();
+                p.set_horizon(predictor.params().horizon_s * stretch);
+                p.predict(start, candidate)
+            }
+        }
     }
-    let mut p = predictor.clone();
-    p.set_horizon(h * stretch);
-    p.predict(start, candidate)
 }
 
-/// Tries the candidates closest first, as many at a time as there are cores, and returns
-/// the first safe one: the safe command closest to `cmd`, usually without predicting the
-/// whole fan.
-pub fn closest_safe(predictor: &Predictor, start: &StartState, cmd: Twist) -> Option<Prediction> {
+/// The command of the fan around `cmd` closest to it that `judge` passes, or `None`. Tries
+/// the candidates closest first, as many at a time as there are cores, so usually without
+/// predicting the whole fan.
+pub fn closest_safe(
+    predictor: &Predictor,
+    start: &StartState,
+    cmd: Twist,
+    judge: Judge,
+) -> Option<Prediction> {
     let lim = predictor.robot().limits;
     let mut candidates = fan(cmd, lim.max_linear_mps, lim.max_angular_rps);
     let d = |c: &Twist| distance(*c, cmd, lim.max_linear_mps, lim.max_angular_rps);
@@ -181,7 +226,7 @@ pub fn closest_safe(predictor: &Predictor, start: &StartState, cmd: Twist) -> Op
         let results: Vec<Prediction> = std::thread::scope(|s| {
             let handles: Vec<_> = batch
                 .iter()
-                .map(|c| s.spawn(move || judge(predictor, start, cmd, *c)))
+                .map(|c| s.spawn(move || judge.run(predictor, start, cmd, *c)))
                 .collect();
             handles.into_iter().filter_map(|h| h.join().ok()).collect()
         });
@@ -191,6 +236,40 @@ pub fn closest_safe(predictor: &Predictor, start: &StartState, cmd: Twist) -> Op
         }
     }
     None
+}
+
+/// How far assist steers a failing command toward a suggested turn, from the alert's
+/// level: 0 for a failure at the horizon (level 0.2) to 1 for one 1.75 s away or closer
+/// (level 0.6), so that a turn begins early and gently.
+pub fn steer_share(level: f64) -> f64 {
+    ((level - 0.2) / 0.4).clamp(0.0, 1.0)
+}
+
+/// What assist sends for `cmd`, whose held prediction fails. Where the suggestion turns,
+/// assist steers toward it by `share` (early and gently: the turn keeps the speed);
+/// otherwise it leaves `cmd` alone. Either way the command goes to the robot only while the
+/// robot can obey it for `commit_s` and still stop safely; else assist sends the closest
+/// command that passes that (slower, turned, or a stop).
+pub fn assist_command(
+    predictor: &Predictor,
+    start: &StartState,
+    cmd: Twist,
+    suggestion: Option<&Prediction>,
+    share: f64,
+    commit_s: f64,
+) -> Twist {
+    let wanted = match suggestion {
+        Some(s) if (s.cmd.w - cmd.w).abs() > 0.05 => Twist::new(
+            cmd.v + share * (s.cmd.v - cmd.v),
+            cmd.w + share * (s.cmd.w - cmd.w),
+        ),
+        _ => cmd,
+    };
+    let judge = Judge::ThenStop(commit_s);
+    if judge.run(predictor, start, wanted, wanted).verdict == Verdict::Ok {
+        return wanted;
+    }
+    closest_safe(predictor, start, wanted, judge).map_or(Twist::ZERO, |s| s.cmd)
 }
 
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
@@ -206,6 +285,7 @@ pub fn spawn(
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_cmd: Option<Twist> = None;
         let mut idle_done = false;
+        let mut last_compute_ms = 0.0;
         loop {
             let cmd_changed = tokio::select! {
                 _ = tick.tick() => false,
@@ -237,9 +317,9 @@ pub fn spawn(
             }
             idle_done = !moving;
             last_cmd = Some(cmd);
-            let lead = lead_s(st.rtt_ms, st.age_ms, params.max_lead_s);
+            let lead = lead_s(st.rtt_ms, st.age_ms, last_compute_ms, params.max_lead_s);
             let start = StartState {
-                pose: lead.map_or(st.pose, |l| advance(st.pose, st.twist, l)),
+                pose: advance(st.pose, st.twist, lead),
                 twist: st.twist,
                 track_mps: st.track_mps,
             };
@@ -248,27 +328,36 @@ pub fn spawn(
                 Some(c) => Arc::new(predictor.with_correction(Some(c))),
                 None => predictor.clone(),
             };
+            let commit_s = params.commit.as_secs_f64();
+            let assisting = st.mode == super::Mode::Assist;
+            let began = std::time::Instant::now();
             let job = tokio::task::spawn_blocking(move || {
                 let prediction = p.predict(&start, cmd);
-                let suggestion = if prediction.verdict.is_failure() && cmd != Twist::ZERO {
-                    closest_safe(&p, &start, cmd)
-                } else {
-                    None
-                };
-                (prediction, suggestion)
+                let alert = Alert::from_prediction(&prediction);
+                if !prediction.verdict.is_failure() || cmd == Twist::ZERO {
+                    return (prediction, alert, None, None);
+                }
+                let suggestion = closest_safe(&p, &start, cmd, Judge::Held);
+                // Only assist mode needs what assist would send (more predictions).
+                let assist = assisting.then(|| {
+                    let share = steer_share(alert.level);
+                    assist_command(&p, &start, cmd, suggestion.as_ref(), share, commit_s)
+                });
+                (prediction, alert, suggestion, assist)
             });
-            let Ok((prediction, suggestion)) = job.await else {
+            let Ok((prediction, alert, suggestion, assist)) = job.await else {
                 tracing::error!("prediction task failed");
                 continue;
             };
-            let alert = Alert::from_prediction(&prediction);
+            last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
             tx.send_replace(Some(Arc::new(LivePrediction {
                 t: st.t,
                 state_seq: st.seq,
                 prediction,
                 alert,
                 suggestion,
-                lead_s: lead.unwrap_or(0.0),
+                assist,
+                lead_s: lead,
                 delay_ms: st.rtt_ms.map(|r| r / 2.0),
             })));
         }
@@ -327,13 +416,11 @@ mod tests {
 
     #[test]
     fn the_start_is_advanced_by_the_links_delay_along_the_measured_arc() {
-        assert_eq!(
-            lead_s(None, 30, 1.0),
-            None,
-            "no measured round trip: no lead"
-        );
-        assert!((lead_s(Some(120.0), 30, 1.0).unwrap() - 0.15).abs() < 1e-12);
-        assert_eq!(lead_s(Some(5000.0), 0, 1.0), Some(1.0));
+        // The embedded robot: its measurement's age and the last prediction's time.
+        assert!((lead_s(None, 30, 20.0, 1.0) - 0.05).abs() < 1e-12);
+        assert!((lead_s(Some(120.0), 30, 0.0, 1.0) - 0.15).abs() < 1e-12);
+        assert_eq!(lead_s(Some(5000.0), 0, 0.0, 1.0), 1.0);
+        assert_eq!(lead_s(Some(f64::NAN), 10, f64::NAN, 1.0), 0.01);
         let p = crate::geom::Pose {
             x: 1.0,
             y: 2.0,
@@ -355,30 +442,46 @@ mod tests {
     #[test]
     fn the_fan_stays_within_limits_and_includes_stopping() {
         let f = fan(Twist::new(0.8, 0.9), 1.0, 1.0);
-        assert!(f.len() >= 8 && f.len() <= 16, "{}", f.len());
-        assert_eq!(fan(Twist::new(0.5, 0.0), 1.0, 1.0).len(), 14);
+        assert!(f.len() >= 10 && f.len() <= 17, "{}", f.len());
+        assert_eq!(fan(Twist::new(0.5, 0.0), 1.0, 1.0).len(), 17);
         assert!(
-            !f.contains(&Twist::new(0.4, 0.9)),
-            "no mere slow-down on the same course"
+            f.contains(&Twist::new(0.4, 0.9)),
+            "slowing on the same course"
         );
+        assert!(!f.contains(&Twist::new(0.8, 0.9)), "not the command itself");
         assert!(f.iter().all(|c| c.v.abs() <= 1.0 && c.w.abs() <= 1.0));
         assert!(f.contains(&Twist::ZERO));
+        // Steering round counts for less than slowing down.
+        let cmd = Twist::new(0.5, 0.0);
+        assert!(
+            distance(Twist::new(0.5, -0.3), cmd, 1.0, 1.0)
+                < distance(Twist::new(0.375, 0.0), cmd, 1.0, 1.0)
+        );
     }
 
-    #[test]
-    fn suggests_turning_away_from_a_wall() {
+    fn wall() -> Predictor {
         let mut t = crate::terrain::Terrain::flat("wall", 8.0, 0.1, 0.8);
         t.obstacles.push(crate::terrain::BoxObstacle {
             center: [4.0, 4.0, 0.25],
             size: [0.2, 1.2, 0.5],
             yaw: 0.0,
         });
-        let p = Predictor::new(
+        // With the live predictor's clearance.
+        let params = crate::predict::PredictParams {
+            clearance_m: crate::app::LIVE_CLEARANCE_M,
+            ..Default::default()
+        };
+        Predictor::new(
             Arc::new(t),
             Arc::new(crate::robot::RobotDescription::storm()),
-            Default::default(),
+            params,
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn suggests_turning_away_from_a_wall() {
+        let p = wall();
         let start = StartState::at_rest(crate::geom::PlanarPose {
             x: 2.6,
             y: 4.0,
@@ -386,12 +489,45 @@ mod tests {
         });
         let cmd = Twist::new(0.6, 0.0);
         assert!(p.predict(&start, cmd).verdict.is_failure());
-        let s = closest_safe(&p, &start, cmd).expect("a safe alternative");
+        let s = closest_safe(&p, &start, cmd, Judge::Held).expect("a safe alternative");
         assert_eq!(s.verdict, Verdict::Ok);
+        assert!(s.cmd.w.abs() > 0.2, "steered, not stopped: {:?}", s.cmd);
+    }
+
+    #[test]
+    fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
+        assert_eq!(steer_share(0.2), 0.0);
+        assert!((steer_share(0.4) - 0.5).abs() < 1e-12);
+        assert_eq!(steer_share(0.9), 1.0);
+        let p = wall();
+        let cmd = Twist::new(0.6, 0.0);
+        let at = |x| {
+            StartState::at_rest(crate::geom::PlanarPose {
+                x,
+                y: 4.0,
+                yaw: 0.0,
+            })
+        };
+        let stops_safely =
+            |s: &StartState, c| p.predict_then_stop(s, c, 1.0).verdict == Verdict::Ok;
+        // 1.3 m short of the wall: holding on collides, a turn at speed does not.
+        let far = at(2.6);
+        assert!(p.predict(&far, cmd).verdict.is_failure());
+        let turn = closest_safe(&p, &far, cmd, Judge::Held).unwrap();
+        // Halfway: halfway into the turn, at speed, which the robot can stop from.
+        let half = assist_command(&p, &far, cmd, Some(&turn), 0.5, 1.0);
         assert!(
-            s.cmd.w.abs() > 0.2 || s.cmd.v < 0.3,
-            "suggestion {:?}",
-            s.cmd
+            (half.w - turn.cmd.w / 2.0).abs() < 1e-9 && half.v == cmd.v,
+            "{half:?}"
         );
+        assert!(stops_safely(&far, half));
+        // No turn to suggest: the command itself while a second of it and a stop are safe.
+        assert_eq!(assist_command(&p, &far, cmd, None, 0.5, 1.0), cmd);
+        // 0.4 m short: a second more would hit it; assist sends what it can stop from.
+        let near = at(3.5);
+        assert!(!stops_safely(&near, cmd));
+        let sent = assist_command(&p, &near, cmd, None, 1.0, 1.0);
+        assert_ne!(sent, cmd);
+        assert!(stops_safely(&near, sent), "{sent:?}");
     }
 }

@@ -343,8 +343,9 @@ fn a_robot_that_never_reports_is_lost_after_the_deadline() {
     assert_eq!(c.link(t0 + ms(1001)), LinkState::Lost);
 }
 
-/// A prediction of `cmd` that fails in a few seconds, suggesting a stop.
-fn failing(t: f64, cmd: Twist, level: f64) -> Arc<LivePrediction> {
+/// A prediction of `cmd` that fails in a few seconds, suggesting a stop, with the command
+/// assist is to send instead.
+fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> {
     let p = |cmd| Prediction {
         verdict: Verdict::Tipover,
         failure: None,
@@ -358,24 +359,25 @@ fn failing(t: f64, cmd: Twist, level: f64) -> Arc<LivePrediction> {
         state_seq: 0,
         prediction: p(cmd),
         alert: Alert {
-            level,
+            level: 0.6,
             kind: Some(Verdict::Tipover),
             time_to_failure: Some(1.0),
         },
         suggestion: Some(p(Twist::ZERO)),
+        assist: Some(assist),
         lead_s: 0.0,
         delay_ms: None,
     })
 }
 
 #[test]
-fn assist_blends_toward_the_suggestion_only_for_a_fresh_prediction_of_the_command() {
+fn assist_sends_the_predictors_safe_command_for_a_fresh_prediction_of_the_command() {
     let t0 = Instant::now();
     let mut c = core_at(t0);
     take(&mut c, A, t0);
     let v = Twist::new(0.4, 0.0);
     cmd(&mut c, A, v.v, v.w, t0).unwrap();
-    c.set_prediction(Some(failing(0.0, v, 0.6)));
+    c.set_prediction(Some(failing(0.0, v, Twist::ZERO)));
     // Manual mode ignores the predictor.
     assert_eq!(c.command(t0), (v, CmdSource::Operator));
     c.handle(
@@ -392,17 +394,91 @@ fn assist_blends_toward_the_suggestion_only_for_a_fresh_prediction_of_the_comman
         stopped.v.abs() < 1e-9 && stopped.w.abs() < 1e-9,
         "{stopped:?}"
     );
-    // Halfway up the alert scale: halfway to the suggestion.
-    c.set_prediction(Some(failing(0.0, v, 0.4)));
-    let (blended, _) = c.command(t0);
-    assert!((blended.v - 0.2).abs() < 1e-9, "{blended:?}");
+    // A blend toward the suggestion, as the predictor passed it.
+    c.set_prediction(Some(failing(0.0, v, Twist::new(0.2, 0.0))));
+    assert_eq!(c.command(t0), (Twist::new(0.2, 0.0), CmdSource::Assist));
     // The predictor judges the operator's own command, not the blend.
     assert_eq!(c.state(t0).cmd_operator, v);
-    // A stale prediction, or one of another command, is not used.
-    c.set_prediction(Some(failing(-0.5, v, 0.6)));
-    assert_eq!(c.command(t0), (v, CmdSource::Operator));
-    c.set_prediction(Some(failing(0.0, Twist::new(0.3, 0.0), 0.6)));
-    assert_eq!(c.command(t0), (v, CmdSource::Operator));
+    // A stale prediction, or one of another command, is no verdict: assist holds what it
+    // last decided (0.2 m/s), never the unjudged command itself.
+    let held = (Twist::new(0.2, 0.0), CmdSource::AssistWait);
+    c.set_prediction(Some(failing(-0.5, v, Twist::ZERO)));
+    assert_eq!(c.command(t0 + ms(100)), held);
+    c.set_prediction(Some(failing(0.0, Twist::new(0.3, 0.0), Twist::ZERO)));
+    assert_eq!(c.command(t0 + ms(100)), held);
+    // A joystick's small wander is covered by the verdict on its neighbour.
+    let near = Twist::new(0.43, 0.1);
+    cmd(&mut c, A, near.v, near.w, t0).unwrap();
+    c.set_prediction(Some(failing(0.0, v, Twist::ZERO)));
+    assert_eq!(c.command(t0).1, CmdSource::Assist);
+}
+
+#[test]
+fn assist_never_lets_an_unjudged_command_through() {
+    let t0 = Instant::now();
+    let mut c = core_at(t0);
+    take(&mut c, A, t0);
+    c.handle(
+        Request::Mode {
+            client: A,
+            mode: Mode::Assist,
+        },
+        t0,
+    )
+    .unwrap();
+    let fast = Twist::new(0.5, 0.0);
+    cmd(&mut c, A, fast.v, fast.w, t0).unwrap();
+    // No prediction yet: nothing was judged, so nothing moves.
+    assert_eq!(c.command(t0), (Twist::ZERO, CmdSource::AssistWait));
+    // Judged safe: the command passes as it is.
+    let mut ok = (*failing(0.0, fast, Twist::ZERO)).clone();
+    ok.prediction.verdict = Verdict::Ok;
+    ok.alert = Alert::NONE;
+    c.set_prediction(Some(Arc::new(ok.clone())));
+    assert_eq!(c.command(t0), (fast, CmdSource::Operator));
+    // The operator slows down before the predictor has judged it: held, but no faster
+    // than asked; reversing is held at a stop.
+    cmd(&mut c, A, 0.1, 0.0, t0 + ms(50)).unwrap();
+    assert_eq!(
+        c.command(t0 + ms(50)),
+        (Twist::new(0.1, 0.0), CmdSource::AssistWait)
+    );
+    cmd(&mut c, A, -0.3, 0.0, t0 + ms(60)).unwrap();
+    assert_eq!(c.command(t0 + ms(60)), (Twist::ZERO, CmdSource::AssistWait));
+    // A stop always passes.
+    cmd(&mut c, A, 0.0, 0.0, t0 + ms(70)).unwrap();
+    assert_eq!(c.command(t0 + ms(70)), (Twist::ZERO, CmdSource::Operator));
+    // The predictor falls silent: the last judged command is held for `assist_hold`,
+    // then the robot stops.
+    cmd(&mut c, A, fast.v, fast.w, t0 + ms(400)).unwrap();
+    assert_eq!(c.command(t0 + ms(400)), (fast, CmdSource::Operator));
+    c.on_sample(sample(0.7, 0.0, 0.0), t0 + ms(700));
+    cmd(&mut c, A, fast.v, fast.w, t0 + ms(800)).unwrap();
+    assert_eq!(c.command(t0 + ms(800)), (fast, CmdSource::AssistWait));
+    cmd(&mut c, A, fast.v, fast.w, t0 + ms(1000)).unwrap();
+    assert_eq!(
+        c.command(t0 + ms(1000)),
+        (Twist::ZERO, CmdSource::AssistWait)
+    );
+    c.on_sample(sample(1.4, 0.0, 0.0), t0 + ms(1400));
+    cmd(&mut c, A, fast.v, fast.w, t0 + ms(1500)).unwrap();
+    // A prediction that ran out of time is no verdict either.
+    let mut unknown = ok.clone();
+    unknown.t = 1.5;
+    unknown.prediction.verdict = Verdict::Unknown;
+    c.set_prediction(Some(Arc::new(unknown)));
+    assert_eq!(
+        c.command(t0 + ms(1500)).1,
+        CmdSource::AssistWait,
+        "unknown is no verdict"
+    );
+    // A failure without a command for assist (none in a well-formed prediction): a stop.
+    let mut doomed = (*failing(1.5, fast, Twist::ZERO)).clone();
+    doomed.assist = None;
+    c.set_prediction(Some(Arc::new(doomed)));
+    let (braked, src) = c.command(t0 + ms(1500));
+    assert_eq!(src, CmdSource::Assist);
+    assert!(braked.v.abs() < 1e-9 && braked.w.abs() < 1e-9, "{braked:?}");
 }
 
 fn planning() -> (Planning, Receiver<PlanRequest>) {

@@ -69,9 +69,13 @@ pub struct ControlParams {
     /// ADRC takes a fresh α, β from the slip EKF this often (the seed's 10 Hz). Default
     /// 100 ms.
     pub adrc_refresh: Duration,
-    /// Assist blends only with a prediction younger than this, of the command in force.
+    /// Assist acts on a prediction younger than this, of the command in force.
     /// Default 500 ms.
     pub assist_fresh: Duration,
+    /// Without a current verdict, assist keeps its last judged command this long, then
+    /// stops the robot. Default 500 ms: with `assist_fresh`, within the second the
+    /// predictor checks assist's commands can be obeyed before braking.
+    pub assist_hold: Duration,
     /// An operator command at least this large (m/s or rad/s) in auto mode takes over.
     /// Default 0.05.
     pub takeover: f64,
@@ -89,6 +93,7 @@ impl Default for ControlParams {
             release_after_lapse: Duration::from_secs(5),
             adrc_refresh: Duration::from_millis(100),
             assist_fresh: Duration::from_millis(500),
+            assist_hold: Duration::from_millis(500),
             takeover: 0.05,
         }
     }
@@ -160,6 +165,10 @@ pub enum CmdSource {
     Operator,
     /// The controller's command blended toward the predictor's safe suggestion (assist).
     Assist,
+    /// Assist has no current verdict on the controller's command (it just changed, or the
+    /// predictor is late): the robot keeps the last command assist judged, for up to
+    /// `assist_hold`, then stops.
+    AssistWait,
     /// The controller went quiet for longer than the deadman.
     Deadman,
     /// Auto mode: the low-level controller following the plan.

@@ -119,31 +119,41 @@ impl BoxObstacle {
         [at(hx, hy), at(-hx, hy), at(-hx, -hy), at(hx, -hy)]
     }
 
-    /// Whether the footprint overlaps the convex quadrilateral `corners` (a rectangle given
-    /// corner by corner, in order): separating axis test on both rectangles' edges.
+    /// Whether the footprint overlaps the rectangle `corners` (given corner by corner, in
+    /// order); touching counts.
     pub fn overlaps(&self, corners: &[(f64, f64); 4]) -> bool {
+        self.gap(corners) <= 0.0
+    }
+
+    /// The gap (m) between the footprint and the rectangle `corners` (corner by corner, in
+    /// order): the widest separation of their shadows on the four edge normals (separating
+    /// axis test). Positive means apart, by no more than the true distance (equal when a
+    /// face of one looks at the other); zero or less means they overlap.
+    pub fn gap(&self, corners: &[(f64, f64); 4]) -> f64 {
         let other = self.footprint();
         let axes = |p: &[(f64, f64); 4]| {
-            [
-                (p[1].0 - p[0].0, p[1].1 - p[0].1),
-                (p[3].0 - p[0].0, p[3].1 - p[0].1),
-            ]
+            [(p[1], p[0]), (p[3], p[0])].map(|(a, b)| {
+                let (dx, dy) = (a.0 - b.0, a.1 - b.1);
+                let n = dx.hypot(dy).max(1e-12);
+                (dx / n, dy / n)
+            })
         };
-        for (ax, ay) in axes(corners).into_iter().chain(axes(&other)) {
-            let proj = |p: &[(f64, f64); 4]| {
-                p.iter()
-                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
-                        let d = q.0 * ax + q.1 * ay;
-                        (lo.min(d), hi.max(d))
-                    })
-            };
-            let (a0, a1) = proj(corners);
-            let (b0, b1) = proj(&other);
-            if a1 < b0 || b1 < a0 {
-                return false;
-            }
-        }
-        true
+        axes(corners)
+            .into_iter()
+            .chain(axes(&other))
+            .map(|(ax, ay)| {
+                let proj = |p: &[(f64, f64); 4]| {
+                    p.iter()
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+                            let d = q.0 * ax + q.1 * ay;
+                            (lo.min(d), hi.max(d))
+                        })
+                };
+                let (a0, a1) = proj(corners);
+                let (b0, b1) = proj(&other);
+                (b0 - a1).max(a0 - b1)
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// The point of the footprint closest to (x, y) (the point itself when inside).

@@ -331,3 +331,24 @@ fn a_terrain_written_as_a_file_reads_back_the_same() {
         }
     }
 }
+
+#[test]
+fn the_gap_to_a_footprint_is_measured_on_the_edges() {
+    let unit = |x: f64, y: f64, yaw: f64| BoxObstacle {
+        center: [x, y, 0.5],
+        size: [1.0, 1.0, 1.0],
+        yaw,
+    };
+    let at = |x: f64, y: f64, yaw: f64| crate::geom::PlanarPose { x, y, yaw }.rectangle([0.5, 0.5]);
+    assert!((unit(0.0, 0.0, 0.0).gap(&at(1.5, 0.0, 0.0)) - 0.5).abs() < 1e-12);
+    assert!(unit(0.0, 0.0, 0.0).gap(&at(0.9, 0.3, 0.0)) < 0.0);
+    assert!(
+        unit(0.0, 0.0, 0.0).overlaps(&at(1.0, 0.0, 0.0)),
+        "touching overlaps"
+    );
+    // A diamond's corner 0.1 m from a square's face.
+    let d = 0.6 + 0.5f64.hypot(0.5);
+    let diamond = at(d, 0.0, std::f64::consts::FRAC_PI_4);
+    assert!((unit(0.0, 0.0, 0.0).gap(&diamond) - 0.1).abs() < 1e-9);
+    assert!((unit(d, 0.0, std::f64::consts::FRAC_PI_4).gap(&at(0.0, 0.0, 0.0)) - 0.1).abs() < 1e-9);
+}

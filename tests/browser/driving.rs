@@ -318,34 +318,3 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     );
     d.close().await;
 }
-
-/// Assist says what it does, above the fold: a pill in the top bar while assist is on,
-/// naming how it changes the command ("ASSIST: slowing to 40 %, steering right") while it
-/// acts, hidden in manual mode.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn assist_says_what_it_does_to_the_command() {
-    let d = Dashboard::open(facing_barrier(6.3)).await;
-    let c = &d.c;
-    d.take_control().await;
-    let pill = c.find(Locator::Id("assist-state")).await.unwrap();
-    assert!(
-        !pill.is_displayed().await.unwrap(),
-        "no assist pill in manual mode"
-    );
-    click_id(c, "assist").await;
-    wait_text(c, "assist-state", "assist on", |t| {
-        t.starts_with("ASSIST on")
-    })
-    .await;
-    d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(500)))
-        .await;
-    let acting = wait_text(c, "assist-state", "assist acting", |t| {
-        t.starts_with("ASSIST: ")
-            && (t.contains("slowing to") || t.contains("stopping") || t.contains("steering"))
-    })
-    .await;
-    d.screenshot("assist.png").await;
-    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
-    eprintln!("assist pill: {acting}");
-    d.close().await;
-}

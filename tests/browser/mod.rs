@@ -247,6 +247,8 @@ fn hold(ms: u64) -> KeyAction {
 /// Double-clicks the map where the world point `at` is drawn (a real pointer, through
 /// WebDriver actions).
 async fn double_click_map(c: &fantoccini::Client, at: [f64; 2]) {
+    // The whole map in view first, as an operator zooms out to pick a far goal.
+    click_id(c, "zoom-fit").await;
     let px = c
         .execute(
             r#"const map = window.tracksight.map;
@@ -284,6 +286,8 @@ async fn click_id(c: &fantoccini::Client, id: &str) {
         .unwrap();
 }
 
+mod assist;
 mod driving;
+mod layout;
 mod operator;
 mod panels;

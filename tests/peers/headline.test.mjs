@@ -41,6 +41,8 @@ test("a warning that clears is held a second, then goes", () => {
 
 test("the present is said as the present, the belly on the ground as ground contact", () => {
   assert.match(describe("collision", "obstacle", 0.0), /IN CONTACT<\/b> with an obstacle now/);
+  assert.match(describe("collision", "near", 0.0), /TOO CLOSE<\/b> to an obstacle now/);
+  assert.match(describe("collision", "near", 1.2), /COLLISION<\/b> predicted in 1.2 s/);
   assert.match(describe("collision", "ground", 0.0), /BELLY ON THE GROUND<\/b> now/);
   assert.match(describe("tipover", null, 0.05), /TIPPED<\/b> past the limit now/);
   assert.match(describe("collision", "obstacle", 1.24), /COLLISION<\/b> predicted in 1.2 s/);
@@ -65,6 +67,8 @@ test("assist says what it does to the command", () => {
   assert.equal(assistText(t([0, 0], [0.5, 0])), "ASSIST: stopping");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator")), "ASSIST on: your command is safe");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator", "manual")), null);
+  assert.equal(assistText(t([0, 0], [0.5, 0], "assist_wait")), "ASSIST: checking your command, holding still");
+  assert.equal(assistText(t([0.3, 0], [0.5, 0], "assist_wait")), "ASSIST: checking your command, holding the last safe one");
 });
 
 test("a prediction is current while fresh and of the command in force; in auto, of one close to it", () => {
