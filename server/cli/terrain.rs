@@ -90,18 +90,27 @@ fn collect(args: &CollectArgs) -> Result<(), Fail> {
             return Err(Fail::failed(format!("--out {}: {e}", args.out.display())));
         }
         // (terrain, file name stem, dwell between regions)
-        let runs: Vec<(&str, &str, Option<f64>)> = if args.crossing {
+        let runs: Vec<(&str, String, Option<f64>)> = if args.crossing {
             collect::CROSSINGS
                 .iter()
-                .map(|t| (*t, *t, Some(60.0)))
+                .map(|t| (*t, t.to_string(), Some(60.0)))
+                .collect()
+        } else if args.uneven {
+            collect::PADS
+                .iter()
+                .map(|(p, l)| (*p, format!("{l}-uneven"), None))
                 .collect()
         } else {
-            collect::PADS.iter().map(|(p, l)| (*p, *l, None)).collect()
+            collect::PADS
+                .iter()
+                .map(|(p, l)| (*p, l.to_string(), None))
+                .collect()
         };
         let mut files = Vec::new();
         let mut samples = 0;
         for (name, stem, dwell_s) in runs {
             let terrain = match crate::terrain::Terrain::builtin(name) {
+                Some(Ok(t)) if args.uneven => Arc::new(collect::uneven(&t)),
                 Some(Ok(t)) => Arc::new(t),
                 _ => {
                     return Err(Fail::failed(format!(

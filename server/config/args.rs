@@ -185,6 +185,11 @@ pub struct CollectArgs {
     /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 60 s.
     #[arg(long)]
     pub crossing: bool,
+    /// Drive the pads with the default site's mild undulation and slope added (files
+    /// `<material>-uneven-<seed>.csv`), so that a model does not learn unevenness as a
+    /// material.
+    #[arg(long, conflicts_with = "crossing")]
+    pub uneven: bool,
 }
 
 /// Which controller `eval-tracking` scores.

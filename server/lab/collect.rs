@@ -30,6 +30,27 @@ pub const PADS: [(&str, &str); 4] = [
     ("pad-grass-gravel", "grass-gravel"),
 ];
 
+/// `terrain` with the default site's mild unevenness added: a gentle slope (about 1.5 %
+/// each way) and undulation of a few centimetres over a metre or two, as the disaster site
+/// has everywhere.
+pub fn uneven(terrain: &Terrain) -> Terrain {
+    let mut t = terrain.clone();
+    t.name = format!("{} (uneven)", terrain.name);
+    for j in 0..t.ny {
+        for i in 0..t.nx {
+            let (x, y) = (
+                t.origin[0] + i as f64 * t.resolution,
+                t.origin[1] + j as f64 * t.resolution,
+            );
+            let bumps = 0.012 * (2.1 * x + 0.4).sin() * (1.7 * y + 1.1).sin()
+                + 0.010 * (3.3 * x - 1.9 * y).sin()
+                + 0.008 * (1.3 * x + 2.6 * y + 0.7).sin();
+            t.heights[j * t.nx + i] += 0.015 * x + 0.012 * y + bumps;
+        }
+    }
+    t
+}
+
 /// The two-material terrains that `terrain collect --crossing` drives over.
 pub const CROSSINGS: [&str; 2] = ["cross-asphalt-vinyl", "cross-vinyl-grass-gravel"];
 
@@ -295,6 +316,31 @@ mod tests {
         assert!(first[..6].iter().all(|f| f.parse::<f64>().is_ok()));
         let back = crate::classify::data::parse_csv(&csv, std::path::Path::new("x")).unwrap();
         assert_eq!(back.labels, head.labels);
+    }
+
+    #[test]
+    fn an_uneven_pad_keeps_its_material_and_rises_and_falls_by_centimetres() {
+        let flat = Terrain::builtin("pad-asphalt").unwrap().unwrap();
+        let t = uneven(&flat);
+        assert_eq!((t.nx, t.ny, t.origin), (flat.nx, flat.ny, flat.origin));
+        assert_eq!(t.regions, flat.regions);
+        assert_eq!(t.material_at(3.5, 3.5), "asphalt");
+        // Over the pad: the slope lifts the far corner about 19 cm; locally the ground
+        // undulates by a few centimetres around the slope.
+        let rise = t.height_at(6.9, 6.9) - t.height_at(0.1, 0.1);
+        assert!((0.1..0.3).contains(&rise), "{rise}");
+        let bumps: Vec<f64> = (0..60)
+            .map(|k| {
+                let x = 0.5 + 0.1 * k as f64;
+                t.height_at(x, 3.0) - (0.015 * x + 0.012 * 3.0)
+            })
+            .collect();
+        let (lo, hi) = bumps
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), h| {
+                (a.min(*h), b.max(*h))
+            });
+        assert!((0.01..0.07).contains(&(hi - lo)), "undulation {lo}..{hi}");
     }
 
     #[test]

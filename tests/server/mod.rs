@@ -24,6 +24,7 @@ async fn hold(c: &mut Client, v: f64, w: f64, secs: f64, seq: &mut u64) {
 
 mod auto;
 mod control;
+mod ground;
 mod record;
 
 pub(crate) use control::drives_at_speed_and_stops_on_the_deadman;

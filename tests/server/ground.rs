@@ -1,0 +1,130 @@
+//! The terrain label on the default site, checked against the ground truth of its
+//! materials: the embedded robot driven over the site's asphalt road, its artificial-turf
+//! patch and its grass-gravel, every label the server streams compared with the material
+//! under the robot.
+
+use super::*;
+use tracksight::terrain::Terrain;
+
+/// What one drive saw: labels the server gave while the robot had been on one material
+/// for the classifier's whole window, and how many named it right; the same for the
+/// confident ones (top score at least 0.6, the dashboard's threshold for stating a label
+/// as fact rather than as a question).
+#[derive(Debug, Default)]
+struct Tally {
+    labels: usize,
+    right: usize,
+    confident: usize,
+    confident_right: usize,
+    named: std::collections::BTreeMap<String, usize>,
+}
+
+/// Drives like an operator exploring (arcs both ways, a turn on the spot) from `start` and
+/// tallies the labels against `truth` under the robot.
+async fn drive_and_tally(start: &str, truth: &Terrain) -> Tally {
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("disaster-site".into()),
+        start: Some(start.parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.take_control().await;
+    let mut tally = Tally::default();
+    // Materials under the robot over the last 3 s (telemetry at 30 Hz): a label counts
+    // only when they were all one, so that a window straddling a border is not judged.
+    let mut under: std::collections::VecDeque<String> = Default::default();
+    let mut seq = 0;
+    for (v, w) in [
+        (0.3, 0.4),
+        (0.3, -0.4),
+        (0.0, 0.7),
+        (0.25, 0.5),
+        (0.3, -0.3),
+        (0.3, 0.4),
+        (0.0, -0.7),
+        (0.3, -0.4),
+    ] {
+        let until = Instant::now() + Duration::from_secs_f64(2.5);
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        while Instant::now() < until {
+            let m = tokio::select! {
+                _ = tick.tick() => {
+                    seq += 1;
+                    c.send(json!({"type": "cmd", "v": v, "w": w, "seq": seq})).await;
+                    continue;
+                }
+                m = c.next_or_close(S) => m.expect("socket stays open"),
+            };
+            if m["type"] == "telemetry" {
+                let (x, y) = pose_xy(&m);
+                under.push_back(truth.material_at(x, y).to_string());
+                if under.len() > 90 {
+                    under.pop_front();
+                }
+            }
+            if m["type"] != "terrain_class" || m["window"] != "ready" || under.len() < 90 {
+                continue;
+            }
+            let Some(label) = m["label"].as_str() else {
+                continue;
+            };
+            if under.iter().any(|u| *u != under[0]) {
+                continue;
+            }
+            let right = label == under[0];
+            let top = m["scores"][label].as_f64().unwrap_or(0.0);
+            tally.labels += 1;
+            tally.right += right as usize;
+            if top >= 0.6 {
+                tally.confident += 1;
+                tally.confident_right += right as usize;
+            }
+            *tally.named.entry(label.to_string()).or_default() += 1;
+        }
+    }
+    server.stop().await.expect("clean shutdown");
+    tally
+}
+
+/// Fails today, and is kept to measure the fix: the shipped model, trained on flat pads
+/// (only grass-gravel's pad undulates), names 3 % of 171 labels on the default site right,
+/// 159 of them confidently (asphalt and turf as grass-gravel, grass-gravel as vinyl): the
+/// site's few centimetres of undulation read as a material. Run it with
+/// `cargo test the_terrain_label_on_the_default_site -- --ignored --nocapture`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "known to fail: the shipped terrain model takes the default site's undulation for grass-gravel (issue 17)"]
+async fn the_terrain_label_on_the_default_site_matches_its_materials() {
+    let truth = Terrain::builtin("disaster-site").unwrap().unwrap();
+    let mut all = Tally::default();
+    for (material, start) in [
+        ("asphalt", "4.0,5.5,0"),
+        ("artificial-turf", "24.0,2.0,0"),
+        ("grass-gravel", "5.0,22.0,0"),
+    ] {
+        let t = drive_and_tally(start, &truth).await;
+        eprintln!(
+            "{material}: {} of {} labels right, {} of {} confident ones; named {:?}",
+            t.right, t.labels, t.confident_right, t.confident, t.named
+        );
+        assert!(t.labels >= 5, "{material}: too few labels to judge: {t:?}");
+        all.labels += t.labels;
+        all.right += t.right;
+        all.confident += t.confident;
+        all.confident_right += t.confident_right;
+    }
+    let share = all.right as f64 / all.labels as f64;
+    let confident = all.confident_right as f64 / all.confident.max(1) as f64;
+    eprintln!(
+        "all: {:.0} % of {} labels right; {:.0} % of {} confident ones",
+        100.0 * share,
+        all.labels,
+        100.0 * confident,
+        all.confident
+    );
+    assert!(share >= THRESHOLD, "{all:?}");
+}
+
+/// The share of labels that must name the ground right: what the model scores on drives
+/// over the flat pads it never saw is 92 %.
+const THRESHOLD: f64 = 0.8;
