@@ -131,3 +131,57 @@ async fn research_cards_fold_and_the_map_starts_close_in_on_the_robot() {
     assert!(view["off"].as_f64().unwrap() < 0.2, "{view}");
     d.close().await;
 }
+
+/// Accessibility basics: every control has a name a screen reader can say (symbol-only
+/// buttons included), keyboard focus is visible, and every element whose colour carries a
+/// state says it in words too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_control_is_named_focus_shows_and_no_state_is_colour_alone() {
+    let d = Dashboard::open(flat()).await;
+    let c = &d.c;
+    wait_text(c, "pred-verdict", "a verdict", |t| t.starts_with("safe")).await;
+    let audit = c
+        .execute(
+            r#"const name = (el) => el.getAttribute("aria-label")
+                 || (el.labels && el.labels[0] && el.labels[0].textContent.trim())
+                 || (["CANVAS", "INPUT", "SELECT"].includes(el.tagName) ? "" : el.textContent.trim());
+               const unnamed = [...document.querySelectorAll(
+                   "button, input, select, canvas, summary, [role=button], [role=application]")]
+                 .filter((el) => !name(el)).map((el) => el.id || el.outerHTML.slice(0, 60));
+               const unspoken = [...document.querySelectorAll("button")]
+                 .filter((b) => !/[A-Za-z]/.test(b.textContent) && !b.getAttribute("aria-label"))
+                 .map((b) => b.id);
+               const silent = [...document.querySelectorAll("[data-state], [data-verdict], [data-source]")]
+                 .filter((el) => !el.hidden && el.offsetParent !== null && !el.textContent.trim())
+                 .map((el) => el.id);
+               return { unnamed, unspoken, silent };"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(audit["unnamed"], serde_json::json!([]), "{audit}");
+    assert_eq!(audit["unspoken"], serde_json::json!([]), "{audit}");
+    assert_eq!(audit["silent"], serde_json::json!([]), "{audit}");
+    // Tab through the first controls: each shows a focus ring.
+    for k in 0..4 {
+        d.keys(
+            keys()
+                .then(KeyAction::Down { value: '\u{E004}' })
+                .then(KeyAction::Up { value: '\u{E004}' }),
+        )
+        .await;
+        let ring = c
+            .execute(
+                r#"const el = document.activeElement, s = getComputedStyle(el);
+                   return [el.id || el.tagName, s.outlineStyle, parseFloat(s.outlineWidth)];"#,
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert!(
+            ring[1] != "none" && ring[2].as_f64().unwrap() >= 1.0,
+            "tab {k}: no visible focus on {ring}"
+        );
+    }
+    d.close().await;
+}
