@@ -52,6 +52,18 @@ fn sample(t: f64, x: f64, y: f64) -> RobotSample {
     }
 }
 
+/// `A` (in control) switches to assist mode.
+fn assist_mode(c: &mut Core, now: Instant) {
+    c.handle(
+        Request::Mode {
+            client: A,
+            mode: Mode::Assist,
+        },
+        now,
+    )
+    .unwrap();
+}
+
 fn take(c: &mut Core, who: ClientId, now: Instant) {
     c.handle(
         Request::TakeControl {
@@ -187,14 +199,7 @@ fn the_controller_leaving_stops_the_robot_and_says_why() {
     let t0 = Instant::now();
     let mut c = core_at(t0);
     take(&mut c, A, t0);
-    c.handle(
-        Request::Mode {
-            client: A,
-            mode: Mode::Assist,
-        },
-        t0,
-    )
-    .unwrap();
+    assist_mode(&mut c, t0);
     cmd(&mut c, A, 0.2, 0.0, t0).unwrap();
     c.handle(Request::Gone { client: A }, t0).unwrap();
     let st = c.state(t0);
@@ -380,14 +385,7 @@ fn assist_sends_the_predictors_safe_command_for_a_fresh_prediction_of_the_comman
     c.set_prediction(Some(failing(0.0, v, Twist::ZERO)));
     // Manual mode ignores the predictor.
     assert_eq!(c.command(t0), (v, CmdSource::Operator));
-    c.handle(
-        Request::Mode {
-            client: A,
-            mode: Mode::Assist,
-        },
-        t0,
-    )
-    .unwrap();
+    assist_mode(&mut c, t0);
     let (stopped, src) = c.command(t0);
     assert_eq!(src, CmdSource::Assist);
     assert!(
@@ -418,14 +416,7 @@ fn assist_never_lets_an_unjudged_command_through() {
     let t0 = Instant::now();
     let mut c = core_at(t0);
     take(&mut c, A, t0);
-    c.handle(
-        Request::Mode {
-            client: A,
-            mode: Mode::Assist,
-        },
-        t0,
-    )
-    .unwrap();
+    assist_mode(&mut c, t0);
     let fast = Twist::new(0.5, 0.0);
     cmd(&mut c, A, fast.v, fast.w, t0).unwrap();
     // No prediction yet: nothing was judged, so nothing moves.

@@ -207,13 +207,7 @@ async fn the_server_names_the_ground_as_the_robot_drives() {
     c.take_control().await;
     // Drive like an operator: arcs both ways, a turn on the spot.
     let mut seq = 0;
-    for (v, w) in [
-        (0.3, 0.4),
-        (0.3, -0.4),
-        (0.0, 0.7),
-        (0.25, 0.5),
-        (0.3, -0.3),
-    ] {
+    for (v, w) in super::EXPLORE {
         hold(&mut c, v, w, 2.5, &mut seq).await;
     }
     let named = c

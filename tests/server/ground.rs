@@ -35,16 +35,9 @@ async fn drive_and_tally(start: &str, truth: &Terrain) -> Tally {
     // only when they were all one, so that a window straddling a border is not judged.
     let mut under: std::collections::VecDeque<String> = Default::default();
     let mut seq = 0;
-    for (v, w) in [
-        (0.3, 0.4),
-        (0.3, -0.4),
-        (0.0, 0.7),
-        (0.25, 0.5),
-        (0.3, -0.3),
-        (0.3, 0.4),
-        (0.0, -0.7),
-        (0.3, -0.4),
-    ] {
+    // Explore twice over, the second time mirrored.
+    let mirrored = EXPLORE.map(|(v, w)| (v, -w));
+    for (v, w) in EXPLORE.into_iter().chain(mirrored) {
         let until = Instant::now() + Duration::from_secs_f64(2.5);
         let mut tick = tokio::time::interval(Duration::from_millis(50));
         while Instant::now() < until {
@@ -88,8 +81,8 @@ async fn drive_and_tally(start: &str, truth: &Terrain) -> Tally {
 }
 
 /// Fails today, and is kept to measure the fix: the shipped model, trained on flat pads
-/// (only grass-gravel's pad undulates), names 3 % of 171 labels on the default site right,
-/// 159 of them confidently (asphalt and turf as grass-gravel, grass-gravel as vinyl): the
+/// (only grass-gravel's pad undulates), names 3 % of 265 labels on the default site right,
+/// 243 of them confidently (asphalt and turf as grass-gravel, grass-gravel as vinyl): the
 /// site's few centimetres of undulation read as a material. Run it with
 /// `cargo test the_terrain_label_on_the_default_site -- --ignored --nocapture`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -22,6 +22,16 @@ async fn hold(c: &mut Client, v: f64, w: f64, secs: f64, seq: &mut u64) {
     }
 }
 
+/// Commands of an operator exploring: arcs both ways, a turn on the spot (2.5 s each
+/// excite every regressor of the terrain classifier's window).
+const EXPLORE: [(f64, f64); 5] = [
+    (0.3, 0.4),
+    (0.3, -0.4),
+    (0.0, 0.7),
+    (0.25, 0.5),
+    (0.3, -0.3),
+];
+
 mod auto;
 mod control;
 mod ground;
