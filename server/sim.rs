@@ -27,6 +27,23 @@ pub struct RobotSample {
     pub cmd_seq: u64,
 }
 
+impl RobotSample {
+    /// A robot standing still at (x, y), heading 0, at robot time `t`.
+    pub fn at_rest(t: f64, x: f64, y: f64) -> RobotSample {
+        RobotSample {
+            t,
+            pose: Pose {
+                x,
+                y,
+                ..Pose::default()
+            },
+            twist: Twist::ZERO,
+            track_mps: [0.0; 2],
+            cmd_seq: 0,
+        }
+    }
+}
+
 /// Tunables of the simulated robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimParams {

@@ -163,7 +163,7 @@ fn collect(args: &CollectArgs) -> Result<(), Fail> {
 
 fn features(args: &FeaturesArgs) -> Result<(), Fail> {
     one_shot(|| {
-        let drives = read_all(&args.data, args.label.as_deref())?;
+        let drives = read_all(&args.drives.data, args.drives.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
             return Err(Fail::Usage(format!(
                 "{} has no label column: the study fits each terrain's drives",
@@ -214,7 +214,7 @@ fn train(args: &TrainArgs) -> Result<(), Fail> {
                 "--components and --stride must be at least 1".into(),
             ));
         }
-        let drives = read_all(&args.data, args.label.as_deref())?;
+        let drives = read_all(&args.drives.data, args.drives.label.as_deref())?;
         let params = TrainParams {
             window,
             components: args.components,
@@ -263,7 +263,7 @@ fn model_arg(model: Option<&std::path::Path>) -> Result<Arc<TerrainModel>, Strin
 fn evaluate(args: &EvaluateArgs) -> Result<(), Fail> {
     one_shot(|| {
         let model = model_arg(args.model.as_deref())?;
-        let drives = read_all(&args.data, args.label.as_deref())?;
+        let drives = read_all(&args.drives.data, args.drives.label.as_deref())?;
         if let Some(d) = drives.iter().find(|d| d.labels.is_none()) {
             return Err(Fail::Usage(format!(
                 "{} has no label column: evaluation needs the truth",

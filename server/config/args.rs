@@ -67,12 +67,11 @@ pub enum TerrainCommand {
     Evaluate(EvaluateArgs),
 }
 
+/// Labelled drives, as `terrain features`, `train` and `evaluate` read them.
 #[derive(Debug, Clone, Args)]
-pub struct EvaluateArgs {
-    /// A model from `terrain train`; default the built-in model for the default robot.
-    #[arg(long, value_name = "MODEL")]
-    pub model: Option<std::path::PathBuf>,
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
+pub struct Drives {
+    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`, or
+    /// MCAP recordings (`serve --record`).
     #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
     pub data: Vec<std::path::PathBuf>,
     /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
@@ -80,6 +79,15 @@ pub struct EvaluateArgs {
     /// `label` column.
     #[arg(long, value_name = "NAME")]
     pub label: Option<String>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvaluateArgs {
+    /// A model from `terrain train`; default the built-in model for the default robot.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub drives: Drives,
     /// Choose only between these terrains (comma-separated).
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub only: Vec<String>,
@@ -96,14 +104,8 @@ pub enum RegressionKind {
 
 #[derive(Debug, Clone, Args)]
 pub struct FeaturesArgs {
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label) or MCAP recordings.
-    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
-    pub data: Vec<std::path::PathBuf>,
-    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
-    /// recording is labelled by its terrain's material under the robot and a CSV by its
-    /// `label` column.
-    #[arg(long, value_name = "NAME")]
-    pub label: Option<String>,
+    #[command(flatten)]
+    pub drives: Drives,
     /// Draw the weights (seed Fig. 6.1) to this SVG file.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<std::path::PathBuf>,
@@ -111,15 +113,8 @@ pub struct FeaturesArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
-    /// Labelled terrain CSVs (t,x,y,theta,v,omega,label), e.g. from `terrain collect`, or
-    /// MCAP recordings (`serve --record`).
-    #[arg(long, value_name = "CSV|MCAP", num_args = 1.., required = true)]
-    pub data: Vec<std::path::PathBuf>,
-    /// Label every sample NAME (for a drive on one known ground); without it, an MCAP
-    /// recording is labelled by its terrain's material under the robot and a CSV by its
-    /// `label` column.
-    #[arg(long, value_name = "NAME")]
-    pub label: Option<String>,
+    #[command(flatten)]
+    pub drives: Drives,
     /// Where to write the model (JSON).
     #[arg(long, value_name = "MODEL")]
     pub out: std::path::PathBuf,

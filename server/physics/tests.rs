@@ -21,6 +21,17 @@ fn incline(slope_rad: f64, friction: f64) -> Arc<Terrain> {
     Arc::new(t)
 }
 
+/// STORM with default physics, resting on `terrain` at (x, y) heading `yaw`.
+fn placed(terrain: Arc<Terrain>, x: f64, y: f64, yaw: f64) -> RobotWorld {
+    RobotWorld::new(
+        terrain,
+        storm(),
+        PhysicsParams::default(),
+        PlanarPose { x, y, yaw },
+    )
+    .unwrap()
+}
+
 fn run(world: &mut RobotWorld, cmd: Twist, seconds: f64) {
     let n = (seconds / world.params().dt_s).round() as usize;
     for _ in 0..n {
@@ -38,17 +49,7 @@ fn placement_follows_the_ground() {
         }
     }
     let t = Arc::new(t);
-    let w = RobotWorld::new(
-        t.clone(),
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 3.0,
-            y: 2.0,
-            yaw: 0.0,
-        },
-    )
-    .unwrap();
+    let w = placed(t.clone(), 3.0, 2.0, 0.0);
     let p = w.pose();
     assert!(
         (p.x - 3.0).abs() < 0.02 && (p.y - 2.0).abs() < 0.02,
@@ -184,17 +185,7 @@ fn turning_in_place_slips_as_coulomb_friction_predicts() {
 /// Progress up the slope in `seconds` at 0.3 m/s, starting at rest on it.
 fn climb(slope_deg: f64, friction: f64, seconds: f64) -> f64 {
     let t = incline(slope_deg.to_radians(), friction);
-    let mut w = RobotWorld::new(
-        t,
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 2.0,
-            y: 3.0,
-            yaw: 0.0,
-        },
-    )
-    .unwrap();
+    let mut w = placed(t, 2.0, 3.0, 0.0);
     let x0 = w.pose().x;
     run(&mut w, Twist::new(0.3, 0.0), seconds);
     (w.pose().x - x0) / slope_deg.to_radians().cos()
@@ -227,17 +218,7 @@ fn region_friction_reaches_the_tracks() {
         0.3,
         vec![[0.0, 0.0], [6.0, 0.0], [6.0, 6.0], [0.0, 6.0]],
     ));
-    let mut w = RobotWorld::new(
-        Arc::new(t),
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 2.0,
-            y: 3.0,
-            yaw: 0.0,
-        },
-    )
-    .unwrap();
+    let mut w = placed(Arc::new(t), 2.0, 3.0, 0.0);
     let x0 = w.pose().x;
     run(&mut w, Twist::new(0.3, 0.0), 3.0);
     assert!(
@@ -255,17 +236,7 @@ fn hitting_a_wall_is_a_hull_contact() {
         size: [0.2, 2.0, 0.5],
         yaw: 0.0,
     });
-    let mut w = RobotWorld::new(
-        Arc::new(t),
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 2.5,
-            y: 3.0,
-            yaw: 0.0,
-        },
-    )
-    .unwrap();
+    let mut w = placed(Arc::new(t), 2.5, 3.0, 0.0);
     assert_eq!(w.hull_contact(), None);
     run(&mut w, Twist::new(0.5, 0.0), 3.0);
     assert_eq!(w.hull_contact(), Some(Contact::Obstacle));
@@ -287,17 +258,7 @@ fn the_belly_on_a_ridge_is_ground_contact_not_an_obstacle() {
             }
         }
     }
-    let mut w = RobotWorld::new(
-        Arc::new(t),
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 2.0,
-            y: 3.0,
-            yaw: 0.0,
-        },
-    )
-    .unwrap();
+    let mut w = placed(Arc::new(t), 2.0, 3.0, 0.0);
     let mut seen = None;
     for _ in 0..(6.0 / w.params().dt_s) as usize {
         w.step(Twist::new(0.3, 0.0));
@@ -321,17 +282,7 @@ fn the_belly_on_a_ridge_is_ground_contact_not_an_obstacle() {
 
 #[test]
 fn a_clone_evolves_exactly_like_the_original() {
-    let mut a = RobotWorld::new(
-        incline(0.1, 0.7),
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 2.0,
-            y: 3.0,
-            yaw: 0.4,
-        },
-    )
-    .unwrap();
+    let mut a = placed(incline(0.1, 0.7), 2.0, 3.0, 0.4);
     run(&mut a, Twist::new(0.4, 0.3), 0.5);
     let mut b = a.clone();
     run(&mut a, Twist::new(0.4, -0.5), 1.0);
@@ -358,17 +309,7 @@ fn the_climb_limit_sits_at_the_friction_angle() {
 #[test]
 fn parks_on_a_slope_without_creeping() {
     let t = incline(20f64.to_radians(), 0.6);
-    let mut w = RobotWorld::new(
-        t,
-        storm(),
-        PhysicsParams::default(),
-        PlanarPose {
-            x: 3.0,
-            y: 3.0,
-            yaw: 0.7,
-        },
-    )
-    .unwrap();
+    let mut w = placed(t, 3.0, 3.0, 0.7);
     let p0 = w.pose();
     run(&mut w, Twist::ZERO, 3.0);
     assert!(w.ground_twist().v.abs() < 1e-3, "{:?}", w.ground_twist());

@@ -13,7 +13,7 @@ use super::types::{
     ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, RobotState,
 };
 use crate::bridge::{LinkHealth, RobotCommand, RobotExtras};
-use crate::geom::{Pose, Twist};
+use crate::geom::Twist;
 use crate::predict::Verdict;
 use crate::robot::Limits;
 use crate::sim::RobotSample;
@@ -369,16 +369,7 @@ impl Core {
         self.seq += 1;
         let (sample, age_ms) = match &self.latest {
             Some((s, at)) => (*s, now.duration_since(*at).as_millis() as u64),
-            None => (
-                RobotSample {
-                    t: 0.0,
-                    pose: Pose::default(),
-                    twist: Twist::ZERO,
-                    track_mps: [0.0; 2],
-                    cmd_seq: 0,
-                },
-                u64::MAX,
-            ),
+            None => (RobotSample::at_rest(0.0, 0.0, 0.0), u64::MAX),
         };
         let judged = self.arbiter.judged(now, self.auto.cmd()).unwrap_or(cmd);
         let (requested, cmd_seq) = self.arbiter.requested();

@@ -93,20 +93,9 @@ impl Core {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::{Pose, Twist};
 
     fn at(t: f64, x: f64, y: f64) -> RobotSample {
-        RobotSample {
-            t,
-            pose: Pose {
-                x,
-                y,
-                ..Pose::default()
-            },
-            twist: Twist::ZERO,
-            track_mps: [0.0; 2],
-            cmd_seq: 0,
-        }
+        RobotSample::at_rest(t, x, y)
     }
 
     #[test]

@@ -7,7 +7,7 @@ use super::*;
 use crate::bridge::LinkHealth;
 use crate::control::follow::StuckParams;
 use crate::control::GoToGoalParams;
-use crate::geom::{Pose, Twist};
+use crate::geom::Twist;
 use crate::plan::Plan;
 use crate::predict::{Prediction, Verdict};
 use crate::robot::RobotDescription;
@@ -39,17 +39,7 @@ fn core_at(t0: Instant) -> Core {
 }
 
 fn sample(t: f64, x: f64, y: f64) -> RobotSample {
-    RobotSample {
-        t,
-        pose: Pose {
-            x,
-            y,
-            ..Pose::default()
-        },
-        twist: Twist::ZERO,
-        track_mps: [0.0; 2],
-        cmd_seq: 0,
-    }
+    RobotSample::at_rest(t, x, y)
 }
 
 /// `A` (in control) switches to assist mode.

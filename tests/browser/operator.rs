@@ -7,22 +7,12 @@ use super::*;
 /// the problem does.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_jumps() {
-    use crate::util::rosbridge::{Relay, RelayOptions};
-    let relay = Relay::start(RelayOptions {
+    let (_relay, server, _driver, c) = ros_dashboard(crate::util::rosbridge::RelayOptions {
         topic_types: Some([("/cmd_vel".to_string(), "sensor_msgs/Imu".to_string())].into()),
         robot: Some((2.0, 3.0)),
         ..Default::default()
     })
     .await;
-    let server = Server::start(tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        bridge: format!("rosbridge://{}", relay.addr),
-        no_gamepad: true,
-        ..Default::default()
-    })
-    .await;
-    let (_driver, c) = browser().await;
-    c.goto(&server.url("/")).await.unwrap();
     let said = wait_text(&c, "banner", "the link error", |t| {
         t.starts_with("Robot link problem:")
     })
@@ -45,20 +35,17 @@ async fn the_dashboard_says_what_is_wrong_with_the_robot_link_and_when_the_pose_
     server.stop().await.unwrap();
 }
 
-/// A ROS robot at (2, 3) on the flat terrain through a rosbridge relay, a server linked to
-/// it, and a dashboard showing it live.
-async fn ros_robot_on_a_dashboard() -> (
+/// A ROS robot behind a rosbridge relay made with `options`, a server on the flat terrain
+/// linked to it, and a dashboard open on that server.
+async fn ros_dashboard(
+    options: crate::util::rosbridge::RelayOptions,
+) -> (
     crate::util::rosbridge::Relay,
     Server,
     Driver,
     fantoccini::Client,
 ) {
-    use crate::util::rosbridge::{Relay, RelayOptions};
-    let relay = Relay::start(RelayOptions {
-        robot: Some((2.0, 3.0)),
-        ..Default::default()
-    })
-    .await;
+    let relay = crate::util::rosbridge::Relay::start(options).await;
     let server = Server::start(tracksight::config::ServeArgs {
         terrain: Some("flat".into()),
         bridge: format!("rosbridge://{}", relay.addr),
@@ -68,6 +55,22 @@ async fn ros_robot_on_a_dashboard() -> (
     .await;
     let (driver, c) = browser().await;
     c.goto(&server.url("/")).await.unwrap();
+    (relay, server, driver, c)
+}
+
+/// A ROS robot at (2, 3) on the flat terrain through a rosbridge relay, a server linked to
+/// it, and a dashboard showing it live.
+async fn ros_robot_on_a_dashboard() -> (
+    crate::util::rosbridge::Relay,
+    Server,
+    Driver,
+    fantoccini::Client,
+) {
+    let (relay, server, driver, c) = ros_dashboard(crate::util::rosbridge::RelayOptions {
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
     wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
     (relay, server, driver, c)
 }
@@ -194,7 +197,6 @@ async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
 /// reared past its pitch limit, and a robot commanded but not moving for over a second.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_says_a_dangerous_state_now() {
-    use futures_util::{SinkExt, StreamExt};
     const TOKEN: &str = "danger-test-token";
     let server = Server::start(tracksight::config::ServeArgs {
         terrain: Some("flat".into()),
@@ -204,37 +206,17 @@ async fn the_dashboard_says_a_dangerous_state_now() {
         ..Default::default()
     })
     .await;
-    let (mut robot, _) =
-        tokio_tungstenite::connect_async(format!("ws://{}/robot?token={TOKEN}", server.addr))
-            .await
-            .unwrap();
     let (pitch_tx, pitch_rx) = tokio::sync::watch::channel(-0.75f64);
-    let robot_task = tokio::spawn(async move {
-        use tokio_tungstenite::tungstenite::Message;
-        let mut tick = tokio::time::interval(Duration::from_millis(50));
-        let mut t = 0.0;
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {
-                    t += 0.05;
-                    let p = *pitch_rx.borrow();
-                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 3.0, "y": 3.0, "pitch": p, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}});
-                    if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
-                }
-                m = robot.next() => match m {
-                    Some(Ok(Message::Text(txt))) => {
-                        let v: serde_json::Value = serde_json::from_str(&txt).unwrap();
-                        if v["type"] == "ping" {
-                            let pong = serde_json::json!({"type": "pong", "id": v["id"]});
-                            let _ = robot.send(Message::Text(pong.to_string().into())).await;
-                        }
-                    }
-                    None | Some(Err(_)) => break,
-                    _ => {}
-                }
-            }
-        }
-    });
+    let _robot = crate::util::agent::Agent::connect(
+        server.addr,
+        TOKEN,
+        Duration::from_millis(50),
+        move |t| {
+            let p = *pitch_rx.borrow();
+            serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 3.0, "y": 3.0, "pitch": p, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}})
+        },
+    )
+    .await;
     let (_driver, c) = browser().await;
     c.goto(&server.url("/")).await.unwrap();
     let said = wait_text(&c, "banner", "the tipped robot", |t| {
@@ -283,7 +265,6 @@ async fn the_dashboard_says_a_dangerous_state_now() {
     })
     .await;
     c.close().await.unwrap();
-    robot_task.abort();
     server.stop().await.unwrap();
 }
 

@@ -152,12 +152,7 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_records_a_drive_and_replays_it_with_pause_and_seek() {
     let dir = tempfile::tempdir().unwrap();
-    let d = Dashboard::open(tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        record: Some(dir.path().to_path_buf()),
-        ..Default::default()
-    })
-    .await;
+    let d = Dashboard::open(crate::util::recording_to(dir.path())).await;
     let c = &d.c;
     d.take_control().await;
     // Recording since start-up (--record): stop, then record the drive alone.
@@ -237,8 +232,6 @@ async fn the_dashboard_records_a_drive_and_replays_it_with_pause_and_seek() {
 /// from the terrain and the pose itself.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view() {
-    use futures_util::{SinkExt, StreamExt};
-    use tokio_tungstenite::tungstenite::Message;
     let token = "camera-test-token";
     let server = Server::start(tracksight::config::ServeArgs {
         terrain: Some("flat".into()),
@@ -247,37 +240,14 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
         ..Default::default()
     })
     .await;
-    let (mut robot, _) =
-        tokio_tungstenite::connect_async(format!("ws://{}/robot?token={token}", server.addr))
-            .await
-            .unwrap();
     // The robot: telemetry at 50 Hz, pongs, and frames when told to.
-    let (frame_tx, mut frame_rx) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
-    let robot_task = tokio::spawn(async move {
-        let mut tick = tokio::time::interval(Duration::from_millis(20));
-        let mut t = 0.0;
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {
-                    t += 0.02;
-                    let m = serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 1.0, "y": 3.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "battery": {"percent": 23.0, "voltage": 22.4}});
-                    if robot.send(Message::Text(m.to_string().into())).await.is_err() { break; }
-                }
-                Some(f) = frame_rx.recv() => { let _ = robot.send(Message::Binary(f.into())).await; }
-                m = robot.next() => match m {
-                    Some(Ok(Message::Text(x))) => {
-                        let v: serde_json::Value = serde_json::from_str(&x).unwrap();
-                        if v["type"] == "ping" {
-                            let pong = serde_json::json!({"type": "pong", "id": v["id"]});
-                            let _ = robot.send(Message::Text(pong.to_string().into())).await;
-                        }
-                    }
-                    None | Some(Err(_)) => break,
-                    _ => {}
-                }
-            }
-        }
-    });
+    let robot = crate::util::agent::Agent::connect(
+        server.addr,
+        token,
+        Duration::from_millis(20),
+        |t| serde_json::json!({"type": "telemetry", "t": t, "pose": {"x": 1.0, "y": 3.0, "yaw": 0.0}, "twist": {"v": 0.0, "w": 0.0}, "battery": {"percent": 23.0, "voltage": 22.4}}),
+    )
+    .await;
     let (_driver, c) = browser().await;
     c.goto(&server.url("/")).await.unwrap();
     wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
@@ -322,7 +292,7 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
         .map(|b| b.as_u64().unwrap() as u8)
         .collect();
     assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
-    frame_tx.send(jpeg.clone()).unwrap();
+    robot.frames.send(jpeg.clone()).unwrap();
     let tag = wait_text(&c, "camera-tag", "the robot's frame", |t| {
         t.starts_with("robot camera")
     })
@@ -347,7 +317,7 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
     })
     .await;
     // The robot goes away: the dashboard says so in plain words.
-    robot_task.abort();
+    drop(robot);
     wait_text(&c, "banner", "the robot out of reach", |t| {
         t.starts_with("Robot out of reach")
     })

@@ -1,6 +1,6 @@
 //! The server as a headless client meets it: HTTP endpoints and the websocket protocol.
 
-use crate::util::{facing_barrier, get, pose_xy, Client, Server};
+use crate::util::{facing_barrier, get, pose_xy, recording_to, Client, Server};
 use futures_util::StreamExt;
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};

@@ -7,12 +7,7 @@ use super::*;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serve_records_every_topic_to_mcap() {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        record: Some(dir.path().to_path_buf()),
-        ..Default::default()
-    })
-    .await;
+    let server = Server::start(recording_to(dir.path())).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     c.take_control().await;
@@ -119,12 +114,7 @@ fn recorded_messages(path: &std::path::Path) -> Vec<(u64, String, String)> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_time() {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(tracksight::config::ServeArgs {
-        terrain: Some("flat".into()),
-        record: Some(dir.path().to_path_buf()),
-        ..Default::default()
-    })
-    .await;
+    let server = Server::start(recording_to(dir.path())).await;
     let mut c = Client::connect(&server).await;
     let hello = c.wait_for(S, "hello", |v| v["type"] == "hello").await;
     assert_eq!(hello["recording"]["on"], true, "{hello}");

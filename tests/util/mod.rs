@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+pub mod agent;
 pub mod process;
 pub mod proxy;
 pub mod rosbridge;
@@ -343,6 +344,15 @@ pub fn pose_xy(telemetry: &Value) -> (f64, f64) {
         telemetry["pose"]["x"].as_f64().unwrap(),
         telemetry["pose"]["y"].as_f64().unwrap(),
     )
+}
+
+/// The flat terrain, recording every topic to `dir`.
+pub fn recording_to(dir: &std::path::Path) -> ServeArgs {
+    ServeArgs {
+        terrain: Some("flat".into()),
+        record: Some(dir.to_path_buf()),
+        ..Default::default()
+    }
 }
 
 /// On the disaster site's road at x = 9.5 heading north, toward the concrete barrier whose
