@@ -9,27 +9,7 @@
 use serde_json::{json, Value};
 use std::f64::consts::PI;
 use std::path::Path;
-use tracksight::terrain::heightmap_png;
-
-/// Deterministic value noise in [-1, 1] on an integer lattice, smoothly interpolated.
-fn noise(x: f64, y: f64, seed: u32) -> f64 {
-    fn hash(i: i64, j: i64, seed: u32) -> f64 {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ seed as u64;
-        h ^= h >> 33;
-        h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-        h ^= h >> 33;
-        (h as f64 / u64::MAX as f64) * 2.0 - 1.0
-    }
-    let (i, j) = (x.floor() as i64, y.floor() as i64);
-    let (tx, ty) = (x - x.floor(), y - y.floor());
-    let s = |t: f64| t * t * (3.0 - 2.0 * t);
-    let (sx, sy) = (s(tx), s(ty));
-    let a = hash(i, j, seed) * (1.0 - sx) + hash(i + 1, j, seed) * sx;
-    let b = hash(i, j + 1, seed) * (1.0 - sx) + hash(i + 1, j + 1, seed) * sx;
-    a * (1.0 - sy) + b * sy
-}
+use tracksight::terrain::{heightmap_png, value_noise as noise};
 
 fn grid(size: f64, res: f64, f: impl Fn(f64, f64) -> f64) -> (usize, Vec<f64>) {
     let n = (size / res).round() as usize + 1;

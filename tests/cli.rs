@@ -544,11 +544,11 @@ fn terrain_collect_writes_labelled_csvs_for_each_material() {
     {
         let text = std::fs::read_to_string(f.as_str().unwrap()).unwrap();
         let mut lines = text.lines();
-        assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label"));
+        assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label,roll,pitch"));
         let rows: Vec<&str> = lines.collect();
         assert!(rows.len() > 450, "{f}: {} rows", rows.len());
         assert!(
-            rows.iter().all(|r| r.ends_with(&format!(",{label}"))),
+            rows.iter().all(|r| r.split(',').nth(6) == Some(label)),
             "{f}"
         );
     }

@@ -511,6 +511,7 @@ const TERRAIN_COLOURS = {
   vinyl: "#f0b429",
   "artificial-turf": "#3ccf6e",
   "grass-gravel": "#b07d4f",
+  "artificial-turf or grass-gravel": "#7fa85a",
   unfamiliar: "#ff4fd8",
 };
 

@@ -5,7 +5,7 @@
 import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
 import { $, deg, fix, state } from "./state.js";
 import { setPill, updateControl } from "./status.js";
-import { MIN_SCORE, terrainVerdict } from "./terrainlabel.js";
+import { MIN_SCORE, terrainVerdict, unfamiliarReason } from "./terrainlabel.js";
 
 function bar(id, value, max) {
   const f = Math.max(-1, Math.min(1, value / max));
@@ -133,8 +133,8 @@ export function updateTerrain(msg) {
   const tag = $("terrain-label");
   const v = terrainVerdict(msg);
   // An uncertain label is a question, not a colour: "asphalt?" on no background.
-  tag.textContent = msg.label ? `${msg.label}${v.sure ? "" : "?"}` : "—";
-  tag.style.background = msg.label && v.sure ? terrainColour(msg.label) : "";
+  tag.textContent = v.name ? `${v.name}${v.sure ? "" : "?"}` : "—";
+  tag.style.background = v.name && v.sure ? terrainColour(v.name) : "";
   tag.style.color = msg.label && v.sure ? "#111" : "";
   tag.dataset.label = msg.label || "";
   tag.dataset.uncertain = String(!!msg.label && !v.sure);
@@ -150,11 +150,11 @@ export function updateTerrain(msg) {
       ? "Standing still: holding the last label until the robot moves again."
       : "Standing still: drive and turn to name the ground.";
   } else if (msg.label === "unfamiliar") {
-    w.textContent = `Unlike every known terrain (distance ${msg.distance.toFixed(1)} > ${msg.threshold.toFixed(1)}): new ground, a transition, or a fault.`;
+    w.textContent = unfamiliarReason(msg);
   } else if (!v.sure) {
-    w.textContent = `Uncertain: ${msg.label} at ${(100 * v.score).toFixed(0)} % (under ${(100 * MIN_SCORE).toFixed(0)} %), so the trail is not coloured by it.`;
+    w.textContent = `Uncertain: ${v.name} at ${(100 * v.score).toFixed(0)} % (under ${(100 * MIN_SCORE).toFixed(0)} %), so the trail is not coloured by it.`;
   } else {
-    w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}.`;
+    w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}${v.name !== msg.label ? " · the robot's motion does not tell these apart" : ""}.`;
   }
 }
 

@@ -1,5 +1,5 @@
-//! Reading labelled drives: the terrain CSV of DESIGN.md (`t,x,y,theta,v,omega` and an
-//! optional `label`, columns in any order, extra columns ignored). Pure: the caller reads
+//! Reading labelled drives: the terrain CSV of DESIGN.md (`t,x,y,theta,v,omega`, optional
+//! `roll,pitch` and `label`, columns in any order, extra columns ignored). Pure: the caller reads
 //! the file.
 
 use std::path::{Path, PathBuf};
@@ -13,6 +13,8 @@ pub struct Sample {
     pub theta: f64,
     pub v: f64,
     pub omega: f64,
+    /// The robot's attitude `[roll, pitch]` (rad), where measured.
+    pub tilt: Option<[f64; 2]>,
 }
 
 /// One drive read from a file.
@@ -52,6 +54,12 @@ pub enum DataError {
     },
     #[error("{path} line {line}: empty label")]
     EmptyLabel { path: PathBuf, line: u64 },
+    #[error("{path}: a `{has}` column needs a `{missing}` column beside it")]
+    HalfTilt {
+        path: PathBuf,
+        has: &'static str,
+        missing: &'static str,
+    },
     #[error("{path}: no samples")]
     Empty { path: PathBuf },
 }
@@ -78,25 +86,47 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Drive, DataError> {
         })?;
     }
     let label_idx = find("label");
+    let tilt_idx = match (find("roll"), find("pitch")) {
+        (Some(r), Some(p)) => Some((r, p)),
+        (None, None) => None,
+        (r, _) => {
+            let (has, missing) = if r.is_some() {
+                ("roll", "pitch")
+            } else {
+                ("pitch", "roll")
+            };
+            return Err(DataError::HalfTilt {
+                path: path.to_path_buf(),
+                has,
+                missing,
+            });
+        }
+    };
     let mut samples = Vec::new();
     let mut labels = label_idx.map(|_| Vec::new());
     for rec in reader.records() {
         let rec = rec.map_err(csv_err)?;
         let line = rec.position().map_or(0, |p| p.line());
-        let mut v = [0.0; 6];
-        for k in 0..6 {
-            let raw = rec.get(idx[k]).unwrap_or("");
-            v[k] = raw
-                .parse::<f64>()
+        let number = |i: usize, column: &'static str| {
+            let raw = rec.get(i).unwrap_or("");
+            raw.parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
                 .ok_or_else(|| DataError::BadNumber {
                     path: path.to_path_buf(),
                     line,
-                    column: COLUMNS[k],
+                    column,
                     value: raw.to_string(),
-                })?;
+                })
+        };
+        let mut v = [0.0; 6];
+        for k in 0..6 {
+            v[k] = number(idx[k], COLUMNS[k])?;
         }
+        let tilt = match tilt_idx {
+            Some((r, p)) => Some([number(r, "roll")?, number(p, "pitch")?]),
+            None => None,
+        };
         if let Some(prev) = samples.last().map(|s: &Sample| s.t) {
             if v[0] <= prev {
                 return Err(DataError::TimeBackwards {
@@ -114,6 +144,7 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Drive, DataError> {
             theta: v[3],
             v: v[4],
             omega: v[5],
+            tilt,
         });
         if let (Some(li), Some(ls)) = (label_idx, labels.as_mut()) {
             let l = rec.get(li).unwrap_or("").to_string();
@@ -168,5 +199,15 @@ mod tests {
         assert!(msg("t,x,y,theta,v,omega\n").contains("no samples"));
         assert!(msg("t,x,y,theta,v,omega\n0,0,0\n").contains("not CSV"));
         assert!(msg("t,x,y,theta,v,omega,label\n0,0,0,0,0,0,\n").contains("empty label"));
+        // Attitude is optional, both angles or neither.
+        let tilted =
+            parse_csv("t,x,y,theta,v,omega,pitch,roll\n0,0,0,0,0,0,0.2,-0.1\n", p).unwrap();
+        assert_eq!(tilted.samples[0].tilt, Some([-0.1, 0.2]));
+        assert_eq!(unlabelled.samples[0].tilt, None);
+        assert!(msg("t,x,y,theta,v,omega,roll\n0,0,0,0,0,0,0\n")
+            .contains("a `roll` column needs a `pitch` column"));
+        assert!(
+            msg("t,x,y,theta,v,omega,roll,pitch\n0,0,0,0,0,0,0,x\n").contains("`pitch` is \"x\"")
+        );
     }
 }

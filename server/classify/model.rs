@@ -14,8 +14,13 @@ use std::sync::Arc;
 pub const FORMAT: &str = "tracksight-terrain-model";
 /// `version` this build writes and reads.
 pub const VERSION: u32 = 1;
-/// The label reported for a weight pattern far from every known terrain.
+/// The label reported for a weight pattern far from every known terrain, or a window on
+/// ground steeper or more uneven than training drove on.
 pub const UNFAMILIAR: &str = "unfamiliar";
+
+/// The smallest ground limit a model learns (rad): level pads alone would otherwise make
+/// the IMU's noise the limit.
+const MIN_GROUND_LIMIT: f64 = 0.02;
 
 /// How far from the known terrains a window's components may lie before it is
 /// unfamiliar: per class mean and spread in PCA space, and a threshold on the smallest
@@ -27,6 +32,11 @@ pub struct Familiarity {
     /// Distances above this are unfamiliar: `margin` times the training windows'
     /// `quantile` distance to their own class.
     pub threshold: f64,
+    /// `[slope, unevenness]` (rad, see [`WindowedLs::ground`]) beyond which the ground is
+    /// unlike any training drove on: the most of each over the training windows.
+    /// `None` for a model trained without attitude.
+    #[serde(default)]
+    pub ground: Option<[f64; 2]>,
 }
 
 impl Familiarity {
@@ -76,6 +86,10 @@ pub struct TerrainModel {
     pub pca: Pca,
     pub svm: Svm,
     pub familiarity: Familiarity,
+    /// Groups of terrains the robot's motion does not tell apart (see
+    /// [`TrainParams::alike_share`]): a label in one is named with the others.
+    #[serde(default)]
+    pub alike: Vec<Vec<String>>,
     pub training: TrainingInfo,
 }
 
@@ -96,6 +110,9 @@ pub struct TrainParams {
     /// Familiarity: quantile and margin of the threshold. Defaults 0.99 and 1.5.
     pub familiar_quantile: f64,
     pub familiar_margin: f64,
+    /// Two terrains whose held-out windows are mistaken for each other this often (the
+    /// mean of both ways) are alike: the model names them together. Default 0.2.
+    pub alike_share: f64,
 }
 
 impl Default for TrainParams {
@@ -109,6 +126,7 @@ impl Default for TrainParams {
             test_share: 0.25,
             familiar_quantile: 0.99,
             familiar_margin: 1.5,
+            alike_share: 0.2,
         }
     }
 }
@@ -143,21 +161,39 @@ static BUILTIN: include_dir::Dir<'_> =
 /// File name of the default robot's built-in model in `assets/models`.
 pub const BUILTIN_MODEL: &str = "terrain-storm.json";
 
-/// Weight vectors of a drive: `(sample index, weights)` wherever the window is ready.
-pub fn drive_features(
+/// A ready window of a drive.
+struct DriveWindow {
+    /// Index of its last sample.
+    at: usize,
+    /// The weights, and the unevenness if `window.tilt`.
+    features: Vec<f64>,
+    /// [`WindowedLs::ground`].
+    ground: [f64; 2],
+}
+
+/// The windows of a drive, wherever one is ready.
+fn drive_windows(
     samples: &[Sample],
     window: WindowParams,
     prior: Option<&[f64]>,
-) -> Vec<(usize, Vec<f64>)> {
+) -> Vec<DriveWindow> {
     let mut est = WindowedLs::with_prior(window, prior.map(<[f64]>::to_vec));
     let mut out = Vec::new();
-    for (i, s) in samples.iter().enumerate() {
-        est.push(s.t, s.x, s.y, s.theta, s.v, s.omega);
-        if let WindowEstimate::Weights(w) = est.estimate() {
-            out.push((i, w));
+    for (at, s) in samples.iter().enumerate() {
+        push(&mut est, s);
+        if let Ok(features) = est.features() {
+            out.push(DriveWindow {
+                at,
+                features,
+                ground: est.ground(),
+            });
         }
     }
     out
+}
+
+fn push(est: &mut WindowedLs, s: &Sample) {
+    est.push_tilted(s.t, s.x, s.y, s.theta, s.v, s.omega, s.tilt);
 }
 
 /// Accuracy and confusion of labelled predictions.
@@ -173,6 +209,78 @@ pub struct Score {
 }
 
 impl Score {
+    /// Groups of labels mistaken for each other in at least `share` of their samples (the
+    /// mean of both ways), each sorted, joined transitively.
+    pub fn alike(&self, share: f64) -> Vec<Vec<String>> {
+        let k = self.labels.len();
+        let mut group: Vec<usize> = (0..k).collect();
+        for i in 0..k {
+            for j in i + 1..k {
+                if self.pair_share(i, j) >= share {
+                    let (from, to) = (group[j], group[i]);
+                    group
+                        .iter_mut()
+                        .filter(|g| **g == from)
+                        .for_each(|g| *g = to);
+                }
+            }
+        }
+        let mut out: Vec<Vec<String>> = (0..k)
+            .map(|g| {
+                (0..k)
+                    .filter(|&i| group[i] == g)
+                    .map(|i| self.labels[i].clone())
+                    .collect::<Vec<_>>()
+            })
+            .filter(|g| g.len() > 1)
+            .collect();
+        out.sort();
+        out
+    }
+
+    /// How often the members of `group` are mistaken for each other: the mean over its
+    /// pairs of [`Self::pair_share`].
+    pub fn mistaken_share(&self, group: &[String]) -> f64 {
+        let idx: Vec<usize> = group
+            .iter()
+            .filter_map(|g| self.labels.iter().position(|l| l == g))
+            .collect();
+        let pairs: Vec<f64> = idx
+            .iter()
+            .enumerate()
+            .flat_map(|(a, &i)| idx[a + 1..].iter().map(move |&j| (i, j)))
+            .map(|(i, j)| self.pair_share(i, j))
+            .collect();
+        pairs.iter().sum::<f64>() / pairs.len().max(1) as f64
+    }
+
+    /// The mean of the share of `i`'s samples named `j` and of `j`'s named `i`.
+    fn pair_share(&self, i: usize, j: usize) -> f64 {
+        let of = |a: usize, b: usize| {
+            let n: usize = self.confusion[a].iter().sum();
+            self.confusion[a][b] as f64 / n.max(1) as f64
+        };
+        0.5 * (of(i, j) + of(j, i))
+    }
+
+    /// The share of samples named right or as a terrain alike to the truth (one of
+    /// `alike`'s groups holds both).
+    pub fn accuracy_alike(&self, alike: &[Vec<String>]) -> f64 {
+        let k = self.labels.len();
+        let same = |t: usize, p: usize| {
+            t == p
+                || alike
+                    .iter()
+                    .any(|g| g.contains(&self.labels[t]) && g.contains(&self.labels[p]))
+        };
+        let right: usize = (0..k)
+            .flat_map(|t| (0..k).map(move |p| (t, p)))
+            .filter(|&(t, p)| same(t, p))
+            .map(|(t, p)| self.confusion[t][p])
+            .sum();
+        right as f64 / self.samples.max(1) as f64
+    }
+
     /// Scores `(truth, predicted)` pairs; a prediction outside `labels` (unfamiliar, none)
     /// lands in the last column.
     pub fn of<'a>(
@@ -210,6 +318,20 @@ impl TerrainModel {
         mut progress: impl FnMut(&str),
     ) -> Result<TerrainModel, ModelError> {
         params.window.check().map_err(ModelError::Window)?;
+        // Without attitude in any drive the ground's shape is unknown: the motion alone.
+        let tilted = drives
+            .iter()
+            .any(|d| d.samples.iter().any(|s| s.tilt.is_some()));
+        let params = &TrainParams {
+            window: WindowParams {
+                tilt: params.window.tilt && tilted,
+                ..params.window
+            },
+            ..*params
+        };
+        if !tilted {
+            progress("no drive carries roll and pitch: the model learns from the motion alone, as on level ground");
+        }
         let mut classes: Vec<String> = Vec::new();
         for d in drives {
             let labels = d
@@ -241,10 +363,9 @@ impl TerrainModel {
                 let mut sum = zero.clone();
                 let mut n = 0usize;
                 for d in drives {
-                    for (_, w) in
-                        drive_features(&d.samples[..split_of(d)], params.window, Some(&zero))
-                    {
-                        sum.iter_mut().zip(&w).for_each(|(s, v)| *s += v);
+                    for w in drive_windows(&d.samples[..split_of(d)], params.window, Some(&zero)) {
+                        // The weights: the unevenness, if any, comes after them.
+                        sum.iter_mut().zip(&w.features).for_each(|(s, v)| *s += v);
                         n += 1;
                     }
                 }
@@ -253,13 +374,15 @@ impl TerrainModel {
         };
         let mut train_x = Vec::new();
         let mut train_y = Vec::new();
+        let mut train_ground = Vec::new();
         let mut test = Vec::new();
         for d in drives {
             let labels = d.labels.as_deref().unwrap_or_default();
             let split = split_of(d);
-            for (i, w) in drive_features(&d.samples[..split], params.window, prior.as_deref()) {
-                train_x.push(w);
-                train_y.push(class_of(&classes, &labels[i]));
+            for w in drive_windows(&d.samples[..split], params.window, prior.as_deref()) {
+                train_x.push(w.features);
+                train_y.push(class_of(&classes, &labels[w.at]));
+                train_ground.push(w.ground);
             }
             test.push((split, d));
         }
@@ -283,9 +406,7 @@ impl TerrainModel {
         for c in &y {
             *windows.entry(classes[*c].clone()).or_insert(0) += 1;
         }
-        let k = params
-            .components
-            .clamp(1, params.window.regression.weights());
+        let k = params.components.clamp(1, params.window.features());
         progress(&format!(
             "{} training windows ({} per class), every {stride}th of {}; PCA to {k} components",
             x.len(),
@@ -332,10 +453,28 @@ impl TerrainModel {
             .collect();
         own.sort_by(f64::total_cmp);
         let q = own[((own.len() - 1) as f64 * params.familiar_quantile.clamp(0.0, 1.0)) as usize];
+        // The ground training drove on, if it measured attitude: a window on steeper or
+        // more uneven ground than that is unfamiliar whatever its weights say.
+        let ground = params.window.tilt.then(|| {
+            [0, 1].map(|i| {
+                train_ground
+                    .iter()
+                    .map(|g: &[f64; 2]| g[i])
+                    .fold(MIN_GROUND_LIMIT, f64::max)
+            })
+        });
+        if let Some([slope, uneven]) = ground {
+            progress(&format!(
+                "familiar ground: slope up to {:.1} degrees, unevenness up to {:.3} rad",
+                slope.to_degrees(),
+                uneven
+            ));
+        }
         let familiarity = Familiarity {
             mean,
             sd,
             threshold: q * params.familiar_margin,
+            ground,
         };
         let mut model = TerrainModel {
             format: FORMAT.into(),
@@ -346,6 +485,7 @@ impl TerrainModel {
             pca,
             svm,
             familiarity,
+            alike: Vec::new(),
             training: TrainingInfo {
                 files: drives.iter().map(|d| d.source.clone()).collect(),
                 windows,
@@ -376,6 +516,14 @@ impl TerrainModel {
             pairs.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
         );
         model.training.test_accuracy = score.accuracy;
+        model.alike = score.alike(params.alike_share);
+        for g in &model.alike {
+            progress(&format!(
+                "{} are mistaken for each other in {:.0} % of held-out samples: named together",
+                g.join(" and "),
+                100.0 * score.mistaken_share(g)
+            ));
+        }
         Ok(model)
     }
 
@@ -425,7 +573,7 @@ impl TerrainModel {
     fn check(&self) -> Result<(), String> {
         self.window.check()?;
         self.svm.check()?;
-        let d = self.window.regression.weights();
+        let d = self.window.features();
         let k = self.pca.components.len();
         if self.pca.mean.len() != d || self.pca.scale.len() != d {
             return Err(format!(
@@ -447,8 +595,26 @@ impl TerrainModel {
             return Err("svm classes differ from `classes`".into());
         }
         if let Some(p) = &self.prior {
-            if p.len() != d || !p.iter().all(|v| v.is_finite()) {
-                return Err(format!("prior must be {d} finite numbers"));
+            let w = self.window.regression.weights();
+            if p.len() != w || !p.iter().all(|v| v.is_finite()) {
+                return Err(format!("prior must be {w} finite numbers"));
+            }
+        }
+        let mut seen: Vec<&String> = Vec::new();
+        for g in &self.alike {
+            for l in g {
+                if !self.classes.contains(l) {
+                    return Err(format!("alike names {l:?}, not one of the classes"));
+                }
+                if seen.contains(&l) {
+                    return Err(format!("alike names {l:?} in two groups"));
+                }
+                seen.push(l);
+            }
+        }
+        if let Some(g) = self.familiarity.ground {
+            if !g.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return Err("familiarity.ground must be two numbers > 0".into());
             }
         }
         let f = &self.familiarity;
@@ -461,6 +627,16 @@ impl TerrainModel {
             return Err("familiarity must have a mean and positive sd per class and component, and a threshold > 0".into());
         }
         Ok(())
+    }
+
+    /// `label` and the terrains alike to it (its group of [`Self::alike`]), or `label`
+    /// alone.
+    pub fn alike_to(&self, label: &str) -> Vec<String> {
+        self.alike
+            .iter()
+            .find(|g| g.iter().any(|l| l == label))
+            .cloned()
+            .unwrap_or_else(|| vec![label.to_string()])
     }
 
     /// Classifies a whole drive, one output per sample.
@@ -494,10 +670,19 @@ pub struct Classified {
     pub label: Option<String>,
     /// Score per class (sum 1), in the model's class order; empty before the first label.
     pub scores: Vec<f64>,
+    /// The terrains the label stands for: the label alone, or with those alike to it (a
+    /// group of [`TerrainModel::alike`]); empty when unfamiliar or unlabelled.
+    pub alike: Vec<String>,
+    /// The label's score: its group's (the best score among `alike`) share of every
+    /// group's.
+    pub score: Option<f64>,
     /// Distance to the nearest known terrain (1 is typical, above the model's threshold
     /// unfamiliar).
     pub distance: Option<f64>,
     pub window: WindowState,
+    /// The ground under the window, `[slope, unevenness]` (rad), for a model that measures
+    /// it.
+    pub ground: Option<[f64; 2]>,
     /// Samples in the window and samples it needs.
     pub have: usize,
     pub need: usize,
@@ -513,19 +698,42 @@ pub struct Classifier {
     dec: Vec<f64>,
     /// The classes it may name (all if `None`).
     only: Option<Vec<bool>>,
+    /// Per class, its group of alike terrains (a class alike to none is a group of its
+    /// own), and the number of groups.
+    group: Vec<usize>,
+    groups: usize,
 }
 
 impl Classifier {
     pub fn new(model: Arc<TerrainModel>) -> Self {
         let need = model.window.window;
+        let mut group = vec![usize::MAX; model.classes.len()];
+        let mut groups = 0;
+        for (i, c) in model.classes.iter().enumerate() {
+            if group[i] != usize::MAX {
+                continue;
+            }
+            for a in model.alike_to(c) {
+                if let Some(j) = model.classes.iter().position(|k| *k == a) {
+                    group[j] = groups;
+                }
+            }
+            group[i] = groups;
+            groups += 1;
+        }
         Self {
+            group,
+            groups,
             est: WindowedLs::with_prior(model.window, model.prior.clone()),
             model,
             out: Classified {
                 label: None,
                 scores: Vec::new(),
+                alike: Vec::new(),
+                score: None,
                 distance: None,
                 window: WindowState::Filling,
+                ground: None,
                 have: 0,
                 need,
             },
@@ -579,18 +787,21 @@ impl Classifier {
 
     /// Feeds one sample and classifies the window.
     pub fn push(&mut self, s: &Sample) -> &Classified {
-        self.est.push(s.t, s.x, s.y, s.theta, s.v, s.omega);
+        push(&mut self.est, s);
         self.out.have = self.est.len();
-        match self.est.estimate() {
-            WindowEstimate::Filling { .. } => {
+        match self.est.features() {
+            Err(WindowEstimate::Filling { .. }) => {
                 // A restart (gap, time backwards) forgets the label too.
                 self.out.window = WindowState::Filling;
                 self.out.label = None;
                 self.out.scores.clear();
+                self.out.alike.clear();
+                self.out.score = None;
                 self.out.distance = None;
+                self.out.ground = None;
             }
-            WindowEstimate::Degenerate { .. } => self.out.window = WindowState::Degenerate,
-            WindowEstimate::Weights(w) => {
+            Err(_) => self.out.window = WindowState::Degenerate,
+            Ok(w) => {
                 let z = self.model.pca.transform(&w);
                 self.model
                     .svm
@@ -612,20 +823,130 @@ impl Classifier {
                         .max_by(|a, b| p.scores[*a].total_cmp(&p.scores[*b]))
                         .unwrap_or(p.class);
                 }
+                // Alike terrains are one ground to the robot: their scores are two estimates
+                // of it, so a group counts its best member's score (a sum would count the
+                // evidence twice), the label is the strongest group's best member and its
+                // score the group's share of all groups' strength.
+                let mut strength = vec![0.0f64; self.groups];
+                let mut best = vec![p.class; self.groups];
+                for (i, s) in p.scores.iter().enumerate() {
+                    if *s > strength[self.group[i]] {
+                        strength[self.group[i]] = *s;
+                        best[self.group[i]] = i;
+                    }
+                }
+                let top = (0..self.groups)
+                    .max_by(|a, b| strength[*a].total_cmp(&strength[*b]))
+                    .unwrap_or(0);
+                p.class = best[top];
+                let group_score = strength[top] / strength.iter().sum::<f64>().max(1e-12);
                 let d = self.model.familiarity.distance(&z, self.only.as_deref());
                 self.out.window = WindowState::Ready;
-                let name = if d > self.model.familiarity.threshold {
+                let ground = self.est.ground();
+                self.out.ground = self.model.window.tilt.then_some(ground);
+                let strange_ground = self
+                    .model
+                    .familiarity
+                    .ground
+                    .is_some_and(|lim| ground[0] > lim[0] || ground[1] > lim[1]);
+                let name = if d > self.model.familiarity.threshold || strange_ground {
                     UNFAMILIAR
                 } else {
                     &self.model.classes[p.class]
                 };
                 if self.out.label.as_deref() != Some(name) {
                     self.out.label = Some(name.to_string());
+                    self.out.alike = if name == UNFAMILIAR {
+                        Vec::new()
+                    } else {
+                        let mut a = self.model.alike_to(name);
+                        if let Some(only) = &self.only {
+                            a.retain(|l| only[class_of(&self.model.classes, l)]);
+                        }
+                        a
+                    };
                 }
+                self.out.score = (name != UNFAMILIAR).then_some(group_score);
                 self.out.scores = p.scores;
                 self.out.distance = Some(d);
             }
         }
         &self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn labels(l: &[&str]) -> Vec<String> {
+        l.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// Terrains mistaken for each other in a fifth of their samples (both ways on average)
+    /// are alike, transitively; a one-way slip of 15 % is not.
+    #[test]
+    fn alike_terrains_are_those_mistaken_for_each_other() {
+        let l = labels(&["a", "b", "c", "d"]);
+        let mut pairs: Vec<(&str, Option<&str>)> = Vec::new();
+        let mut add = |t: &'static str, p: &'static str, n: usize| {
+            pairs.extend(std::iter::repeat_n((t, Some(p)), n));
+        };
+        add("a", "a", 60);
+        add("a", "b", 40);
+        add("b", "b", 100);
+        add("b", "c", 0);
+        add("c", "c", 75);
+        add("c", "b", 25);
+        add("d", "d", 85);
+        add("d", "a", 15);
+        let score = Score::of(&l, pairs);
+        // a-b: (40 % + 0 %) / 2 = 20 %; b-c: (0 + 25 %) / 2 = 12.5 %; a-d: 7.5 %.
+        assert_eq!(score.alike(0.2), vec![labels(&["a", "b"])]);
+        assert_eq!(score.alike(0.12), vec![labels(&["a", "b", "c"])]);
+        assert!(score.alike(0.3).is_empty());
+        assert!((score.mistaken_share(&labels(&["a", "b"])) - 0.2).abs() < 1e-12);
+        assert!((score.accuracy - 320.0 / 400.0).abs() < 1e-12);
+        let alike = score.alike(0.2);
+        assert!((score.accuracy_alike(&alike) - 360.0 / 400.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_model_whose_alike_groups_name_unknown_or_repeated_terrains_is_refused() {
+        let good = TerrainModel::builtin().unwrap();
+        let mut bad = good.clone();
+        bad.alike = vec![labels(&["asphalt", "lava"])];
+        let e = TerrainModel::from_json(&bad.to_json())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"lava\", not one of the classes"), "{e}");
+        bad.alike = vec![
+            labels(&["asphalt", "vinyl"]),
+            labels(&["vinyl", "grass-gravel"]),
+        ];
+        let e = TerrainModel::from_json(&bad.to_json())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("in two groups"), "{e}");
+        bad.alike = good.alike.clone();
+        bad.familiarity.ground = Some([0.1, -1.0]);
+        let e = TerrainModel::from_json(&bad.to_json())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("familiarity.ground must be two numbers > 0"),
+            "{e}"
+        );
+        // A model from before attitude and alike groups reads as one without them.
+        let mut old: serde_json::Value = serde_json::from_str(&good.to_json()).unwrap();
+        let o = old.as_object_mut().unwrap();
+        o.remove("alike");
+        o["familiarity"].as_object_mut().unwrap().remove("ground");
+        o["window"].as_object_mut().unwrap().remove("tilt");
+        let e = TerrainModel::from_json(&old.to_string())
+            .unwrap_err()
+            .to_string();
+        // ... which this one's PCA, trained with the unevenness feature, does not fit.
+        assert!(e.contains("pca has 7 features, the window gives 6"), "{e}");
     }
 }

@@ -93,9 +93,9 @@ impl Regression {
 #[serde(deny_unknown_fields, default)]
 pub struct WindowParams {
     pub regression: Regression,
-    /// Samples in the window. Default 250 (5 s at the robot's 50 Hz; the seed's 400 were
-    /// 4 s at 100 Hz). Longer windows are a little more accurate on uniform ground but
-    /// name a new one later (README, "Naming the terrain").
+    /// Samples in the window. Default 400 (8 s at the robot's 50 Hz; the seed's 400 were
+    /// 4 s at 100 Hz). Shorter windows name a new ground sooner but are fooled more by
+    /// uneven ground (README, "Naming the terrain").
     pub window: usize,
     /// Lag of the body regression (s). Default 1.5.
     pub lag_s: f64,
@@ -117,13 +117,19 @@ pub struct WindowParams {
     /// A jump of the position between two samples larger than this (a relocalisation, a
     /// reset robot) restarts the window (m). Default 0.5.
     pub max_jump_m: f64,
+    /// Add the ground's unevenness over the window (see [`WindowedLs::ground`]) to the
+    /// features, so that a model tells how the ground's shape changes the robot's answer
+    /// from what its material does. Default true; a model file without the field (trained
+    /// before it existed) has false.
+    #[serde(default)]
+    pub tilt: bool,
 }
 
 impl Default for WindowParams {
     fn default() -> Self {
         Self {
             regression: Regression::Body,
-            window: 250,
+            window: 400,
             lag_s: 1.5,
             ridge: 1e-9,
             min_pivot: 1e-7,
@@ -131,18 +137,34 @@ impl Default for WindowParams {
             prior_strength: 1.0,
             max_gap_s: 0.5,
             max_jump_m: 0.5,
+            tilt: true,
         }
     }
 }
 
 impl WindowParams {
-    /// The seed's estimator: Eq. 6.4, 400 samples.
+    /// The seed's estimator: Eq. 6.4, 400 samples, the weights alone.
     pub fn seed() -> Self {
         Self {
             regression: Regression::Eq64,
             window: 400,
+            tilt: false,
             ..Self::default()
         }
+    }
+
+    /// Length of a window's feature vector: the weights, then the unevenness if `tilt`.
+    pub fn features(&self) -> usize {
+        self.regression.weights() + usize::from(self.tilt)
+    }
+
+    /// Names of the features, in order.
+    pub fn feature_names(&self) -> Vec<&'static str> {
+        let mut n = self.regression.names().to_vec();
+        if self.tilt {
+            n.push("unevenness");
+        }
+        n
     }
 
     /// Checks the tunables, naming the first bad one.
@@ -262,6 +284,28 @@ impl Normal {
     }
 }
 
+/// The robot's up axis in the world frame (its x and y) at attitude `roll`, `pitch`, `yaw`
+/// (z-y-x Euler angles, as the robot reports them).
+fn up_axis(roll: f64, pitch: f64, yaw: f64) -> [f64; 2] {
+    let (sr, cr) = roll.sin_cos();
+    let (sp, _) = pitch.sin_cos();
+    let (sy, cy) = yaw.sin_cos();
+    [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr]
+}
+
+/// `[roll, pitch]` of a robot at heading `yaw` resting on ground whose unit normal is
+/// `normal`: the inverse of [`up_axis`].
+#[cfg(test)]
+pub(crate) fn attitude_on(normal: [f64; 3], yaw: f64) -> [f64; 2] {
+    let (s, c) = yaw.sin_cos();
+    let m = [
+        c * normal[0] + s * normal[1],
+        -s * normal[0] + c * normal[1],
+        normal[2],
+    ];
+    [-m[1].asin(), m[0].atan2(m[2])]
+}
+
 /// One row of the three regressions, and its squared travel and turning (`(∫|V|)²`,
 /// `(∫|ω|)²` over the lag) for the standing-still test.
 #[derive(Debug, Clone, Copy)]
@@ -269,6 +313,10 @@ struct Row {
     phi: [[f64; MAXK]; 3],
     y: [f64; 3],
     motion: [f64; 2],
+    /// The robot's up axis in the world frame, x and y (zero on level ground), and the
+    /// square of its change since the previous sample.
+    up: [f64; 2],
+    up_step2: f64,
 }
 
 /// A past sample of the body regression: pose with unwrapped θ and the running integrals
@@ -294,6 +342,11 @@ pub struct WindowedLs {
     history: VecDeque<Past>,
     /// Σ motion over the window.
     motion: [f64; 2],
+    /// Σ up (x, y), Σ up² (x, y) and Σ of the squared change between samples over the
+    /// window.
+    up: [f64; 5],
+    /// The previous sample's up axis.
+    last_up: Option<[f64; 2]>,
     /// Prior weights (body regression), in [`Regression::names`] order.
     prior: Option<Vec<f64>>,
 }
@@ -308,6 +361,8 @@ impl WindowedLs {
             last: None,
             history: VecDeque::new(),
             motion: [0.0; 2],
+            up: [0.0; 5],
+            last_up: None,
             prior: None,
         }
     }
@@ -342,12 +397,38 @@ impl WindowedLs {
         self.rows.is_empty()
     }
 
-    /// A sample at time `t`: pose `(x, y, θ)` (θ may be wrapped) and the measured `v`, `ω`.
-    /// Non-finite samples are skipped; time going backwards or a gap restarts the window.
+    /// A sample at time `t`: pose `(x, y, θ)` (θ may be wrapped) and the measured `v`, `ω`,
+    /// on level ground. Non-finite samples are skipped; time going backwards or a gap
+    /// restarts the window.
     pub fn push(&mut self, t: f64, x: f64, y: f64, theta: f64, v: f64, w: f64) {
+        self.push_tilted(t, x, y, theta, v, w, None);
+    }
+
+    /// [`push`](Self::push) with the robot's attitude `[roll, pitch]` (rad), if measured;
+    /// without it the ground counts as level.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_tilted(
+        &mut self,
+        t: f64,
+        x: f64,
+        y: f64,
+        theta: f64,
+        v: f64,
+        w: f64,
+        tilt: Option<[f64; 2]>,
+    ) {
         if ![t, x, y, theta, v, w].iter().all(|a| a.is_finite()) {
             return;
         }
+        let up = match tilt {
+            Some([roll, pitch]) if roll.is_finite() && pitch.is_finite() => {
+                up_axis(roll, pitch, theta)
+            }
+            _ => [0.0; 2],
+        };
+        let up_step2 = self
+            .last_up
+            .map_or(0.0, |l| (up[0] - l[0]).powi(2) + (up[1] - l[1]).powi(2));
         let Some((prev, prev_raw, pv, pw)) = self.last else {
             let first = Past {
                 t,
@@ -364,7 +445,7 @@ impl WindowedLs {
         let jump = (x - prev.x).hypot(y - prev.y);
         if dt <= 0.0 || dt > self.params.max_gap_s || jump > self.params.max_jump_m {
             self.reset();
-            self.push(t, x, y, theta, v, w);
+            self.push_tilted(t, x, y, theta, v, w, tilt);
             return;
         }
         let th = prev.th + wrap_angle(theta - prev_raw);
@@ -384,6 +465,7 @@ impl WindowedLs {
             ],
         };
         self.last = Some((now, theta, v, w));
+        self.last_up = Some(up);
         let row = match self.params.regression {
             Regression::Eq64 => {
                 let (c, s) = (prev.th.cos(), prev.th.sin());
@@ -395,9 +477,11 @@ impl WindowedLs {
                     phi,
                     y: [x, y, th],
                     motion: [vd * vd, wd * wd],
+                    up,
+                    up_step2,
                 })
             }
-            Regression::Body => self.body_row(now),
+            Regression::Body => self.body_row(now, up, up_step2),
         };
         if let Some(row) = row {
             self.add(&row, 1.0);
@@ -412,7 +496,7 @@ impl WindowedLs {
 
     /// The body-frame row from the sample one lag before `now`, if the history reaches
     /// that far back.
-    fn body_row(&mut self, now: Past) -> Option<Row> {
+    fn body_row(&mut self, now: Past, up: [f64; 2], up_step2: f64) -> Option<Row> {
         self.history.push_back(now);
         let lag = self.params.lag_s;
         // Keep the newest sample at least one lag old at the front.
@@ -436,6 +520,8 @@ impl WindowedLs {
             phi,
             y: [dx * c + dy * s, -dx * s + dy * c, now.th - then.th],
             motion: [iav * iav, iaw * iaw],
+            up,
+            up_step2,
         })
     }
 
@@ -445,6 +531,50 @@ impl WindowedLs {
         }
         self.motion[0] += sign * r.motion[0];
         self.motion[1] += sign * r.motion[1];
+        for i in 0..2 {
+            self.up[i] += sign * r.up[i];
+            self.up[2 + i] += sign * r.up[i] * r.up[i];
+        }
+        self.up[4] += sign * r.up_step2;
+    }
+
+    /// The ground under the window: `[slope, unevenness]` (rad). The slope is the tilt of
+    /// the robot's mean up axis in the world frame; the unevenness is the spread (RMS about
+    /// its mean) of that axis, less the attitude sensor's noise. On any plane, sloped or
+    /// level, the up axis stays put however the robot turns, so the unevenness is zero
+    /// there; undulation of a few centimetres over a metre or two makes it one or two
+    /// hundredths. The noise is told from the ground by its speed: between two samples the
+    /// robot moves a centimetre, over which the ground's tilt hardly changes, so the
+    /// squared change between samples is twice the noise's variance. Zero for an empty
+    /// window or one of level samples.
+    pub fn ground(&self) -> [f64; 2] {
+        let n = self.rows.len() as f64;
+        if n < 1.0 {
+            return [0.0; 2];
+        }
+        let mean = [self.up[0] / n, self.up[1] / n];
+        let spread2: f64 = (0..2)
+            .map(|i| (self.up[2 + i] / n - mean[i] * mean[i]).max(0.0))
+            .sum();
+        let noise2 = 0.5 * self.up[4].max(0.0) / n;
+        [
+            mean[0].hypot(mean[1]).min(1.0).asin(),
+            (spread2 - noise2).max(0.0).sqrt(),
+        ]
+    }
+
+    /// The window's features: the weights, then (with `tilt`) the unevenness; or why there
+    /// are none.
+    pub fn features(&self) -> Result<Vec<f64>, WindowEstimate> {
+        match self.estimate() {
+            WindowEstimate::Weights(mut w) => {
+                if self.params.tilt {
+                    w.push(self.ground()[1]);
+                }
+                Ok(w)
+            }
+            other => Err(other),
+        }
     }
 
     /// The weights over the current window.
@@ -552,6 +682,49 @@ mod tests {
                 "w[{i}] = {got}, want {want}: {w:?}"
             );
         }
+    }
+
+    /// Drives circles (0.3 m/s, 0.4 rad/s) for 20 s over the ground whose normal at `x`
+    /// is `normal(x)`, with white attitude noise of `noise` rad, and returns the window's
+    /// ground.
+    fn ground_of(normal: impl Fn(f64) -> [f64; 3], noise: f64) -> [f64; 2] {
+        let mut est = WindowedLs::new(WindowParams::default());
+        let mut rng = StdRng::seed_from_u64(5);
+        let g = Gauss::new(0.0, noise.max(1e-12)).unwrap();
+        let (mut x, mut y, mut th, dt) = (0.0f64, 0.0f64, 0.0f64, 0.02);
+        for k in 0..1000 {
+            let [roll, pitch] = attitude_on(normal(x), th);
+            let tilt = [roll + g.sample(&mut rng), pitch + g.sample(&mut rng)];
+            let (c, s) = (th.cos(), th.sin());
+            est.push_tilted(k as f64 * dt, x, y, wrap_angle(th), 0.3, 0.4, Some(tilt));
+            x += 0.3 * c * dt;
+            y += 0.3 * s * dt;
+            th += 0.4 * dt;
+        }
+        est.ground()
+    }
+
+    #[test]
+    fn the_ground_is_its_slope_and_its_undulation_not_the_heading_or_the_sensor_noise() {
+        let slope = 5f64.to_radians();
+        let plane = |_: f64| [-slope.sin(), 0.0, slope.cos()];
+        let [s, u] = ground_of(plane, 0.0);
+        assert!((s - slope).abs() < 1e-3 && u < 1e-3, "{s} {u}");
+        // A degree of white noise on roll and pitch is told from the ground.
+        let [s, u] = ground_of(plane, 0.017);
+        assert!((s - slope).abs() < 3e-3 && u < 0.006, "{s} {u}");
+        // Undulation of 2 cm over 2.5 m (slopes up to 5 %) under the same noise.
+        let wave = |x: f64| {
+            let d = 0.02 * 2.5 * (2.5 * x).cos();
+            [-d / (1.0 + d * d).sqrt(), 0.0, 1.0 / (1.0 + d * d).sqrt()]
+        };
+        let [s, u] = ground_of(wave, 0.017);
+        assert!(s < 0.03 && (0.02..0.045).contains(&u), "{s} {u}");
+        // Level samples, or none: level ground.
+        assert_eq!(
+            WindowedLs::new(WindowParams::default()).ground(),
+            [0.0, 0.0]
+        );
     }
 
     #[test]

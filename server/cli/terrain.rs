@@ -95,35 +95,29 @@ fn collect(args: &CollectArgs) -> Result<(), Fail> {
                 .iter()
                 .map(|t| (*t, t.to_string(), Some(60.0)))
                 .collect()
-        } else if args.uneven {
-            collect::PADS
-                .iter()
-                .map(|(p, l)| (*p, format!("{l}-uneven"), None))
-                .collect()
         } else {
             collect::PADS
                 .iter()
-                .map(|(p, l)| (*p, l.to_string(), None))
+                .map(|(p, l)| (*p, format!("{l}{}", args.ground.suffix()), None))
                 .collect()
         };
         let mut files = Vec::new();
         let mut samples = 0;
         for (name, stem, dwell_s) in runs {
-            let terrain = match crate::terrain::Terrain::builtin(name) {
-                Some(Ok(t)) if args.uneven => Arc::new(collect::uneven(&t)),
-                Some(Ok(t)) => Arc::new(t),
+            let built = match crate::terrain::Terrain::builtin(name) {
+                Some(Ok(t)) => t,
                 _ => {
                     return Err(Fail::failed(format!(
                         "the built-in terrain {name} is missing"
                     )))
                 }
             };
-            let c = match terrain.regions.first() {
+            let c = match built.regions.first() {
                 Some(r) if dwell_s.is_some() => r.polygon.iter().fold([0.0, 0.0], |a, p| {
                     let n = r.polygon.len() as f64;
                     [a[0] + p[0] / n, a[1] + p[1] / n]
                 }),
-                _ => terrain.center(),
+                _ => built.center(),
             };
             let start = crate::geom::PlanarPose {
                 x: c[0],
@@ -131,13 +125,14 @@ fn collect(args: &CollectArgs) -> Result<(), Fail> {
                 yaw: 0.0,
             };
             for seed in args.first_seed..args.first_seed + args.seeds {
+                let terrain = Arc::new(args.ground.shape(&built, seed));
                 let params = collect::CollectParams {
                     duration_s: args.seconds,
                     seed,
                     dwell_s,
                     ..Default::default()
                 };
-                let drive = match collect::drive(terrain.clone(), robot.clone(), start, &params) {
+                let drive = match collect::drive(terrain, robot.clone(), start, &params) {
                     Ok(r) => r,
                     Err(e) => return Err(Fail::failed(format!("{name}: {e}"))),
                 };
@@ -322,15 +317,30 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Fail> {
                 100.0 * score.accuracy,
                 score.samples
             );
-            files.push(json!({"file": d.source, "accuracy": score.accuracy, "samples": score.samples, "crossings": crossings}));
+            files.push(json!({"file": d.source, "accuracy": score.accuracy, "accuracy_alike": score.accuracy_alike(&model.alike), "samples": score.samples, "crossings": crossings}));
             all.extend(pairs);
         }
         let score = Score::of(
             &model.classes,
             all.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
         );
+        if !model.alike.is_empty() {
+            eprintln!(
+                "terrain evaluate: {:.1} % named right, {:.1} % counting terrains the model names together ({}) as one",
+                100.0 * score.accuracy,
+                100.0 * score.accuracy_alike(&model.alike),
+                model
+                    .alike
+                    .iter()
+                    .map(|g| g.join(" and "))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            );
+        }
         Ok(json!({
             "accuracy": score.accuracy,
+            "accuracy_alike": score.accuracy_alike(&model.alike),
+            "alike": model.alike,
             "samples": score.samples,
             "labels": score.labels,
             "confusion": score.confusion,

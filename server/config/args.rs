@@ -121,7 +121,7 @@ pub struct TrainArgs {
     /// The window's regression.
     #[arg(long, value_enum, default_value_t = RegressionKind::Body)]
     pub regression: RegressionKind,
-    /// Samples in the moving window (default 250 for body, 400 for eq64, the seed's).
+    /// Samples in the moving window (default 400, the seed's).
     #[arg(long, value_name = "N")]
     pub window: Option<usize>,
     /// Lag of the body regression (s).
@@ -180,11 +180,18 @@ pub struct CollectArgs {
     /// cross-vinyl-grass-gravel) instead of the pads, changing sides every 60 s.
     #[arg(long)]
     pub crossing: bool,
-    /// Drive the pads with the default site's mild undulation and slope added (files
-    /// `<material>-uneven-<seed>.csv`), so that a model does not learn unevenness as a
-    /// material.
-    #[arg(long, conflicts_with = "crossing")]
-    pub uneven: bool,
+    /// The pads' ground: as built (the grass-gravel pad slopes and undulates, the others
+    /// are level), or one shape under every material: level, or the default site's mild
+    /// undulation and slope (files `<material>-level-<seed>.csv`,
+    /// `<material>-uneven-<seed>.csv`), so that a model cannot learn the shape as a material.
+    #[arg(
+        long,
+        value_enum,
+        default_value_t,
+        value_name = "G",
+        conflicts_with = "crossing"
+    )]
+    pub ground: crate::lab::collect::Ground,
 }
 
 /// Which controller `eval-tracking` scores.

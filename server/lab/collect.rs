@@ -8,15 +8,16 @@
 //! each for the dwell time: drives that cross from one material to another (seed 6.4.1).
 //! Every sample is labelled with the material under the robot's true position.
 //!
-//! Rows are the terrain CSV of DESIGN.md: `t,x,y,theta,v,omega,label`, one per pose sample
-//! (the robot's positioning rate), `v` and `omega` from the track encoders.
+//! Rows are the terrain CSV of DESIGN.md: `t,x,y,theta,v,omega,label,roll,pitch`, one per
+//! pose sample (the robot's positioning rate), `v` and `omega` from the track encoders,
+//! `roll` and `pitch` from its IMU.
 
 use crate::classify::data::{Drive, Sample};
 use crate::control::{GoToGoal, GoToGoalParams};
 use crate::geom::{PlanarPose, Twist};
 use crate::robot::RobotDescription;
 use crate::sim::{SimParams, SimRobot};
-use crate::terrain::Terrain;
+use crate::terrain::{value_noise, Terrain};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::sync::Arc;
@@ -30,25 +31,60 @@ pub const PADS: [(&str, &str); 4] = [
     ("pad-grass-gravel", "grass-gravel"),
 ];
 
-/// `terrain` with the default site's mild unevenness added: a gentle slope (about 1.5 %
-/// each way) and undulation of a few centimetres over a metre or two, as the disaster site
-/// has everywhere.
-pub fn uneven(terrain: &Terrain) -> Terrain {
-    let mut t = terrain.clone();
-    t.name = format!("{} (uneven)", terrain.name);
-    for j in 0..t.ny {
-        for i in 0..t.nx {
-            let (x, y) = (
-                t.origin[0] + i as f64 * t.resolution,
-                t.origin[1] + j as f64 * t.resolution,
-            );
-            let bumps = 0.012 * (2.1 * x + 0.4).sin() * (1.7 * y + 1.1).sin()
-                + 0.010 * (3.3 * x - 1.9 * y).sin()
-                + 0.008 * (1.3 * x + 2.6 * y + 0.7).sin();
-            t.heights[j * t.nx + i] += 0.015 * x + 0.012 * y + bumps;
+/// The ground shape a collected drive runs on: the material's pad as built, or the same
+/// shape under every material, so that a model trained on them cannot learn the shape as
+/// a material (the grass-gravel pad as built slopes and undulates, the others are level).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Ground {
+    /// The pad as built.
+    #[default]
+    AsBuilt,
+    /// Level.
+    Level,
+    /// Half of [`Ground::Uneven`]'s slope and undulation.
+    Mild,
+    /// The default site's kind of unevenness: its undulation (value noise of 3 cm over
+    /// 1.4 m; a different realisation for every seed) on a gentle slope (about 1.5 % each
+    /// way).
+    Uneven,
+}
+
+impl Ground {
+    /// What the CSV file names carry after the material (`<material><suffix>-<seed>.csv`).
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Ground::AsBuilt => "",
+            Ground::Level => "-level",
+            Ground::Mild => "-mild",
+            Ground::Uneven => "-uneven",
         }
     }
-    t
+
+    /// `terrain` (a pad) with this ground shape, its undulation drawn by `seed`; its
+    /// materials are kept.
+    pub fn shape(self, terrain: &Terrain, seed: u64) -> Terrain {
+        let mut t = terrain.clone();
+        let scale = match self {
+            Ground::AsBuilt => return t,
+            Ground::Level => 0.0,
+            Ground::Mild => 0.5,
+            Ground::Uneven => 1.0,
+        };
+        t.name = format!("{}{}", terrain.name, self.suffix());
+        // Away from the default site's own noise (seed 41).
+        let noise_seed = 1000u32.wrapping_add(seed as u32);
+        for j in 0..t.ny {
+            for i in 0..t.nx {
+                let (x, y) = (
+                    t.origin[0] + i as f64 * t.resolution,
+                    t.origin[1] + j as f64 * t.resolution,
+                );
+                let bumps = 0.03 * value_noise(0.7 * x, 0.7 * y, noise_seed);
+                t.heights[j * t.nx + i] = scale * (0.015 * x + 0.012 * y + bumps);
+            }
+        }
+        t
+    }
 }
 
 /// The two-material terrains that `terrain collect --crossing` drives over.
@@ -164,6 +200,7 @@ pub fn drive(
             theta: m.pose.yaw,
             v: m.twist.v,
             omega: m.twist.w,
+            tilt: Some([m.pose.roll, m.pose.pitch]),
         });
         let near_edge = m.pose.x < b[0] + params.margin_m
             || m.pose.x > b[2] - params.margin_m
@@ -202,12 +239,13 @@ pub fn drive(
         }
         if t >= hold_until {
             // An operator-like command: sometimes straight, sometimes an arc, sometimes a
-            // turn on the spot, now and then a stop.
+            // turn on the spot, now and then a stop; up to the dashboard's keyboard drive
+            // at its default speed (0.5 m/s, turning at 0.9 rad/s) and a little beyond.
             cmd = match rng.random_range(0..10) {
                 0 => Twist::ZERO,
-                1 | 2 => Twist::new(0.0, rng.random_range(-0.8..0.8)),
-                3..=5 => Twist::new(rng.random_range(0.1..0.5), 0.0),
-                _ => Twist::new(rng.random_range(0.1..0.5), rng.random_range(-0.6..0.6)),
+                1 | 2 => Twist::new(0.0, rng.random_range(-1.0..1.0)),
+                3..=5 => Twist::new(rng.random_range(0.1..0.6), 0.0),
+                _ => Twist::new(rng.random_range(0.1..0.6), rng.random_range(-0.9..0.9)),
             };
             cmd = lim.clamp(cmd).unwrap_or(Twist::ZERO);
             hold_until = t + rng.random_range(1.0..3.0);
@@ -242,23 +280,26 @@ pub fn drive_builtin(terrain: &str, seed: u64, seconds: f64) -> Option<Drive> {
 pub fn to_csv(drive: &Drive) -> String {
     use std::fmt::Write;
     let mut s = String::with_capacity(drive.samples.len() * 64 + 32);
-    s.push_str(if drive.labels.is_some() {
-        "t,x,y,theta,v,omega,label\n"
-    } else {
-        "t,x,y,theta,v,omega\n"
-    });
+    // The DESIGN.md columns first (label included), the attitude after them.
+    let tilted = drive.samples.iter().all(|r| r.tilt.is_some());
+    s.push_str("t,x,y,theta,v,omega");
+    if drive.labels.is_some() {
+        s.push_str(",label");
+    }
+    s.push_str(if tilted { ",roll,pitch\n" } else { "\n" });
     for (i, r) in drive.samples.iter().enumerate() {
         let _ = write!(
             s,
             "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5}",
             r.t, r.x, r.y, r.theta, r.v, r.omega
         );
-        match drive.labels.as_ref().and_then(|l| l.get(i)) {
-            Some(l) => {
-                let _ = writeln!(s, ",{l}");
-            }
-            None => s.push('\n'),
+        if let Some(l) = drive.labels.as_ref().and_then(|l| l.get(i)) {
+            let _ = write!(s, ",{l}");
         }
+        if let (true, Some([roll, pitch])) = (tilted, r.tilt) {
+            let _ = write!(s, ",{roll:.5},{pitch:.5}");
+        }
+        s.push('\n');
     }
     s
 }
@@ -309,19 +350,29 @@ mod tests {
         };
         let csv = to_csv(&head);
         let mut lines = csv.lines();
-        assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label"));
+        assert_eq!(lines.next(), Some("t,x,y,theta,v,omega,label,roll,pitch"));
         let first: Vec<&str> = lines.next().unwrap().split(',').collect();
-        assert_eq!(first.len(), 7);
+        assert_eq!(first.len(), 9);
         assert_eq!(first[6], "vinyl");
-        assert!(first[..6].iter().all(|f| f.parse::<f64>().is_ok()));
+        assert!(first[..6]
+            .iter()
+            .chain(&first[7..])
+            .all(|f| f.parse::<f64>().is_ok()));
         let back = crate::classify::data::parse_csv(&csv, std::path::Path::new("x")).unwrap();
         assert_eq!(back.labels, head.labels);
+        // The attitude survives the round trip (to the CSV's 1e-5 rad), and on the level
+        // pad it is the IMU's noise: about a degree.
+        for (a, b) in back.samples.iter().zip(&head.samples) {
+            let (a, b) = (a.tilt.unwrap(), b.tilt.unwrap());
+            assert!((a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5);
+            assert!(a[0].abs() < 0.1 && a[1].abs() < 0.1, "{a:?}");
+        }
     }
 
     #[test]
     fn an_uneven_pad_keeps_its_material_and_rises_and_falls_by_centimetres() {
         let flat = Terrain::builtin("pad-asphalt").unwrap().unwrap();
-        let t = uneven(&flat);
+        let t = Ground::Uneven.shape(&flat, 1);
         assert_eq!((t.nx, t.ny, t.origin), (flat.nx, flat.ny, flat.origin));
         assert_eq!(t.regions, flat.regions);
         assert_eq!(t.material_at(3.5, 3.5), "asphalt");

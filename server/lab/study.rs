@@ -112,6 +112,7 @@ pub fn ideal_fit() -> Option<LibraryFit> {
             theta: crate::geom::wrap_angle(th),
             v,
             omega: w,
+            tilt: None,
         });
         x += v * th.cos() * dt;
         y += v * th.sin() * dt;

@@ -48,6 +48,63 @@ fn a_pattern_far_from_every_terrain_is_unfamiliar_not_forced_into_a_class() {
     assert!((last.scores.iter().sum::<f64>() - 1.0).abs() < 1e-9);
 }
 
+/// The shipped model names artificial turf and grass-gravel together (the robot's motion
+/// does not tell them apart), the pair scored by its better member; and on ground steeper than it
+/// was trained on (the same vinyl drive with the robot's attitude on a 10 degree slope)
+/// it says unfamiliar rather than naming a terrain.
+#[test]
+fn alike_terrains_are_named_together_and_ground_steeper_than_training_is_unfamiliar() {
+    let model = Arc::new(TerrainModel::builtin().unwrap());
+    let pair = vec!["artificial-turf".to_string(), "grass-gravel".to_string()];
+    assert_eq!(model.alike, vec![pair.clone()]);
+    let turf = super::collect::drive_builtin("pad-turf", 62, 60.0)
+        .unwrap()
+        .samples;
+    let out = model.run(&turf);
+    let named: Vec<&Classified> = out
+        .iter()
+        .filter(|c| c.window == WindowState::Ready && c.label.is_some())
+        .collect();
+    assert!(!named.is_empty());
+    for c in &named {
+        let label = c.label.as_deref().unwrap();
+        if pair.iter().any(|p| p == label) {
+            assert_eq!(c.alike, pair, "{c:?}");
+            // The pair counts its better member, against asphalt and vinyl.
+            let soft = c.scores[0].max(c.scores[2]);
+            let share = soft / (soft + c.scores[1] + c.scores[3]);
+            assert!((c.score.unwrap() - share).abs() < 1e-12, "{c:?}");
+        } else if label != UNFAMILIAR {
+            assert_eq!(c.alike, vec![label.to_string()]);
+        }
+    }
+    let vinyl = super::collect::drive_builtin("pad-vinyl", 61, 60.0)
+        .unwrap()
+        .samples;
+    let limit = model.familiarity.ground.unwrap();
+    assert!(limit[0] < 10f64.to_radians(), "{limit:?}");
+    // Roll and pitch of a 10 degree plane rising toward +x, at every heading.
+    let a = 10f64.to_radians();
+    let steep: Vec<Sample> = vinyl
+        .iter()
+        .map(|s| Sample {
+            tilt: Some(crate::classify::window::attitude_on(
+                [-a.sin(), 0.0, a.cos()],
+                s.theta,
+            )),
+            ..*s
+        })
+        .collect();
+    let out = model.run(&steep);
+    assert!(
+        share(&out, UNFAMILIAR) > 0.95,
+        "{}",
+        share(&out, UNFAMILIAR)
+    );
+    let g = out.last().unwrap().ground.unwrap();
+    assert!((g[0] - a).abs() < 0.01, "{g:?}");
+}
+
 #[test]
 fn predictions_match_what_the_simulated_robot_then_does() {
     let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
@@ -99,4 +156,34 @@ fn predictions_match_what_the_simulated_robot_then_does() {
         "false alarms {}",
         r.false_alarm_rate
     );
+}
+
+/// Drives without roll and pitch (an older CSV, a robot without an IMU) train a model on
+/// the motion alone, which then names drives that carry attitude all the same.
+#[test]
+fn drives_without_attitude_train_a_model_of_the_motion_alone() {
+    let drives: Vec<_> = ["pad-asphalt", "pad-vinyl"]
+        .into_iter()
+        .map(|pad| {
+            let mut d = super::collect::drive_builtin(pad, 63, 60.0).unwrap();
+            d.samples.iter_mut().for_each(|s| s.tilt = None);
+            d
+        })
+        .collect();
+    let mut notes = Vec::new();
+    let model =
+        TerrainModel::train(&drives, &Default::default(), |m| notes.push(m.to_string())).unwrap();
+    assert!(!model.window.tilt);
+    assert_eq!(model.familiarity.ground, None);
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.contains("no drive carries roll and pitch")),
+        "{notes:?}"
+    );
+    let model = Arc::new(model);
+    let vinyl = super::collect::drive_builtin("pad-vinyl", 64, 40.0)
+        .unwrap()
+        .samples;
+    assert!(share(&model.run(&vinyl), "vinyl") > 0.9);
 }

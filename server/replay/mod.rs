@@ -200,6 +200,9 @@ impl Log {
                 theta,
                 v: cv,
                 omega: cw,
+                tilt: num("/pose/roll")
+                    .zip(num("/pose/pitch"))
+                    .map(|(r, p)| [r, p]),
             });
             labels.push(match label {
                 Some(l) => l.to_string(),

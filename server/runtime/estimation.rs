@@ -2,7 +2,7 @@
 //! β ADRC corrects with (refreshed at 10 Hz), and the terrain the classifier names from
 //! the robot's motion. Plain state, told the time.
 
-use super::types::{CmdSource, ControlParams, SlipStatus, TerrainClass};
+use super::types::{CmdSource, ControlParams, GroundClass, SlipStatus, TerrainClass};
 use crate::classify::{data::Sample, Classifier, WindowState};
 use crate::estimate::{AdrcParams, SlipEkf};
 use crate::geom::Twist;
@@ -80,6 +80,7 @@ impl Estimation {
             theta: s.pose.yaw,
             v: s.twist.v,
             omega: s.twist.w,
+            tilt: Some([s.pose.roll, s.pose.pitch]),
         });
         self.terrain = Some(Arc::new(TerrainClass {
             scores: m
@@ -89,12 +90,20 @@ impl Estimation {
                 .zip(out.scores.iter().copied())
                 .collect(),
             label: out.label.clone(),
+            alike: out.alike.clone(),
+            score: out.score,
             window: out.window,
             filling: out.window == WindowState::Filling,
             have: out.have,
             need: out.need,
             distance: out.distance,
             threshold: m.familiarity.threshold,
+            ground: out.ground.map(|[slope, unevenness]| GroundClass {
+                slope_deg: slope.to_degrees(),
+                unevenness,
+                max_slope_deg: m.familiarity.ground.map(|g| g[0].to_degrees()),
+                max_unevenness: m.familiarity.ground.map(|g| g[1]),
+            }),
             t: s.t,
         }));
     }

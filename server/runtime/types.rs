@@ -254,6 +254,13 @@ pub struct TerrainClass {
     pub label: Option<String>,
     /// Score per known terrain (sum 1).
     pub scores: BTreeMap<String, f64>,
+    /// The terrains the label stands for: the label, and those the model cannot tell
+    /// apart from it (named together, e.g. artificial-turf and grass-gravel); empty when
+    /// unfamiliar or unlabelled.
+    pub alike: Vec<String>,
+    /// The label's score: its `alike` group's share (the group counting its best member's
+    /// score) of every group's.
+    pub score: Option<f64>,
     /// filling, degenerate (the robot stood still: the last label is held) or ready.
     pub window: crate::classify::WindowState,
     /// Whether the window is still filling, and how far.
@@ -264,8 +271,24 @@ pub struct TerrainClass {
     /// unfamiliar.
     pub distance: Option<f64>,
     pub threshold: f64,
+    /// The ground under the window, for a model that measures it: its slope and
+    /// unevenness, and the most of each the model was trained on (beyond either the label
+    /// is `unfamiliar`).
+    pub ground: Option<GroundClass>,
     /// Robot clock of the sample it classified (s).
     pub t: f64,
+}
+
+/// The ground under the terrain classifier's window (see `classify::WindowedLs::ground`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct GroundClass {
+    /// Tilt of the mean up axis (degrees).
+    pub slope_deg: f64,
+    /// Spread of the up axis over the window (rad): 0 on any plane.
+    pub unevenness: f64,
+    /// The steepest and most uneven ground the model was trained on.
+    pub max_slope_deg: Option<f64>,
+    pub max_unevenness: Option<f64>,
 }
 
 /// The slip EKF's estimate, as the `adrc` message reports it.

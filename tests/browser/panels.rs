@@ -109,6 +109,8 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
         ('d', 'd', 1500),
         ('w', 'a', 2000),
         ('a', 'a', 1500),
+        ('w', 'd', 2000),
+        ('d', 'd', 1500),
     ] {
         drive = drive
             .then(KeyAction::Down { value: a })
@@ -118,8 +120,21 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
             .then(KeyAction::Up { value: a });
     }
     d.keys(drive).await;
-    let label = wait_text(c, "terrain-label", "a label", |t| t != "—").await;
+    // The first label may still be a question ("asphalt?"); the drive goes on until it is
+    // sure.
+    let label = wait_text(c, "terrain-label", "a sure label", |t| {
+        t != "—" && !t.ends_with('?')
+    })
+    .await;
     assert_eq!(label, "asphalt");
+    // Driving on, the trail takes the label's colour.
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(hold(2000))
+            .then(KeyAction::Up { value: 'w' }),
+    )
+    .await;
     let bars = c
         .find_all(Locator::Css("#terrain-scores .meter"))
         .await

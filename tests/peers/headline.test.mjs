@@ -90,12 +90,31 @@ test("a prediction is current while fresh and of the command in force; in auto, 
 });
 
 const terrainSrc = readFileSync(new URL("../../web/terrainlabel.js", import.meta.url), "utf8");
-const { terrainVerdict } = await import(`data:text/javascript,${encodeURIComponent(terrainSrc)}`);
+const { terrainVerdict, unfamiliarReason } = await import(`data:text/javascript,${encodeURIComponent(terrainSrc)}`);
 
 test("a terrain label below 60 % is a question, not a colour", () => {
   const msg = (label, score) => ({ label, scores: { asphalt: score, vinyl: 1 - score } });
-  assert.deepEqual(terrainVerdict(msg("asphalt", 0.9)), { label: "asphalt", sure: true, score: 0.9 });
-  assert.deepEqual(terrainVerdict(msg("asphalt", 0.55)), { label: null, sure: false, score: 0.55 });
+  assert.deepEqual(terrainVerdict(msg("asphalt", 0.9)), { label: "asphalt", name: "asphalt", sure: true, score: 0.9 });
+  assert.deepEqual(terrainVerdict(msg("asphalt", 0.55)), { label: null, name: "asphalt", sure: false, score: 0.55 });
   assert.equal(terrainVerdict({ label: "unfamiliar", scores: { asphalt: 0.3 } }).label, "unfamiliar");
   assert.equal(terrainVerdict({ label: null, scores: {} }).label, null);
+});
+
+test("terrains the model cannot tell apart are named together with their summed score", () => {
+  const pair = ["artificial-turf", "grass-gravel"];
+  const msg = { label: "grass-gravel", alike: pair, score: 0.85, scores: { "artificial-turf": 0.4, "grass-gravel": 0.45, asphalt: 0.15 } };
+  assert.deepEqual(terrainVerdict(msg), { label: "artificial-turf or grass-gravel", name: "artificial-turf or grass-gravel", sure: true, score: 0.85 });
+  // Alone, grass-gravel's 45 % would be a question; the pair's 85 % is not.
+  assert.equal(terrainVerdict({ ...msg, alike: undefined, score: undefined }).sure, false);
+  assert.equal(terrainVerdict({ ...msg, score: 0.5 }).label, null);
+  assert.equal(terrainVerdict({ ...msg, score: 0.5 }).name, "artificial-turf or grass-gravel");
+});
+
+test("an unfamiliar label says whether the ground or the motion was unlike training", () => {
+  const ground = { slope_deg: 9.2, unevenness: 0.01, max_slope_deg: 4.1, max_unevenness: 0.045 };
+  assert.match(unfamiliarReason({ ground, distance: 0.5, threshold: 2 }), /Steeper ground .*9\.2° > 4\.1°/);
+  const bumpy = { ...ground, slope_deg: 1, unevenness: 0.08 };
+  assert.match(unfamiliarReason({ ground: bumpy }), /More uneven ground .*0\.080 > 0\.045/);
+  assert.match(unfamiliarReason({ ground: { ...ground, slope_deg: 1 }, distance: 3.2, threshold: 2.1 }), /Unlike every known terrain \(distance 3\.2 > 2\.1\)/);
+  assert.match(unfamiliarReason({ distance: 3.2, threshold: 2.1 }), /distance 3\.2/);
 });
