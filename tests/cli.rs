@@ -578,8 +578,9 @@ fn readable_messages(path: &std::path::Path) -> Vec<(String, u32, u64)> {
 }
 
 /// `kill -9` while recording: the file reads back (with the mcap crate, with Python's mcap
-/// package and with `tracksight replay`) up to its last flushed chunk, about a second
-/// before the kill, with no message missing before that; only the summary is gone.
+/// package, its stream reader and its default `make_reader`, and with `tracksight
+/// replay`) up to its last flushed chunk, about a second before the kill, with no message
+/// missing before that; only the summary is gone.
 #[test]
 fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_chunk() {
     let dir = tempfile::tempdir().unwrap();
@@ -662,6 +663,11 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
         "{py}"
     );
     assert_eq!(py["summary_count"], serde_json::Value::Null);
+    // The file ends as a finished MCAP does (a footer without a summary, the magic), so
+    // Python's default reader, which looks for the footer first, reads every message too.
+    assert_eq!(&bytes[bytes.len() - 8..], b"\x89MCAP0\r\n");
+    let default = crate::util::count_with_python_default_reader(&file);
+    assert_eq!(default, got.len());
 
     let log = tracksight::replay::Log::read(&file).unwrap();
     assert!(log.cut);

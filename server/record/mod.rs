@@ -1,18 +1,21 @@
 //! Recording to MCAP (the robotics log format Foxglove and ROS 2 read): JSON messages with
 //! JSON schemas, one channel per topic, written on a thread of their own behind a bounded
 //! queue so that a slow disk never delays the control path (a full queue drops the message
-//! and counts it). Files rotate by size and duration; chunks are closed and flushed every
-//! `flush_every`, so a process killed with `kill -9` loses at most the last chunk; a clean
-//! stop writes the summary.
+//! and counts it). Files rotate by size and duration; chunks are built in memory and closed
+//! and flushed every `flush_every`, each flush leaving a finished file on disk
+//! ([`tail::TailFile`]), so a process killed with `kill -9` loses at most the chunk in
+//! memory and every reader opens what it left; a clean stop writes the summary.
+
+pub mod tail;
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tail::{Commit, TailFile};
 
 /// Every topic the server records, with the JSON schema generated from its wire type. The
 /// JSON messages are the websocket's (`type` kept); `/pose` repeats the robot's pose as
@@ -158,7 +161,9 @@ fn stamp(ns: u64) -> String {
 }
 
 struct Open {
-    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    writer: mcap::Writer<TailFile>,
+    commit: Commit,
     channels: Vec<u16>,
     sequence: Vec<u32>,
     bytes: u64,
@@ -172,11 +177,14 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
         path: path.clone(),
         source,
     })?;
+    let (file, commit) = TailFile::new(file);
     let mut writer = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
         .library(concat!("tracksight ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))?;
+        // Each chunk built in memory and written whole (see `tail`).
+        .disable_seeking(true)
+        .create(file)?;
     let mut channels = Vec::with_capacity(topics().len());
     for t in topics() {
         let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
@@ -192,17 +200,32 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
             data: std::borrow::Cow::Borrowed(&a.data),
         })?;
     }
+    commit.request();
     writer.flush()?;
     if let Ok(mut files) = stats.files.lock() {
-        files.push(path);
+        files.push(path.clone());
     }
     Ok(Open {
+        path,
         writer,
+        commit,
         channels,
         sequence: vec![0; topics().len()],
         bytes: 0,
         opened: Instant::now(),
     })
+}
+
+/// Finishes a file: the writer's summary and footer in place of the provisional end.
+fn close(open: Open) -> Result<(), RecordError> {
+    let Open {
+        path, mut writer, ..
+    } = open;
+    writer.finish()?;
+    writer
+        .into_inner()
+        .close()
+        .map_err(|source| RecordError::Io { path, source })
 }
 
 impl Recorder {
@@ -223,7 +246,7 @@ impl Recorder {
             .name("tracksight-recorder".into())
             .spawn(move || -> Result<(), RecordError> {
                 let failed = thread_stats.clone();
-                let mut run = move || -> Result<(), RecordError> {
+                let run = move || -> Result<(), RecordError> {
                     let mut index = 0;
                     let mut flushed = Instant::now();
                     loop {
@@ -252,20 +275,22 @@ impl Recorder {
                             }
                             Err(RecvTimeoutError::Timeout) if !closing => {}
                             Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
-                                current.writer.finish()?;
-                                return Ok(());
+                                return close(current);
                             }
                         }
                         if flushed.elapsed() >= params.flush_every {
+                            current.commit.request();
                             current.writer.flush()?;
                             flushed = Instant::now();
                         }
                         if current.bytes >= params.max_bytes
                             || current.opened.elapsed() >= params.max_duration
                         {
-                            current.writer.finish()?;
                             index += 1;
-                            current = open(&params, index, &thread_stats)?;
+                            close(std::mem::replace(
+                                &mut current,
+                                open(&params, index, &thread_stats)?,
+                            ))?;
                         }
                     }
                 };

@@ -293,18 +293,46 @@ pub async fn hold(
 /// which `.ci/run` installs; `TRACKSIGHT_PYTHON` names another interpreter): per-topic
 /// counts, schemas, /cmd sequence, summary count, sequence-number continuity.
 pub fn read_with_python(path: &std::path::Path) -> Value {
+    let out = python(
+        &[concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/read_mcap.py")],
+        path,
+        "the Python mcap reader failed (pip install mcap)",
+    );
+    serde_json::from_slice(&out).expect("read_mcap.py prints JSON")
+}
+
+/// Runs `python3 ARGS PATH` (or `$TRACKSIGHT_PYTHON`) and returns its stdout; panics with
+/// `failed` and its stderr if it fails.
+fn python(args: &[&str], path: &std::path::Path, failed: &str) -> Vec<u8> {
     let py = std::env::var("TRACKSIGHT_PYTHON").unwrap_or_else(|_| "python3".into());
     let out = std::process::Command::new(&py)
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/read_mcap.py"))
+        .args(args)
         .arg(path)
         .output()
         .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set TRACKSIGHT_PYTHON)"));
     assert!(
         out.status.success(),
-        "the Python mcap reader failed (pip install mcap): {}",
+        "{failed}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
+    out.stdout
+}
+
+/// How many messages Python's `mcap` default reader (`make_reader(f).iter_messages()`,
+/// which reads the footer first) yields from `path`; panics if it raises.
+pub fn count_with_python_default_reader(path: &std::path::Path) -> usize {
+    let out = python(
+        &[
+            "-c",
+            "import sys\nfrom mcap.reader import make_reader\nwith open(sys.argv[1], 'rb') as f:\n    print(sum(1 for _ in make_reader(f).iter_messages()))",
+        ],
+        path,
+        "Python's default mcap reader failed",
+    );
+    String::from_utf8_lossy(&out)
+        .trim()
+        .parse()
+        .expect("a count")
 }
 
 /// A plain HTTP GET: (status, body).
