@@ -154,7 +154,11 @@ export function updateTerrain(msg) {
   } else if (!v.sure) {
     w.textContent = `Uncertain: ${v.name} at ${(100 * v.score).toFixed(0)} % (under ${(100 * MIN_SCORE).toFixed(0)} %), so the trail is not coloured by it.`;
   } else {
-    w.textContent = `From the last ${msg.need} samples · distance to known ${msg.distance.toFixed(1)}${v.name !== msg.label ? " · the robot's motion does not tell these apart" : ""}.`;
+    // The label's own score: alike terrains count as one ground, so it can differ from
+    // its bar.
+    const against = v.score != null ? ` · ${(100 * v.score).toFixed(0)} % against the other grounds` : "";
+    const together = v.name !== msg.label ? " (the robot's motion does not tell these apart)" : "";
+    w.textContent = `From the last ${msg.need} samples${against}${together} · distance to known ${msg.distance.toFixed(1)}.`;
   }
 }
 

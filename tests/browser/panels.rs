@@ -127,6 +127,11 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
     })
     .await;
     assert_eq!(label, "asphalt");
+    // The card says how sure, as one ground against the others.
+    wait_text(c, "terrain-window", "the label's score", |t| {
+        t.contains("% against the other grounds")
+    })
+    .await;
     // Driving on, the trail takes the label's colour.
     d.keys(
         keys()
