@@ -578,8 +578,8 @@ fn readable_messages(path: &std::path::Path) -> Vec<(String, u32, u64)> {
 }
 
 /// `kill -9` while recording: the file reads back (with the mcap crate, with Python's mcap
-/// package, its stream reader and its default `make_reader`, and with `tracksight
-/// replay`) up to its last flushed chunk, about a second before the kill, with no message
+/// package, its stream reader and its default `make_reader`, with Foxglove's
+/// `McapStreamReader` and with `tracksight replay`) up to its last flushed chunk, about a second before the kill, with no message
 /// missing before that; only the summary is gone.
 #[test]
 fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_chunk() {
@@ -668,6 +668,10 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     assert_eq!(&bytes[bytes.len() - 8..], b"\x89MCAP0\r\n");
     let default = crate::util::count_with_python_default_reader(&file);
     assert_eq!(default, got.len());
+    // And Foxglove's own stream reader reads them all, to the provisional footer.
+    let fox = crate::util::read_with_foxglove_stream_reader(&file);
+    assert_eq!(fox["messages"].as_u64(), Some(got.len() as u64), "{fox}");
+    assert_eq!(fox["footer"], true, "{fox}");
 
     let log = tracksight::replay::Log::read(&file).unwrap();
     assert!(log.cut);

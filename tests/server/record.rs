@@ -88,6 +88,16 @@ async fn serve_records_every_topic_to_mcap() {
         py["schemas"]["/pose"],
         json!(["foxglove.PoseInFrame", "jsonschema", "json"])
     );
+    // So does Foxglove's own stream reader, to the real footer.
+    let fox = crate::util::read_with_foxglove_stream_reader(&files[0]);
+    for (topic, n) in &count {
+        assert_eq!(
+            fox["topics"][topic].as_u64(),
+            Some(*n as u64),
+            "{topic}: {fox}"
+        );
+    }
+    assert_eq!(fox["footer"], true, "{fox}");
 }
 
 /// The messages of a recording as the dashboard got them: (log time, topic, JSON text),

@@ -335,6 +335,29 @@ pub fn count_with_python_default_reader(path: &std::path::Path) -> usize {
         .expect("a count")
 }
 
+/// What Foxglove's `McapStreamReader` (`tests/peers/read_mcap_stream.mjs`, run by node)
+/// reads from `path`: {"messages", "topics", "footer", "done"}; panics if it throws.
+pub fn read_with_foxglove_stream_reader(path: &std::path::Path) -> Value {
+    let peers = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers");
+    assert!(
+        std::path::Path::new(peers)
+            .join("node_modules/@mcap/core")
+            .exists(),
+        "Foxglove's MCAP reader is not installed: run `npm ci --prefix tests/peers` (.ci/run does)"
+    );
+    let out = std::process::Command::new("node")
+        .arg(format!("{peers}/read_mcap_stream.mjs"))
+        .arg(path)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run node: {e}"));
+    assert!(
+        out.status.success(),
+        "Foxglove's McapStreamReader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("read_mcap_stream.mjs prints JSON")
+}
+
 /// A plain HTTP GET: (status, body).
 pub async fn get(addr: SocketAddr, path: &str) -> (u16, String) {
     request(addr, "GET", path, "").await
