@@ -38,6 +38,9 @@ pub async fn run_with_pad(
     pad: Option<Box<dyn gamepad::PadSource>>,
 ) -> anyhow::Result<()> {
     let started = Instant::now();
+    // The server clock's epoch on the wall clock: every recorded time is this plus the
+    // server time, so topics stamped by the wall clock (/cmd, /error) line up.
+    let started_ns = crate::record::now_ns();
     let addr = listener.local_addr().context("listener has no address")?;
     let mut robot_port = None;
     let bridge: Box<dyn RobotBridge> = match &config.bridge {
@@ -143,6 +146,7 @@ pub async fn run_with_pad(
             state: control.state(),
             predictions: predictions.clone(),
             pad: pad_status.clone(),
+            started_ns,
         },
     ));
     if config.record_at_start {

@@ -12,12 +12,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::watch;
 
-/// What the tap reads: the robot's state, the predictions, the station's pad.
+/// What the tap reads: the robot's state, the predictions, the station's pad; and the
+/// wall-clock time (ns) at the server clock's zero, which every recorded time is counted
+/// from, however late the recording starts.
 #[derive(Clone)]
 pub struct Sources {
     pub state: watch::Receiver<RobotState>,
     pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     pub pad: watch::Receiver<PadStatus>,
+    pub started_ns: u64,
 }
 
 struct Active {
@@ -80,7 +83,7 @@ impl Recording {
             s.predictions,
             s.pad,
             recorder.clone(),
-            crate::record::now_ns(),
+            s.started_ns,
             stop_rx,
         ));
         tracing::info!(dir = %self.params.dir.display(), "recording to MCAP");

@@ -158,6 +158,34 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     hold(&mut c, 0.0, 0.0, 0.3, &mut seq).await;
     server.stop().await.expect("clean shutdown");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    // One clock: in the recording started seconds after the server, every topic's publish
+    // time and /pose's header stamp are the wall clock, as its log time is.
+    let second = std::path::PathBuf::from(on["file"].as_str().unwrap());
+    let bytes = std::fs::read(&second).unwrap();
+    let mut topics = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+    {
+        let skew = m.publish_time.abs_diff(m.log_time) as f64 * 1e-9;
+        assert!(
+            skew < 0.25,
+            "{}: publish {:.3} s off its log time",
+            m.channel.topic,
+            skew
+        );
+        if m.channel.topic == "/pose" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let stamp = v["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+                + v["timestamp"]["nsec"].as_u64().unwrap();
+            assert_eq!(stamp, m.publish_time);
+        }
+        topics.insert(m.channel.topic.clone());
+    }
+    assert!(
+        topics.contains("/telemetry") && topics.contains("/pose"),
+        "{topics:?}"
+    );
 
     // Replay the first file at twice the speed.
     let expected = recorded_messages(&first);
