@@ -1,8 +1,10 @@
 # Multi-stage: build the release binary, then run it on a slim Debian.
 #   docker build -t tracksight .
-#   docker run --rm -p 8080:8080 tracksight
-# The container listens on 0.0.0.0, so browsers reach it from outside the loopback: taking
-# control then needs the token the server prints at start-up (docker logs).
+#   docker run --rm -p 8080:8080 -v tracksight-data:/data tracksight [serve --record recordings ...]
+# The container listens on 0.0.0.0 (TRACKSIGHT_BIND, so arguments do not drop it), so
+# browsers reach it from outside the loopback: taking control then needs the token the
+# server prints at start-up (docker logs). Recordings (the Record button's ./recordings)
+# go to the /data volume, which the server's user owns.
 FROM rust:1-bookworm AS build
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libudev-dev pkg-config \
@@ -16,7 +18,8 @@ COPY terrains terrains
 COPY benches benches
 COPY examples examples
 COPY tests tests
-RUN cargo build --release --locked --bin tracksight
+RUN cargo build --release --locked --bin tracksight \
+ && strip target/release/tracksight
 
 FROM debian:bookworm-slim
 RUN apt-get update \
@@ -24,7 +27,11 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --no-create-home tracksight
 COPY --from=build /src/target/release/tracksight /usr/local/bin/tracksight
+RUN mkdir -p /data && chown tracksight /data
+WORKDIR /data
+VOLUME /data
 USER tracksight
+ENV TRACKSIGHT_BIND=0.0.0.0:8080
 EXPOSE 8080
 ENTRYPOINT ["tracksight"]
-CMD ["serve", "--bind", "0.0.0.0:8080"]
+CMD ["serve"]

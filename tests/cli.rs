@@ -678,3 +678,41 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     let replayable = got.iter().filter(|m| m.0 != "/pose").count();
     assert_eq!(log.messages.len(), replayable);
 }
+
+/// The first line `serve` prints, "tracksight: dashboard on http://ADDR ...", with `env`
+/// set and `args` given; the server is killed after.
+fn dashboard_line(args: &[&str], env: &[(&str, &str)]) -> String {
+    use std::io::BufRead;
+    let mut child = exe()
+        .args(["serve", "--terrain", "flat"])
+        .args(args)
+        .envs(env.iter().copied())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let line = lines
+        .find_map(|l| l.ok().filter(|l| l.contains("dashboard on")))
+        .unwrap_or_default();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    line
+}
+
+/// `--bind` takes a host name as well as an address, and `TRACKSIGHT_BIND` sets it when no
+/// `--bind` is given (a container's arguments then do not drop it); a name that resolves
+/// to nothing is refused with a message.
+#[test]
+fn serve_binds_a_host_name_or_the_address_in_tracksight_bind() {
+    let named = dashboard_line(&["--bind", "localhost:0"], &[]);
+    assert!(
+        named.contains("http://127.0.0.1:") || named.contains("http://[::1]:"),
+        "{named}"
+    );
+    let from_env = dashboard_line(&[], &[("TRACKSIGHT_BIND", "127.0.0.1:0")]);
+    assert!(from_env.contains("http://127.0.0.1:"), "{from_env}");
+    assert!(!from_env.contains(":8080"), "{from_env}");
+    let err = refused(&["serve", "--bind", "no-such-host.invalid:80"]);
+    assert!(err.contains("expected HOST:PORT"), "{err}");
+}

@@ -208,8 +208,8 @@ pub struct ReplayArgs {
     /// A recording from `serve --record` or the dashboard's record button.
     #[arg(value_name = "FILE.mcap")]
     pub file: std::path::PathBuf,
-    /// Address to listen on.
-    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    /// Address to listen on (a host name resolves to its first address).
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "HOST:PORT", value_parser = parse_bind)]
     pub bind: SocketAddr,
     /// Playback speed (0.05 to 64; 1 = as recorded).
     #[arg(long, default_value_t = 1.0, value_name = "X")]
@@ -376,8 +376,9 @@ impl std::str::FromStr for CmdArg {
 
 #[derive(Debug, Clone, Args)]
 pub struct ServeArgs {
-    /// Address to listen on.
-    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR:PORT")]
+    /// Address to listen on (a host name resolves to its first address; `TRACKSIGHT_BIND`
+    /// sets it too, e.g. in a container, where arguments replace the image's command).
+    #[arg(long, env = "TRACKSIGHT_BIND", default_value = "127.0.0.1:8080", value_name = "HOST:PORT", value_parser = parse_bind)]
     pub bind: SocketAddr,
     /// Terrain: a built-in name (flat, moderate, rough, ridge, disaster-site, pad-asphalt, pad-vinyl, pad-turf, pad-grass-gravel) or a
     /// *.terrain.json file.
@@ -533,4 +534,21 @@ pub struct SimRobotArgs {
     /// Where it starts (as `serve --start`).
     #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]
     pub start: Option<PlanarPose>,
+}
+
+/// `--bind`: an address and port, or a host name and port (`localhost:8080`), resolved to
+/// its first address.
+fn parse_bind(text: &str) -> Result<SocketAddr, String> {
+    if let Ok(a) = text.parse::<SocketAddr>() {
+        return Ok(a);
+    }
+    use std::net::ToSocketAddrs;
+    match text.to_socket_addrs() {
+        Ok(mut addrs) => addrs
+            .next()
+            .ok_or_else(|| format!("{text:?} names no address")),
+        Err(e) => Err(format!(
+            "{text:?}: expected HOST:PORT or ADDR:PORT (e.g. 127.0.0.1:8080): {e}"
+        )),
+    }
 }
