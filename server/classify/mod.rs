@@ -8,6 +8,7 @@
 pub mod data;
 pub mod model;
 pub mod pca;
+pub mod score;
 pub mod svm;
 pub mod window;
 

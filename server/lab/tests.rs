@@ -187,3 +187,46 @@ fn drives_without_attitude_train_a_model_of_the_motion_alone() {
         .samples;
     assert!(share(&model.run(&vinyl), "vinyl") > 0.9);
 }
+
+fn labels(l: &[&str]) -> Vec<String> {
+    l.iter().map(|s| s.to_string()).collect()
+}
+
+#[test]
+fn a_model_whose_alike_groups_name_unknown_or_repeated_terrains_is_refused() {
+    let good = TerrainModel::builtin().unwrap();
+    let mut bad = good.clone();
+    bad.alike = vec![labels(&["asphalt", "lava"])];
+    let e = TerrainModel::from_json(&bad.to_json())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("\"lava\", not one of the classes"), "{e}");
+    bad.alike = vec![
+        labels(&["asphalt", "vinyl"]),
+        labels(&["vinyl", "grass-gravel"]),
+    ];
+    let e = TerrainModel::from_json(&bad.to_json())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("in two groups"), "{e}");
+    bad.alike = good.alike.clone();
+    bad.familiarity.ground = Some([0.1, -1.0]);
+    let e = TerrainModel::from_json(&bad.to_json())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("familiarity.ground must be two numbers > 0"),
+        "{e}"
+    );
+    // A model from before attitude and alike groups reads as one without them.
+    let mut old: serde_json::Value = serde_json::from_str(&good.to_json()).unwrap();
+    let o = old.as_object_mut().unwrap();
+    o.remove("alike");
+    o["familiarity"].as_object_mut().unwrap().remove("ground");
+    o["window"].as_object_mut().unwrap().remove("tilt");
+    let e = TerrainModel::from_json(&old.to_string())
+        .unwrap_err()
+        .to_string();
+    // ... which this one's PCA, trained with the unevenness feature, does not fit.
+    assert!(e.contains("pca has 7 features, the window gives 6"), "{e}");
+}
