@@ -54,7 +54,7 @@ fn main() {
     let estimator = rate(&d.samples, 15, |s| {
         let mut w = WindowedLs::with_prior(model.window, model.prior.clone());
         for x in s {
-            w.push_tilted(x.t, x.x, x.y, x.theta, x.v, x.omega, x.tilt);
+            w.push_sample(x);
             std::hint::black_box(w.features().ok());
         }
     });

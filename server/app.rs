@@ -139,7 +139,11 @@ pub async fn run_with_pad(
     });
     let recording = Arc::new(api::recording::Recording::new(
         crate::record::RecordParams {
-            attachments: crate::record::session_attachments(&config.terrain, &config.robot),
+            attachments: crate::record::session_attachments(
+                &config.terrain,
+                &config.robot,
+                started_ns,
+            ),
             ..config.record.clone()
         },
         api::recording::Sources {

@@ -74,7 +74,7 @@ fn the_built_in_model_names_the_ground_of_drives_it_never_saw() {
 /// or more overall (turf and grass-gravel counted as one), and the new label within 11 s
 /// of every crossing (the 8 s window and its 1.5 s lag, and the turn that tells).
 #[test]
-fn crossing_drives_are_named_within_8_s_of_each_crossing() {
+fn crossing_drives_are_named_within_11_s_of_each_crossing() {
     let dir = tempfile::tempdir().unwrap();
     let files = collect(
         dir.path(),
@@ -270,7 +270,11 @@ fn record_as_server(csv: &Path, terrain: &str, out_dir: &Path) -> std::path::Pat
         .unwrap();
     let robot = tracksight::robot::RobotDescription::storm();
     let (rec, thread) = tracksight::record::Recorder::start(tracksight::record::RecordParams {
-        attachments: tracksight::record::session_attachments(&terrain, &robot),
+        attachments: tracksight::record::session_attachments(
+            &terrain,
+            &robot,
+            tracksight::record::now_ns(),
+        ),
         ..tracksight::record::RecordParams::new(out_dir)
     })
     .unwrap();

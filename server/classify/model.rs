@@ -181,7 +181,7 @@ fn drive_windows(
     let mut est = WindowedLs::with_prior(window, prior.map(<[f64]>::to_vec));
     let mut out = Vec::new();
     for (at, s) in samples.iter().enumerate() {
-        push(&mut est, s);
+        est.push_sample(s);
         if let Ok(features) = est.features() {
             out.push(DriveWindow {
                 at,
@@ -191,10 +191,6 @@ fn drive_windows(
         }
     }
     out
-}
-
-fn push(est: &mut WindowedLs, s: &Sample) {
-    est.push_tilted(s.t, s.x, s.y, s.theta, s.v, s.omega, s.tilt);
 }
 
 impl TerrainModel {
@@ -674,7 +670,7 @@ impl Classifier {
 
     /// Feeds one sample and classifies the window.
     pub fn push(&mut self, s: &Sample) -> &Classified {
-        push(&mut self.est, s);
+        self.est.push_sample(s);
         self.out.have = self.est.len();
         match self.est.features() {
             Err(WindowEstimate::Filling { .. }) => {
@@ -705,10 +701,6 @@ impl Classifier {
                     for (s, k) in p.scores.iter_mut().zip(only) {
                         *s = if *k { *s / kept.max(1e-12) } else { 0.0 };
                     }
-                    p.class = (0..p.scores.len())
-                        .filter(|c| only[*c])
-                        .max_by(|a, b| p.scores[*a].total_cmp(&p.scores[*b]))
-                        .unwrap_or(p.class);
                 }
                 // Alike terrains are one ground to the robot: their scores are two estimates
                 // of it, so a group counts its best member's score (a sum would count the
@@ -743,15 +735,16 @@ impl Classifier {
                 };
                 if self.out.label.as_deref() != Some(name) {
                     self.out.label = Some(name.to_string());
-                    self.out.alike = if name == UNFAMILIAR {
-                        Vec::new()
-                    } else {
-                        let mut a = self.model.alike_to(name);
-                        if let Some(only) = &self.only {
-                            a.retain(|l| only[class_of(&self.model.classes, l)]);
-                        }
-                        a
-                    };
+                    self.out.alike.clear();
+                    if name != UNFAMILIAR {
+                        let g = self.group[p.class];
+                        self.out.alike.extend(
+                            (0..self.group.len())
+                                .filter(|&j| self.group[j] == g)
+                                .filter(|&j| self.only.as_ref().is_none_or(|o| o[j]))
+                                .map(|j| self.model.classes[j].clone()),
+                        );
+                    }
                 }
                 self.out.score = (name != UNFAMILIAR).then_some(group_score);
                 self.out.scores = p.scores;

@@ -39,6 +39,7 @@
 //! that does not excite every regressor (standing still, or never turning) is reported as
 //! degenerate instead of producing garbage weights.
 
+use super::data::Sample;
 use crate::geom::wrap_angle;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -156,15 +157,6 @@ impl WindowParams {
     /// Length of a window's feature vector: the weights, then the unevenness if `tilt`.
     pub fn features(&self) -> usize {
         self.regression.weights() + usize::from(self.tilt)
-    }
-
-    /// Names of the features, in order.
-    pub fn feature_names(&self) -> Vec<&'static str> {
-        let mut n = self.regression.names().to_vec();
-        if self.tilt {
-            n.push("unevenness");
-        }
-        n
     }
 
     /// Checks the tunables, naming the first bad one.
@@ -401,22 +393,29 @@ impl WindowedLs {
     /// on level ground. Non-finite samples are skipped; time going backwards or a gap
     /// restarts the window.
     pub fn push(&mut self, t: f64, x: f64, y: f64, theta: f64, v: f64, w: f64) {
-        self.push_tilted(t, x, y, theta, v, w, None);
+        self.push_sample(&Sample {
+            t,
+            x,
+            y,
+            theta,
+            v,
+            omega: w,
+            tilt: None,
+        });
     }
 
-    /// [`push`](Self::push) with the robot's attitude `[roll, pitch]` (rad), if measured;
-    /// without it the ground counts as level.
-    #[allow(clippy::too_many_arguments)]
-    pub fn push_tilted(
-        &mut self,
-        t: f64,
-        x: f64,
-        y: f64,
-        theta: f64,
-        v: f64,
-        w: f64,
-        tilt: Option<[f64; 2]>,
-    ) {
+    /// [`push`](Self::push) of a drive's sample, with the robot's attitude if it was
+    /// measured (without it the ground counts as level).
+    pub fn push_sample(&mut self, s: &Sample) {
+        let Sample {
+            t,
+            x,
+            y,
+            theta,
+            v,
+            omega: w,
+            tilt,
+        } = *s;
         if ![t, x, y, theta, v, w].iter().all(|a| a.is_finite()) {
             return;
         }
@@ -445,7 +444,7 @@ impl WindowedLs {
         let jump = (x - prev.x).hypot(y - prev.y);
         if dt <= 0.0 || dt > self.params.max_gap_s || jump > self.params.max_jump_m {
             self.reset();
-            self.push_tilted(t, x, y, theta, v, w, tilt);
+            self.push_sample(s);
             return;
         }
         let th = prev.th + wrap_angle(theta - prev_raw);
@@ -627,5 +626,4 @@ impl WindowedLs {
 }
 
 #[cfg(test)]
-#[path = "window_tests.rs"]
 mod tests;

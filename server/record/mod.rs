@@ -54,17 +54,19 @@ pub const TERRAIN_ATTACHMENT: &str = "terrain.json";
 /// "robot", "started_ns"}`.
 pub const SESSION_ATTACHMENT: &str = "session.json";
 
-/// The attachments a server's recording carries: its terrain and robot.
+/// The attachments a server's recording carries: its terrain and robot, and the server
+/// clock's zero on the wall clock (`started_ns`, ns), which its times count from.
 pub fn session_attachments(
     terrain: &crate::terrain::Terrain,
     robot: &crate::robot::RobotDescription,
+    started_ns: u64,
 ) -> Vec<Attached> {
     let session = serde_json::json!({
         "format": "tracksight-session",
         "version": 1,
         "server": concat!("tracksight ", env!("CARGO_PKG_VERSION")),
         "robot": robot,
-        "started_ns": now_ns(),
+        "started_ns": started_ns,
     });
     vec![
         Attached {

@@ -230,7 +230,7 @@ mod tests {
         let robot = crate::robot::RobotDescription::storm();
         let params = RecordParams {
             attachments: if attach {
-                crate::record::session_attachments(&terrain, &robot)
+                crate::record::session_attachments(&terrain, &robot, crate::record::now_ns())
             } else {
                 Vec::new()
             },

@@ -301,15 +301,20 @@ pub fn read_with_python(path: &std::path::Path) -> Value {
     serde_json::from_slice(&out).expect("read_mcap.py prints JSON")
 }
 
-/// Runs `python3 ARGS PATH` (or `$TRACKSIGHT_PYTHON`) and returns its stdout; panics with
-/// `failed` and its stderr if it fails.
+/// Runs `python3 ARGS PATH` (or `$TRACKSIGHT_PYTHON`) and returns its stdout.
 fn python(args: &[&str], path: &std::path::Path, failed: &str) -> Vec<u8> {
     let py = std::env::var("TRACKSIGHT_PYTHON").unwrap_or_else(|_| "python3".into());
-    let out = std::process::Command::new(&py)
+    peer(&py, args, path, failed)
+}
+
+/// Runs a third-party reader `program ARGS PATH` and returns its stdout; panics with
+/// `failed` and its stderr if it fails.
+fn peer(program: &str, args: &[&str], path: &std::path::Path, failed: &str) -> Vec<u8> {
+    let out = std::process::Command::new(program)
         .args(args)
         .arg(path)
         .output()
-        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set TRACKSIGHT_PYTHON)"));
+        .unwrap_or_else(|e| panic!("cannot run {program}: {e}"));
     assert!(
         out.status.success(),
         "{failed}: {}",
@@ -345,17 +350,13 @@ pub fn read_with_foxglove_stream_reader(path: &std::path::Path) -> Value {
             .exists(),
         "Foxglove's MCAP reader is not installed: run `npm ci --prefix tests/peers` (.ci/run does)"
     );
-    let out = std::process::Command::new("node")
-        .arg(format!("{peers}/read_mcap_stream.mjs"))
-        .arg(path)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run node: {e}"));
-    assert!(
-        out.status.success(),
-        "Foxglove's McapStreamReader failed: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = peer(
+        "node",
+        &[&format!("{peers}/read_mcap_stream.mjs")],
+        path,
+        "Foxglove's McapStreamReader failed",
     );
-    serde_json::from_slice(&out.stdout).expect("read_mcap_stream.mjs prints JSON")
+    serde_json::from_slice(&out).expect("read_mcap_stream.mjs prints JSON")
 }
 
 /// A plain HTTP GET: (status, body).

@@ -68,7 +68,15 @@ fn ground_of(normal: impl Fn(f64) -> [f64; 3], noise: f64) -> [f64; 2] {
         let [roll, pitch] = attitude_on(normal(x), th);
         let tilt = [roll + g.sample(&mut rng), pitch + g.sample(&mut rng)];
         let (c, s) = (th.cos(), th.sin());
-        est.push_tilted(k as f64 * dt, x, y, wrap_angle(th), 0.3, 0.4, Some(tilt));
+        est.push_sample(&Sample {
+            t: k as f64 * dt,
+            x,
+            y,
+            theta: wrap_angle(th),
+            v: 0.3,
+            omega: 0.4,
+            tilt: Some(tilt),
+        });
         x += 0.3 * c * dt;
         y += 0.3 * s * dt;
         th += 0.4 * dt;
