@@ -11,6 +11,7 @@ use tracksight::terrain::{BoxObstacle, Terrain};
 /// acts, hidden in manual mode.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_says_what_it_does_to_the_command() {
+    let _realtime = realtime().await;
     let d = Dashboard::open(facing_barrier(6.3)).await;
     let c = &d.c;
     d.take_control().await;
@@ -191,6 +192,7 @@ async fn assisted_robot(
 /// the unjudged W reached the robot and it crept into the barrier in one run of five.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_holding_w_toward_the_barrier_never_touches_it() {
+    let _realtime = realtime().await;
     let (_driver, c) = browser().await;
     let mut report = Vec::new();
     for run in 0..10 {
@@ -240,6 +242,7 @@ async fn assist_holding_w_toward_the_barrier_never_touches_it() {
 /// right") and the robot drives past without touching.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_steers_past_the_end_of_the_barrier() {
+    let _realtime = realtime().await;
     let (_driver, c) = browser().await;
     let start = tracksight::geom::PlanarPose {
         x: 10.1,
@@ -250,9 +253,13 @@ async fn assist_steers_past_the_end_of_the_barrier() {
     c.perform_actions(keys().then(KeyAction::Down { value: 'w' }))
         .await
         .unwrap();
-    let pill = wait_text(&c, "assist-state", "assist steering", |t| {
-        t.contains("steering right")
-    })
+    let pill = wait_text_for(
+        &c,
+        "assist-state",
+        "assist steering",
+        Duration::from_secs(30),
+        |t| t.contains("steering right"),
+    )
     .await;
     let png = c.screenshot().await.unwrap();
     std::fs::write(artifacts().join("assist-steering.png"), png).unwrap();

@@ -120,6 +120,7 @@ async fn dashboard_shows_the_default_site_with_its_materials() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_warns_before_the_robot_hits_a_wall() {
+    let _realtime = realtime().await;
     let args = facing_barrier(5.8);
     let d = Dashboard::open(args).await;
     let c = &d.c;
@@ -137,28 +138,51 @@ async fn dashboard_warns_before_the_robot_hits_a_wall() {
             .await
             .unwrap();
     }
+    keep_history(c, "alert").await;
+    keep_history(c, "pred-verdict").await;
     d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(900)))
         .await;
-    let verdict = wait_text(c, "pred-verdict", "a predicted collision", |t| {
-        t.starts_with("collision in")
+    // How long the drive takes is the machine's business; what the page said before the
+    // contact is the test's (checked on the alert's history below).
+    let first = wait_text_for(c, "alert", "the warning", Duration::from_secs(40), |t| {
+        t.contains("COLLISION") || t.contains("IN CONTACT")
     })
     .await;
-    let alert = wait_text(c, "alert", "the alert", |t| t.contains("COLLISION")).await;
-    assert!(alert.contains("predicted in"), "{alert}");
-    d.screenshot("dashboard-warning.png").await;
+    if first.contains("COLLISION") {
+        d.screenshot("dashboard-warning.png").await;
+    }
     // Driving on into the barrier: once the hull touches it, the alert says so in the
     // present, not "collision predicted in 0.0 s".
-    let contact = wait_text(c, "alert", "the contact said as now", |t| {
-        t.contains("IN CONTACT with an obstacle now")
-    })
+    let contact = wait_text_for(
+        c,
+        "alert",
+        "the contact said as now",
+        Duration::from_secs(40),
+        |t| t.contains("IN CONTACT with an obstacle now"),
+    )
     .await;
     d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
-    eprintln!("prediction: {verdict}; alert: {alert}; then: {contact}");
+    let verdicts = history(c, "pred-verdict").await;
+    let alerts = history(c, "alert").await;
+    let contact_at = alerts
+        .iter()
+        .position(|t| t.contains("IN CONTACT"))
+        .expect("the contact is in the alert's history");
+    let warning = alerts[..contact_at]
+        .iter()
+        .find(|t| t.contains("COLLISION") && t.contains("predicted in"))
+        .unwrap_or_else(|| panic!("no collision was predicted before the contact: {alerts:?}"));
+    assert!(
+        verdicts.iter().any(|t| t.starts_with("collision in")),
+        "the prediction never said collision: {verdicts:?}"
+    );
+    eprintln!("alert: {warning}; then: {contact}");
     d.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_drives_with_a_browser_gamepad_and_rumbles_it() {
+    let _realtime = realtime().await;
     // Facing the road barrier, so that driving on raises an alert.
     let args = tracksight::config::ServeArgs {
         no_gamepad: true,

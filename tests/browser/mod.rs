@@ -129,14 +129,27 @@ async fn session(driver: &Driver) -> Result<fantoccini::Client, NewSessionError>
         .await
 }
 
-/// Polls an element's text until `pred` holds (WebDriver has no DOM events to await).
+/// Polls an element's text until `pred` holds (WebDriver has no DOM events to await), for
+/// up to 10 s: what the page shows of a message it already has.
 async fn wait_text(
     c: &fantoccini::Client,
     id: &str,
     what: &str,
     pred: impl Fn(&str) -> bool,
 ) -> String {
-    let deadline = Instant::now() + Duration::from_secs(10);
+    wait_text_for(c, id, what, Duration::from_secs(10), pred).await
+}
+
+/// [`wait_text`] for up to `limit`: for what takes the robot time to do (driving to a
+/// wall), which a loaded machine stretches.
+async fn wait_text_for(
+    c: &fantoccini::Client,
+    id: &str,
+    what: &str,
+    limit: Duration,
+    pred: impl Fn(&str) -> bool,
+) -> String {
+    let deadline = Instant::now() + limit;
     loop {
         let text = c
             .find(Locator::Id(id))
@@ -154,6 +167,44 @@ async fn wait_text(
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// Starts keeping every text the element shows, in order (a `MutationObserver` in the page),
+/// so that a test can check what came before what even where a text lasts less than a poll.
+async fn keep_history(c: &fantoccini::Client, id: &str) {
+    c.execute(
+        r#"const [id] = arguments;
+           const el = document.getElementById(id);
+           window.histories = window.histories || {};
+           const h = (window.histories[id] = [el.textContent]);
+           new MutationObserver(() => {
+             if (h[h.length - 1] !== el.textContent) h.push(el.textContent);
+           }).observe(el, { childList: true, subtree: true, characterData: true });"#,
+        vec![serde_json::json!(id)],
+    )
+    .await
+    .unwrap();
+}
+
+/// The texts the element showed since [`keep_history`], in order.
+async fn history(c: &fantoccini::Client, id: &str) -> Vec<String> {
+    let v = c
+        .execute(
+            "return window.histories[arguments[0]];",
+            vec![serde_json::json!(id)],
+        )
+        .await
+        .unwrap();
+    serde_json::from_value(v).unwrap_or_default()
+}
+
+/// Held by the tests whose outcome depends on the predictor keeping up with the robot in
+/// real time (assist, the collision warning): on two cores, two of them side by side, each
+/// with its own Chromium and server, starved each other's predictors in CI. Other tests
+/// still run beside them.
+async fn realtime() -> tokio::sync::MutexGuard<'static, ()> {
+    static REALTIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    REALTIME.lock().await
 }
 
 fn metres(text: &str) -> f64 {
