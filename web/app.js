@@ -141,10 +141,10 @@ function handle(msg) {
       state.requestFrom = msg.request_from;
       state.requestFromName = msg.request_from_name;
       // Control changed hands by an answer (handed over, refused): said once.
-      if (msg.reason && msg.reason !== state.lastReason && msg.controller !== null) hint(msg.reason);
+      if (msg.reason && msg.reason !== state.lastReason && msg.controller != null) hint(msg.reason);
       state.lastReason = msg.reason;
       // Control changed hands without anyone asking (a controller that stopped answering).
-      if (msg.reason && msg.controller === null) hint(msg.reason, true);
+      if (msg.reason && msg.controller == null) hint(msg.reason, true);
       updateControl();
       break;
     case "error":

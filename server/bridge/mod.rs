@@ -229,6 +229,22 @@ pub struct RobotExtras {
     pub imu: Option<serde_json::Value>,
 }
 
+impl RobotExtras {
+    /// Extras as sent, each an object (a recording's schema says so): a bare value is
+    /// `{"value": ...}`.
+    pub fn of(battery: Option<serde_json::Value>, imu: Option<serde_json::Value>) -> Self {
+        let object = |v: serde_json::Value| match v {
+            serde_json::Value::Object(_) => v,
+            serde_json::Value::Null => v,
+            v => serde_json::json!({ "value": v }),
+        };
+        RobotExtras {
+            battery: battery.map(object),
+            imu: imu.map(object),
+        }
+    }
+}
+
 /// The latest extras.
 pub type ExtrasFeed = watch::Receiver<std::sync::Arc<RobotExtras>>;
 

@@ -7,7 +7,8 @@
 //!   "twist": {"v", "w"}, "track_mps": [l, r], "cmd_seq": n, "imu": {...}, "battery":
 //!   {...}}` at the robot's rate (e.g. 50 Hz): its clock, measured pose (m, rad; REP 103),
 //!   measured motion, the `seq` of the command it is applying. `z`, `roll`, `pitch`,
-//!   `track_mps`, `cmd_seq`, `imu`, `battery` may be left out.
+//!   `track_mps`, `cmd_seq`, `imu`, `battery` may be left out; `imu` and `battery` are
+//!   passed on as sent, a value that is not an object as `{"value": ...}`.
 //! - `{"type": "pong", "id": n}` answering each ping at once.
 //! - a binary frame: one JPEG image from its camera.
 //!
@@ -427,7 +428,7 @@ async fn serve(
                                 }
                                 if w.battery.is_some() || w.imu.is_some() {
                                     extras.send_if_modified(|e| {
-                                        let new = RobotExtras { battery: w.battery.clone(), imu: w.imu.clone() };
+                                        let new = RobotExtras::of(w.battery.clone(), w.imu.clone());
                                         let changed = **e != new;
                                         if changed { *e = Arc::new(new); }
                                         changed

@@ -3,6 +3,7 @@
 //! DESIGN.md fixes them. The MCAP channel schemas are generated from these same types
 //! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
 
+pub mod foxglove;
 pub mod replay;
 pub mod schema;
 

@@ -1,6 +1,7 @@
 //! JSON schemas generated from the wire types: one per MCAP channel (what a recording
 //! declares), and the whole protocol (`docs/protocol.schema.json`, checked by a test to be
-//! up to date). Draft-07 with every subschema inlined, as Foxglove reads them.
+//! up to date). Draft-07 with every subschema inlined; a channel's rewritten to the rules
+//! of Foxglove's parser ([`super::foxglove`]).
 
 use super::*;
 use schemars::generate::SchemaSettings;
@@ -48,7 +49,7 @@ fn topic<T: JsonSchema>(name: &'static str, schema_name: &'static str, tag: Opti
     Topic {
         name,
         schema_name,
-        schema: message_schema::<T>(schema_name, tag).to_string(),
+        schema: super::foxglove::schema(&message_schema::<T>(schema_name, tag)).to_string(),
     }
 }
 

@@ -474,6 +474,8 @@ fn every_channel_schema_describes_its_messages() {
         ),
     ];
     for (topic, v) in samples {
+        // As recorded.
+        let v = super::foxglove::message(v);
         conforms(&schema(topic), &v, topic).unwrap_or_else(|e| panic!("{e}\n{v}"));
     }
     // A wrong message does not conform: the check can fail.

@@ -309,7 +309,8 @@ impl Recorder {
         Ok((Recorder { tx, stats }, handle))
     }
 
-    /// Queues `value` (serialised to JSON) on `topic`, published at `publish_ns`; never
+    /// Queues `value` (serialised to JSON in the recording's form,
+    /// [`crate::protocol::foxglove::message`]) on `topic`, published at `publish_ns`; never
     /// blocks. Returns false, and counts it, if the queue was full, the topic unknown or
     /// the recorder gone.
     pub fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) -> bool {
@@ -317,7 +318,10 @@ impl Recorder {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             return false;
         };
-        let data = serde_json::to_vec(value).unwrap_or_default();
+        let data = serde_json::to_value(value)
+            .map(crate::protocol::foxglove::message)
+            .and_then(|v| serde_json::to_vec(&v))
+            .unwrap_or_default();
         let entry = Entry {
             topic: index,
             log_ns: now_ns(),

@@ -113,6 +113,15 @@ impl Log {
             let Ok(text) = std::str::from_utf8(&m.data) else {
                 continue;
             };
+            // Lists of points are recorded as objects (as Foxglove reads them): back to the
+            // dashboard's arrays.
+            let text: String = if text.contains("[{\"x\":") {
+                serde_json::from_str(text)
+                    .map(|v| crate::protocol::foxglove::wire(v).to_string())
+                    .unwrap_or_else(|_| text.into())
+            } else {
+                text.into()
+            };
             messages.push(Recorded {
                 log_ns: m.log_time,
                 topic: m.channel.topic.clone(),

@@ -98,6 +98,22 @@ async fn serve_records_every_topic_to_mcap() {
         );
     }
     assert_eq!(fox["footer"], true, "{fox}");
+    // Every schema is one Foxglove's parser takes, and every message is valid by its
+    // schema (Python's jsonschema, draft 7).
+    for t in tracksight::record::topics() {
+        let s: Value = serde_json::from_str(&t.schema).unwrap();
+        tracksight::protocol::foxglove::check(&s).unwrap_or_else(|e| panic!("{}: {e}", t.name));
+    }
+    let valid = crate::util::validate_with_python_jsonschema(&files[0]);
+    assert_eq!(valid["invalid"], json!({}), "{valid}");
+    for (topic, n) in &count {
+        assert_eq!(valid["schemas"][topic], "ok", "{valid}");
+        assert_eq!(
+            valid["validated"][topic].as_u64(),
+            Some(*n as u64),
+            "{valid}"
+        );
+    }
 }
 
 /// The messages of a recording as the dashboard got them: (log time, topic, JSON text),

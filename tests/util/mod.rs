@@ -301,6 +301,21 @@ pub fn read_with_python(path: &std::path::Path) -> Value {
     serde_json::from_slice(&out).expect("read_mcap.py prints JSON")
 }
 
+/// Validates every message of an MCAP file against its channel's JSON schema with Python's
+/// `jsonschema` (`scripts/validate_mcap.py`, which `.ci/run` installs): {"schemas",
+/// "validated", "invalid"}.
+pub fn validate_with_python_jsonschema(path: &std::path::Path) -> Value {
+    let out = python(
+        &[concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/validate_mcap.py"
+        )],
+        path,
+        "the Python jsonschema validation failed (pip install mcap jsonschema)",
+    );
+    serde_json::from_slice(&out).expect("validate_mcap.py prints JSON")
+}
+
 /// Runs `python3 ARGS PATH` (or `$TRACKSIGHT_PYTHON`) and returns its stdout.
 fn python(args: &[&str], path: &std::path::Path, failed: &str) -> Vec<u8> {
     let py = std::env::var("TRACKSIGHT_PYTHON").unwrap_or_else(|_| "python3".into());
