@@ -10,7 +10,9 @@ fn telemetry(k: u64) -> serde_json::Value {
         "type": "telemetry", "t": k as f64 * 0.02, "robot_t": k as f64 * 0.02,
         "pose": {"x": 1.0, "y": 2.0, "z": 0.1, "roll": 0.01, "pitch": 0.02, "yaw": 0.3},
         "twist": {"v": 0.3, "w": 0.1}, "cmd": {"v": 0.3, "w": 0.1}, "cmd_source": "operator",
-        "cmd_seq": k, "mode": "manual", "age_ms": 12, "link": "ok", "controller": 1, "estop": false
+        "cmd_seq": k, "mode": "manual", "age_ms": 12, "link": "ok", "controller": 1, "estop": false,
+        // What a live server's telemetry leaves null, cut out on the way to the file.
+        "battery": null, "imu": null, "estop_by": null, "link_error": null, "pose_jump": null
     })
 }
 

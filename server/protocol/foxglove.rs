@@ -9,7 +9,10 @@
 //! as objects (`[{"x", "y"}, ...]`). [`wire`] undoes the points for the dashboard when a
 //! recording is replayed.
 
+use memchr::memmem::Finder;
 use serde_json::{json, Map, Value};
+use std::borrow::Cow;
+use std::sync::LazyLock;
 
 /// The axes a point of 2 or 3 numbers is written with.
 const AXES: [&str; 3] = ["x", "y", "z"];
@@ -245,6 +248,70 @@ pub fn message(v: Value) -> Value {
         Value::Array(a) => Value::Array(a.into_iter().map(message).collect()),
         x => x,
     }
+}
+
+/// [`message`] of serde_json's compact text, as bytes: the nulls are cut out of the text
+/// between its strings, without building the value (the recorder does this for every
+/// message); only a message with a list of points (`[[`) is rewritten as a value. Text
+/// that is not compact JSON comes back as it was.
+pub fn message_text(json: &[u8]) -> Cow<'_, [u8]> {
+    static POINTS: LazyLock<Finder<'static>> = LazyLock::new(|| Finder::new(b"[["));
+    if POINTS.find(json).is_some() {
+        return serde_json::from_slice(json)
+            .map(message)
+            .and_then(|v| serde_json::to_vec(&v))
+            .map_or(Cow::Borrowed(json), Cow::Owned);
+    }
+    if NULL.find(json).is_none() {
+        return Cow::Borrowed(json);
+    }
+    strip_nulls(json).map_or(Cow::Borrowed(json), Cow::Owned)
+}
+
+/// A null member's value, as serde_json writes it.
+static NULL: LazyLock<Finder<'static>> = LazyLock::new(|| Finder::new(b":null"));
+
+/// Compact JSON without its null object members: outside strings, `"key":null` is a
+/// member (with its comma before it, or after it when it is an object's first).
+fn strip_nulls(s: &[u8]) -> Option<Vec<u8>> {
+    let mut out = Vec::with_capacity(s.len());
+    // `s[..copied]` is dealt with; the latest string (the key before a `:`) began at `key`.
+    let (mut copied, mut at, mut key) = (0, 0, None);
+    loop {
+        let quote = memchr::memchr(b'"', &s[at..]).map(|k| at + k);
+        let outside = &s[at..quote.unwrap_or(s.len())];
+        for k in NULL.find_iter(outside) {
+            let end = at + k + 5;
+            if !matches!(s.get(end), Some(b',' | b'}')) {
+                continue;
+            }
+            let key: usize = key?;
+            let before = key.checked_sub(1)?;
+            if s[before] == b',' && copied <= before {
+                out.extend_from_slice(&s[copied..before]);
+                copied = end;
+            } else if matches!(s[before], b'{' | b',') {
+                // An object's first member (or the first since a cut that took its comma).
+                out.extend_from_slice(s.get(copied..key)?);
+                copied = if s[end] == b',' { end + 1 } else { end };
+            } else {
+                return None;
+            }
+        }
+        let Some(q) = quote else { break };
+        key = Some(q);
+        at = q + 1;
+        loop {
+            at += memchr::memchr2(b'"', b'\\', s.get(at..)?)?;
+            if s[at] == b'"' {
+                at += 1;
+                break;
+            }
+            at += 2;
+        }
+    }
+    out.extend_from_slice(s.get(copied..)?);
+    Some(out)
 }
 
 fn is_point(p: &Value) -> bool {

@@ -316,7 +316,7 @@ fn replay_messages_decode_and_a_live_servers_are_refused_in_plain_words() {
 }
 
 /// A JSON value of any shape, biased toward objects with protocol-like keys.
-fn any_json() -> impl Strategy<Value = Value> {
+pub(crate) fn any_json() -> impl Strategy<Value = Value> {
     let key = prop_oneof![
         Just("type".to_string()),
         Just("v".to_string()),
@@ -334,6 +334,7 @@ fn any_json() -> impl Strategy<Value = Value> {
         any::<i64>().prop_map(Value::from),
         prop::sample::select(ClientMsg::TYPES.to_vec()).prop_map(Value::from),
         "\\PC{0,12}".prop_map(Value::from),
+        Just(Value::from("\\\":null,}")),
     ];
     leaf.prop_recursive(3, 24, 6, move |inner| {
         prop_oneof![

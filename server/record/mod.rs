@@ -271,8 +271,9 @@ impl Recorder {
                                 };
                                 current.sequence[e.topic] =
                                     current.sequence[e.topic].wrapping_add(1);
-                                current.writer.write_to_known_channel(&header, &e.data)?;
-                                current.bytes += e.data.len() as u64;
+                                let data = crate::protocol::foxglove::message_text(&e.data);
+                                current.writer.write_to_known_channel(&header, &data)?;
+                                current.bytes += data.len() as u64;
                                 thread_stats.written.fetch_add(1, Ordering::Relaxed);
                             }
                             Err(RecvTimeoutError::Timeout) if !closing => {}
@@ -318,10 +319,8 @@ impl Recorder {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             return false;
         };
-        let data = serde_json::to_value(value)
-            .map(crate::protocol::foxglove::message)
-            .and_then(|v| serde_json::to_vec(&v))
-            .unwrap_or_default();
+        // Serialised here, rewritten to the recording's form on the writer's thread.
+        let data = serde_json::to_vec(value).unwrap_or_default();
         let entry = Entry {
             topic: index,
             log_ns: now_ns(),

@@ -90,3 +90,36 @@ fn messages_drop_nulls_and_write_points_as_objects_and_replay_undoes_the_points(
     assert_eq!(back["nested"]["list"], wire_form["nested"]["list"]);
     assert!(back.get("next").is_none());
 }
+
+#[test]
+fn the_one_pass_text_rewrite_matches_the_value_rewrite() {
+    let cases = [
+        json!({"a": null, "b": 1, "c": {"d": null}, "e": [null, {"f": null, "g": "x\\\"null,}"}]}),
+        json!({"only": null}),
+        json!({"first": null, "second": [1.5, -2e-3], "third": null}),
+        json!({"s": "a\\", "t": true, "pts": [[1.0, 2.0]]}),
+        json!([{"k": null}, 3, "null"]),
+        json!({}),
+    ];
+    for v in cases {
+        let text = serde_json::to_vec(&v).unwrap();
+        let got: Value = serde_json::from_slice(&message_text(&text)).unwrap();
+        assert_eq!(got, message(v.clone()), "{v}");
+    }
+    // Not compact JSON: left as it was.
+    assert_eq!(message_text(b"{\"a\": nul"), b"{\"a\": nul".to_vec());
+    assert_eq!(message_text(b"{\"a\":1}}"), b"{\"a\":1}}".to_vec());
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 2000, ..Default::default() })]
+
+    /// On any JSON (strings with quotes, escapes and `:null,}` in them included), the
+    /// one-pass rewrite of the text is the rewrite of the value.
+    #[test]
+    fn the_text_rewrite_is_the_value_rewrite_on_any_json(v in crate::protocol::tests::any_json()) {
+        let text = serde_json::to_vec(&v).unwrap();
+        let got: Value = serde_json::from_slice(&message_text(&text)).unwrap();
+        proptest::prop_assert_eq!(got, message(v));
+    }
+}
