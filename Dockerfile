@@ -33,5 +33,8 @@ VOLUME /data
 USER tracksight
 ENV TRACKSIGHT_BIND=0.0.0.0:8080
 EXPOSE 8080
+# Healthy while the server answers /api/health with 200 (its robot link up); asked on the
+# loopback port TRACKSIGHT_BIND names.
+HEALTHCHECK --interval=10s --timeout=5s --start-period=15s --retries=3 CMD ["tracksight", "health", "--timeout", "4"]
 ENTRYPOINT ["tracksight"]
 CMD ["serve"]

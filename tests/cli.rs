@@ -677,6 +677,48 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     assert!(log.cut);
     let replayable = got.iter().filter(|m| m.0 != "/pose").count();
     assert_eq!(log.messages.len(), replayable);
+
+    // `tracksight recover` writes the finished copy that indexed readers want: Foxglove's
+    // indexed reader and Python's default (seeking) reader read every message from it.
+    let out = exe().arg("recover").arg(&file).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["messages"].as_u64(), Some(got.len() as u64), "{r}");
+    assert_eq!(r["was_cut"], true, "{r}");
+    assert_eq!(r["attachments"], 2, "terrain and session: {r}");
+    let copy = std::path::PathBuf::from(r["file"].as_str().unwrap());
+    let indexed = crate::util::read_with_foxglove_indexed_reader(&copy);
+    assert_eq!(
+        indexed["messages"].as_u64(),
+        Some(got.len() as u64),
+        "{indexed}"
+    );
+    assert_eq!(
+        indexed["summary_count"].as_u64(),
+        Some(got.len() as u64),
+        "{indexed}"
+    );
+    assert_eq!(indexed["attachments"], 2, "{indexed}");
+    assert_eq!(
+        crate::util::count_with_python_default_reader(&copy),
+        got.len()
+    );
+    // Not over the copy it made, and not from a file that is no recording.
+    let again = exe().arg("recover").arg(&file).output().unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("exists"),
+        "{again:?}"
+    );
+    let notes = dir.path().join("notes.txt");
+    std::fs::write(&notes, "not a recording").unwrap();
+    let bad = exe().arg("recover").arg(&notes).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not an MCAP recording"));
 }
 
 /// The first line `serve` prints, "tracksight: dashboard on http://ADDR ...", with `env`
@@ -715,4 +757,65 @@ fn serve_binds_a_host_name_or_the_address_in_tracksight_bind() {
     assert!(!from_env.contains(":8080"), "{from_env}");
     let err = refused(&["serve", "--bind", "no-such-host.invalid:80"]);
     assert!(err.contains("expected HOST:PORT"), "{err}");
+}
+
+/// `tracksight health` (the container's HEALTHCHECK) asks a running server on the address
+/// `TRACKSIGHT_BIND` names (an all-interfaces one on loopback): 0 and the server's answer
+/// while it is healthy, 1 and why once nothing answers.
+#[test]
+fn health_says_whether_the_server_answers_healthy() {
+    use std::io::BufRead;
+    let mut child = exe()
+        .args(["serve", "--terrain", "flat", "--bind", "127.0.0.1:0"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let line = lines
+        .find_map(|l| l.ok().filter(|l| l.contains("dashboard on")))
+        .unwrap_or_default();
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_string();
+    let port = addr.rsplit(':').next().unwrap().to_string();
+    let health = |bind: &str| {
+        exe()
+            .arg("health")
+            .env("TRACKSIGHT_BIND", bind)
+            .output()
+            .unwrap()
+    };
+    // Healthy once the embedded robot's link is up: asked until then, for up to 20 s.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    let ok = loop {
+        let out = health(&addr);
+        if out.status.success() {
+            break out;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never healthy: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    };
+    let said: serde_json::Value = serde_json::from_slice(&ok.stdout).unwrap();
+    assert_eq!(said["status"], "ok", "{said}");
+    assert_eq!(said["terrain"], "flat", "{said}");
+    assert!(health(&format!("0.0.0.0:{port}")).status.success());
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let down = health(&addr);
+    assert_eq!(down.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&down.stderr);
+    assert!(
+        err.contains("tracksight health") && err.contains(&addr),
+        "{err}"
+    );
+    let bad = exe().args(["health", "--timeout", "-1"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
 }

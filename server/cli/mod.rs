@@ -4,6 +4,7 @@
 //! the work failed (exit 1), and [`CliError`] names the command. `main.rs` only parses,
 //! starts tracing and exits with the code.
 
+mod health;
 mod terrain;
 
 use crate::config::{Cli, Command};
@@ -76,6 +77,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Some(Command::Terrain { command }) => (terrain::name(&command), terrain::run(&command)),
         Some(Command::Replay(a)) => ("tracksight replay", replay(&a)),
         Some(Command::SimRobot(a)) => ("tracksight sim-robot", sim_robot(&a)),
+        Some(Command::Recover(a)) => ("tracksight recover", recover(&a)),
+        Some(Command::Health(a)) => ("tracksight health", health::run(&a)),
     };
     r.map_err(|f| named(name, f))
 }
@@ -116,6 +119,30 @@ fn sim_robot(args: &crate::config::SimRobotArgs) -> Result<(), Fail> {
     until_signal(|shutdown| async move {
         println!("tracksight sim-robot: linking to {}", args.connect);
         crate::bridge::agent::run(&args.connect, &args.token, robot, shutdown).await
+    })
+}
+
+/// `tracksight recover FILE [--out F]`: what cannot be read or would be overwritten exits
+/// 2; a failed write exits 1.
+fn recover(args: &crate::config::RecoverArgs) -> Result<(), Fail> {
+    use crate::record::recover::{default_out, recover, RecoverError};
+    let out = args.out.clone().unwrap_or_else(|| default_out(&args.file));
+    one_shot(|| match recover(&args.file, &out) {
+        Ok(r) => {
+            eprintln!(
+                "tracksight recover: {} messages{} into {}",
+                r.messages,
+                if r.was_cut {
+                    " up to the cut"
+                } else {
+                    " (the file was whole)"
+                },
+                r.file.display()
+            );
+            Ok(r)
+        }
+        Err(e @ RecoverError::Write { .. }) => Err(Fail::failed(e)),
+        Err(e) => Err(Fail::Usage(e.to_string())),
     })
 }
 

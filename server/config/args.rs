@@ -39,6 +39,13 @@ pub enum Command {
     /// Serve the dashboard from an MCAP recording (`serve --record`), with play, pause, seek
     /// and speed; nothing is sent to any robot.
     Replay(ReplayArgs),
+    /// Write a finished copy (summary, indexes) of a recording a crash cut short; prints
+    /// {"file", "messages", "topics", "attachments", "metadata", "was_cut", "stopped"}.
+    Recover(RecoverArgs),
+    /// Ask a running server whether it is healthy (`GET /api/health`); prints its answer
+    /// and exits 0 when healthy, 1 when not or when nothing answers (a container's
+    /// HEALTHCHECK).
+    Health(HealthArgs),
     /// Terrain classification from the robot's motion (seed chapter 6).
     Terrain {
         #[command(subcommand)]
@@ -217,6 +224,27 @@ pub struct ReplayArgs {
     /// Open paused at the start.
     #[arg(long)]
     pub paused: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct RecoverArgs {
+    /// A recording, typically one a killed server left.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: std::path::PathBuf,
+    /// Where to write the copy (never over an existing file) [default: FILE-recovered.mcap]
+    #[arg(long, value_name = "OUT.mcap")]
+    pub out: Option<std::path::PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct HealthArgs {
+    /// The server's address, as `serve --bind` or `TRACKSIGHT_BIND` gave it (an address
+    /// of all interfaces, 0.0.0.0 or [::], is asked on loopback).
+    #[arg(long, env = "TRACKSIGHT_BIND", default_value = "127.0.0.1:8080", value_name = "HOST:PORT", value_parser = parse_bind)]
+    pub bind: SocketAddr,
+    /// How long to wait for the answer (s).
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub timeout: f64,
 }
 
 #[derive(Debug, Clone, Args)]

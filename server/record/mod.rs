@@ -6,6 +6,7 @@
 //! ([`tail::TailFile`]), so a process killed with `kill -9` loses at most the chunk in
 //! memory and every reader opens what it left; a clean stop writes the summary.
 
+pub mod recover;
 pub mod tail;
 
 use std::collections::BTreeMap;

@@ -358,6 +358,16 @@ pub fn count_with_python_default_reader(path: &std::path::Path) -> usize {
 /// What Foxglove's `McapStreamReader` (`tests/peers/read_mcap_stream.mjs`, run by node)
 /// reads from `path`: {"messages", "topics", "footer", "done"}; panics if it throws.
 pub fn read_with_foxglove_stream_reader(path: &std::path::Path) -> Value {
+    foxglove_reader("read_mcap_stream.mjs", path)
+}
+
+/// What Foxglove's `McapIndexedReader` (`tests/peers/read_mcap_indexed.mjs`) reads from a
+/// finished file: {"messages", "topics", "attachments", "metadata", "summary_count"}.
+pub fn read_with_foxglove_indexed_reader(path: &std::path::Path) -> Value {
+    foxglove_reader("read_mcap_indexed.mjs", path)
+}
+
+fn foxglove_reader(script: &str, path: &std::path::Path) -> Value {
     let peers = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers");
     assert!(
         std::path::Path::new(peers)
@@ -367,11 +377,11 @@ pub fn read_with_foxglove_stream_reader(path: &std::path::Path) -> Value {
     );
     let out = peer(
         "node",
-        &[&format!("{peers}/read_mcap_stream.mjs")],
+        &[&format!("{peers}/{script}")],
         path,
-        "Foxglove's McapStreamReader failed",
+        &format!("Foxglove's reader ({script}) failed"),
     );
-    serde_json::from_slice(&out).expect("read_mcap_stream.mjs prints JSON")
+    serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{script} prints JSON: {e}"))
 }
 
 /// A plain HTTP GET: (status, body).
