@@ -137,6 +137,27 @@ pub async fn run_with_pad(
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
         .ok()
     });
+    let sources = api::recording::Sources {
+        state: control.state(),
+        predictions: predictions.clone(),
+        pad: pad_status.clone(),
+        started_ns,
+        terrain: config.terrain.clone(),
+        camera: camera.clone(),
+    };
+    // Foxglove's live connection, when asked for: bound before anything is said to be up.
+    let foxglove = match config.foxglove_bind {
+        Some(bind) => match tokio::net::TcpListener::bind(bind).await {
+            Ok(l) => Some(l),
+            Err(e) => {
+                let _ = stop_tx.send(true);
+                let _ = control_task.await;
+                let _ = predict_task.await;
+                anyhow::bail!("cannot listen on {bind} for Foxglove: {e} (try --foxglove-bind 127.0.0.1:8766)");
+            }
+        },
+        None => None,
+    };
     let recording = Arc::new(api::recording::Recording::new(
         crate::record::RecordParams {
             attachments: crate::record::session_attachments(
@@ -144,14 +165,15 @@ pub async fn run_with_pad(
                 &config.robot,
                 started_ns,
             ),
+            metadata: crate::record::session_metadata(
+                &config.terrain,
+                &config.robot,
+                bridge_name,
+                started_ns,
+            ),
             ..config.record.clone()
         },
-        api::recording::Sources {
-            state: control.state(),
-            predictions: predictions.clone(),
-            pad: pad_status.clone(),
-            started_ns,
-        },
+        sources.clone(),
     ));
     if config.record_at_start {
         if let Err(e) = recording.start() {
@@ -188,6 +210,12 @@ pub async fn run_with_pad(
         "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
         config.robot.name, config.terrain.name
     );
+    let foxglove_task = foxglove.map(|l| {
+        if let Ok(a) = l.local_addr() {
+            println!("tracksight: Foxglove WebSocket on ws://{a} (read-only)");
+        }
+        tokio::spawn(api::foxglove_ws::serve(l, sources, stop_rx.clone()))
+    });
     if config.token_generated {
         println!(
             "tracksight: control token for non-loopback clients: {}",
@@ -221,6 +249,9 @@ pub async fn run_with_pad(
     drop(stop_rx);
     let _ = control_task.await;
     let _ = predict_task.await;
+    if let Some(t) = foxglove_task {
+        let _ = t.await;
+    }
     // Websocket sessions may still hold handles to the planner: tell it to stop.
     let _ = tokio::task::spawn_blocking(move || {
         plan_stop.shutdown_blocking();

@@ -4,7 +4,6 @@
 
 use crate::input::gamepad::PadStatus;
 use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
-use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, Mode, RobotState};
 use std::sync::Arc;
 use std::time::Duration;
@@ -89,21 +88,44 @@ impl StateDiff {
     }
 }
 
-/// Records what the server produces to MCAP, as a dashboard would see it: telemetry (and
-/// the pose as Foxglove's PoseInFrame), predictions and alerts, plans, ADRC estimates,
-/// terrain classes, who is in control. Runs until `shutdown`; off the control path (the
-/// recorder's queue never blocks).
+/// Where [`record_loop`] puts what it taps: a recorder, or the live Foxglove connections.
+pub trait Tap: Send + 'static {
+    /// `value` on `topic` (a recorded topic), published at `publish_ns`; never blocks.
+    fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize);
+}
+
+impl Tap for crate::record::Recorder {
+    fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) {
+        crate::record::Recorder::record(self, topic, publish_ns, value);
+    }
+}
+
+/// Records what the server produces to MCAP, as a dashboard would see it: telemetry,
+/// predictions and alerts, plans, ADRC estimates, terrain classes, who is in control; and
+/// for Foxglove's panels the pose (`/pose`), the robot's frame (`/tf`), the 3D scene
+/// (`/scene`: the terrain and obstacles at the start and every minute, the predicted path
+/// with each prediction, the plan when it changes) and camera frames (`/camera`). Runs
+/// until `shutdown`; off the control path (the recorder's queue never blocks).
 pub async fn record_loop(
-    mut state_rx: watch::Receiver<RobotState>,
-    mut predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
-    pad_rx: watch::Receiver<PadStatus>,
-    recorder: crate::record::Recorder,
-    started_ns: u64,
+    sources: super::recording::Sources,
+    recorder: impl Tap,
     mut shutdown: watch::Receiver<bool>,
 ) {
+    use crate::protocol::foxglove::{msgs, scene};
+    let super::recording::Sources {
+        state: mut state_rx,
+        mut predictions,
+        pad: pad_rx,
+        started_ns,
+        terrain,
+        mut camera,
+    } = sources;
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
     let mut last_slow = tokio::time::Instant::now();
+    let mut ground = tokio::time::interval(Duration::from_secs(60));
+    camera.mark_unchanged();
+    let mut camera_open = true;
     loop {
         tokio::select! {
             // Every publication of the robot's state (each measurement, each command).
@@ -117,8 +139,15 @@ pub async fn record_loop(
                 }
                 for (topic, m) in diff.messages(&st, None, &pad_rx, slow) {
                     recorder.record(topic, at, &m);
-                    if topic == "/telemetry" {
-                        recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
+                    match topic {
+                        "/telemetry" => {
+                            recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
+                            recorder.record("/tf", at, &msgs::FrameTransform::robot(at, &st.pose));
+                        }
+                        "/plan" => {
+                            recorder.record("/scene", at, &scene::plan(&st.plan, &terrain, at));
+                        }
+                        _ => {}
                     }
                 }
             }
@@ -129,6 +158,23 @@ pub async fn record_loop(
                 let (p, a) = protocol::prediction_messages(latest.as_ref());
                 recorder.record("/prediction", at, &p);
                 recorder.record("/alert", at, &a);
+                let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
+                recorder.record("/scene", at, &path);
+            }
+            _ = ground.tick() => {
+                let at = crate::record::now_ns();
+                recorder.record("/scene", at, &scene::terrain(&terrain, at));
+            }
+            r = camera.changed(), if camera_open => {
+                if r.is_err() {
+                    // The link has no camera (or it went): wait on the others.
+                    camera_open = false;
+                    continue;
+                }
+                let Some(frame) = camera.borrow_and_update().clone() else { continue };
+                let at = crate::record::now_ns()
+                    .saturating_sub(frame.at.elapsed().as_nanos() as u64);
+                recorder.record("/camera", at, &msgs::CompressedImage::jpeg(at, &frame.jpeg));
             }
             _ = shutdown.changed() => break,
         }

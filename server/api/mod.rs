@@ -3,7 +3,8 @@
 
 pub mod auth;
 pub mod door;
-mod fanout;
+pub mod fanout;
+pub mod foxglove_ws;
 pub mod handle;
 pub mod recording;
 pub(crate) mod ws;

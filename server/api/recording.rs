@@ -12,7 +12,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::watch;
 
-/// What the tap reads: the robot's state, the predictions, the station's pad; and the
+/// What the tap reads: the robot's state, the predictions, the station's pad, the map and
+/// the camera; and the
 /// wall-clock time (ns) at the server clock's zero, which every recorded time is counted
 /// from, however late the recording starts.
 #[derive(Clone)]
@@ -21,6 +22,9 @@ pub struct Sources {
     pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     pub pad: watch::Receiver<PadStatus>,
     pub started_ns: u64,
+    /// The map the scene shows.
+    pub terrain: Arc<crate::terrain::Terrain>,
+    pub camera: crate::bridge::CameraFeed,
 }
 
 struct Active {
@@ -77,13 +81,9 @@ impl Recording {
         }
         let (recorder, thread) = Recorder::start(self.params.clone())?;
         let (stop_tap, stop_rx) = watch::channel(false);
-        let s = self.sources.clone();
         let tap = tokio::spawn(super::fanout::record_loop(
-            s.state,
-            s.predictions,
-            s.pad,
+            self.sources.clone(),
             recorder.clone(),
-            s.started_ns,
             stop_rx,
         ));
         tracing::info!(dir = %self.params.dir.display(), "recording to MCAP");

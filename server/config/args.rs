@@ -493,6 +493,10 @@ pub struct ServeArgs {
     /// button records here too, or into ./recordings without this flag.
     #[arg(long, value_name = "DIR")]
     pub record: Option<std::path::PathBuf>,
+    /// Serve the Foxglove WebSocket protocol (read-only: the recording's channels, live) on
+    /// this address, 127.0.0.1:8765 without one; off without the flag.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_parser = parse_bind)]
+    pub foxglove_bind: Option<SocketAddr>,
 }
 
 /// Edge cost weights `LENGTH,TIME,EFFORT` on the command line.

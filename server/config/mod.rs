@@ -364,6 +364,8 @@ pub struct ServeConfig {
     pub planner: crate::plan::Planner,
     /// Explore mode's sensing radius (m).
     pub explore: Option<f64>,
+    /// Where the live Foxglove WebSocket listens, if it does.
+    pub foxglove_bind: Option<SocketAddr>,
 }
 
 impl ServeArgs {
@@ -473,6 +475,7 @@ impl ServeArgs {
             gamepad,
             planner,
             explore: self.explore,
+            foxglove_bind: self.foxglove_bind,
         })
     }
 }

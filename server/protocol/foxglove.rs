@@ -9,6 +9,9 @@
 //! as objects (`[{"x", "y"}, ...]`). [`wire`] undoes the points for the dashboard when a
 //! recording is replayed.
 
+pub mod msgs;
+pub mod scene;
+
 use memchr::memmem::Finder;
 use serde_json::{json, Map, Value};
 use std::borrow::Cow;

@@ -4,6 +4,7 @@
 //! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
 
 pub mod foxglove;
+pub use foxglove::msgs::{FoxglovePose, PoseInFrame, Quaternion, Time, Vector3};
 pub mod replay;
 pub mod schema;
 
@@ -487,71 +488,6 @@ pub struct CmdRecord {
     pub v: f64,
     pub w: f64,
     pub seq: u64,
-}
-
-/// Foxglove's `foxglove.PoseInFrame`, for the 3D panel (`/pose`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-#[schemars(title = "foxglove.PoseInFrame")]
-pub struct PoseInFrame {
-    pub timestamp: Time,
-    pub frame_id: &'static str,
-    pub pose: FoxglovePose,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-pub struct Time {
-    pub sec: u64,
-    pub nsec: u32,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-pub struct FoxglovePose {
-    pub position: Vector3,
-    pub orientation: Quaternion,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-pub struct Vector3 {
-    pub x: f64,
-    pub y: f64,
-    pub z: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-pub struct Quaternion {
-    pub x: f64,
-    pub y: f64,
-    pub z: f64,
-    pub w: f64,
-}
-
-impl PoseInFrame {
-    /// `pose` at `ns` (log time) in the `map` frame.
-    pub fn of(ns: u64, pose: &Pose) -> Self {
-        let (cr, sr) = ((pose.roll / 2.0).cos(), (pose.roll / 2.0).sin());
-        let (cp, sp) = ((pose.pitch / 2.0).cos(), (pose.pitch / 2.0).sin());
-        let (cy, sy) = ((pose.yaw / 2.0).cos(), (pose.yaw / 2.0).sin());
-        PoseInFrame {
-            timestamp: Time {
-                sec: ns / 1_000_000_000,
-                nsec: (ns % 1_000_000_000) as u32,
-            },
-            frame_id: "map",
-            pose: FoxglovePose {
-                position: Vector3 {
-                    x: pose.x,
-                    y: pose.y,
-                    z: pose.z,
-                },
-                orientation: Quaternion {
-                    x: sr * cp * cy - cr * sp * sy,
-                    y: cr * sp * cy + sr * cp * sy,
-                    z: cr * cp * sy - sr * sp * cy,
-                    w: cr * cp * cy + sr * sp * sy,
-                },
-            },
-        }
-    }
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! up to date). Draft-07 with every subschema inlined; a channel's rewritten to the rules
 //! of Foxglove's parser ([`super::foxglove`]).
 
+use super::foxglove::msgs;
 use super::*;
 use schemars::generate::SchemaSettings;
 use std::sync::LazyLock;
@@ -34,6 +35,9 @@ pub fn topics() -> &'static [Topic] {
             topic::<ModeMsg>("/mode", "tracksight.Mode", Some("mode")),
             topic::<ErrorMsg>("/error", "tracksight.Error", Some("error")),
             topic::<PoseInFrame>("/pose", "foxglove.PoseInFrame", None),
+            topic::<msgs::FrameTransform>("/tf", "foxglove.FrameTransform", None),
+            topic::<msgs::SceneUpdate>("/scene", "foxglove.SceneUpdate", None),
+            topic::<msgs::CompressedImage>("/camera", "foxglove.CompressedImage", None),
         ]
     });
     &TOPICS

@@ -39,6 +39,9 @@ pub struct RecordParams {
     /// Written at the start of every file, so that each one stands alone: by the server,
     /// the terrain (`terrain.json`) and the session (`session.json`: robot, server).
     pub attachments: Vec<Attached>,
+    /// Written at the start of every file as the MCAP metadata record `session` (robot,
+    /// terrain, server, bridge, start), what Foxglove shows of a file.
+    pub metadata: BTreeMap<String, String>,
 }
 
 /// A file written into each recording (an MCAP attachment).
@@ -54,6 +57,31 @@ pub const TERRAIN_ATTACHMENT: &str = "terrain.json";
 /// Name of the attachment holding `{"format": "tracksight-session", "version": 1, "server",
 /// "robot", "started_ns"}`.
 pub const SESSION_ATTACHMENT: &str = "session.json";
+
+/// Name of the metadata record each file starts with.
+pub const SESSION_METADATA: &str = "session";
+
+/// The `session` metadata record of a server's recording: what it drives, where, how.
+pub fn session_metadata(
+    terrain: &crate::terrain::Terrain,
+    robot: &crate::robot::RobotDescription,
+    bridge: &str,
+    started_ns: u64,
+) -> BTreeMap<String, String> {
+    [
+        (
+            "server",
+            concat!("tracksight ", env!("CARGO_PKG_VERSION")).to_string(),
+        ),
+        ("robot", robot.name.clone()),
+        ("terrain", terrain.name.clone()),
+        ("bridge", bridge.to_string()),
+        ("started_ns", started_ns.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
 
 /// The attachments a server's recording carries: its terrain and robot, and the server
 /// clock's zero on the wall clock (`started_ns`, ns), which its times count from.
@@ -92,6 +120,7 @@ impl RecordParams {
             flush_every: Duration::from_secs(1),
             queue: 16384,
             attachments: Vec::new(),
+            metadata: BTreeMap::new(),
         }
     }
 }
@@ -201,6 +230,12 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
             name: a.name.clone(),
             media_type: a.media_type.clone(),
             data: std::borrow::Cow::Borrowed(&a.data),
+        })?;
+    }
+    if !params.metadata.is_empty() {
+        writer.write_metadata(&mcap::records::Metadata {
+            name: SESSION_METADATA.into(),
+            metadata: params.metadata.clone(),
         })?;
     }
     commit.request();

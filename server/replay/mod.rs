@@ -61,8 +61,8 @@ pub enum ReplayError {
     Empty { file: String },
 }
 
-/// Topics recorded only for other tools.
-const NOT_REPLAYED: &[&str] = &["/pose"];
+/// Topics recorded only for other tools (Foxglove's panels), not sent to the dashboard.
+pub const NOT_REPLAYED: &[&str] = &["/pose", "/tf", "/scene", "/camera"];
 
 impl Log {
     /// Reads a recording from a file.

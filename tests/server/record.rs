@@ -58,6 +58,8 @@ async fn serve_records_every_topic_to_mcap() {
         "/adrc",
         "/terrain_class",
         "/plan",
+        "/tf",
+        "/scene",
     ] {
         assert!(
             count.get(topic).copied().unwrap_or(0) > 0,
@@ -114,6 +116,38 @@ async fn serve_records_every_topic_to_mcap() {
             "{valid}"
         );
     }
+    // Foxglove's own messages are what Foxglove publishes them as (`@foxglove/schemas`).
+    assert_eq!(valid["published_invalid"], json!({}), "{valid}");
+    for topic in ["/pose", "/tf", "/scene"] {
+        assert_eq!(
+            valid["published"][topic].as_u64(),
+            Some(count[topic] as u64),
+            "{topic}: {valid}"
+        );
+    }
+    // The scene: the terrain mesh and obstacles, and the predicted path.
+    let mut ids = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/scene" {
+            let v: Value = serde_json::from_slice(&m.data).unwrap();
+            for e in v["entities"].as_array().unwrap() {
+                ids.insert(e["id"].as_str().unwrap().to_string());
+            }
+        }
+    }
+    for id in ["terrain", "obstacles", "prediction"] {
+        assert!(ids.contains(id), "{id}: {ids:?}");
+    }
+    // And the session, as a metadata record.
+    let session = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "session")
+        .expect("a session metadata record");
+    let meta = mcap::read::metadata(&bytes, session).unwrap();
+    assert_eq!(meta.metadata["robot"], "STORM");
+    assert!(meta.metadata["server"].starts_with("tracksight "));
 }
 
 /// The messages of a recording as the dashboard got them: (log time, topic, JSON text),
@@ -123,7 +157,7 @@ fn recorded_messages(path: &std::path::Path) -> Vec<(u64, String, String)> {
     mcap::MessageStream::new(&bytes)
         .unwrap()
         .map(|m| m.unwrap())
-        .filter(|m| m.channel.topic != "/pose")
+        .filter(|m| !tracksight::replay::NOT_REPLAYED.contains(&m.channel.topic.as_str()))
         .map(|m| {
             (
                 m.log_time,

@@ -304,12 +304,29 @@ pub fn read_with_python(path: &std::path::Path) -> Value {
 /// Validates every message of an MCAP file against its channel's JSON schema with Python's
 /// `jsonschema` (`scripts/validate_mcap.py`, which `.ci/run` installs): {"schemas",
 /// "validated", "invalid"}.
+/// The `foxglove.*` messages are validated against Foxglove's published schemas too (npm
+/// `@foxglove/schemas`, dumped by `tests/peers/foxglove_schemas.mjs`): "published",
+/// "published_invalid".
 pub fn validate_with_python_jsonschema(path: &std::path::Path) -> Value {
+    let peers = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers");
+    let dump = std::process::Command::new("node")
+        .arg(format!("{peers}/foxglove_schemas.mjs"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run node: {e}"));
+    assert!(
+        dump.status.success(),
+        "Foxglove's schemas (npm ci --prefix tests/peers): {}",
+        String::from_utf8_lossy(&dump.stderr)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let published = dir.path().join("foxglove-schemas.json");
+    std::fs::write(&published, &dump.stdout).unwrap();
     let out = python(
-        &[concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/scripts/validate_mcap.py"
-        )],
+        &[
+            concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/validate_mcap.py"),
+            "--published",
+            &published.display().to_string(),
+        ],
         path,
         "the Python jsonschema validation failed (pip install mcap jsonschema)",
     );

@@ -123,3 +123,20 @@ proptest::proptest! {
         proptest::prop_assert_eq!(got, message(v));
     }
 }
+
+#[test]
+fn a_camera_frame_is_a_compressed_image_in_base64() {
+    use base64::Engine;
+    let jpeg = [0xff, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F'];
+    let m = msgs::CompressedImage::jpeg(1_500_000_000, &jpeg);
+    assert_eq!((m.format, m.frame_id), ("jpeg", "camera"));
+    assert_eq!(m.timestamp.sec, 1);
+    let back = base64::engine::general_purpose::STANDARD
+        .decode(&m.data)
+        .unwrap();
+    assert_eq!(back, jpeg);
+    let camera = topics().iter().find(|t| t.name == "/camera").unwrap();
+    let s: Value = serde_json::from_str(&camera.schema).unwrap();
+    assert_eq!(s["properties"]["data"]["contentEncoding"], "base64");
+    assert_eq!(s["title"], "foxglove.CompressedImage");
+}
