@@ -206,24 +206,26 @@ pub async fn run_with_pad(
         planner: Some(plan_handle),
     });
     let app = api::router(state);
-    println!(
+    say(&format!(
         "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
         config.robot.name, config.terrain.name
-    );
+    ));
     let foxglove_task = foxglove.map(|l| {
         if let Ok(a) = l.local_addr() {
-            println!("tracksight: Foxglove WebSocket on ws://{a} (read-only)");
+            say(&format!(
+                "tracksight: Foxglove WebSocket on ws://{a} (read-only)"
+            ));
         }
         tokio::spawn(api::foxglove_ws::serve(l, sources, stop_rx.clone()))
     });
-    if config.token_generated {
-        println!(
+    say(&if config.token_generated {
+        format!(
             "tracksight: control token for non-loopback clients: {}",
             config.token
-        );
+        )
     } else {
-        println!("tracksight: control token for non-loopback clients: the one given with --token");
-    }
+        "tracksight: control token for non-loopback clients: the one given with --token".into()
+    });
 
     let mut stop_for_server = stop_rx.clone();
     // The door caps connections (in all, per address), closes idle ones and turns Nagle off
@@ -302,4 +304,12 @@ pub fn shutdown_signal() -> std::io::Result<impl Future<Output = ()> + Send + 's
     Ok(async {
         let _ = tokio::signal::ctrl_c().await;
     })
+}
+
+/// A line for whoever started the server, on stdout; a closed stdout (`serve | head -1`, a
+/// parent that stopped reading) must not take the server down, as `println!` would.
+fn say(line: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}").and_then(|()| out.flush());
 }

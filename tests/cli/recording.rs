@@ -181,8 +181,10 @@ fn foxglove_connects_live_sees_the_recordings_channels_and_cannot_drive() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    // Kept open to the end: the server's stdout stays a pipe someone reads.
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
     let url = lines
+        .by_ref()
         .map_while(Result::ok)
         .find_map(|l| {
             l.split("Foxglove WebSocket on ")
