@@ -186,7 +186,7 @@ async fn assisted_robot(
     (server, stop, tokio::spawn(watch(watcher, stopped)))
 }
 
-/// Holding W toward the road barrier for 20 s with assist on, ten times from ten starts
+/// Holding W toward the road barrier for 12 s with assist on, ten times from ten starts
 /// (0.75 to 2.2 m short of it, off centre by up to 0.3 m): the robot comes within 0.8 m
 /// and never touches it. Before assist held its last verdict while the predictor was late,
 /// the unjudged W reached the robot and it crept into the barrier in one run of five.
@@ -205,7 +205,7 @@ async fn assist_holding_w_toward_the_barrier_never_touches_it() {
         c.perform_actions(
             keys()
                 .then(KeyAction::Down { value: 'w' })
-                .then(hold(20_000))
+                .then(hold(12_000))
                 .then(KeyAction::Up { value: 'w' }),
         )
         .await

@@ -16,6 +16,8 @@ struct Driver {
     child: Child,
     port: u16,
     _profile: tempfile::TempDir,
+    /// This test's share of the browsers' turn ([`realtime`]), unless it holds all of it.
+    _turn: Option<tokio::sync::RwLockReadGuard<'static, ()>>,
 }
 
 impl Drop for Driver {
@@ -23,6 +25,9 @@ impl Drop for Driver {
     /// own profile folder on their command lines): a test that fails must not leave a
     /// browser eating the CPU the next tests need.
     fn drop(&mut self) {
+        if self._turn.is_some() {
+            SHARED.set(false);
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
         let profile = format!("--user-data-dir={}", self._profile.path().display());
@@ -74,6 +79,15 @@ async fn start_driver() -> Driver {
         child,
         port,
         _profile: tempfile::tempdir().unwrap(),
+        // One share per test (a test with two dashboards must not queue behind a waiting
+        // exclusive test with the first share held: that would deadlock).
+        _turn: if EXCLUSIVE.get() || SHARED.get() {
+            None
+        } else {
+            let share = BROWSERS.read().await;
+            SHARED.set(true);
+            Some(share)
+        },
     }
 }
 
@@ -198,13 +212,33 @@ async fn history(c: &fantoccini::Client, id: &str) -> Vec<String> {
     serde_json::from_value(v).unwrap_or_default()
 }
 
-/// Held by the tests whose outcome depends on the predictor keeping up with the robot in
-/// real time (assist, the collision warning): on two cores, two of them side by side, each
-/// with its own Chromium and server, starved each other's predictors in CI. Other tests
-/// still run beside them.
-async fn realtime() -> tokio::sync::MutexGuard<'static, ()> {
-    static REALTIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-    REALTIME.lock().await
+/// Browser tests share the machine; a test whose outcome depends on the predictor keeping
+/// up with the robot in real time (assist, the collision warning) has it to itself, as far
+/// as browsers go: on two cores, two Chromiums and two servers side by side starved its
+/// predictor in CI, and assist then (rightly) held the robot still. Other browser tests
+/// hold a share while their Chromium runs; tests without a browser run beside anything.
+static BROWSERS: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
+thread_local! {
+    /// Whether this test thread holds [`BROWSERS`] whole (its browser then takes no share).
+    static EXCLUSIVE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// Whether one of this test thread's drivers holds a share of [`BROWSERS`].
+    static SHARED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The browsers to this test alone, until the guard drops.
+async fn realtime() -> Exclusive {
+    let guard = BROWSERS.write().await;
+    EXCLUSIVE.set(true);
+    Exclusive(guard)
+}
+
+struct Exclusive(#[allow(dead_code)] tokio::sync::RwLockWriteGuard<'static, ()>);
+
+impl Drop for Exclusive {
+    fn drop(&mut self) {
+        EXCLUSIVE.set(false);
+    }
 }
 
 fn metres(text: &str) -> f64 {
