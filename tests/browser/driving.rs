@@ -261,6 +261,21 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
         .await
         .unwrap();
     let goal: [f64; 2] = serde_json::from_value(at).unwrap();
+    // While it drives, the predictor's judgement of the drive is shown as current, not
+    // greyed: the follower's command changes at every measurement, and a fresh prediction
+    // of a command close to it still judges the drive. The page samples it every 50 ms,
+    // from before the drive starts (a slow WebDriver can miss most of a 3 s drive).
+    c.execute(
+        r#"window.__looks = { current: 0, n: 0 };
+           setInterval(() => {
+             if (document.getElementById("plan-tag").textContent !== "driving") return;
+             window.__looks.n++;
+             if (!window.tracksight.map.predictionStale) window.__looks.current++;
+           }, 50);"#,
+        vec![],
+    )
+    .await
+    .unwrap();
     double_click_map(c, goal).await;
     wait_text(c, "plan-tag", "a plan", |t| t == "driving").await;
     let status = wait_text(c, "plan-status", "the plan summary", |t| {
@@ -275,20 +290,6 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     .await;
     d.screenshot("auto.png").await;
     let deadline = Instant::now() + Duration::from_secs(60);
-    // While it drives, the predictor's judgement of the drive is shown as current, not
-    // greyed: the follower's command changes at every measurement, and a fresh prediction
-    // of a command close to it still judges the drive. The page samples it every 50 ms.
-    c.execute(
-        r#"window.__looks = { current: 0, n: 0 };
-           setInterval(() => {
-             if (document.getElementById("plan-tag").textContent !== "driving") return;
-             window.__looks.n++;
-             if (!window.tracksight.map.predictionStale) window.__looks.current++;
-           }, 50);"#,
-        vec![],
-    )
-    .await
-    .unwrap();
     loop {
         let tag = c
             .find(Locator::Id("plan-tag"))
