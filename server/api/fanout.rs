@@ -103,7 +103,7 @@ impl Tap for crate::record::Recorder {
 /// Records what the server produces to MCAP, as a dashboard would see it: telemetry,
 /// predictions and alerts, plans, ADRC estimates, terrain classes, who is in control; and
 /// for Foxglove's panels the pose (`/pose`), the robot's frame (`/tf`), the 3D scene
-/// (`/scene`: the terrain and obstacles at the start and every minute, the predicted path
+/// (`/scene`: the terrain and obstacles at the start and every 5 min, the predicted path
 /// with each prediction, the plan when it changes) and camera frames (`/camera`). Runs
 /// until `shutdown`; off the control path (the recorder's queue never blocks).
 pub async fn record_loop(
@@ -123,7 +123,8 @@ pub async fn record_loop(
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
     let mut last_slow = tokio::time::Instant::now();
-    let mut ground = tokio::time::interval(Duration::from_secs(60));
+    // The terrain again every 5 min, for a player that starts or seeks past the first.
+    let mut ground = tokio::time::interval(Duration::from_secs(300));
     camera.mark_unchanged();
     let mut camera_open = true;
     loop {

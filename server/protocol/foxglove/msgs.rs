@@ -196,7 +196,8 @@ impl Color {
         let byte = |i: usize| {
             text.get(i..i + 2)
                 .and_then(|h| u8::from_str_radix(h, 16).ok())
-                .map_or(0.5, |b| b as f64 / 255.0)
+                // Three decimals: as exact as a byte, shorter in JSON.
+                .map_or(0.5, |b| (b as f64 / 255.0 * 1000.0).round() / 1000.0)
         };
         Color {
             r: byte(1),

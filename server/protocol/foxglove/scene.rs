@@ -50,6 +50,10 @@ const PLAN: Color = Color {
     a: 1.0,
 };
 
+fn mm(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
 fn material_colour(material: Option<&str>) -> Color {
     let hex = material
         .and_then(|m| MATERIALS.iter().find(|(name, _)| *name == m))
@@ -73,10 +77,11 @@ pub fn terrain(t: &Terrain, ns: u64) -> SceneUpdate {
         for &i in &cols {
             let x = t.origin[0] + i as f64 * t.resolution;
             let y = t.origin[1] + j as f64 * t.resolution;
+            // To the millimetre: a finer number is noise, and costs the file bytes.
             mesh.points.push(Vector3 {
-                x,
-                y,
-                z: t.sample(i, j),
+                x: mm(x),
+                y: mm(y),
+                z: mm(t.sample(i, j)),
             });
             mesh.colors.push(material_colour(
                 t.region_at(x, y).map(|r| r.material.as_str()),
