@@ -54,6 +54,23 @@ fn recording(n: u64) -> Vec<u8> {
     buf.into_inner()
 }
 
+/// The first `n` messages of a whole file: (topic, sequence, log time, data).
+fn messages(bytes: &[u8], n: usize) -> Vec<(String, u32, u64, Vec<u8>)> {
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .take(n)
+        .map(|m| m.unwrap())
+        .map(|m| {
+            (
+                m.channel.topic.clone(),
+                m.sequence,
+                m.log_time,
+                m.data.to_vec(),
+            )
+        })
+        .collect()
+}
+
 #[test]
 fn a_cut_recording_is_copied_to_its_cut_with_a_summary_and_a_whole_one_entirely() {
     let dir = tempfile::tempdir().unwrap();
@@ -82,32 +99,10 @@ fn a_cut_recording_is_copied_to_its_cut_with_a_summary_and_a_whole_one_entirely(
     assert_eq!(summary.attachment_indexes.len(), 1);
     assert_eq!(summary.metadata_indexes.len(), 1);
     // The messages are the same, with their times and sequence numbers.
-    let got: Vec<_> = mcap::MessageStream::new(&copy)
-        .unwrap()
-        .map(|m| m.unwrap())
-        .map(|m| {
-            (
-                m.channel.topic.clone(),
-                m.sequence,
-                m.log_time,
-                m.data.to_vec(),
-            )
-        })
-        .collect();
-    let want: Vec<_> = mcap::MessageStream::new(&whole)
-        .unwrap()
-        .map(|m| m.unwrap())
-        .take(readable as usize)
-        .map(|m| {
-            (
-                m.channel.topic.clone(),
-                m.sequence,
-                m.log_time,
-                m.data.to_vec(),
-            )
-        })
-        .collect();
-    assert_eq!(got, want);
+    assert_eq!(
+        messages(&copy, usize::MAX),
+        messages(&whole, readable as usize)
+    );
     assert_eq!(r.topics.values().sum::<u64>(), readable);
 
     // Not over an existing file.
