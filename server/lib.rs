@@ -7,6 +7,8 @@
 //! - [`geom`]: poses, twists, angle helpers.
 //! - [`terrain`]: terrain files, height grids, materials, obstacles.
 //! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
+//! - [`mapping`]: the live elevation map fused from depth images; the depth camera's ray
+//!   caster; the predictor's local world made from the map.
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
 //! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
 //! - [`control`]: the low-level go-to-goal hybrid automaton and the waypoint follower.
@@ -37,6 +39,7 @@ pub mod classify;
 pub mod control;
 pub mod estimate;
 pub mod geom;
+pub mod mapping;
 pub mod physics;
 pub mod plan;
 pub mod predict;

@@ -91,6 +91,71 @@ pub struct Sensors {
     pub pose_noise_rad: f64,
     /// Standard deviation of each track speed read from the encoders.
     pub encoder_noise_mps: f64,
+    /// The depth camera the robot maps its ground with (default: the seed's Kinect on a
+    /// mast).
+    #[serde(default)]
+    pub depth_camera: DepthCamera,
+    /// Cell size of the live elevation map (m); `serve --map-resolution` overrides it.
+    #[serde(default = "default_map_resolution")]
+    pub map_resolution_m: f64,
+}
+
+fn default_map_resolution() -> f64 {
+    0.05
+}
+
+/// A depth camera: where it sits on the robot, what it sees and how well. The image is a
+/// pinhole projection; each pixel holds the depth along the optical axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepthCamera {
+    /// Image width and height (pixels).
+    pub width: u32,
+    pub height: u32,
+    /// Horizontal and vertical field of view (rad).
+    pub hfov_rad: f64,
+    pub vfov_rad: f64,
+    /// Nearest and farthest depth it measures (m); nothing is returned outside.
+    pub min_range_m: f64,
+    pub max_range_m: f64,
+    /// Depth noise: standard deviation `noise_per_m2 * depth^2` (m), as structured-light
+    /// sensors have (about 1.4 mm at 1 m for a Kinect).
+    pub noise_per_m2: f64,
+    /// Frames per second.
+    pub rate_hz: f64,
+    /// The camera's pose on the robot `[x, y, z, roll, pitch, yaw]` (m, rad) in the body
+    /// frame (x forward, z up, origin on the ground line under the centre); positive pitch
+    /// looks down.
+    pub mount: [f64; 6],
+}
+
+impl Default for DepthCamera {
+    fn default() -> Self {
+        Self {
+            width: 64,
+            height: 48,
+            hfov_rad: 58f64.to_radians(),
+            vfov_rad: 45f64.to_radians(),
+            min_range_m: 0.5,
+            max_range_m: 4.0,
+            noise_per_m2: 0.0014,
+            rate_hz: 10.0,
+            mount: [0.1, 0.0, 0.4, 0.0, 0.3, 0.0],
+        }
+    }
+}
+
+impl DepthCamera {
+    /// Focal lengths and principal point `[fx, fy, cx, cy]` (pixels).
+    pub fn intrinsics(&self) -> [f64; 4] {
+        let (w, h) = (self.width as f64, self.height as f64);
+        [
+            w / 2.0 / (self.hfov_rad / 2.0).tan(),
+            h / 2.0 / (self.vfov_rad / 2.0).tan(),
+            (w - 1.0) / 2.0,
+            (h - 1.0) / 2.0,
+        ]
+    }
 }
 
 /// A tracked robot, as read from `assets/robots/*.json`.
@@ -199,6 +264,58 @@ impl RobotDescription {
             return Err(bad(
                 "tracks.contact_points",
                 format!("{} (expected 2 to 32)", self.tracks.contact_points),
+            ));
+        }
+        let cam = self.sensors.depth_camera;
+        if !(1..=2048).contains(&cam.width) || !(1..=2048).contains(&cam.height) {
+            return Err(bad(
+                "sensors.depth_camera.width",
+                format!(
+                    "{} x {} (expected 1 to 2048 pixels a side)",
+                    cam.width, cam.height
+                ),
+            ));
+        }
+        for (field, v, lo, hi) in [
+            ("sensors.depth_camera.hfov_rad", cam.hfov_rad, 0.0, 3.0),
+            ("sensors.depth_camera.vfov_rad", cam.vfov_rad, 0.0, 3.0),
+            (
+                "sensors.depth_camera.min_range_m",
+                cam.min_range_m,
+                0.0,
+                50.0,
+            ),
+            (
+                "sensors.depth_camera.max_range_m",
+                cam.max_range_m,
+                cam.min_range_m,
+                65.0,
+            ),
+            (
+                "sensors.depth_camera.noise_per_m2",
+                cam.noise_per_m2,
+                -1e-12,
+                1.0,
+            ),
+            ("sensors.depth_camera.rate_hz", cam.rate_hz, 0.0, 100.0),
+            (
+                "sensors.map_resolution_m",
+                self.sensors.map_resolution_m,
+                0.005,
+                1.0,
+            ),
+        ] {
+            if !(v.is_finite() && v > lo && v <= hi) {
+                return Err(bad(
+                    field,
+                    format!("{v} (expected above {lo} and at most {hi})"),
+                ));
+            }
+        }
+        if cam.mount.iter().any(|v| !v.is_finite()) {
+            return Err(bad(
+                "sensors.depth_camera.mount",
+                "expected six finite numbers [x, y, z, roll, pitch, yaw]".into(),
             ));
         }
         if self.sensors.pose_rate_hz > 1000.0 {
