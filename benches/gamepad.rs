@@ -24,6 +24,7 @@ fn main() {
             health: tokio::sync::watch::channel(tracksight::bridge::LinkHealth::local()).1,
             camera: tokio::sync::watch::channel(None).1,
             extras: tokio::sync::watch::channel(Default::default()).1,
+            depth: tokio::sync::watch::channel(None).1,
             task: None,
         };
         let limits = RobotDescription::storm().limits;

@@ -58,17 +58,19 @@ pub async fn run_with_pad(
             crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds()),
         )),
     };
-    let predictor = Arc::new(
-        Predictor::new(
-            config.terrain.clone(),
-            config.robot.clone(),
-            PredictParams {
-                clearance_m: LIVE_CLEARANCE_M,
-                ..PredictParams::default()
-            },
-        )
-        .context("cannot place the predictor's robot anywhere on this terrain")?,
-    );
+    let predict_params = PredictParams {
+        clearance_m: LIVE_CLEARANCE_M,
+        ..PredictParams::default()
+    };
+    let live = live_map(&config, predict_params)?;
+    let predictor = match &live {
+        Some((_, p)) => p.clone(),
+        None => Arc::new(
+            Predictor::new(config.terrain.clone(), config.robot.clone(), predict_params)
+                .context("cannot place the predictor's robot anywhere on this terrain")?,
+        ),
+    };
+    let (predictor_tx, predictors) = watch::channel(predictor);
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, predictions) = watch::channel(None);
     let plan_params = config.planner.params();
@@ -83,6 +85,7 @@ pub async fn run_with_pad(
     tracing::info!(bridge = bridge_name, robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
     let link = bridge.connect()?;
     let camera = link.camera.clone();
+    let depth = link.depth.clone();
     let link_health = link.health.clone();
     let plan_stop = plan_handle.clone();
     let planning = runtime::Planning {
@@ -102,12 +105,30 @@ pub async fn run_with_pad(
         stop_rx.clone(),
     );
     let predict_task = runtime::predict::spawn(
-        predictor.clone(),
+        predictors.clone(),
         control.state(),
         LiveParams::default(),
         pred_tx,
         stop_rx.clone(),
     );
+    let map = live.map(|(map, _)| {
+        let (tiles_tx, _) = tokio::sync::broadcast::channel(64);
+        let task = runtime::mapping::spawn(runtime::mapping::MapperParts {
+            mode: config.map,
+            map: map.clone(),
+            base: config.terrain.clone(),
+            robot: config.robot.clone(),
+            predict: predict_params,
+            local: Default::default(),
+            depth,
+            state: control.state(),
+            predictor: predictor_tx,
+            tiles: tiles_tx.clone(),
+            started,
+            shutdown: stop_rx.clone(),
+        });
+        (map, tiles_tx, task)
+    });
     let source: Option<Box<dyn gamepad::PadSource>> = match (pad, &config.gamepad) {
         (Some(p), _) => Some(p),
         (None, Some(_)) => match gamepad::GilrsSource::new() {
@@ -194,7 +215,9 @@ pub async fn run_with_pad(
         terrain: config.terrain.clone(),
         robot: config.robot.clone(),
         control,
-        predictor,
+        predictor: predictors,
+        map_mode: config.map,
+        map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
         predictions,
         token: config.token.clone().into(),
         deadman_ms: config.control.deadman.as_millis() as u64,
@@ -251,6 +274,9 @@ pub async fn run_with_pad(
     drop(stop_rx);
     let _ = control_task.await;
     let _ = predict_task.await;
+    if let Some((_, _, t)) = map {
+        let _ = t.await;
+    }
     if let Some(t) = foxglove_task {
         let _ = t.await;
     }
@@ -265,6 +291,39 @@ pub async fn run_with_pad(
     }
     recording.stop().await;
     served
+}
+
+/// With `--map live|prior+live`: the live map (blind, or the terrain file as its prior, and
+/// the ground under the robot's start known) and the predictor on its local world at the
+/// start; `None` with `--map prior`.
+fn live_map(
+    config: &ServeConfig,
+    params: PredictParams,
+) -> anyhow::Result<Option<(runtime::mapping::SharedMap, Arc<Predictor>)>> {
+    use crate::mapping::{ElevationMap, MapMode, MapParams};
+    let res = config.map_resolution_m;
+    let terrain = &config.terrain;
+    let mut map = match config.map {
+        MapMode::Prior => return Ok(None),
+        MapMode::Live => ElevationMap::new(terrain.bounds(), res, MapParams::default()),
+        MapMode::PriorLive => ElevationMap::with_prior(terrain, res, 0.05, MapParams::default()),
+    };
+    let s = config.start;
+    let z = terrain.height_at(s.x, s.y);
+    map.stand(&s.rectangle(config.robot.chassis.half_extents()), z, 0.0);
+    let lm = crate::mapping::local::local(
+        &map,
+        [s.x, s.y],
+        terrain,
+        config.map == MapMode::PriorLive,
+        z,
+        &Default::default(),
+    )
+    .context("the live map does not cover the robot's start")?;
+    let p = Predictor::new(Arc::new(lm.terrain), config.robot.clone(), params)
+        .context("cannot place the predictor's robot on the live map at the start")?
+        .with_known(Some(Arc::new(lm.known)));
+    Ok(Some((Arc::new(std::sync::Mutex::new(map)), Arc::new(p))))
 }
 
 /// The embedded simulated robot at the configured start.

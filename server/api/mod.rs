@@ -68,7 +68,14 @@ pub struct ApiParts {
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
     pub control: ControlHandle,
-    pub predictor: Arc<Predictor>,
+    /// The predictor's latest world (on a live map, rebuilt around the robot as it maps).
+    pub predictor: watch::Receiver<Arc<Predictor>>,
+    pub map_mode: crate::mapping::MapMode,
+    /// The live map and its changed tiles, with `serve --map live|prior+live`.
+    pub map: Option<(
+        crate::runtime::mapping::SharedMap,
+        tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
+    )>,
     /// The latest live prediction.
     pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     /// Clients from non-loopback addresses need this to take control.
@@ -479,7 +486,7 @@ async fn predict(
         )
         .into_response();
     };
-    let predictor = s.predictor.clone();
+    let predictor = s.predictor.borrow().clone();
     let job = tokio::task::spawn_blocking(move || {
         let _slot = slot;
         let mut p = (*predictor).clone();

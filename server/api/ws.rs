@@ -80,6 +80,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             },
             recording: s.recording.status(),
             bridge: s.bridge.into(),
+            map: s.map_mode.as_str().into(),
         }))
     };
 
@@ -89,9 +90,27 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     let mut shutdown = s.shutdown.clone();
     let recording = s.recording.clone();
     let camera = s.camera.clone();
+    // The live map: everything seen so far once, then the tiles that change.
+    let live_map = s.map.clone();
+    let map_started = s.started;
+    let snapshot = move || {
+        live_map.as_ref().and_then(|(m, _)| {
+            let m = m.lock().ok()?;
+            let t = map_started.elapsed().as_secs_f64();
+            Some(ServerMsg::MapTiles(std::sync::Arc::new(
+                crate::protocol::MapTiles::snapshot(&m, t, None),
+            )))
+        })
+    };
+    let mut tiles = s.map.as_ref().map(|(_, tx)| tx.subscribe());
     let sender = tokio::spawn(async move {
         if sink.send(frame(&hello)).await.is_err() {
             return;
+        }
+        if let Some(m) = snapshot() {
+            if sink.send(frame(&m)).await.is_err() {
+                return;
+            }
         }
         let mut tick = tokio::time::interval(TELEMETRY_PERIOD);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -130,6 +149,17 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                 }
                 _ = ping.tick() => {
                     if sink.send(Message::Ping(Default::default())).await.is_err() { break; }
+                }
+                r = async { match tiles.as_mut() { Some(t) => t.recv().await, None => std::future::pending().await } } => {
+                    let m = match r {
+                        Ok(m) => Some(ServerMsg::MapTiles(m)),
+                        // Fell behind: everything again.
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => snapshot(),
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => { tiles = None; None }
+                    };
+                    if let Some(m) = m {
+                        if sink.send(frame(&m)).await.is_err() { break; }
+                    }
                 }
                 r = predictions.changed() => {
                     if r.is_err() { continue; }

@@ -221,6 +221,12 @@ pub struct CameraFrame {
 /// The latest camera frame, if the robot sends any.
 pub type CameraFeed = watch::Receiver<Option<std::sync::Arc<CameraFrame>>>;
 
+/// The latest depth image, if the robot sends any (robot-ws, the embedded robot).
+pub type DepthFeed = watch::Receiver<Option<std::sync::Arc<crate::mapping::depth::DepthFrame>>>;
+
+/// The latest depth image's sender.
+pub type DepthSink = watch::Sender<Option<std::sync::Arc<crate::mapping::depth::DepthFrame>>>;
+
 /// What a robot reports beyond its motion (robot-ws `battery` and `imu`), passed on to the
 /// dashboards and the recording as it was sent.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
@@ -261,6 +267,7 @@ pub struct BridgeLink {
     pub health: watch::Receiver<LinkHealth>,
     pub camera: CameraFeed,
     pub extras: ExtrasFeed,
+    pub depth: DepthFeed,
 }
 
 /// How a link's task ended at shutdown.
@@ -281,6 +288,7 @@ pub struct LinkEnds {
     pub health: watch::Sender<LinkHealth>,
     pub camera: watch::Sender<Option<std::sync::Arc<CameraFrame>>>,
     pub extras: watch::Sender<std::sync::Arc<RobotExtras>>,
+    pub depth: DepthSink,
     pub runtime: tokio::runtime::Handle,
 }
 
@@ -296,6 +304,7 @@ impl LinkEnds {
         let (health_tx, health_rx) = watch::channel(LinkHealth::default());
         let (cam_tx, cam_rx) = watch::channel(None);
         let (extras_tx, extras_rx) = watch::channel(Default::default());
+        let (depth_tx, depth_rx) = watch::channel(None);
         Ok((
             LinkEnds {
                 commands: cmd_rx,
@@ -303,6 +312,7 @@ impl LinkEnds {
                 health: health_tx,
                 camera: cam_tx,
                 extras: extras_tx,
+                depth: depth_tx,
                 runtime,
             },
             BridgeLink {
@@ -312,6 +322,7 @@ impl LinkEnds {
                 health: health_rx,
                 camera: cam_rx,
                 extras: extras_rx,
+                depth: depth_rx,
                 task: None,
             },
         ))

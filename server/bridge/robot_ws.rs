@@ -10,7 +10,9 @@
 //!   `track_mps`, `cmd_seq`, `imu`, `battery` may be left out; `imu` and `battery` are
 //!   passed on as sent, a value that is not an object as `{"value": ...}`.
 //! - `{"type": "pong", "id": n}` answering each ping at once.
-//! - a binary frame: one JPEG image from its camera.
+//! - a binary frame: one JPEG image from its camera, or one depth image (starting with
+//!   `TSD1`: [`crate::mapping::depth::DepthFrame::encode`] gives the layout) from its depth
+//!   camera, which the live map (`serve --map live`) fuses.
 //!
 //! Server to robot:
 //! - `{"type": "cmd", "v": m/s, "w": rad/s, "seq": n, "sent": s}` at 50 Hz, a new command
@@ -244,6 +246,7 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super:
         health,
         camera,
         extras,
+        depth,
         ..
     } = ends;
     let started = Instant::now();
@@ -262,6 +265,7 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super:
             &health,
             &camera,
             &extras,
+            &depth,
             &mut frames,
             started,
             bridge.track_width_m,
@@ -320,6 +324,7 @@ async fn serve(
     health: &watch::Sender<LinkHealth>,
     camera: &watch::Sender<Option<Arc<CameraFrame>>>,
     extras: &watch::Sender<Arc<RobotExtras>>,
+    depth: &super::DepthSink,
     frames: &mut u64,
     started: Instant,
     track_width_m: f64,
@@ -401,6 +406,16 @@ async fn serve(
                     None => return Ended::Lost("the robot closed the connection".into()),
                     Some(Err(e)) => return Ended::Lost(format!("read failed: {e}")),
                     Some(Ok(Message::Close(_))) => return Ended::Lost("the robot closed the connection".into()),
+                    Some(Ok(Message::Binary(b))) if b.starts_with(b"TSD") => match crate::mapping::depth::DepthFrame::decode(&b) {
+                        Ok(f) => { depth.send_replace(Some(Arc::new(f))); }
+                        Err(why) => {
+                            bad += 1;
+                            let e = ToRobot::Error { code: "bad_depth_frame".into(), message: why.to_string() };
+                            if say(bad) {
+                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
+                            }
+                        }
+                    },
                     Some(Ok(Message::Binary(b))) => {
                         let checked = if b.len() > MAX_FRAME_BYTES { Err(format!("{} bytes", b.len())) } else { super::jpeg_size(&b).map(|_| ()) };
                         if let Err(why) = checked {

@@ -24,14 +24,25 @@ impl RobotBridge for SimBridge {
     fn connect(self: Box<Self>) -> Result<BridgeLink, BridgeError> {
         let (cmd_tx, cmd_rx) = watch::channel(RobotCommand::stop());
         let (tel_tx, tel_rx) = mpsc::channel(256);
+        let (depth_tx, depth_rx) = watch::channel(None);
         let mut robot = self.robot;
+        let start = |e: std::io::Error| BridgeError::Start {
+            bridge: "sim",
+            message: e.to_string(),
+        };
+        // The depth camera renders on its own thread: a slow frame never holds up the
+        // physics' real time (the robot thread skips a frame the camera is still busy with).
+        let (shot_tx, shot_rx) = std::sync::mpsc::sync_channel::<(f64, crate::geom::Pose)>(1);
+        let terrain = robot.world().terrain().clone();
+        let camera = robot.world().robot().sensors.depth_camera;
+        std::thread::Builder::new()
+            .name("sim-camera".into())
+            .spawn(move || shoot(&terrain, &camera, shot_rx, depth_tx))
+            .map_err(start)?;
         let worker = std::thread::Builder::new()
             .name("sim-robot".into())
-            .spawn(move || run(&mut robot, cmd_rx, tel_tx))
-            .map_err(|e| BridgeError::Start {
-                bridge: "sim",
-                message: e.to_string(),
-            })?;
+            .spawn(move || run(&mut robot, cmd_rx, tel_tx, shot_tx))
+            .map_err(start)?;
         Ok(BridgeLink {
             commands: cmd_tx,
             telemetry: tel_rx,
@@ -39,6 +50,7 @@ impl RobotBridge for SimBridge {
             health: watch::channel(super::LinkHealth::local()).1,
             camera: watch::channel(None).1,
             extras: watch::channel(Default::default()).1,
+            depth: depth_rx,
             task: None,
         })
     }
@@ -50,13 +62,22 @@ fn run(
     robot: &mut SimRobot,
     commands: watch::Receiver<RobotCommand>,
     telemetry: mpsc::Sender<crate::sim::RobotSample>,
+    shots: std::sync::mpsc::SyncSender<(f64, crate::geom::Pose)>,
 ) {
     let period = Duration::from_secs_f64(robot.dt_s());
+    let shot_period = 1.0 / robot.world().robot().sensors.depth_camera.rate_hz;
+    let mut next_shot = 0.0;
     let mut next = Instant::now();
     let mut dropped = 0u64;
     loop {
         if commands.has_changed().is_err() {
             break; // the control loop is gone: stop.
+        }
+        let now_s = robot.world().time_s();
+        if now_s >= next_shot {
+            next_shot = now_s + shot_period;
+            // Busy camera: this frame is skipped.
+            let _ = shots.try_send((now_s, robot.world().pose()));
         }
         let cmd = *commands.borrow();
         let twist = cmd.in_force();
@@ -89,4 +110,38 @@ fn run(
         }
     }
     tracing::info!("sim robot stopped");
+}
+
+/// The simulated depth camera: renders each pose it is sent against the true terrain, with
+/// the camera's depth noise, stamped with the pose as the robot's own odometry would know
+/// it (5 mm, 0.1 degree of roll and pitch, 0.2 degree of yaw: local odometry and an IMU, not
+/// the absolute positioning system's 1 cm and 1 degree). Ends when the robot thread does.
+fn shoot(
+    terrain: &crate::terrain::Terrain,
+    camera: &crate::robot::DepthCamera,
+    shots: std::sync::mpsc::Receiver<(f64, crate::geom::Pose)>,
+    frames: super::DepthSink,
+) {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal, StandardNormal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    while let Ok((t, pose)) = shots.recv() {
+        let mut frame = crate::mapping::depth::render(terrain, camera, pose, t, |d| {
+            let sd = camera.noise_per_m2 * d * d;
+            Normal::new(0.0, sd).map_or(0.0, |n| n.sample(&mut rng))
+        });
+        let mut n = |sd: f64| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            sd * z
+        };
+        frame.robot_pose = Some(crate::geom::Pose {
+            x: pose.x + n(0.005),
+            y: pose.y + n(0.005),
+            z: pose.z + n(0.005),
+            roll: pose.roll + n(0.1f64.to_radians()),
+            pitch: pose.pitch + n(0.1f64.to_radians()),
+            yaw: pose.yaw + n(0.2f64.to_radians()),
+        });
+        frames.send_replace(Some(std::sync::Arc::new(frame)));
+    }
 }

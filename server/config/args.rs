@@ -451,6 +451,15 @@ pub struct ServeArgs {
     /// senses the ground within RADIUS m wherever a plan starts (every waypoint).
     #[arg(long, value_name = "RADIUS")]
     pub explore: Option<f64>,
+    /// The ground the predictor, assist and the planner work on: `prior` the terrain file;
+    /// `live` start blind and map from the robot's depth camera; `prior+live` the file as a
+    /// prior that observations overwrite. The terrain file always gives the map's extent.
+    #[arg(long, default_value = "prior", value_name = "prior|live|prior+live")]
+    pub map: crate::mapping::MapMode,
+    /// The live map's cell size (m); default the robot description's
+    /// `sensors.map_resolution_m` (0.05).
+    #[arg(long, value_name = "M")]
+    pub map_resolution: Option<f64>,
     /// The slip EKF's tunables (ADRC): a JSON file of `SlipEkfParams` fields (q_input, r,
     /// s0_pose, s0_aug, q_aug, ...); unset fields keep the seed's values.
     #[arg(long, value_name = "F")]

@@ -366,6 +366,10 @@ pub struct ServeConfig {
     pub explore: Option<f64>,
     /// Where the live Foxglove WebSocket listens, if it does.
     pub foxglove_bind: Option<SocketAddr>,
+    /// Which ground the predictor, assist and the planner work on.
+    pub map: crate::mapping::MapMode,
+    /// The live map's cell size (m).
+    pub map_resolution_m: f64,
 }
 
 impl ServeArgs {
@@ -427,6 +431,14 @@ impl ServeArgs {
                 )));
             }
         }
+        let map_resolution_m = self
+            .map_resolution
+            .unwrap_or(robot.sensors.map_resolution_m);
+        if !(map_resolution_m.is_finite() && (0.01..=1.0).contains(&map_resolution_m)) {
+            return Err(ConfigError(format!(
+                "--map-resolution {map_resolution_m}: expected a cell size of 0.01 to 1 m"
+            )));
+        }
         let plan_params = crate::plan::PlanParams {
             resolution_m: self.resolution,
             physics: !self.kinematic,
@@ -476,6 +488,8 @@ impl ServeArgs {
             planner,
             explore: self.explore,
             foxglove_bind: self.foxglove_bind,
+            map: self.map,
+            map_resolution_m,
         })
     }
 }

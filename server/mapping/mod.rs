@@ -449,6 +449,17 @@ impl ElevationMap {
         out
     }
 
+    /// Whether anything in tile (ti, tj) was observed or passed over.
+    pub fn tile_has_data(&self, ti: usize, tj: usize) -> bool {
+        let (i0, j0) = (ti * TILE, tj * TILE);
+        (j0..(j0 + TILE).min(self.ny)).any(|j| {
+            (i0..(i0 + TILE).min(self.nx)).any(|i| {
+                let k = j * self.nx + i;
+                !self.height[k].is_nan() || self.below[k].is_finite()
+            })
+        })
+    }
+
     /// Tile (ti, tj) as heights in millimetres, row-major from its first cell; unknown
     /// cells are [`TILE_UNKNOWN`], cells known only to lie below a ray [`TILE_BELOW`], drops
     /// [`TILE_DROP`].
@@ -490,3 +501,43 @@ pub const TILE_DROP: i16 = i16::MIN + 2;
 
 #[cfg(test)]
 mod tests;
+
+/// Which ground the predictor, assist and the planner work on (`serve --map`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MapMode {
+    /// The terrain file, as it is.
+    #[default]
+    Prior,
+    /// Start blind; only what the robot's depth camera saw (and the ground under it).
+    Live,
+    /// The terrain file as a prior that observations overwrite.
+    PriorLive,
+}
+
+impl MapMode {
+    /// Whether the live map is kept.
+    pub fn is_live(self) -> bool {
+        self != MapMode::Prior
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MapMode::Prior => "prior",
+            MapMode::Live => "live",
+            MapMode::PriorLive => "prior+live",
+        }
+    }
+}
+
+impl std::str::FromStr for MapMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "prior" => Ok(MapMode::Prior),
+            "live" => Ok(MapMode::Live),
+            "prior+live" | "prior-live" => Ok(MapMode::PriorLive),
+            _ => Err(format!("{s:?}: expected prior, live or prior+live")),
+        }
+    }
+}

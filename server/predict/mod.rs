@@ -7,6 +7,7 @@
 //! state and steps it. A prediction that runs past its deadline is `unknown`, never `ok`.
 
 use crate::geom::{wrap_angle, PlanarPose, Pose, Twist};
+use crate::mapping::local::KnownMask;
 use crate::physics::{Contact, PhysicsParams, PlaceError, RobotWorld};
 use crate::robot::RobotDescription;
 use crate::terrain::{BoxObstacle, Terrain};
@@ -139,16 +140,39 @@ impl TrajectoryPoint {
     }
 }
 
+/// Why a prediction is `unknown`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum UnknownReason {
+    /// Its path enters ground the live map never observed (`failure` says where).
+    Unmapped,
+    /// It did not finish within its time budget.
+    OverBudget,
+    /// There is no ground to simulate on.
+    NoGround,
+}
+
 /// A prediction, as the CLI, the API and the websocket report it.
 #[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Prediction {
     pub verdict: Verdict,
+    /// For an `unknown` verdict, why.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<UnknownReason>,
     pub failure: Option<Failure>,
     pub trajectory: Vec<TrajectoryPoint>,
     pub compute_ms: f64,
     /// The command that was held.
     pub cmd: Twist,
     pub horizon_s: f64,
+}
+
+impl Prediction {
+    /// Whether the command may not simply be sent: it fails, or its path enters ground the
+    /// live map never observed (assist then sends what the robot can stop from in time).
+    pub fn blocks(&self) -> bool {
+        self.verdict.is_failure() || self.reason == Some(UnknownReason::Unmapped)
+    }
 }
 
 /// The state a prediction starts from: what the robot's telemetry gives.
@@ -191,6 +215,9 @@ pub struct Predictor {
     template: RobotWorld,
     params: PredictParams,
     correction: Option<Correction>,
+    /// On a live map: which ground was observed. A path that enters the rest is `unknown`
+    /// (`unmapped`) unless it fails before.
+    known: Option<Arc<KnownMask>>,
 }
 
 impl Predictor {
@@ -214,6 +241,7 @@ impl Predictor {
                         template,
                         params,
                         correction: None,
+                        known: None,
                     })
                 }
                 Err(e) => last = Some(e),
@@ -240,6 +268,18 @@ impl Predictor {
             correction,
             ..self.clone()
         }
+    }
+
+    /// This predictor on a live map's local world: paths into ground `known` does not hold
+    /// are `unknown` (`unmapped`).
+    pub fn with_known(mut self, known: Option<Arc<KnownMask>>) -> Predictor {
+        self.known = known;
+        self
+    }
+
+    /// The mask of observed ground, on a live map.
+    pub fn known(&self) -> Option<&KnownMask> {
+        self.known.as_deref()
     }
 
     /// Changes how far ahead predictions look (s).
@@ -278,6 +318,7 @@ impl Predictor {
         let mut trajectory = Vec::with_capacity((p.horizon_s / p.sample_period_s) as usize + 2);
         let done = |verdict, failure, trajectory, began: Instant| Prediction {
             verdict,
+            reason: None,
             failure,
             trajectory,
             compute_ms: began.elapsed().as_secs_f64() * 1e3,
@@ -299,7 +340,9 @@ impl Predictor {
                 y: start.pose.y,
                 contact: matches!(e, PlaceError::InObstacle { .. }).then_some(Contact::Obstacle),
             };
-            return done(kind, Some(failure), trajectory, began);
+            let mut out = done(kind, Some(failure), trajectory, began);
+            out.reason = (kind == Verdict::Unknown).then_some(UnknownReason::NoGround);
+            return out;
         }
         let pose0 = world.pose();
         trajectory.push(TrajectoryPoint::at(0.0, pose0));
@@ -308,9 +351,13 @@ impl Predictor {
         let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
         let adrc = crate::estimate::AdrcParams::default();
         let mut held = cmd;
+        let half = robot.chassis.half_extents();
+        let mut unmapped = self.unmapped_at(0.0, &pose0, half);
         for k in 1..=steps {
             if Instant::now() > deadline {
-                return done(Verdict::Unknown, None, trajectory, began);
+                let mut out = done(Verdict::Unknown, None, trajectory, began);
+                out.reason = Some(UnknownReason::OverBudget);
+                return out;
             }
             if stop_at.is_some_and(|s| (k - 1) as f64 * p.dt_s >= s) && held != Twist::ZERO {
                 held = Twist::ZERO;
@@ -334,8 +381,51 @@ impl Predictor {
             if let Some(f) = failure {
                 return done(f.kind, Some(f), trajectory, began);
             }
+            if unmapped.is_none() {
+                unmapped = self.unmapped_at(t, &pose, half);
+            }
         }
-        done(Verdict::Ok, None, trajectory, began)
+        // A failure on the way counts even past unobserved ground (a drop is observed, and
+        // unobserved ground is simulated as level with the nearest observed): else a path
+        // that entered unobserved ground is not `ok`, it is unknown.
+        match unmapped {
+            Some(f) => {
+                let mut out = done(Verdict::Unknown, Some(f), trajectory, began);
+                out.reason = Some(UnknownReason::Unmapped);
+                out
+            }
+            None => done(Verdict::Ok, None, trajectory, began),
+        }
+    }
+
+    /// Where the footprint at `pose` is on unobserved ground (the first of its centre, edge
+    /// midpoints and corners that is), on a live map.
+    fn unmapped_at(&self, t: f64, pose: &Pose, half: [f64; 2]) -> Option<Failure> {
+        let known = self.known.as_deref()?;
+        let (c, s) = (pose.yaw.cos(), pose.yaw.sin());
+        // Front first: where a forward path enters.
+        const AT: [(f64, f64); 9] = [
+            (1.0, 0.0),
+            (1.0, 1.0),
+            (1.0, -1.0),
+            (0.0, 0.0),
+            (0.0, 1.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (-1.0, 1.0),
+            (-1.0, -1.0),
+        ];
+        AT.iter().find_map(|&(a, b)| {
+            let (dx, dy) = (a * half[0], b * half[1]);
+            let (x, y) = (pose.x + dx * c - dy * s, pose.y + dx * s + dy * c);
+            (!known.known_at(x, y)).then_some(Failure {
+                kind: Verdict::Unknown,
+                t,
+                x,
+                y,
+                contact: None,
+            })
+        })
     }
 }
 

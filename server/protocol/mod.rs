@@ -4,7 +4,9 @@
 //! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
 
 pub mod foxglove;
+pub mod map;
 pub use foxglove::msgs::{FoxglovePose, PoseInFrame, Quaternion, Time, Vector3};
+pub use map::MapTiles;
 pub mod replay;
 pub mod schema;
 
@@ -187,6 +189,8 @@ pub enum ServerMsg {
     Prediction(PredictionMsg),
     Alert(AlertMsg),
     Camera(CameraNote),
+    /// Changed tiles of the live elevation map (`serve --map live`).
+    MapTiles(std::sync::Arc<MapTiles>),
     Recording(RecordingStatus),
     Error(ErrorMsg),
     /// Recorded only: an operator command as it came (`/cmd`).
@@ -248,6 +252,9 @@ pub struct Hello {
     pub recording: RecordingStatus,
     /// The robot link: `sim`, `ws` or `rosbridge`.
     pub bridge: String,
+    /// The ground predictions run on: `prior` (the terrain file), `live` or `prior+live`
+    /// (the live map, whose tiles come as `map_tiles`).
+    pub map: String,
 }
 
 #[derive(Debug, Clone, Serialize, JsonSchema)]

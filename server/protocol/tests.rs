@@ -160,6 +160,7 @@ fn a_live_prediction_on_the_wire() {
         state_seq: 5,
         prediction: Prediction {
             verdict: Verdict::Tipover,
+            reason: None,
             failure: None,
             trajectory: vec![],
             compute_ms: 2.5,

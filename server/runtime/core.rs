@@ -317,7 +317,7 @@ impl Core {
         let verdict = self.prediction.as_ref().filter(|p| {
             elapsed - p.t < fresh
                 && covers(p.prediction.cmd, cmd)
-                && p.prediction.verdict != Verdict::Unknown
+                && (p.prediction.verdict != Verdict::Unknown || p.prediction.blocks())
         });
         let Some(p) = verdict else {
             if cmd == Twist::ZERO {
@@ -330,7 +330,7 @@ impl Core {
                 .map_or(Twist::ZERO, |(out, _)| no_more_than(out, cmd));
             return Some((held, CmdSource::AssistWait));
         };
-        let out = if p.prediction.verdict.is_failure() {
+        let out = if p.prediction.blocks() {
             p.assist
                 .and_then(|a| self.limits.clamp(a))
                 .unwrap_or(Twist::ZERO)

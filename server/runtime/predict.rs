@@ -274,7 +274,7 @@ pub fn assist_command(
 
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
 pub fn spawn(
-    predictor: Arc<Predictor>,
+    predictors: watch::Receiver<Arc<Predictor>>,
     mut state: watch::Receiver<RobotState>,
     params: LiveParams,
     tx: watch::Sender<Option<Arc<LivePrediction>>>,
@@ -323,6 +323,8 @@ pub fn spawn(
                 twist: st.twist,
                 track_mps: st.track_mps,
             };
+            // The latest world: on a live map, rebuilt around the robot as it maps.
+            let predictor = predictors.borrow().clone();
             // With ADRC on, predict the command as the robot will be told it.
             let p = match st.correction {
                 Some(c) => Arc::new(predictor.with_correction(Some(c))),
@@ -334,7 +336,7 @@ pub fn spawn(
             let job = tokio::task::spawn_blocking(move || {
                 let prediction = p.predict(&start, cmd);
                 let alert = Alert::from_prediction(&prediction);
-                if !prediction.verdict.is_failure() || cmd == Twist::ZERO {
+                if !prediction.blocks() || cmd == Twist::ZERO {
                     return (prediction, alert, None, None);
                 }
                 let suggestion = closest_safe(&p, &start, cmd, Judge::Held);
@@ -372,6 +374,7 @@ mod tests {
     fn prediction(verdict: Verdict, t: Option<f64>) -> Prediction {
         Prediction {
             verdict,
+            reason: None,
             failure: t.map(|t| Failure {
                 kind: verdict,
                 t,

@@ -343,6 +343,7 @@ fn a_robot_that_never_reports_is_lost_after_the_deadline() {
 fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> {
     let p = |cmd| Prediction {
         verdict: Verdict::Tipover,
+        reason: None,
         failure: None,
         trajectory: vec![],
         compute_ms: 1.0,

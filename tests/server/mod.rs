@@ -4,6 +4,7 @@ use crate::util::{facing_barrier, get, pose_xy, recording_to, Client, Server};
 use futures_util::StreamExt;
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
+use tracksight::config::ServeArgs;
 
 const S: Duration = Duration::from_secs(1);
 
@@ -35,6 +36,7 @@ const EXPLORE: [(f64, f64); 5] = [
 mod auto;
 mod control;
 mod ground;
+mod mapping;
 mod record;
 
 pub(crate) use control::drives_at_speed_and_stops_on_the_deadman;

@@ -4,6 +4,7 @@ use crate::predict::{Failure, TrajectoryPoint};
 fn path(verdict: Verdict, failure_t: Option<f64>) -> Prediction {
     Prediction {
         verdict,
+        reason: None,
         failure: failure_t.map(|t| Failure {
             kind: verdict,
             t,

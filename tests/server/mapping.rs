@@ -1,0 +1,233 @@
+//! `serve --map live`: the server starts blind and maps the ground from the embedded
+//! robot's depth camera; driving straight at a barrier, a ditch and a slope too steep to
+//! climb, the prediction turns red at least a second before the robot gets there, and
+//! until then never says `ok` about ground the map has not seen.
+
+use super::*;
+use base64::Engine;
+use std::collections::HashMap;
+
+/// The client's copy of the live map: which cells the predictor counts as known.
+#[derive(Default)]
+struct SeenMap {
+    res: f64,
+    origin: [f64; 2],
+    /// Per tile's first cell: its width and its cells.
+    tiles: HashMap<(usize, usize), (usize, Vec<i16>)>,
+    messages: usize,
+    bytes: usize,
+}
+
+impl SeenMap {
+    fn apply(&mut self, m: &Value) {
+        self.messages += 1;
+        self.bytes += m.to_string().len();
+        self.res = m["resolution"].as_f64().unwrap();
+        self.origin = [
+            m["origin"][0].as_f64().unwrap(),
+            m["origin"][1].as_f64().unwrap(),
+        ];
+        for t in m["tiles"].as_array().unwrap() {
+            let raw = base64::engine::general_purpose::STANDARD
+                .decode(t["mm"].as_str().unwrap())
+                .unwrap();
+            let mm: Vec<i16> = raw
+                .chunks_exact(2)
+                .map(|c| i16::from_le_bytes([c[0], c[1]]))
+                .collect();
+            let (w, h) = (
+                t["w"].as_u64().unwrap() as usize,
+                t["h"].as_u64().unwrap() as usize,
+            );
+            assert_eq!(mm.len(), w * h, "{t}");
+            let key = (
+                t["i"].as_u64().unwrap() as usize,
+                t["j"].as_u64().unwrap() as usize,
+            );
+            self.tiles.insert(key, (w, mm));
+        }
+    }
+
+    /// Observed, or a drop: what the predictor's local world counts as known.
+    fn known_at(&self, x: f64, y: f64) -> bool {
+        let i = ((x - self.origin[0]) / self.res).round() as usize;
+        let j = ((y - self.origin[1]) / self.res).round() as usize;
+        let key = (i / 32 * 32, j / 32 * 32);
+        self.tiles.get(&key).is_some_and(|(w, mm)| {
+            let v = mm[(j - key.1) * w + (i - key.0)];
+            v != i16::MIN && v != i16::MIN + 1
+        })
+    }
+}
+
+/// What one approach saw.
+#[derive(Debug)]
+struct Approach {
+    /// Server time of the first failure verdict, and its kind.
+    first_red: Option<(f64, String)>,
+    /// Server time the robot reached the hazard.
+    contact: Option<f64>,
+    /// Predictions said `ok` with a path over ground the client's map had not seen.
+    ok_unseen: Vec<String>,
+    unknown: usize,
+    ok: usize,
+}
+
+/// Holds `v` straight ahead until `reached(x, y)` of the robot (or `secs`), recording the
+/// predictions against the map the server streams.
+async fn approach(
+    args: ServeArgs,
+    v: f64,
+    secs: f64,
+    reached: impl Fn(f64, f64) -> bool,
+) -> (Approach, SeenMap) {
+    let server = Server::start(args).await;
+    let mut c = Client::connect(&server).await;
+    let hello = c.wait_for(S, "hello", |m| m["type"] == "hello").await;
+    assert_eq!(hello["map"], "live");
+    c.take_control().await;
+    let mut map = SeenMap::default();
+    let mut out = Approach {
+        first_red: None,
+        contact: None,
+        ok_unseen: Vec::new(),
+        unknown: 0,
+        ok: 0,
+    };
+    let until = Instant::now() + Duration::from_secs_f64(secs);
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let mut seq = 0;
+    while Instant::now() < until && out.contact.is_none() {
+        let m = tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": v, "w": 0.0, "seq": seq})).await;
+                continue;
+            }
+            m = c.next_or_close(S) => m.expect("socket stays open"),
+        };
+        match m["type"].as_str() {
+            Some("map_tiles") => map.apply(&m),
+            Some("telemetry") => {
+                let (x, y) = pose_xy(&m);
+                if reached(x, y) {
+                    out.contact = m["t"].as_f64();
+                }
+            }
+            Some("prediction") => {
+                let verdict = m["verdict"].as_str().unwrap_or("").to_string();
+                let t = m["t"].as_f64().unwrap();
+                match verdict.as_str() {
+                    "ok" => {
+                        out.ok += 1;
+                        let traj = m["trajectory"].as_array().unwrap();
+                        if let Some(p) = traj.iter().find(|p| {
+                            !map.known_at(p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap())
+                        }) {
+                            out.ok_unseen
+                                .push(format!("t {t:.2}: ok through unseen {p}"));
+                        }
+                    }
+                    "unknown" => {
+                        out.unknown += 1;
+                        assert!(
+                            m["reason"] == "unmapped" || m["reason"] == "over_budget",
+                            "{m}"
+                        );
+                    }
+                    "none" | "" => {}
+                    _ => {
+                        if out.first_red.is_none() {
+                            out.first_red = Some((t, verdict));
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    server.stop().await.unwrap();
+    (out, map)
+}
+
+/// A flat 12 x 6 m terrain file with `shape(x)` as its height, written to a temp file.
+fn terrain_file(name: &str, shape: impl Fn(f64) -> f64) -> tempfile::TempPath {
+    let res = 0.05;
+    let rows: Vec<Vec<f64>> = (0..=120)
+        .map(|_| {
+            (0..=240)
+                .map(|i| (shape(i as f64 * res) * 1000.0).round() / 1000.0)
+                .collect()
+        })
+        .collect();
+    let doc = json!({"name": name, "resolution": res, "origin": [0.0, 0.0], "heights": rows, "friction": 0.8});
+    let mut f = tempfile::Builder::new()
+        .suffix(".terrain.json")
+        .tempfile()
+        .unwrap();
+    std::io::Write::write_all(&mut f, doc.to_string().as_bytes()).unwrap();
+    f.into_temp_path()
+}
+
+fn check(name: &str, a: &Approach) {
+    eprintln!("{name}: {a:?}");
+    let contact = a
+        .contact
+        .unwrap_or_else(|| panic!("{name}: the robot never got there: {a:?}"));
+    let (red, kind) = a
+        .first_red
+        .clone()
+        .unwrap_or_else(|| panic!("{name}: never red: {a:?}"));
+    assert!(
+        contact - red >= 1.0,
+        "{name}: red ({kind}) only {:.2} s before contact",
+        contact - red
+    );
+    assert!(a.ok_unseen.is_empty(), "{name}: {:?}", a.ok_unseen);
+    assert!(a.ok > 0, "{name}: the mapped ground ahead was judged too");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn driving_blind_at_the_road_barrier_it_is_red_before_contact_and_never_ok_unseen() {
+    let args = ServeArgs {
+        map: tracksight::mapping::MapMode::Live,
+        ..facing_barrier(3.0)
+    };
+    // The barrier's face is at y = 7.4: the robot's front (0.205 m ahead) there.
+    let (a, map) = approach(args, 0.5, 20.0, |_, y| y + 0.205 >= 7.38).await;
+    check("barrier", &a);
+    assert_eq!(a.first_red.as_ref().unwrap().1, "collision");
+    assert!(map.messages >= 10 && map.known_at(9.5, 7.0));
+    assert!(a.unknown > 0 || a.ok > 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn driving_blind_at_a_ditch_it_is_red_before_the_lip() {
+    // 1 m wide and 0.4 m deep across x in [6, 7].
+    let file = terrain_file(
+        "ditch",
+        |x| if (6.0..=7.0).contains(&x) { -0.4 } else { 0.0 },
+    );
+    let args = ServeArgs {
+        terrain: Some(file.to_str().unwrap().into()),
+        start: Some("1.5,3,0".parse().unwrap()),
+        map: tracksight::mapping::MapMode::Live,
+        ..Default::default()
+    };
+    let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
+    check("ditch", &a);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn driving_blind_at_a_slope_too_steep_it_is_red_before_its_foot() {
+    // A 45 degree bank rising from x = 6 to 1 m.
+    let file = terrain_file("bank", |x| (x - 6.0).clamp(0.0, 1.0));
+    let args = ServeArgs {
+        terrain: Some(file.to_str().unwrap().into()),
+        start: Some("1.5,3,0".parse().unwrap()),
+        map: tracksight::mapping::MapMode::Live,
+        ..Default::default()
+    };
+    let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
+    check("slope", &a);
+}
