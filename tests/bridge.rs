@@ -404,3 +404,66 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     server.stop().await.expect("clean shutdown");
     robot.abort();
 }
+
+/// `sim-robot` sends its depth camera's images over robot-ws: with `--map live` the server
+/// maps the ground ahead of it from them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robot_ws_depth_frames_from_sim_robot_build_the_live_map() {
+    let server = Server::start(tracksight::config::ServeArgs {
+        map: tracksight::mapping::MapMode::Live,
+        ..robot_ws_server_args()
+    })
+    .await;
+    let mut robot = agent(&server);
+    let mut c = Client::connect(&server).await;
+    let at = c.live_telemetry().await;
+    let (x, y) = crate::util::pose_xy(&at);
+    // The flat terrain, 2 m ahead of the robot (heading +x): seen at ground level.
+    let mut map = crate::util::SeenMap::default();
+    let level = |m: &crate::util::SeenMap| m.height_at(x + 2.0, y).is_some_and(|h| h.abs() < 0.03);
+    assert!(
+        map.follow(&mut c, 10.0, level).await,
+        "ground 2 m ahead mapped at {:?}",
+        map.height_at(x + 2.0, y)
+    );
+    robot.kill().unwrap();
+    let _ = robot.wait();
+    server.stop().await.unwrap();
+}
+
+/// A ROS robot's `sensor_msgs/PointCloud2` through the rosbridge peer maps the wall it
+/// shows, in the robot's frame placed by its odometry.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rosbridge_point_cloud_builds_the_live_map() {
+    let peer = crate::util::rosbridge::Relay::start(crate::util::rosbridge::RelayOptions {
+        robot: Some((2.0, 3.0)),
+        points_topic: Some("/camera/depth/points".into()),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", peer.addr),
+        ros_points_topic: Some("/camera/depth/points".into()),
+        map: tracksight::mapping::MapMode::Live,
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    // The wall's face 2 m ahead of (2, 3) keeps its top; the ground before it is level.
+    let mut map = crate::util::SeenMap::default();
+    let seen = |m: &crate::util::SeenMap| {
+        m.height_at(4.0, 3.0)
+            .is_some_and(|h| (h - 0.4).abs() < 0.03)
+            && m.height_at(3.0, 3.0).is_some_and(|h| h.abs() < 0.03)
+    };
+    assert!(
+        map.follow(&mut c, 10.0, seen).await,
+        "wall top at {:?}, ground at {:?}",
+        map.height_at(4.0, 3.0),
+        map.height_at(3.0, 3.0)
+    );
+    server.stop().await.unwrap();
+}

@@ -1,7 +1,7 @@
 //! `tracksight sim-robot --connect ws://HOST:PORT/robot`: the reference robot agent. It runs
 //! the simulated robot in this process (the same real-time thread as the embedded robot)
 //! and links it to a server over the robot-ws protocol ([`super::robot_ws`]): telemetry
-//! out, commands in, pings answered. A server silent for [`super::LIVENESS`] is dead to it;
+//! out (and its depth camera's images as binary frames), commands in, pings answered. A server silent for [`super::LIVENESS`] is dead to it;
 //! it reconnects with jittered backoff, and stops the robot the moment the link drops (the
 //! robot's own watchdog would 500 ms later anyway).
 
@@ -34,6 +34,7 @@ pub async fn run(
     let link = Box::new(SimBridge::new(robot)).connect()?;
     let commands = link.commands;
     let mut telemetry = link.telemetry;
+    let mut depth = link.depth;
     let sep = if url.contains('?') { '&' } else { '?' };
     let full = format!("{url}{sep}token={token}");
     let mut backoff = super::Backoff::default();
@@ -70,6 +71,13 @@ pub async fn run(
             let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
             tokio::select! {
                 _ = silence => break "nothing from the server for a second",
+                r = depth.changed() => {
+                    if r.is_err() { break "the simulated camera stopped"; }
+                    let scan = depth.borrow_and_update().clone();
+                    if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
+                        if !sent(ws.send(Message::Binary(f.encode().into()))).await { break "send failed or the server stopped reading"; }
+                    }
+                }
                 s = telemetry.recv() => {
                     let Some(s) = s else { break "the simulated robot stopped" };
                     let m = FromRobot::Telemetry(WireTelemetry::from_sample(&s));

@@ -9,6 +9,7 @@ pub mod agent;
 mod checks;
 mod link;
 pub mod robot_ws;
+pub mod ros_scan;
 pub mod rosbridge;
 pub mod sim;
 
@@ -221,11 +222,12 @@ pub struct CameraFrame {
 /// The latest camera frame, if the robot sends any.
 pub type CameraFeed = watch::Receiver<Option<std::sync::Arc<CameraFrame>>>;
 
-/// The latest depth image, if the robot sends any (robot-ws, the embedded robot).
-pub type DepthFeed = watch::Receiver<Option<std::sync::Arc<crate::mapping::depth::DepthFrame>>>;
+/// The latest scan of the ground (a depth image, a point cloud, the robot's own elevation
+/// map), if the robot sends any.
+pub type DepthFeed = watch::Receiver<Option<std::sync::Arc<crate::mapping::scan::Scan>>>;
 
-/// The latest depth image's sender.
-pub type DepthSink = watch::Sender<Option<std::sync::Arc<crate::mapping::depth::DepthFrame>>>;
+/// The latest scan's sender.
+pub type DepthSink = watch::Sender<Option<std::sync::Arc<crate::mapping::scan::Scan>>>;
 
 /// What a robot reports beyond its motion (robot-ws `battery` and `imu`), passed on to the
 /// dashboards and the recording as it was sent.

@@ -407,7 +407,7 @@ async fn serve(
                     Some(Err(e)) => return Ended::Lost(format!("read failed: {e}")),
                     Some(Ok(Message::Close(_))) => return Ended::Lost("the robot closed the connection".into()),
                     Some(Ok(Message::Binary(b))) if b.starts_with(b"TSD") => match crate::mapping::depth::DepthFrame::decode(&b) {
-                        Ok(f) => { depth.send_replace(Some(Arc::new(f))); }
+                        Ok(f) => { depth.send_replace(Some(Arc::new(crate::mapping::scan::Scan::Depth(f)))); }
                         Err(why) => {
                             bad += 1;
                             let e = ToRobot::Error { code: "bad_depth_frame".into(), message: why.to_string() };

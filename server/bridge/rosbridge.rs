@@ -31,6 +31,11 @@ pub struct RosParams {
     /// A `sensor_msgs/Imu` topic whose orientation gives roll and pitch (odometry often
     /// has none), if any.
     pub imu_topic: Option<String>,
+    /// A `sensor_msgs/PointCloud2` topic of the depth camera for the live map, if any.
+    pub points_topic: Option<String>,
+    /// A `grid_map_msgs/GridMap` topic (its `elevation` layer) of a robot that maps
+    /// itself, replacing our fusion where it has cells, if any.
+    pub grid_map_topic: Option<String>,
     /// What goes on the command topic while nobody drives. Default: silent (a second of
     /// stops, then nothing, so navigation or a joystick on the robot are not overridden).
     pub cmd_idle: super::CmdIdle,
@@ -58,6 +63,8 @@ impl RosParams {
             cmd_hz: 20.0,
             camera_topic: None,
             imu_topic: None,
+            points_topic: None,
+            grid_map_topic: None,
             cmd_idle: super::CmdIdle::Silent,
         })
     }
@@ -224,6 +231,7 @@ async fn run(
         telemetry,
         health,
         camera,
+        depth,
         ..
     } = ends;
     let started = Instant::now();
@@ -261,6 +269,13 @@ async fn run(
         ];
         if let Some(imu) = &p.imu_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
+        }
+        // Depth at 10 Hz at most, only the latest (rosbridge throttles and drops for us).
+        if let Some(t) = &p.points_topic {
+            setup.push(json!({"op": "subscribe", "id": "tracksight-points", "topic": t, "type": "sensor_msgs/PointCloud2", "throttle_rate": 100, "queue_length": 1}));
+        }
+        if let Some(t) = &p.grid_map_topic {
+            setup.push(json!({"op": "subscribe", "id": "tracksight-grid-map", "topic": t, "type": "grid_map_msgs/GridMap", "throttle_rate": 500, "queue_length": 1}));
         }
         if let Some(cam) = &p.camera_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
@@ -389,6 +404,20 @@ async fn run(
                                 }
                                 Some("publish") if p.imu_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
                                     attitude = imu_roll_pitch(&v["msg"]);
+                                }
+                                Some("publish") if p.points_topic.as_deref().is_some_and(|c| v["topic"] == c) || p.grid_map_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
+                                    let t = started.elapsed().as_secs_f64();
+                                    let scan = if p.points_topic.as_deref().is_some_and(|c| v["topic"] == c) {
+                                        super::ros_scan::point_cloud2(&v["msg"], t).map(crate::mapping::scan::Scan::Cloud)
+                                    } else {
+                                        super::ros_scan::grid_map(&v["msg"], t).map(crate::mapping::scan::Scan::Grid)
+                                    };
+                                    match scan {
+                                        Ok(s) => { depth.send_replace(Some(std::sync::Arc::new(s))); }
+                                        Err(e) => if let Some(n) = noisy.note(heard) {
+                                            tracing::warn!(error = %e, times = n, "rosbridge: unusable depth message");
+                                        },
+                                    }
                                 }
                                 Some("publish") if p.camera_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
                                     match compressed_jpeg(&v["msg"]) {

@@ -142,6 +142,8 @@ fn shoot(
             pitch: pose.pitch + n(0.1f64.to_radians()),
             yaw: pose.yaw + n(0.2f64.to_radians()),
         });
-        frames.send_replace(Some(std::sync::Arc::new(frame)));
+        frames.send_replace(Some(std::sync::Arc::new(
+            crate::mapping::scan::Scan::Depth(frame),
+        )));
     }
 }

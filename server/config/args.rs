@@ -492,6 +492,14 @@ pub struct ServeArgs {
     /// rosbridge: a sensor_msgs/Imu topic whose orientation gives roll and pitch.
     #[arg(long, value_name = "TOPIC")]
     pub ros_imu_topic: Option<String>,
+    /// rosbridge: a sensor_msgs/PointCloud2 topic of the depth camera (in base_link, or in
+    /// map/odom) for `--map live`.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_points_topic: Option<String>,
+    /// rosbridge: a grid_map_msgs/GridMap topic of a robot that maps itself (its
+    /// `elevation` layer replaces our fusion) for `--map live`.
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_grid_map_topic: Option<String>,
     /// rosbridge: what goes on the command topic while nobody drives: `silent` (a second of
     /// stops after control ends, then nothing, so navigation or a joystick on the robot are
     /// not overridden) or `stop` (stops at the command rate, always).

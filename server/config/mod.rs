@@ -284,6 +284,8 @@ impl BridgeChoice {
                     ("--ros-odom-topic", Some(&a.ros_odom_topic)),
                     ("--ros-camera-topic", a.ros_camera_topic.as_ref()),
                     ("--ros-imu-topic", a.ros_imu_topic.as_ref()),
+                    ("--ros-points-topic", a.ros_points_topic.as_ref()),
+                    ("--ros-grid-map-topic", a.ros_grid_map_topic.as_ref()),
                 ];
                 for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
                     if !topic.starts_with('/')
@@ -306,6 +308,8 @@ impl BridgeChoice {
                 p.cmd_hz = a.ros_cmd_hz;
                 p.camera_topic = a.ros_camera_topic.clone();
                 p.imu_topic = a.ros_imu_topic.clone();
+                p.points_topic = a.ros_points_topic.clone();
+                p.grid_map_topic = a.ros_grid_map_topic.clone();
                 p.cmd_idle = a.ros_cmd_idle;
                 Ok(BridgeChoice::Ros(p))
             }

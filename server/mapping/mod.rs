@@ -16,6 +16,7 @@
 
 pub mod depth;
 pub mod local;
+pub mod scan;
 
 use crate::terrain::Terrain;
 
@@ -433,6 +434,54 @@ impl ElevationMap {
                 }
             }
         }
+    }
+
+    /// Writes a robot's own elevation map over ours where it has cells (its heights with a
+    /// variance of (2 cm)^2): for robots that map themselves. Returns the cells written.
+    pub fn overwrite(&mut self, g: &scan::GridPatch, t: f64) -> usize {
+        let mut n = 0;
+        if !(g.resolution.is_finite() && g.resolution > 0.0) || g.heights.len() != g.nx * g.ny {
+            return 0;
+        }
+        // Each of our cells takes the nearest of the patch's.
+        let [x0, y0] = g.origin;
+        let (x1, y1) = (
+            x0 + (g.nx.max(1) - 1) as f64 * g.resolution,
+            y0 + (g.ny.max(1) - 1) as f64 * g.resolution,
+        );
+        let (Some((i0, j0)), Some((i1, j1))) = (
+            self.index(x0.max(self.origin[0]), y0.max(self.origin[1])),
+            self.index(
+                x1.min(self.origin[0] + (self.nx - 1) as f64 * self.res),
+                y1.min(self.origin[1] + (self.ny - 1) as f64 * self.res),
+            ),
+        ) else {
+            return 0;
+        };
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let [x, y] = self.center(i, j);
+                let gi = ((x - x0) / g.resolution).round();
+                let gj = ((y - y0) / g.resolution).round();
+                if gi < 0.0 || gj < 0.0 || gi >= g.nx as f64 || gj >= g.ny as f64 {
+                    continue;
+                }
+                let h = g.heights[gj as usize * g.nx + gi as usize];
+                if !h.is_finite() {
+                    continue;
+                }
+                let k = j * self.nx + i;
+                if self.height[k] != h {
+                    self.height[k] = h;
+                    self.touch(i, j);
+                    self.revision += 1;
+                }
+                self.variance[k] = 0.0004;
+                self.seen[k] = t as f32;
+                n += 1;
+            }
+        }
+        n
     }
 
     /// The tiles changed since the last call, as `(ti, tj)`, and forgets them.

@@ -93,33 +93,30 @@ async fn run(p: MapperParts) -> MapperStats {
                     depth = watch::channel(None).1;
                     continue;
                 }
-                let Some(frame) = depth.borrow_and_update().clone() else { continue };
+                let Some(scan) = depth.borrow_and_update().clone() else { continue };
                 let st = state.borrow().clone();
-                if st.link != LinkState::Ok && frame.robot_pose.is_none() {
+                if st.link != LinkState::Ok && scan.robot_pose().is_none() {
                     continue;
                 }
-                let pose = frame.robot_pose.unwrap_or(st.pose);
-                let (o, r) = frame.camera_in_world(pose);
-                let axis = r * nalgebra::Vector3::x();
-                view = Some(CameraView {
-                    x: o.x,
-                    y: o.y,
-                    yaw: axis.y.atan2(axis.x),
-                    hfov: 2.0 * (frame.width as f64 / 2.0 / frame.intrinsics[0]).atan(),
-                    range: frame.range_m,
-                });
+                let pose = scan.robot_pose().unwrap_or(st.pose);
+                if let crate::mapping::scan::Scan::Depth(frame) = &*scan {
+                    let (o, r) = frame.camera_in_world(pose);
+                    let axis = r * nalgebra::Vector3::x();
+                    view = Some(CameraView {
+                        x: o.x,
+                        y: o.y,
+                        yaw: axis.y.atan2(axis.x),
+                        hfov: 2.0 * (frame.width as f64 / 2.0 / frame.intrinsics[0]).atan(),
+                        range: frame.range_m,
+                    });
+                }
                 let map = map.clone();
                 let t = started.elapsed().as_secs_f64();
-                let noise = camera.noise_per_m2;
                 let job = tokio::task::spawn_blocking(move || {
                     let began = Instant::now();
-                    let pixels = frame.depth_mm.len();
-                    let stride = ((pixels as f64 / FUSED_RAYS as f64).sqrt().ceil() as usize).max(1);
-                    let rays = frame.rays(pose, noise, stride);
-                    let carve_every = rays.len().div_ceil(CARVED_RAYS).max(1);
                     let corners = crate::geom::PlanarPose { x: pose.x, y: pose.y, yaw: pose.yaw }.rectangle(half);
                     if let Ok(mut m) = map.lock() {
-                        m.integrate(&rays, t, carve_every);
+                        scan.fuse_into(&mut m, pose, &camera.mount, camera.noise_per_m2, t, FUSED_RAYS, CARVED_RAYS);
                         m.stand(&corners, pose.z, t);
                     }
                     began.elapsed().as_secs_f64() * 1e3

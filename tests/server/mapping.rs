@@ -4,61 +4,7 @@
 //! until then never says `ok` about ground the map has not seen.
 
 use super::*;
-use base64::Engine;
-use std::collections::HashMap;
-
-/// The client's copy of the live map: which cells the predictor counts as known.
-#[derive(Default)]
-struct SeenMap {
-    res: f64,
-    origin: [f64; 2],
-    /// Per tile's first cell: its width and its cells.
-    tiles: HashMap<(usize, usize), (usize, Vec<i16>)>,
-    messages: usize,
-    bytes: usize,
-}
-
-impl SeenMap {
-    fn apply(&mut self, m: &Value) {
-        self.messages += 1;
-        self.bytes += m.to_string().len();
-        self.res = m["resolution"].as_f64().unwrap();
-        self.origin = [
-            m["origin"][0].as_f64().unwrap(),
-            m["origin"][1].as_f64().unwrap(),
-        ];
-        for t in m["tiles"].as_array().unwrap() {
-            let raw = base64::engine::general_purpose::STANDARD
-                .decode(t["mm"].as_str().unwrap())
-                .unwrap();
-            let mm: Vec<i16> = raw
-                .chunks_exact(2)
-                .map(|c| i16::from_le_bytes([c[0], c[1]]))
-                .collect();
-            let (w, h) = (
-                t["w"].as_u64().unwrap() as usize,
-                t["h"].as_u64().unwrap() as usize,
-            );
-            assert_eq!(mm.len(), w * h, "{t}");
-            let key = (
-                t["i"].as_u64().unwrap() as usize,
-                t["j"].as_u64().unwrap() as usize,
-            );
-            self.tiles.insert(key, (w, mm));
-        }
-    }
-
-    /// Observed, or a drop: what the predictor's local world counts as known.
-    fn known_at(&self, x: f64, y: f64) -> bool {
-        let i = ((x - self.origin[0]) / self.res).round() as usize;
-        let j = ((y - self.origin[1]) / self.res).round() as usize;
-        let key = (i / 32 * 32, j / 32 * 32);
-        self.tiles.get(&key).is_some_and(|(w, mm)| {
-            let v = mm[(j - key.1) * w + (i - key.0)];
-            v != i16::MIN && v != i16::MIN + 1
-        })
-    }
-}
+use crate::util::SeenMap;
 
 /// What one approach saw.
 #[derive(Debug)]

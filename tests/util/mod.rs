@@ -462,3 +462,93 @@ pub fn facing_barrier(y: f64) -> ServeArgs {
         ..Default::default()
     }
 }
+
+/// The client's copy of the live map: which cells the predictor counts as known.
+#[derive(Default)]
+pub struct SeenMap {
+    res: f64,
+    origin: [f64; 2],
+    /// Per tile's first cell: its width and its cells.
+    tiles: std::collections::HashMap<(usize, usize), (usize, Vec<i16>)>,
+    pub messages: usize,
+    pub bytes: usize,
+}
+
+impl SeenMap {
+    pub fn apply(&mut self, m: &Value) {
+        use base64::Engine;
+        self.messages += 1;
+        self.bytes += m.to_string().len();
+        self.res = m["resolution"].as_f64().unwrap();
+        self.origin = [
+            m["origin"][0].as_f64().unwrap(),
+            m["origin"][1].as_f64().unwrap(),
+        ];
+        for t in m["tiles"].as_array().unwrap() {
+            let raw = base64::engine::general_purpose::STANDARD
+                .decode(t["mm"].as_str().unwrap())
+                .unwrap();
+            let mm: Vec<i16> = raw
+                .chunks_exact(2)
+                .map(|c| i16::from_le_bytes([c[0], c[1]]))
+                .collect();
+            let (w, h) = (
+                t["w"].as_u64().unwrap() as usize,
+                t["h"].as_u64().unwrap() as usize,
+            );
+            assert_eq!(mm.len(), w * h, "{t}");
+            let key = (
+                t["i"].as_u64().unwrap() as usize,
+                t["j"].as_u64().unwrap() as usize,
+            );
+            self.tiles.insert(key, (w, mm));
+        }
+    }
+
+    /// The cell's value (mm, or one of the unknown codes), if its tile came.
+    fn cell(&self, x: f64, y: f64) -> Option<i16> {
+        let i = ((x - self.origin[0]) / self.res).round() as usize;
+        let j = ((y - self.origin[1]) / self.res).round() as usize;
+        let key = (i / 32 * 32, j / 32 * 32);
+        self.tiles
+            .get(&key)
+            .map(|(w, mm)| mm[(j - key.1) * w + (i - key.0)])
+    }
+
+    /// Observed, or a drop: what the predictor's local world counts as known.
+    pub fn known_at(&self, x: f64, y: f64) -> bool {
+        self.cell(x, y)
+            .is_some_and(|v| v != i16::MIN && v != i16::MIN + 1)
+    }
+
+    /// The observed height at (x, y) (m), if it was observed.
+    pub fn height_at(&self, x: f64, y: f64) -> Option<f64> {
+        self.cell(x, y)
+            .filter(|&v| v > i16::MIN + 2)
+            .map(|v| v as f64 / 1000.0)
+    }
+
+    /// Reads `c`'s messages into the map until `done` holds of it (true) or `secs` pass.
+    pub async fn follow(
+        &mut self,
+        c: &mut Client,
+        secs: f64,
+        done: impl Fn(&SeenMap) -> bool,
+    ) -> bool {
+        let deadline = Instant::now() + Duration::from_secs_f64(secs);
+        while !done(self) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            match tokio::time::timeout(left, c.next_or_close(left + Duration::from_millis(1))).await
+            {
+                Ok(Ok(m)) if m["type"] == "map_tiles" => self.apply(&m),
+                Ok(Ok(_)) => {}
+                Ok(Err(code)) => panic!("socket closed ({code:?}) while following the map"),
+                Err(_) => return false,
+            }
+        }
+        true
+    }
+}

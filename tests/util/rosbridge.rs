@@ -27,6 +27,10 @@ pub struct RelayOptions {
     pub refuse_advertise: Option<String>,
     /// Run the built-in kinematic robot at this start (x, y).
     pub robot: Option<(f64, f64)>,
+    /// The robot publishes a depth camera's `sensor_msgs/PointCloud2` on this topic at
+    /// 10 Hz (JSON, data in base64, as rosbridge sends it without compression): the
+    /// ground ahead in `base_link` and a 0.4 m wall across it 2 m ahead.
+    pub points_topic: Option<String>,
 }
 
 type Subs = Arc<Mutex<HashMap<String, Vec<mpsc::UnboundedSender<String>>>>>;
@@ -57,6 +61,7 @@ impl Relay {
         if let Some(start) = opts.robot {
             tasks.push(tokio::spawn(robot(
                 start,
+                opts.points_topic.clone(),
                 subs.clone(),
                 teleports,
                 odom_on.clone(),
@@ -202,6 +207,7 @@ async fn session(
 /// after the last one, as a base's `cmd_vel_timeout` does) and publishes `/odom` at 50 Hz.
 async fn robot(
     (x0, y0): (f64, f64),
+    points: Option<String>,
     subs: Subs,
     mut teleports: mpsc::UnboundedReceiver<(f64, f64)>,
     odom_on: Arc<AtomicBool>,
@@ -227,6 +233,9 @@ async fn robot(
                 x += v * yaw.cos() * 0.02;
                 y += v * yaw.sin() * 0.02;
                 yaw += w * 0.02;
+                if let Some(topic) = points.as_deref().filter(|_| k % 5 == 0) {
+                    publish(&subs, topic, &wall_cloud());
+                }
                 if odom_on.load(Ordering::SeqCst) {
                     let msg = json!({
                         "header": {"stamp": {"sec": k / 50, "nanosec": (k % 50) * 20_000_000}, "frame_id": "odom"},
@@ -249,4 +258,37 @@ async fn robot(
             }
         }
     }
+}
+
+/// What a depth camera on the robot sees, in `base_link`: the ground from 0.6 to 1.9 m ahead
+/// and the face of a 0.4 m wall across it at 2 m, 1 m wide, every 5 cm.
+fn wall_cloud() -> Value {
+    use base64::Engine;
+    let mut bytes = Vec::new();
+    let mut n = 0;
+    let mut push = |x: f32, y: f32, z: f32| {
+        for v in [x, y, z] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        n += 1;
+    };
+    for i in 0..=20 {
+        let y = -0.5 + 0.05 * i as f32;
+        for k in 0..26 {
+            push(0.6 + 0.05 * k as f32, y, 0.0);
+        }
+        for k in 0..=8 {
+            push(2.0, y, 0.05 * k as f32);
+        }
+    }
+    json!({
+        "header": {"frame_id": "base_link", "stamp": {"sec": 0, "nanosec": 0}},
+        "height": 1, "width": n, "is_bigendian": false, "point_step": 12, "row_step": 12 * n,
+        "fields": [
+            {"name": "x", "offset": 0, "datatype": 7, "count": 1},
+            {"name": "y", "offset": 4, "datatype": 7, "count": 1},
+            {"name": "z", "offset": 8, "datatype": 7, "count": 1}
+        ],
+        "data": base64::engine::general_purpose::STANDARD.encode(&bytes), "is_dense": true
+    })
 }

@@ -1,0 +1,243 @@
+//! ROS depth sensing as rosbridge sends it (JSON; `uint8[]` as base64): a
+//! `sensor_msgs/PointCloud2` of the depth camera, or the robot's own
+//! `grid_map_msgs/GridMap` (its `elevation` layer), for the live map.
+
+use crate::mapping::scan::{CloudFrame, GridPatch, PointCloud};
+use serde_json::Value;
+
+/// Points of a `sensor_msgs/PointCloud2` (x, y, z as FLOAT32 or FLOAT64). A cloud in
+/// `map`, `odom` or `world` is in the map frame; any other frame is read as the robot's
+/// body frame. NaN points (no return) are dropped.
+pub fn point_cloud2(msg: &Value, fallback_t: f64) -> Result<PointCloud, String> {
+    use base64::Engine;
+    let n = |k: &str| {
+        msg[k]
+            .as_u64()
+            .ok_or_else(|| format!("PointCloud2: no `{k}`"))
+    };
+    let (width, height, step) = (n("width")?, n("height")?, n("point_step")? as usize);
+    if msg["is_bigendian"].as_bool() == Some(true) {
+        return Err("PointCloud2: big-endian clouds are not read".into());
+    }
+    let field = |name: &str| -> Result<(usize, u64), String> {
+        msg["fields"]
+            .as_array()
+            .and_then(|f| f.iter().find(|f| f["name"] == name))
+            .and_then(|f| Some((f["offset"].as_u64()? as usize, f["datatype"].as_u64()?)))
+            .ok_or_else(|| format!("PointCloud2: no field `{name}`"))
+    };
+    let (fx, fy, fz) = (field("x")?, field("y")?, field("z")?);
+    for (name, (off, ty)) in [("x", fx), ("y", fy), ("z", fz)] {
+        let size = match ty {
+            7 => 4,
+            8 => 8,
+            _ => return Err(format!(
+                "PointCloud2: field `{name}` has datatype {ty} (expected 7 FLOAT32 or 8 FLOAT64)"
+            )),
+        };
+        if off + size > step {
+            return Err(format!(
+                "PointCloud2: field `{name}` ends past point_step {step}"
+            ));
+        }
+    }
+    let data = base64::engine::general_purpose::STANDARD
+        .decode(
+            msg["data"]
+                .as_str()
+                .ok_or("PointCloud2: `data` is not base64 text")?,
+        )
+        .map_err(|e| format!("PointCloud2: data: {e}"))?;
+    let count = (width * height) as usize;
+    if step == 0 || data.len() < count * step {
+        return Err(format!(
+            "PointCloud2: {} bytes of data for {count} points of {step} bytes",
+            data.len()
+        ));
+    }
+    let read = |p: &[u8], (off, ty): (usize, u64)| -> f32 {
+        if ty == 7 {
+            f32::from_le_bytes([p[off], p[off + 1], p[off + 2], p[off + 3]])
+        } else {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&p[off..off + 8]);
+            f64::from_le_bytes(b) as f32
+        }
+    };
+    let points = data
+        .chunks_exact(step)
+        .take(count)
+        .map(|p| [read(p, fx), read(p, fy), read(p, fz)])
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .collect();
+    let frame_id = msg["header"]["frame_id"].as_str().unwrap_or("");
+    let frame = match frame_id.trim_start_matches('/') {
+        "map" | "odom" | "world" => CloudFrame::World,
+        _ => CloudFrame::Body,
+    };
+    Ok(PointCloud {
+        t: stamp(&msg["header"]["stamp"]).unwrap_or(fallback_t),
+        frame,
+        points,
+    })
+}
+
+/// The `elevation` layer of a `grid_map_msgs/GridMap` in the map frame: rows along -x and
+/// columns along -y from the map's +x +y corner, column-major, a circular buffer starting
+/// at (`outer_start_index`, `inner_start_index`), as grid_map stores it.
+pub fn grid_map(msg: &Value, fallback_t: f64) -> Result<GridPatch, String> {
+    let info = &msg["info"];
+    let res = info["resolution"]
+        .as_f64()
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .ok_or("GridMap: no positive `info.resolution`")?;
+    let (lx, ly) = (
+        info["length_x"]
+            .as_f64()
+            .ok_or("GridMap: no `info.length_x`")?,
+        info["length_y"]
+            .as_f64()
+            .ok_or("GridMap: no `info.length_y`")?,
+    );
+    let (cx, cy) = (
+        info["pose"]["position"]["x"].as_f64().unwrap_or(0.0),
+        info["pose"]["position"]["y"].as_f64().unwrap_or(0.0),
+    );
+    let layer = msg["layers"]
+        .as_array()
+        .and_then(|l| l.iter().position(|n| n == "elevation"))
+        .ok_or("GridMap: no `elevation` layer")?;
+    let arr = &msg["data"][layer];
+    let dims = arr["layout"]["dim"]
+        .as_array()
+        .ok_or("GridMap: the elevation layer has no layout")?;
+    if dims.len() != 2 {
+        return Err("GridMap: expected a two-dimensional layout".into());
+    }
+    let size = |d: &Value| d["size"].as_u64().unwrap_or(0) as usize;
+    let column_major = dims[0]["label"] != "row_index";
+    let (cols, rows) = if column_major {
+        (size(&dims[0]), size(&dims[1]))
+    } else {
+        (size(&dims[1]), size(&dims[0]))
+    };
+    let data: Vec<f32> = arr["data"]
+        .as_array()
+        .ok_or("GridMap: the elevation layer has no data")?
+        .iter()
+        .map(|v| v.as_f64().map_or(f32::NAN, |v| v as f32))
+        .collect();
+    if rows == 0 || cols == 0 || data.len() != rows * cols {
+        return Err(format!(
+            "GridMap: {} values for {rows} x {cols} cells",
+            data.len()
+        ));
+    }
+    let (r0, c0) = (
+        msg["outer_start_index"].as_u64().unwrap_or(0) as usize % rows,
+        msg["inner_start_index"].as_u64().unwrap_or(0) as usize % cols,
+    );
+    // Our patch: +x along, +y up, from the cell at the map's -x -y corner.
+    let (nx, ny) = (rows, cols);
+    let mut heights = vec![f32::NAN; nx * ny];
+    for r in 0..rows {
+        for c in 0..cols {
+            let v = if column_major {
+                data[c * rows + r]
+            } else {
+                data[r * cols + c]
+            };
+            // Unwrapped index: 0 at +x, +y.
+            let (ru, cu) = ((r + rows - r0) % rows, (c + cols - c0) % cols);
+            let (i, j) = (rows - 1 - ru, cols - 1 - cu);
+            heights[j * nx + i] = v;
+        }
+    }
+    Ok(GridPatch {
+        t: stamp(&msg["info"]["header"]["stamp"]).unwrap_or(fallback_t),
+        origin: [cx - lx / 2.0 + res / 2.0, cy - ly / 2.0 + res / 2.0],
+        resolution: res,
+        nx,
+        ny,
+        heights,
+    })
+}
+
+/// A ROS 1 (`secs`, `nsecs`) or ROS 2 (`sec`, `nanosec`) stamp, if set.
+fn stamp(s: &Value) -> Option<f64> {
+    let secs = s["secs"].as_f64().or(s["sec"].as_f64())?;
+    let nsecs = s["nsecs"].as_f64().or(s["nanosec"].as_f64()).unwrap_or(0.0);
+    let t = secs + nsecs * 1e-9;
+    (t > 0.0).then_some(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use base64::Engine;
+    use serde_json::json;
+
+    #[test]
+    fn a_point_cloud_reads_its_points_and_frame_and_bad_ones_are_refused() {
+        let pts: Vec<[f32; 3]> = vec![[1.0, 0.0, 0.1], [2.0, 0.5, f32::NAN], [3.0, -0.5, 0.2]];
+        let mut bytes = Vec::new();
+        for p in &pts {
+            for v in p {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            bytes.extend_from_slice(&[0u8; 4]);
+        }
+        let msg = json!({
+            "header": {"frame_id": "base_link", "stamp": {"secs": 12, "nsecs": 500000000}},
+            "height": 1, "width": 3, "is_bigendian": false, "point_step": 16, "row_step": 48,
+            "fields": [
+                {"name": "x", "offset": 0, "datatype": 7, "count": 1},
+                {"name": "y", "offset": 4, "datatype": 7, "count": 1},
+                {"name": "z", "offset": 8, "datatype": 7, "count": 1}
+            ],
+            "data": base64::engine::general_purpose::STANDARD.encode(&bytes), "is_dense": false
+        });
+        let c = point_cloud2(&msg, 0.0).unwrap();
+        assert_eq!(c.points, vec![[1.0, 0.0, 0.1], [3.0, -0.5, 0.2]]);
+        assert_eq!((c.frame, c.t), (CloudFrame::Body, 12.5));
+        let mut short = msg.clone();
+        short["width"] = json!(4);
+        assert!(point_cloud2(&short, 0.0)
+            .unwrap_err()
+            .contains("bytes of data"));
+        let mut ints = msg.clone();
+        ints["fields"][2]["datatype"] = json!(4);
+        assert!(point_cloud2(&ints, 0.0).unwrap_err().contains("datatype 4"));
+    }
+
+    #[test]
+    fn a_grid_map_is_unwrapped_into_the_map_frame() {
+        // 2 rows (x) x 3 columns (y), 1 m cells, centred at (10, 20): row 0 at +x, column
+        // 0 at +y. Column-major data with value 10 * row + column.
+        let (rows, cols) = (2usize, 3usize);
+        let mut data = vec![0.0; rows * cols];
+        for c in 0..cols {
+            for r in 0..rows {
+                data[c * rows + r] = (10 * r + c) as f64;
+            }
+        }
+        let msg = json!({
+            "info": {"resolution": 1.0, "length_x": 2.0, "length_y": 3.0,
+                     "pose": {"position": {"x": 10.0, "y": 20.0, "z": 0.0}}},
+            "layers": ["elevation", "variance"],
+            "data": [{"layout": {"dim": [{"label": "column_index", "size": cols, "stride": 6},
+                                         {"label": "row_index", "size": rows, "stride": 2}]},
+                      "data": data}],
+            "outer_start_index": 0, "inner_start_index": 0
+        });
+        let g = grid_map(&msg, 1.0).unwrap();
+        assert_eq!((g.nx, g.ny, g.origin), (2, 3, [9.5, 19.0]));
+        // Our (0, 0) is the -x -y corner: grid_map's last row and column.
+        assert_eq!(g.heights[0], 12.0);
+        // Our (1, 2), the +x +y corner: grid_map's (0, 0).
+        assert_eq!(g.heights[2 * 2 + 1], 0.0);
+        let mut none = msg.clone();
+        none["layers"] = json!(["traversability"]);
+        assert!(grid_map(&none, 1.0).unwrap_err().contains("elevation"));
+    }
+}
