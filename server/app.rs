@@ -86,6 +86,7 @@ pub async fn run_with_pad(
     let link = bridge.connect()?;
     let camera = link.camera.clone();
     let depth = link.depth.clone();
+    let depth_for_record = link.depth.clone();
     let link_health = link.health.clone();
     let plan_stop = plan_handle.clone();
     let planning = runtime::Planning {
@@ -165,6 +166,8 @@ pub async fn run_with_pad(
         started_ns,
         terrain: config.terrain.clone(),
         camera: camera.clone(),
+        depth: depth_for_record,
+        map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
     };
     // Foxglove's live connection, when asked for: bound before anything is said to be up.
     let foxglove = match config.foxglove_bind {

@@ -104,14 +104,16 @@ impl Tap for crate::record::Recorder {
 /// predictions and alerts, plans, ADRC estimates, terrain classes, who is in control; and
 /// for Foxglove's panels the pose (`/pose`), the robot's frame (`/tf`), the 3D scene
 /// (`/scene`: the terrain and obstacles at the start and every 5 min, the predicted path
-/// with each prediction, the plan when it changes) and camera frames (`/camera`). Runs
+/// with each prediction, the plan when it changes), camera frames (`/camera`), depth images
+/// (`/depth`) and, with a live map, its tiles (`/map`) and the observed part as a grid
+/// (`/grid`, every 5 s). Runs
 /// until `shutdown`; off the control path (the recorder's queue never blocks).
 pub async fn record_loop(
     sources: super::recording::Sources,
     recorder: impl Tap,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    use crate::protocol::foxglove::{msgs, scene};
+    use crate::protocol::foxglove::{msgs, scene, sensing};
     let super::recording::Sources {
         state: mut state_rx,
         mut predictions,
@@ -119,6 +121,8 @@ pub async fn record_loop(
         started_ns,
         terrain,
         mut camera,
+        mut depth,
+        map,
     } = sources;
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
@@ -127,6 +131,26 @@ pub async fn record_loop(
     let mut ground = tokio::time::interval(Duration::from_secs(300));
     camera.mark_unchanged();
     let mut camera_open = true;
+    depth.mark_unchanged();
+    let mut depth_open = true;
+    // The live map: all of it seen so far at the start, then the tiles that change, and
+    // the whole observed part as a Foxglove grid every 5 s.
+    let snapshot = |map: &crate::runtime::mapping::SharedMap| {
+        let m = map.lock().ok()?;
+        let t = (crate::record::now_ns().saturating_sub(started_ns)) as f64 / 1e9;
+        Some((
+            protocol::MapTiles::snapshot(&m, t, None),
+            sensing::Grid::elevation(crate::record::now_ns(), &m),
+        ))
+    };
+    let mut tiles = map.as_ref().map(|(m, tx)| {
+        let rx = tx.subscribe();
+        if let Some((s, _)) = snapshot(m) {
+            recorder.record("/map", publish(s.t), &ServerMsg::MapTiles(Arc::new(s)));
+        }
+        rx
+    });
+    let mut grid = tokio::time::interval(Duration::from_secs(5));
     loop {
         tokio::select! {
             // Every publication of the robot's state (each measurement, each command).
@@ -176,6 +200,34 @@ pub async fn record_loop(
                 let at = crate::record::now_ns()
                     .saturating_sub(frame.at.elapsed().as_nanos() as u64);
                 recorder.record("/camera", at, &msgs::CompressedImage::jpeg(at, &frame.jpeg));
+            }
+            r = depth.changed(), if depth_open => {
+                if r.is_err() {
+                    depth_open = false;
+                    continue;
+                }
+                let scan = depth.borrow_and_update().clone();
+                if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
+                    let at = crate::record::now_ns();
+                    recorder.record("/depth", at, &sensing::RawImage::depth(at, f));
+                }
+            }
+            r = async { match tiles.as_mut() { Some(t) => t.recv().await, None => std::future::pending().await } } => {
+                use tokio::sync::broadcast::error::RecvError;
+                let m = match r {
+                    Ok(m) => m,
+                    Err(RecvError::Lagged(_)) => match map.as_ref().and_then(|(m, _)| snapshot(m)) {
+                        Some((s, _)) => Arc::new(s),
+                        None => continue,
+                    },
+                    Err(RecvError::Closed) => { tiles = None; continue; }
+                };
+                recorder.record("/map", publish(m.t), &ServerMsg::MapTiles(m));
+            }
+            _ = grid.tick(), if map.is_some() => {
+                if let Some((_, Some(g))) = map.as_ref().and_then(|(m, _)| snapshot(m)) {
+                    recorder.record("/grid", crate::record::now_ns(), &g);
+                }
             }
             _ = shutdown.changed() => break,
         }

@@ -25,6 +25,13 @@ pub struct Sources {
     /// The map the scene shows.
     pub terrain: Arc<crate::terrain::Terrain>,
     pub camera: crate::bridge::CameraFeed,
+    /// The robot's depth sensing (recorded as `/depth` images).
+    pub depth: crate::bridge::DepthFeed,
+    /// The live map and its changed tiles, if the map is live (`/map`, `/grid`).
+    pub map: Option<(
+        crate::runtime::mapping::SharedMap,
+        tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
+    )>,
 }
 
 struct Active {

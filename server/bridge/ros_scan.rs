@@ -31,9 +31,11 @@ pub fn point_cloud2(msg: &Value, fallback_t: f64) -> Result<PointCloud, String> 
         let size = match ty {
             7 => 4,
             8 => 8,
-            _ => return Err(format!(
+            _ => {
+                return Err(format!(
                 "PointCloud2: field `{name}` has datatype {ty} (expected 7 FLOAT32 or 8 FLOAT64)"
-            )),
+            ))
+            }
         };
         if off + size > step {
             return Err(format!(

@@ -11,6 +11,7 @@
 
 pub mod msgs;
 pub mod scene;
+pub mod sensing;
 
 use memchr::memmem::Finder;
 use serde_json::{json, Map, Value};

@@ -38,6 +38,9 @@ pub fn topics() -> &'static [Topic] {
             topic::<msgs::FrameTransform>("/tf", "foxglove.FrameTransform", None),
             topic::<msgs::SceneUpdate>("/scene", "foxglove.SceneUpdate", None),
             topic::<msgs::CompressedImage>("/camera", "foxglove.CompressedImage", None),
+            topic::<MapTiles>("/map", "tracksight.MapTiles", Some("map_tiles")),
+            topic::<super::foxglove::sensing::RawImage>("/depth", "foxglove.RawImage", None),
+            topic::<super::foxglove::sensing::Grid>("/grid", "foxglove.Grid", None),
         ]
     });
     &TOPICS

@@ -3,11 +3,16 @@
 use super::*;
 
 /// `serve --record DIR`: every topic the server produces or receives lands in an MCAP file
-/// with JSON schemas, and a clean stop writes the summary.
+/// with JSON schemas, and a clean stop writes the summary. On a live map (`--map live`), so
+/// that what the robot saw is there too: its depth images and the map.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serve_records_every_topic_to_mcap() {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(recording_to(dir.path())).await;
+    let server = Server::start(ServeArgs {
+        map: tracksight::mapping::MapMode::Live,
+        ..recording_to(dir.path())
+    })
+    .await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     c.take_control().await;
@@ -60,6 +65,9 @@ async fn serve_records_every_topic_to_mcap() {
         "/plan",
         "/tf",
         "/scene",
+        "/map",
+        "/depth",
+        "/grid",
     ] {
         assert!(
             count.get(topic).copied().unwrap_or(0) > 0,
@@ -118,7 +126,7 @@ async fn serve_records_every_topic_to_mcap() {
     }
     // Foxglove's own messages are what Foxglove publishes them as (`@foxglove/schemas`).
     assert_eq!(valid["published_invalid"], json!({}), "{valid}");
-    for topic in ["/pose", "/tf", "/scene"] {
+    for topic in ["/pose", "/tf", "/scene", "/depth", "/grid"] {
         assert_eq!(
             valid["published"][topic].as_u64(),
             Some(count[topic] as u64),
