@@ -125,6 +125,7 @@ pub async fn run_with_pad(
             state: control.state(),
             predictor: predictor_tx,
             tiles: tiles_tx.clone(),
+            planner: Some(plan_handle.clone()),
             started,
             shutdown: stop_rx.clone(),
         });

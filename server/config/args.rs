@@ -347,6 +347,11 @@ pub struct DriveArgs {
     /// radius (m) at every waypoint.
     #[arg(long, value_name = "RADIUS")]
     pub explore: Option<f64>,
+    /// `live`: the planner starts blind and learns the ground from the robot's depth
+    /// camera as it drives, repairing the plan every second; `prior` (default): it knows
+    /// the terrain file.
+    #[arg(long, default_value = "prior", value_name = "prior|live")]
+    pub map: crate::mapping::MapMode,
     /// Robot: a built-in name (storm) or a robot description JSON file.
     #[arg(long, default_value = "storm", value_name = "R")]
     pub robot: String,

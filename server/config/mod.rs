@@ -207,19 +207,31 @@ impl DriveArgs {
             cost: self.cost.0,
             ..Default::default()
         };
+        if self.explore.is_some() && self.map.is_live() {
+            return Err(ConfigError(
+                "--explore and --map live: choose one way for the robot to learn the ground".into(),
+            ));
+        }
+        if self.map == crate::mapping::MapMode::PriorLive {
+            return Err(ConfigError(
+                "drive --map prior+live: drive takes prior (the terrain file) or live".into(),
+            ));
+        }
         let config = planner_config(
             &self.terrain,
             &self.robot,
             self.start,
             self.goal,
             params,
-            self.explore,
+            // Blind either way: explore reveals a radius, the live map what the camera sees.
+            self.explore.or(self.map.is_live().then_some(0.0)),
         )?;
         let drive = crate::lab::drive::DriveParams {
             timeout_s: self.timeout,
             explore_radius_m: self.explore,
             adrc: self.controller == ControllerKind::Adrc,
             ekf: load_ekf(self.ekf_config.as_deref())?,
+            live_map: self.map.is_live(),
             ..Default::default()
         };
         Ok((config, drive, self.seed))
@@ -449,14 +461,22 @@ impl ServeArgs {
             ..Default::default()
         };
         let robot = Arc::new(robot);
-        let planner = match self.explore {
-            Some(_) => crate::plan::Planner::unexplored(
+        if self.explore.is_some() && self.map.is_live() {
+            return Err(ConfigError(
+                "--explore and --map live: choose one way for the robot to learn the ground".into(),
+            ));
+        }
+        // On a live map the planner starts blind too, and the map patches it.
+        let blind = self.explore.is_some() || self.map == crate::mapping::MapMode::Live;
+        let planner = if blind {
+            crate::plan::Planner::unexplored(
                 &terrain,
                 terrain.height_at(start.x, start.y),
                 robot.clone(),
                 plan_params,
-            ),
-            None => crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params),
+            )
+        } else {
+            crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params)
         }
         .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
         Ok(ServeConfig {

@@ -27,6 +27,9 @@ pub struct DriveParams {
     pub adrc: bool,
     /// The slip EKF's tunables.
     pub ekf: crate::estimate::SlipEkfParams,
+    /// Live map (`drive --map live`): the planner starts blind and learns the ground from
+    /// the robot's depth camera, patched in (and the plan repaired) every second.
+    pub live_map: bool,
 }
 
 impl Default for DriveParams {
@@ -38,6 +41,7 @@ impl Default for DriveParams {
             explore_radius_m: None,
             adrc: false,
             ekf: crate::estimate::SlipEkfParams::default(),
+            live_map: false,
         }
     }
 }
@@ -61,6 +65,9 @@ pub struct DriveReport {
     pub plan_ms: f64,
     /// Length driven (m).
     pub distance: f64,
+    /// With a live map: cells it observed by the end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mapped_cells: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -114,7 +121,15 @@ pub fn drive(
         edges_simulated: 0,
         plan_ms: 0.0,
         distance: 0.0,
+        mapped_cells: None,
     };
+    let mut mapper = params.live_map.then(|| LiveMapper::new(truth, &robot));
+    if let Some(m) = mapper.as_mut() {
+        m.look(truth, sim.world().pose(), 0.0);
+        if let Some(patch) = m.changed_patch() {
+            planner.apply_patch(&patch)?;
+        }
+    }
     let first = replan(planner, [start.x, start.y], &mut report)?;
     report.waypoints = first.waypoints.clone();
     let fail = |kind: &str, t: f64, p: Pose, message: String| DriveFailure {
@@ -150,8 +165,28 @@ pub fn drive(
     let steps = (params.timeout_s / dt).ceil() as usize;
     let mut last_xy = [truth_pose.x, truth_pose.y];
     let mut failure = None;
+    let every = |period_s: f64| ((period_s / dt).round() as usize).max(1);
     for k in 1..=steps {
         let t = k as f64 * dt;
+        if let Some(m) = mapper.as_mut() {
+            if k % every(1.0 / robot.sensors.depth_camera.rate_hz) == 0 {
+                m.look(truth, sim.world().pose(), t);
+            }
+            // New ground: the plan is repaired over it at once.
+            if k % every(1.0) == 0 {
+                if let Some(patch) = m.changed_patch() {
+                    if planner.apply_patch(&patch)? > 0 {
+                        let p = replan(planner, [measured.x, measured.y], &mut report)?;
+                        if !p.found {
+                            failure =
+                                Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
+                            break;
+                        }
+                        follower = Follower::new(p.waypoints, ctl, params.stuck);
+                    }
+                }
+            }
+        }
         if let Some(s) = sim.step(cmd) {
             let period = s.t - last_sample_t;
             last_sample_t = s.t;
@@ -235,5 +270,72 @@ pub fn drive(
     let end = sim.world().pose();
     report.path.push([report.time, end.x, end.y]);
     report.failure = failure;
+    report.mapped_cells = mapper.map(|m| m.map.known_cells());
     Ok(report)
+}
+
+/// The live map of a closed-loop drive: the robot's depth camera rendered against the true
+/// terrain, fused; what changed goes to the planner as a patch.
+struct LiveMapper {
+    map: crate::mapping::ElevationMap,
+    camera: crate::robot::DepthCamera,
+    half: [f64; 2],
+    rng: rand::rngs::StdRng,
+}
+
+impl LiveMapper {
+    fn new(truth: &Terrain, robot: &crate::robot::RobotDescription) -> Self {
+        use rand::SeedableRng;
+        LiveMapper {
+            map: crate::mapping::ElevationMap::new(
+                truth.bounds(),
+                robot.sensors.map_resolution_m,
+                Default::default(),
+            ),
+            camera: robot.sensors.depth_camera,
+            half: robot.chassis.half_extents(),
+            rng: rand::rngs::StdRng::seed_from_u64(5),
+        }
+    }
+
+    /// One depth image from the robot at `pose` (its true pose), fused at `t`.
+    fn look(&mut self, truth: &Terrain, pose: Pose, t: f64) {
+        use rand_distr::{Distribution, Normal};
+        let cam = self.camera;
+        let rng = &mut self.rng;
+        let frame = crate::mapping::depth::render(truth, &cam, pose, t, |d| {
+            Normal::new(0.0, cam.noise_per_m2 * d * d).map_or(0.0, |n| n.sample(rng))
+        });
+        self.map
+            .integrate(&frame.rays(pose, cam.noise_per_m2, 1), t, 1);
+        let at = PlanarPose {
+            x: pose.x,
+            y: pose.y,
+            yaw: pose.yaw,
+        };
+        self.map.stand(&at.rectangle(self.half), pose.z, t);
+    }
+
+    /// The area changed since the last call as a patch, if any.
+    fn changed_patch(&mut self) -> Option<crate::terrain::HeightPatch> {
+        let tiles = self.map.take_changed();
+        let b = tiles.iter().fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |b, &(ti, tj)| {
+                let t = self.map.tile_bounds(ti, tj);
+                [
+                    b[0].min(t[0]),
+                    b[1].min(t[1]),
+                    b[2].max(t[2]),
+                    b[3].max(t[3]),
+                ]
+            },
+        );
+        (b[0] < b[2]).then(|| crate::mapping::local::patch(&self.map, b))?
+    }
 }

@@ -175,6 +175,41 @@ pub fn local(
     })
 }
 
+/// The map over `[min_x, min_y, max_x, max_y]` as a terrain patch for the planner: observed
+/// heights, the rest the nearest observed height (the planner takes unobserved ground as
+/// passable, as the seed's D* Lite does); `None` if nothing in it was observed.
+pub fn patch(map: &ElevationMap, b: [f64; 4]) -> Option<crate::terrain::HeightPatch> {
+    let [mx, my] = map.size();
+    let res = map.resolution();
+    let o = map.origin();
+    let idx =
+        |v: f64, o: f64, n: usize| ((v - o) / res).round().clamp(0.0, (n - 1) as f64) as usize;
+    let (i0, i1) = (idx(b[0], o[0], mx), idx(b[2], o[0], mx));
+    let (j0, j1) = (idx(b[1], o[1], my), idx(b[3], o[1], my));
+    if i1 <= i0 || j1 <= j0 {
+        return None;
+    }
+    let (nx, ny) = (i1 - i0 + 1, j1 - j0 + 1);
+    let mut measured = vec![f64::NAN; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
+            if let Cell::Known { height, .. } = map.cell(i0 + i, j0 + j) {
+                measured[j * nx + i] = height;
+            }
+        }
+    }
+    if measured.iter().all(|h| h.is_nan()) {
+        return None;
+    }
+    Some(crate::terrain::HeightPatch {
+        origin: [o[0] + i0 as f64 * res, o[1] + j0 as f64 * res],
+        resolution: res,
+        nx,
+        ny,
+        heights: nearest_fill(&measured, nx, ny, 0.0),
+    })
+}
+
 /// Per cell, the height of the nearest observed cell (breadth first over the grid); `none`
 /// everywhere when nothing was observed.
 fn nearest_fill(measured: &[f64], nx: usize, ny: usize, none: f64) -> Vec<f64> {

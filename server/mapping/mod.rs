@@ -484,6 +484,13 @@ impl ElevationMap {
         n
     }
 
+    /// `[min_x, min_y, max_x, max_y]` of tile (ti, tj) (cell centres).
+    pub fn tile_bounds(&self, ti: usize, tj: usize) -> [f64; 4] {
+        let [x0, y0] = self.center(ti * TILE, tj * TILE);
+        let span = (TILE - 1) as f64 * self.res;
+        [x0, y0, x0 + span, y0 + span]
+    }
+
     /// The tiles changed since the last call, as `(ti, tj)`, and forgets them.
     pub fn take_changed(&mut self) -> Vec<(usize, usize)> {
         let tx = self.nx.div_ceil(TILE);

@@ -18,6 +18,8 @@ use tokio::sync::{broadcast, watch};
 
 /// How often tiles go out and the predictor's world may be rebuilt.
 pub const MAP_PERIOD: Duration = Duration::from_millis(500);
+/// How often the planner is told of the changed ground.
+pub const PLAN_PERIOD: Duration = Duration::from_secs(1);
 /// The predictor's world is recentred when the robot is this far from its centre (m).
 pub const RECENTRE_M: f64 = 1.0;
 /// Rays walked as upper bounds per image at most (the rest are fused only).
@@ -43,6 +45,9 @@ pub struct MapperParts {
     /// Where the rebuilt predictors go.
     pub predictor: watch::Sender<Arc<Predictor>>,
     pub tiles: broadcast::Sender<Arc<MapTiles>>,
+    /// The planner of auto mode: the changed ground is patched into it every
+    /// [`PLAN_PERIOD`] (and a plan being driven repaired over it).
+    pub planner: Option<crate::runtime::plan::PlanHandle>,
     /// Server time of the epoch.
     pub started: Instant,
     pub shutdown: watch::Receiver<bool>,
@@ -74,9 +79,14 @@ async fn run(p: MapperParts) -> MapperStats {
         state,
         predictor,
         tiles,
+        planner,
         started,
         mut shutdown,
     } = p;
+    // The ground changed since the planner was last told, and the patch in flight.
+    let mut unplanned: Option<[f64; 4]> = None;
+    let mut last_plan_feed = Instant::now();
+    let mut feeding: Option<tokio::task::JoinHandle<()>> = None;
     let mut stats = MapperStats::default();
     let mut tick = tokio::time::interval(MAP_PERIOD);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -137,6 +147,13 @@ async fn run(p: MapperParts) -> MapperStats {
                         m.stand(&corners, st.pose.z, t);
                     }
                     let which = m.take_changed();
+                    for &(ti, tj) in &which {
+                        let b = m.tile_bounds(ti, tj);
+                        unplanned = Some(match unplanned {
+                            None => b,
+                            Some(u) => [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])],
+                        });
+                    }
                     // Changed tiles within the crop the predictor's world would cover.
                     let (res, o) = (m.resolution(), m.origin());
                     let reach = local_params.half_size_m;
@@ -149,6 +166,20 @@ async fn run(p: MapperParts) -> MapperStats {
                 };
                 if let Some(msg) = changed {
                     let _ = tiles.send(Arc::new(msg));
+                }
+                let idle = feeding.as_ref().is_none_or(|f| f.is_finished());
+                if let (Some(plan), Some(b), true) = (&planner, unplanned, idle && last_plan_feed.elapsed() >= PLAN_PERIOD) {
+                    let patch = map.lock().ok().and_then(|m| crate::mapping::local::patch(&m, b));
+                    unplanned = None;
+                    last_plan_feed = Instant::now();
+                    if let Some(patch) = patch {
+                        let plan = plan.clone();
+                        feeding = Some(tokio::spawn(async move {
+                            if let Err(e) = plan.patch(patch, here).await {
+                                tracing::debug!(error = %e, "the planner did not take the live map's patch");
+                            }
+                        }));
+                    }
                 }
                 let due = match built {
                     None => true,

@@ -393,6 +393,77 @@ fn drive_in_explore_mode_learns_the_ground_and_arrives() {
     assert!(d["edges_simulated"].as_u64().unwrap() > 0);
 }
 
+/// `drive --map live`: the planner starts blind and the robot maps the ground with its depth
+/// camera. Facing the road barrier from 4.9 m (beyond the camera's 4 m), the first plan runs
+/// straight through it; the robot sees it, replans as it maps, goes round its end and
+/// reaches the goal behind it, never inside it.
+#[test]
+fn drive_on_a_live_map_replans_round_the_barrier_it_had_not_seen() {
+    let d = json_of(&[
+        "drive",
+        "--terrain",
+        "disaster-site",
+        "--start",
+        "9.5,2.5,1.5708",
+        "--goal",
+        "9.5,9.5",
+        "--map",
+        "live",
+        "--timeout",
+        "90",
+    ]);
+    assert_eq!(d["reached"], true, "{}", d["failure"]);
+    // The barrier: 1.8 x 0.4 m centred at (9.5, 7.6).
+    let inside = |x: f64, y: f64| (x - 9.5).abs() < 0.9 && (y - 7.6).abs() < 0.2;
+    let first = d["waypoints"].as_array().unwrap();
+    assert!(
+        first
+            .iter()
+            .any(|w| inside(w[0].as_f64().unwrap(), w[1].as_f64().unwrap())),
+        "the first plan did not know the barrier: {first:?}"
+    );
+    assert!(
+        d["plans"].as_u64().unwrap() > 2,
+        "replanned as it mapped: {}",
+        d["plans"]
+    );
+    for p in d["path"].as_array().unwrap() {
+        let (x, y) = (p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+        assert!(
+            !inside(x, y),
+            "the robot drove through the barrier at ({x:.2}, {y:.2})"
+        );
+    }
+    assert!(
+        d["mapped_cells"].as_u64().unwrap() > 5000,
+        "{}",
+        d["mapped_cells"]
+    );
+    // Both ways of learning the ground at once are refused.
+    let out = exe()
+        .args([
+            "drive",
+            "--terrain",
+            "flat",
+            "--start",
+            "1,1,0",
+            "--goal",
+            "3,3",
+            "--map",
+            "live",
+            "--explore",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// The seed's slip experiment (5.4, Fig. 5.8) on the four pads, for squares of 2 to 5 m:
 /// both controllers complete the square; ADRC's mean cross-track error is at least 25 %
 /// below PD's on at least three pads and never more than 5 % above it on the fourth.
