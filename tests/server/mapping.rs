@@ -17,6 +17,9 @@ struct Approach {
     ok_unseen: Vec<String>,
     unknown: usize,
     ok: usize,
+    /// Predictions a second, and the map's bytes a second, over the approach.
+    prediction_hz: f64,
+    map_bytes_per_s: f64,
 }
 
 /// Holds `v` straight ahead until `reached(x, y)` of the robot (or `secs`), recording the
@@ -39,7 +42,11 @@ async fn approach(
         ok_unseen: Vec::new(),
         unknown: 0,
         ok: 0,
+        prediction_hz: 0.0,
+        map_bytes_per_s: 0.0,
     };
+    let began = Instant::now();
+    let mut predictions = 0usize;
     let until = Instant::now() + Duration::from_secs_f64(secs);
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let mut seq = 0;
@@ -61,6 +68,7 @@ async fn approach(
                 }
             }
             Some("prediction") => {
+                predictions += 1;
                 let verdict = m["verdict"].as_str().unwrap_or("").to_string();
                 let t = m["t"].as_f64().unwrap();
                 match verdict.as_str() {
@@ -92,6 +100,9 @@ async fn approach(
             _ => {}
         }
     }
+    let secs = began.elapsed().as_secs_f64();
+    out.prediction_hz = predictions as f64 / secs;
+    out.map_bytes_per_s = map.bytes as f64 / secs;
     server.stop().await.unwrap();
     (out, map)
 }
