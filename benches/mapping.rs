@@ -95,7 +95,11 @@ fn main() {
     println!("fusion of one 320 x 240 depth image (subsampled to 19 200 rays, 4000 walked): median {b:.3} ms ({:.0} images/s)", 1e3 / b);
 
     // The map after driving 4 m toward the barrier, as the predictor's world.
-    let mut map = ElevationMap::new(site.bounds(), 0.05, Default::default());
+    let res: f64 = std::env::var("MAP_RES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.05);
+    let mut map = ElevationMap::new(site.bounds(), res, Default::default());
     for (k, (p, f)) in f64x48.iter().take(80).enumerate() {
         Scan::Depth(f.clone()).fuse_into(
             &mut map,

@@ -26,6 +26,11 @@ pub struct LocalParams {
     pub obstacle_step_m: f64,
     /// How deep a drop is made (m). Default 0.6: deeper than the robot can leave.
     pub drop_depth_m: f64,
+    /// The simulated ground's grid (m), at least the map's: every k-th cell of the map's
+    /// (faces stay boxes at the map's resolution, the known mask keeps it). Default 0.1: a
+    /// 3 s prediction costs on a 5 cm grid 2.5 times what it costs on a 10 cm one, and
+    /// building the world 7 times.
+    pub world_resolution_m: f64,
 }
 
 impl Default for LocalParams {
@@ -34,6 +39,7 @@ impl Default for LocalParams {
             half_size_m: 4.0,
             obstacle_step_m: 0.12,
             drop_depth_m: 0.6,
+            world_resolution_m: 0.1,
         }
     }
 }
@@ -145,14 +151,21 @@ pub fn local(
     if keep_base {
         obstacles.extend(base.obstacles.iter().filter(|o| o.overlaps(&rect)).copied());
     }
+    // The simulated ground on a coarser grid: every k-th sample.
+    let k = ((p.world_resolution_m / res).round() as usize).clamp(1, (nx.min(ny) - 1) / 2);
+    let (wx, wy) = ((nx - 1) / k + 1, (ny - 1) / k + 1);
+    let coarse: Vec<f64> = (0..wy)
+        .flat_map(|j| (0..wx).map(move |i| (i, j)))
+        .map(|(i, j)| heights[j * k * nx + i * k])
+        .collect();
     Some(LocalMap {
         terrain: Terrain {
             name: format!("{} (live map)", base.name),
-            resolution: res,
+            resolution: res * k as f64,
             origin,
-            nx,
-            ny,
-            heights,
+            nx: wx,
+            ny: wy,
+            heights: coarse,
             default_friction: base.default_friction,
             regions: if keep_base {
                 base.regions.clone()

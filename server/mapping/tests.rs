@@ -170,8 +170,10 @@ fn the_local_world_has_the_wall_as_an_obstacle_and_the_unseen_as_unknown() {
         "behind the wall: {:?}",
         map.at(4.2, 5.0)
     );
-    // A prediction's world: the crop is about 8 m a side at the map's resolution.
-    assert!(lm.terrain.nx > 100 && lm.terrain.resolution == 0.05);
+    // A prediction's world: its ground on a 10 cm grid, the known mask at the map's 5 cm,
+    // over the same crop (x from the map's edge to 4 m ahead).
+    assert!((lm.terrain.resolution - 0.1).abs() < 1e-9 && lm.known.res == 0.05);
+    assert_eq!((lm.terrain.nx, lm.known.nx), (51, 101));
 }
 
 #[test]
