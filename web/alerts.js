@@ -5,7 +5,7 @@
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
-import { Headline, describe, phrase, predictionCurrent } from "./headline.js";
+import { Headline, NOW_S, describe, phrase, predictionCurrent } from "./headline.js";
 
 // A prediction is current while it is fresh and for the command still in force.
 export function predictionStale() {
@@ -16,8 +16,16 @@ export function updatePrediction() {
   const p = state.prediction;
   map.setPrediction(p, predictionStale());
   const el = $("pred-verdict");
-  if (!p || p.verdict === "unknown") {
-    el.textContent = p && p.trajectory && p.trajectory.length ? "unknown (over budget)" : "no prediction";
+  if (p && p.verdict === "unknown" && p.reason === "unmapped" && p.failure) {
+    // The path enters ground the live map has not seen: not judged there.
+    const t = p.failure.t;
+    el.textContent = t <= NOW_S
+      ? "UNMAPPED ground here: the map has not seen it"
+      : `UNMAPPED ground ahead in ${t.toFixed(1)} s: the map has not seen it`;
+    el.dataset.verdict = "unmapped";
+  } else if (!p || p.verdict === "unknown") {
+    const why = p && p.reason === "no_ground" ? "no ground" : "over budget";
+    el.textContent = p && p.trajectory && p.trajectory.length ? `unknown (${why})` : "no prediction";
     el.dataset.verdict = "unknown";
   } else {
     el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${phrase(p.failure)} in ${p.failure.t.toFixed(1)} s`;

@@ -11,6 +11,7 @@
 //   alerts.js     predictions, alerts, beeps
 //   panels.js     telemetry, attitude, legend, terrain, slip and recording cards
 //   camerafeed.js the Camera card
+//   livemap.js    the live map's tiles (drawn by map.js), its status line in panels.js
 //   replay.js     replay mode and its controls
 //   layout.js     what folds away on small screens
 
@@ -22,7 +23,7 @@ import { terrainVerdict } from "./terrainlabel.js";
 import { estop, installDriveKeys, startDriving } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
 import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.js";
-import { drawSlip, renderLegend, updatePanels, updateRecording, updateTerrain } from "./panels.js";
+import { drawSlip, renderLegend, updateMapStatus, updatePanels, updateRecording, updateTerrain } from "./panels.js";
 import { drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
 import { installLayout } from "./layout.js";
@@ -54,10 +55,14 @@ function handle(msg) {
       state.needsToken = !!msg.needs_token;
       state.robot = msg.robot;
       map.setRobot(msg.robot);
+      // The map the predictor uses: the terrain file, or the live one the robot sees.
+      map.setMode(msg.map);
+      updateMapStatus();
       $("title").textContent = `${msg.robot.name} on ${msg.terrain.name} · ${msg.server}`;
       $("att-limit").textContent = `safety limits: roll ±${deg(msg.robot.limits.max_roll_rad).toFixed(0)}°, pitch ±${deg(msg.robot.limits.max_pitch_rad).toFixed(0)}° (pitch > 0 is nose down)`;
       $("speed").max = msg.robot.limits.max_linear_mps;
       if (state.terrainName !== msg.terrain.name) loadTerrain(msg.terrain.name).catch((e) => banner(String(e)));
+      else if (state.terrain) renderLegend(state.terrain);
       state.replay = msg.replay || null;
       sendName();
       if (msg.recording) updateRecording(msg.recording);
@@ -153,6 +158,10 @@ function handle(msg) {
     case "camera":
       fetchFrame(msg);
       break;
+    case "map_tiles":
+      map.setMapTiles(msg);
+      updateMapStatus();
+      break;
   }
 }
 
@@ -227,6 +236,7 @@ function frame() {
   map.setPrediction(state.prediction, predictionStale());
   markStale(state.telemetry && age != null ? age + (state.telemetry.age_ms || 0) : null, predictionStale());
   updateAlert();
+  updateMapStatus();
   drawCamera();
   sound.tick();
   map.draw();

@@ -1,8 +1,13 @@
 // The top-down topographic map: shaded relief, contour lines, material regions, obstacles,
 // a scale bar, the robot and its trail. The terrain layer is rendered once into an
-// offscreen canvas; each frame only transforms it and draws what moves.
+// offscreen canvas; each frame only transforms it and draws what moves. With a live map
+// (`serve --map live`, `prior+live`) the ground is what the robot's depth camera saw
+// (livemap.js, redrawn tile by tile as the server streams them), with the camera's field
+// of view over it; `prior+live` keeps the terrain file's regions and obstacles on top.
 
 import { phrase } from "./headline.js";
+import { CONTOUR, INDEX_CONTOUR, niceStep, shade, tint } from "./relief.js";
+import { LiveMap, UNSEEN } from "./livemap.js";
 
 export const MATERIAL_COLOURS = {
   asphalt: "#4b4f55",
@@ -25,26 +30,6 @@ export function inside(poly, x, y) {
   return c;
 }
 
-function niceStep(span, target) {
-  const raw = span / target;
-  const mag = Math.pow(10, Math.floor(Math.log10(raw)));
-  for (const m of [1, 2, 2.5, 5, 10]) if (raw <= m * mag) return m * mag;
-  return 10 * mag;
-}
-
-// Hypsometric tint from low (dark olive) to high (sand), as on a topographic map.
-function tint(f) {
-  const stops = [[0, [62, 84, 72]], [0.35, [104, 122, 86]], [0.7, [160, 150, 108]], [1, [206, 190, 150]]];
-  for (let k = 1; k < stops.length; k++) {
-    if (f <= stops[k][0]) {
-      const [a, ca] = stops[k - 1], [b, cb] = stops[k];
-      const t = (f - a) / (b - a);
-      return ca.map((c, i) => c + (cb[i] - c) * t);
-    }
-  }
-  return stops[stops.length - 1][1];
-}
-
 // Metres across the shorter side of the view when it first closes in on the robot.
 export const CLOSE_M = 12;
 
@@ -59,12 +44,32 @@ export class TerrainMap {
     this.trail = [];
     this.robot = null;
     this.robotDims = { length: 0.41, width: 0.3, track: 0.07 };
+    // "prior" (the terrain file), "live" or "prior+live" (hello.map); `live` its LiveMap.
+    this.mode = "prior";
+    this.live = null;
+  }
+
+  // The map the server's predictor uses (hello.map): a live one is drawn from `map_tiles`.
+  setMode(mode) {
+    mode = mode || "prior";
+    if (mode === this.mode && (mode === "prior") === !this.live) return;
+    this.mode = mode;
+    this.live = mode === "prior" ? null : this.live || new LiveMap();
+    if (this.live && this.terrain) this.live.setSeed(this.terrain.height_range);
+    if (this.terrain) this.renderBase();
+  }
+
+  // A `map_tiles` message: its tiles are drawn at the next frame.
+  setMapTiles(msg) {
+    if (!this.live) this.setMode(this.mode === "prior" ? "live" : this.mode);
+    this.live.apply(msg);
   }
 
   setTerrain(t) {
     this.terrain = t;
     this.heights = t.heights_mm.map((h) => h / 1000);
     this.trail = [];
+    if (this.live) this.live.setSeed(t.height_range);
     this.renderBase();
     this.fit();
     // Once the robot shows up, the view closes in on it (a useful zoom, following).
@@ -79,8 +84,16 @@ export class TerrainMap {
     return this.heights[j * this.terrain.nx + i];
   }
 
-  // Relief, contours, regions and obstacles at a fixed pixels-per-cell, y flipped.
+  // Relief, contours, regions and obstacles at a fixed pixels-per-cell, y flipped. With a
+  // live map: nothing of the terrain file (the robot knows only what it saw), or with
+  // `prior+live` its regions and obstacles alone, over the live map.
   renderBase() {
+    if (this.mode === "live") {
+      this.base = null;
+      this.contourStep = null;
+      return;
+    }
+    const overlayOnly = this.mode === "prior+live";
     const t = this.terrain;
     const { nx, ny, resolution: res } = t;
     const k = Math.max(2, Math.min(8, Math.round(1400 / Math.max(nx, ny))));
@@ -98,17 +111,12 @@ export class TerrainMap {
     relief.height = ny;
     const rg = relief.getContext("2d");
     const img = rg.createImageData(nx, ny);
-    const light = [-0.55, 0.55, 0.63]; // from the north-west, 40 degrees up
-    const ln = Math.hypot(...light);
-    for (let j = 0; j < ny; j++) {
+    for (let j = 0; j < ny && !overlayOnly; j++) {
       for (let i = 0; i < nx; i++) {
         const dzdx = (this.h(Math.min(i + 1, nx - 1), j) - this.h(Math.max(i - 1, 0), j)) / (2 * res);
         const dzdy = (this.h(i, Math.min(j + 1, ny - 1)) - this.h(i, Math.max(j - 1, 0))) / (2 * res);
-        const n = [-dzdx, -dzdy, 1];
-        const nn = Math.hypot(...n);
-        const shade = Math.max(0, (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / (nn * ln));
         const c = tint((this.h(i, j) - lo) / span);
-        const s = 0.45 + 0.75 * shade;
+        const s = shade(dzdx, dzdy);
         const p = ((ny - 1 - j) * nx + i) * 4;
         img.data[p] = Math.min(255, c[0] * s);
         img.data[p + 1] = Math.min(255, c[1] * s);
@@ -118,7 +126,7 @@ export class TerrainMap {
     }
     rg.putImageData(img, 0, 0);
     g.imageSmoothingEnabled = true;
-    g.drawImage(relief, 0, 0, W, H);
+    if (!overlayOnly) g.drawImage(relief, 0, 0, W, H);
 
     const px = (x) => ((x - t.origin[0]) / res) * k;
     const py = (y) => H - 1 - ((y - t.origin[1]) / res) * k;
@@ -142,14 +150,15 @@ export class TerrainMap {
     }
 
     // Contours by marching squares; every fifth line is an index contour.
-    this.contourStep = hi - lo < 0.01 ? null : niceStep(span, 14);
+    this.contourStep = hi - lo < 0.01 || overlayOnly ? null : niceStep(span, 14);
     const first = this.contourStep ? Math.ceil(lo / this.contourStep) : 1;
     const last = this.contourStep ? Math.floor(hi / this.contourStep) : 0;
     for (let c = first; c <= last; c++) {
       const level = c * this.contourStep;
       const index = c % 5 === 0;
-      g.strokeStyle = index ? "rgba(40,26,10,0.75)" : "rgba(40,26,10,0.38)";
-      g.lineWidth = index ? 1.4 : 0.8;
+      const style = index ? INDEX_CONTOUR : CONTOUR;
+      g.strokeStyle = style.colour;
+      g.lineWidth = style.width;
       g.beginPath();
       for (let j = 0; j < ny - 1; j++) {
         for (let i = 0; i < nx - 1; i++) {
@@ -201,8 +210,9 @@ export class TerrainMap {
   }
 
   fit() {
-    if (!this.terrain) return;
-    const [x0, y0, x1, y1] = this.terrain.bounds;
+    const b = this.terrain ? this.terrain.bounds : this.live && this.live.mm ? this.live.bounds : null;
+    if (!b) return;
+    const [x0, y0, x1, y1] = b;
     const w = this.canvas.width / this.dpr, h = this.canvas.height / this.dpr;
     this.view.cx = (x0 + x1) / 2;
     this.view.cy = (y0 + y1) / 2;
@@ -258,24 +268,68 @@ export class TerrainMap {
     const w = this.canvas.width / dpr, h = this.canvas.height / dpr;
     ctx.fillStyle = "#0c0f12";
     ctx.fillRect(0, 0, w, h);
-    if (!this.terrain || !this.base) return;
+    const live = this.live && this.live.mm ? this.live : null;
+    if (!this.terrain && !live) return;
     if (this.closeInPending && this.robot) this.closeIn(w, h);
     if (this.follow && this.robot) this.keepInView(w, h);
-    const t = this.terrain;
-    const [sx, sy] = this.toScreen(t.origin[0], t.origin[1] + (t.ny - 1) * t.resolution);
-    const scale = this.view.scale / this.basePxPerM;
     ctx.imageSmoothingEnabled = true;
-    ctx.drawImage(this.base, sx, sy, this.base.width * scale, this.base.height * scale);
+    if (live) {
+      // Only the tiles that came since the last frame are drawn into it.
+      live.render();
+      const { left, top, mPerPx } = live.placement;
+      const [lx, ly] = this.toScreen(left, top);
+      const f = mPerPx * this.view.scale;
+      ctx.drawImage(live.canvas, lx, ly, live.canvas.width * f, live.canvas.height * f);
+    }
+    const t = this.terrain;
+    if (this.live && !live) {
+      // Live, and no tile yet: all of it unseen.
+      const [ux, uy] = this.toScreen(t.bounds[0], t.bounds[3]);
+      ctx.fillStyle = UNSEEN;
+      ctx.fillRect(ux, uy, (t.bounds[2] - t.bounds[0]) * this.view.scale, (t.bounds[3] - t.bounds[1]) * this.view.scale);
+    }
+    if (this.base) {
+      const [sx, sy] = this.toScreen(t.origin[0], t.origin[1] + (t.ny - 1) * t.resolution);
+      const scale = this.view.scale / this.basePxPerM;
+      ctx.drawImage(this.base, sx, sy, this.base.width * scale, this.base.height * scale);
+    }
     ctx.strokeStyle = "rgba(255,255,255,0.25)";
     ctx.lineWidth = 1;
-    const [bx0, by0] = this.toScreen(t.bounds[0], t.bounds[3]);
-    ctx.strokeRect(bx0, by0, (t.bounds[2] - t.bounds[0]) * this.view.scale, (t.bounds[3] - t.bounds[1]) * this.view.scale);
+    const b = t ? t.bounds : live.bounds;
+    const [bx0, by0] = this.toScreen(b[0], b[3]);
+    ctx.strokeRect(bx0, by0, (b[2] - b[0]) * this.view.scale, (b[3] - b[1]) * this.view.scale);
 
+    if (live) this.drawFov(ctx, live.camera);
     this.drawTrail(ctx);
     this.drawPlan(ctx);
     this.drawPrediction(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
+  }
+
+  // The depth camera's field of view where it looked last (the latest `map_tiles`): a
+  // translucent wedge from its nearest to its farthest depth.
+  drawFov(ctx, cam) {
+    if (!cam || !cam.range) return;
+    const [x, y] = this.toScreen(cam.x, cam.y);
+    const s = this.view.scale;
+    const [near, far] = cam.range;
+    const a0 = -cam.yaw - cam.hfov / 2, a1 = -cam.yaw + cam.hfov / 2; // the screen's y is down
+    ctx.save();
+    ctx.beginPath();
+    ctx.arc(x, y, far * s, a0, a1);
+    ctx.arc(x, y, near * s, a1, a0, true);
+    ctx.closePath();
+    const g = ctx.createRadialGradient(x, y, near * s, x, y, far * s);
+    g.addColorStop(0, "rgba(110,200,255,0.20)");
+    g.addColorStop(1, "rgba(110,200,255,0.07)");
+    ctx.fillStyle = g;
+    ctx.fill();
+    ctx.strokeStyle = "rgba(130,210,255,0.7)";
+    ctx.lineWidth = 1.2;
+    ctx.setLineDash([5, 4]);
+    ctx.stroke();
+    ctx.restore();
   }
 
   // The robot in the middle, about CLOSE_M metres across the shorter side of the view
@@ -384,23 +438,75 @@ export class TerrainMap {
       ctx.fillText("safer", ex + 6, ey - 6);
     }
     const failed = p.failure && p.verdict !== "ok" && p.verdict !== "unknown";
-    const colour = this.predictionStale ? "#9aa3ad" : failed ? "#ff4d4d" : p.verdict === "unknown" ? "#f2b63c" : "#3ecf6e";
-    this.path(ctx, p.trajectory);
-    ctx.strokeStyle = "rgba(0,0,0,0.55)";
-    ctx.lineWidth = 7;
-    ctx.stroke();
-    ctx.strokeStyle = colour;
-    ctx.lineWidth = 4;
-    ctx.stroke();
+    // A path into ground the live map has not seen: as judged (green) up to where it
+    // enters it, amber and dashed after.
+    const unmapped = p.verdict === "unknown" && p.reason === "unmapped" && p.failure ? p.failure : null;
+    const stale = this.predictionStale;
+    const colour = stale ? "#9aa3ad" : failed ? "#ff4d4d" : p.verdict === "unknown" && !unmapped ? "#f2b63c" : "#3ecf6e";
+    const amber = stale ? "#9aa3ad" : "#f2b63c";
+    const split = unmapped ? p.trajectory.filter((q) => q.t <= unmapped.t + 1e-9).length : p.trajectory.length;
+    const seen = p.trajectory.slice(0, split);
+    const unseen = unmapped ? p.trajectory.slice(Math.max(0, split - 1)) : [];
+    if (seen.length >= 2) {
+      this.path(ctx, seen);
+      ctx.strokeStyle = "rgba(0,0,0,0.55)";
+      ctx.lineWidth = 7;
+      ctx.stroke();
+      ctx.strokeStyle = colour;
+      ctx.lineWidth = 4;
+      ctx.stroke();
+    }
+    if (unseen.length >= 2) {
+      this.path(ctx, unseen);
+      ctx.strokeStyle = "rgba(0,0,0,0.45)";
+      ctx.lineWidth = 7;
+      ctx.stroke();
+      ctx.setLineDash([9, 7]);
+      ctx.strokeStyle = amber;
+      ctx.lineWidth = 4;
+      ctx.stroke();
+      ctx.setLineDash([]);
+    }
     // Ticks every second along the path.
     for (const q of p.trajectory) {
       if (Math.abs(q.t - Math.round(q.t)) < 1e-6 && q.t > 0) {
         const [a, b] = this.toScreen(q.x, q.y);
         ctx.beginPath();
         ctx.arc(a, b, 3, 0, Math.PI * 2);
-        ctx.fillStyle = colour;
+        ctx.fillStyle = unmapped && q.t > unmapped.t ? amber : colour;
         ctx.fill();
       }
+    }
+    if (unmapped && !stale) {
+      // Where it enters unseen ground: a bar across the path and how soon.
+      const q = p.trajectory[Math.max(0, split - 1)];
+      const [x, y] = this.toScreen(q.x, q.y);
+      ctx.save();
+      ctx.translate(x, y);
+      ctx.rotate(-q.yaw);
+      ctx.strokeStyle = "rgba(0,0,0,0.6)";
+      ctx.lineWidth = 6;
+      ctx.beginPath();
+      ctx.moveTo(0, -10);
+      ctx.lineTo(0, 10);
+      ctx.stroke();
+      ctx.strokeStyle = amber;
+      ctx.lineWidth = 3;
+      ctx.stroke();
+      ctx.restore();
+      // The label on the far side of the bar from the robot, clear of its icon.
+      const label = unmapped.t <= 0.15 ? "unmapped ground here" : `unmapped in ${unmapped.t.toFixed(1)} s`;
+      ctx.font = "bold 12px system-ui, sans-serif";
+      const lw = ctx.measureText(label).width + 12;
+      const [rx, ry] = this.toScreen(p.trajectory[0].x, p.trajectory[0].y);
+      const dist = Math.hypot(x - rx, y - ry);
+      const [ux, uy] = dist > 1 ? [(x - rx) / dist, (y - ry) / dist] : [1, 0];
+      const ax = x + ux * 18, ay = y + uy * 18;
+      const bx = ux >= 0 ? ax : ax - lw, by = ay - 10 + uy * 8;
+      ctx.fillStyle = "rgba(30,22,6,0.85)";
+      ctx.fillRect(bx, by, lw, 19);
+      ctx.fillStyle = "#ffd98a";
+      ctx.fillText(label, bx + 6, by + 14);
     }
     if (failed) {
       const f = p.failure;
@@ -501,7 +607,8 @@ export class TerrainMap {
     ctx.font = "12px system-ui, sans-serif";
     ctx.fillText(`${m >= 1 ? m : m.toFixed(2)} m`, x + len + 8, y);
     ctx.fillStyle = "#8b97a4";
-    ctx.fillText(this.contourStep ? `contours every ${this.contourStep} m` : "flat: no contours", x, y - 10);
+    const step = this.live ? this.live.contourStep : this.contourStep;
+    ctx.fillText(step ? `contours every ${step} m` : this.live ? "live map" : "flat: no contours", x, y - 10);
   }
 }
 

@@ -4,6 +4,9 @@
 
 import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
 import { $, deg, fix, state } from "./state.js";
+import { map } from "./views.js";
+import { TINT_STOPS } from "./relief.js";
+import { BELOW_COLOUR, UNSEEN } from "./livemap.js";
 import { setPill, updateControl } from "./status.js";
 import { MIN_SCORE, terrainVerdict, unfamiliarReason } from "./terrainlabel.js";
 
@@ -101,13 +104,52 @@ function drawAttitude(roll, pitch, lim) {
 
 export function renderLegend(t) {
   const used = [...new Set(t.regions.map((r) => r.material))];
-  const rows = used.map((m) => {
+  const live = map.mode !== "prior";
+  // A live map shows what the robot saw: the terrain file's materials and obstacles only
+  // with its prior.
+  const rows = map.mode === "live" ? [] : used.map((m) => {
     const f = t.regions.find((r) => r.material === m).friction;
     return `<div><i style="background:${MATERIAL_COLOURS[m] || "#888"}"></i>${m} <span class="small">μ ${f}</span></div>`;
   });
-  rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small">μ ${t.friction}</span></div>`);
-  if (t.obstacles.length) rows.push(`<div><i style="background:#2b2f36;border:1px solid #c9d1da"></i>obstacle</div>`);
-  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m</div>` + rows.join("");
+  if (map.mode !== "live") rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small">μ ${t.friction}</span></div>`);
+  if (t.obstacles.length && map.mode !== "live") rows.push(`<div><i style="background:#2b2f36;border:1px solid #c9d1da"></i>obstacle</div>`);
+  if (live) {
+    const relief = `linear-gradient(90deg, ${TINT_STOPS.map(([f, c]) => `rgb(${c.join(",")}) ${f * 100}%`).join(", ")})`;
+    // With a prior every cell is known from the start: nothing is drawn unseen.
+    rows.push(`<div><i style="background:${relief}"></i>${map.mode === "live" ? "seen ground" : "ground"} (low → high)</div>`);
+    if (map.mode === "live") {
+      rows.push(
+        `<div><i style="background:${UNSEEN};border:1px solid #3a444f"></i>not seen yet</div>`,
+        `<div><i style="background:${BELOW_COLOUR};border:1px solid #3a444f"></i>looked over, not seen</div>`,
+      );
+    }
+    rows.push(
+      `<div><i class="swatch-drop"></i>drop: the ground falls away</div>`,
+      `<div><i class="swatch-fov"></i>depth camera's view</div>`,
+    );
+  }
+  const what = map.mode === "live" ? " · live map" : map.mode === "prior+live" ? " · prior + live map" : "";
+  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m${what}</div>` + rows.join("");
+}
+
+// The live map's status line on the map: that it is live, how much it has seen, whether
+// its updates (2 Hz) still come. Hidden with the terrain file's map.
+export function updateMapStatus(now = performance.now()) {
+  const el = $("map-status");
+  const live = map.live;
+  if (!live) {
+    el.hidden = true;
+    return;
+  }
+  el.hidden = false;
+  const m2 = live.area;
+  const area = m2 < 100 ? m2.toFixed(1) : Math.round(m2).toString();
+  const what = map.mode === "prior+live" ? `live map over the prior: ${area} m² known` : `live map: ${area} m² seen`;
+  const age = live.at == null ? null : (now - live.at) / 1000;
+  const stale = age != null && age > 2 && !state.replay;
+  const text = live.at == null ? "live map: waiting for the first tiles" : stale ? `${what} · no update for ${Math.floor(age)} s` : what;
+  if (el.textContent !== text) el.textContent = text;
+  el.dataset.state = live.at == null ? "waiting" : stale ? "stale" : "ok";
 }
 
 export function updateRecording(r) {

@@ -374,5 +374,6 @@ async fn click_id(c: &fantoccini::Client, id: &str) {
 mod assist;
 mod driving;
 mod layout;
+mod livemap;
 mod operator;
 mod panels;
