@@ -167,7 +167,7 @@ pub async fn run_with_pad(
         started_ns,
         terrain: config.terrain.clone(),
         camera: camera.clone(),
-        depth: depth_for_record,
+        depth: depth_for_record.clone(),
         map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
     };
     // Foxglove's live connection, when asked for: bound before anything is said to be up.
@@ -214,6 +214,7 @@ pub async fn run_with_pad(
         bridge: bridge_name,
         robot_port,
         camera,
+        depth: depth_for_record.clone(),
         link_health,
         recording: recording.clone(),
         terrain: config.terrain.clone(),

@@ -24,7 +24,7 @@ import { estop, installDriveKeys, startDriving } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
 import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.js";
 import { drawSlip, renderLegend, updateMapStatus, updatePanels, updateRecording, updateTerrain } from "./panels.js";
-import { drawCamera, fetchFrame } from "./camerafeed.js";
+import { depthAvailable, drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
 import { installLayout } from "./layout.js";
 
@@ -161,6 +161,7 @@ function handle(msg) {
     case "map_tiles":
       map.setMapTiles(msg);
       updateMapStatus();
+      if (msg.camera) depthAvailable();
       break;
   }
 }

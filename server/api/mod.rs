@@ -98,6 +98,8 @@ pub struct ApiParts {
     pub robot_port: Option<crate::bridge::robot_ws::RobotPort>,
     /// The robot's camera, if it sends one.
     pub camera: crate::bridge::CameraFeed,
+    /// The robot's depth sensing, if it sends any.
+    pub depth: crate::bridge::DepthFeed,
     pub link_health: watch::Receiver<crate::bridge::LinkHealth>,
     /// Recording to MCAP (`serve --record DIR`, the dashboard's record button).
     pub recording: Arc<recording::Recording>,
@@ -162,6 +164,7 @@ pub fn router(state: ApiState) -> Router {
         .route("/ws", get(ws::upgrade))
         .route("/robot", get(robot_link))
         .route("/api/camera.jpg", get(camera))
+        .route("/api/depth.png", get(depth_image))
         .route("/{*file}", get(static_file))
         .with_state(state)
         .layer(
@@ -253,6 +256,31 @@ async fn robot_link(
     ws.max_message_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
         .max_frame_size(crate::bridge::robot_ws::MAX_FRAME_BYTES + 1024)
         .on_upgrade(move |socket| async move { port.attach(socket, claim).await })
+}
+
+/// `/api/depth.png`: the robot's latest depth image in false colour (near red, far blue,
+/// black where nothing was returned), 404 while there is none; `?token=` as `/ws`.
+async fn depth_image(State(s): State<ApiState>, _: auth::Viewer) -> Response {
+    let scan = s.depth.borrow().clone();
+    let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() else {
+        return ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_depth",
+            "the robot has sent no depth image",
+        )
+        .into_response();
+    };
+    match crate::mapping::depth::false_colour_png(f) {
+        Ok(png) => (
+            [
+                (header::CONTENT_TYPE, HeaderValue::from_static("image/png")),
+                (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+            ],
+            png,
+        )
+            .into_response(),
+        Err(e) => ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e).into_response(),
+    }
 }
 
 /// `/api/camera.jpg`: the robot's latest camera frame (404 while there is none), with its

@@ -334,3 +334,37 @@ fn ray_box(o: Vector3<f64>, dir: Vector3<f64>, b: &BoxObstacle) -> Option<f64> {
     }
     Some(t0)
 }
+
+/// The image in false colour as an RGB PNG: near red through yellow and green to far blue
+/// over the camera's range, black where nothing was returned.
+pub fn false_colour_png(f: &DepthFrame) -> Result<Vec<u8>, String> {
+    const STOPS: [[f64; 3]; 5] = [
+        [220.0, 50.0, 32.0],
+        [240.0, 200.0, 40.0],
+        [90.0, 200.0, 90.0],
+        [40.0, 140.0, 220.0],
+        [40.0, 40.0, 140.0],
+    ];
+    let [lo, hi] = f.range_m;
+    let mut rgb = Vec::with_capacity(f.depth_mm.len() * 3);
+    for &mm in &f.depth_mm {
+        if mm == 0 {
+            rgb.extend_from_slice(&[0, 0, 0]);
+            continue;
+        }
+        let u = ((mm as f64 / 1000.0 - lo) / (hi - lo).max(1e-6)).clamp(0.0, 1.0) * 4.0;
+        let k = (u.floor() as usize).min(3);
+        let w = u - k as f64;
+        for (a, b) in STOPS[k].iter().zip(&STOPS[k + 1]) {
+            rgb.push((a * (1.0 - w) + b * w).round() as u8);
+        }
+    }
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, f.width, f.height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(|e| e.to_string())?;
+    w.write_image_data(&rgb).map_err(|e| e.to_string())?;
+    w.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}

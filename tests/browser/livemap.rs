@@ -211,6 +211,33 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
     )
     .await;
     d.screenshot("live-map.png").await;
+    // The Camera card shows the depth camera's image on request, in false colour.
+    click_id(c, "camera-depth").await;
+    wait_text(c, "camera-tag", "the depth image", |t| {
+        t.contains("near red")
+    })
+    .await;
+    let coloured: bool = c
+        .execute(
+            r#"const cv = document.getElementById("camera-view");
+               const d = cv.getContext("2d").getImageData(0, 0, cv.width, cv.height).data;
+               let red = 0, blue = 0;
+               for (let k = 0; k < d.length; k += 4) {
+                 if (d[k] > 180 && d[k + 2] < 80) red++;
+                 if (d[k + 2] > 120 && d[k] < 80) blue++;
+               }
+               return red > 50 && blue > 50;"#,
+            vec![],
+        )
+        .await
+        .unwrap()
+        .as_bool()
+        .unwrap();
+    assert!(
+        coloured,
+        "the depth image has near (red) and far (blue) ground"
+    );
+    d.screenshot("live-map-depth.png").await;
     d.keys(
         keys()
             .then(KeyAction::Up { value: 'a' })
