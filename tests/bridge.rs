@@ -432,7 +432,8 @@ async fn robot_ws_depth_frames_from_sim_robot_build_the_live_map() {
 }
 
 /// A ROS robot's `sensor_msgs/PointCloud2` through the rosbridge peer maps the wall it
-/// shows, in the robot's frame placed by its odometry.
+/// shows, in the robot's frame placed by its odometry; asked for with rosbridge's `cbor`
+/// compression, it comes as CBOR binary frames.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_rosbridge_point_cloud_builds_the_live_map() {
     let peer = crate::util::rosbridge::Relay::start(crate::util::rosbridge::RelayOptions {
@@ -464,6 +465,10 @@ async fn a_rosbridge_point_cloud_builds_the_live_map() {
         "wall top at {:?}, ground at {:?}",
         map.height_at(4.0, 3.0),
         map.height_at(3.0, 3.0)
+    );
+    assert!(
+        crate::util::rosbridge::CBOR_SENT.load(std::sync::atomic::Ordering::SeqCst) > 0,
+        "the cloud came as CBOR"
     );
     server.stop().await.unwrap();
 }

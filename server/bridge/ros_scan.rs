@@ -165,6 +165,94 @@ pub fn grid_map(msg: &Value, fallback_t: f64) -> Result<GridPatch, String> {
     })
 }
 
+/// A rosbridge message sent with `"compression": "cbor"` (a binary frame) as the JSON it
+/// stands for: byte strings (`uint8[]`) as base64 text, as the JSON protocol sends them,
+/// and RFC 8746 little-endian typed arrays (rosbridge's numeric arrays) as arrays.
+pub fn cbor_json(bytes: &[u8]) -> Result<Value, String> {
+    let v: ciborium::Value = ciborium::from_reader(bytes).map_err(|e| format!("CBOR: {e}"))?;
+    to_json(v, 0)
+}
+
+fn to_json(v: ciborium::Value, depth: usize) -> Result<Value, String> {
+    use base64::Engine;
+    use ciborium::Value as C;
+    if depth > 64 {
+        return Err("CBOR: nested more than 64 deep".into());
+    }
+    Ok(match v {
+        C::Null => Value::Null,
+        C::Bool(b) => Value::Bool(b),
+        C::Text(t) => Value::String(t),
+        C::Float(f) => serde_json::Number::from_f64(f).map_or(Value::Null, Value::Number),
+        C::Integer(i) => {
+            let i = i128::from(i);
+            match (i64::try_from(i), u64::try_from(i)) {
+                (Ok(v), _) => Value::from(v),
+                (_, Ok(v)) => Value::from(v),
+                _ => Value::from(i as f64),
+            }
+        }
+        C::Bytes(b) => Value::String(base64::engine::general_purpose::STANDARD.encode(b)),
+        C::Tag(tag, inner) => match *inner {
+            C::Bytes(b) => typed_array(tag, &b)?,
+            other => to_json(other, depth + 1)?,
+        },
+        C::Array(a) => Value::Array(
+            a.into_iter()
+                .map(|v| to_json(v, depth + 1))
+                .collect::<Result<_, _>>()?,
+        ),
+        C::Map(m) => {
+            let mut o = serde_json::Map::new();
+            for (k, v) in m {
+                let C::Text(k) = k else {
+                    return Err("CBOR: a map key that is not text".into());
+                };
+                o.insert(k, to_json(v, depth + 1)?);
+            }
+            Value::Object(o)
+        }
+        _ => return Err("CBOR: an item rosbridge does not send".into()),
+    })
+}
+
+/// An RFC 8746 typed array (the little-endian ones and bytes) as a JSON array.
+fn typed_array(tag: u64, b: &[u8]) -> Result<Value, String> {
+    fn each<const N: usize>(b: &[u8], f: impl Fn([u8; N]) -> Value) -> Result<Value, String> {
+        if b.len() % N != 0 {
+            return Err(format!(
+                "CBOR: a typed array of {} bytes is not whole {N}-byte items",
+                b.len()
+            ));
+        }
+        Ok(Value::Array(
+            b.chunks_exact(N)
+                .map(|c| {
+                    let mut a = [0u8; N];
+                    a.copy_from_slice(c);
+                    f(a)
+                })
+                .collect(),
+        ))
+    }
+    let float = |f: f64| serde_json::Number::from_f64(f).map_or(Value::Null, Value::Number);
+    match tag {
+        64 | 68 => each::<1>(b, |a| Value::from(a[0])),
+        72 => each::<1>(b, |a| Value::from(a[0] as i8)),
+        69 => each::<2>(b, |a| Value::from(u16::from_le_bytes(a))),
+        77 => each::<2>(b, |a| Value::from(i16::from_le_bytes(a))),
+        70 => each::<4>(b, |a| Value::from(u32::from_le_bytes(a))),
+        78 => each::<4>(b, |a| Value::from(i32::from_le_bytes(a))),
+        71 => each::<8>(b, |a| Value::from(u64::from_le_bytes(a))),
+        79 => each::<8>(b, |a| Value::from(i64::from_le_bytes(a))),
+        85 => each::<4>(b, |a| float(f32::from_le_bytes(a) as f64)),
+        86 => each::<8>(b, |a| float(f64::from_le_bytes(a))),
+        _ => Err(format!(
+            "CBOR: typed array tag {tag} is not one rosbridge sends"
+        )),
+    }
+}
+
 /// A ROS 1 (`secs`, `nsecs`) or ROS 2 (`sec`, `nanosec`) stamp, if set.
 fn stamp(s: &Value) -> Option<f64> {
     let secs = s["secs"].as_f64().or(s["sec"].as_f64())?;
@@ -210,6 +298,42 @@ mod tests {
         let mut ints = msg.clone();
         ints["fields"][2]["datatype"] = json!(4);
         assert!(point_cloud2(&ints, 0.0).unwrap_err().contains("datatype 4"));
+    }
+
+    #[test]
+    fn cbor_frames_read_as_the_json_they_stand_for() {
+        use ciborium::Value as C;
+        let cloud = C::Map(vec![
+            (C::Text("op".into()), C::Text("publish".into())),
+            (C::Text("topic".into()), C::Text("/points".into())),
+            (
+                C::Text("msg".into()),
+                C::Map(vec![
+                    (C::Text("data".into()), C::Bytes(vec![1, 2, 3])),
+                    (C::Text("width".into()), C::Integer(3.into())),
+                    (
+                        C::Text("elevation".into()),
+                        C::Tag(
+                            85,
+                            Box::new(C::Bytes(
+                                [1.5f32, -2.0]
+                                    .iter()
+                                    .flat_map(|f| f.to_le_bytes())
+                                    .collect(),
+                            )),
+                        ),
+                    ),
+                ]),
+            ),
+        ]);
+        let mut bytes = Vec::new();
+        ciborium::into_writer(&cloud, &mut bytes).unwrap();
+        let v = cbor_json(&bytes).unwrap();
+        assert_eq!(v["op"], "publish");
+        assert_eq!(v["msg"]["data"], "AQID", "bytes as base64, as in JSON");
+        assert_eq!(v["msg"]["width"], 3);
+        assert_eq!(v["msg"]["elevation"], json!([1.5, -2.0]));
+        assert!(cbor_json(&[0xff, 0x00]).is_err());
     }
 
     #[test]

@@ -272,10 +272,10 @@ async fn run(
         }
         // Depth at 10 Hz at most, only the latest (rosbridge throttles and drops for us).
         if let Some(t) = &p.points_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-points", "topic": t, "type": "sensor_msgs/PointCloud2", "throttle_rate": 100, "queue_length": 1}));
+            setup.push(json!({"op": "subscribe", "id": "tracksight-points", "topic": t, "type": "sensor_msgs/PointCloud2", "throttle_rate": 100, "queue_length": 1, "compression": "cbor"}));
         }
         if let Some(t) = &p.grid_map_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-grid-map", "topic": t, "type": "grid_map_msgs/GridMap", "throttle_rate": 500, "queue_length": 1}));
+            setup.push(json!({"op": "subscribe", "id": "tracksight-grid-map", "topic": t, "type": "grid_map_msgs/GridMap", "throttle_rate": 500, "queue_length": 1, "compression": "cbor"}));
         }
         if let Some(cam) = &p.camera_topic {
             setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
@@ -372,10 +372,17 @@ async fn run(
                 m = ws.next() => {
                     heard = Instant::now();
                     match m {
-                        Some(Ok(Message::Text(t))) => {
-                            let Ok(v) = serde_json::from_str::<Value>(&t) else {
+                        // JSON text, or CBOR binary for the topics subscribed with
+                        // `"compression": "cbor"` (a rosbridge without it sends JSON).
+                        Some(Ok(msg)) if matches!(msg, Message::Text(_) | Message::Binary(_)) => {
+                            let parsed = match &msg {
+                                Message::Text(t) => serde_json::from_str::<Value>(t).map_err(|e| e.to_string()),
+                                Message::Binary(b) => super::ros_scan::cbor_json(b),
+                                _ => Err(String::new()),
+                            };
+                            let Ok(v) = parsed else {
                                 if let Some(n) = noisy.note(heard) {
-                                    tracing::warn!(times = n, "rosbridge: a message that is not JSON");
+                                    tracing::warn!(times = n, "rosbridge: a message that is neither JSON nor CBOR");
                                 }
                                 continue;
                             };

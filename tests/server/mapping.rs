@@ -16,6 +16,8 @@ struct Approach {
     /// Predictions said `ok` with a path over ground the client's map had not seen.
     ok_unseen: Vec<String>,
     unknown: usize,
+    /// Of them, paths into unseen ground.
+    unmapped: usize,
     ok: usize,
     /// Predictions a second, and the map's bytes a second, over the approach.
     prediction_hz: f64,
@@ -33,7 +35,7 @@ async fn approach(
     let server = Server::start(args).await;
     let mut c = Client::connect(&server).await;
     let hello = c.wait_for(S, "hello", |m| m["type"] == "hello").await;
-    assert_eq!(hello["map"], "live");
+    assert_ne!(hello["map"], "prior");
     c.take_control().await;
     let mut map = SeenMap::default();
     let mut out = Approach {
@@ -41,6 +43,7 @@ async fn approach(
         contact: None,
         ok_unseen: Vec::new(),
         unknown: 0,
+        unmapped: 0,
         ok: 0,
         prediction_hz: 0.0,
         map_bytes_per_s: 0.0,
@@ -84,6 +87,7 @@ async fn approach(
                     }
                     "unknown" => {
                         out.unknown += 1;
+                        out.unmapped += (m["reason"] == "unmapped") as usize;
                         assert!(
                             m["reason"] == "unmapped" || m["reason"] == "over_budget",
                             "{m}"
@@ -187,4 +191,21 @@ async fn driving_blind_at_a_slope_too_steep_it_is_red_before_its_foot() {
     };
     let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
     check("slope", &a);
+}
+
+/// `--map prior+live`: the terrain file is the prior, so the ground is known from the start
+/// (nothing is ever unmapped) and the barrier, a box of the file, is red as on `prior`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_terrain_file_as_a_prior_nothing_is_unmapped_and_the_barrier_is_red() {
+    let args = ServeArgs {
+        map: tracksight::mapping::MapMode::PriorLive,
+        ..facing_barrier(3.0)
+    };
+    let (a, map) = approach(args, 0.5, 20.0, |_, y| y + 0.205 >= 7.38).await;
+    check("prior+live barrier", &a);
+    assert_eq!(a.unmapped, 0, "{a:?}");
+    assert!(
+        map.known_at(25.0, 25.0),
+        "far from the robot, known from the prior"
+    );
 }

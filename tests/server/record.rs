@@ -156,6 +156,38 @@ async fn serve_records_every_topic_to_mcap() {
     let meta = mcap::read::metadata(&bytes, session).unwrap();
     assert_eq!(meta.metadata["robot"], "STORM");
     assert!(meta.metadata["server"].starts_with("tracksight "));
+    // Replayed, the live map comes back to the dashboard as it was streamed: the snapshot
+    // first, then the tiles that changed.
+    let replay = Server::replay(
+        &files[0],
+        tracksight::replay::server::ReplayParams {
+            speed: 4.0,
+            paused: false,
+        },
+    )
+    .await;
+    let mut r = Client::connect_addr(replay.addr).await;
+    let first = r
+        .wait_for(5 * S, "the map's snapshot", |v| v["type"] == "map_tiles")
+        .await;
+    assert_eq!(
+        first["full"],
+        true,
+        "{}",
+        first["tiles"].as_array().map_or(0, Vec::len)
+    );
+    assert!(first["known_cells"].as_u64().unwrap() > 0);
+    let later = r
+        .wait_for(10 * S, "changed tiles", |v| {
+            v["type"] == "map_tiles" && v["full"] == false
+        })
+        .await;
+    assert!(
+        later["known_cells"].as_u64() >= first["known_cells"].as_u64(),
+        "{}",
+        later["known_cells"]
+    );
+    replay.stop().await.unwrap();
 }
 
 /// The messages of a recording as the dashboard got them: (log time, topic, JSON text),

@@ -28,12 +28,14 @@ pub struct RelayOptions {
     /// Run the built-in kinematic robot at this start (x, y).
     pub robot: Option<(f64, f64)>,
     /// The robot publishes a depth camera's `sensor_msgs/PointCloud2` on this topic at
-    /// 10 Hz (JSON, data in base64, as rosbridge sends it without compression): the
+    /// 10 Hz (JSON with its data in base64, or CBOR binary frames to a subscriber that asks
+    /// for `"compression": "cbor"`, as rosbridge sends them): the
     /// ground ahead in `base_link` and a 0.4 m wall across it 2 m ahead.
     pub points_topic: Option<String>,
 }
 
-type Subs = Arc<Mutex<HashMap<String, Vec<mpsc::UnboundedSender<String>>>>>;
+/// Per topic, its subscribers' outboxes and whether each asked for `"compression": "cbor"`.
+type Subs = Arc<Mutex<HashMap<String, Vec<(mpsc::UnboundedSender<Message>, bool)>>>>;
 
 pub struct Relay {
     pub addr: SocketAddr,
@@ -118,10 +120,50 @@ impl Drop for Relay {
     }
 }
 
+/// CBOR frames the peers have sent, in this test process.
+pub static CBOR_SENT: AtomicUsize = AtomicUsize::new(0);
+
 fn publish(subs: &Subs, topic: &str, msg: &Value) {
-    let out = json!({"op": "publish", "topic": topic, "msg": msg}).to_string();
+    let out = json!({"op": "publish", "topic": topic, "msg": msg});
+    let text = out.to_string();
     if let Some(list) = subs.lock().unwrap().get_mut(topic) {
-        list.retain(|s| s.send(out.clone()).is_ok());
+        list.retain(|(s, cbor)| {
+            let m = if *cbor {
+                let mut bytes = Vec::new();
+                ciborium::into_writer(&cbor_of(&out, ""), &mut bytes).unwrap();
+                CBOR_SENT.fetch_add(1, Ordering::SeqCst);
+                Message::Binary(bytes.into())
+            } else {
+                Message::Text(text.clone().into())
+            };
+            s.send(m).is_ok()
+        });
+    }
+}
+
+/// A message as rosbridge's `cbor` compression sends it: `uint8[]` fields (base64 text in
+/// JSON: here every `data` string) as byte strings.
+fn cbor_of(v: &Value, key: &str) -> ciborium::Value {
+    use base64::Engine;
+    use ciborium::Value as C;
+    match v {
+        Value::Null => C::Null,
+        Value::Bool(b) => C::Bool(*b),
+        Value::Number(n) => match (n.as_i64(), n.as_u64()) {
+            (Some(i), _) => C::Integer(i.into()),
+            (_, Some(u)) => C::Integer(u.into()),
+            _ => C::Float(n.as_f64().unwrap()),
+        },
+        Value::String(t) if key == "data" => {
+            C::Bytes(base64::engine::general_purpose::STANDARD.decode(t).unwrap())
+        }
+        Value::String(t) => C::Text(t.clone()),
+        Value::Array(a) => C::Array(a.iter().map(|v| cbor_of(v, "")).collect()),
+        Value::Object(o) => C::Map(
+            o.iter()
+                .map(|(k, v)| (C::Text(k.clone()), cbor_of(v, k)))
+                .collect(),
+        ),
     }
 }
 
@@ -137,10 +179,10 @@ async fn session(
         return;
     };
     let (mut sink, mut stream) = ws.split();
-    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    let (tx, mut rx) = mpsc::unbounded_channel::<Message>();
     let writer = tokio::spawn(async move {
         while let Some(m) = rx.recv().await {
-            if sink.send(Message::Text(m.into())).await.is_err() {
+            if sink.send(m).await.is_err() {
                 break;
             }
         }
@@ -164,10 +206,11 @@ async fn session(
                 }
                 advertiser = true;
                 if let Some(e) = &opts.refuse_advertise {
-                    let _ = tx.send(
+                    let _ = tx.send(Message::Text(
                         json!({"op": "status", "level": "error", "id": v["id"], "msg": e})
-                            .to_string(),
-                    );
+                            .to_string()
+                            .into(),
+                    ));
                 }
             }
             Some("subscribe") => subs
@@ -175,7 +218,7 @@ async fn session(
                 .unwrap()
                 .entry(topic)
                 .or_default()
-                .push(tx.clone()),
+                .push((tx.clone(), v["compression"] == "cbor")),
             Some("call_service") => {
                 let reply = match (&opts.topic_types, v["service"].as_str()) {
                     (Some(types), Some("/rosapi/topic_type")) => {
@@ -187,7 +230,7 @@ async fn session(
                         json!({"op": "service_response", "id": v["id"], "service": v["service"], "values": "Service does not exist", "result": false})
                     }
                 };
-                let _ = tx.send(reply.to_string());
+                let _ = tx.send(Message::Text(reply.to_string().into()));
             }
             Some("publish") => {
                 if topic == "/cmd_vel" {
@@ -212,12 +255,12 @@ async fn robot(
     mut teleports: mpsc::UnboundedReceiver<(f64, f64)>,
     odom_on: Arc<AtomicBool>,
 ) {
-    let (tx, mut cmds) = mpsc::unbounded_channel::<String>();
+    let (tx, mut cmds) = mpsc::unbounded_channel::<Message>();
     subs.lock()
         .unwrap()
         .entry("/cmd_vel".into())
         .or_default()
-        .push(tx);
+        .push((tx, false));
     let (mut x, mut y, mut yaw) = (x0, y0, 0.0f64);
     let (mut v, mut w) = (0.0f64, 0.0f64);
     let mut last_cmd = Instant::now();
@@ -247,6 +290,7 @@ async fn robot(
                 }
             }
             Some(m) = cmds.recv() => {
+                let Message::Text(m) = m else { continue };
                 let m: Value = serde_json::from_str(&m).unwrap();
                 v = m["msg"]["linear"]["x"].as_f64().unwrap_or(0.0);
                 w = m["msg"]["angular"]["z"].as_f64().unwrap_or(0.0);
