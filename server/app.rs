@@ -298,6 +298,9 @@ pub async fn run_with_pad(
     served
 }
 
+/// Around the robot's start, this much ground (m) beyond its footprint is taken as known.
+pub const START_APRON_M: f64 = 0.5;
+
 /// With `--map live|prior+live`: the live map (blind, or the terrain file as its prior, and
 /// the ground under the robot's start known) and the predictor on its local world at the
 /// start; `None` with `--map prior`.
@@ -315,7 +318,11 @@ fn live_map(
     };
     let s = config.start;
     let z = terrain.height_at(s.x, s.y);
-    map.stand(&s.rectangle(config.robot.chassis.half_extents()), z, 0.0);
+    // The ground under the robot and just around it is taken as level with it (as
+    // elevation_mapping's initial submap): the camera never sees the band before the
+    // robot's nose, and a robot that could not drive into it could never start.
+    let [l, w] = config.robot.chassis.half_extents();
+    map.stand(&s.rectangle([l + START_APRON_M, w + START_APRON_M]), z, 0.0);
     let lm = crate::mapping::local::local(
         &map,
         [s.x, s.y],

@@ -22,6 +22,7 @@ pub fn name(command: &TerrainCommand) -> &'static str {
         TerrainCommand::Train(_) => "tracksight terrain train",
         TerrainCommand::Classify(_) => "tracksight terrain classify",
         TerrainCommand::Evaluate(_) => "tracksight terrain evaluate",
+        TerrainCommand::Seen(_) => "tracksight terrain seen",
     }
 }
 
@@ -32,7 +33,26 @@ pub fn run(command: &TerrainCommand) -> Result<(), Fail> {
         TerrainCommand::Train(a) => train(a),
         TerrainCommand::Classify(a) => classify(a),
         TerrainCommand::Evaluate(a) => evaluate(a),
+        TerrainCommand::Seen(a) => seen(a),
     }
+}
+
+/// `terrain seen`: a recording's live map as a terrain file.
+fn seen(a: &crate::config::SeenArgs) -> Result<(), Fail> {
+    one_shot(|| {
+        let log = crate::replay::Log::read(&a.recording).map_err(|e| Fail::Usage(e.to_string()))?;
+        let (t, seen) = crate::replay::seen::seen_terrain(&log).map_err(Fail::Usage)?;
+        let text = serde_json::to_string(&t.to_file_json())
+            .map_err(|e| Fail::failed(format!("cannot write the terrain: {e}")))?;
+        std::fs::write(&a.out, text)
+            .map_err(|e| Fail::failed(format!("--out {}: {e}", a.out.display())))?;
+        Ok(json!({
+            "out": a.out.display().to_string(),
+            "cells": t.nx * t.ny,
+            "seen_cells": seen,
+            "seen_m2": seen as f64 * t.resolution * t.resolution,
+        }))
+    })
 }
 
 /// Reads a drive: an MCAP recording (by its `.mcap` name) or a terrain CSV; `label`, if

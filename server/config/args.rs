@@ -72,6 +72,19 @@ pub enum TerrainCommand {
     /// "confusion", "files": [{"file", "accuracy", "crossings": [{"t", "label",
     /// "delay_s"}]}]}.
     Evaluate(EvaluateArgs),
+    /// What the robot saw: the live map of a recording (`serve --map live --record`) as a
+    /// terrain file (unobserved ground level with the nearest observed); prints {"out",
+    /// "cells", "seen_cells", "seen_m2"}.
+    Seen(SeenArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SeenArgs {
+    /// A recording made on a live map.
+    pub recording: std::path::PathBuf,
+    /// The terrain file to write.
+    #[arg(long, value_name = "F.terrain.json")]
+    pub out: std::path::PathBuf,
 }
 
 /// Labelled drives, as `terrain features`, `train` and `evaluate` read them.

@@ -223,6 +223,12 @@ pub fn patch(map: &ElevationMap, b: [f64; 4]) -> Option<crate::terrain::HeightPa
     })
 }
 
+/// Per cell, the observed height, else that of the nearest observed cell (`none`
+/// everywhere when nothing was observed; NaN marks the unobserved).
+pub fn fill_unobserved(measured: &[f64], nx: usize, ny: usize, none: f64) -> Vec<f64> {
+    nearest_fill(measured, nx, ny, none)
+}
+
 /// Per cell, the height of the nearest observed cell (breadth first over the grid); `none`
 /// everywhere when nothing was observed.
 fn nearest_fill(measured: &[f64], nx: usize, ny: usize, none: f64) -> Vec<f64> {

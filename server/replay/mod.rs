@@ -4,6 +4,7 @@
 //! its last complete chunk. [`server`] serves the dashboard from it; [`Log::drive`] turns
 //! its telemetry into a drive to train the terrain classifier on.
 
+pub mod seen;
 pub mod server;
 
 use crate::classify::data::Drive;

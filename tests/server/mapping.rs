@@ -36,8 +36,14 @@ async fn approach(
     let mut c = Client::connect(&server).await;
     let hello = c.wait_for(S, "hello", |m| m["type"] == "hello").await;
     assert_ne!(hello["map"], "prior");
-    c.take_control().await;
+    // Right after hello: every tile seen so far.
     let mut map = SeenMap::default();
+    let snapshot = c
+        .wait_for(S, "the map's snapshot", |m| m["type"] == "map_tiles")
+        .await;
+    assert_eq!(snapshot["full"], true);
+    map.apply(&snapshot);
+    c.take_control().await;
     let mut out = Approach {
         first_red: None,
         contact: None,
@@ -207,5 +213,52 @@ async fn on_the_terrain_file_as_a_prior_nothing_is_unmapped_and_the_barrier_is_r
     assert!(
         map.known_at(25.0, 25.0),
         "far from the robot, known from the prior"
+    );
+}
+
+/// Assist on a live map: W held at 0.5 m/s toward the road barrier from 4.4 m, before the
+/// camera has seen it; assist lets the robot drive over what the map has seen and stops it
+/// short of the barrier once seen, never touching it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn assist_on_a_live_map_stops_short_of_the_barrier_it_had_not_seen() {
+    let server = Server::start(ServeArgs {
+        map: tracksight::mapping::MapMode::Live,
+        ..facing_barrier(3.0)
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.take_control().await;
+    c.send(json!({"type": "mode", "mode": "assist"})).await;
+    let mut seq = 0;
+    let mut closest = f64::INFINITY;
+    let mut front_max = f64::NEG_INFINITY;
+    let until = Instant::now() + Duration::from_secs(14);
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    while Instant::now() < until {
+        let m = tokio::select! {
+            _ = tick.tick() => {
+                seq += 1;
+                c.send(json!({"type": "cmd", "v": 0.5, "w": 0.0, "seq": seq})).await;
+                continue;
+            }
+            m = c.next_or_close(S) => m.expect("socket stays open"),
+        };
+        if m["type"] == "telemetry" {
+            let (_, y) = pose_xy(&m);
+            front_max = front_max.max(y + 0.205);
+            closest = closest.min(7.4 - (y + 0.205));
+        }
+    }
+    server.stop().await.unwrap();
+    eprintln!(
+        "assist on a live map: front reached y {front_max:.2}, {closest:.2} m short of the barrier"
+    );
+    assert!(
+        front_max > 6.0,
+        "assist let it drive over the ground it had seen: front at {front_max:.2}"
+    );
+    assert!(
+        closest > 0.0,
+        "it touched the barrier: front at {front_max:.2}"
     );
 }

@@ -14,7 +14,7 @@ async fn serve_records_every_topic_to_mcap() {
     })
     .await;
     let mut c = Client::connect(&server).await;
-    c.live_telemetry().await;
+    let (x0, y0) = crate::util::pose_xy(&c.live_telemetry().await);
     c.take_control().await;
     let mut seq = 0;
     hold(&mut c, 0.3, 0.2, 1.5, &mut seq).await;
@@ -188,6 +188,51 @@ async fn serve_records_every_topic_to_mcap() {
         later["known_cells"]
     );
     replay.stop().await.unwrap();
+    // And `terrain seen` makes a terrain file of it that the predictor drives on.
+    let out = dir.path().join("seen.terrain.json");
+    let seen = crate::cli::json_of(&[
+        "terrain",
+        "seen",
+        files[0].to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(seen["seen_cells"].as_u64().unwrap() > 500, "{seen}");
+    let pose = format!("{x0},{y0},0");
+    let p = crate::cli::json_of(&[
+        "predict",
+        "--terrain",
+        out.to_str().unwrap(),
+        "--pose",
+        &pose,
+        "--cmd",
+        "0.3,0",
+    ]);
+    assert!(p["trajectory"].as_array().unwrap().len() > 10, "{p}");
+    // A recording without a live map says what it lacks, exit 2.
+    let plain = tempfile::tempdir().unwrap();
+    let s2 = Server::start(recording_to(plain.path())).await;
+    Client::connect(&s2).await.live_telemetry().await;
+    s2.stop().await.unwrap();
+    let f = std::fs::read_dir(plain.path())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let o = crate::cli::exe()
+        .args([
+            "terrain",
+            "seen",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--map live"), "{err}");
 }
 
 /// The messages of a recording as the dashboard got them: (log time, topic, JSON text),
