@@ -15,6 +15,7 @@ use tracksight::mapping::ElevationMap;
 use tracksight::predict::{PredictParams, Predictor, StartState};
 use tracksight::protocol::MapTiles;
 use tracksight::robot::{DepthCamera, RobotDescription};
+use tracksight::runtime::mapping::{CARVED_RAYS, FUSED_RAYS};
 use tracksight::terrain::Terrain;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -42,6 +43,19 @@ fn frames(t: &Terrain, cam: &DepthCamera, n: usize) -> Vec<(Pose, DepthFrame)> {
         .collect()
 }
 
+/// Fuses one image as the server's map task does.
+fn fuse_into(map: &mut ElevationMap, cam: &DepthCamera, pose: Pose, f: &DepthFrame, t: f64) {
+    Scan::Depth(f.clone()).fuse_into(
+        map,
+        pose,
+        &cam.mount,
+        cam.noise_per_m2,
+        t,
+        FUSED_RAYS,
+        CARVED_RAYS,
+    );
+}
+
 fn fuse_ms(t: &Terrain, cam: &DepthCamera, frames: &[(Pose, DepthFrame)]) -> f64 {
     let mut map = ElevationMap::new(t.bounds(), 0.05, Default::default());
     let times = frames
@@ -56,8 +70,8 @@ fn fuse_ms(t: &Terrain, cam: &DepthCamera, frames: &[(Pose, DepthFrame)]) -> f64
                 &cam.mount,
                 cam.noise_per_m2,
                 k as f64 * 0.1,
-                20_000,
-                4000,
+                FUSED_RAYS,
+                CARVED_RAYS,
             );
             began.elapsed().as_secs_f64() * 1e3
         })
@@ -101,15 +115,7 @@ fn main() {
         .unwrap_or(0.05);
     let mut map = ElevationMap::new(site.bounds(), res, Default::default());
     for (k, (p, f)) in f64x48.iter().take(80).enumerate() {
-        Scan::Depth(f.clone()).fuse_into(
-            &mut map,
-            *p,
-            &small.mount,
-            small.noise_per_m2,
-            k as f64 * 0.1,
-            20_000,
-            4000,
-        );
+        fuse_into(&mut map, &small, *p, f, k as f64 * 0.1);
         map.stand(
             &PlanarPose {
                 x: p.x,
@@ -175,15 +181,7 @@ fn main() {
     let mut bytes = 0usize;
     let ticks = 32;
     for (k, (p, f)) in f64x48.iter().cycle().take(5 * ticks).enumerate() {
-        Scan::Depth(f.clone()).fuse_into(
-            &mut map,
-            *p,
-            &small.mount,
-            small.noise_per_m2,
-            k as f64 * 0.1,
-            20_000,
-            4000,
-        );
+        fuse_into(&mut map, &small, *p, f, k as f64 * 0.1);
         if k % 5 == 4 {
             let which = map.take_changed();
             let msg = tracksight::protocol::ServerMsg::MapTiles(Arc::new(MapTiles::of(

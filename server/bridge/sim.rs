@@ -122,14 +122,12 @@ fn shoot(
     shots: std::sync::mpsc::Receiver<(f64, crate::geom::Pose)>,
     frames: super::DepthSink,
 ) {
+    use crate::mapping::depth::{depth_noise, render};
     use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal, StandardNormal};
+    use rand_distr::{Distribution, StandardNormal};
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
     while let Ok((t, pose)) = shots.recv() {
-        let mut frame = crate::mapping::depth::render(terrain, camera, pose, t, |d| {
-            let sd = camera.noise_per_m2 * d * d;
-            Normal::new(0.0, sd).map_or(0.0, |n| n.sample(&mut rng))
-        });
+        let mut frame = render(terrain, camera, pose, t, depth_noise(camera, &mut rng));
         let mut n = |sd: f64| {
             let z: f64 = StandardNormal.sample(&mut rng);
             sd * z

@@ -300,12 +300,9 @@ impl LiveMapper {
 
     /// One depth image from the robot at `pose` (its true pose), fused at `t`.
     fn look(&mut self, truth: &Terrain, pose: Pose, t: f64) {
-        use rand_distr::{Distribution, Normal};
+        use crate::mapping::depth::{depth_noise, render};
         let cam = self.camera;
-        let rng = &mut self.rng;
-        let frame = crate::mapping::depth::render(truth, &cam, pose, t, |d| {
-            Normal::new(0.0, cam.noise_per_m2 * d * d).map_or(0.0, |n| n.sample(rng))
-        });
+        let frame = render(truth, &cam, pose, t, depth_noise(&cam, &mut self.rng));
         self.map
             .integrate(&frame.rays(pose, cam.noise_per_m2, 1), t, 1);
         let at = PlanarPose {

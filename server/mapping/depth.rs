@@ -205,6 +205,20 @@ pub fn camera_in_world(mount: &[f64; 6], pose: Pose) -> (Vector3<f64>, Rotation3
     (o, body * rot([mount[3], mount[4], mount[5]]))
 }
 
+/// The camera's depth noise drawn from `rng`: a sample of N(0, (k depth^2)^2) for a depth,
+/// what [`render`] adds to each return.
+pub fn depth_noise<'a>(
+    camera: &DepthCamera,
+    rng: &'a mut impl rand::Rng,
+) -> impl FnMut(f64) -> f64 + 'a {
+    use rand_distr::{Distribution, StandardNormal};
+    let k = camera.noise_per_m2;
+    move |d| {
+        let z: f64 = StandardNormal.sample(rng);
+        k * d * d * z
+    }
+}
+
 /// Renders what `camera` on a robot at `pose` sees of `terrain` (ground and obstacles):
 /// true depth plus `noise(depth)` (a sample of the camera's noise at that depth, in m),
 /// rounded to the millimetre. Outside the terrain's grid there is no ground.

@@ -94,29 +94,18 @@ pub fn local(
     p: &LocalParams,
 ) -> Option<LocalMap> {
     let res = map.resolution();
-    let [mx, my] = map.size();
-    let idx =
-        |v: f64, o: f64, n: usize| ((v - o) / res).round().clamp(0.0, (n - 1) as f64) as usize;
-    let o = map.origin();
     let h = p.half_size_m.max(2.0 * res);
-    let (i0, i1) = (idx(center[0] - h, o[0], mx), idx(center[0] + h, o[0], mx));
-    let (j0, j1) = (idx(center[1] - h, o[1], my), idx(center[1] + h, o[1], my));
-    if i1 < i0 + 2 || j1 < j0 + 2 {
-        return None;
-    }
-    let (nx, ny) = (i1 - i0 + 1, j1 - j0 + 1);
+    let bounds = [center[0] - h, center[1] - h, center[0] + h, center[1] + h];
+    let Crop {
+        i0,
+        j0,
+        nx,
+        ny,
+        measured,
+        drop,
+    } = crop(map, bounds, 2)?;
+    let o = map.origin();
     let n = nx * ny;
-    let mut measured = vec![f64::NAN; n];
-    let mut drop = vec![f64::INFINITY; n];
-    for j in 0..ny {
-        for i in 0..nx {
-            match map.cell(i0 + i, j0 + j) {
-                Cell::Known { height, .. } => measured[j * nx + i] = height,
-                Cell::Drop(b) => drop[j * nx + i] = b,
-                Cell::Below(_) | Cell::Unknown => {}
-            }
-        }
-    }
     let fill = nearest_fill(&measured, nx, ny, ground_z);
     let mut heights = vec![0.0; n];
     let mut known = vec![false; n];
@@ -192,25 +181,16 @@ pub fn local(
 /// heights, the rest the nearest observed height (the planner takes unobserved ground as
 /// passable, as the seed's D* Lite does); `None` if nothing in it was observed.
 pub fn patch(map: &ElevationMap, b: [f64; 4]) -> Option<crate::terrain::HeightPatch> {
-    let [mx, my] = map.size();
     let res = map.resolution();
     let o = map.origin();
-    let idx =
-        |v: f64, o: f64, n: usize| ((v - o) / res).round().clamp(0.0, (n - 1) as f64) as usize;
-    let (i0, i1) = (idx(b[0], o[0], mx), idx(b[2], o[0], mx));
-    let (j0, j1) = (idx(b[1], o[1], my), idx(b[3], o[1], my));
-    if i1 <= i0 || j1 <= j0 {
-        return None;
-    }
-    let (nx, ny) = (i1 - i0 + 1, j1 - j0 + 1);
-    let mut measured = vec![f64::NAN; nx * ny];
-    for j in 0..ny {
-        for i in 0..nx {
-            if let Cell::Known { height, .. } = map.cell(i0 + i, j0 + j) {
-                measured[j * nx + i] = height;
-            }
-        }
-    }
+    let Crop {
+        i0,
+        j0,
+        nx,
+        ny,
+        measured,
+        ..
+    } = crop(map, b, 1)?;
     if measured.iter().all(|h| h.is_nan()) {
         return None;
     }
@@ -220,6 +200,51 @@ pub fn patch(map: &ElevationMap, b: [f64; 4]) -> Option<crate::terrain::HeightPa
         nx,
         ny,
         heights: nearest_fill(&measured, nx, ny, 0.0),
+    })
+}
+
+/// The cells of `map` over `[min_x, min_y, max_x, max_y]` (clipped to the map, at least
+/// `min_span` + 1 cells a side): observed heights (NaN elsewhere) and drops' bounds (+inf
+/// elsewhere).
+struct Crop {
+    i0: usize,
+    j0: usize,
+    nx: usize,
+    ny: usize,
+    measured: Vec<f64>,
+    drop: Vec<f64>,
+}
+
+fn crop(map: &ElevationMap, b: [f64; 4], min_span: usize) -> Option<Crop> {
+    let [mx, my] = map.size();
+    let res = map.resolution();
+    let o = map.origin();
+    let idx =
+        |v: f64, o: f64, n: usize| ((v - o) / res).round().clamp(0.0, (n - 1) as f64) as usize;
+    let (i0, i1) = (idx(b[0], o[0], mx), idx(b[2], o[0], mx));
+    let (j0, j1) = (idx(b[1], o[1], my), idx(b[3], o[1], my));
+    if i1 < i0 + min_span || j1 < j0 + min_span {
+        return None;
+    }
+    let (nx, ny) = (i1 - i0 + 1, j1 - j0 + 1);
+    let mut measured = vec![f64::NAN; nx * ny];
+    let mut drop = vec![f64::INFINITY; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
+            match map.cell(i0 + i, j0 + j) {
+                Cell::Known { height, .. } => measured[j * nx + i] = height,
+                Cell::Drop(b) => drop[j * nx + i] = b,
+                Cell::Below(_) | Cell::Unknown => {}
+            }
+        }
+    }
+    Some(Crop {
+        i0,
+        j0,
+        nx,
+        ny,
+        measured,
+        drop,
     })
 }
 

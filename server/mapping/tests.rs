@@ -1,11 +1,10 @@
-use super::depth::{render, DepthFrame};
+use super::depth::{depth_noise, render, DepthFrame};
 use super::local::{local, LocalParams};
 use super::*;
 use crate::geom::Pose;
 use crate::robot::DepthCamera;
 use crate::terrain::BoxObstacle;
 use rand::{rngs::StdRng, SeedableRng};
-use rand_distr::{Distribution, Normal};
 
 fn camera() -> DepthCamera {
     DepthCamera::default()
@@ -23,10 +22,13 @@ fn mapped(terrain: &Terrain, pose: Pose, frames: usize) -> ElevationMap {
             y: pose.y + 0.01 * f as f64 * pose.yaw.sin(),
             ..pose
         };
-        let frame = render(terrain, &cam, pose, f as f64 * 0.1, |d| {
-            let sd = cam.noise_per_m2 * d * d;
-            Normal::new(0.0, sd).map_or(0.0, |n| n.sample(&mut rng))
-        });
+        let frame = render(
+            terrain,
+            &cam,
+            pose,
+            f as f64 * 0.1,
+            depth_noise(&cam, &mut rng),
+        );
         map.integrate(&frame.rays(pose, cam.noise_per_m2, 1), f as f64 * 0.1, 1);
     }
     map

@@ -23,9 +23,9 @@ pub const PLAN_PERIOD: Duration = Duration::from_secs(1);
 /// The predictor's world is recentred when the robot is this far from its centre (m).
 pub const RECENTRE_M: f64 = 1.0;
 /// Rays walked as upper bounds per image at most (the rest are fused only).
-const CARVED_RAYS: usize = 4000;
+pub const CARVED_RAYS: usize = 4000;
 /// Rays fused per image at most (larger images are subsampled).
-const FUSED_RAYS: usize = 20_000;
+pub const FUSED_RAYS: usize = 20_000;
 
 /// The live map shared with the API (a new dashboard's snapshot).
 pub type SharedMap = Arc<Mutex<ElevationMap>>;
@@ -155,12 +155,10 @@ async fn run(p: MapperParts) -> MapperStats {
                         });
                     }
                     // Changed tiles within the crop the predictor's world would cover.
-                    let (res, o) = (m.resolution(), m.origin());
                     let reach = local_params.half_size_m;
-                    let span = crate::mapping::TILE as f64 * res;
                     let near = which.iter().any(|&(ti, tj)| {
-                        let (x0, y0) = (o[0] + ti as f64 * span, o[1] + tj as f64 * span);
-                        x0 <= here[0] + reach && x0 + span >= here[0] - reach && y0 <= here[1] + reach && y0 + span >= here[1] - reach
+                        let b = m.tile_bounds(ti, tj);
+                        b[0] <= here[0] + reach && b[2] >= here[0] - reach && b[1] <= here[1] + reach && b[3] >= here[1] - reach
                     });
                     ((!which.is_empty()).then(|| MapTiles::of(&m, &which, false, t, view)), near)
                 };

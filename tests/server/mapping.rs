@@ -168,13 +168,9 @@ async fn driving_blind_at_the_road_barrier_it_is_red_before_contact_and_never_ok
     assert!(a.unknown > 0 || a.ok > 0);
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn driving_blind_at_a_ditch_it_is_red_before_the_lip() {
-    // 1 m wide and 0.4 m deep across x in [6, 7].
-    let file = terrain_file(
-        "ditch",
-        |x| if (6.0..=7.0).contains(&x) { -0.4 } else { 0.0 },
-    );
+/// Driven blind along +x from (1.5, 3) toward a hazard across the terrain at x = 6.
+async fn blind_toward_x6(name: &str, shape: impl Fn(f64) -> f64) {
+    let file = terrain_file(name, shape);
     let args = ServeArgs {
         terrain: Some(file.to_str().unwrap().into()),
         start: Some("1.5,3,0".parse().unwrap()),
@@ -182,21 +178,23 @@ async fn driving_blind_at_a_ditch_it_is_red_before_the_lip() {
         ..Default::default()
     };
     let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
-    check("ditch", &a);
+    check(name, &a);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn driving_blind_at_a_ditch_it_is_red_before_the_lip() {
+    // 1 m wide and 0.4 m deep across x in [6, 7].
+    blind_toward_x6(
+        "ditch",
+        |x| if (6.0..=7.0).contains(&x) { -0.4 } else { 0.0 },
+    )
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn driving_blind_at_a_slope_too_steep_it_is_red_before_its_foot() {
     // A 45 degree bank rising from x = 6 to 1 m.
-    let file = terrain_file("bank", |x| (x - 6.0).clamp(0.0, 1.0));
-    let args = ServeArgs {
-        terrain: Some(file.to_str().unwrap().into()),
-        start: Some("1.5,3,0".parse().unwrap()),
-        map: tracksight::mapping::MapMode::Live,
-        ..Default::default()
-    };
-    let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
-    check("slope", &a);
+    blind_toward_x6("bank", |x| (x - 6.0).clamp(0.0, 1.0)).await;
 }
 
 /// `--map prior+live`: the terrain file is the prior, so the ground is known from the start
