@@ -16,6 +16,8 @@
 //! - [`classify`]: terrain from the robot's motion (seed ch. 6): window regressions, PCA, SVM.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
+//! - [`traverse`]: the traversability network (seed 4.6): depth image and attitude in,
+//!   "can it drive the next metre" out; trained on physics, by hand on the CPU.
 //!
 //! Experiments, on the engines:
 //! - [`lab`]: closed-loop drives, the tracking experiment, the prediction evaluation,
@@ -46,6 +48,7 @@ pub mod predict;
 pub mod robot;
 pub mod sim;
 pub mod terrain;
+pub mod traverse;
 
 pub mod lab;
 

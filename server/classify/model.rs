@@ -152,15 +152,14 @@ pub enum ModelError {
     Version { found: u32 },
     #[error("terrain model is inconsistent: {0}")]
     Inconsistent(String),
-    #[error("no built-in terrain model {0:?} in this build")]
-    NoBuiltin(String),
 }
-
-static BUILTIN: include_dir::Dir<'_> =
-    include_dir::include_dir!("$CARGO_MANIFEST_DIR/assets/models");
 
 /// File name of the default robot's built-in model in `assets/models`.
 pub const BUILTIN_MODEL: &str = "terrain-storm.json";
+
+/// The built-in model's text (only this file of `assets/models`: the traversability network
+/// beside it is compiled in by `traverse`).
+static BUILTIN: &str = include_str!("../../assets/models/terrain-storm.json");
 
 /// A ready window of a drive.
 struct DriveWindow {
@@ -412,11 +411,7 @@ impl TerrainModel {
 
     /// The trained model for the default robot that ships in `assets/models`.
     pub fn builtin() -> Result<TerrainModel, ModelError> {
-        let f = BUILTIN
-            .get_file(BUILTIN_MODEL)
-            .and_then(|f| f.contents_utf8())
-            .ok_or_else(|| ModelError::NoBuiltin(BUILTIN_MODEL.into()))?;
-        Self::from_json(f)
+        Self::from_json(BUILTIN)
     }
 
     /// Reads a model file's text, checking format, version and consistency.

@@ -14,6 +14,7 @@ pub mod drive;
 pub mod eval;
 pub mod study;
 pub mod tracking;
+pub mod traversability;
 
 #[cfg(test)]
 mod tests;

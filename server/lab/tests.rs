@@ -230,3 +230,112 @@ fn a_model_whose_alike_groups_name_unknown_or_repeated_terrains_is_refused() {
     // ... which this one's PCA, trained with the unevenness feature, does not fit.
     assert!(e.contains("pca has 7 features, the window gives 6"), "{e}");
 }
+
+mod traversability {
+    use crate::geom::PlanarPose;
+    use crate::lab::traversability::{collect, CollectParams, Labelled, Site};
+    use crate::robot::RobotDescription;
+    use crate::terrain::{BoxObstacle, Terrain};
+    use rand::SeedableRng;
+    use std::sync::Arc;
+
+    /// A 6 x 6 m flat terrain at `friction`, rising at `ramp_deg` from 0.35 m ahead of the
+    /// centre along +x.
+    fn ground(friction: f64, ramp_deg: f64) -> Terrain {
+        let mut t = Terrain::flat("test-ground", 6.0, 0.05, friction);
+        let start = 3.0 + 0.35;
+        let slope = ramp_deg.to_radians().tan();
+        for j in 0..t.ny {
+            for i in 0..t.nx {
+                let x = i as f64 * t.resolution;
+                t.heights[j * t.nx + i] = (x - start).max(0.0) * slope;
+            }
+        }
+        t
+    }
+
+    fn label(t: Terrain) -> Labelled {
+        let site = Site::new(Arc::new(t), Arc::new(RobotDescription::storm())).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let at = PlanarPose {
+            x: 3.0,
+            y: 3.0,
+            yaw: 0.0,
+        };
+        site.label(at, &CollectParams::default(), &mut rng)
+            .expect("the robot rests on level ground")
+    }
+
+    #[test]
+    fn collect_labels_what_physics_says() {
+        let flat = label(ground(0.6, 0.0));
+        assert!(flat.traversable, "flat ground: {flat:?}");
+        assert!(flat.time_s > 1.0 && flat.time_s < 10.0, "{flat:?}");
+        let gentle = label(ground(0.6, 10.0));
+        assert!(
+            gentle.traversable,
+            "a 10 degree ramp at friction 0.6: {gentle:?}"
+        );
+        let steep = label(ground(0.6, 40.0));
+        assert!(
+            !steep.traversable,
+            "a 40 degree ramp at friction 0.6: {steep:?}"
+        );
+        let mut walled = ground(0.6, 0.0);
+        walled.obstacles.push(BoxObstacle {
+            center: [3.65, 3.0, 0.3],
+            size: [0.15, 2.0, 0.6],
+            yaw: 0.3,
+        });
+        let wall = label(walled);
+        assert!(!wall.traversable, "a wall ahead: {wall:?}");
+        assert!(
+            matches!(wall.failure.as_deref(), Some("collision" | "stuck")),
+            "{wall:?}"
+        );
+        // The camera saw the wall: nearer returns in the middle of the image than on the
+        // open ground.
+        let mid = |l: &Labelled| l.depth_mm[24 * 64 + 32];
+        assert!(
+            mid(&wall) > 0 && mid(&wall) < mid(&flat),
+            "{} vs {}",
+            mid(&wall),
+            mid(&flat)
+        );
+        assert!((flat.roll.abs() + flat.pitch.abs()) < 0.02);
+    }
+
+    #[test]
+    fn a_collection_is_balanced_repeatable_and_reads_back() {
+        let mut walls = ground(0.7, 0.0);
+        for k in 0..6 {
+            walls.obstacles.push(BoxObstacle {
+                center: [1.2 + 0.7 * k as f64, 1.0 + 0.8 * k as f64, 0.25],
+                size: [2.5, 0.15, 0.5],
+                yaw: 0.4 * k as f64,
+            });
+        }
+        let terrains = vec![Arc::new(walls), Arc::new(ground(0.6, 25.0))];
+        let params = CollectParams {
+            samples: 8,
+            seed: 4,
+            ..Default::default()
+        };
+        let robot = Arc::new(RobotDescription::storm());
+        let mut rounds = 0;
+        let a = collect(&terrains, robot.clone(), params, |_| rounds += 1).unwrap();
+        assert!(rounds >= 1);
+        assert_eq!(a.dataset.balance(), (4, 4));
+        assert_eq!(a.dataset.samples.len(), 8);
+        assert!(a
+            .labelled
+            .iter()
+            .all(|l| l.traversable == l.failure.is_none()));
+        let b = collect(&terrains, robot, params, |_| {}).unwrap();
+        assert_eq!(a.dataset, b.dataset, "same seed, same samples");
+        let back = crate::traverse::Dataset::decode(&a.dataset.encode()).unwrap();
+        assert_eq!(back, a.dataset);
+        let csv = crate::lab::traversability::to_csv(&a.labelled);
+        assert_eq!(csv.lines().count(), 9);
+    }
+}

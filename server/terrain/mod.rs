@@ -10,6 +10,7 @@
 //! optional material `regions`, `materials` and box `obstacles`.
 
 mod file;
+pub mod generate;
 
 use serde::Serialize;
 
