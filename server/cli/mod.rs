@@ -6,6 +6,7 @@
 
 mod health;
 mod terrain;
+pub mod traversability;
 
 use crate::config::{Cli, Command};
 use std::fmt::Display;
@@ -75,6 +76,10 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Some(Command::Drive(a)) => ("tracksight drive", drive(&a)),
         Some(Command::EvalTracking(a)) => ("tracksight eval-tracking", eval_tracking(&a)),
         Some(Command::Terrain { command }) => (terrain::name(&command), terrain::run(&command)),
+        Some(Command::Traversability { command }) => (
+            traversability::name(&command),
+            traversability::run(&command),
+        ),
         Some(Command::Replay(a)) => ("tracksight replay", replay(&a)),
         Some(Command::SimRobot(a)) => ("tracksight sim-robot", sim_robot(&a)),
         Some(Command::Recover(a)) => ("tracksight recover", recover(&a)),
@@ -209,7 +214,7 @@ fn plan(args: &crate::config::PlanArgs) -> Result<(), Fail> {
 
 fn drive(args: &crate::config::DriveArgs) -> Result<(), Fail> {
     one_shot(|| {
-        let (mut c, params, seed) = args.check().map_err(|e| e.to_string())?;
+        let (mut c, params, seed, network) = args.check().map_err(|e| e.to_string())?;
         let sim_params = crate::sim::SimParams {
             seed,
             ..Default::default()
@@ -218,8 +223,15 @@ fn drive(args: &crate::config::DriveArgs) -> Result<(), Fail> {
             crate::sim::SimRobot::new(c.terrain.clone(), c.robot.clone(), sim_params, c.start)
                 .map_err(|e| format!("--start: {e}"))?;
         let truth = c.terrain.clone();
-        crate::lab::drive::drive(&mut sim, &mut c.planner, &truth, c.goal, params)
-            .map_err(Fail::failed)
+        crate::lab::drive::drive_with(
+            &mut sim,
+            &mut c.planner,
+            &truth,
+            c.goal,
+            params,
+            network.as_deref(),
+        )
+        .map_err(Fail::failed)
     })
 }
 

@@ -51,6 +51,12 @@ pub enum Command {
         #[command(subcommand)]
         command: TerrainCommand,
     },
+    /// Traversability at a glance (seed 4.6): collect physics-labelled samples, train and
+    /// score the depth + attitude network.
+    Traversability {
+        #[command(subcommand)]
+        command: super::traversability::TraversabilityCommand,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -332,6 +338,13 @@ pub struct PlanArgs {
     pub robot: String,
 }
 
+/// What informs an exploring planner (`drive --traversability`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TraversabilityKind {
+    Physics,
+    Nn,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct DriveArgs {
     /// Terrain: a built-in name or a *.terrain.json file.
@@ -360,6 +373,15 @@ pub struct DriveArgs {
     /// radius (m) at every waypoint.
     #[arg(long, value_name = "RADIUS")]
     pub explore: Option<f64>,
+    /// With --explore, what tells the planner about the ground: `physics` (the ground
+    /// within RADIUS revealed at every waypoint, edges checked in physics on it) or `nn`
+    /// (seed 4.6.5: nothing revealed; the traversability network judges every depth image
+    /// and a cell 1 m ahead it calls blocked five frames running becomes an obstacle).
+    #[arg(long, value_enum, default_value_t = TraversabilityKind::Physics, requires = "explore")]
+    pub traversability: TraversabilityKind,
+    /// The network for `--traversability nn`; default the shipped one.
+    #[arg(long, value_name = "MODEL")]
+    pub traversability_model: Option<String>,
     /// `live`: the planner starts blind and learns the ground from the robot's depth
     /// camera as it drives, repairing the plan every second; `prior` (default): it knows
     /// the terrain file.
@@ -486,6 +508,10 @@ pub struct ServeArgs {
     /// the built-in model for the default robot; `off` classifies nothing.
     #[arg(long, value_name = "MODEL")]
     pub terrain_model: Option<String>,
+    /// Traversability network judging the depth image ahead (`traversability train`);
+    /// default the shipped model for the 64 x 48 camera; `off` runs none.
+    #[arg(long, value_name = "MODEL")]
+    pub traversability_model: Option<String>,
     /// How to reach the robot: `sim` (the embedded simulated robot), `robot-ws` (the robot's
     /// agent connects to /robot with the token; try `tracksight sim-robot`) or
     /// `rosbridge://HOST:PORT` (a ROS robot through rosbridge).

@@ -72,6 +72,25 @@ pub fn load_terrain_model(
     Ok(Some(Arc::new(model)))
 }
 
+/// The traversability network of `flag`: a model file, `off`, or (unset) the shipped one.
+pub fn load_traversability_model(
+    flag: &str,
+    arg: Option<&str>,
+) -> Result<Option<Arc<crate::traverse::Model>>, ConfigError> {
+    use crate::traverse::Model;
+    let model = match arg {
+        Some("off") => return Ok(None),
+        Some(path) => {
+            let bytes =
+                std::fs::read(path).map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?;
+            Model::decode(&bytes).map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
+        }
+        None => Model::builtin()
+            .map_err(|e| ConfigError(format!("the shipped traversability model: {e}")))?,
+    };
+    Ok(Some(Arc::new(model)))
+}
+
 pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, ConfigError> {
     let Some(path) = path else {
         return Ok(Default::default());

@@ -9,6 +9,7 @@
 
 pub mod args;
 pub mod load;
+pub mod traversability;
 
 pub use args::*;
 pub use load::*;
@@ -187,7 +188,20 @@ impl PlanArgs {
 }
 
 impl DriveArgs {
-    pub fn check(&self) -> Result<(PlanConfig, crate::lab::drive::DriveParams, u64), ConfigError> {
+    /// The checked drive: planner, tunables, sensor seed, and the network of
+    /// `--traversability nn`.
+    #[allow(clippy::type_complexity)]
+    pub fn check(
+        &self,
+    ) -> Result<
+        (
+            PlanConfig,
+            crate::lab::drive::DriveParams,
+            u64,
+            Option<Arc<crate::traverse::Model>>,
+        ),
+        ConfigError,
+    > {
         if !(self.timeout.is_finite() && self.timeout > 0.0 && self.timeout <= 3600.0) {
             return Err(ConfigError(format!(
                 "--timeout {}: expected seconds, more than 0 and at most 3600",
@@ -234,7 +248,19 @@ impl DriveArgs {
             live_map: self.map.is_live(),
             ..Default::default()
         };
-        Ok((config, drive, self.seed))
+        let network = match self.traversability {
+            TraversabilityKind::Physics => None,
+            TraversabilityKind::Nn => load_traversability_model(
+                "--traversability-model",
+                self.traversability_model.as_deref(),
+            )?,
+        };
+        if self.traversability == TraversabilityKind::Nn && network.is_none() {
+            return Err(ConfigError(
+                "--traversability nn --traversability-model off: the network is needed".into(),
+            ));
+        }
+        Ok((config, drive, self.seed, network))
     }
 }
 
@@ -346,6 +372,7 @@ impl SimRobotArgs {
             robot: self.robot.clone(),
             start: self.start,
             terrain_model: Some("off".into()),
+            traversability_model: None,
             ..ServeArgs::default()
         }
         .check()
@@ -386,6 +413,8 @@ pub struct ServeConfig {
     pub map: crate::mapping::MapMode,
     /// The live map's cell size (m).
     pub map_resolution_m: f64,
+    /// The traversability network run on every depth frame (`None`: off).
+    pub traversability: Option<Arc<crate::traverse::Model>>,
 }
 
 impl ServeArgs {
@@ -514,6 +543,10 @@ impl ServeArgs {
             foxglove_bind: self.foxglove_bind,
             map: self.map,
             map_resolution_m,
+            traversability: load_traversability_model(
+                "--traversability-model",
+                self.traversability_model.as_deref(),
+            )?,
         })
     }
 }

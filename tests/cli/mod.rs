@@ -427,13 +427,7 @@ fn drive_on_a_live_map_replans_round_the_barrier_it_had_not_seen() {
         "replanned as it mapped: {}",
         d["plans"]
     );
-    for p in d["path"].as_array().unwrap() {
-        let (x, y) = (p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
-        assert!(
-            !inside(x, y),
-            "the robot drove through the barrier at ({x:.2}, {y:.2})"
-        );
-    }
+    never_through_the_barrier(&d);
     assert!(
         d["mapped_cells"].as_u64().unwrap() > 5000,
         "{}",
@@ -462,6 +456,18 @@ fn drive_on_a_live_map_replans_round_the_barrier_it_had_not_seen() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Asserts a drive's path never enters the disaster site's road barrier (1.8 x 0.4 m
+/// centred at (9.5, 7.6)).
+pub(crate) fn never_through_the_barrier(drive: &serde_json::Value) {
+    for p in drive["path"].as_array().unwrap() {
+        let (x, y) = (p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+        assert!(
+            !((x - 9.5).abs() < 0.9 && (y - 7.6).abs() < 0.2),
+            "the robot drove through the barrier at ({x:.2}, {y:.2})"
+        );
+    }
 }
 
 /// The seed's slip experiment (5.4, Fig. 5.8) on the four pads, for squares of 2 to 5 m:
@@ -733,3 +739,4 @@ fn health_says_whether_the_server_answers_healthy() {
 }
 
 mod recording;
+mod traversability;
