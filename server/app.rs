@@ -87,6 +87,7 @@ pub async fn run_with_pad(
     let camera = link.camera.clone();
     let depth = link.depth.clone();
     let depth_for_record = link.depth.clone();
+    let depth_for_net = link.depth.clone();
     let link_health = link.health.clone();
     let plan_stop = plan_handle.clone();
     let planning = runtime::Planning {
@@ -131,6 +132,20 @@ pub async fn run_with_pad(
         });
         (map, tiles_tx, task)
     });
+    // The traversability network on every depth frame, on its own task.
+    let (net_tx, traversability) = watch::channel(None);
+    let net_task = config.traversability.clone().map(|model| {
+        runtime::traversability::spawn(runtime::traversability::NetParts {
+            model,
+            robot: config.robot.clone(),
+            depth: depth_for_net,
+            state: control.state(),
+            predictor: predictors.clone(),
+            out: net_tx,
+            started,
+            shutdown: stop_rx.clone(),
+        })
+    });
     let source: Option<Box<dyn gamepad::PadSource>> = match (pad, &config.gamepad) {
         (Some(p), _) => Some(p),
         (None, Some(_)) => match gamepad::GilrsSource::new() {
@@ -169,6 +184,7 @@ pub async fn run_with_pad(
         camera: camera.clone(),
         depth: depth_for_record.clone(),
         map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
+        traversability: traversability.clone(),
     };
     // Foxglove's live connection, when asked for: bound before anything is said to be up.
     let foxglove = match config.foxglove_bind {
@@ -224,6 +240,7 @@ pub async fn run_with_pad(
         map_mode: config.map,
         map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
         predictions,
+        traversability,
         token: config.token.clone().into(),
         deadman_ms: config.control.deadman.as_millis() as u64,
         started,
@@ -280,6 +297,9 @@ pub async fn run_with_pad(
     let _ = control_task.await;
     let _ = predict_task.await;
     if let Some((_, _, t)) = map {
+        let _ = t.await;
+    }
+    if let Some(t) = net_task {
         let _ = t.await;
     }
     if let Some(t) = foxglove_task {

@@ -106,7 +106,7 @@ impl Tap for crate::record::Recorder {
 /// (`/scene`: the terrain and obstacles at the start and every 5 min, the predicted path
 /// with each prediction, the plan when it changes), camera frames (`/camera`), depth images
 /// (`/depth`) and, with a live map, its tiles (`/map`) and the observed part as a grid
-/// (`/grid`, every 5 s). Runs
+/// (`/grid`, every 5 s), and the traversability network's verdicts (`/traversability`). Runs
 /// until `shutdown`; off the control path (the recorder's queue never blocks).
 pub async fn record_loop(
     sources: super::recording::Sources,
@@ -123,6 +123,7 @@ pub async fn record_loop(
         mut camera,
         mut depth,
         map,
+        mut traversability,
     } = sources;
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
@@ -151,8 +152,18 @@ pub async fn record_loop(
         rx
     });
     let mut grid = tokio::time::interval(Duration::from_secs(5));
+    traversability.mark_unchanged();
+    let mut traversability_open = true;
     loop {
         tokio::select! {
+            r = traversability.changed(), if traversability_open => {
+                if r.is_err() {
+                    traversability_open = false;
+                    continue;
+                }
+                let Some(v) = traversability.borrow_and_update().clone() else { continue };
+                recorder.record("/traversability", publish(v.t), &ServerMsg::Traversability(v));
+            }
             // Every publication of the robot's state (each measurement, each command).
             r = state_rx.changed() => {
                 if r.is_err() { break; }

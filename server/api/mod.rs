@@ -78,6 +78,8 @@ pub struct ApiParts {
     )>,
     /// The latest live prediction.
     pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    /// The traversability network's latest verdict (never, without a model or depth).
+    pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
     /// Clients from non-loopback addresses need this to take control.
     pub token: Arc<str>,
     pub deadman_ms: u64,

@@ -32,6 +32,8 @@ pub struct Sources {
         crate::runtime::mapping::SharedMap,
         tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
     )>,
+    /// The traversability network's verdicts (`/traversability`).
+    pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
 }
 
 struct Active {

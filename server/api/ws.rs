@@ -86,6 +86,8 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
 
     let mut state_rx = s.control.state();
     let mut predictions = s.predictions.clone();
+    let mut traversability = s.traversability.clone();
+    let mut traversability_open = true;
     let pad_rx = s.pad_status.clone();
     let mut shutdown = s.shutdown.clone();
     let recording = s.recording.clone();
@@ -160,6 +162,11 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     if let Some(m) = m {
                         if sink.send(frame(&m)).await.is_err() { break; }
                     }
+                }
+                r = traversability.changed(), if traversability_open => {
+                    if r.is_err() { traversability_open = false; continue; }
+                    let Some(v) = traversability.borrow_and_update().clone() else { continue };
+                    if sink.send(frame(&ServerMsg::Traversability(v))).await.is_err() { break; }
                 }
                 r = predictions.changed() => {
                     if r.is_err() { continue; }

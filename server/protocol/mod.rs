@@ -9,6 +9,8 @@ pub use foxglove::msgs::{FoxglovePose, PoseInFrame, Quaternion, Time, Vector3};
 pub use map::MapTiles;
 pub mod replay;
 pub mod schema;
+pub mod traversability;
+pub use traversability::TraversabilityMsg;
 
 use crate::geom::{Pose, Twist};
 use crate::input::gamepad::PadStatus;
@@ -191,6 +193,8 @@ pub enum ServerMsg {
     Camera(CameraNote),
     /// Changed tiles of the live elevation map (`serve --map live`).
     MapTiles(std::sync::Arc<MapTiles>),
+    /// The traversability network's verdict on the metre ahead, beside physics'.
+    Traversability(std::sync::Arc<TraversabilityMsg>),
     Recording(RecordingStatus),
     Error(ErrorMsg),
     /// Recorded only: an operator command as it came (`/cmd`).

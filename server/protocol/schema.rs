@@ -39,6 +39,11 @@ pub fn topics() -> &'static [Topic] {
             topic::<msgs::SceneUpdate>("/scene", "foxglove.SceneUpdate", None),
             topic::<msgs::CompressedImage>("/camera", "foxglove.CompressedImage", None),
             topic::<MapTiles>("/map", "tracksight.MapTiles", Some("map_tiles")),
+            topic::<super::TraversabilityMsg>(
+                "/traversability",
+                "tracksight.Traversability",
+                Some("traversability"),
+            ),
             topic::<super::foxglove::sensing::RawImage>("/depth", "foxglove.RawImage", None),
             topic::<super::foxglove::sensing::Grid>("/grid", "foxglove.Grid", None),
         ]

@@ -21,6 +21,7 @@ pub mod predict;
 mod supervise;
 #[cfg(test)]
 mod tests;
+pub mod traversability;
 pub mod types;
 
 pub use self::core::{Core, Request};

@@ -38,5 +38,6 @@ mod control;
 mod ground;
 mod mapping;
 mod record;
+mod traversability;
 
 pub(crate) use control::drives_at_speed_and_stops_on_the_deadman;

@@ -68,6 +68,7 @@ async fn serve_records_every_topic_to_mcap() {
         "/map",
         "/depth",
         "/grid",
+        "/traversability",
     ] {
         assert!(
             count.get(topic).copied().unwrap_or(0) > 0,
@@ -373,7 +374,14 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     let (t0, l0) = (got[0].0, expected[0].0);
     let mut worst: f64 = 0.0;
     for (k, ((at, text), (log, topic, want))) in got.iter().zip(&expected).enumerate() {
-        assert_eq!(text, want, "message {k} on {topic}");
+        // As the dashboard got it: point lists recorded as Foxglove's {x, y} come back
+        // as arrays.
+        let wire = tracksight::protocol::foxglove::wire(serde_json::from_str(want).unwrap());
+        assert_eq!(
+            serde_json::from_str::<Value>(text).unwrap(),
+            wire,
+            "message {k} on {topic}"
+        );
         let recorded = (log - l0) as f64 * 1e-9 / speed;
         let replayed = at.duration_since(t0).as_secs_f64();
         worst = worst.max((replayed - recorded).abs());
