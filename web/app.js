@@ -12,6 +12,7 @@
 //   panels.js     telemetry, attitude, legend, terrain, slip and recording cards
 //   camerafeed.js the Camera card
 //   livemap.js    the live map's tiles (drawn by map.js), its status line in panels.js
+//   traversability.js the "ahead" gauge (the network's verdict on 1 m ahead), the map's tint
 //   replay.js     replay mode and its controls
 //   layout.js     what folds away on small screens
 
@@ -27,9 +28,10 @@ import { drawSlip, renderLegend, updateMapStatus, updatePanels, updateRecording,
 import { depthAvailable, drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
 import { installLayout } from "./layout.js";
+import { onTraversability, traversability, updateAhead } from "./traversability.js";
 
 // For scripts and the browser tests: where a world point is on screen, what the page knows.
-window.tracksight = { map, state };
+window.tracksight = { map, state, traversability };
 
 async function loadTerrain(name) {
   const r = await fetch(`/api/terrain${TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : ""}`);
@@ -163,6 +165,9 @@ function handle(msg) {
       updateMapStatus();
       if (msg.camera) depthAvailable();
       break;
+    case "traversability":
+      onTraversability(msg);
+      break;
   }
 }
 
@@ -238,6 +243,7 @@ function frame() {
   markStale(state.telemetry && age != null ? age + (state.telemetry.age_ms || 0) : null, predictionStale());
   updateAlert();
   updateMapStatus();
+  updateAhead();
   drawCamera();
   sound.tick();
   map.draw();

@@ -302,6 +302,7 @@ export class TerrainMap {
     if (live) this.drawFov(ctx, live.camera);
     this.drawTrail(ctx);
     this.drawPlan(ctx);
+    this.drawTraversability(ctx);
     this.drawPrediction(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
@@ -401,6 +402,39 @@ export class TerrainMap {
     ctx.font = "12px system-ui, sans-serif";
     ctx.fillText(p.status.replace("_", " "), gx + 14, gy - 4);
     ctx.restore();
+  }
+
+  // The latest current `traversability` message (null when none is current): the ground
+  // it judged is tinted under the robot and its path.
+  setTraversability(msg) {
+    this.traversability = msg;
+  }
+
+  // The footprint swept 1 m ahead, translucent green when the network says traversable,
+  // red when not, outlined amber when physics disagrees. `footprintDrawn`: its corners on
+  // the canvas (CSS pixels) as last drawn, for the tests.
+  drawTraversability(ctx) {
+    const m = this.traversability;
+    this.footprintDrawn = null;
+    if (!m || !m.footprint || m.footprint.length < 3) return;
+    const pts = m.footprint.map(([x, y]) => this.toScreen(x, y));
+    ctx.save();
+    ctx.beginPath();
+    pts.forEach(([a, b], n) => (n ? ctx.lineTo(a, b) : ctx.moveTo(a, b)));
+    ctx.closePath();
+    ctx.fillStyle = m.traversable ? "rgba(62,207,110,0.30)" : "rgba(255,82,82,0.34)";
+    ctx.fill();
+    if (m.agree === false) {
+      ctx.setLineDash([6, 4]);
+      ctx.strokeStyle = "#f2b63c";
+      ctx.lineWidth = 2.5;
+    } else {
+      ctx.strokeStyle = m.traversable ? "rgba(62,207,110,0.75)" : "rgba(255,82,82,0.8)";
+      ctx.lineWidth = 1.2;
+    }
+    ctx.stroke();
+    ctx.restore();
+    this.footprintDrawn = pts;
   }
 
   // The latest prediction: { p, stale }. p is the websocket `prediction` message.

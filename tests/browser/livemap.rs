@@ -16,25 +16,6 @@ fn seen_m2(text: &str) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// Polls `script` (a function body returning null until what it looks for is there) for up
-/// to `limit`: what the page draws in its own frames, which WebDriver cannot await.
-async fn wait_js(
-    c: &fantoccini::Client,
-    what: &str,
-    limit: Duration,
-    script: &str,
-) -> serde_json::Value {
-    let deadline = Instant::now() + limit;
-    loop {
-        let v = c.execute(script, vec![]).await.unwrap();
-        if !v.is_null() {
-            return v;
-        }
-        assert!(Instant::now() < deadline, "waited {limit:?} for {what}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-}
-
 /// Once every tile that came is drawn: the status line's figure and the area the map layer
 /// draws as anything but unseen (m², from its pixels).
 async fn drawn(c: &fantoccini::Client) -> (f64, f64) {

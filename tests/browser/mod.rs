@@ -12,6 +12,25 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// Polls `script` (a function body returning null until what it looks for is there) for up
+/// to `limit`: what the page draws in its own frames, which WebDriver cannot await.
+async fn wait_js(
+    c: &fantoccini::Client,
+    what: &str,
+    limit: Duration,
+    script: &str,
+) -> serde_json::Value {
+    let deadline = Instant::now() + limit;
+    loop {
+        let v = c.execute(script, vec![]).await.unwrap();
+        if !v.is_null() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "waited {limit:?} for {what}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 struct Driver {
     child: Child,
     port: u16,
@@ -377,3 +396,4 @@ mod layout;
 mod livemap;
 mod operator;
 mod panels;
+mod traversability;
