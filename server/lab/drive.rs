@@ -68,6 +68,124 @@ pub struct DriveReport {
     /// With a live map: cells it observed by the end.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mapped_cells: Option<usize>,
+    /// With `--traversability nn`: what the network did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network: Option<NetworkStats>,
+}
+
+/// The traversability network's part in a drive.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct NetworkStats {
+    /// Depth images judged.
+    pub frames: usize,
+    /// Judged blocked.
+    pub blocked_frames: usize,
+    /// Cells it made obstacles.
+    pub cells_blocked: usize,
+    /// Wall time spent in the network (ms), total and median per frame.
+    pub inference_ms: f64,
+    pub inference_ms_median: f64,
+}
+
+/// Frames running the network must call blocked before the cell ahead becomes an obstacle
+/// (the seed's five, to reject false detections).
+pub const NN_RUN: usize = 5;
+
+/// The network judging the robot's depth images during a drive.
+struct Judge<'a> {
+    model: &'a crate::traverse::Model,
+    camera: crate::robot::DepthCamera,
+    half: [f64; 2],
+    rng: rand::rngs::StdRng,
+    run: usize,
+    times: Vec<f64>,
+    stats: NetworkStats,
+}
+
+impl<'a> Judge<'a> {
+    fn new(model: &'a crate::traverse::Model, robot: &crate::robot::RobotDescription) -> Self {
+        use rand::SeedableRng;
+        Judge {
+            model,
+            camera: robot.sensors.depth_camera,
+            half: robot.chassis.half_extents(),
+            rng: rand::rngs::StdRng::seed_from_u64(11),
+            run: 0,
+            times: Vec::new(),
+            stats: NetworkStats {
+                frames: 0,
+                blocked_frames: 0,
+                cells_blocked: 0,
+                inference_ms: 0.0,
+                inference_ms_median: 0.0,
+            },
+        }
+    }
+
+    /// Judges the image from `pose`; the obstacle to add when the run of blocked frames is
+    /// long enough: the planner cell half a metre beyond the robot's front, unless that is
+    /// the robot's own cell, the goal's, or already blocked.
+    fn look(
+        &mut self,
+        truth: &Terrain,
+        pose: Pose,
+        planner: &Planner,
+        goal: [f64; 2],
+    ) -> Option<crate::terrain::BoxObstacle> {
+        use crate::mapping::depth::{depth_noise, render};
+        let cam = self.camera;
+        let frame = render(truth, &cam, pose, 0.0, depth_noise(&cam, &mut self.rng));
+        let began = std::time::Instant::now();
+        let p = self.model.probability(
+            cam.width as usize,
+            cam.height as usize,
+            &frame.depth_mm,
+            pose.roll,
+            pose.pitch,
+        )?;
+        let ms = began.elapsed().as_secs_f64() * 1e3;
+        self.times.push(ms);
+        self.stats.frames += 1;
+        self.stats.inference_ms += ms;
+        let mut sorted = self.times.clone();
+        sorted.sort_by(f64::total_cmp);
+        self.stats.inference_ms_median = sorted[sorted.len() / 2];
+        if p >= self.model.threshold {
+            self.run = 0;
+            return None;
+        }
+        self.stats.blocked_frames += 1;
+        self.run += 1;
+        if self.run < NN_RUN {
+            return None;
+        }
+        self.run = 0;
+        let g = planner.grid();
+        let reach = self.half[0] + 0.5;
+        let ahead = [
+            pose.x + reach * pose.yaw.cos(),
+            pose.y + reach * pose.yaw.sin(),
+        ];
+        let cell = g.cell_at(ahead[0], ahead[1])?;
+        let own = g.cell_at(pose.x, pose.y);
+        let [cx, cy] = g.center(cell);
+        let square = g.square(cell);
+        let taken = planner
+            .terrain()
+            .obstacles
+            .iter()
+            .any(|o| o.overlaps(&square));
+        if Some(cell) == own || g.cell_at(goal[0], goal[1]) == Some(cell) || taken {
+            return None;
+        }
+        self.stats.cells_blocked += 1;
+        Some(crate::terrain::BoxObstacle {
+            center: [cx, cy, planner.terrain().height_at(cx, cy) + 0.25],
+            // A little inside the cell, so its neighbours stay free.
+            size: [g.res * 0.9, g.res * 0.9, 0.5],
+            yaw: 0.0,
+        })
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -97,12 +215,28 @@ pub fn drive(
     goal: [f64; 2],
     params: DriveParams,
 ) -> Result<DriveReport, PlanError> {
+    drive_with(sim, planner, truth, goal, params, None)
+}
+
+/// [`drive`], and with `network` the planner learns the ground only from the
+/// traversability network (seed 4.6.5): nothing is revealed; every depth image is judged,
+/// and the cell ahead it calls blocked [`NN_RUN`] frames running becomes an obstacle.
+pub fn drive_with(
+    sim: &mut SimRobot,
+    planner: &mut Planner,
+    truth: &Terrain,
+    goal: [f64; 2],
+    params: DriveParams,
+    network: Option<&crate::traverse::Model>,
+) -> Result<DriveReport, PlanError> {
     let robot = sim.world().robot().clone();
     let dt = sim.dt_s();
     let start = sim.measure().pose;
-    if let Some(r) = params.explore_radius_m {
+    let reveal = params.explore_radius_m.filter(|_| network.is_none());
+    if let Some(r) = reveal {
         planner.reveal(truth, [start.x, start.y], r);
     }
+    let mut judge_ahead = network.map(|m| Judge::new(m, &robot));
     planner.set_goal([start.x, start.y], goal)?;
     let replan = |planner: &mut Planner, at: [f64; 2], report: &mut DriveReport| {
         let p: Plan = planner.plan(at)?;
@@ -122,6 +256,7 @@ pub fn drive(
         plan_ms: 0.0,
         distance: 0.0,
         mapped_cells: None,
+        network: None,
     };
     let mut mapper = params.live_map.then(|| LiveMapper::new(truth, &robot));
     if let Some(m) = mapper.as_mut() {
@@ -187,6 +322,19 @@ pub fn drive(
                 }
             }
         }
+        if let Some(j) = judge_ahead.as_mut() {
+            if k % every(1.0 / robot.sensors.depth_camera.rate_hz) == 0 {
+                if let Some(cell) = j.look(truth, sim.world().pose(), planner, goal) {
+                    planner.add_obstacle(cell);
+                    let p = replan(planner, [measured.x, measured.y], &mut report)?;
+                    if !p.found {
+                        failure = Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
+                        break;
+                    }
+                    follower = Follower::new(p.waypoints, ctl, params.stuck);
+                }
+            }
+        }
         if let Some(s) = sim.step(cmd) {
             let period = s.t - last_sample_t;
             last_sample_t = s.t;
@@ -213,7 +361,7 @@ pub fn drive(
                     break;
                 }
                 FollowEvent::Waypoint(_) if params.replan_at_waypoints => {
-                    if let Some(r) = params.explore_radius_m {
+                    if let Some(r) = reveal {
                         planner.reveal(truth, [measured.x, measured.y], r);
                     }
                     let p = replan(planner, [measured.x, measured.y], &mut report)?;
@@ -271,6 +419,7 @@ pub fn drive(
     report.path.push([report.time, end.x, end.y]);
     report.failure = failure;
     report.mapped_cells = mapper.map(|m| m.map.known_cells());
+    report.network = judge_ahead.map(|j| j.stats);
     Ok(report)
 }
 

@@ -73,7 +73,7 @@ impl Grid {
         }
     }
 
-    pub(super) fn square(&self, c: usize) -> [(f64, f64); 4] {
+    pub fn square(&self, c: usize) -> [(f64, f64); 4] {
         let [cx, cy] = self.center(c);
         let h = self.res / 2.0;
         [
