@@ -3,7 +3,9 @@
 //! - inference on one 64 x 48 depth frame (the server's per-frame cost), the seed's network
 //!   and the half-resolution variant, on one thread as the server runs it;
 //! - training throughput (samples a second through forward, backward and Adam, all cores);
-//! - collection: labelled attempts a second on generated terrains (all cores).
+//! - collection: labelled attempts a second on generated terrains (all cores);
+//! - physics' answer beside each verdict (the predictor driving 1 m straight ahead on the
+//!   disaster site), which the server's network task also runs once a frame.
 //!
 //! The robot's camera runs at 10 Hz: inference must stay far below 100 ms a frame.
 
@@ -44,6 +46,36 @@ fn main() {
         c.progress.unstable,
         c.dataset.samples.len() as f64 / secs,
         c.progress.attempts as f64 / secs
+    );
+    let terrain = Arc::new(
+        tracksight::terrain::Terrain::builtin("disaster-site")
+            .expect("built in")
+            .expect("loads"),
+    );
+    let predictor = tracksight::predict::Predictor::new(
+        terrain,
+        Arc::new(RobotDescription::storm()),
+        Default::default(),
+    )
+    .expect("placed");
+    let mut ahead: Vec<f64> = (0..40)
+        .map(|k| {
+            let at = tracksight::geom::PlanarPose {
+                x: 9.5,
+                y: 3.0 + 0.1 * k as f64,
+                yaw: std::f64::consts::FRAC_PI_2,
+            };
+            let t = Instant::now();
+            std::hint::black_box(tracksight::runtime::traversability::physics_ahead(
+                &predictor, at,
+            ));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    println!(
+        "physics ahead (1 m straight on, beside each verdict): {:.2} ms median, {:.2} ms p99",
+        quantile(&mut ahead, 0.5),
+        quantile(&mut ahead, 0.99)
     );
     let data: &Dataset = &c.dataset;
     for (name, arch) in [("seed 64x48", Arch::SEED), ("half 32x24", Arch::HALF)] {
@@ -88,7 +120,7 @@ fn main() {
                         )
                     })
                     .collect();
-                let (_, g) = trained.gradient(&b);
+                let (_, _, g) = trained.gradient(&b);
                 adam.step(&mut trained.weights, &g);
             }
             rates.push(images.len() as f64 / t.elapsed().as_secs_f64());

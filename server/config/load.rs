@@ -50,7 +50,25 @@ pub fn load_terrain(spec: &str) -> Result<Terrain, ConfigError> {
     }
 }
 
-/// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
+/// A model option: `off`, a file `read` reads, or (unset) the built-in one; `flag` names
+/// the option and `builtin_name` the built-in model in messages.
+fn model_option<T>(
+    flag: &str,
+    arg: Option<&str>,
+    read: impl FnOnce(&Path) -> Result<T, String>,
+    builtin_name: &str,
+    builtin: impl FnOnce() -> Result<T, String>,
+) -> Result<Option<Arc<T>>, ConfigError> {
+    let model = match arg {
+        Some("off") => return Ok(None),
+        Some(path) => {
+            read(Path::new(path)).map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
+        }
+        None => builtin().map_err(|e| ConfigError(format!("{builtin_name}: {e}")))?,
+    };
+    Ok(Some(Arc::new(model)))
+}
+
 /// The terrain model of `--terrain-model`: a file, `off`, or (unset) the built-in one.
 /// `flag` names the option in messages.
 pub fn load_terrain_model(
@@ -58,18 +76,16 @@ pub fn load_terrain_model(
     arg: Option<&str>,
 ) -> Result<Option<Arc<crate::classify::TerrainModel>>, ConfigError> {
     use crate::classify::TerrainModel;
-    let model = match arg {
-        Some("off") => return Ok(None),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?;
-            TerrainModel::from_json(&text)
-                .map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
-        }
-        None => TerrainModel::builtin()
-            .map_err(|e| ConfigError(format!("the built-in terrain model: {e}")))?,
-    };
-    Ok(Some(Arc::new(model)))
+    model_option(
+        flag,
+        arg,
+        |p| {
+            let text = std::fs::read_to_string(p).map_err(|e| e.to_string())?;
+            TerrainModel::from_json(&text).map_err(|e| e.to_string())
+        },
+        "the built-in terrain model",
+        || TerrainModel::builtin().map_err(|e| e.to_string()),
+    )
 }
 
 /// The traversability network of `flag`: a model file, `off`, or (unset) the shipped one.
@@ -78,19 +94,19 @@ pub fn load_traversability_model(
     arg: Option<&str>,
 ) -> Result<Option<Arc<crate::traverse::Model>>, ConfigError> {
     use crate::traverse::Model;
-    let model = match arg {
-        Some("off") => return Ok(None),
-        Some(path) => {
-            let bytes =
-                std::fs::read(path).map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?;
-            Model::decode(&bytes).map_err(|e| ConfigError(format!("{flag} {path}: {e}")))?
-        }
-        None => Model::builtin()
-            .map_err(|e| ConfigError(format!("the shipped traversability model: {e}")))?,
-    };
-    Ok(Some(Arc::new(model)))
+    model_option(
+        flag,
+        arg,
+        |p| {
+            let bytes = std::fs::read(p).map_err(|e| e.to_string())?;
+            Model::decode(&bytes).map_err(|e| e.to_string())
+        },
+        "the shipped traversability model",
+        || Model::builtin().map_err(|e| e.to_string()),
+    )
 }
 
+/// Reads an EKF tunables file (`--ekf-config`): JSON with any of `SlipEkfParams`' fields.
 pub fn load_ekf(path: Option<&Path>) -> Result<crate::estimate::SlipEkfParams, ConfigError> {
     let Some(path) = path else {
         return Ok(Default::default());

@@ -250,16 +250,19 @@ impl DriveArgs {
         };
         let network = match self.traversability {
             TraversabilityKind::Physics => None,
-            TraversabilityKind::Nn => load_traversability_model(
-                "--traversability-model",
-                self.traversability_model.as_deref(),
-            )?,
+            TraversabilityKind::Nn => Some(
+                load_traversability_model(
+                    "--traversability-model",
+                    self.traversability_model.as_deref(),
+                )?
+                .ok_or_else(|| {
+                    ConfigError(
+                        "--traversability nn --traversability-model off: the network is needed"
+                            .into(),
+                    )
+                })?,
+            ),
         };
-        if self.traversability == TraversabilityKind::Nn && network.is_none() {
-            return Err(ConfigError(
-                "--traversability nn --traversability-model off: the network is needed".into(),
-            ));
-        }
         Ok((config, drive, self.seed, network))
     }
 }
@@ -372,7 +375,7 @@ impl SimRobotArgs {
             robot: self.robot.clone(),
             start: self.start,
             terrain_model: Some("off".into()),
-            traversability_model: None,
+            traversability_model: Some("off".into()),
             ..ServeArgs::default()
         }
         .check()

@@ -94,31 +94,36 @@ pub const NN_RUN: usize = 5;
 /// The network judging the robot's depth images during a drive.
 struct Judge<'a> {
     model: &'a crate::traverse::Model,
-    camera: crate::robot::DepthCamera,
+    camera: Camera,
     half: [f64; 2],
-    rng: rand::rngs::StdRng,
     run: usize,
+    blocked_frames: usize,
+    cells_blocked: usize,
+    /// Inference time of every frame (ms).
     times: Vec<f64>,
-    stats: NetworkStats,
 }
 
 impl<'a> Judge<'a> {
     fn new(model: &'a crate::traverse::Model, robot: &crate::robot::RobotDescription) -> Self {
-        use rand::SeedableRng;
         Judge {
             model,
-            camera: robot.sensors.depth_camera,
+            camera: Camera::new(robot, 11),
             half: robot.chassis.half_extents(),
-            rng: rand::rngs::StdRng::seed_from_u64(11),
             run: 0,
+            blocked_frames: 0,
+            cells_blocked: 0,
             times: Vec::new(),
-            stats: NetworkStats {
-                frames: 0,
-                blocked_frames: 0,
-                cells_blocked: 0,
-                inference_ms: 0.0,
-                inference_ms_median: 0.0,
-            },
+        }
+    }
+
+    fn stats(mut self) -> NetworkStats {
+        self.times.sort_by(f64::total_cmp);
+        NetworkStats {
+            frames: self.times.len(),
+            blocked_frames: self.blocked_frames,
+            cells_blocked: self.cells_blocked,
+            inference_ms: self.times.iter().sum(),
+            inference_ms_median: self.times.get(self.times.len() / 2).copied().unwrap_or(0.0),
         }
     }
 
@@ -132,29 +137,21 @@ impl<'a> Judge<'a> {
         planner: &Planner,
         goal: [f64; 2],
     ) -> Option<crate::terrain::BoxObstacle> {
-        use crate::mapping::depth::{depth_noise, render};
-        let cam = self.camera;
-        let frame = render(truth, &cam, pose, 0.0, depth_noise(&cam, &mut self.rng));
+        let frame = self.camera.shoot(truth, pose, 0.0);
         let began = std::time::Instant::now();
         let p = self.model.probability(
-            cam.width as usize,
-            cam.height as usize,
+            frame.width as usize,
+            frame.height as usize,
             &frame.depth_mm,
             pose.roll,
             pose.pitch,
         )?;
-        let ms = began.elapsed().as_secs_f64() * 1e3;
-        self.times.push(ms);
-        self.stats.frames += 1;
-        self.stats.inference_ms += ms;
-        let mut sorted = self.times.clone();
-        sorted.sort_by(f64::total_cmp);
-        self.stats.inference_ms_median = sorted[sorted.len() / 2];
+        self.times.push(began.elapsed().as_secs_f64() * 1e3);
         if p >= self.model.threshold {
             self.run = 0;
             return None;
         }
-        self.stats.blocked_frames += 1;
+        self.blocked_frames += 1;
         self.run += 1;
         if self.run < NN_RUN {
             return None;
@@ -178,7 +175,7 @@ impl<'a> Judge<'a> {
         if Some(cell) == own || g.cell_at(goal[0], goal[1]) == Some(cell) || taken {
             return None;
         }
-        self.stats.cells_blocked += 1;
+        self.cells_blocked += 1;
         Some(crate::terrain::BoxObstacle {
             center: [cx, cy, planner.terrain().height_at(cx, cy) + 0.25],
             // A little inside the cell, so its neighbours stay free.
@@ -285,6 +282,15 @@ pub fn drive_with(
     }
     let ctl = planner.params().controller;
     let mut follower = Follower::new(first.waypoints, ctl, params.stuck);
+    // A replan from where the robot is: the follower for it, or why there is no path.
+    let repair = |planner: &mut Planner, at: Pose, report: &mut DriveReport| {
+        let p = replan(planner, [at.x, at.y], report)?;
+        Ok::<_, PlanError>(if p.found {
+            Ok(Follower::new(p.waypoints, ctl, params.stuck))
+        } else {
+            Err(p.reason.unwrap_or_default())
+        })
+    };
     let judge = PredictParams {
         dt_s: dt,
         ..PredictParams::default()
@@ -311,13 +317,13 @@ pub fn drive_with(
             if k % every(1.0) == 0 {
                 if let Some(patch) = m.changed_patch() {
                     if planner.apply_patch(&patch)? > 0 {
-                        let p = replan(planner, [measured.x, measured.y], &mut report)?;
-                        if !p.found {
-                            failure =
-                                Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
-                            break;
+                        match repair(planner, measured, &mut report)? {
+                            Ok(f) => follower = f,
+                            Err(why) => {
+                                failure = Some(fail("no_path", t, measured, why));
+                                break;
+                            }
                         }
-                        follower = Follower::new(p.waypoints, ctl, params.stuck);
                     }
                 }
             }
@@ -326,12 +332,13 @@ pub fn drive_with(
             if k % every(1.0 / robot.sensors.depth_camera.rate_hz) == 0 {
                 if let Some(cell) = j.look(truth, sim.world().pose(), planner, goal) {
                     planner.add_obstacle(cell);
-                    let p = replan(planner, [measured.x, measured.y], &mut report)?;
-                    if !p.found {
-                        failure = Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
-                        break;
+                    match repair(planner, measured, &mut report)? {
+                        Ok(f) => follower = f,
+                        Err(why) => {
+                            failure = Some(fail("no_path", t, measured, why));
+                            break;
+                        }
                     }
-                    follower = Follower::new(p.waypoints, ctl, params.stuck);
                 }
             }
         }
@@ -364,12 +371,13 @@ pub fn drive_with(
                     if let Some(r) = reveal {
                         planner.reveal(truth, [measured.x, measured.y], r);
                     }
-                    let p = replan(planner, [measured.x, measured.y], &mut report)?;
-                    if !p.found {
-                        failure = Some(fail("no_path", t, measured, p.reason.unwrap_or_default()));
-                        break;
+                    match repair(planner, measured, &mut report)? {
+                        Ok(f) => follower = f,
+                        Err(why) => {
+                            failure = Some(fail("no_path", t, measured, why));
+                            break;
+                        }
                     }
-                    follower = Follower::new(p.waypoints, ctl, params.stuck);
                 }
                 FollowEvent::Stuck => {
                     failure = Some(fail(
@@ -419,7 +427,7 @@ pub fn drive_with(
     report.path.push([report.time, end.x, end.y]);
     report.failure = failure;
     report.mapped_cells = mapper.map(|m| m.map.known_cells());
-    report.network = judge_ahead.map(|j| j.stats);
+    report.network = judge_ahead.map(Judge::stats);
     Ok(report)
 }
 
@@ -427,33 +435,51 @@ pub fn drive_with(
 /// terrain, fused; what changed goes to the planner as a patch.
 struct LiveMapper {
     map: crate::mapping::ElevationMap,
-    camera: crate::robot::DepthCamera,
+    camera: Camera,
     half: [f64; 2],
+}
+
+/// The robot's depth camera in a closed-loop drive: rendered against the true terrain from
+/// the robot's true pose, with the camera's noise drawn from its own seed.
+struct Camera {
+    camera: crate::robot::DepthCamera,
     rng: rand::rngs::StdRng,
+}
+
+impl Camera {
+    fn new(robot: &crate::robot::RobotDescription, seed: u64) -> Self {
+        use rand::SeedableRng;
+        Camera {
+            camera: robot.sensors.depth_camera,
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+        }
+    }
+
+    fn shoot(&mut self, truth: &Terrain, pose: Pose, t: f64) -> crate::mapping::depth::DepthFrame {
+        use crate::mapping::depth::{depth_noise, render};
+        let cam = &self.camera;
+        render(truth, cam, pose, t, depth_noise(cam, &mut self.rng))
+    }
 }
 
 impl LiveMapper {
     fn new(truth: &Terrain, robot: &crate::robot::RobotDescription) -> Self {
-        use rand::SeedableRng;
         LiveMapper {
             map: crate::mapping::ElevationMap::new(
                 truth.bounds(),
                 robot.sensors.map_resolution_m,
                 Default::default(),
             ),
-            camera: robot.sensors.depth_camera,
+            camera: Camera::new(robot, 5),
             half: robot.chassis.half_extents(),
-            rng: rand::rngs::StdRng::seed_from_u64(5),
         }
     }
 
     /// One depth image from the robot at `pose` (its true pose), fused at `t`.
     fn look(&mut self, truth: &Terrain, pose: Pose, t: f64) {
-        use crate::mapping::depth::{depth_noise, render};
-        let cam = self.camera;
-        let frame = render(truth, &cam, pose, t, depth_noise(&cam, &mut self.rng));
-        self.map
-            .integrate(&frame.rays(pose, cam.noise_per_m2, 1), t, 1);
+        let frame = self.camera.shoot(truth, pose, t);
+        let noise = self.camera.camera.noise_per_m2;
+        self.map.integrate(&frame.rays(pose, noise, 1), t, 1);
         let at = PlanarPose {
             x: pose.x,
             y: pose.y,

@@ -81,11 +81,9 @@ impl Dataset {
     }
 
     pub fn decode(b: &[u8]) -> Result<Dataset, DataError> {
-        let (head, body) = super::split_file(b, MAGIC)
+        let (h, body): (Header, _) = super::read_file(b, MAGIC)
             .ok_or(DataError::Magic)?
             .map_err(DataError::Header)?;
-        let h: Header =
-            serde_json::from_slice(head).map_err(|e| DataError::Header(e.to_string()))?;
         if h.width == 0 || h.height == 0 || h.width * h.height > 1 << 22 {
             return Err(DataError::Header(format!(
                 "image size {} x {} is not a depth camera's",

@@ -65,17 +65,22 @@ pub fn encode_image(
     Some(out)
 }
 
-/// A file's header line and body.
-type Parts<'a> = (&'a [u8], &'a [u8]);
-
-/// The files here (dataset, model) are a 6-byte magic, one line of JSON, then binary:
-/// `(header, body)`, or `None` without the magic, `Some(Err)` without the line's end.
-fn split_file<'a>(b: &'a [u8], magic: &[u8; 6]) -> Option<Result<Parts<'a>, String>> {
+/// The files here (dataset, model) are a 6-byte magic, one line of JSON, then binary: the
+/// header read and the body, or `None` without the magic, `Some(Err)` when the header is not
+/// one line of the JSON expected.
+fn read_file<'a, H: serde::de::DeserializeOwned>(
+    b: &'a [u8],
+    magic: &[u8; 6],
+) -> Option<Result<(H, &'a [u8]), String>> {
     let rest = b.strip_prefix(magic.as_slice())?;
-    Some(match memchr::memchr(b'\n', rest) {
-        Some(nl) => Ok((&rest[..nl], &rest[nl + 1..])),
-        None => Err("no end of line after the header".into()),
-    })
+    let Some(nl) = memchr::memchr(b'\n', rest) else {
+        return Some(Err("no end of line after the header".into()));
+    };
+    Some(
+        serde_json::from_slice(&rest[..nl])
+            .map(|h| (h, &rest[nl + 1..]))
+            .map_err(|e| e.to_string()),
+    )
 }
 
 /// A file's start: `magic`, `header` as one line of JSON.

@@ -348,7 +348,8 @@ impl Net {
     /// Adds `scale * dLoss/dw` of one sample's binary cross-entropy (label `y`) to
     /// `grad`, except dense 1's weight gradient: its input and output gradient go to
     /// `dense1` for [`Net::gradient`] to add a chunk at a time (the layer's weights are most
-    /// of the network: one pass over them per chunk, not per sample). Returns the loss.
+    /// of the network: one pass over them per chunk, not per sample). Returns the loss and
+    /// the logit.
     fn backward(
         &self,
         x: &Input,
@@ -356,7 +357,7 @@ impl Net {
         scale: f32,
         grad: &mut [f32],
         dense1: &mut Vec<(Vec<f32>, Vec<f32>)>,
-    ) -> f32 {
+    ) -> (f32, f32) {
         let d = self.arch.dims();
         let l = d.layout;
         let w = &self.weights;
@@ -441,23 +442,26 @@ impl Net {
             }
         }
         dense1.push((t.x3, dz3));
-        loss
+        (loss, t.logit)
     }
 
-    /// Mean loss and its gradient over `batch` (inputs with labels), computed in chunks of
-    /// [`CHUNK`] samples on all cores and summed in a fixed order.
-    pub fn gradient(&self, batch: &[(Input, f32)]) -> (f32, Vec<f32>) {
+    /// Mean loss, samples called right (the weights' own verdicts before the step) and the
+    /// gradient over `batch` (inputs with labels), computed in chunks of [`CHUNK`] samples
+    /// on all cores and summed in a fixed order.
+    pub fn gradient(&self, batch: &[(Input, f32)]) -> (f32, usize, Vec<f32>) {
         let n = self.weights.len();
         let scale = 1.0 / batch.len().max(1) as f32;
-        let parts: Vec<(f32, Vec<f32>)> = batch
+        let parts: Vec<(f32, usize, Vec<f32>)> = batch
             .par_chunks(CHUNK)
             .map(|chunk| {
                 let mut g = vec![0f32; n];
                 let mut dense1 = Vec::with_capacity(chunk.len());
-                let loss: f32 = chunk
-                    .iter()
-                    .map(|(x, y)| self.backward(x, *y, scale, &mut g, &mut dense1))
-                    .sum();
+                let (mut loss, mut right) = (0.0, 0);
+                for (x, y) in chunk {
+                    let (l, z) = self.backward(x, *y, scale, &mut g, &mut dense1);
+                    loss += l;
+                    right += ((z >= 0.0) == (*y > 0.5)) as usize;
+                }
                 let d = self.arch.dims();
                 let w3 = d.layout.w3;
                 for o in 0..d.d {
@@ -466,16 +470,17 @@ impl Net {
                         axpy(row, dz3[o], x3);
                     }
                 }
-                (loss, g)
+                (loss, right, g)
             })
             .collect();
         let mut grad = vec![0f32; n];
-        let mut loss = 0.0;
-        for (l, g) in parts {
+        let (mut loss, mut right) = (0.0, 0);
+        for (l, r, g) in parts {
             loss += l;
+            right += r;
             axpy(&mut grad, 1.0, &g);
         }
-        (loss * scale, grad)
+        (loss * scale, right, grad)
     }
 }
 

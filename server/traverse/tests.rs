@@ -44,7 +44,7 @@ fn every_gradient_matches_finite_differences() {
             )
         })
         .collect();
-    let (_, grad) = net.gradient(&batch);
+    let (_, _, grad) = net.gradient(&batch);
     let loss = |net: &Net| -> f64 {
         batch
             .iter()

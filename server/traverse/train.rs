@@ -150,11 +150,9 @@ impl Model {
     }
 
     pub fn decode(b: &[u8]) -> Result<Model, ModelError> {
-        let (head, body) = super::split_file(b, MAGIC)
+        let (h, body): (ModelHeader, _) = super::read_file(b, MAGIC)
             .ok_or(ModelError::Magic)?
             .map_err(ModelError::Header)?;
-        let h: ModelHeader =
-            serde_json::from_slice(head).map_err(|e| ModelError::Header(e.to_string()))?;
         let a = h.arch;
         let fits = a.valid()
             && a.input[0] * a.downsample <= super::CAMERA[0]
@@ -300,20 +298,8 @@ pub fn threshold_for(p: &[f32], y: &[bool], min_tpr: f64) -> (f32, f64, f64) {
 }
 
 fn rates(p: &[f32], y: &[bool], t: f32) -> (f64, f64) {
-    let (mut tp, mut np, mut tn, mut nn) = (0, 0, 0, 0);
-    for (&p, &y) in p.iter().zip(y) {
-        if y {
-            np += 1;
-            tp += (p >= t) as usize;
-        } else {
-            nn += 1;
-            tn += (p < t) as usize;
-        }
-    }
-    (
-        tp as f64 / (np as f64).max(1.0),
-        tn as f64 / (nn as f64).max(1.0),
-    )
+    let c = Confusion::of(p, y, t);
+    (c.true_positive_rate(), c.true_negative_rate())
 }
 
 /// Mean loss and accuracy of `net` on samples `idx`.
@@ -390,11 +376,8 @@ pub fn train(
                 })
                 .collect();
             // The loss and accuracy of the weights each batch met (Keras' running figure).
-            right += b
-                .iter()
-                .filter(|(x, y)| (net.logit(x) >= 0.0) == (*y > 0.5))
-                .count();
-            let (loss, grad) = net.gradient(&b);
+            let (loss, called_right, grad) = net.gradient(&b);
+            right += called_right;
             loss_sum += loss as f64 * idx.len() as f64;
             adam.step(&mut net.weights, &grad);
         }
@@ -477,6 +460,46 @@ pub struct Confusion {
     pub false_positive: usize,
 }
 
+impl Confusion {
+    /// Scores `p` against labels `y`, traversable at or above `threshold`.
+    pub fn of(p: &[f32], y: &[bool], threshold: f32) -> Confusion {
+        let mut c = Confusion {
+            true_positive: 0,
+            false_negative: 0,
+            true_negative: 0,
+            false_positive: 0,
+        };
+        for (&p, &y) in p.iter().zip(y) {
+            match (y, p >= threshold) {
+                (true, true) => c.true_positive += 1,
+                (true, false) => c.false_negative += 1,
+                (false, false) => c.true_negative += 1,
+                (false, true) => c.false_positive += 1,
+            }
+        }
+        c
+    }
+
+    fn rate(a: usize, b: usize) -> f64 {
+        a as f64 / (a + b).max(1) as f64
+    }
+
+    pub fn accuracy(&self) -> f64 {
+        Self::rate(
+            self.true_positive + self.true_negative,
+            self.false_positive + self.false_negative,
+        )
+    }
+
+    pub fn true_positive_rate(&self) -> f64 {
+        Self::rate(self.true_positive, self.false_negative)
+    }
+
+    pub fn true_negative_rate(&self) -> f64 {
+        Self::rate(self.true_negative, self.false_positive)
+    }
+}
+
 /// The area under the ROC curve of scores `p` for labels `y` (the Mann-Whitney U: ties
 /// count half).
 pub fn roc_auc(p: &[f32], y: &[bool]) -> f64 {
@@ -508,21 +531,7 @@ pub fn evaluate(model: &Model, data: &Dataset) -> Result<Evaluation, SizeError> 
         .map(|i| model.net.predict(&e.input(i)))
         .collect();
     let y: Vec<bool> = e.labels.iter().map(|&l| l > 0.5).collect();
-    let mut c = Confusion {
-        true_positive: 0,
-        false_negative: 0,
-        true_negative: 0,
-        false_positive: 0,
-    };
-    for (&p, &y) in p.iter().zip(&y) {
-        match (y, p >= model.threshold) {
-            (true, true) => c.true_positive += 1,
-            (true, false) => c.false_negative += 1,
-            (false, false) => c.true_negative += 1,
-            (false, true) => c.false_positive += 1,
-        }
-    }
-    let rate = |a: usize, b: usize| a as f64 / (a + b).max(1) as f64;
+    let c = Confusion::of(&p, &y, model.threshold);
     // Single-sample latency, as the server runs it: one frame at a time on one thread.
     let mut times: Vec<f64> = (0..e.labels.len().min(200))
         .map(|i| {
@@ -540,12 +549,9 @@ pub fn evaluate(model: &Model, data: &Dataset) -> Result<Evaluation, SizeError> 
     };
     Ok(Evaluation {
         samples: y.len(),
-        accuracy: rate(
-            c.true_positive + c.true_negative,
-            c.false_positive + c.false_negative,
-        ),
-        true_positive_rate: rate(c.true_positive, c.false_negative),
-        true_negative_rate: rate(c.true_negative, c.false_positive),
+        accuracy: c.accuracy(),
+        true_positive_rate: c.true_positive_rate(),
+        true_negative_rate: c.true_negative_rate(),
         roc_auc: roc_auc(&p, &y),
         confusion: c,
         inference_ms_median: q(0.5),
