@@ -106,13 +106,25 @@ pub async fn run_with_pad(
         Some((planning, plan_rx)),
         stop_rx.clone(),
     );
+    // Every prediction compared with what the robot then did; the next ones carry the
+    // figure.
+    let (trust_tx, trust_rx) = watch::channel(None);
     let predict_task = runtime::predict::spawn(
         predictors.clone(),
         control.state(),
         LiveParams::default(),
         pred_tx,
+        trust_rx,
         stop_rx.clone(),
     );
+    let trust_task = runtime::trust::spawn(runtime::trust::TrustParts {
+        predictions: predictions.clone(),
+        state: control.state(),
+        predictors: predictors.clone(),
+        out: trust_tx,
+        params: Default::default(),
+        shutdown: stop_rx.clone(),
+    });
     let map = live.map(|(map, _)| {
         let (tiles_tx, _) = tokio::sync::broadcast::channel(64);
         let task = runtime::mapping::spawn(runtime::mapping::MapperParts {
@@ -296,6 +308,7 @@ pub async fn run_with_pad(
     drop(stop_rx);
     let _ = control_task.await;
     let _ = predict_task.await;
+    let _ = trust_task.await;
     if let Some((_, _, t)) = map {
         let _ = t.await;
     }
@@ -362,7 +375,7 @@ fn live_map(
 pub fn embedded_robot(config: &ServeConfig) -> anyhow::Result<SimRobot> {
     SimRobot::new(
         config.terrain.clone(),
-        config.robot.clone(),
+        config.sim_robot.clone(),
         config.sim,
         config.start,
     )

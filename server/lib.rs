@@ -18,6 +18,8 @@
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
 //! - [`traverse`]: the traversability network (seed 4.6): depth image and attitude in,
 //!   "can it drive the next metre" out; trained on physics, by hand on the CPU.
+//! - [`calibrate`]: fitting a robot description to recorded drives by the predictor's own
+//!   errors; the error statistics the live trust figure shares.
 //!
 //! Experiments, on the engines:
 //! - [`lab`]: closed-loop drives, the tracking experiment, the prediction evaluation,
@@ -37,6 +39,7 @@
 //! - [`cli`]: the commands `main.rs` dispatches to, with their exit codes.
 //! - [`lograte`]: rate-limited log lines for what network peers keep doing.
 
+pub mod calibrate;
 pub mod classify;
 pub mod control;
 pub mod estimate;

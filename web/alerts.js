@@ -37,8 +37,35 @@ export function updatePrediction() {
     ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms${p.delay_ms != null ? ` (link delay ${ms(p.delay_ms)} ms each way)` : ""}`
     : "";
 
+  updateTrust(p && p.trust);
+
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
+}
+
+// A distance for people: centimetres under a metre.
+const dist = (m) => (m < 1 ? `${Math.round(m * 100)} cm` : `${m.toFixed(1)} m`);
+
+// The trust figure: how far 3 s predictions landed from where the robot went (the 95th
+// percentile over the last minute); amber when the model does not match the robot.
+export function updateTrust(trust) {
+  const el = $("pred-trust");
+  const e = trust && trust.errors;
+  if (!e || !e.n || e.p95_3s_m == null) {
+    el.dataset.trust = "none";
+    el.textContent = "trust: not yet measured (each prediction is checked 3 s later)";
+    return;
+  }
+  const within = `3 s predictions land within ${dist(e.p95_3s_m)}`;
+  el.dataset.trust = trust.mismatch ? "mismatch" : "ok";
+  el.textContent = trust.mismatch
+    ? `${within}: the model does not match this robot; calibrate`
+    : `${within} (median ${dist(e.median_3s_m)}, ${e.n} checked)`;
+  el.title = `Predictions checked against where the robot went, over the last ${Math.round(trust.window_s)} s (${e.n}; ` +
+    `${trust.replayed} replayed under the commands really given): median / 95th percentile ` +
+    `${dist(e.median_1s_m)} / ${dist(e.p95_1s_m)} at 1 s, ${dist(e.median_2s_m)} / ${dist(e.p95_2s_m)} at 2 s, ` +
+    `${dist(e.median_3s_m)} / ${dist(e.p95_3s_m)} at 3 s.` +
+    (trust.mismatch ? " Calibrate: record a drive and run tracksight calibrate (README, Calibrating a robot)." : "");
 }
 
 // The headline holds for a second unless it gets worse (headline.js).

@@ -4,6 +4,7 @@
 //! the work failed (exit 1), and [`CliError`] names the command. `main.rs` only parses,
 //! starts tracing and exits with the code.
 
+mod calibrate;
 mod health;
 mod terrain;
 pub mod traversability;
@@ -80,12 +81,28 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             traversability::name(&command),
             traversability::run(&command),
         ),
+        Some(Command::Calibrate(a)) => ("tracksight calibrate", calibrate::calibrate(&a)),
+        Some(Command::Simulate(a)) => ("tracksight simulate", calibrate::simulate(&a)),
         Some(Command::Replay(a)) => ("tracksight replay", replay(&a)),
         Some(Command::SimRobot(a)) => ("tracksight sim-robot", sim_robot(&a)),
         Some(Command::Recover(a)) => ("tracksight recover", recover(&a)),
         Some(Command::Health(a)) => ("tracksight health", health::run(&a)),
     };
     r.map_err(|f| named(name, f))
+}
+
+/// One progress line on stderr, redrawn in place on a terminal.
+fn progress_line(text: &str, done: bool) {
+    use std::io::Write;
+    let mut e = std::io::stderr().lock();
+    let _ = write!(e, "\r\x1b[2K{text}{}", if done { "\n" } else { "" });
+    let _ = e.flush();
+}
+
+fn bar(done: usize, total: usize) -> String {
+    let w = 24;
+    let k = (done * w).checked_div(total).unwrap_or(w).min(w);
+    format!("[{}{}]", "#".repeat(k), "-".repeat(w - k))
 }
 
 fn serve(args: crate::config::ServeArgs) -> Result<(), Fail> {

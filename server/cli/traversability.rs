@@ -1,13 +1,12 @@
 //! `tracksight traversability ...`: collect physics-labelled samples, train the network,
 //! score it (seed 4.6).
 
-use super::{one_shot, Fail};
+use super::{bar, one_shot, progress_line, Fail};
 use crate::config::traversability::{
     ArchKind, CollectArgs, EvaluateArgs, TrainArgs, TraversabilityCommand,
 };
 use crate::lab::traversability as lab;
 use crate::traverse::{data, train, Arch, Dataset, Model};
-use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -25,19 +24,6 @@ pub fn run(command: &TraversabilityCommand) -> Result<(), Fail> {
         TraversabilityCommand::Train(a) => train_cmd(a),
         TraversabilityCommand::Evaluate(a) => evaluate(a),
     }
-}
-
-/// One progress line on stderr, redrawn in place on a terminal.
-fn progress_line(text: &str, done: bool) {
-    let mut e = std::io::stderr().lock();
-    let _ = write!(e, "\r\x1b[2K{text}{}", if done { "\n" } else { "" });
-    let _ = e.flush();
-}
-
-fn bar(done: usize, total: usize) -> String {
-    let w = 24;
-    let k = (done * w).checked_div(total).unwrap_or(w).min(w);
-    format!("[{}{}]", "#".repeat(k), "-".repeat(w - k))
 }
 
 fn collect(a: &CollectArgs) -> Result<(), Fail> {

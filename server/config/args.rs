@@ -51,6 +51,15 @@ pub enum Command {
         #[command(subcommand)]
         command: TerrainCommand,
     },
+    /// Fit the robot description to recorded drives (CSV or MCAP) by the predictor's own
+    /// errors 1, 2 and 3 s ahead; writes the fitted description and prints {"params",
+    /// "held_out": {"before", "after"}, "check", "fit", "coverage_s", "drives",
+    /// "evaluations", "compute_s"}.
+    Calibrate(super::calibrate::CalibrateArgs),
+    /// Drive the simulated robot through a script of [duration_s, v, w] segments, as fast
+    /// as possible, and write the terrain CSV with the commands (a drive to calibrate
+    /// from); prints {"out", "samples", "duration_s", "final_pose"}.
+    Simulate(super::calibrate::SimulateArgs),
     /// Traversability at a glance (seed 4.6): collect physics-labelled samples, train and
     /// score the depth + attitude network.
     Traversability {
@@ -455,6 +464,11 @@ pub struct ServeArgs {
     /// Robot: a built-in name (storm) or a robot description JSON file.
     #[arg(long, value_name = "R")]
     pub robot: Option<String>,
+    /// The embedded simulated robot's own description (default: --robot's): a robot that
+    /// is not the predictor's model, to see how far its predictions can be trusted (the
+    /// Prediction card's trust figure) and to calibrate from.
+    #[arg(long, value_name = "R")]
+    pub sim_robot: Option<String>,
     /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
     /// Default: the terrain's own start, else its centre.
     #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]

@@ -8,6 +8,7 @@
 //! - [`load`]: loading terrains, robots, terrain models and EKF parameters.
 
 pub mod args;
+pub mod calibrate;
 pub mod load;
 pub mod traversability;
 
@@ -394,6 +395,8 @@ pub struct ServeConfig {
     pub bind: SocketAddr,
     pub terrain: Arc<Terrain>,
     pub robot: Arc<RobotDescription>,
+    /// The embedded simulated robot's description (`--sim-robot`, else `robot`).
+    pub sim_robot: Arc<RobotDescription>,
     pub start: PlanarPose,
     pub control: ControlParams,
     pub sim: SimParams,
@@ -424,17 +427,7 @@ impl ServeArgs {
     pub fn check(&self) -> Result<ServeConfig, ConfigError> {
         let terrain = load_terrain(self.terrain.as_deref().unwrap_or(DEFAULT_TERRAIN))?;
         let robot = load_robot(self.robot.as_deref().unwrap_or("storm"))?;
-        let start = self.start.unwrap_or_else(|| match terrain.start {
-            Some([x, y, yaw]) => PlanarPose { x, y, yaw },
-            None => {
-                let c = terrain.center();
-                PlanarPose {
-                    x: c[0],
-                    y: c[1],
-                    yaw: 0.0,
-                }
-            }
-        });
+        let start = self.start.unwrap_or_else(|| terrain.start_pose());
         if !terrain.contains(start.x, start.y) {
             let b = terrain.bounds();
             return Err(ConfigError(format!(
@@ -521,6 +514,13 @@ impl ServeArgs {
             bridge: BridgeChoice::parse(self)?,
             bind: self.bind,
             terrain: Arc::new(terrain),
+            sim_robot: match &self.sim_robot {
+                Some(r) => Arc::new(
+                    load_robot(r)
+                        .map_err(|e| ConfigError(e.0.replacen("--robot", "--sim-robot", 1)))?,
+                ),
+                None => robot.clone(),
+            },
             robot,
             start,
             control: ControlParams {

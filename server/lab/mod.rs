@@ -8,10 +8,12 @@
 //! - [`eval`]: how well the predictor foresees what the simulated robot does.
 //! - [`collect`]: labelled drives over each material for the terrain classifier.
 //! - [`study`]: the feature study of seed 6.3.1 (Table 6.1, Fig. 6.1).
+//! - [`script`]: scripted open-loop drives recorded with their commands (`simulate`).
 
 pub mod collect;
 pub mod drive;
 pub mod eval;
+pub mod script;
 pub mod study;
 pub mod tracking;
 pub mod traversability;

@@ -135,6 +135,9 @@ pub struct RobotWorld {
     chassis: RigidBodyHandle,
     /// Friction cap from the motor torque limit.
     max_mu: f64,
+    /// The ground under this robot's tracks: each of the terrain's regions, then the
+    /// default ground (the terrain's materials with the robot's [`Grip`](crate::robot::Grip)).
+    surfaces: Arc<[crate::terrain::Surface]>,
     /// Principal moments of inertia of the body (body axes).
     inertia: [f64; 3],
     /// Per track contact sphere while it grips the ground: its last contact point, belt
@@ -169,6 +172,7 @@ impl Clone for RobotWorld {
             terrain: self.terrain.clone(),
             chassis: self.chassis,
             max_mu: self.max_mu,
+            surfaces: self.surfaces.clone(),
             inertia: self.inertia,
             anchors: self.anchors.clone(),
             track_mps: self.track_mps,
@@ -247,7 +251,7 @@ impl RobotWorld {
             .build();
         let chassis = bodies.insert(body);
         let r = robot.tracks.sprocket_diameter_m / 2.0;
-        let half_sep = robot.track_separation_m() / 2.0;
+        let half_sep = robot.geometric_separation_m() / 2.0;
         let mut index = 0u128;
         for x in robot.contact_xs_m() {
             for (side, y) in [(Part::LeftTrack, half_sep), (Part::RightTrack, -half_sep)] {
@@ -274,6 +278,14 @@ impl RobotWorld {
         let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
         let inertia_f64 = [inertia.x as f64, inertia.y as f64, inertia.z as f64];
         let robot_contacts = robot.tracks.contact_points;
+        let surfaces = terrain
+            .regions
+            .iter()
+            .map(|r| robot.grip_on(&r.material).apply(r.surface))
+            .chain(std::iter::once(robot.grip_on("default").apply(
+                crate::terrain::Surface::coulomb(terrain.default_friction),
+            )))
+            .collect();
         Ok(RobotWorld {
             robot,
             params,
@@ -291,6 +303,7 @@ impl RobotWorld {
             terrain,
             chassis,
             max_mu,
+            surfaces,
             inertia: inertia_f64,
             anchors: vec![None; 2 * robot_contacts],
             track_mps: [0.0; 2],
@@ -372,7 +385,7 @@ impl RobotWorld {
         let roll = ((left - right) / (2.0 * half_w)).atan();
         let rot = Rotation::from_euler(EulerRot::ZYX, at.yaw as f32, pitch as f32, roll as f32);
         // Lowest body height at which no track contact point is below the ground.
-        let half_sep = self.robot.track_separation_m() / 2.0;
+        let half_sep = self.robot.geometric_separation_m() / 2.0;
         let mut z = f64::NEG_INFINITY;
         for x in self.robot.contact_xs_m() {
             for y in [-half_sep, half_sep] {
@@ -474,9 +487,13 @@ impl RobotWorld {
             let out_of_ground = if track_first { -n } else { n };
             let center = to_na(self.colliders[track].translation());
             let point = center - out_of_ground * radius;
+            let default_ground = self.surfaces.len() - 1;
             let surface = match other {
-                Some(Part::Ground) => self.terrain.surface_at(point.x, point.y),
-                _ => crate::terrain::Surface::coulomb(self.terrain.default_friction),
+                Some(Part::Ground) => {
+                    let k = self.terrain.region_index_at(point.x, point.y);
+                    self.surfaces[k.unwrap_or(default_ground)]
+                }
+                _ => self.surfaces[default_ground],
             };
             let mu = surface.friction.min(self.max_mu);
             let side = Part::of(self.colliders[track].user_data);
@@ -492,7 +509,7 @@ impl RobotWorld {
                 continue;
             }
             let k = (self.colliders[track].user_data >> 8) as usize;
-            let belt = -along * (speed / len);
+            let belt = -along * (speed * self.robot.tracks.speed_gain / len);
             // A gripping contact's slip since it gripped is pulled back (Baumgarte, 20 % a
             // step): the track's material under it must not move over the ground.
             let slip = match self.anchors.get(k).copied().flatten() {

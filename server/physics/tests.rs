@@ -164,7 +164,8 @@ fn turning_in_place_slips_as_coulomb_friction_predicts() {
             (total - 9.0 * 9.81).abs() < 3.0,
             "contacts carry the robot's weight: {total} N"
         );
-        let loaded = crate::robot::coulomb_turn_ratio_loaded(&xs, &ns, robot.track_separation_m());
+        let loaded =
+            crate::robot::coulomb_turn_ratio_loaded(&xs, &ns, robot.geometric_separation_m());
         eprintln!("mu {mu} w {w_cmd}: ratio {ratio:.3}; Coulomb: {loaded:.3} for these loads, {expected:.3} for equal loads");
         assert!(
             (ratio - loaded).abs() < 0.02,
@@ -366,4 +367,54 @@ fn ground_that_cannot_be_meshed_is_an_error_not_a_flat_plane() {
         crate::predict::Verdict::of_placement(&e),
         crate::predict::Verdict::Unknown
     );
+}
+
+/// Where STORM changed by `change` ends after `seconds` of `cmd` from (2, 4) heading +x.
+fn after(change: impl Fn(&mut RobotDescription), cmd: Twist, seconds: f64) -> Pose {
+    let mut r = RobotDescription::storm();
+    change(&mut r);
+    let mut w = RobotWorld::new(
+        flat(0.8),
+        Arc::new(r),
+        PhysicsParams::default(),
+        PlanarPose {
+            x: 2.0,
+            y: 4.0,
+            yaw: 0.0,
+        },
+    )
+    .unwrap();
+    run(&mut w, cmd, seconds);
+    w.pose()
+}
+
+#[test]
+fn the_calibrated_fields_change_how_the_robot_answers_commands() {
+    let cmd = Twist::new(0.4, 0.0);
+    let base = after(|_| {}, cmd, 2.0);
+    // Tracks that creep 10 % over their motor speed go 10 % further.
+    let fast = after(|r| r.tracks.speed_gain = 1.1, cmd, 2.0);
+    let ratio = (fast.x - 2.0) / (base.x - 2.0);
+    assert!((ratio - 1.1).abs() < 0.02, "{ratio}");
+    // A drive whose Eq. 5.3 uses a wider separation turns faster for the same command.
+    let turn = Twist::new(0.0, 0.8);
+    let yaw0 = after(|_| {}, turn, 1.5).yaw;
+    let wide = after(|r| r.tracks.separation_m = Some(0.276), turn, 1.5).yaw;
+    assert!((wide / yaw0 - 1.2).abs() < 0.05, "{wide} {yaw0}");
+    // Tracks that grip harder across than along resist the turn.
+    let lateral = after(
+        |r| {
+            r.grip.insert(
+                "default".into(),
+                crate::robot::Grip {
+                    lateral_scale: 2.0,
+                    ..Default::default()
+                },
+            );
+        },
+        turn,
+        1.5,
+    )
+    .yaw;
+    assert!(lateral < 0.8 * yaw0, "{lateral} {yaw0}");
 }

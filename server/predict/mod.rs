@@ -398,6 +398,56 @@ impl Predictor {
         }
     }
 
+    /// Rolls the robot out from `start` under a schedule of commands instead of one held
+    /// command: `commands` are `(t, cmd)` from the start, ascending, each in force from its
+    /// time until the next (the first also before its time); returns the pose at each of the ascending times `at` (s, from the
+    /// start). How calibration and the live trust figure replay what the robot was told.
+    /// No failure is judged and no budget applies.
+    pub fn follow(
+        &self,
+        start: &StartState,
+        commands: &[(f64, Twist)],
+        at: &[f64],
+    ) -> Result<Vec<Pose>, PlaceError> {
+        let dt = self.params.dt_s;
+        let robot = self.template.robot().clone();
+        let mut world = self.template.clone();
+        world.set_state(
+            PlanarPose {
+                x: start.pose.x,
+                y: start.pose.y,
+                yaw: start.pose.yaw,
+            },
+            start.twist,
+            start.track_mps,
+        )?;
+        let mut out = Vec::with_capacity(at.len());
+        let mut next = 0;
+        let mut step = 0usize;
+        let mut pose = world.pose();
+        for &t in at {
+            let until = (t / dt).round().max(0.0) as usize;
+            while step < until {
+                // The command in force over this step: the one in force at its middle, so
+                // that the step's quantisation neither delays nor advances commands on
+                // average.
+                let now = (step as f64 + 0.5) * dt;
+                while next + 1 < commands.len() && commands[next + 1].0 <= now {
+                    next += 1;
+                }
+                let cmd = commands
+                    .get(next)
+                    .and_then(|&(_, c)| robot.limits.clamp(c))
+                    .unwrap_or(Twist::ZERO);
+                world.step(cmd);
+                step += 1;
+                pose = world.pose();
+            }
+            out.push(pose);
+        }
+        Ok(out)
+    }
+
     /// Where the footprint at `pose` is on unobserved ground (the first of its centre, edge
     /// midpoints and corners that is), on a live map.
     fn unmapped_at(&self, t: f64, pose: &Pose, half: [f64; 2]) -> Option<Failure> {

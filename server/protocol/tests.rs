@@ -157,6 +157,7 @@ fn with_no_prediction_an_unknown_one_with_no_path() {
 fn a_live_prediction_on_the_wire() {
     let p = Arc::new(LivePrediction {
         t: 3.0,
+        robot_t: 0.0,
         state_seq: 5,
         prediction: Prediction {
             verdict: Verdict::Tipover,
@@ -176,6 +177,9 @@ fn a_live_prediction_on_the_wire() {
         assist: None,
         lead_s: 0.0,
         delay_ms: None,
+        trust: None,
+        start: Default::default(),
+        correction: None,
     });
     let (pm, am) = prediction_messages(Some(&p));
     let v = wire(&pm);

@@ -6,6 +6,7 @@
 
 use crate::geom::Twist;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// The robot the embedded default runs: the seed's STORM.
 pub const DEFAULT_ROBOT_JSON: &str = include_str!("../../assets/robots/storm.json");
@@ -65,6 +66,64 @@ pub struct Tracks {
     pub response_time_s: f64,
     /// Ground contact points simulated per track (spread along the contact length).
     pub contact_points: usize,
+    /// The track separation `L` of Eq. 5.3 with which the robot's drive turns a yaw-rate
+    /// command into track speeds, and its odometry turns them back (m). Default the
+    /// geometric one, `chassis.width_m - tracks.width_m`, where the simulated contacts
+    /// always sit. `tracksight calibrate` fits it as the *effective* separation: a robot
+    /// that turns less than the model for the same command gets a smaller one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub separation_m: Option<f64>,
+    /// The tracks' ground speed per unit of motor speed (default 1): sprockets whose
+    /// effective diameter is not the nominal one, tracks that creep. The encoders still
+    /// read the motor speed.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub speed_gain: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
+/// How this robot's tracks grip one of the terrain's materials, as factors on the terrain
+/// file's figures (a rubber track grips vinyl better than the file's generic vinyl).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Grip {
+    /// Multiplies the material's friction (default 1).
+    #[serde(default = "one")]
+    pub friction_scale: f64,
+    /// Multiplies the material's lateral ratio, the friction across the track (default 1):
+    /// above 1 the robot resists turning more.
+    #[serde(default = "one")]
+    pub lateral_scale: f64,
+    /// Added to the material's deformation resistance (default 0).
+    #[serde(default)]
+    pub extra_resistance: f64,
+}
+
+impl Default for Grip {
+    fn default() -> Self {
+        Self {
+            friction_scale: 1.0,
+            lateral_scale: 1.0,
+            extra_resistance: 0.0,
+        }
+    }
+}
+
+impl Grip {
+    /// The material `surface` under this robot's tracks.
+    pub fn apply(&self, surface: crate::terrain::Surface) -> crate::terrain::Surface {
+        crate::terrain::Surface {
+            friction: surface.friction * self.friction_scale,
+            lateral: surface.lateral * self.lateral_scale,
+            resistance: surface.resistance + self.extra_resistance,
+        }
+    }
 }
 
 /// Command and safety limits.
@@ -169,6 +228,10 @@ pub struct RobotDescription {
     pub tracks: Tracks,
     pub limits: Limits,
     pub sensors: Sensors,
+    /// Per material name (`default`: the ground outside every region), how this robot's
+    /// tracks grip it; materials not listed are as the terrain file says.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub grip: BTreeMap<String, Grip>,
 }
 
 /// Sprocket angular speeds (rad/s) of Eq. 5.3.
@@ -324,6 +387,35 @@ impl RobotDescription {
                 "expected at most 1000 Hz".into(),
             ));
         }
+        if let Some(l) = self.tracks.separation_m {
+            let most = 3.0 * self.chassis.width_m;
+            if !(l.is_finite() && l > 0.0 && l <= most) {
+                return Err(bad(
+                    "tracks.separation_m",
+                    format!("{l} (expected above 0 and at most {most:.2} m, three chassis widths)"),
+                ));
+            }
+        }
+        if !(self.tracks.speed_gain.is_finite() && (0.5..=2.0).contains(&self.tracks.speed_gain)) {
+            return Err(bad(
+                "tracks.speed_gain",
+                format!("{} (expected 0.5 to 2)", self.tracks.speed_gain),
+            ));
+        }
+        for (name, g) in &self.grip {
+            for (field, v, lo, hi) in [
+                ("friction_scale", g.friction_scale, 0.05, 10.0),
+                ("lateral_scale", g.lateral_scale, 0.05, 10.0),
+                ("extra_resistance", g.extra_resistance, 0.0, 2.0),
+            ] {
+                if !(v.is_finite() && v >= lo && v <= hi) {
+                    return Err(bad(
+                        &format!("grip.{name}.{field}"),
+                        format!("{v} (expected {lo} to {hi})"),
+                    ));
+                }
+            }
+        }
         let reach = self.limits.max_linear_mps
             + self.limits.max_angular_rps * self.track_separation_m() / 2.0;
         if self.tracks.max_speed_mps < self.limits.max_linear_mps {
@@ -335,9 +427,22 @@ impl RobotDescription {
         Ok(())
     }
 
-    /// Distance between the track centrelines: `L` of Eq. 5.3.
+    /// `L` of Eq. 5.3: `tracks.separation_m`, by default the geometric separation.
     pub fn track_separation_m(&self) -> f64 {
+        self.tracks
+            .separation_m
+            .unwrap_or_else(|| self.geometric_separation_m())
+    }
+
+    /// Distance between the track centrelines (the chassis width less one track's): where
+    /// the tracks touch the ground.
+    pub fn geometric_separation_m(&self) -> f64 {
         self.chassis.width_m - self.tracks.width_m
+    }
+
+    /// How the tracks grip `material` (`default` outside every region).
+    pub fn grip_on(&self, material: &str) -> Grip {
+        self.grip.get(material).copied().unwrap_or_default()
     }
 
     /// Eq. 5.3: sprocket speeds `[(2V - wL)/D, (2V + wL)/D]` for a unicycle command.
@@ -381,7 +486,7 @@ impl RobotDescription {
     /// The yaw rate a Coulomb-friction model of this robot reaches when turning in place,
     /// as a fraction of the no-slip rate of Eq. 5.3 (see [`coulomb_turn_ratio`]).
     pub fn expected_turn_ratio(&self) -> f64 {
-        coulomb_turn_ratio(&self.contact_xs_m(), self.track_separation_m())
+        coulomb_turn_ratio(&self.contact_xs_m(), self.geometric_separation_m())
     }
 }
 

@@ -22,6 +22,7 @@ mod supervise;
 #[cfg(test)]
 mod tests;
 pub mod traversability;
+pub mod trust;
 pub mod types;
 
 pub use self::core::{Core, Request};

@@ -84,6 +84,8 @@ impl Alert {
 pub struct LivePrediction {
     /// Server time (s) of the state the prediction started from.
     pub t: f64,
+    /// Robot clock (s) of the measurement it started from.
+    pub robot_t: f64,
     /// Sequence of the robot state it started from.
     pub state_seq: u64,
     #[serde(flatten)]
@@ -99,6 +101,37 @@ pub struct LivePrediction {
     pub lead_s: f64,
     /// The link's one-way delay, half the measured round trip (ms), if measured.
     pub delay_ms: Option<f64>,
+    /// How far the last minute's predictions landed from where the robot went
+    /// ([`super::trust`]); null until some have been compared.
+    pub trust: Option<Arc<super::trust::Trust>>,
+    /// The state it started from, and the ADRC correction it predicted with.
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub start: StartState,
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub correction: Option<crate::predict::Correction>,
+}
+
+impl LivePrediction {
+    /// `prediction` from `start` with nothing around it (no suggestion, assist, lead or
+    /// trust figure): for tests and benchmarks.
+    pub fn plain(robot_t: f64, prediction: Prediction, start: StartState) -> LivePrediction {
+        LivePrediction {
+            t: robot_t,
+            robot_t,
+            state_seq: 1,
+            alert: Alert::from_prediction(&prediction),
+            prediction,
+            suggestion: None,
+            assist: None,
+            lead_s: 0.0,
+            delay_ms: None,
+            trust: None,
+            start,
+            correction: None,
+        }
+    }
 }
 
 /// Where the robot will be when the command decided on this prediction reaches it: the
@@ -273,11 +306,13 @@ pub fn assist_command(
 }
 
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
+/// Each prediction carries the latest `trust` figure.
 pub fn spawn(
     predictors: watch::Receiver<Arc<Predictor>>,
     mut state: watch::Receiver<RobotState>,
     params: LiveParams,
     tx: watch::Sender<Option<Arc<LivePrediction>>>,
+    trust: watch::Receiver<Option<Arc<super::trust::Trust>>>,
     mut shutdown: watch::Receiver<bool>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
@@ -347,6 +382,7 @@ pub fn spawn(
                 });
                 (prediction, alert, suggestion, assist)
             });
+            let correction = st.correction;
             let Ok((prediction, alert, suggestion, assist)) = job.await else {
                 tracing::error!("prediction task failed");
                 continue;
@@ -354,6 +390,7 @@ pub fn spawn(
             last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
             tx.send_replace(Some(Arc::new(LivePrediction {
                 t: st.t,
+                robot_t: st.robot_t,
                 state_seq: st.seq,
                 prediction,
                 alert,
@@ -361,6 +398,9 @@ pub fn spawn(
                 assist,
                 lead_s: lead,
                 delay_ms: st.rtt_ms.map(|r| r / 2.0),
+                trust: trust.borrow().clone(),
+                start,
+                correction,
             })));
         }
     })

@@ -352,6 +352,7 @@ fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> {
     };
     Arc::new(LivePrediction {
         t,
+        robot_t: 0.0,
         state_seq: 0,
         prediction: p(cmd),
         alert: Alert {
@@ -363,6 +364,9 @@ fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> {
         assist: Some(assist),
         lead_s: 0.0,
         delay_ms: None,
+        trust: None,
+        start: Default::default(),
+        correction: None,
     })
 }
 

@@ -613,9 +613,23 @@ impl Terrain {
         Some(cut)
     }
 
+    /// Where a robot starts by default: the file's `start`, else the centre heading +x.
+    pub fn start_pose(&self) -> crate::geom::PlanarPose {
+        let [x, y, yaw] = self.start.unwrap_or_else(|| {
+            let c = self.center();
+            [c[0], c[1], 0.0]
+        });
+        crate::geom::PlanarPose { x, y, yaw }
+    }
+
     /// The region whose material covers (x, y), if any (the last listed wins).
     pub fn region_at(&self, x: f64, y: f64) -> Option<&Region> {
-        self.regions.iter().rev().find(|r| r.contains(x, y))
+        self.region_index_at(x, y).map(|k| &self.regions[k])
+    }
+
+    /// The index in `regions` of [`region_at`](Self::region_at)'s region.
+    pub fn region_index_at(&self, x: f64, y: f64) -> Option<usize> {
+        self.regions.iter().rposition(|r| r.contains(x, y))
     }
 
     /// Coulomb friction of the ground at (x, y).

@@ -397,3 +397,4 @@ mod livemap;
 mod operator;
 mod panels;
 mod traversability;
+mod trust;

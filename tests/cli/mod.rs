@@ -738,5 +738,6 @@ fn health_says_whether_the_server_answers_healthy() {
     assert_eq!(bad.status.code(), Some(2));
 }
 
+mod calibrate;
 mod recording;
 mod traversability;

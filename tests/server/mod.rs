@@ -39,5 +39,6 @@ mod ground;
 mod mapping;
 mod record;
 mod traversability;
+mod trust;
 
 pub(crate) use control::drives_at_speed_and_stops_on_the_deadman;

@@ -1,0 +1,750 @@
+//! Calibration (`tracksight calibrate`): fitting a robot description to the robot you have,
+//! from its recorded drives.
+//!
+//! The fit minimises the error of the predictor itself: start points every second along
+//! the drives, each rolled out under the commands that were really given
+//! ([`Predictor::follow`]), compared with where the robot was 1, 2 and 3 s later
+//! ([`rollout`]). The parameters are the description's that govern how the robot answers
+//! commands ([`Knob`]); they are searched in log space (a factor on the base value) by
+//! Nelder-Mead (`argmin`), which needs no gradient of a physics simulation. A weak prior
+//! holds a parameter the drives do not show at its base value; the uncertainty of each
+//! comes from the Gauss-Newton curvature at the optimum with the errors of overlapping
+//! rollouts counted together (a cluster-robust sandwich). The last quarter of each drive,
+//! and whole `--held-out` drives, are kept out of the fit and report before and after.
+//!
+//! Synchronous and pure: the caller reads the files and shows progress.
+
+pub mod rollout;
+
+use crate::classify::data::Drive;
+use crate::predict::{PredictParams, Predictor};
+use crate::robot::RobotDescription;
+use crate::terrain::Terrain;
+use argmin::core::{CostFunction, Executor};
+use argmin::solver::neldermead::NelderMead;
+use rayon::prelude::*;
+use rollout::{ErrorStats, Layout, Part, Rollout, RolloutError};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// A kind of parameter calibration can fit (`--fit`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum)]
+pub enum KnobKind {
+    /// `tracks.separation_m`: the effective track separation (how the robot turns).
+    Separation,
+    /// `tracks.response_time_s`: the motors' time constant.
+    ResponseTime,
+    /// `tracks.speed_gain`: ground speed per motor speed.
+    SpeedGain,
+    /// `grip.<material>.friction_scale`, per material the drives cover.
+    Friction,
+    /// `grip.<material>.lateral_scale`, per material the drives cover.
+    Lateral,
+    /// `grip.<material>.extra_resistance`, per material the drives cover.
+    Resistance,
+}
+
+/// One fitted parameter.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Knob {
+    pub kind: KnobKind,
+    /// For the grip kinds: the material (`default` outside every region).
+    pub material: Option<String>,
+}
+
+impl Knob {
+    pub fn new(kind: KnobKind) -> Knob {
+        Knob {
+            kind,
+            material: None,
+        }
+    }
+
+    fn on(kind: KnobKind, material: &str) -> Knob {
+        Knob {
+            kind,
+            material: Some(material.to_string()),
+        }
+    }
+
+    /// The robot description field it sets, as its documentation names it.
+    pub fn field(&self) -> String {
+        let m = self.material.as_deref().unwrap_or("default");
+        match self.kind {
+            KnobKind::Separation => "tracks.separation_m".into(),
+            KnobKind::ResponseTime => "tracks.response_time_s".into(),
+            KnobKind::SpeedGain => "tracks.speed_gain".into(),
+            KnobKind::Friction => format!("grip.{m}.friction_scale"),
+            KnobKind::Lateral => format!("grip.{m}.lateral_scale"),
+            KnobKind::Resistance => format!("grip.{m}.extra_resistance"),
+        }
+    }
+
+    /// Searched as a factor on the base (log space), or (resistance) additively.
+    fn multiplicative(&self) -> bool {
+        self.kind != KnobKind::Resistance
+    }
+
+    pub fn get(&self, r: &RobotDescription) -> f64 {
+        let grip = || r.grip_on(self.material.as_deref().unwrap_or("default"));
+        match self.kind {
+            KnobKind::Separation => r.track_separation_m(),
+            KnobKind::ResponseTime => r.tracks.response_time_s,
+            KnobKind::SpeedGain => r.tracks.speed_gain,
+            KnobKind::Friction => grip().friction_scale,
+            KnobKind::Lateral => grip().lateral_scale,
+            KnobKind::Resistance => grip().extra_resistance,
+        }
+    }
+
+    /// The range the description accepts (and physics makes sense of).
+    fn bounds(&self, r: &RobotDescription) -> (f64, f64) {
+        match self.kind {
+            KnobKind::Separation => (0.3 * r.chassis.width_m, 3.0 * r.chassis.width_m),
+            // Below the predictor's 1/30 s step a lag cannot be told from none.
+            KnobKind::ResponseTime => (0.01, 0.5),
+            KnobKind::SpeedGain => (0.5, 2.0),
+            KnobKind::Friction | KnobKind::Lateral => (0.05, 10.0),
+            KnobKind::Resistance => (0.0, 2.0),
+        }
+    }
+
+    pub fn set(&self, r: &mut RobotDescription, v: f64) {
+        let (lo, hi) = self.bounds(r);
+        let v = v.clamp(lo, hi);
+        let material = self.material.clone().unwrap_or_else(|| "default".into());
+        match self.kind {
+            KnobKind::Separation => r.tracks.separation_m = Some(v),
+            KnobKind::ResponseTime => r.tracks.response_time_s = v,
+            KnobKind::SpeedGain => r.tracks.speed_gain = v,
+            KnobKind::Friction => r.grip.entry(material).or_default().friction_scale = v,
+            KnobKind::Lateral => r.grip.entry(material).or_default().lateral_scale = v,
+            KnobKind::Resistance => r.grip.entry(material).or_default().extra_resistance = v,
+        }
+    }
+
+    /// The value at search coordinate `u` from `base`.
+    fn value(&self, base: f64, u: f64) -> f64 {
+        if self.multiplicative() {
+            base * u.exp()
+        } else {
+            base + u
+        }
+    }
+}
+
+/// A drive and the ground it was driven on.
+#[derive(Debug, Clone)]
+pub struct DriveData {
+    pub drive: Drive,
+    pub terrain: Arc<Terrain>,
+    /// Kept out of the fit entirely: only reported.
+    pub check: bool,
+}
+
+/// Tunables of a calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateParams {
+    /// Where rollouts start and what they measure.
+    pub layout: Layout,
+    /// Kinds of parameter to fit. Default: separation, response time, speed gain, friction
+    /// and lateral ratio.
+    pub fit: Vec<KnobKind>,
+    /// A material is fitted where the drives spend at least this long on it, moving
+    /// (s). Default 20.
+    pub min_material_s: f64,
+    /// Weight of heading error against position error (m per rad). Default 0.25.
+    pub heading_weight_m: f64,
+    /// Cost evaluations Nelder-Mead may spend. Default 60 per parameter, at least 150.
+    pub max_evaluations: Option<usize>,
+    /// The prior: moving a parameter by a factor e (or, additive, by 1) costs this share
+    /// of the base error. Default 0.01.
+    pub prior_weight: f64,
+    /// The predictor the fit is for. Default the live predictor's (1/30 s steps, two
+    /// solver iterations), whose shortcuts the fitted values then absorb.
+    pub predict: PredictParams,
+}
+
+/// The simulated robot's own physics (1/100 s steps, four solver iterations): a fit for
+/// it finds the parameters of the robot itself rather than those the live predictor's
+/// shortcuts need (`--exact-physics`).
+pub fn exact_physics() -> PredictParams {
+    let sim = crate::physics::PhysicsParams::default();
+    PredictParams {
+        dt_s: sim.dt_s,
+        solver_iterations: sim.solver_iterations,
+        ..PredictParams::default()
+    }
+}
+
+impl Default for CalibrateParams {
+    fn default() -> Self {
+        Self {
+            layout: Layout::default(),
+            fit: vec![
+                KnobKind::Separation,
+                KnobKind::ResponseTime,
+                KnobKind::SpeedGain,
+                KnobKind::Friction,
+                KnobKind::Lateral,
+            ],
+            min_material_s: 20.0,
+            heading_weight_m: 0.25,
+            max_evaluations: None,
+            prior_weight: 0.01,
+            predict: PredictParams::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error("{0}")]
+    NoData(String),
+    #[error("the robot cannot be simulated on {terrain}: {message}")]
+    World { terrain: String, message: String },
+    #[error("nothing to fit: {0}")]
+    NothingToFit(String),
+}
+
+/// One fitted parameter, as reported.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FittedParam {
+    pub base: f64,
+    pub value: f64,
+    /// One standard deviation (same units as the value).
+    pub std: f64,
+    /// Whether the drives pin it down (within 15 % at one standard deviation). If not, the
+    /// drives do not show it, and `value` is the base.
+    pub identified: bool,
+    /// Where the search ended (`value` unless not identified).
+    pub searched: f64,
+}
+
+/// Before and after, on one part of the data.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BeforeAfter {
+    pub before: ErrorStats,
+    pub after: ErrorStats,
+}
+
+/// One drive as used.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveSummary {
+    pub source: String,
+    pub terrain: String,
+    pub duration_s: f64,
+    pub fit_rollouts: usize,
+    pub held_out_rollouts: usize,
+    pub check_rollouts: usize,
+}
+
+/// What `tracksight calibrate` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// By robot description field.
+    pub params: BTreeMap<String, FittedParam>,
+    /// The last quarter of each drive, kept out of the fit.
+    pub held_out: BeforeAfter,
+    /// Whole drives kept out of the fit (`--held-out`), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub check: Option<BeforeAfter>,
+    /// The part fitted on.
+    pub fit: BeforeAfter,
+    /// Seconds of moving drive on each material.
+    pub coverage_s: BTreeMap<String, f64>,
+    pub drives: Vec<DriveSummary>,
+    pub evaluations: usize,
+    pub compute_s: f64,
+    /// The fitted description.
+    #[serde(skip)]
+    pub robot: RobotDescription,
+}
+
+/// Progress: `(evaluations done, most it may take)`.
+pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+/// The rollouts and the ground they run on.
+struct Problem {
+    predict: PredictParams,
+    terrains: Vec<Arc<Terrain>>,
+    rollouts: Vec<Rollout>,
+    horizons: [f64; 3],
+    heading_weight_m: f64,
+}
+
+impl Problem {
+    /// Errors of the rollouts `index` (None where the robot could not be put at the
+    /// start) for `robot`, in `index`'s order.
+    fn errors(
+        &self,
+        robot: &RobotDescription,
+        index: &[usize],
+    ) -> Result<Vec<Option<RolloutError>>, CalibrateError> {
+        let robot = Arc::new(robot.clone());
+        let predictors = self
+            .terrains
+            .iter()
+            .map(|t| {
+                Predictor::new(t.clone(), robot.clone(), self.predict).map_err(|e| {
+                    CalibrateError::World {
+                        terrain: t.name.clone(),
+                        message: e.to_string(),
+                    }
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(index
+            .par_iter()
+            .map(|&i| {
+                let r = &self.rollouts[i];
+                rollout::error_of(&predictors[r.terrain], r, &self.horizons)
+            })
+            .collect())
+    }
+
+    /// Errors of every rollout.
+    fn all_errors(
+        &self,
+        robot: &RobotDescription,
+    ) -> Result<Vec<Option<RolloutError>>, CalibrateError> {
+        let all: Vec<usize> = (0..self.rollouts.len()).collect();
+        self.errors(robot, &all)
+    }
+
+    /// The residuals of one rollout's error: `(dx, dy, w·dyaw)` per horizon.
+    fn residuals(&self, e: &RolloutError) -> Vec<f64> {
+        e.at.iter()
+            .flat_map(|d| [d[0], d[1], self.heading_weight_m * d[2]])
+            .collect()
+    }
+}
+
+/// Nelder-Mead's view of the problem: the mean squared residual of the fitted rollouts
+/// plus the prior, at search coordinates `u`.
+struct Cost<'a> {
+    problem: &'a Problem,
+    fit_index: Vec<usize>,
+    knobs: &'a [Knob],
+    base: &'a RobotDescription,
+    base_values: Vec<f64>,
+    prior: f64,
+    evaluations: &'a AtomicUsize,
+    /// Evaluations the search may spend, and all the calibration will.
+    budget: usize,
+    most: usize,
+    progress: Progress<'a>,
+    /// The best point the search has seen and its cost.
+    best: std::sync::Mutex<Option<(Vec<f64>, f64)>>,
+}
+
+/// The search has spent its evaluations (ends Nelder-Mead; the best point is kept).
+#[derive(Debug, thiserror::Error)]
+#[error("the search spent its evaluations")]
+struct BudgetSpent;
+
+impl Cost<'_> {
+    fn robot(&self, u: &[f64]) -> RobotDescription {
+        let mut r = self.base.clone();
+        for ((k, &b), &x) in self.knobs.iter().zip(&self.base_values).zip(u) {
+            k.set(&mut r, k.value(b, x));
+        }
+        r
+    }
+
+    /// One more evaluation done: the progress bar moves (never to its end before the end).
+    fn count(&self) {
+        let done = self.evaluations.fetch_add(1, Ordering::Relaxed) + 1;
+        (self.progress)(done.min(self.most - 1), self.most);
+    }
+
+    fn data_cost(&self, u: &[f64]) -> Result<f64, CalibrateError> {
+        let errors = self.problem.errors(&self.robot(u), &self.fit_index)?;
+        self.count();
+        // A rollout that cannot start is the same for every candidate (placement does not
+        // depend on the fitted parameters): leaving it out changes nothing.
+        Ok(mean_cost(self.problem, &errors))
+    }
+}
+
+/// The cost as argmin's executor owns it (it takes its problem by value).
+struct Search<'a, 'b>(&'a Cost<'b>);
+
+impl CostFunction for Search<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, u: &Self::Param) -> Result<f64, argmin::core::Error> {
+        let c = self.0;
+        if c.evaluations.load(Ordering::Relaxed) >= c.budget {
+            return Err(BudgetSpent.into());
+        }
+        let prior: f64 = u.iter().map(|x| x * x).sum::<f64>() * c.prior;
+        let total = c.data_cost(u)? + prior;
+        if let Ok(mut best) = c.best.lock() {
+            if best.as_ref().is_none_or(|(_, b)| total < *b) {
+                *best = Some((u.clone(), total));
+            }
+        }
+        Ok(total)
+    }
+}
+
+/// Which parameters to fit for `drives`: the kinds asked for, the grip ones per material
+/// driven on for at least `min_material_s`.
+pub fn knobs_for(params: &CalibrateParams, coverage_s: &BTreeMap<String, f64>) -> Vec<Knob> {
+    let mut knobs = Vec::new();
+    for &kind in &params.fit {
+        match kind {
+            KnobKind::Separation | KnobKind::ResponseTime | KnobKind::SpeedGain => {
+                knobs.push(Knob::new(kind))
+            }
+            _ => {
+                for (m, &s) in coverage_s {
+                    if s >= params.min_material_s {
+                        knobs.push(Knob::on(kind, m));
+                    }
+                }
+            }
+        }
+    }
+    knobs.sort();
+    knobs.dedup();
+    knobs
+}
+
+/// Seconds of each drive spent moving (a command in force) on each material.
+fn coverage(drives: &[DriveData]) -> BTreeMap<String, f64> {
+    let mut out = BTreeMap::new();
+    for d in drives.iter().filter(|d| !d.check) {
+        for w in d.drive.samples.windows(2) {
+            let dt = (w[1].t - w[0].t).min(rollout::MAX_GAP_S);
+            if w[0].v != 0.0 || w[0].omega != 0.0 {
+                *out.entry(d.terrain.material_at(w[0].x, w[0].y).to_string())
+                    .or_insert(0.0) += dt;
+            }
+        }
+    }
+    out
+}
+
+/// Fits `base` to `drives`.
+pub fn calibrate(
+    drives: &[DriveData],
+    base: &RobotDescription,
+    params: &CalibrateParams,
+    progress: Progress,
+) -> Result<Calibration, CalibrateError> {
+    let began = Instant::now();
+    // One terrain per distinct ground (drives often share one).
+    let mut terrains: Vec<Arc<Terrain>> = Vec::new();
+    let mut rollouts = Vec::new();
+    let mut summaries = Vec::new();
+    let mut cluster = 0;
+    for (k, d) in drives.iter().enumerate() {
+        let ti = match terrains.iter().position(|t| Arc::ptr_eq(t, &d.terrain)) {
+            Some(i) => i,
+            None => {
+                terrains.push(d.terrain.clone());
+                terrains.len() - 1
+            }
+        };
+        let rs = rollout::rollouts(
+            &d.drive,
+            k,
+            &d.terrain,
+            ti,
+            &params.layout,
+            d.check,
+            cluster,
+        );
+        cluster = rs.iter().map(|r| r.cluster + 1).max().unwrap_or(cluster);
+        let count = |p: Part| rs.iter().filter(|r| r.part == p).count();
+        let s = &d.drive.samples;
+        summaries.push(DriveSummary {
+            source: d.drive.source.clone(),
+            terrain: d.terrain.name.clone(),
+            duration_s: s.last().map_or(0.0, |l| l.t - s[0].t),
+            fit_rollouts: count(Part::Fit),
+            held_out_rollouts: count(Part::HeldOut),
+            check_rollouts: count(Part::Check),
+        });
+        rollouts.extend(rs);
+    }
+    let problem = Problem {
+        predict: params.predict,
+        terrains,
+        rollouts,
+        horizons: params.layout.horizons,
+        heading_weight_m: params.heading_weight_m,
+    };
+    let fit_index: Vec<usize> = (0..problem.rollouts.len())
+        .filter(|&i| problem.rollouts[i].part == Part::Fit)
+        .collect();
+    if fit_index.len() < 10 {
+        return Err(CalibrateError::NoData(format!(
+            "only {} start points to fit on: calibration needs at least 10 (about {:.0} s of \
+             moving drive in the first three quarters of the drives, with no gaps over {} s)",
+            fit_index.len(),
+            10.0 * params.layout.every_s + params.layout.horizons[2],
+            rollout::MAX_GAP_S
+        )));
+    }
+    let coverage_s = coverage(drives);
+    let knobs = knobs_for(params, &coverage_s);
+    if knobs.is_empty() {
+        return Err(CalibrateError::NothingToFit(format!(
+            "no parameter of {:?} applies to these drives (a material needs {} s of moving \
+             drive on it)",
+            params.fit, params.min_material_s
+        )));
+    }
+    let base_values: Vec<f64> = knobs.iter().map(|k| k.get(base)).collect();
+    let evaluations = AtomicUsize::new(0);
+    let budget = params
+        .max_evaluations
+        .unwrap_or((60 * knobs.len()).max(150))
+        .max(knobs.len() + 2);
+    // The search, two more per parameter for the uncertainty, three for the reports.
+    let most = budget + 2 * knobs.len() + 3;
+    let mut cost = Cost {
+        problem: &problem,
+        fit_index: fit_index.clone(),
+        knobs: &knobs,
+        base,
+        base_values: base_values.clone(),
+        prior: 0.0,
+        evaluations: &evaluations,
+        budget,
+        most,
+        progress,
+        best: std::sync::Mutex::new(None),
+    };
+    let zero = vec![0.0; knobs.len()];
+    let before_errors = problem.all_errors(base)?;
+    cost.count();
+    let fit_before: Vec<_> = fit_index
+        .iter()
+        .map(|&i| before_errors[i].clone())
+        .collect();
+    let base_cost = mean_cost(&problem, &fit_before);
+    cost.prior = params.prior_weight * base_cost;
+
+    if base_cost > 0.0 {
+        // A simplex of 20 % steps (in log space) round the base.
+        let mut simplex = vec![zero.clone()];
+        for i in 0..knobs.len() {
+            let mut v = zero.clone();
+            v[i] = if knobs[i].multiplicative() { 0.2 } else { 0.05 };
+            simplex.push(v);
+        }
+        let solver = NelderMead::new(simplex)
+            .with_sd_tolerance(1e-5 * base_cost)
+            .map_err(|e| CalibrateError::NothingToFit(e.to_string()))?;
+        if let Err(e) = Executor::new(Search(&cost), solver)
+            .configure(|s| s.max_iters(budget as u64))
+            .run()
+        {
+            // The cost function's own errors (a world that cannot be built) come out here;
+            // a spent budget only ends the search.
+            if !e.is::<BudgetSpent>() {
+                let message = e.to_string();
+                return Err(match e.downcast::<CalibrateError>() {
+                    Ok(c) => c,
+                    Err(_) => CalibrateError::NothingToFit(message),
+                });
+            }
+        }
+    }
+    let u = match cost.best.lock() {
+        Ok(best) => best.as_ref().map_or(zero.clone(), |(u, _)| u.clone()),
+        Err(_) => zero.clone(),
+    };
+    let searched = cost.robot(&u);
+    let at_optimum = problem.all_errors(&searched)?;
+    cost.count();
+    let stds = uncertainty(&cost, &u, &at_optimum)?;
+    // What the drives do not pin down is written at its base value: wherever the search
+    // wandered along a flat direction is not knowledge (friction on level ground).
+    let relative: Vec<f64> = knobs
+        .iter()
+        .zip(&u)
+        .zip(&stds)
+        .map(|((k, &x), &sd)| {
+            if k.multiplicative() {
+                sd
+            } else {
+                sd / k.value(0.0, x).abs().max(0.05)
+            }
+        })
+        .collect();
+    let identified: Vec<bool> = relative
+        .iter()
+        .map(|r| r.is_finite() && *r < 0.15)
+        .collect();
+    let kept: Vec<f64> = u
+        .iter()
+        .zip(&identified)
+        .map(|(&x, &ok)| if ok { x } else { 0.0 })
+        .collect();
+    let (fitted, after_errors) = if kept == u {
+        (searched, at_optimum)
+    } else {
+        let r = cost.robot(&kept);
+        let e = problem.all_errors(&r)?;
+        cost.count();
+        (r, e)
+    };
+
+    let stats = |errors: &[Option<RolloutError>], part: Part| {
+        ErrorStats::of(
+            problem
+                .rollouts
+                .iter()
+                .zip(errors)
+                .filter(|(r, _)| r.part == part)
+                .filter_map(|(_, e)| e.as_ref()),
+        )
+    };
+    let both = |part| BeforeAfter {
+        before: stats(&before_errors, part),
+        after: stats(&after_errors, part),
+    };
+    let has_check = problem.rollouts.iter().any(|r| r.part == Part::Check);
+    let mut out_params = BTreeMap::new();
+    for (i, k) in knobs.iter().enumerate() {
+        let value = k.get(&fitted);
+        let at = k.value(base_values[i], u[i]);
+        out_params.insert(
+            k.field(),
+            FittedParam {
+                base: base_values[i],
+                value,
+                std: if k.multiplicative() {
+                    at * stds[i]
+                } else {
+                    stds[i]
+                },
+                identified: identified[i],
+                searched: at,
+            },
+        );
+    }
+    let done = evaluations.load(Ordering::Relaxed);
+    progress(most, most);
+    Ok(Calibration {
+        params: out_params,
+        held_out: both(Part::HeldOut),
+        check: has_check.then(|| both(Part::Check)),
+        fit: both(Part::Fit),
+        coverage_s,
+        drives: summaries,
+        evaluations: done,
+        compute_s: began.elapsed().as_secs_f64(),
+        robot: fitted,
+    })
+}
+
+/// Mean over rollouts of the squared residuals.
+fn mean_cost(problem: &Problem, errors: &[Option<RolloutError>]) -> f64 {
+    let sum: f64 = errors
+        .iter()
+        .flatten()
+        .map(|e| problem.residuals(e).iter().map(|r| r * r).sum::<f64>())
+        .sum();
+    sum / errors.len().max(1) as f64
+}
+
+/// Standard deviation of each search coordinate at the optimum `u`: the Gauss-Newton
+/// curvature of the residuals (central differences), and the spread of
+/// the gradient over clusters of overlapping rollouts (a sandwich estimator, so that
+/// correlated errors do not pass for independent evidence).
+fn uncertainty(
+    cost: &Cost,
+    u: &[f64],
+    at_optimum: &[Option<RolloutError>],
+) -> Result<Vec<f64>, CalibrateError> {
+    let p = u.len();
+    let problem = cost.problem;
+    let usable: Vec<usize> = cost
+        .fit_index
+        .iter()
+        .copied()
+        .filter(|&i| at_optimum[i].is_some())
+        .collect();
+    let r0: Vec<Vec<f64>> = usable
+        .iter()
+        .map(|&i| match &at_optimum[i] {
+            Some(e) => problem.residuals(e),
+            None => vec![0.0; 3 * problem.horizons.len()],
+        })
+        .collect();
+    // Errors of `usable`, in its order.
+    let residuals = |errors: &[Option<RolloutError>]| -> Vec<Vec<f64>> {
+        errors
+            .iter()
+            .map(|e| match e {
+                Some(e) => problem.residuals(e),
+                None => vec![0.0; 3 * problem.horizons.len()],
+            })
+            .collect()
+    };
+    let step = 0.05;
+    // Jacobian rows per rollout: d r / d u_j.
+    let mut jac: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); p]; usable.len()];
+    for j in 0..p {
+        let mut plus = u.to_vec();
+        plus[j] += step;
+        let mut minus = u.to_vec();
+        minus[j] -= step;
+        let rp = residuals(&problem.errors(&cost.robot(&plus), &usable)?);
+        cost.count();
+        let rm = residuals(&problem.errors(&cost.robot(&minus), &usable)?);
+        cost.count();
+        for (k, row) in jac.iter_mut().enumerate() {
+            row[j] = rp[k]
+                .iter()
+                .zip(&rm[k])
+                .map(|(a, b)| (a - b) / (2.0 * step))
+                .collect();
+        }
+    }
+    let mut a = nalgebra::DMatrix::<f64>::zeros(p, p);
+    let mut clusters: BTreeMap<usize, nalgebra::DVector<f64>> = BTreeMap::new();
+    for (k, &i) in usable.iter().enumerate() {
+        let g = clusters
+            .entry(problem.rollouts[i].cluster)
+            .or_insert_with(|| nalgebra::DVector::zeros(p));
+        for a_i in 0..p {
+            for (m, r) in r0[k].iter().enumerate() {
+                g[a_i] += jac[k][a_i][m] * r;
+            }
+            for a_j in 0..p {
+                a[(a_i, a_j)] += jac[k][a_i]
+                    .iter()
+                    .zip(&jac[k][a_j])
+                    .map(|(x, y)| x * y)
+                    .sum::<f64>();
+            }
+        }
+    }
+    let mut b = nalgebra::DMatrix::<f64>::zeros(p, p);
+    for g in clusters.values() {
+        b += g * g.transpose();
+    }
+    // Without the prior: a parameter the drives do not show has no curvature, and so a
+    // large uncertainty (the prior only keeps the search from wandering).
+    let scale = (0..p).map(|i| a[(i, i)]).fold(0.0, f64::max).max(1e-300);
+    let inv = a
+        .clone()
+        .pseudo_inverse(1e-12 * scale)
+        .map_err(|e| CalibrateError::NothingToFit(e.to_string()))?;
+    let cov = &inv * b * &inv;
+    Ok((0..p).map(|i| cov[(i, i)].max(0.0).sqrt()).collect())
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,274 @@
+use super::rollout::{self, ErrorStats, Layout, Part, RolloutError};
+use super::*;
+use crate::classify::data::Sample;
+use crate::geom::{PlanarPose, Twist};
+use crate::lab::script::{self, Segment};
+use crate::predict::{PredictParams, Predictor, StartState};
+use crate::sim::SimParams;
+
+fn flat() -> Arc<Terrain> {
+    Arc::new(Terrain::flat("flat", 8.0, 0.1, 0.8))
+}
+
+/// A drive straight along x at `v`, sampled at 50 Hz with white noise on the pose.
+fn straight(v: f64, seconds: f64, noise_m: f64) -> Drive {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let n = Normal::new(0.0, noise_m).unwrap();
+    let samples = (0..(seconds * 50.0) as usize)
+        .map(|k| {
+            let t = k as f64 / 50.0;
+            Sample {
+                t,
+                x: 1.0 + v * t + n.sample(&mut rng),
+                y: 4.0 + n.sample(&mut rng),
+                theta: 0.0,
+                v,
+                omega: 0.0,
+                tilt: None,
+            }
+        })
+        .collect();
+    Drive {
+        source: "straight".into(),
+        samples,
+        labels: None,
+    }
+}
+
+#[test]
+fn rollouts_start_from_the_smoothed_state_and_keep_the_last_quarter_out() {
+    let d = straight(0.3, 20.0, 0.01);
+    let t = flat();
+    let rs = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), false, 0);
+    assert!(rs.len() >= 12, "{}", rs.len());
+    // 1 cm of noise on each sample: the line fitted through 0.3 s of them knows the speed
+    // to about 3 cm/s.
+    let mean_v = rs.iter().map(|r| r.twist.v).sum::<f64>() / rs.len() as f64;
+    assert!((mean_v - 0.3).abs() < 0.02, "{mean_v}");
+    for r in &rs {
+        assert!((r.twist.v - 0.3).abs() < 0.15, "{:?}", r.twist);
+        assert!((r.pose.x - (1.0 + 0.3 * r.t0)).abs() < 0.01, "{:?}", r.pose);
+        assert_eq!(r.targets.len(), 3);
+        assert!((r.targets[2][0] - (1.0 + 0.3 * (r.t0 + 3.0))).abs() < 0.01);
+        // The first command is in force at the start.
+        assert!(r.commands[0].0 <= 0.0 && r.commands[0].1 == Twist::new(0.3, 0.0));
+    }
+    let split = 19.98 - 0.25 * 19.98;
+    for r in &rs {
+        match r.part {
+            Part::Fit => assert!(r.t0 + 3.0 <= split),
+            Part::HeldOut => assert!(r.t0 >= split),
+            Part::Check => panic!("no check drive here"),
+        }
+    }
+    assert!(rs.iter().any(|r| r.part == Part::HeldOut));
+    // Kept out entirely: every rollout is a check.
+    let check = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), true, 0);
+    assert!(check.iter().all(|r| r.part == Part::Check) && check.len() > rs.len());
+}
+
+#[test]
+fn standing_still_and_gaps_make_no_rollouts() {
+    let mut still = straight(0.0, 20.0, 0.005);
+    let t = flat();
+    let rs = rollout::rollouts(&still, 0, &t, 0, &Layout::default(), false, 0);
+    assert!(
+        rs.is_empty(),
+        "{:?}",
+        rs.iter().map(|r| r.twist).collect::<Vec<_>>()
+    );
+    // A second of silence in the middle of a drive: no rollout spans it.
+    let mut d = straight(0.3, 20.0, 0.0);
+    d.samples.retain(|s| !(9.0..10.0).contains(&s.t));
+    let rs = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), false, 0);
+    assert!(!rs.is_empty());
+    let spanning: Vec<f64> = rs
+        .iter()
+        .filter(|r| r.t0 + 3.0 > 9.0 && r.t0 - rollout::HISTORY_S < 9.99)
+        .map(|r| r.t0)
+        .collect();
+    assert!(spanning.is_empty(), "{spanning:?}");
+    still.samples.truncate(2);
+    assert!(rollout::rollouts(&still, 0, &t, 0, &Layout::default(), false, 0).is_empty());
+}
+
+#[test]
+fn the_motors_start_where_the_commands_before_left_them() {
+    let robot = RobotDescription::storm();
+    let tau = robot.tracks.response_time_s;
+    // Long at 0.5 m/s: the tracks run at 0.5.
+    let steady = rollout::track_speeds_at_start(&robot, &[(-2.0, Twist::new(0.5, 0.0))]);
+    assert!((steady[0] - 0.5).abs() < 1e-9 && (steady[1] - 0.5).abs() < 1e-9);
+    // A stop one time constant ago: 1/e of the way left.
+    let s = rollout::track_speeds_at_start(
+        &robot,
+        &[(-2.0, Twist::new(0.5, 0.0)), (-tau, Twist::ZERO)],
+    );
+    assert!((s[0] - 0.5 / std::f64::consts::E).abs() < 1e-6, "{s:?}");
+    assert_eq!(rollout::track_speeds_at_start(&robot, &[]), [0.0; 2]);
+}
+
+#[test]
+fn following_one_held_command_is_the_prediction_of_it() {
+    let p = Predictor::new(
+        flat(),
+        Arc::new(RobotDescription::storm()),
+        PredictParams::default(),
+    )
+    .unwrap();
+    let start = StartState::at_rest(PlanarPose {
+        x: 2.0,
+        y: 4.0,
+        yaw: 0.3,
+    });
+    let cmd = Twist::new(0.4, 0.5);
+    let held = p.predict(&start, cmd);
+    let followed = p.follow(&start, &[(0.0, cmd)], &[1.0, 2.0, 3.0]).unwrap();
+    for (k, f) in followed.iter().enumerate() {
+        let t = (k + 1) as f64;
+        let q = held
+            .trajectory
+            .iter()
+            .find(|q| (q.t - t).abs() < 1e-6)
+            .unwrap();
+        assert!(
+            (q.x - f.x).abs() < 1e-9 && (q.y - f.y).abs() < 1e-9,
+            "{q:?} {f:?}"
+        );
+    }
+    // A stop after a second: the robot ends near where it was at 1 s.
+    let stopped = p
+        .follow(&start, &[(0.0, cmd), (1.0, Twist::ZERO)], &[1.0, 3.0])
+        .unwrap();
+    let moved = (stopped[1].x - stopped[0].x).hypot(stopped[1].y - stopped[0].y);
+    assert!(moved < 0.05, "{moved}");
+}
+
+#[test]
+fn quantiles_and_error_statistics() {
+    let mut v = vec![5.0, 1.0, 3.0, 2.0, 4.0];
+    assert_eq!(rollout::quantile(&mut v, 0.5), 3.0);
+    assert_eq!(rollout::quantile(&mut v, 0.95), 5.0);
+    assert!(rollout::quantile(&mut [], 0.5).is_nan());
+    let errors: Vec<RolloutError> = (1..=20)
+        .map(|k| RolloutError {
+            at: vec![[0.0, 0.01 * k as f64, 0.0]; 3],
+        })
+        .collect();
+    let s = ErrorStats::of(&errors);
+    assert_eq!(s.n, 20);
+    assert!((s.median_3s_m - 0.10).abs() < 1e-12 && (s.p95_3s_m - 0.19).abs() < 1e-12);
+}
+
+#[test]
+fn knobs_name_their_fields_and_stay_within_what_the_description_accepts() {
+    let base = RobotDescription::storm();
+    let mut r = base.clone();
+    let knobs = [
+        Knob::new(KnobKind::Separation),
+        Knob::new(KnobKind::ResponseTime),
+        Knob::new(KnobKind::SpeedGain),
+        Knob::on(KnobKind::Friction, "vinyl"),
+        Knob::on(KnobKind::Lateral, "default"),
+        Knob::on(KnobKind::Resistance, "vinyl"),
+    ];
+    for k in &knobs {
+        // Far beyond any bound: clamped into it.
+        k.set(&mut r, 1e6);
+        k.set(&mut r, -1e6);
+    }
+    let text = serde_json::to_string(&r).unwrap();
+    let back = RobotDescription::from_json(&text, "fitted.json").expect("a valid description");
+    assert_eq!(back, r);
+    assert_eq!(knobs[3].field(), "grip.vinyl.friction_scale");
+    assert_eq!(knobs[4].get(&base), 1.0);
+    // Materials are fitted where the drives spend long enough.
+    let cov = BTreeMap::from([("default".to_string(), 100.0), ("vinyl".to_string(), 5.0)]);
+    let ks = knobs_for(&CalibrateParams::default(), &cov);
+    let fields: Vec<String> = ks.iter().map(Knob::field).collect();
+    assert!(
+        fields.contains(&"grip.default.friction_scale".to_string()),
+        "{fields:?}"
+    );
+    assert!(!fields.iter().any(|f| f.contains("vinyl")), "{fields:?}");
+}
+
+#[test]
+fn a_drive_too_short_to_fit_is_refused_with_the_reason() {
+    let d = DriveData {
+        drive: straight(0.3, 8.0, 0.0),
+        terrain: flat(),
+        check: false,
+    };
+    let e = calibrate(
+        &[d],
+        &RobotDescription::storm(),
+        &CalibrateParams::default(),
+        &|_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("start points") && e.contains("at least 10"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
+    // The simulated robot with a slow motor loop, driven through steps of speed and turn.
+    let mut slow = RobotDescription::storm();
+    slow.tracks.response_time_s = 0.15;
+    let t = flat();
+    let seg = |d, v, w| Segment {
+        duration_s: d,
+        cmd: Twist::new(v, w),
+    };
+    let mut plan = vec![seg(0.5, 0.0, 0.0)];
+    for k in 0..8 {
+        let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+        plan.extend([
+            seg(1.5, 0.5 * s, 0.0),
+            seg(0.5, 0.0, 0.0),
+            seg(1.0, 0.0, 0.8 * s),
+        ]);
+    }
+    let drive = script::drive(
+        t.clone(),
+        Arc::new(slow),
+        PlanarPose {
+            x: 4.0,
+            y: 4.0,
+            yaw: 0.0,
+        },
+        &plan,
+        SimParams::default(),
+    )
+    .unwrap();
+    let params = CalibrateParams {
+        fit: vec![KnobKind::ResponseTime],
+        max_evaluations: Some(25),
+        ..CalibrateParams::default()
+    };
+    let c = calibrate(
+        &[DriveData {
+            drive,
+            terrain: t,
+            check: false,
+        }],
+        &RobotDescription::storm(),
+        &params,
+        &|_, _| {},
+    )
+    .unwrap();
+    let tau = c.params["tracks.response_time_s"].value;
+    assert!((0.11..=0.19).contains(&tau), "{tau}");
+    assert!(
+        c.fit.after.median_1s_m < c.fit.before.median_1s_m,
+        "{:?}",
+        c.fit
+    );
+    assert_eq!(c.robot.tracks.response_time_s, tau);
+}

@@ -1,0 +1,357 @@
+//! `tracksight calibrate` and `tracksight simulate` as a team with a new robot meets them:
+//! known changes to the simulated robot are found again, the independent PyBullet robot's
+//! drives (fixtures it wrote: `tests/fixtures/peer-robot/make.sh`) calibrate to a much
+//! smaller error on drives the fit never saw, and bad input exits 2 with a message.
+
+use super::exe;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/peer-robot");
+
+fn run(args: &[&str]) -> Value {
+    let out = exe().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{args:?}: {err}");
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"))
+}
+
+fn refused(args: &[&str]) -> String {
+    let out = exe().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The calibration drive script (`scripts/calibration-drive.py`'s kind: every manoeuvre
+/// undone by the next) for `seconds`.
+fn script(dir: &Path, seconds: f64) -> PathBuf {
+    let out = std::process::Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/calibration-drive.py"
+        ))
+        .args([
+            "--seconds",
+            &seconds.to_string(),
+            "--seed",
+            "5",
+            "--reach",
+            "0.8",
+        ])
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let p = dir.join("drive.json");
+    std::fs::write(&p, out.stdout).unwrap();
+    p
+}
+
+/// STORM with `change` applied, written to `dir`.
+fn robot(dir: &Path, name: &str, change: impl Fn(&mut Value)) -> PathBuf {
+    let mut d: Value = serde_json::from_str(tracksight::robot::DEFAULT_ROBOT_JSON).unwrap();
+    change(&mut d);
+    let p = dir.join(name);
+    std::fs::write(&p, d.to_string()).unwrap();
+    p
+}
+
+fn value(report: &Value, field: &str) -> f64 {
+    report["params"][field]["value"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{field} in {}", report["params"]))
+}
+
+fn within(got: f64, truth: f64, share: f64) -> bool {
+    (got - truth).abs() <= share * truth
+}
+
+#[test]
+fn the_simulated_robot_with_known_changes_is_calibrated_back_within_10_percent() {
+    let dir = tempfile::tempdir().unwrap();
+    let drive = script(dir.path(), 60.0);
+    // Track separation and motor lag, on flat ground (where friction does not show).
+    let changed = robot(dir.path(), "septau.json", |d| {
+        d["tracks"]["separation_m"] = 0.26.into();
+        d["tracks"]["response_time_s"] = 0.12.into();
+    });
+    let log = dir.path().join("flat.csv");
+    run(&[
+        "simulate",
+        "--terrain",
+        "flat",
+        "--robot",
+        path(&changed),
+        "--script",
+        path(&drive),
+    ]
+    .iter()
+    .copied()
+    .chain(["--start", "2,2,0", "--out", path(&log)])
+    .collect::<Vec<_>>());
+    let fitted = dir.path().join("fitted.json");
+    let r = run(&[
+        "calibrate",
+        "--data",
+        &format!("{}@flat", path(&log)),
+        "--fit",
+        "separation,response-time",
+        "--every",
+        "2",
+        "--exact-physics",
+        "--out",
+        path(&fitted),
+    ]);
+    eprintln!("separation and lag: {}", r["params"]);
+    assert!(
+        within(value(&r, "tracks.separation_m"), 0.26, 0.10),
+        "{}",
+        r["params"]
+    );
+    assert!(
+        within(value(&r, "tracks.response_time_s"), 0.12, 0.10),
+        "{}",
+        r["params"]
+    );
+    assert!(
+        r["params"]["tracks.separation_m"]["identified"] == true,
+        "{}",
+        r["params"]
+    );
+    let h = &r["held_out"];
+    assert!(
+        h["after"]["median_3s_m"].as_f64() < h["before"]["median_3s_m"].as_f64(),
+        "{h}"
+    );
+    // The fitted description is a robot description tracksight loads.
+    let d: Value = serde_json::from_str(&std::fs::read_to_string(&fitted).unwrap()).unwrap();
+    assert!(
+        d["description"].as_str().unwrap().contains("calibrated"),
+        "{d}"
+    );
+    run(&[
+        "predict",
+        "--terrain",
+        "flat",
+        "--pose",
+        "3,3,0",
+        "--cmd",
+        "0.3,0",
+        "--robot",
+        path(&fitted),
+    ]);
+
+    // Friction, on the slopes of `moderate` (where turning on a slope slides by it).
+    let slippery = robot(dir.path(), "slippery.json", |d| {
+        d["grip"] = serde_json::json!({"default": {"friction_scale": 0.6}});
+    });
+    let log = dir.path().join("moderate.csv");
+    run(&[
+        "simulate",
+        "--terrain",
+        "moderate",
+        "--robot",
+        path(&slippery),
+        "--script",
+        path(&drive),
+        "--start",
+        "2,2,0",
+        "--out",
+        path(&log),
+    ]);
+    let r = run(&[
+        "calibrate",
+        "--data",
+        &format!("{}@moderate", path(&log)),
+        "--fit",
+        "friction",
+        "--every",
+        "2",
+        "--exact-physics",
+        "--out",
+        path(&fitted),
+    ]);
+    eprintln!("friction: {}", r["params"]);
+    assert!(
+        within(value(&r, "grip.default.friction_scale"), 0.6, 0.10),
+        "{}",
+        r["params"]
+    );
+}
+
+/// The peer robot's drives on flat ground and on the vinyl pad: 120 s of each to fit on,
+/// 60 s of each kept out.
+#[test]
+fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_saw() {
+    let dir = tempfile::tempdir().unwrap();
+    let drive = |terrain: &str, part: &str| format!("{FIXTURES}/{terrain}-{part}.csv@{terrain}");
+    let out = dir.path().join("peer.json");
+    let r = run(&[
+        "calibrate",
+        "--data",
+        &drive("flat", "fit"),
+        &drive("pad-vinyl", "fit"),
+        "--held-out",
+        &drive("flat", "check"),
+        &drive("pad-vinyl", "check"),
+        "--every",
+        "2",
+        "--max-evaluations",
+        "150",
+        "--out",
+        path(&out),
+    ]);
+    let c = &r["check"];
+    eprintln!(
+        "{}
+  check drives: {c}",
+        r["params"]
+    );
+    let stat = |when: &str, what: &str| c[when][what].as_f64().unwrap();
+    assert!(c["before"]["n"].as_u64().unwrap() >= 50, "{c}");
+    // The tail the operator sees ("land within"): far smaller.
+    assert!(
+        stat("after", "p95_3s_m") <= 0.6 * stat("before", "p95_3s_m"),
+        "{c}"
+    );
+    // The typical 3 s error: smaller too (the peer robot's own heading-dependent turning
+    // is beyond any parameter; see the README).
+    assert!(
+        stat("after", "median_3s_m") <= 0.75 * stat("before", "median_3s_m"),
+        "{c}"
+    );
+    // Both materials got their grip, and the robot turns less than the model did.
+    assert!(
+        r["params"]["grip.vinyl.lateral_scale"]["value"].is_f64(),
+        "{}",
+        r["params"]
+    );
+    assert!(
+        r["params"]["grip.default.lateral_scale"]["value"].is_f64(),
+        "{}",
+        r["params"]
+    );
+    assert!(value(&r, "tracks.separation_m") < 0.23, "{}", r["params"]);
+}
+
+#[test]
+fn simulate_records_the_commands_it_was_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let drive = dir.path().join("d.json");
+    std::fs::write(&drive, "[[1.0, 0.3, 0.0], [1.0, 0.0, 0.5]]").unwrap();
+    let log = dir.path().join("d.csv");
+    let r = run(&[
+        "simulate",
+        "--terrain",
+        "flat",
+        "--script",
+        path(&drive),
+        "--out",
+        path(&log),
+    ]);
+    assert!((100..=101).contains(&r["samples"].as_u64().unwrap()), "{r}");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').take(6).map(|x| x.parse().unwrap()).collect())
+        .collect();
+    // v and omega are the commands: 0.3 then 0.5 rad/s on the spot.
+    assert!(rows[..48].iter().all(|r| r[4] == 0.3 && r[5] == 0.0));
+    assert!(rows[52..].iter().all(|r| r[4] == 0.0 && r[5] == 0.5));
+    assert!(text.starts_with("t,x,y,theta,v,omega"));
+}
+
+#[test]
+fn bad_calibration_input_exits_2_and_says_what_to_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.json");
+    let fit = format!("{FIXTURES}/flat-fit.csv");
+    // A CSV does not say what ground it was driven on.
+    let err = refused(&["calibrate", "--data", &fit, "--out", path(&out)]);
+    assert!(
+        err.contains("@TERRAIN") && err.contains("--terrain"),
+        "{err}"
+    );
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        "nowhere.csv@flat",
+        "--out",
+        path(&out),
+    ]);
+    assert!(
+        err.contains("nowhere.csv") && err.contains("no such file"),
+        "{err}"
+    );
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        &format!("{fit}@atlantis"),
+        "--out",
+        path(&out),
+    ]);
+    assert!(err.contains("atlantis"), "{err}");
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        &fit,
+        "--terrain",
+        "flat",
+        "--every",
+        "0",
+        "--out",
+        path(&out),
+    ]);
+    assert!(err.contains("--every"), "{err}");
+    let junk = dir.path().join("junk.csv");
+    std::fs::write(&junk, "t,x,y\n1,2,3\n").unwrap();
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        path(&junk),
+        "--terrain",
+        "flat",
+        "--out",
+        path(&out),
+    ]);
+    assert!(err.contains("theta"), "{err}");
+    let short = dir.path().join("short.csv");
+    std::fs::write(
+        &short,
+        "t,x,y,theta,v,omega\n0,1,1,0,0.3,0\n0.1,1.03,1,0,0.3,0\n",
+    )
+    .unwrap();
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        path(&short),
+        "--terrain",
+        "flat",
+        "--out",
+        path(&out),
+    ]);
+    assert!(err.contains("at least 10"), "{err}");
+    assert!(!out.exists(), "nothing written on bad input");
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "[[1.0, 0.3]]").unwrap();
+    let err = refused(&[
+        "simulate",
+        "--terrain",
+        "flat",
+        "--script",
+        path(&bad),
+        "--out",
+        path(&out),
+    ]);
+    assert!(err.contains("segment 0") && err.contains("three"), "{err}");
+}
