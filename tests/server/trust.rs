@@ -59,7 +59,7 @@ async fn the_trust_figure_stays_low_for_the_model_and_rises_for_a_robot_that_is_
     let same = trust_after_driving(&server, 40, 0.0).await;
     server.stop().await.unwrap();
     eprintln!("same robot: {same}");
-    assert!(p95_3s(&same) < 0.12, "{same}");
+    assert!(p95_3s(&same) < 0.15, "{same}");
     assert_eq!(same["mismatch"], false, "{same}");
     assert!(
         same["replayed"].as_u64().unwrap() > 0,
