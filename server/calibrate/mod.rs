@@ -530,6 +530,17 @@ pub fn calibrate(
         .iter()
         .map(|&i| before_errors[i].clone())
         .collect();
+    // Start points the robot cannot be put at (off the terrain, inside an obstacle): a
+    // drive on other ground than the one named.
+    let placed = fit_before.iter().filter(|e| e.is_some()).count();
+    if placed < 10 {
+        let names: Vec<&str> = problem.terrains.iter().map(|t| t.name.as_str()).collect();
+        return Err(CalibrateError::NoData(format!(
+            "only {placed} of {} start points put the robot on the ground of {}: is that              the terrain the drives were on (a CSV names it after an @, or with --terrain)?",
+            fit_before.len(),
+            names.join(", ")
+        )));
+    }
     let base_cost = mean_cost(&problem, &fit_before);
     cost.prior = params.prior_weight * base_cost;
 

@@ -341,6 +341,33 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
         path(&out),
     ]);
     assert!(err.contains("at least 10"), "{err}");
+    // A drive 50 m east of the terrain named: not this ground.
+    let far = dir.path().join("far.csv");
+    let text = std::fs::read_to_string(format!("{FIXTURES}/flat-check.csv")).unwrap();
+    let moved: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(k, l)| {
+            if k == 0 {
+                return l.to_string();
+            }
+            let mut f: Vec<String> = l.split(',').map(str::to_string).collect();
+            f[1] = (f[1].parse::<f64>().unwrap() + 50.0).to_string();
+            f.join(",")
+        })
+        .collect();
+    std::fs::write(&far, moved.join("\n")).unwrap();
+    let err = refused(&[
+        "calibrate",
+        "--data",
+        &format!("{}@flat", path(&far)),
+        "--out",
+        path(&out),
+    ]);
+    assert!(
+        err.contains("start points put the robot on the ground of flat"),
+        "{err}"
+    );
     assert!(!out.exists(), "nothing written on bad input");
     let bad = dir.path().join("bad.json");
     std::fs::write(&bad, "[[1.0, 0.3]]").unwrap();
