@@ -93,6 +93,14 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<(), Fail> {
                 a.every
             )));
         }
+        // Before minutes of fitting, not after.
+        let parent = a.out.parent().filter(|p| !p.as_os_str().is_empty());
+        if parent.is_some_and(|p| !p.is_dir()) {
+            return Err(Fail::Usage(format!(
+                "--out {}: no such folder to write the description into",
+                a.out.display()
+            )));
+        }
         if a.max_evaluations == Some(0) {
             return Err(Fail::Usage("--max-evaluations must be at least 1".into()));
         }

@@ -296,6 +296,16 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
     let err = refused(&[
         "calibrate",
         "--data",
+        &fit,
+        "--terrain",
+        "flat",
+        "--out",
+        "/nowhere/o.json",
+    ]);
+    assert!(err.contains("no such folder"), "{err}");
+    let err = refused(&[
+        "calibrate",
+        "--data",
         &format!("{fit}@atlantis"),
         "--out",
         path(&out),
