@@ -40,6 +40,10 @@ pub struct TrustParams {
     /// A gap between measurements longer than this (s) leaves a prediction uncompared (a
     /// link that stalled). Default 0.5.
     pub max_gap_s: f64,
+    /// At most one replay per this much of the robot's time (s): a prediction whose command
+    /// changed and that comes sooner is not compared (held ones always are). Default 0.5,
+    /// so the replays cost a few percent of one core even in a debug build.
+    pub replay_every_s: f64,
 }
 
 impl Default for TrustParams {
@@ -49,6 +53,7 @@ impl Default for TrustParams {
             mismatch_p95_3s_m: 0.2,
             min_n: 20,
             max_gap_s: 0.5,
+            replay_every_s: 0.5,
         }
     }
 }
@@ -177,12 +182,13 @@ pub struct Compared {
 
 /// Compares `p` with `history` (which must reach 3 s past its start); `None` when it says
 /// nothing about the model (the robot stood still under a stop), the measurements have a
-/// gap, or the start cannot be simulated.
+/// gap, the start cannot be simulated, or it needs a replay and `replay` is false.
 pub fn compare(
     p: &Pending,
     history: &History,
     predictor: &Predictor,
     params: &TrustParams,
+    replay: bool,
 ) -> Option<Compared> {
     let began = Instant::now();
     let h_max = HORIZONS_S[HORIZONS_S.len() - 1];
@@ -212,15 +218,20 @@ pub fn compare(
         && commands.iter().all(|(_, c)| {
             (c.v - live.prediction.cmd.v).abs() < 1e-3 && (c.w - live.prediction.cmd.w).abs() < 1e-3
         });
+    let replayed = || {
+        replay
+            .then(|| predictor.follow(start, &commands, &HORIZONS_S).ok())
+            .flatten()
+    };
     let predicted: Vec<Pose> = if held {
         HORIZONS_S
             .iter()
             .map(|&h| along(&live.prediction.trajectory, h))
             .collect::<Option<Vec<_>>>()
             // A path cut short by its failure: what came after it is replayed.
-            .or_else(|| predictor.follow(start, &commands, &HORIZONS_S).ok())?
+            .or_else(replayed)?
     } else {
-        predictor.follow(start, &commands, &HORIZONS_S).ok()?
+        replayed()?
     };
     let mut at = Vec::with_capacity(HORIZONS_S.len());
     for (&h, q) in HORIZONS_S.iter().zip(&predicted) {
@@ -292,6 +303,8 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
         let mut history = History::default();
         let mut pending: VecDeque<Pending> = VecDeque::new();
         let mut window = Window::default();
+        // The robot time before which no replay is spent (see `replay_every_s`).
+        let mut next_replay_t = f64::NEG_INFINITY;
         let h_max = HORIZONS_S[HORIZONS_S.len() - 1];
         // At most this many predictions wait (10 Hz for twice the horizon); older ones are
         // dropped rather than let a backlog grow.
@@ -338,15 +351,25 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
                 samples: history.samples.clone(),
             };
             let predictor = predictors.borrow().clone();
+            let mut next = next_replay_t;
             let job = tokio::task::spawn_blocking(move || {
-                due.iter()
-                    .filter_map(|p| compare(p, &snapshot, &predictor, &params))
-                    .collect::<Vec<Compared>>()
+                let out = due
+                    .iter()
+                    .filter_map(|p| {
+                        let c = compare(p, &snapshot, &predictor, &params, p.origin_t >= next)?;
+                        if c.replayed {
+                            next = p.origin_t + params.replay_every_s;
+                        }
+                        Some(c)
+                    })
+                    .collect::<Vec<Compared>>();
+                (out, next)
             });
-            let Ok(compared) = job.await else {
+            let Ok((compared, next)) = job.await else {
                 tracing::error!("trust comparison task failed");
                 continue;
             };
+            next_replay_t = if next > now + 10.0 { now } else { next };
             if compared.is_empty() {
                 continue;
             }
@@ -407,7 +430,14 @@ mod tests {
                 history.push(m.t, m.pose, cmd_at(t));
             }
         }
-        compare(&pending, &history, &predictor, &TrustParams::default()).expect("compared")
+        compare(
+            &pending,
+            &history,
+            &predictor,
+            &TrustParams::default(),
+            true,
+        )
+        .expect("compared")
     }
 
     #[test]
