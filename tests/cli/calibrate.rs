@@ -75,42 +75,62 @@ fn within(got: f64, truth: f64, share: f64) -> bool {
     (got - truth).abs() <= share * truth
 }
 
+/// Drives `robot` through `drive` on `terrain` with `simulate`, then calibrates STORM
+/// (`--fit fit`, for the simulator's own physics) from that drive into `fitted`.
+fn simulated_and_calibrated(
+    dir: &Path,
+    drive: &Path,
+    robot: &Path,
+    terrain: &str,
+    fit: &str,
+    fitted: &Path,
+) -> Value {
+    let log = dir.join(format!("{terrain}.csv"));
+    run(&[
+        "simulate",
+        "--terrain",
+        terrain,
+        "--robot",
+        path(robot),
+        "--script",
+        path(drive),
+        "--start",
+        "2,2,0",
+        "--out",
+        path(&log),
+    ]);
+    run(&[
+        "calibrate",
+        "--data",
+        &format!("{}@{terrain}", path(&log)),
+        "--fit",
+        fit,
+        "--every",
+        "2",
+        "--exact-physics",
+        "--out",
+        path(fitted),
+    ])
+}
+
 #[test]
 fn the_simulated_robot_with_known_changes_is_calibrated_back_within_10_percent() {
     let dir = tempfile::tempdir().unwrap();
     let drive = script(dir.path(), 60.0);
+    let fitted = dir.path().join("fitted.json");
     // Track separation and motor lag, on flat ground (where friction does not show).
     let changed = robot(dir.path(), "septau.json", |d| {
         d["tracks"]["separation_m"] = 0.26.into();
         d["tracks"]["response_time_s"] = 0.12.into();
     });
-    let log = dir.path().join("flat.csv");
-    run(&[
-        "simulate",
-        "--terrain",
+    let r = simulated_and_calibrated(
+        dir.path(),
+        &drive,
+        &changed,
         "flat",
-        "--robot",
-        path(&changed),
-        "--script",
-        path(&drive),
-    ]
-    .iter()
-    .copied()
-    .chain(["--start", "2,2,0", "--out", path(&log)])
-    .collect::<Vec<_>>());
-    let fitted = dir.path().join("fitted.json");
-    let r = run(&[
-        "calibrate",
-        "--data",
-        &format!("{}@flat", path(&log)),
-        "--fit",
         "separation,response-time",
-        "--every",
-        "2",
-        "--exact-physics",
-        "--out",
-        path(&fitted),
-    ]);
+        &fitted,
+    );
     eprintln!("separation and lag: {}", r["params"]);
     assert!(
         within(value(&r, "tracks.separation_m"), 0.26, 0.10),
@@ -154,32 +174,14 @@ fn the_simulated_robot_with_known_changes_is_calibrated_back_within_10_percent()
     let slippery = robot(dir.path(), "slippery.json", |d| {
         d["grip"] = serde_json::json!({"default": {"friction_scale": 0.6}});
     });
-    let log = dir.path().join("moderate.csv");
-    run(&[
-        "simulate",
-        "--terrain",
+    let r = simulated_and_calibrated(
+        dir.path(),
+        &drive,
+        &slippery,
         "moderate",
-        "--robot",
-        path(&slippery),
-        "--script",
-        path(&drive),
-        "--start",
-        "2,2,0",
-        "--out",
-        path(&log),
-    ]);
-    let r = run(&[
-        "calibrate",
-        "--data",
-        &format!("{}@moderate", path(&log)),
-        "--fit",
         "friction",
-        "--every",
-        "2",
-        "--exact-physics",
-        "--out",
-        path(&fitted),
-    ]);
+        &fitted,
+    );
     eprintln!("friction: {}", r["params"]);
     assert!(
         within(value(&r, "grip.default.friction_scale"), 0.6, 0.10),
