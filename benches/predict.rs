@@ -66,15 +66,54 @@ fn bench(c: &mut Criterion) {
         yaw: std::f64::consts::FRAC_PI_2,
     });
     {
-        use tracksight::runtime::predict::{assist_command, closest_safe, Judge};
+        use tracksight::runtime::predict::{assist_command, closest_safe, Judge, Judging};
         let cmd = Twist::new(0.5, 0.0);
         c.bench_function("suggest a safe command (fan of 17 on all cores)", |b| {
-            b.iter(|| closest_safe(&p, &facing, cmd, Judge::Held))
+            b.iter(|| closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single()))
         });
-        let s = closest_safe(&p, &facing, cmd, Judge::Held);
+        let s = closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single());
         c.bench_function("assist's command (then-stop checks on all cores)", |b| {
-            b.iter(|| assist_command(&p, &facing, cmd, s.as_ref(), 0.5, 1.0))
+            b.iter(|| assist_command(&p, &facing, cmd, s.as_ref(), 0.5, 1.0, &Judging::single()))
         });
+    }
+
+    // The live cycle's ensemble: 32 futures of the held command on the predictor's pool,
+    // on the open road and facing the barrier (where the fan then runs on the ensemble).
+    {
+        use tracksight::predict::ensemble::{self, Ensemble, EnsembleParams};
+        use tracksight::runtime::predict::{closest_safe, pool, Judge, Judging};
+        let params = EnsembleParams::default();
+        let draws = ensemble::draws(params.n, 1);
+        let judging = Judging {
+            pool: pool(),
+            draws: &draws,
+            spread: ensemble::sensor_spread(&p),
+            params,
+            deadline: None,
+        };
+        let road = StartState::at_rest(PlanarPose {
+            x: 2.0,
+            y: 5.5,
+            yaw: 0.0,
+        });
+        let cmd = Twist::new(0.5, 0.0);
+        c.bench_function("ensemble of 32 futures (road, all cores)", |b| {
+            b.iter(|| judging.futures(&p, &road, cmd, cmd, Judge::Held, true))
+        });
+        c.bench_function("ensemble of 32 + fan on the ensemble (barrier)", |b| {
+            b.iter(|| {
+                let held = judging.futures(&p, &facing, cmd, cmd, Judge::Held, true);
+                let e = Ensemble::of(&held, &params, draws.len(), 0.1);
+                (e, closest_safe(&p, &facing, cmd, Judge::Held, &judging))
+            })
+        });
+        let t = Instant::now();
+        let rounds = 5;
+        for _ in 0..rounds {
+            std::hint::black_box(judging.futures(&p, &road, cmd, cmd, Judge::Held, true));
+        }
+        let rate = (rounds * params.n) as f64 / t.elapsed().as_secs_f64();
+        println!("ensemble: {rate:.0} futures/s on the predictor's pool (road, 3 s each)");
     }
 
     // Distribution over the cases, and throughput on all cores.

@@ -112,7 +112,10 @@ pub async fn run_with_pad(
     let predict_task = runtime::predict::spawn(
         predictors.clone(),
         control.state(),
-        LiveParams::default(),
+        LiveParams {
+            ensemble: config.ensemble,
+            ..LiveParams::default()
+        },
         pred_tx,
         trust_rx,
         stop_rx.clone(),

@@ -93,6 +93,27 @@ pub fn wrap_angle(a: f64) -> f64 {
     r
 }
 
+/// `pose` moved for `dt` seconds at `twist` along an arc on the ground plane.
+pub fn advance(pose: Pose, twist: Twist, dt: f64) -> Pose {
+    let (v, w) = (twist.v, twist.w);
+    let yaw = pose.yaw + w * dt;
+    let (dx, dy) = if w.abs() < 1e-9 {
+        (v * dt * pose.yaw.cos(), v * dt * pose.yaw.sin())
+    } else {
+        let r = v / w;
+        (
+            r * (yaw.sin() - pose.yaw.sin()),
+            -r * (yaw.cos() - pose.yaw.cos()),
+        )
+    };
+    Pose {
+        x: pose.x + dx,
+        y: pose.y + dy,
+        yaw,
+        ..pose
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -119,6 +119,12 @@ impl SimRobot {
         &self.world
     }
 
+    /// This robot on ground that grips `factor` times what the terrain says (a reality
+    /// that differs from the predictor's nominal model).
+    pub fn scale_friction(&mut self, factor: f64) {
+        self.world.scale_friction(factor);
+    }
+
     pub fn dt_s(&self) -> f64 {
         self.world.params().dt_s
     }

@@ -32,6 +32,11 @@ export function updatePrediction() {
     el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
   }
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
+  const e = p && p.ensemble;
+  $("pred-futures").textContent = e
+    ? `${e.n}${e.n < e.requested ? ` of ${e.requested}` : ""} futures: ${e.failed ? `${Math.round(e.failure_share * 100)} % fail` : "none fails"}`
+    : "";
+  $("pred-futures").dataset.safe = e ? String(e.safe) : "";
   const ms = (x) => (x < 10 ? x.toFixed(1) : Math.round(x).toString());
   $("pred-lead").textContent = p && p.lead_s > 0
     ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms${p.delay_ms != null ? ` (link delay ${ms(p.delay_ms)} ms each way)` : ""}`
@@ -88,7 +93,8 @@ export function updateAlert() {
     const op = t ? t.cmd_operator || t.cmd : { v: 0, w: 0 };
     const hintText = s ? ` · safer: ${s.cmd.w > op.w + 0.05 ? "steer left" : s.cmd.w < op.w - 0.05 ? "steer right" : s.cmd.v <= 0 ? "stop or back off" : "slow down"}` : "";
     box.dataset.kind = shown.kind;
-    box.innerHTML = `${describe(shown.kind, shown.contact, shown.ttf)}${hintText}<i style="width:${Math.round(shown.level * 100)}%"></i>`;
+    const odds = a && a.probability != null && a.kind === shown.kind ? ` in ${Math.round(a.probability * 100)} % of futures` : "";
+    box.innerHTML = `${describe(shown.kind, shown.contact, shown.ttf)}${odds}${hintText}<i style="width:${Math.round(shown.level * 100)}%"></i>`;
   } else {
     box.hidden = true;
   }

@@ -443,6 +443,30 @@ export class TerrainMap {
     this.predictionStale = stale;
   }
 
+  // The ensemble's envelope: a band across the futures' spread (at least the robot's
+  // width), green where every future is still safe, shading to red with the share that
+  // have failed by then.
+  drawEnvelope(ctx, e) {
+    if (!e || !e.envelope || e.envelope.length < 2 || this.predictionStale) return;
+    const half = 0.15;
+    const edge = (q, side) => {
+      const d = side > 0 ? Math.max(q.left, 0) + half : Math.min(q.right, 0) - half;
+      return this.toScreen(q.x - Math.sin(q.yaw) * d, q.y + Math.cos(q.yaw) * d);
+    };
+    const env = e.envelope;
+    for (let k = 1; k < env.length; k++) {
+      const a = env[k - 1], b = env[k];
+      const share = Math.min(1, Math.max(0, b.failed));
+      const r = Math.round(62 + (255 - 62) * share), g = Math.round(207 - (207 - 77) * share), bl = Math.round(110 - (110 - 77) * share);
+      ctx.beginPath();
+      const pts = [edge(a, 1), edge(b, 1), edge(b, -1), edge(a, -1)];
+      pts.forEach(([x, y], n) => (n ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+      ctx.closePath();
+      ctx.fillStyle = `rgba(${r},${g},${bl},${0.16 + 0.22 * share})`;
+      ctx.fill();
+    }
+  }
+
   path(ctx, traj) {
     ctx.beginPath();
     traj.forEach((q, n) => {
@@ -471,6 +495,7 @@ export class TerrainMap {
       ctx.font = "12px system-ui, sans-serif";
       ctx.fillText("safer", ex + 6, ey - 6);
     }
+    this.drawEnvelope(ctx, p.ensemble);
     const failed = p.failure && p.verdict !== "ok" && p.verdict !== "unknown";
     // A path into ground the live map has not seen: as judged (green) up to where it
     // enters it, amber and dashed after.

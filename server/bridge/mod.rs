@@ -101,6 +101,9 @@ pub struct LinkHealth {
     pub rtt_ms: Option<f64>,
     /// The latest single round trip (ms).
     pub last_rtt_ms: Option<f64>,
+    /// How much the round trip varies over the same window (ms): half the range of its
+    /// middle two thirds, about one standard deviation; `None` with fewer than 5 answers.
+    pub rtt_spread_ms: Option<f64>,
     /// Times the robot connected, for the dashboard ("reconnected 3 times").
     pub connections: u64,
     /// What is wrong with a link that is up but cannot work, in plain words ("/cmd_vel has
@@ -115,6 +118,7 @@ impl LinkHealth {
         self.connected = false;
         self.rtt_ms = None;
         self.last_rtt_ms = None;
+        self.rtt_spread_ms = None;
     }
 
     /// A new connection is up.
@@ -123,6 +127,7 @@ impl LinkHealth {
         self.connections += 1;
         self.rtt_ms = None;
         self.last_rtt_ms = None;
+        self.rtt_spread_ms = None;
         self.error = None;
     }
 
@@ -141,6 +146,7 @@ impl LinkHealth {
             connected: true,
             rtt_ms: None,
             last_rtt_ms: None,
+            rtt_spread_ms: None,
             connections: 1,
             error: None,
         }
@@ -174,6 +180,7 @@ impl Heartbeats {
                 let had = h.rtt_ms.is_some();
                 h.rtt_ms = None;
                 h.last_rtt_ms = None;
+                h.rtt_spread_ms = None;
                 had
             });
             self.rtts.clear();
@@ -201,9 +208,12 @@ impl Heartbeats {
         let mut sorted: Vec<f64> = self.rtts.iter().copied().collect();
         sorted.sort_by(f64::total_cmp);
         let median = sorted[sorted.len() / 2];
+        let q = |f: f64| sorted[((sorted.len() - 1) as f64 * f).round() as usize];
+        let spread = (sorted.len() >= 5).then(|| (q(5.0 / 6.0) - q(1.0 / 6.0)) / 2.0);
         health.send_modify(|h| {
             h.rtt_ms = Some(median);
             h.last_rtt_ms = Some(rtt);
+            h.rtt_spread_ms = spread;
         });
     }
 }

@@ -469,6 +469,14 @@ pub struct ServeArgs {
     /// Prediction card's trust figure) and to calibrate from.
     #[arg(long, value_name = "R")]
     pub sim_robot: Option<String>,
+    /// Futures each command is judged on (1 to 256; 1: one line, no envelope): the held
+    /// command's envelope and failure share, and the suggestion's and assist's checks.
+    /// Default 32.
+    #[arg(long, value_name = "N")]
+    pub ensemble: Option<usize>,
+    /// Relative spread (1 sigma) of every material's friction that the futures draw from.
+    #[arg(long, default_value_t = 0.1, value_name = "SD")]
+    pub friction_spread: f64,
     /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
     /// Default: the terrain's own start, else its centre.
     #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]

@@ -421,6 +421,8 @@ pub struct ServeConfig {
     pub map_resolution_m: f64,
     /// The traversability network run on every depth frame (`None`: off).
     pub traversability: Option<Arc<crate::traverse::Model>>,
+    /// The futures each command is judged on.
+    pub ensemble: crate::predict::ensemble::EnsembleParams,
 }
 
 impl ServeArgs {
@@ -504,6 +506,20 @@ impl ServeArgs {
             crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params)
         }
         .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
+        let ensemble = self
+            .ensemble
+            .unwrap_or(crate::predict::ensemble::EnsembleParams::default().n);
+        if !(1..=256).contains(&ensemble) {
+            return Err(ConfigError(format!(
+                "--ensemble {ensemble}: expected 1 to 256 futures (1: one line, no envelope)"
+            )));
+        }
+        if !(self.friction_spread.is_finite() && (0.0..=0.5).contains(&self.friction_spread)) {
+            return Err(ConfigError(format!(
+                "--friction-spread {}: expected 0 to 0.5 (a relative standard deviation)",
+                self.friction_spread
+            )));
+        }
         Ok(ServeConfig {
             record: crate::record::RecordParams::new(
                 self.record
@@ -550,6 +566,11 @@ impl ServeArgs {
                 "--traversability-model",
                 self.traversability_model.as_deref(),
             )?,
+            ensemble: crate::predict::ensemble::EnsembleParams {
+                n: ensemble,
+                friction_spread: self.friction_spread,
+                ..Default::default()
+            },
         })
     }
 }

@@ -127,6 +127,108 @@ fn start_state(sim: &mut SimRobot) -> StartState {
     }
 }
 
+/// A scripted drive of 3 s segments from the road over the grass, each predicted from the
+/// robot's measured state at its start.
+const SCRIPT: [(f64, f64); 10] = [
+    (0.5, 0.0),
+    (0.5, 0.25),
+    (0.6, 0.0),
+    (0.4, -0.3),
+    (0.0, 0.8),
+    (0.5, 0.0),
+    (0.3, 0.4),
+    (0.6, -0.1),
+    (0.5, 0.2),
+    (0.4, 0.0),
+];
+
+/// How often the ensemble's envelope holds where the robot really is at the horizon.
+#[derive(Debug, Clone, Serialize)]
+pub struct Coverage {
+    /// Predictions whose envelope reached the horizon, and how many of them held the robot.
+    pub runs: usize,
+    pub inside: usize,
+    pub share: f64,
+    /// Median width of the envelope across the path at the horizon (m).
+    pub median_width_m: f64,
+    /// The robot's offset from the envelope's mean where it was outside: (along, across).
+    pub misses: Vec<(f64, f64)>,
+}
+
+/// The scripted drive of [`evaluate`] by `realities` simulated robots, each on ground
+/// whose friction is drawn from the ensemble's spread (so reality is one of the futures the
+/// ensemble samples from, never the nominal model), predicted with the ensemble at every
+/// segment's start. A miss is the robot's pose at the horizon outside the envelope widened
+/// by `margin_m`.
+pub fn envelope_coverage(
+    terrain: Arc<Terrain>,
+    robot: Arc<RobotDescription>,
+    params: PredictParams,
+    ensemble: crate::predict::ensemble::EnsembleParams,
+    realities: usize,
+    margin_m: f64,
+) -> Coverage {
+    use crate::predict::ensemble;
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let predictor = Predictor::new(terrain.clone(), robot.clone(), params).expect("predictor");
+    let spread = ensemble::sensor_spread(&predictor);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(2026);
+    let (mut runs, mut inside, mut widths, mut misses) = (0, 0, Vec::new(), Vec::new());
+    for r in 0..realities {
+        let z: f64 = rand_distr::StandardNormal.sample(&mut rng);
+        let mut robot_sim = sim(&terrain, &robot, [2.0, 5.5, 0.3], 11 + r as u64);
+        robot_sim.scale_friction((1.0 + ensemble.friction_spread * z.clamp(-3.0, 3.0)).max(0.3));
+        for (k, &(v, w)) in SCRIPT.iter().enumerate() {
+            let cmd = Twist::new(v, w);
+            let start = start_state(&mut robot_sim);
+            let draws = ensemble::draws(ensemble.n, (r * 100 + k) as u64);
+            let futures = ensemble::run(
+                crate::runtime::predict::pool(),
+                &predictor,
+                &start,
+                &draws,
+                &spread,
+                &ensemble,
+                false,
+                None,
+                |p, s| p.predict(s, cmd),
+            );
+            let e =
+                ensemble::Ensemble::of(&futures, &ensemble, draws.len(), params.sample_period_s);
+            let steps = (params.horizon_s / robot_sim.dt_s()).round() as usize;
+            for _ in 0..steps {
+                robot_sim.step(cmd);
+            }
+            let truth = robot_sim.world().pose();
+            let Some(end) = e
+                .envelope
+                .last()
+                .filter(|p| (p.t - params.horizon_s).abs() < 1e-6)
+            else {
+                continue;
+            };
+            runs += 1;
+            widths.push(end.left - end.right);
+            if end.contains(truth.x, truth.y, margin_m) {
+                inside += 1;
+            } else {
+                let (dx, dy) = (truth.x - end.x, truth.y - end.y);
+                let (c, s) = (end.yaw.cos(), end.yaw.sin());
+                misses.push((dx * c + dy * s, -dx * s + dy * c));
+            }
+        }
+    }
+    widths.sort_by(f64::total_cmp);
+    Coverage {
+        runs,
+        inside,
+        share: inside as f64 / runs.max(1) as f64,
+        median_width_m: widths.get(widths.len() / 2).copied().unwrap_or(f64::NAN),
+        misses,
+    }
+}
+
 pub fn evaluate(
     terrain: Arc<Terrain>,
     robot: Arc<RobotDescription>,
@@ -134,23 +236,9 @@ pub fn evaluate(
 ) -> Report {
     let predictor = Predictor::new(terrain.clone(), robot.clone(), params).expect("predictor");
 
-    // A scripted drive of 3 s segments from the road over the grass, predicting each
-    // segment from the robot's measured state at its start.
-    let script = [
-        (0.5, 0.0),
-        (0.5, 0.25),
-        (0.6, 0.0),
-        (0.4, -0.3),
-        (0.0, 0.8),
-        (0.5, 0.0),
-        (0.3, 0.4),
-        (0.6, -0.1),
-        (0.5, 0.2),
-        (0.4, 0.0),
-    ];
     let mut robot_sim = sim(&terrain, &robot, [2.0, 5.5, 0.3], 11);
     let mut end_errors = Vec::new();
-    for &(v, w) in &script {
+    for &(v, w) in &SCRIPT {
         let cmd = Twist::new(v, w);
         let start = start_state(&mut robot_sim);
         let predicted = predictor.predict(&start, cmd);

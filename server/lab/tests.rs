@@ -339,3 +339,32 @@ mod traversability {
         assert_eq!(csv.lines().count(), 9);
     }
 }
+
+#[test]
+fn the_envelope_holds_where_robots_of_the_same_spread_really_go() {
+    // The futures sample what is uncertain about the robot, not the model's own error (the
+    // predictor steps at 1/30 s, "reality" at 1/100 s): the envelope is widened by that
+    // error as the evaluation measures it on the nominal robot, the 95th percentile at 3 s.
+    let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
+    let robot = Arc::new(RobotDescription::storm());
+    let model = super::eval::evaluate(terrain.clone(), robot.clone(), PredictParams::default());
+    let cover = |margin| {
+        super::eval::envelope_coverage(
+            terrain.clone(),
+            robot.clone(),
+            PredictParams::default(),
+            crate::predict::ensemble::EnsembleParams::default(),
+            3,
+            margin,
+        )
+    };
+    let bare = cover(0.0);
+    let c = cover(model.p95_end_error_m);
+    eprintln!(
+        "envelope at 3 s held the robot in {} of {} runs ({:.2}) widened by the model's p95 error {:.3} m, {:.2} bare; median width {:.3} m; misses {:?}",
+        c.inside, c.runs, c.share, model.p95_end_error_m, bare.share, c.median_width_m, c.misses
+    );
+    assert!(c.runs >= 25, "{c:?}");
+    assert!(c.share >= 0.9, "{c:?}");
+    assert!(c.share >= bare.share);
+}

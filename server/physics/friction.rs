@@ -76,7 +76,9 @@ pub fn solve(
             .copy_from(&(-p * c.lever.cross_matrix()));
         (j, p * c.belt, c.limit)
     };
-    // The energy sees the scaled slip `scale · s` (an elliptic friction bound).
+    // The energy sees the scaled slip `scale · s` (an elliptic friction bound). `JᵀJ` is
+    // kept: the Hessian of a contact's term is `c/ρ (JᵀJ − uuᵀ/ρ²)` with `u = Jᵀs`, far
+    // cheaper than `Jᵀ K J` at every iteration.
     let jac: Vec<_> = contacts
         .iter()
         .filter(|c| c.limit > 0.0)
@@ -85,6 +87,7 @@ pub fn solve(
             (c.scale * j, c.scale * b, l)
         })
         .collect();
+    let jtj: Vec<Matrix6<f64>> = jac.iter().map(|(j, _, _)| j.transpose() * j).collect();
 
     let energy = |x: &Vector6<f64>| -> f64 {
         let d = x - x0;
@@ -101,12 +104,13 @@ pub fn solve(
     for _ in 0..40 {
         let mut g = m * (x - x0);
         let mut h = m;
-        for (j, b, c) in &jac {
+        for ((j, b, c), jtj) in jac.iter().zip(&jtj) {
             let s = j * x + b;
-            let rho = (s.norm_squared() + eps2).sqrt();
-            g += j.transpose() * (s * (c / rho));
-            let k = (Matrix3::identity() - s * s.transpose() / (rho * rho)) * (c / rho);
-            h += j.transpose() * k * j;
+            let rho2 = s.norm_squared() + eps2;
+            let rho = rho2.sqrt();
+            let u = j.transpose() * s;
+            g += u * (c / rho);
+            h += (jtj - u * u.transpose() / rho2) * (c / rho);
         }
         let Some(chol) = h.cholesky() else { break };
         let dx = -chol.solve(&g);

@@ -25,6 +25,7 @@ use rapier3d::math::glamx::EulerRot;
 use rapier3d::prelude::*;
 use std::sync::Arc;
 
+mod belly;
 mod friction;
 mod ground;
 
@@ -37,6 +38,20 @@ pub struct PhysicsParams {
     pub solver_iterations: usize,
     /// Gravity (m/s²). Default 9.81.
     pub gravity_mps2: f64,
+    /// How the hull meets the ground. Default [`HullGround::Contact`].
+    pub hull_ground: HullGround,
+}
+
+/// How the hull meets the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HullGround {
+    /// A rapier contact: the belly on a ridge carries the robot (the simulated robot).
+    #[default]
+    Contact,
+    /// Only found ([`RobotWorld::hull_contact`] from the height grid, [`belly`]): the hull
+    /// passes through the ground, which is right up to the moment it touches; what a
+    /// prediction needs, as it ends there, at a quarter less cost per step.
+    Checked,
 }
 
 impl Default for PhysicsParams {
@@ -45,6 +60,7 @@ impl Default for PhysicsParams {
             dt_s: 1.0 / 100.0,
             solver_iterations: 4,
             gravity_mps2: 9.81,
+            hull_ground: HullGround::Contact,
         }
     }
 }
@@ -217,7 +233,12 @@ impl RobotWorld {
         let mut colliders = ColliderSet::new();
         let mut bodies = RigidBodySet::new();
 
-        let ground = ground::collider(&terrain)?.user_data(Part::Ground as u128);
+        // Ground and obstacles in groups of their own, so that a checked hull meets only
+        // the obstacles.
+        let groups = |g| InteractionGroups::new(g, Group::ALL, InteractionTestMode::And);
+        let ground = ground::collider(&terrain)?
+            .user_data(Part::Ground as u128)
+            .collision_groups(groups(Group::GROUP_1));
         colliders.insert(ground);
         for o in &terrain.obstacles {
             let b = ColliderBuilder::cuboid(
@@ -228,6 +249,7 @@ impl RobotWorld {
             .translation(v3(o.center[0], o.center[1], o.center[2]))
             .rotation(v3(0.0, 0.0, o.yaw))
             .friction(terrain.default_friction as f32)
+            .collision_groups(groups(Group::GROUP_2))
             .user_data(Part::Obstacle as u128);
             colliders.insert(b);
         }
@@ -272,6 +294,12 @@ impl RobotWorld {
                 .density(0.0)
                 .friction(0.5)
                 .active_events(ActiveEvents::empty())
+                .collision_groups(match params.hull_ground {
+                    HullGround::Contact => InteractionGroups::default(),
+                    HullGround::Checked => {
+                        InteractionGroups::new(Group::ALL, Group::GROUP_2, InteractionTestMode::And)
+                    }
+                })
                 .user_data(Part::Hull as u128);
         colliders.insert_with_parent(hull, chassis, &mut bodies);
 
@@ -323,6 +351,23 @@ impl RobotWorld {
 
     pub fn params(&self) -> PhysicsParams {
         self.params
+    }
+
+    /// Scales the friction of every ground the tracks meet by `factor` (> 0): one of the
+    /// futures of an ensemble, on ground that grips more or less than its material's
+    /// nominal friction. The motor torque cap stays.
+    pub fn scale_friction(&mut self, factor: f64) {
+        if !(factor.is_finite() && factor > 0.0) || factor == 1.0 {
+            return;
+        }
+        self.surfaces = self
+            .surfaces
+            .iter()
+            .map(|s| crate::terrain::Surface {
+                friction: s.friction * factor,
+                ..*s
+            })
+            .collect();
     }
 
     /// Simulated time since the world was built (s).
@@ -666,6 +711,21 @@ impl RobotWorld {
                 (true, Some(Part::Obstacle)) => return Some(Contact::Obstacle),
                 (true, Some(Part::Ground)) => found = Some(Contact::Ground),
                 _ => {}
+            }
+        }
+        if found.is_none() && self.params.hull_ground == HullGround::Checked {
+            let b = &self.bodies[self.chassis];
+            let (q, t) = (b.rotation(), b.translation());
+            let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+            ));
+            let pos = nalgebra::Vector3::new(t.x as f64, t.y as f64, t.z as f64);
+            let belly = belly::Belly {
+                half: self.robot.chassis.half_extents(),
+                height: self.robot.chassis.ground_clearance_m,
+            };
+            if belly.touches(&self.terrain, &rot, &pos, HULL_TOUCH_M as f64) {
+                found = Some(Contact::Ground);
             }
         }
         found

@@ -218,6 +218,9 @@ pub struct Predictor {
     /// On a live map: which ground was observed. A path that enters the rest is `unknown`
     /// (`unmapped`) unless it fails before.
     known: Option<Arc<KnownMask>>,
+    /// Every ground's friction times this (1: as the terrain says): one future of an
+    /// ensemble.
+    friction_scale: f64,
 }
 
 impl Predictor {
@@ -230,6 +233,8 @@ impl Predictor {
         let physics = PhysicsParams {
             dt_s: params.dt_s,
             solver_iterations: params.solver_iterations,
+            // A prediction ends where the belly touches: found on the height grid.
+            hull_ground: crate::physics::HullGround::Checked,
             ..PhysicsParams::default()
         };
         // Any free pose on the map will do: each prediction moves the robot.
@@ -242,6 +247,7 @@ impl Predictor {
                         params,
                         correction: None,
                         known: None,
+                        friction_scale: 1.0,
                     })
                 }
                 Err(e) => last = Some(e),
@@ -268,6 +274,19 @@ impl Predictor {
             correction,
             ..self.clone()
         }
+    }
+
+    /// This predictor on ground whose friction is `factor` times what the terrain says.
+    pub fn with_friction_scale(&self, factor: f64) -> Predictor {
+        Predictor {
+            friction_scale: factor,
+            ..self.clone()
+        }
+    }
+
+    /// The ADRC correction it predicts with, if any.
+    pub fn correction(&self) -> Option<Correction> {
+        self.correction
     }
 
     /// This predictor on a live map's local world: paths into ground `known` does not hold
@@ -315,6 +334,7 @@ impl Predictor {
         let robot = self.template.robot().clone();
         let cmd = robot.limits.clamp(cmd).unwrap_or(Twist::ZERO);
         let mut world = self.template.clone();
+        world.scale_friction(self.friction_scale);
         let mut trajectory = Vec::with_capacity((p.horizon_s / p.sample_period_s) as usize + 2);
         let done = |verdict, failure, trajectory, began: Instant| Prediction {
             verdict,
@@ -653,6 +673,8 @@ fn candidate_spots(terrain: &Terrain) -> impl Iterator<Item = PlanarPose> + '_ {
         }))
         .chain(grid)
 }
+
+pub mod ensemble;
 
 #[cfg(test)]
 mod tests;

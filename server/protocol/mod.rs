@@ -443,6 +443,7 @@ pub fn prediction_messages(p: Option<&Arc<LivePrediction>>) -> (ServerMsg, Serve
                     level: 0.0,
                     kind: Some(Verdict::Unknown),
                     time_to_failure: None,
+                    probability: None,
                 },
                 t: None,
             }),

@@ -45,6 +45,7 @@ fn state() -> RobotState {
         terrain: None,
         correction: None,
         rtt_ms: Some(4.0),
+        rtt_spread_ms: Some(0.5),
         connections: 1,
         extras: Arc::default(),
         link_error: None,
@@ -172,7 +173,28 @@ fn a_live_prediction_on_the_wire() {
             level: 0.5,
             kind: Some(Verdict::Tipover),
             time_to_failure: Some(1.5),
+            probability: Some(0.25),
         },
+        ensemble: Some(crate::predict::ensemble::Ensemble {
+            n: 32,
+            requested: 32,
+            failed: 8,
+            failure_share: 0.25,
+            kind: Some(Verdict::Tipover),
+            earliest: None,
+            safe: false,
+            envelope: vec![crate::predict::ensemble::EnvelopePoint {
+                t: 0.0,
+                x: 1.0,
+                y: 2.0,
+                yaw: 0.0,
+                left: 0.01,
+                right: -0.01,
+                ahead: 0.01,
+                behind: -0.01,
+                failed: 0.0,
+            }],
+        }),
         suggestion: None,
         assist: None,
         lead_s: 0.0,
@@ -190,8 +212,15 @@ fn a_live_prediction_on_the_wire() {
     assert_eq!(v["delay_ms"], Value::Null);
     assert_eq!(
         wire(&am),
-        json!({"type": "alert", "level": 0.5, "kind": "tipover", "time_to_failure": 1.5, "t": 3.0})
+        json!({"type": "alert", "level": 0.5, "kind": "tipover", "time_to_failure": 1.5,
+               "probability": 0.25, "t": 3.0})
     );
+    let e = &v["ensemble"];
+    assert_eq!(
+        (e["n"].clone(), e["failure_share"].clone()),
+        (json!(32), json!(0.25))
+    );
+    assert_eq!(e["envelope"][0]["left"], 0.01);
 }
 
 #[test]

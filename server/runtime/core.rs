@@ -317,7 +317,7 @@ impl Core {
         let verdict = self.prediction.as_ref().filter(|p| {
             elapsed - p.t < fresh
                 && covers(p.prediction.cmd, cmd)
-                && (p.prediction.verdict != Verdict::Unknown || p.prediction.blocks())
+                && (p.prediction.verdict != Verdict::Unknown || p.blocks())
         });
         let Some(p) = verdict else {
             if cmd == Twist::ZERO {
@@ -330,7 +330,7 @@ impl Core {
                 .map_or(Twist::ZERO, |(out, _)| no_more_than(out, cmd));
             return Some((held, CmdSource::AssistWait));
         };
-        let out = if p.prediction.blocks() {
+        let out = if p.blocks() {
             p.assist
                 .and_then(|a| self.limits.clamp(a))
                 .unwrap_or(Twist::ZERO)
@@ -403,6 +403,7 @@ impl Core {
             slip: self.estimation.slip(),
             terrain: self.estimation.terrain(),
             rtt_ms: self.health.rtt_ms,
+            rtt_spread_ms: self.health.rtt_spread_ms,
             connections: self.health.connections,
             link_error: self.health.error.clone(),
             control_note: self.arbiter.control_note(),

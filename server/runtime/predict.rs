@@ -7,10 +7,12 @@
 
 use super::{LinkState, RobotState};
 use crate::geom::Twist;
+use crate::predict::ensemble::{self, Draw, Ensemble, EnsembleParams, Futures, Spread};
 use crate::predict::{Prediction, Predictor, StartState, Verdict};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
 /// Tunables of the live loop.
@@ -27,6 +29,12 @@ pub struct LiveParams {
     /// than the control loop's `assist_fresh` plus `assist_hold`, the longest a verdict is
     /// acted on. Default 1 s.
     pub commit: Duration,
+    /// The futures each command is judged on.
+    pub ensemble: EnsembleParams,
+    /// A cycle's futures (the held command's, the fan's, assist's) start within this of
+    /// the cycle's start; the rest are skipped (each command's nominal future always
+    /// runs), so that the ensemble never stretches a cycle much past it. Default 100 ms.
+    pub budget: Duration,
 }
 
 impl Default for LiveParams {
@@ -36,6 +44,8 @@ impl Default for LiveParams {
             still: 0.02,
             max_lead_s: 1.0,
             commit: Duration::from_secs(1),
+            ensemble: EnsembleParams::default(),
+            budget: Duration::from_millis(100),
         }
     }
 }
@@ -48,6 +58,9 @@ pub struct Alert {
     /// The failure kind, `unknown` when the prediction ran out of time, or null.
     pub kind: Option<Verdict>,
     pub time_to_failure: Option<f64>,
+    /// With an ensemble: the share of the futures that fail (0 to 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
 }
 
 impl Alert {
@@ -55,7 +68,42 @@ impl Alert {
         level: 0.0,
         kind: None,
         time_to_failure: None,
+        probability: None,
     };
+
+    /// The alert of a held command judged on an ensemble: none while at most the safe
+    /// share of futures fail; else the most common failure, at the earliest time any
+    /// future meets one, its rise above 0.2 scaled by how likely it is (full from one in
+    /// two), so that an alert is never below the level of a failure at the horizon.
+    pub fn from_ensemble(nominal: &Prediction, e: &Ensemble) -> Alert {
+        if nominal.verdict == Verdict::Unknown && !nominal.blocks() {
+            return Alert::from_prediction(nominal);
+        }
+        let probability = Some(e.failure_share);
+        match (e.safe, e.earliest, e.kind) {
+            (false, Some(f), Some(kind)) => {
+                let at = Alert::from_prediction(&Prediction {
+                    failure: Some(f),
+                    verdict: kind,
+                    ..nominal.clone()
+                });
+                Alert {
+                    level: 0.2 + (at.level - 0.2) * (2.0 * e.failure_share).min(1.0),
+                    kind: Some(kind),
+                    time_to_failure: Some(f.t),
+                    probability,
+                }
+            }
+            _ if nominal.verdict.is_failure() => Alert {
+                probability,
+                ..Alert::from_prediction(nominal)
+            },
+            _ => Alert {
+                probability,
+                ..Alert::NONE
+            },
+        }
+    }
 
     /// Level rises as the failure comes closer: 0.2 at the horizon, 1 within 0.5 s.
     pub fn from_prediction(p: &Prediction) -> Alert {
@@ -64,6 +112,7 @@ impl Alert {
                 level: 0.0,
                 kind: Some(Verdict::Unknown),
                 time_to_failure: None,
+                probability: None,
             },
             (_, Some(f)) => {
                 let h = p.horizon_s.max(0.6);
@@ -72,6 +121,7 @@ impl Alert {
                     level: 0.2 + 0.8 * closeness,
                     kind: Some(f.kind),
                     time_to_failure: Some(f.t),
+                    probability: None,
                 }
             }
             _ => Alert::NONE,
@@ -91,6 +141,9 @@ pub struct LivePrediction {
     #[serde(flatten)]
     pub prediction: Prediction,
     pub alert: Alert,
+    /// The held command's futures: how many fail, and where they go. Null with an
+    /// ensemble of one.
+    pub ensemble: Option<Ensemble>,
     /// When the held command fails: the closest command that, held, does not.
     pub suggestion: Option<Prediction>,
     /// When the held command fails in assist mode: what assist sends ([`assist_command`]).
@@ -114,6 +167,13 @@ pub struct LivePrediction {
 }
 
 impl LivePrediction {
+    /// Whether the held command may not simply be sent: its nominal future blocks
+    /// ([`Prediction::blocks`]) or more than the safe share of its futures fail (or not all
+    /// of them ran in time).
+    pub fn blocks(&self) -> bool {
+        self.prediction.blocks() || self.ensemble.as_ref().is_some_and(|e| !e.safe)
+    }
+
     /// `prediction` from `start` with nothing around it (no suggestion, assist, lead or
     /// trust figure): for tests and benchmarks.
     pub fn plain(robot_t: f64, prediction: Prediction, start: StartState) -> LivePrediction {
@@ -123,6 +183,7 @@ impl LivePrediction {
             state_seq: 1,
             alert: Alert::from_prediction(&prediction),
             prediction,
+            ensemble: None,
             suggestion: None,
             assist: None,
             lead_s: 0.0,
@@ -131,6 +192,95 @@ impl LivePrediction {
             start,
             correction: None,
         }
+    }
+}
+
+/// The predictor's own threads, one per core: the ensemble and the fan never queue behind
+/// (or hold up) the planner's or a lab run's work on rayon's global pool, nor the tokio
+/// workers the control loop runs on.
+pub fn pool() -> &'static rayon::ThreadPool {
+    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .thread_name(|i| format!("predict-{i}"))
+            .build()
+            .expect("the predictor's threads start")
+    })
+}
+
+/// How commands are judged: on which threads and over which futures.
+#[derive(Clone, Copy)]
+pub struct Judging<'a> {
+    pub pool: &'a rayon::ThreadPool,
+    pub draws: &'a [Draw],
+    pub spread: Spread,
+    pub params: EnsembleParams,
+    /// Futures not started by then are skipped (not counted either way).
+    pub deadline: Option<Instant>,
+}
+
+static ONE: [Draw; 1] = [Draw {
+    friction: 0.0,
+    pose: [0.0; 3],
+    lead: 0.0,
+    correction: [0.0; 6],
+}];
+
+impl Judging<'static> {
+    /// One future per command (the nominal one) on the predictor's pool, no deadline.
+    pub fn single() -> Judging<'static> {
+        Judging {
+            pool: pool(),
+            draws: &ONE,
+            spread: Spread::default(),
+            params: EnsembleParams {
+                n: 1,
+                ..EnsembleParams::default()
+            },
+            deadline: None,
+        }
+    }
+}
+
+impl Judging<'_> {
+    /// The futures of `candidate` under `judge` (the operator's command `cmd` stretches
+    /// the horizon of a slower candidate), stopped as soon as enough fail to call it
+    /// unsafe unless `all`.
+    pub fn futures(
+        &self,
+        predictor: &Predictor,
+        start: &StartState,
+        cmd: Twist,
+        candidate: Twist,
+        judge: Judge,
+        all: bool,
+    ) -> Futures {
+        ensemble::run(
+            self.pool,
+            predictor,
+            start,
+            self.draws,
+            &self.spread,
+            &self.params,
+            !all,
+            self.deadline,
+            |p, s| judge.run(p, s, cmd, candidate),
+        )
+    }
+
+    /// Whether `candidate` passes `judge` on every future it has, but the allowed share.
+    fn passes(
+        &self,
+        predictor: &Predictor,
+        start: &StartState,
+        cmd: Twist,
+        candidate: Twist,
+        judge: Judge,
+    ) -> Option<Prediction> {
+        let f = self.futures(predictor, start, cmd, candidate, judge, false);
+        f.safe(&self.params, self.draws.len()).then_some(f.nominal)
     }
 }
 
@@ -150,26 +300,7 @@ pub fn lead_s(rtt_ms: Option<f64>, age_ms: u64, compute_ms: f64, max_s: f64) -> 
     ((rtt + age_ms as f64 + compute) / 1000.0).min(max_s)
 }
 
-/// `pose` moved for `dt` seconds at `twist` along an arc on the ground plane.
-pub fn advance(pose: crate::geom::Pose, twist: Twist, dt: f64) -> crate::geom::Pose {
-    let (v, w) = (twist.v, twist.w);
-    let yaw = pose.yaw + w * dt;
-    let (dx, dy) = if w.abs() < 1e-9 {
-        (v * dt * pose.yaw.cos(), v * dt * pose.yaw.sin())
-    } else {
-        let r = v / w;
-        (
-            r * (yaw.sin() - pose.yaw.sin()),
-            -r * (yaw.cos() - pose.yaw.cos()),
-        )
-    };
-    crate::geom::Pose {
-        x: pose.x + dx,
-        y: pose.y + dy,
-        yaw,
-        ..pose
-    }
-}
+pub use crate::geom::advance;
 
 /// Commands near `cmd` to try when the robot could not stop safely after obeying it: other
 /// turn rates at the same and at half the speed, slowing down on the same course, backing
@@ -238,33 +369,37 @@ impl Judge {
     }
 }
 
-/// The command of the fan around `cmd` closest to it that `judge` passes, or `None`. Tries
-/// the candidates closest first, as many at a time as there are cores, so usually without
+/// The command of the fan around `cmd` closest to it that `judge` passes on `judging`'s
+/// futures, or `None`. Tries the candidates closest first: with one future each, as many at
+/// a time as the pool has threads; with an ensemble, one at a time with its futures in
+/// parallel, each given up on as soon as more than the safe share fail; so usually without
 /// predicting the whole fan.
 pub fn closest_safe(
     predictor: &Predictor,
     start: &StartState,
     cmd: Twist,
     judge: Judge,
+    judging: &Judging,
 ) -> Option<Prediction> {
     let lim = predictor.robot().limits;
     let mut candidates = fan(cmd, lim.max_linear_mps, lim.max_angular_rps);
     let d = |c: &Twist| distance(*c, cmd, lim.max_linear_mps, lim.max_angular_rps);
     candidates.sort_by(|a, b| d(a).total_cmp(&d(b)));
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .max(1);
+    if judging.draws.len() > 1 {
+        return candidates
+            .iter()
+            .find_map(|c| judging.passes(predictor, start, cmd, *c, judge));
+    }
+    let threads = judging.pool.current_num_threads().max(1);
     for batch in candidates.chunks(threads) {
-        let results: Vec<Prediction> = std::thread::scope(|s| {
-            let handles: Vec<_> = batch
-                .iter()
-                .map(|c| s.spawn(move || judge.run(predictor, start, cmd, *c)))
-                .collect();
-            handles.into_iter().filter_map(|h| h.join().ok()).collect()
+        let results: Vec<Option<Prediction>> = judging.pool.install(|| {
+            batch
+                .par_iter()
+                .map(|c| judging.passes(predictor, start, cmd, *c, judge))
+                .collect()
         });
         // Within a batch the candidates are in order of distance already.
-        if let Some(safe) = results.into_iter().find(|p| p.verdict == Verdict::Ok) {
+        if let Some(safe) = results.into_iter().flatten().next() {
             return Some(safe);
         }
     }
@@ -290,6 +425,7 @@ pub fn assist_command(
     suggestion: Option<&Prediction>,
     share: f64,
     commit_s: f64,
+    judging: &Judging,
 ) -> Twist {
     let wanted = match suggestion {
         Some(s) if (s.cmd.w - cmd.w).abs() > 0.05 => Twist::new(
@@ -299,10 +435,13 @@ pub fn assist_command(
         _ => cmd,
     };
     let judge = Judge::ThenStop(commit_s);
-    if judge.run(predictor, start, wanted, wanted).verdict == Verdict::Ok {
+    if judging
+        .passes(predictor, start, wanted, wanted, judge)
+        .is_some()
+    {
         return wanted;
     }
-    closest_safe(predictor, start, wanted, judge).map_or(Twist::ZERO, |s| s.cmd)
+    closest_safe(predictor, start, wanted, judge, judging).map_or(Twist::ZERO, |s| s.cmd)
 }
 
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
@@ -368,22 +507,48 @@ pub fn spawn(
             let commit_s = params.commit.as_secs_f64();
             let assisting = st.mode == super::Mode::Assist;
             let began = std::time::Instant::now();
+            let ens = params.ensemble;
+            let sensors = p.robot().sensors;
+            let spread = Spread {
+                pose_m: sensors.pose_noise_m,
+                yaw_rad: sensors.pose_noise_rad,
+                lead_s: st.rtt_spread_ms.map_or(0.0, |ms| ms / 1000.0),
+                correction: st.correction.map(|_| st.slip.sigma),
+            };
+            let (seed, budget) = (st.seq, params.budget);
             let job = tokio::task::spawn_blocking(move || {
-                let prediction = p.predict(&start, cmd);
-                let alert = Alert::from_prediction(&prediction);
-                if !prediction.blocks() || cmd == Twist::ZERO {
-                    return (prediction, alert, None, None);
+                let draws = ensemble::draws(ens.n, seed);
+                let judging = Judging {
+                    pool: pool(),
+                    draws: &draws,
+                    spread,
+                    params: ens,
+                    deadline: Some(began + budget),
+                };
+                let held = judging.futures(&p, &start, cmd, cmd, Judge::Held, true);
+                let prediction = held.nominal.clone();
+                let period = p.params().sample_period_s;
+                let ensemble =
+                    (draws.len() > 1).then(|| Ensemble::of(&held, &ens, draws.len(), period));
+                let alert = match &ensemble {
+                    Some(e) => Alert::from_ensemble(&prediction, e),
+                    None => Alert::from_prediction(&prediction),
+                };
+                let blocks = prediction.blocks() || ensemble.as_ref().is_some_and(|e| !e.safe);
+                if !blocks || cmd == Twist::ZERO {
+                    return (prediction, ensemble, alert, None, None);
                 }
-                let suggestion = closest_safe(&p, &start, cmd, Judge::Held);
+                let suggestion = closest_safe(&p, &start, cmd, Judge::Held, &judging);
                 // Only assist mode needs what assist would send (more predictions).
                 let assist = assisting.then(|| {
                     let share = steer_share(alert.level);
-                    assist_command(&p, &start, cmd, suggestion.as_ref(), share, commit_s)
+                    let s = suggestion.as_ref();
+                    assist_command(&p, &start, cmd, s, share, commit_s, &judging)
                 });
-                (prediction, alert, suggestion, assist)
+                (prediction, ensemble, alert, suggestion, assist)
             });
             let correction = st.correction;
-            let Ok((prediction, alert, suggestion, assist)) = job.await else {
+            let Ok((prediction, ensemble, alert, suggestion, assist)) = job.await else {
                 tracing::error!("prediction task failed");
                 continue;
             };
@@ -393,6 +558,7 @@ pub fn spawn(
                 robot_t: st.robot_t,
                 state_seq: st.seq,
                 prediction,
+                ensemble,
                 alert,
                 suggestion,
                 assist,
@@ -455,6 +621,54 @@ mod tests {
         assert_eq!(near.time_to_failure, Some(0.3));
         let unknown = Alert::from_prediction(&prediction(Verdict::Unknown, None));
         assert_eq!(unknown.kind, Some(Verdict::Unknown));
+    }
+
+    #[test]
+    fn the_alert_says_how_likely_the_failure_is() {
+        use crate::predict::ensemble::Ensemble;
+        let failure = |t| Failure {
+            kind: Verdict::Tipover,
+            t,
+            x: 0.0,
+            y: 0.0,
+            contact: None,
+        };
+        let ensemble = |failed: usize, earliest: Option<f64>| Ensemble {
+            n: 32,
+            requested: 32,
+            failed,
+            failure_share: failed as f64 / 32.0,
+            kind: earliest.map(|_| Verdict::Tipover),
+            earliest: earliest.map(failure),
+            safe: failed <= 1,
+            envelope: vec![],
+        };
+        let ok = prediction(Verdict::Ok, None);
+        // One future in 32 fails: within the safe share, no alert, but the odds are said.
+        let a = Alert::from_ensemble(&ok, &ensemble(1, Some(1.0)));
+        assert_eq!(
+            (a.kind, a.level, a.probability),
+            (None, 0.0, Some(1.0 / 32.0))
+        );
+        // A quarter fail 1 s ahead while the nominal line is safe: an alert, less urgent
+        // than a certain one, never below the level of a failure at the horizon.
+        let some = Alert::from_ensemble(&ok, &ensemble(8, Some(1.0)));
+        let all = Alert::from_ensemble(&ok, &ensemble(32, Some(1.0)));
+        assert_eq!(some.kind, Some(Verdict::Tipover));
+        assert_eq!(some.time_to_failure, Some(1.0));
+        assert_eq!(some.probability, Some(0.25));
+        assert!(
+            some.level >= 0.2 && some.level < all.level,
+            "{some:?} {all:?}"
+        );
+        let line = Alert::from_prediction(&prediction(Verdict::Tipover, Some(1.0)));
+        assert!((all.level - line.level).abs() < 1e-12);
+        // The nominal line fails but no other future does: its own alert.
+        let alone = Alert::from_ensemble(
+            &prediction(Verdict::Tipover, Some(2.0)),
+            &ensemble(1, Some(2.0)),
+        );
+        assert_eq!(alone.kind, Some(Verdict::Tipover));
     }
 
     #[test]
@@ -532,7 +746,8 @@ mod tests {
         });
         let cmd = Twist::new(0.6, 0.0);
         assert!(p.predict(&start, cmd).verdict.is_failure());
-        let s = closest_safe(&p, &start, cmd, Judge::Held).expect("a safe alternative");
+        let s = closest_safe(&p, &start, cmd, Judge::Held, &Judging::single())
+            .expect("a safe alternative");
         assert_eq!(s.verdict, Verdict::Ok);
         assert!(s.cmd.w.abs() > 0.2, "steered, not stopped: {:?}", s.cmd);
     }
@@ -556,20 +771,23 @@ mod tests {
         // 1.3 m short of the wall: holding on collides, a turn at speed does not.
         let far = at(2.6);
         assert!(p.predict(&far, cmd).verdict.is_failure());
-        let turn = closest_safe(&p, &far, cmd, Judge::Held).unwrap();
+        let turn = closest_safe(&p, &far, cmd, Judge::Held, &Judging::single()).unwrap();
         // Halfway: halfway into the turn, at speed, which the robot can stop from.
-        let half = assist_command(&p, &far, cmd, Some(&turn), 0.5, 1.0);
+        let half = assist_command(&p, &far, cmd, Some(&turn), 0.5, 1.0, &Judging::single());
         assert!(
             (half.w - turn.cmd.w / 2.0).abs() < 1e-9 && half.v == cmd.v,
             "{half:?}"
         );
         assert!(stops_safely(&far, half));
         // No turn to suggest: the command itself while a second of it and a stop are safe.
-        assert_eq!(assist_command(&p, &far, cmd, None, 0.5, 1.0), cmd);
+        assert_eq!(
+            assist_command(&p, &far, cmd, None, 0.5, 1.0, &Judging::single()),
+            cmd
+        );
         // 0.4 m short: a second more would hit it; assist sends what it can stop from.
         let near = at(3.5);
         assert!(!stops_safely(&near, cmd));
-        let sent = assist_command(&p, &near, cmd, None, 1.0, 1.0);
+        let sent = assist_command(&p, &near, cmd, None, 1.0, 1.0, &Judging::single());
         assert_ne!(sent, cmd);
         assert!(stops_safely(&near, sent), "{sent:?}");
     }

@@ -230,6 +230,9 @@ pub struct RobotState {
     pub correction: Option<crate::predict::Correction>,
     /// The link's measured round trip (ms), where the bridge measures one.
     pub rtt_ms: Option<f64>,
+    /// How much it varies (ms, about one standard deviation).
+    #[serde(skip)]
+    pub rtt_spread_ms: Option<f64>,
     /// Times the robot has connected (a bridge that reconnects counts up).
     pub connections: u64,
     /// The robot's battery and IMU as its link reported them, if it does.

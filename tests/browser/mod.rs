@@ -392,6 +392,7 @@ async fn click_id(c: &fantoccini::Client, id: &str) {
 
 mod assist;
 mod driving;
+mod ensemble;
 mod layout;
 mod livemap;
 mod operator;

@@ -35,6 +35,7 @@ const EXPLORE: [(f64, f64); 5] = [
 
 mod auto;
 mod control;
+mod ensemble;
 mod ground;
 mod mapping;
 mod record;

@@ -17,6 +17,17 @@ use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
 use tracksight::config::ServeArgs;
 
+/// Futures a test server judges each command on unless the test says (`ensemble`): the
+/// nominal one and one drawn, the ensemble's whole path at one line's latency on 2 cores.
+/// The product's 32 would keep both cores busy in every debug-build server whose robot
+/// moves, and dozens of them share 2 cores; the ensemble's own tests ask for 32.
+pub const TEST_ENSEMBLE: usize = 2;
+
+fn for_tests(mut args: ServeArgs) -> ServeArgs {
+    args.ensemble.get_or_insert(TEST_ENSEMBLE);
+    args
+}
+
 pub struct Server {
     pub addr: SocketAddr,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
@@ -24,9 +35,10 @@ pub struct Server {
 }
 
 impl Server {
-    /// Starts `tracksight serve` on 127.0.0.1:0 with the given flags.
+    /// Starts `tracksight serve` on 127.0.0.1:0 with the given flags (and
+    /// [`TEST_ENSEMBLE`] futures unless they say how many).
     pub async fn start(args: ServeArgs) -> Server {
-        let config = args.check().expect("test config is valid");
+        let config = for_tests(args).check().expect("test config is valid");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");
@@ -47,7 +59,7 @@ impl Server {
         args: ServeArgs,
         pad: Box<dyn tracksight::input::gamepad::PadSource>,
     ) -> Server {
-        let config = args.check().expect("test config is valid");
+        let config = for_tests(args).check().expect("test config is valid");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");

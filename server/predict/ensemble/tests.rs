@@ -1,0 +1,180 @@
+use super::*;
+use crate::geom::{PlanarPose, Twist};
+use crate::robot::RobotDescription;
+use crate::terrain::{BoxObstacle, Terrain};
+use std::sync::Arc;
+
+fn predictor(terrain: Terrain) -> Predictor {
+    Predictor::new(
+        Arc::new(terrain),
+        Arc::new(RobotDescription::storm()),
+        crate::predict::PredictParams::default(),
+    )
+    .unwrap()
+}
+
+fn pool() -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+}
+
+/// The held command's futures from rest at (x, y) heading +x, as the live loop runs them.
+fn ensemble_of(p: &Predictor, x: f64, y: f64, cmd: Twist) -> Ensemble {
+    let params = EnsembleParams::default();
+    let start = StartState::at_rest(PlanarPose { x, y, yaw: 0.0 });
+    let d = draws(params.n, 7);
+    let f = run(
+        &pool(),
+        p,
+        &start,
+        &d,
+        &sensor_spread(p),
+        &params,
+        false,
+        None,
+        |p, s| p.predict(s, cmd),
+    );
+    assert_eq!(
+        f.members.len(),
+        params.n,
+        "all futures run without a deadline"
+    );
+    Ensemble::of(&f, &params, params.n, p.params().sample_period_s)
+}
+
+#[test]
+fn draws_are_reproducible_and_the_first_is_nominal() {
+    let a = draws(32, 3);
+    assert_eq!(a.len(), 32);
+    assert_eq!(a, draws(32, 3));
+    assert_ne!(a, draws(32, 4));
+    assert_eq!(a[0], Draw::default());
+    assert!(a[1..]
+        .iter()
+        .all(|d| d.friction.abs() <= 3.0 && d.friction != 0.0));
+    let mean = a[1..].iter().map(|d| d.friction).sum::<f64>() / 31.0;
+    assert!(mean.abs() < 0.6, "standard normal draws: mean {mean}");
+    assert_eq!(EnsembleParams::default().allowed_failures(32), 1);
+    assert_eq!(EnsembleParams::default().allowed_failures(20), 1);
+    assert_eq!(EnsembleParams::default().allowed_failures(10), 0);
+}
+
+#[test]
+fn a_slope_at_the_friction_limit_fails_in_some_futures_not_all() {
+    // mu 0.6 against 31 degrees (tan = 0.60): whether STORM climbs depends on a friction
+    // within the material's 10 % spread.
+    let mut t = Terrain::flat("incline", 6.0, 0.1, 0.6);
+    let slope = 31f64.to_radians().tan();
+    for j in 0..t.ny {
+        for i in 0..t.nx {
+            t.heights[j * t.nx + i] = i as f64 * t.resolution * slope;
+        }
+    }
+    let e = ensemble_of(&predictor(t), 2.0, 3.0, Twist::new(0.3, 0.0));
+    eprintln!(
+        "31 degrees at mu 0.6: {} of {} fail ({:?})",
+        e.failed, e.n, e.kind
+    );
+    assert!(
+        e.failure_share > 0.0 && e.failure_share < 1.0,
+        "{}",
+        e.failure_share
+    );
+    assert_eq!(e.kind, Some(Verdict::Stuck));
+    assert!(!e.safe);
+}
+
+#[test]
+fn a_flat_run_never_fails_and_a_wall_ahead_always_does() {
+    let flat = ensemble_of(
+        &predictor(Terrain::flat("flat", 8.0, 0.1, 0.8)),
+        2.0,
+        4.0,
+        Twist::new(0.6, 0.0),
+    );
+    assert_eq!((flat.failed, flat.failure_share), (0, 0.0));
+    assert!(flat.safe && flat.kind.is_none() && flat.earliest.is_none());
+    // The envelope: a band around the mean path, widening ahead, holding every future.
+    let last = flat.envelope.last().unwrap();
+    assert!((last.t - 3.0).abs() < 1e-9, "{}", last.t);
+    assert!(last.x > 3.0 && (last.y - 4.0).abs() < 0.1, "{last:?}");
+    assert!(last.left > 0.0 && last.right < 0.0 && last.ahead > 0.0 && last.behind < 0.0);
+    assert!(
+        last.left - last.right < 0.5,
+        "a flat run stays narrow: {last:?}"
+    );
+    assert!(last.contains(last.x, last.y, 0.0));
+    assert!(!last.contains(last.x, last.y + 1.0, 0.05));
+    assert_eq!(last.failed, 0.0);
+
+    let mut walled = Terrain::flat("wall", 8.0, 0.1, 0.8);
+    walled.obstacles.push(BoxObstacle {
+        center: [4.0, 4.0, 0.25],
+        size: [0.2, 1.2, 0.5],
+        yaw: 0.0,
+    });
+    let wall = ensemble_of(&predictor(walled), 2.6, 4.0, Twist::new(0.6, 0.0));
+    assert_eq!(wall.failure_share, 1.0);
+    assert_eq!(wall.kind, Some(Verdict::Collision));
+    let first = wall.earliest.unwrap();
+    assert!(first.t > 1.0 && first.t < 3.0, "{first:?}");
+    // The band ends where the last future does; the share failed by each time only rises.
+    let env = &wall.envelope;
+    assert!(env.windows(2).all(|w| w[1].failed >= w[0].failed));
+    assert!(env.last().unwrap().t >= first.t && env.last().unwrap().t < 3.0);
+}
+
+#[test]
+fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
+    let mut walled = Terrain::flat("wall", 8.0, 0.1, 0.8);
+    walled.obstacles.push(BoxObstacle {
+        center: [4.0, 4.0, 0.25],
+        size: [0.2, 1.2, 0.5],
+        yaw: 0.0,
+    });
+    let p = predictor(walled);
+    let params = EnsembleParams::default();
+    let start = StartState::at_rest(PlanarPose {
+        x: 2.6,
+        y: 4.0,
+        yaw: 0.0,
+    });
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let d = draws(params.n, 1);
+    let cmd = Twist::new(0.6, 0.0);
+    let f = run(
+        &one,
+        &p,
+        &start,
+        &d,
+        &sensor_spread(&p),
+        &params,
+        true,
+        None,
+        |p, s| p.predict(s, cmd),
+    );
+    assert!(f.skipped > 0 && f.failed() > params.allowed_failures(params.n));
+    assert!(!f.safe(&params, params.n));
+    // Past the deadline only the nominal future runs: the command is as safe as its line.
+    let past = Some(Instant::now() - std::time::Duration::from_millis(1));
+    let flat = predictor(Terrain::flat("flat", 8.0, 0.1, 0.8));
+    let f = run(
+        &one,
+        &flat,
+        &start,
+        &d,
+        &sensor_spread(&flat),
+        &params,
+        false,
+        past,
+        |p, s| p.predict(s, cmd),
+    );
+    assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
+    assert_eq!(f.nominal.verdict, Verdict::Ok);
+    assert!(f.safe(&params, params.n));
+}
