@@ -13,6 +13,17 @@ fn predictor(terrain: Terrain) -> Predictor {
     .unwrap()
 }
 
+/// Flat ground with a wall 1.2 m wide across y = 4 at x = 4.
+fn walled() -> Terrain {
+    let mut t = Terrain::flat("wall", 8.0, 0.1, 0.8);
+    t.obstacles.push(BoxObstacle {
+        center: [4.0, 4.0, 0.25],
+        size: [0.2, 1.2, 0.5],
+        yaw: 0.0,
+    });
+    t
+}
+
 fn pool() -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new()
         .num_threads(2)
@@ -109,13 +120,7 @@ fn a_flat_run_never_fails_and_a_wall_ahead_always_does() {
     assert!(!last.contains(last.x, last.y + 1.0, 0.05));
     assert_eq!(last.failed, 0.0);
 
-    let mut walled = Terrain::flat("wall", 8.0, 0.1, 0.8);
-    walled.obstacles.push(BoxObstacle {
-        center: [4.0, 4.0, 0.25],
-        size: [0.2, 1.2, 0.5],
-        yaw: 0.0,
-    });
-    let wall = ensemble_of(&predictor(walled), 2.6, 4.0, Twist::new(0.6, 0.0));
+    let wall = ensemble_of(&predictor(walled()), 2.6, 4.0, Twist::new(0.6, 0.0));
     assert_eq!(wall.failure_share, 1.0);
     assert_eq!(wall.kind, Some(Verdict::Collision));
     let first = wall.earliest.unwrap();
@@ -128,13 +133,7 @@ fn a_flat_run_never_fails_and_a_wall_ahead_always_does() {
 
 #[test]
 fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
-    let mut walled = Terrain::flat("wall", 8.0, 0.1, 0.8);
-    walled.obstacles.push(BoxObstacle {
-        center: [4.0, 4.0, 0.25],
-        size: [0.2, 1.2, 0.5],
-        yaw: 0.0,
-    });
-    let p = predictor(walled);
+    let p = predictor(walled());
     let params = EnsembleParams::default();
     let start = StartState::at_rest(PlanarPose {
         x: 2.6,
