@@ -444,13 +444,14 @@ export class TerrainMap {
   }
 
   // The ensemble's envelope: a band across the futures' spread (at least the robot's
-  // width), green where every future is still safe, shading to red with the share that
-  // have failed by then.
+  // width), widened by the model's own error as the trust figure measures it, green where
+  // every future is still safe, shading to red with the share that have failed by then.
   drawEnvelope(ctx, e) {
     if (!e || !e.envelope || e.envelope.length < 2 || this.predictionStale) return;
     const half = 0.15;
     const edge = (q, side) => {
-      const d = side > 0 ? Math.max(q.left, 0) + half : Math.min(q.right, 0) - half;
+      const w = half + (q.model_m || 0);
+      const d = side > 0 ? Math.max(q.left, 0) + w : Math.min(q.right, 0) - w;
       return this.toScreen(q.x - Math.sin(q.yaw) * d, q.y + Math.cos(q.yaw) * d);
     };
     const env = e.envelope;

@@ -229,6 +229,10 @@ pub struct EnvelopePoint {
     pub behind: f64,
     /// The share of all futures that failed by now (0 to 1).
     pub failed: f64,
+    /// The predictor's own error at this time (m): what the futures do not sample. The live
+    /// trust figure's 95th percentile once it has one ([`Ensemble::widen_by_model`]), else
+    /// 0. The band is drawn this much wider on every side.
+    pub model_m: f64,
 }
 
 impl EnvelopePoint {
@@ -309,6 +313,26 @@ impl Ensemble {
     }
 }
 
+impl Ensemble {
+    /// Widens the envelope by the model's own error, given at 1, 2 and 3 s (m): linear in
+    /// between, from 0 at the start, and in proportion past 3 s.
+    pub fn widen_by_model(&mut self, at_1_2_3_s: [f64; 3]) {
+        let [e1, e2, e3] = at_1_2_3_s.map(|e| if e.is_finite() { e.max(0.0) } else { 0.0 });
+        for p in &mut self.envelope {
+            let t = p.t.max(0.0);
+            p.model_m = if t <= 1.0 {
+                e1 * t
+            } else if t <= 2.0 {
+                e1 + (e2 - e1) * (t - 1.0)
+            } else if t <= 3.0 {
+                e2 + (e3 - e2) * (t - 2.0)
+            } else {
+                e3 * t / 3.0
+            };
+        }
+    }
+}
+
 /// The envelope of `members` every `period_s`.
 pub fn envelope(members: &[Prediction], period_s: f64) -> Vec<EnvelopePoint> {
     let n = members.len();
@@ -349,6 +373,7 @@ pub fn envelope(members: &[Prediction], period_s: f64) -> Vec<EnvelopePoint> {
             right: 0.0,
             ahead: 0.0,
             behind: 0.0,
+            model_m: 0.0,
             failed: members
                 .iter()
                 .filter(|p| p.verdict.is_failure() && p.failure.is_some_and(|f| f.t <= t + 1e-9))

@@ -193,6 +193,7 @@ fn a_live_prediction_on_the_wire() {
                 ahead: 0.01,
                 behind: -0.01,
                 failed: 0.0,
+                model_m: 0.0,
             }],
         }),
         suggestion: None,

@@ -548,11 +548,19 @@ pub fn spawn(
                 (prediction, ensemble, alert, suggestion, assist)
             });
             let correction = st.correction;
-            let Ok((prediction, ensemble, alert, suggestion, assist)) = job.await else {
+            let Ok((prediction, mut ensemble, alert, suggestion, assist)) = job.await else {
                 tracing::error!("prediction task failed");
                 continue;
             };
             last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
+            // What the futures do not sample, the model's own error, as measured live.
+            let trust_now = trust.borrow().clone();
+            if let (Some(e), Some(t)) = (ensemble.as_mut(), trust_now.as_ref()) {
+                if t.errors.n > 0 {
+                    let s = &t.errors;
+                    e.widen_by_model([s.p95_1s_m, s.p95_2s_m, s.p95_3s_m]);
+                }
+            }
             tx.send_replace(Some(Arc::new(LivePrediction {
                 t: st.t,
                 robot_t: st.robot_t,
@@ -564,7 +572,7 @@ pub fn spawn(
                 assist,
                 lead_s: lead,
                 delay_ms: st.rtt_ms.map(|r| r / 2.0),
-                trust: trust.borrow().clone(),
+                trust: trust_now,
                 start,
                 correction,
             })));

@@ -177,3 +177,30 @@ fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
     assert_eq!(f.nominal.verdict, Verdict::Ok);
     assert!(f.safe(&params, params.n));
 }
+
+#[test]
+fn the_envelope_widens_by_the_models_own_error() {
+    let mut e = ensemble_of(
+        &predictor(Terrain::flat("flat", 8.0, 0.1, 0.8)),
+        2.0,
+        4.0,
+        Twist::new(0.6, 0.0),
+    );
+    assert!(e.envelope.iter().all(|p| p.model_m == 0.0));
+    e.widen_by_model([0.02, 0.04, 0.09]);
+    let at = |t: f64| {
+        e.envelope
+            .iter()
+            .find(|p| (p.t - t).abs() < 1e-6)
+            .unwrap()
+            .model_m
+    };
+    assert_eq!(at(0.0), 0.0);
+    assert!((at(0.5) - 0.01).abs() < 1e-9);
+    assert!((at(2.0) - 0.04).abs() < 1e-9);
+    assert!((at(2.5) - 0.065).abs() < 1e-9);
+    assert!((at(3.0) - 0.09).abs() < 1e-9);
+    // A figure that is not one widens nothing.
+    e.widen_by_model([f64::NAN, -1.0, f64::INFINITY]);
+    assert!(e.envelope.iter().all(|p| p.model_m == 0.0));
+}
