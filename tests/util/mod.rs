@@ -17,11 +17,12 @@ use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
 use tracksight::config::ServeArgs;
 
-/// Futures a test server judges each command on unless the test says (`ensemble`): the
-/// nominal one and one drawn, the ensemble's whole path at one line's latency on 2 cores.
-/// The product's 32 would keep both cores busy in every debug-build server whose robot
-/// moves, and dozens of them share 2 cores; the ensemble's own tests ask for 32.
-pub const TEST_ENSEMBLE: usize = 2;
+/// Futures a test server judges each command on unless the test says (`ensemble`): one,
+/// the nominal line. The product's 32 keep both cores busy in every debug-build server
+/// whose robot moves, and dozens of them share 2 cores; even 2 delayed auto mode's
+/// predictions enough that the dashboard showed them current in 31 of 54 looks (the test
+/// asks 60 %). The ensemble's own tests ask for 32.
+pub const TEST_ENSEMBLE: usize = 1;
 
 fn for_tests(mut args: ServeArgs) -> ServeArgs {
     args.ensemble.get_or_insert(TEST_ENSEMBLE);
