@@ -448,7 +448,7 @@ export class TerrainMap {
   // every future is still safe, shading to red with the share that have failed by then.
   drawEnvelope(ctx, e) {
     if (!e || !e.envelope || e.envelope.length < 2 || this.predictionStale) return;
-    const half = 0.15;
+    const half = this.robotDims.width / 2;
     const edge = (q, side) => {
       const w = half + (q.model_m || 0);
       const d = side > 0 ? Math.max(q.left, 0) + w : Math.min(q.right, 0) - w;

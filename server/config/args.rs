@@ -475,8 +475,9 @@ pub struct ServeArgs {
     #[arg(long, value_name = "N")]
     pub ensemble: Option<usize>,
     /// Relative spread (1 sigma) of every material's friction that the futures draw from.
-    #[arg(long, default_value_t = 0.1, value_name = "SD")]
-    pub friction_spread: f64,
+    /// Default 0.1.
+    #[arg(long, value_name = "SD")]
+    pub friction_spread: Option<f64>,
     /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
     /// Default: the terrain's own start, else its centre.
     #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]

@@ -506,18 +506,17 @@ impl ServeArgs {
             crate::plan::Planner::new(terrain.clone(), robot.clone(), plan_params)
         }
         .map_err(|e| ConfigError(format!("--resolution {}: {e}", self.resolution)))?;
-        let ensemble = self
-            .ensemble
-            .unwrap_or(crate::predict::ensemble::EnsembleParams::default().n);
+        let defaults = crate::predict::ensemble::EnsembleParams::default();
+        let ensemble = self.ensemble.unwrap_or(defaults.n);
         if !(1..=256).contains(&ensemble) {
             return Err(ConfigError(format!(
                 "--ensemble {ensemble}: expected 1 to 256 futures (1: one line, no envelope)"
             )));
         }
-        if !(self.friction_spread.is_finite() && (0.0..=0.5).contains(&self.friction_spread)) {
+        let friction_spread = self.friction_spread.unwrap_or(defaults.friction_spread);
+        if !(friction_spread.is_finite() && (0.0..=0.5).contains(&friction_spread)) {
             return Err(ConfigError(format!(
-                "--friction-spread {}: expected 0 to 0.5 (a relative standard deviation)",
-                self.friction_spread
+                "--friction-spread {friction_spread}: expected 0 to 0.5 (a relative standard deviation)"
             )));
         }
         Ok(ServeConfig {
@@ -568,8 +567,8 @@ impl ServeArgs {
             )?,
             ensemble: crate::predict::ensemble::EnsembleParams {
                 n: ensemble,
-                friction_spread: self.friction_spread,
-                ..Default::default()
+                friction_spread,
+                ..defaults
             },
         })
     }

@@ -178,7 +178,7 @@ pub fn envelope_coverage(
     for r in 0..realities {
         let z: f64 = rand_distr::StandardNormal.sample(&mut rng);
         let mut robot_sim = sim(&terrain, &robot, [2.0, 5.5, 0.3], 11 + r as u64);
-        robot_sim.scale_friction((1.0 + ensemble.friction_spread * z.clamp(-3.0, 3.0)).max(0.3));
+        robot_sim.scale_friction(ensemble.friction_factor(z.clamp(-3.0, 3.0)));
         for (k, &(v, w)) in SCRIPT.iter().enumerate() {
             let cmd = Twist::new(v, w);
             let start = start_state(&mut robot_sim);
@@ -213,9 +213,7 @@ pub fn envelope_coverage(
             if end.contains(truth.x, truth.y, margin_m) {
                 inside += 1;
             } else {
-                let (dx, dy) = (truth.x - end.x, truth.y - end.y);
-                let (c, s) = (end.yaw.cos(), end.yaw.sin());
-                misses.push((dx * c + dy * s, -dx * s + dy * c));
+                misses.push(end.offset(truth.x, truth.y));
             }
         }
     }

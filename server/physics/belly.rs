@@ -15,10 +15,12 @@ use nalgebra::{UnitQuaternion, Vector3};
 /// Height of the collision mesh at (x, y): each cell split along its (i, j)-(i+1, j+1)
 /// diagonal as the mesh is. `None` off the grid.
 pub fn mesh_height(t: &Terrain, x: f64, y: f64) -> Option<f64> {
+    if t.nx < 2 || t.ny < 2 {
+        return None;
+    }
     let u = (x - t.origin[0]) / t.resolution;
     let v = (y - t.origin[1]) / t.resolution;
-    let (mu, mv) = ((t.nx - 1) as f64, (t.ny - 1) as f64);
-    if !(u >= 0.0 && v >= 0.0 && u <= mu && v <= mv) || t.nx < 2 || t.ny < 2 {
+    if !(u >= 0.0 && v >= 0.0 && u <= (t.nx - 1) as f64 && v <= (t.ny - 1) as f64) {
         return None;
     }
     let i = (u.floor() as usize).min(t.nx - 2);

@@ -499,13 +499,10 @@ impl RobotWorld {
     /// Coulomb friction of the tracks on what they touch, from last step's normal impulses
     /// (see [`friction`]); changes the body's velocity before rapier's step.
     fn apply_track_friction(&mut self, gravity: Vector) {
-        use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+        use nalgebra::{Matrix3, Vector3};
         let dt = self.params.dt_s;
         let body = &self.bodies[self.chassis];
-        let q = *body.rotation();
-        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
-        ));
+        let rot = self.rotation();
         let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
         let com = to_na(body.center_of_mass());
         let forward = rot * Vector3::x();
@@ -629,6 +626,14 @@ impl RobotWorld {
         body.set_angvel(body.angvel() + to_v(dw), true);
     }
 
+    /// The body's orientation, in f64.
+    fn rotation(&self) -> nalgebra::UnitQuaternion<f64> {
+        let q = self.bodies[self.chassis].rotation();
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+        ))
+    }
+
     /// The body's pose in the world (ground-line origin; REP 103 angles).
     pub fn pose(&self) -> Pose {
         let b = &self.bodies[self.chassis];
@@ -714,17 +719,13 @@ impl RobotWorld {
             }
         }
         if found.is_none() && self.params.hull_ground == HullGround::Checked {
-            let b = &self.bodies[self.chassis];
-            let (q, t) = (b.rotation(), b.translation());
-            let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                q.w as f64, q.x as f64, q.y as f64, q.z as f64,
-            ));
+            let t = self.bodies[self.chassis].translation();
             let pos = nalgebra::Vector3::new(t.x as f64, t.y as f64, t.z as f64);
             let belly = belly::Belly {
                 half: self.robot.chassis.half_extents(),
                 height: self.robot.chassis.ground_clearance_m,
             };
-            if belly.touches(&self.terrain, &rot, &pos, HULL_TOUCH_M as f64) {
+            if belly.touches(&self.terrain, &self.rotation(), &pos, HULL_TOUCH_M as f64) {
                 found = Some(Contact::Ground);
             }
         }

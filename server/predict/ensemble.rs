@@ -42,6 +42,12 @@ impl EnsembleParams {
     pub fn allowed_failures(&self, n: usize) -> usize {
         (self.safe_share * n as f64 + 1e-9).floor() as usize
     }
+
+    /// The factor on every material's friction of a future whose draw is `z` (standard
+    /// normal): `1 + spread · z`, kept between 0.3 and 2.
+    pub fn friction_factor(&self, z: f64) -> f64 {
+        (1.0 + self.friction_spread * z).clamp(0.3, 2.0)
+    }
 }
 
 /// How uncertain the start of a prediction is (1 sigma each).
@@ -65,6 +71,14 @@ pub struct Draw {
     pub correction: [f64; 6],
 }
 
+/// The nominal future's draw: nothing perturbed.
+pub const NOMINAL: Draw = Draw {
+    friction: 0.0,
+    pose: [0.0; 3],
+    lead: 0.0,
+    correction: [0.0; 6],
+};
+
 /// `n` draws, the first nominal (all zero); the same `seed` gives the same draws, so that
 /// the commands of a fan are compared on the same futures.
 pub fn draws(n: usize, seed: u64) -> Vec<Draw> {
@@ -77,7 +91,7 @@ pub fn draws(n: usize, seed: u64) -> Vec<Draw> {
     (0..n.max(1))
         .map(|i| {
             if i == 0 {
-                return Draw::default();
+                return NOMINAL;
             }
             Draw {
                 friction: z(),
@@ -99,24 +113,30 @@ pub fn perturb(
     spread: &Spread,
     params: &EnsembleParams,
 ) -> (Predictor, StartState) {
-    if *draw == Draw::default() {
+    if *draw == NOMINAL {
         return (predictor.clone(), *start);
     }
-    let scale = (1.0 + params.friction_spread * draw.friction).clamp(0.3, 2.0);
-    let mut p = predictor.with_friction_scale(scale);
-    if let (Some(c), Some(sd)) = (predictor.correction(), spread.correction) {
-        let mut alpha = c.alpha;
-        let mut beta = c.beta;
-        for k in 0..3 {
-            if alpha[k] != 1.0 {
-                alpha[k] = (alpha[k] + sd[k] * draw.correction[k]).max(0.1);
+    let correction = match (predictor.correction, spread.correction) {
+        (Some(c), Some(sd)) => {
+            let (mut alpha, mut beta) = (c.alpha, c.beta);
+            for k in 0..3 {
+                if alpha[k] != 1.0 {
+                    alpha[k] = (alpha[k] + sd[k] * draw.correction[k]).max(0.1);
+                }
+                if beta[k] != 0.0 {
+                    beta[k] += sd[3 + k] * draw.correction[3 + k];
+                }
             }
-            if beta[k] != 0.0 {
-                beta[k] += sd[3 + k] * draw.correction[3 + k];
-            }
+            Some(Correction { alpha, beta })
         }
-        p = p.with_correction(Some(Correction { alpha, beta }));
-    }
+        (c, _) => c,
+    };
+    // One copy of the predictor (its template world) per future.
+    let p = Predictor {
+        friction_scale: params.friction_factor(draw.friction),
+        correction,
+        ..predictor.clone()
+    };
     let mut s = *start;
     s.pose.x += spread.pose_m * draw.pose[0];
     s.pose.y += spread.pose_m * draw.pose[1];
@@ -131,9 +151,7 @@ pub fn perturb(
 /// The futures of one command, as judged.
 #[derive(Debug, Clone)]
 pub struct Futures {
-    /// The nominal future (draw 0).
-    pub nominal: Prediction,
-    /// Every future that ran, the nominal first.
+    /// Every future that ran, the nominal one (draw 0, which always runs) first.
     pub members: Vec<Prediction>,
     /// Futures that were not run: stopped early (enough had failed to call the command
     /// unsafe) or past the deadline.
@@ -141,6 +159,16 @@ pub struct Futures {
 }
 
 impl Futures {
+    /// The nominal future.
+    pub fn nominal(&self) -> &Prediction {
+        &self.members[0]
+    }
+
+    /// The nominal future, taken.
+    pub fn into_nominal(mut self) -> Prediction {
+        self.members.swap_remove(0)
+    }
+
     pub fn failed(&self) -> usize {
         self.members
             .iter()
@@ -151,12 +179,10 @@ impl Futures {
     /// Safe: the nominal future neither fails nor enters unobserved ground, and at most the
     /// allowed share of the futures that ran failed, none of them `unknown`. The futures
     /// can only make a command less safe than its nominal line: those the cycle had no time
-    /// for are not counted either way (`n` is how many were asked for: with fewer than 20
-    /// run, one failure is too many).
-    pub fn safe(&self, params: &EnsembleParams, n: usize) -> bool {
-        let ran = self.members.len().min(n.max(1));
-        self.nominal.verdict == Verdict::Ok
-            && self.failed() <= params.allowed_failures(ran)
+    /// for are not counted either way (with fewer than 20 run, one failure is too many).
+    pub fn safe(&self, params: &EnsembleParams) -> bool {
+        self.nominal().verdict == Verdict::Ok
+            && self.failed() <= params.allowed_failures(self.members.len())
             && !self.members.iter().any(|p| p.verdict == Verdict::Unknown)
     }
 }
@@ -204,11 +230,7 @@ where
     });
     let skipped = results.iter().filter(|r| r.is_none()).count();
     let members: Vec<Prediction> = results.into_iter().flatten().collect();
-    Futures {
-        nominal: members[0].clone(),
-        members,
-        skipped,
-    }
+    Futures { members, skipped }
 }
 
 /// The envelope at one time: where the futures still going are, about their mean.
@@ -246,7 +268,7 @@ impl EnvelopePoint {
     }
 
     /// (along, across) of (x, y) from the mean, in the mean heading's frame.
-    fn offset(&self, x: f64, y: f64) -> (f64, f64) {
+    pub fn offset(&self, x: f64, y: f64) -> (f64, f64) {
         let (dx, dy) = (x - self.x, y - self.y);
         let (c, s) = (self.yaw.cos(), self.yaw.sin());
         (dx * c + dy * s, -dx * s + dy * c)
@@ -307,13 +329,11 @@ impl Ensemble {
             },
             kind,
             earliest: earliest.copied(),
-            safe: futures.safe(params, requested),
+            safe: futures.safe(params),
             envelope: envelope(members, period_s),
         }
     }
-}
 
-impl Ensemble {
     /// Widens the envelope by the model's own error, given at 1, 2 and 3 s (m): linear in
     /// between, from 0 at the start, and in proportion past 3 s.
     pub fn widen_by_model(&mut self, at_1_2_3_s: [f64; 3]) {

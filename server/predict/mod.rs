@@ -276,19 +276,6 @@ impl Predictor {
         }
     }
 
-    /// This predictor on ground whose friction is `factor` times what the terrain says.
-    pub fn with_friction_scale(&self, factor: f64) -> Predictor {
-        Predictor {
-            friction_scale: factor,
-            ..self.clone()
-        }
-    }
-
-    /// The ADRC correction it predicts with, if any.
-    pub fn correction(&self) -> Option<Correction> {
-        self.correction
-    }
-
     /// This predictor on a live map's local world: paths into ground `known` does not hold
     /// are `unknown` (`unmapped`).
     pub fn with_known(mut self, known: Option<Arc<KnownMask>>) -> Predictor {

@@ -82,13 +82,9 @@ impl Alert {
         let probability = Some(e.failure_share);
         match (e.safe, e.earliest, e.kind) {
             (false, Some(f), Some(kind)) => {
-                let at = Alert::from_prediction(&Prediction {
-                    failure: Some(f),
-                    verdict: kind,
-                    ..nominal.clone()
-                });
+                let level = Alert::level_at(nominal.horizon_s, f.t);
                 Alert {
-                    level: 0.2 + (at.level - 0.2) * (2.0 * e.failure_share).min(1.0),
+                    level: 0.2 + (level - 0.2) * (2.0 * e.failure_share).min(1.0),
                     kind: Some(kind),
                     time_to_failure: Some(f.t),
                     probability,
@@ -105,6 +101,13 @@ impl Alert {
         }
     }
 
+    /// The level of a failure `t` s ahead on a prediction of `horizon_s`: 0.2 at the
+    /// horizon, rising to 1 within 0.5 s.
+    fn level_at(horizon_s: f64, t: f64) -> f64 {
+        let h = horizon_s.max(0.6);
+        0.2 + 0.8 * ((h - t) / (h - 0.5)).clamp(0.0, 1.0)
+    }
+
     /// Level rises as the failure comes closer: 0.2 at the horizon, 1 within 0.5 s.
     pub fn from_prediction(p: &Prediction) -> Alert {
         match (p.verdict, p.failure) {
@@ -114,16 +117,12 @@ impl Alert {
                 time_to_failure: None,
                 probability: None,
             },
-            (_, Some(f)) => {
-                let h = p.horizon_s.max(0.6);
-                let closeness = ((h - f.t) / (h - 0.5)).clamp(0.0, 1.0);
-                Alert {
-                    level: 0.2 + 0.8 * closeness,
-                    kind: Some(f.kind),
-                    time_to_failure: Some(f.t),
-                    probability: None,
-                }
-            }
+            (_, Some(f)) => Alert {
+                level: Alert::level_at(p.horizon_s, f.t),
+                kind: Some(f.kind),
+                time_to_failure: Some(f.t),
+                probability: None,
+            },
             _ => Alert::NONE,
         }
     }
@@ -167,11 +166,9 @@ pub struct LivePrediction {
 }
 
 impl LivePrediction {
-    /// Whether the held command may not simply be sent: its nominal future blocks
-    /// ([`Prediction::blocks`]) or more than the safe share of its futures fail (or not all
-    /// of them ran in time).
+    /// Whether the held command may not simply be sent ([`held_blocks`]).
     pub fn blocks(&self) -> bool {
-        self.prediction.blocks() || self.ensemble.as_ref().is_some_and(|e| !e.safe)
+        held_blocks(&self.prediction, self.ensemble.as_ref())
     }
 
     /// `prediction` from `start` with nothing around it (no suggestion, assist, lead or
@@ -193,6 +190,12 @@ impl LivePrediction {
             correction: None,
         }
     }
+}
+
+/// Whether a held command may not simply be sent: its nominal future blocks
+/// ([`Prediction::blocks`]) or more than the safe share of its futures fail.
+pub fn held_blocks(nominal: &Prediction, ensemble: Option<&Ensemble>) -> bool {
+    nominal.blocks() || ensemble.is_some_and(|e| !e.safe)
 }
 
 /// The predictor's own threads, one per core: the ensemble and the fan never queue behind
@@ -221,12 +224,7 @@ pub struct Judging<'a> {
     pub deadline: Option<Instant>,
 }
 
-static ONE: [Draw; 1] = [Draw {
-    friction: 0.0,
-    pose: [0.0; 3],
-    lead: 0.0,
-    correction: [0.0; 6],
-}];
+static ONE: [Draw; 1] = [ensemble::NOMINAL];
 
 impl Judging<'static> {
     /// One future per command (the nominal one) on the predictor's pool, no deadline.
@@ -280,7 +278,7 @@ impl Judging<'_> {
         judge: Judge,
     ) -> Option<Prediction> {
         let f = self.futures(predictor, start, cmd, candidate, judge, false);
-        f.safe(&self.params, self.draws.len()).then_some(f.nominal)
+        f.safe(&self.params).then(|| f.into_nominal())
     }
 }
 
@@ -508,12 +506,10 @@ pub fn spawn(
             let assisting = st.mode == super::Mode::Assist;
             let began = std::time::Instant::now();
             let ens = params.ensemble;
-            let sensors = p.robot().sensors;
             let spread = Spread {
-                pose_m: sensors.pose_noise_m,
-                yaw_rad: sensors.pose_noise_rad,
                 lead_s: st.rtt_spread_ms.map_or(0.0, |ms| ms / 1000.0),
                 correction: st.correction.map(|_| st.slip.sigma),
+                ..ensemble::sensor_spread(&p)
             };
             let (seed, budget) = (st.seq, params.budget);
             let job = tokio::task::spawn_blocking(move || {
@@ -526,16 +522,15 @@ pub fn spawn(
                     deadline: Some(began + budget),
                 };
                 let held = judging.futures(&p, &start, cmd, cmd, Judge::Held, true);
-                let prediction = held.nominal.clone();
                 let period = p.params().sample_period_s;
                 let ensemble =
                     (draws.len() > 1).then(|| Ensemble::of(&held, &ens, draws.len(), period));
+                let prediction = held.into_nominal();
                 let alert = match &ensemble {
                     Some(e) => Alert::from_ensemble(&prediction, e),
                     None => Alert::from_prediction(&prediction),
                 };
-                let blocks = prediction.blocks() || ensemble.as_ref().is_some_and(|e| !e.safe);
-                if !blocks || cmd == Twist::ZERO {
+                if !held_blocks(&prediction, ensemble.as_ref()) || cmd == Twist::ZERO {
                     return (prediction, ensemble, alert, None, None);
                 }
                 let suggestion = closest_safe(&p, &start, cmd, Judge::Held, &judging);

@@ -61,7 +61,7 @@ fn draws_are_reproducible_and_the_first_is_nominal() {
     assert_eq!(a.len(), 32);
     assert_eq!(a, draws(32, 3));
     assert_ne!(a, draws(32, 4));
-    assert_eq!(a[0], Draw::default());
+    assert_eq!(a[0], NOMINAL);
     assert!(a[1..]
         .iter()
         .all(|d| d.friction.abs() <= 3.0 && d.friction != 0.0));
@@ -158,7 +158,7 @@ fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
         |p, s| p.predict(s, cmd),
     );
     assert!(f.skipped > 0 && f.failed() > params.allowed_failures(params.n));
-    assert!(!f.safe(&params, params.n));
+    assert!(!f.safe(&params));
     // Past the deadline only the nominal future runs: the command is as safe as its line.
     let past = Some(Instant::now() - std::time::Duration::from_millis(1));
     let flat = predictor(Terrain::flat("flat", 8.0, 0.1, 0.8));
@@ -174,8 +174,8 @@ fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
         |p, s| p.predict(s, cmd),
     );
     assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
-    assert_eq!(f.nominal.verdict, Verdict::Ok);
-    assert!(f.safe(&params, params.n));
+    assert_eq!(f.nominal().verdict, Verdict::Ok);
+    assert!(f.safe(&params));
 }
 
 #[test]
