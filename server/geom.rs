@@ -81,6 +81,18 @@ impl std::str::FromStr for PlanarPose {
     }
 }
 
+/// A grid cell's eight neighbours, as (di, dj): the four sides, then the four corners.
+pub const NEIGHBOURS_8: [(i64, i64); 8] = [
+    (-1, 0),
+    (1, 0),
+    (0, -1),
+    (0, 1),
+    (-1, -1),
+    (-1, 1),
+    (1, -1),
+    (1, 1),
+];
+
 /// Wraps an angle to (-pi, pi].
 pub fn wrap_angle(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;

@@ -311,16 +311,7 @@ fn faces(
                 continue;
             }
             let mut low = f64::INFINITY;
-            for (di, dj) in [
-                (-1i64, 0i64),
-                (1, 0),
-                (0, -1),
-                (0, 1),
-                (-1, -1),
-                (1, 1),
-                (-1, 1),
-                (1, -1),
-            ] {
+            for (di, dj) in crate::geom::NEIGHBOURS_8 {
                 let (ii, jj) = (i as i64 + di, j as i64 + dj);
                 if ii < 0 || jj < 0 || ii >= nx as i64 || jj >= ny as i64 {
                     continue;

@@ -504,6 +504,10 @@ pub struct FailureMonitor {
     /// clearance), and the footprint's half extents.
     near: Vec<BoxObstacle>,
     half: [f64; 2],
+    /// The footprint's gap to the nearest of `near` at the start, where that is inside the
+    /// clearance: a robot that starts too close fails only by coming closer still, so that
+    /// it may back or turn away (assist would otherwise hold it there for good).
+    start_gap: Option<f64>,
 }
 
 impl FailureMonitor {
@@ -541,7 +545,15 @@ impl FailureMonitor {
                 Vec::new()
             },
             half: robot.chassis.half_extents(),
+            start_gap: None,
         }
+        .with_start(start)
+    }
+
+    fn with_start(mut self, start: Pose) -> Self {
+        let gap = self.gap(&start);
+        self.start_gap = gap.filter(|g| *g < self.params.clearance_m);
+        self
     }
 
     /// The command judged from now on (a prediction that stops after a while).
@@ -549,10 +561,19 @@ impl FailureMonitor {
         self.cmd = cmd;
     }
 
-    /// Whether the footprint at `pose` is within the clearance of an obstacle.
+    /// Whether the footprint at `pose` is within the clearance of an obstacle (or, when it
+    /// started within it, closer than it started, by more than a centimetre).
     fn too_close(&self, pose: &Pose) -> bool {
+        match self.start_gap {
+            Some(g0) => self.gap(pose).is_some_and(|g| g < g0 - 0.01),
+            None => self.gap(pose).is_some(),
+        }
+    }
+
+    /// The footprint's gap at `pose` to the nearest obstacle within the clearance, if any.
+    fn gap(&self, pose: &Pose) -> Option<f64> {
         if self.near.is_empty() {
-            return false;
+            return None;
         }
         let c = self.params.clearance_m;
         let reach = self.half[0].hypot(self.half[1]) + c;
@@ -562,10 +583,15 @@ impl FailureMonitor {
             yaw: pose.yaw,
         };
         let corners = at.rectangle(self.half);
-        self.near.iter().any(|o| {
-            let r = reach + (o.size[0] / 2.0).hypot(o.size[1] / 2.0);
-            (o.center[0] - pose.x).hypot(o.center[1] - pose.y) < r && o.gap(&corners) < c
-        })
+        self.near
+            .iter()
+            .filter(|o| {
+                let r = reach + (o.size[0] / 2.0).hypot(o.size[1] / 2.0);
+                (o.center[0] - pose.x).hypot(o.center[1] - pose.y) < r
+            })
+            .map(|o| o.gap(&corners))
+            .filter(|g| *g < c)
+            .reduce(f64::min)
     }
 
     /// Call once per step of `params.dt_s`, at time `t` after the start.

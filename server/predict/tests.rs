@@ -260,6 +260,34 @@ fn a_collision_says_whether_the_hull_hits_the_ground_or_an_obstacle() {
     assert_eq!(r.failure.unwrap().contact, None);
 }
 
+/// Stopped 3 cm from a wall with a 5 cm clearance (where assist mode would leave it): backing
+/// or turning away is no collision, driving on into the wall is.
+#[test]
+fn a_robot_starting_within_the_clearance_may_move_away_but_not_closer() {
+    let mut t = Terrain::flat("wall", 6.0, 0.1, 0.8);
+    let nose = RobotDescription::storm().chassis.length_m / 2.0;
+    t.obstacles.push(crate::terrain::BoxObstacle {
+        center: [3.0 + nose + 0.03 + 0.1, 3.0, 0.3],
+        size: [0.2, 2.0, 0.6],
+        yaw: 0.0,
+    });
+    let careful = Predictor::new(
+        Arc::new(t),
+        storm(),
+        PredictParams {
+            clearance_m: 0.05,
+            ..PredictParams::default()
+        },
+    )
+    .unwrap();
+    let start = at(3.0, 3.0, 0.0);
+    let back = careful.predict(&start, Twist::new(-0.3, 0.0));
+    assert_eq!(back.verdict, Verdict::Ok, "{:?}", back.failure);
+    let on = careful.predict(&start, Twist::new(0.3, 0.0));
+    assert_eq!(on.verdict, Verdict::Collision);
+    assert!(on.failure.unwrap().t < 0.5, "{:?}", on.failure);
+}
+
 #[test]
 fn passing_within_the_clearance_of_an_obstacle_is_a_collision() {
     // A post whose side is 3 cm from the hull's flank as the robot drives past.
