@@ -43,8 +43,27 @@ pub async fn run_with_pad(
     let started_ns = crate::record::now_ns();
     let addr = listener.local_addr().context("listener has no address")?;
     let mut robot_port = None;
+    // A mission's referee rides on the embedded robot's thread.
+    let (mission, referee) = match &config.mission {
+        Some((m, out)) => {
+            let (handle, referee) = runtime::mission::channel(
+                m.clone(),
+                config.terrain.clone(),
+                config.sim_robot.limits,
+                Some(out.clone()),
+            );
+            (Some(handle), Some(referee))
+        }
+        None => (None, None),
+    };
     let bridge: Box<dyn RobotBridge> = match &config.bridge {
-        BridgeChoice::Sim => Box::new(SimBridge::new(embedded_robot(&config)?)),
+        BridgeChoice::Sim => {
+            let bridge = SimBridge::new(embedded_robot(&config)?);
+            match referee {
+                Some(r) => Box::new(bridge.with_hook(Box::new(r))),
+                None => Box::new(bridge),
+            }
+        }
         BridgeChoice::RobotWs => {
             let (bridge, port) = RobotWsBridge::new(
                 config.robot.track_separation_m(),
@@ -72,7 +91,22 @@ pub async fn run_with_pad(
     };
     let (predictor_tx, predictors) = watch::channel(predictor);
     let (stop_tx, stop_rx) = watch::channel(false);
-    let (pred_tx, predictions) = watch::channel(None);
+    let (pred_tx, raw_predictions) = watch::channel(None);
+    // In a `baseline` trial nobody sees predictions (nor feels them, nor gets assist).
+    let (predictions, mission_tasks) = match &mission {
+        Some(m) => {
+            let (shown_tx, shown) = watch::channel(None);
+            let gate = tokio::spawn(runtime::mission::gate(
+                raw_predictions.clone(),
+                m.clone(),
+                shown_tx,
+                stop_rx.clone(),
+            ));
+            let keep = tokio::spawn(runtime::mission::keep_trials(m.clone(), stop_rx.clone()));
+            (shown, vec![gate, keep])
+        }
+        None => (raw_predictions, Vec::new()),
+    };
     let plan_params = config.planner.params();
     let explore = config.explore.map(|r| (config.terrain.clone(), r));
     let (plan_tx, plan_rx) = tokio::sync::mpsc::channel(16);
@@ -200,6 +234,7 @@ pub async fn run_with_pad(
         depth: depth_for_record.clone(),
         map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
         traversability: traversability.clone(),
+        mission: mission.as_ref().map(|m| m.status.clone()),
     };
     // Foxglove's live connection, when asked for: bound before anything is said to be up.
     let foxglove = match config.foxglove_bind {
@@ -264,6 +299,7 @@ pub async fn run_with_pad(
         viewers_without_token: config.viewers_without_token,
         pad_status,
         planner: Some(plan_handle),
+        mission: mission.clone(),
     });
     let app = api::router(state);
     say(&format!(
@@ -312,6 +348,9 @@ pub async fn run_with_pad(
     let _ = control_task.await;
     let _ = predict_task.await;
     let _ = trust_task.await;
+    for t in mission_tasks {
+        let _ = t.await;
+    }
     if let Some((_, _, t)) = map {
         let _ = t.await;
     }

@@ -16,6 +16,8 @@
 //! - [`classify`]: terrain from the robot's motion (seed ch. 6): window regressions, PCA, SVM.
 //! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
 //! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
+//! - [`mission`]: the operator study's courses: objects to find, the referee that counts
+//!   found, collisions and failures, the scripted operator.
 //! - [`traverse`]: the traversability network (seed 4.6): depth image and attitude in,
 //!   "can it drive the next metre" out; trained on physics, by hand on the CPU.
 //! - [`calibrate`]: fitting a robot description to recorded drives by the predictor's own
@@ -35,6 +37,8 @@
 //! - [`api`]: axum router, websocket sessions, the embedded dashboard.
 //! - [`replay`]: reading recordings back; the dashboard served from one (`tracksight replay`).
 //! - [`config`]: the command line (clap), its checks, and the loaders of what it names.
+//! - [`study`]: the operator study run headless (the scripted operator through the control
+//!   core and the live predictor in simulated time) and its Table 7.1 report.
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`cli`]: the commands `main.rs` dispatches to, with their exit codes.
 //! - [`lograte`]: rate-limited log lines for what network peers keep doing.
@@ -45,6 +49,7 @@ pub mod control;
 pub mod estimate;
 pub mod geom;
 pub mod mapping;
+pub mod mission;
 pub mod physics;
 pub mod plan;
 pub mod predict;
@@ -66,3 +71,4 @@ pub mod protocol;
 pub mod record;
 pub mod replay;
 pub mod runtime;
+pub mod study;

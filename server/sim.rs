@@ -125,6 +125,11 @@ impl SimRobot {
         self.world.scale_friction(factor);
     }
 
+    /// Puts the robot back at rest at `at`, the clock running on (a mission's reset).
+    pub fn put_back(&mut self, at: PlanarPose) -> Result<(), PlaceError> {
+        self.world.put_back(at)
+    }
+
     pub fn dt_s(&self) -> f64 {
         self.world.params().dt_s
     }

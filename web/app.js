@@ -15,9 +15,11 @@
 //   traversability.js the "ahead" gauge (the network's verdict on 1 m ahead), the map's tint
 //   replay.js     replay mode and its controls
 //   layout.js     what folds away on small screens
+//   mission.js    a mission's bar and results card (`serve --mission`)
 
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
+import { installMission, onMission } from "./mission.js";
 import { TOKEN, connect, send, watchServer } from "./connection.js";
 import { banner, hint, markStale, showAssist, updateControl } from "./status.js";
 import { terrainVerdict } from "./terrainlabel.js";
@@ -168,6 +170,9 @@ function handle(msg) {
     case "traversability":
       onTraversability(msg);
       break;
+    case "mission":
+      onMission(msg);
+      break;
   }
 }
 
@@ -207,6 +212,7 @@ $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "a
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);
 installMapControls();
 installLayout();
+installMission();
 $("adrc").onchange = () => send({ type: "adrc", enabled: $("adrc").checked });
 window.addEventListener("resize", () => map.resize());
 

@@ -5,7 +5,10 @@
 // material and shaded by its slope, obstacles raised as blocks, and the sky above the
 // horizon the robot's pitch and roll tilt.
 
-import { MATERIAL_COLOURS, inside } from "./map.js";
+import { MATERIAL_COLOURS, OBJECT_COLOURS, inside } from "./map.js";
+
+// Width and height (m) an object shows to the camera.
+const OBJECT_SIZE = { human: [0.9, 0.3], fire: [0.6, 0.6], medicine: [0.35, 0.25] };
 
 const hex = (c) => [1, 3, 5].map((k) => parseInt(c.slice(k, k + 2), 16));
 
@@ -64,12 +67,14 @@ export class CameraView {
     return j * g.nx + i;
   }
 
-  render(pose) {
+  render(pose, objects = []) {
     const c = this.canvas, g = this.grid, ctx = this.ctx;
     const w = c.width, hgt = c.height;
     if (!g || !pose) return;
     const img = ctx.createImageData(w, hgt);
     const d = img.data;
+    // How far each pixel's ground is (m): objects hide behind nearer ground.
+    const depth = new Float32Array(w * hgt).fill(Infinity);
     const { forward, up, fov, far } = this.mount;
     const cx = pose.x + forward * Math.cos(pose.yaw), cy = pose.y + forward * Math.sin(pose.yaw);
     const camZ = (pose.z || 0) + up;
@@ -102,6 +107,7 @@ export class CameraView {
             d[p + 1] = rgb[1];
             d[p + 2] = rgb[2];
             d[p + 3] = 255;
+            depth[y * w + col] = z;
           }
           ybuf = Math.max(0, sy);
         }
@@ -116,6 +122,34 @@ export class CameraView {
         d[p + 1] = 130 + 45 * f;
         d[p + 2] = 175 + 20 * f;
         d[p + 3] = 255;
+      }
+    }
+    // Objects of interest: upright boxes on the ground, in their colours, behind what is
+    // nearer.
+    for (const o of objects) {
+      const dx = o.x - cx, dy = o.y - cy;
+      const fwd = dx * Math.cos(pose.yaw) + dy * Math.sin(pose.yaw);
+      const side = -dx * Math.sin(pose.yaw) + dy * Math.cos(pose.yaw);
+      if (fwd < 0.3 || fwd > far) continue;
+      const k = this.sample(o.x, o.y);
+      if (k == null) continue;
+      const size = OBJECT_SIZE[o.kind] || [0.4, 0.4];
+      const col0 = Math.round(w / 2 - ((side + size[0] / 2) / fwd) * focal);
+      const col1 = Math.round(w / 2 - ((side - size[0] / 2) / fwd) * focal);
+      const tilt = horizon + Math.tan(roll) * ((col0 + col1) / 2 - w / 2);
+      const row1 = Math.round(((camZ - g.h[k]) / fwd) * focal + tilt);
+      const row0 = Math.round(((camZ - g.h[k] - size[1]) / fwd) * focal + tilt);
+      const rgb = hex(OBJECT_COLOURS[o.kind] || "#ffffff");
+      for (let col = Math.max(0, col0); col <= Math.min(w - 1, col1); col++) {
+        for (let y = Math.max(0, row0); y <= Math.min(hgt - 1, row1); y++) {
+          if (depth[y * w + col] < fwd - 0.2) continue;
+          const p = (y * w + col) * 4;
+          const edge = col === col0 || col === col1 || y === row0;
+          d[p] = edge ? 20 : rgb[0];
+          d[p + 1] = edge ? 20 : rgb[1];
+          d[p + 2] = edge ? 20 : rgb[2];
+          d[p + 3] = 255;
+        }
       }
     }
     ctx.putImageData(img, 0, 0);

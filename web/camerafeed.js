@@ -73,7 +73,7 @@ export function drawCamera() {
     $("camera-tag").dataset.source = "robot";
   } else if (state.telemetry && now - (drawCamera.last || 0) > 66) {
     drawCamera.last = now;
-    camera.render(state.telemetry.pose);
+    camera.render(state.telemetry.pose, (state.mission && state.mission.objects) || []);
     $("camera-tag").textContent = f ? "rendered view (no frame for 2 s)" : "rendered view";
     $("camera-tag").dataset.source = "rendered";
   }

@@ -33,6 +33,9 @@ export function inside(poly, x, y) {
 // Metres across the shorter side of the view when it first closes in on the robot.
 export const CLOSE_M = 12;
 
+// Objects of interest (a mission's), as the map and the camera draw them.
+export const OBJECT_COLOURS = { human: "#e8a33d", fire: "#e8452c", medicine: "#f4f4f4" };
+
 export class TerrainMap {
   constructor(canvas) {
     this.canvas = canvas;
@@ -304,8 +307,38 @@ export class TerrainMap {
     this.drawPlan(ctx);
     this.drawTraversability(ctx);
     this.drawPrediction(ctx);
+    this.drawMission(ctx);
     this.drawRobot(ctx);
     this.drawScale(ctx, w, h);
+  }
+
+  // A mission's start, and the objects the camera has shown (found ones ticked).
+  setMission(msg) {
+    this.mission = msg;
+  }
+
+  drawMission(ctx) {
+    const m = this.mission;
+    if (!m) return;
+    const [sx, sy] = this.toScreen(m.start[0], m.start[1]);
+    ctx.strokeStyle = "rgba(255,255,255,0.7)";
+    ctx.lineWidth = 1.5;
+    ctx.strokeRect(sx - 6, sy - 6, 12, 12);
+    const objects = (m.trial && m.trial.objects) || [];
+    for (const o of objects) {
+      if (!o.seen) continue;
+      const [x, y] = this.toScreen(o.x, o.y);
+      ctx.beginPath();
+      ctx.arc(x, y, 8, 0, Math.PI * 2);
+      ctx.fillStyle = OBJECT_COLOURS[o.kind] || "#fff";
+      ctx.fill();
+      ctx.strokeStyle = o.found_s != null ? "#7CFC9A" : "#111";
+      ctx.lineWidth = o.found_s != null ? 3 : 1.5;
+      ctx.stroke();
+      ctx.fillStyle = "#fff";
+      ctx.font = "11px sans-serif";
+      ctx.fillText(`${o.kind}${o.found_s != null ? " ✓" : ""}`, x + 10, y + 4);
+    }
   }
 
   // The depth camera's field of view where it looked last (the latest `map_tiles`): a

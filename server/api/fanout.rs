@@ -106,7 +106,8 @@ impl Tap for crate::record::Recorder {
 /// (`/scene`: the terrain and obstacles at the start and every 5 min, the predicted path
 /// with each prediction, the plan when it changes), camera frames (`/camera`), depth images
 /// (`/depth`) and, with a live map, its tiles (`/map`) and the observed part as a grid
-/// (`/grid`, every 5 s), and the traversability network's verdicts (`/traversability`). Runs
+/// (`/grid`, every 5 s), the traversability network's verdicts (`/traversability`) and a
+/// mission's trials (`/mission`). Runs
 /// until `shutdown`; off the control path (the recorder's queue never blocks).
 pub async fn record_loop(
     sources: super::recording::Sources,
@@ -124,7 +125,11 @@ pub async fn record_loop(
         mut depth,
         map,
         mut traversability,
+        mut mission,
     } = sources;
+    // The mission when its count or its trial changes, and once a second while one runs.
+    let mut mission_said: Option<(Option<String>, u32, u32, usize, bool)> = None;
+    let mut mission_at = tokio::time::Instant::now();
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
     let mut last_slow = tokio::time::Instant::now();
@@ -196,6 +201,17 @@ pub async fn record_loop(
                 recorder.record("/alert", at, &a);
                 let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
                 recorder.record("/scene", at, &path);
+            }
+            r = async { match mission.as_mut() { Some(m) => m.changed().await, None => std::future::pending().await } } => {
+                if r.is_err() { mission = None; continue; }
+                let Some(m) = mission.as_mut().map(|m| m.borrow_and_update().clone()) else { continue };
+                let key = m.trial.as_ref().map(|t| (m.id.clone(), t.collisions, t.failures, t.found(), m.result.is_some()));
+                if key != mission_said || mission_at.elapsed() >= Duration::from_secs(1) {
+                    mission_said = key;
+                    mission_at = tokio::time::Instant::now();
+                    let at = crate::record::now_ns();
+                    recorder.record("/mission", at, &ServerMsg::Mission(m));
+                }
             }
             _ = ground.tick() => {
                 let at = crate::record::now_ns();

@@ -128,7 +128,77 @@ pub(super) async fn handle_text(
         ClientMsg::Estop {} => c.estop(me).await,
         ClientMsg::CancelGoal {} => c.cancel_goal(me).await,
         ClientMsg::Adrc { enabled } => c.set_adrc(me, enabled).await,
-        ClientMsg::Mode { mode } => c.set_mode(me, mode).await,
+        ClientMsg::Mode { mode } => {
+            // A trial's condition fixes the mode (assist on in `assist` only).
+            let fixed = s.mission.as_ref().and_then(|m| m.running());
+            if let Some(cond) = fixed.filter(|c| super::mission_mode(*c) != mode) {
+                return error(
+                    "mission_condition",
+                    format!(
+                        "mode: a {} trial is running, which drives in {:?} mode; stop it first",
+                        cond.name(),
+                        super::mission_mode(cond)
+                    ),
+                );
+            }
+            c.set_mode(me, mode).await
+        }
+        ClientMsg::MissionStart { condition } => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_start: this server runs no mission (start it with --mission search-and-rescue or --mission FILE)");
+            };
+            if c.state().borrow().controller != Some(me) {
+                return error("not_in_control", "mission_start: take control first");
+            }
+            if let Err(e) = c.set_mode(me, super::mission_mode(condition)).await {
+                return error(e.code(), e);
+            }
+            match m.start(condition) {
+                Ok(id) => {
+                    tracing::info!(trial = %id, condition = condition.name(), "trial started");
+                    Ok(())
+                }
+                Err(e) => return error("mission_refused", format!("mission_start: {e}")),
+            }
+        }
+        ClientMsg::MissionStop {} => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_stop: this server runs no mission");
+            };
+            if c.state().borrow().controller != Some(me) {
+                return error("not_in_control", "mission_stop: take control first");
+            }
+            match m.stop() {
+                Ok(()) => Ok(()),
+                Err(e) => return error("mission_refused", format!("mission_stop: {e}")),
+            }
+        }
+        ClientMsg::MissionRate {
+            trial,
+            rating,
+            comment,
+        } => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_rate: this server runs no mission");
+            };
+            if !(rating.is_finite() && (0.0..=5.0).contains(&rating)) {
+                return error(
+                    "bad_field",
+                    format!("mission_rate: rating from 0 to 5 (got {rating})"),
+                );
+            }
+            let comment = comment.as_deref().map(str::trim).filter(|c| !c.is_empty());
+            if comment.is_some_and(|c| c.chars().count() > 2000) {
+                return error(
+                    "bad_field",
+                    "mission_rate: a comment of at most 2000 characters",
+                );
+            }
+            match m.rate(&trial, rating, comment) {
+                Ok(()) => Ok(()),
+                Err(e) => return error("mission_refused", format!("mission_rate: {e}")),
+            }
+        }
         ClientMsg::Goal { x, y } => {
             if !(x.is_finite() && y.is_finite()) {
                 return error("bad_field", "goal: x and y must be finite numbers (m)");

@@ -105,6 +105,8 @@ pub struct ApiParts {
     pub link_health: watch::Receiver<crate::bridge::LinkHealth>,
     /// Recording to MCAP (`serve --record DIR`, the dashboard's record button).
     pub recording: Arc<recording::Recording>,
+    /// The mission, with `serve --mission`.
+    pub mission: Option<crate::runtime::mission::MissionHandle>,
 }
 
 impl From<ApiParts> for ApiState {
@@ -125,6 +127,14 @@ impl std::ops::Deref for ApiState {
     type Target = ApiParts;
     fn deref(&self) -> &ApiParts {
         &self.parts
+    }
+}
+
+/// The mode a trial of `condition` drives in.
+pub fn mission_mode(condition: crate::mission::Condition) -> crate::runtime::Mode {
+    match condition {
+        crate::mission::Condition::Assist => crate::runtime::Mode::Assist,
+        _ => crate::runtime::Mode::Manual,
     }
 }
 

@@ -34,6 +34,8 @@ pub struct Sources {
     )>,
     /// The traversability network's verdicts (`/traversability`).
     pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
+    /// The mission and its trials (`/mission`), with `serve --mission`.
+    pub mission: Option<watch::Receiver<Arc<crate::runtime::mission::MissionMsg>>>,
 }
 
 struct Active {

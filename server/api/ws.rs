@@ -105,12 +105,19 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         })
     };
     let mut tiles = s.map.as_ref().map(|(_, tx)| tx.subscribe());
+    let mut mission = s.mission.as_ref().map(|m| m.status.clone());
     let sender = tokio::spawn(async move {
         if sink.send(frame(&hello)).await.is_err() {
             return;
         }
         if let Some(m) = snapshot() {
             if sink.send(frame(&m)).await.is_err() {
+                return;
+            }
+        }
+        if let Some(m) = mission.as_mut() {
+            let msg = ServerMsg::Mission(m.borrow_and_update().clone());
+            if sink.send(frame(&msg)).await.is_err() {
                 return;
             }
         }
@@ -167,6 +174,12 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     if r.is_err() { traversability_open = false; continue; }
                     let Some(v) = traversability.borrow_and_update().clone() else { continue };
                     if sink.send(frame(&ServerMsg::Traversability(v))).await.is_err() { break; }
+                }
+                r = async { match mission.as_mut() { Some(m) => m.changed().await, None => std::future::pending().await } } => {
+                    if r.is_err() { mission = None; continue; }
+                    let Some(m) = mission.as_mut() else { continue };
+                    let msg = ServerMsg::Mission(m.borrow_and_update().clone());
+                    if sink.send(frame(&msg)).await.is_err() { break; }
                 }
                 r = predictions.changed() => {
                     if r.is_err() { continue; }

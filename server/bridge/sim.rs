@@ -8,11 +8,24 @@ use tokio::sync::{mpsc, watch};
 
 pub struct SimBridge {
     robot: SimRobot,
+    hook: Option<Box<dyn StepHook>>,
+}
+
+/// Something that watches (and may move) the simulated robot after each physics step on
+/// its thread: a mission's referee.
+pub trait StepHook: Send + 'static {
+    fn after_step(&mut self, robot: &mut SimRobot, cmd: crate::geom::Twist);
 }
 
 impl SimBridge {
     pub fn new(robot: SimRobot) -> Self {
-        Self { robot }
+        Self { robot, hook: None }
+    }
+
+    /// With `hook` run after every physics step.
+    pub fn with_hook(mut self, hook: Box<dyn StepHook>) -> Self {
+        self.hook = Some(hook);
+        self
     }
 }
 
@@ -26,6 +39,7 @@ impl RobotBridge for SimBridge {
         let (tel_tx, tel_rx) = mpsc::channel(256);
         let (depth_tx, depth_rx) = watch::channel(None);
         let mut robot = self.robot;
+        let mut hook = self.hook;
         let start = |e: std::io::Error| BridgeError::Start {
             bridge: "sim",
             message: e.to_string(),
@@ -41,7 +55,7 @@ impl RobotBridge for SimBridge {
             .map_err(start)?;
         let worker = std::thread::Builder::new()
             .name("sim-robot".into())
-            .spawn(move || run(&mut robot, cmd_rx, tel_tx, shot_tx))
+            .spawn(move || run(&mut robot, hook.as_deref_mut(), cmd_rx, tel_tx, shot_tx))
             .map_err(start)?;
         Ok(BridgeLink {
             commands: cmd_tx,
@@ -60,6 +74,7 @@ impl RobotBridge for SimBridge {
 /// dropped. Falls behind gracefully: a long stall skips ahead instead of racing.
 fn run(
     robot: &mut SimRobot,
+    mut hook: Option<&mut dyn StepHook>,
     commands: watch::Receiver<RobotCommand>,
     telemetry: mpsc::Sender<crate::sim::RobotSample>,
     shots: std::sync::mpsc::SyncSender<(f64, crate::geom::Pose)>,
@@ -81,7 +96,11 @@ fn run(
         }
         let cmd = *commands.borrow();
         let twist = cmd.in_force();
-        if let Some(mut sample) = robot.step(twist) {
+        let sample = robot.step(twist);
+        if let Some(h) = hook.as_mut() {
+            h.after_step(robot, twist);
+        }
+        if let Some(mut sample) = sample {
             sample.cmd_seq = cmd.seq;
             match telemetry.try_send(sample) {
                 Ok(()) => {}

@@ -6,6 +6,7 @@
 
 mod calibrate;
 mod health;
+pub mod study;
 mod terrain;
 pub mod traversability;
 
@@ -81,6 +82,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             traversability::name(&command),
             traversability::run(&command),
         ),
+        Some(Command::Study { command }) => (study::name(&command), study::run(&command)),
         Some(Command::Calibrate(a)) => ("tracksight calibrate", calibrate::calibrate(&a)),
         Some(Command::Simulate(a)) => ("tracksight simulate", calibrate::simulate(&a)),
         Some(Command::Replay(a)) => ("tracksight replay", replay(&a)),

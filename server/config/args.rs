@@ -66,6 +66,12 @@ pub enum Command {
         #[command(subcommand)]
         command: super::traversability::TraversabilityCommand,
     },
+    /// The operator study (seed 7.4, Table 7.1): run the scripted operator headless, and
+    /// report any set of trials.
+    Study {
+        #[command(subcommand)]
+        command: super::study::StudyCommand,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -478,6 +484,15 @@ pub struct ServeArgs {
     /// Default 0.1.
     #[arg(long, value_name = "SD")]
     pub friction_spread: Option<f64>,
+    /// Run the operator study's mission: `search-and-rescue` (the built-in one, placed by
+    /// --seed) or a mission file. The dashboard starts trials in a condition (baseline,
+    /// warn, assist) and shows the results; needs the embedded simulated robot.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub mission: Option<String>,
+    /// Each trial's result is appended here as a JSON line (`tracksight study report`
+    /// reads it). Default trials.jsonl.
+    #[arg(long, value_name = "FILE")]
+    pub trials_out: Option<std::path::PathBuf>,
     /// Where the simulated robot starts, resting on the ground: X,Y,YAW (m, m, rad).
     /// Default: the terrain's own start, else its centre.
     #[arg(long, value_name = "X,Y,YAW", allow_hyphen_values = true)]

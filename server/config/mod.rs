@@ -10,6 +10,7 @@
 pub mod args;
 pub mod calibrate;
 pub mod load;
+pub mod study;
 pub mod traversability;
 
 pub use args::*;
@@ -423,13 +424,27 @@ pub struct ServeConfig {
     pub traversability: Option<Arc<crate::traverse::Model>>,
     /// The futures each command is judged on.
     pub ensemble: crate::predict::ensemble::EnsembleParams,
+    /// The mission (`--mission`) and where its trials go.
+    pub mission: Option<(crate::mission::Mission, std::path::PathBuf)>,
 }
 
 impl ServeArgs {
     pub fn check(&self) -> Result<ServeConfig, ConfigError> {
         let terrain = load_terrain(self.terrain.as_deref().unwrap_or(DEFAULT_TERRAIN))?;
         let robot = load_robot(self.robot.as_deref().unwrap_or("storm"))?;
-        let start = self.start.unwrap_or_else(|| terrain.start_pose());
+        let mission = match &self.mission {
+            None => None,
+            Some(spec) => Some(load_mission(spec, &terrain, self.seed)?),
+        };
+        if mission.is_some() && self.bridge != "sim" {
+            return Err(ConfigError(
+                "--mission needs the embedded simulated robot: its referee watches the robot's physics (drop --bridge)".into(),
+            ));
+        }
+        let start = match &mission {
+            Some(m) => m.start_pose(),
+            None => self.start.unwrap_or_else(|| terrain.start_pose()),
+        };
         if !terrain.contains(start.x, start.y) {
             let b = terrain.bounds();
             return Err(ConfigError(format!(
@@ -570,8 +585,34 @@ impl ServeArgs {
                 friction_spread,
                 ..defaults
             },
+            mission: mission.map(|m| {
+                let out = self
+                    .trials_out
+                    .clone()
+                    .unwrap_or_else(|| std::path::PathBuf::from("trials.jsonl"));
+                (m, out)
+            }),
         })
     }
+}
+
+/// `--mission`: the built-in `search-and-rescue` (placed by `seed`) or a mission file,
+/// checked against `terrain`.
+pub fn load_mission(
+    spec: &str,
+    terrain: &Terrain,
+    seed: u64,
+) -> Result<crate::mission::Mission, ConfigError> {
+    use crate::mission::{Mission, SEARCH_AND_RESCUE};
+    if spec == SEARCH_AND_RESCUE {
+        return Ok(Mission::search_and_rescue(terrain, seed));
+    }
+    let text = std::fs::read_to_string(spec).map_err(|e| {
+        ConfigError(format!(
+            "--mission {spec}: {e} (a mission file, or {SEARCH_AND_RESCUE})"
+        ))
+    })?;
+    Mission::from_json(&text, terrain).map_err(|e| ConfigError(format!("--mission {spec}: {e}")))
 }
 
 fn random_token() -> String {

@@ -387,6 +387,15 @@ impl RobotWorld {
         Ok(())
     }
 
+    /// [`place`](Self::place) with the clock running on: a mission's robot put back at the
+    /// start after a failure.
+    pub fn put_back(&mut self, at: crate::geom::PlanarPose) -> Result<(), PlaceError> {
+        let t = self.time_s;
+        self.place(at)?;
+        self.time_s = t;
+        Ok(())
+    }
+
     /// Puts the robot on the ground at (x, y) heading `yaw` (z, roll and pitch from the
     /// ground under the footprint) moving at `twist` with its tracks at `track_mps`, without
     /// settling: how a prediction starts from a measured state.
@@ -695,6 +704,16 @@ impl RobotWorld {
     /// What the hull (anything but the tracks' ground contact) touches now: an obstacle if
     /// any, else the ground (the belly on a ridge: high centering), else nothing.
     pub fn hull_contact(&self) -> Option<Contact> {
+        self.touching(false)
+    }
+
+    /// What the robot collides with now, as a referee counts it: an obstacle touched by any
+    /// part (hull or tracks), else the ground under the hull, else nothing.
+    pub fn collision(&self) -> Option<Contact> {
+        self.touching(true)
+    }
+
+    fn touching(&self, tracks_too: bool) -> Option<Contact> {
         let mut found = None;
         for pair in self.narrow_phase.contact_pairs() {
             if !pair.has_any_active_contact() {
@@ -702,16 +721,22 @@ impl RobotWorld {
             }
             let a = Part::of(self.colliders[pair.collider1].user_data);
             let b = Part::of(self.colliders[pair.collider2].user_data);
+            let track = |p: Option<Part>| matches!(p, Some(Part::LeftTrack | Part::RightTrack));
             let other = match (a, b) {
                 (Some(Part::Hull), o) | (o, Some(Part::Hull)) => o,
+                (t, Some(Part::Obstacle)) if tracks_too && track(t) => Some(Part::Obstacle),
+                (Some(Part::Obstacle), t) if tracks_too && track(t) => Some(Part::Obstacle),
                 _ => continue,
             };
             // Touching, not merely within rapier's speculative margin (a hull passing
             // centimetres above a kink in the ground is not a collision).
-            let touching = pair
-                .manifolds()
-                .iter()
-                .any(|m| m.points.iter().any(|p| p.dist <= HULL_TOUCH_M));
+            // A referee also counts what the solver pushes against (it holds a body pushed
+            // on a wall some millimetres off it at 100 Hz).
+            let touching = pair.manifolds().iter().any(|m| {
+                m.points
+                    .iter()
+                    .any(|p| p.dist <= HULL_TOUCH_M || (tracks_too && p.data.impulse > 0.0))
+            });
             match (touching, other) {
                 (true, Some(Part::Obstacle)) => return Some(Contact::Obstacle),
                 (true, Some(Part::Ground)) => found = Some(Contact::Ground),

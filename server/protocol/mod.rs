@@ -91,11 +91,25 @@ pub enum ClientMsg {
     Name {
         name: String,
     },
+    /// Start a trial of the mission (`serve --mission`) in a condition: the robot goes to
+    /// the start, the clock starts; needs control.
+    MissionStart {
+        condition: crate::mission::Condition,
+    },
+    /// End the running trial now (it is written as `aborted`); needs control.
+    MissionStop {},
+    /// Rate the assistance of trial `trial` (its id) from 0 to 5, with a comment.
+    MissionRate {
+        trial: String,
+        rating: f64,
+        #[serde(default)]
+        comment: Option<String>,
+    },
 }
 
 impl ClientMsg {
     /// Every `type` a client may send, in the order the errors list them.
-    pub const TYPES: [&'static str; 13] = [
+    pub const TYPES: [&'static str; 16] = [
         "cmd",
         "take_control",
         "release_control",
@@ -109,6 +123,9 @@ impl ClientMsg {
         "adrc",
         "record",
         "name",
+        "mission_start",
+        "mission_stop",
+        "mission_rate",
     ];
 
     pub fn kind(&self) -> &'static str {
@@ -126,6 +143,9 @@ impl ClientMsg {
             ClientMsg::Adrc { .. } => "adrc",
             ClientMsg::Record { .. } => "record",
             ClientMsg::Name { .. } => "name",
+            ClientMsg::MissionStart { .. } => "mission_start",
+            ClientMsg::MissionStop {} => "mission_stop",
+            ClientMsg::MissionRate { .. } => "mission_rate",
         }
     }
 }
@@ -196,6 +216,8 @@ pub enum ServerMsg {
     /// The traversability network's verdict on the metre ahead, beside physics'.
     Traversability(std::sync::Arc<TraversabilityMsg>),
     Recording(RecordingStatus),
+    /// The mission and its trial (`serve --mission`): on connecting, and as it goes.
+    Mission(Arc<crate::runtime::mission::MissionMsg>),
     Error(ErrorMsg),
     /// Recorded only: an operator command as it came (`/cmd`).
     Cmd(CmdRecord),

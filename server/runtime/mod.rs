@@ -16,6 +16,7 @@ pub mod auto;
 pub mod core;
 pub mod estimation;
 pub mod mapping;
+pub mod mission;
 pub mod plan;
 pub mod predict;
 mod supervise;

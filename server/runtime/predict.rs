@@ -442,6 +442,122 @@ pub fn assist_command(
     closest_safe(predictor, start, wanted, judge, judging).map_or(Twist::ZERO, |s| s.cmd)
 }
 
+/// What a cycle predicts from.
+pub struct CycleStart {
+    /// The predictor, with the state's ADRC correction when it has one (the command is
+    /// predicted as the robot will be told it).
+    pub predictor: Arc<Predictor>,
+    /// The state advanced by the lead.
+    pub start: StartState,
+    /// What the ensemble's futures vary.
+    pub spread: Spread,
+    /// How far ahead of the measurement the prediction starts (s): [`lead_s`].
+    pub lead_s: f64,
+}
+
+/// The start of a cycle on state `st` after one that took `last_compute_ms`.
+pub fn cycle_start(
+    st: &RobotState,
+    predictor: &Arc<Predictor>,
+    params: &LiveParams,
+    last_compute_ms: f64,
+) -> CycleStart {
+    let lead = lead_s(st.rtt_ms, st.age_ms, last_compute_ms, params.max_lead_s);
+    let start = StartState {
+        pose: advance(st.pose, st.twist, lead),
+        twist: st.twist,
+        track_mps: st.track_mps,
+    };
+    let p = match st.correction {
+        Some(c) => Arc::new(predictor.with_correction(Some(c))),
+        None => predictor.clone(),
+    };
+    let spread = Spread {
+        lead_s: st.rtt_spread_ms.map_or(0.0, |ms| ms / 1000.0),
+        correction: st.correction.map(|_| st.slip.sigma),
+        ..ensemble::sensor_spread(&p)
+    };
+    CycleStart {
+        predictor: p,
+        start,
+        spread,
+        lead_s: lead,
+    }
+}
+
+/// What a cycle works out beyond the held command's verdict when it fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wants {
+    /// The closest safe command (the dashboard's suggestion).
+    pub suggestion: bool,
+    /// What assist sends (assist mode).
+    pub assisting: bool,
+}
+
+/// One cycle's verdict on the held command.
+pub struct Judged {
+    /// The nominal future.
+    pub prediction: Prediction,
+    /// The futures' summary (with more than one).
+    pub ensemble: Option<Ensemble>,
+    pub alert: Alert,
+    /// When the held command fails: the closest that does not.
+    pub suggestion: Option<Prediction>,
+    /// When it fails and `assisting`: what assist sends.
+    pub assist: Option<Twist>,
+}
+
+/// Judges the held command `cmd` from `start` on `judging`'s futures: the prediction, the
+/// alert and, when it fails, what `wants` asks (the suggestion, assist's command). The
+/// live loop runs it every cycle; the study's headless runs call it the same way.
+pub fn judge_held(
+    p: &Predictor,
+    start: &StartState,
+    cmd: Twist,
+    wants: Wants,
+    commit_s: f64,
+    judging: &Judging,
+) -> Judged {
+    let Wants {
+        suggestion,
+        assisting,
+    } = wants;
+    let held = judging.futures(p, start, cmd, cmd, Judge::Held, true);
+    let n = judging.draws.len();
+    let period = p.params().sample_period_s;
+    let ensemble = (n > 1).then(|| Ensemble::of(&held, &judging.params, n, period));
+    let prediction = held.into_nominal();
+    let alert = match &ensemble {
+        Some(e) => Alert::from_ensemble(&prediction, e),
+        None => Alert::from_prediction(&prediction),
+    };
+    if !(suggestion || assisting)
+        || !held_blocks(&prediction, ensemble.as_ref())
+        || cmd == Twist::ZERO
+    {
+        return Judged {
+            prediction,
+            ensemble,
+            alert,
+            suggestion: None,
+            assist: None,
+        };
+    }
+    let suggestion = closest_safe(p, start, cmd, Judge::Held, judging);
+    // Only assist mode needs what assist would send (more predictions).
+    let assist = assisting.then(|| {
+        let share = steer_share(alert.level);
+        assist_command(p, start, cmd, suggestion.as_ref(), share, commit_s, judging)
+    });
+    Judged {
+        prediction,
+        ensemble,
+        alert,
+        suggestion,
+        assist,
+    }
+}
+
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
 /// Each prediction carries the latest `trust` figure.
 pub fn spawn(
@@ -489,28 +605,18 @@ pub fn spawn(
             }
             idle_done = !moving;
             last_cmd = Some(cmd);
-            let lead = lead_s(st.rtt_ms, st.age_ms, last_compute_ms, params.max_lead_s);
-            let start = StartState {
-                pose: advance(st.pose, st.twist, lead),
-                twist: st.twist,
-                track_mps: st.track_mps,
-            };
             // The latest world: on a live map, rebuilt around the robot as it maps.
             let predictor = predictors.borrow().clone();
-            // With ADRC on, predict the command as the robot will be told it.
-            let p = match st.correction {
-                Some(c) => Arc::new(predictor.with_correction(Some(c))),
-                None => predictor.clone(),
-            };
+            let CycleStart {
+                predictor: p,
+                start,
+                spread,
+                lead_s: lead,
+            } = cycle_start(&st, &predictor, &params, last_compute_ms);
             let commit_s = params.commit.as_secs_f64();
             let assisting = st.mode == super::Mode::Assist;
             let began = std::time::Instant::now();
             let ens = params.ensemble;
-            let spread = Spread {
-                lead_s: st.rtt_spread_ms.map_or(0.0, |ms| ms / 1000.0),
-                correction: st.correction.map(|_| st.slip.sigma),
-                ..ensemble::sensor_spread(&p)
-            };
             let (seed, budget) = (st.seq, params.budget);
             let job = tokio::task::spawn_blocking(move || {
                 let draws = ensemble::draws(ens.n, seed);
@@ -521,29 +627,21 @@ pub fn spawn(
                     params: ens,
                     deadline: Some(began + budget),
                 };
-                let held = judging.futures(&p, &start, cmd, cmd, Judge::Held, true);
-                let period = p.params().sample_period_s;
-                let ensemble =
-                    (draws.len() > 1).then(|| Ensemble::of(&held, &ens, draws.len(), period));
-                let prediction = held.into_nominal();
-                let alert = match &ensemble {
-                    Some(e) => Alert::from_ensemble(&prediction, e),
-                    None => Alert::from_prediction(&prediction),
+                let wants = Wants {
+                    suggestion: true,
+                    assisting,
                 };
-                if !held_blocks(&prediction, ensemble.as_ref()) || cmd == Twist::ZERO {
-                    return (prediction, ensemble, alert, None, None);
-                }
-                let suggestion = closest_safe(&p, &start, cmd, Judge::Held, &judging);
-                // Only assist mode needs what assist would send (more predictions).
-                let assist = assisting.then(|| {
-                    let share = steer_share(alert.level);
-                    let s = suggestion.as_ref();
-                    assist_command(&p, &start, cmd, s, share, commit_s, &judging)
-                });
-                (prediction, ensemble, alert, suggestion, assist)
+                judge_held(&p, &start, cmd, wants, commit_s, &judging)
             });
             let correction = st.correction;
-            let Ok((prediction, mut ensemble, alert, suggestion, assist)) = job.await else {
+            let Ok(Judged {
+                prediction,
+                mut ensemble,
+                alert,
+                suggestion,
+                assist,
+            }) = job.await
+            else {
                 tracing::error!("prediction task failed");
                 continue;
             };

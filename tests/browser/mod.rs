@@ -395,6 +395,7 @@ mod driving;
 mod ensemble;
 mod layout;
 mod livemap;
+mod mission;
 mod operator;
 mod panels;
 mod traversability;

@@ -740,4 +740,5 @@ fn health_says_whether_the_server_answers_healthy() {
 
 mod calibrate;
 mod recording;
+mod study;
 mod traversability;

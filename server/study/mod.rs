@@ -1,0 +1,352 @@
+//! The operator study (seed 7.4, Table 7.1) run headless: the scripted operator drives the
+//! embedded simulated robot through a mission in simulated time, through the same control
+//! core, live predictor cycle and assist as `serve`, and the referee counts.
+//!
+//! - this file: one trial ([`run_trial`]) and a condition's run of trials ([`run`]);
+//! - [`report`]: trials (JSON lines) to Table 7.1, as text and as an SVG.
+
+pub mod report;
+#[cfg(test)]
+mod tests;
+
+use crate::geom::Twist;
+use crate::mission::operator::{Hazard, ScriptedOperator, Sight, Traits, Warning};
+use crate::mission::referee::{Call, End, Referee};
+use crate::mission::{Condition, Mission};
+use crate::physics::Contact;
+use crate::predict::{PredictParams, Predictor};
+use crate::robot::RobotDescription;
+use crate::runtime::predict::{self as live, Judging, LiveParams, LivePrediction};
+use crate::runtime::{ClientId, ControlParams, Core, Mode, Request};
+use crate::sim::{SimParams, SimRobot};
+use crate::terrain::Terrain;
+use rand::{rngs::StdRng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// One trial's result: one JSON line of a study file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Trial {
+    /// Names the trial for a rating given after it (live trials).
+    #[serde(default)]
+    pub id: Option<String>,
+    pub mission: String,
+    pub condition: Condition,
+    /// `scripted`, or the operator's name.
+    pub operator: String,
+    /// The trial's seed (placements, operator traits, sensor noise), if scripted.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Mission time when the last object was found, or when the trial ended (s).
+    pub time_s: f64,
+    pub found: usize,
+    pub objects: usize,
+    pub collisions: u32,
+    pub failures: u32,
+    /// `all_found`, `time_up` or `aborted`.
+    pub end: String,
+    /// The scripted operator's reaction time (s).
+    #[serde(default)]
+    pub reaction_s: Option<f64>,
+    /// The operator's rating of the assistance, 0 to 5, and comment, if given.
+    #[serde(default)]
+    pub rating: Option<f64>,
+    #[serde(default)]
+    pub comment: Option<String>,
+    /// What the referee counted, in order.
+    #[serde(default)]
+    pub events: Vec<serde_json::Value>,
+}
+
+impl Trial {
+    /// A trial from the referee's count.
+    pub fn of(referee: &Referee, operator: &str, seed: Option<u64>) -> Trial {
+        let st = referee.status();
+        let found = st.found();
+        let time_s = match st.end {
+            Some(End::AllFound) => st
+                .objects
+                .iter()
+                .filter_map(|o| o.found_s)
+                .fold(0.0, f64::max),
+            _ => st.t,
+        };
+        Trial {
+            id: None,
+            mission: st.mission.clone(),
+            condition: st.condition,
+            operator: operator.into(),
+            seed,
+            time_s,
+            found,
+            objects: st.objects.len(),
+            collisions: st.collisions,
+            failures: st.failures,
+            end: match st.end {
+                Some(End::AllFound) => "all_found",
+                Some(End::TimeUp) => "time_up",
+                Some(End::Aborted) | None => "aborted",
+            }
+            .into(),
+            reaction_s: None,
+            rating: None,
+            comment: None,
+            events: referee
+                .events()
+                .iter()
+                .filter_map(|e| serde_json::to_value(e).ok())
+                .collect(),
+        }
+    }
+}
+
+/// What a headless study runs on.
+#[derive(Clone)]
+pub struct Setup {
+    pub terrain: Arc<Terrain>,
+    pub robot: Arc<RobotDescription>,
+    /// A fixed mission, or `None` for the built-in one placed by each trial's seed.
+    pub mission: Option<Mission>,
+    /// Futures per prediction (1: the nominal line only, as test servers judge).
+    pub ensemble: usize,
+    /// The mission's time limit instead of its own (s).
+    pub time_limit_s: Option<f64>,
+}
+
+/// The control loop's tick, the operator's and referee's period, the predictor's period (s).
+const OPERATOR_S: f64 = 0.1;
+
+/// One trial of the scripted operator in `condition`, seeded by `seed`.
+pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Result<Trial> {
+    let mut mission = match &setup.mission {
+        Some(m) => m.clone(),
+        None => Mission::search_and_rescue(&setup.terrain, seed),
+    };
+    if let Some(limit) = setup.time_limit_s {
+        mission.time_limit_s = limit;
+    }
+    let start = mission.start_pose();
+    let robot = setup.robot.clone();
+    let mut sim = SimRobot::new(
+        setup.terrain.clone(),
+        robot.clone(),
+        SimParams {
+            seed,
+            ..SimParams::default()
+        },
+        start,
+    )?;
+    let predictor = Arc::new(Predictor::new(
+        setup.terrain.clone(),
+        robot.clone(),
+        PredictParams {
+            clearance_m: crate::app::LIVE_CLEARANCE_M,
+            ..PredictParams::default()
+        },
+    )?);
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0fe7);
+    let traits = Traits::draw(&mut rng);
+    let mut operator = ScriptedOperator::new(
+        setup.terrain.clone(),
+        &robot,
+        &mission.lookouts,
+        traits,
+        seed,
+    );
+    let mut referee = Referee::new(mission, setup.terrain.clone(), robot.limits, condition);
+
+    // The control core on a clock of its own: simulated time from `t0`.
+    let t0 = Instant::now();
+    let at = |t: f64| t0 + Duration::from_secs_f64(t);
+    let params = ControlParams::default();
+    let tick_s = params.tick.as_secs_f64();
+    let mut core = Core::new(params, robot.limits, t0, None);
+    core.set_health(crate::bridge::LinkHealth::local());
+    let client = ClientId(1);
+    core.handle(
+        Request::TakeControl {
+            client,
+            authorized: true,
+        },
+        t0,
+    )?;
+    let mode = match condition {
+        Condition::Assist => Mode::Assist,
+        _ => Mode::Manual,
+    };
+    core.handle(Request::Mode { client, mode }, t0)?;
+
+    let live_params = LiveParams {
+        ensemble: crate::predict::ensemble::EnsembleParams {
+            n: setup.ensemble.max(1),
+            ..Default::default()
+        },
+        ..LiveParams::default()
+    };
+    let predict_s = live_params.period.as_secs_f64();
+    let dt = sim.dt_s();
+    let (mut next_op, mut next_tick, mut next_predict) = (0.0, 0.0, 0.0);
+    let mut seq = 0u64;
+    let mut to_robot = Twist::ZERO;
+    let mut latest: Option<Arc<LivePrediction>> = None;
+    let mut step = 0u64;
+    loop {
+        step += 1;
+        let t = step as f64 * dt;
+        let now = at(t);
+        if let Some(s) = sim.step(to_robot) {
+            core.on_sample(s, now);
+        }
+        if t + 1e-9 >= next_tick {
+            next_tick += tick_s;
+            core.tick(now);
+        }
+        if condition.warns() && t + 1e-9 >= next_predict {
+            next_predict += predict_s;
+            latest = predict(&mut core, now, &predictor, &live_params, condition);
+            core.set_prediction(latest.clone());
+        }
+        if t + 1e-9 >= next_op {
+            next_op += OPERATOR_S;
+            let world = sim.world();
+            match referee.observe(t, &world.pose(), world.collision(), to_robot) {
+                Call::Over => break,
+                Call::Reset => {
+                    sim.put_back(start)?;
+                    operator.reset(t);
+                }
+                Call::Continue => {}
+            }
+            let state = core.state(now);
+            let warning = latest
+                .as_ref()
+                .filter(|p| condition.warns() && state.t - p.t < 0.5)
+                .map(|p| Warning {
+                    level: p.alert.level,
+                    kind: match (p.alert.kind, p.prediction.failure.and_then(|f| f.contact)) {
+                        (
+                            Some(crate::predict::Verdict::Collision),
+                            Some(Contact::Obstacle | Contact::Near),
+                        ) => Hazard::Obstacle,
+                        (Some(crate::predict::Verdict::Collision), _) => Hazard::Scrape,
+                        _ => Hazard::Failure,
+                    },
+                    time_to_failure_s: p.alert.time_to_failure,
+                    at: p.prediction.failure.map(|f| [f.x, f.y]),
+                });
+            let twist = operator.decide(Sight {
+                t,
+                pose: state.pose,
+                objects: referee.status().objects.clone(),
+                warning,
+            });
+            seq += 1;
+            core.handle(Request::Cmd { client, twist, seq }, now)?;
+        }
+        to_robot = core.command(now).0;
+    }
+    let mut trial = Trial::of(&referee, "scripted", Some(seed));
+    trial.reaction_s = Some(traits.reaction_s);
+    Ok(trial)
+}
+
+/// One live predictor cycle on the core's state now, as `serve` runs it (with no compute
+/// lead: simulated time stands still while it computes).
+fn predict(
+    core: &mut Core,
+    now: Instant,
+    predictor: &Arc<Predictor>,
+    params: &LiveParams,
+    condition: Condition,
+) -> Option<Arc<LivePrediction>> {
+    let st = core.state(now);
+    let cmd = st.cmd_operator;
+    // Standing still under no command: nothing to predict (as the live loop idles).
+    let still = st.twist.v.abs() <= params.still && st.twist.w.abs() <= params.still;
+    if cmd == Twist::ZERO && still {
+        return None;
+    }
+    let c = live::cycle_start(&st, predictor, params, 0.0);
+    let draws = crate::predict::ensemble::draws(params.ensemble.n, st.seq);
+    let judging = Judging {
+        pool: live::pool(),
+        draws: &draws,
+        spread: c.spread,
+        params: params.ensemble,
+        deadline: None,
+    };
+    let commit_s = params.commit.as_secs_f64();
+    // The scripted operator reads no suggestion: only assist's command is worked out.
+    let wants = live::Wants {
+        suggestion: false,
+        assisting: condition == Condition::Assist,
+    };
+    let j = live::judge_held(&c.predictor, &c.start, cmd, wants, commit_s, &judging);
+    Some(Arc::new(LivePrediction {
+        t: st.t,
+        robot_t: st.robot_t,
+        state_seq: st.seq,
+        prediction: j.prediction,
+        ensemble: j.ensemble,
+        alert: j.alert,
+        suggestion: j.suggestion,
+        assist: j.assist,
+        lead_s: c.lead_s,
+        delay_ms: None,
+        trust: None,
+        start: c.start,
+        correction: st.correction,
+    }))
+}
+
+/// A condition's run: `trials` trials seeded `seed`, `seed + 1`, ... on `threads` threads;
+/// `progress` hears of each trial as it ends.
+pub fn run(
+    setup: &Setup,
+    condition: Condition,
+    trials: usize,
+    seed: u64,
+    threads: usize,
+    progress: &(dyn Fn(usize, &Trial) + Sync),
+) -> anyhow::Result<Vec<Trial>> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(trials));
+    std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads.clamp(1, trials.max(1)))
+            .map(|_| {
+                s.spawn(|| -> anyhow::Result<()> {
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if k >= trials {
+                            return Ok(());
+                        }
+                        let trial = run_trial(setup, condition, seed + k as u64)?;
+                        progress(k, &trial);
+                        results
+                            .lock()
+                            .map_err(|_| anyhow::anyhow!("a trial panicked"))?
+                            .push((k, trial));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .try_for_each(|w| w.join().map_err(|_| anyhow::anyhow!("a trial panicked"))?)
+    })?;
+    let mut out = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a trial panicked"))?;
+    out.sort_by_key(|(k, _)| *k);
+    Ok(out.into_iter().map(|(_, t)| t).collect())
+}
+
+/// Events of one kind in a trial (for tests and the report).
+pub fn count(trial: &Trial, event: &str) -> usize {
+    trial
+        .events
+        .iter()
+        .filter(|e| e.get("event").and_then(|v| v.as_str()) == Some(event))
+        .count()
+}
