@@ -131,13 +131,13 @@ pub(super) async fn handle_text(
         ClientMsg::Mode { mode } => {
             // A trial's condition fixes the mode (assist on in `assist` only).
             let fixed = s.mission.as_ref().and_then(|m| m.running());
-            if let Some(cond) = fixed.filter(|c| super::mission_mode(*c) != mode) {
+            if let Some(cond) = fixed.filter(|c| c.mode() != mode) {
                 return error(
                     "mission_condition",
                     format!(
                         "mode: a {} trial is running, which drives in {:?} mode; stop it first",
                         cond.name(),
-                        super::mission_mode(cond)
+                        cond.mode()
                     ),
                 );
             }
@@ -150,7 +150,7 @@ pub(super) async fn handle_text(
             if c.state().borrow().controller != Some(me) {
                 return error("not_in_control", "mission_start: take control first");
             }
-            if let Err(e) = c.set_mode(me, super::mission_mode(condition)).await {
+            if let Err(e) = c.set_mode(me, condition.mode()).await {
                 return error(e.code(), e);
             }
             match m.start(condition) {

@@ -130,14 +130,6 @@ impl std::ops::Deref for ApiState {
     }
 }
 
-/// The mode a trial of `condition` drives in.
-pub fn mission_mode(condition: crate::mission::Condition) -> crate::runtime::Mode {
-    match condition {
-        crate::mission::Condition::Assist => crate::runtime::Mode::Assist,
-        _ => crate::runtime::Mode::Manual,
-    }
-}
-
 /// An API error as a JSON response.
 pub struct ApiError {
     status: StatusCode,

@@ -108,6 +108,14 @@ impl Condition {
     pub fn warns(self) -> bool {
         self != Condition::Baseline
     }
+
+    /// The mode a trial drives in: assist in `assist`, manual otherwise.
+    pub fn mode(self) -> crate::runtime::Mode {
+        match self {
+            Condition::Assist => crate::runtime::Mode::Assist,
+            _ => crate::runtime::Mode::Manual,
+        }
+    }
 }
 
 /// A mission: where the robot starts, what it must find, and how long it has.

@@ -522,7 +522,7 @@ impl FailureMonitor {
         let window = ((params.stuck_window_s / params.dt_s).round() as usize).max(1);
         let mut history = std::collections::VecDeque::with_capacity(window + 2);
         history.push_back((start, start.yaw));
-        Self {
+        let mut monitor = Self {
             params: *params,
             cmd,
             bounds_ok: Box::new(move |x, y| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3]),
@@ -546,14 +546,10 @@ impl FailureMonitor {
             },
             half: robot.chassis.half_extents(),
             start_gap: None,
-        }
-        .with_start(start)
-    }
-
-    fn with_start(mut self, start: Pose) -> Self {
-        let gap = self.gap(&start);
-        self.start_gap = gap.filter(|g| *g < self.params.clearance_m);
-        self
+        };
+        // `gap` is only ever within the clearance.
+        monitor.start_gap = monitor.gap(&start);
+        monitor
     }
 
     /// The command judged from now on (a prediction that stops after a while).

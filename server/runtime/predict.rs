@@ -171,6 +171,32 @@ impl LivePrediction {
         held_blocks(&self.prediction, self.ensemble.as_ref())
     }
 
+    /// A judged cycle on state `st` from `start`, `lead_s` ahead of the measurement, with
+    /// the live trust figure if there is one.
+    pub fn judged(
+        st: &RobotState,
+        j: Judged,
+        start: StartState,
+        lead_s: f64,
+        trust: Option<Arc<super::trust::Trust>>,
+    ) -> LivePrediction {
+        LivePrediction {
+            t: st.t,
+            robot_t: st.robot_t,
+            state_seq: st.seq,
+            prediction: j.prediction,
+            ensemble: j.ensemble,
+            alert: j.alert,
+            suggestion: j.suggestion,
+            assist: j.assist,
+            lead_s,
+            delay_ms: st.rtt_ms.map(|r| r / 2.0),
+            trust,
+            start,
+            correction: st.correction,
+        }
+    }
+
     /// `prediction` from `start` with nothing around it (no suggestion, assist, lead or
     /// trust figure): for tests and benchmarks.
     pub fn plain(robot_t: f64, prediction: Prediction, start: StartState) -> LivePrediction {
@@ -455,6 +481,13 @@ pub struct CycleStart {
     pub lead_s: f64,
 }
 
+/// Standing still under no command: nothing new to predict.
+pub fn at_rest(st: &RobotState, params: &LiveParams) -> bool {
+    st.cmd_operator == Twist::ZERO
+        && st.twist.v.abs() <= params.still
+        && st.twist.w.abs() <= params.still
+}
+
 /// The start of a cycle on state `st` after one that took `last_compute_ms`.
 pub fn cycle_start(
     st: &RobotState,
@@ -597,9 +630,7 @@ pub fn spawn(
             // The operator's own command is judged, also in assist mode, so that the
             // suggestion does not chase its own blend.
             let cmd = st.cmd_operator;
-            let moving = st.twist.v.abs() > params.still
-                || st.twist.w.abs() > params.still
-                || cmd != Twist::ZERO;
+            let moving = !at_rest(&st, &params);
             if !moving && !cmd_changed && idle_done {
                 continue;
             }
@@ -633,42 +664,22 @@ pub fn spawn(
                 };
                 judge_held(&p, &start, cmd, wants, commit_s, &judging)
             });
-            let correction = st.correction;
-            let Ok(Judged {
-                prediction,
-                mut ensemble,
-                alert,
-                suggestion,
-                assist,
-            }) = job.await
-            else {
+            let Ok(mut judged) = job.await else {
                 tracing::error!("prediction task failed");
                 continue;
             };
             last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
             // What the futures do not sample, the model's own error, as measured live.
             let trust_now = trust.borrow().clone();
-            if let (Some(e), Some(t)) = (ensemble.as_mut(), trust_now.as_ref()) {
+            if let (Some(e), Some(t)) = (judged.ensemble.as_mut(), trust_now.as_ref()) {
                 if t.errors.n > 0 {
                     let s = &t.errors;
                     e.widen_by_model([s.p95_1s_m, s.p95_2s_m, s.p95_3s_m]);
                 }
             }
-            tx.send_replace(Some(Arc::new(LivePrediction {
-                t: st.t,
-                robot_t: st.robot_t,
-                state_seq: st.seq,
-                prediction,
-                ensemble,
-                alert,
-                suggestion,
-                assist,
-                lead_s: lead,
-                delay_ms: st.rtt_ms.map(|r| r / 2.0),
-                trust: trust_now,
-                start,
-                correction,
-            })));
+            tx.send_replace(Some(Arc::new(LivePrediction::judged(
+                &st, judged, start, lead, trust_now,
+            ))));
         }
     })
 }

@@ -17,7 +17,7 @@ use crate::physics::Contact;
 use crate::predict::{PredictParams, Predictor};
 use crate::robot::RobotDescription;
 use crate::runtime::predict::{self as live, Judging, LiveParams, LivePrediction};
-use crate::runtime::{ClientId, ControlParams, Core, Mode, Request};
+use crate::runtime::{ClientId, ControlParams, Core, Request};
 use crate::sim::{SimParams, SimRobot};
 use crate::terrain::Terrain;
 use rand::{rngs::StdRng, SeedableRng};
@@ -171,10 +171,7 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
         },
         t0,
     )?;
-    let mode = match condition {
-        Condition::Assist => Mode::Assist,
-        _ => Mode::Manual,
-    };
+    let mode = condition.mode();
     core.handle(Request::Mode { client, mode }, t0)?;
 
     let live_params = LiveParams {
@@ -262,9 +259,8 @@ fn predict(
 ) -> Option<Arc<LivePrediction>> {
     let st = core.state(now);
     let cmd = st.cmd_operator;
-    // Standing still under no command: nothing to predict (as the live loop idles).
-    let still = st.twist.v.abs() <= params.still && st.twist.w.abs() <= params.still;
-    if cmd == Twist::ZERO && still {
+    // Nothing to predict (as the live loop idles).
+    if live::at_rest(&st, params) {
         return None;
     }
     let c = live::cycle_start(&st, predictor, params, 0.0);
@@ -283,21 +279,9 @@ fn predict(
         assisting: condition == Condition::Assist,
     };
     let j = live::judge_held(&c.predictor, &c.start, cmd, wants, commit_s, &judging);
-    Some(Arc::new(LivePrediction {
-        t: st.t,
-        robot_t: st.robot_t,
-        state_seq: st.seq,
-        prediction: j.prediction,
-        ensemble: j.ensemble,
-        alert: j.alert,
-        suggestion: j.suggestion,
-        assist: j.assist,
-        lead_s: c.lead_s,
-        delay_ms: None,
-        trust: None,
-        start: c.start,
-        correction: st.correction,
-    }))
+    Some(Arc::new(LivePrediction::judged(
+        &st, j, c.start, c.lead_s, None,
+    )))
 }
 
 /// A condition's run: `trials` trials seeded `seed`, `seed + 1`, ... on `threads` threads;

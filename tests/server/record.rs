@@ -401,3 +401,61 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     r.error("replay").await;
     replay.stop().await.expect("replay stops");
 }
+
+/// `serve --mission FILE --record DIR`: a trial's progress and result land in the MCAP file
+/// as `/mission`, and independent readers take them: Python's `jsonschema` validates every
+/// one against the channel's schema, and Foxglove's own stream reader reads them all.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missions_trial_is_recorded_and_read_back_by_python_and_foxglove() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    std::fs::create_dir(&rec).unwrap();
+    let mission = dir.path().join("one.mission.json");
+    std::fs::write(
+        &mission,
+        r#"{"name": "one-box", "terrain": "disaster-site", "start": [2.0, 5.5, 0.0],
+            "time_limit_s": 60, "objects": [{"kind": "medicine", "x": 4.3, "y": 5.5}]}"#,
+    )
+    .unwrap();
+    let server = Server::start(ServeArgs {
+        terrain: None,
+        mission: Some(mission.display().to_string()),
+        trials_out: Some(dir.path().join("trials.jsonl")),
+        ..recording_to(&rec)
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.take_control().await;
+    c.send(json!({"type": "mission_start", "condition": "warn"}))
+        .await;
+    let done = c
+        .wait_for(20 * S, "the trial's result", |v| {
+            v["type"] == "mission" && v["result"].is_object()
+        })
+        .await;
+    assert_eq!(done["result"]["end"], "all_found", "{done}");
+    server.stop().await.expect("clean shutdown");
+
+    let files: Vec<_> = std::fs::read_dir(&rec)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let valid = crate::util::validate_with_python_jsonschema(&files[0]);
+    assert_eq!(valid["invalid"], json!({}), "{valid}");
+    assert_eq!(valid["schemas"]["/mission"], "ok", "{valid}");
+    let n = valid["validated"]["/mission"].as_u64().unwrap_or(0);
+    assert!(n >= 2, "the trial running and its result: {valid}");
+    let fox = crate::util::read_with_foxglove_stream_reader(&files[0]);
+    assert_eq!(fox["topics"]["/mission"].as_u64(), Some(n), "{fox}");
+    // The last one carries the result as the trial file has it.
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let last = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/mission")
+        .last()
+        .unwrap();
+    let msg: Value = serde_json::from_slice(&last.data).unwrap();
+    assert_eq!(msg["result"]["found"], 1, "{msg}");
+}
