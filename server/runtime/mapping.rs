@@ -183,7 +183,9 @@ async fn run(p: MapperParts) -> MapperStats {
                     None => true,
                     Some((_, c)) => near || (c[0] - here[0]).hypot(c[1] - here[1]) > RECENTRE_M,
                 };
-                if !due || (st.link != LinkState::Ok && built.is_some()) {
+                // Only around a measured pose: before the first telemetry the state's pose is
+                // not the robot's, and the world built at the start already covers it.
+                if !due || st.link != LinkState::Ok {
                     continue;
                 }
                 let map = map.clone();
