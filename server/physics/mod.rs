@@ -25,45 +25,13 @@ use rapier3d::math::glamx::EulerRot;
 use rapier3d::prelude::*;
 use std::sync::Arc;
 
+mod ball_ground;
 mod belly;
 mod friction;
 mod ground;
+mod params;
 
-/// Tunables of the simulation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PhysicsParams {
-    /// Integration step (s). Default 1/100.
-    pub dt_s: f64,
-    /// Velocity solver iterations per step. Default 4 (rapier's default).
-    pub solver_iterations: usize,
-    /// Gravity (m/s²). Default 9.81.
-    pub gravity_mps2: f64,
-    /// How the hull meets the ground. Default [`HullGround::Contact`].
-    pub hull_ground: HullGround,
-}
-
-/// How the hull meets the ground.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum HullGround {
-    /// A rapier contact: the belly on a ridge carries the robot (the simulated robot).
-    #[default]
-    Contact,
-    /// Only found ([`RobotWorld::hull_contact`] from the height grid, [`belly`]): the hull
-    /// passes through the ground, which is right up to the moment it touches; what a
-    /// prediction needs, as it ends there, at a quarter less cost per step.
-    Checked,
-}
-
-impl Default for PhysicsParams {
-    fn default() -> Self {
-        Self {
-            dt_s: 1.0 / 100.0,
-            solver_iterations: 4,
-            gravity_mps2: 9.81,
-            hull_ground: HullGround::Contact,
-        }
-    }
-}
+pub use params::{GroundContacts, HullGround, PhysicsParams};
 
 /// What a collider is, stored in its `user_data`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -321,7 +289,15 @@ impl RobotWorld {
             pipeline: PhysicsPipeline::new(),
             islands: IslandManager::new(),
             broad_phase: BroadPhaseBvh::new(),
-            narrow_phase: NarrowPhase::new(),
+            narrow_phase: match params.ground_contacts {
+                GroundContacts::Parry => NarrowPhase::new(),
+                GroundContacts::Grid => NarrowPhase::with_query_dispatcher(
+                    rapier3d::parry::query::QueryDispatcher::chain(
+                        ball_ground::GridContacts::of(&terrain),
+                        rapier3d::parry::query::DefaultQueryDispatcher,
+                    ),
+                ),
+            },
             bodies,
             colliders,
             impulse_joints: ImpulseJointSet::new(),
@@ -732,11 +708,34 @@ impl RobotWorld {
             // centimetres above a kink in the ground is not a collision).
             // A referee also counts what the solver pushes against (it holds a body pushed
             // on a wall some millimetres off it at 100 Hz).
-            let touching = pair.manifolds().iter().any(|m| {
-                m.points
+            // The gap to an obstacle is measured afresh: rapier keeps a pair's contact
+            // geometry while the two barely move relative to each other, so a robot held
+            // still against a wall reads the gap it had when it arrived (16 mm, not 0).
+            let pushed = tracks_too
+                && pair
+                    .manifolds()
                     .iter()
-                    .any(|p| p.dist <= HULL_TOUCH_M || (tracks_too && p.data.impulse > 0.0))
-            });
+                    .any(|m| m.points.iter().any(|p| p.data.impulse > 0.0));
+            let touching = pushed
+                || match other {
+                    Some(Part::Obstacle) => {
+                        let (c1, c2) = (
+                            &self.colliders[pair.collider1],
+                            &self.colliders[pair.collider2],
+                        );
+                        rapier3d::parry::query::distance(
+                            c1.position(),
+                            c1.shape(),
+                            c2.position(),
+                            c2.shape(),
+                        )
+                        .is_ok_and(|d| d.distance <= HULL_TOUCH_M)
+                    }
+                    _ => pair
+                        .manifolds()
+                        .iter()
+                        .any(|m| m.points.iter().any(|p| p.dist <= HULL_TOUCH_M)),
+                };
             match (touching, other) {
                 (true, Some(Part::Obstacle)) => return Some(Contact::Obstacle),
                 (true, Some(Part::Ground)) => found = Some(Contact::Ground),

@@ -418,3 +418,86 @@ fn the_calibrated_fields_change_how_the_robot_answers_commands() {
     .yaw;
     assert!(lateral < 0.8 * yaw0, "{lateral} {yaw0}");
 }
+
+/// The predictor's sphere contacts on the height grid ([`GroundContacts::Grid`]) against
+/// parry's own at the predictor's step and solver, both scored against the simulated
+/// robot's physics (parry's contacts at 1/100 s): on flat ground, a slope, a step and the
+/// disaster site's rubble, hill and building, 3 s of driving end no further from it than
+/// parry's contacts do (within a centimetre), and no sphere ever has more than two ground
+/// contacts.
+#[test]
+fn grid_sphere_contacts_are_as_close_to_the_simulated_robot_as_parrys() {
+    let site = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
+    let mut step = Terrain::flat("step", 6.0, 0.05, 0.8);
+    for j in 0..step.ny {
+        for i in 0..step.nx {
+            step.heights[j * step.nx + i] = if i as f64 * 0.05 >= 3.0 { 0.06 } else { 0.0 };
+        }
+    }
+    let cases = [
+        (flat(0.8), (2.0, 3.0, 0.0), Twist::new(0.6, 0.3)),
+        (incline(0.3, 0.8), (2.0, 1.5, 0.0), Twist::new(0.5, 0.0)),
+        (Arc::new(step), (2.2, 3.0, 0.0), Twist::new(0.4, 0.0)),
+        (site.clone(), (9.0, 11.0, 0.8), Twist::new(0.5, 0.0)),
+        (site.clone(), (6.0, 20.0, -1.2), Twist::new(0.3, -0.8)),
+        (site, (22.0, 14.0, 0.0), Twist::new(0.8, 0.4)),
+    ];
+    let mut worse = Vec::new();
+    for (terrain, (x, y, yaw), cmd) in cases {
+        let end = |params: PhysicsParams| {
+            let mut w = RobotWorld::new(terrain.clone(), storm(), params, PlanarPose { x, y, yaw })
+                .unwrap();
+            let mut most = 0;
+            for _ in 0..(3.0 / params.dt_s).round() as usize {
+                w.step(cmd);
+                for pair in w.narrow_phase.contact_pairs() {
+                    let ground = [pair.collider1, pair.collider2]
+                        .iter()
+                        .any(|&c| Part::of(w.colliders[c].user_data) == Some(Part::Ground));
+                    if ground {
+                        let n = pair.manifolds().iter().filter(|m| !m.points.is_empty());
+                        most = most.max(n.count());
+                    }
+                }
+            }
+            (w.pose(), most)
+        };
+        let predictor = |ground_contacts| PhysicsParams {
+            dt_s: 1.0 / 30.0,
+            solver_iterations: 2,
+            hull_ground: HullGround::Checked,
+            ground_contacts,
+            ..PhysicsParams::default()
+        };
+        let (real, _) = end(PhysicsParams::default());
+        let (grid, most) = end(predictor(GroundContacts::Grid));
+        let (parry, _) = end(predictor(GroundContacts::Parry));
+        let off = |p: Pose| (p.x - real.x).hypot(p.y - real.y);
+        eprintln!(
+            "{} from ({x}, {y}): grid {:.3} m off the simulated robot, parry {:.3} m (yaw {:.3} / {:.3} / {:.3})",
+            terrain.name,
+            off(grid),
+            off(parry),
+            grid.yaw,
+            parry.yaw,
+            real.yaw
+        );
+        assert!(
+            most <= 2,
+            "{}: {most} ground contacts on one sphere",
+            terrain.name
+        );
+        if off(grid) > off(parry) + 0.01 {
+            worse.push(format!(
+                "{} from ({x}, {y}): {:.3} against {:.3}",
+                terrain.name,
+                off(grid),
+                off(parry)
+            ));
+        }
+    }
+    assert!(
+        worse.is_empty(),
+        "the grid's contacts end further off: {worse:?}"
+    );
+}

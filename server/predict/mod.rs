@@ -235,6 +235,9 @@ impl Predictor {
             solver_iterations: params.solver_iterations,
             // A prediction ends where the belly touches: found on the height grid.
             hull_ground: crate::physics::HullGround::Checked,
+            // The spheres on the height grid: the simulated robot keeps parry's contacts, so
+            // the prediction-versus-reality evaluation checks this against them.
+            ground_contacts: crate::physics::GroundContacts::Grid,
             ..PhysicsParams::default()
         };
         // Any free pose on the map will do: each prediction moves the robot.

@@ -1,0 +1,393 @@
+//! The track spheres against the ground, found on the terrain's height grid instead of by
+//! parry's general trimesh-vs-convex path: a predictor's world only (`GroundContacts::Grid`).
+//!
+//! parry walks the mesh's BVH for each sphere, makes one manifold per triangle within reach
+//! (up to 18 under a 4 cm sphere with rapier's 2 cm margin on a 5 cm grid), keeps each
+//! normal in its edge's pseudo-normal cone, and rapier clusters them again: 40 % of a
+//! prediction's time, and the solver's share grows with the manifolds. On a height grid the
+//! triangles under a sphere are known from its position, and what the solver and the
+//! tracks' friction need is where the sphere meets each distinct surface:
+//!
+//! - every triangle of the cells within reach is projected on;
+//! - the closest point of all is a contact; another is kept only where it faces more than
+//!   [`DISTINCT_SURFACE_DEG`] another way (the riser beside a tread, the two banks of a
+//!   ditch), at most two;
+//! - a contact inside a face takes the face's normal; one on an edge or a corner is parry's
+//!   own sphere-triangle contact with the mesh's pseudo-normals (the lip of a ditch), worked
+//!   out only for a contact that may be kept;
+//! - manifolds stay in place from step to step (the closest surface first), keeping the
+//!   solver's warm-start impulses as parry's own sphere contacts do.
+//!
+//! Checked against parry's contacts and the simulated robot in
+//! `grid_sphere_contacts_are_as_close_to_the_simulated_robot_as_parrys`. Any other pair (the
+//! hull or a sphere against an obstacle box) goes to parry's dispatcher.
+
+use rapier3d::geometry::{ContactData, ContactManifold, ContactManifoldData};
+use rapier3d::math::{Pose, Real, Vector};
+use rapier3d::parry::query::details::{
+    contact_manifold_convex_ball, NormalConstraints, TypedWorkspaceData, WorkspaceData,
+};
+use rapier3d::parry::query::PointQueryWithLocation;
+use rapier3d::parry::query::{
+    ClosestPoints, Contact, ContactManifoldsWorkspace, NonlinearRigidMotion,
+    PersistentQueryDispatcher, QueryDispatcher, ShapeCastHit, ShapeCastOptions, ShapeDistance,
+    ShapeIntersection, TrackedContact, Unsupported,
+};
+use rapier3d::parry::shape::{Ball, PackedFeatureId, Shape, TriMesh, TrianglePointLocation};
+
+/// Two contacts of a sphere are on distinct surfaces when their normals are this far apart.
+pub const DISTINCT_SURFACE_DEG: f32 = 60.0;
+
+/// At most this many surfaces under one sphere (a sphere in a V meets two).
+const MAX_SURFACES: usize = 2;
+
+/// The grid the ground mesh was built on ([`super::ground::collider`]): vertex (i, j) at
+/// `origin + (i, j) * resolution`, cell (i, j) split into triangles `2 k` and `2 k + 1`,
+/// `k = j (nx - 1) + i`.
+#[derive(Debug, Clone, Copy)]
+pub struct GridContacts {
+    pub origin: [Real; 2],
+    pub resolution: Real,
+    pub nx: usize,
+    pub ny: usize,
+}
+
+impl GridContacts {
+    pub fn of(t: &crate::terrain::Terrain) -> Self {
+        Self {
+            origin: [t.origin[0] as Real, t.origin[1] as Real],
+            resolution: t.resolution as Real,
+            nx: t.nx,
+            ny: t.ny,
+        }
+    }
+
+    /// Whether `mesh` is this grid's mesh.
+    fn fits(&self, mesh: &TriMesh) -> bool {
+        self.nx >= 2
+            && self.ny >= 2
+            && mesh.vertices().len() == self.nx * self.ny
+            && mesh.indices().len() == 2 * (self.nx - 1) * (self.ny - 1)
+    }
+
+    /// The cells (i0..=i1, j0..=j1) under a disc of radius `reach` at (x, y), clamped to the
+    /// grid; `None` when the disc is off it.
+    fn cells(&self, x: Real, y: Real, reach: Real) -> Option<[usize; 4]> {
+        let (cx, cy) = ((self.nx - 1) as Real, (self.ny - 1) as Real);
+        let u0 = ((x - reach - self.origin[0]) / self.resolution).floor();
+        let u1 = ((x + reach - self.origin[0]) / self.resolution).floor();
+        let v0 = ((y - reach - self.origin[1]) / self.resolution).floor();
+        let v1 = ((y + reach - self.origin[1]) / self.resolution).floor();
+        if !(u1 >= 0.0 && v1 >= 0.0 && u0 < cx && v0 < cy) {
+            return None;
+        }
+        let clamp = |u: Real, n: Real| u.clamp(0.0, n - 1.0) as usize;
+        Some([clamp(u0, cx), clamp(u1, cx), clamp(v0, cy), clamp(v1, cy)])
+    }
+
+    /// The sphere `ball` at `pos` (in the mesh's frame) against the mesh: parry's own
+    /// sphere-triangle contact, with the mesh's pseudo-normals, for each triangle within
+    /// reach, merged to up to [`MAX_SURFACES`] contacts, the closest first. Each is
+    /// (contact as the pair sees it, normal out of the ground in the mesh frame, triangle).
+    fn surfaces(
+        &self,
+        mesh: &TriMesh,
+        pos: &Pose,
+        ball: &Ball,
+        prediction: Real,
+        flipped: bool,
+    ) -> ([Surface; MAX_SURFACES], usize) {
+        let none = Surface {
+            contact: TrackedContact::new(
+                Vector::ZERO,
+                Vector::ZERO,
+                PackedFeatureId::UNKNOWN,
+                PackedFeatureId::UNKNOWN,
+                0.0,
+            ),
+            normal: Vector::Z,
+            n_ball: -Vector::Z,
+            triangle: 0,
+        };
+        let mut found = [none; MAX_SURFACES];
+        let mut n = 0;
+        let c = pos.translation;
+        let Some([i0, i1, j0, j1]) = self.cells(c.x, c.y, ball.radius + prediction) else {
+            return (found, 0);
+        };
+        // Every triangle within reach, by its plain closest point: (gap, normal out of the
+        // ground, triangle, the point inside its face).
+        let mut near = [(0.0, Vector::Z, 0, None); 32];
+        let mut m = 0;
+        'cells: for j in j0..=j1 {
+            for i in i0..=i1 {
+                let k = (j * (self.nx - 1) + i) as u32;
+                for t in [2 * k, 2 * k + 1] {
+                    if m == near.len() {
+                        break 'cells;
+                    }
+                    let (proj, at) = mesh
+                        .triangle(t)
+                        .project_local_point_and_get_location(c, false);
+                    let d = c - proj.point;
+                    let len = d.length();
+                    let gap = len - ball.radius;
+                    if gap <= prediction && len > 1e-6 {
+                        let on_face = matches!(at, TrianglePointLocation::OnFace(..));
+                        near[m] = (gap, d / len, t, on_face.then_some(proj.point));
+                        m += 1;
+                    }
+                }
+            }
+        }
+        let near = &mut near[..m];
+        near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        // The closest contact of all, and others only where they face another way (the
+        // riser beside a tread, the two banks of a ditch). A point on an edge or a corner
+        // is parry's contact there, its normal kept within the mesh's pseudo-normal cone
+        // (the lip of a ditch), worked out only for a contact that may be kept.
+        let distinct = DISTINCT_SURFACE_DEG.to_radians().cos();
+        let is_new = |found: &[Surface], normal: Vector| {
+            found.iter().all(|f| f.normal.dot(normal) < distinct)
+        };
+        for &(gap, normal, t, inside) in near.iter() {
+            if n == MAX_SURFACES {
+                break;
+            }
+            if !is_new(&found[..n], normal) {
+                continue;
+            }
+            let surface = match inside {
+                Some(p) => {
+                    let n_ball = pos.rotation.inverse() * -normal;
+                    let contact = TrackedContact::flipped(
+                        p,
+                        n_ball * ball.radius,
+                        PackedFeatureId::face(t),
+                        PackedFeatureId::face(0),
+                        gap,
+                        flipped,
+                    );
+                    Some(Surface {
+                        contact,
+                        normal,
+                        n_ball,
+                        triangle: t,
+                    })
+                }
+                None => on_edge(mesh, t, pos, ball, prediction, flipped),
+            };
+            if let Some(s) = surface.filter(|s| is_new(&found[..n], s.normal)) {
+                found[n] = s;
+                n += 1;
+            }
+        }
+        (found, n)
+    }
+}
+
+/// parry's sphere contact with triangle `t` of `mesh`, its normal kept within the mesh's
+/// pseudo-normal cone.
+fn on_edge(
+    mesh: &TriMesh,
+    t: u32,
+    pos: &Pose,
+    ball: &Ball,
+    prediction: Real,
+    flipped: bool,
+) -> Option<Surface> {
+    let cone = mesh.triangle_normal_constraints(t);
+    let cone = cone.as_ref().map(|c| c as &dyn NormalConstraints);
+    SCRATCH.with_borrow_mut(|scratch| {
+        scratch.points.clear();
+        contact_manifold_convex_ball(
+            pos,
+            &mesh.triangle(t),
+            ball,
+            cone,
+            None,
+            prediction,
+            scratch,
+            flipped,
+        );
+        let contact = *scratch.points.first()?;
+        let (normal, n_ball) = if flipped {
+            (scratch.local_n2, scratch.local_n1)
+        } else {
+            (scratch.local_n1, scratch.local_n2)
+        };
+        Some(Surface {
+            contact,
+            normal,
+            n_ball,
+            triangle: t,
+        })
+    })
+}
+
+/// One sphere-ground contact.
+#[derive(Debug, Clone, Copy)]
+struct Surface {
+    /// As the pair sees it (mesh first unless flipped).
+    contact: TrackedContact<ContactData>,
+    /// Out of the ground, in the mesh's frame.
+    normal: Vector,
+    /// Toward the ground, in the sphere's frame.
+    n_ball: Vector,
+    triangle: u32,
+}
+
+thread_local! {
+    /// One triangle's manifold, reused.
+    static SCRATCH: std::cell::RefCell<ContactManifold> = std::cell::RefCell::new(ContactManifold::new());
+}
+
+impl QueryDispatcher for GridContacts {
+    fn intersection_test(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+    ) -> Result<ShapeIntersection, Unsupported> {
+        Err(Unsupported)
+    }
+
+    fn distance(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+    ) -> Result<ShapeDistance, Unsupported> {
+        Err(Unsupported)
+    }
+
+    fn contact(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+        _: Real,
+    ) -> Result<Option<Contact>, Unsupported> {
+        Err(Unsupported)
+    }
+
+    fn closest_points(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+        _: Real,
+    ) -> Result<ClosestPoints, Unsupported> {
+        Err(Unsupported)
+    }
+
+    fn cast_shapes(
+        &self,
+        _: &Pose,
+        _: Vector,
+        _: &dyn Shape,
+        _: &dyn Shape,
+        _: ShapeCastOptions,
+    ) -> Result<Option<ShapeCastHit>, Unsupported> {
+        Err(Unsupported)
+    }
+
+    fn cast_shapes_nonlinear(
+        &self,
+        _: &NonlinearRigidMotion,
+        _: &dyn Shape,
+        _: &NonlinearRigidMotion,
+        _: &dyn Shape,
+        _: Real,
+        _: Real,
+        _: bool,
+    ) -> Result<Option<ShapeCastHit>, Unsupported> {
+        Err(Unsupported)
+    }
+}
+
+impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GridContacts {
+    fn contact_manifolds(
+        &self,
+        pos12: &Pose,
+        g1: &dyn Shape,
+        g2: &dyn Shape,
+        prediction: Real,
+        manifolds: &mut Vec<ContactManifold>,
+        workspace: &mut Option<ContactManifoldsWorkspace>,
+    ) -> Result<(), Unsupported> {
+        // The mesh first: `pos` is the sphere's pose in the mesh's frame.
+        let (mesh, ball, pos, flipped) =
+            match (g1.as_trimesh(), g2.as_ball(), g2.as_trimesh(), g1.as_ball()) {
+                (Some(m), Some(b), _, _) => (m, b, *pos12, false),
+                (_, _, Some(m), Some(b)) => (m, b, pos12.inverse(), true),
+                _ => return Err(Unsupported),
+            };
+        if !self.fits(mesh) {
+            return Err(Unsupported);
+        }
+        // A workspace marks the pair as one whose manifolds come and go, so that rapier
+        // rebuilds its solver graph for them as it does for parry's own mesh contacts.
+        if workspace.is_none() {
+            *workspace = Some(ContactManifoldsWorkspace(Box::new(Marker)));
+        }
+        let (found, n) = self.surfaces(mesh, &pos, ball, prediction, flipped);
+        manifolds.truncate(n);
+        for (k, f) in found[..n].iter().enumerate() {
+            let t = f.triangle;
+            if k == manifolds.len() {
+                let (s1, s2) = if flipped { (0, t) } else { (t, 0) };
+                manifolds.push(ContactManifold::with_data(
+                    s1,
+                    s2,
+                    ContactManifoldData::default(),
+                ));
+            }
+            let m = &mut manifolds[k];
+            if flipped {
+                m.subshape2 = t;
+                m.local_n1 = f.n_ball;
+                m.local_n2 = f.normal;
+            } else {
+                m.subshape1 = t;
+                m.local_n1 = f.normal;
+                m.local_n2 = f.n_ball;
+            }
+            if m.points.len() == 1 {
+                // The geometry only: the warm-start impulses stay.
+                m.points[0].copy_geometry_from(f.contact);
+            } else {
+                m.points.clear();
+                m.points.push(f.contact);
+            }
+        }
+        Ok(())
+    }
+
+    fn contact_manifold_convex_convex(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+        _: Option<&dyn NormalConstraints>,
+        _: Option<&dyn NormalConstraints>,
+        _: Real,
+        _: &mut ContactManifold,
+    ) -> Result<(), Unsupported> {
+        Err(Unsupported)
+    }
+}
+
+/// The workspace of a sphere-ground pair: nothing to keep, only there to be there.
+#[derive(Debug, Clone, Copy)]
+struct Marker;
+
+impl WorkspaceData for Marker {
+    fn as_typed_workspace_data(&self) -> TypedWorkspaceData<'_> {
+        TypedWorkspaceData::Custom
+    }
+
+    fn clone_dyn(&self) -> Box<dyn WorkspaceData> {
+        Box::new(Marker)
+    }
+}
