@@ -234,7 +234,7 @@ pub async fn run_with_pad(
         depth: depth_for_record.clone(),
         map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
         traversability: traversability.clone(),
-        mission: mission.as_ref().map(|m| m.status.clone()),
+        mission: mission.clone(),
     };
     // Foxglove's live connection, when asked for: bound before anything is said to be up.
     let foxglove = match config.foxglove_bind {

@@ -125,10 +125,14 @@ pub async fn record_loop(
         mut depth,
         map,
         mut traversability,
-        mut mission,
+        mission,
     } = sources;
-    // The mission when its count or its trial changes, and once a second while one runs.
-    let mut mission_said: Option<(Option<String>, u32, u32, usize, bool)> = None;
+    // The mission at every change of its trial (its start, each count, its end), and once
+    // a second while one runs.
+    let (mut mission, mut mission_changes) = match mission {
+        Some(m) => (Some(m.status), Some(m.changes.subscribe())),
+        None => (None, None),
+    };
     let mut mission_at = tokio::time::Instant::now();
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
@@ -202,15 +206,23 @@ pub async fn record_loop(
                 let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
                 recorder.record("/scene", at, &path);
             }
+            r = async { match mission_changes.as_mut() { Some(c) => c.recv().await, None => std::future::pending().await } } => {
+                match r {
+                    Ok(m) => {
+                        mission_at = tokio::time::Instant::now();
+                        recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => tracing::warn!(missed = n, "the recording missed changes of the mission"),
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => mission_changes = None,
+                }
+            }
             r = async { match mission.as_mut() { Some(m) => m.changed().await, None => std::future::pending().await } } => {
                 if r.is_err() { mission = None; continue; }
                 let Some(m) = mission.as_mut().map(|m| m.borrow_and_update().clone()) else { continue };
-                let key = m.trial.as_ref().map(|t| (m.id.clone(), t.collisions, t.failures, t.found(), m.result.is_some()));
-                if key != mission_said || mission_at.elapsed() >= Duration::from_secs(1) {
-                    mission_said = key;
+                let running = m.trial.is_some() && m.result.is_none();
+                if running && mission_at.elapsed() >= Duration::from_secs(1) {
                     mission_at = tokio::time::Instant::now();
-                    let at = crate::record::now_ns();
-                    recorder.record("/mission", at, &ServerMsg::Mission(m));
+                    recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
                 }
             }
             _ = ground.tick() => {

@@ -35,7 +35,7 @@ pub struct Sources {
     /// The traversability network's verdicts (`/traversability`).
     pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
     /// The mission and its trials (`/mission`), with `serve --mission`.
-    pub mission: Option<watch::Receiver<Arc<crate::runtime::mission::MissionMsg>>>,
+    pub mission: Option<crate::runtime::mission::MissionHandle>,
 }
 
 struct Active {

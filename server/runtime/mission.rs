@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::{mpsc, Arc, Mutex};
-use tokio::sync::watch;
+use tokio::sync::{broadcast, watch};
 
 /// The referee looks this often (s of robot time).
 pub const LOOK_S: f64 = 0.1;
@@ -35,6 +35,25 @@ pub struct MissionMsg {
     pub result: Option<Trial>,
 }
 
+/// What tells one state of a trial from the next in a recording: the trial, its counts
+/// and whether it ended.
+pub type MissionKey = Option<(Option<String>, u32, u32, usize, bool)>;
+
+impl MissionMsg {
+    /// This state's [`MissionKey`].
+    pub fn key(&self) -> MissionKey {
+        self.trial.as_ref().map(|t| {
+            (
+                self.id.clone(),
+                t.collisions,
+                t.failures,
+                t.found(),
+                self.result.is_some(),
+            )
+        })
+    }
+}
+
 /// What the server asks of the referee.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Ctl {
@@ -49,6 +68,9 @@ pub struct RefereeSide {
     limits: Limits,
     ctl: mpsc::Receiver<Ctl>,
     status: watch::Sender<Arc<MissionMsg>>,
+    /// Every change of [`MissionKey`], in order (a watch keeps only the latest).
+    changes: broadcast::Sender<Arc<MissionMsg>>,
+    said: MissionKey,
     running: Option<(Referee, f64, String)>,
     next_look: f64,
 }
@@ -59,6 +81,9 @@ pub struct MissionHandle {
     pub mission: Arc<Mission>,
     ctl: Arc<Mutex<mpsc::Sender<Ctl>>>,
     pub status: watch::Receiver<Arc<MissionMsg>>,
+    /// Every change of the trial's [`MissionKey`] (its start, each count, its end), none
+    /// lost to a busy reader: what the recording writes.
+    pub changes: broadcast::Sender<Arc<MissionMsg>>,
     /// Trials are appended here as JSON lines.
     pub out: Option<PathBuf>,
 }
@@ -81,11 +106,13 @@ pub fn channel(
         result: None,
     };
     let (status_tx, status_rx) = watch::channel(Arc::new(msg));
+    let (changes, _) = broadcast::channel(64);
     (
         MissionHandle {
             mission: Arc::new(mission.clone()),
             ctl: Arc::new(Mutex::new(ctl_tx)),
             status: status_rx,
+            changes: changes.clone(),
             out,
         },
         RefereeSide {
@@ -94,6 +121,8 @@ pub fn channel(
             limits,
             ctl: ctl_rx,
             status: status_tx,
+            changes,
+            said: None,
             running: None,
             next_look: 0.0,
         },
@@ -170,6 +199,7 @@ impl RefereeSide {
             m.id = Some(id);
             m.result = Some(trial);
         });
+        self.tell_changes();
     }
 
     fn publish(&mut self, result: Option<Trial>) {
@@ -184,6 +214,18 @@ impl RefereeSide {
             m.id = Some(id);
             m.result = result;
         });
+        self.tell_changes();
+    }
+
+    /// The status on [`MissionHandle::changes`] when its key changed.
+    fn tell_changes(&mut self) {
+        let m = self.status.borrow().clone();
+        let key = m.key();
+        if key != self.said {
+            self.said = key;
+            // Nobody subscribed (no recording): nothing to tell.
+            let _ = self.changes.send(m);
+        }
     }
 }
 

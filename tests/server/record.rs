@@ -448,14 +448,20 @@ async fn a_missions_trial_is_recorded_and_read_back_by_python_and_foxglove() {
     assert!(n >= 2, "the trial running and its result: {valid}");
     let fox = crate::util::read_with_foxglove_stream_reader(&files[0]);
     assert_eq!(fox["topics"]["/mission"].as_u64(), Some(n), "{fox}");
-    // The last one carries the result as the trial file has it.
+    // Every change is there, however busy the machine: the first is the trial starting
+    // (nothing found, no result), the last carries the result as the trial file has it.
     let bytes = std::fs::read(&files[0]).unwrap();
-    let last = mcap::MessageStream::new(&bytes)
+    let said: Vec<Value> = mcap::MessageStream::new(&bytes)
         .unwrap()
         .map(|m| m.unwrap())
         .filter(|m| m.channel.topic == "/mission")
-        .last()
-        .unwrap();
-    let msg: Value = serde_json::from_slice(&last.data).unwrap();
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    let first = &said[0];
+    assert!(
+        first["trial"].is_object() && first["result"].is_null(),
+        "{first}"
+    );
+    let msg = said.last().unwrap();
     assert_eq!(msg["result"]["found"], 1, "{msg}");
 }
