@@ -116,72 +116,77 @@ impl GridContacts {
             return (found, 0);
         };
         // Every triangle within reach, by its plain closest point: (gap, normal out of the
-        // ground, triangle, the point inside its face).
-        let mut near = [(0.0, Vector::Z, 0, None); 32];
-        let mut m = 0;
-        'cells: for j in j0..=j1 {
-            for i in i0..=i1 {
-                let k = (j * (self.nx - 1) + i) as u32;
-                for t in [2 * k, 2 * k + 1] {
-                    if m == near.len() {
-                        break 'cells;
+        // ground, triangle, the point inside its face). The cells' corners beyond reach are
+        // skipped; a finer grid only means more of them.
+        let reach = ball.radius + prediction;
+        NEAR.with_borrow_mut(|near| {
+            near.clear();
+            for j in j0..=j1 {
+                let y0 = self.origin[1] + j as Real * self.resolution;
+                let dy = (y0 - c.y).max(c.y - (y0 + self.resolution)).max(0.0);
+                for i in i0..=i1 {
+                    let x0 = self.origin[0] + i as Real * self.resolution;
+                    let dx = (x0 - c.x).max(c.x - (x0 + self.resolution)).max(0.0);
+                    if dx * dx + dy * dy > reach * reach {
+                        continue;
                     }
-                    let (proj, at) = mesh
-                        .triangle(t)
-                        .project_local_point_and_get_location(c, false);
-                    let d = c - proj.point;
-                    let len = d.length();
-                    let gap = len - ball.radius;
-                    if gap <= prediction && len > 1e-6 {
-                        let on_face = matches!(at, TrianglePointLocation::OnFace(..));
-                        near[m] = (gap, d / len, t, on_face.then_some(proj.point));
-                        m += 1;
+                    let k = (j * (self.nx - 1) + i) as u32;
+                    for t in [2 * k, 2 * k + 1] {
+                        let (proj, at) = mesh
+                            .triangle(t)
+                            .project_local_point_and_get_location(c, false);
+                        let d = c - proj.point;
+                        let len = d.length();
+                        let gap = len - ball.radius;
+                        if gap <= prediction && len > 1e-6 {
+                            let on_face = matches!(at, TrianglePointLocation::OnFace(..));
+                            near.push((gap, d / len, t, on_face.then_some(proj.point)));
+                        }
                     }
                 }
             }
-        }
-        let near = &mut near[..m];
-        near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        // The closest contact of all, and others only where they face another way (the
-        // riser beside a tread, the two banks of a ditch). A point on an edge or a corner
-        // is parry's contact there, its normal kept within the mesh's pseudo-normal cone
-        // (the lip of a ditch), worked out only for a contact that may be kept.
-        let distinct = DISTINCT_SURFACE_DEG.to_radians().cos();
-        let is_new = |found: &[Surface], normal: Vector| {
-            found.iter().all(|f| f.normal.dot(normal) < distinct)
-        };
-        for &(gap, normal, t, inside) in near.iter() {
-            if n == MAX_SURFACES {
-                break;
-            }
-            if !is_new(&found[..n], normal) {
-                continue;
-            }
-            let surface = match inside {
-                Some(p) => {
-                    let n_ball = pos.rotation.inverse() * -normal;
-                    let contact = TrackedContact::flipped(
-                        p,
-                        n_ball * ball.radius,
-                        PackedFeatureId::face(t),
-                        PackedFeatureId::face(0),
-                        gap,
-                        flipped,
-                    );
-                    Some(Surface {
-                        contact,
-                        normal,
-                        n_ball,
-                        triangle: t,
-                    })
-                }
-                None => on_edge(mesh, t, pos, ball, prediction, flipped),
+            near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            // The closest contact of all, and others only where they face another way (the
+            // riser beside a tread, the two banks of a ditch). A point on an edge or a corner
+            // is parry's contact there, its normal kept within the mesh's pseudo-normal cone
+            // (the lip of a ditch), worked out only for a contact that may be kept.
+            let distinct = DISTINCT_SURFACE_DEG.to_radians().cos();
+            let is_new = |found: &[Surface], normal: Vector| {
+                found.iter().all(|f| f.normal.dot(normal) < distinct)
             };
-            if let Some(s) = surface.filter(|s| is_new(&found[..n], s.normal)) {
-                found[n] = s;
-                n += 1;
+            for &(gap, normal, t, inside) in near.iter() {
+                if n == MAX_SURFACES {
+                    break;
+                }
+                if !is_new(&found[..n], normal) {
+                    continue;
+                }
+                let surface = match inside {
+                    Some(p) => {
+                        let n_ball = pos.rotation.inverse() * -normal;
+                        let contact = TrackedContact::flipped(
+                            p,
+                            n_ball * ball.radius,
+                            PackedFeatureId::face(t),
+                            PackedFeatureId::face(0),
+                            gap,
+                            flipped,
+                        );
+                        Some(Surface {
+                            contact,
+                            normal,
+                            n_ball,
+                            triangle: t,
+                        })
+                    }
+                    None => on_edge(mesh, t, pos, ball, prediction, flipped),
+                };
+                if let Some(s) = surface.filter(|s| is_new(&found[..n], s.normal)) {
+                    found[n] = s;
+                    n += 1;
+                }
             }
-        }
+        });
         (found, n)
     }
 }
@@ -237,9 +242,15 @@ struct Surface {
     triangle: u32,
 }
 
+/// A triangle within a sphere's reach: the gap, the normal out of the ground, the
+/// triangle, and the closest point when it is inside the face.
+type Near = (Real, Vector, u32, Option<Vector>);
+
 thread_local! {
     /// One triangle's manifold, reused.
     static SCRATCH: std::cell::RefCell<ContactManifold> = std::cell::RefCell::new(ContactManifold::new());
+    /// The triangles within a sphere's reach, reused.
+    static NEAR: std::cell::RefCell<Vec<Near>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 impl QueryDispatcher for GridContacts {
