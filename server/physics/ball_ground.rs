@@ -85,10 +85,10 @@ impl GridContacts {
         Some([clamp(u0, cx), clamp(u1, cx), clamp(v0, cy), clamp(v1, cy)])
     }
 
-    /// The sphere `ball` at `pos` (in the mesh's frame) against the mesh: parry's own
-    /// sphere-triangle contact, with the mesh's pseudo-normals, for each triangle within
-    /// reach, merged to up to [`MAX_SURFACES`] contacts, the closest first. Each is
-    /// (contact as the pair sees it, normal out of the ground in the mesh frame, triangle).
+    /// The sphere `ball` at `pos` (in the mesh's frame) against the mesh: every triangle
+    /// within reach by its closest point, merged to up to [`MAX_SURFACES`] contacts, the
+    /// closest first (on an edge or a corner, parry's own contact with the mesh's
+    /// pseudo-normals).
     fn surfaces(
         &self,
         mesh: &TriMesh,
