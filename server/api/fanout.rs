@@ -108,9 +108,23 @@ impl Tap for crate::record::Recorder {
 /// (`/depth`) and, with a live map, its tiles (`/map`) and the observed part as a grid
 /// (`/grid`, every 5 s), the traversability network's verdicts (`/traversability`) and a
 /// mission's trials (`/mission`). Runs
-/// until `shutdown`; off the control path (the recorder's queue never blocks).
-pub async fn record_loop(
+/// until `shutdown`; off the control path (the recorder's queue never blocks). The
+/// mission's changes are subscribed to when this is called, not when the task first runs,
+/// so that a trial started meanwhile is recorded from its start.
+pub fn record_loop(
     sources: super::recording::Sources,
+    recorder: impl Tap,
+    shutdown: watch::Receiver<bool>,
+) -> impl std::future::Future<Output = ()> {
+    let changes = sources.mission.as_ref().map(|m| m.changes.subscribe());
+    run_record_loop(sources, changes, recorder, shutdown)
+}
+
+async fn run_record_loop(
+    sources: super::recording::Sources,
+    mut mission_changes: Option<
+        tokio::sync::broadcast::Receiver<Arc<crate::runtime::mission::MissionMsg>>,
+    >,
     recorder: impl Tap,
     mut shutdown: watch::Receiver<bool>,
 ) {
@@ -129,10 +143,7 @@ pub async fn record_loop(
     } = sources;
     // The mission at every change of its trial (its start, each count, its end), and once
     // a second while one runs.
-    let (mut mission, mut mission_changes) = match mission {
-        Some(m) => (Some(m.status), Some(m.changes.subscribe())),
-        None => (None, None),
-    };
+    let mut mission = mission.map(|m| m.status);
     let mut mission_at = tokio::time::Instant::now();
     let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
     let mut diff = StateDiff::new();
