@@ -282,4 +282,11 @@ async fn run_record_loop(
             _ = shutdown.changed() => break,
         }
     }
+    // What the mission said before the stop and the loop had not written yet (a trial's
+    // result, when the recording stops right after it).
+    if let Some(c) = mission_changes.as_mut() {
+        while let Ok(m) = c.try_recv() {
+            recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+        }
+    }
 }
