@@ -8,13 +8,7 @@ use super::*;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_short_mission_ends_in_the_results_card_and_keeps_the_rating() {
     let dir = tempfile::tempdir().unwrap();
-    let mission = dir.path().join("short.mission.json");
-    std::fs::write(
-        &mission,
-        r#"{"name": "one-box", "terrain": "disaster-site", "start": [2.0, 5.5, 0.0],
-            "time_limit_s": 60, "objects": [{"kind": "medicine", "x": 4.3, "y": 5.5}]}"#,
-    )
-    .unwrap();
+    let mission = crate::util::one_box_mission(dir.path());
     let trials = dir.path().join("trials.jsonl");
     let d = Dashboard::open(tracksight::config::ServeArgs {
         mission: Some(mission.display().to_string()),

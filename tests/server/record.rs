@@ -410,13 +410,7 @@ async fn a_missions_trial_is_recorded_and_read_back_by_python_and_foxglove() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
     std::fs::create_dir(&rec).unwrap();
-    let mission = dir.path().join("one.mission.json");
-    std::fs::write(
-        &mission,
-        r#"{"name": "one-box", "terrain": "disaster-site", "start": [2.0, 5.5, 0.0],
-            "time_limit_s": 60, "objects": [{"kind": "medicine", "x": 4.3, "y": 5.5}]}"#,
-    )
-    .unwrap();
+    let mission = crate::util::one_box_mission(dir.path());
     let server = Server::start(ServeArgs {
         terrain: None,
         mission: Some(mission.display().to_string()),

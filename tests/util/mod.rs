@@ -565,3 +565,17 @@ impl SeenMap {
         true
     }
 }
+
+/// A one-object mission on the disaster site, written to `dir`: the medicine box 2.3 m
+/// straight ahead of the start, in the camera's view from the first frame (found a second
+/// into the trial).
+pub fn one_box_mission(dir: &std::path::Path) -> std::path::PathBuf {
+    let mission = dir.join("one-box.mission.json");
+    std::fs::write(
+        &mission,
+        r#"{"name": "one-box", "terrain": "disaster-site", "start": [2.0, 5.5, 0.0],
+            "time_limit_s": 60, "objects": [{"kind": "medicine", "x": 4.3, "y": 5.5}]}"#,
+    )
+    .unwrap();
+    mission
+}
