@@ -48,6 +48,58 @@ fn cases() -> Vec<(StartState, Twist)> {
 fn bench(c: &mut Criterion) {
     let p = setup();
     let cases = cases();
+    // Distribution over the cases, and throughput on all cores: first, before anything
+    // else has run (the pool's idle threads spin for a while after the ensemble's work).
+    for (s, cmd) in &cases {
+        std::hint::black_box(p.predict(s, *cmd));
+    }
+    let mut ms: Vec<f64> = Vec::new();
+    for _ in 0..5 {
+        for (s, cmd) in &cases {
+            let t = Instant::now();
+            std::hint::black_box(p.predict(s, *cmd));
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    let q = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let t = Instant::now();
+    let per_thread = 20;
+    std::thread::scope(|sc| {
+        for i in 0..threads {
+            let (p, cases) = (&p, &cases);
+            sc.spawn(move || {
+                for j in 0..per_thread {
+                    let (s, cmd) = &cases[(i * 7 + j) % cases.len()];
+                    std::hint::black_box(p.predict(s, *cmd));
+                }
+            });
+        }
+    });
+    let rate = (threads * per_thread) as f64 / t.elapsed().as_secs_f64();
+    // The start the PyBullet peer was timed on (`../shared/peer-robot/`, README): the road at
+    // (2, 5.5) heading east, 0.5 m/s for 3 s.
+    let road = StartState::at_rest(PlanarPose {
+        x: 2.0,
+        y: 5.5,
+        yaw: 0.0,
+    });
+    let mut road_ms: Vec<f64> = (0..31)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(p.predict(&road, Twist::new(0.5, 0.0)));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    road_ms.sort_by(f64::total_cmp);
+    println!(
+        "predict 3 s on the road at (2, 5.5), 0.5 m/s (the PyBullet peer's start): median {:.2} ms over {} runs",
+        road_ms[road_ms.len() / 2],
+        road_ms.len()
+    );
     let mut k = 0;
     c.bench_function("predict 3 s (disaster-site, mixed starts)", |b| {
         b.iter(|| {
@@ -116,34 +168,6 @@ fn bench(c: &mut Criterion) {
         println!("ensemble: {rate:.0} futures/s on the predictor's pool (road, 3 s each)");
     }
 
-    // Distribution over the cases, and throughput on all cores.
-    let mut ms: Vec<f64> = Vec::new();
-    for _ in 0..5 {
-        for (s, cmd) in &cases {
-            let t = Instant::now();
-            std::hint::black_box(p.predict(s, *cmd));
-            ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-    }
-    ms.sort_by(f64::total_cmp);
-    let q = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
-    let t = Instant::now();
-    let per_thread = 20;
-    std::thread::scope(|sc| {
-        for i in 0..threads {
-            let (p, cases) = (&p, &cases);
-            sc.spawn(move || {
-                for j in 0..per_thread {
-                    let (s, cmd) = &cases[(i * 7 + j) % cases.len()];
-                    std::hint::black_box(p.predict(s, *cmd));
-                }
-            });
-        }
-    });
-    let rate = (threads * per_thread) as f64 / t.elapsed().as_secs_f64();
     println!(
         "predict 3 s on disaster-site: median {:.2} ms, p95 {:.2} ms, max {:.2} ms over {} runs; {:.0}x real time at the median; {rate:.0} predictions/s on {threads} threads",
         q(0.5),
