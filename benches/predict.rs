@@ -45,6 +45,19 @@ fn cases() -> Vec<(StartState, Twist)> {
         .collect()
 }
 
+/// Wall time of each call of `f` (ms), sorted.
+fn sorted_ms(calls: impl Iterator<Item = ()>, mut f: impl FnMut()) -> Vec<f64> {
+    let mut ms: Vec<f64> = calls
+        .map(|()| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    ms
+}
+
 fn bench(c: &mut Criterion) {
     let p = setup();
     let cases = cases();
@@ -53,15 +66,11 @@ fn bench(c: &mut Criterion) {
     for (s, cmd) in &cases {
         std::hint::black_box(p.predict(s, *cmd));
     }
-    let mut ms: Vec<f64> = Vec::new();
-    for _ in 0..5 {
-        for (s, cmd) in &cases {
-            let t = Instant::now();
-            std::hint::black_box(p.predict(s, *cmd));
-            ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-    }
-    ms.sort_by(f64::total_cmp);
+    let mut next = cases.iter().cycle();
+    let ms = sorted_ms(std::iter::repeat_n((), 5 * cases.len()), || {
+        let (s, cmd) = next.next().expect("cases cycle");
+        std::hint::black_box(p.predict(s, *cmd));
+    });
     let q = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -80,6 +89,14 @@ fn bench(c: &mut Criterion) {
         }
     });
     let rate = (threads * per_thread) as f64 / t.elapsed().as_secs_f64();
+    println!(
+        "predict 3 s on disaster-site: median {:.2} ms, p95 {:.2} ms, max {:.2} ms over {} runs; {:.0}x real time at the median; {rate:.0} predictions/s on {threads} threads",
+        q(0.5),
+        q(0.95),
+        q(1.0),
+        ms.len(),
+        3000.0 / q(0.5)
+    );
     // The start the PyBullet peer was timed on (`../shared/peer-robot/`, README): the road at
     // (2, 5.5) heading east, 0.5 m/s for 3 s.
     let road = StartState::at_rest(PlanarPose {
@@ -87,14 +104,9 @@ fn bench(c: &mut Criterion) {
         y: 5.5,
         yaw: 0.0,
     });
-    let mut road_ms: Vec<f64> = (0..31)
-        .map(|_| {
-            let t = Instant::now();
-            std::hint::black_box(p.predict(&road, Twist::new(0.5, 0.0)));
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    road_ms.sort_by(f64::total_cmp);
+    let road_ms = sorted_ms(std::iter::repeat_n((), 31), || {
+        std::hint::black_box(p.predict(&road, Twist::new(0.5, 0.0)));
+    });
     println!(
         "predict 3 s on the road at (2, 5.5), 0.5 m/s (the PyBullet peer's start): median {:.2} ms over {} runs",
         road_ms[road_ms.len() / 2],
@@ -167,15 +179,6 @@ fn bench(c: &mut Criterion) {
         let rate = (rounds * params.n) as f64 / t.elapsed().as_secs_f64();
         println!("ensemble: {rate:.0} futures/s on the predictor's pool (road, 3 s each)");
     }
-
-    println!(
-        "predict 3 s on disaster-site: median {:.2} ms, p95 {:.2} ms, max {:.2} ms over {} runs; {:.0}x real time at the median; {rate:.0} predictions/s on {threads} threads",
-        q(0.5),
-        q(0.95),
-        q(1.0),
-        ms.len(),
-        3000.0 / q(0.5)
-    );
 }
 
 criterion_group! {
