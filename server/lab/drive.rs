@@ -296,7 +296,14 @@ pub fn drive_with(
         ..PredictParams::default()
     };
     let truth_pose = sim.world().pose();
-    let mut monitor = FailureMonitor::new(&judge, truth, &robot, Twist::ZERO, truth_pose);
+    let mut monitor = FailureMonitor::new(
+        &judge,
+        truth,
+        truth.height_range().0,
+        &robot,
+        Twist::ZERO,
+        truth_pose,
+    );
     let half_size = [robot.chassis.length_m / 2.0, robot.chassis.width_m / 2.0];
     let mut cmd = Twist::ZERO;
     let mut measured = start;

@@ -105,8 +105,14 @@ fn real_outcome(sim: &mut SimRobot, params: &PredictParams, cmd: Twist) -> (Verd
         ..*params
     };
     let world = sim.world();
-    let mut monitor =
-        FailureMonitor::new(&judge, world.terrain(), world.robot(), cmd, world.pose());
+    let mut monitor = FailureMonitor::new(
+        &judge,
+        world.terrain(),
+        world.lowest_ground(),
+        world.robot(),
+        cmd,
+        world.pose(),
+    );
     let steps = (params.horizon_s / sim.dt_s()).round() as usize;
     for k in 1..=steps {
         sim.step(cmd);

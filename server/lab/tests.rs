@@ -120,10 +120,11 @@ fn predictions_match_what_the_simulated_robot_then_does() {
         );
     }
     eprintln!(
-        "end-point error over {} predictions: mean {:.3} m, p95 {:.3} m; recall {:.2}, false alarms {:.2}",
+        "end-point error over {} predictions: mean {:.4} m, p95 {:.4} m ({:.4?}); recall {:.2}, false alarms {:.2}",
         r.end_errors_m.len(),
         r.mean_end_error_m,
         r.p95_end_error_m,
+        r.end_errors_m,
         r.recall,
         r.false_alarm_rate
     );

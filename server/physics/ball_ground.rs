@@ -8,7 +8,9 @@
 //! triangles under a sphere are known from its position, and what the solver and the
 //! tracks' friction need is where the sphere meets each distinct surface:
 //!
-//! - every triangle of the cells within reach is projected on;
+//! - every triangle of the cells within reach is projected on (Ericson's closest point),
+//!   but for cells whose bounding box is out of reach already (level ground beside the
+//!   sphere);
 //! - the closest point of all is a contact; another is kept only where it faces more than
 //!   [`DISTINCT_SURFACE_DEG`] another way (the riser beside a tread, the two banks of a
 //!   ditch), at most two;
@@ -27,13 +29,12 @@ use rapier3d::math::{Pose, Real, Vector};
 use rapier3d::parry::query::details::{
     contact_manifold_convex_ball, NormalConstraints, TypedWorkspaceData, WorkspaceData,
 };
-use rapier3d::parry::query::PointQueryWithLocation;
 use rapier3d::parry::query::{
     ClosestPoints, Contact, ContactManifoldsWorkspace, NonlinearRigidMotion,
     PersistentQueryDispatcher, QueryDispatcher, ShapeCastHit, ShapeCastOptions, ShapeDistance,
     ShapeIntersection, TrackedContact, Unsupported,
 };
-use rapier3d::parry::shape::{Ball, PackedFeatureId, Shape, TriMesh, TrianglePointLocation};
+use rapier3d::parry::shape::{Ball, PackedFeatureId, Shape, TriMesh};
 
 /// Two contacts of a sphere are on distinct surfaces when their normals are this far apart.
 pub const DISTINCT_SURFACE_DEG: f32 = 60.0;
@@ -119,6 +120,7 @@ impl GridContacts {
         // ground, triangle, the point inside its face). The cells' corners beyond reach are
         // skipped; a finer grid only means more of them.
         let reach = ball.radius + prediction;
+        let vertices = mesh.vertices();
         NEAR.with_borrow_mut(|near| {
             near.clear();
             for j in j0..=j1 {
@@ -127,20 +129,32 @@ impl GridContacts {
                 for i in i0..=i1 {
                     let x0 = self.origin[0] + i as Real * self.resolution;
                     let dx = (x0 - c.x).max(c.x - (x0 + self.resolution)).max(0.0);
-                    if dx * dx + dy * dy > reach * reach {
+                    let dxy2 = dx * dx + dy * dy;
+                    if dxy2 > reach * reach {
+                        continue;
+                    }
+                    // A cell's triangles lie within its box: a sphere beside a cell of
+                    // level ground (most of those within reach) is farther from them than
+                    // from the box, by its height alone.
+                    let v = j * self.nx + i;
+                    let z = [v, v + 1, v + self.nx, v + self.nx + 1].map(|v| vertices[v].z);
+                    let (lo, hi) = (
+                        z[0].min(z[1]).min(z[2].min(z[3])),
+                        z[0].max(z[1]).max(z[2].max(z[3])),
+                    );
+                    let dz = (lo - c.z).max(c.z - hi).max(0.0);
+                    if dxy2 + dz * dz > reach * reach {
                         continue;
                     }
                     let k = (j * (self.nx - 1) + i) as u32;
                     for t in [2 * k, 2 * k + 1] {
-                        let (proj, at) = mesh
-                            .triangle(t)
-                            .project_local_point_and_get_location(c, false);
-                        let d = c - proj.point;
+                        let tri = mesh.triangle(t);
+                        let (point, on_face) = closest_on_triangle(c, tri.a, tri.b, tri.c);
+                        let d = c - point;
                         let len = d.length();
                         let gap = len - ball.radius;
                         if gap <= prediction && len > 1e-6 {
-                            let on_face = matches!(at, TrianglePointLocation::OnFace(..));
-                            near.push((gap, d / len, t, on_face.then_some(proj.point)));
+                            near.push((gap, d / len, t, on_face.then_some(point)));
                         }
                     }
                 }
@@ -189,6 +203,43 @@ impl GridContacts {
         });
         (found, n)
     }
+}
+
+/// The point of triangle (a, b, c) closest to `p`, and whether it is inside the face (not on
+/// an edge or a corner): Ericson's Voronoi-region walk (Real-Time Collision Detection,
+/// 5.1.5). A grid's triangles are never degenerate, which parry's general projection also
+/// guards against at twice the cost.
+fn closest_on_triangle(p: Vector, a: Vector, b: Vector, c: Vector) -> (Vector, bool) {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return (a, false);
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return (b, false);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return (a + ab * (d1 / (d1 - d3)), false);
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return (c, false);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return (a + ac * (d2 / (d2 - d6)), false);
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (b + (c - b) * w, false);
+    }
+    let denom = 1.0 / (va + vb + vc);
+    (a + ab * (vb * denom) + ac * (vc * denom), true)
 }
 
 /// parry's sphere contact with triangle `t` of `mesh`, its normal kept within the mesh's
@@ -400,5 +451,62 @@ impl WorkspaceData for Marker {
 
     fn clone_dyn(&self) -> Box<dyn WorkspaceData> {
         Box::new(Marker)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rapier3d::parry::query::PointQueryWithLocation;
+    use rapier3d::parry::shape::{Triangle, TrianglePointLocation};
+
+    #[test]
+    fn the_closest_point_on_a_triangle_is_parrys() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut faces = 0;
+        for _ in 0..20_000 {
+            let mut v = || {
+                Vector::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-0.3..0.3),
+                )
+            };
+            let (a, b, c, p) = (v(), v(), v(), v());
+            let tri = Triangle::new(a, b, c);
+            if tri.normal().is_none() {
+                continue;
+            }
+            let (point, on_face) = closest_on_triangle(p, a, b, c);
+            let (proj, at) = tri.project_local_point_and_get_location(p, false);
+            assert!(
+                (point - proj.point).length() < 1e-4,
+                "{p:?} on ({a:?}, {b:?}, {c:?}): {point:?} against parry's {:?}",
+                proj.point
+            );
+            // Where parry calls it the face, so do we (up to points within rounding of an
+            // edge, which parry may put on either side).
+            let parry_face = matches!(at, TrianglePointLocation::OnFace(..));
+            if parry_face != on_face {
+                let edge_gap = [(a, b), (b, c), (c, a)]
+                    .iter()
+                    .map(|&(s, e)| {
+                        let d = e - s;
+                        let t = ((point - s).dot(d) / d.length_squared()).clamp(0.0, 1.0);
+                        (point - (s + d * t)).length()
+                    })
+                    .fold(f32::INFINITY, f32::min);
+                assert!(
+                    edge_gap < 1e-4,
+                    "{p:?}: face {on_face}, parry's {parry_face}"
+                );
+            }
+            faces += usize::from(on_face);
+        }
+        assert!(
+            faces > 2_000,
+            "only {faces} points inside a face: a weak test"
+        );
     }
 }

@@ -27,16 +27,37 @@ use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 pub struct TrackContact {
     /// Contact point minus the body's centre of mass (m).
     pub lever: Vector3<f64>,
-    /// Unit normal, out of the ground.
-    pub normal: Vector3<f64>,
+    /// Two orthonormal directions of the contact plane: along the track, and across it.
+    pub tangents: [Vector3<f64>; 2],
+    /// Anisotropy: the friction bound is `limit · |(s_along, gain · s_across)|` (1 for plain
+    /// Coulomb; a larger gain resists sliding sideways more).
+    pub across_gain: f64,
     /// Velocity of the track surface relative to the chassis at the contact (m/s).
     pub belt: Vector3<f64>,
     /// Friction coefficient times normal impulse over the step (N·s).
     pub limit: f64,
-    /// Anisotropy: the friction bound is `limit · |scale · s|` (identity for plain Coulomb;
-    /// a larger gain across the track resists sliding sideways more). Symmetric.
-    pub scale: Matrix3<f64>,
 }
+
+impl TrackContact {
+    /// The scaled slip's Jacobian rows `[t_j, r × t_j]` and offsets `t_j · belt`
+    /// (`t_1` times the gain).
+    #[inline]
+    fn rows(&self) -> ([Vector6<f64>; 2], [f64; 2]) {
+        let row = |t: &Vector3<f64>| {
+            let m = self.lever.cross(t);
+            Vector6::new(t.x, t.y, t.z, m.x, m.y, m.z)
+        };
+        let t0 = self.tangents[0];
+        let t1 = self.tangents[1] * self.across_gain;
+        (
+            [row(&t0), row(&t1)],
+            [t0.dot(&self.belt), t1.dot(&self.belt)],
+        )
+    }
+}
+
+/// Newton stops when its step changes the velocity by less than this (m/s, rad/s).
+const NEWTON_TOL: f64 = 1e-9;
 
 /// Slip speed below which a contact counts as sticking (m/s): the regularisation ε.
 pub const STICK_MPS: f64 = 1e-4;
@@ -44,73 +65,118 @@ pub const STICK_MPS: f64 = 1e-4;
 /// A contact slipping slower than this after the solve is gripping the ground (m/s).
 pub const GRIP_MPS: f64 = 2e-3;
 
-/// Returns the friction impulse's change of (linear, angular) velocity, and each contact's
-/// slip speed afterwards (m/s; infinite for a contact without load).
+/// A loaded contact as the solve sees it: the scaled slip's Jacobian rows, their offsets
+/// and the contact's limit.
+type Row = ([Vector6<f64>; 2], [f64; 2], f64);
+
+thread_local! {
+    /// The loaded contacts' rows, reused.
+    static ROWS: std::cell::RefCell<Vec<Row>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Returns the friction impulse's change of (linear, angular) velocity, and writes each
+/// contact's slip speed afterwards into `slips` (m/s; infinite for a contact without load).
+/// `guess` is a change to start from (the last step's): used when it is better than none.
+///
+/// The slip is worked in the contact plane's two scaled directions: a contact's Jacobian
+/// is 2 x 6, and its Hessian term `c/ρ Jᵀ (I − σσᵀ/ρ²) J` three rank-one updates.
 pub fn solve(
     mass: f64,
     inertia_world: &Matrix3<f64>,
     lin: Vector3<f64>,
     ang: Vector3<f64>,
     contacts: &[TrackContact],
-) -> (Vector3<f64>, Vector3<f64>, Vec<f64>) {
+    guess: (Vector3<f64>, Vector3<f64>),
+    slips: &mut Vec<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    slips.clear();
     if contacts.iter().all(|c| c.limit <= 0.0) {
-        return (
-            Vector3::zeros(),
-            Vector3::zeros(),
-            vec![f64::INFINITY; contacts.len()],
-        );
+        slips.resize(contacts.len(), f64::INFINITY);
+        return (Vector3::zeros(), Vector3::zeros());
     }
     let mut m = Matrix6::zeros();
     m.fixed_view_mut::<3, 3>(0, 0)
         .copy_from(&(Matrix3::identity() * mass));
     m.fixed_view_mut::<3, 3>(3, 3).copy_from(inertia_world);
     let x0 = Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z);
+    let (gl, ga) = guess;
+    let guess = Vector6::new(gl.x, gl.y, gl.z, ga.x, ga.y, ga.z);
+    let x = ROWS.with_borrow_mut(|rows| {
+        rows.clear();
+        rows.extend(contacts.iter().filter(|c| c.limit > 0.0).map(|c| {
+            let (a, b) = c.rows();
+            (a, b, c.limit)
+        }));
+        minimise(&m, x0, x0 + guess, rows)
+    });
+    let d = x - x0;
+    slips.extend(contacts.iter().map(|c| {
+        if c.limit > 0.0 {
+            let ([a0, a1], [b0, b1]) = c.rows();
+            (a0.dot(&x) + b0).hypot((a1.dot(&x) + b1) / c.across_gain)
+        } else {
+            f64::INFINITY
+        }
+    }));
+    (
+        Vector3::new(d[0], d[1], d[2]),
+        Vector3::new(d[3], d[4], d[5]),
+    )
+}
+
+/// Newton's method with a backtracking line search on `E`, from `x0` or `start`, whichever
+/// is lower.
+fn minimise(m: &Matrix6<f64>, x0: Vector6<f64>, start: Vector6<f64>, rows: &[Row]) -> Vector6<f64> {
     let eps2 = STICK_MPS * STICK_MPS;
-
-    // s_i = P_i (v − [r_i]× ω + b_i): a 3x6 Jacobian per contact.
-    let jacobian = |c: &TrackContact| {
-        let p = Matrix3::identity() - c.normal * c.normal.transpose();
-        let mut j = nalgebra::Matrix3x6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&p);
-        j.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-p * c.lever.cross_matrix()));
-        (j, p * c.belt, c.limit)
-    };
-    // The energy sees the scaled slip `scale · s` (an elliptic friction bound). `JᵀJ` is
-    // kept: the Hessian of a contact's term is `c/ρ (JᵀJ − uuᵀ/ρ²)` with `u = Jᵀs`, far
-    // cheaper than `Jᵀ K J` at every iteration.
-    let jac: Vec<_> = contacts
-        .iter()
-        .filter(|c| c.limit > 0.0)
-        .map(|c| {
-            let (j, b, l) = jacobian(c);
-            (c.scale * j, c.scale * b, l)
-        })
-        .collect();
-    let jtj: Vec<Matrix6<f64>> = jac.iter().map(|(j, _, _)| j.transpose() * j).collect();
-
     let energy = |x: &Vector6<f64>| -> f64 {
         let d = x - x0;
         let mut e = 0.5 * d.dot(&(m * d));
-        for (j, b, c) in &jac {
-            let s = j * x + b;
-            e += c * (s.norm_squared() + eps2).sqrt();
+        for ([a0, a1], [b0, b1], c) in rows {
+            let (s0, s1) = (a0.dot(x) + b0, a1.dot(x) + b1);
+            e += c * (s0 * s0 + s1 * s1 + eps2).sqrt();
         }
         e
     };
-
     let mut x = x0;
     let mut e = energy(&x);
+    let es = energy(&start);
+    if es < e {
+        (x, e) = (start, es);
+    }
     for _ in 0..40 {
         let mut g = m * (x - x0);
-        let mut h = m;
-        for ((j, b, c), jtj) in jac.iter().zip(&jtj) {
-            let s = j * x + b;
-            let rho2 = s.norm_squared() + eps2;
+        let mut h = *m;
+        // The contacts' Hessian terms, lower triangle by columns.
+        let mut lower = [0.0; 21];
+        for ([a0, a1], [b0, b1], c) in rows {
+            let (s0, s1) = (a0.dot(&x) + b0, a1.dot(&x) + b1);
+            let rho2 = s0 * s0 + s1 * s1 + eps2;
             let rho = rho2.sqrt();
-            let u = j.transpose() * s;
-            g += u * (c / rho);
-            h += (jtj - u * u.transpose() / rho2) * (c / rho);
+            let k = c / rho;
+            g += (a0 * s0 + a1 * s1) * k;
+            // k (I − σσᵀ/ρ²), 2 x 2: H += [a0 a1] D [a0 a1]ᵀ.
+            let (d00, d01, d11) = (
+                k * (1.0 - s0 * s0 / rho2),
+                -k * s0 * s1 / rho2,
+                k * (1.0 - s1 * s1 / rho2),
+            );
+            let mut at = 0;
+            for col in 0..6 {
+                let (u, w) = (a0[col], a1[col]);
+                let (p, q) = (d00 * u + d01 * w, d01 * u + d11 * w);
+                for row in col..6 {
+                    lower[at] += a0[row] * p + a1[row] * q;
+                    at += 1;
+                }
+            }
+        }
+        let mut at = 0;
+        for col in 0..6 {
+            for row in col..6 {
+                h[(row, col)] += lower[at];
+                h[(col, row)] = h[(row, col)];
+                at += 1;
+            }
         }
         let Some(chol) = h.cholesky() else { break };
         let dx = -chol.solve(&g);
@@ -132,27 +198,11 @@ pub fn solve(
             }
             t *= 0.5;
         }
-        if !accepted || (dx * t).norm() < 1e-9 {
+        if !accepted || (dx * t).norm() < NEWTON_TOL {
             break;
         }
     }
-    let d = x - x0;
-    let slips = contacts
-        .iter()
-        .map(|c| {
-            if c.limit > 0.0 {
-                let (j, b, _) = jacobian(c);
-                (j * x + b).norm()
-            } else {
-                f64::INFINITY
-            }
-        })
-        .collect();
-    (
-        Vector3::new(d[0], d[1], d[2]),
-        Vector3::new(d[3], d[4], d[5]),
-        slips,
-    )
+    x
 }
 
 #[cfg(test)]
@@ -162,10 +212,10 @@ mod tests {
     fn contact(x: f64, y: f64, belt_x: f64, limit: f64) -> TrackContact {
         TrackContact {
             lever: Vector3::new(x, y, 0.0),
-            normal: Vector3::z(),
+            tangents: [Vector3::x(), Vector3::y()],
+            across_gain: 1.0,
             belt: Vector3::new(belt_x, 0.0, 0.0),
             limit,
-            scale: Matrix3::identity(),
         }
     }
 
@@ -175,17 +225,19 @@ mod tests {
         // impulse is mu·J against the slip, whatever the inertia.
         let c = TrackContact {
             lever: Vector3::new(0.0, 0.0, 0.0),
-            normal: Vector3::z(),
+            tangents: [Vector3::x(), Vector3::y()],
+            across_gain: 1.0,
             belt: Vector3::zeros(),
             limit: 0.1,
-            scale: Matrix3::identity(),
         };
-        let (dv, dw, _) = solve(
+        let (dv, dw) = solve(
             1.0,
             &Matrix3::identity(),
             Vector3::new(1.0, 1.0, 0.0),
             Vector3::zeros(),
             &[c],
+            (Vector3::zeros(), Vector3::zeros()),
+            &mut Vec::new(),
         );
         let expect = -Vector3::new(1.0, 1.0, 0.0).normalize() * 0.1;
         assert!((dv - expect).norm() < 1e-6, "{dv:?}");
@@ -196,17 +248,19 @@ mod tests {
     fn enough_friction_sticks_exactly() {
         let c = TrackContact {
             lever: Vector3::zeros(),
-            normal: Vector3::z(),
+            tangents: [Vector3::x(), Vector3::y()],
+            across_gain: 1.0,
             belt: Vector3::zeros(),
             limit: 10.0,
-            scale: Matrix3::identity(),
         };
-        let (dv, _, _) = solve(
+        let (dv, _) = solve(
             2.0,
             &Matrix3::identity(),
             Vector3::new(0.3, -0.2, 0.0),
             Vector3::zeros(),
             &[c],
+            (Vector3::zeros(), Vector3::zeros()),
+            &mut Vec::new(),
         );
         // Stops (to within the regularisation) and no more.
         assert!((dv - Vector3::new(-0.3, 0.2, 0.0)).norm() < 1e-3, "{dv:?}");
@@ -219,14 +273,82 @@ mod tests {
             .iter()
             .flat_map(|&x| [contact(x, 0.1, -0.5, 5.0), contact(x, -0.1, -0.5, 5.0)])
             .collect();
-        let (dv, dw, _) = solve(
+        let (dv, dw) = solve(
             9.0,
             &(Matrix3::identity() * 0.2),
             Vector3::zeros(),
             Vector3::zeros(),
             &cs,
+            (Vector3::zeros(), Vector3::zeros()),
+            &mut Vec::new(),
         );
         assert!((dv.x - 0.5).abs() < 1e-3 && dv.y.abs() < 1e-6, "{dv:?}");
         assert!(dw.norm() < 1e-6);
+    }
+
+    #[test]
+    fn ground_that_grips_more_across_the_track_resists_sliding_sideways_more() {
+        // Sliding sideways at 1 m/s with a lateral gain of 2: the bound is twice mu·J.
+        let c = TrackContact {
+            lever: Vector3::zeros(),
+            tangents: [Vector3::x(), Vector3::y()],
+            across_gain: 2.0,
+            belt: Vector3::zeros(),
+            limit: 0.1,
+        };
+        let mut slips = Vec::new();
+        let (dv, _) = solve(
+            1.0,
+            &Matrix3::identity(),
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::zeros(),
+            &[c],
+            (Vector3::zeros(), Vector3::zeros()),
+            &mut slips,
+        );
+        assert!((dv - Vector3::new(0.0, -0.2, 0.0)).norm() < 1e-6, "{dv:?}");
+        // Along the track, as plain Coulomb; the slip is reported unscaled.
+        let (dv, _) = solve(
+            1.0,
+            &Matrix3::identity(),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::zeros(),
+            &[c],
+            (Vector3::zeros(), Vector3::zeros()),
+            &mut slips,
+        );
+        assert!((dv - Vector3::new(-0.1, 0.0, 0.0)).norm() < 1e-6, "{dv:?}");
+        assert!((slips[0] - 0.9).abs() < 1e-6, "{slips:?}");
+    }
+
+    #[test]
+    fn a_start_from_the_last_step_changes_nothing_but_the_work() {
+        let cs: Vec<_> = [-0.1, 0.1]
+            .iter()
+            .flat_map(|&x| [contact(x, 0.1, -0.5, 0.3), contact(x, -0.1, 0.4, 0.3)])
+            .collect();
+        let run = |guess| {
+            solve(
+                9.0,
+                &(Matrix3::identity() * 0.2),
+                Vector3::new(0.1, 0.0, 0.0),
+                Vector3::new(0.0, 0.0, 0.2),
+                &cs,
+                guess,
+                &mut Vec::new(),
+            )
+        };
+        let (v0, w0) = run((Vector3::zeros(), Vector3::zeros()));
+        // From a good guess and from a bad one: the same minimum.
+        for guess in [
+            (v0, w0),
+            (Vector3::new(3.0, -2.0, 1.0), Vector3::new(0.0, 4.0, -1.0)),
+        ] {
+            let (v, w) = run(guess);
+            assert!(
+                (v - v0).norm() < 1e-5 && (w - w0).norm() < 1e-5,
+                "{v:?} {w:?}"
+            );
+        }
     }
 }

@@ -128,6 +128,9 @@ pub struct RobotWorld {
     /// velocity and the slip it has accumulated since it gripped. The friction solve pulls
     /// that slip back, so that a gripping track does not creep (a parked robot stays put).
     anchors: Vec<Option<Grip>>,
+    /// The friction solve's answer at the last step (linear, angular): the next one starts
+    /// from it.
+    friction_last: (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>),
     /// Actual track surface speeds [left, right] (m/s) out of the motor loops.
     track_mps: [f64; 2],
     /// The pose before the last step.
@@ -135,6 +138,10 @@ pub struct RobotWorld {
     /// The robot was just moved: the narrow phase's contacts are stale for one step.
     fresh: bool,
     time_s: f64,
+    /// The highest ground by block, for a checked hull's quick test.
+    blocks: Option<Arc<belly::HeightBlocks>>,
+    /// The lowest ground of the terrain (m).
+    lowest_ground: f64,
 }
 
 impl Clone for RobotWorld {
@@ -159,10 +166,13 @@ impl Clone for RobotWorld {
             surfaces: self.surfaces.clone(),
             inertia: self.inertia,
             anchors: self.anchors.clone(),
+            friction_last: self.friction_last,
             track_mps: self.track_mps,
             last_pose: self.last_pose,
             fresh: self.fresh,
             time_s: self.time_s,
+            blocks: self.blocks.clone(),
+            lowest_ground: self.lowest_ground,
         }
     }
 }
@@ -195,6 +205,7 @@ impl RobotWorld {
             dt: params.dt_s as f32,
             num_solver_iterations: params.solver_iterations.max(1),
             friction_model: FrictionModel::Coulomb,
+            max_ccd_substeps: usize::from(params.ccd),
             ..IntegrationParameters::default()
         };
 
@@ -282,6 +293,9 @@ impl RobotWorld {
                 crate::terrain::Surface::coulomb(terrain.default_friction),
             )))
             .collect();
+        let blocks = (params.hull_ground == HullGround::Checked)
+            .then(|| Arc::new(belly::HeightBlocks::of(&terrain)));
+        let lowest_ground = terrain.height_range().0;
         Ok(RobotWorld {
             robot,
             params,
@@ -310,11 +324,19 @@ impl RobotWorld {
             surfaces,
             inertia: inertia_f64,
             anchors: vec![None; 2 * robot_contacts],
+            friction_last: Default::default(),
             track_mps: [0.0; 2],
             last_pose: Pose::default(),
             fresh: true,
             time_s: 0.0,
+            blocks,
+            lowest_ground,
         })
+    }
+
+    /// The lowest ground of the terrain (m): below it the robot has fallen off.
+    pub fn lowest_ground(&self) -> f64 {
+        self.lowest_ground
     }
 
     pub fn terrain(&self) -> &Arc<Terrain> {
@@ -554,23 +576,21 @@ impl RobotWorld {
             which.push((k, point, belt, slip));
             // Across the track the ground may grip more or less than along it.
             let along_unit = along / len;
-            let lateral_unit = out_of_ground.cross(&along_unit);
-            let scale = along_unit * along_unit.transpose()
-                + lateral_unit * lateral_unit.transpose() * surface.lateral;
+            let tangents = [along_unit, out_of_ground.cross(&along_unit)];
             contacts.push(friction::TrackContact {
                 lever: point - com,
-                normal: out_of_ground,
+                tangents,
+                across_gain: surface.lateral,
                 belt: belt + slip * (0.2 / dt),
                 limit: mu * impulse,
-                scale,
             });
             if surface.resistance > 0.0 {
                 resisting.push(friction::TrackContact {
                     lever: point - com,
-                    normal: out_of_ground,
+                    tangents,
+                    across_gain: 1.0,
                     belt: Vector3::zeros(),
                     limit: surface.resistance * impulse,
-                    scale: Matrix3::identity(),
                 });
             }
         }
@@ -591,10 +611,13 @@ impl RobotWorld {
         let i_world = r.matrix() * i_body * r.matrix().transpose();
         let lin = to_na(body.linvel()) + to_na(gravity) * dt;
         let ang = to_na(body.angvel());
-        let (dv, dw, slips) =
-            friction::solve(self.robot.chassis.mass_kg, &i_world, lin, ang, &contacts);
+        let mut slips = Vec::with_capacity(contacts.len());
+        let mass = self.robot.chassis.mass_kg;
+        let guess = self.friction_last;
+        let (dv, dw) = friction::solve(mass, &i_world, lin, ang, &contacts, guess, &mut slips);
+        self.friction_last = (dv, dw);
         let mut seen = vec![false; self.anchors.len()];
-        for (&(k, point, belt, slip), speed) in which.iter().zip(slips) {
+        for (&(k, point, belt, slip), &speed) in which.iter().zip(&slips) {
             if let Some(a) = self.anchors.get_mut(k) {
                 seen[k] = true;
                 *a = (speed < friction::GRIP_MPS).then_some(Grip { point, belt, slip });
@@ -749,7 +772,12 @@ impl RobotWorld {
                 half: self.robot.chassis.half_extents(),
                 height: self.robot.chassis.ground_clearance_m,
             };
-            if belly.touches(&self.terrain, &self.rotation(), &pos, HULL_TOUCH_M as f64) {
+            let (rot, touch) = (self.rotation(), HULL_TOUCH_M as f64);
+            let clear = self
+                .blocks
+                .as_ref()
+                .is_some_and(|b| belly.clear_of(b, &rot, &pos, touch));
+            if !clear && belly.touches(&self.terrain, &rot, &pos, touch) {
                 found = Some(Contact::Ground);
             }
         }

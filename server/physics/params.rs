@@ -13,6 +13,10 @@ pub struct PhysicsParams {
     pub hull_ground: HullGround,
     /// How the track spheres' ground contacts are found. Default [`GroundContacts::Parry`].
     pub ground_contacts: GroundContacts,
+    /// Whether rapier's continuous collision detection runs (its automatic sweeps of fast
+    /// bodies). Default on. A predictor turns it off: the robot moves 3 cm in one of its
+    /// steps, less than a track sphere's radius, and the sweeps were 5 % of a prediction.
+    pub ccd: bool,
 }
 
 /// How the track spheres' ground contacts are found.
@@ -23,7 +27,8 @@ pub enum GroundContacts {
     #[default]
     Parry,
     /// On the height grid ([`super::ball_ground`]): the triangles under each sphere, one contact
-    /// per distinct surface; the predictor's, at less than half the cost.
+    /// per distinct surface, and each track one collider whose spheres on a common surface
+    /// share a manifold (one solver constraint for two); the predictor's.
     Grid,
 }
 
@@ -47,6 +52,7 @@ impl Default for PhysicsParams {
             gravity_mps2: 9.81,
             hull_ground: HullGround::Contact,
             ground_contacts: GroundContacts::Parry,
+            ccd: true,
         }
     }
 }

@@ -69,8 +69,14 @@ pub fn simulate(
     };
     // A zero command: the monitor judges tip-over, collision and leaving the map; progress
     // is judged here against the controller's speed.
-    let mut monitor =
-        FailureMonitor::new(&judge, world.terrain(), &robot, Twist::ZERO, world.pose());
+    let mut monitor = FailureMonitor::new(
+        &judge,
+        world.terrain(),
+        world.lowest_ground(),
+        &robot,
+        Twist::ZERO,
+        world.pose(),
+    );
     let mut ctl = GoToGoal::new(GoToGoalParams {
         d_thresh_m: params.arrive_m,
         ..controller

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 pub struct PredictParams {
     /// How far ahead to simulate (s). Default 3.
     pub horizon_s: f64,
-    /// Physics step of the prediction (s). Default 1/60 (the real-time robot runs 1/100).
+    /// Physics step of the prediction (s). Default 1/30 (the real-time robot runs 1/100).
     pub dt_s: f64,
     /// Spacing of the returned trajectory points (s). Default 0.1.
     pub sample_period_s: f64,
@@ -238,6 +238,7 @@ impl Predictor {
             // The spheres on the height grid: the simulated robot keeps parry's contacts, so
             // the prediction-versus-reality evaluation checks this against them.
             ground_contacts: crate::physics::GroundContacts::Grid,
+            ccd: false,
             ..PhysicsParams::default()
         };
         // Any free pose on the map will do: each prediction moves the robot.
@@ -356,7 +357,14 @@ impl Predictor {
         }
         let pose0 = world.pose();
         trajectory.push(TrajectoryPoint::at(0.0, pose0));
-        let mut monitor = FailureMonitor::new(&p, world.terrain(), &robot, cmd, pose0);
+        let mut monitor = FailureMonitor::new(
+            &p,
+            world.terrain(),
+            world.lowest_ground(),
+            &robot,
+            cmd,
+            pose0,
+        );
         let steps = (p.horizon_s / p.dt_s).round() as usize;
         let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
         let adrc = crate::estimate::AdrcParams::default();
@@ -514,9 +522,11 @@ pub struct FailureMonitor {
 }
 
 impl FailureMonitor {
+    /// `lowest_ground`: the terrain's lowest height (m; [`RobotWorld::lowest_ground`]).
     pub fn new(
         params: &PredictParams,
         terrain: &Terrain,
+        lowest_ground: f64,
         robot: &RobotDescription,
         cmd: Twist,
         start: Pose,
@@ -529,7 +539,7 @@ impl FailureMonitor {
             params: *params,
             cmd,
             bounds_ok: Box::new(move |x, y| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3]),
-            lowest_z: terrain.height_range().0 - 1.0,
+            lowest_z: lowest_ground - 1.0,
             max_roll: robot.limits.max_roll_rad,
             max_pitch: robot.limits.max_pitch_rad,
             history,
