@@ -607,6 +607,7 @@ pub fn spawn(
         let mut last_cmd: Option<Twist> = None;
         let mut idle_done = false;
         let mut last_compute_ms = 0.0;
+        let mut cycles = CycleTimes::default();
         loop {
             let cmd_changed = tokio::select! {
                 _ = tick.tick() => false,
@@ -669,6 +670,18 @@ pub fn spawn(
                 continue;
             };
             last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
+            tracing::debug!(ms = last_compute_ms, futures = ens.n, "prediction cycle");
+            if let Some((median, p95, max)) = cycles.push(last_compute_ms) {
+                tracing::info!(
+                    median_ms = format!("{median:.1}"),
+                    p95_ms = format!("{p95:.1}"),
+                    max_ms = format!("{max:.1}"),
+                    futures = ens.n,
+                    budget_ms = budget.as_millis() as u64,
+                    "the last {} prediction cycles (ensemble, fan and assist's checks)",
+                    CycleTimes::EVERY
+                );
+            }
             // What the futures do not sample, the model's own error, as measured live.
             let trust_now = trust.borrow().clone();
             if let (Some(e), Some(t)) = (judged.ensemble.as_mut(), trust_now.as_ref()) {
@@ -682,6 +695,26 @@ pub fn spawn(
             ))));
         }
     })
+}
+
+/// The live loop's cycle times, summed up every [`CycleTimes::EVERY`] cycles.
+#[derive(Debug, Default)]
+struct CycleTimes(Vec<f64>);
+
+impl CycleTimes {
+    const EVERY: usize = 200;
+
+    /// Adds a cycle (ms); every `EVERY` cycles, their (median, p95, max).
+    fn push(&mut self, ms: f64) -> Option<(f64, f64, f64)> {
+        self.0.push(ms);
+        if self.0.len() < Self::EVERY {
+            return None;
+        }
+        let mut v = std::mem::take(&mut self.0);
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Some((at(0.5), at(0.95), at(1.0)))
+    }
 }
 
 #[cfg(test)]

@@ -214,3 +214,19 @@ fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
     assert_ne!(sent, cmd);
     assert!(stops_safely(&near, sent), "{sent:?}");
 }
+
+#[test]
+fn cycle_times_are_summed_up_every_so_many_cycles() {
+    let mut c = CycleTimes::default();
+    // 1, 2, ..., EVERY ms: nothing until the last, then its median, p95 and max.
+    for k in 1..CycleTimes::EVERY {
+        assert_eq!(c.push(k as f64), None);
+    }
+    let n = CycleTimes::EVERY as f64;
+    let (median, p95, max) = c.push(n).expect("a summary");
+    assert!((median - n / 2.0).abs() <= 1.0, "{median}");
+    assert!((p95 - 0.95 * n).abs() <= 1.0, "{p95}");
+    assert_eq!(max, n);
+    // And a fresh window after it.
+    assert_eq!(c.push(5.0), None);
+}
