@@ -193,13 +193,11 @@ impl RefereeSide {
         let mut trial = Trial::of(&r, "operator", None);
         trial.id = Some(id.clone());
         let status = r.status().clone();
-        self.status.send_modify(|m| {
-            let m = Arc::make_mut(m);
+        self.set(|m| {
             m.trial = Some(status);
             m.id = Some(id);
             m.result = Some(trial);
         });
-        self.tell_changes();
     }
 
     fn publish(&mut self, result: Option<Trial>) {
@@ -208,24 +206,26 @@ impl RefereeSide {
         };
         let status = r.status().clone();
         let id = id.clone();
-        self.status.send_modify(|m| {
-            let m = Arc::make_mut(m);
+        self.set(|m| {
             m.trial = Some(status);
             m.id = Some(id);
             m.result = result;
         });
-        self.tell_changes();
     }
 
-    /// The status on [`MissionHandle::changes`] when its key changed.
-    fn tell_changes(&mut self) {
-        let m = self.status.borrow().clone();
+    /// Changes the status: told on [`MissionHandle::changes`] when its key changed, before
+    /// it is shown, so that whoever sees the new status (a dashboard, or a test that then
+    /// stops the server) finds the recording's copy already queued.
+    fn set(&mut self, change: impl FnOnce(&mut MissionMsg)) {
+        let mut m = self.status.borrow().clone();
+        change(Arc::make_mut(&mut m));
         let key = m.key();
         if key != self.said {
             self.said = key;
             // Nobody subscribed (no recording): nothing to tell.
-            let _ = self.changes.send(m);
+            let _ = self.changes.send(m.clone());
         }
+        self.status.send_replace(m);
     }
 }
 
