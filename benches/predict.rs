@@ -45,10 +45,10 @@ fn cases() -> Vec<(StartState, Twist)> {
         .collect()
 }
 
-/// Wall time of each call of `f` (ms), sorted.
-fn sorted_ms(calls: impl Iterator<Item = ()>, mut f: impl FnMut()) -> Vec<f64> {
-    let mut ms: Vec<f64> = calls
-        .map(|()| {
+/// Wall time of each of `n` calls of `f` (ms), sorted.
+fn sorted_ms(n: usize, mut f: impl FnMut()) -> Vec<f64> {
+    let mut ms: Vec<f64> = (0..n)
+        .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64() * 1e3
@@ -67,7 +67,7 @@ fn bench(c: &mut Criterion) {
         std::hint::black_box(p.predict(s, *cmd));
     }
     let mut next = cases.iter().cycle();
-    let ms = sorted_ms(std::iter::repeat_n((), 5 * cases.len()), || {
+    let ms = sorted_ms(5 * cases.len(), || {
         let (s, cmd) = next.next().expect("cases cycle");
         std::hint::black_box(p.predict(s, *cmd));
     });
@@ -104,7 +104,7 @@ fn bench(c: &mut Criterion) {
         y: 5.5,
         yaw: 0.0,
     });
-    let road_ms = sorted_ms(std::iter::repeat_n((), 31), || {
+    let road_ms = sorted_ms(31, || {
         std::hint::black_box(p.predict(&road, Twist::new(0.5, 0.0)));
     });
     println!(

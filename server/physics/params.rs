@@ -27,8 +27,7 @@ pub enum GroundContacts {
     #[default]
     Parry,
     /// On the height grid ([`super::ball_ground`]): the triangles under each sphere, one contact
-    /// per distinct surface, and each track one collider whose spheres on a common surface
-    /// share a manifold (one solver constraint for two); the predictor's.
+    /// per distinct surface; the predictor's, at less than half the cost.
     Grid,
 }
 
