@@ -6,7 +6,7 @@
 //! Draw 0 is always the nominal future (nothing perturbed): the line the dashboard draws
 //! and the verdict of one prediction, so an ensemble of one is today's predictor.
 
-use super::{Correction, Failure, Prediction, Predictor, StartState, Verdict};
+use super::{Correction, Failure, Prediction, Predictor, StartState, UnknownReason, Verdict};
 use crate::geom::wrap_angle;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -189,8 +189,9 @@ impl Futures {
 
 /// Runs `job` on the futures of `draws` on `pool`. With `stop_unsafe`, futures not yet
 /// started once more than the allowed share failed are skipped (the command is unsafe
-/// whatever they show). Futures not started by `deadline` are skipped. The nominal future
-/// always runs.
+/// whatever they show). Futures not started by `deadline` are skipped, and so are those the
+/// predictor's own deadline ([`Predictor::with_deadline`]) stopped half-way. The nominal
+/// future always runs.
 #[allow(clippy::too_many_arguments)]
 pub fn run<F>(
     pool: &rayon::ThreadPool,
@@ -221,6 +222,11 @@ where
                 }
                 let (p, s) = perturb(predictor, start, d, spread, params);
                 let out = job(&p, &s);
+                // A future the predictor's deadline stopped half-way shows nothing: skipped,
+                // like one not started. (The nominal one stays, `unknown`.)
+                if i > 0 && out.reason == Some(UnknownReason::OverBudget) {
+                    return None;
+                }
                 if out.verdict.is_failure() {
                     failures.fetch_add(1, Ordering::Relaxed);
                 }

@@ -221,6 +221,9 @@ pub struct Predictor {
     /// Every ground's friction times this (1: as the terrain says): one future of an
     /// ensemble.
     friction_scale: f64,
+    /// A prediction still running then is `unknown` (`over_budget`), even within its own
+    /// budget: the live cycle's deadline.
+    deadline: Option<Instant>,
 }
 
 impl Predictor {
@@ -252,6 +255,7 @@ impl Predictor {
                         correction: None,
                         known: None,
                         friction_scale: 1.0,
+                        deadline: None,
                     })
                 }
                 Err(e) => last = Some(e),
@@ -284,6 +288,13 @@ impl Predictor {
     /// are `unknown` (`unmapped`).
     pub fn with_known(mut self, known: Option<Arc<KnownMask>>) -> Predictor {
         self.known = known;
+        self
+    }
+
+    /// This predictor with predictions still running at `deadline` stopped there as
+    /// `unknown` (`over_budget`), besides each one's own budget.
+    pub fn with_deadline(mut self, deadline: Option<Instant>) -> Predictor {
+        self.deadline = deadline;
         self
     }
 
@@ -320,7 +331,8 @@ impl Predictor {
 
     fn simulate(&self, start: &StartState, cmd: Twist, stop_at: Option<f64>) -> Prediction {
         let began = Instant::now();
-        let deadline = began + self.params.budget;
+        let own = began + self.params.budget;
+        let deadline = self.deadline.map_or(own, |d| d.min(own));
         let p = self.params;
         let robot = self.template.robot().clone();
         let cmd = robot.limits.clamp(cmd).unwrap_or(Twist::ZERO);

@@ -31,9 +31,11 @@ pub struct LiveParams {
     pub commit: Duration,
     /// The futures each command is judged on.
     pub ensemble: EnsembleParams,
-    /// A cycle's futures (the held command's, the fan's, assist's) start within this of
-    /// the cycle's start; the rest are skipped (each command's nominal future always
-    /// runs), so that the ensemble never stretches a cycle much past it. Default 100 ms.
+    /// A cycle's time. Its work stops at 95 % of it (the rest is for handing the answer
+    /// over): futures not started by then are skipped, those running stop there and are
+    /// dropped, the fan's and assist's candidates not started are not judged (not offered,
+    /// not sent); the held command's nominal future always runs, and is `unknown` if it is
+    /// still running then. Default 100 ms.
     pub budget: Duration,
 }
 
@@ -294,7 +296,15 @@ impl Judging<'_> {
         )
     }
 
+    /// Whether the cycle's deadline has passed.
+    fn out_of_time(&self) -> bool {
+        self.deadline.is_some_and(|at| Instant::now() > at)
+    }
+
     /// Whether `candidate` passes `judge` on every future it has, but the allowed share.
+    /// Past the deadline a candidate is not judged at all (`None`, as if it failed): a
+    /// cycle out of time offers and sends nothing it has not judged, and a late cycle's fan
+    /// does not run its nominal lines one after another past the budget.
     fn passes(
         &self,
         predictor: &Predictor,
@@ -303,6 +313,9 @@ impl Judging<'_> {
         candidate: Twist,
         judge: Judge,
     ) -> Option<Prediction> {
+        if self.out_of_time() {
+            return None;
+        }
         let f = self.futures(predictor, start, cmd, candidate, judge, false);
         f.safe(&self.params).then(|| f.into_nominal())
     }
@@ -397,7 +410,8 @@ impl Judge {
 /// futures, or `None`. Tries the candidates closest first: with one future each, as many at
 /// a time as the pool has threads; with an ensemble, one at a time with its futures in
 /// parallel, each given up on as soon as more than the safe share fail; so usually without
-/// predicting the whole fan.
+/// predicting the whole fan. Candidates not started by the deadline are not judged: a cycle
+/// out of time may find none.
 pub fn closest_safe(
     predictor: &Predictor,
     start: &StartState,
@@ -652,12 +666,17 @@ pub fn spawn(
             let (seed, budget) = (st.seq, params.budget);
             let job = tokio::task::spawn_blocking(move || {
                 let draws = ensemble::draws(ens.n, seed);
+                // Nothing is started past the deadline, and what runs then stops there. The
+                // last twentieth of the budget is left for handing the answer over: on 2
+                // busy cores that took up to 4 ms.
+                let deadline = Some(began + budget.mul_f64(0.95));
+                let p = p.as_ref().clone().with_deadline(deadline);
                 let judging = Judging {
                     pool: pool(),
                     draws: &draws,
                     spread,
                     params: ens,
-                    deadline: Some(began + budget),
+                    deadline,
                 };
                 let wants = Wants {
                     suggestion: true,

@@ -176,6 +176,27 @@ fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
     assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
     assert_eq!(f.nominal().verdict, Verdict::Ok);
     assert!(f.safe(&params));
+    // The predictor's own deadline stops the futures half-way: the others are skipped, the
+    // nominal one is `unknown`, and the command is not safe.
+    let stopped = flat.clone().with_deadline(past);
+    let f = run(
+        &one,
+        &stopped,
+        &start,
+        &d,
+        &sensor_spread(&flat),
+        &params,
+        false,
+        None,
+        |p, s| p.predict(s, cmd),
+    );
+    assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
+    assert_eq!(f.nominal().verdict, Verdict::Unknown);
+    assert_eq!(
+        f.nominal().reason,
+        Some(crate::predict::UnknownReason::OverBudget)
+    );
+    assert!(!f.safe(&params));
 }
 
 #[test]

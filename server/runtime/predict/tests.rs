@@ -177,6 +177,34 @@ fn suggests_turning_away_from_a_wall() {
 }
 
 #[test]
+fn a_cycle_out_of_time_judges_no_alternative() {
+    let p = wall();
+    let start = StartState::at_rest(crate::geom::PlanarPose {
+        x: 2.6,
+        y: 4.0,
+        yaw: 0.0,
+    });
+    let cmd = Twist::new(0.6, 0.0);
+    let wants = Wants {
+        suggestion: true,
+        assisting: true,
+    };
+    let in_time = judge_held(&p, &start, cmd, wants, 1.0, &Judging::single());
+    assert!(in_time.prediction.verdict.is_failure());
+    assert!(in_time.suggestion.is_some());
+    let late = Judging {
+        deadline: Some(std::time::Instant::now() - Duration::from_millis(1)),
+        ..Judging::single()
+    };
+    assert!(closest_safe(&p, &start, cmd, Judge::Held, &late).is_none());
+    let j = judge_held(&p, &start, cmd, wants, 1.0, &late);
+    // The held command's own line still runs, and still fails.
+    assert_eq!(j.prediction.verdict, in_time.prediction.verdict);
+    assert!(j.suggestion.is_none(), "{:?}", j.suggestion.map(|s| s.cmd));
+    assert_eq!(j.assist, Some(Twist::ZERO), "nothing judged: a stop");
+}
+
+#[test]
 fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
     assert_eq!(steer_share(0.2), 0.0);
     assert!((steer_share(0.4) - 0.5).abs() < 1e-12);
