@@ -333,12 +333,22 @@ struct Cost<'a> {
     base_values: Vec<f64>,
     prior: f64,
     evaluations: &'a AtomicUsize,
-    /// Evaluations the search may spend, and all the calibration will.
-    budget: usize,
-    most: usize,
+    /// The evaluation count at which the running search stops, and the most the whole
+    /// calibration will take (it grows with each search after the first).
+    stop_at: AtomicUsize,
+    most: AtomicUsize,
     progress: Progress<'a>,
     /// The best point the search has seen and its cost.
     best: std::sync::Mutex<Option<(Vec<f64>, f64)>>,
+}
+
+/// A parameter whose standard deviation is this share of its value or more is not pinned
+/// down by the drives (a factor of the base, in log space, for the multiplicative ones).
+const UNIDENTIFIED: f64 = 0.15;
+
+/// Whether a parameter of this relative standard deviation is pinned down (NaN is not).
+fn identified_by(relative: f64) -> bool {
+    relative.is_finite() && relative < UNIDENTIFIED
 }
 
 /// The search has spent its evaluations (ends Nelder-Mead; the best point is kept).
@@ -358,7 +368,8 @@ impl Cost<'_> {
     /// One more evaluation done: the progress bar moves (never to its end before the end).
     fn count(&self) {
         let done = self.evaluations.fetch_add(1, Ordering::Relaxed) + 1;
-        (self.progress)(done.min(self.most - 1), self.most);
+        let most = self.most.load(Ordering::Relaxed);
+        (self.progress)(done.min(most - 1), most);
     }
 
     fn data_cost(&self, u: &[f64]) -> Result<f64, CalibrateError> {
@@ -370,18 +381,35 @@ impl Cost<'_> {
     }
 }
 
-/// The cost as argmin's executor owns it (it takes its problem by value).
-struct Search<'a, 'b>(&'a Cost<'b>);
+/// The cost as argmin's executor owns it (it takes its problem by value), over the
+/// coordinates `free`; the others stay as in `from`.
+struct Search<'a, 'b> {
+    cost: &'a Cost<'b>,
+    from: &'a [f64],
+    free: &'a [usize],
+}
+
+impl Search<'_, '_> {
+    /// The full search coordinates of the free ones `v`.
+    fn full(&self, v: &[f64]) -> Vec<f64> {
+        let mut u = self.from.to_vec();
+        for (&i, &x) in self.free.iter().zip(v) {
+            u[i] = x;
+        }
+        u
+    }
+}
 
 impl CostFunction for Search<'_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
 
-    fn cost(&self, u: &Self::Param) -> Result<f64, argmin::core::Error> {
-        let c = self.0;
-        if c.evaluations.load(Ordering::Relaxed) >= c.budget {
+    fn cost(&self, v: &Self::Param) -> Result<f64, argmin::core::Error> {
+        let c = self.cost;
+        if c.evaluations.load(Ordering::Relaxed) >= c.stop_at.load(Ordering::Relaxed) {
             return Err(BudgetSpent.into());
         }
+        let u = &self.full(v);
         let prior: f64 = u.iter().map(|x| x * x).sum::<f64>() * c.prior;
         let total = c.data_cost(u)? + prior;
         if let Ok(mut best) = c.best.lock() {
@@ -391,6 +419,58 @@ impl CostFunction for Search<'_, '_> {
         }
         Ok(total)
     }
+}
+
+/// Nelder-Mead from `from` over the knobs `free` (the others held where `from` has them),
+/// for at most `budget` evaluations: the best point it saw (`from` if none was better).
+fn search(
+    cost: &Cost,
+    from: &[f64],
+    free: &[usize],
+    budget: usize,
+    base_cost: f64,
+) -> Result<Vec<f64>, CalibrateError> {
+    let start: Vec<f64> = free.iter().map(|&i| from[i]).collect();
+    // A simplex of 20 % steps (in log space) round the start.
+    let mut simplex = vec![start.clone()];
+    for (k, &i) in free.iter().enumerate() {
+        let mut v = start.clone();
+        v[k] += if cost.knobs[i].multiplicative() {
+            0.2
+        } else {
+            0.05
+        };
+        simplex.push(v);
+    }
+    if let Ok(mut best) = cost.best.lock() {
+        *best = None;
+    }
+    cost.stop_at.store(
+        cost.evaluations.load(Ordering::Relaxed) + budget,
+        Ordering::Relaxed,
+    );
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(1e-5 * base_cost)
+        .map_err(|e| CalibrateError::NothingToFit(e.to_string()))?;
+    let problem = Search { cost, from, free };
+    if let Err(e) = Executor::new(problem, solver)
+        .configure(|s| s.max_iters(budget as u64))
+        .run()
+    {
+        // The cost function's own errors (a world that cannot be built) come out here;
+        // a spent budget only ends the search.
+        if !e.is::<BudgetSpent>() {
+            let message = e.to_string();
+            return Err(match e.downcast::<CalibrateError>() {
+                Ok(c) => c,
+                Err(_) => CalibrateError::NothingToFit(message),
+            });
+        }
+    }
+    Ok(match cost.best.lock() {
+        Ok(best) => best.as_ref().map_or(from.to_vec(), |(u, _)| u.clone()),
+        Err(_) => from.to_vec(),
+    })
 }
 
 /// Which parameters to fit for `drives`: the kinds asked for, the grip ones per material
@@ -508,8 +588,10 @@ pub fn calibrate(
         .max_evaluations
         .unwrap_or((60 * knobs.len()).max(150))
         .max(knobs.len() + 2);
-    // The search, two more per parameter for the uncertainty, three for the reports.
+    // The search, two more per parameter for the uncertainty, three for the reports (and
+    // a shorter search for each parameter the drives turn out not to pin down).
     let most = budget + 2 * knobs.len() + 3;
+    let refit_budget = (budget / 2).max(knobs.len() + 2);
     let mut cost = Cost {
         problem: &problem,
         fit_index: fit_index.clone(),
@@ -518,8 +600,8 @@ pub fn calibrate(
         base_values: base_values.clone(),
         prior: 0.0,
         evaluations: &evaluations,
-        budget,
-        most,
+        stop_at: AtomicUsize::new(budget),
+        most: AtomicUsize::new(most),
         progress,
         best: std::sync::Mutex::new(None),
     };
@@ -544,57 +626,55 @@ pub fn calibrate(
     let base_cost = mean_cost(&problem, &fit_before);
     cost.prior = params.prior_weight * base_cost;
 
-    if base_cost > 0.0 {
-        // A simplex of 20 % steps (in log space) round the base.
-        let mut simplex = vec![zero.clone()];
-        for i in 0..knobs.len() {
-            let mut v = zero.clone();
-            v[i] = if knobs[i].multiplicative() { 0.2 } else { 0.05 };
-            simplex.push(v);
+    // The search, then its uncertainty. What the drives do not pin down is held at its base
+    // value, one parameter at a time (the least certain first), and the rest searched
+    // again without it: two parameters that explain the same motion (the tracks'
+    // separation and the grips' sideways scale both set the turning) each look uncertain
+    // together, and resetting both, or one while the other stays where it compensated,
+    // would undo what the fit found.
+    let mut u = zero.clone();
+    let mut free: Vec<usize> = (0..knobs.len()).collect();
+    let mut stds = vec![f64::INFINITY; knobs.len()];
+    let mut relative = vec![f64::INFINITY; knobs.len()];
+    let mut round_budget = budget;
+    // Where each search left each parameter: the last one it was free in.
+    let mut wandered = zero.clone();
+    let (searched, at_optimum) = loop {
+        if base_cost > 0.0 {
+            u = search(&cost, &u, &free, round_budget, base_cost)?;
         }
-        let solver = NelderMead::new(simplex)
-            .with_sd_tolerance(1e-5 * base_cost)
-            .map_err(|e| CalibrateError::NothingToFit(e.to_string()))?;
-        if let Err(e) = Executor::new(Search(&cost), solver)
-            .configure(|s| s.max_iters(budget as u64))
-            .run()
-        {
-            // The cost function's own errors (a world that cannot be built) come out here;
-            // a spent budget only ends the search.
-            if !e.is::<BudgetSpent>() {
-                let message = e.to_string();
-                return Err(match e.downcast::<CalibrateError>() {
-                    Ok(c) => c,
-                    Err(_) => CalibrateError::NothingToFit(message),
-                });
-            }
-        }
-    }
-    let u = match cost.best.lock() {
-        Ok(best) => best.as_ref().map_or(zero.clone(), |(u, _)| u.clone()),
-        Err(_) => zero.clone(),
-    };
-    let searched = cost.robot(&u);
-    let at_optimum = problem.all_errors(&searched)?;
-    cost.count();
-    let stds = uncertainty(&cost, &u, &at_optimum)?;
-    // What the drives do not pin down is written at its base value: wherever the search
-    // wandered along a flat direction is not knowledge (friction on level ground).
-    let relative: Vec<f64> = knobs
-        .iter()
-        .zip(&u)
-        .zip(&stds)
-        .map(|((k, &x), &sd)| {
-            if k.multiplicative() {
+        let searched = cost.robot(&u);
+        let at_optimum = problem.all_errors(&searched)?;
+        cost.count();
+        let sd = uncertainty(&cost, &u, &at_optimum, &free)?;
+        for (&i, &sd) in free.iter().zip(&sd) {
+            wandered[i] = u[i];
+            stds[i] = sd;
+            relative[i] = if knobs[i].multiplicative() {
                 sd
             } else {
-                sd / k.value(0.0, x).abs().max(0.05)
+                sd / knobs[i].value(0.0, u[i]).abs().max(0.05)
+            };
+        }
+        let worst = free
+            .iter()
+            .copied()
+            .filter(|&i| !identified_by(relative[i]))
+            .max_by(|&a, &b| relative[a].total_cmp(&relative[b]));
+        match worst {
+            Some(i) if free.len() > 1 => {
+                free.retain(|&k| k != i);
+                u[i] = 0.0;
+                round_budget = refit_budget;
+                cost.most
+                    .fetch_add(round_budget + 2 * free.len() + 1, Ordering::Relaxed);
             }
-        })
-        .collect();
-    let identified: Vec<bool> = relative
-        .iter()
-        .map(|r| r.is_finite() && *r < 0.15)
+            _ => break (searched, at_optimum),
+        }
+    };
+    // The last free one may still be unidentified: it too goes back to its base.
+    let identified: Vec<bool> = (0..knobs.len())
+        .map(|i| free.contains(&i) && identified_by(relative[i]))
         .collect();
     let kept: Vec<f64> = u
         .iter()
@@ -628,7 +708,7 @@ pub fn calibrate(
     let mut out_params = BTreeMap::new();
     for (i, k) in knobs.iter().enumerate() {
         let value = k.get(&fitted);
-        let at = k.value(base_values[i], u[i]);
+        let at = k.value(base_values[i], wandered[i]);
         out_params.insert(
             k.field(),
             FittedParam {
@@ -645,6 +725,7 @@ pub fn calibrate(
         );
     }
     let done = evaluations.load(Ordering::Relaxed);
+    let most = cost.most.load(Ordering::Relaxed);
     progress(most, most);
     Ok(Calibration {
         params: out_params,
@@ -669,7 +750,8 @@ fn mean_cost(problem: &Problem, errors: &[Option<RolloutError>]) -> f64 {
     sum / errors.len().max(1) as f64
 }
 
-/// Standard deviation of each search coordinate at the optimum `u`: the Gauss-Newton
+/// Standard deviation of each search coordinate in `free` at the optimum `u` (the others
+/// held, in `free`'s order): the Gauss-Newton
 /// curvature of the residuals (central differences), and the spread of
 /// the gradient over clusters of overlapping rollouts (a sandwich estimator, so that
 /// correlated errors do not pass for independent evidence).
@@ -677,8 +759,9 @@ fn uncertainty(
     cost: &Cost,
     u: &[f64],
     at_optimum: &[Option<RolloutError>],
+    free: &[usize],
 ) -> Result<Vec<f64>, CalibrateError> {
-    let p = u.len();
+    let p = free.len();
     let problem = cost.problem;
     let usable: Vec<usize> = cost
         .fit_index
@@ -706,11 +789,11 @@ fn uncertainty(
     let step = 0.05;
     // Jacobian rows per rollout: d r / d u_j.
     let mut jac: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); p]; usable.len()];
-    for j in 0..p {
+    for (j, &knob) in free.iter().enumerate() {
         let mut plus = u.to_vec();
-        plus[j] += step;
+        plus[knob] += step;
         let mut minus = u.to_vec();
-        minus[j] -= step;
+        minus[knob] -= step;
         let rp = residuals(&problem.errors(&cost.robot(&plus), &usable)?);
         cost.count();
         let rm = residuals(&problem.errors(&cost.robot(&minus), &usable)?);
