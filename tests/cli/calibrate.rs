@@ -220,9 +220,10 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
     );
     let stat = |when: &str, what: &str| c[when][what].as_f64().unwrap();
     assert!(c["before"]["n"].as_u64().unwrap() >= 50, "{c}");
-    // The tail the operator sees ("land within"): far smaller.
+    // The tail the operator sees ("land within"): far smaller (25.7 -> 6.0 cm; 10.9 cm when
+    // the parameters the drives do not pin down were reset without a refit of the rest).
     assert!(
-        stat("after", "p95_3s_m") <= 0.6 * stat("before", "p95_3s_m"),
+        stat("after", "p95_3s_m") <= 0.35 * stat("before", "p95_3s_m"),
         "{c}"
     );
     // The typical 3 s error: smaller too (the peer robot's own heading-dependent turning
