@@ -160,14 +160,19 @@ fn wall() -> Predictor {
     .unwrap()
 }
 
+/// At rest at `x` on the wall's line, facing it (its face at x = 3.9).
+fn short_of_the_wall(x: f64) -> StartState {
+    StartState::at_rest(crate::geom::PlanarPose {
+        x,
+        y: 4.0,
+        yaw: 0.0,
+    })
+}
+
 #[test]
 fn suggests_turning_away_from_a_wall() {
     let p = wall();
-    let start = StartState::at_rest(crate::geom::PlanarPose {
-        x: 2.6,
-        y: 4.0,
-        yaw: 0.0,
-    });
+    let start = short_of_the_wall(2.6);
     let cmd = Twist::new(0.6, 0.0);
     assert!(p.predict(&start, cmd).verdict.is_failure());
     let s =
@@ -179,11 +184,7 @@ fn suggests_turning_away_from_a_wall() {
 #[test]
 fn a_cycle_out_of_time_judges_no_alternative() {
     let p = wall();
-    let start = StartState::at_rest(crate::geom::PlanarPose {
-        x: 2.6,
-        y: 4.0,
-        yaw: 0.0,
-    });
+    let start = short_of_the_wall(2.6);
     let cmd = Twist::new(0.6, 0.0);
     let wants = Wants {
         suggestion: true,
@@ -211,13 +212,7 @@ fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
     assert_eq!(steer_share(0.9), 1.0);
     let p = wall();
     let cmd = Twist::new(0.6, 0.0);
-    let at = |x| {
-        StartState::at_rest(crate::geom::PlanarPose {
-            x,
-            y: 4.0,
-            yaw: 0.0,
-        })
-    };
+    let at = short_of_the_wall;
     let stops_safely = |s: &StartState, c| p.predict_then_stop(s, c, 1.0).verdict == Verdict::Ok;
     // 1.3 m short of the wall: holding on collides, a turn at speed does not.
     let far = at(2.6);
