@@ -158,7 +158,8 @@ pub struct CalibrateParams {
     pub min_material_s: f64,
     /// Weight of heading error against position error (m per rad). Default 0.25.
     pub heading_weight_m: f64,
-    /// Cost evaluations Nelder-Mead may spend. Default 60 per parameter, at least 150.
+    /// Cost evaluations Nelder-Mead may spend. Default 60 per parameter, at least 150; each
+    /// search again without an unidentified parameter, up to half as many more.
     pub max_evaluations: Option<usize>,
     /// The prior: moving a parameter by a factor e (or, additive, by 1) costs this share
     /// of the base error. Default 0.01.

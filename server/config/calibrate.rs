@@ -41,8 +41,9 @@ pub struct CalibrateArgs {
     /// Spacing of the rollouts' start points along the drives (s).
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     pub every: f64,
-    /// Most cost evaluations (each rolls out every start point). Default 60 per
-    /// parameter, at least 150.
+    /// Most cost evaluations of the search (each rolls out every start point). Default 60
+    /// per parameter, at least 150; each search again without a parameter the drives do
+    /// not pin down takes up to half as many more.
     #[arg(long, value_name = "N")]
     pub max_evaluations: Option<usize>,
     /// Seconds of moving drive a material needs to have its grip fitted.
