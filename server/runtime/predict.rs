@@ -730,8 +730,7 @@ impl CycleTimes {
             return None;
         }
         let mut v = std::mem::take(&mut self.0);
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        let mut at = |q: f64| crate::calibrate::rollout::quantile(&mut v, q);
         Some((at(0.5), at(0.95), at(1.0)))
     }
 }
