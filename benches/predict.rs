@@ -10,14 +10,42 @@ use tracksight::predict::{PredictParams, Predictor, StartState};
 use tracksight::robot::RobotDescription;
 use tracksight::terrain::Terrain;
 
-fn setup() -> Predictor {
+fn setup(params: PredictParams) -> Predictor {
     let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
-    Predictor::new(
-        terrain,
-        Arc::new(RobotDescription::storm()),
-        PredictParams::default(),
-    )
-    .unwrap()
+    Predictor::new(terrain, Arc::new(RobotDescription::storm()), params).unwrap()
+}
+
+/// `PREDICT_WORK=N`: only N rounds of the 24 starts, one after another, without a budget,
+/// then a digest of every trajectory point and verdict. A fixed amount of work to count
+/// instructions on (`valgrind --tool=callgrind`; this machine's wall times swing by a
+/// third from run to run), and the digest says whether a change left the physics bit for
+/// bit as it was.
+fn fixed_work(rounds: usize) {
+    let p = setup(PredictParams {
+        budget: std::time::Duration::from_secs(3600),
+        ..PredictParams::default()
+    });
+    // FNV-1a over the bits of every value.
+    let (mut digest, mut points) = (0xcbf2_9ce4_8422_2325_u64, 0usize);
+    let mut mix = |v: u64| digest = (digest ^ v).wrapping_mul(0x0000_0100_0000_01b3);
+    let t = Instant::now();
+    for _ in 0..rounds {
+        for (s, cmd) in &cases() {
+            let r = p.predict(s, *cmd);
+            points += r.trajectory.len();
+            for q in &r.trajectory {
+                for v in [q.t, q.x, q.y, q.z, q.roll, q.pitch, q.yaw] {
+                    mix(v.to_bits());
+                }
+            }
+            mix(r.verdict as u64);
+        }
+    }
+    println!(
+        "fixed work: {} predictions, {points} points, digest {digest:016x}, {:.2} ms each",
+        rounds * cases().len(),
+        t.elapsed().as_secs_f64() * 1e3 / (rounds * cases().len()) as f64
+    );
 }
 
 /// Start states and commands spread over the site: road, rubble, hill, building, ditch.
@@ -59,7 +87,13 @@ fn sorted_ms(n: usize, mut f: impl FnMut()) -> Vec<f64> {
 }
 
 fn bench(c: &mut Criterion) {
-    let p = setup();
+    if let Some(rounds) = std::env::var("PREDICT_WORK")
+        .ok()
+        .and_then(|n| n.parse().ok())
+    {
+        return fixed_work(rounds);
+    }
+    let p = setup(PredictParams::default());
     let cases = cases();
     // Distribution over the cases, and throughput on all cores: first, before anything
     // else has run (the pool's idle threads spin for a while after the ensemble's work).
