@@ -28,9 +28,9 @@ fn fixed_work(rounds: usize) {
     // FNV-1a over the bits of every value.
     let (mut digest, mut points) = (0xcbf2_9ce4_8422_2325_u64, 0usize);
     let mut mix = |v: u64| digest = (digest ^ v).wrapping_mul(0x0000_0100_0000_01b3);
-    let t = Instant::now();
+    let (cases, t) = (cases(), Instant::now());
     for _ in 0..rounds {
-        for (s, cmd) in &cases() {
+        for (s, cmd) in &cases {
             let r = p.predict(s, *cmd);
             points += r.trajectory.len();
             for q in &r.trajectory {
@@ -41,10 +41,10 @@ fn fixed_work(rounds: usize) {
             mix(r.verdict as u64);
         }
     }
+    let n = rounds * cases.len();
     println!(
-        "fixed work: {} predictions, {points} points, digest {digest:016x}, {:.2} ms each",
-        rounds * cases().len(),
-        t.elapsed().as_secs_f64() * 1e3 / (rounds * cases().len()) as f64
+        "fixed work: {n} predictions, {points} points, digest {digest:016x}, {:.2} ms each",
+        t.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64
     );
 }
 
