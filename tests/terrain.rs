@@ -116,10 +116,9 @@ fn crossing_drives_are_named_within_11_s_of_nine_crossings_in_ten() {
     let first = files
         .iter()
         .find(|f| f.contains("cross-asphalt-vinyl-950"))
-        .expect("the asphalt / vinyl drive of seed 950")
-        .clone();
-    let only = evaluate(None, std::slice::from_ref(&first), Some("asphalt,vinyl"));
-    let free = evaluate(None, std::slice::from_ref(&first), None);
+        .expect("the asphalt / vinyl drive of seed 950");
+    let only = evaluate(None, std::slice::from_ref(first), Some("asphalt,vinyl"));
+    let free = evaluate(None, std::slice::from_ref(first), None);
     assert!(
         only["accuracy"].as_f64() >= free["accuracy"].as_f64(),
         "{only}"
