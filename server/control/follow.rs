@@ -47,6 +47,8 @@ pub struct Follower {
     elapsed_s: f64,
     /// (time, waypoint index, distance to it) over the last stuck window.
     progress: std::collections::VecDeque<(f64, usize, f64)>,
+    /// Where the robot was at the first update: the first waypoint's way in.
+    origin: Option<[f64; 2]>,
 }
 
 impl Follower {
@@ -58,6 +60,7 @@ impl Follower {
             stuck,
             elapsed_s: 0.0,
             progress: Default::default(),
+            origin: None,
         }
     }
 
@@ -84,10 +87,21 @@ impl Follower {
     ) -> (Twist, FollowEvent) {
         let p = self.controller.params();
         let mut event = FollowEvent::Driving;
-        // Intermediate waypoints are passed within d_thresh; several may go at once.
+        // Intermediate waypoints are passed within d_thresh, or once beyond them (across
+        // the line square to the way in) within d_thresh · release_factor: a robot that
+        // cannot turn tighter than the waypoint is near circles it otherwise. Several may
+        // go at once.
+        let origin = *self.origin.get_or_insert([pose.x, pose.y]);
         while self.next + 1 < self.waypoints.len() {
             let w = self.waypoints[self.next];
-            if (w[0] - pose.x).hypot(w[1] - pose.y) > p.d_thresh_m {
+            let from = match self.next {
+                0 => origin,
+                k => self.waypoints[k - 1],
+            };
+            let (dx, dy) = (pose.x - w[0], pose.y - w[1]);
+            let d = dx.hypot(dy);
+            let beyond = dx * (w[0] - from[0]) + dy * (w[1] - from[1]) > 0.0;
+            if d > p.d_thresh_m && !(beyond && d <= p.d_thresh_m * p.release_factor) {
                 break;
             }
             event = FollowEvent::Waypoint(self.next);
@@ -121,5 +135,48 @@ impl Follower {
             }
         }
         (cmd, event)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(x: f64, y: f64, yaw: f64) -> PlanarPose {
+        PlanarPose { x, y, yaw }
+    }
+
+    /// The follower heading for `waypoints` from the origin, after its first update there.
+    fn from_origin(waypoints: Vec<[f64; 2]>) -> Follower {
+        let mut f = Follower::new(waypoints, GoToGoalParams::default(), StuckParams::default());
+        f.update(at(0.0, 0.0, 0.0), &[], [0.3, 0.2], 0.02);
+        assert_eq!(f.next_index(), 0);
+        f
+    }
+
+    #[test]
+    fn a_waypoint_is_passed_within_the_threshold_or_once_beyond_it_nearby() {
+        let wps = vec![[1.0, 0.0], [1.0, 2.0]];
+        // Within d_thresh (0.2 m), from either side.
+        let mut f = from_origin(wps.clone());
+        let (_, e) = f.update(at(0.85, 0.1, 0.0), &[], [0.3, 0.2], 0.02);
+        assert_eq!((e, f.next_index()), (FollowEvent::Waypoint(0), 1));
+        // Beyond it (across the line square to the way in), 0.32 m off: passed, where the
+        // robot circling it would never come within 0.2 m.
+        let mut f = from_origin(wps.clone());
+        let (_, e) = f.update(at(1.1, 0.3, 1.5), &[], [0.3, 0.2], 0.02);
+        assert_eq!((e, f.next_index()), (FollowEvent::Waypoint(0), 1));
+        // As far off but short of it: not yet.
+        let mut f = from_origin(wps.clone());
+        let (_, e) = f.update(at(0.9, 0.3, 1.5), &[], [0.3, 0.2], 0.02);
+        assert_eq!((e, f.next_index()), (FollowEvent::Driving, 0));
+        // Beyond it but farther than twice d_thresh (going round an obstacle wide): not yet.
+        let mut f = from_origin(wps.clone());
+        let (_, e) = f.update(at(1.3, 0.35, 1.5), &[], [0.3, 0.2], 0.02);
+        assert_eq!((e, f.next_index()), (FollowEvent::Driving, 0));
+        // The goal itself is only ever reached within d_thresh.
+        let mut f = from_origin(vec![[1.0, 0.0]]);
+        let (_, e) = f.update(at(1.1, 0.3, 1.5), &[], [0.3, 0.2], 0.02);
+        assert_eq!(e, FollowEvent::Driving);
     }
 }
