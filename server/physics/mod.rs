@@ -204,16 +204,12 @@ impl RobotWorld {
         let integration = IntegrationParameters {
             dt: params.dt_s as f32,
             num_solver_iterations: params.solver_iterations.max(1),
-            // The tracks' colliders have no friction of rapier's (theirs is
-            // [`friction`]'s), so rapier's friction acts only where the hull touches
-            // something. A checked hull (a predictor's) meets only obstacles, and that
-            // contact ends the prediction: until then every friction limit is zero, and
-            // rapier's simplified model (a row per manifold instead of one per point)
-            // gives the same velocities bit for bit, at 17 % fewer instructions per
-            // prediction. The simulated robot's belly on a ridge keeps the exact model.
-            friction_model: match params.hull_ground {
-                HullGround::Contact => FrictionModel::Coulomb,
-                HullGround::Checked => FrictionModel::Simplified,
+            // Rapier's friction acts only where the hull touches something; a checked hull
+            // ends its prediction there, so until then the simplified model is exact.
+            friction_model: if params.hull_ground == HullGround::Checked {
+                FrictionModel::Simplified
+            } else {
+                FrictionModel::Coulomb
             },
             max_ccd_substeps: usize::from(params.ccd),
             ..IntegrationParameters::default()
