@@ -75,7 +75,7 @@ fn the_built_in_model_names_the_ground_of_drives_it_never_saw() {
 /// named, and at least nine in ten of them within 11 s (the 8 s window and its 1.5 s lag,
 /// and the turn that tells). One drive is no yardstick: a crossing driven straight is named
 /// at the next turn, and the shipped model names 23 of these 24 within 11 s (one vinyl to
-/// grass-gravel crossing of seed 951 after 14.9 s), all of seed 950's.
+/// grass-gravel crossing of seed 951 after 16.5 s), all of seed 950's.
 #[test]
 fn crossing_drives_are_named_within_11_s_of_nine_crossings_in_ten() {
     let dir = tempfile::tempdir().unwrap();

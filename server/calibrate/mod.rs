@@ -255,6 +255,10 @@ pub struct Calibration {
     pub check: Option<BeforeAfter>,
     /// The part fitted on.
     pub fit: BeforeAfter,
+    /// Where the fit made the error on data it never saw worse (see [`worse_after`]): the
+    /// description may be worse for this robot than the base. Also printed on stderr.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// Seconds of moving drive on each material.
     pub coverage_s: BTreeMap<String, f64>,
     pub drives: Vec<DriveSummary>,
@@ -631,17 +635,53 @@ pub fn calibrate(
     let done = evaluations.load(Ordering::Relaxed);
     let most = cost.most.load(Ordering::Relaxed);
     progress(most, most);
+    let (held_out, check) = (both(Part::HeldOut), has_check.then(|| both(Part::Check)));
+    let warnings = [
+        worse_after("the held-out quarters", &held_out),
+        check
+            .as_ref()
+            .and_then(|c| worse_after("the --held-out drives", c)),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     Ok(Calibration {
         params: out_params,
-        held_out: both(Part::HeldOut),
-        check: has_check.then(|| both(Part::Check)),
+        held_out,
+        check,
         fit: both(Part::Fit),
+        warnings,
         coverage_s,
         drives: summaries,
         evaluations: done,
         compute_s: began.elapsed().as_secs_f64(),
         robot: fitted,
     })
+}
+
+/// A warning when the fitted description predicts `part` (data the fit never saw) worse
+/// than the base at 3 s, by its median, or by its 95th percentile over 20 predictions or
+/// more (by over 2 % either way): the drives did not show
+/// enough of how the robot moves there, and the fit learnt the drives instead.
+pub fn worse_after(part: &str, e: &BeforeAfter) -> Option<String> {
+    let cm = |m: f64| format!("{:.1} cm", 100.0 * m);
+    let (b, a) = (&e.before, &e.after);
+    let grew = |before: f64, after: f64| after > before * 1.02 + 1e-4;
+    // A 95th percentile of fewer than 20 predictions is their largest error or next to it.
+    let what = match (
+        grew(b.median_3s_m, a.median_3s_m),
+        a.n >= 20 && grew(b.p95_3s_m, a.p95_3s_m),
+    ) {
+        (false, false) => return None,
+        (true, false) => format!("median {} -> {}", cm(b.median_3s_m), cm(a.median_3s_m)),
+        (_, true) => format!("95th percentile {} -> {}", cm(b.p95_3s_m), cm(a.p95_3s_m)),
+    };
+    Some(format!(
+        "the fit predicts {part} worse than the base description at 3 s ({what}, over {} \
+         predictions): drive longer or over more of the ground, or fit fewer parameters \
+         (--fit)",
+        a.n
+    ))
 }
 
 /// Mean over rollouts of the squared residuals.

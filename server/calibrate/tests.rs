@@ -272,3 +272,47 @@ fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
     );
     assert_eq!(c.robot.tracks.response_time_s, tau);
 }
+
+#[test]
+fn a_fit_worse_on_data_it_never_saw_is_warned_of_and_a_better_one_is_not() {
+    let stats = |n, median_3s_m, p95_3s_m| ErrorStats {
+        n,
+        median_1s_m: 0.0,
+        p95_1s_m: 0.0,
+        median_2s_m: 0.0,
+        p95_2s_m: 0.0,
+        median_3s_m,
+        p95_3s_m,
+        median_3s_heading_rad: 0.0,
+    };
+    let part = |n, before: (f64, f64), after: (f64, f64)| BeforeAfter {
+        before: stats(n, before.0, before.1),
+        after: stats(n, after.0, after.1),
+    };
+    assert_eq!(
+        worse_after("x", &part(30, (0.06, 0.15), (0.05, 0.10))),
+        None
+    );
+    // The moderate hills' check drive: a smaller median, a larger tail.
+    let w = worse_after(
+        "the --held-out drives",
+        &part(32, (0.061, 0.155), (0.057, 0.183)),
+    )
+    .expect("a warning");
+    assert!(
+        w.starts_with("the fit predicts the --held-out drives worse")
+            && w.contains("95th percentile 15.5 cm -> 18.3 cm, over 32 predictions"),
+        "{w}"
+    );
+    let w = worse_after("x", &part(14, (0.056, 0.147), (0.061, 0.165))).expect("a warning");
+    assert!(w.contains("median 5.6 cm -> 6.1 cm"), "{w}");
+    // The tail of 14 predictions is their largest error: not judged. Within 2 %: noise.
+    assert_eq!(
+        worse_after("x", &part(14, (0.022, 0.051), (0.017, 0.075))),
+        None
+    );
+    assert_eq!(
+        worse_after("x", &part(30, (0.05, 0.10), (0.0505, 0.101))),
+        None
+    );
+}

@@ -165,6 +165,9 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<(), Fail> {
                 calibrate::CalibrateError::World { .. } => Fail::failed(e),
                 _ => Fail::Usage(e.to_string()),
             })?;
+        for w in &result.warnings {
+            eprintln!("warning: {w}");
+        }
         let mut robot = result.robot.clone();
         let sources: Vec<&str> = result.drives.iter().map(|d| d.source.as_str()).collect();
         let note = format!(

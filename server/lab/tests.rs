@@ -344,7 +344,7 @@ mod traversability {
 #[test]
 fn the_envelope_holds_where_robots_of_the_same_spread_really_go() {
     // The futures sample what is uncertain about the robot, not the model's own error (the
-    // predictor steps at 1/30 s, "reality" at 1/100 s): the envelope is widened by that
+    // predictor steps at 1/20 s, "reality" at 1/100 s): the envelope is widened by that
     // error as the evaluation measures it on the nominal robot, the 95th percentile at 3 s.
     let terrain = Arc::new(Terrain::builtin("disaster-site").unwrap().unwrap());
     let robot = Arc::new(RobotDescription::storm());

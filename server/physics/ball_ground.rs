@@ -17,12 +17,19 @@
 //! - a contact inside a face takes the face's normal; one on an edge or a corner is parry's
 //!   own sphere-triangle contact with the mesh's pseudo-normals (the lip of a ditch), worked
 //!   out only for a contact that may be kept;
-//! - manifolds stay in place from step to step (the closest surface first), keeping the
-//!   solver's warm-start impulses as parry's own sphere contacts do.
+//! - a track is one collider, a compound of its spheres ([`super::tracks`]); the contacts of
+//!   its spheres whose normals agree within [`SHARED_NORMAL_DEG`] share a manifold of
+//!   [`MANIFOLD_POINTS`] points, which rapier solves as one constraint (its block solver
+//!   takes the two normal impulses together): on a regular grid, spheres on the same
+//!   triangle have the same normal, and a track on a plane needs four constraints instead of
+//!   seven;
+//! - each point names its sphere and its rank (closest surface first) in its feature id
+//!   ([`unpack_sphere`]), and takes the warm-start impulses of the point with the same name
+//!   at the last step, as parry's own sphere contacts keep theirs.
 //!
 //! Checked against parry's contacts and the simulated robot in
 //! `grid_sphere_contacts_are_as_close_to_the_simulated_robot_as_parrys`. Any other pair (the
-//! hull or a sphere against an obstacle box) goes to parry's dispatcher.
+//! hull or a track against an obstacle box) goes to parry's dispatcher.
 
 use rapier3d::geometry::{ContactData, ContactManifold, ContactManifoldData};
 use rapier3d::math::{Pose, Real, Vector};
@@ -34,13 +41,46 @@ use rapier3d::parry::query::{
     PersistentQueryDispatcher, QueryDispatcher, ShapeCastHit, ShapeCastOptions, ShapeDistance,
     ShapeIntersection, TrackedContact, Unsupported,
 };
-use rapier3d::parry::shape::{Ball, PackedFeatureId, Shape, TriMesh};
+use rapier3d::parry::shape::{Ball, Compound, FeatureId, PackedFeatureId, Shape, TriMesh};
 
 /// Two contacts of a sphere are on distinct surfaces when their normals are this far apart.
 pub const DISTINCT_SURFACE_DEG: f32 = 60.0;
 
 /// At most this many surfaces under one sphere (a sphere in a V meets two).
 const MAX_SURFACES: usize = 2;
+
+/// Contacts of a track's spheres share a manifold (and its normal) when their normals are
+/// this close. Spheres on one triangle, or on one plane, agree exactly.
+pub const SHARED_NORMAL_DEG: f32 = 1.0;
+
+/// Points of one manifold (rapier solves up to 4 as one constraint, and drops the rest).
+/// Four: the friction takes each sphere's load from the tracks' least-norm spread
+/// ([`super::friction::spread_loads`]), not from how rapier splits a manifold's impulse
+/// among its points, so a track on a plane is two constraints instead of four at the same
+/// turning. On the bench's fixed work that is 16 % fewer instructions than two points;
+/// with the predictor's fifth substep (which it pays for) the evaluation's end error is
+/// 3.75 cm mean, 6.60 cm p95, against 3.71 and 6.89 with two points and four substeps.
+const MANIFOLD_POINTS: usize = 4;
+
+/// A track's subshape in a manifold of several of its spheres: each point's feature id
+/// names its sphere ([`unpack_sphere`]).
+pub const MULTI_SPHERE: u32 = u32::MAX;
+
+/// The feature id of sphere `sphere`'s contact of rank `rank` (0: its closest surface).
+fn pack_sphere(sphere: usize, rank: usize) -> PackedFeatureId {
+    PackedFeatureId::face((sphere * MAX_SURFACES + rank) as u32)
+}
+
+/// The sphere and the rank a grid contact's feature id names.
+pub fn unpack_sphere(fid: PackedFeatureId) -> Option<(usize, usize)> {
+    match fid.unpack() {
+        FeatureId::Face(code) => {
+            let code = code as usize;
+            Some((code / MAX_SURFACES, code % MAX_SURFACES))
+        }
+        _ => None,
+    }
+}
 
 /// The grid the ground mesh was built on ([`super::ground::collider`]): vertex (i, j) at
 /// `origin + (i, j) * resolution`, cell (i, j) split into triangles `2 k` and `2 k + 1`,
@@ -96,18 +136,12 @@ impl GridContacts {
         pos: &Pose,
         ball: &Ball,
         prediction: Real,
-        flipped: bool,
     ) -> ([Surface; MAX_SURFACES], usize) {
         let none = Surface {
-            contact: TrackedContact::new(
-                Vector::ZERO,
-                Vector::ZERO,
-                PackedFeatureId::UNKNOWN,
-                PackedFeatureId::UNKNOWN,
-                0.0,
-            ),
+            ground_point: Vector::ZERO,
+            ball_point: Vector::ZERO,
+            gap: 0.0,
             normal: Vector::Z,
-            n_ball: -Vector::Z,
             triangle: 0,
         };
         let mut found = [none; MAX_SURFACES];
@@ -176,24 +210,14 @@ impl GridContacts {
                     continue;
                 }
                 let surface = match inside {
-                    Some(p) => {
-                        let n_ball = pos.rotation.inverse() * -normal;
-                        let contact = TrackedContact::flipped(
-                            p,
-                            n_ball * ball.radius,
-                            PackedFeatureId::face(t),
-                            PackedFeatureId::face(0),
-                            gap,
-                            flipped,
-                        );
-                        Some(Surface {
-                            contact,
-                            normal,
-                            n_ball,
-                            triangle: t,
-                        })
-                    }
-                    None => on_edge(mesh, t, pos, ball, prediction, flipped),
+                    Some(p) => Some(Surface {
+                        ground_point: p,
+                        ball_point: pos.rotation.inverse() * -normal * ball.radius,
+                        gap,
+                        normal,
+                        triangle: t,
+                    }),
+                    None => on_edge(mesh, t, pos, ball, prediction),
                 };
                 if let Some(s) = surface.filter(|s| is_new(&found[..n], s.normal)) {
                     found[n] = s;
@@ -202,6 +226,86 @@ impl GridContacts {
             }
         });
         (found, n)
+    }
+
+    /// The spheres of a track (`track` at `pos` in the mesh's frame) against the mesh, into
+    /// `manifolds`: the contacts whose normals agree within [`SHARED_NORMAL_DEG`] share a
+    /// manifold of up to [`MANIFOLD_POINTS`].
+    #[allow(clippy::too_many_arguments)]
+    fn track_manifolds(
+        &self,
+        mesh: &TriMesh,
+        track: &Compound,
+        pos: &Pose,
+        prediction: Real,
+        flipped: bool,
+        manifolds: &mut Vec<ContactManifold>,
+    ) {
+        let shared = SHARED_NORMAL_DEG.to_radians().cos();
+        let to_track = pos.rotation.inverse();
+        OLD.with_borrow_mut(|old| {
+            // The last step's points, by name, for their warm-start impulses.
+            old.clear();
+            for m in manifolds.iter() {
+                old.extend(m.points.iter().map(|p| {
+                    let fid = if flipped { p.fid1 } else { p.fid2 };
+                    (fid, p.data)
+                }));
+            }
+            let mut used = 0;
+            for (i, (at, shape)) in track.shapes().iter().enumerate() {
+                let Some(ball) = shape.as_ball() else {
+                    continue;
+                };
+                let (found, n) = self.surfaces(mesh, &(*pos * *at), ball, prediction);
+                for (rank, f) in found[..n].iter().enumerate() {
+                    let fid = pack_sphere(i, rank);
+                    let mut contact = TrackedContact::flipped(
+                        f.ground_point,
+                        *at * f.ball_point,
+                        PackedFeatureId::face(f.triangle),
+                        fid,
+                        f.gap,
+                        flipped,
+                    );
+                    if let Some((_, data)) = old.iter().find(|(k, _)| *k == fid) {
+                        contact.data = *data;
+                    }
+                    let g = (0..used).find(|&g| {
+                        let m: &ContactManifold = &manifolds[g];
+                        let normal = if flipped { m.local_n2 } else { m.local_n1 };
+                        m.points.len() < MANIFOLD_POINTS && normal.dot(f.normal) >= shared
+                    });
+                    let g = match g {
+                        Some(g) => g,
+                        None => {
+                            if used == manifolds.len() {
+                                manifolds.push(ContactManifold::with_data(
+                                    0,
+                                    0,
+                                    ContactManifoldData::default(),
+                                ));
+                            }
+                            let m = &mut manifolds[used];
+                            m.points.clear();
+                            m.subshape_poses = None;
+                            let (n_ground, n_track) = (f.normal, to_track * -f.normal);
+                            if flipped {
+                                (m.subshape1, m.subshape2) = (MULTI_SPHERE, f.triangle);
+                                (m.local_n1, m.local_n2) = (n_track, n_ground);
+                            } else {
+                                (m.subshape1, m.subshape2) = (f.triangle, MULTI_SPHERE);
+                                (m.local_n1, m.local_n2) = (n_ground, n_track);
+                            }
+                            used += 1;
+                            used - 1
+                        }
+                    };
+                    manifolds[g].points.push(contact);
+                }
+            }
+            manifolds.truncate(used);
+        });
     }
 }
 
@@ -244,14 +348,7 @@ fn closest_on_triangle(p: Vector, a: Vector, b: Vector, c: Vector) -> (Vector, b
 
 /// parry's sphere contact with triangle `t` of `mesh`, its normal kept within the mesh's
 /// pseudo-normal cone.
-fn on_edge(
-    mesh: &TriMesh,
-    t: u32,
-    pos: &Pose,
-    ball: &Ball,
-    prediction: Real,
-    flipped: bool,
-) -> Option<Surface> {
+fn on_edge(mesh: &TriMesh, t: u32, pos: &Pose, ball: &Ball, prediction: Real) -> Option<Surface> {
     let cone = mesh.triangle_normal_constraints(t);
     let cone = cone.as_ref().map(|c| c as &dyn NormalConstraints);
     SCRATCH.with_borrow_mut(|scratch| {
@@ -264,18 +361,14 @@ fn on_edge(
             None,
             prediction,
             scratch,
-            flipped,
+            false,
         );
-        let contact = *scratch.points.first()?;
-        let (normal, n_ball) = if flipped {
-            (scratch.local_n2, scratch.local_n1)
-        } else {
-            (scratch.local_n1, scratch.local_n2)
-        };
+        let contact = scratch.points.first()?;
         Some(Surface {
-            contact,
-            normal,
-            n_ball,
+            ground_point: contact.local_p1,
+            ball_point: contact.local_p2,
+            gap: contact.dist,
+            normal: scratch.local_n1,
             triangle: t,
         })
     })
@@ -284,12 +377,14 @@ fn on_edge(
 /// One sphere-ground contact.
 #[derive(Debug, Clone, Copy)]
 struct Surface {
-    /// As the pair sees it (mesh first unless flipped).
-    contact: TrackedContact<ContactData>,
+    /// On the ground, in the mesh's frame.
+    ground_point: Vector,
+    /// On the sphere, in the sphere's frame.
+    ball_point: Vector,
+    /// Between the two, along the normal (m; negative: penetrating).
+    gap: Real,
     /// Out of the ground, in the mesh's frame.
     normal: Vector,
-    /// Toward the ground, in the sphere's frame.
-    n_ball: Vector,
     triangle: u32,
 }
 
@@ -302,6 +397,8 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<ContactManifold> = std::cell::RefCell::new(ContactManifold::new());
     /// The triangles within a sphere's reach, reused.
     static NEAR: std::cell::RefCell<Vec<Near>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// A track's contacts at the last step, by name, reused.
+    static OLD: std::cell::RefCell<Vec<(PackedFeatureId, ContactData)>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 impl QueryDispatcher for GridContacts {
@@ -378,14 +475,22 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GridContact
         manifolds: &mut Vec<ContactManifold>,
         workspace: &mut Option<ContactManifoldsWorkspace>,
     ) -> Result<(), Unsupported> {
-        // The mesh first: `pos` is the sphere's pose in the mesh's frame.
-        let (mesh, ball, pos, flipped) =
-            match (g1.as_trimesh(), g2.as_ball(), g2.as_trimesh(), g1.as_ball()) {
-                (Some(m), Some(b), _, _) => (m, b, *pos12, false),
-                (_, _, Some(m), Some(b)) => (m, b, pos12.inverse(), true),
-                _ => return Err(Unsupported),
-            };
-        if !self.fits(mesh) {
+        // The mesh first: `pos` is the track's pose in the mesh's frame.
+        let (mesh, track, pos, flipped) = match (
+            g1.as_trimesh(),
+            g2.as_compound(),
+            g2.as_trimesh(),
+            g1.as_compound(),
+        ) {
+            (Some(m), Some(c), _, _) => (m, c, *pos12, false),
+            (_, _, Some(m), Some(c)) => (m, c, pos12.inverse(), true),
+            _ => return Err(Unsupported),
+        };
+        let balls = track
+            .shapes()
+            .iter()
+            .all(|(at, s)| s.as_ball().is_some() && at.rotation.is_near_identity());
+        if !self.fits(mesh) || !balls {
             return Err(Unsupported);
         }
         // A workspace marks the pair as one whose manifolds come and go, so that rapier
@@ -393,36 +498,7 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GridContact
         if workspace.is_none() {
             *workspace = Some(ContactManifoldsWorkspace(Box::new(Marker)));
         }
-        let (found, n) = self.surfaces(mesh, &pos, ball, prediction, flipped);
-        manifolds.truncate(n);
-        for (k, f) in found[..n].iter().enumerate() {
-            let t = f.triangle;
-            if k == manifolds.len() {
-                let (s1, s2) = if flipped { (0, t) } else { (t, 0) };
-                manifolds.push(ContactManifold::with_data(
-                    s1,
-                    s2,
-                    ContactManifoldData::default(),
-                ));
-            }
-            let m = &mut manifolds[k];
-            if flipped {
-                m.subshape2 = t;
-                m.local_n1 = f.n_ball;
-                m.local_n2 = f.normal;
-            } else {
-                m.subshape1 = t;
-                m.local_n1 = f.normal;
-                m.local_n2 = f.n_ball;
-            }
-            if m.points.len() == 1 {
-                // The geometry only: the warm-start impulses stay.
-                m.points[0].copy_geometry_from(f.contact);
-            } else {
-                m.points.clear();
-                m.points.push(f.contact);
-            }
-        }
+        self.track_manifolds(mesh, track, &pos, prediction, flipped, manifolds);
         Ok(())
     }
 

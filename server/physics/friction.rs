@@ -57,7 +57,7 @@ impl TrackContact {
 }
 
 /// Newton stops when its step changes the velocity by less than this (m/s, rad/s).
-const NEWTON_TOL: f64 = 1e-9;
+const NEWTON_TOL: f64 = 1e-6;
 
 /// Slip speed below which a contact counts as sticking (m/s): the regularisation ε.
 pub const STICK_MPS: f64 = 1e-4;
@@ -203,6 +203,70 @@ fn minimise(m: &Matrix6<f64>, x0: Vector6<f64>, start: Vector6<f64>, rows: &[Row
         }
     }
     x
+}
+
+/// At most this many contacts are spread (the rest keep rapier's loads); a robot has 14.
+pub const MOST_SPREAD: usize = 64;
+
+/// The normal impulses a rigid body's contacts carry, made determinate: the least-norm loads
+/// (`Σ J_i²` smallest) that give the body the same push as rapier's (`Σ J_i [n_i; r_i × n_i]`,
+/// force and moment), none negative. Rewrites `impulses` in place; each contact is
+/// `(normal, lever)` (world: unit normal out of the ground, contact point minus the centre
+/// of mass).
+///
+/// A body on more than three contacts is statically indeterminate: any spread of the loads
+/// with the same resultant moves it the same way, and rapier's two sweeps of its
+/// Gauss-Seidel solver leave whichever spread the order of its constraints happens to give
+/// (one pair per sphere or one per track, the spheres taken rear first or front first).
+/// The friction of each contact follows its load, so the turning did too. The least-norm
+/// spread is what the solver approaches with many sweeps and a little compliance in every
+/// contact (a rigid plate on a uniform elastic bed: the pressure under a track varies
+/// linearly along it), and it does not depend on the order.
+pub fn spread_loads(contacts: &[(Vector3<f64>, Vector3<f64>)], impulses: &mut [f64]) {
+    let n = contacts.len().min(impulses.len()).min(MOST_SPREAD);
+    if n < 2 {
+        return;
+    }
+    let row = |k: usize| {
+        let (normal, lever) = contacts[k];
+        let m = lever.cross(&normal);
+        Vector6::new(normal.x, normal.y, normal.z, m.x, m.y, m.z)
+    };
+    let wrench: Vector6<f64> = (0..n).map(|k| row(k) * impulses[k].max(0.0)).sum();
+    let mut active = [false; MOST_SPREAD];
+    for (k, a) in active.iter_mut().enumerate().take(n) {
+        *a = impulses[k] > 0.0;
+    }
+    // An active set: contacts the least-norm spread would pull on are let go, in turn.
+    for _ in 0..n {
+        let mut m = Matrix6::zeros();
+        for k in (0..n).filter(|&k| active[k]) {
+            let a = row(k);
+            m += a * a.transpose();
+        }
+        // On level ground the sideways force and the yaw moment have no rows: a touch of
+        // regularisation leaves them at zero.
+        let eps = 1e-12 * m.trace().max(1e-12);
+        m += Matrix6::identity() * eps;
+        let Some(chol) = m.cholesky() else { return };
+        let y = chol.solve(&wrench);
+        let mut pulled = false;
+        for (k, a) in active.iter_mut().enumerate().take(n) {
+            if *a && row(k).dot(&y) < 0.0 {
+                *a = false;
+                pulled = true;
+            }
+        }
+        if !pulled {
+            for (k, j) in impulses.iter_mut().enumerate().take(n) {
+                *j = if active[k] { row(k).dot(&y) } else { 0.0 };
+            }
+            return;
+        }
+        if !active[..n].iter().any(|&a| a) {
+            return;
+        }
+    }
 }
 
 #[cfg(test)]

@@ -30,6 +30,7 @@ mod belly;
 mod friction;
 mod ground;
 mod params;
+mod tracks;
 
 pub use params::{GroundContacts, HullGround, PhysicsParams};
 
@@ -93,7 +94,7 @@ pub enum PlaceError {
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Grip {
+pub(super) struct Grip {
     point: nalgebra::Vector3<f64>,
     belt: nalgebra::Vector3<f64>,
     slip: nalgebra::Vector3<f64>,
@@ -128,9 +129,6 @@ pub struct RobotWorld {
     /// velocity and the slip it has accumulated since it gripped. The friction solve pulls
     /// that slip back, so that a gripping track does not creep (a parked robot stays put).
     anchors: Vec<Option<Grip>>,
-    /// The friction solve's answer at the last step (linear, angular): the next one starts
-    /// from it.
-    friction_last: (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>),
     /// Actual track surface speeds [left, right] (m/s) out of the motor loops.
     track_mps: [f64; 2],
     /// The pose before the last step.
@@ -138,6 +136,8 @@ pub struct RobotWorld {
     /// The robot was just moved: the narrow phase's contacts are stale for one step.
     fresh: bool,
     time_s: f64,
+    /// The friction solve's buffers.
+    scratch: tracks::Scratch,
     /// The highest ground by block, for a checked hull's quick test.
     blocks: Option<Arc<belly::HeightBlocks>>,
     /// The lowest ground of the terrain (m).
@@ -166,11 +166,11 @@ impl Clone for RobotWorld {
             surfaces: self.surfaces.clone(),
             inertia: self.inertia,
             anchors: self.anchors.clone(),
-            friction_last: self.friction_last,
             track_mps: self.track_mps,
             last_pose: self.last_pose,
             fresh: self.fresh,
             time_s: self.time_s,
+            scratch: self.scratch.clone(),
             blocks: self.blocks.clone(),
             lowest_ground: self.lowest_ground,
         }
@@ -201,6 +201,7 @@ impl RobotWorld {
         robot: Arc<RobotDescription>,
         params: PhysicsParams,
     ) -> Result<RobotWorld, PlaceError> {
+        let grid = params.ground_contacts == GroundContacts::Grid;
         let integration = IntegrationParameters {
             dt: params.dt_s as f32,
             num_solver_iterations: params.solver_iterations.max(1),
@@ -211,10 +212,12 @@ impl RobotWorld {
             } else {
                 FrictionModel::Coulomb
             },
+            // The grid's manifolds are one surface each already: clustering them again
+            // would merge a track's into one of four points.
+            contact_clustering: !grid,
             max_ccd_substeps: usize::from(params.ccd),
             ..IntegrationParameters::default()
         };
-
         let mut colliders = ColliderSet::new();
         let mut bodies = RigidBodySet::new();
 
@@ -257,20 +260,8 @@ impl RobotWorld {
             .can_sleep(false)
             .build();
         let chassis = bodies.insert(body);
-        let r = robot.tracks.sprocket_diameter_m / 2.0;
-        let half_sep = robot.geometric_separation_m() / 2.0;
-        let mut index = 0u128;
-        for x in robot.contact_xs_m() {
-            for (side, y) in [(Part::LeftTrack, half_sep), (Part::RightTrack, -half_sep)] {
-                index += 1;
-                let s = ColliderBuilder::ball(r as f32)
-                    .translation(v3(x, y, r))
-                    .density(0.0)
-                    .friction(0.0)
-                    .friction_combine_rule(CoefficientCombineRule::Min)
-                    .user_data(side as u128 | (index - 1) << 8);
-                colliders.insert_with_parent(s, chassis, &mut bodies);
-            }
+        for track in tracks::colliders(&robot, params.ground_contacts) {
+            colliders.insert_with_parent(track, chassis, &mut bodies);
         }
         let hull_h = h - ch.ground_clearance_m;
         let hull =
@@ -299,9 +290,6 @@ impl RobotWorld {
                 crate::terrain::Surface::coulomb(terrain.default_friction),
             )))
             .collect();
-        let blocks = (params.hull_ground == HullGround::Checked)
-            .then(|| Arc::new(belly::HeightBlocks::of(&terrain)));
-        let lowest_ground = terrain.height_range().0;
         Ok(RobotWorld {
             robot,
             params,
@@ -324,29 +312,30 @@ impl RobotWorld {
             multibody_joints: MultibodyJointSet::new(),
             soft_bodies: SoftBodySet::new(),
             ccd: CCDSolver::new(),
-            terrain,
             chassis,
             max_mu,
             surfaces,
             inertia: inertia_f64,
             anchors: vec![None; 2 * robot_contacts],
-            friction_last: Default::default(),
             track_mps: [0.0; 2],
             last_pose: Pose::default(),
             fresh: true,
             time_s: 0.0,
-            blocks,
-            lowest_ground,
+            scratch: tracks::Scratch::default(),
+            blocks: (params.hull_ground == HullGround::Checked)
+                .then(|| Arc::new(belly::HeightBlocks::of(&terrain))),
+            lowest_ground: terrain.height_range().0,
+            terrain,
         })
+    }
+
+    pub fn terrain(&self) -> &Arc<Terrain> {
+        &self.terrain
     }
 
     /// The lowest ground of the terrain (m): below it the robot has fallen off.
     pub fn lowest_ground(&self) -> f64 {
         self.lowest_ground
-    }
-
-    pub fn terrain(&self) -> &Arc<Terrain> {
-        &self.terrain
     }
 
     pub fn robot(&self) -> &Arc<RobotDescription> {
@@ -460,6 +449,7 @@ impl RobotWorld {
         body.set_angvel(v3(0.0, 0.0, twist.w), true);
         self.track_mps = track_mps;
         self.anchors.iter_mut().for_each(|a| *a = None);
+        self.scratch = tracks::Scratch::default();
         // Last step's contacts belong to wherever the robot was before: no friction from them.
         self.fresh = true;
         self.last_pose = self.pose();
@@ -509,137 +499,6 @@ impl RobotWorld {
         self.time_s += self.params.dt_s;
     }
 
-    /// Coulomb friction of the tracks on what they touch, from last step's normal impulses
-    /// (see [`friction`]); changes the body's velocity before rapier's step.
-    fn apply_track_friction(&mut self, gravity: Vector) {
-        use nalgebra::{Matrix3, Vector3};
-        let dt = self.params.dt_s;
-        let body = &self.bodies[self.chassis];
-        let rot = self.rotation();
-        let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
-        let com = to_na(body.center_of_mass());
-        let forward = rot * Vector3::x();
-        let radius = self.robot.tracks.sprocket_diameter_m / 2.0;
-        let mut contacts = Vec::with_capacity(4 * self.robot.tracks.contact_points);
-        let mut which = Vec::with_capacity(contacts.capacity());
-        let mut resisting = Vec::new();
-        for pair in self.narrow_phase.contact_pairs() {
-            let p1 = Part::of(self.colliders[pair.collider1].user_data);
-            let p2 = Part::of(self.colliders[pair.collider2].user_data);
-            let (track, other, track_first) = match (p1, p2) {
-                (Some(Part::LeftTrack | Part::RightTrack), o) => (pair.collider1, o, true),
-                (o, Some(Part::LeftTrack | Part::RightTrack)) => (pair.collider2, o, false),
-                _ => continue,
-            };
-            let impulse = pair.total_impulse_magnitude() as f64;
-            if impulse <= 0.0 {
-                continue;
-            }
-            let Some(manifold) = pair.manifolds().iter().find(|m| !m.points.is_empty()) else {
-                continue;
-            };
-            let n = to_na(manifold.data.normal);
-            let out_of_ground = if track_first { -n } else { n };
-            let center = to_na(self.colliders[track].translation());
-            let point = center - out_of_ground * radius;
-            let default_ground = self.surfaces.len() - 1;
-            let surface = match other {
-                Some(Part::Ground) => {
-                    let k = self.terrain.region_index_at(point.x, point.y);
-                    self.surfaces[k.unwrap_or(default_ground)]
-                }
-                _ => self.surfaces[default_ground],
-            };
-            let mu = surface.friction.min(self.max_mu);
-            let side = Part::of(self.colliders[track].user_data);
-            let speed = if side == Some(Part::LeftTrack) {
-                self.track_mps[0]
-            } else {
-                self.track_mps[1]
-            };
-            // Along the track in the contact plane; the belt's ground run moves backwards.
-            let along = forward - out_of_ground * forward.dot(&out_of_ground);
-            let len = along.norm();
-            if len < 1e-6 {
-                continue;
-            }
-            let k = (self.colliders[track].user_data >> 8) as usize;
-            let belt = -along * (speed * self.robot.tracks.speed_gain / len);
-            // A gripping contact's slip since it gripped is pulled back (Baumgarte, 20 % a
-            // step): the track's material under it must not move over the ground.
-            let slip = match self.anchors.get(k).copied().flatten() {
-                Some(g) => {
-                    let d = point - g.point + g.belt * dt;
-                    let d = g.slip + (d - out_of_ground * d.dot(&out_of_ground));
-                    if d.norm() < 0.02 {
-                        d
-                    } else {
-                        Vector3::zeros()
-                    }
-                }
-                None => Vector3::zeros(),
-            };
-            which.push((k, point, belt, slip));
-            // Across the track the ground may grip more or less than along it.
-            let along_unit = along / len;
-            let tangents = [along_unit, out_of_ground.cross(&along_unit)];
-            contacts.push(friction::TrackContact {
-                lever: point - com,
-                tangents,
-                across_gain: surface.lateral,
-                belt: belt + slip * (0.2 / dt),
-                limit: mu * impulse,
-            });
-            if surface.resistance > 0.0 {
-                resisting.push(friction::TrackContact {
-                    lever: point - com,
-                    tangents,
-                    across_gain: 1.0,
-                    belt: Vector3::zeros(),
-                    limit: surface.resistance * impulse,
-                });
-            }
-        }
-        // Deformation resistance acts beside the tracks' friction, after them in the list
-        // (the slips that come back are zipped with the tracks' contacts only).
-        contacts.extend(resisting);
-        if contacts.is_empty() {
-            self.anchors.iter_mut().for_each(|a| *a = None);
-            return;
-        }
-        let body = &self.bodies[self.chassis];
-        let i_body = Matrix3::from_diagonal(&Vector3::new(
-            self.inertia[0],
-            self.inertia[1],
-            self.inertia[2],
-        ));
-        let r = rot.to_rotation_matrix();
-        let i_world = r.matrix() * i_body * r.matrix().transpose();
-        let lin = to_na(body.linvel()) + to_na(gravity) * dt;
-        let ang = to_na(body.angvel());
-        let mut slips = Vec::with_capacity(contacts.len());
-        let mass = self.robot.chassis.mass_kg;
-        let guess = self.friction_last;
-        let (dv, dw) = friction::solve(mass, &i_world, lin, ang, &contacts, guess, &mut slips);
-        self.friction_last = (dv, dw);
-        let mut seen = vec![false; self.anchors.len()];
-        for (&(k, point, belt, slip), &speed) in which.iter().zip(&slips) {
-            if let Some(a) = self.anchors.get_mut(k) {
-                seen[k] = true;
-                *a = (speed < friction::GRIP_MPS).then_some(Grip { point, belt, slip });
-            }
-        }
-        for (a, s) in self.anchors.iter_mut().zip(seen) {
-            if !s {
-                *a = None;
-            }
-        }
-        let body = &mut self.bodies[self.chassis];
-        let to_v = |v: Vector3<f64>| v3(v.x, v.y, v.z);
-        body.set_linvel(body.linvel() + to_v(dv), true);
-        body.set_angvel(body.angvel() + to_v(dw), true);
-    }
-
     /// The body's orientation, in f64.
     fn rotation(&self) -> nalgebra::UnitQuaternion<f64> {
         let q = self.bodies[self.chassis].rotation();
@@ -679,31 +538,6 @@ impl RobotWorld {
     /// Track surface speeds [left, right] (m/s): what the encoders see.
     pub fn track_speeds_mps(&self) -> [f64; 2] {
         self.track_mps
-    }
-
-    /// Load on each track contact over the last step: (x along the body, y, normal force N).
-    pub fn track_loads(&self) -> Vec<(f64, f64, f64)> {
-        let mut loads = Vec::new();
-        for pair in self.narrow_phase.contact_pairs() {
-            for c in [pair.collider1, pair.collider2] {
-                let col = &self.colliders[c];
-                if matches!(
-                    Part::of(col.user_data),
-                    Some(Part::LeftTrack | Part::RightTrack)
-                ) {
-                    let at = col
-                        .position_wrt_parent()
-                        .map(|p| p.translation)
-                        .unwrap_or_default();
-                    loads.push((
-                        at.x as f64,
-                        at.y as f64,
-                        pair.total_impulse_magnitude() as f64 / self.params.dt_s,
-                    ));
-                }
-            }
-        }
-        loads
     }
 
     /// What the hull (anything but the tracks' ground contact) touches now: an obstacle if

@@ -27,7 +27,9 @@ pub enum GroundContacts {
     #[default]
     Parry,
     /// On the height grid ([`super::ball_ground`]): the triangles under each sphere, one contact
-    /// per distinct surface; the predictor's, at less than half the cost.
+    /// per distinct surface; each track one compound collider whose spheres on a common
+    /// surface share a manifold ([`super::tracks`]). The predictor's, at less than half the
+    /// cost.
     Grid,
 }
 

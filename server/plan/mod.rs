@@ -60,9 +60,9 @@ pub struct EdgeParams {
     pub time_factor: f64,
     /// The robot has arrived within this distance of the neighbour's centre (m). Default 0.1.
     pub arrive_m: f64,
-    /// Physics step (s). Default 1/30, as the predictor.
+    /// Physics step (s). Default 1/30 (the predictor steps at 1/20 s with five substeps).
     pub dt_s: f64,
-    /// Velocity solver iterations. Default 2, as the predictor.
+    /// Velocity solver iterations. Default 2.
     pub solver_iterations: usize,
     /// Less than `stuck_ratio · v_max · stuck_window_s` closer to the goal over the window is
     /// stuck. Defaults 1 s and 0.25, as the predictor.

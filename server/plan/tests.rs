@@ -339,6 +339,10 @@ fn the_lazy_plan_costs_what_dijkstra_finds_with_every_edge_simulated() {
         "lazy {} vs exhaustive {want}",
         plan.cost
     );
+    eprintln!(
+        "lazy plan: {} of {every} edges simulated",
+        plan.edges_simulated
+    );
     assert!(
         plan.edges_simulated * 4 < every,
         "{} of {every} edges simulated",

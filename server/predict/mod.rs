@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 pub struct PredictParams {
     /// How far ahead to simulate (s). Default 3.
     pub horizon_s: f64,
-    /// Physics step of the prediction (s). Default 1/30 (the real-time robot runs 1/100).
+    /// Physics step of the prediction (s). Default 1/20 (the real-time robot runs 1/100).
     pub dt_s: f64,
     /// Spacing of the returned trajectory points (s). Default 0.1.
     pub sample_period_s: f64,
@@ -34,8 +34,10 @@ pub struct PredictParams {
     pub min_judged_speed: f64,
     /// Wall-clock budget of one prediction. Default 80 ms (within a 10 Hz cycle).
     pub budget: Duration,
-    /// Velocity solver iterations per step. Default 2: half the cost of rapier's 4, and
-    /// the end point of a 3 s prediction moves by about a centimetre (see `eval`).
+    /// Velocity solver iterations (rapier's substeps) per step. Default 5: with the
+    /// tracks' loads spread determinately the turning no longer depends on the step or the
+    /// substeps, a step costs much more than a substep, and the fifth brings the
+    /// evaluation's p95 end error from 7.2 to 6.6 cm (a sixth: 6.4 cm, at 8 % more cost).
     pub solver_iterations: usize,
     /// The hull coming closer than this to an obstacle counts as a collision (m). Default
     /// 0: only contact does. The live predictor keeps 0.10 so that assist leaves a margin
@@ -47,13 +49,13 @@ impl Default for PredictParams {
     fn default() -> Self {
         Self {
             horizon_s: 3.0,
-            dt_s: 1.0 / 30.0,
+            dt_s: 1.0 / 20.0,
             sample_period_s: 0.1,
             stuck_window_s: 1.0,
             stuck_ratio: 0.25,
             min_judged_speed: 0.05,
             budget: Duration::from_millis(80),
-            solver_iterations: 2,
+            solver_iterations: 5,
             clearance_m: 0.0,
         }
     }

@@ -220,18 +220,24 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
     );
     let stat = |when: &str, what: &str| c[when][what].as_f64().unwrap();
     assert!(c["before"]["n"].as_u64().unwrap() >= 50, "{c}");
-    // The tail the operator sees ("land within"): far smaller (25.7 -> 6.0 cm; 10.9 cm when
-    // the parameters the drives do not pin down were reset without a refit of the rest).
+    // The tail the operator sees ("land within"): far smaller, and within 7 cm (on the
+    // spread loads 13.9 -> 6.4 cm; with rapier's own loads 25.7 -> 6.0 cm; 10.9 cm when the
+    // parameters the drives do not pin down were reset without a refit of the rest).
     assert!(
-        stat("after", "p95_3s_m") <= 0.35 * stat("before", "p95_3s_m"),
+        stat("after", "p95_3s_m") <= 0.5 * stat("before", "p95_3s_m"),
         "{c}"
     );
-    // The typical 3 s error: smaller too (the peer robot's own heading-dependent turning
-    // is beyond any parameter; see the README).
+    assert!(stat("after", "p95_3s_m") <= 0.07, "{c}");
+    // The typical 3 s error: smaller too, and under 2.5 cm. Most of what is left is the peer
+    // robot's own heading-dependent turning, beyond any parameter (see the README): on the
+    // spread loads the model starts nearer it than on rapier's (2.9 cm against 3.3) and
+    // ends a little farther (2.3 against 2.1 cm), so the share gained is smaller, 0.80
+    // of before (0.64 on rapier's loads), the same at 150 evaluations and at 800.
     assert!(
-        stat("after", "median_3s_m") <= 0.75 * stat("before", "median_3s_m"),
+        stat("after", "median_3s_m") <= 0.85 * stat("before", "median_3s_m"),
         "{c}"
     );
+    assert!(stat("after", "median_3s_m") <= 0.025, "{c}");
     // Both materials got their grip, and the robot turns less than the model did.
     assert!(
         r["params"]["grip.vinyl.lateral_scale"]["value"].is_f64(),
@@ -243,7 +249,11 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
         "{}",
         r["params"]
     );
-    assert!(value(&r, "tracks.separation_m") < 0.23, "{}", r["params"]);
+    // The track separation is what the drives pin down best (0.176 +- 0.004 m on the spread
+    // loads, traded against flat ground's sideways grip, 0.63; on rapier's own loads 0.199).
+    let sep = &r["params"]["tracks.separation_m"];
+    assert_eq!(sep["identified"], true, "{sep}");
+    assert!(sep["std"].as_f64().unwrap() < 0.01, "{sep}");
 }
 
 #[test]

@@ -127,11 +127,17 @@ async fn the_trust_figure_stays_low_for_the_model_and_rises_for_a_robot_that_is_
         sep < 0.15,
         "toward the robot's 0.10 from the model's 0.23: {sep}"
     );
-    let (before, after) = (
-        report["held_out"]["before"]["median_3s_m"]
-            .as_f64()
-            .unwrap(),
-        report["held_out"]["after"]["median_3s_m"].as_f64().unwrap(),
+    // The held-out quarter's 3 s error as the calibration weighs it: the position plus
+    // 0.25 m per radian of heading. The separation shows in the heading: the held-out
+    // windows may be turns on the spot, which hardly move the robot (5 mm) but turn it
+    // half a radian wrong before.
+    let error = |when: &str| {
+        let h = &report["held_out"][when];
+        h["median_3s_m"].as_f64().unwrap() + 0.25 * h["median_3s_heading_rad"].as_f64().unwrap()
+    };
+    assert!(
+        error("after") < 0.6 * error("before"),
+        "{}",
+        report["held_out"]
     );
-    assert!(after < 0.6 * before, "{}", report["held_out"]);
 }
