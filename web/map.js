@@ -701,7 +701,7 @@ export class TerrainMap {
     ctx.fillText(`${m >= 1 ? m : m.toFixed(2)} m`, x + len + 8, y);
     ctx.fillStyle = "#8b97a4";
     const step = this.live ? this.live.contourStep : this.contourStep;
-    ctx.fillText(step ? `contours every ${step} m` : this.live ? "live map" : "flat: no contours", x, y - 10);
+    ctx.fillText(step ? `contours every ${step} m` : this.live ? "live map" : "level ground: no contours", x, y - 10);
   }
 }
 
