@@ -1,7 +1,8 @@
 //! `tracksight calibrate` and `tracksight simulate` as a team with a new robot meets them:
 //! known changes to the simulated robot are found again, the independent PyBullet robot's
 //! drives (fixtures it wrote: `tests/fixtures/peer-robot/make.sh`) calibrate to a much
-//! smaller error on drives the fit never saw, and bad input exits 2 with a message.
+//! smaller error on drives the fit never saw, the predictor keeps to the simulated robot
+//! (on the hills only within its known loss), and bad input exits 2 with a message.
 
 use super::exe;
 use serde_json::Value;
@@ -31,19 +32,18 @@ fn path(p: &Path) -> &str {
 /// The calibration drive script (`scripts/calibration-drive.py`'s kind: every manoeuvre
 /// undone by the next) for `seconds`.
 fn script(dir: &Path, seconds: f64) -> PathBuf {
+    script_with(dir, seconds, &["--seed", "5", "--reach", "0.8"])
+}
+
+/// The same with `calibration-drive.py`'s own options `args`.
+fn script_with(dir: &Path, seconds: f64, args: &[&str]) -> PathBuf {
     let out = std::process::Command::new("python3")
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/scripts/calibration-drive.py"
         ))
-        .args([
-            "--seconds",
-            &seconds.to_string(),
-            "--seed",
-            "5",
-            "--reach",
-            "0.8",
-        ])
+        .args(["--seconds", &seconds.to_string()])
+        .args(args)
         .output()
         .expect("python3");
     assert!(
@@ -404,4 +404,76 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
         path(&out),
     ]);
     assert!(err.contains("segment 0") && err.contains("three"), "{err}");
+}
+
+/// The predictor against the simulated robot itself (the same model, so what this measures
+/// is the predictor's shortcuts), on a 120 s calibration drive: `calibrate`'s before-figures
+/// at 3 s. At the simulator's own step the two agree within centimetres on level ground
+/// and on the `moderate` hills alike; at the live predictor's 1/20 s step they do on level
+/// ground, but on the hills it strays far more (README, "On hills the 1/20 s step costs
+/// fidelity": 7.1 / 13.0 cm median / 95th percentile). The last check keeps that known loss
+/// from growing until the step is fixed; tighten it then.
+#[test]
+fn on_the_hills_the_live_predictors_step_strays_from_the_simulated_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let drive = script_with(dir.path(), 120.0, &["--seed", "3"]);
+    let errors = |terrain: &str, exact: bool| {
+        let log = dir.path().join(format!("{terrain}.csv"));
+        if !log.exists() {
+            run(&[
+                "simulate",
+                "--terrain",
+                terrain,
+                "--script",
+                path(&drive),
+                "--start",
+                "2,2,0",
+                "--out",
+                path(&log),
+            ]);
+        }
+        let out = dir.path().join("fitted.json");
+        let data = format!("{}@{terrain}", path(&log));
+        let mut args = vec![
+            "calibrate",
+            "--data",
+            &data,
+            "--fit",
+            "separation",
+            "--every",
+            "2",
+            "--max-evaluations",
+            "1",
+            "--out",
+            path(&out),
+        ];
+        if exact {
+            args.push("--exact-physics");
+        }
+        let r = run(&args);
+        let b = &r["fit"]["before"];
+        let (median, p95) = (
+            b["median_3s_m"].as_f64().unwrap(),
+            b["p95_3s_m"].as_f64().unwrap(),
+        );
+        eprintln!(
+            "{terrain}, exact physics {exact}: median {median:.3} m, p95 {p95:.3} m over {}",
+            b["n"]
+        );
+        assert!(b["n"].as_u64().unwrap() >= 40, "{b}");
+        (median, p95)
+    };
+    let flat = errors("flat", false);
+    let hills_exact = errors("moderate", true);
+    let hills = errors("moderate", false);
+    assert!(flat.0 < 0.015 && flat.1 < 0.03, "level ground: {flat:?}");
+    assert!(
+        hills_exact.0 < 0.015 && hills_exact.1 < 0.03,
+        "hills at the simulator's step: {hills_exact:?}"
+    );
+    // The known loss (several times the finer step's): no worse than today.
+    assert!(
+        hills.0 < 0.09 && hills.1 < 0.16,
+        "hills at the live step: {hills:?}"
+    );
 }
