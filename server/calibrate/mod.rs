@@ -660,9 +660,9 @@ pub fn calibrate(
 }
 
 /// A warning when the fitted description predicts `part` (data the fit never saw) worse
-/// than the base at 3 s, by its median, or by its 95th percentile over 20 predictions or
-/// more (by over 2 % either way): the drives did not show
-/// enough of how the robot moves there, and the fit learnt the drives instead.
+/// than the base at 3 s, by over 2 %: by its median, or by its 95th percentile over 20
+/// predictions or more. The drives did not show enough of how the robot moves there, and
+/// the fit learnt the drives instead.
 pub fn worse_after(part: &str, e: &BeforeAfter) -> Option<String> {
     let cm = |m: f64| format!("{:.1} cm", 100.0 * m);
     let (b, a) = (&e.before, &e.after);

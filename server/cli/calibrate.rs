@@ -166,7 +166,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<(), Fail> {
                 _ => Fail::Usage(e.to_string()),
             })?;
         for w in &result.warnings {
-            eprintln!("warning: {w}");
+            eprintln!("calibrate: warning: {w}");
         }
         let mut robot = result.robot.clone();
         let sources: Vec<&str> = result.drives.iter().map(|d| d.source.as_str()).collect();

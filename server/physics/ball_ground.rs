@@ -18,11 +18,10 @@
 //!   own sphere-triangle contact with the mesh's pseudo-normals (the lip of a ditch), worked
 //!   out only for a contact that may be kept;
 //! - a track is one collider, a compound of its spheres ([`super::tracks`]); the contacts of
-//!   its spheres whose normals agree within [`SHARED_NORMAL_DEG`] share a manifold of
-//!   [`MANIFOLD_POINTS`] points, which rapier solves as one constraint (its block solver
-//!   takes the two normal impulses together): on a regular grid, spheres on the same
-//!   triangle have the same normal, and a track on a plane needs four constraints instead of
-//!   seven;
+//!   its spheres whose normals agree within [`SHARED_NORMAL_DEG`] share a manifold of up to
+//!   [`MANIFOLD_POINTS`] points, which rapier solves as one constraint: on a regular grid,
+//!   spheres on the same triangle have the same normal, and a track on a plane needs two
+//!   constraints instead of seven;
 //! - each point names its sphere and its rank (closest surface first) in its feature id
 //!   ([`unpack_sphere`]), and takes the warm-start impulses of the point with the same name
 //!   at the last step, as parry's own sphere contacts keep theirs.
@@ -231,7 +230,6 @@ impl GridContacts {
     /// The spheres of a track (`track` at `pos` in the mesh's frame) against the mesh, into
     /// `manifolds`: the contacts whose normals agree within [`SHARED_NORMAL_DEG`] share a
     /// manifold of up to [`MANIFOLD_POINTS`].
-    #[allow(clippy::too_many_arguments)]
     fn track_manifolds(
         &self,
         mesh: &TriMesh,

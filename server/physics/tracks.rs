@@ -15,6 +15,11 @@ use crate::robot::RobotDescription;
 use nalgebra::Vector3;
 use rapier3d::prelude::*;
 
+/// Rapier's vector in f64.
+fn na(v: Vector) -> Vector3<f64> {
+    Vector3::new(v.x as f64, v.y as f64, v.z as f64)
+}
+
 /// One sphere's contact with one collider over the last step.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct SphereContact {
@@ -29,6 +34,13 @@ pub(super) struct SphereContact {
     pub impulse: f64,
     /// What it touches.
     pub other: Option<Part>,
+}
+
+impl SphereContact {
+    /// Where a sphere of `radius` touches: below its centre, along its surface's normal.
+    fn ground_point(&self, radius: f64) -> Vector3<f64> {
+        self.center - self.out_of_ground * radius
+    }
 }
 
 /// Buffers of the friction solve, kept from step to step (nothing allocated per step).
@@ -122,7 +134,6 @@ impl RobotWorld {
     /// Every sphere's contact with each collider it touched over the last step.
     fn sphere_contacts(&self, out: &mut Vec<SphereContact>) {
         out.clear();
-        let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
         for pair in self.narrow_phase.contact_pairs() {
             let p1 = Part::of(self.colliders[pair.collider1].user_data);
             let p2 = Part::of(self.colliders[pair.collider2].user_data);
@@ -135,7 +146,7 @@ impl RobotWorld {
             let left = Part::of(col.user_data) == Some(Part::LeftTrack);
             // The manifold's normal points out of collider 1.
             let outward = |n: Vector| {
-                let n = to_na(n);
+                let n = na(n);
                 if track_first {
                     -n
                 } else {
@@ -150,7 +161,7 @@ impl RobotWorld {
                     out.push(SphereContact {
                         k: (col.user_data >> 8) as usize,
                         left,
-                        center: to_na(col.translation()),
+                        center: na(col.translation()),
                         out_of_ground: outward(m.data.normal),
                         impulse,
                         other,
@@ -167,13 +178,13 @@ impl RobotWorld {
                 } else {
                     m.subshape2
                 };
+                let normal = outward(m.data.normal);
                 for p in &m.points {
                     let fid = if track_first { p.fid1 } else { p.fid2 };
                     let Some((along, rank)) = sphere_of(subshape, fid) else {
                         continue;
                     };
                     let k = index(along, left);
-                    let normal = outward(m.data.normal);
                     let impulse = p.data.impulse as f64;
                     match out[from..].iter_mut().find(|s| s.k == k) {
                         Some(s) => {
@@ -189,7 +200,7 @@ impl RobotWorld {
                             out.push(SphereContact {
                                 k,
                                 left,
-                                center: to_na(col.position() * at.translation),
+                                center: na(col.position() * at.translation),
                                 out_of_ground: normal,
                                 impulse,
                                 other,
@@ -214,14 +225,13 @@ impl RobotWorld {
     /// made determinate ([`friction::spread_loads`]): what the friction sees.
     fn loaded_spheres(&self, out: &mut Vec<SphereContact>) {
         self.sphere_contacts(out);
-        let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
-        let com = to_na(self.bodies[self.chassis].center_of_mass());
+        let com = na(self.bodies[self.chassis].center_of_mass());
         let radius = self.robot.tracks.sprocket_diameter_m / 2.0;
         let n = out.len().min(friction::MOST_SPREAD);
         let mut levers = [(Vector3::zeros(), Vector3::zeros()); friction::MOST_SPREAD];
         let mut loads = [0.0; friction::MOST_SPREAD];
         for (k, s) in out.iter().take(n).enumerate() {
-            levers[k] = (s.out_of_ground, s.center - s.out_of_ground * radius - com);
+            levers[k] = (s.out_of_ground, s.ground_point(radius) - com);
             loads[k] = s.impulse;
         }
         friction::spread_loads(&levers[..n], &mut loads[..n]);
@@ -257,8 +267,7 @@ impl RobotWorld {
     fn track_friction(&mut self, gravity: Vector, b: &mut Scratch) {
         let dt = self.params.dt_s;
         let rot = self.rotation();
-        let to_na = |v: Vector| Vector3::new(v.x as f64, v.y as f64, v.z as f64);
-        let com = to_na(self.bodies[self.chassis].center_of_mass());
+        let com = na(self.bodies[self.chassis].center_of_mass());
         let forward = rot * Vector3::x();
         let radius = self.robot.tracks.sprocket_diameter_m / 2.0;
         self.loaded_spheres(&mut b.spheres);
@@ -268,7 +277,7 @@ impl RobotWorld {
         let default_ground = self.surfaces.len() - 1;
         for s in &b.spheres {
             let out_of_ground = s.out_of_ground;
-            let point = s.center - out_of_ground * radius;
+            let point = s.ground_point(radius);
             let surface = match s.other {
                 Some(Part::Ground) => {
                     let k = self.terrain.region_index_at(point.x, point.y);
@@ -331,8 +340,8 @@ impl RobotWorld {
         let i_body = nalgebra::Matrix3::from_diagonal(&Vector3::from(self.inertia));
         let r = rot.to_rotation_matrix();
         let i_world = r.matrix() * i_body * r.matrix().transpose();
-        let lin = to_na(body.linvel()) + to_na(gravity) * dt;
-        let ang = to_na(body.angvel());
+        let lin = na(body.linvel()) + na(gravity) * dt;
+        let ang = na(body.angvel());
         let mass = self.robot.chassis.mass_kg;
         let (dv, dw) = friction::solve(mass, &i_world, lin, ang, &b.contacts, b.last, &mut b.slips);
         b.last = (dv, dw);

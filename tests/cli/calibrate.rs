@@ -75,6 +75,45 @@ fn within(got: f64, truth: f64, share: f64) -> bool {
     (got - truth).abs() <= share * truth
 }
 
+/// Drives `robot` (STORM if `None`) through `drive` on `terrain` with `simulate`, into
+/// `dir/TERRAIN.csv`.
+fn simulated(dir: &Path, drive: &Path, robot: Option<&Path>, terrain: &str) -> PathBuf {
+    let log = dir.join(format!("{terrain}.csv"));
+    let mut args = vec![
+        "simulate",
+        "--terrain",
+        terrain,
+        "--script",
+        path(drive),
+        "--start",
+        "2,2,0",
+        "--out",
+        path(&log),
+    ];
+    if let Some(r) = robot {
+        args.extend(["--robot", path(r)]);
+    }
+    run(&args);
+    log
+}
+
+/// Calibrates STORM from `log`, driven on `terrain`, at a start point every 2 s and with
+/// `args`, into `fitted`.
+fn calibrated(log: &Path, terrain: &str, args: &[&str], fitted: &Path) -> Value {
+    let data = format!("{}@{terrain}", path(log));
+    let mut all = vec![
+        "calibrate",
+        "--data",
+        &data,
+        "--every",
+        "2",
+        "--out",
+        path(fitted),
+    ];
+    all.extend_from_slice(args);
+    run(&all)
+}
+
 /// Drives `robot` through `drive` on `terrain` with `simulate`, then calibrates STORM
 /// (`--fit fit`, for the simulator's own physics) from that drive into `fitted`.
 fn simulated_and_calibrated(
@@ -85,32 +124,8 @@ fn simulated_and_calibrated(
     fit: &str,
     fitted: &Path,
 ) -> Value {
-    let log = dir.join(format!("{terrain}.csv"));
-    run(&[
-        "simulate",
-        "--terrain",
-        terrain,
-        "--robot",
-        path(robot),
-        "--script",
-        path(drive),
-        "--start",
-        "2,2,0",
-        "--out",
-        path(&log),
-    ]);
-    run(&[
-        "calibrate",
-        "--data",
-        &format!("{}@{terrain}", path(&log)),
-        "--fit",
-        fit,
-        "--every",
-        "2",
-        "--exact-physics",
-        "--out",
-        path(fitted),
-    ])
+    let log = simulated(dir, drive, Some(robot), terrain);
+    calibrated(&log, terrain, &["--fit", fit, "--exact-physics"], fitted)
 }
 
 #[test]
@@ -417,40 +432,14 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
 fn on_the_hills_the_live_predictors_step_strays_from_the_simulated_robot() {
     let dir = tempfile::tempdir().unwrap();
     let drive = script_with(dir.path(), 120.0, &["--seed", "3"]);
-    let errors = |terrain: &str, exact: bool| {
-        let log = dir.path().join(format!("{terrain}.csv"));
-        if !log.exists() {
-            run(&[
-                "simulate",
-                "--terrain",
-                terrain,
-                "--script",
-                path(&drive),
-                "--start",
-                "2,2,0",
-                "--out",
-                path(&log),
-            ]);
-        }
-        let out = dir.path().join("fitted.json");
-        let data = format!("{}@{terrain}", path(&log));
-        let mut args = vec![
-            "calibrate",
-            "--data",
-            &data,
-            "--fit",
-            "separation",
-            "--every",
-            "2",
-            "--max-evaluations",
-            "1",
-            "--out",
-            path(&out),
-        ];
+    let flat_log = simulated(dir.path(), &drive, None, "flat");
+    let hills_log = simulated(dir.path(), &drive, None, "moderate");
+    let errors = |log: &Path, terrain: &str, exact: bool| {
+        let mut args = vec!["--fit", "separation", "--max-evaluations", "1"];
         if exact {
             args.push("--exact-physics");
         }
-        let r = run(&args);
+        let r = calibrated(log, terrain, &args, &dir.path().join("fitted.json"));
         let b = &r["fit"]["before"];
         let (median, p95) = (
             b["median_3s_m"].as_f64().unwrap(),
@@ -463,9 +452,9 @@ fn on_the_hills_the_live_predictors_step_strays_from_the_simulated_robot() {
         assert!(b["n"].as_u64().unwrap() >= 40, "{b}");
         (median, p95)
     };
-    let flat = errors("flat", false);
-    let hills_exact = errors("moderate", true);
-    let hills = errors("moderate", false);
+    let flat = errors(&flat_log, "flat", false);
+    let hills_exact = errors(&hills_log, "moderate", true);
+    let hills = errors(&hills_log, "moderate", false);
     assert!(flat.0 < 0.015 && flat.1 < 0.03, "level ground: {flat:?}");
     assert!(
         hills_exact.0 < 0.015 && hills_exact.1 < 0.03,
