@@ -58,7 +58,9 @@ pub const SHARED_NORMAL_DEG: f32 = 1.0;
 /// among its points, so a track on a plane is two constraints instead of four at the same
 /// turning. On the bench's fixed work that is 16 % fewer instructions than two points;
 /// with the predictor's fifth substep (which it pays for) the evaluation's end error is
-/// 3.75 cm mean, 6.60 cm p95, against 3.71 and 6.89 with two points and four substeps.
+/// 3.75 cm mean, 6.60 cm p95, against 3.71 and 6.89 with two points and four substeps
+/// (measured with a gripping track's pull-back at a fixed share per step; 3.84 and 6.52 cm
+/// since it is a rate, [`super::tracks`]).
 const MANIFOLD_POINTS: usize = 4;
 
 /// A track's subshape in a manifold of several of its spheres: each point's feature id

@@ -66,6 +66,23 @@ impl Clone for Scratch {
     }
 }
 
+/// The share of a gripping contact's slip pulled back in one step of `dt` (s): 20 % per
+/// 1/100 s, the simulated robot's step, compounded over longer steps (67 % at the
+/// predictor's 1/20 s), so that the grip holds with the same time constant (45 ms) at any
+/// step. A fixed 20 % a step held five times more loosely at 1/20 s: on the `moderate`
+/// hills, where the ground under a gripping track turns from step to step, the predictor
+/// landed 5.3 to 5.6 cm (median at 3 s, two 300 s drives) off the simulated robot, against
+/// 3.0 to 4.1 cm now. Exactly 0.2 at 1/100 s, where `1 - 0.8` would round differently.
+fn grip_pull(dt: f64) -> f64 {
+    const PULL: f64 = 0.2;
+    const STEP_S: f64 = 0.01;
+    if dt == STEP_S {
+        PULL
+    } else {
+        1.0 - (1.0 - PULL).powf(dt / STEP_S)
+    }
+}
+
 /// The sphere index of `k` along a track on one side.
 fn index(along: usize, left: bool) -> usize {
     2 * along + usize::from(!left)
@@ -266,6 +283,7 @@ impl RobotWorld {
 
     fn track_friction(&mut self, gravity: Vector, b: &mut Scratch) {
         let dt = self.params.dt_s;
+        let pull = grip_pull(dt);
         let rot = self.rotation();
         let com = na(self.bodies[self.chassis].center_of_mass());
         let forward = rot * Vector3::x();
@@ -294,8 +312,9 @@ impl RobotWorld {
                 continue;
             }
             let belt = -along * (speed * self.robot.tracks.speed_gain / len);
-            // A gripping contact's slip since it gripped is pulled back (Baumgarte, 20 % a
-            // step): the track's material under it must not move over the ground.
+            // A gripping contact's slip since it gripped is pulled back (Baumgarte, at
+            // [`grip_pull`]'s rate): the track's material under it must not move over the
+            // ground.
             let slip = match self.anchors.get(s.k).copied().flatten() {
                 Some(g) => {
                     let d = point - g.point + g.belt * dt;
@@ -316,7 +335,7 @@ impl RobotWorld {
                 lever: point - com,
                 tangents,
                 across_gain: surface.lateral,
-                belt: belt + slip * (0.2 / dt),
+                belt: belt + slip * (pull / dt),
                 limit: mu * s.impulse,
             });
             if surface.resistance > 0.0 {

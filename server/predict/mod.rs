@@ -37,7 +37,8 @@ pub struct PredictParams {
     /// Velocity solver iterations (rapier's substeps) per step. Default 5: with the
     /// tracks' loads spread determinately the turning no longer depends on the step or the
     /// substeps, a step costs much more than a substep, and the fifth brings the
-    /// evaluation's p95 end error from 7.2 to 6.6 cm (a sixth: 6.4 cm, at 8 % more cost).
+    /// evaluation's p95 end error from 7.2 to 6.6 cm (a sixth: 6.4 cm, at 8 % more cost;
+    /// measured before a gripping track's pull-back became a rate).
     pub solver_iterations: usize,
     /// The hull coming closer than this to an obstacle counts as a collision (m). Default
     /// 0: only contact does. The live predictor keeps 0.10 so that assist leaves a margin

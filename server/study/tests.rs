@@ -111,9 +111,11 @@ fn run_conditions(setup: &Setup, trials: usize) -> [(usize, u32, u32, usize, usi
 }
 
 /// The scripted operator on the built-in mission cut to 200 s, the same two courses and
-/// operators in each condition (seeds 1 and 2): with warnings, fewer collisions than
-/// without any help; with the assist, fewer collisions and fewer failures. (The issue's
-/// ten trials per condition take minutes even in release: the ignored test below.)
+/// operators in each condition (seeds 1 and 2): with the assist, fewer collisions and fewer
+/// failures than without any help. What warnings alone do is too small to show in two
+/// trials (10 collisions against baseline's 9 here, 3.1 against 3.4 a trial over ten full
+/// ones): the ten trials per condition, which take minutes even in release, are the
+/// ignored test below.
 #[test]
 fn the_scripted_operator_collides_and_fails_less_with_the_assist() {
     let [base, warn, assist] = run_conditions(&built_in(Some(200.0)), 2);
@@ -126,10 +128,10 @@ fn the_scripted_operator_collides_and_fails_less_with_the_assist() {
         assist.1 < base.1 && assist.2 < base.2,
         "assist {assist:?} vs baseline {base:?}"
     );
-    assert!(warn.1 < base.1, "warn {warn:?} vs baseline {base:?}");
-    // Everyone finds something: the first object is in view from the road.
+    // Every condition finds something: the first object is in view from the road (the
+    // warned operator of seed 1, slowed by its warnings, reaches it only at 214 s).
     for c in [base, warn, assist] {
-        assert!(c.3 >= 2, "{c:?}");
+        assert!(c.3 >= 1, "{c:?}");
     }
 }
 

@@ -235,9 +235,9 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
     );
     let stat = |when: &str, what: &str| c[when][what].as_f64().unwrap();
     assert!(c["before"]["n"].as_u64().unwrap() >= 50, "{c}");
-    // The tail the operator sees ("land within"): far smaller, and within 7 cm (on the
-    // spread loads 13.9 -> 6.4 cm; with rapier's own loads 25.7 -> 6.0 cm; 10.9 cm when the
-    // parameters the drives do not pin down were reset without a refit of the rest).
+    // The tail the operator sees ("land within"): far smaller, and within 7 cm (13.9 -> 6.3
+    // cm; with rapier's own loads 25.7 -> 6.0 cm; 10.9 cm when the parameters the drives do
+    // not pin down were reset without a refit of the rest).
     assert!(
         stat("after", "p95_3s_m") <= 0.5 * stat("before", "p95_3s_m"),
         "{c}"
@@ -246,8 +246,8 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
     // The typical 3 s error: smaller too, and under 2.5 cm. Most of what is left is the peer
     // robot's own heading-dependent turning, beyond any parameter (see the README): on the
     // spread loads the model starts nearer it than on rapier's (2.9 cm against 3.3) and
-    // ends a little farther (2.3 against 2.1 cm), so the share gained is smaller, 0.80
-    // of before (0.64 on rapier's loads), the same at 150 evaluations and at 800.
+    // ends about as far (2.2 against 2.1 cm), so the share gained is smaller, 0.76 of
+    // before (0.64 on rapier's loads).
     assert!(
         stat("after", "median_3s_m") <= 0.85 * stat("before", "median_3s_m"),
         "{c}"
@@ -264,8 +264,9 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
         "{}",
         r["params"]
     );
-    // The track separation is what the drives pin down best (0.176 +- 0.004 m on the spread
-    // loads, traded against flat ground's sideways grip, 0.63; on rapier's own loads 0.199).
+    // The track separation is what the drives pin down best (0.245 +- 0.004 m, traded
+    // against the vinyl's sideways grip, 1.65; with a gripping track's pull-back at a fixed
+    // share per step 0.176, against flat ground's 0.63; on rapier's own loads 0.199).
     let sep = &r["params"]["tracks.separation_m"];
     assert_eq!(sep["identified"], true, "{sep}");
     assert!(sep["std"].as_f64().unwrap() < 0.01, "{sep}");
@@ -422,12 +423,13 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
 }
 
 /// The predictor against the simulated robot itself (the same model, so what this measures
-/// is the predictor's shortcuts), on a 120 s calibration drive: `calibrate`'s before-figures
-/// at 3 s. At the simulator's own step the two agree within centimetres on level ground
-/// and on the `moderate` hills alike; at the live predictor's 1/20 s step they do on level
-/// ground, but on the hills it strays far more (README, "On hills the 1/20 s step costs
-/// fidelity": 7.1 / 13.0 cm median / 95th percentile). The last check keeps that known loss
-/// from growing until the step is fixed; tighten it then.
+/// is the predictor's shortcuts): `calibrate`'s before-figures at 3 s. At the simulator's
+/// own step the two agree within centimetres on level ground and on the `moderate` hills
+/// alike (a 120 s calibration drive). At the live predictor's 1/20 s step they do on level
+/// ground; on the hills, over a 300 s drive, it strays more (README, "On hills the 1/20 s
+/// step costs some fidelity": 3.0 / 9.2 cm median / 95th percentile). A gripping track's
+/// pull-back at a fixed share per step, five times looser at 1/20 s than at 1/100 s, made
+/// that 5.3 / 14.0 cm, which the last check fails.
 #[test]
 fn on_the_hills_the_live_predictors_step_strays_from_the_simulated_robot() {
     let dir = tempfile::tempdir().unwrap();
@@ -454,15 +456,23 @@ fn on_the_hills_the_live_predictors_step_strays_from_the_simulated_robot() {
     };
     let flat = errors(&flat_log, "flat", false);
     let hills_exact = errors(&hills_log, "moderate", true);
-    let hills = errors(&hills_log, "moderate", false);
     assert!(flat.0 < 0.015 && flat.1 < 0.03, "level ground: {flat:?}");
     assert!(
         hills_exact.0 < 0.015 && hills_exact.1 < 0.03,
         "hills at the simulator's step: {hills_exact:?}"
     );
-    // The known loss (several times the finer step's): no worse than today.
+    // A 120 s drive's 45 starts put its 95th percentile on two or three predictions: the
+    // live step's loss is judged over a longer drive.
+    let long = dir.path().join("long");
+    std::fs::create_dir(&long).unwrap();
+    let drive = script_with(&long, 300.0, &["--seed", "11"]);
+    let hills = errors(
+        &simulated(&long, &drive, None, "moderate"),
+        "moderate",
+        false,
+    );
     assert!(
-        hills.0 < 0.09 && hills.1 < 0.16,
+        hills.0 < 0.045 && hills.1 < 0.115,
         "hills at the live step: {hills:?}"
     );
 }
