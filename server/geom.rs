@@ -16,6 +16,23 @@ pub struct Pose {
     pub yaw: f64,
 }
 
+impl Pose {
+    /// The pose a share `f` (0 to 1) of the way from `self` to `to`: each coordinate
+    /// linearly, each angle the short way round (yaw wrapped to (-pi, pi]).
+    pub fn lerp(&self, to: &Pose, f: f64) -> Pose {
+        let mix = |a: f64, b: f64| a + (b - a) * f;
+        let turn = |a: f64, b: f64| a + wrap_angle(b - a) * f;
+        Pose {
+            x: mix(self.x, to.x),
+            y: mix(self.y, to.y),
+            z: mix(self.z, to.z),
+            roll: turn(self.roll, to.roll),
+            pitch: turn(self.pitch, to.pitch),
+            yaw: wrap_angle(turn(self.yaw, to.yaw)),
+        }
+    }
+}
+
 /// A unicycle velocity: forward speed `v` (m/s) and yaw rate `w` (rad/s).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Twist {
@@ -147,6 +164,32 @@ mod tests {
         assert!("1,2,3,4".parse::<PlanarPose>().is_err());
         assert!("1,nan,0".parse::<PlanarPose>().is_err());
         assert!("a,b".parse::<PlanarPose>().is_err());
+    }
+
+    #[test]
+    fn a_pose_between_two_goes_the_short_way_round() {
+        use std::f64::consts::PI;
+        let a = Pose {
+            x: 1.0,
+            z: 0.2,
+            yaw: PI - 0.1,
+            ..Pose::default()
+        };
+        let b = Pose {
+            x: 2.0,
+            z: 0.4,
+            yaw: -PI + 0.1,
+            ..Pose::default()
+        };
+        let m = a.lerp(&b, 0.5);
+        assert!(
+            (m.x - 1.5).abs() < 1e-12 && (m.z - 0.3).abs() < 1e-12,
+            "{m:?}"
+        );
+        // Across the +-pi seam: half way is pi, not 0.
+        assert!((wrap_angle(m.yaw - PI)).abs() < 1e-12, "{m:?}");
+        assert_eq!(a.lerp(&b, 0.0), a);
+        assert!((a.lerp(&b, 1.0).yaw - b.yaw).abs() < 1e-12);
     }
 
     #[test]

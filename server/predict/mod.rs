@@ -381,7 +381,10 @@ impl Predictor {
             pose0,
         );
         let steps = (p.horizon_s / p.dt_s).round() as usize;
-        let sample_every = ((p.sample_period_s / p.dt_s).round() as usize).max(1);
+        // The trajectory's points are every sample period, whatever the step: a step that
+        // divides the period gives its own poses, else the poses are interpolated between
+        // the two steps around each sample time.
+        let mut samples = samples::Samples::new(p.sample_period_s, pose0);
         let adrc = crate::estimate::AdrcParams::default();
         let mut held = cmd;
         let half = robot.chassis.half_extents();
@@ -408,7 +411,8 @@ impl Predictor {
             let t = k as f64 * p.dt_s;
             let pose = world.pose();
             let failure = monitor.check(t, pose, world.hull_contact());
-            if k % sample_every == 0 || failure.is_some() {
+            samples.step(t, pose, &mut trajectory);
+            if failure.is_some() && trajectory.last().map(|q| q.t) != Some(t) {
                 trajectory.push(TrajectoryPoint::at(t, pose));
             }
             if let Some(f) = failure {
@@ -712,6 +716,7 @@ fn candidate_spots(terrain: &Terrain) -> impl Iterator<Item = PlanarPose> + '_ {
 }
 
 pub mod ensemble;
+mod samples;
 
 #[cfg(test)]
 mod tests;

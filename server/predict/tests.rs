@@ -45,6 +45,38 @@ fn straight_on_flat_ground_goes_v_times_t() {
     assert!(r.trajectory.windows(2).all(|w| w[1].t > w[0].t));
 }
 
+/// The trajectory is a point every 0.1 s at any step: at 1/25 s (which does not divide
+/// 0.1 s) the points between steps are interpolated, and agree with the 1/20 s
+/// prediction's to within the steps' own difference.
+#[test]
+fn the_trajectory_is_sampled_every_period_whatever_the_step() {
+    let terrain = Arc::new(Terrain::flat("flat", 8.0, 0.1, 0.8));
+    let at_step = |hz: f64| {
+        let params = PredictParams {
+            dt_s: 1.0 / hz,
+            solver_iterations: 3,
+            ..PredictParams::default()
+        };
+        let p = Predictor::new(terrain.clone(), storm(), params).unwrap();
+        p.predict(&at(2.0, 4.0, 0.3), Twist::new(0.4, 0.3))
+    };
+    let (fine, coarse) = (at_step(25.0), at_step(20.0));
+    assert_eq!(fine.verdict, Verdict::Ok, "{:?}", fine.failure);
+    assert_eq!(fine.trajectory.len(), 31);
+    for (i, q) in fine.trajectory.iter().enumerate() {
+        assert!((q.t - i as f64 * 0.1).abs() < 1e-9, "point {i} at {}", q.t);
+    }
+    // 0.1 s lies between the steps at 0.08 and 0.12 s, 0.3 s between 0.28 and 0.32 s: the
+    // points there follow the 1/20 s prediction's closely all the same.
+    for (a, b) in fine.trajectory.iter().zip(&coarse.trajectory) {
+        assert!((a.t - b.t).abs() < 1e-9);
+        let d = ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt();
+        assert!(d < 0.03, "at {} s: {d} m apart", a.t);
+    }
+    let end = fine.trajectory.last().unwrap();
+    assert!((end.yaw - coarse.trajectory.last().unwrap().yaw).abs() < 0.05);
+}
+
 fn incline(deg: f64) -> Terrain {
     let k = deg.to_radians().tan();
     shaped(6.0, 0.6, move |x, _| x * k)
