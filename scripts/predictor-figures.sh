@@ -19,9 +19,9 @@ step() {
   local name=$1
   shift
   local t0
-  t0=$(date +%s.%N)
+  t0=$(date +%s%N)
   "$@" > "$out/$name.out" 2> "$out/$name.err"
-  echo "$name $(echo "$(date +%s.%N) - $t0" | bc) s" >> "$log"
+  echo "$name $((($(date +%s%N) - t0) / 1000000)) ms" >> "$log"
 }
 
 # Benches (criterion medians in target/criterion/*/new/estimates.json).
