@@ -141,6 +141,18 @@ impl TrajectoryPoint {
             yaw: p.yaw,
         }
     }
+
+    /// The pose at this point.
+    pub fn pose(&self) -> Pose {
+        Pose {
+            x: self.x,
+            y: self.y,
+            z: self.z,
+            roll: self.roll,
+            pitch: self.pitch,
+            yaw: self.yaw,
+        }
+    }
 }
 
 /// Why a prediction is `unknown`.
@@ -381,9 +393,7 @@ impl Predictor {
             pose0,
         );
         let steps = (p.horizon_s / p.dt_s).round() as usize;
-        // The trajectory's points are every sample period, whatever the step: a step that
-        // divides the period gives its own poses, else the poses are interpolated between
-        // the two steps around each sample time.
+        // A point every sample period, whatever the step ([`samples`]).
         let mut samples = samples::Samples::new(p.sample_period_s, pose0);
         let adrc = crate::estimate::AdrcParams::default();
         let mut held = cmd;

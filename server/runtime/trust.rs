@@ -122,13 +122,7 @@ impl History {
     fn pose_at(&self, t: f64) -> Option<Pose> {
         let k = self.samples.partition_point(|s| s.t <= t);
         let (a, b) = (self.samples.get(k.checked_sub(1)?)?, self.samples.get(k)?);
-        let f = (t - a.t) / (b.t - a.t);
-        Some(Pose {
-            x: a.pose.x + (b.pose.x - a.pose.x) * f,
-            y: a.pose.y + (b.pose.y - a.pose.y) * f,
-            yaw: a.pose.yaw + wrap_angle(b.pose.yaw - a.pose.yaw) * f,
-            ..a.pose
-        })
+        Some(a.pose.lerp(&b.pose, (t - a.t) / (b.t - a.t)))
     }
 }
 
@@ -154,21 +148,10 @@ fn along(trajectory: &[TrajectoryPoint], t: f64) -> Option<Pose> {
     let k = trajectory.partition_point(|p| p.t <= t + 1e-9);
     let a = trajectory.get(k.checked_sub(1)?)?;
     if (a.t - t).abs() < 1e-6 {
-        return Some(Pose {
-            x: a.x,
-            y: a.y,
-            yaw: a.yaw,
-            ..Pose::default()
-        });
+        return Some(a.pose());
     }
     let b = trajectory.get(k)?;
-    let f = (t - a.t) / (b.t - a.t);
-    Some(Pose {
-        x: a.x + (b.x - a.x) * f,
-        y: a.y + (b.y - a.y) * f,
-        yaw: a.yaw + wrap_angle(b.yaw - a.yaw) * f,
-        ..Pose::default()
-    })
+    Some(a.pose().lerp(&b.pose(), (t - a.t) / (b.t - a.t)))
 }
 
 /// The outcome of comparing one prediction.
