@@ -276,6 +276,7 @@ pub async fn run_with_pad(
                 .with_context(|| format!("cannot record to {}", config.record.dir.display()));
         }
     }
+    let dashboards = api::sockets::OpenSockets::default();
     let state = ApiState::from(ApiParts {
         bridge: bridge_name,
         robot_port,
@@ -295,6 +296,7 @@ pub async fn run_with_pad(
         deadman_ms: config.control.deadman.as_millis() as u64,
         started,
         shutdown: stop_rx.clone(),
+        sockets: dashboards.clone(),
         token_on_loopback: config.token_on_loopback,
         viewers_without_token: config.viewers_without_token,
         pad_status,
@@ -359,6 +361,17 @@ pub async fn run_with_pad(
     }
     if let Some(t) = foxglove_task {
         let _ = t.await;
+    }
+    // The dashboards got our close when the shutdown fired: wait (bounded) for their
+    // answers, so no socket is dropped with the process.
+    let open = dashboards
+        .all_closed(crate::bridge::farewell::CLOSE_BOUND)
+        .await;
+    if open > 0 {
+        tracing::info!(
+            open,
+            "dashboards that did not answer our close in time were dropped"
+        );
     }
     // Websocket sessions may still hold handles to the planner: tell it to stop.
     let _ = tokio::task::spawn_blocking(move || {

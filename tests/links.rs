@@ -447,6 +447,8 @@ impl WsRobot {
         let task = tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
             let (mut x, mut v, mut t) = (1.0f64, 0.0f64, 0.0f64);
+            // The `seq` of the command it applies, echoed in its telemetry.
+            let mut seq = 0u64;
             // Once sending fails (the server is closing) it still reads to the end: the last
             // word the server wrote must be heard.
             let mut sending = true;
@@ -455,7 +457,7 @@ impl WsRobot {
                     _ = tick.tick(), if sending => {
                         t += 1.0 / hz;
                         x += v / hz;
-                        let m = json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": v, "w": 0.0}});
+                        let m = json!({"type": "telemetry", "t": t, "pose": {"x": x, "y": 1.0, "yaw": 0.0}, "twist": {"v": v, "w": 0.0}, "cmd_seq": seq});
                         sending = ws.send(Message::Text(m.to_string().into())).await.is_ok();
                     }
                     m = ws.next() => match m {
@@ -464,6 +466,7 @@ impl WsRobot {
                             match m["type"].as_str() {
                                 Some("cmd") => {
                                     v = m["v"].as_f64().unwrap();
+                                    seq = m["seq"].as_u64().unwrap();
                                     log.lock().unwrap().push((Instant::now(), v, m["w"].as_f64().unwrap()));
                                 }
                                 Some("ping") => {
@@ -529,66 +532,131 @@ async fn robot_ws_commands_go_at_50_hz_whatever_the_telemetry_rate() {
     server.stop().await.unwrap();
 }
 
-/// Drives a `serve` process until the robot side has the command, then signals it while the
-/// operator still holds the command: the process exits 0 and the last word the robot got
-/// is a stop.
-async fn stopped_by_signal(kind: &str, round: usize, signal: &str) {
+/// Drives a `serve` process whose robot side is `delay` away (each way, through the proxy)
+/// and streams odometry or telemetry at 50 Hz, until the robot side has the command; then
+/// signals it while the operator still drives. The process exits 0, the last word the robot
+/// got is a stop, and the log says how the stop was confirmed. With `hung`, the proxy holds
+/// every byte from just before the signal (a peer that never answers the close): the
+/// shutdown still ends within its bound and the log says the stop may not have arrived.
+async fn stopped_by_signal(kind: &str, delay: Duration, signal: &str, hung: bool) {
     let relay;
     let robot;
-    let (serve, log): (ServeProcess, CmdLog) = if kind == "rosbridge" {
+    let (serve, server_log) = if kind == "rosbridge" {
         relay = Relay::start(ros_robot()).await;
-        let serve = ServeProcess::start(&format!("rosbridge://{}", relay.addr));
-        let log = relay.cmd_vel.clone();
-        (serve, log)
+        let proxy = Proxy::start(relay.addr, delay).await;
+        let (serve, server_log) = ServeProcess::logged(&format!("rosbridge://{}", proxy.addr));
+        ((serve, proxy, relay.cmd_vel.clone()), server_log)
     } else {
-        let serve = ServeProcess::start("robot-ws");
-        robot = WsRobot::connect(serve.addr, 50.0).await;
-        let log = robot.cmds.clone();
-        (serve, log)
+        let (serve, server_log) = ServeProcess::logged("robot-ws");
+        let proxy = Proxy::start(serve.addr, delay).await;
+        robot = WsRobot::connect(proxy.addr, 50.0).await;
+        ((serve, proxy, robot.cmds.clone()), server_log)
     };
+    let (serve, proxy, log) = serve;
+    let what = format!("{kind} {} ms SIG{signal}", delay.as_millis());
     let cmds = || log.lock().unwrap().clone();
     let mut c = Client::connect_addr(serve.addr).await;
     c.live_telemetry().await;
     c.take_control().await;
     let mut seq = 0;
-    hold(
-        &mut c,
-        (0.25, 0.0),
-        &mut seq,
-        5 * S,
-        "the robot side driving",
-        |_| cmds().last().is_some_and(|&(_, v, _)| v == 0.25),
-    )
+    hold(&mut c, (0.25, 0.0), &mut seq, 5 * S, &what, |_| {
+        cmds().last().is_some_and(|&(_, v, _)| v == 0.25)
+    })
     .await;
+    // The operator keeps driving, and reading (so the dashboard answers the server's close),
+    // until the server closes the socket.
+    let operator = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    seq += 1;
+                    let m = json!({"type": "cmd", "v": 0.25, "w": 0.0, "seq": seq});
+                    let _ = c.ws.send(Message::Text(m.to_string().into())).await;
+                }
+                m = c.ws.next() => if !matches!(m, Some(Ok(_))) { break },
+            }
+        }
+    });
+    if hung {
+        proxy.stall(true);
+    }
+    let signalled = Instant::now();
     let status = serve.signal(signal).await;
-    assert!(
-        status.success(),
-        "{kind} round {round} SIG{signal}: {status}"
-    );
+    let took = signalled.elapsed();
+    let server_log = server_log.join().unwrap();
+    operator.abort();
+    assert!(status.success(), "{what}: {status}\n{server_log}");
+    if hung {
+        assert!(
+            server_log.contains("the stop may not have arrived")
+                && server_log.contains("did not close cleanly within 500 ms"),
+            "{what}, hung peer: {server_log}"
+        );
+        assert!(
+            took < 3 * S,
+            "{what}, hung peer: exit {took:?} after the signal"
+        );
+        return;
+    }
     let last = cmds().last().copied().unwrap();
     assert_eq!(
         (last.1, last.2),
         (0.0, 0.0),
-        "{kind} round {round} SIG{signal}: the last command the robot got"
+        "{what}: the last command the robot got\n{server_log}"
+    );
+    let said = if kind == "rosbridge" {
+        "the stop was delivered (the peer closed the link cleanly)"
+    } else {
+        "the stop was delivered (acknowledged by the robot)"
+    };
+    assert!(server_log.contains(said), "{what}: {server_log}");
+    assert!(
+        !server_log.contains("WARN"),
+        "{what}: nothing to warn about: {server_log}"
     );
 }
 
-/// SIGTERM and Ctrl-C (SIGINT) of a driving server, 20 times each: the robot's last
-/// command is a stop and the process exits 0 (rosbridge).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sigterm_and_ctrl_c_of_a_driving_server_stop_a_ros_robot_20_times_each() {
-    for round in 0..20 {
-        stopped_by_signal("rosbridge", round, "TERM").await;
-        stopped_by_signal("rosbridge", round, "INT").await;
+/// 50 SIGTERMs and 50 SIGINTs of a driving server, each through 10 and 50 ms each way
+/// (half and half), two at a time: the robot's last command is a stop every time.
+async fn signals_stop_the_robot_every_time(kind: &'static str) {
+    let mut runs = Vec::new();
+    for round in 0..50u64 {
+        for signal in ["TERM", "INT"] {
+            runs.push((
+                Duration::from_millis(if round % 2 == 0 { 10 } else { 50 }),
+                signal,
+            ));
+        }
+    }
+    for pair in runs.chunks(2) {
+        let both = pair
+            .iter()
+            .map(|&(delay, signal)| stopped_by_signal(kind, delay, signal, false));
+        futures_util::future::join_all(both).await;
     }
 }
 
-/// The same over robot-ws.
+/// SIGTERM and Ctrl-C (SIGINT) of a driving server, 50 times each, over a delaying network:
+/// the last command the ROS robot got is a stop, and the log says rosbridge closed cleanly.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sigterm_and_ctrl_c_of_a_driving_server_stop_a_robot_ws_robot_20_times_each() {
-    for round in 0..20 {
-        stopped_by_signal("robot-ws", round, "TERM").await;
-        stopped_by_signal("robot-ws", round, "INT").await;
+async fn sigterm_and_ctrl_c_of_a_driving_server_stop_a_ros_robot_50_times_each() {
+    signals_stop_the_robot_every_time("rosbridge").await;
+}
+
+/// The same over robot-ws: the agent acknowledges the last stop (telemetry showing it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_and_ctrl_c_of_a_driving_server_stop_a_robot_ws_robot_50_times_each() {
+    signals_stop_the_robot_every_time("robot-ws").await;
+}
+
+/// A peer that never answers the close (every byte held from just before the signal):
+/// the shutdown still ends within its bound, and the log warns that the stop may not have
+/// arrived, for both links.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_peer_that_never_answers_the_close_bounds_the_shutdown_and_is_warned_about() {
+    for kind in ["rosbridge", "robot-ws"] {
+        stopped_by_signal(kind, Duration::from_millis(10), "TERM", true).await;
     }
 }
 

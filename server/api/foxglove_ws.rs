@@ -67,6 +67,8 @@ struct Hub {
     sources: Sources,
     clients: Arc<AtomicUsize>,
     shutdown: watch::Receiver<bool>,
+    /// Open sockets: shutdown waits (bounded) for each to close like a protocol.
+    sockets: super::sockets::OpenSockets,
 }
 
 /// Serves the protocol on `listener` until `shutdown`.
@@ -86,7 +88,9 @@ pub async fn serve(
         sources,
         clients: Arc::new(AtomicUsize::new(0)),
         shutdown: shutdown.clone(),
+        sockets: Default::default(),
     };
+    let sockets = hub.sockets.clone();
     let app = axum::Router::new()
         .route("/", axum::routing::get(upgrade))
         .with_state(hub);
@@ -97,6 +101,13 @@ pub async fn serve(
         })
         .await;
     tap.abort();
+    // Sessions got our close when the shutdown fired; their answers end them.
+    let open = sockets
+        .all_closed(crate::bridge::farewell::CLOSE_BOUND)
+        .await;
+    if open > 0 {
+        tracing::warn!(open, "Foxglove clients did not answer our close in time");
+    }
     result
 }
 
@@ -118,6 +129,7 @@ async fn upgrade(ws: WebSocketUpgrade, State(hub): State<Hub>) -> Response {
             .into_response();
     }
     ws.on_upgrade(move |socket| async move {
+        let _open = hub.sockets.open();
         session(socket, &hub).await;
         hub.clients.fetch_sub(1, Ordering::SeqCst);
     })
@@ -262,7 +274,8 @@ async fn session(mut socket: WebSocket, hub: &Hub) {
                 Err(broadcast::error::RecvError::Closed) => return,
             },
             _ = async { drop(shutdown.wait_for(|s| *s).await) } => {
-                let _ = socket.send(Message::Close(None)).await;
+                // Our close, then the client's answer read: never drop it with input unread.
+                crate::bridge::farewell::farewell(&mut socket, None, |_| false).await;
                 return;
             }
         }

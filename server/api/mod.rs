@@ -7,6 +7,7 @@ pub mod fanout;
 pub mod foxglove_ws;
 pub mod handle;
 pub mod recording;
+pub mod sockets;
 pub(crate) mod ws;
 
 use crate::predict::{PredictParams, Predictor, StartState};
@@ -86,6 +87,8 @@ pub struct ApiParts {
     pub started: Instant,
     /// Fires when the server shuts down; sessions close their sockets.
     pub shutdown: watch::Receiver<bool>,
+    /// The dashboards' open sockets: shutdown waits (bounded) for them to close.
+    pub sockets: sockets::OpenSockets,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
     /// Let non-loopback clients watch without the token.

@@ -54,6 +54,8 @@ pub(super) async fn upgrade(
 }
 
 async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
+    // Counted until the socket is closed: shutdown waits for the client's answer to our close.
+    let _open = s.sockets.open();
     let me = ClientId(NEXT_CLIENT.fetch_add(1, Ordering::Relaxed));
     if let Ok(mut p) = s.peers.lock() {
         p.insert(me, peer.ip());
@@ -202,6 +204,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         }
     });
 
+    let closing = s.shutdown.clone();
     let mut heard = tokio::time::Instant::now();
     let mut lapsed = false;
     let mut dropped = crate::lograte::LogEvery::new(Duration::from_secs(10));
@@ -224,6 +227,13 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             }
         };
         let Some(msg) = msg else { break };
+        if *closing.borrow() {
+            // Shutting down: our close went; read (and discard) to the client's answer.
+            if matches!(msg, Ok(Message::Close(_)) | Err(_)) {
+                break;
+            }
+            continue;
+        }
         heard = tokio::time::Instant::now();
         if lapsed {
             lapsed = false;
@@ -269,7 +279,8 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             let m = frame(&m);
             // A client that does not read its replies does not get to block us, nor to
             // flood the log: one line, then one per 10 s with the count.
-            if out_tx.try_send(m).is_err() {
+            // (A closed outbox is a session closing: nothing to say.)
+            if let Err(mpsc::error::TrySendError::Full(_)) = out_tx.try_send(m) {
                 if let Some(n) = dropped.note(std::time::Instant::now()) {
                     tracing::warn!(client = %me, %peer, dropped = n, "dashboard is not reading its replies; replies dropped");
                 }

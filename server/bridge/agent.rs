@@ -86,9 +86,14 @@ pub async fn run(
                 }
                 m = ws.next() => match m {
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<ToRobot>(&t) {
-                        Ok(ToRobot::Cmd { v, w, seq, .. }) => {
+                        Ok(ToRobot::Cmd { v, w, seq, last, .. }) => {
                             heard = Instant::now();
                             commands.send_replace(RobotCommand { twist: Twist::new(v, w), issued: heard, seq, active: true });
+                            if last {
+                                // The server's last word: say it was heard (and applied).
+                                let ack = serde_json::to_string(&FromRobot::StopAck { seq }).unwrap_or_default();
+                                let _ = sent(ws.send(Message::Text(ack.into()))).await;
+                            }
                         }
                         Ok(ToRobot::Ping { id }) => {
                             heard = Instant::now();
@@ -98,13 +103,24 @@ pub async fn run(
                         Ok(ToRobot::Error { code, message }) => tracing::warn!(%code, %message, "the server could not read a message"),
                         Err(e) => tracing::warn!(error = %e, "unreadable message from the server"),
                     },
-                    Some(Ok(Message::Close(_))) | None => break "the server closed the link",
+                    Some(Ok(Message::Close(_))) => {
+                        // Read on to the end: that sends our answer to the close, and the
+                        // server ends the connection, not us with its bytes unread.
+                        commands.send_replace(RobotCommand::stop());
+                        let _ = tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
+                            while let Some(Ok(_)) = ws.next().await {}
+                        }).await;
+                        break "the server closed the link";
+                    }
+                    None => break "the server closed the link",
                     Some(Err(_)) => break "the link failed",
                     Some(Ok(_)) => {}
                 },
                 _ = &mut shutdown => {
                     commands.send_replace(RobotCommand::stop());
-                    let _ = tokio::time::timeout(std::time::Duration::from_millis(100), ws.close(None)).await;
+                    // Close like a protocol: our close, then the server's answer read.
+                    let end = super::farewell::farewell(&mut ws, None, |_| false).await;
+                    tracing::info!(?end, "link to the server closed; robot stopped");
                     return Ok(());
                 }
             }

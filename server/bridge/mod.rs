@@ -7,6 +7,7 @@
 
 pub mod agent;
 mod checks;
+pub mod farewell;
 mod link;
 pub mod robot_ws;
 pub mod ros_scan;
@@ -48,11 +49,9 @@ pub const PING_PERIOD: std::time::Duration = std::time::Duration::from_millis(20
 pub const LIVENESS: std::time::Duration = std::time::Duration::from_secs(1);
 /// A connection attempt runs to completion or to this timeout; nothing else cancels it.
 pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
-/// How long shutdown waits for a link to write its last stop.
-pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
-/// At shutdown, how long a link reads on after its close for the peer's answer (within the
-/// grace): a socket closed with unread bytes is reset, and a reset can discard the stop.
-pub const CLOSE_DRAIN: std::time::Duration = std::time::Duration::from_millis(300);
+/// How long shutdown waits for a link's farewell (its last stops and its close, at most
+/// [`farewell::FAREWELL_MAX`]), with room for the sends' own timeouts.
+pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(1000);
 /// A connected link that has heard nothing of what it subscribed (odometry, telemetry) for
 /// this long says so: a wrong topic, a robot driver that is not running.
 pub const NO_DATA_AFTER: std::time::Duration = std::time::Duration::from_secs(3);
@@ -285,8 +284,9 @@ pub struct BridgeLink {
 /// How a link's task ended at shutdown.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum LinkEnd {
-    /// The stop was written to the robot's socket.
-    StopWritten,
+    /// The last stops were said and the link closed: how that went (delivered, or not
+    /// confirmed: then the robot's own watchdog must stop it).
+    Stopped(farewell::Farewell),
     /// No robot was connected: there was nobody to tell.
     NoRobot,
     /// A robot was connected but the stop could not be written.

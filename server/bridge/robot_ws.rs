@@ -10,15 +10,18 @@
 //!   `track_mps`, `cmd_seq`, `imu`, `battery` may be left out; `imu` and `battery` are
 //!   passed on as sent, a value that is not an object as `{"value": ...}`.
 //! - `{"type": "pong", "id": n}` answering each ping at once.
+//! - optional `{"type": "stop_ack", "seq": n}`: the server's last stop (`"last": true`) was
+//!   applied (telemetry whose `cmd_seq` is that stop's says the same).
 //! - a binary frame: one JPEG image from its camera, or one depth image (starting with
 //!   `TSD1`: [`crate::mapping::depth::DepthFrame::encode`] gives the layout) from its depth
 //!   camera, which the live map (`serve --map live`) fuses.
 //!
 //! Server to robot:
 //! - `{"type": "cmd", "v": m/s, "w": rad/s, "seq": n, "sent": s}` at 50 Hz, a new command
-//!   at once (`sent` is the server's clock); the first message after connecting is a stop,
-//!   and so is the last at shutdown. The robot must stop on its own when no command came
-//!   for 500 ms.
+//!   at once (`sent` is the server's clock); the first message after connecting is a stop.
+//!   At shutdown the last words are a stop with a new `seq` and `"last": true`, three times
+//!   over 100 ms, then the close ([`super::farewell`]). The robot must stop on its own when
+//!   no command came for 500 ms.
 //! - `{"type": "ping", "id": n}` five times a second (the round trip is measured from it).
 //! - `{"type": "error", "code", "message"}` about a frame it could not read; the link stays.
 //!
@@ -152,15 +155,34 @@ pub enum FromRobot {
         #[serde(default)]
         robot: Option<String>,
     },
+    /// Optional: the robot applied the server's last stop (`seq` of that `cmd`). Telemetry
+    /// whose `cmd_seq` is that stop's acknowledges it too.
+    StopAck {
+        seq: u64,
+    },
 }
 
 /// Messages the server sends the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ToRobot {
-    Cmd { v: f64, w: f64, seq: u64, sent: f64 },
-    Ping { id: u64 },
-    Error { code: String, message: String },
+    Cmd {
+        v: f64,
+        w: f64,
+        seq: u64,
+        sent: f64,
+        /// The server is shutting down: this stop is its last word (said three times). An
+        /// agent may answer `stop_ack` with its `seq`.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        last: bool,
+    },
+    Ping {
+        id: u64,
+    },
+    Error {
+        code: String,
+        message: String,
+    },
 }
 
 /// Where `/robot` hands a connecting robot's socket to the bridge. One robot at a time:
@@ -276,7 +298,6 @@ async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super:
         drop(claim);
         match end {
             Ended::Shutdown(end) => {
-                tracing::info!(?end, "robot-ws link closed at shutdown");
                 return end;
             }
             Ended::Lost(why) => {
@@ -331,14 +352,16 @@ async fn serve(
     plausible: &super::Plausibility,
 ) -> Ended {
     let sent = |started: Instant| started.elapsed().as_secs_f64();
-    let cmd = |twist: crate::geom::Twist, seq: u64| {
-        text(&ToRobot::Cmd {
-            v: twist.v,
-            w: twist.w,
-            seq,
-            sent: sent(started),
-        })
+    let cmd_msg = |twist: crate::geom::Twist, seq: u64, last: bool| ToRobot::Cmd {
+        v: twist.v,
+        w: twist.w,
+        seq,
+        sent: sent(started),
+        last,
     };
+    let cmd = |twist: crate::geom::Twist, seq: u64| text(&cmd_msg(twist, seq, false));
+    // The highest `seq` sent: the last stop gets a new one, so its acknowledgement is its own.
+    let mut top_seq = 0u64;
     // A robot that comes back gets a stop before anything else.
     if let Err(e) = send(&mut socket, cmd(crate::geom::Twist::ZERO, 0)).await {
         return Ended::Lost(format!("could not send the first stop: {e}"));
@@ -361,29 +384,30 @@ async fn serve(
         tokio::select! {
             r = commands.changed() => {
                 if r.is_err() {
-                    let end = match send(&mut socket, cmd(crate::geom::Twist::ZERO, 0)).await {
-                        Ok(()) => super::LinkEnd::StopWritten,
-                        Err(e) => super::LinkEnd::Failed(e),
+                    // The last words: stops with a seq of their own, then the close, read
+                    // to the robot's answer (bytes left unread at exit make the kernel
+                    // reset the connection, and a reset can discard the stop still waiting
+                    // in the robot's receive buffer).
+                    let seq = top_seq + 1;
+                    let stop = serde_json::to_string(&cmd_msg(crate::geom::Twist::ZERO, seq, true)).unwrap_or_default();
+                    let acks = |t: &str| match serde_json::from_str::<FromRobot>(t) {
+                        Ok(FromRobot::StopAck { seq: s }) => s == seq,
+                        Ok(FromRobot::Telemetry(w)) => w.cmd_seq == seq,
+                        _ => false,
                     };
-                    let _ = tokio::time::timeout(Duration::from_millis(100), socket.send(Message::Close(None))).await;
-                    // Read until the robot answers the close: bytes left unread at exit make
-                    // the kernel reset the connection, and a reset can discard the stop still
-                    // waiting in the robot's receive buffer.
-                    let _ = tokio::time::timeout(super::CLOSE_DRAIN, async {
-                        while let Some(Ok(m)) = socket.recv().await {
-                            if matches!(m, Message::Close(_)) { break; }
-                        }
-                    }).await;
-                    return Ended::Shutdown(end);
+                    let end = super::farewell::farewell(&mut socket, Some(&stop), acks).await;
+                    return Ended::Shutdown(super::LinkEnd::Stopped(end));
                 }
                 let c = *commands.borrow_and_update();
                 if let Some(t) = pacer.on_change(&c, Instant::now()) {
+                    top_seq = top_seq.max(c.seq);
                     if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
                 }
             }
             _ = tokio::time::sleep_until(due.into()) => {
                 let c = *commands.borrow();
                 if let Some(t) = pacer.on_tick(&c, Instant::now()) {
+                    top_seq = top_seq.max(c.seq);
                     if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
                 }
             }
@@ -465,11 +489,12 @@ async fn serve(
                         Ok(FromRobot::Hello { robot }) => {
                             tracing::info!(robot = ?robot.as_deref().unwrap_or("?"), "robot says hello");
                         }
+                        Ok(FromRobot::StopAck { .. }) => {}
                         Err(e) => {
                             bad += 1;
                             if say(bad) {
                                 tracing::warn!(error = ?e.to_string(), bad, "robot-ws: unreadable message from the robot");
-                                let e = ToRobot::Error { code: "bad_message".into(), message: format!("{e} (expected telemetry, pong or hello; see the README's robot protocol)") };
+                                let e = ToRobot::Error { code: "bad_message".into(), message: format!("{e} (expected telemetry, pong, hello or stop_ack; see the README's robot protocol)") };
                                 if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
                             }
                         }
@@ -512,9 +537,16 @@ mod tests {
             w: 0.0,
             seq: 3,
             sent: 1.0,
+            last: false,
         })
         .unwrap();
         assert_eq!(cmd["type"], "cmd");
         assert_eq!(cmd["seq"], 3);
+        assert!(
+            cmd.get("last").is_none(),
+            "an ordinary command is as it was"
+        );
+        let m: FromRobot = serde_json::from_str(r#"{"type": "stop_ack", "seq": 8}"#).unwrap();
+        assert_eq!(m, FromRobot::StopAck { seq: 8 });
     }
 }

@@ -325,19 +325,13 @@ async fn run(
             tokio::select! {
                 r = commands.changed() => {
                     if r.is_err() {
-                        // Shutdown: the last word is a stop, written before we return.
-                        let end = match send(&mut ws, &publish_twist(&p.cmd_topic, Twist::ZERO)).await {
-                            Ok(()) => super::LinkEnd::StopWritten,
-                            Err(e) => super::LinkEnd::Failed(e.to_string()),
-                        };
-                        let _ = tokio::time::timeout(Duration::from_millis(100), ws.close(None)).await;
-                        // Read to rosbridge's close reply: unread bytes at exit would reset
-                        // the connection, which can discard the stop on the other side.
-                        let _ = tokio::time::timeout(super::CLOSE_DRAIN, async {
-                            while let Some(Ok(_)) = ws.next().await {}
-                        }).await;
+                        // Shutdown: the last words are stops, then the close, read to
+                        // rosbridge's answer (unread bytes at exit would reset the
+                        // connection, which can discard the stop on the other side).
+                        let stop = publish_twist(&p.cmd_topic, Twist::ZERO).to_string();
+                        let end = super::farewell::farewell(&mut ws, Some(&stop), |_| false).await;
                         health.send_modify(super::LinkHealth::down);
-                        return end;
+                        return super::LinkEnd::Stopped(end);
                     }
                     let c = *commands.borrow_and_update();
                     if let Some(t) = pacer.on_change(&c, Instant::now()) {

@@ -254,20 +254,32 @@ pub fn spawn(
         match link_task {
             None => tracing::info!("control loop stopped; robot commanded to stop"),
             Some(t) => match tokio::time::timeout(crate::bridge::SHUTDOWN_GRACE, t).await {
-                Ok(Ok(crate::bridge::LinkEnd::StopWritten)) => {
-                    tracing::info!("control loop stopped; the stop was written to the robot")
+                Ok(Ok(crate::bridge::LinkEnd::Stopped(end))) => {
+                    use crate::bridge::farewell::Farewell;
+                    match end {
+                        Farewell::Acknowledged => tracing::info!(
+                            "control loop stopped; the stop was delivered (acknowledged by the robot)"
+                        ),
+                        Farewell::ClosedCleanly => tracing::info!(
+                            "control loop stopped; the stop was delivered (the peer closed the link cleanly)"
+                        ),
+                        Farewell::Unconfirmed(why) => tracing::warn!(
+                            reason = %why,
+                            "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
+                        ),
+                    }
                 }
                 Ok(Ok(crate::bridge::LinkEnd::NoRobot)) => {
                     tracing::info!("control loop stopped; no robot was connected")
                 }
-                Ok(Ok(crate::bridge::LinkEnd::Failed(e))) => tracing::error!(
-                    error = %e,
-                    "control loop stopped; the last stop could not be written: the robot stops by its own watchdog"
+                Ok(Ok(crate::bridge::LinkEnd::Failed(e))) => tracing::warn!(
+                    reason = %e,
+                    "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
                 ),
                 Ok(Err(e)) => tracing::error!(error = %e, "the robot link's task failed at shutdown"),
-                Err(_) => tracing::error!(
+                Err(_) => tracing::warn!(
                     grace_ms = crate::bridge::SHUTDOWN_GRACE.as_millis() as u64,
-                    "the robot link did not write its last stop in time: the robot stops by its own watchdog"
+                    "control loop stopped; the stop may not have arrived: the link did not end in time; the robot's own watchdog must stop it"
                 ),
             },
         }

@@ -65,7 +65,11 @@ impl ServeProcess {
                 "127.0.0.1:0",
                 "--no-gamepad",
             ])
+            // One future per command: these tests are about the process, and several of
+            // them may run at once on two cores.
             .args([
+                "--ensemble",
+                "1",
                 "--terrain-model",
                 "off",
                 "--token",
