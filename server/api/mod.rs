@@ -207,8 +207,36 @@ async fn static_file(Path(file): Path<String>) -> Response {
     serve_embedded(&file)
 }
 
+/// The dashboard's file at `path`: embedded in the binary, or, with `TRACKSIGHT_WEB_DIR`
+/// set (a checkout's `web/`), read from there at each request, so a change to the page
+/// shows on a reload without a rebuild. A path that leaves the folder is not a file.
+fn web_file(path: &str) -> Option<std::borrow::Cow<'static, [u8]>> {
+    web_file_in(std::env::var_os("TRACKSIGHT_WEB_DIR").as_deref(), path)
+}
+
+fn web_file_in(
+    dir: Option<&std::ffi::OsStr>,
+    path: &str,
+) -> Option<std::borrow::Cow<'static, [u8]>> {
+    match dir {
+        None => WEB.get_file(path).map(|f| f.contents().into()),
+        Some(dir) => {
+            let rel = std::path::Path::new(path);
+            let inside = rel
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+            if !inside {
+                return None;
+            }
+            std::fs::read(std::path::Path::new(&dir).join(rel))
+                .ok()
+                .map(Into::into)
+        }
+    }
+}
+
 pub(crate) fn serve_embedded(path: &str) -> Response {
-    let Some(f) = WEB.get_file(path) else {
+    let Some(contents) = web_file(path) else {
         return ApiError {
             status: StatusCode::NOT_FOUND,
             code: "not_found",
@@ -231,7 +259,7 @@ pub(crate) fn serve_embedded(path: &str) -> Response {
             (header::CONTENT_TYPE, HeaderValue::from_static(mime)),
             (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
         ],
-        f.contents(),
+        contents,
     )
         .into_response()
 }
@@ -563,4 +591,24 @@ pub fn terrain_document(t: &Terrain) -> serde_json::Value {
         "obstacles": t.obstacles,
         "start": t.start,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_dashboard_is_read_from_a_web_dir_when_one_is_named_and_never_outside_it() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("app.js"), "// edited").unwrap();
+        let web = Some(dir.path().as_os_str());
+        assert_eq!(
+            super::web_file_in(web, "app.js").as_deref(),
+            Some(&b"// edited"[..])
+        );
+        assert!(super::web_file_in(web, "../etc/passwd").is_none());
+        assert!(super::web_file_in(web, "/etc/passwd").is_none());
+        assert!(super::web_file_in(web, "missing.js").is_none());
+        // Without one: the embedded page.
+        let embedded = super::web_file_in(None, "index.html").unwrap();
+        assert!(std::str::from_utf8(&embedded).unwrap().contains("<html"));
+    }
 }
