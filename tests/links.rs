@@ -660,6 +660,48 @@ async fn a_peer_that_never_answers_the_close_bounds_the_shutdown_and_is_warned_a
     }
 }
 
+/// The reference agent (`tracksight sim-robot`, 10 ms away) acknowledges the server's last
+/// stop: a driving server's SIGTERM logs the stop as acknowledged, and the agent, left
+/// without a server, stops and exits 0 on its own SIGTERM.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_sim_robot_agent_acknowledges_the_servers_last_stop() {
+    let (serve, server_log) = ServeProcess::logged("robot-ws");
+    let proxy = Proxy::start(serve.addr, Duration::from_millis(10)).await;
+    let mut agent = crate::util::process::sim_robot(proxy.addr, TOKEN);
+    let mut c = Client::connect_addr(serve.addr).await;
+    let x0 = c.live_telemetry().await["pose"]["x"].as_f64().unwrap();
+    c.take_control().await;
+    let mut seq = 0;
+    hold(
+        &mut c,
+        (0.3, 0.0),
+        &mut seq,
+        5 * S,
+        "the robot moving",
+        |m| m["type"] == "telemetry" && m["pose"]["x"].as_f64().unwrap() > x0 + 0.1,
+    )
+    .await;
+    let reader = tokio::spawn(async move { while let Some(Ok(_)) = c.ws.next().await {} });
+    assert!(serve.signal("TERM").await.success());
+    let server_log = server_log.join().unwrap();
+    reader.abort();
+    assert!(
+        server_log.contains("the stop was delivered (acknowledged by the robot)"),
+        "{server_log}"
+    );
+    let pid = agent.id().to_string();
+    assert!(std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = tokio::task::spawn_blocking(move || agent.wait())
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(status.success(), "the agent's exit: {status}");
+}
+
 /// `/api/health` polled while the robot is out of reach answers 503 each time but logs the
 /// change of state once, at `warn`: a degraded robot is not a server error.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
