@@ -175,6 +175,12 @@ fn a_live_prediction_on_the_wire() {
             time_to_failure: Some(1.5),
             probability: Some(0.25),
         },
+        call: crate::runtime::verdict::Call::plain(&Alert {
+            level: 0.5,
+            kind: Some(Verdict::Tipover),
+            time_to_failure: Some(1.5),
+            probability: Some(0.25),
+        }),
         ensemble: Some(crate::predict::ensemble::Ensemble {
             n: 32,
             requested: 32,

@@ -25,6 +25,7 @@ mod tests;
 pub mod traversability;
 pub mod trust;
 pub mod types;
+pub mod verdict;
 
 pub use self::core::{Core, Request};
 pub use auto::Planning;

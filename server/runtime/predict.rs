@@ -141,7 +141,12 @@ pub struct LivePrediction {
     pub state_seq: u64,
     #[serde(flatten)]
     pub prediction: Prediction,
+    /// The alert of the moment: from [`Self::call`]'s verdict (the banner, the rumble).
     pub alert: Alert,
+    /// The one verdict of the moment ([`super::verdict`]): what the Prediction card, the
+    /// map's path and banner and the rumble show; `verdict` and `failure` above are the
+    /// nominal future's alone.
+    pub call: super::verdict::Call,
     /// The held command's futures: how many fail, and where they go. Null with an
     /// ensemble of one.
     pub ensemble: Option<Ensemble>,
@@ -188,6 +193,7 @@ impl LivePrediction {
             state_seq: st.seq,
             prediction: j.prediction,
             ensemble: j.ensemble,
+            call: super::verdict::Call::plain(&j.alert),
             alert: j.alert,
             suggestion: j.suggestion,
             assist: j.assist,
@@ -207,6 +213,7 @@ impl LivePrediction {
             robot_t,
             state_seq: 1,
             alert: Alert::from_prediction(&prediction),
+            call: super::verdict::Call::plain(&Alert::from_prediction(&prediction)),
             prediction,
             ensemble: None,
             suggestion: None,
@@ -622,6 +629,7 @@ pub fn spawn(
         let mut idle_done = false;
         let mut last_compute_ms = 0.0;
         let mut cycles = CycleTimes::default();
+        let mut caller = super::verdict::Caller::default();
         loop {
             let cmd_changed = tokio::select! {
                 _ = tick.tick() => false,
@@ -639,9 +647,11 @@ pub fn spawn(
                 if tx.borrow().is_some() {
                     tx.send_replace(None);
                 }
+                caller.withdraw();
                 last_cmd = None;
                 continue;
             }
+            caller.observe(st.t, &st.pose);
             // The operator's own command is judged, also in assist mode, so that the
             // suggestion does not chase its own blend.
             let cmd = st.cmd_operator;
@@ -709,9 +719,13 @@ pub fn spawn(
                     e.widen_by_model([s.p95_1s_m, s.p95_2s_m, s.p95_3s_m]);
                 }
             }
-            tx.send_replace(Some(Arc::new(LivePrediction::judged(
-                &st, judged, start, lead, trust_now,
-            ))));
+            // One verdict of the moment, from this cycle's alert and the ones before.
+            let stuck_window_s = predictor.params().stuck_window_s;
+            let (alert, call) = caller.call(st.t, judged.alert, cmd, stuck_window_s);
+            judged.alert = alert;
+            let mut live = LivePrediction::judged(&st, judged, start, lead, trust_now);
+            live.call = call;
+            tx.send_replace(Some(Arc::new(live)));
         }
     })
 }

@@ -361,6 +361,12 @@ fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> {
             time_to_failure: Some(1.0),
             probability: None,
         },
+        call: crate::runtime::verdict::Call::plain(&Alert {
+            level: 0.6,
+            kind: Some(Verdict::Tipover),
+            time_to_failure: Some(1.0),
+            probability: None,
+        }),
         ensemble: None,
         suggestion: Some(p(Twist::ZERO)),
         assist: Some(assist),

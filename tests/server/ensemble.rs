@@ -82,3 +82,74 @@ async fn predictions_carry_the_futures_and_how_many_fail() {
     assert_eq!(p["ensemble"], Value::Null);
     server.stop().await.unwrap();
 }
+
+/// One verdict per moment, on the wire: driving into the road barrier and then pressing
+/// against it, every prediction's `call` and the alert sent with it agree (the banner and
+/// the rumble show what the card and the map show), and a failure once called is never
+/// followed by `ok` within a second of safe futures.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_card_the_banner_and_the_rumble_share_one_verdict_with_hysteresis() {
+    let server = Server::start(ServeArgs {
+        ensemble: Some(8),
+        ..facing_barrier(6.3)
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.take_control().await;
+    let mut seq = 0;
+    // (server time, call's verdict, clearing) per prediction, and the alert that follows it.
+    let mut calls: Vec<(f64, String, bool)> = Vec::new();
+    let mut pending: Option<Value> = None;
+    let mut pairs = 0;
+    let from = std::time::Instant::now();
+    crate::util::hold(
+        &mut c,
+        (0.3, 0.0),
+        &mut seq,
+        30 * S,
+        "6 s against the barrier",
+        |m| {
+            if m["type"] == "prediction" && m["call"].is_object() {
+                pending = Some(m.clone());
+            } else if m["type"] == "alert" {
+                if let Some(p) = pending.take() {
+                    let call = &p["call"];
+                    let verdict = call["verdict"].as_str().unwrap().to_string();
+                    let failing = !matches!(verdict.as_str(), "ok" | "unknown");
+                    assert_eq!(m["level"].as_f64().unwrap() > 0.0, failing, "{p}\n{m}");
+                    if failing {
+                        assert_eq!(m["kind"].as_str(), Some(verdict.as_str()), "{p}\n{m}");
+                        assert_eq!(m["time_to_failure"], call["time_to_failure"], "{m}");
+                    }
+                    calls.push((p["t"].as_f64().unwrap(), verdict, call["clearing"] == true));
+                    pairs += 1;
+                }
+            }
+            from.elapsed() > 6 * S
+        },
+    )
+    .await;
+    assert!(pairs > 20, "{pairs} predictions in 6 s");
+    assert!(
+        calls.iter().any(|(_, v, _)| v == "collision"),
+        "the barrier is called: {calls:?}"
+    );
+    // A failing call turns ok only after a second of clearing.
+    let mut failing_until: Option<f64> = None;
+    for (t, v, clearing) in &calls {
+        let failing = !matches!(v.as_str(), "ok" | "unknown");
+        if failing && !clearing {
+            failing_until = Some(*t);
+        }
+        if v == "ok" {
+            if let Some(last) = failing_until.take() {
+                assert!(
+                    t - last >= 1.0,
+                    "ok {:.2} s after a failure: {calls:?}",
+                    t - last
+                );
+            }
+        }
+    }
+    server.stop().await.unwrap();
+}
