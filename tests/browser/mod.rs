@@ -394,6 +394,7 @@ mod assist;
 mod driving;
 mod ensemble;
 mod layout;
+mod layout_stress;
 mod livemap;
 mod mission;
 mod operator;
