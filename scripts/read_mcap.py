@@ -1,6 +1,6 @@
 """Reads an MCAP file with the independent Python `mcap` package (pip install mcap) and
 prints one JSON document: message count per topic, each topic's schema name and encoding,
-the `seq` of every /cmd message in file order, the summary's message count, whether the
+the `seq` of every /cmd message in file order, every /mark message as written, the summary's message count, whether the
 file is whole, and per topic whether its sequence numbers run 0, 1, 2, ... without a gap.
 Used by the recording tests.
 
@@ -18,6 +18,7 @@ from mcap.stream_reader import StreamReader
 topics = {}
 schemas = {}
 cmds = []
+marks = []
 schema_of = {}
 channel_of = {}
 next_seq = {}
@@ -46,6 +47,8 @@ with open(sys.argv[1], "rb") as f:
                 last_log_time = record.log_time if last_log_time is None else max(last_log_time, record.log_time)
                 if topic == "/cmd":
                     cmds.append(json.loads(record.data)["seq"])
+                if topic == "/mark":
+                    marks.append(json.loads(record.data))
     except Exception as e:  # the cut: an incomplete record at the end
         complete = False
         stopped = f"{type(e).__name__}: {e}"
@@ -53,6 +56,7 @@ print(json.dumps({
     "topics": topics,
     "schemas": schemas,
     "cmds": cmds,
+    "marks": marks,
     "summary_count": total,
     "complete": complete,
     "stopped": stopped,

@@ -61,6 +61,13 @@ export class Headline {
   }
 }
 
+// Whether prediction `p`'s verdict of the moment is a failure: the server's call (the
+// ensemble's share with hysteresis) where it sends one, else the nominal verdict.
+export function callFails(p) {
+  const v = p.call ? p.call.verdict : p.verdict;
+  return v !== "ok" && v !== "unknown" && (p.call != null || p.failure != null);
+}
+
 // A prediction older than this (ms, page clock) no longer judges what the robot does.
 export const FRESH_MS = 600;
 

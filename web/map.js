@@ -5,7 +5,7 @@
 // (livemap.js, redrawn tile by tile as the server streams them), with the camera's field
 // of view over it; `prior+live` keeps the terrain file's regions and obstacles on top.
 
-import { phrase } from "./headline.js";
+import { callFails, phrase } from "./headline.js";
 import { CONTOUR, INDEX_CONTOUR, niceStep, shade, tint } from "./relief.js";
 import { LiveMap, UNSEEN } from "./livemap.js";
 
@@ -530,7 +530,8 @@ export class TerrainMap {
       ctx.fillText("safer", ex + 6, ey - 6);
     }
     this.drawEnvelope(ctx, p.ensemble);
-    const failed = p.failure && p.verdict !== "ok" && p.verdict !== "unknown";
+    // The verdict of the moment (the server's call), as the card and the banner say it.
+    const failed = callFails(p);
     // A path into ground the live map has not seen: as judged (green) up to where it
     // enters it, amber and dashed after.
     const unmapped = p.verdict === "unknown" && p.reason === "unmapped" && p.failure ? p.failure : null;

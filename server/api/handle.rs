@@ -59,6 +59,42 @@ fn error(code: &str, message: impl std::fmt::Display) -> Option<ServerMsg> {
     Some(ServerMsg::error(code, message))
 }
 
+/// Marks this moment for `me`: written to the recording (`/mark`) and the running trial's
+/// log; the record goes back to who marked it, saying whether anything took it.
+fn mark(s: &ApiState, me: ClientId, note: Option<String>) -> ServerMsg {
+    let st = s.control.state().borrow().clone();
+    let name = (st.controller == Some(me))
+        .then(|| st.controller_name.as_deref().map(str::to_string))
+        .flatten();
+    let mut m = protocol::MarkRecord {
+        t: st.t,
+        source: me.to_string(),
+        name,
+        note,
+        pose: st.pose,
+        mode: st.mode,
+        recorded: false,
+    };
+    let mut recorded = false;
+    if let Some(mission) = &s.mission {
+        match mission.mark(&m) {
+            Ok(took) => recorded |= took,
+            Err(e) => tracing::error!(error = %e, "mark not written to the trial's log"),
+        }
+    }
+    if let Some(r) = s.recording.recorder() {
+        m.recorded = true;
+        recorded |= r.record(
+            "/mark",
+            crate::record::now_ns(),
+            &ServerMsg::Mark(m.clone()),
+        );
+    }
+    m.recorded = recorded;
+    tracing::info!(client = %me, note = ?m.note, t = m.t, recorded, "moment marked");
+    ServerMsg::Mark(m)
+}
+
 /// Checks one text message and acts on it; returns the reply, if any (`out` carries
 /// replies that come later).
 pub(super) async fn handle_text(
@@ -198,6 +234,16 @@ pub(super) async fn handle_text(
                 Ok(()) => Ok(()),
                 Err(e) => return error("mission_refused", format!("mission_rate: {e}")),
             }
+        }
+        ClientMsg::Mark { note } => {
+            let note = note.as_deref().map(str::trim).filter(|n| !n.is_empty());
+            if note.is_some_and(|n| n.chars().count() > 200 || n.chars().any(char::is_control)) {
+                return error(
+                    "bad_field",
+                    "mark: a note of at most 200 printable characters",
+                );
+            }
+            return Some(mark(s, me, note.map(str::to_string)));
         }
         ClientMsg::Goal { x, y } => {
             if !(x.is_finite() && y.is_finite()) {

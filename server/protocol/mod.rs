@@ -98,6 +98,12 @@ pub enum ClientMsg {
     },
     /// End the running trial now (it is written as `aborted`); needs control.
     MissionStop {},
+    /// Mark this moment: an event with an optional note (at most 200 characters) written
+    /// to the recording (`/mark`) and to the running trial's log; anyone may.
+    Mark {
+        #[serde(default)]
+        note: Option<String>,
+    },
     /// Rate the assistance of trial `trial` (its id) from 0 to 5, with a comment.
     MissionRate {
         trial: String,
@@ -109,7 +115,7 @@ pub enum ClientMsg {
 
 impl ClientMsg {
     /// Every `type` a client may send, in the order the errors list them.
-    pub const TYPES: [&'static str; 16] = [
+    pub const TYPES: [&'static str; 17] = [
         "cmd",
         "take_control",
         "release_control",
@@ -126,6 +132,7 @@ impl ClientMsg {
         "mission_start",
         "mission_stop",
         "mission_rate",
+        "mark",
     ];
 
     pub fn kind(&self) -> &'static str {
@@ -146,6 +153,7 @@ impl ClientMsg {
             ClientMsg::MissionStart { .. } => "mission_start",
             ClientMsg::MissionStop {} => "mission_stop",
             ClientMsg::MissionRate { .. } => "mission_rate",
+            ClientMsg::Mark { .. } => "mark",
         }
     }
 }
@@ -221,6 +229,8 @@ pub enum ServerMsg {
     Error(ErrorMsg),
     /// Recorded only: an operator command as it came (`/cmd`).
     Cmd(CmdRecord),
+    /// A moment marked (`mark`): recorded on `/mark` and sent back to who marked it.
+    Mark(MarkRecord),
 }
 
 impl ServerMsg {
@@ -522,6 +532,22 @@ pub struct CmdRecord {
     pub v: f64,
     pub w: f64,
     pub seq: u64,
+}
+
+/// A moment an operator marked, with what was happening then.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MarkRecord {
+    /// Server time (s).
+    pub t: f64,
+    /// Who marked it (`client 3`) and the name they gave, if any.
+    pub source: String,
+    pub name: Option<String>,
+    pub note: Option<String>,
+    /// Where the robot was, and the mode.
+    pub pose: crate::geom::Pose,
+    pub mode: Mode,
+    /// Whether a recording took it (and the trial's log, with a mission running).
+    pub recorded: bool,
 }
 
 #[cfg(test)]

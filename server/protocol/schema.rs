@@ -51,6 +51,7 @@ pub fn topics() -> &'static [Topic] {
                 "tracksight.Mission",
                 Some("mission"),
             ),
+            topic::<MarkRecord>("/mark", "tracksight.Mark", Some("mark")),
         ]
     });
     &TOPICS

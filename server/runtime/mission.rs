@@ -299,6 +299,19 @@ impl MissionHandle {
         writeln!(f, "{line}").map_err(|e| err(e.to_string()))
     }
 
+    /// A marked moment, appended to the trials file under the running trial's id and
+    /// mission time; whether a trial was running to take it.
+    pub fn mark(&self, mark: &impl Serialize) -> Result<bool, MissionError> {
+        let (id, t) = {
+            let m = self.status.borrow();
+            let running = m.trial.as_ref().filter(|t| t.end.is_none());
+            (m.id.clone(), running.map(|t| t.t))
+        };
+        let Some(t) = t else { return Ok(false) };
+        self.append(&serde_json::json!({"mark_in": id, "mission_t": t, "mark": mark}))?;
+        Ok(true)
+    }
+
     /// The operator's rating (0 to 5) and comment of trial `id`.
     pub fn rate(&self, id: &str, rating: f64, comment: Option<&str>) -> Result<(), MissionError> {
         let known = self

@@ -346,3 +346,34 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
     c.close().await.unwrap();
     server.stop().await.unwrap();
 }
+
+/// "Mark this moment": the M key and the Mark button each write a mark to the recording
+/// (read back by Python's `mcap`), and the page says where it went.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mark_key_and_button_write_marks_to_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Dashboard::open(crate::util::recording_to(dir.path())).await;
+    let c = &d.c;
+    wait_text(c, "record", "recording", |t| t.contains("Stop recording")).await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'm' })
+            .then(KeyAction::Up { value: 'm' }),
+    )
+    .await;
+    wait_text(c, "control-hint", "the mark said", |t| {
+        t.starts_with("Marked at") && t.contains("in the recording")
+    })
+    .await;
+    click_id(c, "mark").await;
+    d.close().await;
+    let file = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .expect("a recording");
+    let read = crate::util::read_with_python(&file);
+    let marks = read["marks"].as_array().expect("marks");
+    assert_eq!(marks.len(), 2, "{read}");
+    assert!(marks.iter().all(|m| m["recorded"] == true), "{read}");
+}

@@ -459,3 +459,43 @@ async fn a_missions_trial_is_recorded_and_read_back_by_python_and_foxglove() {
     let msg = said.last().unwrap();
     assert_eq!(msg["result"]["found"], 1, "{msg}");
 }
+
+/// "Mark this moment": a watcher's mark with a note comes back as `mark` (recorded), a bad
+/// note is refused, and the mark is in the recording as Python's `mcap` reads it, with
+/// where the robot was; its message conforms to its channel's schema.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_marked_moment_lands_in_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(recording_to(dir.path())).await;
+    let mut c = Client::connect(&server).await;
+    let t = c.live_telemetry().await;
+    c.send(json!({"type": "mark", "note": "rubble left of the door"}))
+        .await;
+    let m = c.wait_for(2 * S, "the mark", |v| v["type"] == "mark").await;
+    assert_eq!(m["note"], "rubble left of the door", "{m}");
+    assert_eq!(m["recorded"], true, "{m}");
+    assert!((m["pose"]["x"].as_f64().unwrap() - t["pose"]["x"].as_f64().unwrap()).abs() < 0.05);
+    c.send(json!({"type": "mark", "note": "x".repeat(201)}))
+        .await;
+    c.error("bad_field").await;
+    c.send(json!({"type": "mark"})).await;
+    c.wait_for(2 * S, "a mark without a note", |v| {
+        v["type"] == "mark" && v["note"].is_null()
+    })
+    .await;
+    server.stop().await.expect("clean shutdown");
+    let file = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .next()
+        .unwrap();
+    let read = crate::util::read_with_python(&file);
+    let marks = read["marks"].as_array().expect("marks");
+    assert_eq!(marks.len(), 2, "{read}");
+    assert_eq!(marks[0]["note"], "rubble left of the door");
+    assert_eq!(marks[0]["source"], m["source"]);
+    assert_eq!(read["schemas"]["/mark"][0], "tracksight.Mark", "{read}");
+    let checked = crate::util::validate_with_python_jsonschema(&file);
+    assert_eq!(checked["invalid"], json!({}), "{checked}");
+    assert_eq!(checked["validated"]["/mark"], 2, "{checked}");
+}
