@@ -114,6 +114,51 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
     server.stop().await.expect("clean shutdown");
 }
 
+/// A reset never moves the robot: the stick pulled back through the e-stop's reset commands
+/// a stop until it has been back at rest, then drives again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stick_held_through_the_gamepads_reset_does_not_drive() {
+    let (pad, events, _rumble) = ScriptedPad::new();
+    let server = Server::start_with_pad(flat(), Box::new(pad)).await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    events.send(PadEvent::Connected).unwrap();
+    events.send(PadEvent::Pressed(Button::Start)).unwrap();
+    c.wait_for(S, "the gamepad in control", |v| {
+        v["type"] == "control" && v["controller"] == 0
+    })
+    .await;
+    events.send(PadEvent::Pressed(Button::East)).unwrap();
+    events.send(PadEvent::Pressed(Button::LeftBumper)).unwrap();
+    events
+        .send(PadEvent::Moved(Axis::LeftStickY, -1.0))
+        .unwrap();
+    c.wait_for(S, "held by the e-stop", |v| {
+        v["type"] == "telemetry" && v["cmd_source"] == "estop"
+    })
+    .await;
+    events.send(PadEvent::Pressed(Button::North)).unwrap();
+    c.wait_for(S, "the reset", |v| {
+        v["type"] == "telemetry" && v["estop"] == false
+    })
+    .await;
+    // A second of telemetry with the stick still pulled back: stopped throughout.
+    for _ in 0..30 {
+        let t = c.telemetry().await;
+        assert_eq!(t["cmd"]["v"], 0.0, "the stick drove after the reset: {t}");
+    }
+    // Back to rest and pulled again: it reverses.
+    events.send(PadEvent::Moved(Axis::LeftStickY, 0.0)).unwrap();
+    events
+        .send(PadEvent::Moved(Axis::LeftStickY, -1.0))
+        .unwrap();
+    c.wait_for(S, "reversing once the stick was at rest", |v| {
+        v["type"] == "telemetry" && v["cmd"]["v"] == -0.5
+    })
+    .await;
+    server.stop().await.expect("clean shutdown");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_gamepad_rumbles_before_a_predicted_collision() {
     let (pad, events, rumble) = ScriptedPad::new();

@@ -4,6 +4,10 @@
 //! The scheme follows ROS teleop_twist_joy: a deadman button must be held to drive; the left
 //! stick gives speed (up = forward) and turn rate (left = counter-clockwise); a deadzone and
 //! an expo curve shape the stick; a button switches between slow and fast scales.
+//!
+//! A reset never moves the robot (DESIGN.md, Safety invariants): after the e-stop reset or
+//! take-control button, the stick is held off (the pad commands a stop) until it has been
+//! back inside the deadzone, so a stick held through a reset does not drive off at once.
 
 use crate::geom::Twist;
 use crate::robot::Limits;
@@ -155,6 +159,9 @@ pub struct PadMapper {
     pressed: HashSet<Button>,
     linear: f64,
     angular: f64,
+    /// The stick has not been back at rest since a reset or a take-control press: the pad
+    /// commands a stop (with the deadman held) until it is.
+    held_off: bool,
 }
 
 impl PadMapper {
@@ -166,6 +173,7 @@ impl PadMapper {
             pressed: HashSet::new(),
             linear: 0.0,
             angular: 0.0,
+            held_off: false,
         }
     }
 
@@ -176,6 +184,24 @@ impl PadMapper {
     /// Whether the deadman button is held on a connected pad.
     pub fn armed(&self) -> bool {
         self.connected && self.pressed.contains(&self.config.deadman)
+    }
+
+    /// Whether the stick is held off: it has not been back at rest since the last reset or
+    /// regain of control.
+    pub fn held_off(&self) -> bool {
+        self.held_off
+    }
+
+    /// The stick inside the deadzone on both driving axes.
+    fn at_rest(&self) -> bool {
+        let c = &self.config;
+        shape(self.linear, c.deadzone, c.expo) == 0.0
+            && shape(self.angular, c.deadzone, c.expo) == 0.0
+    }
+
+    /// A reset or a regain of control: the stick counts again once it has been at rest.
+    pub fn hold_off(&mut self) {
+        self.held_off = !self.at_rest();
     }
 
     /// Feeds one event; returns the action it triggers, if any.
@@ -202,6 +228,9 @@ impl PadMapper {
                 } else if axis == self.config.angular_axis {
                     self.angular = v;
                 }
+                if self.held_off && self.at_rest() {
+                    self.held_off = false;
+                }
                 None
             }
             PadEvent::Pressed(b) => {
@@ -212,8 +241,10 @@ impl PadMapper {
                 if b == c.estop {
                     Some(PadAction::Estop)
                 } else if b == c.estop_reset {
+                    self.hold_off();
                     Some(PadAction::EstopReset)
                 } else if b == c.take_control {
+                    self.hold_off();
                     Some(PadAction::TakeControl)
                 } else if b == c.release_control {
                     Some(PadAction::ReleaseControl)
@@ -228,10 +259,14 @@ impl PadMapper {
         }
     }
 
-    /// The command the pad asks for now: `None` while the deadman is not held.
+    /// The command the pad asks for now: `None` while the deadman is not held, a stop while
+    /// the stick is held off.
     pub fn command(&self) -> Option<Twist> {
         if !self.armed() {
             return None;
+        }
+        if self.held_off {
+            return Some(Twist::ZERO);
         }
         let c = &self.config;
         let scale = if self.pressed.contains(&c.fast) {
@@ -342,6 +377,62 @@ mod tests {
         m.on_event(PadEvent::Connected);
         m.on_event(PadEvent::Moved(Axis::LeftStickY, 0.8));
         assert_eq!(m.command(), None);
+    }
+
+    #[test]
+    fn a_stick_held_through_a_reset_drives_only_after_it_comes_back_to_rest() {
+        let mut m = mapper();
+        m.on_event(PadEvent::Pressed(Button::LeftBumper));
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, -1.0));
+        assert_eq!(m.command(), Some(Twist::new(-0.5, 0.0)));
+        // E-stop, then its reset with the stick still pulled back: a stop, not -0.5 m/s.
+        assert_eq!(
+            m.on_event(PadEvent::Pressed(Button::East)),
+            Some(PadAction::Estop)
+        );
+        m.on_event(PadEvent::Released(Button::East));
+        assert_eq!(
+            m.on_event(PadEvent::Pressed(Button::North)),
+            Some(PadAction::EstopReset)
+        );
+        assert!(m.held_off());
+        assert_eq!(m.command(), Some(Twist::ZERO));
+        // Easing off, turning, letting go of the deadman and pressing it again: still held.
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, -0.5));
+        m.on_event(PadEvent::Moved(Axis::LeftStickX, 0.8));
+        m.on_event(PadEvent::Released(Button::LeftBumper));
+        m.on_event(PadEvent::Pressed(Button::LeftBumper));
+        assert_eq!(m.command(), Some(Twist::ZERO));
+        // One axis back to rest is not enough; both inside the deadzone is.
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 0.0));
+        assert_eq!(m.command(), Some(Twist::ZERO));
+        m.on_event(PadEvent::Moved(Axis::LeftStickX, 0.05));
+        assert!(!m.held_off());
+        assert_eq!(m.command(), Some(Twist::ZERO));
+        // From rest, the stick drives again.
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, -1.0));
+        assert_eq!(m.command(), Some(Twist::new(-0.5, 0.0)));
+    }
+
+    #[test]
+    fn taking_control_holds_a_deflected_stick_off_and_a_centred_one_not() {
+        let mut m = mapper();
+        m.on_event(PadEvent::Pressed(Button::LeftBumper));
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 1.0));
+        assert_eq!(
+            m.on_event(PadEvent::Pressed(Button::Start)),
+            Some(PadAction::TakeControl)
+        );
+        assert_eq!(m.command(), Some(Twist::ZERO));
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 0.0));
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 1.0));
+        assert_eq!(m.command(), Some(Twist::new(0.5, 0.0)));
+        // A reset with the stick at rest holds nothing off.
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 0.0));
+        m.on_event(PadEvent::Pressed(Button::North));
+        assert!(!m.held_off());
+        m.on_event(PadEvent::Moved(Axis::LeftStickY, 1.0));
+        assert_eq!(m.command(), Some(Twist::new(0.5, 0.0)));
     }
 
     #[test]
