@@ -1,4 +1,6 @@
 // An on-screen joystick: drag the knob; x and y in [-1, 1] (y up), 0 when released.
+// A pointer lost before its end (cancelled by the browser, its capture taken away) releases
+// the stick too, and calls `onlost` so that the page can stop every other input as well.
 
 export class Joystick {
   constructor(pad, knob) {
@@ -7,21 +9,36 @@ export class Joystick {
     this.x = 0;
     this.y = 0;
     this.active = false;
+    this.pointerId = null;
+    this.onlost = null;
     pad.addEventListener("pointerdown", (e) => {
       this.active = true;
+      this.pointerId = e.pointerId;
       pad.setPointerCapture(e.pointerId);
       pad.classList.add("active");
       this.move(e);
     });
-    pad.addEventListener("pointermove", (e) => this.active && this.move(e));
-    const end = () => {
-      this.active = false;
-      this.x = this.y = 0;
-      pad.classList.remove("active");
-      this.knob.style.transform = "";
+    pad.addEventListener("pointermove", (e) => this.active && e.pointerId === this.pointerId && this.move(e));
+    pad.addEventListener("pointerup", () => this.release());
+    // Lost while held (a pointerup releases the capture too, after the stick is released).
+    const lost = () => {
+      if (!this.active) return;
+      this.release();
+      if (this.onlost) this.onlost();
     };
-    pad.addEventListener("pointerup", end);
-    pad.addEventListener("pointercancel", end);
+    pad.addEventListener("pointercancel", lost);
+    pad.addEventListener("lostpointercapture", lost);
+  }
+
+  // Back to the centre, whatever the pointer does next: only a new touch moves it again.
+  release() {
+    const id = this.pointerId;
+    this.active = false;
+    this.pointerId = null;
+    this.x = this.y = 0;
+    this.pad.classList.remove("active");
+    this.knob.style.transform = "";
+    if (id != null && this.pad.hasPointerCapture(id)) this.pad.releasePointerCapture(id);
   }
 
   move(e) {

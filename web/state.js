@@ -35,6 +35,10 @@ export const state = {
   pad: null,
   padRumbleAt: 0,
   lastZeroAt: 0,
+  // Inputs ("keys", "stick", "pad") whose commands do not count until they are back at
+  // rest (after an e-stop, a reset, taking control, Space, a lost pointer or focus).
+  heldOff: new Set(),
+  released: false, // in control, and a held-off input is not at rest: said in the banner
   recording: null, // the server's `recording` status
   replay: null, // hello.replay when this server replays a recording
   replayStatus: null,

@@ -1,12 +1,16 @@
 // What the page says about the session: the status pills (server, robot link), the banner
-// over the map (offline, danger now, e-stop, link problems, pose jumps), the hint line
-// under the controls, and the Control card (who is in control, the control buttons).
+// over the map (offline, danger now, e-stop, link problems, controls held off after a
+// reset, pose jumps), the hint line under the controls, and the Control card (who is in
+// control, the control buttons).
 
 import { $, deg, state, TOKEN } from "./state.js";
 import { assistText } from "./assist.js";
 
 export const UNREACHABLE =
   "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
+
+// Said while an input held through a reset or a regain of control is held off (drive.js).
+export const RELEASED = "Released: let go of every control to drive";
 
 export function setPill(id, s, text) {
   const el = $(id);
@@ -106,6 +110,7 @@ export function updateControl() {
   else if (state.estop) banner(`E-stop latched${latchedBy()}: the robot is held stopped until ${state.youControl || state.controller == null ? "reset" : `${who(state.controller)} resets it`}`);
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
+  else if (state.released) banner(`${RELEASED}. After a reset, taking control or a stop, nothing moves until each control is back at rest.`);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);
 }
@@ -137,8 +142,13 @@ export function hint(text, warn = false) {
   h.textContent = text;
   h.classList.toggle("warn", warn);
   clearTimeout(hint.timer);
-  hint.timer = setTimeout(() => {
-    h.textContent = "Drive with W A S D or the arrows, or the joystick below. Space stops.";
-    h.classList.remove("warn");
-  }, 4000);
+  hint.timer = setTimeout(restoreHint, 4000);
+}
+
+// The hint line back to how to drive, now (what a hint goes back to after 4 s).
+export function restoreHint() {
+  clearTimeout(hint.timer);
+  const h = $("control-hint");
+  h.textContent = "Drive with W A S D or the arrows, or the joystick below. Space stops.";
+  h.classList.remove("warn");
 }

@@ -399,5 +399,6 @@ mod livemap;
 mod mission;
 mod operator;
 mod panels;
+mod safety;
 mod traversability;
 mod trust;
