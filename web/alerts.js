@@ -1,22 +1,52 @@
 // Predictions and alerts: the Prediction card (verdict, compute time, lead, a safer
-// command), the map's alert glow and the alert box, whether a prediction is still current,
-// and the parking-sensor beeps and browser-pad rumble as a failure comes closer.
+// command; withdrawn when stale), the map's alert glow and the alert box, whether a
+// prediction is still current, and the parking-sensor beeps and browser-pad rumble as a
+// failure comes closer.
 
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
 import { Headline, NOW_S, describe, phrase, predictionCurrent } from "./headline.js";
+import { ROBOT_STALE_MS } from "./status.js";
 
 // A prediction is current while it is fresh and for the command still in force.
 export function predictionStale() {
   return !predictionCurrent(state.prediction, state.telemetry, performance.now() - state.predictionAt, !!state.replay);
 }
 
+// How long the predictor may be silent (ms) before its last verdict is withdrawn: it
+// answers at 10 Hz, and at once when the command changes.
+export const WITHDRAW_MS = 1500;
+
+// Why nobody can vouch for the verdict on show any more, or null: the server is gone, the
+// robot's data is old, or the predictor has gone quiet. A verdict so stale is withdrawn
+// ("no current prediction"), never kept greyed (DESIGN.md, Safety invariants).
+export function withdrawnWhy() {
+  if (state.replay || !state.prediction) return null;
+  if (!state.connected) return "the server is unreachable";
+  const t = state.telemetry;
+  const robotAgeMs = t && state.lastTelemetryAt ? performance.now() - state.lastTelemetryAt + (t.age_ms || 0) : Infinity;
+  if (robotAgeMs > ROBOT_STALE_MS) return "no current data from the robot";
+  const quiet = performance.now() - state.predictionAt;
+  if (quiet > WITHDRAW_MS) return `the predictor has not answered for ${(quiet / 1000).toFixed(1)} s`;
+  return null;
+}
+
+// The frame loop's look: a verdict that went stale since it was shown is withdrawn now.
+export function withdrawStaleVerdict() {
+  if (!state.verdictWithdrawn && withdrawnWhy()) updatePrediction();
+}
+
 export function updatePrediction() {
-  const p = state.prediction;
+  const withdrawn = withdrawnWhy() != null;
+  state.verdictWithdrawn = withdrawn;
+  const p = withdrawn ? null : state.prediction;
   map.setPrediction(p, predictionStale());
   const el = $("pred-verdict");
-  if (p && p.verdict === "unknown" && p.reason === "unmapped" && p.failure) {
+  if (withdrawn) {
+    el.textContent = "no current prediction";
+    el.dataset.verdict = "unknown";
+  } else if (p && p.verdict === "unknown" && p.reason === "unmapped" && p.failure) {
     // The path enters ground the live map has not seen: not judged there.
     const t = p.failure.t;
     el.textContent = t <= NOW_S
@@ -42,7 +72,8 @@ export function updatePrediction() {
     ? `from where the robot will be in ${ms(p.lead_s * 1000)} ms${p.delay_ms != null ? ` (link delay ${ms(p.delay_ms)} ms each way)` : ""}`
     : "";
 
-  updateTrust(p && p.trust);
+  // The trust figure is about past predictions, checked: it stays when a verdict goes.
+  updateTrust(state.prediction && state.prediction.trust);
 
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";

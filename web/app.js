@@ -25,7 +25,7 @@ import { banner, hint, markStale, showAssist, updateControl } from "./status.js"
 import { terrainVerdict } from "./terrainlabel.js";
 import { estop, installDriveKeys, startDriving } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
-import { predictionStale, sound, updateAlert, updatePrediction } from "./alerts.js";
+import { predictionStale, sound, updateAlert, updatePrediction, withdrawStaleVerdict, withdrawnWhy } from "./alerts.js";
 import { drawSlip, renderLegend, updateMapStatus, updatePanels, updateRecording, updateTerrain } from "./panels.js";
 import { depthAvailable, drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
@@ -228,7 +228,10 @@ function frame() {
     el.dataset.state = total < 250 ? "ok" : total < 1000 ? "stale" : "lost";
   }
   const p = state.prediction, t = state.telemetry;
-  $("pred-age").textContent = p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
+  withdrawStaleVerdict();
+  const withdrawn = withdrawnWhy();
+  $("pred-age").textContent = withdrawn ? `withdrawn: ${withdrawn}`
+    : p && p.t != null && t ? `from the state of ${Math.max(0, Math.round((t.t - p.t) * 1000))} ms ago${predictionStale() ? " (not current)" : ""}` : "";
   $("echo").textContent = state.echoMs != null ? `command → robot ${Math.round(state.echoMs)} ms` : "command → robot —";
   const bat = t && t.battery;
   const pct = bat && typeof bat.percent === "number" ? bat.percent : null;
@@ -245,7 +248,7 @@ function frame() {
     $("delay").dataset.state = rtt / 2 < 75 ? "ok" : rtt / 2 < 150 ? "stale" : "lost";
   }
   $("pad-state").textContent = state.pad ? `browser gamepad: ${state.pad.id.slice(0, 40)}${state.pad.vibrationActuator ? " (rumble)" : ""}` : "browser gamepad: none (hold LB to drive when one is connected)";
-  map.setPrediction(state.prediction, predictionStale());
+  map.setPrediction(withdrawn ? null : state.prediction, predictionStale());
   markStale(state.telemetry && age != null ? age + (state.telemetry.age_ms || 0) : null, predictionStale());
   updateAlert();
   updateMapStatus();

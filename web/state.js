@@ -39,6 +39,7 @@ export const state = {
   // rest (after an e-stop, a reset, taking control, Space, a lost pointer or focus).
   heldOff: new Set(),
   released: false, // in control, and a held-off input is not at rest: said in the banner
+  verdictWithdrawn: false, // the Prediction card says "no current prediction" (alerts.js)
   recording: null, // the server's `recording` status
   replay: null, // hello.replay when this server replays a recording
   replayStatus: null,

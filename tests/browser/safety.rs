@@ -1,6 +1,6 @@
 //! The dashboard's safety rules (DESIGN.md, Safety invariants): a reset or taking control
-//! never moves the robot while a control is held, and Space and a lost pointer or focus zero
-//! the on-screen joystick.
+//! never moves the robot while a control is held, Space and a lost pointer or focus zero the
+//! on-screen joystick, and a dead server's last verdict is withdrawn.
 //!
 //! What the server got is read from its telemetry (the command in force), recorded in the
 //! page from the websocket's own messages, so that no message between two polls is missed.
@@ -355,4 +355,33 @@ async fn space_and_a_lost_pointer_zero_the_joystick() {
     }
     c.release_actions().await.unwrap();
     d.close().await;
+}
+
+/// Item 11 of issue 43: with the server dead, the greyed Prediction card still read "safe for
+/// 3 s". A verdict nobody can vouch for is withdrawn: "no current prediction", and nothing
+/// in the card says safe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dead_server_withdraws_the_verdict() {
+    let Dashboard { server, c, _driver } = Dashboard::open(flat()).await;
+    wait_text(&c, "pred-verdict", "a safe prediction at rest", |t| {
+        t.starts_with("safe")
+    })
+    .await;
+    server.stop().await.unwrap();
+    wait_text(&c, "ws-state", "the outage", |t| t.contains("offline")).await;
+    let card = wait_js(
+        &c,
+        "the verdict withdrawn",
+        Duration::from_secs(5),
+        r#"const card = document.getElementById("pred-verdict").closest(".card");
+           const verdict = document.getElementById("pred-verdict").textContent;
+           return verdict === "no current prediction" ? card.innerText : null;"#,
+    )
+    .await;
+    let card = card.as_str().unwrap().to_string();
+    assert!(
+        !card.to_lowercase().contains("safe"),
+        "the Prediction card still says safe: {card:?}"
+    );
+    c.close().await.unwrap();
 }
