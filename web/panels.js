@@ -31,7 +31,13 @@ export function updatePanels(t) {
   $("meas-w").textContent = `${fix(t.twist.w)} rad/s`;
   bar("meas-v-bar", t.twist.v, lim.max_linear_mps);
   bar("meas-w-bar", t.twist.w, lim.max_angular_rps);
-  $("tracks").textContent = `tracks L ${fix(t.track_mps[0])} · R ${fix(t.track_mps[1])} m/s`;
+  // Over the ground, from the poses: tracks that turn while the robot is pinned or dug in
+  // read as motion on the encoders, not here.
+  const gv = t.ground ? t.ground.v : null;
+  $("ground-v").textContent = gv == null ? "ground —" : `ground ${fix(gv)} m/s`;
+  const tracks = Math.max(Math.abs(t.track_mps[0]), Math.abs(t.track_mps[1]));
+  $("slipping").hidden = !(t.ground && tracks > 0.1 && Math.abs(gv) < 0.25 * tracks && Math.abs(t.ground.w) < 0.2);
+  $("tracks").textContent = `tracks ${fix(t.track_mps[0])}/${fix(t.track_mps[1])}`;
   $("roll").textContent = `${fix(deg(t.pose.roll), 1)}°`;
   $("pitch").textContent = `${fix(deg(t.pose.pitch), 1)}°`;
   $("pose-x").textContent = `${fix(t.pose.x)} m`;

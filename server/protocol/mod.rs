@@ -312,6 +312,8 @@ pub struct Telemetry {
     pub pose: Pose,
     /// Measured motion (track encoders).
     pub twist: Twist,
+    /// Motion over the ground, from the last second's poses (null until known).
+    pub ground: Option<Twist>,
     /// The command in force after limits, ADRC and arbitration.
     pub cmd: Twist,
     pub cmd_source: CmdSource,
@@ -354,6 +356,7 @@ impl Telemetry {
             robot_t: st.robot_t,
             pose: st.pose,
             twist: st.twist,
+            ground: st.ground,
             cmd: st.cmd,
             cmd_source: st.cmd_source,
             cmd_requested: st.cmd_requested,

@@ -23,6 +23,7 @@ fn state() -> RobotState {
             yaw: 0.5,
         },
         twist: Twist::new(0.3, 0.0),
+        ground: Some(Twist::new(0.1, 0.0)),
         cmd: Twist::new(0.3, 0.0),
         cmd_source: CmdSource::Operator,
         robot_cmd_seq: 40,
@@ -69,8 +70,8 @@ fn telemetry_on_the_wire() {
         json!({
             "type": "telemetry", "t": 12.5, "robot_t": 12.48,
             "pose": {"x": 1.0, "y": 2.0, "z": 0.1, "roll": 0.0, "pitch": 0.05, "yaw": 0.5},
-            "twist": {"v": 0.3, "w": 0.0}, "cmd": {"v": 0.3, "w": 0.0},
-            "cmd_source": "operator", "cmd_requested": {"v": 0.3, "w": 0.0}, "cmd_seq": 41,
+            "twist": {"v": 0.3, "w": 0.0}, "ground": {"v": 0.1, "w": 0.0},
+            "cmd": {"v": 0.3, "w": 0.0}, "cmd_source": "operator", "cmd_requested": {"v": 0.3, "w": 0.0}, "cmd_seq": 41,
             "cmd_operator": {"v": 0.3, "w": 0.0}, "robot_cmd_seq": 40,
             "track_mps": [0.3, 0.3], "mode": "manual", "age_ms": 12, "link": "ok",
             "rtt_ms": 4.0, "connections": 1, "link_error": null, "pose_jumps": 0,

@@ -378,6 +378,7 @@ impl Core {
             robot_t: sample.t,
             pose: sample.pose,
             twist: sample.twist,
+            ground: self.estimation.ground(),
             cmd,
             cmd_source: source,
             cmd_requested: requested,

@@ -23,6 +23,8 @@ pub struct Estimation {
     refreshed: Option<Instant>,
     classifier: Option<Classifier>,
     terrain: Option<Arc<TerrainClass>>,
+    /// The robot's motion over the ground, from its poses.
+    ground: super::ground::GroundMotion,
 }
 
 impl Estimation {
@@ -36,6 +38,7 @@ impl Estimation {
             snapshot: None,
             refreshed: None,
             terrain: None,
+            ground: Default::default(),
         }
     }
 
@@ -48,6 +51,7 @@ impl Estimation {
     pub fn reset(&mut self) {
         self.ekf = SlipEkf::new(self.params.ekf);
         self.ekf_t = None;
+        self.ground.reset();
         self.snapshot = None;
         self.refreshed = None;
         if let Some(c) = self.classifier.as_mut() {
@@ -60,6 +64,7 @@ impl Estimation {
     pub fn push(&mut self, s: &RobotSample, now: Instant) {
         let dt = self.ekf_t.map_or(0.0, |t| s.t - t);
         self.ekf_t = Some(s.t);
+        self.ground.push(s.t, &s.pose);
         self.ekf.predict(s.twist.v, s.twist.w, dt);
         self.ekf.correct([s.pose.x, s.pose.y, s.pose.yaw]);
         let due = self
@@ -145,5 +150,11 @@ impl Estimation {
 
     pub fn terrain(&self) -> Option<Arc<TerrainClass>> {
         self.terrain.clone()
+    }
+
+    /// The robot's speed along the ground and turn rate over the last second, from its
+    /// poses (not its encoders), once it has half a second of them.
+    pub fn ground(&self) -> Option<crate::geom::Twist> {
+        self.ground.twist()
     }
 }

@@ -15,6 +15,7 @@ pub mod arbiter;
 pub mod auto;
 pub mod core;
 pub mod estimation;
+pub mod ground;
 pub mod mapping;
 pub mod mission;
 pub mod plan;

@@ -651,7 +651,6 @@ pub fn spawn(
                 last_cmd = None;
                 continue;
             }
-            caller.observe(st.t, &st.pose);
             // The operator's own command is judged, also in assist mode, so that the
             // suggestion does not chase its own blend.
             let cmd = st.cmd_operator;
@@ -721,7 +720,7 @@ pub fn spawn(
             }
             // One verdict of the moment, from this cycle's alert and the ones before.
             let stuck_window_s = predictor.params().stuck_window_s;
-            let (alert, call) = caller.call(st.t, judged.alert, cmd, stuck_window_s);
+            let (alert, call) = caller.call(st.t, judged.alert, cmd, st.ground, stuck_window_s);
             judged.alert = alert;
             let mut live = LivePrediction::judged(&st, judged, start, lead, trust_now);
             live.call = call;

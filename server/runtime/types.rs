@@ -191,6 +191,9 @@ pub struct RobotState {
     pub pose: Pose,
     /// Measured motion (track encoders).
     pub twist: Twist,
+    /// Motion over the ground from the poses of the last second (null until half a second
+    /// of them): tracks that turn while the robot is pinned show here as no motion.
+    pub ground: Option<Twist>,
     /// The command in force after limits and arbitration.
     pub cmd: Twist,
     pub cmd_source: CmdSource,

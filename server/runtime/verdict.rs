@@ -16,10 +16,9 @@
 //! Pure: the caller passes the server's clock.
 
 use super::predict::Alert;
-use crate::geom::{wrap_angle, Pose, Twist};
+use crate::geom::Twist;
 use crate::predict::Verdict;
 use serde::Serialize;
-use std::collections::VecDeque;
 
 /// The verdict of the moment, as every view shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
@@ -56,62 +55,11 @@ impl Call {
     }
 }
 
-/// The robot's ground motion over the last second, from its poses.
-#[derive(Debug, Default)]
-struct GroundMotion {
-    /// (server time, x, y, unwrapped yaw), oldest first.
-    poses: VecDeque<(f64, f64, f64, f64)>,
-}
-
-impl GroundMotion {
-    const WINDOW_S: f64 = 1.0;
-
-    fn push(&mut self, t: f64, pose: &Pose) {
-        let yaw = match self.poses.back() {
-            Some(&(_, _, _, last)) => last + wrap_angle(pose.yaw - last),
-            None => pose.yaw,
-        };
-        if self.poses.back().is_some_and(|&(t0, ..)| t <= t0) {
-            return;
-        }
-        self.poses.push_back((t, pose.x, pose.y, yaw));
-        while self
-            .poses
-            .front()
-            .is_some_and(|&(t0, ..)| t - t0 > Self::WINDOW_S)
-        {
-            self.poses.pop_front();
-        }
-    }
-
-    /// Speed along the ground (m/s) and turn rate (rad/s) over the window, once it spans
-    /// at least half of it.
-    fn rates(&self) -> Option<(f64, f64)> {
-        let (&(t0, x0, y0, yaw0), &(t1, x1, y1, yaw1)) = (self.poses.front()?, self.poses.back()?);
-        let dt = t1 - t0;
-        (dt >= Self::WINDOW_S / 2.0).then(|| ((x1 - x0).hypot(y1 - y0) / dt, (yaw1 - yaw0) / dt))
-    }
-
-    /// Whether the robot moves as `cmd` asks: at least half the commanded turn rate (same
-    /// sign) for a turn, half the commanded speed for a drive.
-    fn as_told(&self, cmd: Twist) -> bool {
-        let Some((v, w)) = self.rates() else {
-            return false;
-        };
-        let turning = cmd.w.abs() >= 0.1;
-        let driving = cmd.v.abs() >= 0.05;
-        (turning || driving)
-            && (!turning || (w * cmd.w.signum() >= 0.5 * cmd.w.abs()))
-            && (!driving || v >= 0.5 * cmd.v.abs())
-    }
-}
-
 /// The rule with its memory: one per live loop.
 #[derive(Debug, Default)]
 pub struct Caller {
     /// The failure alert held, and since when the futures are safe (server time).
     held: Option<(Alert, Option<f64>)>,
-    ground: GroundMotion,
 }
 
 impl Caller {
@@ -121,26 +69,29 @@ impl Caller {
     /// claim about the present.
     pub const STUCK_NOW_MARGIN_S: f64 = 0.5;
 
-    /// Notes the robot's pose at server time `t` (every cycle, moving or not).
-    pub fn observe(&mut self, t: f64, pose: &Pose) {
-        self.ground.push(t, pose);
-    }
-
     /// Forgets the failure held (the link went: there is no current verdict to hold).
     pub fn withdraw(&mut self) {
         self.held = None;
     }
 
-    /// The call at server time `t` for this cycle's `alert` on the held command `cmd`;
-    /// `stuck_window_s` is the predictor's. Returns the alert everyone shows, and the call.
-    pub fn call(&mut self, t: f64, alert: Alert, cmd: Twist, stuck_window_s: f64) -> (Alert, Call) {
+    /// The call at server time `t` for this cycle's `alert` on the held command `cmd`, with
+    /// the robot's `ground` motion (from its poses: [`super::ground`]); `stuck_window_s` is
+    /// the predictor's. Returns the alert everyone shows, and the call.
+    pub fn call(
+        &mut self,
+        t: f64,
+        alert: Alert,
+        cmd: Twist,
+        ground: Option<Twist>,
+        stuck_window_s: f64,
+    ) -> (Alert, Call) {
         let mut alert = alert;
         let mut note = None;
         let stuck_now = alert.kind == Some(Verdict::Stuck)
             && alert
                 .time_to_failure
                 .is_some_and(|f| f <= stuck_window_s + Self::STUCK_NOW_MARGIN_S);
-        if stuck_now && self.ground.as_told(cmd) {
+        if stuck_now && ground.is_some_and(|g| super::ground::moves_as_told(g, cmd)) {
             note = Some(
                 "stuck not called: the robot moves as commanded (the model disagrees: see trust)"
                     .to_string(),
@@ -204,7 +155,7 @@ mod tests {
     fn a_failure_is_called_at_once_and_withdrawn_only_after_a_safe_second() {
         let mut c = Caller::default();
         let go = Twist::new(0.3, 0.0);
-        let (a, call) = c.call(0.0, collision(0.5), go, 1.0);
+        let (a, call) = c.call(0.0, collision(0.5), go, None, 1.0);
         assert_eq!(
             (a.kind, call.verdict, call.clearing),
             (Some(Verdict::Collision), Verdict::Collision, false)
@@ -218,19 +169,19 @@ mod tests {
             } else {
                 safe(0.1)
             };
-            shown.push(c.call(t, raw, go, 1.0).1.verdict);
+            shown.push(c.call(t, raw, go, None, 1.0).1.verdict);
         }
         assert!(shown.iter().all(|v| *v == Verdict::Collision), "{shown:?}");
         // Safe from 3.1 s on: clearing for a second, then ok.
-        let (_, call) = c.call(3.1, safe(0.0), go, 1.0);
+        let (_, call) = c.call(3.1, safe(0.0), go, None, 1.0);
         assert!(
             call.clearing && call.verdict == Verdict::Collision,
             "{call:?}"
         );
         assert_eq!(call.share, Some(0.0), "the share is this cycle's");
-        let (_, call) = c.call(4.0, safe(0.0), go, 1.0);
+        let (_, call) = c.call(4.0, safe(0.0), go, None, 1.0);
         assert!(call.clearing, "{call:?}");
-        let (a, call) = c.call(4.15, safe(0.0), go, 1.0);
+        let (a, call) = c.call(4.15, safe(0.0), go, None, 1.0);
         assert_eq!(
             (call.verdict, call.clearing, a.level),
             (Verdict::Ok, false, 0.0)
@@ -247,18 +198,21 @@ mod tests {
             time_to_failure: None,
             probability: None,
         };
-        assert_eq!(c.call(0.0, unknown, go, 1.0).1.verdict, Verdict::Unknown);
-        c.call(0.1, collision(0.6), go, 1.0);
-        c.call(0.2, safe(0.0), go, 1.0);
+        assert_eq!(
+            c.call(0.0, unknown, go, None, 1.0).1.verdict,
+            Verdict::Unknown
+        );
+        c.call(0.1, collision(0.6), go, None, 1.0);
+        c.call(0.2, safe(0.0), go, None, 1.0);
         // Unknown for two seconds: still the collision, and not clearing.
         for k in 3..23 {
-            let (_, call) = c.call(k as f64 * 0.1, unknown, go, 1.0);
+            let (_, call) = c.call(k as f64 * 0.1, unknown, go, None, 1.0);
             assert_eq!((call.verdict, call.clearing), (Verdict::Collision, false));
         }
         // Safe again: the second starts now.
-        assert!(c.call(2.4, safe(0.0), go, 1.0).1.clearing);
-        assert!(c.call(3.3, safe(0.0), go, 1.0).1.clearing);
-        assert_eq!(c.call(3.5, safe(0.0), go, 1.0).1.verdict, Verdict::Ok);
+        assert!(c.call(2.4, safe(0.0), go, None, 1.0).1.clearing);
+        assert!(c.call(3.3, safe(0.0), go, None, 1.0).1.clearing);
+        assert_eq!(c.call(3.5, safe(0.0), go, None, 1.0).1.verdict, Verdict::Ok);
     }
 
     fn stuck(t: f64) -> Alert {
@@ -270,48 +224,46 @@ mod tests {
         }
     }
 
-    /// Poses of a robot turning on the spot at `w` (or standing, with `w` 0) for 1 s.
-    fn pivot(c: &mut Caller, w: f64) {
-        for k in 0..=10 {
-            let t = k as f64 * 0.1;
-            let pose = Pose {
-                x: 2.0,
-                y: 3.0,
-                yaw: 3.0 + w * t,
-                ..Default::default()
-            };
-            c.observe(t, &pose);
-        }
-    }
-
     #[test]
     fn no_stuck_while_a_point_turn_goes_as_commanded() {
         let turn = Twist::new(0.0, 0.9);
-        // The robot turns at 0.9 rad/s (across the seam at pi): the model's "stuck in 1.1 s"
-        // is about the present, and wrong.
+        let turning = Some(Twist::new(0.0, 0.9));
+        // The robot turns at 0.9 rad/s over the ground: the model's "stuck in 1.1 s" is
+        // about the present, and wrong.
         let mut c = Caller::default();
-        pivot(&mut c, 0.9);
-        let (a, call) = c.call(1.0, stuck(1.1), turn, 1.0);
+        let (a, call) = c.call(1.0, stuck(1.1), turn, turning, 1.0);
         assert_eq!((a.level, call.verdict), (0.0, Verdict::Ok));
         assert!(call.note.as_deref().unwrap().contains("moves as commanded"));
-        // A robot that does not turn is stuck.
+        // A robot that does not turn is stuck; so is one whose motion is not known yet.
+        let slow = Some(Twist::new(0.0, 0.05));
+        assert_eq!(
+            c.call(1.1, stuck(1.1), turn, slow, 1.0).1.verdict,
+            Verdict::Stuck
+        );
         let mut c = Caller::default();
-        pivot(&mut c, 0.05);
-        assert_eq!(c.call(1.0, stuck(1.1), turn, 1.0).1.verdict, Verdict::Stuck);
+        assert_eq!(
+            c.call(1.0, stuck(1.1), turn, None, 1.0).1.verdict,
+            Verdict::Stuck
+        );
         // Turning the other way from the command is not doing what it was told.
         let mut c = Caller::default();
-        pivot(&mut c, -0.9);
-        assert_eq!(c.call(1.0, stuck(1.1), turn, 1.0).1.verdict, Verdict::Stuck);
+        let back = Some(Twist::new(0.0, -0.9));
+        assert_eq!(
+            c.call(1.0, stuck(1.1), turn, back, 1.0).1.verdict,
+            Verdict::Stuck
+        );
         // A stuck further ahead (a trench 2.5 s on) is called while the robot turns fine.
         let mut c = Caller::default();
-        pivot(&mut c, 0.9);
-        assert_eq!(c.call(1.0, stuck(2.5), turn, 1.0).1.verdict, Verdict::Stuck);
-        // Tracks turning, robot not moving (pinned): poses, not encoders, decide.
+        assert_eq!(
+            c.call(1.0, stuck(2.5), turn, turning, 1.0).1.verdict,
+            Verdict::Stuck
+        );
+        // Tracks turning, robot not moving (pinned): ground motion, not encoders, decides.
         let mut c = Caller::default();
-        pivot(&mut c, 0.0);
+        let pinned = Some(Twist::new(0.0, 0.0));
         let drive = Twist::new(0.5, 0.0);
         assert_eq!(
-            c.call(1.0, stuck(1.2), drive, 1.0).1.verdict,
+            c.call(1.0, stuck(1.2), drive, pinned, 1.0).1.verdict,
             Verdict::Stuck
         );
     }

@@ -343,3 +343,60 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
     );
     d.close().await;
 }
+
+/// Pressed against the road barrier with W held, the tracks turn (the encoders' "meas v"
+/// reads motion) but the robot does not move: the Drive card's ground speed, from the
+/// poses, reads about zero and says "tracks turning, robot not moving", which it did not
+/// say at rest (issue 43, item 5).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pinned_against_a_wall_the_card_says_the_tracks_turn_but_the_robot_does_not_move() {
+    let d = Dashboard::open(facing_barrier(6.3)).await;
+    let c = &d.c;
+    d.take_control().await;
+    wait_js(
+        c,
+        "the ground speed at rest",
+        Duration::from_secs(10),
+        r#"return document.getElementById("ground-v").textContent.startsWith("ground 0.00") ? true : null;"#,
+    )
+    .await;
+    let hidden = c
+        .execute(
+            r#"return document.getElementById("slipping").hidden;"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(hidden, serde_json::json!(true), "nothing said at rest");
+    d.keys(keys().then(KeyAction::Down { value: 'w' })).await;
+    let shown = wait_js(
+        c,
+        "the tracks turning against the barrier",
+        Duration::from_secs(20),
+        r#"const s = document.getElementById("slipping");
+           return s.hidden ? null : [document.getElementById("meas-v").textContent,
+                                     document.getElementById("ground-v").textContent];"#,
+    )
+    .await;
+    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
+    let num = |i: usize| {
+        shown[i]
+            .as_str()
+            .unwrap()
+            .trim_start_matches("ground ")
+            .trim_end_matches(" m/s")
+            .parse::<f64>()
+            .unwrap()
+    };
+    assert!(num(1).abs() < 0.1, "ground speed {shown}");
+    assert!(num(0) > 0.1, "the encoders read motion: {shown}");
+    let pose_y =
+        d.c.execute("return window.tracksight.state.telemetry.pose.y;", vec![])
+            .await
+            .unwrap()
+            .as_f64()
+            .unwrap();
+    assert!(pose_y < 7.4, "still short of the barrier's face: {pose_y}");
+    eprintln!("pinned: meas v {}, ground v {}", num(0), num(1));
+    d.close().await;
+}
