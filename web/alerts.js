@@ -6,7 +6,7 @@
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
-import { Headline, NOW_S, describe, phrase, predictionCurrent } from "./headline.js";
+import { Headline, NOW_S, callFails, describe, phrase, predictionCurrent } from "./headline.js";
 import { ROBOT_STALE_MS } from "./status.js";
 
 // A prediction is current while it is fresh and for the command still in force.
@@ -53,14 +53,26 @@ export function updatePrediction() {
       ? "UNMAPPED ground here: the map has not seen it"
       : `UNMAPPED ground ahead in ${t.toFixed(1)} s: the map has not seen it`;
     el.dataset.verdict = "unmapped";
-  } else if (!p || p.verdict === "unknown") {
+  } else if (p && callFails(p)) {
+    // One verdict per moment: the server's call (the ensemble's share, with hysteresis),
+    // the same the banner, the map and the rumble show.
+    const c = p.call;
+    const kind = c ? c.verdict : p.verdict;
+    const ttf = c ? c.time_to_failure : p.failure.t;
+    const contact = p.failure && p.failure.kind === kind ? p.failure.contact : null;
+    el.textContent = `${phrase({ kind, contact })} in ${ttf == null ? "?" : ttf.toFixed(1)} s${c && c.clearing ? " (clearing)" : ""}`;
+    el.dataset.verdict = "fail";
+  } else if (!p || (p.call ? p.call.verdict : p.verdict) === "unknown") {
     const why = p && p.reason === "no_ground" ? "no ground" : "over budget";
     el.textContent = p && p.trajectory && p.trajectory.length ? `unknown (${why})` : "no prediction";
     el.dataset.verdict = "unknown";
   } else {
-    el.textContent = p.verdict === "ok" ? `safe for ${p.horizon_s.toFixed(0)} s` : `${phrase(p.failure)} in ${p.failure.t.toFixed(1)} s`;
-    el.dataset.verdict = p.verdict === "ok" ? "ok" : "fail";
+    el.textContent = `safe for ${p.horizon_s.toFixed(0)} s`;
+    el.dataset.verdict = "ok";
   }
+  const note = (!withdrawn && p && p.call && p.call.note) || "";
+  $("pred-note").textContent = note;
+  $("pred-note").hidden = !note;
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
   const e = p && p.ensemble;
   $("pred-futures").textContent = e

@@ -23,7 +23,7 @@ import { installMission, onMission } from "./mission.js";
 import { TOKEN, connect, send, watchServer } from "./connection.js";
 import { banner, hint, markStale, showAssist, updateControl } from "./status.js";
 import { terrainVerdict } from "./terrainlabel.js";
-import { estop, installDriveKeys, startDriving } from "./drive.js";
+import { estop, installDriveKeys, markMoment, startDriving, typing } from "./drive.js";
 import { installMapControls } from "./mapinput.js";
 import { predictionStale, sound, updateAlert, updatePrediction, withdrawStaleVerdict, withdrawnWhy } from "./alerts.js";
 import { drawSlip, renderLegend, updateMapStatus, updatePanels, updateRecording, updateTerrain } from "./panels.js";
@@ -173,8 +173,13 @@ function handle(msg) {
     case "mission":
       onMission(msg);
       break;
+    case "mark":
+      // Our mark, as the server wrote it.
+      hint(`Marked at ${msg.t.toFixed(1)} s${msg.note ? ` ("${msg.note}")` : ""}: ${msg.recorded ? "in the recording" : "not recorded (recording is off)"}.`, !msg.recorded);
+      break;
   }
 }
+
 
 // ---- wiring ----------------------------------------------------------------------------
 
@@ -207,6 +212,11 @@ $("operator-name").onchange = () => {
   localStorage.setItem(NAME_KEY, $("operator-name").value.trim().slice(0, 32));
   sendName();
 };
+$("mark").onclick = markMoment;
+// M marks the moment wherever focus is, except while typing (a name, a note).
+window.addEventListener("keydown", (e) => {
+  if (e.code === "KeyM" && !e.repeat && !e.ctrlKey && !e.metaKey && !e.altKey && !typing(e.target)) markMoment();
+});
 $("estop-reset").onclick = () => send(TOKEN ? { type: "estop_reset", token: TOKEN } : { type: "estop_reset" });
 $("assist").onchange = () => send({ type: "mode", mode: $("assist").checked ? "assist" : "manual" });
 $("speed").oninput = () => ($("speed-val").textContent = `${parseFloat($("speed").value).toFixed(2)} m/s`);

@@ -145,7 +145,17 @@ function browserPad() {
   state.pad = p || null;
   if (!p) return null;
   const armed = !!(p.buttons[4] && p.buttons[4].pressed);
+  // X (the standard mapping's button 2) marks the moment, once per press.
+  const x = !!(p.buttons[2] && p.buttons[2].pressed);
+  if (x && !state.padMarkHeld) markMoment();
+  state.padMarkHeld = x;
   return { armed, v: -shapeAxis(p.axes[1] || 0), w: -shapeAxis(p.axes[0] || 0) };
+}
+
+// "Mark this moment" (the Control card's button, M, a gamepad's X): an event in the
+// recording and the trial's log, for the debrief; the server answers with `mark`.
+export function markMoment() {
+  if (!state.replay) send({ type: "mark" });
 }
 
 export function rumbleBrowserPad(level) {
@@ -162,7 +172,7 @@ export function startDriving() {
 }
 
 // Where typing is what the key means (text fields): only Esc acts there.
-function typing(t) {
+export function typing(t) {
   if (t instanceof HTMLTextAreaElement || (t && t.isContentEditable)) return true;
   return t instanceof HTMLInputElement && !["checkbox", "radio", "range", "button", "submit"].includes(t.type);
 }

@@ -34,6 +34,8 @@ export const state = {
   echoMs: null,
   pad: null,
   padRumbleAt: 0,
+  // The browser gamepad's X was down at the last look (a mark per press).
+  padMarkHeld: false,
   lastZeroAt: 0,
   // Inputs ("keys", "stick", "pad") whose commands do not count until they are back at
   // rest (after an e-stop, a reset, taking control, Space, a lost pointer or focus).

@@ -347,8 +347,9 @@ async fn the_camera_card_shows_the_robots_frames_and_otherwise_renders_the_view(
     server.stop().await.unwrap();
 }
 
-/// "Mark this moment": the M key and the Mark button each write a mark to the recording
-/// (read back by Python's `mcap`), and the page says where it went.
+/// "Mark this moment": the M key, the Mark button and a browser gamepad's X (held: one
+/// mark) each write a mark to the recording (read back by Python's `mcap`), and the page
+/// says where it went.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_mark_key_and_button_write_marks_to_the_recording() {
     let dir = tempfile::tempdir().unwrap();
@@ -361,11 +362,28 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
             .then(KeyAction::Up { value: 'm' }),
     )
     .await;
-    wait_text(c, "control-hint", "the mark said", |t| {
-        t.starts_with("Marked at") && t.contains("in the recording")
+    let said = |before: String| {
+        move |t: &str| t.starts_with("Marked at") && t.contains("in the recording") && t != before
+    };
+    let first = wait_text(c, "control-hint", "the key's mark", said(String::new())).await;
+    click_id(c, "mark").await;
+    let second = wait_text(c, "control-hint", "the button's mark", said(first)).await;
+    // A browser gamepad's X: one mark per press, however long it is held.
+    c.execute(
+        r#"const pad = { connected: true, mapping: "standard", id: "Synthetic pad", axes: [0, 0, 0, 0],
+             buttons: Array.from({ length: 17 }, (_, i) => ({ pressed: i === 2, value: i === 2 ? 1 : 0 })) };
+           navigator.getGamepads = () => [pad];"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_text(c, "control-hint", "the gamepad's mark", said(second)).await;
+    // Held for a while longer: no more marks.
+    wait_text(c, "pad-state", "the browser gamepad", |t| {
+        t.contains("Synthetic pad")
     })
     .await;
-    click_id(c, "mark").await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
     d.close().await;
     let file = std::fs::read_dir(dir.path())
         .unwrap()
@@ -374,6 +392,6 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
         .expect("a recording");
     let read = crate::util::read_with_python(&file);
     let marks = read["marks"].as_array().expect("marks");
-    assert_eq!(marks.len(), 2, "{read}");
+    assert_eq!(marks.len(), 3, "M, the button and X held: {read}");
     assert!(marks.iter().all(|m| m["recorded"] == true), "{read}");
 }
