@@ -54,20 +54,21 @@ impl GroundMotion {
         Some(Twist::new(along / dt, (yaw1 - yaw0) / dt))
     }
 
-    /// Whether the robot moves over the ground as `cmd` asks: at least half the commanded
-    /// turn rate (same sign) for a turn, half the commanded speed (same sign) for a drive.
-    pub fn as_told(&self, cmd: Twist) -> bool {
-        self.twist().is_some_and(|g| moves_as_told(g, cmd))
+    /// Whether the robot makes at least `ratio` of the progress `cmd` asks ([`moves_as_told`]).
+    pub fn as_told(&self, cmd: Twist, ratio: f64) -> bool {
+        self.twist().is_some_and(|g| moves_as_told(g, cmd, ratio))
     }
 }
 
-/// Whether ground motion `g` is what `cmd` asks ([`GroundMotion::as_told`]).
-pub fn moves_as_told(g: Twist, cmd: Twist) -> bool {
+/// Whether ground motion `g` makes at least `ratio` of the progress `cmd` asks, the same
+/// way round: of the turn rate for a turn, of the speed for a drive (both for both). With
+/// the predictor's stuck ratio: the robot is, measurably, not stuck.
+pub fn moves_as_told(g: Twist, cmd: Twist, ratio: f64) -> bool {
     let turning = cmd.w.abs() >= 0.1;
     let driving = cmd.v.abs() >= 0.05;
     (turning || driving)
-        && (!turning || g.w * cmd.w.signum() >= 0.5 * cmd.w.abs())
-        && (!driving || g.v * cmd.v.signum() >= 0.5 * cmd.v.abs())
+        && (!turning || g.w * cmd.w.signum() >= ratio * cmd.w.abs())
+        && (!driving || g.v * cmd.v.signum() >= ratio * cmd.v.abs())
 }
 
 #[cfg(test)]
@@ -100,18 +101,22 @@ mod tests {
         drive(&mut g, 0.0, 0.9, 3.0);
         let t = g.twist().unwrap();
         assert!(t.v.abs() < 1e-9 && (t.w - 0.9).abs() < 1e-6, "{t:?}");
-        assert!(g.as_told(Twist::new(0.0, 0.9)));
-        assert!(!g.as_told(Twist::new(0.0, -0.9)), "the other way");
+        assert!(g.as_told(Twist::new(0.0, 0.9), 0.5));
+        assert!(!g.as_told(Twist::new(0.0, -0.9), 0.5), "the other way");
         let mut g = GroundMotion::default();
         drive(&mut g, -0.4, 0.0, 1.0);
         let t = g.twist().unwrap();
         assert!((t.v + 0.4).abs() < 1e-6, "backwards is negative: {t:?}");
-        assert!(g.as_told(Twist::new(-0.4, 0.0)) && !g.as_told(Twist::new(0.4, 0.0)));
+        assert!(g.as_told(Twist::new(-0.4, 0.0), 0.5) && !g.as_told(Twist::new(0.4, 0.0), 0.5));
+        // A turn at 40 % of the command: not stuck by a 25 % rule, not as told by a 50 % one.
+        let mut g = GroundMotion::default();
+        drive(&mut g, 0.0, 0.36, 0.0);
+        assert!(g.as_told(Twist::new(0.0, 0.9), 0.25) && !g.as_told(Twist::new(0.0, 0.9), 0.5));
         // Pinned: tracks may turn, the poses do not move.
         let mut g = GroundMotion::default();
         drive(&mut g, 0.0, 0.0, 0.0);
         assert_eq!(g.twist(), Some(Twist::new(0.0, 0.0)));
-        assert!(!g.as_told(Twist::new(0.5, 0.0)));
+        assert!(!g.as_told(Twist::new(0.5, 0.0), 0.25));
         g.reset();
         assert_eq!(g.twist(), None);
     }

@@ -719,8 +719,9 @@ pub fn spawn(
                 }
             }
             // One verdict of the moment, from this cycle's alert and the ones before.
-            let stuck_window_s = predictor.params().stuck_window_s;
-            let (alert, call) = caller.call(st.t, judged.alert, cmd, st.ground, stuck_window_s);
+            let pp = predictor.params();
+            let stuck = (pp.stuck_window_s, pp.stuck_ratio);
+            let (alert, call) = caller.call(st.t, judged.alert, cmd, st.ground, stuck);
             judged.alert = alert;
             let mut live = LivePrediction::judged(&st, judged, start, lead, trust_now);
             live.call = call;

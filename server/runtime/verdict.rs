@@ -8,10 +8,11 @@
 //!   (hysteresis: a verdict that flips between safe and collision every cycle reads as
 //!   noise, and the operator stops believing either); meanwhile it is shown as clearing;
 //! - a cycle that ran out of time (`unknown`) neither calls nor clears a failure held;
-//! - `stuck` from the first moments of a prediction (no progress within the stuck window)
-//!   is not called while the robot's ground motion, measured from its poses and not its
-//!   track encoders, does what it was told: there the model is wrong about the present, and
-//!   the trust figure says so; a stuck further ahead is called as any failure.
+//! - `stuck` from the first moments of a prediction (too little progress within the stuck
+//!   window) is not called while the robot's ground motion, measured from its poses and not
+//!   its track encoders, makes the progress the predictor's own stuck rule asks (its
+//!   `stuck_ratio` of the command): there the model is wrong about the present, and the
+//!   trust figure says so; a stuck further ahead is called as any failure.
 //!
 //! Pure: the caller passes the server's clock.
 
@@ -75,15 +76,15 @@ impl Caller {
     }
 
     /// The call at server time `t` for this cycle's `alert` on the held command `cmd`, with
-    /// the robot's `ground` motion (from its poses: [`super::ground`]); `stuck_window_s` is
-    /// the predictor's. Returns the alert everyone shows, and the call.
+    /// the robot's `ground` motion (from its poses: [`super::ground`]); `stuck` is the
+    /// predictor's stuck window (s) and ratio. Returns the alert everyone shows, and the call.
     pub fn call(
         &mut self,
         t: f64,
         alert: Alert,
         cmd: Twist,
         ground: Option<Twist>,
-        stuck_window_s: f64,
+        (stuck_window_s, stuck_ratio): (f64, f64),
     ) -> (Alert, Call) {
         let mut alert = alert;
         let mut note = None;
@@ -91,7 +92,7 @@ impl Caller {
             && alert
                 .time_to_failure
                 .is_some_and(|f| f <= stuck_window_s + Self::STUCK_NOW_MARGIN_S);
-        if stuck_now && ground.is_some_and(|g| super::ground::moves_as_told(g, cmd)) {
+        if stuck_now && ground.is_some_and(|g| super::ground::moves_as_told(g, cmd, stuck_ratio)) {
             note = Some(
                 "stuck not called: the robot moves as commanded (the model disagrees: see trust)"
                     .to_string(),
@@ -155,7 +156,7 @@ mod tests {
     fn a_failure_is_called_at_once_and_withdrawn_only_after_a_safe_second() {
         let mut c = Caller::default();
         let go = Twist::new(0.3, 0.0);
-        let (a, call) = c.call(0.0, collision(0.5), go, None, 1.0);
+        let (a, call) = c.call(0.0, collision(0.5), go, None, (1.0, 0.25));
         assert_eq!(
             (a.kind, call.verdict, call.clearing),
             (Some(Verdict::Collision), Verdict::Collision, false)
@@ -169,19 +170,19 @@ mod tests {
             } else {
                 safe(0.1)
             };
-            shown.push(c.call(t, raw, go, None, 1.0).1.verdict);
+            shown.push(c.call(t, raw, go, None, (1.0, 0.25)).1.verdict);
         }
         assert!(shown.iter().all(|v| *v == Verdict::Collision), "{shown:?}");
         // Safe from 3.1 s on: clearing for a second, then ok.
-        let (_, call) = c.call(3.1, safe(0.0), go, None, 1.0);
+        let (_, call) = c.call(3.1, safe(0.0), go, None, (1.0, 0.25));
         assert!(
             call.clearing && call.verdict == Verdict::Collision,
             "{call:?}"
         );
         assert_eq!(call.share, Some(0.0), "the share is this cycle's");
-        let (_, call) = c.call(4.0, safe(0.0), go, None, 1.0);
+        let (_, call) = c.call(4.0, safe(0.0), go, None, (1.0, 0.25));
         assert!(call.clearing, "{call:?}");
-        let (a, call) = c.call(4.15, safe(0.0), go, None, 1.0);
+        let (a, call) = c.call(4.15, safe(0.0), go, None, (1.0, 0.25));
         assert_eq!(
             (call.verdict, call.clearing, a.level),
             (Verdict::Ok, false, 0.0)
@@ -199,20 +200,23 @@ mod tests {
             probability: None,
         };
         assert_eq!(
-            c.call(0.0, unknown, go, None, 1.0).1.verdict,
+            c.call(0.0, unknown, go, None, (1.0, 0.25)).1.verdict,
             Verdict::Unknown
         );
-        c.call(0.1, collision(0.6), go, None, 1.0);
-        c.call(0.2, safe(0.0), go, None, 1.0);
+        c.call(0.1, collision(0.6), go, None, (1.0, 0.25));
+        c.call(0.2, safe(0.0), go, None, (1.0, 0.25));
         // Unknown for two seconds: still the collision, and not clearing.
         for k in 3..23 {
-            let (_, call) = c.call(k as f64 * 0.1, unknown, go, None, 1.0);
+            let (_, call) = c.call(k as f64 * 0.1, unknown, go, None, (1.0, 0.25));
             assert_eq!((call.verdict, call.clearing), (Verdict::Collision, false));
         }
         // Safe again: the second starts now.
-        assert!(c.call(2.4, safe(0.0), go, None, 1.0).1.clearing);
-        assert!(c.call(3.3, safe(0.0), go, None, 1.0).1.clearing);
-        assert_eq!(c.call(3.5, safe(0.0), go, None, 1.0).1.verdict, Verdict::Ok);
+        assert!(c.call(2.4, safe(0.0), go, None, (1.0, 0.25)).1.clearing);
+        assert!(c.call(3.3, safe(0.0), go, None, (1.0, 0.25)).1.clearing);
+        assert_eq!(
+            c.call(3.5, safe(0.0), go, None, (1.0, 0.25)).1.verdict,
+            Verdict::Ok
+        );
     }
 
     fn stuck(t: f64) -> Alert {
@@ -231,31 +235,43 @@ mod tests {
         // The robot turns at 0.9 rad/s over the ground: the model's "stuck in 1.1 s" is
         // about the present, and wrong.
         let mut c = Caller::default();
-        let (a, call) = c.call(1.0, stuck(1.1), turn, turning, 1.0);
+        let (a, call) = c.call(1.0, stuck(1.1), turn, turning, (1.0, 0.25));
         assert_eq!((a.level, call.verdict), (0.0, Verdict::Ok));
         assert!(call.note.as_deref().unwrap().contains("moves as commanded"));
+        // Slipping as a skid-steer does on asphalt (40 % of the commanded rate over the
+        // ground): more than the stuck rule's 25 %, not stuck.
+        let mut c = Caller::default();
+        let slipping = Some(Twist::new(0.0, 0.36));
+        assert_eq!(
+            c.call(1.0, stuck(1.1), turn, slipping, (1.0, 0.25))
+                .1
+                .verdict,
+            Verdict::Ok
+        );
         // A robot that does not turn is stuck; so is one whose motion is not known yet.
         let slow = Some(Twist::new(0.0, 0.05));
         assert_eq!(
-            c.call(1.1, stuck(1.1), turn, slow, 1.0).1.verdict,
+            c.call(1.1, stuck(1.1), turn, slow, (1.0, 0.25)).1.verdict,
             Verdict::Stuck
         );
         let mut c = Caller::default();
         assert_eq!(
-            c.call(1.0, stuck(1.1), turn, None, 1.0).1.verdict,
+            c.call(1.0, stuck(1.1), turn, None, (1.0, 0.25)).1.verdict,
             Verdict::Stuck
         );
         // Turning the other way from the command is not doing what it was told.
         let mut c = Caller::default();
         let back = Some(Twist::new(0.0, -0.9));
         assert_eq!(
-            c.call(1.0, stuck(1.1), turn, back, 1.0).1.verdict,
+            c.call(1.0, stuck(1.1), turn, back, (1.0, 0.25)).1.verdict,
             Verdict::Stuck
         );
         // A stuck further ahead (a trench 2.5 s on) is called while the robot turns fine.
         let mut c = Caller::default();
         assert_eq!(
-            c.call(1.0, stuck(2.5), turn, turning, 1.0).1.verdict,
+            c.call(1.0, stuck(2.5), turn, turning, (1.0, 0.25))
+                .1
+                .verdict,
             Verdict::Stuck
         );
         // Tracks turning, robot not moving (pinned): ground motion, not encoders, decides.
@@ -263,7 +279,9 @@ mod tests {
         let pinned = Some(Twist::new(0.0, 0.0));
         let drive = Twist::new(0.5, 0.0);
         assert_eq!(
-            c.call(1.0, stuck(1.2), drive, pinned, 1.0).1.verdict,
+            c.call(1.0, stuck(1.2), drive, pinned, (1.0, 0.25))
+                .1
+                .verdict,
             Verdict::Stuck
         );
     }

@@ -153,3 +153,70 @@ async fn the_card_the_banner_and_the_rumble_share_one_verdict_with_hysteresis() 
     }
     server.stop().await.unwrap();
 }
+
+/// A point turn on asphalt (issue 43, item 4: "STUCK predicted in 100 % of futures" while
+/// the encoders read the commanded 0.9 rad/s): the telemetry's ground motion, from the
+/// poses, shows what the robot really does (a skid-steer slips: well under the encoders'
+/// rate, well over the stuck rule's quarter of it), and no prediction's call says `stuck`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_point_turn_on_asphalt_is_measured_over_the_ground_and_never_called_stuck() {
+    let server = Server::start(ServeArgs {
+        terrain: Some("pad-asphalt".into()),
+        start: Some("3.5,3.5,0".parse().unwrap()),
+        ensemble: Some(8),
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.take_control().await;
+    let mut seq = 0;
+    let from = std::time::Instant::now();
+    let (mut calls, mut nominal_stuck) = (0, 0);
+    let mut rates: Vec<(f64, f64)> = Vec::new();
+    crate::util::hold(
+        &mut c,
+        (0.0, 0.9),
+        &mut seq,
+        30 * S,
+        "5 s of turning",
+        |m| {
+            if m["type"] == "telemetry" && from.elapsed() > 2 * S {
+                if let (Some(enc), Some(ground)) =
+                    (m["twist"]["w"].as_f64(), m["ground"]["w"].as_f64())
+                {
+                    rates.push((enc, ground));
+                }
+            }
+            if m["type"] == "prediction" && from.elapsed() > 2 * S && m["call"].is_object() {
+                calls += 1;
+                nominal_stuck += (m["verdict"] == "stuck") as usize;
+                assert_ne!(m["call"]["verdict"], "stuck", "{}", m["call"]);
+            }
+            from.elapsed() > 5 * S
+        },
+    )
+    .await;
+    assert!(
+        calls > 10 && rates.len() > 30,
+        "{calls} predictions, {} telemetry",
+        rates.len()
+    );
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let enc = median(rates.iter().map(|r| r.0).collect());
+    let ground = median(rates.iter().map(|r| r.1).collect());
+    assert!(
+        (enc - 0.9).abs() < 0.1,
+        "the encoders read the command: {enc}"
+    );
+    assert!(
+        ground > 0.25 * 0.9 && ground < 0.8 * enc,
+        "over the ground {ground} rad/s"
+    );
+    eprintln!(
+        "point turn on asphalt: encoders {enc:.2} rad/s, ground {ground:.2} rad/s; {calls} calls, none stuck (the nominal future said stuck in {nominal_stuck})"
+    );
+    server.stop().await.unwrap();
+}
