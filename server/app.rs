@@ -297,6 +297,7 @@ pub async fn run_with_pad(
         started,
         shutdown: stop_rx.clone(),
         sockets: dashboards.clone(),
+        session: format!("{:016x}", crate::record::now_ns()).into(),
         token_on_loopback: config.token_on_loopback,
         viewers_without_token: config.viewers_without_token,
         pad_status,

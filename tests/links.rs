@@ -46,6 +46,19 @@ async fn drives_through(c: &mut Client, relay: &Relay, seq: &mut u64) {
     assert!(relay.cmds().iter().any(|&(_, v, _)| v == 0.3));
 }
 
+/// Takes control and drives at 0.3 m/s until the dashboard shows the robot 10 cm on; the
+/// last command's `seq`.
+async fn drives_off(c: &mut Client) -> u64 {
+    let x0 = c.live_telemetry().await["pose"]["x"].as_f64().unwrap();
+    c.take_control().await;
+    let mut seq = 0;
+    hold(c, (0.3, 0.0), &mut seq, 5 * S, "the robot moving", |m| {
+        m["type"] == "telemetry" && m["pose"]["x"].as_f64().unwrap() > x0 + 0.1
+    })
+    .await;
+    seq
+}
+
 /// rosbridge over 5, 20 and 100 ms each way: connected within 2 s plus the delay, driving,
 /// and one connection attempt only (command traffic never restarts it).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -98,18 +111,7 @@ async fn sim_robot_connects_and_drives_through_delay_with_a_single_attempt() {
         })
         .await;
         let connect = started.elapsed();
-        let x0 = c.live_telemetry().await["pose"]["x"].as_f64().unwrap();
-        c.take_control().await;
-        let mut seq = 0;
-        hold(
-            &mut c,
-            (0.3, 0.0),
-            &mut seq,
-            5 * S,
-            "the robot moving",
-            |m| m["type"] == "telemetry" && m["pose"]["x"].as_f64().unwrap() > x0 + 0.1,
-        )
-        .await;
+        let mut seq = drives_off(&mut c).await;
         assert_eq!(proxy.accepted(), 1, "{delay_ms} ms: one connection attempt");
         eprintln!(
             "sim-robot through {delay_ms} ms: linked in {connect:?} (process start included)"
@@ -669,18 +671,7 @@ async fn the_sim_robot_agent_acknowledges_the_servers_last_stop() {
     let proxy = Proxy::start(serve.addr, Duration::from_millis(10)).await;
     let mut agent = crate::util::process::sim_robot(proxy.addr, TOKEN);
     let mut c = Client::connect_addr(serve.addr).await;
-    let x0 = c.live_telemetry().await["pose"]["x"].as_f64().unwrap();
-    c.take_control().await;
-    let mut seq = 0;
-    hold(
-        &mut c,
-        (0.3, 0.0),
-        &mut seq,
-        5 * S,
-        "the robot moving",
-        |m| m["type"] == "telemetry" && m["pose"]["x"].as_f64().unwrap() > x0 + 0.1,
-    )
-    .await;
+    drives_off(&mut c).await;
     let reader = tokio::spawn(async move { while let Some(Ok(_)) = c.ws.next().await {} });
     assert!(serve.signal("TERM").await.success());
     let server_log = server_log.join().unwrap();

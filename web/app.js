@@ -54,6 +54,16 @@ function handle(msg) {
       // first pose rather than drawing a line from the old one.
       state.poseJumps = undefined;
       state.breakTrail = true;
+      if (state.session && msg.session && msg.session !== state.session) {
+        // Another run of the server: nothing from the old one is true any more.
+        map.trail = [];
+        state.prediction = null;
+        state.alert = null;
+        state.echoMs = null;
+        state.telemetry = null;
+        state.restartNotice = performance.now() + 8000;
+      }
+      state.session = msg.session || null;
       state.hello = msg;
       state.clientId = msg.client_id;
       state.needsToken = !!msg.needs_token;

@@ -45,6 +45,8 @@ function openSocket() {
     state.connected = false;
     state.youControl = false;
     state.ws = null;
+    // A latency measured on a link that is gone is no figure.
+    state.echoMs = null;
     const s = (state.retryMs / 1000).toFixed(1);
     setPill("ws-state", "down", `server: offline, retrying in ${s} s`);
     setTimeout(openSocket, state.retryMs);

@@ -111,6 +111,7 @@ export function updateControl() {
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.released) banner(`${RELEASED}. After a reset, taking control or a stop, nothing moves until each control is back at rest.`);
+  else if (state.restartNotice && performance.now() < state.restartNotice) banner(RESTARTED);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);
 }
@@ -130,6 +131,9 @@ function dangerNow() {
     return "DANGER now: commanded but not moving for over a second (stuck, or pressed against something?)";
   return null;
 }
+
+// Said for 8 s after the page reconnects to another run of the server.
+export const RESTARTED = "The server restarted: a new session. The trail was cleared and every figure starts again";
 
 export function banner(text) {
   const b = $("banner");

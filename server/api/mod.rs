@@ -89,6 +89,8 @@ pub struct ApiParts {
     pub shutdown: watch::Receiver<bool>,
     /// The dashboards' open sockets: shutdown waits (bounded) for them to close.
     pub sockets: sockets::OpenSockets,
+    /// This run of the server (`hello`'s `session`), new at every start.
+    pub session: Arc<str>,
     /// Require the token from loopback clients too.
     pub token_on_loopback: bool,
     /// Let non-loopback clients watch without the token.

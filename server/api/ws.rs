@@ -83,6 +83,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             recording: s.recording.status(),
             bridge: s.bridge.into(),
             map: s.map_mode.as_str().into(),
+            session: s.session.clone(),
         }))
     };
 

@@ -291,6 +291,9 @@ pub struct Hello {
     /// The ground predictions run on: `prior` (the terrain file), `live` or `prior+live`
     /// (the live map, whose tiles come as `map_tiles`).
     pub map: String,
+    /// This run of the server, new at every start: a client that reconnects to another
+    /// session knows the server restarted (the robot, its trail and every figure anew).
+    pub session: Arc<str>,
 }
 
 #[derive(Debug, Clone, Serialize, JsonSchema)]

@@ -57,8 +57,23 @@ async fn dashboard_drives_the_robot_with_the_keyboard() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn dashboard_reconnects_when_the_server_restarts() {
-    let Dashboard { server, c, _driver } = Dashboard::open(flat()).await;
+async fn dashboard_reconnects_when_the_server_restarts_and_says_so() {
+    let d = Dashboard::open(flat()).await;
+    // A trail to forget: a second of driving.
+    d.take_control().await;
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(hold(1000))
+            .then(KeyAction::Up { value: 'w' }),
+    )
+    .await;
+    let before =
+        d.c.execute("return window.tracksight.map.trail.length;", vec![])
+            .await
+            .unwrap();
+    assert!(before.as_u64().unwrap() >= 5, "a trail: {before}");
+    let Dashboard { server, c, _driver } = d;
     let addr = server.addr;
     server.stop().await.unwrap();
     wait_text(&c, "ws-state", "the outage", |t| t.contains("offline")).await;
@@ -76,6 +91,19 @@ async fn dashboard_reconnects_when_the_server_restarts() {
     })
     .await;
     wait_text(&c, "link-state", "a live robot", |t| t.contains("live")).await;
+    // Another run of the server: said, and the old trail gone (issue 43, item 9).
+    wait_text(&c, "banner", "the restart notice", |t| {
+        t.starts_with("The server restarted: a new session")
+    })
+    .await;
+    let trail = c
+        .execute("return window.tracksight.map.trail.length;", vec![])
+        .await
+        .unwrap();
+    assert!(
+        trail.as_u64().unwrap() < 5,
+        "the old trail is cleared: {trail}"
+    );
     c.close().await.unwrap();
     let _ = tx.send(());
     task.await.unwrap().unwrap();
