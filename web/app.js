@@ -185,6 +185,7 @@ function handle(msg) {
       break;
     case "mark":
       // Our mark, as the server wrote it.
+      state.marks = (state.marks || 0) + 1;
       hint(`Marked at ${msg.t.toFixed(1)} s${msg.note ? ` ("${msg.note}")` : ""}: ${msg.recorded ? "in the recording" : "not recorded (recording is off)"}.`, !msg.recorded);
       break;
   }

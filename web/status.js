@@ -111,9 +111,24 @@ export function updateControl() {
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.released) banner(`${RELEASED}. After a reset, taking control or a stop, nothing moves until each control is back at rest.`);
+  else if (drivingBlind()) banner(drivingBlind());
   else if (state.restartNotice && performance.now() < state.restartNotice) banner(RESTARTED);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);
+}
+
+// Driving into ground the live map has not seen, within 1.5 s: there the prediction judges
+// nothing. Reversing is worse (the camera looks ahead): said first, in capitals.
+export function drivingBlind() {
+  const p = state.prediction, t = state.telemetry;
+  if (!p || !t || state.replay || !state.youControl || state.verdictWithdrawn) return null;
+  if (!(p.verdict === "unknown" && p.reason === "unmapped" && p.failure && p.failure.t <= 1.5)) return null;
+  const cmd = t.cmd_operator || t.cmd;
+  if (Math.abs(cmd.v) < 0.02) return null;
+  const when = p.failure.t <= 0.15 ? "here" : `in ${p.failure.t.toFixed(1)} s`;
+  return cmd.v < 0
+    ? `DRIVING BLIND IN REVERSE: the ground behind has not been seen (${when}); the camera looks ahead`
+    : `Driving blind: the ground ahead has not been seen (${when})`;
 }
 
 // A dangerous state of the robot now, whatever is commanded or predicted: tipped past its

@@ -232,3 +232,35 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
     );
     d.close().await;
 }
+
+/// Reversing on a live map into ground nobody has seen (the camera looks ahead) is a
+/// banner, not only an amber line in the card (issue 43, item 10).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reversing_into_unseen_ground_is_a_banner() {
+    let args = tracksight::config::ServeArgs {
+        map: tracksight::mapping::MapMode::Live,
+        ..facing_barrier(3.0)
+    };
+    let d = Dashboard::open(args).await;
+    let c = &d.c;
+    wait_text(c, "map-status", "the live map's first tiles", |t| {
+        seen_m2(t) > 0.5
+    })
+    .await;
+    d.take_control().await;
+    d.keys(keys().then(KeyAction::Down { value: 's' })).await;
+    let said = wait_text_for(
+        c,
+        "banner",
+        "the driving-blind banner",
+        Duration::from_secs(10),
+        |t| t.starts_with("DRIVING BLIND IN REVERSE"),
+    )
+    .await;
+    d.keys(keys().then(KeyAction::Up { value: 's' })).await;
+    assert!(
+        said.contains("the ground behind has not been seen"),
+        "{said}"
+    );
+    d.close().await;
+}

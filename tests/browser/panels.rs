@@ -362,12 +362,30 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
             .then(KeyAction::Up { value: 'm' }),
     )
     .await;
-    let said = |before: String| {
-        move |t: &str| t.starts_with("Marked at") && t.contains("in the recording") && t != before
+    // The page counts the server's answers: the n-th mark has been written.
+    let marked = |n: u64| async move {
+        wait_js(
+            c,
+            &format!("mark {n} answered"),
+            Duration::from_secs(10),
+            &format!("return (window.tracksight.state.marks || 0) >= {n} ? true : null;"),
+        )
+        .await;
     };
-    let first = wait_text(c, "control-hint", "the key's mark", said(String::new())).await;
+    marked(1).await;
+    let hint = c
+        .find(Locator::Id("control-hint"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        hint.starts_with("Marked at") && hint.contains("in the recording"),
+        "{hint}"
+    );
     click_id(c, "mark").await;
-    let second = wait_text(c, "control-hint", "the button's mark", said(first)).await;
+    marked(2).await;
     // A browser gamepad's X: one mark per press, however long it is held.
     c.execute(
         r#"const pad = { connected: true, mapping: "standard", id: "Synthetic pad", axes: [0, 0, 0, 0],
@@ -377,12 +395,8 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
     )
     .await
     .unwrap();
-    wait_text(c, "control-hint", "the gamepad's mark", said(second)).await;
+    marked(3).await;
     // Held for a while longer: no more marks.
-    wait_text(c, "pad-state", "the browser gamepad", |t| {
-        t.contains("Synthetic pad")
-    })
-    .await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     d.close().await;
     let file = std::fs::read_dir(dir.path())
