@@ -16,10 +16,18 @@ fn flat() -> tracksight::config::ServeArgs {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
-    let (pad, events, _rumble) = ScriptedPad::new();
-    let server = Server::start_with_pad(flat(), Box::new(pad)).await;
+/// A server on `args` with a scripted pad that is connected and has taken control (Start),
+/// a dashboard watching: the server, the dashboard, the pad's events and its rumble.
+async fn pad_in_control(
+    args: tracksight::config::ServeArgs,
+) -> (
+    Server,
+    Client,
+    std::sync::mpsc::Sender<PadEvent>,
+    std::sync::Arc<std::sync::atomic::AtomicU64>,
+) {
+    let (pad, events, rumble) = ScriptedPad::new();
+    let server = Server::start_with_pad(args, Box::new(pad)).await;
     let mut c = Client::connect(&server).await;
     c.live_telemetry().await;
     events.send(PadEvent::Connected).unwrap();
@@ -28,6 +36,12 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
         v["type"] == "control" && v["controller"] == 0
     })
     .await;
+    (server, c, events, rumble)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
+    let (server, mut c, events, _rumble) = pad_in_control(flat()).await;
     let t = c
         .wait_for(S, "the pad's status", |v| {
             v["type"] == "telemetry" && v["gamepad"]["in_control"] == true
@@ -118,16 +132,7 @@ async fn the_gamepad_drives_holds_control_and_stops_when_it_goes() {
 /// a stop until it has been back at rest, then drives again.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stick_held_through_the_gamepads_reset_does_not_drive() {
-    let (pad, events, _rumble) = ScriptedPad::new();
-    let server = Server::start_with_pad(flat(), Box::new(pad)).await;
-    let mut c = Client::connect(&server).await;
-    c.live_telemetry().await;
-    events.send(PadEvent::Connected).unwrap();
-    events.send(PadEvent::Pressed(Button::Start)).unwrap();
-    c.wait_for(S, "the gamepad in control", |v| {
-        v["type"] == "control" && v["controller"] == 0
-    })
-    .await;
+    let (server, mut c, events, _rumble) = pad_in_control(flat()).await;
     events.send(PadEvent::Pressed(Button::East)).unwrap();
     events.send(PadEvent::Pressed(Button::LeftBumper)).unwrap();
     events
@@ -161,17 +166,7 @@ async fn a_stick_held_through_the_gamepads_reset_does_not_drive() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_gamepad_rumbles_before_a_predicted_collision() {
-    let (pad, events, rumble) = ScriptedPad::new();
-    let args = facing_barrier(6.3);
-    let server = Server::start_with_pad(args, Box::new(pad)).await;
-    let mut c = Client::connect(&server).await;
-    c.live_telemetry().await;
-    events.send(PadEvent::Connected).unwrap();
-    events.send(PadEvent::Pressed(Button::Start)).unwrap();
-    c.wait_for(S, "the gamepad in control", |v| {
-        v["type"] == "control" && v["controller"] == 0
-    })
-    .await;
+    let (server, mut c, events, rumble) = pad_in_control(facing_barrier(6.3)).await;
     assert_eq!(
         f64::from_bits(rumble.load(Ordering::Relaxed)),
         0.0,

@@ -92,6 +92,8 @@ pub async fn run(
                             if last {
                                 // The server's last word: say it was heard (and applied).
                                 let ack = serde_json::to_string(&FromRobot::StopAck { seq }).unwrap_or_default();
+                                // Best effort: the server takes telemetry echoing the stop's
+                                // seq as the acknowledgement too.
                                 let _ = sent(ws.send(Message::Text(ack.into()))).await;
                             }
                         }
@@ -107,6 +109,7 @@ pub async fn run(
                         // Read on to the end: that sends our answer to the close, and the
                         // server ends the connection, not us with its bytes unread.
                         commands.send_replace(RobotCommand::stop());
+                        // Bounded: a server that never ends the connection is left.
                         let _ = tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
                             while let Some(Ok(_)) = ws.next().await {}
                         }).await;

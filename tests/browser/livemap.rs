@@ -40,19 +40,25 @@ async fn drawn(c: &fantoccini::Client) -> (f64, f64) {
     (seen_m2(&status), v[1].as_f64().unwrap())
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
+/// The dashboard on a live map (`--map live`), 3 m south of the road barrier, once it says
+/// the map is live and how much of it the robot has seen.
+async fn live_dashboard() -> Dashboard {
     let args = tracksight::config::ServeArgs {
         map: tracksight::mapping::MapMode::Live,
         ..facing_barrier(3.0)
     };
     let d = Dashboard::open(args).await;
-    let c = &d.c;
-    // The dashboard says the map is live and how much of it the robot has seen.
-    wait_text(c, "map-status", "the live map's first tiles", |t| {
+    wait_text(&d.c, "map-status", "the live map's first tiles", |t| {
         seen_m2(t) > 0.5
     })
     .await;
+    d
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
+    let d = live_dashboard().await;
+    let c = &d.c;
     // The legend speaks of the live map, not of the terrain file's obstacles.
     let legend = wait_text(c, "legend", "the live map's legend", |t| {
         t.contains("live map")
@@ -237,16 +243,8 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
 /// banner, not only an amber line in the card (issue 43, item 10).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reversing_into_unseen_ground_is_a_banner() {
-    let args = tracksight::config::ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
-        ..facing_barrier(3.0)
-    };
-    let d = Dashboard::open(args).await;
+    let d = live_dashboard().await;
     let c = &d.c;
-    wait_text(c, "map-status", "the live map's first tiles", |t| {
-        seen_m2(t) > 0.5
-    })
-    .await;
     d.take_control().await;
     d.keys(keys().then(KeyAction::Down { value: 's' })).await;
     let said = wait_text_for(
