@@ -76,7 +76,7 @@ export function updatePrediction() {
   $("pred-ms").textContent = p && p.compute_ms != null ? `${p.compute_ms.toFixed(1)} ms` : "—";
   const e = p && p.ensemble;
   $("pred-futures").textContent = e
-    ? `${e.n}${e.n < e.requested ? ` of ${e.requested}` : ""} futures: ${e.failed ? `${Math.round(e.failure_share * 100)} % fail` : "none fails"}`
+    ? `${e.n}${e.n < e.requested ? ` of ${e.requested}` : ""} simulated futures: ${e.failed ? `${Math.round(e.failure_share * 100)} % fail` : "none fails"}`
     : "";
   $("pred-futures").dataset.safe = e ? String(e.safe) : "";
   const ms = (x) => (x < 10 ? x.toFixed(1) : Math.round(x).toString());
@@ -101,7 +101,7 @@ export function updateTrust(trust) {
   const e = trust && trust.errors;
   if (!e || !e.n || e.p95_3s_m == null) {
     el.dataset.trust = "none";
-    el.textContent = "trust: not yet measured (each prediction is checked 3 s later)";
+    el.textContent = "accuracy: not yet measured (each prediction is checked 3 s later)";
     return;
   }
   const within = `3 s predictions land within ${dist(e.p95_3s_m)}`;

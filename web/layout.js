@@ -1,11 +1,10 @@
-// The page's layout choices that depend on the screen: the map legend and the research
-// cards (terrain, slip, recording) fold away on short or narrow screens, so that the
-// driving essentials fit without scrolling; what the operator opens or closes is
-// remembered by this browser.
+// The page's layout choices: the map legend folds away on short or narrow screens and the
+// research cards (terrain, slip, recording) start folded, so that the driving essentials
+// fit without scrolling; what the operator opens or closes is remembered by this browser.
 
 import { $ } from "./state.js";
 
-// Room for everything: research cards open, the legend shown.
+// Room for the legend shown from the start.
 export const roomy = () => innerHeight >= 700 && innerWidth > 900;
 
 const KEY = "tracksight.cards";
@@ -21,7 +20,8 @@ function remembered() {
 export function installLayout() {
   const saved = remembered();
   for (const card of document.querySelectorAll("details.research")) {
-    const open = saved[card.id] ?? roomy();
+    // Folded unless the operator opened it here before: driving comes first.
+    const open = saved[card.id] ?? false;
     // Setting `open` fires a toggle of its own: only the operator's are remembered.
     if (open) card.dataset.auto = "true";
     card.open = open;
@@ -42,8 +42,17 @@ export function installLayout() {
   const legend = $("legend");
   const show = (on) => legend.setAttribute("aria-expanded", String(on));
   show(roomy());
-  legend.addEventListener("click", () => show(legend.getAttribute("aria-expanded") !== "true"));
+  // "what the marks mean" opens the Map key card and brings it into view, without folding
+  // the legend.
+  const toggle = (e) => {
+    const marks = e.target.closest && e.target.closest(".legend-marks-toggle");
+    if (!marks) return show(legend.getAttribute("aria-expanded") !== "true");
+    const key = $("key-card");
+    key.open = true;
+    key.scrollIntoView({ block: "nearest" });
+  };
+  legend.addEventListener("click", toggle);
   legend.addEventListener("keydown", (e) => {
-    if (e.key === "Enter") show(legend.getAttribute("aria-expanded") !== "true");
+    if (e.key === "Enter") toggle(e);
   });
 }

@@ -4,7 +4,8 @@
 // offscreen canvas, only the tiles of each message (and a rim around them, whose shading
 // they change): seen ground in the shaded relief and contours of the terrain file's map
 // (relief.js), ground never seen dark, ground a ray passed over but did not see a shade
-// lighter, drops (the ground falls away there) hatched red. Pure of the page: the map
+// lighter, drops (the ground falls away there) hatched red, obstacles' faces (a step the
+// robot cannot climb) light grey. Pure of the page: the map
 // (map.js) draws the canvas where it belongs and the depth camera's field of view on it.
 
 import { CONTOUR, INDEX_CONTOUR, niceStep, shade, tint } from "./relief.js";
@@ -18,6 +19,10 @@ export const DROP = -32766;
 export const UNSEEN_RGB = [27, 31, 36]; // #1b1f24
 export const BELOW_RGB = [37, 43, 51]; // #252b33
 const DROP_RGB = [[176, 38, 38], [58, 12, 14]];
+// An obstacle's face: a seen cell this much above its lowest seen neighbour, drawn light
+// (the server's live world makes such a face a box: mapping::local's obstacle_step_m).
+export const OBSTACLE_STEP_M = 0.12;
+export const OBSTACLE_RGB = [201, 209, 218]; // #c9d1da, as the terrain file's obstacles' outline
 const HATCH = 9; // hatch period (canvas pixels)
 const HATCH_ON = 3;
 
@@ -222,6 +227,8 @@ export class LiveMap {
   // A seen cell's colour: tint by height, shaded by the slope (over two cells each side
   // where seen, else one: the depth camera's noise is a centimetre or two).
   cellColour(i, j, z) {
+    const low = Math.min(...[[1, 0], [-1, 0], [0, 1], [0, -1]].map(([di, dj]) => this.z(i + di, j + dj) ?? z));
+    if (z - low >= OBSTACLE_STEP_M) return OBSTACLE_RGB;
     const slope = (di, dj) => {
       for (const d of [2, 1]) {
         const p = this.z(i + di * d, j + dj * d), m = this.z(i - di * d, j - dj * d);

@@ -6,7 +6,7 @@ import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
 import { $, deg, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { TINT_STOPS } from "./relief.js";
-import { BELOW_COLOUR, UNSEEN } from "./livemap.js";
+import { BELOW_COLOUR, OBSTACLE_RGB, OBSTACLE_STEP_M, UNSEEN } from "./livemap.js";
 import { setPill, updateControl } from "./status.js";
 import { MIN_SCORE, terrainVerdict, unfamiliarReason } from "./terrainlabel.js";
 
@@ -115,9 +115,9 @@ export function renderLegend(t) {
   // with its prior.
   const rows = map.mode === "live" ? [] : used.map((m) => {
     const f = t.regions.find((r) => r.material === m).friction;
-    return `<div><i style="background:${MATERIAL_COLOURS[m] || "#888"}"></i>${m} <span class="small">μ ${f}</span></div>`;
+    return `<div><i style="background:${MATERIAL_COLOURS[m] || "#888"}"></i>${m} <span class="small" title="friction coefficient: how well the tracks grip">grip μ ${f}</span></div>`;
   });
-  if (map.mode !== "live") rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small">μ ${t.friction}</span></div>`);
+  if (map.mode !== "live") rows.push(`<div><i style="background:#9aa3ad"></i>default <span class="small" title="friction coefficient: how well the tracks grip">grip μ ${t.friction}</span></div>`);
   if (t.obstacles.length && map.mode !== "live") rows.push(`<div><i style="background:#2b2f36;border:1px solid #c9d1da"></i>obstacle</div>`);
   if (live) {
     const relief = `linear-gradient(90deg, ${TINT_STOPS.map(([f, c]) => `rgb(${c.join(",")}) ${f * 100}%`).join(", ")})`;
@@ -125,6 +125,7 @@ export function renderLegend(t) {
     rows.push(`<div><i style="background:${relief}"></i>${map.mode === "live" ? "seen ground" : "ground"} (low → high)</div>`);
     if (map.mode === "live") {
       rows.push(
+        `<div><i style="background:rgb(${OBSTACLE_RGB.join(",")})"></i>obstacle face: a step over ${OBSTACLE_STEP_M * 100} cm</div>`,
         `<div><i style="background:${UNSEEN};border:1px solid #3a444f"></i>not seen yet</div>`,
         `<div><i style="background:${BELOW_COLOUR};border:1px solid #3a444f"></i>looked over, not seen</div>`,
       );
@@ -135,8 +136,13 @@ export function renderLegend(t) {
     );
   }
   const what = map.mode === "live" ? " · live map" : map.mode === "prior+live" ? " · prior + live map" : "";
-  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m${what}</div>` + rows.join("");
+  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m${what}</div>` +
+    rows.join("") + MARKS;
 }
+
+// The legend's last line opens the Map key card (what the marks over the ground mean):
+// in the side column, so that the legend over the map stays small at every size.
+const MARKS = `<div class="legend-marks-toggle" role="button" tabindex="0">what the marks mean ›</div>`;
 
 // The live map's status line on the map: that it is live, how much it has seen, whether
 // its updates (2 Hz) still come. Hidden with the terrain file's map.

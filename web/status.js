@@ -156,6 +156,10 @@ export function banner(text) {
   if (text) b.textContent = text;
 }
 
+// How to drive, as the hint line says it when nothing else is to say (index.html says the
+// same before the page runs).
+export const DRIVE_HINT = "Drive with W A S D or the arrows, or the joystick. Space stops; Esc is the e-stop.";
+
 export function hint(text, warn = false) {
   const h = $("control-hint");
   h.textContent = text;
@@ -168,6 +172,6 @@ export function hint(text, warn = false) {
 export function restoreHint() {
   clearTimeout(hint.timer);
   const h = $("control-hint");
-  h.textContent = "Drive with W A S D or the arrows, or the joystick below. Space stops.";
+  h.textContent = DRIVE_HINT;
   h.classList.remove("warn");
 }

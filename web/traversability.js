@@ -2,7 +2,8 @@
 // `traversability` message per depth frame: the "ahead" gauge under the camera view
 // (clear or blocked, the network's probability against its threshold, what physics says of
 // the same drive, a marker when the two disagree), grey "no depth" once no verdict has come
-// for STALE_MS; the map tints the ground it judged (map.js drawTraversability).
+// for STALE_MS, grey "can't see ahead" when the image was unusable (too few returns); the
+// map tints the ground it judged (map.js drawTraversability).
 
 import { $, state } from "./state.js";
 import { map } from "./views.js";
@@ -45,7 +46,19 @@ export function updateAhead(now = performance.now()) {
   const m = tr.last;
   tr.stale = !m || (!state.replay && now - tr.at > STALE_MS);
   const gauge = $("ahead");
-  map.setTraversability(tr.stale ? null : m);
+  // An image that returned almost nothing (pressed against a wall, blinded) judges nothing:
+  // greyed out, no tint on the map.
+  const blind = !tr.stale && m.usable === false;
+  map.setTraversability(tr.stale || blind ? null : m);
+  if (blind) {
+    gauge.dataset.state = "unusable";
+    set("ahead-verdict", "Can't see ahead");
+    set("ahead-pct", "—");
+    set("ahead-physics", `depth image unusable: ${Math.round(m.returns * 100)} % of it returned · ${physicsText(m)}`);
+    $("ahead-bar").style.width = "0";
+    $("ahead-disagree").hidden = true;
+    return;
+  }
   if (tr.stale) {
     gauge.dataset.state = "stale";
     set("ahead-verdict", "no depth");

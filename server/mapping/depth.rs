@@ -53,11 +53,27 @@ pub enum FrameError {
 pub const HEADER: usize = 88;
 const MAGIC: &[u8; 4] = b"TSD1";
 
+/// The share of an image's pixels that must return a depth for the image to be usable: a
+/// camera pressed against a wall, or blinded, returns almost nothing, and an image of
+/// nothing says neither "clear" nor "free space" (open ground returns 75 to 90 %).
+pub const USABLE_RETURNS: f64 = 0.25;
+
 fn rot(rpy: [f64; 3]) -> Rotation3<f64> {
     Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
 }
 
 impl DepthFrame {
+    /// The share of pixels that returned a depth (0..1).
+    pub fn returns_share(&self) -> f64 {
+        let n = self.depth_mm.iter().filter(|&&mm| mm > 0).count();
+        n as f64 / self.depth_mm.len().max(1) as f64
+    }
+
+    /// Enough of the image returned a depth to judge the ground by it ([`USABLE_RETURNS`]).
+    pub fn usable(&self) -> bool {
+        self.returns_share() >= USABLE_RETURNS
+    }
+
     /// The camera's origin and orientation in the map frame, for a robot at `pose`.
     pub fn camera_in_world(&self, pose: Pose) -> (Vector3<f64>, Rotation3<f64>) {
         camera_in_world(&self.mount, pose)
@@ -66,8 +82,11 @@ impl DepthFrame {
     /// The rays of this image in the map frame for a robot at `pose` (the frame's own pose
     /// if it has one): returns at their depth, the others to the camera's range as misses.
     /// `noise_per_m2` is the camera's depth noise (sigma = k * depth^2). `stride` keeps
-    /// every stride-th pixel along each axis.
+    /// every stride-th pixel along each axis. An image that is not [`usable`](Self::usable)
+    /// gives its returns only: a blinded camera's empty pixels are no evidence of free space
+    /// (pressed against a wall they would carve the wall away).
     pub fn rays(&self, pose: Pose, noise_per_m2: f64, stride: usize) -> Vec<Ray> {
+        let misses = self.usable();
         let pose = self.robot_pose.unwrap_or(pose);
         let (o, r) = self.camera_in_world(pose);
         let [fx, fy, cx, cy] = self.intrinsics;
@@ -76,6 +95,9 @@ impl DepthFrame {
         for v in (0..self.height as usize).step_by(stride) {
             for u in (0..self.width as usize).step_by(stride) {
                 let mm = self.depth_mm[v * self.width as usize + u];
+                if mm == 0 && !misses {
+                    continue;
+                }
                 let dir = r * Vector3::new(1.0, -(u as f64 - cx) / fx, -(v as f64 - cy) / fy);
                 let (d, hit) = if mm == 0 {
                     (self.range_m[1], false)
@@ -257,12 +279,17 @@ pub fn render(
             let mut best = near
                 .iter()
                 .filter_map(|ob| ray_box(o, dir, ob))
-                .filter(|&d| d >= lo)
                 .fold(f64::INFINITY, f64::min);
-            if let Some(d) = march(o, dir, lo, best.min(hi), terrain.resolution, &ground) {
-                best = best.min(d);
+            // A surface nearer than the camera's minimum range hides what is behind it and
+            // returns nothing itself (as a Kinect's does): the camera does not see through
+            // a wall it is pressed against.
+            let blinded = best < lo;
+            if !blinded {
+                if let Some(d) = march(o, dir, lo, best.min(hi), terrain.resolution, &ground) {
+                    best = best.min(d);
+                }
             }
-            let mm = if best <= hi {
+            let mm = if !blinded && best <= hi {
                 let d = (best + noise(best)).clamp(lo, hi);
                 (d * 1000.0).round().clamp(1.0, 65_535.0) as u16
             } else {

@@ -205,6 +205,49 @@ fn a_ditch_whose_floor_is_unseen_is_a_known_drop() {
     assert!(lm.terrain.height_at(2.5, 5.0).abs() < 0.02);
 }
 
+/// Pressed against a wall, the camera returns nothing (the wall is nearer than its minimum
+/// range) instead of seeing the ground behind it; the image is not usable, and its empty
+/// pixels carve no free space through the wall. Half a metre back it sees the wall.
+#[test]
+fn a_camera_pressed_against_a_wall_is_blind_not_clear() {
+    let mut t = Terrain::flat("wall", 10.0, 0.05, 0.8);
+    t.obstacles.push(BoxObstacle {
+        center: [3.6, 5.0, 0.3],
+        size: [0.2, 3.0, 0.6],
+        yaw: 0.0,
+    });
+    let cam = camera();
+    let open = render(&t, &cam, at(1.0, 5.0, 0.0), 0.0, |_| 0.0);
+    assert!(
+        open.usable() && open.returns_share() > 0.7,
+        "{}",
+        open.returns_share()
+    );
+    // The camera 0.1 m ahead of the centre: 15 cm from the wall's face at x 3.25.
+    let pinned = render(&t, &cam, at(3.25, 5.0, 0.0), 0.0, |_| 0.0);
+    assert!(
+        !pinned.usable() && pinned.returns_share() < 0.1,
+        "pinned: {:.2} of the pixels returned",
+        pinned.returns_share()
+    );
+    let rays = pinned.rays(at(3.25, 5.0, 0.0), cam.noise_per_m2, 1);
+    assert!(rays.iter().all(|r| r.hit), "no misses from a blind image");
+    assert!(
+        rays.iter().all(|r| r.to[0] < 3.5 + 1e-6),
+        "nothing seen behind the wall"
+    );
+    let near = render(&t, &cam, at(2.7, 5.0, 0.0), 0.0, |_| 0.0);
+    let on_wall = near
+        .rays(at(2.7, 5.0, 0.0), cam.noise_per_m2, 1)
+        .iter()
+        .filter(|r| r.hit && (r.to[0] - 3.5).abs() < 0.01)
+        .count();
+    assert!(
+        near.usable() && on_wall > 100,
+        "{on_wall} returns on the wall's face"
+    );
+}
+
 #[test]
 fn a_robot_ws_depth_frame_round_trips_and_bad_ones_are_refused() {
     let t = Terrain::flat("flat", 6.0, 0.05, 0.8);

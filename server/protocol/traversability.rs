@@ -30,4 +30,10 @@ pub struct TraversabilityMsg {
     pub dropped: u64,
     /// Network inference time for this frame (ms).
     pub inference_ms: f64,
+    /// The share of the depth image's pixels that returned a depth (0..1).
+    pub returns: f32,
+    /// Enough of the image returned (at least 25 %) for its verdict to mean anything: a
+    /// camera pressed against a wall or blinded returns almost nothing, and then the
+    /// dashboard greys the verdict out instead of showing it.
+    pub usable: bool,
 }

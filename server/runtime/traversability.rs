@@ -106,10 +106,10 @@ async fn run(p: NetParts) -> (u64, u64) {
                     let began = Instant::now();
                     let p = net.probability(f.width as usize, f.height as usize, &f.depth_mm, pose.roll, pose.pitch)?;
                     let ms = began.elapsed().as_secs_f64() * 1e3;
-                    Some((p, ms, physics_ahead(&predictor, at)))
+                    Some((p, ms, physics_ahead(&predictor, at), f.returns_share(), f.usable()))
                 });
                 match job.await {
-                    Ok(Some((probability, inference_ms, (physics, physics_failure)))) => {
+                    Ok(Some((probability, inference_ms, (physics, physics_failure), returns, usable))) => {
                         frames += 1;
                         let traversable = probability >= model.threshold;
                         let agree = (physics != "unknown").then(|| traversable == (physics == "clear"));
@@ -125,6 +125,8 @@ async fn run(p: NetParts) -> (u64, u64) {
                             frames,
                             dropped,
                             inference_ms,
+                            returns: returns as f32,
+                            usable,
                         })));
                     }
                     Ok(None) => {

@@ -37,8 +37,8 @@ async fn the_dashboard_draws_the_envelope_and_says_how_likely_the_failure_is() {
     let n = shown["n"].as_u64().unwrap();
     let futures = shown["futures"].as_str().unwrap();
     assert!(
-        futures.starts_with(&format!("{n} futures"))
-            || futures.starts_with(&format!("{n} of 32 futures")),
+        futures.starts_with(&format!("{n} simulated futures"))
+            || futures.starts_with(&format!("{n} of 32 simulated futures")),
         "{shown}"
     );
     assert_eq!(shown["safe"], "false", "{shown}");

@@ -9,7 +9,7 @@
 use super::*;
 
 /// The sizes of issue 43: a laptop, a portrait tablet, a phone.
-const SIZES: [(u32, u32); 3] = [(1366, 768), (768, 1024), (390, 844)];
+pub(super) const SIZES: [(u32, u32); 3] = [(1366, 768), (768, 1024), (390, 844)];
 
 /// What must never be covered or clipped: the banners and alerts, the map's controls and
 /// legend, the camera, the e-stop, the top bar's pills.
@@ -82,7 +82,7 @@ return { problems, seen: els.map(label), w: innerWidth, h: innerHeight };
 
 /// Sets the page's viewport (not the window: its frame is added) to `w` x `h`, as a phone
 /// or a tablet has it, and waits for the page to see it.
-async fn viewport(c: &fantoccini::Client, w: u32, h: u32) {
+pub(super) async fn viewport(c: &fantoccini::Client, w: u32, h: u32) {
     c.set_window_size(w, h).await.unwrap();
     let inner = c
         .execute("return [innerWidth, innerHeight];", vec![])
@@ -120,7 +120,7 @@ async fn audit(c: &fantoccini::Client) -> serde_json::Value {
 
 /// Audits the page with `what` shown (each of `shown` among the subjects seen), keeps its
 /// picture, and adds what is wrong to `wrong`: every size is looked at before the test fails.
-async fn audit_into(
+pub(super) async fn audit_into(
     c: &fantoccini::Client,
     (w, h): (u32, u32),
     what: &str,

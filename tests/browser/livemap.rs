@@ -59,15 +59,34 @@ async fn live_dashboard() -> Dashboard {
 async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
     let d = live_dashboard().await;
     let c = &d.c;
-    // The legend speaks of the live map, not of the terrain file's obstacles.
+    // The legend speaks of the live map (its obstacles are the faces it saw), not of the
+    // terrain file's materials.
     let legend = wait_text(c, "legend", "the live map's legend", |t| {
         t.contains("live map")
     })
     .await;
     assert!(
-        legend.contains("not seen yet") && legend.contains("drop") && !legend.contains("obstacle"),
+        legend.contains("not seen yet")
+            && legend.contains("drop")
+            && legend.contains("obstacle face: a step over 12 cm")
+            && !legend.contains("μ"),
         "{legend}"
     );
+    // The rule that legend entry names: a seen cell 20 cm above its neighbours is drawn as
+    // an obstacle's face, one 5 cm above them is drawn as ground.
+    let face = c
+        .execute(
+            r#"const live = window.tracksight.map.live;
+               const cell = (h) => Object.assign(Object.create(Object.getPrototypeOf(live)),
+                 { nx: 3, ny: 3, res: 0.05, range: [0, 0.3], mm: new Int16Array([0, 0, 0, 0, h, 0, 0, 0, 0]) })
+                 .cellColour(1, 1, h / 1000).map(Math.round);
+               return { high: cell(200), low: cell(50) };"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(face["high"], serde_json::json!([201, 209, 218]), "{face}");
+    assert_ne!(face["low"], serde_json::json!([201, 209, 218]), "{face}");
     let (seen0, drawn0) = drawn(c).await;
     // What the map draws as seen is at least what the server says it has seen (the rest of
     // the drawn area: ground a ray passed over, drops).

@@ -393,6 +393,8 @@ async fn click_id(c: &fantoccini::Client, id: &str) {
 mod assist;
 mod driving;
 mod ensemble;
+mod explained;
+mod handover;
 mod layout;
 mod layout_stress;
 mod livemap;

@@ -149,6 +149,11 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
         .unwrap();
     let (g, last) = (&v["shown"], &v["last"]);
     assert_gauge_shows(g, last);
+    // Open ground at the start: most of the image returned, the verdict is usable.
+    assert!(
+        last["usable"] == true && last["returns"].as_f64().unwrap() > 0.5,
+        "{last}"
+    );
     // In view, inside the camera card under its picture, over the map, clear of the legend
     // and the zoom buttons.
     let r = |k: usize| g["gauge"][k].as_f64().unwrap();
@@ -285,6 +290,32 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
     assert_eq!(g["tinted"], false, "{g}");
     assert_eq!(g["disagree"], false, "{g}");
     d.screenshot("traversability-stale.png").await;
+    // A blind image (pressed against a wall, 3 % of its pixels returned): greyed out, "can't
+    // see ahead" with why, no percentage, no tint, even though the network said clear.
+    let g = c
+        .execute(
+            &format!(
+                r#"const tr = window.tracksight.traversability;
+                   tr.receive({{ ...tr.last, probability: 0.89, traversable: true, agree: true,
+                                 returns: 0.03, usable: false, fake: true }});
+                   return {{ tinted: !!window.tracksight.map.traversability, ...(() => {{ {GAUGE} }})() }};"#
+            ),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(g["state"], "unusable", "{g}");
+    assert_eq!(g["verdict"], "Can't see ahead", "{g}");
+    assert_eq!(g["pct"], "—", "{g}");
+    assert!(
+        g["physics"]
+            .as_str()
+            .unwrap()
+            .starts_with("depth image unusable: 3 % of it returned"),
+        "{g}"
+    );
+    assert_eq!(g["tinted"], false, "{g}");
+    d.screenshot("traversability-blind.png").await;
     c.execute("window.restoreSocket();", vec![]).await.unwrap();
     wait_js(
         c,
