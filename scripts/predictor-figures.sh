@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Re-measures the README's figures that depend on the predictor (a change to the physics
+# Re-measures the user guide's figures (docs/) that depend on the predictor (a change to the physics
 # or the predictor makes them stale), into OUT (default target/predictor-figures), and
 # prints a summary. About 15 minutes on 2 cores, release. Run it on an otherwise idle
 # machine: the benches' wall times are part of it. Not covered: criterion pairs against
-# an older build, the PyBullet timing, the live cycle (see the README's "The predictor").
+# an older build, the PyBullet timing, the live cycle (see docs/architecture.md, "Its cost").
 #
 #   scripts/predictor-figures.sh [OUT]
 set -euo pipefail
@@ -29,7 +29,7 @@ step bench-predict cargo bench --bench predict
 step bench-calibrate cargo bench --bench calibrate
 step bench-traversability cargo bench --bench traversability
 
-# Calibration against the PyBullet robot (README, "Calibrating a robot").
+# Calibration against the PyBullet robot (docs/calibration.md).
 for t in flat pad-vinyl moderate; do
   step "cal-$t" "$bin" calibrate --data "$fix/$t-fit.csv@$t" --held-out "$fix/$t-check.csv@$t" \
     --every 2 --max-evaluations 150 --out "$out/cal-$t.json"
@@ -56,7 +56,7 @@ python3 scripts/calibration-drive.py --seconds 300 > "$out/drive300.json"
 step sim-flat300 "$bin" simulate --terrain flat --script "$out/drive300.json" --start 2,2,0 --out "$out/flat300.csv"
 step cal-flat300 "$bin" calibrate --data "$out/flat300.csv@flat" --out "$out/cal-flat300.json"
 
-# The predictor against the simulated robot (README, "On hills"): two 300 s drives per
+# The predictor against the simulated robot (docs/architecture.md, "On hills"): two 300 s drives per
 # terrain, calibrate's before-figures.
 for seed in 11 12; do
   python3 scripts/calibration-drive.py --seconds 300 --seed "$seed" > "$out/drive300-$seed.json"

@@ -1,6 +1,6 @@
 //! tracksight: teleoperation assist for tracked robots on rough terrain.
 //!
-//! Floors from the ground up; a module imports only from floors below it (the README
+//! Floors from the ground up; a module imports only from floors below it (docs/architecture.md
 //! draws the house).
 //!
 //! Engines: plain synchronous Rust, no tokio, no sockets, no file IO of their own.

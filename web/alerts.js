@@ -113,7 +113,7 @@ export function updateTrust(trust) {
     `${trust.replayed} replayed under the commands really given): median / 95th percentile ` +
     `${dist(e.median_1s_m)} / ${dist(e.p95_1s_m)} at 1 s, ${dist(e.median_2s_m)} / ${dist(e.p95_2s_m)} at 2 s, ` +
     `${dist(e.median_3s_m)} / ${dist(e.p95_3s_m)} at 3 s.` +
-    (trust.mismatch ? " Calibrate: record a drive and run tracksight calibrate (README, Calibrating a robot)." : "");
+    (trust.mismatch ? " Calibrate: record a drive and run tracksight calibrate (docs/calibration.md)." : "");
 }
 
 // The headline holds for a second unless it gets worse (headline.js).

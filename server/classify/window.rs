@@ -96,7 +96,7 @@ pub struct WindowParams {
     pub regression: Regression,
     /// Samples in the window. Default 400 (8 s at the robot's 50 Hz; the seed's 400 were
     /// 4 s at 100 Hz). Shorter windows name a new ground sooner but are fooled more by
-    /// uneven ground (README, "Naming the terrain").
+    /// uneven ground (docs/terrain-classification.md).
     pub window: usize,
     /// Lag of the body regression (s). Default 1.5.
     pub lag_s: f64,

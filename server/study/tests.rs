@@ -136,7 +136,7 @@ fn the_scripted_operator_collides_and_fails_less_with_the_assist() {
 }
 
 /// Issue 23's check, ten trials per condition on the full 8-minute mission (seeds 1 to 10,
-/// the README's table): all three objects found in most trials of every condition; warnings
+/// docs/study.md's table): all three objects found in most trials of every condition; warnings
 /// and the assist with fewer collisions and fewer failures than baseline. About 2.5 minutes
 /// in release on 2 cores: `cargo test --release --lib -- --ignored ten_trials`.
 #[test]

@@ -244,7 +244,7 @@ fn the_independent_robot_calibrates_to_a_much_smaller_error_on_drives_it_never_s
     );
     assert!(stat("after", "p95_3s_m") <= 0.07, "{c}");
     // The typical 3 s error: smaller too, and under 2.5 cm. Most of what is left is the peer
-    // robot's own heading-dependent turning, beyond any parameter (see the README): on the
+    // robot's own heading-dependent turning, beyond any parameter (see docs/calibration.md): on the
     // spread loads the model starts nearer it than on rapier's (2.9 cm against 3.3) and
     // ends about as far (2.2 against 2.1 cm), so the share gained is smaller, 0.76 of
     // before (0.64 on rapier's loads).
@@ -426,7 +426,7 @@ fn bad_calibration_input_exits_2_and_says_what_to_do() {
 /// is the predictor's shortcuts): `calibrate`'s before-figures at 3 s. At the simulator's
 /// own step the two agree within centimetres on level ground and on the `moderate` hills
 /// alike (a 120 s calibration drive). At the live predictor's 1/20 s step they do on level
-/// ground; on the hills, over a 300 s drive, it strays more (README, "On hills the 1/20 s
+/// ground; on the hills, over a 300 s drive, it strays more (docs/architecture.md, "On hills the 1/20 s
 /// step costs some fidelity": 3.0 / 9.2 cm median / 95th percentile). A gripping track's
 /// pull-back at a fixed share per step, five times looser at 1/20 s than at 1/100 s, made
 /// that 5.3 / 14.0 cm, which the last check fails.
