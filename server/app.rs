@@ -17,9 +17,7 @@ use std::time::Instant;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 
-/// The live predictor counts passing within this of an obstacle (m) as a collision: the
-/// operator is warned, and assist steers, with a margin for what the model gets wrong.
-pub const LIVE_CLEARANCE_M: f64 = 0.10;
+pub use crate::runtime::predict::LIVE_CLEARANCE_M;
 
 /// Runs the server on `listener` until `shutdown` completes.
 pub async fn run(

@@ -4,13 +4,14 @@
 //! draws the house).
 //!
 //! Engines: plain synchronous Rust, no tokio, no sockets, no file IO of their own.
-//! - [`geom`]: poses, twists, angle helpers.
+//! - [`geom`]: poses, twists, angle helpers; [`clock`]: the wall clock's nanoseconds.
 //! - [`terrain`]: terrain files, height grids, materials, obstacles.
 //! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
 //! - [`mapping`]: the live elevation map fused from depth images; the depth camera's ray
 //!   caster; the predictor's local world made from the map.
 //! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
-//! - [`sim`]: the embedded simulated robot: physics read through noisy sensors.
+//! - [`sim`]: the embedded simulated robot: physics read through noisy sensors;
+//!   [`script`]: scripted open-loop drives on it, recorded with their commands.
 //! - [`control`]: the low-level go-to-goal hybrid automaton and the waypoint follower.
 //! - [`estimate`]: the seed's 15-state slip EKF and the ADRC control modification.
 //! - [`classify`]: terrain from the robot's motion (seed ch. 6): window regressions, PCA, SVM.
@@ -45,6 +46,7 @@
 
 pub mod calibrate;
 pub mod classify;
+pub mod clock;
 pub mod control;
 pub mod estimate;
 pub mod geom;
@@ -54,6 +56,7 @@ pub mod physics;
 pub mod plan;
 pub mod predict;
 pub mod robot;
+pub mod script;
 pub mod sim;
 pub mod terrain;
 pub mod traverse;

@@ -5,6 +5,7 @@ mod bridge;
 mod browser;
 mod cli;
 mod gamepad;
+mod house;
 mod links;
 mod safety;
 mod server;

@@ -7,7 +7,7 @@ use super::auth::{self, Need};
 use super::ApiState;
 use crate::geom::Twist;
 use crate::protocol::{self, ClientMsg, CmdRecord, ServerMsg};
-use crate::runtime::{ClientId, ControlError};
+use crate::runtime::{ClientId, ControlError, Mode};
 use axum::extract::ws::Message;
 use std::time::Duration;
 use tokio::sync::mpsc;
@@ -167,13 +167,13 @@ pub(super) async fn handle_text(
         ClientMsg::Mode { mode } => {
             // A trial's condition fixes the mode (assist on in `assist` only).
             let fixed = s.mission.as_ref().and_then(|m| m.running());
-            if let Some(cond) = fixed.filter(|c| c.mode() != mode) {
+            if let Some(cond) = fixed.filter(|&c| Mode::from(c) != mode) {
                 return error(
                     "mission_condition",
                     format!(
                         "mode: a {} trial is running, which drives in {:?} mode; stop it first",
                         cond.name(),
-                        cond.mode()
+                        Mode::from(cond)
                     ),
                 );
             }
@@ -186,7 +186,7 @@ pub(super) async fn handle_text(
             if c.state().borrow().controller != Some(me) {
                 return error("not_in_control", "mission_start: take control first");
             }
-            if let Err(e) = c.set_mode(me, condition.mode()).await {
+            if let Err(e) = c.set_mode(me, Mode::from(condition)).await {
                 return error(e.code(), e);
             }
             match m.start(condition) {

@@ -2,8 +2,8 @@ use super::rollout::{self, ErrorStats, Layout, Part, RolloutError};
 use super::*;
 use crate::classify::data::Sample;
 use crate::geom::{PlanarPose, Twist};
-use crate::lab::script::{self, Segment};
 use crate::predict::{PredictParams, Predictor, StartState};
+use crate::script::{self, Segment};
 use crate::sim::SimParams;
 
 fn flat() -> Arc<Terrain> {

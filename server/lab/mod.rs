@@ -13,7 +13,7 @@
 pub mod collect;
 pub mod drive;
 pub mod eval;
-pub mod script;
+pub use crate::script;
 pub mod study;
 pub mod tracking;
 pub mod traversability;

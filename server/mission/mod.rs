@@ -11,6 +11,7 @@ pub mod operator;
 pub mod referee;
 #[cfg(test)]
 mod tests;
+pub mod trial;
 
 use crate::geom::{PlanarPose, Pose};
 use crate::terrain::Terrain;
@@ -107,14 +108,6 @@ impl Condition {
     /// Whether the operator sees predictions and alerts and feels rumble.
     pub fn warns(self) -> bool {
         self != Condition::Baseline
-    }
-
-    /// The mode a trial drives in: assist in `assist`, manual otherwise.
-    pub fn mode(self) -> crate::runtime::Mode {
-        match self {
-            Condition::Assist => crate::runtime::Mode::Assist,
-            _ => crate::runtime::Mode::Manual,
-        }
     }
 }
 

@@ -4,12 +4,12 @@
 //! ([`schema`]), so the wire, the recordings and `docs/protocol.schema.json` cannot drift.
 
 pub mod foxglove;
-pub mod map;
+pub use crate::runtime::wire::map;
 pub use foxglove::msgs::{FoxglovePose, PoseInFrame, Quaternion, Time, Vector3};
 pub use map::MapTiles;
 pub mod replay;
 pub mod schema;
-pub mod traversability;
+pub use crate::runtime::wire::traversability;
 pub use traversability::TraversabilityMsg;
 
 use crate::geom::{Pose, Twist};

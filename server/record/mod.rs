@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use tail::{Commit, TailFile};
 
 /// Every topic the server records, with the JSON schema generated from its wire type. The
@@ -163,12 +163,7 @@ pub struct Recorder {
     stats: Arc<RecordStats>,
 }
 
-/// Wall-clock nanoseconds since the Unix epoch.
-pub fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
+pub use crate::clock::now_ns;
 
 /// `YYYYMMDD-HHMMSS` in UTC for a file name.
 fn stamp(ns: u64) -> String {

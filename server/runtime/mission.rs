@@ -5,10 +5,10 @@
 
 use crate::geom::Twist;
 use crate::mission::referee::{Call, Referee, TrialStatus};
+use crate::mission::trial::Trial;
 use crate::mission::{Condition, Mission, Object};
 use crate::robot::Limits;
 use crate::sim::SimRobot;
-use crate::study::Trial;
 use serde::Serialize;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -258,7 +258,7 @@ impl MissionHandle {
         if self.running().is_some() {
             return Err(MissionError::Running);
         }
-        let id = format!("trial-{}", crate::record::now_ns());
+        let id = format!("trial-{}", crate::clock::now_ns());
         self.send(Ctl::Start {
             condition,
             id: id.clone(),
@@ -377,5 +377,15 @@ pub async fn gate(
             continue;
         }
         shown.send_replace(p);
+    }
+}
+
+/// The mode a trial drives in: assist in `assist`, manual otherwise.
+impl From<crate::mission::Condition> for super::Mode {
+    fn from(c: crate::mission::Condition) -> Self {
+        match c {
+            crate::mission::Condition::Assist => super::Mode::Assist,
+            _ => super::Mode::Manual,
+        }
     }
 }

@@ -30,6 +30,7 @@ pub mod verdict;
 
 pub use self::core::{Core, Request};
 pub use auto::Planning;
+pub mod wire;
 pub use supervise::{pose_jump, PoseJump, POSE_JUMP_M};
 pub use types::{
     ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, PlanStatus,

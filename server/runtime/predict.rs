@@ -15,6 +15,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
+/// The live predictor counts passing within this of an obstacle (m) as a collision: the
+/// operator is warned, and assist steers, with a margin for what the model gets wrong.
+pub const LIVE_CLEARANCE_M: f64 = 0.10;
+
 /// Tunables of the live loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LiveParams {

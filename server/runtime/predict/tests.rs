@@ -149,7 +149,7 @@ fn wall() -> Predictor {
     });
     // With the live predictor's clearance.
     let params = crate::predict::PredictParams {
-        clearance_m: crate::app::LIVE_CLEARANCE_M,
+        clearance_m: crate::runtime::predict::LIVE_CLEARANCE_M,
         ..Default::default()
     };
     Predictor::new(
