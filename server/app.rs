@@ -222,6 +222,25 @@ pub async fn run_with_pad(
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
         .ok()
     });
+    // Every task and thread started, joined in one place on every way out.
+    let mut tasks = crate::tasks::Tasks::default();
+    tasks.task("control loop", control_task);
+    tasks.task("live predictor", predict_task);
+    tasks.task("trust", trust_task);
+    for t in mission_tasks {
+        tasks.task("mission", t);
+    }
+    let map = map.map(|(m, tiles, t)| {
+        tasks.task("live map", t);
+        (m, tiles)
+    });
+    if let Some(t) = net_task {
+        tasks.task("traversability network", t);
+    }
+    if let Some(t) = gamepad_thread {
+        tasks.thread("gamepad", t);
+    }
+    tasks.thread("planner", planner_thread);
     let sources = api::recording::Sources {
         state: control.state(),
         predictions: predictions.clone(),
@@ -230,7 +249,7 @@ pub async fn run_with_pad(
         terrain: config.terrain.clone(),
         camera: camera.clone(),
         depth: depth_for_record.clone(),
-        map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
+        map: map.clone(),
         traversability: traversability.clone(),
         mission: mission.clone(),
     };
@@ -239,9 +258,9 @@ pub async fn run_with_pad(
         Some(bind) => match tokio::net::TcpListener::bind(bind).await {
             Ok(l) => Some(l),
             Err(e) => {
-                let _ = stop_tx.send(true);
-                let _ = control_task.await;
-                let _ = predict_task.await;
+                stop_tx.send_replace(true);
+                stop_planner(plan_stop).await;
+                tasks.join(crate::tasks::JOIN_BOUND).await;
                 anyhow::bail!("cannot listen on {bind} for Foxglove: {e} (try --foxglove-bind 127.0.0.1:8766)");
             }
         },
@@ -267,9 +286,9 @@ pub async fn run_with_pad(
     if config.record_at_start {
         if let Err(e) = recording.start() {
             // The robot link is up: stop it as any shutdown does before failing.
-            let _ = stop_tx.send(true);
-            let _ = control_task.await;
-            let _ = predict_task.await;
+            stop_tx.send_replace(true);
+            stop_planner(plan_stop).await;
+            tasks.join(crate::tasks::JOIN_BOUND).await;
             return Err(e)
                 .with_context(|| format!("cannot record to {}", config.record.dir.display()));
         }
@@ -287,7 +306,7 @@ pub async fn run_with_pad(
         control,
         predictor: predictors,
         map_mode: config.map,
-        map: map.as_ref().map(|(m, t, _)| (m.clone(), t.clone())),
+        map: map.clone(),
         predictions,
         traversability,
         token: config.token.clone().into(),
@@ -346,20 +365,8 @@ pub async fn run_with_pad(
     trigger.abort();
     // Whatever ended the server, make sure the control loop stops the robot and exits.
     drop(stop_rx);
-    let _ = control_task.await;
-    let _ = predict_task.await;
-    let _ = trust_task.await;
-    for t in mission_tasks {
-        let _ = t.await;
-    }
-    if let Some((_, _, t)) = map {
-        let _ = t.await;
-    }
-    if let Some(t) = net_task {
-        let _ = t.await;
-    }
     if let Some(t) = foxglove_task {
-        let _ = t.await;
+        tasks.task("foxglove websocket", t);
     }
     // The dashboards got our close when the shutdown fired: wait (bounded) for their
     // answers, so no socket is dropped with the process.
@@ -372,17 +379,19 @@ pub async fn run_with_pad(
             "dashboards that did not answer our close in time were dropped"
         );
     }
-    // Websocket sessions may still hold handles to the planner: tell it to stop.
-    let _ = tokio::task::spawn_blocking(move || {
-        plan_stop.shutdown_blocking();
-        planner_thread.join()
-    })
-    .await;
-    if let Some(t) = gamepad_thread {
-        let _ = tokio::task::spawn_blocking(move || t.join()).await;
-    }
+    // Websocket sessions may still hold handles to the planner: tell it to stop, then wait
+    // for everything the server started.
+    stop_planner(plan_stop).await;
+    tasks.join(crate::tasks::JOIN_BOUND).await;
     recording.stop().await;
     served
+}
+
+/// Tells the planner thread to stop (it blocks until it has taken the message).
+async fn stop_planner(p: runtime::plan::PlanHandle) {
+    if let Err(e) = tokio::task::spawn_blocking(move || p.shutdown_blocking()).await {
+        tracing::error!(error = %e, "could not tell the planner to stop");
+    }
 }
 
 /// Around the robot's start, this much ground (m) beyond its footprint is taken as known.

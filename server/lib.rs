@@ -40,6 +40,7 @@
 //! - [`config`]: the command line (clap), its checks, and the loaders of what it names.
 //! - [`study`]: the operator study run headless (the scripted operator through the control
 //!   core and the live predictor in simulated time) and its Table 7.1 report.
+//! - [`tasks`]: every task and thread the server starts, joined in one place with a bound.
 //! - [`app`]: wiring: build the engines, spawn the tasks, serve, shut down.
 //! - [`cli`]: the commands `main.rs` dispatches to, with their exit codes.
 //! - [`lograte`]: rate-limited log lines for what network peers keep doing.
@@ -75,3 +76,4 @@ pub mod record;
 pub mod replay;
 pub mod runtime;
 pub mod study;
+pub mod tasks;
