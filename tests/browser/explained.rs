@@ -124,7 +124,15 @@ async fn every_mark_is_explained_and_the_e_stop_hint_stays_at_every_size() {
             wrong.push(format!("{w} x {h}: the friction is not named: {legend}"));
         }
         let picture = format!("explained-{w}x{h}.png");
-        audit_into(c, (w, h), "legend and key open", &["#legend"], &picture, &mut wrong).await;
+        audit_into(
+            c,
+            (w, h),
+            "legend and key open",
+            &["#legend"],
+            &picture,
+            &mut wrong,
+        )
+        .await;
         click_id(c, "release-control").await;
     }
     d.close().await;
