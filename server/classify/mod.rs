@@ -7,6 +7,7 @@
 
 pub mod data;
 pub mod model;
+pub mod online;
 pub mod pca;
 pub mod score;
 pub mod svm;
