@@ -22,7 +22,7 @@ fn main() {
             telemetry: tel_rx,
             worker: None,
             health: tokio::sync::watch::channel(tracksight::bridge::LinkHealth::local()).1,
-            camera: tokio::sync::watch::channel(None).1,
+            camera: tokio::sync::watch::channel(Default::default()).1,
             extras: tokio::sync::watch::channel(Default::default()).1,
             depth: tokio::sync::watch::channel(None).1,
             task: None,

@@ -472,3 +472,134 @@ async fn a_rosbridge_point_cloud_builds_the_live_map() {
     );
     server.stop().await.unwrap();
 }
+
+/// Camera frames name their camera (issue 43, rear view): a robot-ws agent sends its front
+/// camera as plain JPEGs (as agents before camera names do) and its rear one tagged `rear`
+/// (TSC1); a dashboard is told of each frame with its camera's name and fetches each
+/// camera's latest from `/api/camera.jpg?camera=`. A tag naming a camera badly, and a fifth
+/// camera, get `bad_frame` and change nothing; the link stays up.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robot_ws_front_and_rear_frames_reach_dashboards_named_by_camera() {
+    use tracksight::bridge::robot_ws::tag_frame;
+    use tracksight::bridge::test_jpeg;
+    let server = Server::start(robot_ws_server_args()).await;
+    let mut robot = robot_connect(&server, TOKEN).await.unwrap();
+    let mut c = Client::connect(&server).await;
+    let (front, rear) = (test_jpeg(64, 48), test_jpeg(32, 24));
+    let other = test_jpeg(16, 16);
+    let mut frames = vec![
+        front.clone(),
+        tag_frame("rear", &rear),
+        tag_frame("Rear camera", &other),
+        tag_frame("left", &other),
+        tag_frame("right", &other),
+        // The fifth camera (front, rear, left, right, mast).
+        tag_frame("mast", &other),
+    ]
+    .into_iter();
+    let mut notes = std::collections::BTreeMap::<String, Value>::new();
+    let mut errors = Vec::new();
+    let mut t = 0.0;
+    let deadline = Instant::now() + 5 * S;
+    while !(notes.contains_key("front") && notes.contains_key("rear") && errors.len() >= 2) {
+        assert!(
+            Instant::now() < deadline,
+            "notes {notes:?}, errors {errors:?}"
+        );
+        t += 0.02;
+        robot.send(telemetry(t, 1.0, 0)).await.unwrap();
+        if let Some(f) = frames.next() {
+            robot.send(Message::Binary(f.into())).await.unwrap();
+        }
+        while let Ok(Some(Ok(Message::Text(m)))) =
+            tokio::time::timeout(Duration::from_millis(10), robot.next()).await
+        {
+            let v: Value = serde_json::from_str(&m).unwrap();
+            match v["type"].as_str() {
+                Some("error") => errors.push(v),
+                Some("ping") => {
+                    let pong = json!({"type": "pong", "id": v["id"]}).to_string();
+                    robot.send(Message::Text(pong.into())).await.unwrap();
+                }
+                _ => {}
+            }
+        }
+        while let Ok(Ok(v)) =
+            tokio::time::timeout(Duration::from_millis(10), c.next_or_close(S)).await
+        {
+            if v["type"] == "camera" {
+                notes.insert(v["camera"].as_str().unwrap().to_string(), v);
+            }
+        }
+    }
+    assert!(
+        notes["rear"]["seq"].as_u64() > notes["front"]["seq"].as_u64(),
+        "each frame its own seq: {notes:?}"
+    );
+    let codes: Vec<&str> = errors.iter().map(|e| e["code"].as_str().unwrap()).collect();
+    assert_eq!(codes, ["bad_frame", "bad_frame"], "{errors:?}");
+    let said = |k: usize| errors[k]["message"].as_str().unwrap().to_string();
+    assert!(said(0).contains("\"Rear camera\""), "{}", said(0));
+    assert!(said(1).contains("at most 4 cameras"), "{}", said(1));
+    // Each camera's latest frame, as it came; the front one without asking.
+    let lossy = |b: &[u8]| String::from_utf8_lossy(b).to_string();
+    for (path, jpeg) in [
+        ("/api/camera.jpg", &front),
+        ("/api/camera.jpg?camera=front", &front),
+        ("/api/camera.jpg?camera=rear", &rear),
+    ] {
+        let (status, body) = get(server.addr, path).await;
+        assert_eq!((status, body == lossy(jpeg)), (200, true), "{path}");
+    }
+    let (status, body) = get(server.addr, "/api/camera.jpg?camera=mast").await;
+    assert_eq!(status, 404, "the refused camera is not kept: {body}");
+    assert!(body.contains("mast camera"), "{body}");
+    robot.send(telemetry(t + 0.02, 1.0, 0)).await.unwrap();
+    let tel = c.telemetry().await;
+    assert_eq!(tel["link"], "ok", "bad frames do not break the link: {tel}");
+    server.stop().await.expect("clean shutdown");
+}
+
+/// `sim-robot` renders its rear camera (the robot description's `sensors.rear_camera`) and
+/// sends it over robot-ws tagged `rear`: the dashboard is told of rear frames, and
+/// `/api/camera.jpg?camera=rear` serves them (it has no front camera: the dashboard renders
+/// that view itself).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sim_robot_sends_its_rear_camera_over_robot_ws() {
+    let server = Server::start(robot_ws_server_args()).await;
+    let mut robot = agent(&server);
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    let first = c
+        .wait_for(5 * S, "a rear camera frame", |v| {
+            v["type"] == "camera" && v["camera"] == "rear"
+        })
+        .await;
+    // Eight frames a second: the notes of the next two seconds.
+    let mut last = first["seq"].as_u64().unwrap();
+    let mut n = 0;
+    let until = Instant::now() + 2 * S;
+    while let Ok(Ok(v)) = tokio::time::timeout(
+        until.saturating_duration_since(Instant::now()),
+        c.next_or_close(3 * S),
+    )
+    .await
+    {
+        if v["type"] == "camera" && v["camera"] == "rear" {
+            let seq = v["seq"].as_u64().unwrap();
+            assert!(seq > last, "each frame once: {seq} after {last}");
+            (last, n) = (seq, n + 1);
+        }
+    }
+    assert!((12..=20).contains(&n), "{n} rear frames in 2 s");
+    let (status, body) = get(server.addr, "/api/camera.jpg?camera=rear").await;
+    assert_eq!(status, 200, "{body}");
+    let (status, _) = get(server.addr, "/api/camera.jpg").await;
+    assert_eq!(
+        status, 404,
+        "no front camera frames from the simulated robot"
+    );
+    robot.kill().unwrap();
+    let _ = robot.wait();
+    server.stop().await.unwrap();
+}

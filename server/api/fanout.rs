@@ -152,6 +152,8 @@ async fn run_record_loop(
     let mut ground = tokio::time::interval(Duration::from_secs(300));
     camera.mark_unchanged();
     let mut camera_open = true;
+    // The newest camera frame recorded (frames count up across the cameras).
+    let mut camera_seq = camera.borrow().iter().map(|f| f.seq).max().unwrap_or(0);
     depth.mark_unchanged();
     let mut depth_open = true;
     // The live map: all of it seen so far at the start, then the tiles that change, and
@@ -246,10 +248,20 @@ async fn run_record_loop(
                     camera_open = false;
                     continue;
                 }
-                let Some(frame) = camera.borrow_and_update().clone() else { continue };
-                let at = crate::record::now_ns()
-                    .saturating_sub(frame.at.elapsed().as_nanos() as u64);
-                recorder.record("/camera", at, &msgs::CompressedImage::jpeg(at, &frame.jpeg));
+                let fresh: Vec<_> = camera.borrow_and_update().iter().filter(|f| f.seq > camera_seq).cloned().collect();
+                for frame in fresh {
+                    camera_seq = camera_seq.max(frame.seq);
+                    // The front camera on `/camera`, the rear one on `/camera/rear`; others
+                    // are not recorded.
+                    let (topic, frame_id) = match frame.camera.as_str() {
+                        crate::bridge::FRONT_CAMERA => ("/camera", msgs::CAMERA),
+                        crate::bridge::REAR_CAMERA => ("/camera/rear", msgs::REAR_CAMERA),
+                        _ => continue,
+                    };
+                    let at = crate::record::now_ns()
+                        .saturating_sub(frame.at.elapsed().as_nanos() as u64);
+                    recorder.record(topic, at, &msgs::CompressedImage::jpeg(at, &frame.jpeg).in_frame(frame_id));
+                }
             }
             r = depth.changed(), if depth_open => {
                 if r.is_err() {

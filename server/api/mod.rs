@@ -320,10 +320,25 @@ async fn depth_image(State(s): State<ApiState>, _: auth::Viewer) -> Response {
     }
 }
 
+/// Which camera `/api/camera.jpg` serves.
+#[derive(serde::Deserialize)]
+struct CameraQuery {
+    /// Default: the front camera.
+    camera: Option<String>,
+}
+
 /// `/api/camera.jpg`: the robot's latest camera frame (404 while there is none), with its
-/// age in `X-Frame-Age-Ms`; from another machine with `?token=` (as `/ws`).
-async fn camera(State(s): State<ApiState>, _: auth::Viewer) -> Response {
-    let frame = s.camera.borrow().clone();
+/// age in `X-Frame-Age-Ms`; `?camera=rear` for another camera than the front one; from
+/// another machine with `?token=` (as `/ws`).
+async fn camera(
+    State(s): State<ApiState>,
+    _: auth::Viewer,
+    axum::extract::Query(q): axum::extract::Query<CameraQuery>,
+) -> Response {
+    let name = q
+        .camera
+        .unwrap_or_else(|| crate::bridge::FRONT_CAMERA.to_string());
+    let frame = s.camera.borrow().get(&name).cloned();
     match frame {
         Some(f) => {
             let age = f.at.elapsed().as_millis().to_string();
@@ -343,7 +358,7 @@ async fn camera(State(s): State<ApiState>, _: auth::Viewer) -> Response {
         None => ApiError::new(
             StatusCode::NOT_FOUND,
             "no_camera",
-            "the robot has sent no camera frame",
+            format!("the robot has sent no frame from its {name} camera"),
         )
         .into_response(),
     }

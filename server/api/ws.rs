@@ -131,18 +131,22 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
         let mut diff = StateDiff::new();
         let mut adrc_tick = 0u64;
         let mut last_recording = recording.generation();
+        // The newest frame announced (frames count up across the cameras).
         let mut last_frame = 0u64;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
                     let st = state_rx.borrow_and_update().clone();
                     adrc_tick += 1;
-                    // camera: a note per new frame; the page fetches /api/camera.jpg.
-                    let latest_frame = camera.borrow().as_ref().map(|f| (f.seq, f.at.elapsed().as_millis() as u64));
-                    if let Some((seq, age_ms)) = latest_frame.filter(|f| f.0 != last_frame) {
-                        last_frame = seq;
-                        if sink.send(frame(&ServerMsg::Camera(CameraNote { seq, age_ms }))).await.is_err() { break; }
+                    // camera: a note per camera's new frame; the page fetches
+                    // /api/camera.jpg?camera= for the one it shows.
+                    let notes: Vec<CameraNote> = camera.borrow().iter().filter(|f| f.seq > last_frame).map(|f| CameraNote { seq: f.seq, age_ms: f.at.elapsed().as_millis() as u64, camera: f.camera.clone() }).collect();
+                    let mut failed = false;
+                    for note in notes {
+                        last_frame = last_frame.max(note.seq);
+                        if sink.send(frame(&ServerMsg::Camera(note))).await.is_err() { failed = true; break; }
                     }
+                    if failed { break; }
                     // recording: once a second while on, and at once when it starts or stops.
                     let generation = recording.generation();
                     if generation != last_recording || (adrc_tick % 30 == 0 && recording.recorder().is_some()) {

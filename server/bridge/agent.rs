@@ -1,7 +1,8 @@
 //! `tracksight sim-robot --connect ws://HOST:PORT/robot`: the reference robot agent. It runs
 //! the simulated robot in this process (the same real-time thread as the embedded robot)
 //! and links it to a server over the robot-ws protocol ([`super::robot_ws`]): telemetry
-//! out (and its depth camera's images as binary frames), commands in, pings answered. A server silent for [`super::LIVENESS`] is dead to it;
+//! out (its depth camera's images and its rear camera's JPEGs, tagged `rear`, as binary
+//! frames), commands in, pings answered. A server silent for [`super::LIVENESS`] is dead to it;
 //! it reconnects with jittered backoff, and stops the robot the moment the link drops (the
 //! robot's own watchdog would 500 ms later anyway).
 
@@ -35,6 +36,10 @@ pub async fn run(
     let commands = link.commands;
     let mut telemetry = link.telemetry;
     let mut depth = link.depth;
+    let mut cameras = link.camera;
+    let mut cameras_open = true;
+    // The newest camera frame sent (frames count up across cameras).
+    let mut sent_seq = 0u64;
     let sep = if url.contains('?') { '&' } else { '?' };
     let full = format!("{url}{sep}token={token}");
     let mut backoff = super::Backoff::default();
@@ -77,6 +82,18 @@ pub async fn run(
                     if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
                         if !sent(ws.send(Message::Binary(f.encode().into()))).await { break "send failed or the server stopped reading"; }
                     }
+                }
+                r = cameras.changed(), if cameras_open => {
+                    if r.is_err() { cameras_open = false; continue; }
+                    let fresh: Vec<_> = cameras.borrow_and_update().iter().filter(|f| f.seq > sent_seq).cloned().collect();
+                    let mut failed = false;
+                    for f in fresh {
+                        sent_seq = sent_seq.max(f.seq);
+                        // The front camera's frames stay plain JPEGs, as before camera names.
+                        let b = if f.camera == super::FRONT_CAMERA { f.jpeg.clone() } else { super::robot_ws::tag_frame(&f.camera, &f.jpeg) };
+                        if !sent(ws.send(Message::Binary(b.into()))).await { failed = true; break; }
+                    }
+                    if failed { break "send failed or the server stopped reading"; }
                 }
                 s = telemetry.recv() => {
                     let Some(s) = s else { break "the simulated robot stopped" };

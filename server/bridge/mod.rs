@@ -224,12 +224,81 @@ pub struct CameraFrame {
     pub jpeg: Vec<u8>,
     /// When the server received it.
     pub at: Instant,
-    /// Counts frames, so clients fetch each one once.
+    /// Counts frames (of every camera), so clients fetch each one once.
     pub seq: u64,
+    /// Which of the robot's cameras took it: [`FRONT_CAMERA`] for a frame that names none.
+    pub camera: String,
 }
 
-/// The latest camera frame, if the robot sends any.
-pub type CameraFeed = watch::Receiver<Option<std::sync::Arc<CameraFrame>>>;
+/// The robot's main camera, looking ahead: frames that name no camera are its.
+pub const FRONT_CAMERA: &str = "front";
+/// The camera looking backwards, which the dashboard shows while the robot reverses.
+pub const REAR_CAMERA: &str = "rear";
+/// Cameras one robot may send: a robot inventing a name per frame must not grow the set.
+pub const MAX_CAMERAS: usize = 4;
+
+/// Whether `name` can name a camera: 1 to 32 of `a-z`, `0-9`, `_`, `-` (it goes in URLs,
+/// topics and the dashboard's label as it is).
+pub fn camera_name_ok(name: &str) -> bool {
+    (1..=32).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
+}
+
+/// The latest frame of each camera the robot sends, by camera name.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CameraFrames {
+    latest: std::collections::BTreeMap<String, Arc<CameraFrame>>,
+}
+
+impl CameraFrames {
+    /// The latest frame of `camera`.
+    pub fn get(&self, camera: &str) -> Option<&Arc<CameraFrame>> {
+        self.latest.get(camera)
+    }
+
+    /// Each camera's latest frame, by name.
+    pub fn iter(&self) -> impl Iterator<Item = &Arc<CameraFrame>> {
+        self.latest.values()
+    }
+
+    /// Keeps `frame` as its camera's latest. A camera past the first [`MAX_CAMERAS`] is
+    /// refused, and so is a name [`camera_name_ok`] refuses.
+    pub fn insert(&mut self, frame: CameraFrame) -> Result<(), String> {
+        if !camera_name_ok(&frame.camera) {
+            return Err(format!(
+                "camera name {:?}: 1 to 32 of a-z, 0-9, _ and -",
+                frame.camera
+            ));
+        }
+        if !self.latest.contains_key(&frame.camera) && self.latest.len() >= MAX_CAMERAS {
+            return Err(format!(
+                "camera {:?}: a robot sends at most {MAX_CAMERAS} cameras ({} so far)",
+                frame.camera,
+                self.latest.keys().cloned().collect::<Vec<_>>().join(", ")
+            ));
+        }
+        self.latest.insert(frame.camera.clone(), Arc::new(frame));
+        Ok(())
+    }
+}
+
+/// The latest frame of each camera, if the robot sends any.
+pub type CameraFeed = watch::Receiver<CameraFrames>;
+
+/// The camera feed's sender.
+pub type CameraSink = watch::Sender<CameraFrames>;
+
+/// Publishes `frame` as its camera's latest (see [`CameraFrames::insert`]).
+pub fn publish_frame(sink: &CameraSink, frame: CameraFrame) -> Result<(), String> {
+    let mut refused = Ok(());
+    sink.send_if_modified(|c| {
+        refused = c.insert(frame);
+        refused.is_ok()
+    });
+    refused
+}
 
 /// The latest scan of the ground (a depth image, a point cloud, the robot's own elevation
 /// map), if the robot sends any.
@@ -298,7 +367,7 @@ pub struct LinkEnds {
     pub commands: watch::Receiver<RobotCommand>,
     pub telemetry: mpsc::Sender<RobotSample>,
     pub health: watch::Sender<LinkHealth>,
-    pub camera: watch::Sender<Option<std::sync::Arc<CameraFrame>>>,
+    pub camera: CameraSink,
     pub extras: watch::Sender<std::sync::Arc<RobotExtras>>,
     pub depth: DepthSink,
     pub runtime: tokio::runtime::Handle,
@@ -314,7 +383,7 @@ impl LinkEnds {
         let (cmd_tx, cmd_rx) = watch::channel(RobotCommand::stop());
         let (tel_tx, tel_rx) = mpsc::channel(256);
         let (health_tx, health_rx) = watch::channel(LinkHealth::default());
-        let (cam_tx, cam_rx) = watch::channel(None);
+        let (cam_tx, cam_rx) = watch::channel(CameraFrames::default());
         let (extras_tx, extras_rx) = watch::channel(Default::default());
         let (depth_tx, depth_rx) = watch::channel(None);
         Ok((

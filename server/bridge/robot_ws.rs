@@ -15,6 +15,10 @@
 //! - a binary frame: one JPEG image from its camera, or one depth image (starting with
 //!   `TSD1`: [`crate::mapping::depth::DepthFrame::encode`] gives the layout) from its depth
 //!   camera, which the live map (`serve --map live`) fuses.
+//! - optional, a binary frame naming its camera: `TSC1`, a u16 (little-endian) length n, n
+//!   bytes of a JSON object `{"camera": "rear"}`, then the JPEG ([`tag_frame`]). A plain
+//!   JPEG is the front camera's (`"front"`); the server keeps each camera's latest frame
+//!   and the dashboard shows `rear` while the robot reverses.
 //!
 //! Server to robot:
 //! - `{"type": "cmd", "v": m/s, "w": rad/s, "seq": n, "sent": s}` at 50 Hz, a new command
@@ -29,7 +33,8 @@
 //! sends no telemetry for 3 s shows as a link error.
 
 use super::{
-    BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotCommand, RobotExtras,
+    BridgeError, BridgeLink, CameraFrame, CameraSink, LinkHealth, RobotBridge, RobotCommand,
+    RobotExtras,
 };
 use crate::geom::{Pose, Twist};
 use crate::sim::RobotSample;
@@ -44,6 +49,55 @@ use tokio::sync::{mpsc, watch};
 pub const COMMAND_PERIOD: Duration = Duration::from_millis(20);
 /// Largest camera frame accepted.
 pub const MAX_FRAME_BYTES: usize = 4 << 20;
+
+/// A binary frame starting with these four bytes is a camera frame that names its camera.
+pub const TAGGED_FRAME: &[u8; 4] = b"TSC1";
+
+/// The JSON header of a tagged camera frame. Fields it does not know are ignored (a later
+/// agent may say more about its frame).
+#[derive(Debug, Deserialize)]
+struct FrameHeader {
+    #[serde(default)]
+    camera: Option<String>,
+}
+
+/// `jpeg` as a robot-ws camera frame of `camera`: `TSC1`, the header's length (u16,
+/// little-endian), the header `{"camera": ...}`, the JPEG. The front camera's frames may
+/// stay plain JPEGs (what agents before camera names send).
+pub fn tag_frame(camera: &str, jpeg: &[u8]) -> Vec<u8> {
+    let header = serde_json::json!({ "camera": camera }).to_string();
+    let mut b = Vec::with_capacity(6 + header.len() + jpeg.len());
+    b.extend_from_slice(TAGGED_FRAME);
+    b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    b.extend_from_slice(header.as_bytes());
+    b.extend_from_slice(jpeg);
+    b
+}
+
+/// The camera a binary camera frame is from and its JPEG bytes: a plain frame is the front
+/// camera's; a tagged one ([`tag_frame`]) names its own (no name: the front).
+pub fn untag_frame(b: &[u8]) -> Result<(String, &[u8]), String> {
+    let Some(rest) = b.strip_prefix(TAGGED_FRAME) else {
+        return Ok((super::FRONT_CAMERA.to_string(), b));
+    };
+    let n = match rest {
+        [lo, hi, ..] => u16::from_le_bytes([*lo, *hi]) as usize,
+        _ => return Err("a TSC1 frame cut before its header's length".into()),
+    };
+    let header = rest
+        .get(2..2 + n)
+        .ok_or_else(|| format!("a TSC1 frame cut inside its {n}-byte header"))?;
+    let h: FrameHeader = serde_json::from_slice(header).map_err(|e| {
+        format!("a TSC1 frame's header is not a JSON object {{\"camera\": name}}: {e}")
+    })?;
+    let camera = h.camera.unwrap_or_else(|| super::FRONT_CAMERA.to_string());
+    if !super::camera_name_ok(&camera) {
+        return Err(format!(
+            "camera name {camera:?}: 1 to 32 of a-z, 0-9, _ and -"
+        ));
+    }
+    Ok((camera, &rest[2 + n..]))
+}
 
 /// A telemetry frame from the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -343,7 +397,7 @@ async fn serve(
     commands: &mut watch::Receiver<RobotCommand>,
     telemetry: &mpsc::Sender<RobotSample>,
     health: &watch::Sender<LinkHealth>,
-    camera: &watch::Sender<Option<Arc<CameraFrame>>>,
+    camera: &CameraSink,
     extras: &watch::Sender<Arc<RobotExtras>>,
     depth: &super::DepthSink,
     frames: &mut u64,
@@ -441,17 +495,22 @@ async fn serve(
                         }
                     },
                     Some(Ok(Message::Binary(b))) => {
-                        let checked = if b.len() > MAX_FRAME_BYTES { Err(format!("{} bytes", b.len())) } else { super::jpeg_size(&b).map(|_| ()) };
-                        if let Err(why) = checked {
+                        let checked = if b.len() > MAX_FRAME_BYTES { Err(format!("{} bytes", b.len())) } else {
+                            untag_frame(&b).and_then(|(name, jpeg)| super::jpeg_size(jpeg).map(|_| (name, jpeg)))
+                        };
+                        let published = checked.and_then(|(name, jpeg)| {
+                            let frame = CameraFrame { jpeg: jpeg.to_vec(), at: Instant::now(), seq: *frames + 1, camera: name };
+                            super::publish_frame(camera, frame)
+                        });
+                        if let Err(why) = published {
                             bad += 1;
-                            let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB ({why})", MAX_FRAME_BYTES >> 20) };
+                            let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB, plain or tagged with their camera (TSC1) ({why})", MAX_FRAME_BYTES >> 20) };
                             if say(bad) {
                                 if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
                             }
                             continue;
                         }
                         *frames += 1;
-                        camera.send_replace(Some(Arc::new(CameraFrame { jpeg: b.to_vec(), at: Instant::now(), seq: *frames })));
                     }
                     Some(Ok(Message::Text(t))) => match serde_json::from_str::<FromRobot>(t.as_str()) {
                         Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m).and_then(|s| plausible.check(&s).map(|()| s).map_err(|e| {

@@ -424,7 +424,9 @@ async fn run(
                                     match compressed_jpeg(&v["msg"]) {
                                         Ok(jpeg) => {
                                             frames += 1;
-                                            camera.send_replace(Some(std::sync::Arc::new(super::CameraFrame { jpeg, at: Instant::now(), seq: frames })));
+                                            let frame = super::CameraFrame { jpeg, at: Instant::now(), seq: frames, camera: super::FRONT_CAMERA.into() };
+                                            // The front camera's name is always one a set takes.
+                                            let _ = super::publish_frame(&camera, frame);
                                         }
                                         Err(e) => if let Some(n) = noisy.note(heard) {
                                             tracing::warn!(error = ?e, times = n, "rosbridge: unusable camera image");

@@ -53,16 +53,39 @@ impl RobotBridge for SimBridge {
             .name("sim-camera".into())
             .spawn(move || shoot(&terrain, &camera, shot_rx, depth_tx))
             .map_err(start)?;
+        // The rear camera, if the robot has one, likewise on its own thread.
+        let (cam_tx, cam_rx) = watch::channel(super::CameraFrames::default());
+        let rear = match robot.world().robot().sensors.rear_camera {
+            Some(rear) => {
+                let (tx, rx) = std::sync::mpsc::sync_channel::<crate::geom::Pose>(1);
+                let terrain = robot.world().terrain().clone();
+                std::thread::Builder::new()
+                    .name("sim-rear-camera".into())
+                    .spawn(move || film(&terrain, &rear, rx, cam_tx))
+                    .map_err(start)?;
+                Some((1.0 / rear.rate_hz, tx))
+            }
+            None => None,
+        };
         let worker = std::thread::Builder::new()
             .name("sim-robot".into())
-            .spawn(move || run(&mut robot, hook.as_deref_mut(), cmd_rx, tel_tx, shot_tx))
+            .spawn(move || {
+                run(
+                    &mut robot,
+                    hook.as_deref_mut(),
+                    cmd_rx,
+                    tel_tx,
+                    shot_tx,
+                    rear,
+                )
+            })
             .map_err(start)?;
         Ok(BridgeLink {
             commands: cmd_tx,
             telemetry: tel_rx,
             worker: Some(worker),
             health: watch::channel(super::LinkHealth::local()).1,
-            camera: watch::channel(None).1,
+            camera: cam_rx,
             extras: watch::channel(Default::default()).1,
             depth: depth_rx,
             task: None,
@@ -78,10 +101,12 @@ fn run(
     commands: watch::Receiver<RobotCommand>,
     telemetry: mpsc::Sender<crate::sim::RobotSample>,
     shots: std::sync::mpsc::SyncSender<(f64, crate::geom::Pose)>,
+    rear: Option<(f64, std::sync::mpsc::SyncSender<crate::geom::Pose>)>,
 ) {
     let period = Duration::from_secs_f64(robot.dt_s());
     let shot_period = 1.0 / robot.world().robot().sensors.depth_camera.rate_hz;
     let mut next_shot = 0.0;
+    let mut next_rear = 0.0;
     let mut next = Instant::now();
     let mut dropped = 0u64;
     loop {
@@ -93,6 +118,13 @@ fn run(
             next_shot = now_s + shot_period;
             // Busy camera: this frame is skipped.
             let _ = shots.try_send((now_s, robot.world().pose()));
+        }
+        if let Some((rear_period, rear)) = &rear {
+            if now_s >= next_rear {
+                next_rear = now_s + rear_period;
+                // Busy camera: this frame is skipped too.
+                let _ = rear.try_send(robot.world().pose());
+            }
         }
         let cmd = *commands.borrow();
         let twist = cmd.in_force();
@@ -162,5 +194,46 @@ fn shoot(
         frames.send_replace(Some(std::sync::Arc::new(
             crate::mapping::scan::Scan::Depth(frame),
         )));
+    }
+}
+
+/// JPEG quality of the simulated rear camera's frames: 160 x 90 pixels come to about 4 kB.
+const REAR_JPEG_QUALITY: u8 = 75;
+
+/// The simulated rear camera: draws each true pose it is sent ([`Scenery::render`]), encodes
+/// it as a JPEG and publishes it as camera [`super::REAR_CAMERA`]'s latest frame, as a
+/// robot-ws agent's frame would be. Ends when the robot thread does.
+///
+/// [`Scenery::render`]: crate::mapping::colour::Scenery::render
+fn film(
+    terrain: &crate::terrain::Terrain,
+    camera: &crate::robot::RearCamera,
+    shots: std::sync::mpsc::Receiver<crate::geom::Pose>,
+    frames: super::CameraSink,
+) {
+    let scenery = crate::mapping::colour::Scenery::new(terrain);
+    let mut seq = 0u64;
+    while let Ok(pose) = shots.recv() {
+        let rgb = scenery.render(camera, pose);
+        let mut jpeg = Vec::with_capacity(8 << 10);
+        let encoded = jpeg_encoder::Encoder::new(&mut jpeg, REAR_JPEG_QUALITY).encode(
+            &rgb,
+            camera.width as u16,
+            camera.height as u16,
+            jpeg_encoder::ColorType::Rgb,
+        );
+        if let Err(e) = encoded {
+            tracing::warn!(error = %e, "sim rear camera: a frame did not encode; camera off");
+            return;
+        }
+        seq += 1;
+        let frame = super::CameraFrame {
+            jpeg,
+            at: Instant::now(),
+            seq,
+            camera: super::REAR_CAMERA.into(),
+        };
+        // The rear camera's name is always one a set takes.
+        let _ = super::publish_frame(&frames, frame);
     }
 }

@@ -12,8 +12,9 @@
 //!
 //! Pure and synchronous; the caller passes the time. [`depth`] turns depth images into
 //! rays and renders them for the simulated robot; [`local`] makes the predictor's world
-//! from the map.
+//! from the map; [`colour`] draws the simulated robot's colour (rear) camera.
 
+pub mod colour;
 pub mod depth;
 pub mod local;
 pub mod scan;

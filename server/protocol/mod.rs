@@ -489,11 +489,14 @@ pub fn prediction_messages(p: Option<&Arc<LivePrediction>>) -> (ServerMsg, Serve
     }
 }
 
-/// A new camera frame is at `/api/camera.jpg`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+/// A new camera frame is at `/api/camera.jpg?camera=<camera>`.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct CameraNote {
     pub seq: u64,
     pub age_ms: u64,
+    /// Which of the robot's cameras: `front` (the main one, and every frame that names
+    /// none), `rear`, or another name the robot gives.
+    pub camera: String,
 }
 
 /// The server's MCAP recording: on or off, where, how much.

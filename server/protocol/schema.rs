@@ -38,6 +38,7 @@ pub fn topics() -> &'static [Topic] {
             topic::<msgs::FrameTransform>("/tf", "foxglove.FrameTransform", None),
             topic::<msgs::SceneUpdate>("/scene", "foxglove.SceneUpdate", None),
             topic::<msgs::CompressedImage>("/camera", "foxglove.CompressedImage", None),
+            topic::<msgs::CompressedImage>("/camera/rear", "foxglove.CompressedImage", None),
             topic::<MapTiles>("/map", "tracksight.MapTiles", Some("map_tiles")),
             topic::<super::TraversabilityMsg>(
                 "/traversability",

@@ -117,8 +117,12 @@ fn the_small_messages_on_the_wire() {
         json!({"type": "error", "code": "bad_field", "message": "cmd: v must be finite"})
     );
     assert_eq!(
-        wire(&ServerMsg::Camera(CameraNote { seq: 4, age_ms: 30 })),
-        json!({"type": "camera", "seq": 4, "age_ms": 30})
+        wire(&ServerMsg::Camera(CameraNote {
+            seq: 4,
+            age_ms: 30,
+            camera: "rear".into()
+        })),
+        json!({"type": "camera", "seq": 4, "age_ms": 30, "camera": "rear"})
     );
     assert_eq!(
         wire(&ServerMsg::Cmd(CmdRecord {

@@ -63,7 +63,15 @@ pub enum ReplayError {
 }
 
 /// Topics recorded only for other tools (Foxglove's panels), not sent to the dashboard.
-pub const NOT_REPLAYED: &[&str] = &["/pose", "/tf", "/scene", "/camera", "/depth", "/grid"];
+pub const NOT_REPLAYED: &[&str] = &[
+    "/pose",
+    "/tf",
+    "/scene",
+    "/camera",
+    "/camera/rear",
+    "/depth",
+    "/grid",
+];
 
 impl Log {
     /// Reads a recording from a file.

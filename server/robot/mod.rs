@@ -157,10 +157,60 @@ pub struct Sensors {
     /// Cell size of the live elevation map (m); `serve --map-resolution` overrides it.
     #[serde(default = "default_map_resolution")]
     pub map_resolution_m: f64,
+    /// A colour camera looking backwards, which the simulated robot renders and the
+    /// dashboard shows while reversing (default: [`RearCamera::default`]; `null`: none).
+    /// A real robot's cameras are what its link sends; this one is the simulation's.
+    #[serde(default = "default_rear_camera")]
+    pub rear_camera: Option<RearCamera>,
 }
 
 fn default_map_resolution() -> f64 {
     0.05
+}
+
+fn default_rear_camera() -> Option<RearCamera> {
+    Some(RearCamera::default())
+}
+
+/// A colour camera on the robot (the simulated robot's rear camera): a pinhole image of
+/// `width` x `height` pixels, `hfov_rad` wide, sent as JPEG `rate_hz` times a second.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct RearCamera {
+    /// Image width and height (pixels). Default 160 x 90: small, since the dashboard's
+    /// card is about 320 pixels wide and each frame costs the simulation's CPU.
+    pub width: u32,
+    pub height: u32,
+    /// Horizontal field of view (rad). Default 100 degrees (reversing cameras are wide).
+    pub hfov_rad: f64,
+    /// Farthest ground drawn (m); beyond is haze. Default 15.
+    pub max_range_m: f64,
+    /// Frames per second. Default 8.
+    pub rate_hz: f64,
+    /// The camera's pose on the robot `[x, y, z, roll, pitch, yaw]` (m, rad) in the body
+    /// frame, as `depth_camera.mount`. Default: the rear of the STORM chassis, 0.3 m up,
+    /// looking backwards (yaw pi) and 15 degrees down.
+    pub mount: [f64; 6],
+}
+
+impl Default for RearCamera {
+    fn default() -> Self {
+        Self {
+            width: 160,
+            height: 90,
+            hfov_rad: 100f64.to_radians(),
+            max_range_m: 15.0,
+            rate_hz: 8.0,
+            mount: [
+                -0.2,
+                0.0,
+                0.3,
+                0.0,
+                15f64.to_radians(),
+                std::f64::consts::PI,
+            ],
+        }
+    }
 }
 
 /// A depth camera: where it sits on the robot, what it sees and how well. The image is a
@@ -380,6 +430,40 @@ impl RobotDescription {
                 "sensors.depth_camera.mount",
                 "expected six finite numbers [x, y, z, roll, pitch, yaw]".into(),
             ));
+        }
+        if let Some(rear) = self.sensors.rear_camera {
+            if !(8..=1280).contains(&rear.width) || !(8..=1280).contains(&rear.height) {
+                return Err(bad(
+                    "sensors.rear_camera.width",
+                    format!(
+                        "{} x {} (expected 8 to 1280 pixels a side)",
+                        rear.width, rear.height
+                    ),
+                ));
+            }
+            for (field, v, lo, hi) in [
+                ("sensors.rear_camera.hfov_rad", rear.hfov_rad, 0.0, 3.0),
+                (
+                    "sensors.rear_camera.max_range_m",
+                    rear.max_range_m,
+                    0.5,
+                    100.0,
+                ),
+                ("sensors.rear_camera.rate_hz", rear.rate_hz, 0.0, 30.0),
+            ] {
+                if !(v.is_finite() && v > lo && v <= hi) {
+                    return Err(bad(
+                        field,
+                        format!("{v} (expected above {lo} and at most {hi})"),
+                    ));
+                }
+            }
+            if rear.mount.iter().any(|v| !v.is_finite()) {
+                return Err(bad(
+                    "sensors.rear_camera.mount",
+                    "expected six finite numbers [x, y, z, roll, pitch, yaw]".into(),
+                ));
+            }
         }
         if self.sensors.pose_rate_hz > 1000.0 {
             return Err(bad(

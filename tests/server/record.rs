@@ -69,6 +69,8 @@ async fn serve_records_every_topic_to_mcap() {
         "/depth",
         "/grid",
         "/traversability",
+        // The embedded robot's rear camera.
+        "/camera/rear",
     ] {
         assert!(
             count.get(topic).copied().unwrap_or(0) > 0,

@@ -13,6 +13,8 @@ pub const MAP: &str = "map";
 pub const BASE_LINK: &str = "base_link";
 /// The robot's camera (its pose in `base_link` is not known to the server).
 pub const CAMERA: &str = "camera";
+/// The rear camera's frame (`/camera/rear`).
+pub const REAR_CAMERA: &str = "rear_camera";
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct Time {
@@ -179,6 +181,11 @@ impl CompressedImage {
             data: base64::engine::general_purpose::STANDARD.encode(jpeg),
             format: "jpeg",
         }
+    }
+
+    /// The same image from the camera frame `frame_id`.
+    pub fn in_frame(self, frame_id: &'static str) -> Self {
+        CompressedImage { frame_id, ..self }
     }
 }
 
