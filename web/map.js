@@ -602,7 +602,9 @@ export class TerrainMap {
       ctx.fillStyle = "#ffd98a";
       ctx.fillText(label, bx + 6, by + 14);
     }
-    if (failed) {
+    // The failure's marker where this prediction fails; a call held through its clearing
+    // (no failure in this prediction) keeps the path red without one.
+    if (failed && p.failure) {
       const f = p.failure;
       const [x, y] = this.toScreen(f.x, f.y);
       ctx.beginPath();
