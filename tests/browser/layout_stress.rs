@@ -29,7 +29,7 @@ const SUBJECTS: [&str; 10] = [
 /// Returns `{ problems, seen }`: each shown subject clipped (out of the viewport, of an
 /// ancestor that clips, or of the map it is drawn over), whose text overflows its box,
 /// that overlaps another subject, or that has something else drawn on top of it.
-const AUDIT: &str = r##"const SUBJECTS = arguments[0];
+pub(super) const AUDIT: &str = r##"const SUBJECTS = arguments[0];
 const problems = [];
 const shown = (el) => {
   if (!el) return false;

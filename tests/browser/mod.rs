@@ -401,6 +401,7 @@ mod livemap;
 mod mission;
 mod operator;
 mod panels;
+mod rearview;
 mod safety;
 mod traversability;
 mod trust;
