@@ -394,7 +394,6 @@ mod assist;
 mod driving;
 mod ensemble;
 mod explained;
-mod handover;
 mod layout;
 mod layout_stress;
 mod livemap;
