@@ -16,6 +16,7 @@
 //   replay.js     replay mode and its controls
 //   layout.js     what folds away on small screens
 //   mission.js    a mission's bar and results card (`serve --mission`)
+//   handover.js   a request for control: the top bar's notice and countdown; the name shown
 
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
@@ -31,6 +32,7 @@ import { depthAvailable, drawCamera, fetchFrame } from "./camerafeed.js";
 import { installReplayControls, setupReplay, updateReplay } from "./replay.js";
 import { installLayout } from "./layout.js";
 import { onTraversability, traversability, updateAhead } from "./traversability.js";
+import { installHandover, onControlRequest, resetHandover, updateHandover } from "./handover.js";
 
 // For scripts and the browser tests: where a world point is on screen, what the page knows.
 window.tracksight = { map, state, traversability };
@@ -64,6 +66,7 @@ function handle(msg) {
         state.restartNotice = performance.now() + 8000;
       }
       state.session = msg.session || null;
+      resetHandover();
       state.hello = msg;
       state.clientId = msg.client_id;
       state.needsToken = !!msg.needs_token;
@@ -164,6 +167,7 @@ function handle(msg) {
       state.lastReason = msg.reason;
       // Control changed hands without anyone asking (a controller that stopped answering).
       if (msg.reason && msg.controller == null) hint(msg.reason, true);
+      onControlRequest(msg);
       updateControl();
       break;
     case "error":
@@ -208,8 +212,7 @@ $("take-control").onclick = () => {
   const type = $("take-control").dataset.action === "request" ? "request_control" : "take_control";
   send(TOKEN ? { type, token: TOKEN } : { type });
 };
-$("hand-over").onclick = () => send({ type: "answer_control", accept: true });
-$("refuse").onclick = () => send({ type: "answer_control", accept: false });
+installHandover();
 $("release-control").onclick = () => send({ type: "release_control" });
 $("estop").onclick = () => estop();
 // The operator's name: remembered by this browser, given to the server at every session.
@@ -236,6 +239,8 @@ installLayout();
 installMission();
 $("adrc").onchange = () => send({ type: "adrc", enabled: $("adrc").checked });
 window.addEventListener("resize", () => map.resize());
+// The map's own size changes without the window's too (a notice in the top bar).
+new ResizeObserver(() => map.resize()).observe($("map"));
 
 // ---- frame loop ----------------------------------------------------------------------
 
@@ -274,6 +279,7 @@ function frame() {
   updateAlert();
   updateMapStatus();
   updateAhead();
+  updateHandover();
   drawCamera();
   sound.tick();
   map.draw();

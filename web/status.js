@@ -1,7 +1,7 @@
 // What the page says about the session: the status pills (server, robot link), the banner
 // over the map (offline, danger now, e-stop, link problems, controls held off after a
 // reset, pose jumps), the hint line under the controls, and the Control card (who is in
-// control, the control buttons).
+// control, the control buttons; a request for control is the top bar's, handover.js).
 
 import { $, deg, state, TOKEN } from "./state.js";
 import { assistText } from "./assist.js";
@@ -90,11 +90,9 @@ export function updateControl() {
   take.textContent = heldByOther ? (asked ? "Asked…" : "Ask for control") : "Take control";
   take.disabled = !state.connected || state.youControl || asked || !!state.replay;
   take.title = heldByOther ? `${who(state.controller)} is in control: ask, and they hand over or refuse` : "";
+  // The request itself, its countdown and the controller's answers: the top bar's notice
+  // (handover.js).
   if (asked) st.textContent = `Asked for control: waiting for ${who(state.controller)} to answer`;
-  // The controller is asked: hand over or refuse.
-  const req = $("control-request");
-  req.hidden = !(state.youControl && state.requestFrom != null);
-  if (!req.hidden) $("control-request-text").textContent = `${who(state.requestFrom, state.requestFromName)} asks for control`;
   rel.disabled = !state.youControl;
   $("estop").disabled = !!state.replay;
   $("estop").dataset.latched = String(state.estop);

@@ -9,21 +9,14 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::watch;
 
-/// What a `control` message says: sent again when any of it changes.
-type ControlKey = (
-    Option<ClientId>,
-    bool,
-    Option<Arc<str>>,
-    Option<ClientId>,
-    Option<Arc<str>>,
-);
-
 /// `control` and `mode` when they change, `plan` when it does, `telemetry` per new
 /// publication, `adrc` and `terrain_class` on `periodic` looks (and the terrain class also
 /// when its label or window changes).
 pub(super) struct StateDiff {
     seq: u64,
-    control: Option<ControlKey>,
+    /// The `control` message last sent, but for the seconds its request has left (which
+    /// change at every look): sent again when any of the rest changes.
+    control: Option<Control>,
     mode: Option<Mode>,
     plan: u64,
     terrain: Option<(Option<String>, crate::classify::WindowState)>,
@@ -50,16 +43,14 @@ impl StateDiff {
         periodic: bool,
     ) -> Vec<(&'static str, ServerMsg)> {
         let mut out = Vec::new();
-        let key = (
-            st.controller,
-            st.estop,
-            st.controller_name.clone(),
-            st.control_request,
-            st.control_note.clone(),
-        );
+        let control = Control::of(st, viewer);
+        let key = Control {
+            request_expires_in_s: None,
+            ..control.clone()
+        };
         if self.control.as_ref() != Some(&key) {
             self.control = Some(key);
-            out.push(("/control", ServerMsg::Control(Control::of(st, viewer))));
+            out.push(("/control", ServerMsg::Control(control)));
         }
         if self.mode != Some(st.mode) {
             self.mode = Some(st.mode);

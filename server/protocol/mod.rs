@@ -17,7 +17,7 @@ use crate::input::gamepad::PadStatus;
 use crate::predict::{Failure, Prediction, TrajectoryPoint, Verdict};
 use crate::runtime::predict::{Alert, LivePrediction};
 use crate::runtime::{
-    ClientId, CmdSource, LinkState, Mode, PlanStatus, PoseJump, RobotState, SlipStatus,
+    ClientId, CmdSource, LinkState, Mode, PlanStatus, PoseJump, RequestEnd, RobotState, SlipStatus,
     TerrainClass,
 };
 use schemars::JsonSchema;
@@ -404,7 +404,20 @@ pub struct Control {
     /// Who asks the controller for control, and its name.
     pub request_from: Option<ClientId>,
     pub request_from_name: Option<Arc<str>>,
-    /// Why control last changed hands without being asked.
+    /// Seconds left, as this message was sent, before the pending request is refused by
+    /// itself (every page counts down from it).
+    pub request_expires_in_s: Option<f64>,
+    /// When the pending request is refused by itself, on the server clock (telemetry's `t`).
+    pub request_deadline: Option<f64>,
+    /// How long a request waits for the controller's answer (s).
+    pub request_timeout_s: f64,
+    /// How the latest request ended (handed over, refused, expired, ...): kept until the
+    /// next one ends.
+    pub request_ended: Option<RequestEnd>,
+    /// The name this client goes by: the one it gave, with a suffix (" (2)") if another
+    /// client already went by it.
+    pub you_name: Option<Arc<str>>,
+    /// Why control last changed hands without being asked, or how a request ended.
     pub reason: Option<Arc<str>>,
 }
 
@@ -421,6 +434,13 @@ impl Control {
             estop_by_name: st.estop_by_name.clone(),
             request_from: st.control_request,
             request_from_name: st.control_request_name.clone(),
+            request_expires_in_s: st
+                .control_request_deadline
+                .map(|d| ((d - st.t).max(0.0) * 1000.0).round() / 1000.0),
+            request_deadline: st.control_request_deadline,
+            request_timeout_s: st.request_timeout_s,
+            request_ended: st.control_request_end.clone(),
+            you_name: viewer.and_then(|v| st.names.get(&v).cloned()),
             reason: st.control_note.clone(),
         }
     }

@@ -39,6 +39,10 @@ fn state() -> RobotState {
         estop_by_name: None,
         control_request: None,
         control_request_name: None,
+        control_request_deadline: None,
+        request_timeout_s: 30.0,
+        control_request_end: None,
+        names: Arc::default(),
         mode: Mode::Manual,
         cmd_operator: Twist::new(0.3, 0.0),
         plan: Arc::default(),
@@ -94,7 +98,7 @@ fn nobody_is_you_in_a_recording_even_when_the_gamepad_drives() {
     let c = wire(&ServerMsg::Control(Control::of(&st, None)));
     assert_eq!(
         c,
-        json!({"type": "control", "controller": 0, "controller_name": "Alice", "you": false, "role": "viewer", "estop": false, "estop_by": null, "estop_by_name": null, "request_from": null, "request_from_name": null, "reason": null})
+        json!({"type": "control", "controller": 0, "controller_name": "Alice", "you": false, "role": "viewer", "estop": false, "estop_by": null, "estop_by_name": null, "request_from": null, "request_from_name": null, "request_expires_in_s": null, "request_deadline": null, "request_timeout_s": 30.0, "request_ended": null, "you_name": null, "reason": null})
     );
     let c = wire(&ServerMsg::Control(Control::of(
         &st,

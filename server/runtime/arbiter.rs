@@ -1,13 +1,16 @@
 //! Who commands the robot: the controller and the command it holds, the deadman, the
 //! e-stop latch, a controller whose session lapsed, and the mode. Every rule of who may do
 //! what lives here, as a plain struct that is told the time: the unit tests in
-//! `runtime::tests` drive it with synthetic instants.
+//! `runtime::tests` and `runtime::tests_handover` drive it with synthetic instants.
 
-use super::types::{ClientId, CmdSource, ControlError, ControlParams, Mode};
+use super::types::{
+    ClientId, CmdSource, ControlError, ControlParams, Mode, RequestEnd, RequestOutcome,
+};
 use crate::geom::Twist;
 use crate::robot::Limits;
+use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// The arbitration state of the control loop.
 #[derive(Debug, Clone)]
@@ -32,10 +35,16 @@ pub struct Arbiter {
     mode: Mode,
     /// Set when auto mode must end (the controller left, took over, changed mode): why.
     auto_end: Option<String>,
-    /// A watcher's pending request for control, for the controller to answer.
-    request: Option<ClientId>,
-    /// The names clients gave, until they leave (bounded by the API's connection limit).
-    names: std::collections::BTreeMap<ClientId, Arc<str>>,
+    /// A watcher's pending request for control, for the controller to answer, and when it
+    /// was made (it is refused by itself [`ControlParams::request_timeout`] later).
+    request: Option<(ClientId, Instant)>,
+    /// How the latest request ended.
+    request_end: Option<RequestEnd>,
+    /// The names clients go by, until they leave (bounded by the API's connection limit);
+    /// no two alike, whatever the case.
+    names: Arc<BTreeMap<ClientId, Arc<str>>>,
+    /// The names they gave (a suffixed one gets its own back once it is free).
+    asked_names: BTreeMap<ClientId, Arc<str>>,
 }
 
 impl Arbiter {
@@ -55,7 +64,9 @@ impl Arbiter {
             mode: Mode::Manual,
             auto_end: None,
             names: Default::default(),
+            asked_names: Default::default(),
             request: None,
+            request_end: None,
         }
     }
 
@@ -102,15 +113,42 @@ impl Arbiter {
 
     /// Who asks the controller for control, while the request stands.
     pub fn request(&self) -> Option<ClientId> {
-        self.request.filter(|_| self.controller.is_some())
+        self.request
+            .map(|(from, _)| from)
+            .filter(|_| self.controller.is_some())
+    }
+
+    /// When the pending request is refused by itself, unanswered.
+    pub fn request_deadline(&self) -> Option<Instant> {
+        self.request
+            .filter(|_| self.controller.is_some())
+            .map(|(_, at)| at + self.params.request_timeout)
+    }
+
+    /// How the latest request for control ended.
+    pub fn request_end(&self) -> Option<RequestEnd> {
+        self.request_end.clone()
+    }
+
+    /// How long a request waits for the controller's answer.
+    pub fn request_timeout(&self) -> Duration {
+        self.params.request_timeout
+    }
+
+    /// Every client's name.
+    pub fn names(&self) -> Arc<BTreeMap<ClientId, Arc<str>>> {
+        self.names.clone()
     }
 
     /// `client` (authorised to control) asks for control: with nobody in control it takes
-    /// it at once; otherwise the controller is asked (a later request replaces an earlier).
+    /// it at once; otherwise the controller is asked, and the request stands for
+    /// [`ControlParams::request_timeout`] from `now`. A later request replaces an earlier
+    /// one (whose asker is told), and asking again restarts the countdown.
     pub fn request_control(
         &mut self,
         client: ClientId,
         authorized: bool,
+        now: Instant,
     ) -> Result<(), ControlError> {
         if !authorized {
             return Err(ControlError::Unauthorized);
@@ -120,7 +158,15 @@ impl Arbiter {
             Some(c) if c == client => Ok(()),
             Some(_) => {
                 tracing::info!(client = %client, "asks for control");
-                self.request = Some(client);
+                if let Some((earlier, _)) = self.request.filter(|(from, _)| *from != client) {
+                    let note = format!(
+                        "{}'s request was replaced by {}'s",
+                        self.display(earlier),
+                        self.display(client)
+                    );
+                    self.end_request(RequestOutcome::Replaced, note);
+                }
+                self.request = Some((client, now));
                 Ok(())
             }
         }
@@ -129,7 +175,7 @@ impl Arbiter {
     /// The controller answers the pending request: hand over control, or refuse.
     pub fn answer(&mut self, client: ClientId, accept: bool) -> Result<(), ControlError> {
         self.require(client)?;
-        let Some(to) = self.request.take() else {
+        let Some((to, _)) = self.request else {
             return Err(ControlError::Unavailable(
                 "answer_control: nobody asks for control".into(),
             ));
@@ -137,15 +183,55 @@ impl Arbiter {
         let (from_name, to_name) = (self.display(client), self.display(to));
         if accept {
             tracing::info!(from = %client, to = %to, "control handed over");
+            self.end_request(
+                RequestOutcome::HandedOver,
+                format!("control handed over by {from_name} to {to_name}"),
+            );
             self.leave(format!("control handed over to {to_name}"));
             self.controller = Some(to);
-            self.control_note =
-                Some(format!("control handed over by {from_name} to {to_name}").into());
         } else {
-            self.control_note =
-                Some(format!("{from_name} kept control: {to_name}'s request was refused").into());
+            tracing::info!(from = %client, to = %to, "request for control refused");
+            self.end_request(
+                RequestOutcome::Refused,
+                format!("{from_name} kept control: {to_name}'s request was refused"),
+            );
         }
         Ok(())
+    }
+
+    /// A request unanswered for [`ControlParams::request_timeout`] is refused: the
+    /// controller keeps control, and both are told.
+    pub fn expire_request(&mut self, now: Instant) {
+        let (Some((from, at)), Some(controller)) = (self.request, self.controller) else {
+            return;
+        };
+        let timeout = self.params.request_timeout;
+        if now.saturating_duration_since(at) < timeout {
+            return;
+        }
+        let note = format!(
+            "{}'s request expired after {}: {} kept control",
+            self.display(from),
+            seconds(timeout),
+            self.display(controller)
+        );
+        tracing::info!(client = %from, "{note}");
+        self.end_request(RequestOutcome::Expired, note);
+    }
+
+    /// The pending request ends with `outcome`, said in `note`.
+    fn end_request(&mut self, outcome: RequestOutcome, note: String) {
+        let (Some((from, _)), Some(to)) = (self.request.take(), self.controller) else {
+            return;
+        };
+        self.request_end = Some(RequestEnd {
+            from,
+            from_name: self.name_of(from),
+            to,
+            to_name: self.name_of(to),
+            outcome,
+        });
+        self.control_note = Some(note.into());
     }
 
     /// A client as people read it: its name if it gave one.
@@ -154,10 +240,53 @@ impl Arbiter {
             .map_or(client.to_string(), |n| n.to_string())
     }
 
-    /// `client`'s operator gives a name.
-    pub fn name(&mut self, client: ClientId, name: Arc<str>) {
-        tracing::info!(client = %client, name = %name, "named");
-        self.names.insert(client, name);
+    /// `client`'s operator gives a name; returns the name it goes by: `name`, or with a
+    /// suffix (" (2)", " (3)", ...) when another client goes by it already, whatever the
+    /// case ("Alice" and "alice" are one name to the people reading them).
+    pub fn name(&mut self, client: ClientId, name: Arc<str>) -> Arc<str> {
+        let mut effective = name.clone();
+        let mut k = 2;
+        while self.name_taken(client, &effective) {
+            effective = format!("{name} ({k})").into();
+            k += 1;
+        }
+        if effective != name {
+            tracing::info!(client = %client, asked = %name, name = %effective, "named (the name was taken)");
+        } else {
+            tracing::info!(client = %client, name = %name, "named");
+        }
+        self.asked_names.insert(client, name);
+        Arc::make_mut(&mut self.names).insert(client, effective.clone());
+        effective
+    }
+
+    /// Another client than `client` goes by `name`, whatever the case.
+    fn name_taken(&self, client: ClientId, name: &str) -> bool {
+        let name = name.to_lowercase();
+        self.names
+            .iter()
+            .any(|(c, m)| *c != client && m.to_lowercase() == name)
+    }
+
+    /// `client` is gone with its name: whoever got a suffix because of it (the first to
+    /// connect, if several did) goes by the name it gave again.
+    fn free_name(&mut self, client: ClientId) {
+        self.asked_names.remove(&client);
+        if Arc::make_mut(&mut self.names).remove(&client).is_none() {
+            return;
+        }
+        let suffixed: Vec<(ClientId, Arc<str>)> = self
+            .asked_names
+            .iter()
+            .filter(|(c, asked)| self.names.get(c) != Some(asked))
+            .map(|(c, asked)| (*c, asked.clone()))
+            .collect();
+        for (c, asked) in suffixed {
+            if !self.name_taken(c, &asked) {
+                tracing::info!(client = %c, name = %asked, "named as it asked (the name is free)");
+                Arc::make_mut(&mut self.names).insert(c, asked);
+            }
+        }
     }
 
     /// Refuses unless `client` is in control.
@@ -195,27 +324,37 @@ impl Arbiter {
         Ok(())
     }
 
-    /// `client` disconnected: if it was in control, the robot stops and everyone is told.
+    /// `client` disconnected: if it was in control, the robot stops and everyone is told;
+    /// if it asked for control, its request is withdrawn.
     pub fn gone(&mut self, client: ClientId) {
-        self.names.remove(&client);
-        if self.request == Some(client) {
+        if self.request.is_some_and(|(from, _)| from == client) {
+            let who = self.display(client);
+            self.end_request(
+                RequestOutcome::Withdrawn,
+                format!("{who}'s request was withdrawn: {who} disconnected"),
+            );
             self.request = None;
         }
-        if self.controller != Some(client) {
-            return;
+        if self.controller == Some(client) {
+            tracing::info!(client = %client, "controller disconnected: stopping the robot");
+            let note = if self.lapsed.is_some() {
+                format!("control released: {client}'s dashboard stopped answering")
+            } else {
+                format!("control released: {client} disconnected")
+            };
+            self.leave("the controlling client disconnected".into());
+            self.control_note = Some(note.into());
         }
-        tracing::info!(client = %client, "controller disconnected: stopping the robot");
-        let note = if self.lapsed.is_some() {
-            format!("control released: {client}'s dashboard stopped answering")
-        } else {
-            format!("control released: {client} disconnected")
-        };
-        self.leave("the controlling client disconnected".into());
-        self.control_note = Some(note.into());
+        self.free_name(client);
     }
 
-    /// Nobody is in control any more; auto mode ends with `why`.
+    /// Nobody is in control any more; auto mode ends with `why`, and a pending request
+    /// with it.
     fn leave(&mut self, why: String) {
+        if let Some((from, _)) = self.request {
+            let note = format!("{}'s request ended: {why}", self.display(from));
+            self.end_request(RequestOutcome::ControllerLeft, note);
+        }
         self.controller = None;
         self.request = None;
         self.lapsed = None;
@@ -388,5 +527,15 @@ impl Arbiter {
     fn fresh_cmd(&self, now: Instant) -> Option<Twist> {
         let (cmd, at) = self.last_cmd?;
         (now.duration_since(at) <= self.params.deadman).then_some(cmd)
+    }
+}
+
+/// `d` as people read it: "30 s", "2.5 s".
+fn seconds(d: Duration) -> String {
+    let s = d.as_secs_f64();
+    if s.fract() == 0.0 {
+        format!("{s:.0} s")
+    } else {
+        format!("{s:.1} s")
     }
 }

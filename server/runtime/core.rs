@@ -184,7 +184,9 @@ impl Core {
         let r = match req {
             Request::TakeControl { client, authorized } => a.take_control(client, authorized),
             Request::Release { client } => a.release(client),
-            Request::RequestControl { client, authorized } => a.request_control(client, authorized),
+            Request::RequestControl { client, authorized } => {
+                a.request_control(client, authorized, now)
+            }
             Request::AnswerControl { client, accept } => a.answer(client, accept),
             Request::Gone { client } => {
                 a.gone(client);
@@ -275,9 +277,11 @@ impl Core {
         self.auto.on_plan(reply);
     }
 
-    /// The loop's periodic look: a lapsed controller is released in time.
+    /// The loop's periodic look: a lapsed controller is released in time, and a request
+    /// for control left unanswered is refused.
     pub fn tick(&mut self, now: Instant) {
         self.arbiter.supervise(now);
+        self.arbiter.expire_request(now);
         self.end_auto_if_asked();
     }
 
@@ -397,6 +401,13 @@ impl Core {
             estop_by_name: self.arbiter.estop_by_name(),
             control_request: self.arbiter.request(),
             control_request_name: self.arbiter.request().and_then(|c| self.arbiter.name_of(c)),
+            control_request_deadline: self
+                .arbiter
+                .request_deadline()
+                .map(|d| d.saturating_duration_since(self.started).as_secs_f64()),
+            request_timeout_s: self.arbiter.request_timeout().as_secs_f64(),
+            control_request_end: self.arbiter.request_end(),
+            names: self.arbiter.names(),
             mode: self.arbiter.mode(),
             cmd_operator: judged,
             plan: self.auto.status(),

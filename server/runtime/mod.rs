@@ -23,6 +23,8 @@ pub mod predict;
 mod supervise;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_handover;
 pub mod traversability;
 pub mod trust;
 pub mod types;
@@ -34,7 +36,7 @@ pub mod wire;
 pub use supervise::{pose_jump, PoseJump, POSE_JUMP_M};
 pub use types::{
     ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, PlanStatus,
-    RobotState, SlipStatus, TerrainClass,
+    RequestEnd, RequestOutcome, RobotState, SlipStatus, TerrainClass, REQUEST_TIMEOUT,
 };
 
 use crate::bridge::{BridgeLink, RobotCommand};
@@ -133,7 +135,8 @@ impl ControlHandle {
         };
     }
 
-    /// `client`'s operator gives a name (the API checks it).
+    /// `client`'s operator gives a name (the API checks it); one another client goes by
+    /// gets a suffix ("alice (2)"), which the client's `control` messages tell it.
     pub async fn set_name(&self, client: ClientId, name: Arc<str>) {
         let _ = self.ask(Request::Name { client, name }).await;
     }

@@ -79,7 +79,13 @@ pub struct ControlParams {
     /// An operator command at least this large (m/s or rad/s) in auto mode takes over.
     /// Default 0.05.
     pub takeover: f64,
+    /// A request for control that the controller leaves unanswered this long is refused by
+    /// itself. Default [`REQUEST_TIMEOUT`].
+    pub request_timeout: Duration,
 }
+
+/// How long a request for control waits for the controller's answer before it is refused.
+pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
 
 impl Default for ControlParams {
     fn default() -> Self {
@@ -95,6 +101,7 @@ impl Default for ControlParams {
             assist_fresh: Duration::from_millis(500),
             assist_hold: Duration::from_millis(500),
             takeover: 0.05,
+            request_timeout: REQUEST_TIMEOUT,
         }
     }
 }
@@ -128,6 +135,35 @@ impl ControlError {
             ControlError::Unsupported(_) => "unsupported",
         }
     }
+}
+
+/// What came of a request for control.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RequestOutcome {
+    /// The controller handed control to the one who asked.
+    HandedOver,
+    /// The controller kept control.
+    Refused,
+    /// Unanswered for `request_timeout_s`: refused by itself, the controller keeps control.
+    Expired,
+    /// Another client asked after it (the controller is asked about the latest only).
+    Replaced,
+    /// The one who asked disconnected.
+    Withdrawn,
+    /// The controller released control, disconnected or lapsed: nobody is in control.
+    ControllerLeft,
+}
+
+/// How a request for control ended: who asked, whom, and what came of it.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct RequestEnd {
+    pub from: ClientId,
+    pub from_name: Option<Arc<str>>,
+    /// The controller it asked.
+    pub to: ClientId,
+    pub to_name: Option<Arc<str>>,
+    pub outcome: RequestOutcome,
 }
 
 /// State of the robot link, as the dashboard shows it.
@@ -216,6 +252,16 @@ pub struct RobotState {
     /// Who asks the controller for control, and its name.
     pub control_request: Option<ClientId>,
     pub control_request_name: Option<Arc<str>>,
+    /// When the pending request is refused by itself if the controller does not answer
+    /// (server clock, as `t`).
+    pub control_request_deadline: Option<f64>,
+    /// How long a request waits for an answer (s).
+    pub request_timeout_s: f64,
+    /// How the latest request for control ended (kept until the next one ends).
+    pub control_request_end: Option<RequestEnd>,
+    /// The names clients go by (a name another client has gets a suffix: "alice (2)").
+    #[serde(skip)]
+    pub names: Arc<BTreeMap<ClientId, Arc<str>>>,
     pub mode: Mode,
     /// The operator's command after limits, before assist: what the predictor judges.
     pub cmd_operator: Twist,

@@ -12,8 +12,8 @@ use super::*;
 pub(super) const SIZES: [(u32, u32); 3] = [(1366, 768), (768, 1024), (390, 844)];
 
 /// What must never be covered or clipped: the banners and alerts, the map's controls and
-/// legend, the camera, the e-stop, the top bar's pills.
-const SUBJECTS: [&str; 10] = [
+/// legend, the camera, the e-stop, the top bar's pills and its request for control.
+const SUBJECTS: [&str; 11] = [
     "#banner",
     "#alert",
     "#map-status",
@@ -24,6 +24,7 @@ const SUBJECTS: [&str; 10] = [
     ".map-tools button",
     "#estop",
     ".pill",
+    "#handover",
 ];
 
 /// Returns `{ problems, seen }`: each shown subject clipped (out of the viewport, of an

@@ -394,6 +394,7 @@ mod assist;
 mod driving;
 mod ensemble;
 mod explained;
+mod handover;
 mod layout;
 mod layout_stress;
 mod livemap;

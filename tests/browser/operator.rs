@@ -505,14 +505,15 @@ async fn a_watcher_asks_for_control_and_is_refused_then_handed_it() {
         v["type"] == "control" && v["controller"] == page_id && v["you"] == false
     })
     .await;
-    // Now the page is asked: it sees who asks, and its Hand over button passes control.
+    // Now the page is asked: it sees who asks (in the top bar), and its Give control button
+    // passes control.
     op.send(serde_json::json!({"type": "request_control"}))
         .await;
-    wait_text(c, "control-request-text", "the request shown", |t| {
+    wait_text(c, "handover-text", "the request shown", |t| {
         t == "Alice asks for control"
     })
     .await;
-    click_id(c, "hand-over").await;
+    click_id(c, "handover-give").await;
     op.wait_for(Duration::from_secs(2), "control back", |v| {
         v["type"] == "control" && v["you"] == true
     })
