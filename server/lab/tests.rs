@@ -294,11 +294,11 @@ mod traversability {
             matches!(wall.failure.as_deref(), Some("collision" | "stuck")),
             "{wall:?}"
         );
-        // The camera saw the wall: nearer returns in the middle of the image than on the
-        // open ground.
+        // The wall stands nearer than the camera's minimum range (0.5 m): the middle of the
+        // image returns nothing there, as a Kinect's would, where open ground returned.
         let mid = |l: &Labelled| l.depth_mm[24 * 64 + 32];
         assert!(
-            mid(&wall) > 0 && mid(&wall) < mid(&flat),
+            mid(&wall) == 0 && mid(&flat) > 0,
             "{} vs {}",
             mid(&wall),
             mid(&flat)

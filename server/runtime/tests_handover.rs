@@ -103,10 +103,11 @@ fn an_unanswered_request_is_refused_at_30_s_not_before() {
         .is_err());
 }
 
-/// The seconds left as the `control` message says them.
+/// The seconds left, as the `control` message says them (its deadline less the state's
+/// time).
 fn protocol_expires_in(st: &RobotState) -> f64 {
-    crate::protocol::Control::of(st, None)
-        .request_expires_in_s
+    st.control_request_deadline
+        .map(|d| (d - st.t).max(0.0))
         .unwrap()
 }
 
@@ -298,8 +299,6 @@ fn a_name_another_client_goes_by_gets_a_suffix() {
     // Each client is told the name it goes by; the controller is shown by it.
     ask(&mut c, C, t0);
     let st = c.state(t0);
-    let ctl = crate::protocol::Control::of(&st, Some(C));
-    assert_eq!(ctl.you_name.as_deref(), Some("ALICE (3)"));
-    assert_eq!(ctl.controller_name.as_deref(), Some("ALICE (3)"));
-    assert_eq!(crate::protocol::Control::of(&st, None).you_name, None);
+    assert_eq!(st.names.get(&C).map(|n| &**n), Some("ALICE (3)"));
+    assert_eq!(st.controller_name.as_deref(), Some("ALICE (3)"));
 }
