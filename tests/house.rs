@@ -1,7 +1,7 @@
 //! The house's one direction (issue 44): the server's modules stand in tiers, and a module
 //! imports only from its own tier or below:
 //!
-//! cli > app > config > replay > api > record > protocol > {study, lab, input} > runtime >
+//! cli > app > config > replay > api > record > protocol > {study, lab, input} > {runtime, tasks} >
 //! bridge > engines.
 //!
 //! The engines (geometry to calibration, in `server/` or their own crate's folder) are the
@@ -20,7 +20,7 @@ const TIERS: [&[&str]; 11] = [
     &["record"],
     &["protocol"],
     &["study", "lab", "input"],
-    &["runtime"],
+    &["runtime", "tasks"],
     &["bridge"],
     &[
         "geom",
