@@ -16,11 +16,13 @@
 //   replay.js     replay mode and its controls
 //   layout.js     what folds away on small screens
 //   mission.js    a mission's bar and results card (`serve --mission`)
+//   modes.js      each change of mode announced in the top bar; auto's progress and failure
 //   handover.js   a request for control: the top bar's notice and countdown; the name shown
 
 import { $, deg, state } from "./state.js";
 import { map, camera } from "./views.js";
 import { installMission, onMission } from "./mission.js";
+import { onMode, onPlanModes, onTelemetryModes, updateModes } from "./modes.js";
 import { TOKEN, connect, send, watchServer } from "./connection.js";
 import { banner, hint, markStale, showAssist, updateControl } from "./status.js";
 import { terrainVerdict } from "./terrainlabel.js";
@@ -122,6 +124,7 @@ function handle(msg) {
       }
       updatePanels(msg);
       showAssist(msg);
+      onTelemetryModes(msg);
       break;
     case "prediction":
       state.prediction = msg;
@@ -151,7 +154,7 @@ function handle(msg) {
       map.setPlan(msg);
       $("plan-tag").textContent = msg.status.replace("_", " ");
       $("plan-tag").dataset.status = msg.status;
-      if (msg.status !== "idle") $("plan-status").textContent = msg.message;
+      onPlanModes(msg);
       break;
     case "control":
       state.youControl = msg.you;
@@ -169,6 +172,9 @@ function handle(msg) {
       if (msg.reason && msg.controller == null) hint(msg.reason, true);
       onControlRequest(msg);
       updateControl();
+      break;
+    case "mode":
+      onMode(msg);
       break;
     case "error":
       hint(`${msg.code}: ${msg.message}`, true);
@@ -277,6 +283,7 @@ function frame() {
   map.setPrediction(withdrawn ? null : state.prediction, predictionStale());
   markStale(state.telemetry && age != null ? age + (state.telemetry.age_ms || 0) : null, predictionStale());
   updateAlert();
+  updateModes();
   updateMapStatus();
   updateAhead();
   updateHandover();

@@ -78,7 +78,7 @@ function driveInput() {
       }
       state.heldOff.delete(s);
     }
-    if (i.on) [v, w, active] = [i.v, i.w, true];
+    if (i.on) [v, w, active, state.driveWith] = [i.v, i.w, true, s];
   }
   const vmax = parseFloat($("speed").value);
   const wmax = state.robot ? Math.min(state.robot.limits.max_angular_rps, 0.4 + vmax) : 1;

@@ -5,6 +5,7 @@
 
 import { $, deg, state, TOKEN } from "./state.js";
 import { assistText } from "./assist.js";
+import { autoFailure } from "./modes.js";
 
 export const UNREACHABLE =
   "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
@@ -110,6 +111,7 @@ export function updateControl() {
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.released) banner(`${RELEASED}. After a reset, taking control or a stop, nothing moves until each control is back at rest.`);
   else if (drivingBlind()) banner(drivingBlind());
+  else if (autoFailure()) banner(autoFailure());
   else if (state.restartNotice && performance.now() < state.restartNotice) banner(RESTARTED);
   else if (state.jumpNotice && performance.now() < state.jumpNotice.until) banner(`Pose jump: ${state.jumpNotice.text}. The trail is broken there and the estimators start again.`);
   else banner(null);

@@ -17,7 +17,8 @@ pub(super) struct StateDiff {
     /// The `control` message last sent, but for the seconds its request has left (which
     /// change at every look): sent again when any of the rest changes.
     control: Option<Control>,
-    mode: Option<Mode>,
+    /// The mode and the seq of its latest change.
+    mode: Option<(Mode, u64)>,
     plan: u64,
     terrain: Option<(Option<String>, crate::classify::WindowState)>,
 }
@@ -52,9 +53,16 @@ impl StateDiff {
             self.control = Some(key);
             out.push(("/control", ServerMsg::Control(control)));
         }
-        if self.mode != Some(st.mode) {
-            self.mode = Some(st.mode);
-            out.push(("/mode", ServerMsg::Mode(ModeMsg { mode: st.mode })));
+        let mode = (st.mode, st.mode_change.as_ref().map_or(0, |c| c.seq));
+        if self.mode != Some(mode) {
+            self.mode = Some(mode);
+            out.push((
+                "/mode",
+                ServerMsg::Mode(ModeMsg {
+                    mode: st.mode,
+                    change: st.mode_change.clone(),
+                }),
+            ));
         }
         if periodic {
             out.push(("/adrc", ServerMsg::Adrc(st.slip)));

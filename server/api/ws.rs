@@ -154,9 +154,9 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                         if sink.send(frame(&ServerMsg::Recording(recording.status()))).await.is_err() { break; }
                     }
                     let mut failed = false;
-                    for (topic, v) in diff.messages(&st, Some(me), &pad_rx, adrc_tick % 6 == 0) {
-                        // `mode` is in telemetry already; it is recorded for other tools.
-                        if topic != "/mode" && sink.send(frame(&v)).await.is_err() {
+                    for (_, v) in diff.messages(&st, Some(me), &pad_rx, adrc_tick % 6 == 0) {
+                        // `mode` carries why the mode changed, for the dashboard to announce.
+                        if sink.send(frame(&v)).await.is_err() {
                             failed = true;
                             break;
                         }

@@ -329,6 +329,10 @@ pub struct Telemetry {
     pub robot_cmd_seq: u64,
     pub track_mps: [f64; 2],
     pub mode: Mode,
+    /// In auto mode, the mode it goes back to when it ends (assist or manual).
+    pub resume_mode: Option<Mode>,
+    /// Auto mode's progress while it drives: distance to go, seconds without progress.
+    pub progress: Option<crate::runtime::modes::AutoProgress>,
     /// Age of the latest measurement (ms); null before the first.
     pub age_ms: Option<u64>,
     pub link: LinkState,
@@ -368,6 +372,8 @@ impl Telemetry {
             robot_cmd_seq: st.robot_cmd_seq,
             track_mps: st.track_mps,
             mode: st.mode,
+            resume_mode: st.resume_mode,
+            progress: st.progress,
             age_ms: (st.age_ms != u64::MAX).then_some(st.age_ms),
             link: st.link,
             rtt_ms: st.rtt_ms,
@@ -446,9 +452,12 @@ impl Control {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct ModeMsg {
     pub mode: Mode,
+    /// The latest change of mode: why, by whom, in words (dashboards announce it for a
+    /// few seconds from its `t`); null before the first.
+    pub change: Option<Arc<crate::runtime::modes::ModeChange>>,
 }
 
 /// The live prediction, or an `unknown` one with no path when there is none (no live

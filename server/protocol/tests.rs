@@ -46,6 +46,9 @@ fn state() -> RobotState {
         mode: Mode::Manual,
         cmd_operator: Twist::new(0.3, 0.0),
         plan: Arc::default(),
+        mode_change: None,
+        resume_mode: None,
+        progress: None,
         slip: SlipStatus::default(),
         terrain: None,
         correction: None,
@@ -77,7 +80,8 @@ fn telemetry_on_the_wire() {
             "twist": {"v": 0.3, "w": 0.0}, "ground": {"v": 0.1, "w": 0.0},
             "cmd": {"v": 0.3, "w": 0.0}, "cmd_source": "operator", "cmd_requested": {"v": 0.3, "w": 0.0}, "cmd_seq": 41,
             "cmd_operator": {"v": 0.3, "w": 0.0}, "robot_cmd_seq": 40,
-            "track_mps": [0.3, 0.3], "mode": "manual", "age_ms": 12, "link": "ok",
+            "track_mps": [0.3, 0.3], "mode": "manual", "resume_mode": null, "progress": null,
+            "age_ms": 12, "link": "ok",
             "rtt_ms": 4.0, "connections": 1, "link_error": null, "pose_jumps": 0,
             "pose_jump": null, "battery": null, "imu": null, "controller": 3,
             "you_control": true, "controller_name": "Alice", "estop": false,
@@ -113,8 +117,11 @@ fn nobody_is_you_in_a_recording_even_when_the_gamepad_drives() {
 #[test]
 fn the_small_messages_on_the_wire() {
     assert_eq!(
-        wire(&ServerMsg::Mode(ModeMsg { mode: Mode::Assist })),
-        json!({"type": "mode", "mode": "assist"})
+        wire(&ServerMsg::Mode(ModeMsg {
+            mode: Mode::Assist,
+            change: None
+        })),
+        json!({"type": "mode", "mode": "assist", "change": null})
     );
     assert_eq!(
         wire(&ServerMsg::error("bad_field", "cmd: v must be finite")),
@@ -503,7 +510,20 @@ fn every_channel_schema_describes_its_messages() {
         ),
         (
             "/mode",
-            wire(&ServerMsg::Mode(ModeMsg { mode: Mode::Auto })),
+            wire(&ServerMsg::Mode(ModeMsg {
+                mode: Mode::Auto,
+                change: Some(Arc::new(crate::runtime::modes::ModeChange {
+                    seq: 1,
+                    t: 2.0,
+                    from: Mode::Assist,
+                    to: Mode::Auto,
+                    cause: crate::runtime::modes::ModeCause::Goal,
+                    by: Some(ClientId(3)),
+                    by_name: None,
+                    text: "AUTO on: client 3 set a goal at (1.0, 2.0)".into(),
+                    actor: Some("client 3".into()),
+                })),
+            })),
         ),
         ("/error", wire(&ServerMsg::error("x", "y"))),
         ("/prediction", wire(&p)),

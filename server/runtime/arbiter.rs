@@ -33,6 +33,8 @@ pub struct Arbiter {
     estop_by: Option<ClientId>,
     estop_by_name: Option<Arc<str>>,
     mode: Mode,
+    /// The mode auto mode goes back to when it ends (the operator's before the goal).
+    resume: Mode,
     /// Set when auto mode must end (the controller left, took over, changed mode): why.
     auto_end: Option<String>,
     /// A watcher's pending request for control, for the controller to answer, and when it
@@ -62,6 +64,7 @@ impl Arbiter {
             estop_by: None,
             estop_by_name: None,
             mode: Mode::Manual,
+            resume: Mode::Manual,
             auto_end: None,
             names: Default::default(),
             asked_names: Default::default(),
@@ -86,6 +89,10 @@ impl Arbiter {
     }
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+    /// In auto mode, the mode it goes back to when it ends.
+    pub fn resume_mode(&self) -> Option<Mode> {
+        (self.mode == Mode::Auto).then_some(self.resume)
     }
     pub fn requested(&self) -> (Twist, u64) {
         (self.requested, self.cmd_seq)
@@ -380,7 +387,7 @@ impl Arbiter {
         let t = self.params.takeover;
         if self.mode == Mode::Auto && (twist.v.abs() >= t || twist.w.abs() >= t) {
             tracing::info!(client = %client, "operator took over from auto mode");
-            self.mode = Mode::Manual;
+            self.mode = self.resume;
             self.auto_end = Some("the operator took over".into());
         }
         self.requested = twist;
@@ -399,19 +406,28 @@ impl Arbiter {
         if self.mode == Mode::Auto && mode != Mode::Auto {
             self.auto_end = Some(format!("mode {mode:?}").to_lowercase());
         }
+        if mode == Mode::Auto && self.mode != Mode::Auto {
+            // Auto drives without assist; it comes back when auto ends (modes.rs).
+            self.resume = self.mode;
+        }
         self.mode = mode;
         Ok(())
     }
 
-    /// Auto mode ended by itself (arrived, failed, cancelled): back to manual.
+    /// Auto mode ended by itself (arrived, failed, cancelled): back to the mode before it.
     pub fn leave_auto(&mut self) {
         if self.mode == Mode::Auto {
-            self.mode = Mode::Manual;
+            self.mode = self.resume;
         }
     }
 
     pub fn estop_set(&mut self, client: ClientId) {
         tracing::warn!(client = %client, "e-stop");
+        // Auto mode ends: after the reset the robot does not drive on by itself.
+        if self.mode == Mode::Auto {
+            self.mode = self.resume;
+            self.auto_end = Some("stopped by the e-stop".into());
+        }
         if !self.estop {
             self.estop_by = Some(client);
             self.estop_by_name = self.name_of(client);

@@ -3,6 +3,7 @@
 //! drive ends arrived, stuck, failed or cancelled. Plain state: the planner thread is
 //! reached through its queue, which never blocks.
 
+use super::modes::{self, AutoProgress, Progress};
 use super::plan::{PlanHandle, PlanReply, PlanRequest};
 use super::types::{ControlError, PlanPhase, PlanStatus};
 use crate::control::follow::{FollowEvent, Follower, StuckParams};
@@ -32,6 +33,13 @@ struct Drive {
     follower: Option<Follower>,
     cmd: Twist,
     last_t: Option<f64>,
+    /// Seconds driven on this goal (each step's time, capped as the follower caps it: a
+    /// pause is not driving).
+    driven_s: f64,
+    /// Where the robot was at the latest step.
+    at: Option<[f64; 2]>,
+    /// Whether the distance to go falls.
+    progress: Progress,
 }
 
 /// Auto mode's state: the drive in progress (if any) and what the `plan` message says.
@@ -90,6 +98,9 @@ impl Auto {
             follower: None,
             cmd: Twist::ZERO,
             last_t: None,
+            driven_s: 0.0,
+            at: None,
+            progress: Progress::default(),
         });
         self.set_plan(PlanStatus {
             status: PlanPhase::Planning,
@@ -105,6 +116,29 @@ impl Auto {
         self.plan = Arc::new(status);
     }
 
+    /// Auto mode's progress while a plan is followed.
+    pub fn progress(&self) -> Option<AutoProgress> {
+        let d = self.drive.as_ref()?;
+        d.follower.as_ref()?;
+        Some(AutoProgress {
+            to_go_m: d.progress.to_go().unwrap_or(self.plan.length),
+            no_progress_s: d.progress.no_progress_s(),
+            limit_s: self.planning.as_ref()?.stuck.window_s,
+        })
+    }
+
+    /// Ends the current drive (if any) as failed: what happened and what the operator can
+    /// do (the dashboard's banner says both).
+    pub fn fail(&mut self, status: PlanPhase, message: String, advice: &str) {
+        if self.drive.is_none() {
+            return;
+        }
+        self.end(status, message);
+        let mut s = (*self.plan).clone();
+        s.advice = Some(advice.into());
+        self.plan = Arc::new(s);
+    }
+
     /// Ends the current drive (if any) with `status`; the robot stops.
     pub fn end(&mut self, status: PlanPhase, message: String) {
         let Some(drive) = self.drive.take() else {
@@ -117,6 +151,7 @@ impl Auto {
         s.status = status;
         s.goal = Some(drive.goal);
         s.message = message;
+        s.advice = None;
         self.set_plan(s);
     }
 
@@ -130,6 +165,10 @@ impl Auto {
         };
         match reply.result {
             Ok(p) if p.found => {
+                // Distances to go are measured along the new plan from here on.
+                if let Some(at) = drive.at {
+                    drive.progress.rebase(modes::to_go(at, &p.waypoints, 0));
+                }
                 drive.follower = Some(Follower::new(
                     p.waypoints.clone(),
                     planning.controller,
@@ -145,10 +184,10 @@ impl Auto {
                 } else {
                     (0, p.edges_simulated, p.compute_ms)
                 };
+                // The distance to go is live, in telemetry (`progress`): not said here.
                 let message = format!(
-                    "driving: {} waypoints, {:.1} m to go · planning {ms:.0} ms, {edges} edges simulated, {replans} replans",
+                    "driving: {} waypoints · planning {ms:.0} ms, {edges} edges simulated, {replans} replans",
                     p.waypoints.len(),
-                    p.length,
                 );
                 self.set_plan(PlanStatus {
                     status: PlanPhase::Driving,
@@ -160,14 +199,24 @@ impl Auto {
                     compute_ms: ms,
                     replans,
                     message,
+                    advice: None,
                     seq: 0,
                 });
             }
             Ok(p) => {
                 let why = p.reason.unwrap_or_else(|| "no path".into());
-                self.end(PlanPhase::NoPath, why);
+                let advice = if why.contains("occupied") {
+                    "pick a goal on open ground"
+                } else {
+                    "pick another goal, or drive closer by hand first"
+                };
+                self.fail(PlanPhase::NoPath, why, advice);
             }
-            Err(e) => self.end(PlanPhase::Failed, e),
+            Err(e) => self.fail(
+                PlanPhase::Failed,
+                format!("the planner failed: {e}"),
+                "pick another goal; the server's log says more",
+            ),
         }
     }
 
@@ -188,9 +237,21 @@ impl Auto {
             y: sample.pose.y,
             yaw: sample.pose.yaw,
         };
-        let (cmd, event) = follower.update(pose, &planning.obstacles, planning.half_size_m, dt);
+        let (cmd, mut event) = follower.update(pose, &planning.obstacles, planning.half_size_m, dt);
         drive.cmd = limits.clamp(cmd).unwrap_or(Twist::ZERO);
         let (id, next, goal) = (drive.id, follower.next_index(), drive.goal);
+        // The distance to go along the plan, and how long it has not fallen: past the
+        // stuck window without progress the drive stops, as the follower's own rule (per
+        // waypoint) stops it.
+        drive.driven_s += dt;
+        drive.at = Some([pose.x, pose.y]);
+        let to_go = modes::to_go([pose.x, pose.y], follower.waypoints(), next);
+        drive.progress.update(drive.driven_s, to_go);
+        if event == FollowEvent::Driving
+            && drive.progress.no_progress_s() >= planning.stuck.window_s - 1e-9
+        {
+            event = FollowEvent::Stuck;
+        }
         match event {
             FollowEvent::Driving => {}
             FollowEvent::Waypoint(_) => {
@@ -212,11 +273,29 @@ impl Auto {
                 );
             }
             FollowEvent::Stuck => {
-                let why = format!(
-                    "stuck: less than {} m closer to waypoint {} in {} s",
-                    planning.stuck.progress_m, next, planning.stuck.window_s
-                );
-                self.end(PlanPhase::Failed, why);
+                drive.cmd = Twist::ZERO;
+                // In contact (or all but) with an obstacle, or held by the ground.
+                let against = crate::control::nearest_obstacle(
+                    &planning.obstacles,
+                    pose,
+                    planning.half_size_m,
+                    0.15,
+                )
+                .is_some();
+                tracing::warn!(?goal, next, against, "auto mode: no progress");
+                let s = planning.stuck.window_s;
+                let (why, advice) = if against {
+                    (
+                        format!("no progress for {s:.0} s against an obstacle"),
+                        "drive out by hand or pick another goal",
+                    )
+                } else {
+                    (
+                        format!("no progress for {s:.0} s"),
+                        "drive by hand or pick another goal",
+                    )
+                };
+                self.fail(PlanPhase::Failed, why, advice);
             }
         }
     }

@@ -7,6 +7,7 @@
 use super::arbiter::Arbiter;
 use super::auto::{Auto, Planning};
 use super::estimation::Estimation;
+use super::modes::{self, ModeCause, ModeChange};
 use super::predict::LivePrediction;
 use super::supervise::PoseJump;
 use super::types::{
@@ -40,6 +41,21 @@ fn no_more_than(held: Twist, cmd: Twist) -> Twist {
         }
     };
     Twist::new(axis(held.v, cmd.v), axis(held.w, cmd.w))
+}
+
+/// What a request's change of mode (if it makes one) is called, and who made it.
+fn cause_of(req: &Request) -> (ModeCause, Option<ClientId>) {
+    match *req {
+        Request::Cmd { client, .. } => (ModeCause::Takeover, Some(client)),
+        Request::Mode { client, .. } => (ModeCause::Chosen, Some(client)),
+        Request::Goal { client, .. } => (ModeCause::Goal, Some(client)),
+        Request::CancelGoal { client } => (ModeCause::Cancelled, Some(client)),
+        Request::Estop { client } => (ModeCause::Estop, Some(client)),
+        Request::Release { client } | Request::AnswerControl { client, .. } => {
+            (ModeCause::ControlLeft, Some(client))
+        }
+        _ => (ModeCause::ControlLeft, None),
+    }
 }
 
 /// What a client asks the control loop.
@@ -130,6 +146,8 @@ pub struct Core {
     seq: u64,
     pub(super) pose_jumps: u64,
     pub(super) pose_jump: Option<Arc<PoseJump>>,
+    /// The latest change of mode, in words (modes.rs).
+    mode_change: Option<Arc<ModeChange>>,
 }
 
 impl Core {
@@ -155,6 +173,7 @@ impl Core {
             seq: 0,
             pose_jumps: 0,
             pose_jump: None,
+            mode_change: None,
         }
     }
 
@@ -180,6 +199,9 @@ impl Core {
 
     /// A request from a client.
     pub fn handle(&mut self, req: Request, now: Instant) -> Result<(), ControlError> {
+        let (before, driving) = (self.arbiter.mode(), self.auto.active());
+        let cause = cause_of(&req);
+        let goal = matches!(req, Request::Goal { .. });
         let a = &mut self.arbiter;
         let r = match req {
             Request::TakeControl { client, authorized } => a.take_control(client, authorized),
@@ -232,7 +254,8 @@ impl Core {
             }
             Request::EstopReset { client, authorized } => a.estop_reset(client, authorized),
         };
-        self.end_auto_if_asked();
+        let why = self.end_auto_if_asked();
+        self.note_mode(before, driving, cause, goal && r.is_ok(), why, now);
         r
     }
 
@@ -256,33 +279,103 @@ impl Core {
     }
 
     /// The arbiter left auto mode (or lost its controller): the drive ends, cancelled.
-    fn end_auto_if_asked(&mut self) {
-        if let Some(why) = self.arbiter.take_auto_end() {
-            self.auto.end(PlanPhase::Cancelled, why);
+    fn end_auto_if_asked(&mut self) -> Option<String> {
+        let why = self.arbiter.take_auto_end()?;
+        self.auto.end(PlanPhase::Cancelled, why.clone());
+        Some(why)
+    }
+
+    /// After a request, a measurement, a plan or a tick: a drive that ended by itself
+    /// (arrived, failed, no path) leaves auto mode for the mode before it, and a change of
+    /// mode is kept in words (modes.rs) for every dashboard to announce. `new_goal`: a goal
+    /// was accepted (said even in auto mode already).
+    fn note_mode(
+        &mut self,
+        before: Mode,
+        driving: bool,
+        (mut cause, by): (ModeCause, Option<ClientId>),
+        new_goal: bool,
+        why: Option<String>,
+        now: Instant,
+    ) {
+        if driving && !self.auto.active() {
+            if let Some(ended) = modes::ended_by_itself(self.auto.status().status) {
+                self.arbiter.leave_auto();
+                cause = ended;
+            }
         }
+        let after = self.arbiter.mode();
+        if after == before && !new_goal {
+            return;
+        }
+        let by = by.filter(|_| {
+            !matches!(
+                cause,
+                ModeCause::Arrived | ModeCause::Failed | ModeCause::NoPath
+            )
+        });
+        let name = by.and_then(|c| self.arbiter.name_of(c));
+        let actor = by.map(|c| {
+            name.as_ref()
+                .map_or_else(|| c.to_string(), |n| n.to_string())
+        });
+        let plan = self.auto.status();
+        let text = modes::describe(
+            before,
+            after,
+            cause,
+            actor.as_deref(),
+            &plan,
+            why.as_deref(),
+        );
+        tracing::info!(from = ?before, to = ?after, ?cause, "{text}");
+        self.mode_change = Some(Arc::new(ModeChange {
+            seq: self.mode_change.as_ref().map_or(0, |m| m.seq) + 1,
+            t: now.duration_since(self.started).as_secs_f64(),
+            from: before,
+            to: after,
+            cause,
+            by,
+            by_name: name,
+            text,
+            actor,
+        }));
     }
 
     /// A new measurement from the robot.
     pub fn on_sample(&mut self, s: RobotSample, now: Instant) {
+        let (before, driving) = (self.arbiter.mode(), self.auto.active());
         self.check_jump(&s, now);
         self.latest = Some((s, now));
         self.estimation.push(&s, now);
         if self.arbiter.auto_may_drive() {
             self.auto.step(&s, &self.limits);
         }
+        self.note_mode(before, driving, (ModeCause::Failed, None), false, None, now);
     }
 
-    /// A plan came back from the planner thread.
-    pub fn on_plan(&mut self, reply: super::plan::PlanReply) {
+    /// A plan came back from the planner thread (at `now`).
+    pub fn on_plan(&mut self, reply: super::plan::PlanReply, now: Instant) {
+        let (before, driving) = (self.arbiter.mode(), self.auto.active());
         self.auto.on_plan(reply);
+        self.note_mode(before, driving, (ModeCause::Failed, None), false, None, now);
     }
 
     /// The loop's periodic look: a lapsed controller is released in time, and a request
     /// for control left unanswered is refused.
     pub fn tick(&mut self, now: Instant) {
+        let (before, driving) = (self.arbiter.mode(), self.auto.active());
         self.arbiter.supervise(now);
         self.arbiter.expire_request(now);
-        self.end_auto_if_asked();
+        let why = self.end_auto_if_asked();
+        self.note_mode(
+            before,
+            driving,
+            (ModeCause::ControlLeft, None),
+            false,
+            why,
+            now,
+        );
     }
 
     /// What goes to the robot now.
@@ -411,6 +504,12 @@ impl Core {
             mode: self.arbiter.mode(),
             cmd_operator: judged,
             plan: self.auto.status(),
+            mode_change: self.mode_change.clone(),
+            resume_mode: self.arbiter.resume_mode(),
+            progress: self
+                .auto
+                .progress()
+                .filter(|_| self.arbiter.mode() == Mode::Auto),
             correction: self.estimation.correction_for(judged),
             slip: self.estimation.slip(),
             terrain: self.estimation.terrain(),

@@ -18,6 +18,7 @@ pub mod estimation;
 pub mod ground;
 pub mod mapping;
 pub mod mission;
+pub mod modes;
 pub mod plan;
 pub mod predict;
 mod supervise;
@@ -244,7 +245,7 @@ pub fn spawn(
                 Some(reply) = async { match plan_replies.as_mut() { Some(r) => r.recv().await, None => std::future::pending().await } } => {
                     let now = Instant::now();
                     observe(&mut core);
-                    core.on_plan(reply);
+                    core.on_plan(reply, now);
                     state_tx.send_replace(core.state(now));
                 }
                 _ = shutdown.changed() => break,

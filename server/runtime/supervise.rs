@@ -73,9 +73,10 @@ impl Core {
         // Auto mode's plan was made from where the robot was said to be: following it
         // from the new pose could drive anywhere. Stop; the operator sets the goal again.
         if self.auto.active() {
-            self.auto.end(
+            self.auto.fail(
                 PlanPhase::Failed,
                 format!("{reason}: auto mode stopped; set the goal again"),
+                "check where the robot is on the map first",
             );
             self.arbiter.leave_auto();
         }

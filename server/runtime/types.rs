@@ -268,6 +268,13 @@ pub struct RobotState {
     /// The goal and plan of auto mode (sent as its own `plan` message).
     #[serde(skip)]
     pub plan: Arc<PlanStatus>,
+    /// The latest change of mode, why and by whom (sent in the `mode` message).
+    #[serde(skip)]
+    pub mode_change: Option<Arc<super::modes::ModeChange>>,
+    /// In auto mode, the mode the robot goes back to when auto ends (assist or manual).
+    pub resume_mode: Option<Mode>,
+    /// Auto mode's progress while it drives: the distance to go, the time without progress.
+    pub progress: Option<super::modes::AutoProgress>,
     /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
     pub slip: SlipStatus,
     /// The terrain under the robot, named from its motion (sent as `terrain_class`).
@@ -393,4 +400,6 @@ pub struct PlanStatus {
     pub replans: usize,
     /// What happened, in words, for the dashboard.
     pub message: String,
+    /// When the drive failed (no path, no progress, a pose jump): what the operator can do.
+    pub advice: Option<String>,
 }

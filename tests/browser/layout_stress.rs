@@ -13,7 +13,7 @@ pub(super) const SIZES: [(u32, u32); 3] = [(1366, 768), (768, 1024), (390, 844)]
 
 /// What must never be covered or clipped: the banners and alerts, the map's controls and
 /// legend, the camera, the e-stop, the top bar's pills and its request for control.
-const SUBJECTS: [&str; 11] = [
+const SUBJECTS: [&str; 12] = [
     "#banner",
     "#alert",
     "#map-status",
@@ -25,6 +25,7 @@ const SUBJECTS: [&str; 11] = [
     "#estop",
     ".pill",
     "#handover",
+    "#mode-announce",
 ];
 
 /// Returns `{ problems, seen }`: each shown subject clipped (out of the viewport, of an

@@ -399,6 +399,7 @@ mod layout;
 mod layout_stress;
 mod livemap;
 mod mission;
+mod modes;
 mod operator;
 mod panels;
 mod rearview;

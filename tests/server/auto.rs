@@ -82,7 +82,8 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
             v["type"] == "telemetry" && v["cmd"]["v"] == 0.0 && v["cmd"]["w"] == 0.0
         })
         .await;
-    assert_eq!(still["mode"], "auto");
+    // Arrived, auto mode is over: back to the mode before the goal, and said so.
+    assert_eq!(still["mode"], "manual");
 
     // A new goal, then the operator pushes the stick: manual at once, plan cancelled.
     c.send(json!({"type": "goal", "x": x0, "y": y0})).await;
@@ -92,6 +93,20 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
     .await;
     c.send(json!({"type": "cmd", "v": 0.0, "w": 0.5, "seq": 1}))
         .await;
+    // Every dashboard is told, with why (the `mode` message goes out before the plan).
+    let said = c
+        .wait_for(2 * S, "the takeover said", |v| {
+            v["type"] == "mode" && v["change"]["cause"] == "takeover"
+        })
+        .await;
+    assert_eq!(said["mode"], "manual", "{said}");
+    assert!(
+        said["change"]["text"]
+            .as_str()
+            .unwrap()
+            .starts_with("AUTO ended: client "),
+        "{said}"
+    );
     let cancelled = c
         .wait_for(2 * S, "takeover", |v| {
             v["type"] == "plan" && v["status"] == "cancelled"

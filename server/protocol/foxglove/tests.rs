@@ -15,8 +15,15 @@ fn every_channel_schema_is_one_foxglove_parses() {
         raw(message_schema::<crate::protocol::Telemetry>("t", None)).contains("type ["),
         "nullable"
     );
-    assert!(raw(message_schema::<crate::protocol::ModeMsg>("m", None)).contains("oneOf"));
-    assert!(raw(message_schema::<crate::runtime::PlanStatus>("p", None)).contains(".goal"));
+    // (A string enum whose variants have docs, as `Mode`'s: `ModeMsg` is refused first for
+    // its nullable `change`.)
+    let shapes = json!({"type": "object", "properties": {"mode": {"oneOf": [
+        {"type": "string", "enum": ["manual", "assist"]},
+        {"type": "string", "const": "auto", "description": "driving to a goal"}]}}});
+    assert!(raw(shapes).contains("oneOf"));
+    // Nullable fields (the first of them refused: `advice`, then `goal`).
+    let plan = raw(message_schema::<crate::runtime::PlanStatus>("p", None));
+    assert!(plan.contains(".advice") || plan.contains(".goal"), "{plan}");
     let points = json!({"type": "object", "properties": {"w": {"type": "array",
         "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}}}});
     assert!(raw(points.clone()).contains("array items"));
