@@ -30,10 +30,10 @@ pub mod traversability;
 pub mod trust;
 pub mod types;
 pub mod verdict;
+pub mod wire;
 
 pub use self::core::{Core, Request};
 pub use auto::Planning;
-pub mod wire;
 pub use supervise::{pose_jump, PoseJump, POSE_JUMP_M};
 pub use types::{
     ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, PlanStatus,
