@@ -381,6 +381,35 @@ async fn double_click_map(c: &fantoccini::Client, at: [f64; 2]) {
     c.perform_actions(click(click(mouse))).await.unwrap();
 }
 
+/// Unfolds a folded card (the research cards start folded) as an operator does, by
+/// clicking its summary, and waits for it to stand open; focus leaves the summary so that
+/// keys typed next drive the robot instead of folding the card again.
+async fn unfold(c: &fantoccini::Client, card: &str) {
+    let open = format!("return document.getElementById('{card}').open");
+    if c.execute(&open, vec![]).await.unwrap() != serde_json::json!(true) {
+        c.find(Locator::Css(&format!("#{card} > summary")))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+    }
+    let unfolded = format!("return document.getElementById('{card}').open || null");
+    wait_js(
+        c,
+        &format!("#{card} to unfold"),
+        Duration::from_secs(5),
+        &unfolded,
+    )
+    .await;
+    c.execute(
+        "document.activeElement && document.activeElement.blur()",
+        vec![],
+    )
+    .await
+    .unwrap();
+}
+
 async fn click_id(c: &fantoccini::Client, id: &str) {
     c.find(Locator::Id(id))
         .await

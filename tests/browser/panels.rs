@@ -43,6 +43,7 @@ async fn the_slip_card_plots_the_estimate_and_switches_adrc() {
     })
     .await;
     let c = &d.c;
+    unfold(c, "slip-card").await;
     d.take_control().await;
     d.keys(
         keys()
@@ -94,6 +95,7 @@ async fn the_terrain_card_names_the_ground_and_colours_the_trail() {
     })
     .await;
     let c = &d.c;
+    unfold(c, "terrain-card").await;
     // Standing still nothing is named: the window fills, then waits for motion.
     wait_text(c, "terrain-window", "the window filling or waiting", |t| {
         t.contains("Window filling") || t.contains("drive and turn")
@@ -174,6 +176,7 @@ async fn the_dashboard_records_a_drive_and_replays_it_with_pause_and_seek() {
     let dir = tempfile::tempdir().unwrap();
     let d = Dashboard::open(crate::util::recording_to(dir.path())).await;
     let c = &d.c;
+    unfold(c, "recording-card").await;
     d.take_control().await;
     // Recording since start-up (--record): stop, then record the drive alone.
     wait_text(c, "record", "recording", |t| t.contains("Stop recording")).await;
@@ -355,6 +358,7 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
     let dir = tempfile::tempdir().unwrap();
     let d = Dashboard::open(crate::util::recording_to(dir.path())).await;
     let c = &d.c;
+    unfold(c, "recording-card").await;
     wait_text(c, "record", "recording", |t| t.contains("Stop recording")).await;
     d.keys(
         keys()
