@@ -401,9 +401,12 @@ async fn pinned_against_a_wall_the_card_says_the_tracks_turn_but_the_robot_does_
         c,
         "the tracks turning against the barrier",
         Duration::from_secs(20),
+        // The card may say so while the robot still creeps into the wall (the ground speed
+        // is the last second's); pinned, it reads about zero.
         r#"const s = document.getElementById("slipping");
-           return s.hidden ? null : [document.getElementById("meas-v").textContent,
-                                     document.getElementById("ground-v").textContent];"#,
+           const g = document.getElementById("ground-v").textContent;
+           const pinned = Math.abs(parseFloat(g.replace("ground ", ""))) < 0.1;
+           return s.hidden || !pinned ? null : [document.getElementById("meas-v").textContent, g];"#,
     )
     .await;
     d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
