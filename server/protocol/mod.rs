@@ -349,6 +349,10 @@ pub struct Telemetry {
     /// The controller's name, if it gave one.
     pub controller_name: Option<Arc<str>>,
     pub estop: bool,
+    /// The controller's commands count as stops until it sends one at rest: after an
+    /// e-stop reset, a hand-over or a lapse, a control held through it must be let go
+    /// before it drives.
+    pub held_off: bool,
     /// Who latched the e-stop (client id; 0 is the gamepad), while it is latched.
     pub estop_by: Option<ClientId>,
     pub estop_by_name: Option<Arc<str>>,
@@ -387,6 +391,7 @@ impl Telemetry {
             you_control: viewer.is_some() && st.controller == viewer,
             controller_name: st.controller_name.clone(),
             estop: st.estop,
+            held_off: st.held_off,
             estop_by: st.estop_by,
             estop_by_name: st.estop_by_name.clone(),
             gamepad: pad.clone(),

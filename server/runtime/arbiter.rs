@@ -12,6 +12,10 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// A command this small in both v (m/s) and w (rad/s) is at rest: what a stick back in its
+/// deadzone or released keys send.
+const REST: f64 = 1e-3;
+
 /// The arbitration state of the control loop.
 #[derive(Debug, Clone)]
 pub struct Arbiter {
@@ -28,6 +32,13 @@ pub struct Arbiter {
     requested: Twist,
     cmd_seq: u64,
     estop: bool,
+    /// The controller's commands count as stops until it sends one at rest: set when the
+    /// e-stop is reset, when control is handed over and when a lapsed session answers
+    /// again, so that a control held through any of them does not drive off (the e-stop
+    /// standard's rule: a reset never by itself restarts motion). The dashboard and the
+    /// station's gamepad hold off their own controls the same way (and on taking control);
+    /// this is the last word for every other client.
+    held_off: bool,
     /// Who latched the e-stop (the first press; later presses do not rename it), and the
     /// name it had then (kept after it leaves).
     estop_by: Option<ClientId>,
@@ -61,6 +72,7 @@ impl Arbiter {
             requested: Twist::ZERO,
             cmd_seq: 0,
             estop: false,
+            held_off: false,
             estop_by: None,
             estop_by_name: None,
             mode: Mode::Manual,
@@ -76,6 +88,11 @@ impl Arbiter {
     pub fn controller(&self) -> Option<ClientId> {
         self.controller
     }
+    /// Whether the controller's commands are held off until one at rest ([`Arbiter::cmd`]).
+    pub fn held_off(&self) -> bool {
+        self.held_off
+    }
+
     pub fn estop(&self) -> bool {
         self.estop
     }
@@ -196,6 +213,7 @@ impl Arbiter {
             );
             self.leave(format!("control handed over to {to_name}"));
             self.controller = Some(to);
+            self.held_off = true;
         } else {
             tracing::info!(from = %client, to = %to, "request for control refused");
             self.end_request(
@@ -392,6 +410,16 @@ impl Arbiter {
         }
         self.requested = twist;
         self.cmd_seq = seq;
+        let at_rest = twist.v.abs() < REST && twist.w.abs() < REST;
+        if self.held_off {
+            if !at_rest {
+                // Counted as a stop: the deadman stays fed, the robot stands.
+                self.last_cmd = Some((Twist::ZERO, now));
+                return Ok(());
+            }
+            tracing::info!(client = %client, "controls at rest: commands count again");
+            self.held_off = false;
+        }
         // Non-finite commands never get here (the API refuses them), but the limits are the
         // last word: clamp, and stop on anything non-finite.
         let cmd = self.limits.clamp(twist).unwrap_or(Twist::ZERO);
@@ -451,6 +479,7 @@ impl Arbiter {
         self.estop_by = None;
         self.estop_by_name = None;
         self.last_cmd = None;
+        self.held_off = true;
         Ok(())
     }
 
@@ -470,6 +499,7 @@ impl Arbiter {
         if self.controller == Some(client) && self.lapsed.take().is_some() {
             tracing::info!(client = %client, "the controller's session answers again");
             self.last_cmd = None;
+            self.held_off = true;
         }
     }
 
@@ -518,6 +548,7 @@ impl Arbiter {
             return (Twist::ZERO, CmdSource::Idle);
         }
         match self.fresh_cmd(now) {
+            Some(_) if self.held_off => (Twist::ZERO, CmdSource::HeldOff),
             Some(cmd) => match (self.mode == Mode::Assist).then(|| assist(cmd)).flatten() {
                 Some(assisted) => assisted,
                 None => (cmd, CmdSource::Operator),

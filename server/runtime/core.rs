@@ -486,6 +486,7 @@ impl Core {
             link: self.link(now),
             controller: self.arbiter.controller(),
             estop: self.arbiter.estop(),
+            held_off: self.arbiter.held_off(),
             estop_by: self.arbiter.estop_by(),
             controller_name: self
                 .arbiter

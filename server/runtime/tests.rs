@@ -242,8 +242,22 @@ fn the_estop_latches_until_reset_and_then_needs_a_new_command() {
     // The command held from before does not come back; nobody latched it any more.
     assert_eq!(source(&c, t0 + ms(150)), CmdSource::Deadman);
     assert_eq!(c.state(t0 + ms(150)).estop_by, None);
+    // A command still held through the reset counts as a stop, until one at rest.
+    assert!(c.state(t0 + ms(150)).held_off);
     cmd(&mut c, A, 0.2, 0.0, t0 + ms(200)).unwrap();
-    assert_eq!(source(&c, t0 + ms(200)), CmdSource::Operator);
+    assert_eq!(c.command(t0 + ms(200)), (Twist::ZERO, CmdSource::HeldOff));
+    assert_eq!(
+        c.state(t0 + ms(200)).cmd_requested.v,
+        0.2,
+        "what was asked is shown"
+    );
+    cmd(&mut c, A, 0.0, 0.0, t0 + ms(250)).unwrap();
+    assert!(!c.state(t0 + ms(250)).held_off);
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(300)).unwrap();
+    assert_eq!(
+        c.command(t0 + ms(300)),
+        (Twist::new(0.2, 0.0), CmdSource::Operator)
+    );
 }
 
 #[test]
@@ -300,8 +314,12 @@ fn a_controller_alive_again_must_command_anew() {
     // A watcher's lapse is no one's business.
     c.handle(Request::Lapsed { client: B }, t0 + ms(60))
         .unwrap();
+    // What it held before the lapse is let go before it drives again.
     cmd(&mut c, A, 0.2, 0.0, t0 + ms(60)).unwrap();
-    assert_eq!(source(&c, t0 + ms(60)), CmdSource::Operator);
+    assert_eq!(source(&c, t0 + ms(60)), CmdSource::HeldOff);
+    cmd(&mut c, A, 0.0, 0.0, t0 + ms(70)).unwrap();
+    cmd(&mut c, A, 0.2, 0.0, t0 + ms(80)).unwrap();
+    assert_eq!(source(&c, t0 + ms(80)), CmdSource::Operator);
 }
 
 #[test]

@@ -215,6 +215,9 @@ pub enum CmdSource {
     LinkLost,
     /// The controller's session stopped answering: the robot waits, stopped, in every mode.
     Unsupervised,
+    /// After an e-stop reset, a hand-over or a lapse, the controller's commands count as
+    /// stops until it sends one at rest (a control held through it must be let go).
+    HeldOff,
 }
 
 /// Everything a dashboard shows, as of the latest tick or measurement.
@@ -244,6 +247,9 @@ pub struct RobotState {
     pub link: LinkState,
     pub controller: Option<ClientId>,
     pub estop: bool,
+    /// The controller's commands count as stops until one at rest (after an e-stop reset,
+    /// a hand-over or a lapse).
+    pub held_off: bool,
     /// Who latched the e-stop, while it is latched.
     pub estop_by: Option<ClientId>,
     /// The names the controller and the e-stop's latcher gave, if they did.

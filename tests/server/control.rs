@@ -260,14 +260,29 @@ async fn one_controller_at_a_time_and_leaving_stops_the_robot() {
     assert_eq!(t["cmd_source"], "estop");
     assert_eq!(t["estop"], true);
     b.send(json!({"type": "estop_reset"})).await;
+    // A reset never moves the robot by itself: the command held through it counts as a
+    // stop (whatever the client), until the client sends one at rest.
     b.send(json!({"type": "cmd", "v": 0.2, "w": 0.0, "seq": 51}))
         .await;
     let t = b
-        .wait_for(S, "driving after reset", |v| {
+        .wait_for(S, "held off after the reset", |v| {
             v["type"] == "telemetry" && v["cmd_seq"] == 51
         })
         .await;
+    assert_eq!(t["cmd"]["v"], 0.0, "{t}");
+    assert_eq!(t["cmd_source"], "held_off", "{t}");
+    assert_eq!(t["held_off"], true, "{t}");
+    b.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": 52}))
+        .await;
+    b.send(json!({"type": "cmd", "v": 0.2, "w": 0.0, "seq": 53}))
+        .await;
+    let t = b
+        .wait_for(S, "driving once let go", |v| {
+            v["type"] == "telemetry" && v["cmd_seq"] == 53
+        })
+        .await;
     assert_eq!(t["cmd"]["v"], 0.2, "{t}");
+    assert_eq!(t["held_off"], false, "{t}");
     server.stop().await.expect("clean shutdown");
 }
 
