@@ -35,7 +35,7 @@ fn main() {
         let (control, _task) = runtime::spawn(link, limits, params, Instant::now(), pred_rx.clone(), None, stop_rx.clone());
         let (pad, events, _rumble) = ScriptedPad::new();
         let (status, _status_rx) = watch::channel(PadStatus::default());
-        let links = PadLinks { control: control.clone(), predictions: pred_rx, shutdown: stop_rx, status, runtime: tokio::runtime::Handle::current() };
+        let links = PadLinks { control: control.clone(), predictions: pred_rx, shutdown: stop_rx, status, runtime: tokio::runtime::Handle::current(), marks: tokio::sync::mpsc::channel(1).0 };
         let thread = gamepad::spawn(Box::new(pad), PadConfig::default(), limits, links).unwrap();
         events.send(PadEvent::Connected).unwrap();
         events.send(PadEvent::Pressed(Button::Start)).unwrap();

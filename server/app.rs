@@ -205,6 +205,7 @@ pub async fn run_with_pad(
         (None, None) => None,
     };
     let (pad_tx, pad_status) = watch::channel(gamepad::PadStatus::default());
+    let (mark_tx, mark_rx) = tokio::sync::mpsc::channel(8);
     let gamepad_thread = source.and_then(|src| {
         let pad = config.gamepad.clone().unwrap_or_default();
         gamepad::spawn(
@@ -217,6 +218,7 @@ pub async fn run_with_pad(
                 shutdown: stop_rx.clone(),
                 status: pad_tx.clone(),
                 runtime: tokio::runtime::Handle::current(),
+                marks: mark_tx,
             },
         )
         .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
@@ -321,6 +323,10 @@ pub async fn run_with_pad(
         planner: Some(plan_handle),
         mission: mission.clone(),
     });
+    tasks.task(
+        "gamepad marks",
+        tokio::spawn(api::handle::pad_marks(state.clone(), mark_rx)),
+    );
     let app = api::router(state);
     say(&format!(
         "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",

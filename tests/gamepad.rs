@@ -188,3 +188,34 @@ async fn the_gamepad_rumbles_before_a_predicted_collision() {
     events.send(PadEvent::Released(Button::LeftBumper)).unwrap();
     server.stop().await.expect("clean shutdown");
 }
+
+/// Issue 43: the station's gamepad marks the moment with X (West), as the dashboard's M
+/// key does: once per press, written to the recording (read back by Python's `mcap`) and
+/// said on every dashboard.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gamepad_marks_the_moment_in_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let (server, mut c, events, _rumble) =
+        pad_in_control(crate::util::recording_to(dir.path())).await;
+    for _ in 0..2 {
+        events.send(PadEvent::Pressed(Button::West)).unwrap();
+        let m = c
+            .wait_for(S, "the gamepad's mark", |v| v["type"] == "mark")
+            .await;
+        assert_eq!(m["source"], "the gamepad", "{m}");
+        assert_eq!(m["recorded"], true, "{m}");
+        events.send(PadEvent::Released(Button::West)).unwrap();
+    }
+    // Another button is no mark.
+    events.send(PadEvent::Pressed(Button::South)).unwrap();
+    server.stop().await.expect("clean shutdown");
+    let file = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .expect("a recording");
+    let read = crate::util::read_with_python(&file);
+    let marks = read["marks"].as_array().expect("marks");
+    assert_eq!(marks.len(), 2, "two presses of X: {read}");
+    assert!(marks.iter().all(|m| m["source"] == "the gamepad"), "{read}");
+}

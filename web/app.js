@@ -194,6 +194,11 @@ function handle(msg) {
       onMission(msg);
       break;
     case "mark":
+      if (msg.source === "the gamepad") {
+        // The station's gamepad marked it (its X): every dashboard says so.
+        hint(`The station's gamepad marked ${msg.t.toFixed(1)} s: ${msg.recorded ? "in the recording" : "not recorded (recording is off)"}.`, !msg.recorded);
+        break;
+      }
       // Our mark, as the server wrote it.
       state.marks = (state.marks || 0) + 1;
       hint(`Marked at ${msg.t.toFixed(1)} s${msg.note ? ` ("${msg.note}")` : ""}: ${msg.recorded ? "in the recording" : "not recorded (recording is off)"}.`, !msg.recorded);

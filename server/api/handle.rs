@@ -9,6 +9,7 @@ use crate::geom::Twist;
 use crate::protocol::{self, ClientMsg, CmdRecord, ServerMsg};
 use crate::runtime::{ClientId, ControlError, Mode};
 use axum::extract::ws::Message;
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc;
 
@@ -93,6 +94,17 @@ fn mark(s: &ApiState, me: ClientId, note: Option<String>) -> ServerMsg {
     m.recorded = recorded;
     tracing::info!(client = %me, note = ?m.note, t = m.t, recorded, "moment marked");
     ServerMsg::Mark(m)
+}
+
+/// Writes the station gamepad's marks (its mark button, the M key's twin) until its thread
+/// ends and drops the sender.
+pub async fn pad_marks(s: ApiState, mut marks: mpsc::Receiver<()>) {
+    while marks.recv().await.is_some() {
+        if let ServerMsg::Mark(m) = mark(&s, ClientId::GAMEPAD, None) {
+            // Nobody watching is no failure: the mark is written either way.
+            let _ = s.pad_marks.send(Arc::new(m));
+        }
+    }
 }
 
 /// Checks one text message and acts on it; returns the reply, if any (`out` carries

@@ -62,6 +62,9 @@ pub struct ApiState {
     predict_slots: Arc<tokio::sync::Semaphore>,
     /// What `/api/health` last said, so a change of state is logged once, not every poll.
     health_said: Arc<std::sync::Mutex<Option<String>>>,
+    /// The station gamepad's marks, for every dashboard to say (a page's own marks are
+    /// answered to it alone).
+    pub(crate) pad_marks: tokio::sync::broadcast::Sender<Arc<crate::protocol::MarkRecord>>,
 }
 
 /// What the API is built from.
@@ -124,6 +127,7 @@ impl From<ApiParts> for ApiState {
             guessers: Default::default(),
             predict_slots: Arc::new(tokio::sync::Semaphore::new(PREDICT_SLOTS)),
             health_said: Default::default(),
+            pad_marks: tokio::sync::broadcast::channel(16).0,
         }
     }
 }

@@ -109,6 +109,7 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
     };
     let mut tiles = s.map.as_ref().map(|(_, tx)| tx.subscribe());
     let mut mission = s.mission.as_ref().map(|m| m.status.clone());
+    let mut pad_marks = Some(s.pad_marks.subscribe());
     let sender = tokio::spawn(async move {
         if sink.send(frame(&hello)).await.is_err() {
             return;
@@ -175,6 +176,14 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     };
                     if let Some(m) = m {
                         if sink.send(frame(&m)).await.is_err() { break; }
+                    }
+                }
+                r = async { match pad_marks.as_mut() { Some(m) => m.recv().await, None => std::future::pending().await } } => {
+                    use tokio::sync::broadcast::error::RecvError;
+                    match r {
+                        Ok(m) => if sink.send(frame(&ServerMsg::Mark((*m).clone()))).await.is_err() { break; },
+                        Err(RecvError::Lagged(n)) => tracing::warn!(missed = n, "a dashboard missed the gamepad's marks"),
+                        Err(RecvError::Closed) => pad_marks = None,
                     }
                 }
                 r = traversability.changed(), if traversability_open => {

@@ -167,6 +167,9 @@ pub struct PadLinks {
     /// Where the pad's state is published for the dashboard.
     pub status: watch::Sender<PadStatus>,
     pub runtime: tokio::runtime::Handle,
+    /// Where the mark button's presses go (the API writes them to the recording and the
+    /// trial's log); a press while the queue is full is dropped with a warning.
+    pub marks: tokio::sync::mpsc::Sender<()>,
 }
 
 pub fn spawn(
@@ -187,6 +190,7 @@ fn run(mut source: Box<dyn PadSource>, mut mapper: PadMapper, links: PadLinks) {
         shutdown,
         status,
         runtime: rt,
+        marks,
     } = links;
     let mut seq = 0u64;
     let mut last_sent = Instant::now() - SEND_PERIOD;
@@ -197,14 +201,19 @@ fn run(mut source: Box<dyn PadSource>, mut mapper: PadMapper, links: PadLinks) {
         }
         // One event at a time, so that a stick in constant motion still sends commands.
         if let Some(pe) = source.next_event(Duration::from_millis(10)) {
-            if let Some(action) = mapper.on_event(pe) {
-                act(
+            match mapper.on_event(pe) {
+                Some(PadAction::Mark) if marks.try_send(()).is_err() => {
+                    tracing::warn!("gamepad mark dropped: marks come faster than they are written");
+                }
+                Some(PadAction::Mark) => {}
+                Some(action) => act(
                     &rt,
                     &control,
                     action,
                     pe == PadEvent::Disconnected,
                     &mut seq,
-                );
+                ),
+                None => {}
             }
         }
         // A changed command goes out at once; a held one is repeated for the deadman.
@@ -301,6 +310,8 @@ fn act(
             PadAction::ReleaseControl => control.release_control(GAMEPAD_CLIENT).await,
             PadAction::Estop => control.estop(GAMEPAD_CLIENT).await,
             PadAction::EstopReset => control.estop_reset(GAMEPAD_CLIENT, true).await,
+            // The run loop hands marks to the API; none reach here.
+            PadAction::Mark => Ok(()),
             PadAction::Stop if gone => {
                 control.gone(GAMEPAD_CLIENT).await;
                 Ok(())

@@ -65,6 +65,8 @@ pub enum PadAction {
     ReleaseControl,
     Estop,
     EstopReset,
+    /// Mark this moment in the recording and the trial's log (as the dashboard's M key).
+    Mark,
     /// The pad went away or the deadman was let go: stop now, do not wait for the deadman
     /// timeout.
     Stop,
@@ -93,6 +95,9 @@ pub struct PadConfig {
     pub release_control: Button,
     pub estop: Button,
     pub estop_reset: Button,
+    /// Marks this moment in the recording. Default West (X on an Xbox pad, Square on a
+    /// PlayStation pad).
+    pub mark: Button,
 }
 
 impl Default for PadConfig {
@@ -110,6 +115,7 @@ impl Default for PadConfig {
             release_control: Button::Select,
             estop: Button::East,
             estop_reset: Button::North,
+            mark: Button::West,
         }
     }
 }
@@ -248,6 +254,8 @@ impl PadMapper {
                     Some(PadAction::TakeControl)
                 } else if b == c.release_control {
                     Some(PadAction::ReleaseControl)
+                } else if b == c.mark {
+                    Some(PadAction::Mark)
                 } else {
                     None
                 }
@@ -360,6 +368,10 @@ mod tests {
         assert_eq!(
             m.on_event(PadEvent::Pressed(Button::Select)),
             Some(PadAction::ReleaseControl)
+        );
+        assert_eq!(
+            m.on_event(PadEvent::Pressed(Button::West)),
+            Some(PadAction::Mark)
         );
         assert_eq!(m.on_event(PadEvent::Pressed(Button::South)), None);
     }
