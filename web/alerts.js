@@ -6,7 +6,7 @@
 import { $, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { rumbleBrowserPad } from "./drive.js";
-import { Headline, NOW_S, callFails, describe, phrase, predictionCurrent } from "./headline.js";
+import { NOW_S, callFails, describe, phrase, predictionCurrent } from "./headline.js";
 import { ROBOT_STALE_MS } from "./status.js";
 
 // A prediction is current while it is fresh and for the command still in force.
@@ -116,9 +116,6 @@ export function updateTrust(trust) {
     (trust.mismatch ? " Calibrate: record a drive and run tracksight calibrate (docs/calibration.md)." : "");
 }
 
-// The headline holds for a second unless it gets worse (headline.js).
-const headline = new Headline();
-
 export function updateAlert() {
   const a = state.alert;
   const wrap = $("map-wrap");
@@ -128,7 +125,8 @@ export function updateAlert() {
   const box = $("alert");
   const failure = state.prediction && state.prediction.failure;
   const contact = failure && failure.kind === (a && a.kind) ? failure.contact : null;
-  const shown = headline.update(level > 0 ? { kind: a.kind, level, contact, ttf: a.time_to_failure } : null, performance.now());
+  // The server's call as it is: one verdict, the card's (verdict.rs holds it steady).
+  const shown = level > 0 ? { kind: a.kind, level, contact, ttf: a.time_to_failure } : null;
   if (shown) {
     box.hidden = false;
     const s = state.prediction && state.prediction.suggestion;

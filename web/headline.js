@@ -1,10 +1,9 @@
-// The alert's headline, steady enough to read under stress: a headline holds for at least
-// HOLD_MS unless a worse one comes (a higher level), so it does not flip between kinds
-// several times a second; and it speaks of the present ("in contact with an obstacle")
-// when the failure is now, of the future ("collision predicted in 1.2 s") otherwise.
-// Pure: no DOM, so node can test it (tests/peers/headline.test.mjs).
+// The alert's headline: it speaks of the present ("in contact with an obstacle") when the
+// failure is now, of the future ("collision predicted in 1.2 s") otherwise. It says the
+// server's call as it is: the one rule with hysteresis (server/runtime/verdict.rs) keeps
+// a verdict steady, for the card, the map, the banner and the rumble alike, so the page
+// holds nothing of its own. Pure: no DOM, so node can test it (tests/peers/headline.test.mjs).
 
-export const HOLD_MS = 1000;
 // A failure this close is happening now, not predicted.
 export const NOW_S = 0.15;
 
@@ -33,32 +32,6 @@ export function describe(kind, contact, ttf) {
   }
   const what = kind === "collision" && contact === "ground" ? "BELLY ON THE GROUND (high centering)" : name(kind, contact);
   return `<b>${what}</b> predicted in ${ttf == null ? "?" : ttf.toFixed(1)} s`;
-}
-
-// Holds a headline: update() takes the latest alert ({kind, level, contact, ttf}, or null
-// for none) and the time (ms), and returns what to show (the same shape, or null).
-export class Headline {
-  constructor(holdMs = HOLD_MS) {
-    this.holdMs = holdMs;
-    this.shown = null; // {kind, level, contact, ttf}
-    this.since = 0; // when the shown kind (or none) started
-  }
-
-  update(alert, now) {
-    const cur = this.shown;
-    const same = (a, b) => (a == null && b == null) || (a != null && b != null && a.kind === b.kind && a.contact === b.contact);
-    if (same(alert, cur)) {
-      // The same headline: its numbers follow the latest prediction.
-      this.shown = alert;
-      return this.shown;
-    }
-    const worse = alert != null && (cur == null || alert.level > cur.level + 0.05);
-    if (worse || now - this.since >= this.holdMs) {
-      this.shown = alert;
-      this.since = now;
-    }
-    return this.shown;
-  }
 }
 
 // Whether prediction `p`'s verdict of the moment is a failure: the server's call (the

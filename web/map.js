@@ -511,7 +511,10 @@ export class TerrainMap {
 
   drawPrediction(ctx) {
     const p = this.prediction;
-    if (!p || !p.trajectory || p.trajectory.length < 2) return;
+    if (!p || !p.trajectory || p.trajectory.length < 2) {
+      this.canvas.dataset.path = "none";
+      return;
+    }
     ctx.save();
     ctx.lineJoin = ctx.lineCap = "round";
     if (this.predictionStale) ctx.globalAlpha = 0.35;
@@ -537,6 +540,8 @@ export class TerrainMap {
     const unmapped = p.verdict === "unknown" && p.reason === "unmapped" && p.failure ? p.failure : null;
     const stale = this.predictionStale;
     const colour = stale ? "#9aa3ad" : failed ? "#ff4d4d" : p.verdict === "unknown" && !unmapped ? "#f2b63c" : "#3ecf6e";
+    // What the path says, for assistive tools and tests: the colour's meaning.
+    this.canvas.dataset.path = stale ? "stale" : failed ? "fail" : p.verdict === "unknown" && !unmapped ? "unknown" : "ok";
     const amber = stale ? "#9aa3ad" : "#f2b63c";
     const split = unmapped ? p.trajectory.filter((q) => q.t <= unmapped.t + 1e-9).length : p.trajectory.length;
     const seen = p.trajectory.slice(0, split);

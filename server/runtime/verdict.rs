@@ -7,6 +7,9 @@
 //! - it is withdrawn only once the futures have been safe for [`Caller::CLEAR_AFTER`]
 //!   (hysteresis: a verdict that flips between safe and collision every cycle reads as
 //!   noise, and the operator stops believing either); meanwhile it is shown as clearing;
+//! - a called failure keeps its kind for [`Caller::KIND_HOLD`] against another kind that is
+//!   no worse (futures split between a collision and getting stuck read as one danger,
+//!   not as a headline that changes three times a second); a worse one is called at once;
 //! - a cycle that ran out of time (`unknown`) neither calls nor clears a failure held;
 //! - `stuck` from the first moments of a prediction (too little progress within the stuck
 //!   window) is not called while the robot's ground motion, measured from its poses and not
@@ -61,6 +64,8 @@ impl Call {
 pub struct Caller {
     /// The failure alert held, and since when the futures are safe (server time).
     held: Option<(Alert, Option<f64>)>,
+    /// When the held failure's kind was called (server time).
+    kind_since: f64,
 }
 
 impl Caller {
@@ -69,6 +74,10 @@ impl Caller {
     /// A `stuck` this soon after the prediction's start (s, beyond the stuck window) is a
     /// claim about the present.
     pub const STUCK_NOW_MARGIN_S: f64 = 0.5;
+    /// A called failure's kind stands this long (s) against a change to a kind no worse.
+    pub const KIND_HOLD: f64 = 1.0;
+    /// How much higher a new kind's level must be to be called at once.
+    pub const WORSE_BY: f64 = 0.05;
 
     /// Forgets the failure held (the link went: there is no current verdict to hold).
     pub fn withdraw(&mut self) {
@@ -105,6 +114,26 @@ impl Caller {
         let failing = alert.kind.is_some_and(Verdict::is_failure) && alert.level > 0.0;
         let unknown = alert.kind == Some(Verdict::Unknown);
         if failing {
+            if let Some((held, _)) = self.held {
+                let steady = held.kind != alert.kind
+                    && alert.level <= held.level + Self::WORSE_BY
+                    && t - self.kind_since < Self::KIND_HOLD;
+                if steady {
+                    // Still failing, still the kind called: this cycle's level and share.
+                    let shown = Alert {
+                        level: alert.level,
+                        probability: alert.probability,
+                        ..held
+                    };
+                    self.held = Some((shown, None));
+                    return (shown, Call::of(&shown, false, note));
+                }
+                if held.kind != alert.kind {
+                    self.kind_since = t;
+                }
+            } else {
+                self.kind_since = t;
+            }
             self.held = Some((alert, None));
             return (alert, Call::of(&alert, false, note));
         }
@@ -186,6 +215,48 @@ mod tests {
         assert_eq!(
             (call.verdict, call.clearing, a.level),
             (Verdict::Ok, false, 0.0)
+        );
+    }
+
+    #[test]
+    fn a_called_kind_stands_a_second_against_another_no_worse_and_gives_way_to_a_worse() {
+        let mut c = Caller::default();
+        let go = Twist::new(0.3, 0.0);
+        let stuck_at = |level| Alert {
+            level,
+            ..stuck(1.2)
+        };
+        c.call(0.0, collision(0.5), go, None, (1.0, 0.25));
+        // Futures split between collision and stuck, flipping every cycle: collision.
+        for k in 1..10 {
+            let t = k as f64 * 0.1;
+            let raw = if k % 2 == 0 {
+                collision(0.5)
+            } else {
+                stuck_at(0.6)
+            };
+            let (a, call) = c.call(t, raw, go, None, (1.0, 0.25));
+            assert_eq!(
+                (a.kind, call.verdict),
+                (Some(Verdict::Collision), Verdict::Collision),
+                "at {t}"
+            );
+        }
+        // A second on, stuck takes over.
+        let (a, call) = c.call(1.05, stuck_at(0.6), go, None, (1.0, 0.25));
+        assert_eq!(
+            (a.kind, call.verdict),
+            (Some(Verdict::Stuck), Verdict::Stuck)
+        );
+        // And a worse kind is called at once.
+        let tip = Alert {
+            level: 0.9,
+            kind: Some(Verdict::Tipover),
+            ..collision(0.5)
+        };
+        assert_eq!(
+            c.call(1.1, tip, go, None, (1.0, 0.25)).1.verdict,
+            Verdict::Tipover
         );
     }
 

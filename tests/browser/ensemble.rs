@@ -45,3 +45,132 @@ async fn the_dashboard_draws_the_envelope_and_says_how_likely_the_failure_is() {
     assert!(shown["band"].as_u64().unwrap() >= 3, "{shown}");
     d.close().await;
 }
+
+/// Starts sampling, after every `alert` (the server sends it right after its prediction),
+/// what the Prediction card, the banner and the map (its path's colour, none when the
+/// failure is now and there is no path to draw, and its red tint) say of that prediction,
+/// once the map has drawn it (two frames on): `window.__views`, a list of {t, card, text,
+/// banner, alert, path, tint}; a sample whose prediction was replaced in those frames is
+/// skipped.
+async fn sample_views(c: &fantoccini::Client) {
+    c.execute(
+        r#"window.__views = [];
+           const ws = window.tracksight.state.ws;
+           ws.addEventListener("message", (ev) => {
+             if (typeof ev.data !== "string" || !ev.data.includes('"type":"alert"')) return;
+             const p = window.tracksight.state.prediction;
+             requestAnimationFrame(() => requestAnimationFrame(() => {
+               if (window.tracksight.state.prediction !== p) return;
+               const a = document.getElementById("alert");
+               const card = document.getElementById("pred-verdict");
+               window.__views.push({ t: p && p.t, card: card.dataset.verdict, text: card.textContent,
+                 banner: a.hidden ? "none" : a.dataset.kind, alert: a.hidden ? "" : a.textContent,
+                 path: document.getElementById("map").dataset.path,
+                 tint: document.getElementById("map-wrap").dataset.alert });
+             }));
+           });"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+}
+
+async fn views(c: &fantoccini::Client) -> Vec<serde_json::Value> {
+    let v = c.execute("return window.__views;", vec![]).await.unwrap();
+    serde_json::from_value(v).unwrap()
+}
+
+/// Item 4 of issue 43: stopped against the barrier the card said "safe for 3 s" beside
+/// "50 % fail" and the map's IN CONTACT, and the verdict flipped about once a second. Now
+/// every sample of the card, the banner and the path agrees on whether a failure is
+/// called, and the verdict changes seldom while the robot stays pressed to the barrier.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_card_the_banner_and_the_path_say_one_verdict_against_the_barrier() {
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        ensemble: Some(32),
+        ..facing_barrier(6.3)
+    })
+    .await;
+    let c = &d.c;
+    d.take_control().await;
+    sample_views(c).await;
+    d.keys(keys().then(KeyAction::Down { value: 'w' })).await;
+    wait_text_for(c, "alert", "the contact", Duration::from_secs(30), |t| {
+        t.contains("IN CONTACT")
+    })
+    .await;
+    // Pressed to the barrier for five seconds.
+    let pressed_from = views(c).await.len();
+    tokio::time::sleep(Duration::from_secs(5)).await; // the samples are of this span
+    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
+    let all = views(c).await;
+    assert!(all.len() > 20, "too few samples: {}", all.len());
+    let mut disagree = Vec::new();
+    for v in all.iter().filter(|v| v["path"] != "stale") {
+        let card = v["card"] == "fail";
+        let banner = v["banner"] != "none";
+        let tint = v["tint"] != "none";
+        let path = v["path"] == "fail" || (v["path"] == "none" && card);
+        if card != banner || card != tint || card != path {
+            disagree.push(v.clone());
+        }
+    }
+    assert!(disagree.is_empty(), "views disagree: {disagree:?}");
+    let pressed = &all[pressed_from..];
+    let changes = pressed
+        .windows(2)
+        .filter(|w| w[0]["card"] != w[1]["card"])
+        .count();
+    eprintln!(
+        "one verdict: {} samples, {} pressed, {changes} changes of verdict while pressed; last {}",
+        all.len(),
+        pressed.len(),
+        pressed.last().map_or(String::new(), |v| v.to_string())
+    );
+    assert!(changes <= 2, "the verdict flips while pressed: {pressed:?}");
+    d.close().await;
+}
+
+/// Item 4 of issue 43: pivoting in place on asphalt raised "STUCK predicted in 1.1 s in
+/// 100 % of futures" while the robot turned as commanded. Now no view says stuck.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_point_turn_that_goes_as_commanded_is_never_called_stuck() {
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        ensemble: Some(32),
+        terrain: Some("pad-asphalt".into()),
+        start: Some("3.5,3.5,0".parse().unwrap()),
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    d.take_control().await;
+    sample_views(c).await;
+    d.keys(keys().then(KeyAction::Down { value: 'a' })).await;
+    // Turning over the ground as commanded, for four seconds.
+    wait_js(
+        c,
+        "the robot turning over the ground",
+        Duration::from_secs(10),
+        r#"const g = window.tracksight.state.telemetry.ground;
+           return g && g.w > 0.3 ? true : null;"#,
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(4)).await; // the samples are of this span
+    d.keys(keys().then(KeyAction::Up { value: 'a' })).await;
+    let all = views(c).await;
+    assert!(all.len() > 20, "too few samples: {}", all.len());
+    let stuck: Vec<_> = all
+        .iter()
+        .filter(|v| {
+            let said = format!("{} {} {}", v["text"], v["alert"], v["banner"]).to_lowercase();
+            said.contains("stuck")
+        })
+        .collect();
+    eprintln!(
+        "point turn: {} samples, {} say stuck",
+        all.len(),
+        stuck.len()
+    );
+    assert!(stuck.is_empty(), "stuck called on a point turn: {stuck:?}");
+    d.close().await;
+}

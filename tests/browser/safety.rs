@@ -5,6 +5,7 @@
 //! What the server got is read from its telemetry (the command in force), recorded in the
 //! page from the websocket's own messages, so that no message between two polls is missed.
 
+use super::layout_stress::{viewport, SIZES};
 use super::*;
 use fantoccini::actions::{MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
 
@@ -198,12 +199,18 @@ async fn latch_estop(d: &Dashboard) {
 /// the robot reversing at 0.5 m/s within 0.3 s. Now each control held through a reset (a
 /// key, the on-screen joystick, a browser gamepad's stick) must be let go before it counts:
 /// until then the server gets stops and the page says why; once let go, it drives again.
+/// Each control on its own screen size (laptop, tablet, phone), so that all three are
+/// driven through a reset.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_reset_with_a_control_held_does_not_move_the_robot() {
     let d = Dashboard::open(flat()).await;
     let c = &d.c;
     d.take_control().await;
-    for source in ["key S", "joystick", "browser gamepad"] {
+    for (source, (w, h)) in ["key S", "joystick", "browser gamepad"]
+        .into_iter()
+        .zip(SIZES)
+    {
+        viewport(c, w, h).await;
         latch_estop(&d).await;
         // Held while latched: back, as in the issue.
         match source {
@@ -260,7 +267,7 @@ async fn a_reset_with_a_control_held_does_not_move_the_robot() {
             "v === 0 && w === 0",
         )
         .await;
-        eprintln!("{source}: held off through the reset, drives once let go");
+        eprintln!("{source} at {w}x{h}: held off through the reset, drives once let go");
     }
     c.release_actions().await.unwrap();
     d.close().await;
@@ -293,7 +300,8 @@ async fn taking_control_with_a_key_held_does_not_move_the_robot() {
 /// Item 2 of issue 43: Space stopped the keys but not the on-screen joystick, and a touch
 /// whose end was lost kept the robot going. Space, a cancelled pointer, a lost pointer
 /// capture, the window losing focus and the page being hidden each zero the joystick,
-/// and it stays zero while the button stays down and moves, until a new press.
+/// and it stays zero while the button stays down and moves, until a new press. The ways
+/// take turns over the three screen sizes (phone, where touches get lost, first).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn space_and_a_lost_pointer_zero_the_joystick() {
     let d = Dashboard::open(flat()).await;
@@ -319,13 +327,18 @@ async fn space_and_a_lost_pointer_zero_the_joystick() {
             _ => unreachable!(),
         }
     };
-    for how in [
+    for (i, how) in [
         "Space",
         "pointercancel",
         "lostpointercapture",
         "window blur",
         "page hidden",
-    ] {
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (w, h) = SIZES[(SIZES.len() - 1 + i) % SIZES.len()];
+        viewport(c, w, h).await;
         // Forward on the joystick: the robot is commanded to move.
         press_joystick(c, -40.0).await;
         wait_cmd(
@@ -351,7 +364,7 @@ async fn space_and_a_lost_pointer_zero_the_joystick() {
         let after = telemetry_from(c, &format!("a second after {how}"), "true", 30).await;
         assert_all_stopped(&after, &format!("the joystick held after {how}"));
         lift_mouse(c).await;
-        eprintln!("{how}: the joystick zeroed and stayed zero");
+        eprintln!("{how} at {w}x{h}: the joystick zeroed and stayed zero");
     }
     c.release_actions().await.unwrap();
     d.close().await;

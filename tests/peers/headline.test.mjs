@@ -6,38 +6,7 @@ import { test } from "node:test";
 
 const src = readFileSync(new URL("../../web/headline.js", import.meta.url), "utf8");
 const headlineModule = await import(`data:text/javascript,${encodeURIComponent(src)}`);
-const { Headline, describe, phrase, HOLD_MS } = headlineModule;
-
-const collision = (level, ttf = 1.2) => ({ kind: "collision", level, contact: "obstacle", ttf });
-const stuck = (level, ttf = 1.0) => ({ kind: "stuck", level, contact: null, ttf });
-
-test("a headline holds for a second while another kind of the same danger flickers", () => {
-  const h = new Headline();
-  assert.equal(h.update(collision(0.5), 0).kind, "collision");
-  // Flipping to stuck and back three times a second: the headline stays.
-  for (let t = 100; t < HOLD_MS; t += 150) {
-    assert.equal(h.update(stuck(0.5), t).kind, "collision", `at ${t} ms`);
-    assert.equal(h.update(collision(0.5), t + 75).kind, "collision");
-  }
-  // Held long enough, a new kind takes over.
-  assert.equal(h.update(stuck(0.5), HOLD_MS + 10).kind, "stuck");
-});
-
-test("a worse danger shows at once, and the numbers follow the same headline", () => {
-  const h = new Headline();
-  h.update(stuck(0.3), 0);
-  assert.equal(h.update(collision(0.8, 0.4), 50).kind, "collision");
-  assert.equal(h.update(collision(0.9, 0.3), 60).ttf, 0.3);
-});
-
-test("a warning that clears is held a second, then goes", () => {
-  const h = new Headline();
-  h.update(collision(0.5), 0);
-  assert.ok(h.update(null, 500));
-  assert.equal(h.update(null, HOLD_MS), null);
-  // A new warning shows at once.
-  assert.equal(h.update(collision(0.3), HOLD_MS + 1).kind, "collision");
-});
+const { describe, phrase } = headlineModule;
 
 test("the present is said as the present, the belly on the ground as ground contact", () => {
   assert.match(describe("collision", "obstacle", 0.0), /IN CONTACT<\/b> with an obstacle now/);
