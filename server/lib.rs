@@ -3,26 +3,14 @@
 //! Floors from the ground up; a module imports only from floors below it (docs/architecture.md
 //! draws the house).
 //!
-//! Engines: plain synchronous Rust, no tokio, no sockets, no file IO of their own.
-//! - [`geom`]: poses, twists, angle helpers; [`clock`]: the wall clock's nanoseconds.
-//! - [`terrain`]: terrain files, height grids, materials, obstacles.
-//! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
-//! - [`mapping`]: the live elevation map fused from depth images; the depth camera's ray
-//!   caster; the predictor's local world made from the map.
-//! - [`physics`]: the rapier3d world of a tracked robot on a terrain (cheap to clone).
-//! - [`sim`]: the embedded simulated robot: physics read through noisy sensors;
-//!   [`script`]: scripted open-loop drives on it, recorded with their commands.
-//! - [`control`]: the low-level go-to-goal hybrid automaton and the waypoint follower.
-//! - [`estimate`]: the seed's 15-state slip EKF and the ADRC control modification.
-//! - [`classify`]: terrain from the robot's motion (seed ch. 6): window regressions, PCA, SVM.
-//! - [`predict`]: the physics predictor: zero-order-hold prediction and failure detection.
-//! - [`plan`]: D* Lite on a grid whose edges are checked in physics; the kinematic baseline.
+//! Engines: the [`tracksight_engines`] crate (`server/engines/`), plain synchronous Rust
+//! with no tokio, no sockets and no file IO of their own, re-exported here under their own
+//! names ([`geom`], [`terrain`], [`robot`], [`mapping`], [`physics`], [`sim`], [`script`],
+//! [`control`], [`estimate`], [`classify`], [`predict`], [`plan`], [`traverse`],
+//! [`calibrate`]), so that `tracksight::predict` is the predictor as before. Beside them:
+//! - [`clock`]: the wall clock's nanoseconds.
 //! - [`mission`]: the operator study's courses: objects to find, the referee that counts
 //!   found, collisions and failures, the scripted operator.
-//! - [`traverse`]: the traversability network (seed 4.6): depth image and attitude in,
-//!   "can it drive the next metre" out; trained on physics, by hand on the CPU.
-//! - [`calibrate`]: fitting a robot description to recorded drives by the predictor's own
-//!   errors; the error statistics the live trust figure shares.
 //!
 //! Experiments, on the engines:
 //! - [`lab`]: closed-loop drives, the tracking experiment, the prediction evaluation,
@@ -45,22 +33,13 @@
 //! - [`cli`]: the commands `main.rs` dispatches to, with their exit codes.
 //! - [`lograte`]: rate-limited log lines for what network peers keep doing.
 
-pub mod calibrate;
-pub mod classify;
+pub use tracksight_engines::{
+    calibrate, classify, control, estimate, geom, mapping, physics, plan, predict, robot, script,
+    sim, terrain, traverse,
+};
+
 pub mod clock;
-pub mod control;
-pub mod estimate;
-pub mod geom;
-pub mod mapping;
 pub mod mission;
-pub mod physics;
-pub mod plan;
-pub mod predict;
-pub mod robot;
-pub mod script;
-pub mod sim;
-pub mod terrain;
-pub mod traverse;
 
 pub mod lab;
 

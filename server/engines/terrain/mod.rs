@@ -17,7 +17,8 @@ use serde::Serialize;
 pub use file::{heightmap_png, Resolver, TerrainError};
 
 /// The shipped terrains, compiled into the binary so the default runs from anywhere.
-static BUILTIN: include_dir::Dir<'_> = include_dir::include_dir!("$CARGO_MANIFEST_DIR/terrains");
+static BUILTIN: include_dir::Dir<'_> =
+    include_dir::include_dir!("$CARGO_MANIFEST_DIR/../../terrains");
 
 /// The terrain `tracksight serve` uses when none is given.
 pub const DEFAULT_TERRAIN: &str = "disaster-site";

@@ -125,7 +125,7 @@ pub enum ModelError {
 /// File name of the shipped model in `assets/models` (`scripts/train-traversability-model.sh`
 /// rebuilds it).
 pub const BUILTIN_MODEL: &str = "traversability-storm.tsnn";
-static BUILTIN: &[u8] = include_bytes!("../../assets/models/traversability-storm.tsnn");
+static BUILTIN: &[u8] = include_bytes!("../../../assets/models/traversability-storm.tsnn");
 
 impl Model {
     /// The shipped model for the default robot's 64 x 48 depth camera.

@@ -31,7 +31,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// A kind of parameter calibration can fit (`--fit`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum KnobKind {
     /// `tracks.separation_m`: the effective track separation (how the robot turns).
     Separation,

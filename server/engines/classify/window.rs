@@ -286,9 +286,8 @@ fn up_axis(roll: f64, pitch: f64, yaw: f64) -> [f64; 2] {
 }
 
 /// `[roll, pitch]` of a robot at heading `yaw` resting on ground whose unit normal is
-/// `normal`: the inverse of [`up_axis`].
-#[cfg(test)]
-pub(crate) fn attitude_on(normal: [f64; 3], yaw: f64) -> [f64; 2] {
+/// `normal`: the inverse of [`up_axis`] (tests set a tilt sensor's reading with it).
+pub fn attitude_on(normal: [f64; 3], yaw: f64) -> [f64; 2] {
     let (s, c) = yaw.sin_cos();
     let m = [
         c * normal[0] + s * normal[1],

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// The robot the embedded default runs: the seed's STORM.
-pub const DEFAULT_ROBOT_JSON: &str = include_str!("../../assets/robots/storm.json");
+pub const DEFAULT_ROBOT_JSON: &str = include_str!("../../../assets/robots/storm.json");
 
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {

@@ -161,7 +161,7 @@ pub const BUILTIN_MODEL: &str = "terrain-storm.json";
 
 /// The built-in model's text (only this file of `assets/models`: the traversability network
 /// beside it is compiled in by `traverse`).
-static BUILTIN: &str = include_str!("../../assets/models/terrain-storm.json");
+static BUILTIN: &str = include_str!("../../../assets/models/terrain-storm.json");
 
 /// A ready window of a drive.
 struct DriveWindow {

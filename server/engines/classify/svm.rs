@@ -604,7 +604,8 @@ mod tests {
     #[test]
     fn binary_decision_values_match_scikit_learns_svc() {
         let r: Reference =
-            serde_json::from_str(include_str!("../../tests/fixtures/svm-reference.json")).unwrap();
+            serde_json::from_str(include_str!("../../../tests/fixtures/svm-reference.json"))
+                .unwrap();
         for case in &r.cases {
             let params = SvmParams {
                 c: case.c,

@@ -45,8 +45,9 @@ fn refused(v: serde_json::Value) -> String {
         .to_string()
 }
 
+/// The repository's root (this crate lives in `server/engines`).
 fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 #[test]
