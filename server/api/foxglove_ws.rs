@@ -53,11 +53,14 @@ impl Tap for Live {
             return;
         };
         let data = message_text(&json).into_owned();
-        let _ = self.0.send(Arc::new(Frame {
-            channel,
-            publish_ns,
-            data,
-        }));
+        // Fails only when the last client left since the count above: no one to tell.
+        self.0
+            .send(Arc::new(Frame {
+                channel,
+                publish_ns,
+                data,
+            }))
+            .ok();
     }
 }
 
@@ -97,7 +100,8 @@ pub async fn serve(
     let mut stop = shutdown;
     let result = axum::serve(listener, app)
         .with_graceful_shutdown(async move {
-            let _ = stop.wait_for(|s| *s).await;
+            // An error is the shutdown sender gone, the server with it: stop either way.
+            stop.wait_for(|s| *s).await.ok();
         })
         .await;
     tap.abort();

@@ -86,8 +86,9 @@ impl Recording {
             return Ok(());
         }
         if let Some(dead) = active.take() {
-            // A recorder that failed writes nothing more: tear it down, start afresh.
-            let _ = dead.stop_tap.send(true);
+            // A recorder that failed writes nothing more: tear it down, start afresh. The
+            // send fails only if the tap has already ended, which is what it asks.
+            dead.stop_tap.send(true).ok();
             dead.recorder.close();
         }
         let (recorder, thread) = Recorder::start(self.params.clone())?;
@@ -113,8 +114,11 @@ impl Recording {
     pub async fn stop(&self) {
         let taken = self.active.lock().ok().and_then(|mut a| a.take());
         let Some(a) = taken else { return };
-        let _ = a.stop_tap.send(true);
-        let _ = a.tap.await;
+        // Fails only if the tap has already ended, which is what it asks.
+        a.stop_tap.send(true).ok();
+        if let Err(e) = a.tap.await {
+            tracing::error!(error = %e, "the recording tap task failed");
+        }
         a.recorder.close();
         let stats = a.recorder.stats().clone();
         let joined = tokio::task::spawn_blocking(move || a.thread.join()).await;

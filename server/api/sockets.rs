@@ -35,7 +35,9 @@ impl OpenSockets {
     pub async fn all_closed(&self, bound: Duration) -> usize {
         let mut rx = self.0.subscribe();
         // Either way the answer is the count now: the timeout is the bound, not an error.
-        let _ = tokio::time::timeout(bound, rx.wait_for(|n| *n == 0)).await;
+        tokio::time::timeout(bound, rx.wait_for(|n| *n == 0))
+            .await
+            .ok();
         self.count()
     }
 }

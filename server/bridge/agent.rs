@@ -68,7 +68,8 @@ pub async fn run(
         backoff.connected(Instant::now());
         tracing::info!(%url, "connected to the server");
         let hello = serde_json::json!({"type": "hello", "robot": "tracksight sim-robot"});
-        let _ = sent(ws.send(Message::Text(hello.to_string().into()))).await;
+        // A hello that did not go out shows as a failed send or a second's silence below.
+        sent(ws.send(Message::Text(hello.to_string().into()))).await;
         // Drop what the robot measured while disconnected.
         while telemetry.try_recv().is_ok() {}
         let mut heard = Instant::now();
@@ -111,7 +112,7 @@ pub async fn run(
                                 let ack = serde_json::to_string(&FromRobot::StopAck { seq }).unwrap_or_default();
                                 // Best effort: the server takes telemetry echoing the stop's
                                 // seq as the acknowledgement too.
-                                let _ = sent(ws.send(Message::Text(ack.into()))).await;
+                                sent(ws.send(Message::Text(ack.into()))).await;
                             }
                         }
                         Ok(ToRobot::Ping { id }) => {
@@ -127,9 +128,9 @@ pub async fn run(
                         // server ends the connection, not us with its bytes unread.
                         commands.send_replace(RobotCommand::stop());
                         // Bounded: a server that never ends the connection is left.
-                        let _ = tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
+                        tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
                             while let Some(Ok(_)) = ws.next().await {}
-                        }).await;
+                        }).await.ok();
                         break "the server closed the link";
                     }
                     None => break "the server closed the link",

@@ -116,14 +116,14 @@ fn run(
         let now_s = robot.world().time_s();
         if now_s >= next_shot {
             next_shot = now_s + shot_period;
-            // Busy camera: this frame is skipped.
-            let _ = shots.try_send((now_s, robot.world().pose()));
+            // Busy camera: this frame is skipped (a camera that stopped said why).
+            shots.try_send((now_s, robot.world().pose())).ok();
         }
         if let Some((rear_period, rear)) = &rear {
             if now_s >= next_rear {
                 next_rear = now_s + rear_period;
-                // Busy camera: this frame is skipped too.
-                let _ = rear.try_send(robot.world().pose());
+                // Busy camera: this frame is skipped too (a camera that stopped said why).
+                rear.try_send(robot.world().pose()).ok();
             }
         }
         let cmd = *commands.borrow();
@@ -234,6 +234,6 @@ fn film(
             camera: super::REAR_CAMERA.into(),
         };
         // The rear camera's name is always one a set takes.
-        let _ = super::publish_frame(&frames, frame);
+        super::publish_frame(&frames, frame).ok();
     }
 }

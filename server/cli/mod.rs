@@ -97,8 +97,10 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
 fn progress_line(text: &str, done: bool) {
     use std::io::Write;
     let mut e = std::io::stderr().lock();
-    let _ = write!(e, "\r\x1b[2K{text}{}", if done { "\n" } else { "" });
-    let _ = e.flush();
+    // Progress is best effort: a closed or full stderr must not stop the work.
+    write!(e, "\r\x1b[2K{text}{}", if done { "\n" } else { "" }).ok();
+    // Best effort too, for the same reason.
+    e.flush().ok();
 }
 
 fn bar(done: usize, total: usize) -> String {

@@ -7,7 +7,7 @@ use super::mapping::{Axis, Button, PadAction, PadConfig, PadEvent, PadMapper};
 use crate::geom::Twist;
 use crate::robot::Limits;
 use crate::runtime::predict::LivePrediction;
-use crate::runtime::{ClientId, ControlHandle};
+use crate::runtime::{ClientId, ControlError, ControlHandle};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
@@ -195,6 +195,8 @@ fn run(mut source: Box<dyn PadSource>, mut mapper: PadMapper, links: PadLinks) {
     let mut seq = 0u64;
     let mut last_sent = Instant::now() - SEND_PERIOD;
     let mut last_cmd: Option<Twist> = None;
+    // A command failed for more than a refusal, and was said.
+    let mut cmd_failed = false;
     loop {
         if *shutdown.borrow() || shutdown.has_changed().is_err() {
             break;
@@ -220,8 +222,19 @@ fn run(mut source: Box<dyn PadSource>, mut mapper: PadMapper, links: PadLinks) {
         if let Some(cmd) = mapper.command() {
             if Some(cmd) != last_cmd || last_sent.elapsed() >= SEND_PERIOD {
                 seq += 1;
-                // Refused while another client holds control: nothing to do but try again.
-                let _ = rt.block_on(control.cmd(GAMEPAD_CLIENT, cmd, seq));
+                match rt.block_on(control.cmd(GAMEPAD_CLIENT, cmd, seq)) {
+                    // Refused while another client holds control: nothing to do but try again.
+                    Ok(()) | Err(ControlError::ControlHeld { .. } | ControlError::NotInControl) => {
+                        cmd_failed = false;
+                    }
+                    // Anything else (the control loop gone) is said once, and not at shutdown.
+                    Err(e) => {
+                        if !cmd_failed && !*shutdown.borrow() {
+                            tracing::warn!(error = %e, "gamepad command failed");
+                        }
+                        cmd_failed = true;
+                    }
+                }
                 last_sent = Instant::now();
                 last_cmd = Some(cmd);
             }
@@ -377,7 +390,9 @@ impl Rumble {
 
     fn stop(&mut self) {
         if let Some(e) = self.effect.take() {
-            let _ = e.stop();
+            // Fails only when gilrs's force-feedback thread has ended, and then nothing
+            // plays any more: nothing to stop.
+            e.stop().ok();
         }
     }
 }

@@ -288,16 +288,20 @@ pub fn to_csv(drive: &Drive) -> String {
     }
     s.push_str(if tilted { ",roll,pitch\n" } else { "\n" });
     for (i, r) in drive.samples.iter().enumerate() {
-        let _ = write!(
+        // A String write cannot fail.
+        write!(
             s,
             "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5}",
             r.t, r.x, r.y, r.theta, r.v, r.omega
-        );
+        )
+        .ok();
         if let Some(l) = drive.labels.as_ref().and_then(|l| l.get(i)) {
-            let _ = write!(s, ",{l}");
+            // A String write cannot fail.
+            write!(s, ",{l}").ok();
         }
         if let (true, Some([roll, pitch])) = (tilted, r.tilt) {
-            let _ = write!(s, ",{roll:.5},{pitch:.5}");
+            // A String write cannot fail.
+            write!(s, ",{roll:.5},{pitch:.5}").ok();
         }
         s.push('\n');
     }

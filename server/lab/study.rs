@@ -187,28 +187,36 @@ fn fit_rows(
 pub fn table(fits: &[LibraryFit]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(
+    // A String write cannot fail.
+    writeln!(
         s,
         "{:<28} {:>8} {:>9} {:>9} {:>9}",
         "terrain", "samples", "R² x₊", "R² y₊", "R² θ₊"
-    );
+    )
+    .ok();
     for f in fits {
-        let _ = writeln!(
+        // A String write cannot fail.
+        writeln!(
             s,
             "{:<28} {:>8} {:>9.4} {:>9.4} {:>9.4}",
             f.label, f.samples, f.r2[0], f.r2[1], f.r2[2]
-        );
+        )
+        .ok();
     }
     for (o, out) in OUTPUTS.iter().enumerate() {
-        let _ = write!(s, "\nweights of {out:<17}");
+        // A String write cannot fail.
+        write!(s, "\nweights of {out:<17}").ok();
         for name in FEATURES {
-            let _ = write!(s, " {name:>10}");
+            // A String write cannot fail.
+            write!(s, " {name:>10}").ok();
         }
         s.push('\n');
         for f in fits {
-            let _ = write!(s, "{:<28}", f.label);
+            // A String write cannot fail.
+            write!(s, "{:<28}", f.label).ok();
             for w in &f.weights[o] {
-                let _ = write!(s, " {w:>10.4}");
+                // A String write cannot fail.
+                write!(s, " {w:>10.4}").ok();
             }
             s.push('\n');
         }
@@ -228,49 +236,59 @@ pub fn plot_svg(fits: &[LibraryFit]) -> String {
     let (pw, ph, top) = (1100.0, 230.0, 60.0);
     let h = top + 3.0 * (ph + 50.0) + 20.0;
     let mut s = String::new();
-    let _ = writeln!(
+    // A String write cannot fail.
+    writeln!(
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{pw}" height="{h}" viewBox="0 0 {pw} {h}" font-family="sans-serif" font-size="12">
 <rect width="100%" height="100%" fill="white"/>
 <text x="20" y="24" font-size="16" font-weight="bold">Absolute least-squares weights of the Eq. 6.3 library per terrain (seed Fig. 6.1)</text>"#
-    );
+    )
+    .ok();
     let mut lx = 20.0;
     for (i, f) in fits.iter().enumerate() {
-        let _ = writeln!(
+        // A String write cannot fail.
+        writeln!(
             s,
             r#"<rect x="{lx}" y="36" width="12" height="12" fill="{}"/><text x="{}" y="47">{}</text>"#,
             COLOURS[i % COLOURS.len()],
             lx + 16.0,
             xml_escape(&f.label)
-        );
+        )
+        .ok();
         lx += 30.0 + 7.0 * f.label.chars().count() as f64;
     }
-    let _ = writeln!(
+    // A String write cannot fail.
+    writeln!(
         s,
         r#"<rect x="{lx}" y="36" width="12" height="12" fill="none" stroke="black"/><text x="{}" y="47">ideal (Eq. 6.1)</text>"#,
         lx + 16.0
-    );
+    )
+    .ok();
     let max = 1.5;
     let left = 60.0;
     let group = (pw - left - 20.0) / 10.0;
     let bw = (group - 12.0) / fits.len().max(1) as f64;
     for (o, out) in OUTPUTS.iter().enumerate() {
         let y0 = top + o as f64 * (ph + 50.0) + ph;
-        let _ = writeln!(
+        // A String write cannot fail.
+        writeln!(
             s,
             r##"<text x="14" y="{:.1}" font-weight="bold">{out}</text><line x1="{left}" y1="{y0:.1}" x2="{:.1}" y2="{y0:.1}" stroke="#888"/>"##,
             y0 - ph / 2.0,
             pw - 20.0
-        );
+        )
+        .ok();
         for tick in [0.5, 1.0, 1.5] {
             let y = y0 - tick / max * ph;
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{tick}</text>"##,
                 pw - 20.0,
                 left - 4.0,
                 y + 3.0
-            );
+            )
+            .ok();
         }
         for (j, name) in FEATURES.iter().enumerate() {
             let gx = left + j as f64 * group + 6.0;
@@ -278,7 +296,8 @@ pub fn plot_svg(fits: &[LibraryFit]) -> String {
                 let v = f.weights[o][j].abs();
                 let bh = v.min(max) / max * ph;
                 let x = gx + i as f64 * bw;
-                let _ = writeln!(
+                // A String write cannot fail.
+                writeln!(
                     s,
                     r#"<rect x="{x:.1}" y="{:.1}" width="{:.1}" height="{bh:.1}" fill="{}"><title>{}: {}</title></rect>"#,
                     y0 - bh,
@@ -286,35 +305,42 @@ pub fn plot_svg(fits: &[LibraryFit]) -> String {
                     COLOURS[i % COLOURS.len()],
                     xml_escape(&f.label),
                     fmt_num(f.weights[o][j])
-                );
+                )
+                .ok();
                 if v > max {
-                    let _ = writeln!(
+                    // A String write cannot fail.
+                    writeln!(
                         s,
                         r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="9">{}</text>"#,
                         x + bw / 2.0,
                         y0 - ph - 3.0,
                         fmt_num(v)
-                    );
+                    )
+                    .ok();
                 }
             }
             let iv = ideal[o][j];
             if iv > 0.0 {
-                let _ = writeln!(
+                // A String write cannot fail.
+                writeln!(
                     s,
                     r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="none" stroke="black" stroke-width="1.5"/>"#,
                     gx - 2.0,
                     y0 - iv / max * ph,
                     group - 8.0,
                     iv / max * ph
-                );
+                )
+                .ok();
             }
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
                 gx + (group - 12.0) / 2.0,
                 y0 + 16.0,
                 xml_escape(name)
-            );
+            )
+            .ok();
         }
     }
     s.push_str("</svg>\n");

@@ -306,14 +306,16 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
     };
     let (w, h) = (980.0, 480.0);
     let mut s = String::new();
-    let _ = write!(
+    // A String write cannot fail.
+    write!(
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="13">
 <rect width="100%" height="100%" fill="white"/>
 <text x="20" y="26" font-size="16" font-weight="bold">{}</text>
 "#,
         xml_escape(title)
-    );
+    )
+    .ok();
     // Paths: fit every point and the square into a 400 x 400 box.
     let mut pts: Vec<[f64; 2]> = Vec::new();
     for (_, runs) in groups {
@@ -337,21 +339,26 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             50.0 + 200.0 - (p[1] - cy) / span * 400.0,
         )
     };
-    let _ = writeln!(
+    // A String write cannot fail.
+    writeln!(
         s,
         r##"<rect x="40" y="50" width="400" height="400" fill="none" stroke="#ccc"/>"##
-    );
+    )
+    .ok();
     if let Some((_, runs)) = groups.first() {
         if let Some(r) = runs.first() {
             let mut d = String::new();
             for (i, c) in r.square.iter().chain(r.square.first()).enumerate() {
                 let (x, y) = to(*c);
-                let _ = write!(d, "{}{x:.1},{y:.1} ", if i == 0 { "M" } else { "L" });
+                // A String write cannot fail.
+                write!(d, "{}{x:.1},{y:.1} ", if i == 0 { "M" } else { "L" }).ok();
             }
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r##"<path d="{d}" fill="none" stroke="black" stroke-width="2" stroke-dasharray="6 4"/>"##
-            );
+            )
+            .ok();
         }
     }
     for (sum, runs) in groups {
@@ -359,13 +366,16 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             let mut d = String::new();
             for (i, p) in r.path.iter().enumerate() {
                 let (x, y) = to([p[1], p[2]]);
-                let _ = write!(d, "{}{x:.1},{y:.1} ", if i == 0 { "M" } else { "L" });
+                // A String write cannot fail.
+                write!(d, "{}{x:.1},{y:.1} ", if i == 0 { "M" } else { "L" }).ok();
             }
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.4" opacity="0.8"/>"#,
                 colours(sum.controller)
-            );
+            )
+            .ok();
         }
     }
     // Bars.
@@ -387,46 +397,56 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             })
             .fold(1e-12, f64::max)
             * 1.15;
-        let _ = writeln!(
+        // A String write cannot fail.
+        writeln!(
             s,
             r##"<line x1="{left}" y1="{}" x2="{}" y2="{}" stroke="#888"/>"##,
             top + height,
             left + 130.0,
             top + height
-        );
-        let _ = writeln!(
+        )
+        .ok();
+        // A String write cannot fail.
+        writeln!(
             s,
             r#"<text x="{}" y="{}" text-anchor="middle">{name}</text>"#,
             left + 65.0,
             top + height + 22.0
-        );
+        )
+        .ok();
         for (i, (g, _)) in groups.iter().enumerate() {
             let (m, sd) = get(g);
             let bh = m / max * height;
             let x = left + 15.0 + i as f64 * 55.0;
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r#"<rect x="{x}" y="{:.1}" width="45" height="{bh:.1}" fill="{}"/>"#,
                 top + height - bh,
                 colours(g.controller)
-            );
+            )
+            .ok();
             let (ya, yb) = (
                 top + height - (m - sd).max(0.0) / max * height,
                 top + height - (m + sd) / max * height,
             );
-            let _ = writeln!(
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r#"<line x1="{:.1}" y1="{ya:.1}" x2="{:.1}" y2="{yb:.1}" stroke="black"/>"#,
                 x + 22.5,
                 x + 22.5
-            );
-            let _ = writeln!(
+            )
+            .ok();
+            // A String write cannot fail.
+            writeln!(
                 s,
                 r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="11">{}</text>"#,
                 x + 22.5,
                 yb - 5.0,
                 fmt_num(m)
-            );
+            )
+            .ok();
         }
     }
     let mut lx = 490.0;
@@ -435,13 +455,15 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             Controller::Pd => "PD",
             Controller::Adrc => "ADRC",
         };
-        let _ = writeln!(
+        // A String write cannot fail.
+        writeln!(
             s,
             r#"<rect x="{lx}" y="40" width="14" height="14" fill="{}"/><text x="{}" y="52">{name} ({} trials)</text>"#,
             colours(g.controller),
             lx + 20.0,
             g.trials
-        );
+        )
+        .ok();
         lx += 150.0;
     }
     s.push_str("</svg>\n");

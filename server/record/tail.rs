@@ -138,7 +138,9 @@ impl Drop for TailFile {
     /// readable file.
     fn drop(&mut self) {
         if !self.closed {
-            let _ = self.commit(true);
+            if let Err(e) = self.commit(true) {
+                tracing::error!(error = %e, "a recording cut short: writing its last bytes failed");
+            }
         }
     }
 }

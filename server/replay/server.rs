@@ -309,7 +309,8 @@ async fn session(socket: WebSocket, s: ReplayState) {
                 Some(Ok(_)) => {}
             },
             _ = shutdown.changed() => {
-                let _ = sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: Utf8Bytes::from_static("server shutting down") }))).await;
+                // The client may be gone already: the session ends either way.
+                sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: Utf8Bytes::from_static("server shutting down") }))).await.ok();
                 break;
             }
         }
@@ -383,14 +384,17 @@ pub async fn run(
     let mut stop = stop_rx;
     let trigger = tokio::spawn(async move {
         shutdown.await;
-        let _ = stop_tx.send(true);
+        // Fails only if every receiver is gone, the server with them: nothing to stop.
+        stop_tx.send(true).ok();
     });
     let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-        let _ = tcp.set_nodelay(true);
+        // Only latency: a socket that refuses it still works.
+        tcp.set_nodelay(true).ok();
     });
     let served = axum::serve(listener, app)
         .with_graceful_shutdown(async move {
-            let _ = stop.changed().await;
+            // An error is the trigger gone (its sender dropped): stop either way.
+            stop.changed().await.ok();
         })
         .await;
     trigger.abort();

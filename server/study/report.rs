@@ -179,7 +179,8 @@ pub fn table(summaries: &[Summary]) -> String {
             .zip(&widths)
             .map(|(cell, w)| format!("{cell:<w$}"))
             .collect();
-        let _ = writeln!(out, "{}", line.join("  ").trim_end());
+        // A String write cannot fail.
+        writeln!(out, "{}", line.join("  ").trim_end()).ok();
     }
     out
 }
@@ -194,14 +195,18 @@ pub fn svg(summaries: &[Summary]) -> String {
     };
     let (w, h) = (780.0, 320.0);
     let mut out = String::new();
-    let _ = write!(
+    // A String write cannot fail.
+    write!(
         out,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = write!(
+    )
+    .ok();
+    // A String write cannot fail.
+    write!(
         out,
         r##"<rect width="100%" height="100%" fill="#ffffff"/><text x="12" y="20" font-size="15" font-weight="bold">Table 7.1: this study beside the seed's</text>"##
-    );
+    )
+    .ok();
     let panels: [(&str, usize); 3] = [
         ("time to find all (s)", 0),
         ("collisions", 1),
@@ -244,12 +249,14 @@ pub fn svg(summaries: &[Summary]) -> String {
             .filter(|v| v.is_finite())
             .fold(1e-9, f64::max)
             * 1.1;
-        let _ = write!(
+        // A String write cannot fail.
+        write!(
             out,
             r##"<text x="{:.1}" y="42" font-weight="bold">{title}</text><line x1="{x0:.1}" y1="{bottom}" x2="{:.1}" y2="{bottom}" stroke="#333"/>"##,
             x0,
             x0 + 235.0
-        );
+        )
+        .ok();
         let bw = 235.0 / bars.len() as f64;
         for (i, (name, colour, m, sd, seed)) in bars.iter().enumerate() {
             let bx = x0 + i as f64 * bw + 4.0;
@@ -260,41 +267,49 @@ pub fn svg(summaries: &[Summary]) -> String {
             } else {
                 format!(r#"fill="{colour}""#)
             };
-            let _ = write!(
+            // A String write cannot fail.
+            write!(
                 out,
                 r#"<rect x="{bx:.1}" y="{:.1}" width="{:.1}" height="{:.1}" {fill}/>"#,
                 y(m),
                 bw - 8.0,
                 bottom - y(m)
-            );
+            )
+            .ok();
             if sd.is_finite() && *sd > 0.0 {
                 let cx = bx + (bw - 8.0) / 2.0;
-                let _ = write!(
+                // A String write cannot fail.
+                write!(
                     out,
                     r##"<line x1="{cx:.1}" y1="{:.1}" x2="{cx:.1}" y2="{:.1}" stroke="#222"/>"##,
                     y(m + sd),
                     y((m - sd).max(0.0))
-                );
+                )
+                .ok();
             }
             let label = if *k == 0 {
                 format!("{m:.0}")
             } else {
                 format!("{m:.2}")
             };
-            let _ = write!(
+            // A String write cannot fail.
+            write!(
                 out,
                 r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{label}</text><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{name}</text>"#,
                 bx + (bw - 8.0) / 2.0,
                 y(m) - 4.0,
                 bx + (bw - 8.0) / 2.0,
                 bottom + 14.0
-            );
+            )
+            .ok();
         }
     }
-    let _ = write!(
+    // A String write cannot fail.
+    write!(
         out,
         r##"<text x="12" y="306" font-size="11" fill="#555">Bars: mean; whiskers: one standard deviation; dashed: the seed's six operators (Table 7.1).</text></svg>"##
-    );
+    )
+    .ok();
     out
 }
 

@@ -565,12 +565,14 @@ pub fn learning_curve_svg(r: &TrainReport) -> String {
     let (w, h, pad) = (360.0, 240.0, 40.0);
     let n = r.epochs.len().max(2) as f64;
     let mut s = String::new();
-    let _ = write!(
+    // A String write cannot fail.
+    write!(
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}" font-family="sans-serif" font-size="11">"#,
         2.0 * w + 20.0,
         h + 30.0
-    );
+    )
+    .ok();
     let max_loss = r
         .epochs
         .iter()
@@ -588,7 +590,8 @@ pub fn learning_curve_svg(r: &TrainReport) -> String {
         let ox = k as f64 * (w + 20.0);
         let x = |i: f64| ox + pad + (i - 1.0) / (n - 1.0) * (w - 1.5 * pad);
         let y = |v: f64| 10.0 + (1.0 - (v - lo) / (hi - lo)) * (h - pad);
-        let _ = write!(
+        // A String write cannot fail.
+        write!(
             s,
             r##"<rect x="{}" y="10" width="{}" height="{}" fill="none" stroke="#999"/><text x="{}" y="{}">epoch</text><text x="{}" y="24">{name}</text>"##,
             ox + pad,
@@ -597,15 +600,18 @@ pub fn learning_curve_svg(r: &TrainReport) -> String {
             ox + w / 2.0,
             h + 5.0,
             ox + pad + 6.0
-        );
+        )
+        .ok();
         for t in 0..=4 {
             let v = lo + (hi - lo) * t as f64 / 4.0;
-            let _ = write!(
+            // A String write cannot fail.
+            write!(
                 s,
                 r#"<text x="{}" y="{}" text-anchor="end">{v:.2}</text>"#,
                 ox + pad - 4.0,
                 y(v) + 4.0
-            );
+            )
+            .ok();
         }
         for (series, colour, label) in [(0, "#1f77b4", "training"), (1, "#d62728", "validation")] {
             let pts: Vec<String> = r
@@ -614,20 +620,24 @@ pub fn learning_curve_svg(r: &TrainReport) -> String {
                 .enumerate()
                 .map(|(i, e)| format!("{:.1},{:.1}", x(i as f64 + 1.0), y(get(e)[series])))
                 .collect();
-            let _ = write!(
+            // A String write cannot fail.
+            write!(
                 s,
                 r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/><text x="{}" y="{}" fill="{colour}">{label}</text>"#,
                 pts.join(" "),
                 ox + w - 1.5 * pad - 30.0,
                 30.0 + 14.0 * series as f64
-            );
+            )
+            .ok();
         }
         let bx = x(r.best_epoch as f64);
-        let _ = write!(
+        // A String write cannot fail.
+        write!(
             s,
             r##"<line x1="{bx:.1}" x2="{bx:.1}" y1="10" y2="{}" stroke="#2ca02c" stroke-dasharray="4 3"/>"##,
             h - pad + 10.0
-        );
+        )
+        .ok();
     }
     s.push_str("</svg>");
     s
