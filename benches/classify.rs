@@ -5,7 +5,8 @@
 use std::sync::Arc;
 use std::time::Instant;
 use tracksight::classify::data::Sample;
-use tracksight::classify::model::{Score, WindowState};
+use tracksight::classify::model::Score;
+use tracksight::classify::WindowState;
 use tracksight::classify::{Classifier, TerrainModel, WindowParams, WindowedLs};
 use tracksight::lab::collect::{self, Ground, PADS};
 

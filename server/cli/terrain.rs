@@ -3,8 +3,10 @@
 
 use super::{one_shot, Fail};
 use crate::classify::data::{parse_csv, DataError, Drive};
-use crate::classify::model::{Score, TerrainModel, TrainParams, WindowState};
+use crate::classify::model::{Score, TerrainModel};
+use crate::classify::TrainParams;
 use crate::classify::WindowParams;
+use crate::classify::WindowState;
 use crate::config::{
     ClassifyArgs, CollectArgs, EvaluateArgs, FeaturesArgs, RegressionKind, TerrainCommand,
     TrainArgs,

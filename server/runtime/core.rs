@@ -9,9 +9,9 @@ use super::auto::{Auto, Planning};
 use super::estimation::Estimation;
 use super::modes::{self, ModeCause, ModeChange};
 use super::predict::LivePrediction;
-use super::supervise::PoseJump;
 use super::types::{
-    ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, RobotState,
+    ClientId, CmdSource, ControlError, ControlParams, LinkState, Mode, PlanPhase, PoseJump,
+    RobotState,
 };
 use crate::bridge::{LinkHealth, RobotCommand, RobotExtras};
 use crate::geom::Twist;

@@ -11,67 +11,11 @@
 //! along the plan, and how long it has not fallen by [`PROGRESS_STEP_M`]. Plain state,
 //! told the time: unit-tested with synthetic seconds.
 
-use super::types::{ClientId, Mode, PlanPhase, PlanStatus};
-use serde::Serialize;
-use std::sync::Arc;
+pub use super::types::{AutoProgress, ModeCause, ModeChange};
+use super::types::{Mode, PlanPhase, PlanStatus};
 
 /// The distance to go must fall by this much (m) to count as progress.
 pub const PROGRESS_STEP_M: f64 = 0.1;
-
-/// Why the mode changed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum ModeCause {
-    /// The operator set a goal: auto mode drives there.
-    Goal,
-    /// The operator chose a mode (the assist box, a `mode` message).
-    Chosen,
-    /// An operator command in auto mode took over.
-    Takeover,
-    /// Auto mode reached its goal.
-    Arrived,
-    /// Auto mode stopped by itself: no progress, the planner failed, the pose jumped.
-    Failed,
-    /// The planner found no path to the goal.
-    NoPath,
-    /// The operator cancelled the goal.
-    Cancelled,
-    /// The e-stop was latched: auto mode does not start again after its reset.
-    Estop,
-    /// Control was released, handed over or lost: the mode goes back to manual.
-    ControlLeft,
-}
-
-/// The latest change of mode, as the `mode` message reports it.
-#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
-pub struct ModeChange {
-    /// Increases with every change.
-    pub seq: u64,
-    /// Server clock (s): dashboards announce it for a few seconds from then.
-    pub t: f64,
-    pub from: Mode,
-    pub to: Mode,
-    pub cause: ModeCause,
-    /// Who did it, where someone did (the operator, who latched the e-stop), and the name
-    /// they gave.
-    pub by: Option<ClientId>,
-    pub by_name: Option<Arc<str>>,
-    /// The change in words ("AUTO ended: client 3 took over · assist back on").
-    pub text: String,
-    /// How `text` names `by` ("client 3", a name): that client's own dashboard says "you".
-    pub actor: Option<String>,
-}
-
-/// Auto mode's progress while it drives, in telemetry.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
-pub struct AutoProgress {
-    /// Distance still to drive along the plan (m).
-    pub to_go_m: f64,
-    /// Seconds of driving since the distance to go last fell by 0.1 m.
-    pub no_progress_s: f64,
-    /// Auto mode stops after this long without progress (s).
-    pub limit_s: f64,
-}
 
 /// Whether the distance to go falls: the lowest distance that counted as progress and
 /// when. Time is the drive's own clock (seconds of driving), so a pause (a lapsed

@@ -5,10 +5,11 @@
 //!
 //! The physics runs on the blocking pool, never on the async workers.
 
+pub use super::verdict::Alert;
 use super::{LinkState, RobotState};
 use crate::geom::Twist;
 use crate::predict::ensemble::{self, Draw, Ensemble, EnsembleParams, Futures, Spread};
-use crate::predict::{Prediction, Predictor, StartState, Verdict};
+use crate::predict::{Prediction, Predictor, StartState};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
@@ -56,84 +57,6 @@ impl Default for LiveParams {
     }
 }
 
-/// How urgent the predicted failure is.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
-pub struct Alert {
-    /// 0 (no failure ahead) to 1 (failure within half a second).
-    pub level: f64,
-    /// The failure kind, `unknown` when the prediction ran out of time, or null.
-    pub kind: Option<Verdict>,
-    pub time_to_failure: Option<f64>,
-    /// With an ensemble: the share of the futures that fail (0 to 1).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub probability: Option<f64>,
-}
-
-impl Alert {
-    pub const NONE: Alert = Alert {
-        level: 0.0,
-        kind: None,
-        time_to_failure: None,
-        probability: None,
-    };
-
-    /// The alert of a held command judged on an ensemble: none while at most the safe
-    /// share of futures fail; else the most common failure, at the earliest time any
-    /// future meets one, its rise above 0.2 scaled by how likely it is (full from one in
-    /// two), so that an alert is never below the level of a failure at the horizon.
-    pub fn from_ensemble(nominal: &Prediction, e: &Ensemble) -> Alert {
-        if nominal.verdict == Verdict::Unknown && !nominal.blocks() {
-            return Alert::from_prediction(nominal);
-        }
-        let probability = Some(e.failure_share);
-        match (e.safe, e.earliest, e.kind) {
-            (false, Some(f), Some(kind)) => {
-                let level = Alert::level_at(nominal.horizon_s, f.t);
-                Alert {
-                    level: 0.2 + (level - 0.2) * (2.0 * e.failure_share).min(1.0),
-                    kind: Some(kind),
-                    time_to_failure: Some(f.t),
-                    probability,
-                }
-            }
-            _ if nominal.verdict.is_failure() => Alert {
-                probability,
-                ..Alert::from_prediction(nominal)
-            },
-            _ => Alert {
-                probability,
-                ..Alert::NONE
-            },
-        }
-    }
-
-    /// The level of a failure `t` s ahead on a prediction of `horizon_s`: 0.2 at the
-    /// horizon, rising to 1 within 0.5 s.
-    fn level_at(horizon_s: f64, t: f64) -> f64 {
-        let h = horizon_s.max(0.6);
-        0.2 + 0.8 * ((h - t) / (h - 0.5)).clamp(0.0, 1.0)
-    }
-
-    /// Level rises as the failure comes closer: 0.2 at the horizon, 1 within 0.5 s.
-    pub fn from_prediction(p: &Prediction) -> Alert {
-        match (p.verdict, p.failure) {
-            (Verdict::Unknown, _) => Alert {
-                level: 0.0,
-                kind: Some(Verdict::Unknown),
-                time_to_failure: None,
-                probability: None,
-            },
-            (_, Some(f)) => Alert {
-                level: Alert::level_at(p.horizon_s, f.t),
-                kind: Some(f.kind),
-                time_to_failure: Some(f.t),
-                probability: None,
-            },
-            _ => Alert::NONE,
-        }
-    }
-}
-
 /// A prediction as published: from which state, and the suggestion, if any.
 #[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct LivePrediction {
@@ -165,8 +88,8 @@ pub struct LivePrediction {
     /// The link's one-way delay, half the measured round trip (ms), if measured.
     pub delay_ms: Option<f64>,
     /// How far the last minute's predictions landed from where the robot went
-    /// ([`super::trust`]); null until some have been compared.
-    pub trust: Option<Arc<super::trust::Trust>>,
+    /// (the trust task, `runtime::trust`); null until some have been compared.
+    pub trust: Option<Arc<super::types::Trust>>,
     /// The state it started from, and the ADRC correction it predicted with.
     #[serde(skip)]
     #[schemars(skip)]
@@ -189,7 +112,7 @@ impl LivePrediction {
         j: Judged,
         start: StartState,
         lead_s: f64,
-        trust: Option<Arc<super::trust::Trust>>,
+        trust: Option<Arc<super::types::Trust>>,
     ) -> LivePrediction {
         LivePrediction {
             t: st.t,
@@ -623,7 +546,7 @@ pub fn spawn(
     mut state: watch::Receiver<RobotState>,
     params: LiveParams,
     tx: watch::Sender<Option<Arc<LivePrediction>>>,
-    trust: watch::Receiver<Option<Arc<super::trust::Trust>>>,
+    trust: watch::Receiver<Option<Arc<super::types::Trust>>>,
     mut shutdown: watch::Receiver<bool>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {

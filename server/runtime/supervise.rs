@@ -3,26 +3,10 @@
 
 use super::core::Core;
 use super::types::PlanPhase;
+pub use super::types::PoseJump;
 use crate::sim::RobotSample;
-use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
-
-/// A jump in the robot's reported pose: a restarted robot driver, a relocalisation, an
-/// odometry reset. The trail breaks there and the estimators start again.
-#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
-pub struct PoseJump {
-    /// Server clock when it was seen (s).
-    pub t: f64,
-    /// Where the robot was and where it is now said to be (m).
-    pub from: [f64; 2],
-    pub to: [f64; 2],
-    pub distance_m: f64,
-    /// Robot clock before and after (s).
-    pub robot_t: [f64; 2],
-    /// In plain words.
-    pub reason: String,
-}
 
 /// Farther than this between two samples, beyond what the robot could drive at its top
 /// speed in between, is a jump.

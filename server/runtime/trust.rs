@@ -13,11 +13,11 @@
 //! not counted. The replays run on the blocking pool.
 
 use super::predict::LivePrediction;
+pub use super::types::Trust;
 use super::RobotState;
 use crate::calibrate::rollout::{ErrorStats, RolloutError};
 use crate::geom::{wrap_angle, Pose, Twist};
 use crate::predict::{Predictor, TrajectoryPoint};
-use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Instant;
@@ -56,24 +56,6 @@ impl Default for TrustParams {
             replay_every_s: 0.5,
         }
     }
-}
-
-/// How far the live predictions can be trusted, from the last minute of them.
-#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
-pub struct Trust {
-    /// Position (and heading) error of the predictions compared over the window.
-    pub errors: ErrorStats,
-    pub window_s: f64,
-    /// 3 s predictions land farther than `mismatch_p95_3s_m` one time in twenty: the model
-    /// does not match this robot (calibrate it).
-    pub mismatch: bool,
-    pub mismatch_p95_3s_m: f64,
-    /// Of the predictions compared in the window, how many were rolled out again because
-    /// the command changed within their horizon.
-    pub replayed: usize,
-    /// Median cost of one comparison (ms): a replay's physics, or the lookup of a held
-    /// command's path.
-    pub cost_ms_median: f64,
 }
 
 /// One measurement: robot clock, pose, the command in force.

@@ -1,13 +1,12 @@
 //! What the control loop publishes and is asked: who a client is, the loop's tunables, its
 //! refusals, and the robot state every dashboard (and the recording) is built from.
 
+use crate::calibrate::rollout::ErrorStats;
 use crate::geom::{Pose, Twist};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
-
-pub use super::supervise::PoseJump;
 
 /// Who asks the control loop for something: a websocket session (numbered from 1) or the
 /// server's own gamepad. On the wire, its number.
@@ -276,11 +275,11 @@ pub struct RobotState {
     pub plan: Arc<PlanStatus>,
     /// The latest change of mode, why and by whom (sent in the `mode` message).
     #[serde(skip)]
-    pub mode_change: Option<Arc<super::modes::ModeChange>>,
+    pub mode_change: Option<Arc<ModeChange>>,
     /// In auto mode, the mode the robot goes back to when auto ends (assist or manual).
     pub resume_mode: Option<Mode>,
     /// Auto mode's progress while it drives: the distance to go, the time without progress.
-    pub progress: Option<super::modes::AutoProgress>,
+    pub progress: Option<AutoProgress>,
     /// The slip estimate and whether ADRC corrects with it (sent as `adrc`).
     pub slip: SlipStatus,
     /// The terrain under the robot, named from its motion (sent as `terrain_class`).
@@ -408,4 +407,93 @@ pub struct PlanStatus {
     pub message: String,
     /// When the drive failed (no path, no progress, a pose jump): what the operator can do.
     pub advice: Option<String>,
+}
+
+/// A jump in the robot's reported pose: a restarted robot driver, a relocalisation, an
+/// odometry reset. The trail breaks there and the estimators start again.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct PoseJump {
+    /// Server clock when it was seen (s).
+    pub t: f64,
+    /// Where the robot was and where it is now said to be (m).
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    pub distance_m: f64,
+    /// Robot clock before and after (s).
+    pub robot_t: [f64; 2],
+    /// In plain words.
+    pub reason: String,
+}
+
+/// Why the mode changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ModeCause {
+    /// The operator set a goal: auto mode drives there.
+    Goal,
+    /// The operator chose a mode (the assist box, a `mode` message).
+    Chosen,
+    /// An operator command in auto mode took over.
+    Takeover,
+    /// Auto mode reached its goal.
+    Arrived,
+    /// Auto mode stopped by itself: no progress, the planner failed, the pose jumped.
+    Failed,
+    /// The planner found no path to the goal.
+    NoPath,
+    /// The operator cancelled the goal.
+    Cancelled,
+    /// The e-stop was latched: auto mode does not start again after its reset.
+    Estop,
+    /// Control was released, handed over or lost: the mode goes back to manual.
+    ControlLeft,
+}
+
+/// The latest change of mode, as the `mode` message reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct ModeChange {
+    /// Increases with every change.
+    pub seq: u64,
+    /// Server clock (s): dashboards announce it for a few seconds from then.
+    pub t: f64,
+    pub from: Mode,
+    pub to: Mode,
+    pub cause: ModeCause,
+    /// Who did it, where someone did (the operator, who latched the e-stop), and the name
+    /// they gave.
+    pub by: Option<ClientId>,
+    pub by_name: Option<Arc<str>>,
+    /// The change in words ("AUTO ended: client 3 took over · assist back on").
+    pub text: String,
+    /// How `text` names `by` ("client 3", a name): that client's own dashboard says "you".
+    pub actor: Option<String>,
+}
+
+/// Auto mode's progress while it drives, in telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct AutoProgress {
+    /// Distance still to drive along the plan (m).
+    pub to_go_m: f64,
+    /// Seconds of driving since the distance to go last fell by 0.1 m.
+    pub no_progress_s: f64,
+    /// Auto mode stops after this long without progress (s).
+    pub limit_s: f64,
+}
+
+/// How far the live predictions can be trusted, from the last minute of them.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct Trust {
+    /// Position (and heading) error of the predictions compared over the window.
+    pub errors: ErrorStats,
+    pub window_s: f64,
+    /// 3 s predictions land farther than `mismatch_p95_3s_m` one time in twenty: the model
+    /// does not match this robot (calibrate it).
+    pub mismatch: bool,
+    pub mismatch_p95_3s_m: f64,
+    /// Of the predictions compared in the window, how many were rolled out again because
+    /// the command changed within their horizon.
+    pub replayed: usize,
+    /// Median cost of one comparison (ms): a replay's physics, or the lookup of a held
+    /// command's path.
+    pub cost_ms_median: f64,
 }

@@ -11,8 +11,11 @@ pub mod online;
 pub mod pca;
 pub mod score;
 pub mod svm;
+pub mod train;
 pub mod window;
 
-pub use model::{Classified, Classifier, TerrainModel, WindowState};
+pub use model::TerrainModel;
+pub use online::{Classified, Classifier, WindowState};
 pub use pca::{Pca, PcaError};
+pub use train::TrainParams;
 pub use window::{Regression, WindowEstimate, WindowParams, WindowedLs};

@@ -230,3 +230,10 @@ impl Classifier {
         &self.out
     }
 }
+
+impl TerrainModel {
+    /// Classifies a whole drive, one output per sample.
+    pub fn run(self: &Arc<Self>, samples: &[Sample]) -> Vec<Classified> {
+        Classifier::new(self.clone()).run(samples)
+    }
+}

@@ -1,4 +1,5 @@
 use super::*;
+use crate::predict::Verdict;
 use crate::predict::{Failure, TrajectoryPoint};
 
 fn prediction(verdict: Verdict, t: Option<f64>) -> Prediction {
