@@ -6,6 +6,9 @@
 //!
 //! The engines (geometry to calibration, in `server/` or their own crate's folder) are the
 //! ground floor. Read from the source as written: every `crate::module` a file names.
+//!
+//! And no file imports another that imports it back, directly or round a loop (a module's
+//! own `mod.rs` and the files under it excepted: they are one module).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -150,4 +153,154 @@ fn the_reader_finds_imports_and_places_files() {
     assert_eq!(m("geom.rs").as_deref(), Some("geom"));
     assert_eq!(m("lib.rs"), None);
     assert!(rank("api") < rank("runtime"));
+}
+
+/// A file's module path under `server/` (`runtime::predict`, `api`), the engines' folder
+/// left out; `None` for `lib.rs`, `main.rs` and test files.
+fn file_module(root: &Path, file: &Path) -> Option<String> {
+    let rel = file.strip_prefix(root).ok()?;
+    let rel = rel.strip_prefix("engines").unwrap_or(rel);
+    let mut parts: Vec<String> = rel
+        .with_extension("")
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    if parts.last().is_some_and(|p| p == "mod") {
+        parts.pop();
+    }
+    let test = parts
+        .iter()
+        .any(|p| p == "tests" || p.starts_with("tests_") || p == "test");
+    let top = matches!(parts.as_slice(), [one] if one == "lib" || one == "main");
+    (!parts.is_empty() && !test && !top).then(|| parts.join("::"))
+}
+
+/// `src` without its `#[cfg(test)] mod tests` and its comment lines.
+fn code_of(src: &str) -> String {
+    let src = src.split("#[cfg(test)]\nmod tests").next().unwrap_or("");
+    src.lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// The paths `src` names from `crate::`, `super::` and `self::`, each made absolute for a
+/// file in module `module` (`a::b`).
+fn paths_named(module: &str, src: &str) -> Vec<String> {
+    let parent = module.rsplit_once("::").map_or("", |(p, _)| p);
+    let mut out = vec![];
+    for start in ["crate::", "super::", "self::"] {
+        for (i, _) in src.match_indices(start) {
+            let before = src[..i].chars().next_back();
+            if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':') {
+                continue;
+            }
+            let rest = &src[i + start.len()..];
+            let mut segs = vec![];
+            let mut r = rest;
+            loop {
+                let end = r
+                    .find(|c: char| !(c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_'))
+                    .unwrap_or(r.len());
+                if end == 0 {
+                    break;
+                }
+                segs.push(&r[..end]);
+                match r[end..].strip_prefix("::") {
+                    Some(next) => r = next,
+                    None => break,
+                }
+            }
+            if segs.is_empty() {
+                continue;
+            }
+            let base = match start {
+                "crate::" => String::new(),
+                "super::" => parent.to_string(),
+                _ => module.to_string(),
+            };
+            let joined = segs.join("::");
+            out.push(if base.is_empty() {
+                joined
+            } else {
+                format!("{base}::{joined}")
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn no_file_imports_another_that_imports_it_back() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("server");
+    let mut files = vec![];
+    sources(&root, &mut files);
+    let mut code = BTreeMap::new();
+    for file in &files {
+        if let Some(m) = file_module(&root, file) {
+            code.insert(m, code_of(&std::fs::read_to_string(file).unwrap()));
+        }
+    }
+    // The file a path lands in: its longest prefix that is a file's module.
+    let resolve = |path: &str| -> Option<String> {
+        let segs: Vec<&str> = path.split("::").collect();
+        (1..=segs.len())
+            .rev()
+            .map(|k| segs[..k].join("::"))
+            .find(|m| code.contains_key(m))
+    };
+    let nested =
+        |a: &str, b: &str| a.starts_with(&format!("{b}::")) || b.starts_with(&format!("{a}::"));
+    let graph: BTreeMap<&str, Vec<String>> = code
+        .iter()
+        .map(|(m, src)| {
+            let mut deps: Vec<String> = paths_named(m, src)
+                .iter()
+                .filter_map(|p| resolve(p))
+                .filter(|d| d != m && !nested(d, m))
+                .collect();
+            deps.sort();
+            deps.dedup();
+            (m.as_str(), deps)
+        })
+        .collect();
+    // A loop: a file that reaches itself again through what it imports.
+    let mut loops = vec![];
+    for &start in graph.keys() {
+        let mut seen = std::collections::BTreeSet::new();
+        let mut stack: Vec<(String, Vec<String>)> =
+            vec![(start.to_string(), vec![start.to_string()])];
+        while let Some((at, path)) = stack.pop() {
+            for next in &graph[at.as_str()] {
+                if next == start {
+                    loops.push(format!("{} -> {start}", path.join(" -> ")));
+                } else if seen.insert(next.clone()) {
+                    let mut p = path.clone();
+                    p.push(next.clone());
+                    stack.push((next.clone(), p));
+                }
+            }
+        }
+    }
+    assert!(graph.len() > 100, "read {} files", graph.len());
+    assert!(loops.is_empty(), "import loops: {}", loops.join("; "));
+}
+
+/// The loop finder's reader: paths made absolute, and files placed in modules.
+#[test]
+fn the_loop_reader_resolves_paths_and_places_files() {
+    assert_eq!(
+        paths_named(
+            "runtime::core",
+            "use super::types::X; crate::geom::Twist; self::a"
+        ),
+        ["geom", "runtime::types", "runtime::core::a"]
+    );
+    let root = Path::new("/r/server");
+    let m = |p: &str| file_module(root, &root.join(p));
+    assert_eq!(m("runtime/predict.rs").as_deref(), Some("runtime::predict"));
+    assert_eq!(m("engines/classify/mod.rs").as_deref(), Some("classify"));
+    assert_eq!(m("runtime/predict/tests.rs"), None);
+    assert_eq!(m("lib.rs"), None);
+    assert!(code_of("a\n// crate::x\n#[cfg(test)]\nmod tests { crate::y }").trim() == "a");
 }

@@ -4,6 +4,7 @@
 
 use crate::input::gamepad::PadStatus;
 use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
+use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, Mode, RobotState};
 use std::sync::Arc;
 use std::time::Duration;
@@ -87,6 +88,32 @@ impl StateDiff {
     }
 }
 
+/// What the tap reads: the robot's state, the predictions, the station's pad, the map and
+/// the camera; and the
+/// wall-clock time (ns) at the server clock's zero, which every recorded time is counted
+/// from, however late the recording starts.
+#[derive(Clone)]
+pub struct Sources {
+    pub state: watch::Receiver<RobotState>,
+    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pub pad: watch::Receiver<PadStatus>,
+    pub started_ns: u64,
+    /// The map the scene shows.
+    pub terrain: Arc<crate::terrain::Terrain>,
+    pub camera: crate::bridge::CameraFeed,
+    /// The robot's depth sensing (recorded as `/depth` images).
+    pub depth: crate::bridge::DepthFeed,
+    /// The live map and its changed tiles, if the map is live (`/map`, `/grid`).
+    pub map: Option<(
+        crate::runtime::mapping::SharedMap,
+        tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
+    )>,
+    /// The traversability network's verdicts (`/traversability`).
+    pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
+    /// The mission and its trials (`/mission`), with `serve --mission`.
+    pub mission: Option<crate::runtime::mission::MissionHandle>,
+}
+
 /// Where [`record_loop`] puts what it taps: a recorder, or the live Foxglove connections.
 pub trait Tap: Send + 'static {
     /// `value` on `topic` (a recorded topic), published at `publish_ns`; never blocks.
@@ -111,7 +138,7 @@ impl Tap for crate::record::Recorder {
 /// mission's changes are subscribed to when this is called, not when the task first runs,
 /// so that a trial started meanwhile is recorded from its start.
 pub fn record_loop(
-    sources: super::recording::Sources,
+    sources: Sources,
     recorder: impl Tap,
     shutdown: watch::Receiver<bool>,
 ) -> impl std::future::Future<Output = ()> {
@@ -120,7 +147,7 @@ pub fn record_loop(
 }
 
 async fn run_record_loop(
-    sources: super::recording::Sources,
+    sources: Sources,
     mut mission_changes: Option<
         tokio::sync::broadcast::Receiver<Arc<crate::runtime::mission::MissionMsg>>,
     >,
@@ -128,7 +155,7 @@ async fn run_record_loop(
     mut shutdown: watch::Receiver<bool>,
 ) {
     use crate::protocol::foxglove::{msgs, scene, sensing};
-    let super::recording::Sources {
+    let Sources {
         state: mut state_rx,
         mut predictions,
         pad: pad_rx,

@@ -2,41 +2,13 @@
 //! dashboard's record button (the `record` message) starts and stops it. Each recording
 //! is a [`Recorder`] thread and the tap task that feeds it ([`super::fanout::record_loop`]).
 
-use crate::input::gamepad::PadStatus;
+pub use super::fanout::Sources;
 use crate::protocol::RecordingStatus;
 use crate::record::{RecordError, RecordParams, Recorder};
-use crate::runtime::predict::LivePrediction;
-use crate::runtime::RobotState;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 use tokio::sync::watch;
-
-/// What the tap reads: the robot's state, the predictions, the station's pad, the map and
-/// the camera; and the
-/// wall-clock time (ns) at the server clock's zero, which every recorded time is counted
-/// from, however late the recording starts.
-#[derive(Clone)]
-pub struct Sources {
-    pub state: watch::Receiver<RobotState>,
-    pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
-    pub pad: watch::Receiver<PadStatus>,
-    pub started_ns: u64,
-    /// The map the scene shows.
-    pub terrain: Arc<crate::terrain::Terrain>,
-    pub camera: crate::bridge::CameraFeed,
-    /// The robot's depth sensing (recorded as `/depth` images).
-    pub depth: crate::bridge::DepthFeed,
-    /// The live map and its changed tiles, if the map is live (`/map`, `/grid`).
-    pub map: Option<(
-        crate::runtime::mapping::SharedMap,
-        tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
-    )>,
-    /// The traversability network's verdicts (`/traversability`).
-    pub traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
-    /// The mission and its trials (`/mission`), with `serve --mission`.
-    pub mission: Option<crate::runtime::mission::MissionHandle>,
-}
 
 struct Active {
     recorder: Recorder,
