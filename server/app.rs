@@ -360,12 +360,13 @@ pub async fn run_with_pad(
         app.into_make_service_with_connect_info::<SocketAddr>(),
     )
     .with_graceful_shutdown(async move {
-        let _ = stop_for_server.changed().await;
+        // An error means the sender is gone, which is a shutdown too.
+        stop_for_server.changed().await.ok();
     });
     let trigger = tokio::spawn(async move {
         shutdown.await;
         tracing::info!("shutting down");
-        let _ = stop_tx.send(true);
+        stop_tx.send_replace(true);
     });
     let served = server.await.context("server failed");
     trigger.abort();
@@ -475,7 +476,12 @@ pub fn shutdown_signal() -> std::io::Result<impl Future<Output = ()> + Send + 's
 #[cfg(not(unix))]
 pub fn shutdown_signal() -> std::io::Result<impl Future<Output = ()> + Send + 'static> {
     Ok(async {
-        let _ = tokio::signal::ctrl_c().await;
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            // Without a handler Ctrl-C ends the process as it always does; do not shut
+            // down now for want of one.
+            tracing::warn!(error = %e, "cannot listen for Ctrl-C; stop the server by ending its process");
+            std::future::pending::<()>().await;
+        }
     })
 }
 
@@ -484,5 +490,6 @@ pub fn shutdown_signal() -> std::io::Result<impl Future<Output = ()> + Send + 's
 fn say(line: &str) {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "{line}").and_then(|()| out.flush());
+    // A closed stdout (a pipe whose reader went) loses the line, not the server.
+    writeln!(out, "{line}").and_then(|()| out.flush()).ok();
 }

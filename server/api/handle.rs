@@ -46,7 +46,8 @@ fn later(out: &mpsc::Sender<Message>, delay: Duration, m: ServerMsg) -> Option<S
     let out = out.clone();
     tokio::spawn(async move {
         tokio::time::sleep(delay).await;
-        let _ = out.try_send(frame(&m));
+        // The session may have closed meanwhile: nobody to tell.
+        out.try_send(frame(&m)).ok();
     });
     None
 }
@@ -102,7 +103,7 @@ pub async fn pad_marks(s: ApiState, mut marks: mpsc::Receiver<()>) {
     while marks.recv().await.is_some() {
         if let ServerMsg::Mark(m) = mark(&s, ClientId::GAMEPAD, None) {
             // Nobody watching is no failure: the mark is written either way.
-            let _ = s.pad_marks.send(Arc::new(m));
+            s.pad_marks.send(Arc::new(m)).ok();
         }
     }
 }
@@ -297,7 +298,9 @@ pub(super) async fn handle_text(
                 let (recording, out) = (s.recording.clone(), out.clone());
                 tokio::spawn(async move {
                     recording.stop().await;
-                    let _ = out.try_send(frame(&ServerMsg::Recording(recording.status())));
+                    // The session may have closed meanwhile; the others hear it each second.
+                    out.try_send(frame(&ServerMsg::Recording(recording.status())))
+                        .ok();
                 });
                 return None;
             }

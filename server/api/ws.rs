@@ -211,7 +211,8 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     None => break,
                 },
                 _ = shutdown.changed() => {
-                    let _ = sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: Utf8Bytes::from_static("server shutting down") }))).await;
+                    // A client already gone cannot be told; the socket is dropped either way.
+                    sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: Utf8Bytes::from_static("server shutting down") }))).await.ok();
                     break;
                 }
             }
@@ -229,10 +230,14 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
             _ = tokio::time::sleep_until(deadline) => {
                 if lapsed {
                     tracing::warn!(client = %me, silent_s = CLOSE_SILENT_AFTER.as_secs(), "dashboard silent: closing its session");
-                    let _ = out_tx.try_send(Message::Close(Some(CloseFrame {
-                        code: CLOSE_POLICY,
-                        reason: Utf8Bytes::from_static("no sign of life"),
-                    })));
+                    // Best effort: a full queue or a writer gone loses the reason, and the
+                    // session ends below either way.
+                    out_tx
+                        .try_send(Message::Close(Some(CloseFrame {
+                            code: CLOSE_POLICY,
+                            reason: Utf8Bytes::from_static("no sign of life"),
+                        })))
+                        .ok();
                     break;
                 }
                 lapsed = true;
@@ -274,10 +279,13 @@ async fn session(socket: WebSocket, peer: SocketAddr, s: ApiState) {
                     None
                 };
                 if let Some((code, reason)) = close {
-                    let _ = out_tx.try_send(Message::Close(Some(CloseFrame {
-                        code,
-                        reason: Utf8Bytes::from_static(reason),
-                    })));
+                    // Best effort, as above: the session ends either way.
+                    out_tx
+                        .try_send(Message::Close(Some(CloseFrame {
+                            code,
+                            reason: Utf8Bytes::from_static(reason),
+                        })))
+                        .ok();
                 }
                 break;
             }

@@ -392,7 +392,10 @@ async fn run(
                                             if data_error.take().is_some() {
                                                 show(&type_error, &data_error);
                                             }
-                                            let _ = telemetry.try_send(s);
+                                            // A full queue drops this sample for the next
+                                            // (the loop reads the newest); a closed one is
+                                            // the runtime ending.
+                                            telemetry.try_send(s).ok();
                                         }
                                         Err(e) => {
                                             if let Some(n) = refused.note(heard) {
@@ -426,7 +429,7 @@ async fn run(
                                             frames += 1;
                                             let frame = super::CameraFrame { jpeg, at: Instant::now(), seq: frames, camera: super::FRONT_CAMERA.into() };
                                             // The front camera's name is always one a set takes.
-                                            let _ = super::publish_frame(&camera, frame);
+                                            super::publish_frame(&camera, frame).ok();
                                         }
                                         Err(e) => if let Some(n) = noisy.note(heard) {
                                             tracing::warn!(error = ?e, times = n, "rosbridge: unusable camera image");

@@ -145,7 +145,8 @@ impl Auto {
             return;
         };
         if let Some(p) = &self.planning {
-            let _ = p.planner.send(PlanRequest::Cancel);
+            // The planner thread ends only at shutdown: then there is nothing to cancel.
+            p.planner.send(PlanRequest::Cancel).ok();
         }
         let mut s = (*self.plan).clone();
         s.status = status;
@@ -256,10 +257,14 @@ impl Auto {
             FollowEvent::Driving => {}
             FollowEvent::Waypoint(_) => {
                 // As the seed's robot did: replan at every waypoint (D* Lite repairs).
-                let _ = planning.planner.send(PlanRequest::Replan {
-                    id,
-                    from: [pose.x, pose.y],
-                });
+                // Fails only once the planner thread has ended (shutdown): no plan to repair.
+                planning
+                    .planner
+                    .send(PlanRequest::Replan {
+                        id,
+                        from: [pose.x, pose.y],
+                    })
+                    .ok();
                 let mut s = (*self.plan).clone();
                 s.next = next;
                 self.set_plan(s);

@@ -273,8 +273,9 @@ impl Core {
         };
         self.auto.start(goal, [sample.pose.x, sample.pose.y])?;
         tracing::info!(client = %client, ?goal, "goal");
-        // A goal while in another mode switches to auto; the arbiter cancels nothing.
-        let _ = self.arbiter.set_mode(client, Mode::Auto);
+        // A goal while in another mode switches to auto; the arbiter cancels nothing (and
+        // refuses only a client not in control, checked above).
+        self.arbiter.set_mode(client, Mode::Auto)?;
         Ok(())
     }
 

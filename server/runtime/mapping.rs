@@ -163,7 +163,8 @@ async fn run(p: MapperParts) -> MapperStats {
                     ((!which.is_empty()).then(|| MapTiles::of(&m, &which, false, t, view)), near)
                 };
                 if let Some(msg) = changed {
-                    let _ = tiles.send(Arc::new(msg));
+                    // No dashboard or recording subscribed: nobody to tell.
+                    tiles.send(Arc::new(msg)).ok();
                 }
                 let idle = feeding.as_ref().is_none_or(|f| f.is_finished());
                 if let (Some(plan), Some(b), true) = (&planner, unplanned, idle && last_plan_feed.elapsed() >= PLAN_PERIOD) {

@@ -223,7 +223,7 @@ impl RefereeSide {
         if key != self.said {
             self.said = key;
             // Nobody subscribed (no recording): nothing to tell.
-            let _ = self.changes.send(m.clone());
+            self.changes.send(m.clone()).ok();
         }
         self.status.send_replace(m);
     }

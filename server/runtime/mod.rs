@@ -129,22 +129,26 @@ impl ControlHandle {
 
     /// `client`'s session showed no sign of life for its deadline (or is alive again).
     pub async fn lapsed(&self, client: ClientId, lapsed: bool) {
-        let _ = if lapsed {
-            self.ask(Request::Lapsed { client }).await
+        let req = if lapsed {
+            Request::Lapsed { client }
         } else {
-            self.ask(Request::Alive { client }).await
+            Request::Alive { client }
         };
+        // Refused only once the control loop has stopped, when nobody drives any more.
+        self.ask(req).await.ok();
     }
 
     /// `client`'s operator gives a name (the API checks it); one another client goes by
     /// gets a suffix ("alice (2)"), which the client's `control` messages tell it.
     pub async fn set_name(&self, client: ClientId, name: Arc<str>) {
-        let _ = self.ask(Request::Name { client, name }).await;
+        // Refused only once the control loop has stopped: no name to show then.
+        self.ask(Request::Name { client, name }).await.ok();
     }
 
     /// A client disconnected: if it was in control, the robot stops.
     pub async fn gone(&self, client: ClientId) {
-        let _ = self.ask(Request::Gone { client }).await;
+        // Refused only once the control loop has stopped, which has stopped the robot.
+        self.ask(Request::Gone { client }).await.ok();
     }
 
     pub fn state(&self) -> watch::Receiver<RobotState> {
@@ -211,7 +215,8 @@ pub fn spawn(
                     observe(&mut core);
                     let r = core.handle(req, now);
                     forward(&core, now);
-                    let _ = reply.send(r);
+                    // The asker may have gone (a closed session): its answer goes nowhere.
+                    reply.send(r).ok();
                     state_tx.send_replace(core.state(now));
                 }
                 sample = telemetry.recv(), if link_open => {
@@ -256,7 +261,13 @@ pub fn spawn(
         // (bounded), or the runtime ends under it with the last command on the wire.
         drop(commands);
         if let Some(w) = worker {
-            let _ = tokio::task::spawn_blocking(move || w.join()).await;
+            match tokio::task::spawn_blocking(move || w.join()).await {
+                Ok(Ok(())) => {}
+                Ok(Err(_)) => tracing::error!("the robot link's worker thread panicked"),
+                Err(e) => {
+                    tracing::error!(error = %e, "could not join the robot link's worker thread")
+                }
+            }
         }
         match link_task {
             None => tracing::info!("control loop stopped; robot commanded to stop"),

@@ -72,7 +72,8 @@ impl PlanHandle {
     /// Stops the planner thread once it has finished what it is doing; blocks until the
     /// request is queued.
     pub fn shutdown_blocking(&self) {
-        let _ = self.tx.send(PlanRequest::Shutdown);
+        // Fails only if the thread has already ended, which is what is asked.
+        self.tx.send(PlanRequest::Shutdown).ok();
     }
 
     /// Applies a terrain patch and waits for the planner's answer.
@@ -106,7 +107,8 @@ pub fn spawn(
                     PlanRequest::Patch { patch, from, reply } => {
                         let result = planner.apply_patch(&patch).map_err(|e| e.to_string());
                         let changed = matches!(result, Ok(n) if n > 0);
-                        let _ = reply.send(result);
+                        // The asker may have gone: the patch stands either way.
+                        reply.send(result).ok();
                         // New ground under a plan being driven: repair it now, not at the
                         // next waypoint.
                         match current {
