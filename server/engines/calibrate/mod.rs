@@ -14,6 +14,7 @@
 //!
 //! Synchronous and pure: the caller reads the files and shows progress.
 
+mod fit;
 pub mod rollout;
 mod search;
 
@@ -21,14 +22,13 @@ use crate::classify::data::Drive;
 use crate::predict::{PredictParams, Predictor};
 use crate::robot::RobotDescription;
 use crate::terrain::Terrain;
+pub use fit::calibrate;
 use rayon::prelude::*;
-use rollout::{ErrorStats, Layout, Part, Rollout, RolloutError};
-use search::{search, uncertainty};
+use rollout::{ErrorStats, Layout, Rollout, RolloutError};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::time::Instant;
 
 /// A kind of parameter calibration can fit (`--fit`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -418,246 +418,6 @@ fn coverage(drives: &[DriveData]) -> BTreeMap<String, f64> {
         }
     }
     out
-}
-
-/// Fits `base` to `drives`.
-pub fn calibrate(
-    drives: &[DriveData],
-    base: &RobotDescription,
-    params: &CalibrateParams,
-    progress: Progress,
-) -> Result<Calibration, CalibrateError> {
-    let began = Instant::now();
-    // One terrain per distinct ground (drives often share one).
-    let mut terrains: Vec<Arc<Terrain>> = Vec::new();
-    let mut rollouts = Vec::new();
-    let mut summaries = Vec::new();
-    let mut cluster = 0;
-    for (k, d) in drives.iter().enumerate() {
-        let ti = match terrains.iter().position(|t| Arc::ptr_eq(t, &d.terrain)) {
-            Some(i) => i,
-            None => {
-                terrains.push(d.terrain.clone());
-                terrains.len() - 1
-            }
-        };
-        let rs = rollout::rollouts(
-            &d.drive,
-            k,
-            &d.terrain,
-            ti,
-            &params.layout,
-            d.check,
-            cluster,
-        );
-        cluster = rs.iter().map(|r| r.cluster + 1).max().unwrap_or(cluster);
-        let count = |p: Part| rs.iter().filter(|r| r.part == p).count();
-        let s = &d.drive.samples;
-        summaries.push(DriveSummary {
-            source: d.drive.source.clone(),
-            terrain: d.terrain.name.clone(),
-            duration_s: s.last().map_or(0.0, |l| l.t - s[0].t),
-            fit_rollouts: count(Part::Fit),
-            held_out_rollouts: count(Part::HeldOut),
-            check_rollouts: count(Part::Check),
-        });
-        rollouts.extend(rs);
-    }
-    let problem = Problem {
-        predict: params.predict,
-        terrains,
-        rollouts,
-        horizons: params.layout.horizons,
-        heading_weight_m: params.heading_weight_m,
-    };
-    let fit_index: Vec<usize> = (0..problem.rollouts.len())
-        .filter(|&i| problem.rollouts[i].part == Part::Fit)
-        .collect();
-    if fit_index.len() < 10 {
-        return Err(CalibrateError::NoData(format!(
-            "only {} start points to fit on: calibration needs at least 10 (about {:.0} s of \
-             moving drive in the first three quarters of the drives, with no gaps over {} s)",
-            fit_index.len(),
-            10.0 * params.layout.every_s + params.layout.horizons[2],
-            rollout::MAX_GAP_S
-        )));
-    }
-    let coverage_s = coverage(drives);
-    let knobs = knobs_for(params, &coverage_s);
-    if knobs.is_empty() {
-        return Err(CalibrateError::NothingToFit(format!(
-            "no parameter of {:?} applies to these drives (a material needs {} s of moving \
-             drive on it)",
-            params.fit, params.min_material_s
-        )));
-    }
-    let base_values: Vec<f64> = knobs.iter().map(|k| k.get(base)).collect();
-    let evaluations = AtomicUsize::new(0);
-    let budget = params
-        .max_evaluations
-        .unwrap_or((60 * knobs.len()).max(150))
-        .max(knobs.len() + 2);
-    // The search, two more per parameter for the uncertainty, three for the reports (and
-    // a shorter search for each parameter the drives turn out not to pin down).
-    let most = budget + 2 * knobs.len() + 3;
-    let refit_budget = (budget / 2).max(knobs.len() + 2);
-    let mut cost = Cost {
-        problem: &problem,
-        fit_index: fit_index.clone(),
-        knobs: &knobs,
-        base,
-        base_values: base_values.clone(),
-        prior: 0.0,
-        evaluations: &evaluations,
-        stop_at: AtomicUsize::new(budget),
-        most: AtomicUsize::new(most),
-        progress,
-        best: std::sync::Mutex::new(None),
-    };
-    let zero = vec![0.0; knobs.len()];
-    let before_errors = problem.all_errors(base)?;
-    cost.count();
-    let fit_before: Vec<_> = fit_index
-        .iter()
-        .map(|&i| before_errors[i].clone())
-        .collect();
-    // Start points the robot cannot be put at (off the terrain, inside an obstacle): a
-    // drive on other ground than the one named.
-    let placed = fit_before.iter().filter(|e| e.is_some()).count();
-    if placed < 10 {
-        let names: Vec<&str> = problem.terrains.iter().map(|t| t.name.as_str()).collect();
-        return Err(CalibrateError::NoData(format!(
-            "only {placed} of {} start points put the robot on the ground of {}: is that              the terrain the drives were on (a CSV names it after an @, or with --terrain)?",
-            fit_before.len(),
-            names.join(", ")
-        )));
-    }
-    let base_cost = mean_cost(&problem, &fit_before);
-    cost.prior = params.prior_weight * base_cost;
-
-    // The search, then its uncertainty. What the drives do not pin down is held at its base
-    // value, one parameter at a time (the least certain first), and the rest searched
-    // again without it: two parameters that explain the same motion (the tracks'
-    // separation and the grips' sideways scale both set the turning) each look uncertain
-    // together, and resetting both, or one while the other stays where it compensated,
-    // would undo what the fit found.
-    let mut u = zero.clone();
-    let mut free: Vec<usize> = (0..knobs.len()).collect();
-    let mut stds = vec![f64::INFINITY; knobs.len()];
-    let mut relative = vec![f64::INFINITY; knobs.len()];
-    let mut round_budget = budget;
-    // Where each search left each parameter: the last one it was free in.
-    let mut wandered = zero.clone();
-    let (searched, at_optimum) = loop {
-        if base_cost > 0.0 {
-            u = search(&cost, &u, &free, round_budget, base_cost)?;
-        }
-        let searched = cost.robot(&u);
-        let at_optimum = problem.all_errors(&searched)?;
-        cost.count();
-        let sd = uncertainty(&cost, &u, &at_optimum, &free)?;
-        for (&i, &sd) in free.iter().zip(&sd) {
-            wandered[i] = u[i];
-            stds[i] = sd;
-            relative[i] = if knobs[i].multiplicative() {
-                sd
-            } else {
-                sd / knobs[i].value(0.0, u[i]).abs().max(0.05)
-            };
-        }
-        let worst = free
-            .iter()
-            .copied()
-            .filter(|&i| !identified_by(relative[i]))
-            .max_by(|&a, &b| relative[a].total_cmp(&relative[b]));
-        match worst {
-            Some(i) if free.len() > 1 => {
-                free.retain(|&k| k != i);
-                u[i] = 0.0;
-                round_budget = refit_budget;
-                cost.most
-                    .fetch_add(round_budget + 2 * free.len() + 1, Ordering::Relaxed);
-            }
-            _ => break (searched, at_optimum),
-        }
-    };
-    // The last free one may still be unidentified: it too goes back to its base.
-    let identified: Vec<bool> = (0..knobs.len())
-        .map(|i| free.contains(&i) && identified_by(relative[i]))
-        .collect();
-    let kept: Vec<f64> = u
-        .iter()
-        .zip(&identified)
-        .map(|(&x, &ok)| if ok { x } else { 0.0 })
-        .collect();
-    let (fitted, after_errors) = if kept == u {
-        (searched, at_optimum)
-    } else {
-        let r = cost.robot(&kept);
-        let e = problem.all_errors(&r)?;
-        cost.count();
-        (r, e)
-    };
-
-    let stats = |errors: &[Option<RolloutError>], part: Part| {
-        ErrorStats::of(
-            problem
-                .rollouts
-                .iter()
-                .zip(errors)
-                .filter(|(r, _)| r.part == part)
-                .filter_map(|(_, e)| e.as_ref()),
-        )
-    };
-    let both = |part| BeforeAfter {
-        before: stats(&before_errors, part),
-        after: stats(&after_errors, part),
-    };
-    let has_check = problem.rollouts.iter().any(|r| r.part == Part::Check);
-    let mut out_params = BTreeMap::new();
-    for (i, k) in knobs.iter().enumerate() {
-        let value = k.get(&fitted);
-        let at = k.value(base_values[i], wandered[i]);
-        out_params.insert(
-            k.field(),
-            FittedParam {
-                base: base_values[i],
-                value,
-                std: if k.multiplicative() {
-                    at * stds[i]
-                } else {
-                    stds[i]
-                },
-                identified: identified[i],
-                searched: at,
-            },
-        );
-    }
-    let done = evaluations.load(Ordering::Relaxed);
-    let most = cost.most.load(Ordering::Relaxed);
-    progress(most, most);
-    let (held_out, check) = (both(Part::HeldOut), has_check.then(|| both(Part::Check)));
-    let warnings = [
-        worse_after("the held-out quarters", &held_out),
-        check
-            .as_ref()
-            .and_then(|c| worse_after("the --held-out drives", c)),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    Ok(Calibration {
-        params: out_params,
-        held_out,
-        check,
-        fit: both(Part::Fit),
-        warnings,
-        coverage_s,
-        drives: summaries,
-        evaluations: done,
-        compute_s: began.elapsed().as_secs_f64(),
-        robot: fitted,
-    })
 }
 
 /// A warning when the fitted description predicts `part` (data the fit never saw) worse
