@@ -40,7 +40,6 @@ pub async fn run_with_pad(
     // server time, so topics stamped by the wall clock (/cmd, /error) line up.
     let started_ns = crate::record::now_ns();
     let addr = listener.local_addr().context("listener has no address")?;
-    let mut robot_port = None;
     // A mission's referee rides on the embedded robot's thread.
     let (mission, referee) = match &config.mission {
         Some((m, out)) => {
@@ -54,27 +53,7 @@ pub async fn run_with_pad(
         }
         None => (None, None),
     };
-    let bridge: Box<dyn RobotBridge> = match &config.bridge {
-        BridgeChoice::Sim => {
-            let bridge = SimBridge::new(embedded_robot(&config)?);
-            match referee {
-                Some(r) => Box::new(bridge.with_hook(Box::new(r))),
-                None => Box::new(bridge),
-            }
-        }
-        BridgeChoice::RobotWs => {
-            let (bridge, port) = RobotWsBridge::new(
-                config.robot.track_separation_m(),
-                crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds()),
-            );
-            robot_port = Some(port);
-            Box::new(bridge)
-        }
-        BridgeChoice::Ros(p) => Box::new(RosBridge::new(
-            p.clone(),
-            crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds()),
-        )),
-    };
+    let (bridge, robot_port) = robot_bridge(&config, referee)?;
     let predict_params = PredictParams {
         clearance_m: LIVE_CLEARANCE_M,
         ..PredictParams::default()
@@ -90,21 +69,7 @@ pub async fn run_with_pad(
     let (predictor_tx, predictors) = watch::channel(predictor);
     let (stop_tx, stop_rx) = watch::channel(false);
     let (pred_tx, raw_predictions) = watch::channel(None);
-    // In a `baseline` trial nobody sees predictions (nor feels them, nor gets assist).
-    let (predictions, mission_tasks) = match &mission {
-        Some(m) => {
-            let (shown_tx, shown) = watch::channel(None);
-            let gate = tokio::spawn(runtime::mission::gate(
-                raw_predictions.clone(),
-                m.clone(),
-                shown_tx,
-                stop_rx.clone(),
-            ));
-            let keep = tokio::spawn(runtime::mission::keep_trials(m.clone(), stop_rx.clone()));
-            (shown, vec![gate, keep])
-        }
-        None => (raw_predictions, Vec::new()),
-    };
+    let (predictions, mission_tasks) = gated(mission.as_ref(), raw_predictions, &stop_rx);
     let plan_params = config.planner.params();
     let explore = config.explore.map(|r| (config.terrain.clone(), r));
     let (plan_tx, plan_rx) = tokio::sync::mpsc::channel(16);
@@ -193,17 +158,7 @@ pub async fn run_with_pad(
             shutdown: stop_rx.clone(),
         })
     });
-    let source: Option<Box<dyn gamepad::PadSource>> = match (pad, &config.gamepad) {
-        (Some(p), _) => Some(p),
-        (None, Some(_)) => match gamepad::GilrsSource::new() {
-            Ok(g) => Some(Box::new(g)),
-            Err(e) => {
-                tracing::warn!(error = %e, "no gamepad support on this machine; drive from the dashboard");
-                None
-            }
-        },
-        (None, None) => None,
-    };
+    let source = pad_source(pad, &config);
     let (pad_tx, pad_status) = watch::channel(gamepad::PadStatus::default());
     let (mark_tx, mark_rx) = tokio::sync::mpsc::channel(8);
     let gamepad_thread = source.and_then(|src| {
@@ -328,10 +283,6 @@ pub async fn run_with_pad(
         tokio::spawn(api::handle::pad_marks(state.clone(), mark_rx)),
     );
     let app = api::router(state);
-    say(&format!(
-        "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
-        config.robot.name, config.terrain.name
-    ));
     let foxglove_task = foxglove.map(|l| {
         if let Ok(a) = l.local_addr() {
             say(&format!(
@@ -340,6 +291,24 @@ pub async fn run_with_pad(
         }
         tokio::spawn(api::foxglove_ws::serve(l, sources, stop_rx.clone()))
     });
+    announce(&config, addr);
+
+    let served = serve(listener, app, shutdown, stop_tx, stop_rx.clone()).await;
+    // Whatever ended the server, make sure the control loop stops the robot and exits.
+    drop(stop_rx);
+    if let Some(t) = foxglove_task {
+        tasks.task("foxglove websocket", t);
+    }
+    wind_down(tasks, &dashboards, plan_stop, &recording).await;
+    served
+}
+
+/// What a newcomer reads on start-up: where the dashboard is, and the control token.
+fn announce(config: &ServeConfig, addr: SocketAddr) {
+    say(&format!(
+        "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
+        config.robot.name, config.terrain.name
+    ));
     say(&if config.token_generated {
         format!(
             "tracksight: control token for non-loopback clients: {}",
@@ -348,8 +317,111 @@ pub async fn run_with_pad(
     } else {
         "tracksight: control token for non-loopback clients: the one given with --token".into()
     });
+}
 
-    let mut stop_for_server = stop_rx.clone();
+/// After serving: the dashboards got our close when the shutdown fired, so wait (bounded)
+/// for their answers (no socket is dropped with the process); websocket sessions may still
+/// hold handles to the planner, so tell it to stop; then wait for everything the server
+/// started, and close the recording.
+async fn wind_down(
+    tasks: crate::tasks::Tasks,
+    dashboards: &api::sockets::OpenSockets,
+    planner: runtime::plan::PlanHandle,
+    recording: &api::recording::Recording,
+) {
+    let open = dashboards
+        .all_closed(crate::bridge::farewell::CLOSE_BOUND)
+        .await;
+    if open > 0 {
+        tracing::info!(
+            open,
+            "dashboards that did not answer our close in time were dropped"
+        );
+    }
+    stop_planner(planner).await;
+    tasks.join(crate::tasks::JOIN_BOUND).await;
+    recording.stop().await;
+}
+
+/// The robot link `config` names, and robot-ws's port for `/robot`; a mission's `referee`
+/// rides on the embedded robot's thread.
+fn robot_bridge(
+    config: &ServeConfig,
+    referee: Option<runtime::mission::RefereeSide>,
+) -> anyhow::Result<(
+    Box<dyn RobotBridge>,
+    Option<crate::bridge::robot_ws::RobotPort>,
+)> {
+    let plausible =
+        || crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds());
+    Ok(match &config.bridge {
+        BridgeChoice::Sim => {
+            let bridge = SimBridge::new(embedded_robot(config)?);
+            match referee {
+                Some(r) => (Box::new(bridge.with_hook(Box::new(r))), None),
+                None => (Box::new(bridge), None),
+            }
+        }
+        BridgeChoice::RobotWs => {
+            let (bridge, port) = RobotWsBridge::new(config.robot.track_separation_m(), plausible());
+            (Box::new(bridge), Some(port))
+        }
+        BridgeChoice::Ros(p) => (Box::new(RosBridge::new(p.clone(), plausible())), None),
+    })
+}
+
+/// The predictions everyone sees, and the mission's tasks: in a `baseline` trial nobody
+/// sees predictions (nor feels them, nor gets assist).
+fn gated(
+    mission: Option<&runtime::mission::MissionHandle>,
+    raw: watch::Receiver<Option<Arc<runtime::predict::LivePrediction>>>,
+    stop_rx: &watch::Receiver<bool>,
+) -> (
+    watch::Receiver<Option<Arc<runtime::predict::LivePrediction>>>,
+    Vec<tokio::task::JoinHandle<()>>,
+) {
+    let Some(m) = mission else {
+        return (raw, Vec::new());
+    };
+    let (shown_tx, shown) = watch::channel(None);
+    let gate = tokio::spawn(runtime::mission::gate(
+        raw,
+        m.clone(),
+        shown_tx,
+        stop_rx.clone(),
+    ));
+    let keep = tokio::spawn(runtime::mission::keep_trials(m.clone(), stop_rx.clone()));
+    (shown, vec![gate, keep])
+}
+
+/// The station's gamepad: the scripted `pad` (tests), else gilrs when asked for.
+fn pad_source(
+    pad: Option<Box<dyn gamepad::PadSource>>,
+    config: &ServeConfig,
+) -> Option<Box<dyn gamepad::PadSource>> {
+    match (pad, &config.gamepad) {
+        (Some(p), _) => Some(p),
+        (None, Some(_)) => match gamepad::GilrsSource::new() {
+            Ok(g) => Some(Box::new(g)),
+            Err(e) => {
+                tracing::warn!(error = %e, "no gamepad support on this machine; drive from the dashboard");
+                None
+            }
+        },
+        (None, None) => None,
+    }
+}
+
+/// Serves `app` on `listener` until `shutdown` resolves (or the server fails), then fires
+/// the shutdown every task watches (`stop_tx`).
+async fn serve(
+    listener: TcpListener,
+    app: axum::Router,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    stop_tx: watch::Sender<bool>,
+    stop_rx: watch::Receiver<bool>,
+) -> anyhow::Result<()> {
+    let mut stop_for_server = stop_rx;
     // The door caps connections (in all, per address), closes idle ones and turns Nagle off
     // (a command must not wait for the next segment: tens of ms on loopback). `tap_io` only
     // gives axum the peer's address.
@@ -363,34 +435,16 @@ pub async fn run_with_pad(
         // An error means the sender is gone, which is a shutdown too.
         stop_for_server.changed().await.ok();
     });
+    let fire = stop_tx.clone();
     let trigger = tokio::spawn(async move {
         shutdown.await;
         tracing::info!("shutting down");
-        stop_tx.send_replace(true);
+        fire.send_replace(true);
     });
     let served = server.await.context("server failed");
     trigger.abort();
-    // Whatever ended the server, make sure the control loop stops the robot and exits.
-    drop(stop_rx);
-    if let Some(t) = foxglove_task {
-        tasks.task("foxglove websocket", t);
-    }
-    // The dashboards got our close when the shutdown fired: wait (bounded) for their
-    // answers, so no socket is dropped with the process.
-    let open = dashboards
-        .all_closed(crate::bridge::farewell::CLOSE_BOUND)
-        .await;
-    if open > 0 {
-        tracing::info!(
-            open,
-            "dashboards that did not answer our close in time were dropped"
-        );
-    }
-    // Websocket sessions may still hold handles to the planner: tell it to stop, then wait
-    // for everything the server started.
-    stop_planner(plan_stop).await;
-    tasks.join(crate::tasks::JOIN_BOUND).await;
-    recording.stop().await;
+    // Whatever ended the server (a shutdown, or its failure), every task stops now.
+    stop_tx.send_replace(true);
     served
 }
 
