@@ -105,56 +105,170 @@ impl TerrainModel {
         if !tilted {
             progress("no drive carries roll and pitch: the model learns from the motion alone, as on level ground");
         }
-        let mut classes: Vec<String> = Vec::new();
-        for d in drives {
-            let labels = d
-                .labels
-                .as_ref()
-                .ok_or_else(|| ModelError::Unlabelled(d.source.clone()))?;
-            for l in labels {
-                if !classes.contains(l) {
-                    classes.push(l.clone());
+        let classes = classes_of(drives)?;
+        let prior = body_prior(drives, params);
+        let windows = TrainingWindows::of(drives, params, &classes, prior.as_deref())?;
+        let (x, y, windows_per_class) = windows.thinned(params, &classes, &mut progress);
+        let k = params.components.clamp(1, params.window.features());
+        let pca = Pca::fit(&x, k)?;
+        let z: Vec<Vec<f64>> = x.iter().map(|w| pca.transform(w)).collect();
+        let svm = Svm::train(&z, &y, &classes, &params.svm, |done, total| {
+            progress(&format!("SVM {done}/{total} classes trained"))
+        })?;
+        let familiarity = familiarity_of(
+            &z,
+            &y,
+            classes.len(),
+            k,
+            params,
+            &windows.ground,
+            &mut progress,
+        );
+        let mut model = TerrainModel {
+            format: FORMAT.into(),
+            version: VERSION,
+            classes: classes.clone(),
+            window: params.window,
+            prior,
+            pca,
+            svm,
+            familiarity,
+            alike: Vec::new(),
+            training: TrainingInfo {
+                files: drives.iter().map(|d| d.source.clone()).collect(),
+                windows: windows_per_class,
+                train_accuracy: 0.0,
+                test_accuracy: 0.0,
+            },
+        };
+        let right = z
+            .iter()
+            .zip(&y)
+            .filter(|(r, c)| model.svm.predict(r).class == **c)
+            .count();
+        model.training.train_accuracy = right as f64 / z.len() as f64;
+        model.score_held_out(&windows.test, &classes, params, &mut progress);
+        Ok(model)
+    }
+
+    /// Scores the held-out end of every drive (`test`: where each is split) by running the
+    /// model online, and names together the classes it mistakes for each other.
+    fn score_held_out(
+        &mut self,
+        test: &[(usize, &Drive)],
+        classes: &[String],
+        params: &TrainParams,
+        progress: &mut impl FnMut(&str),
+    ) {
+        progress("scoring the held-out quarter of every drive");
+        let mut pairs: Vec<(String, Option<String>)> = Vec::new();
+        let shared = Arc::new(self.clone());
+        for &(split, d) in test {
+            let labels = d.labels.as_deref().unwrap_or_default();
+            for (i, out) in shared.run(&d.samples[split..]).into_iter().enumerate() {
+                if out.window == WindowState::Filling {
+                    continue;
                 }
+                pairs.push((labels[split + i].clone(), out.label));
             }
         }
-        classes.sort();
-        if classes.len() < 2 {
-            return Err(ModelError::OneClass(classes));
+        let score = Score::of(
+            classes,
+            pairs.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
+        );
+        self.training.test_accuracy = score.accuracy;
+        self.alike = score.alike(params.alike_share);
+        for g in &self.alike {
+            progress(&format!(
+                "{} are mistaken for each other in {:.0} % of held-out samples: named together",
+                g.join(" and "),
+                100.0 * score.mistaken_share(g)
+            ));
         }
-        // Training windows from the first part of each drive, test windows from a fresh
-        // estimator over the rest.
-        let split_of = |d: &Drive| {
-            (((d.samples.len() as f64) * (1.0 - params.test_share)).round() as usize)
-                .min(d.samples.len())
-        };
-        // The body regression's prior: the mean weights of a first pass that shrinks
-        // toward zero where a window is not excited.
-        let prior = match params.window.regression {
-            super::Regression::Eq64 => None,
-            super::Regression::Body => {
-                let zero = vec![0.0; params.window.regression.weights()];
-                let mut sum = zero.clone();
-                let mut n = 0usize;
-                for d in drives {
-                    for w in drive_windows(&d.samples[..split_of(d)], params.window, Some(&zero)) {
-                        // The weights: the unevenness, if any, comes after them.
-                        sum.iter_mut().zip(&w.features).for_each(|(s, v)| *s += v);
-                        n += 1;
-                    }
-                }
-                (n > 0).then(|| sum.iter().map(|s| s / n as f64).collect::<Vec<f64>>())
+    }
+}
+
+/// The labels of `drives`, sorted; refused if a drive is unlabelled or there are fewer
+/// than two.
+fn classes_of(drives: &[Drive]) -> Result<Vec<String>, ModelError> {
+    let mut classes: Vec<String> = Vec::new();
+    for d in drives {
+        let labels = d
+            .labels
+            .as_ref()
+            .ok_or_else(|| ModelError::Unlabelled(d.source.clone()))?;
+        for l in labels {
+            if !classes.contains(l) {
+                classes.push(l.clone());
             }
-        };
+        }
+    }
+    classes.sort();
+    if classes.len() < 2 {
+        return Err(ModelError::OneClass(classes));
+    }
+    Ok(classes)
+}
+
+/// Where a drive splits: training windows from the first part of each drive, test windows
+/// from a fresh estimator over the rest.
+fn split_of(d: &Drive, params: &TrainParams) -> usize {
+    (((d.samples.len() as f64) * (1.0 - params.test_share)).round() as usize).min(d.samples.len())
+}
+
+/// The body regression's prior: the mean weights of a first pass that shrinks toward zero
+/// where a window is not excited (none for the other regression, or without windows).
+fn body_prior(drives: &[Drive], params: &TrainParams) -> Option<Vec<f64>> {
+    match params.window.regression {
+        super::Regression::Eq64 => None,
+        super::Regression::Body => {
+            let zero = vec![0.0; params.window.regression.weights()];
+            let mut sum = zero.clone();
+            let mut n = 0usize;
+            for d in drives {
+                for w in drive_windows(
+                    &d.samples[..split_of(d, params)],
+                    params.window,
+                    Some(&zero),
+                ) {
+                    // The weights: the unevenness, if any, comes after them.
+                    sum.iter_mut().zip(&w.features).for_each(|(s, v)| *s += v);
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| sum.iter().map(|s| s / n as f64).collect::<Vec<f64>>())
+        }
+    }
+}
+
+/// Every training window of the drives, and where each drive's held-out end begins.
+struct TrainingWindows<'a> {
+    /// Each window's features, class and ground ([`WindowedLs::ground`]).
+    x: Vec<Vec<f64>>,
+    y: Vec<usize>,
+    ground: Vec<[f64; 2]>,
+    /// Each drive and where it splits.
+    test: Vec<(usize, &'a Drive)>,
+}
+
+impl<'a> TrainingWindows<'a> {
+    /// The windows of the first part of every drive; refused if a class has none.
+    fn of(
+        drives: &'a [Drive],
+        params: &TrainParams,
+        classes: &[String],
+        prior: Option<&[f64]>,
+    ) -> Result<TrainingWindows<'a>, ModelError> {
         let mut train_x = Vec::new();
         let mut train_y = Vec::new();
         let mut train_ground = Vec::new();
         let mut test = Vec::new();
         for d in drives {
             let labels = d.labels.as_deref().unwrap_or_default();
-            let split = split_of(d);
-            for w in drive_windows(&d.samples[..split], params.window, prior.as_deref()) {
+            let split = split_of(d, params);
+            for w in drive_windows(&d.samples[..split], params.window, prior) {
                 train_x.push(w.features);
-                train_y.push(class_of(&classes, &labels[w.at]));
+                train_y.push(class_of(classes, &labels[w.at]));
                 train_ground.push(w.ground);
             }
             test.push((split, d));
@@ -168,6 +282,23 @@ impl TerrainModel {
         if !present.is_empty() {
             return Err(ModelError::NoWindows(present, params.window.window));
         }
+        Ok(TrainingWindows {
+            x: train_x,
+            y: train_y,
+            ground: train_ground,
+            test,
+        })
+    }
+
+    /// Every `stride`-th window (raised to keep at most `max_windows`): their features,
+    /// their classes and how many there are of each class.
+    fn thinned(
+        &self,
+        params: &TrainParams,
+        classes: &[String],
+        progress: &mut impl FnMut(&str),
+    ) -> (Vec<Vec<f64>>, Vec<usize>, BTreeMap<String, usize>) {
+        let (train_x, train_y) = (&self.x, &self.y);
         let stride = params
             .stride
             .max(1)
@@ -190,114 +321,73 @@ impl TerrainModel {
                 .join(", "),
             train_x.len()
         ));
-        let pca = Pca::fit(&x, k)?;
-        let z: Vec<Vec<f64>> = x.iter().map(|w| pca.transform(w)).collect();
-        let svm = Svm::train(&z, &y, &classes, &params.svm, |done, total| {
-            progress(&format!("SVM {done}/{total} classes trained"))
-        })?;
-        // Familiarity: per class mean and spread of the components.
-        let mut mean = Vec::new();
-        let mut sd = Vec::new();
-        for c in 0..classes.len() {
-            let rows: Vec<&Vec<f64>> = z
-                .iter()
-                .zip(&y)
-                .filter(|(_, l)| **l == c)
-                .map(|(r, _)| r)
-                .collect();
-            let n = rows.len() as f64;
-            let m: Vec<f64> = (0..k)
-                .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / n)
-                .collect();
-            let s: Vec<f64> = (0..k)
-                .map(|j| {
-                    let v = rows.iter().map(|r| (r[j] - m[j]).powi(2)).sum::<f64>()
-                        / (n - 1.0).max(1.0);
-                    v.sqrt().max(1e-6)
-                })
-                .collect();
-            mean.push(m);
-            sd.push(s);
-        }
-        let mut own: Vec<f64> = z
+        (x, y, windows)
+    }
+}
+
+/// Familiarity: per class mean and spread of the `k` components `z` (of classes `y`), the
+/// threshold, and the ground training drove on (`train_ground`), if it measured attitude.
+fn familiarity_of(
+    z: &[Vec<f64>],
+    y: &[usize],
+    n_classes: usize,
+    k: usize,
+    params: &TrainParams,
+    train_ground: &[[f64; 2]],
+    progress: &mut impl FnMut(&str),
+) -> Familiarity {
+    let mut mean = Vec::new();
+    let mut sd = Vec::new();
+    for c in 0..n_classes {
+        let rows: Vec<&Vec<f64>> = z
             .iter()
-            .zip(&y)
-            .map(|(r, c)| Familiarity::to_class(r, &mean[*c], &sd[*c]))
+            .zip(y)
+            .filter(|(_, l)| **l == c)
+            .map(|(r, _)| r)
             .collect();
-        own.sort_by(f64::total_cmp);
-        let q = own[((own.len() - 1) as f64 * params.familiar_quantile.clamp(0.0, 1.0)) as usize];
-        // The ground training drove on, if it measured attitude: a window on steeper or
-        // more uneven ground than that is unfamiliar whatever its weights say.
-        let ground = params.window.tilt.then(|| {
-            [0, 1].map(|i| {
-                train_ground
-                    .iter()
-                    .map(|g: &[f64; 2]| g[i])
-                    .fold(MIN_GROUND_LIMIT, f64::max)
+        let n = rows.len() as f64;
+        let m: Vec<f64> = (0..k)
+            .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / n)
+            .collect();
+        let s: Vec<f64> = (0..k)
+            .map(|j| {
+                let v =
+                    rows.iter().map(|r| (r[j] - m[j]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+                v.sqrt().max(1e-6)
             })
-        });
-        if let Some([slope, uneven]) = ground {
-            progress(&format!(
-                "familiar ground: slope up to {:.1} degrees, unevenness up to {:.3} rad",
-                slope.to_degrees(),
-                uneven
-            ));
-        }
-        let familiarity = Familiarity {
-            mean,
-            sd,
-            threshold: q * params.familiar_margin,
-            ground,
-        };
-        let mut model = TerrainModel {
-            format: FORMAT.into(),
-            version: VERSION,
-            classes: classes.clone(),
-            window: params.window,
-            prior,
-            pca,
-            svm,
-            familiarity,
-            alike: Vec::new(),
-            training: TrainingInfo {
-                files: drives.iter().map(|d| d.source.clone()).collect(),
-                windows,
-                train_accuracy: 0.0,
-                test_accuracy: 0.0,
-            },
-        };
-        let right = z
-            .iter()
-            .zip(&y)
-            .filter(|(r, c)| model.svm.predict(r).class == **c)
-            .count();
-        model.training.train_accuracy = right as f64 / z.len() as f64;
-        progress("scoring the held-out quarter of every drive");
-        let mut pairs: Vec<(String, Option<String>)> = Vec::new();
-        let shared = Arc::new(model.clone());
-        for (split, d) in test {
-            let labels = d.labels.as_deref().unwrap_or_default();
-            for (i, out) in shared.run(&d.samples[split..]).into_iter().enumerate() {
-                if out.window == WindowState::Filling {
-                    continue;
-                }
-                pairs.push((labels[split + i].clone(), out.label));
-            }
-        }
-        let score = Score::of(
-            &classes,
-            pairs.iter().map(|(t, p)| (t.as_str(), p.as_deref())),
-        );
-        model.training.test_accuracy = score.accuracy;
-        model.alike = score.alike(params.alike_share);
-        for g in &model.alike {
-            progress(&format!(
-                "{} are mistaken for each other in {:.0} % of held-out samples: named together",
-                g.join(" and "),
-                100.0 * score.mistaken_share(g)
-            ));
-        }
-        Ok(model)
+            .collect();
+        mean.push(m);
+        sd.push(s);
+    }
+    let mut own: Vec<f64> = z
+        .iter()
+        .zip(y)
+        .map(|(r, c)| Familiarity::to_class(r, &mean[*c], &sd[*c]))
+        .collect();
+    own.sort_by(f64::total_cmp);
+    let q = own[((own.len() - 1) as f64 * params.familiar_quantile.clamp(0.0, 1.0)) as usize];
+    // The ground training drove on, if it measured attitude: a window on steeper or
+    // more uneven ground than that is unfamiliar whatever its weights say.
+    let ground = params.window.tilt.then(|| {
+        [0, 1].map(|i| {
+            train_ground
+                .iter()
+                .map(|g: &[f64; 2]| g[i])
+                .fold(MIN_GROUND_LIMIT, f64::max)
+        })
+    });
+    if let Some([slope, uneven]) = ground {
+        progress(&format!(
+            "familiar ground: slope up to {:.1} degrees, unevenness up to {:.3} rad",
+            slope.to_degrees(),
+            uneven
+        ));
+    }
+    Familiarity {
+        mean,
+        sd,
+        threshold: q * params.familiar_margin,
+        ground,
     }
 }
 
