@@ -32,10 +32,7 @@
 //! A robot silent for [`super::LIVENESS`] (1 s) is dropped; one that answers pings but
 //! sends no telemetry for 3 s shows as a link error.
 
-use super::{
-    BridgeError, BridgeLink, CameraFrame, CameraSink, LinkHealth, RobotBridge, RobotCommand,
-    RobotExtras,
-};
+use super::{BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotExtras};
 use crate::geom::{Pose, Twist};
 use crate::sim::RobotSample;
 use axum::extract::ws::{Message, WebSocket};
@@ -43,7 +40,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 /// Commands go to the robot at this period (50 Hz), a new one at once.
 pub const COMMAND_PERIOD: Duration = Duration::from_millis(20);
@@ -315,40 +312,18 @@ impl RobotBridge for RobotWsBridge {
     }
 }
 
-async fn accept_loop(mut bridge: RobotWsBridge, ends: super::LinkEnds) -> super::LinkEnd {
-    let super::LinkEnds {
-        mut commands,
-        telemetry,
-        health,
-        camera,
-        extras,
-        depth,
-        ..
-    } = ends;
+async fn accept_loop(mut bridge: RobotWsBridge, mut ends: super::LinkEnds) -> super::LinkEnd {
     let started = Instant::now();
     let mut frames = 0u64;
     loop {
         let (socket, claim) = tokio::select! {
             s = bridge.sockets.recv() => match s { Some(s) => s, None => return super::LinkEnd::NoRobot },
-            _ = super::control_gone(&mut commands) => return super::LinkEnd::NoRobot,
+            _ = super::control_gone(&mut ends.commands) => return super::LinkEnd::NoRobot,
         };
-        health.send_modify(LinkHealth::up);
+        ends.health.send_modify(LinkHealth::up);
         tracing::info!("robot connected over robot-ws");
-        let end = serve(
-            socket,
-            &mut commands,
-            &telemetry,
-            &health,
-            &camera,
-            &extras,
-            &depth,
-            &mut frames,
-            started,
-            bridge.track_width_m,
-            &bridge.plausible,
-        )
-        .await;
-        health.send_modify(LinkHealth::down);
+        let end = serve(socket, &mut ends, &bridge, &mut frames, started).await;
+        ends.health.send_modify(LinkHealth::down);
         drop(claim);
         match end {
             Ended::Shutdown(end) => {
@@ -389,22 +364,26 @@ async fn send(socket: &mut WebSocket, m: Message) -> Result<(), String> {
     }
 }
 
-/// One robot connection, until it closes, goes silent for [`super::LIVENESS`], or the
-/// control loop stops.
-#[allow(clippy::too_many_arguments)]
+/// One robot connection on the link's `ends`, until it closes, goes silent for
+/// [`super::LIVENESS`], or the control loop stops; `frames` counts camera frames across
+/// connections, `started` is the link's clock.
 async fn serve(
     mut socket: WebSocket,
-    commands: &mut watch::Receiver<RobotCommand>,
-    telemetry: &mpsc::Sender<RobotSample>,
-    health: &watch::Sender<LinkHealth>,
-    camera: &CameraSink,
-    extras: &watch::Sender<Arc<RobotExtras>>,
-    depth: &super::DepthSink,
+    ends: &mut super::LinkEnds,
+    bridge: &RobotWsBridge,
     frames: &mut u64,
     started: Instant,
-    track_width_m: f64,
-    plausible: &super::Plausibility,
 ) -> Ended {
+    let super::LinkEnds {
+        commands,
+        telemetry,
+        health,
+        camera,
+        extras,
+        depth,
+        ..
+    } = ends;
+    let (track_width_m, plausible) = (bridge.track_width_m, &bridge.plausible);
     let sent = |started: Instant| started.elapsed().as_secs_f64();
     let cmd_msg = |twist: crate::geom::Twist, seq: u64, last: bool| ToRobot::Cmd {
         v: twist.v,
