@@ -147,6 +147,7 @@ fn friction(file: &str, field: &str, v: f64) -> Result<f64, TerrainError> {
     }
 }
 
+/// Checks a parsed file, field by field, into a terrain.
 fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, TerrainError> {
     if raw.name.trim().is_empty() {
         return Err(TerrainError::field(
@@ -170,8 +171,39 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
     finite(file, "origin[1]", origin[1])?;
     let default_friction = friction(file, "friction", raw.friction)?;
 
+    let (nx, ny, heights) = heights_of(file, raw.heights, raw.heightmap, raw.height_range, read)?;
+    let materials = materials_of(file, &raw.materials)?;
+    let regions = regions_of(file, raw.regions, &materials)?;
+    let obstacles = obstacles_of(file, raw.obstacles)?;
+    let terrain = Terrain {
+        name: raw.name,
+        resolution: raw.resolution,
+        origin,
+        nx,
+        ny,
+        heights,
+        default_friction,
+        regions,
+        obstacles,
+        materials,
+        start: raw.start,
+    };
+    check_start(file, &terrain)?;
+    Ok(terrain)
+}
+
+/// The height grid, from inline `heights` rows or a `heightmap` PNG with its
+/// `height_range` (exactly one of them): `(nx, ny, heights)`, at most
+/// [`MAX_SAMPLES_PER_SIDE`] per side.
+fn heights_of(
+    file: &str,
+    heights: Option<Vec<Vec<f64>>>,
+    heightmap: Option<String>,
+    height_range: Option<[f64; 2]>,
+    read: Resolver,
+) -> Result<(usize, usize, Vec<f64>), TerrainError> {
     let (nx, ny, heights) =
-        match (raw.heights, raw.heightmap) {
+        match (heights, heightmap) {
             (Some(_), Some(_)) => {
                 return Err(TerrainError::field(
                     file,
@@ -185,7 +217,7 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
                 "missing (expected inline `heights` rows or a `heightmap` PNG with `height_range`)",
             )),
             (Some(rows), None) => {
-                if raw.height_range.is_some() {
+                if height_range.is_some() {
                     return Err(TerrainError::field(
                         file,
                         "height_range",
@@ -195,7 +227,7 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
                 inline_heights(file, rows)?
             }
             (None, Some(png)) => {
-                let range = raw.height_range.ok_or_else(|| {
+                let range = height_range.ok_or_else(|| {
                     TerrainError::field(
                         file,
                         "height_range",
@@ -224,9 +256,16 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
             format!("{nx} x {ny} samples is too large (expected at most {MAX_SAMPLES_PER_SIDE} per side)"),
         ));
     }
+    Ok((nx, ny, heights))
+}
 
+/// The built-in materials with the file's `materials` checked and put over them.
+fn materials_of(
+    file: &str,
+    raw: &BTreeMap<String, RawMaterial>,
+) -> Result<Vec<(String, super::Surface)>, TerrainError> {
     let mut materials = builtin_materials();
-    for (name, m) in &raw.materials {
+    for (name, m) in raw {
         let f = friction(file, &format!("materials.{name}.friction"), m.friction)?;
         let lateral = m.lateral.unwrap_or(1.0);
         if !(lateral.is_finite() && (0.1..=5.0).contains(&lateral)) {
@@ -256,9 +295,17 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
             None => materials.push((name.clone(), s)),
         }
     }
+    Ok(materials)
+}
 
-    let mut regions = Vec::with_capacity(raw.regions.len());
-    for (k, r) in raw.regions.into_iter().enumerate() {
+/// The file's regions, checked, each with its material's surface from `materials`.
+fn regions_of(
+    file: &str,
+    raw: Vec<RawRegion>,
+    materials: &[(String, super::Surface)],
+) -> Result<Vec<Region>, TerrainError> {
+    let mut regions = Vec::with_capacity(raw.len());
+    for (k, r) in raw.into_iter().enumerate() {
         let f = materials
             .iter()
             .find(|(n, _)| *n == r.material)
@@ -291,9 +338,13 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
         }
         regions.push(Region::with_surface(r.material, f, r.polygon));
     }
+    Ok(regions)
+}
 
-    let mut obstacles = Vec::with_capacity(raw.obstacles.len());
-    for (k, o) in raw.obstacles.into_iter().enumerate() {
+/// The file's obstacles, checked.
+fn obstacles_of(file: &str, raw: Vec<RawObstacle>) -> Result<Vec<BoxObstacle>, TerrainError> {
+    let mut obstacles = Vec::with_capacity(raw.len());
+    for (k, o) in raw.into_iter().enumerate() {
         let b = o.box_;
         for a in 0..3 {
             finite(
@@ -316,20 +367,11 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
             yaw: b.yaw,
         });
     }
+    Ok(obstacles)
+}
 
-    let terrain = Terrain {
-        name: raw.name,
-        resolution: raw.resolution,
-        origin,
-        nx,
-        ny,
-        heights,
-        default_friction,
-        regions,
-        obstacles,
-        materials,
-        start: raw.start,
-    };
+/// Checks the terrain's `start`, if it has one: finite, and on the map.
+fn check_start(file: &str, terrain: &Terrain) -> Result<(), TerrainError> {
     if let Some(s) = terrain.start {
         for (a, v) in s.iter().enumerate() {
             finite(file, &format!("start[{a}]"), *v)?;
@@ -347,7 +389,7 @@ fn check(raw: RawTerrain, file: &str, read: Resolver) -> Result<Terrain, Terrain
             ));
         }
     }
-    Ok(terrain)
+    Ok(())
 }
 
 fn inline_heights(
