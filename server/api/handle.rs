@@ -192,62 +192,9 @@ pub(super) async fn handle_text(
             }
             c.set_mode(me, mode).await
         }
-        ClientMsg::MissionStart { condition } => {
-            let Some(m) = &s.mission else {
-                return error("no_mission", "mission_start: this server runs no mission (start it with --mission search-and-rescue or --mission FILE)");
-            };
-            if c.state().borrow().controller != Some(me) {
-                return error("not_in_control", "mission_start: take control first");
-            }
-            if let Err(e) = c.set_mode(me, Mode::from(condition)).await {
-                return error(e.code(), e);
-            }
-            match m.start(condition) {
-                Ok(id) => {
-                    tracing::info!(trial = %id, condition = condition.name(), "trial started");
-                    Ok(())
-                }
-                Err(e) => return error("mission_refused", format!("mission_start: {e}")),
-            }
-        }
-        ClientMsg::MissionStop {} => {
-            let Some(m) = &s.mission else {
-                return error("no_mission", "mission_stop: this server runs no mission");
-            };
-            if c.state().borrow().controller != Some(me) {
-                return error("not_in_control", "mission_stop: take control first");
-            }
-            match m.stop() {
-                Ok(()) => Ok(()),
-                Err(e) => return error("mission_refused", format!("mission_stop: {e}")),
-            }
-        }
-        ClientMsg::MissionRate {
-            trial,
-            rating,
-            comment,
-        } => {
-            let Some(m) = &s.mission else {
-                return error("no_mission", "mission_rate: this server runs no mission");
-            };
-            if !(rating.is_finite() && (0.0..=5.0).contains(&rating)) {
-                return error(
-                    "bad_field",
-                    format!("mission_rate: rating from 0 to 5 (got {rating})"),
-                );
-            }
-            let comment = comment.as_deref().map(str::trim).filter(|c| !c.is_empty());
-            if comment.is_some_and(|c| c.chars().count() > 2000) {
-                return error(
-                    "bad_field",
-                    "mission_rate: a comment of at most 2000 characters",
-                );
-            }
-            match m.rate(&trial, rating, comment) {
-                Ok(()) => Ok(()),
-                Err(e) => return error("mission_refused", format!("mission_rate: {e}")),
-            }
-        }
+        m @ (ClientMsg::MissionStart { .. }
+        | ClientMsg::MissionStop {}
+        | ClientMsg::MissionRate { .. }) => return mission(s, me, m).await,
         ClientMsg::Mark { note } => {
             let note = note.as_deref().map(str::trim).filter(|n| !n.is_empty());
             if note.is_some_and(|n| n.chars().count() > 200 || n.chars().any(char::is_control)) {
@@ -286,32 +233,102 @@ pub(super) async fn handle_text(
             c.set_name(me, name.into()).await;
             Ok(())
         }
-        ClientMsg::Record { on } => {
-            if c.state().borrow().controller != Some(me) {
-                return error(
-                    "not_in_control",
-                    "record: take control first (recording writes files on the server)",
-                );
-            }
-            if !on {
-                // Finishing the file takes a while: the session keeps reading meanwhile.
-                let (recording, out) = (s.recording.clone(), out.clone());
-                tokio::spawn(async move {
-                    recording.stop().await;
-                    // The session may have closed meanwhile; the others hear it each second.
-                    out.try_send(frame(&ServerMsg::Recording(recording.status())))
-                        .ok();
-                });
-                return None;
-            }
-            if let Err(e) = s.recording.start() {
-                tracing::warn!(error = %e, "cannot start recording");
-                return error("record_failed", e);
-            }
-            return Some(ServerMsg::Recording(s.recording.status()));
-        }
+        ClientMsg::Record { on } => return record(s, me, out, on),
     };
     result.err().and_then(|e| error(e.code(), e))
+}
+
+/// The mission's messages (start, stop and rate a trial); the reply, if any.
+async fn mission(s: &ApiState, me: ClientId, msg: ClientMsg) -> Option<ServerMsg> {
+    let c = &s.control;
+    match msg {
+        ClientMsg::MissionStart { condition } => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_start: this server runs no mission (start it with --mission search-and-rescue or --mission FILE)");
+            };
+            if c.state().borrow().controller != Some(me) {
+                return error("not_in_control", "mission_start: take control first");
+            }
+            if let Err(e) = c.set_mode(me, Mode::from(condition)).await {
+                return error(e.code(), e);
+            }
+            match m.start(condition) {
+                Ok(id) => {
+                    tracing::info!(trial = %id, condition = condition.name(), "trial started");
+                    None
+                }
+                Err(e) => error("mission_refused", format!("mission_start: {e}")),
+            }
+        }
+        ClientMsg::MissionStop {} => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_stop: this server runs no mission");
+            };
+            if c.state().borrow().controller != Some(me) {
+                return error("not_in_control", "mission_stop: take control first");
+            }
+            match m.stop() {
+                Ok(()) => None,
+                Err(e) => error("mission_refused", format!("mission_stop: {e}")),
+            }
+        }
+        ClientMsg::MissionRate {
+            trial,
+            rating,
+            comment,
+        } => {
+            let Some(m) = &s.mission else {
+                return error("no_mission", "mission_rate: this server runs no mission");
+            };
+            if !(rating.is_finite() && (0.0..=5.0).contains(&rating)) {
+                return error(
+                    "bad_field",
+                    format!("mission_rate: rating from 0 to 5 (got {rating})"),
+                );
+            }
+            let comment = comment.as_deref().map(str::trim).filter(|c| !c.is_empty());
+            if comment.is_some_and(|c| c.chars().count() > 2000) {
+                return error(
+                    "bad_field",
+                    "mission_rate: a comment of at most 2000 characters",
+                );
+            }
+            match m.rate(&trial, rating, comment) {
+                Ok(()) => None,
+                Err(e) => error("mission_refused", format!("mission_rate: {e}")),
+            }
+        }
+        // handle_text sends only the three above here.
+        _ => None,
+    }
+}
+
+/// `record` {on}: the controller starts or stops recording; the reply, if any (`out`
+/// carries the one that comes once the file is finished).
+fn record(s: &ApiState, me: ClientId, out: &mpsc::Sender<Message>, on: bool) -> Option<ServerMsg> {
+    let c = &s.control;
+    if c.state().borrow().controller != Some(me) {
+        return error(
+            "not_in_control",
+            "record: take control first (recording writes files on the server)",
+        );
+    }
+    if !on {
+        // Finishing the file takes a while: the session keeps reading meanwhile.
+        let (recording, out) = (s.recording.clone(), out.clone());
+        tokio::spawn(async move {
+            recording.stop().await;
+            // The session may have closed meanwhile; the others hear it each second.
+            out.try_send(frame(&ServerMsg::Recording(recording.status())))
+                .ok();
+        });
+        return None;
+    }
+    if let Err(e) = s.recording.start() {
+        tracing::warn!(error = %e, "cannot start recording");
+        return error("record_failed", e);
+    }
+    Some(ServerMsg::Recording(s.recording.status()))
 }
 
 /// Whether `me` may control with `token` (the loopback rule, or the token).
