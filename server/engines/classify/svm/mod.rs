@@ -9,8 +9,11 @@
 //! of this and writes a model we can version ourselves: linfa-svm lacks one-versus-rest
 //! scores and keeps its own serialisation.
 
+mod smo;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use smo::smo;
 
 /// Tunables of training.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -74,160 +77,6 @@ impl Kernel {
     fn at(&self, i: usize, j: usize) -> f64 {
         self.k[i * self.n + j]
     }
-}
-
-/// The dual solution of one binary problem over the samples `idx` with labels `y` (±1).
-struct Dual {
-    alpha: Vec<f64>,
-    rho: f64,
-}
-
-/// libsvm's SMO over `idx` (indices into the kernel), labels `y[a]` for `idx[a]`.
-fn smo(kernel: &Kernel, idx: &[usize], y: &[f64], c: f64, eps: f64, max_iter: usize) -> Dual {
-    const TAU: f64 = 1e-12;
-    let n = idx.len();
-    let q = |a: usize, b: usize| y[a] * y[b] * kernel.at(idx[a], idx[b]);
-    let mut alpha = vec![0.0; n];
-    let mut g = vec![-1.0; n];
-    let upper = |a: f64| a >= c;
-    let lower = |a: f64| a <= 0.0;
-    for _ in 0..max_iter {
-        // Select i: the most violating "up" index.
-        let (mut gmax, mut gi) = (f64::NEG_INFINITY, usize::MAX);
-        for t in 0..n {
-            let v = if y[t] > 0.0 {
-                if upper(alpha[t]) {
-                    continue;
-                }
-                -g[t]
-            } else {
-                if lower(alpha[t]) {
-                    continue;
-                }
-                g[t]
-            };
-            if v >= gmax {
-                gmax = v;
-                gi = t;
-            }
-        }
-        if gi == usize::MAX {
-            break;
-        }
-        let i = gi;
-        let qii = q(i, i);
-        // Select j by the second-order gain.
-        let (mut gmax2, mut gj, mut best) = (f64::NEG_INFINITY, usize::MAX, f64::INFINITY);
-        for t in 0..n {
-            let (grad_diff, quad) = if y[t] > 0.0 {
-                if lower(alpha[t]) {
-                    continue;
-                }
-                gmax2 = gmax2.max(g[t]);
-                (gmax + g[t], qii + q(t, t) - 2.0 * y[i] * q(i, t))
-            } else {
-                if upper(alpha[t]) {
-                    continue;
-                }
-                gmax2 = gmax2.max(-g[t]);
-                (gmax - g[t], qii + q(t, t) + 2.0 * y[i] * q(i, t))
-            };
-            if grad_diff > 0.0 {
-                let obj = -(grad_diff * grad_diff) / if quad > 0.0 { quad } else { TAU };
-                if obj <= best {
-                    best = obj;
-                    gj = t;
-                }
-            }
-        }
-        if gmax + gmax2 < eps || gj == usize::MAX {
-            break;
-        }
-        let j = gj;
-        let (old_i, old_j) = (alpha[i], alpha[j]);
-        let qij = q(i, j);
-        let qjj = q(j, j);
-        if y[i] != y[j] {
-            let quad = (qii + qjj + 2.0 * qij).max(TAU);
-            let delta = (-g[i] - g[j]) / quad;
-            let diff = alpha[i] - alpha[j];
-            alpha[i] += delta;
-            alpha[j] += delta;
-            if diff > 0.0 {
-                if alpha[j] < 0.0 {
-                    alpha[j] = 0.0;
-                    alpha[i] = diff;
-                }
-            } else if alpha[i] < 0.0 {
-                alpha[i] = 0.0;
-                alpha[j] = -diff;
-            }
-            if diff > 0.0 {
-                if alpha[i] > c {
-                    alpha[i] = c;
-                    alpha[j] = c - diff;
-                }
-            } else if alpha[j] > c {
-                alpha[j] = c;
-                alpha[i] = c + diff;
-            }
-        } else {
-            let quad = (qii + qjj - 2.0 * qij).max(TAU);
-            let delta = (g[i] - g[j]) / quad;
-            let sum = alpha[i] + alpha[j];
-            alpha[i] -= delta;
-            alpha[j] += delta;
-            if sum > c {
-                if alpha[i] > c {
-                    alpha[i] = c;
-                    alpha[j] = sum - c;
-                }
-            } else if alpha[j] < 0.0 {
-                alpha[j] = 0.0;
-                alpha[i] = sum;
-            }
-            if sum > c {
-                if alpha[j] > c {
-                    alpha[j] = c;
-                    alpha[i] = sum - c;
-                }
-            } else if alpha[i] < 0.0 {
-                alpha[i] = 0.0;
-                alpha[j] = sum;
-            }
-        }
-        let (di, dj) = (alpha[i] - old_i, alpha[j] - old_j);
-        for (t, gt) in g.iter_mut().enumerate() {
-            *gt += q(i, t) * di + q(j, t) * dj;
-        }
-    }
-    // rho: the mean over free vectors, else the middle of the feasible interval.
-    let (mut ub, mut lb, mut sum, mut free) = (f64::INFINITY, f64::NEG_INFINITY, 0.0, 0usize);
-    for t in 0..n {
-        let yg = y[t] * g[t];
-        if upper(alpha[t]) {
-            if y[t] < 0.0 {
-                ub = ub.min(yg);
-            } else {
-                lb = lb.max(yg);
-            }
-        } else if lower(alpha[t]) {
-            if y[t] > 0.0 {
-                ub = ub.min(yg);
-            } else {
-                lb = lb.max(yg);
-            }
-        } else {
-            free += 1;
-            sum += yg;
-        }
-    }
-    let rho = if free > 0 {
-        sum / free as f64
-    } else {
-        (ub + lb) / 2.0
-    };
-    Dual { alpha, rho }
 }
 
 /// Platt's sigmoid `P(+1 | f) = 1 / (1 + exp(A·f + B))`, fitted by Lin, Lin and Weng's
@@ -331,6 +180,94 @@ pub struct Svm {
     pub classes: Vec<BinaryModel>,
 }
 
+/// The default kernel width: 1 / (features · the variance of every feature value), or 1
+/// if they are all the same.
+fn default_gamma(x: &[Vec<f64>], d: usize) -> f64 {
+    let all: Vec<f64> = x.iter().flatten().copied().collect();
+    let m = all.iter().sum::<f64>() / all.len() as f64;
+    let var = all.iter().map(|v| (v - m).powi(2)).sum::<f64>() / all.len() as f64;
+    if var > 0.0 {
+        1.0 / (d as f64 * var)
+    } else {
+        1.0
+    }
+}
+
+/// Three folds for Platt's scaling, for `n` samples: contiguous thirds of each of the
+/// `classes` classes' samples, so that overlapping windows of one drive rarely straddle
+/// a fold.
+fn folds_of(class: &[usize], classes: usize, n: usize) -> Vec<usize> {
+    let mut fold = vec![0usize; n];
+    for c in 0..classes {
+        let members: Vec<usize> = (0..n).filter(|&i| class[i] == c).collect();
+        for (r, &i) in members.iter().enumerate() {
+            fold[i] = r * 3 / members.len().max(1);
+        }
+    }
+    fold
+}
+
+/// Platt's `[A, B]` for class `c` against the rest (labels `y`, ±1), fitted on
+/// cross-validated decision values over the folds `fold` (`[-1, 0]` if no fold gives
+/// any).
+fn platt_of(
+    kernel: &Kernel,
+    fold: &[usize],
+    y: &[f64],
+    class: &[usize],
+    c: usize,
+    params: &SvmParams,
+) -> [f64; 2] {
+    let n = fold.len();
+    let sub = |idx: &[usize]| -> Vec<f64> { idx.iter().map(|&i| y[i]).collect() };
+    // Cross-validated decision values for the sigmoid.
+    let folds: Vec<(Vec<usize>, Vec<f64>)> = (0..3)
+        .into_par_iter()
+        .map(|f| {
+            let train: Vec<usize> = (0..n).filter(|&i| fold[i] != f).collect();
+            let held: Vec<usize> = (0..n).filter(|&i| fold[i] == f).collect();
+            let yt = sub(&train);
+            if !yt.iter().any(|v| *v > 0.0) || !yt.iter().any(|v| *v < 0.0) {
+                return (held, Vec::new());
+            }
+            let dl = smo(
+                kernel,
+                &train,
+                &yt,
+                params.c,
+                params.tolerance,
+                params.max_iterations,
+            );
+            let dec = held
+                .iter()
+                .map(|&h| {
+                    train
+                        .iter()
+                        .enumerate()
+                        .map(|(a, &i)| yt[a] * dl.alpha[a] * kernel.at(i, h))
+                        .sum::<f64>()
+                        - dl.rho
+                })
+                .collect();
+            (held, dec)
+        })
+        .collect();
+    let (mut dec, mut pos) = (Vec::new(), Vec::new());
+    for (held, d) in folds {
+        if d.len() == held.len() {
+            for (h, v) in held.iter().zip(d) {
+                dec.push(v);
+                pos.push(class[*h] == c);
+            }
+        }
+    }
+    if dec.is_empty() {
+        [-1.0, 0.0]
+    } else {
+        fit_sigmoid(&dec, &pos)
+    }
+}
+
 /// A prediction: the class with the highest score and every class's score (sum 1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
@@ -359,30 +296,13 @@ impl Svm {
         if labels.len() < 2 || (0..labels.len()).any(|c| !class.contains(&c)) {
             return Err(SvmError::OneClass);
         }
-        let gamma = params.gamma.unwrap_or_else(|| {
-            let all: Vec<f64> = x.iter().flatten().copied().collect();
-            let m = all.iter().sum::<f64>() / all.len() as f64;
-            let var = all.iter().map(|v| (v - m).powi(2)).sum::<f64>() / all.len() as f64;
-            if var > 0.0 {
-                1.0 / (d as f64 * var)
-            } else {
-                1.0
-            }
-        });
+        let gamma = params.gamma.unwrap_or_else(|| default_gamma(x, d));
         if !(params.c.is_finite() && params.c > 0.0 && gamma.is_finite() && gamma > 0.0) {
             return Err(SvmError::BadParams { c: params.c, gamma });
         }
         let kernel = Kernel::new(x, gamma);
         let all: Vec<usize> = (0..n).collect();
-        // Three folds for Platt's scaling: contiguous thirds of each class's samples, so
-        // that overlapping windows of one drive rarely straddle a fold.
-        let mut fold = vec![0usize; n];
-        for c in 0..labels.len() {
-            let members: Vec<usize> = (0..n).filter(|&i| class[i] == c).collect();
-            for (r, &i) in members.iter().enumerate() {
-                fold[i] = r * 3 / members.len().max(1);
-            }
-        }
+        let fold = folds_of(class, labels.len(), n);
         let total = labels.len();
         let mut models = Vec::with_capacity(total);
         let mut used = vec![false; n];
@@ -390,7 +310,6 @@ impl Svm {
             let y: Vec<f64> = (0..n)
                 .map(|i| if class[i] == c { 1.0 } else { -1.0 })
                 .collect();
-            let sub = |idx: &[usize]| -> Vec<f64> { idx.iter().map(|&i| y[i]).collect() };
             let dual = smo(
                 &kernel,
                 &all,
@@ -399,52 +318,7 @@ impl Svm {
                 params.tolerance,
                 params.max_iterations,
             );
-            // Cross-validated decision values for the sigmoid.
-            let folds: Vec<(Vec<usize>, Vec<f64>)> = (0..3)
-                .into_par_iter()
-                .map(|f| {
-                    let train: Vec<usize> = (0..n).filter(|&i| fold[i] != f).collect();
-                    let held: Vec<usize> = (0..n).filter(|&i| fold[i] == f).collect();
-                    let yt = sub(&train);
-                    if !yt.iter().any(|v| *v > 0.0) || !yt.iter().any(|v| *v < 0.0) {
-                        return (held, Vec::new());
-                    }
-                    let dl = smo(
-                        &kernel,
-                        &train,
-                        &yt,
-                        params.c,
-                        params.tolerance,
-                        params.max_iterations,
-                    );
-                    let dec = held
-                        .iter()
-                        .map(|&h| {
-                            train
-                                .iter()
-                                .enumerate()
-                                .map(|(a, &i)| yt[a] * dl.alpha[a] * kernel.at(i, h))
-                                .sum::<f64>()
-                                - dl.rho
-                        })
-                        .collect();
-                    (held, dec)
-                })
-                .collect();
-            let (mut dec, mut pos) = (Vec::new(), Vec::new());
-            for (held, d) in folds {
-                if d.len() == held.len() {
-                    for (h, v) in held.iter().zip(d) {
-                        dec.push(v);
-                        pos.push(class[*h] == c);
-                    }
-                }
-            }
-            let platt = if dec.is_empty() {
-                [-1.0, 0.0]
-            } else {
-                fit_sigmoid(&dec, &pos)
-            };
+            let platt = platt_of(&kernel, &fold, &y, class, c, params);
             for (i, a) in dual.alpha.iter().enumerate() {
                 if *a > 0.0 {
                     used[i] = true;
@@ -603,9 +477,10 @@ mod tests {
     /// Our SMO against scikit-learn's SVC (libsvm) on the same fixed data set.
     #[test]
     fn binary_decision_values_match_scikit_learns_svc() {
-        let r: Reference =
-            serde_json::from_str(include_str!("../../../tests/fixtures/svm-reference.json"))
-                .unwrap();
+        let r: Reference = serde_json::from_str(include_str!(
+            "../../../../tests/fixtures/svm-reference.json"
+        ))
+        .unwrap();
         for case in &r.cases {
             let params = SvmParams {
                 c: case.c,
