@@ -25,6 +25,8 @@ mod supervise;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_auto;
+#[cfg(test)]
 mod tests_handover;
 pub mod traversability;
 pub mod trust;
