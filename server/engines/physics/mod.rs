@@ -201,95 +201,16 @@ impl RobotWorld {
         robot: Arc<RobotDescription>,
         params: PhysicsParams,
     ) -> Result<RobotWorld, PlaceError> {
-        let grid = params.ground_contacts == GroundContacts::Grid;
-        let integration = IntegrationParameters {
-            dt: params.dt_s as f32,
-            num_solver_iterations: params.solver_iterations.max(1),
-            // Rapier's friction acts only where the hull touches something; a checked hull
-            // ends its prediction there, so until then the simplified model is exact.
-            friction_model: if params.hull_ground == HullGround::Checked {
-                FrictionModel::Simplified
-            } else {
-                FrictionModel::Coulomb
-            },
-            // The grid's manifolds are one surface each already: clustering them again
-            // would merge a track's into one of four points.
-            contact_clustering: !grid,
-            max_ccd_substeps: usize::from(params.ccd),
-            ..IntegrationParameters::default()
-        };
+        let integration = Self::integration(&params);
         let mut colliders = ColliderSet::new();
         let mut bodies = RigidBodySet::new();
-
-        // Ground and obstacles in groups of their own, so that a checked hull meets only
-        // the obstacles.
-        let groups = |g| InteractionGroups::new(g, Group::ALL, InteractionTestMode::And);
-        let ground = ground::collider(&terrain)?
-            .user_data(Part::Ground as u128)
-            .collision_groups(groups(Group::GROUP_1));
-        colliders.insert(ground);
-        for o in &terrain.obstacles {
-            let b = ColliderBuilder::cuboid(
-                (o.size[0] / 2.0) as f32,
-                (o.size[1] / 2.0) as f32,
-                (o.size[2] / 2.0) as f32,
-            )
-            .translation(v3(o.center[0], o.center[1], o.center[2]))
-            .rotation(v3(0.0, 0.0, o.yaw))
-            .friction(terrain.default_friction as f32)
-            .collision_groups(groups(Group::GROUP_2))
-            .user_data(Part::Obstacle as u128);
-            colliders.insert(b);
-        }
-
-        // The robot: one rigid body; mass and inertia of a uniform box of the chassis
-        // size, centred at the stated COM height.
-        let ch = robot.chassis;
-        let (l, w, h, m) = (ch.length_m, ch.width_m, ch.height_m, ch.mass_kg);
-        let inertia = v3(
-            m * (w * w + h * h) / 12.0,
-            m * (l * l + h * h) / 12.0,
-            m * (l * l + w * w) / 12.0,
-        );
-        let body = RigidBodyBuilder::dynamic()
-            .additional_mass_properties(MassProperties::new(
-                v3(0.0, 0.0, ch.com_height_m),
-                m as f32,
-                inertia,
-            ))
-            .can_sleep(false)
-            .build();
-        let chassis = bodies.insert(body);
-        for track in tracks::colliders(&robot, params.ground_contacts) {
-            colliders.insert_with_parent(track, chassis, &mut bodies);
-        }
-        let hull_h = h - ch.ground_clearance_m;
-        let hull =
-            ColliderBuilder::cuboid((l / 2.0) as f32, (w / 2.0) as f32, (hull_h / 2.0) as f32)
-                .translation(v3(0.0, 0.0, ch.ground_clearance_m + hull_h / 2.0))
-                .density(0.0)
-                .friction(0.5)
-                .active_events(ActiveEvents::empty())
-                .collision_groups(match params.hull_ground {
-                    HullGround::Contact => InteractionGroups::default(),
-                    HullGround::Checked => {
-                        InteractionGroups::new(Group::ALL, Group::GROUP_2, InteractionTestMode::And)
-                    }
-                })
-                .user_data(Part::Hull as u128);
-        colliders.insert_with_parent(hull, chassis, &mut bodies);
-
+        Self::insert_ground(&mut colliders, &terrain)?;
+        let (chassis, inertia) = Self::insert_robot(&mut bodies, &mut colliders, &robot, &params);
+        let m = robot.chassis.mass_kg;
         let max_mu = robot.max_track_force_n() / (m * params.gravity_mps2 / 2.0);
         let inertia_f64 = [inertia.x as f64, inertia.y as f64, inertia.z as f64];
         let robot_contacts = robot.tracks.contact_points;
-        let surfaces = terrain
-            .regions
-            .iter()
-            .map(|r| robot.grip_on(&r.material).apply(r.surface))
-            .chain(std::iter::once(robot.grip_on("default").apply(
-                crate::terrain::Surface::coulomb(terrain.default_friction),
-            )))
-            .collect();
+        let surfaces = Self::surfaces(&terrain, &robot);
         Ok(RobotWorld {
             robot,
             params,
@@ -297,15 +218,7 @@ impl RobotWorld {
             pipeline: PhysicsPipeline::new(),
             islands: IslandManager::new(),
             broad_phase: BroadPhaseBvh::new(),
-            narrow_phase: match params.ground_contacts {
-                GroundContacts::Parry => NarrowPhase::new(),
-                GroundContacts::Grid => NarrowPhase::with_query_dispatcher(
-                    rapier3d::parry::query::QueryDispatcher::chain(
-                        ball_ground::GridContacts::of(&terrain),
-                        rapier3d::parry::query::DefaultQueryDispatcher,
-                    ),
-                ),
-            },
+            narrow_phase: Self::narrow_phase(&params, &terrain),
             bodies,
             colliders,
             impulse_joints: ImpulseJointSet::new(),
@@ -327,6 +240,125 @@ impl RobotWorld {
             lowest_ground: terrain.height_range().0,
             terrain,
         })
+    }
+
+    /// Rapier's integration parameters for `params`.
+    fn integration(params: &PhysicsParams) -> IntegrationParameters {
+        let grid = params.ground_contacts == GroundContacts::Grid;
+        IntegrationParameters {
+            dt: params.dt_s as f32,
+            num_solver_iterations: params.solver_iterations.max(1),
+            // Rapier's friction acts only where the hull touches something; a checked hull
+            // ends its prediction there, so until then the simplified model is exact.
+            friction_model: if params.hull_ground == HullGround::Checked {
+                FrictionModel::Simplified
+            } else {
+                FrictionModel::Coulomb
+            },
+            // The grid's manifolds are one surface each already: clustering them again
+            // would merge a track's into one of four points.
+            contact_clustering: !grid,
+            max_ccd_substeps: usize::from(params.ccd),
+            ..IntegrationParameters::default()
+        }
+    }
+
+    /// Inserts the ground and the obstacles of `terrain`.
+    fn insert_ground(colliders: &mut ColliderSet, terrain: &Terrain) -> Result<(), PlaceError> {
+        // Ground and obstacles in groups of their own, so that a checked hull meets only
+        // the obstacles.
+        let groups = |g| InteractionGroups::new(g, Group::ALL, InteractionTestMode::And);
+        let ground = ground::collider(terrain)?
+            .user_data(Part::Ground as u128)
+            .collision_groups(groups(Group::GROUP_1));
+        colliders.insert(ground);
+        for o in &terrain.obstacles {
+            let b = ColliderBuilder::cuboid(
+                (o.size[0] / 2.0) as f32,
+                (o.size[1] / 2.0) as f32,
+                (o.size[2] / 2.0) as f32,
+            )
+            .translation(v3(o.center[0], o.center[1], o.center[2]))
+            .rotation(v3(0.0, 0.0, o.yaw))
+            .friction(terrain.default_friction as f32)
+            .collision_groups(groups(Group::GROUP_2))
+            .user_data(Part::Obstacle as u128);
+            colliders.insert(b);
+        }
+        Ok(())
+    }
+
+    /// Inserts the robot: its chassis body with the tracks' colliders and the hull's.
+    /// Returns the chassis body and its inertia.
+    fn insert_robot(
+        bodies: &mut RigidBodySet,
+        colliders: &mut ColliderSet,
+        robot: &RobotDescription,
+        params: &PhysicsParams,
+    ) -> (RigidBodyHandle, Vector) {
+        // The robot: one rigid body; mass and inertia of a uniform box of the chassis
+        // size, centred at the stated COM height.
+        let ch = robot.chassis;
+        let (l, w, h, m) = (ch.length_m, ch.width_m, ch.height_m, ch.mass_kg);
+        let inertia = v3(
+            m * (w * w + h * h) / 12.0,
+            m * (l * l + h * h) / 12.0,
+            m * (l * l + w * w) / 12.0,
+        );
+        let body = RigidBodyBuilder::dynamic()
+            .additional_mass_properties(MassProperties::new(
+                v3(0.0, 0.0, ch.com_height_m),
+                m as f32,
+                inertia,
+            ))
+            .can_sleep(false)
+            .build();
+        let chassis = bodies.insert(body);
+        for track in tracks::colliders(robot, params.ground_contacts) {
+            colliders.insert_with_parent(track, chassis, bodies);
+        }
+        let hull_h = h - ch.ground_clearance_m;
+        let hull =
+            ColliderBuilder::cuboid((l / 2.0) as f32, (w / 2.0) as f32, (hull_h / 2.0) as f32)
+                .translation(v3(0.0, 0.0, ch.ground_clearance_m + hull_h / 2.0))
+                .density(0.0)
+                .friction(0.5)
+                .active_events(ActiveEvents::empty())
+                .collision_groups(match params.hull_ground {
+                    HullGround::Contact => InteractionGroups::default(),
+                    HullGround::Checked => {
+                        InteractionGroups::new(Group::ALL, Group::GROUP_2, InteractionTestMode::And)
+                    }
+                })
+                .user_data(Part::Hull as u128);
+        colliders.insert_with_parent(hull, chassis, bodies);
+        (chassis, inertia)
+    }
+
+    /// The surface of each region of `terrain` as `robot`'s tracks grip it, then of the
+    /// ground outside every region.
+    fn surfaces(terrain: &Terrain, robot: &RobotDescription) -> Arc<[crate::terrain::Surface]> {
+        terrain
+            .regions
+            .iter()
+            .map(|r| robot.grip_on(&r.material).apply(r.surface))
+            .chain(std::iter::once(robot.grip_on("default").apply(
+                crate::terrain::Surface::coulomb(terrain.default_friction),
+            )))
+            .collect()
+    }
+
+    /// The narrow phase: rapier's own, or with the grid's ball-ground contacts first.
+    fn narrow_phase(params: &PhysicsParams, terrain: &Terrain) -> NarrowPhase {
+        match params.ground_contacts {
+            GroundContacts::Parry => NarrowPhase::new(),
+            GroundContacts::Grid => {
+                NarrowPhase::with_query_dispatcher(rapier3d::parry::query::QueryDispatcher::chain(
+                    ball_ground::GridContacts::of(terrain),
+                    rapier3d::parry::query::DefaultQueryDispatcher,
+                ))
+            }
+        }
     }
 
     pub fn terrain(&self) -> &Arc<Terrain> {
