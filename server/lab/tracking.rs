@@ -300,10 +300,6 @@ impl TrackingSummary {
 /// energy, time; mean and one standard deviation) on the right.
 pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> String {
     use std::fmt::Write;
-    let colours = |c: Controller| match c {
-        Controller::Pd => "#d9534f",
-        Controller::Adrc => "#2a7fd4",
-    };
     let (w, h) = (980.0, 480.0);
     let mut s = String::new();
     // A String write cannot fail.
@@ -316,6 +312,16 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
         xml_escape(title)
     )
     .ok();
+    svg_paths(&mut s, groups);
+    svg_bars(&mut s, groups);
+    svg_legend(&mut s, groups);
+    s.push_str("</svg>\n");
+    s
+}
+
+/// The runs' paths and the square, fitted into a 400 x 400 box on the left.
+fn svg_paths(s: &mut String, groups: &[(TrackingSummary, Vec<TrackingRun>)]) {
+    use std::fmt::Write;
     // Paths: fit every point and the square into a 400 x 400 box.
     let mut pts: Vec<[f64; 2]> = Vec::new();
     for (_, runs) in groups {
@@ -373,11 +379,16 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             writeln!(
                 s,
                 r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.4" opacity="0.8"/>"#,
-                colours(sum.controller)
+                colour(sum.controller)
             )
             .ok();
         }
     }
+}
+
+/// The bars of Fig. 5.8 (MCTE, energy, time; mean and one standard deviation).
+fn svg_bars(s: &mut String, groups: &[(TrackingSummary, Vec<TrackingRun>)]) {
+    use std::fmt::Write;
     // Bars.
     type Metric = fn(&TrackingSummary) -> (f64, f64);
     let metrics: [(&str, Metric); 3] = [
@@ -423,7 +434,7 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
                 s,
                 r#"<rect x="{x}" y="{:.1}" width="45" height="{bh:.1}" fill="{}"/>"#,
                 top + height - bh,
-                colours(g.controller)
+                colour(g.controller)
             )
             .ok();
             let (ya, yb) = (
@@ -449,6 +460,11 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
             .ok();
         }
     }
+}
+
+/// Which colour is which controller, and how many trials each.
+fn svg_legend(s: &mut String, groups: &[(TrackingSummary, Vec<TrackingRun>)]) {
+    use std::fmt::Write;
     let mut lx = 490.0;
     for (g, _) in groups {
         let name = match g.controller {
@@ -459,15 +475,21 @@ pub fn plot_svg(title: &str, groups: &[(TrackingSummary, Vec<TrackingRun>)]) -> 
         writeln!(
             s,
             r#"<rect x="{lx}" y="40" width="14" height="14" fill="{}"/><text x="{}" y="52">{name} ({} trials)</text>"#,
-            colours(g.controller),
+            colour(g.controller),
             lx + 20.0,
             g.trials
         )
         .ok();
         lx += 150.0;
     }
-    s.push_str("</svg>\n");
-    s
+}
+
+/// The colour of `c`'s paths and bars.
+fn colour(c: Controller) -> &'static str {
+    match c {
+        Controller::Pd => "#d9534f",
+        Controller::Adrc => "#2a7fd4",
+    }
 }
 
 pub(crate) fn fmt_num(v: f64) -> String {
