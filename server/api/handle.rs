@@ -131,23 +131,7 @@ pub(super) async fn handle_text(
     };
     let c = &s.control;
     let result: Result<(), ControlError> = match msg {
-        ClientMsg::Cmd { v, w, seq } => {
-            if !(v.is_finite() && w.is_finite()) {
-                return error(
-                    "bad_field",
-                    "cmd: v and w must be finite numbers (m/s, rad/s)",
-                );
-            }
-            if let Some(e) = absurd(Twist::new(v, w), &s.robot.limits) {
-                return error("bad_field", format!("cmd: {e}"));
-            }
-            if let Some(r) = s.recording.recorder() {
-                let source = me.to_string();
-                let m = ServerMsg::Cmd(CmdRecord { source, v, w, seq });
-                r.record("/cmd", crate::record::now_ns(), &m);
-            }
-            c.cmd(me, Twist::new(v, w), seq).await
-        }
+        ClientMsg::Cmd { v, w, seq } => return command(s, me, v, w, seq).await,
         ClientMsg::TakeControl { token } => {
             match may_control(s, me, token.as_deref(), "take_control") {
                 Ok(()) => c.take_control(me, true).await,
@@ -236,6 +220,27 @@ pub(super) async fn handle_text(
         ClientMsg::Record { on } => return record(s, me, out, on),
     };
     result.err().and_then(|e| error(e.code(), e))
+}
+
+/// `cmd` {v, w, seq}: checked, recorded as sent (`/cmd`), then to the control loop; the
+/// reply is an error, if any.
+async fn command(s: &ApiState, me: ClientId, v: f64, w: f64, seq: u64) -> Option<ServerMsg> {
+    if !(v.is_finite() && w.is_finite()) {
+        return error(
+            "bad_field",
+            "cmd: v and w must be finite numbers (m/s, rad/s)",
+        );
+    }
+    if let Some(e) = absurd(Twist::new(v, w), &s.robot.limits) {
+        return error("bad_field", format!("cmd: {e}"));
+    }
+    if let Some(r) = s.recording.recorder() {
+        let source = me.to_string();
+        let m = ServerMsg::Cmd(CmdRecord { source, v, w, seq });
+        r.record("/cmd", crate::record::now_ns(), &m);
+    }
+    let sent = s.control.cmd(me, Twist::new(v, w), seq).await;
+    sent.err().and_then(|e| error(e.code(), e))
 }
 
 /// The mission's messages (start, stop and rate a trial); the reply, if any.
