@@ -209,12 +209,7 @@ async fn the_gamepad_marks_the_moment_in_the_recording() {
     // Another button is no mark.
     events.send(PadEvent::Pressed(Button::South)).unwrap();
     server.stop().await.expect("clean shutdown");
-    let file = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .expect("a recording");
-    let read = crate::util::read_with_python(&file);
+    let read = crate::util::read_with_python(&crate::util::the_recording_in(dir.path()));
     let marks = read["marks"].as_array().expect("marks");
     assert_eq!(marks.len(), 2, "two presses of X: {read}");
     assert!(marks.iter().all(|m| m["source"] == "the gamepad"), "{read}");

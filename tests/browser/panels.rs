@@ -403,12 +403,7 @@ async fn the_mark_key_and_button_write_marks_to_the_recording() {
     // Held for a while longer: no more marks.
     tokio::time::sleep(Duration::from_millis(300)).await;
     d.close().await;
-    let file = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .expect("a recording");
-    let read = crate::util::read_with_python(&file);
+    let read = crate::util::read_with_python(&crate::util::the_recording_in(dir.path()));
     let marks = read["marks"].as_array().expect("marks");
     assert_eq!(marks.len(), 3, "M, the button and X held: {read}");
     assert!(marks.iter().all(|m| m["recorded"] == true), "{read}");

@@ -302,6 +302,15 @@ pub async fn hold(
     }
 }
 
+/// The one MCAP recording a server wrote into `dir`.
+pub fn the_recording_in(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .expect("a recording")
+}
+
 /// Reads an MCAP file with the independent Python `mcap` package (`scripts/read_mcap.py`,
 /// which `.ci/run` installs; `TRACKSIGHT_PYTHON` names another interpreter): per-topic
 /// counts, schemas, /cmd sequence, summary count, sequence-number continuity.
