@@ -390,10 +390,16 @@ export class TerrainMap {
     });
   }
 
+  // What the path's colour means, on the canvas (`data-path`), for assistive tools and
+  // tests; written only when it changes, not every frame.
+  saysPath(what) {
+    if (this.canvas.dataset.path !== what) this.canvas.dataset.path = what;
+  }
+
   drawPrediction(ctx) {
     const p = this.prediction;
     if (!p || !p.trajectory || p.trajectory.length < 2) {
-      this.canvas.dataset.path = "none";
+      this.saysPath("none");
       return;
     }
     ctx.save();
@@ -421,8 +427,7 @@ export class TerrainMap {
     const unmapped = p.verdict === "unknown" && p.reason === "unmapped" && p.failure ? p.failure : null;
     const stale = this.predictionStale;
     const colour = stale ? "#9aa3ad" : failed ? "#ff4d4d" : p.verdict === "unknown" && !unmapped ? "#f2b63c" : "#3ecf6e";
-    // What the path says, for assistive tools and tests: the colour's meaning.
-    this.canvas.dataset.path = stale ? "stale" : failed ? "fail" : p.verdict === "unknown" && !unmapped ? "unknown" : "ok";
+    this.saysPath(stale ? "stale" : failed ? "fail" : p.verdict === "unknown" && !unmapped ? "unknown" : "ok");
     const amber = stale ? "#9aa3ad" : "#f2b63c";
     const split = unmapped ? p.trajectory.filter((q) => q.t <= unmapped.t + 1e-9).length : p.trajectory.length;
     const seen = p.trajectory.slice(0, split);
