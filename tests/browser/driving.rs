@@ -73,6 +73,15 @@ async fn dashboard_reconnects_when_the_server_restarts_and_says_so() {
             .await
             .unwrap();
     assert!(before.as_u64().unwrap() >= 5, "a trail: {before}");
+    // Where the drive ended: a point of the old trail the new session has no reason to
+    // draw (its robot starts at rest, at the start).
+    let old_end =
+        d.c.execute(
+            "const t = window.tracksight.map.trail; return t[t.length - 1].slice(0, 2);",
+            vec![],
+        )
+        .await
+        .unwrap();
     let Dashboard { server, c, _driver } = d;
     let addr = server.addr;
     server.stop().await.unwrap();
@@ -97,12 +106,16 @@ async fn dashboard_reconnects_when_the_server_restarts_and_says_so() {
     })
     .await;
     let trail = c
-        .execute("return window.tracksight.map.trail.length;", vec![])
+        .execute(
+            "return window.tracksight.map.trail.map((p) => p.slice(0, 2));",
+            vec![],
+        )
         .await
         .unwrap();
+    let trail = trail.as_array().unwrap();
     assert!(
-        trail.as_u64().unwrap() < 5,
-        "the old trail is cleared: {trail}"
+        !trail.contains(&old_end),
+        "the old trail is cleared: its end {old_end} is still in {trail:?}"
     );
     c.close().await.unwrap();
     let _ = tx.send(());
