@@ -75,7 +75,8 @@ async fn sample_views(c: &fantoccini::Client) {
                window.__views.push({ t: p && p.t, card: card.dataset.verdict, text: card.textContent,
                  banner: a.hidden ? "none" : a.dataset.kind, alert: a.hidden ? "" : a.textContent,
                  path: document.getElementById("map").dataset.path,
-                 tint: document.getElementById("map-wrap").dataset.alert });
+                 tint: document.getElementById("map-wrap").dataset.alert,
+                 stale: !!window.tracksight.map.predictionStale });
              }));
            });"#,
         vec![],
@@ -116,7 +117,12 @@ async fn the_card_the_banner_and_the_path_say_one_verdict_against_the_barrier() 
     // Under load some samples are skipped (the next prediction came within two frames).
     assert!(all.len() >= 10, "too few samples: {}", all.len());
     let mut disagree = Vec::new();
-    for v in all.iter().filter(|v| v["path"] != "stale") {
+    // A prediction gone stale (none newer for 600 ms, as a loaded machine does) is greyed
+    // on the map and out of the banner until the card withdraws it: not one moment's verdict.
+    for v in all
+        .iter()
+        .filter(|v| v["path"] != "stale" && v["stale"] != true)
+    {
         let card = v["card"] == "fail";
         let banner = v["banner"] != "none";
         let tint = v["tint"] != "none";
