@@ -12,10 +12,13 @@
 use super::{BridgeError, BridgeLink, RobotBridge};
 use crate::geom::{Pose, Twist};
 use crate::sim::RobotSample;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::SinkExt;
 use serde_json::{json, Value};
+use session::{Link, Session};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
+
+mod session;
 
 /// Topics, types and rates of the ROS link.
 #[derive(Debug, Clone, PartialEq)]
@@ -221,6 +224,35 @@ fn publish_twist(topic: &str, t: Twist) -> Value {
     json!({"op": "publish", "topic": topic, "msg": twist_msg(t)})
 }
 
+/// What goes out first on a new connection: the type checks, the advertise, the
+/// subscriptions, and a stop.
+fn setup_messages(p: &RosParams) -> Vec<Value> {
+    let mut setup = vec![
+        json!({"op": "call_service", "id": "tracksight-type-cmd", "service": "/rosapi/topic_type", "args": {"topic": p.cmd_topic}}),
+        json!({"op": "call_service", "id": "tracksight-type-odom", "service": "/rosapi/topic_type", "args": {"topic": p.odom_topic}}),
+        json!({"op": "advertise", "id": ADVERTISE_ID, "topic": p.cmd_topic, "type": TWIST}),
+        json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": ODOMETRY}),
+        // A robot that comes back hears a stop first.
+        publish_twist(&p.cmd_topic, Twist::ZERO),
+    ];
+    if let Some(imu) = &p.imu_topic {
+        setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
+    }
+    // Depth at 10 Hz at most, only the latest (rosbridge throttles and drops for us).
+    if let Some(t) = &p.points_topic {
+        setup.push(json!({"op": "subscribe", "id": "tracksight-points", "topic": t, "type": "sensor_msgs/PointCloud2", "throttle_rate": 100, "queue_length": 1, "compression": "cbor"}));
+    }
+    if let Some(t) = &p.grid_map_topic {
+        setup.push(json!({"op": "subscribe", "id": "tracksight-grid-map", "topic": t, "type": "grid_map_msgs/GridMap", "throttle_rate": 500, "queue_length": 1, "compression": "cbor"}));
+    }
+    if let Some(cam) = &p.camera_topic {
+        setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
+    }
+    setup
+}
+
+/// The link's whole life: connect, set up, run a session, and after a loss wait and try
+/// again, until the control loop ends.
 async fn run(
     p: RosParams,
     plausible: super::Plausibility,
@@ -234,11 +266,20 @@ async fn run(
         depth,
         ..
     } = ends;
-    let started = Instant::now();
-    let mut frames = 0u64;
-    let mut backoff = super::Backoff::default();
     let period = Duration::from_secs_f64(1.0 / p.cmd_hz.clamp(1.0, 200.0));
+    let mut link = Link {
+        p,
+        plausible,
+        telemetry,
+        health,
+        camera,
+        depth,
+        started: Instant::now(),
+        frames: 0,
+    };
+    let mut backoff = super::Backoff::default();
     loop {
+        let p = &link.p;
         // An attempt runs to its end or its timeout; only the control loop's end cancels it.
         let attempt = tokio::select! {
             r = super::connect(&p.url) => r.map_err(|e| match e {
@@ -259,27 +300,7 @@ async fn run(
             }
         };
         backoff.connected(Instant::now());
-        let mut setup = vec![
-            json!({"op": "call_service", "id": "tracksight-type-cmd", "service": "/rosapi/topic_type", "args": {"topic": p.cmd_topic}}),
-            json!({"op": "call_service", "id": "tracksight-type-odom", "service": "/rosapi/topic_type", "args": {"topic": p.odom_topic}}),
-            json!({"op": "advertise", "id": ADVERTISE_ID, "topic": p.cmd_topic, "type": TWIST}),
-            json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": ODOMETRY}),
-            // A robot that comes back hears a stop first.
-            publish_twist(&p.cmd_topic, Twist::ZERO),
-        ];
-        if let Some(imu) = &p.imu_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
-        }
-        // Depth at 10 Hz at most, only the latest (rosbridge throttles and drops for us).
-        if let Some(t) = &p.points_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-points", "topic": t, "type": "sensor_msgs/PointCloud2", "throttle_rate": 100, "queue_length": 1, "compression": "cbor"}));
-        }
-        if let Some(t) = &p.grid_map_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-grid-map", "topic": t, "type": "grid_map_msgs/GridMap", "throttle_rate": 500, "queue_length": 1, "compression": "cbor"}));
-        }
-        if let Some(cam) = &p.camera_topic {
-            setup.push(json!({"op": "subscribe", "id": "tracksight-camera", "topic": cam, "type": "sensor_msgs/CompressedImage", "throttle_rate": 66}));
-        }
+        let setup = setup_messages(p);
         let setting_up = async {
             for m in &setup {
                 send(&mut ws, m).await?;
@@ -299,189 +320,15 @@ async fn run(
             }
         }
         let connected = Instant::now();
-        health.send_modify(super::LinkHealth::up);
+        link.health.send_modify(super::LinkHealth::up);
         tracing::info!(url = %p.url, cmd = %p.cmd_topic, odom = %p.odom_topic, "connected to rosbridge");
-        let mut pacer = super::Pacer::new(period, p.cmd_idle);
-        pacer.sent_stop(connected);
+        let mut session = Session::new(&mut link, period, connected);
         commands.mark_unchanged();
-        let mut ping = tokio::time::interval(super::PING_PERIOD);
-        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        let mut beats = super::Heartbeats::default();
-        let mut attitude: Option<(f64, f64)> = None;
-        let mut heard = connected;
-        let mut odom_at: Option<Instant> = None;
-        // What is wrong, by what we learnt it: the topic types (rosapi or a refused
-        // advertise), and missing odometry.
-        let mut type_error: Option<String> = None;
-        let mut data_error: Option<String> = None;
-        let mut refused = crate::lograte::LogEvery::new(Duration::from_secs(10));
-        let mut noisy = crate::lograte::LogEvery::new(Duration::from_secs(10));
-        let show = |type_error: &Option<String>, data_error: &Option<String>| {
-            let e = type_error.as_deref().or(data_error.as_deref());
-            health.send_if_modified(|h| h.set_error(e));
+        let why = match session.drive(&mut ws, &mut commands).await {
+            Ok(end) => return end,
+            Err(why) => why,
         };
-        let why: String = loop {
-            let due = pacer.due(Instant::now());
-            tokio::select! {
-                r = commands.changed() => {
-                    if r.is_err() {
-                        // Shutdown: the last words are stops, then the close, read to
-                        // rosbridge's answer (unread bytes at exit would reset the
-                        // connection, which can discard the stop on the other side).
-                        let stop = publish_twist(&p.cmd_topic, Twist::ZERO).to_string();
-                        let end = super::farewell::farewell(&mut ws, Some(&stop), |_| false).await;
-                        health.send_modify(super::LinkHealth::down);
-                        return super::LinkEnd::Stopped(end);
-                    }
-                    let c = *commands.borrow_and_update();
-                    if let Some(t) = pacer.on_change(&c, Instant::now()) {
-                        if let Err(e) = send(&mut ws, &publish_twist(&p.cmd_topic, t)).await { break e.into(); }
-                    }
-                }
-                _ = tokio::time::sleep_until(due.into()) => {
-                    let c = *commands.borrow();
-                    if let Some(t) = pacer.on_tick(&c, Instant::now()) {
-                        if let Err(e) = send(&mut ws, &publish_twist(&p.cmd_topic, t)).await { break e.into(); }
-                    }
-                }
-                _ = ping.tick() => {
-                    let now = Instant::now();
-                    if now.duration_since(heard) > super::LIVENESS {
-                        break format!("no answer from rosbridge for {} ms", super::LIVENESS.as_millis());
-                    }
-                    let quiet = now.duration_since(odom_at.unwrap_or(connected));
-                    if quiet > super::NO_DATA_AFTER && data_error.is_none() {
-                        let e = format!(
-                            "connected to rosbridge, but no {ODOMETRY} on {} for {} s: is the topic right (--ros-odom-topic) and the robot's driver running?",
-                            p.odom_topic, quiet.as_secs()
-                        );
-                        tracing::warn!("{e}");
-                        data_error = Some(e);
-                        show(&type_error, &data_error);
-                    }
-                    let id = beats.ping(&health);
-                    let ping = tokio::time::timeout(super::LIVENESS, ws.send(Message::Ping(id.to_le_bytes().to_vec().into())));
-                    if !matches!(ping.await, Ok(Ok(()))) { break "send failed".into(); }
-                }
-                m = ws.next() => {
-                    heard = Instant::now();
-                    match m {
-                        // JSON text, or CBOR binary for the topics subscribed with
-                        // `"compression": "cbor"` (a rosbridge without it sends JSON).
-                        Some(Ok(msg)) if matches!(msg, Message::Text(_) | Message::Binary(_)) => {
-                            let parsed = match &msg {
-                                Message::Text(t) => serde_json::from_str::<Value>(t).map_err(|e| e.to_string()),
-                                Message::Binary(b) => super::ros_scan::cbor_json(b),
-                                _ => Err(String::new()),
-                            };
-                            let Ok(v) = parsed else {
-                                if let Some(n) = noisy.note(heard) {
-                                    tracing::warn!(times = n, "rosbridge: a message that is neither JSON nor CBOR");
-                                }
-                                continue;
-                            };
-                            match v["op"].as_str() {
-                                Some("publish") if v["topic"] == p.odom_topic.as_str() => {
-                                    match odometry(&v["msg"], started.elapsed().as_secs_f64()).and_then(|s| plausible.check(&s).map(|()| s)) {
-                                        Ok(mut s) => {
-                                            if let Some((roll, pitch)) = attitude {
-                                                s.pose.roll = roll;
-                                                s.pose.pitch = pitch;
-                                            }
-                                            odom_at = Some(heard);
-                                            if data_error.take().is_some() {
-                                                show(&type_error, &data_error);
-                                            }
-                                            // A full queue drops this sample for the next
-                                            // (the loop reads the newest); a closed one is
-                                            // the runtime ending.
-                                            telemetry.try_send(s).ok();
-                                        }
-                                        Err(e) => {
-                                            if let Some(n) = refused.note(heard) {
-                                                tracing::warn!(error = ?e, refused = n, "rosbridge: odometry refused");
-                                            }
-                                            data_error = Some(format!("odometry on {} refused: {e}", p.odom_topic));
-                                            show(&type_error, &data_error);
-                                        }
-                                    }
-                                }
-                                Some("publish") if p.imu_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
-                                    attitude = imu_roll_pitch(&v["msg"]);
-                                }
-                                Some("publish") if p.points_topic.as_deref().is_some_and(|c| v["topic"] == c) || p.grid_map_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
-                                    let t = started.elapsed().as_secs_f64();
-                                    let scan = if p.points_topic.as_deref().is_some_and(|c| v["topic"] == c) {
-                                        super::ros_scan::point_cloud2(&v["msg"], t).map(crate::mapping::scan::Scan::Cloud)
-                                    } else {
-                                        super::ros_scan::grid_map(&v["msg"], t).map(crate::mapping::scan::Scan::Grid)
-                                    };
-                                    match scan {
-                                        Ok(s) => { depth.send_replace(Some(std::sync::Arc::new(s))); }
-                                        Err(e) => if let Some(n) = noisy.note(heard) {
-                                            tracing::warn!(error = %e, times = n, "rosbridge: unusable depth message");
-                                        },
-                                    }
-                                }
-                                Some("publish") if p.camera_topic.as_deref().is_some_and(|c| v["topic"] == c) => {
-                                    match compressed_jpeg(&v["msg"]) {
-                                        Ok(jpeg) => {
-                                            frames += 1;
-                                            let frame = super::CameraFrame { jpeg, at: Instant::now(), seq: frames, camera: super::FRONT_CAMERA.into() };
-                                            // The front camera's name is always one a set takes.
-                                            super::publish_frame(&camera, frame).ok();
-                                        }
-                                        Err(e) => if let Some(n) = noisy.note(heard) {
-                                            tracing::warn!(error = ?e, times = n, "rosbridge: unusable camera image");
-                                        },
-                                    }
-                                }
-                                Some("service_response") => {
-                                    let (topic, expected) = match v["id"].as_str() {
-                                        Some("tracksight-type-cmd") => (&p.cmd_topic, TWIST),
-                                        Some("tracksight-type-odom") => (&p.odom_topic, ODOMETRY),
-                                        _ => continue,
-                                    };
-                                    match (v["result"].as_bool(), v["values"]["type"].as_str()) {
-                                        (Some(true), Some(reported)) => {
-                                            if let Some(e) = type_mismatch(topic, reported, expected) {
-                                                tracing::error!("{e}");
-                                                type_error = Some(e);
-                                                show(&type_error, &data_error);
-                                            }
-                                        }
-                                        _ => tracing::info!(%topic, "rosapi did not answer: topic types not checked (is rosapi running?)"),
-                                    }
-                                }
-                                Some("status") => {
-                                    let level = v["level"].as_str().unwrap_or("");
-                                    let msg = v["msg"].as_str().unwrap_or("").to_string();
-                                    if let Some(n) = noisy.note(heard) {
-                                        tracing::warn!(level, msg = ?msg, times = n, "rosbridge status");
-                                    }
-                                    let ours = v["id"] == ADVERTISE_ID || msg.contains(p.cmd_topic.as_str());
-                                    if level == "error" && ours && type_error.is_none() {
-                                        type_error = Some(format!("rosbridge refused our {} on {}: {msg}", TWIST, p.cmd_topic));
-                                        show(&type_error, &data_error);
-                                    }
-                                }
-                                _ => {}
-                            }
-                        }
-                        Some(Ok(Message::Pong(b))) => {
-                            let id = b.get(..8).and_then(|s| s.try_into().ok()).map(u64::from_le_bytes);
-                            if let Some(id) = id {
-                                beats.pong(id, &health);
-                            }
-                        }
-                        Some(Ok(Message::Close(_))) | None => break "rosbridge closed the link".into(),
-                        Some(Err(e)) => break format!("the link failed: {e}"),
-                        Some(Ok(_)) => {}
-                    }
-                }
-            }
-        };
-        health.send_modify(super::LinkHealth::down);
+        link.health.send_modify(super::LinkHealth::down);
         // Dropped, not closed: a hung peer would not answer a close either.
         drop(ws);
         let wait = backoff.lost(Instant::now());

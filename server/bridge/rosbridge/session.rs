@@ -1,0 +1,325 @@
+//! One rosbridge connection once it is set up: commands out, pings, and what comes in.
+
+use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_twist, send, type_mismatch};
+use super::{RosParams, ADVERTISE_ID, ODOMETRY, TWIST};
+use crate::bridge::{
+    CameraFrame, ClientSocket, Heartbeats, LinkEnd, LinkHealth, Pacer, Plausibility, RobotCommand,
+    FRONT_CAMERA, LIVENESS, NO_DATA_AFTER, PING_PERIOD,
+};
+use crate::geom::Twist;
+use crate::lograte::LogEvery;
+use crate::sim::RobotSample;
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+/// What lasts over the link's connections: its parameters and ends.
+pub(super) struct Link {
+    pub p: RosParams,
+    pub plausible: Plausibility,
+    pub telemetry: tokio::sync::mpsc::Sender<RobotSample>,
+    pub health: tokio::sync::watch::Sender<LinkHealth>,
+    pub camera: crate::bridge::CameraSink,
+    pub depth: crate::bridge::DepthSink,
+    /// When the link started (the clock of samples without a stamp).
+    pub started: Instant,
+    /// Camera frames so far, over all connections.
+    pub frames: u64,
+}
+
+/// One connection's life once set up: the link, and what it learns as it goes.
+pub(super) struct Session<'a> {
+    link: &'a mut Link,
+    pacer: Pacer,
+    beats: Heartbeats,
+    /// Roll and pitch from the IMU, if one speaks.
+    attitude: Option<(f64, f64)>,
+    connected: Instant,
+    heard: Instant,
+    odom_at: Option<Instant>,
+    // What is wrong, by what we learnt it: the topic types (rosapi or a refused
+    // advertise), and missing odometry.
+    type_error: Option<String>,
+    data_error: Option<String>,
+    refused: LogEvery,
+    noisy: LogEvery,
+}
+
+impl<'a> Session<'a> {
+    /// A session on `link`, connected (and sent a stop) at `connected`.
+    pub fn new(link: &'a mut Link, period: Duration, connected: Instant) -> Self {
+        let mut pacer = Pacer::new(period, link.p.cmd_idle);
+        pacer.sent_stop(connected);
+        Session {
+            link,
+            pacer,
+            beats: Heartbeats::default(),
+            attitude: None,
+            connected,
+            heard: connected,
+            odom_at: None,
+            type_error: None,
+            data_error: None,
+            refused: LogEvery::new(Duration::from_secs(10)),
+            noisy: LogEvery::new(Duration::from_secs(10)),
+        }
+    }
+
+    /// Runs the connection: `Ok` with the link's end at shutdown, `Err` with why it was lost.
+    pub async fn drive(
+        &mut self,
+        ws: &mut ClientSocket,
+        commands: &mut tokio::sync::watch::Receiver<RobotCommand>,
+    ) -> Result<LinkEnd, String> {
+        let mut ping = tokio::time::interval(PING_PERIOD);
+        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            let due = self.pacer.due(Instant::now());
+            tokio::select! {
+                r = commands.changed() => {
+                    if r.is_err() {
+                        return Ok(self.farewell(ws).await);
+                    }
+                    let c = *commands.borrow_and_update();
+                    if let Some(t) = self.pacer.on_change(&c, Instant::now()) {
+                        self.publish(ws, t).await?;
+                    }
+                }
+                _ = tokio::time::sleep_until(due.into()) => {
+                    let c = *commands.borrow();
+                    if let Some(t) = self.pacer.on_tick(&c, Instant::now()) {
+                        self.publish(ws, t).await?;
+                    }
+                }
+                _ = ping.tick() => self.on_ping(ws).await?,
+                m = ws.next() => self.on_frame(m)?,
+            }
+        }
+    }
+
+    /// Shutdown: the last words are stops, then the close, read to rosbridge's answer
+    /// (unread bytes at exit would reset the connection, which can discard the stop on the
+    /// other side).
+    async fn farewell(&mut self, ws: &mut ClientSocket) -> LinkEnd {
+        let stop = publish_twist(&self.link.p.cmd_topic, Twist::ZERO).to_string();
+        let end = crate::bridge::farewell::farewell(ws, Some(&stop), |_| false).await;
+        self.link.health.send_modify(LinkHealth::down);
+        LinkEnd::Stopped(end)
+    }
+
+    /// Publishes `t` on the command topic.
+    async fn publish(&self, ws: &mut ClientSocket, t: Twist) -> Result<(), String> {
+        send(ws, &publish_twist(&self.link.p.cmd_topic, t))
+            .await
+            .map_err(String::from)
+    }
+
+    /// The ping tick: liveness, missing odometry, and the next ping.
+    async fn on_ping(&mut self, ws: &mut ClientSocket) -> Result<(), String> {
+        let now = Instant::now();
+        if now.duration_since(self.heard) > LIVENESS {
+            return Err(format!(
+                "no answer from rosbridge for {} ms",
+                LIVENESS.as_millis()
+            ));
+        }
+        let quiet = now.duration_since(self.odom_at.unwrap_or(self.connected));
+        if quiet > NO_DATA_AFTER && self.data_error.is_none() {
+            let e = format!(
+                "connected to rosbridge, but no {ODOMETRY} on {} for {} s: is the topic right (--ros-odom-topic) and the robot's driver running?",
+                self.link.p.odom_topic, quiet.as_secs()
+            );
+            tracing::warn!("{e}");
+            self.data_error = Some(e);
+            self.show();
+        }
+        let id = self.beats.ping(&self.link.health);
+        let ping = tokio::time::timeout(
+            LIVENESS,
+            ws.send(Message::Ping(id.to_le_bytes().to_vec().into())),
+        );
+        if !matches!(ping.await, Ok(Ok(()))) {
+            return Err("send failed".into());
+        }
+        Ok(())
+    }
+
+    /// A frame from rosbridge (or its end); `Err` with why the link is lost.
+    fn on_frame(
+        &mut self,
+        m: Option<Result<Message, tokio_tungstenite::tungstenite::Error>>,
+    ) -> Result<(), String> {
+        self.heard = Instant::now();
+        match m {
+            // JSON text, or CBOR binary for the topics subscribed with
+            // `"compression": "cbor"` (a rosbridge without it sends JSON).
+            Some(Ok(msg)) if matches!(msg, Message::Text(_) | Message::Binary(_)) => {
+                let parsed = match &msg {
+                    Message::Text(t) => serde_json::from_str::<Value>(t).map_err(|e| e.to_string()),
+                    Message::Binary(b) => crate::bridge::ros_scan::cbor_json(b),
+                    _ => Err(String::new()),
+                };
+                match parsed {
+                    Ok(v) => self.on_message(&v),
+                    Err(_) => {
+                        if let Some(n) = self.noisy.note(self.heard) {
+                            tracing::warn!(
+                                times = n,
+                                "rosbridge: a message that is neither JSON nor CBOR"
+                            );
+                        }
+                    }
+                }
+            }
+            Some(Ok(Message::Pong(b))) => {
+                let id = b
+                    .get(..8)
+                    .and_then(|s| s.try_into().ok())
+                    .map(u64::from_le_bytes);
+                if let Some(id) = id {
+                    self.beats.pong(id, &self.link.health);
+                }
+            }
+            Some(Ok(Message::Close(_))) | None => return Err("rosbridge closed the link".into()),
+            Some(Err(e)) => return Err(format!("the link failed: {e}")),
+            Some(Ok(_)) => {}
+        }
+        Ok(())
+    }
+
+    /// A rosbridge message, by its op and topic.
+    fn on_message(&mut self, v: &Value) {
+        let p = &self.link.p;
+        let on = |topic: &Option<String>| topic.as_deref().is_some_and(|c| v["topic"] == c);
+        match v["op"].as_str() {
+            Some("publish") if v["topic"] == p.odom_topic.as_str() => self.on_odometry(&v["msg"]),
+            Some("publish") if on(&p.imu_topic) => self.attitude = imu_roll_pitch(&v["msg"]),
+            Some("publish") if on(&p.points_topic) || on(&p.grid_map_topic) => {
+                self.on_depth(&v["msg"], on(&p.points_topic))
+            }
+            Some("publish") if on(&p.camera_topic) => self.on_camera(&v["msg"]),
+            Some("service_response") => self.on_type_answer(v),
+            Some("status") => self.on_status(v),
+            _ => {}
+        }
+    }
+
+    /// Odometry: checked, given the IMU's attitude, and passed on; or shown refused.
+    fn on_odometry(&mut self, msg: &Value) {
+        let sample = odometry(msg, self.link.started.elapsed().as_secs_f64())
+            .and_then(|s| self.link.plausible.check(&s).map(|()| s));
+        match sample {
+            Ok(mut s) => {
+                if let Some((roll, pitch)) = self.attitude {
+                    s.pose.roll = roll;
+                    s.pose.pitch = pitch;
+                }
+                self.odom_at = Some(self.heard);
+                if self.data_error.take().is_some() {
+                    self.show();
+                }
+                // A full queue drops this sample for the next (the loop reads the newest);
+                // a closed one is the runtime ending.
+                self.link.telemetry.try_send(s).ok();
+            }
+            Err(e) => {
+                if let Some(n) = self.refused.note(self.heard) {
+                    tracing::warn!(error = ?e, refused = n, "rosbridge: odometry refused");
+                }
+                self.data_error = Some(format!(
+                    "odometry on {} refused: {e}",
+                    self.link.p.odom_topic
+                ));
+                self.show();
+            }
+        }
+    }
+
+    /// A depth message (a point cloud when `cloud`, else a grid map) for the live map.
+    fn on_depth(&mut self, msg: &Value, cloud: bool) {
+        let t = self.link.started.elapsed().as_secs_f64();
+        let scan = if cloud {
+            crate::bridge::ros_scan::point_cloud2(msg, t).map(crate::mapping::scan::Scan::Cloud)
+        } else {
+            crate::bridge::ros_scan::grid_map(msg, t).map(crate::mapping::scan::Scan::Grid)
+        };
+        match scan {
+            Ok(s) => {
+                self.link.depth.send_replace(Some(std::sync::Arc::new(s)));
+            }
+            Err(e) => {
+                if let Some(n) = self.noisy.note(self.heard) {
+                    tracing::warn!(error = %e, times = n, "rosbridge: unusable depth message");
+                }
+            }
+        }
+    }
+
+    /// A camera image for the Camera card.
+    fn on_camera(&mut self, msg: &Value) {
+        match compressed_jpeg(msg) {
+            Ok(jpeg) => {
+                self.link.frames += 1;
+                let frame = CameraFrame {
+                    jpeg,
+                    at: Instant::now(),
+                    seq: self.link.frames,
+                    camera: FRONT_CAMERA.into(),
+                };
+                // The front camera's name is always one a set takes.
+                crate::bridge::publish_frame(&self.link.camera, frame).ok();
+            }
+            Err(e) => {
+                if let Some(n) = self.noisy.note(self.heard) {
+                    tracing::warn!(error = ?e, times = n, "rosbridge: unusable camera image");
+                }
+            }
+        }
+    }
+
+    /// rosapi's answer on a topic's type: a mismatch is the link's error.
+    fn on_type_answer(&mut self, v: &Value) {
+        let p = &self.link.p;
+        let (topic, expected) = match v["id"].as_str() {
+            Some("tracksight-type-cmd") => (&p.cmd_topic, TWIST),
+            Some("tracksight-type-odom") => (&p.odom_topic, ODOMETRY),
+            _ => return,
+        };
+        match (v["result"].as_bool(), v["values"]["type"].as_str()) {
+            (Some(true), Some(reported)) => {
+                if let Some(e) = type_mismatch(topic, reported, expected) {
+                    tracing::error!("{e}");
+                    self.type_error = Some(e);
+                    self.show();
+                }
+            }
+            _ => {
+                tracing::info!(%topic, "rosapi did not answer: topic types not checked (is rosapi running?)")
+            }
+        }
+    }
+
+    /// A rosbridge status: logged; an error about our command topic is the link's error.
+    fn on_status(&mut self, v: &Value) {
+        let level = v["level"].as_str().unwrap_or("");
+        let msg = v["msg"].as_str().unwrap_or("").to_string();
+        if let Some(n) = self.noisy.note(self.heard) {
+            tracing::warn!(level, msg = ?msg, times = n, "rosbridge status");
+        }
+        let ours = v["id"] == ADVERTISE_ID || msg.contains(self.link.p.cmd_topic.as_str());
+        if level == "error" && ours && self.type_error.is_none() {
+            self.type_error = Some(format!(
+                "rosbridge refused our {} on {}: {msg}",
+                TWIST, self.link.p.cmd_topic
+            ));
+            self.show();
+        }
+    }
+
+    /// Shows what is wrong (the type error first) as the link's error.
+    fn show(&self) {
+        let e = self.type_error.as_deref().or(self.data_error.as_deref());
+        self.link.health.send_if_modified(|h| h.set_error(e));
+    }
+}
