@@ -1,4 +1,5 @@
-// The page's layout choices: the map legend folds away on short or narrow screens and the
+// The page's layout choices: the map legend folds away on short or narrow screens (and
+// again when the screen turns or the window shrinks to one) and the
 // research cards (terrain, slip, recording) start folded, so that the driving essentials
 // fit without scrolling; what the operator opens or closes is remembered by this browser.
 
@@ -42,6 +43,14 @@ export function installLayout() {
   const legend = $("legend");
   const show = (on) => legend.setAttribute("aria-expanded", String(on));
   show(roomy());
+  // A tablet turned or a window resized across that line folds or shows it again: a legend
+  // opened on a laptop would otherwise cover a phone-sized map.
+  let wasRoomy = roomy();
+  addEventListener("resize", () => {
+    if (roomy() === wasRoomy) return;
+    wasRoomy = roomy();
+    show(wasRoomy);
+  });
   // "what the marks mean" opens the Map key card and brings it into view, without folding
   // the legend.
   const toggle = (e) => {

@@ -1,5 +1,6 @@
 //! Driving from the dashboard: keyboard, browser gamepad, reconnecting, warnings, goals on the map.
 
+use super::layout_stress::{audit_into, viewport, SIZES};
 use super::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -116,6 +117,30 @@ async fn dashboard_reconnects_when_the_server_restarts_and_says_so() {
     assert!(
         !trail.contains(&old_end),
         "the old trail is cleared: its end {old_end} is still in {trail:?}"
+    );
+    // The notice is read whole, uncovered, at a laptop's, a tablet's and a phone's size
+    // (it stands for 8 s).
+    let mut wrong = vec![];
+    for (w, h) in SIZES {
+        viewport(&c, w, h).await;
+        wait_text(&c, "banner", "the restart notice at this size", |t| {
+            t.starts_with("The server restarted")
+        })
+        .await;
+        let picture = format!("restart-{w}x{h}.png");
+        audit_into(
+            &c,
+            (w, h),
+            "restart notice",
+            &["#banner"],
+            &picture,
+            &mut wrong,
+        )
+        .await;
+    }
+    assert!(
+        wrong.is_empty(),
+        "the restart notice covered or clipped: {wrong:#?}"
     );
     c.close().await.unwrap();
     let _ = tx.send(());
@@ -388,7 +413,7 @@ async fn double_clicking_the_map_plans_and_drives_to_the_goal() {
 /// Pressed against the road barrier with W held, the tracks turn (the encoders' "meas v"
 /// reads motion) but the robot does not move: the Drive card's ground speed, from the
 /// poses, reads about zero and says "tracks turning, robot not moving", which it did not
-/// say at rest (issue 43, item 5).
+/// say at rest, and goes on saying at every screen size (issue 43, item 5).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pinned_against_a_wall_the_card_says_the_tracks_turn_but_the_robot_does_not_move() {
     let d = Dashboard::open(facing_barrier(6.3)).await;
@@ -422,6 +447,27 @@ async fn pinned_against_a_wall_the_card_says_the_tracks_turn_but_the_robot_does_
            return s.hidden || !pinned ? null : [document.getElementById("meas-v").textContent, g];"#,
     )
     .await;
+    // Still pinned, the card says so at a laptop's, a tablet's and a phone's size, where
+    // an operator scrolling to the Drive card can read it whole.
+    let mut at_sizes = vec![];
+    for (w, h) in SIZES {
+        viewport(c, w, h).await;
+        let seen = wait_js(
+            c,
+            &format!("the tracks-turning line read at {w}x{h}"),
+            Duration::from_secs(5),
+            r#"const s = document.getElementById("slipping");
+               if (s.hidden) return null;
+               s.scrollIntoView({ block: "center" });
+               const r = s.getBoundingClientRect();
+               const whole = r.width > 0 && r.left >= 0 && r.right <= innerWidth && r.top >= 0 && r.bottom <= innerHeight
+                 && s.scrollWidth <= s.clientWidth + 1;
+               const top = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+               return whole && (top === s || s.contains(top)) ? s.textContent : null;"#,
+        )
+        .await;
+        at_sizes.push(format!("{w}x{h}: {seen}"));
+    }
     d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
     let num = |i: usize| {
         shown[i]
@@ -441,6 +487,10 @@ async fn pinned_against_a_wall_the_card_says_the_tracks_turn_but_the_robot_does_
             .as_f64()
             .unwrap();
     assert!(pose_y < 7.4, "still short of the barrier's face: {pose_y}");
-    eprintln!("pinned: meas v {}, ground v {}", num(0), num(1));
+    eprintln!(
+        "pinned: meas v {}, ground v {}; said at {at_sizes:?}",
+        num(0),
+        num(1)
+    );
     d.close().await;
 }

@@ -3,6 +3,7 @@
 //! many futures fail and the alert how likely the failure is.
 //! Picture: tests/artifacts/ensemble.png.
 
+use super::layout_stress::{audit_into, viewport, SIZES};
 use super::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -50,7 +51,7 @@ async fn the_dashboard_draws_the_envelope_and_says_how_likely_the_failure_is() {
 /// what the Prediction card, the banner and the map (its path's colour, none when the
 /// failure is now and there is no path to draw, and its red tint) say of that prediction,
 /// once the map has drawn it (two frames on): `window.__views`, a list of {t, card, text,
-/// banner, alert, path, tint}; a sample whose prediction was replaced in those frames is
+/// banner, alert, path, tint, stale, w (the viewport's width)}; a sample whose prediction was replaced in those frames is
 /// skipped. Every prediction's call and every alert's kind, as sent, go to `window.__calls`.
 async fn sample_views(c: &fantoccini::Client) {
     c.execute(
@@ -76,13 +77,23 @@ async fn sample_views(c: &fantoccini::Client) {
                  banner: a.hidden ? "none" : a.dataset.kind, alert: a.hidden ? "" : a.textContent,
                  path: document.getElementById("map").dataset.path,
                  tint: document.getElementById("map-wrap").dataset.alert,
-                 stale: !!window.tracksight.map.predictionStale });
+                 stale: !!window.tracksight.map.predictionStale, w: innerWidth });
              }));
            });"#,
         vec![],
     )
     .await
     .unwrap();
+}
+
+/// The views were sampled at each of the three screen sizes (issue 43: every size).
+fn sampled_at_every_size(views: &[serde_json::Value]) {
+    for (w, _) in SIZES {
+        assert!(
+            views.iter().any(|v| v["w"] == w),
+            "no sample at width {w}: {views:?}"
+        );
+    }
 }
 
 async fn views(c: &fantoccini::Client) -> Vec<serde_json::Value> {
@@ -93,7 +104,8 @@ async fn views(c: &fantoccini::Client) -> Vec<serde_json::Value> {
 /// Item 4 of issue 43: stopped against the barrier the card said "safe for 3 s" beside
 /// "50 % fail" and the map's IN CONTACT, and the verdict flipped about once a second. Now
 /// every sample of the card, the banner and the path agrees on whether a failure is
-/// called, and the verdict changes seldom while the robot stays pressed to the barrier.
+/// called, and the verdict changes seldom while the robot stays pressed to the barrier, at
+/// a laptop's, a tablet's and a phone's size, where the alert is never covered.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_card_the_banner_and_the_path_say_one_verdict_against_the_barrier() {
     let d = Dashboard::open(tracksight::config::ServeArgs {
@@ -109,11 +121,27 @@ async fn the_card_the_banner_and_the_path_say_one_verdict_against_the_barrier() 
         t.contains("IN CONTACT")
     })
     .await;
-    // Pressed to the barrier for five seconds.
+    // Pressed to the barrier for six seconds, two at each screen size.
     let pressed_from = views(c).await.len();
-    tokio::time::sleep(Duration::from_secs(5)).await; // the samples are of this span
+    let mut wrong = vec![];
+    for (w, h) in SIZES {
+        viewport(c, w, h).await;
+        let picture = format!("verdict-barrier-{w}x{h}.png");
+        audit_into(
+            c,
+            (w, h),
+            "pressed to the barrier",
+            &["#alert"],
+            &picture,
+            &mut wrong,
+        )
+        .await;
+        tokio::time::sleep(Duration::from_secs(2)).await; // the samples are of this span
+    }
     d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
     let all = views(c).await;
+    assert!(wrong.is_empty(), "the alert covered or clipped: {wrong:#?}");
+    sampled_at_every_size(&all[pressed_from..]);
     // Under load some samples are skipped (the next prediction came within two frames).
     assert!(all.len() >= 10, "too few samples: {}", all.len());
     let mut disagree = Vec::new();
@@ -148,7 +176,8 @@ async fn the_card_the_banner_and_the_path_say_one_verdict_against_the_barrier() 
 }
 
 /// Item 4 of issue 43: pivoting in place on asphalt raised "STUCK predicted in 1.1 s in
-/// 100 % of futures" while the robot turned as commanded. Now no view says stuck.
+/// 100 % of futures" while the robot turned as commanded. Now no view says stuck, at any of
+/// the three screen sizes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_point_turn_that_goes_as_commanded_is_never_called_stuck() {
     let d = Dashboard::open(tracksight::config::ServeArgs {
@@ -171,9 +200,15 @@ async fn a_point_turn_that_goes_as_commanded_is_never_called_stuck() {
            return g && g.w > 0.3 ? true : null;"#,
     )
     .await;
-    tokio::time::sleep(Duration::from_secs(4)).await; // the samples are of this span
+    // Four and a half seconds of turning, a third at each screen size.
+    let turning_from = views(c).await.len();
+    for (w, h) in SIZES {
+        viewport(c, w, h).await;
+        tokio::time::sleep(Duration::from_millis(1500)).await; // the samples are of this span
+    }
     d.keys(keys().then(KeyAction::Up { value: 'a' })).await;
     let all = views(c).await;
+    sampled_at_every_size(&all[turning_from..]);
     let calls: Vec<String> =
         serde_json::from_value(c.execute("return window.__calls;", vec![]).await.unwrap()).unwrap();
     assert!(calls.len() >= 20, "too few predictions: {calls:?}");

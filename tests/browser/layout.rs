@@ -103,13 +103,7 @@ async fn research_cards_fold_and_the_map_starts_close_in_on_the_robot() {
             .unwrap(),
         "the terrain label stays readable on the folded card"
     );
-    c.find(Locator::Css("#slip-card > summary"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    assert_eq!(open("slip-card").await, true);
+    unfold(c, "slip-card").await;
     c.goto(&d.server.url("/")).await.unwrap();
     wait_text(c, "link-state", "a live robot", |t| t.contains("live")).await;
     wait_text(c, "pose-x", "a pose", |t| t.ends_with(" m")).await;

@@ -2,6 +2,7 @@
 //! shows what the robot's depth camera has seen, growing as it drives; ground it has not
 //! seen is dark, and a path into it is said to be unmapped.
 
+use super::layout_stress::{audit_into, viewport, SIZES};
 use super::*;
 
 /// The colour the dashboard draws ground the map has never seen (`UNSEEN_RGB` in
@@ -43,9 +44,14 @@ async fn drawn(c: &fantoccini::Client) -> (f64, f64) {
 /// The dashboard on a live map (`--map live`), 3 m south of the road barrier, once it says
 /// the map is live and how much of it the robot has seen.
 async fn live_dashboard() -> Dashboard {
+    live_dashboard_at(3.0).await
+}
+
+/// The dashboard on a live map, facing the road barrier from `y` (the map's edge behind).
+async fn live_dashboard_at(y: f64) -> Dashboard {
     let args = tracksight::config::ServeArgs {
         map: tracksight::mapping::MapMode::Live,
-        ..facing_barrier(3.0)
+        ..facing_barrier(y)
     };
     let d = Dashboard::open(args).await;
     wait_text(&d.c, "map-status", "the live map's first tiles", |t| {
@@ -262,7 +268,9 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
 /// banner, not only an amber line in the card (issue 43, item 10).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reversing_into_unseen_ground_is_a_banner() {
-    let d = live_dashboard().await;
+    // 6 m from the map's edge behind: at 0.5 m/s the edge is predicted (OFF MAP, a louder
+    // alert that takes the banner's place) after about 9 s, time to look at three sizes.
+    let d = live_dashboard_at(6.0).await;
     let c = &d.c;
     d.take_control().await;
     d.keys(keys().then(KeyAction::Down { value: 's' })).await;
@@ -274,10 +282,34 @@ async fn reversing_into_unseen_ground_is_a_banner() {
         |t| t.starts_with("DRIVING BLIND IN REVERSE"),
     )
     .await;
+    // Still reversing, the banner stands uncovered at a laptop's, a tablet's and a
+    // phone's size.
+    let mut wrong = vec![];
+    for (w, h) in SIZES {
+        viewport(c, w, h).await;
+        wait_text(c, "banner", "the driving-blind banner at this size", |t| {
+            t.starts_with("DRIVING BLIND IN REVERSE")
+        })
+        .await;
+        let picture = format!("blind-reverse-{w}x{h}.png");
+        audit_into(
+            c,
+            (w, h),
+            "reversing blind",
+            &["#banner"],
+            &picture,
+            &mut wrong,
+        )
+        .await;
+    }
     d.keys(keys().then(KeyAction::Up { value: 's' })).await;
     assert!(
         said.contains("the ground behind has not been seen"),
         "{said}"
+    );
+    assert!(
+        wrong.is_empty(),
+        "the banner covered or clipped: {wrong:#?}"
     );
     d.close().await;
 }

@@ -386,22 +386,19 @@ async fn double_click_map(c: &fantoccini::Client, at: [f64; 2]) {
 /// keys typed next drive the robot instead of folding the card again.
 async fn unfold(c: &fantoccini::Client, card: &str) {
     let open = format!("return document.getElementById('{card}').open");
-    if c.execute(&open, vec![]).await.unwrap() != serde_json::json!(true) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    // A click opens it at once; one that missed (the page still laying out under a loaded
+    // machine moved the summary between the scroll and the click) is tried again.
+    while c.execute(&open, vec![]).await.unwrap() != serde_json::json!(true) {
+        assert!(Instant::now() < deadline, "#{card} did not unfold");
         c.find(Locator::Css(&format!("#{card} > summary")))
             .await
             .unwrap()
             .click()
             .await
             .unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await; // then look again
     }
-    let unfolded = format!("return document.getElementById('{card}').open || null");
-    wait_js(
-        c,
-        &format!("#{card} to unfold"),
-        Duration::from_secs(5),
-        &unfolded,
-    )
-    .await;
     c.execute(
         "document.activeElement && document.activeElement.blur()",
         vec![],

@@ -5,7 +5,7 @@
 //! What the server got is read from its telemetry (the command in force), recorded in the
 //! page from the websocket's own messages, so that no message between two polls is missed.
 
-use super::layout_stress::{viewport, SIZES};
+use super::layout_stress::{audit_into, viewport, SIZES};
 use super::*;
 use fantoccini::actions::{MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
 
@@ -395,6 +395,39 @@ async fn a_dead_server_withdraws_the_verdict() {
     assert!(
         !card.to_lowercase().contains("safe"),
         "the Prediction card still says safe: {card:?}"
+    );
+    // Withdrawn at every size, nothing in the card saying safe, the banner uncovered.
+    let mut wrong = vec![];
+    for (w, h) in SIZES {
+        viewport(&c, w, h).await;
+        let card = c
+            .execute(
+                r#"const v = document.getElementById("pred-verdict");
+                   return [v.textContent, v.closest(".card").innerText];"#,
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(card[0], "no current prediction", "at {w}x{h}: {card}");
+        let text = card[1].as_str().unwrap_or_default().to_lowercase();
+        assert!(
+            !text.contains("safe"),
+            "at {w}x{h} the card says safe: {card}"
+        );
+        let picture = format!("withdrawn-{w}x{h}.png");
+        audit_into(
+            &c,
+            (w, h),
+            "server dead",
+            &["#banner"],
+            &picture,
+            &mut wrong,
+        )
+        .await;
+    }
+    assert!(
+        wrong.is_empty(),
+        "the banner covered or clipped: {wrong:#?}"
     );
     c.close().await.unwrap();
 }
