@@ -2,12 +2,12 @@
 //! loop, serve the API on the given listener until `shutdown` resolves, then stop the robot
 //! and wait for every task.
 
-use crate::api::{self, ApiParts, ApiState};
+use crate::api;
 use crate::bridge::{robot_ws::RobotWsBridge, rosbridge::RosBridge, sim::SimBridge, RobotBridge};
 use crate::config::{BridgeChoice, ServeConfig};
 use crate::input::gamepad;
 use crate::predict::{PredictParams, Predictor};
-use crate::runtime::{self, predict::LiveParams};
+use crate::runtime;
 use crate::sim::SimRobot;
 use anyhow::Context;
 use std::future::Future;
@@ -18,6 +18,9 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 
 pub use crate::runtime::predict::LIVE_CLEARANCE_M;
+use wiring::{Feeds, Wiring};
+
+mod wiring;
 
 /// Runs the server on `listener` until `shutdown` completes.
 pub async fn run(
@@ -40,19 +43,7 @@ pub async fn run_with_pad(
     // server time, so topics stamped by the wall clock (/cmd, /error) line up.
     let started_ns = crate::record::now_ns();
     let addr = listener.local_addr().context("listener has no address")?;
-    // A mission's referee rides on the embedded robot's thread.
-    let (mission, referee) = match &config.mission {
-        Some((m, out)) => {
-            let (handle, referee) = runtime::mission::channel(
-                m.clone(),
-                config.terrain.clone(),
-                config.sim_robot.limits,
-                Some(out.clone()),
-            );
-            (Some(handle), Some(referee))
-        }
-        None => (None, None),
-    };
+    let (mission, referee) = mission_channel(&config);
     let (bridge, robot_port) = robot_bridge(&config, referee)?;
     let predict_params = PredictParams {
         clearance_m: LIVE_CLEARANCE_M,
@@ -103,204 +94,64 @@ pub async fn run_with_pad(
         Some((planning, plan_rx)),
         stop_rx.clone(),
     );
-    // Every prediction compared with what the robot then did; the next ones carry the
-    // figure.
-    let (trust_tx, trust_rx) = watch::channel(None);
-    let predict_task = runtime::predict::spawn(
-        predictors.clone(),
-        control.state(),
-        LiveParams {
-            ensemble: config.ensemble,
-            ..LiveParams::default()
-        },
-        pred_tx,
-        trust_rx,
-        stop_rx.clone(),
-    );
-    let trust_task = runtime::trust::spawn(runtime::trust::TrustParts {
-        predictions: predictions.clone(),
-        state: control.state(),
-        predictors: predictors.clone(),
-        out: trust_tx,
-        params: Default::default(),
-        shutdown: stop_rx.clone(),
-    });
-    let map = live.map(|(map, _)| {
-        let (tiles_tx, _) = tokio::sync::broadcast::channel(64);
-        let task = runtime::mapping::spawn(runtime::mapping::MapperParts {
-            mode: config.map,
-            map: map.clone(),
-            base: config.terrain.clone(),
-            robot: config.robot.clone(),
-            predict: predict_params,
-            local: Default::default(),
-            depth,
-            state: control.state(),
-            predictor: predictor_tx,
-            tiles: tiles_tx.clone(),
-            planner: Some(plan_handle.clone()),
-            started,
-            shutdown: stop_rx.clone(),
-        });
-        (map, tiles_tx, task)
-    });
-    // The traversability network on every depth frame, on its own task.
-    let (net_tx, traversability) = watch::channel(None);
-    let net_task = config.traversability.clone().map(|model| {
-        runtime::traversability::spawn(runtime::traversability::NetParts {
-            model,
-            robot: config.robot.clone(),
-            depth: depth_for_net,
-            state: control.state(),
-            predictor: predictors.clone(),
-            out: net_tx,
-            started,
-            shutdown: stop_rx.clone(),
-        })
-    });
-    let source = pad_source(pad, &config);
-    let (pad_tx, pad_status) = watch::channel(gamepad::PadStatus::default());
-    let (mark_tx, mark_rx) = tokio::sync::mpsc::channel(8);
-    let gamepad_thread = source.and_then(|src| {
-        let pad = config.gamepad.clone().unwrap_or_default();
-        gamepad::spawn(
-            src,
-            pad,
-            config.robot.limits,
-            gamepad::PadLinks {
-                control: control.clone(),
-                predictions: predictions.clone(),
-                shutdown: stop_rx.clone(),
-                status: pad_tx.clone(),
-                runtime: tokio::runtime::Handle::current(),
-                marks: mark_tx,
-            },
-        )
-        .map_err(|e| tracing::warn!(error = %e, "cannot start the gamepad thread"))
-        .ok()
-    });
-    // Every task and thread started, joined in one place on every way out.
-    let mut tasks = crate::tasks::Tasks::default();
-    tasks.task("control loop", control_task);
-    tasks.task("live predictor", predict_task);
-    tasks.task("trust", trust_task);
-    for t in mission_tasks {
-        tasks.task("mission", t);
-    }
-    let map = map.map(|(m, tiles, t)| {
-        tasks.task("live map", t);
-        (m, tiles)
-    });
-    if let Some(t) = net_task {
-        tasks.task("traversability network", t);
-    }
-    if let Some(t) = gamepad_thread {
-        tasks.thread("gamepad", t);
-    }
-    tasks.thread("planner", planner_thread);
-    let sources = api::recording::Sources {
-        state: control.state(),
-        predictions: predictions.clone(),
-        pad: pad_status.clone(),
+    let mut w = Wiring {
+        config: &config,
+        started,
         started_ns,
-        terrain: config.terrain.clone(),
-        camera: camera.clone(),
-        depth: depth_for_record.clone(),
-        map: map.clone(),
-        traversability: traversability.clone(),
-        mission: mission.clone(),
-    };
-    // Foxglove's live connection, when asked for: bound before anything is said to be up.
-    let foxglove = match config.foxglove_bind {
-        Some(bind) => match tokio::net::TcpListener::bind(bind).await {
-            Ok(l) => Some(l),
-            Err(e) => {
-                stop_tx.send_replace(true);
-                stop_planner(plan_stop).await;
-                tasks.join(crate::tasks::JOIN_BOUND).await;
-                anyhow::bail!("cannot listen on {bind} for Foxglove: {e} (try --foxglove-bind 127.0.0.1:8766)");
-            }
-        },
-        None => None,
-    };
-    let recording = Arc::new(api::recording::Recording::new(
-        crate::record::RecordParams {
-            attachments: crate::record::session_attachments(
-                &config.terrain,
-                &config.robot,
-                started_ns,
-            ),
-            metadata: crate::record::session_metadata(
-                &config.terrain,
-                &config.robot,
-                bridge_name,
-                started_ns,
-            ),
-            ..config.record.clone()
-        },
-        sources.clone(),
-    ));
-    if config.record_at_start {
-        if let Err(e) = recording.start() {
-            // The robot link is up: stop it as any shutdown does before failing.
-            stop_tx.send_replace(true);
-            stop_planner(plan_stop).await;
-            tasks.join(crate::tasks::JOIN_BOUND).await;
-            return Err(e)
-                .with_context(|| format!("cannot record to {}", config.record.dir.display()));
-        }
-    }
-    let dashboards = api::sockets::OpenSockets::default();
-    let state = ApiState::from(ApiParts {
-        bridge: bridge_name,
+        control,
+        predictions,
+        predictors,
+        stop_tx,
+        stop_rx,
+        planner: plan_handle,
+        plan_stop,
+        mission,
+        // Every task and thread started, joined in one place on every way out.
+        tasks: crate::tasks::Tasks::default(),
+        bridge_name,
         robot_port,
         camera,
-        depth: depth_for_record.clone(),
+        depth: depth_for_record,
         link_health,
-        recording: recording.clone(),
-        terrain: config.terrain.clone(),
-        robot: config.robot.clone(),
-        control,
-        predictor: predictors,
-        map_mode: config.map,
-        map: map.clone(),
-        predictions,
-        traversability,
-        token: config.token.clone().into(),
-        deadman_ms: config.control.deadman.as_millis() as u64,
-        started,
-        shutdown: stop_rx.clone(),
-        sockets: dashboards.clone(),
-        session: format!("{:016x}", crate::record::now_ns()).into(),
-        token_on_loopback: config.token_on_loopback,
-        viewers_without_token: config.viewers_without_token,
-        pad_status,
-        planner: Some(plan_handle),
-        mission: mission.clone(),
-    });
-    tasks.task(
-        "gamepad marks",
-        tokio::spawn(api::handle::pad_marks(state.clone(), mark_rx)),
-    );
-    let app = api::router(state);
-    let foxglove_task = foxglove.map(|l| {
-        if let Ok(a) = l.local_addr() {
-            say(&format!(
-                "tracksight: Foxglove WebSocket on ws://{a} (read-only)"
-            ));
-        }
-        tokio::spawn(api::foxglove_ws::serve(l, sources, stop_rx.clone()))
-    });
-    announce(&config, addr);
-
-    let served = serve(listener, app, shutdown, stop_tx, stop_rx.clone()).await;
-    // Whatever ended the server, make sure the control loop stops the robot and exits.
-    drop(stop_rx);
-    if let Some(t) = foxglove_task {
-        tasks.task("foxglove websocket", t);
+    };
+    w.tasks.task("control loop", control_task);
+    w.spawn_prediction(pred_tx);
+    for t in mission_tasks {
+        w.tasks.task("mission", t);
     }
-    wind_down(tasks, &dashboards, plan_stop, &recording).await;
-    served
+    let map = w.spawn_map(live, predict_params, depth, predictor_tx);
+    let traversability = w.spawn_net(depth_for_net);
+    let (pad_tx, pad_status, marks) = w.spawn_gamepad(pad);
+    w.tasks.thread("planner", planner_thread);
+    let feeds = Feeds {
+        map,
+        traversability,
+        pad_tx,
+        pad_status,
+        marks,
+    };
+    w.serve_api(listener, addr, shutdown, feeds).await
+}
+
+/// A mission's handle, and its referee (which rides on the embedded robot's thread).
+fn mission_channel(
+    config: &ServeConfig,
+) -> (
+    Option<runtime::mission::MissionHandle>,
+    Option<runtime::mission::RefereeSide>,
+) {
+    match &config.mission {
+        Some((m, out)) => {
+            let (handle, referee) = runtime::mission::channel(
+                m.clone(),
+                config.terrain.clone(),
+                config.sim_robot.limits,
+                Some(out.clone()),
+            );
+            (Some(handle), Some(referee))
+        }
+        None => (None, None),
+    }
 }
 
 /// What a newcomer reads on start-up: where the dashboard is, and the control token.
