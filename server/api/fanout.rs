@@ -3,6 +3,7 @@
 //! recording holds what dashboards saw.
 
 use crate::input::gamepad::PadStatus;
+use crate::protocol::foxglove::{msgs, scene, sensing};
 use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
 use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, Mode, RobotState};
@@ -146,185 +147,324 @@ pub fn record_loop(
     run_record_loop(sources, changes, recorder, shutdown)
 }
 
+/// The recording loop: sets up (the live map's snapshot first), then records until
+/// `shutdown` or the state's end, and at last what the mission said meanwhile.
 async fn run_record_loop(
     sources: Sources,
-    mut mission_changes: Option<
+    mission_changes: Option<
         tokio::sync::broadcast::Receiver<Arc<crate::runtime::mission::MissionMsg>>,
     >,
     recorder: impl Tap,
-    mut shutdown: watch::Receiver<bool>,
+    shutdown: watch::Receiver<bool>,
 ) {
-    use crate::protocol::foxglove::{msgs, scene, sensing};
-    let Sources {
-        state: mut state_rx,
-        mut predictions,
-        pad: pad_rx,
-        started_ns,
-        terrain,
-        mut camera,
-        mut depth,
-        map,
-        mut traversability,
-        mission,
-    } = sources;
-    // The mission at every change of its trial (its start, each count, its end), and once
-    // a second while one runs.
-    let mut mission = mission.map(|m| m.status);
-    let mut mission_at = tokio::time::Instant::now();
-    let publish = |t: f64| started_ns + (t.max(0.0) * 1e9) as u64;
-    let mut diff = StateDiff::new();
-    let mut last_slow = tokio::time::Instant::now();
-    // The terrain again every 5 min, for a player that starts or seeks past the first.
-    let mut ground = tokio::time::interval(Duration::from_secs(300));
-    camera.mark_unchanged();
-    let mut camera_open = true;
-    // The newest camera frame recorded (frames count up across the cameras).
-    let mut camera_seq = camera.borrow().iter().map(|f| f.seq).max().unwrap_or(0);
-    depth.mark_unchanged();
-    let mut depth_open = true;
-    // The live map: all of it seen so far at the start, then the tiles that change, and
-    // the whole observed part as a Foxglove grid every 5 s.
-    let snapshot = |map: &crate::runtime::mapping::SharedMap| {
+    RecordLoop::new(sources, mission_changes, recorder)
+        .run(shutdown)
+        .await;
+}
+
+/// What the recording loop watches, and what it last wrote.
+struct RecordLoop<R> {
+    recorder: R,
+    started_ns: u64,
+    terrain: Arc<crate::terrain::Terrain>,
+    state_rx: watch::Receiver<RobotState>,
+    predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
+    pad_rx: watch::Receiver<PadStatus>,
+    diff: StateDiff,
+    last_slow: tokio::time::Instant,
+    camera: crate::bridge::CameraFeed,
+    camera_open: bool,
+    /// The newest camera frame recorded (frames count up across the cameras).
+    camera_seq: u64,
+    depth: crate::bridge::DepthFeed,
+    depth_open: bool,
+    map: Option<(
+        crate::runtime::mapping::SharedMap,
+        tokio::sync::broadcast::Sender<Arc<crate::protocol::MapTiles>>,
+    )>,
+    tiles: Option<tokio::sync::broadcast::Receiver<Arc<crate::protocol::MapTiles>>>,
+    traversability: watch::Receiver<Option<Arc<crate::protocol::TraversabilityMsg>>>,
+    traversability_open: bool,
+    mission: Option<watch::Receiver<Arc<crate::runtime::mission::MissionMsg>>>,
+    mission_changes:
+        Option<tokio::sync::broadcast::Receiver<Arc<crate::runtime::mission::MissionMsg>>>,
+    /// When the mission was last recorded.
+    mission_at: tokio::time::Instant,
+}
+
+impl<R: Tap> RecordLoop<R> {
+    /// The loop over `sources`, into `recorder`; the camera and the depth count from now,
+    /// and the live map as seen so far is recorded at once.
+    fn new(
+        sources: Sources,
+        mission_changes: Option<
+            tokio::sync::broadcast::Receiver<Arc<crate::runtime::mission::MissionMsg>>,
+        >,
+        recorder: R,
+    ) -> Self {
+        let Sources {
+            state,
+            predictions,
+            pad,
+            started_ns,
+            terrain,
+            mut camera,
+            mut depth,
+            map,
+            traversability,
+            mission,
+        } = sources;
+        // The mission at every change of its trial (its start, each count, its end), and
+        // once a second while one runs.
+        let mission = mission.map(|m| m.status);
+        let mission_at = tokio::time::Instant::now();
+        let last_slow = tokio::time::Instant::now();
+        camera.mark_unchanged();
+        let camera_seq = camera.borrow().iter().map(|f| f.seq).max().unwrap_or(0);
+        depth.mark_unchanged();
+        let mut r = RecordLoop {
+            recorder,
+            started_ns,
+            terrain,
+            state_rx: state,
+            predictions,
+            pad_rx: pad,
+            diff: StateDiff::new(),
+            last_slow,
+            camera,
+            camera_open: true,
+            camera_seq,
+            depth,
+            depth_open: true,
+            map,
+            tiles: None,
+            traversability,
+            traversability_open: true,
+            mission,
+            mission_changes,
+            mission_at,
+        };
+        // The live map: all of it seen so far at the start, then the tiles that change,
+        // and the whole observed part as a Foxglove grid every 5 s.
+        r.tiles = r.map.as_ref().map(|(_, tx)| tx.subscribe());
+        if let Some((s, _)) = r.snapshot() {
+            let at = r.publish(s.t);
+            r.recorder
+                .record("/map", at, &ServerMsg::MapTiles(Arc::new(s)));
+        }
+        r.traversability.mark_unchanged();
+        r
+    }
+
+    /// Records until `shutdown` (or the state's end), then what the mission said before
+    /// the stop and the loop had not written yet (a trial's result, when the recording
+    /// stops right after it).
+    async fn run(mut self, mut shutdown: watch::Receiver<bool>) {
+        // The terrain again every 5 min, for a player that starts or seeks past the first.
+        let mut ground = tokio::time::interval(Duration::from_secs(300));
+        let mut grid = tokio::time::interval(Duration::from_secs(5));
+        loop {
+            tokio::select! {
+                r = self.traversability.changed(), if self.traversability_open => self.on_traversability(r.is_ok()),
+                // Every publication of the robot's state (each measurement, each command).
+                r = self.state_rx.changed() => {
+                    if r.is_err() { break; }
+                    self.on_state();
+                }
+                r = self.predictions.changed() => {
+                    if r.is_err() { break; }
+                    self.on_prediction();
+                }
+                r = async { match self.mission_changes.as_mut() { Some(c) => c.recv().await, None => std::future::pending().await } } => self.on_mission_change(r),
+                r = async { match self.mission.as_mut() { Some(m) => m.changed().await, None => std::future::pending().await } } => self.on_mission(r.is_ok()),
+                _ = ground.tick() => {
+                    let at = crate::record::now_ns();
+                    self.recorder.record("/scene", at, &scene::terrain(&self.terrain, at));
+                }
+                r = self.camera.changed(), if self.camera_open => self.on_camera(r.is_ok()),
+                r = self.depth.changed(), if self.depth_open => self.on_depth(r.is_ok()),
+                r = async { match self.tiles.as_mut() { Some(t) => t.recv().await, None => std::future::pending().await } } => self.on_tiles(r),
+                _ = grid.tick(), if self.map.is_some() => {
+                    if let Some((_, Some(g))) = self.snapshot() {
+                        self.recorder.record("/grid", crate::record::now_ns(), &g);
+                    }
+                }
+                _ = shutdown.changed() => break,
+            }
+        }
+        if let Some(c) = self.mission_changes.as_mut() {
+            while let Ok(m) = c.try_recv() {
+                self.recorder
+                    .record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+            }
+        }
+    }
+
+    /// Server time `t` (s) as a publish time (ns on the wall clock).
+    fn publish(&self, t: f64) -> u64 {
+        self.started_ns + (t.max(0.0) * 1e9) as u64
+    }
+
+    /// The live map as seen so far, as tiles and as a Foxglove grid (if anything is).
+    fn snapshot(&self) -> Option<(protocol::MapTiles, Option<sensing::Grid>)> {
+        let (map, _) = self.map.as_ref()?;
         let m = map.lock().ok()?;
-        let t = (crate::record::now_ns().saturating_sub(started_ns)) as f64 / 1e9;
+        let t = (crate::record::now_ns().saturating_sub(self.started_ns)) as f64 / 1e9;
         Some((
             protocol::MapTiles::snapshot(&m, t, None),
             sensing::Grid::elevation(crate::record::now_ns(), &m),
         ))
-    };
-    let mut tiles = map.as_ref().map(|(m, tx)| {
-        let rx = tx.subscribe();
-        if let Some((s, _)) = snapshot(m) {
-            recorder.record("/map", publish(s.t), &ServerMsg::MapTiles(Arc::new(s)));
+    }
+
+    /// The traversability network's newest verdict (`open`: its channel still is).
+    fn on_traversability(&mut self, open: bool) {
+        if !open {
+            self.traversability_open = false;
+            return;
         }
-        rx
-    });
-    let mut grid = tokio::time::interval(Duration::from_secs(5));
-    traversability.mark_unchanged();
-    let mut traversability_open = true;
-    loop {
-        tokio::select! {
-            r = traversability.changed(), if traversability_open => {
-                if r.is_err() {
-                    traversability_open = false;
-                    continue;
+        let Some(v) = self.traversability.borrow_and_update().clone() else {
+            return;
+        };
+        let at = self.publish(v.t);
+        self.recorder
+            .record("/traversability", at, &ServerMsg::Traversability(v));
+    }
+
+    /// A publication of the robot's state: what changed, with the pose, the frame and the
+    /// plan's scene.
+    fn on_state(&mut self) {
+        let st = self.state_rx.borrow_and_update().clone();
+        let at = self.publish(st.t);
+        let slow = self.last_slow.elapsed() >= Duration::from_millis(200);
+        if slow {
+            self.last_slow = tokio::time::Instant::now();
+        }
+        let recorder = &self.recorder;
+        for (topic, m) in self.diff.messages(&st, None, &self.pad_rx, slow) {
+            recorder.record(topic, at, &m);
+            match topic {
+                "/telemetry" => {
+                    recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
+                    recorder.record("/tf", at, &msgs::FrameTransform::robot(at, &st.pose));
                 }
-                let Some(v) = traversability.borrow_and_update().clone() else { continue };
-                recorder.record("/traversability", publish(v.t), &ServerMsg::Traversability(v));
-            }
-            // Every publication of the robot's state (each measurement, each command).
-            r = state_rx.changed() => {
-                if r.is_err() { break; }
-                let st = state_rx.borrow_and_update().clone();
-                let at = publish(st.t);
-                let slow = last_slow.elapsed() >= Duration::from_millis(200);
-                if slow {
-                    last_slow = tokio::time::Instant::now();
+                "/plan" => {
+                    recorder.record("/scene", at, &scene::plan(&st.plan, &self.terrain, at));
                 }
-                for (topic, m) in diff.messages(&st, None, &pad_rx, slow) {
-                    recorder.record(topic, at, &m);
-                    match topic {
-                        "/telemetry" => {
-                            recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
-                            recorder.record("/tf", at, &msgs::FrameTransform::robot(at, &st.pose));
-                        }
-                        "/plan" => {
-                            recorder.record("/scene", at, &scene::plan(&st.plan, &terrain, at));
-                        }
-                        _ => {}
-                    }
-                }
+                _ => {}
             }
-            r = predictions.changed() => {
-                if r.is_err() { break; }
-                let latest = predictions.borrow_and_update().clone();
-                let at = publish(latest.as_ref().map_or(0.0, |p| p.t));
-                let (p, a) = protocol::prediction_messages(latest.as_ref());
-                recorder.record("/prediction", at, &p);
-                recorder.record("/alert", at, &a);
-                let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
-                recorder.record("/scene", at, &path);
-            }
-            r = async { match mission_changes.as_mut() { Some(c) => c.recv().await, None => std::future::pending().await } } => {
-                match r {
-                    Ok(m) => {
-                        mission_at = tokio::time::Instant::now();
-                        recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
-                    }
-                    Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => tracing::warn!(missed = n, "the recording missed changes of the mission"),
-                    Err(tokio::sync::broadcast::error::RecvError::Closed) => mission_changes = None,
-                }
-            }
-            r = async { match mission.as_mut() { Some(m) => m.changed().await, None => std::future::pending().await } } => {
-                if r.is_err() { mission = None; continue; }
-                let Some(m) = mission.as_mut().map(|m| m.borrow_and_update().clone()) else { continue };
-                let running = m.trial.is_some() && m.result.is_none();
-                if running && mission_at.elapsed() >= Duration::from_secs(1) {
-                    mission_at = tokio::time::Instant::now();
-                    recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
-                }
-            }
-            _ = ground.tick() => {
-                let at = crate::record::now_ns();
-                recorder.record("/scene", at, &scene::terrain(&terrain, at));
-            }
-            r = camera.changed(), if camera_open => {
-                if r.is_err() {
-                    // The link has no camera (or it went): wait on the others.
-                    camera_open = false;
-                    continue;
-                }
-                let fresh: Vec<_> = camera.borrow_and_update().iter().filter(|f| f.seq > camera_seq).cloned().collect();
-                for frame in fresh {
-                    camera_seq = camera_seq.max(frame.seq);
-                    // The front camera on `/camera`, the rear one on `/camera/rear`; others
-                    // are not recorded.
-                    let (topic, frame_id) = match frame.camera.as_str() {
-                        crate::bridge::FRONT_CAMERA => ("/camera", msgs::CAMERA),
-                        crate::bridge::REAR_CAMERA => ("/camera/rear", msgs::REAR_CAMERA),
-                        _ => continue,
-                    };
-                    let at = crate::record::now_ns()
-                        .saturating_sub(frame.at.elapsed().as_nanos() as u64);
-                    recorder.record(topic, at, &msgs::CompressedImage::jpeg(at, &frame.jpeg).in_frame(frame_id));
-                }
-            }
-            r = depth.changed(), if depth_open => {
-                if r.is_err() {
-                    depth_open = false;
-                    continue;
-                }
-                let scan = depth.borrow_and_update().clone();
-                if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
-                    let at = crate::record::now_ns();
-                    recorder.record("/depth", at, &sensing::RawImage::depth(at, f));
-                }
-            }
-            r = async { match tiles.as_mut() { Some(t) => t.recv().await, None => std::future::pending().await } } => {
-                use tokio::sync::broadcast::error::RecvError;
-                let m = match r {
-                    Ok(m) => m,
-                    Err(RecvError::Lagged(_)) => match map.as_ref().and_then(|(m, _)| snapshot(m)) {
-                        Some((s, _)) => Arc::new(s),
-                        None => continue,
-                    },
-                    Err(RecvError::Closed) => { tiles = None; continue; }
-                };
-                recorder.record("/map", publish(m.t), &ServerMsg::MapTiles(m));
-            }
-            _ = grid.tick(), if map.is_some() => {
-                if let Some((_, Some(g))) = map.as_ref().and_then(|(m, _)| snapshot(m)) {
-                    recorder.record("/grid", crate::record::now_ns(), &g);
-                }
-            }
-            _ = shutdown.changed() => break,
         }
     }
-    // What the mission said before the stop and the loop had not written yet (a trial's
-    // result, when the recording stops right after it).
-    if let Some(c) = mission_changes.as_mut() {
-        while let Ok(m) = c.try_recv() {
-            recorder.record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+
+    /// The newest prediction: its messages, and its path in the scene.
+    fn on_prediction(&mut self) {
+        let latest = self.predictions.borrow_and_update().clone();
+        let at = self.publish(latest.as_ref().map_or(0.0, |p| p.t));
+        let (p, a) = protocol::prediction_messages(latest.as_ref());
+        self.recorder.record("/prediction", at, &p);
+        self.recorder.record("/alert", at, &a);
+        let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
+        self.recorder.record("/scene", at, &path);
+    }
+
+    /// A change of the mission's trial.
+    fn on_mission_change(
+        &mut self,
+        r: Result<
+            Arc<crate::runtime::mission::MissionMsg>,
+            tokio::sync::broadcast::error::RecvError,
+        >,
+    ) {
+        match r {
+            Ok(m) => {
+                self.mission_at = tokio::time::Instant::now();
+                self.recorder
+                    .record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+            }
+            Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => {
+                tracing::warn!(missed = n, "the recording missed changes of the mission")
+            }
+            Err(tokio::sync::broadcast::error::RecvError::Closed) => self.mission_changes = None,
         }
+    }
+
+    /// The mission's status (`open`: its channel still is), recorded once a second while a
+    /// trial runs.
+    fn on_mission(&mut self, open: bool) {
+        if !open {
+            self.mission = None;
+            return;
+        }
+        let Some(m) = self.mission.as_mut().map(|m| m.borrow_and_update().clone()) else {
+            return;
+        };
+        let running = m.trial.is_some() && m.result.is_none();
+        if running && self.mission_at.elapsed() >= Duration::from_secs(1) {
+            self.mission_at = tokio::time::Instant::now();
+            self.recorder
+                .record("/mission", crate::record::now_ns(), &ServerMsg::Mission(m));
+        }
+    }
+
+    /// New camera frames (`open`: the feed still is): the front camera on `/camera`, the
+    /// rear one on `/camera/rear`; others are not recorded.
+    fn on_camera(&mut self, open: bool) {
+        if !open {
+            // The link has no camera (or it went): wait on the others.
+            self.camera_open = false;
+            return;
+        }
+        let fresh: Vec<_> = self
+            .camera
+            .borrow_and_update()
+            .iter()
+            .filter(|f| f.seq > self.camera_seq)
+            .cloned()
+            .collect();
+        for frame in fresh {
+            self.camera_seq = self.camera_seq.max(frame.seq);
+            let (topic, frame_id) = match frame.camera.as_str() {
+                crate::bridge::FRONT_CAMERA => ("/camera", msgs::CAMERA),
+                crate::bridge::REAR_CAMERA => ("/camera/rear", msgs::REAR_CAMERA),
+                _ => continue,
+            };
+            let at = crate::record::now_ns().saturating_sub(frame.at.elapsed().as_nanos() as u64);
+            let image = msgs::CompressedImage::jpeg(at, &frame.jpeg).in_frame(frame_id);
+            self.recorder.record(topic, at, &image);
+        }
+    }
+
+    /// The newest depth scan (`open`: the feed still is), recorded if it is a depth image.
+    fn on_depth(&mut self, open: bool) {
+        if !open {
+            self.depth_open = false;
+            return;
+        }
+        let scan = self.depth.borrow_and_update().clone();
+        if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
+            let at = crate::record::now_ns();
+            self.recorder
+                .record("/depth", at, &sensing::RawImage::depth(at, f));
+        }
+    }
+
+    /// Tiles of the live map that changed; everything again after falling behind.
+    fn on_tiles(
+        &mut self,
+        r: Result<Arc<crate::protocol::MapTiles>, tokio::sync::broadcast::error::RecvError>,
+    ) {
+        use tokio::sync::broadcast::error::RecvError;
+        let m = match r {
+            Ok(m) => m,
+            Err(RecvError::Lagged(_)) => match self.snapshot() {
+                Some((s, _)) => Arc::new(s),
+                None => return,
+            },
+            Err(RecvError::Closed) => {
+                self.tiles = None;
+                return;
+            }
+        };
+        let at = self.publish(m.t);
+        self.recorder.record("/map", at, &ServerMsg::MapTiles(m));
     }
 }
