@@ -35,7 +35,7 @@
 
 pub use tracksight_engines::{
     calibrate, classify, control, estimate, geom, mapping, physics, plan, predict, robot, script,
-    sim, terrain, traverse,
+    sim, terrain, tf, traverse,
 };
 
 pub mod clock;

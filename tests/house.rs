@@ -27,6 +27,7 @@ const TIERS: [&[&str]; 11] = [
     &["bridge"],
     &[
         "geom",
+        "tf",
         "clock",
         "lograte",
         "terrain",

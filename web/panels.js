@@ -44,6 +44,9 @@ export function updatePanels(t) {
   $("pose-y").textContent = `${fix(t.pose.y)} m`;
   $("pose-z").textContent = `${fix(t.pose.z)} m`;
   $("pose-yaw").textContent = `${fix(deg(t.pose.yaw), 1)}°`;
+  // Where the pose comes from, where the link says (a ROS robot's /tf): odometry drifts.
+  $("pose-source").hidden = !t.pose_source;
+  if (t.pose_source) $("pose-source").textContent = `pose: ${t.pose_source}`;
   const g = t.gamepad;
   $("station-pad").textContent = g && g.connected
     ? `station gamepad: ${g.name || "connected"}${g.battery ? ` (${g.battery})` : ""}${g.in_control ? " · in control" : ""}`

@@ -410,6 +410,7 @@ async fn health(State(s): State<ApiState>) -> Response {
         "age_ms": (st.age_ms != u64::MAX).then_some(st.age_ms),
         "rtt_ms": st.rtt_ms,
         "link_error": st.link_error,
+        "pose_source": st.pose_source,
         "connections": st.connections,
     });
     (

@@ -11,6 +11,7 @@ pub mod farewell;
 mod link;
 pub mod robot_ws;
 pub mod ros_scan;
+pub mod ros_tf;
 pub mod rosbridge;
 pub mod sim;
 
@@ -109,6 +110,9 @@ pub struct LinkHealth {
     /// type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"); `None` when nothing is
     /// known to be wrong.
     pub error: Option<Arc<str>>,
+    /// Where the robot's pose comes from, in words ("odom -> base_link from /tf
+    /// (odometry: it drifts)"), where the link says.
+    pub pose_source: Option<Arc<str>>,
 }
 
 impl LinkHealth {
@@ -148,6 +152,7 @@ impl LinkHealth {
             rtt_spread_ms: None,
             connections: 1,
             error: None,
+            pose_source: None,
         }
     }
 }

@@ -2,13 +2,14 @@
 //! `sensor_msgs/PointCloud2` of the depth camera, or the robot's own
 //! `grid_map_msgs/GridMap` (its `elevation` layer), for the live map.
 
-use crate::mapping::scan::{CloudFrame, GridPatch, PointCloud};
+use super::ros_tf::RosCloud;
+use crate::mapping::scan::GridPatch;
 use serde_json::Value;
 
-/// Points of a `sensor_msgs/PointCloud2` (x, y, z as FLOAT32 or FLOAT64). A cloud in
-/// `map`, `odom` or `world` is in the map frame; any other frame is read as the robot's
-/// body frame. NaN points (no return) are dropped.
-pub fn point_cloud2(msg: &Value, fallback_t: f64) -> Result<PointCloud, String> {
+/// Points of a `sensor_msgs/PointCloud2` (x, y, z as FLOAT32 or FLOAT64) in its own
+/// frame, with that frame's name ([`crate::bridge::ros_tf::place`] puts them in the
+/// robot's). NaN points (no return) are dropped.
+pub fn point_cloud2(msg: &Value, fallback_t: f64) -> Result<RosCloud, String> {
     use base64::Engine;
     let n = |k: &str| {
         msg[k]
@@ -72,14 +73,9 @@ pub fn point_cloud2(msg: &Value, fallback_t: f64) -> Result<PointCloud, String> 
         .map(|p| [read(p, fx), read(p, fy), read(p, fz)])
         .filter(|p| p.iter().all(|v| v.is_finite()))
         .collect();
-    let frame_id = msg["header"]["frame_id"].as_str().unwrap_or("");
-    let frame = match frame_id.trim_start_matches('/') {
-        "map" | "odom" | "world" => CloudFrame::World,
-        _ => CloudFrame::Body,
-    };
-    Ok(PointCloud {
+    Ok(RosCloud {
+        frame_id: msg["header"]["frame_id"].as_str().unwrap_or("").to_string(),
         t: stamp(&msg["header"]["stamp"]).unwrap_or(fallback_t),
-        frame,
         points,
     })
 }
@@ -254,7 +250,7 @@ fn typed_array(tag: u64, b: &[u8]) -> Result<Value, String> {
 }
 
 /// A ROS 1 (`secs`, `nsecs`) or ROS 2 (`sec`, `nanosec`) stamp, if set.
-fn stamp(s: &Value) -> Option<f64> {
+pub(crate) fn stamp(s: &Value) -> Option<f64> {
     let secs = s["secs"].as_f64().or(s["sec"].as_f64())?;
     let nsecs = s["nsecs"].as_f64().or(s["nanosec"].as_f64()).unwrap_or(0.0);
     let t = secs + nsecs * 1e-9;

@@ -42,6 +42,8 @@ pub struct RosParams {
     /// What goes on the command topic while nobody drives. Default: silent (a second of
     /// stops, then nothing, so navigation or a joystick on the robot are not overridden).
     pub cmd_idle: super::CmdIdle,
+    /// The robot's body frame on `/tf` (REP 105). Default `base_link`.
+    pub base_frame: String,
 }
 
 impl RosParams {
@@ -69,6 +71,7 @@ impl RosParams {
             points_topic: None,
             grid_map_topic: None,
             cmd_idle: super::CmdIdle::Silent,
+            base_frame: "base_link".into(),
         })
     }
 }
@@ -201,6 +204,9 @@ pub fn type_mismatch(topic: &str, reported: &str, expected: &str) -> Option<Stri
 const TWIST: &str = "geometry_msgs/Twist";
 const ODOMETRY: &str = "nav_msgs/Odometry";
 const ADVERTISE_ID: &str = "tracksight-cmd";
+const TF: &str = "/tf";
+const TF_STATIC: &str = "/tf_static";
+const TF_MESSAGE: &str = "tf2_msgs/TFMessage";
 
 /// A text frame, sent within [`super::LIVENESS`]: a peer that stops reading (a full send
 /// buffer on a hung connection) must not hang the link.
@@ -234,6 +240,9 @@ fn setup_messages(p: &RosParams) -> Vec<Value> {
         json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": ODOMETRY}),
         // A robot that comes back hears a stop first.
         publish_twist(&p.cmd_topic, Twist::ZERO),
+        // Frames (REP 105): the robot's pose in map or odom, and where its sensors sit.
+        json!({"op": "subscribe", "id": "tracksight-tf", "topic": TF, "type": TF_MESSAGE}),
+        json!({"op": "subscribe", "id": "tracksight-tf-static", "topic": TF_STATIC, "type": TF_MESSAGE}),
     ];
     if let Some(imu) = &p.imu_topic {
         setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
@@ -276,6 +285,7 @@ async fn run(
         depth,
         started: Instant::now(),
         frames: 0,
+        tf: crate::tf::TfBuffer::default(),
     };
     let mut backoff = super::Backoff::default();
     loop {

@@ -574,10 +574,14 @@ pub struct ServeArgs {
     /// rosbridge: a sensor_msgs/Imu topic whose orientation gives roll and pitch.
     #[arg(long, value_name = "TOPIC")]
     pub ros_imu_topic: Option<String>,
-    /// rosbridge: a sensor_msgs/PointCloud2 topic of the depth camera (in base_link, or in
-    /// map/odom) for `--map live`.
+    /// rosbridge: a sensor_msgs/PointCloud2 topic of the depth camera for `--map live`, in
+    /// any frame `/tf` joins to the robot's (a camera's optical frame included).
     #[arg(long, value_name = "TOPIC")]
     pub ros_points_topic: Option<String>,
+    /// rosbridge: the robot's body frame on `/tf` (REP 105); its pose is `map -> FRAME`
+    /// where a map frame exists, else `odom -> FRAME`, else the odometry topic's pose.
+    #[arg(long, default_value = "base_link", value_name = "FRAME")]
+    pub ros_base_frame: String,
     /// rosbridge: a grid_map_msgs/GridMap topic of a robot that maps itself (its
     /// `elevation` layer replaces our fusion) for `--map live`.
     #[arg(long, value_name = "TOPIC")]
@@ -641,6 +645,7 @@ impl Default for ServeArgs {
 
 /// Which robot link `serve` uses.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // one per server, made once at start-up
 pub enum BridgeChoice {
     Sim,
     RobotWs,

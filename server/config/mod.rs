@@ -357,6 +357,14 @@ impl BridgeChoice {
                 p.points_topic = a.ros_points_topic.clone();
                 p.grid_map_topic = a.ros_grid_map_topic.clone();
                 p.cmd_idle = a.ros_cmd_idle;
+                let frame = a.ros_base_frame.trim_start_matches('/');
+                if frame.is_empty() || frame.contains(char::is_whitespace) {
+                    return Err(ConfigError(format!(
+                        "--ros-base-frame {:?}: expected a frame name such as base_link",
+                        a.ros_base_frame
+                    )));
+                }
+                p.base_frame = frame.to_string();
                 Ok(BridgeChoice::Ros(p))
             }
             other => Err(ConfigError(format!(

@@ -5,7 +5,7 @@
 //!
 //! Floors from the ground up; a module imports only from floors below it
 //! (docs/architecture.md draws the house).
-//! - [`geom`]: poses, twists, angle helpers.
+//! - [`geom`]: poses, twists, angle helpers; [`tf`]: a tf2-like transform buffer (ROS frames).
 //! - [`terrain`]: terrain files, height grids, materials, obstacles.
 //! - [`robot`]: robot descriptions, Eq. 5.3 track mapping, limits, turning-slip expectation.
 //! - [`mapping`]: the live elevation map fused from depth images; the depth camera's ray
@@ -36,4 +36,5 @@ pub mod robot;
 pub mod script;
 pub mod sim;
 pub mod terrain;
+pub mod tf;
 pub mod traverse;

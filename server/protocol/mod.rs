@@ -339,6 +339,9 @@ pub struct Telemetry {
     pub rtt_ms: Option<f64>,
     pub connections: u64,
     pub link_error: Option<Arc<str>>,
+    /// Where the robot's pose comes from ("odom -> base_link from /tf (odometry: it
+    /// drifts)"); null where the link does not say (the embedded robot, robot-ws).
+    pub pose_source: Option<Arc<str>>,
     pub pose_jumps: u64,
     pub pose_jump: Option<Arc<PoseJump>>,
     /// As the robot's link sent them.
@@ -383,6 +386,7 @@ impl Telemetry {
             rtt_ms: st.rtt_ms,
             connections: st.connections,
             link_error: st.link_error.clone(),
+            pose_source: st.pose_source.clone(),
             pose_jumps: st.pose_jumps,
             pose_jump: st.pose_jump.clone(),
             battery: st.extras.battery.clone(),

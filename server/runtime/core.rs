@@ -519,6 +519,7 @@ impl Core {
             rtt_spread_ms: self.health.rtt_spread_ms,
             connections: self.health.connections,
             link_error: self.health.error.clone(),
+            pose_source: self.health.pose_source.clone(),
             control_note: self.arbiter.control_note(),
             pose_jumps: self.pose_jumps,
             pose_jump: self.pose_jump.clone(),

@@ -302,6 +302,9 @@ pub struct RobotState {
     /// What is wrong with a link that is up but cannot work (a wrong topic type, no
     /// odometry), in plain words.
     pub link_error: Option<Arc<str>>,
+    /// Where the robot's pose comes from, where the link says (rosbridge: `map` or `odom`
+    /// on `/tf`, or the odometry topic).
+    pub pose_source: Option<Arc<str>>,
     /// Why control last changed hands without being asked (a controller that lapsed).
     pub control_note: Option<Arc<str>>,
     /// Jumps in the robot's reported pose so far, and the latest.

@@ -24,7 +24,7 @@ fn a_point_cloud_reads_its_points_and_frame_and_bad_ones_are_refused() {
     });
     let c = point_cloud2(&msg, 0.0).unwrap();
     assert_eq!(c.points, vec![[1.0, 0.0, 0.1], [3.0, -0.5, 0.2]]);
-    assert_eq!((c.frame, c.t), (CloudFrame::Body, 12.5));
+    assert_eq!((c.frame_id.as_str(), c.t), ("base_link", 12.5));
     let mut short = msg.clone();
     short["width"] = json!(4);
     assert!(point_cloud2(&short, 0.0)

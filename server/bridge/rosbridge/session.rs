@@ -1,7 +1,8 @@
 //! One rosbridge connection once it is set up: commands out, pings, and what comes in.
 
 use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_twist, send, type_mismatch};
-use super::{RosParams, ADVERTISE_ID, ODOMETRY, TWIST};
+use super::{RosParams, ADVERTISE_ID, ODOMETRY, TF, TF_STATIC, TWIST};
+use crate::bridge::ros_tf::{place, tf_message, tf_pose, PoseSource};
 use crate::bridge::{
     CameraFrame, ClientSocket, Heartbeats, LinkEnd, LinkHealth, Pacer, Plausibility, RobotCommand,
     FRONT_CAMERA, LIVENESS, NO_DATA_AFTER, PING_PERIOD,
@@ -26,6 +27,8 @@ pub(super) struct Link {
     pub started: Instant,
     /// Camera frames so far, over all connections.
     pub frames: u64,
+    /// What `/tf` and `/tf_static` said, over all connections (static frames are sent once).
+    pub tf: crate::tf::TfBuffer,
 }
 
 /// One connection's life once set up: the link, and what it learns as it goes.
@@ -42,6 +45,10 @@ pub(super) struct Session<'a> {
     // advertise), and missing odometry.
     type_error: Option<String>,
     data_error: Option<String>,
+    /// Why the latest depth message could not be used (a frame with no transform).
+    depth_error: Option<String>,
+    /// Where the pose comes from, once known.
+    pose_source: Option<PoseSource>,
     refused: LogEvery,
     noisy: LogEvery,
 }
@@ -61,6 +68,8 @@ impl<'a> Session<'a> {
             odom_at: None,
             type_error: None,
             data_error: None,
+            depth_error: None,
+            pose_source: None,
             refused: LogEvery::new(Duration::from_secs(10)),
             noisy: LogEvery::new(Duration::from_secs(10)),
         }
@@ -194,6 +203,8 @@ impl<'a> Session<'a> {
         let on = |topic: &Option<String>| topic.as_deref().is_some_and(|c| v["topic"] == c);
         match v["op"].as_str() {
             Some("publish") if v["topic"] == p.odom_topic.as_str() => self.on_odometry(&v["msg"]),
+            Some("publish") if v["topic"] == TF => self.on_tf(&v["msg"], false),
+            Some("publish") if v["topic"] == TF_STATIC => self.on_tf(&v["msg"], true),
             Some("publish") if on(&p.imu_topic) => self.attitude = imu_roll_pitch(&v["msg"]),
             Some("publish") if on(&p.points_topic) || on(&p.grid_map_topic) => {
                 self.on_depth(&v["msg"], on(&p.points_topic))
@@ -211,6 +222,22 @@ impl<'a> Session<'a> {
             .and_then(|s| self.link.plausible.check(&s).map(|()| s));
         match sample {
             Ok(mut s) => {
+                // The pose in map or odom as /tf has it, where it does (REP 105).
+                let (pose, source) = match tf_pose(&self.link.tf, &self.link.p.base_frame) {
+                    Some((pose, source)) => (Some(pose), source),
+                    None => (None, PoseSource::Topic),
+                };
+                if let Some(pose) = pose {
+                    s.pose = pose;
+                }
+                if self.pose_source != Some(source) {
+                    self.pose_source = Some(source);
+                    let said = source.describe(&self.link.p.base_frame, &self.link.p.odom_topic);
+                    tracing::info!(pose = %said, "rosbridge: the robot's pose");
+                    self.link
+                        .health
+                        .send_modify(|h| h.pose_source = Some(said.into()));
+                }
                 if let Some((roll, pitch)) = self.attitude {
                     s.pose.roll = roll;
                     s.pose.pitch = pitch;
@@ -240,17 +267,27 @@ impl<'a> Session<'a> {
     fn on_depth(&mut self, msg: &Value, cloud: bool) {
         let t = self.link.started.elapsed().as_secs_f64();
         let scan = if cloud {
-            crate::bridge::ros_scan::point_cloud2(msg, t).map(crate::mapping::scan::Scan::Cloud)
+            crate::bridge::ros_scan::point_cloud2(msg, t)
+                .and_then(|c| place(c, &self.link.tf, &self.link.p.base_frame))
+                .map(crate::mapping::scan::Scan::Cloud)
         } else {
             crate::bridge::ros_scan::grid_map(msg, t).map(crate::mapping::scan::Scan::Grid)
         };
         match scan {
             Ok(s) => {
                 self.link.depth.send_replace(Some(std::sync::Arc::new(s)));
+                if self.depth_error.take().is_some() {
+                    self.show();
+                }
             }
             Err(e) => {
                 if let Some(n) = self.noisy.note(self.heard) {
                     tracing::warn!(error = %e, times = n, "rosbridge: unusable depth message");
+                }
+                // Said on the dashboard and in /api/health: nothing of it is fused.
+                if self.depth_error.as_deref() != Some(e.as_str()) {
+                    self.depth_error = Some(e);
+                    self.show();
                 }
             }
         }
@@ -317,9 +354,30 @@ impl<'a> Session<'a> {
         }
     }
 
+    /// `/tf` or `/tf_static`: into the buffer.
+    fn on_tf(&mut self, msg: &Value, fixed: bool) {
+        let (transforms, bad) = tf_message(msg, self.link.started.elapsed().as_secs_f64());
+        for (parent, child, t, iso) in transforms {
+            self.link.tf.set(&parent, &child, t, iso, fixed);
+        }
+        if bad > 0 {
+            if let Some(n) = self.noisy.note(self.heard) {
+                tracing::warn!(
+                    bad,
+                    times = n,
+                    "rosbridge: transforms without a frame or a valid quaternion skipped"
+                );
+            }
+        }
+    }
+
     /// Shows what is wrong (the type error first) as the link's error.
     fn show(&self) {
-        let e = self.type_error.as_deref().or(self.data_error.as_deref());
+        let e = self
+            .type_error
+            .as_deref()
+            .or(self.data_error.as_deref())
+            .or(self.depth_error.as_deref());
         self.link.health.send_if_modified(|h| h.set_error(e));
     }
 }
