@@ -32,7 +32,7 @@
 //! A robot silent for [`super::LIVENESS`] (1 s) is dropped; one that answers pings but
 //! sends no telemetry for 3 s shows as a link error.
 
-use super::{BridgeError, BridgeLink, CameraFrame, LinkHealth, RobotBridge, RobotExtras};
+use super::{BridgeError, BridgeLink, LinkHealth, RobotBridge};
 use crate::geom::{Pose, Twist};
 use crate::sim::RobotSample;
 use axum::extract::ws::{Message, WebSocket};
@@ -41,6 +41,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
+
+mod conn;
 
 /// Commands go to the robot at this period (50 Hz), a new one at once.
 pub const COMMAND_PERIOD: Duration = Duration::from_millis(20);
@@ -322,7 +324,7 @@ async fn accept_loop(mut bridge: RobotWsBridge, mut ends: super::LinkEnds) -> su
         };
         ends.health.send_modify(LinkHealth::up);
         tracing::info!("robot connected over robot-ws");
-        let end = serve(socket, &mut ends, &bridge, &mut frames, started).await;
+        let end = conn::serve(socket, &mut ends, &bridge, &mut frames, started).await;
         ends.health.send_modify(LinkHealth::down);
         drop(claim);
         match end {
@@ -361,186 +363,6 @@ async fn send(socket: &mut WebSocket, m: Message) -> Result<(), String> {
         Ok(Ok(())) => Ok(()),
         Ok(Err(e)) => Err(format!("send failed: {e}")),
         Err(_) => Err("the robot stopped reading what we send".into()),
-    }
-}
-
-/// One robot connection on the link's `ends`, until it closes, goes silent for
-/// [`super::LIVENESS`], or the control loop stops; `frames` counts camera frames across
-/// connections, `started` is the link's clock.
-async fn serve(
-    mut socket: WebSocket,
-    ends: &mut super::LinkEnds,
-    bridge: &RobotWsBridge,
-    frames: &mut u64,
-    started: Instant,
-) -> Ended {
-    let super::LinkEnds {
-        commands,
-        telemetry,
-        health,
-        camera,
-        extras,
-        depth,
-        ..
-    } = ends;
-    let (track_width_m, plausible) = (bridge.track_width_m, &bridge.plausible);
-    let sent = |started: Instant| started.elapsed().as_secs_f64();
-    let cmd_msg = |twist: crate::geom::Twist, seq: u64, last: bool| ToRobot::Cmd {
-        v: twist.v,
-        w: twist.w,
-        seq,
-        sent: sent(started),
-        last,
-    };
-    let cmd = |twist: crate::geom::Twist, seq: u64| text(&cmd_msg(twist, seq, false));
-    // The highest `seq` sent: the last stop gets a new one, so its acknowledgement is its own.
-    let mut top_seq = 0u64;
-    // A robot that comes back gets a stop before anything else.
-    if let Err(e) = send(&mut socket, cmd(crate::geom::Twist::ZERO, 0)).await {
-        return Ended::Lost(format!("could not send the first stop: {e}"));
-    }
-    let connected = Instant::now();
-    // Our own robot hears only us: stops at the full rate while nobody drives.
-    let mut pacer = super::Pacer::new(COMMAND_PERIOD, super::CmdIdle::Stop);
-    pacer.sent_stop(connected);
-    commands.mark_unchanged();
-    let mut ping = tokio::time::interval(super::PING_PERIOD);
-    ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut beats = super::Heartbeats::default();
-    let mut heard = connected;
-    let mut telemetry_at: Option<Instant> = None;
-    let mut refused_at: Option<Instant> = None;
-    let mut bad = 0u64;
-    loop {
-        let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
-        let due = pacer.due(Instant::now());
-        tokio::select! {
-            r = commands.changed() => {
-                if r.is_err() {
-                    // The last words: stops with a seq of their own, then the close, read
-                    // to the robot's answer (bytes left unread at exit make the kernel
-                    // reset the connection, and a reset can discard the stop still waiting
-                    // in the robot's receive buffer).
-                    let seq = top_seq + 1;
-                    let stop = serde_json::to_string(&cmd_msg(crate::geom::Twist::ZERO, seq, true)).unwrap_or_default();
-                    let acks = |t: &str| match serde_json::from_str::<FromRobot>(t) {
-                        Ok(FromRobot::StopAck { seq: s }) => s == seq,
-                        Ok(FromRobot::Telemetry(w)) => w.cmd_seq == seq,
-                        _ => false,
-                    };
-                    let end = super::farewell::farewell(&mut socket, Some(&stop), acks).await;
-                    return Ended::Shutdown(super::LinkEnd::Stopped(end));
-                }
-                let c = *commands.borrow_and_update();
-                if let Some(t) = pacer.on_change(&c, Instant::now()) {
-                    top_seq = top_seq.max(c.seq);
-                    if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
-                }
-            }
-            _ = tokio::time::sleep_until(due.into()) => {
-                let c = *commands.borrow();
-                if let Some(t) = pacer.on_tick(&c, Instant::now()) {
-                    top_seq = top_seq.max(c.seq);
-                    if let Err(e) = send(&mut socket, cmd(t, c.seq)).await { return Ended::Lost(e); }
-                }
-            }
-            _ = ping.tick() => {
-                let now = Instant::now();
-                let quiet = now.duration_since(telemetry_at.unwrap_or(connected));
-                if quiet > super::NO_DATA_AFTER {
-                    let e = format!("the robot is connected but sent no telemetry for {} s: is its agent measuring?", quiet.as_secs());
-                    if health.send_if_modified(|h| if h.error.is_none() { h.set_error(Some(&e)) } else { false }) {
-                        tracing::warn!("{e}");
-                    }
-                }
-                let id = beats.ping(health);
-                if let Err(e) = send(&mut socket, text(&ToRobot::Ping { id })).await { return Ended::Lost(e); }
-            }
-            _ = silence => return Ended::Lost(format!("nothing from the robot for {} ms", super::LIVENESS.as_millis())),
-            msg = socket.recv() => {
-                heard = Instant::now();
-                match msg {
-                    None => return Ended::Lost("the robot closed the connection".into()),
-                    Some(Err(e)) => return Ended::Lost(format!("read failed: {e}")),
-                    Some(Ok(Message::Close(_))) => return Ended::Lost("the robot closed the connection".into()),
-                    Some(Ok(Message::Binary(b))) if b.starts_with(b"TSD") => match crate::mapping::depth::DepthFrame::decode(&b) {
-                        Ok(f) => { depth.send_replace(Some(Arc::new(crate::mapping::scan::Scan::Depth(f)))); }
-                        Err(why) => {
-                            bad += 1;
-                            let e = ToRobot::Error { code: "bad_depth_frame".into(), message: why.to_string() };
-                            if say(bad) {
-                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
-                            }
-                        }
-                    },
-                    Some(Ok(Message::Binary(b))) => {
-                        let checked = if b.len() > MAX_FRAME_BYTES { Err(format!("{} bytes", b.len())) } else {
-                            untag_frame(&b).and_then(|(name, jpeg)| super::jpeg_size(jpeg).map(|_| (name, jpeg)))
-                        };
-                        let published = checked.and_then(|(name, jpeg)| {
-                            let frame = CameraFrame { jpeg: jpeg.to_vec(), at: Instant::now(), seq: *frames + 1, camera: name };
-                            super::publish_frame(camera, frame)
-                        });
-                        if let Err(why) = published {
-                            bad += 1;
-                            let e = ToRobot::Error { code: "bad_frame".into(), message: format!("camera frames are JPEG images of at most {} MiB, plain or tagged with their camera (TSC1) ({why})", MAX_FRAME_BYTES >> 20) };
-                            if say(bad) {
-                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
-                            }
-                            continue;
-                        }
-                        *frames += 1;
-                    }
-                    Some(Ok(Message::Text(t))) => match serde_json::from_str::<FromRobot>(t.as_str()) {
-                        Ok(FromRobot::Telemetry(w)) => match w.sample(track_width_m).and_then(|s| plausible.check(&s).map(|()| s).map_err(|e| {
-                            refused_at = Some(heard);
-                            health.send_if_modified(|h| h.set_error(Some(&format!("the robot sends implausible telemetry, refused: {e}"))));
-                            e
-                        })) {
-                            Ok(s) => {
-                                // A refusal stays on the dashboard for 2 s after the last one.
-                                let recent = refused_at.is_some_and(|at| heard.duration_since(at) < Duration::from_secs(2));
-                                if (telemetry_at.replace(heard).is_none() || health.borrow().error.is_some()) && !recent {
-                                    health.send_if_modified(|h| h.set_error(None));
-                                }
-                                if w.battery.is_some() || w.imu.is_some() {
-                                    extras.send_if_modified(|e| {
-                                        let new = RobotExtras::of(w.battery.clone(), w.imu.clone());
-                                        let changed = **e != new;
-                                        if changed { *e = Arc::new(new); }
-                                        changed
-                                    });
-                                }
-                                if telemetry.try_send(s).is_err() {
-                                    tracing::debug!("robot-ws: control loop busy; sample dropped");
-                                }
-                            }
-                            Err(message) => {
-                                bad += 1;
-                                let e = ToRobot::Error { code: "bad_field".into(), message };
-                                if say(bad) {
-                                    if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
-                                }
-                            }
-                        },
-                        Ok(FromRobot::Pong { id }) => beats.pong(id, health),
-                        Ok(FromRobot::Hello { robot }) => {
-                            tracing::info!(robot = ?robot.as_deref().unwrap_or("?"), "robot says hello");
-                        }
-                        Ok(FromRobot::StopAck { .. }) => {}
-                        Err(e) => {
-                            bad += 1;
-                            if say(bad) {
-                                tracing::warn!(error = ?e.to_string(), bad, "robot-ws: unreadable message from the robot");
-                                let e = ToRobot::Error { code: "bad_message".into(), message: format!("{e} (expected telemetry, pong, hello or stop_ack; see the README's robot protocol)") };
-                                if let Err(e) = send(&mut socket, text(&e)).await { return Ended::Lost(e); }
-                            }
-                        }
-                    },
-                    Some(Ok(_)) => {}
-                }
-            }
-        }
     }
 }
 
