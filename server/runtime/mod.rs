@@ -167,68 +167,132 @@ pub fn spawn(
     started: Instant,
     predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
     planning: Option<(Planning, mpsc::Receiver<plan::PlanReply>)>,
-    mut shutdown: watch::Receiver<bool>,
+    shutdown: watch::Receiver<bool>,
 ) -> (ControlHandle, tokio::task::JoinHandle<()>) {
-    let (req_tx, mut req_rx) =
+    let (req_tx, req_rx) =
         mpsc::channel::<(Request, oneshot::Sender<Result<(), ControlError>>)>(256);
     let tick_period = params.tick;
-    let (planning, mut plan_replies) = match planning {
+    let (planning, plan_replies) = match planning {
         Some((p, replies)) => (Some(p), Some(replies)),
         None => (None, None),
     };
     let mut core = Core::new(params, limits, started, planning);
     let BridgeLink {
         commands,
-        mut telemetry,
+        telemetry,
         worker,
         task: link_task,
         health,
         extras,
         ..
     } = link;
-    let mut health_changed = health.clone();
+    let health_changed = health.clone();
     // The core is told what the link, the robot and the predictor say before every step.
-    let observe = move |core: &mut Core| {
-        core.set_health(health.borrow().clone());
-        core.set_extras(extras.borrow().clone());
-        core.set_prediction(predictions.borrow().clone());
+    let said = Said {
+        health,
+        extras,
+        predictions,
     };
-    observe(&mut core);
+    said.observe(&mut core);
     let (state_tx, state_rx) = watch::channel(core.state(Instant::now()));
+    let mut control = ControlLoop {
+        core,
+        commands,
+        said,
+        state_tx,
+    };
+    let mut inputs = Inputs {
+        requests: req_rx,
+        telemetry,
+        health_changed,
+        plan_replies,
+        shutdown,
+    };
     let task = tokio::spawn(async move {
+        control.run(&mut inputs, tick_period).await;
+        stop_link(control.commands, worker, link_task).await;
+        // What the loop waited on is kept to the end: the link's last samples and late
+        // requests find it open.
+        drop(inputs);
+    });
+    (
+        ControlHandle {
+            requests: req_tx,
+            state: state_rx,
+        },
+        task,
+    )
+}
+
+/// What the control loop waits on.
+struct Inputs {
+    requests: mpsc::Receiver<(Request, oneshot::Sender<Result<(), ControlError>>)>,
+    telemetry: mpsc::Receiver<crate::sim::RobotSample>,
+    health_changed: watch::Receiver<crate::bridge::LinkHealth>,
+    plan_replies: Option<mpsc::Receiver<plan::PlanReply>>,
+    shutdown: watch::Receiver<bool>,
+}
+
+/// What the link, the robot and the predictor say, told to the core before every step.
+struct Said {
+    health: watch::Receiver<crate::bridge::LinkHealth>,
+    extras: crate::bridge::ExtrasFeed,
+    predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
+}
+
+impl Said {
+    /// Tells `core` the link's health, the robot's extras and the newest prediction.
+    fn observe(&self, core: &mut Core) {
+        core.set_health(self.health.borrow().clone());
+        core.set_extras(self.extras.borrow().clone());
+        core.set_prediction(self.predictions.borrow().clone());
+    }
+}
+
+/// The control loop's core, what it reads before every step, and where its commands and
+/// state go after.
+struct ControlLoop {
+    core: Core,
+    commands: watch::Sender<RobotCommand>,
+    said: Said,
+    state_tx: watch::Sender<RobotState>,
+}
+
+impl ControlLoop {
+    /// Runs the loop until `shutdown`: a step per tick, request, sample, change of the
+    /// link's health, and plan.
+    async fn run(&mut self, inputs: &mut Inputs, tick_period: std::time::Duration) {
         let mut tick = tokio::time::interval(tick_period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let forward = |core: &Core, now: Instant| {
-            commands.send_replace(core.robot_command(now));
-        };
         let mut link_open = true;
         let mut health_open = true;
+        let plan_replies = &mut inputs.plan_replies;
         loop {
             tokio::select! {
                 _ = tick.tick() => {
                     let now = Instant::now();
-                    observe(&mut core);
-                    core.tick(now);
-                    forward(&core, now);
-                    state_tx.send_replace(core.state(now));
+                    self.observe();
+                    self.core.tick(now);
+                    self.forward(now);
+                    self.publish(now);
                 }
-                Some((req, reply)) = req_rx.recv() => {
+                Some((req, reply)) = inputs.requests.recv() => {
                     let now = Instant::now();
-                    observe(&mut core);
-                    let r = core.handle(req, now);
-                    forward(&core, now);
+                    self.observe();
+                    let r = self.core.handle(req, now);
+                    self.forward(now);
                     // The asker may have gone (a closed session): its answer goes nowhere.
                     reply.send(r).ok();
-                    state_tx.send_replace(core.state(now));
+                    self.publish(now);
                 }
-                sample = telemetry.recv(), if link_open => {
+                sample = inputs.telemetry.recv(), if link_open => {
                     let now = Instant::now();
                     match sample {
                         Some(s) => {
-                            observe(&mut core);
-                            core.on_sample(s, now);
-                            forward(&core, now);
-                            state_tx.send_replace(core.state(now));
+                            self.observe();
+                            self.core.on_sample(s, now);
+                            self.forward(now);
+                            self.publish(now);
                         }
                         None => {
                             // The robot vanished: keep serving; the link goes stale, then
@@ -238,77 +302,97 @@ pub fn spawn(
                         }
                     }
                 }
-                r = health_changed.changed(), if health_open => {
+                r = inputs.health_changed.changed(), if health_open => {
                     if r.is_err() {
                         // A bridge whose health never changes (the embedded robot).
                         health_open = false;
                         continue;
                     }
                     let now = Instant::now();
-                    observe(&mut core);
-                    forward(&core, now);
-                    state_tx.send_replace(core.state(now));
+                    self.observe();
+                    self.forward(now);
+                    self.publish(now);
                 }
                 Some(reply) = async { match plan_replies.as_mut() { Some(r) => r.recv().await, None => std::future::pending().await } } => {
                     let now = Instant::now();
-                    observe(&mut core);
-                    core.on_plan(reply, now);
-                    state_tx.send_replace(core.state(now));
+                    self.observe();
+                    self.core.on_plan(reply, now);
+                    self.publish(now);
                 }
-                _ = shutdown.changed() => break,
+                _ = inputs.shutdown.changed() => break,
             }
         }
-        commands.send_replace(RobotCommand::stop());
-        // The link's task writes its last stop when it sees the sender go: wait for it
-        // (bounded), or the runtime ends under it with the last command on the wire.
-        drop(commands);
-        if let Some(w) = worker {
-            match tokio::task::spawn_blocking(move || w.join()).await {
-                Ok(Ok(())) => {}
-                Ok(Err(_)) => tracing::error!("the robot link's worker thread panicked"),
-                Err(e) => {
-                    tracing::error!(error = %e, "could not join the robot link's worker thread")
-                }
+    }
+
+    /// Tells the core what the link, the robot and the predictor say.
+    fn observe(&mut self) {
+        self.said.observe(&mut self.core);
+    }
+
+    /// Hands the core's command for `now` to the link.
+    fn forward(&self, now: Instant) {
+        self.commands.send_replace(self.core.robot_command(now));
+    }
+
+    /// Publishes the core's state as of `now`.
+    fn publish(&mut self, now: Instant) {
+        self.state_tx.send_replace(self.core.state(now));
+    }
+}
+
+/// After the loop: a stop to the link, then the link's worker joined and its task awaited
+/// (bounded), and how the last stop went said.
+async fn stop_link(
+    commands: watch::Sender<RobotCommand>,
+    worker: Option<std::thread::JoinHandle<()>>,
+    link_task: Option<tokio::task::JoinHandle<crate::bridge::LinkEnd>>,
+) {
+    commands.send_replace(RobotCommand::stop());
+    // The link's task writes its last stop when it sees the sender go: wait for it
+    // (bounded), or the runtime ends under it with the last command on the wire.
+    drop(commands);
+    if let Some(w) = worker {
+        match tokio::task::spawn_blocking(move || w.join()).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => tracing::error!("the robot link's worker thread panicked"),
+            Err(e) => {
+                tracing::error!(error = %e, "could not join the robot link's worker thread")
             }
         }
-        match link_task {
-            None => tracing::info!("control loop stopped; robot commanded to stop"),
-            Some(t) => match tokio::time::timeout(crate::bridge::SHUTDOWN_GRACE, t).await {
-                Ok(Ok(crate::bridge::LinkEnd::Stopped(end))) => {
-                    use crate::bridge::farewell::Farewell;
-                    match end {
-                        Farewell::Acknowledged => tracing::info!(
-                            "control loop stopped; the stop was delivered (acknowledged by the robot)"
-                        ),
-                        Farewell::ClosedCleanly => tracing::info!(
-                            "control loop stopped; the stop was delivered (the peer closed the link cleanly)"
-                        ),
-                        Farewell::Unconfirmed(why) => tracing::warn!(
-                            reason = %why,
-                            "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
-                        ),
-                    }
-                }
-                Ok(Ok(crate::bridge::LinkEnd::NoRobot)) => {
-                    tracing::info!("control loop stopped; no robot was connected")
-                }
-                Ok(Ok(crate::bridge::LinkEnd::Failed(e))) => tracing::warn!(
-                    reason = %e,
-                    "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
-                ),
-                Ok(Err(e)) => tracing::error!(error = %e, "the robot link's task failed at shutdown"),
-                Err(_) => tracing::warn!(
-                    grace_ms = crate::bridge::SHUTDOWN_GRACE.as_millis() as u64,
-                    "control loop stopped; the stop may not have arrived: the link did not end in time; the robot's own watchdog must stop it"
-                ),
-            },
-        }
-    });
-    (
-        ControlHandle {
-            requests: req_tx,
-            state: state_rx,
+    }
+    match link_task {
+        None => tracing::info!("control loop stopped; robot commanded to stop"),
+        Some(t) => match tokio::time::timeout(crate::bridge::SHUTDOWN_GRACE, t).await {
+            Ok(Ok(end)) => said_link_end(end),
+            Ok(Err(e)) => tracing::error!(error = %e, "the robot link's task failed at shutdown"),
+            Err(_) => tracing::warn!(
+                grace_ms = crate::bridge::SHUTDOWN_GRACE.as_millis() as u64,
+                "control loop stopped; the stop may not have arrived: the link did not end in time; the robot's own watchdog must stop it"
+            ),
         },
-        task,
-    )
+    }
+}
+
+/// Says how the link's task ended at shutdown: whether the last stop arrived.
+fn said_link_end(end: crate::bridge::LinkEnd) {
+    use crate::bridge::farewell::Farewell;
+    match end {
+        crate::bridge::LinkEnd::Stopped(Farewell::Acknowledged) => tracing::info!(
+            "control loop stopped; the stop was delivered (acknowledged by the robot)"
+        ),
+        crate::bridge::LinkEnd::Stopped(Farewell::ClosedCleanly) => tracing::info!(
+            "control loop stopped; the stop was delivered (the peer closed the link cleanly)"
+        ),
+        crate::bridge::LinkEnd::Stopped(Farewell::Unconfirmed(why)) => tracing::warn!(
+            reason = %why,
+            "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
+        ),
+        crate::bridge::LinkEnd::NoRobot => {
+            tracing::info!("control loop stopped; no robot was connected")
+        }
+        crate::bridge::LinkEnd::Failed(e) => tracing::warn!(
+            reason = %e,
+            "control loop stopped; the stop may not have arrived: the robot's own watchdog must stop it"
+        ),
+    }
 }
