@@ -67,6 +67,8 @@ pub fn spawn(parts: MapperParts) -> tokio::task::JoinHandle<MapperStats> {
     tokio::spawn(run(parts))
 }
 
+/// The map task: fuses depth as it comes, and on every tick publishes the changed tiles,
+/// feeds the planner and rebuilds the predictor's world; until shutdown.
 async fn run(p: MapperParts) -> MapperStats {
     let MapperParts {
         mode,
@@ -83,18 +85,30 @@ async fn run(p: MapperParts) -> MapperStats {
         started,
         mut shutdown,
     } = p;
-    // The ground changed since the planner was last told, and the patch in flight.
-    let mut unplanned: Option<[f64; 4]> = None;
-    let mut last_plan_feed = Instant::now();
-    let mut feeding: Option<tokio::task::JoinHandle<()>> = None;
-    let mut stats = MapperStats::default();
+    let mut m = Mapper {
+        // The ground changed since the planner was last told, and the patch in flight.
+        unplanned: None,
+        last_plan_feed: Instant::now(),
+        feeding: None,
+        stats: MapperStats::default(),
+        camera: robot.sensors.depth_camera,
+        view: None,
+        built: None,
+        half: robot.chassis.half_extents(),
+        mode,
+        map,
+        base,
+        robot,
+        predict,
+        local_params,
+        state,
+        predictor,
+        tiles,
+        planner,
+        started,
+    };
     let mut tick = tokio::time::interval(MAP_PERIOD);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let camera = robot.sensors.depth_camera;
-    let mut view: Option<CameraView> = None;
-    // The revision and centre the predictor's world was last built from.
-    let mut built: Option<(u64, [f64; 2])> = None;
-    let half = robot.chassis.half_extents();
     loop {
         tokio::select! {
             r = depth.changed() => {
@@ -104,122 +118,235 @@ async fn run(p: MapperParts) -> MapperStats {
                     continue;
                 }
                 let Some(scan) = depth.borrow_and_update().clone() else { continue };
-                let st = state.borrow().clone();
-                if st.link != LinkState::Ok && scan.robot_pose().is_none() {
-                    continue;
-                }
-                let pose = scan.robot_pose().unwrap_or(st.pose);
-                if let crate::mapping::scan::Scan::Depth(frame) = &*scan {
-                    let (o, r) = frame.camera_in_world(pose);
-                    let axis = r * nalgebra::Vector3::x();
-                    view = Some(CameraView {
-                        x: o.x,
-                        y: o.y,
-                        yaw: axis.y.atan2(axis.x),
-                        hfov: 2.0 * (frame.width as f64 / 2.0 / frame.intrinsics[0]).atan(),
-                        range: frame.range_m,
-                    });
-                }
-                let map = map.clone();
-                let t = started.elapsed().as_secs_f64();
-                let job = tokio::task::spawn_blocking(move || {
-                    let began = Instant::now();
-                    let corners = crate::geom::PlanarPose { x: pose.x, y: pose.y, yaw: pose.yaw }.rectangle(half);
-                    if let Ok(mut m) = map.lock() {
-                        scan.fuse_into(&mut m, pose, &camera.mount, camera.noise_per_m2, t, FUSED_RAYS, CARVED_RAYS);
-                        m.stand(&corners, pose.z, t);
-                    }
-                    began.elapsed().as_secs_f64() * 1e3
-                });
-                if let Ok(ms) = job.await {
-                    stats.frames += 1;
-                    stats.last_fuse_ms = ms;
-                }
+                m.on_scan(scan).await;
             }
             _ = tick.tick() => {
-                let st = state.borrow().clone();
-                let t = started.elapsed().as_secs_f64();
-                let here = [st.pose.x, st.pose.y];
-                let (changed, near) = {
-                    let Ok(mut m) = map.lock() else { break };
-                    if st.link == LinkState::Ok {
-                        let corners = crate::geom::PlanarPose { x: st.pose.x, y: st.pose.y, yaw: st.pose.yaw }.rectangle(half);
-                        m.stand(&corners, st.pose.z, t);
-                    }
-                    let which = m.take_changed();
-                    for &(ti, tj) in &which {
-                        let b = m.tile_bounds(ti, tj);
-                        unplanned = Some(match unplanned {
-                            None => b,
-                            Some(u) => [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])],
-                        });
-                    }
-                    // Changed tiles within the crop the predictor's world would cover.
-                    let reach = local_params.half_size_m;
-                    let near = which.iter().any(|&(ti, tj)| {
-                        let b = m.tile_bounds(ti, tj);
-                        b[0] <= here[0] + reach && b[2] >= here[0] - reach && b[1] <= here[1] + reach && b[3] >= here[1] - reach
-                    });
-                    ((!which.is_empty()).then(|| MapTiles::of(&m, &which, false, t, view)), near)
-                };
-                if let Some(msg) = changed {
-                    // No dashboard or recording subscribed: nobody to tell.
-                    tiles.send(Arc::new(msg)).ok();
-                }
-                let idle = feeding.as_ref().is_none_or(|f| f.is_finished());
-                if let (Some(plan), Some(b), true) = (&planner, unplanned, idle && last_plan_feed.elapsed() >= PLAN_PERIOD) {
-                    let patch = map.lock().ok().and_then(|m| crate::mapping::local::patch(&m, b));
-                    unplanned = None;
-                    last_plan_feed = Instant::now();
-                    if let Some(patch) = patch {
-                        let plan = plan.clone();
-                        feeding = Some(tokio::spawn(async move {
-                            if let Err(e) = plan.patch(patch, here).await {
-                                tracing::debug!(error = %e, "the planner did not take the live map's patch");
-                            }
-                        }));
-                    }
-                }
-                let due = match built {
-                    None => true,
-                    Some((_, c)) => near || (c[0] - here[0]).hypot(c[1] - here[1]) > RECENTRE_M,
-                };
-                // Only around a measured pose: before the first telemetry the state's pose is
-                // not the robot's, and the world built at the start already covers it.
-                if !due || st.link != LinkState::Ok {
-                    continue;
-                }
-                let map = map.clone();
-                let (base, robot) = (base.clone(), robot.clone());
-                let ground = st.pose.z;
-                let job = tokio::task::spawn_blocking(move || {
-                    let began = Instant::now();
-                    let lm = {
-                        let m = map.lock().ok()?;
-                        local(&m, here, &base, mode == MapMode::PriorLive, ground, &local_params)?
-                    };
-                    let revision = lm.revision;
-                    let p = Predictor::new(Arc::new(lm.terrain), robot, predict).ok()?;
-                    Some((p.with_known(Some(Arc::new(lm.known))), revision, began.elapsed().as_secs_f64() * 1e3))
-                });
-                match job.await {
-                    Ok(Some((p, rev, ms))) => {
-                        built = Some((rev, here));
-                        stats.rebuilds += 1;
-                        stats.last_rebuild_ms = ms;
-                        predictor.send_replace(Arc::new(p));
-                    }
-                    Ok(None) => tracing::warn!(x = here[0], y = here[1], "the live map has no world to predict in around the robot"),
-                    Err(e) => tracing::error!(error = %e, "rebuilding the predictor's world failed"),
+                if m.on_tick().await.is_err() {
+                    break;
                 }
             }
             _ = shutdown.changed() => break,
         }
     }
     tracing::info!(
-        frames = stats.frames,
-        rebuilds = stats.rebuilds,
+        frames = m.stats.frames,
+        rebuilds = m.stats.rebuilds,
         "live map stopped"
     );
-    stats
+    m.stats
+}
+
+/// The map is poisoned (a thread panicked holding it): the task ends.
+struct Poisoned;
+
+/// The map task's parts, and what it keeps between frames and ticks.
+struct Mapper {
+    mode: MapMode,
+    map: SharedMap,
+    base: Arc<Terrain>,
+    robot: Arc<RobotDescription>,
+    predict: PredictParams,
+    local_params: LocalParams,
+    state: watch::Receiver<RobotState>,
+    predictor: watch::Sender<Arc<Predictor>>,
+    tiles: broadcast::Sender<Arc<MapTiles>>,
+    planner: Option<crate::runtime::plan::PlanHandle>,
+    started: Instant,
+    /// The ground changed since the planner was last told.
+    unplanned: Option<[f64; 4]>,
+    last_plan_feed: Instant,
+    /// The patch in flight to the planner.
+    feeding: Option<tokio::task::JoinHandle<()>>,
+    stats: MapperStats,
+    camera: crate::robot::DepthCamera,
+    /// Where the depth camera last looked, sent with the tiles.
+    view: Option<CameraView>,
+    /// The revision and centre the predictor's world was last built from.
+    built: Option<(u64, [f64; 2])>,
+    half: [f64; 2],
+}
+
+impl Mapper {
+    /// A depth scan: fused into the map (on a blocking thread) where the robot's pose is
+    /// known.
+    async fn on_scan(&mut self, scan: Arc<crate::mapping::scan::Scan>) {
+        let st = self.state.borrow().clone();
+        if st.link != LinkState::Ok && scan.robot_pose().is_none() {
+            return;
+        }
+        let pose = scan.robot_pose().unwrap_or(st.pose);
+        if let crate::mapping::scan::Scan::Depth(frame) = &*scan {
+            let (o, r) = frame.camera_in_world(pose);
+            let axis = r * nalgebra::Vector3::x();
+            self.view = Some(CameraView {
+                x: o.x,
+                y: o.y,
+                yaw: axis.y.atan2(axis.x),
+                hfov: 2.0 * (frame.width as f64 / 2.0 / frame.intrinsics[0]).atan(),
+                range: frame.range_m,
+            });
+        }
+        let map = self.map.clone();
+        let t = self.started.elapsed().as_secs_f64();
+        let (camera, half) = (self.camera, self.half);
+        let job = tokio::task::spawn_blocking(move || {
+            let began = Instant::now();
+            let corners = crate::geom::PlanarPose {
+                x: pose.x,
+                y: pose.y,
+                yaw: pose.yaw,
+            }
+            .rectangle(half);
+            if let Ok(mut m) = map.lock() {
+                scan.fuse_into(
+                    &mut m,
+                    pose,
+                    &camera.mount,
+                    camera.noise_per_m2,
+                    t,
+                    FUSED_RAYS,
+                    CARVED_RAYS,
+                );
+                m.stand(&corners, pose.z, t);
+            }
+            began.elapsed().as_secs_f64() * 1e3
+        });
+        if let Ok(ms) = job.await {
+            self.stats.frames += 1;
+            self.stats.last_fuse_ms = ms;
+        }
+    }
+
+    /// The tick: the ground under the robot, the changed tiles out, the planner fed, and
+    /// the predictor's world rebuilt when due.
+    async fn on_tick(&mut self) -> Result<(), Poisoned> {
+        let st = self.state.borrow().clone();
+        let here = [st.pose.x, st.pose.y];
+        let near = self.publish_changes(&st, here)?;
+        self.feed_planner(here);
+        let due = match self.built {
+            None => true,
+            Some((_, c)) => near || (c[0] - here[0]).hypot(c[1] - here[1]) > RECENTRE_M,
+        };
+        // Only around a measured pose: before the first telemetry the state's pose is
+        // not the robot's, and the world built at the start already covers it.
+        if due && st.link == LinkState::Ok {
+            self.rebuild(here, st.pose.z).await;
+        }
+        Ok(())
+    }
+
+    /// Marks the ground under the robot, sends the changed tiles, and notes them for the
+    /// planner; whether any is within the predictor's crop around `here`.
+    fn publish_changes(&mut self, st: &RobotState, here: [f64; 2]) -> Result<bool, Poisoned> {
+        let t = self.started.elapsed().as_secs_f64();
+        let (changed, near) = {
+            let Ok(mut m) = self.map.lock() else {
+                return Err(Poisoned);
+            };
+            if st.link == LinkState::Ok {
+                let corners = crate::geom::PlanarPose {
+                    x: st.pose.x,
+                    y: st.pose.y,
+                    yaw: st.pose.yaw,
+                }
+                .rectangle(self.half);
+                m.stand(&corners, st.pose.z, t);
+            }
+            let which = m.take_changed();
+            for &(ti, tj) in &which {
+                let b = m.tile_bounds(ti, tj);
+                self.unplanned = Some(match self.unplanned {
+                    None => b,
+                    Some(u) => [
+                        u[0].min(b[0]),
+                        u[1].min(b[1]),
+                        u[2].max(b[2]),
+                        u[3].max(b[3]),
+                    ],
+                });
+            }
+            // Changed tiles within the crop the predictor's world would cover.
+            let reach = self.local_params.half_size_m;
+            let near = which.iter().any(|&(ti, tj)| {
+                let b = m.tile_bounds(ti, tj);
+                b[0] <= here[0] + reach
+                    && b[2] >= here[0] - reach
+                    && b[1] <= here[1] + reach
+                    && b[3] >= here[1] - reach
+            });
+            let msg = (!which.is_empty()).then(|| MapTiles::of(&m, &which, false, t, self.view));
+            (msg, near)
+        };
+        if let Some(msg) = changed {
+            // No dashboard or recording subscribed: nobody to tell.
+            self.tiles.send(Arc::new(msg)).ok();
+        }
+        Ok(near)
+    }
+
+    /// Patches the changed ground into the planner, at most every [`PLAN_PERIOD`] and one
+    /// patch at a time.
+    fn feed_planner(&mut self, here: [f64; 2]) {
+        let idle = self.feeding.as_ref().is_none_or(|f| f.is_finished());
+        let ready = idle && self.last_plan_feed.elapsed() >= PLAN_PERIOD;
+        let (Some(plan), Some(b), true) = (&self.planner, self.unplanned, ready) else {
+            return;
+        };
+        let patch = self
+            .map
+            .lock()
+            .ok()
+            .and_then(|m| crate::mapping::local::patch(&m, b));
+        self.unplanned = None;
+        self.last_plan_feed = Instant::now();
+        if let Some(patch) = patch {
+            let plan = plan.clone();
+            self.feeding = Some(tokio::spawn(async move {
+                if let Err(e) = plan.patch(patch, here).await {
+                    tracing::debug!(error = %e, "the planner did not take the live map's patch");
+                }
+            }));
+        }
+    }
+
+    /// Rebuilds the predictor's world around `here` (ground at `ground`) from the map, on a
+    /// blocking thread.
+    async fn rebuild(&mut self, here: [f64; 2], ground: f64) {
+        let map = self.map.clone();
+        let (base, robot) = (self.base.clone(), self.robot.clone());
+        let (prior, local_params, predict) = (
+            self.mode == MapMode::PriorLive,
+            self.local_params,
+            self.predict,
+        );
+        let job = tokio::task::spawn_blocking(move || {
+            let began = Instant::now();
+            let lm = {
+                let m = map.lock().ok()?;
+                local(&m, here, &base, prior, ground, &local_params)?
+            };
+            let revision = lm.revision;
+            let p = Predictor::new(Arc::new(lm.terrain), robot, predict).ok()?;
+            Some((
+                p.with_known(Some(Arc::new(lm.known))),
+                revision,
+                began.elapsed().as_secs_f64() * 1e3,
+            ))
+        });
+        match job.await {
+            Ok(Some((p, rev, ms))) => {
+                self.built = Some((rev, here));
+                self.stats.rebuilds += 1;
+                self.stats.last_rebuild_ms = ms;
+                self.predictor.send_replace(Arc::new(p));
+            }
+            Ok(None) => tracing::warn!(
+                x = here[0],
+                y = here[1],
+                "the live map has no world to predict in around the robot"
+            ),
+            Err(e) => tracing::error!(error = %e, "rebuilding the predictor's world failed"),
+        }
+    }
 }
