@@ -33,13 +33,15 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let link = Box::new(SimBridge::new(robot)).connect()?;
-    let commands = link.commands;
-    let mut telemetry = link.telemetry;
-    let mut depth = link.depth;
-    let mut cameras = link.camera;
-    let mut cameras_open = true;
-    // The newest camera frame sent (frames count up across cameras).
-    let mut sent_seq = 0u64;
+    let mut agent = Agent {
+        commands: link.commands,
+        telemetry: link.telemetry,
+        depth: link.depth,
+        cameras: link.camera,
+        cameras_open: true,
+        sent_seq: 0,
+        heard: Instant::now(),
+    };
     let sep = if url.contains('?') { '&' } else { '?' };
     let full = format!("{url}{sep}token={token}");
     let mut backoff = super::Backoff::default();
@@ -67,86 +69,10 @@ pub async fn run(
         };
         backoff.connected(Instant::now());
         tracing::info!(%url, "connected to the server");
-        let hello = serde_json::json!({"type": "hello", "robot": "tracksight sim-robot"});
-        // A hello that did not go out shows as a failed send or a second's silence below.
-        sent(ws.send(Message::Text(hello.to_string().into()))).await;
-        // Drop what the robot measured while disconnected.
-        while telemetry.try_recv().is_ok() {}
-        let mut heard = Instant::now();
-        let ended = loop {
-            let silence = tokio::time::sleep_until((heard + super::LIVENESS).into());
-            tokio::select! {
-                _ = silence => break "nothing from the server for a second",
-                r = depth.changed() => {
-                    if r.is_err() { break "the simulated camera stopped"; }
-                    let scan = depth.borrow_and_update().clone();
-                    if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
-                        if !sent(ws.send(Message::Binary(f.encode().into()))).await { break "send failed or the server stopped reading"; }
-                    }
-                }
-                r = cameras.changed(), if cameras_open => {
-                    if r.is_err() { cameras_open = false; continue; }
-                    let fresh: Vec<_> = cameras.borrow_and_update().iter().filter(|f| f.seq > sent_seq).cloned().collect();
-                    let mut failed = false;
-                    for f in fresh {
-                        sent_seq = sent_seq.max(f.seq);
-                        // The front camera's frames stay plain JPEGs, as before camera names.
-                        let b = if f.camera == super::FRONT_CAMERA { f.jpeg.clone() } else { super::robot_ws::tag_frame(&f.camera, &f.jpeg) };
-                        if !sent(ws.send(Message::Binary(b.into()))).await { failed = true; break; }
-                    }
-                    if failed { break "send failed or the server stopped reading"; }
-                }
-                s = telemetry.recv() => {
-                    let Some(s) = s else { break "the simulated robot stopped" };
-                    let m = FromRobot::Telemetry(WireTelemetry::from_sample(&s));
-                    let text = serde_json::to_string(&m).unwrap_or_default();
-                    if !sent(ws.send(Message::Text(text.into()))).await { break "send failed or the server stopped reading"; }
-                }
-                m = ws.next() => match m {
-                    Some(Ok(Message::Text(t))) => match serde_json::from_str::<ToRobot>(&t) {
-                        Ok(ToRobot::Cmd { v, w, seq, last, .. }) => {
-                            heard = Instant::now();
-                            commands.send_replace(RobotCommand { twist: Twist::new(v, w), issued: heard, seq, active: true });
-                            if last {
-                                // The server's last word: say it was heard (and applied).
-                                let ack = serde_json::to_string(&FromRobot::StopAck { seq }).unwrap_or_default();
-                                // Best effort: the server takes telemetry echoing the stop's
-                                // seq as the acknowledgement too.
-                                sent(ws.send(Message::Text(ack.into()))).await;
-                            }
-                        }
-                        Ok(ToRobot::Ping { id }) => {
-                            heard = Instant::now();
-                            let pong = serde_json::to_string(&FromRobot::Pong { id }).unwrap_or_default();
-                            if !sent(ws.send(Message::Text(pong.into()))).await { break "send failed or the server stopped reading"; }
-                        }
-                        Ok(ToRobot::Error { code, message }) => tracing::warn!(%code, %message, "the server could not read a message"),
-                        Err(e) => tracing::warn!(error = %e, "unreadable message from the server"),
-                    },
-                    Some(Ok(Message::Close(_))) => {
-                        // Read on to the end: that sends our answer to the close, and the
-                        // server ends the connection, not us with its bytes unread.
-                        commands.send_replace(RobotCommand::stop());
-                        // Bounded: a server that never ends the connection is left.
-                        tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
-                            while let Some(Ok(_)) = ws.next().await {}
-                        }).await.ok();
-                        break "the server closed the link";
-                    }
-                    None => break "the server closed the link",
-                    Some(Err(_)) => break "the link failed",
-                    Some(Ok(_)) => {}
-                },
-                _ = &mut shutdown => {
-                    commands.send_replace(RobotCommand::stop());
-                    // Close like a protocol: our close, then the server's answer read.
-                    let end = super::farewell::farewell(&mut ws, None, |_| false).await;
-                    tracing::info!(?end, "link to the server closed; robot stopped");
-                    return Ok(());
-                }
-            }
+        let Some(ended) = agent.connected(&mut ws, &mut shutdown).await else {
+            return Ok(());
         };
-        commands.send_replace(RobotCommand::stop());
+        agent.commands.send_replace(RobotCommand::stop());
         drop(ws);
         let wait = backoff.lost(Instant::now());
         tracing::warn!(
@@ -159,6 +85,178 @@ pub async fn run(
             _ = &mut shutdown => break,
         }
     }
-    commands.send_replace(RobotCommand::stop());
+    agent.commands.send_replace(RobotCommand::stop());
     Ok(())
+}
+
+/// The simulated robot's ends, and what the agent keeps across connections.
+struct Agent {
+    commands: tokio::sync::watch::Sender<RobotCommand>,
+    telemetry: tokio::sync::mpsc::Receiver<crate::sim::RobotSample>,
+    depth: super::DepthFeed,
+    cameras: super::CameraFeed,
+    cameras_open: bool,
+    /// The newest camera frame sent (frames count up across cameras).
+    sent_seq: u64,
+    /// When the server last spoke (a command or a ping).
+    heard: Instant,
+}
+
+/// Why a connection ended.
+type Lost = &'static str;
+
+/// A send that failed or timed out.
+const SEND_FAILED: Lost = "send failed or the server stopped reading";
+
+impl Agent {
+    /// One connection to the server: the hello, then the robot's measurements out and the
+    /// server's commands in. `None` once `shutdown` completed (the link closed), else why
+    /// the link was lost.
+    async fn connected<F: Future<Output = ()>>(
+        &mut self,
+        ws: &mut super::ClientSocket,
+        shutdown: &mut std::pin::Pin<&mut F>,
+    ) -> Option<Lost> {
+        let hello = serde_json::json!({"type": "hello", "robot": "tracksight sim-robot"});
+        // A hello that did not go out shows as a failed send or a second's silence below.
+        sent(ws.send(Message::Text(hello.to_string().into()))).await;
+        // Drop what the robot measured while disconnected.
+        while self.telemetry.try_recv().is_ok() {}
+        self.heard = Instant::now();
+        loop {
+            let silence = tokio::time::sleep_until((self.heard + super::LIVENESS).into());
+            let step = tokio::select! {
+                _ = silence => Err("nothing from the server for a second"),
+                r = self.depth.changed() => match r {
+                    Err(_) => Err("the simulated camera stopped"),
+                    Ok(()) => self.send_depth(ws).await,
+                },
+                r = self.cameras.changed(), if self.cameras_open => match r {
+                    Err(_) => {
+                        self.cameras_open = false;
+                        Ok(())
+                    }
+                    Ok(()) => self.send_frames(ws).await,
+                },
+                s = self.telemetry.recv() => match s {
+                    None => Err("the simulated robot stopped"),
+                    Some(s) => {
+                        let m = FromRobot::Telemetry(WireTelemetry::from_sample(&s));
+                        let text = serde_json::to_string(&m).unwrap_or_default();
+                        if sent(ws.send(Message::Text(text.into()))).await { Ok(()) } else { Err(SEND_FAILED) }
+                    }
+                },
+                m = ws.next() => self.on_server(ws, m).await,
+                _ = shutdown.as_mut() => {
+                    self.commands.send_replace(RobotCommand::stop());
+                    // Close like a protocol: our close, then the server's answer read.
+                    let end = super::farewell::farewell(ws, None, |_| false).await;
+                    tracing::info!(?end, "link to the server closed; robot stopped");
+                    return None;
+                }
+            };
+            if let Err(lost) = step {
+                return Some(lost);
+            }
+        }
+    }
+
+    /// The simulated depth camera's newest image, if it is one.
+    async fn send_depth(&mut self, ws: &mut super::ClientSocket) -> Result<(), Lost> {
+        let scan = self.depth.borrow_and_update().clone();
+        if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
+            if !sent(ws.send(Message::Binary(f.encode().into()))).await {
+                return Err(SEND_FAILED);
+            }
+        }
+        Ok(())
+    }
+
+    /// The cameras' frames not sent yet.
+    async fn send_frames(&mut self, ws: &mut super::ClientSocket) -> Result<(), Lost> {
+        let fresh: Vec<_> = self
+            .cameras
+            .borrow_and_update()
+            .iter()
+            .filter(|f| f.seq > self.sent_seq)
+            .cloned()
+            .collect();
+        for f in fresh {
+            self.sent_seq = self.sent_seq.max(f.seq);
+            // The front camera's frames stay plain JPEGs, as before camera names.
+            let b = if f.camera == super::FRONT_CAMERA {
+                f.jpeg.clone()
+            } else {
+                super::robot_ws::tag_frame(&f.camera, &f.jpeg)
+            };
+            if !sent(ws.send(Message::Binary(b.into()))).await {
+                return Err(SEND_FAILED);
+            }
+        }
+        Ok(())
+    }
+
+    /// What the server sent (or the link's end): commands, pings, errors, the close.
+    async fn on_server(
+        &mut self,
+        ws: &mut super::ClientSocket,
+        m: Option<Result<Message, tokio_tungstenite::tungstenite::Error>>,
+    ) -> Result<(), Lost> {
+        match m {
+            Some(Ok(Message::Text(t))) => match serde_json::from_str::<ToRobot>(&t) {
+                Ok(ToRobot::Cmd {
+                    v, w, seq, last, ..
+                }) => {
+                    self.heard = Instant::now();
+                    self.commands.send_replace(RobotCommand {
+                        twist: Twist::new(v, w),
+                        issued: self.heard,
+                        seq,
+                        active: true,
+                    });
+                    if last {
+                        // The server's last word: say it was heard (and applied).
+                        let ack =
+                            serde_json::to_string(&FromRobot::StopAck { seq }).unwrap_or_default();
+                        // Best effort: the server takes telemetry echoing the stop's
+                        // seq as the acknowledgement too.
+                        sent(ws.send(Message::Text(ack.into()))).await;
+                    }
+                    Ok(())
+                }
+                Ok(ToRobot::Ping { id }) => {
+                    self.heard = Instant::now();
+                    let pong = serde_json::to_string(&FromRobot::Pong { id }).unwrap_or_default();
+                    if sent(ws.send(Message::Text(pong.into()))).await {
+                        Ok(())
+                    } else {
+                        Err(SEND_FAILED)
+                    }
+                }
+                Ok(ToRobot::Error { code, message }) => {
+                    tracing::warn!(%code, %message, "the server could not read a message");
+                    Ok(())
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "unreadable message from the server");
+                    Ok(())
+                }
+            },
+            Some(Ok(Message::Close(_))) => {
+                // Read on to the end: that sends our answer to the close, and the
+                // server ends the connection, not us with its bytes unread.
+                self.commands.send_replace(RobotCommand::stop());
+                // Bounded: a server that never ends the connection is left.
+                tokio::time::timeout(super::farewell::CLOSE_BOUND, async {
+                    while let Some(Ok(_)) = ws.next().await {}
+                })
+                .await
+                .ok();
+                Err("the server closed the link")
+            }
+            None => Err("the server closed the link"),
+            Some(Err(_)) => Err("the link failed"),
+            Some(Ok(_)) => Ok(()),
+        }
+    }
 }
