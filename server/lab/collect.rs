@@ -129,32 +129,7 @@ pub fn drive(
     start: PlanarPose,
     params: &CollectParams,
 ) -> Result<Drive, crate::physics::PlaceError> {
-    // The zones to drive in: the whole terrain, or each region's bounding box in turn.
-    let mut zones = vec![terrain.bounds()];
-    if params.dwell_s.is_some() && !terrain.regions.is_empty() {
-        zones = terrain
-            .regions
-            .iter()
-            .map(|r| {
-                r.polygon.iter().fold(
-                    [
-                        f64::INFINITY,
-                        f64::INFINITY,
-                        f64::NEG_INFINITY,
-                        f64::NEG_INFINITY,
-                    ],
-                    |b, p| {
-                        [
-                            b[0].min(p[0]),
-                            b[1].min(p[1]),
-                            b[2].max(p[0]),
-                            b[3].max(p[1]),
-                        ]
-                    },
-                )
-            })
-            .collect();
-    }
+    let zones = zones(&terrain, params);
     let dwell = params.dwell_s.unwrap_or(f64::INFINITY).max(1.0);
     let labels_of = terrain.clone();
     let sim_params = SimParams {
@@ -164,15 +139,19 @@ pub fn drive(
         ..SimParams::default()
     };
     let mut sim = SimRobot::new(terrain, robot.clone(), sim_params, start)?;
-    let mut rng = StdRng::seed_from_u64(params.seed ^ 0x5EED_C011_EC70);
-    let lim = robot.limits;
-    let mut homing = GoToGoal::new(GoToGoalParams {
-        v_max_mps: 0.3,
-        ..GoToGoalParams::default()
-    });
-    let mut cmd = Twist::ZERO;
-    let mut hold_until = 0.0;
-    let mut returning = false;
+    let mut op = Operator {
+        params,
+        lim: robot.limits,
+        pose_dt: 1.0 / robot.sensors.pose_rate_hz,
+        rng: StdRng::seed_from_u64(params.seed ^ 0x5EED_C011_EC70),
+        homing: GoToGoal::new(GoToGoalParams {
+            v_max_mps: 0.3,
+            ..GoToGoalParams::default()
+        }),
+        cmd: Twist::ZERO,
+        hold_until: 0.0,
+        returning: false,
+    };
     let dt = sim.dt_s();
     let steps = (params.duration_s / dt).ceil() as usize;
     let cap = (params.duration_s * robot.sensors.pose_rate_hz) as usize + 1;
@@ -181,7 +160,7 @@ pub fn drive(
     let mut zone = usize::MAX;
     for k in 1..=steps {
         let t = k as f64 * dt;
-        let Some(m) = sim.step(cmd) else {
+        let Some(m) = sim.step(op.cmd) else {
             continue;
         };
         let truth = sim.world().pose();
@@ -189,10 +168,8 @@ pub fn drive(
         let now = ((t / dwell) as usize) % zones.len();
         if now != zone {
             zone = now;
-            returning = false;
+            op.returning = false;
         }
-        let b = zones[zone];
-        let centre = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
         out.push(Sample {
             t: m.t,
             x: m.pose.x,
@@ -202,60 +179,120 @@ pub fn drive(
             omega: m.twist.w,
             tilt: Some([m.pose.roll, m.pose.pitch]),
         });
-        let near_edge = m.pose.x < b[0] + params.margin_m
-            || m.pose.x > b[2] - params.margin_m
-            || m.pose.y < b[1] + params.margin_m
-            || m.pose.y > b[3] - params.margin_m;
-        if near_edge && !returning {
-            returning = true;
-            homing.reset();
-        }
         let here = PlanarPose {
             x: m.pose.x,
             y: m.pose.y,
             yaw: m.pose.yaw,
         };
-        if returning {
-            let d = (centre[0] - here.x).hypot(centre[1] - here.y);
-            // Crossing into the next region, an operator resumes manoeuvring once well
-            // inside it rather than driving on to its middle.
-            let inside = params.dwell_s.is_some()
-                && here.x > b[0] + 1.5 * params.margin_m
-                && here.x < b[2] - 1.5 * params.margin_m
-                && here.y > b[1] + 1.5 * params.margin_m
-                && here.y < b[3] - 1.5 * params.margin_m;
-            if d < 1.0 || inside {
-                returning = false;
-                hold_until = t;
-            } else {
-                let home = homing.update(here, centre, None, 1.0 / robot.sensors.pose_rate_hz);
-                // An operator heading somewhere steers as they go: weave.
-                let weave = 0.5 * (std::f64::consts::TAU * t / 3.0).sin();
-                cmd = lim
-                    .clamp(Twist::new(home.v, home.w + weave))
-                    .unwrap_or(Twist::ZERO);
-                continue;
-            }
-        }
-        if t >= hold_until {
-            // An operator-like command: sometimes straight, sometimes an arc, sometimes a
-            // turn on the spot, now and then a stop; up to the dashboard's keyboard drive
-            // at its default speed (0.5 m/s, turning at 0.9 rad/s) and a little beyond.
-            cmd = match rng.random_range(0..10) {
-                0 => Twist::ZERO,
-                1 | 2 => Twist::new(0.0, rng.random_range(-1.0..1.0)),
-                3..=5 => Twist::new(rng.random_range(0.1..0.6), 0.0),
-                _ => Twist::new(rng.random_range(0.1..0.6), rng.random_range(-0.9..0.9)),
-            };
-            cmd = lim.clamp(cmd).unwrap_or(Twist::ZERO);
-            hold_until = t + rng.random_range(1.0..3.0);
-        }
+        op.steer(t, here, zones[zone]);
     }
     Ok(Drive {
         source: labels_of.name.clone(),
         samples: out,
         labels: Some(labels),
     })
+}
+
+/// The zones to drive in: the whole terrain, or (with a dwell) each region's bounding box
+/// in turn.
+fn zones(terrain: &Terrain, params: &CollectParams) -> Vec<[f64; 4]> {
+    if params.dwell_s.is_none() || terrain.regions.is_empty() {
+        return vec![terrain.bounds()];
+    }
+    terrain
+        .regions
+        .iter()
+        .map(|r| {
+            r.polygon.iter().fold(
+                [
+                    f64::INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY,
+                ],
+                |b, p| {
+                    [
+                        b[0].min(p[0]),
+                        b[1].min(p[1]),
+                        b[2].max(p[0]),
+                        b[3].max(p[1]),
+                    ]
+                },
+            )
+        })
+        .collect()
+}
+
+/// The operator the drive imitates: the command in force, and what it is about.
+struct Operator<'a> {
+    params: &'a CollectParams,
+    lim: crate::robot::Limits,
+    /// The period of pose measurements (s).
+    pose_dt: f64,
+    rng: StdRng,
+    homing: GoToGoal,
+    cmd: Twist,
+    hold_until: f64,
+    /// Heading back toward the zone's middle.
+    returning: bool,
+}
+
+impl Operator<'_> {
+    /// Sets the command after a measurement at `here` (time `t`) in zone `b`: back toward
+    /// the middle near its edge, else a new manoeuvre when the last one's time is up.
+    fn steer(&mut self, t: f64, here: PlanarPose, b: [f64; 4]) {
+        let margin = self.params.margin_m;
+        let centre = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
+        let near_edge = here.x < b[0] + margin
+            || here.x > b[2] - margin
+            || here.y < b[1] + margin
+            || here.y > b[3] - margin;
+        if near_edge && !self.returning {
+            self.returning = true;
+            self.homing.reset();
+        }
+        if self.returning {
+            let d = (centre[0] - here.x).hypot(centre[1] - here.y);
+            // Crossing into the next region, an operator resumes manoeuvring once well
+            // inside it rather than driving on to its middle.
+            let inside = self.params.dwell_s.is_some()
+                && here.x > b[0] + 1.5 * margin
+                && here.x < b[2] - 1.5 * margin
+                && here.y > b[1] + 1.5 * margin
+                && here.y < b[3] - 1.5 * margin;
+            if d < 1.0 || inside {
+                self.returning = false;
+                self.hold_until = t;
+            } else {
+                let home = self.homing.update(here, centre, None, self.pose_dt);
+                // An operator heading somewhere steers as they go: weave.
+                let weave = 0.5 * (std::f64::consts::TAU * t / 3.0).sin();
+                self.cmd = self
+                    .lim
+                    .clamp(Twist::new(home.v, home.w + weave))
+                    .unwrap_or(Twist::ZERO);
+                return;
+            }
+        }
+        if t >= self.hold_until {
+            self.manoeuvre(t);
+        }
+    }
+
+    /// An operator-like command: sometimes straight, sometimes an arc, sometimes a turn on
+    /// the spot, now and then a stop; up to the dashboard's keyboard drive at its default
+    /// speed (0.5 m/s, turning at 0.9 rad/s) and a little beyond; held one to three seconds.
+    fn manoeuvre(&mut self, t: f64) {
+        let rng = &mut self.rng;
+        let cmd = match rng.random_range(0..10) {
+            0 => Twist::ZERO,
+            1 | 2 => Twist::new(0.0, rng.random_range(-1.0..1.0)),
+            3..=5 => Twist::new(rng.random_range(0.1..0.6), 0.0),
+            _ => Twist::new(rng.random_range(0.1..0.6), rng.random_range(-0.9..0.9)),
+        };
+        self.cmd = self.lim.clamp(cmd).unwrap_or(Twist::ZERO);
+        self.hold_until = t + rng.random_range(1.0..3.0);
+    }
 }
 
 /// A drive of `seconds` with `seed` by the default robot, from the middle of a built-in
