@@ -43,13 +43,7 @@ const OPERATOR_S: f64 = 0.1;
 
 /// One trial of the scripted operator in `condition`, seeded by `seed`.
 pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Result<Trial> {
-    let mut mission = match &setup.mission {
-        Some(m) => m.clone(),
-        None => Mission::search_and_rescue(&setup.terrain, seed),
-    };
-    if let Some(limit) = setup.time_limit_s {
-        mission.time_limit_s = limit;
-    }
+    let mission = mission_of(setup, seed);
     let start = mission.start_pose();
     let robot = setup.robot.clone();
     let mut sim = SimRobot::new(
@@ -85,18 +79,8 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
     let at = |t: f64| t0 + Duration::from_secs_f64(t);
     let params = ControlParams::default();
     let tick_s = params.tick.as_secs_f64();
-    let mut core = Core::new(params, robot.limits, t0, None);
-    core.set_health(crate::bridge::LinkHealth::local());
     let client = ClientId(1);
-    core.handle(
-        Request::TakeControl {
-            client,
-            authorized: true,
-        },
-        t0,
-    )?;
-    let mode = crate::runtime::Mode::from(condition);
-    core.handle(Request::Mode { client, mode }, t0)?;
+    let mut core = control_core(params, robot.limits, t0, client, condition)?;
 
     let live_params = LiveParams {
         ensemble: crate::predict::ensemble::EnsembleParams {
@@ -141,21 +125,9 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
             }
             let state = core.state(now);
             let warning = latest
-                .as_ref()
+                .as_deref()
                 .filter(|p| condition.warns() && state.t - p.t < 0.5)
-                .map(|p| Warning {
-                    level: p.alert.level,
-                    kind: match (p.alert.kind, p.prediction.failure.and_then(|f| f.contact)) {
-                        (
-                            Some(crate::predict::Verdict::Collision),
-                            Some(Contact::Obstacle | Contact::Near),
-                        ) => Hazard::Obstacle,
-                        (Some(crate::predict::Verdict::Collision), _) => Hazard::Scrape,
-                        _ => Hazard::Failure,
-                    },
-                    time_to_failure_s: p.alert.time_to_failure,
-                    at: p.prediction.failure.map(|f| [f.x, f.y]),
-                });
+                .map(warning_of);
             let twist = operator.decide(Sight {
                 t,
                 pose: state.pose,
@@ -170,6 +142,58 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
     let mut trial = Trial::of(&referee, "scripted", Some(seed));
     trial.reaction_s = Some(traits.reaction_s);
     Ok(trial)
+}
+
+/// The trial's mission: the setup's, or the built-in one placed by `seed`; with the
+/// setup's time limit, if it has one.
+fn mission_of(setup: &Setup, seed: u64) -> Mission {
+    let mut mission = match &setup.mission {
+        Some(m) => m.clone(),
+        None => Mission::search_and_rescue(&setup.terrain, seed),
+    };
+    if let Some(limit) = setup.time_limit_s {
+        mission.time_limit_s = limit;
+    }
+    mission
+}
+
+/// The control core for a trial, on a clock from `t0`: the link local and healthy,
+/// `client` in control, in the mode `condition` asks for.
+fn control_core(
+    params: ControlParams,
+    limits: crate::robot::Limits,
+    t0: Instant,
+    client: ClientId,
+    condition: Condition,
+) -> anyhow::Result<Core> {
+    let mut core = Core::new(params, limits, t0, None);
+    core.set_health(crate::bridge::LinkHealth::local());
+    core.handle(
+        Request::TakeControl {
+            client,
+            authorized: true,
+        },
+        t0,
+    )?;
+    let mode = crate::runtime::Mode::from(condition);
+    core.handle(Request::Mode { client, mode }, t0)?;
+    Ok(core)
+}
+
+/// What the operator sees of prediction `p`: how bad, of what kind, how soon and where.
+fn warning_of(p: &LivePrediction) -> Warning {
+    Warning {
+        level: p.alert.level,
+        kind: match (p.alert.kind, p.prediction.failure.and_then(|f| f.contact)) {
+            (Some(crate::predict::Verdict::Collision), Some(Contact::Obstacle | Contact::Near)) => {
+                Hazard::Obstacle
+            }
+            (Some(crate::predict::Verdict::Collision), _) => Hazard::Scrape,
+            _ => Hazard::Failure,
+        },
+        time_to_failure_s: p.alert.time_to_failure,
+        at: p.prediction.failure.map(|f| [f.x, f.y]),
+    }
 }
 
 /// One live predictor cycle on the core's state now, as `serve` runs it (with no compute
