@@ -188,11 +188,6 @@ pub fn table(summaries: &[Summary]) -> String {
 /// Table 7.1 as an SVG: time, collisions and failures per condition (bars at the mean,
 /// whiskers one standard deviation), the seed's two architectures beside them.
 pub fn svg(summaries: &[Summary]) -> String {
-    let colours = |c: Condition| match c {
-        Condition::Baseline => "#b0413e",
-        Condition::Warn => "#d9a21b",
-        Condition::Assist => "#2e8540",
-    };
     let (w, h) = (780.0, 320.0);
     let mut out = String::new();
     // A String write cannot fail.
@@ -212,97 +207,8 @@ pub fn svg(summaries: &[Summary]) -> String {
         ("collisions", 1),
         ("failures", 2),
     ];
-    let pick = |f: &Figures, k: usize| [f.time_s, f.collisions, f.failures][k];
     for (p, (title, k)) in panels.iter().enumerate() {
-        let x0 = 20.0 + p as f64 * 255.0;
-        let (top, bottom) = (50.0, 270.0);
-        let mut bars: Vec<(String, &str, f64, f64, bool)> = summaries
-            .iter()
-            .map(|s| {
-                let name = s.condition.name().to_string();
-                (
-                    name,
-                    colours(s.condition),
-                    pick(&s.mean, *k),
-                    pick(&s.std, *k),
-                    false,
-                )
-            })
-            .collect();
-        bars.push((
-            "seed trad.".into(),
-            "#b0413e",
-            SEED_TRADITIONAL[*k].0,
-            SEED_TRADITIONAL[*k].1,
-            true,
-        ));
-        bars.push((
-            "seed prop.".into(),
-            "#2e8540",
-            SEED_PROPOSED[*k].0,
-            SEED_PROPOSED[*k].1,
-            true,
-        ));
-        let max = bars
-            .iter()
-            .map(|b| b.2 + b.3)
-            .filter(|v| v.is_finite())
-            .fold(1e-9, f64::max)
-            * 1.1;
-        // A String write cannot fail.
-        write!(
-            out,
-            r##"<text x="{:.1}" y="42" font-weight="bold">{title}</text><line x1="{x0:.1}" y1="{bottom}" x2="{:.1}" y2="{bottom}" stroke="#333"/>"##,
-            x0,
-            x0 + 235.0
-        )
-        .ok();
-        let bw = 235.0 / bars.len() as f64;
-        for (i, (name, colour, m, sd, seed)) in bars.iter().enumerate() {
-            let bx = x0 + i as f64 * bw + 4.0;
-            let y = |v: f64| bottom - (v / max).clamp(0.0, 1.0) * (bottom - top);
-            let m = if m.is_finite() { *m } else { 0.0 };
-            let fill = if *seed {
-                format!(r#"fill="none" stroke="{colour}" stroke-width="2" stroke-dasharray="4 2""#)
-            } else {
-                format!(r#"fill="{colour}""#)
-            };
-            // A String write cannot fail.
-            write!(
-                out,
-                r#"<rect x="{bx:.1}" y="{:.1}" width="{:.1}" height="{:.1}" {fill}/>"#,
-                y(m),
-                bw - 8.0,
-                bottom - y(m)
-            )
-            .ok();
-            if sd.is_finite() && *sd > 0.0 {
-                let cx = bx + (bw - 8.0) / 2.0;
-                // A String write cannot fail.
-                write!(
-                    out,
-                    r##"<line x1="{cx:.1}" y1="{:.1}" x2="{cx:.1}" y2="{:.1}" stroke="#222"/>"##,
-                    y(m + sd),
-                    y((m - sd).max(0.0))
-                )
-                .ok();
-            }
-            let label = if *k == 0 {
-                format!("{m:.0}")
-            } else {
-                format!("{m:.2}")
-            };
-            // A String write cannot fail.
-            write!(
-                out,
-                r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{label}</text><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{name}</text>"#,
-                bx + (bw - 8.0) / 2.0,
-                y(m) - 4.0,
-                bx + (bw - 8.0) / 2.0,
-                bottom + 14.0
-            )
-            .ok();
-        }
+        svg_panel(&mut out, summaries, p, title, *k);
     }
     // A String write cannot fail.
     write!(
@@ -311,6 +217,139 @@ pub fn svg(summaries: &[Summary]) -> String {
     )
     .ok();
     out
+}
+
+/// One bar of the SVG: a condition's figure, or the seed's (drawn dashed).
+struct Bar {
+    name: String,
+    colour: &'static str,
+    mean: f64,
+    sd: f64,
+    seed: bool,
+}
+
+/// Where a panel's bars go, and its scale.
+struct Panel {
+    x0: f64,
+    top: f64,
+    bottom: f64,
+    /// A bar's width, with its gap.
+    bw: f64,
+    max: f64,
+    /// The figure shown: 0 time, 1 collisions, 2 failures.
+    k: usize,
+}
+
+/// Panel `p` of the SVG, titled `title`: figure `k` per condition, then the seed's.
+fn svg_panel(out: &mut String, summaries: &[Summary], p: usize, title: &str, k: usize) {
+    let colours = |c: Condition| match c {
+        Condition::Baseline => "#b0413e",
+        Condition::Warn => "#d9a21b",
+        Condition::Assist => "#2e8540",
+    };
+    let pick = |f: &Figures| [f.time_s, f.collisions, f.failures][k];
+    let mut bars: Vec<Bar> = summaries
+        .iter()
+        .map(|s| Bar {
+            name: s.condition.name().to_string(),
+            colour: colours(s.condition),
+            mean: pick(&s.mean),
+            sd: pick(&s.std),
+            seed: false,
+        })
+        .collect();
+    bars.push(Bar {
+        name: "seed trad.".into(),
+        colour: "#b0413e",
+        mean: SEED_TRADITIONAL[k].0,
+        sd: SEED_TRADITIONAL[k].1,
+        seed: true,
+    });
+    bars.push(Bar {
+        name: "seed prop.".into(),
+        colour: "#2e8540",
+        mean: SEED_PROPOSED[k].0,
+        sd: SEED_PROPOSED[k].1,
+        seed: true,
+    });
+    let max = bars
+        .iter()
+        .map(|b| b.mean + b.sd)
+        .filter(|v| v.is_finite())
+        .fold(1e-9, f64::max)
+        * 1.1;
+    let x0 = 20.0 + p as f64 * 255.0;
+    let panel = Panel {
+        x0,
+        top: 50.0,
+        bottom: 270.0,
+        bw: 235.0 / bars.len() as f64,
+        max,
+        k,
+    };
+    let bottom = panel.bottom;
+    // A String write cannot fail.
+    write!(
+        out,
+        r##"<text x="{:.1}" y="42" font-weight="bold">{title}</text><line x1="{x0:.1}" y1="{bottom}" x2="{:.1}" y2="{bottom}" stroke="#333"/>"##,
+        x0,
+        x0 + 235.0
+    )
+    .ok();
+    for (i, bar) in bars.iter().enumerate() {
+        panel.bar(out, i, bar);
+    }
+}
+
+impl Panel {
+    /// Bar `i`: its rectangle, its whisker, its figure above and its name below.
+    fn bar(&self, out: &mut String, i: usize, bar: &Bar) {
+        let (top, bottom, bw) = (self.top, self.bottom, self.bw);
+        let bx = self.x0 + i as f64 * bw + 4.0;
+        let y = |v: f64| bottom - (v / self.max).clamp(0.0, 1.0) * (bottom - top);
+        let (colour, sd, name) = (bar.colour, bar.sd, &bar.name);
+        let m = if bar.mean.is_finite() { bar.mean } else { 0.0 };
+        let fill = if bar.seed {
+            format!(r#"fill="none" stroke="{colour}" stroke-width="2" stroke-dasharray="4 2""#)
+        } else {
+            format!(r#"fill="{colour}""#)
+        };
+        // A String write cannot fail.
+        write!(
+            out,
+            r#"<rect x="{bx:.1}" y="{:.1}" width="{:.1}" height="{:.1}" {fill}/>"#,
+            y(m),
+            bw - 8.0,
+            bottom - y(m)
+        )
+        .ok();
+        if sd.is_finite() && sd > 0.0 {
+            let cx = bx + (bw - 8.0) / 2.0;
+            // A String write cannot fail.
+            write!(
+                out,
+                r##"<line x1="{cx:.1}" y1="{:.1}" x2="{cx:.1}" y2="{:.1}" stroke="#222"/>"##,
+                y(m + sd),
+                y((m - sd).max(0.0))
+            )
+            .ok();
+        }
+        let label = if self.k == 0 {
+            format!("{m:.0}")
+        } else {
+            format!("{m:.2}")
+        };
+        // A String write cannot fail.
+        write!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{label}</text><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{name}</text>"#,
+            bx + (bw - 8.0) / 2.0,
+            y(m) - 4.0,
+            bx + (bw - 8.0) / 2.0,
+            bottom + 14.0
+        )
+        .ok();
+    }
 }
 
 /// Reads trials from JSON lines; a rating line (`{"rating_for": TRIAL_ID, "rating",
