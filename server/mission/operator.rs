@@ -232,16 +232,9 @@ impl ScriptedOperator {
         let now = sight.t;
         let dt = (now - self.last_t).clamp(0.0, 1.0);
         self.last_t = now;
-        self.seen.push_back(sight);
-        while self.seen.len() > 1 && self.seen[1].t <= now - self.traits.reaction_s {
-            self.seen.pop_front();
-        }
-        let Some(s) = self.seen.front().cloned() else {
+        let Some(s) = self.perceive(sight) else {
             return Twist::ZERO;
         };
-        if s.t > now - self.traits.reaction_s {
-            return Twist::ZERO; // nothing perceived yet
-        }
         let here = [s.pose.x, s.pose.y];
         self.learn(&s.pose);
         for (k, l) in self.lookouts.iter().enumerate() {
@@ -249,44 +242,96 @@ impl ScriptedOperator {
                 self.visited[k] = true;
             }
         }
-        if let Act::Back { until } = self.act {
-            // Backing off blind, it stops when the red path says it is backing into
-            // something.
-            let warned = s.warning.is_some_and(|w| w.level >= WARN_LEVEL) && now > until - 0.7;
-            if now < until && !warned {
-                return Twist { v: -0.3, w: 0.0 };
-            }
-            self.act = Act::Drive;
-            self.driving = false;
-            self.progress = (now, here);
+        if let Some(t) = self.backing(now, &s, here) {
+            return t;
         }
-        if let Some(w) = s.warning {
-            // A warning while it turns on the spot it sees the robot answer on the camera
-            // (turning slowly is not being stuck): it acts on warnings while it drives.
-            if w.level >= WARN_LEVEL && self.driving {
-                let ahead = [
-                    here[0] + 1.0 * s.pose.yaw.cos(),
-                    here[1] + 1.0 * s.pose.yaw.sin(),
-                ];
-                let imminent = w.time_to_failure_s.is_some_and(|t| t < 1.0);
-                if w.kind == Hazard::Obstacle && !imminent {
-                    // Too close to what it can see: it gives obstacles more room from now
-                    // on, and slows down for a moment.
-                    self.margin_m = (self.margin_m + 0.1).min(MAX_MARGIN_M);
-                    self.slow_until = now + 2.0;
-                    self.route.clear();
-                } else if w.kind == Hazard::Scrape {
-                    // Rough going: it looks for a way round, and creeps on if there is none.
-                    self.mark(w.at.unwrap_or(ahead));
-                    self.slow_until = now + 2.0;
-                } else {
-                    // What the camera does not show (a ditch, a bank too steep), or a hit
-                    // about to happen: it backs off and keeps away from there.
-                    return self.back_off(now, &s.pose, w.at.unwrap_or(ahead));
-                }
-            }
+        if let Some(t) = self.heed(now, &s, here) {
+            return t;
         }
-        // Going nowhere for 3 s while driving: back off, and keep away from here.
+        if let Some(t) = self.unstick(now, &s, here) {
+            return t;
+        }
+        let Some(goal) = self.goal(&s, here, now) else {
+            return Twist::ZERO;
+        };
+        if !self.pursue(goal, here, now) {
+            return Twist::ZERO;
+        }
+        if self.route_to != Some(goal) || now - self.routed_at > 1.0 || self.route.is_empty() {
+            self.route = self.plan(here, goal);
+            self.route_to = Some(goal);
+            self.routed_at = now;
+        }
+        self.steer(&s, goal, here, now, dt)
+    }
+
+    /// Takes in `sight`; what it perceives now is what it saw a reaction time before
+    /// (`None` until then).
+    fn perceive(&mut self, sight: Sight) -> Option<Sight> {
+        let now = sight.t;
+        self.seen.push_back(sight);
+        while self.seen.len() > 1 && self.seen[1].t <= now - self.traits.reaction_s {
+            self.seen.pop_front();
+        }
+        let s = self.seen.front().cloned()?;
+        // Nothing perceived yet.
+        (s.t <= now - self.traits.reaction_s).then_some(s)
+    }
+
+    /// While it backs off: the command, until the time is up or the red path says it is
+    /// backing into something; then it drives again.
+    fn backing(&mut self, now: f64, s: &Sight, here: [f64; 2]) -> Option<Twist> {
+        let Act::Back { until } = self.act else {
+            return None;
+        };
+        // Backing off blind, it stops when the red path says it is backing into
+        // something.
+        let warned = s.warning.is_some_and(|w| w.level >= WARN_LEVEL) && now > until - 0.7;
+        if now < until && !warned {
+            return Some(Twist { v: -0.3, w: 0.0 });
+        }
+        self.act = Act::Drive;
+        self.driving = false;
+        self.progress = (now, here);
+        None
+    }
+
+    /// A warning, acted on while it drives: more room, a way round, or backing off (the
+    /// command then).
+    fn heed(&mut self, now: f64, s: &Sight, here: [f64; 2]) -> Option<Twist> {
+        let w = s.warning?;
+        // A warning while it turns on the spot it sees the robot answer on the camera
+        // (turning slowly is not being stuck): it acts on warnings while it drives.
+        if w.level < WARN_LEVEL || !self.driving {
+            return None;
+        }
+        let ahead = [
+            here[0] + 1.0 * s.pose.yaw.cos(),
+            here[1] + 1.0 * s.pose.yaw.sin(),
+        ];
+        let imminent = w.time_to_failure_s.is_some_and(|t| t < 1.0);
+        if w.kind == Hazard::Obstacle && !imminent {
+            // Too close to what it can see: it gives obstacles more room from now
+            // on, and slows down for a moment.
+            self.margin_m = (self.margin_m + 0.1).min(MAX_MARGIN_M);
+            self.slow_until = now + 2.0;
+            self.route.clear();
+            None
+        } else if w.kind == Hazard::Scrape {
+            // Rough going: it looks for a way round, and creeps on if there is none.
+            self.mark(w.at.unwrap_or(ahead));
+            self.slow_until = now + 2.0;
+            None
+        } else {
+            // What the camera does not show (a ditch, a bank too steep), or a hit
+            // about to happen: it backs off and keeps away from there.
+            Some(self.back_off(now, &s.pose, w.at.unwrap_or(ahead)))
+        }
+    }
+
+    /// Going nowhere for 3 s while driving: it backs off (the command), and keeps away from
+    /// here.
+    fn unstick(&mut self, now: f64, s: &Sight, here: [f64; 2]) -> Option<Twist> {
         let moved = (here[0] - self.progress.1[0]).hypot(here[1] - self.progress.1[1]);
         if self.progress.1[0].is_nan() || moved > 0.4 {
             self.progress = (now, here);
@@ -295,12 +340,14 @@ impl ScriptedOperator {
                 here[0] + 0.6 * s.pose.yaw.cos(),
                 here[1] + 0.6 * s.pose.yaw.sin(),
             ];
-            return self.back_off(now, &s.pose, ahead);
+            return Some(self.back_off(now, &s.pose, ahead));
         }
-        let Some(goal) = self.goal(&s, here, now) else {
-            return Twist::ZERO;
-        };
-        // No nearer for a while: it gives that goal a rest and tries another.
+        None
+    }
+
+    /// Whether it keeps after `goal`: no nearer for a while, it gives that goal a rest
+    /// and tries another.
+    fn pursue(&mut self, goal: [f64; 2], here: [f64; 2], now: f64) -> bool {
         let d = (goal[0] - here[0]).hypot(goal[1] - here[1]);
         match &mut self.pursuit {
             Some((g, since, best)) if *g == goal => {
@@ -310,17 +357,17 @@ impl ScriptedOperator {
                     self.resting.push((goal, now + REST_S));
                     self.pursuit = None;
                     self.route.clear();
-                    return Twist::ZERO;
+                    return false;
                 }
             }
             _ => self.pursuit = Some((goal, now, d)),
         }
-        if self.route_to != Some(goal) || now - self.routed_at > 1.0 || self.route.is_empty() {
-            self.route = self.plan(here, goal);
-            self.route_to = Some(goal);
-            self.routed_at = now;
-        }
-        // Face an object once near it, until it counts as found.
+        true
+    }
+
+    /// The command along the route to `goal` (facing an object once near it, until it
+    /// counts as found) at `now`, with the steering error's wander over `dt`.
+    fn steer(&mut self, s: &Sight, goal: [f64; 2], here: [f64; 2], now: f64, dt: f64) -> Twist {
         let target_is_object = s
             .objects
             .iter()
