@@ -2,9 +2,16 @@
 //! `sensor_msgs/PointCloud2` of the depth camera, or the robot's own
 //! `grid_map_msgs/GridMap` (its `elevation` layer), for the live map.
 
-use super::ros_tf::RosCloud;
 use crate::mapping::scan::GridPatch;
 use serde_json::Value;
+
+/// A cloud as the robot sent it: its frame, stamp and points in that frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RosCloud {
+    pub frame_id: String,
+    pub t: f64,
+    pub points: Vec<[f32; 3]>,
+}
 
 /// Points of a `sensor_msgs/PointCloud2` (x, y, z as FLOAT32 or FLOAT64) in its own
 /// frame, with that frame's name ([`crate::bridge::ros_tf::place`] puts them in the

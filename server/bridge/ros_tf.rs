@@ -7,6 +7,7 @@
 //! stamp (a camera's optical frame included); one whose frame the buffer cannot join to the
 //! body is refused with the frame named, never guessed.
 
+pub use super::ros_scan::RosCloud;
 use crate::geom::Pose;
 use crate::mapping::scan::{CloudFrame, PointCloud};
 use crate::tf::{frame_name, isometry, TfBuffer};
@@ -85,14 +86,6 @@ pub fn tf_pose(tf: &TfBuffer, base: &str) -> Option<(Pose, PoseSource)> {
                 source,
             ))
         })
-}
-
-/// A cloud as the robot sent it: its frame, stamp and points in that frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RosCloud {
-    pub frame_id: String,
-    pub t: f64,
-    pub points: Vec<[f32; 3]>,
 }
 
 /// The cloud in the robot's body frame `base` (or in the world, for a cloud in `map`,
