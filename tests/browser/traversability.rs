@@ -126,7 +126,29 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
     let d = Dashboard::open(Default::default()).await;
     let c = &d.c;
 
-    // A few verdicts in, the last one drawn on the gauge and the map.
+    let first = the_gauge_shows_the_last_verdict(c).await;
+    let n = the_map_tints_the_footprint(c).await;
+    d.screenshot("traversability.png").await;
+    a_disagreement_is_marked_amber(&d, n).await;
+    the_gauge_greys_without_usable_verdicts(&d).await;
+    let fresh = stale_judged_at_one_and_two_seconds(c).await;
+
+    let last = c
+        .execute("return window.tracksight.traversability.last;", vec![])
+        .await
+        .unwrap();
+    eprintln!(
+        "traversability: {first} verdicts before the first check; last {last}; \
+         gauge {:?}; screenshots in tests/artifacts/traversability{{,-disagree,-tablet,-stale}}.png; \
+         {:.1} s",
+        fresh["verdict"],
+        started.elapsed().as_secs_f64()
+    );
+    d.close().await;
+}
+
+/// A few verdicts in, the last one drawn on the gauge, in its place: how many came first.
+async fn the_gauge_shows_the_last_verdict(c: &fantoccini::Client) -> serde_json::Value {
     let first = wait_js(
         c,
         "three traversability verdicts on the gauge",
@@ -172,9 +194,12 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
             && !overlap(&g["gauge"], &g["legend"]),
         "{g}"
     );
+    first
+}
 
-    // The map: the footprint (ahead of the robot, on the canvas) tinted green when
-    // traversable, red when not.
+/// The map: the footprint (ahead of the robot, on the canvas) tinted green when
+/// traversable, red when not; returns how many pixels the tint was sampled at.
+async fn the_map_tints_the_footprint(c: &fantoccini::Client) -> u64 {
     let tint = wait_js(c, "the footprint tinted", Duration::from_secs(5), TINT).await;
     let (w, h) = (tint["w"].as_f64().unwrap(), tint["h"].as_f64().unwrap());
     let pts: Vec<[f64; 2]> = serde_json::from_value(tint["pts"].clone()).unwrap();
@@ -202,10 +227,14 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
         tint["amber"], 0,
         "no amber outline while they agree: {tint}"
     );
-    d.screenshot("traversability.png").await;
+    n
+}
 
-    // A disagreement, held on the page (the real verdicts filtered out of the socket for a
-    // moment): the amber marker on the gauge, the footprint red with an amber outline.
+/// A disagreement, held on the page (the real verdicts filtered out of the socket for a
+/// moment): the amber marker on the gauge, the footprint red with an amber outline (`n`
+/// samples), on the desktop and on a portrait tablet.
+async fn a_disagreement_is_marked_amber(d: &Dashboard, n: u64) {
+    let c = &d.c;
     let g = c
         .execute(
             &format!(
@@ -266,7 +295,12 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
     );
     d.screenshot("traversability-tablet.png").await;
     c.set_window_size(1400, 900).await.unwrap();
+}
 
+/// No verdict (grey "no depth"), then a blind one (greyed "can't see ahead"), then the real
+/// verdicts let back onto the page.
+async fn the_gauge_greys_without_usable_verdicts(d: &Dashboard) {
+    let c = &d.c;
     // No verdict at all (the fake stops, the real ones are still kept from the page): the
     // page's own frames grey the gauge to "no depth" once 1.5 s have passed, and drop the tint.
     c.execute("clearInterval(window.feed);", vec![])
@@ -325,9 +359,12 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
            return !tr.stale && !tr.last.fake ? true : null;"#,
     )
     .await;
+}
 
-    // Stale: judged as of 1 s after the last verdict it still shows it; as of 2 s it shows
-    // "no depth", grey, and the map drops the tint (the next frame shows the present again).
+/// Stale: judged as of 1 s after the last verdict it still shows it; as of 2 s it shows
+/// "no depth", grey, and the map drops the tint (the next frame shows the present again).
+/// Returns the gauge as of 1 s.
+async fn stale_judged_at_one_and_two_seconds(c: &fantoccini::Client) -> serde_json::Value {
     let v = c
         .execute(
             &format!(
@@ -350,17 +387,5 @@ async fn the_ahead_gauge_and_the_map_show_the_traversability_verdict() {
     assert_eq!(stale["state"], "stale", "{v}");
     assert_eq!(stale["pct"], "—", "{v}");
     assert_eq!(stale["disagree"], false, "{v}");
-
-    let last = c
-        .execute("return window.tracksight.traversability.last;", vec![])
-        .await
-        .unwrap();
-    eprintln!(
-        "traversability: {first} verdicts before the first check; last {last}; \
-         gauge {:?}; screenshots in tests/artifacts/traversability{{,-disagree,-tablet,-stale}}.png; \
-         {:.1} s",
-        fresh["verdict"],
-        started.elapsed().as_secs_f64()
-    );
-    d.close().await;
+    fresh.clone()
 }
