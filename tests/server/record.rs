@@ -30,9 +30,25 @@ async fn serve_records_every_topic_to_mcap() {
     assert_eq!(files.len(), 1, "{files:?}");
     let bytes = std::fs::read(&files[0]).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let (count, cmds) = every_topic_recorded(&bytes, seq);
+    let stats = summary.stats.as_ref().expect("statistics");
+    assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
+    independent_readers_read_the_same(&files[0], &count, &cmds, stats.message_count);
+    the_scene_and_the_session_are_recorded(&bytes, &summary);
+    the_live_map_replays_as_streamed(&files[0]).await;
+    terrain_seen_makes_a_terrain_of_the_live_map(dir.path(), &files[0], (x0, y0)).await;
+}
+
+/// Reads every message of the recording (JSON, a JSON schema, wall-clock log times; /pose as
+/// Foxglove's PoseInFrame), checks every topic is there and every command (`1..=seq`) in
+/// order: the count per topic and the commands' sequence numbers.
+fn every_topic_recorded(
+    bytes: &[u8],
+    seq: u64,
+) -> (std::collections::BTreeMap<String, usize>, Vec<u64>) {
     let mut count = std::collections::BTreeMap::<String, usize>::new();
     let mut cmds = Vec::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
+    for m in mcap::MessageStream::new(bytes).unwrap() {
         let m = m.unwrap();
         assert_eq!(m.channel.message_encoding, "json");
         let schema = m.channel.schema.as_ref().expect("a schema");
@@ -83,12 +99,20 @@ async fn serve_records_every_topic_to_mcap() {
         "every command, in order"
     );
     assert!(count["/telemetry"] > 30, "{count:?}");
-    let stats = summary.stats.expect("statistics");
-    assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
+    (count, cmds)
+}
 
+/// Python's `mcap`, Foxglove's stream reader and Python's `jsonschema` (against ours and
+/// Foxglove's published schemas) read the recording at `file` as the mcap crate did.
+fn independent_readers_read_the_same(
+    file: &std::path::Path,
+    count: &std::collections::BTreeMap<String, usize>,
+    cmds: &[u64],
+    message_count: u64,
+) {
     // The independent reader (Python's `mcap` package, which .ci/run installs) sees the same.
-    let py = crate::util::read_with_python(&files[0]);
-    for (topic, n) in &count {
+    let py = crate::util::read_with_python(file);
+    for (topic, n) in count {
         assert_eq!(
             py["topics"][topic].as_u64(),
             Some(*n as u64),
@@ -96,14 +120,14 @@ async fn serve_records_every_topic_to_mcap() {
         );
     }
     assert_eq!(py["cmds"], json!(cmds));
-    assert_eq!(py["summary_count"].as_u64(), Some(stats.message_count));
+    assert_eq!(py["summary_count"].as_u64(), Some(message_count));
     assert_eq!(
         py["schemas"]["/pose"],
         json!(["foxglove.PoseInFrame", "jsonschema", "json"])
     );
     // So does Foxglove's own stream reader, to the real footer.
-    let fox = crate::util::read_with_foxglove_stream_reader(&files[0]);
-    for (topic, n) in &count {
+    let fox = crate::util::read_with_foxglove_stream_reader(file);
+    for (topic, n) in count {
         assert_eq!(
             fox["topics"][topic].as_u64(),
             Some(*n as u64),
@@ -117,9 +141,9 @@ async fn serve_records_every_topic_to_mcap() {
         let s: Value = serde_json::from_str(&t.schema).unwrap();
         tracksight::protocol::foxglove::check(&s).unwrap_or_else(|e| panic!("{}: {e}", t.name));
     }
-    let valid = crate::util::validate_with_python_jsonschema(&files[0]);
+    let valid = crate::util::validate_with_python_jsonschema(file);
     assert_eq!(valid["invalid"], json!({}), "{valid}");
-    for (topic, n) in &count {
+    for (topic, n) in count {
         assert_eq!(valid["schemas"][topic], "ok", "{valid}");
         assert_eq!(
             valid["validated"][topic].as_u64(),
@@ -136,9 +160,14 @@ async fn serve_records_every_topic_to_mcap() {
             "{topic}: {valid}"
         );
     }
+}
+
+/// The scene (the terrain mesh and obstacles, and the predicted path) and the session's
+/// metadata record are in the recording.
+fn the_scene_and_the_session_are_recorded(bytes: &[u8], summary: &mcap::Summary) {
     // The scene: the terrain mesh and obstacles, and the predicted path.
     let mut ids = std::collections::BTreeSet::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
+    for m in mcap::MessageStream::new(bytes).unwrap() {
         let m = m.unwrap();
         if m.channel.topic == "/scene" {
             let v: Value = serde_json::from_slice(&m.data).unwrap();
@@ -156,13 +185,16 @@ async fn serve_records_every_topic_to_mcap() {
         .iter()
         .find(|m| m.name == "session")
         .expect("a session metadata record");
-    let meta = mcap::read::metadata(&bytes, session).unwrap();
+    let meta = mcap::read::metadata(bytes, session).unwrap();
     assert_eq!(meta.metadata["robot"], "STORM");
     assert!(meta.metadata["server"].starts_with("tracksight "));
-    // Replayed, the live map comes back to the dashboard as it was streamed: the snapshot
-    // first, then the tiles that changed.
+}
+
+/// Replayed, the live map comes back to the dashboard as it was streamed: the snapshot
+/// first, then the tiles that changed.
+async fn the_live_map_replays_as_streamed(file: &std::path::Path) {
     let replay = Server::replay(
-        &files[0],
+        file,
         tracksight::replay::server::ReplayParams {
             speed: 4.0,
             paused: false,
@@ -191,12 +223,20 @@ async fn serve_records_every_topic_to_mcap() {
         later["known_cells"]
     );
     replay.stop().await.unwrap();
-    // And `terrain seen` makes a terrain file of it that the predictor drives on.
-    let out = dir.path().join("seen.terrain.json");
+}
+
+/// `terrain seen` makes a terrain file of the recording at `file` that the predictor drives
+/// on from the start `(x0, y0)`; a recording without a live map says what it lacks, exit 2.
+async fn terrain_seen_makes_a_terrain_of_the_live_map(
+    dir: &std::path::Path,
+    file: &std::path::Path,
+    (x0, y0): (f64, f64),
+) {
+    let out = dir.join("seen.terrain.json");
     let seen = crate::cli::json_of(&[
         "terrain",
         "seen",
-        files[0].to_str().unwrap(),
+        file.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -270,7 +310,21 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     c.take_control().await;
     let mut seq = 0;
     hold(&mut c, 0.4, 0.3, 1.5, &mut seq).await;
-    let mut viewer = Client::connect(&server).await;
+    let (first, second) = the_button_stops_and_starts_recording(&server, &mut c, &mut seq).await;
+    server.stop().await.expect("clean shutdown");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    one_clock_in_a_later_recording(&second);
+    replay_streams_in_order_and_in_time(&first).await;
+}
+
+/// A viewer's `record` is refused; the operator's stops the recording (a finished file,
+/// returned first) and starts another (returned second).
+async fn the_button_stops_and_starts_recording(
+    server: &Server,
+    c: &mut Client,
+    seq: &mut u64,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let mut viewer = Client::connect(server).await;
     viewer.send(json!({"type": "record", "on": false})).await;
     viewer.error("not_in_control").await;
     c.send(json!({"type": "record", "on": false})).await;
@@ -293,13 +347,17 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
         })
         .await;
     assert_ne!(on["file"].as_str().unwrap(), first.to_str().unwrap());
-    hold(&mut c, 0.0, 0.0, 0.3, &mut seq).await;
-    server.stop().await.expect("clean shutdown");
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
-    // One clock: in the recording started seconds after the server, every topic's publish
-    // time and /pose's header stamp are the wall clock, as its log time is.
-    let second = std::path::PathBuf::from(on["file"].as_str().unwrap());
-    let bytes = std::fs::read(&second).unwrap();
+    hold(c, 0.0, 0.0, 0.3, seq).await;
+    (
+        first,
+        std::path::PathBuf::from(on["file"].as_str().unwrap()),
+    )
+}
+
+/// One clock: in the recording started seconds after the server, every topic's publish
+/// time and /pose's header stamp are the wall clock, as its log time is.
+fn one_clock_in_a_later_recording(second: &std::path::Path) {
+    let bytes = std::fs::read(second).unwrap();
     let mut topics = std::collections::BTreeSet::new();
     for m in mcap::MessageStream::new(&bytes)
         .unwrap()
@@ -324,12 +382,15 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
         topics.contains("/telemetry") && topics.contains("/pose"),
         "{topics:?}"
     );
+}
 
-    // Replay the first file at twice the speed.
-    let expected = recorded_messages(&first);
+/// Replays the `first` file at twice the speed: its terrain, then every message in order at
+/// the recorded pace; a command to the replay is refused.
+async fn replay_streams_in_order_and_in_time(first: &std::path::Path) {
+    let expected = recorded_messages(first);
     let speed = 2.0;
     let replay = Server::replay(
-        &first,
+        first,
         tracksight::replay::server::ReplayParams {
             speed,
             paused: false,
@@ -352,26 +413,7 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     let hello = r.wait_for(S, "hello", |v| v["type"] == "hello").await;
     assert_eq!(hello["replay"]["messages"], expected.len(), "{hello}");
     assert!(hello["robot"]["limits"].is_object());
-    let mut got: Vec<(Instant, String)> = Vec::new();
-    loop {
-        let msg = tokio::time::timeout(10 * S, r.ws.next())
-            .await
-            .expect("the replay goes on")
-            .expect("open")
-            .unwrap();
-        let at = Instant::now();
-        let tokio_tungstenite::tungstenite::Message::Text(t) = msg else {
-            continue;
-        };
-        let v: Value = serde_json::from_str(&t).unwrap();
-        if v["type"] == "replay" {
-            if v["playing"] == false && v["index"] == expected.len() {
-                break;
-            }
-            continue;
-        }
-        got.push((at, t.to_string()));
-    }
+    let got = replayed_until_the_end(&mut r, expected.len()).await;
     assert_eq!(got.len(), expected.len());
     let (t0, l0) = (got[0].0, expected[0].0);
     let mut worst: f64 = 0.0;
@@ -402,6 +444,32 @@ async fn the_record_button_makes_files_that_replay_streams_back_in_order_and_in_
     r.send(json!({"type": "cmd", "v": 0.5, "w": 0.0})).await;
     r.error("replay").await;
     replay.stop().await.expect("replay stops");
+}
+
+/// The replay's messages as they came (when, text), until it stands paused at the end
+/// (message `messages`); the replay's own progress messages left out.
+async fn replayed_until_the_end(r: &mut Client, messages: usize) -> Vec<(Instant, String)> {
+    let mut got: Vec<(Instant, String)> = Vec::new();
+    loop {
+        let msg = tokio::time::timeout(10 * S, r.ws.next())
+            .await
+            .expect("the replay goes on")
+            .expect("open")
+            .unwrap();
+        let at = Instant::now();
+        let tokio_tungstenite::tungstenite::Message::Text(t) = msg else {
+            continue;
+        };
+        let v: Value = serde_json::from_str(&t).unwrap();
+        if v["type"] == "replay" {
+            if v["playing"] == false && v["index"] == messages {
+                break;
+            }
+            continue;
+        }
+        got.push((at, t.to_string()));
+    }
+    got
 }
 
 /// `serve --mission FILE --record DIR`: a trial's progress and result land in the MCAP file
