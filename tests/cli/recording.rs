@@ -25,6 +25,15 @@ fn readable_messages(path: &std::path::Path) -> Vec<(String, u32, u64)> {
 #[test]
 fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_chunk() {
     let dir = tempfile::tempdir().unwrap();
+    let (file, before, killed_ns) = a_recording_killed_with_sigkill(dir.path());
+    let got = nothing_is_lost_before_the_cut(&file, before, killed_ns);
+    other_readers_read_it_all(&file, &got);
+    recover_writes_a_finished_copy(dir.path(), &file, got.len());
+}
+
+/// Starts `serve --record` in `dir`, waits until a few chunks are on disk and kills it with
+/// SIGKILL: the file, how many messages it read back before, when it was killed (ns).
+fn a_recording_killed_with_sigkill(dir: &std::path::Path) -> (std::path::PathBuf, usize, u64) {
     let mut child = exe()
         .args([
             "serve",
@@ -34,7 +43,7 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
             "127.0.0.1:0",
             "--record",
         ])
-        .arg(dir.path())
+        .arg(dir)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -42,7 +51,7 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     // Wait until a few chunks are on disk (the file is the only event there is).
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
     let (file, before) = loop {
-        let file = std::fs::read_dir(dir.path())
+        let file = std::fs::read_dir(dir)
             .ok()
             .and_then(|mut d| d.next())
             .map(|e| e.unwrap().path());
@@ -61,13 +70,22 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     child.kill().unwrap(); // SIGKILL
     let killed_ns = tracksight::record::now_ns();
     child.wait().unwrap();
+    (file, before, killed_ns)
+}
 
-    let bytes = std::fs::read(&file).unwrap();
+/// The killed file has no summary and reads back (`before` messages at least) with no gap
+/// per topic, to within 2 s of the kill at `killed_ns`: what the mcap crate read.
+fn nothing_is_lost_before_the_cut(
+    file: &std::path::Path,
+    before: usize,
+    killed_ns: u64,
+) -> Vec<(String, u32, u64)> {
+    let bytes = std::fs::read(file).unwrap();
     assert!(
         !matches!(mcap::Summary::read(&bytes), Ok(Some(_))),
         "a killed server writes no summary"
     );
-    let got = readable_messages(&file);
+    let got = readable_messages(file);
     assert!(got.len() >= before, "{} < {before}", got.len());
     // Per topic, sequence numbers run 0, 1, 2, ...: nothing lost before the cut.
     let mut next = std::collections::BTreeMap::<&str, u32>::new();
@@ -86,8 +104,14 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
         "{} messages read back; the last {lost_s:.2} s before the kill",
         got.len()
     );
+    got
+}
 
-    let py = crate::util::read_with_python(&file);
+/// Python's mcap (stream and default reader), Foxglove's stream reader and `tracksight
+/// replay` read as many messages from the killed file as the mcap crate did (`got`).
+fn other_readers_read_it_all(file: &std::path::Path, got: &[(String, u32, u64)]) {
+    let bytes = std::fs::read(file).unwrap();
+    let py = crate::util::read_with_python(file);
     let py_total: u64 = py["topics"]
         .as_object()
         .unwrap()
@@ -107,58 +131,55 @@ fn a_server_killed_with_sigkill_leaves_a_recording_that_reads_back_to_its_last_c
     // The file ends as a finished MCAP does (a footer without a summary, the magic), so
     // Python's default reader, which looks for the footer first, reads every message too.
     assert_eq!(&bytes[bytes.len() - 8..], b"\x89MCAP0\r\n");
-    let default = crate::util::count_with_python_default_reader(&file);
+    let default = crate::util::count_with_python_default_reader(file);
     assert_eq!(default, got.len());
     // And Foxglove's own stream reader reads them all, to the provisional footer.
-    let fox = crate::util::read_with_foxglove_stream_reader(&file);
+    let fox = crate::util::read_with_foxglove_stream_reader(file);
     assert_eq!(fox["messages"].as_u64(), Some(got.len() as u64), "{fox}");
     assert_eq!(fox["footer"], true, "{fox}");
 
-    let log = tracksight::replay::Log::read(&file).unwrap();
+    let log = tracksight::replay::Log::read(file).unwrap();
     assert!(log.cut);
     let replayable = got
         .iter()
         .filter(|m| !tracksight::replay::NOT_REPLAYED.contains(&m.0.as_str()))
         .count();
     assert_eq!(log.messages.len(), replayable);
+}
 
+/// `tracksight recover` writes a finished copy of the killed file (`n` messages) that indexed
+/// readers read; it refuses to overwrite it, and a file that is no recording.
+fn recover_writes_a_finished_copy(dir: &std::path::Path, file: &std::path::Path, n: usize) {
     // `tracksight recover` writes the finished copy that indexed readers want: Foxglove's
     // indexed reader and Python's default (seeking) reader read every message from it.
-    let out = exe().arg("recover").arg(&file).output().unwrap();
+    let out = exe().arg("recover").arg(file).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(r["messages"].as_u64(), Some(got.len() as u64), "{r}");
+    assert_eq!(r["messages"].as_u64(), Some(n as u64), "{r}");
     assert_eq!(r["was_cut"], true, "{r}");
     assert_eq!(r["attachments"], 2, "terrain and session: {r}");
     let copy = std::path::PathBuf::from(r["file"].as_str().unwrap());
     let indexed = crate::util::read_with_foxglove_indexed_reader(&copy);
-    assert_eq!(
-        indexed["messages"].as_u64(),
-        Some(got.len() as u64),
-        "{indexed}"
-    );
+    assert_eq!(indexed["messages"].as_u64(), Some(n as u64), "{indexed}");
     assert_eq!(
         indexed["summary_count"].as_u64(),
-        Some(got.len() as u64),
+        Some(n as u64),
         "{indexed}"
     );
     assert_eq!(indexed["attachments"], 2, "{indexed}");
-    assert_eq!(
-        crate::util::count_with_python_default_reader(&copy),
-        got.len()
-    );
+    assert_eq!(crate::util::count_with_python_default_reader(&copy), n);
     // Not over the copy it made, and not from a file that is no recording.
-    let again = exe().arg("recover").arg(&file).output().unwrap();
+    let again = exe().arg("recover").arg(file).output().unwrap();
     assert_eq!(again.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&again.stderr).contains("exists"),
         "{again:?}"
     );
-    let notes = dir.path().join("notes.txt");
+    let notes = dir.join("notes.txt");
     std::fs::write(&notes, "not a recording").unwrap();
     let bad = exe().arg("recover").arg(&notes).output().unwrap();
     assert_eq!(bad.status.code(), Some(2));
