@@ -156,14 +156,64 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
     );
 
     let mut c = Client::connect(&server).await;
-    let mut t = 0.0;
-    let mut x = 1.0;
+    let t = 0.0;
+    let x = 1.0;
     // Telemetry at 50 Hz from the test's robot while the checks run.
     robot.send(telemetry(t, x, 0)).await.unwrap();
     c.live_telemetry().await;
     c.take_control().await;
     c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 7}))
         .await;
+    let (t, x) = bad_frames_get_errors_and_commands_still_flow(&mut robot, &mut c, (t, x)).await;
+    // The good frames between the bad ones moved the pose; the link stayed up.
+    robot.send(telemetry(t + 0.02, x + 0.006, 7)).await.unwrap();
+    let tel = c
+        .wait_for(2 * S, "the latest pose", |v| {
+            v["type"] == "telemetry" && v["pose"]["x"].as_f64().unwrap() > x - 0.001
+        })
+        .await;
+    assert_eq!(tel["link"], "ok", "bad frames do not break the link: {tel}");
+    assert_eq!(
+        tel["battery"],
+        json!({"percent": 83.0, "voltage": 24.1}),
+        "passed on: {tel}"
+    );
+    assert_eq!(tel["imu"]["gyro_z"], 0.01);
+
+    // A camera frame is on the API as it came.
+    a_camera_frame_is_on_the_api(&server, &mut robot, (t, x)).await;
+
+    // The robot goes away: lost at once, commands cease.
+    robot.close(None).await.unwrap();
+    let lost = c
+        .wait_for(S, "link lost", |v| {
+            v["type"] == "telemetry" && v["link"] == "lost"
+        })
+        .await;
+    assert_eq!(lost["cmd_source"], "link_lost", "{lost}");
+    // It comes back while the operator still holds 0.3 m/s: the first word is a stop.
+    c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 8}))
+        .await;
+    let mut robot = robot_connect(&server, TOKEN).await.unwrap();
+    let first = robot_next(&mut robot).await;
+    assert_eq!(
+        (first["type"].as_str(), first["v"].as_f64()),
+        (Some("cmd"), Some(0.0)),
+        "{first}"
+    );
+    let (status, body) = get(server.addr, "/api/health").await;
+    assert!(status == 200 || status == 503, "{status} {body}");
+    server.stop().await.expect("clean shutdown");
+}
+
+/// Bad frames (garbage, telemetry without a pose, a non-JPEG image) amid good telemetry
+/// from `robot` (its clock `t` and position `x` advanced, and returned) while the operator
+/// drives: the command still reaches the robot, each bad frame an error.
+async fn bad_frames_get_errors_and_commands_still_flow(
+    robot: &mut Ws,
+    c: &mut Client,
+    (mut t, mut x): (f64, f64),
+) -> (f64, f64) {
     let mut got_cmd = false;
     let mut errors = Vec::new();
     let bad: Vec<Message> = vec![
@@ -207,22 +257,11 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
         ["bad_frame", "bad_message", "bad_message"],
         "{errors:?}"
     );
-    // The good frames between the bad ones moved the pose; the link stayed up.
-    robot.send(telemetry(t + 0.02, x + 0.006, 7)).await.unwrap();
-    let tel = c
-        .wait_for(2 * S, "the latest pose", |v| {
-            v["type"] == "telemetry" && v["pose"]["x"].as_f64().unwrap() > x - 0.001
-        })
-        .await;
-    assert_eq!(tel["link"], "ok", "bad frames do not break the link: {tel}");
-    assert_eq!(
-        tel["battery"],
-        json!({"percent": 83.0, "voltage": 24.1}),
-        "passed on: {tel}"
-    );
-    assert_eq!(tel["imu"]["gyro_z"], 0.01);
+    (t, x)
+}
 
-    // A camera frame is on the API as it came.
+/// A camera frame from `robot` is on the API as it came (telemetry at `t`, `x` meanwhile).
+async fn a_camera_frame_is_on_the_api(server: &Server, robot: &mut Ws, (t, x): (f64, f64)) {
     let jpeg = tracksight::bridge::test_jpeg(64, 48);
     robot
         .send(Message::Binary(jpeg.clone().into()))
@@ -238,28 +277,6 @@ async fn the_robot_link_refuses_wrong_tokens_survives_bad_frames_and_stops_a_ret
         robot.send(telemetry(t, x, 7)).await.unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-
-    // The robot goes away: lost at once, commands cease.
-    robot.close(None).await.unwrap();
-    let lost = c
-        .wait_for(S, "link lost", |v| {
-            v["type"] == "telemetry" && v["link"] == "lost"
-        })
-        .await;
-    assert_eq!(lost["cmd_source"], "link_lost", "{lost}");
-    // It comes back while the operator still holds 0.3 m/s: the first word is a stop.
-    c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0, "seq": 8}))
-        .await;
-    let mut robot = robot_connect(&server, TOKEN).await.unwrap();
-    let first = robot_next(&mut robot).await;
-    assert_eq!(
-        (first["type"].as_str(), first["v"].as_f64()),
-        (Some("cmd"), Some(0.0)),
-        "{first}"
-    );
-    let (status, body) = get(server.addr, "/api/health").await;
-    assert!(status == 200 || status == 503, "{status} {body}");
-    server.stop().await.expect("clean shutdown");
 }
 
 /// A ROS robot through rosbridge: `/cmd_vel` carries the commanded twist, `/odom` moves the
@@ -269,51 +286,7 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     let peer = crate::util::rosbridge::Relay::start(Default::default()).await;
     let relay = peer.addr;
     // The robot side: subscribes /cmd_vel, publishes /odom at 50 Hz integrating what it got.
-    let (mut ros, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
-        .await
-        .unwrap();
-    ros.send(Message::Text(
-        json!({"op": "subscribe", "topic": "/cmd_vel", "type": "geometry_msgs/Twist"})
-            .to_string()
-            .into(),
-    ))
-    .await
-    .unwrap();
-    let (cmds_tx, mut cmds_rx) = tokio::sync::mpsc::unbounded_channel::<(f64, f64)>();
-    let robot = tokio::spawn(async move {
-        let (mut x, mut y, mut yaw, mut v, mut w) = (2.0f64, 3.0f64, 0.0f64, 0.0f64, 0.0f64);
-        let mut tick = tokio::time::interval(Duration::from_millis(20));
-        let mut k = 0u64;
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {
-                    k += 1;
-                    x += v * yaw.cos() * 0.02;
-                    y += v * yaw.sin() * 0.02;
-                    yaw += w * 0.02;
-                    let odom = json!({"op": "publish", "topic": "/odom", "msg": {
-                        "header": {"stamp": {"sec": k / 50, "nanosec": (k % 50) * 20_000_000}, "frame_id": "odom"},
-                        "child_frame_id": "base_link",
-                        "pose": {"pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()}}},
-                        "twist": {"twist": {"linear": {"x": v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": w}}}
-                    }});
-                    if ros.send(Message::Text(odom.to_string().into())).await.is_err() { break; }
-                }
-                m = ros.next() => match m {
-                    Some(Ok(Message::Text(t))) => {
-                        let m: Value = serde_json::from_str(&t).unwrap();
-                        if m["topic"] == "/cmd_vel" {
-                            v = m["msg"]["linear"]["x"].as_f64().unwrap();
-                            w = m["msg"]["angular"]["z"].as_f64().unwrap();
-                            let _ = cmds_tx.send((v, w));
-                        }
-                    }
-                    None | Some(Err(_)) => break,
-                    _ => {}
-                }
-            }
-        }
-    });
+    let (robot, mut cmds_rx) = a_ros_robot(relay).await;
     let server = Server::start(tracksight::config::ServeArgs {
         terrain: Some("flat".into()),
         bridge: format!("rosbridge://{relay}"),
@@ -362,8 +335,71 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
         moved["rtt_ms"].as_f64().is_some(),
         "pings measure the round trip: {moved}"
     );
-    // A sensor_msgs/CompressedImage (base64 data, as rosbridge sends uint8[]) reaches the
-    // Camera card's endpoint as the JPEG it carries.
+    a_compressed_image_reaches_the_camera_card(relay, &server).await;
+    the_dropped_link_comes_back(&peer, &mut c, &mut seq, &mut cmds_rx).await;
+    server.stop().await.expect("clean shutdown");
+    robot.abort();
+}
+
+/// The robot side of rosbridge at `relay`: subscribes /cmd_vel, publishes /odom at 50 Hz
+/// integrating what it got (from (2, 3) facing east); every /cmd_vel (v, w) it got comes out.
+async fn a_ros_robot(
+    relay: std::net::SocketAddr,
+) -> (
+    tokio::task::JoinHandle<()>,
+    tokio::sync::mpsc::UnboundedReceiver<(f64, f64)>,
+) {
+    let (mut ros, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
+        .await
+        .unwrap();
+    ros.send(Message::Text(
+        json!({"op": "subscribe", "topic": "/cmd_vel", "type": "geometry_msgs/Twist"})
+            .to_string()
+            .into(),
+    ))
+    .await
+    .unwrap();
+    let (cmds_tx, cmds_rx) = tokio::sync::mpsc::unbounded_channel::<(f64, f64)>();
+    let robot = tokio::spawn(async move {
+        let (mut x, mut y, mut yaw, mut v, mut w) = (2.0f64, 3.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        let mut k = 0u64;
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    k += 1;
+                    x += v * yaw.cos() * 0.02;
+                    y += v * yaw.sin() * 0.02;
+                    yaw += w * 0.02;
+                    let odom = json!({"op": "publish", "topic": "/odom", "msg": {
+                        "header": {"stamp": {"sec": k / 50, "nanosec": (k % 50) * 20_000_000}, "frame_id": "odom"},
+                        "child_frame_id": "base_link",
+                        "pose": {"pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()}}},
+                        "twist": {"twist": {"linear": {"x": v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": w}}}
+                    }});
+                    if ros.send(Message::Text(odom.to_string().into())).await.is_err() { break; }
+                }
+                m = ros.next() => match m {
+                    Some(Ok(Message::Text(t))) => {
+                        let m: Value = serde_json::from_str(&t).unwrap();
+                        if m["topic"] == "/cmd_vel" {
+                            v = m["msg"]["linear"]["x"].as_f64().unwrap();
+                            w = m["msg"]["angular"]["z"].as_f64().unwrap();
+                            let _ = cmds_tx.send((v, w));
+                        }
+                    }
+                    None | Some(Err(_)) => break,
+                    _ => {}
+                }
+            }
+        }
+    });
+    (robot, cmds_rx)
+}
+
+/// A sensor_msgs/CompressedImage (base64 data, as rosbridge sends uint8[]) published at
+/// `relay` reaches the Camera card's endpoint as the JPEG it carries.
+async fn a_compressed_image_reaches_the_camera_card(relay: std::net::SocketAddr, server: &Server) {
     let jpeg = tracksight::bridge::test_jpeg(320, 240);
     let (mut cam, _) = tokio_tungstenite::connect_async(format!("ws://{relay}"))
         .await
@@ -381,10 +417,18 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
         assert!(Instant::now() < deadline, "no camera frame: {status}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    // rosbridge drops the link: it comes back by itself (at once: the first attempt after a
-    // loss does not wait), and the operator's command flows again.
+}
+
+/// rosbridge drops the link: it comes back by itself (at once: the first attempt after a
+/// loss does not wait), and the operator's command flows again.
+async fn the_dropped_link_comes_back(
+    peer: &crate::util::rosbridge::Relay,
+    c: &mut Client,
+    seq: &mut u64,
+    cmds_rx: &mut tokio::sync::mpsc::UnboundedReceiver<(f64, f64)>,
+) {
     peer.kick();
-    let back = hold(&mut c, (0.3, 0.2), &mut seq, 10 * S, "the link back", |v| {
+    let back = hold(c, (0.3, 0.2), seq, 10 * S, "the link back", |v| {
         v["type"] == "telemetry" && v["link"] == "ok" && v["connections"] == 2
     })
     .await;
@@ -392,8 +436,8 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
     while cmds_rx.try_recv().is_ok() {}
     let deadline = Instant::now() + 2 * S;
     loop {
-        seq += 1;
-        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": seq}))
+        *seq += 1;
+        c.send(json!({"type": "cmd", "v": 0.3, "w": 0.2, "seq": *seq}))
             .await;
         tokio::time::sleep(Duration::from_millis(50)).await;
         if std::iter::from_fn(|| cmds_rx.try_recv().ok()).any(|vw| vw == (0.3, 0.2)) {
@@ -401,8 +445,6 @@ async fn a_ros_robot_through_rosbridge_gets_cmd_vel_and_reports_odom() {
         }
         assert!(Instant::now() < deadline, "no command after reconnecting");
     }
-    server.stop().await.expect("clean shutdown");
-    robot.abort();
 }
 
 /// `sim-robot` sends its depth camera's images over robot-ws: with `--map live` the server
