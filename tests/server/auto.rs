@@ -20,6 +20,20 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
     c.send(json!({"type": "goal", "x": 1e9, "y": 0.0})).await;
     c.error("bad_field").await;
 
+    let goal = a_goal_ahead_is_planned(&mut c, (x0, y0), yaw).await;
+    auto_mode_drives_there_and_stops(&mut c, goal).await;
+
+    // A new goal, then the operator pushes the stick: manual at once, plan cancelled.
+    the_stick_takes_over_from_auto(&mut c, (x0, y0)).await;
+
+    // Terrain patches: a good one is taken, a bad one is refused with the field named.
+    terrain_patches_are_checked(&server, (x0, y0)).await;
+    server.stop().await.expect("clean shutdown");
+}
+
+/// A goal 1.5 m ahead and 0.5 m to the left of the robot at `(x0, y0)` facing `yaw` is
+/// planned (physics-checked) and the plan is being driven: the goal.
+async fn a_goal_ahead_is_planned(c: &mut Client, (x0, y0): (f64, f64), yaw: f64) -> (f64, f64) {
     // 1.5 m ahead and 0.5 m to the left of the robot.
     let goal = (
         x0 + 1.5 * yaw.cos() - 0.5 * yaw.sin(),
@@ -43,6 +57,12 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
         driving["edges_simulated"].as_u64().unwrap() > 0,
         "{driving}"
     );
+    goal
+}
+
+/// Auto mode drives to `goal` (a zero keepalive neither takes over nor is what the
+/// predictor judges), arrives and stops, back in manual mode.
+async fn auto_mode_drives_there_and_stops(c: &mut Client, goal: (f64, f64)) {
     let moving = c
         .wait_for(5 * S, "auto driving", |v| {
             v["type"] == "telemetry"
@@ -84,8 +104,11 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
         .await;
     // Arrived, auto mode is over: back to the mode before the goal, and said so.
     assert_eq!(still["mode"], "manual");
+}
 
-    // A new goal, then the operator pushes the stick: manual at once, plan cancelled.
+/// A new goal (back to `(x0, y0)`), then the operator pushes the stick: manual at once, plan
+/// cancelled, every dashboard told why.
+async fn the_stick_takes_over_from_auto(c: &mut Client, (x0, y0): (f64, f64)) {
     c.send(json!({"type": "goal", "x": x0, "y": y0})).await;
     c.wait_for(10 * S, "driving back", |v| {
         v["type"] == "plan" && v["status"] == "driving"
@@ -122,8 +145,11 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
         })
         .await;
     assert_eq!(manual["cmd_source"], "operator");
+}
 
-    // Terrain patches: a good one is taken, a bad one is refused with the field named.
+/// Terrain patches near `(x0, y0)`: a good one is taken, a bad one is refused with the field
+/// named.
+async fn terrain_patches_are_checked(server: &Server, (x0, y0): (f64, f64)) {
     let heights = vec![vec![0.3; 11]; 11];
     let body = json!({"origin": [x0 + 0.5, y0 - 0.5], "resolution": 0.1, "heights": heights});
     let (status, text) =
@@ -134,7 +160,6 @@ async fn a_goal_is_planned_driven_to_and_operator_input_takes_over() {
         crate::util::post(server.addr, "/api/terrain/patch", &bad.to_string()).await;
     assert_eq!(status, 400, "{text}");
     assert!(text.contains("heights[1]"), "{text}");
-    server.stop().await.expect("clean shutdown");
 }
 
 /// The slip EKF runs on every measurement and streams `adrc`; with ADRC on, a moving
