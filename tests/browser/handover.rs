@@ -147,167 +147,15 @@ async fn a_request_for_control_is_a_top_bar_notice_with_its_countdown_at_every_s
         let asked = Instant::now();
         scroll_away(&alice).await;
         scroll_away(&bob).await;
-        let to_her = notice(&alice, "asked", Duration::from_secs(10)).await;
-        let to_him = notice(&bob, "waiting", Duration::from_secs(10)).await;
-        eprintln!("{w} x {h}: to alice {to_her}, to bob {to_him}");
-        assert_eq!(to_her["text"], "Alice (2) asks for control", "{to_her}");
-        assert_eq!(
-            to_him["text"], "You asked for control: waiting for alice to answer",
-            "{to_him}"
-        );
-        for (who, n) in [("alice", &to_her), ("bob", &to_him)] {
-            if n["inView"] != true || n["onTop"] != true {
-                wrong.push(format!(
-                    "{w} x {h}: {who}'s notice not wholly in view and on top: {n}"
-                ));
-            }
-            assert_eq!(
-                n["cardAway"], true,
-                "{w} x {h}: {who}'s Control card is still in sight: {n}"
-            );
-        }
-        assert_eq!(to_her["buttons"], true, "{to_her}");
-        assert_eq!(to_him["buttons"], false, "{to_him}");
-        // Both count down to the server's deadline: the same moment, within what the two
-        // messages' trips differ by (half a second on a loaded machine), TIMEOUT_S after
-        // the ask.
-        let (ca, cb) = (
-            to_her["count"].as_f64().unwrap(),
-            to_him["count"].as_f64().unwrap(),
-        );
-        let (da, db) = (
-            to_her["deadline"].as_f64().unwrap(),
-            to_him["deadline"].as_f64().unwrap(),
-        );
-        assert!(
-            (da - db).abs() < 1500.0,
-            "{w} x {h}: alice counts down to {da}, bob to {db} (ms since the epoch)"
-        );
-        let asked_ms = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_secs_f64()
-            * 1000.0
-            - asked.elapsed().as_secs_f64() * 1000.0;
-        let after = (da - asked_ms) / 1000.0;
-        assert!(
-            (TIMEOUT_S - 5.0..=TIMEOUT_S + 0.5).contains(&after),
-            "{w} x {h}: the countdown ends {after:.2} s after the ask"
-        );
-        // The countdown runs.
-        tokio::time::sleep(Duration::from_millis(1500)).await;
-        let later = notice(&alice, "asked", Duration::from_secs(1)).await;
-        let later_b = notice(&bob, "waiting", Duration::from_secs(1)).await;
-        assert!(
-            later["count"].as_f64().unwrap() < ca && later_b["count"].as_f64().unwrap() < cb,
-            "{w} x {h}: the countdown did not run: {ca} -> {later}, {cb} -> {later_b}"
-        );
-        // Nothing covers or cuts the notice, and it covers nothing, on either page.
-        audit_into(
-            &alice,
-            (w, h),
-            "asked for control",
-            &["#handover"],
-            &format!("handover-asked-{w}x{h}.png"),
-            &mut wrong,
-        )
-        .await;
-        audit_into(
-            &bob,
-            (w, h),
-            "waiting for an answer",
-            &["#handover"],
-            &format!("handover-waiting-{w}x{h}.png"),
-            &mut wrong,
-        )
-        .await;
-        eprintln!(
-            "{w} x {h}: looked {:.1} s after the ask",
-            asked.elapsed().as_secs_f64()
-        );
+        the_request_shows_on_both_pages(&alice, &bob, (w, h), asked, &mut wrong).await;
         // What each page says once the request ends (the notice says it for 8 s, which a
         // loaded machine's WebDriver round trips can outlast: each text it showed is kept).
         keep_history(&alice, "handover-text").await;
         keep_history(&bob, "handover-text").await;
         if i != 1 {
-            // The looks can take most of the 30 s on a loaded machine: the answer is to a
-            // fresh request, answered as soon as it shows. The first one is refused (if it
-            // has not expired meanwhile).
-            alice
-                .execute(
-                    "const n = document.getElementById('handover'); if (!n.hidden && n.dataset.kind === 'asked') document.getElementById('handover-keep').click();",
-                    vec![],
-                )
-                .await
-                .unwrap();
-            wait_text(&bob, "take-control", "asking again possible", |t| {
-                t == "Ask for control"
-            })
-            .await;
-            click_id(&bob, "take-control").await;
-            scroll_away(&bob).await;
-            notice(&alice, "asked", Duration::from_secs(10)).await;
-            keep_history(&alice, "handover-text").await;
-            keep_history(&bob, "handover-text").await;
+            ask_again_after_a_refusal(&alice, &bob).await;
         }
-        match i {
-            0 => {
-                // Keep control, from the notice (no scrolling needed to reach it).
-                click_id(&alice, "handover-keep").await;
-                said(&bob, "alice kept control: your request was refused", 10.0).await;
-                said(
-                    &alice,
-                    "You kept control: Alice (2)'s request was refused",
-                    10.0,
-                )
-                .await;
-            }
-            1 => {
-                // Unanswered: refused by itself at the deadline, both told why.
-                said(
-                    &bob,
-                    "Your request expired after 30 s unanswered: alice kept control",
-                    TIMEOUT_S + 5.0,
-                )
-                .await;
-                let waited = asked.elapsed();
-                assert!(
-                    waited.as_secs_f64() > TIMEOUT_S - 1.0,
-                    "expired {waited:?} after asking"
-                );
-                let png = bob.screenshot().await.unwrap();
-                std::fs::write(
-                    artifacts().join(format!("handover-expired-{w}x{h}.png")),
-                    &png,
-                )
-                .unwrap();
-                said(
-                    &alice,
-                    "Alice (2)'s request expired after 30 s unanswered: you kept control",
-                    5.0,
-                )
-                .await;
-            }
-            _ => {
-                click_id(&alice, "handover-give").await;
-                said(&bob, "alice handed control to you", 10.0).await;
-                let png = bob.screenshot().await.unwrap();
-                std::fs::write(
-                    artifacts().join(format!("handover-given-{w}x{h}.png")),
-                    &png,
-                )
-                .unwrap();
-                wait_text(&bob, "control-status", "control handed over", |t| {
-                    t.starts_with("You are in control")
-                })
-                .await;
-                said(&alice, "You handed control to Alice (2)", 10.0).await;
-                wait_text(&alice, "control-status", "watching", |t| {
-                    t.starts_with("Watching: Alice (2) is in control")
-                })
-                .await;
-            }
-        }
+        the_request_ends(i, &alice, &bob, (w, h), asked).await;
     }
     alice.close().await.unwrap();
     bob.close().await.unwrap();
@@ -317,4 +165,186 @@ async fn a_request_for_control_is_a_top_bar_notice_with_its_countdown_at_every_s
         "the request notice is out of view, covered or clipped:\n{}",
         wrong.join("\n")
     );
+}
+
+/// The request on both pages, their Control cards scrolled away: the notice's texts, in view
+/// and on top (or noted in `wrong`), the two countdowns agreeing and running down.
+async fn the_request_shows_on_both_pages(
+    alice: &fantoccini::Client,
+    bob: &fantoccini::Client,
+    (w, h): (u32, u32),
+    asked: Instant,
+    wrong: &mut Vec<String>,
+) {
+    let to_her = notice(alice, "asked", Duration::from_secs(10)).await;
+    let to_him = notice(bob, "waiting", Duration::from_secs(10)).await;
+    eprintln!("{w} x {h}: to alice {to_her}, to bob {to_him}");
+    assert_eq!(to_her["text"], "Alice (2) asks for control", "{to_her}");
+    assert_eq!(
+        to_him["text"], "You asked for control: waiting for alice to answer",
+        "{to_him}"
+    );
+    for (who, n) in [("alice", &to_her), ("bob", &to_him)] {
+        if n["inView"] != true || n["onTop"] != true {
+            wrong.push(format!(
+                "{w} x {h}: {who}'s notice not wholly in view and on top: {n}"
+            ));
+        }
+        assert_eq!(
+            n["cardAway"], true,
+            "{w} x {h}: {who}'s Control card is still in sight: {n}"
+        );
+    }
+    assert_eq!(to_her["buttons"], true, "{to_her}");
+    assert_eq!(to_him["buttons"], false, "{to_him}");
+    // Both count down to the server's deadline: the same moment, within what the two
+    // messages' trips differ by (half a second on a loaded machine), TIMEOUT_S after
+    // the ask.
+    let (ca, cb) = (
+        to_her["count"].as_f64().unwrap(),
+        to_him["count"].as_f64().unwrap(),
+    );
+    let (da, db) = (
+        to_her["deadline"].as_f64().unwrap(),
+        to_him["deadline"].as_f64().unwrap(),
+    );
+    assert!(
+        (da - db).abs() < 1500.0,
+        "{w} x {h}: alice counts down to {da}, bob to {db} (ms since the epoch)"
+    );
+    let asked_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+        * 1000.0
+        - asked.elapsed().as_secs_f64() * 1000.0;
+    let after = (da - asked_ms) / 1000.0;
+    assert!(
+        (TIMEOUT_S - 5.0..=TIMEOUT_S + 0.5).contains(&after),
+        "{w} x {h}: the countdown ends {after:.2} s after the ask"
+    );
+    // The countdown runs.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let later = notice(alice, "asked", Duration::from_secs(1)).await;
+    let later_b = notice(bob, "waiting", Duration::from_secs(1)).await;
+    assert!(
+        later["count"].as_f64().unwrap() < ca && later_b["count"].as_f64().unwrap() < cb,
+        "{w} x {h}: the countdown did not run: {ca} -> {later}, {cb} -> {later_b}"
+    );
+    // Nothing covers or cuts the notice, and it covers nothing, on either page.
+    audit_into(
+        alice,
+        (w, h),
+        "asked for control",
+        &["#handover"],
+        &format!("handover-asked-{w}x{h}.png"),
+        wrong,
+    )
+    .await;
+    audit_into(
+        bob,
+        (w, h),
+        "waiting for an answer",
+        &["#handover"],
+        &format!("handover-waiting-{w}x{h}.png"),
+        wrong,
+    )
+    .await;
+    eprintln!(
+        "{w} x {h}: looked {:.1} s after the ask",
+        asked.elapsed().as_secs_f64()
+    );
+}
+
+/// Alice refuses the first request (if it has not expired meanwhile) and Bob asks again:
+/// the answer is to a fresh request, answered as soon as it shows.
+async fn ask_again_after_a_refusal(alice: &fantoccini::Client, bob: &fantoccini::Client) {
+    // The looks can take most of the 30 s on a loaded machine: the answer is to a
+    // fresh request, answered as soon as it shows. The first one is refused (if it
+    // has not expired meanwhile).
+    alice
+        .execute(
+            "const n = document.getElementById('handover'); if (!n.hidden && n.dataset.kind === 'asked') document.getElementById('handover-keep').click();",
+            vec![],
+        )
+        .await
+        .unwrap();
+    wait_text(bob, "take-control", "asking again possible", |t| {
+        t == "Ask for control"
+    })
+    .await;
+    click_id(bob, "take-control").await;
+    scroll_away(bob).await;
+    notice(alice, "asked", Duration::from_secs(10)).await;
+    keep_history(alice, "handover-text").await;
+    keep_history(bob, "handover-text").await;
+}
+
+/// How the `i`th request ends, and what both are told: kept (0), expired unanswered (1),
+/// given (2).
+async fn the_request_ends(
+    i: usize,
+    alice: &fantoccini::Client,
+    bob: &fantoccini::Client,
+    (w, h): (u32, u32),
+    asked: Instant,
+) {
+    match i {
+        0 => {
+            // Keep control, from the notice (no scrolling needed to reach it).
+            click_id(alice, "handover-keep").await;
+            said(bob, "alice kept control: your request was refused", 10.0).await;
+            said(
+                alice,
+                "You kept control: Alice (2)'s request was refused",
+                10.0,
+            )
+            .await;
+        }
+        1 => {
+            // Unanswered: refused by itself at the deadline, both told why.
+            said(
+                bob,
+                "Your request expired after 30 s unanswered: alice kept control",
+                TIMEOUT_S + 5.0,
+            )
+            .await;
+            let waited = asked.elapsed();
+            assert!(
+                waited.as_secs_f64() > TIMEOUT_S - 1.0,
+                "expired {waited:?} after asking"
+            );
+            let png = bob.screenshot().await.unwrap();
+            std::fs::write(
+                artifacts().join(format!("handover-expired-{w}x{h}.png")),
+                &png,
+            )
+            .unwrap();
+            said(
+                alice,
+                "Alice (2)'s request expired after 30 s unanswered: you kept control",
+                5.0,
+            )
+            .await;
+        }
+        _ => {
+            click_id(alice, "handover-give").await;
+            said(bob, "alice handed control to you", 10.0).await;
+            let png = bob.screenshot().await.unwrap();
+            std::fs::write(
+                artifacts().join(format!("handover-given-{w}x{h}.png")),
+                &png,
+            )
+            .unwrap();
+            wait_text(bob, "control-status", "control handed over", |t| {
+                t.starts_with("You are in control")
+            })
+            .await;
+            said(alice, "You handed control to Alice (2)", 10.0).await;
+            wait_text(alice, "control-status", "watching", |t| {
+                t.starts_with("Watching: Alice (2) is in control")
+            })
+            .await;
+        }
+    }
 }
