@@ -65,6 +65,48 @@ async fn live_dashboard_at(y: f64) -> Dashboard {
 async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
     let d = live_dashboard().await;
     let c = &d.c;
+    the_legend_is_the_live_maps(c).await;
+    let (seen0, drawn0) = drawn(c).await;
+    // What the map draws as seen is at least what the server says it has seen (the rest of
+    // the drawn area: ground a ray passed over, drops).
+    assert!(
+        drawn0 >= 0.8 * seen0,
+        "drew {drawn0:.1} m² of {seen0:.1} m² seen"
+    );
+
+    d.take_control().await;
+    let (y0, status, drawn1) = driving_north_grows_the_map(&d, seen0, drawn0).await;
+    unseen_ground_is_dark_on_screen(c).await;
+
+    // Curving left, the path enters ground the camera has not seen: the Prediction card
+    // says so in words (not "over budget"), and the map draws it green up to there and amber
+    // after. The key stays down while the page is looked at.
+    d.keys(
+        keys()
+            .then(KeyAction::Down { value: 'w' })
+            .then(KeyAction::Down { value: 'a' }),
+    )
+    .await;
+    let (verdict, path) = the_unmapped_path_is_said_and_drawn(c).await;
+    d.screenshot("live-map.png").await;
+    the_depth_image_is_false_colour(c).await;
+    d.screenshot("live-map-depth.png").await;
+    d.keys(
+        keys()
+            .then(KeyAction::Up { value: 'a' })
+            .then(KeyAction::Up { value: 'w' }),
+    )
+    .await;
+    eprintln!(
+        "live map: {seen0:.1} m² seen at rest, {status} after driving from y {y0:.2}; \
+         drawn {drawn0:.1} -> {drawn1:.1} m²; {verdict}; path {path}; \
+         screenshot in tests/artifacts/live-map.png"
+    );
+    d.close().await;
+}
+
+/// The legend speaks of the live map, and the rule its obstacle entry names holds.
+async fn the_legend_is_the_live_maps(c: &fantoccini::Client) {
     // The legend speaks of the live map (its obstacles are the faces it saw), not of the
     // terrain file's materials.
     let legend = wait_text(c, "legend", "the live map's legend", |t| {
@@ -93,15 +135,12 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
         .unwrap();
     assert_eq!(face["high"], serde_json::json!([201, 209, 218]), "{face}");
     assert_ne!(face["low"], serde_json::json!([201, 209, 218]), "{face}");
-    let (seen0, drawn0) = drawn(c).await;
-    // What the map draws as seen is at least what the server says it has seen (the rest of
-    // the drawn area: ground a ray passed over, drops).
-    assert!(
-        drawn0 >= 0.8 * seen0,
-        "drew {drawn0:.1} m² of {seen0:.1} m² seen"
-    );
+}
 
-    d.take_control().await;
+/// Drives north for 3 s: the seen area the server reports (`seen0` at rest) and the one
+/// drawn (`drawn0`) grow. Returns where it started, the status line after and the area drawn.
+async fn driving_north_grows_the_map(d: &Dashboard, seen0: f64, drawn0: f64) -> (f64, String, f64) {
+    let c = &d.c;
     let y0 = metres(&wait_text(c, "pose-y", "a position", |t| metres(t).is_finite()).await);
     d.keys(
         keys()
@@ -129,7 +168,11 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
         drawn1 > drawn0 + 1.0 && drawn1 >= 0.8 * seen1,
         "drew {drawn0:.1} then {drawn1:.1} m², the server saw {seen0:.1} then {seen1:.1} m²"
     );
+    (y0, status, drawn1)
+}
 
+/// On screen: ground never in the camera's view is drawn unseen, ground in it as terrain.
+async fn unseen_ground_is_dark_on_screen(c: &fantoccini::Client) {
     // On screen: ground 3 m to the robot's left (never in the camera's view) is drawn
     // unseen; ground 1.5 m ahead (in it) is drawn as terrain.
     let v = wait_js(
@@ -171,16 +214,13 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
         off(rgb(&ahead["rgb"])) > 30 && off([r, g, b]) > 30 && !(r > 2 * g && r > 100),
         "the ground ahead is drawn as terrain (not unseen, not a drop): {v}"
     );
+}
 
-    // Curving left, the path enters ground the camera has not seen: the Prediction card
-    // says so in words (not "over budget"), and the map draws it green up to there and amber
-    // after. The key stays down while the page is looked at.
-    d.keys(
-        keys()
-            .then(KeyAction::Down { value: 'w' })
-            .then(KeyAction::Down { value: 'a' }),
-    )
-    .await;
+/// With the robot curving left into unseen ground: the Prediction card's verdict, and the
+/// path drawn green, then amber (what the page said of it).
+async fn the_unmapped_path_is_said_and_drawn(
+    c: &fantoccini::Client,
+) -> (String, serde_json::Value) {
     let verdict = wait_text_for(
         c,
         "pred-verdict",
@@ -222,8 +262,11 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
            return before && after ? { failure_t: f, end } : null;"#,
     )
     .await;
-    d.screenshot("live-map.png").await;
-    // The Camera card shows the depth camera's image on request, in false colour.
+    (verdict, path)
+}
+
+/// The Camera card shows the depth camera's image on request, in false colour.
+async fn the_depth_image_is_false_colour(c: &fantoccini::Client) {
     click_id(c, "camera-depth").await;
     wait_text(c, "camera-tag", "the depth image", |t| {
         t.contains("near red")
@@ -249,19 +292,6 @@ async fn the_live_map_grows_as_the_robot_drives_and_unseen_ground_is_dark() {
         coloured,
         "the depth image has near (red) and far (blue) ground"
     );
-    d.screenshot("live-map-depth.png").await;
-    d.keys(
-        keys()
-            .then(KeyAction::Up { value: 'a' })
-            .then(KeyAction::Up { value: 'w' }),
-    )
-    .await;
-    eprintln!(
-        "live map: {seen0:.1} m² seen at rest, {status} after driving from y {y0:.2}; \
-         drawn {drawn0:.1} -> {drawn1:.1} m²; {verdict}; path {path}; \
-         screenshot in tests/artifacts/live-map.png"
-    );
-    d.close().await;
 }
 
 /// Reversing on a live map into ground nobody has seen (the camera looks ahead) is a
