@@ -116,49 +116,11 @@ async fn the_mode_change_announcement_says_why_and_taking_over_gives_assist_back
         assert_eq!(on, "ASSIST on: you turned it on");
         // A watcher's page, in a second window (at the first size).
         let windows = if n == 0 {
-            let main = c.window().await.unwrap();
-            let watcher = c.new_window(false).await.unwrap().handle;
-            c.switch_to_window(watcher.clone()).await.unwrap();
-            c.goto(&url).await.unwrap();
-            wait_text(c, "link-state", "a live robot", |t| t.contains("live")).await;
-            keep_history(c, "mode-announce").await;
-            c.switch_to_window(main.clone()).await.unwrap();
-            Some((main, watcher))
+            Some(a_watchers_window(c, &url).await)
         } else {
             None
         };
-        let goal = open_goal(c).await;
-        double_click_map(c, goal).await;
-        let auto = announced(c, "AUTO on", |t| t.starts_with("AUTO on")).await;
-        assert!(
-            auto.starts_with("AUTO on: you set a goal at (")
-                && auto.ends_with("· assist is off while AUTO drives and comes back when it ends"),
-            "{auto}"
-        );
-        let ticked = assist_ticked(c).await;
-        // Take over with W at once (before the robot gets there).
-        d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(400)))
-            .await;
-        let ended = announced(c, "the takeover", |t| t.starts_with("AUTO ended")).await;
-        d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
-        assert!(ticked, "in auto mode the assist box says assist comes back");
-        assert_eq!(
-            ended, "AUTO ended: you took over with the keys · assist back on",
-            "at {w} x {h}"
-        );
-        let card = history(c, "control-status").await;
-        assert!(
-            card.iter()
-                .any(|t| t.contains("AUTO: the robot drives itself")),
-            "the Control card said AUTO while it drove: {card:?}"
-        );
-        wait_text(c, "control-status", "assist in the Control card", |t| {
-            t.contains("ASSIST on") && !t.contains("AUTO")
-        })
-        .await;
-        assert!(assist_ticked(c).await, "assist is on again");
-        wait_text(c, "plan-tag", "the plan cancelled", |t| t == "cancelled").await;
-        show_again(c).await;
+        a_goal_then_the_keys_take_over(&d, (w, h)).await;
         audit_into(
             c,
             (w, h),
@@ -168,49 +130,10 @@ async fn the_mode_change_announcement_says_why_and_taking_over_gives_assist_back
             &mut wrong,
         )
         .await;
-        if let Some((main, watcher)) = windows {
-            c.switch_to_window(watcher).await.unwrap();
-            let seen = announced(c, "AUTO on, on the watcher's page", |t| {
-                t.starts_with("AUTO on")
-            })
-            .await;
-            assert!(
-                seen.starts_with(&format!("AUTO on: client {me} set a goal")),
-                "{seen}"
-            );
-            let seen = announced(c, "the takeover, on the watcher's page", |t| {
-                t.starts_with("AUTO ended")
-            })
-            .await;
-            assert_eq!(
-                seen,
-                format!("AUTO ended: client {me} took over · assist back on")
-            );
-            c.close_window().await.unwrap();
-            c.switch_to_window(main).await.unwrap();
+        if let Some(windows) = windows {
+            the_watcher_heard_the_same(c, windows, &me).await;
         }
-        // One at a time, for some seconds: then the top bar is as it was.
-        let deadline = Instant::now() + Duration::from_secs(12);
-        loop {
-            let v = c
-                .execute(
-                    r#"const s = window.tracksight.state, el = document.getElementById("mode-announce");
-                       return { hidden: el.hidden, text: el.textContent, change: s.modeChange,
-                                t: s.telemetry.t, since: performance.now() - s.lastTelemetryAt,
-                                visible: document.visibilityState };"#,
-                    vec![],
-                )
-                .await
-                .unwrap();
-            if v["hidden"] == true {
-                break;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "the announcement is still on show after 12 s: {v}"
-            );
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        the_announcement_goes(c).await;
     }
     d.close().await;
     assert!(
@@ -218,6 +141,112 @@ async fn the_mode_change_announcement_says_why_and_taking_over_gives_assist_back
         "covered or clipped:\n{}",
         wrong.join("\n")
     );
+}
+
+/// A watcher's page of `url` in a second window, keeping its announcements: (this window, its).
+async fn a_watchers_window(
+    c: &fantoccini::Client,
+    url: &str,
+) -> (fantoccini::wd::WindowHandle, fantoccini::wd::WindowHandle) {
+    let main = c.window().await.unwrap();
+    let watcher = c.new_window(false).await.unwrap().handle;
+    c.switch_to_window(watcher.clone()).await.unwrap();
+    c.goto(url).await.unwrap();
+    wait_text(c, "link-state", "a live robot", |t| t.contains("live")).await;
+    keep_history(c, "mode-announce").await;
+    c.switch_to_window(main.clone()).await.unwrap();
+    (main, watcher)
+}
+
+/// A double-clicked goal is announced as AUTO on (assist off while it drives, the box still
+/// ticked); taking over with W is announced, assist on again, the plan cancelled.
+async fn a_goal_then_the_keys_take_over(d: &Dashboard, (w, h): (u32, u32)) {
+    let c = &d.c;
+    let goal = open_goal(c).await;
+    double_click_map(c, goal).await;
+    let auto = announced(c, "AUTO on", |t| t.starts_with("AUTO on")).await;
+    assert!(
+        auto.starts_with("AUTO on: you set a goal at (")
+            && auto.ends_with("· assist is off while AUTO drives and comes back when it ends"),
+        "{auto}"
+    );
+    let ticked = assist_ticked(c).await;
+    // Take over with W at once (before the robot gets there).
+    d.keys(keys().then(KeyAction::Down { value: 'w' }).then(hold(400)))
+        .await;
+    let ended = announced(c, "the takeover", |t| t.starts_with("AUTO ended")).await;
+    d.keys(keys().then(KeyAction::Up { value: 'w' })).await;
+    assert!(ticked, "in auto mode the assist box says assist comes back");
+    assert_eq!(
+        ended, "AUTO ended: you took over with the keys · assist back on",
+        "at {w} x {h}"
+    );
+    let card = history(c, "control-status").await;
+    assert!(
+        card.iter()
+            .any(|t| t.contains("AUTO: the robot drives itself")),
+        "the Control card said AUTO while it drove: {card:?}"
+    );
+    wait_text(c, "control-status", "assist in the Control card", |t| {
+        t.contains("ASSIST on") && !t.contains("AUTO")
+    })
+    .await;
+    assert!(assist_ticked(c).await, "assist is on again");
+    wait_text(c, "plan-tag", "the plan cancelled", |t| t == "cancelled").await;
+    show_again(c).await;
+}
+
+/// The watcher's page (window `watcher`) announced the goal and the takeover by client `me`;
+/// its window closes, back to `main`.
+async fn the_watcher_heard_the_same(
+    c: &fantoccini::Client,
+    (main, watcher): (fantoccini::wd::WindowHandle, fantoccini::wd::WindowHandle),
+    me: &serde_json::Value,
+) {
+    c.switch_to_window(watcher).await.unwrap();
+    let seen = announced(c, "AUTO on, on the watcher's page", |t| {
+        t.starts_with("AUTO on")
+    })
+    .await;
+    assert!(
+        seen.starts_with(&format!("AUTO on: client {me} set a goal")),
+        "{seen}"
+    );
+    let seen = announced(c, "the takeover, on the watcher's page", |t| {
+        t.starts_with("AUTO ended")
+    })
+    .await;
+    assert_eq!(
+        seen,
+        format!("AUTO ended: client {me} took over · assist back on")
+    );
+    c.close_window().await.unwrap();
+    c.switch_to_window(main).await.unwrap();
+}
+
+/// One announcement at a time, for some seconds: then the top bar is as it was.
+async fn the_announcement_goes(c: &fantoccini::Client) {
+    let deadline = Instant::now() + Duration::from_secs(12);
+    loop {
+        let v = c
+            .execute(
+                r#"const s = window.tracksight.state, el = document.getElementById("mode-announce");
+                   return { hidden: el.hidden, text: el.textContent, change: s.modeChange,
+                            t: s.telemetry.t, since: performance.now() - s.lastTelemetryAt,
+                            visible: document.visibilityState };"#,
+                vec![],
+            )
+            .await
+            .unwrap();
+        if v["hidden"] == true {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the announcement is still on show after 12 s: {v}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
 }
 
 /// A goal on the road barrier (no path: the goal cell is an obstacle), with assist on: the
