@@ -17,6 +17,18 @@ fn collect_train_and_evaluate_learn_above_chance_on_unseen_terrains() {
     let train = dir.path().join("train");
     let test = dir.path().join("test");
     let (t, h) = (train.to_str().unwrap(), test.to_str().unwrap());
+    collect_training_and_held_out_samples(&train, t, h);
+
+    let model = dir.path().join("m.tsnn");
+    let m = model.to_str().unwrap();
+    train_and_evaluate_above_chance(&model, t, h);
+
+    bad_input_exits_2(dir.path(), t, h, m);
+}
+
+/// Collects 320 samples on 5 generated terrains into `t` (saving them) and 200 on 5 others
+/// into `h`: the counts, the files, other seeds' other terrains.
+fn collect_training_and_held_out_samples(train: &std::path::Path, t: &str, h: &str) {
     let c = json_of(&[
         "traversability",
         "collect",
@@ -63,8 +75,11 @@ fn collect_train_and_evaluate_learn_above_chance_on_unseen_terrains() {
         names(&held).iter().all(|n| !names(&c).contains(n)),
         "{held}"
     );
+}
 
-    let model = dir.path().join("m.tsnn");
+/// Trains the small network on `t` into `m` and evaluates it on `h`, the held-out terrains:
+/// above chance.
+fn train_and_evaluate_above_chance(model: &std::path::Path, t: &str, h: &str) {
     let m = model.to_str().unwrap();
     let r = json_of(&[
         "traversability",
@@ -101,7 +116,11 @@ fn collect_train_and_evaluate_learn_above_chance_on_unseen_terrains() {
     // Above chance on 200 held-out samples from other terrains (chance: AUC 0.5 +- 0.04).
     assert!(e["roc_auc"].as_f64().unwrap() >= 0.6, "{e}");
     assert!(e["accuracy"].as_f64().unwrap() > 0.55, "{e}");
+}
 
+/// Bad input to each subcommand (in `dir`, with the data `t` and `h` and the model `m`) exits
+/// 2 and says what is wrong.
+fn bad_input_exits_2(dir: &std::path::Path, t: &str, h: &str, m: &str) {
     exit_2(
         &["traversability", "collect", "--samples", "1", "--out", t],
         "--samples 1",
@@ -110,7 +129,7 @@ fn collect_train_and_evaluate_learn_above_chance_on_unseen_terrains() {
         &["traversability", "evaluate", "--data", "/nonexistent"],
         "--data /nonexistent",
     );
-    let junk = dir.path().join("junk.tsnn");
+    let junk = dir.join("junk.tsnn");
     std::fs::write(&junk, b"not a model").unwrap();
     exit_2(
         &[
@@ -196,7 +215,7 @@ fn drive_with_the_network_alone_goes_round_the_barrier_it_was_never_told_of() {
         d["edges_simulated"], 0,
         "nothing revealed, nothing simulated"
     );
-    super::never_through_the_barrier(&d);
+    super::plan::never_through_the_barrier(&d);
     // The network needs --explore (no prior map) to inform the planner.
     let out = super::exe()
         .args([
