@@ -70,7 +70,7 @@ pub async fn run_with_pad(
     // Last of what can fail before the control loop owns the link: from here on every way
     // out goes through the shutdown that writes the robot's last stop.
     let bridge_name = bridge.name();
-    tracing::info!(bridge = bridge_name, robot = %config.robot.name, terrain = %config.terrain.name, "starting robot link");
+    tracing::info!(bridge = bridge_name, robot = %config.robot.name, world = %config.world.describe(&config.terrain, config.map), "starting robot link");
     let link = bridge.connect()?;
     let camera = link.camera.clone();
     let depth = link.depth.clone();
@@ -157,8 +157,12 @@ fn mission_channel(
 /// What a newcomer reads on start-up: where the dashboard is, and the control token.
 fn announce(config: &ServeConfig, addr: SocketAddr) {
     say(&format!(
-        "tracksight: dashboard on http://{addr}  (robot {}, terrain {})",
-        config.robot.name, config.terrain.name
+        "tracksight: dashboard on http://{addr}  (robot {})",
+        config.robot.name
+    ));
+    say(&format!(
+        "tracksight: world: {}",
+        config.world.describe(&config.terrain, config.map)
     ));
     say(&if config.token_generated {
         format!(
@@ -203,8 +207,17 @@ fn robot_bridge(
     Box<dyn RobotBridge>,
     Option<crate::bridge::robot_ws::RobotPort>,
 )> {
-    let plausible =
-        || crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds());
+    // A robot on the live map alone may be anywhere its odometry puts it: only its speeds
+    // and angles are checked (a jump in its pose is the runtime's to handle).
+    let plausible = || match config.world {
+        crate::config::World::LiveOnly => crate::bridge::Plausibility {
+            margin_m: f64::INFINITY,
+            ..crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds())
+        },
+        crate::config::World::Terrain => {
+            crate::bridge::Plausibility::new(&config.robot.limits, config.terrain.bounds())
+        }
+    };
     Ok(match &config.bridge {
         BridgeChoice::Sim => {
             let bridge = SimBridge::new(embedded_robot(config)?);
@@ -306,8 +319,7 @@ async fn stop_planner(p: runtime::plan::PlanHandle) {
     }
 }
 
-/// Around the robot's start, this much ground (m) beyond its footprint is taken as known.
-pub const START_APRON_M: f64 = 0.5;
+pub use runtime::mapping::START_APRON_M;
 
 /// With `--map live|prior+live`: the live map (blind, or the terrain file as its prior, and
 /// the ground under the robot's start known) and the predictor on its local world at the

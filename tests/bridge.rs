@@ -452,7 +452,7 @@ async fn the_dropped_link_comes_back(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn robot_ws_depth_frames_from_sim_robot_build_the_live_map() {
     let server = Server::start(tracksight::config::ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..robot_ws_server_args()
     })
     .await;
@@ -488,7 +488,7 @@ async fn a_rosbridge_point_cloud_builds_the_live_map() {
         terrain: Some("flat".into()),
         bridge: format!("rosbridge://{}", peer.addr),
         ros_points_topic: Some("/camera/depth/points".into()),
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         no_gamepad: true,
         ..Default::default()
     })

@@ -12,3 +12,4 @@ mod server;
 mod terrain;
 mod util;
 mod web;
+mod world;

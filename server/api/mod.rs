@@ -75,6 +75,8 @@ pub struct ApiParts {
     /// The predictor's latest world (on a live map, rebuilt around the robot as it maps).
     pub predictor: watch::Receiver<Arc<Predictor>>,
     pub map_mode: crate::mapping::MapMode,
+    /// What the world is taken from, in words (`ServeConfig::world`).
+    pub world: Arc<str>,
     /// The live map and its changed tiles, with `serve --map live|prior+live`.
     pub map: Option<(
         crate::runtime::mapping::SharedMap,
@@ -404,6 +406,7 @@ async fn health(State(s): State<ApiState>) -> Response {
         "uptime_s": s.started.elapsed().as_secs_f64(),
         "robot": s.robot.name,
         "terrain": s.terrain.name,
+        "world": s.world,
         "robot_link": st.link,
         "bridge": s.bridge,
         // No measurement yet: no age.

@@ -111,6 +111,7 @@ fn hello(s: &ApiState, me: ClientId, loopback: bool) -> ServerMsg {
         recording: s.recording.status(),
         bridge: s.bridge.into(),
         map: s.map_mode.as_str().into(),
+        world: s.world.clone(),
         session: s.session.clone(),
     }))
 }

@@ -97,6 +97,7 @@ impl Wiring<'_> {
         let (tiles_tx, _) = tokio::sync::broadcast::channel(64);
         let task = runtime::mapping::spawn(runtime::mapping::MapperParts {
             mode: config.map,
+            follows: config.world == crate::config::World::LiveOnly,
             map: map.clone(),
             base: config.terrain.clone(),
             robot: config.robot.clone(),
@@ -223,6 +224,7 @@ impl Wiring<'_> {
             control: self.control,
             predictor: self.predictors,
             map_mode: config.map,
+            world: config.world.describe(&config.terrain, config.map).into(),
             map: feeds.map.clone(),
             predictions: self.predictions,
             traversability: feeds.traversability,
@@ -296,6 +298,7 @@ impl Wiring<'_> {
                     &config.terrain,
                     &config.robot,
                     self.bridge_name,
+                    &config.world.describe(&config.terrain, config.map),
                     self.started_ns,
                 ),
                 ..config.record.clone()

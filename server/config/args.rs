@@ -531,9 +531,11 @@ pub struct ServeArgs {
     pub explore: Option<f64>,
     /// The ground the predictor, assist and the planner work on: `prior` the terrain file;
     /// `live` start blind and map from the robot's depth camera; `prior+live` the file as a
-    /// prior that observations overwrite. The terrain file always gives the map's extent.
-    #[arg(long, default_value = "prior", value_name = "prior|live|prior+live")]
-    pub map: crate::mapping::MapMode,
+    /// prior that observations overwrite. Default: `prior` on the embedded robot; on a real
+    /// link `live` with no --terrain (the map then follows the robot, nothing invented) and
+    /// `prior+live` with one.
+    #[arg(long, value_name = "prior|live|prior+live")]
+    pub map: Option<crate::mapping::MapMode>,
     /// The live map's cell size (m); default the robot description's
     /// `sensors.map_resolution_m` (0.05).
     #[arg(long, value_name = "M")]

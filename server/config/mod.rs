@@ -14,7 +14,7 @@ mod serve;
 pub mod study;
 pub mod traversability;
 
-pub use serve::{load_mission, ServeConfig};
+pub use serve::{load_mission, ServeConfig, World, LIVE_ONLY_SIDE_M, LIVE_ONLY_TERRAIN};
 
 pub use args::*;
 pub use load::*;

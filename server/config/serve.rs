@@ -13,7 +13,12 @@ pub struct ServeConfig {
     /// Record from the start (`--record` given).
     pub record_at_start: bool,
     pub bind: SocketAddr,
+    /// The world's terrain: the file's, or on a real link without `--terrain` a blank one
+    /// that only gives the live map its ground height and materials ([`World::LiveOnly`]).
     pub terrain: Arc<Terrain>,
+    /// What the world is taken from, as `serve`, `/api/health`, the dashboard and a
+    /// recording's session say it.
+    pub world: World,
     pub robot: Arc<RobotDescription>,
     /// The embedded simulated robot's description (`--sim-robot`, else `robot`).
     pub sim_robot: Arc<RobotDescription>,
@@ -47,10 +52,76 @@ pub struct ServeConfig {
     pub mission: Option<(crate::mission::Mission, std::path::PathBuf)>,
 }
 
+/// What the server takes the robot's world to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum World {
+    /// The terrain file or built-in named by `--terrain` (or the embedded robot's world).
+    Terrain,
+    /// A real link with no `--terrain`: the live map alone, unknown until seen; it follows
+    /// the robot wherever its odometry puts it. Nothing is invented.
+    LiveOnly,
+}
+
+/// The blank terrain of [`World::LiveOnly`]: flat, no regions, no obstacles; its extent is
+/// only where the live map starts (it follows the robot).
+pub const LIVE_ONLY_TERRAIN: &str = "live map only";
+
+/// Side of the live map that follows the robot (m): 40 m at 5 cm is 640,000 cells, about
+/// 13 MB, and a 3 s prediction at 1 m/s needs 8 m of it.
+pub const LIVE_ONLY_SIDE_M: f64 = 40.0;
+
+impl World {
+    /// In words, for `serve`'s first lines, `/api/health` and the dashboard.
+    pub fn describe(self, terrain: &Terrain, map: crate::mapping::MapMode) -> String {
+        use crate::mapping::MapMode;
+        match (self, map) {
+            (World::LiveOnly, _) => {
+                "live map, nothing known beyond what the robot has seen".to_string()
+            }
+            (World::Terrain, MapMode::Prior) => format!("terrain {}", terrain.name),
+            (World::Terrain, MapMode::PriorLive) => {
+                format!(
+                    "terrain {} as a prior, overwritten by what the robot sees",
+                    terrain.name
+                )
+            }
+            (World::Terrain, MapMode::Live) => format!(
+                "live map within the extent of terrain {} (its ground unknown until seen)",
+                terrain.name
+            ),
+        }
+    }
+}
+
 impl ServeArgs {
+    /// The world and the map mode: a real link with no `--terrain` gets the live map alone
+    /// (never the built-in site, whose obstacles are not where the robot is).
+    fn world(&self) -> Result<(Terrain, World, crate::mapping::MapMode), ConfigError> {
+        use crate::mapping::MapMode;
+        let real_link = self.bridge != "sim";
+        match (&self.terrain, real_link) {
+            (None, true) => {
+                if let Some(m) = self.map.filter(|m| *m != MapMode::Live) {
+                    return Err(ConfigError(format!(
+                        "--map {}: a real robot with no --terrain has no terrain file to take as a prior; name one with --terrain, or drop --map (the live map alone)",
+                        m.as_str()
+                    )));
+                }
+                let mut t = Terrain::flat(LIVE_ONLY_TERRAIN, LIVE_ONLY_SIDE_M, 0.25, 0.8);
+                t.origin = [-LIVE_ONLY_SIDE_M / 2.0, -LIVE_ONLY_SIDE_M / 2.0];
+                Ok((t, World::LiveOnly, MapMode::Live))
+            }
+            (name, _) => Ok((
+                load_terrain(name.as_deref().unwrap_or(DEFAULT_TERRAIN))?,
+                World::Terrain,
+                self.map.unwrap_or(MapMode::Prior),
+            )),
+        }
+    }
+
     /// Checks everything `serve` was given and loads what it names.
     pub fn check(&self) -> Result<ServeConfig, ConfigError> {
-        let terrain = load_terrain(self.terrain.as_deref().unwrap_or(DEFAULT_TERRAIN))?;
+        let (terrain, world, map) = self.world()?;
         let robot = load_robot(self.robot.as_deref().unwrap_or("storm"))?;
         let mission = match &self.mission {
             None => None,
@@ -96,7 +167,7 @@ impl ServeArgs {
             )));
         }
         let robot = Arc::new(robot);
-        let planner = self.planner(&terrain, &robot, start)?;
+        let planner = self.planner(&terrain, &robot, start, map)?;
         let ensemble = self.ensemble()?;
         Ok(ServeConfig {
             record: crate::record::RecordParams::new(
@@ -138,7 +209,8 @@ impl ServeArgs {
             planner,
             explore: self.explore,
             foxglove_bind: self.foxglove_bind,
-            map: self.map,
+            map,
+            world,
             map_resolution_m,
             traversability: load_traversability_model(
                 "--traversability-model",
@@ -191,19 +263,20 @@ impl ServeArgs {
         terrain: &Terrain,
         robot: &Arc<RobotDescription>,
         start: PlanarPose,
+        map: crate::mapping::MapMode,
     ) -> Result<crate::plan::Planner, ConfigError> {
         let plan_params = crate::plan::PlanParams {
             resolution_m: self.resolution,
             physics: !self.kinematic,
             ..Default::default()
         };
-        if self.explore.is_some() && self.map.is_live() {
+        if self.explore.is_some() && map.is_live() {
             return Err(ConfigError(
                 "--explore and --map live: choose one way for the robot to learn the ground".into(),
             ));
         }
         // On a live map the planner starts blind too, and the map patches it.
-        let blind = self.explore.is_some() || self.map == crate::mapping::MapMode::Live;
+        let blind = self.explore.is_some() || map == crate::mapping::MapMode::Live;
         if blind {
             crate::plan::Planner::unexplored(
                 terrain,

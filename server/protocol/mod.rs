@@ -291,6 +291,10 @@ pub struct Hello {
     /// The ground predictions run on: `prior` (the terrain file), `live` or `prior+live`
     /// (the live map, whose tiles come as `map_tiles`).
     pub map: String,
+    /// What the world is taken from, in words: "live map, nothing known beyond what the
+    /// robot has seen" (a real robot with no terrain file), "terrain X", or "terrain X as
+    /// a prior, overwritten by what the robot sees".
+    pub world: Arc<str>,
     /// This run of the server, new at every start: a client that reconnects to another
     /// session knows the server restarted (the robot, its trail and every figure anew).
     pub session: Arc<str>,

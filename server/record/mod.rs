@@ -61,11 +61,14 @@ pub const SESSION_ATTACHMENT: &str = "session.json";
 /// Name of the metadata record each file starts with.
 pub const SESSION_METADATA: &str = "session";
 
-/// The `session` metadata record of a server's recording: what it drives, where, how.
+/// The `session` metadata record of a server's recording: what it drives, where, how, and
+/// what it took the world to be (`world`: "live map, nothing known beyond what the robot
+/// has seen" or "terrain disaster-site").
 pub fn session_metadata(
     terrain: &crate::terrain::Terrain,
     robot: &crate::robot::RobotDescription,
     bridge: &str,
+    world: &str,
     started_ns: u64,
 ) -> BTreeMap<String, String> {
     [
@@ -76,6 +79,7 @@ pub fn session_metadata(
         ("robot", robot.name.clone()),
         ("terrain", terrain.name.clone()),
         ("bridge", bridge.to_string()),
+        ("world", world.to_string()),
         ("started_ns", started_ns.to_string()),
     ]
     .into_iter()

@@ -27,12 +27,21 @@ pub const CARVED_RAYS: usize = 4000;
 /// Rays fused per image at most (larger images are subsampled).
 pub const FUSED_RAYS: usize = 20_000;
 
+/// Around the robot's start, this much ground (m) beyond its footprint is taken as known:
+/// the camera never sees the band before the robot's nose (as elevation_mapping's initial
+/// submap), and a robot that could not drive into it could never start. On a map that
+/// follows the robot the start is where its first measured pose is.
+pub const START_APRON_M: f64 = 0.5;
+
 /// The live map shared with the API (a new dashboard's snapshot).
 pub type SharedMap = Arc<Mutex<ElevationMap>>;
 
 /// What the map task is given.
 pub struct MapperParts {
     pub mode: MapMode,
+    /// The map follows the robot ([`ElevationMap::recentre`]): a real robot with no terrain
+    /// file, served wherever its odometry puts it.
+    pub follows: bool,
     pub map: SharedMap,
     /// The terrain file: materials and default friction, and in `prior+live` its regions and
     /// box obstacles.
@@ -72,6 +81,7 @@ pub fn spawn(parts: MapperParts) -> tokio::task::JoinHandle<MapperStats> {
 async fn run(p: MapperParts) -> MapperStats {
     let MapperParts {
         mode,
+        follows,
         map,
         base,
         robot,
@@ -96,6 +106,9 @@ async fn run(p: MapperParts) -> MapperStats {
         built: None,
         half: robot.chassis.half_extents(),
         mode,
+        follows,
+        moves: 0,
+        apron: !follows,
         map,
         base,
         robot,
@@ -142,6 +155,12 @@ struct Poisoned;
 /// The map task's parts, and what it keeps between frames and ticks.
 struct Mapper {
     mode: MapMode,
+    follows: bool,
+    /// The map's moves when tiles last went out: after a move every tile goes, `full`.
+    moves: u64,
+    /// The ground around the robot's start is known (at the start for a map of a terrain's
+    /// extent; at the first measured pose for one that follows the robot).
+    apron: bool,
     map: SharedMap,
     base: Arc<Terrain>,
     robot: Arc<RobotDescription>,
@@ -188,7 +207,7 @@ impl Mapper {
         }
         let map = self.map.clone();
         let t = self.started.elapsed().as_secs_f64();
-        let (camera, half) = (self.camera, self.half);
+        let (camera, half, follows) = (self.camera, self.half, self.follows);
         let job = tokio::task::spawn_blocking(move || {
             let began = Instant::now();
             let corners = crate::geom::PlanarPose {
@@ -198,6 +217,9 @@ impl Mapper {
             }
             .rectangle(half);
             if let Ok(mut m) = map.lock() {
+                if follows {
+                    m.recentre([pose.x, pose.y]);
+                }
                 scan.fuse_into(
                     &mut m,
                     pose,
@@ -245,12 +267,17 @@ impl Mapper {
                 return Err(Poisoned);
             };
             if st.link == LinkState::Ok {
+                if self.follows {
+                    m.recentre(here);
+                }
+                let apron = if self.apron { 0.0 } else { START_APRON_M };
+                self.apron = true;
                 let corners = crate::geom::PlanarPose {
                     x: st.pose.x,
                     y: st.pose.y,
                     yaw: st.pose.yaw,
                 }
-                .rectangle(self.half);
+                .rectangle([self.half[0] + apron, self.half[1] + apron]);
                 m.stand(&corners, st.pose.z, t);
             }
             let which = m.take_changed();
@@ -275,7 +302,10 @@ impl Mapper {
                     && b[1] <= here[1] + reach
                     && b[3] >= here[1] - reach
             });
-            let msg = (!which.is_empty()).then(|| MapTiles::of(&m, &which, false, t, self.view));
+            // After a move the tiles are all there is: a client starts again from them.
+            let full = std::mem::replace(&mut self.moves, m.moves) != m.moves;
+            let msg =
+                (!which.is_empty() || full).then(|| MapTiles::of(&m, &which, full, t, self.view));
             (msg, near)
         };
         if let Some(msg) = changed {

@@ -50,7 +50,7 @@ async fn live_dashboard() -> Dashboard {
 /// The dashboard on a live map, facing the road barrier from `y` (the map's edge behind).
 async fn live_dashboard_at(y: f64) -> Dashboard {
     let args = tracksight::config::ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..facing_barrier(y)
     };
     let d = Dashboard::open(args).await;

@@ -157,7 +157,7 @@ fn check(name: &str, a: &Approach) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn driving_blind_at_the_road_barrier_it_is_red_before_contact_and_never_ok_unseen() {
     let args = ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..facing_barrier(3.0)
     };
     // The barrier's face is at y = 7.4: the robot's front (0.205 m ahead) there.
@@ -174,7 +174,7 @@ async fn blind_toward_x6(name: &str, shape: impl Fn(f64) -> f64) {
     let args = ServeArgs {
         terrain: Some(file.to_str().unwrap().into()),
         start: Some("1.5,3,0".parse().unwrap()),
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..Default::default()
     };
     let (a, _) = approach(args, 0.5, 20.0, |x, _| x + 0.205 >= 6.0).await;
@@ -202,7 +202,7 @@ async fn driving_blind_at_a_slope_too_steep_it_is_red_before_its_foot() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn on_the_terrain_file_as_a_prior_nothing_is_unmapped_and_the_barrier_is_red() {
     let args = ServeArgs {
-        map: tracksight::mapping::MapMode::PriorLive,
+        map: Some(tracksight::mapping::MapMode::PriorLive),
         ..facing_barrier(3.0)
     };
     let (a, map) = approach(args, 0.5, 20.0, |_, y| y + 0.205 >= 7.38).await;
@@ -220,7 +220,7 @@ async fn on_the_terrain_file_as_a_prior_nothing_is_unmapped_and_the_barrier_is_r
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn assist_on_a_live_map_stops_short_of_the_barrier_it_had_not_seen() {
     let server = Server::start(ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..facing_barrier(3.0)
     })
     .await;

@@ -9,7 +9,7 @@ use super::*;
 async fn serve_records_every_topic_to_mcap() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(ServeArgs {
-        map: tracksight::mapping::MapMode::Live,
+        map: Some(tracksight::mapping::MapMode::Live),
         ..recording_to(dir.path())
     })
     .await;

@@ -501,11 +501,16 @@ impl SeenMap {
         use base64::Engine;
         self.messages += 1;
         self.bytes += m.to_string().len();
-        self.res = m["resolution"].as_f64().unwrap();
-        self.origin = [
+        let origin = [
             m["origin"][0].as_f64().unwrap(),
             m["origin"][1].as_f64().unwrap(),
         ];
+        // A full message, or a map that moved to follow the robot: start again from it.
+        if m["full"] == true || origin != self.origin {
+            self.tiles.clear();
+        }
+        self.res = m["resolution"].as_f64().unwrap();
+        self.origin = origin;
         for t in m["tiles"].as_array().unwrap() {
             let raw = base64::engine::general_purpose::STANDARD
                 .decode(t["mm"].as_str().unwrap())
@@ -527,10 +532,21 @@ impl SeenMap {
         }
     }
 
+    /// Where cell (0, 0)'s centre is, as the last message put it.
+    pub fn origin(&self) -> [f64; 2] {
+        self.origin
+    }
+
     /// The cell's value (mm, or one of the unknown codes), if its tile came.
     fn cell(&self, x: f64, y: f64) -> Option<i16> {
-        let i = ((x - self.origin[0]) / self.res).round() as usize;
-        let j = ((y - self.origin[1]) / self.res).round() as usize;
+        let (fi, fj) = (
+            ((x - self.origin[0]) / self.res).round(),
+            ((y - self.origin[1]) / self.res).round(),
+        );
+        if !(fi >= 0.0 && fj >= 0.0) {
+            return None;
+        }
+        let (i, j) = (fi as usize, fj as usize);
         let key = (i / 32 * 32, j / 32 * 32);
         self.tiles
             .get(&key)

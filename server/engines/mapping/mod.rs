@@ -118,6 +118,8 @@ pub struct ElevationMap {
     dirty: Vec<bool>,
     /// Counts every change, so a user can tell whether anything changed since it looked.
     pub revision: u64,
+    /// Times the map moved to follow the robot ([`recentre`](Self::recentre)).
+    pub moves: u64,
 }
 
 impl ElevationMap {
@@ -145,6 +147,7 @@ impl ElevationMap {
             seen: vec![f32::NAN; cells],
             dirty: vec![false; tiles],
             revision: 0,
+            moves: 0,
         }
     }
 
@@ -483,6 +486,71 @@ impl ElevationMap {
             }
         }
         n
+    }
+
+    /// Keeps `center` (the robot) well inside a map that follows it: once it comes within a
+    /// quarter of the side of an edge, the map moves by whole tiles to put it back in the
+    /// middle, keeping the height of every cell the old and the new extent share and
+    /// forgetting the rest (memory stays that of the map's size, however far the robot
+    /// goes). Returns whether it moved; every tile with data is then changed (a client
+    /// redraws them from the new origin).
+    pub fn recentre(&mut self, center: [f64; 2]) -> bool {
+        if !(center[0].is_finite() && center[1].is_finite()) {
+            return false;
+        }
+        let res = self.res;
+        let step = |c: f64, o: f64, n: usize| -> i64 {
+            let side = n as f64 * res;
+            let off = c - o;
+            if off >= side / 4.0 && off <= side * 3.0 / 4.0 {
+                return 0;
+            }
+            // Whole tiles, so the tiles a client holds stay tiles.
+            let cells = (off - side / 2.0) / res;
+            (cells / TILE as f64).round() as i64 * TILE as i64
+        };
+        let (di, dj) = (
+            step(center[0], self.origin[0], self.nx),
+            step(center[1], self.origin[1], self.ny),
+        );
+        if di == 0 && dj == 0 {
+            return false;
+        }
+        let (nx, ny) = (self.nx, self.ny);
+        let moved = |v: &[f32], fill: f32| -> Vec<f32> {
+            let mut out = vec![fill; nx * ny];
+            for j in 0..ny {
+                let oj = j as i64 + dj;
+                if oj < 0 || oj >= ny as i64 {
+                    continue;
+                }
+                for i in 0..nx {
+                    let oi = i as i64 + di;
+                    if oi >= 0 && oi < nx as i64 {
+                        out[j * nx + i] = v[oj as usize * nx + oi as usize];
+                    }
+                }
+            }
+            out
+        };
+        self.height = moved(&self.height, f32::NAN);
+        self.variance = moved(&self.variance, f32::INFINITY);
+        self.below = moved(&self.below, f32::INFINITY);
+        self.drop = moved(&self.drop, f32::INFINITY);
+        self.seen = moved(&self.seen, f32::NAN);
+        self.origin = [
+            self.origin[0] + di as f64 * res,
+            self.origin[1] + dj as f64 * res,
+        ];
+        let [tx, ty] = self.tiles();
+        for tj in 0..ty {
+            for ti in 0..tx {
+                self.dirty[tj * tx + ti] = self.tile_has_data(ti, tj);
+            }
+        }
+        self.moves += 1;
+        self.revision += 1;
+        true
     }
 
     /// `[min_x, min_y, max_x, max_y]` of tile (ti, tj) (cell centres).

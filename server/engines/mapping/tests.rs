@@ -310,3 +310,56 @@ fn map_height(map: &ElevationMap, x: f64, y: f64) -> f64 {
         _ => f64::NAN,
     }
 }
+
+#[test]
+fn a_map_that_follows_the_robot_keeps_the_heights_it_shares_and_stays_its_size() {
+    let mut m = ElevationMap::new([0.0, 0.0, 16.0, 16.0], 0.05, MapParams::default());
+    let size = m.size();
+    let square = |x: f64, y: f64| {
+        [
+            (x + 0.2, y + 0.2),
+            (x - 0.2, y + 0.2),
+            (x - 0.2, y - 0.2),
+            (x + 0.2, y - 0.2),
+        ]
+    };
+    m.stand(&square(9.0, 8.0), 0.3, 1.0);
+    m.take_changed();
+    // Well inside: the map stays.
+    assert!(!m.recentre([8.0, 8.0]));
+    assert!(!m.recentre([11.9, 4.1]));
+    // Near the +x edge: it moves by whole tiles to put the robot mid-map.
+    assert!(m.recentre([15.0, 8.0]));
+    let o = m.origin();
+    let tile_m = TILE as f64 * 0.05;
+    assert!(
+        (o[0] / tile_m - (o[0] / tile_m).round()).abs() < 1e-9,
+        "{o:?}"
+    );
+    assert!(o[0] > 5.0 && o[1] == 0.0, "{o:?}");
+    assert!(
+        (o[0] + 8.0 - 15.0).abs() <= tile_m,
+        "the robot mid-map: {o:?}"
+    );
+    assert_eq!(m.size(), size, "the same cells, however far it goes");
+    assert_eq!(m.moves, 1);
+    // The ground stood on is still there, where it was in the world.
+    match m.at(9.0, 8.0) {
+        Cell::Known { height, .. } => assert!((height - 0.3).abs() < 1e-6),
+        c => panic!("the stood-on cell was lost: {c:?}"),
+    }
+    // Its tile is changed: a client redraws it from the new origin.
+    let changed = m.take_changed();
+    assert!(!changed.is_empty());
+    assert!(changed.iter().all(|&(ti, tj)| m.tile_has_data(ti, tj)));
+    // 5 km away: everything forgotten, the robot mid-map, the map still its size.
+    assert!(m.recentre([5000.0, -3000.0]));
+    assert_eq!(m.known_cells(), 0);
+    let o = m.origin();
+    assert!(
+        (o[0] + 8.0 - 5000.0).abs() <= tile_m && (o[1] + 8.0 + 3000.0).abs() <= tile_m,
+        "{o:?}"
+    );
+    assert!(m.index(5000.0, -3000.0).is_some());
+    assert!(!m.recentre([f64::NAN, 0.0]));
+}

@@ -378,6 +378,21 @@ impl Predictor {
                 y: start.pose.y,
                 contact: matches!(e, PlaceError::InObstacle { .. }).then_some(Contact::Obstacle),
             };
+            // On a live map, beyond the local world is ground nobody has seen: unmapped, not
+            // off the map (a map that follows the robot has no edge).
+            if kind == Verdict::OffMap && self.known.is_some() {
+                let mut out = done(
+                    Verdict::Unknown,
+                    Some(Failure {
+                        kind: Verdict::Unknown,
+                        ..failure
+                    }),
+                    trajectory,
+                    began,
+                );
+                out.reason = Some(UnknownReason::Unmapped);
+                return out;
+            }
             let mut out = done(kind, Some(failure), trajectory, began);
             out.reason = (kind == Verdict::Unknown).then_some(UnknownReason::NoGround);
             return out;
@@ -426,6 +441,16 @@ impl Predictor {
                 trajectory.push(TrajectoryPoint::at(t, pose));
             }
             if let Some(f) = failure {
+                if f.kind == Verdict::OffMap && self.known.is_some() {
+                    // Out of the live map's local world: into ground nobody has seen.
+                    let f = unmapped.unwrap_or(Failure {
+                        kind: Verdict::Unknown,
+                        ..f
+                    });
+                    let mut out = done(Verdict::Unknown, Some(f), trajectory, began);
+                    out.reason = Some(UnknownReason::Unmapped);
+                    return out;
+                }
                 return done(f.kind, Some(f), trajectory, began);
             }
             if unmapped.is_none() {

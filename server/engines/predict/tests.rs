@@ -355,3 +355,31 @@ fn passing_within_the_clearance_of_an_obstacle_is_a_collision() {
     let front = f.x + RobotDescription::storm().chassis.length_m / 2.0;
     assert!((3.35..3.5).contains(&front), "{f:?}");
 }
+
+/// On a live map the world ends where the local crop does, and beyond it is ground nobody
+/// has seen: a path that leaves it, or a robot outside it, is unknown (unmapped), never
+/// off the map (a map that follows the robot has no edge). On a terrain file it is.
+#[test]
+fn on_a_live_map_leaving_the_local_world_is_unmapped_not_off_the_map() {
+    let t = Terrain::flat("crop", 3.0, 0.1, 0.8);
+    let known = crate::mapping::local::KnownMask {
+        origin: [0.0, 0.0],
+        res: 0.1,
+        nx: 31,
+        ny: 31,
+        known: vec![true; 31 * 31],
+    };
+    let live = predictor(t.clone()).with_known(Some(Arc::new(known)));
+    // 1 m/s for 3 s from x 1.5: out of the crop at x 3.
+    let r = live.predict(&at(1.5, 1.5, 0.0), Twist::new(1.0, 0.0));
+    assert_eq!(r.verdict, Verdict::Unknown, "{r:?}");
+    assert_eq!(r.reason, Some(UnknownReason::Unmapped));
+    let f = r.failure.unwrap();
+    assert!(f.t > 0.5 && f.x > 2.5, "where it leaves the seen ground: {f:?}");
+    // A robot the crop does not hold (the world not yet rebuilt around it).
+    let r = live.predict(&at(40.0, 1.5, 0.0), Twist::new(0.3, 0.0));
+    assert_eq!((r.verdict, r.reason), (Verdict::Unknown, Some(UnknownReason::Unmapped)));
+    // The same on the terrain file: off the map.
+    let r = predictor(t).predict(&at(1.5, 1.5, 0.0), Twist::new(1.0, 0.0));
+    assert_eq!(r.verdict, Verdict::OffMap);
+}

@@ -1,0 +1,121 @@
+//! The world a real robot is served on (issue 45): with no `--terrain` on a real link the
+//! server invents nothing (the live map alone, unknown until seen) and serves the robot
+//! wherever its odometry puts it, the map following it.
+
+use crate::util::rosbridge::{Relay, RelayOptions};
+use crate::util::{get, Client, SeenMap, Server};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+const LIVE_ONLY: &str = "live map, nothing known beyond what the robot has seen";
+
+/// A rosbridge robot at `at` (heading +x), with a depth camera's cloud on `/points` when
+/// `points`, served with no `--terrain` and no `--map`.
+async fn real_robot_with_no_terrain(at: (f64, f64), points: bool) -> (Relay, Server) {
+    let peer = Relay::start(RelayOptions {
+        robot: Some(at),
+        points_topic: points.then(|| "/points".into()),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        bridge: format!("rosbridge://{}", peer.addr),
+        ros_points_topic: points.then(|| "/points".into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    (peer, server)
+}
+
+/// 140 m from its odometry's origin, far beyond any terrain file's extent: the robot is
+/// served (not refused as off the map), the world is said to be the live map alone (hello,
+/// `/api/health`), and the map follows it: the relay's wall 2 m ahead of it is mapped there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_robot_with_no_terrain_file_is_served_on_the_live_map_wherever_it_is() {
+    let (_peer, server) = real_robot_with_no_terrain((140.0, 3.0), true).await;
+    let mut c = Client::connect(&server).await;
+    let hello = c
+        .wait_for(Duration::from_secs(2), "hello", |v| v["type"] == "hello")
+        .await;
+    assert_eq!(hello["world"], LIVE_ONLY, "{}", hello["world"]);
+    assert_eq!(hello["map"], "live");
+    let live = c.live_telemetry().await;
+    let x = live["pose"]["x"].as_f64().unwrap();
+    assert!(
+        (x - 140.0).abs() < 1.0,
+        "the pose as odometry has it: {}",
+        live["pose"]
+    );
+    assert!(live["link_error"].is_null(), "{live}");
+    let (code, body) = get(server.addr, "/api/health").await;
+    let health: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (code, health["world"].as_str()),
+        (200, Some(LIVE_ONLY)),
+        "{body}"
+    );
+    // The wall's face 2 m ahead keeps its top, the ground before it level: mapped where the
+    // robot is, on a map that moved there.
+    let mut map = SeenMap::default();
+    let seen = |m: &SeenMap| {
+        m.height_at(142.0, 3.0)
+            .is_some_and(|h| (h - 0.4).abs() < 0.03)
+            && m.height_at(141.0, 3.0).is_some_and(|h| h.abs() < 0.03)
+    };
+    assert!(
+        map.follow(&mut c, 10.0, seen).await,
+        "wall top at {:?}, ground at {:?}, map origin {:?}",
+        map.height_at(142.0, 3.0),
+        map.height_at(141.0, 3.0),
+        map.origin()
+    );
+    let o = map.origin();
+    assert!(
+        o[0] < 140.0 && o[0] + 40.0 > 140.0,
+        "the map around the robot: {o:?}"
+    );
+    server.stop().await.unwrap();
+}
+
+/// Where the built-in disaster site has a wall (the box at x 20, y 10 to 13.2), a real
+/// robot 1.5 m short of it, driving at it, with no `--terrain`: no prediction reports a
+/// collision, for nothing says a wall is there (the site is not the robot's world).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_robot_is_never_warned_of_the_built_in_sites_obstacles() {
+    let (_peer, server) = real_robot_with_no_terrain((18.5, 11.6), false).await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    c.take_control().await;
+    let mut verdicts = std::collections::BTreeMap::<String, usize>::new();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let mut beat = tokio::time::interval(Duration::from_millis(50));
+    while Instant::now() < deadline {
+        beat.tick().await;
+        c.send(serde_json::json!({"type": "cmd", "v": 0.3, "w": 0.0}))
+            .await;
+        while let Ok(Ok(m)) = tokio::time::timeout(
+            Duration::from_millis(1),
+            c.next_or_close(Duration::from_secs(1)),
+        )
+        .await
+        {
+            if m["type"] == "prediction" {
+                let v = m["verdict"].as_str().unwrap_or("?").to_string();
+                assert_ne!(
+                    v, "collision",
+                    "a collision with a wall that is not there: {m}"
+                );
+                *verdicts.entry(v).or_default() += 1;
+            }
+        }
+    }
+    c.send(serde_json::json!({"type": "cmd", "v": 0.0, "w": 0.0}))
+        .await;
+    eprintln!("predictions driving at the site's wall with no terrain: {verdicts:?}");
+    assert!(
+        verdicts.values().sum::<usize>() >= 10,
+        "predictions came: {verdicts:?}"
+    );
+    server.stop().await.unwrap();
+}
