@@ -5,7 +5,7 @@
 // and labelled "REAR camera", and the front view again when it drives forward; the operator
 // can pin either with the toggle on the picture.
 
-import { $, state } from "./state.js";
+import { $, LIVE_ONLY, state } from "./state.js";
 import { camera } from "./views.js";
 import { TOKEN } from "./connection.js";
 
@@ -177,6 +177,12 @@ export function drawCamera() {
   if (f && now - f.at < FRAME_FRESH_MS) {
     cv.getContext("2d").drawImage(f.img, 0, 0, cv.width, cv.height);
     label(tag, [`robot camera · ${Math.round(f.age_ms + now - f.at)} ms old`], "robot");
+  } else if (state.terrain && state.terrain.name === LIVE_ONLY) {
+    // No terrain file: nothing to render the view from, and an invented one would lie.
+    const ctx = cv.getContext("2d");
+    ctx.fillStyle = "#0c0f12";
+    ctx.fillRect(0, 0, cv.width, cv.height);
+    label(tag, [f ? "no frame for 2 s" : "no camera image from the robot", "no camera image"], "rear");
   } else if (state.telemetry && now - (drawCamera.last || 0) > 66) {
     drawCamera.last = now;
     camera.render(state.telemetry.pose, (state.mission && state.mission.objects) || []);

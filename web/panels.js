@@ -3,7 +3,7 @@
 // dial, the map legend, the Terrain card, the Slip card's plot and the recording status.
 
 import { MATERIAL_COLOURS, terrainColour, inside } from "./map.js";
-import { $, deg, fix, state } from "./state.js";
+import { $, LIVE_ONLY, deg, fix, state } from "./state.js";
 import { map } from "./views.js";
 import { TINT_STOPS } from "./relief.js";
 import { BELOW_COLOUR, OBSTACLE_RGB, OBSTACLE_STEP_M, UNSEEN } from "./livemap.js";
@@ -139,8 +139,12 @@ export function renderLegend(t) {
     );
   }
   const what = map.mode === "live" ? " · live map" : map.mode === "prior+live" ? " · prior + live map" : "";
-  $("legend").innerHTML = `<div class="small">${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m${what}</div>` +
-    rows.join("") + MARKS;
+  // A real robot with no terrain file: the live map alone, which follows it (no extent).
+  const head = t.name === LIVE_ONLY
+    ? "live map only: nothing known beyond what the robot has seen"
+    : `${t.name} · ${(t.bounds[2] - t.bounds[0]).toFixed(1)} × ${(t.bounds[3] - t.bounds[1]).toFixed(1)} m${what}`;
+  $("legend").innerHTML = `<div class="small">${head}</div>` + rows.join("") + MARKS;
+  $("legend").title = `World: ${(state.hello && state.hello.world) || t.name}. Click to show or hide the legend`;
 }
 
 // The legend's last line opens the Map key card (what the marks over the ground mean):

@@ -13,6 +13,10 @@ export const fix = (x, n = 2) => {
   return Number(s) === 0 ? (0).toFixed(n) : s;
 };
 
+// The terrain's name when a real robot has no terrain file (the server's
+// config::LIVE_ONLY_TERRAIN): the world is the live map alone, which follows the robot.
+export const LIVE_ONLY = "live map only";
+
 export const state = {
   ws: null,
   slip: [], // [time, alpha[3], beta[3]] from `adrc` messages

@@ -343,3 +343,45 @@ async fn reversing_into_unseen_ground_is_a_banner() {
     );
     d.close().await;
 }
+
+/// A real robot 140 m from its odometry's origin, with no terrain file (issue 45): the
+/// dashboard says the world is the live map alone, draws the robot in view on the map that
+/// follows it, and the wall its cloud shows, there. Picture: tests/artifacts/live-only.png.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_robot_far_from_its_origin_is_drawn_on_the_live_map_that_follows_it() {
+    let peer = crate::util::rosbridge::Relay::start(crate::util::rosbridge::RelayOptions {
+        robot: Some((140.0, 3.0)),
+        points_topic: Some("/points".into()),
+        ..Default::default()
+    })
+    .await;
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        bridge: format!("rosbridge://{}", peer.addr),
+        ros_points_topic: Some("/points".into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let c = &d.c;
+    wait_text(c, "legend", "the live-only world", |t| {
+        t.starts_with("live map only: nothing known beyond what the robot has seen")
+    })
+    .await;
+    wait_text(c, "map-status", "the seen ground", |t| seen_m2(t) > 1.0).await;
+    let view = wait_js(
+        c,
+        "the robot in view, the wall's top mapped",
+        Duration::from_secs(10),
+        r#"const m = window.tracksight.map, r = m.canvas.getBoundingClientRect();
+           const [sx, sy] = m.toScreen(m.robot.x, m.robot.y);
+           const mm = m.live ? m.live.cellAt(142.0, 3.0) : null;
+           const wall = mm != null && mm > -32766 ? mm / 1000 : null;
+           const inView = sx > 0 && sy > 0 && sx < r.width && sy < r.height;
+           return inView && wall != null && Math.abs(wall - 0.4) < 0.05
+             ? { x: m.robot.x, sx, sy, w: r.width, h: r.height, wall } : null;"#,
+    )
+    .await;
+    d.screenshot("live-only.png").await;
+    eprintln!("live map only, 140 m out: {view}");
+    d.close().await;
+}
