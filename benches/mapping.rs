@@ -200,4 +200,31 @@ fn main() {
         bytes as f64 / secs / 1e3,
         map.known_cells() / 1024
     );
+
+    // The map that follows a real robot with no terrain file (40 m at 5 cm): what a move
+    // costs (the mapping task's tick does it, under the map's lock).
+    let mut follow = ElevationMap::new([-20.0, -20.0, 20.0, 20.0], 0.05, Default::default());
+    for (k, (p, f)) in f64x48.iter().take(40).enumerate() {
+        let p = Pose {
+            x: p.x - 9.5,
+            y: p.y - 5.0,
+            ..*p
+        };
+        fuse_into(&mut follow, &small, p, f, k as f64 * 0.1);
+    }
+    let mut x = 0.0;
+    let moves = median(
+        (0..20)
+            .map(|_| {
+                x += 12.0;
+                let b = Instant::now();
+                assert!(follow.recentre([x, 0.0]));
+                b.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    println!(
+        "the map following the robot (40 x 40 m at 5 cm, {:.1} MB): a move by 12 m, median {moves:.1} ms",
+        follow.memory_bytes() as f64 / 1e6
+    );
 }

@@ -242,6 +242,12 @@ impl ElevationMap {
             .map_or(Cell::Unknown, |(i, j)| self.cell(i, j))
     }
 
+    /// Bytes the map's cells take (five f32 a cell, a flag a tile): fixed by its size, for
+    /// a map that follows the robot however far it goes.
+    pub fn memory_bytes(&self) -> usize {
+        self.nx * self.ny * 5 * std::mem::size_of::<f32>() + self.dirty.len()
+    }
+
     /// Cells observed so far.
     pub fn known_cells(&self) -> usize {
         self.height.iter().filter(|h| !h.is_nan()).count()

@@ -363,3 +363,48 @@ fn a_map_that_follows_the_robot_keeps_the_heights_it_shares_and_stays_its_size()
     assert!(m.index(5000.0, -3000.0).is_some());
     assert!(!m.recentre([f64::NAN, 0.0]));
 }
+
+/// 500 m of driving (a square spiral out, 10 cm steps, the ground under the robot marked
+/// at each): the map that follows the robot moves about every 10 m, keeps the last
+/// stretch of the drive, and takes the same memory at the end as at the start (13 MB).
+#[test]
+fn five_hundred_metres_of_driving_take_the_memory_of_the_first() {
+    let mut m = ElevationMap::new([-20.0, -20.0, 20.0, 20.0], 0.05, MapParams::default());
+    let bytes = m.memory_bytes();
+    assert!(bytes < 14_000_000, "{bytes} bytes");
+    let (mut x, mut y, mut heading) = (0.0f64, 0.0f64, 0.0f64);
+    let mut leg = 30.0;
+    let mut driven = 0.0f64;
+    let mut on_leg = 0.0;
+    let mut trail = Vec::new();
+    while driven < 500.0 {
+        x += 0.1 * heading.cos();
+        y += 0.1 * heading.sin();
+        driven += 0.1;
+        on_leg += 0.1;
+        if on_leg >= leg {
+            heading += std::f64::consts::FRAC_PI_2;
+            on_leg = 0.0;
+            leg += 20.0;
+        }
+        m.recentre([x, y]);
+        let corners = crate::geom::PlanarPose { x, y, yaw: heading }.rectangle([0.3, 0.2]);
+        m.stand(&corners, 0.01 * driven.sin(), driven);
+        trail.push((x, y));
+    }
+    assert_eq!(m.memory_bytes(), bytes, "the same memory after 500 m");
+    assert!(m.moves >= 15, "it followed the robot: {} moves", m.moves);
+    // The last 5 m driven are still mapped; the start, far behind, is forgotten.
+    for &(px, py) in trail.iter().rev().take(50) {
+        assert!(
+            matches!(m.at(px, py), Cell::Known { .. }),
+            "({px:.1}, {py:.1}) forgotten"
+        );
+    }
+    assert!(m.index(0.0, 0.0).is_none() || !matches!(m.at(0.0, 0.0), Cell::Known { .. }));
+    eprintln!(
+        "500 m: {} moves, {:.1} MB throughout, robot at ({x:.0}, {y:.0})",
+        m.moves,
+        bytes as f64 / 1e6
+    );
+}
