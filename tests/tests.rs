@@ -7,6 +7,7 @@ mod cli;
 mod gamepad;
 mod house;
 mod links;
+mod ros1;
 mod safety;
 mod server;
 mod terrain;

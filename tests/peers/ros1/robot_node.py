@@ -1,0 +1,175 @@
+#!/usr/bin/python3
+"""A kinematic tracked robot as a rospy node (ROS 1), for the rosbridge tests.
+
+/cmd_vel (geometry_msgs/Twist) in, integrated as a unicycle at 50 Hz (stopping by itself
+0.5 s after the last command, as a base's cmd_vel timeout does); out at 50 Hz: /odom
+(nav_msgs/Odometry, odom -> base_link, pose and body twist) and /tf (odom -> base_link),
+stamped rospy.Time.now(). Latched /tf_static (unless --no-tf-static): base_link ->
+camera_link (x 0.25, z 0.35) and camera_link -> camera_optical (REP 103's optical rotation,
+rpy -pi/2, 0, -pi/2). At 10 Hz a depth camera's sensor_msgs/PointCloud2 on /points in
+camera_optical, stamped with the pose it was computed from: flat ground (z 0) 0.6 to 6 m
+ahead of the camera, +-2 m sideways, every 4 cm (each 5 cm map cell gets a
+point), up to the wall; and the face of a wall
+across the world at x = --wall-x (4 m wide about the start's y, 1 m tall, every 5 cm); only
+points in front of the camera within 8 m.
+
+Prints `robot ready` once publishing.
+"""
+
+import argparse
+import math
+import struct
+import threading
+
+import rospy
+from geometry_msgs.msg import TransformStamped, Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import PointCloud2, PointField
+from tf2_msgs.msg import TFMessage
+
+CAMERA = (0.25, 0.0, 0.35)  # camera_link in base_link
+OPTICAL_Q = (-0.5, 0.5, -0.5, 0.5)  # camera_optical in camera_link (x, y, z, w)
+CMD_TIMEOUT = 0.5
+
+
+def transform(parent, child, stamp, t, q):
+    m = TransformStamped()
+    m.header.frame_id = parent
+    m.header.stamp = stamp
+    m.child_frame_id = child
+    m.transform.translation.x, m.transform.translation.y, m.transform.translation.z = t
+    (m.transform.rotation.x, m.transform.rotation.y, m.transform.rotation.z,
+     m.transform.rotation.w) = q
+    return m
+
+
+def world_points(start_y, wall_x):
+    """The wall's face: (x, y, z) in the world (odom)."""
+    wall = []
+    for i in range(81):
+        y = start_y - 2.0 + 0.05 * i
+        for k in range(21):
+            wall.append((wall_x, y, 0.05 * k))
+    return wall
+
+
+def cloud(stamp, pose, wall, wall_x):
+    """The camera's view from `pose` (x, y, yaw) in camera_optical."""
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    # The camera in the world.
+    cx, cy, cz = x + c * CAMERA[0], y + s * CAMERA[0], CAMERA[2]
+    pts = []
+    # Ground ahead of the camera, up to the wall's plane (nothing is seen beyond it).
+    # Every 4 cm: each 5 cm cell of the map gets a point, wherever the camera is.
+    for i in range(136):
+        ahead = 0.6 + 0.04 * i
+        for j in range(101):
+            side = -2.0 + 0.04 * j
+            gx, gy = cx + c * ahead - s * side, cy + s * ahead + c * side
+            if (gx - wall_x) * (cx - wall_x) < 0.0:
+                continue
+            pts.append((gx, gy, 0.0))
+    pts.extend(wall)
+    data = bytearray()
+    n = 0
+    for (px, py, pz) in pts:
+        # world -> camera_link (axes of base_link), then -> optical (x right, y down,
+        # z forward).
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        fwd = c * dx + s * dy
+        left = -s * dx + c * dy
+        ox, oy, oz = -left, -dz, fwd
+        if oz <= 0.05 or ox * ox + oy * oy + oz * oz > 64.0:
+            continue
+        data += struct.pack("<fff", ox, oy, oz)
+        n += 1
+    m = PointCloud2()
+    m.header.stamp = stamp
+    m.header.frame_id = "camera_optical"
+    m.height = 1
+    m.width = n
+    m.fields = [PointField(name, off, PointField.FLOAT32, 1)
+                for name, off in (("x", 0), ("y", 4), ("z", 8))]
+    m.is_bigendian = False
+    m.point_step = 12
+    m.row_step = 12 * n
+    m.data = bytes(data)
+    m.is_dense = True
+    return m
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--x", type=float, default=140.0)
+    ap.add_argument("--y", type=float, default=0.0)
+    ap.add_argument("--yaw", type=float, default=0.0)
+    ap.add_argument("--wall-x", type=float, default=None)
+    ap.add_argument("--no-tf-static", action="store_true")
+    args = ap.parse_args(rospy.myargv()[1:])
+    wall_x = args.wall_x if args.wall_x is not None else args.x + 3.5
+
+    rospy.init_node("tracked_robot")
+    lock = threading.Lock()
+    cmd = {"v": 0.0, "w": 0.0, "at": None}
+
+    def on_cmd(m):
+        with lock:
+            cmd["v"], cmd["w"], cmd["at"] = m.linear.x, m.angular.z, rospy.get_time()
+
+    rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=10)
+    odom_pub = rospy.Publisher("/odom", Odometry, queue_size=10)
+    tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=100)
+    points_pub = rospy.Publisher("/points", PointCloud2, queue_size=2)
+    if not args.no_tf_static:
+        static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
+        now = rospy.Time.now()
+        static.publish(TFMessage([
+            transform("base_link", "camera_link", now, CAMERA, (0.0, 0.0, 0.0, 1.0)),
+            transform("camera_link", "camera_optical", now, (0.0, 0.0, 0.0), OPTICAL_Q),
+        ]))
+    wall = world_points(args.y, wall_x)
+
+    x, y, yaw = args.x, args.y, args.yaw
+    rate = rospy.Rate(50)
+    last = rospy.Time.now()
+    k = 0
+    ready = False
+    while not rospy.is_shutdown():
+        now = rospy.Time.now()
+        dt = min(max((now - last).to_sec(), 0.0), 0.1)
+        last = now
+        with lock:
+            v, w, at = cmd["v"], cmd["w"], cmd["at"]
+        if at is None or now.to_sec() - at > CMD_TIMEOUT:
+            v, w = 0.0, 0.0
+        x += v * math.cos(yaw) * dt
+        y += v * math.sin(yaw) * dt
+        yaw += w * dt
+        q = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+        o = Odometry()
+        o.header.stamp = now
+        o.header.frame_id = "odom"
+        o.child_frame_id = "base_link"
+        o.pose.pose.position.x, o.pose.pose.position.y = x, y
+        (o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z,
+         o.pose.pose.orientation.w) = q
+        o.twist.twist.linear.x = v
+        o.twist.twist.angular.z = w
+        tf_pub.publish(TFMessage([transform("odom", "base_link", now, (x, y, 0.0), q)]))
+        odom_pub.publish(o)
+        if k % 5 == 0:
+            points_pub.publish(cloud(now, (x, y, yaw), wall, wall_x))
+        k += 1
+        if not ready:
+            ready = True
+            print("robot ready", flush=True)
+        try:
+            rate.sleep()
+        except rospy.ROSInterruptException:
+            break
+
+
+if __name__ == "__main__":
+    main()
