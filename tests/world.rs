@@ -119,3 +119,82 @@ async fn a_real_robot_is_never_warned_of_the_built_in_sites_obstacles() {
     );
     server.stop().await.unwrap();
 }
+
+/// A localised pose (`--ros-pose-topic`, as AMCL publishes `/amcl_pose`): the robot's pose
+/// is where the localiser puts it in the map, carried on by odometry between its updates,
+/// and the dashboard is told the pose is localised.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_localised_pose_topic_puts_the_robot_where_the_localiser_says() {
+    use futures_util::SinkExt;
+    let peer = Relay::start(RelayOptions {
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        bridge: format!("rosbridge://{}", peer.addr),
+        ros_pose_topic: Some("/amcl_pose".into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    let live = c.live_telemetry().await;
+    assert!(
+        (live["pose"]["x"].as_f64().unwrap() - 2.0).abs() < 0.2,
+        "{}",
+        live["pose"]
+    );
+    // The localiser's node: it puts the robot at (52, 7) in the map.
+    let (mut amcl, _) = tokio_tungstenite::connect_async(format!("ws://{}", peer.addr))
+        .await
+        .unwrap();
+    let pose = serde_json::json!({"op": "publish", "topic": "/amcl_pose", "msg": {
+        "header": {"frame_id": "map", "stamp": {"sec": 0, "nanosec": 0}},
+        "pose": {"pose": {"position": {"x": 52.0, "y": 7.0, "z": 0.0},
+                          "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                 "covariance": vec![0.0; 36]}}});
+    // Sent every 200 ms (as AMCL does on its own clock) until the server has it: the relay
+    // forwards only to the subscribers it already has.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let t = loop {
+        assert!(
+            Instant::now() < deadline,
+            "the robot never took the localised pose"
+        );
+        amcl.send(tokio_tungstenite::tungstenite::Message::Text(
+            pose.to_string().into(),
+        ))
+        .await
+        .unwrap();
+        let until = Instant::now() + Duration::from_millis(200);
+        let mut got = None;
+        while let Some(left) = until.checked_duration_since(Instant::now()) {
+            match tokio::time::timeout(left, c.next_or_close(Duration::from_secs(1))).await {
+                Ok(Ok(v)) if v["type"] == "telemetry" => {
+                    if v["pose"]["x"]
+                        .as_f64()
+                        .is_some_and(|x| (x - 52.0).abs() < 0.3)
+                    {
+                        got = Some(v);
+                        break;
+                    }
+                }
+                Ok(Ok(_)) => {}
+                Ok(Err(code)) => panic!("socket closed: {code:?}"),
+                Err(_) => break,
+            }
+        }
+        if let Some(v) = got {
+            break v;
+        }
+    };
+    assert!(
+        (t["pose"]["y"].as_f64().unwrap() - 7.0).abs() < 0.3,
+        "{}",
+        t["pose"]
+    );
+    let said = t["pose_source"].as_str().unwrap_or_default();
+    assert!(said.contains("/amcl_pose (localised)"), "{said}");
+    server.stop().await.unwrap();
+}

@@ -88,6 +88,53 @@ pub fn tf_pose(tf: &TfBuffer, base: &str) -> Option<(Pose, PoseSource)> {
         })
 }
 
+/// A localised pose (`geometry_msgs/PoseStamped`, `PoseWithCovarianceStamped` or
+/// `nav_msgs/Odometry`, e.g. from AMCL or a SLAM node; `--ros-pose-topic`) into the buffer
+/// as the `map -> odom` it implies: the pose of `base` in the message's frame at its stamp,
+/// composed with the inverse of `odom -> base` then (odometry carries the pose between the
+/// localiser's updates, as tf does with AMCL's own `map -> odom`). Returns the frame the
+/// pose was in.
+pub fn localise(
+    tf: &mut TfBuffer,
+    msg: &Value,
+    base: &str,
+    fallback_t: f64,
+) -> Result<String, String> {
+    // Odometry and PoseWithCovarianceStamped nest the pose once more than PoseStamped.
+    let p = if msg["pose"]["pose"].is_object() {
+        &msg["pose"]["pose"]
+    } else {
+        &msg["pose"]
+    };
+    let n = |o: &Value, k: &str| o[k].as_f64();
+    let (pos, q) = (&p["position"], &p["orientation"]);
+    let iso = (|| {
+        isometry(
+            [n(pos, "x")?, n(pos, "y")?, n(pos, "z").unwrap_or(0.0)],
+            [n(q, "x")?, n(q, "y")?, n(q, "z")?, n(q, "w")?],
+        )
+    })()
+    .ok_or("a pose without a finite position and orientation")?;
+    let frame = frame_name(msg["header"]["frame_id"].as_str().unwrap_or("map"));
+    let frame = if frame.is_empty() { "map" } else { frame };
+    if frame == "odom" {
+        return Err(
+            "a localised pose in the odom frame says nothing odometry does not: publish it in map"
+                .into(),
+        );
+    }
+    let t = super::ros_scan::stamp(&msg["header"]["stamp"]).unwrap_or(fallback_t);
+    // Odometry at the pose's stamp, or its latest (a robot whose odometry is only the topic).
+    let odom_base = tf
+        .lookup("odom", base, Some(t))
+        .or_else(|_| tf.lookup("odom", base, None))
+        .map_err(|e| {
+            format!("a localised pose needs odom -> {base} (from /tf or the odometry topic): {e}")
+        })?;
+    tf.set(frame, "odom", t, iso * odom_base.inverse(), false);
+    Ok(frame.to_string())
+}
+
 /// The cloud in the robot's body frame `base` (or in the world, for a cloud in `map`,
 /// `odom` or `world` where no `/tf` joins that frame to the body: the odometry topic's
 /// pose is then in it). An error names the frame that cannot be joined.
@@ -201,6 +248,36 @@ mod tests {
                 .frame,
             CloudFrame::World
         );
+    }
+
+    #[test]
+    fn a_localised_pose_becomes_map_to_odom_and_odometry_carries_it_on() {
+        let mut tf = TfBuffer::default();
+        let at = |x: f64, y: f64| isometry([x, y, 0.0], [0.0, 0.0, 0.0, 1.0]).unwrap();
+        let amcl = json!({"header": {"frame_id": "map", "stamp": {"secs": 10, "nsecs": 0}},
+            "pose": {"pose": {"position": {"x": 52.0, "y": 7.0, "z": 0.0},
+                               "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                     "covariance": vec![0.0; 36]}});
+        let e = localise(&mut tf, &amcl, "base_link", 0.0).unwrap_err();
+        assert!(e.contains("needs odom -> base_link"), "{e}");
+        // Odometry has the robot at (2, 0) at 10 s and at (3, 0) at 11 s.
+        tf.set("odom", "base_link", 10.0, at(2.0, 0.0), false);
+        tf.set("odom", "base_link", 11.0, at(3.0, 0.0), false);
+        assert_eq!(localise(&mut tf, &amcl, "base_link", 0.0).unwrap(), "map");
+        // At 11 s: where the localiser put it, carried 1 m on by odometry.
+        let (p, s) = tf_pose(&tf, "base_link").unwrap();
+        assert_eq!(s, PoseSource::Map);
+        assert!(
+            (p.x - 53.0).abs() < 1e-9 && (p.y - 7.0).abs() < 1e-9,
+            "{p:?}"
+        );
+        // A PoseStamped (one level less deep) reads the same.
+        let stamped = json!({"header": {"frame_id": "map", "stamp": {"secs": 11, "nsecs": 0}},
+            "pose": {"position": {"x": 60.0, "y": 7.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}});
+        localise(&mut tf, &stamped, "base_link", 0.0).unwrap();
+        assert!((tf_pose(&tf, "base_link").unwrap().0.x - 60.0).abs() < 1e-9);
+        let bad = json!({"header": {"frame_id": "map"}, "pose": {"position": {"x": 1.0}}});
+        assert!(localise(&mut tf, &bad, "base_link", 0.0).is_err());
     }
 
     #[test]

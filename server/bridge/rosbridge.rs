@@ -44,6 +44,9 @@ pub struct RosParams {
     pub cmd_idle: super::CmdIdle,
     /// The robot's body frame on `/tf` (REP 105). Default `base_link`.
     pub base_frame: String,
+    /// A localised pose (`PoseStamped`, `PoseWithCovarianceStamped` or `Odometry`, e.g.
+    /// AMCL's `/amcl_pose`), carried on between its updates by odometry; if any.
+    pub pose_topic: Option<String>,
 }
 
 impl RosParams {
@@ -72,6 +75,7 @@ impl RosParams {
             grid_map_topic: None,
             cmd_idle: super::CmdIdle::Silent,
             base_frame: "base_link".into(),
+            pose_topic: None,
         })
     }
 }
@@ -244,6 +248,10 @@ fn setup_messages(p: &RosParams) -> Vec<Value> {
         json!({"op": "subscribe", "id": "tracksight-tf", "topic": TF, "type": TF_MESSAGE}),
         json!({"op": "subscribe", "id": "tracksight-tf-static", "topic": TF_STATIC, "type": TF_MESSAGE}),
     ];
+    if let Some(t) = &p.pose_topic {
+        // No type: the topic's own (any of the three pose messages), as rosbridge allows.
+        setup.push(json!({"op": "subscribe", "id": "tracksight-pose", "topic": t}));
+    }
     if let Some(imu) = &p.imu_topic {
         setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));
     }

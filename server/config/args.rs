@@ -584,6 +584,11 @@ pub struct ServeArgs {
     /// where a map frame exists, else `odom -> FRAME`, else the odometry topic's pose.
     #[arg(long, default_value = "base_link", value_name = "FRAME")]
     pub ros_base_frame: String,
+    /// rosbridge: a localised pose (geometry_msgs/PoseStamped, PoseWithCovarianceStamped or
+    /// nav_msgs/Odometry, e.g. AMCL's /amcl_pose or a SLAM node's), carried on between its
+    /// updates by odometry: the robot's pose is then in its frame (map).
+    #[arg(long, value_name = "TOPIC")]
+    pub ros_pose_topic: Option<String>,
     /// rosbridge: a grid_map_msgs/GridMap topic of a robot that maps itself (its
     /// `elevation` layer replaces our fusion) for `--map live`.
     #[arg(long, value_name = "TOPIC")]

@@ -332,6 +332,7 @@ impl BridgeChoice {
                     ("--ros-imu-topic", a.ros_imu_topic.as_ref()),
                     ("--ros-points-topic", a.ros_points_topic.as_ref()),
                     ("--ros-grid-map-topic", a.ros_grid_map_topic.as_ref()),
+                    ("--ros-pose-topic", a.ros_pose_topic.as_ref()),
                 ];
                 for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
                     if !topic.starts_with('/')
@@ -365,6 +366,7 @@ impl BridgeChoice {
                     )));
                 }
                 p.base_frame = frame.to_string();
+                p.pose_topic = a.ros_pose_topic.clone();
                 Ok(BridgeChoice::Ros(p))
             }
             other => Err(ConfigError(format!(

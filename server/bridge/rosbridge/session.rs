@@ -2,7 +2,7 @@
 
 use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_twist, send, type_mismatch};
 use super::{RosParams, ADVERTISE_ID, ODOMETRY, TF, TF_STATIC, TWIST};
-use crate::bridge::ros_tf::{place, tf_message, tf_pose, PoseSource};
+use crate::bridge::ros_tf::{localise, place, tf_message, tf_pose, PoseSource};
 use crate::bridge::{
     CameraFrame, ClientSocket, Heartbeats, LinkEnd, LinkHealth, Pacer, Plausibility, RobotCommand,
     FRONT_CAMERA, LIVENESS, NO_DATA_AFTER, PING_PERIOD,
@@ -47,6 +47,8 @@ pub(super) struct Session<'a> {
     data_error: Option<String>,
     /// Why the latest depth message could not be used (a frame with no transform).
     depth_error: Option<String>,
+    /// Why the latest localised pose could not be used.
+    pose_error: Option<String>,
     /// Where the pose comes from, once known.
     pose_source: Option<PoseSource>,
     refused: LogEvery,
@@ -69,6 +71,7 @@ impl<'a> Session<'a> {
             type_error: None,
             data_error: None,
             depth_error: None,
+            pose_error: None,
             pose_source: None,
             refused: LogEvery::new(Duration::from_secs(10)),
             noisy: LogEvery::new(Duration::from_secs(10)),
@@ -206,6 +209,7 @@ impl<'a> Session<'a> {
             Some("publish") if v["topic"] == TF => self.on_tf(&v["msg"], false),
             Some("publish") if v["topic"] == TF_STATIC => self.on_tf(&v["msg"], true),
             Some("publish") if on(&p.imu_topic) => self.attitude = imu_roll_pitch(&v["msg"]),
+            Some("publish") if on(&p.pose_topic) => self.on_pose(&v["msg"]),
             Some("publish") if on(&p.points_topic) || on(&p.grid_map_topic) => {
                 self.on_depth(&v["msg"], on(&p.points_topic))
             }
@@ -222,6 +226,14 @@ impl<'a> Session<'a> {
             .and_then(|s| self.link.plausible.check(&s).map(|()| s));
         match sample {
             Ok(mut s) => {
+                // With a localised pose topic, odometry carries it on: the topic's own pose
+                // is odom -> base (REP 105), whatever /tf has.
+                if self.link.p.pose_topic.is_some() {
+                    if let Some(iso) = odometry_isometry(&s) {
+                        let base = self.link.p.base_frame.clone();
+                        self.link.tf.set("odom", &base, s.t, iso, false);
+                    }
+                }
                 // The pose in map or odom as /tf has it, where it does (REP 105).
                 let (pose, source) = match tf_pose(&self.link.tf, &self.link.p.base_frame) {
                     Some((pose, source)) => (Some(pose), source),
@@ -232,7 +244,12 @@ impl<'a> Session<'a> {
                 }
                 if self.pose_source != Some(source) {
                     self.pose_source = Some(source);
-                    let said = source.describe(&self.link.p.base_frame, &self.link.p.odom_topic);
+                    let said = match (&self.link.p.pose_topic, source) {
+                        (Some(topic), PoseSource::Map) => {
+                            format!("{topic} (localised), carried on by odometry")
+                        }
+                        _ => source.describe(&self.link.p.base_frame, &self.link.p.odom_topic),
+                    };
                     tracing::info!(pose = %said, "rosbridge: the robot's pose");
                     self.link
                         .health
@@ -354,6 +371,31 @@ impl<'a> Session<'a> {
         }
     }
 
+    /// A localised pose: the `map -> odom` it implies, into the buffer; a pose that cannot
+    /// be used is the link's error until one can.
+    fn on_pose(&mut self, msg: &Value) {
+        let t = self.link.started.elapsed().as_secs_f64();
+        let base = self.link.p.base_frame.clone();
+        match localise(&mut self.link.tf, msg, &base, t) {
+            Ok(_) => {
+                if self.pose_error.take().is_some() {
+                    self.show();
+                }
+            }
+            Err(e) => {
+                if let Some(n) = self.noisy.note(self.heard) {
+                    tracing::warn!(error = %e, times = n, "rosbridge: localised pose not used");
+                }
+                let topic = self.link.p.pose_topic.clone().unwrap_or_default();
+                let said = format!("the pose on {topic} is not used: {e}");
+                if self.pose_error.as_deref() != Some(said.as_str()) {
+                    self.pose_error = Some(said);
+                    self.show();
+                }
+            }
+        }
+    }
+
     /// `/tf` or `/tf_static`: into the buffer.
     fn on_tf(&mut self, msg: &Value, fixed: bool) {
         let (transforms, bad) = tf_message(msg, self.link.started.elapsed().as_secs_f64());
@@ -377,7 +419,15 @@ impl<'a> Session<'a> {
             .type_error
             .as_deref()
             .or(self.data_error.as_deref())
+            .or(self.pose_error.as_deref())
             .or(self.depth_error.as_deref());
         self.link.health.send_if_modified(|h| h.set_error(e));
     }
+}
+
+/// An odometry sample's pose as a transform (odom -> base).
+fn odometry_isometry(s: &RobotSample) -> Option<nalgebra::Isometry3<f64>> {
+    let p = s.pose;
+    let q = nalgebra::UnitQuaternion::from_euler_angles(p.roll, p.pitch, p.yaw);
+    crate::tf::isometry([p.x, p.y, p.z], [q.i, q.j, q.k, q.w])
 }
