@@ -29,8 +29,9 @@ const START_Y: f64 = 0.0;
 /// base_link, 0.35 m up) sees the ground from 0.6 m ahead of itself, 0.85 m ahead of
 /// base_link; the server takes 0.5 m beyond the footprint (to 0.705 m) as known at the start:
 /// the band between is never seen, and predictions through it (or with it under the
-/// footprint) are `unknown` until the robot has driven 0.36 m past it. The wall stands far
-/// enough that the robot is then still more than 2.5 m from it.
+/// footprint) are `unknown` until its rear has passed the band's far edge (1.06 m of
+/// driving). The wall stands far enough that the robot is then still more than 2.5 m from
+/// it (3.26 m measured).
 const WALL_X: f64 = START_X + 4.5;
 
 fn peer_script(name: &str) -> String {
