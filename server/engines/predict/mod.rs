@@ -378,20 +378,8 @@ impl Predictor {
                 y: start.pose.y,
                 contact: matches!(e, PlaceError::InObstacle { .. }).then_some(Contact::Obstacle),
             };
-            // On a live map, beyond the local world is ground nobody has seen: unmapped, not
-            // off the map (a map that follows the robot has no edge).
-            if kind == Verdict::OffMap && self.known.is_some() {
-                let mut out = done(
-                    Verdict::Unknown,
-                    Some(Failure {
-                        kind: Verdict::Unknown,
-                        ..failure
-                    }),
-                    trajectory,
-                    began,
-                );
-                out.reason = Some(UnknownReason::Unmapped);
-                return out;
+            if let Some(f) = self.beyond_the_live_world(&failure, None) {
+                return unmapped_out(done(Verdict::Unknown, Some(f), trajectory, began));
             }
             let mut out = done(kind, Some(failure), trajectory, began);
             out.reason = (kind == Verdict::Unknown).then_some(UnknownReason::NoGround);
@@ -441,15 +429,8 @@ impl Predictor {
                 trajectory.push(TrajectoryPoint::at(t, pose));
             }
             if let Some(f) = failure {
-                if f.kind == Verdict::OffMap && self.known.is_some() {
-                    // Out of the live map's local world: into ground nobody has seen.
-                    let f = unmapped.unwrap_or(Failure {
-                        kind: Verdict::Unknown,
-                        ..f
-                    });
-                    let mut out = done(Verdict::Unknown, Some(f), trajectory, began);
-                    out.reason = Some(UnknownReason::Unmapped);
-                    return out;
+                if let Some(f) = self.beyond_the_live_world(&f, unmapped) {
+                    return unmapped_out(done(Verdict::Unknown, Some(f), trajectory, began));
                 }
                 return done(f.kind, Some(f), trajectory, began);
             }
@@ -461,13 +442,22 @@ impl Predictor {
         // unobserved ground is simulated as level with the nearest observed): else a path
         // that entered unobserved ground is not `ok`, it is unknown.
         match unmapped {
-            Some(f) => {
-                let mut out = done(Verdict::Unknown, Some(f), trajectory, began);
-                out.reason = Some(UnknownReason::Unmapped);
-                out
-            }
+            Some(f) => unmapped_out(done(Verdict::Unknown, Some(f), trajectory, began)),
             None => done(Verdict::Ok, None, trajectory, began),
         }
+    }
+
+    /// On a live map, beyond the local world is ground nobody has seen: a path (or a
+    /// start) off it is unmapped, not off the map (a map that follows the robot has no
+    /// edge). The unmapped point: where the path first entered unseen ground (`entered`),
+    /// else where it left the world. `None` for any other failure, or off a terrain file.
+    fn beyond_the_live_world(&self, f: &Failure, entered: Option<Failure>) -> Option<Failure> {
+        (f.kind == Verdict::OffMap && self.known.is_some()).then(|| {
+            entered.unwrap_or(Failure {
+                kind: Verdict::Unknown,
+                ..*f
+            })
+        })
     }
 
     /// Rolls the robot out from `start` under a schedule of commands instead of one held
@@ -549,6 +539,12 @@ impl Predictor {
             })
         })
     }
+}
+
+/// A prediction that ends in ground the live map has not seen: `unknown`, `unmapped`.
+fn unmapped_out(mut out: Prediction) -> Prediction {
+    out.reason = Some(UnknownReason::Unmapped);
+    out
 }
 
 /// Where to try to put the template robot: the terrain's start, its centre, then a grid.

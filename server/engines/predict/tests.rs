@@ -375,10 +375,16 @@ fn on_a_live_map_leaving_the_local_world_is_unmapped_not_off_the_map() {
     assert_eq!(r.verdict, Verdict::Unknown, "{r:?}");
     assert_eq!(r.reason, Some(UnknownReason::Unmapped));
     let f = r.failure.unwrap();
-    assert!(f.t > 0.5 && f.x > 2.5, "where it leaves the seen ground: {f:?}");
+    assert!(
+        f.t > 0.5 && f.x > 2.5,
+        "where it leaves the seen ground: {f:?}"
+    );
     // A robot the crop does not hold (the world not yet rebuilt around it).
     let r = live.predict(&at(40.0, 1.5, 0.0), Twist::new(0.3, 0.0));
-    assert_eq!((r.verdict, r.reason), (Verdict::Unknown, Some(UnknownReason::Unmapped)));
+    assert_eq!(
+        (r.verdict, r.reason),
+        (Verdict::Unknown, Some(UnknownReason::Unmapped))
+    );
     // The same on the terrain file: off the map.
     let r = predictor(t).predict(&at(1.5, 1.5, 0.0), Twist::new(1.0, 0.0));
     assert_eq!(r.verdict, Verdict::OffMap);
