@@ -305,51 +305,9 @@ async fn live(c: &mut Client) -> Value {
     .await
 }
 
-/// 140 m from its odometry's origin, a ROS 1 robot's pose comes from `odom -> base_link`
-/// on `/tf`, its depth camera's cloud (in `camera_optical`, z forward) is brought into the
-/// body frame through `/tf_static` and mapped: the ground ahead level, the wall's face
-/// high. Driven at the wall at 0.3 m/s, the predictions say `ok` while it is far and
-/// `collision` while the front is still at least 1 s (0.3 m) short of it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_before_the_wall() {
-    let began = Instant::now();
-    let (_graph, _proxy, server) = served(&["--x", "140", "--y", "0", "--wall-x", "144.5"]).await;
-    let mut c = Client::connect(&server).await;
-    let hello = c
-        .wait_for(Duration::from_secs(5), "hello", |v| v["type"] == "hello")
-        .await;
-    assert_eq!(hello["world"], LIVE_ONLY, "{}", hello["world"]);
-    let first = live(&mut c).await;
-    let tel = c
-        .wait_for(Duration::from_secs(10), "the pose from /tf", |v| {
-            v["type"] == "telemetry"
-                && v["pose_source"]
-                    .as_str()
-                    .is_some_and(|s| s.contains("odom -> base_link"))
-        })
-        .await;
-    let x = tel["pose"]["x"].as_f64().unwrap();
-    assert!(
-        (x - START_X).abs() < 0.5 && tel["pose"]["y"].as_f64().unwrap().abs() < 0.5,
-        "the pose as odom -> base_link has it: {}",
-        tel["pose"]
-    );
-    assert!(tel["link_error"].is_null(), "{tel}");
-    eprintln!(
-        "ros1: live {:.1} s after the start; pose_source {:?} (first telemetry's {:?})",
-        began.elapsed().as_secs_f64(),
-        tel["pose_source"],
-        first["pose_source"]
-    );
-    let (code, body) = get(server.addr, "/api/health").await;
-    let health: Value = serde_json::from_str(&body).unwrap();
-    assert_eq!(
-        (code, health["world"].as_str()),
-        (200, Some(LIVE_ONLY)),
-        "{body}"
-    );
-
-    // The wall's face is high where it stands, the ground 1.5 m ahead level.
+/// The wall's face is high where it stands and the ground 1.5 m ahead level, on the map a
+/// new dashboard gets (every tile seen so far, then the tiles that change).
+async fn the_wall_and_the_ground_are_mapped(server: &Server, began: Instant) {
     let mut map = SeenMap::default();
     let wall_high = |m: &SeenMap| {
         [-0.5, 0.0, 0.5]
@@ -361,7 +319,7 @@ async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_befo
             .is_some_and(|h| h.abs() < 0.05)
     };
     // A new dashboard's map: every tile seen so far, then the tiles that change.
-    let mut viewer = Client::connect(&server).await;
+    let mut viewer = Client::connect(server).await;
     let mapped = map
         .follow(&mut viewer, 15.0, |m| wall_high(m) && ground(m))
         .await;
@@ -381,8 +339,20 @@ async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_befo
         map.height_at(START_X + 1.5, START_Y),
         START_X + 1.5
     );
+}
 
-    // Drive at the wall.
+/// What the predictions said while driving at the wall at 0.3 m/s from `x`: their verdicts,
+/// the front's gap to the wall at the first `ok` while it was more than 2.5 m, and at the
+/// first `collision` (gap, time to failure, failure). Stops the robot after.
+async fn drive_at_the_wall(
+    c: &mut Client,
+    server: &Server,
+    x: f64,
+) -> (
+    std::collections::BTreeMap<String, usize>,
+    Option<f64>,
+    (f64, f64, Value),
+) {
     let (code, body) = get(server.addr, "/api/robot").await;
     assert_eq!(code, 200, "{body}");
     let robot: Value = serde_json::from_str(&body).unwrap();
@@ -445,7 +415,55 @@ async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_befo
         c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0, "seq": seq}))
             .await;
     }
-    let (gap, t, failure) = collision.unwrap();
+    (verdicts, ok_far, collision.unwrap())
+}
+
+/// 140 m from its odometry's origin, a ROS 1 robot's pose comes from `odom -> base_link`
+/// on `/tf`, its depth camera's cloud (in `camera_optical`, z forward) is brought into the
+/// body frame through `/tf_static` and mapped: the ground ahead level, the wall's face
+/// high. Driven at the wall at 0.3 m/s, the predictions say `ok` while it is far and
+/// `collision` while the front is still at least 1 s (0.3 m) short of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_before_the_wall() {
+    let began = Instant::now();
+    let (_graph, _proxy, server) = served(&["--x", "140", "--y", "0", "--wall-x", "144.5"]).await;
+    let mut c = Client::connect(&server).await;
+    let hello = c
+        .wait_for(Duration::from_secs(5), "hello", |v| v["type"] == "hello")
+        .await;
+    assert_eq!(hello["world"], LIVE_ONLY, "{}", hello["world"]);
+    let first = live(&mut c).await;
+    let tel = c
+        .wait_for(Duration::from_secs(10), "the pose from /tf", |v| {
+            v["type"] == "telemetry"
+                && v["pose_source"]
+                    .as_str()
+                    .is_some_and(|s| s.contains("odom -> base_link"))
+        })
+        .await;
+    let x = tel["pose"]["x"].as_f64().unwrap();
+    assert!(
+        (x - START_X).abs() < 0.5 && tel["pose"]["y"].as_f64().unwrap().abs() < 0.5,
+        "the pose as odom -> base_link has it: {}",
+        tel["pose"]
+    );
+    assert!(tel["link_error"].is_null(), "{tel}");
+    eprintln!(
+        "ros1: live {:.1} s after the start; pose_source {:?} (first telemetry's {:?})",
+        began.elapsed().as_secs_f64(),
+        tel["pose_source"],
+        first["pose_source"]
+    );
+    let (code, body) = get(server.addr, "/api/health").await;
+    let health: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (code, health["world"].as_str()),
+        (200, Some(LIVE_ONLY)),
+        "{body}"
+    );
+
+    the_wall_and_the_ground_are_mapped(&server, began).await;
+    let (verdicts, ok_far, (gap, t, failure)) = drive_at_the_wall(&mut c, &server, x).await;
     eprintln!(
         "ros1: driving at 0.3 m/s, predictions {verdicts:?}; first `ok` with the front {:?} m \
          from the wall; first `collision` with the front {gap:.2} m from it, failure in \
