@@ -10,7 +10,7 @@ use std::time::Instant;
 use tracksight::geom::{PlanarPose, Pose, Twist};
 use tracksight::mapping::depth::{render, DepthFrame};
 use tracksight::mapping::local::local;
-use tracksight::mapping::scan::Scan;
+use tracksight::mapping::scan::{Fusing, Scan};
 use tracksight::mapping::ElevationMap;
 use tracksight::predict::{PredictParams, Predictor, StartState};
 use tracksight::protocol::MapTiles;
@@ -45,15 +45,7 @@ fn frames(t: &Terrain, cam: &DepthCamera, n: usize) -> Vec<(Pose, DepthFrame)> {
 
 /// Fuses one image as the server's map task does.
 fn fuse_into(map: &mut ElevationMap, cam: &DepthCamera, pose: Pose, f: &DepthFrame, t: f64) {
-    Scan::Depth(f.clone()).fuse_into(
-        map,
-        pose,
-        &cam.mount,
-        cam.noise_per_m2,
-        t,
-        FUSED_RAYS,
-        CARVED_RAYS,
-    );
+    Scan::Depth(f.clone()).fuse_into(map, pose, t, &Fusing::of(cam, FUSED_RAYS, CARVED_RAYS));
 }
 
 fn fuse_ms(t: &Terrain, cam: &DepthCamera, frames: &[(Pose, DepthFrame)]) -> f64 {
@@ -67,11 +59,8 @@ fn fuse_ms(t: &Terrain, cam: &DepthCamera, frames: &[(Pose, DepthFrame)]) -> f64
             scan.fuse_into(
                 &mut map,
                 *p,
-                &cam.mount,
-                cam.noise_per_m2,
                 k as f64 * 0.1,
-                FUSED_RAYS,
-                CARVED_RAYS,
+                &Fusing::of(cam, FUSED_RAYS, CARVED_RAYS),
             );
             began.elapsed().as_secs_f64() * 1e3
         })

@@ -189,15 +189,18 @@ pub fn envelope_coverage(
             let cmd = Twist::new(v, w);
             let start = start_state(&mut robot_sim);
             let draws = ensemble::draws(ensemble.n, (r * 100 + k) as u64);
+            let plan = ensemble::RunPlan {
+                draws: &draws,
+                spread: &spread,
+                params: &ensemble,
+                stop_unsafe: false,
+                deadline: None,
+            };
             let futures = ensemble::run(
                 crate::runtime::predict::pool(),
                 &predictor,
                 &start,
-                &draws,
-                &spread,
-                &ensemble,
-                false,
-                None,
+                &plan,
                 |p, s| p.predict(s, cmd),
             );
             let e =

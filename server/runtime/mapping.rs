@@ -220,15 +220,8 @@ impl Mapper {
                 if follows {
                     m.recentre([pose.x, pose.y]);
                 }
-                scan.fuse_into(
-                    &mut m,
-                    pose,
-                    &camera.mount,
-                    camera.noise_per_m2,
-                    t,
-                    FUSED_RAYS,
-                    CARVED_RAYS,
-                );
+                let how = crate::mapping::scan::Fusing::of(&camera, FUSED_RAYS, CARVED_RAYS);
+                scan.fuse_into(&mut m, pose, t, &how);
                 m.stand(&corners, pose.z, t);
             }
             began.elapsed().as_secs_f64() * 1e3

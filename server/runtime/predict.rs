@@ -217,17 +217,16 @@ impl Judging<'_> {
         judge: Judge,
         all: bool,
     ) -> Futures {
-        ensemble::run(
-            self.pool,
-            predictor,
-            start,
-            self.draws,
-            &self.spread,
-            &self.params,
-            !all,
-            self.deadline,
-            |p, s| judge.run(p, s, cmd, candidate),
-        )
+        let plan = ensemble::RunPlan {
+            draws: self.draws,
+            spread: &self.spread,
+            params: &self.params,
+            stop_unsafe: !all,
+            deadline: self.deadline,
+        };
+        ensemble::run(self.pool, predictor, start, &plan, |p, s| {
+            judge.run(p, s, cmd, candidate)
+        })
     }
 
     /// Whether the cycle's deadline has passed.

@@ -44,6 +44,29 @@ pub enum Scan {
     Grid(GridPatch),
 }
 
+/// How a scan is fused: the depth camera's `mount` in the robot's frame (where a point
+/// cloud's rays start) and its noise, at most `max_rays` rays (larger scans are subsampled),
+/// at most `max_carved` of them walked as upper bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fusing {
+    pub mount: [f64; 6],
+    pub noise_per_m2: f64,
+    pub max_rays: usize,
+    pub max_carved: usize,
+}
+
+impl Fusing {
+    /// With `camera`'s mount and noise.
+    pub fn of(camera: &crate::robot::DepthCamera, max_rays: usize, max_carved: usize) -> Self {
+        Fusing {
+            mount: camera.mount,
+            noise_per_m2: camera.noise_per_m2,
+            max_rays,
+            max_carved,
+        }
+    }
+}
+
 impl Scan {
     /// The robot pose the scan was taken from, if it carries one.
     pub fn robot_pose(&self) -> Option<Pose> {
@@ -53,21 +76,16 @@ impl Scan {
         }
     }
 
-    /// Fuses the scan into `map` at time `t` for a robot at `pose`, with the depth camera
-    /// `mount` (where a point cloud's rays start) and its noise. Subsamples to at most
-    /// `max_rays` rays and walks at most `max_carved` as upper bounds. Returns how many rays
-    /// (or grid cells) it used.
-    #[allow(clippy::too_many_arguments)]
-    pub fn fuse_into(
-        &self,
-        map: &mut ElevationMap,
-        pose: Pose,
-        mount: &[f64; 6],
-        noise_per_m2: f64,
-        t: f64,
-        max_rays: usize,
-        max_carved: usize,
-    ) -> usize {
+    /// Fuses the scan into `map` at time `t` for a robot at `pose`, as `how` says. Returns
+    /// how many rays (or grid cells) it used.
+    pub fn fuse_into(&self, map: &mut ElevationMap, pose: Pose, t: f64, how: &Fusing) -> usize {
+        let Fusing {
+            mount,
+            noise_per_m2,
+            max_rays,
+            max_carved,
+        } = *how;
+        let mount = &mount;
         let rays = match self {
             Scan::Depth(f) => {
                 let stride = ((f.depth_mm.len() as f64 / max_rays.max(1) as f64)

@@ -187,26 +187,39 @@ impl Futures {
     }
 }
 
+/// Which futures [`run`] runs and when it stops: the draws, how far they spread, the
+/// ensemble's rules, whether to skip the rest once the command is unsafe, and a deadline.
+#[derive(Debug, Clone, Copy)]
+pub struct RunPlan<'a> {
+    pub draws: &'a [Draw],
+    pub spread: &'a Spread,
+    pub params: &'a EnsembleParams,
+    pub stop_unsafe: bool,
+    pub deadline: Option<Instant>,
+}
+
 /// Runs `job` on the futures of `draws` on `pool`. With `stop_unsafe`, futures not yet
 /// started once more than the allowed share failed are skipped (the command is unsafe
 /// whatever they show). Futures not started by `deadline` are skipped, and so are those the
 /// predictor's own deadline ([`Predictor::with_deadline`]) stopped half-way. The nominal
 /// future always runs.
-#[allow(clippy::too_many_arguments)]
 pub fn run<F>(
     pool: &rayon::ThreadPool,
     predictor: &Predictor,
     start: &StartState,
-    draws: &[Draw],
-    spread: &Spread,
-    params: &EnsembleParams,
-    stop_unsafe: bool,
-    deadline: Option<Instant>,
+    plan: &RunPlan,
     job: F,
 ) -> Futures
 where
     F: Fn(&Predictor, &StartState) -> Prediction + Sync,
 {
+    let RunPlan {
+        draws,
+        spread,
+        params,
+        stop_unsafe,
+        deadline,
+    } = *plan;
     let allowed = params.allowed_failures(draws.len());
     let failures = AtomicUsize::new(0);
     let results: Vec<Option<Prediction>> = pool.install(|| {

@@ -36,17 +36,15 @@ fn ensemble_of(p: &Predictor, x: f64, y: f64, cmd: Twist) -> Ensemble {
     let params = EnsembleParams::default();
     let start = StartState::at_rest(PlanarPose { x, y, yaw: 0.0 });
     let d = draws(params.n, 7);
-    let f = run(
-        &pool(),
-        p,
-        &start,
-        &d,
-        &sensor_spread(p),
-        &params,
-        false,
-        None,
-        |p, s| p.predict(s, cmd),
-    );
+    let spread = sensor_spread(p);
+    let plan = RunPlan {
+        draws: &d,
+        spread: &spread,
+        params: &params,
+        stop_unsafe: false,
+        deadline: None,
+    };
+    let f = run(&pool(), p, &start, &plan, |p, s| p.predict(s, cmd));
     assert_eq!(
         f.members.len(),
         params.n,
@@ -146,50 +144,44 @@ fn a_future_stops_early_once_the_command_is_known_to_be_unsafe() {
         .unwrap();
     let d = draws(params.n, 1);
     let cmd = Twist::new(0.6, 0.0);
-    let f = run(
-        &one,
-        &p,
-        &start,
-        &d,
-        &sensor_spread(&p),
-        &params,
-        true,
-        None,
-        |p, s| p.predict(s, cmd),
-    );
+    let spread = sensor_spread(&p);
+    let plan = RunPlan {
+        draws: &d,
+        spread: &spread,
+        params: &params,
+        stop_unsafe: true,
+        deadline: None,
+    };
+    let f = run(&one, &p, &start, &plan, |p, s| p.predict(s, cmd));
     assert!(f.skipped > 0 && f.failed() > params.allowed_failures(params.n));
     assert!(!f.safe(&params));
     // Past the deadline only the nominal future runs: the command is as safe as its line.
     let past = Some(Instant::now() - std::time::Duration::from_millis(1));
     let flat = predictor(Terrain::flat("flat", 8.0, 0.1, 0.8));
-    let f = run(
-        &one,
-        &flat,
-        &start,
-        &d,
-        &sensor_spread(&flat),
-        &params,
-        false,
-        past,
-        |p, s| p.predict(s, cmd),
-    );
+    let spread = sensor_spread(&flat);
+    let plan = RunPlan {
+        draws: &d,
+        spread: &spread,
+        params: &params,
+        stop_unsafe: false,
+        deadline: past,
+    };
+    let f = run(&one, &flat, &start, &plan, |p, s| p.predict(s, cmd));
     assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
     assert_eq!(f.nominal().verdict, Verdict::Ok);
     assert!(f.safe(&params));
     // The predictor's own deadline stops the futures half-way: the others are skipped, the
     // nominal one is `unknown`, and the command is not safe.
     let stopped = flat.clone().with_deadline(past);
-    let f = run(
-        &one,
-        &stopped,
-        &start,
-        &d,
-        &sensor_spread(&flat),
-        &params,
-        false,
-        None,
-        |p, s| p.predict(s, cmd),
-    );
+    let spread = sensor_spread(&flat);
+    let plan = RunPlan {
+        draws: &d,
+        spread: &spread,
+        params: &params,
+        stop_unsafe: false,
+        deadline: None,
+    };
+    let f = run(&one, &stopped, &start, &plan, |p, s| p.predict(s, cmd));
     assert_eq!((f.members.len(), f.skipped), (1, params.n - 1));
     assert_eq!(f.nominal().verdict, Verdict::Unknown);
     assert_eq!(
