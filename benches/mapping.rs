@@ -164,13 +164,47 @@ fn main() {
         );
     }
 
-    // Map bytes to one dashboard: the changed tiles every 0.5 s (5 images a tick) over the
-    // 16 s drive.
+    to_one_dashboard(&site, &f64x48, &small);
+    following(&f64x48, &small);
+}
+
+/// The map that follows a real robot with no terrain file (40 m at 5 cm): what a move
+/// costs (the mapping task's tick does it, under the map's lock).
+fn following(f64x48: &[(Pose, DepthFrame)], small: &DepthCamera) {
+    let mut follow = ElevationMap::new([-20.0, -20.0, 20.0, 20.0], 0.05, Default::default());
+    for (k, (p, f)) in f64x48.iter().take(40).enumerate() {
+        let p = Pose {
+            x: p.x - 9.5,
+            y: p.y - 5.0,
+            ..*p
+        };
+        fuse_into(&mut follow, small, p, f, k as f64 * 0.1);
+    }
+    let mut x = 0.0;
+    let moves = median(
+        (0..20)
+            .map(|_| {
+                x += 12.0;
+                let b = Instant::now();
+                assert!(follow.recentre([x, 0.0]));
+                b.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    println!(
+        "the map following the robot (40 x 40 m at 5 cm, {:.1} MB): a move by 12 m, median {moves:.1} ms",
+        follow.memory_bytes() as f64 / 1e6
+    );
+}
+
+/// Map bytes to one dashboard: the changed tiles every 0.5 s (5 images a tick) over the
+/// 16 s drive.
+fn to_one_dashboard(site: &Terrain, f64x48: &[(Pose, DepthFrame)], small: &DepthCamera) {
     let mut map = ElevationMap::new(site.bounds(), 0.05, Default::default());
     let mut bytes = 0usize;
     let ticks = 32;
     for (k, (p, f)) in f64x48.iter().cycle().take(5 * ticks).enumerate() {
-        fuse_into(&mut map, &small, *p, f, k as f64 * 0.1);
+        fuse_into(&mut map, small, *p, f, k as f64 * 0.1);
         if k % 5 == 4 {
             let which = map.take_changed();
             let msg = tracksight::protocol::ServerMsg::MapTiles(Arc::new(MapTiles::of(
@@ -188,32 +222,5 @@ fn main() {
         "map to one dashboard while driving: {:.1} kB/s ({} tiles of 32 x 32 cells mapped)",
         bytes as f64 / secs / 1e3,
         map.known_cells() / 1024
-    );
-
-    // The map that follows a real robot with no terrain file (40 m at 5 cm): what a move
-    // costs (the mapping task's tick does it, under the map's lock).
-    let mut follow = ElevationMap::new([-20.0, -20.0, 20.0, 20.0], 0.05, Default::default());
-    for (k, (p, f)) in f64x48.iter().take(40).enumerate() {
-        let p = Pose {
-            x: p.x - 9.5,
-            y: p.y - 5.0,
-            ..*p
-        };
-        fuse_into(&mut follow, &small, p, f, k as f64 * 0.1);
-    }
-    let mut x = 0.0;
-    let moves = median(
-        (0..20)
-            .map(|_| {
-                x += 12.0;
-                let b = Instant::now();
-                assert!(follow.recentre([x, 0.0]));
-                b.elapsed().as_secs_f64() * 1e3
-            })
-            .collect(),
-    );
-    println!(
-        "the map following the robot (40 x 40 m at 5 cm, {:.1} MB): a move by 12 m, median {moves:.1} ms",
-        follow.memory_bytes() as f64 / 1e6
     );
 }
