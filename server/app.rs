@@ -64,8 +64,22 @@ pub async fn run_with_pad(
     let plan_params = config.planner.params();
     let explore = config.explore.map(|r| (config.terrain.clone(), r));
     let (plan_tx, plan_rx) = tokio::sync::mpsc::channel(16);
+    // With the live map alone, the planner's grid goes where the robot goes.
+    let follow = match (&live, config.world) {
+        (Some((map, _)), crate::config::World::LiveOnly) => {
+            let map = map.clone();
+            Some(runtime::plan::Follow {
+                side_m: crate::config::LIVE_ONLY_SIDE_M,
+                known: Box::new(move |b| {
+                    let m = map.lock().ok()?;
+                    crate::mapping::local::patch(&m, b)
+                }),
+            })
+        }
+        _ => None,
+    };
     let (plan_handle, planner_thread) =
-        runtime::plan::spawn(config.planner.clone(), explore, plan_tx)
+        runtime::plan::spawn(config.planner.clone(), explore, follow, plan_tx)
             .context("cannot start the planner thread")?;
     // Last of what can fail before the control loop owns the link: from here on every way
     // out goes through the shutdown that writes the robot's last stop.

@@ -25,14 +25,16 @@ const LIVE_ONLY: &str = "live map, nothing known beyond what the robot has seen"
 const ROS_STARTUP: Duration = Duration::from_secs(30);
 const START_X: f64 = 140.0;
 const START_Y: f64 = 0.0;
-/// The wall's face, 4.5 m ahead of the start (`--wall-x`). The camera (0.25 m ahead of
-/// base_link, 0.35 m up) sees the ground from 0.6 m ahead of itself, 0.85 m ahead of
-/// base_link; the server takes 0.5 m beyond the footprint (to 0.705 m) as known at the start:
-/// the band between is never seen, and predictions through it (or with it under the
-/// footprint) are `unknown` until its rear has passed the band's far edge (1.06 m of
-/// driving). The wall stands far enough that the robot is then still more than 2.5 m from
-/// it (3.26 m measured).
-const WALL_X: f64 = START_X + 4.5;
+/// The wall's face, 3.5 m ahead of the start (`--wall-x`), as the test has it. The
+/// camera (0.25 m ahead of base_link, 0.35 m up) sees the ground from 0.6 m ahead of
+/// itself, 0.85 m ahead of base_link; the server takes 0.5 m beyond the footprint (to
+/// 0.705 m) as known at the start: the band between is never seen, and predictions through
+/// it (or with it under the footprint) are `unknown` until the robot has driven over it
+/// (about 1 m), when its front is still about 2.3 m from the wall.
+const WALL_X: f64 = START_X + 3.5;
+/// The wall is "far" while the front is more than this from it (m): beyond the 3 s
+/// prediction's reach at 0.3 m/s (0.9 m) with room to spare.
+const FAR_M: f64 = 1.5;
 
 fn peer_script(name: &str) -> String {
     format!("{}/tests/peers/ros1/{name}", env!("CARGO_MANIFEST_DIR"))
@@ -64,7 +66,7 @@ fn require_ros1() {
 }
 
 /// A process of the ROS graph in its own process group, its stdout as lines.
-struct RosProcess {
+pub(crate) struct RosProcess {
     name: &'static str,
     child: Child,
     lines: mpsc::UnboundedReceiver<String>,
@@ -74,7 +76,7 @@ struct RosProcess {
 impl RosProcess {
     /// Waits for a stdout line starting with `prefix`; panics with the process's log if it
     /// exits or `timeout` passes first.
-    async fn line(&mut self, prefix: &str, timeout: Duration) -> String {
+    pub(crate) async fn line(&mut self, prefix: &str, timeout: Duration) -> String {
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
             match tokio::time::timeout_at(deadline, self.lines.recv()).await {
@@ -143,8 +145,8 @@ fn kill(signal: &str, target: &str) {
 
 /// roscore on a free port, the robot and the rosbridge node; all of them (and roscore's
 /// children) are ended when it drops, so a failing test leaves nothing behind.
-struct RosGraph {
-    procs: Vec<RosProcess>,
+pub(crate) struct RosGraph {
+    pub(crate) procs: Vec<RosProcess>,
     /// roscore's rosmaster and rosout (their own process groups).
     core_children: Vec<u32>,
     dir: tempfile::TempDir,
@@ -286,19 +288,34 @@ impl Drop for RosGraph {
 /// The robot, rosbridge and the server (no `--terrain`, no `--map`, the cloud on `/points`)
 /// with a 10 ms network between the server and rosbridge.
 async fn served(robot_args: &[&str]) -> (RosGraph, Proxy, Server) {
+    served_with(
+        robot_args,
+        tracksight::config::ServeArgs {
+            ros_points_topic: Some("/points".into()),
+            ..Default::default()
+        },
+    )
+    .await
+}
+
+/// The robot, rosbridge and the server started with `args` (its bridge the delaying
+/// network to rosbridge, no gamepad).
+pub(crate) async fn served_with(
+    robot_args: &[&str],
+    args: tracksight::config::ServeArgs,
+) -> (RosGraph, Proxy, Server) {
     let graph = RosGraph::start(robot_args).await;
     let proxy = Proxy::start(graph.rosbridge, Duration::from_millis(10)).await;
     let server = Server::start(tracksight::config::ServeArgs {
         bridge: format!("rosbridge://{}", proxy.addr),
-        ros_points_topic: Some("/points".into()),
         no_gamepad: true,
-        ..Default::default()
+        ..args
     })
     .await;
     (graph, proxy, server)
 }
 
-async fn live(c: &mut Client) -> Value {
+pub(crate) async fn live(c: &mut Client) -> Value {
     c.wait_for(ROS_STARTUP, "live telemetry from the ROS robot", |v| {
         v["type"] == "telemetry" && v["link"] == "ok"
     })
@@ -342,7 +359,7 @@ async fn the_wall_and_the_ground_are_mapped(server: &Server, began: Instant) {
 }
 
 /// What the predictions said while driving at the wall at 0.3 m/s from `x`: their verdicts,
-/// the front's gap to the wall at the first `ok` while it was more than 2.5 m, and at the
+/// the front's gap to the wall at the first `ok` while it was far ([`FAR_M`]), and at the
 /// first `collision` (gap, time to failure, failure). Stops the robot after.
 async fn drive_at_the_wall(
     c: &mut Client,
@@ -397,7 +414,7 @@ async fn drive_at_the_wall(
                                 *n, m["reason"], m["failure"]
                             );
                         }
-                        if v == "ok" && gap > 2.5 && ok_far.is_none() {
+                        if v == "ok" && gap > FAR_M && ok_far.is_none() {
                             ok_far = Some(gap);
                         }
                         if v == "collision" {
@@ -426,7 +443,8 @@ async fn drive_at_the_wall(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_before_the_wall() {
     let began = Instant::now();
-    let (_graph, _proxy, server) = served(&["--x", "140", "--y", "0", "--wall-x", "144.5"]).await;
+    let wall = WALL_X.to_string();
+    let (_graph, _proxy, server) = served(&["--x", "140", "--y", "0", "--wall-x", &wall]).await;
     let mut c = Client::connect(&server).await;
     let hello = c
         .wait_for(Duration::from_secs(5), "hello", |v| v["type"] == "hello")
@@ -473,7 +491,7 @@ async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_befo
     );
     assert!(
         ok_far.is_some(),
-        "no `ok` prediction while the wall was more than 2.5 m away: {verdicts:?}"
+        "no `ok` prediction while the wall was more than {FAR_M} m away: {verdicts:?}"
     );
     assert!(
         gap >= 0.3,
@@ -489,13 +507,14 @@ async fn a_ros1_robot_140_m_from_its_origin_is_mapped_through_tf_and_warned_befo
 async fn a_cloud_in_a_frame_with_no_transform_is_refused_and_named() {
     const SAID: &str = "no transform from camera_optical to base_link";
     let began = Instant::now();
+    let wall = WALL_X.to_string();
     let (_graph, _proxy, server) = served(&[
         "--x",
         "140",
         "--y",
         "0",
         "--wall-x",
-        "144.5",
+        &wall,
         "--no-tf-static",
     ])
     .await;

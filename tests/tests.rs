@@ -8,6 +8,7 @@ mod gamepad;
 mod house;
 mod links;
 mod ros1;
+mod ros1_cmd;
 mod safety;
 mod server;
 mod terrain;

@@ -198,3 +198,61 @@ async fn a_localised_pose_topic_puts_the_robot_where_the_localiser_says() {
     assert!(said.contains("/amcl_pose (localised)"), "{said}");
     server.stop().await.unwrap();
 }
+
+/// 140 m from its odometry's origin with no terrain file, auto mode plans and drives: the
+/// planner's grid moves to where the robot and its goal are (the blank world's own extent
+/// is at the origin). A goal beyond the grid that follows the robot is refused, saying how
+/// far it is.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn auto_mode_plans_where_a_far_robot_is() {
+    let (_peer, server) = real_robot_with_no_terrain((140.0, 3.0), false).await;
+    let mut c = Client::connect(&server).await;
+    let live = c.live_telemetry().await;
+    let (x0, y0) = (
+        live["pose"]["x"].as_f64().unwrap(),
+        live["pose"]["y"].as_f64().unwrap(),
+    );
+    c.take_control().await;
+    let goal = (x0 + 1.5, y0 + 0.5);
+    c.send(serde_json::json!({"type": "goal", "x": goal.0, "y": goal.1}))
+        .await;
+    let driving = c
+        .wait_for(Duration::from_secs(20), "a plan", |v| {
+            v["type"] == "plan"
+                && v["goal"][0].as_f64() == Some(goal.0)
+                && v["status"] != "planning"
+        })
+        .await;
+    assert_eq!(driving["status"], "driving", "{driving}");
+    let wps = driving["waypoints"].as_array().unwrap();
+    assert!(wps.len() >= 2, "{driving}");
+    let first = (wps[0][0].as_f64().unwrap(), wps[0][1].as_f64().unwrap());
+    assert!(
+        (first.0 - x0).hypot(first.1 - y0) < 1.0,
+        "the plan starts at the robot ({x0:.1}, {y0:.1}): {driving}"
+    );
+    let moving = c
+        .wait_for(Duration::from_secs(5), "auto driving", |v| {
+            v["type"] == "telemetry"
+                && v["mode"] == "auto"
+                && v["cmd"]["v"].as_f64().unwrap_or(0.0) > 0.05
+        })
+        .await;
+    assert_eq!(moving["cmd_source"], "auto", "{moving}");
+    // 500 m away: no grid that follows the robot holds it.
+    let far = (x0 + 500.0, y0);
+    c.send(serde_json::json!({"type": "goal", "x": far.0, "y": far.1}))
+        .await;
+    let refused = c
+        .wait_for(Duration::from_secs(10), "the far goal's answer", |v| {
+            v["type"] == "plan" && v["goal"][0].as_f64() == Some(far.0) && v["status"] != "planning"
+        })
+        .await;
+    assert_eq!(refused["status"], "failed", "{refused}");
+    let said = refused["message"].as_str().unwrap_or_default();
+    assert!(
+        said.contains("500 m from the robot") && said.contains("set a nearer goal"),
+        "{said}"
+    );
+    server.stop().await.unwrap();
+}

@@ -3,7 +3,7 @@
 //! recording holds what dashboards saw.
 
 use crate::input::gamepad::PadStatus;
-use crate::protocol::foxglove::{msgs, scene, sensing};
+use crate::protocol::foxglove::{frames, msgs, scene, sensing};
 use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
 use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, Mode, RobotState};
@@ -101,6 +101,9 @@ pub struct Sources {
     pub started_ns: u64,
     /// The map the scene shows.
     pub terrain: Arc<crate::terrain::Terrain>,
+    /// Where the rear camera sits on the robot (`base_link -> rear_camera` on `/tf`), if
+    /// the robot has one.
+    pub rear_camera: Option<[f64; 6]>,
     pub camera: crate::bridge::CameraFeed,
     /// The robot's depth sensing (recorded as `/depth` images).
     pub depth: crate::bridge::DepthFeed,
@@ -167,6 +170,7 @@ struct RecordLoop<R> {
     recorder: R,
     started_ns: u64,
     terrain: Arc<crate::terrain::Terrain>,
+    rear_camera: Option<[f64; 6]>,
     state_rx: watch::Receiver<RobotState>,
     predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     pad_rx: watch::Receiver<PadStatus>,
@@ -208,6 +212,7 @@ impl<R: Tap> RecordLoop<R> {
             pad,
             started_ns,
             terrain,
+            rear_camera,
             mut camera,
             mut depth,
             map,
@@ -226,6 +231,7 @@ impl<R: Tap> RecordLoop<R> {
             recorder,
             started_ns,
             terrain,
+            rear_camera,
             state_rx: state,
             predictions,
             pad_rx: pad,
@@ -345,7 +351,9 @@ impl<R: Tap> RecordLoop<R> {
             match topic {
                 "/telemetry" => {
                     recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
-                    recorder.record("/tf", at, &msgs::FrameTransform::robot(at, &st.pose));
+                    for t in frames::robot(at, &st.pose, st.odom_in_map.as_ref()) {
+                        recorder.record("/tf", at, &t);
+                    }
                 }
                 "/plan" => {
                     recorder.record("/scene", at, &scene::plan(&st.plan, &self.terrain, at));
@@ -424,10 +432,16 @@ impl<R: Tap> RecordLoop<R> {
             self.camera_seq = self.camera_seq.max(frame.seq);
             let (topic, frame_id) = match frame.camera.as_str() {
                 crate::bridge::FRONT_CAMERA => ("/camera", msgs::CAMERA),
-                crate::bridge::REAR_CAMERA => ("/camera/rear", msgs::REAR_CAMERA),
+                crate::bridge::REAR_CAMERA => ("/camera/rear", frames::REAR_CAMERA_OPTICAL),
                 _ => continue,
             };
             let at = crate::record::now_ns().saturating_sub(frame.at.elapsed().as_nanos() as u64);
+            if let (Some(mount), frames::REAR_CAMERA_OPTICAL) = (self.rear_camera, frame_id) {
+                let body = frames::mounted(at, msgs::REAR_CAMERA, mount);
+                self.recorder.record("/tf", at, &body);
+                let optical = frames::optical(at, msgs::REAR_CAMERA, frames::REAR_CAMERA_OPTICAL);
+                self.recorder.record("/tf", at, &optical);
+            }
             let image = msgs::CompressedImage::jpeg(at, &frame.jpeg).in_frame(frame_id);
             self.recorder.record(topic, at, &image);
         }
@@ -442,8 +456,24 @@ impl<R: Tap> RecordLoop<R> {
         let scan = self.depth.borrow_and_update().clone();
         if let Some(crate::mapping::scan::Scan::Depth(f)) = scan.as_deref() {
             let at = crate::record::now_ns();
-            self.recorder
-                .record("/depth", at, &sensing::RawImage::depth(at, f));
+            // Where the camera is and how it projects, with every image: a frame's mount
+            // and intrinsics are its own (a robot-ws robot sends them).
+            let r = &self.recorder;
+            r.record(
+                "/tf",
+                at,
+                &frames::mounted(at, frames::DEPTH_CAMERA, f.mount),
+            );
+            let optical = frames::optical(at, frames::DEPTH_CAMERA, frames::DEPTH_CAMERA_OPTICAL);
+            r.record("/tf", at, &optical);
+            let calibration = frames::CameraCalibration::pinhole(
+                at,
+                frames::DEPTH_CAMERA_OPTICAL,
+                [f.width, f.height],
+                f.intrinsics,
+            );
+            r.record("/depth/calibration", at, &calibration);
+            r.record("/depth", at, &sensing::RawImage::depth(at, f));
         }
     }
 

@@ -193,7 +193,7 @@ pub(super) async fn handle_text(
             if !(x.is_finite() && y.is_finite()) {
                 return error("bad_field", "goal: x and y must be finite numbers (m)");
             }
-            if !s.terrain.contains(x, y) {
+            if !s.follows && !s.terrain.contains(x, y) {
                 let b = s.terrain.bounds();
                 return error(
                     "bad_field",

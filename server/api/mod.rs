@@ -77,6 +77,9 @@ pub struct ApiParts {
     pub map_mode: crate::mapping::MapMode,
     /// What the world is taken from, in words (`ServeConfig::world`).
     pub world: Arc<str>,
+    /// The world follows the robot (the live map alone): a goal is not held to the
+    /// terrain's extent, the planner's grid goes to it (and says when it is too far).
+    pub follows: bool,
     /// The live map and its changed tiles, with `serve --map live|prior+live`.
     pub map: Option<(
         crate::runtime::mapping::SharedMap,

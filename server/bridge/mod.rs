@@ -113,6 +113,11 @@ pub struct LinkHealth {
     /// Where the robot's pose comes from, in words ("odom -> base_link from /tf
     /// (odometry: it drifts)"), where the link says.
     pub pose_source: Option<Arc<str>>,
+    /// Where the odometry frame is in the map (`map -> odom` on `/tf`), where the link
+    /// knows it: recorded so that Foxglove shows `map -> odom -> base_link`. `None`: the
+    /// robot's pose is in its odometry frame, which the server takes as the map.
+    #[serde(skip)]
+    pub odom_in_map: Option<crate::geom::Pose>,
 }
 
 impl LinkHealth {
@@ -153,6 +158,7 @@ impl LinkHealth {
             connections: 1,
             error: None,
             pose_source: None,
+            odom_in_map: None,
         }
     }
 }

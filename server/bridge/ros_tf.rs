@@ -72,20 +72,28 @@ pub fn tf_pose(tf: &TfBuffer, base: &str) -> Option<(Pose, PoseSource)> {
         .into_iter()
         .find_map(|(world, source)| {
             let iso = tf.lookup(world, base, None).ok()?;
-            let (roll, pitch, yaw) = iso.rotation.euler_angles();
-            let t = iso.translation.vector;
-            Some((
-                Pose {
-                    x: t.x,
-                    y: t.y,
-                    z: t.z,
-                    roll,
-                    pitch,
-                    yaw,
-                },
-                source,
-            ))
+            Some((pose_of(&iso), source))
         })
+}
+
+/// `map -> odom` from the buffer, as a pose (the odometry frame's origin and axes in the
+/// map); `None` where the buffer cannot join them.
+pub fn odom_in_map(tf: &TfBuffer) -> Option<Pose> {
+    tf.lookup("map", "odom", None).ok().map(|iso| pose_of(&iso))
+}
+
+/// An isometry as a pose (roll, pitch, yaw as nalgebra's `euler_angles` gives them).
+fn pose_of(iso: &Isometry3<f64>) -> Pose {
+    let (roll, pitch, yaw) = iso.rotation.euler_angles();
+    let t = iso.translation.vector;
+    Pose {
+        x: t.x,
+        y: t.y,
+        z: t.z,
+        roll,
+        pitch,
+        yaw,
+    }
 }
 
 /// A localised pose (`geometry_msgs/PoseStamped`, `PoseWithCovarianceStamped` or

@@ -20,12 +20,100 @@ use tokio_tungstenite::tungstenite::Message;
 
 mod session;
 
+/// The message commands go out as (`--ros-cmd-type`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CmdType {
+    /// `geometry_msgs/Twist`, what most ROS 1 drivers take.
+    #[default]
+    Twist,
+    /// `geometry_msgs/TwistStamped`, what ROS 2 Jazzy's `diff_drive_controller` and many
+    /// tracked-robot drivers take: stamped with the robot's clock as last heard, in the
+    /// robot's body frame.
+    TwistStamped,
+}
+
+impl CmdType {
+    /// The ROS type name.
+    pub fn ros_type(self) -> &'static str {
+        match self {
+            CmdType::Twist => TWIST,
+            CmdType::TwistStamped => TWIST_STAMPED,
+        }
+    }
+
+    /// The flag's value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CmdType::Twist => "twist",
+            CmdType::TwistStamped => "twist-stamped",
+        }
+    }
+}
+
+impl std::str::FromStr for CmdType {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "twist" => Ok(CmdType::Twist),
+            "twist-stamped" => Ok(CmdType::TwistStamped),
+            _ => Err(format!(
+                "{s:?}: expected twist (geometry_msgs/Twist) or twist-stamped (geometry_msgs/TwistStamped)"
+            )),
+        }
+    }
+}
+
+/// The robot's clock as last heard on its odometry, for stamping commands: the stamp as the
+/// robot wrote it (ROS 1's `secs`/`nsecs` or ROS 2's `sec`/`nanosec`) and when we heard it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotClock {
+    /// Seconds since the robot's epoch.
+    pub t: f64,
+    /// ROS 1's field names (`secs`, `nsecs`) rather than ROS 2's.
+    pub ros1: bool,
+    pub heard: Instant,
+}
+
+impl RobotClock {
+    /// From an odometry message's `header.stamp`; `None` where it has none.
+    pub fn of(stamp: &Value, heard: Instant) -> Option<RobotClock> {
+        let ros1 = stamp.get("secs").is_some();
+        let sec = stamp.get(if ros1 { "secs" } else { "sec" })?.as_f64()?;
+        let nsec = stamp
+            .get(if ros1 { "nsecs" } else { "nanosec" })
+            .and_then(Value::as_f64)
+            .unwrap_or(0.0);
+        (sec > 0.0 || nsec > 0.0).then_some(RobotClock {
+            t: sec + nsec * 1e-9,
+            ros1,
+            heard,
+        })
+    }
+
+    /// The robot's time now (its last stamp plus what has passed here since), as a stamp in
+    /// the robot's own form.
+    pub fn stamp(&self, now: Instant) -> Value {
+        let t = self.t + now.saturating_duration_since(self.heard).as_secs_f64();
+        let (sec, nsec) = (
+            t.floor() as u64,
+            ((t.fract() * 1e9) as u32).min(999_999_999),
+        );
+        if self.ros1 {
+            json!({"secs": sec, "nsecs": nsec})
+        } else {
+            json!({"sec": sec, "nanosec": nsec})
+        }
+    }
+}
+
 /// Topics, types and rates of the ROS link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RosParams {
     /// `ws://HOST:PORT` of the rosbridge server.
     pub url: String,
     pub cmd_topic: String,
+    /// The command's message type. Default `Twist`.
+    pub cmd_type: CmdType,
     pub odom_topic: String,
     /// Commands published per second. Default 20.
     pub cmd_hz: f64,
@@ -67,6 +155,7 @@ impl RosParams {
         Ok(RosParams {
             url: format!("ws://{host}:{port}"),
             cmd_topic: "/cmd_vel".into(),
+            cmd_type: CmdType::Twist,
             odom_topic: "/odom".into(),
             cmd_hz: 20.0,
             camera_topic: None,
@@ -198,14 +287,40 @@ pub fn same_type(reported: &str, expected: &str) -> bool {
 }
 
 /// The link error for a topic whose type on the robot (`reported`, from rosapi) is not the
-/// one we speak, in plain words; `None` when it matches or the topic does not exist yet.
+/// one we speak, in plain words; `None` when it matches or the topic does not exist yet. A
+/// command topic that takes the other of `Twist` and `TwistStamped` names the flag to use.
 pub fn type_mismatch(topic: &str, reported: &str, expected: &str) -> Option<String> {
     (!reported.is_empty() && !same_type(reported, expected)).then(|| {
-        format!("{topic} has type {reported} on the robot, not {expected}: fix the topic (--ros-cmd-topic, --ros-odom-topic) or the robot's driver")
+        let other = [CmdType::Twist, CmdType::TwistStamped]
+            .into_iter()
+            .find(|c| same_type(reported, c.ros_type()) && c.ros_type() != expected);
+        match other {
+            Some(c) => format!(
+                "{topic} has type {reported} on the robot, not {expected}: start tracksight with --ros-cmd-type {}",
+                c.as_str()
+            ),
+            None => format!("{topic} has type {reported} on the robot, not {expected}: fix the topic (--ros-cmd-topic, --ros-odom-topic) or the robot's driver"),
+        }
     })
 }
 
+/// A command as the robot takes it: `Twist`, or `TwistStamped` stamped from the robot's
+/// clock (`clock`; zero before the robot has been heard) in its body frame `frame`.
+pub fn command_msg(kind: CmdType, t: Twist, clock: Option<&RobotClock>, frame: &str) -> Value {
+    match kind {
+        CmdType::Twist => twist_msg(t),
+        CmdType::TwistStamped => {
+            let stamp = clock.map_or_else(
+                || json!({"sec": 0, "nanosec": 0}),
+                |c| c.stamp(Instant::now()),
+            );
+            json!({"header": {"stamp": stamp, "frame_id": frame}, "twist": twist_msg(t)})
+        }
+    }
+}
+
 const TWIST: &str = "geometry_msgs/Twist";
+const TWIST_STAMPED: &str = "geometry_msgs/TwistStamped";
 const ODOMETRY: &str = "nav_msgs/Odometry";
 const ADVERTISE_ID: &str = "tracksight-cmd";
 const TF: &str = "/tf";
@@ -230,8 +345,10 @@ where
     }
 }
 
-fn publish_twist(topic: &str, t: Twist) -> Value {
-    json!({"op": "publish", "topic": topic, "msg": twist_msg(t)})
+/// The publish op of command `t` on the link's command topic.
+fn publish_cmd(p: &RosParams, t: Twist, clock: Option<&RobotClock>) -> Value {
+    let msg = command_msg(p.cmd_type, t, clock, &p.base_frame);
+    json!({"op": "publish", "topic": p.cmd_topic, "msg": msg})
 }
 
 /// What goes out first on a new connection: the type checks, the advertise, the
@@ -240,10 +357,10 @@ fn setup_messages(p: &RosParams) -> Vec<Value> {
     let mut setup = vec![
         json!({"op": "call_service", "id": "tracksight-type-cmd", "service": "/rosapi/topic_type", "args": {"topic": p.cmd_topic}}),
         json!({"op": "call_service", "id": "tracksight-type-odom", "service": "/rosapi/topic_type", "args": {"topic": p.odom_topic}}),
-        json!({"op": "advertise", "id": ADVERTISE_ID, "topic": p.cmd_topic, "type": TWIST}),
+        json!({"op": "advertise", "id": ADVERTISE_ID, "topic": p.cmd_topic, "type": p.cmd_type.ros_type()}),
         json!({"op": "subscribe", "id": "tracksight-odom", "topic": p.odom_topic, "type": ODOMETRY}),
         // A robot that comes back hears a stop first.
-        publish_twist(&p.cmd_topic, Twist::ZERO),
+        publish_cmd(p, Twist::ZERO, None),
         // Frames (REP 105): the robot's pose in map or odom, and where its sensors sit.
         json!({"op": "subscribe", "id": "tracksight-tf", "topic": TF, "type": TF_MESSAGE}),
         json!({"op": "subscribe", "id": "tracksight-tf-static", "topic": TF_STATIC, "type": TF_MESSAGE}),
@@ -419,6 +536,58 @@ mod tests {
                 "/cmd_vel has type sensor_msgs/Imu on the robot, not geometry_msgs/Twist"
             ),
             "{e}"
+        );
+    }
+
+    /// `--ros-cmd-type`: a robot that takes the other of Twist and TwistStamped is told the
+    /// flag that fits, and stamped commands carry the robot's clock in its own form.
+    #[test]
+    fn stamped_commands_carry_the_robots_clock_and_a_wrong_type_names_the_flag() {
+        let e = type_mismatch("/cmd_vel", "geometry_msgs/msg/TwistStamped", TWIST).unwrap();
+        assert!(
+            e.ends_with("start tracksight with --ros-cmd-type twist-stamped"),
+            "{e}"
+        );
+        let e = type_mismatch("/cmd_vel", "geometry_msgs/Twist", TWIST_STAMPED).unwrap();
+        assert!(e.ends_with("--ros-cmd-type twist"), "{e}");
+        assert_eq!("twist-stamped".parse(), Ok(CmdType::TwistStamped));
+        assert!("stamped"
+            .parse::<CmdType>()
+            .unwrap_err()
+            .contains("twist-stamped"));
+        let heard = Instant::now();
+        let ros1 = RobotClock::of(&json!({"secs": 100, "nsecs": 250_000_000}), heard).unwrap();
+        let later = ros1.stamp(heard + Duration::from_millis(500));
+        assert_eq!(later, json!({"secs": 100, "nsecs": 750_000_000}));
+        let ros2 = RobotClock::of(&json!({"sec": 7, "nanosec": 0}), heard).unwrap();
+        assert_eq!(ros2.stamp(heard), json!({"sec": 7, "nanosec": 0}));
+        assert_eq!(
+            RobotClock::of(&json!({"sec": 0, "nanosec": 0}), heard),
+            None
+        );
+        let m = command_msg(
+            CmdType::TwistStamped,
+            Twist::new(0.3, -0.1),
+            Some(&ros2),
+            "base_link",
+        );
+        assert_eq!(m["header"]["frame_id"], "base_link");
+        assert_eq!(m["header"]["stamp"]["sec"], 7);
+        assert_eq!(
+            (
+                m["twist"]["linear"]["x"].as_f64(),
+                m["twist"]["angular"]["z"].as_f64()
+            ),
+            (Some(0.3), Some(-0.1))
+        );
+        assert_eq!(
+            command_msg(
+                CmdType::Twist,
+                Twist::new(0.3, -0.1),
+                Some(&ros2),
+                "base_link"
+            ),
+            twist_msg(Twist::new(0.3, -0.1))
         );
     }
 

@@ -561,9 +561,14 @@ pub struct ServeArgs {
         value_name = "sim|robot-ws|rosbridge://HOST:PORT"
     )]
     pub bridge: String,
-    /// rosbridge: the geometry_msgs/Twist topic commands are published on.
+    /// rosbridge: the topic commands are published on.
     #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
     pub ros_cmd_topic: String,
+    /// rosbridge: the commands' type: `twist` (geometry_msgs/Twist) or `twist-stamped`
+    /// (geometry_msgs/TwistStamped, stamped with the robot's clock as last heard and framed
+    /// in --ros-base-frame: ROS 2 Jazzy's diff_drive_controller takes it).
+    #[arg(long, default_value = "twist", value_name = "twist|twist-stamped")]
+    pub ros_cmd_type: crate::bridge::rosbridge::CmdType,
     /// rosbridge: the nav_msgs/Odometry topic the pose and motion come from.
     #[arg(long, default_value = "/odom", value_name = "TOPIC")]
     pub ros_odom_topic: String,

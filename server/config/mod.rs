@@ -351,6 +351,7 @@ impl BridgeChoice {
                     )));
                 }
                 p.cmd_topic = a.ros_cmd_topic.clone();
+                p.cmd_type = a.ros_cmd_type;
                 p.odom_topic = a.ros_odom_topic.clone();
                 p.cmd_hz = a.ros_cmd_hz;
                 p.camera_topic = a.ros_camera_topic.clone();
@@ -452,6 +453,33 @@ mod tests {
         );
         assert_eq!(a.check().unwrap().terrain.name, "flat");
         assert!(Cli::try_parse_from(["tracksight", "serve", "--start", "1"]).is_err());
+    }
+
+    /// The world a link gets: a real link with no terrain file the live map alone; a ROS
+    /// robot that sends depth, with one, the file as a prior its depth overwrites; the
+    /// embedded robot, and a real link without depth, the file as it is.
+    #[test]
+    fn a_real_link_gets_the_world_it_can_know() {
+        use crate::mapping::MapMode;
+        let ros = |terrain: Option<&str>, points: bool| {
+            ServeArgs {
+                bridge: "rosbridge://127.0.0.1:9090".into(),
+                terrain: terrain.map(str::to_string),
+                ros_points_topic: points.then(|| "/points".into()),
+                ..ServeArgs::default()
+            }
+            .check()
+            .unwrap()
+        };
+        let c = ros(None, true);
+        assert_eq!((c.world, c.map), (World::LiveOnly, MapMode::Live));
+        let c = ros(Some("flat"), true);
+        assert_eq!((c.world, c.map), (World::Terrain, MapMode::PriorLive));
+        assert!(c.world.describe(&c.terrain, c.map).contains("as a prior"));
+        let c = ros(Some("flat"), false);
+        assert_eq!((c.world, c.map), (World::Terrain, MapMode::Prior));
+        let c = ServeArgs::default().check().unwrap();
+        assert_eq!((c.world, c.map), (World::Terrain, MapMode::Prior));
     }
 
     /// The file loader says which file it could not read, the terrain's or a heightmap it

@@ -111,11 +111,22 @@ impl ServeArgs {
                 t.origin = [-LIVE_ONLY_SIDE_M / 2.0, -LIVE_ONLY_SIDE_M / 2.0];
                 Ok((t, World::LiveOnly, MapMode::Live))
             }
-            (name, _) => Ok((
-                load_terrain(name.as_deref().unwrap_or(DEFAULT_TERRAIN))?,
-                World::Terrain,
-                self.map.unwrap_or(MapMode::Prior),
-            )),
+            (name, _) => {
+                // A ROS robot that sends depth, with a terrain file: the file is a prior that
+                // what the robot sees overwrites (the embedded robot's world is its truth).
+                let ros_depth = self.bridge.starts_with("rosbridge://")
+                    && (self.ros_points_topic.is_some() || self.ros_grid_map_topic.is_some());
+                let default = if ros_depth {
+                    MapMode::PriorLive
+                } else {
+                    MapMode::Prior
+                };
+                Ok((
+                    load_terrain(name.as_deref().unwrap_or(DEFAULT_TERRAIN))?,
+                    World::Terrain,
+                    self.map.unwrap_or(default),
+                ))
+            }
         }
     }
 

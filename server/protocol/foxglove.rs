@@ -9,6 +9,7 @@
 //! as objects (`[{"x", "y"}, ...]`). [`wire`] undoes the points for the dashboard when a
 //! recording is replayed.
 
+pub mod frames;
 pub mod msgs;
 pub mod scene;
 pub mod sensing;

@@ -46,6 +46,11 @@ pub fn topics() -> &'static [Topic] {
                 Some("traversability"),
             ),
             topic::<super::foxglove::sensing::RawImage>("/depth", "foxglove.RawImage", None),
+            topic::<super::foxglove::frames::CameraCalibration>(
+                "/depth/calibration",
+                "foxglove.CameraCalibration",
+                None,
+            ),
             topic::<super::foxglove::sensing::Grid>("/grid", "foxglove.Grid", None),
             topic::<crate::runtime::mission::MissionMsg>(
                 "/mission",

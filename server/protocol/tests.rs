@@ -59,6 +59,7 @@ fn state() -> RobotState {
         extras: Arc::default(),
         link_error: None,
         pose_source: None,
+        odom_in_map: None,
         control_note: None,
         pose_jumps: 0,
         pose_jump: None,

@@ -70,6 +70,7 @@ pub const NOT_REPLAYED: &[&str] = &[
     "/camera",
     "/camera/rear",
     "/depth",
+    "/depth/calibration",
     "/grid",
 ];
 

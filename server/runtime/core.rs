@@ -520,6 +520,7 @@ impl Core {
             connections: self.health.connections,
             link_error: self.health.error.clone(),
             pose_source: self.health.pose_source.clone(),
+            odom_in_map: self.health.odom_in_map,
             control_note: self.arbiter.control_note(),
             pose_jumps: self.pose_jumps,
             pose_jump: self.pose_jump.clone(),

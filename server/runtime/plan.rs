@@ -85,11 +85,90 @@ impl PlanHandle {
     }
 }
 
+/// What the live map knows over `[min_x, min_y, max_x, max_y]`, as a patch for the planner
+/// (`None` where it has seen nothing).
+pub type KnownGround = Box<dyn Fn([f64; 4]) -> Option<HeightPatch> + Send>;
+
+/// A planner whose grid goes where the robot goes (a real robot with no terrain file: the
+/// live map alone, which has no fixed extent either). A goal, or a replan from a robot,
+/// nearer than [`FOLLOW_MARGIN_M`] to the grid's edge moves the grid to be centred between
+/// the robot and its goal, blind but for what the live map has seen there.
+pub struct Follow {
+    /// The grid's side at least (m).
+    pub side_m: f64,
+    /// The ground the live map has seen.
+    pub known: KnownGround,
+}
+
+/// How near the grid's edge the robot or its goal may be before the grid moves (m).
+pub const FOLLOW_MARGIN_M: f64 = 5.0;
+/// The largest grid that follows the robot (m): a goal farther than this less the margins
+/// is refused with the distance named.
+pub const FOLLOW_MAX_SIDE_M: f64 = 200.0;
+
+impl Follow {
+    /// Moves `planner`'s grid if `from` or `goal` is within the margin of its edge: `Ok(true)`
+    /// if it moved (its goal is then unset), an error naming the distance if no grid that
+    /// follows the robot holds both.
+    fn follow(
+        &self,
+        planner: &mut Planner,
+        from: [f64; 2],
+        goal: [f64; 2],
+    ) -> Result<bool, String> {
+        let g = planner.grid();
+        let inside = |p: [f64; 2]| {
+            let (x1, y1) = (
+                g.origin[0] + g.nx as f64 * g.res,
+                g.origin[1] + g.ny as f64 * g.res,
+            );
+            p[0] >= g.origin[0] + FOLLOW_MARGIN_M
+                && p[0] <= x1 - FOLLOW_MARGIN_M
+                && p[1] >= g.origin[1] + FOLLOW_MARGIN_M
+                && p[1] <= y1 - FOLLOW_MARGIN_M
+        };
+        if inside(from) && inside(goal) {
+            return Ok(false);
+        }
+        let span = (goal[0] - from[0]).abs().max((goal[1] - from[1]).abs());
+        let side = ((span + 2.0 * FOLLOW_MARGIN_M + 2.0 * g.res) / 10.0).ceil() * 10.0;
+        let side = side.max(self.side_m);
+        if side > FOLLOW_MAX_SIDE_M {
+            return Err(format!(
+                "the goal is {:.0} m from the robot: on the live map alone the planner reaches {:.0} m along x or y; set a nearer goal",
+                (goal[0] - from[0]).hypot(goal[1] - from[1]),
+                FOLLOW_MAX_SIDE_M - 2.0 * FOLLOW_MARGIN_M - 2.0 * g.res
+            ));
+        }
+        let t = planner.terrain();
+        let res = t.resolution;
+        let mut blank = Terrain::flat(&t.name, side, res, t.default_friction);
+        let centre = [(from[0] + goal[0]) / 2.0, (from[1] + goal[1]) / 2.0];
+        // On the terrain's lattice, so the live map's patches land on whole samples.
+        blank.origin = centre.map(|c| ((c - side / 2.0) / res).round() * res);
+        let ground = t.height_at(from[0], from[1]);
+        let mut moved =
+            Planner::unexplored(&blank, ground, planner.robot().clone(), planner.params())
+                .map_err(|e| e.to_string())?;
+        if let Some(patch) = (self.known)(blank.bounds()) {
+            moved.apply_patch(&patch).map_err(|e| e.to_string())?;
+        }
+        tracing::info!(
+            origin = ?blank.origin, side_m = side,
+            "the planner's grid moved to where the robot and its goal are"
+        );
+        *planner = moved;
+        Ok(true)
+    }
+}
+
 /// Starts the planner thread. `explore` is `(truth, radius)` when the planner starts blind
-/// and the (simulated) robot reveals the ground within `radius` m wherever a plan starts.
+/// and the (simulated) robot reveals the ground within `radius` m wherever a plan starts;
+/// `follow` moves its grid where the robot goes.
 pub fn spawn(
     mut planner: Planner,
     explore: Option<(Arc<Terrain>, f64)>,
+    follow: Option<Follow>,
     replies: mpsc::Sender<PlanReply>,
 ) -> std::io::Result<(PlanHandle, std::thread::JoinHandle<()>)> {
     let (tx, rx) = std_mpsc::sync_channel::<PlanRequest>(32);
@@ -123,17 +202,24 @@ pub fn spawn(
                     }
                     PlanRequest::Shutdown => break,
                 };
+                let moved = match &follow {
+                    Some(f) => f.follow(&mut planner, from, goal),
+                    None => Ok(false),
+                };
+                let fresh = fresh || matches!(moved, Ok(true));
                 if let Some((truth, radius)) = &explore {
                     planner.reveal(truth, from, *radius);
                 }
-                let result = if fresh {
+                let result = if let Err(e) = moved {
+                    Err(e)
+                } else if fresh {
                     planner
                         .set_goal(from, goal)
                         .and_then(|_| planner.plan(from))
+                        .map_err(|e| e.to_string())
                 } else {
-                    planner.plan(from)
-                }
-                .map_err(|e| e.to_string());
+                    planner.plan(from).map_err(|e| e.to_string())
+                };
                 match &result {
                     Ok(p) => tracing::info!(
                         goal = ?goal, found = p.found, length_m = p.length,
@@ -170,7 +256,7 @@ mod tests {
         )
         .unwrap();
         let (tx, mut rx) = mpsc::channel(4);
-        let (h, worker) = spawn(planner, None, tx).unwrap();
+        let (h, worker) = spawn(planner, None, None, tx).unwrap();
         let (from, goal) = ([0.75, 2.75], [5.25, 2.75]);
         h.send(PlanRequest::Goal { id: 1, goal, from }).unwrap();
         let first = rx.recv().await.unwrap().result.unwrap();

@@ -305,6 +305,9 @@ pub struct RobotState {
     /// Where the robot's pose comes from, where the link says (rosbridge: `map` or `odom`
     /// on `/tf`, or the odometry topic).
     pub pose_source: Option<Arc<str>>,
+    /// `map -> odom`, where the link knows it (recorded on `/tf`; not sent to dashboards).
+    #[serde(skip)]
+    pub odom_in_map: Option<crate::geom::Pose>,
     /// Why control last changed hands without being asked (a controller that lapsed).
     pub control_note: Option<Arc<str>>,
     /// Jumps in the robot's reported pose so far, and the latest.

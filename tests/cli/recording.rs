@@ -248,7 +248,14 @@ fn foxglove_connects_live_sees_the_recordings_channels_and_cannot_drive() {
     assert!(v["counts"]["/telemetry"].as_u64().unwrap() >= 100, "{v}");
     assert!(v["counts"]["/tf"].as_u64().unwrap() >= 100, "{v}");
     assert_eq!(v["last"]["/telemetry"]["type"], "telemetry");
-    assert_eq!(v["last"]["/tf"]["child_frame_id"], "base_link");
+    // The robot's chain (REP 105), live as recorded.
+    for pair in ["map>odom", "odom>base_link"] {
+        assert!(
+            v["frames"].as_array().unwrap().iter().any(|f| f == pair),
+            "{pair}: {}",
+            v["frames"]
+        );
+    }
     assert!(
         v["sceneIds"]
             .as_array()

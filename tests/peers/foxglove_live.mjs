@@ -3,7 +3,8 @@
 // subscribes to each TOPIC as it is advertised, decodes each message's JSON, and once every
 // topic has at least its N messages (or after 20 s) prints {"server", "channels", "schemas":
 // {topic: name}, "counts": {topic: n}, "seconds", "rate", "last": {topic: message}
-// (not /scene's: "sceneIds", the entities it showed), "statuses": [...], "readOnly"} and exits. It also asks to publish, which a read-only server
+// (not /scene's: "sceneIds", the entities it showed), "frames" (every /tf "parent>child"
+// seen, sorted), "statuses": [...], "readOnly"} and exits. It also asks to publish, which a read-only server
 // must refuse with a status message. Used by the live Foxglove test.
 //
 //     node --experimental-websocket tests/peers/foxglove_live.mjs ws://HOST:PORT /telemetry:50 /scene:1
@@ -22,6 +23,7 @@ const counts = {};
 const last = {};
 const statuses = [];
 const sceneIds = new Set();
+const frames = new Set();
 let server = null;
 let channels = 0;
 let first = null;
@@ -31,7 +33,7 @@ const done = () => {
   const total = Object.values(counts).reduce((a, b) => a + b, 0);
   console.log(JSON.stringify({
     server, channels, schemas, counts, seconds, rate: seconds > 0 ? total / seconds : 0,
-    last, sceneIds: [...sceneIds].sort(), statuses,
+    last, sceneIds: [...sceneIds].sort(), frames: [...frames].sort(), statuses,
     readOnly: statuses.some((s) => s.level >= 1 && /read-only/.test(s.message)),
   }));
   client.close();
@@ -60,5 +62,6 @@ client.on("message", ({ subscriptionId, data }) => {
   counts[topic] += 1;
   if (topic === "/scene") for (const e of msg.entities) sceneIds.add(e.id);
   else last[topic] = msg;
+  if (topic === "/tf") frames.add(`${msg.parent_frame_id}>${msg.child_frame_id}`);
   if (topics.every((t) => (counts[t] ?? 0) >= want[t]) && statuses.length > 0) done();
 });

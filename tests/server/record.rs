@@ -35,6 +35,7 @@ async fn serve_records_every_topic_to_mcap() {
     assert_eq!(stats.message_count as usize, count.values().sum::<usize>());
     independent_readers_read_the_same(&files[0], &count, &cmds, stats.message_count);
     the_scene_and_the_session_are_recorded(&bytes, &summary);
+    the_frames_are_ros_tree(&bytes);
     the_live_map_replays_as_streamed(&files[0]).await;
     terrain_seen_makes_a_terrain_of_the_live_map(dir.path(), &files[0], (x0, y0)).await;
 }
@@ -83,6 +84,7 @@ fn every_topic_recorded(
         "/scene",
         "/map",
         "/depth",
+        "/depth/calibration",
         "/grid",
         "/traversability",
         // The embedded robot's rear camera.
@@ -153,13 +155,91 @@ fn independent_readers_read_the_same(
     }
     // Foxglove's own messages are what Foxglove publishes them as (`@foxglove/schemas`).
     assert_eq!(valid["published_invalid"], json!({}), "{valid}");
-    for topic in ["/pose", "/tf", "/scene", "/depth", "/grid"] {
+    for topic in [
+        "/pose",
+        "/tf",
+        "/scene",
+        "/depth",
+        "/depth/calibration",
+        "/grid",
+    ] {
         assert_eq!(
             valid["published"][topic].as_u64(),
             Some(count[topic] as u64),
             "{topic}: {valid}"
         );
     }
+}
+
+/// `/tf` is the tree REP 105 defines, as Foxglove's 3D panel reads it: `map -> odom ->
+/// base_link` with every telemetry message, composing to the recorded `/pose` (the embedded
+/// robot's odometry is the map: `map -> odom` is the identity), and the cameras from their
+/// mounts, the depth image in the optical frame its calibration names.
+fn the_frames_are_ros_tree(bytes: &[u8]) {
+    let mut pairs = std::collections::BTreeMap::<(String, String), usize>::new();
+    let mut last_pose: Option<Value> = None;
+    let mut checked = 0;
+    let mut depth_frames = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let m = m.unwrap();
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        match m.channel.topic.as_str() {
+            "/pose" => last_pose = Some(v),
+            "/tf" => {
+                let key = (
+                    v["parent_frame_id"].as_str().unwrap().to_string(),
+                    v["child_frame_id"].as_str().unwrap().to_string(),
+                );
+                if key == ("map".into(), "odom".into()) {
+                    assert_eq!(v["rotation"]["w"], 1.0, "{v}");
+                    assert_eq!(v["translation"]["x"], 0.0, "{v}");
+                }
+                // odom -> base_link is the pose recorded just before it (map = odom here).
+                if key == ("odom".into(), "base_link".into()) {
+                    let p = last_pose.as_ref().expect("/pose before /tf");
+                    for axis in ["x", "y", "z"] {
+                        let (a, b) = (
+                            v["translation"][axis].as_f64().unwrap(),
+                            p["pose"]["position"][axis].as_f64().unwrap(),
+                        );
+                        assert!((a - b).abs() < 1e-9, "{axis}: {v} vs {p}");
+                    }
+                    checked += 1;
+                }
+                if key == ("base_link".into(), "depth_camera".into()) {
+                    // The embedded STORM's depth camera: 0.1 m ahead, 0.4 m up.
+                    assert_eq!(v["translation"]["z"], 0.4, "{v}");
+                }
+                *pairs.entry(key).or_default() += 1;
+            }
+            "/depth" | "/depth/calibration" => {
+                depth_frames.insert(v["frame_id"].as_str().unwrap().to_string());
+                if m.channel.topic == "/depth/calibration" {
+                    assert!(v["K"][0].as_f64().unwrap() > 10.0, "{v}");
+                    assert_eq!(v["K"].as_array().unwrap().len(), 9);
+                }
+            }
+            _ => {}
+        }
+    }
+    for (parent, child) in [
+        ("map", "odom"),
+        ("odom", "base_link"),
+        ("base_link", "depth_camera"),
+        ("depth_camera", "depth_camera_optical"),
+        ("base_link", "rear_camera"),
+        ("rear_camera", "rear_camera_optical"),
+    ] {
+        assert!(
+            pairs.contains_key(&(parent.to_string(), child.to_string())),
+            "{parent} -> {child}: {pairs:?}"
+        );
+    }
+    assert!(checked > 30, "odom -> base_link checked {checked} times");
+    assert_eq!(
+        depth_frames.into_iter().collect::<Vec<_>>(),
+        ["depth_camera_optical"]
+    );
 }
 
 /// The scene (the terrain mesh and obstacles, and the predicted path) and the session's

@@ -1,7 +1,7 @@
 //! One rosbridge connection once it is set up: commands out, pings, and what comes in.
 
-use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_twist, send, type_mismatch};
-use super::{RosParams, ADVERTISE_ID, ODOMETRY, TF, TF_STATIC, TWIST};
+use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_cmd, send, type_mismatch};
+use super::{RobotClock, RosParams, ADVERTISE_ID, ODOMETRY, TF, TF_STATIC};
 use crate::bridge::ros_tf::{localise, place, tf_message, tf_pose, PoseSource};
 use crate::bridge::{
     CameraFrame, ClientSocket, Heartbeats, LinkEnd, LinkHealth, Pacer, Plausibility, RobotCommand,
@@ -51,6 +51,8 @@ pub(super) struct Session<'a> {
     pose_error: Option<String>,
     /// Where the pose comes from, once known.
     pose_source: Option<PoseSource>,
+    /// The robot's clock on its latest odometry, for stamped commands.
+    clock: Option<RobotClock>,
     refused: LogEvery,
     noisy: LogEvery,
 }
@@ -73,6 +75,7 @@ impl<'a> Session<'a> {
             depth_error: None,
             pose_error: None,
             pose_source: None,
+            clock: None,
             refused: LogEvery::new(Duration::from_secs(10)),
             noisy: LogEvery::new(Duration::from_secs(10)),
         }
@@ -114,7 +117,7 @@ impl<'a> Session<'a> {
     /// (unread bytes at exit would reset the connection, which can discard the stop on the
     /// other side).
     async fn farewell(&mut self, ws: &mut ClientSocket) -> LinkEnd {
-        let stop = publish_twist(&self.link.p.cmd_topic, Twist::ZERO).to_string();
+        let stop = publish_cmd(&self.link.p, Twist::ZERO, self.clock.as_ref()).to_string();
         let end = crate::bridge::farewell::farewell(ws, Some(&stop), |_| false).await;
         self.link.health.send_modify(LinkHealth::down);
         LinkEnd::Stopped(end)
@@ -122,7 +125,7 @@ impl<'a> Session<'a> {
 
     /// Publishes `t` on the command topic.
     async fn publish(&self, ws: &mut ClientSocket, t: Twist) -> Result<(), String> {
-        send(ws, &publish_twist(&self.link.p.cmd_topic, t))
+        send(ws, &publish_cmd(&self.link.p, t, self.clock.as_ref()))
             .await
             .map_err(String::from)
     }
@@ -222,6 +225,9 @@ impl<'a> Session<'a> {
 
     /// Odometry: checked, given the IMU's attitude, and passed on; or shown refused.
     fn on_odometry(&mut self, msg: &Value) {
+        if let Some(c) = RobotClock::of(&msg["header"]["stamp"], self.heard) {
+            self.clock = Some(c);
+        }
         let sample = odometry(msg, self.link.started.elapsed().as_secs_f64())
             .and_then(|s| self.link.plausible.check(&s).map(|()| s));
         match sample {
@@ -242,6 +248,7 @@ impl<'a> Session<'a> {
                 if let Some(pose) = pose {
                     s.pose = pose;
                 }
+                self.note_odom_in_map(source);
                 if self.pose_source != Some(source) {
                     self.pose_source = Some(source);
                     let said = match (&self.link.p.pose_topic, source) {
@@ -277,6 +284,26 @@ impl<'a> Session<'a> {
                 ));
                 self.show();
             }
+        }
+    }
+
+    /// Tells the recording where the odometry frame is in the map (`map -> odom`), when
+    /// the pose is localised and that moved by more than a millimetre or a milliradian.
+    fn note_odom_in_map(&mut self, source: PoseSource) {
+        let now = match source {
+            PoseSource::Map => crate::bridge::ros_tf::odom_in_map(&self.link.tf),
+            _ => None,
+        };
+        let moved = |a: Option<crate::geom::Pose>, b: Option<crate::geom::Pose>| match (a, b) {
+            (Some(a), Some(b)) => {
+                let d = [a.x - b.x, a.y - b.y, a.z - b.z];
+                let r = [a.roll - b.roll, a.pitch - b.pitch, a.yaw - b.yaw];
+                d.iter().any(|v| v.abs() > 1e-3) || r.iter().any(|v| v.abs() > 1e-3)
+            }
+            (a, b) => a.is_some() != b.is_some(),
+        };
+        if moved(self.link.health.borrow().odom_in_map, now) {
+            self.link.health.send_modify(|h| h.odom_in_map = now);
         }
     }
 
@@ -336,7 +363,7 @@ impl<'a> Session<'a> {
     fn on_type_answer(&mut self, v: &Value) {
         let p = &self.link.p;
         let (topic, expected) = match v["id"].as_str() {
-            Some("tracksight-type-cmd") => (&p.cmd_topic, TWIST),
+            Some("tracksight-type-cmd") => (&p.cmd_topic, p.cmd_type.ros_type()),
             Some("tracksight-type-odom") => (&p.odom_topic, ODOMETRY),
             _ => return,
         };
@@ -365,7 +392,8 @@ impl<'a> Session<'a> {
         if level == "error" && ours && self.type_error.is_none() {
             self.type_error = Some(format!(
                 "rosbridge refused our {} on {}: {msg}",
-                TWIST, self.link.p.cmd_topic
+                self.link.p.cmd_type.ros_type(),
+                self.link.p.cmd_topic
             ));
             self.show();
         }

@@ -269,6 +269,10 @@ impl Planner {
         self.params
     }
 
+    pub fn robot(&self) -> &Arc<RobotDescription> {
+        &self.robot
+    }
+
     /// The terrain as the planner knows it.
     pub fn terrain(&self) -> &Terrain {
         &self.terrain

@@ -136,7 +136,8 @@ impl PoseInFrame {
     }
 }
 
-/// `foxglove.FrameTransform`: where the robot's `base_link` is in `map` (`/tf`).
+/// `foxglove.FrameTransform`: where one frame is in another (`/tf`; the tree is
+/// [`super::frames`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct FrameTransform {
     pub timestamp: Time,
@@ -144,20 +145,6 @@ pub struct FrameTransform {
     pub child_frame_id: &'static str,
     pub translation: Vector3,
     pub rotation: Quaternion,
-}
-
-impl FrameTransform {
-    /// `map` -> `base_link` at `ns`, the robot at `pose`.
-    pub fn robot(ns: u64, pose: &Pose) -> Self {
-        let p = PoseInFrame::of(ns, pose);
-        FrameTransform {
-            timestamp: p.timestamp,
-            parent_frame_id: MAP,
-            child_frame_id: BASE_LINK,
-            translation: p.pose.position,
-            rotation: p.pose.orientation,
-        }
-    }
 }
 
 /// `foxglove.CompressedImage`: one camera frame (`/camera`), its bytes in base64.

@@ -9,8 +9,7 @@ use base64::Engine;
 use schemars::JsonSchema;
 use serde::Serialize;
 
-/// Frame of the depth camera's images.
-pub const DEPTH_CAMERA: &str = "depth_camera";
+use super::frames::DEPTH_CAMERA_OPTICAL;
 
 /// `foxglove.RawImage`.
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
@@ -33,7 +32,7 @@ impl RawImage {
         let bytes: Vec<u8> = f.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
         RawImage {
             timestamp: Time::of_ns(ns),
-            frame_id: DEPTH_CAMERA,
+            frame_id: DEPTH_CAMERA_OPTICAL,
             width: f.width,
             height: f.height,
             encoding: "16UC1",

@@ -13,6 +13,10 @@ point), up to the wall; and the face of a wall
 across the world at x = --wall-x (4 m wide about the start's y, 1 m tall, every 5 cm); only
 points in front of the camera within 8 m.
 
+With --cmd-type stamped, /cmd_vel is geometry_msgs/TwistStamped (as ROS 2's
+diff_drive_controller takes it), and each of the first 5 moving commands is printed as
+`cmd_stamped V FRAME STAMP NOW` (m/s, header.frame_id, header.stamp and the node's clock, s).
+
 Prints `robot ready` once publishing.
 """
 
@@ -22,7 +26,7 @@ import struct
 import threading
 
 import rospy
-from geometry_msgs.msg import TransformStamped, Twist
+from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2, PointField
 from tf2_msgs.msg import TFMessage
@@ -106,6 +110,7 @@ def main():
     ap.add_argument("--yaw", type=float, default=0.0)
     ap.add_argument("--wall-x", type=float, default=None)
     ap.add_argument("--no-tf-static", action="store_true")
+    ap.add_argument("--cmd-type", choices=["twist", "stamped"], default="twist")
     args = ap.parse_args(rospy.myargv()[1:])
     wall_x = args.wall_x if args.wall_x is not None else args.x + 3.5
 
@@ -117,7 +122,20 @@ def main():
         with lock:
             cmd["v"], cmd["w"], cmd["at"] = m.linear.x, m.angular.z, rospy.get_time()
 
-    rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=10)
+    printed = [0]
+
+    def on_stamped(m):
+        on_cmd(m.twist)
+        if m.twist.linear.x > 0.01 and printed[0] < 5:
+            printed[0] += 1
+            print("cmd_stamped %.3f %s %.3f %.3f" % (m.twist.linear.x, m.header.frame_id,
+                                                    m.header.stamp.to_sec(), rospy.get_time()),
+                  flush=True)
+
+    if args.cmd_type == "stamped":
+        rospy.Subscriber("/cmd_vel", TwistStamped, on_stamped, queue_size=10)
+    else:
+        rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=10)
     odom_pub = rospy.Publisher("/odom", Odometry, queue_size=10)
     tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=100)
     points_pub = rospy.Publisher("/points", PointCloud2, queue_size=2)
