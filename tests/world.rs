@@ -256,3 +256,101 @@ async fn auto_mode_plans_where_a_far_robot_is() {
     );
     server.stop().await.unwrap();
 }
+
+/// 500 m from where it started (a scripted drive at 8 m/s over the relay's kinematic robot,
+/// its depth camera on): the live map follows it in whole moves and stays one 40 m square
+/// (its size never grows, so neither does its memory: 801 x 801 cells of 5 cm, about
+/// 13 MB), and predictions keep coming at the live rate all the way.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_coming() {
+    let peer = Relay::start(RelayOptions {
+        robot: Some((0.0, 3.0)),
+        points_topic: Some("/points".into()),
+        cruise_mps: Some(8.0),
+        ..Default::default()
+    })
+    .await;
+    let server = Server::start(tracksight::config::ServeArgs {
+        bridge: format!("rosbridge://{}", peer.addr),
+        ros_points_topic: Some("/points".into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    let mut c = Client::connect(&server).await;
+    c.live_telemetry().await;
+    let began = Instant::now();
+    let (mut x, mut sizes, mut origins) = (0.0, std::collections::BTreeSet::new(), Vec::new());
+    // Predictions per 100 m driven.
+    let mut per_leg = vec![(0usize, None::<Instant>, None::<Instant>); 5];
+    let mut most_known = 0u64;
+    while x < 500.0 {
+        assert!(
+            began.elapsed() < Duration::from_secs(150),
+            "at x {x:.0} after {:?}: {per_leg:?}",
+            began.elapsed()
+        );
+        let m = c
+            .next_or_close(Duration::from_secs(5))
+            .await
+            .expect("the server stays up");
+        match m["type"].as_str() {
+            Some("telemetry") => {
+                x = m["pose"]["x"].as_f64().unwrap();
+                assert!(m["link_error"].is_null(), "{m}");
+            }
+            Some("prediction") => {
+                let leg = &mut per_leg[((x / 100.0) as usize).min(4)];
+                leg.0 += 1;
+                leg.1.get_or_insert_with(Instant::now);
+                leg.2 = Some(Instant::now());
+            }
+            Some("map_tiles") => {
+                sizes.insert((m["size"][0].as_u64(), m["size"][1].as_u64()));
+                most_known = most_known.max(m["known_cells"].as_u64().unwrap_or(0));
+                let o = [
+                    m["origin"][0].as_f64().unwrap(),
+                    m["origin"][1].as_f64().unwrap(),
+                ];
+                if origins.last() != Some(&o) {
+                    origins.push(o);
+                }
+            }
+            _ => {}
+        }
+    }
+    let rates: Vec<f64> = per_leg
+        .iter()
+        .map(|(n, a, b)| match (a, b) {
+            (Some(a), Some(b)) if b > a => *n as f64 / (*b - *a).as_secs_f64(),
+            _ => 0.0,
+        })
+        .collect();
+    eprintln!(
+        "500 m at 8 m/s in {:.1} s: predictions per second per 100 m {rates:.1?}; map {sizes:?} cells, {} origins, at most {most_known} cells known",
+        began.elapsed().as_secs_f64(),
+        origins.len()
+    );
+    assert_eq!(
+        sizes.into_iter().collect::<Vec<_>>(),
+        [(Some(801), Some(801))],
+        "one 40 m square of 5 cm cells, all the way"
+    );
+    assert!(most_known <= 801 * 801);
+    let last = origins.last().copied().unwrap();
+    assert!(
+        last[0] > 450.0 && last[0] < 500.0,
+        "the map went with the robot: {origins:?}"
+    );
+    assert!(origins.len() >= 40, "moved in steps: {}", origins.len());
+    // The live rate (10 Hz on an idle machine), in the last 100 m as in the first.
+    for (leg, r) in rates.iter().enumerate() {
+        assert!(
+            *r >= 3.0,
+            "{r:.1} predictions/s in metres {}..{}",
+            leg * 100,
+            leg * 100 + 100
+        );
+    }
+    server.stop().await.unwrap();
+}

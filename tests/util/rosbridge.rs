@@ -32,6 +32,9 @@ pub struct RelayOptions {
     /// for `"compression": "cbor"`, as rosbridge sends them): the
     /// ground ahead in `base_link` and a 0.4 m wall across it 2 m ahead.
     pub points_topic: Option<String>,
+    /// The robot drives itself straight ahead at this speed (m/s) whatever it is told: a
+    /// scripted drive, far and fast.
+    pub cruise_mps: Option<f64>,
 }
 
 /// Per topic, its subscribers' outboxes and whether each asked for `"compression": "cbor"`.
@@ -63,7 +66,7 @@ impl Relay {
         if let Some(start) = opts.robot {
             tasks.push(tokio::spawn(robot(
                 start,
-                opts.points_topic.clone(),
+                (opts.points_topic.clone(), opts.cruise_mps),
                 subs.clone(),
                 teleports,
                 odom_on.clone(),
@@ -250,7 +253,7 @@ async fn session(
 /// after the last one, as a base's `cmd_vel_timeout` does) and publishes `/odom` at 50 Hz.
 async fn robot(
     (x0, y0): (f64, f64),
-    points: Option<String>,
+    (points, cruise): (Option<String>, Option<f64>),
     subs: Subs,
     mut teleports: mpsc::UnboundedReceiver<(f64, f64)>,
     odom_on: Arc<AtomicBool>,
@@ -271,6 +274,9 @@ async fn robot(
             _ = tick.tick() => {
                 if last_cmd.elapsed() > Duration::from_millis(500) {
                     (v, w) = (0.0, 0.0);
+                }
+                if let Some(c) = cruise {
+                    (v, w) = (c, 0.0);
                 }
                 k += 1;
                 x += v * yaw.cos() * 0.02;
