@@ -10,7 +10,7 @@ use tracksight::bridge::{BridgeLink, RobotCommand};
 use tracksight::input::gamepad::{self, PadLinks, PadStatus, ScriptedPad, GAMEPAD_CLIENT};
 use tracksight::input::mapping::{Axis, Button, PadConfig, PadEvent};
 use tracksight::robot::RobotDescription;
-use tracksight::runtime::{self, ControlParams};
+use tracksight::runtime::{self, ControlParams, ControlParts};
 
 fn main() {
     let rt = common::runtime();
@@ -32,7 +32,7 @@ fn main() {
         let (_pred_tx, pred_rx) = watch::channel(None);
         // A long lost-link time: this bench has no robot sending telemetry.
         let params = ControlParams { lost_after: Duration::from_secs(3600), ..ControlParams::default() };
-        let (control, _task) = runtime::spawn(link, limits, params, Instant::now(), pred_rx.clone(), None, stop_rx.clone());
+        let (control, _task) = runtime::spawn(ControlParts { link, limits, params, started: Instant::now(), predictions: pred_rx.clone(), planning: None, shutdown: stop_rx.clone() });
         let (pad, events, _rumble) = ScriptedPad::new();
         let (status, _status_rx) = watch::channel(PadStatus::default());
         let links = PadLinks { control: control.clone(), predictions: pred_rx, shutdown: stop_rx, status, runtime: tokio::runtime::Handle::current(), marks: tokio::sync::mpsc::channel(1).0 };

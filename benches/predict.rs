@@ -95,9 +95,58 @@ fn bench(c: &mut Criterion) {
     }
     let p = setup(PredictParams::default());
     let cases = cases();
+    printed_figures(&p, &cases);
+    let mut k = 0;
+    c.bench_function("predict 3 s (disaster-site, mixed starts)", |b| {
+        b.iter(|| {
+            let (s, cmd) = &cases[k % cases.len()];
+            k += 1;
+            p.predict(s, *cmd)
+        })
+    });
+    c.bench_function("prepare a prediction (clone the template world)", |b| {
+        b.iter(|| p.clone())
+    });
+    // Facing the road barrier at 0.5 m/s: the held command fails, the fan runs.
+    let facing = StartState::at_rest(PlanarPose {
+        x: 9.5,
+        y: 6.3,
+        yaw: std::f64::consts::FRAC_PI_2,
+    });
+    {
+        use tracksight::runtime::predict::{
+            assist_command, closest_safe, Judge, Judging, Steering,
+        };
+        let cmd = Twist::new(0.5, 0.0);
+        c.bench_function("suggest a safe command (fan of 17 on all cores)", |b| {
+            b.iter(|| closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single()))
+        });
+        let s = closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single());
+        c.bench_function("assist's command (then-stop checks on all cores)", |b| {
+            b.iter(|| {
+                assist_command(
+                    &p,
+                    &facing,
+                    cmd,
+                    Steering {
+                        suggestion: s.as_ref(),
+                        share: 0.5,
+                    },
+                    1.0,
+                    &Judging::single(),
+                )
+            })
+        });
+    }
+    ensemble_benches(c, &p, &facing);
+}
+
+/// What the bench prints besides criterion's figures: the predictions' times over `cases`
+/// and their rate on all cores, and the time from the PyBullet peer's start.
+fn printed_figures(p: &Predictor, cases: &[(StartState, Twist)]) {
     // Distribution over the cases, and throughput on all cores: first, before anything
     // else has run (the pool's idle threads spin for a while after the ensemble's work).
-    for (s, cmd) in &cases {
+    for (s, cmd) in cases {
         std::hint::black_box(p.predict(s, *cmd));
     }
     let mut next = cases.iter().cycle();
@@ -113,7 +162,6 @@ fn bench(c: &mut Criterion) {
     let per_thread = 20;
     std::thread::scope(|sc| {
         for i in 0..threads {
-            let (p, cases) = (&p, &cases);
             sc.spawn(move || {
                 for j in 0..per_thread {
                     let (s, cmd) = &cases[(i * 7 + j) % cases.len()];
@@ -146,73 +194,45 @@ fn bench(c: &mut Criterion) {
         road_ms[road_ms.len() / 2],
         road_ms.len()
     );
-    let mut k = 0;
-    c.bench_function("predict 3 s (disaster-site, mixed starts)", |b| {
+}
+
+/// The live cycle's ensemble: 32 futures of the held command on the predictor's pool,
+/// on the open road and facing the barrier (where the fan then runs on the ensemble).
+fn ensemble_benches(c: &mut Criterion, p: &Predictor, facing: &StartState) {
+    use tracksight::predict::ensemble::{self, Ensemble, EnsembleParams};
+    use tracksight::runtime::predict::{closest_safe, pool, Judge, Judging};
+    let params = EnsembleParams::default();
+    let draws = ensemble::draws(params.n, 1);
+    let judging = Judging {
+        pool: pool(),
+        draws: &draws,
+        spread: ensemble::sensor_spread(p),
+        params,
+        deadline: None,
+    };
+    let road = StartState::at_rest(PlanarPose {
+        x: 2.0,
+        y: 5.5,
+        yaw: 0.0,
+    });
+    let cmd = Twist::new(0.5, 0.0);
+    c.bench_function("ensemble of 32 futures (road, all cores)", |b| {
+        b.iter(|| judging.futures(p, &road, cmd, cmd, Judge::Held, true))
+    });
+    c.bench_function("ensemble of 32 + fan on the ensemble (barrier)", |b| {
         b.iter(|| {
-            let (s, cmd) = &cases[k % cases.len()];
-            k += 1;
-            p.predict(s, *cmd)
+            let held = judging.futures(p, facing, cmd, cmd, Judge::Held, true);
+            let e = Ensemble::of(&held, &params, draws.len(), 0.1);
+            (e, closest_safe(p, facing, cmd, Judge::Held, &judging))
         })
     });
-    c.bench_function("prepare a prediction (clone the template world)", |b| {
-        b.iter(|| p.clone())
-    });
-    // Facing the road barrier at 0.5 m/s: the held command fails, the fan runs.
-    let facing = StartState::at_rest(PlanarPose {
-        x: 9.5,
-        y: 6.3,
-        yaw: std::f64::consts::FRAC_PI_2,
-    });
-    {
-        use tracksight::runtime::predict::{assist_command, closest_safe, Judge, Judging};
-        let cmd = Twist::new(0.5, 0.0);
-        c.bench_function("suggest a safe command (fan of 17 on all cores)", |b| {
-            b.iter(|| closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single()))
-        });
-        let s = closest_safe(&p, &facing, cmd, Judge::Held, &Judging::single());
-        c.bench_function("assist's command (then-stop checks on all cores)", |b| {
-            b.iter(|| assist_command(&p, &facing, cmd, s.as_ref(), 0.5, 1.0, &Judging::single()))
-        });
+    let t = Instant::now();
+    let rounds = 5;
+    for _ in 0..rounds {
+        std::hint::black_box(judging.futures(p, &road, cmd, cmd, Judge::Held, true));
     }
-
-    // The live cycle's ensemble: 32 futures of the held command on the predictor's pool,
-    // on the open road and facing the barrier (where the fan then runs on the ensemble).
-    {
-        use tracksight::predict::ensemble::{self, Ensemble, EnsembleParams};
-        use tracksight::runtime::predict::{closest_safe, pool, Judge, Judging};
-        let params = EnsembleParams::default();
-        let draws = ensemble::draws(params.n, 1);
-        let judging = Judging {
-            pool: pool(),
-            draws: &draws,
-            spread: ensemble::sensor_spread(&p),
-            params,
-            deadline: None,
-        };
-        let road = StartState::at_rest(PlanarPose {
-            x: 2.0,
-            y: 5.5,
-            yaw: 0.0,
-        });
-        let cmd = Twist::new(0.5, 0.0);
-        c.bench_function("ensemble of 32 futures (road, all cores)", |b| {
-            b.iter(|| judging.futures(&p, &road, cmd, cmd, Judge::Held, true))
-        });
-        c.bench_function("ensemble of 32 + fan on the ensemble (barrier)", |b| {
-            b.iter(|| {
-                let held = judging.futures(&p, &facing, cmd, cmd, Judge::Held, true);
-                let e = Ensemble::of(&held, &params, draws.len(), 0.1);
-                (e, closest_safe(&p, &facing, cmd, Judge::Held, &judging))
-            })
-        });
-        let t = Instant::now();
-        let rounds = 5;
-        for _ in 0..rounds {
-            std::hint::black_box(judging.futures(&p, &road, cmd, cmd, Judge::Held, true));
-        }
-        let rate = (rounds * params.n) as f64 / t.elapsed().as_secs_f64();
-        println!("ensemble: {rate:.0} futures/s on the predictor's pool (road, 3 s each)");
-    }
+    let rate = (rounds * params.n) as f64 / t.elapsed().as_secs_f64();
+    println!("ensemble: {rate:.0} futures/s on the predictor's pool (road, 3 s each)");
 }
 
 criterion_group! {

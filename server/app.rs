@@ -99,15 +99,15 @@ pub async fn run_with_pad(
         stuck: crate::control::follow::StuckParams::default(),
         half_size_m: config.robot.chassis.half_extents(),
     };
-    let (control, control_task) = runtime::spawn(
+    let (control, control_task) = runtime::spawn(runtime::ControlParts {
         link,
-        config.robot.limits,
-        config.control.clone(),
+        limits: config.robot.limits,
+        params: config.control.clone(),
         started,
-        predictions.clone(),
-        Some((planning, plan_rx)),
-        stop_rx.clone(),
-    );
+        predictions: predictions.clone(),
+        planning: Some((planning, plan_rx)),
+        shutdown: stop_rx.clone(),
+    });
     let mut w = Wiring {
         config: &config,
         started,

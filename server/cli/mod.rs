@@ -260,10 +260,13 @@ fn eval_tracking(args: &crate::config::EvalTrackingArgs) -> Result<(), Fail> {
     use crate::lab::tracking;
     one_shot(|| {
         let c = args.check().map_err(|e| e.to_string())?;
+        let course = tracking::Course {
+            terrain: &c.terrain,
+            robot: &c.robot,
+            start: c.start,
+        };
         let groups = tracking::trials(
-            &c.terrain,
-            &c.robot,
-            c.start,
+            &course,
             &c.controllers,
             &c.params,
             c.trials,

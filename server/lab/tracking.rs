@@ -211,17 +211,31 @@ pub fn run(
     Ok(run)
 }
 
-/// `trials` runs of each controller, sensor-noise seeds 1 onwards, summarised;
+/// Where the trials drive the square: on what ground, with which robot, from where.
+#[derive(Debug, Clone, Copy)]
+pub struct Course<'a> {
+    /// The ground under the square.
+    pub terrain: &'a Arc<Terrain>,
+    /// The robot that drives it.
+    pub robot: &'a Arc<RobotDescription>,
+    /// The square's first corner, heading along its first side.
+    pub start: PlanarPose,
+}
+
+/// `trials` runs of each controller on `course`, sensor-noise seeds 1 onwards, summarised;
 /// `progress(controller, k)` is called before trial `k`.
 pub fn trials(
-    terrain: &Arc<Terrain>,
-    robot: &Arc<RobotDescription>,
-    start: PlanarPose,
+    course: &Course,
     controllers: &[Controller],
     params: &TrackingParams,
     trials: usize,
     mut progress: impl FnMut(Controller, usize),
 ) -> Result<Vec<(TrackingSummary, Vec<TrackingRun>)>, crate::physics::PlaceError> {
+    let Course {
+        terrain,
+        robot,
+        start,
+    } = *course;
     let mut groups = Vec::with_capacity(controllers.len());
     for &controller in controllers {
         let mut runs = Vec::with_capacity(trials);

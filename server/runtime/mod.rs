@@ -158,17 +158,37 @@ impl ControlHandle {
     }
 }
 
+/// Everything the control loop is started with.
+pub struct ControlParts {
+    /// The robot bridge's link: the loop owns it, and closes it when it stops.
+    pub link: BridgeLink,
+    /// The robot's limits, which every command is held to.
+    pub limits: Limits,
+    /// The loop's tunables.
+    pub params: ControlParams,
+    /// Server time of the epoch.
+    pub started: Instant,
+    /// The live predictor's newest prediction, told to the core before every step.
+    pub predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
+    /// Auto mode's planning and where the planner thread's replies come from; `None`
+    /// without a planner.
+    pub planning: Option<(Planning, mpsc::Receiver<plan::PlanReply>)>,
+    /// Fires when the server shuts down.
+    pub shutdown: watch::Receiver<bool>,
+}
+
 /// Starts the control loop on the current tokio runtime. It runs until `shutdown` fires,
 /// then commands a stop, closes the bridge and joins its worker.
-pub fn spawn(
-    link: BridgeLink,
-    limits: Limits,
-    params: ControlParams,
-    started: Instant,
-    predictions: watch::Receiver<Option<std::sync::Arc<predict::LivePrediction>>>,
-    planning: Option<(Planning, mpsc::Receiver<plan::PlanReply>)>,
-    shutdown: watch::Receiver<bool>,
-) -> (ControlHandle, tokio::task::JoinHandle<()>) {
+pub fn spawn(parts: ControlParts) -> (ControlHandle, tokio::task::JoinHandle<()>) {
+    let ControlParts {
+        link,
+        limits,
+        params,
+        started,
+        predictions,
+        planning,
+        shutdown,
+    } = parts;
     let (req_tx, req_rx) =
         mpsc::channel::<(Request, oneshot::Sender<Result<(), ControlError>>)>(256);
     let tick_period = params.tick;

@@ -384,20 +384,29 @@ pub fn steer_share(level: f64) -> f64 {
     ((level - 0.2) / 0.4).clamp(0.0, 1.0)
 }
 
+/// Where assist steers a failing command: toward the suggested turn, by a share of the way.
+#[derive(Debug, Clone, Copy)]
+pub struct Steering<'a> {
+    /// The closest command that passes ([`closest_safe`]), if there is one.
+    pub suggestion: Option<&'a Prediction>,
+    /// How far toward its turn, 0 to 1 ([`steer_share`]).
+    pub share: f64,
+}
+
 /// What assist sends for `cmd`, whose held prediction fails. Where the suggestion turns,
-/// assist steers toward it by `share` (early and gently: the turn keeps the speed);
-/// otherwise it leaves `cmd` alone. Either way the command goes to the robot only while the
-/// robot can obey it for `commit_s` and still stop safely; else assist sends the closest
-/// command that passes that (slower, turned, or a stop).
+/// assist steers toward it by the share `steering` gives (early and gently: the turn keeps
+/// the speed); otherwise it leaves `cmd` alone. Either way the command goes to the robot
+/// only while the robot can obey it for `commit_s` and still stop safely; else assist sends
+/// the closest command that passes that (slower, turned, or a stop).
 pub fn assist_command(
     predictor: &Predictor,
     start: &StartState,
     cmd: Twist,
-    suggestion: Option<&Prediction>,
-    share: f64,
+    steering: Steering,
     commit_s: f64,
     judging: &Judging,
 ) -> Twist {
+    let Steering { suggestion, share } = steering;
     let wanted = match suggestion {
         Some(s) if (s.cmd.w - cmd.w).abs() > 0.05 => Twist::new(
             cmd.v + share * (s.cmd.v - cmd.v),
@@ -526,8 +535,11 @@ pub fn judge_held(
     let suggestion = closest_safe(p, start, cmd, Judge::Held, judging);
     // Only assist mode needs what assist would send (more predictions).
     let assist = assisting.then(|| {
-        let share = steer_share(alert.level);
-        assist_command(p, start, cmd, suggestion.as_ref(), share, commit_s, judging)
+        let steering = Steering {
+            suggestion: suggestion.as_ref(),
+            share: steer_share(alert.level),
+        };
+        assist_command(p, start, cmd, steering, commit_s, judging)
     });
     Judged {
         prediction,

@@ -117,15 +117,13 @@ fn problem_of(drives: &[DriveData], params: &CalibrateParams) -> (Problem, Vec<D
                 terrains.len() - 1
             }
         };
-        let rs = rollout::rollouts(
-            &d.drive,
-            k,
-            &d.terrain,
-            ti,
-            &params.layout,
-            d.check,
-            cluster,
-        );
+        let tags = rollout::Tags {
+            drive: k,
+            terrain: ti,
+            check: d.check,
+            first_cluster: cluster,
+        };
+        let rs = rollout::rollouts(&d.drive, &d.terrain, &params.layout, &tags);
         cluster = rs.iter().map(|r| r.cluster + 1).max().unwrap_or(cluster);
         let count = |p: Part| rs.iter().filter(|r| r.part == p).count();
         let s = &d.drive.samples;

@@ -159,18 +159,31 @@ impl Default for Layout {
     }
 }
 
-/// Start points along `drive` (index `drive_index`, on terrain `terrain_index`); `check`:
-/// the whole drive is kept out of the fit. Starts where the robot stands still under a
-/// stop all the way are skipped (they say nothing about the robot and flatter the figures).
-pub fn rollouts(
-    drive: &Drive,
-    drive_index: usize,
-    terrain: &Terrain,
-    terrain_index: usize,
-    layout: &Layout,
-    check: bool,
-    first_cluster: usize,
-) -> Vec<Rollout> {
+/// Which drive [`rollouts`] lays rollouts along, as the rollouts tell it: the drive's and
+/// its terrain's indices, whether the whole drive is kept out of the fit, and the drive's
+/// first cluster.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tags {
+    /// Index of the drive.
+    pub drive: usize,
+    /// Index of the drive's terrain in the problem's terrains.
+    pub terrain: usize,
+    /// The whole drive is kept out of the fit: every rollout is a check.
+    pub check: bool,
+    /// The cluster of the drive's first rollouts (the drives before it have those below).
+    pub first_cluster: usize,
+}
+
+/// Start points along `drive` (on `terrain`), tagged with `tags`. Starts where the robot
+/// stands still under a stop all the way are skipped (they say nothing about the robot and
+/// flatter the figures).
+pub fn rollouts(drive: &Drive, terrain: &Terrain, layout: &Layout, tags: &Tags) -> Vec<Rollout> {
+    let Tags {
+        drive: drive_index,
+        terrain: terrain_index,
+        check,
+        first_cluster,
+    } = *tags;
     let s = &drive.samples;
     if s.len() < 3 {
         return Vec::new();

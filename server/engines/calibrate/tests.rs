@@ -1,4 +1,4 @@
-use super::rollout::{self, ErrorStats, Layout, Part, RolloutError};
+use super::rollout::{self, ErrorStats, Layout, Part, RolloutError, Tags};
 use super::*;
 use crate::classify::data::Sample;
 use crate::geom::{PlanarPose, Twist};
@@ -41,7 +41,7 @@ fn straight(v: f64, seconds: f64, noise_m: f64) -> Drive {
 fn rollouts_start_from_the_smoothed_state_and_keep_the_last_quarter_out() {
     let d = straight(0.3, 20.0, 0.01);
     let t = flat();
-    let rs = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), false, 0);
+    let rs = rollout::rollouts(&d, &t, &Layout::default(), &Tags::default());
     assert!(rs.len() >= 12, "{}", rs.len());
     // 1 cm of noise on each sample: the line fitted through 0.3 s of them knows the speed
     // to about 3 cm/s.
@@ -65,7 +65,15 @@ fn rollouts_start_from_the_smoothed_state_and_keep_the_last_quarter_out() {
     }
     assert!(rs.iter().any(|r| r.part == Part::HeldOut));
     // Kept out entirely: every rollout is a check.
-    let check = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), true, 0);
+    let check = rollout::rollouts(
+        &d,
+        &t,
+        &Layout::default(),
+        &Tags {
+            check: true,
+            ..Tags::default()
+        },
+    );
     assert!(check.iter().all(|r| r.part == Part::Check) && check.len() > rs.len());
 }
 
@@ -73,7 +81,7 @@ fn rollouts_start_from_the_smoothed_state_and_keep_the_last_quarter_out() {
 fn standing_still_and_gaps_make_no_rollouts() {
     let mut still = straight(0.0, 20.0, 0.005);
     let t = flat();
-    let rs = rollout::rollouts(&still, 0, &t, 0, &Layout::default(), false, 0);
+    let rs = rollout::rollouts(&still, &t, &Layout::default(), &Tags::default());
     assert!(
         rs.is_empty(),
         "{:?}",
@@ -82,7 +90,7 @@ fn standing_still_and_gaps_make_no_rollouts() {
     // A second of silence in the middle of a drive: no rollout spans it.
     let mut d = straight(0.3, 20.0, 0.0);
     d.samples.retain(|s| !(9.0..10.0).contains(&s.t));
-    let rs = rollout::rollouts(&d, 0, &t, 0, &Layout::default(), false, 0);
+    let rs = rollout::rollouts(&d, &t, &Layout::default(), &Tags::default());
     assert!(!rs.is_empty());
     let spanning: Vec<f64> = rs
         .iter()
@@ -91,7 +99,7 @@ fn standing_still_and_gaps_make_no_rollouts() {
         .collect();
     assert!(spanning.is_empty(), "{spanning:?}");
     still.samples.truncate(2);
-    assert!(rollout::rollouts(&still, 0, &t, 0, &Layout::default(), false, 0).is_empty());
+    assert!(rollout::rollouts(&still, &t, &Layout::default(), &Tags::default()).is_empty());
 }
 
 #[test]

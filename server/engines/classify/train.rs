@@ -115,15 +115,13 @@ impl TerrainModel {
         let svm = Svm::train(&z, &y, &classes, &params.svm, |done, total| {
             progress(&format!("SVM {done}/{total} classes trained"))
         })?;
-        let familiarity = familiarity_of(
-            &z,
-            &y,
-            classes.len(),
+        let projected = Projected {
+            z: &z,
+            y: &y,
+            n_classes: classes.len(),
             k,
-            params,
-            &windows.ground,
-            &mut progress,
-        );
+        };
+        let familiarity = familiarity_of(&projected, params, &windows.ground, &mut progress);
         let mut model = TerrainModel {
             format: FORMAT.into(),
             version: VERSION,
@@ -325,17 +323,28 @@ impl<'a> TrainingWindows<'a> {
     }
 }
 
-/// Familiarity: per class mean and spread of the `k` components `z` (of classes `y`), the
-/// threshold, and the ground training drove on (`train_ground`), if it measured attitude.
-fn familiarity_of(
-    z: &[Vec<f64>],
-    y: &[usize],
+/// The training windows on the principal components.
+#[derive(Clone, Copy)]
+struct Projected<'a> {
+    /// Each window's `k` components.
+    z: &'a [Vec<f64>],
+    /// Each window's class.
+    y: &'a [usize],
+    /// How many classes there are.
     n_classes: usize,
+    /// How many components a window has.
     k: usize,
+}
+
+/// Familiarity: per class mean and spread of the windows' components, the threshold, and
+/// the ground training drove on (`train_ground`), if it measured attitude.
+fn familiarity_of(
+    windows: &Projected,
     params: &TrainParams,
     train_ground: &[[f64; 2]],
     progress: &mut impl FnMut(&str),
 ) -> Familiarity {
+    let Projected { z, y, n_classes, k } = *windows;
     let mut mean = Vec::new();
     let mut sd = Vec::new();
     for c in 0..n_classes {

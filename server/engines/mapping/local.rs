@@ -121,15 +121,13 @@ pub fn local(
         }
     }
     let origin = [o[0] + i0 as f64 * res, o[1] + j0 as f64 * res];
-    let mut obstacles = faces(
-        &measured,
-        &mut heights,
+    let cells = Cells {
         nx,
         ny,
         origin,
         res,
-        p.obstacle_step_m,
-    );
+    };
+    let mut obstacles = faces(&measured, &mut heights, &cells, p.obstacle_step_m);
     let b = [
         origin[0],
         origin[1],
@@ -290,18 +288,30 @@ fn nearest_fill(measured: &[f64], nx: usize, ny: usize, none: f64) -> Vec<f64> {
     fill
 }
 
-/// Cells standing more than `step` above their lowest observed neighbour, as boxes from
-/// that neighbour's height to theirs (runs along x merged, then equal runs along y); their
-/// ground is lowered to the neighbour's height.
-fn faces(
-    measured: &[f64],
-    heights: &mut [f64],
+/// Where a crop's cells lie: `nx` by `ny` of them, row-major, `res` apart from `origin`.
+#[derive(Debug, Clone, Copy)]
+struct Cells {
+    /// Cells along x.
     nx: usize,
+    /// Cells along y.
     ny: usize,
+    /// World position of cell (0, 0) (m).
     origin: [f64; 2],
+    /// Cell size (m).
     res: f64,
-    step: f64,
-) -> Vec<BoxObstacle> {
+}
+
+/// Cells of `measured` (laid out as `cells` says) standing more than `step` above their
+/// lowest observed neighbour, as boxes from that neighbour's height to theirs (runs along x
+/// merged, then equal runs along y); their ground in `heights` is lowered to the
+/// neighbour's height.
+fn faces(measured: &[f64], heights: &mut [f64], cells: &Cells, step: f64) -> Vec<BoxObstacle> {
+    let Cells {
+        nx,
+        ny,
+        origin,
+        res,
+    } = *cells;
     let mut face = vec![None::<(f64, f64)>; nx * ny];
     for j in 0..ny {
         for i in 0..nx {

@@ -74,21 +74,33 @@ thread_local! {
     static ROWS: std::cell::RefCell<Vec<Row>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// Returns the friction impulse's change of (linear, angular) velocity, and writes each
-/// contact's slip speed afterwards into `slips` (m/s; infinite for a contact without load).
-/// `guess` is a change to start from (the last step's): used when it is better than none.
+/// The rigid body friction acts on, as the step leaves it before friction.
+#[derive(Debug, Clone, Copy)]
+pub struct Body {
+    /// Mass (kg).
+    pub mass: f64,
+    /// Inertia about the centre of mass, in world axes (kg·m²).
+    pub inertia_world: Matrix3<f64>,
+    /// Linear velocity before friction, gravity included (m/s).
+    pub lin: Vector3<f64>,
+    /// Angular velocity before friction (rad/s).
+    pub ang: Vector3<f64>,
+}
+
+/// Returns the friction impulse's change of `body`'s (linear, angular) velocity, and writes
+/// each contact's slip speed afterwards into `slips` (m/s; infinite for a contact without
+/// load). `guess` is a change to start from (the last step's): used when it is better than
+/// none.
 ///
 /// The slip is worked in the contact plane's two scaled directions: a contact's Jacobian
 /// is 2 x 6, and its Hessian term `c/ρ Jᵀ (I − σσᵀ/ρ²) J` three rank-one updates.
 pub fn solve(
-    mass: f64,
-    inertia_world: &Matrix3<f64>,
-    lin: Vector3<f64>,
-    ang: Vector3<f64>,
+    body: &Body,
     contacts: &[TrackContact],
     guess: (Vector3<f64>, Vector3<f64>),
     slips: &mut Vec<f64>,
 ) -> (Vector3<f64>, Vector3<f64>) {
+    let Body { mass, lin, ang, .. } = *body;
     slips.clear();
     if contacts.iter().all(|c| c.limit <= 0.0) {
         slips.resize(contacts.len(), f64::INFINITY);
@@ -97,7 +109,8 @@ pub fn solve(
     let mut m = Matrix6::zeros();
     m.fixed_view_mut::<3, 3>(0, 0)
         .copy_from(&(Matrix3::identity() * mass));
-    m.fixed_view_mut::<3, 3>(3, 3).copy_from(inertia_world);
+    m.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&body.inertia_world);
     let x0 = Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z);
     let (gl, ga) = guess;
     let guess = Vector6::new(gl.x, gl.y, gl.z, ga.x, ga.y, ga.z);
@@ -295,10 +308,12 @@ mod tests {
             limit: 0.1,
         };
         let (dv, dw) = solve(
-            1.0,
-            &Matrix3::identity(),
-            Vector3::new(1.0, 1.0, 0.0),
-            Vector3::zeros(),
+            &Body {
+                mass: 1.0,
+                inertia_world: Matrix3::identity(),
+                lin: Vector3::new(1.0, 1.0, 0.0),
+                ang: Vector3::zeros(),
+            },
             &[c],
             (Vector3::zeros(), Vector3::zeros()),
             &mut Vec::new(),
@@ -318,10 +333,12 @@ mod tests {
             limit: 10.0,
         };
         let (dv, _) = solve(
-            2.0,
-            &Matrix3::identity(),
-            Vector3::new(0.3, -0.2, 0.0),
-            Vector3::zeros(),
+            &Body {
+                mass: 2.0,
+                inertia_world: Matrix3::identity(),
+                lin: Vector3::new(0.3, -0.2, 0.0),
+                ang: Vector3::zeros(),
+            },
             &[c],
             (Vector3::zeros(), Vector3::zeros()),
             &mut Vec::new(),
@@ -338,10 +355,12 @@ mod tests {
             .flat_map(|&x| [contact(x, 0.1, -0.5, 5.0), contact(x, -0.1, -0.5, 5.0)])
             .collect();
         let (dv, dw) = solve(
-            9.0,
-            &(Matrix3::identity() * 0.2),
-            Vector3::zeros(),
-            Vector3::zeros(),
+            &Body {
+                mass: 9.0,
+                inertia_world: Matrix3::identity() * 0.2,
+                lin: Vector3::zeros(),
+                ang: Vector3::zeros(),
+            },
             &cs,
             (Vector3::zeros(), Vector3::zeros()),
             &mut Vec::new(),
@@ -362,10 +381,12 @@ mod tests {
         };
         let mut slips = Vec::new();
         let (dv, _) = solve(
-            1.0,
-            &Matrix3::identity(),
-            Vector3::new(0.0, 1.0, 0.0),
-            Vector3::zeros(),
+            &Body {
+                mass: 1.0,
+                inertia_world: Matrix3::identity(),
+                lin: Vector3::new(0.0, 1.0, 0.0),
+                ang: Vector3::zeros(),
+            },
             &[c],
             (Vector3::zeros(), Vector3::zeros()),
             &mut slips,
@@ -373,10 +394,12 @@ mod tests {
         assert!((dv - Vector3::new(0.0, -0.2, 0.0)).norm() < 1e-6, "{dv:?}");
         // Along the track, as plain Coulomb; the slip is reported unscaled.
         let (dv, _) = solve(
-            1.0,
-            &Matrix3::identity(),
-            Vector3::new(1.0, 0.0, 0.0),
-            Vector3::zeros(),
+            &Body {
+                mass: 1.0,
+                inertia_world: Matrix3::identity(),
+                lin: Vector3::new(1.0, 0.0, 0.0),
+                ang: Vector3::zeros(),
+            },
             &[c],
             (Vector3::zeros(), Vector3::zeros()),
             &mut slips,
@@ -393,10 +416,12 @@ mod tests {
             .collect();
         let run = |guess| {
             solve(
-                9.0,
-                &(Matrix3::identity() * 0.2),
-                Vector3::new(0.1, 0.0, 0.0),
-                Vector3::new(0.0, 0.0, 0.2),
+                &Body {
+                    mass: 9.0,
+                    inertia_world: Matrix3::identity() * 0.2,
+                    lin: Vector3::new(0.1, 0.0, 0.0),
+                    ang: Vector3::new(0.0, 0.0, 0.2),
+                },
                 &cs,
                 guess,
                 &mut Vec::new(),

@@ -359,10 +359,13 @@ impl RobotWorld {
         let i_body = nalgebra::Matrix3::from_diagonal(&Vector3::from(self.inertia));
         let r = rot.to_rotation_matrix();
         let i_world = r.matrix() * i_body * r.matrix().transpose();
-        let lin = na(body.linvel()) + na(gravity) * dt;
-        let ang = na(body.angvel());
-        let mass = self.robot.chassis.mass_kg;
-        let (dv, dw) = friction::solve(mass, &i_world, lin, ang, &b.contacts, b.last, &mut b.slips);
+        let before = friction::Body {
+            mass: self.robot.chassis.mass_kg,
+            inertia_world: i_world,
+            lin: na(body.linvel()) + na(gravity) * dt,
+            ang: na(body.angvel()),
+        };
+        let (dv, dw) = friction::solve(&before, &b.contacts, b.last, &mut b.slips);
         b.last = (dv, dw);
         b.seen.clear();
         b.seen.resize(self.anchors.len(), false);

@@ -292,20 +292,41 @@ impl HeightPatch {
 
     /// Bilinear height at (x, y), clamped to the patch's edge.
     pub fn height_at(&self, x: f64, y: f64) -> f64 {
-        bilinear(
-            &self.heights,
-            self.nx,
-            self.ny,
-            self.origin,
-            self.resolution,
-            x,
-            y,
-        )
+        let grid = Grid {
+            heights: &self.heights,
+            nx: self.nx,
+            ny: self.ny,
+            origin: self.origin,
+            res: self.resolution,
+        };
+        bilinear(&grid, x, y)
     }
 }
 
-/// Bilinear interpolation in a row-major grid of at least 2 x 2 samples, clamped to its edge.
-fn bilinear(h: &[f64], nx: usize, ny: usize, origin: [f64; 2], res: f64, x: f64, y: f64) -> f64 {
+/// A row-major grid of height samples, borrowed from a terrain or a patch.
+#[derive(Debug, Clone, Copy)]
+struct Grid<'a> {
+    /// The samples, row by row (`nx` a row).
+    heights: &'a [f64],
+    /// Samples along x.
+    nx: usize,
+    /// Samples along y.
+    ny: usize,
+    /// World position of sample (0, 0) (m).
+    origin: [f64; 2],
+    /// Sample spacing (m).
+    res: f64,
+}
+
+/// Bilinear interpolation in a grid of at least 2 x 2 samples, clamped to its edge.
+fn bilinear(g: &Grid, x: f64, y: f64) -> f64 {
+    let Grid {
+        heights: h,
+        nx,
+        ny,
+        origin,
+        res,
+    } = *g;
     let fx = ((x - origin[0]) / res).clamp(0.0, (nx - 1) as f64);
     let fy = ((y - origin[1]) / res).clamp(0.0, (ny - 1) as f64);
     let i = (fx.floor() as usize).min(nx - 2);
@@ -513,15 +534,14 @@ impl Terrain {
 
     /// Bilinear height at (x, y), clamped to the grid's edge outside it.
     pub fn height_at(&self, x: f64, y: f64) -> f64 {
-        bilinear(
-            &self.heights,
-            self.nx,
-            self.ny,
-            self.origin,
-            self.resolution,
-            x,
-            y,
-        )
+        let grid = Grid {
+            heights: &self.heights,
+            nx: self.nx,
+            ny: self.ny,
+            origin: self.origin,
+            res: self.resolution,
+        };
+        bilinear(&grid, x, y)
     }
 
     /// The part of the terrain covering `[min_x, min_y, max_x, max_y]` (snapped outward to

@@ -220,7 +220,17 @@ fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
     assert!(p.predict(&far, cmd).verdict.is_failure());
     let turn = closest_safe(&p, &far, cmd, Judge::Held, &Judging::single()).unwrap();
     // Halfway: halfway into the turn, at speed, which the robot can stop from.
-    let half = assist_command(&p, &far, cmd, Some(&turn), 0.5, 1.0, &Judging::single());
+    let half = assist_command(
+        &p,
+        &far,
+        cmd,
+        Steering {
+            suggestion: Some(&turn),
+            share: 0.5,
+        },
+        1.0,
+        &Judging::single(),
+    );
     assert!(
         (half.w - turn.cmd.w / 2.0).abs() < 1e-9 && half.v == cmd.v,
         "{half:?}"
@@ -228,13 +238,33 @@ fn assist_steers_early_and_sends_only_what_the_robot_can_stop_from() {
     assert!(stops_safely(&far, half));
     // No turn to suggest: the command itself while a second of it and a stop are safe.
     assert_eq!(
-        assist_command(&p, &far, cmd, None, 0.5, 1.0, &Judging::single()),
+        assist_command(
+            &p,
+            &far,
+            cmd,
+            Steering {
+                suggestion: None,
+                share: 0.5
+            },
+            1.0,
+            &Judging::single()
+        ),
         cmd
     );
     // 0.4 m short: a second more would hit it; assist sends what it can stop from.
     let near = at(3.5);
     assert!(!stops_safely(&near, cmd));
-    let sent = assist_command(&p, &near, cmd, None, 1.0, 1.0, &Judging::single());
+    let sent = assist_command(
+        &p,
+        &near,
+        cmd,
+        Steering {
+            suggestion: None,
+            share: 1.0,
+        },
+        1.0,
+        &Judging::single(),
+    );
     assert_ne!(sent, cmd);
     assert!(stops_safely(&near, sent), "{sent:?}");
 }
