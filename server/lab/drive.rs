@@ -227,21 +227,13 @@ pub fn drive_with(
     network: Option<&crate::traverse::Model>,
 ) -> Result<DriveReport, PlanError> {
     let robot = sim.world().robot().clone();
-    let dt = sim.dt_s();
     let start = sim.measure().pose;
     let reveal = params.explore_radius_m.filter(|_| network.is_none());
     if let Some(r) = reveal {
         planner.reveal(truth, [start.x, start.y], r);
     }
-    let mut judge_ahead = network.map(|m| Judge::new(m, &robot));
+    let judge_ahead = network.map(|m| Judge::new(m, &robot));
     planner.set_goal([start.x, start.y], goal)?;
-    let replan = |planner: &mut Planner, at: [f64; 2], report: &mut DriveReport| {
-        let p: Plan = planner.plan(at)?;
-        report.plan_ms += p.compute_ms;
-        report.edges_simulated += p.edges_simulated;
-        report.plans += 1;
-        Ok::<Plan, PlanError>(p)
-    };
     let mut report = DriveReport {
         reached: false,
         time: 0.0,
@@ -264,39 +256,17 @@ pub fn drive_with(
     }
     let first = replan(planner, [start.x, start.y], &mut report)?;
     report.waypoints = first.waypoints.clone();
-    let fail = |kind: &str, t: f64, p: Pose, message: String| DriveFailure {
-        kind: kind.into(),
-        t,
-        x: p.x,
-        y: p.y,
-        message,
-    };
     if !first.found {
-        report.failure = Some(fail(
-            "no_path",
-            0.0,
-            start,
-            first.reason.unwrap_or_default(),
-        ));
+        let why = first.reason.unwrap_or_default();
+        report.failure = Some(DriveFailure::at("no_path", 0.0, start, why));
         return Ok(report);
     }
-    let ctl = planner.params().controller;
-    let mut follower = Follower::new(first.waypoints, ctl, params.stuck);
-    // A replan from where the robot is: the follower for it, or why there is no path.
-    let repair = |planner: &mut Planner, at: Pose, report: &mut DriveReport| {
-        let p = replan(planner, [at.x, at.y], report)?;
-        Ok::<_, PlanError>(if p.found {
-            Ok(Follower::new(p.waypoints, ctl, params.stuck))
-        } else {
-            Err(p.reason.unwrap_or_default())
-        })
-    };
     let judge = PredictParams {
-        dt_s: dt,
+        dt_s: sim.dt_s(),
         ..PredictParams::default()
     };
     let truth_pose = sim.world().pose();
-    let mut monitor = FailureMonitor::new(
+    let monitor = FailureMonitor::new(
         &judge,
         truth,
         truth.height_range().0,
@@ -304,138 +274,274 @@ pub fn drive_with(
         Twist::ZERO,
         truth_pose,
     );
-    let half_size = [robot.chassis.length_m / 2.0, robot.chassis.width_m / 2.0];
-    let mut cmd = Twist::ZERO;
-    let mut measured = start;
     let mut ekf = crate::estimate::SlipEkf::new(params.ekf);
     ekf.correct([start.x, start.y, start.yaw]);
-    let mut last_sample_t = 0.0;
-    let steps = (params.timeout_s / dt).ceil() as usize;
-    let mut last_xy = [truth_pose.x, truth_pose.y];
-    let mut failure = None;
-    let every = |period_s: f64| ((period_s / dt).round() as usize).max(1);
-    for k in 1..=steps {
-        let t = k as f64 * dt;
-        if let Some(m) = mapper.as_mut() {
-            if k % every(1.0 / robot.sensors.depth_camera.rate_hz) == 0 {
-                m.look(truth, sim.world().pose(), t);
+    let follower = Follower::new(first.waypoints, planner.params().controller, params.stuck);
+    Underway {
+        world: World {
+            sim,
+            planner,
+            truth,
+            goal,
+        },
+        params,
+        robot,
+        reveal,
+        mapper,
+        judge_ahead,
+        follower,
+        cmd: Twist::ZERO,
+        measured: start,
+        ekf,
+        last_sample_t: 0.0,
+        monitor,
+        last_xy: [truth_pose.x, truth_pose.y],
+        report,
+    }
+    .run()
+}
+
+/// One plan from `at` to the planner's goal, counted in `report`.
+fn replan(
+    planner: &mut Planner,
+    at: [f64; 2],
+    report: &mut DriveReport,
+) -> Result<Plan, PlanError> {
+    let p: Plan = planner.plan(at)?;
+    report.plan_ms += p.compute_ms;
+    report.edges_simulated += p.edges_simulated;
+    report.plans += 1;
+    Ok(p)
+}
+
+impl DriveFailure {
+    /// A failure of `kind` at `t` with the robot at `p`.
+    fn at(kind: &str, t: f64, p: Pose, message: String) -> DriveFailure {
+        DriveFailure {
+            kind: kind.into(),
+            t,
+            x: p.x,
+            y: p.y,
+            message,
+        }
+    }
+}
+
+/// What a closed-loop drive acts on: the simulated robot, the planner, the true terrain
+/// and the goal.
+struct World<'a> {
+    sim: &'a mut SimRobot,
+    planner: &'a mut Planner,
+    truth: &'a Terrain,
+    goal: [f64; 2],
+}
+
+/// A closed-loop drive under way: what the loop carries from one step to the next.
+struct Underway<'a> {
+    world: World<'a>,
+    params: DriveParams,
+    robot: std::sync::Arc<crate::robot::RobotDescription>,
+    /// Explore mode's radius, where the ground is revealed (not with the network).
+    reveal: Option<f64>,
+    mapper: Option<LiveMapper>,
+    judge_ahead: Option<Judge<'a>>,
+    follower: Follower,
+    /// The command being applied.
+    cmd: Twist,
+    /// The latest measured pose.
+    measured: Pose,
+    ekf: crate::estimate::SlipEkf,
+    /// The robot clock of the latest measurement (s).
+    last_sample_t: f64,
+    /// Judges the true motion for tip-over, collision and getting stuck.
+    monitor: FailureMonitor,
+    /// The true position at the last step, for the distance driven.
+    last_xy: [f64; 2],
+    report: DriveReport,
+}
+
+/// What a measurement made of the drive.
+enum Step {
+    Driving,
+    Arrived,
+    Failed(DriveFailure),
+}
+
+impl Underway<'_> {
+    /// Steps until the goal, a failure or the timeout, and reports.
+    fn run(mut self) -> Result<DriveReport, PlanError> {
+        let dt = self.world.sim.dt_s();
+        let steps = (self.params.timeout_s / dt).ceil() as usize;
+        let mut failure = None;
+        for k in 1..=steps {
+            let t = k as f64 * dt;
+            if let Some(why) = self.sense(k, t)? {
+                failure = Some(DriveFailure::at("no_path", t, self.measured, why));
+                break;
+            }
+            match self.act(t)? {
+                Step::Driving => {}
+                Step::Arrived => {
+                    self.report.reached = true;
+                    self.report.time = t;
+                    break;
+                }
+                Step::Failed(f) => {
+                    failure = Some(f);
+                    break;
+                }
+            }
+            if let Some(f) = self.watch(k, t) {
+                failure = Some(f);
+                break;
+            }
+            self.report.time = t;
+        }
+        let mut report = self.report;
+        if !report.reached && failure.is_none() {
+            failure = Some(DriveFailure::at(
+                "timeout",
+                report.time,
+                self.measured,
+                format!("the goal was not reached in {} s", self.params.timeout_s),
+            ));
+        }
+        let end = self.world.sim.world().pose();
+        report.path.push([report.time, end.x, end.y]);
+        report.failure = failure;
+        report.mapped_cells = self.mapper.map(|m| m.map.known_cells());
+        report.network = self.judge_ahead.map(Judge::stats);
+        Ok(report)
+    }
+
+    /// Every `period_s`, in steps.
+    fn every(&self, period_s: f64) -> usize {
+        ((period_s / self.world.sim.dt_s()).round() as usize).max(1)
+    }
+
+    /// A replan from where the robot is: the follower for it, or why there is no path.
+    fn repair(&mut self) -> Result<Option<String>, PlanError> {
+        let at = [self.measured.x, self.measured.y];
+        let p = replan(self.world.planner, at, &mut self.report)?;
+        if !p.found {
+            return Ok(Some(p.reason.unwrap_or_default()));
+        }
+        let ctl = self.world.planner.params().controller;
+        self.follower = Follower::new(p.waypoints, ctl, self.params.stuck);
+        Ok(None)
+    }
+
+    /// Step `k` (time `t`) of the depth camera: the live map's new ground, or the network's
+    /// verdict ahead, and the plan repaired over it; why there is no path if none is left.
+    fn sense(&mut self, k: usize, t: f64) -> Result<Option<String>, PlanError> {
+        let frame = k % self.every(1.0 / self.robot.sensors.depth_camera.rate_hz) == 0;
+        let second = k % self.every(1.0) == 0;
+        let w = &mut self.world;
+        let mut changed = false;
+        if let Some(m) = self.mapper.as_mut() {
+            if frame {
+                m.look(w.truth, w.sim.world().pose(), t);
             }
             // New ground: the plan is repaired over it at once.
-            if k % every(1.0) == 0 {
+            if second {
                 if let Some(patch) = m.changed_patch() {
-                    if planner.apply_patch(&patch)? > 0 {
-                        match repair(planner, measured, &mut report)? {
-                            Ok(f) => follower = f,
-                            Err(why) => {
-                                failure = Some(fail("no_path", t, measured, why));
-                                break;
-                            }
-                        }
-                    }
+                    changed = w.planner.apply_patch(&patch)? > 0;
                 }
             }
         }
-        if let Some(j) = judge_ahead.as_mut() {
-            if k % every(1.0 / robot.sensors.depth_camera.rate_hz) == 0 {
-                if let Some(cell) = j.look(truth, sim.world().pose(), planner, goal) {
-                    planner.add_obstacle(cell);
-                    match repair(planner, measured, &mut report)? {
-                        Ok(f) => follower = f,
-                        Err(why) => {
-                            failure = Some(fail("no_path", t, measured, why));
-                            break;
-                        }
-                    }
-                }
+        if changed {
+            if let Some(why) = self.repair()? {
+                return Ok(Some(why));
             }
         }
-        if let Some(s) = sim.step(cmd) {
-            let period = s.t - last_sample_t;
-            last_sample_t = s.t;
-            measured = s.pose;
-            ekf.predict(s.twist.v, s.twist.w, period);
-            ekf.correct([s.pose.x, s.pose.y, s.pose.yaw]);
-            let (c, event) = follower.update(
-                planar(measured),
-                &planner.terrain().obstacles,
-                half_size,
-                period.max(dt),
-            );
-            cmd = if params.adrc && (c.v != 0.0 || c.w != 0.0) {
-                let p = crate::estimate::AdrcParams::default();
-                let (alpha, beta) = ekf.trusted_for(c, ekf.pose()[2], p.max_rel);
-                crate::estimate::modify(c, ekf.pose()[2], alpha, beta, &p, &robot.limits)
-            } else {
-                robot.limits.clamp(c).unwrap_or(Twist::ZERO)
-            };
-            match event {
-                FollowEvent::Arrived => {
-                    report.reached = true;
-                    report.time = t;
-                    break;
+        let w = &mut self.world;
+        let blocked = match self.judge_ahead.as_mut() {
+            Some(j) if frame => j.look(w.truth, w.sim.world().pose(), w.planner, w.goal),
+            _ => None,
+        };
+        if let Some(cell) = blocked {
+            self.world.planner.add_obstacle(cell);
+            return self.repair();
+        }
+        Ok(None)
+    }
+
+    /// The simulated robot's step under the command; with a measurement, the follower's
+    /// (and ADRC's) next command and what it made of the drive.
+    fn act(&mut self, t: f64) -> Result<Step, PlanError> {
+        let Some(s) = self.world.sim.step(self.cmd) else {
+            return Ok(Step::Driving);
+        };
+        let dt = self.world.sim.dt_s();
+        let period = s.t - self.last_sample_t;
+        self.last_sample_t = s.t;
+        self.measured = s.pose;
+        self.ekf.predict(s.twist.v, s.twist.w, period);
+        self.ekf.correct([s.pose.x, s.pose.y, s.pose.yaw]);
+        let half_size = [
+            self.robot.chassis.length_m / 2.0,
+            self.robot.chassis.width_m / 2.0,
+        ];
+        let (c, event) = self.follower.update(
+            planar(self.measured),
+            &self.world.planner.terrain().obstacles,
+            half_size,
+            period.max(dt),
+        );
+        let limits = &self.robot.limits;
+        self.cmd = if self.params.adrc && (c.v != 0.0 || c.w != 0.0) {
+            let p = crate::estimate::AdrcParams::default();
+            let (alpha, beta) = self.ekf.trusted_for(c, self.ekf.pose()[2], p.max_rel);
+            crate::estimate::modify(c, self.ekf.pose()[2], alpha, beta, &p, limits)
+        } else {
+            limits.clamp(c).unwrap_or(Twist::ZERO)
+        };
+        Ok(match event {
+            FollowEvent::Arrived => Step::Arrived,
+            FollowEvent::Waypoint(_) if self.params.replan_at_waypoints => {
+                if let Some(r) = self.reveal {
+                    let at = [self.measured.x, self.measured.y];
+                    self.world.planner.reveal(self.world.truth, at, r);
                 }
-                FollowEvent::Waypoint(_) if params.replan_at_waypoints => {
-                    if let Some(r) = reveal {
-                        planner.reveal(truth, [measured.x, measured.y], r);
-                    }
-                    match repair(planner, measured, &mut report)? {
-                        Ok(f) => follower = f,
-                        Err(why) => {
-                            failure = Some(fail("no_path", t, measured, why));
-                            break;
-                        }
-                    }
+                match self.repair()? {
+                    Some(why) => Step::Failed(DriveFailure::at("no_path", t, self.measured, why)),
+                    None => Step::Driving,
                 }
-                FollowEvent::Stuck => {
-                    failure = Some(fail(
-                        "stuck",
-                        t,
-                        measured,
-                        format!(
-                            "less than {} m closer to the next waypoint in {} s",
-                            params.stuck.progress_m, params.stuck.window_s
-                        ),
-                    ));
-                    break;
-                }
-                _ => {}
             }
-        }
-        let truth_now = sim.world().pose();
-        report.distance += (truth_now.x - last_xy[0]).hypot(truth_now.y - last_xy[1]);
-        last_xy = [truth_now.x, truth_now.y];
-        if k % ((0.2 / dt).round() as usize).max(1) == 0 {
-            report.path.push([t, truth_now.x, truth_now.y]);
-        }
-        if let Some(Failure { kind, t, x, y, .. }) =
-            monitor.check(t, truth_now, sim.world().hull_contact())
-        {
-            let name = kind.as_str();
-            failure = Some(DriveFailure {
-                kind: name.into(),
+            FollowEvent::Stuck => Step::Failed(DriveFailure::at(
+                "stuck",
                 t,
-                x,
-                y,
-                message: format!("the robot failed ({name})"),
-            });
-            break;
+                self.measured,
+                format!(
+                    "less than {} m closer to the next waypoint in {} s",
+                    self.params.stuck.progress_m, self.params.stuck.window_s
+                ),
+            )),
+            _ => Step::Driving,
+        })
+    }
+
+    /// Step `k` (time `t`) of the true motion: the distance and the path, and a failure the
+    /// monitor sees (a tip-over, a collision, getting stuck).
+    fn watch(&mut self, k: usize, t: f64) -> Option<DriveFailure> {
+        let sim = self.world.sim.world();
+        let truth_now = sim.pose();
+        let r = &mut self.report;
+        r.distance += (truth_now.x - self.last_xy[0]).hypot(truth_now.y - self.last_xy[1]);
+        self.last_xy = [truth_now.x, truth_now.y];
+        if k % self.every(0.2) == 0 {
+            self.report.path.push([t, truth_now.x, truth_now.y]);
         }
-        report.time = t;
+        let Failure { kind, t, x, y, .. } = self.monitor.check(t, truth_now, sim.hull_contact())?;
+        let name = kind.as_str();
+        Some(DriveFailure {
+            kind: name.into(),
+            t,
+            x,
+            y,
+            message: format!("the robot failed ({name})"),
+        })
     }
-    if !report.reached && failure.is_none() {
-        failure = Some(fail(
-            "timeout",
-            report.time,
-            measured,
-            format!("the goal was not reached in {} s", params.timeout_s),
-        ));
-    }
-    let end = sim.world().pose();
-    report.path.push([report.time, end.x, end.y]);
-    report.failure = failure;
-    report.mapped_cells = mapper.map(|m| m.map.known_cells());
-    report.network = judge_ahead.map(Judge::stats);
-    Ok(report)
 }
 
 /// The live map of a closed-loop drive: the robot's depth camera rendered against the true
