@@ -82,6 +82,7 @@ async fn link_round_trip() {
                         issued: Instant::now(),
                         seq: 1,
                         active: true,
+                        estop: false,
                     });
                 }
                 s = telemetry.recv() => if s.is_none() { break },

@@ -19,7 +19,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
-const PYTHON: &str = "/usr/bin/python3";
+pub(crate) const PYTHON: &str = "/usr/bin/python3";
 const LIVE_ONLY: &str = "live map, nothing known beyond what the robot has seen";
 /// ROS's start on a loaded 2-core machine.
 const ROS_STARTUP: Duration = Duration::from_secs(30);
@@ -42,7 +42,8 @@ fn peer_script(name: &str) -> String {
 
 /// Fails (never skips) when ROS 1 is missing, saying what to install.
 fn require_ros1() {
-    const INSTALL: &str = "apt-get install ros-core python3-rospy python3-tf2-msgs \
+    const INSTALL: &str =
+        "apt-get install ros-core python3-rospy python3-std-msgs python3-tf2-msgs \
         python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-websockets \
         (.ci/run installs them)";
     let roscore = std::env::var_os("PATH")
@@ -52,7 +53,7 @@ fn require_ros1() {
     let imports = Command::new(PYTHON)
         .args([
             "-c",
-            "import rospy, roslib.message, tf2_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, websockets",
+            "import rospy, roslib.message, std_msgs.msg, tf2_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, websockets",
         ])
         .output();
     match imports {
@@ -218,7 +219,7 @@ impl RosGraph {
         graph
     }
 
-    fn spawn(&mut self, name: &'static str, program: &str, args: &[&str]) {
+    pub(crate) fn spawn(&mut self, name: &'static str, program: &str, args: &[&str]) {
         use std::os::unix::process::CommandExt;
         let home = self.dir.path();
         let log = home.join(format!("{name}.stderr"));

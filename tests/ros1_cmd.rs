@@ -92,3 +92,159 @@ async fn a_twist_stamped_robot_driven_as_twist_is_told_the_flag() {
     );
     server.stop().await.unwrap();
 }
+
+/// E-stop both ways (issue 46, item 2), against a rospy node that is the robot's safety node
+/// and has a bumper: tracksight's latch reaches `/tracksight/estop` (`std_msgs/Bool`) as
+/// `true` within 200 ms of E-STOP and `false` after the reset, and is repeated once a second
+/// while it stands; the robot's own bumper (`/bumper` true) stops the robot whatever the
+/// operator holds, and after it clears the held command counts as a stop until the
+/// controls rest.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_estop_reaches_the_robots_safety_node_and_the_robots_bumper_stops_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bumper = dir.path().join("bumper-pressed");
+    let bumper_arg = bumper.display().to_string();
+    let (mut graph, _proxy, server) = served_with(
+        &[
+            "--x",
+            "0",
+            "--y",
+            "0",
+            "--wall-x",
+            "50",
+            "--watch-estop",
+            "/tracksight/estop",
+            "--bumper-file",
+            &bumper_arg,
+        ],
+        ServeArgs {
+            ros_estop_topic: Some("/tracksight/estop".into()),
+            ros_robot_estop_topic: Some("/bumper".into()),
+            ros_points_topic: Some("/points".into()),
+            ..Default::default()
+        },
+    )
+    .await;
+    let mut c = crate::util::Client::connect(&server).await;
+    live(&mut c).await;
+    c.take_control().await;
+    let robot = &mut graph.procs[1];
+    // Not latched: `false`, repeated once a second.
+    robot.line("estop False", Duration::from_secs(10)).await;
+    let quiet = Instant::now();
+    robot.line("estop False", Duration::from_secs(3)).await;
+    let repeat = quiet.elapsed();
+    assert!(
+        repeat >= Duration::from_millis(700) && repeat <= Duration::from_millis(1600),
+        "repeated about once a second: {repeat:?}"
+    );
+    let pressed = Instant::now();
+    c.send(json!({"type": "estop"})).await;
+    robot.line("estop True", Duration::from_secs(2)).await;
+    let latency = pressed.elapsed();
+    eprintln!("ros1: E-STOP reached the robot's safety node in {latency:?} (10 ms each way)");
+    assert!(latency <= Duration::from_millis(200), "{latency:?}");
+    c.send(json!({"type": "estop_reset"})).await;
+    robot.line("estop False", Duration::from_secs(2)).await;
+
+    // The bumper: pressed while the operator drives at 0.3 m/s.
+    // After the reset the controls rest first (held off until then).
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0})).await;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        drive(&mut c).await;
+        let t = c.telemetry().await;
+        if t["cmd_source"] == "operator" && t["twist"]["v"].as_f64().unwrap_or(0.0) > 0.1 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never drove: {t}");
+    }
+    std::fs::write(&bumper, b"").unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let stopped = loop {
+        drive(&mut c).await;
+        let t = c.telemetry().await;
+        if t["robot_estop"] == true && t["twist"]["v"].as_f64().unwrap_or(1.0).abs() < 0.02 {
+            break t;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the bumper never stopped the robot: {t}"
+        );
+    };
+    assert_eq!(stopped["cmd_source"], "robot_estop", "{stopped}");
+    assert_eq!(stopped["cmd"]["v"], 0.0, "{stopped}");
+    std::fs::remove_file(&bumper).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let released = loop {
+        drive(&mut c).await;
+        let t = c.telemetry().await;
+        if t["robot_estop"] == false {
+            break t;
+        }
+        assert!(Instant::now() < deadline, "the bumper never cleared: {t}");
+    };
+    // Still holding 0.3 m/s: held off, not driving.
+    drive(&mut c).await;
+    let t = c.telemetry().await;
+    assert_eq!(t["cmd_source"], "held_off", "{t} (released: {released})");
+    assert_eq!(t["cmd"]["v"], 0.0, "{t}");
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0})).await;
+    server.stop().await.unwrap();
+}
+
+/// The README's robot-side watchdog (`examples/ros1/estop_watchdog.py`, a rospy node) on
+/// tracksight's `/tracksight/estop`: the robot's motors are enabled once tracksight says it
+/// is not latched, disabled on E-STOP and enabled again after the reset, and disabled when
+/// the server stops (silence for 1.5 s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_readmes_watchdog_disables_the_motors_on_estop_and_on_silence() {
+    let (mut graph, _proxy, server) = served_with(
+        &[
+            "--x",
+            "0",
+            "--y",
+            "0",
+            "--wall-x",
+            "50",
+            "--motors-topic",
+            "/motors_enabled",
+        ],
+        ServeArgs {
+            ros_estop_topic: Some("/tracksight/estop".into()),
+            ..Default::default()
+        },
+    )
+    .await;
+    let watchdog = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/ros1/estop_watchdog.py"
+    );
+    graph.spawn("estop_watchdog.py", crate::ros1::PYTHON, &[watchdog]);
+    let mut c = crate::util::Client::connect(&server).await;
+    live(&mut c).await;
+    graph.procs[1]
+        .line("motors True", Duration::from_secs(30))
+        .await;
+    c.take_control().await;
+    c.send(json!({"type": "estop"})).await;
+    graph.procs[1]
+        .line("motors False", Duration::from_secs(2))
+        .await;
+    c.send(json!({"type": "estop_reset"})).await;
+    graph.procs[1]
+        .line("motors True", Duration::from_secs(2))
+        .await;
+    let stopped = Instant::now();
+    server.stop().await.unwrap();
+    graph.procs[1]
+        .line("motors False", Duration::from_secs(5))
+        .await;
+    let silent = stopped.elapsed();
+    eprintln!("ros1: the watchdog disabled the motors {silent:?} after the server stopped");
+}
+
+/// The operator holds 0.3 m/s ahead.
+async fn drive(c: &mut crate::util::Client) {
+    c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0})).await;
+}

@@ -24,7 +24,7 @@ export function updatePanels(t) {
   bar("cmd-v-bar", t.cmd.v, lim.max_linear_mps);
   bar("cmd-w-bar", t.cmd.w, lim.max_angular_rps);
   const src = $("cmd-source");
-  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", assist_wait: "assist: checking", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", link_lost: "link lost", unsupervised: "operator not answering: stopped", held_off: "let go of every control to drive" }[t.cmd_source] || t.cmd_source;
+  src.textContent = { idle: "idle", operator: "operator", assist: "assisted", assist_wait: "assist: checking", auto: "auto (plan)", deadman: "deadman stop", estop: "e-stop", robot_estop: "robot e-stop (robot side)", link_lost: "link lost", unsupervised: "operator not answering: stopped", held_off: "let go of every control to drive" }[t.cmd_source] || t.cmd_source;
   if (document.activeElement !== $("assist")) $("assist").checked = t.mode === "assist";
   src.dataset.source = t.cmd_source;
   $("meas-v").textContent = `${fix(t.twist.v)} m/s`;

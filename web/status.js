@@ -10,6 +10,10 @@ import { autoFailure } from "./modes.js";
 export const UNREACHABLE =
   "Server unreachable: nothing this page shows is current and no command reaches the robot. The robot stops by its own watchdog within 500 ms of its last command.";
 
+// Said while the robot's own e-stop or bumper is set (`--ros-robot-estop-topic`).
+export const ROBOT_ESTOP =
+  "ROBOT E-STOP (robot side): the robot's own e-stop or bumper is set. tracksight sends stops until it clears; then every control must rest before the robot drives.";
+
 // Said while an input held through a reset or a regain of control is held off (drive.js).
 export const RELEASED = "Released: let go of every control to drive";
 
@@ -107,6 +111,7 @@ export function updateControl() {
     setPill("link-state", "stale", "robot: unknown (no server)");
   } else if (dangerNow()) banner(dangerNow());
   else if (state.estop) banner(`E-stop latched${latchedBy()}: the robot is held stopped until ${state.youControl || state.controller == null ? "reset" : `${who(state.controller)} resets it`}`);
+  else if (state.telemetry && state.telemetry.robot_estop && !state.replay) banner(ROBOT_ESTOP);
   else if (state.telemetry && state.telemetry.link === "lost" && !state.replay) banner("Robot out of reach: the link is lost, commands have stopped, and the robot is told to stop when it is back");
   else if (state.telemetry && state.telemetry.link_error && !state.replay) banner(`Robot link problem: ${state.telemetry.link_error}`);
   else if (state.released) banner(`${RELEASED}. After a reset, taking control or a stop, nothing moves until each control is back at rest.`);

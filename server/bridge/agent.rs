@@ -213,6 +213,7 @@ impl Agent {
                         issued: self.heard,
                         seq,
                         active: true,
+                        estop: false,
                     });
                     if last {
                         // The server's last word: say it was heard (and applied).

@@ -237,6 +237,7 @@ mod tests {
             issued: at,
             seq,
             active,
+            estop: false,
         }
     }
 

@@ -39,6 +39,9 @@ pub struct RobotCommand {
     /// latched. A link shared with other command sources (ROS's `/cmd_vel`) may stay silent
     /// while this is false, after a second of stops.
     pub active: bool,
+    /// tracksight's e-stop latch is set (published to the robot's own safety node with
+    /// `--ros-estop-topic`).
+    pub estop: bool,
 }
 
 /// The robot's own watchdog: a command older than this is a stop, on every link.
@@ -78,6 +81,7 @@ impl RobotCommand {
             issued: Instant::now(),
             seq: 0,
             active: false,
+            estop: false,
         }
     }
 }
@@ -118,6 +122,11 @@ pub struct LinkHealth {
     /// robot's pose is in its odometry frame, which the server takes as the map.
     #[serde(skip)]
     pub odom_in_map: Option<crate::geom::Pose>,
+    /// The robot's own e-stop or bumper (`--ros-robot-estop-topic`) is set: tracksight
+    /// sends stops while it is, and after it clears the operator's controls are held off
+    /// until they rest.
+    #[serde(skip)]
+    pub robot_estop: bool,
 }
 
 impl LinkHealth {
@@ -159,6 +168,7 @@ impl LinkHealth {
             error: None,
             pose_source: None,
             odom_in_map: None,
+            robot_estop: false,
         }
     }
 }

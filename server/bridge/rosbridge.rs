@@ -135,6 +135,11 @@ pub struct RosParams {
     /// A localised pose (`PoseStamped`, `PoseWithCovarianceStamped` or `Odometry`, e.g.
     /// AMCL's `/amcl_pose`), carried on between its updates by odometry; if any.
     pub pose_topic: Option<String>,
+    /// Where tracksight's e-stop latch goes out as `std_msgs/Bool` (true while latched), on
+    /// every change and once a second, for a safety node on the robot; if any.
+    pub estop_topic: Option<String>,
+    /// The robot's own e-stop or bumper (`std_msgs/Bool`): while true, stops; if any.
+    pub robot_estop_topic: Option<String>,
 }
 
 impl RosParams {
@@ -165,6 +170,8 @@ impl RosParams {
             cmd_idle: super::CmdIdle::Silent,
             base_frame: "base_link".into(),
             pose_topic: None,
+            estop_topic: None,
+            robot_estop_topic: None,
         })
     }
 }
@@ -321,6 +328,7 @@ pub fn command_msg(kind: CmdType, t: Twist, clock: Option<&RobotClock>, frame: &
 
 const TWIST: &str = "geometry_msgs/Twist";
 const TWIST_STAMPED: &str = "geometry_msgs/TwistStamped";
+const BOOL: &str = "std_msgs/Bool";
 const ODOMETRY: &str = "nav_msgs/Odometry";
 const ADVERTISE_ID: &str = "tracksight-cmd";
 const TF: &str = "/tf";
@@ -368,6 +376,14 @@ fn setup_messages(p: &RosParams) -> Vec<Value> {
     if let Some(t) = &p.pose_topic {
         // No type: the topic's own (any of the three pose messages), as rosbridge allows.
         setup.push(json!({"op": "subscribe", "id": "tracksight-pose", "topic": t}));
+    }
+    if let Some(t) = &p.estop_topic {
+        setup.push(json!({"op": "advertise", "id": "tracksight-estop", "topic": t, "type": BOOL}));
+    }
+    if let Some(t) = &p.robot_estop_topic {
+        setup.push(
+            json!({"op": "subscribe", "id": "tracksight-robot-estop", "topic": t, "type": BOOL}),
+        );
     }
     if let Some(imu) = &p.imu_topic {
         setup.push(json!({"op": "subscribe", "id": "tracksight-imu", "topic": imu, "type": "sensor_msgs/Imu"}));

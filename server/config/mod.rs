@@ -9,6 +9,7 @@
 
 pub mod args;
 pub mod calibrate;
+pub mod lab_args;
 pub mod load;
 mod serve;
 pub mod study;
@@ -333,6 +334,8 @@ impl BridgeChoice {
                     ("--ros-points-topic", a.ros_points_topic.as_ref()),
                     ("--ros-grid-map-topic", a.ros_grid_map_topic.as_ref()),
                     ("--ros-pose-topic", a.ros_pose_topic.as_ref()),
+                    ("--ros-estop-topic", a.ros_estop_topic.as_ref()),
+                    ("--ros-robot-estop-topic", a.ros_robot_estop_topic.as_ref()),
                 ];
                 for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
                     if !topic.starts_with('/')
@@ -352,6 +355,8 @@ impl BridgeChoice {
                 }
                 p.cmd_topic = a.ros_cmd_topic.clone();
                 p.cmd_type = a.ros_cmd_type;
+                p.estop_topic = a.ros_estop_topic.clone();
+                p.robot_estop_topic = a.ros_robot_estop_topic.clone();
                 p.odom_topic = a.ros_odom_topic.clone();
                 p.cmd_hz = a.ros_cmd_hz;
                 p.camera_topic = a.ros_camera_topic.clone();

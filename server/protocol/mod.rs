@@ -356,6 +356,9 @@ pub struct Telemetry {
     /// The controller's name, if it gave one.
     pub controller_name: Option<Arc<str>>,
     pub estop: bool,
+    /// The robot's own e-stop (or bumper) is set (`--ros-robot-estop-topic`): the robot
+    /// is sent stops while it is.
+    pub robot_estop: bool,
     /// The controller's commands count as stops until it sends one at rest: after an
     /// e-stop reset, a hand-over or a lapse, a control held through it must be let go
     /// before it drives.
@@ -399,6 +402,7 @@ impl Telemetry {
             you_control: viewer.is_some() && st.controller == viewer,
             controller_name: st.controller_name.clone(),
             estop: st.estop,
+            robot_estop: st.robot_estop,
             held_off: st.held_off,
             estop_by: st.estop_by,
             estop_by_name: st.estop_by_name.clone(),

@@ -34,6 +34,7 @@ fn state() -> RobotState {
         link: LinkState::Ok,
         controller: Some(ClientId(3)),
         estop: false,
+        robot_estop: false,
         held_off: false,
         estop_by: None,
         controller_name: Some("Alice".into()),
@@ -87,7 +88,7 @@ fn telemetry_on_the_wire() {
             "age_ms": 12, "link": "ok",
             "rtt_ms": 4.0, "connections": 1, "link_error": null, "pose_source": null, "pose_jumps": 0,
             "pose_jump": null, "battery": null, "imu": null, "controller": 3,
-            "you_control": true, "controller_name": "Alice", "estop": false,
+            "you_control": true, "controller_name": "Alice", "estop": false, "robot_estop": false,
             "estop_by": null, "estop_by_name": null, "held_off": false,
             "gamepad": {"connected": false, "name": null, "battery": null, "in_control": false}
         })

@@ -39,6 +39,8 @@ pub struct Arbiter {
     /// station's gamepad hold off their own controls the same way (and on taking control);
     /// this is the last word for every other client.
     held_off: bool,
+    /// The robot's own e-stop is set.
+    robot_estop: bool,
     /// Who latched the e-stop (the first press; later presses do not rename it), and the
     /// name it had then (kept after it leaves).
     estop_by: Option<ClientId>,
@@ -73,6 +75,7 @@ impl Arbiter {
             cmd_seq: 0,
             estop: false,
             held_off: false,
+            robot_estop: false,
             estop_by: None,
             estop_by_name: None,
             mode: Mode::Manual,
@@ -483,6 +486,24 @@ impl Arbiter {
         Ok(())
     }
 
+    /// The robot's own e-stop (or bumper) set or cleared. Set: auto mode ends, as with ours.
+    /// Cleared: a command held from before does not come back, and the controls are held
+    /// off until they rest (the release never by itself makes the robot move).
+    pub fn robot_estop(&mut self, on: bool) {
+        if on {
+            tracing::warn!("the robot's own e-stop is set: stops until it clears");
+            if self.mode == Mode::Auto {
+                self.mode = self.resume;
+                self.auto_end = Some("stopped by the robot's own e-stop".into());
+            }
+        } else {
+            tracing::info!("the robot's own e-stop cleared");
+            self.last_cmd = None;
+            self.held_off = true;
+        }
+        self.robot_estop = on;
+    }
+
     /// `client`'s session showed no sign of life for its deadline: the robot waits.
     pub fn lapse(&mut self, client: ClientId, now: Instant) {
         if self.controller == Some(client) && self.lapsed.is_none() {
@@ -534,6 +555,9 @@ impl Arbiter {
     ) -> (Twist, CmdSource) {
         if self.estop {
             return (Twist::ZERO, CmdSource::Estop);
+        }
+        if self.robot_estop {
+            return (Twist::ZERO, CmdSource::RobotEstop);
         }
         if link_lost {
             return (Twist::ZERO, CmdSource::LinkLost);

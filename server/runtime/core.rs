@@ -185,8 +185,24 @@ impl Core {
     }
 
     /// What the robot link reports of itself.
-    pub fn set_health(&mut self, health: LinkHealth) {
+    pub fn set_health(&mut self, health: LinkHealth, now: Instant) {
+        let (was, is) = (self.health.robot_estop, health.robot_estop);
         self.health = health;
+        if was != is {
+            // The robot's own e-stop: auto mode ends (it does not drive on after), and once
+            // it clears the operator's controls are held off until they rest.
+            let (before, driving) = (self.arbiter.mode(), self.auto.active());
+            self.arbiter.robot_estop(is);
+            let why = self.end_auto_if_asked();
+            self.note_mode(
+                before,
+                driving,
+                (ModeCause::RobotEstop, None),
+                false,
+                why,
+                now,
+            );
+        }
     }
     /// The robot's battery and IMU, as its link reports them.
     pub fn set_extras(&mut self, extras: Arc<RobotExtras>) {
@@ -386,6 +402,7 @@ impl Core {
             issued: now,
             seq: self.arbiter.requested().1,
             active: self.arbiter.controller().is_some() || self.arbiter.estop(),
+            estop: self.arbiter.estop(),
         }
     }
 
@@ -487,6 +504,7 @@ impl Core {
             link: self.link(now),
             controller: self.arbiter.controller(),
             estop: self.arbiter.estop(),
+            robot_estop: self.health.robot_estop,
             held_off: self.arbiter.held_off(),
             estop_by: self.arbiter.estop_by(),
             controller_name: self

@@ -263,7 +263,7 @@ struct Said {
 impl Said {
     /// Tells `core` the link's health, the robot's extras and the newest prediction.
     fn observe(&self, core: &mut Core) {
-        core.set_health(self.health.borrow().clone());
+        core.set_health(self.health.borrow().clone(), Instant::now());
         core.set_extras(self.extras.borrow().clone());
         core.set_prediction(self.predictions.borrow().clone());
     }

@@ -120,6 +120,11 @@ pub fn describe(
         ModeCause::Estop => {
             format!("AUTO ended: e-stop by {who}; it does not drive on after the reset{back}")
         }
+        ModeCause::RobotEstop => {
+            format!(
+                "AUTO ended: the robot's own e-stop; it does not drive on after it clears{back}"
+            )
+        }
         ModeCause::Chosen => match (from, to) {
             (_, Mode::Auto) => {
                 format!("AUTO on: {who} chose auto mode; double-click the map for a goal")

@@ -25,11 +25,14 @@ pub(super) fn limits() -> crate::robot::Limits {
 /// A core at `t0` with a robot that has reported once, healthy.
 pub(super) fn core_at(t0: Instant) -> Core {
     let mut c = Core::new(ControlParams::default(), limits(), t0, None);
-    c.set_health(LinkHealth {
-        connected: true,
-        connections: 1,
-        ..LinkHealth::default()
-    });
+    c.set_health(
+        LinkHealth {
+            connected: true,
+            connections: 1,
+            ..LinkHealth::default()
+        },
+        t0,
+    );
     c.on_sample(sample(0.0, 0.0, 0.0), t0);
     c
 }
@@ -341,11 +344,14 @@ fn a_lost_link_stops_the_robot_at_once_or_when_telemetry_ages() {
     assert_eq!(c.command(t0 + ms(1001)), (Twist::ZERO, CmdSource::LinkLost));
     // The bridge saying the robot went is enough, whatever the telemetry's age.
     c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(1010));
-    c.set_health(LinkHealth {
-        connected: false,
-        connections: 1,
-        ..LinkHealth::default()
-    });
+    c.set_health(
+        LinkHealth {
+            connected: false,
+            connections: 1,
+            ..LinkHealth::default()
+        },
+        t0 + ms(1010),
+    );
     cmd(&mut c, A, 0.2, 0.0, t0 + ms(1010)).unwrap();
     assert_eq!(source(&c, t0 + ms(1010)), CmdSource::LinkLost);
 }

@@ -28,11 +28,14 @@ fn planning() -> (Planning, Receiver<PlanRequest>) {
 fn auto_core(t0: Instant) -> (Core, Receiver<PlanRequest>) {
     let (p, queue) = planning();
     let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
-    c.set_health(LinkHealth {
-        connected: true,
-        connections: 1,
-        ..LinkHealth::default()
-    });
+    c.set_health(
+        LinkHealth {
+            connected: true,
+            connections: 1,
+            ..LinkHealth::default()
+        },
+        t0,
+    );
     take(&mut c, A, t0);
     (c, queue)
 }
@@ -172,11 +175,14 @@ fn assisted_drive(t0: Instant, obstacles: Vec<crate::terrain::BoxObstacle>) -> C
     p.obstacles = Arc::new(obstacles);
     std::mem::forget(queue);
     let mut c = Core::new(ControlParams::default(), limits(), t0, Some(p));
-    c.set_health(LinkHealth {
-        connected: true,
-        connections: 1,
-        ..LinkHealth::default()
-    });
+    c.set_health(
+        LinkHealth {
+            connected: true,
+            connections: 1,
+            ..LinkHealth::default()
+        },
+        t0,
+    );
     take(&mut c, A, t0);
     c.on_sample(sample(0.0, 0.0, 0.0), t0);
     assist_mode(&mut c, t0);
@@ -432,4 +438,50 @@ fn without_a_planner_auto_mode_is_refused_in_plain_words() {
         ),
         Err(ControlError::NotInControl)
     );
+}
+
+/// The robot's own e-stop (`--ros-robot-estop-topic`): stops while it is set, whatever the
+/// mode; auto mode ends and says why; once it clears, a command held through it counts as a
+/// stop until the controls rest (the release never by itself makes the robot move).
+#[test]
+fn the_robots_own_estop_stops_ends_auto_and_holds_off_after() {
+    let t0 = Instant::now();
+    let (mut c, _queue) = auto_core(t0);
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    goal(&mut c, t0).unwrap();
+    c.on_plan(found(1, [2.0, 0.0]), t0);
+    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
+    assert!(c.command(t0 + ms(20)).0.v > 0.0);
+    let health = |robot_estop| LinkHealth {
+        connected: true,
+        connections: 1,
+        robot_estop,
+        ..LinkHealth::default()
+    };
+    c.set_health(health(true), t0 + ms(30));
+    assert_eq!(c.command(t0 + ms(30)), (Twist::ZERO, CmdSource::RobotEstop));
+    assert!(!c.robot_command(t0 + ms(30)).estop, "ours is not latched");
+    let st = c.state(t0 + ms(30));
+    assert_eq!(st.mode, Mode::Manual);
+    let change = st.mode_change.unwrap();
+    assert_eq!(change.cause, modes::ModeCause::RobotEstop);
+    assert!(
+        change
+            .text
+            .starts_with("AUTO ended: the robot's own e-stop"),
+        "{}",
+        change.text
+    );
+    // Held through it: a stop while set, and after it clears until a command at rest.
+    cmd(&mut c, A, 0.3, 0.0, t0 + ms(40)).unwrap();
+    assert_eq!(source(&c, t0 + ms(40)), CmdSource::RobotEstop);
+    c.set_health(health(false), t0 + ms(50));
+    cmd(&mut c, A, 0.3, 0.0, t0 + ms(60)).unwrap();
+    assert_eq!(c.command(t0 + ms(60)), (Twist::ZERO, CmdSource::HeldOff));
+    cmd(&mut c, A, 0.0, 0.0, t0 + ms(70)).unwrap();
+    cmd(&mut c, A, 0.3, 0.0, t0 + ms(80)).unwrap();
+    assert_eq!(source(&c, t0 + ms(80)), CmdSource::Operator);
+    // Ours, latched, goes to the robot as such.
+    c.handle(Request::Estop { client: A }, t0 + ms(90)).unwrap();
+    assert!(c.robot_command(t0 + ms(90)).estop);
 }

@@ -210,6 +210,8 @@ pub enum CmdSource {
     Auto,
     /// The e-stop latch is set.
     Estop,
+    /// The robot's own e-stop (or bumper) is set, as its link reports it.
+    RobotEstop,
     /// The robot link is lost.
     LinkLost,
     /// The controller's session stopped answering: the robot waits, stopped, in every mode.
@@ -246,6 +248,8 @@ pub struct RobotState {
     pub link: LinkState,
     pub controller: Option<ClientId>,
     pub estop: bool,
+    /// The robot's own e-stop (or bumper) is set, as its link reports it.
+    pub robot_estop: bool,
     /// The controller's commands count as stops until one at rest (after an e-stop reset,
     /// a hand-over or a lapse).
     pub held_off: bool,
@@ -451,6 +455,8 @@ pub enum ModeCause {
     Cancelled,
     /// The e-stop was latched: auto mode does not start again after its reset.
     Estop,
+    /// The robot's own e-stop was set: auto mode does not start again after it clears.
+    RobotEstop,
     /// Control was released, handed over or lost: the mode goes back to manual.
     ControlLeft,
 }

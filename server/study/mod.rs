@@ -167,7 +167,7 @@ fn control_core(
     condition: Condition,
 ) -> anyhow::Result<Core> {
     let mut core = Core::new(params, limits, t0, None);
-    core.set_health(crate::bridge::LinkHealth::local());
+    core.set_health(crate::bridge::LinkHealth::local(), t0);
     core.handle(
         Request::TakeControl {
             client,

@@ -127,6 +127,9 @@ async fn keys_reach_the_robot_whatever_has_focus_and_a_dead_server_is_said() {
         .await
         .unwrap();
     wait_text(c, "estop", "the latch reset", |t| !t.contains("LATCHED")).await;
+    // The click above turned assist on: off again, so that the arrow below drives in
+    // manual mode (in assist a loaded machine's late verdicts hold the robot, as they must).
+    assist_off(c).await;
     // Focus on the speed slider: the up arrow drives, the slider keeps its value.
     c.execute(&js("document.getElementById('speed').focus()"), vec![])
         .await
@@ -518,5 +521,83 @@ async fn a_watcher_asks_for_control_and_is_refused_then_handed_it() {
         v["type"] == "control" && v["you"] == true
     })
     .await;
+    d.close().await;
+}
+
+/// Clicks the assist box (assist on: off) and waits until the server says assist is off.
+async fn assist_off(c: &fantoccini::Client) {
+    c.find(Locator::Id("assist"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let on = "return !document.getElementById('assist-state').hidden";
+    while c.execute(on, vec![]).await.unwrap() == serde_json::json!(true) {
+        assert!(Instant::now() < deadline, "assist never went off");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The robot's own e-stop (`--ros-robot-estop-topic /bumper`, a ROS robot's bumper through
+/// the relay): while it is set the dashboard says "ROBOT E-STOP (robot side)" in its banner,
+/// the Drive card's source says so and the robot is sent stops; when it clears, the banner
+/// goes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_robots_own_estop_is_said_on_the_dashboard() {
+    let relay = crate::util::rosbridge::Relay::start(crate::util::rosbridge::RelayOptions {
+        robot: Some((2.0, 3.0)),
+        ..Default::default()
+    })
+    .await;
+    let d = Dashboard::open(tracksight::config::ServeArgs {
+        terrain: Some("flat".into()),
+        bridge: format!("rosbridge://{}", relay.addr),
+        ros_robot_estop_topic: Some("/bumper".into()),
+        no_gamepad: true,
+        ..Default::default()
+    })
+    .await;
+    d.take_control().await;
+    // The bumper node publishes at 10 Hz, as a robot's does.
+    let pressed = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let (r, p) = (std::sync::Arc::new(relay), pressed.clone());
+    let bumper = {
+        let r = r.clone();
+        tokio::spawn(async move {
+            loop {
+                let on = p.load(std::sync::atomic::Ordering::SeqCst);
+                r.publish("/bumper", &serde_json::json!({"data": on}));
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        })
+    };
+    let said = wait_text(&d.c, "banner", "the robot's e-stop", |t| {
+        t.starts_with("ROBOT E-STOP (robot side)")
+    })
+    .await;
+    assert!(
+        said.contains("tracksight sends stops until it clears"),
+        "{said}"
+    );
+    d.screenshot("robot-estop.png").await;
+    let mut viewer = crate::util::Client::connect(&d.server).await;
+    let t = viewer.telemetry().await;
+    assert_eq!(
+        (&t["robot_estop"], &t["cmd_source"], &t["cmd"]["v"]),
+        (
+            &serde_json::json!(true),
+            &serde_json::json!("robot_estop"),
+            &serde_json::json!(0.0)
+        ),
+        "{t}"
+    );
+    pressed.store(false, std::sync::atomic::Ordering::SeqCst);
+    wait_text(&d.c, "banner", "the banner gone", |t| {
+        !t.starts_with("ROBOT E-STOP")
+    })
+    .await;
+    bumper.abort();
     d.close().await;
 }

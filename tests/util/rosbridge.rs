@@ -49,6 +49,7 @@ pub struct Relay {
     kick: broadcast::Sender<()>,
     teleport: mpsc::UnboundedSender<(f64, f64)>,
     odom_on: Arc<AtomicBool>,
+    subs: Subs,
     tasks: Vec<tokio::task::JoinHandle<()>>,
 }
 
@@ -57,6 +58,7 @@ impl Relay {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let subs: Subs = Default::default();
+        let own_subs = subs.clone();
         let (kick, _) = broadcast::channel::<()>(4);
         let cmd_vel: Arc<Mutex<Vec<(Instant, f64, f64)>>> = Default::default();
         let advertisers = Arc::new(AtomicUsize::new(0));
@@ -89,8 +91,14 @@ impl Relay {
             kick,
             teleport,
             odom_on,
+            subs: own_subs,
             tasks,
         }
+    }
+
+    /// Publishes `msg` on `topic` to its subscribers (a robot node's topic).
+    pub fn publish(&self, topic: &str, msg: &Value) {
+        publish(&self.subs, topic, msg);
     }
 
     /// Drops every connection that advertised a topic, as a restarting rosbridge would.

@@ -53,6 +53,8 @@ pub(super) struct Session<'a> {
     pose_source: Option<PoseSource>,
     /// The robot's clock on its latest odometry, for stamped commands.
     clock: Option<RobotClock>,
+    /// The e-stop state last published on `--ros-estop-topic`, and when.
+    estop_said: Option<(bool, Instant)>,
     refused: LogEvery,
     noisy: LogEvery,
 }
@@ -76,6 +78,7 @@ impl<'a> Session<'a> {
             pose_error: None,
             pose_source: None,
             clock: None,
+            estop_said: None,
             refused: LogEvery::new(Duration::from_secs(10)),
             noisy: LogEvery::new(Duration::from_secs(10)),
         }
@@ -100,6 +103,7 @@ impl<'a> Session<'a> {
                     if let Some(t) = self.pacer.on_change(&c, Instant::now()) {
                         self.publish(ws, t).await?;
                     }
+                    self.say_estop(ws, c.estop).await?;
                 }
                 _ = tokio::time::sleep_until(due.into()) => {
                     let c = *commands.borrow();
@@ -107,7 +111,11 @@ impl<'a> Session<'a> {
                         self.publish(ws, t).await?;
                     }
                 }
-                _ = ping.tick() => self.on_ping(ws).await?,
+                _ = ping.tick() => {
+                    self.on_ping(ws).await?;
+                    let latched = commands.borrow().estop;
+                    self.say_estop(ws, latched).await?;
+                }
                 m = ws.next() => self.on_frame(m)?,
             }
         }
@@ -121,6 +129,25 @@ impl<'a> Session<'a> {
         let end = crate::bridge::farewell::farewell(ws, Some(&stop), |_| false).await;
         self.link.health.send_modify(LinkHealth::down);
         LinkEnd::Stopped(end)
+    }
+
+    /// Our e-stop latch on `--ros-estop-topic`: at once when it changes, else once a second
+    /// (a robot-side watchdog stops the motors on `true` or on silence).
+    async fn say_estop(&mut self, ws: &mut ClientSocket, latched: bool) -> Result<(), String> {
+        let Some(topic) = &self.link.p.estop_topic else {
+            return Ok(());
+        };
+        let now = Instant::now();
+        let due = match self.estop_said {
+            Some((said, at)) => said != latched || now.duration_since(at) >= Duration::from_secs(1),
+            None => true,
+        };
+        if due {
+            let m = serde_json::json!({"op": "publish", "topic": topic, "msg": {"data": latched}});
+            send(ws, &m).await.map_err(String::from)?;
+            self.estop_said = Some((latched, now));
+        }
+        Ok(())
     }
 
     /// Publishes `t` on the command topic.
@@ -213,6 +240,7 @@ impl<'a> Session<'a> {
             Some("publish") if v["topic"] == TF_STATIC => self.on_tf(&v["msg"], true),
             Some("publish") if on(&p.imu_topic) => self.attitude = imu_roll_pitch(&v["msg"]),
             Some("publish") if on(&p.pose_topic) => self.on_pose(&v["msg"]),
+            Some("publish") if on(&p.robot_estop_topic) => self.on_robot_estop(&v["msg"]),
             Some("publish") if on(&p.points_topic) || on(&p.grid_map_topic) => {
                 self.on_depth(&v["msg"], on(&p.points_topic))
             }
@@ -284,6 +312,20 @@ impl<'a> Session<'a> {
                 ));
                 self.show();
             }
+        }
+    }
+
+    /// The robot's own e-stop (`std_msgs/Bool`): the runtime sends stops while it is set.
+    fn on_robot_estop(&mut self, msg: &Value) {
+        let Some(on) = msg["data"].as_bool() else {
+            if let Some(n) = self.noisy.note(self.heard) {
+                tracing::warn!(msg = %msg, times = n, "rosbridge: a robot e-stop message with no boolean `data`");
+            }
+            return;
+        };
+        if self.link.health.borrow().robot_estop != on {
+            tracing::warn!(set = on, "rosbridge: the robot's own e-stop");
+            self.link.health.send_modify(|h| h.robot_estop = on);
         }
     }
 

@@ -51,7 +51,7 @@ fn the_rewrite_keeps_what_a_field_may_hold() {
         modes,
         &vec![json!("manual"), json!("assist"), json!("auto")]
     );
-    assert_eq!(props["cmd_source"]["enum"].as_array().unwrap().len(), 10);
+    assert_eq!(props["cmd_source"]["enum"].as_array().unwrap().len(), 11);
     // A list of points is a list of objects; a single point stays two numbers.
     let plan = find("/plan");
     assert_eq!(

@@ -17,17 +17,28 @@ With --cmd-type stamped, /cmd_vel is geometry_msgs/TwistStamped (as ROS 2's
 diff_drive_controller takes it), and each of the first 5 moving commands is printed as
 `cmd_stamped V FRAME STAMP NOW` (m/s, header.frame_id, header.stamp and the node's clock, s).
 
+With --watch-estop TOPIC it is a robot-side safety node too: it subscribes TOPIC
+(std_msgs/Bool, tracksight's e-stop latch) and prints `estop True|False T` for every message
+(T: the node's monotonic clock, s). With --bumper-file PATH it publishes its own bumper on
+/bumper (std_msgs/Bool, 10 Hz): true while PATH exists. With --motors-topic TOPIC its motors
+obey a safety node (std_msgs/Bool, examples/ros1/estop_watchdog.py): disabled until TOPIC
+says true, and while it says false (commands are then ignored); each change is printed as
+`motors True|False`.
+
 Prints `robot ready` once publishing.
 """
 
 import argparse
 import math
+import os
+import time
 import struct
 import threading
 
 import rospy
 from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
+from std_msgs.msg import Bool
 from sensor_msgs.msg import PointCloud2, PointField
 from tf2_msgs.msg import TFMessage
 
@@ -111,6 +122,9 @@ def main():
     ap.add_argument("--wall-x", type=float, default=None)
     ap.add_argument("--no-tf-static", action="store_true")
     ap.add_argument("--cmd-type", choices=["twist", "stamped"], default="twist")
+    ap.add_argument("--watch-estop", default=None)
+    ap.add_argument("--bumper-file", default=None)
+    ap.add_argument("--motors-topic", default=None)
     args = ap.parse_args(rospy.myargv()[1:])
     wall_x = args.wall_x if args.wall_x is not None else args.x + 3.5
 
@@ -136,6 +150,20 @@ def main():
         rospy.Subscriber("/cmd_vel", TwistStamped, on_stamped, queue_size=10)
     else:
         rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=10)
+    if args.watch_estop:
+        rospy.Subscriber(args.watch_estop, Bool,
+                         lambda m: print("estop %s %.3f" % (m.data, time.monotonic()), flush=True),
+                         queue_size=10)
+    motors = {"on": args.motors_topic is None}
+
+    def on_motors(m):
+        if m.data != motors["on"]:
+            print("motors %s" % m.data, flush=True)
+        motors["on"] = m.data
+
+    if args.motors_topic:
+        rospy.Subscriber(args.motors_topic, Bool, on_motors, queue_size=10)
+    bumper_pub = rospy.Publisher("/bumper", Bool, queue_size=2) if args.bumper_file else None
     odom_pub = rospy.Publisher("/odom", Odometry, queue_size=10)
     tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=100)
     points_pub = rospy.Publisher("/points", PointCloud2, queue_size=2)
@@ -159,7 +187,7 @@ def main():
         last = now
         with lock:
             v, w, at = cmd["v"], cmd["w"], cmd["at"]
-        if at is None or now.to_sec() - at > CMD_TIMEOUT:
+        if at is None or now.to_sec() - at > CMD_TIMEOUT or not motors["on"]:
             v, w = 0.0, 0.0
         x += v * math.cos(yaw) * dt
         y += v * math.sin(yaw) * dt
@@ -179,6 +207,8 @@ def main():
         odom_pub.publish(o)
         if k % 5 == 0:
             points_pub.publish(cloud(now, (x, y, yaw), wall, wall_x))
+            if bumper_pub is not None:
+                bumper_pub.publish(Bool(os.path.exists(args.bumper_file)))
         k += 1
         if not ready:
             ready = True
