@@ -26,6 +26,7 @@ fn main() {
             extras: tokio::sync::watch::channel(Default::default()).1,
             depth: tokio::sync::watch::channel(None).1,
             task: None,
+            advisories: None,
         };
         let limits = RobotDescription::storm().limits;
         let (stop_tx, stop_rx) = watch::channel(false);

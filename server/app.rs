@@ -85,7 +85,8 @@ pub async fn run_with_pad(
     // out goes through the shutdown that writes the robot's last stop.
     let bridge_name = bridge.name();
     tracing::info!(bridge = bridge_name, robot = %config.robot.name, world = %config.world.describe(&config.terrain, config.map), "starting robot link");
-    let link = bridge.connect()?;
+    let mut link = bridge.connect()?;
+    let advisories = link.advisories.take();
     let camera = link.camera.clone();
     let depth = link.depth.clone();
     let depth_for_record = link.depth.clone();
@@ -129,6 +130,11 @@ pub async fn run_with_pad(
         link_health,
     };
     w.tasks.task("control loop", control_task);
+    if let Some(tx) = advisories {
+        let (from, stop) = (w.predictions.clone(), w.stop_rx.clone());
+        w.tasks
+            .task("advisories", tokio::spawn(wiring::advise(from, tx, stop)));
+    }
     w.spawn_prediction(pred_tx);
     for t in mission_tasks {
         w.tasks.task("mission", t);

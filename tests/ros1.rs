@@ -44,8 +44,8 @@ fn peer_script(name: &str) -> String {
 fn require_ros1() {
     const INSTALL: &str =
         "apt-get install ros-core python3-rospy python3-std-msgs python3-tf2-msgs \
-        python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-websockets \
-        (.ci/run installs them)";
+        python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-visualization-msgs \
+        python3-diagnostic-msgs python3-websockets (.ci/run installs them)";
     let roscore = std::env::var_os("PATH")
         .map(|p| std::env::split_paths(&p).any(|d| d.join("roscore").is_file()))
         .unwrap_or(false);
@@ -53,7 +53,7 @@ fn require_ros1() {
     let imports = Command::new(PYTHON)
         .args([
             "-c",
-            "import rospy, roslib.message, std_msgs.msg, tf2_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, websockets",
+            "import rospy, roslib.message, std_msgs.msg, tf2_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, visualization_msgs.msg, diagnostic_msgs.msg, websockets",
         ])
         .output();
     match imports {

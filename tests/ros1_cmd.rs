@@ -1,6 +1,7 @@
-//! Commands as today's ROS controllers take them (issue 46, item 1), against Debian's ROS 1:
-//! a rospy robot whose `/cmd_vel` is `geometry_msgs/TwistStamped` (as ROS 2 Jazzy's
-//! `diff_drive_controller` takes it), behind the rosbridge peer and a delaying network.
+//! ROS both ways (issue 46), against Debian's ROS 1 behind the rosbridge peer and a delaying
+//! network: commands as today's controllers take them (`geometry_msgs/TwistStamped`, as
+//! ROS 2 Jazzy's `diff_drive_controller` does), the e-stop both ways, and the predictions
+//! and alerts published where RViz and rqt look.
 
 use crate::ros1::{live, served_with};
 use serde_json::json;
@@ -247,4 +248,66 @@ async fn the_readmes_watchdog_disables_the_motors_on_estop_and_on_silence() {
 /// The operator holds 0.3 m/s ahead.
 async fn drive(c: &mut crate::util::Client) {
     c.send(json!({"type": "cmd", "v": 0.3, "w": 0.0})).await;
+}
+
+/// Drives at 0.3 m/s until the ROS process has printed a line starting with each of
+/// `prefixes` (in any order): those lines, in the order of `prefixes`.
+async fn drive_until(
+    c: &mut crate::util::Client,
+    robot: &mut crate::ros1::RosProcess,
+    prefixes: &[&str],
+) -> Vec<String> {
+    let mut seen: Vec<Option<String>> = vec![None; prefixes.len()];
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut beat = tokio::time::interval(Duration::from_millis(50));
+    while seen.iter().any(Option::is_none) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        tokio::select! {
+            l = robot.line("", left) => {
+                for (k, p) in prefixes.iter().enumerate() {
+                    if seen[k].is_none() && l.starts_with(p) {
+                        seen[k] = Some(l.clone());
+                    }
+                }
+            }
+            _ = beat.tick() => drive(c).await,
+        }
+    }
+    seen.into_iter().flatten().collect()
+}
+
+/// `--ros-publish-prediction` and `--ros-publish-alerts`: a rospy node subscribed as RViz
+/// and rqt's monitor are (`visualization_msgs/MarkerArray`, `diagnostic_msgs/DiagnosticArray`)
+/// sees the path green with no failure sphere and the diagnostics OK while the wall is far,
+/// then, driving at it, the path red with a sphere and an ERROR naming the collision; the
+/// markers are in `odom`, the frame the robot's pose is in.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rviz_and_rqt_see_the_prediction_and_the_alert() {
+    let (mut graph, _proxy, server) = served_with(
+        &["--x", "0", "--y", "0", "--watch-advice"],
+        ServeArgs {
+            ros_points_topic: Some("/points".into()),
+            ros_publish_prediction: Some("/tracksight/prediction".into()),
+            ros_publish_alerts: Some("/diagnostics".into()),
+            ..Default::default()
+        },
+    )
+    .await;
+    let mut c = crate::util::Client::connect(&server).await;
+    live(&mut c).await;
+    c.take_control().await;
+    let robot = &mut graph.procs[1];
+    let far = drive_until(&mut c, robot, &["markers green", "diag 0"]).await;
+    let (green, ok) = (&far[0], &far[1]);
+    assert!(green.ends_with(" delete odom"), "{green}");
+    let near = drive_until(&mut c, robot, &["markers red", "diag 2"]).await;
+    let (red, error) = (&near[0], &near[1]);
+    assert!(red.ends_with(" add odom"), "{red}");
+    eprintln!("ros1: RViz's node saw {green:?} then {red:?}; rqt's saw {ok:?} then {error:?}");
+    assert!(
+        error.starts_with("diag 2 collision predicted in"),
+        "{error}"
+    );
+    c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0})).await;
+    server.stop().await.unwrap();
 }

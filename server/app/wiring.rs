@@ -317,3 +317,31 @@ impl Wiring<'_> {
         self.tasks.join(crate::tasks::JOIN_BOUND).await;
     }
 }
+
+/// Hands the server's predictions, as the dashboard shows them, to the robot link (which
+/// publishes them to ROS where asked), until shutdown.
+pub(super) async fn advise(
+    mut predictions: watch::Receiver<Option<Arc<runtime::predict::LivePrediction>>>,
+    to_link: watch::Sender<Option<Arc<crate::bridge::ros_advice::Advisory>>>,
+    mut stop: watch::Receiver<bool>,
+) {
+    loop {
+        tokio::select! {
+            r = predictions.changed() => {
+                if r.is_err() {
+                    break;
+                }
+                let latest = predictions.borrow_and_update().clone();
+                to_link.send_replace(latest.map(|l| {
+                    Arc::new(crate::bridge::ros_advice::Advisory {
+                        prediction: l.prediction.clone(),
+                        verdict: l.call.verdict,
+                        time_to_failure: l.call.time_to_failure,
+                        share: l.call.share,
+                    })
+                }));
+            }
+            _ = stop.wait_for(|s| *s) => break,
+        }
+    }
+}

@@ -10,6 +10,7 @@ mod checks;
 pub mod farewell;
 mod link;
 pub mod robot_ws;
+pub mod ros_advice;
 pub mod ros_scan;
 pub mod ros_tf;
 pub mod rosbridge;
@@ -369,6 +370,10 @@ pub struct BridgeLink {
     pub camera: CameraFeed,
     pub extras: ExtrasFeed,
     pub depth: DepthFeed,
+    /// Where the server's predictions go, for a link that may publish them to the robot's
+    /// side (rosbridge with `--ros-publish-prediction` or `--ros-publish-alerts`); `None`
+    /// for the embedded robot.
+    pub advisories: Option<watch::Sender<Option<std::sync::Arc<ros_advice::Advisory>>>>,
 }
 
 /// How a link's task ended at shutdown.
@@ -391,6 +396,8 @@ pub struct LinkEnds {
     pub camera: CameraSink,
     pub extras: watch::Sender<std::sync::Arc<RobotExtras>>,
     pub depth: DepthSink,
+    /// The server's latest prediction, as the dashboard shows it.
+    pub advisories: watch::Receiver<Option<std::sync::Arc<ros_advice::Advisory>>>,
     pub runtime: tokio::runtime::Handle,
 }
 
@@ -407,6 +414,7 @@ impl LinkEnds {
         let (cam_tx, cam_rx) = watch::channel(CameraFrames::default());
         let (extras_tx, extras_rx) = watch::channel(Default::default());
         let (depth_tx, depth_rx) = watch::channel(None);
+        let (advice_tx, advice_rx) = watch::channel(None);
         Ok((
             LinkEnds {
                 commands: cmd_rx,
@@ -415,6 +423,7 @@ impl LinkEnds {
                 camera: cam_tx,
                 extras: extras_tx,
                 depth: depth_tx,
+                advisories: advice_rx,
                 runtime,
             },
             BridgeLink {
@@ -426,6 +435,7 @@ impl LinkEnds {
                 extras: extras_rx,
                 depth: depth_rx,
                 task: None,
+                advisories: Some(advice_tx),
             },
         ))
     }

@@ -140,6 +140,11 @@ pub struct RosParams {
     pub estop_topic: Option<String>,
     /// The robot's own e-stop or bumper (`std_msgs/Bool`): while true, stops; if any.
     pub robot_estop_topic: Option<String>,
+    /// Where the predicted path goes as `visualization_msgs/MarkerArray`, for RViz; if any.
+    pub prediction_topic: Option<String>,
+    /// Where the verdict goes as `diagnostic_msgs/DiagnosticArray` (1 Hz and on every
+    /// change); if any.
+    pub alerts_topic: Option<String>,
 }
 
 impl RosParams {
@@ -172,6 +177,8 @@ impl RosParams {
             pose_topic: None,
             estop_topic: None,
             robot_estop_topic: None,
+            prediction_topic: None,
+            alerts_topic: None,
         })
     }
 }
@@ -380,6 +387,12 @@ fn setup_messages(p: &RosParams) -> Vec<Value> {
     if let Some(t) = &p.estop_topic {
         setup.push(json!({"op": "advertise", "id": "tracksight-estop", "topic": t, "type": BOOL}));
     }
+    if let Some(t) = &p.prediction_topic {
+        setup.push(json!({"op": "advertise", "id": "tracksight-prediction", "topic": t, "type": super::ros_advice::MARKER_ARRAY}));
+    }
+    if let Some(t) = &p.alerts_topic {
+        setup.push(json!({"op": "advertise", "id": "tracksight-alerts", "topic": t, "type": super::ros_advice::DIAGNOSTIC_ARRAY}));
+    }
     if let Some(t) = &p.robot_estop_topic {
         setup.push(
             json!({"op": "subscribe", "id": "tracksight-robot-estop", "topic": t, "type": BOOL}),
@@ -414,6 +427,7 @@ async fn run(
         health,
         camera,
         depth,
+        mut advisories,
         ..
     } = ends;
     let period = Duration::from_secs_f64(1.0 / p.cmd_hz.clamp(1.0, 200.0));
@@ -475,7 +489,7 @@ async fn run(
         tracing::info!(url = %p.url, cmd = %p.cmd_topic, odom = %p.odom_topic, "connected to rosbridge");
         let mut session = Session::new(&mut link, period, connected);
         commands.mark_unchanged();
-        let why = match session.drive(&mut ws, &mut commands).await {
+        let why = match session.drive(&mut ws, &mut commands, &mut advisories).await {
             Ok(end) => return end,
             Err(why) => why,
         };

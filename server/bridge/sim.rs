@@ -89,6 +89,7 @@ impl RobotBridge for SimBridge {
             extras: watch::channel(Default::default()).1,
             depth: depth_rx,
             task: None,
+            advisories: None,
         })
     }
 }

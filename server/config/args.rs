@@ -436,6 +436,16 @@ pub struct ServeArgs {
     /// latched or periodically: the last value holds).
     #[arg(long, value_name = "TOPIC")]
     pub ros_robot_estop_topic: Option<String>,
+    /// rosbridge: publish the predicted path as visualization_msgs/MarkerArray for RViz
+    /// (green while safe, red to a predicted failure with a sphere there, in the frame the
+    /// robot's pose is in), at the prediction rate; TOPIC defaults to /tracksight/prediction.
+    #[arg(long, num_args = 0..=1, default_missing_value = "/tracksight/prediction", value_name = "TOPIC")]
+    pub ros_publish_prediction: Option<String>,
+    /// rosbridge: publish the verdict as diagnostic_msgs/DiagnosticArray (OK, WARN, ERROR;
+    /// the failure, the time to it, the link's health) at 1 Hz and on every change; TOPIC
+    /// defaults to /diagnostics.
+    #[arg(long, num_args = 0..=1, default_missing_value = "/diagnostics", value_name = "TOPIC")]
+    pub ros_publish_alerts: Option<String>,
     /// rosbridge: the nav_msgs/Odometry topic the pose and motion come from.
     #[arg(long, default_value = "/odom", value_name = "TOPIC")]
     pub ros_odom_topic: String,

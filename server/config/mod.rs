@@ -336,6 +336,11 @@ impl BridgeChoice {
                     ("--ros-pose-topic", a.ros_pose_topic.as_ref()),
                     ("--ros-estop-topic", a.ros_estop_topic.as_ref()),
                     ("--ros-robot-estop-topic", a.ros_robot_estop_topic.as_ref()),
+                    (
+                        "--ros-publish-prediction",
+                        a.ros_publish_prediction.as_ref(),
+                    ),
+                    ("--ros-publish-alerts", a.ros_publish_alerts.as_ref()),
                 ];
                 for (flag, topic) in topics.iter().filter_map(|(f, t)| Some((f, (*t)?))) {
                     if !topic.starts_with('/')
@@ -357,6 +362,8 @@ impl BridgeChoice {
                 p.cmd_type = a.ros_cmd_type;
                 p.estop_topic = a.ros_estop_topic.clone();
                 p.robot_estop_topic = a.ros_robot_estop_topic.clone();
+                p.prediction_topic = a.ros_publish_prediction.clone();
+                p.alerts_topic = a.ros_publish_alerts.clone();
                 p.odom_topic = a.ros_odom_topic.clone();
                 p.cmd_hz = a.ros_cmd_hz;
                 p.camera_topic = a.ros_camera_topic.clone();

@@ -224,7 +224,7 @@ impl Client {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             assert!(!left.is_zero(), "timed out waiting for {what}");
-            match tokio::time::timeout(left, self.next_or_close(left + Duration::from_millis(1)))
+            match tokio::time::timeout(left, self.next_or_close(left + Duration::from_secs(5)))
                 .await
             {
                 Ok(Ok(v)) if pred(&v) => return v,
@@ -579,8 +579,9 @@ impl SeenMap {
             if left.is_zero() {
                 return false;
             }
-            match tokio::time::timeout(left, c.next_or_close(left + Duration::from_millis(1))).await
-            {
+            // The inner timeout well after the outer one: both due at once on a loaded
+            // machine's timer tick, the inner one's panic could win the race.
+            match tokio::time::timeout(left, c.next_or_close(left + Duration::from_secs(5))).await {
                 Ok(Ok(m)) if m["type"] == "map_tiles" => self.apply(&m),
                 Ok(Ok(_)) => {}
                 Ok(Err(code)) => panic!("socket closed ({code:?}) while following the map"),

@@ -2,6 +2,7 @@
 
 use super::{compressed_jpeg, imu_roll_pitch, odometry, publish_cmd, send, type_mismatch};
 use super::{RobotClock, RosParams, ADVERTISE_ID, ODOMETRY, TF, TF_STATIC};
+use crate::bridge::ros_advice::{self, Advisory};
 use crate::bridge::ros_tf::{localise, place, tf_message, tf_pose, PoseSource};
 use crate::bridge::{
     CameraFrame, ClientSocket, Heartbeats, LinkEnd, LinkHealth, Pacer, Plausibility, RobotCommand,
@@ -31,6 +32,9 @@ pub(super) struct Link {
     pub tf: crate::tf::TfBuffer,
 }
 
+/// The server's latest prediction, for the markers and the diagnostics.
+pub(super) type Advisories = tokio::sync::watch::Receiver<Option<std::sync::Arc<Advisory>>>;
+
 /// One connection's life once set up: the link, and what it learns as it goes.
 pub(super) struct Session<'a> {
     link: &'a mut Link,
@@ -55,6 +59,8 @@ pub(super) struct Session<'a> {
     clock: Option<RobotClock>,
     /// The e-stop state last published on `--ros-estop-topic`, and when.
     estop_said: Option<(bool, Instant)>,
+    /// The verdict last published on the alerts topic, and when.
+    alerts_said: Option<(Option<crate::predict::Verdict>, Instant)>,
     refused: LogEvery,
     noisy: LogEvery,
 }
@@ -79,6 +85,7 @@ impl<'a> Session<'a> {
             pose_source: None,
             clock: None,
             estop_said: None,
+            alerts_said: None,
             refused: LogEvery::new(Duration::from_secs(10)),
             noisy: LogEvery::new(Duration::from_secs(10)),
         }
@@ -89,9 +96,11 @@ impl<'a> Session<'a> {
         &mut self,
         ws: &mut ClientSocket,
         commands: &mut tokio::sync::watch::Receiver<RobotCommand>,
+        advisories: &mut Advisories,
     ) -> Result<LinkEnd, String> {
         let mut ping = tokio::time::interval(PING_PERIOD);
         ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut advice_open = true;
         loop {
             let due = self.pacer.due(Instant::now());
             tokio::select! {
@@ -115,6 +124,18 @@ impl<'a> Session<'a> {
                     self.on_ping(ws).await?;
                     let latched = commands.borrow().estop;
                     self.say_estop(ws, latched).await?;
+                    let latest = advisories.borrow().clone();
+                    self.say_alerts(ws, latest.as_deref(), latched).await?;
+                }
+                r = advisories.changed(), if advice_open => {
+                    if r.is_ok() {
+                        let latest = advisories.borrow_and_update().clone();
+                        let latched = commands.borrow().estop;
+                        self.on_advisory(ws, latest.as_deref(), latched).await?;
+                    } else {
+                        // The server's predictions ended (shutdown): nothing more to say.
+                        advice_open = false;
+                    }
                 }
                 m = ws.next() => self.on_frame(m)?,
             }
@@ -129,6 +150,70 @@ impl<'a> Session<'a> {
         let end = crate::bridge::farewell::farewell(ws, Some(&stop), |_| false).await;
         self.link.health.send_modify(LinkHealth::down);
         LinkEnd::Stopped(end)
+    }
+
+    /// A new prediction: its markers (`--ros-publish-prediction`) and, when the verdict's
+    /// level changed, the diagnostics (`--ros-publish-alerts`).
+    async fn on_advisory(
+        &mut self,
+        ws: &mut ClientSocket,
+        a: Option<&Advisory>,
+        latched: bool,
+    ) -> Result<(), String> {
+        let stamp = self.stamp();
+        if let (Some(topic), Some(a)) = (&self.link.p.prediction_topic, a) {
+            let frame = match self.pose_source {
+                Some(PoseSource::Map) => "map",
+                _ => "odom",
+            };
+            let msg = ros_advice::markers(a, frame, &stamp);
+            let m = serde_json::json!({"op": "publish", "topic": topic, "msg": msg});
+            send(ws, &m).await.map_err(String::from)?;
+        }
+        let changed = self.alerts_said.map(|(v, _)| v) != Some(a.map(|a| a.verdict));
+        if changed {
+            self.alerts_said = None;
+        }
+        self.say_alerts(ws, a, latched).await
+    }
+
+    /// The diagnostics on `--ros-publish-alerts`'s topic, when due: at once after a change of
+    /// verdict, else once a second.
+    async fn say_alerts(
+        &mut self,
+        ws: &mut ClientSocket,
+        a: Option<&Advisory>,
+        latched: bool,
+    ) -> Result<(), String> {
+        let Some(topic) = self.link.p.alerts_topic.clone() else {
+            return Ok(());
+        };
+        let now = Instant::now();
+        let due = self
+            .alerts_said
+            .is_none_or(|(_, at)| now.duration_since(at) >= Duration::from_secs(1));
+        if !due {
+            return Ok(());
+        }
+        let h = self.link.health.borrow().clone();
+        let link = ros_advice::LinkSaid {
+            rtt_ms: h.rtt_ms,
+            error: h.error.as_deref().map(str::to_string),
+            estop: latched,
+        };
+        let msg = ros_advice::diagnostics(a, &link, &self.stamp());
+        let m = serde_json::json!({"op": "publish", "topic": topic, "msg": msg});
+        send(ws, &m).await.map_err(String::from)?;
+        self.alerts_said = Some((a.map(|a| a.verdict), now));
+        Ok(())
+    }
+
+    /// Now on the robot's clock, as the robot writes its stamps (zero before it is heard).
+    fn stamp(&self) -> Value {
+        self.clock.map_or_else(
+            || serde_json::json!({"sec": 0, "nanosec": 0}),
+            |c| c.stamp(Instant::now()),
+        )
     }
 
     /// Our e-stop latch on `--ros-estop-topic`: at once when it changes, else once a second

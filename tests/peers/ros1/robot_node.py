@@ -24,6 +24,10 @@ With --watch-estop TOPIC it is a robot-side safety node too: it subscribes TOPIC
 obey a safety node (std_msgs/Bool, examples/ros1/estop_watchdog.py): disabled until TOPIC
 says true, and while it says false (commands are then ignored); each change is printed as
 `motors True|False`.
+With --watch-advice it is RViz and rqt's monitor: it subscribes /tracksight/prediction
+(visualization_msgs/MarkerArray) and /diagnostics (diagnostic_msgs/DiagnosticArray) and
+prints `markers COLOUR POINTS SPHERE FRAME` (COLOUR green|red|grey, SPHERE add|delete) and
+`diag LEVEL MESSAGE` whenever what it would show changes.
 
 Prints `robot ready` once publishing.
 """
@@ -31,9 +35,10 @@ Prints `robot ready` once publishing.
 import argparse
 import math
 import os
-import time
 import struct
+import sys
 import threading
+import time
 
 import rospy
 from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
@@ -43,6 +48,15 @@ from sensor_msgs.msg import PointCloud2, PointField
 from tf2_msgs.msg import TFMessage
 
 CAMERA = (0.25, 0.0, 0.35)  # camera_link in base_link
+SAID = threading.Lock()
+
+
+def say(text):
+    """One whole line on stdout: rospy's callbacks run on threads of their own, and print()
+    writes the text and its newline apart, so two at once would interleave."""
+    with SAID:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
 OPTICAL_Q = (-0.5, 0.5, -0.5, 0.5)  # camera_optical in camera_link (x, y, z, w)
 CMD_TIMEOUT = 0.5
 
@@ -125,6 +139,7 @@ def main():
     ap.add_argument("--watch-estop", default=None)
     ap.add_argument("--bumper-file", default=None)
     ap.add_argument("--motors-topic", default=None)
+    ap.add_argument("--watch-advice", action="store_true")
     args = ap.parse_args(rospy.myargv()[1:])
     wall_x = args.wall_x if args.wall_x is not None else args.x + 3.5
 
@@ -142,9 +157,8 @@ def main():
         on_cmd(m.twist)
         if m.twist.linear.x > 0.01 and printed[0] < 5:
             printed[0] += 1
-            print("cmd_stamped %.3f %s %.3f %.3f" % (m.twist.linear.x, m.header.frame_id,
-                                                    m.header.stamp.to_sec(), rospy.get_time()),
-                  flush=True)
+            say("cmd_stamped %.3f %s %.3f %.3f" % (m.twist.linear.x, m.header.frame_id,
+                                                  m.header.stamp.to_sec(), rospy.get_time()))
 
     if args.cmd_type == "stamped":
         rospy.Subscriber("/cmd_vel", TwistStamped, on_stamped, queue_size=10)
@@ -152,17 +166,44 @@ def main():
         rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=10)
     if args.watch_estop:
         rospy.Subscriber(args.watch_estop, Bool,
-                         lambda m: print("estop %s %.3f" % (m.data, time.monotonic()), flush=True),
+                         lambda m: say("estop %s %.3f" % (m.data, time.monotonic())),
                          queue_size=10)
     motors = {"on": args.motors_topic is None}
 
     def on_motors(m):
         if m.data != motors["on"]:
-            print("motors %s" % m.data, flush=True)
+            say("motors %s" % m.data)
         motors["on"] = m.data
 
     if args.motors_topic:
         rospy.Subscriber(args.motors_topic, Bool, on_motors, queue_size=10)
+    if args.watch_advice:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from visualization_msgs.msg import MarkerArray
+        shown = {"markers": None, "diag": None}
+
+        def on_markers(m):
+            line, sphere = m.markers[0], m.markers[1]
+            c = line.color
+            colour = "green" if c.g > 0.7 else ("red" if c.r > 0.8 else "grey")
+            said = "markers %s %d %s %s" % (colour, len(line.points),
+                                            "add" if sphere.action == 0 else "delete",
+                                            line.header.frame_id)
+            key = said.split()[1], said.split()[3]
+            if key != shown["markers"]:
+                shown["markers"] = key
+                say(said)
+
+        def on_diag(m):
+            s = m.status[0]
+            said = "diag %d %s" % (ord(s.level) if isinstance(s.level, bytes) else s.level,
+                                   s.message)
+            if said.split()[1] != shown["diag"]:
+                shown["diag"] = said.split()[1]
+                say(said)
+
+        rospy.Subscriber("/tracksight/prediction", MarkerArray, on_markers, queue_size=10)
+        rospy.Subscriber("/diagnostics", DiagnosticArray, on_diag, queue_size=10)
     bumper_pub = rospy.Publisher("/bumper", Bool, queue_size=2) if args.bumper_file else None
     odom_pub = rospy.Publisher("/odom", Odometry, queue_size=10)
     tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=100)
@@ -212,7 +253,7 @@ def main():
         k += 1
         if not ready:
             ready = True
-            print("robot ready", flush=True)
+            say("robot ready")
         try:
             rate.sleep()
         except rospy.ROSInterruptException:
