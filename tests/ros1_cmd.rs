@@ -105,7 +105,7 @@ async fn the_estop_reaches_the_robots_safety_node_and_the_robots_bumper_stops_it
     let dir = tempfile::tempdir().unwrap();
     let bumper = dir.path().join("bumper-pressed");
     let bumper_arg = bumper.display().to_string();
-    let (mut graph, _proxy, server) = served_with(
+    let (mut graph, _proxy, server, mut c) = in_control(
         &[
             "--x",
             "0",
@@ -126,9 +126,6 @@ async fn the_estop_reaches_the_robots_safety_node_and_the_robots_bumper_stops_it
         },
     )
     .await;
-    let mut c = crate::util::Client::connect(&server).await;
-    live(&mut c).await;
-    c.take_control().await;
     let robot = &mut graph.procs[1];
     // Not latched: `false`, repeated once a second.
     robot.line("estop False", Duration::from_secs(10)).await;
@@ -283,7 +280,7 @@ async fn drive_until(
 /// markers are in `odom`, the frame the robot's pose is in.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rviz_and_rqt_see_the_prediction_and_the_alert() {
-    let (mut graph, _proxy, server) = served_with(
+    let (mut graph, _proxy, server, mut c) = in_control(
         &["--x", "0", "--y", "0", "--watch-advice"],
         ServeArgs {
             ros_points_topic: Some("/points".into()),
@@ -293,9 +290,6 @@ async fn rviz_and_rqt_see_the_prediction_and_the_alert() {
         },
     )
     .await;
-    let mut c = crate::util::Client::connect(&server).await;
-    live(&mut c).await;
-    c.take_control().await;
     let robot = &mut graph.procs[1];
     let far = drive_until(&mut c, robot, &["markers green", "diag 0"]).await;
     let (green, ok) = (&far[0], &far[1]);
@@ -310,4 +304,22 @@ async fn rviz_and_rqt_see_the_prediction_and_the_alert() {
     );
     c.send(json!({"type": "cmd", "v": 0.0, "w": 0.0})).await;
     server.stop().await.unwrap();
+}
+
+/// The ROS graph (the robot node given `robot_args`), rosbridge and the server given `args`,
+/// with a dashboard's client live and in control.
+async fn in_control(
+    robot_args: &[&str],
+    args: ServeArgs,
+) -> (
+    crate::ros1::RosGraph,
+    crate::util::proxy::Proxy,
+    crate::util::Server,
+    crate::util::Client,
+) {
+    let (graph, proxy, server) = served_with(robot_args, args).await;
+    let mut c = crate::util::Client::connect(&server).await;
+    live(&mut c).await;
+    c.take_control().await;
+    (graph, proxy, server, c)
 }

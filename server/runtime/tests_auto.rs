@@ -116,12 +116,7 @@ fn auto_mode_drives_the_plan_and_an_operator_command_takes_over() {
 #[test]
 fn auto_mode_stops_for_the_estop_a_lapse_and_a_pose_jump() {
     let t0 = Instant::now();
-    let (mut c, _queue) = auto_core(t0);
-    c.on_sample(sample(0.0, 0.0, 0.0), t0);
-    goal(&mut c, t0).unwrap();
-    c.on_plan(found(1, [2.0, 0.0]), t0);
-    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
-    assert!(c.command(t0 + ms(20)).0.v > 0.0);
+    let (mut c, _queue) = auto_driving(t0);
     // The e-stop ends auto mode: after its reset the robot does not drive on by itself.
     c.handle(Request::Estop { client: A }, t0 + ms(20)).unwrap();
     assert_eq!(c.command(t0 + ms(20)), (Twist::ZERO, CmdSource::Estop));
@@ -446,12 +441,7 @@ fn without_a_planner_auto_mode_is_refused_in_plain_words() {
 #[test]
 fn the_robots_own_estop_stops_ends_auto_and_holds_off_after() {
     let t0 = Instant::now();
-    let (mut c, _queue) = auto_core(t0);
-    c.on_sample(sample(0.0, 0.0, 0.0), t0);
-    goal(&mut c, t0).unwrap();
-    c.on_plan(found(1, [2.0, 0.0]), t0);
-    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
-    assert!(c.command(t0 + ms(20)).0.v > 0.0);
+    let (mut c, _queue) = auto_driving(t0);
     let health = |robot_estop| LinkHealth {
         connected: true,
         connections: 1,
@@ -484,4 +474,15 @@ fn the_robots_own_estop_stops_ends_auto_and_holds_off_after() {
     // Ours, latched, goes to the robot as such.
     c.handle(Request::Estop { client: A }, t0 + ms(90)).unwrap();
     assert!(c.robot_command(t0 + ms(90)).estop);
+}
+
+/// An auto-mode core at `t0`, driving a plan to (2, 0) at 20 ms.
+fn auto_driving(t0: Instant) -> (Core, Receiver<PlanRequest>) {
+    let (mut c, queue) = auto_core(t0);
+    c.on_sample(sample(0.0, 0.0, 0.0), t0);
+    goal(&mut c, t0).unwrap();
+    c.on_plan(found(1, [2.0, 0.0]), t0);
+    c.on_sample(sample(0.02, 0.0, 0.0), t0 + ms(20));
+    assert!(c.command(t0 + ms(20)).0.v > 0.0);
+    (c, queue)
 }
