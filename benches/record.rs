@@ -1,6 +1,7 @@
 //! MCAP recording: throughput, and what one `record` call costs whoever makes it (the
 //! websocket's command handler does, before forwarding the command); `cargo bench --bench
-//! record`. Prints medians over repeated runs.
+//! record`. Prints medians over repeated runs. With `--record-ros2`: the same throughput for
+//! `nav_msgs/msg/Odometry` in CDR, encoded by the caller.
 
 use std::time::{Duration, Instant};
 use tracksight::record::{RecordParams, Recorder};
@@ -42,6 +43,39 @@ fn main() {
     }
     println!(
         "recording throughput: {:.0} telemetry messages/s to a zstd MCAP file (median of 5 runs of {n})",
+        median(rates)
+    );
+
+    // ROS 2's typed channels (`--record-ros2`): each message CDR-encoded by the caller.
+    use tracksight::record::ros2;
+    let mut rates = Vec::new();
+    for run in 0..5 {
+        let (rec, thread) = Recorder::start(RecordParams {
+            queue: n as usize,
+            ros2: ros2::Ros2Record::Also,
+            ..RecordParams::new(dir.path().join(format!("ros2-{run}")))
+        })
+        .expect("recorder");
+        let pose = tracksight::geom::Pose {
+            x: 1.0,
+            y: 2.0,
+            z: 0.1,
+            roll: 0.01,
+            pitch: 0.02,
+            yaw: 0.3,
+        };
+        let tf = tracksight::protocol::foxglove::frames::robot(0, &pose, None);
+        let t0 = Instant::now();
+        for k in 0..n {
+            let odom = ros2::Odometry::of(k, &tf[1], tracksight::geom::Twist::new(0.3, 0.1));
+            rec.record_ros2(ros2::Channel::Odom, k, &odom);
+        }
+        drop(rec);
+        thread.join().expect("thread").expect("recording");
+        rates.push(n as f64 / t0.elapsed().as_secs_f64());
+    }
+    println!(
+        "ROS 2 recording throughput: {:.0} nav_msgs/Odometry messages/s in CDR (median of 5 runs of {n})",
         median(rates)
     );
 

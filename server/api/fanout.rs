@@ -5,6 +5,7 @@
 use crate::input::gamepad::PadStatus;
 use crate::protocol::foxglove::{frames, msgs, scene, sensing};
 use crate::protocol::{self, Control, ModeMsg, PoseInFrame, ServerMsg, Telemetry};
+use crate::record::ros2;
 use crate::runtime::predict::LivePrediction;
 use crate::runtime::{ClientId, Mode, RobotState};
 use std::sync::Arc;
@@ -122,11 +123,32 @@ pub struct Sources {
 pub trait Tap: Send + 'static {
     /// `value` on `topic` (a recorded topic), published at `publish_ns`; never blocks.
     fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize);
+    /// Whether it takes ROS 2 messages (a recorder with `--record-ros2`), and `/cmd_vel` as
+    /// `TwistStamped`.
+    fn ros2(&self) -> Option<Ros2Cmd> {
+        None
+    }
+    /// A ROS 2 message on its channel, published at `publish_ns`; never blocks.
+    fn record_ros2(&self, _: ros2::Channel, _publish_ns: u64, _: &impl serde::Serialize) {}
+}
+
+/// How `/cmd_vel` is recorded: as the robot is sent it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ros2Cmd {
+    pub stamped: bool,
 }
 
 impl Tap for crate::record::Recorder {
     fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) {
         crate::record::Recorder::record(self, topic, publish_ns, value);
+    }
+    fn ros2(&self) -> Option<Ros2Cmd> {
+        crate::record::Recorder::ros2(self).then(|| Ros2Cmd {
+            stamped: self.cmd_stamped(),
+        })
+    }
+    fn record_ros2(&self, c: ros2::Channel, publish_ns: u64, m: &impl serde::Serialize) {
+        crate::record::Recorder::record_ros2(self, c, publish_ns, m);
     }
 }
 
@@ -351,8 +373,10 @@ impl<R: Tap> RecordLoop<R> {
             match topic {
                 "/telemetry" => {
                     recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
-                    for t in frames::robot(at, &st.pose, st.odom_in_map.as_ref()) {
-                        recorder.record("/tf", at, &t);
+                    let tf = frames::robot(at, &st.pose, st.odom_in_map.as_ref());
+                    record_tf(recorder, at, &tf);
+                    if let Some(cmd) = recorder.ros2() {
+                        ros2_state(recorder, at, &st, &tf[1], cmd);
                     }
                 }
                 "/plan" => {
@@ -370,6 +394,17 @@ impl<R: Tap> RecordLoop<R> {
         let (p, a) = protocol::prediction_messages(latest.as_ref());
         self.recorder.record("/prediction", at, &p);
         self.recorder.record("/alert", at, &a);
+        if self.recorder.ros2().is_some() {
+            let advisory = latest.as_deref().map(advisory);
+            let st = self.state_rx.borrow();
+            let link = crate::bridge::ros_advice::LinkSaid {
+                rtt_ms: None,
+                error: (st.link != crate::runtime::LinkState::Ok)
+                    .then(|| format!("link {:?}", st.link).to_lowercase()),
+                estop: st.estop,
+            };
+            ros2_advice(&self.recorder, at, advisory.as_ref(), &link);
+        }
         let path = scene::prediction(latest.as_ref().map(|l| &l.prediction), at);
         self.recorder.record("/scene", at, &path);
     }
@@ -438,9 +473,8 @@ impl<R: Tap> RecordLoop<R> {
             let at = crate::record::now_ns().saturating_sub(frame.at.elapsed().as_nanos() as u64);
             if let (Some(mount), frames::REAR_CAMERA_OPTICAL) = (self.rear_camera, frame_id) {
                 let body = frames::mounted(at, msgs::REAR_CAMERA, mount);
-                self.recorder.record("/tf", at, &body);
                 let optical = frames::optical(at, msgs::REAR_CAMERA, frames::REAR_CAMERA_OPTICAL);
-                self.recorder.record("/tf", at, &optical);
+                record_tf(&self.recorder, at, &[body, optical]);
             }
             let image = msgs::CompressedImage::jpeg(at, &frame.jpeg).in_frame(frame_id);
             self.recorder.record(topic, at, &image);
@@ -459,13 +493,9 @@ impl<R: Tap> RecordLoop<R> {
             // Where the camera is and how it projects, with every image: a frame's mount
             // and intrinsics are its own (a robot-ws robot sends them).
             let r = &self.recorder;
-            r.record(
-                "/tf",
-                at,
-                &frames::mounted(at, frames::DEPTH_CAMERA, f.mount),
-            );
+            let body = frames::mounted(at, frames::DEPTH_CAMERA, f.mount);
             let optical = frames::optical(at, frames::DEPTH_CAMERA, frames::DEPTH_CAMERA_OPTICAL);
-            r.record("/tf", at, &optical);
+            record_tf(r, at, &[body, optical]);
             let calibration = frames::CameraCalibration::pinhole(
                 at,
                 frames::DEPTH_CAMERA_OPTICAL,
@@ -496,5 +526,72 @@ impl<R: Tap> RecordLoop<R> {
         };
         let at = self.publish(m.t);
         self.recorder.record("/map", at, &ServerMsg::MapTiles(m));
+    }
+}
+
+/// Transforms on the JSON `/tf` (one message each, as Foxglove's schema has it) and, with
+/// ROS 2 channels, as one `tf2_msgs/msg/TFMessage`.
+fn record_tf(recorder: &impl Tap, at: u64, ts: &[msgs::FrameTransform]) {
+    for t in ts {
+        recorder.record("/tf", at, t);
+    }
+    if recorder.ros2().is_some() {
+        recorder.record_ros2(ros2::Channel::Tf, at, &ros2::TfMessage::of(ts));
+    }
+}
+
+/// The robot's state on ROS 2's channels: `/odom` (`odom_base`, the measured motion),
+/// `/imu` (the attitude, the turn rate) and `/cmd_vel` (the command in force, as the robot
+/// is sent it: stamped now in `base_link` with `--ros-cmd-type twist-stamped`).
+fn ros2_state(
+    r: &impl Tap,
+    at: u64,
+    st: &crate::runtime::RobotState,
+    odom_base: &msgs::FrameTransform,
+    cmd: Ros2Cmd,
+) {
+    use ros2::Channel;
+    r.record_ros2(
+        Channel::Odom,
+        at,
+        &ros2::Odometry::of(at, odom_base, st.twist),
+    );
+    r.record_ros2(Channel::Imu, at, &ros2::Imu::of(at, &st.pose, st.twist.w));
+    let twist = ros2::Twist::planar(st.cmd);
+    if cmd.stamped {
+        let header = ros2::Header::new(at, msgs::BASE_LINK);
+        r.record_ros2(Channel::CmdVel, at, &ros2::TwistStamped { header, twist });
+    } else {
+        r.record_ros2(Channel::CmdVel, at, &twist);
+    }
+}
+
+/// A prediction's markers (in `map`, where the robot's pose is) and diagnostics on
+/// `/tracksight/prediction` and `/diagnostics`: what `--ros-publish-prediction` and
+/// `--ros-publish-alerts` publish.
+fn ros2_advice(
+    r: &impl Tap,
+    at: u64,
+    a: Option<&crate::bridge::ros_advice::Advisory>,
+    link: &crate::bridge::ros_advice::LinkSaid,
+) {
+    match ros2::advice(a, link, at, msgs::MAP) {
+        Ok((markers, diagnostics)) => {
+            if let Some(m) = markers {
+                r.record_ros2(ros2::Channel::Prediction, at, &m);
+            }
+            r.record_ros2(ros2::Channel::Diagnostics, at, &diagnostics);
+        }
+        Err(e) => tracing::warn!(error = %e, "the prediction's ROS 2 messages did not build"),
+    }
+}
+
+/// The live prediction as the dashboard shows it, for ROS (the markers and diagnostics).
+pub fn advisory(l: &LivePrediction) -> crate::bridge::ros_advice::Advisory {
+    crate::bridge::ros_advice::Advisory {
+        prediction: l.prediction.clone(),
+        verdict: l.call.verdict,
+        time_to_failure: l.call.time_to_failure,
+        share: l.call.share,
     }
 }

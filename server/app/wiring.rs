@@ -332,14 +332,9 @@ pub(super) async fn advise(
                     break;
                 }
                 let latest = predictions.borrow_and_update().clone();
-                to_link.send_replace(latest.map(|l| {
-                    Arc::new(crate::bridge::ros_advice::Advisory {
-                        prediction: l.prediction.clone(),
-                        verdict: l.call.verdict,
-                        time_to_failure: l.call.time_to_failure,
-                        share: l.call.share,
-                    })
-                }));
+                to_link.send_replace(
+                    latest.map(|l| Arc::new(crate::api::fanout::advisory(&l))),
+                );
             }
             _ = stop.wait_for(|s| *s) => break,
         }

@@ -149,12 +149,13 @@ pub fn diagnostics(a: Option<&Advisory>, link: &LinkSaid, stamp: &Value) -> Valu
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::geom::Twist;
     use crate::predict::{Failure, TrajectoryPoint};
 
-    fn advisory(verdict: Verdict, failure_t: Option<f64>) -> Advisory {
+    /// A prediction of 3 s at 0.3 m/s, failing at `failure_t` if given.
+    pub(crate) fn advisory(verdict: Verdict, failure_t: Option<f64>) -> Advisory {
         let trajectory = (0..=30)
             .map(|k| TrajectoryPoint {
                 t: k as f64 * 0.1,

@@ -485,6 +485,16 @@ pub struct ServeArgs {
     /// button records here too, or into ./recordings without this flag.
     #[arg(long, value_name = "DIR")]
     pub record: Option<std::path::PathBuf>,
+    /// Recordings also carry ROS 2 channels (`ros2msg` schemas, CDR messages) that `ros2
+    /// bag` and ROS 2's MCAP tooling decode: /cmd_vel (Twist, or TwistStamped with
+    /// --ros-cmd-type twist-stamped), /odom, /tf, /imu, /tracksight/prediction (MarkerArray)
+    /// and /diagnostics.
+    #[arg(long)]
+    pub record_ros2: bool,
+    /// Recordings carry the ROS 2 channels only (MCAP profile `ros2`: `ros2 bag info` and
+    /// `ros2 bag play` take the files; Foxglove and `tracksight replay` read the JSON ones).
+    #[arg(long, conflicts_with = "record_ros2")]
+    pub record_ros2_only: bool,
     /// Serve the Foxglove WebSocket protocol (read-only: the recording's channels, live) on
     /// this address, 127.0.0.1:8765 without one; off without the flag.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_parser = parse_bind)]

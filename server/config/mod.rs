@@ -467,6 +467,27 @@ mod tests {
         assert!(Cli::try_parse_from(["tracksight", "serve", "--start", "1"]).is_err());
     }
 
+    /// `--record-ros2` adds the ROS 2 channels, `--record-ros2-only` has them alone (not
+    /// both); `/cmd_vel` is recorded as the robot is sent it.
+    #[test]
+    fn the_ros2_recording_flags() {
+        use crate::record::ros2::Ros2Record;
+        let record = |args: &[&str]| {
+            let cli = Cli::try_parse_from([&["tracksight", "serve"], args].concat())?;
+            let Some(Command::Serve(a)) = cli.command else {
+                panic!("serve")
+            };
+            Ok::<_, clap::Error>(a.check().unwrap().record)
+        };
+        let r = record(&[]).unwrap();
+        assert_eq!((r.ros2, r.cmd_stamped), (Ros2Record::Off, false));
+        assert_eq!(record(&["--record-ros2"]).unwrap().ros2, Ros2Record::Also);
+        let r = record(&["--record-ros2-only", "--ros-cmd-type", "twist-stamped"]).unwrap();
+        assert_eq!((r.ros2, r.cmd_stamped), (Ros2Record::Only, true));
+        let both = record(&["--record-ros2", "--record-ros2-only"]).unwrap_err();
+        assert!(both.to_string().contains("cannot be used with"), "{both}");
+    }
+
     /// The world a link gets: a real link with no terrain file the live map alone; a ROS
     /// robot that sends depth, with one, the file as a prior its depth overwrites; the
     /// embedded robot, and a real link without depth, the file as it is.

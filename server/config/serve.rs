@@ -181,11 +181,19 @@ impl ServeArgs {
         let planner = self.planner(&terrain, &robot, start, map)?;
         let ensemble = self.ensemble()?;
         Ok(ServeConfig {
-            record: crate::record::RecordParams::new(
-                self.record
-                    .clone()
-                    .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
-            ),
+            record: crate::record::RecordParams {
+                ros2: match (self.record_ros2, self.record_ros2_only) {
+                    (_, true) => crate::record::ros2::Ros2Record::Only,
+                    (true, false) => crate::record::ros2::Ros2Record::Also,
+                    (false, false) => crate::record::ros2::Ros2Record::Off,
+                },
+                cmd_stamped: self.ros_cmd_type == crate::bridge::rosbridge::CmdType::TwistStamped,
+                ..crate::record::RecordParams::new(
+                    self.record
+                        .clone()
+                        .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
+                )
+            },
             record_at_start: self.record.is_some(),
             bridge: BridgeChoice::parse(self)?,
             bind: self.bind,

@@ -7,6 +7,7 @@
 //! memory and every reader opens what it left; a clean stop writes the summary.
 
 pub mod recover;
+pub mod ros2;
 pub mod tail;
 
 use std::collections::BTreeMap;
@@ -42,6 +43,11 @@ pub struct RecordParams {
     /// Written at the start of every file as the MCAP metadata record `session` (robot,
     /// terrain, server, bridge, start), what Foxglove shows of a file.
     pub metadata: BTreeMap<String, String>,
+    /// ROS 2 channels (`ros2msg` schemas, CDR messages) besides or instead of the JSON ones.
+    pub ros2: ros2::Ros2Record,
+    /// `/cmd_vel` is `geometry_msgs/msg/TwistStamped` (as `--ros-cmd-type twist-stamped`
+    /// sends it), else `Twist`.
+    pub cmd_stamped: bool,
 }
 
 /// A file written into each recording (an MCAP attachment).
@@ -125,6 +131,8 @@ impl RecordParams {
             queue: 16384,
             attachments: Vec::new(),
             metadata: BTreeMap::new(),
+            ros2: ros2::Ros2Record::Off,
+            cmd_stamped: false,
         }
     }
 }
@@ -153,7 +161,10 @@ pub struct RecordStats {
 }
 
 struct Entry {
+    /// A JSON topic's index in [`topics`], or past them a ROS 2 channel's.
     topic: usize,
+    /// CDR bytes, written as they are (else JSON, rewritten to the recording's form).
+    raw: bool,
     log_ns: u64,
     publish_ns: u64,
     data: Vec<u8>,
@@ -165,6 +176,8 @@ struct Entry {
 pub struct Recorder {
     tx: SyncSender<Entry>,
     stats: Arc<RecordStats>,
+    ros2: ros2::Ros2Record,
+    cmd_stamped: bool,
 }
 
 pub use crate::clock::now_ns;
@@ -195,7 +208,8 @@ struct Open {
     path: PathBuf,
     writer: mcap::Writer<TailFile>,
     commit: Commit,
-    channels: Vec<u16>,
+    /// Per entry topic (JSON, then ROS 2), its channel, if this file has it.
+    channels: Vec<Option<u16>>,
     sequence: Vec<u32>,
     bytes: u64,
     opened: Instant,
@@ -211,15 +225,30 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
     let (file, commit) = TailFile::new(file);
     let mut writer = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
-        .profile("")
+        // `ros2` only when every channel is ROS 2's (what `ros2 bag` requires of a file).
+        .profile(if params.ros2.json() { "" } else { "ros2" })
         .library(concat!("tracksight ", env!("CARGO_PKG_VERSION")))
         // Each chunk built in memory and written whole (see `tail`).
         .disable_seeking(true)
         .create(file)?;
-    let mut channels = Vec::with_capacity(topics().len());
+    let mut channels = Vec::with_capacity(entry_topics());
     for t in topics() {
-        let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
-        channels.push(writer.add_channel(schema, t.name, "json", &BTreeMap::new())?);
+        channels.push(if params.ros2.json() {
+            let schema = writer.add_schema(t.schema_name, "jsonschema", t.schema.as_bytes())?;
+            Some(writer.add_channel(schema, t.name, "json", &BTreeMap::new())?)
+        } else {
+            None
+        });
+    }
+    for c in ros2::Channel::ALL {
+        channels.push(if params.ros2.ros2() {
+            let datatype = c.datatype(params.cmd_stamped);
+            let text = ros2::definition(datatype);
+            let schema = writer.add_schema(datatype, "ros2msg", text.as_bytes())?;
+            Some(writer.add_channel(schema, c.topic(), "cdr", &BTreeMap::new())?)
+        } else {
+            None
+        });
     }
     let at = now_ns();
     for a in &params.attachments {
@@ -247,10 +276,15 @@ fn open(params: &RecordParams, index: usize, stats: &RecordStats) -> Result<Open
         writer,
         commit,
         channels,
-        sequence: vec![0; topics().len()],
+        sequence: vec![0; entry_topics()],
         bytes: 0,
         opened: Instant::now(),
     })
+}
+
+/// How many topics an entry can be on: the JSON ones, then the ROS 2 ones.
+fn entry_topics() -> usize {
+    topics().len() + ros2::Channel::ALL.len()
 }
 
 /// Finishes a file: the writer's summary and footer in place of the provisional end.
@@ -275,6 +309,7 @@ impl Recorder {
             source,
         })?;
         let stats = Arc::new(RecordStats::default());
+        let (ros2, cmd_stamped) = (params.ros2, params.cmd_stamped);
         let mut current = open(&params, 0, &stats)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(params.queue.max(1));
         let thread_stats = stats.clone();
@@ -298,15 +333,22 @@ impl Recorder {
                         };
                         match rx.recv_timeout(wait) {
                             Ok(e) => {
+                                let Some(channel_id) = current.channels[e.topic] else {
+                                    continue;
+                                };
                                 let header = mcap::records::MessageHeader {
-                                    channel_id: current.channels[e.topic],
+                                    channel_id,
                                     sequence: current.sequence[e.topic],
                                     log_time: e.log_ns,
                                     publish_time: e.publish_ns,
                                 };
                                 current.sequence[e.topic] =
                                     current.sequence[e.topic].wrapping_add(1);
-                                let data = crate::protocol::foxglove::message_text(&e.data);
+                                let data = if e.raw {
+                                    std::borrow::Cow::Borrowed(e.data.as_slice())
+                                } else {
+                                    crate::protocol::foxglove::message_text(&e.data)
+                                };
                                 current.writer.write_to_known_channel(&header, &data)?;
                                 current.bytes += data.len() as u64;
                                 thread_stats.written.fetch_add(1, Ordering::Relaxed);
@@ -342,7 +384,15 @@ impl Recorder {
                 result
             })
             .map_err(|source| RecordError::Io { path: dir, source })?;
-        Ok((Recorder { tx, stats }, handle))
+        Ok((
+            Recorder {
+                tx,
+                stats,
+                ros2,
+                cmd_stamped,
+            },
+            handle,
+        ))
     }
 
     /// Queues `value` (serialised to JSON in the recording's form,
@@ -350,14 +400,55 @@ impl Recorder {
     /// blocks. Returns false, and counts it, if the queue was full, the topic unknown or
     /// the recorder gone.
     pub fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) -> bool {
+        if !self.ros2.json() {
+            return false;
+        }
         let Some(index) = topics().iter().position(|t| t.name == topic) else {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             return false;
         };
         // Serialised here, rewritten to the recording's form on the writer's thread.
         let data = serde_json::to_vec(value).unwrap_or_default();
+        self.queue(index, false, publish_ns, data)
+    }
+
+    /// Whether the recording has ROS 2 channels (so callers build their messages only
+    /// then).
+    pub fn ros2(&self) -> bool {
+        self.ros2.ros2()
+    }
+
+    /// Whether `/cmd_vel` is `TwistStamped`.
+    pub fn cmd_stamped(&self) -> bool {
+        self.cmd_stamped
+    }
+
+    /// Queues a ROS 2 message on its channel (CDR-encoded here), published at
+    /// `publish_ns`; never blocks. False without ROS 2 channels; false and counted when
+    /// the queue is full or the message does not encode.
+    pub fn record_ros2(
+        &self,
+        channel: ros2::Channel,
+        publish_ns: u64,
+        message: &impl serde::Serialize,
+    ) -> bool {
+        if !self.ros2.ros2() {
+            return false;
+        }
+        match ros2::encode(message) {
+            Ok(data) => self.queue(topics().len() + channel.index(), true, publish_ns, data),
+            Err(e) => {
+                tracing::warn!(topic = channel.topic(), error = %e, "a ROS 2 message did not encode");
+                self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    fn queue(&self, topic: usize, raw: bool, publish_ns: u64, data: Vec<u8>) -> bool {
         let entry = Entry {
-            topic: index,
+            topic,
+            raw,
             log_ns: now_ns(),
             publish_ns,
             data,

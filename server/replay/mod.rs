@@ -60,6 +60,8 @@ pub enum ReplayError {
     },
     #[error("{file}: no messages to replay")]
     Empty { file: String },
+    #[error("{file}: only ROS 2 channels (recorded with --record-ros2-only): replay reads the JSON ones; play it with `ros2 bag play`, or record with --record-ros2 for both")]
+    Ros2Only { file: String },
 }
 
 /// Topics recorded only for other tools (Foxglove's panels), not sent to the dashboard.
@@ -114,9 +116,15 @@ impl Log {
         }
         let cut = mcap::Summary::read(bytes).ok().flatten().is_none();
         let mut messages = Vec::new();
+        let mut ros2 = 0;
         for m in mcap::MessageStream::new_with_options(bytes, lenient).map_err(not_mcap)? {
             // A file cut by a crash ends in a partial chunk: keep what came before it.
             let Ok(m) = m else { break };
+            // ROS 2's CDR channels (`--record-ros2`) are for ROS tools.
+            if m.channel.message_encoding != "json" {
+                ros2 += 1;
+                continue;
+            }
             if NOT_REPLAYED.contains(&m.channel.topic.as_str()) {
                 continue;
             }
@@ -160,6 +168,11 @@ impl Log {
         let robot = session["robot"].clone();
         if !robot.is_object() {
             return Err(bad(SESSION_ATTACHMENT, "no `robot` object".into()));
+        }
+        if messages.is_empty() && ros2 > 0 {
+            return Err(ReplayError::Ros2Only {
+                file: source.to_string(),
+            });
         }
         if messages.is_empty() {
             return Err(ReplayError::Empty {

@@ -39,6 +39,7 @@ mod ensemble;
 mod ground;
 mod mapping;
 mod record;
+mod record_ros2;
 mod traversability;
 mod trust;
 

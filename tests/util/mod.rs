@@ -323,6 +323,21 @@ pub fn read_with_python(path: &std::path::Path) -> Value {
     serde_json::from_slice(&out).expect("read_mcap.py prints JSON")
 }
 
+/// Decodes every ROS 2 message of an MCAP file with Foxglove's ROS 2 decoder for Python
+/// (`mcap-ros2-support`, `scripts/read_mcap_ros2.py`): its profile, topics, failures, the
+/// /odom and JSON /telemetry poses, what the other ROS 2 channels carried.
+pub fn read_with_python_ros2(path: &std::path::Path) -> Value {
+    let out = python(
+        &[concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/read_mcap_ros2.py"
+        )],
+        path,
+        "mcap-ros2-support failed (pip install mcap-ros2-support)",
+    );
+    serde_json::from_slice(&out).expect("read_mcap_ros2.py prints JSON")
+}
+
 /// Validates every message of an MCAP file against its channel's JSON schema with Python's
 /// `jsonschema` (`scripts/validate_mcap.py`, which `.ci/run` installs): {"schemas",
 /// "validated", "invalid"}.

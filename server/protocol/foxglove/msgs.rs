@@ -5,7 +5,7 @@
 
 use crate::geom::Pose;
 use schemars::JsonSchema;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The fixed frame everything is in.
 pub const MAP: &str = "map";
@@ -30,6 +30,11 @@ impl Time {
             nsec: (ns % 1_000_000_000) as u32,
         }
     }
+
+    /// Back to nanoseconds since the Unix epoch.
+    pub fn ns(self) -> u64 {
+        self.sec * 1_000_000_000 + u64::from(self.nsec)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
@@ -43,10 +48,16 @@ impl Duration {
     pub const FOREVER: Duration = Duration { sec: 0, nsec: 0 };
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FoxglovePose {
     pub position: Vector3,
     pub orientation: Quaternion,
+}
+
+impl Default for FoxglovePose {
+    fn default() -> Self {
+        FoxglovePose::IDENTITY
+    }
 }
 
 impl FoxglovePose {
@@ -64,11 +75,17 @@ impl FoxglovePose {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Vector3 {
     pub x: f64,
     pub y: f64,
     pub z: f64,
+}
+
+impl Default for Vector3 {
+    fn default() -> Self {
+        Vector3::ZERO
+    }
 }
 
 impl Vector3 {
@@ -79,12 +96,18 @@ impl Vector3 {
     };
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Quaternion {
     pub x: f64,
     pub y: f64,
     pub z: f64,
     pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Quaternion::IDENTITY
+    }
 }
 
 impl Quaternion {
