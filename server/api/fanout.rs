@@ -123,28 +123,31 @@ pub struct Sources {
 pub trait Tap: Send + 'static {
     /// `value` on `topic` (a recorded topic), published at `publish_ns`; never blocks.
     fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize);
-    /// Whether it takes ROS 2 messages (a recorder with `--record-ros2`), and `/cmd_vel` as
-    /// `TwistStamped`.
-    fn ros2(&self) -> Option<Ros2Cmd> {
+    /// Whether it takes ROS 2 messages (a recorder with `--record-ros2`), and which.
+    fn ros2(&self) -> Option<Ros2Options> {
         None
     }
     /// A ROS 2 message on its channel, published at `publish_ns`; never blocks.
     fn record_ros2(&self, _: ros2::Channel, _publish_ns: u64, _: &impl serde::Serialize) {}
 }
 
-/// How `/cmd_vel` is recorded: as the robot is sent it.
+/// What of the robot's state goes on ROS 2's channels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Ros2Cmd {
-    pub stamped: bool,
+pub struct Ros2Options {
+    /// `/cmd_vel` is `TwistStamped` (as the robot is sent it).
+    pub cmd_stamped: bool,
+    /// `/imu` is written (the robot sends its attitude).
+    pub imu: bool,
 }
 
 impl Tap for crate::record::Recorder {
     fn record(&self, topic: &str, publish_ns: u64, value: &impl serde::Serialize) {
         crate::record::Recorder::record(self, topic, publish_ns, value);
     }
-    fn ros2(&self) -> Option<Ros2Cmd> {
-        crate::record::Recorder::ros2(self).then(|| Ros2Cmd {
-            stamped: self.cmd_stamped(),
+    fn ros2(&self) -> Option<Ros2Options> {
+        crate::record::Recorder::ros2(self).then(|| Ros2Options {
+            cmd_stamped: self.cmd_stamped(),
+            imu: self.imu(),
         })
     }
     fn record_ros2(&self, c: ros2::Channel, publish_ns: u64, m: &impl serde::Serialize) {
@@ -375,8 +378,8 @@ impl<R: Tap> RecordLoop<R> {
                     recorder.record("/pose", at, &PoseInFrame::of(at, &st.pose));
                     let tf = frames::robot(at, &st.pose, st.odom_in_map.as_ref());
                     record_tf(recorder, at, &tf);
-                    if let Some(cmd) = recorder.ros2() {
-                        ros2_state(recorder, at, &st, &tf[1], cmd);
+                    if let Some(o) = recorder.ros2() {
+                        ros2_state(recorder, at, &st, &tf[1], o);
                     }
                 }
                 "/plan" => {
@@ -541,14 +544,15 @@ fn record_tf(recorder: &impl Tap, at: u64, ts: &[msgs::FrameTransform]) {
 }
 
 /// The robot's state on ROS 2's channels: `/odom` (`odom_base`, the measured motion),
-/// `/imu` (the attitude, the turn rate) and `/cmd_vel` (the command in force, as the robot
-/// is sent it: stamped now in `base_link` with `--ros-cmd-type twist-stamped`).
+/// `/imu` (the attitude, the turn rate; when the robot sends its attitude) and `/cmd_vel`
+/// (the command in force, as the robot is sent it: stamped now in `base_link` with
+/// `--ros-cmd-type twist-stamped`).
 fn ros2_state(
     r: &impl Tap,
     at: u64,
     st: &crate::runtime::RobotState,
     odom_base: &msgs::FrameTransform,
-    cmd: Ros2Cmd,
+    o: Ros2Options,
 ) {
     use ros2::Channel;
     r.record_ros2(
@@ -556,9 +560,11 @@ fn ros2_state(
         at,
         &ros2::Odometry::of(at, odom_base, st.twist),
     );
-    r.record_ros2(Channel::Imu, at, &ros2::Imu::of(at, &st.pose, st.twist.w));
+    if o.imu {
+        r.record_ros2(Channel::Imu, at, &ros2::Imu::of(at, &st.pose, st.twist.w));
+    }
     let twist = ros2::Twist::planar(st.cmd);
-    if cmd.stamped {
+    if o.cmd_stamped {
         let header = ros2::Header::new(at, msgs::BASE_LINK);
         r.record_ros2(Channel::CmdVel, at, &ros2::TwistStamped { header, twist });
     } else {

@@ -484,6 +484,14 @@ mod tests {
         assert_eq!(record(&["--record-ros2"]).unwrap().ros2, Ros2Record::Also);
         let r = record(&["--record-ros2-only", "--ros-cmd-type", "twist-stamped"]).unwrap();
         assert_eq!((r.ros2, r.cmd_stamped), (Ros2Record::Only, true));
+        assert!(r.imu, "the embedded robot sends its attitude");
+        let ros = ["--bridge", "rosbridge://127.0.0.1:9090", "--record-ros2"];
+        assert!(
+            !record(&ros).unwrap().imu,
+            "no --ros-imu-topic: no attitude"
+        );
+        let with_imu = record(&[&ros[..], &["--ros-imu-topic", "/imu"]].concat()).unwrap();
+        assert!(with_imu.imu);
         let both = record(&["--record-ros2", "--record-ros2-only"]).unwrap_err();
         assert!(both.to_string().contains("cannot be used with"), "{both}");
     }

@@ -188,6 +188,8 @@ impl ServeArgs {
                     (false, false) => crate::record::ros2::Ros2Record::Off,
                 },
                 cmd_stamped: self.ros_cmd_type == crate::bridge::rosbridge::CmdType::TwistStamped,
+                // A rosbridge robot's attitude comes from its IMU topic, if it has one.
+                imu: !self.bridge.starts_with("rosbridge://") || self.ros_imu_topic.is_some(),
                 ..crate::record::RecordParams::new(
                     self.record
                         .clone()

@@ -48,6 +48,9 @@ pub struct RecordParams {
     /// `/cmd_vel` is `geometry_msgs/msg/TwistStamped` (as `--ros-cmd-type twist-stamped`
     /// sends it), else `Twist`.
     pub cmd_stamped: bool,
+    /// `/imu` is written: the robot sends its attitude (every link but a rosbridge one
+    /// without `--ros-imu-topic`).
+    pub imu: bool,
 }
 
 /// A file written into each recording (an MCAP attachment).
@@ -133,6 +136,7 @@ impl RecordParams {
             metadata: BTreeMap::new(),
             ros2: ros2::Ros2Record::Off,
             cmd_stamped: false,
+            imu: true,
         }
     }
 }
@@ -178,6 +182,7 @@ pub struct Recorder {
     stats: Arc<RecordStats>,
     ros2: ros2::Ros2Record,
     cmd_stamped: bool,
+    imu: bool,
 }
 
 pub use crate::clock::now_ns;
@@ -309,7 +314,7 @@ impl Recorder {
             source,
         })?;
         let stats = Arc::new(RecordStats::default());
-        let (ros2, cmd_stamped) = (params.ros2, params.cmd_stamped);
+        let (ros2, cmd_stamped, imu) = (params.ros2, params.cmd_stamped, params.imu);
         let mut current = open(&params, 0, &stats)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(params.queue.max(1));
         let thread_stats = stats.clone();
@@ -390,6 +395,7 @@ impl Recorder {
                 stats,
                 ros2,
                 cmd_stamped,
+                imu,
             },
             handle,
         ))
@@ -421,6 +427,11 @@ impl Recorder {
     /// Whether `/cmd_vel` is `TwistStamped`.
     pub fn cmd_stamped(&self) -> bool {
         self.cmd_stamped
+    }
+
+    /// Whether `/imu` is written (the robot sends its attitude).
+    pub fn imu(&self) -> bool {
+        self.imu
     }
 
     /// Queues a ROS 2 message on its channel (CDR-encoded here), published at
