@@ -167,6 +167,13 @@ fn the_simulated_robot_with_known_changes_is_calibrated_back_within_10_percent()
         h["after"]["median_3s_m"].as_f64() < h["before"]["median_3s_m"].as_f64(),
         "{h}"
     );
+    // `improved`: the held-out median fell by 20 % or more (else a warning says why not).
+    let median = |w: &str| h[w]["median_3s_m"].as_f64().unwrap();
+    assert_eq!(
+        r["improved"],
+        median("after") <= 0.8 * median("before"),
+        "{h}"
+    );
     // The fitted description is a robot description tracksight loads.
     let d: Value = serde_json::from_str(&std::fs::read_to_string(&fitted).unwrap()).unwrap();
     assert!(

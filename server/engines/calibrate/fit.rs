@@ -1,6 +1,7 @@
 //! The calibration itself ([`calibrate`]), step by step: the rollouts of the drives, the
 //! search and its uncertainty round by round, and the report.
 
+use super::honest;
 use super::rollout::{self, ErrorStats, Part, RolloutError};
 use super::search::{search, uncertainty};
 use super::{
@@ -79,17 +80,22 @@ pub fn calibrate(
     let most = cost.most.load(Ordering::Relaxed);
     progress(most, most);
     let (fit, held_out, check) = before_and_after(&problem, &before_errors, &after_errors);
+    let point_turns = honest::point_turns(&problem.rollouts, &after_errors, &problem.horizons);
+    let improved = honest::improved(&held_out);
     let warnings = [
         worse_after("the held-out quarters", &held_out),
         check
             .as_ref()
             .and_then(|c| worse_after("the --held-out drives", c)),
+        (!improved).then(|| honest::not_improved(&held_out, point_turns.as_ref())),
     ]
     .into_iter()
     .flatten()
     .collect();
     Ok(Calibration {
         params: out_params,
+        improved,
+        point_turns,
         held_out,
         check,
         fit,

@@ -15,6 +15,7 @@
 //! Synchronous and pure: the caller reads the files and shows progress.
 
 mod fit;
+pub mod honest;
 pub mod rollout;
 mod search;
 
@@ -249,6 +250,13 @@ pub struct DriveSummary {
 pub struct Calibration {
     /// By robot description field.
     pub params: BTreeMap<String, FittedParam>,
+    /// Whether the fit improved the held-out 3 s median error by 20 % or more; when not,
+    /// a warning says by how much and what the model misses.
+    pub improved: bool,
+    /// How much of the commanded yaw the robot and the fitted model made on the drives'
+    /// point turns, if they had 3 or more.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub point_turns: Option<honest::TurnResponse>,
     /// The last quarter of each drive, kept out of the fit.
     pub held_out: BeforeAfter,
     /// Whole drives kept out of the fit (`--held-out`), if any.

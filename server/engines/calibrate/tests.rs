@@ -324,3 +324,97 @@ fn a_fit_worse_on_data_it_never_saw_is_warned_of_and_a_better_one_is_not() {
         None
     );
 }
+
+/// Point turns on the spot at +-0.8 rad/s, 6 s each way, by a robot that turns at 10 % of
+/// the command (a heavy skid-steer on grippy tracks), sampled at 50 Hz.
+fn under_steering_point_turns() -> Drive {
+    let mut theta = 0.0;
+    let samples = (0..(36.0 * 50.0) as usize)
+        .map(|k| {
+            let t = k as f64 / 50.0;
+            let w = if (t / 6.0) as usize % 2 == 0 {
+                0.8
+            } else {
+                -0.8
+            };
+            theta += 0.1 * w / 50.0;
+            Sample {
+                t,
+                x: 4.0,
+                y: 4.0,
+                theta,
+                v: 0.0,
+                omega: w,
+                tilt: None,
+            }
+        })
+        .collect();
+    Drive {
+        source: "point-turns".into(),
+        samples,
+        labels: None,
+    }
+}
+
+fn median_3s(m: f64) -> ErrorStats {
+    ErrorStats {
+        n: 30,
+        median_1s_m: m / 3.0,
+        p95_1s_m: m,
+        median_2s_m: m / 2.0,
+        p95_2s_m: m,
+        median_3s_m: m,
+        p95_3s_m: 2.0 * m,
+        median_3s_heading_rad: 0.1,
+    }
+}
+
+/// The robot's point turns measured from the drive, the model's from its predictions of
+/// them; a fit that gains under 20 % says so and names the point turns.
+#[test]
+fn a_robot_the_model_cannot_turn_like_is_named_not_fitted() {
+    let d = under_steering_point_turns();
+    let t = flat();
+    let layout = Layout::default();
+    let rs = rollout::rollouts(&d, &t, &layout, &Tags::default());
+    let p = Predictor::new(
+        t.clone(),
+        Arc::new(RobotDescription::storm()),
+        PredictParams::default(),
+    )
+    .unwrap();
+    let errors: Vec<_> = rs
+        .iter()
+        .map(|r| rollout::error_of(&p, r, &layout.horizons))
+        .collect();
+    let turns = honest::point_turns(&rs, &errors, &layout.horizons).expect("point turns");
+    // Rollouts across a reversal are not point turns one way: 4 of each 6 s segment.
+    assert!((12..=30).contains(&turns.n), "{turns:?}");
+    assert!((turns.robot - 0.1).abs() < 0.02, "{turns:?}");
+    assert!(turns.model > turns.robot + 0.1, "{turns:?}");
+    // A straight drive has none.
+    let straight_rs = rollout::rollouts(&straight(0.3, 20.0, 0.0), &t, &layout, &Tags::default());
+    let none = vec![None; straight_rs.len()];
+    assert_eq!(
+        honest::point_turns(&straight_rs, &none, &layout.horizons),
+        None
+    );
+
+    let barely = BeforeAfter {
+        before: median_3s(0.072),
+        after: median_3s(0.070),
+    };
+    assert!(!honest::improved(&barely));
+    let said = honest::not_improved(&barely, Some(&turns));
+    eprintln!("{said}");
+    assert!(said.contains("by 3 % (7.2 -> 7.0 cm median)"), "{said}");
+    assert!(
+        said.contains("point turns reach 10 % of the commanded yaw rate"),
+        "{said}"
+    );
+    let fitted = BeforeAfter {
+        before: median_3s(0.072),
+        after: median_3s(0.040),
+    };
+    assert!(honest::improved(&fitted));
+}
