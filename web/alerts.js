@@ -86,6 +86,7 @@ export function updatePrediction() {
 
   // The trust figure is about past predictions, checked: it stays when a verdict goes.
   updateTrust(state.prediction && state.prediction.trust);
+  updateAdapted(state.prediction && state.prediction.adapted);
 
   const s = p && p.suggestion;
   $("pred-suggestion").textContent = s ? `safer: v ${fix(s.cmd.v)} m/s, ω ${fix(s.cmd.w)} rad/s` : "";
@@ -93,6 +94,8 @@ export function updatePrediction() {
 
 // A distance for people: centimetres under a metre.
 const dist = (m) => (m < 1 ? `${Math.round(m * 100)} cm` : `${m.toFixed(1)} m`);
+// A heading error in degrees, after a distance ("" when not measured).
+const deg = (rad) => (rad == null ? "" : ` and ${Math.round((rad * 180) / Math.PI)}° of heading`);
 
 // The trust figure: how far 3 s predictions landed from where the robot went (the 95th
 // percentile over the last minute); amber when the model does not match the robot.
@@ -108,12 +111,50 @@ export function updateTrust(trust) {
   el.dataset.trust = trust.mismatch ? "mismatch" : "ok";
   el.textContent = trust.mismatch
     ? `${within}: the model does not match this robot; calibrate`
-    : `${within} (median ${dist(e.median_3s_m)}, ${e.n} checked)`;
+    : `${within} (median ${dist(e.median_3s_m)}${deg(e.median_3s_heading_rad)}, ${e.n} checked)`;
   el.title = `Predictions checked against where the robot went, over the last ${Math.round(trust.window_s)} s (${e.n}; ` +
     `${trust.replayed} replayed under the commands really given): median / 95th percentile ` +
     `${dist(e.median_1s_m)} / ${dist(e.p95_1s_m)} at 1 s, ${dist(e.median_2s_m)} / ${dist(e.p95_2s_m)} at 2 s, ` +
     `${dist(e.median_3s_m)} / ${dist(e.p95_3s_m)} at 3 s.` +
     (trust.mismatch ? " Calibrate: record a drive and run tracksight calibrate (docs/calibration.md)." : "");
+  // With adaptation: the same predictions by the model as it was, before / after.
+  const u = trust.unadapted;
+  if (u && u.n && u.median_3s_m != null) {
+    el.textContent += ` · without adaptation: median ${dist(u.median_3s_m)}${deg(u.median_3s_heading_rad)}, within ${dist(u.p95_3s_m)}`;
+    el.title += ` Without online adaptation, ${u.n} of them: median / 95th percentile at 3 s ` +
+      `${dist(u.median_3s_m)} / ${dist(u.p95_3s_m)}.`;
+  }
+}
+
+// What online adaptation learnt of the robot: how much of its commands it makes, on
+// which ground (serve --adapt; absent when off).
+export function updateAdapted(a) {
+  const el = $("pred-adapted");
+  if (!a) {
+    el.hidden = true;
+    el.dataset.adapted = "off";
+    return;
+  }
+  el.hidden = false;
+  const ground = a.material === "ground" ? "this ground" : a.material;
+  const pct = (x) => `${Math.round(x * 100)} %`;
+  const n = a.turns + a.drives;
+  if (!a.ready) {
+    el.dataset.adapted = "learning";
+    el.textContent = `learning this robot's response on ${ground} (${n} held commands so far)`;
+    return;
+  }
+  el.dataset.adapted = "ready";
+  const said = [];
+  if (a.turn_ratio != null) said.push(`turns at ${pct(a.turn_ratio)} of the commanded rate`);
+  if (a.forward_ratio != null && Math.abs(a.forward_ratio - 1) >= 0.05) {
+    said.push(`drives at ${pct(a.forward_ratio)} of the commanded speed`);
+  }
+  el.textContent = `adapted to this robot: ${said.join(", ") || "responds as the model"} on ${ground}`;
+  el.title = `Learnt from ${a.turns} turns and ${a.drives} drives of held commands on ${ground}. ` +
+    `The model is told ${pct(a.point_turn_gain)} of a point turn's yaw rate and ` +
+    `${pct(a.arc_gains[1])} of an arc's (0.3 m/s, 0.4 rad/s) so that it moves as the robot did` +
+    `${a.resets ? `; forgotten ${a.resets} time(s) on a pose jump or a new connection` : ""}.`;
 }
 
 export function updateAlert() {

@@ -61,6 +61,7 @@ impl Wiring<'_> {
         pred_tx: watch::Sender<Option<Arc<runtime::predict::LivePrediction>>>,
     ) {
         let (trust_tx, trust_rx) = watch::channel(None);
+        let (adapt_tx, adapt_rx) = watch::channel(None);
         let predict_task = runtime::predict::spawn(
             self.predictors.clone(),
             self.control.state(),
@@ -69,19 +70,33 @@ impl Wiring<'_> {
                 ..LiveParams::default()
             },
             pred_tx,
-            trust_rx,
+            runtime::predict::Learnt {
+                trust: trust_rx,
+                adaptation: adapt_rx.clone(),
+            },
             self.stop_rx.clone(),
         );
         let trust_task = runtime::trust::spawn(runtime::trust::TrustParts {
             predictions: self.predictions.clone(),
             state: self.control.state(),
             predictors: self.predictors.clone(),
+            adaptation: adapt_rx,
             out: trust_tx,
             params: Default::default(),
             shutdown: self.stop_rx.clone(),
         });
         self.tasks.task("live predictor", predict_task);
         self.tasks.task("trust", trust_task);
+        if self.config.adapt {
+            let adapt_task = runtime::adapt::spawn(runtime::adapt::AdaptParts {
+                state: self.control.state(),
+                predictors: self.predictors.clone(),
+                out: adapt_tx,
+                params: Default::default(),
+                shutdown: self.stop_rx.clone(),
+            });
+            self.tasks.task("adaptation", adapt_task);
+        }
     }
 
     /// The live map's task, when there is a live map.

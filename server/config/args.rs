@@ -332,6 +332,12 @@ pub struct ServeArgs {
     /// Prediction card's trust figure) and to calibrate from.
     #[arg(long, value_name = "R")]
     pub sim_robot: Option<String>,
+    /// Online adaptation: `on`, the predictor learns how the robot responds to its
+    /// commands as it drives (turns it makes less of, per ground) and every future it
+    /// simulates uses that; `off`, the model as it is. Default on for a real link and for a
+    /// --sim-robot unlike --robot, off for the embedded robot that is the model.
+    #[arg(long, value_name = "on|off", value_parser = parse_on_off)]
+    pub adapt: Option<bool>,
     /// Futures each command is judged on (1 to 256; 1: one line, no envelope): the held
     /// command's envelope and failure share, and the suggestion's and assist's checks.
     /// Default 32.
@@ -549,6 +555,15 @@ pub enum BridgeChoice {
     Sim,
     RobotWs,
     Ros(crate::bridge::rosbridge::RosParams),
+}
+
+/// `on` or `off`.
+fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("`{s}`: expected on or off")),
+    }
 }
 
 /// `tracksight sim-robot`: the simulated robot in its own process, linked over robot-ws.

@@ -22,6 +22,8 @@ pub struct ServeConfig {
     pub robot: Arc<RobotDescription>,
     /// The embedded simulated robot's description (`--sim-robot`, else `robot`).
     pub sim_robot: Arc<RobotDescription>,
+    /// Online adaptation (`--adapt`, resolved: see [`ServeArgs::adapt`]).
+    pub adapt: bool,
     pub start: PlanarPose,
     pub control: ControlParams,
     pub sim: SimParams,
@@ -178,6 +180,19 @@ impl ServeArgs {
             )));
         }
         let robot = Arc::new(robot);
+        let sim_robot = match &self.sim_robot {
+            Some(r) => Arc::new(
+                load_robot(r)
+                    .map_err(|e| ConfigError(e.0.replacen("--robot", "--sim-robot", 1)))?,
+            ),
+            None => robot.clone(),
+        };
+        let bridge = BridgeChoice::parse(self)?;
+        // Adapt to a real robot, and to an embedded one that is not the model.
+        let adapt = self.adapt.unwrap_or(match bridge {
+            BridgeChoice::Sim => sim_robot != robot,
+            _ => true,
+        });
         let planner = self.planner(&terrain, &robot, start, map)?;
         let ensemble = self.ensemble()?;
         Ok(ServeConfig {
@@ -197,16 +212,11 @@ impl ServeArgs {
                 )
             },
             record_at_start: self.record.is_some(),
-            bridge: BridgeChoice::parse(self)?,
+            bridge,
             bind: self.bind,
             terrain: Arc::new(terrain),
-            sim_robot: match &self.sim_robot {
-                Some(r) => Arc::new(
-                    load_robot(r)
-                        .map_err(|e| ConfigError(e.0.replacen("--robot", "--sim-robot", 1)))?,
-                ),
-                None => robot.clone(),
-            },
+            sim_robot: sim_robot.clone(),
+            adapt,
             robot,
             start,
             control: ControlParams {

@@ -227,6 +227,17 @@ fn a_live_prediction_on_the_wire() {
         lead_s: 0.0,
         delay_ms: None,
         trust: None,
+        adapted: Some(crate::runtime::adapt::Adapted {
+            material: "asphalt".into(),
+            turns: 12,
+            drives: 9,
+            turn_ratio: Some(0.35),
+            forward_ratio: Some(0.97),
+            ready: true,
+            point_turn_gain: 0.4,
+            arc_gains: [0.98, 0.55],
+            resets: 0,
+        }),
         start: Default::default(),
         correction: None,
     });
@@ -237,6 +248,8 @@ fn a_live_prediction_on_the_wire() {
     assert_eq!(v["cmd"], json!({"v": 0.4, "w": 0.0}));
     assert_eq!(v["t"], 3.0);
     assert_eq!(v["delay_ms"], Value::Null);
+    assert_eq!(v["adapted"]["material"], "asphalt");
+    assert_eq!(v["adapted"]["turn_ratio"], 0.35);
     assert_eq!(
         wire(&am),
         json!({"type": "alert", "level": 0.5, "kind": "tipover", "time_to_failure": 1.5,

@@ -11,6 +11,7 @@
 //!   dashboard; a slow dashboard never slows it.
 //! - [`plan`] and [`predict`]: the planner thread and the live predictor beside the loop.
 
+pub mod adapt;
 pub mod arbiter;
 pub mod auto;
 pub mod core;

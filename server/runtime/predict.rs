@@ -90,6 +90,9 @@ pub struct LivePrediction {
     /// How far the last minute's predictions landed from where the robot went
     /// (the trust task, `runtime::trust`); null until some have been compared.
     pub trust: Option<Arc<super::types::Trust>>,
+    /// What online adaptation learnt of the robot and this prediction applied (null with
+    /// `--adapt off`).
+    pub adapted: Option<super::adapt::Adapted>,
     /// The state it started from, and the ADRC correction it predicted with.
     #[serde(skip)]
     #[schemars(skip)]
@@ -127,6 +130,7 @@ impl LivePrediction {
             lead_s,
             delay_ms: st.rtt_ms.map(|r| r / 2.0),
             trust,
+            adapted: None,
             start,
             correction: st.correction,
         }
@@ -148,6 +152,7 @@ impl LivePrediction {
             lead_s: 0.0,
             delay_ms: None,
             trust: None,
+            adapted: None,
             start,
             correction: None,
         }
@@ -550,142 +555,10 @@ pub fn judge_held(
     }
 }
 
-/// Starts the loop; it ends when `shutdown` fires or the state channel closes.
-/// Each prediction carries the latest `trust` figure.
-pub fn spawn(
-    predictors: watch::Receiver<Arc<Predictor>>,
-    mut state: watch::Receiver<RobotState>,
-    params: LiveParams,
-    tx: watch::Sender<Option<Arc<LivePrediction>>>,
-    trust: watch::Receiver<Option<Arc<super::types::Trust>>>,
-    mut shutdown: watch::Receiver<bool>,
-) -> tokio::task::JoinHandle<()> {
-    tokio::spawn(async move {
-        let mut tick = tokio::time::interval(params.period);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        let mut last_cmd: Option<Twist> = None;
-        let mut idle_done = false;
-        let mut last_compute_ms = 0.0;
-        let mut cycles = CycleTimes::default();
-        let mut caller = super::verdict::Caller::default();
-        loop {
-            let cmd_changed = tokio::select! {
-                _ = tick.tick() => false,
-                r = state.changed() => {
-                    if r.is_err() { break; }
-                    let cmd = state.borrow().cmd_operator;
-                    if Some(cmd) == last_cmd { continue; }
-                    true
-                }
-                _ = shutdown.changed() => break,
-            };
-            let st = state.borrow_and_update().clone();
-            if st.link != LinkState::Ok {
-                // No fresh state: nothing current to show.
-                if tx.borrow().is_some() {
-                    tx.send_replace(None);
-                }
-                caller.withdraw();
-                last_cmd = None;
-                continue;
-            }
-            // The operator's own command is judged, also in assist mode, so that the
-            // suggestion does not chase its own blend.
-            let cmd = st.cmd_operator;
-            let moving = !at_rest(&st, &params);
-            if !moving && !cmd_changed && idle_done {
-                continue;
-            }
-            idle_done = !moving;
-            last_cmd = Some(cmd);
-            // The latest world: on a live map, rebuilt around the robot as it maps.
-            let predictor = predictors.borrow().clone();
-            let CycleStart {
-                predictor: p,
-                start,
-                spread,
-                lead_s: lead,
-            } = cycle_start(&st, &predictor, &params, last_compute_ms);
-            let commit_s = params.commit.as_secs_f64();
-            let assisting = st.mode == super::Mode::Assist;
-            let began = std::time::Instant::now();
-            let ens = params.ensemble;
-            let (seed, budget) = (st.seq, params.budget);
-            let job = tokio::task::spawn_blocking(move || {
-                let draws = ensemble::draws(ens.n, seed);
-                // Nothing is started past the deadline, and what runs then stops there. The
-                // last twentieth of the budget is left for handing the answer over: on 2
-                // busy cores that took up to 4 ms.
-                let deadline = Some(began + budget.mul_f64(0.95));
-                let p = p.as_ref().clone().with_deadline(deadline);
-                let judging = Judging {
-                    pool: pool(),
-                    draws: &draws,
-                    spread,
-                    params: ens,
-                    deadline,
-                };
-                let wants = Wants {
-                    suggestion: true,
-                    assisting,
-                };
-                judge_held(&p, &start, cmd, wants, commit_s, &judging)
-            });
-            let Ok(mut judged) = job.await else {
-                tracing::error!("prediction task failed");
-                continue;
-            };
-            last_compute_ms = began.elapsed().as_secs_f64() * 1e3;
-            tracing::debug!(ms = last_compute_ms, futures = ens.n, "prediction cycle");
-            if let Some((median, p95, max)) = cycles.push(last_compute_ms) {
-                tracing::info!(
-                    median_ms = format!("{median:.1}"),
-                    p95_ms = format!("{p95:.1}"),
-                    max_ms = format!("{max:.1}"),
-                    futures = ens.n,
-                    budget_ms = budget.as_millis() as u64,
-                    "the last {} prediction cycles (ensemble, fan and assist's checks)",
-                    CycleTimes::EVERY
-                );
-            }
-            // What the futures do not sample, the model's own error, as measured live.
-            let trust_now = trust.borrow().clone();
-            if let (Some(e), Some(t)) = (judged.ensemble.as_mut(), trust_now.as_ref()) {
-                if t.errors.n > 0 {
-                    let s = &t.errors;
-                    e.widen_by_model([s.p95_1s_m, s.p95_2s_m, s.p95_3s_m]);
-                }
-            }
-            // One verdict of the moment, from this cycle's alert and the ones before.
-            let pp = predictor.params();
-            let stuck = (pp.stuck_window_s, pp.stuck_ratio);
-            let (alert, call) = caller.call(st.t, judged.alert, cmd, st.ground, stuck);
-            judged.alert = alert;
-            let mut live = LivePrediction::judged(&st, judged, start, lead, trust_now);
-            live.call = call;
-            tx.send_replace(Some(Arc::new(live)));
-        }
-    })
-}
-
-/// The live loop's cycle times, summed up every [`CycleTimes::EVERY`] cycles.
-#[derive(Debug, Default)]
-struct CycleTimes(Vec<f64>);
-
-impl CycleTimes {
-    const EVERY: usize = 200;
-
-    /// Adds a cycle (ms); every `EVERY` cycles, their (median, p95, max).
-    fn push(&mut self, ms: f64) -> Option<(f64, f64, f64)> {
-        self.0.push(ms);
-        if self.0.len() < Self::EVERY {
-            return None;
-        }
-        let mut v = std::mem::take(&mut self.0);
-        let mut at = |q: f64| crate::calibrate::rollout::quantile(&mut v, q);
-        Some((at(0.5), at(0.95), at(1.0)))
-    }
-}
+mod run;
+#[cfg(test)]
+use run::CycleTimes;
+pub use run::{spawn, Learnt};
 
 #[cfg(test)]
 mod tests;

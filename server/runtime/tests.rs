@@ -399,6 +399,7 @@ pub(super) fn failing(t: f64, cmd: Twist, assist: Twist) -> Arc<LivePrediction> 
         lead_s: 0.0,
         delay_ms: None,
         trust: None,
+        adapted: None,
         start: Default::default(),
         correction: None,
     })

@@ -141,13 +141,17 @@ fn along(trajectory: &[TrajectoryPoint], t: f64) -> Option<Pose> {
 pub struct Compared {
     pub origin_t: f64,
     pub error: RolloutError,
+    /// The same prediction by the model without online adaptation, where it was rolled
+    /// out too (adaptation on, on the replay schedule).
+    pub unadapted: Option<RolloutError>,
     pub replayed: bool,
     pub cost_ms: f64,
 }
 
 /// Compares `p` with `history` (which must reach 3 s past its start); `None` when it says
 /// nothing about the model (the robot stood still under a stop), the measurements have a
-/// gap, the start cannot be simulated, or it needs a replay and `replay` is false.
+/// gap, the start cannot be simulated, or it needs a replay and `replay` is false. With
+/// `replay`, a predictor that adapts is also compared without its adaptation.
 pub fn compare(
     p: &Pending,
     history: &History,
@@ -198,14 +202,25 @@ pub fn compare(
     } else {
         replayed()?
     };
-    let mut at = Vec::with_capacity(HORIZONS_S.len());
-    for (&h, q) in HORIZONS_S.iter().zip(&predicted) {
-        let m = history.pose_at(t0 + h)?;
-        at.push([q.x - m.x, q.y - m.y, wrap_angle(q.yaw - m.yaw)]);
-    }
+    let error_of = |predicted: &[Pose]| -> Option<RolloutError> {
+        let mut at = Vec::with_capacity(HORIZONS_S.len());
+        for (&h, q) in HORIZONS_S.iter().zip(predicted) {
+            let m = history.pose_at(t0 + h)?;
+            at.push([q.x - m.x, q.y - m.y, wrap_angle(q.yaw - m.yaw)]);
+        }
+        Some(RolloutError { at })
+    };
+    let error = error_of(&predicted)?;
+    let unadapted = (replay && predictor.response().is_some())
+        .then(|| {
+            let model = predictor.with_response(None);
+            error_of(&model.follow(start, &commands, &HORIZONS_S).ok()?)
+        })
+        .flatten();
     Some(Compared {
         origin_t: t0,
-        error: RolloutError { at },
+        error,
+        unadapted,
         replayed: !held,
         cost_ms: began.elapsed().as_secs_f64() * 1e3,
     })
@@ -233,9 +248,15 @@ impl Window {
     pub fn trust(&self, params: &TrustParams) -> Trust {
         let errors = ErrorStats::of(self.compared.iter().map(|c| &c.error));
         let mut costs: Vec<f64> = self.compared.iter().map(|c| c.cost_ms).collect();
+        let unadapted: Vec<&RolloutError> = self
+            .compared
+            .iter()
+            .filter_map(|c| c.unadapted.as_ref())
+            .collect();
         Trust {
             mismatch: errors.n >= params.min_n && errors.p95_3s_m > params.mismatch_p95_3s_m,
             errors,
+            unadapted: (!unadapted.is_empty()).then(|| ErrorStats::of(unadapted)),
             window_s: params.window_s,
             mismatch_p95_3s_m: params.mismatch_p95_3s_m,
             replayed: self.compared.iter().filter(|c| c.replayed).count(),
@@ -249,6 +270,8 @@ pub struct TrustParts {
     pub predictions: watch::Receiver<Option<Arc<LivePrediction>>>,
     pub state: watch::Receiver<RobotState>,
     pub predictors: watch::Receiver<Arc<Predictor>>,
+    /// Online adaptation's gains: replays use them, as the live predictions do.
+    pub adaptation: watch::Receiver<Option<Arc<super::adapt::Adaptation>>>,
     pub out: watch::Sender<Option<Arc<Trust>>>,
     pub params: TrustParams,
     pub shutdown: watch::Receiver<bool>,
@@ -260,6 +283,7 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
         mut predictions,
         mut state,
         predictors,
+        adaptation,
         out,
         params,
         mut shutdown,
@@ -315,14 +339,15 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
             let snapshot = History {
                 samples: history.samples.clone(),
             };
-            let predictor = predictors.borrow().clone();
+            let response = adaptation.borrow().as_ref().map(|a| a.response);
+            let predictor = predictors.borrow().with_response(response);
             let mut next = next_replay_t;
             let job = tokio::task::spawn_blocking(move || {
                 let out = due
                     .iter()
                     .filter_map(|p| {
                         let c = compare(p, &snapshot, &predictor, &params, p.origin_t >= next)?;
-                        if c.replayed {
+                        if c.replayed || c.unadapted.is_some() {
                             next = p.origin_t + params.replay_every_s;
                         }
                         Some(c)
@@ -442,6 +467,7 @@ mod tests {
             error: RolloutError {
                 at: vec![[0.3, 0.0, 0.0]; 3],
             },
+            unadapted: None,
             replayed: false,
             cost_ms: 0.01,
         };

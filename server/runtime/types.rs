@@ -497,6 +497,10 @@ pub struct AutoProgress {
 pub struct Trust {
     /// Position (and heading) error of the predictions compared over the window.
     pub errors: ErrorStats,
+    /// With online adaptation: the error of the model without it, on those of the same
+    /// predictions rolled out again that way (one every half second of the robot's time);
+    /// null with adaptation off or before any. Before/after adaptation, side by side.
+    pub unadapted: Option<ErrorStats>,
     pub window_s: f64,
     /// 3 s predictions land farther than `mismatch_p95_3s_m` one time in twenty: the model
     /// does not match this robot (calibrate it).

@@ -315,6 +315,19 @@ impl Dashboard {
         self.c.perform_actions(actions).await.unwrap();
     }
 
+    /// Holds the keys `held` down together for `ms`, then lets them go.
+    async fn hold_keys(&self, held: &[char], ms: u64) {
+        let mut a = keys();
+        for &k in held {
+            a = a.then(KeyAction::Down { value: k });
+        }
+        a = a.then(hold(ms));
+        for &k in held {
+            a = a.then(KeyAction::Up { value: k });
+        }
+        self.keys(a).await;
+    }
+
     async fn screenshot(&self, name: &str) {
         let png = self.c.screenshot().await.unwrap();
         assert!(

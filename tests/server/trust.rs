@@ -18,8 +18,8 @@ const MANOEUVRES: [(f64, f64); 6] = [
 ];
 
 /// Drives the manoeuvres until a prediction carries a trust figure of at least `n`
-/// comparisons and `secs` have passed; returns the figure.
-async fn trust_after_driving(server: &Server, n: u64, secs: f64) -> Value {
+/// comparisons and `secs` have passed; returns that prediction.
+async fn driven(server: &Server, n: u64, secs: f64) -> Value {
     let mut c = Client::connect(server).await;
     c.take_control().await;
     let began = Instant::now();
@@ -37,7 +37,7 @@ async fn trust_after_driving(server: &Server, n: u64, secs: f64) -> Value {
                 let m = m.expect("the server stays up");
                 let counted = m["trust"]["errors"]["n"].as_u64().unwrap_or(0);
                 if m["type"] == "prediction" && counted >= n && began.elapsed().as_secs_f64() >= secs {
-                    return m["trust"].clone();
+                    return m;
                 }
             }
         }
@@ -46,6 +46,22 @@ async fn trust_after_driving(server: &Server, n: u64, secs: f64) -> Value {
             "no trust figure of {n} comparisons in 60 s"
         );
     }
+}
+
+/// A robot description in `dir` that turns about 45 % of the commanded yaw rate (its
+/// drive makes track speeds for a 0.10 m separation where its tracks are 0.23 m apart).
+fn stiff_robot(dir: &std::path::Path) -> String {
+    let other = dir.join("stiff.json");
+    let mut d: Value = serde_json::from_str(tracksight::robot::DEFAULT_ROBOT_JSON).unwrap();
+    d["name"] = json!("STORM with stiff tracks");
+    d["tracks"]["separation_m"] = json!(0.10);
+    std::fs::write(&other, d.to_string()).unwrap();
+    other.to_str().unwrap().into()
+}
+
+/// The trust figure [`driven`] ends on.
+async fn trust_after_driving(server: &Server, n: u64, secs: f64) -> Value {
+    driven(server, n, secs).await["trust"].clone()
 }
 
 fn p95_3s(trust: &Value) -> f64 {
@@ -66,16 +82,14 @@ async fn the_trust_figure_stays_low_for_the_model_and_rises_for_a_robot_that_is_
         "changed commands are replayed: {same}"
     );
 
-    // A robot that turns much less than the model for the same command, recorded.
+    // A robot that turns much less than the model for the same command, recorded, with the
+    // model as it is (no online adaptation).
     let dir = tempfile::tempdir().unwrap();
-    let other = dir.path().join("stiff.json");
-    let mut d: Value = serde_json::from_str(tracksight::robot::DEFAULT_ROBOT_JSON).unwrap();
-    d["name"] = json!("STORM with stiff tracks");
-    d["tracks"]["separation_m"] = json!(0.10);
-    std::fs::write(&other, d.to_string()).unwrap();
+    let other = stiff_robot(dir.path());
     let rec = dir.path().join("rec");
     let server = Server::start(ServeArgs {
-        sim_robot: Some(other.to_str().unwrap().into()),
+        sim_robot: Some(other),
+        adapt: Some(false),
         ..recording_to(&rec)
     })
     .await;
@@ -139,5 +153,39 @@ async fn the_trust_figure_stays_low_for_the_model_and_rises_for_a_robot_that_is_
         error("after") < 0.6 * error("before"),
         "{}",
         report["held_out"]
+    );
+}
+
+/// Online adaptation (on by default for a `--sim-robot` unlike the model): driving the
+/// robot that turns at 45 % of its commands, the predictions learn it. The figure says
+/// what was learnt, and the same predictions by the unadapted model land far worse.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn predictions_adapt_to_a_robot_that_turns_less_than_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(ServeArgs {
+        sim_robot: Some(stiff_robot(dir.path())),
+        terrain: Some("flat".into()),
+        ..ServeArgs::default()
+    })
+    .await;
+    let p = driven(&server, 40, 40.0).await;
+    let trust = p["trust"].clone();
+    server.stop().await.unwrap();
+    eprintln!("adapted: {}\ntrust: {trust}", p["adapted"]);
+    let a = &p["adapted"];
+    assert_eq!(a["ready"], true, "{a}");
+    let turns = a["turn_ratio"].as_f64().expect("a turn ratio");
+    assert!((0.15..0.7).contains(&turns), "{a}");
+    assert!(a["point_turn_gain"].as_f64().unwrap() < 0.8, "{a}");
+    // The window still holds the predictions of the first seconds, before it had learnt.
+    let (after, before) = (&trust["errors"], &trust["unadapted"]);
+    assert!(before["n"].as_u64().unwrap() >= 10, "{trust}");
+    let at = |e: &Value, k: &str| e[k].as_f64().expect("a figure");
+    for k in ["median_3s_heading_rad", "p95_3s_m"] {
+        assert!(at(after, k) < 0.8 * at(before, k), "{k}: {trust}");
+    }
+    assert!(
+        at(after, "median_3s_heading_rad") < 0.6 * at(before, "median_3s_heading_rad"),
+        "{trust}"
     );
 }

@@ -11,6 +11,7 @@ use crate::mapping::local::KnownMask;
 use crate::physics::{Contact, PhysicsParams, PlaceError, RobotWorld};
 use crate::robot::RobotDescription;
 use crate::terrain::{BoxObstacle, Terrain};
+pub use response::Response;
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -230,6 +231,9 @@ pub struct Predictor {
     template: RobotWorld,
     params: PredictParams,
     correction: Option<Correction>,
+    /// What online adaptation learnt of the robot's response: the model is told less
+    /// than the robot is, where the robot makes less of its commands ([`response`]).
+    response: Option<Response>,
     /// On a live map: which ground was observed. A path that enters the rest is `unknown`
     /// (`unmapped`) unless it fails before.
     known: Option<Arc<KnownMask>>,
@@ -268,6 +272,7 @@ impl Predictor {
                         template,
                         params,
                         correction: None,
+                        response: None,
                         known: None,
                         friction_scale: 1.0,
                         deadline: None,
@@ -297,6 +302,25 @@ impl Predictor {
             correction,
             ..self.clone()
         }
+    }
+
+    /// This predictor with the robot's learnt response to its commands (`None`, or the
+    /// identity: the model's own).
+    pub fn with_response(&self, response: Option<Response>) -> Predictor {
+        Predictor {
+            response: response.filter(|r| !r.is_identity()),
+            ..self.clone()
+        }
+    }
+
+    /// The learnt response this predictor applies, if any.
+    pub fn response(&self) -> Option<&Response> {
+        self.response.as_ref()
+    }
+
+    /// What the model is told for the robot to be told `cmd`.
+    pub fn told(&self, cmd: Twist) -> Twist {
+        self.response.map_or(cmd, |r| r.apply(cmd))
     }
 
     /// This predictor on a live map's local world: paths into ground `known` does not hold
@@ -392,7 +416,7 @@ impl Predictor {
             world.terrain(),
             world.lowest_ground(),
             &robot,
-            cmd,
+            self.told(cmd),
             pose0,
         );
         let steps = (p.horizon_s / p.dt_s).round() as usize;
@@ -410,7 +434,7 @@ impl Predictor {
             }
             if stop_at.is_some_and(|s| (k - 1) as f64 * p.dt_s >= s) && held != Twist::ZERO {
                 held = Twist::ZERO;
-                monitor.set_cmd(held);
+                monitor.set_cmd(self.told(held));
             }
             let moving = held.v != 0.0 || held.w != 0.0;
             let applied = match self.correction {
@@ -420,7 +444,7 @@ impl Predictor {
                 }
                 _ => held,
             };
-            world.step(applied);
+            world.step(self.told(applied));
             let t = k as f64 * p.dt_s;
             let pose = world.pose();
             let failure = monitor.check(t, pose, world.hull_contact());
@@ -501,7 +525,7 @@ impl Predictor {
                     .get(next)
                     .and_then(|&(_, c)| robot.limits.clamp(c))
                     .unwrap_or(Twist::ZERO);
-                world.step(cmd);
+                world.step(self.told(cmd));
                 step += 1;
                 pose = world.pose();
             }
@@ -571,6 +595,7 @@ fn candidate_spots(terrain: &Terrain) -> impl Iterator<Item = PlanarPose> + '_ {
 
 pub mod ensemble;
 mod monitor;
+pub mod response;
 mod samples;
 
 pub use monitor::FailureMonitor;
