@@ -3,7 +3,7 @@
 
 use super::honest;
 use super::rollout::{self, ErrorStats, Part, RolloutError};
-use super::search::{search, uncertainty};
+use super::search::{scan_start, search, uncertainty, SCAN_POINTS};
 use super::{
     coverage, identified_by, knobs_for, mean_cost, worse_after, BeforeAfter, CalibrateError,
     CalibrateParams, Calibration, Cost, DriveData, DriveSummary, FittedParam, Knob, Problem,
@@ -56,26 +56,22 @@ pub fn calibrate(
     let base_cost = base_cost_of(&problem, &fit_index, &before_errors)?;
     cost.prior = params.prior_weight * base_cost;
 
-    let rounds = search_rounds(&cost, base_cost, budget, refit_budget)?;
+    let mut rounds = search_rounds(&cost, base_cost, budget, refit_budget)?;
     // The last free one may still be unidentified: it too goes back to its base.
     let identified: Vec<bool> = (0..knobs.len())
-        .map(|i| rounds.free.contains(&i) && identified_by(rounds.relative[i]))
+        .map(|i| {
+            rounds.free.contains(&i)
+                && (identified_by(rounds.relative[i]) || rounds.by_held_out.contains(&i))
+        })
         .collect();
     let (fitted, after_errors) = keep_identified(
         &cost,
         &rounds.u,
         &identified,
-        rounds.searched,
-        rounds.at_optimum,
+        rounds.searched.clone(),
+        std::mem::take(&mut rounds.at_optimum),
     )?;
-    let out_params = fitted_params(
-        &knobs,
-        &base_values,
-        &rounds.wandered,
-        &rounds.stds,
-        &identified,
-        &fitted,
-    );
+    let out_params = fitted_params(&knobs, &base_values, &rounds, &identified, &fitted);
     let done = evaluations.load(Ordering::Relaxed);
     let most = cost.most.load(Ordering::Relaxed);
     progress(most, most);
@@ -177,8 +173,9 @@ fn budgets(params: &CalibrateParams, n: usize) -> (usize, usize, usize) {
         .max_evaluations
         .unwrap_or((60 * n).max(150))
         .max(n + 2);
-    // The search, two more per parameter for the uncertainty, three for the reports (and
-    // a shorter search for each parameter the drives turn out not to pin down).
+    // The search (the coarse scan's evaluations among its own), two more per parameter
+    // for the uncertainty, three for the reports (and a shorter search for each parameter
+    // the drives turn out not to pin down).
     let most = budget + 2 * n + 3;
     let refit_budget = (budget / 2).max(n + 2);
     (budget, most, refit_budget)
@@ -224,6 +221,32 @@ struct Rounds {
     /// The description at `u`, and the errors of every rollout for it.
     searched: RobotDescription,
     at_optimum: Vec<Option<RolloutError>>,
+    /// Parameters kept though their spread is wide: the held-out quarters are worse
+    /// without them.
+    by_held_out: Vec<usize>,
+}
+
+/// Holding a parameter back at its base must make the held-out quarters' cost worse by
+/// more than this share for the held-out quarters to count as pinning it down.
+const HELD_OUT_EVIDENCE: f64 = 0.05;
+
+/// Whether the held-out quarters show parameter `i`: their cost at `u` against at `u`
+/// with `i` back at its base. One evaluation of the held-out rollouts.
+fn shown_by_held_out(cost: &Cost, u: &[f64], i: usize) -> Result<bool, CalibrateError> {
+    let problem = cost.problem;
+    let held: Vec<usize> = (0..problem.rollouts.len())
+        .filter(|&k| problem.rollouts[k].part == rollout::Part::HeldOut)
+        .collect();
+    if held.len() < 5 {
+        return Ok(false);
+    }
+    let mut without = u.to_vec();
+    without[i] = 0.0;
+    let with_it = mean_cost(problem, &problem.errors(&cost.robot(u), &held)?);
+    let back = mean_cost(problem, &problem.errors(&cost.robot(&without), &held)?);
+    cost.most.fetch_add(1, Ordering::Relaxed);
+    cost.count();
+    Ok(back > (1.0 + HELD_OUT_EVIDENCE) * with_it)
 }
 
 /// The search, then its uncertainty. What the drives do not pin down is held at its base
@@ -246,8 +269,20 @@ fn search_rounds(
     let mut relative = vec![f64::INFINITY; knobs.len()];
     let mut round_budget = budget;
     let mut wandered = zero.clone();
+    let mut by_held_out = Vec::new();
+    let mut first = true;
     let (searched, at_optimum) = loop {
         if base_cost > 0.0 {
+            // The first search starts from the base or from the coarse scan's best,
+            // whichever is better, when its budget leaves room for the scan.
+            let scan = SCAN_POINTS * free.len() + 2;
+            if std::mem::take(&mut first) && round_budget >= 3 * scan {
+                let (scanned, at_scanned, at_base) = scan_start(cost, &u, &free)?;
+                if at_scanned < at_base {
+                    u = scanned;
+                }
+                round_budget -= scan;
+            }
             u = search(cost, &u, &free, round_budget, base_cost)?;
         }
         let searched = cost.robot(&u);
@@ -263,11 +298,22 @@ fn search_rounds(
                 sd / knobs[i].value(0.0, u[i]).abs().max(0.05)
             };
         }
-        let worst = free
+        let mut unsure: Vec<usize> = free
             .iter()
             .copied()
-            .filter(|&i| !identified_by(relative[i]))
-            .max_by(|&a, &b| relative[a].total_cmp(&relative[b]));
+            .filter(|&i| !identified_by(relative[i]) && !by_held_out.contains(&i))
+            .collect();
+        unsure.sort_by(|&a, &b| relative[b].total_cmp(&relative[a]));
+        // The least certain the held-out quarters do not show goes back to its base.
+        let mut worst = None;
+        for i in unsure {
+            if shown_by_held_out(cost, &u, i)? {
+                by_held_out.push(i);
+            } else {
+                worst = Some(i);
+                break;
+            }
+        }
         match worst {
             Some(i) if free.len() > 1 => {
                 free.retain(|&k| k != i);
@@ -287,6 +333,7 @@ fn search_rounds(
         wandered,
         searched,
         at_optimum,
+        by_held_out,
     })
 }
 
@@ -315,16 +362,16 @@ fn keep_identified(
     })
 }
 
-/// Each fitted parameter as reported, by robot description field: `wandered` and `stds`
-/// are where the searches left each and its standard deviation there.
+/// Each fitted parameter as reported, by robot description field, from where the searches
+/// left each (`rounds`).
 fn fitted_params(
     knobs: &[Knob],
     base_values: &[f64],
-    wandered: &[f64],
-    stds: &[f64],
+    rounds: &Rounds,
     identified: &[bool],
     fitted: &RobotDescription,
 ) -> BTreeMap<String, FittedParam> {
+    let (wandered, stds) = (&rounds.wandered, &rounds.stds);
     let mut out_params = BTreeMap::new();
     for (i, k) in knobs.iter().enumerate() {
         let value = k.get(fitted);
@@ -340,6 +387,7 @@ fn fitted_params(
                     stds[i]
                 },
                 identified: identified[i],
+                by_held_out: identified[i] && rounds.by_held_out.contains(&i),
                 searched: at,
             },
         );

@@ -47,6 +47,12 @@ pub enum KnobKind {
     Lateral,
     /// `grip.<material>.extra_resistance`, per material the drives cover.
     Resistance,
+    /// `tracks.torque_limit_nm`: the motors' torque at the sprocket (a heavy robot's turn
+    /// on the spot is limited by it).
+    TorqueLimit,
+    /// `chassis.com_height_m`: the centre of mass's height (how the load moves between the
+    /// tracks' ends as the robot turns and brakes).
+    ComHeight,
 }
 
 /// One fitted parameter.
@@ -82,6 +88,8 @@ impl Knob {
             KnobKind::Friction => format!("grip.{m}.friction_scale"),
             KnobKind::Lateral => format!("grip.{m}.lateral_scale"),
             KnobKind::Resistance => format!("grip.{m}.extra_resistance"),
+            KnobKind::TorqueLimit => "tracks.torque_limit_nm".into(),
+            KnobKind::ComHeight => "chassis.com_height_m".into(),
         }
     }
 
@@ -99,6 +107,8 @@ impl Knob {
             KnobKind::Friction => grip().friction_scale,
             KnobKind::Lateral => grip().lateral_scale,
             KnobKind::Resistance => grip().extra_resistance,
+            KnobKind::TorqueLimit => r.tracks.torque_limit_nm,
+            KnobKind::ComHeight => r.chassis.com_height_m,
         }
     }
 
@@ -111,6 +121,12 @@ impl Knob {
             KnobKind::SpeedGain => (0.5, 2.0),
             KnobKind::Friction | KnobKind::Lateral => (0.05, 10.0),
             KnobKind::Resistance => (0.0, 2.0),
+            KnobKind::TorqueLimit => (0.05, 200.0),
+            // Above the belly, below the roof.
+            KnobKind::ComHeight => (
+                r.chassis.ground_clearance_m.max(0.01),
+                r.chassis.ground_clearance_m + r.chassis.height_m,
+            ),
         }
     }
 
@@ -125,6 +141,8 @@ impl Knob {
             KnobKind::Friction => r.grip.entry(material).or_default().friction_scale = v,
             KnobKind::Lateral => r.grip.entry(material).or_default().lateral_scale = v,
             KnobKind::Resistance => r.grip.entry(material).or_default().extra_resistance = v,
+            KnobKind::TorqueLimit => r.tracks.torque_limit_nm = v,
+            KnobKind::ComHeight => r.chassis.com_height_m = v,
         }
     }
 
@@ -220,9 +238,12 @@ pub struct FittedParam {
     pub value: f64,
     /// One standard deviation (same units as the value).
     pub std: f64,
-    /// Whether the drives pin it down (within 15 % at one standard deviation). If not, the
-    /// drives do not show it, and `value` is the base.
+    /// Whether the drives pin it down: within 15 % at one standard deviation, or, where
+    /// its spread is wider, the held-out quarters' error is more than 5 % worse with it
+    /// back at its base (`by_held_out`). If not, the drives do not show it, and `value`
+    /// is the base.
     pub identified: bool,
+    pub by_held_out: bool,
     /// Where the search ended (`value` unless not identified).
     pub searched: f64,
 }
@@ -396,9 +417,11 @@ pub fn knobs_for(params: &CalibrateParams, coverage_s: &BTreeMap<String, f64>) -
     let mut knobs = Vec::new();
     for &kind in &params.fit {
         match kind {
-            KnobKind::Separation | KnobKind::ResponseTime | KnobKind::SpeedGain => {
-                knobs.push(Knob::new(kind))
-            }
+            KnobKind::Separation
+            | KnobKind::ResponseTime
+            | KnobKind::SpeedGain
+            | KnobKind::TorqueLimit
+            | KnobKind::ComHeight => knobs.push(Knob::new(kind)),
             _ => {
                 for (m, &s) in coverage_s {
                     if s >= params.min_material_s {

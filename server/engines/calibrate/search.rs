@@ -105,6 +105,56 @@ pub(super) fn search(
     })
 }
 
+/// Points of the coarse scan per parameter ([`scan_start`]).
+pub(super) const SCAN_POINTS: usize = 6;
+
+/// A second start for the search, found by a coarse scan: each parameter in `free` alone
+/// at [`SCAN_POINTS`] points spread over its whole range (log-spaced for the factors), the
+/// others at `from`; the start takes each parameter's best point that beat `from`. With
+/// its cost, and `from`'s. A robot far from the base (a heavy one whose motors, not its
+/// grip, limit its turns) sits where the cost round the base is flat, and Nelder-Mead's
+/// small steps from there find nothing.
+pub(super) fn scan_start(
+    cost: &Cost,
+    from: &[f64],
+    free: &[usize],
+) -> Result<(Vec<f64>, f64, f64), CalibrateError> {
+    let total = |u: &[f64]| -> Result<f64, CalibrateError> {
+        let prior: f64 = u.iter().map(|x| x * x).sum::<f64>() * cost.prior;
+        Ok(cost.data_cost(u)? + prior)
+    };
+    let at_from = total(from)?;
+    let mut start = from.to_vec();
+    for &i in free {
+        let k = &cost.knobs[i];
+        let base = cost.base_values[i];
+        let (lo, hi) = k.bounds(cost.base);
+        let (a, b) = if k.multiplicative() {
+            ((lo / base).ln(), (hi / base).ln())
+        } else {
+            (lo - base, hi - base)
+        };
+        let mut best = (from[i], at_from);
+        for j in 0..SCAN_POINTS {
+            // Inside the range, not on its ends (the description clamps there).
+            let x = a + (b - a) * (j as f64 + 0.5) / SCAN_POINTS as f64;
+            let mut u = from.to_vec();
+            u[i] = x;
+            let c = total(&u)?;
+            if c < best.1 {
+                best = (x, c);
+            }
+        }
+        start[i] = best.0;
+    }
+    let at_start = if start == from {
+        at_from
+    } else {
+        total(&start)?
+    };
+    Ok((start, at_start, at_from))
+}
+
 /// Standard deviation of each search coordinate in `free` at the optimum `u` (the others
 /// held, in `free`'s order): the Gauss-Newton
 /// curvature of the residuals (central differences), and the spread of
@@ -192,5 +242,15 @@ pub(super) fn uncertainty(
         .pseudo_inverse(1e-12 * scale)
         .map_err(|e| CalibrateError::NothingToFit(e.to_string()))?;
     let cov = &inv * b * &inv;
-    Ok((0..p).map(|i| cov[(i, i)].max(0.0).sqrt()).collect())
+    // A parameter that changes no residual at all has no curvature: the drives say
+    // nothing of it (its pseudo-inverse's zero is no certainty).
+    Ok((0..p)
+        .map(|i| {
+            if a[(i, i)] <= 1e-12 * scale || a[(i, i)] == 0.0 {
+                f64::INFINITY
+            } else {
+                cov[(i, i)].max(0.0).sqrt()
+            }
+        })
+        .collect())
 }

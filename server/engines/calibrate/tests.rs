@@ -181,6 +181,8 @@ fn knobs_name_their_fields_and_stay_within_what_the_description_accepts() {
         Knob::on(KnobKind::Friction, "vinyl"),
         Knob::on(KnobKind::Lateral, "default"),
         Knob::on(KnobKind::Resistance, "vinyl"),
+        Knob::new(KnobKind::TorqueLimit),
+        Knob::new(KnobKind::ComHeight),
     ];
     for k in &knobs {
         // Far beyond any bound: clamped into it.
@@ -224,12 +226,9 @@ fn a_drive_too_short_to_fit_is_refused_with_the_reason() {
     );
 }
 
-#[test]
-fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
-    // The simulated robot with a slow motor loop, driven through steps of speed and turn.
-    let mut slow = RobotDescription::storm();
-    slow.tracks.response_time_s = 0.15;
-    let t = flat();
+/// `robot` on `t` driven eight times through a 1.5 s step of speed `v`, a stop and a turn
+/// on the spot at `(w, seconds)`, alternately forward and back.
+fn steps_and_turns(t: &Arc<Terrain>, robot: RobotDescription, v: f64, turn: (f64, f64)) -> Drive {
     let seg = |d, v, w| Segment {
         duration_s: d,
         cmd: Twist::new(v, w),
@@ -238,23 +237,33 @@ fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
     for k in 0..8 {
         let s = if k % 2 == 0 { 1.0 } else { -1.0 };
         plan.extend([
-            seg(1.5, 0.5 * s, 0.0),
+            seg(1.5, v * s, 0.0),
             seg(0.5, 0.0, 0.0),
-            seg(1.0, 0.0, 0.8 * s),
+            seg(turn.1, 0.0, turn.0 * s),
         ]);
     }
-    let drive = script::drive(
+    let start = PlanarPose {
+        x: 4.0,
+        y: 4.0,
+        yaw: 0.0,
+    };
+    script::drive(
         t.clone(),
-        Arc::new(slow),
-        PlanarPose {
-            x: 4.0,
-            y: 4.0,
-            yaw: 0.0,
-        },
+        Arc::new(robot),
+        start,
         &plan,
         SimParams::default(),
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
+    // The simulated robot with a slow motor loop, driven through steps of speed and turn.
+    let mut slow = RobotDescription::storm();
+    slow.tracks.response_time_s = 0.15;
+    let t = flat();
+    let drive = steps_and_turns(&t, slow, 0.5, (0.8, 1.0));
     let params = CalibrateParams {
         fit: vec![KnobKind::ResponseTime],
         max_evaluations: Some(25),
@@ -279,6 +288,30 @@ fn a_faster_motor_loop_is_found_from_a_drive_of_the_robot_that_has_it() {
         c.fit
     );
     assert_eq!(c.robot.tracks.response_time_s, tau);
+}
+
+#[test]
+fn weak_motors_are_found_from_a_drive_of_the_robot_that_has_them() {
+    // A twentieth of STORM's torque: it accelerates and turns on the spot more slowly.
+    let mut weak = RobotDescription::storm();
+    weak.tracks.torque_limit_nm = 0.5;
+    let t = flat();
+    let drive = steps_and_turns(&t, weak, 0.6, (1.2, 1.5));
+    let params = CalibrateParams {
+        fit: vec![KnobKind::TorqueLimit],
+        max_evaluations: Some(25),
+        ..CalibrateParams::default()
+    };
+    let data = [DriveData {
+        drive,
+        terrain: t,
+        check: false,
+    }];
+    let c = calibrate(&data, &RobotDescription::storm(), &params, &|_, _| {}).unwrap();
+    let p = &c.params["tracks.torque_limit_nm"];
+    eprintln!("{p:?} held out {:?}", c.held_out);
+    assert!(p.identified && (0.3..=0.8).contains(&p.value), "{p:?}");
+    assert!(c.held_out.after.median_3s_m < c.held_out.before.median_3s_m);
 }
 
 #[test]
