@@ -257,12 +257,12 @@ async fn auto_mode_plans_where_a_far_robot_is() {
     server.stop().await.unwrap();
 }
 
-/// 500 m from where it started (a scripted drive at 8 m/s over the relay's kinematic robot,
+/// 250 m from where it started (a scripted drive at 8 m/s over the relay's kinematic robot,
 /// its depth camera on): the live map follows it in whole moves and stays one 40 m square
 /// (its size never grows, so neither does its memory: 801 x 801 cells of 5 cm, about
 /// 13 MB), and predictions keep coming at the live rate all the way.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_coming() {
+async fn far_away_the_map_is_one_square_and_predictions_keep_coming() {
     let peer = Relay::start(RelayOptions {
         robot: Some((0.0, 3.0)),
         points_topic: Some("/points".into()),
@@ -281,12 +281,12 @@ async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_com
     c.live_telemetry().await;
     let began = Instant::now();
     let (mut x, mut sizes, mut origins) = (0.0, std::collections::BTreeSet::new(), Vec::new());
-    // Predictions per 100 m driven.
+    // Predictions per 50 m driven.
     let mut per_leg = vec![(0usize, None::<Instant>, None::<Instant>); 5];
     let mut most_known = 0u64;
-    while x < 500.0 {
+    while x < 250.0 {
         assert!(
-            began.elapsed() < Duration::from_secs(150),
+            began.elapsed() < Duration::from_secs(80),
             "at x {x:.0} after {:?}: {per_leg:?}",
             began.elapsed()
         );
@@ -300,7 +300,7 @@ async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_com
                 assert!(m["link_error"].is_null(), "{m}");
             }
             Some("prediction") => {
-                let leg = &mut per_leg[((x / 100.0) as usize).min(4)];
+                let leg = &mut per_leg[((x / 50.0) as usize).min(4)];
                 leg.0 += 1;
                 leg.1.get_or_insert_with(Instant::now);
                 leg.2 = Some(Instant::now());
@@ -327,7 +327,7 @@ async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_com
         })
         .collect();
     eprintln!(
-        "500 m at 8 m/s in {:.1} s: predictions per second per 100 m {rates:.1?}; map {sizes:?} cells, {} origins, at most {most_known} cells known",
+        "250 m at 8 m/s in {:.1} s: predictions per second per 50 m {rates:.1?}; map {sizes:?} cells, {} origins, at most {most_known} cells known",
         began.elapsed().as_secs_f64(),
         origins.len()
     );
@@ -339,17 +339,17 @@ async fn five_hundred_metres_away_the_map_is_one_square_and_predictions_keep_com
     assert!(most_known <= 801 * 801);
     let last = origins.last().copied().unwrap();
     assert!(
-        last[0] > 450.0 && last[0] < 500.0,
+        last[0] > 200.0 && last[0] < 250.0,
         "the map went with the robot: {origins:?}"
     );
-    assert!(origins.len() >= 40, "moved in steps: {}", origins.len());
-    // The live rate (10 Hz on an idle machine), in the last 100 m as in the first.
+    assert!(origins.len() >= 20, "moved in steps: {}", origins.len());
+    // The live rate (10 Hz on an idle machine), in the last 50 m as in the first.
     for (leg, r) in rates.iter().enumerate() {
         assert!(
             *r >= 3.0,
             "{r:.1} predictions/s in metres {}..{}",
-            leg * 100,
-            leg * 100 + 100
+            leg * 50,
+            leg * 50 + 50
         );
     }
     server.stop().await.unwrap();

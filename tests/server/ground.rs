@@ -99,13 +99,21 @@ async fn drive_and_tally(start: &str, truth: &Terrain) -> Tally {
 async fn the_terrain_label_on_the_default_site_matches_its_materials() {
     let truth = Terrain::builtin("disaster-site").unwrap().unwrap();
     let mut all = Tally::default();
-    for (material, start) in [
-        ("asphalt", "4.0,5.5,0"),
-        ("artificial-turf", "24.0,2.0,0"),
-        ("grass-gravel", "4.5,13.0,0"),
-        ("grass-gravel hill", "5.0,22.0,0"),
+    // Two drives at a time (each is mostly waiting on the robot's clock).
+    let (asphalt, turf) = tokio::join!(
+        drive_and_tally("4.0,5.5,0", &truth),
+        drive_and_tally("24.0,2.0,0", &truth)
+    );
+    let (grass, hill) = tokio::join!(
+        drive_and_tally("4.5,13.0,0", &truth),
+        drive_and_tally("5.0,22.0,0", &truth)
+    );
+    for (material, t) in [
+        ("asphalt", asphalt),
+        ("artificial-turf", turf),
+        ("grass-gravel", grass),
+        ("grass-gravel hill", hill),
     ] {
-        let t = drive_and_tally(start, &truth).await;
         eprintln!(
             "{material}: {} of {} labels right ({} exactly), {} of {} confident ones; named {:?}",
             t.right, t.labels, t.exact, t.confident_right, t.confident, t.named
