@@ -55,7 +55,7 @@ pub fn spawn(
             // The operator's own command is judged, also in assist mode, so that the
             // suggestion does not chase its own blend.
             let cmd = st.cmd_operator;
-            let moving = !at_rest(&st, &params, predictors.borrow().robot());
+            let moving = !at_rest(&st, &params);
             if !moving && !cmd_changed && idle_done {
                 continue;
             }
