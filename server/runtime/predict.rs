@@ -442,11 +442,21 @@ pub struct CycleStart {
     pub lead_s: f64,
 }
 
-/// Standing still under no command: nothing new to predict.
-pub fn at_rest(st: &RobotState, params: &LiveParams) -> bool {
-    st.cmd_operator == Twist::ZERO
-        && st.twist.v.abs() <= params.still
-        && st.twist.w.abs() <= params.still
+/// Standing still under no command: nothing new to predict. Still is below
+/// `params.still`, or below four standard deviations of what `robot`'s encoder noise makes
+/// of a robot at rest where that is more (STORM's 2 mm/s per track is 0.012 rad/s of yaw
+/// rate: a standing robot read as turning one sample in ten at 0.02, and predicted at 10 Hz).
+pub fn at_rest(
+    st: &RobotState,
+    params: &LiveParams,
+    robot: &crate::robot::RobotDescription,
+) -> bool {
+    let noise = robot.sensors.encoder_noise_mps;
+    let still_v = params.still.max(4.0 * noise / std::f64::consts::SQRT_2);
+    let still_w = params
+        .still
+        .max(4.0 * std::f64::consts::SQRT_2 * noise / robot.track_separation_m());
+    st.cmd_operator == Twist::ZERO && st.twist.v.abs() <= still_v && st.twist.w.abs() <= still_w
 }
 
 /// The start of a cycle on state `st` after one that took `last_compute_ms`.

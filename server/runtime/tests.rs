@@ -609,3 +609,28 @@ fn a_watcher_asks_for_control_and_the_controller_hands_it_over_or_refuses() {
         Err(ControlError::Unauthorized)
     );
 }
+
+#[test]
+fn a_standing_robot_is_at_rest_whatever_its_encoders_noise() {
+    let t0 = Instant::now();
+    let mut st = core_at(t0).state(t0);
+    let params = crate::runtime::predict::LiveParams::default();
+    let storm = crate::robot::RobotDescription::storm();
+    let at_rest = |st: &RobotState, r: &crate::robot::RobotDescription| {
+        crate::runtime::predict::at_rest(st, &params, r)
+    };
+    // STORM's encoder noise (2 mm/s a track) reads 0.03 rad/s one sample in sixty.
+    st.twist = Twist::new(0.005, 0.03);
+    assert!(at_rest(&st, &storm));
+    // Turning for real, or told to move: not at rest.
+    st.twist = Twist::new(0.0, 0.06);
+    assert!(!at_rest(&st, &storm));
+    st.twist = Twist::new(0.005, 0.03);
+    st.cmd_operator = Twist::new(0.1, 0.0);
+    assert!(!at_rest(&st, &storm));
+    // Encoders without noise: 0.02 is the line.
+    st.cmd_operator = Twist::ZERO;
+    let mut exact = storm.clone();
+    exact.sensors.encoder_noise_mps = 0.0;
+    assert!(!at_rest(&st, &exact));
+}

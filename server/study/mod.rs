@@ -208,7 +208,7 @@ fn predict(
     let st = core.state(now);
     let cmd = st.cmd_operator;
     // Nothing to predict (as the live loop idles).
-    if live::at_rest(&st, params) {
+    if live::at_rest(&st, params, predictor.robot()) {
         return None;
     }
     let c = live::cycle_start(&st, predictor, params, 0.0);

@@ -14,6 +14,10 @@ pub struct Learnt {
     pub adaptation: watch::Receiver<Option<Arc<Adaptation>>>,
 }
 
+/// How often a standing robot's last prediction is published again (the dashboard counts
+/// one older than 0.6 s as stale).
+const IDLE_REPEAT: std::time::Duration = std::time::Duration::from_millis(300);
+
 /// Starts the loop; it ends when `shutdown` fires or the state channel closes.
 pub fn spawn(
     predictors: watch::Receiver<Arc<Predictor>>,
@@ -31,6 +35,7 @@ pub fn spawn(
         let mut last_compute_ms = 0.0;
         let mut cycles = CycleTimes::default();
         let mut caller = super::super::verdict::Caller::default();
+        let mut last_sent = Instant::now();
         loop {
             let cmd_changed = tokio::select! {
                 _ = tick.tick() => false,
@@ -55,8 +60,18 @@ pub fn spawn(
             // The operator's own command is judged, also in assist mode, so that the
             // suggestion does not chase its own blend.
             let cmd = st.cmd_operator;
-            let moving = !at_rest(&st, &params);
+            let moving = !at_rest(&st, &params, predictors.borrow().robot());
             if !moving && !cmd_changed && idle_done {
+                // Standing still under no command: the last prediction still holds, and is
+                // published again (not recomputed) so that dashboards, which withdraw a
+                // verdict the predictor has not renewed for 1.5 s, keep it.
+                if last_sent.elapsed() >= IDLE_REPEAT {
+                    let last = tx.borrow().clone();
+                    if let Some(p) = last {
+                        tx.send_replace(Some(p));
+                        last_sent = Instant::now();
+                    }
+                }
                 continue;
             }
             idle_done = !moving;
@@ -106,6 +121,7 @@ pub fn spawn(
             live.call = call;
             live.adapted = adapted.map(|a| a.summary.clone());
             tx.send_replace(Some(Arc::new(live)));
+            last_sent = Instant::now();
         }
     })
 }
