@@ -144,14 +144,14 @@ fn bench(c: &mut Criterion) {
     // 2 s into one, it changes on the way and the comparison replays.
     let (held, held_history) = (pending(40.3), history_at(40.3));
     let (changed, changed_history) = (pending(42.0), history_at(42.0));
-    let once = |q, h| trust::compare(q, h, &predictor, &p, true).map(|c| c.replayed);
+    let once = |q, h| trust::compare(q, h, &predictor, None, &p, true).map(|c| c.replayed);
     assert_eq!(once(&held, &held_history), Some(false));
     assert_eq!(once(&changed, &changed_history), Some(true));
     c.bench_function("trust: compare a prediction whose command was held", |b| {
-        b.iter(|| trust::compare(&held, &held_history, &predictor, &p, true))
+        b.iter(|| trust::compare(&held, &held_history, &predictor, None, &p, true))
     });
     c.bench_function("trust: compare a prediction whose command changed", |b| {
-        b.iter(|| trust::compare(&changed, &changed_history, &predictor, &p, true))
+        b.iter(|| trust::compare(&changed, &changed_history, &predictor, None, &p, true))
     });
     for (what, offset) in [("held", 0.3), ("replayed", 2.0)] {
         let mut costs = Vec::new();
@@ -159,7 +159,7 @@ fn bench(c: &mut Criterion) {
             let t0 = 4.0 * k as f64 + offset;
             let (q, h) = (pending(t0), history_at(t0));
             let began = Instant::now();
-            let _ = trust::compare(&q, &h, &predictor, &p, true);
+            let _ = trust::compare(&q, &h, &predictor, None, &p, true);
             costs.push(began.elapsed().as_secs_f64() * 1e3);
         }
         println!(

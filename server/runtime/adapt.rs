@@ -306,6 +306,11 @@ impl Adapter {
         })
     }
 
+    /// The ground under the robot now.
+    pub fn material(&self) -> &str {
+        &self.material
+    }
+
     /// The gains learnt on the ground under the robot now.
     pub fn response(&self) -> Response {
         self.learnt
@@ -386,6 +391,30 @@ impl Adapter {
     }
 }
 
+/// The predictor with the adaptation in force, rebuilt only when the base predictor or the
+/// gains change (a predictor's copy is its template world's): without gains, the base
+/// itself.
+#[derive(Default)]
+pub struct AdaptedPredictor {
+    last: Option<(Arc<Predictor>, Response, Arc<Predictor>)>,
+}
+
+impl AdaptedPredictor {
+    pub fn of(&mut self, base: &Arc<Predictor>, a: Option<&Adaptation>) -> Arc<Predictor> {
+        let Some(r) = a.map(|a| a.response).filter(|r| !r.is_identity()) else {
+            return base.clone();
+        };
+        match &self.last {
+            Some((b, had, out)) if Arc::ptr_eq(b, base) && *had == r => out.clone(),
+            _ => {
+                let out = Arc::new(base.with_response(Some(r)));
+                self.last = Some((base.clone(), r, out.clone()));
+                out
+            }
+        }
+    }
+}
+
 /// Everything the adaptation task reads and writes.
 pub struct AdaptParts {
     pub state: watch::Receiver<RobotState>,
@@ -419,9 +448,10 @@ pub fn spawn(parts: AdaptParts) -> tokio::task::JoinHandle<()> {
                 adapter.push(&Seen::of(&st), material)
             };
             let Some(window) = window else {
-                let now = adapter.adaptation();
-                if out.borrow().as_deref() != Some(&now) {
-                    out.send_replace(Some(Arc::new(now)));
+                // A new ground under the robot: its own gains.
+                let published = out.borrow().as_ref().map(|a| a.summary.material.clone());
+                if published.as_deref() != Some(adapter.material()) {
+                    out.send_replace(Some(Arc::new(adapter.adaptation())));
                 }
                 continue;
             };

@@ -151,11 +151,13 @@ pub struct Compared {
 /// Compares `p` with `history` (which must reach 3 s past its start); `None` when it says
 /// nothing about the model (the robot stood still under a stop), the measurements have a
 /// gap, the start cannot be simulated, or it needs a replay and `replay` is false. With
-/// `replay`, a predictor that adapts is also compared without its adaptation.
+/// `replay`, a predictor that adapts is also compared as the model without adaptation
+/// (`unadapted`, the predictor it was made from).
 pub fn compare(
     p: &Pending,
     history: &History,
     predictor: &Predictor,
+    unadapted: Option<&Predictor>,
     params: &TrustParams,
     replay: bool,
 ) -> Option<Compared> {
@@ -211,12 +213,9 @@ pub fn compare(
         Some(RolloutError { at })
     };
     let error = error_of(&predicted)?;
-    let unadapted = (replay && predictor.response().is_some())
-        .then(|| {
-            let model = predictor.with_response(None);
-            error_of(&model.follow(start, &commands, &HORIZONS_S).ok()?)
-        })
-        .flatten();
+    let unadapted = unadapted
+        .filter(|_| replay && predictor.response().is_some())
+        .and_then(|model| error_of(&model.follow(start, &commands, &HORIZONS_S).ok()?));
     Some(Compared {
         origin_t: t0,
         error,
@@ -294,6 +293,7 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
         let mut window = Window::default();
         // The robot time before which no replay is spent (see `replay_every_s`).
         let mut next_replay_t = f64::NEG_INFINITY;
+        let mut adapting = super::adapt::AdaptedPredictor::default();
         let h_max = HORIZONS_S[HORIZONS_S.len() - 1];
         // At most this many predictions wait (10 Hz for twice the horizon); older ones are
         // dropped rather than let a backlog grow.
@@ -339,14 +339,15 @@ pub fn spawn(parts: TrustParts) -> tokio::task::JoinHandle<()> {
             let snapshot = History {
                 samples: history.samples.clone(),
             };
-            let response = adaptation.borrow().as_ref().map(|a| a.response);
-            let predictor = predictors.borrow().with_response(response);
+            let base = predictors.borrow().clone();
+            let predictor = adapting.of(&base, adaptation.borrow().as_deref());
             let mut next = next_replay_t;
             let job = tokio::task::spawn_blocking(move || {
                 let out = due
                     .iter()
                     .filter_map(|p| {
-                        let c = compare(p, &snapshot, &predictor, &params, p.origin_t >= next)?;
+                        let replay = p.origin_t >= next;
+                        let c = compare(p, &snapshot, &predictor, Some(&base), &params, replay)?;
                         if c.replayed || c.unadapted.is_some() {
                             next = p.origin_t + params.replay_every_s;
                         }
@@ -424,6 +425,7 @@ mod tests {
             &pending,
             &history,
             &predictor,
+            None,
             &TrustParams::default(),
             true,
         )

@@ -45,7 +45,9 @@ pub struct Response {
 
 /// The cell of `x` on `nodes` and the weight of its upper node (clamped at the ends).
 fn cell(nodes: &[f64], x: f64) -> (usize, f64) {
-    let x = x.abs().clamp(nodes[0], nodes[nodes.len() - 1]);
+    // A command that is no number (never past the limits' checks) counts as none.
+    let x = if x.is_finite() { x.abs() } else { 0.0 };
+    let x = x.clamp(nodes[0], nodes[nodes.len() - 1]);
     let i = nodes
         .windows(2)
         .position(|w| x <= w[1])

@@ -36,6 +36,7 @@ pub fn spawn(
         let mut cycles = CycleTimes::default();
         let mut caller = super::super::verdict::Caller::default();
         let mut last_sent = Instant::now();
+        let mut adapting = crate::runtime::adapt::AdaptedPredictor::default();
         loop {
             let cmd_changed = tokio::select! {
                 _ = tick.tick() => false,
@@ -79,11 +80,8 @@ pub fn spawn(
             // The latest world (on a live map, rebuilt around the robot as it maps), with
             // what adaptation learnt of the robot.
             let adapted = learnt.adaptation.borrow().clone();
-            let predictor = Arc::new(
-                predictors
-                    .borrow()
-                    .with_response(adapted.as_ref().map(|a| a.response)),
-            );
+            let base = predictors.borrow().clone();
+            let predictor = adapting.of(&base, adapted.as_deref());
             let start = cycle_start(&st, &predictor, &params, last_compute_ms);
             let began = Instant::now();
             let Ok(mut judged) = tokio::task::spawn_blocking(judge_cycle(
