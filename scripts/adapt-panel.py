@@ -3,7 +3,7 @@
 
 For each robot of the panel (mass, friction) and each of `--adapt on` and `--adapt off`:
 starts `tracksight serve --bridge robot-ws` on flat ground and the peer robot
-(`pybullet_robot.py`, from ../shared/peer-robot or --peer) linked to it, drives it through
+(`pybullet_robot.py`, the copy in tests/peers/peer-robot or --peer) linked to it, drives it through
 the dashboard websocket like an operator for --seconds (random commands, v up to 0.5 m/s
 and w up to 1 rad/s, each held 1.5 to 3 s and then undone by its reverse so that the robot
 stays on the 6 m square), and reads the live trust figure and what adaptation learnt from
@@ -136,12 +136,13 @@ async def drive(port, seconds, seed):
         return figures
 
 
-def run_one(exe, peer, mass, mu, adapt, seconds, seed):
+def run_one(exe, peer, mass, mu, adapt, seconds, seed, ensemble=None):
     port, token = free_port(), "PANELTOKEN123"
     terrain = os.path.join(ROOT, "terrains", "flat.terrain.json")
     server = subprocess.Popen(
         [exe, "serve", "--bridge", "robot-ws", "--token", token, "--bind", "127.0.0.1:%d" % port,
-         "--terrain", terrain, "--no-gamepad", "--adapt", adapt],
+         "--terrain", terrain, "--no-gamepad", "--adapt", adapt]
+        + (["--ensemble", str(ensemble)] if ensemble else []),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     robot = None
     try:
@@ -165,10 +166,13 @@ def run_one(exe, peer, mass, mu, adapt, seconds, seed):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--exe", default=os.path.join(ROOT, "target", "release", "tracksight"))
-    ap.add_argument("--peer", default=os.path.join(ROOT, "..", "shared", "peer-robot", "pybullet_robot.py"))
+    ap.add_argument("--peer", default=os.path.join(ROOT, "tests", "peers", "peer-robot", "pybullet_robot.py"))
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--panel", help="MASS:MU,... (default the four corners and the middle)")
+    ap.add_argument("--adapt", choices=("on", "off", "both"), default="both",
+                    help="serve's --adapt for each robot (both: a run of each)")
+    ap.add_argument("--ensemble", type=int, help="serve's --ensemble (default serve's own)")
     ap.add_argument("--out", help="write the figures as JSON here")
     ap.add_argument("--table", help="only print the table of a JSON file --out wrote")
     a = ap.parse_args()
@@ -178,8 +182,8 @@ def main():
     panel = PANEL if not a.panel else [tuple(map(float, p.split(":"))) for p in a.panel.split(",")]
     rows = []
     for mass, mu in panel:
-        for adapt in ("off", "on"):
-            f = run_one(a.exe, a.peer, mass, mu, adapt, a.seconds, a.seed)
+        for adapt in ("off", "on") if a.adapt == "both" else (a.adapt,):
+            f = run_one(a.exe, a.peer, mass, mu, adapt, a.seconds, a.seed, a.ensemble)
             f.update({"mass": mass, "mu": mu, "adapt": adapt})
             rows.append(f)
             print(json.dumps(f), file=sys.stderr, flush=True)

@@ -7,18 +7,25 @@
 #
 #   cargo build --release && pip install pybullet numpy
 #   scripts/calibrate-panel.sh [OUT_DIR]
+#
+# PANEL="7:0.4 12:1.0" picks robots (MASS:MU), DRIVE_S the drives' length (s), EXE the
+# tracksight executable, PEER the robot (default the copy in tests/peers/peer-robot/), and
+# CALIBRATE_ARGS more flags for calibrate (the CI test's reduced panel sets all of them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-$(mktemp -d)}"
-peer="${PEER:-../shared/peer-robot/pybullet_robot.py}"
+peer="${PEER:-tests/peers/peer-robot/pybullet_robot.py}"
 exe="${EXE:-target/release/tracksight}"
+panel="${PANEL:-7:0.4 7:1.0 12:0.4 12:1.0 9.5:0.7}"
+drive_s="${DRIVE_S:-60}"
+read -r -a extra <<< "${CALIBRATE_ARGS:-}"
 terrain=terrains/flat.terrain.json
 mkdir -p "$out"
 for seed in 1 2 3 4; do
-  python3 scripts/calibration-drive.py --seconds 60 --seed "$seed" > "$out/drive$seed.json"
+  python3 scripts/calibration-drive.py --seconds "$drive_s" --seed "$seed" > "$out/drive$seed.json"
 done
 printf '| robot (mass, mu) | drive 4, 3 s median: before -> after | 3 s p95: before -> after | improved | fitted |\n|---|---|---|---|---|\n'
-for robot in 7:0.4 7:1.0 12:0.4 12:1.0 9.5:0.7; do
+for robot in $panel; do
   mass=${robot%:*}; mu=${robot#*:}
   d="$out/m${mass}-mu${mu}"; mkdir -p "$d"
   for seed in 1 2 3 4; do
@@ -26,7 +33,7 @@ for robot in 7:0.4 7:1.0 12:0.4 12:1.0 9.5:0.7; do
       --mass "$mass" --mu "$mu" --seed "$seed" > /dev/null
   done
   "$exe" calibrate --data "$d/drive1.csv@flat" "$d/drive2.csv@flat" "$d/drive3.csv@flat" \
-    --held-out "$d/drive4.csv@flat" --out "$d/fitted.json" > "$d/report.json" 2> "$d/stderr.txt"
+    --held-out "$d/drive4.csv@flat" --out "$d/fitted.json" ${extra[@]+"${extra[@]}"} > "$d/report.json" 2> "$d/stderr.txt"
   python3 - "$d/report.json" "$mass" "$mu" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

@@ -7,6 +7,7 @@ mod cli;
 mod gamepad;
 mod house;
 mod links;
+mod peer;
 mod ros1;
 mod ros1_cmd;
 mod safety;

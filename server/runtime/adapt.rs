@@ -183,6 +183,47 @@ fn progress(from: &Pose, to: &Pose) -> f64 {
     (to.x - from.x) * h.cos() + (to.y - from.y) * h.sin()
 }
 
+/// The least-squares rates of change of x, y and yaw (unwrapped from the first sample's)
+/// over `samples`, per second; `None` with fewer than 3 or no spread in time.
+fn slopes<'a>(samples: impl Iterator<Item = &'a Sample> + Clone) -> Option<(f64, f64, f64)> {
+    let first = samples.clone().next()?;
+    let (t0, yaw0) = (first.t, first.pose.yaw);
+    let n = samples.clone().count();
+    if n < 3 {
+        return None;
+    }
+    let mean_t = samples.clone().map(|s| s.t - t0).sum::<f64>() / n as f64;
+    let stt: f64 = samples.clone().map(|s| (s.t - t0 - mean_t).powi(2)).sum();
+    if stt <= 1e-9 {
+        return None;
+    }
+    let rate = |f: &dyn Fn(&Sample) -> f64| {
+        let mean = samples.clone().map(f).sum::<f64>() / n as f64;
+        samples
+            .clone()
+            .map(|s| (s.t - t0 - mean_t) * (f(s) - mean))
+            .sum::<f64>()
+            / stt
+    };
+    // Yaw unwrapped step by step: within a window it turns far less than pi per sample.
+    let mut unwrapped = Vec::with_capacity(n);
+    let mut prev = yaw0;
+    let mut acc = 0.0;
+    for s in samples.clone() {
+        acc += wrap_angle(s.pose.yaw - prev);
+        prev = s.pose.yaw;
+        unwrapped.push(acc);
+    }
+    let mean_yaw = unwrapped.iter().sum::<f64>() / n as f64;
+    let byaw = samples
+        .clone()
+        .zip(&unwrapped)
+        .map(|(s, y)| (s.t - t0 - mean_t) * (y - mean_yaw))
+        .sum::<f64>()
+        / stt;
+    Some((rate(&|s| s.pose.x), rate(&|s| s.pose.y), byaw))
+}
+
 /// An exponential mean, starting at the first value.
 fn smooth(mean: &mut Option<f64>, x: f64, rate: f64) {
     *mean = Some(mean.map_or(x, |m| m + rate * (x - m)));
@@ -285,14 +326,20 @@ impl Adapter {
         if tilted(&first.pose) || tilted(&st.pose) {
             return None;
         }
+        // How far the robot went and turned over the window: the least-squares slopes of
+        // its poses (a single pose's noise, a degree, is a fifth of a slow turn's 0.6 s;
+        // the slope of the window's 30 averages it out, and for a steady acceleration it
+        // is still the whole window's change).
+        let dt = st.robot_t - first.t;
+        let (bx, by, byaw) = slopes(self.samples.iter().filter(|s| s.t >= first.t))?;
+        let mut end = first.pose;
+        end.x += bx * dt;
+        end.y += by * dt;
+        end.yaw = wrap_angle(end.yaw + byaw * dt);
         // The model starts moving as the robot was seen to move over the window (its
         // poses, not its encoders, which do not see slip): where the model's response
         // matches the robot's, it keeps that motion.
-        let dt = st.robot_t - first.t;
-        let twist = Twist::new(
-            progress(&first.pose, &st.pose) / dt,
-            wrap_angle(st.pose.yaw - first.pose.yaw) / dt,
-        );
+        let twist = Twist::new(progress(&first.pose, &end) / dt, byaw);
         Some(Window {
             material,
             cmd,
@@ -301,7 +348,7 @@ impl Adapter {
                 twist,
                 track_mps: first.track_mps,
             },
-            end: st.pose,
+            end,
             dt,
         })
     }

@@ -3,7 +3,7 @@
 
 use super::honest;
 use super::rollout::{self, ErrorStats, Part, RolloutError};
-use super::search::{scan_start, search, uncertainty, SCAN_POINTS};
+use super::search::{multi_start, scan_starts, search, uncertainty, SCAN_POINTS};
 use super::{
     coverage, identified_by, knobs_for, mean_cost, worse_after, BeforeAfter, CalibrateError,
     CalibrateParams, Calibration, Cost, DriveData, DriveSummary, FittedParam, Knob, Problem,
@@ -273,17 +273,17 @@ fn search_rounds(
     let mut first = true;
     let (searched, at_optimum) = loop {
         if base_cost > 0.0 {
-            // The first search starts from the base or from the coarse scan's best,
-            // whichever is better, when its budget leaves room for the scan.
+            // The first search starts from the base and from the coarse scan's best points
+            // (more than one valley), when its budget leaves room for the scan; the
+            // refits start from where the last search ended.
             let scan = SCAN_POINTS * free.len() + 2;
             if std::mem::take(&mut first) && round_budget >= 3 * scan {
-                let (scanned, at_scanned, at_base) = scan_start(cost, &u, &free)?;
-                if at_scanned < at_base {
-                    u = scanned;
-                }
+                let starts = scan_starts(cost, &u, &free)?;
                 round_budget -= scan;
+                u = multi_start(cost, &starts, &free, round_budget, base_cost)?;
+            } else {
+                u = search(cost, &u, &free, round_budget, base_cost)?.0;
             }
-            u = search(cost, &u, &free, round_budget, base_cost)?;
         }
         let searched = cost.robot(&u);
         let at_optimum = problem.all_errors(&searched)?;

@@ -54,14 +54,15 @@ impl CostFunction for Search<'_, '_> {
 }
 
 /// Nelder-Mead from `from` over the knobs `free` (the others held where `from` has them),
-/// for at most `budget` evaluations: the best point it saw (`from` if none was better).
+/// for at most `budget` evaluations: the best point it saw (`from` if none was better),
+/// with its cost (`None` if it saw none).
 pub(super) fn search(
     cost: &Cost,
     from: &[f64],
     free: &[usize],
     budget: usize,
     base_cost: f64,
-) -> Result<Vec<f64>, CalibrateError> {
+) -> Result<(Vec<f64>, Option<f64>), CalibrateError> {
     let start: Vec<f64> = free.iter().map(|&i| from[i]).collect();
     // A simplex of 20 % steps (in log space) round the start.
     let mut simplex = vec![start.clone()];
@@ -100,31 +101,66 @@ pub(super) fn search(
         }
     }
     Ok(match cost.best.lock() {
-        Ok(best) => best.as_ref().map_or(from.to_vec(), |(u, _)| u.clone()),
-        Err(_) => from.to_vec(),
+        Ok(best) => best
+            .as_ref()
+            .map_or((from.to_vec(), None), |(u, c)| (u.clone(), Some(*c))),
+        Err(_) => (from.to_vec(), None),
     })
+}
+
+/// Nelder-Mead from each of `starts` (best first; the budget shared out evenly, what one
+/// search leaves unspent going to the next): the best point any of them found. The cost
+/// has more than one valley (a heavy robot's slow turns are a low grip or weak motors),
+/// and one local search finds the valley it starts in.
+pub(super) fn multi_start(
+    cost: &Cost,
+    starts: &[(Vec<f64>, f64)],
+    free: &[usize],
+    budget: usize,
+    base_cost: f64,
+) -> Result<Vec<f64>, CalibrateError> {
+    let Some(first) = starts.first() else {
+        return Err(CalibrateError::NothingToFit(
+            "no start to search from".into(),
+        ));
+    };
+    let mut best = first.clone();
+    let mut left = budget;
+    for (k, (start, at_start)) in starts.iter().enumerate() {
+        let share = left / (starts.len() - k);
+        let before = cost.evaluations.load(Ordering::Relaxed);
+        let (u, found) = search(cost, start, free, share, base_cost)?;
+        left = left.saturating_sub(cost.evaluations.load(Ordering::Relaxed) - before);
+        let c = found.unwrap_or(*at_start);
+        if c < best.1 {
+            best = (u, c);
+        }
+    }
+    Ok(best.0)
 }
 
 /// Points of the coarse scan per parameter ([`scan_start`]).
 pub(super) const SCAN_POINTS: usize = 6;
 
-/// A second start for the search, found by a coarse scan: each parameter in `free` alone
-/// at [`SCAN_POINTS`] points spread over its whole range (log-spaced for the factors), the
-/// others at `from`; the start takes each parameter's best point that beat `from`. With
-/// its cost, and `from`'s. A robot far from the base (a heavy one whose motors, not its
-/// grip, limit its turns) sits where the cost round the base is flat, and Nelder-Mead's
-/// small steps from there find nothing.
-pub(super) fn scan_start(
+/// Starts for the search, found by a coarse scan: each parameter in `free` alone at
+/// [`SCAN_POINTS`] points spread over its whole range (log-spaced for the factors), the
+/// others at `from`. The starts are `from`, every parameter's best point that beat it
+/// together, and the single best point of the scan alone; distinct, each with its cost,
+/// the cheapest first. A robot far from the base (a heavy one whose motors, not its grip,
+/// limit its turns) sits where the cost round the base is flat, and Nelder-Mead's small
+/// steps from there find nothing.
+pub(super) fn scan_starts(
     cost: &Cost,
     from: &[f64],
     free: &[usize],
-) -> Result<(Vec<f64>, f64, f64), CalibrateError> {
+) -> Result<Vec<(Vec<f64>, f64)>, CalibrateError> {
     let total = |u: &[f64]| -> Result<f64, CalibrateError> {
         let prior: f64 = u.iter().map(|x| x * x).sum::<f64>() * cost.prior;
         Ok(cost.data_cost(u)? + prior)
     };
     let at_from = total(from)?;
-    let mut start = from.to_vec();
+    let mut together = from.to_vec();
+    let mut single = (from.to_vec(), at_from);
     for &i in free {
         let k = &cost.knobs[i];
         let base = cost.base_values[i];
@@ -144,15 +180,22 @@ pub(super) fn scan_start(
             if c < best.1 {
                 best = (x, c);
             }
+            if c < single.1 {
+                single = (u, c);
+            }
         }
-        start[i] = best.0;
+        together[i] = best.0;
     }
-    let at_start = if start == from {
-        at_from
-    } else {
-        total(&start)?
-    };
-    Ok((start, at_start, at_from))
+    let mut starts = vec![(from.to_vec(), at_from)];
+    if together != from {
+        let c = total(&together)?;
+        starts.push((together, c));
+    }
+    if starts.iter().all(|(u, _)| *u != single.0) {
+        starts.push(single);
+    }
+    starts.sort_by(|a, b| a.1.total_cmp(&b.1));
+    Ok(starts)
 }
 
 /// Standard deviation of each search coordinate in `free` at the optimum `u` (the others
