@@ -11,10 +11,12 @@ export function assistText(t) {
       : "ASSIST: checking your command, holding the last safe one";
   }
   if (t.cmd_source !== "assist") return "ASSIST on: your command is safe";
+  // Backing out of where the robot is held: straightened, never held for fear of sticking.
+  if (op.v < -0.02 && cmd.v < -0.02) return "ASSIST: backing out straight";
   const parts = [];
   if (Math.abs(op.v) > 0.02) {
     const r = Math.max(0, cmd.v / op.v);
-    if (r < 0.05) parts.push("stopping");
+    if (r < 0.05) parts.push(op.v > 0 ? "stopping, back out to get clear" : "stopping");
     else if (r < 0.95) parts.push(`slowing to ${Math.round(r * 100)} %`);
   }
   const dw = cmd.w - op.w;

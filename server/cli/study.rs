@@ -3,7 +3,7 @@
 use super::{bar, one_shot, progress_line, Fail};
 use crate::config::study::{StudyCommand, StudyReportArgs, StudyRunArgs};
 use crate::mission::{Condition, SEARCH_AND_RESCUE};
-use crate::study::{self, report, Trial};
+use crate::study::{self, paired, report, Trial};
 use serde::Serialize;
 use std::io::Write as _;
 use std::sync::Arc;
@@ -75,6 +75,7 @@ fn run_cmd(a: &StudyRunArgs) -> Result<(), Fail> {
             mission,
             ensemble: a.ensemble,
             time_limit_s: a.time_limit,
+            profile: a.operator.profile(),
         };
         let threads = a
             .threads
@@ -131,6 +132,8 @@ fn run_cmd(a: &StudyRunArgs) -> Result<(), Fail> {
 #[derive(Serialize)]
 struct ReportOut {
     conditions: Vec<report::Summary>,
+    /// Warn and assist against baseline, paired by mission and seed.
+    paired: paired::Pairing,
     trials: usize,
 }
 
@@ -146,14 +149,17 @@ fn report_cmd(a: &StudyReportArgs) -> Result<(), Fail> {
             return Err(Fail::Usage("the files hold no trials".into()));
         }
         let summaries = report::summaries(&trials);
+        let pairing = paired::pairing(&trials);
         eprint!("{}", report::table(&summaries));
+        eprint!("{}", paired::table(&pairing));
         if let Some(p) = &a.svg {
-            std::fs::write(p, report::svg(&summaries))
+            std::fs::write(p, paired::svg(&summaries, &pairing))
                 .map_err(|e| Fail::failed(format!("--svg {}: {e}", p.display())))?;
         }
         Ok(ReportOut {
             trials: trials.len(),
             conditions: summaries,
+            paired: pairing,
         })
     })
 }

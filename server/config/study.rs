@@ -19,8 +19,31 @@ pub enum StudyCommand {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OperatorKind {
     /// Sees the camera's objects, the map of what the robot has seen and, when warned, the
-    /// alerts; reaction time 0.3 to 0.8 s, human pace, imperfect steering.
+    /// alerts and the ghost path; each trial's operator is one of the three profiles
+    /// below, drawn by its seed.
     Scripted,
+    /// Slow (0.3 to 0.45 m/s), late to react (0.8 to 1.5 s), wide berths.
+    #[value(name = "scripted:cautious")]
+    ScriptedCautious,
+    /// 0.4 to 0.6 m/s, reacting in 0.4 to 0.9 s.
+    #[value(name = "scripted:typical")]
+    ScriptedTypical,
+    /// Fast (0.55 to 0.8 m/s), quick (0.3 to 0.6 s), tight lines, a wandering stick.
+    #[value(name = "scripted:aggressive")]
+    ScriptedAggressive,
+}
+
+impl OperatorKind {
+    /// The profile it fixes (`None`: drawn per trial).
+    pub fn profile(self) -> Option<crate::mission::operator::Profile> {
+        use crate::mission::operator::Profile;
+        match self {
+            OperatorKind::Scripted => None,
+            OperatorKind::ScriptedCautious => Some(Profile::Cautious),
+            OperatorKind::ScriptedTypical => Some(Profile::Typical),
+            OperatorKind::ScriptedAggressive => Some(Profile::Aggressive),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Args)]

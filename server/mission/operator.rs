@@ -11,13 +11,17 @@
 //! - **How it drives**: to the nearest seen object it has not found, else to the nearest
 //!   lookout it has not been near, along a grid route around what it knows (obstacles
 //!   widened by a clearance it misjudges per trial, and the places it was warned of); at a
-//!   human pace, steering with a wandering error, and acting on what it saw a reaction time
-//!   ago (0.3 to 0.8 s, drawn per trial).
+//!   pace of its [`Profile`] (cautious, typical, aggressive), steering with a wandering
+//!   error, and acting on what it saw a reaction time ago (0.3 to 1.5 s, drawn per trial
+//!   within the profile's range).
 //! - **When warned** (an alert at or above [`WARN_LEVEL`], while it drives): of an obstacle,
 //!   it gives obstacles more room and slows; of the belly scraping, it marks the place and
 //!   creeps on unless the route finds a way round; of a tip-over, getting stuck or a hit
 //!   within a second, it stops, backs off if the danger is ahead (never towards it), and
-//!   routes around the place. Backing off, it stops when the path behind turns red.
+//!   routes around the place. Backing off, it stops when the path behind turns red. When
+//!   the display shows a safe way on (the ghost path of the suggestion, a command that
+//!   keeps moving), it steers along that instead, as the seed's operators learnt to, and
+//!   plans its way to the goal again round the place.
 //! - **When it notices the robot going nowhere** for a few seconds, it backs off too.
 //!
 //! Its numbers are no substitute for people: they are a regression test for the assist.
@@ -25,11 +29,14 @@
 use super::referee::ObjectState;
 use crate::geom::{wrap_angle, Pose, Twist};
 use crate::terrain::{BoxObstacle, Terrain};
-use rand::{rngs::StdRng, Rng, SeedableRng};
+use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
 use std::sync::Arc;
+
+mod profile;
+pub use profile::{Profile, Traits};
 
 /// Alerts at or above this make the operator back off.
 pub const WARN_LEVEL: f64 = 0.4;
@@ -74,6 +81,9 @@ pub struct Warning {
     pub kind: Hazard,
     pub time_to_failure_s: Option<f64>,
     pub at: Option<[f64; 2]>,
+    /// The ghost path's command: the closest one to the held command that the predictor
+    /// passes, when the held one fails.
+    pub suggestion: Option<Twist>,
 }
 
 /// What an alert warns of, as an operator reads it.
@@ -85,30 +95,6 @@ pub enum Hazard {
     Scrape,
     /// Tipping over, getting stuck, leaving the map.
     Failure,
-}
-
-/// The operator's traits for one trial.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Traits {
-    pub reaction_s: f64,
-    /// Cruise speed (m/s).
-    pub speed_mps: f64,
-    /// The clearance it leaves to obstacles beyond the robot's half width (m).
-    pub margin_m: f64,
-    /// Standard deviation of its steering error (rad/s).
-    pub steer_sd: f64,
-}
-
-impl Traits {
-    /// Drawn for a trial: reaction 0.3 to 0.8 s, 0.4 to 0.6 m/s, 5 to 25 cm of clearance.
-    pub fn draw(rng: &mut StdRng) -> Traits {
-        Traits {
-            reaction_s: rng.random_range(0.3..0.8),
-            speed_mps: rng.random_range(0.4..0.6),
-            margin_m: rng.random_range(0.05..0.25),
-            steer_sd: 0.12,
-        }
-    }
 }
 
 /// What the operator is doing.
@@ -310,6 +296,21 @@ impl ScriptedOperator {
             here[1] + 1.0 * s.pose.yaw.sin(),
         ];
         let imminent = w.time_to_failure_s.is_some_and(|t| t < 1.0);
+        // The ghost path keeps it moving: it steers along the safe suggestion, and plans
+        // its way to the goal again round what it was warned of.
+        if let Some(safe) = w.suggestion.filter(|c| c.v > 0.1) {
+            if w.kind == Hazard::Obstacle {
+                self.margin_m = (self.margin_m + 0.1).min(MAX_MARGIN_M);
+            } else {
+                self.mark(w.at.unwrap_or(ahead));
+            }
+            self.route.clear();
+            self.driving = true;
+            return Some(Twist {
+                v: safe.v.min(self.traits.speed_mps),
+                w: safe.w,
+            });
+        }
         if w.kind == Hazard::Obstacle && !imminent {
             // Too close to what it can see: it gives obstacles more room from now
             // on, and slows down for a moment.
@@ -457,14 +458,41 @@ impl ScriptedOperator {
             .filter(|o| o.seen && o.found_s.is_none() && !resting(&[o.x, o.y]))
             .map(|o| [o.x, o.y])
             .min_by(|a, b| dist(a).total_cmp(&dist(b)));
-        object.or_else(|| {
-            self.lookouts
-                .iter()
-                .zip(&self.visited)
-                .filter(|(l, v)| !**v && !self.hazardous(**l) && !resting(l))
-                .map(|(l, _)| *l)
-                .min_by(|a, b| dist(a).total_cmp(&dist(b)))
-        })
+        if object.is_some() {
+            return object;
+        }
+        // A lookout it has not been to, away from what it was warned of; else one near
+        // that (the route keeps its distance); else, everything searched and something
+        // still missing, it searches again, beyond where it is now: a person does not
+        // stand still while an object is still to be found.
+        let found = self
+            .lookout(here, now, false)
+            .or_else(|| self.lookout(here, now, true));
+        if found.is_some() || s.objects.iter().all(|o| o.found_s.is_some()) {
+            return found;
+        }
+        for (l, v) in self.lookouts.iter().zip(self.visited.iter_mut()) {
+            *v = dist(l) < 2.0 * LOOKOUT_REACH_M;
+        }
+        self.lookout(here, now, true)
+    }
+
+    /// The nearest lookout not visited nor resting (nor near a hazard, unless
+    /// `near_hazards`).
+    fn lookout(&self, here: [f64; 2], now: f64, near_hazards: bool) -> Option<[f64; 2]> {
+        let dist = |p: &[f64; 2]| (p[0] - here[0]).hypot(p[1] - here[1]);
+        self.lookouts
+            .iter()
+            .zip(&self.visited)
+            .filter(|(l, v)| {
+                !**v && (near_hazards || !self.hazardous(**l))
+                    && !self
+                        .resting
+                        .iter()
+                        .any(|(g, until)| g == *l && *until > now)
+            })
+            .map(|(l, _)| *l)
+            .min_by(|a, b| dist(a).total_cmp(&dist(b)))
     }
 
     fn hazardous(&self, p: [f64; 2]) -> bool {

@@ -426,7 +426,36 @@ pub fn assist_command(
     {
         return wanted;
     }
+    if let Some(back) = way_out(predictor, start, cmd, judge, judging) {
+        return back;
+    }
     closest_safe(predictor, start, wanted, judge, judging).map_or(Twist::ZERO, |s| s.cmd)
+}
+
+/// The way out of where the robot is held (high-centred, wedged, sliding in a ditch): an
+/// operator backing out from a standstill gets a straight reverse at their speed unless
+/// it is predicted to tip over, hit something or leave the map. Getting stuck is no reason
+/// to hold it: it is stuck already, and it came that way.
+fn way_out(
+    predictor: &Predictor,
+    start: &StartState,
+    cmd: Twist,
+    judge: Judge,
+    judging: &Judging,
+) -> Option<Twist> {
+    if cmd.v >= 0.0 || start.twist.v.abs() > 0.05 || judging.out_of_time() {
+        return None;
+    }
+    let back = Twist::new(cmd.v, 0.0);
+    let p = judging
+        .futures(predictor, start, back, back, judge, false)
+        .into_nominal();
+    use crate::predict::Verdict;
+    (!matches!(
+        p.verdict,
+        Verdict::Tipover | Verdict::Collision | Verdict::OffMap
+    ))
+    .then_some(back)
 }
 
 /// What a cycle predicts from.

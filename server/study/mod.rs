@@ -3,14 +3,16 @@
 //! core, live predictor cycle and assist as `serve`, and the referee counts.
 //!
 //! - this file: one trial ([`run_trial`]) and a condition's run of trials ([`run`]);
-//! - [`report`]: trials (JSON lines) to Table 7.1, as text and as an SVG.
+//! - [`report`]: trials (JSON lines) to Table 7.1, as text and as an SVG;
+//! - [`paired`]: each condition against baseline, paired by seed, with bootstrap intervals.
 
+pub mod paired;
 pub mod report;
 #[cfg(test)]
 mod tests;
 
 use crate::geom::Twist;
-use crate::mission::operator::{Hazard, ScriptedOperator, Sight, Traits, Warning};
+use crate::mission::operator::{Hazard, Profile, ScriptedOperator, Sight, Traits, Warning};
 use crate::mission::referee::{Call, Referee};
 pub use crate::mission::trial::Trial;
 use crate::mission::{Condition, Mission};
@@ -36,6 +38,8 @@ pub struct Setup {
     pub ensemble: usize,
     /// The mission's time limit instead of its own (s).
     pub time_limit_s: Option<f64>,
+    /// The operators' profile, or `None` for one drawn per trial.
+    pub profile: Option<Profile>,
 }
 
 /// The control loop's tick, the operator's and referee's period, the predictor's period (s).
@@ -64,7 +68,7 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
         },
     )?);
     let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0fe7);
-    let traits = Traits::draw(&mut rng);
+    let traits = Traits::draw_for(&mut rng, setup.profile);
     let mut operator = ScriptedOperator::new(
         setup.terrain.clone(),
         &robot,
@@ -139,7 +143,8 @@ pub fn run_trial(setup: &Setup, condition: Condition, seed: u64) -> anyhow::Resu
         }
         to_robot = core.command(now).0;
     }
-    let mut trial = Trial::of(&referee, "scripted", Some(seed));
+    let operator = format!("scripted:{}", traits.profile.name());
+    let mut trial = Trial::of(&referee, &operator, Some(seed));
     trial.reaction_s = Some(traits.reaction_s);
     Ok(trial)
 }
@@ -193,6 +198,7 @@ fn warning_of(p: &LivePrediction) -> Warning {
         },
         time_to_failure_s: p.alert.time_to_failure,
         at: p.prediction.failure.map(|f| [f.x, f.y]),
+        suggestion: p.suggestion.as_ref().map(|s| s.cmd),
     }
 }
 
@@ -221,9 +227,9 @@ fn predict(
         deadline: None,
     };
     let commit_s = params.commit.as_secs_f64();
-    // The scripted operator reads no suggestion: only assist's command is worked out.
+    // The display shows the ghost path wherever it warns.
     let wants = live::Wants {
-        suggestion: false,
+        suggestion: condition.warns(),
         assisting: condition == Condition::Assist,
     };
     let j = live::judge_held(&c.predictor, &c.start, cmd, wants, commit_s, &judging);

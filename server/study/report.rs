@@ -1,5 +1,5 @@
 //! Table 7.1 for any set of trials: mean and standard deviation per condition beside the
-//! seed's figures, as text and as an SVG.
+//! seed's figures, as text and as an SVG (under which [`super::paired`] draws its panel).
 
 use super::Trial;
 use crate::mission::Condition;
@@ -169,11 +169,23 @@ pub fn table(summaries: &[Summary]) -> String {
         },
         ["-".into(), pair(SEED_RATING.0, SEED_RATING.1, 2)],
     );
-    let widths: Vec<usize> = (0..rows[0].len())
-        .map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0))
+    aligned(&rows)
+}
+
+/// Rows of cells as text: columns left-aligned two spaces apart.
+pub(super) fn aligned(rows: &[Vec<String>]) -> String {
+    let columns = rows.iter().map(Vec::len).max().unwrap_or(0);
+    let widths: Vec<usize> = (0..columns)
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|cell| cell.chars().count())
+                .max()
+                .unwrap_or(0)
+        })
         .collect();
     let mut out = String::new();
-    for r in &rows {
+    for r in rows {
         let line: Vec<String> = r
             .iter()
             .zip(&widths)
@@ -185,10 +197,28 @@ pub fn table(summaries: &[Summary]) -> String {
     out
 }
 
+/// The height of Table 7.1's SVG, where whatever is drawn under it starts.
+pub const SVG_HEIGHT: f64 = 320.0;
+
+/// A condition's colour in the SVGs.
+pub fn colour(c: Condition) -> &'static str {
+    match c {
+        Condition::Baseline => "#b0413e",
+        Condition::Warn => "#d9a21b",
+        Condition::Assist => "#2e8540",
+    }
+}
+
 /// Table 7.1 as an SVG: time, collisions and failures per condition (bars at the mean,
 /// whiskers one standard deviation), the seed's two architectures beside them.
 pub fn svg(summaries: &[Summary]) -> String {
-    let (w, h) = (780.0, 320.0);
+    svg_with(summaries, 0.0, "")
+}
+
+/// [`svg`] with `below` under the table: SVG elements `height` tall, drawn from
+/// [`SVG_HEIGHT`] down.
+pub fn svg_with(summaries: &[Summary], height: f64, below: &str) -> String {
+    let (w, h) = (780.0, SVG_HEIGHT + height.max(0.0));
     let mut out = String::new();
     // A String write cannot fail.
     write!(
@@ -213,9 +243,11 @@ pub fn svg(summaries: &[Summary]) -> String {
     // A String write cannot fail.
     write!(
         out,
-        r##"<text x="12" y="306" font-size="11" fill="#555">Bars: mean; whiskers: one standard deviation; dashed: the seed's six operators (Table 7.1).</text></svg>"##
+        r##"<text x="12" y="306" font-size="11" fill="#555">Bars: mean; whiskers: one standard deviation; dashed: the seed's six operators (Table 7.1).</text>"##
     )
     .ok();
+    out.push_str(below);
+    out.push_str("</svg>");
     out
 }
 
@@ -242,17 +274,12 @@ struct Panel {
 
 /// Panel `p` of the SVG, titled `title`: figure `k` per condition, then the seed's.
 fn svg_panel(out: &mut String, summaries: &[Summary], p: usize, title: &str, k: usize) {
-    let colours = |c: Condition| match c {
-        Condition::Baseline => "#b0413e",
-        Condition::Warn => "#d9a21b",
-        Condition::Assist => "#2e8540",
-    };
     let pick = |f: &Figures| [f.time_s, f.collisions, f.failures][k];
     let mut bars: Vec<Bar> = summaries
         .iter()
         .map(|s| Bar {
             name: s.condition.name().to_string(),
-            colour: colours(s.condition),
+            colour: colour(s.condition),
             mean: pick(&s.mean),
             sd: pick(&s.std),
             seed: false,

@@ -64,6 +64,56 @@ fn study_run_prints_the_trials_and_report_prints_table_7_1_and_its_svg() {
     );
     let picture = std::fs::read_to_string(&svg).unwrap();
     assert!(picture.starts_with("<svg") && picture.contains("Table 7.1"));
+    assert!(
+        table.contains("Paired by seed") && table.contains("no mission and seed"),
+        "baseline alone pairs with nothing: {table}"
+    );
+
+    // The same courses in assist, each 10 s sooner, and one trial without a seed.
+    let assist = dir.path().join("assist.jsonl");
+    let sooner = |t: &serde_json::Value| {
+        let mut t = t.clone();
+        t["condition"] = "assist".into();
+        t["time_s"] = (t["time_s"].as_f64().unwrap() - 10.0).into();
+        t
+    };
+    let mut lines: Vec<String> = trials.iter().map(|t| sooner(t).to_string()).collect();
+    let mut unseeded = sooner(&trials[0]);
+    unseeded["seed"] = serde_json::Value::Null;
+    lines.push(unseeded.to_string());
+    std::fs::write(&assist, lines.join("\n")).unwrap();
+    let r = exe()
+        .args(["study", "report", o, assist.to_str().unwrap()])
+        .args(["--svg", svg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let d = &doc["paired"]["differences"][0];
+    assert_eq!(
+        (&d["condition"], &d["n"]),
+        (&"assist".into(), &2.into()),
+        "{doc}"
+    );
+    for k in ["mean", "lo", "hi"] {
+        assert!(
+            (d["time_s"][k].as_f64().unwrap() + 10.0).abs() < 1e-9,
+            "{d}"
+        );
+        assert_eq!(d["collisions"][k], 0.0, "{d}");
+    }
+    assert_eq!(doc["paired"]["unseeded"], 1);
+    let table = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        table.contains("Paired by seed (condition − baseline), mean [95 % CI]")
+            && table.contains("assist − baseline")
+            && table.contains("-10.0 [-10.0, -10.0]")
+            && table.contains("-87.0")
+            && table.contains("1 trial without a seed"),
+        "{table}"
+    );
+    let picture = std::fs::read_to_string(&svg).unwrap();
+    assert!(picture.contains("Paired by seed") && picture.ends_with("</svg>"));
 }
 
 #[test]

@@ -33,7 +33,9 @@ test("assist says what it does to the command", () => {
   assert.equal(assistText(t([0.2, 0], [0.5, 0])), "ASSIST: slowing to 40 %");
   assert.equal(assistText(t([0.2, -0.4], [0.5, 0])), "ASSIST: slowing to 40 %, steering right");
   assert.equal(assistText(t([0.5, 0.3], [0.5, 0])), "ASSIST: steering left");
-  assert.equal(assistText(t([0, 0], [0.5, 0])), "ASSIST: stopping");
+  assert.equal(assistText(t([0, 0], [0.5, 0])), "ASSIST: stopping, back out to get clear");
+  assert.equal(assistText(t([0, 0], [-0.3, 0])), "ASSIST: stopping");
+  assert.equal(assistText(t([-0.3, 0], [-0.3, 0.4])), "ASSIST: backing out straight");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator")), "ASSIST on: your command is safe");
   assert.equal(assistText(t([0.5, 0], [0.5, 0], "operator", "manual")), null);
   assert.equal(assistText(t([0, 0], [0.5, 0], "assist_wait")), "ASSIST: checking your command, holding still");

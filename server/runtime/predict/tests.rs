@@ -284,3 +284,49 @@ fn cycle_times_are_summed_up_every_so_many_cycles() {
     // And a fresh window after it.
     assert_eq!(c.push(5.0), None);
 }
+
+#[test]
+fn backing_out_from_a_standstill_is_straightened_but_never_into_a_wall() {
+    let p = wall();
+    let judging = Judging::single();
+    let judge = Judge::ThenStop(1.0);
+    // Facing away from the wall 0.5 m in front of it: backing is a collision, so the way
+    // out does not send it, and assist holds the robot (or sends what it can stop from).
+    let start = StartState::at_rest(crate::geom::PlanarPose {
+        x: 4.55,
+        y: 4.0,
+        yaw: 0.0,
+    });
+    let back = Twist::new(-0.4, 0.3);
+    assert!(p.predict_then_stop(&start, back, 1.0).verdict.is_failure());
+    assert_eq!(way_out(&p, &start, back, judge, &judging), None);
+    let sent = assist_command(
+        &p,
+        &start,
+        back,
+        Steering {
+            suggestion: None,
+            share: 1.0,
+        },
+        1.0,
+        &judging,
+    );
+    assert!(
+        p.predict_then_stop(&start, sent, 1.0).verdict == Verdict::Ok,
+        "{sent:?}"
+    );
+    // On open ground it backs out straight at the operator's speed; not while moving, and
+    // not for a forward command.
+    let open = short_of_the_wall(1.0);
+    assert_eq!(
+        way_out(&p, &open, back, judge, &judging),
+        Some(Twist::new(-0.4, 0.0))
+    );
+    let mut moving = open;
+    moving.twist = Twist::new(-0.3, 0.0);
+    assert_eq!(way_out(&p, &moving, back, judge, &judging), None);
+    assert_eq!(
+        way_out(&p, &open, Twist::new(0.4, 0.0), judge, &judging),
+        None
+    );
+}
