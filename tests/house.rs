@@ -8,7 +8,9 @@
 //! ground floor. Read from the source as written: every `crate::module` a file names.
 //!
 //! And no file imports another that imports it back, directly or round a loop (a module's
-//! own `mod.rs` and the files under it excepted: they are one module).
+//! own `mod.rs` and the files under it excepted: they are one module). And nothing grows
+//! past what a reader holds: no source file (Rust, the dashboard's JavaScript) of 700 lines
+//! or more, no Rust function over 120.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -304,4 +306,89 @@ fn the_loop_reader_resolves_paths_and_places_files() {
     assert_eq!(m("runtime/predict/tests.rs"), None);
     assert_eq!(m("lib.rs"), None);
     assert!(code_of("a\n// crate::x\n#[cfg(test)]\nmod tests { crate::y }").trim() == "a");
+}
+
+/// Lines a file may not reach, and a function may not pass.
+const FILE_LINES: usize = 700;
+const FN_LINES: usize = 120;
+
+/// The functions of `src` longer than [`FN_LINES`], as (name, lines): a `fn` line and the
+/// first line after it that closes at its indentation (rustfmt's layout).
+fn long_functions(src: &str) -> Vec<(String, usize)> {
+    let lines: Vec<&str> = src.lines().collect();
+    let mut out = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        let body = l.trim_start();
+        let indent = &l[..l.len() - body.len()];
+        let mut words = body.split_whitespace().peekable();
+        while words
+            .peek()
+            .is_some_and(|w| w.starts_with("pub") || ["const", "async", "unsafe"].contains(w))
+        {
+            words.next();
+        }
+        if words.next() != Some("fn") {
+            continue;
+        }
+        let name: String = words
+            .next()
+            .unwrap_or("")
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        let close = format!("{indent}}}");
+        if let Some(n) = lines[i + 1..].iter().position(|m| *m == close) {
+            // From the `fn` line to its closing brace, both counted.
+            if n + 2 > FN_LINES {
+                out.push((name, n + 2));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn no_file_reaches_700_lines_and_no_function_passes_120() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for dir in ["server", "tests", "benches", "examples"] {
+        if root.join(dir).is_dir() {
+            sources(&root.join(dir), &mut files);
+        }
+    }
+    // The copy of the peer robot is not ours; the dashboard's scripts are.
+    files.retain(|f| !f.starts_with(root.join("tests/peers")));
+    for e in std::fs::read_dir(root.join("web")).unwrap().flatten() {
+        if e.path().extension().is_some_and(|x| x == "js") {
+            files.push(e.path());
+        }
+    }
+    let mut too_long = Vec::new();
+    for f in &files {
+        let src = std::fs::read_to_string(f).unwrap();
+        let name = f.strip_prefix(root).unwrap().display().to_string();
+        let n = src.lines().count();
+        if n >= FILE_LINES {
+            too_long.push(format!("{name}: {n} lines"));
+        }
+        if name.ends_with(".rs") {
+            for (func, n) in long_functions(&src) {
+                too_long.push(format!("{name}: fn {func}, {n} lines"));
+            }
+        }
+    }
+    assert!(files.len() > 100, "read only {} files", files.len());
+    assert!(too_long.is_empty(), "split these:\n{}", too_long.join("\n"));
+}
+
+#[test]
+fn the_length_reader_measures_functions_to_their_closing_brace() {
+    let long = format!(
+        "    pub(crate) async fn big() {{\n{}    }}\n",
+        "        x;\n".repeat(130)
+    );
+    let short = "fn small() {\n    y;\n}\n";
+    let found = long_functions(&format!("{short}impl A {{\n{long}}}\n"));
+    assert_eq!(found, vec![("big".to_string(), 132)]);
+    assert!(long_functions(short).is_empty());
 }

@@ -196,21 +196,7 @@ impl ServeArgs {
         let planner = self.planner(&terrain, &robot, start, map)?;
         let ensemble = self.ensemble()?;
         Ok(ServeConfig {
-            record: crate::record::RecordParams {
-                ros2: match (self.record_ros2, self.record_ros2_only) {
-                    (_, true) => crate::record::ros2::Ros2Record::Only,
-                    (true, false) => crate::record::ros2::Ros2Record::Also,
-                    (false, false) => crate::record::ros2::Ros2Record::Off,
-                },
-                cmd_stamped: self.ros_cmd_type == crate::bridge::rosbridge::CmdType::TwistStamped,
-                // A rosbridge robot's attitude comes from its IMU topic, if it has one.
-                imu: !self.bridge.starts_with("rosbridge://") || self.ros_imu_topic.is_some(),
-                ..crate::record::RecordParams::new(
-                    self.record
-                        .clone()
-                        .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
-                )
-            },
+            record: self.record_params(),
             record_at_start: self.record.is_some(),
             bridge,
             bind: self.bind,
@@ -256,6 +242,25 @@ impl ServeArgs {
                 (m, out)
             }),
         })
+    }
+
+    /// Where and how recordings are written (`--record`, `--record-ros2[-only]`).
+    fn record_params(&self) -> crate::record::RecordParams {
+        crate::record::RecordParams {
+            ros2: match (self.record_ros2, self.record_ros2_only) {
+                (_, true) => crate::record::ros2::Ros2Record::Only,
+                (true, false) => crate::record::ros2::Ros2Record::Also,
+                (false, false) => crate::record::ros2::Ros2Record::Off,
+            },
+            cmd_stamped: self.ros_cmd_type == crate::bridge::rosbridge::CmdType::TwistStamped,
+            // A rosbridge robot's attitude comes from its IMU topic, if it has one.
+            imu: !self.bridge.starts_with("rosbridge://") || self.ros_imu_topic.is_some(),
+            ..crate::record::RecordParams::new(
+                self.record
+                    .clone()
+                    .unwrap_or_else(|| std::path::PathBuf::from("recordings")),
+            )
+        }
     }
 
     /// `--token`, or a fresh random one.
