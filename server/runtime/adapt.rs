@@ -183,45 +183,39 @@ fn progress(from: &Pose, to: &Pose) -> f64 {
     (to.x - from.x) * h.cos() + (to.y - from.y) * h.sin()
 }
 
-/// The least-squares rates of change of x, y and yaw (unwrapped from the first sample's)
-/// over `samples`, per second; `None` with fewer than 3 or no spread in time.
-fn slopes<'a>(samples: impl Iterator<Item = &'a Sample> + Clone) -> Option<(f64, f64, f64)> {
-    let first = samples.clone().next()?;
-    let (t0, yaw0) = (first.t, first.pose.yaw);
-    let n = samples.clone().count();
-    if n < 3 {
+/// The least-squares rates of change of x, y and yaw (unwrapped sample to sample: within a
+/// window it turns far less than pi a sample) over `samples`, per second; `None` with
+/// fewer than 3 or no spread in time.
+fn slopes<'a>(samples: impl Iterator<Item = &'a Sample>) -> Option<(f64, f64, f64)> {
+    let mut rows: Vec<[f64; 4]> = Vec::new();
+    for s in samples {
+        let yaw = match rows.last() {
+            Some(r) => r[3] + wrap_angle(s.pose.yaw - r[3]),
+            None => s.pose.yaw,
+        };
+        rows.push([s.t, s.pose.x, s.pose.y, yaw]);
+    }
+    let n = rows.len() as f64;
+    if rows.len() < 3 {
         return None;
     }
-    let mean_t = samples.clone().map(|s| s.t - t0).sum::<f64>() / n as f64;
-    let stt: f64 = samples.clone().map(|s| (s.t - t0 - mean_t).powi(2)).sum();
+    let mean = |k: usize| rows.iter().map(|r| r[k] - rows[0][k]).sum::<f64>() / n;
+    let mean_t = mean(0);
+    let stt: f64 = rows
+        .iter()
+        .map(|r| (r[0] - rows[0][0] - mean_t).powi(2))
+        .sum();
     if stt <= 1e-9 {
         return None;
     }
-    let rate = |f: &dyn Fn(&Sample) -> f64| {
-        let mean = samples.clone().map(f).sum::<f64>() / n as f64;
-        samples
-            .clone()
-            .map(|s| (s.t - t0 - mean_t) * (f(s) - mean))
+    let rate = |k: usize| {
+        let m = mean(k);
+        rows.iter()
+            .map(|r| (r[0] - rows[0][0] - mean_t) * (r[k] - rows[0][k] - m))
             .sum::<f64>()
             / stt
     };
-    // Yaw unwrapped step by step: within a window it turns far less than pi per sample.
-    let mut unwrapped = Vec::with_capacity(n);
-    let mut prev = yaw0;
-    let mut acc = 0.0;
-    for s in samples.clone() {
-        acc += wrap_angle(s.pose.yaw - prev);
-        prev = s.pose.yaw;
-        unwrapped.push(acc);
-    }
-    let mean_yaw = unwrapped.iter().sum::<f64>() / n as f64;
-    let byaw = samples
-        .clone()
-        .zip(&unwrapped)
-        .map(|(s, y)| (s.t - t0 - mean_t) * (y - mean_yaw))
-        .sum::<f64>()
-        / stt;
-    Some((rate(&|s| s.pose.x), rate(&|s| s.pose.y), byaw))
+    Some((rate(1), rate(2), rate(3)))
 }
 
 /// An exponential mean, starting at the first value.

@@ -9,7 +9,7 @@ pub use super::verdict::Alert;
 use super::{LinkState, RobotState};
 use crate::geom::Twist;
 use crate::predict::ensemble::{self, Draw, Ensemble, EnsembleParams, Futures, Spread};
-use crate::predict::{Prediction, Predictor, StartState};
+use crate::predict::{Prediction, Predictor, StartState, Verdict};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
@@ -450,7 +450,6 @@ fn way_out(
     let p = judging
         .futures(predictor, start, back, back, judge, false)
         .into_nominal();
-    use crate::predict::Verdict;
     (!matches!(
         p.verdict,
         Verdict::Tipover | Verdict::Collision | Verdict::OffMap
